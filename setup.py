@@ -1,0 +1,30 @@
+"""ament_python build of invariant_recognition (works with colcon and with pip)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "invariant_recognition"
+
+#: Executables that ``ros2 run invariant_recognition <name>`` finds.
+CONSOLE_SCRIPTS = [
+    "invariant-recognition = invariant_recognition.cli:main",
+]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters", "msg_adapters.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/bags", sorted(glob("bags/*.mcap") + glob("bags/*.json") + glob("bags/*.yaml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="invariant_recognition maintainers",
+    maintainer_email="maintainers@invariant-recognition.dev",
+    description="Object recognition and plane pose from invariant descriptors of conics and point sets.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": CONSOLE_SCRIPTS},
+)
