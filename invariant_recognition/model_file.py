@@ -1,0 +1,294 @@
+"""Model files: the YAML description of one planar object made of conics.
+
+Format (DESIGN.md, "Model base"), one object per file::
+
+    version: 1               # optional on input (1 assumed); always written
+    label: tape_label        # non-empty string, unique in a model base
+    units: mm                # mm | cm | m | in: the unit of every length below
+    frame: plane             # optional: plane (default) or image, see below
+    conics:                  # two or more distinct real ellipses
+      - ellipse: {cx: 0.0, cy: 0.0, a: 40.0, b: 25.0, theta_deg: 10.0}
+      - matrix: [[A, B, D], [B, C, E], [D, E, F]]   # x^T M x = 0, x = (X, Y, 1)
+
+``frame: plane`` (the default) means the conics are in metric coordinates of
+the object's plane frame: X, Y on the plane, Z its normal (right-handed, so
+Y is 90 degrees counter-clockwise from X seen from +Z).  ``cx, cy`` is the
+centre, ``a, b`` the semi-axes (``> 0``) and ``theta_deg`` the angle of the
+``a`` axis from +X in degrees, counter-clockwise.  ``frame: image`` marks a
+model acquired from an uncalibrated image: its conics are in pixels
+(``units: px``), good for indexing by projective invariants but not for
+metric pose.
+
+In memory a model is a :class:`ModelSpec` whose conics are 3x3 symmetric
+matrices scaled to unit Frobenius norm with a negative value at the centre
+(the convention of :func:`invariant_recognition.conic.ellipse_to_matrix`),
+in the file's units.  Every rejection is a :class:`ModelFileError` whose
+message names the file (``source``) and the offending field.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
+from .errors import GeometryError, ModelFileError
+
+__all__ = [
+    "MODEL_FILE_VERSION",
+    "UNIT_IN_METRES",
+    "FRAMES",
+    "ModelSpec",
+    "parse_model",
+    "load_model_file",
+    "model_to_mapping",
+    "dump_model_file",
+    "scale_conic",
+    "conics_in_metres",
+]
+
+#: The model file format version this module reads and writes.
+MODEL_FILE_VERSION = 1
+
+#: Length of one unit in metres, for every unit a plane-frame model may use.
+UNIT_IN_METRES: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
+
+#: Allowed ``frame`` values: metric plane coordinates, or uncalibrated image pixels.
+FRAMES = ("plane", "image")
+
+_IMAGE_UNITS = "px"
+_TOP_KEYS = {"version", "label", "units", "frame", "conics"}
+_ELLIPSE_KEYS = ("cx", "cy", "a", "b", "theta_deg")
+#: Two conics closer than this (unit-norm matrices, up to sign) are coincident.
+_COINCIDENT_TOL = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class ModelSpec:
+    """One object as described by a model file.
+
+    ``label``: the object's name.  ``units``: unit of the conic coordinates,
+    one of :data:`UNIT_IN_METRES` (or ``"px"`` when ``frame == "image"``).
+    ``conics``: 3x3 symmetric conic matrices ``x^T C x = 0`` with
+    ``x = (X, Y, 1)`` in ``units``, unit Frobenius norm, negative inside.
+    ``source``: where the description came from (a file path), or None.
+    ``frame``: ``"plane"`` (metric plane frame) or ``"image"`` (pixels of an
+    uncalibrated view: no metric pose can be recovered from it).
+    """
+
+    label: str
+    units: str
+    conics: list[np.ndarray]
+    source: str | None = None
+    frame: str = field(default="plane")
+
+    @property
+    def is_metric(self) -> bool:
+        """True when the conics are in metric plane coordinates (pose is possible)."""
+        return self.frame == "plane"
+
+
+def parse_model(mapping: Any, source: str | None = None) -> ModelSpec:
+    """Validate a decoded model file and build its :class:`ModelSpec`.
+
+    ``mapping`` is what ``yaml.safe_load`` returns for a model file;
+    ``source`` names it in error messages (and is kept as provenance).
+    Raises :class:`ModelFileError` naming ``source`` and the bad field.
+    """
+    where = source if source is not None else "<model>"
+    if not isinstance(mapping, Mapping):
+        raise ModelFileError(f"{where}: a model file must be a mapping, got {type(mapping).__name__}")
+    unknown = sorted(str(k) for k in mapping if k not in _TOP_KEYS)
+    if unknown:
+        raise ModelFileError(f"{where}: unknown field(s) {', '.join(unknown)}")
+    version = mapping.get("version", MODEL_FILE_VERSION)
+    if isinstance(version, bool) or version != MODEL_FILE_VERSION:
+        raise ModelFileError(f"{where}: version: unsupported model file version {version!r} (this reads {MODEL_FILE_VERSION})")
+    label = _required(mapping, "label", where)
+    if not isinstance(label, str) or not label.strip():
+        raise ModelFileError(f"{where}: label: must be a non-empty string, got {label!r}")
+    frame = mapping.get("frame", "plane")
+    if frame not in FRAMES:
+        raise ModelFileError(f"{where}: frame: must be one of {', '.join(FRAMES)}, got {frame!r}")
+    units = _required(mapping, "units", where)
+    allowed = (_IMAGE_UNITS,) if frame == "image" else tuple(UNIT_IN_METRES)
+    if units not in allowed:
+        raise ModelFileError(f"{where}: units: must be one of {', '.join(allowed)} for frame {frame}, got {units!r}")
+    entries = _required(mapping, "conics", where)
+    if not isinstance(entries, list):
+        raise ModelFileError(f"{where}: conics: must be a list, got {type(entries).__name__}")
+    if len(entries) < 2:
+        raise ModelFileError(f"{where}: conics: need at least two conics to index a pair, got {len(entries)}")
+    conics = [_parse_conic(entry, f"{where}: conics[{i}]") for i, entry in enumerate(entries)]
+    _check_distinct(conics, where)
+    return ModelSpec(label=label, units=units, conics=conics, source=source, frame=frame)
+
+
+def load_model_file(path: str | os.PathLike[str]) -> ModelSpec:
+    """Read and validate the model file at ``path`` (see the module docstring)."""
+    name = os.fspath(path)
+    try:
+        with open(name, encoding="utf-8") as stream:
+            mapping = yaml.safe_load(stream)
+    except OSError as exc:
+        raise ModelFileError(f"{name}: cannot read model file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(f"{name}: not a text file: {exc.reason} at byte {exc.start}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ModelFileError(f"{name}: malformed YAML{at}: {problem}") from None
+    return parse_model(mapping, name)
+
+
+def model_to_mapping(spec: ModelSpec, form: str = "ellipse") -> dict[str, Any]:
+    """The YAML mapping of ``spec``; conics as ``ellipse`` parameters or raw ``matrix``.
+
+    ``form="ellipse"`` writes ``{cx, cy, a, b, theta_deg}`` (a >= b,
+    theta in (-90, 90] degrees); ``form="matrix"`` writes the 3x3 matrix.
+    """
+    if form not in ("ellipse", "matrix"):
+        raise ModelFileError(f"{spec.source or '<model>'}: unknown conic form {form!r} (ellipse or matrix)")
+    conics: list[dict[str, Any]] = []
+    for conic in spec.conics:
+        if form == "matrix":
+            conics.append({"matrix": [[float(v) for v in row] for row in np.asarray(conic)]})
+        else:
+            e = matrix_to_ellipse(conic)
+            params = {"cx": e.cx, "cy": e.cy, "a": e.a, "b": e.b, "theta_deg": math.degrees(e.theta)}
+            conics.append({"ellipse": {k: v + 0.0 for k, v in params.items()}})  # no "-0.0"
+    mapping: dict[str, Any] = {"version": MODEL_FILE_VERSION, "label": spec.label, "units": spec.units}
+    if spec.frame != "plane":
+        mapping["frame"] = spec.frame
+    mapping["conics"] = conics
+    return mapping
+
+
+def dump_model_file(spec: ModelSpec, path: str | os.PathLike[str], form: str = "ellipse") -> None:
+    """Write ``spec`` to ``path`` as a model file that :func:`load_model_file` reads back.
+
+    The file is written next to its destination and renamed into place, so a
+    reader never sees half a file.
+    """
+    name = os.fspath(path)
+    text = yaml.safe_dump(model_to_mapping(spec, form), sort_keys=False, default_flow_style=None)
+    tmp = f"{name}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(tmp, name)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise ModelFileError(f"{name}: cannot write model file: {exc.strerror or exc}") from None
+
+
+def scale_conic(conic: np.ndarray, factor: float) -> np.ndarray:
+    """The conic in coordinates multiplied by ``factor`` (``X' = factor X``).
+
+    With ``S = diag(factor, factor, 1)`` this is ``S^-T C S^-1``, rescaled to
+    unit Frobenius norm.  E.g. ``factor = 1e-3`` turns a conic in mm into m.
+    """
+    inv = np.diag([1.0 / factor, 1.0 / factor, 1.0])
+    out = inv @ np.asarray(conic, dtype=float) @ inv
+    return out / np.linalg.norm(out)
+
+
+def conics_in_metres(spec: ModelSpec) -> list[np.ndarray]:
+    """``spec``'s conics in metres of the plane frame (for pose, REP 103).
+
+    Raises :class:`ModelFileError` for an image-frame model (no metric scale).
+    """
+    if not spec.is_metric:
+        raise ModelFileError(f"{spec.source or spec.label}: frame: model is in image pixels, it has no metric scale")
+    factor = UNIT_IN_METRES[spec.units]
+    return [scale_conic(c, factor) for c in spec.conics]
+
+
+def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:
+    if key not in mapping:
+        raise ModelFileError(f"{where}: {key}: missing required field")
+    return mapping[key]
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ModelFileError(f"{where}: must be a number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise ModelFileError(f"{where}: must be finite, got {value!r}")
+    return out
+
+
+def _parse_conic(entry: Any, where: str) -> np.ndarray:
+    if not isinstance(entry, Mapping) or len(entry) != 1 or next(iter(entry)) not in ("ellipse", "matrix"):
+        raise ModelFileError(f"{where}: must be a mapping with exactly one key, ellipse or matrix, got {entry!r}")
+    kind, value = next(iter(entry.items()))
+    if kind == "ellipse":
+        return _parse_ellipse(value, f"{where}.ellipse")
+    return _parse_matrix(value, f"{where}.matrix")
+
+
+def _parse_ellipse(value: Any, where: str) -> np.ndarray:
+    if not isinstance(value, Mapping):
+        raise ModelFileError(f"{where}: must be a mapping of {', '.join(_ELLIPSE_KEYS)}, got {value!r}")
+    unknown = sorted(str(k) for k in value if k not in _ELLIPSE_KEYS)
+    if unknown:
+        raise ModelFileError(f"{where}: unknown field(s) {', '.join(unknown)}")
+    params = {}
+    for key in _ELLIPSE_KEYS:
+        if key not in value:
+            raise ModelFileError(f"{where}.{key}: missing required field")
+        params[key] = _number(value[key], f"{where}.{key}")
+    for key in ("a", "b"):
+        if params[key] <= 0:
+            raise ModelFileError(f"{where}.{key}: semi-axis must be positive, got {params[key]!r}")
+    ellipse = Ellipse(params["cx"], params["cy"], params["a"], params["b"], math.radians(params["theta_deg"]))
+    return ellipse_to_matrix(ellipse)
+
+
+def _parse_matrix(value: Any, where: str) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in value):
+        raise ModelFileError(f"{where}: must be a 3x3 list of lists, got {value!r}")
+    mat = np.array([[_number(v, f"{where}[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(value)])
+    scale = np.abs(mat).max()
+    if scale == 0 or not np.allclose(mat, mat.T, rtol=0.0, atol=1e-12 * scale):
+        raise ModelFileError(f"{where}: must be a non-zero symmetric matrix, got {mat.tolist()}")
+    mat = (mat + mat.T) / 2
+    try:
+        matrix_to_ellipse(mat)
+    except GeometryError as exc:
+        raise ModelFileError(f"{where}: not a real ellipse ({exc})") from None
+    # Sign convention of ellipse_to_matrix: negative at the centre.
+    centre = np.linalg.solve(mat[:2, :2], -mat[:2, 2])
+    hom = np.append(centre, 1.0)
+    if hom @ mat @ hom > 0:
+        mat = -mat
+    return mat / np.linalg.norm(mat)
+
+
+def _check_distinct(conics: list[np.ndarray], where: str) -> None:
+    # Compare in coordinates where the model spans about one unit, so the
+    # test does not depend on the units (a 40 mm circle has a tiny quadratic
+    # part once its matrix is scaled to unit norm).
+    length = max(_extent(c) for c in conics)
+    scaled = [scale_conic(c, 1.0 / length) for c in conics]
+    for i in range(len(scaled)):
+        for j in range(i + 1, len(scaled)):
+            if np.linalg.norm(scaled[i] - scaled[j]) < _COINCIDENT_TOL:
+                raise ModelFileError(f"{where}: conics[{j}]: coincides with conics[{i}]; a pair needs two distinct conics")
+
+
+def _extent(conic: np.ndarray) -> float:
+    """Distance from the origin to the far side of the ellipse, in its units."""
+    e = matrix_to_ellipse(conic)
+    return math.hypot(e.cx, e.cy) + e.a + e.b
