@@ -38,10 +38,20 @@ if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$venv/bin/python"
 fi
 
 echo "Setting up $venv ($profile) with $($python --version)..." >&2
-[ -x "$venv/bin/python" ] || "$python" -m venv "$venv"
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade "pip>=24" "setuptools>=70,<80" wheel
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+run() {
+  if ! "$@" >>"$log" 2>&1; then
+    cat "$log" >&2
+    echo "setup_env.sh: failed: $*" >&2
+    exit 1
+  fi
+}
+[ -x "$venv/bin/python" ] || run "$python" -m venv "$venv"
+pip=("$venv/bin/python" -m pip install --disable-pip-version-check)
+run "${pip[@]}" --upgrade "pip>=24" "setuptools>=70,<80" wheel
 req_args=()
 for r in "${reqs[@]}"; do req_args+=(-r "$r"); done
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${req_args[@]}"
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e "$root"
+run "${pip[@]}" "${req_args[@]}"
+run "${pip[@]}" --no-deps --no-build-isolation -e "$root"
 echo "$want" > "$stamp"
