@@ -1,0 +1,165 @@
+"""Tables as ``sensor_msgs/PointCloud2`` ⇄ numpy structured arrays.
+
+A table is a 1-D structured array, one row per point (for this package: per
+conic or per descriptor).  Each named field becomes one ``PointField`` at the
+field's byte offset; a sub-array field (``("inv", "f8", (3,))``) becomes one
+``PointField`` with ``count = 3``.  Field types are those ``PointField``
+knows: int8/uint8/int16/uint16/int32/uint32/float32/float64.
+
+Written clouds are packed as the array is laid out: ``point_step`` is the
+dtype's ``itemsize`` (alignment padding included), ``height = 1``,
+``width = n``, ``row_step = n * point_step``, little-endian.  Reading accepts
+any valid cloud: gaps between fields, ``point_step`` larger than the fields,
+padded rows (``row_step > width * point_step``), several rows, big-endian.
+
+Malformed clouds raise :class:`~invariant_recognition.errors.MessageFormatError`;
+arrays that cannot be written raise :class:`~invariant_recognition.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import array as _array
+
+import numpy as np
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
+
+from invariant_recognition.errors import InputError, MessageFormatError
+
+__all__ = ["POINTFIELD_DTYPES", "structured_to_pointcloud2", "pointcloud2_to_structured"]
+
+#: ``PointField`` datatype constant -> numpy element type (native byte order).
+POINTFIELD_DTYPES = {
+    PointField.INT8: np.dtype(np.int8),
+    PointField.UINT8: np.dtype(np.uint8),
+    PointField.INT16: np.dtype(np.int16),
+    PointField.UINT16: np.dtype(np.uint16),
+    PointField.INT32: np.dtype(np.int32),
+    PointField.UINT32: np.dtype(np.uint32),
+    PointField.FLOAT32: np.dtype(np.float32),
+    PointField.FLOAT64: np.dtype(np.float64),
+}
+_DATATYPE_OF = {dtype: code for code, dtype in POINTFIELD_DTYPES.items()}
+
+
+def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None) -> PointCloud2:
+    """A ``PointCloud2`` holding a copy of the table ``array`` (1-D structured).
+
+    ``is_dense`` is True when no float field holds NaN or infinity.  An empty
+    table gives ``width = 0`` and no data (a valid cloud).
+
+    Raises InputError when ``array`` is not a 1-D structured array or has a
+    field whose type ``PointField`` cannot describe (e.g. uint64, bool, nested
+    records, empty sub-arrays).
+    """
+    table = np.asarray(array)
+    if table.dtype.names is None or table.ndim != 1:
+        raise InputError(f"a table must be a 1-D structured array, got shape {table.shape} dtype {table.dtype}")
+    fields = [_point_field(name, *table.dtype.fields[name][:2]) for name in table.dtype.names]
+    little = table.dtype.newbyteorder("<")
+    packed = np.ascontiguousarray(table.astype(little, copy=False))
+    msg = PointCloud2(
+        height=1,
+        width=len(packed),
+        fields=fields,
+        is_bigendian=False,
+        point_step=packed.dtype.itemsize,
+        row_step=packed.dtype.itemsize * len(packed),
+        is_dense=_is_dense(packed),
+    )
+    data = _array.array("B")
+    data.frombytes(packed.view(np.uint8))
+    msg.data = data
+    if header is not None:
+        msg.header = header
+    return msg
+
+
+def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
+    """The rows of ``msg`` as a 1-D structured array (``height * width`` rows, row-major).
+
+    The dtype has one field per ``PointField`` (a sub-array of shape
+    ``(count,)`` when ``count > 1``) at its offset, and ``itemsize =
+    point_step``.  Zero-copy (a writable view on ``msg.data``) when rows are
+    not padded and the data are in native byte order; copies otherwise, and
+    always returns native byte order.
+
+    Raises MessageFormatError for an unknown datatype, a duplicate or empty
+    field name, a count of 0, a field reaching beyond ``point_step``,
+    ``row_step < width * point_step``, or ``len(data) != row_step * height``.
+    """
+    order = ">" if msg.is_bigendian else "<"
+    point_step, row_step = int(msg.point_step), int(msg.row_step)
+    height, width = int(msg.height), int(msg.width)
+    names, formats, offsets = [], [], []
+    for field in msg.fields:
+        names.append(_checked_name(field.name, names))
+        formats.append(_field_format(field, point_step, order))
+        offsets.append(int(field.offset))
+    if row_step < width * point_step:
+        raise MessageFormatError(
+            f"row_step {row_step} is smaller than width*point_step = {width}*{point_step} = {width * point_step}"
+        )
+    if len(msg.data) != row_step * height:
+        raise MessageFormatError(
+            f"point cloud data has {len(msg.data)} bytes, expected row_step*height = "
+            f"{row_step}*{height} = {row_step * height}"
+        )
+    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
+    if height * width == 0:
+        return np.zeros(0, dtype=dtype.newbyteorder("="))
+    buffer = msg.data if isinstance(msg.data, (bytes, bytearray, _array.array)) else bytes(msg.data)
+    if row_step == width * point_step:
+        rows = np.frombuffer(buffer, dtype=dtype, count=height * width)
+    else:
+        rows = np.ndarray((height, width), dtype=dtype, buffer=buffer, strides=(row_step, point_step)).reshape(-1)
+    return rows if rows.dtype.isnative else rows.astype(dtype.newbyteorder("="))
+
+
+def _point_field(name: str, dtype: np.dtype, offset: int) -> PointField:
+    """The ``PointField`` describing one field of a table's dtype."""
+    base, shape = (dtype.base, dtype.shape) if dtype.subdtype is not None else (dtype, ())
+    count = int(np.prod(shape)) if shape else 1
+    code = _DATATYPE_OF.get(base.newbyteorder("="))
+    if code is None or count == 0:
+        raise InputError(
+            f"field {name!r} of type {dtype} has no PointField datatype "
+            f"(need count >= 1 of {sorted(str(d) for d in _DATATYPE_OF)})"
+        )
+    return PointField(name=name, offset=int(offset), datatype=code, count=count)
+
+
+def _checked_name(name: str, seen: list[str]) -> str:
+    """``name`` if it is a new, non-empty field name; MessageFormatError otherwise."""
+    if not name:
+        raise MessageFormatError("point cloud has a field with an empty name")
+    if name in seen:
+        raise MessageFormatError(f"point cloud has a duplicate field name {name!r}")
+    return name
+
+
+def _field_format(field: PointField, point_step: int, order: str) -> np.dtype:
+    """numpy type of one ``PointField`` in byte order ``order``, checked against ``point_step``."""
+    base = POINTFIELD_DTYPES.get(int(field.datatype))
+    if base is None:
+        raise MessageFormatError(f"point cloud field {field.name!r} has unknown datatype {field.datatype}")
+    count = int(field.count)
+    if count < 1:
+        raise MessageFormatError(f"point cloud field {field.name!r} has count {count}")
+    end = int(field.offset) + base.itemsize * count
+    if end > point_step:
+        raise MessageFormatError(
+            f"point cloud field {field.name!r} (offset {field.offset}, {count} x {base.name}) "
+            f"ends at byte {end}, beyond point_step {point_step}"
+        )
+    typed = base.newbyteorder(order) if base.itemsize > 1 else base
+    return np.dtype((typed, (count,))) if count > 1 else typed
+
+
+def _is_dense(table: np.ndarray) -> bool:
+    """True when every float field of ``table`` is finite (PointCloud2's ``is_dense``)."""
+    for name in table.dtype.names:
+        column = table[name]
+        if column.dtype.base.kind == "f" and not np.all(np.isfinite(column)):
+            return False
+    return True
