@@ -1,0 +1,378 @@
+"""Edgel chains: linking, drop-out repair, corners, rejection (Forsyth et al. §III-A).
+
+"The edgels found are then chained into a system of curves; sharp corners
+are broken, straight lines and image curves that are too short for conic
+fitting are rejected.  Single pixel drop-outs in edges are repaired."
+
+Linking uses OpenCV's border follower (``cv2.findContours``, 8-connected,
+no approximation) on the edge map.  A thin curve's border visits each of its
+pixels twice (out and back), so each pixel is kept at its first visit only;
+the kept runs are re-joined where their end pixels touch one another and
+nothing else.  All per-pixel work is vectorised in numpy; the only Python
+loops run over runs (curves), not pixels.
+
+Chains are ordered lists of edgel indices into :class:`~.edges.Edgels`, so
+they carry the sub-pixel positions.  Pixels added by drop-out repair have no
+edgel of their own and are left out of the chains (they only link).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .edges import Edgels
+from .errors import InputError
+
+__all__ = [
+    "CurveParams",
+    "CurveChains",
+    "repair_dropouts",
+    "thin_edges",
+    "link_edgels",
+    "turning_angles",
+    "split_at_corners",
+    "line_rms",
+    "is_straight",
+]
+
+_NEIGHBOURS = np.ones((3, 3), dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class CurveParams:
+    """Parameters of curve extraction.
+
+    ``min_length``: fewest edgels a curve needs to be fitted (conics have
+    5 degrees of freedom; shorter curves give unstable fits).
+    ``corner_angle_deg``: turning angle (degrees) between the chords
+    ``span`` pixels back and ``span`` pixels ahead above which a chain point
+    is a corner.  ``corner_span``: that chord length, in chain pixels.
+    ``straight_rms``: a curve whose RMS distance from its best line is below
+    this many px is straight (and rejected).  ``repair_gaps``: bridge
+    single-pixel drop-outs between two curve ends.
+    """
+
+    min_length: int = 20
+    corner_angle_deg: float = 60.0
+    corner_span: int = 4
+    straight_rms: float = 0.25
+    repair_gaps: bool = True
+
+    def __post_init__(self) -> None:
+        if self.min_length < 5:
+            raise InputError(f"min_length must be >= 5 edgels (a conic has 5 dof), got {self.min_length}")
+        if not (0 < self.corner_angle_deg < 180):
+            raise InputError(f"corner_angle_deg must be in (0, 180), got {self.corner_angle_deg}")
+        if self.corner_span < 1:
+            raise InputError(f"corner_span must be >= 1 px, got {self.corner_span}")
+        if not (self.straight_rms >= 0 and math.isfinite(self.straight_rms)):
+            raise InputError(f"straight_rms must be >= 0 px, got {self.straight_rms}")
+
+
+@dataclass(frozen=True)
+class CurveChains:
+    """Ordered edgel chains, concatenated.
+
+    ``edgel_index``: (m,) int32 edgel indices, chain after chain, each in
+    order along its curve.  ``offsets``: (k + 1,) int64, chain ``i`` is
+    ``edgel_index[offsets[i]:offsets[i + 1]]``.  ``closed``: (k,) bool, the
+    chain's last edgel is next to its first.
+    """
+
+    edgel_index: np.ndarray
+    offsets: np.ndarray
+    closed: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.closed)
+
+    def chain(self, i: int) -> np.ndarray:
+        """Edgel indices of chain ``i``, in order."""
+        return self.edgel_index[self.offsets[i] : self.offsets[i + 1]]
+
+    def lengths(self) -> np.ndarray:
+        """(k,) number of edgels of each chain."""
+        return np.diff(self.offsets)
+
+
+def repair_dropouts(edge_map: np.ndarray) -> np.ndarray:
+    """Edge map with single-pixel gaps between curve ends filled.
+
+    ``edge_map``: (h, w) uint8, non-zero at edge pixels.  A background pixel
+    is filled when two or more curve end pixels (edge pixels with exactly one
+    8-neighbour) are among its 8 neighbours.  Returns a new 0/1 uint8 map.
+    """
+    edges = (np.asarray(edge_map) > 0).astype(np.uint8)
+    count = cv2.filter2D(edges, cv2.CV_8U, _NEIGHBOURS, borderType=cv2.BORDER_CONSTANT)
+    ends = ((count == 2) & (edges == 1)).astype(np.uint8)  # self + one neighbour
+    near_ends = cv2.filter2D(ends, cv2.CV_8U, _NEIGHBOURS, borderType=cv2.BORDER_CONSTANT)
+    out = edges.copy()
+    out[(near_ends >= 2) & (edges == 0)] = 1
+    return out
+
+
+def thin_edges(edge_map: np.ndarray, iterations: int = 2) -> np.ndarray:
+    """Edge map thinned to one pixel in the 8-connected sense.
+
+    Canny leaves 4-connected staircases (two pixels wide along diagonals);
+    the border follower would then skip pixels on its way out and leave them
+    as fragments.  Each pass removes the *simple* pixels (Yokoi's
+    8-connectivity number is 1, so removal joins nothing and splits nothing)
+    that are not curve ends, in two checkerboard half-passes so that no two
+    4-neighbours go at once.  Work is done on the edge pixels only (gathers
+    from a padded map), not on the whole image.  Returns a new 0/1 uint8 map.
+    """
+    pad = np.pad((np.asarray(edge_map) > 0).astype(np.uint8), 1)
+    ys, xs = np.nonzero(pad)
+    # x1..x8 counter-clockwise from east (Yokoi's numbering), x9 = x1.
+    ring = [(0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1)]
+    for _ in range(iterations):
+        changed = False
+        for phase in (0, 1):
+            alive = pad[ys, xs] == 1
+            ys, xs = ys[alive], xs[alive]
+            p = np.stack([pad[ys + dy, xs + dx] for dy, dx in ring]).astype(np.int8)
+            q = 1 - p
+            q9 = np.vstack([q, q[:1]])
+            yokoi = sum(q9[k] - q9[k] * q9[k + 1] * q9[k + 2] for k in (0, 2, 4, 6))
+            remove = (yokoi == 1) & (p.sum(axis=0) >= 2) & (((ys + xs) & 1) == phase)
+            if np.any(remove):
+                pad[ys[remove], xs[remove]] = 0
+                changed = True
+        if not changed:
+            break
+    return pad[1:-1, 1:-1].copy()
+
+
+def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveChains:
+    """Chain the edge pixels of ``edgels`` into ordered curves.
+
+    Drop-outs are repaired first (when ``params.repair_gaps``).  Chains are
+    not split at corners and not filtered here; see :func:`split_at_corners`
+    and :func:`is_straight`.
+    """
+    index_map = edgels.index_map
+    edge_map = (index_map >= 0).astype(np.uint8)
+    if params.repair_gaps:
+        edge_map = repair_dropouts(edge_map)
+    edge_map = thin_edges(edge_map)
+    runs = _first_visit_runs(edge_map)
+    runs = _join_touching_runs(runs)
+    chains: list[np.ndarray] = []
+    closed: list[bool] = []
+    for pix, is_closed in runs:
+        idx = index_map[pix[:, 1], pix[:, 0]]
+        idx = idx[idx >= 0]
+        if len(idx):
+            chains.append(idx.astype(np.int32))
+            closed.append(is_closed)
+    return _pack(chains, closed)
+
+
+def turning_angles(pixels: np.ndarray, closed: bool, span: int) -> np.ndarray:
+    """Turning angle (rad, signed) at each point of an ordered chain.
+
+    The angle between the chord from ``span`` points back to the point and
+    the chord from the point to ``span`` points ahead; chains that are not
+    closed are clamped at their ends (angle 0 at the end points).
+    """
+    pts = np.asarray(pixels, dtype=np.float64)
+    n = len(pts)
+    if n < 3:
+        return np.zeros(n)
+    i = np.arange(n)
+    if closed:
+        back, ahead = (i - span) % n, (i + span) % n
+    else:
+        back, ahead = np.clip(i - span, 0, n - 1), np.clip(i + span, 0, n - 1)
+    v1 = pts - pts[back]
+    v2 = pts[ahead] - pts
+    cross = v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0]
+    dot = np.einsum("ij,ij->i", v1, v2)
+    return np.arctan2(cross, dot)
+
+
+def split_at_corners(points: np.ndarray, closed: bool, params: CurveParams = CurveParams()) -> list[np.ndarray]:
+    """Index arrays of the pieces of an ordered chain broken at sharp corners.
+
+    ``points``: (n, 2) positions along the chain, px.  A corner is the point
+    of largest turning within each run of points turning by more than
+    ``params.corner_angle_deg``; the corner point itself is dropped.  A
+    closed chain with corners is opened at its corners (the piece across the
+    start is joined up).  Returns a list of index arrays into ``points``.
+    """
+    n = len(points)
+    angles = np.abs(turning_angles(points, closed, params.corner_span))
+    sharp = angles > math.radians(params.corner_angle_deg)
+    if not np.any(sharp):
+        return [np.arange(n)]
+    corners = _run_maxima(angles, sharp)
+    if closed:
+        # Rotate the chain to start just after the first corner.
+        start = corners[0]
+        order = (np.arange(n) + start) % n
+        corners = (corners - start) % n
+        cuts = np.concatenate([np.sort(corners), [n]])
+        pieces = [order[a + 1 : b] for a, b in zip(cuts[:-1], cuts[1:])]
+    else:
+        cuts = np.concatenate([[-1], corners, [n]])
+        pieces = [np.arange(a + 1, b) for a, b in zip(cuts[:-1], cuts[1:])]
+    return [p for p in pieces if len(p)]
+
+
+def line_rms(points: np.ndarray) -> float:
+    """RMS distance (px) of ``points`` from their total-least-squares line."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 3:
+        return 0.0
+    cov = np.cov(pts.T, bias=True)
+    return float(math.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
+
+
+def is_straight(points: np.ndarray, params: CurveParams = CurveParams()) -> bool:
+    """True when ``points`` lie within ``params.straight_rms`` px RMS of a line."""
+    return line_rms(points) < params.straight_rms
+
+
+def _run_maxima(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Index of the maximum of ``values`` in each run of consecutive True in ``mask``."""
+    m = mask.astype(np.int8)
+    edges = np.diff(np.concatenate([[0], m, [0]]))
+    starts = np.nonzero(edges == 1)[0]
+    stops = np.nonzero(edges == -1)[0]
+    out = np.empty(len(starts), dtype=np.int64)
+    for k, (a, b) in enumerate(zip(starts, stops)):
+        out[k] = a + int(np.argmax(values[a:b]))
+    return out
+
+
+def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
+    """Runs of border-follower points visiting a pixel for the first time.
+
+    Returns a list of (n, 2) int arrays of pixel ``(x, y)``, each ordered
+    along the curve.
+    """
+    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return []
+    lengths = np.array([len(c) for c in contours])
+    pts = np.concatenate(contours).reshape(-1, 2)
+    cid = np.repeat(np.arange(len(contours)), lengths)
+    lin = pts[:, 1].astype(np.int64) * edge_map.shape[1] + pts[:, 0]
+    _, first = np.unique(lin, return_index=True)
+    keep = np.zeros(len(pts), dtype=bool)
+    keep[first] = True
+    # A run breaks where "kept" switches or a new contour begins.
+    new_contour = np.concatenate([[True], cid[1:] != cid[:-1]])
+    starts = keep & (new_contour | np.concatenate([[True], ~keep[:-1]]))
+    start_idx = np.nonzero(starts)[0]
+    kept_idx = np.nonzero(keep)[0]
+    run_of_kept = np.searchsorted(start_idx, kept_idx, side="right") - 1
+    bounds = np.searchsorted(run_of_kept, np.arange(len(start_idx) + 1))
+    ordered = pts[kept_idx]
+    return [ordered[bounds[k] : bounds[k + 1]] for k in range(len(start_idx))]
+
+
+def _join_touching_runs(runs: list[np.ndarray]) -> list[tuple[np.ndarray, bool]]:
+    """Join runs whose end pixels touch exactly one other end; flag closed loops.
+
+    Returns ``(pixels, closed)`` pairs.  Two run ends are joined when each is
+    8-adjacent to the other and to no third run end.  A run whose own two
+    ends touch (and that has more than 2 pixels) is closed.
+    """
+    if not runs:
+        return []
+    ends = np.array([[r[0], r[-1]] for r in runs]).reshape(-1, 2)  # end 2k: start, 2k+1: stop
+    run_of_end = np.arange(len(ends)) // 2
+    lengths = np.array([len(r) for r in runs])
+    pairs = _touching_end_pairs(ends)
+    a, b = pairs[:, 0], pairs[:, 1]
+    same_run = run_of_end[a] == run_of_end[b]
+    # A run's own two ends touching marks a loop, not a join.
+    loops = same_run & (lengths[run_of_end[a]] > 2)
+    closed_runs = np.zeros(len(runs), dtype=bool)
+    closed_runs[run_of_end[a[loops]]] = True
+    a, b = a[~same_run], b[~same_run]
+    degree = np.bincount(a, minlength=len(ends))
+    partner = np.full(len(ends), -1, dtype=np.int64)
+    single = degree[a] == 1
+    partner[a[single]] = b[single]
+    mutual = (partner >= 0) & (partner[np.maximum(partner, 0)] == np.arange(len(ends)))
+    partner = np.where(mutual, partner, -1)
+
+    out: list[tuple[np.ndarray, bool]] = []
+    used = np.zeros(len(runs), dtype=bool)
+    for r in range(len(runs)):
+        if used[r]:
+            continue
+        if closed_runs[r]:
+            used[r] = True
+            out.append((runs[r], True))
+            continue
+        # Walk to one end of the path of joined runs, then collect it.
+        start_run, entry_end = r, 2 * r
+        seen = {r}
+        while partner[entry_end] >= 0:
+            prev_run = run_of_end[partner[entry_end]]
+            if prev_run in seen:
+                break
+            seen.add(prev_run)
+            entry_end = partner[entry_end] ^ 1  # the far end of prev_run
+            start_run = prev_run
+        # entry_end is the free end of start_run; traverse from it.
+        pieces = []
+        run, end = start_run, entry_end
+        loop = False
+        while True:
+            used[run] = True
+            pieces.append(runs[run] if end % 2 == 0 else runs[run][::-1])
+            nxt = partner[end ^ 1]
+            if nxt < 0:
+                break
+            if used[run_of_end[nxt]]:
+                loop = run_of_end[nxt] == start_run
+                break
+            run, end = run_of_end[nxt], nxt
+        out.append((np.concatenate(pieces), bool(loop)))
+    return out
+
+
+def _touching_end_pairs(ends: np.ndarray) -> np.ndarray:
+    """(p, 2) index pairs ``(i, j)``, ``i != j``, of 8-adjacent or coincident end pixels.
+
+    Looks each end's 3x3 neighbourhood up in the sorted end pixels (one
+    ``searchsorted`` per offset) instead of comparing all pairs.
+    """
+    key_x = ends[:, 0].astype(np.int64) + 1
+    key_y = ends[:, 1].astype(np.int64) + 1
+    width = int(key_x.max()) + 2
+    keys = key_y * width + key_x
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    found_a: list[np.ndarray] = []
+    found_b: list[np.ndarray] = []
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            probe = keys + dy * width + dx
+            lo = np.searchsorted(sorted_keys, probe, side="left")
+            hi = np.searchsorted(sorted_keys, probe, side="right")
+            # Several ends may share a pixel (a one-pixel run): take them all.
+            for k in range(int((hi - lo).max(initial=0))):
+                hit = lo + k < hi
+                found_a.append(np.nonzero(hit)[0])
+                found_b.append(order[(lo + k)[hit]])
+    a = np.concatenate(found_a) if found_a else np.zeros(0, dtype=np.int64)
+    b = np.concatenate(found_b) if found_b else np.zeros(0, dtype=np.int64)
+    distinct = a != b
+    return np.column_stack([a[distinct], b[distinct]])
+
+
+def _pack(chains: list[np.ndarray], closed: list[bool]) -> CurveChains:
+    lengths = np.array([len(c) for c in chains], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    index = np.concatenate(chains).astype(np.int32) if chains else np.zeros(0, dtype=np.int32)
+    return CurveChains(edgel_index=index, offsets=offsets, closed=np.array(closed, dtype=bool))
