@@ -1,31 +1,356 @@
-"""Projective invariants (Forsyth et al. §II-A, §II-B).
+"""Plane projective invariants (Forsyth et al. 1991, §II-A, §II-B, §VI).
 
-Conic pair invariants (Example 10): with both conics scaled to ``det C = 1``,
-``I1 = Tr(C1^-1 C2)`` and ``I2 = Tr(C2^-1 C1)``.  They do not change when both
-conics are mapped by the same plane projectivity.  Swapping the conics swaps
-``I1`` and ``I2``; the symmetric functions ``S1 = I1 + I2`` and ``S2 = I1 I2``
-are invariant under the swap as well, so a pair can be indexed without
-knowing which conic is which.
+Every function here returns numbers that do not change when all its
+arguments are mapped by the same plane projectivity ``x' = H x`` (conics by
+``H^-T C H^-1``, :func:`invariant_recognition.conic.transform_conic`).  Points
+are ``(u, v)`` rows in any one frame (pixels or plane units); conics are 3x3
+symmetric matrices in the same frame, at any scale and sign.
+
+* **Conic pairs** (Example 7): with both conics scaled to ``det C = 1``,
+  ``I1 = Tr(C1^-1 C2)`` and ``I2 = Tr(C2^-1 C1)``
+  (:func:`conic_pair_invariants`).  Swapping the conics swaps ``I1`` and
+  ``I2``; the symmetric functions of Example 10, ``S1 = I1 + I2`` and
+  ``S2 = I1 I2`` (:func:`symmetric_pair_invariants`), do not change under
+  the swap, so a pair can be indexed without knowing which conic is which.
+* **Five coplanar points** (Example 6, §VI-C):
+  ``I1 = (M431 M521) / (M421 M531)`` and ``I2 = (M421 M532) / (M432 M521)``
+  where ``Mijk = det[p_i p_j p_k]`` of the homogeneous points ``p = (u, v,
+  1)``, numbered from 1 (:func:`five_point_invariants`).
+* **Cross ratio** of four collinear points ``A, B, C, D`` (Example 1):
+  ``(AC / BC) / (AD / BD)`` with signed distances along the line
+  (:func:`cross_ratio`).
+* **Measurement with a distinguished conic** (Example 9, Eq. 3):
+  ``f(x1, x2) = (x1^T c x2)^2 / ((x1^T c x1)(x2^T c x2))``
+  (:func:`conic_point_invariant`), and the non-Euclidean distance of Eq. 13
+  built on it: ``f = cosh^2(delta)`` when ``f > 1``, ``f = cos^2(delta)``
+  otherwise (:func:`non_euclidean_distance`).
+
+Degenerate configurations (singular conics, collinear or coincident point
+triples, coincident or non-collinear points for the cross ratio, points on
+the distinguished conic) raise :class:`GeometryError` naming the offending
+points; nothing here divides by zero.
+
+Numerics: every function first maps all its arguments by one common
+similarity (translation to the features' mean, scaling to their spread).
+That leaves the invariants unchanged and keeps them accurate to ~1e-10
+relative even for small conics far from the pixel origin.
 """
 
 from __future__ import annotations
 
+import math
+from itertools import combinations
+
 import numpy as np
 
 from .conic import normalise_conic
+from .errors import GeometryError, InputError
 
-__all__ = ["conic_pair_invariants", "symmetric_pair_invariants"]
+__all__ = [
+    "DEGENERACY_RTOL",
+    "conic_pair_invariants",
+    "symmetric_pair_invariants",
+    "five_point_invariants",
+    "cross_ratio",
+    "conic_point_invariant",
+    "non_euclidean_distance",
+]
+
+#: Relative size below which a determinant, area, gap or conic value counts
+#: as zero (degenerate).  Each check states what it is relative to.
+DEGENERACY_RTOL = 1e-10
 
 
 def conic_pair_invariants(c1: np.ndarray, c2: np.ndarray) -> tuple[float, float]:
-    """``(I1, I2) = (Tr(C1^-1 C2), Tr(C2^-1 C1))`` with ``det C1 = det C2 = 1``."""
-    n1, n2 = normalise_conic(c1), normalise_conic(c2)
+    """``(I1, I2) = (Tr(C1^-1 C2), Tr(C2^-1 C1))`` with ``det C1 = det C2 = 1``.
+
+    ``c1``, ``c2``: 3x3 conic matrices in one frame, any scale or sign.  Raises
+    :class:`GeometryError` when either conic is degenerate (``|det C|`` below
+    :data:`DEGENERACY_RTOL` times ``||C||_F^3`` after conditioning).
+    """
+    n1, n2 = _normalised_pair(c1, c2)
     i1 = float(np.trace(np.linalg.solve(n1, n2)))
     i2 = float(np.trace(np.linalg.solve(n2, n1)))
     return i1, i2
 
 
 def symmetric_pair_invariants(c1: np.ndarray, c2: np.ndarray) -> tuple[float, float]:
-    """``(S1, S2) = (I1 + I2, I1 * I2)``: the pair invariants, order-free."""
+    """``(S1, S2) = (I1 + I2, I1 * I2)``: the pair invariants, order-free (Example 10)."""
     i1, i2 = conic_pair_invariants(c1, c2)
     return i1 + i2, i1 * i2
+
+
+def five_point_invariants(points: np.ndarray) -> tuple[float, float]:
+    """The two invariants ``(I1, I2)`` of five coplanar points (Example 6).
+
+    ``points``: shape ``(5, 2)``, rows ``p1 .. p5`` in order (the labels
+    matter: relabelling changes the values).  ``I1 = M431 M521 / (M421 M531)``,
+    ``I2 = M421 M532 / (M432 M521)``, ``Mijk = det[p_i p_j p_k]``.  A regular
+    pentagon labelled around its boundary gives ``(1/phi, phi^2) = (0.618,
+    2.618)``, pattern A of Table XI.
+
+    The seed asks for five points no three of which are collinear; every one
+    of the ten triples is checked, and a triple whose area is below
+    :data:`DEGENERACY_RTOL` times the square of its longest side (collinear
+    or coincident points) raises :class:`GeometryError` naming it.
+    """
+    p = _homogeneous(_conditioned_points(_as_points(points, 5, "five_point_invariants")))
+    _check_triples(p)
+    m = _triple_dets(p)
+    i1 = m[4, 3, 1] * m[5, 2, 1] / (m[4, 2, 1] * m[5, 3, 1])
+    i2 = m[4, 2, 1] * m[5, 3, 2] / (m[4, 3, 2] * m[5, 2, 1])
+    return float(i1), float(i2)
+
+
+def cross_ratio(points: np.ndarray, collinearity_tol: float = 1e-3) -> float:
+    """Cross ratio ``(AC / BC) / (AD / BD)`` of four collinear points ``A, B, C, D``.
+
+    ``points``: shape ``(4, 2)``, rows ``A, B, C, D``.  Distances are signed
+    positions along the total-least-squares line through the four points (as
+    in §VI-B, where detected corners are projected onto their fitted line
+    first).  Four points at ``0, 1, 2, 3`` give ``4/3``; the value is ``1``,
+    ``0`` or infinite exactly when two points coincide.
+
+    Raises :class:`GeometryError` when a point lies farther than
+    ``collinearity_tol`` times the points' extent from that line, and when
+    two points coincide (their gap is below :data:`DEGENERACY_RTOL` times the
+    extent); the message names the points.
+    """
+    t = _line_positions(_as_points(points, 4, "cross_ratio"), collinearity_tol)
+    return _cross_ratio_1d(t)
+
+
+def conic_point_invariant(conic: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> float:
+    """``f = (x1^T c x2)^2 / ((x1^T c x1)(x2^T c x2))`` of Eq. 3 (Example 9).
+
+    ``conic``: 3x3 matrix of the distinguished conic; ``x1``, ``x2``: points
+    ``(u, v)`` in the conic's frame.  Independent of the frame, of the
+    conic's scale and of the order of the points.  ``f`` is negative when the
+    points lie on opposite sides of the conic.  Raises :class:`GeometryError`
+    when a point lies on the conic (``|x^T c x|`` below
+    :data:`DEGENERACY_RTOL` times ``||c||_F |x|^2`` after conditioning).
+    """
+    c, _, p1, p2 = _conditioned_conic_points(conic, x1, x2)
+    return float(_f_terms(c, p1, p2)[0])
+
+
+def non_euclidean_distance(conic: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> float:
+    """Projectively invariant distance ``delta(x1, x2)`` w.r.t. ``conic`` (Eq. 13).
+
+    With ``f`` from :func:`conic_point_invariant`: ``delta = acosh(sqrt f)``
+    when ``f > 1`` (e.g. two points inside an ellipse: the Cayley-Klein
+    hyperbolic distance) and ``delta = acos(sqrt f)`` when ``0 <= f <= 1``.
+    Dimensionless; ``delta(x, x) = 0``.  Raises :class:`GeometryError` when
+    ``f < 0`` (points on opposite sides of the conic: no real distance) and
+    when a point lies on the conic.
+    """
+    return _delta_from_f(conic_point_invariant(conic, x1, x2))
+
+
+def _conditioning_similarity(conics: list[np.ndarray], points: np.ndarray | None = None) -> np.ndarray:
+    """Similarity ``T`` (3x3, ``x' = T x``) that centres and scales the features.
+
+    The translation moves the mean of the given points and of the centres of
+    the central conics to the origin; the scale makes their spread (RMS
+    distance from that mean, plus the conics' mean ``sqrt(a b)``) one.  A
+    projectivity applied to every argument leaves every invariant here
+    unchanged, and after ``T`` the linear algebra is well conditioned.
+    Returns the identity when there is nothing to measure.
+    """
+    centres: list[np.ndarray] = []
+    sizes: list[float] = []
+    for conic in conics:
+        q, d = conic[:2, :2], conic[:2, 2]
+        det_q = float(np.linalg.det(q))
+        if abs(det_q) <= DEGENERACY_RTOL * float(np.sum(q * q)):
+            continue  # parabola-like: no usable centre
+        centre = np.linalg.solve(q, -d)
+        centres.append(centre)
+        sizes.append(abs(float(conic[2, 2] + d @ centre)) / math.sqrt(abs(det_q)))
+    if points is not None:
+        centres.extend(np.asarray(points, dtype=float).reshape(-1, 2))
+    if not centres:
+        return np.eye(3)
+    pts = np.asarray(centres)
+    mean = pts.mean(axis=0)
+    spread2 = float(np.mean(np.sum((pts - mean) ** 2, axis=1)))
+    if sizes:
+        spread2 += float(np.mean(sizes))
+    scale = math.sqrt(spread2)
+    if not (np.isfinite(scale) and scale > 0 and np.all(np.isfinite(mean))):
+        return np.eye(3)
+    return np.array([[1 / scale, 0, -mean[0] / scale], [0, 1 / scale, -mean[1] / scale], [0, 0, 1]])
+
+
+# --------------------------------------------------------------------------
+# Private helpers, shared with invariant_recognition.uncertainty.
+
+
+def _as_points(points: np.ndarray, count: int, what: str) -> np.ndarray:
+    pts = np.asarray(points, dtype=float)
+    if pts.shape != (count, 2):
+        raise InputError(f"{what} needs {count} points of shape ({count}, 2), got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise InputError(f"{what}: points must be finite, got {pts.tolist()}")
+    return pts
+
+
+def _as_point(point: np.ndarray, what: str) -> np.ndarray:
+    pt = np.asarray(point, dtype=float)
+    if pt.shape != (2,):
+        raise InputError(f"{what} must be a point (u, v), got shape {pt.shape}")
+    if not np.all(np.isfinite(pt)):
+        raise InputError(f"{what} must be finite, got {pt.tolist()}")
+    return pt
+
+
+def _unit_conic(conic: np.ndarray, what: str) -> np.ndarray:
+    """``conic`` as a validated float matrix at unit Frobenius norm."""
+    mat = np.asarray(conic, dtype=float)
+    if mat.shape != (3, 3):
+        raise GeometryError(f"{what}: a conic is a 3x3 matrix, got shape {mat.shape}")
+    if not np.all(np.isfinite(mat)):
+        raise GeometryError(f"{what}: conic matrix has NaN or infinite entries: {mat.tolist()}")
+    norm = float(np.linalg.norm(mat))
+    if norm == 0:
+        raise GeometryError(f"{what}: conic matrix is zero")
+    mat = (mat + mat.T) / 2
+    return mat / norm
+
+
+def _apply_to_conic(conic: np.ndarray, sim: np.ndarray) -> np.ndarray:
+    """``T^-T C T^-1`` for a similarity ``T`` (inverse written out, no solve)."""
+    inv = _similarity_inverse(sim)
+    return inv.T @ conic @ inv
+
+
+def _similarity_inverse(sim: np.ndarray) -> np.ndarray:
+    s = sim[0, 0]
+    return np.array([[1 / s, 0, -sim[0, 2] / s], [0, 1 / s, -sim[1, 2] / s], [0, 0, 1]])
+
+
+def _conditioned_pair(c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both conics (unit norm) mapped by their common conditioning similarity."""
+    u1, u2 = _unit_conic(c1, "first conic"), _unit_conic(c2, "second conic")
+    sim = _conditioning_similarity([u1, u2])
+    k1, k2 = _apply_to_conic(u1, sim), _apply_to_conic(u2, sim)
+    k1, k2 = k1 / np.linalg.norm(k1), k2 / np.linalg.norm(k2)
+    for name, orig, k in (("first", c1, k1), ("second", c2, k2)):
+        det = abs(float(np.linalg.det(k)))
+        if det <= DEGENERACY_RTOL:
+            raise GeometryError(
+                f"{name} conic is degenerate (|det C| = {det:.3g} at unit norm after conditioning): "
+                f"{np.asarray(orig).tolist()}"
+            )
+    return k1, k2, sim
+
+
+def _normalised_pair(c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    k1, k2, _ = _conditioned_pair(c1, c2)
+    return normalise_conic(k1), normalise_conic(k2)
+
+
+def _conditioned_points(pts: np.ndarray) -> np.ndarray:
+    sim = _conditioning_similarity([], pts)
+    return pts * sim[0, 0] + sim[:2, 2]
+
+
+def _homogeneous(pts: np.ndarray) -> np.ndarray:
+    return np.column_stack([pts, np.ones(len(pts))])
+
+
+def _triple_dets(p: np.ndarray) -> dict[tuple[int, int, int], float]:
+    """``Mijk`` for the six ordered triples used by Example 6, keyed ``m[i, j, k]`` (1-based)."""
+    keys = [(4, 3, 1), (5, 2, 1), (4, 2, 1), (5, 3, 1), (5, 3, 2), (4, 3, 2)]
+    return {k: float(np.linalg.det(p[[k[0] - 1, k[1] - 1, k[2] - 1]])) for k in keys}
+
+
+def _check_triples(p: np.ndarray) -> None:
+    for i, j, k in combinations(range(5), 3):
+        det = float(np.linalg.det(p[[i, j, k]]))
+        side2 = max(
+            float(np.sum((p[a, :2] - p[b, :2]) ** 2)) for a, b in ((i, j), (j, k), (i, k))
+        )
+        if abs(det) <= DEGENERACY_RTOL * side2:
+            kind = "coincident" if side2 == 0 or _has_coincident(p, (i, j, k)) else "collinear"
+            raise GeometryError(
+                f"five-point invariants undefined: points {i + 1}, {j + 1}, {k + 1} are {kind} "
+                f"(|det| = {abs(det):.3g}, longest side^2 = {side2:.3g})"
+            )
+
+
+def _has_coincident(p: np.ndarray, triple: tuple[int, int, int]) -> bool:
+    i, j, k = triple
+    pts = p[[i, j, k], :2]
+    extent = float(np.ptp(pts, axis=0).max())
+    return any(
+        float(np.abs(pts[a] - pts[b]).max()) <= DEGENERACY_RTOL * extent for a, b in ((0, 1), (1, 2), (0, 2))
+    )
+
+
+def _line_positions(pts: np.ndarray, collinearity_tol: float) -> np.ndarray:
+    """Signed positions of ``pts`` along their total-least-squares line."""
+    centred = pts - pts.mean(axis=0)
+    _, svals, vt = np.linalg.svd(centred)
+    direction, normal = vt[0], vt[1]
+    extent = float(np.ptp(centred @ direction))
+    if extent == 0:
+        raise GeometryError(f"cross ratio undefined: all four points coincide at {pts[0].tolist()}")
+    offsets = np.abs(centred @ normal)
+    worst = int(np.argmax(offsets))
+    if offsets[worst] > collinearity_tol * extent:
+        raise GeometryError(
+            f"cross ratio needs collinear points: point {'ABCD'[worst]} = {pts[worst].tolist()} lies "
+            f"{offsets[worst]:.3g} from the line through them (extent {extent:.3g}, "
+            f"tolerance {collinearity_tol:g} x extent)"
+        )
+    t = centred @ direction
+    for a, b in combinations(range(4), 2):
+        if abs(t[a] - t[b]) <= DEGENERACY_RTOL * extent:
+            raise GeometryError(
+                f"cross ratio undefined: points {'ABCD'[a]} and {'ABCD'[b]} coincide "
+                f"({pts[a].tolist()} and {pts[b].tolist()})"
+            )
+    return t / extent
+
+
+def _cross_ratio_1d(t: np.ndarray) -> float:
+    a, b, c, d = t
+    return float(((c - a) * (d - b)) / ((c - b) * (d - a)))
+
+
+def _conditioned_conic_points(
+    conic: np.ndarray, x1: np.ndarray, x2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    unit = _unit_conic(conic, "distinguished conic")
+    q1, q2 = _as_point(x1, "x1"), _as_point(x2, "x2")
+    sim = _conditioning_similarity([unit], np.array([q1, q2]))
+    c = _apply_to_conic(unit, sim)
+    c /= np.linalg.norm(c)
+    p1, p2 = sim @ np.append(q1, 1.0), sim @ np.append(q2, 1.0)
+    for name, orig, p in (("x1", q1, p1), ("x2", q2, p2)):
+        value = float(p @ c @ p)
+        if abs(value) <= DEGENERACY_RTOL * float(p @ p):
+            raise GeometryError(
+                f"{name} = {orig.tolist()} lies on the distinguished conic (x^T c x = {value:.3g}); "
+                "the measurement of Eq. 3 is undefined"
+            )
+    return c, sim, p1, p2
+
+
+def _f_terms(c: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> tuple[float, float, float, float]:
+    """``(f, x1^T c x2, x1^T c x1, x2^T c x2)`` for homogeneous points."""
+    a = float(p1 @ c @ p2)
+    b = float(p1 @ c @ p1)
+    d = float(p2 @ c @ p2)
+    return a * a / (b * d), a, b, d
+
+
+def _delta_from_f(f: float) -> float:
+    if f < 0:
+        raise GeometryError(
+            f"non-Euclidean distance undefined: the points lie on opposite sides of the conic (f = {f:.6g} < 0)"
+        )
+    if f > 1:
+        return math.acosh(math.sqrt(f))
+    return math.acos(math.sqrt(f))
