@@ -5,6 +5,7 @@ from __future__ import annotations
 import array
 import struct
 
+import cv2
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -243,8 +244,6 @@ def test_jpeg_round_trip_is_close_on_a_smooth_image() -> None:
 def test_formats_written_by_image_transport_are_understood(fmt: str) -> None:
     pixels = _smooth_bgr()
     codec = ".png" if "png" in fmt.lower() else ".jpg"
-    import cv2
-
     ok, encoded = cv2.imencode(codec, pixels)
     assert ok
     msg = CompressedImage(format=fmt)
