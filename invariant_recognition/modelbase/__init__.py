@@ -1,0 +1,48 @@
+"""The model base (Forsyth et al. §III-A "Model Matching", §III-C).
+
+A library of planar objects, each with its conics and, for every pair of
+conics, the projective pair invariants with their tolerances; stored in one
+SQLite file (:mod:`.store`, :mod:`.schema`) and looked up through an
+in-memory hash of quantised invariants (:mod:`.index`).  Entries are
+:class:`Model` records (:mod:`.model`), built from model files or from
+conics that come from anywhere (e.g. acquisition from images).
+"""
+
+from .base import ModelBase
+from .index import DEFAULT_REACH, Hit, IndexStats, InvariantIndex, invariants_from_symmetric
+from .model import (
+    DEFAULT_RELATIVE_TOLERANCE,
+    Model,
+    PairInvariants,
+    Provenance,
+    model_from_conics,
+    model_from_spec,
+    model_from_views,
+    model_to_spec,
+    relative_tolerance,
+    tolerance_from_views,
+)
+from .schema import SCHEMA_VERSION
+from .store import ModelStore, ModelSummary
+
+__all__ = [
+    "ModelBase",
+    "ModelStore",
+    "ModelSummary",
+    "Model",
+    "PairInvariants",
+    "Provenance",
+    "Hit",
+    "IndexStats",
+    "InvariantIndex",
+    "DEFAULT_REACH",
+    "DEFAULT_RELATIVE_TOLERANCE",
+    "SCHEMA_VERSION",
+    "model_from_conics",
+    "model_from_spec",
+    "model_from_views",
+    "model_to_spec",
+    "relative_tolerance",
+    "tolerance_from_views",
+    "invariants_from_symmetric",
+]

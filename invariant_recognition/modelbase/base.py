@@ -1,0 +1,174 @@
+"""The model base: an SQLite store with an in-memory invariant hash index.
+
+This is the one object the recognizer and the model-base node talk to::
+
+    with ModelBase.open("models.sqlite") as base:            # read-only
+        hits = base.lookup([[i1, i2], ...], kind="I", max_distance=3.0)
+
+    with ModelBase.open("models.sqlite", writable=True) as base:
+        model_id = base.add(load_model_file("tape.yaml"))    # ModelSpec or Model
+
+The index is built from the store when the base is opened and kept in step
+with every write made through this object.  Writes made by another process
+become visible after :meth:`ModelBase.refresh`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from ..errors import InputError
+from ..model_file import ModelSpec
+from .index import DEFAULT_REACH, Hit, IndexStats, InvariantIndex
+from .model import Model, model_from_spec
+from .store import ModelStore, ModelSummary
+
+__all__ = ["ModelBase"]
+
+
+class ModelBase:
+    """Models stored in one SQLite file, indexed by their pair invariants.
+
+    Open with :meth:`open`.  ``reach`` (standard deviations) is the largest
+    ``max_distance`` lookups may use; it sets the index cell sizes.
+    """
+
+    def __init__(self, store: ModelStore, reach: float = DEFAULT_REACH) -> None:
+        self._store = store
+        self._index = InvariantIndex(reach)
+        self._ids: dict[str, int] = {}
+        self._seen = -1
+        self._reload()
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str], writable: bool = False, *, reach: float = DEFAULT_REACH,
+             timeout: float = 5.0) -> ModelBase:
+        """Open the model base at ``path`` (``writable``: create or migrate it if needed).
+
+        ``timeout``: seconds a write waits for another process's write lock.
+        Raises :class:`~invariant_recognition.errors.ModelBaseError` for a
+        missing (read-only), corrupt, foreign or newer-schema file.
+        """
+        store = ModelStore.open(path, writable=writable, timeout=timeout)
+        try:
+            return cls(store, reach)
+        except BaseException:
+            store.close()
+            raise
+
+    # --- properties and context manager -----------------------------------------
+
+    @property
+    def path(self) -> str:
+        """Path of the SQLite file."""
+        return self._store.path
+
+    @property
+    def writable(self) -> bool:
+        """False when opened read-only (writes are refused)."""
+        return self._store.writable
+
+    @property
+    def schema_version(self) -> int:
+        """Schema version of the file."""
+        return self._store.schema_version
+
+    @property
+    def reach(self) -> float:
+        """Largest ``max_distance`` a lookup may ask for (standard deviations)."""
+        return self._index.reach
+
+    def __len__(self) -> int:
+        """Number of models."""
+        return len(self._ids)
+
+    def __enter__(self) -> ModelBase:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the file; the object is unusable afterwards."""
+        self._store.close()
+
+    # --- reading ----------------------------------------------------------------
+
+    def list(self) -> list[ModelSummary]:
+        """A summary of every model, by id."""
+        return self._store.list()
+
+    def get(self, key: int | str) -> Model:
+        """The model with id (int) or label (str) ``key``, conics and pairs included."""
+        return self._store.get(key)
+
+    def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str,
+               max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
+        """Model pairs near each query row, one list of :class:`Hit` per row, nearest first.
+
+        ``invariants``: ``(n, 2)``; ``kind="I"`` for ordered ``(I1, I2)``
+        rows (hits say whether the query's conics are the model pair
+        swapped), ``kind="S"`` for order-free ``(S1, S2)`` rows.
+        ``max_distance``: in units of each model's tolerance (``<= reach``).
+        """
+        return self._index.lookup(invariants, kind, max_distance)
+
+    def index_stats(self) -> IndexStats:
+        """Counts describing the in-memory index."""
+        return self._index.stats()
+
+    def refresh(self) -> bool:
+        """Rebuild the index if another connection wrote since; True when it did."""
+        if self._store.data_version() == self._seen:
+            return False
+        self._reload()
+        return True
+
+    # --- writing ----------------------------------------------------------------
+
+    def add(self, model: Model | ModelSpec, *, replace: bool = False) -> int:
+        """Store one model (a :class:`Model`, or a :class:`ModelSpec` with default tolerances).
+
+        Returns its id.  A label already present is refused unless ``replace``.
+        """
+        return self.add_many([model], replace=replace)[0]
+
+    def add_many(self, models: Iterable[Model | ModelSpec], *, replace: bool = False) -> list[int]:
+        """Store several models in one transaction (all or none); returns their ids."""
+        records = [_as_model(m) for m in models]
+        stored = self._store.insert(records, replace=replace)
+        for model in stored:
+            old = self._ids.pop(model.label, None)
+            if old is not None:
+                self._index.discard(old)
+            self._index.insert(model.model_id, model.label, model.pairs)
+            self._ids[model.label] = model.model_id
+        self._seen = self._store.data_version()
+        return [m.model_id for m in stored]
+
+    def remove(self, key: int | str) -> int:
+        """Delete the model with id or label ``key``; returns its id."""
+        model_id = self._store.delete(key)
+        self._index.discard(model_id)
+        self._ids = {label: i for label, i in self._ids.items() if i != model_id}
+        self._seen = self._store.data_version()
+        return model_id
+
+    def _reload(self) -> None:
+        self._seen = self._store.data_version()
+        self._index.clear()
+        self._ids = {}
+        for model_id, label, pairs in self._store.iter_pairs():
+            self._index.insert(model_id, label, pairs)
+            self._ids[label] = model_id
+
+
+def _as_model(model: Model | ModelSpec) -> Model:
+    if isinstance(model, Model):
+        return model
+    if isinstance(model, ModelSpec):
+        return model_from_spec(model)
+    raise InputError(f"add takes a Model or a ModelSpec, got {type(model).__name__}")

@@ -1,0 +1,243 @@
+"""In-memory hash index of pair invariants (Forsyth et al. §III-A "Model Matching").
+
+Hash space.  A pair's invariants ``(I1, I2)`` are mapped to
+``u = asinh(I)`` (monotone; about ``sign(I) log 2|I|`` for large ``|I|``, so
+an error proportional to the invariant becomes about constant in ``u``) and
+sorted, ``(u_hi, u_lo) = (max, min)``.  The sorted pair is order-free (it
+carries the same information as ``(S1, S2)``: the unordered roots of
+``t^2 - S1 t + S2``), so a pair of image conics hashes to the same place
+whichever conic comes first.
+
+Cells.  Each entry is stored once, in the cell of its quantised
+``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^L`` is the smallest power
+of two that covers its tolerance box at :attr:`InvariantIndex.reach`
+standard deviations (``reach * sigma`` in ``I``, mapped to ``u``).  Entries
+of similar tolerance share a grid (a "level").  A lookup probes the query's
+cell and its eight neighbours on every level, so every entry whose box
+contains the query is a candidate, and the cost depends on the number of
+levels and on how many entries really lie near the query, not on the size
+of the base.
+
+Distance.  A candidate is a hit when its distance, in units of its own
+tolerance,
+
+    d = sqrt(((q1 - I1) / sigma1)^2 + ((q2 - I2) / sigma2)^2)
+
+is at most ``max_distance`` (``<= reach``), taking the better of the two
+assignments of the query to the model's conics.  Queries are ``(I1, I2)``
+(ordered: the hit says whether the query's conics are the model's pair
+swapped) or ``(S1, S2)`` (order-free: ``swapped`` is None).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .model import PairInvariants
+
+__all__ = ["DEFAULT_REACH", "QUERY_KINDS", "Hit", "IndexStats", "InvariantIndex", "invariants_from_symmetric"]
+
+#: Largest lookup distance (in standard deviations) an index guarantees by default.
+DEFAULT_REACH = 3.0
+
+#: ``"I"``: rows are ordered ``(I1, I2)``; ``"S"``: rows are ``(S1, S2)``.
+QUERY_KINDS = ("I", "S")
+
+#: Smallest cell size exponent (cells of 2^-40 in u: tolerances below ~1e-12).
+_MIN_LEVEL = -40
+
+
+@dataclass(frozen=True)
+class Hit:
+    """One model pair matched by a query row.
+
+    ``pair = (i, j)``: the model's conics (``i < j``).  ``swapped``: False
+    when the query's first conic is the model's ``i``, True when it is ``j``,
+    None for order-free ``(S1, S2)`` queries.  ``distance``: in units of the
+    model's tolerance (see the module docstring).
+    """
+
+    model_id: int
+    label: str
+    pair: tuple[int, int]
+    swapped: bool | None
+    distance: float
+
+
+@dataclass(frozen=True)
+class IndexStats:
+    """Shape of an index: entries (pairs), models, levels, cells, fullest cell."""
+
+    entries: int
+    models: int
+    levels: int
+    cells: int
+    max_cell: int
+
+
+class InvariantIndex:
+    """Hash of model pair invariants with neighbour-cell probing.
+
+    ``reach``: the largest ``max_distance`` a lookup may ask for, in
+    standard deviations; it sets the cell sizes.
+    """
+
+    def __init__(self, reach: float = DEFAULT_REACH) -> None:
+        if not (isinstance(reach, (int, float)) and math.isfinite(reach) and reach > 0):
+            raise InputError(f"index reach must be a positive number of standard deviations, got {reach!r}")
+        self.reach = float(reach)
+        # level -> {(cell_hi, cell_lo): [entry, ...]}; entry =
+        # (model_id, i, j, I1, I2, 1/sigma1, 1/sigma2).
+        self._levels: dict[int, dict[tuple[int, int], list[tuple]]] = {}
+        self._scales: list[tuple[float, dict[tuple[int, int], list[tuple]]]] = []
+        self._where: dict[int, list[tuple[int, tuple[int, int], tuple]]] = {}
+        self._labels: dict[int, str] = {}
+        self._entries = 0
+
+    def __len__(self) -> int:
+        """Number of indexed pairs."""
+        return self._entries
+
+    def __contains__(self, model_id: object) -> bool:
+        return model_id in self._labels
+
+    def insert(self, model_id: int, label: str, pairs: Iterable[PairInvariants]) -> None:
+        """Index every pair of model ``model_id`` (replacing what it had)."""
+        self.discard(model_id)
+        placed = []
+        for p in pairs:
+            entry = (model_id, p.i, p.j, p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2)
+            level = self._level_of(p)
+            size = 2.0**level
+            key = (math.floor(math.asinh(max(p.i1, p.i2)) / size), math.floor(math.asinh(min(p.i1, p.i2)) / size))
+            grid = self._levels.get(level)
+            if grid is None:
+                grid = self._levels[level] = {}
+                self._scales = [(1.0 / 2.0**lv, g) for lv, g in sorted(self._levels.items())]
+            grid.setdefault(key, []).append(entry)
+            placed.append((level, key, entry))
+        self._where[model_id] = placed
+        self._labels[model_id] = label
+        self._entries += len(placed)
+
+    def discard(self, model_id: int) -> bool:
+        """Drop model ``model_id`` from the index; False when it was not there."""
+        placed = self._where.pop(model_id, None)
+        if placed is None:
+            return False
+        del self._labels[model_id]
+        for level, key, entry in placed:
+            grid = self._levels[level]
+            cell = grid[key]
+            cell.remove(entry)
+            if not cell:
+                del grid[key]
+            if not grid:
+                del self._levels[level]
+                self._scales = [(1.0 / 2.0**lv, g) for lv, g in sorted(self._levels.items())]
+        self._entries -= len(placed)
+        return True
+
+    def clear(self) -> None:
+        """Drop every entry."""
+        self.__init__(self.reach)  # type: ignore[misc]
+
+    def stats(self) -> IndexStats:
+        """Counts describing the index (for diagnostics and benchmarks)."""
+        cells = [len(c) for g in self._levels.values() for c in g.values()]
+        return IndexStats(self._entries, len(self._labels), len(self._levels), len(cells), max(cells, default=0))
+
+    def query(self, q1: float, q2: float, max_distance: float = DEFAULT_REACH, ordered: bool = True) -> list[Hit]:
+        """Hits for one pair of invariants ``(q1, q2)``, nearest first.
+
+        ``ordered``: ``(q1, q2)`` is ``(I1, I2)`` of the query's conics in
+        order; when False the assignment is unknown and ``swapped`` is None.
+        """
+        self._check_distance(max_distance)
+        if not (math.isfinite(q1) and math.isfinite(q2)):
+            raise InputError(f"query invariants must be finite, got ({q1}, {q2})")
+        return self._query(q1, q2, max_distance * max_distance, ordered)
+
+    def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str,
+               max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
+        """Hits for each row of an ``(n, 2)`` array, one list per row, nearest first.
+
+        ``kind``: ``"I"`` for ordered ``(I1, I2)`` rows, ``"S"`` for
+        order-free ``(S1, S2)`` rows.
+        """
+        if kind not in QUERY_KINDS:
+            raise InputError(f"query kind must be one of {', '.join(QUERY_KINDS)}, got {kind!r}")
+        self._check_distance(max_distance)
+        rows = np.asarray(invariants, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != 2:
+            raise InputError(f"query invariants must have shape (n, 2), got {rows.shape}")
+        if not np.all(np.isfinite(rows)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(rows), axis=1))[0])
+            raise InputError(f"query invariants must be finite, row {bad} is {rows[bad].tolist()}")
+        if kind == "S":
+            rows = invariants_from_symmetric(rows)
+        limit = max_distance * max_distance
+        ordered = kind == "I"
+        return [self._query(q1, q2, limit, ordered) for q1, q2 in rows.tolist()]
+
+    def _check_distance(self, max_distance: float) -> None:
+        if not (isinstance(max_distance, (int, float)) and 0 <= max_distance <= self.reach):
+            raise InputError(f"max_distance must be in [0, {self.reach:g}] (the index reach), got {max_distance!r}")
+
+    def _query(self, q1: float, q2: float, limit: float, ordered: bool) -> list[Hit]:
+        hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
+        u_hi, u_lo = math.asinh(hi), math.asinh(lo)
+        found = []
+        floor = math.floor
+        for inv_size, grid in self._scales:
+            ch = floor(u_hi * inv_size)
+            cl = floor(u_lo * inv_size)
+            for a in (ch - 1, ch, ch + 1):
+                for b in (cl - 1, cl, cl + 1):
+                    cell = grid.get((a, b))
+                    if cell is None:
+                        continue
+                    for model_id, i, j, m1, m2, w1, w2 in cell:
+                        x, y = (q1 - m1) * w1, (q2 - m2) * w2
+                        direct = x * x + y * y
+                        x, y = (q2 - m1) * w1, (q1 - m2) * w2
+                        swap = x * x + y * y
+                        best = direct if direct <= swap else swap
+                        if best <= limit:
+                            found.append((best, model_id, i, j, swap < direct))
+        found.sort()
+        labels = self._labels
+        return [Hit(m, labels[m], (i, j), s if ordered else None, math.sqrt(d)) for d, m, i, j, s in found]
+
+    def _level_of(self, pair: PairInvariants) -> int:
+        width = 0.0
+        for value, sigma in ((pair.i1, pair.sigma1), (pair.i2, pair.sigma2)):
+            u = math.asinh(value)
+            reach = self.reach * sigma
+            width = max(width, math.asinh(value + reach) - u, u - math.asinh(value - reach))
+        if width <= 0:
+            return _MIN_LEVEL
+        # A hair wider, so rounding at a cell border cannot lose a hit.
+        return max(_MIN_LEVEL, math.ceil(math.log2(width * (1.0 + 1e-9))))
+
+
+def invariants_from_symmetric(rows: np.ndarray) -> np.ndarray:
+    """``(I_hi, I_lo)`` rows from ``(S1, S2)`` rows: the roots of ``t^2 - S1 t + S2``.
+
+    A slightly negative discriminant (noise when ``I1 ~ I2``) is taken as 0;
+    one more negative than ``1e-6 S1^2`` (no real pair of invariants) raises
+    :class:`InputError`.
+    """
+    s = np.asarray(rows, dtype=float)
+    disc = s[:, 0] ** 2 - 4.0 * s[:, 1]
+    bad = disc < -1e-6 * np.maximum(s[:, 0] ** 2, 1.0)
+    if np.any(bad):
+        row = int(np.flatnonzero(bad)[0])
+        raise InputError(f"(S1, S2) row {row} = {s[row].tolist()} has no real invariants (S1^2 < 4 S2)")
+    root = np.sqrt(np.maximum(disc, 0.0))
+    return np.column_stack([(s[:, 0] + root) / 2, (s[:, 0] - root) / 2])

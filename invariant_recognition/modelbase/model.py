@@ -1,0 +1,292 @@
+"""A model-base entry: label, conics, pair invariants with tolerances, provenance.
+
+For every pair ``(i, j)``, ``i < j``, of a model's conics the entry keeps the
+projective pair invariants of Forsyth et al. §II (Example 10),
+``I1 = Tr(Ci^-1 Cj)`` and ``I2 = Tr(Cj^-1 Ci)`` with ``det C = 1``, their
+order-free forms ``S1 = I1 + I2`` and ``S2 = I1 I2``, and a tolerance
+(one standard deviation, in invariant units) on ``I1`` and on ``I2``.  A
+library entry of §III-A is exactly this: "a pair of projective invariant
+values, each with a tolerance and an associated label".
+
+Tolerances are an explicit input (:func:`model_from_spec`):
+
+- ``None``: the documented default of :func:`relative_tolerance` — a
+  relative error that grows as the smaller conic of the pair shrinks
+  relative to the larger one (small conics are fitted less precisely);
+- a float: the same rule with another base relative error;
+- an ``(n_pairs, 2)`` array: absolute ``(sigma_I1, sigma_I2)`` per pair, e.g.
+  from the propagation of error, or from :func:`tolerance_from_views`
+  (the spread over several views of the same object).
+
+Conics are 3x3 symmetric matrices (``x^T C x = 0``, ``x = (X, Y, 1)``) in
+the model's ``units``; ``frame == "plane"`` means metric plane coordinates
+(pose can be recovered), ``frame == "image"`` pixels of an uncalibrated view
+(indexing only).  Acquisition from images builds a :class:`Model` with
+:func:`model_from_conics` (conics from anywhere) and adds it to the base.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..conic import matrix_to_ellipse
+from ..errors import GeometryError, InputError
+from ..invariants import conic_pair_invariants
+from ..model_file import ModelSpec, parse_model
+
+__all__ = [
+    "DEFAULT_RELATIVE_TOLERANCE",
+    "PairInvariants",
+    "Provenance",
+    "Model",
+    "pair_indices",
+    "relative_tolerance",
+    "tolerance_from_views",
+    "model_from_conics",
+    "model_from_spec",
+    "model_from_views",
+    "model_to_spec",
+]
+
+#: Base relative error of a pair invariant (one sigma) for two conics of equal
+#: size.  Table III of Forsyth et al. shows about 0.3 % spread over four views
+#: of a computer tape; 1 % leaves room for smaller, noisier image conics.
+DEFAULT_RELATIVE_TOLERANCE = 0.01
+
+#: Below this magnitude an invariant's tolerance stops shrinking (invariant units).
+_TOLERANCE_FLOOR_MAGNITUDE = 1.0
+
+
+@dataclass(frozen=True)
+class PairInvariants:
+    """Invariants of conics ``i < j`` of a model, with one-sigma tolerances.
+
+    ``i1 = Tr(Ci^-1 Cj)``, ``i2 = Tr(Cj^-1 Ci)`` (``det C = 1``);
+    ``sigma1``, ``sigma2`` their standard deviations (same units, > 0).
+    """
+
+    i: int
+    j: int
+    i1: float
+    i2: float
+    sigma1: float
+    sigma2: float
+
+    @property
+    def s1(self) -> float:
+        """``S1 = I1 + I2`` (unchanged when the conics are swapped)."""
+        return self.i1 + self.i2
+
+    @property
+    def s2(self) -> float:
+        """``S2 = I1 I2`` (unchanged when the conics are swapped)."""
+        return self.i1 * self.i2
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a model came from.
+
+    ``file``: model file path, or None; ``image``: image(s) it was acquired
+    from, or None; ``created``: ISO 8601 UTC time the entry was made;
+    ``tolerance``: how its tolerances were set (``"relative:0.01"``,
+    ``"explicit"``, ``"views:5"``, ...).
+    """
+
+    file: str | None = None
+    image: str | None = None
+    created: str = ""
+    tolerance: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """One model-base entry (see the module docstring for the conventions).
+
+    ``model_id`` is None until the entry is stored; the store returns copies
+    with their id set.
+    """
+
+    label: str
+    units: str
+    frame: str
+    conics: tuple[np.ndarray, ...]
+    pairs: tuple[PairInvariants, ...]
+    provenance: Provenance = field(default_factory=Provenance)
+    model_id: int | None = None
+
+    @property
+    def is_metric(self) -> bool:
+        """True when the conics are in metric plane coordinates (pose is possible)."""
+        return self.frame == "plane"
+
+    def with_id(self, model_id: int | None) -> Model:
+        """A copy of this entry with ``model_id`` set."""
+        return replace(self, model_id=model_id)
+
+
+def pair_indices(count: int) -> list[tuple[int, int]]:
+    """Every pair ``(i, j)``, ``0 <= i < j < count``, in the order entries list them."""
+    return [(i, j) for i in range(count) for j in range(i + 1, count)]
+
+
+def relative_tolerance(conics: Sequence[np.ndarray], base: float = DEFAULT_RELATIVE_TOLERANCE) -> np.ndarray:
+    """Default tolerances ``(n_pairs, 2)`` of a model's pair invariants.
+
+    For a pair with invariants ``(I1, I2)`` and conics of mean radii
+    ``r_small <= r_large`` (``r = sqrt(a b)``), each invariant gets
+
+        sigma = base * sqrt(r_large / r_small) * max(|I|, 1)
+
+    i.e. an error proportional to the invariant (as §VI-D finds for conic
+    pairs), larger when one conic is much smaller than the other, and never
+    below ``base`` in absolute terms near ``I = 0``.  It stands in until the
+    propagation of error (``invariant_recognition.uncertainty``) is used.
+    """
+    if not (isinstance(base, (int, float)) and math.isfinite(base) and base > 0):
+        raise InputError(f"relative tolerance must be a positive number, got {base!r}")
+    radii = [_mean_radius(c) for c in conics]
+    out = []
+    for i, j in pair_indices(len(conics)):
+        i1, i2 = conic_pair_invariants(conics[i], conics[j])
+        size = math.sqrt(max(radii[i], radii[j]) / min(radii[i], radii[j]))
+        out.append([base * size * max(abs(v), _TOLERANCE_FLOOR_MAGNITUDE) for v in (i1, i2)])
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
+def tolerance_from_views(views: Sequence[Sequence[np.ndarray]], floor: float = 0.002) -> np.ndarray:
+    """Tolerances ``(n_pairs, 2)`` from the spread of the invariants over views.
+
+    ``views``: two or more views of the same object, each the list of its
+    conics in the same order (any frame: invariants do not depend on it).
+    Returns the sample standard deviation (``ddof = 1``) of ``I1`` and
+    ``I2`` per pair, raised to at least ``floor * max(|mean I|, 1)`` so a few
+    nearly identical views do not give a zero tolerance.
+    """
+    values = _view_invariants(views)
+    spread = values.std(axis=0, ddof=1)
+    least = floor * np.maximum(np.abs(values.mean(axis=0)), _TOLERANCE_FLOOR_MAGNITUDE)
+    return np.maximum(spread, least)
+
+
+def model_from_conics(
+    label: str,
+    conics: Sequence[np.ndarray],
+    *,
+    units: str,
+    frame: str = "plane",
+    tolerance: float | np.ndarray | None = None,
+    invariants: np.ndarray | None = None,
+    provenance: Provenance | None = None,
+) -> Model:
+    """Build a :class:`Model` from conics that may come from anywhere.
+
+    ``conics`` are validated as in a model file (two or more distinct real
+    ellipses).  ``tolerance`` is described in the module docstring.
+    ``invariants``: optional ``(n_pairs, 2)`` values of ``(I1, I2)`` to store
+    instead of those computed from ``conics`` (e.g. a mean over views).
+    ``provenance.created`` and ``.tolerance`` are filled in when empty.
+    """
+    mapping = {"label": label, "units": units, "frame": frame,
+               "conics": [{"matrix": np.asarray(c, dtype=float).tolist()} for c in conics]}
+    where = provenance.file if provenance and provenance.file else f"model {label!r}"
+    spec = parse_model(mapping, where)
+    mats = tuple(spec.conics)
+    indices = pair_indices(len(mats))
+    if invariants is None:
+        values = np.array([conic_pair_invariants(mats[i], mats[j]) for i, j in indices], dtype=float)
+    else:
+        values = _pair_array(invariants, len(indices), "invariants")
+    sigmas, how = _resolve_tolerance(tolerance, mats, len(indices))
+    pairs = tuple(
+        PairInvariants(i, j, float(v[0]), float(v[1]), float(s[0]), float(s[1]))
+        for (i, j), v, s in zip(indices, values, sigmas)
+    )
+    prov = provenance or Provenance()
+    prov = replace(prov, created=prov.created or _now(), tolerance=prov.tolerance or how)
+    return Model(label=spec.label, units=spec.units, frame=spec.frame, conics=mats, pairs=pairs, provenance=prov)
+
+
+def model_from_spec(spec: ModelSpec, *, tolerance: float | np.ndarray | None = None, image: str | None = None) -> Model:
+    """The model-base entry of a model file's :class:`ModelSpec`."""
+    prov = Provenance(file=spec.source, image=image)
+    return model_from_conics(spec.label, spec.conics, units=spec.units, frame=spec.frame,
+                             tolerance=tolerance, provenance=prov)
+
+
+def model_from_views(
+    label: str,
+    views: Sequence[Sequence[np.ndarray]],
+    *,
+    units: str = "px",
+    frame: str = "image",
+    image: str | None = None,
+    floor: float = 0.002,
+) -> Model:
+    """An entry from several views of one object (conics in the same order in each).
+
+    The stored conics are those of the first view, the invariants their mean
+    over the views and the tolerances their spread
+    (:func:`tolerance_from_views`).
+    """
+    values = _view_invariants(views)
+    sigmas = tolerance_from_views(views, floor)
+    prov = Provenance(image=image, tolerance=f"views:{len(views)}")
+    return model_from_conics(label, views[0], units=units, frame=frame, tolerance=sigmas,
+                             invariants=values.mean(axis=0), provenance=prov)
+
+
+def model_to_spec(model: Model) -> ModelSpec:
+    """The :class:`ModelSpec` (model file content) of a stored entry."""
+    return ModelSpec(label=model.label, units=model.units, conics=[c.copy() for c in model.conics],
+                     source=model.provenance.file, frame=model.frame)
+
+
+def _mean_radius(conic: np.ndarray) -> float:
+    try:
+        e = matrix_to_ellipse(conic)
+    except GeometryError as exc:
+        raise InputError(f"tolerance needs real ellipses: {exc}") from None
+    return math.sqrt(e.a * e.b)
+
+
+def _view_invariants(views: Sequence[Sequence[np.ndarray]]) -> np.ndarray:
+    """``(n_views, n_pairs, 2)`` pair invariants of every view."""
+    if len(views) < 2:
+        raise InputError(f"a spread needs at least two views, got {len(views)}")
+    counts = {len(v) for v in views}
+    if len(counts) != 1 or min(counts) < 2:
+        raise InputError(f"every view needs the same number (>= 2) of conics, got {sorted(len(v) for v in views)}")
+    try:
+        return np.array([[conic_pair_invariants(v[i], v[j]) for i, j in pair_indices(len(v))] for v in views])
+    except GeometryError as exc:
+        raise InputError(f"a view has a degenerate conic: {exc}") from None
+
+
+def _pair_array(value: np.ndarray, n_pairs: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n_pairs, 2):
+        raise InputError(f"{name} must have shape ({n_pairs}, 2) (one row per conic pair), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _resolve_tolerance(tolerance: float | np.ndarray | None, conics: Sequence[np.ndarray], n_pairs: int) -> tuple[np.ndarray, str]:
+    if tolerance is None:
+        return relative_tolerance(conics), f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"
+    if isinstance(tolerance, (int, float)) and not isinstance(tolerance, bool):
+        return relative_tolerance(conics, float(tolerance)), f"relative:{float(tolerance):g}"
+    sigmas = _pair_array(tolerance, n_pairs, "tolerance")
+    if np.any(sigmas <= 0):
+        raise InputError(f"tolerance must be positive, got {sigmas.tolist()}")
+    return sigmas, "explicit"
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()

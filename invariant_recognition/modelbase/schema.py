@@ -1,0 +1,107 @@
+"""The model base's SQLite schema and its migrations.
+
+A model-base file is an SQLite database with ``PRAGMA application_id`` set
+to :data:`APPLICATION_ID` (so another program's database is recognised and
+refused) and a ``schema_version`` table holding one row per applied schema
+version; the current version is the largest.
+
+Schema v1 (lengths in the model's ``units``; conics are symmetric 3x3
+matrices stored by their upper triangle ``c00 c01 c02 c11 c12 c22``):
+
+- ``models(id, label UNIQUE, units, frame, source_file, source_image,
+  created, tolerance)``
+- ``conics(model_id, idx, c00, c01, c02, c11, c12, c22)``
+- ``pairs(model_id, i, j, i1, i2, s1, s2, sigma1, sigma2)`` — pair
+  invariants ``I1 = Tr(Ci^-1 Cj)``, ``I2 = Tr(Cj^-1 Ci)`` (``det C = 1``),
+  ``S1 = I1 + I2``, ``S2 = I1 I2``, one-sigma tolerances on ``I1``, ``I2``.
+
+Migrations.  ``MIGRATIONS[v]`` upgrades a database from version ``v`` to
+``v + 1`` inside the caller's transaction (``MIGRATIONS[0]`` creates v1 in
+an empty file), so a new file and an old file take the same path and a
+failed migration leaves the file as it was.  A future v2 adds
+``MIGRATIONS[1]`` and bumps :data:`SCHEMA_VERSION`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import sqlite3
+from collections.abc import Callable
+
+__all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "MIGRATIONS", "stored_version", "migrate"]
+
+#: ``PRAGMA application_id`` of a model-base file: ASCII "IRMB".
+APPLICATION_ID = 0x49524D42
+
+#: The schema version this code reads and writes.
+SCHEMA_VERSION = 1
+
+_V1 = """
+CREATE TABLE schema_version (
+    version INTEGER NOT NULL PRIMARY KEY,
+    applied TEXT NOT NULL
+);
+CREATE TABLE models (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    label TEXT NOT NULL UNIQUE CHECK (length(trim(label)) > 0),
+    units TEXT NOT NULL,
+    frame TEXT NOT NULL CHECK (frame IN ('plane', 'image')),
+    source_file TEXT,
+    source_image TEXT,
+    created TEXT NOT NULL,
+    tolerance TEXT NOT NULL
+);
+CREATE TABLE conics (
+    model_id INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL CHECK (idx >= 0),
+    c00 REAL NOT NULL, c01 REAL NOT NULL, c02 REAL NOT NULL,
+    c11 REAL NOT NULL, c12 REAL NOT NULL, c22 REAL NOT NULL,
+    PRIMARY KEY (model_id, idx)
+) WITHOUT ROWID;
+CREATE TABLE pairs (
+    model_id INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    i INTEGER NOT NULL,
+    j INTEGER NOT NULL,
+    i1 REAL NOT NULL, i2 REAL NOT NULL,
+    s1 REAL NOT NULL, s2 REAL NOT NULL,
+    sigma1 REAL NOT NULL CHECK (sigma1 > 0),
+    sigma2 REAL NOT NULL CHECK (sigma2 > 0),
+    PRIMARY KEY (model_id, i, j),
+    CHECK (0 <= i AND i < j)
+) WITHOUT ROWID;
+"""
+
+
+def _create_v1(conn: sqlite3.Connection) -> None:
+    for statement in _V1.split(";"):
+        if statement.strip():
+            conn.execute(statement)
+    conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+
+
+#: ``MIGRATIONS[v]``: upgrade from version ``v`` to ``v + 1`` (in a transaction).
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {0: _create_v1}
+
+
+def stored_version(conn: sqlite3.Connection) -> int:
+    """Schema version of an open database: 0 when it has no ``schema_version`` table."""
+    has_table = conn.execute(
+        "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_version'"
+    ).fetchone()
+    if not has_table:
+        return 0
+    row = conn.execute("SELECT MAX(version) FROM schema_version").fetchone()
+    return int(row[0] or 0)
+
+
+def migrate(conn: sqlite3.Connection, start: int, target: int = SCHEMA_VERSION) -> None:
+    """Run ``MIGRATIONS[start] ... MIGRATIONS[target - 1]`` and record each version.
+
+    Must be called inside a transaction; raises KeyError for a missing step.
+    """
+    for version in range(start, target):
+        MIGRATIONS[version](conn)
+        conn.execute(
+            "INSERT INTO schema_version (version, applied) VALUES (?, ?)",
+            (version + 1, _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()),
+        )

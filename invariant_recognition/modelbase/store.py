@@ -1,0 +1,358 @@
+"""SQLite storage of model-base entries (one file, WAL journal).
+
+Safety rules:
+
+- A file that is not an SQLite database, fails ``PRAGMA quick_check``, is
+  shorter than its header says, belongs to another program, or has a schema
+  newer than :data:`~.schema.SCHEMA_VERSION` is refused with
+  :class:`ModelBaseError` and never written to.
+- Every write is one ``BEGIN IMMEDIATE`` transaction: it lands whole or not at
+  all, and takes SQLite's single write lock, so several processes may read
+  while one writes (WAL); a second writer waits up to ``timeout`` seconds and
+  is then refused.
+- ``writable=False`` opens the file read-only (SQLite ``mode=ro``): every
+  write is refused, an older schema is refused rather than migrated.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import urllib.parse
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError, ModelBaseError
+from ..model_file import FRAMES
+from . import schema
+from .model import Model, PairInvariants, Provenance, pair_indices
+
+__all__ = ["ModelSummary", "ModelStore"]
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_HEADER_SIZE = 100
+_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+@dataclass(frozen=True)
+class ModelSummary:
+    """One row of :meth:`ModelStore.list`: an entry without its conics."""
+
+    model_id: int
+    label: str
+    units: str
+    frame: str
+    conics: int
+    pairs: int
+    created: str
+    source_file: str | None
+    source_image: str | None
+    tolerance: str
+
+
+class ModelStore:
+    """An open model-base file.  Use :meth:`open`; close with :meth:`close`."""
+
+    def __init__(self, conn: sqlite3.Connection, path: str, writable: bool, version: int) -> None:
+        self._conn = conn
+        self.path = path
+        self.writable = writable
+        self.schema_version = version
+
+    # --- opening ---------------------------------------------------------------
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str], writable: bool = False, timeout: float = 5.0) -> ModelStore:
+        """Open (``writable``: create or migrate if needed) the model base at ``path``.
+
+        ``timeout``: seconds to wait for another process's write lock.
+        """
+        name = os.fspath(path)
+        exists = os.path.exists(name)
+        if not exists and not writable:
+            raise ModelBaseError(f"{name}: model base does not exist (open it writable to create it)")
+        if exists:
+            _check_file(name)
+        mode = "rwc" if writable else "ro"
+        uri = f"file:{urllib.parse.quote(os.path.abspath(name))}?mode={mode}"
+        try:
+            conn = sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None, check_same_thread=False)
+        except sqlite3.Error as exc:
+            raise ModelBaseError(f"{name}: cannot open model base: {exc}") from None
+        try:
+            version = _prepare(conn, name, writable)
+        except BaseException:
+            conn.close()
+            raise
+        return cls(conn, name, writable, version)
+
+    def close(self) -> None:
+        """Close the file (further calls raise :class:`ModelBaseError`)."""
+        self._conn.close()
+
+    def data_version(self) -> int:
+        """A number that changes whenever another connection commits a write."""
+        return int(self._sql("PRAGMA data_version").fetchone()[0])
+
+    # --- reading ---------------------------------------------------------------
+
+    def count(self) -> int:
+        """Number of stored models."""
+        return int(self._sql("SELECT COUNT(*) FROM models").fetchone()[0])
+
+    def list(self) -> list[ModelSummary]:
+        """Every stored model, by id."""
+        rows = self._sql(
+            "SELECT m.id, m.label, m.units, m.frame,"
+            " (SELECT COUNT(*) FROM conics c WHERE c.model_id = m.id),"
+            " (SELECT COUNT(*) FROM pairs p WHERE p.model_id = m.id),"
+            " m.created, m.source_file, m.source_image, m.tolerance FROM models m ORDER BY m.id"
+        ).fetchall()
+        return [ModelSummary(*row) for row in rows]
+
+    def resolve(self, key: int | str) -> int:
+        """The id of the model with id or label ``key``."""
+        if isinstance(key, bool) or not isinstance(key, (int, str)):
+            raise InputError(f"a model is named by its id (int) or label (str), got {key!r}")
+        column = "id" if isinstance(key, int) else "label"
+        row = self._sql(f"SELECT id FROM models WHERE {column} = ?", (key,)).fetchone()
+        if row is None:
+            raise ModelBaseError(f"{self.path}: no model with {column} {key!r}")
+        return int(row[0])
+
+    def get(self, key: int | str) -> Model:
+        """The stored model with id or label ``key``."""
+        model_id = self.resolve(key)
+        return next(self._read(" WHERE m.id = ?", (model_id,)))
+
+    def read_all(self) -> list[Model]:
+        """Every stored model, by id."""
+        return list(self._read("", ()))
+
+    def iter_pairs(self) -> Iterator[tuple[int, str, list[PairInvariants]]]:
+        """``(model_id, label, pairs)`` of every model, by id (what the index needs)."""
+        labels = dict(self._sql("SELECT id, label FROM models").fetchall())
+        rows = self._sql("SELECT model_id, i, j, i1, i2, sigma1, sigma2 FROM pairs ORDER BY model_id, i, j")
+        current, pairs = None, []
+        for model_id, i, j, i1, i2, s1, s2 in rows:
+            if model_id != current:
+                if current is not None:
+                    yield current, labels[current], pairs
+                current, pairs = model_id, []
+            pairs.append(PairInvariants(i, j, i1, i2, s1, s2))
+        if current is not None:
+            yield current, labels[current], pairs
+
+    # --- writing ---------------------------------------------------------------
+
+    def insert(self, models: Sequence[Model], replace: bool = False) -> list[Model]:
+        """Store ``models`` in one transaction; returns them with their new ids.
+
+        A label already stored is refused unless ``replace``, which deletes
+        the old entry (its id is not reused) in the same transaction; a label
+        repeated within ``models`` is always refused.
+        """
+        for model in models:
+            _check_model(model)
+        labels = [m.label for m in models]
+        if len(set(labels)) != len(labels):
+            dup = sorted({x for x in labels if labels.count(x) > 1})
+            raise ModelBaseError(f"{self.path}: label(s) {', '.join(map(repr, dup))} given more than once")
+        with self._write() as conn:
+            stored = []
+            for model in models:
+                old = conn.execute("SELECT id FROM models WHERE label = ?", (model.label,)).fetchone()
+                if old is not None:
+                    if not replace:
+                        raise ModelBaseError(f"{self.path}: a model labelled {model.label!r} exists (id {old[0]}); remove it or replace it")
+                    self._delete(conn, int(old[0]))
+                model_id = self._insert_model(conn, model)
+                self._insert_conics(conn, model_id, model)
+                self._insert_pairs(conn, model_id, model)
+                stored.append(model.with_id(model_id))
+        return stored
+
+    def delete(self, key: int | str) -> int:
+        """Delete the model with id or label ``key``; returns its id."""
+        with self._write() as conn:
+            model_id = self.resolve(key)
+            self._delete(conn, model_id)
+        return model_id
+
+    # --- internals -------------------------------------------------------------
+
+    def _sql(self, statement: str, args: tuple = ()) -> sqlite3.Cursor:
+        try:
+            return self._conn.execute(statement, args)
+        except sqlite3.ProgrammingError as exc:
+            raise ModelBaseError(f"{self.path}: model base is closed ({exc})") from None
+        except sqlite3.DatabaseError as exc:
+            raise ModelBaseError(f"{self.path}: cannot read model base: {exc}") from None
+
+    def _write(self) -> _Transaction:
+        if not self.writable:
+            raise ModelBaseError(f"{self.path}: model base is open read-only; writes are refused")
+        return _Transaction(self._conn, self.path)
+
+    @staticmethod
+    def _delete(conn: sqlite3.Connection, model_id: int) -> None:
+        conn.execute("DELETE FROM pairs WHERE model_id = ?", (model_id,))
+        conn.execute("DELETE FROM conics WHERE model_id = ?", (model_id,))
+        conn.execute("DELETE FROM models WHERE id = ?", (model_id,))
+
+    @staticmethod
+    def _insert_model(conn: sqlite3.Connection, model: Model) -> int:
+        p = model.provenance
+        cur = conn.execute(
+            "INSERT INTO models (label, units, frame, source_file, source_image, created, tolerance)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (model.label, model.units, model.frame, p.file, p.image, p.created, p.tolerance),
+        )
+        return int(cur.lastrowid)
+
+    @staticmethod
+    def _insert_conics(conn: sqlite3.Connection, model_id: int, model: Model) -> None:
+        conn.executemany(
+            "INSERT INTO conics (model_id, idx, c00, c01, c02, c11, c12, c22) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            [(model_id, k, *(float(c[r, s]) for r, s in _UPPER)) for k, c in enumerate(model.conics)],
+        )
+
+    @staticmethod
+    def _insert_pairs(conn: sqlite3.Connection, model_id: int, model: Model) -> None:
+        conn.executemany(
+            "INSERT INTO pairs (model_id, i, j, i1, i2, s1, s2, sigma1, sigma2) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [(model_id, p.i, p.j, p.i1, p.i2, p.s1, p.s2, p.sigma1, p.sigma2) for p in model.pairs],
+        )
+
+    def _read(self, where: str, args: tuple) -> Iterator[Model]:
+        rows = self._sql(
+            "SELECT m.id, m.label, m.units, m.frame, m.source_file, m.source_image, m.created, m.tolerance"
+            f" FROM models m{where} ORDER BY m.id", args
+        ).fetchall()
+        for model_id, label, units, frame, file, image, created, tolerance in rows:
+            conics = []
+            for values in self._sql(
+                "SELECT c00, c01, c02, c11, c12, c22 FROM conics WHERE model_id = ? ORDER BY idx", (model_id,)
+            ):
+                mat = np.empty((3, 3))
+                for (r, s), v in zip(_UPPER, values):
+                    mat[r, s] = mat[s, r] = v
+                conics.append(mat)
+            pairs = [
+                PairInvariants(*row)
+                for row in self._sql(
+                    "SELECT i, j, i1, i2, sigma1, sigma2 FROM pairs WHERE model_id = ? ORDER BY i, j", (model_id,)
+                )
+            ]
+            yield Model(label, units, frame, tuple(conics), tuple(pairs),
+                        Provenance(file, image, created, tolerance), model_id)
+
+
+class _Transaction:
+    """``with`` block around ``BEGIN IMMEDIATE ... COMMIT`` (ROLLBACK on any exception)."""
+
+    def __init__(self, conn: sqlite3.Connection, path: str) -> None:
+        self._conn = conn
+        self._path = path
+
+    def __enter__(self) -> sqlite3.Connection:
+        try:
+            self._conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise ModelBaseError(f"{self._path}: cannot start a write (another writer holds the lock?): {exc}") from None
+        except sqlite3.ProgrammingError as exc:
+            raise ModelBaseError(f"{self._path}: model base is closed ({exc})") from None
+        return self._conn
+
+    def __exit__(self, kind, value, traceback) -> bool:
+        if kind is None:
+            try:
+                self._conn.execute("COMMIT")
+                return False
+            except sqlite3.Error as exc:
+                self._conn.execute("ROLLBACK")
+                raise ModelBaseError(f"{self._path}: write failed and was rolled back: {exc}") from None
+        self._conn.execute("ROLLBACK")
+        if isinstance(value, sqlite3.Error):
+            raise ModelBaseError(f"{self._path}: write failed and was rolled back: {value}") from None
+        return False
+
+
+def _check_file(name: str) -> None:
+    """Refuse, without touching it, a file that cannot be a sound SQLite database."""
+    try:
+        size = os.path.getsize(name)
+        with open(name, "rb") as stream:
+            header = stream.read(_HEADER_SIZE)
+    except OSError as exc:
+        raise ModelBaseError(f"{name}: cannot read model base: {exc.strerror or exc}") from None
+    if size == 0:
+        return  # an empty file is an empty database to SQLite
+    if not header.startswith(_SQLITE_MAGIC):
+        raise ModelBaseError(f"{name}: not a model base (not an SQLite database file)")
+    if len(header) < _HEADER_SIZE:
+        raise ModelBaseError(f"{name}: model base is truncated ({size} bytes, shorter than the SQLite header)")
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    header_valid = header[24:28] == header[92:96]
+    wal = f"{name}-wal"
+    if header_valid and pages and not (os.path.exists(wal) and os.path.getsize(wal) > 0) and size < pages * page_size:
+        raise ModelBaseError(f"{name}: model base is truncated ({size} bytes, its header says {pages * page_size})")
+
+
+def _prepare(conn: sqlite3.Connection, name: str, writable: bool) -> int:
+    """Check integrity, ownership and schema version; create or migrate if writable."""
+    try:
+        check = conn.execute("PRAGMA quick_check").fetchone()[0]
+        if check != "ok":
+            raise ModelBaseError(f"{name}: model base is corrupt (quick_check: {check})")
+        app_id = conn.execute("PRAGMA application_id").fetchone()[0]
+        tables = conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()[0]
+        if app_id != schema.APPLICATION_ID and (app_id != 0 or tables):
+            raise ModelBaseError(f"{name}: not a model base (SQLite application_id {app_id:#x}, {tables} schema objects)")
+        version = schema.stored_version(conn)
+        if version > schema.SCHEMA_VERSION:
+            raise ModelBaseError(
+                f"{name}: model base has schema version {version}, newer than this software reads"
+                f" ({schema.SCHEMA_VERSION}); refusing to open it"
+            )
+        if version < schema.SCHEMA_VERSION:
+            if not writable:
+                what = "is empty" if version == 0 else f"has the older schema version {version}"
+                raise ModelBaseError(f"{name}: model base {what}; open it writable to create or migrate it")
+            conn.execute("PRAGMA journal_mode = WAL")
+            with _Transaction(conn, name) as tx:
+                # Another writer may have migrated meanwhile: read the version again.
+                version = schema.stored_version(tx)
+                if version > schema.SCHEMA_VERSION:
+                    raise ModelBaseError(f"{name}: model base has schema version {version}, newer than this software reads")
+                schema.migrate(tx, version)
+            version = schema.SCHEMA_VERSION
+        conn.execute("PRAGMA foreign_keys = ON")
+        return version
+    except sqlite3.DatabaseError as exc:
+        raise ModelBaseError(f"{name}: not a usable model base ({exc})") from None
+    except KeyError as exc:
+        raise ModelBaseError(f"{name}: no migration from schema version {exc.args[0]}") from None
+
+
+def _check_model(model: Model) -> None:
+    """Refuse a hand-built :class:`Model` whose parts do not agree."""
+    if not isinstance(model, Model):
+        raise InputError(f"the model base stores Model records, got {type(model).__name__}")
+    if model.frame not in FRAMES:
+        raise InputError(f"model {model.label!r}: frame must be one of {', '.join(FRAMES)}, got {model.frame!r}")
+    expected = pair_indices(len(model.conics))
+    if len(model.conics) < 2 or [(p.i, p.j) for p in model.pairs] != expected:
+        raise InputError(f"model {model.label!r}: needs one PairInvariants per conic pair {expected}, got "
+                         f"{[(p.i, p.j) for p in model.pairs]}")
+    for p in model.pairs:
+        values = (p.i1, p.i2, p.sigma1, p.sigma2)
+        if not all(np.isfinite(values)) or p.sigma1 <= 0 or p.sigma2 <= 0:
+            raise InputError(f"model {model.label!r}: pair ({p.i}, {p.j}) needs finite invariants and positive tolerances, got {values}")
+    for k, conic in enumerate(model.conics):
+        if np.shape(conic) != (3, 3) or not np.all(np.isfinite(conic)):
+            raise InputError(f"model {model.label!r}: conic {k} must be a finite 3x3 matrix")
