@@ -361,7 +361,7 @@ class BagReader:
             stream.seek(0)
             reader = SeekingReader(stream, validate_crcs=True, record_size_limit=max(self.size_bytes, 1))
             for _, channel, message in reader.iter_messages(
-                topics=topics, start_time=start_ns, end_time=end_ns, log_time_order=True
+                topics=topics, starting_at=start_ns, ending_before=end_ns, log_time_order=True
             ):
                 yield channel, message
             return
