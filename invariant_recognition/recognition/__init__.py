@@ -1,0 +1,40 @@
+"""Recognition with verification (Forsyth et al. §III-A, §III-C, Fig. 5).
+
+- :mod:`.hypotheses`: model-base hits to grouped object hypotheses;
+- :mod:`.projective`: plane homographies from one conic-pair correspondence
+  (no calibration);
+- :mod:`.verification`: back-projected model conics checked against the
+  image edges;
+- :mod:`.recognizer`: the whole step, descriptors in, verified detections
+  (label, score, conics, pose) out.
+"""
+
+from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
+from .projective import PairHomography, conic_mismatch, pair_homographies
+from .recognizer import Detection, ModelSource, RecognitionParams, recognize_descriptors
+from .verification import (
+    ConicSupport,
+    VerificationParams,
+    conic_distance_px,
+    conic_edge_support,
+    conic_set_support,
+)
+
+__all__ = [
+    "Detection",
+    "RecognitionParams",
+    "ModelSource",
+    "recognize_descriptors",
+    "Hypothesis",
+    "Match",
+    "group_matches",
+    "match_from_hit",
+    "PairHomography",
+    "pair_homographies",
+    "conic_mismatch",
+    "VerificationParams",
+    "ConicSupport",
+    "conic_edge_support",
+    "conic_set_support",
+    "conic_distance_px",
+]

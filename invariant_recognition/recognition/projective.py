@@ -1,0 +1,146 @@
+"""Plane homographies from one conic-pair correspondence, without calibration.
+
+A pair of conics ``(M1, M2)`` on the model plane and its image ``(C1, C2)``
+determine the plane-to-image homography ``H`` (``x_image ~ H x_plane``,
+``C_k ~ H^-T M_k H^-1``) up to the finite group of projectivities that fix
+both conics (Forsyth et al. §IV-A, method 1, solved here through the pencil
+instead of the four intersection points).
+
+Construction: with both conics scaled to ``det = 1`` the pencil matrices
+``M1^-1 M2`` and ``C1^-1 C2`` are similar, ``C1^-1 C2 = H M1^-1 M2 H^-1``,
+so their eigenvalues (whose sum is the invariant ``I1``) agree and
+``H`` maps each eigenvector of the model pencil onto the matching one of the
+image pencil: ``H = Vc D Vm^-1`` for a diagonal ``D``.  The eigenvectors
+are conjugate for both conics (the common self-polar triangle), so
+``Vm^T M1 Vm = diag(a)`` and ``Vc^T C1 Vc = diag(b)`` and ``D^2 = s a / b``
+with the scale ``s = +-1`` that makes every ratio positive.  The signs of
+the three square roots give the (at most) four solutions, which map the two
+conics identically and differ only on the rest of the plane.  Complex
+eigenvalues (conics crossing in two real points) are handled with complex
+arithmetic; solutions that do not come out real are dropped.
+
+When two eigenvalues coincide (e.g. concentric circles) the pair fixes
+``H`` only up to a one-parameter family; one member is returned, and
+:attr:`PairHomography.degenerate` says so.  Units: ``H`` maps model plane
+units to the image conics' units (undistorted pixels).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..conic import normalise_conic
+
+__all__ = ["PairHomography", "pair_homographies", "conic_mismatch"]
+
+# Relative eigenvalue gap below which the pencil is treated as degenerate.
+_DEGENERATE_GAP = 1e-3
+# Largest |imag| / |real| accepted when making a complex solution real.
+_REAL_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class PairHomography:
+    """One plane-to-image homography consistent with a conic-pair correspondence.
+
+    ``H``: 3x3, ``x_image ~ H x_plane``, scaled to unit Frobenius norm with
+    ``H[2, 2] >= 0``.  ``residual``: the larger :func:`conic_mismatch` of
+    the two mapped model conics against the image conics (0 for a perfect
+    correspondence).  ``degenerate``: the pencil has a repeated eigenvalue,
+    so ``H`` is one member of a continuous family.
+    """
+
+    H: np.ndarray
+    residual: float
+    degenerate: bool
+
+
+def pair_homographies(
+    model_pair: tuple[np.ndarray, np.ndarray], image_pair: tuple[np.ndarray, np.ndarray]
+) -> list[PairHomography]:
+    """All real homographies mapping ``model_pair[k]`` onto ``image_pair[k]``.
+
+    Returns up to four :class:`PairHomography`, best residual first; an empty
+    list when no real projectivity relates the pairs (e.g. their pencils'
+    eigenvalues differ in kind).  Raises :class:`GeometryError` for a
+    degenerate conic.
+    """
+    m1, m2 = (normalise_conic(c) for c in model_pair)
+    c1, c2 = (normalise_conic(c) for c in image_pair)
+    lam_m, vec_m = np.linalg.eig(np.linalg.solve(m1, m2))
+    lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
+    order = _match_eigenvalues(lam_m, lam_c)
+    lam_c, vec_c = lam_c[order], vec_c[:, order]
+    degenerate = _min_gap(lam_m) < _DEGENERATE_GAP
+    a = np.einsum("ik,ij,jk->k", vec_m, m1, vec_m)
+    b = np.einsum("ik,ij,jk->k", vec_c, c1, vec_c)
+    if np.any(np.abs(a) < 1e-300) or np.any(np.abs(b) < 1e-300):
+        return []
+    try:
+        vm_inv = np.linalg.inv(vec_m)
+    except np.linalg.LinAlgError:
+        return []
+    solutions: list[PairHomography] = []
+    for scale in (1.0, -1.0):
+        roots = np.sqrt((scale * a / b).astype(complex))
+        for signs in itertools.product((1.0, -1.0), repeat=2):
+            d = roots * np.array([1.0, *signs])
+            h = _make_real(vec_c @ np.diag(d) @ vm_inv)
+            if h is None or _is_duplicate(h, solutions):
+                continue
+            residual = max(conic_mismatch(_map(m1, h), c1), conic_mismatch(_map(m2, h), c2))
+            solutions.append(PairHomography(H=h, residual=residual, degenerate=degenerate))
+    solutions.sort(key=lambda s: s.residual)
+    return solutions
+
+
+def conic_mismatch(a: np.ndarray, b: np.ndarray) -> float:
+    """Distance between two conics as unit-norm matrices, up to sign: ``min ||a/|a| -+ b/|b| ||_F``.
+
+    0 for the same conic, at most ``sqrt(2)``.
+    """
+    an = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    bn = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    return float(min(np.linalg.norm(an - bn), np.linalg.norm(an + bn)))
+
+
+def _map(conic: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """``H^-T C H^-1`` (not normalised)."""
+    inv = np.linalg.inv(h)
+    return inv.T @ conic @ inv
+
+
+def _match_eigenvalues(lam_m: np.ndarray, lam_c: np.ndarray) -> list[int]:
+    """Permutation of ``lam_c`` closest (sum of |differences|) to ``lam_m``."""
+    best = min(itertools.permutations(range(3)), key=lambda p: float(np.sum(np.abs(lam_m - lam_c[list(p)]))))
+    return list(best)
+
+
+def _min_gap(lam: np.ndarray) -> float:
+    """Smallest pairwise eigenvalue distance relative to the largest magnitude."""
+    scale = max(float(np.max(np.abs(lam))), 1e-300)
+    return min(abs(lam[i] - lam[j]) for i, j in ((0, 1), (0, 2), (1, 2))) / scale
+
+
+def _make_real(h: np.ndarray) -> np.ndarray | None:
+    """``h`` divided by the phase of its largest entry, if the result is real; else None."""
+    if not np.all(np.isfinite(h)):
+        return None
+    big = h.flat[int(np.argmax(np.abs(h)))]
+    if abs(big) == 0:
+        return None
+    h = h / (big / abs(big))
+    if np.max(np.abs(h.imag)) > _REAL_TOLERANCE * np.max(np.abs(h.real)):
+        return None
+    real = h.real / np.linalg.norm(h.real)
+    if abs(np.linalg.det(real)) < 1e-12:
+        return None
+    return -real if real[2, 2] < 0 else real
+
+
+def _is_duplicate(h: np.ndarray, found: list[PairHomography]) -> bool:
+    return any(min(np.linalg.norm(h - s.H), np.linalg.norm(h + s.H)) < 1e-9 for s in found)
+

@@ -1,0 +1,421 @@
+"""Recognition with verification (Forsyth et al. §III-A, §III-C, Fig. 5).
+
+For every conic-pair descriptor of a frame the model base is indexed with the
+pair invariants ``(I1, I2)``; each hit is a correspondence between two image
+conics and two model conics (:mod:`.hypotheses`).  Consistent hits of one
+model become one hypothesis (one object instance, however many of its conic
+pairs were seen), and each hypothesis is verified by back-projection:
+
+1. candidate homographies, model plane to undistorted pixels, from its best
+   conic-pair correspondences: with calibration and a metric model from the
+   pose solver (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
+   rigid, with its alternatives); otherwise projectively, from the pair alone
+   (:func:`.projective.pair_homographies`, up to its four-fold ambiguity);
+2. every model conic is mapped into the image through each candidate and
+   checked against the frame's edgels (:func:`.verification.conic_edge_support`)
+   or, when the caller has no edgels, against the detected conics
+   (:func:`.verification.conic_set_support`);
+3. the hypothesis' score is the mean support of its usable model conics, in
+   [0, 1], for the best candidate.  Below ``min_score`` it is dropped.
+
+Verified hypotheses then compete for image conics: ranked by the number of
+supported model conics, then score, then lookup distance, each is accepted
+unless one of its image conics is already explained by an accepted one.
+
+A model with only two conics whose pair matches is projectively determined by
+that pair, so its verification checks that the two image curves really are
+those closed conics (the micrometer of Fig. 5 is not); models with more
+conics are also checked where their other conics should be.  Without edgels a
+two-conic model verifies trivially (its conics are the detected ones).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+
+from ..camera import Intrinsics
+from ..conic import transform_conic
+from ..descriptor import Descriptor, DescriptorKind
+from ..edges import Edgels
+from ..errors import GeometryError, InputError
+from ..model_file import UNIT_IN_METRES
+from ..modelbase.index import Hit
+from ..modelbase.model import Model
+from ..pose.conic_pair import pose_from_conic_pair
+from ..pose.homography import PlanePose, homography_from_pose
+from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
+from .projective import pair_homographies
+from .verification import (
+    ConicSupport,
+    VerificationParams,
+    conic_distance_px,
+    conic_edge_support,
+    conic_set_support,
+)
+
+__all__ = ["ModelSource", "RecognitionParams", "Detection", "recognize_descriptors"]
+
+
+class ModelSource(Protocol):
+    """What recognition needs of a model base (``invariant_recognition.modelbase``).
+
+    ``lookup``: hits for each ``(I1, I2)`` row of an ``(n, 2)`` array, one
+    list per row, nearest first; ``get``: the stored entry of a model id.
+    """
+
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]: ...
+
+    def get(self, key: int | str) -> Model: ...
+
+
+@dataclass(frozen=True)
+class RecognitionParams:
+    """Parameters of recognition and verification.
+
+    ``max_distance``: largest lookup distance, in units of each model's
+    tolerance (standard deviations).  ``min_score``: hypotheses whose
+    verification score (fraction in [0, 1]) is below this are dropped.
+    ``supported_fraction``: a model conic with at least this support counts
+    as found.  ``alternative_margin``: calibrated pose candidates scoring
+    within this of the best are reported as ``pose_alternatives``.
+    ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
+    matches propose homographies.  ``max_hypotheses``: at most this many
+    hypotheses are verified per frame (best lookup distance first).
+    ``refine_pose``: let the pose solver polish each candidate by least squares.
+    """
+
+    max_distance: float = 3.0
+    min_score: float = 0.75
+    supported_fraction: float = 0.5
+    alternative_margin: float = 0.05
+    pairs_per_hypothesis: int = 2
+    max_hypotheses: int = 64
+    refine_pose: bool = True
+    verification: VerificationParams = field(default_factory=VerificationParams)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_distance) and self.max_distance > 0):
+            raise InputError(f"max_distance must be positive (tolerance units), got {self.max_distance!r}")
+        for name in ("min_score", "supported_fraction", "alternative_margin"):
+            value = getattr(self, name)
+            if not (0 <= value <= 1):
+                raise InputError(f"{name} must be a fraction in [0, 1], got {value!r}")
+        if self.pairs_per_hypothesis < 1 or self.max_hypotheses < 1:
+            raise InputError(
+                f"pairs_per_hypothesis and max_hypotheses must be >= 1, got "
+                f"{self.pairs_per_hypothesis}, {self.max_hypotheses}"
+            )
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One recognised, verified object instance.
+
+    ``label``, ``model_id``: the model.  ``score``: verification score in
+    [0, 1].  ``conics``: indices of the frame's image conics explained, in
+    the order of ``model_conics`` (the model conic indices they correspond
+    to).  ``invariants``: ``(I1, I2)`` of the best matching image pair.
+    ``distance``: its lookup distance (tolerance units).  ``homography``:
+    3x3 model plane (model units) to undistorted pixels, unit Frobenius
+    norm.  ``supports``: per model conic, the supported fraction of its
+    projected perimeter (NaN when it could not be checked).  ``pose``: the
+    plane pose in the camera optical frame (metres), None without
+    calibration or for an image-frame model; ``pose_alternatives``: other
+    poses that the image supports as well (e.g. the two-fold ambiguity).
+    """
+
+    label: str
+    model_id: int
+    score: float
+    conics: tuple[int, ...]
+    model_conics: tuple[int, ...]
+    invariants: tuple[float, float]
+    distance: float
+    homography: np.ndarray
+    supports: tuple[float, ...]
+    pose: PlanePose | None = None
+    pose_alternatives: tuple[PlanePose, ...] = ()
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """A homography to verify, and the pose it came from (None if projective)."""
+
+    H: np.ndarray
+    pose: PlanePose | None
+
+
+@dataclass(frozen=True)
+class _Verified:
+    hypothesis: Hypothesis
+    model: Model
+    score: float
+    found: int
+    candidate: _Candidate
+    supports: tuple[float, ...]
+    alternatives: tuple[PlanePose, ...]
+    correspondences: dict[int, int]
+
+
+def recognize_descriptors(
+    descriptors: Sequence[Descriptor],
+    conics: Sequence[np.ndarray],
+    model_base: ModelSource,
+    intrinsics: Intrinsics | None = None,
+    edgels: Edgels | None = None,
+    params: RecognitionParams = RecognitionParams(),
+) -> list[Detection]:
+    """Verified detections for one frame's conic-pair descriptors.
+
+    ``descriptors``: :class:`~invariant_recognition.descriptor.Descriptor`
+    records (other kinds than ``CONIC_PAIR`` are ignored) whose ``features``
+    index ``conics``; ``conics``: the frame's fitted conics, 3x3 matrices in
+    undistorted pixels.  ``intrinsics``: the camera (for pose, and to
+    distort projected conics onto ``edgels``); None: labels only.
+    ``edgels``: the frame's edges (distorted pixels) for verification by
+    back-projection; None: verify against ``conics`` only.
+
+    Returns detections, best score first.  An empty model base or a frame
+    without descriptors gives an empty list.
+    """
+    mats = [np.asarray(c, dtype=float) for c in conics]
+    for idx, mat in enumerate(mats):
+        if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
+            raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
+    rows, pairs = [], []
+    for desc in descriptors:
+        if desc.kind != DescriptorKind.CONIC_PAIR:
+            continue
+        i, j = desc.features
+        if not (0 <= i < len(mats) and 0 <= j < len(mats)) or i == j:
+            raise InputError(f"descriptor features {desc.features} do not index two of the {len(mats)} conics")
+        rows.append(desc.values[:2])
+        pairs.append((i, j))
+    if not rows:
+        return []
+    hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance)
+    matches: list[Match] = []
+    for pair, row, row_hits in zip(pairs, rows, hits):
+        for hit in row_hits:
+            matches.extend(
+                match_from_hit(pair, (float(row[0]), float(row[1])), hit.model_id, hit.label,
+                               hit.pair, hit.swapped, hit.distance)
+            )
+    hypotheses = group_matches(matches)[: params.max_hypotheses]
+    models: dict[int, Model] = {}
+    verified = []
+    for hyp in hypotheses:
+        if hyp.model_id not in models:
+            models[hyp.model_id] = model_base.get(hyp.model_id)
+        result = _verify(hyp, models[hyp.model_id], mats, intrinsics, edgels, params)
+        if result is not None and result.score >= params.min_score:
+            verified.append(result)
+    kept = _resolve_conflicts(verified)
+    if params.refine_pose and intrinsics is not None:
+        kept = [_refined(v, mats, intrinsics) for v in kept]
+    return [_to_detection(v) for v in kept]
+
+
+def _verify(
+    hyp: Hypothesis,
+    model: Model,
+    conics: list[np.ndarray],
+    intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
+    params: RecognitionParams,
+) -> _Verified | None:
+    """Best-supported candidate homography of ``hyp``, or None if there is none."""
+    candidates = _candidates(hyp, model, conics, intrinsics, params)
+    if not candidates:
+        return None
+    scored = []
+    for cand in candidates:
+        supports = _supports(cand.H, model, conics, intrinsics, edgels, params.verification)
+        usable = [s.support for s in supports if s.usable]
+        score = float(np.mean(usable)) if usable else 0.0
+        found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
+        scored.append((score, found, cand, supports))
+    # Stable sort: equal scores keep the solver's order (best back-projection first).
+    scored.sort(key=lambda item: -item[0])
+    score, found, best, supports = scored[0]
+    alternatives = tuple(
+        c.pose for s, _, c, _ in scored[1:]
+        if c.pose is not None and s >= score - params.alternative_margin and not _same_pose(c.pose, best.pose)
+    )
+    correspondences = dict(hyp.correspondences)
+    _extend_correspondences(correspondences, best.H, model, conics, params.verification)
+    return _Verified(
+        hypothesis=hyp,
+        model=model,
+        score=score,
+        found=found,
+        candidate=best,
+        supports=tuple(s.support if s.usable else math.nan for s in supports),
+        alternatives=_unique_poses(alternatives),
+        correspondences=correspondences,
+    )
+
+
+def _candidates(
+    hyp: Hypothesis,
+    model: Model,
+    conics: list[np.ndarray],
+    intrinsics: Intrinsics | None,
+    params: RecognitionParams,
+) -> list[_Candidate]:
+    """Homographies (model units to undistorted px) proposed by the hypothesis' best pairs."""
+    out: list[_Candidate] = []
+    calibrated = intrinsics is not None and model.is_metric
+    for match in hyp.matches[: params.pairs_per_hypothesis]:
+        model_pair = (model.conics[match.model_pair[0]], model.conics[match.model_pair[1]])
+        image_pair = (conics[match.image_pair[0]], conics[match.image_pair[1]])
+        try:
+            if calibrated:
+                scale = UNIT_IN_METRES[model.units]
+                solved = pose_from_conic_pair(intrinsics.K, model_pair, image_pair, scale=scale, refine=False)
+                for pose in (solved.pose, *solved.alternatives):
+                    h = homography_from_pose(intrinsics.K, pose.R, pose.t, scale)
+                    out.append(_Candidate(h / np.linalg.norm(h), pose))
+            else:
+                out.extend(_Candidate(s.H, None) for s in pair_homographies(model_pair, image_pair))
+        except GeometryError:
+            continue
+    return out
+
+
+def _supports(
+    H: np.ndarray,
+    model: Model,
+    conics: list[np.ndarray],
+    intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
+    params: VerificationParams,
+) -> list[ConicSupport]:
+    """Support of every model conic projected through ``H``."""
+    out = []
+    for conic in model.conics:
+        try:
+            projected = transform_conic(conic, H)
+        except GeometryError:
+            out.append(ConicSupport(0.0, 0.0, True))
+            continue
+        if edgels is not None:
+            out.append(conic_edge_support(projected, edgels, intrinsics, params))
+        else:
+            out.append(conic_set_support(projected, conics, params))
+    return out
+
+
+def _extend_correspondences(
+    correspondences: dict[int, int],
+    H: np.ndarray,
+    model: Model,
+    conics: list[np.ndarray],
+    params: VerificationParams,
+) -> None:
+    """Add detected conics lying where ``H`` puts the model's other conics."""
+    taken = set(correspondences.values())
+    for k, conic in enumerate(model.conics):
+        if k in correspondences:
+            continue
+        try:
+            projected = transform_conic(conic, H)
+            best = min(
+                ((conic_distance_px(projected, c), idx) for idx, c in enumerate(conics) if idx not in taken),
+                default=(math.inf, -1),
+            )
+        except GeometryError:
+            continue
+        if best[0] <= params.conic_match_px:
+            correspondences[k] = best[1]
+            taken.add(best[1])
+
+
+def _refined(v: _Verified, conics: list[np.ndarray], intrinsics: Intrinsics) -> _Verified:
+    """``v`` with its pose (and alternatives) polished by the pose solver's least squares.
+
+    The solver is run again on the best match with refinement on; each
+    verified pose is replaced by the refined candidate nearest to it in
+    rotation.  Verification scores are kept (refinement moves a pose by far
+    less than the verification search radius).
+    """
+    if v.candidate.pose is None:
+        return v
+    match = v.hypothesis.matches[0]
+    model = v.model
+    model_pair = (model.conics[match.model_pair[0]], model.conics[match.model_pair[1]])
+    image_pair = (conics[match.image_pair[0]], conics[match.image_pair[1]])
+    scale = UNIT_IN_METRES[model.units]
+    try:
+        solved = pose_from_conic_pair(intrinsics.K, model_pair, image_pair, scale=scale, refine=True)
+    except GeometryError:
+        return v
+    refined = (solved.pose, *solved.alternatives)
+
+    def nearest(pose: PlanePose) -> PlanePose:
+        return min(refined, key=lambda r: _rotation_angle_deg(r.R, pose.R) + 1e3 * float(np.linalg.norm(r.t - pose.t)))
+
+    best = nearest(v.candidate.pose)
+    h = homography_from_pose(intrinsics.K, best.R, best.t, scale)
+    alternatives = _unique_poses(tuple(nearest(p) for p in v.alternatives))
+    alternatives = tuple(p for p in alternatives if not _same_pose(p, best))
+    return replace(v, candidate=_Candidate(h / np.linalg.norm(h), best), alternatives=alternatives)
+
+
+def _resolve_conflicts(verified: list[_Verified]) -> list[_Verified]:
+    """Greedy assignment of image conics to the strongest hypotheses (module docstring)."""
+    ranked = sorted(verified, key=lambda v: (-v.found, -v.score, v.hypothesis.distance))
+    claimed: set[int] = set()
+    kept = []
+    for v in ranked:
+        used = set(v.correspondences.values())
+        if used & claimed:
+            continue
+        claimed |= used
+        kept.append(v)
+    kept.sort(key=lambda v: -v.score)
+    return kept
+
+
+def _to_detection(v: _Verified) -> Detection:
+    order = sorted(v.correspondences)
+    best = v.hypothesis.matches[0]
+    return Detection(
+        label=v.hypothesis.label,
+        model_id=v.hypothesis.model_id,
+        score=v.score,
+        conics=tuple(v.correspondences[m] for m in order),
+        model_conics=tuple(order),
+        invariants=best.invariants,
+        distance=best.distance,
+        homography=v.candidate.H,
+        supports=v.supports,
+        pose=v.candidate.pose,
+        pose_alternatives=v.alternatives,
+    )
+
+
+def _same_pose(a: PlanePose | None, b: PlanePose | None) -> bool:
+    """True when two poses agree to 0.5 degree and 1 mm."""
+    if a is None or b is None:
+        return a is b
+    return _rotation_angle_deg(a.R, b.R) < 0.5 and float(np.linalg.norm(a.t - b.t)) < 1e-3
+
+
+def _rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle (degrees) of the rotation taking ``a`` to ``b``."""
+    cos = (np.trace(a.T @ b) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+
+
+def _unique_poses(poses: tuple[PlanePose, ...]) -> tuple[PlanePose, ...]:
+    out: list[PlanePose] = []
+    for pose in poses:
+        if not any(_same_pose(pose, kept) for kept in out):
+            out.append(pose)
+    return tuple(out)
