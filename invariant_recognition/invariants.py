@@ -102,7 +102,7 @@ def five_point_invariants(points: np.ndarray) -> tuple[float, float]:
     return float(i1), float(i2)
 
 
-def cross_ratio(points: np.ndarray, collinearity_tol: float = 1e-3) -> float:
+def cross_ratio(points: np.ndarray, collinearity_tol: float = 1e-2) -> float:
     """Cross ratio ``(AC / BC) / (AD / BD)`` of four collinear points ``A, B, C, D``.
 
     ``points``: shape ``(4, 2)``, rows ``A, B, C, D``.  Distances are signed
