@@ -1,0 +1,271 @@
+"""Plane pose from a known pair of coplanar conics (Forsyth et al. §IV-A, method 1).
+
+Given the model's two conics in metric plane coordinates and the two image
+conics they produce (undistorted pixels), the plane-to-image homography is
+recovered from the pair's common self-polar triangle (:mod:`._pencil`):
+this handles intersection points that are complex-conjugate (e.g. nested
+ellipses) exactly, without dropping imaginary parts.  A conic pair in
+general position is preserved by four projectivities, so up to four
+homographies result; each is made rigid with the calibration
+(:func:`.homography.pose_from_homography`), optionally refined by
+least squares on the six pose parameters, and scored by back-projection
+(:mod:`.backprojection`).  The best is ``pose``, the others
+``alternatives``, best first.
+
+Concentric pairs.  Two concentric, homothetic ellipses (concentric circles
+above all) touch twice at complex points on the line at infinity; their
+pencil has a repeated eigenvalue and only the centre and the line at
+infinity are projectively fixed.  What is then recoverable: the plane normal
+(from the vanishing line, the polar of the imaged centre), the centre and
+the distance (from the known sizes) and, for ellipses, the in-plane rotation
+up to a half turn (both returned); for circles the in-plane rotation is not
+observable and is set by the convention of :mod:`.circle`, whose two
+solutions seed the fit (the second circle then decides between them).  The
+fallback reports poses whose plane Z axis points towards the camera.  Concentric
+ellipses that are not homothetic have a full pencil and take the general
+route.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..conic import matrix_to_ellipse, transform_conic
+from ..errors import GeometryError
+from ._checks import as_camera_matrix, as_ellipse_conic, as_positive
+from ._pencil import pencil_eigenvalues, pencil_homographies
+from .backprojection import BackProjection, refine_pose, score_pose
+from .circle import circle_frame, circle_poses
+from .homography import PlanePose, _decompose, rotation_angle
+
+__all__ = ["RECOVERABLE", "ConicPairPose", "pose_from_conic_pair", "homographies_from_conic_pair"]
+
+#: Values of :attr:`ConicPairPose.recoverable`.
+RECOVERABLE = ("full", "concentric_ellipses", "concentric_circles")
+
+# Relative eigenvalue gap of the model pencil below which it is treated as
+# concentric-homothetic (a repeated vertex).
+_REPEATED_TOLERANCE = 1e-7
+# Candidates whose rotations differ by less than this (radians) and whose
+# translations agree to this fraction are the same solution.
+_SAME_ROTATION = 1e-6
+_SAME_TRANSLATION = 1e-6
+# Candidates scoring within this factor and margin (pixels) of the best are refined.
+_REFINE_FACTOR = 4.0
+_REFINE_MARGIN_PX = 2.0
+
+
+@dataclass(frozen=True)
+class ConicPairPose:
+    """Result of :func:`pose_from_conic_pair`.
+
+    ``pose``: the best candidate; ``alternatives``: the other candidates,
+    best first (their ``residual`` is their back-projection RMS in pixels);
+    ``homography``: the best pose's model-to-pixel homography
+    ``K [scale r1, scale r2, t]`` (model units to pixels); ``recoverable``:
+    one of :data:`RECOVERABLE` (see the module docstring).
+    """
+
+    pose: PlanePose
+    alternatives: tuple[PlanePose, ...]
+    homography: np.ndarray
+    recoverable: str
+
+
+def homographies_from_conic_pair(
+    model_conics: Sequence[np.ndarray], image_conics: Sequence[np.ndarray]
+) -> list[np.ndarray]:
+    """Projective homographies (model coordinates to image coordinates) carrying each model conic onto its image.
+
+    Both pairs in any units (model: plane units, image: pixels); returns four
+    or two 3x3 matrices of unit Frobenius norm (see :mod:`._pencil`).  No
+    calibration is used, so no candidate is preferred.
+    """
+    model = _checked_pair(model_conics, "model")
+    image = _checked_pair(image_conics, "image")
+    t_model, t_image = _conditioner(model), _conditioner(image)
+    model_c = tuple(transform_conic(c, t_model) for c in model)
+    image_c = tuple(transform_conic(c, t_image) for c in image)
+    if _is_repeated(model_c):
+        raise GeometryError("model conics are concentric and homothetic: the pencil has a repeated vertex")
+    out = []
+    for hom in pencil_homographies(model_c, image_c):
+        full = np.linalg.solve(t_image, hom @ t_model)
+        out.append(full / np.linalg.norm(full))
+    return out
+
+
+def pose_from_conic_pair(
+    K: np.ndarray,
+    model_conics: Sequence[np.ndarray],
+    image_conics: Sequence[np.ndarray],
+    *,
+    scale: float = 1.0,
+    edge_points: np.ndarray | None = None,
+    refine: bool = True,
+) -> ConicPairPose:
+    """Pose of the model plane from two model conics and their two image conics.
+
+    ``K``: 3x3 camera matrix, pixels.  ``model_conics``: two 3x3 ellipse
+    matrices in model plane units (``scale`` metres per unit);
+    ``image_conics``: the two corresponding image ellipses, same order, in
+    undistorted pixels.  ``edge_points``: optional ``(n, 2)`` undistorted
+    edge pixels of the two curves, added to the score.  ``refine``: polish
+    every candidate by least squares (:func:`.backprojection.refine_pose`).
+
+    Raises :class:`CalibrationError` for a bad ``K`` and
+    :class:`GeometryError` for a singular conic, a conic that is not a real
+    ellipse, two identical conics, or when no candidate puts the plane in
+    front of the camera.
+    """
+    k = as_camera_matrix(K)
+    s = as_positive(scale, "scale")
+    to_metres = np.diag([1.0 / s, 1.0 / s, 1.0])  # x_metres = diag(s, s, 1) x_model
+    model = tuple(transform_conic(c, np.linalg.inv(to_metres)) for c in _checked_pair(model_conics, "model"))
+    model = _checked_pair(model, "model (in metres)")
+    image_px = _checked_pair(image_conics, "image")
+    # Normalised camera coordinates x_n = K^-1 x: conics K^T c K.
+    image_n = _checked_pair(tuple(k.T @ c @ k for c in image_px), "image (normalised by K)")
+    data = BackProjection.build(model, image_px, edge_points)
+
+    t_model = _conditioner(model)
+    model_c = tuple(transform_conic(c, t_model) for c in model)
+    if _is_repeated(model_c):
+        if _is_circle(model[0]):
+            # The ellipse shapes fix the normal up to Appendix A's two-fold
+            # ambiguity far better than the vanishing line does at long range.
+            radius = matrix_to_ellipse(model[0]).a
+            candidates = [(p.R, p.t) for p in circle_poses(k, image_px[0], radius)]
+            recoverable = "concentric_circles"
+        else:
+            candidates = _concentric_candidates(model, image_n)
+            recoverable = "concentric_ellipses"
+    else:
+        t_image = _conditioner(image_n)
+        image_c = tuple(transform_conic(c, t_image) for c in image_n)
+        candidates = []
+        for hom in pencil_homographies(model_c, image_c):
+            g = np.linalg.solve(t_image, hom @ t_model)  # metres -> normalised camera
+            try:
+                rot, trans, _ = _decompose(np.eye(3), g, 1.0)
+            except GeometryError:
+                continue
+            candidates.append((rot, trans))
+        recoverable = "full"
+    if not candidates:
+        raise GeometryError("no candidate homography puts the plane in front of the camera")
+
+    scored = [(score_pose(data, k, rot, trans), rot, trans) for rot, trans in candidates]
+    if refine:
+        # Polish only the candidates near the best: the others are other
+        # members of the stabiliser, far off, and would cost time for nothing.
+        best_score = min(item[0] for item in scored)
+        polished = []
+        for score, rot, trans in scored:
+            if score <= _REFINE_FACTOR * best_score + _REFINE_MARGIN_PX:
+                rot, trans = refine_pose(data, k, rot, trans)
+                if recoverable == "concentric_circles":
+                    rot = circle_frame(rot[:, 2])  # the spin about the normal is not observable
+                score = score_pose(data, k, rot, trans)
+            polished.append((score, rot, trans))
+        scored = polished
+    scored.sort(key=lambda item: _rank(item[0], item[1], item[2]))
+    unique: list[tuple[float, np.ndarray, np.ndarray]] = []
+    for item in scored:
+        if not any(_same(item, kept) for kept in unique):
+            unique.append(item)
+    poses = [PlanePose.from_rt(rot, trans, score) for score, rot, trans in unique]
+    best = poses[0]
+    hom = k @ np.column_stack([s * best.R[:, 0], s * best.R[:, 1], best.t])
+    return ConicPairPose(best, tuple(poses[1:]), hom, recoverable)
+
+
+def _rank(score: float, rot: np.ndarray, trans: np.ndarray) -> float:
+    """Sort key: the score, doubled for frames whose Z axis points away from the camera.
+
+    A model with a mirror symmetry is explained equally well by a frame seen
+    from its back; the convention (DESIGN.md) prefers the front.
+    """
+    facing = float(rot[:, 2] @ trans) < 0
+    return score if facing else 2 * score + 1e-12
+
+
+def _same(a: tuple[float, np.ndarray, np.ndarray], b: tuple[float, np.ndarray, np.ndarray]) -> bool:
+    return rotation_angle(a[1], b[1]) < _SAME_ROTATION and np.linalg.norm(a[2] - b[2]) < _SAME_TRANSLATION * np.linalg.norm(b[2])
+
+
+def _checked_pair(conics: Sequence[np.ndarray], which: str) -> tuple[np.ndarray, np.ndarray]:
+    if len(conics) != 2:
+        raise GeometryError(f"{which} conics must be a pair, got {len(conics)}")
+    first = as_ellipse_conic(conics[0], f"{which} conic 0")
+    second = as_ellipse_conic(conics[1], f"{which} conic 1")
+    # Unit norm with a positive-definite quadratic part, so equal conics give equal matrices.
+    first = first * np.sign(np.trace(first[:2, :2]))
+    second = second * np.sign(np.trace(second[:2, :2]))
+    if np.linalg.norm(first - second) < 1e-9:
+        raise GeometryError(f"{which} conics are identical: a pair needs two distinct conics")
+    return first, second
+
+
+def _conditioner(conics: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Similarity ``x~ = T x`` putting the pair's mean centre at 0 and its mean size at 1."""
+    ellipses = [matrix_to_ellipse(c) for c in conics]
+    cx = np.mean([e.cx for e in ellipses])
+    cy = np.mean([e.cy for e in ellipses])
+    size = np.mean([math.sqrt(e.a * e.b) for e in ellipses])
+    return np.array([[1 / size, 0, -cx / size], [0, 1 / size, -cy / size], [0, 0, 1]])
+
+
+def _is_repeated(conics: tuple[np.ndarray, np.ndarray]) -> bool:
+    vals = pencil_eigenvalues(*conics)
+    size = np.abs(vals).max()
+    gaps = [abs(vals[i] - vals[j]) for i in range(3) for j in range(i + 1, 3)]
+    return min(gaps) < _REPEATED_TOLERANCE * size
+
+
+def _is_circle(conic: np.ndarray) -> bool:
+    e = matrix_to_ellipse(conic)
+    return e.a - e.b < 1e-9 * e.a
+
+
+def _concentric_candidates(
+    model: tuple[np.ndarray, np.ndarray], image_n: tuple[np.ndarray, np.ndarray]
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Poses from a concentric homothetic pair (module docstring), Z towards the camera."""
+    q1, q2 = image_n
+    vals, vecs = np.linalg.eig(np.linalg.solve(q1, q2))
+    vals = vals.real
+    # The simple eigenvalue is the one farthest from the other two: its
+    # vertex is the imaged centre; its polar the vanishing line.
+    spread = [abs(vals[i] - vals[(i + 1) % 3]) + abs(vals[i] - vals[(i + 2) % 3]) for i in range(3)]
+    centre = vecs[:, int(np.argmax(spread))].real
+    centre = centre / centre[2]
+    normal = q1 @ centre
+    normal /= np.linalg.norm(normal)
+    if normal @ centre > 0:  # Z towards the camera: n . P < 0 for plane points
+        normal = -normal
+    e3 = -normal
+    e1 = np.array([1.0, 0.0, 0.0]) - e3[0] * e3
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.array([0.0, 1.0, 0.0]) - e3[1] * e3
+    e1 /= np.linalg.norm(e1)
+    rv = np.column_stack([e1, np.cross(e3, e1), e3])
+    virtual = [matrix_to_ellipse(rv.T @ q @ rv) for q in image_n]
+    models = [matrix_to_ellipse(c) for c in model]
+    depth = float(np.mean([math.sqrt(m.a * m.b / (v.a * v.b)) for m, v in zip(models, virtual)]))
+    theta0 = virtual[0].theta + models[0].theta
+    turns = [0.0] if _is_circle(model[0]) else [0.0, math.pi]
+    if _is_circle(model[0]):
+        theta0 = 0.0
+    out = []
+    for extra in turns:
+        c, s = math.cos(theta0 + extra), math.sin(theta0 + extra)
+        flip = np.array([[c, s], [s, -c]])
+        txy = depth * np.array([virtual[0].cx, virtual[0].cy]) - flip @ np.array([models[0].cx, models[0].cy])
+        rot = rv @ np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+        out.append((rot, rv @ np.array([txy[0], txy[1], depth])))
+    return out
