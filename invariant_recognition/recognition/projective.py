@@ -28,11 +28,13 @@ units to the image conics' units (undistorted pixels).
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..conic import normalise_conic
+from ..conic import matrix_to_ellipse, normalise_conic
+from ..errors import GeometryError
 
 __all__ = ["PairHomography", "pair_homographies", "conic_mismatch"]
 
@@ -48,7 +50,8 @@ class PairHomography:
 
     ``H``: 3x3, ``x_image ~ H x_plane``, scaled to unit Frobenius norm with
     ``H[2, 2] >= 0``.  ``residual``: the larger :func:`conic_mismatch` of
-    the two mapped model conics against the image conics (0 for a perfect
+    the two mapped model conics against the image conics, both in
+    coordinates centred and scaled to the pair (0 for a perfect
     correspondence).  ``degenerate``: the pencil has a repeated eigenvalue,
     so ``H`` is one member of a continuous family.
     """
@@ -68,8 +71,9 @@ def pair_homographies(
     eigenvalues differ in kind).  Raises :class:`GeometryError` for a
     degenerate conic.
     """
-    m1, m2 = (normalise_conic(c) for c in model_pair)
-    c1, c2 = (normalise_conic(c) for c in image_pair)
+    t_model, t_image = _conditioner(model_pair), _conditioner(image_pair)
+    m1, m2 = (normalise_conic(t_model.T @ np.asarray(c, dtype=float) @ t_model) for c in model_pair)
+    c1, c2 = (normalise_conic(t_image.T @ np.asarray(c, dtype=float) @ t_image) for c in image_pair)
     lam_m, vec_m = np.linalg.eig(np.linalg.solve(m1, m2))
     lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
     order = _match_eigenvalues(lam_m, lam_c)
@@ -88,10 +92,13 @@ def pair_homographies(
         roots = np.sqrt((scale * a / b).astype(complex))
         for signs in itertools.product((1.0, -1.0), repeat=2):
             d = roots * np.array([1.0, *signs])
-            h = _make_real(vec_c @ np.diag(d) @ vm_inv)
-            if h is None or _is_duplicate(h, solutions):
+            conditioned = _make_real(vec_c @ np.diag(d) @ vm_inv)
+            if conditioned is None:
                 continue
-            residual = max(conic_mismatch(_map(m1, h), c1), conic_mismatch(_map(m2, h), c2))
+            h = _unit(t_image @ conditioned @ np.linalg.inv(t_model))
+            if _is_duplicate(h, solutions):
+                continue
+            residual = max(conic_mismatch(_map(m1, conditioned), c1), conic_mismatch(_map(m2, conditioned), c2))
             solutions.append(PairHomography(H=h, residual=residual, degenerate=degenerate))
     solutions.sort(key=lambda s: s.residual)
     return solutions
@@ -105,6 +112,28 @@ def conic_mismatch(a: np.ndarray, b: np.ndarray) -> float:
     an = np.asarray(a, dtype=float) / np.linalg.norm(a)
     bn = np.asarray(b, dtype=float) / np.linalg.norm(b)
     return float(min(np.linalg.norm(an - bn), np.linalg.norm(an + bn)))
+
+
+def _conditioner(pair: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Similarity ``T`` (conditioned -> original coordinates) centring and scaling a conic pair.
+
+    The conditioned conics ``T^T C T`` have their mean centre at the origin
+    and their mean radius ``sqrt(a b)`` at 1; identity when a conic is not
+    an ellipse.
+    """
+    try:
+        ellipses = [matrix_to_ellipse(c) for c in pair]
+    except GeometryError:
+        return np.eye(3)
+    cx = sum(e.cx for e in ellipses) / 2
+    cy = sum(e.cy for e in ellipses) / 2
+    r = sum(math.sqrt(e.a * e.b) for e in ellipses) / 2
+    return np.array([[r, 0.0, cx], [0.0, r, cy], [0.0, 0.0, 1.0]])
+
+
+def _unit(h: np.ndarray) -> np.ndarray:
+    h = h / np.linalg.norm(h)
+    return -h if h[2, 2] < 0 else h
 
 
 def _map(conic: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -138,7 +167,7 @@ def _make_real(h: np.ndarray) -> np.ndarray | None:
     real = h.real / np.linalg.norm(h.real)
     if abs(np.linalg.det(real)) < 1e-12:
         return None
-    return -real if real[2, 2] < 0 else real
+    return real
 
 
 def _is_duplicate(h: np.ndarray, found: list[PairHomography]) -> bool:

@@ -1,0 +1,49 @@
+"""Grouping model-base hits into one hypothesis per object instance (recognition.hypotheses)."""
+
+from __future__ import annotations
+
+from invariant_recognition.recognition.hypotheses import Match, group_matches, match_from_hit
+
+
+def _m(model_id: int, image_pair: tuple[int, int], model_pair: tuple[int, int], distance: float = 1.0) -> Match:
+    return Match(model_id, f"m{model_id}", image_pair, model_pair, distance, (3.0, 4.0))
+
+
+def test_three_pairs_of_one_instance_make_one_hypothesis() -> None:
+    # Image conics 4, 7, 9 are model conics 0, 1, 2 of model 5.
+    matches = [_m(5, (4, 7), (0, 1), 0.5), _m(5, (7, 9), (1, 2), 1.5), _m(5, (4, 9), (0, 2), 0.8)]
+    [hyp] = group_matches(matches)
+    assert dict(hyp.correspondences) == {0: 4, 1: 7, 2: 9}
+    assert hyp.distance == 0.5
+    assert hyp.image_conics == (4, 7, 9)
+    assert len(hyp.matches) == 3
+
+
+def test_two_instances_of_one_model_stay_apart() -> None:
+    [a, b] = group_matches([_m(1, (0, 1), (0, 1)), _m(1, (2, 3), (0, 1), 2.0)])
+    assert {tuple(sorted(h.correspondences.values())) for h in (a, b)} == {(0, 1), (2, 3)}
+
+
+def test_conflicting_correspondences_stay_apart() -> None:
+    # Same image conic 0 taken as model conic 0 and as model conic 1.
+    hyps = group_matches([_m(1, (0, 1), (0, 1)), _m(1, (0, 2), (1, 2), 2.0)])
+    assert len(hyps) == 2
+
+
+def test_different_models_never_merge() -> None:
+    hyps = group_matches([_m(1, (0, 1), (0, 1)), _m(2, (0, 1), (0, 1))])
+    assert sorted(h.model_id for h in hyps) == [1, 2]
+
+
+def test_late_bridge_merges_groups() -> None:
+    # (0,1) and (2,3) share nothing until (1,2) arrives, last by distance.
+    matches = [_m(3, (0, 1), (0, 1), 0.1), _m(3, (2, 3), (2, 3), 0.2), _m(3, (1, 2), (1, 2), 0.9)]
+    [hyp] = group_matches(matches)
+    assert dict(hyp.correspondences) == {0: 0, 1: 1, 2: 2, 3: 3}
+
+
+def test_hit_orders() -> None:
+    assert match_from_hit((4, 7), (1.0, 2.0), 1, "x", (0, 1), False, 0.3)[0].model_pair == (0, 1)
+    assert match_from_hit((4, 7), (1.0, 2.0), 1, "x", (0, 1), True, 0.3)[0].model_pair == (1, 0)
+    both = match_from_hit((4, 7), (1.0, 2.0), 1, "x", (0, 1), None, 0.3)
+    assert [m.model_pair for m in both] == [(0, 1), (1, 0)]

@@ -1,0 +1,82 @@
+"""Projective homographies from one conic-pair correspondence (recognition.projective)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, transform_conic
+from invariant_recognition.errors import GeometryError
+from invariant_recognition.recognition.projective import conic_mismatch, pair_homographies
+from invariant_recognition.recognition.verification import conic_distance_px
+
+# A perspective homography, model mm -> pixels (rows: 8 px/mm, a tilt term).
+H_TRUE = np.array([[8.0, 0.5, 320.0], [0.3, 7.0, 240.0], [0.001, 0.002, 1.0]])
+
+DISJOINT = (Ellipse(0, 0, 40, 25, 0.2), Ellipse(70, 10, 20, 15, 1.0))
+NESTED = (Ellipse(0, 0, 40, 25, 0.2), Ellipse(5, 2, 15, 8, 1.1))
+CROSSING = (Ellipse(0, 0, 40, 25, 0.3), Ellipse(20, 0, 45, 10, 0.3))
+
+
+def _unit(h: np.ndarray) -> np.ndarray:
+    h = h / np.linalg.norm(h)
+    return -h if h[2, 2] < 0 else h
+
+
+@pytest.mark.parametrize(
+    ("pair", "count"), [(DISJOINT, 4), (NESTED, 4), (CROSSING, 2)], ids=["disjoint", "nested", "crossing"]
+)
+def test_true_homography_is_among_the_solutions(pair: tuple[Ellipse, Ellipse], count: int) -> None:
+    model = tuple(ellipse_to_matrix(e) for e in pair)
+    image = tuple(transform_conic(m, H_TRUE) for m in model)
+    sols = pair_homographies(model, image)
+    # Two conics in general position are fixed by 4 projectivities (real
+    # self-polar triangle); crossing in two real points leaves 2 real ones.
+    assert len(sols) == count
+    errors = [np.linalg.norm(s.H - _unit(H_TRUE)) for s in sols]
+    assert min(errors) < 1e-8
+    for s in sols:  # every solution maps both conics exactly
+        assert s.residual < 1e-8
+        for m, c in zip(model, image):
+            assert conic_mismatch(transform_conic(m, s.H), c) < 1e-8
+
+
+def test_wrong_solutions_differ_off_the_pair() -> None:
+    model = tuple(ellipse_to_matrix(e) for e in DISJOINT)
+    image = tuple(transform_conic(m, H_TRUE) for m in model)
+    third = ellipse_to_matrix(Ellipse(30, 40, 10, 6, 0.0))
+    truth = transform_conic(third, H_TRUE)
+    mismatches = sorted(conic_mismatch(transform_conic(third, s.H), truth) for s in pair_homographies(model, image))
+    assert mismatches[0] < 1e-8
+    assert all(m > 1e-3 for m in mismatches[1:])
+
+
+def test_perturbed_image_pair_still_gives_a_close_homography() -> None:
+    # Image ellipses off by 0.3 px in centre and 0.5 % in size (a poor fit):
+    # the best solution still maps a third conic to within ~1 px.
+    model = tuple(ellipse_to_matrix(e) for e in DISJOINT)
+    image = []
+    for m, (du, dv, k) in zip(model, [(0.3, -0.2, 1.005), (-0.3, 0.3, 0.995)]):
+        e = matrix_to_ellipse(transform_conic(m, H_TRUE))
+        image.append(ellipse_to_matrix(Ellipse(e.cx + du, e.cy + dv, e.a * k, e.b * k, e.theta)))
+    sols = pair_homographies(model, tuple(image))
+    assert sols
+    third = ellipse_to_matrix(Ellipse(30, 40, 10, 6, 0.0))
+    truth = transform_conic(third, H_TRUE)
+    best = min(conic_distance_px(transform_conic(third, s.H), truth) for s in sols)
+    assert best < 1.5
+
+
+def test_degenerate_conic_is_rejected() -> None:
+    line_pair = np.diag([1.0, -1.0, 0.0])
+    good = ellipse_to_matrix(DISJOINT[0])
+    with pytest.raises(GeometryError, match="degenerate"):
+        pair_homographies((line_pair, good), (good, good))
+
+
+def test_mismatch_ignores_scale_and_sign() -> None:
+    c = ellipse_to_matrix(DISJOINT[0])
+    assert conic_mismatch(c, -3.0 * c) == pytest.approx(0.0, abs=1e-12)
+    unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 0.6, 0.0))
+    shifted = ellipse_to_matrix(Ellipse(0.5, 0.0, 1.0, 0.6, 0.0))
+    assert conic_mismatch(unit, shifted) > 0.1
