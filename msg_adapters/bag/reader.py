@@ -107,7 +107,8 @@ class _Scan(NamedTuple):
 class BagReader:
     """A rosbag2 MCAP bag opened for reading.
 
-    ``on_damage``: ``"raise"`` (default) raises :class:`BagCorruptError` as
+    ``path``: an ``.mcap`` file, or a rosbag2 bag directory holding one
+    (with or without ``metadata.yaml``).  ``on_damage``: ``"raise"`` (default) raises :class:`BagCorruptError` as
     soon as damage is found (at open for a truncated file); ``"stop"`` reads
     what is readable before the damage.  Raises :class:`BagError` if the file
     cannot be opened and :class:`BagCorruptError` if it is not an MCAP file.
@@ -116,7 +117,7 @@ class BagReader:
     def __init__(self, path: str | os.PathLike, *, on_damage: str = "raise") -> None:
         if on_damage not in ON_DAMAGE:
             raise InputError(f"on_damage must be one of {ON_DAMAGE}, got {on_damage!r}")
-        self.path = Path(path)
+        self.path = _bag_file(Path(path))
         self.on_damage = on_damage
         #: Description of the damage found so far, or None.
         self.damage: str | None = None
@@ -381,6 +382,26 @@ class BagReader:
 
     def __repr__(self) -> str:
         return f"BagReader({str(self.path)!r}, {self.message_count} messages, {len(self._channels)} channels)"
+
+
+def _bag_file(path: Path) -> Path:
+    """The MCAP file of ``path``: the file itself, or the one file of a rosbag2 bag directory."""
+    if not path.is_dir():
+        return path
+    files: list[Path] = []
+    meta = path / "metadata.yaml"
+    if meta.is_file():
+        try:
+            info = parse_bag_metadata(meta.read_text(encoding="utf-8"))
+            files = [path / name for name in info.get("relative_file_paths") or []]
+        except (OSError, BagError) as exc:
+            _LOG.warning("%s: ignoring unreadable metadata.yaml (%s)", path, exc)
+    if not files:
+        files = sorted(path.glob("*.mcap"))
+    if len(files) != 1:
+        found = ", ".join(p.name for p in files) or "none"
+        raise BagError(f"bag directory {path} must hold exactly one .mcap file (split bags are not supported); found {found}")
+    return files[0]
 
 
 def _describe(exc: BaseException) -> str:
