@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +46,7 @@ __all__ = [
     "FRAMES",
     "ModelSpec",
     "parse_model",
+    "make_spec",
     "load_model_file",
     "model_to_mapping",
     "dump_model_file",
@@ -111,23 +112,34 @@ def parse_model(mapping: Any, source: str | None = None) -> ModelSpec:
     if isinstance(version, bool) or version != MODEL_FILE_VERSION:
         raise ModelFileError(f"{where}: version: unsupported model file version {version!r} (this reads {MODEL_FILE_VERSION})")
     label = _required(mapping, "label", where)
-    if not isinstance(label, str) or not label.strip():
-        raise ModelFileError(f"{where}: label: must be a non-empty string, got {label!r}")
-    frame = mapping.get("frame", "plane")
-    if frame not in FRAMES:
-        raise ModelFileError(f"{where}: frame: must be one of {', '.join(FRAMES)}, got {frame!r}")
     units = _required(mapping, "units", where)
-    allowed = (_IMAGE_UNITS,) if frame == "image" else tuple(UNIT_IN_METRES)
-    if units not in allowed:
-        raise ModelFileError(f"{where}: units: must be one of {', '.join(allowed)} for frame {frame}, got {units!r}")
+    frame = mapping.get("frame", "plane")
+    _check_header(label, units, frame, where)
     entries = _required(mapping, "conics", where)
     if not isinstance(entries, list):
         raise ModelFileError(f"{where}: conics: must be a list, got {type(entries).__name__}")
-    if len(entries) < 2:
-        raise ModelFileError(f"{where}: conics: need at least two conics to index a pair, got {len(entries)}")
+    _check_count(len(entries), where)
     conics = [_parse_conic(entry, f"{where}: conics[{i}]") for i, entry in enumerate(entries)]
     _check_distinct(conics, where)
     return ModelSpec(label=label, units=units, conics=conics, source=source, frame=frame)
+
+
+def make_spec(label: str, units: str, conics: Sequence[np.ndarray], *, frame: str = "plane",
+              source: str | None = None) -> ModelSpec:
+    """A validated :class:`ModelSpec` from conic matrices that may come from anywhere.
+
+    The same checks as :func:`parse_model` (``conics`` as ``matrix``
+    entries: finite, symmetric, real ellipses, distinct, at least two);
+    conics are rescaled to unit norm, negative inside.  Errors name
+    ``source`` (or the label) and the field.
+    """
+    where = source if source is not None else f"model {label!r}"
+    _check_header(label, units, frame, where)
+    _check_count(len(conics), where)
+    checked = [_check_matrix(np.asarray(c, dtype=float), f"{where}: conics[{i}].matrix") for i, c in enumerate(conics)]
+    mats = [mat for mat, _ in checked]
+    _check_distinct(mats, where, [e for _, e in checked])
+    return ModelSpec(label=label, units=units, conics=mats, source=source, frame=frame)
 
 
 def load_model_file(path: str | os.PathLike[str]) -> ModelSpec:
@@ -214,6 +226,21 @@ def conics_in_metres(spec: ModelSpec) -> list[np.ndarray]:
     return [scale_conic(c, factor) for c in spec.conics]
 
 
+def _check_header(label: Any, units: Any, frame: Any, where: str) -> None:
+    if not isinstance(label, str) or not label.strip():
+        raise ModelFileError(f"{where}: label: must be a non-empty string, got {label!r}")
+    if frame not in FRAMES:
+        raise ModelFileError(f"{where}: frame: must be one of {', '.join(FRAMES)}, got {frame!r}")
+    allowed = (_IMAGE_UNITS,) if frame == "image" else tuple(UNIT_IN_METRES)
+    if units not in allowed:
+        raise ModelFileError(f"{where}: units: must be one of {', '.join(allowed)} for frame {frame}, got {units!r}")
+
+
+def _check_count(count: int, where: str) -> None:
+    if count < 2:
+        raise ModelFileError(f"{where}: conics: need at least two conics to index a pair, got {count}")
+
+
 def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:
     if key not in mapping:
         raise ModelFileError(f"{where}: {key}: missing required field")
@@ -260,35 +287,42 @@ def _parse_matrix(value: Any, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in value):
         raise ModelFileError(f"{where}: must be a 3x3 list of lists, got {value!r}")
     mat = np.array([[_number(v, f"{where}[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(value)])
+    return _check_matrix(mat, where)[0]
+
+
+def _check_matrix(mat: np.ndarray, where: str) -> tuple[np.ndarray, Ellipse]:
+    """``mat`` as a unit-norm real ellipse, negative inside, and its parameters (or ModelFileError)."""
+    if mat.shape != (3, 3):
+        raise ModelFileError(f"{where}: must be a 3x3 matrix, got shape {mat.shape}")
+    if not np.all(np.isfinite(mat)):
+        raise ModelFileError(f"{where}: must be finite, got {mat.tolist()}")
     scale = np.abs(mat).max()
-    if scale == 0 or not np.allclose(mat, mat.T, rtol=0.0, atol=1e-12 * scale):
+    if scale == 0 or np.abs(mat - mat.T).max() > 1e-12 * scale:
         raise ModelFileError(f"{where}: must be a non-zero symmetric matrix, got {mat.tolist()}")
     mat = (mat + mat.T) / 2
     try:
-        matrix_to_ellipse(mat)
+        e = matrix_to_ellipse(mat)
     except GeometryError as exc:
         raise ModelFileError(f"{where}: not a real ellipse ({exc})") from None
     # Sign convention of ellipse_to_matrix: negative at the centre.
-    centre = np.linalg.solve(mat[:2, :2], -mat[:2, 2])
-    hom = np.append(centre, 1.0)
-    if hom @ mat @ hom > 0:
+    centre = np.array([e.cx, e.cy, 1.0])
+    if centre @ mat @ centre > 0:
         mat = -mat
-    return mat / np.linalg.norm(mat)
+    return mat / np.linalg.norm(mat), e
 
 
-def _check_distinct(conics: list[np.ndarray], where: str) -> None:
+def _check_distinct(conics: list[np.ndarray], where: str, ellipses: list[Ellipse] | None = None) -> None:
     # Compare in coordinates where the model spans about one unit, so the
     # test does not depend on the units (a 40 mm circle has a tiny quadratic
-    # part once its matrix is scaled to unit norm).
-    length = max(_extent(c) for c in conics)
-    scaled = [scale_conic(c, 1.0 / length) for c in conics]
-    for i in range(len(scaled)):
-        for j in range(i + 1, len(scaled)):
-            if np.linalg.norm(scaled[i] - scaled[j]) < _COINCIDENT_TOL:
+    # part once its matrix is scaled to unit norm).  The quadratic parts and
+    # centres (which fix an ellipse up to its size) are compared first, the
+    # full scaled matrices only for pairs that agree there.
+    if ellipses is None:
+        ellipses = [matrix_to_ellipse(c) for c in conics]
+    length = max(math.hypot(e.cx, e.cy) + e.a + e.b for e in ellipses)
+    for i in range(len(conics)):
+        for j in range(i + 1, len(conics)):
+            ei, ej = ellipses[i], ellipses[j]
+            near = max(abs(ei.cx - ej.cx), abs(ei.cy - ej.cy), abs(ei.a - ej.a), abs(ei.b - ej.b)) < 1e-3 * length
+            if near and np.linalg.norm(scale_conic(conics[i], 1.0 / length) - scale_conic(conics[j], 1.0 / length)) < _COINCIDENT_TOL:
                 raise ModelFileError(f"{where}: conics[{j}]: coincides with conics[{i}]; a pair needs two distinct conics")
-
-
-def _extent(conic: np.ndarray) -> float:
-    """Distance from the origin to the far side of the ellipse, in its units."""
-    e = matrix_to_ellipse(conic)
-    return math.hypot(e.cx, e.cy) + e.a + e.b

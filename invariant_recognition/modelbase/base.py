@@ -105,7 +105,7 @@ class ModelBase:
         """The model with id (int) or label (str) ``key``, conics and pairs included."""
         return self._store.get(key)
 
-    def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str,
+    def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
                max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
         """Model pairs near each query row, one list of :class:`Hit` per row, nearest first.
 

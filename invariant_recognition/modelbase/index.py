@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,8 +53,7 @@ QUERY_KINDS = ("I", "S")
 _MIN_LEVEL = -40
 
 
-@dataclass(frozen=True)
-class Hit:
+class Hit(NamedTuple):
     """One model pair matched by a query row.
 
     ``pair = (i, j)``: the model's conics (``i < j``).  ``swapped``: False
@@ -163,7 +163,7 @@ class InvariantIndex:
             raise InputError(f"query invariants must be finite, got ({q1}, {q2})")
         return self._query(q1, q2, max_distance * max_distance, ordered)
 
-    def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str,
+    def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
                max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
         """Hits for each row of an ``(n, 2)`` array, one list per row, nearest first.
 

@@ -34,10 +34,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..conic import matrix_to_ellipse
 from ..errors import GeometryError, InputError
 from ..invariants import conic_pair_invariants
-from ..model_file import ModelSpec, parse_model
+from ..model_file import ModelSpec, make_spec
 
 __all__ = [
     "DEFAULT_RELATIVE_TOLERANCE",
@@ -135,7 +134,8 @@ def pair_indices(count: int) -> list[tuple[int, int]]:
     return [(i, j) for i in range(count) for j in range(i + 1, count)]
 
 
-def relative_tolerance(conics: Sequence[np.ndarray], base: float = DEFAULT_RELATIVE_TOLERANCE) -> np.ndarray:
+def relative_tolerance(conics: Sequence[np.ndarray], base: float = DEFAULT_RELATIVE_TOLERANCE,
+                       invariants: np.ndarray | None = None) -> np.ndarray:
     """Default tolerances ``(n_pairs, 2)`` of a model's pair invariants.
 
     For a pair with invariants ``(I1, I2)`` and conics of mean radii
@@ -147,13 +147,18 @@ def relative_tolerance(conics: Sequence[np.ndarray], base: float = DEFAULT_RELAT
     pairs), larger when one conic is much smaller than the other, and never
     below ``base`` in absolute terms near ``I = 0``.  It stands in until the
     propagation of error (``invariant_recognition.uncertainty``) is used.
+    ``invariants``: the ``(n_pairs, 2)`` values when already computed.
     """
     if not (isinstance(base, (int, float)) and math.isfinite(base) and base > 0):
         raise InputError(f"relative tolerance must be a positive number, got {base!r}")
     radii = [_mean_radius(c) for c in conics]
+    indices = pair_indices(len(conics))
+    if invariants is None:
+        values = [conic_pair_invariants(conics[i], conics[j]) for i, j in indices]
+    else:
+        values = _pair_array(invariants, len(indices), "invariants").tolist()
     out = []
-    for i, j in pair_indices(len(conics)):
-        i1, i2 = conic_pair_invariants(conics[i], conics[j])
+    for (i, j), (i1, i2) in zip(indices, values):
         size = math.sqrt(max(radii[i], radii[j]) / min(radii[i], radii[j]))
         out.append([base * size * max(abs(v), _TOLERANCE_FLOOR_MAGNITUDE) for v in (i1, i2)])
     return np.array(out, dtype=float).reshape(-1, 2)
@@ -192,17 +197,14 @@ def model_from_conics(
     instead of those computed from ``conics`` (e.g. a mean over views).
     ``provenance.created`` and ``.tolerance`` are filled in when empty.
     """
-    mapping = {"label": label, "units": units, "frame": frame,
-               "conics": [{"matrix": np.asarray(c, dtype=float).tolist()} for c in conics]}
-    where = provenance.file if provenance and provenance.file else f"model {label!r}"
-    spec = parse_model(mapping, where)
+    spec = make_spec(label, units, conics, frame=frame, source=provenance.file if provenance else None)
     mats = tuple(spec.conics)
     indices = pair_indices(len(mats))
     if invariants is None:
         values = np.array([conic_pair_invariants(mats[i], mats[j]) for i, j in indices], dtype=float)
     else:
         values = _pair_array(invariants, len(indices), "invariants")
-    sigmas, how = _resolve_tolerance(tolerance, mats, len(indices))
+    sigmas, how = _resolve_tolerance(tolerance, mats, values)
     pairs = tuple(
         PairInvariants(i, j, float(v[0]), float(v[1]), float(s[0]), float(s[1]))
         for (i, j), v, s in zip(indices, values, sigmas)
@@ -248,11 +250,17 @@ def model_to_spec(model: Model) -> ModelSpec:
 
 
 def _mean_radius(conic: np.ndarray) -> float:
-    try:
-        e = matrix_to_ellipse(conic)
-    except GeometryError as exc:
-        raise InputError(f"tolerance needs real ellipses: {exc}") from None
-    return math.sqrt(e.a * e.b)
+    """``sqrt(a b)`` of an ellipse: ``|det C|^(1/2) / det(Q)^(3/4)``, ``Q`` its 2x2 part.
+
+    (``det C = k det Q`` with ``k`` the value at the centre, and
+    ``a^2 b^2 = k^2 / det Q``.)
+    """
+    c = np.asarray(conic, dtype=float)
+    det_q = c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0]
+    det_c = float(np.linalg.det(c))
+    if not (det_q > 0 and det_c != 0 and math.isfinite(det_c)):
+        raise InputError(f"tolerance needs real ellipses, got a conic with det Q = {det_q:g}, det C = {det_c:g}")
+    return math.sqrt(abs(det_c)) / det_q**0.75
 
 
 def _view_invariants(views: Sequence[Sequence[np.ndarray]]) -> np.ndarray:
@@ -277,12 +285,13 @@ def _pair_array(value: np.ndarray, n_pairs: int, name: str) -> np.ndarray:
     return arr
 
 
-def _resolve_tolerance(tolerance: float | np.ndarray | None, conics: Sequence[np.ndarray], n_pairs: int) -> tuple[np.ndarray, str]:
+def _resolve_tolerance(tolerance: float | np.ndarray | None, conics: Sequence[np.ndarray],
+                       values: np.ndarray) -> tuple[np.ndarray, str]:
     if tolerance is None:
-        return relative_tolerance(conics), f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"
+        return relative_tolerance(conics, invariants=values), f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"
     if isinstance(tolerance, (int, float)) and not isinstance(tolerance, bool):
-        return relative_tolerance(conics, float(tolerance)), f"relative:{float(tolerance):g}"
-    sigmas = _pair_array(tolerance, n_pairs, "tolerance")
+        return relative_tolerance(conics, float(tolerance), values), f"relative:{float(tolerance):g}"
+    sigmas = _pair_array(tolerance, len(values), "tolerance")
     if np.any(sigmas <= 0):
         raise InputError(f"tolerance must be positive, got {sigmas.tolist()}")
     return sigmas, "explicit"

@@ -1,0 +1,155 @@
+"""The invariant hash index: exactness against brute force, order-freedom, distances."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from invariant_recognition.errors import InputError
+from invariant_recognition.modelbase import Hit, InvariantIndex, PairInvariants, invariants_from_symmetric
+
+
+def _brute_force(entries, m, q1, q2, max_distance):
+    """Every (model_id, pair) within max_distance, by checking them all (``m``: their values)."""
+    direct = np.hypot((q1 - m[:, 0]) / m[:, 2], (q2 - m[:, 1]) / m[:, 3])
+    swap = np.hypot((q2 - m[:, 0]) / m[:, 2], (q1 - m[:, 1]) / m[:, 3])
+    d = np.minimum(direct, swap)
+    return {(entries[k][0], (entries[k][1].i, entries[k][1].j)): (d[k], bool(swap[k] < direct[k]))
+            for k in np.flatnonzero(d <= max_distance)}
+
+
+def _random_entries(rng, count):
+    entries = []
+    for model_id in range(count):
+        # Heavy-tailed, signed invariants like real ellipse pairs; tolerances
+        # spanning two orders of magnitude so entries land on several levels.
+        i1, i2 = rng.standard_t(2, 2) * 10.0
+        rel = 10 ** rng.uniform(-3, -1)
+        entries.append((model_id, PairInvariants(0, 1, i1, i2, rel * max(abs(i1), 1), rel * max(abs(i2), 1))))
+    return entries
+
+
+def test_index_finds_exactly_what_brute_force_finds():
+    rng = np.random.default_rng(7)
+    entries = _random_entries(rng, 3000)
+    index = InvariantIndex(reach=3.0)
+    for model_id, p in entries:
+        index.insert(model_id, f"m{model_id}", [p])
+    assert len(index) == 3000 and index.stats().levels >= 3
+    m = np.array([(p.i1, p.i2, p.sigma1, p.sigma2) for _, p in entries])
+    checked_hits = 0
+    for k in range(600):
+        model_id, p = entries[rng.integers(len(entries))]
+        # Queries near entries (most at 0..4 sigma, either order) and anywhere.
+        if k % 3:
+            q = np.array([p.i1, p.i2]) + rng.normal(0, 1.8, 2) * [p.sigma1, p.sigma2]
+            q1, q2 = q if k % 2 else q[::-1]
+        else:
+            q1, q2 = rng.standard_t(2, 2) * 10.0
+        for max_distance in (3.0, 1.0):
+            expected = _brute_force(entries, m, q1, q2, max_distance)
+            hits = index.query(q1, q2, max_distance)
+            got = {(h.model_id, h.pair): (h.distance, h.swapped) for h in hits}
+            assert got.keys() == expected.keys()
+            for key, (d, swapped) in expected.items():
+                assert got[key][0] == pytest.approx(d, rel=1e-9, abs=1e-12)
+                assert got[key][1] == swapped
+            assert [h.distance for h in hits] == sorted(h.distance for h in hits)
+            checked_hits += len(hits)
+    assert checked_hits > 200  # the comparison was not vacuous
+
+
+def test_distance_is_in_units_of_the_models_tolerance():
+    index = InvariantIndex()
+    index.insert(5, "tape", [PairInvariants(0, 1, 4.0, 6.0, 0.1, 0.2)])
+    (hit,) = index.query(4.0 + 0.12, 6.0 - 0.32)  # 1.2 sigma1, 1.6 sigma2
+    assert hit == (5, "tape", (0, 1), False, pytest.approx(2.0, rel=1e-12))
+    (swapped,) = index.query(6.0 - 0.32, 4.0 + 0.12)
+    assert swapped.swapped is True and swapped.distance == pytest.approx(2.0, rel=1e-12)
+
+
+def test_reach_boundary_along_one_axis():
+    index = InvariantIndex(reach=3.0)
+    index.insert(1, "a", [PairInvariants(0, 1, 100.0, -50.0, 2.0, 1.0)])
+    assert len(index.query(100.0 + 2.0 * 2.999, -50.0, 3.0)) == 1
+    assert index.query(100.0 + 2.0 * 3.001, -50.0, 3.0) == []
+    assert len(index.query(100.0, -50.0 - 1.0 * 2.999, 3.0)) == 1
+
+
+def test_order_free_queries_match_either_order():
+    index = InvariantIndex()
+    index.insert(1, "a", [PairInvariants(0, 1, 3.4, 7.9, 0.05, 0.08)])
+    direct = index.lookup([[3.4, 7.9], [7.9, 3.4]], "I")
+    assert [h[0].swapped for h in direct] == [False, True]
+    s = index.lookup([[3.4 + 7.9, 3.4 * 7.9]], "S")
+    assert s[0][0].model_id == 1 and s[0][0].swapped is None and s[0][0].distance == pytest.approx(0.0, abs=1e-9)
+
+
+def test_several_pairs_of_one_model_and_several_models():
+    index = InvariantIndex()
+    index.insert(1, "a", [PairInvariants(0, 1, 5.0, 5.5, 0.1, 0.1), PairInvariants(0, 2, 5.05, 5.45, 0.1, 0.1)])
+    index.insert(2, "b", [PairInvariants(0, 1, 5.02, 5.5, 0.1, 0.1)])
+    (hits,) = index.lookup([[5.0, 5.5]])
+    assert [(h.model_id, h.pair) for h in hits] == [(1, (0, 1)), (2, (0, 1)), (1, (0, 2))]
+
+
+def test_insert_replaces_and_discard_removes():
+    index = InvariantIndex()
+    index.insert(1, "a", [PairInvariants(0, 1, 5.0, 6.0, 0.1, 0.1)])
+    index.insert(1, "a2", [PairInvariants(0, 1, -20.0, 1.0, 0.1, 0.1)])
+    assert index.query(5.0, 6.0) == [] and index.query(-20.0, 1.0)[0].label == "a2"
+    assert len(index) == 1 and 1 in index
+    assert index.discard(1) and not index.discard(1)
+    assert index.query(-20.0, 1.0) == [] and len(index) == 0 and index.stats().cells == 0
+
+
+def test_invariants_from_symmetric_are_the_roots():
+    rows = invariants_from_symmetric(np.array([[3.0 + -7.5, 3.0 * -7.5], [8.0, 16.0 + 1e-12]]))
+    assert rows[0] == pytest.approx([3.0, -7.5]) and rows[1] == pytest.approx([4.0, 4.0])
+
+
+def test_empty_index_answers_every_row_with_no_hits():
+    assert InvariantIndex().lookup(np.zeros((3, 2))) == [[], [], []]
+
+
+# --- rejections --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("reach", [0.0, -1.0, float("inf"), "3"])
+def test_rejects_bad_reach(reach):
+    with pytest.raises(InputError, match=r"index reach must be a positive number"):
+        InvariantIndex(reach=reach)
+
+
+def test_rejects_unknown_query_kind():
+    with pytest.raises(InputError, match=r"query kind must be one of I, S, got 'J'"):
+        InvariantIndex().lookup([[1.0, 2.0]], "J")
+
+
+@pytest.mark.parametrize("rows", [[1.0, 2.0], [[1.0, 2.0, 3.0]], np.zeros((2, 2, 2))])
+def test_rejects_query_of_wrong_shape(rows):
+    with pytest.raises(InputError, match=r"query invariants must have shape \(n, 2\)"):
+        InvariantIndex().lookup(rows)
+
+
+def test_rejects_nan_query_row():
+    with pytest.raises(InputError, match=r"row 1 is \[nan, 2.0\]"):
+        InvariantIndex().lookup([[1.0, 2.0], [float("nan"), 2.0]])
+
+
+def test_rejects_nan_single_query():
+    with pytest.raises(InputError, match=r"query invariants must be finite"):
+        InvariantIndex().query(1.0, float("inf"))
+
+
+@pytest.mark.parametrize("max_distance", [3.5, -0.1])
+def test_rejects_max_distance_beyond_reach(max_distance):
+    with pytest.raises(InputError, match=r"max_distance must be in \[0, 3\] \(the index reach\)"):
+        InvariantIndex(reach=3.0).lookup([[1.0, 2.0]], max_distance=max_distance)
+
+
+def test_rejects_symmetric_row_without_real_invariants():
+    with pytest.raises(InputError, match=r"row 0 = \[2.0, 5.0\] has no real invariants"):
+        InvariantIndex().lookup([[2.0, 5.0]], "S")
