@@ -1,0 +1,165 @@
+"""What every node of this package shares: QoS, diagnostics, rejected input, the main loop.
+
+- :func:`input_qos` / :func:`output_qos`: sensor-data QoS for subscriptions,
+  system-default for publishers, both with QoS overrides declared
+  (``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters).
+- :class:`NodeKit`: the node's :class:`~.params.Parameters`, its
+  :class:`~.stats.NodeStats`, a :class:`~.stats.ReasonLimiter` for bad
+  input, and the ``/diagnostics`` publisher (one ``DiagnosticArray`` per
+  ``diagnostics_period`` seconds).
+- :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM and
+  shuts down cleanly (exit code 0).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from collections.abc import Callable, Iterable, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
+from rclpy.qos_overriding_options import QoSOverridingOptions
+
+from msg_adapters.diagnostics import diagnostic_array
+
+from ..errors import InvariantRecognitionError
+from .params import Parameters, ParamSpec
+from .stats import NodeStats, ReasonLimiter
+
+__all__ = ["COMMON_PARAMS", "input_qos", "output_qos", "overrides", "NodeKit", "spin_nodes", "main_of"]
+
+#: Parameters every node declares.
+COMMON_PARAMS = (
+    ParamSpec("diagnostics_period", 1.0, "period of the /diagnostics report", unit="s", minimum=0.1, maximum=60.0,
+              read_only=True),
+    ParamSpec("reason_log_period", 5.0, "a rejected-input reason is logged at most once per this period", unit="s",
+              minimum=0.0, maximum=3600.0),
+)
+
+
+def input_qos(depth: int = 5) -> QoSProfile:
+    """Sensor-data QoS (best effort, volatile, keep last ``depth``) for input topics."""
+    profile = QoSProfile(depth=depth)
+    profile.reliability = qos_profile_sensor_data.reliability
+    profile.durability = qos_profile_sensor_data.durability
+    profile.history = qos_profile_sensor_data.history
+    return profile
+
+
+def output_qos(depth: int = 10) -> QoSProfile:
+    """System-default QoS (reliable, volatile, keep last ``depth``) for output topics."""
+    profile = QoSProfile(depth=depth)
+    profile.reliability = qos_profile_system_default.reliability
+    profile.durability = qos_profile_system_default.durability
+    return profile
+
+
+def overrides() -> QoSOverridingOptions:
+    """QoS overrides of history, depth, reliability and durability for one topic."""
+    return QoSOverridingOptions.with_default_policies()
+
+
+class NodeKit:
+    """Parameters, statistics, rate-limited rejection logging and ``/diagnostics`` of one node.
+
+    ``specs``: the node's own parameters (:data:`COMMON_PARAMS` are added).
+    ``status``: optional callable returning ``(level, message)`` for the
+    report (levels of :data:`msg_adapters.diagnostics.LEVELS`); by default
+    ``warn`` when inputs were dropped since the last report, else ``ok``.
+    """
+
+    def __init__(self, node: Node, specs: Iterable[ParamSpec],
+                 status: Callable[[], tuple[str, str]] | None = None) -> None:
+        self.node = node
+        self.params = Parameters(node, [*specs, *COMMON_PARAMS])
+        self.stats = NodeStats()
+        self.lock = threading.Lock()  # guards stats against concurrent callbacks
+        self.limiter = ReasonLimiter(node.get_logger().warning, float(self.params["reason_log_period"]))
+        self.params.on_change(self._changed)
+        self._status = status
+        self._last_dropped = 0
+        self._diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", output_qos(),
+                                                  qos_overriding_options=overrides())
+        self._timer = node.create_timer(float(self.params["diagnostics_period"]), self.report)
+
+    def reject(self, reason: str, text: str) -> None:
+        """Count one dropped input under ``reason`` and log ``text`` (rate-limited per reason)."""
+        with self.lock:
+            self.stats.drop(reason)
+            self.limiter.log(reason, text)
+
+    def count(self, name: str, n: int = 1) -> None:
+        with self.lock:
+            self.stats.count(name, n)
+
+    def record(self, stage: str, milliseconds: float) -> None:
+        with self.lock:
+            self.stats.record(stage, milliseconds)
+
+    def depth(self, name: str, value: int) -> None:
+        with self.lock:
+            self.stats.depths[name] = int(value)
+
+    def report(self) -> None:
+        """Publish one ``DiagnosticArray`` with the node's statistics now."""
+        with self.lock:
+            values = self.stats.summary()
+            dropped = self.stats.dropped
+        if self._status is not None:
+            level, message = self._status()
+        elif dropped > self._last_dropped:
+            level, message = "warn", f"{dropped - self._last_dropped} inputs dropped since the last report"
+        else:
+            level, message = "ok", "running"
+        self._last_dropped = dropped
+        stamp = self.node.get_clock().now().to_msg()
+        self._diagnostics.publish(diagnostic_array(stamp, self.node.get_fully_qualified_name(), level, message, values))
+
+    def _changed(self, changed: dict) -> None:
+        if "reason_log_period" in changed:
+            self.limiter = ReasonLimiter(self.node.get_logger().warning, float(changed["reason_log_period"]))
+
+
+def spin_nodes(nodes: Sequence[Node], threads: int | None = None) -> None:
+    """Spin ``nodes`` until shutdown (SIGINT/SIGTERM or ``rclpy.shutdown``), then destroy them.
+
+    ``threads``: None for a single-threaded executor, else a multi-threaded
+    one with that many threads (0: one per CPU).
+    """
+    executor = SingleThreadedExecutor() if threads is None else MultiThreadedExecutor(num_threads=threads or None)
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> Callable[[list[str] | None], int]:
+    """A console-script ``main(argv)`` that builds nodes with ``make()`` and spins them.
+
+    ``rclpy.init`` installs the SIGINT/SIGTERM handlers; a bad start-up value
+    (a package error) is logged as one line and gives exit code 2.
+    """
+
+    def main(argv: list[str] | None = None) -> int:
+        rclpy.init(args=sys.argv if argv is None else argv)
+        try:
+            nodes = make()
+        except InvariantRecognitionError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            rclpy.try_shutdown()
+            return 2
+        spin_nodes(nodes, threads)
+        return 0
+
+    return main

@@ -1,0 +1,492 @@
+"""The model-base service protocol: versioned JSON in ``diagnostic_msgs/srv/AddDiagnostics``.
+
+The model-base node offers four services of type ``AddDiagnostics``.  The
+request's ``load_namespace`` holds one JSON object, the response's
+``message`` one JSON object, and ``success`` says whether the request was
+carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
+
+``~/lookup`` (batched; read-only)::
+
+    request  {"version": 1, "kind": "I", "max_distance": 3.0, "max_hits": 16,
+              "queries": [[I1, I2], ...], "include_models": true}
+    answer   {"version": 1, "hits": [[{"model_id": 3, "label": "tape", "pair": [0, 1],
+                                       "swapped": false, "distance": 0.4}, ...], ...],
+              "models": {"3": MODEL, ...}}
+
+  ``kind`` is ``"I"`` (ordered ``(I1, I2)`` rows) or ``"S"`` (order-free
+  ``(S1, S2)``); ``max_distance`` in units of each model's tolerance
+  (standard deviations); ``hits`` has one list per query row, nearest first,
+  at most ``max_hits`` long.  ``models`` holds the full entry of every model
+  hit (only when ``include_models``), so a client can verify and recover
+  pose without a second round trip; it is consistent with ``hits`` (both
+  are read under one lock).
+
+``~/add_model`` (a write)::
+
+    request  {"version": 1, "models": [MODEL_FILE, ...], "replace": false, "tolerance": null}
+    answer   {"version": 1, "model_ids": [4, 5]}
+
+  ``MODEL_FILE`` is a model-file mapping (DESIGN.md: ``label``, ``units``,
+  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``);
+  ``tolerance`` the base relative tolerance of the pair invariants (a
+  positive float) or null for the default.  All models are added or none.
+
+``~/remove_model`` (a write)::
+
+    request  {"version": 1, "model": 4}          # id (int) or label (str)
+    answer   {"version": 1, "removed": 4}
+
+``~/list_models``::
+
+    request  {"version": 1, "with_conics": false}
+    answer   {"version": 1, "models": [SUMMARY or MODEL, ...]}
+
+``MODEL`` (a stored entry)::
+
+    {"model_id": 3, "label": "tape", "units": "mm", "frame": "plane",
+     "conics": [[[a, b/2, d/2], [b/2, c, e/2], [d/2, e/2, f]], ...],   # 3x3, row-major, model units
+     "pairs": [[i, j, I1, I2, sigma1, sigma2], ...]}
+
+``SUMMARY``: ``model_id, label, units, frame, conics`` (a count), ``pairs``
+(a count), ``created``, ``source_file``, ``source_image``, ``tolerance``.
+
+A refused request answers ``success = false`` and
+``{"version": 1, "error": "<reason>"}``.  Requests longer than
+:data:`MAX_REQUEST_BYTES` and batches beyond :data:`MAX_QUERIES` /
+:data:`MAX_MODELS_PER_ADD` are refused before any work is done.
+
+The ``parse_*_request`` functions (used by the node) and ``parse_*_answer``
+functions (used by clients) raise
+:class:`~invariant_recognition.errors.MessageFormatError` with the reason;
+:func:`answer_of` raises :class:`~invariant_recognition.errors.ModelBaseError`
+with the service's reason when it answered ``success = false``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.srv import AddDiagnostics
+
+from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError
+from invariant_recognition.model_file import parse_model
+from invariant_recognition.modelbase import Model, ModelSummary, PairInvariants, model_from_spec
+from invariant_recognition.modelbase.index import Hit
+
+__all__ = [
+    "PROTOCOL_VERSION",
+    "MAX_REQUEST_BYTES",
+    "MAX_ANSWER_BYTES",
+    "MAX_QUERIES",
+    "MAX_HITS",
+    "MAX_MODELS_PER_ADD",
+    "SERVICE_TYPE",
+    "LookupRequest",
+    "AddRequest",
+    "RemoveRequest",
+    "ListRequest",
+    "LookupAnswer",
+    "lookup_request",
+    "add_request",
+    "remove_request",
+    "list_request",
+    "parse_lookup_request",
+    "parse_add_request",
+    "parse_remove_request",
+    "parse_list_request",
+    "lookup_answer",
+    "add_answer",
+    "remove_answer",
+    "list_answer",
+    "error_answer",
+    "parse_lookup_answer",
+    "parse_add_answer",
+    "parse_remove_answer",
+    "parse_list_answer",
+    "model_to_json",
+    "model_from_json",
+    "service_request",
+    "service_response",
+    "answer_of",
+]
+
+PROTOCOL_VERSION = 1
+
+#: Longest request text (``load_namespace``) accepted, bytes of UTF-8.
+MAX_REQUEST_BYTES = 256 * 1024
+#: Longest answer text a client accepts, bytes of UTF-8.
+MAX_ANSWER_BYTES = 16 * 1024 * 1024
+#: Most query rows in one lookup.
+MAX_QUERIES = 4096
+#: Most hits returned per query row.
+MAX_HITS = 256
+#: Most models in one add request.
+MAX_MODELS_PER_ADD = 64
+
+#: The ROS service type every model-base service uses.
+SERVICE_TYPE = AddDiagnostics
+
+_KINDS = ("I", "S")
+
+
+# --- request records ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LookupRequest:
+    """A batched lookup: ``queries`` ``(n, 2)`` float64 rows of invariants of ``kind``."""
+
+    queries: np.ndarray
+    kind: str = "I"
+    max_distance: float = 3.0
+    max_hits: int = 16
+    include_models: bool = True
+
+
+@dataclass(frozen=True)
+class AddRequest:
+    """Models to add (already validated into entries), all or none."""
+
+    models: tuple[Model, ...]
+    replace: bool = False
+
+
+@dataclass(frozen=True)
+class RemoveRequest:
+    """The model to remove: an id (int) or a label (str)."""
+
+    key: int | str
+
+
+@dataclass(frozen=True)
+class ListRequest:
+    """List every model; full entries (with conics) when ``with_conics``."""
+
+    with_conics: bool = False
+
+
+@dataclass(frozen=True)
+class LookupAnswer:
+    """Hits per query row (nearest first) and the entries of the models hit, by id."""
+
+    hits: list[list[Hit]]
+    models: dict[int, Model]
+
+
+# --- building requests (clients) ----------------------------------------------------
+
+
+def lookup_request(queries: np.ndarray | Sequence[Sequence[float]], kind: str = "I", max_distance: float = 3.0,
+                   max_hits: int = 16, include_models: bool = True) -> str:
+    """The JSON text of a ``~/lookup`` request (see the module docstring)."""
+    rows = np.asarray(queries, dtype=float).reshape(-1, 2)
+    return _dumps({"version": PROTOCOL_VERSION, "kind": kind, "max_distance": float(max_distance),
+                   "max_hits": int(max_hits), "include_models": bool(include_models), "queries": rows.tolist()})
+
+
+def add_request(models: Sequence[Mapping[str, Any]], replace: bool = False, tolerance: float | None = None) -> str:
+    """The JSON text of an ``~/add_model`` request; ``models`` are model-file mappings."""
+    return _dumps({"version": PROTOCOL_VERSION, "models": [_plain(m) for m in models], "replace": bool(replace),
+                   "tolerance": tolerance})
+
+
+def remove_request(key: int | str) -> str:
+    """The JSON text of a ``~/remove_model`` request for model id or label ``key``."""
+    return _dumps({"version": PROTOCOL_VERSION, "model": key})
+
+
+def list_request(with_conics: bool = False) -> str:
+    """The JSON text of a ``~/list_models`` request."""
+    return _dumps({"version": PROTOCOL_VERSION, "with_conics": bool(with_conics)})
+
+
+# --- parsing requests (the node) ----------------------------------------------------
+
+
+def parse_lookup_request(text: str) -> LookupRequest:
+    """Validate a ``~/lookup`` request; MessageFormatError with the reason if bad."""
+    obj = _load_request(text, {"kind", "max_distance", "max_hits", "include_models", "queries"})
+    kind = obj.get("kind", "I")
+    if kind not in _KINDS:
+        raise MessageFormatError(f"lookup: kind must be one of {list(_KINDS)}, got {kind!r}")
+    max_distance = _number(obj.get("max_distance", 3.0), "lookup: max_distance")
+    if not max_distance > 0:
+        raise MessageFormatError(f"lookup: max_distance must be positive (tolerance units), got {max_distance!r}")
+    max_hits = obj.get("max_hits", 16)
+    if isinstance(max_hits, bool) or not isinstance(max_hits, int) or not 1 <= max_hits <= MAX_HITS:
+        raise MessageFormatError(f"lookup: max_hits must be an integer in [1, {MAX_HITS}], got {max_hits!r}")
+    include = obj.get("include_models", True)
+    if not isinstance(include, bool):
+        raise MessageFormatError(f"lookup: include_models must be true or false, got {include!r}")
+    queries = obj.get("queries")
+    if not isinstance(queries, list):
+        raise MessageFormatError(f"lookup: queries must be a list of [v1, v2] rows, got {type(queries).__name__}")
+    if len(queries) > MAX_QUERIES:
+        raise MessageFormatError(f"lookup: {len(queries)} queries, more than the limit of {MAX_QUERIES}")
+    rows = np.empty((len(queries), 2), dtype=float)
+    for n, row in enumerate(queries):
+        if not isinstance(row, list) or len(row) != 2:
+            raise MessageFormatError(f"lookup: queries[{n}] must be a list of two numbers, got {row!r}")
+        rows[n] = [_number(v, f"lookup: queries[{n}]") for v in row]
+    return LookupRequest(rows, kind, max_distance, max_hits, include)
+
+
+def parse_add_request(text: str) -> AddRequest:
+    """Validate an ``~/add_model`` request and build its entries; MessageFormatError if bad."""
+    obj = _load_request(text, {"models", "replace", "tolerance"})
+    models = obj.get("models")
+    if not isinstance(models, list) or not models:
+        raise MessageFormatError("add_model: models must be a non-empty list of model-file mappings")
+    if len(models) > MAX_MODELS_PER_ADD:
+        raise MessageFormatError(f"add_model: {len(models)} models, more than the limit of {MAX_MODELS_PER_ADD}")
+    replace = obj.get("replace", False)
+    if not isinstance(replace, bool):
+        raise MessageFormatError(f"add_model: replace must be true or false, got {replace!r}")
+    tolerance = obj.get("tolerance")
+    if tolerance is not None:
+        tolerance = _number(tolerance, "add_model: tolerance")
+        if not tolerance > 0:
+            raise MessageFormatError(f"add_model: tolerance must be a positive relative error, got {tolerance!r}")
+    entries = []
+    labels: set[str] = set()
+    for n, mapping in enumerate(models):
+        try:
+            entry = model_from_spec(parse_model(mapping, f"models[{n}]"), tolerance=tolerance)
+        except InvariantRecognitionError as exc:
+            raise MessageFormatError(f"add_model: {exc}") from None
+        if entry.label in labels:
+            raise MessageFormatError(f"add_model: label {entry.label!r} appears twice in one request")
+        labels.add(entry.label)
+        entries.append(entry)
+    return AddRequest(tuple(entries), replace)
+
+
+def parse_remove_request(text: str) -> RemoveRequest:
+    """Validate a ``~/remove_model`` request; MessageFormatError if bad."""
+    obj = _load_request(text, {"model"})
+    key = obj.get("model")
+    if isinstance(key, bool) or not isinstance(key, (int, str)) or (isinstance(key, str) and not key):
+        raise MessageFormatError(f"remove_model: model must be a model id (integer) or a label (string), got {key!r}")
+    return RemoveRequest(key)
+
+
+def parse_list_request(text: str) -> ListRequest:
+    """Validate a ``~/list_models`` request (an empty text means the defaults)."""
+    obj = _load_request(text, {"with_conics"}) if text.strip() else {}
+    with_conics = obj.get("with_conics", False)
+    if not isinstance(with_conics, bool):
+        raise MessageFormatError(f"list_models: with_conics must be true or false, got {with_conics!r}")
+    return ListRequest(with_conics)
+
+
+# --- building answers (the node) ----------------------------------------------------
+
+
+def lookup_answer(hits: Sequence[Sequence[Hit]], models: Mapping[int, Model] | None = None) -> str:
+    """The JSON text of a ``~/lookup`` answer."""
+    return _dumps({
+        "version": PROTOCOL_VERSION,
+        "hits": [[_hit_to_json(h) for h in row] for row in hits],
+        "models": {str(k): model_to_json(m) for k, m in (models or {}).items()},
+    })
+
+
+def add_answer(model_ids: Sequence[int]) -> str:
+    """The JSON text of an ``~/add_model`` answer."""
+    return _dumps({"version": PROTOCOL_VERSION, "model_ids": [int(i) for i in model_ids]})
+
+
+def remove_answer(model_id: int) -> str:
+    """The JSON text of a ``~/remove_model`` answer."""
+    return _dumps({"version": PROTOCOL_VERSION, "removed": int(model_id)})
+
+
+def list_answer(models: Sequence[ModelSummary | Model]) -> str:
+    """The JSON text of a ``~/list_models`` answer (summaries or full entries)."""
+    rows = [model_to_json(m) if isinstance(m, Model) else _summary_to_json(m) for m in models]
+    return _dumps({"version": PROTOCOL_VERSION, "models": rows})
+
+
+def error_answer(reason: str) -> str:
+    """The JSON text of a refusal (sent with ``success = false``)."""
+    return _dumps({"version": PROTOCOL_VERSION, "error": str(reason)})
+
+
+# --- parsing answers (clients) ------------------------------------------------------
+
+
+def parse_lookup_answer(text: str) -> LookupAnswer:
+    """Hits and model entries of a ``~/lookup`` answer; MessageFormatError if malformed."""
+    obj = _load_answer(text)
+    rows = obj.get("hits")
+    if not isinstance(rows, list):
+        raise MessageFormatError("lookup answer has no 'hits' list")
+    try:
+        hits = [[_hit_from_json(h) for h in row] for row in rows]
+    except (TypeError, KeyError, ValueError) as exc:
+        raise MessageFormatError(f"lookup answer has a malformed hit: {exc!r}") from None
+    models_obj = obj.get("models", {})
+    if not isinstance(models_obj, dict):
+        raise MessageFormatError("lookup answer 'models' must be an object keyed by model id")
+    models = {int(k): model_from_json(v) for k, v in models_obj.items()}
+    return LookupAnswer(hits, models)
+
+
+def parse_add_answer(text: str) -> list[int]:
+    """The new model ids of an ``~/add_model`` answer."""
+    ids = _load_answer(text).get("model_ids")
+    if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids):
+        raise MessageFormatError(f"add_model answer must hold a list of integer model_ids, got {ids!r}")
+    return ids
+
+
+def parse_remove_answer(text: str) -> int:
+    """The removed model id of a ``~/remove_model`` answer."""
+    removed = _load_answer(text).get("removed")
+    if isinstance(removed, bool) or not isinstance(removed, int):
+        raise MessageFormatError(f"remove_model answer must hold an integer 'removed', got {removed!r}")
+    return removed
+
+
+def parse_list_answer(text: str) -> list[dict[str, Any]]:
+    """The model rows of a ``~/list_models`` answer (plain dicts, by id)."""
+    models = _load_answer(text).get("models")
+    if not isinstance(models, list) or not all(isinstance(m, dict) and "model_id" in m for m in models):
+        raise MessageFormatError("list_models answer must hold a list of models with a model_id each")
+    return models
+
+
+# --- model entries ------------------------------------------------------------------
+
+
+def model_to_json(model: Model) -> dict[str, Any]:
+    """A stored entry as the protocol's ``MODEL`` object."""
+    return {
+        "model_id": model.model_id,
+        "label": model.label,
+        "units": model.units,
+        "frame": model.frame,
+        "conics": [np.asarray(c, dtype=float).tolist() for c in model.conics],
+        "pairs": [[p.i, p.j, p.i1, p.i2, p.sigma1, p.sigma2] for p in model.pairs],
+    }
+
+
+def model_from_json(obj: Any) -> Model:
+    """A :class:`Model` from the protocol's ``MODEL`` object; MessageFormatError if malformed."""
+    try:
+        conics = tuple(np.array(c, dtype=float).reshape(3, 3) for c in obj["conics"])
+        pairs = tuple(PairInvariants(int(p[0]), int(p[1]), float(p[2]), float(p[3]), float(p[4]), float(p[5]))
+                      for p in obj["pairs"])
+        model = Model(label=str(obj["label"]), units=str(obj["units"]), frame=str(obj["frame"]),
+                      conics=conics, pairs=pairs, model_id=int(obj["model_id"]))
+    except (TypeError, KeyError, ValueError, IndexError) as exc:
+        raise MessageFormatError(f"malformed model entry: {exc!r}") from None
+    if not all(np.all(np.isfinite(c)) for c in conics):
+        raise MessageFormatError(f"model {model.label!r} has a non-finite conic")
+    return model
+
+
+# --- the ROS service messages -------------------------------------------------------
+
+
+def service_request(text: str) -> AddDiagnostics.Request:
+    """An ``AddDiagnostics`` request carrying the JSON ``text`` in ``load_namespace``."""
+    return AddDiagnostics.Request(load_namespace=text)
+
+
+def service_response(response: AddDiagnostics.Response, success: bool, text: str) -> AddDiagnostics.Response:
+    """Fill ``response`` with ``success`` and the JSON answer ``text``; returns it."""
+    response.success = bool(success)
+    response.message = text
+    return response
+
+
+def answer_of(response: AddDiagnostics.Response) -> str:
+    """The JSON answer of a successful response; ModelBaseError with the reason if refused."""
+    text = response.message
+    if not response.success:
+        try:
+            reason = json.loads(text).get("error", text)
+        except (ValueError, AttributeError):
+            reason = text
+        raise ModelBaseError(f"model base refused the request: {reason}")
+    return text
+
+
+# --- helpers ------------------------------------------------------------------------
+
+
+def _dumps(obj: Any) -> str:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+
+
+def _plain(mapping: Mapping[str, Any]) -> Any:
+    """A model-file mapping with numpy values turned into JSON ones."""
+    return json.loads(json.dumps(mapping, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
+
+
+def _reject_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def _load(text: Any, limit: int, what: str) -> dict[str, Any]:
+    if not isinstance(text, str):
+        raise MessageFormatError(f"{what} must be JSON text, got {type(text).__name__}")
+    size = len(text.encode("utf-8", errors="replace"))
+    if size > limit:
+        raise MessageFormatError(f"{what} is {size} bytes, more than the limit of {limit}")
+    try:
+        obj = json.loads(text, parse_constant=_reject_constant)
+    except (ValueError, RecursionError) as exc:
+        raise MessageFormatError(f"{what} is not valid JSON: {exc}") from None
+    if not isinstance(obj, dict):
+        raise MessageFormatError(f"{what} must be a JSON object, got {type(obj).__name__}")
+    version = obj.get("version")
+    if isinstance(version, bool) or version != PROTOCOL_VERSION:
+        raise MessageFormatError(f"{what} version must be {PROTOCOL_VERSION}, got {version!r}")
+    return obj
+
+
+def _load_request(text: Any, fields: set[str]) -> dict[str, Any]:
+    obj = _load(text, MAX_REQUEST_BYTES, "request")
+    unknown = sorted(k for k in obj if k != "version" and k not in fields)
+    if unknown:
+        raise MessageFormatError(f"request has unknown field(s) {', '.join(unknown)}; known: {sorted(fields)}")
+    return obj
+
+
+def _load_answer(text: Any) -> dict[str, Any]:
+    obj = _load(text, MAX_ANSWER_BYTES, "answer")
+    if "error" in obj:
+        raise ModelBaseError(f"model base refused the request: {obj['error']}")
+    return obj
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MessageFormatError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _hit_to_json(hit: Hit) -> dict[str, Any]:
+    return {"model_id": int(hit.model_id), "label": hit.label, "pair": [int(hit.pair[0]), int(hit.pair[1])],
+            "swapped": hit.swapped, "distance": float(hit.distance)}
+
+
+def _hit_from_json(obj: dict[str, Any]) -> Hit:
+    swapped = obj["swapped"]
+    if swapped is not None and not isinstance(swapped, bool):
+        raise ValueError(f"swapped must be true, false or null, got {swapped!r}")
+    return Hit(int(obj["model_id"]), str(obj["label"]), (int(obj["pair"][0]), int(obj["pair"][1])), swapped,
+               float(obj["distance"]))
+
+
+def _summary_to_json(summary: ModelSummary) -> dict[str, Any]:
+    return {"model_id": summary.model_id, "label": summary.label, "units": summary.units, "frame": summary.frame,
+            "conics": summary.conics, "pairs": summary.pairs, "created": summary.created,
+            "source_file": summary.source_file, "source_image": summary.source_image, "tolerance": summary.tolerance}

@@ -1,0 +1,342 @@
+"""The model_base node's services, called from a client node over DDS.
+
+Lookup, add, remove and list round trips; a write refused while
+``allow_writes`` is false; lookups that stay consistent while another client
+writes; and one test per rejection path of bad requests (malformed,
+oversized, wrong version, bad fields) on every service, after which the node
+still answers.  Ground truth: the pair invariants of a model's conics seen
+through a homography, computed here from the model file's ellipses.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.srv import AddDiagnostics
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
+from invariant_recognition.errors import InputError, ModelBaseError
+from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.model_file import parse_model
+from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.nodes.model_base import ModelBaseNode
+from msg_adapters import model_service as proto
+
+TAPE = {"label": "tape", "units": "mm", "conics": [
+    {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 40.0, "b": 25.0, "theta_deg": 10.0}},
+    {"ellipse": {"cx": 70.0, "cy": 5.0, "a": 18.0, "b": 12.0, "theta_deg": -30.0}},
+]}
+DISK = {"label": "disk", "units": "mm", "conics": [
+    {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 30.0, "b": 30.0, "theta_deg": 0.0}},
+    {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 12.0, "b": 6.0, "theta_deg": 45.0}},
+]}
+#: A plane-to-image homography with real perspective (model mm -> px).
+H = np.array([[4.0, 0.6, 320.0], [-0.3, 3.5, 240.0], [0.002, 0.001, 1.0]])
+TIMEOUT_S = 10.0
+
+
+def _image_invariants(mapping: dict) -> tuple[float, float]:
+    """(I1, I2) of the model's first two conics as seen through ``H``."""
+    spec = parse_model(mapping)
+    c0, c1 = (transform_conic(c, H) for c in spec.conics[:2])
+    return conic_pair_invariants(c0, c1)
+
+
+class _Rig:
+    """A model_base node and a client node spinning on a background executor."""
+
+    def __init__(self, database: Path, allow_writes: bool) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.server = ModelBaseNode(context=self.context, parameter_overrides=[
+            Parameter("database", value=str(database)), Parameter("allow_writes", value=allow_writes)])
+        self.client_node = Node("model_base_client", context=self.context)
+        self.clients = {name: self.client_node.create_client(AddDiagnostics, f"/model_base/{name}")
+                        for name in ("lookup", "add_model", "remove_model", "list_models")}
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor.add_node(self.server)
+        self.executor.add_node(self.client_node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+        for client in self.clients.values():
+            assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+
+    def raw(self, service: str, text: str) -> AddDiagnostics.Response:
+        response = self.clients[service].call(proto.service_request(text), timeout_sec=TIMEOUT_S)
+        assert response is not None, f"no answer from ~/{service}"
+        return response
+
+    def call(self, service: str, text: str) -> str:
+        return proto.answer_of(self.raw(service, text))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.thread.join(timeout=5)
+        self.server.destroy_node()
+        self.client_node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def database(tmp_path: Path) -> Path:
+    """A model base holding TAPE."""
+    path = tmp_path / "models.sqlite"
+    with ModelBase.open(path, writable=True) as base:
+        base.add(parse_model(TAPE, "tape.yaml"))
+    return path
+
+
+@pytest.fixture
+def writable(ros_env, database: Path) -> Iterator[_Rig]:
+    rig = _Rig(database, allow_writes=True)
+    yield rig
+    rig.close()
+
+
+@pytest.fixture
+def read_only(ros_env, database: Path) -> Iterator[_Rig]:
+    rig = _Rig(database, allow_writes=False)
+    yield rig
+    rig.close()
+
+
+def test_list_models_gives_the_stored_summary(read_only: _Rig) -> None:
+    rows = proto.parse_list_answer(read_only.call("list_models", proto.list_request()))
+    assert [(r["label"], r["units"], r["conics"], r["pairs"]) for r in rows] == [("tape", "mm", 2, 1)]
+
+
+def test_list_models_with_conics_returns_the_model_file_conics(read_only: _Rig) -> None:
+    rows = proto.parse_list_answer(read_only.call("list_models", proto.list_request(with_conics=True)))
+    model = proto.model_from_json(rows[0])
+    for stored, given in zip(model.conics, parse_model(TAPE).conics):
+        # Both unit Frobenius norm, negative inside: equal to rounding.
+        np.testing.assert_allclose(stored, given, atol=1e-12)
+
+
+def test_lookup_finds_the_model_pair_of_a_projected_view(read_only: _Rig) -> None:
+    i1, i2 = _image_invariants(TAPE)
+    answer = proto.parse_lookup_answer(read_only.call("lookup", proto.lookup_request([[i1, i2], [i2, i1], [50.0, 0.5]])))
+    assert len(answer.hits) == 3
+    (hit,), (swapped,), missed = answer.hits
+    assert (hit.label, hit.pair, hit.swapped) == ("tape", (0, 1), False)
+    assert (swapped.label, swapped.pair, swapped.swapped) == ("tape", (0, 1), True)
+    # Invariants are exact under projection: the distance is rounding only.
+    assert hit.distance < 1e-6 and swapped.distance < 1e-6
+    assert missed == []
+    assert set(answer.models) == {hit.model_id}
+    assert answer.models[hit.model_id].label == "tape"
+
+
+def test_lookup_by_symmetric_invariants_is_order_free(read_only: _Rig) -> None:
+    i1, i2 = _image_invariants(TAPE)
+    answer = proto.parse_lookup_answer(read_only.call("lookup", proto.lookup_request([[i1 + i2, i1 * i2]], kind="S")))
+    (hit,), = answer.hits
+    assert (hit.label, hit.swapped) == ("tape", None)
+
+
+def test_add_then_lookup_then_remove(writable: _Rig) -> None:
+    (new_id,) = proto.parse_add_answer(writable.call("add_model", proto.add_request([DISK])))
+    labels = [r["label"] for r in proto.parse_list_answer(writable.call("list_models", proto.list_request()))]
+    assert sorted(labels) == ["disk", "tape"]
+    query = proto.lookup_request([_image_invariants(DISK)])
+    (hit,), = proto.parse_lookup_answer(writable.call("lookup", query)).hits
+    assert (hit.model_id, hit.label) == (new_id, "disk")
+    assert proto.parse_remove_answer(writable.call("remove_model", proto.remove_request("disk"))) == new_id
+    assert proto.parse_lookup_answer(writable.call("lookup", query)).hits == [[]]
+    labels = [r["label"] for r in proto.parse_list_answer(writable.call("list_models", proto.list_request()))]
+    assert labels == ["tape"]
+
+
+def test_add_of_an_existing_label_is_refused_unless_replace(writable: _Rig) -> None:
+    response = writable.raw("add_model", proto.add_request([TAPE]))
+    assert not response.success and "tape" in json.loads(response.message)["error"]
+    (new_id,) = proto.parse_add_answer(writable.call("add_model", proto.add_request([TAPE], replace=True)))
+    rows = proto.parse_list_answer(writable.call("list_models", proto.list_request()))
+    assert [(r["label"], r["model_id"]) for r in rows] == [("tape", new_id)]
+
+
+def test_remove_of_an_unknown_model_is_refused(writable: _Rig) -> None:
+    response = writable.raw("remove_model", proto.remove_request("no_such_model"))
+    assert not response.success and "no_such_model" in json.loads(response.message)["error"]
+
+
+@pytest.mark.parametrize("service, text", [
+    ("add_model", proto.add_request([DISK])),
+    ("remove_model", proto.remove_request("tape")),
+])
+def test_writes_are_refused_while_allow_writes_is_false(read_only: _Rig, service: str, text: str) -> None:
+    response = read_only.raw(service, text)
+    assert not response.success
+    assert "allow_writes" in json.loads(response.message)["error"]
+    with pytest.raises(ModelBaseError, match="read-only"):
+        proto.answer_of(response)
+    labels = [r["label"] for r in proto.parse_list_answer(read_only.call("list_models", proto.list_request()))]
+    assert labels == ["tape"]
+
+
+def test_lookups_stay_consistent_while_another_client_writes(writable: _Rig) -> None:
+    """Every answer during add/remove cycles holds TAPE's hit and is self-consistent."""
+    tape_query, disk_query = _image_invariants(TAPE), _image_invariants(DISK)
+    request = proto.lookup_request([tape_query, disk_query])
+    stop = threading.Event()
+    answers: list[proto.LookupAnswer] = []
+    failures: list[BaseException] = []
+
+    def keep_looking() -> None:
+        try:
+            while not stop.is_set():
+                answers.append(proto.parse_lookup_answer(writable.call("lookup", request)))
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            failures.append(exc)
+
+    lookers = [threading.Thread(target=keep_looking) for _ in range(2)]
+    for t in lookers:
+        t.start()
+    try:
+        for _ in range(6):
+            writable.call("add_model", proto.add_request([DISK]))
+            writable.call("remove_model", proto.remove_request("disk"))
+    finally:
+        stop.set()
+        for t in lookers:
+            t.join(timeout=TIMEOUT_S)
+    assert not failures, failures
+    assert len(answers) >= 2
+    for answer in answers:
+        tape_hits, disk_hits = answer.hits
+        assert [h.label for h in tape_hits] == ["tape"]
+        assert [h.label for h in disk_hits] in ([], ["disk"])
+        # The models sent are exactly those hit, so the answer is one state of the library.
+        assert set(answer.models) == {h.model_id for row in answer.hits for h in row}
+
+
+# --- bad requests: refused with a reason, the node keeps answering ---------------------------
+
+ALL_SERVICES = ("lookup", "add_model", "remove_model", "list_models")
+
+
+def _refused(rig: _Rig, service: str, text: str, reason: str) -> None:
+    response = rig.raw(service, text)
+    assert response.success is False
+    error = json.loads(response.message)["error"]
+    assert reason in error, error
+    # Still alive and correct afterwards.
+    (hit,), = proto.parse_lookup_answer(rig.call("lookup", proto.lookup_request([_image_invariants(TAPE)]))).hits
+    assert hit.label == "tape"
+
+
+@pytest.mark.parametrize("service", ALL_SERVICES)
+def test_malformed_json_is_refused_by_every_service(writable: _Rig, service: str) -> None:
+    _refused(writable, service, '{"version": 1, "queries": [[1, 2]', "not valid JSON")
+
+
+@pytest.mark.parametrize("service", ALL_SERVICES)
+def test_oversized_json_is_refused_by_every_service(writable: _Rig, service: str) -> None:
+    text = json.dumps({"version": 1, "padding": "x" * proto.MAX_REQUEST_BYTES})
+    _refused(writable, service, text, f"more than the limit of {proto.MAX_REQUEST_BYTES}")
+
+
+@pytest.mark.parametrize("service", ALL_SERVICES)
+def test_wrong_protocol_version_is_refused_by_every_service(writable: _Rig, service: str) -> None:
+    _refused(writable, service, '{"version": 2}', "version must be 1, got 2")
+
+
+@pytest.mark.parametrize("service", ALL_SERVICES)
+def test_unknown_fields_are_refused_by_every_service(writable: _Rig, service: str) -> None:
+    _refused(writable, service, '{"version": 1, "bogus": true}', "unknown field(s) bogus")
+
+
+@pytest.mark.parametrize("service", ALL_SERVICES)
+def test_a_json_array_is_refused_by_every_service(writable: _Rig, service: str) -> None:
+    _refused(writable, service, "[1, 2, 3]", "must be a JSON object, got list")
+
+
+@pytest.mark.parametrize("text, reason", [
+    ('{"version": 1, "kind": "J", "queries": []}', "kind must be one of"),
+    ('{"version": 1, "max_distance": -1, "queries": []}', "max_distance must be positive"),
+    ('{"version": 1, "max_distance": 99.0, "queries": []}', "exceeds the index reach"),
+    ('{"version": 1, "max_hits": 0, "queries": []}', "max_hits must be an integer"),
+    ('{"version": 1, "include_models": 1, "queries": []}', "include_models must be true or false"),
+    ('{"version": 1, "queries": {"a": 1}}', "queries must be a list"),
+    ('{"version": 1, "queries": [[1.0, 2.0, 3.0]]}', "queries[0] must be a list of two numbers"),
+    ('{"version": 1, "queries": [[1.0, NaN]]}', "not valid JSON"),
+    ('{"version": 1, "queries": [[1.0, "2"]]}', "queries[0] must be a finite number"),
+    ('{"version": 1, "queries": [[1e400, 2.0]]}', "queries[0] must be a finite number"),
+], ids=["kind", "negative_distance", "beyond_reach", "max_hits", "include_models", "queries_type",
+        "row_length", "nan", "string", "infinite"])
+def test_bad_lookup_fields_are_refused(writable: _Rig, text: str, reason: str) -> None:
+    _refused(writable, "lookup", text, reason)
+
+
+def test_too_many_lookup_queries_are_refused(writable: _Rig) -> None:
+    text = json.dumps({"version": 1, "queries": [[1.0, 2.0]] * (proto.MAX_QUERIES + 1)})
+    _refused(writable, "lookup", text, f"more than the limit of {proto.MAX_QUERIES}")
+
+
+@pytest.mark.parametrize("text, reason", [
+    ('{"version": 1, "models": []}', "models must be a non-empty list"),
+    ('{"version": 1, "models": [{"label": "x", "units": "mm"}]}', "conics"),
+    ('{"version": 1, "models": [{"label": "x", "units": "furlong", "conics": []}]}', "furlong"),
+    ('{"version": 1, "models": [' + json.dumps(DISK) + ', ' + json.dumps(DISK) + ']}', "appears twice"),
+    ('{"version": 1, "models": [' + json.dumps(DISK) + '], "replace": "yes"}', "replace must be true or false"),
+    ('{"version": 1, "models": [' + json.dumps(DISK) + '], "tolerance": 0}', "tolerance must be a positive"),
+], ids=["empty", "no_conics", "bad_units", "duplicate", "replace_type", "tolerance"])
+def test_bad_add_requests_are_refused(writable: _Rig, text: str, reason: str) -> None:
+    _refused(writable, "add_model", text, reason)
+
+
+def test_too_many_models_in_one_add_are_refused(writable: _Rig) -> None:
+    models = [dict(DISK, label=f"disk{i}") for i in range(proto.MAX_MODELS_PER_ADD + 1)]
+    _refused(writable, "add_model", proto.add_request(models), f"more than the limit of {proto.MAX_MODELS_PER_ADD}")
+
+
+@pytest.mark.parametrize("key", [None, True, "", 1.5], ids=["missing", "bool", "empty", "float"])
+def test_bad_remove_keys_are_refused(writable: _Rig, key: object) -> None:
+    text = json.dumps({"version": 1} if key is None else {"version": 1, "model": key})
+    _refused(writable, "remove_model", text, "model must be a model id")
+
+
+def test_bad_list_option_is_refused(writable: _Rig) -> None:
+    _refused(writable, "list_models", '{"version": 1, "with_conics": "all"}', "with_conics must be true or false")
+
+
+def test_a_refused_answer_raises_model_base_error_with_the_reason() -> None:
+    response = AddDiagnostics.Response(success=False, message=proto.error_answer("nope: because"))
+    with pytest.raises(ModelBaseError, match="nope: because"):
+        proto.answer_of(response)
+
+
+def test_a_missing_read_only_database_fails_at_start_up(ros_env, tmp_path: Path) -> None:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(ModelBaseError, match="missing.sqlite"):
+            ModelBaseNode(context=context, parameter_overrides=[
+                Parameter("database", value=str(tmp_path / "missing.sqlite"))])
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_an_empty_database_parameter_fails_at_start_up(ros_env) -> None:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(InputError, match="database must not be empty"):
+            ModelBaseNode(context=context, parameter_overrides=[Parameter("database", value="  ")])
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_answers_with_nan_cannot_be_built() -> None:
+    with pytest.raises(ValueError, match="Out of range float values"):
+        proto.lookup_request([[math.nan, 1.0]])
