@@ -5,11 +5,13 @@
   (no calibration);
 - :mod:`.verification`: back-projected model conics checked against the
   image edges;
+- :mod:`.outlines`: a recognised model's curves in the camera frame;
 - :mod:`.recognizer`: the whole step, descriptors in, verified detections
   (label, score, conics, pose) out.
 """
 
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
+from .outlines import model_outlines
 from .projective import PairHomography, conic_mismatch, pair_homographies
 from .recognizer import Detection, ModelSource, RecognitionParams, recognize_descriptors
 from .verification import (
@@ -37,4 +39,5 @@ __all__ = [
     "conic_edge_support",
     "conic_set_support",
     "conic_distance_px",
+    "model_outlines",
 ]

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -43,9 +43,10 @@ from ..conic import transform_conic
 from ..descriptor import Descriptor, DescriptorKind
 from ..edges import Edgels
 from ..errors import GeometryError, InputError
-from ..model_file import UNIT_IN_METRES
+from ..model_file import UNIT_IN_METRES, scale_conic
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
+from ..pose.backprojection import BackProjection, refine_pose, score_pose
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
@@ -59,6 +60,10 @@ from .verification import (
 )
 
 __all__ = ["ModelSource", "RecognitionParams", "Detection", "recognize_descriptors"]
+
+# Pose candidates up to this many px (back-projection RMS) worse than the
+# best are refined (see _pose_candidates).
+_PLAUSIBLE_EXTRA_PX = 3.0
 
 
 class ModelSource(Protocol):
@@ -86,7 +91,8 @@ class RecognitionParams:
     ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
     matches propose homographies.  ``max_hypotheses``: at most this many
     hypotheses are verified per frame (best lookup distance first).
-    ``refine_pose``: let the pose solver polish each candidate by least squares.
+    ``refine_pose``: polish the plausible pose candidates by least squares
+    on the back-projection residuals (needed with fitted, noisy conics).
     """
 
     max_distance: float = 3.0
@@ -215,10 +221,7 @@ def recognize_descriptors(
         result = _verify(hyp, models[hyp.model_id], mats, intrinsics, edgels, params)
         if result is not None and result.score >= params.min_score:
             verified.append(result)
-    kept = _resolve_conflicts(verified)
-    if params.refine_pose and intrinsics is not None:
-        kept = [_refined(v, mats, intrinsics) for v in kept]
-    return [_to_detection(v) for v in kept]
+    return [_to_detection(v) for v in _resolve_conflicts(verified)]
 
 
 def _verify(
@@ -277,14 +280,45 @@ def _candidates(
         try:
             if calibrated:
                 scale = UNIT_IN_METRES[model.units]
-                solved = pose_from_conic_pair(intrinsics.K, model_pair, image_pair, scale=scale, refine=False)
-                for pose in (solved.pose, *solved.alternatives):
+                for pose in _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params.refine_pose):
                     h = homography_from_pose(intrinsics.K, pose.R, pose.t, scale)
                     out.append(_Candidate(h / np.linalg.norm(h), pose))
             else:
                 out.extend(_Candidate(s.H, None) for s in pair_homographies(model_pair, image_pair))
         except GeometryError:
             continue
+    return out
+
+
+def _pose_candidates(
+    K: np.ndarray,
+    model_pair: tuple[np.ndarray, np.ndarray],
+    image_pair: tuple[np.ndarray, np.ndarray],
+    scale: float,
+    refine: bool,
+) -> list[PlanePose]:
+    """The pose solver's candidates for one pair, the plausible ones refined.
+
+    The solver's candidates are made rigid from a projective solution and can
+    be pixels off with fitted (noisy) conics; those whose back-projection RMS
+    is within ``max(10 x, + 3 px)`` of the best are polished by its least
+    squares, the others (the wrong members of the pair's four-fold
+    ambiguity, typically tens of pixels off) are left for verification to
+    reject.
+    """
+    solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=False)
+    poses = [solved.pose, *solved.alternatives]
+    if not refine:
+        return poses
+    bound = max(10.0 * poses[0].residual, poses[0].residual + _PLAUSIBLE_EXTRA_PX)
+    data = BackProjection.build([scale_conic(c, scale) for c in model_pair], image_pair)
+    out = []
+    for pose in poses:
+        if pose.residual <= bound:
+            rot, trans = refine_pose(data, K, pose.R, pose.t)
+            pose = PlanePose.from_rt(rot, trans, score_pose(data, K, rot, trans))
+        out.append(pose)
+    out.sort(key=lambda p: p.residual)
     return out
 
 
@@ -334,37 +368,6 @@ def _extend_correspondences(
         if best[0] <= params.conic_match_px:
             correspondences[k] = best[1]
             taken.add(best[1])
-
-
-def _refined(v: _Verified, conics: list[np.ndarray], intrinsics: Intrinsics) -> _Verified:
-    """``v`` with its pose (and alternatives) polished by the pose solver's least squares.
-
-    The solver is run again on the best match with refinement on; each
-    verified pose is replaced by the refined candidate nearest to it in
-    rotation.  Verification scores are kept (refinement moves a pose by far
-    less than the verification search radius).
-    """
-    if v.candidate.pose is None:
-        return v
-    match = v.hypothesis.matches[0]
-    model = v.model
-    model_pair = (model.conics[match.model_pair[0]], model.conics[match.model_pair[1]])
-    image_pair = (conics[match.image_pair[0]], conics[match.image_pair[1]])
-    scale = UNIT_IN_METRES[model.units]
-    try:
-        solved = pose_from_conic_pair(intrinsics.K, model_pair, image_pair, scale=scale, refine=True)
-    except GeometryError:
-        return v
-    refined = (solved.pose, *solved.alternatives)
-
-    def nearest(pose: PlanePose) -> PlanePose:
-        return min(refined, key=lambda r: _rotation_angle_deg(r.R, pose.R) + 1e3 * float(np.linalg.norm(r.t - pose.t)))
-
-    best = nearest(v.candidate.pose)
-    h = homography_from_pose(intrinsics.K, best.R, best.t, scale)
-    alternatives = _unique_poses(tuple(nearest(p) for p in v.alternatives))
-    alternatives = tuple(p for p in alternatives if not _same_pose(p, best))
-    return replace(v, candidate=_Candidate(h / np.linalg.norm(h), best), alternatives=alternatives)
 
 
 def _resolve_conflicts(verified: list[_Verified]) -> list[_Verified]:
