@@ -94,12 +94,13 @@ def stored_version(conn: sqlite3.Connection) -> int:
     return int(row[0] or 0)
 
 
-def migrate(conn: sqlite3.Connection, start: int, target: int = SCHEMA_VERSION) -> None:
+def migrate(conn: sqlite3.Connection, start: int, target: int | None = None) -> None:
     """Run ``MIGRATIONS[start] ... MIGRATIONS[target - 1]`` and record each version.
 
-    Must be called inside a transaction; raises KeyError for a missing step.
+    ``target`` defaults to :data:`SCHEMA_VERSION`.  Must be called inside a
+    transaction; raises KeyError for a missing step.
     """
-    for version in range(start, target):
+    for version in range(start, SCHEMA_VERSION if target is None else target):
         MIGRATIONS[version](conn)
         conn.execute(
             "INSERT INTO schema_version (version, applied) VALUES (?, ?)",

@@ -1,0 +1,137 @@
+"""ModelBase: lookups of image invariants find the right model; the index follows writes."""
+
+from __future__ import annotations
+
+import math
+import sqlite3
+
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
+from invariant_recognition.errors import InputError, ModelBaseError
+from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.model_file import ModelSpec
+from invariant_recognition.modelbase import ModelBase, model_from_conics
+
+LABELS = {
+    "tape": [Ellipse(0.0, 0.0, 40.0, 25.0, 0.2), Ellipse(0.0, 0.0, 12.0, 12.0, 0.0)],
+    "gasket": [Ellipse(0.0, 0.0, 30.0, 30.0, 0.0), Ellipse(45.0, 0.0, 10.0, 6.0, 0.5), Ellipse(-40.0, 20.0, 8.0, 8.0, 0.0)],
+    "label": [Ellipse(-20.0, 0.0, 15.0, 10.0, 0.0), Ellipse(20.0, 0.0, 15.0, 10.0, 0.0)],
+}
+
+
+def _spec(label: str) -> ModelSpec:
+    return ModelSpec(label, "mm", [ellipse_to_matrix(e) for e in LABELS[label]], source=f"{label}.yaml")
+
+
+def _homography(slant_deg: float, distance_mm: float, f_px: float = 800.0) -> np.ndarray:
+    """Plane (mm) -> image (px) for a camera looking at the plane's origin, tilted about X."""
+    s = math.radians(slant_deg)
+    rot = np.array([[1, 0, 0], [0, math.cos(s), -math.sin(s)], [0, math.sin(s), math.cos(s)]])
+    k = np.array([[f_px, 0, 320.0], [0, f_px, 240.0], [0, 0, 1.0]])
+    return k @ np.column_stack([rot[:, 0], rot[:, 1], [0.0, 0.0, distance_mm]])
+
+
+@pytest.fixture
+def base(tmp_path):
+    with ModelBase.open(tmp_path / "models.sqlite", writable=True) as b:
+        b.add_many([_spec(name) for name in LABELS])
+        yield b
+
+
+def test_image_invariants_find_the_model_in_either_order(base):
+    hom = _homography(50.0, 400.0)
+    image = [transform_conic(c, hom) for c in _spec("gasket").conics]
+    rows = [conic_pair_invariants(image[1], image[2]), conic_pair_invariants(image[2], image[1])]
+    direct, swapped = base.lookup(np.array(rows), "I", max_distance=1.0)
+    gasket = base.get("gasket").model_id
+    assert [(h.model_id, h.label, h.pair, h.swapped) for h in direct] == [(gasket, "gasket", (1, 2), False)]
+    assert [(h.model_id, h.pair, h.swapped) for h in swapped] == [(gasket, (1, 2), True)]
+    assert direct[0].distance < 1e-6  # exact projection: the invariants agree to rounding
+
+
+def test_order_free_query_finds_the_same_pair(base):
+    image = [transform_conic(c, _homography(30.0, 900.0)) for c in _spec("tape").conics]
+    i1, i2 = conic_pair_invariants(image[0], image[1])
+    (hits,) = base.lookup([[i1 + i2, i1 * i2]], "S")
+    assert [(h.label, h.pair, h.swapped) for h in hits] == [("tape", (0, 1), None)]
+
+
+def test_noisy_query_distance_grows_with_the_error(base):
+    model = base.get("label")
+    p = model.pairs[0]
+    for k in (0.5, 1.5, 2.5):
+        (hits,) = base.lookup([[p.i1 + k * p.sigma1, p.i2]])
+        assert [h.label for h in hits] == ["label"] and hits[0].distance == pytest.approx(k, rel=1e-9)
+    assert base.lookup([[p.i1 + 3.5 * p.sigma1, p.i2]], max_distance=3.0) == [[]]
+
+
+def test_index_follows_add_replace_and_remove(base):
+    tape = base.get("tape")
+    q = [[tape.pairs[0].i1, tape.pairs[0].i2]]
+    assert base.lookup(q)[0][0].model_id == tape.model_id
+    moved = model_from_conics("tape", [ellipse_to_matrix(Ellipse(0, 0, 40, 5, 0)), ellipse_to_matrix(Ellipse(90, 0, 3, 3, 0))],
+                              units="mm")
+    new_id = base.add(moved, replace=True)
+    assert new_id != tape.model_id and base.lookup(q) == [[]]
+    assert base.lookup([[moved.pairs[0].i1, moved.pairs[0].i2]])[0][0].model_id == new_id
+    assert base.remove("tape") == new_id and len(base) == 2
+    assert base.lookup([[moved.pairs[0].i1, moved.pairs[0].i2]]) == [[]]
+
+
+def test_failed_write_leaves_index_and_file_unchanged(base):
+    before = [(s.model_id, s.label) for s in base.list()]
+    p = base.get("tape").pairs[0]
+    with pytest.raises(ModelBaseError, match=r"a model labelled 'gasket' exists"):
+        base.add_many([ModelSpec("new", "mm", _spec("tape").conics), _spec("gasket")])
+    assert [(s.model_id, s.label) for s in base.list()] == before and len(base) == 3
+    assert [h.label for h in base.lookup([[p.i1, p.i2]])[0]] == ["tape"]
+
+
+def test_reopened_base_answers_the_same(base):
+    rows = np.array([[p.i1, p.i2] for name in LABELS for p in base.get(name).pairs])
+    expected = base.lookup(rows)
+    with ModelBase.open(base.path) as again:
+        assert not again.writable and again.schema_version == 1 and len(again) == 3
+        assert again.lookup(rows) == expected
+
+
+def test_refresh_sees_another_connections_writes(base):
+    with ModelBase.open(base.path) as reader:
+        assert not reader.refresh()
+        base.remove("label")
+        p = base.get("tape").pairs[0]
+        assert len(reader) == 3  # not yet
+        assert reader.refresh() and len(reader) == 2
+        assert [h.label for h in reader.lookup([[p.i1, p.i2]])[0]] == ["tape"]
+        conn = sqlite3.connect(base.path)
+        conn.execute("DELETE FROM pairs")
+        conn.commit()
+        conn.close()
+        assert reader.refresh() and reader.lookup([[p.i1, p.i2]]) == [[]]
+
+
+def test_reach_is_chosen_at_open(tmp_path):
+    with ModelBase.open(tmp_path / "m.sqlite", writable=True, reach=5.0) as b:
+        b.add(_spec("tape"))
+        p = b.get("tape").pairs[0]
+        assert b.reach == 5.0 and b.lookup([[p.i1 + 4.5 * p.sigma1, p.i2]], max_distance=5.0)[0][0].label == "tape"
+
+
+def test_read_only_base_refuses_add_and_remove(base):
+    with ModelBase.open(base.path) as reader:
+        with pytest.raises(ModelBaseError, match=r"open read-only; writes are refused"):
+            reader.add(_spec("tape"), replace=True)
+        with pytest.raises(ModelBaseError, match=r"open read-only; writes are refused"):
+            reader.remove("tape")
+
+
+def test_rejects_adding_something_that_is_not_a_model(base):
+    with pytest.raises(InputError, match=r"add takes a Model or a ModelSpec, got str"):
+        base.add("tape.yaml")
+
+
+def test_open_refuses_missing_file_read_only(tmp_path):
+    with pytest.raises(ModelBaseError, match=r"model base does not exist"):
+        ModelBase.open(tmp_path / "none.sqlite")

@@ -1,0 +1,359 @@
+"""The SQLite store: persistence, refusal of bad files, migrations, atomic writes, locking."""
+
+from __future__ import annotations
+
+import hashlib
+import sqlite3
+
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.errors import InputError, ModelBaseError
+from invariant_recognition.modelbase import Model, ModelStore, PairInvariants, model_from_conics, schema
+from invariant_recognition.modelbase import store as store_module
+
+
+def _model(label: str, shift: float = 0.0) -> Model:
+    conics = [ellipse_to_matrix(Ellipse(0.0, 0.0, 40.0 + shift, 25.0, 0.3)),
+              ellipse_to_matrix(Ellipse(60.0, 5.0, 12.0, 9.0, 1.1)),
+              ellipse_to_matrix(Ellipse(-20.0, 45.0, 8.0, 8.0, 0.0))]
+    return model_from_conics(label, conics, units="mm")
+
+
+def _digest(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def db(tmp_path):
+    """A model base file holding two models, closed."""
+    path = tmp_path / "models.sqlite"
+    store = ModelStore.open(path, writable=True)
+    store.insert([_model("tape"), _model("gasket", 5.0)])
+    store.close()
+    return path
+
+
+def test_models_persist_exactly(db):
+    original = _model("tape")
+    store = ModelStore.open(db)
+    back = store.get("tape")
+    assert back.model_id == 1 and store.get(1).label == "tape"
+    assert all(np.array_equal(a, b) for a, b in zip(back.conics, original.conics))
+    assert back.pairs == original.pairs
+    assert back.provenance == original.provenance
+    assert [s.label for s in store.list()] == ["tape", "gasket"]
+    summary = store.list()[0]
+    assert (summary.conics, summary.pairs, summary.units, summary.frame) == (3, 3, "mm", "plane")
+    assert [m.label for m in store.read_all()] == ["tape", "gasket"]
+    assert [(i, label, len(p)) for i, label, p in store.iter_pairs()] == [(1, "tape", 3), (2, "gasket", 3)]
+    store.close()
+
+
+def test_file_is_wal_with_schema_version_and_application_id(db):
+    conn = sqlite3.connect(db)
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert conn.execute("PRAGMA application_id").fetchone()[0] == schema.APPLICATION_ID
+    assert [r[0] for r in conn.execute("SELECT version FROM schema_version")] == [1]
+    # S1, S2 are stored alongside I1, I2 for other tools.
+    i1, i2, s1, s2 = conn.execute("SELECT i1, i2, s1, s2 FROM pairs LIMIT 1").fetchone()
+    assert s1 == pytest.approx(i1 + i2) and s2 == pytest.approx(i1 * i2)
+    conn.close()
+
+
+def test_duplicate_label_refused_unless_replaced(db):
+    store = ModelStore.open(db, writable=True)
+    with pytest.raises(ModelBaseError, match=r"a model labelled 'tape' exists \(id 1\)"):
+        store.insert([_model("tape", 1.0)])
+    (new,) = store.insert([_model("tape", 1.0)], replace=True)
+    assert new.model_id == 3 and [s.label for s in store.list()] == ["gasket", "tape"]
+    assert store.get("tape").pairs == _model("tape", 1.0).pairs
+    store.close()
+
+
+def test_duplicate_label_within_one_batch_refused(tmp_path):
+    store = ModelStore.open(tmp_path / "m.sqlite", writable=True)
+    with pytest.raises(ModelBaseError, match=r"label\(s\) 'a' given more than once"):
+        store.insert([_model("a"), _model("b"), _model("a", 2.0)])
+    assert store.count() == 0
+    store.close()
+
+
+def test_delete_by_id_and_by_label(db):
+    store = ModelStore.open(db, writable=True)
+    assert store.delete("gasket") == 2 and store.delete(1) == 1 and store.count() == 0
+    conn = sqlite3.connect(db)
+    assert conn.execute("SELECT COUNT(*) FROM pairs").fetchone()[0] == 0
+    assert conn.execute("SELECT COUNT(*) FROM conics").fetchone()[0] == 0
+    conn.close()
+    store.close()
+
+
+# --- atomic writes -----------------------------------------------------------------
+
+
+def test_failure_in_sqlite_mid_write_leaves_nothing(db):
+    before = ModelStore.open(db).list()
+    conn = sqlite3.connect(db)
+    conn.execute("CREATE TRIGGER fail BEFORE INSERT ON pairs WHEN NEW.model_id = 4 AND NEW.j = 2"
+                 " BEGIN SELECT RAISE(ABORT, 'injected failure'); END")
+    conn.commit()
+    conn.close()
+    store = ModelStore.open(db, writable=True)
+    with pytest.raises(ModelBaseError, match=r"write failed and was rolled back: injected failure"):
+        store.insert([_model("c"), _model("d", 1.0), _model("e", 2.0)])
+    store.close()
+    store = ModelStore.open(db)
+    assert store.list() == before
+    store.close()
+    conn = sqlite3.connect(db)
+    assert conn.execute("SELECT COUNT(*) FROM pairs").fetchone()[0] == 6
+    assert conn.execute("SELECT COUNT(*) FROM conics").fetchone()[0] == 6
+    conn.close()
+
+
+def test_exception_in_python_mid_write_leaves_nothing(db, monkeypatch):
+    calls = []
+    real = ModelStore._insert_pairs
+
+    def failing(conn, model_id, model):
+        calls.append(model_id)
+        if len(calls) == 2:
+            raise RuntimeError("injected crash")
+        real(conn, model_id, model)
+
+    monkeypatch.setattr(ModelStore, "_insert_pairs", staticmethod(failing))
+    store = ModelStore.open(db, writable=True)
+    with pytest.raises(RuntimeError, match="injected crash"):
+        store.insert([_model("c"), _model("tape", 3.0)], replace=True)
+    assert calls == [3, 4]
+    assert [s.label for s in store.list()] == ["tape", "gasket"]
+    assert store.get("tape").pairs == _model("tape").pairs  # the replaced model is back
+    store.close()
+
+
+# --- refusing bad files, never touching them -----------------------------------
+
+
+@pytest.mark.parametrize("writable", [False, True])
+def test_refuses_garbage_file_and_leaves_it(tmp_path, writable):
+    path = tmp_path / "garbage.sqlite"
+    path.write_bytes(b"this is not a database\n" * 100)
+    digest = _digest(path)
+    with pytest.raises(ModelBaseError, match=r"garbage\.sqlite: not a model base \(not an SQLite database file\)"):
+        ModelStore.open(path, writable=writable)
+    assert _digest(path) == digest
+
+
+@pytest.mark.parametrize("writable", [False, True])
+def test_refuses_truncated_file_and_leaves_it(db, writable):
+    data = db.read_bytes()
+    db.write_bytes(data[: len(data) // 2])
+    digest = _digest(db)
+    with pytest.raises(ModelBaseError, match=r"models\.sqlite: model base is truncated"):
+        ModelStore.open(db, writable=writable)
+    assert _digest(db) == digest
+
+
+def test_refuses_file_shorter_than_the_sqlite_header(tmp_path):
+    path = tmp_path / "short.sqlite"
+    path.write_bytes(b"SQLite format 3\x00" + b"\x10\x00")
+    with pytest.raises(ModelBaseError, match=r"short\.sqlite: model base is truncated \(18 bytes"):
+        ModelStore.open(path, writable=True)
+
+
+def test_refuses_corrupt_pages(db):
+    data = bytearray(db.read_bytes())
+    page = int.from_bytes(data[16:18], "big")
+    data[page + 8: 2 * page] = b"\xa5" * (page - 8)  # scribble over page 2
+    db.write_bytes(bytes(data))
+    digest = _digest(db)
+    with pytest.raises(ModelBaseError, match=r"models\.sqlite: (model base is corrupt|not a usable model base)"):
+        ModelStore.open(db, writable=True)
+    assert _digest(db) == digest
+
+
+@pytest.mark.parametrize("writable", [False, True])
+def test_refuses_newer_schema_and_leaves_it(db, writable):
+    conn = sqlite3.connect(db)
+    conn.execute("INSERT INTO schema_version VALUES (2, 'future')")
+    conn.commit()
+    conn.close()
+    digest = _digest(db)
+    with pytest.raises(ModelBaseError, match=r"schema version 2, newer than this software reads \(1\)"):
+        ModelStore.open(db, writable=writable)
+    assert _digest(db) == digest
+
+
+def test_refuses_another_programs_database(tmp_path):
+    path = tmp_path / "other.sqlite"
+    conn = sqlite3.connect(path)
+    conn.execute("CREATE TABLE photos (id INTEGER)")
+    conn.commit()
+    conn.close()
+    digest = _digest(path)
+    with pytest.raises(ModelBaseError, match=r"other\.sqlite: not a model base \(SQLite application_id 0x0, 1 schema"):
+        ModelStore.open(path, writable=True)
+    assert _digest(path) == digest
+
+
+def test_refuses_missing_file_read_only(tmp_path):
+    with pytest.raises(ModelBaseError, match=r"nothere\.sqlite: model base does not exist"):
+        ModelStore.open(tmp_path / "nothere.sqlite")
+    assert not (tmp_path / "nothere.sqlite").exists()
+
+
+def test_refuses_empty_file_read_only_but_initialises_it_writable(tmp_path):
+    path = tmp_path / "empty.sqlite"
+    path.write_bytes(b"")
+    with pytest.raises(ModelBaseError, match=r"empty\.sqlite: model base is empty; open it writable"):
+        ModelStore.open(path)
+    store = ModelStore.open(path, writable=True)
+    assert store.schema_version == 1 and store.count() == 0
+    store.close()
+
+
+# --- migrations ----------------------------------------------------------------
+
+
+def _v2(conn):
+    conn.execute("ALTER TABLE models ADD COLUMN colour TEXT NOT NULL DEFAULT 'grey'")
+
+
+def test_migration_hook_upgrades_an_old_file_in_place(db, monkeypatch):
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", 2)
+    monkeypatch.setitem(schema.MIGRATIONS, 1, _v2)
+    with pytest.raises(ModelBaseError, match=r"has the older schema version 1; open it writable to create or migrate"):
+        ModelStore.open(db)
+    store = ModelStore.open(db, writable=True)
+    assert store.schema_version == 2 and [s.label for s in store.list()] == ["tape", "gasket"]
+    store.close()
+    conn = sqlite3.connect(db)
+    assert [r[0] for r in conn.execute("SELECT version FROM schema_version ORDER BY version")] == [1, 2]
+    assert conn.execute("SELECT colour FROM models WHERE label = 'tape'").fetchone()[0] == "grey"
+    conn.close()
+    assert ModelStore.open(db).schema_version == 2
+
+
+def test_failed_migration_leaves_the_old_schema(db, monkeypatch):
+    def broken(conn):
+        _v2(conn)
+        conn.execute("UPDATE no_such_table SET x = 1")
+
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", 2)
+    monkeypatch.setitem(schema.MIGRATIONS, 1, broken)
+    with pytest.raises(ModelBaseError, match=r"write failed and was rolled back: no such table: no_such_table"):
+        ModelStore.open(db, writable=True)
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", 1)
+    conn = sqlite3.connect(db)
+    assert [r[0] for r in conn.execute("SELECT version FROM schema_version")] == [1]
+    assert "colour" not in [r[1] for r in conn.execute("PRAGMA table_info(models)")]
+    conn.close()
+
+
+def test_missing_migration_step_is_refused(db, monkeypatch):
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", 3)
+    monkeypatch.setitem(schema.MIGRATIONS, 1, _v2)
+    with pytest.raises(ModelBaseError, match=r"no migration from schema version 2"):
+        ModelStore.open(db, writable=True)
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", 1)
+    assert ModelStore.open(db).schema_version == 1  # step 1 -> 2 was rolled back too
+
+
+# --- read-only mode and concurrency ------------------------------------------------
+
+
+def test_read_only_refuses_writes(db):
+    store = ModelStore.open(db)
+    with pytest.raises(ModelBaseError, match=r"open read-only; writes are refused"):
+        store.insert([_model("new")])
+    with pytest.raises(ModelBaseError, match=r"open read-only; writes are refused"):
+        store.delete("tape")
+    assert store.count() == 2
+    store.close()
+
+
+def test_readers_read_while_a_writer_holds_the_lock_and_a_second_writer_is_refused(db):
+    writer = ModelStore.open(db, writable=True)
+    reader = ModelStore.open(db)
+    second = ModelStore.open(db, writable=True, timeout=0.1)
+    version = reader.data_version()
+    holder = sqlite3.connect(db, isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")
+    holder.execute("DELETE FROM pairs WHERE model_id = 2")
+    with pytest.raises(ModelBaseError, match=r"cannot start a write \(another writer holds the lock\?\)"):
+        second.insert([_model("late")])
+    assert reader.count() == 2 and len(reader.get("gasket").pairs) == 3  # uncommitted change invisible
+    holder.execute("ROLLBACK")
+    holder.close()
+    writer.insert([_model("late")])
+    assert reader.count() == 3 and reader.data_version() != version
+    for s in (writer, reader, second):
+        s.close()
+
+
+def test_closed_store_refuses_use(db):
+    store = ModelStore.open(db)
+    store.close()
+    with pytest.raises(ModelBaseError, match=r"model base is closed"):
+        store.list()
+
+
+# --- rejections of bad arguments --------------------------------------------------
+
+
+def test_get_unknown_model_is_refused(db):
+    store = ModelStore.open(db)
+    with pytest.raises(ModelBaseError, match=r"no model with label 'nope'"):
+        store.get("nope")
+    with pytest.raises(ModelBaseError, match=r"no model with id 99"):
+        store.get(99)
+    store.close()
+
+
+@pytest.mark.parametrize("key", [1.0, None, True])
+def test_rejects_model_key_of_wrong_type(db, key):
+    store = ModelStore.open(db)
+    with pytest.raises(InputError, match=r"a model is named by its id \(int\) or label \(str\)"):
+        store.get(key)
+    store.close()
+
+
+def test_rejects_inconsistent_hand_built_model(tmp_path):
+    good = _model("x")
+    bad = Model(good.label, good.units, good.frame, good.conics, good.pairs[:2], good.provenance)
+    store = ModelStore.open(tmp_path / "m.sqlite", writable=True)
+    with pytest.raises(InputError, match=r"needs one PairInvariants per conic pair"):
+        store.insert([bad])
+    store.close()
+
+
+def test_rejects_hand_built_model_with_bad_tolerance(tmp_path):
+    good = _model("x")
+    pairs = (PairInvariants(0, 1, 1.0, 2.0, 0.0, 0.1),) + good.pairs[1:]
+    bad = Model(good.label, good.units, good.frame, good.conics, pairs, good.provenance)
+    store = ModelStore.open(tmp_path / "m.sqlite", writable=True)
+    with pytest.raises(InputError, match=r"pair \(0, 1\) needs finite invariants and positive tolerances"):
+        store.insert([bad])
+    store.close()
+
+
+def test_rejects_hand_built_model_with_unknown_frame(tmp_path):
+    good = _model("x")
+    bad = Model(good.label, good.units, "world", good.conics, good.pairs, good.provenance)
+    store = ModelStore.open(tmp_path / "m.sqlite", writable=True)
+    with pytest.raises(InputError, match=r"frame must be one of plane, image, got 'world'"):
+        store.insert([bad])
+    store.close()
+
+
+def test_rejects_non_model_record(tmp_path):
+    store = ModelStore.open(tmp_path / "m.sqlite", writable=True)
+    with pytest.raises(InputError, match=r"the model base stores Model records, got dict"):
+        store.insert([{"label": "x"}])
+    store.close()
+
+
+def test_store_module_exports():
+    assert set(store_module.__all__) == {"ModelSummary", "ModelStore"}
