@@ -1,0 +1,255 @@
+"""BagPlayer and ``bag play``: timing, rate, topic filter, start offset, loop, /clock, remap, damage.
+
+Each test plays a short bag (< 0.5 s) into a listener node of its own rclpy
+context on a private ROS domain (``ros_env``).  Timing tolerances are 60 ms:
+enough for a loaded two-core machine, far below the effects measured.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from invariant_recognition.errors import InputError
+from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions, parse_remaps
+from msg_adapters.bag import BagReader, BagWriter
+
+T0 = 1_700_000_000_000_000_000
+STEP_NS = 40_000_000  # 40 ms between messages
+N = 11  # 0.4 s of bag
+TOLERANCE_S = 0.06
+CLI = [sys.executable, "-m", "invariant_recognition"]
+
+
+class Listener:
+    """A node in its own context recording (topic, text, receive time) of String topics and /clock."""
+
+    def __init__(self, topics: list[str], clock: bool = False) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("listener", context=self.context)
+        self.received: list[tuple[str, str, float]] = []
+        self.clock: list[int] = []
+        self._lock = threading.Lock()
+        for topic in topics:
+            self.node.create_subscription(String, topic, self._on(topic), QoSProfile(depth=100))
+        if clock:
+            self.node.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(depth=100))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # context shut down under us
+                return
+
+    def _on(self, topic: str):
+        def callback(msg: String) -> None:
+            with self._lock:
+                self.received.append((topic, msg.data, time.monotonic()))
+        return callback
+
+    def _on_clock(self, msg: Clock) -> None:
+        with self._lock:
+            self.clock.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+
+    def wait_for(self, count: int, timeout: float = 5.0) -> list[tuple[str, str, float]]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and len(self.received) < count:
+            time.sleep(0.01)
+        time.sleep(0.1)  # let stragglers (which would be a bug) arrive
+        with self._lock:
+            return list(self.received)
+
+    def close(self) -> None:
+        self.context.try_shutdown()
+        self._thread.join(timeout=2)
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def listener_factory(ros_env):
+    made: list[Listener] = []
+
+    def make(topics: list[str], clock: bool = False) -> Listener:
+        made.append(Listener(topics, clock))
+        return made[-1]
+
+    yield make
+    for listener in made:
+        listener.close()
+
+
+@pytest.fixture
+def player_node(ros_env):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("player", context=context)
+    yield node
+    node.destroy_node()
+    context.try_shutdown()
+
+
+def make_bag(path: Path, topics=("/a",), n: int = N) -> Path:
+    with BagWriter(path) as bag:
+        for i in range(n):
+            for k, topic in enumerate(topics):
+                bag.write(topic, String(data=f"{topic} {i}"), T0 + i * STEP_NS + k * 1000)
+    return path
+
+
+def _play(node, bag: Path, **options):
+    player = BagPlayer(node, BagReader(bag, on_damage="stop"), PlayOptions(wait_for_subscribers=1, **options))
+    return player.play()
+
+
+def _span(received) -> float:
+    return received[-1][2] - received[0][2]
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.0])
+def test_rate_scales_the_recorded_timing(tmp_path, listener_factory, player_node, rate):
+    bag = make_bag(tmp_path / "timing.mcap")
+    listener = listener_factory(["/a"])
+    result = _play(player_node, bag, rate=rate)
+    got = listener.wait_for(N)
+    assert [text for _, text, _ in got] == [f"/a {i}" for i in range(N)]
+    assert result.published == N and result.damage is None
+    expected = (N - 1) * STEP_NS / 1e9 / rate
+    assert abs(_span(got) - expected) < TOLERANCE_S, (_span(got), expected)
+
+
+def test_topics_filter_and_remap(tmp_path, listener_factory, player_node):
+    bag = make_bag(tmp_path / "two.mcap", topics=("/a", "/b"), n=4)
+    listener = listener_factory(["/a", "/b", "/renamed"])
+    result = _play(player_node, bag, topics=["b"], remap=parse_remaps(["/b:=/renamed"]))
+    got = listener.wait_for(4)
+    assert [(topic, text) for topic, text, _ in got] == [("/renamed", f"/b {i}") for i in range(4)]
+    assert result.per_topic == {"/b": 4}
+
+
+def test_start_offset_skips_the_beginning(tmp_path, listener_factory, player_node):
+    bag = make_bag(tmp_path / "offset.mcap")
+    listener = listener_factory(["/a"])
+    started = time.monotonic()
+    _play(player_node, bag, start_offset_s=0.2)  # messages 5..10 remain
+    got = listener.wait_for(6)
+    assert [text for _, text, _ in got] == [f"/a {i}" for i in range(5, N)]
+    # The offset is skipped, not waited: message 5 comes at once, the rest 40 ms apart.
+    assert got[0][2] - started < 1.0
+    assert abs(_span(got) - 5 * STEP_NS / 1e9) < TOLERANCE_S
+
+
+def test_bounded_loop_plays_every_pass(tmp_path, listener_factory, player_node):
+    bag = make_bag(tmp_path / "loop.mcap", n=3)
+    listener = listener_factory(["/a"])
+    result = _play(player_node, bag, loop=True, max_loops=3, rate=4.0)
+    got = listener.wait_for(9)
+    assert [text for _, text, _ in got] == [f"/a {i}" for i in range(3)] * 3
+    assert (result.loops, result.published) == (3, 9)
+
+
+def test_clock_follows_bag_time(tmp_path, listener_factory, player_node):
+    bag = make_bag(tmp_path / "clock.mcap")
+    listener = listener_factory(["/a"], clock=True)
+    result = _play(player_node, bag, clock_hz=100.0)
+    listener.wait_for(N)
+    clock = list(listener.clock)
+    # At 100 Hz for 0.4 s plus one stamp per message: well over 30 clock messages, all in the bag's range.
+    assert result.clock_messages >= 30 and len(clock) >= 30
+    assert clock == sorted(clock)
+    assert T0 <= clock[0] and clock[-1] <= T0 + (N - 1) * STEP_NS
+    assert clock[-1] == T0 + (N - 1) * STEP_NS
+
+
+def test_truncated_bag_plays_the_readable_part(tmp_path, listener_factory, player_node):
+    bag = tmp_path / "long.mcap"
+    with BagWriter(bag, chunk_size=200) as writer:
+        for i in range(40):
+            writer.write("/a", String(data=f"/a {i}"), T0 + i * 1_000_000)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bag.read_bytes()[: bag.stat().st_size // 2])
+    listener = listener_factory(["/a"])
+    result = _play(player_node, cut)
+    got = listener.wait_for(40, timeout=1.0)
+    assert 0 < result.published < 40
+    assert [text for _, text, _ in got] == [f"/a {i}" for i in range(result.published)]
+    assert result.damage is not None and "truncated" in result.damage
+
+
+def test_bad_rate_is_refused():
+    with pytest.raises(InputError, match="rate must be > 0, got 0"):
+        PlayOptions(rate=0)
+
+
+def test_negative_offset_is_refused():
+    with pytest.raises(InputError, match="start offset must be >= 0 s, got -1"):
+        PlayOptions(start_offset_s=-1)
+
+
+def test_negative_delay_is_refused():
+    with pytest.raises(InputError, match="delay and settle time must be >= 0 s, got -0.5"):
+        PlayOptions(delay_s=-0.5)
+
+
+def test_bad_clock_rate_is_refused():
+    with pytest.raises(InputError, match="clock rate must be > 0 Hz"):
+        PlayOptions(clock_hz=0)
+
+
+def test_bad_remap_is_refused():
+    with pytest.raises(InputError, match="remap rule must be old:=new, got '/a=/b'"):
+        parse_remaps(["/a=/b"])
+
+
+def test_cli_plays_a_rosbags_written_bag(tmp_path, listener_factory, ros_env):
+    """A bag written by rosbags' own rosbag2 writer (a bag directory) plays through ``bag play``."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag_dir = tmp_path / "from_rosbags"
+    with Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
+        for i in range(5):
+            data = store.serialize_cdr(store.types["std_msgs/msg/String"](data=f"rosbags {i}"), "std_msgs/msg/String")
+            writer.write(conn, T0 + i * 10_000_000, data)
+    listener = listener_factory(["/chatter"])
+    proc = subprocess.run(CLI + ["bag", "play", str(bag_dir), "--wait-for-subscribers", "1"],
+                          env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    assert "published 5 messages" in proc.stdout
+    assert [text for _, text, _ in listener.wait_for(5)] == [f"rosbags {i}" for i in range(5)]
+
+
+def test_cli_reports_a_truncated_bag_and_exits_non_zero(tmp_path, ros_env):
+    bag = make_bag(tmp_path / "whole.mcap", n=3)
+    cut = tmp_path / "half.mcap"
+    cut.write_bytes(bag.read_bytes()[:-100])
+    proc = subprocess.run(CLI + ["bag", "play", str(cut)], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 1
+    assert "published 3 messages" in proc.stdout
+    assert f"{cut}: damaged bag played up to the damage" in proc.stderr
+
+
+def test_cli_refuses_a_garbage_file(tmp_path, ros_env):
+    path = tmp_path / "garbage.mcap"
+    path.write_bytes(os.urandom(100))
+    proc = subprocess.run(CLI + ["bag", "play", str(path)], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert f"error: {path}: not an MCAP bag" in proc.stderr
