@@ -136,19 +136,34 @@ def to_grey_levels(image: np.ndarray) -> np.ndarray:
     return out
 
 
-def estimate_noise(grey: np.ndarray) -> float:
+def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
     """Std of additive white noise in ``grey`` (Immerkaer 1996), grey levels.
 
     Uses the mean absolute response to the difference of two Laplacians,
     which cancels locally linear image content; edges inflate it slightly.
+    For speed, at most ``max_rows`` rows are used, in four bands spread over
+    the image (the noise of a camera is the same everywhere).
     """
     h, w = grey.shape
     if h < 3 or w < 3:
         return 0.0
     kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
-    resp = cv2.filter2D(grey, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)
-    inner = np.abs(resp[1:-1, 1:-1])
-    return float(math.sqrt(math.pi / 2.0) * float(inner.mean(dtype=np.float64)) / 6.0)
+    if h > max_rows:
+        band = max(max_rows // 4, 3)
+        starts = np.linspace(0, h - band, 4).astype(int)
+        rows = np.concatenate([np.arange(s, s + band) for s in starts])
+        parts = [grey[s : s + band] for s in starts]
+    else:
+        rows = None
+        parts = [grey]
+    total, count = 0.0, 0
+    for part in parts:
+        resp = cv2.filter2D(part, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)
+        inner = np.abs(resp[1:-1, 1:-1])
+        total += float(inner.sum(dtype=np.float64))
+        count += inner.size
+    del rows
+    return float(math.sqrt(math.pi / 2.0) * total / count / 6.0)
 
 
 def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels:
@@ -164,22 +179,25 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
         smooth = cv2.GaussianBlur(grey, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     else:
         smooth = grey
-    # Sobel 3x3 is 8x the derivative in grey levels per pixel.
-    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, scale=1.0 / 8.0, borderType=cv2.BORDER_REPLICATE)
-    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, scale=1.0 / 8.0, borderType=cv2.BORDER_REPLICATE)
+    # Sobel 3x3 is 8x the derivative; store 1/_GRAD_SCALE grey levels per px
+    # in int16 (rounded, saturated) for Canny and the sub-pixel step alike.
+    scale = _GRAD_SCALE / 8.0
+    dx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0, ksize=3, scale=scale, borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1, ksize=3, scale=scale, borderType=cv2.BORDER_REPLICATE)
     noise = estimate_noise(grey)
     grad_noise = noise * _gradient_noise_gain(sigma)
     low = max(params.low_floor, params.low_noise_factor * grad_noise)
     high = max(params.high_floor, params.high_noise_factor * grad_noise)
-    dx = np.clip(np.rint(gx * _GRAD_SCALE), -32767, 32767).astype(np.int16)
-    dy = np.clip(np.rint(gy * _GRAD_SCALE), -32767, 32767).astype(np.int16)
     edges = cv2.Canny(dx, dy, low * _GRAD_SCALE, high * _GRAD_SCALE, L2gradient=True)
     # Keep a one-pixel frame clear so every edgel has both neighbours.
     edges[0, :] = edges[-1, :] = 0
     edges[:, 0] = edges[:, -1] = 0
-    ys, xs = np.nonzero(edges)
-    mag = cv2.magnitude(gx, gy)
-    positions, normals, magnitude = _subpixel(xs, ys, gx, gy, mag)
+    found = cv2.findNonZero(edges)
+    if found is None:
+        xs = ys = np.zeros(0, dtype=np.intp)
+    else:
+        xs, ys = found[:, 0, 0].astype(np.intp), found[:, 0, 1].astype(np.intp)
+    positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
     index_map = np.full((h, w), -1, dtype=np.int32)
     index_map[ys, xs] = np.arange(len(xs), dtype=np.int32)
     return Edgels(
@@ -219,33 +237,40 @@ def _gradient_noise_gain(sigma: float) -> float:
 
 
 def _subpixel(
-    xs: np.ndarray, ys: np.ndarray, gx: np.ndarray, gy: np.ndarray, mag: np.ndarray
+    xs: np.ndarray, ys: np.ndarray, dx: np.ndarray, dy: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel positions, unit normals and magnitudes at edge pixels ``(xs, ys)``.
 
-    The magnitude is sampled (bilinearly) one pixel either side of the edge
+    ``dx, dy``: int16 gradients in 1/_GRAD_SCALE grey levels per px.  The
+    magnitude is sampled (bilinearly) one pixel either side of the edge
     pixel along the gradient direction; the vertex of the parabola through
     the three samples is the sub-pixel position (offset clipped to +-0.5 px).
     """
-    gxe = gx[ys, xs].astype(np.float64)
-    gye = gy[ys, xs].astype(np.float64)
-    m0 = mag[ys, xs].astype(np.float64)
+    gxe = dx[ys, xs].astype(np.float64)
+    gye = dy[ys, xs].astype(np.float64)
+    m0 = np.hypot(gxe, gye)
     normals = np.column_stack([gxe, gye]) / np.maximum(m0, 1e-12)[:, None]
     centres = np.column_stack([xs, ys]).astype(np.float64)
-    m_minus = _bilinear(mag, centres - normals)
-    m_plus = _bilinear(mag, centres + normals)
+    m_minus = _bilinear_magnitude(dx, dy, centres - normals)
+    m_plus = _bilinear_magnitude(dx, dy, centres + normals)
     denom = m_minus - 2.0 * m0 + m_plus
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom < 0, 0.5 * (m_minus - m_plus) / denom, 0.0)
     offset = np.clip(offset, -0.5, 0.5)
-    return centres + offset[:, None] * normals, normals, m0
+    return centres + offset[:, None] * normals, normals, m0 / _GRAD_SCALE
 
 
-def _bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Bilinear samples of float32 ``field`` at (n, 2) points ``(x, y)``."""
-    if len(points) == 0:
-        return np.zeros(0)
-    map_x = points[:, 0].astype(np.float32).reshape(-1, 1)
-    map_y = points[:, 1].astype(np.float32).reshape(-1, 1)
-    out = cv2.remap(field, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.ravel().astype(np.float64)
+def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``hypot(dx, dy)`` at (n, 2) points ``(x, y)`` (inside the frame)."""
+    h, w = dx.shape
+    x = np.clip(points[:, 0], 0, w - 1.000001)
+    y = np.clip(points[:, 1], 0, h - 1.000001)
+    x0 = x.astype(np.intp)
+    y0 = y.astype(np.intp)
+    fx, fy = x - x0, y - y0
+    out = np.zeros(len(points))
+    for oy, ox, wgt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)), (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
+        gx = dx[y0 + oy, x0 + ox].astype(np.float64)
+        gy = dy[y0 + oy, x0 + ox].astype(np.float64)
+        out += wgt * np.hypot(gx, gy)
+    return out

@@ -1,0 +1,335 @@
+"""Conic detector: image -> edges -> curves -> conics (Forsyth et al. §III-A/B).
+
+:func:`detect_conics` runs the signal flow of §III-A on one grey image:
+
+1. Canny edges with sub-pixel edgels (:mod:`.edges`);
+2. edgel chains with drop-outs repaired (:mod:`.curves`);
+3. edgels undistorted with the camera's lens model when ``intrinsics`` has
+   distortion, so conics are in *undistorted* pixels;
+4. per chain, straight and short chains are dropped; a conic is fitted
+   (:func:`.fitting.fit_conic`); if the chain is not an exact conic it is
+   broken at sharp corners and each piece is tried as an exact conic;
+   chains that are not exact conics are represented by the affine-invariant
+   fit of §III-B (``kind="invariant_fit"``) when ``params.invariant_fits``;
+5. exact conics that are the same curve seen in several chains (an ellipse
+   cut by a crossing edge) are merged when their union is still exact.
+
+All coordinates are pixels with pixel centres at integer coordinates, x
+right, y down.  Conic matrices are 3x3 symmetric at unit Frobenius norm.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Intrinsics
+from .conic import Ellipse, matrix_to_ellipse
+from .curves import CurveChains, CurveParams, is_straight, link_edgels, split_at_corners
+from .edges import EdgeParams, Edgels, detect_edges
+from .errors import CalibrationError, GeometryError, InputError
+from .fitting import ConicFit, FitParams, coefficient_covariance, fit_conic, fit_invariant, is_exact
+
+__all__ = ["DetectorParams", "FittedConic", "ConicDetections", "detect_conics", "KINDS"]
+
+#: Values of :attr:`FittedConic.kind`.
+KINDS = ("exact", "invariant_fit")
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Parameters of :func:`detect_conics`.
+
+    ``edges``, ``curves``, ``fit``: parameters of the stages (see
+    :class:`~.edges.EdgeParams`, :class:`~.curves.CurveParams`,
+    :class:`~.fitting.FitParams`; units there).  ``min_side``: images with a
+    side shorter than this many px give an empty result.  ``max_pixels``:
+    images with more pixels raise :class:`InputError` (default 4096 x 4096).
+    ``invariant_fits``: pass curves that are not exact conics on as
+    affine-invariant fits (``kind="invariant_fit"``).  ``merge_duplicates``:
+    merge exact conics found in several chains of the same curve.
+    """
+
+    edges: EdgeParams = field(default_factory=EdgeParams)
+    curves: CurveParams = field(default_factory=CurveParams)
+    fit: FitParams = field(default_factory=FitParams)
+    min_side: int = 16
+    max_pixels: int = 4096 * 4096
+    invariant_fits: bool = True
+    merge_duplicates: bool = True
+
+    def __post_init__(self) -> None:
+        if self.min_side < 3:
+            raise InputError(f"min_side must be >= 3 px, got {self.min_side}")
+        if self.max_pixels < self.min_side**2:
+            raise InputError(f"max_pixels must be >= min_side^2, got {self.max_pixels}")
+
+
+@dataclass(frozen=True)
+class FittedConic:
+    """One conic found in an image.
+
+    ``matrix``: (3, 3) symmetric, unit Frobenius norm, undistorted pixels.
+    ``ellipse``: its geometric parameters when it is a real ellipse, else
+    None.  ``rms``: geometric RMS residual of the fit, px.  ``support``:
+    edgels used.  ``curve_id``: the curve (see :class:`ConicDetections`) it
+    was fitted to.  ``kind``: ``"exact"`` (passed the exactness test of
+    §III-A) or ``"invariant_fit"`` (a general curve represented by its
+    affine-invariant conic, §III-B).  ``covariance``: (6, 6) first-order
+    covariance of ``conic_to_coefficients(matrix)``.  ``method``: the fitting
+    method used; ``eigen_ratio``: the scatter-matrix eigenvalue ratio.
+    """
+
+    matrix: np.ndarray
+    ellipse: Ellipse | None
+    rms: float
+    support: int
+    curve_id: int
+    kind: str
+    covariance: np.ndarray
+    method: str = ""
+    eigen_ratio: float = float("nan")
+
+
+@dataclass(frozen=True)
+class ConicDetections:
+    """Result of :func:`detect_conics` for one image.
+
+    ``conics``: the fitted conics.  ``edgels``: (n, 2) float64 sub-pixel
+    edge positions in undistorted pixels (all edgels of the image).
+    ``edgel_curve``: (n,) int32, the curve id of each edgel (-1: on no
+    fitted curve; for edgels on both a chain and one of its pieces, the
+    piece).  ``curve_offsets``, ``curve_edgels``: curve ``k`` is the ordered
+    edgel list ``curve_edgels[curve_offsets[k]:curve_offsets[k + 1]]``
+    (indices into ``edgels``).  ``timings_ms``: wall time per stage, ms
+    (``edges``, ``curves``, ``undistort``, ``fits``, ``total``).
+    ``image_shape``: (h, w) of the input.
+    """
+
+    conics: list[FittedConic]
+    edgels: np.ndarray
+    edgel_curve: np.ndarray
+    curve_offsets: np.ndarray
+    curve_edgels: np.ndarray
+    timings_ms: dict[str, float]
+    image_shape: tuple[int, int]
+
+    def curve_points(self, curve_id: int) -> np.ndarray:
+        """(m, 2) undistorted edgel positions of curve ``curve_id``, in order."""
+        if not 0 <= curve_id < len(self.curve_offsets) - 1:
+            raise InputError(f"no curve {curve_id}; there are {len(self.curve_offsets) - 1}")
+        idx = self.curve_edgels[self.curve_offsets[curve_id] : self.curve_offsets[curve_id + 1]]
+        return self.edgels[idx]
+
+    @property
+    def exact(self) -> list[FittedConic]:
+        """The conics that passed the exactness test."""
+        return [c for c in self.conics if c.kind == "exact"]
+
+
+def detect_conics(
+    image: np.ndarray, intrinsics: Intrinsics | None = None, params: DetectorParams | None = None
+) -> ConicDetections:
+    """Find conics in a grey ``image`` (uint8, uint16 or float; (h, w) or (h, w, 1)).
+
+    ``intrinsics``: when given and distorting, edgels are undistorted
+    before fitting; its size must match the image.  Constant and tiny
+    images give an empty result; empty, NaN-laden, colour, oversized or
+    wrongly typed images raise :class:`InputError`.
+    """
+    params = DetectorParams() if params is None else params
+    t0 = time.perf_counter()
+    shape = _check_shape(image, params)
+    if intrinsics is not None and (intrinsics.width, intrinsics.height) != (shape[1], shape[0]):
+        raise CalibrationError(
+            f"calibration is for {intrinsics.width}x{intrinsics.height} px, image is {shape[1]}x{shape[0]}"
+        )
+    if min(shape) < params.min_side:
+        return _empty(shape, {"total": (time.perf_counter() - t0) * 1e3})
+    edgels = detect_edges(image, params.edges)
+    t1 = time.perf_counter()
+    chains = link_edgels(edgels, params.curves)
+    t2 = time.perf_counter()
+    positions = edgels.positions
+    if intrinsics is not None and intrinsics.has_distortion and len(positions):
+        positions = intrinsics.undistort_points(positions)
+    t3 = time.perf_counter()
+    builder = _Builder(positions)
+    _fit_chains(edgels, chains, positions, params, builder)
+    if params.merge_duplicates:
+        builder.merge_duplicates(params.fit)
+    t4 = time.perf_counter()
+    timings = {
+        "edges": (t1 - t0) * 1e3,
+        "curves": (t2 - t1) * 1e3,
+        "undistort": (t3 - t2) * 1e3,
+        "fits": (t4 - t3) * 1e3,
+        "total": (t4 - t0) * 1e3,
+    }
+    return builder.result(shape, timings)
+
+
+def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:
+    arr = np.asarray(image)
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim != 2:
+        raise InputError(f"expected a grey image of shape (h, w), got shape {arr.shape}")
+    if arr.size == 0:
+        raise InputError(f"image is empty (shape {arr.shape})")
+    if arr.size > params.max_pixels:
+        raise InputError(
+            f"image of {arr.shape[1]}x{arr.shape[0]} px exceeds max_pixels={params.max_pixels}"
+        )
+    if arr.dtype != np.uint8 and arr.dtype != np.uint16 and arr.dtype.kind != "f":
+        raise InputError(f"image dtype must be uint8, uint16 or float, got {arr.dtype}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        raise InputError(f"image has {int(np.count_nonzero(~np.isfinite(arr)))} NaN or infinite pixels")
+    return int(arr.shape[0]), int(arr.shape[1])
+
+
+def _fit_chains(
+    edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: "_Builder"
+) -> None:
+    min_len = params.curves.min_length
+    lengths = chains.lengths()
+    for k in np.nonzero(lengths >= min_len)[0]:
+        idx = chains.chain(int(k))
+        pts = positions[idx]
+        if is_straight(pts, params.curves):
+            continue
+        fit = _try_fit(pts, params.fit)
+        if fit is not None and is_exact(fit, params.fit):
+            builder.add(idx, fit, "exact")
+            continue
+        pieces = split_at_corners(edgels.pixels[idx], bool(chains.closed[k]), params.curves)
+        if len(pieces) > 1:
+            for piece in pieces:
+                if len(piece) < min_len:
+                    continue
+                sub = idx[piece]
+                sub_pts = positions[sub]
+                if is_straight(sub_pts, params.curves):
+                    continue
+                sub_fit = _try_fit(sub_pts, params.fit)
+                if sub_fit is not None and is_exact(sub_fit, params.fit):
+                    builder.add(sub, sub_fit, "exact")
+        if params.invariant_fits:
+            try:
+                builder.add(idx, fit_invariant(pts, covariance=False), "invariant_fit", finest=False)
+            except GeometryError:
+                pass
+
+
+def _try_fit(pts: np.ndarray, params: FitParams) -> ConicFit | None:
+    try:
+        return fit_conic(pts, params, covariance=False)
+    except GeometryError:
+        return None
+
+
+class _Builder:
+    """Collects curves and conics; assigns curve ids."""
+
+    def __init__(self, positions: np.ndarray) -> None:
+        self.positions = positions
+        self.curves: list[np.ndarray] = []
+        self.fits: list[tuple[ConicFit, str, int]] = []
+        self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
+
+    def add(self, idx: np.ndarray, fit: ConicFit, kind: str, finest: bool = True) -> None:
+        cid = len(self.curves)
+        self.curves.append(idx)
+        self.fits.append((fit, kind, cid))
+        if finest:
+            self.edgel_curve[idx] = cid
+        else:
+            unset = self.edgel_curve[idx] < 0
+            self.edgel_curve[idx[unset]] = cid
+
+    def merge_duplicates(self, params: FitParams) -> None:
+        """Merge exact ellipses of the same curve found in different chains."""
+        changed = True
+        while changed:
+            changed = False
+            exact = [i for i, (f, kind, _) in enumerate(self.fits) if kind == "exact"]
+            ells = {i: _ellipse_or_none(self.fits[i][0].matrix) for i in exact}
+            for ai, i in enumerate(exact):
+                for j in exact[ai + 1 :]:
+                    if not _similar(ells[i], ells[j]):
+                        continue
+                    idx = np.concatenate([self.curves[self.fits[i][2]], self.curves[self.fits[j][2]]])
+                    fit = _try_fit(self.positions[idx], params)
+                    if fit is None or not is_exact(fit, params):
+                        continue
+                    cid = len(self.curves)
+                    self.curves.append(idx)
+                    self.edgel_curve[idx] = cid
+                    self.fits = [f for n, f in enumerate(self.fits) if n not in (i, j)]
+                    self.fits.append((fit, "exact", cid))
+                    changed = True
+                    break
+                if changed:
+                    break
+
+    def result(self, shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
+        lengths = np.array([len(c) for c in self.curves], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        flat = np.concatenate(self.curves).astype(np.int32) if self.curves else np.zeros(0, dtype=np.int32)
+        conics = [
+            FittedConic(
+                matrix=f.matrix,
+                ellipse=_ellipse_or_none(f.matrix),
+                rms=f.rms,
+                support=f.support,
+                curve_id=cid,
+                kind=kind,
+                covariance=coefficient_covariance(f.matrix, self.positions[self.curves[cid]], f.rms),
+                method=f.method,
+                eigen_ratio=f.eigen_ratio,
+            )
+            for f, kind, cid in self.fits
+        ]
+        return ConicDetections(
+            conics=conics,
+            edgels=np.asarray(self.positions, dtype=np.float64),
+            edgel_curve=self.edgel_curve,
+            curve_offsets=offsets,
+            curve_edgels=flat,
+            timings_ms=timings,
+            image_shape=shape,
+        )
+
+
+def _ellipse_or_none(matrix: np.ndarray) -> Ellipse | None:
+    try:
+        return matrix_to_ellipse(matrix)
+    except GeometryError:
+        return None
+
+
+def _similar(e1: Ellipse | None, e2: Ellipse | None) -> bool:
+    """Same ellipse to within 10 % of the minor axis in centre and axes."""
+    if e1 is None or e2 is None:
+        return False
+    tol = 0.1 * min(e1.b, e2.b)
+    return (
+        math.hypot(e1.cx - e2.cx, e1.cy - e2.cy) <= max(tol, 1.0)
+        and abs(e1.a - e2.a) <= max(tol, 1.0)
+        and abs(e1.b - e2.b) <= max(tol, 1.0)
+    )
+
+
+def _empty(shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
+    return ConicDetections(
+        conics=[],
+        edgels=np.zeros((0, 2)),
+        edgel_curve=np.zeros(0, dtype=np.int32),
+        curve_offsets=np.zeros(1, dtype=np.int64),
+        curve_edgels=np.zeros(0, dtype=np.int32),
+        timings_ms=timings,
+        image_shape=shape,
+    )
