@@ -1,0 +1,43 @@
+"""Synthetic scenes with exact ground truth (core: numpy and OpenCV only).
+
+What a calibrated pinhole camera (:class:`~invariant_recognition.camera.Intrinsics`)
+sees of planar cards carrying conics and other curves, and of 3-D objects
+made of rigidly joined cards, over textured clutter — with the exact pose,
+homography, image conics and visibility of everything drawn.
+
+Modules: :mod:`.pose` (rigid poses, slant/tilt), :mod:`.shapes` (what is
+printed on a card), :mod:`.cards` (cards, 3-D objects), :mod:`.catalogue`
+(the named labels, gaskets and objects, and their models), :mod:`.background`,
+:mod:`.raster` (image formation), :mod:`.trajectory` (random views, camera
+paths), :mod:`.ground_truth`, :mod:`.scene` (rendering a frame).
+"""
+
+from .background import BACKGROUNDS, ClutterBackground, UniformBackground, make_background
+from .cards import Card, Face, RigidObject
+from .catalogue import (
+    GASKET_NAMES,
+    LABEL_NAMES,
+    MODEL_BASE_15,
+    OBJECT_NAMES,
+    catalogue_cards,
+    catalogue_item,
+    catalogue_names,
+    model_specs,
+)
+from .ground_truth import CardTruth, ConicTruth, FrameTruth, ObjectTruth, PoseTruth
+from .pose import Pose, plane_angles, plane_homography, pose_from_plane_angles
+from .raster import ENCODINGS
+from .scene import Placement, RenderedFrame, RenderSettings, frame_stamp_ns, render_frame, still_scenes, trajectory_scenes
+from .trajectory import fly_by, look_at, orbit, random_view
+
+__all__ = [
+    "BACKGROUNDS", "ClutterBackground", "UniformBackground", "make_background",
+    "Card", "Face", "RigidObject",
+    "GASKET_NAMES", "LABEL_NAMES", "MODEL_BASE_15", "OBJECT_NAMES",
+    "catalogue_cards", "catalogue_item", "catalogue_names", "model_specs",
+    "CardTruth", "ConicTruth", "FrameTruth", "ObjectTruth", "PoseTruth",
+    "Pose", "plane_angles", "plane_homography", "pose_from_plane_angles",
+    "ENCODINGS",
+    "Placement", "RenderedFrame", "RenderSettings", "frame_stamp_ns", "render_frame", "still_scenes", "trajectory_scenes",
+    "fly_by", "look_at", "orbit", "random_view",
+]
