@@ -20,9 +20,10 @@ conic resolves it: only the true plane maps its image onto a curve of the
 right shape (a circle, or the model conic's axes when those are known).
 
 Frames of the returned poses: ``t`` is the circle centre (metres), the plane
-Z axis is the normal pointing towards the camera, and X is the camera x
+Z axis is the normal pointing away from the camera, and X is the camera x
 axis projected onto the plane (the in-plane rotation of a circle is not
-observable); ``Y = Z x X``.  ``residual`` is 0: a circle fits its ellipse
+observable); ``Y = Z x X``.  A circle seen head-on has ``R = I``, as in
+:mod:`invariant_recognition.render`.  ``residual`` is 0: a circle fits its ellipse
 exactly, so the fit does not rank the two solutions.
 """
 
@@ -59,7 +60,9 @@ class CirclePose:
     consistency: tuple[float, ...] = ()
 
 
-def circle_poses(K: np.ndarray, image_conic: np.ndarray, radius: float, scale: float = 1.0) -> tuple[PlanePose, PlanePose]:
+def circle_poses(
+    K: np.ndarray, image_conic: np.ndarray, radius: float, scale: float = 1.0
+) -> tuple[PlanePose, PlanePose]:
     """Both planes (module docstring) that see a circle of ``radius`` as ``image_conic``.
 
     ``K``: 3x3 camera matrix, pixels; ``image_conic``: 3x3 ellipse matrix in
@@ -91,7 +94,7 @@ def circle_poses(K: np.ndarray, image_conic: np.ndarray, radius: float, scale: f
         centre = depth * away - depth * sin * cos * (lam_a - lam_c) / lam_b * along
         if centre[2] <= 0:
             raise GeometryError(f"circle centre {centre.tolist()} is not in front of the camera")
-        poses.append(PlanePose.from_rt(circle_frame(-away), centre, 0.0))
+        poses.append(PlanePose.from_rt(circle_frame(away), centre, 0.0))
     return poses[0], poses[1]
 
 

@@ -21,7 +21,7 @@ the distance (from the known sizes) and, for ellipses, the in-plane rotation
 up to a half turn (both returned); for circles the in-plane rotation is not
 observable and is set by the convention of :mod:`.circle`, whose two
 solutions seed the fit (the second circle then decides between them).  The
-fallback reports poses whose plane Z axis points towards the camera.  Concentric
+fallback reports poses whose plane Z axis points away from the camera.  Concentric
 ellipses that are not homothetic have a full pencil and take the general
 route.
 """
@@ -185,17 +185,20 @@ def pose_from_conic_pair(
 
 
 def _rank(score: float, rot: np.ndarray, trans: np.ndarray) -> float:
-    """Sort key: the score, doubled for frames whose Z axis points away from the camera.
+    """Sort key: the score, doubled for frames whose Z axis points towards the camera.
 
     A model with a mirror symmetry is explained equally well by a frame seen
-    from its back; the convention (DESIGN.md) prefers the front.
+    from its back; the convention (as in :mod:`invariant_recognition.render`:
+    a card seen head-on with its X along the image x axis has ``R = I``)
+    prefers the plane's Z axis pointing away from the camera.
     """
-    facing = float(rot[:, 2] @ trans) < 0
-    return score if facing else 2 * score + 1e-12
+    front = float(rot[:, 2] @ trans) > 0
+    return score if front else 2 * score + 1e-12
 
 
 def _same(a: tuple[float, np.ndarray, np.ndarray], b: tuple[float, np.ndarray, np.ndarray]) -> bool:
-    return rotation_angle(a[1], b[1]) < _SAME_ROTATION and np.linalg.norm(a[2] - b[2]) < _SAME_TRANSLATION * np.linalg.norm(b[2])
+    close_t = np.linalg.norm(a[2] - b[2]) < _SAME_TRANSLATION * np.linalg.norm(b[2])
+    return bool(close_t) and rotation_angle(a[1], b[1]) < _SAME_ROTATION
 
 
 def _checked_pair(conics: Sequence[np.ndarray], which: str) -> tuple[np.ndarray, np.ndarray]:
@@ -235,7 +238,7 @@ def _is_circle(conic: np.ndarray) -> bool:
 def _concentric_candidates(
     model: tuple[np.ndarray, np.ndarray], image_n: tuple[np.ndarray, np.ndarray]
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Poses from a concentric homothetic pair (module docstring), Z towards the camera."""
+    """Poses from concentric homothetic ellipses (module docstring), Z away from the camera."""
     q1, q2 = image_n
     vals, vecs = np.linalg.eig(np.linalg.solve(q1, q2))
     vals = vals.real
@@ -244,28 +247,22 @@ def _concentric_candidates(
     spread = [abs(vals[i] - vals[(i + 1) % 3]) + abs(vals[i] - vals[(i + 2) % 3]) for i in range(3)]
     centre = vecs[:, int(np.argmax(spread))].real
     centre = centre / centre[2]
-    normal = q1 @ centre
-    normal /= np.linalg.norm(normal)
-    if normal @ centre > 0:  # Z towards the camera: n . P < 0 for plane points
-        normal = -normal
-    e3 = -normal
-    e1 = np.array([1.0, 0.0, 0.0]) - e3[0] * e3
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.array([0.0, 1.0, 0.0]) - e3[1] * e3
-    e1 /= np.linalg.norm(e1)
-    rv = np.column_stack([e1, np.cross(e3, e1), e3])
+    away = q1 @ centre
+    away /= np.linalg.norm(away)
+    if away @ centre < 0:  # Z away from the camera: n . P > 0 for plane points
+        away = -away
+    rv = circle_frame(away)  # virtual camera looking straight at the plane
     virtual = [matrix_to_ellipse(rv.T @ q @ rv) for q in image_n]
     models = [matrix_to_ellipse(c) for c in model]
     depth = float(np.mean([math.sqrt(m.a * m.b / (v.a * v.b)) for m, v in zip(models, virtual)]))
-    theta0 = virtual[0].theta + models[0].theta
-    turns = [0.0] if _is_circle(model[0]) else [0.0, math.pi]
-    if _is_circle(model[0]):
-        theta0 = 0.0
+    # Seen head-on the model is rotated by theta and scaled by 1/depth:
+    # the major axis angle adds theta, up to the ellipse's half turn.
+    theta0 = virtual[0].theta - models[0].theta
     out = []
-    for extra in turns:
-        c, s = math.cos(theta0 + extra), math.sin(theta0 + extra)
-        flip = np.array([[c, s], [s, -c]])
-        txy = depth * np.array([virtual[0].cx, virtual[0].cy]) - flip @ np.array([models[0].cx, models[0].cy])
-        rot = rv @ np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+    for theta in (theta0, theta0 + math.pi):
+        c, s = math.cos(theta), math.sin(theta)
+        spin = np.array([[c, -s], [s, c]])
+        txy = depth * np.array([virtual[0].cx, virtual[0].cy]) - spin @ np.array([models[0].cx, models[0].cy])
+        rot = rv @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         out.append((rot, rv @ np.array([txy[0], txy[1], depth])))
     return out
