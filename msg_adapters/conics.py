@@ -1,0 +1,210 @@
+"""The conic detector's tables as ``sensor_msgs/PointCloud2``: ``conics`` and ``~/edges``.
+
+``conics`` — one row per fitted conic, under the image's header.  The fields
+of DESIGN.md come first, then two this package adds so the descriptor stage
+downstream computes exactly what the one-process pipeline computes:
+
+=========  =========  =====================================================
+field      type       meaning
+=========  =========  =====================================================
+x, y, z    float32    centre of the conic, px (z = 0), for viewers; NaN
+                      when the conic has no finite centre
+a … f      float64    ``a u² + b uv + c v² + d u + e v + f = 0``, undistorted
+                      pixels, pixel centres at integer coordinates (OpenCV);
+                      the matrix ``[[a, b/2, d/2], [b/2, c, e/2], [d/2, e/2, f]]``
+                      has unit Frobenius norm
+rms        float32    geometric RMS residual of the fit, px
+support    uint32     edgels used by the fit
+curve_id   uint32     the curve the conic was fitted to
+kind       uint8      1 = exact conic (§III-A), 2 = invariant fit of a
+                      general curve (§III-B)
+cov        float64×21 upper triangle, row by row, of the 6×6 first-order
+                      covariance of ``(a, b, c, d, e, f)``; NaN when unknown
+=========  =========  =====================================================
+
+Clouds from other producers may omit ``kind`` (taken as exact) and ``cov``
+(unknown).  ``a … f`` must be finite: a row with NaN or infinity, or an
+all-zero row, is refused.
+
+``~/edges`` — one row per edgel of the image (Canny pixels with sub-pixel
+positions), what the recognizer verifies back-projected model conics
+against:
+
+=========  =========  =====================================================
+x, y, z    float32    sub-pixel position, px (z = 0), for viewers
+u, v       float64    sub-pixel position, px, image frame (distorted, as the
+                      camera saw it)
+nx, ny     float64    unit gradient direction (dark to bright)
+magnitude  float32    gradient magnitude, grey levels per px
+px, py     uint16     the Canny pixel (column, row) of the edgel
+=========  =========  =====================================================
+
+The edge map needs the image size, which a point cloud does not carry:
+:func:`pointcloud2_to_edgels` takes it as an argument (the recognizer has it
+from ``camera_info``).  Malformed clouds raise
+:class:`~invariant_recognition.errors.MessageFormatError`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
+
+from invariant_recognition.conic import conic_centre, conic_from_coefficients, conic_to_coefficients, matrix_to_ellipse
+from invariant_recognition.detector import FittedConic
+from invariant_recognition.edges import Edgels
+from invariant_recognition.errors import GeometryError, MessageFormatError
+
+from .pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+
+__all__ = [
+    "CONIC_DTYPE",
+    "EDGEL_DTYPE",
+    "CONIC_KINDS",
+    "MAX_IMAGE_SIDE",
+    "conics_to_pointcloud2",
+    "pointcloud2_to_conics",
+    "edgels_to_pointcloud2",
+    "pointcloud2_to_edgels",
+]
+
+#: Row layout of ``conics``.
+CONIC_DTYPE = np.dtype([
+    ("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+    ("a", "<f8"), ("b", "<f8"), ("c", "<f8"), ("d", "<f8"), ("e", "<f8"), ("f", "<f8"),
+    ("rms", "<f4"), ("support", "<u4"), ("curve_id", "<u4"), ("kind", "u1"),
+    ("cov", "<f8", (21,)),
+])
+
+#: Row layout of ``~/edges``.
+EDGEL_DTYPE = np.dtype([
+    ("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+    ("u", "<f8"), ("v", "<f8"), ("nx", "<f8"), ("ny", "<f8"),
+    ("magnitude", "<f4"), ("px", "<u2"), ("py", "<u2"),
+])
+
+#: ``FittedConic.kind`` ⇄ the ``kind`` field's code.
+CONIC_KINDS = {"exact": 1, "invariant_fit": 2}
+_KIND_NAMES = {code: name for name, code in CONIC_KINDS.items()}
+_COEFFICIENTS = ("a", "b", "c", "d", "e", "f")
+_UPPER = np.triu_indices(6)
+
+#: Largest image side the edge adapter accepts, px (the uint16 pixel fields).
+MAX_IMAGE_SIDE = 65535
+
+
+def conics_to_pointcloud2(conics: Sequence[FittedConic], header: Header | None = None) -> PointCloud2:
+    """The ``conics`` cloud of a frame's fitted conics, in their order (row ``k`` = conic ``k``)."""
+    table = np.zeros(len(conics), dtype=CONIC_DTYPE)
+    for k, conic in enumerate(conics):
+        row = table[k]
+        coefficients = conic_to_coefficients(conic.matrix)
+        for name, value in zip(_COEFFICIENTS, coefficients):
+            row[name] = value
+        centre = _centre(conic)
+        row["x"], row["y"] = centre
+        row["rms"] = conic.rms
+        row["support"] = conic.support
+        row["curve_id"] = conic.curve_id
+        row["kind"] = CONIC_KINDS.get(conic.kind, 0)
+        covariance = np.asarray(conic.covariance, dtype=float) if conic.covariance is not None else None
+        row["cov"] = covariance[_UPPER] if covariance is not None and covariance.shape == (6, 6) else math.nan
+    return structured_to_pointcloud2(table, header)
+
+
+def pointcloud2_to_conics(msg: PointCloud2) -> list[FittedConic]:
+    """The fitted conics of a ``conics`` cloud; MessageFormatError naming the bad row."""
+    table = pointcloud2_to_structured(msg)
+    names = table.dtype.names or ()
+    missing = [n for n in (*_COEFFICIENTS, "rms", "support", "curve_id") if n not in names]
+    if missing:
+        raise MessageFormatError(f"conics cloud lacks field(s) {', '.join(missing)}")
+    coefficients = np.stack([table[n].astype(float) for n in _COEFFICIENTS], axis=1) if len(table) else np.zeros((0, 6))
+    bad = np.flatnonzero(~np.all(np.isfinite(coefficients), axis=1))
+    if len(bad):
+        raise MessageFormatError(f"conics row {int(bad[0])} has non-finite coefficients {coefficients[bad[0]].tolist()}")
+    zero = np.flatnonzero(~np.any(coefficients, axis=1))
+    if len(zero):
+        raise MessageFormatError(f"conics row {int(zero[0])} has all coefficients zero (no conic)")
+    kinds = table["kind"] if "kind" in names else np.full(len(table), CONIC_KINDS["exact"])
+    covs = table["cov"] if "cov" in names and table.dtype["cov"].shape == (21,) else None
+    out = []
+    for k in range(len(table)):
+        kind = _KIND_NAMES.get(int(kinds[k]))
+        if kind is None:
+            raise MessageFormatError(f"conics row {k} has unknown kind {int(kinds[k])}; known: {sorted(_KIND_NAMES)}")
+        matrix = conic_from_coefficients(*coefficients[k])
+        covariance = np.full((6, 6), math.nan)
+        if covs is not None:
+            covariance[_UPPER] = covs[k]
+            covariance.T[_UPPER] = covs[k]
+        out.append(FittedConic(
+            matrix=matrix, ellipse=_ellipse(matrix), rms=float(table["rms"][k]), support=int(table["support"][k]),
+            curve_id=int(table["curve_id"][k]), kind=kind, covariance=covariance,
+        ))
+    return out
+
+
+def edgels_to_pointcloud2(edgels: Edgels, header: Header | None = None) -> PointCloud2:
+    """The ``~/edges`` cloud of an image's edgels, in their order."""
+    positions = np.asarray(edgels.positions, dtype=float).reshape(-1, 2)
+    table = np.zeros(len(positions), dtype=EDGEL_DTYPE)
+    table["x"], table["y"] = positions[:, 0], positions[:, 1]
+    table["u"], table["v"] = positions[:, 0], positions[:, 1]
+    normals = np.asarray(edgels.normals, dtype=float).reshape(-1, 2)
+    table["nx"], table["ny"] = normals[:, 0], normals[:, 1]
+    table["magnitude"] = np.asarray(edgels.magnitude, dtype=float).reshape(-1)
+    pixels = np.asarray(edgels.pixels).reshape(-1, 2)
+    table["px"], table["py"] = pixels[:, 0], pixels[:, 1]
+    return structured_to_pointcloud2(table, header)
+
+
+def pointcloud2_to_edgels(msg: PointCloud2, image_shape: tuple[int, int]) -> Edgels:
+    """The :class:`Edgels` of an ``~/edges`` cloud for an image of ``image_shape = (h, w)`` px.
+
+    ``index_map`` is rebuilt from the pixel fields; ``sigma``,
+    ``thresholds`` and ``noise`` are not carried and come back NaN.
+    Raises MessageFormatError for missing fields, non-finite positions or
+    normals, or a pixel outside the image.
+    """
+    h, w = (int(v) for v in image_shape)
+    if not (0 < h <= MAX_IMAGE_SIDE and 0 < w <= MAX_IMAGE_SIDE):
+        raise MessageFormatError(f"edges need an image size of 1..{MAX_IMAGE_SIDE} px per side, got {w}x{h}")
+    table = pointcloud2_to_structured(msg)
+    names = table.dtype.names or ()
+    missing = [n for n in ("u", "v", "nx", "ny", "magnitude", "px", "py") if n not in names]
+    if missing:
+        raise MessageFormatError(f"edges cloud lacks field(s) {', '.join(missing)}")
+    positions = np.stack([table["u"], table["v"]], axis=1).astype(float) if len(table) else np.zeros((0, 2))
+    normals = np.stack([table["nx"], table["ny"]], axis=1).astype(float) if len(table) else np.zeros((0, 2))
+    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(normals))):
+        raise MessageFormatError("edges cloud has non-finite positions or normals")
+    pixels = np.stack([table["px"], table["py"]], axis=1).astype(np.int32) if len(table) else np.zeros((0, 2), np.int32)
+    if len(pixels) and (pixels[:, 0].max() >= w or pixels[:, 1].max() >= h):
+        raise MessageFormatError(f"edges cloud has a pixel outside the {w}x{h} image")
+    index_map = np.full((h, w), -1, dtype=np.int32)
+    index_map[pixels[:, 1], pixels[:, 0]] = np.arange(len(pixels), dtype=np.int32)
+    return Edgels(positions=positions, pixels=pixels, normals=normals,
+                  magnitude=np.asarray(table["magnitude"], dtype=float) if len(table) else np.zeros(0),
+                  index_map=index_map, sigma=math.nan, thresholds=(math.nan, math.nan), noise=math.nan)
+
+
+def _centre(conic: FittedConic) -> tuple[float, float]:
+    if conic.ellipse is not None:
+        return float(conic.ellipse.cx), float(conic.ellipse.cy)
+    try:
+        centre = conic_centre(conic.matrix)
+    except GeometryError:
+        return math.nan, math.nan
+    return float(centre[0]), float(centre[1])
+
+
+def _ellipse(matrix: np.ndarray):
+    try:
+        return matrix_to_ellipse(matrix)
+    except GeometryError:
+        return None

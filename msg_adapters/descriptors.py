@@ -1,0 +1,108 @@
+"""``descriptors`` as ``sensor_msgs/PointCloud2``: one row per invariant descriptor.
+
+Under the image's header; row ``k`` is the frame's descriptor ``k``
+(:class:`invariant_recognition.descriptor.Descriptor`):
+
+==========  ==========  ==================================================
+field       type        meaning
+==========  ==========  ==================================================
+x, y, z     float32     display position, px (mean of the features'
+                        centres; z = 0; NaN when unknown), for viewers
+kind        uint8       :class:`~invariant_recognition.descriptor.DescriptorKind`:
+                        1 conic pair, 2 five points, 3 cross ratio
+n_features  uint8       how many entries of ``features`` are used
+n_values    uint8       how many entries of ``values``/``sigmas`` are used
+features    uint32×5    indices of the features (for conic pairs: rows of
+                        the frame's ``conics`` cloud); unused: 2³²−1
+values      float64×4   the invariants (conic pair: ``I1, I2, S1, S2`` with
+                        ``det C = 1``, dimensionless); unused: NaN
+sigmas      float64×4   their first-order standard deviations (same
+                        units); NaN where unknown or unused
+==========  ==========  ==================================================
+
+Used ``values`` must be finite; ``kind`` and the counts must agree
+(conic pair: 2 features, 4 values).  Bad rows raise
+:class:`~invariant_recognition.errors.MessageFormatError` naming the row.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
+
+from invariant_recognition.descriptor import MAX_FEATURES, MAX_VALUES, Descriptor, DescriptorKind
+from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError
+
+from .pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+
+__all__ = ["DESCRIPTOR_DTYPE", "UNUSED_FEATURE", "descriptors_to_pointcloud2", "pointcloud2_to_descriptors"]
+
+#: Row layout of ``descriptors``.
+DESCRIPTOR_DTYPE = np.dtype([
+    ("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+    ("kind", "u1"), ("n_features", "u1"), ("n_values", "u1"),
+    ("features", "<u4", (MAX_FEATURES,)),
+    ("values", "<f8", (MAX_VALUES,)),
+    ("sigmas", "<f8", (MAX_VALUES,)),
+])
+
+#: Value of an unused ``features`` entry.
+UNUSED_FEATURE = 2**32 - 1
+
+_REQUIRED = ("kind", "n_features", "n_values", "features", "values", "sigmas")
+
+
+def descriptors_to_pointcloud2(descriptors: Sequence[Descriptor], header: Header | None = None) -> PointCloud2:
+    """The ``descriptors`` cloud of a frame's descriptors, in their order."""
+    table = np.zeros(len(descriptors), dtype=DESCRIPTOR_DTYPE)
+    table["features"] = UNUSED_FEATURE
+    table["values"] = math.nan
+    table["sigmas"] = math.nan
+    for k, desc in enumerate(descriptors):
+        row = table[k]
+        row["x"], row["y"] = desc.position
+        row["kind"] = int(desc.kind)
+        row["n_features"], row["n_values"] = len(desc.features), len(desc.values)
+        row["features"][: len(desc.features)] = desc.features
+        row["values"][: len(desc.values)] = desc.values
+        row["sigmas"][: len(desc.sigmas)] = desc.sigmas
+    return structured_to_pointcloud2(table, header)
+
+
+def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
+    """The descriptors of a ``descriptors`` cloud; MessageFormatError naming the bad row."""
+    table = pointcloud2_to_structured(msg)
+    names = table.dtype.names or ()
+    missing = [n for n in _REQUIRED if n not in names]
+    if missing:
+        raise MessageFormatError(f"descriptors cloud lacks field(s) {', '.join(missing)}")
+    if table.dtype["features"].shape != (MAX_FEATURES,) or table.dtype["values"].shape != (MAX_VALUES,) \
+            or table.dtype["sigmas"].shape != (MAX_VALUES,):
+        raise MessageFormatError(
+            f"descriptors cloud must have features×{MAX_FEATURES}, values×{MAX_VALUES} and sigmas×{MAX_VALUES}")
+    has_position = "x" in names and "y" in names
+    out = []
+    for k in range(len(table)):
+        row = table[k]
+        n_features, n_values = int(row["n_features"]), int(row["n_values"])
+        if n_features > MAX_FEATURES or n_values > MAX_VALUES:
+            raise MessageFormatError(f"descriptors row {k} claims {n_features} features and {n_values} values")
+        values = tuple(float(v) for v in row["values"][:n_values])
+        if not all(math.isfinite(v) for v in values):
+            raise MessageFormatError(f"descriptors row {k} has non-finite invariant values {list(values)}")
+        try:
+            kind = DescriptorKind(int(row["kind"]))
+            out.append(Descriptor(
+                kind=kind,
+                features=tuple(int(f) for f in row["features"][:n_features]),
+                values=values,
+                sigmas=tuple(float(s) for s in row["sigmas"][:n_values]),
+                position=(float(row["x"]), float(row["y"])) if has_position else (math.nan, math.nan),
+            ))
+        except (ValueError, InvariantRecognitionError) as exc:
+            raise MessageFormatError(f"descriptors row {k}: {exc}") from None
+    return out

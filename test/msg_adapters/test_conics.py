@@ -1,0 +1,142 @@
+"""``conics`` and ``~/edges`` clouds: exact round trips of real detections, one test per rejection."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
+
+from invariant_recognition.detector import detect_conics
+from invariant_recognition.edges import detect_edges
+from invariant_recognition.errors import MessageFormatError
+from invariant_recognition.frame import describe
+from msg_adapters.conics import (
+    CONIC_DTYPE,
+    conics_to_pointcloud2,
+    edgels_to_pointcloud2,
+    pointcloud2_to_conics,
+    pointcloud2_to_edgels,
+)
+from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+
+
+def _image() -> np.ndarray:
+    """Two filled ellipses on grey, 160x120 px."""
+    img = np.full((120, 160), 60, np.uint8)
+    cv2.ellipse(img, (55, 60), (30, 20), 15, 0, 360, 200, -1, cv2.LINE_AA)
+    cv2.ellipse(img, (118, 58), (18, 26), -20, 0, 360, 170, -1, cv2.LINE_AA)
+    return img
+
+
+@pytest.fixture(scope="module")
+def found():
+    return detect_conics(_image())
+
+
+def _cdr(msg: PointCloud2) -> PointCloud2:
+    return deserialize_message(serialize_message(msg), PointCloud2)
+
+
+def test_conics_round_trip_exactly_and_give_the_same_descriptors(found) -> None:
+    assert len(found.conics) >= 2
+    header = Header(frame_id="cam")
+    header.stamp.sec, header.stamp.nanosec = 12, 345
+    msg = _cdr(conics_to_pointcloud2(found.conics, header))
+    assert (msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec) == ("cam", 12, 345)
+    back = pointcloud2_to_conics(msg)
+    assert len(back) == len(found.conics)
+    for a, b in zip(found.conics, back):
+        np.testing.assert_array_equal(a.matrix, b.matrix)  # a..f in float64: bit-exact
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        assert (a.support, a.curve_id, a.kind) == (b.support, b.curve_id, b.kind)
+        assert b.rms == pytest.approx(a.rms, rel=1e-6)  # float32 field
+    expected = describe(found.conics)
+    assert expected and describe(back) == expected
+
+
+def test_conic_centres_are_the_ellipse_centres(found) -> None:
+    table = pointcloud2_to_structured(conics_to_pointcloud2(found.conics))
+    for row, conic in zip(table, found.conics):
+        assert (row["x"], row["y"], row["z"]) == pytest.approx((conic.ellipse.cx, conic.ellipse.cy, 0.0), abs=1e-4)
+
+
+def test_a_cloud_with_only_the_design_fields_reads_as_exact_conics(found) -> None:
+    full = pointcloud2_to_structured(conics_to_pointcloud2(found.conics))
+    names = [n for n in CONIC_DTYPE.names if n not in ("kind", "cov")]
+    slim = np.zeros(len(full), dtype=[(n, CONIC_DTYPE[n]) for n in names])
+    for n in names:
+        slim[n] = full[n]
+    back = pointcloud2_to_conics(structured_to_pointcloud2(slim))
+    assert all(c.kind == "exact" and np.all(np.isnan(c.covariance)) for c in back)
+    np.testing.assert_array_equal(back[0].matrix, found.conics[0].matrix)
+
+
+def _table(found) -> np.ndarray:
+    return pointcloud2_to_structured(conics_to_pointcloud2(found.conics)).copy()
+
+
+def test_nan_coefficients_are_refused(found) -> None:
+    table = _table(found)
+    table["d"][1] = math.nan
+    with pytest.raises(MessageFormatError, match="conics row 1 has non-finite coefficients"):
+        pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def test_an_all_zero_conic_is_refused(found) -> None:
+    table = _table(found)
+    for n in "abcdef":
+        table[n][0] = 0.0
+    with pytest.raises(MessageFormatError, match="conics row 0 has all coefficients zero"):
+        pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def test_an_unknown_conic_kind_is_refused(found) -> None:
+    table = _table(found)
+    table["kind"][0] = 9
+    with pytest.raises(MessageFormatError, match="conics row 0 has unknown kind 9"):
+        pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def test_a_conics_cloud_without_coefficients_is_refused() -> None:
+    table = np.zeros(2, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+    with pytest.raises(MessageFormatError, match="lacks field"):
+        pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def test_edgels_round_trip_exactly() -> None:
+    edgels = detect_edges(_image())
+    back = pointcloud2_to_edgels(_cdr(edgels_to_pointcloud2(edgels)), edgels.index_map.shape)
+    np.testing.assert_array_equal(back.positions, edgels.positions)
+    np.testing.assert_array_equal(back.normals, edgels.normals)
+    np.testing.assert_array_equal(back.pixels, edgels.pixels)
+    np.testing.assert_array_equal(back.index_map, edgels.index_map)
+    np.testing.assert_allclose(back.magnitude, edgels.magnitude, rtol=1e-6)
+
+
+def test_an_edgel_outside_the_image_is_refused() -> None:
+    edgels = detect_edges(_image())
+    with pytest.raises(MessageFormatError, match="outside the 100x100 image"):
+        pointcloud2_to_edgels(edgels_to_pointcloud2(edgels), (100, 100))
+
+
+def test_non_finite_edgels_are_refused() -> None:
+    table = pointcloud2_to_structured(edgels_to_pointcloud2(detect_edges(_image()))).copy()
+    table["nx"][3] = math.inf
+    with pytest.raises(MessageFormatError, match="non-finite positions or normals"):
+        pointcloud2_to_edgels(structured_to_pointcloud2(table), (120, 160))
+
+
+def test_an_edges_cloud_without_normals_is_refused() -> None:
+    table = np.zeros(1, dtype=[("u", "f8"), ("v", "f8")])
+    with pytest.raises(MessageFormatError, match="lacks field"):
+        pointcloud2_to_edgels(structured_to_pointcloud2(table), (10, 10))
+
+
+def test_edges_need_an_image_size() -> None:
+    with pytest.raises(MessageFormatError, match="need an image size"):
+        pointcloud2_to_edgels(edgels_to_pointcloud2(detect_edges(_image())), (0, 160))
