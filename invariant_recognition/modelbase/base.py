@@ -151,11 +151,17 @@ class ModelBase:
 
     def remove(self, key: int | str) -> int:
         """Delete the model with id or label ``key``; returns its id."""
-        model_id = self._store.delete(key)
-        self._index.discard(model_id)
-        self._ids = {label: i for label, i in self._ids.items() if i != model_id}
+        return self.remove_many([key])[0]
+
+    def remove_many(self, keys: Iterable[int | str]) -> list[int]:
+        """Delete several models (by id or label) in one transaction (all or none)."""
+        ids = self._store.delete_many(list(keys))
+        gone = set(ids)
+        for model_id in gone:
+            self._index.discard(model_id)
+        self._ids = {label: i for label, i in self._ids.items() if i not in gone}
         self._seen = self._store.data_version()
-        return model_id
+        return ids
 
     def _reload(self) -> None:
         self._seen = self._store.data_version()

@@ -176,10 +176,15 @@ class ModelStore:
 
     def delete(self, key: int | str) -> int:
         """Delete the model with id or label ``key``; returns its id."""
+        return self.delete_many([key])[0]
+
+    def delete_many(self, keys: Sequence[int | str]) -> list[int]:
+        """Delete the models with ids or labels ``keys`` in one transaction (all or none)."""
         with self._write() as conn:
-            model_id = self.resolve(key)
-            self._delete(conn, model_id)
-        return model_id
+            ids = [self.resolve(key) for key in keys]
+            for model_id in dict.fromkeys(ids):
+                self._delete(conn, model_id)
+        return ids
 
     # --- internals -------------------------------------------------------------
 

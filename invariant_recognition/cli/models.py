@@ -1,0 +1,191 @@
+"""``invariant-recognition models add|remove|list|show|export``: manage a model base.
+
+Every command takes ``--db PATH``, the SQLite model-base file.  ``add``
+creates it if needed and reads every model file before it writes anything,
+then stores them all in one transaction, so a bad file (or a label already
+present, unless ``--replace``) leaves the database exactly as it was.  The
+other commands open the base read-only, except ``remove``.  Models are named
+by id (digits) or label (anything else; ``--by-label`` for labels made of
+digits).  Exit codes: 0 done, 2 a package error (the message says which file
+and field).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..conic import matrix_to_ellipse
+from ..errors import GeometryError, ModelBaseError
+from ..model_file import dump_model_file, load_model_file, model_to_mapping
+from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_spec, model_to_spec
+
+__all__ = ["register", "format_list", "format_model"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``models`` and its sub-commands."""
+    parser = subparsers.add_parser("models", help="add, remove, list, show and export models of a model base",
+                                   description="Manage the model base (SQLite file) used for recognition.")
+    commands = parser.add_subparsers(dest="models_command", metavar="MODELS_COMMAND", required=True)
+
+    def command(name: str, help_text: str, func) -> argparse.ArgumentParser:
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        sub.add_argument("--db", type=Path, required=True, metavar="PATH", help="model base (SQLite file)")
+        sub.set_defaults(func=func)
+        return sub
+
+    add = command("add", "add models from model files (YAML), all or none", _add)
+    add.add_argument("files", nargs="+", type=Path, metavar="FILE.yaml", help="model files")
+    add.add_argument("--replace", action="store_true", help="replace models whose label is already stored")
+    add.add_argument("--tolerance", type=float, default=DEFAULT_RELATIVE_TOLERANCE, metavar="REL",
+                     help="base relative tolerance (one sigma) of the pair invariants "
+                          f"(default {DEFAULT_RELATIVE_TOLERANCE:g}, i.e. 1 %%)")
+
+    remove = command("remove", "remove models by id or label, all or none", _remove)
+    remove.add_argument("keys", nargs="+", metavar="MODEL", help="model id or label")
+    remove.add_argument("--by-label", action="store_true", help="treat every MODEL as a label")
+
+    listing = command("list", "print a table of the stored models", _list)
+    listing.add_argument("--json", action="store_true", help="one JSON object per model instead of a table")
+
+    show = command("show", "print one model: its conics and pair invariants with tolerances", _show)
+    show.add_argument("key", metavar="MODEL", help="model id or label")
+    show.add_argument("--by-label", action="store_true", help="treat MODEL as a label")
+    show.add_argument("--json", action="store_true", help="print JSON instead of tables")
+
+    export = command("export", "write one model back to a model file (YAML)", _export)
+    export.add_argument("key", metavar="MODEL", help="model id or label")
+    export.add_argument("--by-label", action="store_true", help="treat MODEL as a label")
+    export.add_argument("--out", required=True, metavar="FILE.yaml", help="file to write ('-' for stdout)")
+    export.add_argument("--form", choices=("ellipse", "matrix"), default="ellipse",
+                        help="write conics as ellipse parameters (default) or matrices")
+
+
+# --- commands ---------------------------------------------------------------------
+
+
+def _add(args: argparse.Namespace) -> int:
+    # Read and check every file before touching the database.
+    records = [model_from_spec(load_model_file(path), tolerance=args.tolerance) for path in args.files]
+    labels = [m.label for m in records]
+    for label in labels:
+        if labels.count(label) > 1:
+            files = [str(m.provenance.file) for m in records if m.label == label]
+            raise ModelBaseError(f"label {label!r} is given by more than one file: {', '.join(files)}")
+    with ModelBase.open(args.db, writable=True) as base:
+        ids = base.add_many(records, replace=args.replace)
+    for model_id, model in zip(ids, records):
+        print(f"added {model_id} {model.label} ({len(model.conics)} conics, {len(model.pairs)} pairs)"
+              f" from {model.provenance.file}")
+    return 0
+
+
+def _remove(args: argparse.Namespace) -> int:
+    keys = [_key(k, args.by_label) for k in args.keys]
+    with ModelBase.open(args.db, writable=True) as base:
+        labels = [base.get(k).label for k in keys]
+        ids = base.remove_many(keys)
+    for model_id, label in zip(ids, labels):
+        print(f"removed {model_id} {label}")
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    with ModelBase.open(args.db) as base:
+        rows = base.list()
+    if args.json:
+        for s in rows:
+            print(json.dumps(s.__dict__))
+    else:
+        print(format_list(rows))
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    with ModelBase.open(args.db) as base:
+        model = base.get(_key(args.key, args.by_label))
+    if args.json:
+        print(json.dumps(_model_json(model), indent=2))
+    else:
+        print(format_model(model))
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    with ModelBase.open(args.db) as base:
+        model = base.get(_key(args.key, args.by_label))
+    spec = model_to_spec(model)
+    if args.out == "-":
+        sys.stdout.write(yaml.safe_dump(model_to_mapping(spec, args.form), sort_keys=False, default_flow_style=None))
+    else:
+        dump_model_file(spec, args.out, form=args.form)
+        print(f"exported {model.model_id} {model.label} to {args.out}")
+    return 0
+
+
+# --- formatting -------------------------------------------------------------------
+
+
+def format_list(rows: list) -> str:
+    """A fixed-width table of :class:`~invariant_recognition.modelbase.ModelSummary` rows."""
+    header = ("ID", "LABEL", "UNITS", "FRAME", "CONICS", "PAIRS", "TOLERANCE", "CREATED", "SOURCE")
+    table = [header] + [
+        (str(s.model_id), s.label, s.units, s.frame, str(s.conics), str(s.pairs), s.tolerance, s.created,
+         s.source_file or s.source_image or "-")
+        for s in rows
+    ]
+    return _table(table) + f"\n{len(rows)} model(s)"
+
+
+def format_model(model: Model) -> str:
+    """One model as text: provenance, conics as ellipses, pair invariants with tolerances."""
+    p = model.provenance
+    lines = [
+        f"model {model.model_id}: {model.label}",
+        f"  units {model.units}, frame {model.frame}" + ("" if model.is_metric else " (uncalibrated: no metric pose)"),
+        f"  created {p.created}, tolerance {p.tolerance}",
+        f"  file {p.file or '-'}, image {p.image or '-'}",
+        "",
+        "conics (centre, semi-axes, angle of the first axis from +X):",
+    ]
+    conics = [("#", "CX", "CY", "A", "B", "THETA_DEG")]
+    for k, c in enumerate(model.conics):
+        try:
+            e = matrix_to_ellipse(c)
+            conics.append((str(k), *(f"{v + 0.0:.6g}" for v in (e.cx, e.cy, e.a, e.b, math.degrees(e.theta)))))
+        except GeometryError as exc:
+            conics.append((str(k), f"not an ellipse: {exc}", "", "", "", ""))
+    lines.append(_table(conics))
+    lines += ["", "pair invariants, I1 = Tr(Ci^-1 Cj), I2 = Tr(Cj^-1 Ci) (det C = 1), S1 = I1 + I2, S2 = I1 I2:"]
+    pairs = [("I", "J", "I1", "SIGMA_I1", "I2", "SIGMA_I2", "S1", "S2")]
+    for q in model.pairs:
+        pairs.append((str(q.i), str(q.j), *(f"{v:.8g}" for v in (q.i1, q.sigma1, q.i2, q.sigma2, q.s1, q.s2))))
+    lines.append(_table(pairs))
+    return "\n".join(lines)
+
+
+def _model_json(model: Model) -> dict[str, Any]:
+    p = model.provenance
+    return {
+        "model_id": model.model_id, "label": model.label, "units": model.units, "frame": model.frame,
+        "provenance": {"file": p.file, "image": p.image, "created": p.created, "tolerance": p.tolerance},
+        "conics": [c.tolist() for c in model.conics],
+        "pairs": [{"i": q.i, "j": q.j, "I1": q.i1, "I2": q.i2, "S1": q.s1, "S2": q.s2,
+                   "sigma_I1": q.sigma1, "sigma_I2": q.sigma2} for q in model.pairs],
+    }
+
+
+def _table(rows: list[tuple[str, ...]]) -> str:
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
+
+
+def _key(text: str, by_label: bool) -> int | str:
+    return int(text) if text.isdigit() and not by_label else text

@@ -1,0 +1,194 @@
+"""``invariant-recognition models``: add, list, show, export, remove; bad input exits 2, base unchanged."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from invariant_recognition.cli import main
+from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.model_file import load_model_file
+from invariant_recognition.modelbase import ModelBase
+
+TAPE = {"version": 1, "label": "tape", "units": "mm", "conics": [
+    {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 40.0, "b": 25.0, "theta_deg": 10.0}},
+    {"ellipse": {"cx": 5.0, "cy": 0.0, "a": 12.0, "b": 12.0, "theta_deg": 0.0}}]}
+GASKET = {"label": "gasket", "units": "cm", "conics": [
+    {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 3.0, "b": 3.0, "theta_deg": 0.0}},
+    {"matrix": [[1.0, 0.0, -4.5], [0.0, 1.0, 0.0], [-4.5, 0.0, 4.5**2 - 1.0]]},
+    {"ellipse": {"cx": -4.0, "cy": 2.0, "a": 0.8, "b": 0.5, "theta_deg": 30.0}}]}
+
+
+@pytest.fixture
+def files(tmp_path):
+    out = {}
+    for mapping in (TAPE, GASKET):
+        path = tmp_path / f"{mapping['label']}.yaml"
+        path.write_text(yaml.safe_dump(mapping))
+        out[mapping["label"]] = path
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(dict(TAPE, label="bad", units="furlong")))
+    out["bad"] = bad
+    return out
+
+
+def _run(capsys, *argv):
+    code = main(["models", *map(str, argv)])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _digest(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_add_list_show_export_remove(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    code, out, _ = _run(capsys, "add", "--db", db, files["tape"], files["gasket"])
+    assert code == 0
+    assert out.splitlines() == [f"added 1 tape (2 conics, 1 pairs) from {files['tape']}",
+                                f"added 2 gasket (3 conics, 3 pairs) from {files['gasket']}"]
+
+    code, out, _ = _run(capsys, "list", "--db", db)
+    lines = out.splitlines()
+    assert code == 0 and lines[0].split()[:6] == ["ID", "LABEL", "UNITS", "FRAME", "CONICS", "PAIRS"]
+    assert lines[1].split()[:7] == ["1", "tape", "mm", "plane", "2", "1", "relative:0.01"]
+    assert lines[2].split()[:6] == ["2", "gasket", "cm", "plane", "3", "3"] and lines[-1] == "2 model(s)"
+
+    spec = load_model_file(files["gasket"])
+    code, out, _ = _run(capsys, "show", "--db", db, "gasket")
+    assert code == 0 and out.startswith("model 2: gasket\n")
+    rows = [line.split() for line in out.splitlines() if line[:4] in ("0  1", "0  2", "1  2")]
+    assert len(rows) == 3
+    for row in rows:
+        i, j = int(row[0]), int(row[1])
+        i1, i2 = conic_pair_invariants(spec.conics[i], spec.conics[j])
+        assert float(row[2]) == pytest.approx(i1, rel=1e-7) and float(row[4]) == pytest.approx(i2, rel=1e-7)
+        assert float(row[6]) == pytest.approx(i1 + i2, rel=1e-7)
+    lines = out.splitlines()
+    start = lines.index(next(line for line in lines if line.startswith("#  CX")))
+    conic_rows = [line.split() for line in lines[start + 1: start + 4]]
+    # The matrix conic of gasket.yaml is the circle of radius 1 about (4.5, 0).
+    assert [float(v) for v in conic_rows[1][1:5]] == pytest.approx([4.5, 0.0, 1.0, 1.0], abs=1e-5)
+    assert [float(v) for v in conic_rows[2][1:6]] == pytest.approx([-4.0, 2.0, 0.8, 0.5, 30.0], abs=1e-5)
+
+    out_file = tmp_path / "exported.yaml"
+    code, out, _ = _run(capsys, "export", "--db", db, "2", "--out", out_file, "--form", "matrix")
+    assert code == 0 and out.strip() == f"exported 2 gasket to {out_file}"
+    back = load_model_file(out_file)
+    assert back.label == "gasket" and back.units == "cm"
+    assert all(np.abs(a - b).max() < 1e-14 for a, b in zip(back.conics, spec.conics))
+
+    code, out, _ = _run(capsys, "remove", "--db", db, "tape", "2")
+    assert code == 0 and out.splitlines() == ["removed 1 tape", "removed 2 gasket"]
+    with ModelBase.open(db) as base:
+        assert len(base) == 0
+
+
+def test_show_json_carries_the_invariants(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    _run(capsys, "add", "--db", db, files["tape"], "--tolerance", "0.02")
+    code, out, _ = _run(capsys, "show", "--db", db, "tape", "--json")
+    shown = json.loads(out)
+    spec = load_model_file(files["tape"])
+    i1, i2 = conic_pair_invariants(*spec.conics)
+    (pair,) = shown["pairs"]
+    assert code == 0 and (pair["I1"], pair["I2"]) == pytest.approx((i1, i2), rel=1e-12)
+    assert shown["provenance"]["tolerance"] == "relative:0.02"
+    code, out, _ = _run(capsys, "list", "--db", db, "--json")
+    assert json.loads(out)["label"] == "tape"
+
+
+def test_export_to_stdout_round_trips(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    _run(capsys, "add", "--db", db, files["tape"])
+    code, out, _ = _run(capsys, "export", "--db", db, "tape", "--out", "-")
+    mapping = yaml.safe_load(out)
+    assert code == 0 and mapping["version"] == 1 and mapping["label"] == "tape"
+    for got, want in zip(mapping["conics"], TAPE["conics"]):
+        assert got["ellipse"] == pytest.approx(want["ellipse"], abs=1e-9)
+
+
+def test_bad_file_exits_2_and_leaves_the_base_unchanged(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    _run(capsys, "add", "--db", db, files["tape"])
+    digest = _digest(db)
+    code, out, err = _run(capsys, "add", "--db", db, files["gasket"], files["bad"])
+    assert code == 2 and out == ""
+    assert err.strip() == (f"invariant-recognition models: error: {files['bad']}: units: must be one of mm, cm, m, in"
+                           " for frame plane, got 'furlong'")
+    assert _digest(db) == digest
+    with ModelBase.open(db) as base:
+        assert [s.label for s in base.list()] == ["tape"]
+
+
+def test_bad_file_does_not_create_a_new_base(tmp_path, files, capsys):
+    db = tmp_path / "new.sqlite"
+    code, _, err = _run(capsys, "add", "--db", db, files["bad"])
+    assert code == 2 and "units" in err and not db.exists()
+
+
+def test_duplicate_label_exits_2_unless_replace(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    _run(capsys, "add", "--db", db, files["tape"], files["gasket"])
+    code, _, err = _run(capsys, "add", "--db", db, files["gasket"])
+    assert code == 2 and "a model labelled 'gasket' exists (id 2); remove it or replace it" in err
+    code, out, _ = _run(capsys, "add", "--db", db, files["gasket"], "--replace")
+    assert code == 0 and out.startswith("added 3 gasket")
+
+
+def test_same_label_in_two_files_exits_2(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    copy = tmp_path / "copy.yaml"
+    copy.write_text(files["tape"].read_text())
+    code, _, err = _run(capsys, "add", "--db", db, files["tape"], copy)
+    assert code == 2 and f"label 'tape' is given by more than one file: {files['tape']}, {copy}" in err
+    assert not db.exists()
+
+
+def test_unknown_model_exits_2_and_remove_is_all_or_none(tmp_path, files, capsys):
+    db = tmp_path / "models.sqlite"
+    _run(capsys, "add", "--db", db, files["tape"])
+    code, _, err = _run(capsys, "show", "--db", db, "7")
+    assert code == 2 and "no model with id 7" in err
+    code, _, err = _run(capsys, "remove", "--db", db, "tape", "nope")
+    assert code == 2 and "no model with label 'nope'" in err
+    with ModelBase.open(db) as base:
+        assert len(base) == 1
+
+
+def test_missing_base_exits_2(tmp_path, capsys):
+    code, _, err = _run(capsys, "list", "--db", tmp_path / "none.sqlite")
+    assert code == 2 and "model base does not exist" in err
+
+
+def test_garbage_base_exits_2_and_is_left_alone(tmp_path, files, capsys):
+    db = tmp_path / "garbage.sqlite"
+    db.write_bytes(b"\x00garbage" * 64)
+    digest = _digest(db)
+    code, _, err = _run(capsys, "add", "--db", db, files["tape"])
+    assert code == 2 and "not a model base (not an SQLite database file)" in err and _digest(db) == digest
+
+
+def test_by_label_names_a_label_made_of_digits(tmp_path, capsys):
+    path = tmp_path / "n.yaml"
+    path.write_text(yaml.safe_dump(dict(TAPE, label="1234")))
+    db = tmp_path / "models.sqlite"
+    _run(capsys, "add", "--db", db, path)
+    code, _, err = _run(capsys, "show", "--db", db, "1234")
+    assert code == 2 and "no model with id 1234" in err
+    code, out, _ = _run(capsys, "show", "--db", db, "1234", "--by-label")
+    assert code == 0 and out.startswith("model 1: 1234")
+
+
+def test_console_entry_point_runs_the_command(tmp_path, files):
+    db = tmp_path / "models.sqlite"
+    result = subprocess.run([sys.executable, "-m", "invariant_recognition", "models", "add", "--db", str(db), str(files["bad"])],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "units: must be one of" in result.stderr and not db.exists()
