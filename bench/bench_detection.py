@@ -99,16 +99,120 @@ def print_fit_table(table) -> None:
         print(f"{arc:>4} {noise:>5} | " + " | ".join(f"{x:>24}" for x in cells))
 
 
+SLANT_MAX_DEG = 70.0
+MIN_MINOR_PX = 8.0
+
+
+def render_scenes(n_frames: int, seed: int = 11):
+    """Rendered 640x480 label scenes over clutter, blur 0.7 px, noise 2 grey levels.
+
+    Returns a list of ``RenderedFrame`` (image + exact ground truth).
+    """
+    from invariant_recognition.camera import Intrinsics
+    from invariant_recognition.render import (
+        LABEL_NAMES, ClutterBackground, RenderSettings, render_frame, still_scenes)
+
+    intr = Intrinsics(640, 480, np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]))
+    scenes = still_scenes(list(LABEL_NAMES), intr, n_frames, seed, per_frame=(1, 3),
+                          slant_max_deg=SLANT_MAX_DEG, distance_m=(0.35, 0.8))
+    settings = RenderSettings(supersampling=4, blur_sigma_px=0.7, noise_sigma=2.0)
+    return [render_frame(intr, pl, settings, ClutterBackground(seed=seed * 1000 + k), seed=k, index=k)
+            for k, pl in enumerate(scenes)]
+
+
+def _on_card(poly: np.ndarray, points: np.ndarray, margin_px: float = 3.0) -> bool:
+    """True when most ``points`` lie inside the card polygon, ``margin_px`` clear of its border."""
+    import cv2
+
+    contour = poly.astype(np.float32).reshape(-1, 1, 2)
+    inside = [cv2.pointPolygonTest(contour, (float(x), float(y)), True) >= margin_px for x, y in points]
+    return float(np.mean(inside)) > 0.5
+
+
+def _matches(truth: Ellipse, found: Ellipse) -> bool:
+    """Same ellipse: centre within 2 px and 0.25 b, axes within 10 %."""
+    tol = max(2.0, 0.0) if truth.b >= 8 else 2.0
+    return (math.hypot(truth.cx - found.cx, truth.cy - found.cy) <= min(tol, 0.25 * truth.b + 1)
+            and abs(found.a - truth.a) <= 0.1 * truth.a and abs(found.b - truth.b) <= 0.1 * truth.b)
+
+
+def score_scenes(frames, detections) -> dict[str, float]:
+    """Recall, precision and centre errors of exact conics against ground truth.
+
+    Targets: card conics with ``exact`` truth, an image ellipse with
+    semi-minor axis >= 8 px, slant <= 70 deg and visible fraction >= 0.98.
+    Recall: share of targets matched by an exact detection.  Precision: share
+    of exact detections whose edgels lie on a card (more than half of them
+    inside the card, 3 px clear of its border: there every true ellipse is
+    in the ground truth) that match a card conic (any size).  Detections
+    off the cards (clutter ellipses drawn by the background, also those
+    partly hidden behind a card) are counted separately.
+    """
+    targets = hits = 0
+    on_card = correct = off_card = 0
+    centre_err: list[float] = []
+    for frame, det in zip(frames, detections):
+        found = [c for c in det.conics if c.kind == "exact" and c.ellipse is not None]
+        exact = [c.ellipse for c in found]
+        truths = [(card, ct) for card in frame.truth.cards for ct in card.conics if ct.ellipse is not None]
+        for card, ct in truths:
+            if not ct.exact or ct.ellipse.b < MIN_MINOR_PX or card.pose.slant_deg > SLANT_MAX_DEG:
+                continue
+            if ct.visible_fraction < 0.98:
+                continue
+            targets += 1
+            best = [e for e in exact if _matches(ct.ellipse, e)]
+            if best:
+                hits += 1
+                centre_err.append(min(math.hypot(e.cx - ct.ellipse.cx, e.cy - ct.ellipse.cy) for e in best))
+        for c in found:
+            e = c.ellipse
+            pts = det.curve_points(c.curve_id)
+            cards = [card for card in frame.truth.cards if _on_card(card.corners_px, pts)]
+            if not cards:
+                off_card += 1
+                continue
+            on_card += 1
+            if any(_matches(ct.ellipse, e) for card in cards for ct in card.conics if ct.ellipse is not None):
+                correct += 1
+    recall = hits / targets if targets else math.nan
+    precision = correct / on_card if on_card else math.nan
+    f1 = 2 * recall * precision / (recall + precision) if recall + precision > 0 else 0.0
+    return {
+        "targets": targets, "recall": recall, "precision": precision, "f1": f1,
+        "on_card": on_card, "off_card": off_card,
+        "centre_median": float(np.median(centre_err)) if centre_err else math.nan,
+        "centre_p90": float(np.percentile(centre_err, 90)) if centre_err else math.nan,
+    }
+
+
+def run_scenes(n_frames: int) -> None:
+    from invariant_recognition.detector import detect_conics
+
+    frames = render_scenes(n_frames)
+    dets = [detect_conics(f.image, f.truth.intrinsics) for f in frames]
+    s = score_scenes(frames, dets)
+    print(f"Scenes: {n_frames} frames 640x480, labels over clutter, blur 0.7 px, noise sigma 2 grey levels")
+    print(f"  targets (exact, b >= {MIN_MINOR_PX} px, slant <= {SLANT_MAX_DEG} deg, >= 98 % visible): {s['targets']}")
+    print(f"  recall    {100 * s['recall']:.1f} %   (target >= 98 %)")
+    print(f"  precision {100 * s['precision']:.1f} %   (target >= 95 %; {s['on_card']} exact detections on cards, "
+          f"{s['off_card']} off cards on clutter)")
+    print(f"  centre error median {s['centre_median']:.3f} px (target <= 0.2), 90th percentile {s['centre_p90']:.3f} px")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fits", action="store_true", help="compare fitting methods on partial arcs")
     parser.add_argument("--scenes", action="store_true", help="recall/precision on rendered scenes")
     parser.add_argument("--speed", action="store_true", help="per-frame timing and findEllipses comparison")
     parser.add_argument("--trials", type=int, default=200, help="trials per fit-comparison cell")
+    parser.add_argument("--frames", type=int, default=40, help="rendered frames for --scenes and --speed")
     args = parser.parse_args(argv)
     run_all = not (args.fits or args.scenes or args.speed)
     if args.fits or run_all:
         print_fit_table(compare_fits(args.trials))
+    if args.scenes or run_all:
+        run_scenes(args.frames)
     return 0
 
 
