@@ -97,7 +97,7 @@ _UPPER = np.triu_indices(6)
 MAX_IMAGE_SIDE = 65535
 
 
-def conics_to_pointcloud2(conics: Sequence[FittedConic], header: Header | None = None) -> PointCloud2:
+def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) -> PointCloud2:
     """The ``conics`` cloud of a frame's fitted conics, in their order (row ``k`` = conic ``k``)."""
     table = np.zeros(len(conics), dtype=CONIC_DTYPE)
     for k, conic in enumerate(conics):
@@ -149,7 +149,7 @@ def pointcloud2_to_conics(msg: PointCloud2) -> list[FittedConic]:
     return out
 
 
-def edgels_to_pointcloud2(edgels: Edgels, header: Header | None = None) -> PointCloud2:
+def edgels_to_pointcloud2(header: Header | None, edgels: Edgels) -> PointCloud2:
     """The ``~/edges`` cloud of an image's edgels, in their order."""
     positions = np.asarray(edgels.positions, dtype=float).reshape(-1, 2)
     table = np.zeros(len(positions), dtype=EDGEL_DTYPE)

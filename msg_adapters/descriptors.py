@@ -56,7 +56,7 @@ UNUSED_FEATURE = 2**32 - 1
 _REQUIRED = ("kind", "n_features", "n_values", "features", "values", "sigmas")
 
 
-def descriptors_to_pointcloud2(descriptors: Sequence[Descriptor], header: Header | None = None) -> PointCloud2:
+def descriptors_to_pointcloud2(header: Header | None, descriptors: Sequence[Descriptor]) -> PointCloud2:
     """The ``descriptors`` cloud of a frame's descriptors, in their order."""
     table = np.zeros(len(descriptors), dtype=DESCRIPTOR_DTYPE)
     table["features"] = UNUSED_FEATURE

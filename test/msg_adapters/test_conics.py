@@ -46,7 +46,7 @@ def test_conics_round_trip_exactly_and_give_the_same_descriptors(found) -> None:
     assert len(found.conics) >= 2
     header = Header(frame_id="cam")
     header.stamp.sec, header.stamp.nanosec = 12, 345
-    msg = _cdr(conics_to_pointcloud2(found.conics, header))
+    msg = _cdr(conics_to_pointcloud2(header, found.conics))
     assert (msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec) == ("cam", 12, 345)
     back = pointcloud2_to_conics(msg)
     assert len(back) == len(found.conics)
@@ -60,13 +60,13 @@ def test_conics_round_trip_exactly_and_give_the_same_descriptors(found) -> None:
 
 
 def test_conic_centres_are_the_ellipse_centres(found) -> None:
-    table = pointcloud2_to_structured(conics_to_pointcloud2(found.conics))
+    table = pointcloud2_to_structured(conics_to_pointcloud2(None, found.conics))
     for row, conic in zip(table, found.conics):
         assert (row["x"], row["y"], row["z"]) == pytest.approx((conic.ellipse.cx, conic.ellipse.cy, 0.0), abs=1e-4)
 
 
 def test_a_cloud_with_only_the_design_fields_reads_as_exact_conics(found) -> None:
-    full = pointcloud2_to_structured(conics_to_pointcloud2(found.conics))
+    full = pointcloud2_to_structured(conics_to_pointcloud2(None, found.conics))
     names = [n for n in CONIC_DTYPE.names if n not in ("kind", "cov")]
     slim = np.zeros(len(full), dtype=[(n, CONIC_DTYPE[n]) for n in names])
     for n in names:
@@ -77,7 +77,7 @@ def test_a_cloud_with_only_the_design_fields_reads_as_exact_conics(found) -> Non
 
 
 def _table(found) -> np.ndarray:
-    return pointcloud2_to_structured(conics_to_pointcloud2(found.conics)).copy()
+    return pointcloud2_to_structured(conics_to_pointcloud2(None, found.conics)).copy()
 
 
 def test_nan_coefficients_are_refused(found) -> None:
@@ -110,7 +110,7 @@ def test_a_conics_cloud_without_coefficients_is_refused() -> None:
 
 def test_edgels_round_trip_exactly() -> None:
     edgels = detect_edges(_image())
-    back = pointcloud2_to_edgels(_cdr(edgels_to_pointcloud2(edgels)), edgels.index_map.shape)
+    back = pointcloud2_to_edgels(_cdr(edgels_to_pointcloud2(None, edgels)), edgels.index_map.shape)
     np.testing.assert_array_equal(back.positions, edgels.positions)
     np.testing.assert_array_equal(back.normals, edgels.normals)
     np.testing.assert_array_equal(back.pixels, edgels.pixels)
@@ -121,11 +121,11 @@ def test_edgels_round_trip_exactly() -> None:
 def test_an_edgel_outside_the_image_is_refused() -> None:
     edgels = detect_edges(_image())
     with pytest.raises(MessageFormatError, match="outside the 100x100 image"):
-        pointcloud2_to_edgels(edgels_to_pointcloud2(edgels), (100, 100))
+        pointcloud2_to_edgels(edgels_to_pointcloud2(None, edgels), (100, 100))
 
 
 def test_non_finite_edgels_are_refused() -> None:
-    table = pointcloud2_to_structured(edgels_to_pointcloud2(detect_edges(_image()))).copy()
+    table = pointcloud2_to_structured(edgels_to_pointcloud2(None, detect_edges(_image()))).copy()
     table["nx"][3] = math.inf
     with pytest.raises(MessageFormatError, match="non-finite positions or normals"):
         pointcloud2_to_edgels(structured_to_pointcloud2(table), (120, 160))
@@ -139,4 +139,4 @@ def test_an_edges_cloud_without_normals_is_refused() -> None:
 
 def test_edges_need_an_image_size() -> None:
     with pytest.raises(MessageFormatError, match="need an image size"):
-        pointcloud2_to_edgels(edgels_to_pointcloud2(detect_edges(_image())), (0, 160))
+        pointcloud2_to_edgels(edgels_to_pointcloud2(None, detect_edges(_image())), (0, 160))

@@ -22,11 +22,11 @@ DESCRIPTORS = [
 
 
 def _table() -> np.ndarray:
-    return pointcloud2_to_structured(descriptors_to_pointcloud2(DESCRIPTORS)).copy()
+    return pointcloud2_to_structured(descriptors_to_pointcloud2(None, DESCRIPTORS)).copy()
 
 
 def test_descriptors_round_trip_exactly_through_cdr() -> None:
-    msg = deserialize_message(serialize_message(descriptors_to_pointcloud2(DESCRIPTORS)), PointCloud2)
+    msg = deserialize_message(serialize_message(descriptors_to_pointcloud2(None, DESCRIPTORS)), PointCloud2)
     back = pointcloud2_to_descriptors(msg)
     assert [d.kind for d in back] == [d.kind for d in DESCRIPTORS]
     assert [d.features for d in back] == [d.features for d in DESCRIPTORS]
