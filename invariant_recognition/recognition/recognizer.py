@@ -32,7 +32,7 @@ two-conic model verifies trivially (its conics are the detected ones).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -232,19 +232,23 @@ def _verify(
     edgels: Edgels | None,
     params: RecognitionParams,
 ) -> _Verified | None:
-    """Best-supported candidate homography of ``hyp``, or None if there is none."""
-    candidates = _candidates(hyp, model, conics, intrinsics, params)
-    if not candidates:
+    """Verify ``hyp``: projectively first (cheap), then with the rigid pose candidates.
+
+    A hypothesis whose best projective candidate scores below ``min_score``
+    is dropped before any pose is computed.  With calibration and a metric
+    model the pose candidates are scored too and decide the result; when
+    the pose solver finds none, the projective result stands without pose.
+    Returns None when no candidate homography exists.
+    """
+    projective = _score_all(_projective_candidates(hyp, model, conics, params), model, conics, intrinsics, edgels, params)
+    if not projective:
         return None
-    scored = []
-    for cand in candidates:
-        supports = _supports(cand.H, model, conics, intrinsics, edgels, params.verification)
-        usable = [s.support for s in supports if s.usable]
-        score = float(np.mean(usable)) if usable else 0.0
-        found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
-        scored.append((score, found, cand, supports))
-    # Stable sort: equal scores keep the solver's order (best back-projection first).
-    scored.sort(key=lambda item: -item[0])
+    scored = projective
+    if intrinsics is not None and model.is_metric and projective[0][0] >= params.min_score:
+        rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
+                           intrinsics, edgels, params)
+        if rigid:
+            scored = rigid
     score, found, best, supports = scored[0]
     alternatives = tuple(
         c.pose for s, _, c, _ in scored[1:]
@@ -264,29 +268,67 @@ def _verify(
     )
 
 
-def _candidates(
-    hyp: Hypothesis,
+def _score_all(
+    candidates: list[_Candidate],
     model: Model,
     conics: list[np.ndarray],
     intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
     params: RecognitionParams,
-) -> list[_Candidate]:
-    """Homographies (model units to undistorted px) proposed by the hypothesis' best pairs."""
-    out: list[_Candidate] = []
-    calibrated = intrinsics is not None and model.is_metric
+) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
+    """``(score, found, candidate, supports)`` per candidate, best score first.
+
+    The sort is stable: equal scores keep the proposer's order (for pose
+    candidates, best back-projection first).
+    """
+    scored = []
+    for cand in candidates:
+        supports = _supports(cand.H, model, conics, intrinsics, edgels, params.verification)
+        usable = [s.support for s in supports if s.usable]
+        score = float(np.mean(usable)) if usable else 0.0
+        found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
+        scored.append((score, found, cand, supports))
+    scored.sort(key=lambda item: -item[0])
+    return scored
+
+
+def _pairs_of(
+    hyp: Hypothesis, model: Model, conics: list[np.ndarray], params: RecognitionParams
+) -> Iterator[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]:
+    """``(model_pair, image_pair)`` conic matrices of the hypothesis' best matches."""
     for match in hyp.matches[: params.pairs_per_hypothesis]:
         model_pair = (model.conics[match.model_pair[0]], model.conics[match.model_pair[1]])
         image_pair = (conics[match.image_pair[0]], conics[match.image_pair[1]])
+        yield model_pair, image_pair
+
+
+def _projective_candidates(
+    hyp: Hypothesis, model: Model, conics: list[np.ndarray], params: RecognitionParams
+) -> list[_Candidate]:
+    """Homographies (model units to undistorted px) from the best pairs alone, no calibration."""
+    out: list[_Candidate] = []
+    for model_pair, image_pair in _pairs_of(hyp, model, conics, params):
         try:
-            if calibrated:
-                scale = UNIT_IN_METRES[model.units]
-                for pose in _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params.refine_pose):
-                    h = homography_from_pose(intrinsics.K, pose.R, pose.t, scale)
-                    out.append(_Candidate(h / np.linalg.norm(h), pose))
-            else:
-                out.extend(_Candidate(s.H, None) for s in pair_homographies(model_pair, image_pair))
+            out.extend(_Candidate(s.H, None) for s in pair_homographies(model_pair, image_pair))
         except GeometryError:
             continue
+    return out
+
+
+def _rigid_candidates(
+    hyp: Hypothesis, model: Model, conics: list[np.ndarray], intrinsics: Intrinsics, params: RecognitionParams
+) -> list[_Candidate]:
+    """Homographies ``K [s r1, s r2, t]`` of the pose solver's candidates for the best pairs."""
+    out: list[_Candidate] = []
+    scale = UNIT_IN_METRES[model.units]
+    for model_pair, image_pair in _pairs_of(hyp, model, conics, params):
+        try:
+            poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params.refine_pose)
+        except GeometryError:
+            continue
+        for pose in poses:
+            h = homography_from_pose(intrinsics.K, pose.R, pose.t, scale)
+            out.append(_Candidate(h / np.linalg.norm(h), pose))
     return out
 
 
