@@ -1,0 +1,301 @@
+"""Benchmark: plane pose from a conic-pair label against an AprilTag card at the same poses.
+
+For ``--count`` random views (slant uniform in ``[0, --slant-max]`` degrees,
+distance uniform in ``--distance`` metres, card fully in a 640x480 image,
+``fx = fy = 800`` px) this script
+
+1. renders the label card (``--label``, a 130 x 84 mm catalogue card) with
+   the project's renderer (:mod:`invariant_recognition.render`, 4x
+   supersampling, blur and noise as given), finds its conics with
+   :func:`invariant_recognition.detector.detect_conics`, associates the two
+   detected ellipses with the label's two model conics by the ground-truth
+   image centres (recognition is not what is measured here), and solves
+   :func:`invariant_recognition.pose.pose_from_conic_pair`;
+2. renders an AprilTag card of the same size at the same pose (tag36h11
+   id 0 from ``cv2.aruco``, 72 mm between its outer black edges, same ink,
+   paper, supersampling, blur and noise, composited with the renderer's own
+   raster functions), and runs ``pupil-apriltags`` with pose estimation on
+   it in a separate venv (``bench/.venv-apriltag``, created on first use);
+3. prints, for both, the detection rate, slant error (``|slant - true
+   slant|``, Table IV definition) median and 95th percentile, plane-normal
+   angle error, the relative error of the distance ``r`` (where the optical
+   axis meets the plane) and of the range ``|t|``, the wall time per frame,
+   and the ratios conic pair / AprilTag.
+
+Targets (task brief): median slant error <= 0.5 deg, p95 <= 1.5 deg, median
+distance error <= 1 %.  Run: ``.venv/bin/python bench/bench_pose.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from invariant_recognition.camera import Intrinsics  # noqa: E402
+from invariant_recognition.detector import detect_conics  # noqa: E402
+from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
+from invariant_recognition.pose import PlanePose, pose_from_conic_pair  # noqa: E402
+from invariant_recognition.render import (  # noqa: E402
+    Card,
+    Placement,
+    RenderSettings,
+    UniformBackground,
+    catalogue_item,
+    random_view,
+    render_frame,
+)
+from invariant_recognition.render.raster import (  # noqa: E402
+    canvas_transform,
+    composite_card,
+    finish_image,
+    texture_density,
+    texture_transform,
+    viewport_for,
+)
+
+APRILTAG_VENV = ROOT / "bench" / ".venv-apriltag"
+APRILTAG_PACKAGES = ["pupil-apriltags==1.0.4.post11", "numpy==1.26.4"]
+TAG_ID = 0
+TAG_CELLS = 8  # tag36h11: 6x6 data cells inside a one-cell black border
+TAG_CELL_MM = 9.0
+INK, PAPER = 30.0, 225.0  # grey levels, as the catalogue's labels
+MATCH_PX = 3.0  # detected and true image ellipse centres closer than this are the same conic
+
+# Runs inside the AprilTag venv: reads the images, prints one JSON line per image.
+_WORKER = r"""
+import json, sys, time
+import numpy as np
+from pupil_apriltags import Detector
+data = np.load(sys.argv[1])
+fx, fy, cx, cy = (float(v) for v in data["camera"])
+size = float(data["tag_size"])
+detector = Detector(families="tag36h11", nthreads=1, quad_decimate=1.0, refine_edges=1)
+detector.detect(data["images"][0], estimate_tag_pose=True, camera_params=(fx, fy, cx, cy), tag_size=size)
+for image in data["images"]:
+    t0 = time.perf_counter()
+    found = detector.detect(image, estimate_tag_pose=True, camera_params=(fx, fy, cx, cy), tag_size=size)
+    ms = (time.perf_counter() - t0) * 1e3
+    hits = [d for d in found if d.tag_id == int(data["tag_id"])]
+    if hits:
+        d = hits[0]
+        print(json.dumps({"ok": True, "ms": ms, "R": np.asarray(d.pose_R).tolist(), "t": np.asarray(d.pose_t).ravel().tolist()}))
+    else:
+        print(json.dumps({"ok": False, "ms": ms}))
+"""
+
+
+@dataclass
+class Errors:
+    """Per-method results over the views: errors of the detected ones, times of all."""
+
+    slant_deg: list[float]
+    normal_deg: list[float]
+    distance_rel: list[float]
+    range_rel: list[float]
+    ms: list[float]
+    detected: int = 0
+
+    @classmethod
+    def empty(cls) -> "Errors":
+        return cls([], [], [], [], [])
+
+    def add(self, pose: PlanePose, truth: PlanePose) -> None:
+        self.detected += 1
+        self.slant_deg.append(abs(pose.slant_deg - truth.slant_deg))
+        cos = float(np.clip(abs(pose.normal @ truth.normal), -1.0, 1.0))
+        self.normal_deg.append(math.degrees(math.acos(cos)))
+        self.distance_rel.append(abs(pose.distance - truth.distance) / truth.distance)
+        self.range_rel.append(abs(pose.origin_distance - truth.origin_distance) / truth.origin_distance)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(argv)
+    k = np.array([[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]])
+    intrinsics = Intrinsics(640, 480, k)
+    settings = RenderSettings(supersampling=4, blur_sigma_px=args.blur, noise_sigma=args.noise)
+    label = catalogue_item(args.label)
+    model = label.model_conics()
+    tag_card = Card("apriltag", label.width_mm, label.height_mm, ())
+    tag_texture = _tag_texture_mm()
+    rng = np.random.default_rng(args.seed)
+
+    conic = Errors.empty()
+    solve_ms: list[float] = []
+    detect_ms: list[float] = []
+    truths: list[PlanePose] = []
+    tag_images = []
+    for index in range(args.count):
+        view = random_view(rng, intrinsics, label, slant_max_deg=args.slant_max, distance_m=tuple(args.distance))
+        truth = PlanePose.from_rt(view.R, view.t)
+        truths.append(truth)
+        frame = render_frame(intrinsics, [Placement(label, view)], settings, seed=index)
+        t0 = time.perf_counter()
+        found = detect_conics(frame.image, intrinsics)
+        t1 = time.perf_counter()
+        pair = _associate(found.conics, [c.image_conic for c in frame.truth.cards[0].conics])
+        pose = None
+        if pair is not None:
+            try:
+                pose = pose_from_conic_pair(k, model, pair, scale=0.001).pose
+            except InvariantRecognitionError:
+                pose = None
+        t2 = time.perf_counter()
+        detect_ms.append((t1 - t0) * 1e3)
+        solve_ms.append((t2 - t1) * 1e3)
+        conic.ms.append((t2 - t0) * 1e3)
+        if pose is not None:
+            conic.add(pose, truth)
+        tag_images.append(_render_tag(intrinsics, tag_card, tag_texture, view, settings, seed=index))
+
+    tag = _run_apriltag(np.stack(tag_images), k, truths) if not args.no_apriltag else None
+    _report(args, conic, detect_ms, solve_ms, tag)
+    return 0
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=200, help="number of random views")
+    parser.add_argument("--label", default="pair_01", help="catalogue label card (130 x 84 mm)")
+    parser.add_argument("--slant-max", type=float, default=65.0, help="largest slant, degrees")
+    parser.add_argument("--distance", type=float, nargs=2, default=(0.4, 1.0), help="distance range, metres")
+    parser.add_argument("--noise", type=float, default=2.0, help="image noise sigma, grey levels")
+    parser.add_argument("--blur", type=float, default=0.5, help="Gaussian blur sigma, pixels")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--no-apriltag", action="store_true", help="skip the AprilTag reference")
+    return parser.parse_args(argv)
+
+
+def _associate(detected, true_conics: list[np.ndarray]) -> list[np.ndarray] | None:
+    """The detected exact ellipse nearest (by centre) to each true image conic, or None."""
+    from invariant_recognition.conic import conic_centre
+
+    out = []
+    for conic in true_conics:
+        centre = conic_centre(conic)
+        best, best_d = None, MATCH_PX
+        for cand in detected:
+            if cand.kind != "exact" or cand.ellipse is None:
+                continue
+            d = math.hypot(cand.ellipse.cx - centre[0], cand.ellipse.cy - centre[1])
+            if d < best_d:
+                best, best_d = cand.matrix, d
+        if best is None:
+            return None
+        out.append(best)
+    return out
+
+
+def _tag_texture_mm() -> np.ndarray:
+    """The tag's cell pattern, ``(8, 8)`` grey levels (ink or paper)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    cells = cv2.aruco.generateImageMarker(dictionary, TAG_ID, TAG_CELLS, borderBits=1)
+    return np.where(cells > 127, PAPER, INK).astype(np.float32)
+
+
+def _render_tag(
+    intrinsics: Intrinsics, card: Card, cells: np.ndarray, view, settings: RenderSettings, seed: int
+) -> np.ndarray:
+    """The AprilTag card at ``view``, formed like :func:`render_frame` forms a card."""
+    s = settings.supersampling
+    homography = intrinsics.K @ np.column_stack([view.R[:, 0] * 1e-3, view.R[:, 1] * 1e-3, view.t])  # mm -> px
+    ppm = texture_density(card, homography, s)
+    height, width = int(math.ceil(card.height_mm * ppm)), int(math.ceil(card.width_mm * ppm))
+    texture = np.full((height, width, 2), PAPER, np.float32)
+    texture[..., 1] = 1.0  # opaque
+    side = TAG_CELLS * TAG_CELL_MM
+    # Texel centres inside the tag square pick their cell (nearest), exactly at the mm edges.
+    xs = (np.arange(width) + 0.5) / ppm - card.width_mm / 2
+    ys = (np.arange(height) + 0.5) / ppm - card.height_mm / 2
+    col = np.floor((xs + side / 2) / TAG_CELL_MM).astype(int)
+    row = np.floor((ys + side / 2) / TAG_CELL_MM).astype(int)
+    inside_c, inside_r = (col >= 0) & (col < TAG_CELLS), (row >= 0) & (row < TAG_CELLS)
+    rr, cc = np.meshgrid(np.flatnonzero(inside_r), np.flatnonzero(inside_c), indexing="ij")
+    texture[rr, cc, 0] = cells[row[rr], col[cc]]
+    viewport = viewport_for(intrinsics)
+    canvas = UniformBackground().render((intrinsics.width, intrinsics.height), viewport, s, 1)
+    ids = np.full(canvas.shape[:2], -1, np.int32)
+    composite_card(canvas, ids, 0, texture, texture_transform(card, ppm), homography, canvas_transform(viewport, s))
+    return finish_image(
+        canvas, s, settings.blur_sigma_px, settings.noise_sigma, settings.encoding, np.random.default_rng(seed)
+    )
+
+
+def _ensure_apriltag_venv() -> Path:
+    python = APRILTAG_VENV / "bin" / "python"
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(APRILTAG_VENV)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", *APRILTAG_PACKAGES], check=True)
+    return python
+
+
+def _run_apriltag(images: np.ndarray, k: np.ndarray, truths: list[PlanePose]) -> Errors:
+    python = _ensure_apriltag_venv()
+    errors = Errors.empty()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "tags.npz")
+        camera = np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2]])
+        np.savez(path, images=images, camera=camera, tag_size=TAG_CELLS * TAG_CELL_MM * 1e-3, tag_id=TAG_ID)
+        out = subprocess.run([str(python), "-c", _WORKER, path], check=True, capture_output=True, text=True)
+    for line, truth in zip(out.stdout.splitlines(), truths):
+        result = json.loads(line)
+        errors.ms.append(result["ms"])
+        if result["ok"]:
+            errors.add(PlanePose.from_rt(np.array(result["R"]), np.array(result["t"])), truth)
+    return errors
+
+
+def _stats(values: list[float], scale: float = 1.0) -> str:
+    if not values:
+        return "n/a"
+    v = np.asarray(values) * scale
+    return f"median {np.median(v):8.3f}  p95 {np.percentile(v, 95):8.3f}  max {v.max():8.3f}"
+
+
+def _report(args: argparse.Namespace, conic: Errors, detect_ms: list[float], solve_ms: list[float], tag: Errors | None) -> None:
+    print(
+        f"bench_pose: {args.count} views of {args.label}, slant <= {args.slant_max} deg, "
+        f"distance {args.distance[0]}-{args.distance[1]} m, noise {args.noise} grey levels, blur {args.blur} px"
+    )
+    rows = [("conic pair", conic)] + ([("apriltag", tag)] if tag is not None else [])
+    for name, e in rows:
+        print(f"\n[{name}] detected {e.detected}/{args.count}")
+        print(f"  slant error, deg       {_stats(e.slant_deg)}")
+        print(f"  normal error, deg      {_stats(e.normal_deg)}")
+        print(f"  distance r error, %    {_stats(e.distance_rel, 100.0)}")
+        print(f"  range |t| error, %     {_stats(e.range_rel, 100.0)}")
+        print(f"  time per frame, ms     {_stats(e.ms)}")
+    print(f"\n  conic pair: detect_conics {np.median(detect_ms):.2f} ms, pose solve {np.median(solve_ms):.2f} ms (medians)")
+    targets = (
+        conic.slant_deg
+        and np.median(conic.slant_deg) <= 0.5
+        and np.percentile(conic.slant_deg, 95) <= 1.5
+        and np.median(conic.distance_rel) <= 0.01
+    )
+    print(f"  targets (median slant <= 0.5 deg, p95 <= 1.5 deg, median distance <= 1 %): {'met' if targets else 'NOT met'}")
+    if tag is not None and tag.slant_deg and conic.slant_deg:
+        print("\nratios conic pair / apriltag (median):")
+        for what, a, b in (
+            ("slant error", conic.slant_deg, tag.slant_deg),
+            ("normal error", conic.normal_deg, tag.normal_deg),
+            ("distance error", conic.distance_rel, tag.distance_rel),
+            ("time per frame", conic.ms, tag.ms),
+        ):
+            print(f"  {what:16s} {np.median(a) / max(np.median(b), 1e-12):8.3f}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
