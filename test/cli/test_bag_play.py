@@ -192,6 +192,31 @@ def test_truncated_bag_plays_the_readable_part(tmp_path, listener_factory, playe
     assert result.damage is not None and "truncated" in result.damage
 
 
+def test_topic_of_unknown_type_is_skipped_with_a_warning(tmp_path, listener_factory, player_node, caplog):
+    bag = tmp_path / "mixed.mcap"
+    with BagWriter(bag) as writer:
+        for i in range(3):
+            writer.write_serialized("/mystery", "no_such_msgs/msg/Thing", b"\x00\x01\x00\x00", T0 + i)
+            writer.write("/a", String(data=f"/a {i}"), T0 + i + 1)
+    listener = listener_factory(["/a"])
+    with caplog.at_level("WARNING"):
+        result = _play(player_node, bag)
+    assert [text for _, text, _ in listener.wait_for(3)] == [f"/a {i}" for i in range(3)]
+    assert result.per_topic == {"/a": 3}
+    assert "not playing /mystery" in caplog.text and "no_such_msgs/msg/Thing" in caplog.text
+
+
+def test_cli_loop_and_clock(tmp_path, listener_factory, ros_env):
+    bag = make_bag(tmp_path / "cli_loop.mcap", n=4)
+    listener = listener_factory(["/a"], clock=True)
+    proc = subprocess.run(CLI + ["bag", "play", str(bag), "--loop", "--loops", "2", "--rate", "2", "--clock", "50",
+                                 "--wait-for-subscribers", "1"], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    assert "published 8 messages on 1 topics in 2 pass(es)" in proc.stdout
+    assert [text for _, text, _ in listener.wait_for(8)] == [f"/a {i}" for i in range(4)] * 2
+    assert listener.clock and T0 <= min(listener.clock) and max(listener.clock) == T0 + 3 * STEP_NS
+
+
 def test_bad_rate_is_refused():
     with pytest.raises(InputError, match="rate must be > 0, got 0"):
         PlayOptions(rate=0)
