@@ -94,7 +94,8 @@ class ClutterBackground:
             field_ += rng.uniform(-2, 2) * np.exp(-((xs - cx) ** 2 + (ys - cy) ** 2) / (2 * r * r)).astype(np.float32)
         field_ = self.mean + self.contrast * field_ / max(float(np.abs(field_).max()), 1e-6)
         tint = rng.uniform(0.85, 1.15, 3)
-        layers = [field_] if channels == 1 else [field_ * t for t in tint]
+        # Mono is the luma of the tinted colour texture, as for every other colour.
+        layers = [field_ * grey_level(tuple(tint))] if channels == 1 else [field_ * t for t in tint]
         base = np.stack(layers, axis=-1).astype(np.float32)
         up = cv2.resize(base, (viewport.width * s, viewport.height * s), interpolation=cv2.INTER_LINEAR)
         return up.reshape(viewport.height * s, viewport.width * s, channels)
