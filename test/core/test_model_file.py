@@ -17,6 +17,7 @@ from invariant_recognition.model_file import (
     conics_in_metres,
     dump_model_file,
     load_model_file,
+    make_spec,
     model_to_mapping,
     parse_model,
 )
@@ -281,3 +282,41 @@ def test_rejects_dump_into_missing_directory(tmp_path):
     spec = ModelSpec("x", "mm", [ellipse_to_matrix(Ellipse(0, 0, 2, 1, 0)), ellipse_to_matrix(Ellipse(3, 0, 1, 1, 0))])
     with pytest.raises(ModelFileError, match=r"no/such/dir/x\.yaml: cannot write model file"):
         dump_model_file(spec, tmp_path / "no" / "such" / "dir" / "x.yaml")
+
+
+# --- make_spec: conics from anywhere -------------------------------------------------
+
+
+def test_make_spec_normalises_arrays_like_a_file():
+    flipped = -3.0 * np.array(CIRCLE_MATRIX)
+    spec = make_spec("tape_label", "mm", [ellipse_to_matrix(Ellipse(5.0, -3.0, 40.0, 25.0, math.radians(10.0))), flipped])
+    from_file = parse_model(_model(), "f.yaml")
+    assert spec.source is None and spec.frame == "plane"
+    assert all(np.abs(a - b).max() < 1e-15 for a, b in zip(spec.conics, from_file.conics))
+
+
+def test_make_spec_rejects_array_of_wrong_shape():
+    with pytest.raises(ModelFileError, match=r"model 'x': conics\[1\]\.matrix: must be a 3x3 matrix, got shape \(2, 2\)"):
+        make_spec("x", "mm", [np.array(CIRCLE_MATRIX), np.eye(2)])
+
+
+def test_make_spec_rejects_nan_array():
+    bad = np.array(CIRCLE_MATRIX)
+    bad[2, 2] = np.nan
+    with pytest.raises(ModelFileError, match=r"cam\.png: conics\[0\]\.matrix: must be finite"):
+        make_spec("x", "px", [bad, np.array(CIRCLE_MATRIX)], frame="image", source="cam.png")
+
+
+@pytest.mark.parametrize(
+    "label, units, conics, message",
+    [
+        ("", "mm", [np.array(CIRCLE_MATRIX)] * 2, r"label: must be a non-empty string"),
+        ("x", "yd", [np.array(CIRCLE_MATRIX)] * 2, r"units: must be one of mm, cm, m, in"),
+        ("x", "mm", [np.array(CIRCLE_MATRIX)], r"need at least two conics"),
+        ("x", "mm", [np.array(CIRCLE_MATRIX)] * 2, r"conics\[1\]: coincides with conics\[0\]"),
+        ("x", "mm", [np.array(CIRCLE_MATRIX), np.diag([1.0, -1.0, -1.0])], r"conics\[1\]\.matrix: not a real ellipse"),
+    ],
+)
+def test_make_spec_applies_the_file_checks(label, units, conics, message):
+    with pytest.raises(ModelFileError, match=message):
+        make_spec(label, units, conics)
