@@ -39,7 +39,6 @@ __all__ = [
     "is_straight",
 ]
 
-_NEIGHBOURS = np.ones((3, 3), dtype=np.float32)
 
 
 @dataclass(frozen=True)
@@ -99,20 +98,21 @@ class CurveChains:
         return np.diff(self.offsets)
 
 
+# 8-neighbourhood offsets (dy, dx), counter-clockwise from east (Yokoi's x1..x8).
+_RING = [(0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1)]
+
+
 def repair_dropouts(edge_map: np.ndarray) -> np.ndarray:
     """Edge map with single-pixel gaps between curve ends filled.
 
-    ``edge_map``: (h, w) uint8, non-zero at edge pixels.  A background pixel
-    is filled when two or more curve end pixels (edge pixels with exactly one
-    8-neighbour) are among its 8 neighbours.  Returns a new 0/1 uint8 map.
+    ``edge_map``: (h, w), non-zero at edge pixels.  Curve ends are edge
+    pixels with exactly one 8-neighbour; for two ends two pixels apart, the
+    background pixel between them is filled.  Returns a new 0/1 uint8 map.
     """
-    edges = (np.asarray(edge_map) > 0).astype(np.uint8)
-    count = cv2.filter2D(edges, cv2.CV_8U, _NEIGHBOURS, borderType=cv2.BORDER_CONSTANT)
-    ends = ((count == 2) & (edges == 1)).astype(np.uint8)  # self + one neighbour
-    near_ends = cv2.filter2D(ends, cv2.CV_8U, _NEIGHBOURS, borderType=cv2.BORDER_CONSTANT)
-    out = edges.copy()
-    out[(near_ends >= 2) & (edges == 0)] = 1
-    return out
+    pad = np.pad((np.asarray(edge_map) > 0).astype(np.uint8), 1)
+    ys, xs = np.nonzero(pad)
+    _repair_padded(pad, ys, xs)
+    return pad[1:-1, 1:-1].copy()
 
 
 def thin_edges(edge_map: np.ndarray, iterations: int = 2) -> np.ndarray:
@@ -123,19 +123,99 @@ def thin_edges(edge_map: np.ndarray, iterations: int = 2) -> np.ndarray:
     as fragments.  Each pass removes the *simple* pixels (Yokoi's
     8-connectivity number is 1, so removal joins nothing and splits nothing)
     that are not curve ends, in two checkerboard half-passes so that no two
-    4-neighbours go at once.  Work is done on the edge pixels only (gathers
-    from a padded map), not on the whole image.  Returns a new 0/1 uint8 map.
+    4-neighbours go at once.  Returns a new 0/1 uint8 map.
     """
     pad = np.pad((np.asarray(edge_map) > 0).astype(np.uint8), 1)
     ys, xs = np.nonzero(pad)
-    # x1..x8 counter-clockwise from east (Yokoi's numbering), x9 = x1.
-    ring = [(0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1)]
+    _thin_padded(pad, ys, xs, iterations)
+    return pad[1:-1, 1:-1].copy()
+
+
+def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveChains:
+    """Chain the edge pixels of ``edgels`` into ordered curves.
+
+    Drop-outs are repaired first (when ``params.repair_gaps``), then the map
+    is thinned (:func:`thin_edges`).  Chains are not split at corners and not
+    filtered here; see :func:`split_at_corners` and :func:`is_straight`.
+    """
+    index_map = edgels.index_map
+    h, w = index_map.shape
+    pad = np.zeros((h + 2, w + 2), dtype=np.uint8)
+    ys = edgels.pixels[:, 1].astype(np.intp) + 1
+    xs = edgels.pixels[:, 0].astype(np.intp) + 1
+    pad[ys, xs] = 1
+    if params.repair_gaps:
+        ys, xs = _repair_padded(pad, ys, xs)
+    _thin_padded(pad, ys, xs, iterations=2)
+    runs = _first_visit_runs(pad)
+    runs = _join_touching_runs(runs)
+    chains: list[np.ndarray] = []
+    closed: list[bool] = []
+    for pix, is_closed in runs:
+        # Border-follower points are in padded coordinates.
+        idx = index_map[pix[:, 1] - 1, pix[:, 0] - 1]
+        idx = idx[idx >= 0]
+        if len(idx):
+            chains.append(idx.astype(np.int32))
+            closed.append(is_closed)
+    return _pack(chains, closed)
+
+
+def _ring_values(pad: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """(8, n) int8 values of the 8-neighbours of pixels ``(ys, xs)`` in ``pad``."""
+    return np.stack([pad[ys + dy, xs + dx] for dy, dx in _RING]).astype(np.int8)
+
+
+def _repair_padded(pad: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fill drop-outs in the padded 0/1 map in place; return the new pixel list.
+
+    For each pair of curve ends two pixels apart (Chebyshev distance 2),
+    the background pixel between them (their midpoint, rounded toward the
+    first end) is set.
+    """
+    if len(ys) == 0:
+        return ys, xs
+    ends = _ring_values(pad, ys, xs).sum(axis=0) == 1
+    ey, ex = ys[ends].astype(np.int64), xs[ends].astype(np.int64)
+    if len(ey) < 2:
+        return ys, xs
+    width = pad.shape[1]
+    keys = ey * width + ex
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    fill_y: list[np.ndarray] = []
+    fill_x: list[np.ndarray] = []
+    for dy in range(-2, 3):
+        for dx in range(-2, 3):
+            if max(abs(dy), abs(dx)) != 2:
+                continue
+            probe = keys + dy * width + dx
+            pos = np.minimum(np.searchsorted(sorted_keys, probe), len(sorted_keys) - 1)
+            hit = sorted_keys[pos] == probe
+            # Each pair is seen from both ends; keep it once (dy > 0, or dy == 0 and dx > 0).
+            if dy < 0 or (dy == 0 and dx < 0):
+                continue
+            my, mx = ey[hit] + int(dy / 2), ex[hit] + int(dx / 2)
+            empty = pad[my, mx] == 0
+            fill_y.append(my[empty])
+            fill_x.append(mx[empty])
+    if not fill_y:
+        return ys, xs
+    fy, fx = np.concatenate(fill_y), np.concatenate(fill_x)
+    if len(fy) == 0:
+        return ys, xs
+    pad[fy, fx] = 1
+    return np.concatenate([ys, fy]), np.concatenate([xs, fx])
+
+
+def _thin_padded(pad: np.ndarray, ys: np.ndarray, xs: np.ndarray, iterations: int) -> None:
+    """Remove simple non-end pixels from the padded 0/1 map in place (see thin_edges)."""
     for _ in range(iterations):
         changed = False
         for phase in (0, 1):
             alive = pad[ys, xs] == 1
             ys, xs = ys[alive], xs[alive]
-            p = np.stack([pad[ys + dy, xs + dx] for dy, dx in ring]).astype(np.int8)
+            p = _ring_values(pad, ys, xs)
             q = 1 - p
             q9 = np.vstack([q, q[:1]])
             yokoi = sum(q9[k] - q9[k] * q9[k + 1] * q9[k + 2] for k in (0, 2, 4, 6))
@@ -145,32 +225,6 @@ def thin_edges(edge_map: np.ndarray, iterations: int = 2) -> np.ndarray:
                 changed = True
         if not changed:
             break
-    return pad[1:-1, 1:-1].copy()
-
-
-def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveChains:
-    """Chain the edge pixels of ``edgels`` into ordered curves.
-
-    Drop-outs are repaired first (when ``params.repair_gaps``).  Chains are
-    not split at corners and not filtered here; see :func:`split_at_corners`
-    and :func:`is_straight`.
-    """
-    index_map = edgels.index_map
-    edge_map = (index_map >= 0).astype(np.uint8)
-    if params.repair_gaps:
-        edge_map = repair_dropouts(edge_map)
-    edge_map = thin_edges(edge_map)
-    runs = _first_visit_runs(edge_map)
-    runs = _join_touching_runs(runs)
-    chains: list[np.ndarray] = []
-    closed: list[bool] = []
-    for pix, is_closed in runs:
-        idx = index_map[pix[:, 1], pix[:, 0]]
-        idx = idx[idx >= 0]
-        if len(idx):
-            chains.append(idx.astype(np.int32))
-            closed.append(is_closed)
-    return _pack(chains, closed)
 
 
 def turning_angles(pixels: np.ndarray, closed: bool, span: int) -> np.ndarray:

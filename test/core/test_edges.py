@@ -1,0 +1,204 @@
+"""Canny edges with sub-pixel edgels, against analytically drawn ellipses.
+
+Test images are exact: each pixel is the area fraction of an analytic
+ellipse inside it (8 x 8 point samples per pixel), so the true edge is the
+ellipse itself.  Tolerances: edgels lie within 0.12 px RMS of the true curve
+on clean 8-bit images (measured 0.07 px) and 0.2 px with noise of 2 grey
+levels; the mean signed offset (the smoothing bias toward the centre of
+curvature, ~sigma^2 / 2R) stays within 0.05 px for R >= 30 px.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.edges import (
+    EdgeParams,
+    detect_edges,
+    effective_sigma,
+    estimate_noise,
+    to_grey_levels,
+)
+from invariant_recognition.errors import InputError
+
+
+def draw_filled_ellipses(
+    shape: tuple[int, int],
+    ellipses: list[Ellipse],
+    fg: float = 200.0,
+    bg: float = 50.0,
+    samples: int = 8,
+    noise: float = 0.0,
+    seed: int = 0,
+) -> np.ndarray:
+    """uint8 image: exact area coverage of each ellipse (painted in order over ``bg``)."""
+    img = np.full(shape, bg, dtype=np.float64)
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    for e in ellipses:
+        c = ellipse_to_matrix(e)
+        r = e.a + 2
+        x0, x1 = max(0, int(e.cx - r)), min(shape[1], int(e.cx + r) + 2)
+        y0, y1 = max(0, int(e.cy - r)), min(shape[0], int(e.cy + r) + 2)
+        xs = (np.arange(x0, x1)[:, None] + offsets[None, :]).ravel()
+        ys = (np.arange(y0, y1)[:, None] + offsets[None, :]).ravel()
+        gx, gy = np.meshgrid(xs, ys)
+        q = c[0, 0] * gx * gx + 2 * c[0, 1] * gx * gy + c[1, 1] * gy * gy + 2 * c[0, 2] * gx + 2 * c[1, 2] * gy + c[2, 2]
+        cover = (q < 0).reshape(y1 - y0, samples, x1 - x0, samples).mean(axis=(1, 3))
+        img[y0:y1, x0:x1] = img[y0:y1, x0:x1] * (1 - cover) + fg * cover
+    if noise:
+        img += np.random.default_rng(seed).normal(0.0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def conic_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
+    """First-order signed distance (px) of points to an ellipse (positive outside)."""
+    c = ellipse_to_matrix(ellipse)
+    hom = np.column_stack([points, np.ones(len(points))])
+    q = np.einsum("ij,jk,ik->i", hom, c, hom)
+    grad = 2 * (hom @ c)[:, :2]
+    return q / np.linalg.norm(grad, axis=1)
+
+
+ELLIPSES = [
+    Ellipse(320.3, 240.7, 60.2, 30.1, 0.4),
+    Ellipse(300.5, 200.2, 45.0, 44.0, 0.0),
+    Ellipse(310.0, 250.0, 80.0, 35.0, -1.1),
+]
+
+
+@pytest.mark.parametrize("ellipse", ELLIPSES, ids=["tilted", "near-circle", "steep"])
+def test_clean_edgels_lie_on_the_true_ellipse(ellipse: Ellipse) -> None:
+    edgels = detect_edges(draw_filled_ellipses((480, 640), [ellipse]))
+    d = conic_distances(ellipse, edgels.positions)
+    perimeter = math.pi * (3 * (ellipse.a + ellipse.b) - math.sqrt((3 * ellipse.a + ellipse.b) * (ellipse.a + 3 * ellipse.b)))
+    assert len(d) >= 0.9 * perimeter
+    assert np.sqrt(np.mean(d * d)) <= 0.12
+    assert abs(np.mean(d)) <= 0.05
+    assert np.max(np.abs(d)) <= 0.35
+
+
+def test_noisy_edgels_stay_within_a_fifth_of_a_pixel() -> None:
+    ellipse = ELLIPSES[0]
+    edgels = detect_edges(draw_filled_ellipses((480, 640), [ellipse], noise=2.0, seed=3))
+    d = conic_distances(ellipse, edgels.positions)
+    near = np.abs(d) < 3  # edgels of the ellipse (noise may add a stray one)
+    assert near.sum() >= 0.98 * len(d)
+    assert np.sqrt(np.mean(d[near] ** 2)) <= 0.2
+
+
+def test_normals_point_from_dark_to_bright() -> None:
+    ellipse = ELLIPSES[0]  # bright inside
+    edgels = detect_edges(draw_filled_ellipses((480, 640), [ellipse]))
+    outward = edgels.positions - np.array([ellipse.cx, ellipse.cy])
+    assert np.all(np.einsum("ij,ij->i", outward, edgels.normals) < 0)
+    assert np.allclose(np.linalg.norm(edgels.normals, axis=1), 1.0)
+    # Step of 150 grey levels blurred by sigma 1 (plus the pixel box): peak slope ~ 150 / (sqrt(2 pi) 1.04).
+    assert 40 < np.median(edgels.magnitude) < 60
+
+
+def test_index_map_points_to_each_edgel() -> None:
+    edgels = detect_edges(draw_filled_ellipses((120, 160), [Ellipse(80, 60, 30, 20, 0.3)]))
+    ys, xs = np.nonzero(edgels.index_map >= 0)
+    assert len(xs) == len(edgels.positions)
+    idx = edgels.index_map[ys, xs]
+    assert np.array_equal(edgels.pixels[idx], np.column_stack([xs, ys]))
+    assert np.all(np.abs(edgels.positions - edgels.pixels) <= 0.5 + 1e-12)
+
+
+def test_constant_image_has_no_edgels() -> None:
+    edgels = detect_edges(np.full((480, 640), 77, np.uint8))
+    assert len(edgels.positions) == 0
+    assert edgels.edge_map.sum() == 0
+
+
+def test_uint16_and_float_images_give_the_uint8_edgels() -> None:
+    img8 = draw_filled_ellipses((240, 320), [Ellipse(160, 120, 50, 30, 0.2)])
+    ref = detect_edges(img8).positions
+    for img in (img8.astype(np.uint16) * 257, img8.astype(np.float32) / 255.0, img8.astype(np.float64)):
+        got = detect_edges(img).positions
+        assert got.shape == ref.shape
+        assert np.max(np.abs(got - ref)) <= 1e-3
+
+
+def test_noise_estimate_recovers_the_noise_std() -> None:
+    rng = np.random.default_rng(5)
+    for sigma in (1.0, 3.0, 8.0):
+        img = 120.0 + rng.normal(0.0, sigma, (480, 640))
+        assert estimate_noise(img.astype(np.float32)) == pytest.approx(sigma, rel=0.05)
+
+
+def test_thresholds_follow_the_noise() -> None:
+    rng = np.random.default_rng(6)
+    clean = draw_filled_ellipses((480, 640), [ELLIPSES[0]])
+    noisy = np.clip(clean + rng.normal(0, 12.0, clean.shape), 0, 255).astype(np.uint8)
+    params = EdgeParams()
+    low_c, high_c = detect_edges(clean, params).thresholds
+    low_n, high_n = detect_edges(noisy, params).thresholds
+    assert (low_c, high_c) == (params.low_floor, params.high_floor)
+    assert high_n > params.high_floor and low_n > params.low_floor
+    edgels = detect_edges(noisy, params)
+    assert edgels.noise == pytest.approx(12.0, rel=0.05)
+    assert high_n / low_n == pytest.approx(params.high_noise_factor / params.low_noise_factor)
+    # Far from the ellipse, noise alone passes the thresholds at almost no
+    # pixel: at most 1e-4 of the image (measured: 16 of 307200).
+    far = conic_distances(ELLIPSES[0], edgels.positions) > 5
+    assert far.sum() <= 1e-4 * noisy.size
+
+
+def test_sigma_scales_with_image_size() -> None:
+    params = EdgeParams(blur_sigma=1.0)
+    assert effective_sigma(params, (480, 640)) == 1.0
+    assert effective_sigma(params, (960, 1280)) == pytest.approx(2.0)
+    assert effective_sigma(params, (240, 320)) == 1.0
+    assert effective_sigma(EdgeParams(scale_with_size=False), (960, 1280)) == 1.0
+
+
+def test_scaled_image_gives_scaled_edgels() -> None:
+    small = Ellipse(320.0, 240.0, 60.0, 30.0, 0.4)
+    big = Ellipse(2 * 320.0 + 0.5, 2 * 240.0 + 0.5, 120.0, 60.0, 0.4)
+    e_small = detect_edges(draw_filled_ellipses((480, 640), [small]))
+    e_big = detect_edges(draw_filled_ellipses((960, 1280), [big]))
+    assert e_big.sigma == pytest.approx(2 * e_small.sigma)
+    d = conic_distances(big, e_big.positions)
+    assert np.sqrt(np.mean(d * d)) <= 0.15
+
+
+def test_colour_image_is_rejected() -> None:
+    with pytest.raises(InputError, match="grey image"):
+        detect_edges(np.zeros((10, 10, 3), np.uint8))
+
+
+def test_empty_image_is_rejected() -> None:
+    with pytest.raises(InputError, match="empty"):
+        to_grey_levels(np.zeros((0, 10), np.uint8))
+
+
+def test_nan_pixels_are_rejected() -> None:
+    img = np.zeros((20, 20), np.float32)
+    img[3, 4] = np.nan
+    with pytest.raises(InputError, match="1 NaN"):
+        detect_edges(img)
+
+
+def test_integer_dtype_other_than_uint8_uint16_is_rejected() -> None:
+    with pytest.raises(InputError, match="int32"):
+        detect_edges(np.zeros((20, 20), np.int32))
+
+
+def test_negative_sigma_is_rejected() -> None:
+    with pytest.raises(InputError, match="blur_sigma"):
+        EdgeParams(blur_sigma=-1.0)
+
+
+def test_floors_out_of_order_are_rejected() -> None:
+    with pytest.raises(InputError, match="low_floor <= high_floor"):
+        EdgeParams(low_floor=6.0, high_floor=5.0)
+
+
+def test_noise_factors_out_of_order_are_rejected() -> None:
+    with pytest.raises(InputError, match="low_noise_factor <= high_noise_factor"):
+        EdgeParams(low_noise_factor=6.0, high_noise_factor=5.0)
