@@ -28,16 +28,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .conic import conic_centre
+from .conic import conic_centre, matrix_to_ellipse
 from .descriptor import Descriptor, DescriptorKind
 from .detector import DetectorParams, FittedConic, detect_conics
 from .edges import Edgels, detect_edges
 from .errors import CalibrationError, GeometryError, InputError
-from .invariants import conic_pair_invariants
 from .recognition import Detection, ModelSource, RecognitionParams, recognize_descriptors
 from .uncertainty import pair_invariants_covariance
 
 __all__ = ["FrameParams", "FrameResult", "describe", "recognize", "process_frame"]
+
+# |det| of a conditioned unit-norm conic below this (relative to its norm
+# cubed): numerically singular, no invariants.
+_SINGULAR = 1e-12
 
 
 @dataclass(frozen=True)
@@ -49,12 +52,16 @@ class FrameParams:
     conics fitted to curves that are not exact conics (§III-C).
     ``max_conics``: only the ``max_conics`` best-supported conics are paired
     (bounds the ``n (n - 1) / 2`` descriptors of a cluttered frame).
+    ``descriptor_sigmas``: propagate the conics' covariances into the
+    descriptors' sigmas (costs about 2 ms per pair; recognition does not
+    use them).
     """
 
     detector: DetectorParams = field(default_factory=DetectorParams)
     recognition: RecognitionParams = field(default_factory=RecognitionParams)
     use_invariant_fits: bool = False
     max_conics: int = 60
+    descriptor_sigmas: bool = False
 
     def __post_init__(self) -> None:
         if self.max_conics < 2:
@@ -88,6 +95,7 @@ def describe(
     *,
     use_invariant_fits: bool = False,
     max_conics: int = 60,
+    sigmas: bool = False,
 ) -> list[Descriptor]:
     """Conic-pair descriptors of a frame's conics.
 
@@ -97,9 +105,17 @@ def describe(
     invariant fits with ``use_invariant_fits``; at most ``max_conics`` of
     them, the best supported) gives one :class:`Descriptor` with
     ``features = (i, j)`` (indices into ``conics``), ``values = (I1, I2,
-    S1, S2)``, first-order ``sigmas`` when both conics carry a covariance
-    (NaN otherwise) and ``position`` the mean of the two centres (px).
-    Degenerate pairs (a singular conic) are skipped.
+    S1, S2)`` and ``position`` the mean of the two centres (px).  With
+    ``sigmas`` and a covariance on both conics, ``sigmas`` are the
+    first-order standard deviations
+    (:func:`invariant_recognition.uncertainty.pair_invariants_covariance`,
+    about 2 ms a pair); otherwise NaN.  Degenerate conics are skipped.
+
+    The invariants of all pairs are computed at once: every conic is mapped
+    by one similarity (mean centre to the origin, mean radius to 1), scaled
+    to ``det = 1``, and ``I1(i, j) = Tr(N_i^-1 N_j)`` is the table
+    ``vec(N_i^-T) . vec(N_j)``.  A similarity leaves the invariants
+    unchanged; the conditioning keeps them accurate for pixel conics.
     """
     eligible = []
     for idx, conic in enumerate(conics):
@@ -108,15 +124,20 @@ def describe(
             eligible.append((support, idx, matrix, covariance))
     eligible.sort(key=lambda e: -e[0])
     chosen = sorted(eligible[:max_conics], key=lambda e: e[1])
+    table, centres, usable = _invariant_table([e[2] for e in chosen])
     out = []
     for a in range(len(chosen)):
         for b in range(a + 1, len(chosen)):
+            if not (usable[a] and usable[b]):
+                continue
+            i1, i2 = float(table[a, b]), float(table[b, a])
+            if not (math.isfinite(i1) and math.isfinite(i2)):
+                continue
             _, i, ci, cov_i = chosen[a]
             _, j, cj, cov_j = chosen[b]
-            try:
-                out.append(_pair_descriptor(i, ci, cov_i, j, cj, cov_j))
-            except GeometryError:
-                continue
+            spread = _sigmas(ci, cov_i, cj, cov_j) if sigmas else (math.nan,) * 4
+            position = tuple(float(v) for v in (centres[a] + centres[b]) / 2)
+            out.append(Descriptor(DescriptorKind.CONIC_PAIR, (i, j), (i1, i2, i1 + i2, i1 * i2), spread, position))
     return out
 
 
@@ -174,7 +195,8 @@ def process_frame(
     edgels = detect_edges(pixels, params.detector.edges) if conics else None
     t0 = time.perf_counter()
     timings["verify_edges"] = t0 - t_edges
-    descriptors = describe(conics, use_invariant_fits=params.use_invariant_fits, max_conics=params.max_conics)
+    descriptors = describe(conics, use_invariant_fits=params.use_invariant_fits, max_conics=params.max_conics,
+                           sigmas=params.descriptor_sigmas)
     t1 = time.perf_counter()
     detections = recognize(descriptors, conics, model_base, intrinsics, edgels, params.recognition)
     t2 = time.perf_counter()
@@ -203,23 +225,51 @@ def _fields(conic: FittedConic | np.ndarray, idx: int) -> tuple[np.ndarray, str,
     return mat, kind, support, covariance
 
 
-def _pair_descriptor(
-    i: int, ci: np.ndarray, cov_i: np.ndarray | None, j: int, cj: np.ndarray, cov_j: np.ndarray | None
-) -> Descriptor:
-    if cov_i is not None and cov_j is not None:
-        values, cov = pair_invariants_covariance(ci, cov_i, cj, cov_j)
-        i1, i2 = float(values[0]), float(values[1])
-        # S1 = I1 + I2, S2 = I1 I2: first-order variances through their gradients.
-        g_s1, g_s2 = np.array([1.0, 1.0]), np.array([i2, i1])
-        variances = [cov[0, 0], cov[1, 1], g_s1 @ cov @ g_s1, g_s2 @ cov @ g_s2]
-        sigmas = tuple(math.sqrt(max(float(v), 0.0)) for v in variances)
-    else:
-        i1, i2 = conic_pair_invariants(ci, cj)
-        sigmas = (math.nan,) * 4
-    if not (math.isfinite(i1) and math.isfinite(i2)):
-        raise GeometryError(f"pair ({i}, {j}) has non-finite invariants ({i1}, {i2})")
+def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(I, centres, usable)``: ``I[a, b] = Tr(N_a^-1 N_b)`` for all conics (see :func:`describe`).
+
+    ``centres``: (n, 2) conic centres in px (NaN for a conic without one);
+    ``usable``: False for conics that are degenerate or have no centre.
+    """
+    n = len(mats)
+    centres = np.full((n, 2), np.nan)
+    usable = np.zeros(n, dtype=bool)
+    radii = np.full(n, np.nan)
+    for k, mat in enumerate(mats):
+        try:
+            centres[k] = conic_centre(mat)
+            ellipse = matrix_to_ellipse(mat)
+            radii[k] = math.sqrt(ellipse.a * ellipse.b)
+            usable[k] = True
+        except GeometryError:
+            continue
+    if not np.any(usable):
+        return np.full((n, n), np.nan), centres, usable
+    centre = centres[usable].mean(axis=0)
+    scale = float(np.mean(radii[usable]))
+    sim = np.array([[scale, 0.0, centre[0]], [0.0, scale, centre[1]], [0.0, 0.0, 1.0]])
+    stack = np.stack([sim.T @ (m / np.linalg.norm(m)) @ sim for m in mats])
+    dets = np.linalg.det(stack)
+    norms = np.linalg.norm(stack.reshape(n, 9), axis=1)
+    usable &= np.abs(dets) > _SINGULAR * norms**3
+    safe = np.where(usable, dets, 1.0)
+    normed = stack / np.cbrt(safe)[:, None, None]
+    normed[~usable] = np.eye(3)
+    inverse_t = np.linalg.inv(normed).transpose(0, 2, 1)
+    table = inverse_t.reshape(n, 9) @ normed.reshape(n, 9).T
+    return table, centres, usable
+
+
+def _sigmas(ci: np.ndarray, cov_i: np.ndarray | None, cj: np.ndarray, cov_j: np.ndarray | None) -> tuple[float, ...]:
+    """First-order sigmas of ``(I1, I2, S1, S2)``, NaN without both covariances."""
+    if cov_i is None or cov_j is None:
+        return (math.nan,) * 4
     try:
-        position = tuple(float(v) for v in (conic_centre(ci) + conic_centre(cj)) / 2)
+        values, cov = pair_invariants_covariance(ci, cov_i, cj, cov_j)
     except GeometryError:
-        position = (math.nan, math.nan)
-    return Descriptor(DescriptorKind.CONIC_PAIR, (i, j), (i1, i2, i1 + i2, i1 * i2), sigmas, position)
+        return (math.nan,) * 4
+    i1, i2 = float(values[0]), float(values[1])
+    # S1 = I1 + I2, S2 = I1 I2: variances through their gradients.
+    g_s1, g_s2 = np.array([1.0, 1.0]), np.array([i2, i1])
+    variances = [cov[0, 0], cov[1, 1], g_s1 @ cov @ g_s1, g_s2 @ cov @ g_s2]
+    return tuple(math.sqrt(max(float(v), 0.0)) for v in variances)

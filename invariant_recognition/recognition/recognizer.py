@@ -89,7 +89,8 @@ class RecognitionParams:
     as found.  ``alternative_margin``: calibrated pose candidates scoring
     within this of the best are reported as ``pose_alternatives``.
     ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
-    matches propose homographies.  ``max_hypotheses``: at most this many
+    matches propose projective homographies (the rigid pose comes from the
+    best one).  ``max_hypotheses``: at most this many
     hypotheses are verified per frame (best lookup distance first).
     ``refine_pose``: polish the plausible pose candidates by least squares
     on the back-projection residuals (needed with fitted, noisy conics).
@@ -293,10 +294,10 @@ def _score_all(
 
 
 def _pairs_of(
-    hyp: Hypothesis, model: Model, conics: list[np.ndarray], params: RecognitionParams
+    hyp: Hypothesis, model: Model, conics: list[np.ndarray], count: int
 ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]:
-    """``(model_pair, image_pair)`` conic matrices of the hypothesis' best matches."""
-    for match in hyp.matches[: params.pairs_per_hypothesis]:
+    """``(model_pair, image_pair)`` conic matrices of the hypothesis' ``count`` best matches."""
+    for match in hyp.matches[:count]:
         model_pair = (model.conics[match.model_pair[0]], model.conics[match.model_pair[1]])
         image_pair = (conics[match.image_pair[0]], conics[match.image_pair[1]])
         yield model_pair, image_pair
@@ -305,23 +306,30 @@ def _pairs_of(
 def _projective_candidates(
     hyp: Hypothesis, model: Model, conics: list[np.ndarray], params: RecognitionParams
 ) -> list[_Candidate]:
-    """Homographies (model units to undistorted px) from the best pairs alone, no calibration."""
+    """Homographies (model units to undistorted px) from the best pairs alone, no calibration.
+
+    The up to four solutions of one pair map that pair identically, so for a
+    model of two conics only the first (best residual) is kept.
+    """
     out: list[_Candidate] = []
-    for model_pair, image_pair in _pairs_of(hyp, model, conics, params):
+    for model_pair, image_pair in _pairs_of(hyp, model, conics, params.pairs_per_hypothesis):
         try:
-            out.extend(_Candidate(s.H, None) for s in pair_homographies(model_pair, image_pair))
+            solutions = pair_homographies(model_pair, image_pair)
         except GeometryError:
             continue
+        if len(model.conics) == 2:
+            solutions = solutions[:1]
+        out.extend(_Candidate(s.H, None) for s in solutions)
     return out
 
 
 def _rigid_candidates(
     hyp: Hypothesis, model: Model, conics: list[np.ndarray], intrinsics: Intrinsics, params: RecognitionParams
 ) -> list[_Candidate]:
-    """Homographies ``K [s r1, s r2, t]`` of the pose solver's candidates for the best pairs."""
+    """Homographies ``K [s r1, s r2, t]`` of the pose solver's candidates for the best pair."""
     out: list[_Candidate] = []
     scale = UNIT_IN_METRES[model.units]
-    for model_pair, image_pair in _pairs_of(hyp, model, conics, params):
+    for model_pair, image_pair in _pairs_of(hyp, model, conics, 1):
         try:
             poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params.refine_pose)
         except GeometryError:
@@ -372,14 +380,15 @@ def _supports(
     edgels: Edgels | None,
     params: VerificationParams,
 ) -> list[ConicSupport]:
-    """Support of every model conic projected through ``H``."""
+    """Support of every model conic projected through ``H`` (``H^-T C H^-1``)."""
+    try:
+        inv = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return [ConicSupport(0.0, 0.0, True) for _ in model.conics]
     out = []
     for conic in model.conics:
-        try:
-            projected = transform_conic(conic, H)
-        except GeometryError:
-            out.append(ConicSupport(0.0, 0.0, True))
-            continue
+        projected = inv.T @ conic @ inv
+        projected = (projected + projected.T) / (2 * np.linalg.norm(projected))
         if edgels is not None:
             out.append(conic_edge_support(projected, edgels, intrinsics, params))
         else:

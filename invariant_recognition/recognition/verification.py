@@ -5,12 +5,15 @@ for a gasket, "by verifying the model using backprojection".  Here a
 hypothesis' model conics are mapped into the image through its homography
 and each projected conic is checked against the frame's edgels
 (:class:`invariant_recognition.edges.Edgels`): the conic is sampled along its
-perimeter, and a sample is *supported* when an edgel lies within
+perimeter, and a sample is *supported* by the nearest edgel within
 ``search_radius_px`` of it along the conic's normal with a gradient direction
-within ``max_angle_deg`` of that normal (either contrast polarity).  The
-support of a conic is the supported fraction of its visible perimeter
-(samples weighted by arc length); the parts outside the image are not
-counted either way.
+within ``max_angle_deg`` of that normal (either contrast polarity), with
+weight ``1 - (d / search_radius_px)^2`` for an edgel at distance ``d``
+(1 on the curve, 0 at the search radius or without an edgel).  The support
+of a conic is the mean weight over its visible perimeter (samples weighted
+by arc length), in [0, 1]; the parts outside the image are not counted
+either way.  The weighting makes a conic projected a pixel off score
+clearly lower than one projected onto its edge.
 
 Frames: projected conics are in *undistorted* pixels (the frame of the
 fitted conics); edgels are where the camera saw them, in distorted pixels.
@@ -79,7 +82,8 @@ class VerificationParams:
 class ConicSupport:
     """Evidence for one projected conic.
 
-    ``support``: supported fraction of the visible perimeter, in [0, 1].
+    ``support``: closeness-weighted supported fraction of the visible
+    perimeter, in [0, 1] (module docstring).
     ``visible``: fraction of the perimeter inside the image, in [0, 1].
     ``usable``: the conic could be checked (real ellipse, large enough,
     ``visible >= min_visible``); an unusable conic is left out of a score.
@@ -118,8 +122,9 @@ def conic_edge_support(
     visible = float(weights[inside].sum()) / total if total > 0 else 0.0
     if visible < params.min_visible or visible == 0.0:
         return ConicSupport(0.0, visible, False)
-    hit = _supported(points[inside], normals[inside], edgels, params)
-    support = float(weights[inside][hit].sum() / weights[inside].sum())
+    offset = _edge_offsets(points[inside], normals[inside], edgels, params)
+    closeness = np.clip(1.0 - (offset / params.search_radius_px) ** 2, 0.0, 1.0)
+    support = float((weights[inside] * closeness).sum() / weights[inside].sum())
     return ConicSupport(support, visible, True)
 
 
@@ -193,8 +198,12 @@ def _distort(points: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics) ->
     return out, direction / length[:, None]
 
 
-def _supported(points: np.ndarray, normals: np.ndarray, edgels: Edgels, params: VerificationParams) -> np.ndarray:
-    """Boolean per sample: an edgel with a compatible gradient lies near it along the normal."""
+def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, params: VerificationParams) -> np.ndarray:
+    """Per sample: distance (px, along the normal) to the nearest compatible edgel, ``inf`` if none.
+
+    Compatible: within ``search_radius_px`` along the normal, gradient
+    within ``max_angle_deg`` of the normal.
+    """
     index_map = edgels.index_map
     height, width = index_map.shape
     radius = params.search_radius_px
@@ -207,11 +216,9 @@ def _supported(points: np.ndarray, normals: np.ndarray, edgels: Edgels, params: 
     idx[valid] = index_map[py[valid], px[valid]]
     found = idx >= 0
     if not np.any(found):
-        return np.zeros(len(points), dtype=bool)
+        return np.full(len(points), np.inf)
     safe = np.where(found, idx, 0)
-    edge_normals = edgels.normals[safe]
-    edge_points = edgels.positions[safe]
-    cosine = np.abs(np.einsum("nkd,nd->nk", edge_normals, normals))
-    offset = np.abs(np.einsum("nkd,nd->nk", edge_points - points[:, None, :], normals))
+    cosine = np.abs(np.einsum("nkd,nd->nk", edgels.normals[safe], normals))
+    offset = np.abs(np.einsum("nkd,nd->nk", edgels.positions[safe] - points[:, None, :], normals))
     ok = found & (cosine >= math.cos(math.radians(params.max_angle_deg))) & (offset <= radius)
-    return ok.any(axis=1)
+    return np.where(ok, offset, np.inf).min(axis=1)
