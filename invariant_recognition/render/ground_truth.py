@@ -16,7 +16,11 @@ For every card drawn (a label, a gasket or one face of a 3-D object):
 
 :meth:`FrameTruth.to_dict` gives plain lists and floats (``json.dumps``
 ready; ellipse angles as ``theta_deg``) and :meth:`FrameTruth.from_dict`
-reads it back.
+reads it back.  A whole sequence (what ``invariant-recognition render``
+writes as ``<name>.ground_truth.json``) is :func:`sequence_document`::
+
+    {"version": 1, "name": ..., "frame_id": ..., "topics": {...},
+     "rate_hz": 30.0, "settings": {...}, "frames": [<FrameTruth.to_dict()>, ...]}
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ __all__ = [
     "pose_truth",
     "intrinsics_to_dict",
     "intrinsics_from_dict",
+    "sequence_document",
+    "frames_from_document",
 ]
 
 #: Version of the dict layout written by :meth:`FrameTruth.to_dict`.
@@ -237,3 +243,30 @@ def _card_from_dict(d: dict[str, Any]) -> CardTruth:
                                  np.array(k["image_conic"]), ellipse, float(k["visible_fraction"])))
     return CardTruth(d["label"], d["kind"], d["object"], d["face"], _pose_from_dict(d["pose"]),
                      np.array(d["homography"]), np.array(d["corners_px"]), tuple(conics), int(d["draw_order"]))
+
+
+def sequence_document(
+    name: str, frames: list[FrameTruth], frame_id: str, topics: dict[str, str], rate_hz: float,
+    settings: dict[str, Any],
+) -> dict[str, Any]:
+    """The ground truth of a whole sequence as one JSON-ready dict (see the module docstring)."""
+    return {
+        "version": GROUND_TRUTH_VERSION,
+        "name": name,
+        "frame_id": frame_id,
+        "topics": dict(topics),
+        "rate_hz": float(rate_hz),
+        "settings": dict(settings),
+        "frames": [f.to_dict() for f in frames],
+    }
+
+
+def frames_from_document(document: dict[str, Any]) -> list[FrameTruth]:
+    """The frames of a :func:`sequence_document`; :class:`InputError` when malformed."""
+    if not isinstance(document, dict) or document.get("version") != GROUND_TRUTH_VERSION:
+        version = document.get("version") if isinstance(document, dict) else None
+        raise InputError(f"not a version {GROUND_TRUTH_VERSION} ground truth document (version {version!r})")
+    frames = document.get("frames")
+    if not isinstance(frames, list):
+        raise InputError("ground truth document has no list of frames")
+    return [FrameTruth.from_dict(f) for f in frames]
