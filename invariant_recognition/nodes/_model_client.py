@@ -1,0 +1,64 @@
+"""A model source that answers the recognizer's lookups through the model_base node.
+
+:class:`ServiceModelSource` satisfies
+:class:`invariant_recognition.recognition.ModelSource`: ``lookup`` calls the
+``~/lookup`` service (one batched request per frame, the answer carrying the
+entries of every model hit) and ``get`` returns those entries.  Make one per
+frame, so the entries a frame is verified against are those of the same
+answer its hits came from.
+
+It must be called from a thread other than the one spinning the client's
+node (the recognizer calls it from its worker thread).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.srv import AddDiagnostics
+from rclpy.client import Client
+
+from msg_adapters import model_service as proto
+
+from ..errors import ModelBaseError
+from ..modelbase.index import Hit
+from ..modelbase.model import Model
+
+__all__ = ["ServiceModelSource"]
+
+
+class ServiceModelSource:
+    """Lookups through ``client`` (an ``AddDiagnostics`` client of ``~/lookup``).
+
+    ``timeout_s``: how long one lookup waits for its answer, seconds.
+    ``max_hits``: hits asked for per query row.  Raises
+    :class:`~invariant_recognition.errors.ModelBaseError` when the service
+    is unavailable, times out or refuses the request.
+    """
+
+    def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = 16) -> None:
+        self._client = client
+        self._timeout = timeout_s
+        self._max_hits = max_hits
+        self._models: dict[int, Model] = {}
+        self.calls = 0
+
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
+        if not self._client.service_is_ready():
+            raise ModelBaseError(f"model base service {self._client.srv_name} is not available")
+        text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=self._max_hits)
+        self.calls += 1
+        response: AddDiagnostics.Response | None = self._client.call(proto.service_request(text),
+                                                                      timeout_sec=self._timeout)
+        if response is None:
+            raise ModelBaseError(f"model base service {self._client.srv_name} did not answer within {self._timeout} s")
+        answer = proto.parse_lookup_answer(proto.answer_of(response))
+        self._models.update(answer.models)
+        return answer.hits
+
+    def get(self, key: int | str) -> Model:
+        if isinstance(key, int) and key in self._models:
+            return self._models[key]
+        for model in self._models.values():
+            if model.label == key:
+                return model
+        raise ModelBaseError(f"model {key!r} was not in the lookup answer")

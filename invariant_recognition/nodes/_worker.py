@@ -1,0 +1,104 @@
+"""A bounded work queue drained by one thread, so callbacks never block on the core.
+
+Subscription callbacks :meth:`Worker.submit` complete inputs (e.g. an
+image/camera_info pair); one worker thread runs the node's per-frame
+function on them in arrival order.  When the queue is full the *oldest*
+waiting item is dropped (a live robot wants the newest frame) and counted,
+with the reason, through the node's :class:`~._node_base.NodeKit`.  The
+current depth is reported as ``queue.<name>`` on ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+from ..errors import InvariantRecognitionError
+from ._node_base import NodeKit
+
+__all__ = ["Worker"]
+
+T = TypeVar("T")
+
+
+class Worker(Generic[T]):
+    """Runs ``process(item)`` on a thread for each submitted item; at most ``capacity`` wait.
+
+    A package error raised by ``process`` is the input's fault: it is counted
+    and logged as ``<name>.<ErrorClass>`` and the worker carries on.
+    """
+
+    def __init__(self, kit: NodeKit, name: str, process: Callable[[T], None], capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be at least 1, got {capacity}")
+        self._kit = kit
+        self._name = name
+        self._process = process
+        self._items: deque[T] = deque()
+        self._capacity = capacity
+        self._cond = threading.Condition()
+        self._stopped = False
+        self._busy = False
+        self._thread = threading.Thread(target=self._run, name=f"{name}-worker", daemon=True)
+        self._thread.start()
+
+    @property
+    def capacity(self) -> int:
+        return self._capacity
+
+    @capacity.setter
+    def capacity(self, value: int) -> None:
+        with self._cond:
+            self._capacity = max(1, int(value))
+
+    def submit(self, item: T) -> None:
+        """Queue ``item``; drops (and counts) the oldest waiting item when full."""
+        dropped = 0
+        with self._cond:
+            self._items.append(item)
+            while len(self._items) > self._capacity:
+                self._items.popleft()
+                dropped += 1
+            depth = len(self._items)
+            self._cond.notify()
+        self._kit.depth(self._name, depth)
+        for _ in range(dropped):
+            self._kit.reject(f"{self._name}.queue_full",
+                             f"{self._name}: dropped the oldest waiting frame: queue of {self._capacity} is full")
+
+    def idle(self) -> bool:
+        """True when nothing waits and nothing is being processed."""
+        with self._cond:
+            return not self._items and not self._busy
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Finish the item in hand, drop the rest, and end the thread."""
+        with self._cond:
+            self._stopped = True
+            self._items.clear()
+            self._cond.notify_all()
+        self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._items and not self._stopped:
+                    self._cond.wait()
+                if self._stopped:
+                    return
+                item = self._items.popleft()
+                self._busy = True
+                depth = len(self._items)
+            self._kit.depth(self._name, depth)
+            try:
+                self._process(item)
+            except InvariantRecognitionError as exc:
+                self._kit.reject(f"{self._name}.{type(exc).__name__}", f"{self._name}: dropped a frame: {exc}")
+            except Exception as exc:  # noqa: BLE001 - a bug, but the node must keep running
+                self._kit.reject(f"{self._name}.internal_error",
+                                 f"{self._name}: internal error on a frame: {type(exc).__name__}: {exc}")
+            finally:
+                with self._cond:
+                    self._busy = False

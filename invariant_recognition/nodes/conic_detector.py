@@ -1,0 +1,219 @@
+"""The ``conic_detector`` node: ``image`` + ``camera_info`` → ``conics`` (and ``~/edges``, ``~/debug_image``).
+
+Inputs (sensor-data QoS): ``image`` (``sensor_msgs/Image``, any encoding
+``msg_adapters.image`` knows; colour is converted to grey) and
+``camera_info`` (``sensor_msgs/CameraInfo``), paired by header stamp within
+``slop`` seconds in a buffer of ``queue_size`` per side
+(:class:`~.sync.StampPairer`).  An image with no camera_info is dropped
+when the buffer fills, with the reason logged.
+
+Per pair the node runs the detector stage of
+:mod:`invariant_recognition.frame` (as ``invariant-recognition process``
+does): :func:`~invariant_recognition.detector.detect_conics` on the grey
+image, with the calibration when the camera_info is calibrated and of the
+image's size (otherwise without: conics in raw pixels, and the recognizer
+gives labels without pose — the reason is logged).
+
+Outputs (system-default QoS, overridable), each under the image's header:
+
+- ``conics``: ``sensor_msgs/PointCloud2``, one row per conic
+  (:mod:`msg_adapters.conics`);
+- ``~/edges``: the image's edgels (``PointCloud2``, :mod:`msg_adapters.conics`)
+  for the recognizer's verification by back-projection — computed and
+  published only while someone subscribes;
+- ``~/debug_image``: ``bgr8`` image with the fitted ellipses drawn (green:
+  exact conics, yellow: invariant fits) — only while someone subscribes.
+
+Bad input (unknown encoding, data shorter than ``step * height``, images
+beyond ``max_image_pixels``, NaN pixels) is logged with the reason
+(rate-limited), counted on ``/diagnostics`` and dropped; the node keeps
+running.  Frames are processed on a worker thread; when it falls behind,
+the oldest waiting pair is dropped and counted.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+from msg_adapters.camera_info import camera_info_to_intrinsics
+from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
+from msg_adapters.image import array_to_image, image_to_array, to_gray
+
+from ..camera import Intrinsics
+from ..detector import DetectorParams, FittedConic, detect_conics
+from ..edges import detect_edges
+from ..errors import CalibrationError, InputError
+from ..frame import FrameParams
+from ._node_base import NodeKit, input_qos, main_of, output_qos, overrides
+from ._worker import Worker
+from .params import ParamSpec
+from .sync import Pair, StampPairer
+
+__all__ = ["PARAMS", "ConicDetectorNode", "main"]
+
+_DEFAULT = FrameParams().detector
+
+PARAMS = (
+    ParamSpec("slop", 0.05, "largest stamp difference between an image and its camera_info", unit="s",
+              minimum=0.0, maximum=1.0),
+    ParamSpec("queue_size", 5, "images (and camera_infos) waiting for a partner, and pairs waiting for the "
+              "detector; the oldest is dropped beyond this", minimum=1, maximum=100),
+    ParamSpec("max_image_pixels", 4096 * 4096, "images with more pixels (width x height) are refused", unit="px",
+              minimum=256, maximum=_DEFAULT.max_pixels),
+    ParamSpec("min_side", _DEFAULT.min_side, "images with a side shorter than this give no conics", unit="px",
+              minimum=3, maximum=4096),
+    ParamSpec("invariant_fits", _DEFAULT.invariant_fits,
+              "also pass curves that are not exact conics on as affine-invariant fits (§III-B)"),
+    ParamSpec("merge_duplicates", _DEFAULT.merge_duplicates,
+              "merge exact conics found in several chains of one curve"),
+)
+
+
+def _stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+class ConicDetectorNode(Node):
+    """The conic detector node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+
+    def __init__(self, name: str = "conic_detector", **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self._kit = NodeKit(self, PARAMS)
+        p = self._kit.params
+        self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self._slop_ns())
+        self._worker: Worker[Pair[Image, CameraInfo]] = Worker(self._kit, "detector", self._process,
+                                                                int(p["queue_size"]))
+        self._params = self._detector_params()
+        p.on_change(self._changed)
+        self._conics = self.create_publisher(PointCloud2, "conics", output_qos(), qos_overriding_options=overrides())
+        self._edges = self.create_publisher(PointCloud2, "~/edges", output_qos(), qos_overriding_options=overrides())
+        self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
+        self.create_subscription(Image, "image", self._on_image, input_qos(), qos_overriding_options=overrides())
+        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
+                                 qos_overriding_options=overrides())
+
+    def destroy_node(self) -> None:
+        self._worker.stop()
+        super().destroy_node()
+
+    def idle(self) -> bool:
+        """True when no frame waits or is being processed (for tests and benches)."""
+        return self._worker.idle()
+
+    # --- parameters -----------------------------------------------------------------
+
+    def _slop_ns(self) -> int:
+        return int(round(float(self._kit.params["slop"]) * 1e9))
+
+    def _detector_params(self) -> DetectorParams:
+        p = self._kit.params
+        return DetectorParams(edges=_DEFAULT.edges, curves=_DEFAULT.curves, fit=_DEFAULT.fit,
+                              min_side=int(p["min_side"]), max_pixels=int(p["max_image_pixels"]),
+                              invariant_fits=bool(p["invariant_fits"]), merge_duplicates=bool(p["merge_duplicates"]))
+
+    def _changed(self, changed: dict) -> None:
+        if "slop" in changed or "queue_size" in changed:
+            self._pairer = StampPairer(int(self._kit.params["queue_size"]), self._slop_ns())
+            self._worker.capacity = int(self._kit.params["queue_size"])
+        self._params = self._detector_params()
+
+    # --- inputs ------------------------------------------------------------------------
+
+    def _on_image(self, msg: Image) -> None:
+        self._kit.count("received.image")
+        self._offer(self._pairer.add_primary(_stamp_ns(msg.header), msg))
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        self._kit.count("received.camera_info")
+        self._offer(self._pairer.add_secondary(_stamp_ns(msg.header), msg))
+
+    def _offer(self, result) -> None:
+        pairs, dropped = result
+        for item in dropped:
+            what = "image" if item.side == "primary" else "camera_info"
+            self._kit.reject(f"unpaired_{what}",
+                             f"dropped {what} stamped {item.stamp_ns} ns: {item.reason}")
+        self._kit.depth("pairing", sum(self._pairer.depths))
+        for pair in pairs:
+            self._worker.submit(pair)
+
+    # --- the frame -----------------------------------------------------------------------
+
+    def _process(self, pair: Pair[Image, CameraInfo]) -> None:
+        start = time.perf_counter()
+        image = pair.primary
+        pixels = int(image.width) * int(image.height)
+        limit = int(self._kit.params["max_image_pixels"])
+        if pixels > limit:
+            raise InputError(f"image of {image.width}x{image.height} px = {pixels} px is larger than "
+                             f"max_image_pixels = {limit}")
+        grey = to_gray(image_to_array(image), image.encoding)
+        intrinsics = self._intrinsics(pair.secondary, grey.shape)
+        t_convert = time.perf_counter()
+        params = self._params
+        found = detect_conics(grey, intrinsics, params)
+        for stage, ms in found.timings_ms.items():
+            self._kit.record(f"detect.{stage}", ms)
+        self._conics.publish(conics_to_pointcloud2(image.header, found.conics))
+        if self._edges.get_subscription_count() > 0:
+            t_edges = time.perf_counter()
+            # As invariant_recognition.frame.process_frame: verification edgels
+            # from the detector's edge parameters (none when no conic was found).
+            edgels = detect_edges(grey, params.edges) if found.conics else None
+            self._kit.record("edges", (time.perf_counter() - t_edges) * 1e3)
+            self._edges.publish(edgels_to_pointcloud2(image.header, edgels) if edgels is not None
+                                else _empty_edges(image.header))
+        if self._debug.get_subscription_count() > 0:
+            self._debug.publish(array_to_image(_overlay(grey, found.conics), "bgr8", image.header))
+        self._kit.count("published.conics")
+        self._kit.record("convert", (t_convert - start) * 1e3)
+        self._kit.record("total", (time.perf_counter() - start) * 1e3)
+
+    def _intrinsics(self, info: CameraInfo, shape: tuple[int, ...]) -> Intrinsics | None:
+        """The calibration to use, or None (logged) when it is uncalibrated or for another size."""
+        try:
+            intrinsics = camera_info_to_intrinsics(info)
+        except CalibrationError as exc:
+            self._kit.limiter.log("uncalibrated", f"detecting without calibration (no pose downstream): {exc}")
+            self._kit.count("uncalibrated")
+            return None
+        if (intrinsics.width, intrinsics.height) != (shape[1], shape[0]):
+            self._kit.limiter.log("calibration_size", f"camera_info is for {intrinsics.width}x{intrinsics.height} "
+                                  f"px, the image is {shape[1]}x{shape[0]}: detecting without calibration")
+            self._kit.count("uncalibrated")
+            return None
+        return intrinsics
+
+
+def _empty_edges(header) -> PointCloud2:
+    from ..edges import Edgels
+
+    empty = Edgels(positions=np.zeros((0, 2)), pixels=np.zeros((0, 2), np.int32), normals=np.zeros((0, 2)),
+                   magnitude=np.zeros(0), index_map=np.zeros((0, 0), np.int32), sigma=0.0, thresholds=(0.0, 0.0),
+                   noise=0.0)
+    return edgels_to_pointcloud2(header, empty)
+
+
+def _overlay(grey: np.ndarray, conics: list[FittedConic]) -> np.ndarray:
+    """``grey`` as BGR with each fitted ellipse drawn (undistorted px, so approximate on distorted lenses)."""
+    if grey.dtype != np.uint8:
+        grey = (grey / 257).astype(np.uint8)
+    canvas = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    for conic in conics:
+        e = conic.ellipse
+        if e is None or not np.isfinite([e.cx, e.cy, e.a, e.b]).all() or max(e.a, e.b) > 1e5:
+            continue
+        colour = (0, 255, 0) if conic.kind == "exact" else (0, 255, 255)
+        cv2.ellipse(canvas, (int(round(e.cx * 16)), int(round(e.cy * 16))),
+                    (int(round(e.a * 16)), int(round(e.b * 16))), float(np.degrees(e.theta)), 0, 360, colour, 1,
+                    cv2.LINE_AA, 4)
+    return canvas
+
+
+#: ``ros2 run invariant_recognition conic_detector``.
+main = main_of(lambda: [ConicDetectorNode()])

@@ -1,0 +1,91 @@
+"""The ``invariant_descriptor`` node: ``conics`` → ``descriptors``.
+
+Input (sensor-data QoS): ``conics`` (``sensor_msgs/PointCloud2``,
+:mod:`msg_adapters.conics`).  Output (system-default QoS, overridable):
+``descriptors`` (``PointCloud2``, :mod:`msg_adapters.descriptors`) under the
+same header (the image's stamp and frame_id), computed by
+:func:`invariant_recognition.frame.describe` — the descriptor stage of the
+one-process pipeline: one conic-pair descriptor ``(I1, I2, S1, S2)`` with
+first-order sigmas per pair of exact conics (and of invariant fits with
+``use_invariant_fits``), among the ``max_conics`` best-supported ones.
+
+A malformed cloud (missing fields, NaN or all-zero coefficients, unknown
+kinds) is logged with the reason (rate-limited), counted on
+``/diagnostics`` and dropped; the node keeps running.
+"""
+
+from __future__ import annotations
+
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+
+from msg_adapters.conics import pointcloud2_to_conics
+from msg_adapters.descriptors import descriptors_to_pointcloud2
+
+from ..frame import FrameParams, describe
+from ._node_base import NodeKit, input_qos, main_of, output_qos, overrides
+from ._worker import Worker
+from .params import ParamSpec
+
+__all__ = ["PARAMS", "InvariantDescriptorNode", "main"]
+
+_DEFAULT = FrameParams()
+
+PARAMS = (
+    ParamSpec("use_invariant_fits", _DEFAULT.use_invariant_fits,
+              "also pair conics fitted to curves that are not exact conics (§III-C)"),
+    ParamSpec("max_conics", _DEFAULT.max_conics, "only this many best-supported conics are paired "
+              "(bounds the n(n-1)/2 descriptors of a cluttered frame)", unit="conics", minimum=2, maximum=1000),
+    ParamSpec("queue_size", 5, "conic sets waiting to be described; the oldest is dropped beyond this",
+              minimum=1, maximum=100),
+)
+
+
+class InvariantDescriptorNode(Node):
+    """The descriptor node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+
+    def __init__(self, name: str = "invariant_descriptor", **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self._kit = NodeKit(self, PARAMS)
+        self._worker: Worker[PointCloud2] = Worker(self._kit, "descriptor", self._process,
+                                                   int(self._kit.params["queue_size"]))
+        self._kit.params.on_change(self._changed)
+        self._descriptors = self.create_publisher(PointCloud2, "descriptors", output_qos(),
+                                                  qos_overriding_options=overrides())
+        self.create_subscription(PointCloud2, "conics", self._on_conics, input_qos(),
+                                 qos_overriding_options=overrides())
+
+    def destroy_node(self) -> None:
+        self._worker.stop()
+        super().destroy_node()
+
+    def idle(self) -> bool:
+        """True when no conic set waits or is being processed."""
+        return self._worker.idle()
+
+    def _changed(self, changed: dict) -> None:
+        if "queue_size" in changed:
+            self._worker.capacity = int(changed["queue_size"])
+
+    def _on_conics(self, msg: PointCloud2) -> None:
+        self._kit.count("received.conics")
+        self._worker.submit(msg)
+
+    def _process(self, msg: PointCloud2) -> None:
+        start = time.perf_counter()
+        conics = pointcloud2_to_conics(msg)
+        t_parse = time.perf_counter()
+        descriptors = describe(conics, use_invariant_fits=bool(self._kit.params["use_invariant_fits"]),
+                               max_conics=int(self._kit.params["max_conics"]))
+        t_describe = time.perf_counter()
+        self._descriptors.publish(descriptors_to_pointcloud2(msg.header, descriptors))
+        self._kit.count("published.descriptors")
+        self._kit.record("parse", (t_parse - start) * 1e3)
+        self._kit.record("describe", (t_describe - t_parse) * 1e3)
+        self._kit.record("total", (time.perf_counter() - start) * 1e3)
+
+
+#: ``ros2 run invariant_recognition invariant_descriptor``.
+main = main_of(lambda: [InvariantDescriptorNode()])

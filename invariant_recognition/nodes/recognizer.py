@@ -1,0 +1,279 @@
+"""The ``recognizer`` node: ``descriptors`` + ``conics`` + ``camera_info`` → detections, poses, markers.
+
+Inputs (sensor-data QoS): ``descriptors`` and ``conics``
+(``PointCloud2``, :mod:`msg_adapters.descriptors`, :mod:`msg_adapters.conics`),
+``camera_info``, and — with ``verify_with_edges`` (the default) —
+``conic_detector/edges``, the detector's ``~/edges`` cloud (remap ``edges``
+if the detector runs under another name).  The parts of one frame carry the
+image's stamp and are joined by it (:class:`~._joiner.StampJoiner`, a
+buffer of ``queue_size`` frames); the camera_info nearest in stamp within
+``slop`` seconds is used.
+
+Per frame the node runs :func:`invariant_recognition.frame.recognize` — the
+recognizer stage of the one-process pipeline — with a model source that
+sends one batched ``~/lookup`` request to the model base node (service
+``model_base/lookup``, remappable; :mod:`._model_client`), then verifies
+each hypothesis by back-projection against the edgels (or, with
+``verify_with_edges`` false, against the detected conics only) and recovers
+the plane pose when the camera is calibrated.
+
+Outputs (system-default QoS, overridable), each under the image's header:
+
+- ``~/detections``: ``std_msgs/String``, version-1 JSON (:mod:`msg_adapters.detections`);
+- ``~/poses``: ``geometry_msgs/PoseArray``, the same poses in the same order;
+- ``~/markers``: ``visualization_msgs/MarkerArray``, model outlines in the camera frame;
+- ``~/debug_image``: ``bgr8``, the input image with the recognised model
+  conics projected into it and labelled — only while someone subscribes
+  (the node then subscribes to ``image`` too).
+
+Bad input (malformed clouds, descriptors indexing conics that do not exist,
+an unreachable or refusing model base) is logged with the reason
+(rate-limited), counted on ``/diagnostics`` and dropped; the node keeps
+running.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+
+import cv2
+import numpy as np
+from diagnostic_msgs.srv import AddDiagnostics
+from geometry_msgs.msg import PoseArray
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from msg_adapters.camera_info import camera_info_to_intrinsics
+from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
+from msg_adapters.descriptors import pointcloud2_to_descriptors
+from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
+from msg_adapters.image import array_to_image, image_to_array, to_gray
+
+from ..camera import Intrinsics
+from ..conic import matrix_to_ellipse, transform_conic
+from ..errors import CalibrationError, GeometryError, InputError
+from ..frame import FrameParams, recognize
+from ..recognition import Detection, RecognitionParams, model_outlines
+from ._joiner import Joined, StampJoiner
+from ._model_client import ServiceModelSource
+from ._node_base import NodeKit, input_qos, main_of, output_qos, overrides
+from ._worker import Worker
+from .params import ParamSpec
+
+__all__ = ["PARAMS", "RecognizerNode", "main"]
+
+_DEFAULT: RecognitionParams = FrameParams().recognition
+
+PARAMS = (
+    ParamSpec("slop", 0.05, "largest stamp difference between a frame and its camera_info", unit="s",
+              minimum=0.0, maximum=1.0),
+    ParamSpec("queue_size", 5, "incomplete frames kept while their parts arrive, and complete frames waiting "
+              "for recognition; the oldest is dropped beyond this", minimum=1, maximum=100),
+    ParamSpec("verify_with_edges", True, "verify hypotheses against the detector's edgels (subscribes to "
+              "conic_detector/edges); false: against the detected conics only", read_only=True),
+    ParamSpec("lookup_timeout", 1.0, "how long one model-base lookup may take", unit="s", minimum=0.01,
+              maximum=60.0),
+    ParamSpec("max_hits", 16, "model-base hits asked for per descriptor", minimum=1, maximum=256),
+    ParamSpec("max_distance", _DEFAULT.max_distance, "largest lookup distance", unit="model tolerances (sigma)",
+              minimum=0.1, maximum=4.0),
+    ParamSpec("min_score", _DEFAULT.min_score, "hypotheses whose verification score is below this are dropped",
+              unit="fraction of the projected perimeter supported", minimum=0.0, maximum=1.0),
+    ParamSpec("supported_fraction", _DEFAULT.supported_fraction,
+              "a model conic with at least this support counts as found", unit="fraction", minimum=0.0, maximum=1.0),
+    ParamSpec("alternative_margin", _DEFAULT.alternative_margin,
+              "pose candidates scoring within this of the best are reported as alternatives", unit="score",
+              minimum=0.0, maximum=1.0),
+    ParamSpec("pairs_per_hypothesis", _DEFAULT.pairs_per_hypothesis,
+              "conic-pair matches of a hypothesis that propose homographies", minimum=1, maximum=64),
+    ParamSpec("max_hypotheses", _DEFAULT.max_hypotheses, "hypotheses verified per frame", minimum=1, maximum=4096),
+    ParamSpec("refine_pose", _DEFAULT.refine_pose, "polish each pose by least squares"),
+    ParamSpec("marker_lifetime", 0.5, "how long a marker stays unless replaced", unit="s", minimum=0.0,
+              maximum=3600.0),
+)
+
+_RECOGNITION_FIELDS = ("max_distance", "min_score", "supported_fraction", "alternative_margin",
+                       "pairs_per_hypothesis", "max_hypotheses", "refine_pose")
+
+
+def _stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+class RecognizerNode(Node):
+    """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+
+    def __init__(self, name: str = "recognizer", **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self._kit = NodeKit(self, PARAMS)
+        p = self._kit.params
+        self._with_edges = bool(p["verify_with_edges"])
+        self._streams = ("descriptors", "conics", "edges") if self._with_edges else ("descriptors", "conics")
+        self._join_lock = threading.Lock()
+        self._joiner = StampJoiner(self._streams, int(p["queue_size"]), self._slop_ns())
+        self._recognition = self._recognition_params()
+        p.on_change(self._changed)
+        self._lookup = self.create_client(AddDiagnostics, "model_base/lookup",
+                                          callback_group=MutuallyExclusiveCallbackGroup())
+        self._worker: Worker[Joined] = Worker(self._kit, "recognizer", self._process, int(p["queue_size"]))
+        self._detections = self.create_publisher(String, "~/detections", output_qos(),
+                                                 qos_overriding_options=overrides())
+        self._poses = self.create_publisher(PoseArray, "~/poses", output_qos(), qos_overriding_options=overrides())
+        self._markers = self.create_publisher(MarkerArray, "~/markers", output_qos(),
+                                              qos_overriding_options=overrides())
+        self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
+        self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m), input_qos(),
+                                 qos_overriding_options=overrides())
+        self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m), input_qos(),
+                                 qos_overriding_options=overrides())
+        if self._with_edges:
+            self.create_subscription(PointCloud2, "conic_detector/edges", lambda m: self._on_part("edges", m),
+                                     input_qos(), qos_overriding_options=overrides())
+        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
+                                 qos_overriding_options=overrides())
+        self._images: OrderedDict[int, Image] = OrderedDict()
+        self._image_sub = None
+        self.create_timer(0.5, self._follow_debug_subscribers)
+
+    def destroy_node(self) -> None:
+        self._worker.stop()
+        super().destroy_node()
+
+    def idle(self) -> bool:
+        """True when no complete frame waits or is being recognised."""
+        return self._worker.idle()
+
+    # --- parameters -----------------------------------------------------------------
+
+    def _slop_ns(self) -> int:
+        return int(round(float(self._kit.params["slop"]) * 1e9))
+
+    def _recognition_params(self) -> RecognitionParams:
+        values = {name: self._kit.params[name] for name in _RECOGNITION_FIELDS}
+        return RecognitionParams(**values, verification=_DEFAULT.verification)
+
+    def _changed(self, changed: dict) -> None:
+        if "slop" in changed or "queue_size" in changed:
+            with self._join_lock:
+                self._joiner = StampJoiner(self._streams, int(self._kit.params["queue_size"]), self._slop_ns())
+            self._worker.capacity = int(self._kit.params["queue_size"])
+        self._recognition = self._recognition_params()
+
+    # --- inputs ------------------------------------------------------------------------
+
+    def _on_part(self, stream: str, msg: PointCloud2) -> None:
+        self._kit.count(f"received.{stream}")
+        with self._join_lock:
+            done, dropped = self._joiner.add(stream, _stamp_ns(msg.header), msg)
+            depth = self._joiner.depth
+        self._offer(done, dropped, depth)
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        self._kit.count("received.camera_info")
+        with self._join_lock:
+            done, dropped = self._joiner.add_camera_info(_stamp_ns(msg.header), msg)
+            depth = self._joiner.depth
+        self._offer(done, dropped, depth)
+
+    def _offer(self, done: list[Joined], dropped: list, depth: int) -> None:
+        self._kit.depth("joining", depth)
+        for item in dropped:
+            self._kit.reject("incomplete_frame", f"dropped the frame stamped {item.stamp_ns} ns: {item.reason}")
+        for frame in done:
+            self._worker.submit(frame)
+
+    def _on_image(self, msg: Image) -> None:
+        self._images[_stamp_ns(msg.header)] = msg
+        while len(self._images) > 2 * int(self._kit.params["queue_size"]):
+            self._images.popitem(last=False)
+
+    def _follow_debug_subscribers(self) -> None:
+        """Subscribe to ``image`` only while someone watches ``~/debug_image``."""
+        watched = self._debug.get_subscription_count() > 0
+        if watched and self._image_sub is None:
+            self._image_sub = self.create_subscription(Image, "image", self._on_image, input_qos(),
+                                                       qos_overriding_options=overrides())
+        elif not watched and self._image_sub is not None:
+            self.destroy_subscription(self._image_sub)
+            self._image_sub = None
+            self._images.clear()
+
+    # --- the frame -----------------------------------------------------------------------
+
+    def _process(self, frame: Joined) -> None:
+        start = time.perf_counter()
+        header = frame.parts["descriptors"].header
+        conics = pointcloud2_to_conics(frame.parts["conics"])
+        descriptors = pointcloud2_to_descriptors(frame.parts["descriptors"])
+        intrinsics = self._intrinsics(frame.camera_info)
+        edgels = None
+        if self._with_edges and frame.parts["edges"].width * frame.parts["edges"].height > 0:
+            edgels = pointcloud2_to_edgels(frame.parts["edges"], self._image_shape(frame.camera_info, intrinsics))
+        t_parse = time.perf_counter()
+        source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]),
+                                    int(self._kit.params["max_hits"]))
+        detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
+        t_recognize = time.perf_counter()
+        outlines = [model_outlines(source.get(d.model_id), d.pose) for d in detections]
+        self._detections.publish(detections_to_string(header, detections))
+        self._poses.publish(detections_to_pose_array(header, detections))
+        self._markers.publish(detections_to_markers(header, detections, outlines,
+                                                    lifetime_s=float(self._kit.params["marker_lifetime"])))
+        image = self._images.get(_stamp_ns(header))
+        if image is not None and self._debug.get_subscription_count() > 0:
+            self._debug.publish(array_to_image(_overlay(image, detections, source), "bgr8", header))
+        self._kit.count("published.detections")
+        self._kit.count("detections", len(detections))
+        self._kit.record("parse", (t_parse - start) * 1e3)
+        self._kit.record("recognize", (t_recognize - t_parse) * 1e3)
+        self._kit.record("total", (time.perf_counter() - start) * 1e3)
+
+    def _intrinsics(self, info: CameraInfo) -> Intrinsics | None:
+        try:
+            return camera_info_to_intrinsics(info)
+        except CalibrationError as exc:
+            self._kit.limiter.log("uncalibrated", f"recognising without pose: {exc}")
+            self._kit.count("uncalibrated")
+            return None
+
+    @staticmethod
+    def _image_shape(info: CameraInfo, intrinsics: Intrinsics | None) -> tuple[int, int]:
+        """(h, w) of the images the edges came from, px."""
+        if intrinsics is not None:
+            return intrinsics.height, intrinsics.width
+        if info.width > 0 and info.height > 0:
+            return int(info.height), int(info.width)
+        raise InputError("camera_info gives no image size (width = height = 0), which the edges need")
+
+
+def _overlay(image: Image, detections: list[Detection], source: ServiceModelSource) -> np.ndarray:
+    """The image as BGR with each detection's model conics projected and labelled."""
+    grey = to_gray(image_to_array(image), image.encoding)
+    if grey.dtype != np.uint8:
+        grey = (grey / 257).astype(np.uint8)
+    canvas = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    for det in detections:
+        model = source.get(det.model_id)
+        anchor = None
+        for conic in model.conics:
+            try:
+                e = matrix_to_ellipse(transform_conic(conic, det.homography))
+            except GeometryError:
+                continue
+            if not np.isfinite([e.cx, e.cy, e.a, e.b]).all() or max(e.a, e.b) > 1e5:
+                continue
+            cv2.ellipse(canvas, (int(round(e.cx)), int(round(e.cy))), (int(round(e.a)), int(round(e.b))),
+                        float(np.degrees(e.theta)), 0, 360, (0, 0, 255), 2, cv2.LINE_AA)
+            anchor = anchor or (int(e.cx), int(e.cy))
+        if anchor is not None:
+            cv2.putText(canvas, f"{det.label} {det.score:.2f}", anchor, cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        (0, 0, 255), 1, cv2.LINE_AA)
+    return canvas
+
+
+#: ``ros2 run invariant_recognition recognizer`` (two threads: the lookup's answer arrives while a frame waits).
+main = main_of(lambda: [RecognizerNode()], threads=2)

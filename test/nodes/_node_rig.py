@@ -1,0 +1,179 @@
+"""Helpers for the node tests: nodes spinning in-process, a probe node, rendered frames.
+
+:class:`Rig` spins the nodes under test and a probe node on a background
+multi-threaded executor in a private rclpy context; the probe publishes
+inputs (reliable, which sensor-data subscriptions accept) and records every
+message of the topics it listens to, including ``/diagnostics`` and
+``/rosout``, so tests check both outputs and the reasons logged for
+dropped input.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Log
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Header
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.render import RenderSettings, model_specs, render_frame, still_scenes
+from msg_adapters.camera_info import intrinsics_to_camera_info
+from msg_adapters.image import array_to_image
+
+TIMEOUT_S = 15.0
+K = np.array([[400.0, 0.0, 159.5], [0.0, 400.0, 119.5], [0.0, 0.0, 1.0]])
+INTRINSICS = Intrinsics(320, 240, K)
+LABELS = ("pair_01", "pair_03")
+
+
+def header(stamp_ns: int, frame_id: str = "camera_optical_frame") -> Header:
+    h = Header(frame_id=frame_id)
+    h.stamp.sec, h.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return h
+
+
+def stamp_ns(h: Header) -> int:
+    return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
+
+
+@dataclass
+class Frame:
+    """One rendered frame: grey pixels, the labels in view and its stamp."""
+
+    image: np.ndarray
+    labels: tuple[str, ...]
+    stamp_ns: int
+    truth: Any
+
+
+def frames(count: int = 2, seed: int = 3) -> list[Frame]:
+    """Rendered 320x240 views of LABELS (two per frame), with mild noise."""
+    out = []
+    for k, scene in enumerate(still_scenes(list(LABELS), INTRINSICS, count, seed=seed, per_frame=(2, 2))):
+        rendered = render_frame(INTRINSICS, scene, RenderSettings(noise_sigma=1.0), seed=k)
+        out.append(Frame(rendered.image, tuple(p.item.name for p in scene), 1_000_000_000 + k * 33_333_333,
+                         rendered.truth))
+    return out
+
+
+def model_base_file(path: Path) -> Path:
+    with ModelBase.open(path, writable=True) as base:
+        for name in LABELS:
+            base.add_many(model_specs(name))
+    return path
+
+
+def image_msg(frame: Frame, frame_id: str = "camera_optical_frame"):
+    return array_to_image(frame.image, "mono8", header(frame.stamp_ns, frame_id))
+
+
+def camera_info_msg(stamp: int, intrinsics: Intrinsics = INTRINSICS, frame_id: str = "camera_optical_frame"):
+    return intrinsics_to_camera_info(intrinsics, header(stamp, frame_id))
+
+
+class Rig:
+    """Nodes under test plus a probe node, spinning until :meth:`close`."""
+
+    def __init__(self, make: Callable[[rclpy.Context], list[Node]]) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.nodes = make(self.context)
+        self.probe = Node("probe", context=self.context)
+        self.received: dict[str, list[Any]] = defaultdict(list)
+        self._lock = threading.Lock()
+        self._publishers: dict[str, Any] = {}
+        self.listen("/diagnostics", DiagnosticArray)
+        self.listen("/rosout", Log, QoSProfile(depth=1000))
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        for node in [*self.nodes, self.probe]:
+            self.executor.add_node(node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def listen(self, topic: str, msg_type: type, qos: QoSProfile | None = None) -> None:
+        def keep(msg: Any) -> None:
+            with self._lock:
+                self.received[topic].append(msg)
+
+        self.probe.create_subscription(msg_type, topic, keep, qos or QoSProfile(depth=100))
+
+    def publisher(self, topic: str, msg_type: type, subscribers: int = 1):
+        """A publisher on ``topic``, returned once ``subscribers`` subscriptions matched."""
+        if topic not in self._publishers:
+            self._publishers[topic] = self.probe.create_publisher(msg_type, topic, QoSProfile(depth=50))
+        pub = self._publishers[topic]
+        self.wait_for(lambda: pub.get_subscription_count() >= subscribers, f"a subscriber on {topic}")
+        return pub
+
+    def publish(self, topic: str, msg: Any, subscribers: int = 1) -> None:
+        self.publisher(topic, type(msg), subscribers).publish(msg)
+
+    def wait_for(self, condition: Callable[[], bool], what: str, timeout: float = TIMEOUT_S) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if condition():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def wait_subscribed(self, topic: str, count: int = 1) -> None:
+        """Wait until the probe's subscription on ``topic`` matched ``count`` publishers."""
+        self.wait_for(lambda: self.probe.count_publishers(topic) >= count, f"a publisher on {topic}")
+
+    def messages(self, topic: str) -> list[Any]:
+        with self._lock:
+            return list(self.received[topic])
+
+    def wait_messages(self, topic: str, count: int = 1, timeout: float = TIMEOUT_S) -> list[Any]:
+        self.wait_for(lambda: len(self.messages(topic)) >= count, f"{count} message(s) on {topic}", timeout)
+        return self.messages(topic)
+
+    def diagnostics(self, node_name: str) -> dict[str, str]:
+        """Latest ``/diagnostics`` values of ``node_name`` (a fully qualified name)."""
+        for array in reversed(self.messages("/diagnostics")):
+            for status in array.status:
+                if status.name == node_name:
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+
+    def wait_counter(self, node_name: str, key: str, at_least: int = 1) -> dict[str, str]:
+        self.wait_for(lambda: int(self.diagnostics(node_name).get(key, 0)) >= at_least,
+                      f"{key} >= {at_least} on /diagnostics of {node_name}")
+        return self.diagnostics(node_name)
+
+    def logged(self, node_name: str, text: str) -> list[str]:
+        """Messages that ``node_name`` (its plain name) logged containing ``text``."""
+        return [m.msg for m in self.messages("/rosout") if m.name == node_name and text in m.msg]
+
+    def wait_logged(self, node_name: str, text: str) -> list[str]:
+        self.wait_for(lambda: bool(self.logged(node_name, text)), f"{node_name} logging {text!r}")
+        return self.logged(node_name, text)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self._thread.join(timeout=5)
+        for node in [*self.nodes, self.probe]:
+            node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def fast_diagnostics() -> list:
+    """Parameter overrides that make nodes report every 0.2 s."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter("diagnostics_period", value=0.2)]
+
+

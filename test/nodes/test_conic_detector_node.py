@@ -1,0 +1,163 @@
+"""conic_detector node: conics of rendered frames as the core finds them, bad input dropped with a reason."""
+
+from __future__ import annotations
+
+import array
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+from _node_rig import INTRINSICS, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg, stamp_ns
+from invariant_recognition.detector import detect_conics
+from invariant_recognition.edges import detect_edges
+from invariant_recognition.nodes.conic_detector import ConicDetectorNode
+from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
+
+NODE = "/conic_detector"
+
+
+@pytest.fixture
+def rig(ros_env) -> Iterator[Rig]:
+    rig = Rig(lambda ctx: [ConicDetectorNode(context=ctx, parameter_overrides=fast_diagnostics())])
+    rig.listen("/conics", PointCloud2)
+    rig.wait_subscribed("/conics")
+    yield rig
+    rig.close()
+
+
+def _send(rig: Rig, image: Image, info: CameraInfo | None = None) -> None:
+    rig.publish("/image", image)
+    if info is not None:
+        rig.publish("/camera_info", info)
+
+
+def _send_good(rig: Rig, k: int = 0):
+    frame = frames(1, seed=11 + k)[0]
+    _send(rig, image_msg(frame), camera_info_msg(frame.stamp_ns))
+    return frame
+
+
+def test_conics_are_those_of_the_core_under_the_image_header(rig: Rig) -> None:
+    frame = _send_good(rig)
+    (msg,) = rig.wait_messages("/conics")
+    assert (stamp_ns(msg.header), msg.header.frame_id) == (frame.stamp_ns, "camera_optical_frame")
+    expected = detect_conics(frame.image, INTRINSICS)
+    got = pointcloud2_to_conics(msg)
+    assert len(got) == len(expected.conics) >= 4
+    for a, b in zip(got, expected.conics):
+        np.testing.assert_array_equal(a.matrix, b.matrix)
+        assert (a.kind, a.support, a.curve_id) == (b.kind, b.support, b.curve_id)
+
+
+def test_edges_are_published_only_while_subscribed(rig: Rig) -> None:
+    _send_good(rig, 0)
+    rig.wait_messages("/conics", 1)
+    assert rig.messages("/conic_detector/edges") == []
+    rig.listen("/conic_detector/edges", PointCloud2)
+    rig.wait_for(lambda: rig.nodes[0].count_subscribers("/conic_detector/edges") >= 1, "edges subscriber")
+    frame = _send_good(rig, 1)
+    (edges,) = rig.wait_messages("/conic_detector/edges", 1)
+    assert stamp_ns(edges.header) == frame.stamp_ns
+    expected = detect_edges(frame.image)
+    got = pointcloud2_to_edgels(edges, frame.image.shape)
+    np.testing.assert_array_equal(got.positions, expected.positions)
+    np.testing.assert_array_equal(got.index_map, expected.index_map)
+
+
+def test_debug_image_is_published_while_subscribed(rig: Rig) -> None:
+    rig.listen("/conic_detector/debug_image", Image)
+    rig.wait_for(lambda: rig.nodes[0].count_subscribers("/conic_detector/debug_image") >= 1, "debug subscriber")
+    frame = _send_good(rig)
+    (debug,) = rig.wait_messages("/conic_detector/debug_image")
+    assert (debug.encoding, debug.width, debug.height) == ("bgr8", 320, 240)
+    assert stamp_ns(debug.header) == frame.stamp_ns
+
+
+def test_diagnostics_report_stage_timings_and_counts(rig: Rig) -> None:
+    _send_good(rig)
+    rig.wait_messages("/conics")
+    values = rig.wait_counter(NODE, "published.conics")
+    assert int(values["detect.total.count"]) == 1
+    assert float(values["detect.total.p50_ms"]) > 0
+    assert values["received.image"] == "1" and values["received.camera_info"] == "1"
+    assert "queue.detector" in values and "queue.pairing" in values
+
+
+def _still_running(rig: Rig, before: int) -> None:
+    _send_good(rig, 5)
+    rig.wait_messages("/conics", before + 1)
+
+
+def test_unknown_encoding_is_dropped_with_a_reason(rig: Rig) -> None:
+    frame = frames(1)[0]
+    bad = image_msg(frame)
+    bad.encoding = "yuv-mystery"
+    _send(rig, bad, camera_info_msg(frame.stamp_ns))
+    rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
+    assert rig.wait_logged("conic_detector", "yuv-mystery")
+    _still_running(rig, 0)
+
+
+def test_image_data_shorter_than_step_times_height_is_dropped(rig: Rig) -> None:
+    frame = frames(1)[0]
+    bad = image_msg(frame)
+    bad.data = array.array("B", bytes(bad.step * bad.height - 7))
+    _send(rig, bad, camera_info_msg(frame.stamp_ns))
+    rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
+    assert rig.wait_logged("conic_detector", str(bad.step * bad.height - 7))
+    _still_running(rig, 0)
+
+
+def test_an_image_without_matching_camera_info_is_dropped(rig: Rig) -> None:
+    frame = frames(1)[0]
+    queue = 5
+    for k in range(queue + 1):
+        img = image_msg(frame)
+        img.header = header(frame.stamp_ns + k * 1_000_000_000)
+        _send(rig, img)
+        rig.wait_counter(NODE, "received.image", k + 1)
+    rig.wait_counter(NODE, "dropped.unpaired_image")
+    assert rig.wait_logged("conic_detector", f"stamped {frame.stamp_ns} ns: no partner")
+    assert rig.messages("/conics") == []
+
+
+def test_an_uncalibrated_camera_info_gives_conics_in_raw_pixels_and_a_reason(rig: Rig) -> None:
+    frame = frames(1)[0]
+    info = camera_info_msg(frame.stamp_ns)
+    info.k = [0.0] * 9
+    _send(rig, image_msg(frame), info)
+    (msg,) = rig.wait_messages("/conics")
+    assert len(pointcloud2_to_conics(msg)) == len(detect_conics(frame.image).conics)
+    assert rig.wait_logged("conic_detector", "uncalibrated")
+    rig.wait_counter(NODE, "uncalibrated")
+
+
+def test_a_huge_image_is_refused_before_conversion(rig: Rig) -> None:
+    huge = Image(header=header(5), height=5000, width=5000, encoding="mono8", step=5000)
+    _send(rig, huge, camera_info_msg(5))
+    rig.wait_counter(NODE, "dropped.detector.InputError")
+    assert rig.wait_logged("conic_detector", "5000x5000 px = 25000000 px is larger than max_image_pixels")
+    _still_running(rig, 0)
+
+
+def test_a_bad_parameter_change_is_refused_and_the_old_value_kept(rig: Rig) -> None:
+    node = rig.nodes[0]
+    (result,) = node.set_parameters([Parameter("slop", value=-0.5)])
+    assert not result.successful and "out of range" in result.reason
+    assert node.get_parameter("slop").value == 0.05
+    (result,) = node.set_parameters([Parameter("queue_size", value=3)])
+    assert result.successful and node.get_parameter("queue_size").value == 3
+
+
+def test_parameters_are_described_with_units_and_ranges(rig: Rig) -> None:
+    node = rig.nodes[0]
+    (slop,) = node.describe_parameters(["slop"])
+    assert "[s]" in slop.description and slop.type == ParameterType.PARAMETER_DOUBLE
+    assert (slop.floating_point_range[0].from_value, slop.floating_point_range[0].to_value) == (0.0, 1.0)
+    # Outputs system-default, inputs sensor-data, both overridable at start-up.
+    assert node.get_parameter("qos_overrides./conics.publisher.reliability").value == "system_default"
+    assert node.get_parameter("qos_overrides./image.subscription.reliability").value == "best_effort"
