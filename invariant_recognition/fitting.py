@@ -15,20 +15,33 @@ Methods (registry :data:`FIT_METHODS`, chosen by name):
   that does not scale with n, opencv/opencv#28627, fixed after 4.10), so
   the ellipse-only fallback uses this one.
 
-Choice, with numbers (``bench/bench_detection.py --fits``, 400 trials per
-cell, ellipse a = 60 px, b = 30 px, median centre error in px):
+Choice, with numbers (``bench/bench_detection.py --fits``: 200 trials per
+cell, ellipse a = 60, b = 30 px, ~1 point per px of arc; median centre
+error px / mean bias of the semi-minor axis px):
 
-    arc    noise | hyper  taubin  ams    direct
-    see FIT_COMPARISON below (filled from the benchmark run).
+    arc  noise | hyper            taubin           cv2 AMS*         Halir-Flusser
+    360  1.0   | 0.103 / +0.004   0.103 / +0.025   0.103 / +0.115   0.103 / +0.074
+    270  1.0   | 0.175 / -0.003   0.175 / +0.017   0.166 / +0.098   0.176 / +0.054
+    180  1.0   | 1.10  / +0.099   1.08  / +0.137   1.08  / +0.144   3.32  / -1.059
+    180  0.3   | 0.323 / +0.010   0.325 / +0.013   0.325 / +0.022   0.482 / -0.114
+     90  0.3   | 8.39  / +3.2     8.56  / +6.6     8.57  / +6.5     22.8  / -12.6
+     60  0.1   | 17.3 (6 % not ellipses; 0 % with the fallback)     31.5
 
-``"hyper"`` is the default; when its result is not an ellipse the fit falls
-back to ``"direct"``, which always returns one.
+    (* above ~100 points OpenCV 4.10's AMS is cv2.fitEllipse, see below.)
+
+Hyper LS has the smallest axis bias everywhere and the smallest or equal
+centre error from 90 deg of arc up; Halir-Flusser is two to three times
+worse on half ellipses.  Arcs of 60 deg or less do not determine an ellipse
+of this size at any noise level for any method (errors of tens of px); the
+exactness test below rejects them.  So ``"hyper"`` is the default; when its
+result is not an ellipse the fit falls back to ``"direct"``, which always
+returns one.
 
 Every fit reports its geometric RMS residual (orthogonal distance to the
 conic, by iterated foot-point projection, in px), its support (number of
 points) and a first-order 6x6 covariance of ``conic_to_coefficients(C)`` for
-``C`` at unit Frobenius norm (the KCR bound at the fitted conic with the
-noise variance estimated from the residuals).
+``C`` at unit Frobenius norm (first-order perturbation of an algebraic fit,
+with the noise variance estimated from the residuals).
 
 Exactness (§III-A): a curve is an exact conic when its RMS residual is at
 most ``FitParams.exact_rms`` px and the ratio of the two smallest
@@ -233,11 +246,18 @@ def _eigen_ratio(car: _Carriers) -> float:
 def coefficient_covariance(conic: np.ndarray, points: np.ndarray, rms: float | None = None) -> np.ndarray:
     """First-order 6x6 covariance of ``conic_to_coefficients(C)``, C unit Frobenius.
 
-    The KCR bound at the fitted conic, ``V[theta] = sigma^2 / n * (M_bar)^-_5``
-    with ``M_bar = mean(xi xi^T / (theta, V0[xi] theta))`` in normalised
-    coordinates, mapped to the pixel coefficient vector and through the
-    Jacobian of the unit-Frobenius normalisation.  ``sigma^2`` is the
-    residual variance ``sum d_i^2 / (n - 5)`` (px^2) unless ``rms`` given.
+    For isotropic Gaussian noise of variance ``sigma^2`` on the points, every
+    algebraic fit (LS, Taubin, hyper LS, Halir-Flusser) has to first order
+    the covariance ``V[theta] = sigma^2 / n * M5 (mean w_a xi_a xi_a^T) M5``
+    with ``M5`` the rank-5 pseudo-inverse of ``M = mean(xi xi^T)`` (on the
+    complement of ``theta``) and ``w_a = (theta, V0[xi_a] theta)``, in
+    normalised coordinates (Kanatani's perturbation analysis; it is not the
+    KCR bound, which only maximum likelihood reaches).  It is mapped to the
+    pixel coefficient vector and through the Jacobian of the unit-Frobenius
+    normalisation.  ``sigma^2`` is the residual variance ``sum d_i^2 /
+    (n - 5)`` (px^2), or ``rms^2 n / (n - 5)`` when ``rms`` is given.
+    Checked against finite-difference propagation and Monte Carlo scatter
+    in test_fitting.py.
     """
     pts = _check_points(points)
     mat = np.asarray(conic, dtype=float)
@@ -258,12 +278,13 @@ def _covariance(mat: np.ndarray, car: _Carriers, sigma2: float) -> np.ndarray:
     theta = _theta_of(t_inv.T @ mat @ t_inv)
     theta /= np.linalg.norm(theta)
     grad = car.jac_t(theta)
-    w = np.maximum(np.einsum("ij,ij->i", grad, grad), 1e-300)
-    m_bar = (car.xi / w[:, None]).T @ car.xi / n
-    evals, evecs = np.linalg.eigh(m_bar)
-    # Rank-5 pseudo-inverse: drop the eigenvector along theta (smallest).
-    inv5 = (evecs[:, 1:] / evals[1:]) @ evecs[:, 1:].T
-    v_theta = (sigma2 / car.scale**2) / n * inv5
+    w = np.einsum("ij,ij->i", grad, grad)  # (theta, V0[xi_a] theta)
+    proj = np.eye(6) - np.outer(theta, theta)
+    evals, evecs = np.linalg.eigh(proj @ car.m @ proj)
+    # Rank-5 pseudo-inverse: drop the (zero) eigenvalue along theta.
+    m5 = (evecs[:, 1:] / evals[1:]) @ evecs[:, 1:].T
+    meat = (car.xi * w[:, None]).T @ car.xi / n
+    v_theta = (sigma2 / car.scale**2) / n * (m5 @ meat @ m5)
     lin = np.column_stack([_coeffs_raw(t.T @ _matrix_of(e) @ t) for e in np.eye(6)])
     c_raw = lin @ theta
     weight = np.array([1.0, 0.5, 1.0, 0.5, 0.5, 1.0])  # ||C||_F^2 = c^T W c

@@ -1,0 +1,304 @@
+"""Conic fitting: exact recovery, geometric residuals, bias, covariance, exactness, Theorem 1."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import (
+    Ellipse,
+    conic_to_coefficients,
+    ellipse_to_matrix,
+    is_ellipse,
+    matrix_to_ellipse,
+    sample_ellipse,
+    transform_conic,
+)
+from invariant_recognition.errors import GeometryError, InputError
+from invariant_recognition.fitting import (
+    FIT_METHODS,
+    FitParams,
+    coefficient_covariance,
+    fit_conic,
+    fit_invariant,
+    fit_matrix,
+    geometric_distances,
+    is_exact,
+    scatter_eigen_ratio,
+)
+
+TRUTH = Ellipse(320.3, 240.7, 60.0, 30.0, 0.4)
+
+
+def _same_conic(c1: np.ndarray, c2: np.ndarray) -> float:
+    """Relative Frobenius difference of two conics, up to scale and sign."""
+    a, b = c1 / np.linalg.norm(c1), c2 / np.linalg.norm(c2)
+    return float(min(np.linalg.norm(a - b), np.linalg.norm(a + b)))
+
+
+def _arc(ellipse: Ellipse, arc_deg: float, count: int, noise: float, rng: np.random.Generator, start: float = 0.3) -> np.ndarray:
+    pts = sample_ellipse(ellipse, count, start, start + math.radians(arc_deg))
+    return pts + rng.normal(0.0, noise, pts.shape)
+
+
+def _superellipse(a: float, b: float, power: float, count: int) -> np.ndarray:
+    """Points of |x/a|^p + |y/b|^p = 1 (p = 4: a rounded rectangle, not a conic)."""
+    t = np.linspace(0, 2 * math.pi, count, endpoint=False)
+    c, s = np.cos(t), np.sin(t)
+    return np.column_stack([a * np.sign(c) * np.abs(c) ** (2 / power), b * np.sign(s) * np.abs(s) ** (2 / power)])
+
+
+@pytest.mark.parametrize("method", ["hyper", "taubin", "direct", "invariant"])
+@pytest.mark.parametrize("arc", [90.0, 360.0])
+def test_numpy_methods_recover_noise_free_conics_exactly(method: str, arc: float) -> None:
+    pts = sample_ellipse(TRUTH, 80, 0.3, 0.3 + math.radians(arc))
+    assert _same_conic(fit_matrix(pts, method), ellipse_to_matrix(TRUTH)) <= 1e-8
+
+
+@pytest.mark.parametrize("method", ["ams", "direct_cv"])
+def test_opencv_methods_recover_noise_free_conics_to_float32_precision(method: str) -> None:
+    pts = sample_ellipse(TRUTH, 80)
+    assert _same_conic(fit_matrix(pts, method), ellipse_to_matrix(TRUTH)) <= 1e-5
+
+
+def test_numpy_halir_flusser_matches_opencv_below_its_fallback_size() -> None:
+    # Under ~100 points cv2.fitEllipseDirect runs its own Halir-Flusser code.
+    pts = _arc(TRUTH, 120, 60, 0.3, np.random.default_rng(1))
+    assert _same_conic(fit_matrix(pts, "direct"), fit_matrix(pts, "direct_cv")) <= 1e-4
+
+
+def test_fits_are_returned_at_unit_norm_with_the_ellipse_sign_convention() -> None:
+    pts = _arc(TRUTH, 200, 150, 0.3, np.random.default_rng(2))
+    for method in FIT_METHODS:
+        mat = fit_matrix(pts, method)
+        assert np.linalg.norm(mat) == pytest.approx(1.0)
+        assert np.allclose(mat, mat.T)
+        assert np.trace(mat[:2, :2]) > 0
+
+
+def test_geometric_distance_is_the_orthogonal_distance() -> None:
+    conic = ellipse_to_matrix(TRUTH)
+    on = sample_ellipse(TRUTH, 90)
+    # Outward unit normals of the ellipse at the sampled points.
+    hom = np.column_stack([on, np.ones(len(on))])
+    normals = (hom @ conic)[:, :2]
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = np.linspace(-3.0, 3.0, len(on))  # curvature radius >= b^2/a = 15 px
+    d = geometric_distances(conic, on + offsets[:, None] * normals)
+    assert np.max(np.abs(d - offsets)) <= 1e-6
+    assert np.max(np.abs(geometric_distances(-conic, on + offsets[:, None] * normals) - offsets)) <= 1e-6
+
+
+def test_rms_residual_matches_the_noise() -> None:
+    sigma = 0.5
+    pts = _arc(TRUTH, 360, 400, sigma, np.random.default_rng(3))
+    fit = fit_conic(pts)
+    assert fit.support == 400
+    assert fit.method == "hyper"
+    assert fit.rms == pytest.approx(sigma * math.sqrt((400 - 5) / 400), rel=0.06)
+
+
+def test_hyper_removes_the_axis_bias_that_plain_fits_have() -> None:
+    """Full ellipse, 1 px noise: hyper LS is unbiased to a few thousandths of
+    a pixel (bench: +0.004 px on the semi-minor axis), while OpenCV's fit
+    (``ams`` above 100 points) overestimates it by ~0.1 px."""
+    rng = np.random.default_rng(4)
+    bias = {"hyper": [], "ams": []}
+    for _ in range(150):
+        pts = _arc(TRUTH, 360, 280, 1.0, rng, start=rng.uniform(0, 2 * math.pi))
+        for method in bias:
+            bias[method].append(matrix_to_ellipse(fit_matrix(pts, method)).b - TRUTH.b)
+    hyper, ams = np.mean(bias["hyper"]), np.mean(bias["ams"])
+    assert abs(hyper) <= 0.03
+    assert ams >= 0.06
+    assert abs(hyper) < 0.5 * abs(ams)
+
+
+def test_non_ellipse_fit_falls_back_to_an_ellipse() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        pts = _arc(TRUTH, 40, 40, 1.0, rng)
+        if not is_ellipse(fit_matrix(pts, "hyper")):
+            break
+    else:
+        pytest.fail("no short noisy arc gave a non-ellipse hyper fit in 50 draws")
+    fit = fit_conic(pts)
+    assert fit.method == "direct"
+    assert fit.is_ellipse
+    assert not is_ellipse(fit_conic(pts, FitParams(ellipse_fallback=False)).matrix)
+
+
+def test_covariance_matches_monte_carlo_scatter() -> None:
+    rng = np.random.default_rng(6)
+    truth = conic_to_coefficients(ellipse_to_matrix(TRUTH))
+    coeffs, predicted = [], []
+    for _ in range(300):
+        pts = _arc(TRUTH, 180, 150, 0.5, rng)
+        fit = fit_conic(pts)
+        c = conic_to_coefficients(fit.matrix)
+        coeffs.append(c if c @ truth > 0 else -c)
+        predicted.append(fit.covariance)
+    coeffs = np.array(coeffs)
+    empirical = np.cov(coeffs.T)
+    model = np.mean(predicted, axis=0)
+    assert np.allclose(model, model.T)
+    assert np.linalg.eigvalsh(model).min() >= -1e-12 * np.trace(model)
+    assert np.trace(empirical) / np.trace(model) == pytest.approx(1.0, abs=0.15)
+    # Variance along random directions agrees within 20 %.
+    for u in rng.normal(size=(10, 6)):
+        assert (u @ empirical @ u) / (u @ model @ u) == pytest.approx(1.0, abs=0.2)
+    # Whitened on the 5 directions the covariance spans: mean squared
+    # Mahalanobis distance = 5 within 15 %.
+    evals, evecs = np.linalg.eigh(model)
+    white = (coeffs - coeffs.mean(axis=0)) @ evecs[:, 1:] / np.sqrt(evals[1:])
+    assert np.mean(np.sum(white**2, axis=1)) == pytest.approx(5.0, rel=0.15)
+
+
+def test_covariance_is_the_first_order_propagation_of_point_noise() -> None:
+    """Finite differences of the fit in every point coordinate, J J^T sigma^2."""
+    pts = _arc(TRUTH, 150, 60, 0.0, np.random.default_rng(15))
+    truth = conic_to_coefficients(ellipse_to_matrix(TRUTH))
+
+    def coeffs(p: np.ndarray) -> np.ndarray:
+        c = conic_to_coefficients(fit_conic(p).matrix)
+        return c if c @ truth > 0 else -c
+
+    base, eps = coeffs(pts), 1e-5
+    jac = []
+    for i in range(len(pts)):
+        for k in range(2):
+            moved = pts.copy()
+            moved[i, k] += eps
+            jac.append((coeffs(moved) - base) / eps)
+    jac = np.array(jac).T
+    sigma = 0.3
+    predicted = coefficient_covariance(fit_conic(pts).matrix, pts, rms=sigma * math.sqrt((len(pts) - 5) / len(pts)))
+    assert np.max(np.abs(predicted - sigma**2 * jac @ jac.T)) <= 1e-3 * np.max(np.abs(predicted))
+
+
+def test_covariance_scales_with_the_noise_variance() -> None:
+    pts = _arc(TRUTH, 180, 150, 0.5, np.random.default_rng(7))
+    fit = fit_conic(pts)
+    double = coefficient_covariance(fit.matrix, pts, rms=2 * fit.rms)
+    assert np.allclose(double, 4 * coefficient_covariance(fit.matrix, pts, rms=fit.rms))
+    assert np.allclose(fit.covariance, coefficient_covariance(fit.matrix, pts))
+
+
+def test_ellipse_with_subpixel_noise_is_exact() -> None:
+    fit = fit_conic(_arc(TRUTH, 360, 300, 0.2, np.random.default_rng(8)))
+    assert fit.rms <= 0.25 and fit.eigen_ratio <= 0.01
+    assert is_exact(fit)
+
+
+def test_rounded_rectangle_is_not_an_exact_conic() -> None:
+    pts = _superellipse(60.0, 40.0, 4.0, 400) + np.array([300.0, 200.0])
+    fit = fit_conic(pts + np.random.default_rng(9).normal(0, 0.1, pts.shape))
+    assert fit.rms > 1.0
+    assert not is_exact(fit)
+
+
+def test_short_arc_fails_the_eigenvalue_gap() -> None:
+    pts = _arc(TRUTH, 20, 30, 0.1, np.random.default_rng(10))
+    fit = fit_conic(pts)
+    assert fit.rms <= 0.35  # it fits, but many conics would
+    assert scatter_eigen_ratio(pts) == fit.eigen_ratio > 0.05
+    assert not is_exact(fit)
+
+
+def test_outline_of_a_thick_line_is_not_an_exact_conic() -> None:
+    x = np.linspace(0, 200, 200)
+    pts = np.vstack([np.column_stack([x, np.full_like(x, 100.0)]), np.column_stack([x[::-1], np.full_like(x, 103.0)])])
+    fit = fit_conic(pts)
+    assert matrix_to_ellipse(fit.matrix).b < 3.0
+    assert not is_exact(fit)
+
+
+def _random_affine(rng: np.random.Generator) -> np.ndarray:
+    def rot(a: float) -> np.ndarray:
+        return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+    lin = rot(rng.uniform(0, math.pi)) @ np.diag(rng.uniform(0.4, 2.5, 2)) @ rot(rng.uniform(0, math.pi))
+    h = np.eye(3)
+    h[:2, :2] = lin
+    h[:2, 2] = rng.uniform(-200, 200, 2)
+    return h
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_invariant_fit_commutes_with_affine_maps(seed: int) -> None:
+    """Theorem 1: fit(A x + t) = A-transformed fit(x), to 1e-9 relative."""
+    rng = np.random.default_rng(seed)
+    pts = _superellipse(60.0, 40.0, 4.0, 300) + np.array([300.0, 200.0])
+    pts += rng.normal(0, 0.2, pts.shape)
+    h = _random_affine(rng)
+    moved = pts @ h[:2, :2].T + h[:2, 2]
+    first = fit_invariant(pts).matrix
+    again = fit_invariant(moved).matrix
+    assert _same_conic(again, transform_conic(first, h)) <= 1e-9
+    e1, e2 = matrix_to_ellipse(again), matrix_to_ellipse(transform_conic(first, h))
+    assert abs(e1.a - e2.a) <= 1e-9 * e2.a and abs(e1.b - e2.b) <= 1e-9 * e2.b
+    # The Euclidean-normalised fits do not have this property: their axes
+    # move by tenths of a pixel (measured 0.2 - 1.3 px).
+    h1 = matrix_to_ellipse(fit_matrix(moved, "hyper"))
+    h2 = matrix_to_ellipse(transform_conic(fit_matrix(pts, "hyper"), h))
+    assert max(abs(h1.a - h2.a), abs(h1.b - h2.b)) > 0.05
+
+
+def test_invariant_fit_of_an_open_curve_commutes_with_affine_maps() -> None:
+    rng = np.random.default_rng(14)
+    t = np.linspace(0, 4, 200)
+    pts = np.column_stack([40 * t, 25 * np.sin(1.3 * t) + 3 * t * t])  # not a conic
+    h = _random_affine(rng)
+    first = fit_invariant(pts).matrix
+    again = fit_invariant(pts @ h[:2, :2].T + h[:2, 2]).matrix
+    assert _same_conic(again, transform_conic(first, h)) <= 1e-9
+
+
+def test_wrong_point_shape_is_rejected() -> None:
+    with pytest.raises(InputError, match=r"shape \(n, 2\)"):
+        fit_conic(np.zeros((10, 3)))
+
+
+def test_too_few_points_are_rejected() -> None:
+    with pytest.raises(InputError, match="at least 5 points, got 4"):
+        fit_conic(np.zeros((4, 2)))
+
+
+def test_nan_points_are_rejected() -> None:
+    pts = sample_ellipse(TRUTH, 20)
+    pts[3, 1] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        fit_invariant(pts)
+
+
+def test_unknown_method_is_rejected() -> None:
+    with pytest.raises(InputError, match="unknown fit method 'ransac'"):
+        fit_matrix(sample_ellipse(TRUTH, 20), "ransac")
+
+
+def test_unknown_method_in_params_is_rejected() -> None:
+    with pytest.raises(InputError, match="unknown fit method 'ransac'"):
+        FitParams(method="ransac")
+
+
+def test_non_positive_exact_rms_is_rejected() -> None:
+    with pytest.raises(InputError, match="exact_rms"):
+        FitParams(exact_rms=0.0)
+
+
+def test_eigen_ratio_out_of_range_is_rejected() -> None:
+    with pytest.raises(InputError, match="max_eigen_ratio"):
+        FitParams(max_eigen_ratio=1.5)
+
+
+def test_coincident_points_are_rejected() -> None:
+    with pytest.raises(GeometryError, match="coincide"):
+        fit_conic(np.ones((10, 2)))
+
+
+def test_collinear_points_are_rejected_by_the_invariant_fit() -> None:
+    pts = np.column_stack([np.arange(10.0), 2 * np.arange(10.0) + 1])
+    with pytest.raises(GeometryError, match="collinear"):
+        fit_invariant(pts)
