@@ -12,8 +12,10 @@ so their eigenvalues (whose sum is the invariant ``I1``) agree and
 ``H`` maps each eigenvector of the model pencil onto the matching one of the
 image pencil: ``H = Vc D Vm^-1`` for a diagonal ``D``.  The eigenvectors
 are conjugate for both conics (the common self-polar triangle), so
-``Vm^T M1 Vm = diag(a)`` and ``Vc^T C1 Vc = diag(b)`` and ``D^2 = s a / b``
-with the scale ``s = +-1`` that makes every ratio positive.  The signs of
+``Vm^T Mk Vm = diag(a_k)`` and ``Vc^T Ck Vc = diag(b_k)`` and
+``D^2 ~ a_1 / b_1 ~ a_2 / b_2``; the geometric mean of the two ratios is
+used (so a noisy image pair shares its error between its two conics), with
+the scale ``s = +-1`` that makes every entry positive.  The signs of
 the three square roots give the (at most) four solutions, which map the two
 conics identically and differ only on the rest of the plane.  Complex
 eigenvalues (conics crossing in two real points) are handled with complex
@@ -79,17 +81,28 @@ def pair_homographies(
     order = _match_eigenvalues(lam_m, lam_c)
     lam_c, vec_c = lam_c[order], vec_c[:, order]
     degenerate = _min_gap(lam_m) < _DEGENERATE_GAP
-    a = np.einsum("ik,ij,jk->k", vec_m, m1, vec_m)
-    b = np.einsum("ik,ij,jk->k", vec_c, c1, vec_c)
-    if np.any(np.abs(a) < 1e-300) or np.any(np.abs(b) < 1e-300):
-        return []
+    ratios = []
+    for m, c in ((m1, c1), (m2, c2)):
+        a = np.einsum("ik,ij,jk->k", vec_m, m, vec_m)
+        b = np.einsum("ik,ij,jk->k", vec_c, c, vec_c)
+        if np.any(np.abs(a) < 1e-300) or np.any(np.abs(b) < 1e-300):
+            return []
+        ratios.append(a / b)
+    # D^2 ~ a / b holds for both conics; their geometric mean shares a noisy
+    # correspondence's error between the two instead of fitting one exactly.
+    product = ratios[0] * ratios[1]
+    if np.all(np.isreal(product)) and np.all(product.real > 0):
+        signs_of = np.sign(ratios[0].real)
+        squares = signs_of * np.sqrt(product.real)
+    else:
+        squares = ratios[0]
     try:
         vm_inv = np.linalg.inv(vec_m)
     except np.linalg.LinAlgError:
         return []
     solutions: list[PairHomography] = []
     for scale in (1.0, -1.0):
-        roots = np.sqrt((scale * a / b).astype(complex))
+        roots = np.sqrt((scale * squares).astype(complex))
         for signs in itertools.product((1.0, -1.0), repeat=2):
             d = roots * np.array([1.0, *signs])
             conditioned = _make_real(vec_c @ np.diag(d) @ vm_inv)

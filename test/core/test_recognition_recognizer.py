@@ -1,0 +1,210 @@
+"""Recognition with verification on a rendered scene with exact ground truth.
+
+One 640x480 frame (f = 600 px, clutter background, blur 1 px, noise 2 grey
+levels) shows three cards: the catalogue labels ``pair_01`` and ``pair_05``
+(two conics each) and ``triple``, a card with three ellipses (three conic
+pairs: one instance, one detection).  The model base holds six catalogue
+labels and ``triple`` with a relative invariant tolerance of 5 % (the
+detector's fitted conics are biased by up to ~0.4 px on small, strongly
+curved ellipses, which moves pair invariants by a few percent).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.errors import CalibrationError, InputError
+from invariant_recognition.frame import FrameParams, describe, process_frame, recognize
+from invariant_recognition.model_file import ModelSpec
+from invariant_recognition.modelbase import ModelBase, model_from_spec
+from invariant_recognition.recognition import RecognitionParams
+from invariant_recognition.render import (
+    Card,
+    Placement,
+    RenderSettings,
+    catalogue_item,
+    make_background,
+    model_specs,
+    pose_from_plane_angles,
+    render_frame,
+)
+from invariant_recognition.render.shapes import FilledEllipse
+
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+INTRINSICS = Intrinsics(640, 480, K)
+TOLERANCE = 0.05
+LABELS = ("pair_01", "pair_02", "pair_03", "pair_04", "pair_05", "pair_06")
+
+TRIPLE = Card(
+    "triple",
+    100.0,
+    100.0,
+    (
+        FilledEllipse(Ellipse(-22.0, -20.0, 16.0, 9.0, 0.3)),
+        FilledEllipse(Ellipse(22.0, -18.0, 12.0, 10.0, -0.6)),
+        FilledEllipse(Ellipse(0.0, 24.0, 20.0, 8.0, 1.2)),
+    ),
+)
+
+# Pose tolerances against the renderer's exact pose (conic-pair pose from
+# fitted conics at 0.5 m, slant 25-40 degrees).
+SLANT_TOL_DEG = 1.5
+POSITION_TOL = 0.02  # of the distance
+NORMAL_TOL_DEG = 2.0
+
+
+def _triple_spec() -> ModelSpec:
+    return ModelSpec("triple", "mm", [ellipse_to_matrix(s.ellipse) for s in TRIPLE.shapes])
+
+
+@pytest.fixture(scope="module")
+def frame():
+    placements = [
+        Placement(catalogue_item("pair_01"), pose_from_plane_angles(35, 20, 10, np.array([-0.12, -0.07, 0.5]))),
+        Placement(catalogue_item("pair_05"), pose_from_plane_angles(25, -120, 40, np.array([0.12, -0.08, 0.55]))),
+        Placement(TRIPLE, pose_from_plane_angles(40, 60, -20, np.array([0.0, 0.1, 0.5]))),
+    ]
+    settings = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+    return render_frame(INTRINSICS, placements, settings, make_background("clutter", 3), seed=3)
+
+
+def _base(path, specs) -> ModelBase:
+    base = ModelBase.open(path, writable=True)
+    base.add_many([model_from_spec(s, tolerance=TOLERANCE) for s in specs])
+    return base
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    specs = [s for name in LABELS for s in model_specs(name)] + [_triple_spec()]
+    with _base(tmp_path_factory.mktemp("mb") / "models.sqlite", specs) as b:
+        yield b
+
+
+@pytest.fixture(scope="module")
+def calibrated(frame, base):
+    return process_frame(frame.image, INTRINSICS, base)
+
+
+@pytest.fixture(scope="module")
+def uncalibrated(frame, base):
+    return process_frame(frame.image, None, base)
+
+
+@pytest.mark.parametrize("which", ["calibrated", "uncalibrated"])
+def test_labels_exact_and_no_wrong_label(which, request, frame) -> None:
+    result = request.getfixturevalue(which)
+    assert sorted(d.label for d in result.detections) == sorted(c.label for c in frame.truth.cards)
+    for det in result.detections:
+        assert 0.75 <= det.score <= 1.0
+
+
+@pytest.mark.parametrize("which", ["calibrated", "uncalibrated"])
+def test_detections_explain_the_true_conics(which, request, frame) -> None:
+    result = request.getfixturevalue(which)
+    for det in result.detections:
+        card = frame.truth.card(det.label)
+        for image_index, model_index in zip(det.conics, det.model_conics):
+            truth = card.conics[model_index].ellipse
+            found = result.conics[image_index].ellipse
+            assert math.hypot(found.cx - truth.cx, found.cy - truth.cy) < 1.0  # px
+
+
+def test_three_conic_instance_is_one_detection(calibrated) -> None:
+    [triple] = [d for d in calibrated.detections if d.label == "triple"]
+    # All three model conics matched to three distinct image conics, all supported.
+    assert triple.model_conics == (0, 1, 2)
+    assert len(set(triple.conics)) == 3
+    assert min(triple.supports) > 0.9
+    # Its three conic pairs each index the model (the grouping had work to do).
+    pairs = {frozenset(d.features) for d in calibrated.descriptors}
+    assert sum(frozenset(p) in pairs for p in ((triple.conics[0], triple.conics[1]),
+                                                 (triple.conics[0], triple.conics[2]),
+                                                 (triple.conics[1], triple.conics[2]))) == 3
+
+
+def test_calibrated_pose_matches_ground_truth(calibrated, frame) -> None:
+    for det in calibrated.detections:
+        truth = frame.truth.card(det.label).pose
+        pose = det.pose
+        assert pose is not None
+        assert abs(pose.slant_deg - truth.slant_deg) < SLANT_TOL_DEG
+        distance = float(np.linalg.norm(truth.t))
+        assert np.linalg.norm(pose.t - truth.t) < POSITION_TOL * distance
+        cos = abs(float(pose.R[:, 2] @ truth.R[:, 2]))
+        assert math.degrees(math.acos(min(1.0, cos))) < NORMAL_TOL_DEG
+
+
+def test_uncalibrated_gives_no_pose(uncalibrated) -> None:
+    assert uncalibrated.detections
+    assert all(d.pose is None and d.pose_alternatives == () for d in uncalibrated.detections)
+
+
+def test_planted_false_match_is_rejected_by_verification(frame, tmp_path) -> None:
+    # "planted" shares pair_05's two conics (so the image pair indexes it
+    # exactly) but has a third conic that is nowhere in the scene.
+    pair = model_specs("pair_05")[0].conics
+    planted = ModelSpec("planted", "mm", [*pair, ellipse_to_matrix(Ellipse(0.0, 30.0, 10.0, 6.0, 0.0))])
+    with _base(tmp_path / "planted.sqlite", [planted]) as base:
+        result = process_frame(frame.image, None, base)
+        assert result.detections == ()
+        # Without the score threshold the collision shows: verification scored it low.
+        loose = FrameParams(recognition=RecognitionParams(min_score=0.0))
+        [det] = process_frame(frame.image, None, base, loose).detections
+        assert det.label == "planted"
+        assert det.supports[0] > 0.8 and det.supports[1] > 0.8 and det.supports[2] < 0.2
+        assert det.score < 0.75
+
+
+def test_staged_entry_points_match_process_frame(calibrated, base, frame) -> None:
+    descriptors = describe(calibrated.conics)
+    assert [d.features for d in descriptors] == [d.features for d in calibrated.descriptors]
+    staged = recognize(descriptors, calibrated.conics, base, INTRINSICS, calibrated.edgels)
+    assert [(d.label, d.conics) for d in staged] == [(d.label, d.conics) for d in calibrated.detections]
+
+
+def test_without_edgels_recognition_checks_the_detected_conics(calibrated, base) -> None:
+    staged = recognize(calibrated.descriptors, calibrated.conics, base, INTRINSICS, None)
+    assert sorted(d.label for d in staged) == sorted(d.label for d in calibrated.detections)
+    assert all(d.score == 1.0 for d in staged)  # every model conic has a detected conic
+
+
+def test_empty_model_base_gives_no_detections(frame, tmp_path) -> None:
+    with ModelBase.open(tmp_path / "empty.sqlite", writable=True) as empty:
+        result = process_frame(frame.image, INTRINSICS, empty)
+    assert result.detections == ()
+    assert len(result.descriptors) > 0
+
+
+def test_nan_image_is_rejected(base) -> None:
+    image = np.full((480, 640), 100.0)
+    image[10, 20] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        process_frame(image, None, base)
+
+
+def test_wrong_size_intrinsics_are_rejected(frame, base) -> None:
+    small = Intrinsics(320, 240, K / np.array([[2.0], [2.0], [1.0]]))
+    with pytest.raises(CalibrationError, match="320x240"):
+        process_frame(frame.image, small, base)
+
+
+def test_colour_image_is_rejected(base) -> None:
+    with pytest.raises(InputError, match="grey image"):
+        process_frame(np.zeros((48, 64, 3), np.uint8), None, base)
+
+
+def test_descriptor_index_out_of_range_is_rejected(calibrated, base) -> None:
+    bad = describe(calibrated.conics)[:1]
+    with pytest.raises(InputError, match="do not index"):
+        recognize(bad, calibrated.conics[:1], base)
+
+
+def test_bad_parameters_are_rejected() -> None:
+    with pytest.raises(InputError, match="min_score"):
+        RecognitionParams(min_score=1.5)
