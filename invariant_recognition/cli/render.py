@@ -9,7 +9,10 @@ Renders frames with :mod:`invariant_recognition.render` and writes, in
   from ``--start-time``;
 - ``DIR/<name>.ground_truth.json``: the sequence's ground truth
   (:func:`invariant_recognition.render.ground_truth.sequence_document`);
-- ``DIR/models/<label>.yaml``: a model file for every card seen in the bag.
+- ``DIR/models/<label>.yaml``: a model file for every card of the entries
+  the scenes are drawn from (``--labels`` / ``--label``; a 3-D object gives
+  one per face), whether or not a given frame shows it — the model base
+  the bag is meant to be recognised against.
 
 ``still`` places 1..3 (``--per-frame``) of the ``--labels`` entries per frame
 at random poses; ``trajectory`` moves the camera around one entry along an
@@ -209,7 +212,7 @@ def _still(args: argparse.Namespace) -> int:
     backgrounds = [make_background(args.background, _stream_seed(args.seed, k, 1)) for k in range(args.frames)]
     extra = {"command": "still", "labels": args.labels, "per_frame": list(args.per_frame), "slant_max_deg": args.slant_max,
              "distance_m": list(args.distance), "overlap": args.overlap}
-    return _write(args, intr, settings, scenes, backgrounds, extra)
+    return _write(args, intr, settings, scenes, backgrounds, args.labels, extra)
 
 
 def _trajectory(args: argparse.Namespace) -> int:
@@ -226,11 +229,11 @@ def _trajectory(args: argparse.Namespace) -> int:
     scenes = trajectory_scenes(args.label, cams)
     backdrop = make_background(args.background, _stream_seed(args.seed, 0, 1))
     extra = {"command": "trajectory", "label": args.label, **extra}
-    return _write(args, intr, settings, scenes, [backdrop] * args.frames, extra)
+    return _write(args, intr, settings, scenes, [backdrop] * args.frames, [args.label], extra)
 
 
 def _write(args: argparse.Namespace, intr: Intrinsics, settings: RenderSettings, scenes: list, backgrounds: list,
-           extra: dict[str, Any]) -> int:
+           entries: list[str], extra: dict[str, Any]) -> int:
     # The adapters (and rclpy with them) are needed only to write the bag.
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
@@ -244,7 +247,6 @@ def _write(args: argparse.Namespace, intr: Intrinsics, settings: RenderSettings,
     bag_path = out / f"{args.name}.mcap"
     start_ns = int(round(args.start_time * _NS))
     truths = []
-    labels_seen: dict[str, str] = {}
     with BagWriter(bag_path, compression=args.compression) as bag:
         for k, (placements, background) in enumerate(zip(scenes, backgrounds)):
             stamp = frame_stamp_ns(k, args.rate, start_ns)
@@ -254,9 +256,7 @@ def _write(args: argparse.Namespace, intr: Intrinsics, settings: RenderSettings,
             bag.write(IMAGE_TOPIC, array_to_image(frame.image, settings.encoding, header), stamp)
             bag.write(CAMERA_INFO_TOPIC, intrinsics_to_camera_info(intr, header), stamp)
             truths.append(frame.truth)
-            for placement in placements:
-                labels_seen.setdefault(getattr(placement.item, "name"), "")
-    for name in labels_seen:
+    for name in entries:
         for spec in model_specs(name):
             dump_model_file(spec, out / "models" / f"{spec.label}.yaml")
     settings_dict = {
@@ -272,5 +272,5 @@ def _write(args: argparse.Namespace, intr: Intrinsics, settings: RenderSettings,
     tmp.replace(gt_path)
     size_mb = bag_path.stat().st_size / 1e6
     print(f"wrote {bag_path} ({len(truths)} frames, {size_mb:.2f} MB), {gt_path.name}, "
-          f"{sum(len(model_specs(n)) for n in labels_seen)} model files in {out / 'models'}", file=sys.stdout)
+          f"{sum(len(model_specs(n)) for n in entries)} model files in {out / 'models'}", file=sys.stdout)
     return 0

@@ -69,12 +69,16 @@ def test_still_bag_frames_match_their_ground_truth(tmp_path: Path, ros_env, caps
                 assert np.max(np.abs(offsets)) < 0.3, (truth.index, card.label, conic.index)
 
 
-def test_model_files_are_written_for_every_card_seen(tmp_path: Path, ros_env) -> None:
+def test_model_files_are_written_for_every_card_of_the_entries(tmp_path: Path, ros_env) -> None:
     assert main(["render", "still", "--labels", "pair_05,circles_90", "--per-frame", "2", "--frames", "1",
                  "--out", str(tmp_path), "--size", "320x240", "--focal", "260", "--distance", "0.5,0.8"]) == 0
     truth = frames_from_document(json.loads((tmp_path / "still.ground_truth.json").read_text()))[0]
     files = sorted(p.stem for p in (tmp_path / "models").glob("*.yaml"))
     assert files == sorted(c.label for c in truth.cards) == ["circles_90_a", "circles_90_b", "pair_05"]
+    # Entries the frames happen not to show get their models too.
+    assert main(["render", "still", "--labels", "ring_01,ring_02", "--per-frame", "1", "--frames", "1",
+                 "--out", str(tmp_path / "one"), "--size", "320x240", "--focal", "260"]) == 0
+    assert sorted(p.stem for p in (tmp_path / "one" / "models").glob("*.yaml")) == ["ring_01", "ring_02"]
     assert truth.objects[0].name == "circles_90"
     for card in truth.cards:
         spec = load_model_file(tmp_path / "models" / f"{card.label}.yaml")
