@@ -35,7 +35,6 @@ __all__ = ["PlayOptions", "PlayResult", "BagPlayer", "parse_remaps"]
 
 _LOG = logging.getLogger(__name__)
 _NS = 1_000_000_000
-_ACK_TIMEOUT_S = 2.0
 
 
 @dataclass
@@ -51,7 +50,9 @@ class PlayOptions:
     publisher must have before playing, waited for at most ``wait_timeout_s``,
     then ``settle_s`` more seconds: a publisher sees a subscription match
     before the subscriber has matched the publisher, and messages sent in
-    between arrive late (reliable) or never (best effort).
+    between arrive late (reliable) or never (best effort).  After the last
+    message, reliable publishers wait at most ``ack_timeout_s`` for their
+    subscribers' acknowledgements.
     """
 
     rate: float = 1.0
@@ -65,6 +66,7 @@ class PlayOptions:
     wait_for_subscribers: int = 0
     wait_timeout_s: float = 5.0
     settle_s: float = 0.25
+    ack_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -73,8 +75,9 @@ class PlayOptions:
             raise InputError(f"start offset must be >= 0 s, got {self.start_offset_s}")
         if self.clock_hz is not None and not self.clock_hz > 0:
             raise InputError(f"clock rate must be > 0 Hz, got {self.clock_hz}")
-        if self.delay_s < 0 or self.settle_s < 0:
-            raise InputError(f"delay and settle time must be >= 0 s, got {self.delay_s}, {self.settle_s}")
+        if self.delay_s < 0 or self.settle_s < 0 or self.ack_timeout_s < 0:
+            raise InputError(f"delay, settle and ack times must be >= 0 s, got {self.delay_s}, {self.settle_s}, "
+                             f"{self.ack_timeout_s}")
         if self.wait_for_subscribers < 0:
             raise InputError(f"wait_for_subscribers must be >= 0, got {self.wait_for_subscribers}")
         if self.max_loops is not None and self.max_loops < 1:
@@ -243,7 +246,7 @@ class BagPlayer:
     def _wait_acked(self) -> None:
         for publisher in self._publishers.values():
             try:
-                publisher.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
+                publisher.wait_for_all_acked(Duration(nanoseconds=int(self.options.ack_timeout_s * _NS)))
             except Exception as exc:  # not every rmw implements it
                 _LOG.debug("wait_for_all_acked on %s: %s", publisher.topic_name, exc)
 

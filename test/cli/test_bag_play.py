@@ -228,7 +228,7 @@ def test_negative_offset_is_refused():
 
 
 def test_negative_delay_is_refused():
-    with pytest.raises(InputError, match="delay and settle time must be >= 0 s, got -0.5"):
+    with pytest.raises(InputError, match="delay, settle and ack times must be >= 0 s, got -0.5"):
         PlayOptions(delay_s=-0.5)
 
 

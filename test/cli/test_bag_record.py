@@ -53,7 +53,9 @@ def _publish(publisher, texts: list[str], period: float = 0.01) -> None:
     for text in texts:
         publisher.publish(String(data=text))
         time.sleep(period)
-    assert publisher.wait_for_all_acked(Duration(seconds=5))
+    # Acknowledgements from another process can wait for a DDS heartbeat (seconds): bound the wait,
+    # the bag read back afterwards is the real check that everything arrived.
+    publisher.wait_for_all_acked(Duration(seconds=1))
 
 
 def _texts(path: Path, topic: str = "/chatter") -> list[str]:
