@@ -1,0 +1,1016 @@
+"""Stability of the plane projective invariants: the experiment of Forsyth et al. §VI.
+
+Four test patterns, each imaged in the paper's three sequences (§VI-A):
+
+- **rotation**: pattern 26 cm from the camera, rotated about the vertical
+  axis from 0 to 80 degrees in 5-degree steps (angle between the optical axis
+  and the pattern normal);
+- **reduction**: the rotation images resampled to 75 % by linear
+  interpolation (``cv2.resize``, ``INTER_LINEAR``);
+- **translation**: the pattern fronto-parallel, moved along the optical axis
+  from 26 to 210 cm.
+
+Patterns (plane units mm; design values computed from the geometry):
+
+- ``cross_ratio`` (Table X): three sets of four concentric squares,
+  alternately black and white, sized so that the cross ratio of their
+  corners along the diagonal is 8/3, 12 and 4; each set gives two values
+  per image (the four upper-left and the four lower-right corners, projected
+  onto the line fitted to all eight, as in the paper).
+- ``five_points`` (Table XI): three black pentagons, A regular (0.618,
+  2.618), B and C built (fifth vertex solved linearly in the canonical frame
+  of the first four) to the paper's design values (0.401, 4.41) and
+  (0.858, 1.197).
+- ``conics`` (Tables XII and XIII): a black disc A holding a white disc B
+  (concentric, radius ratio solved for I1 = 4.47), a black disc D placed and
+  sized so that (I_AD) = (-30.4, -70.1), holding a white ellipse C solved for
+  (I_CD) = (9.02, 6.46); and a black square whose corners x1..x4 give the
+  non-Euclidean distances (Eq. 13) with A as the distinguished conic.  The
+  square's design distances are our own (the paper does not give its
+  figure), so Table XIII's values are printed for scale only.
+
+Camera: 640 x 484 px (the paper's frame grabber), f = 500 px, principal
+point at the centre.  Images are rendered exactly (analytic inside tests at
+89 points of a Fibonacci lattice in every pixel an edge crosses, so edges in
+any direction are placed to ~1/89 px; a square grid would quantise
+axis-aligned edges to its spacing), then blurred (Gaussian,
+sigma 0.8 px), given Gaussian noise (sigma 2 grey levels) and quantised to
+8 bits.  This renderer is the bench's own: the project renderer
+(``invariant_recognition/render``) draws ellipses and rounded outlines but
+not sharp polygons, and its rasteriser had not landed when this was written.
+
+Features:
+
+- **points** are polygon corners found as intersections of edge lines:
+  Otsu threshold -> ``cv2.findContours`` -> ``cv2.approxPolyDP`` for the
+  coarse polygon -> sub-pixel edge points along each side (50 % grey-level
+  crossing of the intensity profile across the edge, bilinear sampling) ->
+  total-least-squares line per side -> corners.  Ellipse centres are not
+  used (the image of a centre is not the centre of the image ellipse).
+- **conics** are fitted to sub-pixel edge points taken across the coarse
+  ``cv2.fitEllipse`` of each contour, with the project's conic fitter
+  (``invariant_recognition.fitting.fit_conic``, which also gives the 6x6
+  covariance used for the first-order prediction) when it is importable,
+  else ``cv2.fitEllipseAMS``.
+
+Correspondence is given (as in the paper, "points are uniquely labelled"):
+features are matched to the design by the known homography.
+
+Output, per table: the design values (ours, then the paper's), mean +- std
+per motion range for our runs with the paper's figures under them, the
+"All" row and sigma/|I| (and, for the conic pairs, sigma/I^2 as the
+paper's last row of Table XII), the first-order sigma predicted by
+:mod:`invariant_recognition.uncertainty` from the fitted features, and the
+check of the target: conic-pair invariants sigma/|I| <= 2e-3 up to 60 deg.
+
+Run: ``.venv/bin/python bench/bench_stability.py [--quick] [--seed N]``
+(about two minutes on one core; ``--quick`` uses 10-degree steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from invariant_recognition.conic import (  # noqa: E402
+    Ellipse,
+    conic_centre,
+    ellipse_to_matrix,
+    matrix_to_ellipse,
+    transform_conic,
+)
+from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
+from invariant_recognition.invariants import (  # noqa: E402
+    conic_pair_invariants,
+    cross_ratio,
+    five_point_invariants,
+    non_euclidean_distance,
+)
+from invariant_recognition.uncertainty import (  # noqa: E402
+    cross_ratio_covariance,
+    five_point_invariants_covariance,
+    non_euclidean_distance_covariance,
+    pair_invariants_covariance,
+)
+
+try:  # the project's conic fitter (another developer's module)
+    from invariant_recognition.fitting import fit_conic as _project_fit_conic  # noqa: E402
+except ImportError:  # pragma: no cover - depends on the state of the tree
+    _project_fit_conic = None
+
+# Camera and imaging model -----------------------------------------------------
+
+WIDTH, HEIGHT = 640, 484
+FOCAL = 500.0
+K = np.array([[FOCAL, 0.0, (WIDTH - 1) / 2], [0.0, FOCAL, (HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])
+BLUR_SIGMA = 0.8  # px
+NOISE_SIGMA = 2.0  # grey levels
+WHITE, BLACK = 220.0, 35.0
+SUPERSAMPLE = (89, 55)  # Fibonacci lattice: 89 samples per edge pixel, 89 distinct offsets on every axis
+
+ROTATION_DISTANCE = 260.0  # mm
+ROTATIONS = list(range(0, 81, 5))  # deg
+DISTANCES = [260, 320, 400, 500, 620, 760, 920, 1100, 1300, 1500, 1750, 2100]  # mm
+REDUCTION = 0.75
+TARGET_SIGMA_REL = 2e-3  # conic-pair sigma/|I| up to 60 deg
+
+
+# Shapes and patterns (plane frame, mm) ----------------------------------------
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """Convex polygon, vertices in order (either orientation), filled with ``grey``."""
+
+    vertices: np.ndarray
+    grey: float
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        v = self.vertices
+        sign = np.sign(_signed_area(v))
+        inside = np.ones(x.shape, dtype=bool)
+        for (x0, y0), (x1, y1) in zip(v, np.roll(v, -1, axis=0)):
+            inside &= sign * ((x1 - x0) * (y - y0) - (y1 - y0) * (x - x0)) >= 0
+        return inside
+
+
+@dataclass(frozen=True)
+class Disc:
+    """Filled ellipse."""
+
+    ellipse: Ellipse
+    grey: float
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        c = ellipse_to_matrix(self.ellipse)
+        q = c[0, 0] * x * x + 2 * c[0, 1] * x * y + c[1, 1] * y * y + 2 * c[0, 2] * x + 2 * c[1, 2] * y + c[2, 2]
+        return q < 0
+
+
+@dataclass
+class Pattern:
+    """Shapes painted in order, plus the design features measured on them.
+
+    ``polygons``: name -> vertex array (mm) of each polygon whose corners are
+    measured; ``conics``: name -> design ellipse of each measured conic.
+    """
+
+    name: str
+    shapes: list
+    polygons: dict[str, np.ndarray] = field(default_factory=dict)
+    conics: dict[str, Ellipse] = field(default_factory=dict)
+
+
+def _signed_area(v: np.ndarray) -> float:
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _square(cx: float, cy: float, half: float) -> np.ndarray:
+    """Corners counter-clockwise from the upper-left ``(cx - h, cy + h)``."""
+    return np.array([[cx - half, cy + half], [cx - half, cy - half], [cx + half, cy - half], [cx + half, cy + half]])
+
+
+def _cross_ratio_orbit(value: float) -> list[float]:
+    v = value
+    return [v, 1 / v, 1 - v, 1 / (1 - v), v / (v - 1), (v - 1) / v]
+
+
+def cross_ratio_design(value: float, inner: float = 6.0, outer: float = 24.0) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Half-sizes (ascending, mm) of four concentric squares and the label order giving ``value``.
+
+    Positions ``0, g, 1 - g, 1`` (scaled to ``[inner, outer]``) have the
+    ascending cross ratio ``(1 - g)^2 / (1 - 2 g)``; of the members of
+    ``value``'s permutation orbit above 1, the one giving the most even
+    spacing (``g`` nearest 1/3) is used, then the labelling ``A, B, C, D``
+    that yields ``value`` itself.
+    """
+    best = None
+    for lam in _cross_ratio_orbit(value):
+        if lam <= 1:
+            continue
+        g = -(lam - 1) + math.sqrt((lam - 1) ** 2 + (lam - 1))
+        if best is None or abs(g - 1 / 3) < abs(best - 1 / 3):
+            best = g
+    t = inner + (outer - inner) * np.array([0.0, best, 1 - best, 1.0])
+    for order in itertools.permutations(range(4)):
+        pts = np.column_stack([t[list(order)], np.zeros(4)])
+        if abs(cross_ratio(pts) - value) < 1e-9 * value:
+            return t, order
+    raise RuntimeError(f"no labelling of {t} gives cross ratio {value}")
+
+
+def cross_ratio_pattern() -> tuple[Pattern, dict[str, tuple[float, list[str]]]]:
+    pattern = Pattern("cross_ratio", [])
+    labels: dict[str, tuple[float, list[str]]] = {}
+    for name, value, cx in (("cr_A", 8 / 3, -60.0), ("cr_B", 12.0, 0.0), ("cr_C", 4.0, 60.0)):
+        halves, order = cross_ratio_design(value)
+        for k, half in enumerate(halves[::-1]):  # outermost first: black, white, black, white
+            square = _square(cx, 0.0, float(half))
+            pattern.shapes.append(Polygon(square, BLACK if k % 2 == 0 else WHITE))
+            pattern.polygons[f"{name}/{len(halves) - 1 - k}"] = square
+        labels[name] = (value, [f"{name}/{i}" for i in order])
+    return pattern, labels
+
+
+def _fifth_point(base: np.ndarray, i1: float, i2: float) -> np.ndarray:
+    """``p5`` with five-point invariants ``(i1, i2)`` given ``p1..p4`` (two linear equations)."""
+    p = np.column_stack([base, np.ones(4)])
+
+    def det(i: int, j: int, k: int) -> float:
+        return float(np.linalg.det(p[[i - 1, j - 1, k - 1]]))
+
+    def row(j: int, k: int) -> np.ndarray:  # M5jk = row . p5
+        return np.cross(p[j - 1], p[k - 1])
+
+    e1 = det(4, 3, 1) * row(2, 1) - i1 * det(4, 2, 1) * row(3, 1)
+    e2 = det(4, 2, 1) * row(3, 2) - i2 * det(4, 3, 2) * row(2, 1)
+    x = np.cross(e1, e2)
+    return x[:2] / x[2]
+
+
+def _min_angle_deg(v: np.ndarray) -> float:
+    """Smallest interior angle of a polygon, or 0 when it is not convex."""
+    n = len(v)
+    sign = np.sign(_signed_area(v))
+    angles = []
+    for k in range(n):
+        a, b, c = v[k - 1], v[k], v[(k + 1) % n]
+        u, w = a - b, c - b
+        if sign * (w[0] * u[1] - w[1] * u[0]) <= 0:  # reflex or straight turn
+            return 0.0
+        angles.append(math.degrees(math.acos(np.dot(u, w) / (np.linalg.norm(u) * np.linalg.norm(w)))))
+    return min(angles)
+
+
+def _max_angle_deg(v: np.ndarray) -> float:
+    """Largest interior angle of a convex polygon."""
+    n = len(v)
+    out = []
+    for k in range(n):
+        u, w = v[k - 1] - v[k], v[(k + 1) % n] - v[k]
+        out.append(math.degrees(math.acos(np.dot(u, w) / (np.linalg.norm(u) * np.linalg.norm(w)))))
+    return max(out)
+
+
+def pentagon_design(i1: float, i2: float, radius: float) -> np.ndarray:
+    """Vertices ``p1..p5`` (label order, mm) of a convex pentagon with invariants ``(i1, i2)``.
+
+    Labels 1-4 are put near the corners of a regular pentagon (every
+    labelling with ``p1`` first, corners moved by -18, 0 or 18 degrees),
+    ``p5`` is solved linearly; the roundest convex result is kept (score:
+    the smallest interior angle, three times the smallest exterior angle --
+    a corner near 180 degrees is not detectable -- and 200 times the
+    shortest-to-longest side ratio, whichever is least).  The
+    labels need not run around the boundary.
+    """
+    best, best_score = None, -1.0
+    for rest in itertools.permutations(range(1, 5)):
+        perm = np.array((0,) + rest)
+        for deltas in itertools.product((-18, 0, 18), repeat=4):
+            angles = np.radians(90 + 72 * perm[:4] + np.array(deltas))
+            base = np.column_stack([np.cos(angles), np.sin(angles)])
+            p5 = _fifth_point(base, i1, i2)
+            if not np.all(np.isfinite(p5)) or np.linalg.norm(p5) > 1.6:
+                continue
+            labelled = np.vstack([base, p5])
+            outline = _boundary_order(labelled)
+            sides = np.linalg.norm(outline - np.roll(outline, -1, axis=0), axis=1)
+            score = min(_min_angle_deg(outline), 3 * (180 - _max_angle_deg(outline)), 200 * sides.min() / sides.max())
+            if score > best_score:
+                best, best_score = labelled, score
+    if best is None:
+        raise RuntimeError(f"no convex pentagon found for ({i1}, {i2})")
+    best = best - best.mean(axis=0)
+    return best * radius / np.linalg.norm(best, axis=1).max()
+
+
+def _boundary_order(vertices: np.ndarray) -> np.ndarray:
+    """The vertices sorted by angle about their centroid (the outline of a convex polygon)."""
+    rel = vertices - vertices.mean(axis=0)
+    return vertices[np.argsort(np.arctan2(rel[:, 1], rel[:, 0]))]
+
+
+PAPER_FIVE = {"A": (0.618, 2.618), "B": (0.401, 4.41), "C": (0.858, 1.197)}  # Table XI design values
+
+
+def five_point_pattern() -> Pattern:
+    pattern = Pattern("five_points", [])
+    phi = (1 + math.sqrt(5)) / 2
+    designs = {"A": (1 / phi, phi**2), "B": PAPER_FIVE["B"], "C": PAPER_FIVE["C"]}
+    for (name, (i1, i2)), cx in zip(designs.items(), (-62.0, 0.0, 62.0)):
+        v = pentagon_design(i1, i2, 26.0) + [cx, 0.0]
+        pattern.shapes.append(Polygon(_boundary_order(v), BLACK))
+        pattern.polygons[name] = v
+    return pattern
+
+
+def _newton(func, x0: np.ndarray, iterations: int = 60) -> np.ndarray:
+    """Damped Newton with forward-difference Jacobian; raises if it does not converge."""
+    x = np.asarray(x0, dtype=float)
+    for _ in range(iterations):
+        f = func(x)
+        if np.abs(f).max() < 1e-12:
+            return x
+        jac = np.column_stack([(func(x + d) - f) / 1e-8 for d in np.eye(len(x)) * 1e-8])
+        x = x + np.clip(np.linalg.lstsq(jac, -f, rcond=None)[0], -0.05, 0.05)
+    raise RuntimeError(f"design solve did not converge (residual {np.abs(func(x)).max():.3g})")
+
+
+PAPER_CONICS = {"AB": (4.47, 5.46), "AD": (-30.4, -70.1), "CD": (9.02, 6.46)}  # Table XII design values
+
+
+def conic_pattern(radius_a: float = 36.0) -> Pattern:
+    """Discs A (holding B), D (holding C) and a square, solved for Table XII's design values."""
+    unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 1.0, 0.0))
+    # AB: concentric circles, inner radius r = s^1.5 with I1 = 2/s + s^2.
+    s = _newton(lambda x: np.array([2 / x[0] + x[0] ** 2 - PAPER_CONICS["AB"][0]]), np.array([0.47]))[0]
+    r_b = s**1.5
+    # AD: disjoint circles, radius r and centre distance t (both equations).
+    def ad(x: np.ndarray) -> np.ndarray:
+        return np.array(conic_pair_invariants(unit, ellipse_to_matrix(Ellipse(x[1], 0.0, x[0], x[0], 0.0)))) - PAPER_CONICS["AD"]
+
+    r_d, dist = _newton(ad, np.array([0.31, 4.0]))
+    # CD: ellipse C inside D (unit), concentric, axes solved.
+    def cd(x: np.ndarray) -> np.ndarray:
+        inner = ellipse_to_matrix(Ellipse(0.0, 0.0, abs(x[0]), abs(x[1]), 0.0))
+        return np.array(conic_pair_invariants(inner, unit)) - PAPER_CONICS["CD"]
+
+    c_a, c_b = np.abs(_newton(cd, np.array([0.26, 0.16])))
+    ya = -dist * radius_a / 2
+    yd = ya + dist * radius_a
+    rd = r_d * radius_a
+    ellipses = {
+        "A": Ellipse(0.0, ya, radius_a, radius_a, 0.0),
+        "B": Ellipse(0.0, ya, r_b * radius_a, r_b * radius_a, 0.0),
+        "D": Ellipse(0.0, yd, rd, rd, 0.0),
+        "C": Ellipse(0.0, yd, max(c_a, c_b) * rd, min(c_a, c_b) * rd, 0.0),
+    }
+    pattern = Pattern("conics", [], conics=ellipses)
+    for name, grey in (("A", BLACK), ("B", WHITE), ("D", BLACK), ("C", WHITE)):
+        pattern.shapes.append(Disc(ellipses[name], grey))
+    square = _square(42.0, 0.0, 11.0)  # x1..x4 counter-clockwise from the upper left
+    pattern.shapes.append(Polygon(square, BLACK))
+    pattern.polygons["square"] = square
+    return pattern
+
+
+# Rendering ----------------------------------------------------------------------
+
+
+def homography(slant_deg: float, distance: float) -> np.ndarray:
+    """Plane (mm) -> image (px): pattern centre on the optical axis, rotated about the vertical axis."""
+    a = math.radians(slant_deg)
+    rot = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+    return K @ np.column_stack([rot[:, 0], rot[:, 1], [0.0, 0.0, distance]])
+
+
+def _top_labels(shapes: list, hinv: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Index of the topmost shape at image points ``(u, v)``; -1 for the white background."""
+    w = hinv[2, 0] * u + hinv[2, 1] * v + hinv[2, 2]
+    x = (hinv[0, 0] * u + hinv[0, 1] * v + hinv[0, 2]) / w
+    y = (hinv[1, 0] * u + hinv[1, 1] * v + hinv[1, 2]) / w
+    labels = np.full(u.shape, -1, dtype=np.int32)
+    visible = w > 0  # in front of the camera
+    for k, shape in enumerate(shapes):
+        labels[visible & shape.contains(x, y)] = k
+    return labels
+
+
+def render(pattern: Pattern, hom: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """8-bit grey image of ``pattern`` seen through ``hom`` (exact coverage, blur, noise)."""
+    hinv = np.linalg.inv(hom)
+    palette = np.array([WHITE] + [s.grey for s in pattern.shapes])
+    uc, vc = np.meshgrid(np.arange(WIDTH + 1) - 0.5, np.arange(HEIGHT + 1) - 0.5)
+    corners = _top_labels(pattern.shapes, hinv, uc, vc)
+    a, b, c, d = corners[:-1, :-1], corners[1:, :-1], corners[:-1, 1:], corners[1:, 1:]
+    mixed = ((a != b) | (a != c) | (a != d)).astype(np.uint8)
+    mixed = cv2.dilate(mixed, np.ones((3, 3), np.uint8)).astype(bool)
+    image = palette[a + 1].astype(float)
+    rows, cols = np.nonzero(mixed)
+    count, step = SUPERSAMPLE
+    du = (np.arange(count) + 0.5) / count - 0.5
+    dv = ((np.arange(count) * step) % count + 0.5) / count - 0.5
+    for start in range(0, len(rows), 20000):
+        r, q = rows[start : start + 20000], cols[start : start + 20000]
+        labels = _top_labels(pattern.shapes, hinv, q[:, None] + du[None, :], r[:, None] + dv[None, :])
+        image[r, q] = palette[labels + 1].mean(axis=1)
+    image = cv2.GaussianBlur(image, (0, 0), BLUR_SIGMA)
+    image += rng.normal(0.0, NOISE_SIGMA, image.shape)
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+# Feature extraction --------------------------------------------------------------
+
+
+def _contours(image: np.ndarray) -> list[np.ndarray]:
+    _, mask = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    found, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    return [c.reshape(-1, 2).astype(float) for c in found if len(c) >= 12]
+
+
+def _subpixel_edges(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float = 2.5) -> np.ndarray:
+    """Where the grey level crosses its mid level along each normal (rows of the result, px).
+
+    Profiles of +-``half`` px (bilinear samples every 1/4 px) are taken twice:
+    once about the given points, then again centred on the first crossing,
+    so that the mid level (mean of the profile's two ends) is not biased by
+    a start point off the edge.  Points without a clear crossing are dropped.
+    """
+    image32 = image.astype(np.float32)
+    pts = np.asarray(points, dtype=float)
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(2):
+        offsets, ok = _crossings(image32, pts, normals, half)
+        pts = pts + np.nan_to_num(offsets)[:, None] * normals
+        keep &= ok
+    return pts[keep]
+
+
+def _crossings(image32: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:
+    """Offset along each normal of the mid-level crossing nearest the point, and whether there is one."""
+    steps = np.arange(-half, half + 1e-9, 0.25)
+    xs = (points[:, 0:1] + steps[None, :] * normals[:, 0:1]).astype(np.float32)
+    ys = (points[:, 1:2] + steps[None, :] * normals[:, 1:2]).astype(np.float32)
+    prof = cv2.remap(image32, xs, ys, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE).astype(float)
+    level = (prof[:, :2].mean(axis=1) + prof[:, -2:].mean(axis=1)) / 2
+    diff = prof - level[:, None]
+    centre = (len(steps) - 1) / 2
+    offsets = np.full(len(points), np.nan)
+    for k in range(len(points)):
+        crossings = np.nonzero(np.sign(diff[k, :-1]) * np.sign(diff[k, 1:]) < 0)[0]
+        if len(crossings) == 0 or abs(prof[k, 0] - prof[k, -1]) < 40:
+            continue
+        j = crossings[np.argmin(np.abs(crossings + 0.5 - centre))]
+        frac = diff[k, j] / (diff[k, j] - diff[k, j + 1])
+        offsets[k] = steps[j] + frac * 0.25
+    return offsets, np.isfinite(offsets)
+
+
+@dataclass(frozen=True)
+class Corners:
+    """Refined polygon corners and their first-order 2x2 covariances (px, px^2)."""
+
+    points: np.ndarray
+    covariances: np.ndarray
+
+
+def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, float]:
+    """TLS line ``n . x = c``: normal, offset, residual sigma, centroid, RMS spread along it."""
+    centroid = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centroid)
+    direction, normal = vt[0], vt[1]
+    resid = (pts - centroid) @ normal
+    sigma = float(np.sqrt(resid @ resid / max(len(pts) - 2, 1)))
+    spread = float(np.sqrt(np.mean(((pts - centroid) @ direction) ** 2)))
+    return normal, float(normal @ centroid), sigma, centroid, spread
+
+
+def polygon_corners(image: np.ndarray, contour: np.ndarray, count: int) -> Corners | None:
+    """``count`` corners of the polygon outlined by ``contour``, or None when it is not one.
+
+    The coarse polygon of ``cv2.approxPolyDP`` (tolerance 2 % of the
+    perimeter, raised up to 6 % while it has too many vertices) gives the
+    sides; each side is
+    measured between 15 % and 85 % of its length (away from the blurred
+    corners), and the measurement is repeated once between the refined
+    corners.
+    """
+    curve = contour.astype(np.float32).reshape(-1, 1, 2)
+    perimeter = cv2.arcLength(curve, True)
+    for eps in (0.02, 0.03, 0.045, 0.06):  # small contours are ragged: coarser until the count fits
+        vertices = cv2.approxPolyDP(curve, eps * perimeter, True).reshape(-1, 2).astype(float)
+        if len(vertices) <= count:
+            break
+    if len(vertices) != count:
+        return None
+    corners = None
+    for _ in range(2):
+        lines = _side_lines(image, vertices)
+        if lines is None:
+            return None
+        corners = _intersect_sides(lines)
+        if corners is None:
+            return None
+        vertices = corners.points
+    return corners
+
+
+def _side_lines(image: np.ndarray, vertices: np.ndarray) -> list[tuple] | None:
+    count = len(vertices)
+    lines = []
+    for k in range(count):
+        a, b = vertices[k], vertices[(k + 1) % count]
+        length = float(np.linalg.norm(b - a))
+        if length < 6:
+            return None
+        tangent = (b - a) / length
+        normal = np.array([-tangent[1], tangent[0]])
+        t = np.linspace(0.15, 0.85, max(int(1.4 * length), 6))
+        edge = _subpixel_edges(image, a + t[:, None] * (b - a), np.repeat(normal[None], len(t), axis=0))
+        if len(edge) < 5:
+            return None
+        lines.append(_fit_line(edge) + (len(edge),))
+    return lines
+
+
+def _intersect_sides(lines: list[tuple]) -> Corners | None:
+    points, covs = [], []
+    for k in range(len(lines)):
+        (n1, c1, s1, m1, w1, k1), (n2, c2, s2, m2, w2, k2) = lines[k - 1], lines[k]
+        mat = np.array([n1, n2])
+        if abs(np.linalg.det(mat)) < 1e-6:
+            return None
+        corner = np.linalg.solve(mat, [c1, c2])
+        # Displacement of each line at the corner: offset plus tilt times the
+        # lever arm from the line's centroid (TLS: var offset = s^2 / n,
+        # var angle = s^2 / (n w^2)).  Lines are independent; corners sharing
+        # a line are correlated, which this per-corner covariance ignores.
+        var = [
+            s**2 / n * (1 + float(np.sum((corner - m) ** 2)) / max(w**2, 1e-12))
+            for s, m, w, n in ((s1, m1, w1, k1), (s2, m2, w2, k2))
+        ]
+        inv = np.linalg.inv(mat)
+        points.append(corner)
+        covs.append(inv @ np.diag(var) @ inv.T)
+    return Corners(np.array(points), np.array(covs))
+
+
+@dataclass(frozen=True)
+class FittedConic:
+    """A conic fitted to sub-pixel edge points (unit Frobenius, px) and its covariance (or None)."""
+
+    matrix: np.ndarray
+    covariance: np.ndarray | None
+
+
+def fit_contour_conic(image: np.ndarray, contour: np.ndarray) -> FittedConic | None:
+    """Conic of a closed elliptical contour, refined to sub-pixel edges.
+
+    Edge points are taken across the coarse ``cv2.fitEllipse`` of the
+    contour.  The mid-level contour of a blurred curved edge lies inside the
+    true edge by ``sigma^2 kappa / 2`` (``sigma``: the edge's blur, measured
+    from the profiles; ``kappa``: curvature), which matters for small
+    ellipses; the points are moved back by that much along the first fit's
+    normals and the conic is fitted again.
+    """
+    (cx, cy), (w, h), angle = cv2.fitEllipse(contour.astype(np.float32))
+    if min(w, h) < 4:
+        return None
+    coarse = ellipse_to_matrix(Ellipse(cx, cy, w / 2, h / 2, math.radians(angle)))
+    count = int(max(40, 2 * math.pi * max(w, h) / 2))
+    t = np.linspace(0, 2 * math.pi, count, endpoint=False)
+    th = math.radians(angle)
+    pts = np.column_stack(
+        [cx + w / 2 * np.cos(t) * math.cos(th) - h / 2 * np.sin(t) * math.sin(th),
+         cy + w / 2 * np.cos(t) * math.sin(th) + h / 2 * np.sin(t) * math.cos(th)]
+    )
+    half = min(2.5, 0.3 * min(w, h))
+    normals = _conic_normals(coarse, pts)
+    edge = _subpixel_edges(image, pts, normals, half=half)
+    if len(edge) < 12:
+        return None
+    first = _fit(edge)
+    sigma2 = _blur_width(image, edge, _conic_normals(first.matrix, edge), half) ** 2
+    return _fit(_curvature_corrected(first.matrix, edge, sigma2))
+
+
+def _fit(points: np.ndarray) -> FittedConic:
+    if _project_fit_conic is not None:
+        fit = _project_fit_conic(points)
+        return FittedConic(fit.matrix, fit.covariance)
+    (ex, ey), (ew, eh), ea = cv2.fitEllipseAMS(points.astype(np.float32))
+    return FittedConic(ellipse_to_matrix(Ellipse(ex, ey, ew / 2, eh / 2, math.radians(ea))), None)
+
+
+def _conic_normals(conic: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Unit normals of the conic's level curves at ``pts``, pointing to where ``x^T C x`` grows."""
+    grad = np.column_stack([pts, np.ones(len(pts))]) @ conic[:, :2]
+    return grad / np.linalg.norm(grad, axis=1, keepdims=True)
+
+
+def _blur_width(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float) -> float:
+    """Median standard deviation (px) of the intensity derivative across the edge at ``points``."""
+    steps = np.arange(-half, half + 1e-9, 0.125)
+    xs = (points[:, 0:1] + steps[None, :] * normals[:, 0:1]).astype(np.float32)
+    ys = (points[:, 1:2] + steps[None, :] * normals[:, 1:2]).astype(np.float32)
+    prof = cv2.remap(image.astype(np.float32), xs, ys, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+    deriv = np.abs(np.diff(prof.astype(float), axis=1))
+    mids = (steps[:-1] + steps[1:]) / 2
+    weight = deriv.sum(axis=1)
+    mean = (deriv * mids).sum(axis=1) / weight
+    var = (deriv * (mids[None, :] - mean[:, None]) ** 2).sum(axis=1) / weight
+    return float(np.sqrt(np.median(var)))
+
+
+def _curvature_corrected(conic: np.ndarray, pts: np.ndarray, sigma2: float) -> np.ndarray:
+    """``pts`` moved outwards (away from the centres of curvature) by ``sigma2 * kappa / 2``."""
+    hom = np.column_stack([pts, np.ones(len(pts))])
+    grad = 2 * hom @ conic[:, :2]
+    norm = np.linalg.norm(grad, axis=1)
+    tangent = np.column_stack([-grad[:, 1], grad[:, 0]]) / norm[:, None]
+    kappa = np.abs(np.einsum("ij,jk,ik->i", tangent, 2 * conic[:2, :2], tangent)) / norm
+    outward = grad / norm[:, None] * -np.sign(hom.mean(axis=0) @ conic @ hom.mean(axis=0))
+    return pts + (sigma2 * kappa / 2)[:, None] * outward
+
+
+# Measuring one image ---------------------------------------------------------------
+
+
+def _match_polygons(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> dict[str, Corners]:
+    """Detected corners of each design polygon, ordered like its design vertices."""
+    found: dict[str, Corners] = {}
+    contours = _contours(image)
+    for name, verts in pattern.polygons.items():
+        expected = _project(hom, verts) * scale
+        size = float(np.linalg.norm(expected - expected.mean(axis=0), axis=1).mean())
+        for contour in contours:
+            if np.linalg.norm(contour.mean(axis=0) - expected.mean(axis=0)) > 0.25 * size:
+                continue
+            corners = polygon_corners(image, contour, len(verts))
+            if corners is None:
+                continue
+            dist = np.linalg.norm(expected[:, None, :] - corners.points[None, :, :], axis=2)
+            order = dist.argmin(axis=1)
+            if len(set(order.tolist())) == len(verts) and dist[np.arange(len(verts)), order].max() < max(3.0, 0.15 * size):
+                found[name] = Corners(corners.points[order], corners.covariances[order])
+                break
+    return found
+
+
+def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> dict[str, FittedConic]:
+    found: dict[str, FittedConic] = {}
+    contours = _contours(image)
+    s = np.diag([scale, scale, 1.0])
+    for name, ellipse in pattern.conics.items():
+        design = transform_conic(ellipse_to_matrix(ellipse), s @ hom)
+        try:
+            expected = matrix_to_ellipse(design)
+        except InvariantRecognitionError:
+            continue
+        for contour in contours:
+            if len(contour) < 12:
+                continue
+            (cx, cy), (w, h), _ = cv2.fitEllipse(contour.astype(np.float32))
+            if math.hypot(cx - expected.cx, cy - expected.cy) > 0.3 * expected.b + 1.0:
+                continue
+            if abs(max(w, h) / 2 - expected.a) > 0.2 * expected.a + 1.0:
+                continue
+            fitted = fit_contour_conic(image, contour)
+            if fitted is not None:
+                found[name] = fitted
+                break
+    return found
+
+
+def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    h = np.column_stack([pts, np.ones(len(pts))]) @ hom.T
+    return h[:, :2] / h[:, 2:]
+
+
+Measurement = dict[str, tuple[np.ndarray, np.ndarray | None]]  # invariant -> (values, predicted sigmas)
+
+
+def measure_cross_ratio(pattern: Pattern, labels: dict, image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
+    corners = _match_polygons(pattern, image, hom, scale)
+    out: Measurement = {}
+    for name, (_, order) in labels.items():
+        if not all(o in corners for o in order):
+            continue
+        upper = np.array([corners[o].points[0] for o in order])  # upper-left corners
+        lower = np.array([corners[o].points[2] for o in order])  # lower-right corners
+        ucov = np.array([corners[o].covariances[0] for o in order])
+        lcov = np.array([corners[o].covariances[2] for o in order])
+        allpts = np.vstack([upper, lower])
+        centroid = allpts.mean(axis=0)
+        direction = np.linalg.svd(allpts - centroid)[2][0]
+        values, sigmas = [], []
+        for pts, cov in ((upper, ucov), (lower, lcov)):
+            on_line = centroid + np.outer((pts - centroid) @ direction, direction)
+            try:
+                res = cross_ratio_covariance(on_line, cov)
+            except InvariantRecognitionError:
+                continue
+            values.append(res.values[0])
+            sigmas.append(math.sqrt(res.covariance[0, 0]))
+        if values:
+            out[name] = (np.array(values)[:, None], np.array(sigmas)[:, None])
+    return out
+
+
+def measure_five_points(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
+    out: Measurement = {}
+    for name, corners in _match_polygons(pattern, image, hom, scale).items():
+        try:
+            res = five_point_invariants_covariance(corners.points, corners.covariances)
+        except InvariantRecognitionError:
+            continue
+        out[name] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
+    return out
+
+
+DISTANCES_MEASURED = (("d34", 2, 3), ("d13", 0, 2), ("d12", 0, 1))  # delta(x3, x4), delta(x1, x3), delta(x1, x2)
+
+
+def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
+    conics = _match_conics(pattern, image, hom, scale)
+    out: Measurement = {}
+    for pair in PAPER_CONICS:
+        a, b = pair[0], pair[1]
+        if a in conics and b in conics:
+            ca, cb = conics[a], conics[b]
+            try:
+                if ca.covariance is not None and cb.covariance is not None:
+                    res = pair_invariants_covariance(ca.matrix, ca.covariance, cb.matrix, cb.covariance)
+                    out[pair] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
+                else:
+                    out[pair] = (np.array([conic_pair_invariants(ca.matrix, cb.matrix)]), None)
+            except InvariantRecognitionError:
+                pass
+    corners = _match_polygons(pattern, image, hom, scale).get("square")
+    if corners is not None and "A" in conics:
+        ref = conics["A"]
+        for key, i, j in DISTANCES_MEASURED:
+            xi, xj = corners.points[i], corners.points[j]
+            try:
+                if ref.covariance is not None:
+                    res = non_euclidean_distance_covariance(
+                        ref.matrix, ref.covariance, xi, corners.covariances[i], xj, corners.covariances[j]
+                    )
+                    out[key] = (res.values[None, :], np.sqrt(res.covariance)[None, :1].reshape(1, 1))
+                else:
+                    out[key] = (np.array([[non_euclidean_distance(ref.matrix, xi, xj)]]), None)
+            except InvariantRecognitionError:
+                pass
+    return out
+
+
+# Design values ---------------------------------------------------------------------
+
+
+def design_values(pattern: Pattern, labels: dict | None) -> dict[str, np.ndarray]:
+    if pattern.name == "cross_ratio":
+        out = {}
+        for name, (_, order) in labels.items():
+            pts = np.array([pattern.polygons[o][0] for o in order])
+            out[name] = np.array([cross_ratio(pts)])
+        return out
+    if pattern.name == "five_points":
+        return {name: np.array(five_point_invariants(v)) for name, v in pattern.polygons.items()}
+    mats = {n: ellipse_to_matrix(e) for n, e in pattern.conics.items()}
+    out = {pair: np.array(conic_pair_invariants(mats[pair[0]], mats[pair[1]])) for pair in PAPER_CONICS}
+    sq = pattern.polygons["square"]
+    for key, i, j in DISTANCES_MEASURED:
+        out[key] = np.array([non_euclidean_distance(mats["A"], sq[i], sq[j])])
+    return out
+
+
+# Sequences and statistics ------------------------------------------------------------
+
+
+@dataclass
+class Sample:
+    """One image's measurements: motion kind, its parameter (deg or mm) and the values."""
+
+    motion: str
+    parameter: float
+    values: Measurement
+
+
+def run_pattern(pattern: Pattern, labels: dict | None, rotations: list[int], distances: list[int], seed: int) -> list[Sample]:
+    samples: list[Sample] = []
+    rng = np.random.default_rng(seed)
+
+    def measure(image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
+        if pattern.name == "cross_ratio":
+            return measure_cross_ratio(pattern, labels, image, hom, scale)
+        if pattern.name == "five_points":
+            return measure_five_points(pattern, image, hom, scale)
+        return measure_conics(pattern, image, hom, scale)
+
+    for angle in rotations:
+        hom = homography(angle, ROTATION_DISTANCE)
+        image = render(pattern, hom, rng)
+        samples.append(Sample("rotation", angle, measure(image, hom, 1.0)))
+        small = cv2.resize(image, None, fx=REDUCTION, fy=REDUCTION, interpolation=cv2.INTER_LINEAR)
+        # cv2.resize maps pixel centres: x_small = (x + 0.5) * s - 0.5.
+        shift = np.array([[1, 0, 0.5 * REDUCTION - 0.5], [0, 1, 0.5 * REDUCTION - 0.5], [0, 0, 1]])
+        samples.append(Sample("reduction", angle, measure(small, shift @ hom, REDUCTION)))
+    for dist in distances:
+        hom = homography(0.0, dist)
+        samples.append(Sample("translation", dist, measure(render(pattern, hom, rng), hom, 1.0)))
+    return samples
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of a table: label, motion kind, parameter range (deg or mm), paper's values per column."""
+
+    label: str
+    motion: str | None
+    low: float
+    high: float
+    paper: dict[str, str]
+
+
+def _collect(samples: list[Sample], rows: list[Row], key: str, column: int) -> tuple[np.ndarray, np.ndarray]:
+    values, sigmas = [], []
+    for s in samples:
+        if not any(r.motion == s.motion and r.low <= s.parameter <= r.high for r in rows):
+            continue
+        if key in s.values:
+            v, p = s.values[key]
+            values.extend(v[:, column].tolist())
+            if p is not None:
+                sigmas.extend(p[:, column].tolist())
+    return np.array(values), np.array(sigmas)
+
+
+def _fmt(values: np.ndarray, digits: int) -> str:
+    if len(values) < 2:
+        return "(n/a)".ljust(digits * 2 + 8)
+    return f"{values.mean():.{digits}f} ± {values.std(ddof=1):.{digits}f}"
+
+
+def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row], samples: list[Sample],
+                design: dict[str, np.ndarray], paper_design: dict[str, str], paper_rel: dict[str, str],
+                rel_power: int = 1, target: float | None = None) -> list[tuple[str, float]]:
+    """Print one table; ``columns``: (header, invariant key, value index).  Returns sigma/|I| per column."""
+    width = 19
+    print(f"\n{title}")
+    print(f"{'motion':<12}{'range':<16}" + "".join(f"{h:>{width}}" for h, _, _ in columns))
+    print(f"{'design':<12}{'ours':<16}" + "".join(f"{design[k][c]:>{width}.4g}" for _, k, c in columns))
+    print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_design[h]:>{width}}" for h, _, _ in columns))
+    digits = 4
+    for row in rows:
+        rng = f"{row.low:g}°↔{row.high:g}°" if row.motion != "translation" else f"{row.low / 10:g}↔{row.high / 10:g} cm"
+        cells = "".join(f"{_fmt(_collect(samples, [row], k, c)[0], digits):>{width}}" for _, k, c in columns)
+        counts = [len(_collect(samples, [row], k, c)[0]) for _, k, c in columns]
+        print(f"{row.label:<12}{rng:<16}{cells}   n={min(counts)}..{max(counts)}")
+        print(f"{'  paper':<12}{'':<16}" + "".join(f"{row.paper.get(h, ''):>{width}}" for h, _, _ in columns))
+    rels = []
+    all_cells, rel_cells, pred_cells = "", "", ""
+    for h, k, c in columns:
+        v, pred = _collect(samples, rows, k, c)
+        all_cells += f"{_fmt(v, digits):>{width}}"
+        rel = v.std(ddof=1) / abs(v.mean()) ** rel_power if len(v) > 1 else math.nan
+        rels.append((h, v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan))
+        rel_cells += f"{rel:>{width}.2g}"
+        pred_cells += f"{(np.median(pred) if len(pred) else math.nan):>{width}.2g}"
+    print(f"{'All':<12}{'':<16}{all_cells}")
+    label = "σ/I" if rel_power == 1 else f"σ/I^{rel_power}"
+    print(f"{label:<12}{'ours':<16}{rel_cells}")
+    print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_rel.get(h, ''):>{width}}" for h, _, _ in columns))
+    print(f"{'first-order σ':<16}{'(median)':<12}{pred_cells}")
+    if target is not None:
+        rot60 = [Row("", "rotation", 0, 60, {})]
+        worst = []
+        for h, k, c in columns:
+            v, _ = _collect(samples, rot60, k, c)
+            worst.append((h, v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan))
+        ok = all(np.isfinite(r) and r <= target for _, r in worst)
+        cells = ", ".join(f"{h} {r:.2g}" for h, r in worst)
+        print(f"target σ/|I| <= {target:g} over rotation 0°↔60°: {'MET' if ok else 'NOT MET'} ({cells})")
+    return rels
+
+
+def _limits(samples: list[Sample], key: str) -> str:
+    rot = [s.parameter for s in samples if s.motion == "rotation" and key in s.values]
+    red = [s.parameter for s in samples if s.motion == "reduction" and key in s.values]
+    tra = [s.parameter for s in samples if s.motion == "translation" and key in s.values]
+    return (f"{key}: found up to {max(rot, default=float('nan')):g}° (rotation), "
+            f"{max(red, default=float('nan')):g}° (reduction), {max(tra, default=float('nan')) / 10:g} cm (translation)")
+
+
+# Tables --------------------------------------------------------------------------------
+
+
+def table_x(samples: list[Sample], design: dict) -> None:
+    """Seed Table X: the cross ratio."""
+    rows = [
+        Row("Rotation", "rotation", 0, 60, {"cr_A": "2.69 ± 0.02", "cr_B": "11.9 ± 0.1", "cr_C": "4.02 ± 0.06"}),
+        Row("", "rotation", 0, 50, {"cr_A": "2.69 ± 0.02", "cr_B": "12.00 ± 0.06", "cr_C": "4.00 ± 0.06"}),
+        Row("Reduction", "reduction", 0, 50, {"cr_A": "2.69 ± 0.03", "cr_B": "12.0 ± 0.2", "cr_C": "4.00 ± 0.05"}),
+        Row("Translation", "translation", 260, 920, {"cr_A": "2.74 ± 0.03", "cr_B": "12.3 ± 0.2", "cr_C": "4.08 ± 0.05"}),
+    ]
+    cols = [("cr_A", "cr_A", 0), ("cr_B", "cr_B", 0), ("cr_C", "cr_C", 0)]
+    print_table("Table X (seed) — cross ratio; points: corners as intersections of sub-pixel edge lines",
+                cols, rows, samples, design, {"cr_A": "2 2/3", "cr_B": "12", "cr_C": "4"},
+                {"cr_A": "0.02", "cr_B": "0.02", "cr_C": "0.02"})
+    for key in ("cr_A", "cr_B", "cr_C"):
+        print("  " + _limits(samples, key))
+
+
+def table_xi(samples: list[Sample], design: dict) -> None:
+    """Seed Table XI: the five-point invariants."""
+    paper = {
+        "Rotation": ("0.60 ± 0.02", "2.7 ± 0.1", "0.401 ± 0.003", "4.4 ± 0.1", "0.853 ± 0.003", "1.199 ± 0.005"),
+        "Rotation70": ("0.613 ± 0.006", "2.65 ± 0.03", "0.401 ± 0.003", "4.40 ± 0.05", "0.859 ± 0.002", "1.196 ± 0.003"),
+        "Reduction": ("0.61 ± 0.01", "2.71 ± 0.07", "0.402 ± 0.008", "4.40 ± 0.05", "0.858 ± 0.003", "1.199 ± 0.005"),
+        "Translation": ("0.610 ± 0.007", "2.68 ± 0.06", "0.412 ± 0.007", "4.27 ± 0.09", "0.852 ± 0.004", "1.211 ± 0.009"),
+    }
+    heads = ["IA_1", "IA_2", "IB_1", "IB_2", "IC_1", "IC_2"]
+    rows = [
+        Row("Rotation", "rotation", 0, 80, dict(zip(heads, paper["Rotation"]))),
+        Row("", "rotation", 0, 70, dict(zip(heads, paper["Rotation70"]))),
+        Row("Reduction", "reduction", 0, 70, dict(zip(heads, paper["Reduction"]))),
+        Row("Translation", "translation", 260, 2050, dict(zip(heads, paper["Translation"]))),
+    ]
+    cols = [(h, h[1], int(h[-1]) - 1) for h in heads]
+    print_table("Table XI (seed) — five coplanar points; points: pentagon vertices as edge-line intersections",
+                cols, rows, samples, design,
+                dict(zip(heads, ["0.618", "2.618", "0.401", "4.41", "0.858", "1.197"])),
+                dict(zip(heads, ["0.02", "0.03", "0.02", "0.02", "0.006", "0.007"])))
+    for key in ("A", "B", "C"):
+        print("  " + _limits(samples, key))
+
+
+def table_xii(samples: list[Sample], design: dict) -> None:
+    """Seed Table XII: the conic-pair invariants (paper's pairs AB, AD, CD)."""
+    heads = ["IAB_1", "IAB_2", "IAD_1", "IAD_2", "ICD_1", "ICD_2"]
+    paper = {
+        "r70": ("4.46 ± 0.06", "5.44 ± 0.02", "-30.1 ± 0.6", "-69.7 ± 0.4", "9.02 ± 0.06", "6.46 ± 0.03"),
+        "r65": ("4.47 ± 0.01", "5.43 ± 0.01", "-30.3 ± 0.3", "-69.5 ± 0.3", "9.04 ± 0.03", "6.45 ± 0.02"),
+        "red": ("4.47 ± 0.01", "5.46 ± 0.02", "-30.1 ± 0.6", "-70.3 ± 0.1", "8.98 ± 0.09", "6.47 ± 0.02"),
+        "tra": ("4.47 ± 0.01", "5.46 ± 0.02", "-30.1 ± 0.2", "-68.5 ± 0.6", "9.02 ± 0.03", "6.46 ± 0.01"),
+    }
+    rows = [
+        Row("Rotation", "rotation", 0, 70, dict(zip(heads, paper["r70"]))),
+        Row("", "rotation", 0, 65, dict(zip(heads, paper["r65"]))),
+        Row("", "rotation", 0, 60, {}),
+        Row("Reduction", "reduction", 0, 65, dict(zip(heads, paper["red"]))),
+        Row("Translation", "translation", 260, 2100, dict(zip(heads, paper["tra"]))),
+    ]
+    cols = [(h, h[1:3], int(h[-1]) - 1) for h in heads]
+    print_table("Table XII (seed) — two coplanar conics; conics: sub-pixel edge points of filled ellipses, "
+                + ("fitting.fit_conic" if _project_fit_conic else "cv2.fitEllipseAMS"),
+                cols, [r for r in rows if r.paper or r.high == 60], samples, design,
+                dict(zip(heads, ["4.47", "5.46", "-30.4", "-70.1", "9.02", "6.46"])),
+                dict(zip(heads, ["5e-4", "7e-4", "6e-4", "2e-4", "7e-4", "7e-4"])), rel_power=2,
+                target=TARGET_SIGMA_REL)
+    for key in PAPER_CONICS:
+        print("  " + _limits(samples, key))
+
+
+def table_xiii(samples: list[Sample], design: dict) -> None:
+    """Seed Table XIII: the non-Euclidean distance (our square's corners, conic A)."""
+    heads = ["δ(x3,x4)", "δ(x1,x3)", "δ(x1,x2)"]
+    keys = ["d34", "d13", "d12"]
+    paper = {
+        "r70": ("0.382 ± 0.005", "1.096 ± 0.009", "0.0221 ± 0.0007"),
+        "r65": ("0.385 ± 0.001", "1.091 ± 0.006", "0.0222 ± 0.0005"),
+        "red": ("0.378 ± 0.005", "1.097 ± 0.006", "0.0218 ± 0.0007"),
+        "tra": ("0.379 ± 0.007", "1.102 ± 0.004", "0.0227 ± 0.0004"),
+    }
+    rows = [
+        Row("Rotation", "rotation", 0, 70, dict(zip(heads, paper["r70"]))),
+        Row("", "rotation", 0, 65, dict(zip(heads, paper["r65"]))),
+        Row("Reduction", "reduction", 0, 65, dict(zip(heads, paper["red"]))),
+        Row("Translation", "translation", 260, 2100, dict(zip(heads, paper["tra"]))),
+    ]
+    cols = [(h, k, 0) for h, k in zip(heads, keys)]
+    print_table("Table XIII (seed) — non-Euclidean distance (Eq. 13), conic A, corners of our square "
+                "(paper's figure differs: its values are for scale)",
+                cols, rows, samples, design,
+                dict(zip(heads, ["0.381", "1.096", "0.0222"])), {})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="10-degree steps and half the distances")
+    parser.add_argument("--seed", type=int, default=1991, help="noise seed")
+    args = parser.parse_args(argv)
+    rotations = ROTATIONS[::2] if args.quick else ROTATIONS
+    distances = DISTANCES[::2] if args.quick else DISTANCES
+    print(f"camera {WIDTH}x{HEIGHT} px, f = {FOCAL:g} px; blur σ = {BLUR_SIGMA} px, noise σ = {NOISE_SIGMA} grey levels; "
+          f"rotation at {ROTATION_DISTANCE / 10:g} cm, {rotations[0]}°..{rotations[-1]}°; "
+          f"translation {distances[0] / 10:g}..{distances[-1] / 10:g} cm; reduction {REDUCTION:.0%}; "
+          f"conic fit: {'invariant_recognition.fitting.fit_conic' if _project_fit_conic else 'cv2.fitEllipseAMS'}")
+    start = time.perf_counter()
+    cr_pattern, cr_labels = cross_ratio_pattern()
+    cr_samples = run_pattern(cr_pattern, cr_labels, rotations, distances, args.seed)
+    table_x(cr_samples, design_values(cr_pattern, cr_labels))
+    fp_pattern = five_point_pattern()
+    fp_samples = run_pattern(fp_pattern, None, rotations, distances, args.seed + 1)
+    table_xi(fp_samples, design_values(fp_pattern, None))
+    cn_pattern = conic_pattern()
+    cn_samples = run_pattern(cn_pattern, None, rotations, distances, args.seed + 2)
+    cn_design = design_values(cn_pattern, None)
+    table_xii(cn_samples, cn_design)
+    table_xiii(cn_samples, cn_design)
+    print(f"\n{sum(len(s) for s in (cr_samples, fp_samples, cn_samples))} images in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
