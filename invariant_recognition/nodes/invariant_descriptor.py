@@ -52,7 +52,7 @@ class InvariantDescriptorNode(Node):
         self._worker: Worker[PointCloud2] = Worker(self._kit, "descriptor", self._process,
                                                    int(self._kit.params["queue_size"]))
         self._kit.params.on_change(self._changed)
-        self._descriptors = self.create_publisher(PointCloud2, "descriptors", output_qos(),
+        self._descriptors_pub = self.create_publisher(PointCloud2, "descriptors", output_qos(),
                                                   qos_overriding_options=overrides())
         self.create_subscription(PointCloud2, "conics", self._on_conics, input_qos(),
                                  qos_overriding_options=overrides())
@@ -80,7 +80,7 @@ class InvariantDescriptorNode(Node):
         descriptors = describe(conics, use_invariant_fits=bool(self._kit.params["use_invariant_fits"]),
                                max_conics=int(self._kit.params["max_conics"]))
         t_describe = time.perf_counter()
-        self._descriptors.publish(descriptors_to_pointcloud2(msg.header, descriptors))
+        self._descriptors_pub.publish(descriptors_to_pointcloud2(msg.header, descriptors))
         self._kit.count("published.descriptors")
         self._kit.record("parse", (t_parse - start) * 1e3)
         self._kit.record("describe", (t_describe - t_parse) * 1e3)

@@ -62,7 +62,7 @@ class ModelBaseNode(Node):
             "remove_model": self._remove,
             "list_models": self._list,
         }
-        self._services = [
+        self._service_handles = [
             self.create_service(AddDiagnostics, f"~/{name_}", self._handler(name_, fn), callback_group=group)
             for name_, fn in handlers.items()
         ]

@@ -49,7 +49,7 @@ def stamp_ns(h: Header) -> int:
     return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
 
 
-@dataclass
+@dataclass(eq=False)
 class Frame:
     """One rendered frame: grey pixels, the labels in view and its stamp."""
 

@@ -1,0 +1,74 @@
+"""invariant_descriptor node: the core's descriptors of published conics; bad conics dropped with a reason."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import PointCloud2
+
+from _node_rig import INTRINSICS, Rig, fast_diagnostics, frames, header, stamp_ns
+from invariant_recognition.detector import detect_conics
+from invariant_recognition.frame import describe
+from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
+from msg_adapters.conics import conics_to_pointcloud2
+from msg_adapters.descriptors import pointcloud2_to_descriptors
+from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+
+NODE = "/invariant_descriptor"
+
+
+@pytest.fixture(scope="module")
+def conics():
+    return detect_conics(frames(1)[0].image, INTRINSICS).conics
+
+
+@pytest.fixture
+def rig(ros_env) -> Iterator[Rig]:
+    rig = Rig(lambda ctx: [InvariantDescriptorNode(context=ctx, parameter_overrides=fast_diagnostics())])
+    rig.listen("/descriptors", PointCloud2)
+    rig.wait_subscribed("/descriptors")
+    yield rig
+    rig.close()
+
+
+def test_descriptors_are_the_core_descriptors_under_the_same_header(rig: Rig, conics) -> None:
+    rig.publish("/conics", conics_to_pointcloud2(header(777, "cam"), conics))
+    (msg,) = rig.wait_messages("/descriptors")
+    assert (stamp_ns(msg.header), msg.header.frame_id) == (777, "cam")
+    got = pointcloud2_to_descriptors(msg)
+    expected = describe(conics)
+    assert len(got) == len(expected) > 0
+    assert [d.features for d in got] == [d.features for d in expected]
+    assert [d.values for d in got] == [d.values for d in expected]  # float64 end to end: exact
+    np.testing.assert_array_equal([d.sigmas for d in got], [d.sigmas for d in expected])
+
+
+def test_nan_in_conics_is_dropped_with_a_reason_and_the_node_keeps_running(rig: Rig, conics) -> None:
+    table = pointcloud2_to_structured(conics_to_pointcloud2(None, conics)).copy()
+    table["e"][2] = math.nan
+    rig.publish("/conics", structured_to_pointcloud2(table, header(1)))
+    rig.wait_counter(NODE, "dropped.descriptor.MessageFormatError")
+    assert rig.wait_logged("invariant_descriptor", "conics row 2 has non-finite coefficients")
+    assert rig.messages("/descriptors") == []
+    rig.publish("/conics", conics_to_pointcloud2(header(2), conics))
+    (msg,) = rig.wait_messages("/descriptors")
+    assert stamp_ns(msg.header) == 2
+
+
+def test_max_conics_bounds_the_pairs(rig: Rig, conics) -> None:
+    node = rig.nodes[0]
+    assert node.set_parameters([Parameter("max_conics", value=3)])[0].successful
+    rig.publish("/conics", conics_to_pointcloud2(header(3), conics))
+    (msg,) = rig.wait_messages("/descriptors")
+    assert len(pointcloud2_to_descriptors(msg)) == len(describe(conics, max_conics=3)) == 3
+
+
+def test_a_max_conics_below_two_is_refused(rig: Rig) -> None:
+    node = rig.nodes[0]
+    (result,) = node.set_parameters([Parameter("max_conics", value=1)])
+    assert not result.successful and "out of range" in result.reason
+    assert node.get_parameter("max_conics").value == 60

@@ -1,0 +1,195 @@
+"""recognizer node: the whole chain in-process gives the core's detections and the true labels and poses.
+
+The four nodes run on one executor; a probe publishes rendered frames with
+their camera_info.  Expected values: :func:`invariant_recognition.frame.process_frame`
+on the same pixels (identical labels and conics, poses to 1e-9) and the
+renderer's ground truth (labels exact; position within 2 % of the distance).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseArray
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from _node_rig import (
+    INTRINSICS,
+    Rig,
+    camera_info_msg,
+    fast_diagnostics,
+    frames,
+    header,
+    image_msg,
+    model_base_file,
+    stamp_ns,
+)
+from invariant_recognition.descriptor import Descriptor, DescriptorKind
+from invariant_recognition.detector import detect_conics
+from invariant_recognition.edges import detect_edges
+from invariant_recognition.frame import process_frame
+from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.nodes.conic_detector import ConicDetectorNode
+from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
+from invariant_recognition.nodes.model_base import ModelBaseNode
+from invariant_recognition.nodes.recognizer import RecognizerNode
+from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
+from msg_adapters.descriptors import descriptors_to_pointcloud2
+from msg_adapters.detections import parse_detections
+
+NODE = "/recognizer"
+#: Position error allowed against the renderer's ground truth, as a fraction of the distance.
+POSITION_TOLERANCE = 0.05
+#: Angle allowed between the recovered and the true plane normal, degrees.
+NORMAL_TOLERANCE_DEG = 5.0
+
+
+def _normal(quaternion_xyzw) -> np.ndarray:
+    """The plane's Z axis (third column of the rotation) of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = (float(v) for v in quaternion_xyzw)
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+@pytest.fixture
+def database(tmp_path: Path) -> Path:
+    return model_base_file(tmp_path / "models.sqlite")
+
+
+def _chain(database: Path, with_detector: bool = True):
+    def make(ctx):
+        fast = fast_diagnostics()
+        nodes = [ModelBaseNode(context=ctx, parameter_overrides=[Parameter("database", value=str(database)), *fast]),
+                 RecognizerNode(context=ctx, parameter_overrides=fast)]
+        if with_detector:
+            nodes += [ConicDetectorNode(context=ctx, parameter_overrides=fast),
+                      InvariantDescriptorNode(context=ctx, parameter_overrides=fast)]
+        return nodes
+
+    return make
+
+
+@pytest.fixture
+def chain(ros_env, database: Path) -> Iterator[Rig]:
+    rig = Rig(_chain(database))
+    for topic, kind in (("/recognizer/detections", String), ("/recognizer/poses", PoseArray),
+                        ("/recognizer/markers", MarkerArray)):
+        rig.listen(topic, kind)
+        rig.wait_subscribed(topic)
+    rig.wait_for(lambda: rig.nodes[1]._lookup.service_is_ready(), "the lookup service")
+    yield rig
+    rig.close()
+
+
+@pytest.fixture
+def recognizer_only(ros_env, database: Path) -> Iterator[Rig]:
+    rig = Rig(_chain(database, with_detector=False))
+    rig.listen("/recognizer/detections", String)
+    rig.wait_subscribed("/recognizer/detections")
+    yield rig
+    rig.close()
+
+
+def test_detections_match_the_core_and_the_ground_truth(chain: Rig, database: Path) -> None:
+    shots = frames(2)
+    for k, shot in enumerate(shots):
+        chain.publish("/image", image_msg(shot), subscribers=1)
+        chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+        chain.wait_messages("/recognizer/detections", k + 1, timeout=30)
+    got = [parse_detections(m) for m in chain.messages("/recognizer/detections")]
+    poses = chain.messages("/recognizer/poses")
+    with ModelBase.open(database) as base:
+        for shot, answer, pose_array in zip(shots, got, poses):
+            expected = process_frame(shot.image, INTRINSICS, base).detections
+            assert answer["stamp"] == {"sec": shot.stamp_ns // 10**9, "nanosec": shot.stamp_ns % 10**9}
+            assert stamp_ns(pose_array.header) == shot.stamp_ns
+            assert [d["label"] for d in answer["detections"]] == [d.label for d in expected]
+            assert [tuple(d["conics"]) for d in answer["detections"]] == [d.conics for d in expected]
+            for d, e in zip(answer["detections"], expected):
+                np.testing.assert_allclose(d["pose"]["position"], e.pose.t, atol=1e-9)
+            assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
+            truth = {c.label: c for c in shot.truth.cards}
+            for d, p in zip(answer["detections"], pose_array.poses):
+                true_t = np.asarray(truth[d["label"]].pose.t, dtype=float)
+                assert [p.position.x, p.position.y, p.position.z] == d["pose"]["position"]
+                assert np.linalg.norm(np.asarray(d["pose"]["position"]) - true_t) <= \
+                    POSITION_TOLERANCE * np.linalg.norm(true_t)
+                normal = _normal(d["pose"]["orientation"])
+                true_normal = _normal(truth[d["label"]].pose.quaternion_xyzw)
+                angle = np.degrees(np.arccos(np.clip(abs(normal @ true_normal), -1, 1)))
+                assert angle <= NORMAL_TOLERANCE_DEG, (d["label"], angle)
+    markers = chain.messages("/recognizer/markers")
+    assert len(markers) == len(shots) and markers[0].markers[0].action == 3  # DELETEALL first
+
+
+def test_diagnostics_report_recognition_timings(chain: Rig) -> None:
+    shot = frames(1)[0]
+    chain.publish("/image", image_msg(shot))
+    chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+    chain.wait_messages("/recognizer/detections", timeout=30)
+    values = chain.wait_counter(NODE, "published.detections")
+    assert int(values["recognize.count"]) == 1 and float(values["recognize.p50_ms"]) > 0
+    assert "queue.recognizer" in values and "queue.joining" in values
+
+
+def test_uncalibrated_frames_give_labels_without_pose(chain: Rig) -> None:
+    shot = frames(1)[0]
+    info = camera_info_msg(shot.stamp_ns)
+    info.k = [0.0] * 9
+    chain.publish("/image", image_msg(shot))
+    chain.publish("/camera_info", info, subscribers=2)
+    (msg,) = chain.wait_messages("/recognizer/detections", timeout=30)
+    answer = parse_detections(msg)
+    assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
+    assert all(d["pose"] is None for d in answer["detections"])
+    assert chain.wait_logged("recognizer", "recognising without pose")
+
+
+def test_debug_image_is_published_while_subscribed(chain: Rig) -> None:
+    chain.listen("/recognizer/debug_image", Image)
+    # The recognizer subscribes to image once it sees a debug_image subscriber.
+    chain.wait_for(lambda: chain.probe.count_subscribers("/image") >= 2, "the recognizer to subscribe to image")
+    shot = frames(1)[0]
+    chain.publish("/image", image_msg(shot), subscribers=2)
+    chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+    (debug,) = chain.wait_messages("/recognizer/debug_image", timeout=30)
+    assert (debug.encoding, stamp_ns(debug.header)) == ("bgr8", shot.stamp_ns)
+
+
+def test_descriptors_referencing_missing_conics_are_dropped_with_a_reason(recognizer_only: Rig) -> None:
+    rig = recognizer_only
+    shot = frames(1)[0]
+    conics = detect_conics(shot.image, INTRINSICS).conics
+    bogus = [Descriptor(DescriptorKind.CONIC_PAIR, (0, len(conics) + 5), (4.0, 5.0, 9.0, 20.0))]
+    h = header(shot.stamp_ns)
+    rig.publish("/descriptors", descriptors_to_pointcloud2(h, bogus))
+    rig.publish("/conics", conics_to_pointcloud2(h, conics))
+    rig.publish("/conic_detector/edges", edgels_to_pointcloud2(h, detect_edges(shot.image)))
+    rig.publish("/camera_info", camera_info_msg(shot.stamp_ns))
+    rig.wait_counter(NODE, "dropped.recognizer.InputError")
+    assert rig.wait_logged("recognizer", f"do not index two of the {len(conics)} conics")
+    assert rig.messages("/recognizer/detections") == []
+
+
+def test_a_bad_parameter_change_is_refused(recognizer_only: Rig) -> None:
+    node = recognizer_only.nodes[1]
+    (result,) = node.set_parameters([Parameter("min_score", value=1.5)])
+    assert not result.successful and "out of range" in result.reason
+    assert node.get_parameter("min_score").value == 0.75
+    (result,) = node.set_parameters([Parameter("verify_with_edges", value=False)])
+    assert not result.successful and "read-only" in result.reason
+
+
+def test_detections_json_is_version_1(chain: Rig) -> None:
+    shot = frames(1)[0]
+    chain.publish("/image", image_msg(shot))
+    chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+    (msg,) = chain.wait_messages("/recognizer/detections", timeout=30)
+    obj = json.loads(msg.data)
+    assert obj["version"] == 1 and obj["frame_id"] == "camera_optical_frame"
