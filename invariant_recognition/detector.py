@@ -8,9 +8,11 @@
    distortion, so conics are in *undistorted* pixels;
 4. per chain, straight and short chains are dropped; a conic is fitted
    (:func:`.fitting.fit_conic`); if the chain is not an exact conic it is
-   broken at sharp corners and each piece is tried as an exact conic;
-   chains that are not exact conics are represented by the affine-invariant
-   fit of §III-B (``kind="invariant_fit"``) when ``params.invariant_fits``;
+   broken at sharp corners and each long, non-straight piece is tried as
+   an exact conic; curves that are not exact conics are represented by the
+   affine-invariant fit of §III-B (``kind="invariant_fit"``) when
+   ``params.invariant_fits`` (a rectangle's outline breaks into four
+   straight sides and gives nothing);
 5. exact conics that are the same curve seen in several chains (an ellipse
    cut by a crossing edge) are merged when their union is still exact.
 
@@ -101,8 +103,7 @@ class ConicDetections:
     ``conics``: the fitted conics.  ``edgels``: (n, 2) float64 sub-pixel
     edge positions in undistorted pixels (all edgels of the image).
     ``edgel_curve``: (n,) int32, the curve id of each edgel (-1: on no
-    fitted curve; for edgels on both a chain and one of its pieces, the
-    piece).  ``curve_offsets``, ``curve_edgels``: curve ``k`` is the ordered
+    fitted curve; an edgel shared by two merged duplicates: the merged one).  ``curve_offsets``, ``curve_edgels``: curve ``k`` is the ordered
     edgel list ``curve_edgels[curve_offsets[k]:curve_offsets[k + 1]]``
     (indices into ``edgels``).  ``timings_ms``: wall time per stage, ms
     (``edges``, ``curves``, ``undistort``, ``fits``, ``total``).
@@ -194,6 +195,12 @@ def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:
 def _fit_chains(
     edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: "_Builder"
 ) -> None:
+    """Fit every chain: whole if it is an exact conic, else piece by piece.
+
+    A chain that is not an exact conic is broken at its sharp corners; each
+    piece that is long enough and not straight is an exact conic or, failing
+    that (and with ``params.invariant_fits``), an invariant fit.
+    """
     min_len = params.curves.min_length
     lengths = chains.lengths()
     for k in np.nonzero(lengths >= min_len)[0]:
@@ -206,22 +213,23 @@ def _fit_chains(
             builder.add(idx, fit, "exact")
             continue
         pieces = split_at_corners(edgels.pixels[idx], bool(chains.closed[k]), params.curves)
-        if len(pieces) > 1:
-            for piece in pieces:
-                if len(piece) < min_len:
-                    continue
-                sub = idx[piece]
-                sub_pts = positions[sub]
+        for piece in pieces:
+            if len(piece) < min_len:
+                continue
+            sub = idx[piece]
+            sub_pts = positions[sub]
+            if len(pieces) > 1:
                 if is_straight(sub_pts, params.curves):
                     continue
                 sub_fit = _try_fit(sub_pts, params.fit)
                 if sub_fit is not None and is_exact(sub_fit, params.fit):
                     builder.add(sub, sub_fit, "exact")
-        if params.invariant_fits:
-            try:
-                builder.add(idx, fit_invariant(pts, covariance=False), "invariant_fit", finest=False)
-            except GeometryError:
-                pass
+                    continue
+            if params.invariant_fits:
+                try:
+                    builder.add(sub, fit_invariant(sub_pts, covariance=False), "invariant_fit")
+                except GeometryError:
+                    pass
 
 
 def _try_fit(pts: np.ndarray, params: FitParams) -> ConicFit | None:
@@ -240,15 +248,11 @@ class _Builder:
         self.fits: list[tuple[ConicFit, str, int]] = []
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
 
-    def add(self, idx: np.ndarray, fit: ConicFit, kind: str, finest: bool = True) -> None:
+    def add(self, idx: np.ndarray, fit: ConicFit, kind: str) -> None:
         cid = len(self.curves)
         self.curves.append(idx)
         self.fits.append((fit, kind, cid))
-        if finest:
-            self.edgel_curve[idx] = cid
-        else:
-            unset = self.edgel_curve[idx] < 0
-            self.edgel_curve[idx[unset]] = cid
+        self.edgel_curve[idx] = cid
 
     def merge_duplicates(self, params: FitParams) -> None:
         """Merge exact ellipses of the same curve found in different chains."""

@@ -1,0 +1,204 @@
+"""detect_conics on rendered cards (exact ground truth from the renderer).
+
+Tolerances: on 640x480 renders (4x supersampling, blur 0.7 px, noise 2
+grey levels) the centre of a detected label ellipse is within 0.1 px of the
+true image conic's centre (measured 0.01-0.03 px).  Its semi-axes are
+within 0.35 px and the true curve within 0.15 px RMS of the detected conic:
+blur moves a curved edge toward its centre of curvature by about
+sigma^2 / 2R, which shortens the major axis of a slanted ellipse (whose
+ends have radius b^2 / a) by 0.1-0.3 px (measured).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.conic import sample_ellipse
+from invariant_recognition.detector import ConicDetections, DetectorParams, detect_conics
+from invariant_recognition.errors import CalibrationError, InputError
+from invariant_recognition.fitting import geometric_distances
+from invariant_recognition.render import (
+    Placement,
+    RenderSettings,
+    UniformBackground,
+    catalogue_item,
+    pose_from_plane_angles,
+    render_frame,
+)
+
+K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
+PINHOLE = Intrinsics(640, 480, K)
+BARREL = Intrinsics(640, 480, K, np.array([-0.3, 0.1, 0.0005, -0.0005, 0.0]))
+SETTINGS = RenderSettings(supersampling=4, blur_sigma_px=0.7, noise_sigma=2.0)
+
+
+def _render(name: str, intr: Intrinsics = PINHOLE, slant: float = 35.0, tilt: float = 20.0,
+            t: tuple[float, float, float] = (0.0, 0.0, 0.45), seed: int = 1):
+    pose = pose_from_plane_angles(slant, tilt, 15.0, np.array(t))
+    return render_frame(intr, [Placement(catalogue_item(name), pose)], SETTINGS, UniformBackground((90, 90, 90)), seed=seed)
+
+
+def _shape_error(conic, truth_ellipse) -> float:
+    """RMS distance (px) of the true ellipse from a detected conic."""
+    d = geometric_distances(conic.matrix, sample_ellipse(truth_ellipse, 200))
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def _match(det: ConicDetections, truth_ellipse, tol: float = 0.15):
+    """Exact detections within ``tol`` px RMS of a true ellipse."""
+    return [c for c in det.exact if _shape_error(c, truth_ellipse) <= tol]
+
+
+def _check_against_truth(det: ConicDetections, conic_truth, centre_tol: float = 0.1) -> None:
+    found = _match(det, conic_truth.ellipse)
+    assert len(found) == 1, f"expected one detection of {conic_truth.ellipse}, got {len(found)}"
+    e, t = found[0].ellipse, conic_truth.ellipse
+    assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= centre_tol
+    assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+
+
+@pytest.mark.parametrize(("name", "slant"), [("pair_01", 35.0), ("pair_03", 60.0), ("concentric_01", 20.0)])
+def test_label_ellipses_match_the_ground_truth(name: str, slant: float) -> None:
+    frame = _render(name, slant=slant)
+    det = detect_conics(frame.image, PINHOLE)
+    truths = frame.truth.cards[0].conics
+    for ct in truths:
+        _check_against_truth(det, ct)
+    # Nothing else on the card is a conic: its outline breaks into straight sides.
+    assert len(det.exact) == len(truths)
+    assert len(det.conics) == len(truths)
+
+
+def test_thick_ring_gives_two_separate_exact_conics() -> None:
+    frame = _render("ring_01")
+    det = detect_conics(frame.image, PINHOLE)
+    outer, inner = frame.truth.cards[0].conics
+    for ct in (outer, inner):
+        _check_against_truth(det, ct)
+    assert len(det.exact) == 2
+    a, b = det.exact
+    assert a.curve_id != b.curve_id
+    assert not np.intersect1d(det.curve_edgels[det.curve_offsets[a.curve_id]:det.curve_offsets[a.curve_id + 1]],
+                              det.curve_edgels[det.curve_offsets[b.curve_id]:det.curve_offsets[b.curve_id + 1]]).size
+    # Under perspective the images of concentric circles are not concentric:
+    # the detected centres are apart as the true ones are.
+    true_gap = np.subtract([outer.ellipse.cx, outer.ellipse.cy], [inner.ellipse.cx, inner.ellipse.cy])
+    big, small = sorted([a, b], key=lambda c: -c.ellipse.a)
+    gap = np.subtract([big.ellipse.cx, big.ellipse.cy], [small.ellipse.cx, small.ellipse.cy])
+    assert np.linalg.norm(true_gap) > 0.5
+    assert np.linalg.norm(gap - true_gap) <= 0.1
+
+
+def test_distorted_image_gives_conics_in_undistorted_pixels() -> None:
+    frame = _render("pair_01", BARREL, slant=30.0, t=(0.09, 0.06, 0.45))
+    with_lens = detect_conics(frame.image, BARREL)
+    for ct in frame.truth.cards[0].conics:
+        _check_against_truth(with_lens, ct, centre_tol=0.15)
+    # Ignoring the lens, the same curves are off the true conics by pixels.
+    ignoring = detect_conics(frame.image)
+    for ct in frame.truth.cards[0].conics:
+        near = [c for c in ignoring.conics if c.ellipse is not None
+                and math.hypot(c.ellipse.cx - ct.ellipse.cx, c.ellipse.cy - ct.ellipse.cy) < 20]
+        assert near
+        d = geometric_distances(near[0].matrix, sample_ellipse(ct.ellipse, 200))
+        assert np.sqrt(np.mean(d * d)) > 1.0
+
+
+def test_gasket_outline_is_an_invariant_fit_and_its_holes_are_exact() -> None:
+    frame = _render("gasket_flange", slant=25.0)
+    det = detect_conics(frame.image, PINHOLE)
+    outline, *holes = frame.truth.cards[0].conics
+    assert not outline.exact and all(h.exact for h in holes)
+    for hole in holes:
+        _check_against_truth(det, hole)
+    assert len(det.exact) == len(holes)
+    fits = [c for c in det.conics if c.kind == "invariant_fit"
+            and c.ellipse is not None
+            and math.hypot(c.ellipse.cx - outline.ellipse.cx, c.ellipse.cy - outline.ellipse.cy) < 10]
+    assert len(fits) == 1
+    assert fits[0].rms > 0.35  # the outline is not a conic
+    assert fits[0].method == "invariant"
+
+
+def test_result_fields_are_consistent() -> None:
+    frame = _render("pair_02")
+    det = detect_conics(frame.image, PINHOLE)
+    assert det.image_shape == (480, 640)
+    assert set(det.timings_ms) == {"edges", "curves", "undistort", "fits", "total"}
+    assert all(v >= 0 for v in det.timings_ms.values())
+    assert det.edgels.shape == (len(det.edgel_curve), 2)
+    for c in det.conics:
+        assert c.kind in ("exact", "invariant_fit")
+        assert np.linalg.norm(c.matrix) == pytest.approx(1.0)
+        assert c.covariance.shape == (6, 6) and np.allclose(c.covariance, c.covariance.T)
+        assert np.linalg.eigvalsh(c.covariance).min() >= -1e-9 * np.abs(c.covariance).max()
+        pts = det.curve_points(c.curve_id)
+        assert len(pts) == c.support
+        d = geometric_distances(c.matrix, pts)
+        assert np.sqrt(np.mean(d * d)) == pytest.approx(c.rms, rel=1e-9)
+    for c in det.exact:
+        assert np.all(det.edgel_curve[det.curve_edgels[det.curve_offsets[c.curve_id]:det.curve_offsets[c.curve_id + 1]]]
+                      == c.curve_id)
+
+
+def test_uint16_and_float_images_give_the_uint8_conics() -> None:
+    frame = _render("pair_01")
+    ref = detect_conics(frame.image)
+    for img in (frame.image.astype(np.uint16) * 257, frame.image.astype(np.float32) / 255.0):
+        got = detect_conics(img)
+        assert len(got.exact) == len(ref.exact)
+        for a, b in zip(got.exact, ref.exact):
+            assert np.allclose(a.matrix, b.matrix, atol=1e-6)
+
+
+def test_without_invariant_fits_only_exact_conics_are_returned() -> None:
+    frame = _render("gasket_flange", slant=25.0)
+    det = detect_conics(frame.image, PINHOLE, DetectorParams(invariant_fits=False))
+    assert det.conics and all(c.kind == "exact" for c in det.conics)
+
+
+def test_constant_image_gives_an_empty_result() -> None:
+    det = detect_conics(np.full((480, 640), 128, np.uint8))
+    assert det.conics == [] and len(det.edgels) == 0
+
+
+def test_tiny_image_gives_an_empty_result() -> None:
+    det = detect_conics(np.random.default_rng(0).integers(0, 255, (12, 15), dtype=np.uint8))
+    assert det.conics == [] and det.image_shape == (12, 15)
+
+
+def test_empty_image_is_rejected() -> None:
+    with pytest.raises(InputError, match="empty"):
+        detect_conics(np.zeros((0, 640), np.uint8))
+
+
+def test_huge_image_is_rejected() -> None:
+    huge = np.broadcast_to(np.uint8(0), (6000, 8000))  # no 48 MB allocation
+    with pytest.raises(InputError, match="8000x6000 px exceeds max_pixels"):
+        detect_conics(huge)
+
+
+def test_nan_image_is_rejected() -> None:
+    img = np.full((480, 640), 0.5, np.float32)
+    img[100:110, 200] = np.nan
+    with pytest.raises(InputError, match="10 NaN"):
+        detect_conics(img)
+
+
+def test_colour_image_is_rejected() -> None:
+    with pytest.raises(InputError, match="grey image"):
+        detect_conics(np.zeros((480, 640, 3), np.uint8))
+
+
+def test_calibration_of_another_size_is_rejected() -> None:
+    with pytest.raises(CalibrationError, match="calibration is for 640x480 px, image is 320x240"):
+        detect_conics(np.zeros((240, 320), np.uint8), PINHOLE)
+
+
+def test_bad_detector_params_are_rejected() -> None:
+    with pytest.raises(InputError, match="min_side"):
+        DetectorParams(min_side=2)
