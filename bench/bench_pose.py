@@ -22,6 +22,11 @@ distance uniform in ``--distance`` metres, card fully in a 640x480 image,
    axis meets the plane) and of the range ``|t|``, the wall time per frame,
    and the ratios conic pair / AprilTag.
 
+A diagnostic third row measures the inward bias of the detected edgels on
+curves against the true image conics (offset ``= -beta * curvature``, fitted
+over all frames) and solves again from the detected conics with that bias
+undone: it shows how much of the error is the edge detector's.
+
 Targets (task brief): median slant error <= 0.5 deg, p95 <= 1.5 deg, median
 distance error <= 1 %.  Run: ``.venv/bin/python bench/bench_pose.py``.
 """
@@ -39,13 +44,20 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-import numpy as np
+# Single-threaded BLAS for both methods (the AprilTag detector runs with one
+# thread too): on a loaded two-core machine OpenBLAS threads make every small
+# solve ~10x slower.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
 from invariant_recognition.camera import Intrinsics  # noqa: E402
+from invariant_recognition.conic import Ellipse, conic_centre, ellipse_to_matrix, matrix_to_ellipse  # noqa: E402
 from invariant_recognition.detector import detect_conics  # noqa: E402
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
 from invariant_recognition.pose import PlanePose, pose_from_conic_pair  # noqa: E402
@@ -134,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
 
     conic = Errors.empty()
+    solved: list[tuple[list[np.ndarray], PlanePose]] = []
+    bias_samples: list[tuple[np.ndarray, np.ndarray]] = []
     solve_ms: list[float] = []
     detect_ms: list[float] = []
     truths: list[PlanePose] = []
@@ -154,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
             except InvariantRecognitionError:
                 pose = None
         t2 = time.perf_counter()
+        if pair is not None:
+            solved.append((pair, truth))
+            for true_conic in frame.truth.cards[0].conics:
+                bias_samples.append(_edgel_offsets(found.edgels, true_conic.image_conic))
         detect_ms.append((t1 - t0) * 1e3)
         solve_ms.append((t2 - t1) * 1e3)
         conic.ms.append((t2 - t0) * 1e3)
@@ -161,8 +179,19 @@ def main(argv: list[str] | None = None) -> int:
             conic.add(pose, truth)
         tag_images.append(_render_tag(intrinsics, tag_card, tag_texture, view, settings, seed=index))
 
+    # Diagnostic: the edgels' inward bias on curves, fitted as offset = -beta * curvature
+    # against the true image conics, then undone on the detected conics.
+    curvature = np.concatenate([c for c, _ in bias_samples])
+    offset = np.concatenate([d for _, d in bias_samples])
+    beta = float(-(curvature @ offset) / (curvature @ curvature))
+    debiased = Errors.empty()
+    for pair, truth in solved:
+        try:
+            debiased.add(pose_from_conic_pair(k, model, [_grow(c, beta) for c in pair], scale=0.001).pose, truth)
+        except InvariantRecognitionError:
+            pass
     tag = _run_apriltag(np.stack(tag_images), k, truths) if not args.no_apriltag else None
-    _report(args, conic, detect_ms, solve_ms, tag)
+    _report(args, conic, detect_ms, solve_ms, tag, debiased, beta)
     return 0
 
 
@@ -181,8 +210,6 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
 
 def _associate(detected, true_conics: list[np.ndarray]) -> list[np.ndarray] | None:
     """The detected exact ellipse nearest (by centre) to each true image conic, or None."""
-    from invariant_recognition.conic import conic_centre
-
     out = []
     for conic in true_conics:
         centre = conic_centre(conic)
@@ -197,6 +224,41 @@ def _associate(detected, true_conics: list[np.ndarray]) -> list[np.ndarray] | No
             return None
         out.append(best)
     return out
+
+
+def _edgel_offsets(edgels: np.ndarray, conic: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Curvature (1/px) of ``conic`` at the edgels within 1.5 px of it, and their signed distance (px, + outside)."""
+    mat = conic / np.linalg.norm(conic)
+    mat = mat if np.trace(mat[:2, :2]) > 0 else -mat
+    hom = np.column_stack([edgels, np.ones(len(edgels))])
+    grad = 2 * (hom @ mat)[:, :2]
+    norm = np.maximum(np.linalg.norm(grad, axis=1), 1e-300)
+    dist = np.einsum("ij,jk,ik->i", hom, mat, hom) / norm
+    near = np.abs(dist) < 1.5
+    g, hess = grad[near], 2 * mat[:2, :2]
+    # Curvature of the level set of an implicit quadratic: |g^T adj(H) g| / |g|^3.
+    adj = g[:, 0] ** 2 * hess[1, 1] - 2 * g[:, 0] * g[:, 1] * hess[0, 1] + g[:, 1] ** 2 * hess[0, 0]
+    return np.abs(adj) / norm[near] ** 3, dist[near]
+
+
+def _grow(conic: np.ndarray, bias_px2: float) -> np.ndarray:
+    """``conic`` refitted after moving its points outwards by ``bias_px2 * curvature`` px.
+
+    Undoes an edge detector's inward bias on curved edges (``sigma^2 kappa /
+    2`` for a Gaussian-smoothed step edge).  Points ``c + Q (a cos s, b sin
+    s)`` have curvature ``a b / (a^2 sin^2 s + b^2 cos^2 s)^(3/2)`` and outward
+    normal along ``Q (b cos s, a sin s)``.
+    """
+    e = matrix_to_ellipse(conic)
+    s = np.linspace(0.0, 2 * math.pi, 720, endpoint=False)
+    rot = np.array([[math.cos(e.theta), -math.sin(e.theta)], [math.sin(e.theta), math.cos(e.theta)]])
+    points = np.column_stack([e.a * np.cos(s), e.b * np.sin(s)]) @ rot.T + [e.cx, e.cy]
+    normals = np.column_stack([e.b * np.cos(s), e.a * np.sin(s)]) @ rot.T
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    curvature = e.a * e.b / (e.a**2 * np.sin(s) ** 2 + e.b**2 * np.cos(s) ** 2) ** 1.5
+    moved = points + (bias_px2 * curvature)[:, None] * normals
+    (cx, cy), (width, height), angle = cv2.fitEllipseAMS(moved.astype(np.float32))
+    return ellipse_to_matrix(Ellipse(cx, cy, width / 2, height / 2, math.radians(angle)))
 
 
 def _tag_texture_mm() -> np.ndarray:
@@ -265,19 +327,30 @@ def _stats(values: list[float], scale: float = 1.0) -> str:
     return f"median {np.median(v):8.3f}  p95 {np.percentile(v, 95):8.3f}  max {v.max():8.3f}"
 
 
-def _report(args: argparse.Namespace, conic: Errors, detect_ms: list[float], solve_ms: list[float], tag: Errors | None) -> None:
+def _report(
+    args: argparse.Namespace,
+    conic: Errors,
+    detect_ms: list[float],
+    solve_ms: list[float],
+    tag: Errors | None,
+    debiased: Errors,
+    beta: float,
+) -> None:
     print(
         f"bench_pose: {args.count} views of {args.label}, slant <= {args.slant_max} deg, "
         f"distance {args.distance[0]}-{args.distance[1]} m, noise {args.noise} grey levels, blur {args.blur} px"
     )
     rows = [("conic pair", conic)] + ([("apriltag", tag)] if tag is not None else [])
+    if debiased.detected:
+        rows.append((f"conic pair, diagnostic: detected conics grown by {beta:.3f} px^2 x curvature", debiased))
     for name, e in rows:
         print(f"\n[{name}] detected {e.detected}/{args.count}")
         print(f"  slant error, deg       {_stats(e.slant_deg)}")
         print(f"  normal error, deg      {_stats(e.normal_deg)}")
         print(f"  distance r error, %    {_stats(e.distance_rel, 100.0)}")
         print(f"  range |t| error, %     {_stats(e.range_rel, 100.0)}")
-        print(f"  time per frame, ms     {_stats(e.ms)}")
+        if e.ms:
+            print(f"  time per frame, ms     {_stats(e.ms)}")
     print(f"\n  conic pair: detect_conics {np.median(detect_ms):.2f} ms, pose solve {np.median(solve_ms):.2f} ms (medians)")
     targets = (
         conic.slant_deg

@@ -13,7 +13,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ..conic import matrix_to_ellipse, sample_ellipse, transform_conic
@@ -87,23 +86,21 @@ def refine_pose(
     """Levenberg-Marquardt on the six pose parameters, minimising the sample residuals.
 
     The rotation is updated multiplicatively (``R <- exp([w]x) R``), the
-    translation additively (metres); the Jacobian is by central differences.
-    Returns the refined ``(R, t)``; never worse than the start.
+    translation additively (metres); the Jacobian is by central differences,
+    all twelve perturbed poses evaluated in one batch.  Returns the refined
+    ``(R, t)``; never worse than the start.
     """
     rot, trans = np.array(R, dtype=float), np.array(t, dtype=float)
-    res = _conic_residuals(data, K, rot, trans)
+    res = _residuals(data, K, rot[None], trans[None])[0]
     cost = float(res @ res)
     damping = 1e-3
     depth = max(abs(trans[2]), 1e-6)
     steps = np.array([1e-6] * 3 + [1e-6 * depth] * 3)
+    deltas = np.vstack([np.diag(steps), -np.diag(steps)])
     for _ in range(iterations):
-        jac = np.empty((len(res), 6))
-        for j in range(6):
-            delta = np.zeros(6)
-            delta[j] = steps[j]
-            plus = _conic_residuals(data, K, *_apply(rot, trans, delta))
-            minus = _conic_residuals(data, K, *_apply(rot, trans, -delta))
-            jac[:, j] = (plus - minus) / (2 * steps[j])
+        rots, transs = _apply(rot, trans, deltas)
+        both = _residuals(data, K, rots, transs)
+        jac = ((both[:6] - both[6:]) / (2 * steps[:, None])).T
         normal = jac.T @ jac
         grad = jac.T @ res
         improved = False
@@ -113,13 +110,14 @@ def refine_pose(
                 delta = -np.linalg.solve(lhs, grad)
             except np.linalg.LinAlgError:
                 break
-            cand_r, cand_t = _apply(rot, trans, delta)
-            cand_res = _conic_residuals(data, K, cand_r, cand_t)
+            cand_r, cand_t = _apply(rot, trans, delta[None])
+            cand_res = _residuals(data, K, cand_r, cand_t)[0]
             cand_cost = float(cand_res @ cand_res)
             if cand_cost < cost:
-                rot, trans, res, cost = cand_r, cand_t, cand_res, cand_cost
+                small = cost - cand_cost < 1e-14 * cost
+                rot, trans, res, cost = cand_r[0], cand_t[0], cand_res, cand_cost
                 damping = max(damping / 10, 1e-12)
-                improved = True
+                improved = not small
                 break
             damping *= 10
         if not improved or np.abs(delta[:3]).max() < 1e-13:
@@ -127,20 +125,38 @@ def refine_pose(
     return rot, trans
 
 
-def _apply(rot: np.ndarray, trans: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    step, _ = cv2.Rodrigues(delta[:3].reshape(3, 1))
-    return step @ rot, trans + delta[3:]
+def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses ``exp([w]x) R, t + dt`` for each row ``(w, dt)`` of ``deltas`` (Rodrigues' formula)."""
+    w = deltas[:, :3]
+    angle = np.linalg.norm(w, axis=1)
+    safe = np.where(angle > 0, angle, 1.0)
+    axis = w / safe[:, None]
+    skew = np.zeros((len(w), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    skew -= skew.transpose(0, 2, 1)
+    sin, cos = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    step = np.eye(3) + sin * skew + (1 - cos) * skew @ skew
+    return step @ rot, trans + deltas[:, 3:]
 
 
 def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return _residuals(data, K, R[None], t[None])[0]
+
+
+def _residuals(data: BackProjection, K: np.ndarray, rots: np.ndarray, transs: np.ndarray) -> np.ndarray:
+    """Sampson distances (pixels) of the mapped samples, shape ``(poses, samples)``."""
     out = []
     for pts, conic in zip(data.samples, data.image_conics):
-        cam = pts @ R[:, :2].T + t
+        # Camera points of every sample under every pose: (m, n, 3).
+        cam = np.einsum("mij,nj->mni", rots[:, :, :2], pts) + transs[:, None, :]
         pix = cam @ K.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = pix[:, :2] / pix[:, 2:3]
-        dist = sampson_distances(conic, uv)
+        front = cam[..., 2] > 0
+        w = np.where(front, pix[..., 2], 1.0)
+        hom = pix / w[..., None]
+        cx = hom @ conic
+        value = np.einsum("mni,mni->mn", cx, hom)
+        grad = 2 * np.hypot(cx[..., 0], cx[..., 1])
+        dist = value / np.maximum(grad, 1e-300)
         # Points behind the camera cannot be seen: a large, finite penalty.
-        dist = np.where(cam[:, 2] > 0, dist, 1e6)
-        out.append(np.nan_to_num(dist, nan=1e6, posinf=1e6, neginf=-1e6))
-    return np.concatenate(out)
+        out.append(np.where(front & np.isfinite(dist), dist, 1e6))
+    return np.concatenate(out, axis=1)

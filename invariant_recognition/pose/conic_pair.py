@@ -114,8 +114,9 @@ def pose_from_conic_pair(
     matrices in model plane units (``scale`` metres per unit);
     ``image_conics``: the two corresponding image ellipses, same order, in
     undistorted pixels.  ``edge_points``: optional ``(n, 2)`` undistorted
-    edge pixels of the two curves, added to the score.  ``refine``: polish
-    every candidate by least squares (:func:`.backprojection.refine_pose`).
+    edge pixels of the two curves, added to the score (not to the
+    refinement).  ``refine``: polish the candidates that score near the best
+    by least squares (:func:`.backprojection.refine_pose`).
 
     Raises :class:`CalibrationError` for a bad ``K`` and
     :class:`GeometryError` for a singular conic, a conic that is not a real
@@ -124,8 +125,8 @@ def pose_from_conic_pair(
     """
     k = as_camera_matrix(K)
     s = as_positive(scale, "scale")
-    to_metres = np.diag([1.0 / s, 1.0 / s, 1.0])  # x_metres = diag(s, s, 1) x_model
-    model = tuple(transform_conic(c, np.linalg.inv(to_metres)) for c in _checked_pair(model_conics, "model"))
+    model_to_metres = np.diag([s, s, 1.0])  # plane points: x_metres = diag(s, s, 1) x_model
+    model = tuple(transform_conic(c, model_to_metres) for c in _checked_pair(model_conics, "model"))
     model = _checked_pair(model, "model (in metres)")
     image_px = _checked_pair(image_conics, "image")
     # Normalised camera coordinates x_n = K^-1 x: conics K^T c K.
