@@ -155,3 +155,28 @@ def test_recording_qos_matches_every_publisher():
     assert recording_qos([OfferedQos(), OfferedQos()]).reliability.name == "RELIABLE"
     assert recording_qos([OfferedQos(), OfferedQos(reliability="best_effort")]).reliability.name == "BEST_EFFORT"
     assert recording_qos([OfferedQos(durability="transient_local")]).durability.name == "TRANSIENT_LOCAL"
+
+
+def test_share_directory_through_the_ament_index(monkeypatch):
+    """In a sourced workspace (AMENT_PREFIX_PATH set) definitions come from ament_index_python."""
+    import sys
+    from pathlib import Path
+
+    monkeypatch.setenv("AMENT_PREFIX_PATH", sys.prefix)
+    share_directory.cache_clear()
+    try:
+        assert share_directory("sensor_msgs") == Path(sys.prefix) / "share" / "sensor_msgs"
+    finally:
+        share_directory.cache_clear()
+
+
+def test_unknown_package_is_refused():
+    with pytest.raises(BagError, match="package 'no_such_pkg_msgs' not found"):
+        share_directory("no_such_pkg_msgs")
+
+
+def test_unknown_type_gets_an_empty_unknown_schema(caplog):
+    message_definition.cache_clear()  # the warning is logged once per type
+    definition = message_definition("no_such_pkg_msgs/msg/Thing")
+    assert (definition.encoding, definition.text) == ("unknown", "")
+    assert "no definition found for message type no_such_pkg_msgs/msg/Thing" in caplog.text
