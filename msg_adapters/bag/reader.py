@@ -108,10 +108,15 @@ class BagReader:
     """A rosbag2 MCAP bag opened for reading.
 
     ``path``: an ``.mcap`` file, or a rosbag2 bag directory holding one
-    (with or without ``metadata.yaml``).  ``on_damage``: ``"raise"`` (default) raises :class:`BagCorruptError` as
-    soon as damage is found (at open for a truncated file); ``"stop"`` reads
-    what is readable before the damage.  Raises :class:`BagError` if the file
-    cannot be opened and :class:`BagCorruptError` if it is not an MCAP file.
+    (with or without ``metadata.yaml``).  ``on_damage``: ``"raise"``
+    (default) raises :class:`BagCorruptError` as soon as damage is found (at
+    open for a truncated file); ``"stop"`` reads what is readable before the
+    damage.  Raises :class:`BagError` if the file cannot be opened and
+    :class:`BagCorruptError` if it is not an MCAP file.
+
+    Attributes: ``start_ns``/``end_ns`` (earliest/latest log time, ns since
+    the epoch, 0 for an empty bag), ``size_bytes``, ``compressions`` (chunk
+    compressions found: ``zstd``, ``lz4``, ``none``), ``damage``.
     """
 
     def __init__(self, path: str | os.PathLike, *, on_damage: str = "raise") -> None:
