@@ -1,0 +1,101 @@
+"""The per-frame pipeline: ``describe``, ``recognize`` and ``process_frame`` (invariant_recognition.frame)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, transform_conic
+from invariant_recognition.descriptor import DescriptorKind
+from invariant_recognition.detector import FittedConic
+from invariant_recognition.errors import InputError
+from invariant_recognition.frame import FrameParams, describe, process_frame
+from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.uncertainty import pair_invariants_covariance
+
+# Pixel conics of very different sizes far from the origin (conditioning matters).
+H = np.array([[5.0, 0.3, 900.0], [-0.2, 4.0, 700.0], [1e-4, 2e-4, 1.0]])
+PLANE = [Ellipse(0, 0, 40, 25, 0.2), Ellipse(70, 10, 2, 1.5, 1.0), Ellipse(-30, 60, 90, 30, -0.4), Ellipse(5, -50, 9, 9, 0)]
+CONICS = [transform_conic(ellipse_to_matrix(e), H) for e in PLANE]
+
+
+def _fitted(matrix: np.ndarray, kind: str, support: int, covariance: np.ndarray | None = None) -> FittedConic:
+    cov = np.eye(6) * 1e-10 if covariance is None else covariance
+    return FittedConic(matrix=matrix, ellipse=None, rms=0.05, support=support, curve_id=0, kind=kind, covariance=cov)
+
+
+def test_describe_gives_every_pair_with_its_invariants() -> None:
+    descriptors = describe(CONICS)
+    assert [d.features for d in descriptors] == [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    for d in descriptors:
+        assert d.kind == DescriptorKind.CONIC_PAIR
+        i1, i2 = conic_pair_invariants(CONICS[d.features[0]], CONICS[d.features[1]])
+        assert d.values[0] == pytest.approx(i1, rel=1e-9, abs=1e-9)
+        assert d.values[1] == pytest.approx(i2, rel=1e-9, abs=1e-9)
+        assert d.values[2] == pytest.approx(i1 + i2, rel=1e-9, abs=1e-9)
+        assert d.values[3] == pytest.approx(i1 * i2, rel=1e-9, abs=1e-9)
+        assert all(math.isnan(s) for s in d.sigmas)
+
+
+def test_describe_invariants_do_not_depend_on_the_view() -> None:
+    other = np.array([[0.7, -0.1, 100.0], [0.05, 0.9, 50.0], [-3e-4, 1e-4, 1.0]])
+    moved = describe([transform_conic(c, other) for c in CONICS])
+    for a, b in zip(describe(CONICS), moved):
+        np.testing.assert_allclose(a.values, b.values, rtol=1e-7)
+
+
+def test_describe_position_is_the_mean_centre() -> None:
+    [d] = describe(CONICS[:2])
+    centres = [np.array([e.cx, e.cy]) for e in (matrix_to_ellipse(CONICS[0]), matrix_to_ellipse(CONICS[1]))]
+    np.testing.assert_allclose(d.position, (centres[0] + centres[1]) / 2, atol=1e-6)
+
+
+def test_describe_pairs_exact_conics_only_unless_asked() -> None:
+    records = [_fitted(CONICS[0], "exact", 100), _fitted(CONICS[1], "invariant_fit", 90), _fitted(CONICS[2], "exact", 80)]
+    assert [d.features for d in describe(records)] == [(0, 2)]
+    assert [d.features for d in describe(records, use_invariant_fits=True)] == [(0, 1), (0, 2), (1, 2)]
+
+
+def test_describe_keeps_the_best_supported_conics() -> None:
+    records = [_fitted(c, "exact", s) for c, s in zip(CONICS, (10, 40, 30, 20))]
+    assert [d.features for d in describe(records, max_conics=2)] == [(1, 2)]
+
+
+def test_describe_sigmas_are_the_propagated_ones() -> None:
+    cov = np.diag([1e-9, 2e-9, 1e-9, 5e-8, 5e-8, 1e-7])
+    records = [_fitted(CONICS[0], "exact", 10, cov), _fitted(CONICS[2], "exact", 10, cov)]
+    [d] = describe(records, sigmas=True)
+    _, expected = pair_invariants_covariance(CONICS[0], cov, CONICS[2], cov)
+    assert d.sigmas[0] == pytest.approx(math.sqrt(expected[0, 0]), rel=1e-9)
+    assert d.sigmas[1] == pytest.approx(math.sqrt(expected[1, 1]), rel=1e-9)
+    g = np.array([1.0, 1.0])
+    assert d.sigmas[2] == pytest.approx(math.sqrt(g @ expected @ g), rel=1e-9)
+
+
+def test_describe_skips_degenerate_conics() -> None:
+    line_pair = np.diag([1.0, -1.0, 0.0])
+    assert [d.features for d in describe([CONICS[0], line_pair, CONICS[1]])] == [(0, 2)]
+
+
+def test_describe_rejects_a_non_finite_conic() -> None:
+    bad = CONICS[0].copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(InputError, match="conic 1 must be a finite 3x3 matrix"):
+        describe([CONICS[1], bad])
+
+
+def test_constant_image_gives_empty_results_and_timings(tmp_path) -> None:
+    with ModelBase.open(tmp_path / "m.sqlite", writable=True) as base:
+        result = process_frame(np.full((120, 160), 128, np.uint8), None, base)
+    assert result.conics == () and result.descriptors == () and result.detections == ()
+    assert result.edgels is None
+    assert {"detect_total", "describe", "recognize", "total"} <= set(result.timings)
+    assert all(v >= 0 for v in result.timings.values())
+
+
+def test_frame_params_reject_too_few_conics() -> None:
+    with pytest.raises(InputError, match="max_conics"):
+        FrameParams(max_conics=1)
