@@ -1,0 +1,68 @@
+"""Back-projection score and least-squares refinement of a plane pose (pose.backprojection)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_pose_scenes import MM, K, random_pose
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
+from invariant_recognition.pose import homography_from_pose, rotation_angle
+from invariant_recognition.pose.backprojection import (
+    EDGE_TRUNCATION_PX,
+    BackProjection,
+    refine_pose,
+    sampson_distances,
+    score_pose,
+)
+
+MODEL_MM = (ellipse_to_matrix(Ellipse(0, 0, 40, 25, 0.2)), ellipse_to_matrix(Ellipse(70, 10, 20, 15, 1.0)))
+MODEL_M = tuple(transform_conic(c, np.diag([MM, MM, 1.0])) for c in MODEL_MM)
+
+
+def _scene(seed: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    rot, trans = random_pose(np.random.default_rng(seed), max_slant_deg=60.0, distance=(0.3, 0.8))
+    hom = homography_from_pose(K, rot, trans, scale=MM)
+    return rot, trans, [transform_conic(c, hom) for c in MODEL_MM]
+
+
+def test_sampson_distance_of_a_point_off_a_circle() -> None:
+    circle = np.diag([1.0, 1.0, -100.0])  # radius 10 about the origin
+    # (12, 0): value 144 - 100 = 44, gradient 2 * 12 = 24: 11 / 6; (0, 8): -36 / 16.
+    got = sampson_distances(circle, np.array([[12.0, 0.0], [0.0, -10.0], [0.0, 8.0]]))
+    np.testing.assert_allclose(got, [11 / 6, 0.0, -36 / 16], rtol=1e-14)
+
+
+def test_truth_scores_zero_and_a_wrong_pose_does_not() -> None:
+    rot, trans, image = _scene(30)
+    data = BackProjection.build(MODEL_M, image)
+    assert score_pose(data, K, rot, trans) < 1e-9
+    assert score_pose(data, K, rot, trans + np.array([0.005, 0.0, 0.0])) > 1.0
+
+
+def test_far_edge_points_are_truncated() -> None:
+    rot, trans, image = _scene(31)
+    far = np.array([[-500.0, -500.0], [-600.0, -450.0]])  # nowhere near either conic
+    data = BackProjection.build(MODEL_M, image, far)
+    # Conic term 0, edge term exactly the truncation: the mean of the two.
+    assert score_pose(data, K, rot, trans) == pytest.approx(EDGE_TRUNCATION_PX / 2, rel=1e-9)
+
+
+def test_refinement_converges_to_the_truth_from_a_nearby_pose() -> None:
+    rot, trans, image = _scene(32)
+    data = BackProjection.build(MODEL_M, image)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.03), -math.sin(0.03)], [0.0, math.sin(0.03), math.cos(0.03)]])
+    start_r, start_t = tilt @ rot, trans + np.array([0.01, -0.005, 0.02])
+    got_r, got_t = refine_pose(data, K, start_r, start_t)
+    assert math.degrees(rotation_angle(got_r, rot)) < 1e-6
+    assert np.linalg.norm(got_t - trans) / np.linalg.norm(trans) < 1e-8
+
+
+def test_refinement_never_makes_the_score_worse() -> None:
+    rot, trans, image = _scene(33)
+    data = BackProjection.build(MODEL_M, image)
+    far_r = rot @ np.diag([1.0, -1.0, -1.0])  # a half turn away: a poor start
+    got_r, got_t = refine_pose(data, K, far_r, trans, iterations=3)
+    assert score_pose(data, K, got_r, got_t) <= score_pose(data, K, far_r, trans)
