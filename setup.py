@@ -9,6 +9,11 @@ PACKAGE = "invariant_recognition"
 #: Executables that ``ros2 run invariant_recognition <name>`` finds.
 CONSOLE_SCRIPTS = [
     "invariant-recognition = invariant_recognition.cli:main",
+    "conic_detector = invariant_recognition.nodes.conic_detector:main",
+    "invariant_descriptor = invariant_recognition.nodes.invariant_descriptor:main",
+    "model_base = invariant_recognition.nodes.model_base:main",
+    "recognizer = invariant_recognition.nodes.recognizer:main",
+    "pipeline = invariant_recognition.nodes.pipeline:main",
 ]
 
 setup(

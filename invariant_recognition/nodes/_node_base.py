@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
@@ -148,14 +149,15 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
     """A console-script ``main(argv)`` that builds nodes with ``make()`` and spins them.
 
     ``rclpy.init`` installs the SIGINT/SIGTERM handlers; a bad start-up value
-    (a package error) is logged as one line and gives exit code 2.
+    (a package error, or a parameter outside its declared range or type) is
+    printed as one line and gives exit code 2.
     """
 
     def main(argv: list[str] | None = None) -> int:
         rclpy.init(args=sys.argv if argv is None else argv)
         try:
             nodes = make()
-        except InvariantRecognitionError as exc:
+        except (InvariantRecognitionError, ParameterException) as exc:
             print(f"error: {exc}", file=sys.stderr)
             rclpy.try_shutdown()
             return 2

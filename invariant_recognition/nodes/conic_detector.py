@@ -217,3 +217,9 @@ def _overlay(grey: np.ndarray, conics: list[FittedConic]) -> np.ndarray:
 
 #: ``ros2 run invariant_recognition conic_detector``.
 main = main_of(lambda: [ConicDetectorNode()])
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

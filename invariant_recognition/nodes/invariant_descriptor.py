@@ -89,3 +89,9 @@ class InvariantDescriptorNode(Node):
 
 #: ``ros2 run invariant_recognition invariant_descriptor``.
 main = main_of(lambda: [InvariantDescriptorNode()])
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

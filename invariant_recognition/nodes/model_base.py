@@ -151,3 +151,9 @@ class ModelBaseNode(Node):
 
 #: ``ros2 run invariant_recognition model_base`` (multi-threaded: lookups run while a write waits).
 main = main_of(lambda: [ModelBaseNode()], threads=2)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

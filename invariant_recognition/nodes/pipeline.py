@@ -34,3 +34,9 @@ def make_pipeline(**kwargs) -> list[Node]:
 
 #: ``ros2 run invariant_recognition pipeline`` (one thread per CPU, at least four).
 main = main_of(make_pipeline, threads=max(4, os.cpu_count() or 1))
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -277,3 +277,9 @@ def _overlay(image: Image, detections: list[Detection], source: ServiceModelSour
 
 #: ``ros2 run invariant_recognition recognizer`` (two threads: the lookup's answer arrives while a frame waits).
 main = main_of(lambda: [RecognizerNode()], threads=2)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
