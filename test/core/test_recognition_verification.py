@@ -1,0 +1,114 @@
+"""Edge support of projected conics (recognition.verification) on rendered labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
+from invariant_recognition.edges import detect_edges
+from invariant_recognition.errors import InputError
+from invariant_recognition.recognition.verification import (
+    VerificationParams,
+    conic_distance_px,
+    conic_edge_support,
+    conic_set_support,
+)
+from invariant_recognition.render import Placement, RenderSettings, catalogue_item, pose_from_plane_angles, render_frame
+
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+PINHOLE = Intrinsics(640, 480, K)
+BARREL = Intrinsics(640, 480, K, np.array([-0.3, 0.1, 0.0, 0.0, 0.0]))
+POSE = pose_from_plane_angles(30, 45, 0, np.array([0.05, 0.04, 0.45]))
+CORNER_POSE = pose_from_plane_angles(30, 45, 0, np.array([0.13, 0.09, 0.45]))  # where barrel distortion is strong
+
+
+def _render(intrinsics: Intrinsics, pose=POSE):
+    settings = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+    return render_frame(intrinsics, [Placement(catalogue_item("pair_03"), pose)], settings, seed=1)
+
+
+@pytest.fixture(scope="module")
+def pinhole():
+    frame = _render(PINHOLE)
+    return frame, detect_edges(frame.image)
+
+
+@pytest.fixture(scope="module")
+def barrel():
+    frame = _render(BARREL, CORNER_POSE)
+    return frame, detect_edges(frame.image)
+
+
+def _shifted(conic: np.ndarray, du: float) -> np.ndarray:
+    e = matrix_to_ellipse(conic)
+    return ellipse_to_matrix(Ellipse(e.cx + du, e.cy, e.a, e.b, e.theta))
+
+
+def _grown(conic: np.ndarray, d: float) -> np.ndarray:
+    """Both semi-axes longer by ``d`` px: about ``d`` px off the curve all round."""
+    e = matrix_to_ellipse(conic)
+    return ellipse_to_matrix(Ellipse(e.cx, e.cy, e.a + d, e.b + d, e.theta))
+
+
+def test_true_conics_are_supported(pinhole) -> None:
+    frame, edgels = pinhole
+    for truth in frame.truth.card("pair_03").conics:
+        s = conic_edge_support(truth.image_conic, edgels)
+        assert s.usable and s.visible == 1.0
+        assert s.support > 0.9
+
+
+def test_support_falls_with_the_offset(pinhole) -> None:
+    frame, edgels = pinhole
+    conic = frame.truth.card("pair_03").conics[0].image_conic
+    supports = [conic_edge_support(_grown(conic, d), edgels).support for d in (0.0, 1.0, 2.0, 4.0)]
+    assert supports[0] > supports[1] > supports[2] > supports[3]
+    # Weight 1 - (d / 2.5)^2: about 0.84 at 1 px, 0.36 at 2 px, nothing beyond 2.5 px.
+    assert supports[1] == pytest.approx(0.84, abs=0.1)
+    assert supports[2] == pytest.approx(0.36, abs=0.15)
+    assert supports[3] < 0.05
+
+
+def test_absent_conic_is_not_supported(pinhole) -> None:
+    _, edgels = pinhole
+    s = conic_edge_support(ellipse_to_matrix(Ellipse(80.0, 400.0, 30.0, 20.0, 0.0)), edgels)
+    assert s.usable and s.support < 0.05
+
+
+def test_conic_mostly_outside_the_image_is_not_usable(pinhole) -> None:
+    _, edgels = pinhole
+    s = conic_edge_support(ellipse_to_matrix(Ellipse(700.0, 240.0, 100.0, 60.0, 0.0)), edgels)
+    assert not s.usable and 0.0 < s.visible < 0.5
+
+
+def test_hyperbola_is_unsupported(pinhole) -> None:
+    _, edgels = pinhole
+    hyperbola = np.array([[1.0, 0.0, -320.0], [0.0, -1.0, 240.0], [-320.0, 240.0, 320.0**2 - 240.0**2 - 100.0]])
+    s = conic_edge_support(hyperbola, edgels)
+    assert s.usable and s.support == 0.0
+
+
+def test_lens_distortion_is_applied_before_looking_up_edgels(barrel) -> None:
+    frame, edgels = barrel
+    # Ground-truth conics are in undistorted pixels; the edges are distorted.
+    for truth in frame.truth.card("pair_03").conics:
+        assert conic_edge_support(truth.image_conic, edgels, BARREL).support > 0.9
+    outer = frame.truth.card("pair_03").conics[0].image_conic
+    assert conic_edge_support(outer, edgels, None).support < 0.5
+
+
+def test_conic_set_support_finds_the_detected_conic(pinhole) -> None:
+    frame, _ = pinhole
+    conics = [c.image_conic for c in frame.truth.card("pair_03").conics]
+    assert conic_set_support(_shifted(conics[0], 0.5), conics).support == 1.0
+    assert conic_set_support(_shifted(conics[0], 5.0), conics).support == 0.0
+    assert conic_distance_px(_shifted(conics[0], 1.0), conics[0]) == pytest.approx(1.0 / np.sqrt(2), rel=0.2)
+
+
+def test_bad_parameters_are_rejected() -> None:
+    with pytest.raises(InputError, match="search_radius_px"):
+        VerificationParams(search_radius_px=0.0)
+    with pytest.raises(InputError, match="max_angle_deg"):
+        VerificationParams(max_angle_deg=120.0)
