@@ -4,8 +4,10 @@ For every card drawn (a label, a gasket or one face of a 3-D object):
 
 - its pose: the plane frame in the camera optical frame (REP 103, metres),
   as ``R`` (3x3), ``t``, quaternion ``(x, y, z, w)``, slant and tilt in
-  degrees as Forsyth et al. Table IV define them, ``r`` (depth where the
-  optical axis meets the plane, m) and ``distance`` (``|t|``, m);
+  degrees as Forsyth et al. Table IV define them, ``distance`` (the
+  paper's ``r``: depth where the optical axis meets the plane, m) and
+  ``origin_distance`` (``|t|``, m), as :mod:`invariant_recognition.pose`
+  reports them;
 - ``homography``: card millimetres to undistorted pixels, ``K [r1 r2 t]``
   with the mm-to-m scale, normalised to ``H[2, 2] = 1``;
 - for each edge conic: the plane conic (mm), the image conic in undistorted
@@ -63,8 +65,8 @@ class PoseTruth:
     quaternion_xyzw: np.ndarray
     slant_deg: float
     tilt_deg: float
-    r: float
     distance: float
+    origin_distance: float
 
     @property
     def pose(self) -> Pose:
@@ -178,7 +180,7 @@ def pose_truth(pose: Pose) -> PoseTruth:
     """All pose descriptions of ``pose`` (plane frame in camera frame)."""
     angles = plane_angles(pose)
     return PoseTruth(pose.R.copy(), pose.t.copy(), pose.quaternion_xyzw(), angles.slant_deg, angles.tilt_deg,
-                     angles.r, angles.distance)
+                     angles.distance, angles.origin_distance)
 
 
 def intrinsics_to_dict(intr: Intrinsics) -> dict[str, Any]:
@@ -202,13 +204,13 @@ def intrinsics_from_dict(data: dict[str, Any]) -> Intrinsics:
 def _pose_to_dict(p: PoseTruth) -> dict[str, Any]:
     return {
         "R": p.R.tolist(), "t": p.t.tolist(), "quaternion_xyzw": p.quaternion_xyzw.tolist(),
-        "slant_deg": p.slant_deg, "tilt_deg": p.tilt_deg, "r": p.r, "distance": p.distance,
+        "slant_deg": p.slant_deg, "tilt_deg": p.tilt_deg, "distance": p.distance, "origin_distance": p.origin_distance,
     }
 
 
 def _pose_from_dict(d: dict[str, Any]) -> PoseTruth:
     return PoseTruth(np.array(d["R"]), np.array(d["t"]), np.array(d["quaternion_xyzw"]), float(d["slant_deg"]),
-                     float(d["tilt_deg"]), float(d["r"]), float(d["distance"]))
+                     float(d["tilt_deg"]), float(d["distance"]), float(d["origin_distance"]))
 
 
 def _ellipse_to_dict(e: Ellipse | None) -> dict[str, float] | None:

@@ -11,7 +11,10 @@ Slant and tilt follow Forsyth et al. (Table IV): the plane is
 ``z = p x + q y + r`` in camera coordinates, slant ``sigma =
 acos((1 + p^2 + q^2)^-1/2)`` (the angle between the plane normal and the
 optical axis, in [0, 90) degrees) and tilt ``tau = atan2(q, p)`` (degrees in
-(-180, 180]); ``r`` is the depth at which the optical axis meets the plane.
+(-180, 180]); the *distance* is the paper's ``r``, the depth at which the
+optical axis meets the plane.  These are computed by
+:mod:`invariant_recognition.pose.plane`, so the renderer's ground truth and
+the pose recovered by the pipeline use the same definitions.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import GeometryError, InputError
+from ..pose.plane import optical_axis_depth, slant_tilt_deg
 
 __all__ = [
     "Pose",
@@ -84,15 +88,16 @@ class Pose:
 class PlaneAngles:
     """Plane parameters of Forsyth et al. Table IV for one pose.
 
-    ``slant_deg``, ``tilt_deg``: degrees; ``r``: depth along the optical
-    axis where it meets the plane, metres; ``distance``: distance from the
-    camera centre to the plane frame origin, ``|t|``, metres.
+    ``slant_deg``, ``tilt_deg``: degrees; ``distance``: the paper's ``r``,
+    the depth along the optical axis where it meets the plane, metres;
+    ``origin_distance``: from the camera centre to the plane frame origin,
+    ``|t|``, metres.
     """
 
     slant_deg: float
     tilt_deg: float
-    r: float
     distance: float
+    origin_distance: float
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -145,7 +150,7 @@ def quaternion_to_rotation(quaternion: np.ndarray) -> np.ndarray:
 
 
 def plane_angles(pose: Pose) -> PlaneAngles:
-    """Slant, tilt, ``r`` and distance of the plane ``Z = 0`` of ``pose``.
+    """Slant, tilt, distance ``r`` and origin distance of the plane ``Z = 0`` of ``pose``.
 
     With the plane normal ``n = R[:, 2]``, the plane ``n . (x - t) = 0`` is
     ``z = p x + q y + r`` for ``p = -n_x / n_z``, ``q = -n_y / n_z``,
@@ -155,10 +160,8 @@ def plane_angles(pose: Pose) -> PlaneAngles:
     n = pose.R[:, 2]
     if abs(n[2]) < _MIN_NORMAL_Z:
         raise GeometryError(f"plane is parallel to the optical axis (normal {n.tolist()}): no slant/tilt")
-    p, q = -n[0] / n[2], -n[1] / n[2]
-    slant = math.degrees(math.acos(min(1.0, 1.0 / math.sqrt(1 + p * p + q * q))))
-    tilt = math.degrees(math.atan2(q, p)) if (p or q) else 0.0
-    return PlaneAngles(slant, tilt, float(n @ pose.t / n[2]), float(np.linalg.norm(pose.t)))
+    slant, tilt = slant_tilt_deg(n)
+    return PlaneAngles(slant, tilt, optical_axis_depth(n, pose.t), float(np.linalg.norm(pose.t)))
 
 
 def pose_from_plane_angles(slant_deg: float, tilt_deg: float, spin_deg: float, t: np.ndarray) -> Pose:

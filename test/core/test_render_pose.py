@@ -48,8 +48,8 @@ def test_slant_tilt_and_distance_agree_with_the_plane_through_the_card(slant, ti
     if slant > 0:
         assert angles.tilt_deg == pytest.approx(math.degrees(math.atan2(q, p)), abs=1e-9)
         assert angles.tilt_deg == pytest.approx(tilt, abs=1e-9)
-    assert angles.r == pytest.approx(r, abs=1e-12)
-    assert angles.distance == pytest.approx(np.linalg.norm(t), abs=1e-15)
+    assert angles.distance == pytest.approx(r, abs=1e-12)
+    assert angles.origin_distance == pytest.approx(np.linalg.norm(t), abs=1e-15)
     np.testing.assert_allclose(quaternion_to_rotation(pose.quaternion_xyzw()), pose.R, atol=1e-12)
 
 
@@ -61,7 +61,10 @@ def test_ground_truth_pose_fields_are_consistent() -> None:
     assert card.pose.quaternion_xyzw[3] >= 0
     assert card.pose.slant_deg == pytest.approx(40.0, abs=1e-9)
     assert card.pose.tilt_deg == pytest.approx(25.0, abs=1e-9)
-    assert card.pose.distance == pytest.approx(0.42 * math.sqrt(1 + (0.01 / 0.42) ** 2), rel=1e-12)
+    assert card.pose.origin_distance == pytest.approx(0.42 * math.sqrt(1 + (0.01 / 0.42) ** 2), rel=1e-12)
+    # r: where the optical axis (x = y = 0) meets the card plane n . (x - t) = 0.
+    n = pose.R[:, 2]
+    assert card.pose.distance == pytest.approx(n @ pose.t / n[2], rel=1e-12)
 
 
 def test_quaternion_of_a_known_rotation() -> None:
@@ -117,6 +120,8 @@ def test_orbit_keeps_its_slant_and_eases_its_distance() -> None:
         # The camera looks at the card centre: it projects to the principal point.
         assert pose.t[0] == pytest.approx(0.0, abs=1e-12) and pose.t[1] == pytest.approx(0.0, abs=1e-12)
         assert plane_angles(pose).slant_deg == pytest.approx(35.0, abs=1e-9)
-    distances = [plane_angles(p).distance for p in poses]
+    distances = [plane_angles(p).origin_distance for p in poses]
+    # Looking at the card centre, the optical axis meets the plane there: r = |t|.
+    np.testing.assert_allclose([plane_angles(p).distance for p in poses], distances, rtol=1e-12)
     assert distances[0] == pytest.approx(0.45) and distances[-1] == pytest.approx(0.6)
     assert np.all(np.diff(distances) >= 0)
