@@ -11,6 +11,11 @@ same drawing (who is on top at each point of each curve).
 
 :func:`still_scenes` and :func:`trajectory_scenes` produce the placements
 of whole sequences, deterministic in their seed.
+
+Cards are printed on both sides: seen from behind (camera on the card's +Z
+side) a card shows its mirror image, and its ground truth is the same
+geometry.  Occlusion is by painter's order, which is exact for cards that do
+not interpenetrate (random still views keep cards apart in the image).
 """
 
 from __future__ import annotations

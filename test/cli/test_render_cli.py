@@ -132,3 +132,29 @@ def test_bad_distortion_is_rejected_by_the_parser(tmp_path: Path, capsys) -> Non
 def test_zero_frames_is_rejected(tmp_path: Path, capsys) -> None:
     assert main(["render", "trajectory", "--label", "ring_01", "--frames", "0", "--out", str(tmp_path)]) == 2
     assert "--frames must be at least 1" in capsys.readouterr().err
+
+
+def test_all_labels_expands_to_the_catalogue_labels() -> None:
+    from invariant_recognition.cli import build_parser
+    from invariant_recognition.render import LABEL_NAMES
+
+    args = build_parser().parse_args(["render", "still", "--labels", "all-labels", "--out", "x"])
+    assert args.labels == list(LABEL_NAMES)
+
+
+@pytest.mark.parametrize(("option", "value", "message"), [
+    ("--size", "640by480", "size must be WIDTHxHEIGHT"),
+    ("--size", "0x480", "size must be WIDTHxHEIGHT"),
+    ("--per-frame", "one-two", "expected MIN-MAX"),
+    ("--per-frame", "3-1", "need 1 <= MIN <= MAX"),
+    ("--distortion", "fisheye:0.1", "unknown distortion model 'fisheye'"),
+    ("--distortion", "plumb_bob:a,b,c,d,e", "distortion coefficients must be numbers"),
+    ("--distance", "0.5", "expected MIN,MAX"),
+    ("--labels", ",", "give at least one catalogue entry"),
+])
+def test_bad_option_values_are_rejected_by_the_parser(option, value, message, tmp_path: Path, capsys) -> None:
+    argv = ["render", "still", "--labels", "pair_01", "--out", str(tmp_path), option, value]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
