@@ -20,6 +20,7 @@ from .model import (
     model_from_views,
     model_to_spec,
     relative_tolerance,
+    tolerance_from_conic_covariances,
     tolerance_from_views,
 )
 from .schema import SCHEMA_VERSION
@@ -44,5 +45,6 @@ __all__ = [
     "model_to_spec",
     "relative_tolerance",
     "tolerance_from_views",
+    "tolerance_from_conic_covariances",
     "invariants_from_symmetric",
 ]

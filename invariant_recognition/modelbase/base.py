@@ -10,12 +10,14 @@ This is the one object the recognizer and the model-base node talk to::
 
 The index is built from the store when the base is opened and kept in step
 with every write made through this object.  Writes made by another process
-become visible after :meth:`ModelBase.refresh`.
+become visible after :meth:`ModelBase.refresh`.  One object may be shared by
+threads (calls are serialised by a lock).
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -38,6 +40,7 @@ class ModelBase:
 
     def __init__(self, store: ModelStore, reach: float = DEFAULT_REACH) -> None:
         self._store = store
+        self._lock = threading.RLock()
         self._index = InvariantIndex(reach)
         self._ids: dict[str, int] = {}
         self._seen = -1
@@ -93,17 +96,20 @@ class ModelBase:
 
     def close(self) -> None:
         """Close the file; the object is unusable afterwards."""
-        self._store.close()
+        with self._lock:
+            self._store.close()
 
     # --- reading ----------------------------------------------------------------
 
     def list(self) -> list[ModelSummary]:
         """A summary of every model, by id."""
-        return self._store.list()
+        with self._lock:
+            return self._store.list()
 
     def get(self, key: int | str) -> Model:
         """The model with id (int) or label (str) ``key``, conics and pairs included."""
-        return self._store.get(key)
+        with self._lock:
+            return self._store.get(key)
 
     def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
                max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
@@ -114,18 +120,21 @@ class ModelBase:
         swapped), ``kind="S"`` for order-free ``(S1, S2)`` rows.
         ``max_distance``: in units of each model's tolerance (``<= reach``).
         """
-        return self._index.lookup(invariants, kind, max_distance)
+        with self._lock:
+            return self._index.lookup(invariants, kind, max_distance)
 
     def index_stats(self) -> IndexStats:
         """Counts describing the in-memory index."""
-        return self._index.stats()
+        with self._lock:
+            return self._index.stats()
 
     def refresh(self) -> bool:
         """Rebuild the index if another connection wrote since; True when it did."""
-        if self._store.data_version() == self._seen:
-            return False
-        self._reload()
-        return True
+        with self._lock:
+            if self._store.data_version() == self._seen:
+                return False
+            self._reload()
+            return True
 
     # --- writing ----------------------------------------------------------------
 
@@ -139,14 +148,15 @@ class ModelBase:
     def add_many(self, models: Iterable[Model | ModelSpec], *, replace: bool = False) -> list[int]:
         """Store several models in one transaction (all or none); returns their ids."""
         records = [_as_model(m) for m in models]
-        stored = self._store.insert(records, replace=replace)
-        for model in stored:
-            old = self._ids.pop(model.label, None)
-            if old is not None:
-                self._index.discard(old)
-            self._index.insert(model.model_id, model.label, model.pairs)
-            self._ids[model.label] = model.model_id
-        self._seen = self._store.data_version()
+        with self._lock:
+            stored = self._store.insert(records, replace=replace)
+            for model in stored:
+                old = self._ids.pop(model.label, None)
+                if old is not None:
+                    self._index.discard(old)
+                self._index.insert(model.model_id, model.label, model.pairs)
+                self._ids[model.label] = model.model_id
+            self._seen = self._store.data_version()
         return [m.model_id for m in stored]
 
     def remove(self, key: int | str) -> int:
@@ -155,12 +165,13 @@ class ModelBase:
 
     def remove_many(self, keys: Iterable[int | str]) -> list[int]:
         """Delete several models (by id or label) in one transaction (all or none)."""
-        ids = self._store.delete_many(list(keys))
-        gone = set(ids)
-        for model_id in gone:
-            self._index.discard(model_id)
-        self._ids = {label: i for label, i in self._ids.items() if i not in gone}
-        self._seen = self._store.data_version()
+        with self._lock:
+            ids = self._store.delete_many(list(keys))
+            gone = set(ids)
+            for model_id in gone:
+                self._index.discard(model_id)
+            self._ids = {label: i for label, i in self._ids.items() if i not in gone}
+            self._seen = self._store.data_version()
         return ids
 
     def _reload(self) -> None:

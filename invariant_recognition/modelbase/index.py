@@ -9,14 +9,15 @@ carries the same information as ``(S1, S2)``: the unordered roots of
 whichever conic comes first.
 
 Cells.  Each entry is stored once, in the cell of its quantised
-``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^L`` is the smallest power
-of two that covers its tolerance box at :attr:`InvariantIndex.reach`
-standard deviations (``reach * sigma`` in ``I``, mapped to ``u``).  Entries
-of similar tolerance share a grid (a "level").  A lookup probes the query's
-cell and its eight neighbours on every level, so every entry whose box
-contains the query is a candidate, and the cost depends on the number of
-levels and on how many entries really lie near the query, not on the size
-of the base.
+``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^(k/2)`` is the smallest
+such size that covers the half-width ``w`` of its tolerance box at
+:attr:`InvariantIndex.reach` standard deviations (``reach * sigma`` in
+``I``, mapped to ``u``).  Entries of similar tolerance share a grid (a
+"level").  A lookup probes, on every level, the query's cell and those of
+its neighbours that lie within the level's widest ``w`` of the query (at
+most 3 x 3 cells), so every entry whose box contains the query is a
+candidate, and the cost depends on the number of levels and on how many
+entries really lie near the query, not on the size of the base.
 
 Distance.  A candidate is a hit when its distance, in units of its own
 tolerance,
@@ -49,8 +50,12 @@ DEFAULT_REACH = 3.0
 #: ``"I"``: rows are ordered ``(I1, I2)``; ``"S"``: rows are ``(S1, S2)``.
 QUERY_KINDS = ("I", "S")
 
-#: Smallest cell size exponent (cells of 2^-40 in u: tolerances below ~1e-12).
-_MIN_LEVEL = -40
+#: Grids per factor of two in cell size (cells of 2^(k/2)): finer steps fit
+#: the cells closer to the tolerance boxes, at the cost of more grids to probe.
+_STEPS_PER_OCTAVE = 1
+
+#: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
+_MIN_WIDTH = 2.0**-40
 
 
 class Hit(NamedTuple):
@@ -80,6 +85,22 @@ class IndexStats:
     max_cell: int
 
 
+class _Level:
+    """One grid of the index: cells of size ``h = 2^(k/2)`` in ``u``.
+
+    ``width``: the widest tolerance box half-width (in ``u``) of any entry
+    ever placed here (``<= h``), which bounds how far from a query a
+    matching entry can lie.  ``cells``: ``(cell_hi, cell_lo) -> entries``.
+    """
+
+    __slots__ = ("inv_size", "width", "cells")
+
+    def __init__(self, k: int) -> None:
+        self.inv_size = 1.0 / 2.0 ** (k / _STEPS_PER_OCTAVE)
+        self.width = 0.0
+        self.cells: dict[tuple[int, int], list[tuple]] = {}
+
+
 class InvariantIndex:
     """Hash of model pair invariants with neighbour-cell probing.
 
@@ -91,10 +112,13 @@ class InvariantIndex:
         if not (isinstance(reach, (int, float)) and math.isfinite(reach) and reach > 0):
             raise InputError(f"index reach must be a positive number of standard deviations, got {reach!r}")
         self.reach = float(reach)
-        # level -> {(cell_hi, cell_lo): [entry, ...]}; entry =
-        # (model_id, i, j, I1, I2, 1/sigma1, 1/sigma2).
-        self._levels: dict[int, dict[tuple[int, int], list[tuple]]] = {}
-        self._scales: list[tuple[float, dict[tuple[int, int], list[tuple]]]] = []
+        self.clear()
+
+    def clear(self) -> None:
+        """Drop every entry."""
+        # An entry is (I1, I2, 1/sigma1, 1/sigma2, model_id, label, (i, j)).
+        self._levels: dict[int, _Level] = {}
+        self._order: list[_Level] = []
         self._where: dict[int, list[tuple[int, tuple[int, int], tuple]]] = {}
         self._labels: dict[int, str] = {}
         self._entries = 0
@@ -111,16 +135,17 @@ class InvariantIndex:
         self.discard(model_id)
         placed = []
         for p in pairs:
-            entry = (model_id, p.i, p.j, p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2)
-            level = self._level_of(p)
-            size = 2.0**level
-            key = (math.floor(math.asinh(max(p.i1, p.i2)) / size), math.floor(math.asinh(min(p.i1, p.i2)) / size))
-            grid = self._levels.get(level)
-            if grid is None:
-                grid = self._levels[level] = {}
-                self._scales = [(1.0 / 2.0**lv, g) for lv, g in sorted(self._levels.items())]
-            grid.setdefault(key, []).append(entry)
-            placed.append((level, key, entry))
+            entry = (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, model_id, label, (p.i, p.j))
+            k, width = self._level_of(p)
+            level = self._levels.get(k)
+            if level is None:
+                level = self._levels[k] = _Level(k)
+                self._order = [self._levels[key] for key in sorted(self._levels)]
+            level.width = max(level.width, width)
+            inv = level.inv_size
+            key = (math.floor(math.asinh(max(p.i1, p.i2)) * inv), math.floor(math.asinh(min(p.i1, p.i2)) * inv))
+            level.cells.setdefault(key, []).append(entry)
+            placed.append((k, key, entry))
         self._where[model_id] = placed
         self._labels[model_id] = label
         self._entries += len(placed)
@@ -131,25 +156,21 @@ class InvariantIndex:
         if placed is None:
             return False
         del self._labels[model_id]
-        for level, key, entry in placed:
-            grid = self._levels[level]
-            cell = grid[key]
+        for k, key, entry in placed:
+            level = self._levels[k]
+            cell = level.cells[key]
             cell.remove(entry)
             if not cell:
-                del grid[key]
-            if not grid:
-                del self._levels[level]
-                self._scales = [(1.0 / 2.0**lv, g) for lv, g in sorted(self._levels.items())]
+                del level.cells[key]
+            if not level.cells:
+                del self._levels[k]
+                self._order = [self._levels[key] for key in sorted(self._levels)]
         self._entries -= len(placed)
         return True
 
-    def clear(self) -> None:
-        """Drop every entry."""
-        self.__init__(self.reach)  # type: ignore[misc]
-
     def stats(self) -> IndexStats:
         """Counts describing the index (for diagnostics and benchmarks)."""
-        cells = [len(c) for g in self._levels.values() for c in g.values()]
+        cells = [len(c) for level in self._order for c in level.cells.values()]
         return IndexStats(self._entries, len(self._labels), len(self._levels), len(cells), max(cells, default=0))
 
     def query(self, q1: float, q2: float, max_distance: float = DEFAULT_REACH, ordered: bool = True) -> list[Hit]:
@@ -194,36 +215,40 @@ class InvariantIndex:
         u_hi, u_lo = math.asinh(hi), math.asinh(lo)
         found = []
         floor = math.floor
-        for inv_size, grid in self._scales:
-            ch = floor(u_hi * inv_size)
-            cl = floor(u_lo * inv_size)
-            for a in (ch - 1, ch, ch + 1):
-                for b in (cl - 1, cl, cl + 1):
-                    cell = grid.get((a, b))
+        for level in self._order:
+            inv, width, cells = level.inv_size, level.width, level.cells
+            # Only the cells an entry of this level can lie in when the
+            # query is inside its box: |u_entry - u_query| <= width.
+            b_first, b_last = floor((u_lo - width) * inv), floor((u_lo + width) * inv) + 1
+            for a in range(floor((u_hi - width) * inv), floor((u_hi + width) * inv) + 1):
+                for b in range(b_first, b_last):
+                    cell = cells.get((a, b))
                     if cell is None:
                         continue
-                    for model_id, i, j, m1, m2, w1, w2 in cell:
+                    for m1, m2, w1, w2, model_id, label, pair in cell:
                         x, y = (q1 - m1) * w1, (q2 - m2) * w2
                         direct = x * x + y * y
                         x, y = (q2 - m1) * w1, (q1 - m2) * w2
                         swap = x * x + y * y
-                        best = direct if direct <= swap else swap
-                        if best <= limit:
-                            found.append((best, model_id, i, j, swap < direct))
+                        if direct <= swap:
+                            if direct <= limit:
+                                found.append((direct, model_id, pair, label, False))
+                        elif swap <= limit:
+                            found.append((swap, model_id, pair, label, True))
         found.sort()
-        labels = self._labels
-        return [Hit(m, labels[m], (i, j), s if ordered else None, math.sqrt(d)) for d, m, i, j, s in found]
+        sqrt = math.sqrt
+        return [Hit(m, label, pair, s if ordered else None, sqrt(d)) for d, m, pair, label, s in found]
 
-    def _level_of(self, pair: PairInvariants) -> int:
+    def _level_of(self, pair: PairInvariants) -> tuple[int, float]:
+        """Grid number ``k`` (cell size ``2^(k/2)``) and box half-width in ``u`` of ``pair``."""
         width = 0.0
         for value, sigma in ((pair.i1, pair.sigma1), (pair.i2, pair.sigma2)):
             u = math.asinh(value)
             reach = self.reach * sigma
             width = max(width, math.asinh(value + reach) - u, u - math.asinh(value - reach))
-        if width <= 0:
-            return _MIN_LEVEL
         # A hair wider, so rounding at a cell border cannot lose a hit.
-        return max(_MIN_LEVEL, math.ceil(math.log2(width * (1.0 + 1e-9))))
+        width = max(width * (1.0 + 1e-9), _MIN_WIDTH)
+        return math.ceil(_STEPS_PER_OCTAVE * math.log2(width)), width
 
 
 def invariants_from_symmetric(rows: np.ndarray) -> np.ndarray:

@@ -15,8 +15,10 @@ Tolerances are an explicit input (:func:`model_from_spec`):
   relative to the larger one (small conics are fitted less precisely);
 - a float: the same rule with another base relative error;
 - an ``(n_pairs, 2)`` array: absolute ``(sigma_I1, sigma_I2)`` per pair, e.g.
-  from the propagation of error, or from :func:`tolerance_from_views`
-  (the spread over several views of the same object).
+  from the propagation of the conic fits' errors
+  (:func:`tolerance_from_conic_covariances`, for models acquired from an
+  image) or from :func:`tolerance_from_views` (the spread over several
+  views of the same object).
 
 Conics are 3x3 symmetric matrices (``x^T C x = 0``, ``x = (X, Y, 1)``) in
 the model's ``units``; ``frame == "plane"`` means metric plane coordinates
@@ -36,6 +38,7 @@ import numpy as np
 
 from ..errors import GeometryError, InputError
 from ..invariants import conic_pair_invariants
+from ..uncertainty import pair_invariants_covariance
 from ..model_file import ModelSpec, make_spec
 
 __all__ = [
@@ -46,6 +49,7 @@ __all__ = [
     "pair_indices",
     "relative_tolerance",
     "tolerance_from_views",
+    "tolerance_from_conic_covariances",
     "model_from_conics",
     "model_from_spec",
     "model_from_views",
@@ -177,6 +181,29 @@ def tolerance_from_views(views: Sequence[Sequence[np.ndarray]], floor: float = 0
     spread = values.std(axis=0, ddof=1)
     least = floor * np.maximum(np.abs(values.mean(axis=0)), _TOLERANCE_FLOOR_MAGNITUDE)
     return np.maximum(spread, least)
+
+
+def tolerance_from_conic_covariances(conics: Sequence[np.ndarray], covariances: Sequence[np.ndarray],
+                                     floor: float = 1e-9) -> np.ndarray:
+    """Tolerances ``(n_pairs, 2)`` by first-order propagation of the conics' fit errors (§VI-B).
+
+    ``covariances[k]``: 6x6 covariance of ``conic_to_coefficients(C_k /
+    ||C_k||_F)`` (what the conic fitter reports), conics independent; see
+    :mod:`invariant_recognition.uncertainty`.  Returns the standard
+    deviations of ``I1`` and ``I2`` per pair, at least ``floor * max(|I|, 1)``
+    (an exactly known conic pair would otherwise get a zero tolerance).
+    """
+    if len(covariances) != len(conics):
+        raise InputError(f"need one 6x6 covariance per conic: {len(conics)} conics, {len(covariances)} covariances")
+    out = []
+    for i, j in pair_indices(len(conics)):
+        try:
+            values, cov = pair_invariants_covariance(conics[i], covariances[i], conics[j], covariances[j])
+        except GeometryError as exc:
+            raise InputError(f"conic pair ({i}, {j}): {exc}") from None
+        sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        out.append(np.maximum(sigma, floor * np.maximum(np.abs(values), _TOLERANCE_FLOOR_MAGNITUDE)))
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 def model_from_conics(

@@ -135,3 +135,33 @@ def test_rejects_adding_something_that_is_not_a_model(base):
 def test_open_refuses_missing_file_read_only(tmp_path):
     with pytest.raises(ModelBaseError, match=r"model base does not exist"):
         ModelBase.open(tmp_path / "none.sqlite")
+
+
+def test_one_base_shared_by_threads(base):
+    import threading
+
+    p = base.get("tape").pairs[0]
+    errors, answers = [], []
+
+    def reader():
+        try:
+            for _ in range(200):
+                answers.append([h.label for h in base.lookup([[p.i1, p.i2]])[0]])
+        except Exception as exc:  # noqa: BLE001 - any failure fails the test below
+            errors.append(exc)
+
+    def writer():
+        try:
+            for k in range(20):
+                conics = [ellipse_to_matrix(Ellipse(0, 0, 30 + k, 10, 0)), ellipse_to_matrix(Ellipse(80, 0, 5, 5, 0))]
+                base.add(model_from_conics(f"extra{k}", conics, units="mm"))
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    threads = [threading.Thread(target=reader) for _ in range(3)] + [threading.Thread(target=writer)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == [] and len(base) == 23 and len(answers) == 600
+    assert all("tape" in a for a in answers)

@@ -18,6 +18,7 @@ from invariant_recognition.modelbase import (
     model_from_views,
     model_to_spec,
     relative_tolerance,
+    tolerance_from_conic_covariances,
     tolerance_from_views,
 )
 from invariant_recognition.model_file import parse_model
@@ -174,3 +175,38 @@ def test_rejects_views_with_different_conic_counts():
 def test_rejects_view_with_degenerate_conic():
     with pytest.raises(InputError, match=r"a view has a degenerate conic"):
         tolerance_from_views([CONICS[:2], [CONICS[0], np.diag([1.0, 1.0, 0.0])]])
+
+
+# --- tolerance by propagation of error ------------------------------------------------
+
+
+def test_propagated_tolerance_matches_monte_carlo():
+    from invariant_recognition.conic import conic_from_coefficients, conic_to_coefficients
+
+    image = [transform_conic(c, H) for c in CONICS[:2]]
+    coeffs = [conic_to_coefficients(c / np.linalg.norm(c)) for c in image]
+    # Independent relative errors of 1e-5 on every coefficient: small enough
+    # for the first-order law to hold, large enough to move the invariants.
+    covs = [np.diag((1e-5 * p) ** 2) for p in coeffs]
+    sigma = tolerance_from_conic_covariances(image, covs)
+    assert sigma.shape == (1, 2)
+    rng = np.random.default_rng(3)
+    samples = []
+    for _ in range(800):
+        noisy = [conic_from_coefficients(*rng.multivariate_normal(p, cov)) for p, cov in zip(coeffs, covs)]
+        samples.append(conic_pair_invariants(*noisy))
+    spread = np.std(samples, axis=0, ddof=1)
+    assert sigma[0] == pytest.approx(spread, rel=0.15)
+    model = model_from_conics("acquired", image, units="px", frame="image", tolerance=sigma)
+    assert (model.pairs[0].sigma1, model.pairs[0].sigma2) == tuple(sigma[0])
+
+
+def test_propagated_tolerance_of_exact_conics_is_the_floor():
+    sigma = tolerance_from_conic_covariances(CONICS[:2], [np.zeros((6, 6))] * 2, floor=1e-6)
+    i1, i2 = conic_pair_invariants(*CONICS[:2])
+    assert sigma[0] == pytest.approx([1e-6 * max(abs(i1), 1), 1e-6 * max(abs(i2), 1)], rel=1e-12)
+
+
+def test_rejects_covariance_count_mismatch():
+    with pytest.raises(InputError, match=r"need one 6x6 covariance per conic: 3 conics, 2 covariances"):
+        tolerance_from_conic_covariances(CONICS, [np.eye(6)] * 2)

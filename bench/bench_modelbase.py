@@ -1,0 +1,151 @@
+"""Benchmark of the model base: lookup cost against library size, bulk insert.
+
+Synthetic but plausible models: each is a pair of ellipses on a plane, in
+mm, centres within +-60 mm, semi-axes 5..50 mm, any orientation, with the
+default relative tolerances.  Prints
+
+- the median time of one single-row ``lookup`` at 10, 1 000 and 100 000
+  models, and the ratio 100 000 : 10 measured in this process (targets:
+  <= 50 us median at 100 000 and a ratio <= 2);
+- the time to bulk insert 100 000 models with ``add_many`` (target <= 30 s),
+  with the time spent building the records (invariants, tolerances) apart.
+
+Queries are the invariants of stored models perturbed by up to one sigma
+(so each finds its model) in the conics' order or swapped, as a recognizer
+would send them.  With a fixed tolerance the number of models that truly
+match a query grows with the library (the invariant space gets crowded), and
+every true hit costs; so the medians are printed for all queries and for the
+queries whose answer is exactly one hit (the same answer at every size: the
+cost of the index itself), at the default 1 % tolerance and at 0.3 % (the
+spread over views in Table III of Forsyth et al.).  Run: ``.venv/bin/python bench/bench_modelbase.py [--models N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import replace
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix  # noqa: E402
+from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_conics  # noqa: E402
+
+
+def random_models(count: int, seed: int) -> list[Model]:
+    """``count`` two-ellipse models labelled ``m000000``... (mm, plane frame)."""
+    rng = np.random.default_rng(seed)
+    models = []
+    for k in range(count):
+        conics = []
+        for _ in range(2):
+            a, b = sorted(rng.uniform(5.0, 50.0, 2), reverse=True)
+            cx, cy = rng.uniform(-60.0, 60.0, 2)
+            conics.append(ellipse_to_matrix(Ellipse(cx, cy, a, b, rng.uniform(0.0, math.pi))))
+        models.append(model_from_conics(f"m{k:06d}", conics, units="mm"))
+    return models
+
+
+def queries_for(models: list[Model], count: int, seed: int) -> np.ndarray:
+    """``(count, 2)`` ordered ``(I1, I2)`` queries near random stored models."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in rng.integers(0, len(models), count):
+        p = models[k].pairs[0]
+        q = np.array([p.i1, p.i2]) + rng.uniform(-1.0, 1.0, 2) * [p.sigma1, p.sigma2]
+        rows.append(q[::-1] if rng.random() < 0.5 else q)
+    return np.array(rows)
+
+
+def median_lookup_us(base: ModelBase, queries: np.ndarray, repeat: int) -> tuple[float, float]:
+    """Median time (us) of a one-row lookup and the mean number of hits."""
+    times, hits = [], 0
+    for _ in range(repeat):
+        for row in queries:
+            one = row.reshape(1, 2)
+            start = time.perf_counter_ns()
+            found = base.lookup(one, "I")
+            times.append(time.perf_counter_ns() - start)
+            hits += len(found[0])
+    if not times:
+        return float("nan"), 0.0
+    return statistics.median(times) / 1e3, hits / (repeat * len(queries))
+
+
+def single_hit_queries(base: ModelBase, queries: np.ndarray) -> np.ndarray:
+    """The rows of ``queries`` whose answer is exactly one hit (same answer size at every library size)."""
+    return np.array([row for row, hits in zip(queries, base.lookup(queries, "I")) if len(hits) == 1]).reshape(-1, 2)
+
+
+def with_tolerance_scaled(models: list[Model], factor: float) -> list[Model]:
+    """The same models with every tolerance multiplied by ``factor`` (the default rule is linear in it)."""
+    return [replace(m, pairs=tuple(replace(p, sigma1=p.sigma1 * factor, sigma2=p.sigma2 * factor) for p in m.pairs))
+            for m in models]
+
+
+def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
+              tag: str) -> tuple[dict[int, float], dict[int, float], float]:
+    """Lookup medians per library size (all queries, one-hit queries) and the add_many time of the largest."""
+    medians, single, insert_s = {}, {}, 0.0
+    for n in sizes:
+        path = os.path.join(tmp, f"models_{tag}_{n}.sqlite")
+        with ModelBase.open(path, writable=True) as base:
+            start = time.perf_counter()
+            base.add_many(models[:n])
+            insert_s = time.perf_counter() - start
+        start = time.perf_counter()
+        with ModelBase.open(path) as base:
+            open_s = time.perf_counter() - start
+            stats = base.index_stats()
+            rows = queries_for(models[:n], queries, seed=2)
+            base.lookup(rows[:50], "I")  # warm up
+            med, hits = median_lookup_us(base, rows, repeat=3)
+            ones = single_hit_queries(base, rows)
+            one_med, _ = median_lookup_us(base, ones, repeat=3)
+        medians[n], single[n] = med, one_med
+        print(f"  {n:>7} models: add_many {insert_s:7.2f} s, open+index {open_s:6.2f} s, "
+              f"lookup median {med:6.1f} us ({hits:5.2f} hits/query), "
+              f"one-hit queries {one_med:5.1f} us ({len(ones)} of {len(rows)}); "
+              f"{stats.levels} levels, {stats.cells} cells, fullest cell {stats.max_cell}")
+    return medians, single, insert_s
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--models", type=int, default=100_000, help="largest library size (default 100000)")
+    parser.add_argument("--queries", type=int, default=2000, help="queries per library size")
+    args = parser.parse_args(argv)
+    sizes = [n for n in (10, 1_000, args.models) if n <= args.models]
+    largest = max(sizes)
+
+    start = time.perf_counter()
+    models = random_models(args.models, seed=1)
+    build_s = time.perf_counter() - start
+    print(f"built {len(models)} model records in {build_s:.2f} s ({build_s / len(models) * 1e6:.0f} us each)")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        results = {}
+        for rel, tag in ((DEFAULT_RELATIVE_TOLERANCE, "default"), (0.003, "tight")):
+            print(f"relative tolerance {rel:g} ({tag}):")
+            medians, single, insert_s = run_sizes(with_tolerance_scaled(models, rel / DEFAULT_RELATIVE_TOLERANCE),
+                                                  sizes, args.queries, tmp, tag)
+            results[tag] = insert_s
+            print(f"  all queries:     median at {largest} {medians[largest]:6.1f} us (target <= 50 us), "
+                  f"ratio {largest}:10 = {medians[largest] / medians[10]:.2f} (target <= 2)")
+            print(f"  one-hit queries: median at {largest} {single[largest]:6.1f} us (target <= 50 us), "
+                  f"ratio {largest}:10 = {single[largest] / single[10]:.2f} (target <= 2)")
+        insert_s = results["default"]
+        print(f"bulk insert (add_many) of {largest} models: {insert_s:.2f} s (target <= 30 s); "
+              f"with building the records first: {insert_s + build_s * largest / len(models):.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
