@@ -50,8 +50,10 @@ ENCODINGS: dict[str, int] = {"mono8": 1, "bgr8": 3, "rgb8": 3}
 
 #: Largest texture side, texels (keeps one card under ~70 MB of float32).
 _MAX_TEXTURE_SIDE = 4096
-#: Largest margin of a distortion canvas around the image, in image sizes.
-_MAX_MARGIN = 1.0
+#: Largest margin of a distortion canvas around the image, in image sizes
+#: (keeps the canvas within 4x the image area; a lens that sees farther out,
+#: e.g. a strong fisheye, shows the canvas border replicated there).
+_MAX_MARGIN = 0.5
 
 
 @dataclass(frozen=True)
