@@ -23,7 +23,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/bags", sorted(glob("bags/*.mcap") + glob("bags/*.json") + glob("bags/*.yaml"))),
+        (f"share/{PACKAGE}/bags", sorted(glob("bags/*.mcap") + glob("bags/*.json") + glob("bags/README.md"))),
+        (f"share/{PACKAGE}/bags/models", sorted(glob("bags/models/*.yaml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
