@@ -138,7 +138,7 @@ def make_spec(label: str, units: str, conics: Sequence[np.ndarray], *, frame: st
     _check_count(len(conics), where)
     checked = [_check_matrix(np.asarray(c, dtype=float), f"{where}: conics[{i}].matrix") for i, c in enumerate(conics)]
     mats = [mat for mat, _ in checked]
-    _check_distinct(mats, where, [e for _, e in checked])
+    _check_distinct(mats, where, [shape for _, shape in checked])
     return ModelSpec(label=label, units=units, conics=mats, source=source, frame=frame)
 
 
@@ -290,8 +290,8 @@ def _parse_matrix(value: Any, where: str) -> np.ndarray:
     return _check_matrix(mat, where)[0]
 
 
-def _check_matrix(mat: np.ndarray, where: str) -> tuple[np.ndarray, Ellipse]:
-    """``mat`` as a unit-norm real ellipse, negative inside, and its parameters (or ModelFileError)."""
+def _check_matrix(mat: np.ndarray, where: str) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """``mat`` as a unit-norm real ellipse, negative inside, and its ``(cx, cy, a, b)`` (or ModelFileError)."""
     if mat.shape != (3, 3):
         raise ModelFileError(f"{where}: must be a 3x3 matrix, got shape {mat.shape}")
     if not np.all(np.isfinite(mat)):
@@ -301,28 +301,51 @@ def _check_matrix(mat: np.ndarray, where: str) -> tuple[np.ndarray, Ellipse]:
         raise ModelFileError(f"{where}: must be a non-zero symmetric matrix, got {mat.tolist()}")
     mat = (mat + mat.T) / 2
     try:
-        e = matrix_to_ellipse(mat)
+        shape, sign = _shape(mat)
     except GeometryError as exc:
         raise ModelFileError(f"{where}: not a real ellipse ({exc})") from None
     # Sign convention of ellipse_to_matrix: negative at the centre.
-    centre = np.array([e.cx, e.cy, 1.0])
-    if centre @ mat @ centre > 0:
-        mat = -mat
-    return mat / np.linalg.norm(mat), e
+    return sign * mat / np.linalg.norm(mat), shape
 
 
-def _check_distinct(conics: list[np.ndarray], where: str, ellipses: list[Ellipse] | None = None) -> None:
+def _shape(mat: np.ndarray) -> tuple[tuple[float, float, float, float], float]:
+    """Centre and semi-axes ``(cx, cy, a >= b)`` of a real ellipse, and the sign making it negative inside.
+
+    Closed-form 2x2 algebra (the same conditions as
+    :func:`invariant_recognition.conic.matrix_to_ellipse`, without an
+    eigen-decomposition).  Raises :class:`GeometryError` otherwise.
+    """
+    q00, q01, q11 = float(mat[0, 0]), float(mat[0, 1]), float(mat[1, 1])
+    d0, d1 = float(mat[0, 2]), float(mat[1, 2])
+    det_q = q00 * q11 - q01 * q01
+    if not det_q > 0:
+        raise GeometryError("conic is not an ellipse (det of its quadratic part is not positive)")
+    cx = (q01 * d1 - q11 * d0) / det_q
+    cy = (q01 * d0 - q00 * d1) / det_q
+    k = float(mat[2, 2]) + d0 * cx + d1 * cy  # value at the centre
+    if k == 0 or k * q00 > 0:
+        raise GeometryError("conic is an imaginary or degenerate ellipse")
+    sign = -1.0 if k > 0 else 1.0
+    trace = abs(q00 + q11)
+    root = math.sqrt(max(trace * trace - 4.0 * det_q, 0.0))
+    small, large = (trace - root) / 2.0, (trace + root) / 2.0
+    if not small > 0:
+        raise GeometryError("conic is an imaginary or degenerate ellipse")
+    return (cx, cy, math.sqrt(abs(k) / small), math.sqrt(abs(k) / large)), sign
+
+
+def _check_distinct(conics: list[np.ndarray], where: str,
+                    shapes: list[tuple[float, float, float, float]] | None = None) -> None:
     # Compare in coordinates where the model spans about one unit, so the
     # test does not depend on the units (a 40 mm circle has a tiny quadratic
-    # part once its matrix is scaled to unit norm).  The quadratic parts and
-    # centres (which fix an ellipse up to its size) are compared first, the
-    # full scaled matrices only for pairs that agree there.
-    if ellipses is None:
-        ellipses = [matrix_to_ellipse(c) for c in conics]
-    length = max(math.hypot(e.cx, e.cy) + e.a + e.b for e in ellipses)
+    # part once its matrix is scaled to unit norm).  Centres and semi-axes
+    # are compared first, the full scaled matrices only for pairs that agree
+    # there.
+    if shapes is None:
+        shapes = [_shape(c)[0] for c in conics]
+    length = max(math.hypot(cx, cy) + a + b for cx, cy, a, b in shapes)
     for i in range(len(conics)):
         for j in range(i + 1, len(conics)):
-            ei, ej = ellipses[i], ellipses[j]
-            near = max(abs(ei.cx - ej.cx), abs(ei.cy - ej.cy), abs(ei.a - ej.a), abs(ei.b - ej.b)) < 1e-3 * length
+            near = max(abs(u - v) for u, v in zip(shapes[i], shapes[j])) < 1e-3 * length
             if near and np.linalg.norm(scale_conic(conics[i], 1.0 / length) - scale_conic(conics[j], 1.0 / length)) < _COINCIDENT_TOL:
                 raise ModelFileError(f"{where}: conics[{j}]: coincides with conics[{i}]; a pair needs two distinct conics")
