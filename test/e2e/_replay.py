@@ -1,0 +1,194 @@
+"""Running the real node processes against a replayed bag, and reading what they published.
+
+:func:`replay` starts the nodes (the separate-process set-up, or the
+one-process ``pipeline``) and ``invariant-recognition bag record`` as
+subprocesses in the caller's ROS environment, waits — with a probe node —
+until the graph is connected, replays a bag with ``invariant-recognition
+bag play``, waits for one detections message per image, then stops
+everything with SIGINT/SIGTERM and returns the recorded detections and the
+processes' exit codes.  :func:`process_offline` runs ``invariant-recognition
+process`` on the same bag.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.srv import AddDiagnostics
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import String
+
+from invariant_recognition.model_file import load_model_file
+from invariant_recognition.modelbase import ModelBase
+from msg_adapters.bag import BagReader
+from msg_adapters.detections import parse_detections
+
+ROOT = Path(__file__).resolve().parents[2]
+BAGS = ROOT / "bags"
+PYTHON = sys.executable
+IMAGE_TOPIC = "/camera/image_raw"
+INFO_TOPIC = "/camera/camera_info"
+#: Remaps of every node's inputs onto the bags' topics.
+REMAPS = ["-r", f"image:={IMAGE_TOPIC}", "-r", f"camera_info:={INFO_TOPIC}"]
+#: Queues long enough that a short bag replayed on two cores drops nothing.
+NO_DROPS = ["-p", "queue_size:=64"]
+STARTUP_TIMEOUT_S = 60.0
+
+
+@dataclass
+class Replay:
+    """What one replay gave: detections and poses by image stamp (ns), exit codes by process."""
+
+    detections: dict[int, dict[str, Any]]
+    poses: dict[int, Any]
+    exit_codes: dict[str, int]
+    logs: dict[str, str]
+
+
+def model_base(path: Path, labels: list[str]) -> Path:
+    """A model base at ``path`` holding ``bags/models/<label>.yaml`` for each label."""
+    with ModelBase.open(path, writable=True) as base:
+        base.add_many([load_model_file(BAGS / "models" / f"{label}.yaml") for label in labels])
+    return path
+
+
+def stamp_of(obj: dict[str, Any]) -> int:
+    return int(obj["stamp"]["sec"]) * 1_000_000_000 + int(obj["stamp"]["nanosec"])
+
+
+def image_count(bag: Path) -> int:
+    return next(t.count for t in BagReader(bag).topics() if t.name == IMAGE_TOPIC)
+
+
+def _node(module: str, *args: str) -> list[str]:
+    return [PYTHON, "-m", f"invariant_recognition.nodes.{module}", "--ros-args", *args]
+
+
+def _cli(*args: str) -> list[str]:
+    return [PYTHON, "-m", "invariant_recognition", *args]
+
+
+def node_commands(database: Path, one_process: bool) -> dict[str, list[str]]:
+    db = ["-p", f"database:={database}"]
+    if one_process:
+        return {"pipeline": _node("pipeline", *REMAPS, *NO_DROPS, *db)}
+    return {
+        "model_base": _node("model_base", *db),
+        "conic_detector": _node("conic_detector", *REMAPS, *NO_DROPS),
+        "invariant_descriptor": _node("invariant_descriptor", *NO_DROPS),
+        "recognizer": _node("recognizer", *REMAPS, *NO_DROPS),
+    }
+
+
+class _Probe:
+    """A node in the test process that watches the graph and counts detections."""
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node("e2e_probe", context=self.context)
+        self.count = 0
+        self.node.create_subscription(String, "/recognizer/detections", self._seen, QoSProfile(depth=100))
+        self._lookup = self.node.create_client(AddDiagnostics, "/model_base/lookup")
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
+        self._thread.start()
+
+    def _seen(self, _msg: String) -> None:
+        self.count += 1
+
+    def connected(self) -> bool:
+        n = self.node
+        return (n.count_subscribers(IMAGE_TOPIC) >= 1 and n.count_subscribers(INFO_TOPIC) >= 2
+                and n.count_subscribers("/conics") >= 2 and n.count_subscribers("/descriptors") >= 1
+                and n.count_subscribers("/conic_detector/edges") >= 1
+                # the recorder and this probe
+                and n.count_subscribers("/recognizer/detections") >= 2
+                and n.count_subscribers("/recognizer/poses") >= 1
+                and self._lookup.service_is_ready())
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _wait(condition, what: str, timeout: float, procs: dict[str, subprocess.Popen]) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        for name, proc in procs.items():
+            if proc.poll() is not None:
+                raise AssertionError(f"{name} exited early with {proc.returncode}: {proc.stderr.read()[-2000:]}")
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_process: bool = False,
+           rate: float = 0.5, stop_signal: int = signal.SIGINT) -> Replay:
+    """Replay ``bag`` into the nodes and record their detections (see the module docstring)."""
+    out = tmp / "recorded.mcap"
+    commands = node_commands(database, one_process)
+    commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out))
+    procs = {name: subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True) for name, cmd in commands.items()}
+    probe = _Probe()
+    expected = image_count(bag)
+    try:
+        _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
+        player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for-subscribers", "1",
+                                     "--wait-timeout", "20"), env=env, cwd=ROOT, capture_output=True, text=True,
+                                timeout=120)
+        assert player.returncode == 0, player.stderr
+        _wait(lambda: probe.count >= expected, f"{expected} detections messages", 60.0, procs)
+        time.sleep(0.5)  # let the recorder write the last ones
+    finally:
+        probe.close()
+        codes, logs = {}, {}
+        # The recorder first, so it closes its bag while the publishers still exist.
+        for name in ["recorder", *[n for n in procs if n != "recorder"]]:
+            proc = procs[name]
+            if proc.poll() is None:
+                proc.send_signal(stop_signal)
+            try:
+                _, err = proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                _, err = proc.communicate()
+            codes[name], logs[name] = proc.returncode, err
+    return Replay(*_read(out), codes, logs)
+
+
+def _read(path: Path) -> tuple[dict[int, dict[str, Any]], dict[int, Any]]:
+    detections, poses = {}, {}
+    for message in BagReader(path).messages():
+        msg = message.deserialize()
+        if message.topic == "/recognizer/detections":
+            obj = parse_detections(msg)
+            detections[stamp_of(obj)] = obj
+        elif message.topic == "/recognizer/poses":
+            poses[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = msg
+    return detections, poses
+
+
+def process_offline(bag: Path, database: Path, tmp: Path) -> dict[int, dict[str, Any]]:
+    """Detections by stamp from ``invariant-recognition process --db database bag``."""
+    out = tmp / "processed.mcap"
+    done = subprocess.run(_cli("process", "--db", str(database), str(bag), "--out", str(out)),
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return {stamp_of(obj): obj for obj in
+            (parse_detections(m.deserialize()) for m in BagReader(out).messages(["/detections"]))}

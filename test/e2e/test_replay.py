@@ -1,0 +1,110 @@
+"""End to end: bundled bags replayed into the real node processes, outputs recorded and checked.
+
+Each test starts the nodes as separate processes (or the one-process
+``pipeline``) in its own ROS domain, replays a bag from ``bags/`` with
+``invariant-recognition bag play``, records ``/recognizer/detections`` and
+``/recognizer/poses`` with ``invariant-recognition bag record`` and compares:
+
+- with the ground truth beside the bag: labels exact per frame (orbit bag;
+  on the still bag every label reported is one in view), plane position
+  and normal within the per-bag tolerances of :data:`TOLERANCES`;
+- with ``invariant-recognition process`` on the same bag and model base:
+  the same detections (labels, model ids, conics, scores, poses);
+- stamps and frame ids of every output equal to its image's;
+- every process exits 0 after SIGINT (SIGTERM for the pipeline).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from _replay import BAGS, model_base, process_offline, replay
+from invariant_recognition.render import MODEL_BASE_15
+from invariant_recognition.render.ground_truth import frames_from_document
+
+#: Pose tolerances per bag: (position error as a fraction of the true distance to the
+#: plane origin, angle between recovered and true plane normal in degrees).  The
+#: still bag is noisier (noise sigma 2, blur 0.8 px, clutter) and its labels smaller
+#: (worst seen there: 1.2 % and 4.1°; on the orbit bag 0.18 % and 0.16°).
+TOLERANCES = {"labels_orbit": (0.005, 1.0), "labels_still": (0.02, 6.0)}
+#: Poses of the two paths agree to this, metres (the same float64 code on the same input).
+SAME_POSE_M = 1e-9
+
+
+def _truth(bag: Path) -> dict[int, object]:
+    frames = frames_from_document(json.loads(bag.with_suffix("").with_suffix(".ground_truth.json").read_text()))
+    return {f.stamp_ns: f for f in frames}
+
+
+def _normal(quaternion_xyzw) -> np.ndarray:
+    """Third column of the rotation of a unit quaternion (x, y, z, w): the plane's Z axis."""
+    x, y, z, w = (float(v) for v in quaternion_xyzw)
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def _check_pose(detection: dict, card, bag: Path) -> None:
+    position_tolerance, normal_tolerance_deg = TOLERANCES[bag.stem]
+    true_t = np.asarray(card.pose.t, dtype=float)
+    error = np.linalg.norm(np.asarray(detection["pose"]["position"]) - true_t)
+    assert error <= position_tolerance * np.linalg.norm(true_t), (detection["label"], error)
+    cosine = abs(_normal(detection["pose"]["orientation"]) @ _normal(card.pose.quaternion_xyzw))
+    assert np.degrees(np.arccos(min(cosine, 1.0))) <= normal_tolerance_deg, detection["label"]
+
+
+def _same_detections(online: dict[int, dict], offline: dict[int, dict]) -> None:
+    assert sorted(online) == sorted(offline)
+    for stamp, obj in online.items():
+        ref = offline[stamp]
+        assert obj["frame_id"] == ref["frame_id"]
+        assert [(d["label"], d["model_id"], d["conics"], d["score"]) for d in obj["detections"]] == \
+            [(d["label"], d["model_id"], d["conics"], d["score"]) for d in ref["detections"]]
+        for d, r in zip(obj["detections"], ref["detections"]):
+            np.testing.assert_allclose(d["pose"]["position"], r["pose"]["position"], atol=SAME_POSE_M)
+            np.testing.assert_allclose(d["pose"]["orientation"], r["pose"]["orientation"], atol=SAME_POSE_M)
+
+
+@pytest.fixture
+def database(tmp_path: Path) -> Path:
+    return model_base(tmp_path / "models.sqlite", list(MODEL_BASE_15))
+
+
+def test_orbit_bag_through_separate_processes_matches_ground_truth_and_process(ros_env, database, tmp_path) -> None:
+    bag = BAGS / "labels_orbit.mcap"
+    result = replay(bag, database, tmp_path, ros_env)
+    assert result.exit_codes == {name: 0 for name in result.exit_codes}, result.logs
+    truth = _truth(bag)
+    assert sorted(result.detections) == sorted(truth)
+    for stamp, obj in result.detections.items():
+        frame = truth[stamp]
+        assert obj["frame_id"] == "camera_optical_frame"
+        assert sorted(d["label"] for d in obj["detections"]) == sorted(c.label for c in frame.cards)
+        cards = {c.label: c for c in frame.cards}
+        for d in obj["detections"]:
+            _check_pose(d, cards[d["label"]], bag)
+        poses = result.poses[stamp]
+        assert poses.header.frame_id == obj["frame_id"]
+        assert [[p.position.x, p.position.y, p.position.z] for p in poses.poses] == \
+            [d["pose"]["position"] for d in obj["detections"]]
+    _same_detections(result.detections, process_offline(bag, database, tmp_path))
+
+
+def test_still_bag_through_the_one_process_pipeline_matches_process(ros_env, database, tmp_path) -> None:
+    bag = BAGS / "labels_still.mcap"
+    result = replay(bag, database, tmp_path, ros_env, one_process=True, stop_signal=signal.SIGTERM)
+    assert result.exit_codes == {name: 0 for name in result.exit_codes}, result.logs
+    truth = _truth(bag)
+    assert sorted(result.detections) == sorted(truth)
+    reported = 0
+    for stamp, obj in result.detections.items():
+        cards = {c.label: c for c in truth[stamp].cards}
+        for d in obj["detections"]:
+            assert d["label"] in cards, (stamp, d["label"], sorted(cards))
+            _check_pose(d, cards[d["label"]], bag)
+            reported += 1
+    assert reported > 0
+    _same_detections(result.detections, process_offline(bag, database, tmp_path))
