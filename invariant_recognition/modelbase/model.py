@@ -1,14 +1,15 @@
 """A model-base entry: label, conics, pair invariants with tolerances, provenance.
 
 For every pair ``(i, j)``, ``i < j``, of a model's conics the entry keeps the
-projective pair invariants of Forsyth et al. §II (Example 10),
+projective pair invariants of Forsyth et al. §II (Example 7),
 ``I1 = Tr(Ci^-1 Cj)`` and ``I2 = Tr(Cj^-1 Ci)`` with ``det C = 1``, their
-order-free forms ``S1 = I1 + I2`` and ``S2 = I1 I2``, and a tolerance
+order-free forms ``S1 = I1 + I2`` and ``S2 = I1 I2`` (Example 10), and a tolerance
 (one standard deviation, in invariant units) on ``I1`` and on ``I2``.  A
 library entry of §III-A is exactly this: "a pair of projective invariant
 values, each with a tolerance and an associated label".
 
-Tolerances are an explicit input (:func:`model_from_spec`):
+Tolerances are an explicit input (``tolerance`` of :func:`model_from_conics`
+and :func:`model_from_spec`):
 
 - ``None``: the documented default of :func:`relative_tolerance` — a
   relative error that grows as the smaller conic of the pair shrinks
@@ -38,8 +39,8 @@ import numpy as np
 
 from ..errors import GeometryError, InputError
 from ..invariants import conic_pair_invariants
-from ..uncertainty import pair_invariants_covariance
 from ..model_file import ModelSpec, make_spec
+from ..uncertainty import pair_invariants_covariance
 
 __all__ = [
     "DEFAULT_RELATIVE_TOLERANCE",

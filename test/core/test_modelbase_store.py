@@ -357,3 +357,41 @@ def test_rejects_non_model_record(tmp_path):
 
 def test_store_module_exports():
     assert set(store_module.__all__) == {"ModelSummary", "ModelStore"}
+
+
+_WRITER = """
+import sys
+import time
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.modelbase import ModelStore, model_from_conics
+store = ModelStore.open(sys.argv[1], writable=True, timeout=10.0)
+for k in range(int(sys.argv[2])):
+    conics = [ellipse_to_matrix(Ellipse(0, 0, 30 + k, 20, 0)), ellipse_to_matrix(Ellipse(70, 0, 9, 6, 0.4)),
+              ellipse_to_matrix(Ellipse(0, 60, 5, 5, 0))]
+    store.insert([model_from_conics(f"p{k}", conics, units="mm")])
+    time.sleep(0.01)  # let the reader see the states in between
+store.close()
+"""
+
+
+def test_reader_in_another_process_never_sees_half_a_model(db):
+    import subprocess
+    import sys
+    import time
+
+    count = 25
+    writer = subprocess.Popen([sys.executable, "-c", _WRITER, str(db), str(count)])
+    reader = ModelStore.open(db)
+    seen = set()
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline:
+            rows = reader.list()
+            assert all((s.conics, s.pairs) == (3, 3) for s in rows)  # every visible model is whole
+            seen.add(len(rows))
+            if writer.poll() is not None and len(rows) == 2 + count:
+                break
+    finally:
+        writer.wait(timeout=60)
+        reader.close()
+    assert writer.returncode == 0 and max(seen) == 2 + count and len(seen) > 2
