@@ -48,10 +48,15 @@ Features:
   total-least-squares line per side -> corners.  Ellipse centres are not
   used (the image of a centre is not the centre of the image ellipse).
 - **conics** are fitted to sub-pixel edge points taken across the coarse
-  ``cv2.fitEllipse`` of each contour, with the project's conic fitter
+  ``cv2.fitEllipse`` of each contour, moved outwards by ``sigma^2 kappa / 2``
+  (the mid-level contour of a blurred curved edge lies inside it; ``sigma``
+  is the image's edge blur measured on its longest boundary, ``kappa`` the
+  curvature), with the project's conic fitter
   (``invariant_recognition.fitting.fit_conic``, which also gives the 6x6
   covariance used for the first-order prediction) when it is importable,
-  else ``cv2.fitEllipseAMS``.
+  else ``cv2.fitEllipseAMS``.  Table XII is printed a second time for the
+  project's own pipeline: ``render.scene.render_frame`` (A and D as annuli
+  on a card) and ``detector.detect_conics``, when both are importable.
 
 Correspondence is given (as in the paper, "points are uniquely labelled"):
 features are matched to the design by the known homography.
@@ -84,7 +89,6 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from invariant_recognition.conic import (  # noqa: E402
     Ellipse,
-    conic_centre,
     ellipse_to_matrix,
     matrix_to_ellipse,
     transform_conic,
@@ -122,6 +126,8 @@ ROTATION_DISTANCE = 260.0  # mm
 ROTATIONS = list(range(0, 81, 5))  # deg
 DISTANCES = [260, 320, 400, 500, 620, 760, 920, 1100, 1300, 1500, 1750, 2100]  # mm
 REDUCTION = 0.75
+#: Full image -> reduced image pixels: cv2.resize maps x_small = (x + 0.5) * s - 0.5.
+REDUCE = np.array([[REDUCTION, 0, 0.5 * REDUCTION - 0.5], [0, REDUCTION, 0.5 * REDUCTION - 0.5], [0, 0, 1]])
 TARGET_SIGMA_REL = 2e-3  # conic-pair sigma/|I| up to 60 deg
 
 
@@ -236,7 +242,8 @@ def _fifth_point(base: np.ndarray, i1: float, i2: float) -> np.ndarray:
     e1 = det(4, 3, 1) * row(2, 1) - i1 * det(4, 2, 1) * row(3, 1)
     e2 = det(4, 2, 1) * row(3, 2) - i2 * det(4, 3, 2) * row(2, 1)
     x = np.cross(e1, e2)
-    return x[:2] / x[2]
+    with np.errstate(divide="ignore", invalid="ignore"):  # parallel lines: p5 at infinity (rejected)
+        return x[:2] / x[2]
 
 
 def _min_angle_deg(v: np.ndarray) -> float:
@@ -413,31 +420,46 @@ def render(pattern: Pattern, hom: np.ndarray, rng: np.random.Generator) -> np.nd
 # Feature extraction --------------------------------------------------------------
 
 
-def _contours(image: np.ndarray) -> list[np.ndarray]:
-    _, mask = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+#: An edge point needs a grey-level step across its profile of at least this
+#: fraction of the image contrast (the Otsu classes' means): a neighbouring
+#: edge inside the profile lowers the step and would bias the crossing.
+MIN_STEP_FRACTION = 0.7
+
+
+def _contours(image: np.ndarray) -> tuple[list[np.ndarray], float]:
+    """Boundaries of the dark regions (Otsu threshold) and the smallest usable edge step (grey levels)."""
+    threshold, mask = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    dark = image[mask > 0]
+    light = image[mask == 0]
+    contrast = float(light.mean() - dark.mean()) if len(dark) and len(light) else 0.0
     found, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-    return [c.reshape(-1, 2).astype(float) for c in found if len(c) >= 12]
+    return [c.reshape(-1, 2).astype(float) for c in found if len(c) >= 12], MIN_STEP_FRACTION * contrast
 
 
-def _subpixel_edges(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float = 2.5) -> np.ndarray:
+def _subpixel_edges(
+    image: np.ndarray, points: np.ndarray, normals: np.ndarray, min_step: float, half: float = 2.5
+) -> np.ndarray:
     """Where the grey level crosses its mid level along each normal (rows of the result, px).
 
     Profiles of +-``half`` px (bilinear samples every 1/4 px) are taken twice:
     once about the given points, then again centred on the first crossing,
     so that the mid level (mean of the profile's two ends) is not biased by
-    a start point off the edge.  Points without a clear crossing are dropped.
+    a start point off the edge.  Points without a crossing, or whose
+    profile's ends differ by less than ``min_step`` grey levels, are dropped.
     """
     image32 = image.astype(np.float32)
     pts = np.asarray(points, dtype=float)
     keep = np.ones(len(pts), dtype=bool)
     for _ in range(2):
-        offsets, ok = _crossings(image32, pts, normals, half)
+        offsets, ok = _crossings(image32, pts, normals, half, min_step)
         pts = pts + np.nan_to_num(offsets)[:, None] * normals
         keep &= ok
     return pts[keep]
 
 
-def _crossings(image32: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:
+def _crossings(
+    image32: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float, min_step: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Offset along each normal of the mid-level crossing nearest the point, and whether there is one."""
     steps = np.arange(-half, half + 1e-9, 0.25)
     xs = (points[:, 0:1] + steps[None, :] * normals[:, 0:1]).astype(np.float32)
@@ -449,7 +471,7 @@ def _crossings(image32: np.ndarray, points: np.ndarray, normals: np.ndarray, hal
     offsets = np.full(len(points), np.nan)
     for k in range(len(points)):
         crossings = np.nonzero(np.sign(diff[k, :-1]) * np.sign(diff[k, 1:]) < 0)[0]
-        if len(crossings) == 0 or abs(prof[k, 0] - prof[k, -1]) < 40:
+        if len(crossings) == 0 or abs(prof[k, 0] - prof[k, -1]) < min_step:
             continue
         j = crossings[np.argmin(np.abs(crossings + 0.5 - centre))]
         frac = diff[k, j] / (diff[k, j] - diff[k, j + 1])
@@ -476,27 +498,22 @@ def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, fl
     return normal, float(normal @ centroid), sigma, centroid, spread
 
 
-def polygon_corners(image: np.ndarray, contour: np.ndarray, count: int) -> Corners | None:
+def polygon_corners(image: np.ndarray, contour: np.ndarray, count: int, min_step: float) -> Corners | None:
     """``count`` corners of the polygon outlined by ``contour``, or None when it is not one.
 
-    The coarse polygon of ``cv2.approxPolyDP`` (tolerance 2 % of the
-    perimeter, raised up to 6 % while it has too many vertices) gives the
-    sides; each side is
+    The coarse polygon of ``cv2.approxPolyDP`` (:func:`_coarse_polygon`)
+    gives the sides; each side is
     measured between 15 % and 85 % of its length (away from the blurred
     corners), and the measurement is repeated once between the refined
     corners.
     """
     curve = contour.astype(np.float32).reshape(-1, 1, 2)
-    perimeter = cv2.arcLength(curve, True)
-    for eps in (0.02, 0.03, 0.045, 0.06):  # small contours are ragged: coarser until the count fits
-        vertices = cv2.approxPolyDP(curve, eps * perimeter, True).reshape(-1, 2).astype(float)
-        if len(vertices) <= count:
-            break
-    if len(vertices) != count:
+    vertices = _coarse_polygon(curve, count)
+    if vertices is None:
         return None
     corners = None
     for _ in range(2):
-        lines = _side_lines(image, vertices)
+        lines = _side_lines(image, vertices, min_step)
         if lines is None:
             return None
         corners = _intersect_sides(lines)
@@ -506,7 +523,22 @@ def polygon_corners(image: np.ndarray, contour: np.ndarray, count: int) -> Corne
     return corners
 
 
-def _side_lines(image: np.ndarray, vertices: np.ndarray) -> list[tuple] | None:
+def _coarse_polygon(curve: np.ndarray, count: int) -> np.ndarray | None:
+    """``cv2.approxPolyDP`` vertices, the tolerance stepped from 2 % of the perimeter until there are ``count``."""
+    perimeter = cv2.arcLength(curve, True)
+    vertices = cv2.approxPolyDP(curve, 0.02 * perimeter, True)
+    # Ragged small contours give too many vertices (coarser tolerance);
+    # corners near 180 degrees are merged (finer tolerance).
+    ladder = (0.03, 0.045, 0.06) if len(vertices) > count else (0.014, 0.01, 0.007)
+    for eps in ladder:
+        if len(vertices) == count:
+            break
+        vertices = cv2.approxPolyDP(curve, eps * perimeter, True)
+    return vertices.reshape(-1, 2).astype(float) if len(vertices) == count else None
+
+
+def _side_lines(image: np.ndarray, vertices: np.ndarray, min_step: float) -> list[tuple] | None:
+    """TLS line of each side (see :func:`_fit_line`, plus the point count); None if a side is unusable."""
     count = len(vertices)
     lines = []
     for k in range(count):
@@ -517,8 +549,8 @@ def _side_lines(image: np.ndarray, vertices: np.ndarray) -> list[tuple] | None:
         tangent = (b - a) / length
         normal = np.array([-tangent[1], tangent[0]])
         t = np.linspace(0.15, 0.85, max(int(1.4 * length), 6))
-        edge = _subpixel_edges(image, a + t[:, None] * (b - a), np.repeat(normal[None], len(t), axis=0))
-        if len(edge) < 5:
+        edge = _subpixel_edges(image, a + t[:, None] * (b - a), np.repeat(normal[None], len(t), axis=0), min_step)
+        if len(edge) < max(5, 0.6 * len(t)):
             return None
         lines.append(_fit_line(edge) + (len(edge),))
     return lines
@@ -554,35 +586,65 @@ class FittedConic:
     covariance: np.ndarray | None
 
 
-def fit_contour_conic(image: np.ndarray, contour: np.ndarray) -> FittedConic | None:
+def fit_contour_conic(
+    image: np.ndarray, contour: np.ndarray, min_step: float, blur: float | None = None
+) -> FittedConic | None:
     """Conic of a closed elliptical contour, refined to sub-pixel edges.
 
     Edge points are taken across the coarse ``cv2.fitEllipse`` of the
     contour.  The mid-level contour of a blurred curved edge lies inside the
-    true edge by ``sigma^2 kappa / 2`` (``sigma``: the edge's blur, measured
-    from the profiles; ``kappa``: curvature), which matters for small
-    ellipses; the points are moved back by that much along the first fit's
-    normals and the conic is fitted again.
+    true edge by ``sigma^2 kappa / 2`` (``sigma``: the edge's blur, px, given
+    as ``blur`` or measured from this contour's profiles; ``kappa``:
+    curvature), which matters for small ellipses; the points are moved back
+    by that much along the first fit's normals and the conic is fitted
+    again.
     """
     (cx, cy), (w, h), angle = cv2.fitEllipse(contour.astype(np.float32))
     if min(w, h) < 4:
         return None
     coarse = ellipse_to_matrix(Ellipse(cx, cy, w / 2, h / 2, math.radians(angle)))
     count = int(max(40, 2 * math.pi * max(w, h) / 2))
+    pts = _sample_rect_ellipse(cx, cy, w, h, angle, count)
+    half = min(2.5, 0.3 * min(w, h))
+    normals = _conic_normals(coarse, pts)
+    edge = _subpixel_edges(image, pts, normals, min_step, half=half)
+    if len(edge) < max(12, 0.6 * count):
+        return None
+    first = _fit(edge)
+    if blur is None:
+        blur = _blur_width(image, edge, _conic_normals(first.matrix, edge), half)
+    return _fit(_curvature_corrected(first.matrix, edge, blur**2))
+
+
+def image_blur(image: np.ndarray, contours: list[np.ndarray], min_step: float) -> float | None:
+    """Blur (px) of the image's edges, measured on its longest contour's ellipse.
+
+    Profiles across a small ellipse are too short to measure the blur (they
+    are cut at 0.3 of its minor axis), so one figure per image, from the
+    longest boundary, serves every conic in it.
+    """
+    if not contours:
+        return None
+    longest = max(contours, key=len)
+    (cx, cy), (w, h), angle = cv2.fitEllipse(longest.astype(np.float32))
+    if min(w, h) < 20:
+        return None
+    coarse = ellipse_to_matrix(Ellipse(cx, cy, w / 2, h / 2, math.radians(angle)))
+    pts = _sample_rect_ellipse(cx, cy, w, h, angle, 200)
+    edge = _subpixel_edges(image, pts, _conic_normals(coarse, pts), min_step)
+    if len(edge) < 50:
+        return None
+    return _blur_width(image, edge, _conic_normals(coarse, edge), 2.5)
+
+
+def _sample_rect_ellipse(cx: float, cy: float, w: float, h: float, angle_deg: float, count: int) -> np.ndarray:
+    """``count`` points on the ellipse of a ``cv2.fitEllipse`` rotated rectangle (px)."""
     t = np.linspace(0, 2 * math.pi, count, endpoint=False)
-    th = math.radians(angle)
-    pts = np.column_stack(
+    th = math.radians(angle_deg)
+    return np.column_stack(
         [cx + w / 2 * np.cos(t) * math.cos(th) - h / 2 * np.sin(t) * math.sin(th),
          cy + w / 2 * np.cos(t) * math.sin(th) + h / 2 * np.sin(t) * math.cos(th)]
     )
-    half = min(2.5, 0.3 * min(w, h))
-    normals = _conic_normals(coarse, pts)
-    edge = _subpixel_edges(image, pts, normals, half=half)
-    if len(edge) < 12:
-        return None
-    first = _fit(edge)
-    sigma2 = _blur_width(image, edge, _conic_normals(first.matrix, edge), half) ** 2
-    return _fit(_curvature_corrected(first.matrix, edge, sigma2))
 
 
 def _fit(points: np.ndarray) -> FittedConic:
@@ -627,17 +689,17 @@ def _curvature_corrected(conic: np.ndarray, pts: np.ndarray, sigma2: float) -> n
 # Measuring one image ---------------------------------------------------------------
 
 
-def _match_polygons(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> dict[str, Corners]:
+def _match_polygons(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, Corners]:
     """Detected corners of each design polygon, ordered like its design vertices."""
     found: dict[str, Corners] = {}
-    contours = _contours(image)
+    contours, min_step = _contours(image)
     for name, verts in pattern.polygons.items():
-        expected = _project(hom, verts) * scale
+        expected = _project(hom, verts)
         size = float(np.linalg.norm(expected - expected.mean(axis=0), axis=1).mean())
         for contour in contours:
             if np.linalg.norm(contour.mean(axis=0) - expected.mean(axis=0)) > 0.25 * size:
                 continue
-            corners = polygon_corners(image, contour, len(verts))
+            corners = polygon_corners(image, contour, len(verts), min_step)
             if corners is None:
                 continue
             dist = np.linalg.norm(expected[:, None, :] - corners.points[None, :, :], axis=2)
@@ -648,12 +710,12 @@ def _match_polygons(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale:
     return found
 
 
-def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> dict[str, FittedConic]:
+def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, FittedConic]:
     found: dict[str, FittedConic] = {}
-    contours = _contours(image)
-    s = np.diag([scale, scale, 1.0])
+    contours, min_step = _contours(image)
+    blur = image_blur(image, contours, min_step)
     for name, ellipse in pattern.conics.items():
-        design = transform_conic(ellipse_to_matrix(ellipse), s @ hom)
+        design = transform_conic(ellipse_to_matrix(ellipse), hom)
         try:
             expected = matrix_to_ellipse(design)
         except InvariantRecognitionError:
@@ -666,7 +728,7 @@ def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: f
                 continue
             if abs(max(w, h) / 2 - expected.a) > 0.2 * expected.a + 1.0:
                 continue
-            fitted = fit_contour_conic(image, contour)
+            fitted = fit_contour_conic(image, contour, min_step, blur)
             if fitted is not None:
                 found[name] = fitted
                 break
@@ -681,8 +743,8 @@ def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
 Measurement = dict[str, tuple[np.ndarray, np.ndarray | None]]  # invariant -> (values, predicted sigmas)
 
 
-def measure_cross_ratio(pattern: Pattern, labels: dict, image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
-    corners = _match_polygons(pattern, image, hom, scale)
+def measure_cross_ratio(pattern: Pattern, labels: dict, image: np.ndarray, hom: np.ndarray) -> Measurement:
+    corners = _match_polygons(pattern, image, hom)
     out: Measurement = {}
     for name, (_, order) in labels.items():
         if not all(o in corners for o in order):
@@ -708,9 +770,9 @@ def measure_cross_ratio(pattern: Pattern, labels: dict, image: np.ndarray, hom: 
     return out
 
 
-def measure_five_points(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
+def measure_five_points(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
     out: Measurement = {}
-    for name, corners in _match_polygons(pattern, image, hom, scale).items():
+    for name, corners in _match_polygons(pattern, image, hom).items():
         try:
             res = five_point_invariants_covariance(corners.points, corners.covariances)
         except InvariantRecognitionError:
@@ -722,8 +784,8 @@ def measure_five_points(pattern: Pattern, image: np.ndarray, hom: np.ndarray, sc
 DISTANCES_MEASURED = (("d34", 2, 3), ("d13", 0, 2), ("d12", 0, 1))  # delta(x3, x4), delta(x1, x3), delta(x1, x2)
 
 
-def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
-    conics = _match_conics(pattern, image, hom, scale)
+def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
+    conics = _match_conics(pattern, image, hom)
     out: Measurement = {}
     for pair in PAPER_CONICS:
         a, b = pair[0], pair[1]
@@ -737,7 +799,7 @@ def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray, scale: 
                     out[pair] = (np.array([conic_pair_invariants(ca.matrix, cb.matrix)]), None)
             except InvariantRecognitionError:
                 pass
-    corners = _match_polygons(pattern, image, hom, scale).get("square")
+    corners = _match_polygons(pattern, image, hom).get("square")
     if corners is not None and "A" in conics:
         ref = conics["A"]
         for key, i, j in DISTANCES_MEASURED:
@@ -791,24 +853,88 @@ def run_pattern(pattern: Pattern, labels: dict | None, rotations: list[int], dis
     samples: list[Sample] = []
     rng = np.random.default_rng(seed)
 
-    def measure(image: np.ndarray, hom: np.ndarray, scale: float) -> Measurement:
+    def measure(image: np.ndarray, hom: np.ndarray) -> Measurement:
         if pattern.name == "cross_ratio":
-            return measure_cross_ratio(pattern, labels, image, hom, scale)
+            return measure_cross_ratio(pattern, labels, image, hom)
         if pattern.name == "five_points":
-            return measure_five_points(pattern, image, hom, scale)
-        return measure_conics(pattern, image, hom, scale)
+            return measure_five_points(pattern, image, hom)
+        return measure_conics(pattern, image, hom)
 
     for angle in rotations:
         hom = homography(angle, ROTATION_DISTANCE)
         image = render(pattern, hom, rng)
-        samples.append(Sample("rotation", angle, measure(image, hom, 1.0)))
+        samples.append(Sample("rotation", angle, measure(image, hom)))
         small = cv2.resize(image, None, fx=REDUCTION, fy=REDUCTION, interpolation=cv2.INTER_LINEAR)
-        # cv2.resize maps pixel centres: x_small = (x + 0.5) * s - 0.5.
-        shift = np.array([[1, 0, 0.5 * REDUCTION - 0.5], [0, 1, 0.5 * REDUCTION - 0.5], [0, 0, 1]])
-        samples.append(Sample("reduction", angle, measure(small, shift @ hom, REDUCTION)))
+        samples.append(Sample("reduction", angle, measure(small, REDUCE @ hom)))
     for dist in distances:
         hom = homography(0.0, dist)
-        samples.append(Sample("translation", dist, measure(render(pattern, hom, rng), hom, 1.0)))
+        samples.append(Sample("translation", dist, measure(render(pattern, hom, rng), hom)))
+    return samples
+
+
+def run_project_conics(pattern: Pattern, rotations: list[int], distances: list[int], seed: int) -> list[Sample] | None:
+    """The conic pattern through the project's renderer and ``detect_conics``; None if they are missing.
+
+    A and D are drawn as :class:`~invariant_recognition.render.shapes.Annulus`
+    (holding B and C) on a 400 x 400 mm card; the detector's exact conics are
+    matched to the design by centre and size, and their covariances give
+    the first-order prediction.
+    """
+    try:
+        from invariant_recognition.camera import Intrinsics
+        from invariant_recognition.detector import detect_conics
+        from invariant_recognition.render.cards import Card
+        from invariant_recognition.render.pose import Pose
+        from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
+        from invariant_recognition.render.shapes import Annulus
+    except ImportError:
+        return None
+    e = pattern.conics
+    ink = (BLACK, BLACK, BLACK)
+    card = Card("stability_conics", 400.0, 400.0, (Annulus(e["A"], e["B"], ink), Annulus(e["D"], e["C"], ink)),
+                colour=(WHITE, WHITE, WHITE))
+    intrinsics = Intrinsics(WIDTH, HEIGHT, K)
+    settings = RenderSettings(supersampling=8, blur_sigma_px=BLUR_SIGMA, noise_sigma=NOISE_SIGMA)
+
+    def measure(image: np.ndarray, hom: np.ndarray) -> Measurement:
+        found: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        detected = [c for c in detect_conics(image).conics if c.kind == "exact" and c.ellipse is not None]
+        for name, ellipse in e.items():
+            try:
+                expected = matrix_to_ellipse(transform_conic(ellipse_to_matrix(ellipse), hom))
+            except InvariantRecognitionError:
+                continue
+            for c in detected:
+                if (math.hypot(c.ellipse.cx - expected.cx, c.ellipse.cy - expected.cy) <= 0.3 * expected.b + 1.0
+                        and abs(c.ellipse.a - expected.a) <= 0.2 * expected.a + 1.0):
+                    found[name] = (c.matrix, c.covariance)
+                    break
+        out: Measurement = {}
+        for pair in PAPER_CONICS:
+            if pair[0] in found and pair[1] in found:
+                (ma, ca), (mb, cb) = found[pair[0]], found[pair[1]]
+                try:
+                    res = pair_invariants_covariance(ma, ca, mb, cb)
+                except InvariantRecognitionError:
+                    continue
+                out[pair] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
+        return out
+
+    samples: list[Sample] = []
+    frame = 0
+    for motion, params in (("rotation", rotations), ("translation", distances)):
+        for value in params:
+            angle, dist = (value, ROTATION_DISTANCE) if motion == "rotation" else (0.0, value)
+            a = math.radians(angle)
+            rot = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+            image = render_frame(intrinsics, [Placement(card, Pose(rot, np.array([0.0, 0.0, dist / 1000])))],
+                                 settings, seed=seed + frame).image
+            frame += 1
+            hom = homography(angle, dist)
+            samples.append(Sample(motion, value, measure(image, hom)))
+            if motion == "rotation":
+                small = cv2.resize(image, None, fx=REDUCTION, fy=REDUCTION, interpolation=cv2.INTER_LINEAR)
+                samples.append(Sample("reduction", value, measure(small, REDUCE @ hom)))
     return samples
 
 
@@ -873,23 +999,29 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
     print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_rel.get(h, ''):>{width}}" for h, _, _ in columns))
     print(f"{'first-order σ':<16}{'(median)':<12}{pred_cells}")
     if target is not None:
-        rot60 = [Row("", "rotation", 0, 60, {})]
+        # Met only where the invariant was measured at every angle up to 60 deg.
+        angles = sorted({s.parameter for s in samples if s.motion == "rotation" and s.parameter <= 60})
         worst = []
         for h, k, c in columns:
-            v, _ = _collect(samples, rot60, k, c)
-            worst.append((h, v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan))
-        ok = all(np.isfinite(r) and r <= target for _, r in worst)
-        cells = ", ".join(f"{h} {r:.2g}" for h, r in worst)
+            v, _ = _collect(samples, [Row("", "rotation", 0, 60, {})], k, c)
+            seen = [s.parameter for s in samples if s.motion == "rotation" and s.parameter <= 60 and k in s.values]
+            rel = v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan
+            worst.append((h, rel, len(seen) == len(angles)))
+        ok = all(np.isfinite(r) and r <= target and full for _, r, full in worst)
+        cells = ", ".join(f"{h} {r:.2g}" + ("" if full else " (not at every angle)") for h, r, full in worst)
         print(f"target σ/|I| <= {target:g} over rotation 0°↔60°: {'MET' if ok else 'NOT MET'} ({cells})")
     return rels
 
 
 def _limits(samples: list[Sample], key: str) -> str:
-    rot = [s.parameter for s in samples if s.motion == "rotation" and key in s.values]
-    red = [s.parameter for s in samples if s.motion == "reduction" and key in s.values]
-    tra = [s.parameter for s in samples if s.motion == "translation" and key in s.values]
-    return (f"{key}: found up to {max(rot, default=float('nan')):g}° (rotation), "
-            f"{max(red, default=float('nan')):g}° (reduction), {max(tra, default=float('nan')) / 10:g} cm (translation)")
+    """Largest angle / distance at which ``key`` was measured in each sequence."""
+    def largest(motion: str, unit: str, div: float) -> str:
+        found = [s.parameter for s in samples if s.motion == motion and key in s.values]
+        return f"{max(found) / div:g}{unit} ({motion})" if found else f"never ({motion})"
+
+    return f"{key}: found up to " + ", ".join(
+        [largest("rotation", "°", 1), largest("reduction", "°", 1), largest("translation", " cm", 10)]
+    )
 
 
 # Tables --------------------------------------------------------------------------------
@@ -935,8 +1067,8 @@ def table_xi(samples: list[Sample], design: dict) -> None:
         print("  " + _limits(samples, key))
 
 
-def table_xii(samples: list[Sample], design: dict) -> None:
-    """Seed Table XII: the conic-pair invariants (paper's pairs AB, AD, CD)."""
+def table_xii(samples: list[Sample], design: dict, source: str) -> None:
+    """Seed Table XII: the conic-pair invariants (paper's pairs AB, AD, CD); ``source``: how conics were found."""
     heads = ["IAB_1", "IAB_2", "IAD_1", "IAD_2", "ICD_1", "ICD_2"]
     paper = {
         "r70": ("4.46 ± 0.06", "5.44 ± 0.02", "-30.1 ± 0.6", "-69.7 ± 0.4", "9.02 ± 0.06", "6.46 ± 0.03"),
@@ -952,8 +1084,7 @@ def table_xii(samples: list[Sample], design: dict) -> None:
         Row("Translation", "translation", 260, 2100, dict(zip(heads, paper["tra"]))),
     ]
     cols = [(h, h[1:3], int(h[-1]) - 1) for h in heads]
-    print_table("Table XII (seed) — two coplanar conics; conics: sub-pixel edge points of filled ellipses, "
-                + ("fitting.fit_conic" if _project_fit_conic else "cv2.fitEllipseAMS"),
+    print_table(f"Table XII (seed) — two coplanar conics; {source}",
                 cols, [r for r in rows if r.paper or r.high == 60], samples, design,
                 dict(zip(heads, ["4.47", "5.46", "-30.4", "-70.1", "9.02", "6.46"])),
                 dict(zip(heads, ["5e-4", "7e-4", "6e-4", "2e-4", "7e-4", "7e-4"])), rel_power=2,
@@ -1006,8 +1137,17 @@ def main(argv: list[str] | None = None) -> int:
     cn_pattern = conic_pattern()
     cn_samples = run_pattern(cn_pattern, None, rotations, distances, args.seed + 2)
     cn_design = design_values(cn_pattern, None)
-    table_xii(cn_samples, cn_design)
+    table_xii(cn_samples, cn_design, "bench renderer; conics fitted ("
+              + ("fitting.fit_conic" if _project_fit_conic else "cv2.fitEllipseAMS")
+              + ") to the bench's sub-pixel edge points, curvature bias undone")
     table_xiii(cn_samples, cn_design)
+    project = run_project_conics(cn_pattern, rotations, distances, args.seed + 3)
+    if project is None:
+        print("\n(project renderer / detect_conics not importable: Table XII through the pipeline skipped)")
+    else:
+        table_xii(project, cn_design, "project pipeline: render.scene.render_frame (A, D as annuli) -> "
+                  "detector.detect_conics (exact conics)")
+        cn_samples = cn_samples + project
     print(f"\n{sum(len(s) for s in (cr_samples, fp_samples, cn_samples))} images in {time.perf_counter() - start:.0f} s")
     return 0
 

@@ -32,7 +32,6 @@ import numpy as np
 
 from .errors import GeometryError, InputError
 from .invariants import (
-    _as_point,
     _as_points,
     _check_triples,
     _conditioned_conic_points,
@@ -214,7 +213,10 @@ def cross_ratio_jacobian(points: np.ndarray, collinearity_tol: float = 1e-2) -> 
         direction = -direction
     a, b, c, d = t
     cr = _cross_ratio_1d(t)
-    dlog = np.array([1 / (d - a) - 1 / (c - a), 1 / (c - b) - 1 / (d - b), 1 / (c - a) - 1 / (c - b), 1 / (d - b) - 1 / (d - a)])
+    # d log cr / d t for cr = (c - a)(d - b) / ((c - b)(d - a)).
+    dlog = np.array(
+        [1 / (d - a) - 1 / (c - a), 1 / (c - b) - 1 / (d - b), 1 / (c - a) - 1 / (c - b), 1 / (d - b) - 1 / (d - a)]
+    )
     jac = (cr * dlog / extent)[:, None] * direction[None, :]
     return cr, jac.reshape(-1)
 

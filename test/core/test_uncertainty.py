@@ -200,7 +200,9 @@ def test_pair_covariance_matches_monte_carlo_of_noisy_conic_fits() -> None:
     assert corr == pytest.approx(corr_mc, abs=0.05)
 
 
-def _sampled_coefficients(rng: np.random.Generator, conic: np.ndarray, sigma: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _sampled_coefficients(
+    rng: np.random.Generator, conic: np.ndarray, sigma: float, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Coefficient samples around ``conic`` with an anisotropic covariance in its tangent space."""
     p = coefficients(conic)
     basis = np.linalg.svd(np.eye(6) - np.outer(p, p))[0][:, :5]
