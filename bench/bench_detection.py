@@ -23,11 +23,16 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# One core: OpenBLAS's thread pool costs ~0.5 ms per small LAPACK call.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -120,13 +125,18 @@ def render_scenes(n_frames: int, seed: int = 11):
             for k, pl in enumerate(scenes)]
 
 
-def _on_card(poly: np.ndarray, points: np.ndarray, margin_px: float = 3.0) -> bool:
-    """True when most ``points`` lie inside the card polygon, ``margin_px`` clear of its border."""
+def _on_card(poly: np.ndarray, ellipse: Ellipse, margin_px: float = 3.0) -> bool:
+    """True when (95 % of) the whole ``ellipse`` lies inside the card polygon, ``margin_px`` clear of its border.
+
+    Inside a card every true ellipse is in the ground truth; a clutter
+    ellipse partly hidden by a card always shows a part outside it.
+    """
     import cv2
 
     contour = poly.astype(np.float32).reshape(-1, 1, 2)
-    inside = [cv2.pointPolygonTest(contour, (float(x), float(y)), True) >= margin_px for x, y in points]
-    return float(np.mean(inside)) > 0.5
+    pts = sample_ellipse(ellipse, 48)
+    inside = [cv2.pointPolygonTest(contour, (float(x), float(y)), True) >= margin_px for x, y in pts]
+    return float(np.mean(inside)) >= 0.95
 
 
 def _matches(truth: Ellipse, found: Ellipse) -> bool:
@@ -136,39 +146,33 @@ def _matches(truth: Ellipse, found: Ellipse) -> bool:
             and abs(found.a - truth.a) <= 0.1 * truth.a and abs(found.b - truth.b) <= 0.1 * truth.b)
 
 
-def score_scenes(frames, detections) -> dict[str, float]:
-    """Recall, precision and centre errors of exact conics against ground truth.
+def score_scenes(frames, found_per_frame: list[list[Ellipse]]) -> dict[str, float]:
+    """Recall, precision and centre errors of detected ellipses against ground truth.
 
     Targets: card conics with ``exact`` truth, an image ellipse with
     semi-minor axis >= 8 px, slant <= 70 deg and visible fraction >= 0.98.
-    Recall: share of targets matched by an exact detection.  Precision: share
-    of exact detections whose edgels lie on a card (more than half of them
-    inside the card, 3 px clear of its border: there every true ellipse is
-    in the ground truth) that match a card conic (any size).  Detections
-    off the cards (clutter ellipses drawn by the background, also those
-    partly hidden behind a card) are counted separately.
+    Recall: share of targets matched by a detection.  Precision: share of
+    the detections lying wholly on a card (see :func:`_on_card`) that match
+    a card conic (of any size).  Detections elsewhere (the clutter drawn by
+    the background has real ellipses) are counted separately.
     """
     targets = hits = 0
     on_card = correct = off_card = 0
     centre_err: list[float] = []
-    for frame, det in zip(frames, detections):
-        found = [c for c in det.conics if c.kind == "exact" and c.ellipse is not None]
-        exact = [c.ellipse for c in found]
-        truths = [(card, ct) for card in frame.truth.cards for ct in card.conics if ct.ellipse is not None]
-        for card, ct in truths:
-            if not ct.exact or ct.ellipse.b < MIN_MINOR_PX or card.pose.slant_deg > SLANT_MAX_DEG:
-                continue
-            if ct.visible_fraction < 0.98:
-                continue
-            targets += 1
-            best = [e for e in exact if _matches(ct.ellipse, e)]
-            if best:
-                hits += 1
-                centre_err.append(min(math.hypot(e.cx - ct.ellipse.cx, e.cy - ct.ellipse.cy) for e in best))
-        for c in found:
-            e = c.ellipse
-            pts = det.curve_points(c.curve_id)
-            cards = [card for card in frame.truth.cards if _on_card(card.corners_px, pts)]
+    for frame, found in zip(frames, found_per_frame):
+        for card in frame.truth.cards:
+            for ct in card.conics:
+                if ct.ellipse is None or not ct.exact or ct.ellipse.b < MIN_MINOR_PX:
+                    continue
+                if card.pose.slant_deg > SLANT_MAX_DEG or ct.visible_fraction < 0.98:
+                    continue
+                targets += 1
+                best = [e for e in found if _matches(ct.ellipse, e)]
+                if best:
+                    hits += 1
+                    centre_err.append(min(math.hypot(e.cx - ct.ellipse.cx, e.cy - ct.ellipse.cy) for e in best))
+        for e in found:
+            cards = [card for card in frame.truth.cards if _on_card(card.corners_px, e)]
             if not cards:
                 off_card += 1
                 continue
@@ -186,18 +190,146 @@ def score_scenes(frames, detections) -> dict[str, float]:
     }
 
 
+def _print_score(name: str, s: dict[str, float]) -> None:
+    print(f"  {name}: recall {100 * s['recall']:.1f} % (target >= 98 %), precision {100 * s['precision']:.1f} % "
+          f"(target >= 95 %; {s['on_card']} detections wholly on cards, {s['off_card']} elsewhere), "
+          f"F1 {s['f1']:.3f}")
+    print(f"  {name}: centre error median {s['centre_median']:.3f} px (target <= 0.2), "
+          f"90th percentile {s['centre_p90']:.3f} px")
+
+
+def _exact_ellipses(det) -> list[Ellipse]:
+    return [c.ellipse for c in det.conics if c.kind == "exact" and c.ellipse is not None]
+
+
 def run_scenes(n_frames: int) -> None:
     from invariant_recognition.detector import detect_conics
 
     frames = render_scenes(n_frames)
-    dets = [detect_conics(f.image, f.truth.intrinsics) for f in frames]
-    s = score_scenes(frames, dets)
+    found = [_exact_ellipses(detect_conics(f.image, f.truth.intrinsics)) for f in frames]
+    s = score_scenes(frames, found)
     print(f"Scenes: {n_frames} frames 640x480, labels over clutter, blur 0.7 px, noise sigma 2 grey levels")
     print(f"  targets (exact, b >= {MIN_MINOR_PX} px, slant <= {SLANT_MAX_DEG} deg, >= 98 % visible): {s['targets']}")
-    print(f"  recall    {100 * s['recall']:.1f} %   (target >= 98 %)")
-    print(f"  precision {100 * s['precision']:.1f} %   (target >= 95 %; {s['on_card']} exact detections on cards, "
-          f"{s['off_card']} off cards on clutter)")
-    print(f"  centre error median {s['centre_median']:.3f} px (target <= 0.2), 90th percentile {s['centre_p90']:.3f} px")
+    _print_score("detect_conics", s)
+
+
+_CONTRIB_SCRIPT = r"""
+import json, sys, time
+import cv2, numpy as np
+cv2.setNumThreads(1)
+data = np.load(sys.argv[1])
+frames = data["frames"]
+out = {"ellipses": [], "ms": [], "canny_ms": [], "version": cv2.__version__}
+for img in frames:
+    t0 = time.perf_counter()
+    cv2.Canny(cv2.GaussianBlur(img, (0, 0), 1.0), 20, 50, L2gradient=True)
+    t1 = time.perf_counter()
+    found = cv2.ximgproc.findEllipses(img)
+    t2 = time.perf_counter()
+    out["canny_ms"].append((t1 - t0) * 1e3)
+    out["ms"].append((t2 - t1) * 1e3)
+    rows = [] if found is None else found.reshape(-1, 6).tolist()
+    out["ellipses"].append(rows)
+json.dump(out, sys.stdout)
+"""
+
+CONTRIB_VENV = Path(__file__).resolve().parent / ".venv-contrib"
+CONTRIB_PACKAGES = ["numpy==1.26.4", "opencv-contrib-python-headless==4.10.0.84"]
+
+
+def _contrib_python() -> Path | None:
+    """Python of bench/.venv-contrib (created on first use), or None if it cannot be made."""
+    import subprocess
+
+    python = CONTRIB_VENV / "bin" / "python"
+    if not python.exists():
+        print(f"  creating {CONTRIB_VENV} with {' '.join(CONTRIB_PACKAGES)} ...", flush=True)
+        try:
+            subprocess.run([sys.executable, "-m", "venv", str(CONTRIB_VENV)], check=True)
+            subprocess.run([str(python), "-m", "pip", "install", "-q", *CONTRIB_PACKAGES], check=True)
+        except (subprocess.CalledProcessError, OSError) as exc:
+            print(f"  cannot create the contrib venv: {exc}")
+            return None
+    return python
+
+
+def _find_ellipses(frames) -> dict | None:
+    """Run cv2.ximgproc.findEllipses on the frames in the contrib venv."""
+    import json
+    import subprocess
+    import tempfile
+
+    python = _contrib_python()
+    if python is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = Path(tmp) / "frames.npz"
+        script = Path(tmp) / "find_ellipses.py"
+        np.savez(npz, frames=np.stack([f.image for f in frames]))
+        script.write_text(_CONTRIB_SCRIPT)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+        proc = subprocess.run([str(python), str(script), str(npz)], capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        print(f"  findEllipses run failed: {proc.stderr.strip()[-500:]}")
+        return None
+    return json.loads(proc.stdout)
+
+
+def run_speed(n_frames: int) -> None:
+    import cv2
+
+    from invariant_recognition.detector import detect_conics
+    from invariant_recognition.invariants import conic_pair_invariants
+
+    cv2.setNumThreads(1)
+    frames = render_scenes(n_frames)
+    for f in frames[:3]:  # warm-up
+        detect_conics(f.image, f.truth.intrinsics)
+    stages: dict[str, list[float]] = {}
+    baseline, inv_ms, found = [], [], []
+    for f in frames:
+        t0 = time.perf_counter()
+        cv2.Canny(cv2.GaussianBlur(f.image, (0, 0), 1.0), 20, 50, L2gradient=True)
+        baseline.append((time.perf_counter() - t0) * 1e3)
+        det = detect_conics(f.image, f.truth.intrinsics)
+        for k, v in det.timings_ms.items():
+            stages.setdefault(k, []).append(v)
+        t1 = time.perf_counter()
+        exact = det.exact
+        for i in range(len(exact)):
+            for j in range(i + 1, len(exact)):
+                try:
+                    conic_pair_invariants(exact[i].matrix, exact[j].matrix)
+                except GeometryError:
+                    pass
+        inv_ms.append((time.perf_counter() - t1) * 1e3)
+        found.append(_exact_ellipses(det))
+    total = np.array(stages["total"]) + np.array(inv_ms)
+    base = float(np.median(baseline))
+    print(f"Speed: {n_frames} rendered 640x480 frames, one core (cv2.setNumThreads(1), OPENBLAS_NUM_THREADS=1)")
+    for k in ("edges", "curves", "undistort", "fits"):
+        print(f"  {k:>10}: median {np.median(stages[k]):6.2f} ms")
+    print(f"  {'pair inv.':>10}: median {np.median(inv_ms):6.2f} ms")
+    print(f"  {'total':>10}: median {np.median(total):6.2f} ms (target <= 6 ms), 90th percentile "
+          f"{np.percentile(total, 90):.2f} ms")
+    print(f"  baseline (GaussianBlur + cv2.Canny, same frames, same process): median {base:.2f} ms; "
+          f"ratio total / baseline = {np.median(total) / base:.1f}")
+    ours = score_scenes(frames, found)
+    _print_score("detect_conics", ours)
+    fe = _find_ellipses(frames)
+    if fe is None:
+        return
+    # Rows are (x, y, a, b, score, angle rad): checked on drawn ellipses (the
+    # docstring's "radius, score" order is not what 4.10 returns).
+    fe_found = [[Ellipse(x, y, max(a, b), min(a, b), ang if a >= b else ang + math.pi / 2)
+                 for x, y, a, b, _score, ang in rows if a > 0 and b > 0]
+                for rows in fe["ellipses"]]
+    fe_ms, fe_base = float(np.median(fe["ms"])), float(np.median(fe["canny_ms"]))
+    print(f"  cv2.ximgproc.findEllipses (opencv-contrib {fe['version']}, default parameters, bench/.venv-contrib): "
+          f"median {fe_ms:.2f} ms, its process's Canny baseline {fe_base:.2f} ms, ratio {fe_ms / fe_base:.1f}")
+    print(f"  time ratio findEllipses / detect_conics (each against its own Canny baseline): "
+          f"{(fe_ms / fe_base) / (np.median(total) / base):.2f}; raw: {fe_ms / np.median(total):.2f}")
+    _print_score("findEllipses", score_scenes(frames, fe_found))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,6 +345,8 @@ def main(argv: list[str] | None = None) -> int:
         print_fit_table(compare_fits(args.trials))
     if args.scenes or run_all:
         run_scenes(args.frames)
+    if args.speed or run_all:
+        run_speed(args.frames)
     return 0
 
 

@@ -36,6 +36,7 @@ __all__ = [
     "turning_angles",
     "split_at_corners",
     "line_rms",
+    "line_rms_many",
     "is_straight",
 ]
 
@@ -110,8 +111,7 @@ def repair_dropouts(edge_map: np.ndarray) -> np.ndarray:
     background pixel between them is filled.  Returns a new 0/1 uint8 map.
     """
     pad = np.pad((np.asarray(edge_map) > 0).astype(np.uint8), 1)
-    ys, xs = np.nonzero(pad)
-    _repair_padded(pad, ys, xs)
+    _repair_padded(pad, np.flatnonzero(pad))
     return pad[1:-1, 1:-1].copy()
 
 
@@ -126,8 +126,7 @@ def thin_edges(edge_map: np.ndarray, iterations: int = 2) -> np.ndarray:
     4-neighbours go at once.  Returns a new 0/1 uint8 map.
     """
     pad = np.pad((np.asarray(edge_map) > 0).astype(np.uint8), 1)
-    ys, xs = np.nonzero(pad)
-    _thin_padded(pad, ys, xs, iterations)
+    _thin_padded(pad, np.flatnonzero(pad), iterations)
     return pad[1:-1, 1:-1].copy()
 
 
@@ -141,87 +140,88 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     index_map = edgels.index_map
     h, w = index_map.shape
     pad = np.zeros((h + 2, w + 2), dtype=np.uint8)
-    ys = edgels.pixels[:, 1].astype(np.intp) + 1
-    xs = edgels.pixels[:, 0].astype(np.intp) + 1
-    pad[ys, xs] = 1
+    lin = (edgels.pixels[:, 1].astype(np.intp) + 1) * (w + 2) + edgels.pixels[:, 0].astype(np.intp) + 1
+    pad.ravel()[lin] = 1
     if params.repair_gaps:
-        ys, xs = _repair_padded(pad, ys, xs)
-    _thin_padded(pad, ys, xs, iterations=2)
-    runs = _first_visit_runs(pad)
-    runs = _join_touching_runs(runs)
-    chains: list[np.ndarray] = []
-    closed: list[bool] = []
-    for pix, is_closed in runs:
-        # Border-follower points are in padded coordinates.
-        idx = index_map[pix[:, 1] - 1, pix[:, 0] - 1]
-        idx = idx[idx >= 0]
-        if len(idx):
-            chains.append(idx.astype(np.int32))
-            closed.append(is_closed)
-    return _pack(chains, closed)
+        lin = _repair_padded(pad, lin)
+    _thin_padded(pad, lin, iterations=2)
+    runs = _join_touching_runs(_first_visit_runs(pad))
+    if not runs:
+        return _pack([], [])
+    # Border-follower points are in padded coordinates; map them to edgels at once.
+    lengths = np.array([len(r) for r, _ in runs])
+    pix = np.concatenate([r for r, _ in runs])
+    idx = index_map[pix[:, 1] - 1, pix[:, 0] - 1]
+    run_of = np.repeat(np.arange(len(runs)), lengths)
+    good = idx >= 0
+    idx, run_of = idx[good], run_of[good]
+    counts = np.bincount(run_of, minlength=len(runs))
+    keep = counts > 0
+    offsets = np.concatenate([[0], np.cumsum(counts[keep])]).astype(np.int64)
+    closed = np.array([c for _, c in runs], dtype=bool)[keep]
+    return CurveChains(edgel_index=idx.astype(np.int32), offsets=offsets, closed=closed)
 
 
-def _ring_values(pad: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """(8, n) int8 values of the 8-neighbours of pixels ``(ys, xs)`` in ``pad``."""
-    return np.stack([pad[ys + dy, xs + dx] for dy, dx in _RING]).astype(np.int8)
+def _ring_offsets(width: int) -> np.ndarray:
+    """Flat-index offsets of the 8-neighbours (in :data:`_RING` order) in a map ``width`` wide."""
+    return np.array([dy * width + dx for dy, dx in _RING], dtype=np.intp)
 
 
-def _repair_padded(pad: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fill drop-outs in the padded 0/1 map in place; return the new pixel list.
+def _ring_values(flat: np.ndarray, lin: np.ndarray, width: int) -> np.ndarray:
+    """(8, n) int8 values of the 8-neighbours of flat pixels ``lin``."""
+    return flat[lin[None, :] + _ring_offsets(width)[:, None]].astype(np.int8)
+
+
+def _repair_padded(pad: np.ndarray, lin: np.ndarray) -> np.ndarray:
+    """Fill drop-outs in the padded 0/1 map in place; return the new flat pixel list.
 
     For each pair of curve ends two pixels apart (Chebyshev distance 2),
     the background pixel between them (their midpoint, rounded toward the
     first end) is set.
     """
-    if len(ys) == 0:
-        return ys, xs
-    ends = _ring_values(pad, ys, xs).sum(axis=0) == 1
-    ey, ex = ys[ends].astype(np.int64), xs[ends].astype(np.int64)
-    if len(ey) < 2:
-        return ys, xs
+    if len(lin) == 0:
+        return lin
     width = pad.shape[1]
-    keys = ey * width + ex
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
-    fill_y: list[np.ndarray] = []
-    fill_x: list[np.ndarray] = []
-    for dy in range(-2, 3):
+    flat = pad.ravel()
+    ends = lin[_ring_values(flat, lin, width).sum(axis=0) == 1].astype(np.int64)
+    if len(ends) < 2:
+        return lin
+    sorted_keys = np.sort(ends)
+    fills: list[np.ndarray] = []
+    for dy in range(0, 3):
         for dx in range(-2, 3):
-            if max(abs(dy), abs(dx)) != 2:
+            # Chebyshev distance 2; each pair once (dy > 0, or dy == 0 and dx > 0).
+            if max(abs(dy), abs(dx)) != 2 or (dy == 0 and dx < 0):
                 continue
-            probe = keys + dy * width + dx
+            probe = ends + dy * width + dx
             pos = np.minimum(np.searchsorted(sorted_keys, probe), len(sorted_keys) - 1)
             hit = sorted_keys[pos] == probe
-            # Each pair is seen from both ends; keep it once (dy > 0, or dy == 0 and dx > 0).
-            if dy < 0 or (dy == 0 and dx < 0):
-                continue
-            my, mx = ey[hit] + int(dy / 2), ex[hit] + int(dx / 2)
-            empty = pad[my, mx] == 0
-            fill_y.append(my[empty])
-            fill_x.append(mx[empty])
-    if not fill_y:
-        return ys, xs
-    fy, fx = np.concatenate(fill_y), np.concatenate(fill_x)
-    if len(fy) == 0:
-        return ys, xs
-    pad[fy, fx] = 1
-    return np.concatenate([ys, fy]), np.concatenate([xs, fx])
+            mid = ends[hit] + int(dy / 2) * width + int(dx / 2)
+            fills.append(mid[flat[mid] == 0])
+    fill = np.concatenate(fills)
+    if len(fill) == 0:
+        return lin
+    flat[fill] = 1
+    return np.concatenate([lin, fill])
 
 
-def _thin_padded(pad: np.ndarray, ys: np.ndarray, xs: np.ndarray, iterations: int) -> None:
+def _thin_padded(pad: np.ndarray, lin: np.ndarray, iterations: int) -> None:
     """Remove simple non-end pixels from the padded 0/1 map in place (see thin_edges)."""
+    width = pad.shape[1]
+    flat = pad.ravel()
+    parity = ((lin // width) + (lin % width)) & 1
     for _ in range(iterations):
         changed = False
         for phase in (0, 1):
-            alive = pad[ys, xs] == 1
-            ys, xs = ys[alive], xs[alive]
-            p = _ring_values(pad, ys, xs)
+            alive = flat[lin] == 1
+            lin, parity = lin[alive], parity[alive]
+            p = _ring_values(flat, lin, width)
             q = 1 - p
             q9 = np.vstack([q, q[:1]])
             yokoi = sum(q9[k] - q9[k] * q9[k + 1] * q9[k + 2] for k in (0, 2, 4, 6))
-            remove = (yokoi == 1) & (p.sum(axis=0) >= 2) & (((ys + xs) & 1) == phase)
+            remove = (yokoi == 1) & (p.sum(axis=0) >= 2) & (parity == phase)
             if np.any(remove):
-                pad[ys[remove], xs[remove]] = 0
+                flat[lin[remove]] = 0
                 changed = True
         if not changed:
             break
@@ -287,6 +287,23 @@ def line_rms(points: np.ndarray) -> float:
     return float(math.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
 
 
+def line_rms_many(points: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """:func:`line_rms` of many point sets at once (set ``i``: ``points[offsets[i]:offsets[i+1]]``)."""
+    pts = np.asarray(points, dtype=np.float64)
+    starts = np.asarray(offsets[:-1], dtype=np.int64)
+    counts = np.diff(offsets).astype(np.float64)
+    if len(starts) == 0:
+        return np.zeros(0)
+    seg = np.repeat(np.arange(len(starts)), np.diff(offsets))
+    centre = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
+    rel = pts - centre[seg]
+    sxx = np.add.reduceat(rel[:, 0] ** 2, starts) / counts
+    syy = np.add.reduceat(rel[:, 1] ** 2, starts) / counts
+    sxy = np.add.reduceat(rel[:, 0] * rel[:, 1], starts) / counts
+    lam_min = (sxx + syy) / 2 - np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
+    return np.where(counts >= 3, np.sqrt(np.maximum(lam_min, 0.0)), 0.0)
+
+
 def is_straight(points: np.ndarray, params: CurveParams = CurveParams()) -> bool:
     """True when ``points`` lie within ``params.straight_rms`` px RMS of a line."""
     return line_rms(points) < params.straight_rms
@@ -317,9 +334,10 @@ def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
     pts = np.concatenate(contours).reshape(-1, 2)
     cid = np.repeat(np.arange(len(contours)), lengths)
     lin = pts[:, 1].astype(np.int64) * edge_map.shape[1] + pts[:, 0]
-    _, first = np.unique(lin, return_index=True)
-    keep = np.zeros(len(pts), dtype=bool)
-    keep[first] = True
+    order = np.arange(len(lin))
+    first = np.full(edge_map.size, len(lin), dtype=np.int64)
+    np.minimum.at(first, lin, order)
+    keep = first[lin] == order
     # A run breaks where "kept" switches or a new contour begins.
     new_contour = np.concatenate([[True], cid[1:] != cid[:-1]])
     starts = keep & (new_contour | np.concatenate([[True], ~keep[:-1]]))

@@ -30,10 +30,10 @@ import numpy as np
 
 from .camera import Intrinsics
 from .conic import Ellipse, matrix_to_ellipse
-from .curves import CurveChains, CurveParams, is_straight, link_edgels, split_at_corners
+from .curves import CurveChains, CurveParams, line_rms_many, link_edgels, split_at_corners
 from .edges import EdgeParams, Edgels, detect_edges
 from .errors import CalibrationError, GeometryError, InputError
-from .fitting import ConicFit, FitParams, coefficient_covariance, fit_conic, fit_invariant, is_exact
+from .fitting import ConicFit, FitParams, coefficient_covariances, fit_conic, fit_conics, fit_invariants, is_exact
 
 __all__ = ["DetectorParams", "FittedConic", "ConicDetections", "detect_conics", "KINDS"]
 
@@ -199,37 +199,59 @@ def _fit_chains(
 
     A chain that is not an exact conic is broken at its sharp corners; each
     piece that is long enough and not straight is an exact conic or, failing
-    that (and with ``params.invariant_fits``), an invariant fit.
+    that (and with ``params.invariant_fits``), an invariant fit.  Fits run
+    vectorised over all candidates of a round (:func:`.fitting.fit_conics`).
     """
     min_len = params.curves.min_length
-    lengths = chains.lengths()
-    for k in np.nonzero(lengths >= min_len)[0]:
-        idx = chains.chain(int(k))
-        pts = positions[idx]
-        if is_straight(pts, params.curves):
-            continue
-        fit = _try_fit(pts, params.fit)
-        if fit is not None and is_exact(fit, params.fit):
-            builder.add(idx, fit, "exact")
-            continue
+    long_chains = [int(k) for k in np.nonzero(chains.lengths() >= min_len)[0]]
+    curved = _curved([chains.chain(k) for k in long_chains], positions, params)
+    whole_k = [k for k, keep in zip(long_chains, curved) if keep]
+    failed = _fit_round([chains.chain(k) for k in whole_k], positions, params, builder)
+    general: list[np.ndarray] = []
+    pieces_all: list[np.ndarray] = []
+    for j in failed:
+        k = whole_k[j]
+        idx = chains.chain(k)
         pieces = split_at_corners(edgels.pixels[idx], bool(chains.closed[k]), params.curves)
-        for piece in pieces:
-            if len(piece) < min_len:
-                continue
-            sub = idx[piece]
-            sub_pts = positions[sub]
-            if len(pieces) > 1:
-                if is_straight(sub_pts, params.curves):
-                    continue
-                sub_fit = _try_fit(sub_pts, params.fit)
-                if sub_fit is not None and is_exact(sub_fit, params.fit):
-                    builder.add(sub, sub_fit, "exact")
-                    continue
-            if params.invariant_fits:
-                try:
-                    builder.add(sub, fit_invariant(sub_pts, covariance=False), "invariant_fit")
-                except GeometryError:
-                    pass
+        if len(pieces) == 1:
+            general.append(idx[pieces[0]])
+        else:
+            pieces_all += [idx[p] for p in pieces if len(p) >= min_len]
+    pieces_all = [p for p, keep in zip(pieces_all, _curved(pieces_all, positions, params)) if keep]
+    failed_pieces = _fit_round(pieces_all, positions, params, builder)
+    general += [pieces_all[j] for j in failed_pieces]
+    general = [g for g in general if len(g) >= min_len]
+    if params.invariant_fits and general:
+        pts, offsets = _concat(general, positions)
+        fits = fit_invariants(pts, offsets, covariance=False)
+        for j in np.nonzero(fits.valid)[0]:
+            builder.add(general[j], fits[int(j)], "invariant_fit")
+
+
+def _fit_round(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams, builder: "_Builder") -> list[int]:
+    """Fit all ``curves`` at once; add the exact ones; return the indices of the others."""
+    if not curves:
+        return []
+    pts, offsets = _concat(curves, positions)
+    fits = fit_conics(pts, offsets, params.fit, covariance=False)
+    exact = fits.exact(params.fit)
+    for j in np.nonzero(exact)[0]:
+        builder.add(curves[j], fits[int(j)], "exact")
+    return [int(j) for j in np.nonzero(~exact)[0]]
+
+
+def _concat(curves: list[np.ndarray], positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lengths = np.array([len(c) for c in curves], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    return positions[np.concatenate(curves)], offsets
+
+
+def _curved(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams) -> list[bool]:
+    """For each curve: True unless it is straight (see :func:`.curves.is_straight`)."""
+    if not curves:
+        return []
+    pts, offsets = _concat(curves, positions)
+    return [bool(r >= params.curves.straight_rms) for r in line_rms_many(pts, offsets)]
 
 
 def _try_fit(pts: np.ndarray, params: FitParams) -> ConicFit | None:
@@ -283,20 +305,28 @@ class _Builder:
         lengths = np.array([len(c) for c in self.curves], dtype=np.int64)
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
         flat = np.concatenate(self.curves).astype(np.int32) if self.curves else np.zeros(0, dtype=np.int32)
-        conics = [
-            FittedConic(
-                matrix=f.matrix,
-                ellipse=_ellipse_or_none(f.matrix),
-                rms=f.rms,
-                support=f.support,
-                curve_id=cid,
-                kind=kind,
-                covariance=coefficient_covariance(f.matrix, self.positions[self.curves[cid]], f.rms),
-                method=f.method,
-                eigen_ratio=f.eigen_ratio,
+        conics: list[FittedConic] = []
+        if self.fits:
+            kept = [self.curves[cid] for _, _, cid in self.fits]
+            pts = self.positions[np.concatenate(kept)]
+            kept_offsets = np.concatenate([[0], np.cumsum([len(c) for c in kept])])
+            covs = coefficient_covariances(
+                np.array([f.matrix for f, _, _ in self.fits]), pts, kept_offsets, np.array([f.rms for f, _, _ in self.fits])
             )
-            for f, kind, cid in self.fits
-        ]
+            conics = [
+                FittedConic(
+                    matrix=f.matrix,
+                    ellipse=_ellipse_or_none(f.matrix),
+                    rms=f.rms,
+                    support=f.support,
+                    curve_id=cid,
+                    kind=kind,
+                    covariance=cov,
+                    method=f.method,
+                    eigen_ratio=f.eigen_ratio,
+                )
+                for (f, kind, cid), cov in zip(self.fits, covs)
+            ]
         return ConicDetections(
             conics=conics,
             edgels=np.asarray(self.positions, dtype=np.float64),

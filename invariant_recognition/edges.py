@@ -251,8 +251,12 @@ def _subpixel(
     m0 = np.hypot(gxe, gye)
     normals = np.column_stack([gxe, gye]) / np.maximum(m0, 1e-12)[:, None]
     centres = np.column_stack([xs, ys]).astype(np.float64)
-    m_minus = _bilinear_magnitude(dx, dy, centres - normals)
-    m_plus = _bilinear_magnitude(dx, dy, centres + normals)
+    if len(xs):
+        mag = cv2.magnitude(dx.astype(np.float32), dy.astype(np.float32))
+        m_minus = _bilinear(mag, centres - normals)
+        m_plus = _bilinear(mag, centres + normals)
+    else:
+        m_minus = m_plus = np.zeros(0)
     denom = m_minus - 2.0 * m0 + m_plus
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom < 0, 0.5 * (m_minus - m_plus) / denom, 0.0)
@@ -260,17 +264,9 @@ def _subpixel(
     return centres + offset[:, None] * normals, normals, m0 / _GRAD_SCALE
 
 
-def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``hypot(dx, dy)`` at (n, 2) points ``(x, y)`` (inside the frame)."""
-    h, w = dx.shape
-    x = np.clip(points[:, 0], 0, w - 1.000001)
-    y = np.clip(points[:, 1], 0, h - 1.000001)
-    x0 = x.astype(np.intp)
-    y0 = y.astype(np.intp)
-    fx, fy = x - x0, y - y0
-    out = np.zeros(len(points))
-    for oy, ox, wgt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)), (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
-        gx = dx[y0 + oy, x0 + ox].astype(np.float64)
-        gy = dy[y0 + oy, x0 + ox].astype(np.float64)
-        out += wgt * np.hypot(gx, gy)
-    return out
+def _bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Bilinear samples of float32 ``field`` at (n, 2) points ``(x, y)`` (OpenCV remap)."""
+    map_x = points[:, 0].astype(np.float32).reshape(-1, 1)
+    map_y = points[:, 1].astype(np.float32).reshape(-1, 1)
+    out = cv2.remap(field, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel().astype(np.float64)
