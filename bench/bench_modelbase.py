@@ -36,6 +36,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix  # noqa: E402
+from invariant_recognition.invariants import conic_pair_invariants  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_conics  # noqa: E402
 
 
@@ -128,7 +129,13 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     models = random_models(args.models, seed=1)
     build_s = time.perf_counter() - start
-    print(f"built {len(models)} model records in {build_s:.2f} s ({build_s / len(models) * 1e6:.0f} us each)")
+    sample = models[:2000]
+    start = time.perf_counter()
+    for m in sample:
+        conic_pair_invariants(m.conics[0], m.conics[1])
+    inv_us = (time.perf_counter() - start) / len(sample) * 1e6
+    print(f"built {len(models)} model records in {build_s:.2f} s ({build_s / len(models) * 1e6:.0f} us each, "
+          f"of which conic_pair_invariants {inv_us:.0f} us)")
 
     with tempfile.TemporaryDirectory() as tmp:
         results = {}
