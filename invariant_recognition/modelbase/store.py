@@ -53,7 +53,12 @@ class ModelSummary:
 
 
 class ModelStore:
-    """An open model-base file.  Use :meth:`open`; close with :meth:`close`."""
+    """An open model-base file.  Use :meth:`open`; close with :meth:`close`.
+
+    One object is not for concurrent use by several threads (its
+    :class:`~.base.ModelBase` serialises calls); several objects, in one
+    process or many, may share the file.
+    """
 
     def __init__(self, conn: sqlite3.Connection, path: str, writable: bool, version: int) -> None:
         self._conn = conn
@@ -336,6 +341,8 @@ def _prepare(conn: sqlite3.Connection, name: str, writable: bool) -> int:
                     raise ModelBaseError(f"{name}: model base has schema version {version}, newer than this software reads")
                 schema.migrate(tx, version)
             version = schema.SCHEMA_VERSION
+        if writable:
+            conn.execute("PRAGMA journal_mode = WAL")  # persistent; a no-op when already set
         conn.execute("PRAGMA foreign_keys = ON")
         return version
     except sqlite3.DatabaseError as exc:

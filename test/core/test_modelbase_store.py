@@ -395,3 +395,13 @@ def test_reader_in_another_process_never_sees_half_a_model(db):
         writer.wait(timeout=60)
         reader.close()
     assert writer.returncode == 0 and max(seen) == 2 + count and len(seen) > 2
+
+
+def test_writable_open_puts_the_file_back_in_wal_mode(db):
+    conn = sqlite3.connect(db)
+    conn.execute("PRAGMA journal_mode = DELETE")
+    conn.close()
+    ModelStore.open(db, writable=True).close()
+    conn = sqlite3.connect(db)
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    conn.close()
