@@ -50,6 +50,7 @@ from ..pose.backprojection import BackProjection, refine_pose, score_pose
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
+from .focal import rigid_focal
 from .projective import pair_homographies
 from .verification import (
     ConicSupport,
@@ -94,6 +95,12 @@ class RecognitionParams:
     hypotheses are verified per frame (best lookup distance first).
     ``refine_pose``: polish the plausible pose candidates by least squares
     on the back-projection residuals (needed with fitted, noisy conics).
+    ``self_calibrate``: without calibration, verify metric models through
+    the rigid pose at the focal length that makes them most rigid
+    (:mod:`.focal`; square pixels, principal point at the image centre),
+    which rejects clutter that is only projectively like the model.
+    ``focal_range``: the focal lengths searched, as multiples of the image
+    width (``(0.3, 5.0)``: fields of view from about 11 to 118 degrees).
     """
 
     max_distance: float = 3.0
@@ -103,6 +110,8 @@ class RecognitionParams:
     pairs_per_hypothesis: int = 2
     max_hypotheses: int = 64
     refine_pose: bool = True
+    self_calibrate: bool = True
+    focal_range: tuple[float, float] = (0.3, 5.0)
     verification: VerificationParams = field(default_factory=VerificationParams)
 
     def __post_init__(self) -> None:
@@ -245,11 +254,16 @@ def _verify(
     if not projective:
         return None
     scored = projective
-    if intrinsics is not None and model.is_metric and projective[0][0] >= params.min_score:
-        rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
-                           intrinsics, edgels, params)
-        if rigid:
-            scored = rigid
+    if projective[0][0] >= params.min_score and model.is_metric:
+        if intrinsics is not None:
+            rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
+                               intrinsics, edgels, params)
+            if rigid:
+                scored = rigid
+        elif params.self_calibrate and edgels is not None:
+            scored = _self_calibrated(hyp, model, conics, edgels, params)
+            if not scored:
+                return None
     score, found, best, supports = scored[0]
     alternatives = tuple(
         c.pose for s, _, c, _ in scored[1:]
@@ -267,6 +281,33 @@ def _verify(
         alternatives=_unique_poses(alternatives),
         correspondences=correspondences,
     )
+
+
+def _self_calibrated(
+    hyp: Hypothesis, model: Model, conics: list[np.ndarray], edgels: Edgels, params: RecognitionParams
+) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
+    """Scores through the rigid poses at the focal length that makes the hypothesis most rigid.
+
+    Without calibration: the best pair's projective homographies give a
+    focal length (:func:`.focal.rigid_focal`, principal point at the image
+    centre); the pose solver's candidates at that focal length are verified
+    as with calibration.  Their poses are not kept (the focal length is a
+    guess).  Empty when no rigid candidate exists.
+    """
+    height, width = edgels.index_map.shape
+    (model_pair, image_pair), = _pairs_of(hyp, model, conics, 1)
+    try:
+        homographies = [s.H for s in pair_homographies(model_pair, image_pair)]
+    except GeometryError:
+        return []
+    if not homographies:
+        return []
+    lo, hi = params.focal_range
+    focal, _, _ = rigid_focal(homographies, (width, height), (lo * width, hi * width))
+    guess = Intrinsics(width, height, np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2],
+                                                [0.0, 0.0, 1.0]]))
+    rigid = _score_all(_rigid_candidates(hyp, model, conics, guess, params), model, conics, None, edgels, params)
+    return [(score, found, _Candidate(cand.H, None), supports) for score, found, cand, supports in rigid]
 
 
 def _score_all(

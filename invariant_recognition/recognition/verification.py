@@ -62,7 +62,7 @@ class VerificationParams:
     min_samples: int = 48
     max_samples: int = 720
     min_visible: float = 0.5
-    min_axis_px: float = 3.0
+    min_axis_px: float = 1.5
     conic_match_px: float = 2.0
 
     def __post_init__(self) -> None:
