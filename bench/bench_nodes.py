@@ -1,0 +1,317 @@
+"""Bench (not a test): the node pipeline fed with a 640x480 bag, as separate processes and as one.
+
+    .venv/bin/python bench/bench_nodes.py [--bag bags/labels_still.mcap] [--rate 30] [--frames 60]
+        [--rates 2,4,6,8,10,15,20,30] [--step-frames 30] [--rss-duration 10] [--setups separate,one]
+
+For each set-up (``separate``: model_base, conic_detector,
+invariant_descriptor and recognizer as four processes; ``one``: the
+``pipeline`` executable) the bench starts the real executables with their
+default parameters in a private ROS domain, and an in-bench replayer that
+publishes the bag's images and camera_infos (restamped with the current
+time, looping over the bag) and listens to ``/recognizer/detections``:
+
+1. **Replay at ``--rate``** (default 30 Hz, ``--frames`` images): dropped
+   frames (images without a detections message), and latency from the
+   replayer's publish of an image to the arrival of the detections with the
+   same stamp, p50 / p95 (targets p50 <= 15 ms, p95 <= 30 ms).
+2. **Highest rate sustained without drops**: ``--step-frames`` images at each
+   rate of ``--rates``; the highest rate at which every image got its
+   detections.
+3. **Resident memory** (VmRSS of each process, sampled once a second) over a
+   replay of ``--rss-duration`` seconds at the highest sustained rate: first
+   and last sample after a warm-up, and the change in percent (the issue asks
+   10 minutes flat within +-5 %: ``--rss-duration 600``).
+
+Baseline, measured in this process: ``process_frame`` (the same per-frame
+code, no ROS) on the same images; latencies are also printed as a ratio to
+its median, and the sustained rate as a ratio to its frames per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from diagnostic_msgs.srv import AddDiagnostics  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from invariant_recognition.frame import process_frame  # noqa: E402
+from invariant_recognition.model_file import load_model_file  # noqa: E402
+from invariant_recognition.modelbase import ModelBase  # noqa: E402
+from invariant_recognition.render import MODEL_BASE_15  # noqa: E402
+from msg_adapters.bag import BagReader  # noqa: E402
+from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
+from msg_adapters.image import image_to_array, to_gray  # noqa: E402
+
+IMAGE_TOPIC = "/bench/image"
+INFO_TOPIC = "/bench/camera_info"
+REMAPS = ["-r", f"image:={IMAGE_TOPIC}", "-r", f"camera_info:={INFO_TOPIC}"]
+
+
+def _node_cmd(module: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", f"invariant_recognition.nodes.{module}", "--ros-args", *args]
+
+
+def _commands(setup: str, database: Path) -> dict[str, list[str]]:
+    db = ["-p", f"database:={database}"]
+    if setup == "one":
+        return {"pipeline": _node_cmd("pipeline", *REMAPS, *db)}
+    return {"model_base": _node_cmd("model_base", *db), "conic_detector": _node_cmd("conic_detector", *REMAPS),
+            "invariant_descriptor": _node_cmd("invariant_descriptor"), "recognizer": _node_cmd("recognizer", *REMAPS)}
+
+
+def _load_frames(bag: Path) -> list[tuple[Image, CameraInfo]]:
+    images, infos = {}, {}
+    for message in BagReader(bag).messages():
+        msg = message.deserialize()
+        stamp = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+        if isinstance(msg, Image):
+            images[stamp] = msg
+        elif isinstance(msg, CameraInfo):
+            infos[stamp] = msg
+    frames = [(images[s], infos[s]) for s in sorted(images) if s in infos]
+    if not frames:
+        raise SystemExit(f"{bag}: no image with a camera_info of the same stamp")
+    return frames
+
+
+def _baseline(frames: list[tuple[Image, CameraInfo]], database: Path) -> list[float]:
+    """Seconds per frame of process_frame on the bag's frames (no ROS)."""
+    times = []
+    with ModelBase.open(database) as base:
+        for image, info in frames[:3]:  # warm-up: first calls allocate and fill caches
+            process_frame(to_gray(image_to_array(image), image.encoding), camera_info_to_intrinsics(info), base)
+        for image, info in frames:
+            grey = to_gray(image_to_array(image), image.encoding)
+            start = time.perf_counter()
+            process_frame(grey, camera_info_to_intrinsics(info), base)
+            times.append(time.perf_counter() - start)
+    return times
+
+
+@dataclass
+class _Run:
+    published: dict[int, float] = field(default_factory=dict)
+    arrived: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def dropped(self) -> int:
+        return len(set(self.published) - set(self.arrived))
+
+    def latencies_ms(self) -> list[float]:
+        return sorted((self.arrived[s] - t) * 1e3 for s, t in self.published.items() if s in self.arrived)
+
+
+class _Replayer:
+    """Publishes frames restamped with the current time and times their detections."""
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node("bench_replayer", context=self.context)
+        self.image_pub = self.node.create_publisher(Image, IMAGE_TOPIC, QoSProfile(depth=10))
+        self.info_pub = self.node.create_publisher(CameraInfo, INFO_TOPIC, QoSProfile(depth=10))
+        self.lookup = self.node.create_client(AddDiagnostics, "/model_base/lookup")
+        self.run = _Run()
+        self._lock = threading.Lock()
+        self.node.create_subscription(String, "/recognizer/detections", self._arrived, QoSProfile(depth=100))
+        self.drops: dict[str, dict[str, int]] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, QoSProfile(depth=100))
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
+        self._thread.start()
+
+    def _arrived(self, msg: String) -> None:
+        now = time.perf_counter()
+        # The stamp is at a fixed place of the JSON: parse only what is needed.
+        import json
+
+        stamp = json.loads(msg.data)["stamp"]
+        with self._lock:
+            self.run.arrived[int(stamp["sec"]) * 10**9 + int(stamp["nanosec"])] = now
+
+    def _diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            counts = {kv.key: int(kv.value) for kv in status.values if kv.key.startswith("dropped.")}
+            with self._lock:
+                self.drops[status.name] = counts
+
+    def drop_counts(self) -> str:
+        """Drop counters the nodes reported on /diagnostics so far, by node and reason."""
+        with self._lock:
+            parts = [f"{node} {reason[8:]}={n}" for node, counts in sorted(self.drops.items())
+                     for reason, n in sorted(counts.items()) if n]
+        return ", ".join(parts) or "none"
+
+    def ready(self) -> bool:
+        n = self.node
+        return (n.count_subscribers(IMAGE_TOPIC) >= 1 and n.count_subscribers(INFO_TOPIC) >= 2
+                and n.count_publishers("/recognizer/detections") >= 1 and n.count_subscribers("/conics") >= 2
+                and n.count_subscribers("/descriptors") >= 1 and n.count_subscribers("/conic_detector/edges") >= 1
+                and self.lookup.service_is_ready())
+
+    def play(self, frames: list[tuple[Image, CameraInfo]], rate_hz: float, count: int, drain_s: float = 3.0) -> _Run:
+        with self._lock:
+            self.run = _Run()
+        period = 1.0 / rate_hz
+        start = time.perf_counter()
+        for k in range(count):
+            image, info = frames[k % len(frames)]
+            now_ns = self.node.get_clock().now().nanoseconds
+            for msg in (image, info):
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now_ns, 10**9)
+            self.info_pub.publish(info)
+            t = time.perf_counter()
+            self.image_pub.publish(image)
+            with self._lock:
+                self.run.published[now_ns] = t
+            delay = start + (k + 1) * period - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        end = time.perf_counter() + drain_s
+        while time.perf_counter() < end and len(self.run.arrived) < len(self.run.published):
+            time.sleep(0.02)
+        with self._lock:
+            return self.run
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _rss_kib(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    return 0
+
+
+def _percentile(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    rank = (len(values) - 1) * q / 100
+    low = int(rank)
+    high = min(low + 1, len(values) - 1)
+    return values[low] + (values[high] - values[low]) * (rank - low)
+
+
+def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, env: dict[str, str]) -> None:
+    procs = {name: subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                    text=True) for name, cmd in _commands(setup, database).items()}
+    replayer = _Replayer()
+    try:
+        end = time.monotonic() + 60
+        while not replayer.ready():
+            if time.monotonic() > end or any(p.poll() is not None for p in procs.values()):
+                raise SystemExit(f"{setup}: the nodes did not come up")
+            time.sleep(0.1)
+        replayer.play(frames, 2.0, 4)  # warm-up: imports, first allocations, discovery of the detections publisher
+        run = replayer.play(frames, args.rate, args.frames)
+        lat = run.latencies_ms()
+        p50, p95 = _percentile(lat, 50), _percentile(lat, 95)
+        print(f"[{setup}] replay at {args.rate:g} Hz, {len(run.published)} images: dropped {run.dropped} "
+              f"({100 * run.dropped / max(1, len(run.published)):.0f} %); latency p50 {p50:.1f} ms, p95 {p95:.1f} ms "
+              f"(targets 15 / 30 ms; {p50 / baseline_ms:.2f}x / {p95 / baseline_ms:.2f}x the baseline "
+              f"{baseline_ms:.1f} ms)")
+        sustained = 0.0
+        for rate in sorted(args.rates):
+            step = replayer.play(frames, rate, args.step_frames)
+            ok = step.dropped == 0
+            print(f"[{setup}]   {rate:5.1f} Hz x {args.step_frames}: dropped {step.dropped}, latency p50 "
+                  f"{_percentile(step.latencies_ms(), 50):.1f} ms" + ("" if ok else "  <- drops"))
+            if not ok:
+                break
+            sustained = rate
+        time.sleep(1.2)  # one more /diagnostics report
+        print(f"[{setup}] drops the nodes counted (cumulative): {replayer.drop_counts()}")
+        print(f"[{setup}] highest rate without drops: {sustained:g} Hz "
+              f"({sustained * baseline_ms / 1e3:.2f}x the baseline's {1e3 / baseline_ms:.1f} frames/s)")
+        rss_rate = sustained or min(args.rates)
+        samples: dict[str, list[int]] = {name: [] for name in procs}
+        stop = threading.Event()
+
+        def sample() -> None:
+            while not stop.wait(1.0):
+                for name, proc in procs.items():
+                    samples[name].append(_rss_kib(proc.pid))
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        replayer.play(frames, rss_rate, max(1, int(args.rss_duration * rss_rate)))
+        stop.set()
+        sampler.join()
+        warm = max(1, len(next(iter(samples.values()))) // 10)
+        for name, values in samples.items():
+            if len(values) <= warm:
+                print(f"[{setup}] rss {name}: too short a replay to sample")
+                continue
+            first, last = values[warm], values[-1]
+            print(f"[{setup}] rss {name}: {first / 1024:.1f} -> {last / 1024:.1f} MiB over {args.rss_duration:g} s "
+                  f"at {rss_rate:g} Hz ({100 * (last - first) / first:+.1f} %; min {min(values[warm:]) / 1024:.1f}, "
+                  f"max {max(values[warm:]) / 1024:.1f} MiB)")
+    finally:
+        replayer.close()
+        for proc in procs.values():
+            proc.send_signal(signal.SIGINT)
+        for name, proc in procs.items():
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            if proc.returncode not in (0, None):
+                print(f"[{setup}] {name} exited {proc.returncode}: {proc.stderr.read()[-500:]}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--bag", type=Path, default=ROOT / "bags" / "labels_still.mcap", help="640x480 bag to replay")
+    parser.add_argument("--rate", type=float, default=30.0, help="replay rate for drops and latency, Hz")
+    parser.add_argument("--frames", type=int, default=60, help="images replayed for drops and latency")
+    parser.add_argument("--rates", type=lambda s: [float(v) for v in s.split(",")], default=[2, 4, 6, 8, 10, 15, 20, 30],
+                        help="rates tried for the highest sustained rate, Hz, comma-separated")
+    parser.add_argument("--step-frames", type=int, default=30, help="images per rate step")
+    parser.add_argument("--rss-duration", type=float, default=10.0, help="seconds of replay for resident memory")
+    parser.add_argument("--setups", default="separate,one", help="separate, one, or both (comma-separated)")
+    args = parser.parse_args(argv)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    os.environ.update(env)
+    frames = _load_frames(args.bag)
+    width, height = frames[0][0].width, frames[0][0].height
+    with tempfile.TemporaryDirectory(prefix="bench-nodes-") as tmp:
+        database = Path(tmp) / "models.sqlite"
+        with ModelBase.open(database, writable=True) as base:
+            base.add_many([load_model_file(ROOT / "bags" / "models" / f"{n}.yaml") for n in MODEL_BASE_15])
+        times = _baseline(frames, database)
+        baseline_ms = statistics.median(times) * 1e3
+        print(f"bag {args.bag.name}: {len(frames)} frames of {width}x{height}; cpus {os.cpu_count()}")
+        print(f"baseline process_frame (same code, no ROS): median {baseline_ms:.1f} ms, "
+              f"p95 {_percentile(sorted(t * 1e3 for t in times), 95):.1f} ms per frame")
+        for setup in args.setups.split(","):
+            _bench_setup(setup.strip(), frames, database, args, baseline_ms, env)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
