@@ -43,7 +43,6 @@ from itertools import combinations
 
 import numpy as np
 
-from .conic import normalise_conic
 from .errors import GeometryError, InputError
 
 __all__ = [
@@ -68,10 +67,10 @@ def conic_pair_invariants(c1: np.ndarray, c2: np.ndarray) -> tuple[float, float]
     :class:`GeometryError` when either conic is degenerate (``|det C|`` below
     :data:`DEGENERACY_RTOL` times ``||C||_F^3`` after conditioning).
     """
-    n1, n2 = _normalised_pair(c1, c2)
-    i1 = float(np.trace(np.linalg.solve(n1, n2)))
-    i2 = float(np.trace(np.linalg.solve(n2, n1)))
-    return i1, i2
+    k1, k2, _ = _conditioned_pair6(c1, c2)
+    n1, n2 = _det_one6(k1), _det_one6(k2)
+    # det N = 1, so N^-1 is the adjugate.
+    return _trace_product6(_adjugate6(n1), n2), _trace_product6(_adjugate6(n2), n1)
 
 
 def symmetric_pair_invariants(c1: np.ndarray, c2: np.ndarray) -> tuple[float, float]:
@@ -157,29 +156,9 @@ def _conditioning_similarity(conics: list[np.ndarray], points: np.ndarray | None
     unchanged, and after ``T`` the linear algebra is well conditioned.
     Returns the identity when there is nothing to measure.
     """
-    centres: list[np.ndarray] = []
-    sizes: list[float] = []
-    for conic in conics:
-        q, d = conic[:2, :2], conic[:2, 2]
-        det_q = float(np.linalg.det(q))
-        if abs(det_q) <= DEGENERACY_RTOL * float(np.sum(q * q)):
-            continue  # parabola-like: no usable centre
-        centre = np.linalg.solve(q, -d)
-        centres.append(centre)
-        sizes.append(abs(float(conic[2, 2] + d @ centre)) / math.sqrt(abs(det_q)))
-    if points is not None:
-        centres.extend(np.asarray(points, dtype=float).reshape(-1, 2))
-    if not centres:
-        return np.eye(3)
-    pts = np.asarray(centres)
-    mean = pts.mean(axis=0)
-    spread2 = float(np.mean(np.sum((pts - mean) ** 2, axis=1)))
-    if sizes:
-        spread2 += float(np.mean(sizes))
-    scale = math.sqrt(spread2)
-    if not (np.isfinite(scale) and scale > 0 and np.all(np.isfinite(mean))):
-        return np.eye(3)
-    return np.array([[1 / scale, 0, -mean[0] / scale], [0, 1 / scale, -mean[1] / scale], [0, 0, 1]])
+    pts = [] if points is None else [tuple(p) for p in np.asarray(points, dtype=float).reshape(-1, 2).tolist()]
+    scale, mx, my = _similarity6([_sym6_of(np.asarray(c, dtype=float)) for c in conics], pts)
+    return np.array([[1 / scale, 0, -mx / scale], [0, 1 / scale, -my / scale], [0, 0, 1]])
 
 
 # --------------------------------------------------------------------------
@@ -230,24 +209,140 @@ def _similarity_inverse(sim: np.ndarray) -> np.ndarray:
 
 
 def _conditioned_pair(c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Both conics (unit norm) mapped by their common conditioning similarity."""
-    u1, u2 = _unit_conic(c1, "first conic"), _unit_conic(c2, "second conic")
-    sim = _conditioning_similarity([u1, u2])
-    k1, k2 = _apply_to_conic(u1, sim), _apply_to_conic(u2, sim)
-    k1, k2 = k1 / np.linalg.norm(k1), k2 / np.linalg.norm(k2)
-    for name, orig, k in (("first", c1, k1), ("second", c2, k2)):
-        det = abs(float(np.linalg.det(k)))
-        if det <= DEGENERACY_RTOL:
+    """Both conics mapped by their common conditioning similarity ``T`` (unit norm), and ``T``."""
+    k1, k2, (scale, mx, my) = _conditioned_pair6(c1, c2)
+    sim = np.array([[1 / scale, 0, -mx / scale], [0, 1 / scale, -my / scale], [0, 0, 1]])
+    return _matrix6(k1), _matrix6(k2), sim
+
+
+# Symmetric 3x3 matrices as 6-tuples (C00, C01, C11, C02, C12, C22) of
+# Python floats: the conic-pair invariants are computed for every pair of
+# conics in every frame, where a dozen tiny numpy calls would cost ten times
+# the arithmetic.
+
+_Sym6 = tuple[float, float, float, float, float, float]
+
+
+def _sym6_of(mat: np.ndarray) -> _Sym6:
+    m = mat.tolist()
+    return (m[0][0], (m[0][1] + m[1][0]) / 2, m[1][1], (m[0][2] + m[2][0]) / 2, (m[1][2] + m[2][1]) / 2, m[2][2])
+
+
+def _checked_sym6(conic: np.ndarray, what: str) -> _Sym6:
+    mat = np.asarray(conic, dtype=float)
+    if mat.shape != (3, 3):
+        raise GeometryError(f"{what}: a conic is a 3x3 matrix, got shape {mat.shape}")
+    if not np.isfinite(mat).all():
+        raise GeometryError(f"{what}: conic matrix has NaN or infinite entries: {mat.tolist()}")
+    q = _sym6_of(mat)
+    if _norm6(q) == 0:
+        raise GeometryError(f"{what}: conic matrix is zero")
+    return q
+
+
+def _norm6(q: _Sym6) -> float:
+    a, b, c, d, e, f = q
+    return math.sqrt(a * a + 2 * b * b + c * c + 2 * d * d + 2 * e * e + f * f)
+
+
+def _det6(q: _Sym6) -> float:
+    a, b, c, d, e, f = q
+    return a * (c * f - e * e) - b * (b * f - e * d) + d * (b * e - c * d)
+
+
+def _adjugate6(q: _Sym6) -> _Sym6:
+    a, b, c, d, e, f = q
+    return (c * f - e * e, d * e - b * f, a * f - d * d, b * e - c * d, b * d - a * e, a * c - b * b)
+
+
+def _trace_product6(p: _Sym6, q: _Sym6) -> float:
+    """``Tr(P Q)`` of two symmetric matrices."""
+    return p[0] * q[0] + p[2] * q[2] + p[5] * q[5] + 2 * (p[1] * q[1] + p[3] * q[3] + p[4] * q[4])
+
+
+def _scaled6(q: _Sym6, k: float) -> _Sym6:
+    return (q[0] * k, q[1] * k, q[2] * k, q[3] * k, q[4] * k, q[5] * k)
+
+
+def _det_one6(q: _Sym6) -> _Sym6:
+    """``q / det(q)^(1/3)`` (the normalisation of §II-A); ``q`` must not be singular."""
+    det = _det6(q)
+    return _scaled6(q, 1.0 / math.copysign(abs(det) ** (1 / 3), det))
+
+
+def _matrix6(q: _Sym6) -> np.ndarray:
+    a, b, c, d, e, f = q
+    return np.array([[a, b, d], [b, c, e], [d, e, f]])
+
+
+def _centre_size6(q: _Sym6) -> tuple[float, float, float] | None:
+    """Centre ``(u, v)`` and ``sqrt(a b)``-like size of a central conic; None for parabola-like ones."""
+    a, b, c, d, e, f = q
+    det_q = a * c - b * b
+    if abs(det_q) <= DEGENERACY_RTOL * (a * a + 2 * b * b + c * c):
+        return None
+    u = (b * e - c * d) / det_q
+    v = (b * d - a * e) / det_q
+    return u, v, abs(f + d * u + e * v) / math.sqrt(abs(det_q))
+
+
+def _similarity6(conics: list[_Sym6], points: list[tuple[float, float]]) -> tuple[float, float, float]:
+    """``(s, mx, my)`` of the conditioning similarity ``x' = (x - m) / s`` (see :func:`_conditioning_similarity`)."""
+    centres = list(points)
+    sizes = []
+    for q in conics:
+        found = _centre_size6(q)
+        if found is not None:
+            centres.append(found[:2])
+            sizes.append(found[2])
+    if not centres:
+        return 1.0, 0.0, 0.0
+    mx = sum(p[0] for p in centres) / len(centres)
+    my = sum(p[1] for p in centres) / len(centres)
+    spread2 = sum((p[0] - mx) ** 2 + (p[1] - my) ** 2 for p in centres) / len(centres)
+    if sizes:
+        spread2 += sum(sizes) / len(sizes)
+    scale = math.sqrt(spread2)
+    if not (math.isfinite(scale) and scale > 0 and math.isfinite(mx) and math.isfinite(my)):
+        return 1.0, 0.0, 0.0
+    return scale, mx, my
+
+
+def _transformed6(q: _Sym6, scale: float, mx: float, my: float) -> _Sym6:
+    """The conic in the coordinates ``x' = (x - m) / s``, i.e. ``T^-T C T^-1`` with ``x = s x' + m``."""
+    a, b, c, d, e, f = q
+    s2 = scale * scale
+    return (
+        a * s2,
+        b * s2,
+        c * s2,
+        scale * (a * mx + b * my + d),
+        scale * (b * mx + c * my + e),
+        a * mx * mx + 2 * b * mx * my + c * my * my + 2 * d * mx + 2 * e * my + f,
+    )
+
+
+def _conditioned_pair6(c1: np.ndarray, c2: np.ndarray) -> tuple[_Sym6, _Sym6, tuple[float, float, float]]:
+    """Both conics after the common conditioning similarity, at unit norm, and ``(s, mx, my)``.
+
+    Raises :class:`GeometryError` when either is degenerate (``|det|`` at
+    unit norm after conditioning at most :data:`DEGENERACY_RTOL`).
+    """
+    q1, q2 = _checked_sym6(c1, "first conic"), _checked_sym6(c2, "second conic")
+    q1, q2 = _scaled6(q1, 1 / _norm6(q1)), _scaled6(q2, 1 / _norm6(q2))
+    sim = _similarity6([q1, q2], [])
+    out = []
+    for name, orig, q in (("first", c1, q1), ("second", c2, q2)):
+        k = _transformed6(q, *sim)
+        k = _scaled6(k, 1 / _norm6(k))
+        det = abs(_det6(k))
+        if not det > DEGENERACY_RTOL:
             raise GeometryError(
                 f"{name} conic is degenerate (|det C| = {det:.3g} at unit norm after conditioning): "
                 f"{np.asarray(orig).tolist()}"
             )
-    return k1, k2, sim
-
-
-def _normalised_pair(c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    k1, k2, _ = _conditioned_pair(c1, c2)
-    return normalise_conic(k1), normalise_conic(k2)
+        out.append(k)
+    return out[0], out[1], sim
 
 
 def _conditioned_points(pts: np.ndarray) -> np.ndarray:
