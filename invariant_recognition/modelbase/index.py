@@ -9,8 +9,9 @@ carries the same information as ``(S1, S2)``: the unordered roots of
 whichever conic comes first.
 
 Cells.  Each entry is stored once, in the cell of its quantised
-``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^(k/2)`` is the smallest
-such size that covers the half-width ``w`` of its tolerance box at
+``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^k`` (``k`` an integer)
+is the smallest such size that covers the half-width ``w`` of its tolerance
+box at
 :attr:`InvariantIndex.reach` standard deviations (``reach * sigma`` in
 ``I``, mapped to ``u``).  Entries of similar tolerance share a grid (a
 "level").  A lookup probes, on every level, the query's cell and those of
@@ -50,8 +51,9 @@ DEFAULT_REACH = 3.0
 #: ``"I"``: rows are ordered ``(I1, I2)``; ``"S"``: rows are ``(S1, S2)``.
 QUERY_KINDS = ("I", "S")
 
-#: Grids per factor of two in cell size (cells of 2^(k/2)): finer steps fit
-#: the cells closer to the tolerance boxes, at the cost of more grids to probe.
+#: Grids per factor of two in cell size (cells of 2^(k/steps)): finer steps
+#: fit the cells closer to the tolerance boxes at the cost of more grids to
+#: probe; 1 measured best on bench_modelbase.
 _STEPS_PER_OCTAVE = 1
 
 #: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
@@ -86,7 +88,7 @@ class IndexStats:
 
 
 class _Level:
-    """One grid of the index: cells of size ``h = 2^(k/2)`` in ``u``.
+    """One grid of the index: cells of size ``h = 2^(k / _STEPS_PER_OCTAVE)`` in ``u``.
 
     ``width``: the widest tolerance box half-width (in ``u``) of any entry
     ever placed here (``<= h``), which bounds how far from a query a
@@ -240,7 +242,7 @@ class InvariantIndex:
         return [Hit(m, label, pair, s if ordered else None, sqrt(d)) for d, m, pair, label, s in found]
 
     def _level_of(self, pair: PairInvariants) -> tuple[int, float]:
-        """Grid number ``k`` (cell size ``2^(k/2)``) and box half-width in ``u`` of ``pair``."""
+        """Grid number ``k`` (see :class:`_Level`) and box half-width in ``u`` of ``pair``."""
         width = 0.0
         for value, sigma in ((pair.i1, pair.sigma1), (pair.i2, pair.sigma2)):
             u = math.asinh(value)
