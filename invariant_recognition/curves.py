@@ -35,6 +35,7 @@ __all__ = [
     "link_edgels",
     "turning_angles",
     "split_at_corners",
+    "split_many_at_corners",
     "line_rms",
     "line_rms_many",
     "is_straight",
@@ -276,6 +277,61 @@ def split_at_corners(points: np.ndarray, closed: bool, params: CurveParams = Cur
         cuts = np.concatenate([[-1], corners, [n]])
         pieces = [np.arange(a + 1, b) for a, b in zip(cuts[:-1], cuts[1:])]
     return [p for p in pieces if len(p)]
+
+
+def split_many_at_corners(
+    points: np.ndarray, offsets: np.ndarray, closed: np.ndarray, params: CurveParams = CurveParams()
+) -> list[list[np.ndarray]]:
+    """:func:`split_at_corners` of many chains at once.
+
+    ``points``: (n, 2) positions of all chains, chain ``i`` being
+    ``points[offsets[i]:offsets[i+1]]``; ``closed``: (k,) bool.  Returns, per
+    chain, its pieces as index arrays into that chain.  The turning angles
+    and corners of all chains are found in one vectorised pass; a run of
+    sharp points that wraps round a closed chain's start counts as two runs.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    off = np.asarray(offsets, dtype=np.int64)
+    k = len(off) - 1
+    lengths = np.diff(off)
+    chain = np.repeat(np.arange(k), lengths)
+    local = np.arange(len(pts)) - off[chain]
+    n_of = lengths[chain]
+    span = params.corner_span
+    is_closed = np.asarray(closed, dtype=bool)[chain]
+    back = np.where(is_closed, (local - span) % np.maximum(n_of, 1), np.clip(local - span, 0, n_of - 1))
+    ahead = np.where(is_closed, (local + span) % np.maximum(n_of, 1), np.clip(local + span, 0, n_of - 1))
+    v1 = pts - pts[off[chain] + back]
+    v2 = pts[off[chain] + ahead] - pts
+    angles = np.abs(np.arctan2(v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0], np.einsum("ij,ij->i", v1, v2)))
+    angles[n_of < 3] = 0.0
+    sharp = angles > math.radians(params.corner_angle_deg)
+    out: list[list[np.ndarray]] = [[np.arange(n)] for n in lengths]
+    if not np.any(sharp):
+        return out
+    # Runs of sharp points (not crossing chain boundaries); the maximum of each is a corner.
+    starts_run = sharp & np.concatenate([[True], ~sharp[:-1] | (chain[1:] != chain[:-1])])
+    run_id = np.cumsum(starts_run) - 1
+    idx = np.nonzero(sharp)[0]
+    order = np.lexsort((angles[idx], run_id[idx]))
+    last = np.concatenate([run_id[idx][order][1:] != run_id[idx][order][:-1], [True]])
+    corners = idx[order][last]
+    by_chain: dict[int, list[int]] = {}
+    for c in corners:
+        by_chain.setdefault(int(chain[c]), []).append(int(local[c]))
+    for c, locs in by_chain.items():
+        n = int(lengths[c])
+        cs = np.sort(np.array(locs))
+        if closed[c]:
+            rel = (cs - cs[0]) % n
+            cuts = np.concatenate([rel, [n]])
+            order_c = (np.arange(n) + cs[0]) % n
+            pieces = [order_c[a + 1 : b] for a, b in zip(cuts[:-1], cuts[1:])]
+        else:
+            cuts = np.concatenate([[-1], cs, [n]])
+            pieces = [np.arange(a + 1, b) for a, b in zip(cuts[:-1], cuts[1:])]
+        out[c] = [p for p in pieces if len(p)]
+    return out
 
 
 def line_rms(points: np.ndarray) -> float:

@@ -30,7 +30,7 @@ import numpy as np
 
 from .camera import Intrinsics
 from .conic import Ellipse, matrix_to_ellipse
-from .curves import CurveChains, CurveParams, line_rms_many, link_edgels, split_at_corners
+from .curves import CurveChains, CurveParams, line_rms_many, link_edgels, split_many_at_corners
 from .edges import EdgeParams, Edgels, detect_edges
 from .errors import CalibrationError, GeometryError, InputError
 from .fitting import ConicFit, FitParams, coefficient_covariances, fit_conic, fit_conics, fit_invariants, is_exact
@@ -209,14 +209,15 @@ def _fit_chains(
     failed = _fit_round([chains.chain(k) for k in whole_k], positions, params, builder)
     general: list[np.ndarray] = []
     pieces_all: list[np.ndarray] = []
-    for j in failed:
-        k = whole_k[j]
-        idx = chains.chain(k)
-        pieces = split_at_corners(edgels.pixels[idx], bool(chains.closed[k]), params.curves)
-        if len(pieces) == 1:
-            general.append(idx[pieces[0]])
-        else:
-            pieces_all += [idx[p] for p in pieces if len(p) >= min_len]
+    failed_idx = [chains.chain(whole_k[j]) for j in failed]
+    if failed_idx:
+        pix, offsets = _concat(failed_idx, edgels.pixels)
+        closed = chains.closed[[whole_k[j] for j in failed]]
+        for idx, pieces in zip(failed_idx, split_many_at_corners(pix, offsets, closed, params.curves)):
+            if len(pieces) == 1:
+                general.append(idx[pieces[0]])
+            else:
+                pieces_all += [idx[p] for p in pieces if len(p) >= min_len]
     pieces_all = [p for p, keep in zip(pieces_all, _curved(pieces_all, positions, params)) if keep]
     failed_pieces = _fit_round(pieces_all, positions, params, builder)
     general += [pieces_all[j] for j in failed_pieces]
@@ -267,13 +268,14 @@ class _Builder:
     def __init__(self, positions: np.ndarray) -> None:
         self.positions = positions
         self.curves: list[np.ndarray] = []
-        self.fits: list[tuple[ConicFit, str, int]] = []
+        # (fit, kind, curve id, ellipse or None)
+        self.fits: list[tuple[ConicFit, str, int, Ellipse | None]] = []
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
 
     def add(self, idx: np.ndarray, fit: ConicFit, kind: str) -> None:
         cid = len(self.curves)
         self.curves.append(idx)
-        self.fits.append((fit, kind, cid))
+        self.fits.append((fit, kind, cid, _ellipse_or_none(fit.matrix)))
         self.edgel_curve[idx] = cid
 
     def merge_duplicates(self, params: FitParams) -> None:
@@ -281,21 +283,17 @@ class _Builder:
         changed = True
         while changed:
             changed = False
-            exact = [i for i, (f, kind, _) in enumerate(self.fits) if kind == "exact"]
-            ells = {i: _ellipse_or_none(self.fits[i][0].matrix) for i in exact}
+            exact = [i for i, (_, kind, _, e) in enumerate(self.fits) if kind == "exact" and e is not None]
             for ai, i in enumerate(exact):
                 for j in exact[ai + 1 :]:
-                    if not _similar(ells[i], ells[j]):
+                    if not _similar(self.fits[i][3], self.fits[j][3]):
                         continue
                     idx = np.concatenate([self.curves[self.fits[i][2]], self.curves[self.fits[j][2]]])
                     fit = _try_fit(self.positions[idx], params)
                     if fit is None or not is_exact(fit, params):
                         continue
-                    cid = len(self.curves)
-                    self.curves.append(idx)
-                    self.edgel_curve[idx] = cid
                     self.fits = [f for n, f in enumerate(self.fits) if n not in (i, j)]
-                    self.fits.append((fit, "exact", cid))
+                    self.add(idx, fit, "exact")
                     changed = True
                     break
                 if changed:
@@ -307,16 +305,16 @@ class _Builder:
         flat = np.concatenate(self.curves).astype(np.int32) if self.curves else np.zeros(0, dtype=np.int32)
         conics: list[FittedConic] = []
         if self.fits:
-            kept = [self.curves[cid] for _, _, cid in self.fits]
+            kept = [self.curves[cid] for _, _, cid, _ in self.fits]
             pts = self.positions[np.concatenate(kept)]
             kept_offsets = np.concatenate([[0], np.cumsum([len(c) for c in kept])])
             covs = coefficient_covariances(
-                np.array([f.matrix for f, _, _ in self.fits]), pts, kept_offsets, np.array([f.rms for f, _, _ in self.fits])
+                np.array([f.matrix for f, *_ in self.fits]), pts, kept_offsets, np.array([f.rms for f, *_ in self.fits])
             )
             conics = [
                 FittedConic(
                     matrix=f.matrix,
-                    ellipse=_ellipse_or_none(f.matrix),
+                    ellipse=ellipse,
                     rms=f.rms,
                     support=f.support,
                     curve_id=cid,
@@ -325,7 +323,7 @@ class _Builder:
                     method=f.method,
                     eigen_ratio=f.eigen_ratio,
                 )
-                for (f, kind, cid), cov in zip(self.fits, covs)
+                for (f, kind, cid, ellipse), cov in zip(self.fits, covs)
             ]
         return ConicDetections(
             conics=conics,

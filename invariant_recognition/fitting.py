@@ -533,7 +533,9 @@ def _theta_hyper(batch: _Batch) -> np.ndarray:
     xe = batch.xbar[:, :, None] * e[None, None, :]
     first = batch.v0 + xe + np.transpose(xe, (0, 2, 1))
     m5 = _pinv5(batch.m)
-    mx = np.einsum("nij,nj->ni", m5[batch.seg], batch.xi)  # rows: M5 xi_a
+    mx = np.empty_like(batch.xi)  # rows: M5 xi_a (sets are contiguous)
+    for k, (start, count) in enumerate(zip(batch.starts, batch.counts)):
+        mx[start : start + count] = batch.xi[start : start + count] @ m5[k]
     quad = np.einsum("ij,ij->i", batch.xi, mx)
     # mean(V0[xi_a] M5 xi_a xi_a^T) = mean(u0 j1 xi^T + u1 j2 xi^T), u = J^T M5 xi.
     u = batch.jac_t(mx)

@@ -17,6 +17,7 @@ from invariant_recognition.curves import (
     link_edgels,
     repair_dropouts,
     split_at_corners,
+    split_many_at_corners,
     thin_edges,
     turning_angles,
 )
@@ -204,3 +205,17 @@ def test_zero_corner_span_is_rejected() -> None:
 def test_negative_straight_rms_is_rejected() -> None:
     with pytest.raises(InputError, match="straight_rms"):
         CurveParams(straight_rms=-0.1)
+
+
+def test_many_chains_split_as_one_at_a_time() -> None:
+    square = np.roll(_square(40), 7, axis=0)
+    t = np.linspace(0, 2 * math.pi, 300, endpoint=False)
+    ellipse = np.column_stack([200 + 60 * np.cos(t), 200 + 30 * np.sin(t)]).round()
+    open_square = _square(30)[:80]
+    chains = [square, ellipse, open_square]
+    closed = np.array([True, True, False])
+    offsets = np.concatenate([[0], np.cumsum([len(c) for c in chains])])
+    many = split_many_at_corners(np.vstack(chains), offsets, closed)
+    for pts, is_closed, pieces in zip(chains, closed, many):
+        single = split_at_corners(pts, bool(is_closed))
+        assert [p.tolist() for p in pieces] == [p.tolist() for p in single]

@@ -21,8 +21,11 @@ from invariant_recognition.fitting import (
     FIT_METHODS,
     FitParams,
     coefficient_covariance,
+    coefficient_covariances,
     fit_conic,
+    fit_conics,
     fit_invariant,
+    fit_invariants,
     fit_matrix,
     geometric_distances,
     is_exact,
@@ -302,3 +305,54 @@ def test_collinear_points_are_rejected_by_the_invariant_fit() -> None:
     pts = np.column_stack([np.arange(10.0), 2 * np.arange(10.0) + 1])
     with pytest.raises(GeometryError, match="collinear"):
         fit_invariant(pts)
+
+
+def _sets(rng: np.random.Generator) -> list[np.ndarray]:
+    return [
+        _arc(TRUTH, 360, 200, 0.3, rng),
+        _arc(Ellipse(100, 80, 20, 12, -0.3), 120, 40, 0.2, rng),
+        _superellipse(50.0, 30.0, 4.0, 150) + np.array([400.0, 300.0]),
+        _arc(Ellipse(500, 100, 40, 39, 1.0), 40, 25, 1.0, rng),  # falls back to an ellipse-only fit
+    ]
+
+
+def test_batched_fits_equal_one_at_a_time() -> None:
+    sets = _sets(np.random.default_rng(20))
+    offsets = np.concatenate([[0], np.cumsum([len(s) for s in sets])])
+    many = fit_conics(np.vstack(sets), offsets)
+    inv = fit_invariants(np.vstack(sets), offsets)
+    assert len(many) == len(inv) == len(sets)
+    assert many.methods.tolist() == ["hyper", "hyper", "hyper", "direct"]
+    for i, pts in enumerate(sets):
+        one = fit_conic(pts)
+        assert many.methods[i] == one.method
+        assert np.allclose(many.matrices[i], one.matrix, rtol=0, atol=1e-12)
+        assert many.rms[i] == pytest.approx(one.rms, rel=1e-9)
+        assert many.eigen_ratio[i] == pytest.approx(one.eigen_ratio, rel=1e-6)
+        assert np.allclose(many.covariance[i], one.covariance, rtol=1e-6, atol=1e-30)
+        assert bool(many.exact()[i]) == is_exact(one)
+        assert np.allclose(inv.matrices[i], fit_invariant(pts).matrix, rtol=0, atol=1e-12)
+    stacked = coefficient_covariances(many.matrices, np.vstack(sets), offsets, many.rms)
+    assert np.allclose(stacked, many.covariance, rtol=1e-9, atol=1e-30)
+
+
+def test_degenerate_set_in_a_batch_fails_alone() -> None:
+    good = _arc(TRUTH, 360, 100, 0.2, np.random.default_rng(21))
+    line = np.column_stack([np.arange(10.0), 3 * np.arange(10.0)])
+    point = np.ones((8, 2))
+    sets = [good, line, point]
+    fits = fit_conics(np.vstack(sets), np.concatenate([[0], np.cumsum([len(s) for s in sets])]))
+    assert fits.valid.tolist() == [True, False, False]
+    assert np.all(np.isnan(fits.matrices[1:])) and np.all(np.isinf(fits.rms[1:]))
+    assert fits.exact().tolist() == [True, False, False]
+    assert np.allclose(fits.matrices[0], fit_conic(good).matrix, atol=1e-12)
+
+
+def test_offsets_not_covering_the_points_are_rejected() -> None:
+    with pytest.raises(InputError, match="offsets must run from 0 to 20"):
+        fit_conics(np.zeros((20, 2)), np.array([0, 10]))
+
+
+def test_too_small_set_in_a_batch_is_rejected() -> None:
+    with pytest.raises(InputError, match="at least 5 points, got 3"):
+        fit_conics(sample_ellipse(TRUTH, 13), np.array([0, 10, 13]))
