@@ -92,6 +92,29 @@ def test_pair_invariants_unchanged_by_homography(seed: int) -> None:
     )
 
 
+def test_small_conics_far_from_the_origin_keep_full_accuracy() -> None:
+    # A 0.5 px circle and a 3 px ellipse 2000 px from the origin: the same
+    # pair moved to the origin (a translation is a homography) must agree.
+    far = [
+        ellipse_to_matrix(Ellipse(2000.0, 1500.0, 0.5, 0.5, 0.0)),
+        ellipse_to_matrix(Ellipse(2004.0, 1499.0, 3.0, 2.0, 0.4)),
+    ]
+    near = [ellipse_to_matrix(Ellipse(0.0, 0.0, 0.5, 0.5, 0.0)), ellipse_to_matrix(Ellipse(4.0, -1.0, 3.0, 2.0, 0.4))]
+    assert conic_pair_invariants(*far) == pytest.approx(conic_pair_invariants(*near), rel=REL)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_pair_invariants_of_a_parabola_and_a_hyperbola_unchanged_by_homography(seed: int) -> None:
+    # Non-central conics take the unconditioned path for the parabola.
+    rng = np.random.default_rng(50 + seed)
+    parabola = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -0.5], [0.0, -0.5, 0.0]]) * rng.uniform(0.5, 2)  # y = x^2
+    hyperbola = np.diag([1.0, -rng.uniform(0.5, 2), -rng.uniform(1, 9)])
+    hom = np.eye(3) + rng.uniform(-0.2, 0.2, (3, 3))
+    plane = conic_pair_invariants(parabola, hyperbola)
+    image = conic_pair_invariants(transform_conic(parabola, hom), transform_conic(hyperbola, hom))
+    assert image == pytest.approx(plane, rel=REL)
+
+
 def test_pair_invariants_ignore_scale_and_sign_of_the_matrices() -> None:
     rng = np.random.default_rng(3)
     c1, c2 = random_ellipse(rng), random_ellipse(rng)
