@@ -14,7 +14,9 @@ target >= 98 %), wrong labels (detections of a label not in the frame;
 target 0), and with calibration the slant error (degrees, median and 95th
 percentile), the relative error of the distance ``r`` of Table IV (median)
 and of the plane origin's position (median), all against the renderer's
-exact pose.  Time per frame (median, p95) is printed with the stages, and
+exact pose; recall is also broken down by slant and by whether every
+true image ellipse of the label has a semi-minor axis of at least 3 px (the
+detector does not fit thinner ellipses as exact conics).  Time per frame (median, p95) is printed with the stages, and
 as a ratio to the conic detector alone (``detect_conics`` on the same
 frame, measured in this process): the cost of describing, recognising,
 verifying and posing relative to finding the conics.
@@ -63,6 +65,8 @@ INTRINSICS = Intrinsics(640, 480, K)
 SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
 SLANT_MAX_DEG = 65.0
 DISTANCE_M = (0.35, 0.7)
+#: Slant bins (name, upper bound in degrees) for the recall breakdown.
+SLANT_BINS = (("0-30 deg", 30.0), ("30-50 deg", 50.0), ("50-65 deg", 90.0))
 
 
 @dataclass
@@ -80,6 +84,8 @@ class PassStats:
     no_pose: int = 0
     seconds: list[float] = field(default_factory=list)
     stages: dict[str, list[float]] = field(default_factory=dict)
+    by_slant: dict[str, list[int]] = field(default_factory=dict)
+    by_axis: dict[str, list[int]] = field(default_factory=dict)
 
     def add(self, truth: FrameTruth, result: FrameResult, calibrated: bool) -> None:
         present = {c.label: c for c in truth.cards}
@@ -101,6 +107,14 @@ class PassStats:
             self.distance_err.append(abs(det.pose.distance - gt.distance) / gt.distance)
             self.position_err.append(float(np.linalg.norm(det.pose.t - gt.t) / np.linalg.norm(gt.t)))
         self.missed.update(label for label in present if label not in seen)
+        for label, card in present.items():
+            slant_bin = next(name for name, top in SLANT_BINS if card.pose.slant_deg <= top)
+            axes = [c.ellipse.b for c in card.conics if c.ellipse is not None]
+            axis_bin = "all b >= 3 px" if axes and min(axes) >= 3.0 else "some b < 3 px"
+            for table, key in ((self.by_slant, slant_bin), (self.by_axis, axis_bin)):
+                counts = table.setdefault(key, [0, 0])
+                counts[0] += int(label in seen)
+                counts[1] += 1
         self.seconds.append(result.timings["total"])
         for stage, value in result.timings.items():
             self.stages.setdefault(stage, []).append(value)
@@ -112,6 +126,10 @@ class PassStats:
         lines.append(f"  wrong labels      {sum(self.wrong.values()):6d}    (target 0) {dict(self.wrong) or ''}")
         if self.missed:
             lines.append(f"  missed by label   {dict(sorted(self.missed.items()))}")
+        for title, table, order in (("recall by slant  ", self.by_slant, [n for n, _ in SLANT_BINS]),
+                                    ("recall by ellipse", self.by_axis, ["all b >= 3 px", "some b < 3 px"])):
+            parts = [f"{k}: {100 * table[k][0] / table[k][1]:.1f} % of {table[k][1]}" for k in order if k in table]
+            lines.append(f"  {title} {'; '.join(parts)}  (b: smallest true semi-minor axis in the image)")
         if self.slant_err:
             lines.append(f"  slant error       median {statistics.median(self.slant_err):.3f} deg, "
                          f"p95 {np.percentile(self.slant_err, 95):.3f} deg  ({len(self.slant_err)} poses)")

@@ -3,6 +3,8 @@
 - :mod:`.hypotheses`: model-base hits to grouped object hypotheses;
 - :mod:`.projective`: plane homographies from one conic-pair correspondence
   (no calibration);
+- :mod:`.focal`: the focal length that makes a hypothesis rigid (for
+  verification without calibration);
 - :mod:`.verification`: back-projected model conics checked against the
   image edges;
 - :mod:`.outlines`: a recognised model's curves in the camera frame;
@@ -10,6 +12,7 @@
   (label, score, conics, pose) out.
 """
 
+from .focal import non_rigidity, rigid_focal
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .outlines import model_outlines
 from .projective import PairHomography, conic_mismatch, pair_homographies
@@ -40,4 +43,6 @@ __all__ = [
     "conic_set_support",
     "conic_distance_px",
     "model_outlines",
+    "rigid_focal",
+    "non_rigidity",
 ]
