@@ -275,6 +275,20 @@ def _find_ellipses(frames) -> dict | None:
     return json.loads(proc.stdout)
 
 
+def _pair_invariants(conics: np.ndarray) -> np.ndarray:
+    """(k, k) ``I[i, j] = Tr(C_i^-1 C_j)`` with every conic at det 1, all pairs at once.
+
+    ``(I[i, j], I[j, i])`` are the pair invariants of
+    :func:`invariant_recognition.invariants.conic_pair_invariants`.
+    """
+    if len(conics) < 2:
+        return np.zeros((len(conics), len(conics)))
+    det = np.linalg.det(conics)
+    unit = conics / np.cbrt(det)[:, None, None]
+    inv = np.linalg.inv(unit)
+    return np.einsum("iab,jba->ij", inv, unit)
+
+
 def run_speed(n_frames: int) -> None:
     import cv2
 
@@ -286,23 +300,23 @@ def run_speed(n_frames: int) -> None:
     for f in frames[:3]:  # warm-up
         detect_conics(f.image, f.truth.intrinsics)
     stages: dict[str, list[float]] = {}
-    baseline, inv_ms, found = [], [], []
+    baseline, inv_ms, found, cpu_ms, base_cpu = [], [], [], [], []
     for f in frames:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cv2.Canny(cv2.GaussianBlur(f.image, (0, 0), 1.0), 20, 50, L2gradient=True)
         baseline.append((time.perf_counter() - t0) * 1e3)
+        base_cpu.append((time.process_time() - c0) * 1e3)
+        c0 = time.process_time()
         det = detect_conics(f.image, f.truth.intrinsics)
+        cpu_ms.append((time.process_time() - c0) * 1e3)
         for k, v in det.timings_ms.items():
             stages.setdefault(k, []).append(v)
         t1 = time.perf_counter()
-        exact = det.exact
-        for i in range(len(exact)):
-            for j in range(i + 1, len(exact)):
-                try:
-                    conic_pair_invariants(exact[i].matrix, exact[j].matrix)
-                except GeometryError:
-                    pass
+        pair = _pair_invariants(np.array([c.matrix for c in det.exact]).reshape(-1, 3, 3))
         inv_ms.append((time.perf_counter() - t1) * 1e3)
+        if len(det.exact) >= 2:  # same numbers as the package's per-pair function
+            ref = conic_pair_invariants(det.exact[0].matrix, det.exact[1].matrix)
+            assert np.allclose(pair[0, 1], ref[0], rtol=1e-9) and np.allclose(pair[1, 0], ref[1], rtol=1e-9)
         found.append(_exact_ellipses(det))
     total = np.array(stages["total"]) + np.array(inv_ms)
     base = float(np.median(baseline))
@@ -314,6 +328,10 @@ def run_speed(n_frames: int) -> None:
           f"{np.percentile(total, 90):.2f} ms")
     print(f"  baseline (GaussianBlur + cv2.Canny, same frames, same process): median {base:.2f} ms; "
           f"ratio total / baseline = {np.median(total) / base:.1f}")
+    print(f"  CPU time (time.process_time, less sensitive to other load on the machine): detect_conics median "
+          f"{np.median(cpu_ms):.2f} ms, baseline {np.median(base_cpu):.2f} ms, ratio "
+          f"{np.median(cpu_ms) / np.median(base_cpu):.1f}; load average now {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} cores")
     ours = score_scenes(frames, found)
     _print_score("detect_conics", ours)
     fe = _find_ellipses(frames)
