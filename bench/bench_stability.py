@@ -35,18 +35,23 @@ point at the centre.  Images are rendered exactly (analytic inside tests at
 any direction are placed to ~1/89 px; a square grid would quantise
 axis-aligned edges to its spacing), then blurred (Gaussian,
 sigma 0.8 px), given Gaussian noise (sigma 2 grey levels) and quantised to
-8 bits.  This renderer is the bench's own: the project renderer
+8 bits.  This renderer is the bench's own because the project renderer
 (``invariant_recognition/render``) draws ellipses and rounded outlines but
-not sharp polygons, and its rasteriser had not landed when this was written.
+no sharp polygons; the conic pattern is also rendered by the project's
+renderer (below).
 
 Features:
 
 - **points** are polygon corners found as intersections of edge lines:
   Otsu threshold -> ``cv2.findContours`` -> ``cv2.approxPolyDP`` for the
-  coarse polygon -> sub-pixel edge points along each side (50 % grey-level
-  crossing of the intensity profile across the edge, bilinear sampling) ->
-  total-least-squares line per side -> corners.  Ellipse centres are not
-  used (the image of a centre is not the centre of the image ellipse).
+  coarse polygon -> sub-pixel edge points along each side (mid-level
+  crossing of the intensity profile across the edge, bicubic sampling --
+  bilinear would bias the crossing by up to 0.05 px with the sub-pixel
+  phase -- re-centred once; points whose profile has less than 70 % of the
+  image contrast, i.e. a neighbouring edge inside it, are dropped) ->
+  total-least-squares line per side -> corners, the whole done twice.
+  Ellipse centres are not used (the image of a centre is not the centre
+  of the image ellipse).
 - **conics** are fitted to sub-pixel edge points taken across the coarse
   ``cv2.fitEllipse`` of each contour, moved outwards by ``sigma^2 kappa / 2``
   (the mid-level contour of a blurred curved edge lies inside it; ``sigma``

@@ -190,10 +190,10 @@ def _unit_conic(conic: np.ndarray, what: str) -> np.ndarray:
         raise GeometryError(f"{what}: a conic is a 3x3 matrix, got shape {mat.shape}")
     if not np.all(np.isfinite(mat)):
         raise GeometryError(f"{what}: conic matrix has NaN or infinite entries: {mat.tolist()}")
+    mat = (mat + mat.T) / 2
     norm = float(np.linalg.norm(mat))
     if norm == 0:
         raise GeometryError(f"{what}: conic matrix is zero")
-    mat = (mat + mat.T) / 2
     return mat / norm
 
 

@@ -96,10 +96,7 @@ def pair_invariants_jacobian(c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray
         (_matrix_gradient(-w1 @ n2 @ w1, n1, k1), _matrix_gradient(w1, n2, k2)),
         (_matrix_gradient(w2, n1, k1), _matrix_gradient(-w2 @ n1 @ w2, n2, k2)),
     ]
-    norm1 = np.linalg.norm(np.asarray(c1, dtype=float))
-    norm2 = np.linalg.norm(np.asarray(c2, dtype=float))
-    scale1 = _conditioned_norm(c1, norm1, sim)
-    scale2 = _conditioned_norm(c2, norm2, sim)
+    scale1, scale2 = _conditioned_norm(c1, sim), _conditioned_norm(c2, sim)
     jac = np.empty((2, 12))
     for row, (g1, g2) in enumerate(grads):
         # k = T^-T (c / ||c||) T^-1 / s  =>  dI/d(c/||c||) = T^-1 G T^-T / s.
@@ -257,9 +254,7 @@ def non_euclidean_distance_jacobian(conic: np.ndarray, x1: np.ndarray, x2: np.nd
     g_p1 = 2 * (c @ p2) / a - 2 * (c @ p1) / b
     g_p2 = 2 * (c @ p1) / a - 2 * (c @ p2) / d
     inv = np.linalg.inv(sim)
-    unit = np.asarray(conic, dtype=float)
-    unit = unit / np.linalg.norm(unit)
-    scale = _conditioned_norm(unit, 1.0, sim)
+    scale = _conditioned_norm(conic, sim)
     jac = np.empty(10)
     jac[:6] = _coefficient_gradient(inv @ g_conic @ inv.T / scale)
     jac[6:8] = g_p1[:2] * sim[0, 0]
@@ -332,11 +327,12 @@ def _coefficient_gradient(grad: np.ndarray) -> np.ndarray:
     return np.array([grad[0, 0], grad[0, 1], grad[1, 1], grad[0, 2], grad[1, 2], grad[2, 2]])
 
 
-def _conditioned_norm(conic: np.ndarray, norm: float, sim: np.ndarray) -> float:
-    """``||T^-T (c / norm) T^-1||_F``: the scale divided out after conditioning."""
+def _conditioned_norm(conic: np.ndarray, sim: np.ndarray) -> float:
+    """``||T^-T C T^-1||_F`` for ``C`` the symmetrised ``conic`` at unit norm: the scale divided out."""
     inv = np.linalg.inv(sim)
-    mat = np.asarray(conic, dtype=float) / norm
+    mat = np.asarray(conic, dtype=float)
     mat = (mat + mat.T) / 2
+    mat = mat / np.linalg.norm(mat)
     return float(np.linalg.norm(inv.T @ mat @ inv))
 
 
