@@ -53,6 +53,11 @@ class DetectorParams:
     ``invariant_fits``: pass curves that are not exact conics on as
     affine-invariant fits (``kind="invariant_fit"``).  ``merge_duplicates``:
     merge exact conics found in several chains of the same curve.
+    ``curvature_correction``: refit exact conics to edgels corrected for the
+    blur's pull toward the centre of curvature (about ``s^2 kappa / 2`` px,
+    which shortens the major axis of a slanted ellipse by tenths of a px),
+    with ``s^2`` = the detector's blur variance + 1/12 (pixel area) +
+    ``optics_blur_sigma^2`` (the camera's own blur, px, if known).
     """
 
     edges: EdgeParams = field(default_factory=EdgeParams)
@@ -62,12 +67,16 @@ class DetectorParams:
     max_pixels: int = 4096 * 4096
     invariant_fits: bool = True
     merge_duplicates: bool = True
+    curvature_correction: bool = True
+    optics_blur_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         if self.min_side < 3:
             raise InputError(f"min_side must be >= 3 px, got {self.min_side}")
         if self.max_pixels < self.min_side**2:
             raise InputError(f"max_pixels must be >= min_side^2, got {self.max_pixels}")
+        if not (self.optics_blur_sigma >= 0 and math.isfinite(self.optics_blur_sigma)):
+            raise InputError(f"optics_blur_sigma must be >= 0 px, got {self.optics_blur_sigma}")
 
 
 @dataclass(frozen=True)
@@ -101,7 +110,9 @@ class ConicDetections:
     """Result of :func:`detect_conics` for one image.
 
     ``conics``: the fitted conics.  ``edgels``: (n, 2) float64 sub-pixel
-    edge positions in undistorted pixels (all edgels of the image).
+    edge positions in undistorted pixels (all edgels of the image; those of
+    exact conics after the curvature correction, see
+    :class:`DetectorParams`).
     ``edgel_curve``: (n,) int32, the curve id of each edgel (-1: on no
     fitted curve; an edgel shared by two merged duplicates: the merged one).  ``curve_offsets``, ``curve_edgels``: curve ``k`` is the ordered
     edgel list ``curve_edgels[curve_offsets[k]:curve_offsets[k + 1]]``
@@ -158,7 +169,9 @@ def detect_conics(
     if intrinsics is not None and intrinsics.has_distortion and len(positions):
         positions = intrinsics.undistort_points(positions)
     t3 = time.perf_counter()
-    builder = _Builder(positions)
+    positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
+    blur_var = edgels.sigma**2 + 1.0 / 12.0 + params.optics_blur_sigma**2 if params.curvature_correction else 0.0
+    builder = _Builder(positions, blur_var)
     _fit_chains(edgels, chains, positions, params, builder)
     if params.merge_duplicates:
         builder.merge_duplicates(params.fit)
@@ -230,15 +243,57 @@ def _fit_chains(
 
 
 def _fit_round(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams, builder: "_Builder") -> list[int]:
-    """Fit all ``curves`` at once; add the exact ones; return the indices of the others."""
+    """Fit all ``curves`` at once; add the exact ones; return the indices of the others.
+
+    Exact conics are refitted to their edgels corrected for the blur's
+    curvature bias (when ``builder.blur_var`` > 0); the corrected positions
+    replace the measured ones in ``positions`` (the builder's copy).
+    """
     if not curves:
         return []
     pts, offsets = _concat(curves, positions)
     fits = fit_conics(pts, offsets, params.fit, covariance=False)
     exact = fits.exact(params.fit)
-    for j in np.nonzero(exact)[0]:
-        builder.add(curves[j], fits[int(j)], "exact")
+    chosen = np.nonzero(exact)[0]
+    if builder.blur_var > 0 and len(chosen):
+        sub = [curves[j] for j in chosen]
+        sub_pts, sub_off = _concat(sub, positions)
+        seg = np.repeat(np.arange(len(sub)), np.diff(sub_off))
+        moved = _undo_curvature_bias(fits.matrices[chosen], sub_pts, seg, builder.blur_var)
+        refits = fit_conics(moved, sub_off, params.fit, covariance=False)
+        still = refits.exact(params.fit)
+        for n, j in enumerate(chosen):
+            if still[n]:
+                positions[sub[n]] = moved[sub_off[n] : sub_off[n + 1]]
+                builder.add(curves[j], refits[n], "exact")
+            else:
+                builder.add(curves[j], fits[int(j)], "exact")
+    else:
+        for j in chosen:
+            builder.add(curves[j], fits[int(j)], "exact")
     return [int(j) for j in np.nonzero(~exact)[0]]
+
+
+def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, seg: np.ndarray, blur_var: float) -> np.ndarray:
+    """Edgels moved away from their centre of curvature by ``blur_var * kappa / 2``.
+
+    Gaussian blur of variance ``s^2`` moves the gradient maximum of a curved
+    step edge toward its centre of curvature by about ``s^2 kappa / 2``
+    (``kappa``: curvature, 1/px; exact to first order in ``s kappa``).
+    ``kappa`` is that of the fitted conic ``mats[seg]`` at each point:
+    ``(F_y^2 F_xx - 2 F_x F_y F_xy + F_x^2 F_yy) / |grad F|^3``.  The shift
+    is capped at 0.5 px (where ``s kappa`` is not small the formula fails).
+    """
+    a, b, c = mats[seg, 0, 0], mats[seg, 0, 1], mats[seg, 1, 1]
+    d, e = mats[seg, 0, 2], mats[seg, 1, 2]
+    x, y = pts[:, 0], pts[:, 1]
+    fx = 2 * (a * x + b * y + d)
+    fy = 2 * (b * x + c * y + e)
+    g = np.hypot(fx, fy)
+    g = np.where(g > 0, g, np.inf)
+    kappa = (fy * fy * 2 * a - 2 * fx * fy * 2 * b + fx * fx * 2 * c) / g**3
+    shift = np.clip(blur_var * kappa / 2, -0.5, 0.5)
+    return pts + (shift / g)[:, None] * np.column_stack([fx, fy])
 
 
 def _concat(curves: list[np.ndarray], positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -265,8 +320,9 @@ def _try_fit(pts: np.ndarray, params: FitParams) -> ConicFit | None:
 class _Builder:
     """Collects curves and conics; assigns curve ids."""
 
-    def __init__(self, positions: np.ndarray) -> None:
+    def __init__(self, positions: np.ndarray, blur_var: float = 0.0) -> None:
         self.positions = positions
+        self.blur_var = blur_var
         self.curves: list[np.ndarray] = []
         # (fit, kind, curve id, ellipse or None)
         self.fits: list[tuple[ConicFit, str, int, Ellipse | None]] = []

@@ -2,11 +2,14 @@
 
 Tolerances: on 640x480 renders (4x supersampling, blur 0.7 px, noise 2
 grey levels) the centre of a detected label ellipse is within 0.1 px of the
-true image conic's centre (measured 0.01-0.03 px).  Its semi-axes are
-within 0.35 px and the true curve within 0.15 px RMS of the detected conic:
-blur moves a curved edge toward its centre of curvature by about
-sigma^2 / 2R, which shortens the major axis of a slanted ellipse (whose
-ends have radius b^2 / a) by 0.1-0.3 px (measured).
+true image conic's centre (measured 0.01-0.03 px).  Blur moves a curved
+edge toward its centre of curvature by about sigma^2 / 2R, which would
+shorten the major axis of a slanted ellipse (whose ends have radius
+b^2 / a) by 0.1-0.3 px; the detector corrects this for its own blur, which
+leaves semi-axes within 0.2 px (measured <= 0.15 px, the worst on a
+b = 6 px ellipse whose ends have a 1.5 px radius, where the first-order
+correction runs out) and the true curve within 0.08 px RMS of the detected
+conic (measured 0.015-0.058 px; the renderer's own 0.7 px blur is the rest).
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ def _shape_error(conic, truth_ellipse) -> float:
     return float(np.sqrt(np.mean(d * d)))
 
 
-def _match(det: ConicDetections, truth_ellipse, tol: float = 0.15):
+def _match(det: ConicDetections, truth_ellipse, tol: float = 0.08):
     """Exact detections within ``tol`` px RMS of a true ellipse."""
     return [c for c in det.exact if _shape_error(c, truth_ellipse) <= tol]
 
@@ -58,7 +61,7 @@ def _check_against_truth(det: ConicDetections, conic_truth, centre_tol: float = 
     assert len(found) == 1, f"expected one detection of {conic_truth.ellipse}, got {len(found)}"
     e, t = found[0].ellipse, conic_truth.ellipse
     assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= centre_tol
-    assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+    assert abs(e.a - t.a) <= 0.2 and abs(e.b - t.b) <= 0.2
 
 
 @pytest.mark.parametrize(("name", "slant"), [("pair_01", 35.0), ("pair_03", 60.0), ("concentric_01", 20.0)])
@@ -71,6 +74,20 @@ def test_label_ellipses_match_the_ground_truth(name: str, slant: float) -> None:
     # Nothing else on the card is a conic: its outline breaks into straight sides.
     assert len(det.exact) == len(truths)
     assert len(det.conics) == len(truths)
+
+
+def test_curvature_correction_removes_the_blur_bias() -> None:
+    frame = _render("pair_02")
+    truths = [ct.ellipse for ct in frame.truth.cards[0].conics]
+    plain = detect_conics(frame.image, PINHOLE, DetectorParams(curvature_correction=False))
+    own = detect_conics(frame.image, PINHOLE)
+    # Told the renderer's blur too, the correction is (nearly) complete.
+    full = detect_conics(frame.image, PINHOLE, DetectorParams(optics_blur_sigma=SETTINGS.blur_sigma_px))
+    for t in truths:
+        err = [min(_shape_error(c, t) for c in det.exact) for det in (plain, own, full)]
+        assert err[0] > 0.08  # uncorrected: the major axis is short by 0.17-0.24 px
+        assert err[1] < 0.6 * err[0]
+        assert err[2] < 0.035
 
 
 def test_thick_ring_gives_two_separate_exact_conics() -> None:
@@ -202,3 +219,8 @@ def test_calibration_of_another_size_is_rejected() -> None:
 def test_bad_detector_params_are_rejected() -> None:
     with pytest.raises(InputError, match="min_side"):
         DetectorParams(min_side=2)
+
+
+def test_negative_optics_blur_is_rejected() -> None:
+    with pytest.raises(InputError, match="optics_blur_sigma"):
+        DetectorParams(optics_blur_sigma=-0.5)
