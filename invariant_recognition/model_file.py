@@ -294,18 +294,23 @@ def _check_matrix(mat: np.ndarray, where: str) -> tuple[np.ndarray, tuple[float,
     """``mat`` as a unit-norm real ellipse, negative inside, and its ``(cx, cy, a, b)`` (or ModelFileError)."""
     if mat.shape != (3, 3):
         raise ModelFileError(f"{where}: must be a 3x3 matrix, got shape {mat.shape}")
-    if not np.all(np.isfinite(mat)):
-        raise ModelFileError(f"{where}: must be finite, got {mat.tolist()}")
-    scale = np.abs(mat).max()
-    if scale == 0 or np.abs(mat - mat.T).max() > 1e-12 * scale:
-        raise ModelFileError(f"{where}: must be a non-zero symmetric matrix, got {mat.tolist()}")
-    mat = (mat + mat.T) / 2
+    rows = mat.tolist()  # plain floats: these few checks are faster without numpy
+    values = [v for row in rows for v in row]
+    if not all(math.isfinite(v) for v in values):
+        raise ModelFileError(f"{where}: must be finite, got {rows}")
+    scale = max(abs(v) for v in values)
+    pairs = ((0, 1), (0, 2), (1, 2))
+    if scale == 0 or max(abs(rows[i][j] - rows[j][i]) for i, j in pairs) > 1e-12 * scale:
+        raise ModelFileError(f"{where}: must be a non-zero symmetric matrix, got {rows}")
+    for i, j in pairs:
+        rows[i][j] = rows[j][i] = (rows[i][j] + rows[j][i]) / 2
+    sym = np.array(rows)
     try:
-        shape, sign = _shape(mat)
+        shape, sign = _shape(sym)
     except GeometryError as exc:
         raise ModelFileError(f"{where}: not a real ellipse ({exc})") from None
-    # Sign convention of ellipse_to_matrix: negative at the centre.
-    return sign * mat / np.linalg.norm(mat), shape
+    # Sign convention of ellipse_to_matrix: negative at the centre; unit Frobenius norm.
+    return sym * (sign / math.sqrt(sum(v * v for row in rows for v in row))), shape
 
 
 def _shape(mat: np.ndarray) -> tuple[tuple[float, float, float, float], float]:

@@ -283,9 +283,9 @@ def _mean_radius(conic: np.ndarray) -> float:
     (``det C = k det Q`` with ``k`` the value at the centre, and
     ``a^2 b^2 = k^2 / det Q``.)
     """
-    c = np.asarray(conic, dtype=float)
-    det_q = c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0]
-    det_c = float(np.linalg.det(c))
+    (a, b, d), (_, c, e), (_, _, f) = np.asarray(conic, dtype=float).tolist()  # symmetric
+    det_q = a * c - b * b
+    det_c = a * (c * f - e * e) - b * (b * f - e * d) + d * (b * e - c * d)
     if not (det_q > 0 and det_c != 0 and math.isfinite(det_c)):
         raise InputError(f"tolerance needs real ellipses, got a conic with det Q = {det_q:g}, det C = {det_c:g}")
     return math.sqrt(abs(det_c)) / det_q**0.75
