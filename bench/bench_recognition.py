@@ -42,7 +42,12 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
-import numpy as np
+# Small-matrix LAPACK calls (3x3 solves, inverses: thousands per frame) are
+# many times slower with OpenBLAS's threads competing for two cores; the
+# pipeline is single-threaded, so is the benchmark (set before numpy loads).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -179,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_recognition: {args.frames} frames, seed {args.seed}, 15 models at {100 * args.tolerance:g} % "
           f"tolerance, 1-3 labels a frame, clutter, blur {SETTINGS.blur_sigma_px} px, noise {SETTINGS.noise_sigma}, "
           f"slant <= {SLANT_MAX_DEG:g} deg, {DISTANCE_M[0]}-{DISTANCE_M[1]} m")
+    print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     print(f"  detect_conics alone: median {1e3 * np.median(detector_s):.1f} ms per frame (the baseline)")
     print(calibrated.report(detector_s))
     print(uncalibrated.report(detector_s))

@@ -6,17 +6,24 @@ conics and two model conics (:mod:`.hypotheses`).  Consistent hits of one
 model become one hypothesis (one object instance, however many of its conic
 pairs were seen), and each hypothesis is verified by back-projection:
 
-1. candidate homographies, model plane to undistorted pixels, from its best
-   conic-pair correspondences: with calibration and a metric model from the
-   pose solver (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
-   rigid, with its alternatives); otherwise projectively, from the pair alone
-   (:func:`.projective.pair_homographies`, up to its four-fold ambiguity);
-2. every model conic is mapped into the image through each candidate and
-   checked against the frame's edgels (:func:`.verification.conic_edge_support`)
-   or, when the caller has no edgels, against the detected conics
-   (:func:`.verification.conic_set_support`);
-3. the hypothesis' score is the mean support of its usable model conics, in
-   [0, 1], for the best candidate.  Below ``min_score`` it is dropped.
+1. projectively: the homographies (model plane to undistorted pixels) that
+   carry the model's conic pair onto the image pair
+   (:func:`.projective.pair_homographies`, up to the pair's four-fold
+   ambiguity) map every model conic into the image, where it is checked
+   against the frame's edgels (:func:`.verification.conic_edge_support`) or,
+   when the caller has no edgels, against the detected conics
+   (:func:`.verification.conic_set_support`).  The score is the mean support
+   of the usable model conics, in [0, 1], for the best homography; below
+   ``min_score`` the hypothesis is dropped here, before any pose is solved;
+2. rigidly, for metric models: with calibration, the pose solver's
+   candidates (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
+   the plausible ones refined) give the homographies ``K [s r1, s r2, t]``,
+   scored the same way; the best is the pose, those scoring within
+   ``alternative_margin`` of it the ``pose_alternatives``.  Without
+   calibration, the same is done at the focal length that makes the
+   hypothesis most rigid (:mod:`.focal`), and no pose is reported.  The
+   rigid score replaces the projective one; below ``min_score`` the
+   hypothesis is dropped.
 
 Verified hypotheses then compete for image conics: ranked by the number of
 supported model conics, then score, then lookup distance, each is accepted
@@ -24,9 +31,11 @@ unless one of its image conics is already explained by an accepted one.
 
 A model with only two conics whose pair matches is projectively determined by
 that pair, so its verification checks that the two image curves really are
-those closed conics (the micrometer of Fig. 5 is not); models with more
-conics are also checked where their other conics should be.  Without edgels a
-two-conic model verifies trivially (its conics are the detected ones).
+those closed conics (the micrometer of Fig. 5 is not) and, rigidly, that a
+camera could see them so; models with more conics are also checked where
+their other conics should be.  Without edgels a two-conic model verifies
+trivially (its conics are the detected ones), and without calibration the
+rigidity check needs the edgels (for the image size).
 """
 
 from __future__ import annotations
