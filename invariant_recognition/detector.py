@@ -29,11 +29,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .conic import Ellipse, matrix_to_ellipse
+from .conic import Ellipse
 from .curves import CurveChains, CurveParams, line_rms_many, link_edgels, split_many_at_corners
 from .edges import EdgeParams, Edgels, detect_edges
 from .errors import CalibrationError, GeometryError, InputError
-from .fitting import ConicFit, FitParams, coefficient_covariances, fit_conic, fit_conics, fit_invariants, is_exact
+from .fitting import ConicFit, ConicFits, FitParams, coefficient_covariances, fit_conic, fit_conics, fit_invariants, is_exact
 
 __all__ = ["DetectorParams", "FittedConic", "ConicDetections", "detect_conics", "KINDS"]
 
@@ -238,8 +238,7 @@ def _fit_chains(
     if params.invariant_fits and general:
         pts, offsets = _concat(general, positions)
         fits = fit_invariants(pts, offsets, covariance=False)
-        for j in np.nonzero(fits.valid)[0]:
-            builder.add(general[j], fits[int(j)], "invariant_fit")
+        builder.add_many(general, fits, np.nonzero(fits.valid)[0], "invariant_fit")
 
 
 def _fit_round(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams, builder: "_Builder") -> list[int]:
@@ -262,15 +261,12 @@ def _fit_round(curves: list[np.ndarray], positions: np.ndarray, params: Detector
         moved = _undo_curvature_bias(fits.matrices[chosen], sub_pts, seg, builder.blur_var)
         refits = fit_conics(moved, sub_off, params.fit, covariance=False)
         still = refits.exact(params.fit)
-        for n, j in enumerate(chosen):
-            if still[n]:
-                positions[sub[n]] = moved[sub_off[n] : sub_off[n + 1]]
-                builder.add(curves[j], refits[n], "exact")
-            else:
-                builder.add(curves[j], fits[int(j)], "exact")
+        for n in np.nonzero(still)[0]:
+            positions[sub[n]] = moved[sub_off[n] : sub_off[n + 1]]
+        builder.add_many(sub, refits, np.nonzero(still)[0], "exact")
+        builder.add_many(curves, fits, chosen[~still], "exact")
     else:
-        for j in chosen:
-            builder.add(curves[j], fits[int(j)], "exact")
+        builder.add_many(curves, fits, chosen, "exact")
     return [int(j) for j in np.nonzero(~exact)[0]]
 
 
@@ -328,23 +324,41 @@ class _Builder:
         self.fits: list[tuple[ConicFit, str, int, Ellipse | None]] = []
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
 
-    def add(self, idx: np.ndarray, fit: ConicFit, kind: str) -> None:
+    def add(self, idx: np.ndarray, fit: ConicFit, kind: str, ellipse: Ellipse | None | bool = False) -> None:
+        """Record a fit of the edgels ``idx``; ``ellipse``: its ellipse if known (False: compute it)."""
         cid = len(self.curves)
         self.curves.append(idx)
-        self.fits.append((fit, kind, cid, _ellipse_or_none(fit.matrix)))
+        if ellipse is False:
+            ellipse = _ellipses(fit.matrix[None])[0]
+        self.fits.append((fit, kind, cid, ellipse))
         self.edgel_curve[idx] = cid
 
+    def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> None:
+        """Record ``fits[j]`` for the edgels ``curves[j]``, ``j`` in ``which``."""
+        ellipses = _ellipses(fits.matrices[which]) if len(which) else []
+        for j, ellipse in zip(which, ellipses):
+            self.add(curves[j], fits[int(j)], kind, ellipse)
+
     def merge_duplicates(self, params: FitParams) -> None:
-        """Merge exact ellipses of the same curve found in different chains."""
+        """Merge exact ellipses of the same curve found in different chains.
+
+        Two exact ellipses within 10 % of their minor axis in centre and axes
+        are refitted together; the union replaces them when it is exact too.
+        Pairs whose union is not exact (a thick ring's two edges) are tried
+        once only.
+        """
+        tried: set[tuple[int, int]] = set()
         changed = True
         while changed:
             changed = False
             exact = [i for i, (_, kind, _, e) in enumerate(self.fits) if kind == "exact" and e is not None]
             for ai, i in enumerate(exact):
                 for j in exact[ai + 1 :]:
-                    if not _similar(self.fits[i][3], self.fits[j][3]):
+                    key = (self.fits[i][2], self.fits[j][2])
+                    if key in tried or not _similar(self.fits[i][3], self.fits[j][3]):
                         continue
-                    idx = np.concatenate([self.curves[self.fits[i][2]], self.curves[self.fits[j][2]]])
+                    tried.add(key)
+                    idx = np.concatenate([self.curves[key[0]], self.curves[key[1]]])
                     fit = _try_fit(self.positions[idx], params)
                     if fit is None or not is_exact(fit, params):
                         continue
@@ -392,11 +406,31 @@ class _Builder:
         )
 
 
-def _ellipse_or_none(matrix: np.ndarray) -> Ellipse | None:
-    try:
-        return matrix_to_ellipse(matrix)
-    except GeometryError:
-        return None
+def _ellipses(mats: np.ndarray) -> list[Ellipse | None]:
+    """Ellipse parameters of a stack of conics (None where not a real ellipse).
+
+    Vectorised form of :func:`.conic.matrix_to_ellipse` (same conventions:
+    ``a >= b``, ``theta`` of the major axis in (-pi/2, pi/2]).
+    """
+    a, b, c = mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1]
+    d, e, f = mats[:, 0, 2], mats[:, 1, 2], mats[:, 2, 2]
+    det = a * c - b * b
+    out: list[Ellipse | None] = [None] * len(mats)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = (b * e - c * d) / det
+        cy = (b * d - a * e) / det
+        k = f + d * cx + e * cy  # value at the centre: offsets u satisfy u^T Q u = -k
+        half_tr, root = (a + c) / 2, np.sqrt(((a - c) / 2) ** 2 + b * b)
+        lam_small, lam_big = half_tr - root, half_tr + root
+        major = np.sqrt(-k / lam_small)
+        minor = np.sqrt(-k / lam_big)
+        # Major axis: eigenvector of the smaller eigenvalue of Q.
+        theta = 0.5 * np.arctan2(2 * b, a - c) + np.pi / 2
+    ok = (det > 0) & np.isfinite(major) & np.isfinite(minor) & (minor > 0)
+    theta = np.where(theta > np.pi / 2, theta - np.pi, theta)
+    for i in np.nonzero(ok)[0]:
+        out[i] = Ellipse(float(cx[i]), float(cy[i]), float(major[i]), float(minor[i]), float(theta[i]))
+    return out
 
 
 def _similar(e1: Ellipse | None, e2: Ellipse | None) -> bool:

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from invariant_recognition.camera import Intrinsics
-from invariant_recognition.conic import sample_ellipse
+from invariant_recognition.conic import matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detector import ConicDetections, DetectorParams, detect_conics
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.fitting import geometric_distances
@@ -142,7 +142,7 @@ def test_gasket_outline_is_an_invariant_fit_and_its_holes_are_exact() -> None:
 
 
 def test_result_fields_are_consistent() -> None:
-    frame = _render("pair_02")
+    frame = _render("gasket_flange", slant=25.0)  # exact conics and invariant fits
     det = detect_conics(frame.image, PINHOLE)
     assert det.image_shape == (480, 640)
     assert set(det.timings_ms) == {"edges", "curves", "undistort", "fits", "total"}
@@ -153,6 +153,12 @@ def test_result_fields_are_consistent() -> None:
         assert np.linalg.norm(c.matrix) == pytest.approx(1.0)
         assert c.covariance.shape == (6, 6) and np.allclose(c.covariance, c.covariance.T)
         assert np.linalg.eigvalsh(c.covariance).min() >= -1e-9 * np.abs(c.covariance).max()
+        if c.ellipse is not None:  # the conic's own ellipse parameters
+            ref = matrix_to_ellipse(c.matrix)
+            assert np.allclose([c.ellipse.cx, c.ellipse.cy, c.ellipse.a, c.ellipse.b],
+                               [ref.cx, ref.cy, ref.a, ref.b], rtol=1e-9)
+            turn = (c.ellipse.theta - ref.theta) % math.pi
+            assert min(turn, math.pi - turn) <= 1e-6 or abs(ref.a - ref.b) < 1e-6 * ref.a
         pts = det.curve_points(c.curve_id)
         assert len(pts) == c.support
         d = geometric_distances(c.matrix, pts)
