@@ -22,10 +22,11 @@ distance uniform in ``--distance`` metres, card fully in a 640x480 image,
    axis meets the plane) and of the range ``|t|``, the wall time per frame,
    and the ratios conic pair / AprilTag.
 
-A diagnostic third row measures the inward bias of the detected edgels on
-curves against the true image conics (offset ``= -beta * curvature``, fitted
-over all frames) and solves again from the detected conics with that bias
-undone: it shows how much of the error is the edge detector's.
+A diagnostic third row measures how far the true image ellipses lie outside
+the detected ones as a function of curvature (offset ``= beta * curvature``,
+least squares over all frames) and solves again from the detected conics
+grown by that amount: it shows how much of the error is a curvature bias of
+the detected conics rather than the pose solver's.
 
 Targets (task brief): median slant error <= 0.5 deg, p95 <= 1.5 deg, median
 distance error <= 1 %.  Run: ``.venv/bin/python bench/bench_pose.py``.
@@ -57,10 +58,17 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from invariant_recognition.camera import Intrinsics  # noqa: E402
-from invariant_recognition.conic import Ellipse, conic_centre, ellipse_to_matrix, matrix_to_ellipse  # noqa: E402
+from invariant_recognition.conic import (  # noqa: E402
+    Ellipse,
+    conic_centre,
+    ellipse_to_matrix,
+    matrix_to_ellipse,
+    sample_ellipse,
+)
 from invariant_recognition.detector import detect_conics  # noqa: E402
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
 from invariant_recognition.pose import PlanePose, pose_from_conic_pair  # noqa: E402
+from invariant_recognition.pose.backprojection import ellipse_distances  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
     Card,
     Placement,
@@ -170,8 +178,8 @@ def main(argv: list[str] | None = None) -> int:
         t2 = time.perf_counter()
         if pair is not None:
             solved.append((pair, truth))
-            for true_conic in frame.truth.cards[0].conics:
-                bias_samples.append(_edgel_offsets(found.edgels, true_conic.image_conic))
+            for detected, true_conic in zip(pair, frame.truth.cards[0].conics):
+                bias_samples.append(_conic_offsets(detected, true_conic.image_conic))
         detect_ms.append((t1 - t0) * 1e3)
         solve_ms.append((t2 - t1) * 1e3)
         conic.ms.append((t2 - t0) * 1e3)
@@ -179,11 +187,11 @@ def main(argv: list[str] | None = None) -> int:
             conic.add(pose, truth)
         tag_images.append(_render_tag(intrinsics, tag_card, tag_texture, view, settings, seed=index))
 
-    # Diagnostic: the edgels' inward bias on curves, fitted as offset = -beta * curvature
-    # against the true image conics, then undone on the detected conics.
+    # Diagnostic: the detected conics' inward bias on curves, fitted as
+    # offset = beta * curvature of the true curve outside them, then undone.
     curvature = np.concatenate([c for c, _ in bias_samples])
     offset = np.concatenate([d for _, d in bias_samples])
-    beta = float(-(curvature @ offset) / (curvature @ curvature))
+    beta = float((curvature @ offset) / (curvature @ curvature))
     debiased = Errors.empty()
     for pair, truth in solved:
         try:
@@ -226,19 +234,13 @@ def _associate(detected, true_conics: list[np.ndarray]) -> list[np.ndarray] | No
     return out
 
 
-def _edgel_offsets(edgels: np.ndarray, conic: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Curvature (1/px) of ``conic`` at the edgels within 1.5 px of it, and their signed distance (px, + outside)."""
-    mat = conic / np.linalg.norm(conic)
-    mat = mat if np.trace(mat[:2, :2]) > 0 else -mat
-    hom = np.column_stack([edgels, np.ones(len(edgels))])
-    grad = 2 * (hom @ mat)[:, :2]
-    norm = np.maximum(np.linalg.norm(grad, axis=1), 1e-300)
-    dist = np.einsum("ij,jk,ik->i", hom, mat, hom) / norm
-    near = np.abs(dist) < 1.5
-    g, hess = grad[near], 2 * mat[:2, :2]
-    # Curvature of the level set of an implicit quadratic: |g^T adj(H) g| / |g|^3.
-    adj = g[:, 0] ** 2 * hess[1, 1] - 2 * g[:, 0] * g[:, 1] * hess[0, 1] + g[:, 1] ** 2 * hess[0, 0]
-    return np.abs(adj) / norm[near] ** 3, dist[near]
+def _conic_offsets(detected: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Curvature (1/px) along the true image ellipse and its signed distance (px, + outside) to the detected one."""
+    e = matrix_to_ellipse(true)
+    s = np.linspace(0.0, 2 * math.pi, 256, endpoint=False)
+    points = sample_ellipse(e, 256)
+    curvature = e.a * e.b / (e.a**2 * np.sin(s) ** 2 + e.b**2 * np.cos(s) ** 2) ** 1.5
+    return curvature, ellipse_distances(matrix_to_ellipse(detected), points)
 
 
 def _grow(conic: np.ndarray, bias_px2: float) -> np.ndarray:

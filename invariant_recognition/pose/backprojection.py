@@ -2,27 +2,35 @@
 
 A pose is scored by mapping points sampled on the model conics (metric plane
 coordinates, metres) into the image with ``K [r1, r2, t]`` and measuring
-their distance to the image conics (pixels); when image edge points are
-given, their distance to the mapped model conics is scored too (the
-verification by back-projection of Forsyth et al. §III/§IV).  Distances are
-first-order geometric (Sampson) distances ``|x^T c x| / |grad|`` in pixels.
+their orthogonal (geometric) distance to the image ellipses, pixels; when
+image edge points are given, their first-order (Sampson) distance
+``x^T c x / |grad|`` to the mapped model conics is scored too (the
+verification by back-projection of Forsyth et al. §III/§IV).  The sample
+residuals are true orthogonal distances because the first-order ones bend
+the cost around thin ellipses (a few pixels wide at high slant) into false
+minima that trap the refinement.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..conic import matrix_to_ellipse, sample_ellipse, transform_conic
+from ..conic import Ellipse, matrix_to_ellipse, sample_ellipse, transform_conic
 
-__all__ = ["BackProjection", "sampson_distances", "score_pose", "refine_pose"]
+__all__ = ["BackProjection", "ellipse_distances", "sampson_distances", "score_pose", "refine_pose"]
 
 #: Points sampled on each model conic for scoring and refinement.
 SAMPLES_PER_CONIC = 64
 #: Edge-point distances are truncated here (pixels) so clutter cannot dominate.
 EDGE_TRUNCATION_PX = 3.0
+# Newton steps for the foot point on an ellipse, at most: from the lower
+# bracket the iteration is monotone and converges in ~10 for axis ratios
+# down to 1/300 (test_pose_backprojection.py checks against a dense search).
+_FOOT_ITERATIONS = 40
 
 
 @dataclass(frozen=True)
@@ -31,12 +39,14 @@ class BackProjection:
 
     ``model_conics``: 3x3 matrices in metric plane coordinates;
     ``image_conics``: 3x3 matrices in pixels (unit Frobenius norm);
+    ``image_ellipses``: the same as :class:`Ellipse` records (pixels);
     ``samples``: per model conic an ``(n, 2)`` array of plane points, metres;
     ``edge_points``: ``(m, 2)`` undistorted image pixels, or ``None``.
     """
 
     model_conics: tuple[np.ndarray, ...]
     image_conics: tuple[np.ndarray, ...]
+    image_ellipses: tuple[Ellipse, ...]
     samples: tuple[np.ndarray, ...]
     edge_points: np.ndarray | None = None
 
@@ -47,11 +57,56 @@ class BackProjection:
         image_conics: Sequence[np.ndarray],
         edge_points: np.ndarray | None = None,
     ) -> "BackProjection":
-        """Sample :data:`SAMPLES_PER_CONIC` points on each (ellipse) model conic."""
+        """Sample :data:`SAMPLES_PER_CONIC` points on each model conic (all must be ellipses)."""
         samples = tuple(sample_ellipse(matrix_to_ellipse(c), SAMPLES_PER_CONIC) for c in model_conics)
         edges = None if edge_points is None else np.asarray(edge_points, dtype=float).reshape(-1, 2)
         images = tuple(np.asarray(c, dtype=float) / np.linalg.norm(c) for c in image_conics)
-        return cls(tuple(np.asarray(c, dtype=float) for c in model_conics), images, samples, edges)
+        ellipses = tuple(matrix_to_ellipse(c) for c in images)
+        return cls(tuple(np.asarray(c, dtype=float) for c in model_conics), images, ellipses, samples, edges)
+
+
+def ellipse_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
+    """Signed orthogonal distance of ``points`` (shape ``(..., 2)``) to ``ellipse``, negative inside.
+
+    In the ellipse's axis frame, with the point folded into the first
+    quadrant as ``(u, v)``, the foot point is ``(a^2 u / (s + a^2 - b^2),
+    b^2 v / s)`` where ``s > 0`` solves ``(a u / (s + a^2 - b^2))^2 + (b v /
+    s)^2 = 1`` (Eberly's formulation).  That function of ``s`` is convex and
+    decreasing, so Newton's method started at the lower bracket ``s =
+    max(b v, a u - a^2 + b^2)`` climbs to the root monotonically; the upper
+    bracket is ``|(a u, b v)|``.
+    Same units as the ellipse.
+    """
+    u, v = _axis_frame(ellipse, np.asarray(points, dtype=float))
+    return _folded_distances(u, v, ellipse.a, ellipse.b)
+
+
+def _axis_frame(ellipse: Ellipse, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``points`` in the ellipse's axis frame, folded into the first quadrant."""
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    x, y = points[..., 0] - ellipse.cx, points[..., 1] - ellipse.cy
+    return np.abs(x * c + y * s), np.abs(y * c - x * s)
+
+
+def _folded_distances(u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
+    """Signed distances of first-quadrant points ``(u, v)`` to axis-aligned ellipses ``(a, b)`` (broadcast)."""
+    u = np.maximum(u, 1e-12 * a)
+    v = np.maximum(v, 1e-12 * b)
+    gap, au, bv = a * a - b * b, a * u, b * v
+    # Each term of the sum is at most 1: s >= b v and s + a^2 - b^2 >= a u.
+    lower, upper = np.maximum(bv, au - gap), np.hypot(au, bv)
+    root = lower.copy()
+    for _ in range(_FOOT_ITERATIONS):
+        p, q = au / (root + gap), bv / root
+        value = p * p + q * q - 1
+        slope = -2 * (p * p / (root + gap) + q * q / root)
+        step = np.clip(root - value / slope, lower, upper)
+        done = np.abs(step - root) <= 1e-13 * root
+        root = step
+        if done.all():
+            break
+    dist = np.hypot(a * a * u / (root + gap) - u, b * b * v / root - v)
+    return np.where((u / a) ** 2 + (v / b) ** 2 < 1, -dist, dist)
 
 
 def sampson_distances(conic: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -144,19 +199,21 @@ def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.n
 
 
 def _residuals(data: BackProjection, K: np.ndarray, rots: np.ndarray, transs: np.ndarray) -> np.ndarray:
-    """Sampson distances (pixels) of the mapped samples, shape ``(poses, samples)``."""
-    out = []
-    for pts, conic in zip(data.samples, data.image_conics):
+    """Orthogonal distances (pixels) of the mapped samples, shape ``(poses, samples)``."""
+    us, vs, axes_a, axes_b, fronts = [], [], [], [], []
+    for pts, ellipse in zip(data.samples, data.image_ellipses):
         # Camera points of every sample under every pose: (m, n, 3).
         cam = np.einsum("mij,nj->mni", rots[:, :, :2], pts) + transs[:, None, :]
         pix = cam @ K.T
         front = cam[..., 2] > 0
         w = np.where(front, pix[..., 2], 1.0)
-        hom = pix / w[..., None]
-        cx = hom @ conic
-        value = np.einsum("mni,mni->mn", cx, hom)
-        grad = 2 * np.hypot(cx[..., 0], cx[..., 1])
-        dist = value / np.maximum(grad, 1e-300)
-        # Points behind the camera cannot be seen: a large, finite penalty.
-        out.append(np.where(front & np.isfinite(dist), dist, 1e6))
-    return np.concatenate(out, axis=1)
+        u, v = _axis_frame(ellipse, pix[..., :2] / w[..., None])
+        us.append(u)
+        vs.append(v)
+        axes_a.append(np.full(u.shape, ellipse.a))
+        axes_b.append(np.full(u.shape, ellipse.b))
+        fronts.append(front)
+    # One Newton iteration for all conics at once.
+    dist = _folded_distances(*(np.concatenate(x, axis=1) for x in (us, vs, axes_a, axes_b)))
+    # Points behind the camera cannot be seen: a large, finite penalty.
+    return np.where(np.concatenate(fronts, axis=1) & np.isfinite(dist), dist, 1e6)

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from test_pose_scenes import MM, K, random_pose
 
-from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, sample_ellipse, transform_conic
 from invariant_recognition.pose import homography_from_pose, rotation_angle
 from invariant_recognition.pose.backprojection import (
     EDGE_TRUNCATION_PX,
     BackProjection,
+    ellipse_distances,
     refine_pose,
     sampson_distances,
     score_pose,
@@ -33,6 +34,36 @@ def test_sampson_distance_of_a_point_off_a_circle() -> None:
     # (12, 0): value 144 - 100 = 44, gradient 2 * 12 = 24: 11 / 6; (0, 8): -36 / 16.
     got = sampson_distances(circle, np.array([[12.0, 0.0], [0.0, -10.0], [0.0, 8.0]]))
     np.testing.assert_allclose(got, [11 / 6, 0.0, -36 / 16], rtol=1e-14)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 0.3, 0.02], ids=["circle", "ellipse", "thin"])
+def test_orthogonal_distance_matches_a_dense_search(ratio: float) -> None:
+    ellipse = Ellipse(3.0, -2.0, 20.0, 20.0 * ratio, 0.7)
+    rng = np.random.default_rng(34)
+    points = np.array([3.0, -2.0]) + rng.normal(0.0, 15.0, (120, 2))
+    dense = sample_ellipse(ellipse, 60_000)
+    nearest = np.min(np.linalg.norm(points[:, None, :] - dense[None, :, :], axis=2), axis=1)
+    got = ellipse_distances(ellipse, points)
+    # No sample is nearer than the foot point; the nearest sample overshoots the
+    # true distance d by at most about spacing^2 (1 / d + max curvature) / 4.
+    spacing = 2 * math.pi * ellipse.a / len(dense)
+    bound = spacing**2 * (1 / np.abs(got) + ellipse.a / ellipse.b**2) / 4
+    assert np.all(np.abs(got) <= nearest + 1e-9)
+    assert np.all(nearest - np.abs(got) <= bound)
+    inside = np.einsum("ij,jk,ik->i", np.column_stack([points, np.ones(120)]), ellipse_to_matrix(ellipse),
+                       np.column_stack([points, np.ones(120)])) < 0
+    assert np.all((got < 0) == inside)
+
+
+def test_orthogonal_distance_at_the_centre_and_on_the_axes() -> None:
+    ellipse = Ellipse(0.0, 0.0, 5.0, 2.0, 0.0)
+    got = ellipse_distances(ellipse, np.array([[0.0, 0.0], [7.0, 0.0], [0.0, -3.0], [1.0, 0.0]]))
+    # Inside on the major axis, near the centre, the nearest point is on the minor axis' end.
+    np.testing.assert_allclose(got[:3], [-2.0, 2.0, 1.0], atol=1e-12)
+    # (1, 0): the foot point is at x = a^2 u / (a^2 - b^2) = 25 / 21 with y = b sqrt(1 - (x/a)^2).
+    foot_x = 25.0 / 21.0
+    foot_y = 2.0 * math.sqrt(1 - (foot_x / 5.0) ** 2)
+    assert got[3] == pytest.approx(-math.hypot(foot_x - 1.0, foot_y), rel=1e-9)
 
 
 def test_truth_scores_zero_and_a_wrong_pose_does_not() -> None:
