@@ -241,7 +241,7 @@ def _subpixel(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel positions, unit normals and magnitudes at edge pixels ``(xs, ys)``.
 
-    ``dx, dy``: int16 gradients in 1/_GRAD_SCALE grey levels per px.  The
+    ``dx, dy``: int16 gradients in 1/_GRAD_SCALE grey levels per px (C-contiguous).  The
     magnitude is sampled (bilinearly) one pixel either side of the edge
     pixel along the gradient direction; the vertex of the parabola through
     the three samples is the sub-pixel position (offset clipped to +-0.5 px).
@@ -251,12 +251,8 @@ def _subpixel(
     m0 = np.hypot(gxe, gye)
     normals = np.column_stack([gxe, gye]) / np.maximum(m0, 1e-12)[:, None]
     centres = np.column_stack([xs, ys]).astype(np.float64)
-    if len(xs):
-        mag = cv2.magnitude(dx.astype(np.float32), dy.astype(np.float32))
-        m_minus = _bilinear(mag, centres - normals)
-        m_plus = _bilinear(mag, centres + normals)
-    else:
-        m_minus = m_plus = np.zeros(0)
+    m_minus = _bilinear_magnitude(dx, dy, centres - normals)
+    m_plus = _bilinear_magnitude(dx, dy, centres + normals)
     denom = m_minus - 2.0 * m0 + m_plus
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom < 0, 0.5 * (m_minus - m_plus) / denom, 0.0)
@@ -264,9 +260,25 @@ def _subpixel(
     return centres + offset[:, None] * normals, normals, m0 / _GRAD_SCALE
 
 
-def _bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Bilinear samples of float32 ``field`` at (n, 2) points ``(x, y)`` (OpenCV remap)."""
-    map_x = points[:, 0].astype(np.float32).reshape(-1, 1)
-    map_y = points[:, 1].astype(np.float32).reshape(-1, 1)
-    out = cv2.remap(field, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.ravel().astype(np.float64)
+def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``hypot(dx, dy)`` at (n, 2) points ``(x, y)``, in float64.
+
+    Done in numpy on the four neighbouring pixels rather than with
+    ``cv2.remap``: OpenCV's float32 result depends (in the last bit) on how
+    its thread pool splits the work, so the same image would give edgels
+    differing by 1e-7 px from one thread to another.
+    """
+    h, w = dx.shape
+    x = np.clip(points[:, 0], 0.0, w - 1.000001)
+    y = np.clip(points[:, 1], 0.0, h - 1.000001)
+    x0 = x.astype(np.intp)
+    y0 = y.astype(np.intp)
+    fx, fy = x - x0, y - y0
+    base = y0 * w + x0
+    flat_x, flat_y = dx.ravel(), dy.ravel()
+    out = np.zeros(len(points))
+    for off, weight in ((0, (1 - fx) * (1 - fy)), (1, fx * (1 - fy)), (w, (1 - fx) * fy), (w + 1, fx * fy)):
+        gx = flat_x.take(base + off).astype(np.float64)
+        gy = flat_y.take(base + off).astype(np.float64)
+        out += weight * np.sqrt(gx * gx + gy * gy)
+    return out

@@ -168,6 +168,21 @@ def test_result_fields_are_consistent() -> None:
                       == c.curve_id)
 
 
+def test_detections_are_bitwise_the_same_from_any_thread() -> None:
+    """Nodes detect in a worker thread; their conics must equal the core's."""
+    import threading
+
+    frame = _render("ring_01", BARREL, t=(0.05, 0.03, 0.45))
+    here = detect_conics(frame.image, BARREL)
+    there: list[ConicDetections] = []
+    worker = threading.Thread(target=lambda: there.append(detect_conics(frame.image, BARREL)))
+    worker.start()
+    worker.join()
+    assert len(here.conics) == len(there[0].conics) >= 2
+    for a, b in zip(here.conics, there[0].conics):
+        assert np.array_equal(a.matrix, b.matrix) and np.array_equal(a.covariance, b.covariance)
+
+
 def test_uint16_and_float_images_give_the_uint8_conics() -> None:
     frame = _render("pair_01")
     ref = detect_conics(frame.image)

@@ -202,3 +202,16 @@ def test_floors_out_of_order_are_rejected() -> None:
 def test_noise_factors_out_of_order_are_rejected() -> None:
     with pytest.raises(InputError, match="low_noise_factor <= high_noise_factor"):
         EdgeParams(low_noise_factor=6.0, high_noise_factor=5.0)
+
+
+def test_edgels_are_bitwise_the_same_from_any_thread() -> None:
+    """Nodes detect in a worker thread; their output must equal the core's."""
+    import threading
+
+    img = draw_filled_ellipses((480, 640), ELLIPSES[:2], noise=2.0, seed=4)
+    here = detect_edges(img).positions
+    there: list[np.ndarray] = []
+    worker = threading.Thread(target=lambda: there.append(detect_edges(img).positions))
+    worker.start()
+    worker.join()
+    assert np.array_equal(here, there[0])
