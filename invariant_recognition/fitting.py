@@ -55,8 +55,15 @@ algebraic distance ``sum Q(x_i)^2`` subject to ``|det Q_2| = 1`` where
 weight 2, so the fit commutes with affine changes of frame.  General curves
 (not exact conics) are represented by this fit.
 
+Batches: :func:`fit_conics`, :func:`fit_invariants` and
+:func:`coefficient_covariances` fit all curves of a frame in one vectorised
+pass (per-set sums via ``np.add.reduceat`` over moments ``x^p y^q``, stacked
+6x6 eigen-solvers); :func:`fit_conic` and friends are the one-set case of
+the same code, so both give the same numbers.
+
 Points are ``(x, y)`` pixels; conics are 3x3 symmetric matrices (see
-:mod:`.conic`) returned at unit Frobenius norm.
+:mod:`.conic`) returned at unit Frobenius norm, with the sign that makes
+the quadratic part's trace non-negative (negative inside an ellipse).
 """
 
 from __future__ import annotations
