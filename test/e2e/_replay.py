@@ -40,9 +40,19 @@ IMAGE_TOPIC = "/camera/image_raw"
 INFO_TOPIC = "/camera/camera_info"
 #: Remaps of every node's inputs onto the bags' topics.
 REMAPS = ["-r", f"image:={IMAGE_TOPIC}", "-r", f"camera_info:={INFO_TOPIC}"]
-#: Queues long enough that a short bag replayed on two cores drops nothing.
-NO_DROPS = ["-p", "queue_size:=64"]
+#: Inputs every node subscribes to (resolved names).
+INPUTS = (IMAGE_TOPIC, INFO_TOPIC, "/conics", "/descriptors", "/conic_detector/edges")
+#: Queues long enough that a short bag replayed on two cores drops nothing, and
+#: reliable inputs (QoS overrides of the sensor-data default): a best-effort
+#: camera_info lost under load would drop its image, and the test compares every frame.
+NO_DROPS = ["-p", "queue_size:=64"] + [
+    arg for topic in INPUTS for arg in ("-p", f"qos_overrides.{topic}.subscription.reliability:=reliable",
+                                        "-p", f"qos_overrides.{topic}.subscription.depth:=64")]
 STARTUP_TIMEOUT_S = 60.0
+#: One BLAS thread in every process: OpenBLAS' threaded reductions round differently
+#: from run to run (a concentric-circle pose moved by ~2e-6 between two runs of
+#: ``process``), and the two paths are compared to 1e-9.
+DETERMINISTIC = {"OPENBLAS_NUM_THREADS": "1"}
 
 
 @dataclass
@@ -141,12 +151,14 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
            rate: float = 0.5, stop_signal: int = signal.SIGINT) -> Replay:
     """Replay ``bag`` into the nodes and record their detections (see the module docstring)."""
     out = tmp / "recorded.mcap"
+    env = dict(env, **DETERMINISTIC)
     commands = node_commands(database, one_process)
     commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out))
     procs = {name: subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     text=True) for name, cmd in commands.items()}
     probe = _Probe()
     expected = image_count(bag)
+    failure: AssertionError | None = None
     try:
         _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for-subscribers", "1",
@@ -155,6 +167,8 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
         assert player.returncode == 0, player.stderr
         _wait(lambda: probe.count >= expected, f"{expected} detections messages", 60.0, procs)
         time.sleep(0.5)  # let the recorder write the last ones
+    except AssertionError as exc:
+        failure = exc
     finally:
         probe.close()
         codes, logs = {}, {}
@@ -169,6 +183,9 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
                 proc.kill()
                 _, err = proc.communicate()
             codes[name], logs[name] = proc.returncode, err
+    if failure is not None:
+        tails = "\n".join(f"--- {name} (exit {codes[name]}):\n{logs[name][-1500:]}" for name in logs)
+        raise AssertionError(f"{failure}\n{tails}")
     return Replay(*_read(out), codes, logs)
 
 
@@ -184,11 +201,11 @@ def _read(path: Path) -> tuple[dict[int, dict[str, Any]], dict[int, Any]]:
     return detections, poses
 
 
-def process_offline(bag: Path, database: Path, tmp: Path) -> dict[int, dict[str, Any]]:
+def process_offline(bag: Path, database: Path, tmp: Path, env: dict[str, str]) -> dict[int, dict[str, Any]]:
     """Detections by stamp from ``invariant-recognition process --db database bag``."""
     out = tmp / "processed.mcap"
     done = subprocess.run(_cli("process", "--db", str(database), str(bag), "--out", str(out)),
-                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+                          env=dict(env, **DETERMINISTIC), cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return {stamp_of(obj): obj for obj in
             (parse_detections(m.deserialize()) for m in BagReader(out).messages(["/detections"]))}

@@ -32,7 +32,8 @@ from invariant_recognition.render.ground_truth import frames_from_document
 #: still bag is noisier (noise sigma 2, blur 0.8 px, clutter) and its labels smaller
 #: (worst seen there: 1.2 % and 4.1°; on the orbit bag 0.18 % and 0.16°).
 TOLERANCES = {"labels_orbit": (0.005, 1.0), "labels_still": (0.02, 6.0)}
-#: Poses of the two paths agree to this, metres (the same float64 code on the same input).
+#: Poses of the two paths agree to this, metres and quaternion units (the same float64
+#: code on the same input, one BLAS thread: see ``_replay.DETERMINISTIC``).
 SAME_POSE_M = 1e-9
 
 
@@ -90,7 +91,7 @@ def test_orbit_bag_through_separate_processes_matches_ground_truth_and_process(r
         assert poses.header.frame_id == obj["frame_id"]
         assert [[p.position.x, p.position.y, p.position.z] for p in poses.poses] == \
             [d["pose"]["position"] for d in obj["detections"]]
-    _same_detections(result.detections, process_offline(bag, database, tmp_path))
+    _same_detections(result.detections, process_offline(bag, database, tmp_path, ros_env))
 
 
 def test_still_bag_through_the_one_process_pipeline_matches_process(ros_env, database, tmp_path) -> None:
@@ -107,4 +108,4 @@ def test_still_bag_through_the_one_process_pipeline_matches_process(ros_env, dat
             _check_pose(d, cards[d["label"]], bag)
             reported += 1
     assert reported > 0
-    _same_detections(result.detections, process_offline(bag, database, tmp_path))
+    _same_detections(result.detections, process_offline(bag, database, tmp_path, ros_env))

@@ -113,6 +113,7 @@ def test_detections_match_the_core_and_the_ground_truth(chain: Rig, database: Pa
             assert [tuple(d["conics"]) for d in answer["detections"]] == [d.conics for d in expected]
             for d, e in zip(answer["detections"], expected):
                 np.testing.assert_allclose(d["pose"]["position"], e.pose.t, atol=1e-9)
+                np.testing.assert_allclose(d["pose"]["orientation"], e.pose.quaternion, atol=1e-9)
             assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
             truth = {c.label: c for c in shot.truth.cards}
             for d, p in zip(answer["detections"], pose_array.poses):
