@@ -74,16 +74,26 @@ def match_from_hit(
     model_pair: tuple[int, int],
     swapped: bool | None,
     distance: float,
+    other_distance: float | None = None,
 ) -> list[Match]:
     """The match(es) a model-base hit stands for.
 
     ``swapped`` False: the image pair's first conic is the model pair's
     first; True: the reverse; None (an order-free lookup): both assignments.
+    ``other_distance``: the lookup distance of the other assignment, when
+    it is also within reach (a model pair whose two invariants are close,
+    so the order is ambiguous): both matches are returned, each with its
+    distance.
     """
     i, j = image_pair
     a, b = model_pair
-    orders = [(a, b)] if swapped is False else [(b, a)] if swapped is True else [(a, b), (b, a)]
-    return [Match(model_id, label, (i, j), order, float(distance), invariants) for order in orders]
+    if swapped is None:
+        return [Match(model_id, label, (i, j), order, float(distance), invariants) for order in ((a, b), (b, a))]
+    best, other = ((b, a), (a, b)) if swapped else ((a, b), (b, a))
+    out = [Match(model_id, label, (i, j), best, float(distance), invariants)]
+    if other_distance is not None:
+        out.append(Match(model_id, label, (i, j), other, float(other_distance), invariants))
+    return out
 
 
 def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:

@@ -14,7 +14,8 @@ pairs were seen), and each hypothesis is verified by back-projection:
    when the caller has no edgels, against the detected conics
    (:func:`.verification.conic_set_support`).  The score is the mean support
    of the usable model conics, in [0, 1], for the best homography; below
-   ``min_score`` the hypothesis is dropped here, before any pose is solved;
+   ``min_score`` (``projective_min_score`` when a rigid stage follows) the
+   hypothesis is dropped here, before any pose is solved;
 2. rigidly, for metric models: with calibration, the pose solver's
    candidates (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
    the plausible ones refined) give the homographies ``K [s r1, s r2, t]``,
@@ -102,6 +103,8 @@ class RecognitionParams:
     matches propose projective homographies (the rigid pose comes from the
     best one).  ``max_hypotheses``: at most this many
     hypotheses are verified per frame (best lookup distance first).
+    ``projective_min_score``: before a rigid stage, hypotheses whose
+    projective score is below this are dropped without solving a pose.
     ``refine_pose``: polish the plausible pose candidates by least squares
     on the back-projection residuals (needed with fitted, noisy conics).
     ``self_calibrate``: without calibration, verify metric models through
@@ -114,6 +117,7 @@ class RecognitionParams:
 
     max_distance: float = 3.0
     min_score: float = 0.75
+    projective_min_score: float = 0.4
     supported_fraction: float = 0.5
     alternative_margin: float = 0.05
     pairs_per_hypothesis: int = 2
@@ -126,7 +130,7 @@ class RecognitionParams:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_distance) and self.max_distance > 0):
             raise InputError(f"max_distance must be positive (tolerance units), got {self.max_distance!r}")
-        for name in ("min_score", "supported_fraction", "alternative_margin"):
+        for name in ("min_score", "projective_min_score", "supported_fraction", "alternative_margin"):
             value = getattr(self, name)
             if not (0 <= value <= 1):
                 raise InputError(f"{name} must be a fraction in [0, 1], got {value!r}")
@@ -224,23 +228,44 @@ def recognize_descriptors(
     if not rows:
         return []
     hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance)
+    models: dict[int, Model] = {}
+
+    def model_of(model_id: int) -> Model:
+        if model_id not in models:
+            models[model_id] = model_base.get(model_id)
+        return models[model_id]
+
     matches: list[Match] = []
     for pair, row, row_hits in zip(pairs, rows, hits):
         for hit in row_hits:
+            other = _other_assignment_distance(model_of(hit.model_id), hit, row, params.max_distance)
             matches.extend(
                 match_from_hit(pair, (float(row[0]), float(row[1])), hit.model_id, hit.label,
-                               hit.pair, hit.swapped, hit.distance)
+                               hit.pair, hit.swapped, hit.distance, other)
             )
     hypotheses = group_matches(matches)[: params.max_hypotheses]
-    models: dict[int, Model] = {}
     verified = []
     for hyp in hypotheses:
-        if hyp.model_id not in models:
-            models[hyp.model_id] = model_base.get(hyp.model_id)
-        result = _verify(hyp, models[hyp.model_id], mats, intrinsics, edgels, params)
+        result = _verify(hyp, model_of(hyp.model_id), mats, intrinsics, edgels, params)
         if result is not None and result.score >= params.min_score:
             verified.append(result)
     return [_to_detection(v) for v in _resolve_conflicts(verified)]
+
+
+def _other_assignment_distance(model: Model, hit: Hit, row: Sequence[float], limit: float) -> float | None:
+    """Lookup distance of the assignment of ``row`` to the model pair that the hit did not choose.
+
+    Same measure as the index (tolerance units); None when it is beyond
+    ``limit`` or the hit is order-free.
+    """
+    if hit.swapped is None:
+        return None
+    entry = next((p for p in model.pairs if (p.i, p.j) == tuple(hit.pair)), None)
+    if entry is None:
+        return None
+    q1, q2 = (float(row[0]), float(row[1])) if hit.swapped else (float(row[1]), float(row[0]))
+    distance = math.hypot((q1 - entry.i1) / entry.sigma1, (q2 - entry.i2) / entry.sigma2)
+    return distance if distance <= limit else None
 
 
 def _verify(
@@ -253,8 +278,12 @@ def _verify(
 ) -> _Verified | None:
     """Verify ``hyp``: projectively first (cheap), then with the rigid pose candidates.
 
-    A hypothesis whose best projective candidate scores below ``min_score``
-    is dropped before any pose is computed.  With calibration and a metric
+    When a rigid stage follows (a metric model, with calibration or
+    self-calibration), a hypothesis whose best projective candidate scores
+    below ``projective_min_score`` is dropped before any pose is computed
+    (the projective homography of a nearly degenerate pair, e.g. two
+    similar ellipses, can be poor where the rigid pose is good, so this
+    gate is lower than ``min_score``).  With calibration and a metric
     model the pose candidates are scored too and decide the result; when
     the pose solver finds none, the projective result stands without pose.
     Returns None when no candidate homography exists.
@@ -263,13 +292,16 @@ def _verify(
     if not projective:
         return None
     scored = projective
-    if projective[0][0] >= params.min_score and model.is_metric:
+    rigid_stage = model.is_metric and (intrinsics is not None or (params.self_calibrate and edgels is not None))
+    if rigid_stage:
+        if projective[0][0] < params.projective_min_score:
+            return None
         if intrinsics is not None:
             rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
                                intrinsics, edgels, params)
             if rigid:
                 scored = rigid
-        elif params.self_calibrate and edgels is not None:
+        else:
             scored = _self_calibrated(hyp, model, conics, edgels, params)
             if not scored:
                 return None

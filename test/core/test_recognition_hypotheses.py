@@ -47,3 +47,11 @@ def test_hit_orders() -> None:
     assert match_from_hit((4, 7), (1.0, 2.0), 1, "x", (0, 1), True, 0.3)[0].model_pair == (1, 0)
     both = match_from_hit((4, 7), (1.0, 2.0), 1, "x", (0, 1), None, 0.3)
     assert [m.model_pair for m in both] == [(0, 1), (1, 0)]
+
+
+def test_ambiguous_order_gives_both_assignments() -> None:
+    # A model pair with nearly equal invariants: the other order is in reach too.
+    both = match_from_hit((4, 7), (3.0, 3.01), 1, "x", (0, 1), False, 0.2, other_distance=0.4)
+    assert [(m.model_pair, m.distance) for m in both] == [((0, 1), 0.2), ((1, 0), 0.4)]
+    # The two assignments conflict, so they stay two hypotheses for verification to decide.
+    assert len(group_matches(both)) == 2
