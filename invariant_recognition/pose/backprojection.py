@@ -90,6 +90,13 @@ def _axis_frame(ellipse: Ellipse, points: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _folded_distances(u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
     """Signed distances of first-quadrant points ``(u, v)`` to axis-aligned ellipses ``(a, b)`` (broadcast)."""
+    return _foot_points(u, v, a, b)[0]
+
+
+def _foot_points(
+    u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Signed distance and foot point ``(x, y)`` of first-quadrant points on axis-aligned ellipses."""
     u = np.maximum(u, 1e-12 * a)
     v = np.maximum(v, 1e-12 * b)
     gap, au, bv = a * a - b * b, a * u, b * v
@@ -105,8 +112,9 @@ def _folded_distances(u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np
         root = step
         if done.all():
             break
-    dist = np.hypot(a * a * u / (root + gap) - u, b * b * v / root - v)
-    return np.where((u / a) ** 2 + (v / b) ** 2 < 1, -dist, dist)
+    x, y = a * a * u / (root + gap), b * b * v / root
+    dist = np.hypot(x - u, y - v)
+    return np.where((u / a) ** 2 + (v / b) ** 2 < 1, -dist, dist), x, y
 
 
 def sampson_distances(conic: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -141,21 +149,17 @@ def refine_pose(
     """Levenberg-Marquardt on the six pose parameters, minimising the sample residuals.
 
     The rotation is updated multiplicatively (``R <- exp([w]x) R``), the
-    translation additively (metres); the Jacobian is by central differences,
-    all twelve perturbed poses evaluated in one batch.  Returns the refined
-    ``(R, t)``; never worse than the start.
+    translation additively (metres).  The Jacobian is analytic: the
+    derivative of an orthogonal distance with respect to the image point is
+    the ellipse's outward unit normal at the foot point, chained with the
+    pinhole projection.  Returns the refined ``(R, t)``; never worse than
+    the start.
     """
     rot, trans = np.array(R, dtype=float), np.array(t, dtype=float)
-    res = _residuals(data, K, rot[None], trans[None])[0]
+    res, jac = _residuals_and_jacobian(data, K, rot, trans)
     cost = float(res @ res)
     damping = 1e-3
-    depth = max(abs(trans[2]), 1e-6)
-    steps = np.array([1e-6] * 3 + [1e-6 * depth] * 3)
-    deltas = np.vstack([np.diag(steps), -np.diag(steps)])
     for _ in range(iterations):
-        rots, transs = _apply(rot, trans, deltas)
-        both = _residuals(data, K, rots, transs)
-        jac = ((both[:6] - both[6:]) / (2 * steps[:, None])).T
         normal = jac.T @ jac
         grad = jac.T @ res
         improved = False
@@ -166,11 +170,11 @@ def refine_pose(
             except np.linalg.LinAlgError:
                 break
             cand_r, cand_t = _apply(rot, trans, delta[None])
-            cand_res = _residuals(data, K, cand_r, cand_t)[0]
+            cand_res, cand_jac = _residuals_and_jacobian(data, K, cand_r[0], cand_t[0])
             cand_cost = float(cand_res @ cand_res)
             if cand_cost < cost:
-                small = cost - cand_cost < 1e-14 * cost
-                rot, trans, res, cost = cand_r[0], cand_t[0], cand_res, cand_cost
+                small = cost - cand_cost < 1e-12 * cost
+                rot, trans, res, jac, cost = cand_r[0], cand_t[0], cand_res, cand_jac, cand_cost
                 damping = max(damping / 10, 1e-12)
                 improved = not small
                 break
@@ -178,6 +182,40 @@ def refine_pose(
         if not improved or np.abs(delta[:3]).max() < 1e-13:
             break
     return rot, trans
+
+
+def _residuals_and_jacobian(
+    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Orthogonal distances (pixels) of the mapped samples and their ``(n, 6)`` Jacobian.
+
+    Columns: rotation increment ``w`` (radians, ``R <- exp([w]x) R``), then
+    translation (metres).  With ``a = R X`` and ``g = n^T d(uv)/dP`` for the
+    foot-point normal ``n``, the rows are ``(a x g, g)``.
+    """
+    res, jac = [], []
+    for pts, e in zip(data.samples, data.image_ellipses):
+        arm = pts @ R[:, :2].T  # R X, camera frame, metres
+        cam = arm + t
+        depth = cam[:, 2]
+        front = depth > 0
+        safe = np.where(front, depth, 1.0)
+        uv = (cam @ K.T)[:, :2] / safe[:, None]
+        c, s = math.cos(e.theta), math.sin(e.theta)
+        lx, ly = (uv[:, 0] - e.cx) * c + (uv[:, 1] - e.cy) * s, (uv[:, 1] - e.cy) * c - (uv[:, 0] - e.cx) * s
+        dist, fx, fy = _foot_points(np.abs(lx), np.abs(ly), e.a, e.b)
+        # Outward normal at the foot point, unfolded and rotated back to the image.
+        nx, ny = np.copysign(fx / e.a**2, lx), np.copysign(fy / e.b**2, ly)
+        norm = np.hypot(nx, ny)
+        nx, ny = nx / norm, ny / norm
+        normal = np.column_stack([nx * c - ny * s, nx * s + ny * c])
+        # d(uv)/dP = (K[:2] - uv e_z^T) / z, so g = n^T d(uv)/dP.
+        g = (normal @ K[:2]) / safe[:, None]
+        g[:, 2] -= np.einsum("ij,ij->i", normal, uv) / safe
+        rows = np.column_stack([np.cross(arm, g), g])
+        res.append(np.where(front & np.isfinite(dist), dist, 1e6))
+        jac.append(np.where(front[:, None], rows, 0.0))
+    return np.concatenate(res), np.vstack(jac)
 
 
 def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -91,6 +91,35 @@ def test_refinement_converges_to_the_truth_from_a_nearby_pose() -> None:
     assert np.linalg.norm(got_t - trans) / np.linalg.norm(trans) < 1e-8
 
 
+def test_analytic_jacobian_matches_central_differences() -> None:
+    from invariant_recognition.pose.backprojection import _residuals_and_jacobian
+
+    rot, trans, image = _scene(35)
+    data = BackProjection.build(MODEL_M, image)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.02), -math.sin(0.02)], [0.0, math.sin(0.02), math.cos(0.02)]])
+    start_r, start_t = tilt @ rot, trans + np.array([0.003, 0.0, 0.01])  # off the curves: non-zero residuals
+    res, jac = _residuals_and_jacobian(data, K, start_r, start_t)
+    step = 1e-7
+    numeric = np.empty_like(jac)
+    for j in range(6):
+        delta = np.zeros(6)
+        delta[j] = step
+        # R <- exp([w]x) R for the first three, t <- t + dt for the last three.
+        cols = []
+        for sign in (1.0, -1.0):
+            w = sign * delta[:3]
+            angle = np.linalg.norm(w)
+            if angle > 0:
+                k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / angle
+                turn = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+            else:
+                turn = np.eye(3)
+            cols.append(_residuals_and_jacobian(data, K, turn @ start_r, start_t + sign * delta[3:])[0])
+        numeric[:, j] = (cols[0] - cols[1]) / (2 * step)
+    assert np.abs(res).max() > 0.1
+    np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(numeric).max())
+
+
 def test_refinement_never_makes_the_score_worse() -> None:
     rot, trans, image = _scene(33)
     data = BackProjection.build(MODEL_M, image)
