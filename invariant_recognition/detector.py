@@ -175,6 +175,7 @@ def detect_conics(
     _fit_chains(edgels, chains, positions, params, builder)
     if params.merge_duplicates:
         builder.merge_duplicates(params.fit)
+    conics = builder.conics()
     t4 = time.perf_counter()
     timings = {
         "edges": (t1 - t0) * 1e3,
@@ -183,7 +184,7 @@ def detect_conics(
         "fits": (t4 - t3) * 1e3,
         "total": (t4 - t0) * 1e3,
     }
-    return builder.result(shape, timings)
+    return builder.result(conics, shape, timings)
 
 
 def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:
@@ -369,10 +370,8 @@ class _Builder:
                 if changed:
                     break
 
-    def result(self, shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
-        lengths = np.array([len(c) for c in self.curves], dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-        flat = np.concatenate(self.curves).astype(np.int32) if self.curves else np.zeros(0, dtype=np.int32)
+    def conics(self) -> list[FittedConic]:
+        """The recorded fits as :class:`FittedConic`, with their covariances (one batched call)."""
         conics: list[FittedConic] = []
         if self.fits:
             kept = [self.curves[cid] for _, _, cid, _ in self.fits]
@@ -395,6 +394,12 @@ class _Builder:
                 )
                 for (f, kind, cid, ellipse), cov in zip(self.fits, covs)
             ]
+        return conics
+
+    def result(self, conics: list[FittedConic], shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
+        lengths = np.array([len(c) for c in self.curves], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        flat = np.concatenate(self.curves).astype(np.int32) if self.curves else np.zeros(0, dtype=np.int32)
         return ConicDetections(
             conics=conics,
             edgels=np.asarray(self.positions, dtype=np.float64),
