@@ -100,8 +100,9 @@ def test_without_a_second_conic_the_ambiguity_is_reported() -> None:
 
 
 def test_noisy_circle_gives_the_plane_within_tolerance() -> None:
-    # 0.2 px noise on 200 points, slant <= 60 deg, 0.25-0.8 m: measured median
-    # 0.22 deg, maximum 1.6 deg on the normal of the closer of the two solutions.
+    # 0.2 px noise on 200 points, slant <= 60 deg, 0.25-0.8 m.  Measured here:
+    # normal error median 0.11 deg, 90th percentile 0.49 deg, maximum 2.1 deg
+    # (a far, nearly frontal view); centre error median 0.04 %.
     rng = np.random.default_rng(24)
     normal_err, centre_err = [], []
     for _ in range(20):

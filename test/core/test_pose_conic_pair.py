@@ -83,8 +83,9 @@ def test_exact_conics_give_the_exact_pose(name: str, refine: bool) -> None:
     ("name", "median_deg", "max_deg"), [("disjoint", 0.2, 1.0), ("nested", 0.4, 2.0), ("crossing", 0.2, 1.0)]
 )
 def test_noisy_conics_give_the_pose_within_tolerance(name: str, median_deg: float, max_deg: float) -> None:
-    # 0.2 px noise on 200 points per ellipse, slant <= 60 deg, 0.25-0.8 m:
-    # measured medians 0.09 / 0.23 / 0.08 deg, maxima 0.4 / 0.9 / 0.4 deg.
+    # 0.2 px noise on 200 points per ellipse, slant <= 60 deg, 0.25-0.8 m.
+    # Measured here: rotation medians 0.11 / 0.15 / 0.09 deg, maxima 0.33 /
+    # 0.84 / 0.31 deg; translation medians 0.03-0.04 %, maxima < 0.12 %.
     model = _matrices(PAIRS[name][0])
     rng = np.random.default_rng(12)
     rot_err, t_err = [], []
