@@ -108,19 +108,23 @@ SLANT_MAX_DEG = 70.0
 MIN_MINOR_PX = 8.0
 
 
-def render_scenes(n_frames: int, seed: int = 11):
-    """Rendered 640x480 label scenes over clutter, blur 0.7 px, noise 2 grey levels.
+def render_scenes(n_frames: int, seed: int = 11, scale: int = 1):
+    """Rendered label scenes over clutter, noise 2 grey levels.
 
-    Returns a list of ``RenderedFrame`` (image + exact ground truth).
+    ``scale`` 1: 640x480, blur 0.7 px, f = 600 px; ``scale`` 2: the same
+    views at 1280x960 (focal length and blur doubled) for the scale-aware
+    edge mode.  Returns a list of ``RenderedFrame`` (image + exact ground
+    truth).
     """
     from invariant_recognition.camera import Intrinsics
     from invariant_recognition.render import (
         LABEL_NAMES, ClutterBackground, RenderSettings, render_frame, still_scenes)
 
-    intr = Intrinsics(640, 480, np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]))
+    c = (319.5 + 0.5) * scale - 0.5, (239.5 + 0.5) * scale - 0.5
+    intr = Intrinsics(640 * scale, 480 * scale, np.array([[600.0 * scale, 0, c[0]], [0, 600.0 * scale, c[1]], [0, 0, 1]]))
     scenes = still_scenes(list(LABEL_NAMES), intr, n_frames, seed, per_frame=(1, 3),
                           slant_max_deg=SLANT_MAX_DEG, distance_m=(0.35, 0.8))
-    settings = RenderSettings(supersampling=4, blur_sigma_px=0.7, noise_sigma=2.0)
+    settings = RenderSettings(supersampling=4 if scale == 1 else 2, blur_sigma_px=0.7 * scale, noise_sigma=2.0)
     return [render_frame(intr, pl, settings, ClutterBackground(seed=seed * 1000 + k), seed=k, index=k)
             for k, pl in enumerate(scenes)]
 
@@ -146,7 +150,7 @@ def _matches(truth: Ellipse, found: Ellipse) -> bool:
             and abs(found.a - truth.a) <= 0.1 * truth.a and abs(found.b - truth.b) <= 0.1 * truth.b)
 
 
-def score_scenes(frames, found_per_frame: list[list[Ellipse]]) -> dict[str, float]:
+def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: float = MIN_MINOR_PX) -> dict[str, float]:
     """Recall, precision and centre errors of detected ellipses against ground truth.
 
     Targets: card conics with ``exact`` truth, an image ellipse with
@@ -162,7 +166,7 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]]) -> dict[str, floa
     for frame, found in zip(frames, found_per_frame):
         for card in frame.truth.cards:
             for ct in card.conics:
-                if ct.ellipse is None or not ct.exact or ct.ellipse.b < MIN_MINOR_PX:
+                if ct.ellipse is None or not ct.exact or ct.ellipse.b < min_minor_px:
                     continue
                 if card.pose.slant_deg > SLANT_MAX_DEG or ct.visible_fraction < 0.98:
                     continue
@@ -210,6 +214,14 @@ def run_scenes(n_frames: int) -> None:
     s = score_scenes(frames, found)
     print(f"Scenes: {n_frames} frames 640x480, labels over clutter, blur 0.7 px, noise sigma 2 grey levels")
     print(f"  targets (exact, b >= {MIN_MINOR_PX} px, slant <= {SLANT_MAX_DEG} deg, >= 98 % visible): {s['targets']}")
+    _print_score("detect_conics", s)
+    big = render_scenes(max(n_frames // 2, 1), scale=2)
+    t0 = time.perf_counter()
+    found = [_exact_ellipses(detect_conics(f.image, f.truth.intrinsics)) for f in big]
+    ms = (time.perf_counter() - t0) / len(big) * 1e3
+    s = score_scenes(big, found, min_minor_px=2 * MIN_MINOR_PX)
+    print(f"Scale-aware mode: {len(big)} of the same views at 1280x960 (blur 1.4 px, b >= {2 * MIN_MINOR_PX} px): "
+          f"{s['targets']} targets, {ms:.1f} ms per frame")
     _print_score("detect_conics", s)
 
 
