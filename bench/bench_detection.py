@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, sample_ellipse  # noqa: E402
+from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse  # noqa: E402
 from invariant_recognition.errors import GeometryError  # noqa: E402
 from invariant_recognition.fitting import fit_conic, fit_matrix, geometric_distances  # noqa: E402
 
