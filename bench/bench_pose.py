@@ -112,7 +112,8 @@ for image in data["images"]:
     hits = [d for d in found if d.tag_id == int(data["tag_id"])]
     if hits:
         d = hits[0]
-        print(json.dumps({"ok": True, "ms": ms, "R": np.asarray(d.pose_R).tolist(), "t": np.asarray(d.pose_t).ravel().tolist()}))
+        rot, trans = np.asarray(d.pose_R).tolist(), np.asarray(d.pose_t).ravel().tolist()
+        print(json.dumps({"ok": True, "ms": ms, "R": rot, "t": trans}))
     else:
         print(json.dumps({"ok": False, "ms": ms}))
 """
@@ -353,14 +354,18 @@ def _report(
         print(f"  range |t| error, %     {_stats(e.range_rel, 100.0)}")
         if e.ms:
             print(f"  time per frame, ms     {_stats(e.ms)}")
-    print(f"\n  conic pair: detect_conics {np.median(detect_ms):.2f} ms, pose solve {np.median(solve_ms):.2f} ms (medians)")
+    print(
+        f"\n  conic pair: detect_conics {np.median(detect_ms):.2f} ms, "
+        f"pose solve {np.median(solve_ms):.2f} ms (medians)"
+    )
     targets = (
         conic.slant_deg
         and np.median(conic.slant_deg) <= 0.5
         and np.percentile(conic.slant_deg, 95) <= 1.5
         and np.median(conic.distance_rel) <= 0.01
     )
-    print(f"  targets (median slant <= 0.5 deg, p95 <= 1.5 deg, median distance <= 1 %): {'met' if targets else 'NOT met'}")
+    verdict = "met" if targets else "NOT met"
+    print(f"  targets (median slant <= 0.5 deg, p95 <= 1.5 deg, median distance <= 1 %): {verdict}")
     if tag is not None and tag.slant_deg and conic.slant_deg:
         print("\nratios conic pair / apriltag (median):")
         for what, a, b in (

@@ -21,9 +21,13 @@ the distance (from the known sizes) and, for ellipses, the in-plane rotation
 up to a half turn (both returned); for circles the in-plane rotation is not
 observable and is set by the convention of :mod:`.circle`, whose two
 solutions seed the fit (the second circle then decides between them).  The
-fallback reports poses whose plane Z axis points away from the camera.  Concentric
-ellipses that are not homothetic have a full pencil and take the general
-route.
+fallback reports poses whose plane Z axis points away from the camera.
+Concentric ellipses that are not homothetic have a full pencil and take the
+general route.
+
+Limits: a pair close to tangency can have real vertices in the model and a
+complex pair in the noisy image (or the reverse); that raises
+:class:`GeometryError` rather than guessing.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from ._checks import as_camera_matrix, as_ellipse_conic, as_positive
 from ._pencil import pencil_eigenvalues, pencil_homographies
 from .backprojection import BackProjection, refine_pose, score_pose
 from .circle import circle_frame, circle_poses
-from .homography import PlanePose, _decompose, rotation_angle
+from .homography import PlanePose, pose_from_homography, rotation_angle
 
 __all__ = ["RECOVERABLE", "ConicPairPose", "pose_from_conic_pair", "homographies_from_conic_pair"]
 
@@ -152,7 +156,7 @@ def pose_from_conic_pair(
         for hom in pencil_homographies(model_c, image_c):
             g = np.linalg.solve(t_image, hom @ t_model)  # metres -> normalised camera
             try:
-                rot, trans, _ = _decompose(np.eye(3), g, 1.0)
+                rot, trans = pose_from_homography(np.eye(3), g)
             except GeometryError:
                 continue
             candidates.append((rot, trans))
