@@ -4,12 +4,16 @@
 are broken, straight lines and image curves that are too short for conic
 fitting are rejected.  Single pixel drop-outs in edges are repaired."
 
-Linking uses OpenCV's border follower (``cv2.findContours``, 8-connected,
-no approximation) on the edge map.  A thin curve's border visits each of its
-pixels twice (out and back), so each pixel is kept at its first visit only;
-the kept runs are re-joined where their end pixels touch one another and
-nothing else.  All per-pixel work is vectorised in numpy; the only Python
-loops run over runs (curves), not pixels.
+Linking: single-pixel drop-outs between two curve ends are filled, the map
+is thinned to one pixel in the 8-connected sense (Canny leaves two-pixel
+staircases on diagonals), then OpenCV's border follower
+(``cv2.findContours``, 8-connected, no approximation) traces it.  A thin
+curve's border visits each of its pixels twice (out and back), so each pixel
+is kept at its first visit only; the kept runs are re-joined where their end
+pixels touch one another and nothing else.  All per-pixel work is
+vectorised in numpy; the only Python loops run over runs (curves), not
+pixels.  Corner breaking and the straightness test have one-chain and
+many-chain (vectorised) forms.
 
 Chains are ordered lists of edgel indices into :class:`~.edges.Edgels`, so
 they carry the sub-pixel positions.  Pixels added by drop-out repair have no
