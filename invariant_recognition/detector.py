@@ -171,7 +171,7 @@ def detect_conics(
     t3 = time.perf_counter()
     positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
     blur_var = edgels.sigma**2 + 1.0 / 12.0 + params.optics_blur_sigma**2 if params.curvature_correction else 0.0
-    builder = _Builder(positions, blur_var)
+    builder = _Builder(positions, blur_var, params.fit)
     _fit_chains(edgels, chains, positions, params, builder)
     if params.merge_duplicates:
         builder.merge_duplicates(params.fit)
@@ -213,28 +213,46 @@ def _fit_chains(
 
     A chain that is not an exact conic is broken at its sharp corners; each
     piece that is long enough and not straight is an exact conic or, failing
-    that (and with ``params.invariant_fits``), an invariant fit.  Fits run
-    vectorised over all candidates of a round (:func:`.fitting.fit_conics`).
+    that (and with ``params.invariant_fits``), an invariant fit.  Exact
+    conics are refitted to their edgels corrected for the blur's curvature
+    bias (when ``builder.blur_var`` > 0; the corrected positions replace the
+    measured ones in ``positions``, the builder's copy).  Fits run
+    vectorised over all candidates of a round (:func:`.fitting.fit_conics`);
+    the refits of the whole chains share a round with the pieces' fits.
     """
     min_len = params.curves.min_length
     long_chains = [int(k) for k in np.nonzero(chains.lengths() >= min_len)[0]]
     curved = _curved([chains.chain(k) for k in long_chains], positions, params)
     whole_k = [k for k, keep in zip(long_chains, curved) if keep]
-    failed = _fit_round([chains.chain(k) for k in whole_k], positions, params, builder)
+    whole = [chains.chain(k) for k in whole_k]
+    first = _fit_sets([positions[c] for c in whole], params)
+    exact_whole = np.nonzero(first.exact(params.fit))[0] if first is not None else np.zeros(0, dtype=int)
+    failed = np.setdiff1d(np.arange(len(whole)), exact_whole)
     general: list[np.ndarray] = []
-    pieces_all: list[np.ndarray] = []
-    failed_idx = [chains.chain(whole_k[j]) for j in failed]
-    if failed_idx:
-        pix, offsets = _concat(failed_idx, edgels.pixels)
+    pieces: list[np.ndarray] = []
+    if len(failed):
+        pix, offsets = _concat([whole[j] for j in failed], edgels.pixels)
         closed = chains.closed[[whole_k[j] for j in failed]]
-        for idx, pieces in zip(failed_idx, split_many_at_corners(pix, offsets, closed, params.curves)):
-            if len(pieces) == 1:
-                general.append(idx[pieces[0]])
+        for j, parts in zip(failed, split_many_at_corners(pix, offsets, closed, params.curves)):
+            if len(parts) == 1:
+                general.append(whole[j][parts[0]])
             else:
-                pieces_all += [idx[p] for p in pieces if len(p) >= min_len]
-    pieces_all = [p for p, keep in zip(pieces_all, _curved(pieces_all, positions, params)) if keep]
-    failed_pieces = _fit_round(pieces_all, positions, params, builder)
-    general += [pieces_all[j] for j in failed_pieces]
+                pieces += [whole[j][p] for p in parts if len(p) >= min_len]
+    pieces = [p for p, keep in zip(pieces, _curved(pieces, positions, params)) if keep]
+    # One round: refits of the exact whole chains, first fits of the pieces.
+    moved = _corrected(first, exact_whole, whole, positions, builder.blur_var)
+    second = _fit_sets(moved + [positions[p] for p in pieces], params)
+    n_moved = len(moved)
+    _keep_exact(builder, positions, [whole[j] for j in exact_whole], first, exact_whole, second, moved)
+    exact_pieces = np.zeros(0, dtype=int)
+    if pieces:
+        exact_pieces = np.nonzero(second.exact(params.fit)[n_moved:])[0]
+        general += [pieces[j] for j in np.setdiff1d(np.arange(len(pieces)), exact_pieces)]
+        piece_fits = _slice_fits(second, n_moved)
+        moved_pieces = _corrected(piece_fits, exact_pieces, pieces, positions, builder.blur_var)
+        third = _fit_sets(moved_pieces, params)
+        _keep_exact(builder, positions, [pieces[j] for j in exact_pieces], piece_fits, exact_pieces, third,
+                    moved_pieces)
     general = [g for g in general if len(g) >= min_len]
     if params.invariant_fits and general:
         pts, offsets = _concat(general, positions)
@@ -242,33 +260,46 @@ def _fit_chains(
         builder.add_many(general, fits, np.nonzero(fits.valid)[0], "invariant_fit")
 
 
-def _fit_round(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams, builder: "_Builder") -> list[int]:
-    """Fit all ``curves`` at once; add the exact ones; return the indices of the others.
+def _fit_sets(point_sets: list[np.ndarray], params: DetectorParams) -> ConicFits | None:
+    """:func:`.fitting.fit_conics` of a list of (m, 2) point arrays (None for none)."""
+    if not point_sets:
+        return None
+    offsets = np.concatenate([[0], np.cumsum([len(p) for p in point_sets])])
+    return fit_conics(np.concatenate(point_sets), offsets, params.fit, covariance=False)
 
-    Exact conics are refitted to their edgels corrected for the blur's
-    curvature bias (when ``builder.blur_var`` > 0); the corrected positions
-    replace the measured ones in ``positions`` (the builder's copy).
-    """
-    if not curves:
+
+def _slice_fits(fits: ConicFits, start: int) -> ConicFits:
+    return ConicFits(fits.matrices[start:], fits.methods[start:], fits.rms[start:], fits.support[start:],
+                     fits.eigen_ratio[start:], None)
+
+
+def _corrected(
+    fits: ConicFits | None, chosen: np.ndarray, curves: list[np.ndarray], positions: np.ndarray, blur_var: float
+) -> list[np.ndarray]:
+    """Curvature-corrected edgel positions of ``curves[j]``, ``j`` in ``chosen`` (none if no blur)."""
+    if fits is None or blur_var <= 0 or len(chosen) == 0:
         return []
-    pts, offsets = _concat(curves, positions)
-    fits = fit_conics(pts, offsets, params.fit, covariance=False)
-    exact = fits.exact(params.fit)
-    chosen = np.nonzero(exact)[0]
-    if builder.blur_var > 0 and len(chosen):
-        sub = [curves[j] for j in chosen]
-        sub_pts, sub_off = _concat(sub, positions)
-        seg = np.repeat(np.arange(len(sub)), np.diff(sub_off))
-        moved = _undo_curvature_bias(fits.matrices[chosen], sub_pts, seg, builder.blur_var)
-        refits = fit_conics(moved, sub_off, params.fit, covariance=False)
-        still = refits.exact(params.fit)
-        for n in np.nonzero(still)[0]:
-            positions[sub[n]] = moved[sub_off[n] : sub_off[n + 1]]
-        builder.add_many(sub, refits, np.nonzero(still)[0], "exact")
-        builder.add_many(curves, fits, chosen[~still], "exact")
-    else:
-        builder.add_many(curves, fits, chosen, "exact")
-    return [int(j) for j in np.nonzero(~exact)[0]]
+    sets = [positions[curves[j]] for j in chosen]
+    seg = np.repeat(np.arange(len(sets)), [len(s) for s in sets])
+    moved = _undo_curvature_bias(fits.matrices[chosen], np.concatenate(sets), seg, blur_var)
+    return np.split(moved, np.cumsum([len(s) for s in sets])[:-1])
+
+
+def _keep_exact(
+    builder: "_Builder", positions: np.ndarray, curves: list[np.ndarray], fits: ConicFits | None,
+    chosen: np.ndarray, refits: ConicFits | None, moved: list[np.ndarray],
+) -> None:
+    """Add the exact conics ``fits[chosen]`` of ``curves`` -- their refits where those stay exact."""
+    if fits is None or len(chosen) == 0:
+        return
+    if not moved or refits is None:
+        builder.add_many_fits(curves, fits, chosen)
+        return
+    still = refits.exact(builder.fit_params)[: len(moved)]
+    for n in np.nonzero(still)[0]:
+        positions[curves[n]] = moved[n]
+    builder.add_many_fits([curves[n] for n in np.nonzero(still)[0]], refits, np.nonzero(still)[0])
+    builder.add_many_fits([curves[n] for n in np.nonzero(~still)[0]], fits, chosen[~still])
 
 
 def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, seg: np.ndarray, blur_var: float) -> np.ndarray:
@@ -317,9 +348,10 @@ def _try_fit(pts: np.ndarray, params: FitParams) -> ConicFit | None:
 class _Builder:
     """Collects curves and conics; assigns curve ids."""
 
-    def __init__(self, positions: np.ndarray, blur_var: float = 0.0) -> None:
+    def __init__(self, positions: np.ndarray, blur_var: float = 0.0, fit_params: FitParams | None = None) -> None:
         self.positions = positions
         self.blur_var = blur_var
+        self.fit_params = FitParams() if fit_params is None else fit_params
         self.curves: list[np.ndarray] = []
         # (fit, kind, curve id, ellipse or None)
         self.fits: list[tuple[ConicFit, str, int, Ellipse | None]] = []
@@ -339,6 +371,13 @@ class _Builder:
         ellipses = _ellipses(fits.matrices[which]) if len(which) else []
         for j, ellipse in zip(which, ellipses):
             self.add(curves[j], fits[int(j)], kind, ellipse)
+
+    def add_many_fits(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray) -> None:
+        """Record exact ``fits[which[n]]`` for the edgels ``curves[n]``."""
+        which = np.asarray(which, dtype=int)
+        ellipses = _ellipses(fits.matrices[which]) if len(which) else []
+        for idx, j, ellipse in zip(curves, which, ellipses):
+            self.add(idx, fits[int(j)], "exact", ellipse)
 
     def merge_duplicates(self, params: FitParams) -> None:
         """Merge exact ellipses of the same curve found in different chains.
