@@ -401,8 +401,8 @@ class _Batch:
     ``t_inv`` back.  With ``f0 = 1``: ``xi = (x^2, 2xy, y^2, 2x, 2y, 1)``
     for ``theta = (A, B, C, D, E, F)`` of ``A x^2 + 2B xy + C y^2 + 2D x +
     2E y + F``.  The 6x2 Jacobian of ``xi_a`` in ``(x, y)`` has columns
-    ``j1`` and ``j2``, so ``V0[xi_a] = j1 j1^T + j2 j2^T``.  ``mono``: the
-    monomials ``x^p y^q`` (p + q <= 4) of each point; ``m``, ``v0``: per-set
+    ``j1`` and ``j2``, so ``V0[xi_a] = j1 j1^T + j2 j2^T``.  ``mono``: (15, n)
+    the monomials ``x^p y^q`` (p + q <= 4) of each point, one per row; ``m``, ``v0``: per-set
     means of ``xi xi^T`` and ``V0[xi]``; ``xbar``: mean xi.  ``seg``: set
     index of each point; ``valid``: sets whose points neither coincide nor
     lie on one line (others carry stand-in matrices).
@@ -430,7 +430,8 @@ class _Batch:
 
     def moments(self, weights: np.ndarray | None = None) -> np.ndarray:
         """(k, 15) per-set means of ``w x^p y^q``."""
-        return self.mean(self.mono if weights is None else self.mono * weights[:, None])
+        terms = self.mono if weights is None else self.mono * weights[None, :]
+        return (np.add.reduceat(terms, self.starts, axis=1) / self.counts).T
 
     @staticmethod
     def outer(spec: tuple[np.ndarray, np.ndarray], moments: np.ndarray) -> np.ndarray:
@@ -459,10 +460,17 @@ def _batch(pts: np.ndarray, offsets: np.ndarray) -> _Batch:
     valid = scale > 1e-9 * (1.0 + np.abs(centre).max(axis=1))
     scale = np.where(valid, scale, 1.0)
     x, y = rel[:, 0] / scale[seg], rel[:, 1] / scale[seg]
-    xp = [np.ones_like(x), x, x * x, x * x * x, (x * x) * (x * x)]
-    yp = [np.ones_like(y), y, y * y, y * y * y, (y * y) * (y * y)]
-    mono = np.column_stack([xp[p] * yp[q] for p, q in _POWERS])
-    xi = np.column_stack([xp[2], 2 * x * y, yp[2], 2 * x, 2 * y, xp[0]])
+    n = len(x)
+    xp, yp = np.empty((5, n)), np.empty((5, n))
+    xp[0] = yp[0] = 1.0
+    for i in range(1, 5):
+        np.multiply(xp[i - 1], x, out=xp[i])
+        np.multiply(yp[i - 1], y, out=yp[i])
+    mono = np.empty((len(_POWERS), n))  # row-major: one monomial per row
+    for i, (p, q) in enumerate(_POWERS):
+        np.multiply(xp[p], yp[q], out=mono[i])
+    rows = [_POWER_INDEX[(p, q)] for _, p, q in _XI]
+    xi = np.ascontiguousarray((mono[rows] * np.array([c for c, _, _ in _XI], dtype=float)[:, None]).T)
     k = len(counts)
     t = np.zeros((k, 3, 3))
     t[:, 0, 0] = t[:, 1, 1] = 1 / scale
@@ -472,7 +480,7 @@ def _batch(pts: np.ndarray, offsets: np.ndarray) -> _Batch:
     t_inv[:, 0, 0] = t_inv[:, 1, 1] = scale
     t_inv[:, :2, 2] = centre
     t_inv[:, 2, 2] = 1.0
-    total = np.add.reduceat(mono, starts, axis=0) / counts[:, None]
+    total = (np.add.reduceat(mono, starts, axis=1) / counts).T
     m = _Batch.outer(_XI_XI, total)
     v0 = _Batch.outer(_J1_J1, total) + _Batch.outer(_J2_J2, total)
     xbar = np.stack([total[:, _POWER_INDEX[(p, q)]] * c for c, p, q in _XI], axis=1)
@@ -493,7 +501,7 @@ def _subset(batch: _Batch, sets: np.ndarray) -> _Batch:
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     return _Batch(
         np.repeat(np.arange(len(sets)), counts), starts, counts, batch.x[idx], batch.y[idx],
-        batch.xi[idx], batch.mono[idx], batch.m[sets], batch.v0[sets], batch.xbar[sets],
+        batch.xi[idx], batch.mono[:, idx], batch.m[sets], batch.v0[sets], batch.xbar[sets],
         batch.t[sets], batch.t_inv[sets], batch.scale[sets], batch.valid[sets],
     )
 
