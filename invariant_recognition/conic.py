@@ -83,6 +83,8 @@ def matrix_to_ellipse(conic: np.ndarray) -> Ellipse:
     ellipse (a hyperbola, parabola, imaginary ellipse, or degenerate pair).
     """
     mat = _as_conic(conic)
+    if np.trace(mat[:2, :2]) < 0:
+        mat = -mat  # the same conic; make its quadratic part positive definite
     q = mat[:2, :2]
     if np.linalg.det(q) <= 0:
         raise GeometryError("conic is not an ellipse (det of its quadratic part is not positive)")

@@ -42,6 +42,14 @@ def test_ellipse_matrix_round_trip(seed: int) -> None:
         assert math.remainder(back.theta - e.theta, math.pi) == pytest.approx(0, abs=1e-7)
 
 
+def test_either_sign_of_the_matrix_gives_the_same_ellipse() -> None:
+    e = Ellipse(3, -2, 40, 15, 0.5)
+    for mat in (ellipse_to_matrix(e), -ellipse_to_matrix(e), -7.5 * ellipse_to_matrix(e)):
+        back = matrix_to_ellipse(mat)
+        assert (back.a, back.b) == pytest.approx((40, 15), rel=1e-9)
+        assert back.theta == pytest.approx(0.5, abs=1e-9)
+
+
 def test_sampled_points_lie_on_the_conic() -> None:
     e = Ellipse(10, -4, 50, 20, 0.4)
     pts = sample_ellipse(e, 64)
