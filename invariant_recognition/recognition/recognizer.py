@@ -74,7 +74,7 @@ __all__ = ["ModelSource", "RecognitionParams", "Detection", "recognize_descripto
 
 # Pose candidates up to this many px (back-projection RMS) worse than the
 # best are refined (see _pose_candidates).
-_PLAUSIBLE_EXTRA_PX = 3.0
+_PLAUSIBLE_EXTRA_PX = 1.0
 
 
 class ModelSource(Protocol):
@@ -116,7 +116,7 @@ class RecognitionParams:
     """
 
     max_distance: float = 3.0
-    min_score: float = 0.75
+    min_score: float = 0.9
     projective_min_score: float = 0.4
     supported_fraction: float = 0.5
     alternative_margin: float = 0.05
@@ -433,7 +433,7 @@ def _pose_candidates(
 
     The solver's candidates are made rigid from a projective solution and can
     be pixels off with fitted (noisy) conics; those whose back-projection RMS
-    is within ``max(10 x, + 3 px)`` of the best are polished by its least
+    is within ``max(2 x, + 1 px)`` of the best are polished by its least
     squares, the others (the wrong members of the pair's four-fold
     ambiguity, typically tens of pixels off) are left for verification to
     reject.
@@ -442,7 +442,7 @@ def _pose_candidates(
     poses = [solved.pose, *solved.alternatives]
     if not refine:
         return poses
-    bound = max(10.0 * poses[0].residual, poses[0].residual + _PLAUSIBLE_EXTRA_PX)
+    bound = max(2.0 * poses[0].residual, poses[0].residual + _PLAUSIBLE_EXTRA_PX)
     data = BackProjection.build([scale_conic(c, scale) for c in model_pair], image_pair)
     out = []
     for pose in poses:

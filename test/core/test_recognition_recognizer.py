@@ -101,7 +101,7 @@ def test_labels_exact_and_no_wrong_label(which, request, frame) -> None:
     result = request.getfixturevalue(which)
     assert sorted(d.label for d in result.detections) == sorted(c.label for c in frame.truth.cards)
     for det in result.detections:
-        assert 0.75 <= det.score <= 1.0
+        assert RecognitionParams().min_score <= det.score <= 1.0
 
 
 @pytest.mark.parametrize("which", ["calibrated", "uncalibrated"])
@@ -158,7 +158,7 @@ def test_planted_false_match_is_rejected_by_verification(frame, tmp_path) -> Non
         [det] = process_frame(frame.image, None, base, loose).detections
         assert det.label == "planted"
         assert det.supports[0] > 0.8 and det.supports[1] > 0.8 and det.supports[2] < 0.2
-        assert det.score < 0.75
+        assert det.score < RecognitionParams().min_score
 
 
 def test_staged_entry_points_match_process_frame(calibrated, base, frame) -> None:
