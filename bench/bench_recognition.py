@@ -91,6 +91,8 @@ class PassStats:
     stages: dict[str, list[float]] = field(default_factory=dict)
     by_slant: dict[str, list[int]] = field(default_factory=dict)
     by_axis: dict[str, list[int]] = field(default_factory=dict)
+    true_scores: list[float] = field(default_factory=list)
+    wrong_scores: list[float] = field(default_factory=list)
 
     def add(self, truth: FrameTruth, result: FrameResult, calibrated: bool) -> None:
         present = {c.label: c for c in truth.cards}
@@ -99,9 +101,11 @@ class PassStats:
         for det in result.detections:
             if det.label not in present or det.label in seen:
                 self.wrong[det.label] += 1
+                self.wrong_scores.append(det.score)
                 continue
             seen.add(det.label)
             self.found += 1
+            self.true_scores.append(det.score)
             if not calibrated:
                 continue
             if det.pose is None:
@@ -135,6 +139,10 @@ class PassStats:
                                     ("recall by ellipse", self.by_axis, ["all b >= 3 px", "some b < 3 px"])):
             parts = [f"{k}: {100 * table[k][0] / table[k][1]:.1f} % of {table[k][1]}" for k in order if k in table]
             lines.append(f"  {title} {'; '.join(parts)}  (b: smallest true semi-minor axis in the image)")
+        if self.true_scores:
+            lines.append(f"  scores            true: min {min(self.true_scores):.3f}, p5 "
+                         f"{np.percentile(self.true_scores, 5):.3f}, median {statistics.median(self.true_scores):.3f}; "
+                         f"wrong: {', '.join(f'{v:.3f}' for v in sorted(self.wrong_scores, reverse=True)) or 'none'}")
         if self.slant_err:
             lines.append(f"  slant error       median {statistics.median(self.slant_err):.3f} deg, "
                          f"p95 {np.percentile(self.slant_err, 95):.3f} deg  ({len(self.slant_err)} poses)")
