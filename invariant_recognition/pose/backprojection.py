@@ -41,6 +41,8 @@ class BackProjection:
     ``image_conics``: 3x3 matrices in pixels (unit Frobenius norm);
     ``image_ellipses``: the same as :class:`Ellipse` records (pixels);
     ``samples``: per model conic an ``(n, 2)`` array of plane points, metres;
+    ``targets``: for all samples stacked, ``(N, 6)`` parameters ``(cx, cy,
+    cos theta, sin theta, a, b)`` of the image ellipse each should land on;
     ``edge_points``: ``(m, 2)`` undistorted image pixels, or ``None``.
     """
 
@@ -48,6 +50,7 @@ class BackProjection:
     image_conics: tuple[np.ndarray, ...]
     image_ellipses: tuple[Ellipse, ...]
     samples: tuple[np.ndarray, ...]
+    targets: np.ndarray
     edge_points: np.ndarray | None = None
 
     @classmethod
@@ -62,7 +65,12 @@ class BackProjection:
         edges = None if edge_points is None else np.asarray(edge_points, dtype=float).reshape(-1, 2)
         images = tuple(np.asarray(c, dtype=float) / np.linalg.norm(c) for c in image_conics)
         ellipses = tuple(matrix_to_ellipse(c) for c in images)
-        return cls(tuple(np.asarray(c, dtype=float) for c in model_conics), images, ellipses, samples, edges)
+        targets = np.vstack([
+            np.tile([e.cx, e.cy, math.cos(e.theta), math.sin(e.theta), e.a, e.b], (len(pts), 1))
+            for e, pts in zip(ellipses, samples)
+        ])
+        models = tuple(np.asarray(c, dtype=float) for c in model_conics)
+        return cls(models, images, ellipses, samples, targets, edges)
 
 
 def ellipse_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
@@ -193,29 +201,27 @@ def _residuals_and_jacobian(
     translation (metres).  With ``a = R X`` and ``g = n^T d(uv)/dP`` for the
     foot-point normal ``n``, the rows are ``(a x g, g)``.
     """
-    res, jac = [], []
-    for pts, e in zip(data.samples, data.image_ellipses):
-        arm = pts @ R[:, :2].T  # R X, camera frame, metres
-        cam = arm + t
-        depth = cam[:, 2]
-        front = depth > 0
-        safe = np.where(front, depth, 1.0)
-        uv = (cam @ K.T)[:, :2] / safe[:, None]
-        c, s = math.cos(e.theta), math.sin(e.theta)
-        lx, ly = (uv[:, 0] - e.cx) * c + (uv[:, 1] - e.cy) * s, (uv[:, 1] - e.cy) * c - (uv[:, 0] - e.cx) * s
-        dist, fx, fy = _foot_points(np.abs(lx), np.abs(ly), e.a, e.b)
-        # Outward normal at the foot point, unfolded and rotated back to the image.
-        nx, ny = np.copysign(fx / e.a**2, lx), np.copysign(fy / e.b**2, ly)
-        norm = np.hypot(nx, ny)
-        nx, ny = nx / norm, ny / norm
-        normal = np.column_stack([nx * c - ny * s, nx * s + ny * c])
-        # d(uv)/dP = (K[:2] - uv e_z^T) / z, so g = n^T d(uv)/dP.
-        g = (normal @ K[:2]) / safe[:, None]
-        g[:, 2] -= np.einsum("ij,ij->i", normal, uv) / safe
-        rows = np.column_stack([np.cross(arm, g), g])
-        res.append(np.where(front & np.isfinite(dist), dist, 1e6))
-        jac.append(np.where(front[:, None], rows, 0.0))
-    return np.concatenate(res), np.vstack(jac)
+    pts = np.vstack(data.samples)
+    cx, cy, c, s, a, b = data.targets.T
+    arm = pts @ R[:, :2].T  # R X, camera frame, metres
+    cam = arm + t
+    depth = cam[:, 2]
+    front = depth > 0
+    safe = np.where(front, depth, 1.0)
+    uv = (cam @ K.T)[:, :2] / safe[:, None]
+    lx, ly = (uv[:, 0] - cx) * c + (uv[:, 1] - cy) * s, (uv[:, 1] - cy) * c - (uv[:, 0] - cx) * s
+    dist, fx, fy = _foot_points(np.abs(lx), np.abs(ly), a, b)
+    # Outward normal at the foot point, unfolded and rotated back to the image.
+    nx, ny = np.copysign(fx / a**2, lx), np.copysign(fy / b**2, ly)
+    norm = np.hypot(nx, ny)
+    nx, ny = nx / norm, ny / norm
+    normal = np.column_stack([nx * c - ny * s, nx * s + ny * c])
+    # d(uv)/dP = (K[:2] - uv e_z^T) / z, so g = n^T d(uv)/dP.
+    g = (normal @ K[:2]) / safe[:, None]
+    g[:, 2] -= np.einsum("ij,ij->i", normal, uv) / safe
+    rows = np.column_stack([np.cross(arm, g), g])
+    res = np.where(front & np.isfinite(dist), dist, 1e6)
+    return res, np.where(front[:, None], rows, 0.0)
 
 
 def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

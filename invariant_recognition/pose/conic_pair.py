@@ -7,8 +7,11 @@ this handles intersection points that are complex-conjugate (e.g. nested
 ellipses) exactly, without dropping imaginary parts.  A conic pair in
 general position is preserved by four projectivities, so up to four
 homographies result; each is made rigid with the calibration
-(:func:`.homography.pose_from_homography`), optionally refined by
-least squares on the six pose parameters, and scored by back-projection
+(:func:`.homography.pose_from_homography`).  Four weak-perspective poses
+(:mod:`._seeds`) join them as starting points, because noise in the image
+conics can throw the pencil's solutions far off for a pair with a nearly
+circular or very thin member.  The candidates are optionally refined by
+least squares on the six pose parameters and scored by back-projection
 (:mod:`.backprojection`).  The best is ``pose``, the others
 ``alternatives``, best first.
 
@@ -42,6 +45,7 @@ from ..conic import matrix_to_ellipse, transform_conic
 from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_ellipse_conic, as_positive
 from ._pencil import pencil_eigenvalues, pencil_homographies
+from ._seeds import weak_perspective_seeds
 from .backprojection import BackProjection, refine_pose, score_pose
 from .circle import circle_frame, circle_poses
 from .homography import PlanePose, pose_from_homography, rotation_angle
@@ -58,9 +62,15 @@ _REPEATED_TOLERANCE = 1e-7
 # translations agree to this fraction are the same solution.
 _SAME_ROTATION = 1e-6
 _SAME_TRANSLATION = 1e-6
-# Candidates scoring within this factor and margin (pixels) of the best are refined.
-_REFINE_FACTOR = 4.0
-_REFINE_MARGIN_PX = 2.0
+# Refinement in two rounds: a few LM steps for every candidate scoring
+# within (factor x best + margin px) of the best, then a full run for those
+# still near the best that differ by more than these (radians, fraction).
+_SCREEN_ITERATIONS = 3
+_SCREEN_NEAR = (4.0, 2.0)
+_FULL_ITERATIONS = 20
+_FULL_NEAR = (3.0, 0.1)
+_SCREEN_ROTATION = 0.01
+_SCREEN_TRANSLATION = 0.01
 
 
 @dataclass(frozen=True)
@@ -160,24 +170,23 @@ def pose_from_conic_pair(
             except GeometryError:
                 continue
             candidates.append((rot, trans))
+        candidates += weak_perspective_seeds(model, image_n)
         recoverable = "full"
     if not candidates:
         raise GeometryError("no candidate homography puts the plane in front of the camera")
 
     scored = [(score_pose(data, k, rot, trans), rot, trans) for rot, trans in candidates]
     if refine:
-        # Polish only the candidates near the best: the others are other
-        # members of the stabiliser, far off, and would cost time for nothing.
-        best_score = min(item[0] for item in scored)
-        polished = []
-        for score, rot, trans in scored:
-            if score <= _REFINE_FACTOR * best_score + _REFINE_MARGIN_PX:
-                rot, trans = refine_pose(data, k, rot, trans)
-                if recoverable == "concentric_circles":
-                    rot = circle_frame(rot[:, 2])  # the spin about the normal is not observable
-                score = score_pose(data, k, rot, trans)
-            polished.append((score, rot, trans))
-        scored = polished
+        # A few steps for every candidate near the best (the far ones are the
+        # other members of the stabiliser), then full refinement of the
+        # distinct ones that are still near the best.
+        screened = _polish(data, k, scored, _SCREEN_ITERATIONS, recoverable, _SCREEN_NEAR)
+        screened.sort(key=lambda item: item[0])
+        distinct: list[tuple[float, np.ndarray, np.ndarray]] = []
+        for item in screened:
+            if not any(_same(item, kept, _SCREEN_ROTATION, _SCREEN_TRANSLATION) for kept in distinct):
+                distinct.append(item)
+        scored = _polish(data, k, distinct, _FULL_ITERATIONS, recoverable, _FULL_NEAR)
     scored.sort(key=lambda item: _rank(item[0], item[1], item[2]))
     unique: list[tuple[float, np.ndarray, np.ndarray]] = []
     for item in scored:
@@ -201,9 +210,42 @@ def _rank(score: float, rot: np.ndarray, trans: np.ndarray) -> float:
     return score if front else 2 * score + 1e-12
 
 
-def _same(a: tuple[float, np.ndarray, np.ndarray], b: tuple[float, np.ndarray, np.ndarray]) -> bool:
-    close_t = np.linalg.norm(a[2] - b[2]) < _SAME_TRANSLATION * np.linalg.norm(b[2])
-    return bool(close_t) and rotation_angle(a[1], b[1]) < _SAME_ROTATION
+def _polish(
+    data: BackProjection,
+    k: np.ndarray,
+    scored: list[tuple[float, np.ndarray, np.ndarray]],
+    iterations: int,
+    recoverable: str,
+    near: tuple[float, float],
+) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """``scored`` with the candidates near the best refined by ``iterations`` LM steps and rescored.
+
+    ``near = (factor, margin)``: refined are those scoring at most
+    ``factor * best + margin`` (pixels).
+    """
+    best_score = min(item[0] for item in scored)
+    out = []
+    for score, rot, trans in scored:
+        if score <= near[0] * best_score + near[1]:
+            rot, trans = refine_pose(data, k, rot, trans, iterations=iterations)
+            if recoverable == "concentric_circles":
+                rot = circle_frame(rot[:, 2])  # the spin about the normal is not observable
+            score = score_pose(data, k, rot, trans)
+        out.append((score, rot, trans))
+    return out
+
+
+def _same(
+    a: tuple[float, np.ndarray, np.ndarray],
+    b: tuple[float, np.ndarray, np.ndarray],
+    rotation: float = 0.0,
+    translation: float = 0.0,
+) -> bool:
+    """Whether two scored candidates are the same pose (tolerances default to the module's)."""
+    rotation = rotation or _SAME_ROTATION
+    translation = translation or _SAME_TRANSLATION
+    close_t = np.linalg.norm(a[2] - b[2]) < translation * np.linalg.norm(b[2])
+    return bool(close_t) and rotation_angle(a[1], b[1]) < rotation
 
 
 def _checked_pair(conics: Sequence[np.ndarray], which: str) -> tuple[np.ndarray, np.ndarray]:
