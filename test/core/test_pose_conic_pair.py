@@ -17,6 +17,7 @@ from invariant_recognition.pose import (
     pose_from_conic_pair,
     rotation_angle,
 )
+from invariant_recognition.pose._seeds import weak_perspective_seeds
 from invariant_recognition.pose.circle import circle_frame
 
 # Model pairs in millimetres, one per kind of intersection.
@@ -99,6 +100,40 @@ def test_noisy_conics_give_the_pose_within_tolerance(name: str, median_deg: floa
     assert max(rot_err) < max_deg
     assert np.median(t_err) < 0.002
     assert max(t_err) < 0.01
+
+
+def test_hard_views_of_a_round_and_a_thin_ellipse_are_recovered() -> None:
+    # A near-circle beside a thin ellipse (like catalogue label pair_05), far
+    # and steep (slant >= 50 deg, 0.8-1.5 m), 0.3 px noise: the pencil's own
+    # solutions are thrown up to 88 deg off here; the weak-perspective seeds
+    # keep the worst case at 0.9 deg (measured).
+    model = _matrices((Ellipse(-23, 0, 23, 22, math.radians(-15)), Ellipse(23, 0, 19, 8, math.radians(-15))))
+    rng = np.random.default_rng(50)
+    errors = []
+    for _ in range(80):
+        rot, trans = random_pose(rng, max_slant_deg=65.0, distance=(0.8, 1.5))
+        if PlanePose.from_rt(rot, trans).slant_deg < 50.0:
+            continue
+        image = [noisy_conic(c, 0.3, rng) for c in _image(model, rot, trans)]
+        solved = pose_from_conic_pair(K, model, image, scale=MM)
+        errors.append(math.degrees(rotation_angle(solved.pose.R, rot)))
+    assert len(errors) == 17
+    assert max(errors) < 2.0
+
+
+def test_weak_perspective_seeds_start_near_the_truth() -> None:
+    model_mm = _matrices(DISJOINT)
+    model = tuple(transform_conic(c, np.diag([MM, MM, 1.0])) for c in model_mm)
+    rng = np.random.default_rng(51)
+    for _ in range(20):
+        rot, trans = random_pose(rng, max_slant_deg=65.0, distance=(0.4, 1.0))
+        image_n = tuple(K.T @ c @ K for c in _image(model_mm, rot, trans))
+        seeds = weak_perspective_seeds(model, image_n)
+        assert len(seeds) == 4
+        # The affine approximation of a 10 cm label at 0.4-1 m: within 2 deg and 2 %.
+        best = min(seeds, key=lambda seed: rotation_angle(seed[0], rot))
+        assert math.degrees(rotation_angle(best[0], rot)) < 2.0
+        assert np.linalg.norm(best[1] - trans) / np.linalg.norm(trans) < 0.02
 
 
 def test_edge_points_enter_the_score() -> None:
