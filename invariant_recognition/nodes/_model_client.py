@@ -43,8 +43,9 @@ class ServiceModelSource:
         self.calls = 0
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
-        if not self._client.service_is_ready():
-            raise ModelBaseError(f"model base service {self._client.srv_name} is not available")
+        if not self._client.service_is_ready() and not self._client.wait_for_service(timeout_sec=self._timeout):
+            raise ModelBaseError(f"model base service {self._client.srv_name} is not available "
+                                 f"(waited {self._timeout} s)")
         text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=self._max_hits)
         self.calls += 1
         response: AddDiagnostics.Response | None = self._client.call(proto.service_request(text),

@@ -49,6 +49,8 @@ NO_DROPS = ["-p", "queue_size:=64"] + [
     arg for topic in INPUTS for arg in ("-p", f"qos_overrides.{topic}.subscription.reliability:=reliable",
                                         "-p", f"qos_overrides.{topic}.subscription.depth:=64")]
 STARTUP_TIMEOUT_S = 60.0
+#: Time allowed after the graph is connected for every endpoint to match, seconds.
+SETTLE_S = 2.0
 #: One BLAS thread in every process: OpenBLAS' threaded reductions round differently
 #: from run to run (a concentric-circle pose moved by ~2e-6 between two runs of
 #: ``process``), and the two paths are compared to 1e-9.
@@ -135,7 +137,7 @@ class _Probe:
         rclpy.shutdown(context=self.context)
 
 
-def _wait(condition, what: str, timeout: float, procs: dict[str, subprocess.Popen]) -> None:
+def _wait(condition, what: str, timeout: float, procs: dict[str, subprocess.Popen], detail=lambda: "") -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         for name, proc in procs.items():
@@ -144,7 +146,7 @@ def _wait(condition, what: str, timeout: float, procs: dict[str, subprocess.Pope
         if condition():
             return
         time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    raise AssertionError(f"timed out after {timeout} s waiting for {what} {detail()}")
 
 
 def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_process: bool = False,
@@ -161,11 +163,14 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
     failure: AssertionError | None = None
     try:
         _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
+        # The graph is known here; give every process time to match its endpoints too.
+        time.sleep(SETTLE_S)
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for-subscribers", "1",
                                      "--wait-timeout", "20"), env=env, cwd=ROOT, capture_output=True, text=True,
                                 timeout=120)
         assert player.returncode == 0, player.stderr
-        _wait(lambda: probe.count >= expected, f"{expected} detections messages", 60.0, procs)
+        _wait(lambda: probe.count >= expected, f"{expected} detections messages", 60.0, procs,
+              lambda: f"(got {probe.count})")
         time.sleep(0.5)  # let the recorder write the last ones
     except AssertionError as exc:
         failure = exc

@@ -7,7 +7,8 @@ Each test starts the nodes as separate processes (or the one-process
 
 - with the ground truth beside the bag: labels exact per frame (orbit bag;
   on the still bag every label reported is one in view), plane position
-  and normal within the per-bag tolerances of :data:`TOLERANCES`;
+  and normal within the per-bag tolerances of :data:`TOLERANCES` for the
+  reported pose or one of its reported alternatives;
 - with ``invariant-recognition process`` on the same bag and model base:
   the same detections (labels, model ids, conics, scores, poses);
 - stamps and frame ids of every output equal to its image's;
@@ -48,13 +49,22 @@ def _normal(quaternion_xyzw) -> np.ndarray:
     return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
 
 
-def _check_pose(detection: dict, card, bag: Path) -> None:
-    position_tolerance, normal_tolerance_deg = TOLERANCES[bag.stem]
+def _pose_errors(pose: dict, card) -> tuple[float, float]:
+    """(position error / true distance, normal angle in degrees) of one reported pose."""
     true_t = np.asarray(card.pose.t, dtype=float)
-    error = np.linalg.norm(np.asarray(detection["pose"]["position"]) - true_t)
-    assert error <= position_tolerance * np.linalg.norm(true_t), (detection["label"], error)
-    cosine = abs(_normal(detection["pose"]["orientation"]) @ _normal(card.pose.quaternion_xyzw))
-    assert np.degrees(np.arccos(min(cosine, 1.0))) <= normal_tolerance_deg, detection["label"]
+    error = np.linalg.norm(np.asarray(pose["position"]) - true_t) / np.linalg.norm(true_t)
+    cosine = abs(_normal(pose["orientation"]) @ _normal(card.pose.quaternion_xyzw))
+    return float(error), float(np.degrees(np.arccos(min(cosine, 1.0))))
+
+
+def _check_pose(detection: dict, card, bag: Path) -> None:
+    """The true pose is the reported pose or one of its reported alternatives (the two-fold
+    ambiguity of a plane seen from one view, Forsyth et al. §IV), within TOLERANCES."""
+    position_tolerance, normal_tolerance_deg = TOLERANCES[bag.stem]
+    candidates = [detection["pose"], *detection["pose_alternatives"]]
+    errors = [_pose_errors(p, card) for p in candidates]
+    assert any(e <= position_tolerance and a <= normal_tolerance_deg for e, a in errors), \
+        (detection["label"], errors)
 
 
 def _same_detections(online: dict[int, dict], offline: dict[int, dict]) -> None:
