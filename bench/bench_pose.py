@@ -15,7 +15,9 @@ distance uniform in ``--distance`` metres, card fully in a 640x480 image,
    id 0 from ``cv2.aruco``, 72 mm between its outer black edges, same ink,
    paper, supersampling, blur and noise, composited with the renderer's own
    raster functions), and runs ``pupil-apriltags`` with pose estimation on
-   it in a separate venv (``bench/.venv-apriltag``, created on first use);
+   it in a separate venv (``bench/.venv-apriltag``, created on first use),
+   fed frame by frame between the conic frames so that both are timed
+   under the same load;
 3. prints, for both, the detection rate, slant error (``|slant - true
    slant|``, Table IV definition) median and 95th percentile, plane-normal
    angle error, the relative error of the distance ``r`` (where the optical
@@ -40,7 +42,6 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,22 +101,25 @@ _WORKER = r"""
 import json, sys, time
 import numpy as np
 from pupil_apriltags import Detector
-data = np.load(sys.argv[1])
-fx, fy, cx, cy = (float(v) for v in data["camera"])
-size = float(data["tag_size"])
+config = json.loads(sys.stdin.buffer.readline())
+fx, fy, cx, cy = config["camera"]
+height, width = config["shape"]
 detector = Detector(families="tag36h11", nthreads=1, quad_decimate=1.0, refine_edges=1)
-detector.detect(data["images"][0], estimate_tag_pose=True, camera_params=(fx, fy, cx, cy), tag_size=size)
-for image in data["images"]:
+print("ready", flush=True)
+while True:
+    data = sys.stdin.buffer.read(height * width)
+    if len(data) < height * width:
+        break
+    image = np.frombuffer(data, np.uint8).reshape(height, width)
     t0 = time.perf_counter()
-    found = detector.detect(image, estimate_tag_pose=True, camera_params=(fx, fy, cx, cy), tag_size=size)
+    found = detector.detect(image, estimate_tag_pose=True, camera_params=(fx, fy, cx, cy), tag_size=config["tag_size"])
     ms = (time.perf_counter() - t0) * 1e3
-    hits = [d for d in found if d.tag_id == int(data["tag_id"])]
+    hits = [d for d in found if d.tag_id == config["tag_id"]]
     if hits:
-        d = hits[0]
-        rot, trans = np.asarray(d.pose_R).tolist(), np.asarray(d.pose_t).ravel().tolist()
-        print(json.dumps({"ok": True, "ms": ms, "R": rot, "t": trans}))
+        rot, trans = np.asarray(hits[0].pose_R).tolist(), np.asarray(hits[0].pose_t).ravel().tolist()
+        print(json.dumps({"ok": True, "ms": ms, "R": rot, "t": trans}), flush=True)
     else:
-        print(json.dumps({"ok": False, "ms": ms}))
+        print(json.dumps({"ok": False, "ms": ms}), flush=True)
 """
 
 
@@ -133,6 +137,12 @@ class Errors:
     @classmethod
     def empty(cls) -> "Errors":
         return cls([], [], [], [], [])
+
+    def record(self, result: dict, truth: PlanePose) -> None:
+        """One AprilTag worker answer (``ok``, ``ms``, ``R``, ``t``)."""
+        self.ms.append(result["ms"])
+        if result["ok"]:
+            self.add(PlanePose.from_rt(np.array(result["R"]), np.array(result["t"])), truth)
 
     def add(self, pose: PlanePose, truth: PlanePose) -> None:
         self.detected += 1
@@ -159,12 +169,11 @@ def main(argv: list[str] | None = None) -> int:
     bias_samples: list[tuple[np.ndarray, np.ndarray]] = []
     solve_ms: list[float] = []
     detect_ms: list[float] = []
-    truths: list[PlanePose] = []
-    tag_images = []
+    tag = Errors.empty()
+    worker = None if args.no_apriltag else _AprilTagWorker(k, (intrinsics.height, intrinsics.width))
     for index in range(args.count):
         view = random_view(rng, intrinsics, label, slant_max_deg=args.slant_max, distance_m=tuple(args.distance))
         truth = PlanePose.from_rt(view.R, view.t)
-        truths.append(truth)
         frame = render_frame(intrinsics, [Placement(label, view)], settings, seed=index)
         t0 = time.perf_counter()
         found = detect_conics(frame.image, intrinsics)
@@ -186,7 +195,9 @@ def main(argv: list[str] | None = None) -> int:
         conic.ms.append((t2 - t0) * 1e3)
         if pose is not None:
             conic.add(pose, truth)
-        tag_images.append(_render_tag(intrinsics, tag_card, tag_texture, view, settings, seed=index))
+        if worker is not None:
+            tag_image = _render_tag(intrinsics, tag_card, tag_texture, view, settings, seed=index)
+            tag.record(worker.detect(tag_image), truth)
 
     # Diagnostic: the detected conics' inward bias on curves, fitted as
     # offset = beta * curvature of the true curve outside them, then undone.
@@ -199,8 +210,9 @@ def main(argv: list[str] | None = None) -> int:
             debiased.add(pose_from_conic_pair(k, model, [_grow(c, beta) for c in pair], scale=0.001).pose, truth)
         except InvariantRecognitionError:
             pass
-    tag = _run_apriltag(np.stack(tag_images), k, truths) if not args.no_apriltag else None
-    _report(args, conic, detect_ms, solve_ms, tag, debiased, beta)
+    if worker is not None:
+        worker.close()
+    _report(args, conic, detect_ms, solve_ms, tag if worker is not None else None, debiased, beta)
     return 0
 
 
@@ -307,20 +319,40 @@ def _ensure_apriltag_venv() -> Path:
     return python
 
 
-def _run_apriltag(images: np.ndarray, k: np.ndarray, truths: list[PlanePose]) -> Errors:
-    python = _ensure_apriltag_venv()
-    errors = Errors.empty()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "tags.npz")
-        camera = np.array([k[0, 0], k[1, 1], k[0, 2], k[1, 2]])
-        np.savez(path, images=images, camera=camera, tag_size=TAG_CELLS * TAG_CELL_MM * 1e-3, tag_id=TAG_ID)
-        out = subprocess.run([str(python), "-c", _WORKER, path], check=True, capture_output=True, text=True)
-    for line, truth in zip(out.stdout.splitlines(), truths):
-        result = json.loads(line)
-        errors.ms.append(result["ms"])
-        if result["ok"]:
-            errors.add(PlanePose.from_rt(np.array(result["R"]), np.array(result["t"])), truth)
-    return errors
+class _AprilTagWorker:
+    """pupil-apriltags in its own venv, fed one frame at a time over a pipe.
+
+    Frames alternate with the conic pipeline's, so both are timed under the
+    same machine load; the worker times only its ``detect`` call (detection
+    and pose).
+    """
+
+    def __init__(self, k: np.ndarray, shape: tuple[int, int]) -> None:
+        python = _ensure_apriltag_venv()
+        self._proc = subprocess.Popen(
+            [str(python), "-c", _WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=False
+        )
+        config = {
+            "camera": [k[0, 0], k[1, 1], k[0, 2], k[1, 2]],
+            "shape": list(shape),
+            "tag_size": TAG_CELLS * TAG_CELL_MM * 1e-3,
+            "tag_id": TAG_ID,
+        }
+        self._send((json.dumps(config) + "\n").encode())
+        if self._proc.stdout.readline().strip() != b"ready":
+            raise RuntimeError("the AprilTag worker did not start")
+
+    def detect(self, image: np.ndarray) -> dict:
+        self._send(np.ascontiguousarray(image, np.uint8).tobytes())
+        return json.loads(self._proc.stdout.readline())
+
+    def close(self) -> None:
+        self._proc.stdin.close()
+        self._proc.wait(timeout=30)
+
+    def _send(self, data: bytes) -> None:
+        self._proc.stdin.write(data)
+        self._proc.stdin.flush()
 
 
 def _stats(values: list[float], scale: float = 1.0) -> str:
