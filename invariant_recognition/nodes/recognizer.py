@@ -34,6 +34,7 @@ running.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections import OrderedDict
@@ -153,8 +154,9 @@ class RecognizerNode(Node):
         return int(round(float(self._kit.params["slop"]) * 1e9))
 
     def _recognition_params(self) -> RecognitionParams:
+        # Fields without a node parameter keep the one-process pipeline's defaults.
         values = {name: self._kit.params[name] for name in _RECOGNITION_FIELDS}
-        return RecognitionParams(**values, verification=_DEFAULT.verification)
+        return dataclasses.replace(_DEFAULT, **values)
 
     def _changed(self, changed: dict) -> None:
         if "slop" in changed or "queue_size" in changed:

@@ -34,7 +34,7 @@ from _node_rig import (
 from invariant_recognition.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.detector import detect_conics
 from invariant_recognition.edges import detect_edges
-from invariant_recognition.frame import process_frame
+from invariant_recognition.frame import FrameParams, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
@@ -182,7 +182,7 @@ def test_a_bad_parameter_change_is_refused(recognizer_only: Rig) -> None:
     node = recognizer_only.nodes[1]
     (result,) = node.set_parameters([Parameter("min_score", value=1.5)])
     assert not result.successful and "out of range" in result.reason
-    assert node.get_parameter("min_score").value == 0.75
+    assert node.get_parameter("min_score").value == FrameParams().recognition.min_score
     (result,) = node.set_parameters([Parameter("verify_with_edges", value=False)])
     assert not result.successful and "read-only" in result.reason
 
