@@ -18,7 +18,7 @@ pairs were seen), and each hypothesis is verified by back-projection:
    hypothesis is dropped here, before any pose is solved;
 2. rigidly, for metric models: with calibration, the pose solver's
    candidates (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
-   the plausible ones refined) give the homographies ``K [s r1, s r2, t]``,
+   the near-best ones refined) give the homographies ``K [s r1, s r2, t]``,
    scored the same way; the best is the pose, those scoring within
    ``alternative_margin`` of it the ``pose_alternatives``.  Without
    calibration, the same is done at the focal length that makes the
@@ -53,10 +53,9 @@ from ..conic import transform_conic
 from ..descriptor import Descriptor, DescriptorKind
 from ..edges import Edgels
 from ..errors import GeometryError, InputError
-from ..model_file import UNIT_IN_METRES, scale_conic
+from ..model_file import UNIT_IN_METRES
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
-from ..pose.backprojection import BackProjection, refine_pose, score_pose
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
@@ -72,9 +71,6 @@ from .verification import (
 
 __all__ = ["ModelSource", "RecognitionParams", "Detection", "recognize_descriptors"]
 
-# Pose candidates up to this many px (back-projection RMS) worse than the
-# best are refined (see _pose_candidates).
-_PLAUSIBLE_EXTRA_PX = 1.0
 
 
 class ModelSource(Protocol):
@@ -105,8 +101,9 @@ class RecognitionParams:
     hypotheses are verified per frame (best lookup distance first).
     ``projective_min_score``: before a rigid stage, hypotheses whose
     projective score is below this are dropped without solving a pose.
-    ``refine_pose``: polish the plausible pose candidates by least squares
-    on the back-projection residuals (needed with fitted, noisy conics).
+    ``refine_pose``: let the pose solver polish its near-best candidates by
+    least squares on the back-projection residuals (needed with fitted,
+    noisy conics).
     ``self_calibrate``: without calibration, verify metric models through
     the rigid pose at the focal length that makes them most rigid
     (:mod:`.focal`; square pixels, principal point at the image centre),
@@ -429,29 +426,13 @@ def _pose_candidates(
     scale: float,
     refine: bool,
 ) -> list[PlanePose]:
-    """The pose solver's candidates for one pair, the plausible ones refined.
+    """The pose solver's candidates for one pair, best back-projection first.
 
-    The solver's candidates are made rigid from a projective solution and can
-    be pixels off with fitted (noisy) conics; those whose back-projection RMS
-    is within ``max(2 x, + 1 px)`` of the best are polished by its least
-    squares, the others (the wrong members of the pair's four-fold
-    ambiguity, typically tens of pixels off) are left for verification to
-    reject.
+    With ``refine`` the solver polishes the candidates that score near its
+    best by least squares (needed with fitted, noisy conics).
     """
-    solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=False)
-    poses = [solved.pose, *solved.alternatives]
-    if not refine:
-        return poses
-    bound = max(2.0 * poses[0].residual, poses[0].residual + _PLAUSIBLE_EXTRA_PX)
-    data = BackProjection.build([scale_conic(c, scale) for c in model_pair], image_pair)
-    out = []
-    for pose in poses:
-        if pose.residual <= bound:
-            rot, trans = refine_pose(data, K, pose.R, pose.t)
-            pose = PlanePose.from_rt(rot, trans, score_pose(data, K, rot, trans))
-        out.append(pose)
-    out.sort(key=lambda p: p.residual)
-    return out
+    solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=refine)
+    return [solved.pose, *solved.alternatives]
 
 
 def _supports(
