@@ -33,6 +33,7 @@ the oldest waiting pair is dropped and counted.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import cv2
@@ -112,9 +113,10 @@ class ConicDetectorNode(Node):
 
     def _detector_params(self) -> DetectorParams:
         p = self._kit.params
-        return DetectorParams(edges=_DEFAULT.edges, curves=_DEFAULT.curves, fit=_DEFAULT.fit,
-                              min_side=int(p["min_side"]), max_pixels=int(p["max_image_pixels"]),
-                              invariant_fits=bool(p["invariant_fits"]), merge_duplicates=bool(p["merge_duplicates"]))
+        # Fields without a node parameter keep the one-process pipeline's defaults.
+        return dataclasses.replace(_DEFAULT, min_side=int(p["min_side"]), max_pixels=int(p["max_image_pixels"]),
+                                   invariant_fits=bool(p["invariant_fits"]),
+                                   merge_duplicates=bool(p["merge_duplicates"]))
 
     def _changed(self, changed: dict) -> None:
         if "slop" in changed or "queue_size" in changed:
