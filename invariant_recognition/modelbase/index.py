@@ -20,6 +20,15 @@ most 3 x 3 cells), so every entry whose box contains the query is a
 candidate, and the cost depends on the number of levels and on how many
 entries really lie near the query, not on the size of the base.
 
+Candidates.  Each cell keeps its entries as Python tuples and, built on
+the first lookup after a change, as one ``(4, n)`` float64 block of
+``(I1, I2, 1/sigma1, 1/sigma2)`` columns.  A lookup that reaches more than
+:data:`_VECTOR_MIN` entries computes the distances of all of them with a
+few numpy operations on the blocks and builds :class:`Hit` records only for
+the survivors; a lookup reaching fewer runs the same arithmetic in plain
+floats (cheaper below that size).  Both paths evaluate the same IEEE
+expressions in the same order, so their answers are identical.
+
 Distance.  A candidate is a hit when its distance, in units of its own
 tolerance,
 
@@ -33,7 +42,9 @@ swapped) or ``(S1, S2)`` (order-free: ``swapped`` is None).
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -58,6 +69,12 @@ _STEPS_PER_OCTAVE = 1
 
 #: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
 _MIN_WIDTH = 2.0**-40
+
+#: Candidate count from which a lookup computes distances with numpy over
+#: the cells' blocks instead of a Python loop (measured on bench_modelbase:
+#: the loop costs ~0.25 us a candidate, the numpy pass ~12 us plus
+#: ~5 ns a candidate).
+_VECTOR_MIN = 48
 
 
 class Hit(NamedTuple):
@@ -87,12 +104,48 @@ class IndexStats:
     max_cell: int
 
 
+class _Cell:
+    """The entries of one grid cell.
+
+    ``entries``: tuples ``(I1, I2, 1/sigma1, 1/sigma2, slot)``, ``slot`` the
+    entry's row in the index's table of ``(model_id, label, (i, j))``.
+    :meth:`block` is the same as a C-contiguous ``(9, n)`` float64 array with
+    rows ``I1, I2, I1, I2, 1/sigma1, 1/sigma2, 1/sigma1, 1/sigma2, slot``
+    (each value twice so both assignments of a query take one operation;
+    slots are exact in float64), rebuilt lazily after a change.
+    """
+
+    __slots__ = ("entries", "_block")
+
+    def __init__(self) -> None:
+        self.entries: list[tuple] = []
+        self._block: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def add(self, entry: tuple) -> None:
+        self.entries.append(entry)
+        self._block = None
+
+    def remove(self, entry: tuple) -> None:
+        self.entries.remove(entry)
+        self._block = None
+
+    def block(self) -> np.ndarray:
+        block = self._block
+        if block is None:
+            rows = np.array(self.entries, dtype=np.float64).T
+            block = self._block = np.ascontiguousarray(rows[(0, 1, 0, 1, 2, 3, 2, 3, 4), :])
+        return block
+
+
 class _Level:
     """One grid of the index: cells of size ``h = 2^(k / _STEPS_PER_OCTAVE)`` in ``u``.
 
     ``width``: the widest tolerance box half-width (in ``u``) of any entry
     ever placed here (``<= h``), which bounds how far from a query a
-    matching entry can lie.  ``cells``: ``(cell_hi, cell_lo) -> entries``.
+    matching entry can lie.  ``cells``: ``(cell_hi, cell_lo) -> _Cell``.
     """
 
     __slots__ = ("inv_size", "width", "cells")
@@ -100,7 +153,7 @@ class _Level:
     def __init__(self, k: int) -> None:
         self.inv_size = 1.0 / 2.0 ** (k / _STEPS_PER_OCTAVE)
         self.width = 0.0
-        self.cells: dict[tuple[int, int], list[tuple]] = {}
+        self.cells: dict[tuple[int, int], _Cell] = {}
 
 
 class InvariantIndex:
@@ -118,8 +171,11 @@ class InvariantIndex:
 
     def clear(self) -> None:
         """Drop every entry."""
-        # An entry is (I1, I2, 1/sigma1, 1/sigma2, model_id, label, (i, j)).
+        # A cell entry is (I1, I2, 1/sigma1, 1/sigma2, slot); _named[slot]
+        # is (model_id, label, (i, j)) (None for a free slot).
         self._levels: dict[int, _Level] = {}
+        self._named: list[tuple | None] = []
+        self._free: list[int] = []
         self._order: list[_Level] = []
         self._where: dict[int, list[tuple[int, tuple[int, int], tuple]]] = {}
         self._labels: dict[int, str] = {}
@@ -137,7 +193,11 @@ class InvariantIndex:
         self.discard(model_id)
         placed = []
         for p in pairs:
-            entry = (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, model_id, label, (p.i, p.j))
+            slot = self._free.pop() if self._free else len(self._named)
+            if slot == len(self._named):
+                self._named.append(None)
+            self._named[slot] = (model_id, label, (p.i, p.j))
+            entry = (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, slot)
             k, width = self._level_of(p)
             level = self._levels.get(k)
             if level is None:
@@ -146,7 +206,10 @@ class InvariantIndex:
             level.width = max(level.width, width)
             inv = level.inv_size
             key = (math.floor(math.asinh(max(p.i1, p.i2)) * inv), math.floor(math.asinh(min(p.i1, p.i2)) * inv))
-            level.cells.setdefault(key, []).append(entry)
+            cell = level.cells.get(key)
+            if cell is None:
+                cell = level.cells[key] = _Cell()
+            cell.add(entry)
             placed.append((k, key, entry))
         self._where[model_id] = placed
         self._labels[model_id] = label
@@ -162,6 +225,8 @@ class InvariantIndex:
             level = self._levels[k]
             cell = level.cells[key]
             cell.remove(entry)
+            self._named[entry[4]] = None
+            self._free.append(entry[4])
             if not cell:
                 del level.cells[key]
             if not level.cells:
@@ -215,7 +280,8 @@ class InvariantIndex:
     def _query(self, q1: float, q2: float, limit: float, ordered: bool) -> list[Hit]:
         hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
         u_hi, u_lo = math.asinh(hi), math.asinh(lo)
-        found = []
+        reached = []
+        count = 0
         floor = math.floor
         for level in self._order:
             inv, width, cells = level.inv_size, level.width, level.cells
@@ -225,21 +291,12 @@ class InvariantIndex:
             for a in range(floor((u_hi - width) * inv), floor((u_hi + width) * inv) + 1):
                 for b in range(b_first, b_last):
                     cell = cells.get((a, b))
-                    if cell is None:
-                        continue
-                    for m1, m2, w1, w2, model_id, label, pair in cell:
-                        x, y = (q1 - m1) * w1, (q2 - m2) * w2
-                        direct = x * x + y * y
-                        x, y = (q2 - m1) * w1, (q1 - m2) * w2
-                        swap = x * x + y * y
-                        if direct <= swap:
-                            if direct <= limit:
-                                found.append((direct, model_id, pair, label, False))
-                        elif swap <= limit:
-                            found.append((swap, model_id, pair, label, True))
-        found.sort()
-        sqrt = math.sqrt
-        return [Hit(m, label, pair, s if ordered else None, sqrt(d)) for d, m, pair, label, s in found]
+                    if cell is not None:
+                        reached.append(cell)
+                        count += len(cell.entries)
+        if count >= _VECTOR_MIN:
+            return _hits_vectorised(reached, self._named, q1, q2, limit, ordered)
+        return _hits_loop(reached, self._named, q1, q2, limit, ordered)
 
     def _level_of(self, pair: PairInvariants) -> tuple[int, float]:
         """Grid number ``k`` (see :class:`_Level`) and box half-width in ``u`` of ``pair``."""
@@ -251,6 +308,71 @@ class InvariantIndex:
         # A hair wider, so rounding at a cell border cannot lose a hit.
         width = max(width * (1.0 + 1e-9), _MIN_WIDTH)
         return math.ceil(_STEPS_PER_OCTAVE * math.log2(width)), width
+
+
+#: ``_make_hit(fields)``: a :class:`Hit` from a 5-tuple without a Python-level call.
+_make_hit = functools.partial(tuple.__new__, Hit)
+
+
+def _hits_loop(cells: list[_Cell], named: list, q1: float, q2: float, limit: float, ordered: bool) -> list[Hit]:
+    """Hits among the cells' entries within ``limit`` (= d_max^2), nearest first, in plain floats.
+
+    Ties in distance are broken by model id, then pair.
+    """
+    found = []
+    for cell in cells:
+        for m1, m2, w1, w2, slot in cell.entries:
+            x, y = (q1 - m1) * w1, (q2 - m2) * w2
+            direct = x * x + y * y
+            x, y = (q2 - m1) * w1, (q1 - m2) * w2
+            swap = x * x + y * y
+            if direct <= swap:
+                if direct <= limit:
+                    found.append((direct, *named[slot], False))
+            elif swap <= limit:
+                found.append((swap, *named[slot], True))
+    return _sorted_hits(found, ordered)
+
+
+def _hits_vectorised(cells: list[_Cell], named: list, q1: float, q2: float, limit: float,
+                     ordered: bool) -> list[Hit]:
+    """As :func:`_hits_loop`, with the distances computed by numpy over the cells' blocks.
+
+    The same IEEE expressions in the same order (``x * x + y * y``, the
+    direct assignment kept on ties; ``sqrt`` is correctly rounded in both),
+    so the hits are exactly those of the loop.  Only the survivors become
+    Python objects.
+    """
+    block = cells[0].block() if len(cells) == 1 else np.concatenate([c.block() for c in cells], axis=1)
+    # Rows 0-1 of x: the query as given, rows 2-3: swapped; x = (q - I) / sigma.
+    x = np.array(((q1,), (q2,), (q2,), (q1,))) - block[:4]
+    x *= block[4:8]
+    x *= x
+    direct = x[0] + x[1]
+    swap = x[2] + x[3]
+    swapped = swap < direct
+    best = np.minimum(direct, swap)  # the direct value on ties, as in the loop
+    keep = np.flatnonzero(best <= limit)
+    if not len(keep):
+        return []
+    d = best[keep]
+    order = np.argsort(d, kind="stable")
+    keep = keep[order]
+    squared = d[order].tolist()
+    slots = block[8, keep].astype(np.int64).tolist()
+    rows = [named[slots[0]]] if len(slots) == 1 else operator.itemgetter(*slots)(named)
+    flags = swapped[keep].tolist() if ordered else [None] * len(slots)
+    if len(set(squared)) < len(squared):
+        # Equal distances: order those by model id and pair, as the loop does.
+        return _sorted_hits([(dist, *row, s) for dist, row, s in zip(squared, rows, flags)], ordered)
+    return list(map(_make_hit, map(operator.add, rows, zip(flags, map(math.sqrt, squared)))))
+
+
+def _sorted_hits(found: list[tuple], ordered: bool) -> list[Hit]:
+    """Hits from ``(d^2, model_id, label, pair, swapped)`` tuples, nearest first (then by id, label, pair)."""
+    found.sort()
+    sqrt = math.sqrt
+    return [_make_hit((m, label, pair, s if ordered else None, sqrt(d))) for d, m, label, pair, s in found]
 
 
 def invariants_from_symmetric(rows: np.ndarray) -> np.ndarray:

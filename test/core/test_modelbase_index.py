@@ -9,6 +9,7 @@ import pytest
 
 from invariant_recognition.errors import InputError
 from invariant_recognition.modelbase import Hit, InvariantIndex, PairInvariants, invariants_from_symmetric
+from invariant_recognition.modelbase import index as index_module
 
 
 def _brute_force(entries, m, q1, q2, max_distance):
@@ -153,3 +154,53 @@ def test_rejects_max_distance_beyond_reach(max_distance):
 def test_rejects_symmetric_row_without_real_invariants():
     with pytest.raises(InputError, match=r"row 0 = \[2.0, 5.0\] has no real invariants"):
         InvariantIndex().lookup([[2.0, 5.0]], "S")
+
+
+# --- the two candidate paths (plain floats, numpy over the cells' blocks) ----------
+
+
+def _both_paths(monkeypatch, index, rows, kind="I", max_distance=3.0):
+    """Lookups with every candidate set taken by the loop, then by the vectorised path."""
+    monkeypatch.setattr(index_module, "_VECTOR_MIN", 10**9)
+    loop = index.lookup(rows, kind, max_distance)
+    monkeypatch.setattr(index_module, "_VECTOR_MIN", 0)
+    vector = index.lookup(rows, kind, max_distance)
+    return loop, vector
+
+
+def test_vectorised_and_loop_paths_give_identical_hits(monkeypatch):
+    rng = np.random.default_rng(11)
+    entries = _random_entries(rng, 2000)
+    index = InvariantIndex()
+    for model_id, p in entries:
+        index.insert(model_id, f"m{model_id}", [p])
+    picks = [entries[k][1] for k in rng.integers(len(entries), size=300)]
+    rows = np.array([[p.i1, p.i2] for p in picks]) + rng.normal(0, 1.5, (300, 2)) * [[p.sigma1, p.sigma2] for p in picks]
+    rows[::2] = rows[::2, ::-1]
+    loop, vector = _both_paths(monkeypatch, index, rows)
+    assert sum(map(len, loop)) > 300  # many hits compared
+    # Bitwise equal: same hits, same order, same distances and flags.
+    assert loop == vector
+    for kind_rows in ([[p.s1, p.s2] for p in picks[:50]],):
+        loop, vector = _both_paths(monkeypatch, index, kind_rows, "S", 2.0)
+        assert loop == vector and all(h.swapped is None for hits in vector for h in hits)
+
+
+def test_equal_distances_are_ordered_by_model_then_pair_in_both_paths(monkeypatch):
+    index = InvariantIndex()
+    same = [PairInvariants(0, 1, 5.0, 9.0, 0.1, 0.2), PairInvariants(1, 2, 5.0, 9.0, 0.1, 0.2)]
+    for model_id in (7, 3, 5):
+        index.insert(model_id, f"m{model_id}", same)
+    loop, vector = _both_paths(monkeypatch, index, [[5.05, 9.1]])
+    assert loop == vector
+    assert [(h.model_id, h.pair) for h in vector[0]] == [(3, (0, 1)), (3, (1, 2)), (5, (0, 1)), (5, (1, 2)),
+                                                           (7, (0, 1)), (7, (1, 2))]
+    assert len({h.distance for h in vector[0]}) == 1
+
+
+def test_discarded_slots_are_reused_without_stale_hits():
+    index = InvariantIndex()
+    index.insert(1, "a", [PairInvariants(0, 1, 5.0, 6.0, 0.1, 0.1)])
+    index.discard(1)
+    index.insert(2, "b", [PairInvariants(0, 1, 5.0, 6.0, 0.1, 0.1)])
+    assert [(h.model_id, h.label) for h in index.query(5.0, 6.0)] == [(2, "b")]
