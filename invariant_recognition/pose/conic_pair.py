@@ -7,13 +7,13 @@ this handles intersection points that are complex-conjugate (e.g. nested
 ellipses) exactly, without dropping imaginary parts.  A conic pair in
 general position is preserved by four projectivities, so up to four
 homographies result; each is made rigid with the calibration
-(:func:`.homography.pose_from_homography`).  Four weak-perspective poses
-(:mod:`._seeds`) join them as starting points, because noise in the image
-conics can throw the pencil's solutions far off for a pair with a nearly
-circular or very thin member.  The candidates are optionally refined by
-least squares on the six pose parameters and scored by back-projection
-(:mod:`.backprojection`).  The best is ``pose``, the others
-``alternatives``, best first.
+(:func:`.homography.pose_from_homography`).  When refining, four
+weak-perspective poses (:mod:`._seeds`) join them as starting points:
+noise in the image conics can throw the pencil's solutions far off for a
+pair with a nearly circular or a very thin member.  The candidates are
+optionally refined by least squares on the six pose parameters and scored
+by back-projection (:mod:`.backprojection`).  The best is ``pose``, the
+others ``alternatives``, best first.
 
 Concentric pairs.  Two concentric, homothetic ellipses (concentric circles
 above all) touch twice at complex points on the line at infinity; their
@@ -170,7 +170,8 @@ def pose_from_conic_pair(
             except GeometryError:
                 continue
             candidates.append((rot, trans))
-        candidates += weak_perspective_seeds(model, image_n)
+        if refine:  # starting points only: unrefined they are approximations
+            candidates += weak_perspective_seeds(model, image_n)
         recoverable = "full"
     if not candidates:
         raise GeometryError("no candidate homography puts the plane in front of the camera")
