@@ -8,6 +8,14 @@ Services (all ``diagnostic_msgs/srv/AddDiagnostics``, versioned JSON in
 - ``~/remove_model``: remove a model by id or label (a write);
 - ``~/list_models``: every model (summaries, or full entries).
 
+The node is a lifecycle node (``rclpy.lifecycle``) so a robot can bring the
+pipeline up in order: *configure* opens the model base (a missing, corrupt
+or newer-schema file fails the transition with the reason logged),
+*activate* starts answering, *deactivate* refuses every request with
+"inactive", *cleanup* closes the file.  With ``autostart`` (the default) it
+configures and activates itself at start-up, and a file that cannot be
+opened stops the executable with exit code 2.
+
 Writes are refused (``success = false``) unless ``allow_writes`` is true;
 then the file is opened writable (created if missing).  All four services
 run in one reentrant callback group on a multi-threaded executor, and every
@@ -27,11 +35,11 @@ from collections.abc import Callable
 
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from msg_adapters import model_service as proto
 
-from ..errors import InvariantRecognitionError, MessageFormatError
+from ..errors import InvariantRecognitionError, MessageFormatError, ModelBaseError
 from ..modelbase import ModelBase
 from ._node_base import NodeKit, main_of
 from .params import ParamSpec
@@ -43,18 +51,26 @@ PARAMS = (
               check=lambda v: None if v.strip() else "database must not be empty"),
     ParamSpec("allow_writes", False, "accept ~/add_model and ~/remove_model (opens the file writable, "
               "creating it if missing); false: writes are refused", read_only=True),
+    ParamSpec("autostart", True, "configure and activate at start-up; false: wait for lifecycle transitions",
+              read_only=True),
 )
 
 
-class ModelBaseNode(Node):
-    """The model-base node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+class ModelBaseNode(LifecycleNode):
+    """The model-base node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
+
+    With ``autostart`` a model base that cannot be opened raises its
+    :class:`~invariant_recognition.errors.ModelBaseError` from the constructor.
+    """
 
     def __init__(self, name: str = "model_base", **kwargs) -> None:
         super().__init__(name, **kwargs)
         self._kit = NodeKit(self, PARAMS, status=self._status)
         self._base_lock = threading.Lock()
         self._allow_writes = bool(self._kit.params["allow_writes"])
-        self._base = ModelBase.open(str(self._kit.params["database"]), writable=self._allow_writes)
+        self._base: ModelBase | None = None
+        self._active = False
+        self._open_error: InvariantRecognitionError | None = None
         group = ReentrantCallbackGroup()
         handlers: dict[str, Callable[[str], str]] = {
             "lookup": self._lookup,
@@ -66,14 +82,58 @@ class ModelBaseNode(Node):
             self.create_service(AddDiagnostics, f"~/{name_}", self._handler(name_, fn), callback_group=group)
             for name_, fn in handlers.items()
         ]
-        self.get_logger().info(
-            f"model base {self._base.path}: {len(self._base)} models, writes "
-            f"{'allowed' if self._allow_writes else 'refused'}")
+        if self._kit.params["autostart"]:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise self._open_error or ModelBaseError("model base could not be configured")
+            self.trigger_activate()
 
     def destroy_node(self) -> None:
-        with self._base_lock:
-            self._base.close()
+        self._close()
         super().destroy_node()
+
+    # --- lifecycle -------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            base = ModelBase.open(str(self._kit.params["database"]), writable=self._allow_writes)
+        except InvariantRecognitionError as exc:
+            self._open_error = exc
+            self.get_logger().error(f"cannot configure: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        with self._base_lock:
+            self._base = base
+        self.get_logger().info(f"model base {base.path}: {len(base)} models, writes "
+                               f"{'allowed' if self._allow_writes else 'refused'}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _close(self) -> None:
+        with self._base_lock:
+            if self._base is not None:
+                self._base.close()
+                self._base = None
+
+    def _ready(self) -> ModelBase:
+        """The open model base; raises when the node is not active (call under the lock)."""
+        if not self._active or self._base is None:
+            raise ModelBaseError("the model base node is inactive (lifecycle state is not active)")
+        return self._base
 
     # --- service plumbing --------------------------------------------------------------
 
@@ -96,6 +156,8 @@ class ModelBaseNode(Node):
 
     def _status(self) -> tuple[str, str]:
         with self._base_lock:
+            if self._base is None or not self._active:
+                return "warn", "inactive: not answering"
             count = len(self._base)
         return "ok", f"{count} models; writes {'allowed' if self._allow_writes else 'refused'}"
 
@@ -109,16 +171,17 @@ class ModelBaseNode(Node):
     def _lookup(self, text: str) -> str:
         request = proto.parse_lookup_request(text)
         with self._base_lock:
-            self._base.refresh()
-            if request.max_distance > self._base.reach:
+            base = self._ready()
+            base.refresh()
+            if request.max_distance > base.reach:
                 raise MessageFormatError(
-                    f"lookup: max_distance {request.max_distance} exceeds the index reach {self._base.reach}")
-            hits = [row[: request.max_hits] for row in self._base.lookup(request.queries, request.kind,
-                                                                        request.max_distance)]
+                    f"lookup: max_distance {request.max_distance} exceeds the index reach {base.reach}")
+            hits = [row[: request.max_hits] for row in base.lookup(request.queries, request.kind,
+                                                                   request.max_distance)]
             models = {}
             if request.include_models:
                 for model_id in sorted({h.model_id for row in hits for h in row}):
-                    models[model_id] = self._base.get(model_id)
+                    models[model_id] = base.get(model_id)
         self._kit.count("lookup.queries", len(request.queries))
         return proto.lookup_answer(hits, models)
 
@@ -126,8 +189,9 @@ class ModelBaseNode(Node):
         self._check_writable("add_model")
         request = proto.parse_add_request(text)
         with self._base_lock:
-            self._base.refresh()
-            ids = self._base.add_many(request.models, replace=request.replace)
+            base = self._ready()
+            base.refresh()
+            ids = base.add_many(request.models, replace=request.replace)
         self.get_logger().info(f"added {[m.label for m in request.models]} as ids {ids}")
         return proto.add_answer(ids)
 
@@ -135,17 +199,19 @@ class ModelBaseNode(Node):
         self._check_writable("remove_model")
         request = proto.parse_remove_request(text)
         with self._base_lock:
-            self._base.refresh()
-            model_id = self._base.remove(request.key)
+            base = self._ready()
+            base.refresh()
+            model_id = base.remove(request.key)
         self.get_logger().info(f"removed model {request.key!r} (id {model_id})")
         return proto.remove_answer(model_id)
 
     def _list(self, text: str) -> str:
         request = proto.parse_list_request(text)
         with self._base_lock:
-            self._base.refresh()
-            summaries = self._base.list()
-            rows = [self._base.get(s.model_id) for s in summaries] if request.with_conics else summaries
+            base = self._ready()
+            base.refresh()
+            summaries = base.list()
+            rows = [base.get(s.model_id) for s in summaries] if request.with_conics else summaries
         return proto.list_answer(rows)
 
 

@@ -1,6 +1,7 @@
 """The model_base node's services, called from a client node over DDS.
 
-Lookup, add, remove and list round trips; a write refused while
+Lookup, add, remove and list round trips; lifecycle transitions driven
+through the node's lifecycle services; a write refused while
 ``allow_writes`` is false; lookups that stay consistent while another client
 writes; and one test per rejection path of bad requests (malformed,
 oversized, wrong version, bad fields) on every service, after which the node
@@ -20,6 +21,8 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.srv import AddDiagnostics
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -55,11 +58,12 @@ def _image_invariants(mapping: dict) -> tuple[float, float]:
 class _Rig:
     """A model_base node and a client node spinning on a background executor."""
 
-    def __init__(self, database: Path, allow_writes: bool) -> None:
+    def __init__(self, database: Path, allow_writes: bool, autostart: bool = True) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.server = ModelBaseNode(context=self.context, parameter_overrides=[
-            Parameter("database", value=str(database)), Parameter("allow_writes", value=allow_writes)])
+            Parameter("database", value=str(database)), Parameter("allow_writes", value=allow_writes),
+            Parameter("autostart", value=autostart)])
         self.client_node = Node("model_base_client", context=self.context)
         self.clients = {name: self.client_node.create_client(AddDiagnostics, f"/model_base/{name}")
                         for name in ("lookup", "add_model", "remove_model", "list_models")}
@@ -340,3 +344,54 @@ def test_an_empty_database_parameter_fails_at_start_up(ros_env) -> None:
 def test_answers_with_nan_cannot_be_built() -> None:
     with pytest.raises(ValueError, match="Out of range float values"):
         proto.lookup_request([[math.nan, 1.0]])
+
+
+# --- lifecycle: a robot brings the model base up in order ------------------------------------
+
+def _change_state(rig: _Rig, transition: int) -> bool:
+    client = rig.client_node.create_client(ChangeState, "/model_base/change_state")
+    assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+    response = client.call(ChangeState.Request(transition=Transition(id=transition)), timeout_sec=TIMEOUT_S)
+    return bool(response.success)
+
+
+def _state(rig: _Rig) -> str:
+    client = rig.client_node.create_client(GetState, "/model_base/get_state")
+    assert client.wait_for_service(timeout_sec=TIMEOUT_S)
+    return client.call(GetState.Request(), timeout_sec=TIMEOUT_S).current_state.label
+
+
+@pytest.fixture
+def managed(ros_env, database: Path) -> Iterator[_Rig]:
+    rig = _Rig(database, allow_writes=False, autostart=False)
+    yield rig
+    rig.close()
+
+
+def test_without_autostart_the_node_waits_unconfigured_and_refuses_requests(managed: _Rig) -> None:
+    assert _state(managed) == "unconfigured"
+    response = managed.raw("list_models", proto.list_request())
+    assert not response.success and "inactive" in json.loads(response.message)["error"]
+
+
+def test_configure_then_activate_starts_answering_and_deactivate_stops(managed: _Rig) -> None:
+    assert _change_state(managed, Transition.TRANSITION_CONFIGURE)
+    assert _state(managed) == "inactive"
+    assert not managed.raw("list_models", proto.list_request()).success
+    assert _change_state(managed, Transition.TRANSITION_ACTIVATE)
+    rows = proto.parse_list_answer(managed.call("list_models", proto.list_request()))
+    assert [r["label"] for r in rows] == ["tape"]
+    assert _change_state(managed, Transition.TRANSITION_DEACTIVATE)
+    response = managed.raw("lookup", proto.lookup_request([_image_invariants(TAPE)]))
+    assert not response.success and "inactive" in json.loads(response.message)["error"]
+    assert _change_state(managed, Transition.TRANSITION_CLEANUP)
+    assert _state(managed) == "unconfigured"
+
+
+def test_configure_fails_on_a_missing_database_and_says_why(ros_env, tmp_path: Path) -> None:
+    rig = _Rig(tmp_path / "missing.sqlite", allow_writes=False, autostart=False)
+    try:
+        assert not _change_state(rig, Transition.TRANSITION_CONFIGURE)
+        assert _state(rig) == "unconfigured"
+    finally:
+        rig.close()
