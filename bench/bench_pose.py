@@ -28,7 +28,9 @@ A diagnostic third row measures how far the true image ellipses lie outside
 the detected ones as a function of curvature (offset ``= beta * curvature``,
 least squares over all frames) and solves again from the detected conics
 grown by that amount: it shows how much of the error is a curvature bias of
-the detected conics rather than the pose solver's.
+the detected conics rather than the pose solver's.  One ``beta`` for all
+edges assumes one edge polarity (dark ink on paper); on labels with a light
+shape inside a dark one (``concentric_01``) it means nothing.
 
 Targets (task brief): median slant error <= 0.5 deg, p95 <= 1.5 deg, median
 distance error <= 1 %.  Run: ``.venv/bin/python bench/bench_pose.py``.
