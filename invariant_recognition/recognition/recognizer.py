@@ -114,7 +114,7 @@ class RecognitionParams:
 
     max_distance: float = 3.0
     min_score: float = 0.9
-    projective_min_score: float = 0.4
+    projective_min_score: float = 0.6
     supported_fraction: float = 0.5
     alternative_margin: float = 0.05
     pairs_per_hypothesis: int = 2
