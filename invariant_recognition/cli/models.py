@@ -1,9 +1,26 @@
 """``invariant-recognition models add|remove|list|show|export``: manage a model base.
 
 Every command takes ``--db PATH``, the SQLite model-base file.  ``add``
-creates it if needed and reads every model file before it writes anything,
-then stores them all in one transaction, so a bad file (or a label already
-present, unless ``--replace``) leaves the database exactly as it was.  The
+creates it if needed and reads every model file (and acquires every model
+from images) before it writes anything, then stores them all in one
+transaction, so a bad file (or a label already present, unless
+``--replace``) leaves the database exactly as it was.
+
+Acquisition from images (:mod:`invariant_recognition.modelbase.acquisition`)::
+
+    models add --db DB --label NAME --image view.png [--image more.png ...]
+        [--camera-info calib.yaml | --fx FX --fy FY --cx CX --cy CY]
+        [--calibration-circle RADIUS_MM | --calibration-model target.yaml]
+        [--region X0,Y0,X1,Y1] [--min-tolerance REL]
+
+Without a calibration target the model is in image pixels (recognition
+only, no metric pose); with a target and the intrinsics its conics are
+metric (target units).  Images are read with OpenCV (colour is converted to
+grey).  ``--camera-info`` reads a ROS camera calibration YAML
+(``image_width``, ``image_height``, ``camera_matrix``, ``distortion_model``,
+``distortion_coefficients``, as written by camera_calibration); ``--fx ..
+--cy`` give a pinhole camera without distortion, in pixels, for images of
+the size of the first one.  The
 other commands open the base read-only, except ``remove``.  Models are named
 by id (digits) or label (anything else; ``--by-label`` for labels made of
 digits).  Exit codes: 0 done, 2 a package error (the message says which file
@@ -19,12 +36,23 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import yaml
 
+from ..camera import DISTORTION_MODELS, Intrinsics
 from ..conic import matrix_to_ellipse
-from ..errors import GeometryError, ModelBaseError
+from ..errors import CalibrationError, GeometryError, InputError, ModelBaseError
 from ..model_file import dump_model_file, load_model_file, model_to_mapping
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_spec, model_to_spec
+from ..modelbase.acquisition import (
+    DEFAULT_MIN_RELATIVE_TOLERANCE,
+    AcquisitionParams,
+    CalibrationCircle,
+    CalibrationConics,
+    CalibrationTarget,
+    acquire_model,
+)
 
 __all__ = ["register", "format_list", "format_model"]
 
@@ -41,12 +69,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         sub.set_defaults(func=func)
         return sub
 
-    add = command("add", "add models from model files (YAML), all or none", _add)
-    add.add_argument("files", nargs="+", type=Path, metavar="FILE.yaml", help="model files")
+    add = command("add", "add models from model files (YAML) or acquire one from images, all or none", _add)
+    add.add_argument("files", nargs="*", type=Path, metavar="FILE.yaml", help="model files")
     add.add_argument("--replace", action="store_true", help="replace models whose label is already stored")
     add.add_argument("--tolerance", type=float, default=DEFAULT_RELATIVE_TOLERANCE, metavar="REL",
-                     help="base relative tolerance (one sigma) of the pair invariants "
+                     help="base relative tolerance (one sigma) of the model files' pair invariants "
                           f"(default {DEFAULT_RELATIVE_TOLERANCE:g}, i.e. 1 %%)")
+    acq = add.add_argument_group("acquisition from images")
+    acq.add_argument("--label", help="label of the model acquired from --image")
+    acq.add_argument("--image", action="append", type=Path, default=[], metavar="IMAGE",
+                     help="image of the object (repeat for several views: tolerances from their spread)")
+    acq.add_argument("--camera-info", type=Path, metavar="CALIB.yaml", help="ROS camera calibration YAML")
+    for name in ("fx", "fy", "cx", "cy"):
+        acq.add_argument(f"--{name}", type=float, metavar="PX", help=f"camera matrix {name}, pixels")
+    target = acq.add_mutually_exclusive_group()
+    target.add_argument("--calibration-circle", type=float, metavar="RADIUS_MM",
+                        help="radius (mm) of a calibration circle on the object's plane, with a second circle "
+                             "concentric with it (a ring)")
+    target.add_argument("--calibration-model", type=Path, metavar="TARGET.yaml",
+                        help="model file of known calibration conics on the object's plane")
+    acq.add_argument("--region", metavar="X0,Y0,X1,Y1",
+                     help="pixel rectangle holding the object's conic centres (the target lies outside it)")
+    acq.add_argument("--min-tolerance", type=float, default=DEFAULT_MIN_RELATIVE_TOLERANCE, metavar="REL",
+                     help="least relative tolerance (one sigma) of the acquired invariants "
+                          f"(default {DEFAULT_MIN_RELATIVE_TOLERANCE:g})")
 
     remove = command("remove", "remove models by id or label, all or none", _remove)
     remove.add_argument("keys", nargs="+", metavar="MODEL", help="model id or label")
@@ -72,8 +118,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _add(args: argparse.Namespace) -> int:
-    # Read and check every file before touching the database.
+    # Read and check every file, and acquire from the images, before touching the database.
+    acquired = _acquire(args)
+    if not args.files and acquired is None:
+        raise InputError("give model files or --label NAME --image IMAGE")
     records = [model_from_spec(load_model_file(path), tolerance=args.tolerance) for path in args.files]
+    if acquired is not None:
+        records.append(acquired)
     labels = [m.label for m in records]
     for label in labels:
         if labels.count(label) > 1:
@@ -82,9 +133,100 @@ def _add(args: argparse.Namespace) -> int:
     with ModelBase.open(args.db, writable=True) as base:
         ids = base.add_many(records, replace=args.replace)
     for model_id, model in zip(ids, records):
-        print(f"added {model_id} {model.label} ({len(model.conics)} conics, {len(model.pairs)} pairs)"
-              f" from {model.provenance.file}")
+        source = model.provenance.file if model.provenance.file else model.provenance.image
+        frame = "" if model.provenance.file else f", frame {model.frame}"
+        print(f"added {model_id} {model.label} ({len(model.conics)} conics, {len(model.pairs)} pairs{frame})"
+              f" from {source}")
     return 0
+
+
+def _acquire(args: argparse.Namespace) -> Model | None:
+    """The model acquired from ``--image`` (None when no image is given)."""
+    if not args.image:
+        for option in ("label", "camera_info", "calibration_circle", "calibration_model", "region"):
+            if getattr(args, option) is not None:
+                raise InputError(f"--{option.replace('_', '-')} needs --image")
+        return None
+    if not args.label:
+        raise InputError("--image needs --label NAME for the acquired model")
+    images = [_read_image(path) for path in args.image]
+    intrinsics = _intrinsics(args, images[0].shape)
+    target: CalibrationTarget | None = None
+    if args.calibration_circle is not None:
+        target = CalibrationCircle(args.calibration_circle, "mm")
+    elif args.calibration_model is not None:
+        target = CalibrationConics(load_model_file(args.calibration_model))
+    params = AcquisitionParams(region=_region(args.region), min_relative_tolerance=args.min_tolerance)
+    return acquire_model(args.label, images, intrinsics=intrinsics, target=target, params=params,
+                         names=[str(p) for p in args.image])
+
+
+def _read_image(path: Path) -> np.ndarray:
+    """A grey image from a file (colour converted with OpenCV's BGR weights)."""
+    if not path.is_file():
+        raise InputError(f"{path}: no such image file")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"{path}: not an image OpenCV can read")
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    return image
+
+
+def _intrinsics(args: argparse.Namespace, shape: tuple[int, ...]) -> Intrinsics | None:
+    given = {name: getattr(args, name) for name in ("fx", "fy", "cx", "cy") if getattr(args, name) is not None}
+    if args.camera_info is not None:
+        if given:
+            raise InputError("give either --camera-info or --fx/--fy/--cx/--cy, not both")
+        return _camera_yaml(args.camera_info)
+    if not given:
+        return None
+    if len(given) != 4:
+        missing = [f"--{n}" for n in ("fx", "fy", "cx", "cy") if n not in given]
+        raise InputError(f"--fx, --fy, --cx and --cy go together; missing {', '.join(missing)}")
+    K = np.array([[args.fx, 0.0, args.cx], [0.0, args.fy, args.cy], [0.0, 0.0, 1.0]])
+    return Intrinsics(int(shape[1]), int(shape[0]), K)
+
+
+def _camera_yaml(path: Path) -> Intrinsics:
+    """Intrinsics from a ROS camera calibration YAML file (module docstring)."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read camera info: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise CalibrationError(f"{path}: not YAML (not UTF-8 text)") from None
+    except yaml.YAMLError as exc:
+        raise CalibrationError(f"{path}: not YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise CalibrationError(f"{path}: camera info must be a mapping, got {type(data).__name__}")
+    try:
+        width, height = int(data["image_width"]), int(data["image_height"])
+        K = np.array(data["camera_matrix"]["data"], dtype=float).reshape(3, 3)
+        D = np.array((data.get("distortion_coefficients") or {}).get("data") or [], dtype=float)
+    except KeyError as exc:
+        raise CalibrationError(f"{path}: camera info lacks {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{path}: malformed camera info: {exc}") from None
+    model = data.get("distortion_model") or "plumb_bob"
+    if model not in DISTORTION_MODELS:
+        raise CalibrationError(f"{path}: distortion_model must be one of {', '.join(DISTORTION_MODELS)}, got {model!r}")
+    try:
+        return Intrinsics(width, height, K, D, model)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{path}: {exc}") from None
+
+
+def _region(text: str | None) -> tuple[float, float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise InputError(f"--region must be X0,Y0,X1,Y1 in pixels, got {text!r}")
+    return values
 
 
 def _remove(args: argparse.Namespace) -> int:

@@ -192,3 +192,127 @@ def test_console_entry_point_runs_the_command(tmp_path, files):
     result = subprocess.run([sys.executable, "-m", "invariant_recognition", "models", "add", "--db", str(db), str(files["bad"])],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "units: must be one of" in result.stderr and not db.exists()
+
+
+# --- acquisition from images (models add --label NAME --image ...) -------------------
+
+_K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+_SETTINGS = dict(blur_sigma_px=1.0, noise_sigma=2.0)
+
+
+def _label_png(tmp_path, name, beside_ring=False):
+    """A rendered 640x480 view of the catalogue label pair_03 (beside the ring_01 card when asked), as PNG."""
+    import cv2
+
+    from invariant_recognition.camera import Intrinsics
+    from invariant_recognition.render import Placement, Pose, RenderSettings, catalogue_item, pose_from_plane_angles, render_frame
+
+    plane = pose_from_plane_angles(30, 40, 15, np.array([0.0, 0.0, 0.5]))
+    placements = [Placement(catalogue_item("pair_03"), plane.compose(Pose(np.eye(3), np.array([-0.045, 0.0, 0.0]))))]
+    if beside_ring:
+        placements.append(Placement(catalogue_item("ring_01"), plane.compose(Pose(np.eye(3), np.array([0.075, 0.0, 0.0])))))
+    image = render_frame(Intrinsics(640, 480, _K), placements, RenderSettings(**_SETTINGS), seed=2).image
+    path = tmp_path / name
+    cv2.imwrite(str(path), image)
+    return path
+
+
+def _camera_yaml(tmp_path):
+    path = tmp_path / "calib.yaml"
+    path.write_text(yaml.safe_dump({
+        "image_width": 640, "image_height": 480, "camera_name": "sim",
+        "camera_matrix": {"rows": 3, "cols": 3, "data": _K.ravel().tolist()},
+        "distortion_model": "plumb_bob", "distortion_coefficients": {"rows": 1, "cols": 5, "data": [0.0] * 5},
+    }))
+    return path
+
+
+@pytest.fixture(scope="module")
+def pngs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("png")
+    return {"alone": _label_png(tmp, "alone.png"), "ring": _label_png(tmp, "ring.png", beside_ring=True),
+            "calib": _camera_yaml(tmp)}
+
+
+def _catalogue_invariants():
+    from invariant_recognition.render import model_specs
+
+    return sorted(conic_pair_invariants(*model_specs("pair_03")[0].conics))
+
+
+def test_add_from_an_image_alone_gives_an_image_frame_model(tmp_path, pngs, capsys):
+    db = tmp_path / "models.sqlite"
+    code, out, _ = _run(capsys, "add", "--db", db, "--label", "label3", "--image", pngs["alone"])
+    assert code == 0 and out.strip() == f"added 1 label3 (2 conics, 1 pairs, frame image) from {pngs['alone']}"
+    with ModelBase.open(db) as base:
+        model = base.get("label3")
+    assert (model.frame, model.units) == ("image", "px")
+    (pair,) = model.pairs
+    assert sorted((pair.i1, pair.i2)) == pytest.approx(_catalogue_invariants(), rel=0.03)  # 3 x the 1 % floor
+
+
+@pytest.mark.parametrize("camera", ["yaml", "fx"])
+def test_add_beside_a_calibration_circle_gives_metric_conics(tmp_path, pngs, capsys, camera):
+    from invariant_recognition.conic import matrix_to_ellipse
+
+    db = tmp_path / "models.sqlite"
+    cam = (["--camera-info", pngs["calib"]] if camera == "yaml"
+           else ["--fx", "600", "--fy", "600", "--cx", "320", "--cy", "240"])
+    code, out, _ = _run(capsys, "add", "--db", db, "--label", "label3", "--image", pngs["ring"], *cam,
+                        "--calibration-circle", "30")
+    assert code == 0 and "frame plane" in out
+    with ModelBase.open(db) as base:
+        model = base.get("label3")
+    assert (model.frame, model.units) == ("plane", "mm")
+    axes = sorted((round(e.a, 1), round(e.b, 1)) for e in map(matrix_to_ellipse, model.conics))
+    # pair_03's ellipses: 24 x 17 mm and 24 x 23 mm, within 1 %.
+    assert [a for pair in axes for a in pair] == pytest.approx([24.0, 17.0, 24.0, 23.0], rel=0.01)
+
+
+def test_add_with_a_calibration_model_and_a_region(tmp_path, pngs, capsys):
+    db = tmp_path / "models.sqlite"
+    target = tmp_path / "ring.yaml"
+    target.write_text(yaml.safe_dump({"label": "ring_01", "units": "mm", "conics": [
+        {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 30.0, "b": 30.0, "theta_deg": 0.0}},
+        {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 12.0, "b": 12.0, "theta_deg": 0.0}}]}))
+    code, out, _ = _run(capsys, "add", "--db", db, "--label", "label3", "--image", pngs["ring"],
+                        "--camera-info", pngs["calib"], "--calibration-model", target, "--region", "0,0,350,480")
+    assert code == 0 and "(2 conics, 1 pairs, frame plane)" in out
+
+
+def test_add_from_several_images_uses_their_spread(tmp_path, pngs, capsys):
+    db = tmp_path / "models.sqlite"
+    code, out, _ = _run(capsys, "add", "--db", db, "--label", "label3", "--image", pngs["alone"],
+                        "--image", pngs["ring"], "--region", "0,0,350,480")
+    assert code == 0
+    with ModelBase.open(db) as base:
+        assert base.get("label3").provenance.tolerance == "views:2"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--image", "{alone}"], "--image needs --label NAME"),
+    (["--label", "x"], "--label needs --image"),
+    ([], "give model files or --label NAME --image IMAGE"),
+    (["--label", "x", "--image", "{missing}"], "no such image file"),
+    (["--label", "x", "--image", "{calib}"], "not an image OpenCV can read"),
+    (["--label", "x", "--image", "{alone}", "--fx", "600"], "--fx, --fy, --cx and --cy go together; missing --fy, --cx, --cy"),
+    (["--label", "x", "--image", "{alone}", "--camera-info", "{calib}", "--fx", "600"], "either --camera-info or --fx"),
+    (["--label", "x", "--image", "{alone}", "--camera-info", "{alone}"], "not YAML"),
+    (["--label", "x", "--image", "{alone}", "--calibration-circle", "30"], "a calibration target needs the camera intrinsics"),
+    (["--label", "x", "--image", "{alone}", "--camera-info", "{calib}", "--calibration-circle", "30"],
+     "calibration circle not found"),
+    (["--label", "x", "--image", "{alone}", "--region", "1,2,3"], "--region must be X0,Y0,X1,Y1 in pixels, got '1,2,3'"),
+])
+def test_bad_acquisition_exits_2_and_creates_no_base(tmp_path, pngs, capsys, argv, message):
+    db = tmp_path / "models.sqlite"
+    names = {"alone": pngs["alone"], "calib": pngs["calib"], "missing": tmp_path / "none.png"}
+    code, out, err = _run(capsys, "add", "--db", db, *[a.format(**names) for a in argv])
+    assert code == 2 and out == "" and message in err and not db.exists()
+
+
+def test_bad_camera_yaml_exits_2(tmp_path, pngs, capsys):
+    calib = tmp_path / "bad.yaml"
+    calib.write_text(yaml.safe_dump({"image_width": 640, "image_height": 480}))
+    code, _, err = _run(capsys, "add", "--db", tmp_path / "m.sqlite", "--label", "x", "--image", pngs["alone"],
+                        "--camera-info", calib)
+    assert code == 2 and "camera info lacks 'camera_matrix'" in err
