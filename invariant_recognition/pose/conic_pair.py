@@ -28,9 +28,10 @@ fallback reports poses whose plane Z axis points away from the camera.
 Concentric ellipses that are not homothetic have a full pencil and take the
 general route.
 
-Limits: a pair close to tangency can have real vertices in the model and a
-complex pair in the noisy image (or the reverse); that raises
-:class:`GeometryError` rather than guessing.
+Near-tangent pairs: the model can have real vertices and the noisy image a
+complex pair (or the reverse), so the pencil gives no homography; with
+refinement the weak-perspective seeds alone are used, without it that
+raises :class:`GeometryError`.
 """
 
 from __future__ import annotations
@@ -162,16 +163,23 @@ def pose_from_conic_pair(
     else:
         t_image = _conditioner(image_n)
         image_c = tuple(transform_conic(c, t_image) for c in image_n)
+        seeds = weak_perspective_seeds(model, image_n) if refine else []
+        try:
+            homographies = pencil_homographies(model_c, image_c)
+        except GeometryError:
+            if not seeds:  # a near-tangent pair with nothing else to start from
+                raise
+            homographies = []
         candidates = []
-        for hom in pencil_homographies(model_c, image_c):
+        for hom in homographies:
             g = np.linalg.solve(t_image, hom @ t_model)  # metres -> normalised camera
             try:
                 rot, trans = pose_from_homography(np.eye(3), g)
             except GeometryError:
                 continue
             candidates.append((rot, trans))
-        if refine:  # starting points only: unrefined they are approximations
-            candidates += weak_perspective_seeds(model, image_n)
+        # The seeds are starting points only: unrefined they are approximations.
+        candidates += seeds
         recoverable = "full"
     if not candidates:
         raise GeometryError("no candidate homography puts the plane in front of the camera")
@@ -272,10 +280,22 @@ def _conditioner(conics: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
 
 
 def _is_repeated(conics: tuple[np.ndarray, np.ndarray]) -> bool:
+    """Whether the pair touches twice (concentric homothetic): a repeated vertex of rank one.
+
+    Two conics that touch once also have a repeated eigenvalue, but there
+    ``C2 - lambda C1`` keeps rank two (a defective pencil); double contact
+    makes it a double line, rank one.
+    """
     vals = pencil_eigenvalues(*conics)
     size = np.abs(vals).max()
-    gaps = [abs(vals[i] - vals[j]) for i in range(3) for j in range(i + 1, 3)]
-    return min(gaps) < _REPEATED_TOLERANCE * size
+    pairs = [(i, j) for i in range(3) for j in range(i + 1, 3)]
+    i, j = min(pairs, key=lambda p: abs(vals[p[0]] - vals[p[1]]))
+    if abs(vals[i] - vals[j]) >= _REPEATED_TOLERANCE * size:
+        return False
+    lam = float((vals[i] + vals[j]).real / 2)
+    n1, n2 = (c / np.cbrt(np.linalg.det(c)) for c in conics)
+    singular = np.linalg.svd(n2 - lam * n1, compute_uv=False)
+    return bool(singular[1] < 1e-6 * singular[0])
 
 
 def _is_circle(conic: np.ndarray) -> bool:

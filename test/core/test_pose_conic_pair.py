@@ -18,6 +18,7 @@ from invariant_recognition.pose import (
     rotation_angle,
 )
 from invariant_recognition.pose._seeds import weak_perspective_seeds
+from invariant_recognition.pose.backprojection import BackProjection, score_pose
 from invariant_recognition.pose.circle import circle_frame
 
 # Model pairs in millimetres, one per kind of intersection.
@@ -251,3 +252,40 @@ def test_pairs_of_different_kinds_are_rejected() -> None:
     # A crossing model (complex vertices) against a disjoint image pair (real ones).
     with pytest.raises(GeometryError, match="different kinds"):
         homographies_from_conic_pair(_matrices(CROSSING), _matrices(DISJOINT))
+
+
+def test_pairs_of_different_kinds_fall_back_to_the_seeds_when_refining() -> None:
+    # Ellipses 0.5 mm apart (four complex points, real vertices); moving the
+    # second image ellipse a little makes them cross (a complex vertex pair).
+    model = _matrices((Ellipse(0, 0, 30, 15, 0.0), Ellipse(45.5, 0, 15, 10, 0.0)))
+    rot, trans = random_pose(np.random.default_rng(52), max_slant_deg=40.0, distance=(0.4, 0.6))
+    image = _image(model, rot, trans)
+    found = None
+    for shrink in np.linspace(0.999, 0.97, 30):
+        hom = homography_from_pose(K, rot, trans, scale=MM) @ np.diag([shrink, shrink, 1.0])
+        moved = [image[0], transform_conic(model[1], hom)]
+        try:
+            homographies_from_conic_pair(model, moved)
+        except GeometryError as error:
+            if "different kinds" in str(error):
+                found = moved
+                break
+    assert found is not None, "no perturbation changed the kind of the pencil"
+    with pytest.raises(GeometryError, match="different kinds"):
+        pose_from_conic_pair(K, model, found, scale=MM, refine=False)
+    solved = pose_from_conic_pair(K, model, found, scale=MM)
+    assert solved.recoverable == "full"
+    # The moved ellipse fits no pose exactly: the fallback must still find a
+    # pose that explains the pair at least as well as the true one does.
+    model_m = tuple(transform_conic(c, np.diag([MM, MM, 1.0])) for c in model)
+    at_truth = score_pose(BackProjection.build(model_m, found), K, rot, trans)
+    assert solved.pose.residual <= at_truth
+    assert math.degrees(rotation_angle(solved.pose.R, rot)) < 10.0
+
+
+def test_ellipses_touching_once_are_not_taken_for_concentric() -> None:
+    model = _matrices((Ellipse(0, 0, 30, 15, 0.0), Ellipse(45, 0, 15, 10, 0.0)))  # tangent at (30, 0)
+    rot, trans = random_pose(np.random.default_rng(53), max_slant_deg=40.0, distance=(0.4, 0.6))
+    solved = pose_from_conic_pair(K, model, _image(model, rot, trans), scale=MM)
+    assert solved.recoverable == "full"
+    assert math.degrees(rotation_angle(solved.pose.R, rot)) < 1e-3
