@@ -5,9 +5,20 @@ conics, the projective pair invariants with their tolerances; stored in one
 SQLite file (:mod:`.store`, :mod:`.schema`) and looked up through an
 in-memory hash of quantised invariants (:mod:`.index`).  Entries are
 :class:`Model` records (:mod:`.model`), built from model files or from
-conics that come from anywhere (e.g. acquisition from images).
+conics that come from anywhere, e.g. acquired from images of the object
+(:mod:`.acquisition`, §III-A and §IV-C).
 """
 
+from .acquisition import (
+    DEFAULT_MIN_RELATIVE_TOLERANCE,
+    AcquiredView,
+    AcquisitionParams,
+    CalibrationCircle,
+    CalibrationConics,
+    CalibrationTarget,
+    acquire_model,
+    acquire_view,
+)
 from .base import ModelBase
 from .index import DEFAULT_REACH, Hit, IndexStats, InvariantIndex, invariants_from_symmetric
 from .model import (
@@ -47,4 +58,12 @@ __all__ = [
     "tolerance_from_views",
     "tolerance_from_conic_covariances",
     "invariants_from_symmetric",
+    "AcquisitionParams",
+    "AcquiredView",
+    "CalibrationCircle",
+    "CalibrationConics",
+    "CalibrationTarget",
+    "DEFAULT_MIN_RELATIVE_TOLERANCE",
+    "acquire_model",
+    "acquire_view",
 ]
