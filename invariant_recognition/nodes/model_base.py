@@ -79,8 +79,8 @@ class ModelBaseNode(LifecycleNode):
             "list_models": self._list,
         }
         self._service_handles = [
-            self.create_service(AddDiagnostics, f"~/{name_}", self._handler(name_, fn), callback_group=group)
-            for name_, fn in handlers.items()
+            self.create_service(AddDiagnostics, f"~/{service}", self._handler(service, fn), callback_group=group)
+            for service, fn in handlers.items()
         ]
         if self._kit.params["autostart"]:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:

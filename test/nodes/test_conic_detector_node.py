@@ -161,3 +161,13 @@ def test_parameters_are_described_with_units_and_ranges(rig: Rig) -> None:
     # Outputs system-default, inputs sensor-data, both overridable at start-up.
     assert node.get_parameter("qos_overrides./conics.publisher.reliability").value == "system_default"
     assert node.get_parameter("qos_overrides./image.subscription.reliability").value == "best_effort"
+
+
+def test_an_encoding_that_does_not_fit_the_step_is_dropped(rig: Rig) -> None:
+    frame = frames(1)[0]
+    bad = image_msg(frame)
+    bad.encoding = "mono16"  # two bytes per pixel, but step is width bytes
+    _send(rig, bad, camera_info_msg(frame.stamp_ns))
+    rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
+    assert rig.wait_logged("conic_detector", "step")
+    _still_running(rig, 0)
