@@ -171,3 +171,16 @@ def test_an_encoding_that_does_not_fit_the_step_is_dropped(rig: Rig) -> None:
     rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
     assert rig.wait_logged("conic_detector", "step")
     _still_running(rig, 0)
+
+
+def test_repeated_bad_input_is_logged_once_per_period_and_counted_every_time(rig: Rig) -> None:
+    frame = frames(1)[0]
+    for k in range(3):
+        bad = image_msg(frame)
+        bad.header = header(frame.stamp_ns + k)
+        bad.encoding = "yuv-mystery"
+        _send(rig, bad, camera_info_msg(frame.stamp_ns + k))
+        rig.wait_counter(NODE, "received.image", k + 1)
+    rig.wait_counter(NODE, "dropped.detector.MessageFormatError", 3)
+    # reason_log_period is 5 s: the second and third are held back and counted.
+    assert len(rig.logged("conic_detector", "yuv-mystery")) == 1

@@ -395,3 +395,12 @@ def test_configure_fails_on_a_missing_database_and_says_why(ros_env, tmp_path: P
         assert _state(rig) == "unconfigured"
     finally:
         rig.close()
+
+
+def test_a_write_by_another_process_is_seen_by_the_next_lookup(read_only: _Rig, database: Path) -> None:
+    query = proto.lookup_request([_image_invariants(DISK)])
+    assert proto.parse_lookup_answer(read_only.call("lookup", query)).hits == [[]]
+    with ModelBase.open(database, writable=True) as other:  # e.g. `invariant-recognition models add`
+        other.add(parse_model(DISK, "disk.yaml"))
+    (hit,), = proto.parse_lookup_answer(read_only.call("lookup", query)).hits
+    assert hit.label == "disk"
