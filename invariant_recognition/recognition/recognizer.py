@@ -93,8 +93,10 @@ class RecognitionParams:
     tolerance (standard deviations).  ``min_score``: hypotheses whose
     verification score (fraction in [0, 1]) is below this are dropped.
     ``supported_fraction``: a model conic with at least this support counts
-    as found.  ``alternative_margin``: calibrated pose candidates scoring
-    within this of the best are reported as ``pose_alternatives``.
+    as found.  ``alternative_margin``: candidates scoring within this of the
+    best are equally supported by the image: the first of them in the pose
+    solver's order (best back-projection) is the pose, the others are the
+    ``pose_alternatives``.
     ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
     matches propose projective homographies (the rigid pose comes from the
     best one).  ``max_hypotheses``: at most this many
@@ -291,7 +293,7 @@ def _verify(
     scored = projective
     rigid_stage = model.is_metric and (intrinsics is not None or (params.self_calibrate and edgels is not None))
     if rigid_stage:
-        if projective[0][0] < params.projective_min_score:
+        if max(item[0] for item in projective) < params.projective_min_score:
             return None
         if intrinsics is not None:
             rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
@@ -302,11 +304,13 @@ def _verify(
             scored = _self_calibrated(hyp, model, conics, edgels, params)
             if not scored:
                 return None
-    score, found, best, supports = scored[0]
-    alternatives = tuple(
-        c.pose for s, _, c, _ in scored[1:]
-        if c.pose is not None and s >= score - params.alternative_margin and not _same_pose(c.pose, best.pose)
-    )
+    # Candidates the image supports about equally well (within the margin of
+    # the top score) are told apart by the proposer's order: for poses the
+    # solver's back-projection ranking, which is finer than edge support.
+    top = max(item[0] for item in scored)
+    near = [item for item in scored if item[0] >= top - params.alternative_margin]
+    score, found, best, supports = near[0]
+    alternatives = tuple(c.pose for _, _, c, _ in near[1:] if c.pose is not None and not _same_pose(c.pose, best.pose))
     correspondences = dict(hyp.correspondences)
     _extend_correspondences(correspondences, best.H, model, conics, params.verification)
     return _Verified(
@@ -356,11 +360,7 @@ def _score_all(
     edgels: Edgels | None,
     params: RecognitionParams,
 ) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
-    """``(score, found, candidate, supports)`` per candidate, best score first.
-
-    The sort is stable: equal scores keep the proposer's order (for pose
-    candidates, best back-projection first).
-    """
+    """``(score, found, candidate, supports)`` per candidate, in the proposer's order."""
     scored = []
     for cand in candidates:
         supports = _supports(cand.H, model, conics, intrinsics, edgels, params.verification)
@@ -368,7 +368,6 @@ def _score_all(
         score = float(np.mean(usable)) if usable else 0.0
         found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
         scored.append((score, found, cand, supports))
-    scored.sort(key=lambda item: -item[0])
     return scored
 
 
