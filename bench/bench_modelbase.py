@@ -17,7 +17,15 @@ match a query grows with the library (the invariant space gets crowded), and
 every true hit costs; so the medians are printed for all queries and for the
 queries whose answer is exactly one hit (the same answer at every size: the
 cost of the index itself), at the default 1 % tolerance and at 0.3 % (the
-spread over views in Table III of Forsyth et al.).  Run: ``.venv/bin/python bench/bench_modelbase.py [--models N]``.
+spread over views in Table III of Forsyth et al.).  The random workload is
+kept as it is: at 100 000 models and 1 % a query genuinely matches ~51
+models (the issue's "one query" is one single-row lookup, and its answer is
+what it is), so the all-queries median carries the cost of ~51 hits while
+the 10-model median carries one; the ratio target can only be met by the
+one-hit queries.  To show how the cost grows with the answer, the medians at
+the largest size are also printed by number of hits.  The load average
+is printed first: on a shared machine the medians are inflated (the cache is
+shared too).  Run: ``.venv/bin/python bench/bench_modelbase.py [--models N]``.
 """
 
 from __future__ import annotations
@@ -65,8 +73,12 @@ def queries_for(models: list[Model], count: int, seed: int) -> np.ndarray:
     return np.array(rows)
 
 
-def median_lookup_us(base: ModelBase, queries: np.ndarray, repeat: int) -> tuple[float, float]:
-    """Median time (us) of a one-row lookup and the mean number of hits."""
+def median_lookup_us(base: ModelBase, queries: np.ndarray, repeat: int,
+                     samples: list | None = None) -> tuple[float, float]:
+    """Median time (us) of a one-row lookup and the mean number of hits.
+
+    ``samples``: when given, ``(hits, us)`` of every lookup is appended.
+    """
     times, hits = [], 0
     for _ in range(repeat):
         for row in queries:
@@ -75,9 +87,22 @@ def median_lookup_us(base: ModelBase, queries: np.ndarray, repeat: int) -> tuple
             found = base.lookup(one, "I")
             times.append(time.perf_counter_ns() - start)
             hits += len(found[0])
+            if samples is not None:
+                samples.append((len(found[0]), times[-1] / 1e3))
     if not times:
         return float("nan"), 0.0
     return statistics.median(times) / 1e3, hits / (repeat * len(queries))
+
+
+def medians_by_hits(samples: list, edges: tuple[int, ...] = (1, 2, 11, 51, 201)) -> list[tuple[str, float, int]]:
+    """``(hits range, median us, lookups)`` of ``(hits, us)`` samples, for the ranges between ``edges``."""
+    out = []
+    for lo, hi in zip(edges, edges[1:] + (None,)):
+        times = [us for hits, us in samples if hits >= lo and (hi is None or hits < hi)]
+        name = f">={lo}" if hi is None else (str(lo) if hi == lo + 1 else f"{lo}-{hi - 1}")
+        if times:
+            out.append((name, statistics.median(times), len(times)))
+    return out
 
 
 def single_hit_queries(base: ModelBase, queries: np.ndarray) -> np.ndarray:
@@ -107,7 +132,8 @@ def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
             stats = base.index_stats()
             rows = queries_for(models[:n], queries, seed=2)
             base.lookup(rows[:50], "I")  # warm up
-            med, hits = median_lookup_us(base, rows, repeat=3)
+            samples: list = []
+            med, hits = median_lookup_us(base, rows, repeat=3, samples=samples)
             ones = single_hit_queries(base, rows)
             one_med, _ = median_lookup_us(base, ones, repeat=3)
         medians[n], single[n] = med, one_med
@@ -115,6 +141,9 @@ def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
               f"lookup median {med:6.1f} us ({hits:5.2f} hits/query), "
               f"one-hit queries {one_med:5.1f} us ({len(ones)} of {len(rows)}); "
               f"{stats.levels} levels, {stats.cells} cells, fullest cell {stats.max_cell}")
+        if n == max(sizes):
+            parts = ", ".join(f"{name}: {us:.1f} us ({count})" for name, us, count in medians_by_hits(samples))
+            print(f"  {'':>7}         median by hits per query (lookups): {parts}")
     return medians, single, insert_s
 
 
@@ -123,8 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--models", type=int, default=100_000, help="largest library size (default 100000)")
     parser.add_argument("--queries", type=int, default=2000, help="queries per library size")
     args = parser.parse_args(argv)
-    sizes = [n for n in (10, 1_000, args.models) if n <= args.models]
+    sizes = sorted({n for n in (10, 1_000, args.models) if n <= args.models})
     largest = max(sizes)
+    load = os.getloadavg()
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
 
     start = time.perf_counter()
     models = random_models(args.models, seed=1)

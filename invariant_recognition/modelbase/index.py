@@ -196,7 +196,7 @@ class InvariantIndex:
             slot = self._free.pop() if self._free else len(self._named)
             if slot == len(self._named):
                 self._named.append(None)
-            self._named[slot] = (model_id, label, (p.i, p.j))
+            self._named[slot] = (model_id, label, _PAIRS.setdefault((p.i, p.j), (p.i, p.j)))
             entry = (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, slot)
             k, width = self._level_of(p)
             level = self._levels.get(k)
@@ -309,6 +309,10 @@ class InvariantIndex:
         width = max(width * (1.0 + 1e-9), _MIN_WIDTH)
         return math.ceil(_STEPS_PER_OCTAVE * math.log2(width)), width
 
+
+#: One tuple object per conic pair ``(i, j)``, shared by every entry (fewer
+#: objects for a lookup to touch).
+_PAIRS: dict[tuple[int, int], tuple[int, int]] = {}
 
 #: ``_make_hit(fields)``: a :class:`Hit` from a 5-tuple without a Python-level call.
 _make_hit = functools.partial(tuple.__new__, Hit)
