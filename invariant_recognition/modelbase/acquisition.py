@@ -267,7 +267,7 @@ def acquire_model(
     values = np.array([conic_pair_invariants(view.image_conics[i], view.image_conics[j])
                        for i, j in pair_indices(len(view.image_conics))])
     sigmas = np.maximum(sigmas, floor * np.maximum(np.abs(values), 1.0))
-    prov = Provenance(image=names[0], tolerance=f"propagated:floor {floor:g}")
+    prov = Provenance(image=names[0], tolerance=f"propagated:floor={floor:g}")
     return model_from_conics(label, conics[0], units=units, frame=frame, tolerance=sigmas, provenance=prov)
 
 

@@ -131,7 +131,7 @@ def test_image_frame_model_from_the_object_alone(alone):
     model = acquire_model("acquired", [alone], names=["alone.png"])
     assert (model.frame, model.units, model.is_metric) == ("image", "px", False)
     assert len(model.conics) == 2 and model.provenance.image == "alone.png"
-    assert model.provenance.tolerance == "propagated:floor 0.01"
+    assert model.provenance.tolerance == "propagated:floor=0.01"
     _assert_invariants_match_catalogue(model)
     (pair,) = model.pairs
     assert pair.sigma1 >= 0.01 * abs(pair.i1) and pair.sigma2 >= 0.01 * abs(pair.i2)
@@ -302,3 +302,14 @@ def test_rejects_a_bad_region(region):
 def test_rejects_bad_parameters(field, value, message):
     with pytest.raises(InputError, match=message):
         AcquisitionParams(**{field: value})
+
+
+def test_metric_model_from_several_views_beside_the_ring():
+    images = []
+    for k, (slant, tilt, spin) in enumerate(((30, 40, 15), (20, -70, 50), (35, 160, -30))):
+        plane = pose_from_plane_angles(slant, tilt, spin, np.array([0.0, 0.0, 0.5]))
+        images.append(_render([_on_plane(plane, LABEL, -0.045), _on_plane(plane, "ring_01", 0.075)], 20 + k).image)
+    model = acquire_model("acquired", images, intrinsics=INTRINSICS, target=CalibrationCircle(RING_RADIUS_MM))
+    assert (model.frame, model.units, model.provenance.tolerance) == ("plane", "mm", "views:3")
+    _assert_metric_conics_match_the_card(model)
+    _assert_invariants_match_catalogue(model)
