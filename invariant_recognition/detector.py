@@ -32,8 +32,10 @@ from .camera import Intrinsics
 from .conic import Ellipse
 from .curves import CurveChains, CurveParams, line_rms_many, link_edgels, split_many_at_corners
 from .edges import EdgeParams, Edgels, detect_edges
-from .errors import CalibrationError, GeometryError, InputError
-from .fitting import ConicFit, ConicFits, FitParams, coefficient_covariances, fit_conic, fit_conics, fit_invariants, is_exact
+from .errors import CalibrationError, InputError
+from .fitting import (
+    ConicFit, ConicFits, FitParams, SetMoments, fit_conics, fit_invariants, moment_covariances,
+)
 
 __all__ = ["DetectorParams", "FittedConic", "ConicDetections", "detect_conics", "KINDS"]
 
@@ -216,104 +218,106 @@ def _fit_chains(
     that (and with ``params.invariant_fits``), an invariant fit.  Exact
     conics are refitted to their edgels corrected for the blur's curvature
     bias (when ``builder.blur_var`` > 0; the corrected positions replace the
-    measured ones in ``positions``, the builder's copy).  Fits run
-    vectorised over all candidates of a round (:func:`.fitting.fit_conics`);
-    the refits of the whole chains share a round with the pieces' fits.
+    measured ones in ``positions``, the builder's copy).
+
+    Two fitting rounds, each vectorised over all its sets
+    (:func:`.fitting.fit_conics`, screened: residuals only where the cheap
+    parts of the exactness test pass): the first fits every chain and,
+    speculatively, the corner pieces of every chain (used only where the
+    whole chain is not exact); the second refits all exact conics to their
+    corrected edgels.  The invariant fits reuse the first round's moments.
     """
     min_len = params.curves.min_length
-    long_chains = [int(k) for k in np.nonzero(chains.lengths() >= min_len)[0]]
+    long_chains = np.nonzero(chains.lengths() >= min_len)[0]
     curved = _curved([chains.chain(k) for k in long_chains], positions, params)
-    whole_k = [k for k, keep in zip(long_chains, curved) if keep]
+    whole_k = long_chains[np.array(curved, dtype=bool)] if len(long_chains) else long_chains
     whole = [chains.chain(k) for k in whole_k]
-    first = _fit_sets([positions[c] for c in whole], params)
-    exact_whole = np.nonzero(first.exact(params.fit))[0] if first is not None else np.zeros(0, dtype=int)
-    failed = np.setdiff1d(np.arange(len(whole)), exact_whole)
-    general: list[np.ndarray] = []
+    if not whole:
+        return
+    pix, offsets = _concat(whole, edgels.pixels)
+    split = split_many_at_corners(pix, offsets, chains.closed[whole_k], params.curves)
     pieces: list[np.ndarray] = []
-    if len(failed):
-        pix, offsets = _concat([whole[j] for j in failed], edgels.pixels)
-        closed = chains.closed[[whole_k[j] for j in failed]]
-        for j, parts in zip(failed, split_many_at_corners(pix, offsets, closed, params.curves)):
-            if len(parts) == 1:
-                general.append(whole[j][parts[0]])
-            else:
-                pieces += [whole[j][p] for p in parts if len(p) >= min_len]
-    pieces = [p for p, keep in zip(pieces, _curved(pieces, positions, params)) if keep]
-    # One round: refits of the exact whole chains, first fits of the pieces.
-    moved = _corrected(first, exact_whole, whole, positions, builder.blur_var)
-    second = _fit_sets(moved + [positions[p] for p in pieces], params)
-    n_moved = len(moved)
-    _keep_exact(builder, positions, [whole[j] for j in exact_whole], first, exact_whole, second, moved)
-    exact_pieces = np.zeros(0, dtype=int)
-    if pieces:
-        exact_pieces = np.nonzero(second.exact(params.fit)[n_moved:])[0]
-        general += [pieces[j] for j in np.setdiff1d(np.arange(len(pieces)), exact_pieces)]
-        piece_fits = _slice_fits(second, n_moved)
-        moved_pieces = _corrected(piece_fits, exact_pieces, pieces, positions, builder.blur_var)
-        third = _fit_sets(moved_pieces, params)
-        _keep_exact(builder, positions, [pieces[j] for j in exact_pieces], piece_fits, exact_pieces, third,
-                    moved_pieces)
-    general = [g for g in general if len(g) >= min_len]
-    if params.invariant_fits and general:
+    owner: list[int] = []
+    trimmed: dict[int, np.ndarray] = {}  # one-piece chains that lost a corner point (general curves only)
+    for j, parts in enumerate(split):
+        if len(parts) > 1:
+            for p in parts:
+                if len(p) >= min_len:
+                    pieces.append(whole[j][p])
+                    owner.append(j)
+        elif len(parts) == 1 and len(parts[0]) < len(whole[j]) and len(parts[0]) >= min_len:
+            trimmed[j] = whole[j][parts[0]]
+    keep = _curved(pieces, positions, params)
+    pieces = [p for p, k in zip(pieces, keep) if k]
+    owners = np.array([o for o, k in zip(owner, keep) if k], dtype=np.intp)
+    n_whole, n_pieces = len(whole), len(pieces)
+    curves = whole + pieces + list(trimmed.values())
+    first = _fit_sets([positions[c] for c in curves], params)
+    exact = first.exact(params.fit)
+    whole_exact = exact[:n_whole]
+    piece_exact = exact[n_whole : n_whole + n_pieces]
+    piece_used = ~whole_exact[owners]
+    trimmed_row = {j: n_whole + n_pieces + n for n, j in enumerate(trimmed)}
+    # General curves: one-piece chains that are not exact (as split), then the pieces that are not.
+    singles = [j if len(split[j][0]) == len(whole[j]) else trimmed_row.get(j, -1)
+               for j in np.nonzero(~whole_exact)[0] if len(split[j]) == 1]
+    exact_idx = [np.nonzero(whole_exact)[0], n_whole + np.nonzero(piece_used & piece_exact)[0]]
+    general_idx = np.concatenate(
+        [np.array([j for j in singles if j >= 0], dtype=np.intp), n_whole + np.nonzero(piece_used & ~piece_exact)[0]]
+    )
+    chosen = np.concatenate(exact_idx)
+    moved = _corrected(first, chosen, curves, positions, builder.blur_var)
+    second = _fit_sets(moved, params) if moved else None
+    still = second.exact(params.fit) if second is not None else np.zeros(len(chosen), dtype=bool)
+    # Whole chains first, then pieces; in each, the kept refits first.
+    start = 0
+    for group in exact_idx:
+        rows = np.arange(start, start + len(group))
+        start += len(group)
+        ok = still[rows]
+        for n in rows[ok]:
+            positions[curves[chosen[n]]] = moved[n]
+        if second is not None:
+            builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact")
+        builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact")
+    if params.invariant_fits and len(general_idx):
+        general = [curves[j] for j in general_idx]
         pts, offsets = _concat(general, positions)
-        fits = fit_invariants(pts, offsets, covariance=False)
+        fits = fit_invariants(pts, offsets, covariance=False, moments=first.moments.take(general_idx))
         builder.add_many(general, fits, np.nonzero(fits.valid)[0], "invariant_fit")
 
 
-def _fit_sets(point_sets: list[np.ndarray], params: DetectorParams) -> ConicFits | None:
-    """:func:`.fitting.fit_conics` of a list of (m, 2) point arrays (None for none)."""
-    if not point_sets:
-        return None
+def _fit_sets(point_sets: list[np.ndarray], params: DetectorParams) -> ConicFits:
+    """Screened :func:`.fitting.fit_conics` of a non-empty list of (m, 2) point arrays."""
     offsets = np.concatenate([[0], np.cumsum([len(p) for p in point_sets])])
-    return fit_conics(np.concatenate(point_sets), offsets, params.fit, covariance=False)
-
-
-def _slice_fits(fits: ConicFits, start: int) -> ConicFits:
-    return ConicFits(fits.matrices[start:], fits.methods[start:], fits.rms[start:], fits.support[start:],
-                     fits.eigen_ratio[start:], None)
+    return fit_conics(np.concatenate(point_sets), offsets, params.fit, covariance=False, screen=True)
 
 
 def _corrected(
-    fits: ConicFits | None, chosen: np.ndarray, curves: list[np.ndarray], positions: np.ndarray, blur_var: float
+    fits: ConicFits, chosen: np.ndarray, curves: list[np.ndarray], positions: np.ndarray, blur_var: float
 ) -> list[np.ndarray]:
     """Curvature-corrected edgel positions of ``curves[j]``, ``j`` in ``chosen`` (none if no blur)."""
-    if fits is None or blur_var <= 0 or len(chosen) == 0:
+    if blur_var <= 0 or len(chosen) == 0:
         return []
     sets = [positions[curves[j]] for j in chosen]
-    seg = np.repeat(np.arange(len(sets)), [len(s) for s in sets])
-    moved = _undo_curvature_bias(fits.matrices[chosen], np.concatenate(sets), seg, blur_var)
-    return np.split(moved, np.cumsum([len(s) for s in sets])[:-1])
+    counts = np.array([len(s) for s in sets])
+    moved = _undo_curvature_bias(fits.matrices[chosen], np.concatenate(sets), counts, blur_var)
+    return np.split(moved, np.cumsum(counts)[:-1])
 
 
-def _keep_exact(
-    builder: "_Builder", positions: np.ndarray, curves: list[np.ndarray], fits: ConicFits | None,
-    chosen: np.ndarray, refits: ConicFits | None, moved: list[np.ndarray],
-) -> None:
-    """Add the exact conics ``fits[chosen]`` of ``curves`` -- their refits where those stay exact."""
-    if fits is None or len(chosen) == 0:
-        return
-    if not moved or refits is None:
-        builder.add_many_fits(curves, fits, chosen)
-        return
-    still = refits.exact(builder.fit_params)[: len(moved)]
-    for n in np.nonzero(still)[0]:
-        positions[curves[n]] = moved[n]
-    builder.add_many_fits([curves[n] for n in np.nonzero(still)[0]], refits, np.nonzero(still)[0])
-    builder.add_many_fits([curves[n] for n in np.nonzero(~still)[0]], fits, chosen[~still])
-
-
-def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, seg: np.ndarray, blur_var: float) -> np.ndarray:
+def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
     """Edgels moved away from their centre of curvature by ``blur_var * kappa / 2``.
 
     Gaussian blur of variance ``s^2`` moves the gradient maximum of a curved
     step edge toward its centre of curvature by about ``s^2 kappa / 2``
     (``kappa``: curvature, 1/px; exact to first order in ``s kappa``).
-    ``kappa`` is that of the fitted conic ``mats[seg]`` at each point:
+    ``kappa`` is that of the fitted conic ``mats[i]`` (for the ``counts[i]``
+    points of set ``i``, sets one after another) at each point:
     ``(F_y^2 F_xx - 2 F_x F_y F_xy + F_x^2 F_yy) / |grad F|^3``.  The shift
     is capped at 0.5 px (where ``s kappa`` is not small the formula fails).
     """
-    a, b, c = mats[seg, 0, 0], mats[seg, 0, 1], mats[seg, 1, 1]
-    d, e = mats[seg, 0, 2], mats[seg, 1, 2]
+    coef = np.stack([mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1], mats[:, 0, 2], mats[:, 1, 2]])
+    a, b, c, d, e = np.repeat(coef, counts, axis=1)
     x, y = pts[:, 0], pts[:, 1]
     fx = 2 * (a * x + b * y + d)
     fy = 2 * (b * x + c * y + e)
@@ -338,11 +342,16 @@ def _curved(curves: list[np.ndarray], positions: np.ndarray, params: DetectorPar
     return [bool(r >= params.curves.straight_rms) for r in line_rms_many(pts, offsets)]
 
 
-def _try_fit(pts: np.ndarray, params: FitParams) -> ConicFit | None:
-    try:
-        return fit_conic(pts, params, covariance=False)
-    except GeometryError:
-        return None
+@dataclass
+class _Entry:
+    """One recorded fit: the conic, its kind, curve id and ellipse, and where its moments are."""
+
+    fit: ConicFit
+    kind: str
+    curve_id: int
+    ellipse: Ellipse | None
+    moments: SetMoments
+    row: int
 
 
 class _Builder:
@@ -353,31 +362,19 @@ class _Builder:
         self.blur_var = blur_var
         self.fit_params = FitParams() if fit_params is None else fit_params
         self.curves: list[np.ndarray] = []
-        # (fit, kind, curve id, ellipse or None)
-        self.fits: list[tuple[ConicFit, str, int, Ellipse | None]] = []
+        self.fits: list[_Entry] = []
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
 
-    def add(self, idx: np.ndarray, fit: ConicFit, kind: str, ellipse: Ellipse | None | bool = False) -> None:
-        """Record a fit of the edgels ``idx``; ``ellipse``: its ellipse if known (False: compute it)."""
-        cid = len(self.curves)
-        self.curves.append(idx)
-        if ellipse is False:
-            ellipse = _ellipses(fit.matrix[None])[0]
-        self.fits.append((fit, kind, cid, ellipse))
-        self.edgel_curve[idx] = cid
-
     def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> None:
-        """Record ``fits[j]`` for the edgels ``curves[j]``, ``j`` in ``which``."""
-        ellipses = _ellipses(fits.matrices[which]) if len(which) else []
-        for j, ellipse in zip(which, ellipses):
-            self.add(curves[j], fits[int(j)], kind, ellipse)
-
-    def add_many_fits(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray) -> None:
-        """Record exact ``fits[which[n]]`` for the edgels ``curves[n]``."""
-        which = np.asarray(which, dtype=int)
-        ellipses = _ellipses(fits.matrices[which]) if len(which) else []
-        for idx, j, ellipse in zip(curves, which, ellipses):
-            self.add(idx, fits[int(j)], "exact", ellipse)
+        """Record ``fits[which[n]]`` for the edgels ``curves[n]``."""
+        which = np.asarray(which, dtype=np.intp)
+        if len(which) == 0:
+            return
+        for idx, j, ellipse in zip(curves, which, _ellipses(fits.matrices[which])):
+            cid = len(self.curves)
+            self.curves.append(idx)
+            self.fits.append(_Entry(fits[int(j)], kind, cid, ellipse, fits.moments, int(j)))
+            self.edgel_curve[idx] = cid
 
     def merge_duplicates(self, params: FitParams) -> None:
         """Merge exact ellipses of the same curve found in different chains.
@@ -385,55 +382,73 @@ class _Builder:
         Two exact ellipses within 10 % of their minor axis in centre and axes
         are refitted together; the union replaces them when it is exact too.
         Pairs whose union is not exact (a thick ring's two edges) are tried
-        once only.
+        once only.  Pairs are taken in order, one merge at a time; the
+        unions still to be tried are fitted together in one round.
         """
         tried: set[tuple[int, int]] = set()
-        changed = True
-        while changed:
-            changed = False
-            exact = [i for i, (_, kind, _, e) in enumerate(self.fits) if kind == "exact" and e is not None]
-            for ai, i in enumerate(exact):
-                for j in exact[ai + 1 :]:
-                    key = (self.fits[i][2], self.fits[j][2])
-                    if key in tried or not _similar(self.fits[i][3], self.fits[j][3]):
-                        continue
-                    tried.add(key)
-                    idx = np.concatenate([self.curves[key[0]], self.curves[key[1]]])
-                    fit = _try_fit(self.positions[idx], params)
-                    if fit is None or not is_exact(fit, params):
-                        continue
+        unions: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]] = {}
+        while True:
+            exact = [i for i, e in enumerate(self.fits) if e.kind == "exact" and e.ellipse is not None]
+            pairs = [(exact[a], exact[b]) for a, b in _similar_pairs([self.fits[i].ellipse for i in exact])]
+            todo = [(i, j, (self.fits[i].curve_id, self.fits[j].curve_id)) for i, j in pairs]
+            todo = [t for t in todo if t[2] not in tried]
+            if not todo:
+                return
+            self._fit_unions([key for _, _, key in todo if key not in unions], params, unions)
+            for i, j, key in todo:
+                tried.add(key)
+                fits, row, is_exact, idx = unions[key]
+                if is_exact:
                     self.fits = [f for n, f in enumerate(self.fits) if n not in (i, j)]
-                    self.add(idx, fit, "exact")
-                    changed = True
+                    self.add_many([idx], fits, np.array([row]), "exact")
                     break
-                if changed:
-                    break
+            else:
+                return
+
+    def _fit_unions(
+        self, keys: list[tuple[int, int]], params: FitParams,
+        out: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]],
+    ) -> None:
+        """Fit the union of the edgels of each curve pair in ``keys`` (one round) into ``out``."""
+        if not keys:
+            return
+        idx = [np.concatenate([self.curves[a], self.curves[b]]) for a, b in keys]
+        offsets = np.concatenate([[0], np.cumsum([len(i) for i in idx])])
+        fits = fit_conics(self.positions[np.concatenate(idx)], offsets, params, covariance=False, screen=True)
+        exact = fits.exact(params)
+        for n, key in enumerate(keys):
+            out[key] = (fits, n, bool(exact[n]), idx[n])
 
     def conics(self) -> list[FittedConic]:
         """The recorded fits as :class:`FittedConic`, with their covariances (one batched call)."""
-        conics: list[FittedConic] = []
-        if self.fits:
-            kept = [self.curves[cid] for _, _, cid, _ in self.fits]
-            pts = self.positions[np.concatenate(kept)]
-            kept_offsets = np.concatenate([[0], np.cumsum([len(c) for c in kept])])
-            covs = coefficient_covariances(
-                np.array([f.matrix for f, *_ in self.fits]), pts, kept_offsets, np.array([f.rms for f, *_ in self.fits])
+        if not self.fits:
+            return []
+        parts: dict[int, int] = {}
+        stacks: list[SetMoments] = []
+        for e in self.fits:
+            if id(e.moments) not in parts:
+                parts[id(e.moments)] = sum(len(s) for s in stacks)
+                stacks.append(e.moments)
+        rows = np.array([parts[id(e.moments)] + e.row for e in self.fits])
+        covs = moment_covariances(
+            np.array([e.fit.matrix for e in self.fits]),
+            SetMoments.concat(stacks).take(rows),
+            np.array([e.fit.rms for e in self.fits]),
+        )
+        return [
+            FittedConic(
+                matrix=e.fit.matrix,
+                ellipse=e.ellipse,
+                rms=e.fit.rms,
+                support=e.fit.support,
+                curve_id=e.curve_id,
+                kind=e.kind,
+                covariance=cov,
+                method=e.fit.method,
+                eigen_ratio=e.fit.eigen_ratio,
             )
-            conics = [
-                FittedConic(
-                    matrix=f.matrix,
-                    ellipse=ellipse,
-                    rms=f.rms,
-                    support=f.support,
-                    curve_id=cid,
-                    kind=kind,
-                    covariance=cov,
-                    method=f.method,
-                    eigen_ratio=f.eigen_ratio,
-                )
-                for (f, kind, cid, ellipse), cov in zip(self.fits, covs)
-            ]
-        return conics
+            for e, cov in zip(self.fits, covs)
+        ]
 
     def result(self, conics: list[FittedConic], shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
         lengths = np.array([len(c) for c in self.curves], dtype=np.int64)
@@ -477,16 +492,23 @@ def _ellipses(mats: np.ndarray) -> list[Ellipse | None]:
     return out
 
 
-def _similar(e1: Ellipse | None, e2: Ellipse | None) -> bool:
-    """Same ellipse to within 10 % of the minor axis in centre and axes."""
-    if e1 is None or e2 is None:
-        return False
-    tol = 0.1 * min(e1.b, e2.b)
-    return (
-        math.hypot(e1.cx - e2.cx, e1.cy - e2.cy) <= max(tol, 1.0)
-        and abs(e1.a - e2.a) <= max(tol, 1.0)
-        and abs(e1.b - e2.b) <= max(tol, 1.0)
+def _similar_pairs(ellipses: list[Ellipse]) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)``, ``i < j`` in row order, of ellipses that are the same to 10 % of the minor axis.
+
+    Same: centres, major and minor semi-axes each within ``max(0.1 min(b_i,
+    b_j), 1)`` px.
+    """
+    if len(ellipses) < 2:
+        return []
+    cx, cy, a, b = np.array([[e.cx, e.cy, e.a, e.b] for e in ellipses]).T
+    lim = np.maximum(0.1 * np.minimum(b[:, None], b[None, :]), 1.0)
+    same = (
+        (np.hypot(cx[:, None] - cx[None, :], cy[:, None] - cy[None, :]) <= lim)
+        & (np.abs(a[:, None] - a[None, :]) <= lim)
+        & (np.abs(b[:, None] - b[None, :]) <= lim)
     )
+    i, j = np.nonzero(np.triu(same, 1))
+    return list(zip(i.tolist(), j.tolist()))
 
 
 def _empty(shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:

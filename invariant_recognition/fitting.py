@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import cv2
@@ -80,7 +81,9 @@ from .errors import GeometryError, InputError
 
 __all__ = [
     "FIT_METHODS",
+    "MOMENT_POWERS",
     "FitParams",
+    "SetMoments",
     "ConicFit",
     "ConicFits",
     "fit_conic",
@@ -91,6 +94,8 @@ __all__ = [
     "geometric_distances",
     "coefficient_covariance",
     "coefficient_covariances",
+    "moment_covariances",
+    "set_moments",
     "scatter_eigen_ratio",
     "is_exact",
 ]
@@ -158,7 +163,9 @@ class ConicFits:
     (k,) str, ``rms`` (k,) px, ``support`` (k,), ``eigen_ratio`` (k,),
     ``covariance`` (k, 6, 6) or None.  A degenerate point set (coincident
     or collinear points) has a NaN matrix, infinite ``rms`` and
-    ``eigen_ratio`` 1.
+    ``eigen_ratio`` 1.  ``rms`` is NaN where a screened fit (``screen`` of
+    :func:`fit_conics`) skipped it.  ``moments``: the sets'
+    :class:`SetMoments`, for later fits or covariances of the same sets.
     """
 
     matrices: np.ndarray
@@ -167,6 +174,7 @@ class ConicFits:
     support: np.ndarray
     eigen_ratio: np.ndarray
     covariance: np.ndarray | None
+    moments: SetMoments | None = None
 
     def __len__(self) -> int:
         return len(self.rms)
@@ -184,7 +192,16 @@ class ConicFits:
     @property
     def valid(self) -> np.ndarray:
         """(k,) True where the fit succeeded."""
-        return np.isfinite(self.rms)
+        return np.all(np.isfinite(self.matrices.reshape(len(self.matrices), -1)), axis=1)
+
+    def take(self, which: np.ndarray) -> ConicFits:
+        """The fits of the sets ``which`` (indices), in that order."""
+        w = np.asarray(which, dtype=np.intp)
+        return ConicFits(
+            self.matrices[w], self.methods[w], self.rms[w], self.support[w], self.eigen_ratio[w],
+            None if self.covariance is None else self.covariance[w],
+            None if self.moments is None else self.moments.take(w),
+        )
 
     def exact(self, params: FitParams | None = None) -> np.ndarray:
         """(k,) the exactness test of :func:`is_exact` for every fit."""
@@ -219,13 +236,18 @@ def fit_conic(points: np.ndarray, params: FitParams | None = None, covariance: b
 
 
 def fit_conics(
-    points: np.ndarray, offsets: np.ndarray, params: FitParams | None = None, covariance: bool = True
+    points: np.ndarray, offsets: np.ndarray, params: FitParams | None = None, covariance: bool = True,
+    screen: bool = False,
 ) -> ConicFits:
     """Fit one conic to each of many point sets, vectorised over the sets.
 
     ``points``: (n, 2) px, set ``i`` being ``points[offsets[i]:offsets[i+1]]``
     (each with at least 5 points).  The same numbers as :func:`fit_conic`
-    on each set, at a fraction of the cost per set.
+    on each set, at a fraction of the cost per set.  With ``screen``, the
+    geometric residual (the costly part) is computed only for the sets
+    that pass the other parts of the exactness test (eigenvalue ratio,
+    minor axis); the others are not exact whatever their residual and get
+    ``rms`` NaN (and NaN covariances).
     """
     params = FitParams() if params is None else params
     pts, offsets = _check_batch(points, offsets)
@@ -236,10 +258,10 @@ def fit_conics(
     if params.ellipse_fallback:
         redo = np.nonzero(np.isnan(_minor_axes(mats)) & batch.valid)[0]
         if len(redo):
-            sub = _subset(batch, redo)
+            sub = batch.take(redo)
             mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
             methods[redo] = "direct"
-    return _finish(pts, batch, mats, methods, covariance)
+    return _finish(pts, batch, mats, methods, covariance, params if screen else None)
 
 
 def fit_invariant(points: np.ndarray, covariance: bool = True) -> ConicFit:
@@ -254,10 +276,25 @@ def fit_invariant(points: np.ndarray, covariance: bool = True) -> ConicFit:
     return _single(fit_invariants(pts, np.array([0, len(pts)]), covariance), pts)
 
 
-def fit_invariants(points: np.ndarray, offsets: np.ndarray, covariance: bool = True) -> ConicFits:
-    """:func:`fit_invariant` of many point sets at once (layout as :func:`fit_conics`)."""
+def fit_invariants(
+    points: np.ndarray, offsets: np.ndarray, covariance: bool = True, moments: SetMoments | None = None
+) -> ConicFits:
+    """:func:`fit_invariant` of many point sets at once (layout as :func:`fit_conics`).
+
+    ``moments``: the sets' :class:`SetMoments` when already known (e.g. the
+    ``moments`` of an earlier :func:`fit_conics` of the same sets, or
+    ``take`` of them): then the points are only used for the residuals.
+    """
     pts, offsets = _check_batch(points, offsets)
-    batch = _batch(pts, offsets)
+    if moments is None:
+        batch = _batch(pts, offsets)
+    elif len(moments) != len(offsets) - 1 or not np.array_equal(moments.counts, np.diff(offsets)):
+        raise InputError(
+            f"moments are of {len(moments)} sets of {moments.counts[:3].tolist()}... points, "
+            f"the offsets give {len(offsets) - 1} sets of {np.diff(offsets)[:3].tolist()}..."
+        )
+    else:
+        batch = moments
     mats = _to_pixels(_theta_invariant(batch), batch.t)
     return _finish(pts, batch, mats, np.full(len(mats), "invariant", dtype=object), covariance)
 
@@ -286,7 +323,7 @@ def geometric_distances(conic: np.ndarray, points: np.ndarray, iterations: int =
     """
     mat = np.asarray(conic, dtype=float)
     x0 = np.asarray(points, dtype=float)
-    return _distances(mat[None], x0, np.zeros(len(x0), dtype=np.intp), iterations)
+    return _distances(mat[None], x0, np.array([len(x0)]), iterations)
 
 
 def scatter_eigen_ratio(points: np.ndarray) -> float:
@@ -348,184 +385,226 @@ def coefficient_covariances(
     if mats.shape != (len(off) - 1, 3, 3):
         raise InputError(f"need {len(off) - 1} conic matrices of shape (3, 3), got {mats.shape}")
     batch = _batch(pts, off)
-    n = batch.counts
     if rms is None:
-        d = _distances(mats, pts, batch.seg)
-        sigma2 = np.add.reduceat(d * d, batch.starts) / np.maximum(n - 5, 1)
-    else:
-        sigma2 = np.asarray(rms, dtype=float) ** 2 * n / np.maximum(n - 5, 1)
+        d = _distances(mats, pts, batch.counts)
+        rms = np.sqrt(np.add.reduceat(d * d, off[:-1]) / batch.counts)
+    return moment_covariances(mats, batch, rms)
+
+
+def moment_covariances(matrices: np.ndarray, moments: SetMoments, rms: np.ndarray) -> np.ndarray:
+    """:func:`coefficient_covariances` from the sets' moments alone: (k, 6, 6).
+
+    ``matrices`` (k, 3, 3) px; ``moments``: those of the k point sets (see
+    :class:`SetMoments`, e.g. ``ConicFits.moments``); ``rms`` (k,) their
+    geometric RMS residuals, px.  The noise variance is ``rms^2 n / (n - 5)``.
+    Degenerate sets and NaN inputs give NaN covariances.
+    """
+    mats = np.asarray(matrices, dtype=float)
+    rms = np.asarray(rms, dtype=float)
+    if mats.shape != (len(moments), 3, 3) or rms.shape != (len(moments),):
+        raise InputError(
+            f"need {len(moments)} conic matrices (3, 3) and rms values for {len(moments)} sets, "
+            f"got {mats.shape} and {rms.shape}"
+        )
+    n = moments.counts
+    sigma2 = rms**2 * n / np.maximum(n - 5, 1)
     out = np.full((len(mats), 6, 6), np.nan)
-    sel = np.nonzero(batch.valid)[0]
+    sel = np.nonzero(moments.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1) & np.isfinite(rms))[0]
     if len(sel):
-        sub = batch if len(sel) == len(mats) else _subset(batch, sel)
+        sub = moments if len(sel) == len(mats) else moments.take(sel)
         out[sel] = _covariances(mats[sel], sub, sigma2[sel])
     return out
 
 
+def set_moments(points: np.ndarray, offsets: np.ndarray) -> SetMoments:
+    """:class:`SetMoments` of the point sets ``points[offsets[i]:offsets[i+1]]`` (px, >= 5 points each)."""
+    pts, off = _check_batch(points, offsets)
+    return _batch(pts, off)
+
+
 # --------------------------------------------------------------------------
-# Batched carriers: every per-set quantity is an array over the k sets.
+# Per-set moments: every per-set quantity is an array over the k sets.
 
 
-# Carrier vectors as monomials: column i of a vector is coef * x^p y^q.
+# Carrier vectors as monomials: entry i of a vector is coef * x^p y^q.
 # xi = (x^2, 2xy, y^2, 2x, 2y, 1); the Jacobian columns j1 = d xi / dx and
-# j2 = d xi / dy.  Outer products of two of them are then fixed linear
-# combinations of the moments sum w x^p y^q (p + q <= 4), so per-set sums
-# need 15 moment columns per point instead of 36 products.
+# j2 = d xi / dy.  Products of two or four entries are fixed multiples of
+# the moments mean(x^p y^q) (p + q <= 6), so no fit needs a second pass over
+# the points.
 _XI = ((1, 2, 0), (2, 1, 1), (1, 0, 2), (2, 1, 0), (2, 0, 1), (1, 0, 0))
 _J1 = ((2, 1, 0), (2, 0, 1), (0, 0, 0), (2, 0, 0), (0, 0, 0), (0, 0, 0))
 _J2 = ((0, 0, 0), (2, 1, 0), (2, 0, 1), (0, 0, 0), (2, 0, 0), (0, 0, 0))
-_POWERS = [(p, q) for p in range(5) for q in range(5 - p)]
-_POWER_INDEX = {pq: i for i, pq in enumerate(_POWERS)}
+
+#: Exponents ``(p, q)`` of the moments in :attr:`SetMoments.moments`, in order.
+MOMENT_POWERS = tuple((p, q) for p in range(7) for q in range(7 - p))
+_POWER_INDEX = {pq: i for i, pq in enumerate(MOMENT_POWERS)}
+_PX = np.array([p for p, _ in MOMENT_POWERS])
+_PY = np.array([q for _, q in MOMENT_POWERS])
 
 
-def _outer_spec(a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients and moment indices of the 6x6 outer product of two carrier specs."""
-    coef = np.array([[ca * cb for cb, _, _ in b] for ca, _, _ in a], dtype=float)
-    index = np.array([[_POWER_INDEX[(pa + pb, qa + qb)] for _, pb, qb in b] for _, pa, qa in a])
+def _product_spec(*specs: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients and moment indices of the outer product of carrier specs (one axis each)."""
+    shape = tuple(len(s) for s in specs)
+    coef = np.empty(shape)
+    index = np.empty(shape, dtype=np.intp)
+    for pos in np.ndindex(*shape):
+        terms = [s[i] for s, i in zip(specs, pos)]
+        coef[pos] = math.prod(c for c, _, _ in terms)
+        index[pos] = _POWER_INDEX[(sum(p for _, p, _ in terms), sum(q for _, _, q in terms))]
     return coef, index
 
 
-_XI_XI = _outer_spec(_XI, _XI)
-_J1_J1 = _outer_spec(_J1, _J1)
-_J2_J2 = _outer_spec(_J2, _J2)
-_J1_XI = _outer_spec(_J1, _XI)
-_J2_XI = _outer_spec(_J2, _XI)
+_XI_XI = _product_spec(_XI, _XI)
+_J1_J1 = _product_spec(_J1, _J1)
+_J2_J2 = _product_spec(_J2, _J2)
+# mean(V0[xi]_ab xi_i xi_j) = mean(j1_a j1_b xi_i xi_j) + mean(j2_a j2_b xi_i xi_j).
+_J1_J1_XI_XI = _product_spec(_J1, _J1, _XI, _XI)
+_J2_J2_XI_XI = _product_spec(_J2, _J2, _XI, _XI)
+
+
+def _from_moments(spec: tuple[np.ndarray, np.ndarray], moments: np.ndarray) -> np.ndarray:
+    """(k, ...) per-set means of a carrier product spec, from (k, 28) moments."""
+    coef, index = spec
+    return coef[None] * moments[:, index]
 
 
 @dataclass(frozen=True)
-class _Batch:
-    """Carrier vectors of normalised point sets, computed once.
+class SetMoments:
+    """Moments of many point sets: all that fits and covariances need besides the points.
 
-    Each set is centred on its mean and divided by its RMS distance from it
-    (``scale``, px); ``t`` (k, 3, 3) maps pixels to normalised coordinates,
-    ``t_inv`` back.  With ``f0 = 1``: ``xi = (x^2, 2xy, y^2, 2x, 2y, 1)``
-    for ``theta = (A, B, C, D, E, F)`` of ``A x^2 + 2B xy + C y^2 + 2D x +
-    2E y + F``.  The 6x2 Jacobian of ``xi_a`` in ``(x, y)`` has columns
-    ``j1`` and ``j2``, so ``V0[xi_a] = j1 j1^T + j2 j2^T``.  ``mono``: (15, n)
-    the monomials ``x^p y^q`` (p + q <= 4) of each point, one per row; ``m``, ``v0``: per-set
-    means of ``xi xi^T`` and ``V0[xi]``; ``xbar``: mean xi.  ``seg``: set
-    index of each point; ``valid``: sets whose points neither coincide nor
-    lie on one line (others carry stand-in matrices).
+    Set ``i`` is centred on its mean ``centre[i]`` (px) and divided by its
+    RMS distance from it, ``scale[i]`` (px).  ``moments`` (k, 28): per-set
+    means of ``x^p y^q`` of the normalised points, ``(p, q)`` as in
+    :data:`MOMENT_POWERS` (p + q <= 6).  ``counts`` (k,): points per set.
+    ``valid`` (k,): sets whose points neither coincide nor lie on one line
+    (the others carry stand-in matrices and give NaN fits).
+
+    With ``theta = (A, B, C, D, E, F)`` of ``A x^2 + 2B xy + C y^2 + 2D x +
+    2E y + F`` and carrier ``xi = (x^2, 2xy, y^2, 2x, 2y, 1)`` (normalised
+    coordinates), the derived per-set arrays are ``m`` = mean(xi xi^T),
+    ``v0`` = mean(V0[xi]) (``V0[xi] = j1 j1^T + j2 j2^T``, ``j1, j2`` the
+    Jacobian columns of ``xi``), ``xbar`` = mean(xi), ``quartic`` (k, 6, 6,
+    6, 6) = mean(V0[xi]_ab xi_i xi_j), and ``t`` / ``t_inv`` (k, 3, 3),
+    pixels to normalised coordinates and back.
     """
 
-    seg: np.ndarray
-    starts: np.ndarray
     counts: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    xi: np.ndarray
-    mono: np.ndarray
-    m: np.ndarray
-    v0: np.ndarray
-    xbar: np.ndarray
-    t: np.ndarray
-    t_inv: np.ndarray
+    centre: np.ndarray
     scale: np.ndarray
     valid: np.ndarray
+    moments: np.ndarray
 
-    def mean(self, per_point: np.ndarray) -> np.ndarray:
-        """Per-set mean of a per-point array (first axis)."""
-        total = np.add.reduceat(per_point, self.starts, axis=0)
-        return total / self.counts.reshape((-1,) + (1,) * (per_point.ndim - 1))
+    def __len__(self) -> int:
+        return len(self.counts)
 
-    def moments(self, weights: np.ndarray | None = None) -> np.ndarray:
-        """(k, 15) per-set means of ``w x^p y^q``."""
-        terms = self.mono if weights is None else self.mono * weights[None, :]
-        return (np.add.reduceat(terms, self.starts, axis=1) / self.counts).T
+    def take(self, which: np.ndarray) -> SetMoments:
+        """The moments of the sets ``which`` (indices), in that order."""
+        w = np.asarray(which, dtype=np.intp)
+        return SetMoments(self.counts[w], self.centre[w], self.scale[w], self.valid[w], self.moments[w])
 
     @staticmethod
-    def outer(spec: tuple[np.ndarray, np.ndarray], moments: np.ndarray) -> np.ndarray:
-        """(k, 6, 6) per-set mean outer product of two carrier specs, from moments."""
-        coef, index = spec
-        return coef[None] * moments[:, index]
+    def concat(parts: list[SetMoments]) -> SetMoments:
+        """The sets of ``parts``, one after another."""
+        return SetMoments(*(np.concatenate([getattr(p, name) for p in parts]) for name in
+                            ("counts", "centre", "scale", "valid", "moments")))
 
-    def v0_mean(self, weights: np.ndarray | None = None) -> np.ndarray:
-        """Per-set ``mean(w_a V0[xi_a])``."""
-        mom = self.moments(weights)
-        return self.outer(_J1_J1, mom) + self.outer(_J2_J2, mom)
+    @cached_property
+    def t(self) -> np.ndarray:
+        t = np.zeros((len(self), 3, 3))
+        t[:, 0, 0] = t[:, 1, 1] = 1 / self.scale
+        t[:, :2, 2] = -self.centre / self.scale[:, None]
+        t[:, 2, 2] = 1.0
+        return t
 
-    def jac_t(self, v: np.ndarray) -> np.ndarray:
-        """(n, 2) rows ``J_a^T v_a`` for (n, 6) ``v``."""
-        x, y = self.x, self.y
-        return np.column_stack([2 * (x * v[:, 0] + y * v[:, 1] + v[:, 3]), 2 * (x * v[:, 1] + y * v[:, 2] + v[:, 4])])
+    @cached_property
+    def t_inv(self) -> np.ndarray:
+        t_inv = np.zeros((len(self), 3, 3))
+        t_inv[:, 0, 0] = t_inv[:, 1, 1] = self.scale
+        t_inv[:, :2, 2] = self.centre
+        t_inv[:, 2, 2] = 1.0
+        return t_inv
+
+    @cached_property
+    def m(self) -> np.ndarray:
+        m = _from_moments(_XI_XI, self.moments)
+        m[~self.valid] = np.eye(6)
+        return m
+
+    @cached_property
+    def v0(self) -> np.ndarray:
+        v0 = _from_moments(_J1_J1, self.moments) + _from_moments(_J2_J2, self.moments)
+        v0[~self.valid] = np.eye(6)
+        return v0
+
+    @cached_property
+    def xbar(self) -> np.ndarray:
+        return np.stack([self.moments[:, _POWER_INDEX[(p, q)]] * c for c, p, q in _XI], axis=1)
+
+    @cached_property
+    def quartic(self) -> np.ndarray:
+        return _from_moments(_J1_J1_XI_XI, self.moments) + _from_moments(_J2_J2_XI_XI, self.moments)
+
+    @cached_property
+    def m_eigh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Eigenvalues (ascending) and eigenvectors of ``m`` (one LAPACK pass shared by all users)."""
+        return np.linalg.eigh(self.m)
+
+    @cached_property
+    def whitener(self) -> np.ndarray:
+        """(k, 6, 6) ``W`` with ``W^T m W = I`` (on ``m``'s range; see :func:`_gen_eigs`)."""
+        lam, u = self.m_eigh
+        floor = 1e-13 * np.abs(lam).sum(axis=-1, keepdims=True) + 1e-300
+        return u / np.sqrt(np.maximum(lam, floor))[:, None, :]
 
 
-def _batch(pts: np.ndarray, offsets: np.ndarray) -> _Batch:
+def _batch(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
+    """Moments of the point sets ``pts[offsets[i]:offsets[i+1]]`` (checked input)."""
     starts = offsets[:-1]
     counts = np.diff(offsets)
-    seg = np.repeat(np.arange(len(counts)), counts)
     centre = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
-    rel = pts - centre[seg]
+    rel = pts - np.repeat(centre, counts, axis=0)
     scale = np.sqrt(np.add.reduceat(np.einsum("ij,ij->i", rel, rel), starts) / counts)
     valid = scale > 1e-9 * (1.0 + np.abs(centre).max(axis=1))
     scale = np.where(valid, scale, 1.0)
-    x, y = rel[:, 0] / scale[seg], rel[:, 1] / scale[seg]
-    n = len(x)
-    xp, yp = np.empty((5, n)), np.empty((5, n))
+    rel *= np.repeat(1.0 / scale, counts)[:, None]
+    n = len(rel)
+    xp, yp = np.empty((7, n)), np.empty((7, n))
     xp[0] = yp[0] = 1.0
-    for i in range(1, 5):
-        np.multiply(xp[i - 1], x, out=xp[i])
-        np.multiply(yp[i - 1], y, out=yp[i])
-    mono = np.empty((len(_POWERS), n))  # row-major: one monomial per row
-    for i, (p, q) in enumerate(_POWERS):
-        np.multiply(xp[p], yp[q], out=mono[i])
-    rows = [_POWER_INDEX[(p, q)] for _, p, q in _XI]
-    xi = np.ascontiguousarray((mono[rows] * np.array([c for c, _, _ in _XI], dtype=float)[:, None]).T)
-    k = len(counts)
-    t = np.zeros((k, 3, 3))
-    t[:, 0, 0] = t[:, 1, 1] = 1 / scale
-    t[:, :2, 2] = -centre / scale[:, None]
-    t[:, 2, 2] = 1.0
-    t_inv = np.zeros((k, 3, 3))
-    t_inv[:, 0, 0] = t_inv[:, 1, 1] = scale
-    t_inv[:, :2, 2] = centre
-    t_inv[:, 2, 2] = 1.0
-    total = (np.add.reduceat(mono, starts, axis=1) / counts).T
-    m = _Batch.outer(_XI_XI, total)
-    v0 = _Batch.outer(_J1_J1, total) + _Batch.outer(_J2_J2, total)
-    xbar = np.stack([total[:, _POWER_INDEX[(p, q)]] * c for c, p, q in _XI], axis=1)
+    xp[1], yp[1] = rel[:, 0], rel[:, 1]
+    for i in range(2, 7):
+        np.multiply(xp[i - 1], xp[1], out=xp[i])
+        np.multiply(yp[i - 1], yp[1], out=yp[i])
+    mono = xp[_PX]
+    mono *= yp[_PY]
+    moments = np.ascontiguousarray((np.add.reduceat(mono, starts, axis=1) / counts).T)
     # Collinear sets: the normalised points' 2x2 covariance (trace 1) is singular.
-    sxx, sxy, syy = total[:, _POWER_INDEX[(2, 0)]], total[:, _POWER_INDEX[(1, 1)]], total[:, _POWER_INDEX[(0, 2)]]
+    sxx, sxy, syy = (moments[:, _POWER_INDEX[pq]] for pq in ((2, 0), (1, 1), (0, 2)))
     lam_min = (sxx + syy) / 2 - np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
     valid &= lam_min > 1e-10
-    # Degenerate sets get harmless stand-ins; their results are discarded.
-    m[~valid] = np.eye(6)
-    v0[~valid] = np.eye(6)
-    return _Batch(seg, starts, counts, x, y, xi, mono, m, v0, xbar, t, t_inv, scale, valid)
+    return SetMoments(counts, centre, scale, valid, moments)
 
 
-def _subset(batch: _Batch, sets: np.ndarray) -> _Batch:
-    """The batch restricted to ``sets`` (indices), points regathered."""
-    idx = np.concatenate([np.arange(batch.starts[s], batch.starts[s] + batch.counts[s]) for s in sets])
-    counts = batch.counts[sets]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return _Batch(
-        np.repeat(np.arange(len(sets)), counts), starts, counts, batch.x[idx], batch.y[idx],
-        batch.xi[idx], batch.mono[:, idx], batch.m[sets], batch.v0[sets], batch.xbar[sets],
-        batch.t[sets], batch.t_inv[sets], batch.scale[sets], batch.valid[sets],
-    )
+def _gen_eigs(a: np.ndarray, whitener: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenpairs ``(mu, v)`` of ``a v = mu b v`` for stacks of symmetric ``a``, ``b = m``.
 
-
-def _gen_eigs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenpairs ``(mu, v)`` of ``a v = mu b v`` for stacks of symmetric ``a`` and PSD ``b``.
-
-    Solved by whitening with the eigen-decomposition of ``b`` (symmetric
-    ``eigh`` only: no LAPACK ``gesv``, whose threading costs ~0.5 ms per
-    6x6 call under multi-threaded OpenBLAS).  ``b``'s eigenvalues are
-    floored at 1e-13 of their sum so that noise-free points (a singular
-    scatter matrix) still give the exact conic as the largest ``|mu|``.
-    Returns (k, 6) eigenvalues and (k, 6, 6) eigenvectors (columns).
+    Solved by whitening with the eigen-decomposition of ``b``
+    (:attr:`SetMoments.whitener`; symmetric ``eigh`` only: no LAPACK
+    ``gesv``, whose threading costs ~0.5 ms per 6x6 call under
+    multi-threaded OpenBLAS).  ``b``'s eigenvalues are floored at 1e-13 of
+    their sum so that noise-free points (a singular scatter matrix) still
+    give the exact conic as the largest ``|mu|``.  Returns (k, 6)
+    eigenvalues and (k, 6, 6) eigenvectors (columns).
     """
-    lam, u = np.linalg.eigh(b)
-    floor = 1e-13 * np.abs(lam).sum(axis=-1, keepdims=True) + 1e-300
-    w = u / np.sqrt(np.maximum(lam, floor))[:, None, :]
-    mu, y = np.linalg.eigh(np.transpose(w, (0, 2, 1)) @ a @ w)
-    return mu, w @ y
+    mu, y = np.linalg.eigh(np.transpose(whitener, (0, 2, 1)) @ a @ whitener)
+    return mu, whitener @ y
 
 
-def _pinv5(m: np.ndarray) -> np.ndarray:
-    """Rank-5 pseudo-inverses of a stack of symmetric 6x6 matrices (drop the smallest)."""
-    evals, evecs = np.linalg.eigh(m)
+def _pinv5(m: np.ndarray, eig: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Rank-5 pseudo-inverses of a stack of symmetric 6x6 matrices (drop the smallest).
+
+    ``eig``: ``m``'s eigen-decomposition when already known.
+    """
+    evals, evecs = np.linalg.eigh(m) if eig is None else eig
     keep = evecs[:, :, 1:]
     floor = 1e-300 + 1e-15 * np.abs(evals[:, -1:])
     return (keep / np.maximum(evals[:, None, 1:], floor[:, None])) @ np.transpose(keep, (0, 2, 1))
@@ -536,33 +615,31 @@ def _pick(vecs: np.ndarray, column: np.ndarray) -> np.ndarray:
     return vecs[np.arange(len(vecs)), :, column]
 
 
-def _theta_hyper(batch: _Batch) -> np.ndarray:
+def _theta_hyper(batch: SetMoments) -> np.ndarray:
     """Kanatani's hyper least squares (non-iterative, bias-corrected).
 
     ``N = mean(V0 + 2 S[xi e^T]) - mean((xi, M5 xi) V0 + 2 S[V0 M5 xi xi^T]) / n``
     with ``e = (1, 0, 1, 0, 0, 0)`` and ``M5`` the rank-5 pseudo-inverse of
     ``M``; theta is the generalised eigenvector of ``N theta = mu M theta``
-    of largest ``|mu|``.
+    of largest ``|mu|``.  Both means of the second term are contractions
+    of ``M5`` with :attr:`SetMoments.quartic`.
     """
     e = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 0.0])
     xe = batch.xbar[:, :, None] * e[None, None, :]
     first = batch.v0 + xe + np.transpose(xe, (0, 2, 1))
-    m5 = _pinv5(batch.m)
-    mx = np.empty_like(batch.xi)  # rows: M5 xi_a (sets are contiguous)
-    for k, (start, count) in enumerate(zip(batch.starts, batch.counts)):
-        mx[start : start + count] = batch.xi[start : start + count] @ m5[k]
-    quad = np.einsum("ij,ij->i", batch.xi, mx)
-    # mean(V0[xi_a] M5 xi_a xi_a^T) = mean(u0 j1 xi^T + u1 j2 xi^T), u = J^T M5 xi.
-    u = batch.jac_t(mx)
-    outer = batch.outer(_J1_XI, batch.moments(u[:, 0])) + batch.outer(_J2_XI, batch.moments(u[:, 1]))
-    second = (batch.v0_mean(quad) + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
-    mu, vecs = _gen_eigs(first - second, batch.m)
+    m5 = _pinv5(batch.m, batch.m_eigh)
+    quartic = batch.quartic
+    # mean((xi, M5 xi) V0_ab) and mean((V0 M5 xi)_a xi_b), both from mean(V0_ab xi_i xi_j).
+    quad = np.einsum("kij,kabij->kab", m5, quartic)
+    outer = np.einsum("kci,kacib->kab", m5, quartic)
+    second = (quad + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
+    mu, vecs = _gen_eigs(first - second, batch.whitener)
     return _pick(vecs, np.argmax(np.abs(mu), axis=1))
 
 
-def _theta_taubin(batch: _Batch) -> np.ndarray:
+def _theta_taubin(batch: SetMoments) -> np.ndarray:
     """Taubin's fit: normalisation by the mean squared gradient."""
-    mu, vecs = _gen_eigs(batch.v0, batch.m)
+    mu, vecs = _gen_eigs(batch.v0, batch.whitener)
     return _pick(vecs, np.argmax(np.abs(mu), axis=1))
 
 
@@ -571,7 +648,7 @@ _C1 = np.array([[0.0, 0.0, 0.5], [0.0, -1.0, 0.0], [0.5, 0.0, 0.0]])
 _C1_INV = np.array([[0.0, 0.0, 2.0], [0.0, -1.0, 0.0], [2.0, 0.0, 0.0]])
 
 
-def _reduced(batch: _Batch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _reduced(batch: SetMoments) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Halir-Flusser reduction of ``M theta = lambda C theta`` for every set.
 
     With ``theta = (theta_1, theta_2)`` (quadratic, linear+constant parts),
@@ -600,7 +677,7 @@ def _theta_from_reduced(vecs: np.ndarray, back: np.ndarray, column: np.ndarray) 
     return np.concatenate([th1, np.einsum("kij,kj->ki", back, th1)], axis=1)
 
 
-def _theta_direct(batch: _Batch) -> np.ndarray:
+def _theta_direct(batch: SetMoments) -> np.ndarray:
     """Halir-Flusser: min sum Q^2 s.t. AC - B^2 = 1 (an ellipse, always)."""
     vecs, constraint, cost, back = _reduced(batch)
     score = np.where(constraint > 0, cost / np.where(constraint > 0, constraint, 1.0), np.inf)
@@ -609,7 +686,7 @@ def _theta_direct(batch: _Batch) -> np.ndarray:
     return theta
 
 
-def _theta_invariant(batch: _Batch) -> np.ndarray:
+def _theta_invariant(batch: SetMoments) -> np.ndarray:
     """Min sum Q^2 s.t. |AC - B^2| = 1: the smallest ``cost / |constraint|``."""
     vecs, constraint, cost, back = _reduced(batch)
     nonzero = np.abs(constraint) > 1e-300
@@ -619,17 +696,18 @@ def _theta_invariant(batch: _Batch) -> np.ndarray:
     return theta
 
 
-_BATCH_METHODS: dict[str, Callable[[_Batch], np.ndarray]] = {
+_BATCH_METHODS: dict[str, Callable[[SetMoments], np.ndarray]] = {
     "hyper": _theta_hyper,
     "taubin": _theta_taubin,
     "direct": _theta_direct,
 }
 
 
-def _eigen_ratios(batch: _Batch) -> np.ndarray:
-    mu = np.sort(np.abs(_gen_eigs(batch.v0, batch.m)[0]), axis=1)[:, ::-1]  # 1/lambda, descending
+def _eigen_ratios(batch: SetMoments) -> np.ndarray:
+    w = batch.whitener
+    mu = np.sort(np.abs(np.linalg.eigvalsh(np.transpose(w, (0, 2, 1)) @ batch.v0 @ w)), axis=1)[:, ::-1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(mu[:, 0] > 0, mu[:, 1] / mu[:, 0], 1.0)
+        ratio = np.where(mu[:, 0] > 0, mu[:, 1] / mu[:, 0], 1.0)  # 1/lambda, descending
     return np.where(batch.valid, np.minimum(ratio, 1.0), 1.0)
 
 
@@ -668,47 +746,46 @@ def _minor_axes(mats: np.ndarray) -> np.ndarray:
     return np.where(ok, minor, np.nan)
 
 
-def _distances(mats: np.ndarray, x0: np.ndarray, seg: np.ndarray, iterations: int = 4) -> np.ndarray:
-    """Signed orthogonal distances of points ``x0`` to conic ``mats[seg]`` (see geometric_distances)."""
-    a, b, c = mats[seg, 0, 0], mats[seg, 0, 1], mats[seg, 1, 1]
-    d, e, f = mats[seg, 0, 2], mats[seg, 1, 2], mats[seg, 2, 2]
-    px, py = x0[:, 0], x0[:, 1]
-    q0 = (a * px + 2 * b * py + 2 * d) * px + (c * py + 2 * e) * py + f
-    x, y = px.copy(), py.copy()
+def _distances(mats: np.ndarray, x0: np.ndarray, counts: np.ndarray, iterations: int = 4) -> np.ndarray:
+    """Signed orthogonal distances of points ``x0`` to their conics (see geometric_distances).
+
+    ``mats`` (k, 3, 3); the points come set after set, ``counts[i]`` of them
+    belonging to ``mats[i]``.  With ``u = A x + l`` (half the gradient of
+    ``q(x) = x^T A x + 2 l^T x + f``) each step moves the foot point to
+    ``x0 - u (q + 2 u.(x0 - x)) / (2 |u|^2)``.
+    """
+    coef = np.stack([mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1], mats[:, 0, 2], mats[:, 1, 2], mats[:, 2, 2]])
+    a, b, c, d, e, f = np.repeat(coef, counts, axis=1)
+    px, py = np.array(x0[:, 0]), np.array(x0[:, 1])
+    ux, uy = a * px + b * py + d, b * px + c * py + e
+    q0 = px * (ux + d) + py * (uy + e) + f
+    x, y = px, py
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for _ in range(iterations):
-            gx = 2 * (a * x + b * y + d)
-            gy = 2 * (b * x + c * y + e)
-            q = (a * x + 2 * b * y + 2 * d) * x + (c * y + 2 * e) * y + f
-            g2 = gx * gx + gy * gy
-            g2 = np.where(g2 > 0, g2, np.inf)
-            step = (q + gx * (px - x) + gy * (py - y)) / g2
-            x = px - gx * step
-            y = py - gy * step
+            q = x * (ux + d) + y * (uy + e) + f
+            step = (q + 2 * (ux * (px - x) + uy * (py - y))) / np.maximum(2 * (ux * ux + uy * uy), 1e-250)
+            x = px - ux * step
+            y = py - uy * step
+            ux, uy = a * x + b * y + d, b * x + c * y + e
     dist = np.hypot(x - px, y - py)
     # Positive outside: x^T C x there has the sign of the quadratic part's trace.
-    outside = np.where(a + c >= 0, 1.0, -1.0)
-    return np.where(q0 >= 0, dist, -dist) * outside
+    return np.where((q0 >= 0) == (a + c >= 0), dist, -dist)
 
 
-def _covariances(mats: np.ndarray, batch: _Batch, sigma2: np.ndarray) -> np.ndarray:
+def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.ndarray:
     """(k, 6, 6) covariances of the pixel coefficient vectors (see coefficient_covariance)."""
-    k = len(mats)
     t, t_inv = batch.t, batch.t_inv
     c_n = np.transpose(t_inv, (0, 2, 1)) @ mats @ t_inv  # conic in normalised coordinates
     theta = np.stack([c_n[:, 0, 0], c_n[:, 0, 1], c_n[:, 1, 1], c_n[:, 0, 2], c_n[:, 1, 2], c_n[:, 2, 2]], axis=1)
     theta /= np.linalg.norm(theta, axis=1, keepdims=True)
-    grad = batch.jac_t(theta[batch.seg])
-    w = np.einsum("ij,ij->i", grad, grad)  # (theta, V0[xi_a] theta)
     proj = np.eye(6)[None] - theta[:, :, None] * theta[:, None, :]
     m5 = _pinv5(proj @ batch.m @ proj)
-    meat = batch.outer(_XI_XI, batch.moments(w))
+    # mean(w_a xi_a xi_a^T) with w_a = (theta, V0[xi_a] theta).
+    meat = np.einsum("ka,kb,kabij->kij", theta, theta, batch.quartic)
     v_theta = (sigma2 / batch.scale**2 / batch.counts)[:, None, None] * (m5 @ meat @ m5)
-    # Linear map theta (normalised) -> raw pixel coefficients, column by column.
-    lin = np.empty((k, 6, 6))
-    tt = np.transpose(t, (0, 2, 1))
-    for i, basis in enumerate(np.eye(6)):
-        lin[:, :, i] = _coeffs_raw(tt @ _matrices_of(np.broadcast_to(basis, (k, 6))) @ t)
+    # Linear map theta (normalised) -> raw pixel coefficients: column i is the image of basis vector i.
+    basis = np.transpose(t, (0, 2, 1))[:, None] @ _BASIS_MATRICES[None] @ t[:, None]
+    lin = np.transpose(_coeffs_raw(basis.reshape(-1, 3, 3)).reshape(len(mats), 6, 6), (0, 2, 1))
     c_raw = np.einsum("kij,kj->ki", lin, theta)
     weight = np.array([1.0, 0.5, 1.0, 0.5, 0.5, 1.0])  # ||C||_F^2 = c^T W c
     norm = np.sqrt(np.einsum("ki,ki->k", c_raw, weight * c_raw))
@@ -726,22 +803,44 @@ def _coeffs_raw(mats: np.ndarray) -> np.ndarray:
     )
 
 
-def _finish(pts: np.ndarray, batch: _Batch, mats: np.ndarray, methods: np.ndarray, covariance: bool) -> ConicFits:
-    """Residuals, eigenvalue ratios and (optionally) covariances of fitted conics."""
+_BASIS_MATRICES = _matrices_of(np.eye(6))  # (6, 3, 3): the conic of each unit theta
+
+
+def _set_points(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Indices of the points of the sets starting at ``starts`` with ``counts`` points, set after set."""
+    firsts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return np.arange(int(counts.sum())) + np.repeat(starts - firsts, counts)
+
+
+def _finish(
+    pts: np.ndarray, batch: SetMoments, mats: np.ndarray, methods: np.ndarray, covariance: bool,
+    screen: FitParams | None = None,
+) -> ConicFits:
+    """Residuals, eigenvalue ratios and (optionally) covariances of fitted conics.
+
+    With ``screen``, residuals are computed only for the sets that pass the
+    eigenvalue-ratio and minor-axis parts of its exactness test (NaN rms
+    for the others).
+    """
     ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
     mats = np.where(ok[:, None, None], mats, np.nan)
-    d = _distances(np.where(ok[:, None, None], mats, 0.0), pts, batch.seg)
-    ss = np.add.reduceat(d * d, batch.starts)
-    rms = np.where(ok, np.sqrt(ss / batch.counts), np.inf)
-    cov = None
-    if covariance:
-        sigma2 = ss / np.maximum(batch.counts - 5, 1)
-        cov = np.full((len(mats), 6, 6), np.nan)
-        if np.any(ok):
-            sel = np.nonzero(ok)[0]
-            sub = batch if len(sel) == len(mats) else _subset(batch, sel)
-            cov[sel] = _covariances(mats[sel], sub, sigma2[sel])
-    return ConicFits(mats, methods, rms, batch.counts.copy(), _eigen_ratios(batch), cov)
+    ratio = _eigen_ratios(batch)
+    todo = ok
+    if screen is not None:
+        minor = _minor_axes(mats)
+        todo = ok & (ratio <= screen.max_eigen_ratio) & (np.isnan(minor) | (minor >= screen.min_minor_axis))
+    rms = np.where(ok, np.nan, np.inf)
+    sel = np.nonzero(todo)[0]
+    if len(sel) == len(mats):
+        d = _distances(mats, pts, batch.counts)
+        rms = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(batch.counts)[:-1]])) / batch.counts)
+    elif len(sel):
+        counts = batch.counts[sel]
+        starts = np.concatenate([[0], np.cumsum(batch.counts)[:-1]])
+        d = _distances(mats[sel], pts[_set_points(starts[sel], counts)], counts)
+        rms[sel] = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
+    cov = moment_covariances(mats, batch, rms) if covariance else None
+    return ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch)
 
 
 def _single(fits: ConicFits, pts: np.ndarray) -> ConicFit:
@@ -760,7 +859,7 @@ def _raise_degenerate(pts: np.ndarray) -> None:
 # Single point-set methods for fit_matrix (numpy methods share the batch code).
 
 
-def _single_method(method: Callable[[_Batch], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+def _single_method(method: Callable[[SetMoments], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
     def fit(pts: np.ndarray) -> np.ndarray:
         batch = _batch(pts, np.array([0, len(pts)]))
         if not batch.valid[0]:
