@@ -15,8 +15,10 @@ Queries are the invariants of stored models perturbed by up to one sigma
 would send them.  With a fixed tolerance the number of models that truly
 match a query grows with the library (the invariant space gets crowded), and
 every true hit costs; so the medians are printed for all queries and for the
-queries whose answer is exactly one hit (the same answer at every size: the
-cost of the index itself), at the default 1 % tolerance and at 0.3 % (the
+lookups whose answer is exactly one hit (the same answer at every size: the
+cost of the index itself; taken from the same random stream, and also, for
+comparison, cycling through those few queries alone, which keeps their cells
+in the cache and flatters the figure), at the default 1 % tolerance and at 0.3 % (the
 spread over views in Table III of Forsyth et al.).  The random workload is
 kept as it is: at 100 000 models and 1 % a query genuinely matches ~51
 models (the issue's "one query" is one single-row lookup, and its answer is
@@ -134,12 +136,18 @@ def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
             base.lookup(rows[:50], "I")  # warm up
             samples: list = []
             med, hits = median_lookup_us(base, rows, repeat=3, samples=samples)
-            ones = single_hit_queries(base, rows)
-            one_med, _ = median_lookup_us(base, ones, repeat=3)
+            # One-hit queries in the same random stream (each lookup touches
+            # other cells than the one before, as in use); cycling through a
+            # few of them alone would keep their cells in the cache.
+            ones = [us for count, us in samples if count == 1]
+            one_med = statistics.median(ones) if ones else float("nan")
+            warm_rows = single_hit_queries(base, rows)
+            warm_med, _ = median_lookup_us(base, warm_rows, repeat=3)
         medians[n], single[n] = med, one_med
         print(f"  {n:>7} models: add_many {insert_s:7.2f} s, open+index {open_s:6.2f} s, "
               f"lookup median {med:6.1f} us ({hits:5.2f} hits/query), "
-              f"one-hit queries {one_med:5.1f} us ({len(ones)} of {len(rows)}); "
+              f"one-hit queries {one_med:5.1f} us ({len(ones)} lookups; {warm_med:.1f} us cycling through "
+              f"those {len(warm_rows)} alone); "
               f"{stats.levels} levels, {stats.cells} cells, fullest cell {stats.max_cell}")
         if n == max(sizes):
             parts = ", ".join(f"{name}: {us:.1f} us ({count})" for name, us, count in medians_by_hits(samples))

@@ -9,9 +9,9 @@ carries the same information as ``(S1, S2)``: the unordered roots of
 whichever conic comes first.
 
 Cells.  Each entry is stored once, in the cell of its quantised
-``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^k`` (``k`` an integer)
-is the smallest such size that covers the half-width ``w`` of its tolerance
-box at
+``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^(k / s)`` (``k`` an
+integer, ``s`` = :data:`_STEPS_PER_OCTAVE` = 0.25: powers of 16) is the
+smallest such size that covers the half-width ``w`` of its tolerance box at
 :attr:`InvariantIndex.reach` standard deviations (``reach * sigma`` in
 ``I``, mapped to ``u``).  Entries of similar tolerance share a grid (a
 "level").  A lookup probes, on every level, the query's cell and those of
@@ -63,9 +63,13 @@ DEFAULT_REACH = 3.0
 QUERY_KINDS = ("I", "S")
 
 #: Grids per factor of two in cell size (cells of 2^(k/steps)): finer steps
-#: fit the cells closer to the tolerance boxes at the cost of more grids to
-#: probe; 1 measured best on bench_modelbase.
-_STEPS_PER_OCTAVE = 1
+#: fit the cells closer to the tolerance boxes (fewer candidates) at the cost
+#: of more grids to probe.  With the candidates' distances computed by numpy
+#: a candidate costs little and a probed cell more, so coarse grids win:
+#: 0.25 (cell sizes 16^k) measured best on bench_modelbase (lookup median at
+#: 100 000 models: 61 us against 72 us with 1 at 1 % tolerance, 27 against
+#: 29 us at 0.3 %).
+_STEPS_PER_OCTAVE = 0.25
 
 #: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
 _MIN_WIDTH = 2.0**-40
