@@ -193,14 +193,16 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     edges[0, :] = edges[-1, :] = 0
     edges[:, 0] = edges[:, -1] = 0
     found = cv2.findNonZero(edges)
-    pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)
-    lin = pixels[:, 1].astype(np.intp) * w + pixels[:, 0]
-    positions, normals, magnitude = _subpixel(lin, dx, dy)
+    if found is None:
+        xs = ys = np.zeros(0, dtype=np.intp)
+    else:
+        xs, ys = found[:, 0, 0].astype(np.intp), found[:, 0, 1].astype(np.intp)
+    positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
     index_map = np.full((h, w), -1, dtype=np.int32)
-    index_map.ravel()[lin] = np.arange(len(lin), dtype=np.int32)
+    index_map[ys, xs] = np.arange(len(xs), dtype=np.int32)
     return Edgels(
         positions=positions,
-        pixels=pixels,
+        pixels=np.column_stack([xs, ys]).astype(np.int32),
         normals=normals,
         magnitude=magnitude,
         index_map=index_map,
@@ -234,37 +236,32 @@ def _gradient_noise_gain(sigma: float) -> float:
     return float(np.sqrt(np.sum(resp * resp)))
 
 
-def _subpixel(lin: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-pixel positions, unit normals and magnitudes at the edge pixels with flat indices ``lin``.
+def _subpixel(
+    xs: np.ndarray, ys: np.ndarray, dx: np.ndarray, dy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel positions, unit normals and magnitudes at edge pixels ``(xs, ys)``.
 
-    ``dx, dy``: (h, w) int16 gradients in 1/_GRAD_SCALE grey levels per px
-    (C-contiguous).  The magnitude is sampled (bilinearly) one pixel either
-    side of the edge pixel along the gradient direction; the vertex of the
-    parabola through the three samples is the sub-pixel position (offset
-    clipped to +-0.5 px).  Only the edge pixels and their neighbours are
-    read.
+    ``dx, dy``: int16 gradients in 1/_GRAD_SCALE grey levels per px (C-contiguous).  The
+    magnitude is sampled (bilinearly) one pixel either side of the edge
+    pixel along the gradient direction; the vertex of the parabola through
+    the three samples is the sub-pixel position (offset clipped to +-0.5 px).
     """
-    w = dx.shape[1]
-    gx = dx.ravel()[lin].astype(np.float64)
-    gy = dy.ravel()[lin].astype(np.float64)
-    m0 = np.sqrt(gx * gx + gy * gy)  # exact integers squared: the same as hypot
-    scale = 1.0 / np.maximum(m0, 1e-12)
-    nx, ny = gx * scale, gy * scale
-    xs = (lin % w).astype(np.float64)
-    ys = (lin // w).astype(np.float64)
-    # Both samples of every edgel in one pass: first the "minus" side, then the "plus" side.
-    both = _bilinear_magnitude(dx, dy, np.concatenate([xs - nx, xs + nx]), np.concatenate([ys - ny, ys + ny]))
-    m_minus, m_plus = both[: len(lin)], both[len(lin) :]
+    gxe = dx[ys, xs].astype(np.float64)
+    gye = dy[ys, xs].astype(np.float64)
+    m0 = np.hypot(gxe, gye)
+    normals = np.column_stack([gxe, gye]) / np.maximum(m0, 1e-12)[:, None]
+    centres = np.column_stack([xs, ys]).astype(np.float64)
+    m_minus = _bilinear_magnitude(dx, dy, centres - normals)
+    m_plus = _bilinear_magnitude(dx, dy, centres + normals)
     denom = m_minus - 2.0 * m0 + m_plus
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom < 0, 0.5 * (m_minus - m_plus) / denom, 0.0)
     offset = np.clip(offset, -0.5, 0.5)
-    positions = np.column_stack([xs + offset * nx, ys + offset * ny])
-    return positions, np.column_stack([nx, ny]), m0 / _GRAD_SCALE
+    return centres + offset[:, None] * normals, normals, m0 / _GRAD_SCALE
 
 
-def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``hypot(dx, dy)`` at the points ``(px, py)``, in float64.
+def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``hypot(dx, dy)`` at (n, 2) points ``(x, y)``, in float64.
 
     Done in numpy on the four neighbouring pixels rather than with
     ``cv2.remap``: OpenCV's float32 result depends (in the last bit) on how
@@ -272,16 +269,16 @@ def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.n
     differing by 1e-7 px from one thread to another.
     """
     h, w = dx.shape
-    x = np.clip(px, 0.0, w - 1.000001)
-    y = np.clip(py, 0.0, h - 1.000001)
+    x = np.clip(points[:, 0], 0.0, w - 1.000001)
+    y = np.clip(points[:, 1], 0.0, h - 1.000001)
     x0 = x.astype(np.intp)
     y0 = y.astype(np.intp)
     fx, fy = x - x0, y - y0
-    corners = (y0 * w + x0)[None, :] + np.array([0, 1, w, w + 1], dtype=np.intp)[:, None]
-    gx = dx.ravel()[corners].astype(np.float64)
-    gy = dy.ravel()[corners].astype(np.float64)
-    mag = np.sqrt(gx * gx + gy * gy)
-    gx_ = 1.0 - fx
-    gy_ = 1.0 - fy
-    weights = np.stack([gx_ * gy_, fx * gy_, gx_ * fy, fx * fy])
-    return (weights * mag).sum(axis=0)
+    base = y0 * w + x0
+    flat_x, flat_y = dx.ravel(), dy.ravel()
+    out = np.zeros(len(points))
+    for off, weight in ((0, (1 - fx) * (1 - fy)), (1, fx * (1 - fy)), (w, (1 - fx) * fy), (w + 1, fx * fy)):
+        gx = flat_x.take(base + off).astype(np.float64)
+        gy = flat_y.take(base + off).astype(np.float64)
+        out += weight * np.sqrt(gx * gx + gy * gy)
+    return out
