@@ -10,7 +10,7 @@ whichever conic comes first.
 
 Cells.  Each entry is stored once, in the cell of its quantised
 ``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^(k / s)`` (``k`` an
-integer, ``s`` = :data:`_STEPS_PER_OCTAVE` = 0.25: powers of 16) is the
+integer, ``s`` = :data:`_STEPS_PER_OCTAVE` = 0.5: powers of 4) is the
 smallest such size that covers the half-width ``w`` of its tolerance box at
 :attr:`InvariantIndex.reach` standard deviations (``reach * sigma`` in
 ``I``, mapped to ``u``).  Entries of similar tolerance share a grid (a
@@ -65,11 +65,12 @@ QUERY_KINDS = ("I", "S")
 #: Grids per factor of two in cell size (cells of 2^(k/steps)): finer steps
 #: fit the cells closer to the tolerance boxes (fewer candidates) at the cost
 #: of more grids to probe.  With the candidates' distances computed by numpy
-#: a candidate costs little and a probed cell more, so coarse grids win:
-#: 0.25 (cell sizes 16^k) measured best on bench_modelbase (lookup median at
-#: 100 000 models: 61 us against 72 us with 1 at 1 % tolerance, 27 against
-#: 29 us at 0.3 %).
-_STEPS_PER_OCTAVE = 0.25
+#: a candidate costs little and a probed cell more.  Medians of single-row
+#: lookups at 100 000 bench_modelbase models, all queries / one-hit queries,
+#: measured in one process: steps 1: 68 / 23 us (1 % tolerance), 29 / 19 us
+#: (0.3 %); 0.5: 59 / 22, 30 / 19; 0.25: 57 / 24, 30 / 27.  0.5 (cell sizes
+#: 4^k) is the best of both.
+_STEPS_PER_OCTAVE = 0.5
 
 #: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
 _MIN_WIDTH = 2.0**-40
