@@ -6,7 +6,14 @@
 - :class:`NodeKit`: the node's :class:`~.params.Parameters`, its
   :class:`~.stats.NodeStats`, a :class:`~.stats.ReasonLimiter` for bad
   input, and the ``/diagnostics`` publisher (one ``DiagnosticArray`` per
-  ``diagnostics_period`` seconds).
+  ``diagnostics_period`` seconds).  Besides the statistics, the report
+  carries for every reason the last text given (``reason.<key>``) and how
+  often it was actually logged (``logged.<key>``), so an operator sees why
+  inputs are dropped without reading the log.
+- :class:`LifecycleGate`: for the processing nodes (``rclpy.lifecycle``
+  nodes): inputs are ignored (and counted) unless the node is *active*, so a
+  robot can activate the stages in order, downstream first; ``autostart``
+  (:data:`AUTOSTART`) configures and activates at start-up.
 - :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM and
   shuts down cleanly (exit code 0).
 """
@@ -21,6 +28,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -31,7 +39,8 @@ from ..errors import InvariantRecognitionError
 from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
-__all__ = ["COMMON_PARAMS", "input_qos", "output_qos", "overrides", "NodeKit", "spin_nodes", "main_of"]
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
+           "spin_nodes", "main_of"]
 
 #: Parameters every node declares.
 COMMON_PARAMS = (
@@ -40,6 +49,11 @@ COMMON_PARAMS = (
     ParamSpec("reason_log_period", 5.0, "a rejected-input reason is logged at most once per this period", unit="s",
               minimum=0.0, maximum=3600.0),
 )
+
+
+#: The lifecycle nodes' start-up switch.
+AUTOSTART = ParamSpec("autostart", True, "configure and activate at start-up; false: wait for lifecycle "
+                      "transitions (e.g. from a lifecycle manager bringing the pipeline up in order)", read_only=True)
 
 
 def input_qos(depth: int = 5) -> QoSProfile:
@@ -79,7 +93,8 @@ class NodeKit:
         self.params = Parameters(node, [*specs, *COMMON_PARAMS])
         self.stats = NodeStats()
         self.lock = threading.Lock()  # guards stats against concurrent callbacks
-        self.limiter = ReasonLimiter(node.get_logger().warning, float(self.params["reason_log_period"]))
+        self._reasons: dict[str, str] = {}
+        self.limiter = ReasonLimiter(self._log, float(self.params["reason_log_period"]))
         self.params.on_change(self._changed)
         self._status = status
         self._last_dropped = 0
@@ -91,7 +106,21 @@ class NodeKit:
         """Count one dropped input under ``reason`` and log ``text`` (rate-limited per reason)."""
         with self.lock:
             self.stats.drop(reason)
-            self.limiter.log(reason, text)
+            self._note(reason, text)
+
+    def note(self, reason: str, text: str) -> None:
+        """Count ``reason`` and log ``text`` (rate-limited) for input used in a degraded way."""
+        with self.lock:
+            self.stats.count(reason)
+            self._note(reason, text)
+
+    def _note(self, reason: str, text: str) -> None:
+        self._reasons[reason] = text
+        if self.limiter.log(reason, text):
+            self.stats.count(f"logged.{reason}")
+
+    def _log(self, text: str) -> None:
+        self.node.get_logger().warning(text)
 
     def count(self, name: str, n: int = 1) -> None:
         with self.lock:
@@ -109,6 +138,7 @@ class NodeKit:
         """Publish one ``DiagnosticArray`` with the node's statistics now."""
         with self.lock:
             values = self.stats.summary()
+            values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
             dropped = self.stats.dropped
         if self._status is not None:
             level, message = self._status()
@@ -122,7 +152,42 @@ class NodeKit:
 
     def _changed(self, changed: dict) -> None:
         if "reason_log_period" in changed:
-            self.limiter = ReasonLimiter(self.node.get_logger().warning, float(changed["reason_log_period"]))
+            self.limiter = ReasonLimiter(self._log, float(changed["reason_log_period"]))
+
+
+class LifecycleGate:
+    """Mixin (before ``rclpy.lifecycle.LifecycleNode``) gating a processing node's inputs.
+
+    :attr:`active` is True between *activate* and *deactivate* (or
+    shutdown); subscription callbacks call :meth:`admit` and drop the input
+    when it returns False.  :meth:`autostart` runs configure and activate.
+    """
+
+    active = False
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def autostart(self, enabled: bool) -> None:
+        """Configure and activate now when ``enabled``."""
+        if enabled:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    def admit(self, kit: NodeKit) -> bool:
+        """True when active; otherwise counts ``ignored.inactive`` and returns False."""
+        if not self.active:
+            kit.count("ignored.inactive")
+        return self.active
 
 
 def spin_nodes(nodes: Sequence[Node], threads: int | None = None) -> None:

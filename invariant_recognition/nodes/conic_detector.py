@@ -28,7 +28,8 @@ Bad input (unknown encoding, data shorter than ``step * height``, images
 beyond ``max_image_pixels``, NaN pixels) is logged with the reason
 (rate-limited), counted on ``/diagnostics`` and dropped; the node keeps
 running.  Frames are processed on a worker thread; when it falls behind,
-the oldest waiting pair is dropped and counted.
+the oldest waiting pair is dropped and counted.  A lifecycle node: inputs
+are ignored unless active (``autostart``, the default, activates it).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import time
 
 import cv2
 import numpy as np
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from msg_adapters.camera_info import camera_info_to_intrinsics
@@ -50,7 +51,7 @@ from ..detector import DetectorParams, FittedConic, detect_conics
 from ..edges import detect_edges
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
-from ._node_base import NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker
 from .params import ParamSpec
 from .sync import Pair, StampPairer
@@ -72,6 +73,7 @@ PARAMS = (
               "also pass curves that are not exact conics on as affine-invariant fits (§III-B)"),
     ParamSpec("merge_duplicates", _DEFAULT.merge_duplicates,
               "merge exact conics found in several chains of one curve"),
+    AUTOSTART,
 )
 
 
@@ -79,8 +81,8 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-class ConicDetectorNode(Node):
-    """The conic detector node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+class ConicDetectorNode(LifecycleGate, LifecycleNode):
+    """The conic detector node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
 
     def __init__(self, name: str = "conic_detector", **kwargs) -> None:
         super().__init__(name, **kwargs)
@@ -97,6 +99,7 @@ class ConicDetectorNode(Node):
         self.create_subscription(Image, "image", self._on_image, input_qos(), qos_overriding_options=overrides())
         self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
                                  qos_overriding_options=overrides())
+        self.autostart(bool(p["autostart"]))
 
     def destroy_node(self) -> None:
         self._worker.stop()
@@ -127,10 +130,14 @@ class ConicDetectorNode(Node):
     # --- inputs ------------------------------------------------------------------------
 
     def _on_image(self, msg: Image) -> None:
+        if not self.admit(self._kit):
+            return
         self._kit.count("received.image")
         self._offer(self._pairer.add_primary(_stamp_ns(msg.header), msg))
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        if not self.admit(self._kit):
+            return
         self._kit.count("received.camera_info")
         self._offer(self._pairer.add_secondary(_stamp_ns(msg.header), msg))
 
@@ -181,13 +188,11 @@ class ConicDetectorNode(Node):
         try:
             intrinsics = camera_info_to_intrinsics(info)
         except CalibrationError as exc:
-            self._kit.limiter.log("uncalibrated", f"detecting without calibration (no pose downstream): {exc}")
-            self._kit.count("uncalibrated")
+            self._kit.note("uncalibrated", f"detecting without calibration (no pose downstream): {exc}")
             return None
         if (intrinsics.width, intrinsics.height) != (shape[1], shape[0]):
-            self._kit.limiter.log("calibration_size", f"camera_info is for {intrinsics.width}x{intrinsics.height} "
-                                  f"px, the image is {shape[1]}x{shape[0]}: detecting without calibration")
-            self._kit.count("uncalibrated")
+            self._kit.note("calibration_size", f"camera_info is for {intrinsics.width}x{intrinsics.height} "
+                           f"px, the image is {shape[1]}x{shape[0]}: detecting without calibration")
             return None
         return intrinsics
 

@@ -11,21 +11,22 @@ first-order sigmas per pair of exact conics (and of invariant fits with
 
 A malformed cloud (missing fields, NaN or all-zero coefficients, unknown
 kinds) is logged with the reason (rate-limited), counted on
-``/diagnostics`` and dropped; the node keeps running.
+``/diagnostics`` and dropped; the node keeps running.  A lifecycle node:
+inputs are ignored unless active (``autostart``, the default, activates it).
 """
 
 from __future__ import annotations
 
 import time
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import PointCloud2
 
 from msg_adapters.conics import pointcloud2_to_conics
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
-from ._node_base import NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker
 from .params import ParamSpec
 
@@ -40,11 +41,12 @@ PARAMS = (
               "(bounds the n(n-1)/2 descriptors of a cluttered frame)", unit="conics", minimum=2, maximum=1000),
     ParamSpec("queue_size", 5, "conic sets waiting to be described; the oldest is dropped beyond this",
               minimum=1, maximum=100),
+    AUTOSTART,
 )
 
 
-class InvariantDescriptorNode(Node):
-    """The descriptor node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+class InvariantDescriptorNode(LifecycleGate, LifecycleNode):
+    """The descriptor node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
 
     def __init__(self, name: str = "invariant_descriptor", **kwargs) -> None:
         super().__init__(name, **kwargs)
@@ -56,6 +58,7 @@ class InvariantDescriptorNode(Node):
                                                   qos_overriding_options=overrides())
         self.create_subscription(PointCloud2, "conics", self._on_conics, input_qos(),
                                  qos_overriding_options=overrides())
+        self.autostart(bool(self._kit.params["autostart"]))
 
     def destroy_node(self) -> None:
         self._worker.stop()
@@ -70,6 +73,8 @@ class InvariantDescriptorNode(Node):
             self._worker.capacity = int(changed["queue_size"])
 
     def _on_conics(self, msg: PointCloud2) -> None:
+        if not self.admit(self._kit):
+            return
         self._kit.count("received.conics")
         self._worker.submit(msg)
 

@@ -29,7 +29,9 @@ Outputs (system-default QoS, overridable), each under the image's header:
 Bad input (malformed clouds, descriptors indexing conics that do not exist,
 an unreachable or refusing model base) is logged with the reason
 (rate-limited), counted on ``/diagnostics`` and dropped; the node keeps
-running.
+running.  A lifecycle node: inputs are ignored unless active (``autostart``,
+the default, activates it), so a robot can activate the recognizer once the
+model base is active, and the detector last.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -62,7 +64,7 @@ from ..frame import FrameParams, recognize
 from ..recognition import Detection, RecognitionParams, model_outlines
 from ._joiner import Joined, StampJoiner
 from ._model_client import ServiceModelSource
-from ._node_base import NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker
 from .params import ParamSpec
 
@@ -95,6 +97,7 @@ PARAMS = (
     ParamSpec("refine_pose", _DEFAULT.refine_pose, "polish each pose by least squares"),
     ParamSpec("marker_lifetime", 0.5, "how long a marker stays unless replaced", unit="s", minimum=0.0,
               maximum=3600.0),
+    AUTOSTART,
 )
 
 _RECOGNITION_FIELDS = ("max_distance", "min_score", "supported_fraction", "alternative_margin",
@@ -105,8 +108,8 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-class RecognizerNode(Node):
-    """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.node.Node``."""
+class RecognizerNode(LifecycleGate, LifecycleNode):
+    """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
 
     def __init__(self, name: str = "recognizer", **kwargs) -> None:
         super().__init__(name, **kwargs)
@@ -139,6 +142,7 @@ class RecognizerNode(Node):
         self._images: OrderedDict[int, Image] = OrderedDict()
         self._image_sub = None
         self.create_timer(0.5, self._follow_debug_subscribers)
+        self.autostart(bool(p["autostart"]))
 
     def destroy_node(self) -> None:
         self._worker.stop()
@@ -168,6 +172,8 @@ class RecognizerNode(Node):
     # --- inputs ------------------------------------------------------------------------
 
     def _on_part(self, stream: str, msg: PointCloud2) -> None:
+        if not self.admit(self._kit):
+            return
         self._kit.count(f"received.{stream}")
         with self._join_lock:
             done, dropped = self._joiner.add(stream, _stamp_ns(msg.header), msg)
@@ -175,6 +181,8 @@ class RecognizerNode(Node):
         self._offer(done, dropped, depth)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        if not self.admit(self._kit):
+            return
         self._kit.count("received.camera_info")
         with self._join_lock:
             done, dropped = self._joiner.add_camera_info(_stamp_ns(msg.header), msg)
@@ -238,8 +246,7 @@ class RecognizerNode(Node):
         try:
             return camera_info_to_intrinsics(info)
         except CalibrationError as exc:
-            self._kit.limiter.log("uncalibrated", f"recognising without pose: {exc}")
-            self._kit.count("uncalibrated")
+            self._kit.note("uncalibrated", f"recognising without pose: {exc}")
             return None
 
     @staticmethod

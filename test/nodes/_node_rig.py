@@ -3,9 +3,9 @@
 :class:`Rig` spins the nodes under test and a probe node on a background
 multi-threaded executor in a private rclpy context; the probe publishes
 inputs (reliable, which sensor-data subscriptions accept) and records every
-message of the topics it listens to, including ``/diagnostics`` and
-``/rosout``, so tests check both outputs and the reasons logged for
-dropped input.
+message of the topics it listens to, including ``/diagnostics``, whose
+``reason.<key>`` and ``logged.<key>`` values tell why input was dropped
+and how often that was logged.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Log
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -96,7 +95,6 @@ class Rig:
         self._lock = threading.Lock()
         self._publishers: dict[str, Any] = {}
         self.listen("/diagnostics", DiagnosticArray)
-        self.listen("/rosout", Log, QoSProfile(depth=1000))
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         for node in [*self.nodes, self.probe]:
             self.executor.add_node(node)
@@ -154,13 +152,11 @@ class Rig:
                       f"{key} >= {at_least} on /diagnostics of {node_name}")
         return self.diagnostics(node_name)
 
-    def logged(self, node_name: str, text: str) -> list[str]:
-        """Messages that ``node_name`` (its plain name) logged containing ``text``."""
-        return [m.msg for m in self.messages("/rosout") if m.name == node_name and text in m.msg]
-
-    def wait_logged(self, node_name: str, text: str) -> list[str]:
-        self.wait_for(lambda: bool(self.logged(node_name, text)), f"{node_name} logging {text!r}")
-        return self.logged(node_name, text)
+    def wait_reason(self, node_name: str, key: str, text: str) -> str:
+        """The reason ``node_name`` reports on /diagnostics for ``key`` once it contains ``text``."""
+        self.wait_for(lambda: text in self.diagnostics(node_name).get(f"reason.{key}", ""),
+                      f"{node_name} giving a reason {key} containing {text!r}")
+        return self.diagnostics(node_name)[f"reason.{key}"]
 
     def close(self) -> None:
         self.executor.shutdown()

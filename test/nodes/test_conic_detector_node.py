@@ -98,7 +98,7 @@ def test_unknown_encoding_is_dropped_with_a_reason(rig: Rig) -> None:
     bad.encoding = "yuv-mystery"
     _send(rig, bad, camera_info_msg(frame.stamp_ns))
     rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
-    assert rig.wait_logged("conic_detector", "yuv-mystery")
+    assert rig.wait_reason(NODE, "detector.MessageFormatError", "yuv-mystery")
     _still_running(rig, 0)
 
 
@@ -108,7 +108,7 @@ def test_image_data_shorter_than_step_times_height_is_dropped(rig: Rig) -> None:
     bad.data = array.array("B", bytes(bad.step * bad.height - 7))
     _send(rig, bad, camera_info_msg(frame.stamp_ns))
     rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
-    assert rig.wait_logged("conic_detector", str(bad.step * bad.height - 7))
+    assert rig.wait_reason(NODE, "detector.MessageFormatError", str(bad.step * bad.height - 7))
     _still_running(rig, 0)
 
 
@@ -121,7 +121,7 @@ def test_an_image_without_matching_camera_info_is_dropped(rig: Rig) -> None:
         _send(rig, img)
         rig.wait_counter(NODE, "received.image", k + 1)
     rig.wait_counter(NODE, "dropped.unpaired_image")
-    assert rig.wait_logged("conic_detector", f"stamped {frame.stamp_ns} ns: no partner")
+    assert rig.wait_reason(NODE, "unpaired_image", f"stamped {frame.stamp_ns} ns: no partner")
     assert rig.messages("/conics") == []
 
 
@@ -132,7 +132,7 @@ def test_an_uncalibrated_camera_info_gives_conics_in_raw_pixels_and_a_reason(rig
     _send(rig, image_msg(frame), info)
     (msg,) = rig.wait_messages("/conics")
     assert len(pointcloud2_to_conics(msg)) == len(detect_conics(frame.image).conics)
-    assert rig.wait_logged("conic_detector", "uncalibrated")
+    assert rig.wait_reason(NODE, "uncalibrated", "uncalibrated")
     rig.wait_counter(NODE, "uncalibrated")
 
 
@@ -140,7 +140,7 @@ def test_a_huge_image_is_refused_before_conversion(rig: Rig) -> None:
     huge = Image(header=header(5), height=5000, width=5000, encoding="mono8", step=5000)
     _send(rig, huge, camera_info_msg(5))
     rig.wait_counter(NODE, "dropped.detector.InputError")
-    assert rig.wait_logged("conic_detector", "5000x5000 px = 25000000 px is larger than max_image_pixels")
+    assert rig.wait_reason(NODE, "detector.InputError", "5000x5000 px = 25000000 px is larger than max_image_pixels")
     _still_running(rig, 0)
 
 
@@ -169,7 +169,7 @@ def test_an_encoding_that_does_not_fit_the_step_is_dropped(rig: Rig) -> None:
     bad.encoding = "mono16"  # two bytes per pixel, but step is width bytes
     _send(rig, bad, camera_info_msg(frame.stamp_ns))
     rig.wait_counter(NODE, "dropped.detector.MessageFormatError")
-    assert rig.wait_logged("conic_detector", "step")
+    assert rig.wait_reason(NODE, "detector.MessageFormatError", "step")
     _still_running(rig, 0)
 
 
@@ -181,6 +181,26 @@ def test_repeated_bad_input_is_logged_once_per_period_and_counted_every_time(rig
         bad.encoding = "yuv-mystery"
         _send(rig, bad, camera_info_msg(frame.stamp_ns + k))
         rig.wait_counter(NODE, "received.image", k + 1)
-    rig.wait_counter(NODE, "dropped.detector.MessageFormatError", 3)
+    values = rig.wait_counter(NODE, "dropped.detector.MessageFormatError", 3)
     # reason_log_period is 5 s: the second and third are held back and counted.
-    assert len(rig.logged("conic_detector", "yuv-mystery")) == 1
+    assert values["logged.detector.MessageFormatError"] == "1"
+    assert "yuv-mystery" in values["reason.detector.MessageFormatError"]
+
+
+def test_without_autostart_inputs_are_ignored_until_activated(ros_env) -> None:
+    rig = Rig(lambda ctx: [ConicDetectorNode(context=ctx, parameter_overrides=[
+        *fast_diagnostics(), Parameter("autostart", value=False)])])
+    try:
+        rig.listen("/conics", PointCloud2)
+        rig.wait_subscribed("/conics")
+        node = rig.nodes[0]
+        frame = frames(1)[0]
+        _send(rig, image_msg(frame), camera_info_msg(frame.stamp_ns))
+        rig.wait_counter(NODE, "ignored.inactive", 2)
+        assert rig.messages("/conics") == []
+        node.trigger_configure()
+        node.trigger_activate()
+        _send_good(rig)
+        rig.wait_messages("/conics")
+    finally:
+        rig.close()

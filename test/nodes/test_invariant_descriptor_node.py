@@ -52,7 +52,7 @@ def test_nan_in_conics_is_dropped_with_a_reason_and_the_node_keeps_running(rig: 
     table["e"][2] = math.nan
     rig.publish("/conics", structured_to_pointcloud2(table, header(1)))
     rig.wait_counter(NODE, "dropped.descriptor.MessageFormatError")
-    assert rig.wait_logged("invariant_descriptor", "conics row 2 has non-finite coefficients")
+    assert rig.wait_reason(NODE, "descriptor.MessageFormatError", "conics row 2 has non-finite coefficients")
     assert rig.messages("/descriptors") == []
     rig.publish("/conics", conics_to_pointcloud2(header(2), conics))
     (msg,) = rig.wait_messages("/descriptors")

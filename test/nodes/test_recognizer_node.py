@@ -149,7 +149,7 @@ def test_uncalibrated_frames_give_labels_without_pose(chain: Rig) -> None:
     answer = parse_detections(msg)
     assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
     assert all(d["pose"] is None for d in answer["detections"])
-    assert chain.wait_logged("recognizer", "recognising without pose")
+    assert chain.wait_reason(NODE, "uncalibrated", "recognising without pose")
 
 
 def test_debug_image_is_published_while_subscribed(chain: Rig) -> None:
@@ -174,7 +174,7 @@ def test_descriptors_referencing_missing_conics_are_dropped_with_a_reason(recogn
     rig.publish("/conic_detector/edges", edgels_to_pointcloud2(h, detect_edges(shot.image)))
     rig.publish("/camera_info", camera_info_msg(shot.stamp_ns))
     rig.wait_counter(NODE, "dropped.recognizer.InputError")
-    assert rig.wait_logged("recognizer", f"do not index two of the {len(conics)} conics")
+    assert rig.wait_reason(NODE, "recognizer.InputError", f"do not index two of the {len(conics)} conics")
     assert rig.messages("/recognizer/detections") == []
 
 
