@@ -134,6 +134,7 @@ class _Replayer:
         self._lock = threading.Lock()
         self.node.create_subscription(String, "/recognizer/detections", self._arrived, QoSProfile(depth=100))
         self.drops: dict[str, dict[str, int]] = {}
+        self.stages: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, QoSProfile(depth=100))
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)
@@ -152,8 +153,16 @@ class _Replayer:
     def _diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             counts = {kv.key: int(kv.value) for kv in status.values if kv.key.startswith("dropped.")}
+            stages = {kv.key[:-7]: kv.value for kv in status.values if kv.key.endswith(".p50_ms")}
             with self._lock:
                 self.drops[status.name] = counts
+                self.stages[status.name] = stages
+
+    def stage_times(self) -> str:
+        """Median stage times the nodes reported (their rolling windows), ms."""
+        with self._lock:
+            return "; ".join(f"{node}: " + ", ".join(f"{k} {v}" for k, v in sorted(stages.items()))
+                             for node, stages in sorted(self.stages.items()) if stages)
 
     def drop_counts(self) -> str:
         """Drop counters the nodes reported on /diagnostics so far, by node and reason."""
@@ -246,6 +255,7 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
             sustained = rate
         time.sleep(1.2)  # one more /diagnostics report
         print(f"[{setup}] drops the nodes counted (cumulative): {replayer.drop_counts()}")
+        print(f"[{setup}] stage p50 (ms, last {300} frames per node): {replayer.stage_times()}")
         print(f"[{setup}] highest rate without drops: {sustained:g} Hz "
               f"({sustained * baseline_ms / 1e3:.2f}x the baseline's {1e3 / baseline_ms:.1f} frames/s)")
         rss_rate = sustained or min(args.rates)
