@@ -21,9 +21,9 @@ candidate, and the cost depends on the number of levels and on how many
 entries really lie near the query, not on the size of the base.
 
 Candidates.  Each cell keeps its entries as Python tuples and, built on
-the first lookup after a change, as one ``(4, n)`` float64 block of
-``(I1, I2, 1/sigma1, 1/sigma2)`` columns.  A lookup that reaches more than
-:data:`_VECTOR_MIN` entries computes the distances of all of them with a
+the first lookup after a change, as one float64 block of their
+``I1, I2, 1/sigma1, 1/sigma2`` and table slot (see :class:`_Cell`).  A
+lookup that reaches at least :data:`_VECTOR_MIN` entries computes the distances of all of them with a
 few numpy operations on the blocks and builds :class:`Hit` records only for
 the survivors; a lookup reaching fewer runs the same arithmetic in plain
 floats (cheaper below that size).  Both paths evaluate the same IEEE
