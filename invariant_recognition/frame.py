@@ -7,12 +7,19 @@ separate nodes do (detector -> descriptor -> recognizer):
 
 1. conic detection, :func:`invariant_recognition.detector.detect_conics`
    (edges, curves, conic fits in undistorted pixels);
-2. :func:`describe`: one conic-pair descriptor (``I1, I2, S1, S2`` with
-   first-order sigmas) for every pair of exact conics (§III-A; also
-   invariant-fit conics with ``use_invariant_fits``, §III-C);
+2. :func:`describe`: one conic-pair descriptor (``I1, I2, S1, S2``, and
+   first-order sigmas on request) for every pair of exact conics (§III-A;
+   also invariant-fit conics with ``use_invariant_fits``, §III-C);
 3. :func:`recognize`: model-base lookup, grouping per object instance,
-   verification by back-projection, pose when calibrated
+   verification by back-projection onto the image edges (rigid, through the
+   pose, when the model is metric; with a self-calibrated focal length when
+   there is no calibration), pose when calibrated
    (:mod:`invariant_recognition.recognition`).
+
+The detector's result keeps only the undistorted edgel positions, so
+:func:`process_frame` runs :func:`invariant_recognition.edges.detect_edges`
+once more (same parameters, same edgels) for the gradient directions and the
+pixel map that verification needs (``verify_edges`` in the timings).
 
 Timings are wall-clock seconds per stage, measured with
 ``time.perf_counter``.
