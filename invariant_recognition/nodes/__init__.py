@@ -1,10 +1,33 @@
-"""rclpy glue: the package's nodes and the reusable ROS-side pieces they are built from.
+"""The rclpy nodes: parameters, QoS, synchronisation, timing and diagnostics around the core.
 
-Everything here may import rclpy and message types; the algorithms stay in
-the core and message layouts in ``msg_adapters``.  Modules: ``params``
-(declared parameters), ``stats`` and ``sync`` (helpers without ROS),
-``bag_player`` (:class:`~invariant_recognition.nodes.bag_player.BagPlayer`)
-and ``bag_recorder`` (:class:`~invariant_recognition.nodes.bag_recorder.BagRecorder`).
+Each node module exposes its node class and a ``main`` console-script entry
+point (``ros2 run invariant_recognition <node>``, or ``python -m
+invariant_recognition.nodes.<node>``).  Nodes convert messages through
+``msg_adapters`` and call the core; they hold no algorithms.
+
+=======================  ==========================================================
+executable               what it does
+=======================  ==========================================================
+``conic_detector``       ``image`` + ``camera_info`` → ``conics``, ``~/edges``,
+                         ``~/debug_image``
+``invariant_descriptor`` ``conics`` → ``descriptors``
+``model_base``           the SQLite library; ``~/lookup``, ``~/add_model``,
+                         ``~/remove_model``, ``~/list_models``
+``recognizer``           ``descriptors`` + ``conics`` + ``conic_detector/edges`` +
+                         ``camera_info`` → ``~/detections``, ``~/poses``,
+                         ``~/markers``, ``~/debug_image``
+``pipeline``             all four in one process (multi-threaded executor)
+=======================  ==========================================================
+
+All four are lifecycle nodes that configure and activate themselves
+(``autostart``, default true).  To bring the pipeline up in order with a
+lifecycle manager, start them with ``autostart:=false`` and activate
+``model_base`` (its *configure* opens the database and fails with the
+reason if it cannot), then ``recognizer``, ``invariant_descriptor`` and
+``conic_detector`` last, so no frame is processed before the stages after
+it can take it.  Shared pieces: :mod:`._node_base` (QoS, ``/diagnostics``,
+rate-limited reasons, lifecycle gate, main loop), :mod:`._worker` (bounded
+per-node work queue), :mod:`._joiner` (the recognizer's stamp join),
+:mod:`._model_client` (lookups through the service), and
+:mod:`.params`, :mod:`.stats`, :mod:`.sync`.
 """
-
-__all__: list[str] = []
