@@ -19,6 +19,8 @@ executable               what it does
 ``pipeline``             all four in one process (multi-threaded executor)
 =======================  ==========================================================
 
+(:mod:`.bag_player` and :mod:`.bag_recorder` serve ``invariant-recognition bag play|record``.)
+
 All four are lifecycle nodes that configure and activate themselves
 (``autostart``, default true).  To bring the pipeline up in order with a
 lifecycle manager, start them with ``autostart:=false`` and activate

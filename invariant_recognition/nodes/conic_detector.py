@@ -48,7 +48,7 @@ from msg_adapters.image import array_to_image, image_to_array, to_gray
 
 from ..camera import Intrinsics
 from ..detector import DetectorParams, FittedConic, detect_conics
-from ..edges import detect_edges
+from ..edges import Edgels, detect_edges
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
@@ -198,8 +198,7 @@ class ConicDetectorNode(LifecycleGate, LifecycleNode):
 
 
 def _empty_edges(header) -> PointCloud2:
-    from ..edges import Edgels
-
+    """An ``~/edges`` cloud without rows (a frame without conics needs no verification)."""
     empty = Edgels(positions=np.zeros((0, 2)), pixels=np.zeros((0, 2), np.int32), normals=np.zeros((0, 2)),
                    magnitude=np.zeros(0), index_map=np.zeros((0, 0), np.int32), sigma=0.0, thresholds=(0.0, 0.0),
                    noise=0.0)
