@@ -247,7 +247,8 @@ def fit_conics(
     geometric residual (the costly part) is computed only for the sets
     that pass the other parts of the exactness test (eigenvalue ratio,
     minor axis); the others are not exact whatever their residual and get
-    ``rms`` NaN (and NaN covariances).
+    ``rms`` NaN (and NaN covariances); those failing the eigenvalue ratio
+    are not refitted by the ellipse fallback either.
     """
     params = FitParams() if params is None else params
     pts, offsets = _check_batch(points, offsets)
@@ -256,7 +257,10 @@ def fit_conics(
     mats = _to_pixels(theta, batch.t)
     methods = np.full(len(mats), params.method, dtype=object)
     if params.ellipse_fallback:
-        redo = np.nonzero(np.isnan(_minor_axes(mats)) & batch.valid)[0]
+        redo = np.isnan(_minor_axes(mats)) & batch.valid
+        if screen:  # sets that fail the eigenvalue-ratio test are not exact whatever the fit
+            redo &= batch.eigen_ratio <= params.max_eigen_ratio
+        redo = np.nonzero(redo)[0]
         if len(redo):
             sub = batch.take(redo)
             mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
@@ -438,8 +442,6 @@ _J2 = ((0, 0, 0), (2, 1, 0), (2, 0, 1), (0, 0, 0), (2, 0, 0), (0, 0, 0))
 #: Exponents ``(p, q)`` of the moments in :attr:`SetMoments.moments`, in order.
 MOMENT_POWERS = tuple((p, q) for p in range(7) for q in range(7 - p))
 _POWER_INDEX = {pq: i for i, pq in enumerate(MOMENT_POWERS)}
-_PX = np.array([p for p, _ in MOMENT_POWERS])
-_PY = np.array([q for _, q in MOMENT_POWERS])
 
 
 def _product_spec(*specs: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -454,18 +456,32 @@ def _product_spec(*specs: tuple) -> tuple[np.ndarray, np.ndarray]:
     return coef, index
 
 
-_XI_XI = _product_spec(_XI, _XI)
-_J1_J1 = _product_spec(_J1, _J1)
-_J2_J2 = _product_spec(_J2, _J2)
-# mean(V0[xi]_ab xi_i xi_j) = mean(j1_a j1_b xi_i xi_j) + mean(j2_a j2_b xi_i xi_j).
-_J1_J1_XI_XI = _product_spec(_J1, _J1, _XI, _XI)
-_J2_J2_XI_XI = _product_spec(_J2, _J2, _XI, _XI)
+# The six monomials of degree <= 2, as carrier specs; V0[xi]_ab = sum_s _V0_COEF[a, b, s] x^p_s y^q_s.
+_LOW = ((1, 0, 0), (1, 1, 0), (1, 0, 1), (1, 2, 0), (1, 1, 1), (1, 0, 2))
+_LOW_INDEX = {(p, q): s for s, (_, p, q) in enumerate(_LOW)}
+
+
+def _v0_coefficients() -> np.ndarray:
+    coef = np.zeros((6, 6, 6))
+    for jac in (_J1, _J2):
+        for a, (ca, pa, qa) in enumerate(jac):
+            for b, (cb, pb, qb) in enumerate(jac):
+                if ca * cb:
+                    coef[a, b, _LOW_INDEX[(pa + pb, qa + qb)]] += ca * cb
+    return coef
+
+
+_V0_COEF = _v0_coefficients()
+# mean(m_s xi_i xi_j): m_s a monomial of degree <= 2, xi_i, xi_j carrier entries (degree <= 6 in all).
+_LOW_XI_XI = _product_spec(_LOW, _XI, _XI)
 
 
 def _from_moments(spec: tuple[np.ndarray, np.ndarray], moments: np.ndarray) -> np.ndarray:
     """(k, ...) per-set means of a carrier product spec, from (k, 28) moments."""
     coef, index = spec
-    return coef[None] * moments[:, index]
+    out = moments.take(index, axis=1)
+    out *= coef
+    return out
 
 
 @dataclass(frozen=True)
@@ -483,9 +499,13 @@ class SetMoments:
     2E y + F`` and carrier ``xi = (x^2, 2xy, y^2, 2x, 2y, 1)`` (normalised
     coordinates), the derived per-set arrays are ``m`` = mean(xi xi^T),
     ``v0`` = mean(V0[xi]) (``V0[xi] = j1 j1^T + j2 j2^T``, ``j1, j2`` the
-    Jacobian columns of ``xi``), ``xbar`` = mean(xi), ``quartic`` (k, 6, 6,
-    6, 6) = mean(V0[xi]_ab xi_i xi_j), and ``t`` / ``t_inv`` (k, 3, 3),
-    pixels to normalised coordinates and back.
+    Jacobian columns of ``xi``), ``xbar`` = mean(xi), ``weighted`` (k, 6, 6,
+    6) = mean(m_s xi_i xi_j) for the six monomials ``m_s`` of degree <= 2
+    (1, x, y, x^2, xy, y^2: every entry of ``V0[xi]`` is a combination of
+    them, so this is all the second-order terms of hyper LS and the
+    covariances need), and ``t`` / ``t_inv`` (k, 3, 3), pixels to
+    normalised coordinates and back.  Derived arrays are computed once and
+    carried over by :meth:`take` and :meth:`concat`.
     """
 
     counts: np.ndarray
@@ -500,13 +520,24 @@ class SetMoments:
     def take(self, which: np.ndarray) -> SetMoments:
         """The moments of the sets ``which`` (indices), in that order."""
         w = np.asarray(which, dtype=np.intp)
-        return SetMoments(self.counts[w], self.centre[w], self.scale[w], self.valid[w], self.moments[w])
+        out = SetMoments(self.counts[w], self.centre[w], self.scale[w], self.valid[w], self.moments[w])
+        for name in _DERIVED:
+            if name in self.__dict__:
+                value = self.__dict__[name]
+                out.__dict__[name] = tuple(v[w] for v in value) if isinstance(value, tuple) else value[w]
+        return out
 
     @staticmethod
     def concat(parts: list[SetMoments]) -> SetMoments:
         """The sets of ``parts``, one after another."""
-        return SetMoments(*(np.concatenate([getattr(p, name) for p in parts]) for name in
-                            ("counts", "centre", "scale", "valid", "moments")))
+        out = SetMoments(*(np.concatenate([getattr(p, name) for p in parts]) for name in
+                           ("counts", "centre", "scale", "valid", "moments")))
+        for name in _DERIVED:
+            if all(name in p.__dict__ for p in parts):
+                values = [p.__dict__[name] for p in parts]
+                out.__dict__[name] = (tuple(np.concatenate(v) for v in zip(*values))
+                                      if isinstance(values[0], tuple) else np.concatenate(values))
+        return out
 
     @cached_property
     def t(self) -> np.ndarray:
@@ -526,13 +557,14 @@ class SetMoments:
 
     @cached_property
     def m(self) -> np.ndarray:
-        m = _from_moments(_XI_XI, self.moments)
+        m = self.weighted[:, 0].copy()  # m_0 = 1
         m[~self.valid] = np.eye(6)
         return m
 
     @cached_property
     def v0(self) -> np.ndarray:
-        v0 = _from_moments(_J1_J1, self.moments) + _from_moments(_J2_J2, self.moments)
+        low = self.moments[:, [_POWER_INDEX[(p, q)] for _, p, q in _LOW]]
+        v0 = np.einsum("ks,abs->kab", low, _V0_COEF)
         v0[~self.valid] = np.eye(6)
         return v0
 
@@ -541,8 +573,13 @@ class SetMoments:
         return np.stack([self.moments[:, _POWER_INDEX[(p, q)]] * c for c, p, q in _XI], axis=1)
 
     @cached_property
-    def quartic(self) -> np.ndarray:
-        return _from_moments(_J1_J1_XI_XI, self.moments) + _from_moments(_J2_J2_XI_XI, self.moments)
+    def weighted(self) -> np.ndarray:
+        return _from_moments(_LOW_XI_XI, self.moments)
+
+    @cached_property
+    def eigen_ratio(self) -> np.ndarray:
+        """(k,) see :func:`scatter_eigen_ratio` (1 for degenerate sets)."""
+        return _eigen_ratios(self)
 
     @cached_property
     def m_eigh(self) -> tuple[np.ndarray, np.ndarray]:
@@ -555,6 +592,10 @@ class SetMoments:
         lam, u = self.m_eigh
         floor = 1e-13 * np.abs(lam).sum(axis=-1, keepdims=True) + 1e-300
         return u / np.sqrt(np.maximum(lam, floor))[:, None, :]
+
+
+# Derived (cached) arrays of SetMoments, over the sets: carried over by take and concat.
+_DERIVED = ("t", "t_inv", "m", "v0", "xbar", "weighted", "m_eigh", "whitener", "eigen_ratio")
 
 
 def _batch(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
@@ -574,9 +615,14 @@ def _batch(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
     for i in range(2, 7):
         np.multiply(xp[i - 1], xp[1], out=xp[i])
         np.multiply(yp[i - 1], yp[1], out=yp[i])
-    mono = xp[_PX]
-    mono *= yp[_PY]
-    moments = np.ascontiguousarray((np.add.reduceat(mono, starts, axis=1) / counts).T)
+    # Block by block (rows p, q = 0..6-p of MOMENT_POWERS): small temporaries
+    # stay in the allocator's cache, one (28, n) array would not.
+    sums = np.empty((len(MOMENT_POWERS), len(counts)))
+    row = 0
+    for p in range(7):
+        sums[row : row + 7 - p] = np.add.reduceat(yp[: 7 - p] * xp[p], starts, axis=1)
+        row += 7 - p
+    moments = np.ascontiguousarray((sums / counts).T)
     # Collinear sets: the normalised points' 2x2 covariance (trace 1) is singular.
     sxx, sxy, syy = (moments[:, _POWER_INDEX[pq]] for pq in ((2, 0), (1, 1), (0, 2)))
     lam_min = (sxx + syy) / 2 - np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
@@ -622,16 +668,17 @@ def _theta_hyper(batch: SetMoments) -> np.ndarray:
     with ``e = (1, 0, 1, 0, 0, 0)`` and ``M5`` the rank-5 pseudo-inverse of
     ``M``; theta is the generalised eigenvector of ``N theta = mu M theta``
     of largest ``|mu|``.  Both means of the second term are contractions
-    of ``M5`` with :attr:`SetMoments.quartic`.
+    of ``M5`` with :attr:`SetMoments.weighted`.
     """
     e = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 0.0])
     xe = batch.xbar[:, :, None] * e[None, None, :]
     first = batch.v0 + xe + np.transpose(xe, (0, 2, 1))
     m5 = _pinv5(batch.m, batch.m_eigh)
-    quartic = batch.quartic
-    # mean((xi, M5 xi) V0_ab) and mean((V0 M5 xi)_a xi_b), both from mean(V0_ab xi_i xi_j).
-    quad = np.einsum("kij,kabij->kab", m5, quartic)
-    outer = np.einsum("kci,kacib->kab", m5, quartic)
+    weighted = batch.weighted  # mean(m_s xi_i xi_j); V0_ab = sum_s _V0_COEF[a, b, s] m_s
+    # mean((xi, M5 xi) V0_ab) = sum_s _V0_COEF[a, b, s] sum_ij M5_ij mean(m_s xi_i xi_j)
+    quad = np.einsum("ks,abs->kab", np.einsum("kij,ksij->ks", m5, weighted), _V0_COEF)
+    # mean((V0 M5 xi)_a xi_b) = sum_cs _V0_COEF[a, c, s] sum_i M5_ci mean(m_s xi_i xi_b)
+    outer = np.einsum("acs,kscb->kab", _V0_COEF, m5[:, None] @ weighted)
     second = (quad + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
     mu, vecs = _gen_eigs(first - second, batch.whitener)
     return _pick(vecs, np.argmax(np.abs(mu), axis=1))
@@ -761,12 +808,15 @@ def _distances(mats: np.ndarray, x0: np.ndarray, counts: np.ndarray, iterations:
     q0 = px * (ux + d) + py * (uy + e) + f
     x, y = px, py
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for _ in range(iterations):
-            q = x * (ux + d) + y * (uy + e) + f
-            step = (q + 2 * (ux * (px - x) + uy * (py - y))) / np.maximum(2 * (ux * ux + uy * uy), 1e-250)
+        for it in range(iterations):
+            if it == 0:  # from x0 itself: the step is q / (2 |u|^2)
+                step = q0 / np.maximum(2 * (ux * ux + uy * uy), 1e-250)
+            else:
+                ux, uy = a * x + b * y + d, b * x + c * y + e
+                q = x * (ux + d) + y * (uy + e) + f
+                step = (q + 2 * (ux * (px - x) + uy * (py - y))) / np.maximum(2 * (ux * ux + uy * uy), 1e-250)
             x = px - ux * step
             y = py - uy * step
-            ux, uy = a * x + b * y + d, b * x + c * y + e
     dist = np.hypot(x - px, y - py)
     # Positive outside: x^T C x there has the sign of the quadratic part's trace.
     return np.where((q0 >= 0) == (a + c >= 0), dist, -dist)
@@ -780,8 +830,9 @@ def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.
     theta /= np.linalg.norm(theta, axis=1, keepdims=True)
     proj = np.eye(6)[None] - theta[:, :, None] * theta[:, None, :]
     m5 = _pinv5(proj @ batch.m @ proj)
-    # mean(w_a xi_a xi_a^T) with w_a = (theta, V0[xi_a] theta).
-    meat = np.einsum("ka,kb,kabij->kij", theta, theta, batch.quartic)
+    # mean(w_a xi_a xi_a^T) with w_a = (theta, V0[xi_a] theta) = sum_s W_s m_s.
+    w_s = np.einsum("ka,abs,kb->ks", theta, _V0_COEF, theta)
+    meat = np.einsum("ks,ksij->kij", w_s, batch.weighted)
     v_theta = (sigma2 / batch.scale**2 / batch.counts)[:, None, None] * (m5 @ meat @ m5)
     # Linear map theta (normalised) -> raw pixel coefficients: column i is the image of basis vector i.
     basis = np.transpose(t, (0, 2, 1))[:, None] @ _BASIS_MATRICES[None] @ t[:, None]
@@ -824,7 +875,7 @@ def _finish(
     """
     ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
     mats = np.where(ok[:, None, None], mats, np.nan)
-    ratio = _eigen_ratios(batch)
+    ratio = batch.eigen_ratio
     todo = ok
     if screen is not None:
         minor = _minor_axes(mats)
