@@ -211,25 +211,47 @@ def _repair_padded(pad: np.ndarray, lin: np.ndarray) -> np.ndarray:
 
 
 def _thin_padded(pad: np.ndarray, lin: np.ndarray, iterations: int) -> None:
-    """Remove simple non-end pixels from the padded 0/1 map in place (see thin_edges)."""
+    """Remove simple non-end pixels from the padded 0/1 map in place (see thin_edges).
+
+    Each pixel's 8-neighbourhood is packed into a byte (bit k: neighbour k
+    of :data:`_RING`) and looked up in :data:`_REMOVABLE`.
+    """
     width = pad.shape[1]
     flat = pad.ravel()
     parity = ((lin // width) + (lin % width)) & 1
+    by_phase = [lin[parity == 0], lin[parity == 1]]
+    offsets = _ring_offsets(width)
     for _ in range(iterations):
         changed = False
         for phase in (0, 1):
-            alive = flat[lin] == 1
-            lin, parity = lin[alive], parity[alive]
-            p = _ring_values(flat, lin, width)
-            q = 1 - p
-            q9 = np.vstack([q, q[:1]])
-            yokoi = sum(q9[k] - q9[k] * q9[k + 1] * q9[k + 2] for k in (0, 2, 4, 6))
-            remove = (yokoi == 1) & (p.sum(axis=0) >= 2) & (parity == phase)
+            cand = by_phase[phase]
+            code = np.zeros(len(cand), dtype=np.uint8)
+            for bit, off in enumerate(offsets):
+                code |= flat.take(cand + off) << np.uint8(bit)
+            remove = _REMOVABLE[code]
             if np.any(remove):
-                flat[lin[remove]] = 0
+                flat[cand[remove]] = 0
+                by_phase[phase] = cand[~remove]
                 changed = True
         if not changed:
             break
+
+
+def _removable_table() -> np.ndarray:
+    """(256,) bool: a pixel with this packed 8-neighbourhood is simple and not a curve end.
+
+    Simple: Yokoi's 8-connectivity number is 1 (removal joins nothing and
+    splits nothing); not an end: at least two neighbours.
+    """
+    codes = np.arange(256)
+    p = (codes[None, :] >> np.arange(8)[:, None]) & 1
+    q = 1 - p
+    q9 = np.vstack([q, q[:1]])
+    yokoi = sum(q9[k] - q9[k] * q9[k + 1] * q9[k + 2] for k in (0, 2, 4, 6))
+    return (yokoi == 1) & (p.sum(axis=0) >= 2)
+
+
+_REMOVABLE = _removable_table()
 
 
 def turning_angles(pixels: np.ndarray, closed: bool, span: int) -> np.ndarray:
@@ -393,9 +415,9 @@ def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
     lengths = np.array([len(c) for c in contours])
     pts = np.concatenate(contours).reshape(-1, 2)
     cid = np.repeat(np.arange(len(contours)), lengths)
-    lin = pts[:, 1].astype(np.int64) * edge_map.shape[1] + pts[:, 0]
-    order = np.arange(len(lin))
-    first = np.full(edge_map.size, len(lin), dtype=np.int64)
+    lin = pts[:, 1] * edge_map.shape[1] + pts[:, 0]
+    order = np.arange(len(lin), dtype=np.int32)
+    first = np.full(edge_map.size, len(lin), dtype=np.int32)
     np.minimum.at(first, lin, order)
     keep = first[lin] == order
     # A run breaks where "kept" switches or a new contour begins.
