@@ -203,10 +203,15 @@ class ConicFits:
             None if self.moments is None else self.moments.take(w),
         )
 
+    @cached_property
+    def minor_axes(self) -> np.ndarray:
+        """(k,) semi-minor axis (px) of each fit that is a real ellipse, NaN otherwise."""
+        return _minor_axes(self.matrices)
+
     def exact(self, params: FitParams | None = None) -> np.ndarray:
         """(k,) the exactness test of :func:`is_exact` for every fit."""
         params = FitParams() if params is None else params
-        minor = _minor_axes(self.matrices)
+        minor = self.minor_axes
         good = (self.rms <= params.exact_rms) & (self.eigen_ratio <= params.max_eigen_ratio)
         # An exact hyperbola or parabola (only without ellipse_fallback) has no minor axis.
         return good & (np.isnan(minor) | (minor >= params.min_minor_axis))
@@ -256,8 +261,9 @@ def fit_conics(
     theta = _BATCH_METHODS[params.method](batch)
     mats = _to_pixels(theta, batch.t)
     methods = np.full(len(mats), params.method, dtype=object)
+    minor = _minor_axes(mats)
     if params.ellipse_fallback:
-        redo = np.isnan(_minor_axes(mats)) & batch.valid
+        redo = np.isnan(minor) & batch.valid
         if screen:  # sets that fail the eigenvalue-ratio test are not exact whatever the fit
             redo &= batch.eigen_ratio <= params.max_eigen_ratio
         redo = np.nonzero(redo)[0]
@@ -265,7 +271,8 @@ def fit_conics(
             sub = batch.take(redo)
             mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
             methods[redo] = "direct"
-    return _finish(pts, batch, mats, methods, covariance, params if screen else None)
+            minor[redo] = _minor_axes(mats[redo])
+    return _finish(pts, batch, mats, methods, covariance, params if screen else None, minor)
 
 
 def fit_invariant(points: np.ndarray, covariance: bool = True) -> ConicFit:
@@ -774,8 +781,12 @@ def _to_pixels(theta: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _matrices_of(theta: np.ndarray) -> np.ndarray:
-    a, b, c, d, e, f = theta.T
-    return np.stack([np.stack([a, b, d], -1), np.stack([b, c, e], -1), np.stack([d, e, f], -1)], axis=1)
+    """(k, 3, 3) symmetric matrices of (k, 6) ``theta = (A, B, C, D, E, F)``."""
+    return theta[:, _SYMMETRIC].reshape(-1, 3, 3)
+
+
+_SYMMETRIC = np.array([0, 1, 3, 1, 2, 4, 3, 4, 5])  # theta index of each matrix entry, row-major
+_UPPER = np.array([0, 1, 4, 2, 5, 8])  # flat matrix index of A, B, C, D, E, F
 
 
 def _minor_axes(mats: np.ndarray) -> np.ndarray:
@@ -801,7 +812,7 @@ def _distances(mats: np.ndarray, x0: np.ndarray, counts: np.ndarray, iterations:
     ``q(x) = x^T A x + 2 l^T x + f``) each step moves the foot point to
     ``x0 - u (q + 2 u.(x0 - x)) / (2 |u|^2)``.
     """
-    coef = np.stack([mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1], mats[:, 0, 2], mats[:, 1, 2], mats[:, 2, 2]])
+    coef = mats.reshape(len(mats), 9)[:, _UPPER].T
     a, b, c, d, e, f = np.repeat(coef, counts, axis=1)
     px, py = np.array(x0[:, 0]), np.array(x0[:, 1])
     ux, uy = a * px + b * py + d, b * px + c * py + e
@@ -849,9 +860,7 @@ def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.
 
 def _coeffs_raw(mats: np.ndarray) -> np.ndarray:
     """(k, 6) ``(a, b, c, d, e, f)`` of a stack of matrices."""
-    return np.stack(
-        [mats[:, 0, 0], 2 * mats[:, 0, 1], mats[:, 1, 1], 2 * mats[:, 0, 2], 2 * mats[:, 1, 2], mats[:, 2, 2]], axis=1
-    )
+    return mats.reshape(len(mats), 9)[:, _UPPER] * np.array([1.0, 2.0, 1.0, 2.0, 2.0, 1.0])
 
 
 _BASIS_MATRICES = _matrices_of(np.eye(6))  # (6, 3, 3): the conic of each unit theta
@@ -865,20 +874,20 @@ def _set_points(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 def _finish(
     pts: np.ndarray, batch: SetMoments, mats: np.ndarray, methods: np.ndarray, covariance: bool,
-    screen: FitParams | None = None,
+    screen: FitParams | None = None, minor: np.ndarray | None = None,
 ) -> ConicFits:
     """Residuals, eigenvalue ratios and (optionally) covariances of fitted conics.
 
     With ``screen``, residuals are computed only for the sets that pass the
     eigenvalue-ratio and minor-axis parts of its exactness test (NaN rms
-    for the others).
+    for the others).  ``minor``: the matrices' minor axes, if known.
     """
     ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
     mats = np.where(ok[:, None, None], mats, np.nan)
+    minor = _minor_axes(mats) if minor is None else np.where(ok, minor, np.nan)
     ratio = batch.eigen_ratio
     todo = ok
     if screen is not None:
-        minor = _minor_axes(mats)
         todo = ok & (ratio <= screen.max_eigen_ratio) & (np.isnan(minor) | (minor >= screen.min_minor_axis))
     rms = np.where(ok, np.nan, np.inf)
     sel = np.nonzero(todo)[0]
@@ -891,7 +900,9 @@ def _finish(
         d = _distances(mats[sel], pts[_set_points(starts[sel], counts)], counts)
         rms[sel] = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
     cov = moment_covariances(mats, batch, rms) if covariance else None
-    return ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch)
+    fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch)
+    fits.__dict__["minor_axes"] = minor  # the cached property, already known
+    return fits
 
 
 def _single(fits: ConicFits, pts: np.ndarray) -> ConicFit:
