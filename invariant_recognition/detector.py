@@ -252,7 +252,7 @@ def _fit_chains(
     owners = np.array([o for o, k in zip(owner, keep) if k], dtype=np.intp)
     n_whole, n_pieces = len(whole), len(pieces)
     curves = whole + pieces + list(trimmed.values())
-    first = _fit_sets([positions[c] for c in curves], params)
+    first = _fit_sets(*_concat(curves, positions), params)
     exact = first.exact(params.fit)
     whole_exact = exact[:n_whole]
     piece_exact = exact[n_whole : n_whole + n_pieces]
@@ -266,17 +266,22 @@ def _fit_chains(
         [np.array([j for j in singles if j >= 0], dtype=np.intp), n_whole + np.nonzero(piece_used & ~piece_exact)[0]]
     )
     chosen = np.concatenate(exact_idx)
-    moved = _corrected(first, chosen, curves, positions, builder.blur_var)
-    second = _fit_sets(moved, params) if moved else None
-    still = second.exact(params.fit) if second is not None else np.zeros(len(chosen), dtype=bool)
+    second = None
+    still = np.zeros(len(chosen), dtype=bool)
+    if builder.blur_var > 0 and len(chosen):
+        idx, offsets = _concat([curves[j] for j in chosen], None)
+        counts = np.diff(offsets)
+        moved = _undo_curvature_bias(first.matrices[chosen], positions[idx], counts, builder.blur_var)
+        second = _fit_sets(moved, offsets, params)
+        still = second.exact(params.fit)
+        kept = np.repeat(still, counts)
+        positions[idx[kept]] = moved[kept]
     # Whole chains first, then pieces; in each, the kept refits first.
     start = 0
     for group in exact_idx:
         rows = np.arange(start, start + len(group))
         start += len(group)
         ok = still[rows]
-        for n in rows[ok]:
-            positions[curves[chosen[n]]] = moved[n]
         if second is not None:
             builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact")
         builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact")
@@ -287,22 +292,9 @@ def _fit_chains(
         builder.add_many(general, fits, np.nonzero(fits.valid)[0], "invariant_fit")
 
 
-def _fit_sets(point_sets: list[np.ndarray], params: DetectorParams) -> ConicFits:
-    """Screened :func:`.fitting.fit_conics` of a non-empty list of (m, 2) point arrays."""
-    offsets = np.concatenate([[0], np.cumsum([len(p) for p in point_sets])])
-    return fit_conics(np.concatenate(point_sets), offsets, params.fit, covariance=False, screen=True)
-
-
-def _corrected(
-    fits: ConicFits, chosen: np.ndarray, curves: list[np.ndarray], positions: np.ndarray, blur_var: float
-) -> list[np.ndarray]:
-    """Curvature-corrected edgel positions of ``curves[j]``, ``j`` in ``chosen`` (none if no blur)."""
-    if blur_var <= 0 or len(chosen) == 0:
-        return []
-    sets = [positions[curves[j]] for j in chosen]
-    counts = np.array([len(s) for s in sets])
-    moved = _undo_curvature_bias(fits.matrices[chosen], np.concatenate(sets), counts, blur_var)
-    return np.split(moved, np.cumsum(counts)[:-1])
+def _fit_sets(points: np.ndarray, offsets: np.ndarray, params: DetectorParams) -> ConicFits:
+    """Screened :func:`.fitting.fit_conics` of the point sets ``points[offsets[i]:offsets[i+1]]``."""
+    return fit_conics(points, offsets, params.fit, covariance=False, screen=True)
 
 
 def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
@@ -328,10 +320,12 @@ def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, 
     return pts + (shift / g)[:, None] * np.column_stack([fx, fy])
 
 
-def _concat(curves: list[np.ndarray], positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _concat(curves: list[np.ndarray], positions: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """``positions`` of the edgels of all ``curves`` (their indices if None), one after another, and offsets."""
     lengths = np.array([len(c) for c in curves], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)])
-    return positions[np.concatenate(curves)], offsets
+    idx = np.concatenate(curves)
+    return (idx if positions is None else positions[idx]), offsets
 
 
 def _curved(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams) -> list[bool]:
