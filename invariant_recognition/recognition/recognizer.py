@@ -103,6 +103,10 @@ class RecognitionParams:
     hypotheses are verified per frame (best lookup distance first).
     ``projective_min_score``: before a rigid stage, hypotheses whose
     projective score is below this are dropped without solving a pose.
+    ``skip_explained``: verify hypotheses in order of their number of conics
+    and projective score, and skip those whose image conics an accepted
+    hypothesis already explains (saves the pose solves of models competing
+    for a recognised label's conics).
     ``refine_pose``: let the pose solver polish its near-best candidates by
     least squares on the back-projection residuals (needed with fitted,
     noisy conics).
@@ -122,6 +126,7 @@ class RecognitionParams:
     pairs_per_hypothesis: int = 2
     max_hypotheses: int = 64
     refine_pose: bool = True
+    skip_explained: bool = True
     self_calibrate: bool = True
     focal_range: tuple[float, float] = (0.3, 5.0)
     verification: VerificationParams = field(default_factory=VerificationParams)
@@ -243,11 +248,25 @@ def recognize_descriptors(
                                hit.pair, hit.swapped, hit.distance, other)
             )
     hypotheses = group_matches(matches)[: params.max_hypotheses]
-    verified = []
+    screened = []
     for hyp in hypotheses:
-        result = _verify(hyp, model_of(hyp.model_id), mats, intrinsics, edgels, params)
+        model = model_of(hyp.model_id)
+        projective = _score_all(_projective_candidates(hyp, model, mats, params), model, mats, intrinsics, edgels, params)
+        if projective:
+            screened.append((hyp, model, projective))
+    # Most conics first, then best projective score: with skip_explained, a
+    # hypothesis whose image conics an accepted one already explains is not
+    # verified rigidly (that is where the time goes).
+    screened.sort(key=lambda item: (-len(item[0].correspondences), -max(x[0] for x in item[2])))
+    verified = []
+    explained: set[int] = set()
+    for hyp, model, projective in screened:
+        if params.skip_explained and explained & set(hyp.correspondences.values()):
+            continue
+        result = _verify(hyp, model, mats, intrinsics, edgels, params, projective)
         if result is not None and result.score >= params.min_score:
             verified.append(result)
+            explained |= set(result.correspondences.values())
     return [_to_detection(v) for v in _resolve_conflicts(verified)]
 
 
@@ -274,8 +293,9 @@ def _verify(
     intrinsics: Intrinsics | None,
     edgels: Edgels | None,
     params: RecognitionParams,
+    projective: list[tuple[float, int, _Candidate, list[ConicSupport]]],
 ) -> _Verified | None:
-    """Verify ``hyp``: projectively first (cheap), then with the rigid pose candidates.
+    """Verify ``hyp``: projectively first (cheap, ``projective`` holds those scores), then rigidly.
 
     When a rigid stage follows (a metric model, with calibration or
     self-calibration), a hypothesis whose best projective candidate scores
@@ -287,7 +307,6 @@ def _verify(
     the pose solver finds none, the projective result stands without pose.
     Returns None when no candidate homography exists.
     """
-    projective = _score_all(_projective_candidates(hyp, model, conics, params), model, conics, intrinsics, edgels, params)
     if not projective:
         return None
     scored = projective
