@@ -208,3 +208,9 @@ def test_descriptor_index_out_of_range_is_rejected(calibrated, base) -> None:
 def test_bad_parameters_are_rejected() -> None:
     with pytest.raises(InputError, match="min_score"):
         RecognitionParams(min_score=1.5)
+
+
+def test_skipping_explained_hypotheses_changes_nothing_here(frame, base, calibrated) -> None:
+    exhaustive = FrameParams(recognition=RecognitionParams(skip_explained=False))
+    result = process_frame(frame.image, INTRINSICS, base, exhaustive)
+    assert [(d.label, d.conics) for d in result.detections] == [(d.label, d.conics) for d in calibrated.detections]
