@@ -268,23 +268,41 @@ def _fit_chains(
     chosen = np.concatenate(exact_idx)
     second = None
     still = np.zeros(len(chosen), dtype=bool)
+    pairs: list[tuple[int, int]] = []
     if builder.blur_var > 0 and len(chosen):
         idx, offsets = _concat([curves[j] for j in chosen], None)
         counts = np.diff(offsets)
         moved = _undo_curvature_bias(first.matrices[chosen], positions[idx], counts, builder.blur_var)
-        second = _fit_sets(moved, offsets, params)
-        still = second.exact(params.fit)
+        # Likely duplicates (see _Builder.merge_duplicates) have their unions fitted in this round too,
+        # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
+        if params.merge_duplicates:
+            pairs = _similar_pairs(_ellipses(first.matrices[chosen]), slack=_MERGE_SLACK)
+        if pairs:
+            assumed = positions.copy()
+            assumed[idx] = moved
+        union_idx = [np.concatenate([curves[chosen[a]], curves[chosen[b]]]) for a, b in pairs]
+        unions = [assumed[u] for u in union_idx]
+        union_offsets = offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
+        second = _fit_sets(np.concatenate([moved] + unions), np.concatenate([offsets, union_offsets]), params)
+        second_exact = second.exact(params.fit)
+        still = second_exact[: len(chosen)]
         kept = np.repeat(still, counts)
         positions[idx[kept]] = moved[kept]
     # Whole chains first, then pieces; in each, the kept refits first.
+    curve_id = np.full(len(chosen), -1)
     start = 0
     for group in exact_idx:
         rows = np.arange(start, start + len(group))
         start += len(group)
         ok = still[rows]
         if second is not None:
-            builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact")
+            curve_id[rows[ok]] = builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact")
         builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact")
+    for n, (a, b) in enumerate(pairs):
+        # Kept where it is the union merge_duplicates would fit: both refits kept, same positions.
+        if still[a] and still[b] and np.array_equal(unions[n], positions[union_idx[n]]):
+            row = len(chosen) + n
+            builder.unions[(int(curve_id[a]), int(curve_id[b]))] = (second, row, bool(second_exact[row]), union_idx[n])
     if params.invariant_fits and len(general_idx):
         general = [curves[j] for j in general_idx]
         pts, offsets = _concat(general, positions)
@@ -358,17 +376,21 @@ class _Builder:
         self.curves: list[np.ndarray] = []
         self.fits: list[_Entry] = []
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
+        # Union fits of curve-id pairs already made (fits, row, exact, edgels), see merge_duplicates.
+        self.unions: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]] = {}
 
-    def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> None:
-        """Record ``fits[which[n]]`` for the edgels ``curves[n]``."""
+    def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> list[int]:
+        """Record ``fits[which[n]]`` for the edgels ``curves[n]``; return their curve ids."""
         which = np.asarray(which, dtype=np.intp)
         if len(which) == 0:
-            return
+            return []
+        first = len(self.curves)
         for idx, j, ellipse in zip(curves, which, _ellipses(fits.matrices[which])):
             cid = len(self.curves)
             self.curves.append(idx)
             self.fits.append(_Entry(fits[int(j)], kind, cid, ellipse, fits.moments, int(j)))
             self.edgel_curve[idx] = cid
+        return list(range(first, len(self.curves)))
 
     def merge_duplicates(self, params: FitParams) -> None:
         """Merge exact ellipses of the same curve found in different chains.
@@ -377,10 +399,12 @@ class _Builder:
         are refitted together; the union replaces them when it is exact too.
         Pairs whose union is not exact (a thick ring's two edges) are tried
         once only.  Pairs are taken in order, one merge at a time; the
-        unions still to be tried are fitted together in one round.
+        unions still to be tried are fitted together in one round (unless
+        already in ``self.unions``: the detector fits likely duplicates with
+        the refits).
         """
         tried: set[tuple[int, int]] = set()
-        unions: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]] = {}
+        unions = self.unions
         while True:
             exact = [i for i, e in enumerate(self.fits) if e.kind == "exact" and e.ellipse is not None]
             pairs = [(exact[a], exact[b]) for a, b in _similar_pairs([self.fits[i].ellipse for i in exact])]
@@ -486,23 +510,29 @@ def _ellipses(mats: np.ndarray) -> list[Ellipse | None]:
     return out
 
 
-def _similar_pairs(ellipses: list[Ellipse]) -> list[tuple[int, int]]:
+def _similar_pairs(ellipses: list[Ellipse | None], slack: float = 0.0) -> list[tuple[int, int]]:
     """Pairs ``(i, j)``, ``i < j`` in row order, of ellipses that are the same to 10 % of the minor axis.
 
     Same: centres, major and minor semi-axes each within ``max(0.1 min(b_i,
-    b_j), 1)`` px.
+    b_j), 1) + slack`` px.  None entries (not ellipses) pair with nothing.
     """
-    if len(ellipses) < 2:
+    real = [i for i, e in enumerate(ellipses) if e is not None]
+    if len(real) < 2:
         return []
-    cx, cy, a, b = np.array([[e.cx, e.cy, e.a, e.b] for e in ellipses]).T
-    lim = np.maximum(0.1 * np.minimum(b[:, None], b[None, :]), 1.0)
+    cx, cy, a, b = np.array([[ellipses[i].cx, ellipses[i].cy, ellipses[i].a, ellipses[i].b] for i in real]).T
+    lim = np.maximum(0.1 * np.minimum(b[:, None], b[None, :]), 1.0) + slack
     same = (
         (np.hypot(cx[:, None] - cx[None, :], cy[:, None] - cy[None, :]) <= lim)
         & (np.abs(a[:, None] - a[None, :]) <= lim)
         & (np.abs(b[:, None] - b[None, :]) <= lim)
     )
     i, j = np.nonzero(np.triu(same, 1))
-    return list(zip(i.tolist(), j.tolist()))
+    return [(real[p], real[q]) for p, q in zip(i.tolist(), j.tolist())]
+
+
+# Extra tolerance (px) when picking likely duplicates from the first fits, whose
+# axes the curvature correction still moves by tenths of a pixel.
+_MERGE_SLACK = 0.5
 
 
 def _empty(shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:

@@ -479,6 +479,8 @@ def _v0_coefficients() -> np.ndarray:
 
 
 _V0_COEF = _v0_coefficients()
+_V0_BY_S = np.ascontiguousarray(_V0_COEF.reshape(36, 6).T)  # (s, ab)
+_V0_A_SC = np.ascontiguousarray(_V0_COEF.transpose(0, 2, 1).reshape(6, 36))  # (a, sc)
 # mean(m_s xi_i xi_j): m_s a monomial of degree <= 2, xi_i, xi_j carrier entries (degree <= 6 in all).
 _LOW_XI_XI = _product_spec(_LOW, _XI, _XI)
 
@@ -682,10 +684,12 @@ def _theta_hyper(batch: SetMoments) -> np.ndarray:
     first = batch.v0 + xe + np.transpose(xe, (0, 2, 1))
     m5 = _pinv5(batch.m, batch.m_eigh)
     weighted = batch.weighted  # mean(m_s xi_i xi_j); V0_ab = sum_s _V0_COEF[a, b, s] m_s
+    k = len(m5)
     # mean((xi, M5 xi) V0_ab) = sum_s _V0_COEF[a, b, s] sum_ij M5_ij mean(m_s xi_i xi_j)
-    quad = np.einsum("ks,abs->kab", np.einsum("kij,ksij->ks", m5, weighted), _V0_COEF)
+    per_s = weighted.reshape(k, 6, 36) @ m5.reshape(k, 36, 1)
+    quad = (per_s.reshape(k, 6) @ _V0_BY_S).reshape(k, 6, 6)
     # mean((V0 M5 xi)_a xi_b) = sum_cs _V0_COEF[a, c, s] sum_i M5_ci mean(m_s xi_i xi_b)
-    outer = np.einsum("acs,kscb->kab", _V0_COEF, m5[:, None] @ weighted)
+    outer = _V0_A_SC @ (m5[:, None] @ weighted).reshape(k, 36, 6)
     second = (quad + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
     mu, vecs = _gen_eigs(first - second, batch.whitener)
     return _pick(vecs, np.argmax(np.abs(mu), axis=1))
