@@ -329,9 +329,11 @@ def split_many_at_corners(
     ahead = np.where(is_closed, (local + span) % np.maximum(n_of, 1), np.clip(local + span, 0, n_of - 1))
     v1 = pts - pts[off[chain] + back]
     v2 = pts[off[chain] + ahead] - pts
-    angles = np.abs(np.arctan2(v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0], np.einsum("ij,ij->i", v1, v2)))
-    angles[n_of < 3] = 0.0
-    sharp = angles > math.radians(params.corner_angle_deg)
+    # Turning by more than the corner angle: cos(turn) < cos(corner angle); the
+    # angle itself (arctan2) is only needed at the sharp points.
+    dot = np.einsum("ij,ij->i", v1, v2)
+    norms = np.sqrt(np.einsum("ij,ij->i", v1, v1) * np.einsum("ij,ij->i", v2, v2))
+    sharp = (dot < math.cos(math.radians(params.corner_angle_deg)) * norms) & (n_of >= 3)
     out: list[list[np.ndarray]] = [[np.arange(n)] for n in lengths]
     if not np.any(sharp):
         return out
@@ -339,24 +341,39 @@ def split_many_at_corners(
     starts_run = sharp & np.concatenate([[True], ~sharp[:-1] | (chain[1:] != chain[:-1])])
     run_id = np.cumsum(starts_run) - 1
     idx = np.nonzero(sharp)[0]
-    order = np.lexsort((angles[idx], run_id[idx]))
+    a, b = v1[idx], v2[idx]
+    angles = np.abs(np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], dot[idx]))
+    order = np.lexsort((angles, run_id[idx]))
     last = np.concatenate([run_id[idx][order][1:] != run_id[idx][order][:-1], [True]])
     corners = idx[order][last]
-    by_chain: dict[int, list[int]] = {}
-    for c in corners:
-        by_chain.setdefault(int(chain[c]), []).append(int(local[c]))
-    for c, locs in by_chain.items():
-        n = int(lengths[c])
-        cs = np.sort(np.array(locs))
-        if closed[c]:
-            rel = (cs - cs[0]) % n
-            cuts = np.concatenate([rel, [n]])
-            order_c = (np.arange(n) + cs[0]) % n
-            pieces = [order_c[a + 1 : b] for a, b in zip(cuts[:-1], cuts[1:])]
-        else:
-            cuts = np.concatenate([[-1], cs, [n]])
-            pieces = [np.arange(a + 1, b) for a, b in zip(cuts[:-1], cuts[1:])]
-        out[c] = [p for p in pieces if len(p)]
+    # Pieces between consecutive corners of a chain, all chains at once: after
+    # corner i up to the next corner of its chain (closed: the first corner
+    # again, one turn later); open chains also start with the piece before
+    # their first corner.
+    cc, cl = chain[corners], local[corners]
+    new_chain = np.concatenate([[True], cc[1:] != cc[:-1]])
+    last = np.concatenate([cc[1:] != cc[:-1], [True]])
+    first_local = cl[new_chain][np.cumsum(new_chain) - 1]
+    is_closed_c = np.asarray(closed, dtype=bool)[cc]
+    ends = np.concatenate([cl[1:], [0]])
+    ends[last] = np.where(is_closed_c[last], first_local[last] + lengths[cc[last]], lengths[cc[last]])
+    lead = new_chain & ~is_closed_c
+    piece_chain = np.concatenate([cc[lead], cc])
+    piece_start = np.concatenate([np.zeros(int(lead.sum()), dtype=np.int64), cl + 1])
+    piece_len = np.concatenate([cl[lead], ends - cl - 1])
+    order = np.lexsort((np.concatenate([np.full(int(lead.sum()), -1), np.arange(len(cc))]), piece_chain))
+    piece_chain, piece_start, piece_len = piece_chain[order], piece_start[order], piece_len[order]
+    keep = piece_len > 0
+    piece_chain, piece_start, piece_len = piece_chain[keep], piece_start[keep], piece_len[keep]
+    total = int(piece_len.sum())
+    before = np.concatenate([[0], np.cumsum(piece_len)[:-1]])
+    along = np.arange(total) + np.repeat(piece_start - before, piece_len)
+    index = along % np.repeat(lengths[piece_chain], piece_len)
+    for c in np.unique(cc):
+        out[c] = []
+    bounds = np.concatenate([[0], np.cumsum(piece_len)]).tolist()
+    for c, a, b in zip(piece_chain.tolist(), bounds[:-1], bounds[1:]):
+        out[c].append(index[a:b])
     return out
 
 
