@@ -57,25 +57,17 @@ from invariant_recognition.frame import process_frame  # noqa: E402
 from invariant_recognition.model_file import load_model_file  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402
 from invariant_recognition.render import MODEL_BASE_15  # noqa: E402
+from invariant_recognition.nodes.launch import pipeline_commands  # noqa: E402
 from msg_adapters.bag import BagReader  # noqa: E402
 from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
 from msg_adapters.image import image_to_array, to_gray  # noqa: E402
 
 IMAGE_TOPIC = "/bench/image"
 INFO_TOPIC = "/bench/camera_info"
-REMAPS = ["-r", f"image:={IMAGE_TOPIC}", "-r", f"camera_info:={INFO_TOPIC}"]
-
-
-def _node_cmd(module: str, *args: str) -> list[str]:
-    return [sys.executable, "-m", f"invariant_recognition.nodes.{module}", "--ros-args", *args]
 
 
 def _commands(setup: str, database: Path) -> dict[str, list[str]]:
-    db = ["-p", f"database:={database}"]
-    if setup == "one":
-        return {"pipeline": _node_cmd("pipeline", *REMAPS, *db)}
-    return {"model_base": _node_cmd("model_base", *db), "conic_detector": _node_cmd("conic_detector", *REMAPS),
-            "invariant_descriptor": _node_cmd("invariant_descriptor"), "recognizer": _node_cmd("recognizer", *REMAPS)}
+    return pipeline_commands(database, IMAGE_TOPIC, INFO_TOPIC, one_process=setup == "one")
 
 
 def _load_frames(bag: Path) -> list[tuple[Image, CameraInfo]]:

@@ -30,6 +30,7 @@ from std_msgs.msg import String
 
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.nodes.launch import pipeline_commands
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
 
@@ -38,16 +39,10 @@ BAGS = ROOT / "bags"
 PYTHON = sys.executable
 IMAGE_TOPIC = "/camera/image_raw"
 INFO_TOPIC = "/camera/camera_info"
-#: Remaps of every node's inputs onto the bags' topics.
-REMAPS = ["-r", f"image:={IMAGE_TOPIC}", "-r", f"camera_info:={INFO_TOPIC}"]
-#: Inputs every node subscribes to (resolved names).
-INPUTS = (IMAGE_TOPIC, INFO_TOPIC, "/conics", "/descriptors", "/conic_detector/edges")
 #: Queues long enough that a short bag replayed on two cores drops nothing, and
 #: reliable inputs (QoS overrides of the sensor-data default): a best-effort
 #: camera_info lost under load would drop its image, and the test compares every frame.
-NO_DROPS = ["-p", "queue_size:=64"] + [
-    arg for topic in INPUTS for arg in ("-p", f"qos_overrides.{topic}.subscription.reliability:=reliable",
-                                        "-p", f"qos_overrides.{topic}.subscription.depth:=64")]
+QUEUE_SIZE = 64
 STARTUP_TIMEOUT_S = 60.0
 #: Time allowed after the graph is connected for every endpoint to match, seconds.
 SETTLE_S = 2.0
@@ -82,24 +77,13 @@ def image_count(bag: Path) -> int:
     return next(t.count for t in BagReader(bag).topics() if t.name == IMAGE_TOPIC)
 
 
-def _node(module: str, *args: str) -> list[str]:
-    return [PYTHON, "-m", f"invariant_recognition.nodes.{module}", "--ros-args", *args]
-
-
 def _cli(*args: str) -> list[str]:
     return [PYTHON, "-m", "invariant_recognition", *args]
 
 
 def node_commands(database: Path, one_process: bool) -> dict[str, list[str]]:
-    db = ["-p", f"database:={database}"]
-    if one_process:
-        return {"pipeline": _node("pipeline", *REMAPS, *NO_DROPS, *db)}
-    return {
-        "model_base": _node("model_base", *db),
-        "conic_detector": _node("conic_detector", *REMAPS, *NO_DROPS),
-        "invariant_descriptor": _node("invariant_descriptor", *NO_DROPS),
-        "recognizer": _node("recognizer", *REMAPS, *NO_DROPS),
-    }
+    return pipeline_commands(database, IMAGE_TOPIC, INFO_TOPIC, one_process=one_process,
+                             queue_size=QUEUE_SIZE, reliable_inputs=True)
 
 
 class _Probe:

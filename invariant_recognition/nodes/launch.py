@@ -1,0 +1,147 @@
+"""Starting and stopping the pipeline's node processes (a small stand-in for ``ros2 launch``).
+
+Each node runs as ``python -m invariant_recognition.nodes.<name> --ros-args
+...`` with the current interpreter, so this works the same in a venv and in
+a sourced ROS 2 workspace.  :class:`NodeProcesses` starts a set of them,
+notices one that exits early, and stops them all with SIGINT (the signal
+``ros2 launch`` sends), escalating to SIGTERM and SIGKILL for one that does
+not stop in time, collecting each one's exit code and log.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import IO
+
+from ..errors import InputError
+
+__all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
+
+#: Topics between the stages of the separate-process set-up (resolved names).
+PIPELINE_TOPICS = ("/conics", "/descriptors", "/conic_detector/edges")
+
+#: The executables of the separate-process set-up, in start-up order.
+NODE_NAMES = ("model_base", "conic_detector", "invariant_descriptor", "recognizer")
+
+
+def node_command(name: str, ros_args: Sequence[str] = ()) -> list[str]:
+    """The command line that runs node ``name`` with ``--ros-args ros_args``."""
+    if name not in (*NODE_NAMES, "pipeline"):
+        raise InputError(f"unknown node {name!r}; known: {', '.join((*NODE_NAMES, 'pipeline'))}")
+    return [sys.executable, "-m", f"invariant_recognition.nodes.{name}", "--ros-args", *ros_args]
+
+
+def pipeline_commands(
+    database: str | os.PathLike[str],
+    image_topic: str = "/camera/image_raw",
+    camera_info_topic: str = "/camera/camera_info",
+    one_process: bool = False,
+    queue_size: int | None = None,
+    reliable_inputs: bool = False,
+) -> dict[str, list[str]]:
+    """Commands of the whole pipeline reading ``image_topic`` and ``camera_info_topic``.
+
+    ``database``: the model base's SQLite file; ``queue_size``: frames each
+    node keeps waiting (None: the nodes' default).  ``reliable_inputs``
+    overrides the sensor-data (best-effort) QoS of every input with
+    reliable delivery and a history of ``queue_size``: for replaying a bag
+    where every frame must arrive, not for a live camera.  Outputs are the
+    recognizer's ``/recognizer/detections``, ``/recognizer/poses`` and
+    ``/recognizer/markers``.
+    """
+    remaps = ["-r", f"image:={image_topic}", "-r", f"camera_info:={camera_info_topic}"]
+    queue = [] if queue_size is None else ["-p", f"queue_size:={int(queue_size)}"]
+    if reliable_inputs:
+        depth = 64 if queue_size is None else int(queue_size)
+        for topic in (image_topic, camera_info_topic, *PIPELINE_TOPICS):
+            queue += ["-p", f"qos_overrides.{topic}.subscription.reliability:=reliable",
+                      "-p", f"qos_overrides.{topic}.subscription.depth:={depth}"]
+    db = ["-p", f"database:={os.fspath(database)}"]
+    if one_process:
+        return {"pipeline": node_command("pipeline", [*remaps, *queue, *db])}
+    return {
+        "model_base": node_command("model_base", db),
+        "conic_detector": node_command("conic_detector", [*remaps, *queue]),
+        "invariant_descriptor": node_command("invariant_descriptor", queue),
+        "recognizer": node_command("recognizer", [*remaps, *queue]),
+    }
+
+
+@dataclass(frozen=True)
+class Stopped:
+    """How one process ended: exit code and the tail of what it logged."""
+
+    name: str
+    returncode: int
+    log: str
+
+
+class NodeProcesses:
+    """A set of node processes started together and stopped together.
+
+    ``commands``: name → command line; ``env``: their environment (default:
+    this process's).  Logs go to temporary files (no pipe can fill up and
+    block a node).  Use as a context manager: leaving the block stops every
+    process.
+    """
+
+    def __init__(self, commands: Mapping[str, Sequence[str]], env: Mapping[str, str] | None = None,
+                 cwd: str | os.PathLike[str] | None = None) -> None:
+        self._commands = {name: list(cmd) for name, cmd in commands.items()}
+        self._env = dict(os.environ if env is None else env)
+        self._cwd = cwd
+        self._procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict[str, IO[str]] = {}
+        self.stopped: dict[str, Stopped] = {}
+
+    def __enter__(self) -> NodeProcesses:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        for name, cmd in self._commands.items():
+            log = tempfile.TemporaryFile(mode="w+", prefix=f"{name}-")
+            self._logs[name] = log
+            self._procs[name] = subprocess.Popen(cmd, env=self._env, cwd=self._cwd, stdout=log, stderr=subprocess.STDOUT,
+                                                 stdin=subprocess.DEVNULL, text=True)
+
+    def exited(self) -> list[str]:
+        """Names of the processes that have already exited."""
+        return [name for name, proc in self._procs.items() if proc.poll() is not None]
+
+    def log(self, name: str, tail: int = 4000) -> str:
+        """The last ``tail`` characters ``name`` logged so far."""
+        log = self._logs[name]
+        log.flush()
+        log.seek(0)
+        return log.read()[-tail:]
+
+    def stop(self, timeout_s: float = 10.0) -> dict[str, Stopped]:
+        """SIGINT every process, then SIGTERM / SIGKILL stragglers; returns how each ended."""
+        for proc in self._procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for name, proc in self._procs.items():
+            for sig in (None, signal.SIGTERM, signal.SIGKILL):
+                if sig is not None and proc.poll() is None:
+                    proc.send_signal(sig)
+                try:
+                    proc.wait(timeout=timeout_s if sig is None else 5.0)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+            self.stopped[name] = Stopped(name, proc.returncode, self.log(name))
+        for log in self._logs.values():
+            log.close()
+        self._procs.clear()
+        self._logs.clear()
+        return self.stopped

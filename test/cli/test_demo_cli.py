@@ -1,0 +1,43 @@
+"""The README's demo: a bundled bag through the real node processes, printed frame by frame."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from invariant_recognition.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_demo_recognises_the_orbit_bag_through_the_nodes(ros_env, tmp_path: Path) -> None:
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "pair_03.yaml").write_text((ROOT / "bags" / "models" / "pair_03.yaml").read_text())
+    out = subprocess.run(
+        [sys.executable, "-m", "invariant_recognition", "demo", "--bag", "labels_orbit", "--models", str(models), "--rate", "1"],
+        env=dict(ros_env, OPENBLAS_NUM_THREADS="1"), capture_output=True, text=True, timeout=240, cwd=ROOT,
+    )
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    frames = json.loads((ROOT / "bags" / "labels_orbit.ground_truth.json").read_text())["frames"]
+    printed = re.findall(r"^frame +\d+/(\d+) ", out.stdout, re.M)
+    assert len(printed) == len(frames) and printed[0] == str(len(frames))
+    assert out.stdout.count("pair_03          score") == len(frames)  # the orbited label, every frame
+    assert "stopped model_base, conic_detector, invariant_descriptor, recognizer cleanly" in out.stdout
+    found = re.search(r"recognised (\d+) of (\d+) visible labels, (\d+) wrong labels", out.stdout)
+    assert found and found.group(1) == found.group(2) and found.group(3) == "0"
+
+
+def test_demo_rejects_an_unknown_bag(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--bag", "no_such_bag"]) == 2
+    assert "no bundled bag 'no_such_bag'" in capsys.readouterr().err
+
+
+def test_demo_rejects_an_empty_model_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--models", str(tmp_path)]) == 2
+    assert "no model files" in capsys.readouterr().err
