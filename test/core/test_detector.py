@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from invariant_recognition.camera import Intrinsics
-from invariant_recognition.conic import matrix_to_ellipse, sample_ellipse
+from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detector import ConicDetections, DetectorParams, detect_conics
 from invariant_recognition.errors import CalibrationError, InputError
-from invariant_recognition.fitting import geometric_distances
+from invariant_recognition.fitting import fit_conic, geometric_distances
 from invariant_recognition.render import (
     Placement,
     RenderSettings,
@@ -32,6 +32,8 @@ from invariant_recognition.render import (
     pose_from_plane_angles,
     render_frame,
 )
+
+from test_edges import draw_filled_ellipses
 
 K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
 PINHOLE = Intrinsics(640, 480, K)
@@ -181,6 +183,24 @@ def test_detections_are_bitwise_the_same_from_any_thread() -> None:
     assert len(here.conics) == len(there[0].conics) >= 2
     for a, b in zip(here.conics, there[0].conics):
         assert np.array_equal(a.matrix, b.matrix) and np.array_equal(a.covariance, b.covariance)
+
+
+def test_ellipse_cut_by_a_stripe_is_merged_into_one_exact_conic() -> None:
+    """The two halves are exact conics of their own; merged, their union is
+    the fit of the (curvature-corrected) edgels of both, in that order."""
+    truth = Ellipse(320.3, 240.7, 90.0, 60.0, 0.0)
+    img = draw_filled_ellipses((480, 640), [truth], noise=2.0, seed=1)
+    img[:, 316:324] = 50  # a dark stripe through the middle
+    halves = detect_conics(img, params=DetectorParams(merge_duplicates=False)).exact
+    merged = detect_conics(img)
+    assert len(halves) == 2 and len(merged.exact) == len(merged.conics) == 1
+    one = merged.exact[0]
+    assert one.support == sum(h.support for h in halves)
+    assert math.hypot(one.ellipse.cx - truth.cx, one.ellipse.cy - truth.cy) <= 0.05
+    assert abs(one.ellipse.a - truth.a) <= 0.05 and abs(one.ellipse.b - truth.b) <= 0.05
+    again = fit_conic(merged.curve_points(one.curve_id), covariance=False)
+    assert np.allclose(again.matrix, one.matrix, rtol=0, atol=1e-12)
+    assert again.rms == pytest.approx(one.rms, rel=1e-12)
 
 
 def test_uint16_and_float_images_give_the_uint8_conics() -> None:

@@ -19,7 +19,9 @@ from invariant_recognition.conic import (
 from invariant_recognition.errors import GeometryError, InputError
 from invariant_recognition.fitting import (
     FIT_METHODS,
+    MOMENT_POWERS,
     FitParams,
+    SetMoments,
     coefficient_covariance,
     coefficient_covariances,
     fit_conic,
@@ -29,7 +31,9 @@ from invariant_recognition.fitting import (
     fit_matrix,
     geometric_distances,
     is_exact,
+    moment_covariances,
     scatter_eigen_ratio,
+    set_moments,
 )
 
 TRUTH = Ellipse(320.3, 240.7, 60.0, 30.0, 0.4)
@@ -356,3 +360,67 @@ def test_offsets_not_covering_the_points_are_rejected() -> None:
 def test_too_small_set_in_a_batch_is_rejected() -> None:
     with pytest.raises(InputError, match="at least 5 points, got 3"):
         fit_conics(sample_ellipse(TRUTH, 13), np.array([0, 10, 13]))
+
+
+def _batch_of(sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    return np.vstack(sets), np.concatenate([[0], np.cumsum([len(s) for s in sets])])
+
+
+def test_screened_fits_keep_the_exact_ones_and_skip_the_rest() -> None:
+    rng = np.random.default_rng(22)
+    sets = _sets(rng) + [_superellipse(50.0, 30.0, 4.0, 150) + np.array([200.0, 300.0]) + rng.normal(0, 0.1, (150, 2))]
+    pts, offsets = _batch_of(sets)
+    full = fit_conics(pts, offsets, covariance=False)
+    screened = fit_conics(pts, offsets, covariance=False, screen=True)
+    assert screened.exact().tolist() == full.exact().tolist()
+    assert full.exact().any() and not full.exact().all()
+    done = np.isfinite(screened.rms)
+    # Residuals are computed exactly where the eigenvalue ratio and minor axis pass ...
+    cheap = (full.eigen_ratio <= 0.05) & (np.isnan(full.minor_axes) | (full.minor_axes >= 3.0))
+    assert done.tolist() == cheap.tolist()
+    assert np.allclose(screened.rms[done], full.rms[done], rtol=1e-12, atol=0)
+    assert np.allclose(screened.matrices[done], full.matrices[done], rtol=0, atol=1e-12)
+    # ... and the sets they skip could not be exact whatever their residual.
+    assert not full.exact()[~done].any() and (~done).any()
+
+
+def test_invariant_fits_from_known_moments_equal_fits_from_the_points() -> None:
+    sets = _sets(np.random.default_rng(23))
+    first = fit_conics(*_batch_of(sets), covariance=False)
+    which = [2, 0, 3]
+    pts, offsets = _batch_of([sets[i] for i in which])
+    reused = fit_invariants(pts, offsets, covariance=False, moments=first.moments.take(which))
+    fresh = fit_invariants(pts, offsets, covariance=False)
+    assert np.allclose(reused.matrices, fresh.matrices, rtol=0, atol=1e-12)
+    assert np.allclose(reused.rms, fresh.rms, rtol=1e-12, atol=0)
+    assert np.allclose(reused.eigen_ratio, fresh.eigen_ratio, rtol=1e-9, atol=0)
+
+
+def test_moments_of_other_sets_are_rejected() -> None:
+    sets = _sets(np.random.default_rng(24))
+    first = fit_conics(*_batch_of(sets), covariance=False)
+    pts, offsets = _batch_of(sets[:3])
+    with pytest.raises(InputError, match="moments are of 2 sets"):
+        fit_invariants(pts, offsets, moments=first.moments.take([0, 1]))
+
+
+def test_covariances_from_moments_equal_those_from_the_points() -> None:
+    sets = _sets(np.random.default_rng(25))
+    pts, offsets = _batch_of(sets)
+    many = fit_conics(pts, offsets)
+    assert np.allclose(moment_covariances(many.matrices, many.moments, many.rms), many.covariance,
+                       rtol=1e-9, atol=1e-30)
+    # Moments taken and joined are those of the same sets computed afresh.
+    parts = SetMoments.concat([many.moments.take([3, 1]), many.moments.take([0])])
+    again = set_moments(*_batch_of([sets[3], sets[1], sets[0]]))
+    assert np.array_equal(parts.counts, again.counts)
+    assert np.allclose(parts.moments, again.moments, rtol=1e-12, atol=1e-15)
+    assert np.allclose(parts.m, again.m, rtol=1e-12, atol=1e-15)
+    assert len(MOMENT_POWERS) == parts.moments.shape[1] == 28
+
+
+def test_covariances_for_the_wrong_number_of_sets_are_rejected() -> None:
+    sets = _sets(np.random.default_rng(26))
+    many = fit_conics(*_batch_of(sets))
+    with pytest.raises(InputError, match="need 4 conic matrices"):
+        moment_covariances(many.matrices[:3], many.moments, many.rms[:3])
