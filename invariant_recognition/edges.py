@@ -137,7 +137,7 @@ def to_grey_levels(image: np.ndarray) -> np.ndarray:
 
 
 def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
-    """Std of additive white noise in ``grey`` (Immerkaer 1996), grey levels.
+    """Std of additive white noise in ``grey`` (uint8 or float32 grey levels; Immerkaer 1996), grey levels.
 
     Uses the mean absolute response to the difference of two Laplacians,
     which cancels locally linear image content; edges inflate it slightly.
@@ -172,13 +172,17 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     ``image``: grey image (see :func:`to_grey_levels`).  Returns
     :class:`Edgels`; a constant image gives none.
     """
-    grey = to_grey_levels(image)
+    grey = _filter_input(image)
     h, w = grey.shape
     sigma = effective_sigma(params, (h, w))
     if sigma > 0:
-        smooth = cv2.GaussianBlur(grey, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+        # cv2.GaussianBlur's float kernel (size 2 round(4 sigma) + 1), applied by
+        # sepFilter2D straight from uint8: the same float32 result without a
+        # float copy of the image (three times faster than GaussianBlur here).
+        kernel = cv2.getGaussianKernel(int(round(sigma * 8 + 1)) | 1, sigma, cv2.CV_32F)
+        smooth = cv2.sepFilter2D(grey, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
     else:
-        smooth = grey
+        smooth = grey.astype(np.float32)
     # Sobel 3x3 is 8x the derivative; store 1/_GRAD_SCALE grey levels per px
     # in int16 (rounded, saturated) for Canny and the sub-pixel step alike.
     scale = _GRAD_SCALE / 8.0
@@ -210,6 +214,14 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
         thresholds=(float(low), float(high)),
         noise=noise,
     )
+
+
+def _filter_input(image: np.ndarray) -> np.ndarray:
+    """``image`` checked as by :func:`to_grey_levels`: a 2-D uint8 image as it is, others as float32 grey levels."""
+    arr = np.asarray(image)
+    if arr.dtype == np.uint8 and (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 1)) and arr.size:
+        return arr.reshape(arr.shape[:2])
+    return to_grey_levels(arr)
 
 
 def effective_sigma(params: EdgeParams, shape: tuple[int, int]) -> float:
