@@ -151,19 +151,18 @@ def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
     if h > max_rows:
         band = max(max_rows // 4, 3)
         starts = np.linspace(0, h - band, 4).astype(int)
-        rows = np.concatenate([np.arange(s, s + band) for s in starts])
-        parts = [grey[s : s + band] for s in starts]
+        # One filter pass over the bands stacked; the rows where two bands
+        # meet are left out like each band's own border rows.
+        part = np.concatenate([grey[s : s + band] for s in starts])
+        inner = np.ones(len(part), dtype=bool)
+        inner[0 :: band] = inner[band - 1 :: band] = False
     else:
-        rows = None
-        parts = [grey]
-    total, count = 0.0, 0
-    for part in parts:
-        resp = cv2.filter2D(part, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)
-        inner = np.abs(resp[1:-1, 1:-1])
-        total += float(inner.sum(dtype=np.float64))
-        count += inner.size
-    del rows
-    return float(math.sqrt(math.pi / 2.0) * total / count / 6.0)
+        part = grey
+        inner = np.ones(h, dtype=bool)
+        inner[[0, -1]] = False
+    resp = cv2.filter2D(part, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)[inner, 1:-1]
+    total = float(np.abs(resp).sum(dtype=np.float64))
+    return float(math.sqrt(math.pi / 2.0) * total / resp.size / 6.0)
 
 
 def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels:
