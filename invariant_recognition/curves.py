@@ -12,8 +12,9 @@ curve's border visits each of its pixels twice (out and back), so each pixel
 is kept at its first visit only; the kept runs are re-joined where their end
 pixels touch one another and nothing else.  All per-pixel work is
 vectorised in numpy; the only Python loops run over runs (curves), not
-pixels.  Corner breaking and the straightness test have one-chain and
-many-chain (vectorised) forms.
+pixels; thinning looks each pixel's packed 8-neighbourhood up in a
+256-entry table.  Corner breaking and the straightness test have one-chain
+and many-chain (vectorised, pieces of all chains in one pass) forms.
 
 Chains are ordered lists of edgel indices into :class:`~.edges.Edgels`, so
 they carry the sub-pixel positions.  Pixels added by drop-out repair have no

@@ -7,7 +7,7 @@
 3. edgels undistorted with the camera's lens model when ``intrinsics`` has
    distortion, so conics are in *undistorted* pixels;
 4. per chain, straight and short chains are dropped; a conic is fitted
-   (:func:`.fitting.fit_conic`); if the chain is not an exact conic it is
+   (:func:`.fitting.fit_conics`, all chains at once); if the chain is not an exact conic it is
    broken at sharp corners and each long, non-straight piece is tried as
    an exact conic; curves that are not exact conics are represented by the
    affine-invariant fit of §III-B (``kind="invariant_fit"``) when
@@ -15,6 +15,11 @@
    straight sides and gives nothing);
 5. exact conics that are the same curve seen in several chains (an ellipse
    cut by a crossing edge) are merged when their union is still exact.
+
+Cost (``bench/bench_detection.py --speed``): two fitting rounds per frame
+(chains and their corner pieces; refits after the curvature correction,
+with the unions of likely duplicates), each vectorised over its sets; the
+invariant fits and all covariances come from the stored per-set moments.
 
 All coordinates are pixels with pixel centres at integer coordinates, x
 right, y down.  Conic matrices are 3x3 symmetric at unit Frobenius norm.

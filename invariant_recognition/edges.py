@@ -1,9 +1,12 @@
 """Edge detection with sub-pixel edgels (Forsyth et al. §III-A, "Edge Detection").
 
-The image is smoothed with a Gaussian, differentiated with a 3x3 Sobel
-operator and passed to OpenCV's Canny (non-maximum suppression plus
-hysteresis) through its derivative interface, so Canny sees exactly the
-gradient used for sub-pixel localisation.
+The image is smoothed with a Gaussian (``cv2.GaussianBlur``'s kernel,
+applied by ``cv2.sepFilter2D`` straight from uint8 into float32),
+differentiated with a 3x3 Sobel operator and passed to OpenCV's Canny
+(non-maximum suppression plus hysteresis) through its derivative
+interface, so Canny sees exactly the gradient used for sub-pixel
+localisation.  Sub-pixel work reads only the Canny pixels and their
+neighbours.
 
 Units and frames: pixel centres at integer coordinates (OpenCV), ``x`` to the
 right, ``y`` down.  Gradients are in grey levels per pixel of an 8-bit image

@@ -57,9 +57,20 @@ weight 2, so the fit commutes with affine changes of frame.  General curves
 
 Batches: :func:`fit_conics`, :func:`fit_invariants` and
 :func:`coefficient_covariances` fit all curves of a frame in one vectorised
-pass (per-set sums via ``np.add.reduceat`` over moments ``x^p y^q``, stacked
-6x6 eigen-solvers); :func:`fit_conic` and friends are the one-set case of
-the same code, so both give the same numbers.
+pass; :func:`fit_conic` and friends are the one-set case of the same code,
+so both give the same numbers.  The only pass over the points is
+:func:`set_moments`: per-set means of ``x^p y^q`` (p + q <= 6) of the
+normalised points (``np.add.reduceat``).  Every carrier product the fits
+need -- the scatter matrix, Taubin's normalisation, hyper LS's second-order
+terms, the covariances' ``mean(w xi xi^T)`` -- is a fixed combination of
+those moments, so fits and covariances are per-set algebra on stacked 6x6
+matrices (one ``eigh`` of the scatter matrix shared by all of them).  The
+:class:`SetMoments` of a round come back with its fits
+(``ConicFits.moments``): invariant fits (``fit_invariants(...,
+moments=...)``) and covariances (:func:`moment_covariances`) of the same
+sets need no second pass.  Screened fits (``fit_conics(..., screen=True)``)
+compute geometric residuals (the costly per-point part, 4 foot-point
+steps) only for sets that pass the cheap parts of the exactness test.
 
 Points are ``(x, y)`` pixels; conics are 3x3 symmetric matrices (see
 :mod:`.conic`) returned at unit Frobenius norm, with the sign that makes
