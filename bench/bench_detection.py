@@ -15,8 +15,11 @@ Targets (not tests), see the task notes in the report:
   ``cv2.ximgproc.findEllipses`` run on the same frames in a separate venv
   (``bench/.venv-contrib``, created on first use).
 
-Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed]``
-(no flag: all).
+- ``--profile``: the functions detect_conics spends most time in (cProfile,
+  own time per frame), to see where the remaining time goes.
+
+Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed] [--profile]``
+(no flag: all but ``--profile``).
 """
 
 from __future__ import annotations
@@ -163,6 +166,7 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: flo
     targets = hits = 0
     on_card = correct = off_card = 0
     centre_err: list[float] = []
+    shape_err: list[float] = []
     for frame, found in zip(frames, found_per_frame):
         for card in frame.truth.cards:
             for ct in card.conics:
@@ -175,6 +179,7 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: flo
                 if best:
                     hits += 1
                     centre_err.append(min(math.hypot(e.cx - ct.ellipse.cx, e.cy - ct.ellipse.cy) for e in best))
+                    shape_err.append(min(_shape_error(e, ct.ellipse) for e in best))
         for e in found:
             cards = [card for card in frame.truth.cards if _on_card(card.corners_px, e)]
             if not cards:
@@ -191,6 +196,8 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: flo
         "on_card": on_card, "off_card": off_card,
         "centre_median": float(np.median(centre_err)) if centre_err else math.nan,
         "centre_p90": float(np.percentile(centre_err, 90)) if centre_err else math.nan,
+        "shape_median": float(np.median(shape_err)) if shape_err else math.nan,
+        "shape_p90": float(np.percentile(shape_err, 90)) if shape_err else math.nan,
     }
 
 
@@ -199,7 +206,16 @@ def _print_score(name: str, s: dict[str, float]) -> None:
           f"(target >= 95 %; {s['on_card']} detections wholly on cards, {s['off_card']} elsewhere), "
           f"F1 {s['f1']:.3f}")
     print(f"  {name}: centre error median {s['centre_median']:.3f} px (target <= 0.2), "
-          f"90th percentile {s['centre_p90']:.3f} px")
+          f"90th percentile {s['centre_p90']:.3f} px; shape error (RMS distance of the true ellipse "
+          f"from the detected one) median {s['shape_median']:.4f} px, 90th percentile {s['shape_p90']:.4f} px")
+
+
+def _shape_error(found: Ellipse, truth: Ellipse) -> float:
+    """RMS distance (px) of 200 points of the true ellipse from the ``found`` one."""
+    from invariant_recognition.conic import ellipse_to_matrix
+
+    d = geometric_distances(ellipse_to_matrix(found), sample_ellipse(truth, 200))
+    return float(np.sqrt(np.mean(d * d)))
 
 
 def _exact_ellipses(det) -> list[Ellipse]:
@@ -362,21 +378,55 @@ def run_speed(n_frames: int) -> None:
     _print_score("findEllipses", score_scenes(frames, fe_found))
 
 
+def run_profile(n_frames: int, top: int = 25) -> None:
+    """Functions taking the most time (own time) in detect_conics over the rendered frames."""
+    import cProfile
+    import io
+    import pstats
+
+    import cv2
+
+    from invariant_recognition.detector import detect_conics
+
+    cv2.setNumThreads(1)
+    frames = render_scenes(n_frames)
+    for f in frames[:3]:
+        detect_conics(f.image, f.truth.intrinsics)
+    profile = cProfile.Profile()
+    profile.enable()
+    for f in frames:
+        detect_conics(f.image, f.truth.intrinsics)
+    profile.disable()
+    out = io.StringIO()
+    stats = pstats.Stats(profile, stream=out)
+    print(f"Profile: {n_frames} frames, own time per frame (cProfile adds its own overhead to every call)")
+    root = str(Path(__file__).resolve().parents[1]) + "/"
+    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]
+    for fn, (_cc, calls, own, cum, _callers) in rows:
+        name = pstats.func_std_string(fn).replace(root, "").split("site-packages/")[-1]
+        print(f"  {own / n_frames * 1e3:7.3f} ms own {cum / n_frames * 1e3:7.3f} ms with callees "
+              f"{calls / n_frames:6.1f} calls  {name}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fits", action="store_true", help="compare fitting methods on partial arcs")
     parser.add_argument("--scenes", action="store_true", help="recall/precision on rendered scenes")
     parser.add_argument("--speed", action="store_true", help="per-frame timing and findEllipses comparison")
+    parser.add_argument("--profile", action="store_true",
+                        help="where detect_conics spends its time (cProfile over the frames, one core)")
     parser.add_argument("--trials", type=int, default=200, help="trials per fit-comparison cell")
     parser.add_argument("--frames", type=int, default=40, help="rendered frames for --scenes and --speed")
     args = parser.parse_args(argv)
-    run_all = not (args.fits or args.scenes or args.speed)
+    run_all = not (args.fits or args.scenes or args.speed or args.profile)
     if args.fits or run_all:
         print_fit_table(compare_fits(args.trials))
     if args.scenes or run_all:
         run_scenes(args.frames)
     if args.speed or run_all:
         run_speed(args.frames)
+    if args.profile:
+        run_profile(args.frames)
     return 0
 
 
