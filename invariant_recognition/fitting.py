@@ -702,8 +702,15 @@ def _theta_hyper(batch: SetMoments) -> np.ndarray:
     # mean((V0 M5 xi)_a xi_b) = sum_cs _V0_COEF[a, c, s] sum_i M5_ci mean(m_s xi_i xi_b)
     outer = _V0_A_SC @ (m5[:, None] @ weighted).reshape(k, 36, 6)
     second = (quad + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
-    mu, vecs = _gen_eigs(first - second, batch.whitener)
-    return _pick(vecs, np.argmax(np.abs(mu), axis=1))
+    w = batch.whitener
+    a = np.transpose(w, (0, 2, 1)) @ (first - second) @ w
+    if "eigen_ratio" in batch.__dict__:
+        mu, y = np.linalg.eigh(a)
+    else:  # the eigenvalue ratios' problem in the same LAPACK pass (same per-matrix numbers)
+        mu, y = np.linalg.eigh(np.concatenate([a, _whitened_v0(batch)]))
+        batch.__dict__["eigen_ratio"] = _ratios_of(mu[k:], batch.valid)
+        mu, y = mu[:k], y[:k]
+    return _pick(w @ y, np.argmax(np.abs(mu), axis=1))
 
 
 def _theta_taubin(batch: SetMoments) -> np.ndarray:
@@ -773,11 +780,21 @@ _BATCH_METHODS: dict[str, Callable[[SetMoments], np.ndarray]] = {
 
 
 def _eigen_ratios(batch: SetMoments) -> np.ndarray:
+    return _ratios_of(np.linalg.eigh(_whitened_v0(batch))[0], batch.valid)
+
+
+def _whitened_v0(batch: SetMoments) -> np.ndarray:
+    """``W^T V0 W``: its eigenvalues are the ``mu`` of ``V0 theta = mu M theta`` (1/lambda of the scatter)."""
     w = batch.whitener
-    mu = np.sort(np.abs(np.linalg.eigvalsh(np.transpose(w, (0, 2, 1)) @ batch.v0 @ w)), axis=1)[:, ::-1]
+    return np.transpose(w, (0, 2, 1)) @ batch.v0 @ w
+
+
+def _ratios_of(mu: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Eigenvalue ratios from the (k, 6) eigenvalues of :func:`_whitened_v0`."""
+    mu = np.sort(np.abs(mu), axis=1)[:, ::-1]
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(mu[:, 0] > 0, mu[:, 1] / mu[:, 0], 1.0)  # 1/lambda, descending
-    return np.where(batch.valid, np.minimum(ratio, 1.0), 1.0)
+    return np.where(valid, np.minimum(ratio, 1.0), 1.0)
 
 
 def _to_pixels(theta: np.ndarray, t: np.ndarray) -> np.ndarray:
