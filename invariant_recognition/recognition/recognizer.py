@@ -20,7 +20,11 @@ pairs were seen), and each hypothesis is verified by back-projection:
    candidates (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
    the near-best ones refined) give the homographies ``K [s r1, s r2, t]``,
    scored the same way; the best is the pose, those scoring within
-   ``alternative_margin`` of it the ``pose_alternatives``.  Without
+   ``alternative_margin`` of it the ``pose_alternatives``; a hypothesis
+   whose best pose leaves more back-projection residual than
+   ``max_pose_residual_px`` is not a rigid view of the model and is
+   dropped (concentric clutter rings of nearly the model's radius ratio
+   pass the projective checks).  Without
    calibration, the same is done at the focal length that makes the
    hypothesis most rigid (:mod:`.focal`), and no pose is reported.  The
    rigid score replaces the projective one; below ``min_score`` the
@@ -116,6 +120,16 @@ class RecognitionParams:
     which rejects clutter that is only projectively like the model.
     ``focal_range``: the focal lengths searched, as multiples of the image
     width (``(0.3, 5.0)``: fields of view from about 11 to 118 degrees).
+    ``max_pose_residual_px``: with calibration, a metric hypothesis is
+    dropped when no rigid view of the model reproduces its best image pair
+    to within this back-projection RMS (pixels, the pose solver's
+    residual against the image conics).  A projective match need not be a
+    rigid one: a clutter ring whose radius ratio is a few percent off a
+    concentric-circle model (pair invariants near 3 hardly tell such
+    ratios apart) or whose stroke has constant width in the image (not a
+    perspective view of concentric circles) keeps edge support above 0.9
+    but leaves 0.15-0.9 px of residual, where true views leave 0.04 px
+    (median; p99 0.11 px over 1160 benchmark detections).
     """
 
     max_distance: float = 3.0
@@ -129,11 +143,14 @@ class RecognitionParams:
     skip_explained: bool = True
     self_calibrate: bool = True
     focal_range: tuple[float, float] = (0.3, 5.0)
+    max_pose_residual_px: float = 0.25
     verification: VerificationParams = field(default_factory=VerificationParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_distance) and self.max_distance > 0):
             raise InputError(f"max_distance must be positive (tolerance units), got {self.max_distance!r}")
+        if not self.max_pose_residual_px > 0:
+            raise InputError(f"max_pose_residual_px must be positive (pixels), got {self.max_pose_residual_px!r}")
         for name in ("min_score", "projective_min_score", "supported_fraction", "alternative_margin"):
             value = getattr(self, name)
             if not (0 <= value <= 1):
@@ -303,8 +320,10 @@ def _verify(
     (the projective homography of a nearly degenerate pair, e.g. two
     similar ellipses, can be poor where the rigid pose is good, so this
     gate is lower than ``min_score``).  With calibration and a metric
-    model the pose candidates are scored too and decide the result; when
-    the pose solver finds none, the projective result stands without pose.
+    model the pose candidates are scored too and decide the result, unless
+    even the best of them leaves more than ``max_pose_residual_px`` of
+    back-projection residual (then the hypothesis is dropped); when the
+    pose solver finds none, the projective result stands without pose.
     Returns None when no candidate homography exists.
     """
     if not projective:
@@ -318,6 +337,8 @@ def _verify(
             rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
                                intrinsics, edgels, params)
             if rigid:
+                if min(c.pose.residual for _, _, c, _ in rigid) > params.max_pose_residual_px:
+                    return None  # no rigid view of the model makes this image pair
                 scored = rigid
         else:
             scored = _self_calibrated(hyp, model, conics, edgels, params)

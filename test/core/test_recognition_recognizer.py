@@ -33,7 +33,7 @@ from invariant_recognition.render import (
     pose_from_plane_angles,
     render_frame,
 )
-from invariant_recognition.render.shapes import FilledEllipse
+from invariant_recognition.render.shapes import Annulus, FilledEllipse
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 INTRINSICS = Intrinsics(640, 480, K)
@@ -214,3 +214,27 @@ def test_skipping_explained_hypotheses_changes_nothing_here(frame, base, calibra
     exhaustive = FrameParams(recognition=RecognitionParams(skip_explained=False))
     result = process_frame(frame.image, INTRINSICS, base, exhaustive)
     assert [(d.label, d.conics) for d in result.detections] == [(d.label, d.conics) for d in calibrated.detections]
+
+
+def test_ring_of_another_radius_ratio_is_rejected_by_the_pose_residual(tmp_path) -> None:
+    # A ring whose edge circles have the radius ratio 22 / 16.9 = 1.30 seen
+    # by a model of concentric circles of ratio 22 / 18 = 1.22: the pair
+    # invariants (near 3 for any concentric pair) are 1.2 % apart, inside
+    # the 5 % tolerance, and the projected model edges stay within ~0.5 px
+    # of the image edges; no rigid view makes the ratio 1.30 from 1.22.
+    ring = Card("ring_130", 84.0, 84.0, (Annulus(Ellipse(0, 0, 22.0, 22.0, 0), Ellipse(0, 0, 16.9, 16.9, 0)),))
+    model = ModelSpec("ring_122", "mm", [ellipse_to_matrix(Ellipse(0, 0, r, r, 0)) for r in (22.0, 18.0)])
+    placement = Placement(ring, pose_from_plane_angles(30, 20, 0, np.array([0.0, 0.0, 0.4])))
+    image = render_frame(INTRINSICS, [placement], RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0),
+                         make_background("clutter", 5), seed=5).image
+    with _base(tmp_path / "ring.sqlite", [model]) as base:
+        assert process_frame(image, INTRINSICS, base).detections == ()
+        loose = FrameParams(recognition=RecognitionParams(max_pose_residual_px=math.inf))
+        [det] = process_frame(image, INTRINSICS, base, loose).detections
+        assert det.label == "ring_122" and det.score >= RecognitionParams().min_score
+        assert det.pose.residual > 2 * RecognitionParams().max_pose_residual_px
+
+
+def test_non_positive_pose_residual_limit_is_rejected() -> None:
+    with pytest.raises(InputError, match="max_pose_residual_px"):
+        RecognitionParams(max_pose_residual_px=0.0)
