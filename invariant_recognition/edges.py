@@ -157,15 +157,15 @@ def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
         # One filter pass over the bands stacked; the rows where two bands
         # meet are left out like each band's own border rows.
         part = np.concatenate([grey[s : s + band] for s in starts])
-        inner = np.ones(len(part), dtype=bool)
-        inner[0 :: band] = inner[band - 1 :: band] = False
+        bands = [(k * band + 1, (k + 1) * band - 1) for k in range(4)]
     else:
         part = grey
-        inner = np.ones(h, dtype=bool)
-        inner[[0, -1]] = False
-    resp = cv2.filter2D(part, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)[inner, 1:-1]
-    total = float(np.abs(resp).sum(dtype=np.float64))
-    return float(math.sqrt(math.pi / 2.0) * total / resp.size / 6.0)
+        bands = [(1, h - 1)]
+    resp = cv2.filter2D(part, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)
+    np.abs(resp, out=resp)
+    total = sum(float(resp[a:b, 1:-1].sum(dtype=np.float64)) for a, b in bands)
+    count = sum(b - a for a, b in bands) * (w - 2)
+    return float(math.sqrt(math.pi / 2.0) * total / count / 6.0)
 
 
 def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels:
