@@ -7,6 +7,8 @@
   verification without calibration);
 - :mod:`.verification`: back-projected model conics checked against the
   image edges;
+- :mod:`.rigid`: is a projective match a rigid view (before the pose), and
+  the fast pose from the pair's own homographies;
 - :mod:`.outlines`: a recognised model's curves in the camera frame;
 - :mod:`.recognizer`: the whole step, descriptors in, verified detections
   (label, score, conics, pose) out.
@@ -16,12 +18,14 @@ from .focal import non_rigidity, rigid_focal
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .outlines import model_outlines
 from .projective import PairHomography, conic_mismatch, pair_homographies
+from .rigid import best_non_rigidity, fast_pair_poses
 from .recognizer import Detection, ModelSource, RecognitionParams, recognize_descriptors
 from .verification import (
     ConicSupport,
     VerificationParams,
     conic_distance_px,
     conic_edge_support,
+    conic_edge_supports,
     conic_set_support,
 )
 
@@ -40,9 +44,12 @@ __all__ = [
     "VerificationParams",
     "ConicSupport",
     "conic_edge_support",
+    "conic_edge_supports",
     "conic_set_support",
     "conic_distance_px",
     "model_outlines",
+    "best_non_rigidity",
+    "fast_pair_poses",
     "rigid_focal",
     "non_rigidity",
 ]

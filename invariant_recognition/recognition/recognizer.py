@@ -64,12 +64,13 @@ from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .focal import rigid_focal
-from .projective import pair_homographies
+from .projective import PairHomography, pair_homographies
+from .rigid import best_non_rigidity, fast_pair_poses
 from .verification import (
     ConicSupport,
     VerificationParams,
     conic_distance_px,
-    conic_edge_support,
+    conic_edge_supports,
     conic_set_support,
 )
 
@@ -130,6 +131,14 @@ class RecognitionParams:
     perspective view of concentric circles) keeps edge support above 0.9
     but leaves 0.15-0.9 px of residual, where true views leave 0.04 px
     (median; p99 0.11 px over 1160 benchmark detections).
+    ``max_non_rigidity``: with calibration, a metric hypothesis whose best
+    pair's projective homographies are all farther than this from a rigid
+    view (:func:`.rigid.best_non_rigidity`, dimensionless in [0, 1]) is
+    dropped before its pose is solved (pairs with a repeated pencil
+    eigenvalue are exempt).  ``fast_pose_accept_px``: with ``refine_pose``,
+    the pose comes from the pair's own homographies refined
+    (:func:`.rigid.fast_pair_poses`) when that leaves at most this
+    back-projection RMS (px); otherwise from the full solver.
     """
 
     max_distance: float = 3.0
@@ -144,13 +153,18 @@ class RecognitionParams:
     self_calibrate: bool = True
     focal_range: tuple[float, float] = (0.3, 5.0)
     max_pose_residual_px: float = 0.25
+    max_non_rigidity: float = 0.3
+    fast_pose_accept_px: float = 0.1
     verification: VerificationParams = field(default_factory=VerificationParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_distance) and self.max_distance > 0):
             raise InputError(f"max_distance must be positive (tolerance units), got {self.max_distance!r}")
-        if not self.max_pose_residual_px > 0:
-            raise InputError(f"max_pose_residual_px must be positive (pixels), got {self.max_pose_residual_px!r}")
+        for name in ("max_pose_residual_px", "fast_pose_accept_px"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
+        if not (0 < self.max_non_rigidity <= 1):
+            raise InputError(f"max_non_rigidity must be in (0, 1], got {self.max_non_rigidity!r}")
         for name in ("min_score", "projective_min_score", "supported_fraction", "alternative_margin"):
             value = getattr(self, name)
             if not (0 <= value <= 1):
@@ -268,19 +282,20 @@ def recognize_descriptors(
     screened = []
     for hyp in hypotheses:
         model = model_of(hyp.model_id)
-        projective = _score_all(_projective_candidates(hyp, model, mats, params), model, mats, intrinsics, edgels, params)
+        candidates, solutions = _projective_candidates(hyp, model, mats, params)
+        projective = _score_all(candidates, model, mats, intrinsics, edgels, params)
         if projective:
-            screened.append((hyp, model, projective))
+            screened.append((hyp, model, projective, solutions))
     # Most conics first, then best projective score: with skip_explained, a
     # hypothesis whose image conics an accepted one already explains is not
     # verified rigidly (that is where the time goes).
     screened.sort(key=lambda item: (-len(item[0].correspondences), -max(x[0] for x in item[2])))
     verified = []
     explained: set[int] = set()
-    for hyp, model, projective in screened:
+    for hyp, model, projective, solutions in screened:
         if params.skip_explained and explained & set(hyp.correspondences.values()):
             continue
-        result = _verify(hyp, model, mats, intrinsics, edgels, params, projective)
+        result = _verify(hyp, model, mats, intrinsics, edgels, params, projective, solutions)
         if result is not None and result.score >= params.min_score:
             verified.append(result)
             explained |= set(result.correspondences.values())
@@ -311,6 +326,7 @@ def _verify(
     edgels: Edgels | None,
     params: RecognitionParams,
     projective: list[tuple[float, int, _Candidate, list[ConicSupport]]],
+    solutions: list[PairHomography],
 ) -> _Verified | None:
     """Verify ``hyp``: projectively first (cheap, ``projective`` holds those scores), then rigidly.
 
@@ -324,7 +340,9 @@ def _verify(
     even the best of them leaves more than ``max_pose_residual_px`` of
     back-projection residual (then the hypothesis is dropped); when the
     pose solver finds none, the projective result stands without pose.
-    Returns None when no candidate homography exists.
+    ``solutions``: all projective homographies of the best pair (for the
+    rigidity check before the pose).  Returns None when no candidate
+    homography exists.
     """
     if not projective:
         return None
@@ -334,6 +352,8 @@ def _verify(
         if max(item[0] for item in projective) < params.projective_min_score:
             return None
         if intrinsics is not None:
+            if not _may_be_rigid(solutions, intrinsics, params):
+                return None
             rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
                                intrinsics, edgels, params)
             if rigid:
@@ -423,22 +443,37 @@ def _pairs_of(
 
 def _projective_candidates(
     hyp: Hypothesis, model: Model, conics: list[np.ndarray], params: RecognitionParams
-) -> list[_Candidate]:
+) -> tuple[list[_Candidate], list[PairHomography]]:
     """Homographies (model units to undistorted px) from the best pairs alone, no calibration.
 
     The up to four solutions of one pair map that pair identically, so for a
-    model of two conics only the first (best residual) is kept.
+    model of two conics only the first (best residual) is kept.  Also
+    returns all solutions of the best pair (empty if it has none).
     """
     out: list[_Candidate] = []
-    for model_pair, image_pair in _pairs_of(hyp, model, conics, params.pairs_per_hypothesis):
+    first: list[PairHomography] = []
+    for k, (model_pair, image_pair) in enumerate(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis)):
         try:
             solutions = pair_homographies(model_pair, image_pair)
         except GeometryError:
             continue
+        if k == 0:
+            first = solutions
         if len(model.conics) == 2:
             solutions = solutions[:1]
         out.extend(_Candidate(s.H, None) for s in solutions)
-    return out
+    return out, first
+
+
+def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, params: RecognitionParams) -> bool:
+    """False when the best pair's projective homographies are all far from a rigid view under ``K``.
+
+    True for pairs that fix no unique homography (a repeated pencil
+    eigenvalue) and when the pair gives none (the pose solver decides).
+    """
+    if not solutions or solutions[0].degenerate:
+        return True
+    return best_non_rigidity([s.H for s in solutions], intrinsics.K) <= params.max_non_rigidity
 
 
 def _rigid_candidates(
@@ -449,7 +484,7 @@ def _rigid_candidates(
     scale = UNIT_IN_METRES[model.units]
     for model_pair, image_pair in _pairs_of(hyp, model, conics, 1):
         try:
-            poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params.refine_pose)
+            poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params)
         except GeometryError:
             continue
         for pose in poses:
@@ -463,14 +498,20 @@ def _pose_candidates(
     model_pair: tuple[np.ndarray, np.ndarray],
     image_pair: tuple[np.ndarray, np.ndarray],
     scale: float,
-    refine: bool,
+    params: RecognitionParams,
 ) -> list[PlanePose]:
-    """The pose solver's candidates for one pair, best back-projection first.
+    """Pose candidates for one pair, best back-projection first.
 
-    With ``refine`` the solver polishes the candidates that score near its
-    best by least squares (needed with fitted, noisy conics).
+    With ``refine_pose`` the pair's own homographies, refined, when their
+    best leaves at most ``fast_pose_accept_px`` (:func:`.rigid.fast_pair_poses`);
+    otherwise the full solver, which polishes the candidates that score
+    near its best by least squares (needed with fitted, noisy conics).
     """
-    solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=refine)
+    if params.refine_pose:
+        fast = fast_pair_poses(K, model_pair, image_pair, scale, params.fast_pose_accept_px)
+        if fast is not None:
+            return fast
+    solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose)
     return [solved.pose, *solved.alternatives]
 
 
@@ -487,15 +528,13 @@ def _supports(
         inv = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return [ConicSupport(0.0, 0.0, True) for _ in model.conics]
-    out = []
+    projected = []
     for conic in model.conics:
-        projected = inv.T @ conic @ inv
-        projected = (projected + projected.T) / (2 * np.linalg.norm(projected))
-        if edgels is not None:
-            out.append(conic_edge_support(projected, edgels, intrinsics, params))
-        else:
-            out.append(conic_set_support(projected, conics, params))
-    return out
+        mapped = inv.T @ conic @ inv
+        projected.append((mapped + mapped.T) / (2 * np.linalg.norm(mapped)))
+    if edgels is not None:
+        return conic_edge_supports(projected, edgels, intrinsics, params)
+    return [conic_set_support(c, conics, params) for c in projected]
 
 
 def _extend_correspondences(

@@ -36,7 +36,14 @@ from ..conic import Ellipse, matrix_to_ellipse
 from ..edges import Edgels
 from ..errors import GeometryError, InputError
 
-__all__ = ["VerificationParams", "ConicSupport", "conic_edge_support", "conic_set_support", "conic_distance_px"]
+__all__ = [
+    "VerificationParams",
+    "ConicSupport",
+    "conic_edge_support",
+    "conic_edge_supports",
+    "conic_set_support",
+    "conic_distance_px",
+]
 
 
 @dataclass(frozen=True)
@@ -126,6 +133,58 @@ def conic_edge_support(
     closeness = np.clip(1.0 - (offset / params.search_radius_px) ** 2, 0.0, 1.0)
     support = float((weights[inside] * closeness).sum() / weights[inside].sum())
     return ConicSupport(support, visible, True)
+
+
+def conic_edge_supports(
+    conics: Sequence[np.ndarray],
+    edgels: Edgels,
+    intrinsics: Intrinsics | None = None,
+    params: VerificationParams = VerificationParams(),
+) -> list[ConicSupport]:
+    """:func:`conic_edge_support` of every conic in ``conics`` (3x3, undistorted px), same values.
+
+    The perimeter samples of all conics are distorted and looked up in the
+    edge map in one vectorised pass (one call per hypothesis' homography
+    instead of one per model conic).
+    """
+    height, width = edgels.index_map.shape
+    out: list[ConicSupport | None] = []
+    batches: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    for k, conic in enumerate(conics):
+        try:
+            ellipse = matrix_to_ellipse(conic)
+        except GeometryError:
+            out.append(ConicSupport(0.0, 0.0, True))
+            continue
+        if ellipse.b < params.min_axis_px:
+            out.append(ConicSupport(0.0, 1.0, True))
+            continue
+        out.append(None)
+        batches.append((k, *_perimeter_samples(ellipse, params)))
+    if not batches:
+        return out  # type: ignore[return-value]
+    points = np.vstack([b[1] for b in batches])
+    normals = np.vstack([b[2] for b in batches])
+    if intrinsics is not None and intrinsics.has_distortion:
+        points, normals = _distort(points, normals, intrinsics)
+    inside = (points[:, 0] >= 0) & (points[:, 0] <= width - 1) & (points[:, 1] >= 0) & (points[:, 1] <= height - 1)
+    closeness = np.zeros(len(points))
+    if np.any(inside):
+        offset = _edge_offsets(points[inside], normals[inside], edgels, params)
+        closeness[inside] = np.clip(1.0 - (offset / params.search_radius_px) ** 2, 0.0, 1.0)
+    start = 0
+    for k, _, _, weights in batches:
+        stop = start + len(weights)
+        seen = inside[start:stop]
+        total = float(weights.sum())
+        visible = float(weights[seen].sum()) / total if total > 0 else 0.0
+        if visible < params.min_visible or visible == 0.0:
+            out[k] = ConicSupport(0.0, visible, False)
+        else:
+            support = float((weights[seen] * closeness[start:stop][seen]).sum() / weights[seen].sum())
+            out[k] = ConicSupport(support, visible, True)
+        start = stop
+    return out  # type: ignore[return-value]
 
 
 def conic_set_support(

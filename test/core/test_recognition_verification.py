@@ -13,6 +13,7 @@ from invariant_recognition.recognition.verification import (
     VerificationParams,
     conic_distance_px,
     conic_edge_support,
+    conic_edge_supports,
     conic_set_support,
 )
 from invariant_recognition.render import Placement, RenderSettings, catalogue_item, pose_from_plane_angles, render_frame
@@ -88,6 +89,25 @@ def test_hyperbola_is_unsupported(pinhole) -> None:
     hyperbola = np.array([[1.0, 0.0, -320.0], [0.0, -1.0, 240.0], [-320.0, 240.0, 320.0**2 - 240.0**2 - 100.0]])
     s = conic_edge_support(hyperbola, edgels)
     assert s.usable and s.support == 0.0
+
+
+@pytest.mark.parametrize("which", ["pinhole", "barrel"])
+def test_batched_supports_equal_one_by_one(which, request) -> None:
+    frame, edgels = request.getfixturevalue(which)
+    intrinsics = BARREL if which == "barrel" else PINHOLE
+    true_conics = [c.image_conic for c in frame.truth.card("pair_03").conics]
+    conics = [
+        *true_conics,
+        _grown(true_conics[0], 1.5),  # partly supported
+        ellipse_to_matrix(Ellipse(80.0, 400.0, 30.0, 20.0, 0.0)),  # absent
+        ellipse_to_matrix(Ellipse(700.0, 240.0, 100.0, 60.0, 0.0)),  # mostly outside: not usable
+        ellipse_to_matrix(Ellipse(200.0, 200.0, 30.0, 1.0, 0.0)),  # thinner than min_axis_px
+        np.array([[1.0, 0.0, -320.0], [0.0, -1.0, 240.0], [-320.0, 240.0, 320.0**2 - 240.0**2 - 100.0]]),
+    ]
+    batched = conic_edge_supports(conics, edgels, intrinsics)
+    assert batched == [conic_edge_support(c, edgels, intrinsics) for c in conics]
+    assert [s.usable for s in batched] == [True, True, True, True, False, True, True]
+    assert batched[0].support > 0.9 and 0.05 < batched[2].support < batched[0].support
 
 
 def test_lens_distortion_is_applied_before_looking_up_edgels(barrel) -> None:
