@@ -41,6 +41,8 @@ __all__ = [
     "turning_angles",
     "split_at_corners",
     "split_many_at_corners",
+    "CornerPieces",
+    "corner_pieces",
     "line_rms",
     "line_rms_many",
     "is_straight",
@@ -306,6 +308,23 @@ def split_at_corners(points: np.ndarray, closed: bool, params: CurveParams = Cur
     return [p for p in pieces if len(p)]
 
 
+@dataclass(frozen=True)
+class CornerPieces:
+    """Pieces of many chains broken at their sharp corners (see :func:`corner_pieces`).
+
+    ``broken`` (k,) bool: the chain has at least one corner.  Piece ``i``
+    belongs to chain ``chain[i]`` and is ``index[bounds[i]:bounds[i + 1]]``,
+    indices into that chain in order along it; pieces come chain by chain,
+    in order along each chain.  A chain without corners has no pieces here
+    (it is one piece, itself).
+    """
+
+    broken: np.ndarray
+    chain: np.ndarray
+    index: np.ndarray
+    bounds: np.ndarray
+
+
 def split_many_at_corners(
     points: np.ndarray, offsets: np.ndarray, closed: np.ndarray, params: CurveParams = CurveParams()
 ) -> list[list[np.ndarray]]:
@@ -313,9 +332,25 @@ def split_many_at_corners(
 
     ``points``: (n, 2) positions of all chains, chain ``i`` being
     ``points[offsets[i]:offsets[i+1]]``; ``closed``: (k,) bool.  Returns, per
-    chain, its pieces as index arrays into that chain.  The turning angles
-    and corners of all chains are found in one vectorised pass; a run of
-    sharp points that wraps round a closed chain's start counts as two runs.
+    chain, its pieces as index arrays into that chain (see
+    :func:`corner_pieces` for the same as flat arrays).
+    """
+    found = corner_pieces(points, offsets, closed, params)
+    out: list[list[np.ndarray]] = [[] if b else [np.arange(n)] for b, n in zip(found.broken, np.diff(offsets))]
+    bounds = found.bounds.tolist()
+    for c, a, b in zip(found.chain.tolist(), bounds[:-1], bounds[1:]):
+        out[c].append(found.index[a:b])
+    return out
+
+
+def corner_pieces(
+    points: np.ndarray, offsets: np.ndarray, closed: np.ndarray, params: CurveParams = CurveParams()
+) -> CornerPieces:
+    """The pieces of many chains broken at corners, as flat arrays (layout as :func:`split_many_at_corners`).
+
+    The turning angles and corners of all chains are found in one
+    vectorised pass, as are the pieces; a run of sharp points that wraps
+    round a closed chain's start counts as two runs.
     """
     pts = np.asarray(points, dtype=np.float64)
     off = np.asarray(offsets, dtype=np.int64)
@@ -335,9 +370,9 @@ def split_many_at_corners(
     dot = np.einsum("ij,ij->i", v1, v2)
     norms = np.sqrt(np.einsum("ij,ij->i", v1, v1) * np.einsum("ij,ij->i", v2, v2))
     sharp = (dot < math.cos(math.radians(params.corner_angle_deg)) * norms) & (n_of >= 3)
-    out: list[list[np.ndarray]] = [[np.arange(n)] for n in lengths]
     if not np.any(sharp):
-        return out
+        none = np.zeros(0, dtype=np.int64)
+        return CornerPieces(np.zeros(k, dtype=bool), none, none, np.zeros(1, dtype=np.int64))
     # Runs of sharp points (not crossing chain boundaries); the maximum of each is a corner.
     starts_run = sharp & np.concatenate([[True], ~sharp[:-1] | (chain[1:] != chain[:-1])])
     run_id = np.cumsum(starts_run) - 1
@@ -370,12 +405,9 @@ def split_many_at_corners(
     before = np.concatenate([[0], np.cumsum(piece_len)[:-1]])
     along = np.arange(total) + np.repeat(piece_start - before, piece_len)
     index = along % np.repeat(lengths[piece_chain], piece_len)
-    for c in np.unique(cc):
-        out[c] = []
-    bounds = np.concatenate([[0], np.cumsum(piece_len)]).tolist()
-    for c, a, b in zip(piece_chain.tolist(), bounds[:-1], bounds[1:]):
-        out[c].append(index[a:b])
-    return out
+    broken = np.zeros(k, dtype=bool)
+    broken[cc] = True
+    return CornerPieces(broken, piece_chain, index, np.concatenate([[0], np.cumsum(piece_len)]))
 
 
 def line_rms(points: np.ndarray) -> float:
