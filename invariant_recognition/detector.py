@@ -35,7 +35,7 @@ import numpy as np
 
 from .camera import Intrinsics
 from .conic import Ellipse
-from .curves import CurveChains, CurveParams, line_rms_many, link_edgels, split_many_at_corners
+from .curves import CurveChains, CurveParams, corner_pieces, line_rms_many, link_edgels
 from .edges import EdgeParams, Edgels, detect_edges
 from .errors import CalibrationError, InputError
 from .fitting import (
@@ -233,39 +233,46 @@ def _fit_chains(
     corrected edgels.  The invariant fits reuse the first round's moments.
     """
     min_len = params.curves.min_length
-    long_chains = np.nonzero(chains.lengths() >= min_len)[0]
-    curved = _curved([chains.chain(k) for k in long_chains], positions, params)
-    whole_k = long_chains[np.array(curved, dtype=bool)] if len(long_chains) else long_chains
-    whole = [chains.chain(k) for k in whole_k]
-    if not whole:
+    straight = params.curves.straight_rms
+    long_k = np.nonzero(chains.lengths() >= min_len)[0]
+    if len(long_k) == 0:
         return
-    pix, offsets = _concat(whole, edgels.pixels)
-    split = split_many_at_corners(pix, offsets, chains.closed[whole_k], params.curves)
-    pieces: list[np.ndarray] = []
-    owner: list[int] = []
-    trimmed: dict[int, np.ndarray] = {}  # one-piece chains that lost a corner point (general curves only)
-    for j, parts in enumerate(split):
-        if len(parts) > 1:
-            for p in parts:
-                if len(p) >= min_len:
-                    pieces.append(whole[j][p])
-                    owner.append(j)
-        elif len(parts) == 1 and len(parts[0]) < len(whole[j]) and len(parts[0]) >= min_len:
-            trimmed[j] = whole[j][parts[0]]
-    keep = _curved(pieces, positions, params)
-    pieces = [p for p, k in zip(pieces, keep) if k]
-    owners = np.array([o for o, k in zip(owner, keep) if k], dtype=np.intp)
-    n_whole, n_pieces = len(whole), len(pieces)
-    curves = whole + pieces + list(trimmed.values())
-    first = _fit_sets(*_concat(curves, positions), params)
+    idx, off = _segments(chains.edgel_index, chains.offsets, long_k)
+    curved = line_rms_many(positions[idx], off) >= straight
+    whole_k = long_k[curved]
+    if len(whole_k) == 0:
+        return
+    idx, off = _segments(idx, off, np.nonzero(curved)[0])  # the candidate chains' edgels
+    n_whole = len(whole_k)
+    found = corner_pieces(edgels.pixels[idx], off, chains.closed[whole_k], params.curves)
+    piece_len = np.diff(found.bounds)
+    piece_edgels = idx[np.repeat(off[found.chain], piece_len) + found.index]
+    count = np.bincount(found.chain, minlength=n_whole)
+    several = count[found.chain] > 1
+    long_piece = piece_len >= min_len
+    # Pieces of chains with several: fitted if long and not straight.  A chain broken
+    # into one piece (it lost a corner point) is a general curve as that piece.
+    cand = np.nonzero(several & long_piece)[0]
+    if len(cand):
+        c_idx, c_off = _segments(piece_edgels, found.bounds, cand)
+        cand = cand[line_rms_many(positions[c_idx], c_off) >= straight]
+    trimmed = np.nonzero(~several & long_piece)[0]
+    p_idx, p_off = _segments(piece_edgels, found.bounds, np.concatenate([cand, trimmed]))
+    r1_idx = np.concatenate([idx, p_idx])
+    r1_off = np.concatenate([off, off[-1] + p_off[1:]])
+    bounds = r1_off.tolist()
+    curves = [r1_idx[bounds[j] : bounds[j + 1]] for j in range(len(bounds) - 1)]
+    n_pieces = len(cand)
+    owners = found.chain[cand]
+    first = _fit_sets(positions[r1_idx], r1_off, params)
     exact = first.exact(params.fit)
     whole_exact = exact[:n_whole]
     piece_exact = exact[n_whole : n_whole + n_pieces]
     piece_used = ~whole_exact[owners]
-    trimmed_row = {j: n_whole + n_pieces + n for n, j in enumerate(trimmed)}
+    trimmed_row = {int(found.chain[r]): n_whole + n_pieces + n for n, r in enumerate(trimmed)}
     # General curves: one-piece chains that are not exact (as split), then the pieces that are not.
-    singles = [j if len(split[j][0]) == len(whole[j]) else trimmed_row.get(j, -1)
-               for j in np.nonzero(~whole_exact)[0] if len(split[j]) == 1]
+    one_part = ~found.broken | (count == 1)
+    singles = [j if not found.broken[j] else trimmed_row.get(j, -1) for j in np.nonzero(~whole_exact & one_part)[0]]
     exact_idx = [np.nonzero(whole_exact)[0], n_whole + np.nonzero(piece_used & piece_exact)[0]]
     general_idx = np.concatenate(
         [np.array([j for j in singles if j >= 0], dtype=np.intp), n_whole + np.nonzero(piece_used & ~piece_exact)[0]]
@@ -275,7 +282,7 @@ def _fit_chains(
     still = np.zeros(len(chosen), dtype=bool)
     pairs: list[tuple[int, int]] = []
     if builder.blur_var > 0 and len(chosen):
-        idx, offsets = _concat([curves[j] for j in chosen], None)
+        idx, offsets = _segments(r1_idx, r1_off, chosen)
         counts = np.diff(offsets)
         moved = _undo_curvature_bias(first.matrices[chosen], positions[idx], counts, builder.blur_var)
         # Likely duplicates (see _Builder.merge_duplicates) have their unions fitted in this round too,
@@ -310,8 +317,8 @@ def _fit_chains(
             builder.unions[(int(curve_id[a]), int(curve_id[b]))] = (second, row, bool(second_exact[row]), union_idx[n])
     if params.invariant_fits and len(general_idx):
         general = [curves[j] for j in general_idx]
-        pts, offsets = _concat(general, positions)
-        fits = fit_invariants(pts, offsets, covariance=False, moments=first.moments.take(general_idx))
+        g_idx, offsets = _segments(r1_idx, r1_off, general_idx)
+        fits = fit_invariants(positions[g_idx], offsets, covariance=False, moments=first.moments.take(general_idx))
         builder.add_many(general, fits, np.nonzero(fits.valid)[0], "invariant_fit")
 
 
@@ -343,20 +350,15 @@ def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, 
     return pts + (shift / g)[:, None] * np.column_stack([fx, fy])
 
 
-def _concat(curves: list[np.ndarray], positions: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """``positions`` of the edgels of all ``curves`` (their indices if None), one after another, and offsets."""
-    lengths = np.array([len(c) for c in curves], dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(lengths)])
-    idx = np.concatenate(curves)
-    return (idx if positions is None else positions[idx]), offsets
+def _segments(flat: np.ndarray, bounds: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Segments ``which`` of ``flat`` (segment ``i``: ``flat[bounds[i]:bounds[i + 1]]``), one after another.
 
-
-def _curved(curves: list[np.ndarray], positions: np.ndarray, params: DetectorParams) -> list[bool]:
-    """For each curve: True unless it is straight (see :func:`.curves.is_straight`)."""
-    if not curves:
-        return []
-    pts, offsets = _concat(curves, positions)
-    return [bool(r >= params.curves.straight_rms) for r in line_rms_many(pts, offsets)]
+    Returns the gathered values and their (len(which) + 1,) offsets.
+    """
+    which = np.asarray(which, dtype=np.intp)
+    counts = bounds[which + 1] - bounds[which]
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return flat[np.arange(offsets[-1]) + np.repeat(bounds[which] - offsets[:-1], counts)], offsets
 
 
 @dataclass
