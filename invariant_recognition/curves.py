@@ -522,7 +522,7 @@ def _join_touching_runs(runs: list[np.ndarray]) -> list[tuple[np.ndarray, bool]]
         seen = {r}
         while partner[entry_end] >= 0:
             prev_run = run_of_end[partner[entry_end]]
-            if prev_run in seen:
+            if prev_run in seen or used[prev_run]:  # a run already in a curve (a closed one) is not walked into
                 break
             seen.add(prev_run)
             entry_end = partner[entry_end] ^ 1  # the far end of prev_run

@@ -219,3 +219,24 @@ def test_many_chains_split_as_one_at_a_time() -> None:
     for pts, is_closed, pieces in zip(chains, closed, many):
         single = split_at_corners(pts, bool(is_closed))
         assert [p.tolist() for p in pieces] == [p.tolist() for p in single]
+
+
+def test_no_edgel_is_in_two_chains_on_a_cluttered_render() -> None:
+    """Frame 27 of bench_detection's scenes: a run that closes on itself and
+    also touches another run's end was walked into twice when joining, so
+    395 of its edgels sat in two chains (found while speeding up the
+    detector); every edgel is in at most one chain."""
+    from invariant_recognition.camera import Intrinsics
+    from invariant_recognition.render import LABEL_NAMES, ClutterBackground, RenderSettings, render_frame, still_scenes
+
+    intr = Intrinsics(640, 480, np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]))
+    scenes = still_scenes(list(LABEL_NAMES), intr, 28, 11, per_frame=(1, 3), slant_max_deg=70.0, distance_m=(0.35, 0.8))
+    settings = RenderSettings(supersampling=4, blur_sigma_px=0.7, noise_sigma=2.0)
+    frame = render_frame(intr, scenes[27], settings, ClutterBackground(seed=11 * 1000 + 27), seed=27, index=27)
+    edgels = detect_edges(frame.image)
+    chains = link_edgels(edgels)
+    assert len(chains) > 20
+    assert len(np.unique(chains.edgel_index)) == len(chains.edgel_index)
+    # Nothing is lost either: the chains hold most edgels, the rest being
+    # thinned-away staircase pixels (measured: 6203 of 7825).
+    assert len(chains.edgel_index) >= 0.75 * len(edgels.positions)
