@@ -39,7 +39,7 @@ from .curves import CurveChains, CurveParams, corner_pieces, line_rms_many, link
 from .edges import EdgeParams, Edgels, detect_edges
 from .errors import CalibrationError, InputError
 from .fitting import (
-    ConicFit, ConicFits, FitParams, SetMoments, fit_conics, fit_invariants, moment_covariances,
+    ConicFits, FitParams, SetMoments, fit_conics, fit_invariants, moment_covariances,
 )
 
 __all__ = ["DetectorParams", "FittedConic", "ConicDetections", "detect_conics", "KINDS"]
@@ -363,14 +363,13 @@ def _segments(flat: np.ndarray, bounds: np.ndarray, which: np.ndarray) -> tuple[
 
 @dataclass
 class _Entry:
-    """One recorded fit: the conic, its kind, curve id and ellipse, and where its moments are."""
+    """One recorded fit: row ``row`` of ``fits`` (its moments: ``fits.moments``), kind, curve id and ellipse."""
 
-    fit: ConicFit
+    fits: ConicFits
+    row: int
     kind: str
     curve_id: int
     ellipse: Ellipse | None
-    moments: SetMoments
-    row: int
 
 
 class _Builder:
@@ -395,7 +394,7 @@ class _Builder:
         for idx, j, ellipse in zip(curves, which, _ellipses(fits.matrices[which])):
             cid = len(self.curves)
             self.curves.append(idx)
-            self.fits.append(_Entry(fits[int(j)], kind, cid, ellipse, fits.moments, int(j)))
+            self.fits.append(_Entry(fits, int(j), kind, cid, ellipse))
             self.edgel_curve[idx] = cid
         return list(range(first, len(self.curves)))
 
@@ -449,30 +448,31 @@ class _Builder:
         if not self.fits:
             return []
         parts: dict[int, int] = {}
-        stacks: list[SetMoments] = []
+        stacks: list[ConicFits] = []
         for e in self.fits:
-            if id(e.moments) not in parts:
-                parts[id(e.moments)] = sum(len(s) for s in stacks)
-                stacks.append(e.moments)
-        rows = np.array([parts[id(e.moments)] + e.row for e in self.fits])
-        covs = moment_covariances(
-            np.array([e.fit.matrix for e in self.fits]),
-            SetMoments.concat(stacks).take(rows),
-            np.array([e.fit.rms for e in self.fits]),
-        )
+            if id(e.fits) not in parts:
+                parts[id(e.fits)] = sum(len(s) for s in stacks)
+                stacks.append(e.fits)
+        rows = np.array([parts[id(e.fits)] + e.row for e in self.fits])
+        mats = np.concatenate([s.matrices for s in stacks])[rows]
+        rms = np.concatenate([s.rms for s in stacks])[rows]
+        covs = moment_covariances(mats, SetMoments.concat([s.moments for s in stacks]).take(rows), rms)
+        support = np.concatenate([s.support for s in stacks])[rows].tolist()
+        methods = np.concatenate([s.methods for s in stacks])[rows].tolist()
+        ratios = np.concatenate([s.eigen_ratio for s in stacks])[rows].tolist()
         return [
             FittedConic(
-                matrix=e.fit.matrix,
+                matrix=mat,
                 ellipse=e.ellipse,
-                rms=e.fit.rms,
-                support=e.fit.support,
+                rms=r,
+                support=n,
                 curve_id=e.curve_id,
                 kind=e.kind,
                 covariance=cov,
-                method=e.fit.method,
-                eigen_ratio=e.fit.eigen_ratio,
+                method=str(method),
+                eigen_ratio=ratio,
             )
-            for e, cov in zip(self.fits, covs)
+            for e, mat, r, n, method, ratio, cov in zip(self.fits, mats, rms.tolist(), support, methods, ratios, covs)
         ]
 
     def result(self, conics: list[FittedConic], shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
@@ -512,8 +512,9 @@ def _ellipses(mats: np.ndarray) -> list[Ellipse | None]:
         theta = 0.5 * np.arctan2(2 * b, a - c) + np.pi / 2
     ok = (det > 0) & np.isfinite(major) & np.isfinite(minor) & (minor > 0)
     theta = np.where(theta > np.pi / 2, theta - np.pi, theta)
-    for i in np.nonzero(ok)[0]:
-        out[i] = Ellipse(float(cx[i]), float(cy[i]), float(major[i]), float(minor[i]), float(theta[i]))
+    sel = np.nonzero(ok)[0]
+    for i, *params in zip(sel.tolist(), *(v[sel].tolist() for v in (cx, cy, major, minor, theta))):
+        out[i] = Ellipse(*params)
     return out
 
 
