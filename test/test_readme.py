@@ -44,5 +44,5 @@ def test_every_cli_command_is_in_the_readme() -> None:
         nested = [a for a in sub._actions if a.__class__.__name__ == "_SubParsersAction"]  # noqa: SLF001
         leaves = [f"{name} {leaf}" for leaf in nested[0].choices] if nested else [name]
         # In a table row such as `models remove|list|show ...` or `bag play BAG ...`.
-        missing += [leaf for leaf in leaves if not re.search("`" + r"[^`]*".join(map(re.escape, leaf.split())) + r"[ `|]", README)]
+        missing += [leaf for leaf in leaves if not re.search("`" + r"[^`]*".join(map(re.escape, leaf.split())) + r"[ `|\\]", README)]
     assert not missing, f"README lacks CLI commands {missing}"
