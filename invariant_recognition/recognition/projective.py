@@ -100,6 +100,7 @@ def pair_homographies(
         vm_inv = np.linalg.inv(vec_m)
     except np.linalg.LinAlgError:
         return []
+    t_model_inv = np.linalg.inv(t_model)
     solutions: list[PairHomography] = []
     for scale in (1.0, -1.0):
         roots = np.sqrt((scale * squares).astype(complex))
@@ -108,7 +109,7 @@ def pair_homographies(
             conditioned = _make_real(vec_c @ np.diag(d) @ vm_inv)
             if conditioned is None:
                 continue
-            h = _unit(t_image @ conditioned @ np.linalg.inv(t_model))
+            h = _unit(t_image @ conditioned @ t_model_inv)
             if _is_duplicate(h, solutions):
                 continue
             residual = max(conic_mismatch(_map(m1, conditioned), c1), conic_mismatch(_map(m2, conditioned), c2))

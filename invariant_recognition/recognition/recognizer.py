@@ -139,6 +139,13 @@ class RecognitionParams:
     the pose comes from the pair's own homographies refined
     (:func:`.rigid.fast_pair_poses`) when that leaves at most this
     back-projection RMS (px); otherwise from the full solver.
+    ``range_m``: with calibration, the working range ``(nearest,
+    farthest)`` in metres of the plane origin from the camera
+    (``origin_distance``); pose candidates outside it are not plausible
+    views, and a hypothesis left without one is dropped.  Unbounded by
+    default: a deployment that knows its range sets it (a clutter ring
+    that is a near-exact image of a two-circle model is only told apart
+    by where that would put the model).
     """
 
     max_distance: float = 3.0
@@ -155,6 +162,7 @@ class RecognitionParams:
     max_pose_residual_px: float = 0.25
     max_non_rigidity: float = 0.3
     fast_pose_accept_px: float = 0.1
+    range_m: tuple[float, float] = (0.0, math.inf)
     verification: VerificationParams = field(default_factory=VerificationParams)
 
     def __post_init__(self) -> None:
@@ -163,6 +171,9 @@ class RecognitionParams:
         for name in ("max_pose_residual_px", "fast_pose_accept_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
+        near, far = self.range_m
+        if not (0 <= near < far):
+            raise InputError(f"range_m must be (nearest, farthest) metres with 0 <= nearest < farthest, got {self.range_m!r}")
         if not (0 < self.max_non_rigidity <= 1):
             raise InputError(f"max_non_rigidity must be in (0, 1], got {self.max_non_rigidity!r}")
         for name in ("min_score", "projective_min_score", "supported_fraction", "alternative_margin"):
@@ -338,7 +349,8 @@ def _verify(
     gate is lower than ``min_score``).  With calibration and a metric
     model the pose candidates are scored too and decide the result, unless
     even the best of them leaves more than ``max_pose_residual_px`` of
-    back-projection residual (then the hypothesis is dropped); when the
+    back-projection residual or all of them lie outside ``range_m`` (then
+    the hypothesis is dropped); when the
     pose solver finds none, the projective result stands without pose.
     ``solutions``: all projective homographies of the best pair (for the
     rigidity check before the pose).  Returns None when no candidate
@@ -359,6 +371,10 @@ def _verify(
             if rigid:
                 if min(c.pose.residual for _, _, c, _ in rigid) > params.max_pose_residual_px:
                     return None  # no rigid view of the model makes this image pair
+                near, far = params.range_m
+                rigid = [item for item in rigid if near <= item[2].pose.origin_distance <= far]
+                if not rigid:
+                    return None  # only views outside the working range
                 scored = rigid
         else:
             scored = _self_calibrated(hyp, model, conics, edgels, params)

@@ -238,3 +238,19 @@ def test_ring_of_another_radius_ratio_is_rejected_by_the_pose_residual(tmp_path)
 def test_non_positive_pose_residual_limit_is_rejected() -> None:
     with pytest.raises(InputError, match="max_pose_residual_px"):
         RecognitionParams(max_pose_residual_px=0.0)
+
+
+def test_views_outside_the_working_range_are_dropped(frame, base, calibrated) -> None:
+    # The cards' origins are 0.51-0.57 m from the camera.
+    ranges = {label: float(np.linalg.norm(frame.truth.card(label).pose.t)) for label in ("pair_01", "pair_05", "triple")}
+    assert all(0.5 < r < 0.6 for r in ranges.values())
+    inside = FrameParams(recognition=RecognitionParams(range_m=(0.45, 0.65)))
+    kept = process_frame(frame.image, INTRINSICS, base, inside).detections
+    assert [(d.label, d.conics) for d in kept] == [(d.label, d.conics) for d in calibrated.detections]
+    nearer = FrameParams(recognition=RecognitionParams(range_m=(0.1, 0.45)))
+    assert process_frame(frame.image, INTRINSICS, base, nearer).detections == ()
+
+
+def test_empty_working_range_is_rejected() -> None:
+    with pytest.raises(InputError, match="range_m"):
+        RecognitionParams(range_m=(0.8, 0.8))
