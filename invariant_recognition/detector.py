@@ -36,7 +36,7 @@ import numpy as np
 from .camera import Intrinsics
 from .conic import Ellipse
 from .curves import CurveChains, CurveParams, corner_pieces, line_rms_many, link_edgels
-from .edges import EdgeParams, Edgels, detect_edges
+from .edges import EdgeParams, Edgels, checked_grey, detect_edges
 from .errors import CalibrationError, InputError
 from .fitting import (
     ConicFits, FitParams, SetMoments, fit_conics, fit_invariants, moment_covariances,
@@ -195,21 +195,7 @@ def detect_conics(
 
 
 def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:
-    arr = np.asarray(image)
-    if arr.ndim == 3 and arr.shape[2] == 1:
-        arr = arr[:, :, 0]
-    if arr.ndim != 2:
-        raise InputError(f"expected a grey image of shape (h, w), got shape {arr.shape}")
-    if arr.size == 0:
-        raise InputError(f"image is empty (shape {arr.shape})")
-    if arr.size > params.max_pixels:
-        raise InputError(
-            f"image of {arr.shape[1]}x{arr.shape[0]} px exceeds max_pixels={params.max_pixels}"
-        )
-    if arr.dtype != np.uint8 and arr.dtype != np.uint16 and arr.dtype.kind != "f":
-        raise InputError(f"image dtype must be uint8, uint16 or float, got {arr.dtype}")
-    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-        raise InputError(f"image has {int(np.count_nonzero(~np.isfinite(arr)))} NaN or infinite pixels")
+    arr = checked_grey(image, params.max_pixels)
     return int(arr.shape[0]), int(arr.shape[1])
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["EdgeParams", "Edgels", "to_grey_levels", "estimate_noise", "effective_sigma", "detect_edges"]
+__all__ = ["EdgeParams", "Edgels", "checked_grey", "to_grey_levels", "estimate_noise", "effective_sigma", "detect_edges"]
 
 #: Image diagonal (px) at which ``EdgeParams.blur_sigma`` applies unscaled (640x480).
 REFERENCE_DIAGONAL = 800.0
@@ -110,12 +110,13 @@ class Edgels:
         return (self.index_map >= 0).astype(np.uint8)
 
 
-def to_grey_levels(image: np.ndarray) -> np.ndarray:
-    """``image`` as float32 in 8-bit grey levels (see the module docstring).
+def checked_grey(image: np.ndarray, max_pixels: int | None = None) -> np.ndarray:
+    """``image`` as a 2-D grey array, unconverted, after checking it can be used.
 
     Accepts 2-D arrays or (h, w, 1) of uint8, uint16 or float.  Raises
-    :class:`InputError` for other shapes and dtypes, empty images and
-    non-finite pixels.
+    :class:`InputError` for other shapes and dtypes, empty images, images of
+    more than ``max_pixels`` pixels (checked before anything reads the
+    pixels) and non-finite pixels.
     """
     arr = np.asarray(image)
     if arr.ndim == 3 and arr.shape[2] == 1:
@@ -124,15 +125,26 @@ def to_grey_levels(image: np.ndarray) -> np.ndarray:
         raise InputError(f"expected a grey image of shape (h, w), got shape {arr.shape}")
     if arr.size == 0:
         raise InputError(f"image is empty (shape {arr.shape})")
+    if max_pixels is not None and arr.size > max_pixels:
+        raise InputError(f"image of {arr.shape[1]}x{arr.shape[0]} px exceeds max_pixels={max_pixels}")
+    if arr.dtype != np.uint8 and arr.dtype != np.uint16 and arr.dtype.kind != "f":
+        raise InputError(f"image dtype must be uint8, uint16 or float, got {arr.dtype}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InputError(f"image has {bad} NaN or infinite pixels")
+    return arr
+
+
+def to_grey_levels(image: np.ndarray) -> np.ndarray:
+    """``image`` as float32 in 8-bit grey levels (see the module docstring).
+
+    Accepts what :func:`checked_grey` accepts and raises what it raises.
+    """
+    arr = checked_grey(image)
     if arr.dtype == np.uint8:
         return arr.astype(np.float32)
     if arr.dtype == np.uint16:
         return arr.astype(np.float32) / np.float32(257.0)
-    if arr.dtype.kind != "f":
-        raise InputError(f"image dtype must be uint8, uint16 or float, got {arr.dtype}")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.count_nonzero(~np.isfinite(arr)))
-        raise InputError(f"image has {bad} NaN or infinite pixels")
     out = arr.astype(np.float32)
     if float(out.max()) <= 1.0 and float(out.min()) >= 0.0:
         out = out * np.float32(255.0)
