@@ -61,10 +61,15 @@ class DetectorParams:
     affine-invariant fits (``kind="invariant_fit"``).  ``merge_duplicates``:
     merge exact conics found in several chains of the same curve.
     ``curvature_correction``: refit exact conics to edgels corrected for the
-    blur's pull toward the centre of curvature (about ``s^2 kappa / 2`` px,
+    smoothing's pull toward the centre of curvature (``s_t^2 kappa / 2`` px,
     which shortens the major axis of a slanted ellipse by tenths of a px),
-    with ``s^2`` = the detector's blur variance + 1/12 (pixel area) +
-    ``optics_blur_sigma^2`` (the camera's own blur, px, if known).
+    with ``s_t^2`` the variance along the edge of all the smoothing an edgel
+    has seen: the detector's Gaussian blur, 1/12 (pixel area),
+    ``optics_blur_sigma^2`` (the camera's own blur, px, if known; default 0),
+    and the detector's own Sobel and sub-pixel interpolation (about 0.55
+    px^2, depending on the edge direction; see ``_tangential_variance``).
+    Without ``optics_blur_sigma`` the camera's blur (``sigma_o^2 kappa / 2``)
+    is left uncorrected.
     """
 
     edges: EdgeParams = field(default_factory=EdgeParams)
@@ -314,13 +319,17 @@ def _fit_sets(points: np.ndarray, offsets: np.ndarray, params: DetectorParams) -
 
 
 def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
-    """Edgels moved away from their centre of curvature by ``blur_var * kappa / 2``.
+    """Edgels moved away from their centre of curvature by ``s_t^2 kappa / 2``.
 
-    Gaussian blur of variance ``s^2`` moves the gradient maximum of a curved
-    step edge toward its centre of curvature by about ``s^2 kappa / 2``
-    (``kappa``: curvature, 1/px; exact to first order in ``s kappa``).
-    ``kappa`` is that of the fitted conic ``mats[i]`` (for the ``counts[i]``
-    points of set ``i``, sets one after another) at each point:
+    Smoothing a curved step edge with a kernel of variance ``s_t^2`` along
+    the edge (tangentially) moves the gradient maximum toward the centre of
+    curvature by ``s_t^2 kappa / 2`` (``kappa``: curvature, 1/px; exact to
+    first order in ``s kappa``; the gradient-magnitude profile along the
+    normal stays a Gaussian, so the parabolic sub-pixel step is unbiased
+    about it).  ``s_t^2`` is :func:`_tangential_variance` at each point's
+    normal, with ``blur_var`` the isotropic part.  ``kappa`` is that of the
+    fitted conic ``mats[i]`` (for the ``counts[i]`` points of set ``i``, sets
+    one after another) at each point:
     ``(F_y^2 F_xx - 2 F_x F_y F_xy + F_x^2 F_yy) / |grad F|^3``.  The shift
     is capped at 0.5 px (where ``s kappa`` is not small the formula fails).
     """
@@ -332,8 +341,36 @@ def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, 
     g = np.hypot(fx, fy)
     g = np.where(g > 0, g, np.inf)
     kappa = (fy * fy * 2 * a - 2 * fx * fy * 2 * b + fx * fx * 2 * c) / g**3
-    shift = np.clip(blur_var * kappa / 2, -0.5, 0.5)
+    shift = np.clip(_tangential_variance(np.abs(fx / g), np.abs(fy / g), blur_var) * kappa / 2, -0.5, 0.5)
     return pts + (shift / g)[:, None] * np.column_stack([fx, fy])
+
+
+def _tangential_variance(cos: np.ndarray, sin: np.ndarray, blur_var: float) -> np.ndarray:
+    """Variance (px^2) along the edge of all the smoothing an edgel of unit normal ``(cos, sin)`` has seen.
+
+    ``cos, sin``: absolute normal components.  The sum of
+
+    - ``blur_var``: isotropic Gaussian variances (the detector's blur, the
+      pixel area's 1/12, the optics' blur);
+    - the 3x3 Sobel pair: ``dx`` smooths by ``[1, 2, 1] / 4`` across x
+      (variance 1/2) and differentiates by the central difference (a box of
+      variance 1/3) along x, ``dy`` likewise; the magnitude weights them by
+      ``cos^2`` and ``sin^2``, giving ``1/2 - sin^2(2 phi) / 12`` along the
+      edge;
+    - the bilinear interpolation of the two side samples of the sub-pixel
+      step (at the pixel centre plus or minus the normal): weights of
+      variance ``f (1 - f)`` per axis for the fractional offsets ``f = cos,
+      sin``, ``sin^2 cos (1 - cos) + cos^2 sin (1 - sin)`` along the edge.
+      Only the side samples see it; the parabola's vertex moves by
+      ``1 / (2 s_n^2 (exp(1 / (2 s_n^2)) - 1))`` of their shift for a
+      Gaussian profile of variance ``s_n^2`` across the edge (``blur_var``
+      plus the Sobel pair's ``1/3 + sin^2(2 phi) / 12``).
+    """
+    sin2phi_sq = (2 * sin * cos) ** 2
+    sobel_t = 0.5 - sin2phi_sq / 12
+    s_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12
+    bilinear_t = sin * sin * cos * (1 - cos) + cos * cos * sin * (1 - sin)
+    return blur_var + sobel_t + bilinear_t / (2 * s_n * np.expm1(0.5 / s_n))
 
 
 def _segments(flat: np.ndarray, bounds: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
