@@ -16,15 +16,21 @@ pairs were seen), and each hypothesis is verified by back-projection:
    of the usable model conics, in [0, 1], for the best homography; below
    ``min_score`` (``projective_min_score`` when a rigid stage follows) the
    hypothesis is dropped here, before any pose is solved;
-2. rigidly, for metric models: with calibration, the pose solver's
-   candidates (:func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`,
-   the near-best ones refined) give the homographies ``K [s r1, s r2, t]``,
+2. rigidly, for metric models: with calibration, a hypothesis none of
+   whose best pair's homographies is near a rigid view under ``K``
+   (:func:`.rigid.best_non_rigidity` above ``max_non_rigidity``) is
+   dropped without a pose; otherwise the pose candidates (the pair's own
+   homographies made rigid and refined, :func:`.rigid.fast_pair_poses`,
+   or when that leaves more than ``fast_pose_accept_px`` the full solver
+   :func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`)
+   give the homographies ``K [s r1, s r2, t]``,
    scored the same way; the best is the pose, those scoring within
    ``alternative_margin`` of it the ``pose_alternatives``; a hypothesis
    whose best pose leaves more back-projection residual than
    ``max_pose_residual_px`` is not a rigid view of the model and is
    dropped (concentric clutter rings of nearly the model's radius ratio
-   pass the projective checks).  Without
+   pass the projective checks), as is one whose poses all lie outside
+   the working range ``range_m``.  Without
    calibration, the same is done at the focal length that makes the
    hypothesis most rigid (:mod:`.focal`), and no pose is reported.  The
    rigid score replaces the projective one; below ``min_score`` the
