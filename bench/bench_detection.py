@@ -8,7 +8,8 @@ Targets (not tests), see the task notes in the report:
   shape error (RMS distance from the true ellipse to the fitted conic, px).
 - ``--scenes``: rendered 640x480 label scenes with clutter, blur and noise
   (sigma = 2 grey levels): recall of ellipses with semi-minor axis >= 8 px
-  at slant <= 70 deg, precision, median centre error.
+  at slant <= 70 deg, precision, median centre error, shape error, and
+  recall of all ellipses by semi-minor axis bins (1-1.5-2-3-5-8 px).
 - ``--speed``: median ms per frame of edges + curves + fits (+ pair
   invariants) on one core, ratio against a baseline measured in the same run
   (``cv2.Canny`` alone on the same frames), and OpenCV contrib's
@@ -109,6 +110,8 @@ def print_fit_table(table) -> None:
 
 SLANT_MAX_DEG = 70.0
 MIN_MINOR_PX = 8.0
+#: Bins of the true semi-minor axis (px at 640x480; scaled with ``min_minor_px``) for the recall by size.
+MINOR_BINS_PX = np.array([1.0, 1.5, 2.0, 3.0, 5.0, 8.0, np.inf])
 
 
 def render_scenes(n_frames: int, seed: int = 11, scale: int = 1):
@@ -167,12 +170,20 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: flo
     on_card = correct = off_card = 0
     centre_err: list[float] = []
     shape_err: list[float] = []
+    bin_targets = [0] * (len(MINOR_BINS_PX) - 1)
+    bin_hits = [0] * (len(MINOR_BINS_PX) - 1)
     for frame, found in zip(frames, found_per_frame):
         for card in frame.truth.cards:
             for ct in card.conics:
-                if ct.ellipse is None or not ct.exact or ct.ellipse.b < min_minor_px:
+                if ct.ellipse is None or not ct.exact:
                     continue
                 if card.pose.slant_deg > SLANT_MAX_DEG or ct.visible_fraction < 0.98:
+                    continue
+                k = int(np.searchsorted(MINOR_BINS_PX, ct.ellipse.b * MINOR_BINS_PX[-2] / min_minor_px, "right")) - 1
+                if 0 <= k < len(bin_targets):
+                    bin_targets[k] += 1
+                    bin_hits[k] += any(_matches(ct.ellipse, e) for e in found)
+                if ct.ellipse.b < min_minor_px:
                     continue
                 targets += 1
                 best = [e for e in found if _matches(ct.ellipse, e)]
@@ -198,6 +209,8 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: flo
         "centre_p90": float(np.percentile(centre_err, 90)) if centre_err else math.nan,
         "shape_median": float(np.median(shape_err)) if shape_err else math.nan,
         "shape_p90": float(np.percentile(shape_err, 90)) if shape_err else math.nan,
+        "bins": [(lo * min_minor_px / MINOR_BINS_PX[-2], hi * min_minor_px / MINOR_BINS_PX[-2], t, h)
+                 for lo, hi, t, h in zip(MINOR_BINS_PX[:-1], MINOR_BINS_PX[1:], bin_targets, bin_hits)],
     }
 
 
@@ -208,6 +221,8 @@ def _print_score(name: str, s: dict[str, float]) -> None:
     print(f"  {name}: centre error median {s['centre_median']:.3f} px (target <= 0.2), "
           f"90th percentile {s['centre_p90']:.3f} px; shape error (RMS distance of the true ellipse "
           f"from the detected one) median {s['shape_median']:.4f} px, 90th percentile {s['shape_p90']:.4f} px")
+    cells = [f"[{lo:g}, {hi:g}) {h}/{t}" + (f" {100 * h / t:.0f} %" if t else "") for lo, hi, t, h in s["bins"]]
+    print(f"  {name}: recall by true semi-minor axis b (px; all sizes, same slant/visibility): " + ", ".join(cells))
 
 
 def _shape_error(found: Ellipse, truth: Ellipse) -> float:
