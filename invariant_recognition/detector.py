@@ -341,8 +341,33 @@ def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, 
     g = np.hypot(fx, fy)
     g = np.where(g > 0, g, np.inf)
     kappa = (fy * fy * 2 * a - 2 * fx * fy * 2 * b + fx * fx * 2 * c) / g**3
-    shift = np.clip(_tangential_variance(np.abs(fx / g), np.abs(fy / g), blur_var) * kappa / 2, -0.5, 0.5)
+    cos, sin = np.abs(fx / g), np.abs(fy / g)
+    shift = np.clip(_tangential_variance(cos, sin, blur_var) * kappa / 2, -0.5, 0.5)
+    # Across a thin ellipse the opposite edge is near: the width along the normal is
+    # the other root of F(p + t n) = 0, t = 2 |grad F| / (n^T grad^2 F n) (grad^2 F = 2 Q).
+    curv_n = 2 * (a * fx * fx + 2 * b * fx * fy + c * fy * fy) / (g * g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half_width = np.where(curv_n > 0, g / curv_n, np.inf)
+    shift = shift - _band_repulsion(half_width, blur_var + 1.0 / 3.0 + (2 * sin * cos) ** 2 / 12)
     return pts + (shift / g)[:, None] * np.column_stack([fx, fy])
+
+
+def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int = 6) -> np.ndarray:
+    """Outward shift (px) of the gradient maximum of each edge of a band ``2 half_width`` px wide.
+
+    Smoothing a band between two opposite step edges at ``+-h`` with a
+    Gaussian of variance ``var_n`` (across the edges) gives the gradient
+    magnitude ``G(y - h) - G(y + h)``, whose maximum lies at ``y = h +
+    delta`` with ``delta = (2 h + delta) exp(-2 h (h + delta) / var_n)``
+    (solved by fixed-point iteration from 0): the two edges push each other
+    apart.  Negligible (< 0.01 px) where ``h > 1.9 sqrt(var_n)``; capped at
+    0.5 px (where the two maxima merge the model fails).
+    """
+    h = np.minimum(half_width, 1e6)
+    delta = np.zeros_like(h)
+    for _ in range(iterations):
+        delta = np.minimum((2 * h + delta) * np.exp(-2 * h * (h + delta) / var_n), 0.5)
+    return delta
 
 
 def _tangential_variance(cos: np.ndarray, sin: np.ndarray, blur_var: float) -> np.ndarray:

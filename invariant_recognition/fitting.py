@@ -123,15 +123,25 @@ class FitParams:
     the smallest to the second smallest generalised eigenvalue of the
     scatter matrix for an exact conic (dimensionless, in [0, 1]).
     ``min_minor_axis``: an ellipse with a smaller semi-minor axis (px) is not
-    an exact conic (the outline of a thick straight stroke fits a
-    needle-thin ellipse closely).
+    an exact conic.  ``thin_minor_axis``: an ellipse with a smaller
+    semi-minor axis (px) is exact only when its points go round it: they
+    reach both ends of the major axis to at least ``thin_end_reach`` of the
+    semi-major axis, and they fall in at least ``thin_sectors`` of the twelve
+    30-degree sectors of the ellipse's parametric angle.  The outline of a
+    thick straight stroke, or two parallel edges, fits a needle-thin ellipse
+    closely, but only near its minor vertices (on the bench scenes'
+    clutter: 268 such needles in 60 frames, 20 reaching 0.8 of both ends;
+    every true ellipse with b < 3 px reached 0.84 and 10 sectors).
     """
 
     method: str = "hyper"
     ellipse_fallback: bool = True
     exact_rms: float = 0.35
     max_eigen_ratio: float = 0.05
-    min_minor_axis: float = 3.0
+    min_minor_axis: float = 1.5
+    thin_minor_axis: float = 3.0
+    thin_end_reach: float = 0.8
+    thin_sectors: int = 9
 
     def __post_init__(self) -> None:
         if self.method not in _BATCH_METHODS:
@@ -140,6 +150,14 @@ class FitParams:
             raise InputError(f"exact_rms must be a positive number of px, got {self.exact_rms}")
         if not (0 < self.max_eigen_ratio <= 1):
             raise InputError(f"max_eigen_ratio must be in (0, 1], got {self.max_eigen_ratio}")
+        if not (0 <= self.min_minor_axis <= self.thin_minor_axis < math.inf):
+            raise InputError(
+                f"need 0 <= min_minor_axis <= thin_minor_axis (px), got {self.min_minor_axis}, {self.thin_minor_axis}"
+            )
+        if not (0 <= self.thin_end_reach <= 1):
+            raise InputError(f"thin_end_reach must be in [0, 1], got {self.thin_end_reach}")
+        if not (0 <= self.thin_sectors <= _SECTORS):
+            raise InputError(f"thin_sectors must be in [0, {_SECTORS}], got {self.thin_sectors}")
 
 
 @dataclass(frozen=True)
@@ -151,6 +169,8 @@ class ConicFit:
     residual, px.  ``support``: number of points fitted.  ``eigen_ratio``:
     see :func:`scatter_eigen_ratio`.  ``covariance``: (6, 6) covariance of
     ``conic_to_coefficients(matrix)`` (None when not asked for).
+    ``end_reach``, ``sectors``: how far the points go round a thin ellipse
+    (see :class:`ConicFits`; NaN and -1 when not measured).
     """
 
     matrix: np.ndarray
@@ -159,6 +179,8 @@ class ConicFit:
     support: int
     eigen_ratio: float
     covariance: np.ndarray | None
+    end_reach: float = math.nan
+    sectors: int = -1
 
     @property
     def is_ellipse(self) -> bool:
@@ -177,6 +199,12 @@ class ConicFits:
     ``eigen_ratio`` 1.  ``rms`` is NaN where a screened fit (``screen`` of
     :func:`fit_conics`) skipped it.  ``moments``: the sets'
     :class:`SetMoments`, for later fits or covariances of the same sets.
+    ``end_reach`` (k,): for an ellipse thinner than the fit's
+    ``FitParams.thin_minor_axis``, the smaller of the points' two extents
+    along the major axis from the centre, in units of the semi-major axis;
+    ``sectors`` (k,): the number of the twelve 30-degree sectors of the
+    ellipse's parametric angle holding points.  NaN and -1 elsewhere (not
+    thin, not an ellipse, or skipped by screening); None: not measured.
     """
 
     matrices: np.ndarray
@@ -186,6 +214,8 @@ class ConicFits:
     eigen_ratio: np.ndarray
     covariance: np.ndarray | None
     moments: SetMoments | None = None
+    end_reach: np.ndarray | None = None
+    sectors: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.rms)
@@ -198,6 +228,8 @@ class ConicFits:
             support=int(self.support[i]),
             eigen_ratio=float(self.eigen_ratio[i]),
             covariance=None if self.covariance is None else self.covariance[i],
+            end_reach=math.nan if self.end_reach is None else float(self.end_reach[i]),
+            sectors=-1 if self.sectors is None else int(self.sectors[i]),
         )
 
     @property
@@ -212,6 +244,8 @@ class ConicFits:
             self.matrices[w], self.methods[w], self.rms[w], self.support[w], self.eigen_ratio[w],
             None if self.covariance is None else self.covariance[w],
             None if self.moments is None else self.moments.take(w),
+            None if self.end_reach is None else self.end_reach[w],
+            None if self.sectors is None else self.sectors[w],
         )
 
     @cached_property
@@ -225,7 +259,11 @@ class ConicFits:
         minor = self.minor_axes
         good = (self.rms <= params.exact_rms) & (self.eigen_ratio <= params.max_eigen_ratio)
         # An exact hyperbola or parabola (only without ellipse_fallback) has no minor axis.
-        return good & (np.isnan(minor) | (minor >= params.min_minor_axis))
+        good &= np.isnan(minor) | (minor >= params.min_minor_axis)
+        if self.end_reach is None or self.sectors is None:
+            return good & ~(minor < params.thin_minor_axis)
+        goes_round = (self.end_reach >= params.thin_end_reach) & (self.sectors >= params.thin_sectors)
+        return good & (goes_round | ~(minor < params.thin_minor_axis))
 
 
 def fit_matrix(points: np.ndarray, method: str = "hyper") -> np.ndarray:
@@ -283,7 +321,7 @@ def fit_conics(
             mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
             methods[redo] = "direct"
             minor[redo] = _minor_axes(mats[redo])
-    return _finish(pts, batch, mats, methods, covariance, params if screen else None, minor)
+    return _finish(pts, batch, mats, methods, covariance, params if screen else None, minor, params.thin_minor_axis)
 
 
 def fit_invariant(points: np.ndarray, covariance: bool = True) -> ConicFit:
@@ -325,13 +363,20 @@ def is_exact(fit: ConicFit, params: FitParams | None = None) -> bool:
     """The paper's exactness test: small residual and a clear eigenvalue gap.
 
     Also requires a semi-minor axis of at least ``params.min_minor_axis``
-    px when the conic is an ellipse.
+    px when the conic is an ellipse, and points going round it when it is
+    thinner than ``params.thin_minor_axis`` (see :class:`FitParams`).
     """
     params = FitParams() if params is None else params
     if not (fit.rms <= params.exact_rms and fit.eigen_ratio <= params.max_eigen_ratio):
         return False
     minor = _minor_axes(np.asarray(fit.matrix, dtype=float)[None])[0]
-    return bool(np.isnan(minor) or minor >= params.min_minor_axis)
+    if np.isnan(minor):
+        return True
+    if minor < params.thin_minor_axis and not (
+        fit.end_reach >= params.thin_end_reach and fit.sectors >= params.thin_sectors
+    ):
+        return False
+    return bool(minor >= params.min_minor_axis)
 
 
 def geometric_distances(conic: np.ndarray, points: np.ndarray, iterations: int = 4) -> np.ndarray:
@@ -906,13 +951,16 @@ def _set_points(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 def _finish(
     pts: np.ndarray, batch: SetMoments, mats: np.ndarray, methods: np.ndarray, covariance: bool,
-    screen: FitParams | None = None, minor: np.ndarray | None = None,
+    screen: FitParams | None = None, minor: np.ndarray | None = None, thin: float | None = None,
 ) -> ConicFits:
     """Residuals, eigenvalue ratios and (optionally) covariances of fitted conics.
 
     With ``screen``, residuals are computed only for the sets that pass the
     eigenvalue-ratio and minor-axis parts of its exactness test (NaN rms
     for the others).  ``minor``: the matrices' minor axes, if known.
+    ``thin``: measure how far the points go round the ellipses with a
+    semi-minor axis below this (px; see :class:`ConicFits`), of the sets
+    whose residuals are computed.
     """
     ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
     mats = np.where(ok[:, None, None], mats, np.nan)
@@ -932,9 +980,50 @@ def _finish(
         d = _distances(mats[sel], pts[_set_points(starts[sel], counts)], counts)
         rms[sel] = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
     cov = moment_covariances(mats, batch, rms) if covariance else None
-    fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch)
+    reach = sectors = None
+    if thin is not None:
+        reach, sectors = _thin_coverage(mats, pts, batch.counts, np.nonzero(todo & (minor < thin))[0])
+    fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch, reach, sectors)
     fits.__dict__["minor_axes"] = minor  # the cached property, already known
     return fits
+
+
+_SECTORS = 12  # parametric-angle sectors of a thin ellipse (30 degrees each)
+
+
+def _thin_coverage(
+    mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, sel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``end_reach`` and ``sectors`` (see :class:`ConicFits`) of the ellipse sets ``sel``; NaN, -1 elsewhere."""
+    reach = np.full(len(mats), np.nan)
+    sectors = np.full(len(mats), -1, dtype=np.int64)
+    if len(sel) == 0:
+        return reach, sectors
+    m = mats[sel]
+    a, b, c = m[:, 0, 0], m[:, 0, 1], m[:, 1, 1]
+    d, e, f = m[:, 0, 2], m[:, 1, 2], m[:, 2, 2]
+    det = a * c - b * b
+    cx, cy = (b * e - c * d) / det, (b * d - a * e) / det
+    k = f + d * cx + e * cy
+    root = np.sqrt(((a - c) / 2) ** 2 + b * b)
+    major = np.sqrt(-k / ((a + c) / 2 - root))
+    minor = np.sqrt(-k / ((a + c) / 2 + root))
+    theta = 0.5 * np.arctan2(2 * b, a - c) + np.pi / 2  # major axis: the smaller eigenvalue's direction
+    sub = np.asarray(counts)[sel]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[sel]
+    p = pts[_set_points(starts, sub)]
+    rep_ = np.repeat(np.arange(len(sel)), sub)
+    dx, dy = p[:, 0] - cx[rep_], p[:, 1] - cy[rep_]
+    ct, st = np.cos(theta)[rep_], np.sin(theta)[rep_]
+    u = (dx * ct + dy * st) / major[rep_]
+    v = (dy * ct - dx * st) / minor[rep_]
+    first = np.concatenate([[0], np.cumsum(sub)[:-1]])
+    reach[sel] = np.minimum(np.maximum.reduceat(u, first), -np.minimum.reduceat(u, first))
+    sector = np.clip(((np.arctan2(v, u) + np.pi) * (_SECTORS / (2 * np.pi))).astype(np.intp), 0, _SECTORS - 1)
+    hit = np.zeros((len(sel), _SECTORS), dtype=bool)
+    hit[rep_, sector] = True
+    sectors[sel] = hit.sum(axis=1)
+    return reach, sectors
 
 
 def _single(fits: ConicFits, pts: np.ndarray) -> ConicFit:
