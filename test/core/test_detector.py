@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -90,6 +91,73 @@ def test_curvature_correction_removes_the_blur_bias() -> None:
         assert err[0] > 0.08  # uncorrected: the major axis is short by 0.17-0.24 px
         assert err[1] < 0.6 * err[0]
         assert err[2] < 0.035
+
+
+def _blurred(img: np.ndarray, sigma: float = 0.7, noise: float = 2.0, seed: int = 1) -> np.ndarray:
+    """``img`` blurred by a Gaussian of ``sigma`` px (the optics) with noise of ``noise`` grey levels."""
+    out = cv2.GaussianBlur(img.astype(np.float64), (0, 0), sigma) if sigma > 0 else img.astype(np.float64)
+    out = out + np.random.default_rng(seed).normal(0.0, noise, img.shape)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def test_own_smoothing_correction_leaves_no_curvature_bias_on_sharp_discs() -> None:
+    # Sharp (area-sampled) discs: all the blur is the detector's own, so its
+    # correction should leave no bias.  Measured mean radius error x r: -0.84
+    # px^2 uncorrected, -0.45 with the Gaussian's and pixel's variance only,
+    # +0.04 with the Sobel pair's and the sub-pixel step's too.
+    rng = np.random.default_rng(5)
+    for r in (5.0, 8.0, 12.0, 20.0):
+        errors = {False: [], True: []}
+        for _ in range(4):
+            truth = Ellipse(60 + rng.uniform(-1, 1), 60 + rng.uniform(-1, 1), r, r, 0.0)
+            img = draw_filled_ellipses((120, 120), [truth])
+            for corrected in (False, True):
+                det = detect_conics(img, params=DetectorParams(curvature_correction=corrected))
+                (found,) = [c.ellipse for c in det.exact]
+                errors[corrected].append((found.a + found.b) / 2 - r)
+        assert np.mean(errors[False]) * r < -0.6
+        assert abs(np.mean(errors[True])) * r <= 0.12
+
+
+@pytest.mark.parametrize("minor", [2.0, 2.5])
+@pytest.mark.parametrize("theta", [0.3, 1.1])
+def test_thin_ellipse_is_an_exact_conic_with_its_axes(minor: float, theta: float) -> None:
+    # b = 2 px, a = 15 px under 0.7 px optics blur (not told to the detector):
+    # measured a +0.15..+0.82 px (the optics' pull at the 0.27 px tips is
+    # uncorrected), b +0.02..+0.16 px, centre <= 0.08 px.
+    truth = Ellipse(80.3, 60.6, 15.0, minor, theta)
+    det = detect_conics(_blurred(draw_filled_ellipses((120, 160), [truth])))
+    (found,) = [c.ellipse for c in det.exact]
+    assert math.hypot(found.cx - truth.cx, found.cy - truth.cy) <= 0.15
+    assert abs(found.a - truth.a) <= 0.07 * truth.a
+    assert abs(found.b - truth.b) <= 0.25
+    assert abs(math.remainder(found.theta - truth.theta, math.pi)) <= math.radians(2.0)
+
+
+def _stroke(width: float, length: float, theta: float, round_caps: bool, samples: int = 8) -> np.ndarray:
+    """160x120 image of a straight stroke (light on dark) ``width`` px wide, ``length`` px between its cap centres."""
+    h, w = 120, 160
+    ys, xs = np.mgrid[0 : h * samples, 0 : w * samples]
+    x = (xs + 0.5) / samples - 0.5 - 80.3
+    y = (ys + 0.5) / samples - 0.5 - 60.6
+    u = x * math.cos(theta) + y * math.sin(theta)
+    v = -x * math.sin(theta) + y * math.cos(theta)
+    if round_caps:
+        inside = np.clip(np.abs(u) - length / 2, 0, None) ** 2 + v**2 < (width / 2) ** 2
+    else:
+        inside = (np.abs(u) < (length + width) / 2) & (np.abs(v) < width / 2)
+    return _blurred(np.where(inside, 200.0, 50.0).reshape(h, samples, w, samples).mean(axis=(1, 3)), seed=2)
+
+
+@pytest.mark.parametrize("width", [3.0, 4.0, 5.0, 6.0, 8.0])
+@pytest.mark.parametrize("round_caps", [True, False])
+def test_thick_straight_stroke_is_not_an_exact_conic(width: float, round_caps: bool) -> None:
+    # Its two long edges fit a needle ellipse closely near the minor vertices
+    # only.  (A short round-capped stroke is nearly an ellipse: 5 x 30 px
+    # passes as one of b = 2.7 px, rms 0.33 px.)
+    for length in (40.0, 80.0):
+        det = detect_conics(_stroke(width, length, 0.4, round_caps))
+        assert det.exact == [], [(c.ellipse, c.rms) for c in det.exact]
 
 
 def test_thick_ring_gives_two_separate_exact_conics() -> None:

@@ -222,6 +222,51 @@ def test_outline_of_a_thick_line_is_not_an_exact_conic() -> None:
     assert not is_exact(fit)
 
 
+THIN = Ellipse(100.3, 80.7, 20.0, 2.0, 0.3)
+
+
+def test_thin_ellipse_whose_points_go_round_it_is_exact() -> None:
+    pts = sample_ellipse(THIN, 120) + np.random.default_rng(3).normal(0.0, 0.05, (120, 2))
+    fit = fit_conic(pts)
+    assert fit.end_reach > 0.95 and fit.sectors == 12
+    assert is_exact(fit)
+    assert fit_conics(pts, np.array([0, len(pts)]), screen=True).exact()[0]
+
+
+def test_thin_ellipse_seen_near_its_minor_vertices_only_is_not_exact() -> None:
+    # The two long sides without the ends: what a stroke's parallel edges look like.
+    pts = np.concatenate([sample_ellipse(THIN, 60, math.pi / 2 - 1.0, math.pi / 2 + 1.0),
+                          sample_ellipse(THIN, 60, -math.pi / 2 - 1.0, -math.pi / 2 + 1.0)])
+    fit = fit_conic(pts + np.random.default_rng(4).normal(0.0, 0.02, pts.shape))
+    assert fit.rms < 0.05 and fit.end_reach < 0.85
+    assert not is_exact(fit)
+    assert is_exact(fit, FitParams(thin_minor_axis=1.5))  # only the thinness rule rejects it
+
+
+def test_thin_ellipse_rule_applies_only_below_thin_minor_axis() -> None:
+    wide = Ellipse(100.3, 80.7, 20.0, 3.5, 0.3)
+    pts = np.concatenate([sample_ellipse(wide, 60, math.pi / 2 - 1.0, math.pi / 2 + 1.0),
+                          sample_ellipse(wide, 60, -math.pi / 2 - 1.0, -math.pi / 2 + 1.0)])
+    fit = fit_conic(pts)
+    assert math.isnan(fit.end_reach) and fit.sectors == -1
+    assert is_exact(fit)
+
+
+def test_minor_axis_above_thin_minor_axis_is_rejected() -> None:
+    with pytest.raises(InputError, match="min_minor_axis <= thin_minor_axis"):
+        FitParams(min_minor_axis=4.0, thin_minor_axis=3.0)
+
+
+def test_thin_end_reach_out_of_range_is_rejected() -> None:
+    with pytest.raises(InputError, match="thin_end_reach"):
+        FitParams(thin_end_reach=1.2)
+
+
+def test_thin_sectors_out_of_range_is_rejected() -> None:
+    with pytest.raises(InputError, match="thin_sectors"):
+        FitParams(thin_sectors=13)
+
+
 def _random_affine(rng: np.random.Generator) -> np.ndarray:
     def rot(a: float) -> np.ndarray:
         return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
