@@ -144,7 +144,12 @@ class RecognitionParams:
     eigenvalue are exempt).  ``fast_pose_accept_px``: with ``refine_pose``,
     the pose comes from the pair's own homographies refined
     (:func:`.rigid.fast_pair_poses`) when that leaves at most this
-    back-projection RMS (px); otherwise from the full solver.
+    back-projection RMS (px); otherwise from the full solver, except that
+    with calibration a fast pose leaving more than ``fast_pose_give_up_px``
+    (and than ``max_pose_residual_px``) is final, and then rejected: over 450
+    benchmark frames (seeds 11 and 23) the full solver brought calibrated
+    hypotheses back under the residual limit only from fast residuals of
+    0.84 px or less, and 70 % of its calls were above 1.5 px.
     ``range_m``: with calibration, the working range ``(nearest,
     farthest)`` in metres of the plane origin from the camera
     (``origin_distance``); pose candidates outside it are not plausible
@@ -168,6 +173,7 @@ class RecognitionParams:
     max_pose_residual_px: float = 0.25
     max_non_rigidity: float = 0.3
     fast_pose_accept_px: float = 0.1
+    fast_pose_give_up_px: float = 1.5
     range_m: tuple[float, float] = (0.0, math.inf)
     verification: VerificationParams = field(default_factory=VerificationParams)
 
@@ -177,6 +183,11 @@ class RecognitionParams:
         for name in ("max_pose_residual_px", "fast_pose_accept_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
+        if not self.fast_pose_give_up_px >= self.fast_pose_accept_px:
+            raise InputError(
+                f"fast_pose_give_up_px must be at least fast_pose_accept_px ({self.fast_pose_accept_px!r} px), "
+                f"got {self.fast_pose_give_up_px!r}"
+            )
         near, far = self.range_m
         if not (0 <= near < far):
             raise InputError(f"range_m must be (nearest, farthest) metres with 0 <= nearest < farthest, got {self.range_m!r}")
@@ -372,7 +383,7 @@ def _verify(
         if intrinsics is not None:
             if not _may_be_rigid(solutions, intrinsics, params):
                 return None
-            rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params), model, conics,
+            rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params, True), model, conics,
                                intrinsics, edgels, params)
             if rigid:
                 if min(c.pose.residual for _, _, c, _ in rigid) > params.max_pose_residual_px:
@@ -430,7 +441,8 @@ def _self_calibrated(
     focal, _, _ = rigid_focal(homographies, (width, height), (lo * width, hi * width))
     guess = Intrinsics(width, height, np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2],
                                                 [0.0, 0.0, 1.0]]))
-    rigid = _score_all(_rigid_candidates(hyp, model, conics, guess, params), model, conics, None, edgels, params)
+    rigid = _score_all(_rigid_candidates(hyp, model, conics, guess, params, False), model, conics, None, edgels,
+                       params)
     return [(score, found, _Candidate(cand.H, None), supports) for score, found, cand, supports in rigid]
 
 
@@ -499,14 +511,24 @@ def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, param
 
 
 def _rigid_candidates(
-    hyp: Hypothesis, model: Model, conics: list[np.ndarray], intrinsics: Intrinsics, params: RecognitionParams
+    hyp: Hypothesis,
+    model: Model,
+    conics: list[np.ndarray],
+    intrinsics: Intrinsics,
+    params: RecognitionParams,
+    calibrated: bool,
 ) -> list[_Candidate]:
-    """Homographies ``K [s r1, s r2, t]`` of the pose solver's candidates for the best pair."""
+    """Homographies ``K [s r1, s r2, t]`` of the pose candidates for the best pair.
+
+    ``calibrated``: ``intrinsics`` is the real camera, not a self-calibrated
+    guess (``fast_pose_give_up_px`` applies).
+    """
     out: list[_Candidate] = []
     scale = UNIT_IN_METRES[model.units]
     for model_pair, image_pair in _pairs_of(hyp, model, conics, 1):
         try:
-            poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params)
+            give_up = max(params.fast_pose_give_up_px, params.max_pose_residual_px) if calibrated else math.inf
+            poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params, give_up)
         except GeometryError:
             continue
         for pose in poses:
@@ -521,17 +543,19 @@ def _pose_candidates(
     image_pair: tuple[np.ndarray, np.ndarray],
     scale: float,
     params: RecognitionParams,
+    give_up_px: float,
 ) -> list[PlanePose]:
     """Pose candidates for one pair, best back-projection first.
 
-    With ``refine_pose`` the pair's own homographies, refined, when their
-    best leaves at most ``fast_pose_accept_px`` (:func:`.rigid.fast_pair_poses`);
-    otherwise the full solver, which polishes the candidates that score
-    near its best by least squares (needed with fitted, noisy conics).
+    With ``refine_pose`` the pair's own homographies, refined
+    (:func:`.rigid.fast_pair_poses`), when their best leaves at most
+    ``fast_pose_accept_px`` or more than ``give_up_px`` (RMS px); otherwise
+    the full solver, which polishes the candidates that score near its best
+    by least squares (needed with fitted, noisy conics).
     """
     if params.refine_pose:
-        fast = fast_pair_poses(K, model_pair, image_pair, scale, params.fast_pose_accept_px)
-        if fast is not None:
+        fast = fast_pair_poses(K, model_pair, image_pair, scale, math.inf)
+        if fast is not None and not (params.fast_pose_accept_px < fast[0].residual <= give_up_px):
             return fast
     solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose)
     return [solved.pose, *solved.alternatives]

@@ -254,3 +254,8 @@ def test_views_outside_the_working_range_are_dropped(frame, base, calibrated) ->
 def test_empty_working_range_is_rejected() -> None:
     with pytest.raises(InputError, match="range_m"):
         RecognitionParams(range_m=(0.8, 0.8))
+
+
+def test_give_up_limit_below_the_accept_limit_is_rejected() -> None:
+    with pytest.raises(InputError, match="fast_pose_give_up_px"):
+        RecognitionParams(fast_pose_give_up_px=0.05)
