@@ -13,8 +13,20 @@
    affine-invariant fit of §III-B (``kind="invariant_fit"``) when
    ``params.invariant_fits`` (a rectangle's outline breaks into four
    straight sides and gives nothing);
-5. exact conics that are the same curve seen in several chains (an ellipse
+5. exact conics are refitted to their edgels corrected for the smoothing's
+   bias (see ``DetectorParams.curvature_correction``): the pull toward the
+   centre of curvature, and on thin ellipses the push apart of the two
+   opposite edges (a band ``2h`` px wide blurred by variance ``s_n^2``
+   across it moves each edge out by ``delta = (2h + delta) exp(-2h(h +
+   delta) / s_n^2)``, tenths of a px at b = 2 px);
+6. exact conics that are the same curve seen in several chains (an ellipse
    cut by a crossing edge) are merged when their union is still exact.
+
+Measured (``bench/bench_detection.py --scenes --frames 200``, 640x480,
+optics blur 0.7 px not told to the detector): shape error median 0.021 px
+(0.040 px with the Gaussian-only correction); ellipses with a true
+semi-minor axis of 2-3 px found as exact 97 % (0 % with the old 3 px
+limit), 1.5-2 px 36 %.
 
 Cost (``bench/bench_detection.py --speed``): two fitting rounds per frame
 (chains and their corner pieces; refits after the curvature correction,

@@ -47,7 +47,12 @@ Exactness (§III-A): a curve is an exact conic when its RMS residual is at
 most ``FitParams.exact_rms`` px and the ratio of the two smallest
 eigenvalues of the (Taubin-normalised) scatter matrix is at most
 ``FitParams.max_eigen_ratio`` -- a clear gap between the best conic and the
-next-best one.
+next-best one.  Ellipses need a semi-minor axis of at least
+``FitParams.min_minor_axis`` (1.5 px); those thinner than
+``FitParams.thin_minor_axis`` (3 px) must also have points all round them
+(both ends of the major axis, most of the parametric angle): two parallel
+edges -- a thick straight stroke -- fit a needle ellipse closely near its
+minor vertices only.
 
 Invariant fitting (§III-B, Theorem 1): :func:`fit_invariant` minimises the
 algebraic distance ``sum Q(x_i)^2`` subject to ``|det Q_2| = 1`` where
