@@ -8,7 +8,7 @@ carries the same information as ``(S1, S2)``: the unordered roots of
 ``t^2 - S1 t + S2``), so a pair of image conics hashes to the same place
 whichever conic comes first.
 
-Cells.  Each entry is stored once, in the cell of its quantised
+Cells.  Each entry is stored once, in the cell ``(a, b)`` of its quantised
 ``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^(k / s)`` (``k`` an
 integer, ``s`` = :data:`_STEPS_PER_OCTAVE` = 0.5: powers of 4) is the
 smallest such size that covers the half-width ``w`` of its tolerance box at
@@ -20,14 +20,22 @@ most 3 x 3 cells), so every entry whose box contains the query is a
 candidate, and the cost depends on the number of levels and on how many
 entries really lie near the query, not on the size of the base.
 
-Candidates.  Each cell keeps its entries as Python tuples and, built on
-the first lookup after a change, as one float64 block of their
-``I1, I2, 1/sigma1, 1/sigma2`` and table slot (see :class:`_Cell`).  A
-lookup that reaches at least :data:`_VECTOR_MIN` entries computes the distances of all of them with a
-few numpy operations on the blocks and builds :class:`Hit` records only for
-the survivors; a lookup reaching fewer runs the same arithmetic in plain
-floats (cheaper below that size).  Both paths evaluate the same IEEE
-expressions in the same order, so their answers are identical.
+Layout.  Inserts and discards only record the entries; the first lookup
+after a change lays all of them out afresh (:class:`_Layout`, tens of ms at
+100 000 entries), sorted by ``(level, a, b)`` into one flat float64 block
+and, per level, a map from ``a`` to the sorted ``b`` of that row's cells and
+their start offsets (CSR).  The probed cells of one row are then one
+contiguous slice of the block, found by two bisections, so a lookup reaches
+at most three slices per level and touches few Python objects (at 100 000
+entries most of a sparse lookup's time is cache misses).
+
+Candidates.  A lookup that reaches at least :data:`_VECTOR_MIN` entries
+computes the distances of all of them with a few numpy operations on the
+slices and builds :class:`Hit` records only for the survivors (only for the
+nearest ``max_hits`` when that is given); one reaching fewer runs the same
+arithmetic in plain floats over the entries' values (cheaper below that
+size).  Both paths evaluate the same IEEE expressions in the same order, so
+their answers are identical.
 
 Distance.  A candidate is a hit when its distance, in units of its own
 tolerance,
@@ -37,14 +45,18 @@ tolerance,
 is at most ``max_distance`` (``<= reach``), taking the better of the two
 assignments of the query to the model's conics.  Queries are ``(I1, I2)``
 (ordered: the hit says whether the query's conics are the model's pair
-swapped) or ``(S1, S2)`` (order-free: ``swapped`` is None).
+swapped) or ``(S1, S2)`` (order-free: ``swapped`` is None).  Hits come
+nearest first; equal distances are ordered by model id, label, then pair.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import operator
+from array import array
+from bisect import bisect_left, bisect_right
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -67,18 +79,18 @@ QUERY_KINDS = ("I", "S")
 #: of more grids to probe.  With the candidates' distances computed by numpy
 #: a candidate costs little and a probed cell more.  Medians of single-row
 #: lookups at 100 000 bench_modelbase models, all queries / one-hit queries,
-#: measured in one process: steps 1: 68 / 23 us (1 % tolerance), 29 / 19 us
-#: (0.3 %); 0.5: 59 / 22, 30 / 19; 0.25: 57 / 24, 30 / 27.  0.5 (cell sizes
-#: 4^k) is the best of both.
+#: measured in one process (per-cell blocks, before the flat layout):
+#: steps 1: 68 / 23 us (1 % tolerance), 29 / 19 us (0.3 %); 0.5: 59 / 22,
+#: 30 / 19; 0.25: 57 / 24, 30 / 27.  0.5 (cell sizes 4^k) is the best of both.
 _STEPS_PER_OCTAVE = 0.5
 
 #: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
 _MIN_WIDTH = 2.0**-40
 
 #: Candidate count from which a lookup computes distances with numpy over
-#: the cells' blocks instead of a Python loop (measured on bench_modelbase:
-#: the loop costs ~0.25 us a candidate, the numpy pass ~12 us plus
-#: ~5 ns a candidate).
+#: the block instead of a Python loop (measured on bench_modelbase with the
+#: flat layout: the loop costs ~0.2 us a candidate, the numpy pass ~9 us
+#: plus ~5 ns a candidate).
 _VECTOR_MIN = 48
 
 
@@ -109,63 +121,54 @@ class IndexStats:
     max_cell: int
 
 
-class _Cell:
-    """The entries of one grid cell.
+class _Level(NamedTuple):
+    """One grid of a layout: cells of size ``h = 2^(k / _STEPS_PER_OCTAVE)`` in ``u``.
 
-    ``entries``: tuples ``(I1, I2, 1/sigma1, 1/sigma2, slot)``, ``slot`` the
-    entry's row in the index's table of ``(model_id, label, (i, j))``.
-    :meth:`block` is the same as a C-contiguous ``(9, n)`` float64 array with
-    rows ``I1, I2, I1, I2, 1/sigma1, 1/sigma2, 1/sigma1, 1/sigma2, slot``
-    (each value twice so both assignments of a query take one operation;
-    slots are exact in float64), rebuilt lazily after a change.
+    ``inv_size = 1 / h``.  ``width``: the widest tolerance box half-width
+    (in ``u``, ``<= h``) of its entries, which bounds how far from a query a
+    matching entry can lie.  ``rows``: ``a -> array('q')`` holding the
+    row's ``m`` cell numbers ``b`` (ascending) then the ``m + 1`` offsets
+    into the layout at which those cells start (the last one: where the
+    row's last cell ends).
     """
 
-    __slots__ = ("entries", "_block")
-
-    def __init__(self) -> None:
-        self.entries: list[tuple] = []
-        self._block: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.entries)
-
-    def add(self, entry: tuple) -> None:
-        self.entries.append(entry)
-        self._block = None
-
-    def remove(self, entry: tuple) -> None:
-        self.entries.remove(entry)
-        self._block = None
-
-    def block(self) -> np.ndarray:
-        block = self._block
-        if block is None:
-            rows = np.array(self.entries, dtype=np.float64).T
-            block = self._block = np.ascontiguousarray(rows[(0, 1, 0, 1, 2, 3, 2, 3, 4), :])
-        return block
+    inv_size: float
+    width: float
+    rows: dict[int, array]
 
 
-class _Level:
-    """One grid of the index: cells of size ``h = 2^(k / _STEPS_PER_OCTAVE)`` in ``u``.
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """Every entry of an index, sorted by ``(level, a, b)``; position = rank in that order.
 
-    ``width``: the widest tolerance box half-width (in ``u``) of any entry
-    ever placed here (``<= h``), which bounds how far from a query a
-    matching entry can lie.  ``cells``: ``(cell_hi, cell_lo) -> _Cell``.
+    ``block``: C-contiguous ``(9, n)`` float64 with rows ``I1, I1, I2, I2,
+    1/sigma1, 1/sigma1, 1/sigma2, 1/sigma2, position`` (each value twice
+    so both assignments of a query take one operation; positions are exact
+    in float64).  ``values``: ``I1, I2, 1/sigma1, 1/sigma2`` of position
+    ``p`` at ``[4p, 4p + 4)``, the same numbers for the plain-float path.
+    ``ids``, ``labels``, ``pairs``: ``model_id``, label and ``(i, j)`` per
+    position.  ``levels``: by ascending ``k``.  Columns and flat arrays
+    rather than a tuple per entry: laying out 100 000 entries makes few
+    Python objects.
     """
 
-    __slots__ = ("inv_size", "width", "cells")
-
-    def __init__(self, k: int) -> None:
-        self.inv_size = 1.0 / 2.0 ** (k / _STEPS_PER_OCTAVE)
-        self.width = 0.0
-        self.cells: dict[tuple[int, int], _Cell] = {}
+    block: np.ndarray
+    values: array
+    ids: list[int]
+    labels: list[str]
+    pairs: list[tuple[int, int]]
+    levels: tuple[_Level, ...]
+    cells: int
+    max_cell: int
 
 
 class InvariantIndex:
     """Hash of model pair invariants with neighbour-cell probing.
 
     ``reach``: the largest ``max_distance`` a lookup may ask for, in
-    standard deviations; it sets the cell sizes.
+    standard deviations; it sets the cell sizes.  Lookups after a change
+    first rebuild the layout (see the module docstring); lookups do not
+    change the index otherwise.
     """
 
     def __init__(self, reach: float = DEFAULT_REACH) -> None:
@@ -176,15 +179,19 @@ class InvariantIndex:
 
     def clear(self) -> None:
         """Drop every entry."""
-        # A cell entry is (I1, I2, 1/sigma1, 1/sigma2, slot); _named[slot]
-        # is (model_id, label, (i, j)) (None for a free slot).
-        self._levels: dict[int, _Level] = {}
-        self._named: list[tuple | None] = []
+        # Per slot: _ids, _names, _pairs[slot] = model_id, label, (i, j);
+        # _records[8 slot: 8 slot + 8] = I1, I2, 1/sigma1, 1/sigma2, k, a,
+        # b, width (see _lay_out); _live[slot] = 1 (0 for a free slot).
+        self._ids: list[int | None] = []
+        self._names: list[str | None] = []
+        self._pairs: list[tuple[int, int] | None] = []
+        self._records = array("d")
+        self._live = bytearray()
         self._free: list[int] = []
-        self._order: list[_Level] = []
-        self._where: dict[int, list[tuple[int, tuple[int, int], tuple]]] = {}
+        self._where: dict[int, list[int]] = {}
         self._labels: dict[int, str] = {}
         self._entries = 0
+        self._layout: _Layout | None = None
 
     def __len__(self) -> int:
         """Number of indexed pairs."""
@@ -196,112 +203,136 @@ class InvariantIndex:
     def insert(self, model_id: int, label: str, pairs: Iterable[PairInvariants]) -> None:
         """Index every pair of model ``model_id`` (replacing what it had)."""
         self.discard(model_id)
-        placed = []
+        slots = []
         for p in pairs:
-            slot = self._free.pop() if self._free else len(self._named)
-            if slot == len(self._named):
-                self._named.append(None)
-            self._named[slot] = (model_id, label, _PAIRS.setdefault((p.i, p.j), (p.i, p.j)))
-            entry = (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, slot)
             k, width = self._level_of(p)
-            level = self._levels.get(k)
-            if level is None:
-                level = self._levels[k] = _Level(k)
-                self._order = [self._levels[key] for key in sorted(self._levels)]
-            level.width = max(level.width, width)
-            inv = level.inv_size
-            key = (math.floor(math.asinh(max(p.i1, p.i2)) * inv), math.floor(math.asinh(min(p.i1, p.i2)) * inv))
-            cell = level.cells.get(key)
-            if cell is None:
-                cell = level.cells[key] = _Cell()
-            cell.add(entry)
-            placed.append((k, key, entry))
-        self._where[model_id] = placed
+            inv = _inv_size(k)
+            # k, a, b are integers below 2^53 (|a|, |b| <= asinh(max float)
+            # * 2^40), exact as float64.
+            record = array("d", (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, k,
+                                 math.floor(math.asinh(max(p.i1, p.i2)) * inv),
+                                 math.floor(math.asinh(min(p.i1, p.i2)) * inv), width))
+            pair = _PAIRS.setdefault((p.i, p.j), (p.i, p.j))
+            if self._free:
+                slot = self._free.pop()
+                self._ids[slot], self._names[slot], self._pairs[slot] = model_id, label, pair
+                self._records[8 * slot: 8 * slot + 8] = record
+                self._live[slot] = 1
+            else:
+                slot = len(self._ids)
+                self._ids.append(model_id)
+                self._names.append(label)
+                self._pairs.append(pair)
+                self._records.extend(record)
+                self._live.append(1)
+            slots.append(slot)
+        self._where[model_id] = slots
         self._labels[model_id] = label
-        self._entries += len(placed)
+        self._entries += len(slots)
+        self._layout = None
 
     def discard(self, model_id: int) -> bool:
         """Drop model ``model_id`` from the index; False when it was not there."""
-        placed = self._where.pop(model_id, None)
-        if placed is None:
+        slots = self._where.pop(model_id, None)
+        if slots is None:
             return False
         del self._labels[model_id]
-        for k, key, entry in placed:
-            level = self._levels[k]
-            cell = level.cells[key]
-            cell.remove(entry)
-            self._named[entry[4]] = None
-            self._free.append(entry[4])
-            if not cell:
-                del level.cells[key]
-            if not level.cells:
-                del self._levels[k]
-                self._order = [self._levels[key] for key in sorted(self._levels)]
-        self._entries -= len(placed)
+        for slot in slots:
+            self._ids[slot] = self._names[slot] = self._pairs[slot] = None
+            self._live[slot] = 0
+            self._free.append(slot)
+        self._entries -= len(slots)
+        self._layout = None
         return True
 
     def stats(self) -> IndexStats:
         """Counts describing the index (for diagnostics and benchmarks)."""
-        cells = [len(c) for level in self._order for c in level.cells.values()]
-        return IndexStats(self._entries, len(self._labels), len(self._levels), len(cells), max(cells, default=0))
+        layout = self._current_layout()
+        return IndexStats(self._entries, len(self._labels), len(layout.levels), layout.cells, layout.max_cell)
 
-    def query(self, q1: float, q2: float, max_distance: float = DEFAULT_REACH, ordered: bool = True) -> list[Hit]:
+    def query(self, q1: float, q2: float, max_distance: float = DEFAULT_REACH, ordered: bool = True,
+              max_hits: int | None = None) -> list[Hit]:
         """Hits for one pair of invariants ``(q1, q2)``, nearest first.
 
         ``ordered``: ``(q1, q2)`` is ``(I1, I2)`` of the query's conics in
         order; when False the assignment is unknown and ``swapped`` is None.
+        ``max_hits``: keep only the nearest that many (None: all).
         """
         self._check_distance(max_distance)
+        self._check_max_hits(max_hits)
         if not (math.isfinite(q1) and math.isfinite(q2)):
             raise InputError(f"query invariants must be finite, got ({q1}, {q2})")
-        return self._query(q1, q2, max_distance * max_distance, ordered)
+        return self._query(self._current_layout(), q1, q2, max_distance * max_distance, ordered, max_hits)
 
     def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
-               max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
+               max_distance: float = DEFAULT_REACH, max_hits: int | None = None) -> list[list[Hit]]:
         """Hits for each row of an ``(n, 2)`` array, one list per row, nearest first.
 
         ``kind``: ``"I"`` for ordered ``(I1, I2)`` rows, ``"S"`` for
-        order-free ``(S1, S2)`` rows.
+        order-free ``(S1, S2)`` rows.  ``max_hits``: keep only the nearest
+        that many per row (None: all); the same as cutting each full answer.
         """
         if kind not in QUERY_KINDS:
             raise InputError(f"query kind must be one of {', '.join(QUERY_KINDS)}, got {kind!r}")
         self._check_distance(max_distance)
+        self._check_max_hits(max_hits)
         rows = np.asarray(invariants, dtype=float)
         if rows.ndim != 2 or rows.shape[1] != 2:
             raise InputError(f"query invariants must have shape (n, 2), got {rows.shape}")
-        if not np.all(np.isfinite(rows)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(rows), axis=1))[0])
-            raise InputError(f"query invariants must be finite, row {bad} is {rows[bad].tolist()}")
+        values = rows.tolist()
+        if not all(map(math.isfinite, itertools.chain.from_iterable(values))):
+            bad = next(n for n, row in enumerate(values) if not all(map(math.isfinite, row)))
+            raise InputError(f"query invariants must be finite, row {bad} is {values[bad]}")
         if kind == "S":
-            rows = invariants_from_symmetric(rows)
+            values = invariants_from_symmetric(rows).tolist()
+        layout = self._current_layout()
         limit = max_distance * max_distance
         ordered = kind == "I"
-        return [self._query(q1, q2, limit, ordered) for q1, q2 in rows.tolist()]
+        query = self._query
+        return [query(layout, q1, q2, limit, ordered, max_hits) for q1, q2 in values]
 
     def _check_distance(self, max_distance: float) -> None:
         if not (isinstance(max_distance, (int, float)) and 0 <= max_distance <= self.reach):
             raise InputError(f"max_distance must be in [0, {self.reach:g}] (the index reach), got {max_distance!r}")
 
-    def _query(self, q1: float, q2: float, limit: float, ordered: bool) -> list[Hit]:
+    @staticmethod
+    def _check_max_hits(max_hits: int | None) -> None:
+        if max_hits is not None and (isinstance(max_hits, bool) or not isinstance(max_hits, int) or max_hits < 1):
+            raise InputError(f"max_hits must be None or a positive integer, got {max_hits!r}")
+
+    def _current_layout(self) -> _Layout:
+        layout = self._layout
+        if layout is None:
+            layout = self._layout = _lay_out(self._records, self._live, (self._ids, self._names, self._pairs))
+        return layout
+
+    @staticmethod
+    def _query(layout: _Layout, q1: float, q2: float, limit: float, ordered: bool,
+               max_hits: int | None) -> list[Hit]:
         hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
         u_hi, u_lo = math.asinh(hi), math.asinh(lo)
-        reached = []
-        count = 0
         floor = math.floor
-        for level in self._order:
-            inv, width, cells = level.inv_size, level.width, level.cells
+        ranges: list[tuple[int, int]] = []
+        count = 0
+        for inv, width, rows in layout.levels:
             # Only the cells an entry of this level can lie in when the
             # query is inside its box: |u_entry - u_query| <= width.
-            b_first, b_last = floor((u_lo - width) * inv), floor((u_lo + width) * inv) + 1
+            b_first, b_last = floor((u_lo - width) * inv), floor((u_lo + width) * inv)
             for a in range(floor((u_hi - width) * inv), floor((u_hi + width) * inv) + 1):
-                for b in range(b_first, b_last):
-                    cell = cells.get((a, b))
-                    if cell is not None:
-                        reached.append(cell)
-                        count += len(cell.entries)
+                row = rows.get(a)
+                if row is not None:
+                    cells = len(row) >> 1
+                    first = bisect_left(row, b_first, 0, cells)
+                    last = bisect_right(row, b_last, first, cells)
+                    if first < last:
+                        start, stop = row[cells + first], row[cells + last]
+                        ranges.append((start, stop))
+                        count += stop - start
         if count >= _VECTOR_MIN:
-            return _hits_vectorised(reached, self._named, q1, q2, limit, ordered)
-        return _hits_loop(reached, self._named, q1, q2, limit, ordered)
+            return _hits_vectorised(layout, ranges, q1, q2, limit, ordered, max_hits)
+        if count:
+            return _hits_loop(layout, ranges, q1, q2, limit, ordered, max_hits)
+        return []
 
     def _level_of(self, pair: PairInvariants) -> tuple[int, float]:
         """Grid number ``k`` (see :class:`_Level`) and box half-width in ``u`` of ``pair``."""
@@ -323,65 +354,131 @@ _PAIRS: dict[tuple[int, int], tuple[int, int]] = {}
 _make_hit = functools.partial(tuple.__new__, Hit)
 
 
-def _hits_loop(cells: list[_Cell], named: list, q1: float, q2: float, limit: float, ordered: bool) -> list[Hit]:
-    """Hits among the cells' entries within ``limit`` (= d_max^2), nearest first, in plain floats.
+def _inv_size(k: int) -> float:
+    """``1 / h`` of level ``k`` (the one expression both placing and probing use)."""
+    return 1.0 / 2.0 ** (k / _STEPS_PER_OCTAVE)
 
-    Ties in distance are broken by model id, then pair.
+
+def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) -> _Layout:
+    """The :class:`_Layout` of the live slots.
+
+    ``records``: 8 float64 a slot (``I1, I2, 1/sigma1, 1/sigma2, k, a, b,
+    width``); ``live``: 1 for a slot in use; ``columns``: model ids, labels
+    and pairs by slot.
     """
+    slots = np.flatnonzero(np.frombuffer(live, dtype=np.uint8))
+    if not len(slots):
+        return _Layout(np.zeros((9, 0)), array("d"), [], [], [], (), 0, 0)
+    table = np.frombuffer(records, dtype=np.float64).reshape(-1, 8)[slots]
+    keys = table[:, 4:7].astype(np.int64)
+    order = np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))
+    table, keys = table[order], keys[order]
+    n = len(order)
+    block = np.empty((9, n))
+    block[0:2], block[2:4], block[4:6], block[6:8] = table[:, 0], table[:, 1], table[:, 2], table[:, 3]
+    block[8] = np.arange(n)
+    values = array("d", np.ascontiguousarray(table[:, :4]).tobytes())
+    by_position = slots[order].tolist()
+    ids, labels, pairs = (list(map(column.__getitem__, by_position)) for column in columns)
+
+    def starts_of(changed: np.ndarray) -> np.ndarray:
+        return np.flatnonzero(np.concatenate(([True], changed)))
+
+    cell_starts = starts_of(np.any(keys[1:] != keys[:-1], axis=1))
+    cell_keys = keys[cell_starts]
+    row_starts = starts_of(np.any(cell_keys[1:, :2] != cell_keys[:-1, :2], axis=1))
+    level_starts = starts_of(keys[1:, 0] != keys[:-1, 0])
+    widths = np.maximum.reduceat(table[:, 7], level_starts).tolist()
+    bounds = np.append(cell_starts, n)
+    offsets = bounds.tolist()
+    ks, rows_a, cells_b = cell_keys[:, 0].tolist(), cell_keys[:, 1].tolist(), cell_keys[:, 2].tolist()
+    levels: dict[int, dict[int, array]] = {}
+    for first, end in zip(row_starts.tolist(), np.append(row_starts[1:], len(cell_starts)).tolist()):
+        levels.setdefault(ks[first], {})[rows_a[first]] = array("q", cells_b[first:end] + offsets[first:end + 1])
+    grids = tuple(_Level(_inv_size(k), width, levels[k]) for k, width in zip(sorted(levels), widths))
+    return _Layout(block, values, ids, labels, pairs, grids, len(cell_starts), int(np.diff(bounds).max()))
+
+
+def _hits_loop(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float, ordered: bool,
+               max_hits: int | None) -> list[Hit]:
+    """Hits among the entries of ``ranges`` within ``limit`` (= d_max^2), nearest first, in plain floats."""
+    values, ids, labels, pairs = layout.values, layout.ids, layout.labels, layout.pairs
     found = []
-    for cell in cells:
-        for m1, m2, w1, w2, slot in cell.entries:
+    for start, stop in ranges:
+        numbers = iter(values[4 * start: 4 * stop])
+        for p, m1, m2, w1, w2 in zip(range(start, stop), numbers, numbers, numbers, numbers):
             x, y = (q1 - m1) * w1, (q2 - m2) * w2
             direct = x * x + y * y
             x, y = (q2 - m1) * w1, (q1 - m2) * w2
             swap = x * x + y * y
             if direct <= swap:
                 if direct <= limit:
-                    found.append((direct, *named[slot], False))
+                    found.append((direct, ids[p], labels[p], pairs[p], False))
             elif swap <= limit:
-                found.append((swap, *named[slot], True))
-    return _sorted_hits(found, ordered)
+                found.append((swap, ids[p], labels[p], pairs[p], True))
+    return _sorted_hits(found, ordered, max_hits)
 
 
-def _hits_vectorised(cells: list[_Cell], named: list, q1: float, q2: float, limit: float,
-                     ordered: bool) -> list[Hit]:
-    """As :func:`_hits_loop`, with the distances computed by numpy over the cells' blocks.
+def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float,
+                     ordered: bool, max_hits: int | None) -> list[Hit]:
+    """As :func:`_hits_loop`, with the distances computed by numpy over the block's slices.
 
-    The same IEEE expressions in the same order (``x * x + y * y``, the
-    direct assignment kept on ties; ``sqrt`` is correctly rounded in both),
-    so the hits are exactly those of the loop.  Only the survivors become
-    Python objects.
+    The same IEEE expressions in the same order (``x * x + y * y`` with
+    ``x = (I - q) / sigma``, the exact negative of the loop's; the direct
+    assignment kept on ties; ``sqrt`` correctly rounded in both), so the
+    hits are exactly those of the loop.  Only the survivors become Python
+    objects.
     """
-    block = cells[0].block() if len(cells) == 1 else np.concatenate([c.block() for c in cells], axis=1)
-    # Rows 0-1 of x: the query as given, rows 2-3: swapped; x = (q - I) / sigma.
-    x = np.array(((q1,), (q2,), (q2,), (q1,))) - block[:4]
+    flat = layout.block
+    if len(ranges) == 1:
+        start, stop = ranges[0]
+        block = flat[:, start:stop]
+    else:
+        block = np.concatenate([flat[:, start:stop] for start, stop in ranges], axis=1)
+    # Rows of x: (I1 - q1), (I1 - q2), (I2 - q2), (I2 - q1), over sigma, squared;
+    # rows 0 and 2 are the query as given, 1 and 3 swapped.
+    x = block[:4] - np.array(((q1,), (q2,), (q2,), (q1,)))
     x *= block[4:8]
     x *= x
-    direct = x[0] + x[1]
-    swap = x[2] + x[3]
-    swapped = swap < direct
+    sums = x[:2] + x[2:]
+    direct, swap = sums[0], sums[1]
     best = np.minimum(direct, swap)  # the direct value on ties, as in the loop
-    keep = np.flatnonzero(best <= limit)
-    if not len(keep):
+    keep = (best <= limit).nonzero()[0]
+    count = len(keep)
+    if count == 0:
         return []
-    d = best[keep]
-    order = np.argsort(d, kind="stable")
-    keep = keep[order]
-    squared = d[order].tolist()
-    slots = block[8, keep].astype(np.int64).tolist()
-    rows = [named[slots[0]]] if len(slots) == 1 else operator.itemgetter(*slots)(named)
-    flags = swapped[keep].tolist() if ordered else [None] * len(slots)
-    if len(set(squared)) < len(squared):
-        # Equal distances: order those by model id and pair, as the loop does.
-        return _sorted_hits([(dist, *row, s) for dist, row, s in zip(squared, rows, flags)], ordered)
-    return list(map(_make_hit, map(operator.add, rows, zip(flags, map(math.sqrt, squared)))))
+    if count == 1:
+        (k,) = keep.tolist()
+        p = int(block[8, k])
+        return [_make_hit((layout.ids[p], layout.labels[p], layout.pairs[p],
+                           bool(swap[k] < direct[k]) if ordered else None, math.sqrt(best[k])))]
+    keep = keep[best[keep].argsort()]
+    squared = best[keep]
+    if (squared[1:] == squared[:-1]).any():
+        # Equal distances: order those by model id, label and pair, as the loop does.
+        positions = block[8, keep].astype(np.intp).tolist()
+        flags = (swap[keep] < direct[keep]).tolist()
+        ids, labels, pairs = layout.ids, layout.labels, layout.pairs
+        found = [(d, ids[p], labels[p], pairs[p], s) for d, p, s in zip(squared.tolist(), positions, flags)]
+        return _sorted_hits(found, ordered, max_hits)
+    if max_hits is not None and max_hits < count:
+        keep, squared, count = keep[:max_hits], squared[:max_hits], max_hits
+    distances = np.sqrt(squared).tolist()
+    positions = block[8, keep].astype(np.intp).tolist()
+    flags = (swap[keep] < direct[keep]).tolist() if ordered else itertools.repeat(None, count)
+    if count == 1:
+        (p,) = positions
+        return [_make_hit((layout.ids[p], layout.labels[p], layout.pairs[p], *flags, *distances))]
+    pick = operator.itemgetter(*positions)
+    fields = zip(pick(layout.ids), pick(layout.labels), pick(layout.pairs), flags, distances)
+    return list(map(tuple.__new__, itertools.repeat(Hit, count), fields))
 
 
-def _sorted_hits(found: list[tuple], ordered: bool) -> list[Hit]:
+def _sorted_hits(found: list[tuple], ordered: bool, max_hits: int | None) -> list[Hit]:
     """Hits from ``(d^2, model_id, label, pair, swapped)`` tuples, nearest first (then by id, label, pair)."""
     found.sort()
     sqrt = math.sqrt
-    return [_make_hit((m, label, pair, s if ordered else None, sqrt(d))) for d, m, label, pair, s in found]
+    return [_make_hit((m, label, pair, s if ordered else None, sqrt(d))) for d, m, label, pair, s in found[:max_hits]]
 
 
 def invariants_from_symmetric(rows: np.ndarray) -> np.ndarray:
