@@ -112,16 +112,20 @@ class ModelBase:
             return self._store.get(key)
 
     def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
-               max_distance: float = DEFAULT_REACH) -> list[list[Hit]]:
+               max_distance: float = DEFAULT_REACH, max_hits: int | None = None) -> list[list[Hit]]:
         """Model pairs near each query row, one list of :class:`Hit` per row, nearest first.
 
         ``invariants``: ``(n, 2)``; ``kind="I"`` for ordered ``(I1, I2)``
         rows (hits say whether the query's conics are the model pair
         swapped), ``kind="S"`` for order-free ``(S1, S2)`` rows.
         ``max_distance``: in units of each model's tolerance (``<= reach``).
+        ``max_hits``: keep only the nearest that many per row (None: all);
+        the same lists cut short, without building the rest.  The first
+        lookup after a write lays the index out afresh (see
+        :mod:`.index`).
         """
         with self._lock:
-            return self._index.lookup(invariants, kind, max_distance)
+            return self._index.lookup(invariants, kind, max_distance, max_hits)
 
     def index_stats(self) -> IndexStats:
         """Counts describing the in-memory index."""

@@ -80,6 +80,23 @@ def test_index_follows_add_replace_and_remove(base):
     assert base.lookup([[moved.pairs[0].i1, moved.pairs[0].i2]]) == [[]]
 
 
+def test_max_hits_keeps_the_nearest(base):
+    # Two models whose pairs match one query: the cut keeps the nearer one.
+    tape = base.get("tape").pairs[0]
+    other = [Ellipse(0.0, 0.0, 40.1, 25.0, 0.2), Ellipse(0.0, 0.0, 12.0, 12.0, 0.0)]  # 0.25 % wider
+    base.add(model_from_conics("tape2", [ellipse_to_matrix(e) for e in other], units="mm"))
+    q = [[tape.i1 + 0.5 * tape.sigma1, tape.i2]]
+    (both,) = base.lookup(q)
+    assert sorted(h.label for h in both) == ["tape", "tape2"] and both[0].distance < both[1].distance
+    (first,) = base.lookup(q, max_hits=1)
+    assert first == both[:1]
+
+
+def test_rejects_bad_max_hits(base):
+    with pytest.raises(InputError, match=r"max_hits must be None or a positive integer, got 0"):
+        base.lookup([[1.0, 2.0]], max_hits=0)
+
+
 def test_failed_write_leaves_index_and_file_unchanged(base):
     before = [(s.model_id, s.label) for s in base.list()]
     p = base.get("tape").pairs[0]

@@ -204,3 +204,80 @@ def test_discarded_slots_are_reused_without_stale_hits():
     index.discard(1)
     index.insert(2, "b", [PairInvariants(0, 1, 5.0, 6.0, 0.1, 0.1)])
     assert [(h.model_id, h.label) for h in index.query(5.0, 6.0)] == [(2, "b")]
+
+
+# --- max_hits and the layout -------------------------------------------------------
+
+
+def _crowded_index(rng, count=2000):
+    entries = _random_entries(rng, count)
+    index = InvariantIndex()
+    for model_id, p in entries:
+        index.insert(model_id, f"m{model_id}", [p])
+    return entries, index
+
+
+def test_max_hits_is_the_full_answer_cut_short_in_both_paths(monkeypatch):
+    rng = np.random.default_rng(5)
+    entries, index = _crowded_index(rng)
+    picks = [entries[k][1] for k in rng.integers(len(entries), size=200)]
+    rows = np.array([[p.i1, p.i2] for p in picks]) + rng.normal(0, 1.0, (200, 2)) * [[p.sigma1, p.sigma2] for p in picks]
+    full = index.lookup(rows)
+    assert max(map(len, full)) >= 4  # some answers are long enough to be cut
+    for max_hits in (1, 2, 3):
+        loop, vector = _both_paths_cut(monkeypatch, index, rows, max_hits)
+        assert loop == vector == [hits[:max_hits] for hits in full]
+
+
+def _both_paths_cut(monkeypatch, index, rows, max_hits):
+    monkeypatch.setattr(index_module, "_VECTOR_MIN", 10**9)
+    loop = index.lookup(rows, max_hits=max_hits)
+    monkeypatch.setattr(index_module, "_VECTOR_MIN", 0)
+    return loop, index.lookup(rows, max_hits=max_hits)
+
+
+def test_max_hits_cuts_equal_distances_in_model_order(monkeypatch):
+    index = InvariantIndex()
+    for model_id in (7, 3, 5):
+        index.insert(model_id, f"m{model_id}", [PairInvariants(0, 1, 5.0, 9.0, 0.1, 0.2)])
+    loop, vector = _both_paths_cut(monkeypatch, index, [[5.05, 9.1]], 2)
+    assert loop == vector and [h.model_id for h in vector[0]] == [3, 5]
+
+
+def test_lookups_follow_inserts_and_discards_made_after_a_lookup():
+    # Each change is seen by the next lookup (the layout is rebuilt), also
+    # when the changed entry shares its cell with entries already laid out.
+    rng = np.random.default_rng(3)
+    entries, index = _crowded_index(rng, 500)
+    m = np.array([(p.i1, p.i2, p.sigma1, p.sigma2) for _, p in entries])
+    model_id, p = entries[17]
+    assert (model_id, (0, 1)) in {(h.model_id, h.pair) for h in index.query(p.i1, p.i2)}
+    index.discard(model_id)
+    kept = [e for e in entries if e[0] != model_id]
+    expected = _brute_force(kept, np.delete(m, 17, axis=0), p.i1, p.i2, 3.0)
+    assert {(h.model_id, h.pair) for h in index.query(p.i1, p.i2)} == expected.keys()
+    index.insert(9999, "near", [PairInvariants(0, 1, p.i1, p.i2, p.sigma1, p.sigma2)])
+    hits = index.query(p.i1, p.i2)
+    assert hits[0][:4] == (9999, "near", (0, 1), False) and hits[0].distance == 0.0
+    assert {(h.model_id, h.pair) for h in hits} == expected.keys() | {(9999, (0, 1))}
+    assert len(index) == 500 and index.stats().models == 500
+
+
+def test_stats_count_levels_cells_and_the_fullest_cell():
+    index = InvariantIndex(reach=3.0)
+    # Two entries in one cell, one far away; the third has a tolerance 1000x wider (another level).
+    index.insert(1, "a", [PairInvariants(0, 1, 10.0, 20.0, 0.01, 0.01)])
+    index.insert(2, "b", [PairInvariants(0, 1, 10.0, 20.0, 0.01, 0.01)])
+    index.insert(3, "c", [PairInvariants(0, 1, -40.0, 70.0, 10.0, 10.0)])
+    assert index.stats() == index_module.IndexStats(entries=3, models=3, levels=2, cells=2, max_cell=2)
+
+
+@pytest.mark.parametrize("max_hits", [0, -2, 2.0, True])
+def test_rejects_bad_max_hits(max_hits):
+    with pytest.raises(InputError, match=r"max_hits must be None or a positive integer"):
+        InvariantIndex().lookup([[1.0, 2.0]], max_hits=max_hits)
+
+
+def test_rejects_bad_max_hits_of_a_single_query():
+    with pytest.raises(InputError, match=r"max_hits must be None or a positive integer, got 0"):
+        InvariantIndex().query(1.0, 2.0, max_hits=0)
