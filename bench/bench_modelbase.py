@@ -25,7 +25,11 @@ models (the issue's "one query" is one single-row lookup, and its answer is
 what it is), so the all-queries median carries the cost of ~51 hits while
 the 10-model median carries one; the ratio target can only be met by the
 one-hit queries.  To show how the cost grows with the answer, the medians at
-the largest size are also printed by number of hits.  The load average
+the largest size are also printed by number of hits, with the cost of one
+more hit (least-squares slope of time against hits, which includes the
+extra candidates that come with a longer answer) and of one more Hit record
+alone (the same queries with and without ``max_hits=1``), and the time of
+the first lookup after a write (the index lays itself out again).  The load average
 is printed first: on a shared machine the medians are inflated (the cache is
 shared too).  Run: ``.venv/bin/python bench/bench_modelbase.py [--models N]``.
 """
@@ -107,6 +111,47 @@ def medians_by_hits(samples: list, edges: tuple[int, ...] = (1, 2, 11, 51, 201))
     return out
 
 
+def per_hit_us(samples: list) -> float:
+    """Least-squares slope (us per hit) of lookup time against number of hits."""
+    hits, us = np.array(samples, dtype=float).T
+    return float(np.polyfit(hits, us, 1)[0]) if len(set(hits.tolist())) > 1 else float("nan")
+
+
+def per_record_us(base: ModelBase, queries: np.ndarray, repeat: int = 5) -> tuple[float, int]:
+    """us per Hit record: rows of >= 11 hits looked up in full and with ``max_hits=1``; and the row count.
+
+    Both the same work up to building the records, so the difference over
+    the extra hits is what a record costs.
+    """
+    rows = [row.reshape(1, 2) for row, hits in zip(queries, base.lookup(queries, "I")) if len(hits) >= 11]
+    extra = sum(len(base.lookup(row, "I")[0]) - 1 for row in rows)
+    if not extra:
+        return float("nan"), 0
+    full = cut = 0
+    for _ in range(repeat):
+        for row in rows:
+            start = time.perf_counter_ns()
+            base.lookup(row, "I")
+            full += time.perf_counter_ns() - start
+            start = time.perf_counter_ns()
+            base.lookup(row, "I", max_hits=1)
+            cut += time.perf_counter_ns() - start
+    return (full - cut) / 1e3 / (repeat * extra), len(rows)
+
+
+def relayout_ms(path: str, model: Model, row: np.ndarray) -> tuple[float, float]:
+    """ms of the first and of the second lookup after adding ``model`` to the base at ``path``."""
+    with ModelBase.open(path, writable=True) as base:
+        base.lookup(row, "I")
+        base.add(model)
+        times = []
+        for _ in range(2):
+            start = time.perf_counter()
+            base.lookup(row, "I")
+            times.append((time.perf_counter() - start) * 1e3)
+    return times[0], times[1]
+
+
 def single_hit_queries(base: ModelBase, queries: np.ndarray) -> np.ndarray:
     """The rows of ``queries`` whose answer is exactly one hit (same answer size at every library size)."""
     return np.array([row for row, hits in zip(queries, base.lookup(queries, "I")) if len(hits) == 1]).reshape(-1, 2)
@@ -152,6 +197,13 @@ def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
         if n == max(sizes):
             parts = ", ".join(f"{name}: {us:.1f} us ({count})" for name, us, count in medians_by_hits(samples))
             print(f"  {'':>7}         median by hits per query (lookups): {parts}")
+            with ModelBase.open(path) as base:
+                record_us, record_rows = per_record_us(base, rows)
+            first_ms, second_ms = relayout_ms(path, replace(models[0], label="extra"), rows[:1])
+            print(f"  {'':>7}         per hit: {per_hit_us(samples):.2f} us (slope over all lookups), "
+                  f"of which the Hit record {record_us:.2f} us (over {record_rows} rows of >= 11 hits); "
+                  f"first lookup after adding a model {first_ms:.1f} ms (the index laid out again), "
+                  f"the next {second_ms * 1e3:.1f} us")
     return medians, single, insert_s
 
 
