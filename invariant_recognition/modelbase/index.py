@@ -88,9 +88,11 @@ _STEPS_PER_OCTAVE = 0.5
 _MIN_WIDTH = 2.0**-40
 
 #: Candidate count from which a lookup computes distances with numpy over
-#: the block instead of a Python loop (measured on bench_modelbase with the
-#: flat layout: the loop costs ~0.2 us a candidate, the numpy pass ~9 us
-#: plus ~5 ns a candidate).
+#: the block instead of a Python loop.  Measured on bench_modelbase with the
+#: flat layout: the loop costs ~0.35 us a candidate plus ~0.3 us a slice,
+#: the numpy pass ~9 us (five slices, one hit) plus ~5 ns a candidate; in
+#: the bench's random query stream 24, 48 and 96 are within 1 us of each
+#: other (median, 100 000 models).
 _VECTOR_MIN = 48
 
 
