@@ -372,14 +372,18 @@ def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int =
     magnitude ``G(y - h) - G(y + h)``, whose maximum lies at ``y = h +
     delta`` with ``delta = (2 h + delta) exp(-2 h (h + delta) / var_n)``
     (solved by fixed-point iteration from 0): the two edges push each other
-    apart.  Negligible (< 0.01 px) where ``h > 1.9 sqrt(var_n)``; capped at
-    0.5 px (where the two maxima merge the model fails).
+    apart.  Negligible (< 0.01 px) where ``h > 1.9 sqrt(var_n)``, and taken
+    as 0 where ``h > 2.5 sqrt(var_n)`` (< 1e-4 px); capped at 0.5 px (where
+    the two maxima merge the model fails).
     """
-    h = np.minimum(half_width, 1e6)
-    delta = np.zeros_like(h)
+    out = np.zeros(len(half_width))
+    near = np.nonzero(half_width * half_width < 6.25 * var_n)[0]
+    h, var = half_width[near], var_n[near]
+    delta = np.zeros(len(near))
     for _ in range(iterations):
-        delta = np.minimum((2 * h + delta) * np.exp(-2 * h * (h + delta) / var_n), 0.5)
-    return delta
+        delta = np.minimum((2 * h + delta) * np.exp(-2 * h * (h + delta) / var), 0.5)
+    out[near] = delta
+    return out
 
 
 def _tangential_variance(cos: np.ndarray, sin: np.ndarray, blur_var: float) -> np.ndarray:

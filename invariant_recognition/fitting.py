@@ -208,8 +208,10 @@ class ConicFits:
     ``FitParams.thin_minor_axis``, the smaller of the points' two extents
     along the major axis from the centre, in units of the semi-major axis;
     ``sectors`` (k,): the number of the twelve 30-degree sectors of the
-    ellipse's parametric angle holding points.  NaN and -1 elsewhere (not
-    thin, not an ellipse, or skipped by screening); None: not measured.
+    ellipse's parametric angle holding points (counted only where
+    ``end_reach`` reaches the fit's ``thin_end_reach``).  NaN and -1
+    elsewhere (not thin, not an ellipse, or skipped by screening); None:
+    not measured.
     """
 
     matrices: np.ndarray
@@ -326,7 +328,7 @@ def fit_conics(
             mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
             methods[redo] = "direct"
             minor[redo] = _minor_axes(mats[redo])
-    return _finish(pts, batch, mats, methods, covariance, params if screen else None, minor, params.thin_minor_axis)
+    return _finish(pts, batch, mats, methods, covariance, params if screen else None, minor, params)
 
 
 def fit_invariant(points: np.ndarray, covariance: bool = True) -> ConicFit:
@@ -956,7 +958,7 @@ def _set_points(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 def _finish(
     pts: np.ndarray, batch: SetMoments, mats: np.ndarray, methods: np.ndarray, covariance: bool,
-    screen: FitParams | None = None, minor: np.ndarray | None = None, thin: float | None = None,
+    screen: FitParams | None = None, minor: np.ndarray | None = None, thin: FitParams | None = None,
 ) -> ConicFits:
     """Residuals, eigenvalue ratios and (optionally) covariances of fitted conics.
 
@@ -964,8 +966,9 @@ def _finish(
     eigenvalue-ratio and minor-axis parts of its exactness test (NaN rms
     for the others).  ``minor``: the matrices' minor axes, if known.
     ``thin``: measure how far the points go round the ellipses with a
-    semi-minor axis below this (px; see :class:`ConicFits`), of the sets
-    whose residuals are computed.
+    semi-minor axis below its ``thin_minor_axis`` (see :class:`ConicFits`),
+    of the sets that pass the screen; with ``screen``, thin ellipses whose points do not
+    go round them get no residual either.
     """
     ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
     mats = np.where(ok[:, None, None], mats, np.nan)
@@ -974,6 +977,16 @@ def _finish(
     todo = ok
     if screen is not None:
         todo = ok & (ratio <= screen.max_eigen_ratio) & (np.isnan(minor) | (minor >= screen.min_minor_axis))
+    reach = sectors = None
+    if thin is not None:
+        # Measured first: a thin ellipse whose points do not go round it is not exact whatever its residual.
+        reach, sectors = _thin_coverage(
+            mats, pts, batch.counts, np.nonzero(todo & (minor < thin.thin_minor_axis))[0], thin.thin_end_reach
+        )
+        if screen is not None:
+            todo &= ~(minor < screen.thin_minor_axis) | (
+                (reach >= screen.thin_end_reach) & (sectors >= screen.thin_sectors)
+            )
     rms = np.where(ok, np.nan, np.inf)
     sel = np.nonzero(todo)[0]
     if len(sel) == len(mats):
@@ -985,9 +998,6 @@ def _finish(
         d = _distances(mats[sel], pts[_set_points(starts[sel], counts)], counts)
         rms[sel] = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
     cov = moment_covariances(mats, batch, rms) if covariance else None
-    reach = sectors = None
-    if thin is not None:
-        reach, sectors = _thin_coverage(mats, pts, batch.counts, np.nonzero(todo & (minor < thin))[0])
     fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch, reach, sectors)
     fits.__dict__["minor_axes"] = minor  # the cached property, already known
     return fits
@@ -997,9 +1007,12 @@ _SECTORS = 12  # parametric-angle sectors of a thin ellipse (30 degrees each)
 
 
 def _thin_coverage(
-    mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, sel: np.ndarray
+    mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, sel: np.ndarray, min_reach: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``end_reach`` and ``sectors`` (see :class:`ConicFits`) of the ellipse sets ``sel``; NaN, -1 elsewhere."""
+    """``end_reach`` and ``sectors`` (see :class:`ConicFits`) of the ellipse sets ``sel``; NaN, -1 elsewhere.
+
+    Sectors are counted only for the sets reaching ``min_reach`` (-1 for the others).
+    """
     reach = np.full(len(mats), np.nan)
     sectors = np.full(len(mats), -1, dtype=np.int64)
     if len(sel) == 0:
@@ -1017,17 +1030,23 @@ def _thin_coverage(
     sub = np.asarray(counts)[sel]
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[sel]
     p = pts[_set_points(starts, sub)]
-    rep_ = np.repeat(np.arange(len(sel)), sub)
-    dx, dy = p[:, 0] - cx[rep_], p[:, 1] - cy[rep_]
-    ct, st = np.cos(theta)[rep_], np.sin(theta)[rep_]
-    u = (dx * ct + dy * st) / major[rep_]
-    v = (dy * ct - dx * st) / minor[rep_]
+    owner = np.repeat(np.arange(len(sel)), sub)
+    dx, dy = p[:, 0] - cx[owner], p[:, 1] - cy[owner]
+    ct, st = np.cos(theta)[owner], np.sin(theta)[owner]
+    u = (dx * ct + dy * st) / major[owner]
+    v = (dy * ct - dx * st) / minor[owner]
     first = np.concatenate([[0], np.cumsum(sub)[:-1]])
-    reach[sel] = np.minimum(np.maximum.reduceat(u, first), -np.minimum.reduceat(u, first))
-    sector = np.clip(((np.arctan2(v, u) + np.pi) * (_SECTORS / (2 * np.pi))).astype(np.intp), 0, _SECTORS - 1)
+    ends = np.minimum(np.maximum.reduceat(u, first), -np.minimum.reduceat(u, first))
+    reach[sel] = ends
+    far = ends >= min_reach
+    if not np.any(far):
+        return reach, sectors
+    pick = far[owner]
+    angle = np.arctan2(v[pick], u[pick])
+    sector = np.clip(((angle + np.pi) * (_SECTORS / (2 * np.pi))).astype(np.intp), 0, _SECTORS - 1)
     hit = np.zeros((len(sel), _SECTORS), dtype=bool)
-    hit[rep_, sector] = True
-    sectors[sel] = hit.sum(axis=1)
+    hit[owner[pick], sector] = True
+    sectors[sel[far]] = hit[far].sum(axis=1)
     return reach, sectors
 
 
