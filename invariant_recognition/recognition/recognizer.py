@@ -137,6 +137,12 @@ class RecognitionParams:
     perspective view of concentric circles) keeps edge support above 0.9
     but leaves 0.15-0.9 px of residual, where true views leave 0.04 px
     (median; p99 0.11 px over 1160 benchmark detections).
+    ``max_self_calibrated_residual_px``: the same limit without
+    calibration, for the poses at the self-calibrated focal length (a
+    guess, so looser): on the benchmark's labels-only pass (600 frames,
+    seeds 11 and 23) true detections leave 0.025 px (median; p99 0.15 and
+    0.40 px), the 27 wrong ones (clutter rings taken for ``ring_01``
+    above all) 0.28-0.73 px.
     ``max_non_rigidity``: with calibration, a metric hypothesis whose best
     pair's projective homographies are all farther than this from a rigid
     view (:func:`.rigid.best_non_rigidity`, dimensionless in [0, 1]) is
@@ -171,6 +177,7 @@ class RecognitionParams:
     self_calibrate: bool = True
     focal_range: tuple[float, float] = (0.3, 5.0)
     max_pose_residual_px: float = 0.25
+    max_self_calibrated_residual_px: float = 0.3
     max_non_rigidity: float = 0.3
     fast_pose_accept_px: float = 0.1
     fast_pose_give_up_px: float = 1.5
@@ -180,7 +187,7 @@ class RecognitionParams:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_distance) and self.max_distance > 0):
             raise InputError(f"max_distance must be positive (tolerance units), got {self.max_distance!r}")
-        for name in ("max_pose_residual_px", "fast_pose_accept_px"):
+        for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
         if not self.fast_pose_give_up_px >= self.fast_pose_accept_px:
@@ -394,7 +401,7 @@ def _verify(
                     return None  # only views outside the working range
                 scored = rigid
         else:
-            scored = _self_calibrated(hyp, model, conics, edgels, params)
+            scored = _self_calibrated(hyp, model, conics, edgels, params, solutions)
             if not scored:
                 return None
     # Candidates the image supports about equally well (within the margin of
@@ -419,7 +426,12 @@ def _verify(
 
 
 def _self_calibrated(
-    hyp: Hypothesis, model: Model, conics: list[np.ndarray], edgels: Edgels, params: RecognitionParams
+    hyp: Hypothesis,
+    model: Model,
+    conics: list[np.ndarray],
+    edgels: Edgels,
+    params: RecognitionParams,
+    solutions: list[PairHomography],
 ) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
     """Scores through the rigid poses at the focal length that makes the hypothesis most rigid.
 
@@ -427,14 +439,12 @@ def _self_calibrated(
     focal length (:func:`.focal.rigid_focal`, principal point at the image
     centre); the pose solver's candidates at that focal length are verified
     as with calibration.  Their poses are not kept (the focal length is a
-    guess).  Empty when no rigid candidate exists.
+    guess).  Empty when no rigid candidate exists or when even the best
+    leaves more than ``max_self_calibrated_residual_px``.  ``solutions``:
+    the best pair's projective homographies.
     """
     height, width = edgels.index_map.shape
-    (model_pair, image_pair), = _pairs_of(hyp, model, conics, 1)
-    try:
-        homographies = [s.H for s in pair_homographies(model_pair, image_pair)]
-    except GeometryError:
-        return []
+    homographies = [s.H for s in solutions]
     if not homographies:
         return []
     lo, hi = params.focal_range
@@ -443,6 +453,8 @@ def _self_calibrated(
                                                 [0.0, 0.0, 1.0]]))
     rigid = _score_all(_rigid_candidates(hyp, model, conics, guess, params, False), model, conics, None, edgels,
                        params)
+    if rigid and min(c.pose.residual for _, _, c, _ in rigid) > params.max_self_calibrated_residual_px:
+        return []  # no rigid view at the guessed focal length makes this image pair
     return [(score, found, _Candidate(cand.H, None), supports) for score, found, cand, supports in rigid]
 
 

@@ -259,3 +259,18 @@ def test_empty_working_range_is_rejected() -> None:
 def test_give_up_limit_below_the_accept_limit_is_rejected() -> None:
     with pytest.raises(InputError, match="fast_pose_give_up_px"):
         RecognitionParams(fast_pose_give_up_px=0.05)
+
+
+def test_ring_of_another_radius_ratio_is_rejected_without_calibration_too(tmp_path) -> None:
+    # As above, labels only: the pose at the self-calibrated focal length
+    # leaves the same kind of residual.
+    ring = Card("ring_130", 84.0, 84.0, (Annulus(Ellipse(0, 0, 22.0, 22.0, 0), Ellipse(0, 0, 16.9, 16.9, 0)),))
+    model = ModelSpec("ring_122", "mm", [ellipse_to_matrix(Ellipse(0, 0, r, r, 0)) for r in (22.0, 18.0)])
+    placement = Placement(ring, pose_from_plane_angles(30, 20, 0, np.array([0.0, 0.0, 0.4])))
+    image = render_frame(INTRINSICS, [placement], RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0),
+                         make_background("clutter", 5), seed=5).image
+    with _base(tmp_path / "ring.sqlite", [model]) as base:
+        assert process_frame(image, None, base).detections == ()
+        loose = FrameParams(recognition=RecognitionParams(max_self_calibrated_residual_px=math.inf))
+        [det] = process_frame(image, None, base, loose).detections
+        assert det.label == "ring_122" and det.score >= RecognitionParams().min_score
