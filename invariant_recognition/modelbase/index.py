@@ -21,13 +21,14 @@ candidate, and the cost depends on the number of levels and on how many
 entries really lie near the query, not on the size of the base.
 
 Layout.  Inserts and discards only record the entries; the first lookup
-after a change lays all of them out afresh (:class:`_Layout`, tens of ms at
-100 000 entries), sorted by ``(level, a, b)`` into one flat float64 block
-and, per level, a map from ``a`` to the sorted ``b`` of that row's cells and
-their start offsets (CSR).  The probed cells of one row are then one
-contiguous slice of the block, found by two bisections, so a lookup reaches
-at most three slices per level and touches few Python objects (at 100 000
-entries most of a sparse lookup's time is cache misses).
+after a change lays all of them out afresh (:class:`_Layout`, ~50-100 ms at
+100 000 entries in bench_modelbase), sorted by ``(level, a, b)`` into one
+flat float64 block and, per level, a map from ``a`` to the sorted ``b`` of
+that row's cells and their start offsets (CSR).  The probed cells of one
+row are then one contiguous slice of the block, found by two bisections, so
+a lookup reaches at most three slices per level and touches few Python
+objects (at 100 000 entries, one-hit lookups in a random stream take ~1.7x
+as long as the same lookups repeated in a loop: cache misses).
 
 Candidates.  A lookup that reaches at least :data:`_VECTOR_MIN` entries
 computes the distances of all of them with a few numpy operations on the
