@@ -176,8 +176,7 @@ class ModelBaseNode(LifecycleNode):
             if request.max_distance > base.reach:
                 raise MessageFormatError(
                     f"lookup: max_distance {request.max_distance} exceeds the index reach {base.reach}")
-            hits = [row[: request.max_hits] for row in base.lookup(request.queries, request.kind,
-                                                                   request.max_distance)]
+            hits = base.lookup(request.queries, request.kind, request.max_distance, max_hits=request.max_hits)
             models = {}
             if request.include_models:
                 for model_id in sorted({h.model_id for row in hits for h in row}):
