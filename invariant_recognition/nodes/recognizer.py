@@ -37,6 +37,7 @@ model base is active, and the detector last.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 import time
 from collections import OrderedDict
@@ -46,7 +47,9 @@ import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -95,6 +98,10 @@ PARAMS = (
               "conic-pair matches of a hypothesis that propose homographies", minimum=1, maximum=64),
     ParamSpec("max_hypotheses", _DEFAULT.max_hypotheses, "hypotheses verified per frame", minimum=1, maximum=4096),
     ParamSpec("refine_pose", _DEFAULT.refine_pose, "polish each pose by least squares"),
+    ParamSpec("min_range", 0.0, "with calibration, detections whose plane origin is nearer than this are dropped",
+              unit="m", minimum=0.0, maximum=1000.0),
+    ParamSpec("max_range", 0.0, "with calibration, detections whose plane origin is farther than this are dropped "
+              "(0: no limit; otherwise it must exceed min_range)", unit="m", minimum=0.0, maximum=1000.0),
     ParamSpec("marker_lifetime", 0.5, "how long a marker stays unless replaced", unit="s", minimum=0.0,
               maximum=3600.0),
     AUTOSTART,
@@ -102,6 +109,18 @@ PARAMS = (
 
 _RECOGNITION_FIELDS = ("max_distance", "min_score", "supported_fraction", "alternative_margin",
                        "pairs_per_hypothesis", "max_hypotheses", "refine_pose")
+
+
+def _range_problem(near: float, far: float) -> str | None:
+    """Why ``min_range``/``max_range`` (metres; ``far`` 0 = no limit) do not make a range."""
+    if far > 0 and far <= near:
+        return f"max_range={far} m must exceed min_range={near} m (or be 0 for no limit)"
+    return None
+
+
+def _working_range(near: float, far: float) -> tuple[float, float]:
+    """``RecognitionParams.range_m`` from the node's two parameters (metres)."""
+    return (near, far if far > 0 else math.inf)
 
 
 def _stamp_ns(header) -> int:
@@ -115,6 +134,10 @@ class RecognizerNode(LifecycleGate, LifecycleNode):
         super().__init__(name, **kwargs)
         self._kit = NodeKit(self, PARAMS)
         p = self._kit.params
+        reason = _range_problem(float(p["min_range"]), float(p["max_range"]))
+        if reason:
+            raise InputError(f"parameter {reason}")
+        self.add_on_set_parameters_callback(self._check_range)
         self._with_edges = bool(p["verify_with_edges"])
         self._streams = ("descriptors", "conics", "edges") if self._with_edges else ("descriptors", "conics")
         self._join_lock = threading.Lock()
@@ -160,7 +183,17 @@ class RecognizerNode(LifecycleGate, LifecycleNode):
     def _recognition_params(self) -> RecognitionParams:
         # Fields without a node parameter keep the one-process pipeline's defaults.
         values = {name: self._kit.params[name] for name in _RECOGNITION_FIELDS}
+        values["range_m"] = _working_range(float(self._kit.params["min_range"]), float(self._kit.params["max_range"]))
         return dataclasses.replace(_DEFAULT, **values)
+
+    def _check_range(self, params: list[Parameter]) -> SetParametersResult:
+        new = {p.name: float(p.value) for p in params if p.name in ("min_range", "max_range")}
+        if not new:
+            return SetParametersResult(successful=True)
+        near = new.get("min_range", float(self._kit.params["min_range"]))
+        far = new.get("max_range", float(self._kit.params["max_range"]))
+        reason = _range_problem(near, far)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _changed(self, changed: dict) -> None:
         if "slop" in changed or "queue_size" in changed:

@@ -9,6 +9,7 @@ renderer's ground truth (labels exact; position within 2 % of the distance).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -185,6 +186,16 @@ def test_a_bad_parameter_change_is_refused(recognizer_only: Rig) -> None:
     assert node.get_parameter("min_score").value == FrameParams().recognition.min_score
     (result,) = node.set_parameters([Parameter("verify_with_edges", value=False)])
     assert not result.successful and "read-only" in result.reason
+
+
+def test_working_range_is_applied_and_an_empty_range_refused(recognizer_only: Rig) -> None:
+    node = recognizer_only.nodes[1]
+    assert node._recognition.range_m == (0.0, math.inf)  # noqa: SLF001 - the node's live settings
+    assert node.set_parameters([Parameter("max_range", value=0.8)])[0].successful
+    assert node._recognition.range_m == (0.0, 0.8)  # noqa: SLF001
+    (result,) = node.set_parameters([Parameter("min_range", value=0.9)])
+    assert not result.successful and "must exceed min_range" in result.reason
+    assert node.get_parameter("min_range").value == 0.0 and node._recognition.range_m == (0.0, 0.8)  # noqa: SLF001
 
 
 def test_detections_json_is_version_1(chain: Rig) -> None:
