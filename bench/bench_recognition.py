@@ -15,17 +15,17 @@ target 0), and with calibration the slant error (degrees, median and 95th
 percentile), the relative error of the distance ``r`` of Table IV (median)
 and of the plane origin's position (median), all against the renderer's
 exact pose; recall is also broken down by slant and by whether every
-true image ellipse of the label has a semi-minor axis of at least 3 px (the
-detector does not fit thinner ellipses as exact conics).  Time per frame (median, p95) is printed with the stages, and
+true image ellipse of the label has a semi-minor axis of at least 3 px
+(thinner ellipses are the detector's hardest case: exact down to b = 1.5 px
+only when their points go round them).  Time per frame (median, p95) is printed with the stages, and
 as a ratio to the conic detector alone (``detect_conics`` on the same
 frame, measured in this process): the cost of describing, recognising,
 verifying and posing relative to finding the conics.
 
 The model base stores each label with a relative invariant tolerance of
-``--tolerance`` (default 5 %: the detector's fitted conics are biased by up
-to ~0.4 px on small, strongly curved ellipses, which moves pair invariants
-by a few percent; at the model base's 1 % default recall falls, see
-``--tolerance 0.01``).  Run::
+``--tolerance`` (default 5 %: small, thin image ellipses move the pair
+invariants by a few percent; at the model base's 1 % default recall falls,
+see ``--tolerance 0.01``).  Run::
 
     .venv/bin/python bench/bench_recognition.py [--frames 300] [--seed 11] [--tolerance 0.05]
 """
