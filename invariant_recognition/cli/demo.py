@@ -203,5 +203,5 @@ def _print_summary(arrived: list[dict], truth: dict[int, list[dict]]) -> None:
                 slant_errors.append(abs(seen[label]["pose"]["slant_deg"] - labels[label]["pose"]["slant_deg"]))
     slant_errors.sort()
     median = slant_errors[len(slant_errors) // 2] if slant_errors else math.nan
-    print(f"recognised {found} of {expected} visible labels, {wrong} wrong labels; "
+    print(f"recognised {found} of {expected} visible labels, {wrong} wrong label{'' if wrong == 1 else 's'}; "
           f"median slant error {median:.2f} deg over {len(slant_errors)} poses")

@@ -29,7 +29,7 @@ def test_demo_recognises_the_orbit_bag_through_the_nodes(ros_env, tmp_path: Path
     assert len(printed) == len(frames) and printed[0] == str(len(frames))
     assert out.stdout.count("pair_03          score") == len(frames)  # the orbited label, every frame
     assert "stopped model_base, conic_detector, invariant_descriptor, recognizer cleanly" in out.stdout
-    found = re.search(r"recognised (\d+) of (\d+) visible labels, (\d+) wrong labels", out.stdout)
+    found = re.search(r"recognised (\d+) of (\d+) visible labels, (\d+) wrong labels?", out.stdout)
     assert found and found.group(1) == found.group(2) and found.group(3) == "0"
 
 
