@@ -147,7 +147,12 @@ class RecognitionParams:
     pair's projective homographies are all farther than this from a rigid
     view (:func:`.rigid.best_non_rigidity`, dimensionless in [0, 1]) is
     dropped before its pose is solved (pairs with a repeated pencil
-    eigenvalue are exempt).  ``fast_pose_accept_px``: with ``refine_pose``,
+    eigenvalue are exempt).  The limit is loose (0.6): true views of thin
+    ellipses (b of 2-3 px) at slants near 60 degrees, whose fitted major
+    axes come out a few tenths of a pixel long, reach 0.3-0.55 on the
+    benchmark (seed 23) while their rigid pose still reproduces the pair to
+    0.07-0.15 px; the pose residual and the score decide those.
+    ``fast_pose_accept_px``: with ``refine_pose``,
     the pose comes from the pair's own homographies refined
     (:func:`.rigid.fast_pair_poses`) when that leaves at most this
     back-projection RMS (px); otherwise from the full solver, except that
@@ -178,7 +183,7 @@ class RecognitionParams:
     focal_range: tuple[float, float] = (0.3, 5.0)
     max_pose_residual_px: float = 0.25
     max_self_calibrated_residual_px: float = 0.3
-    max_non_rigidity: float = 0.3
+    max_non_rigidity: float = 0.6
     fast_pose_accept_px: float = 0.1
     fast_pose_give_up_px: float = 1.5
     range_m: tuple[float, float] = (0.0, math.inf)

@@ -9,8 +9,10 @@ pose (:mod:`.recognizer`):
    homographies (:func:`.focal.non_rigidity`, 0 for a rigid view).  It
    costs microseconds; a hypothesis far from rigid (clutter that is only
    projectively like the model) is dropped before any pose is solved.  On
-   the recognition benchmark (300 frames, two seeds) accepted true
-   hypotheses stay below 0.18 while the median rejected one is at 0.4.
+   the recognition benchmark (300 frames, two seeds) most true
+   hypotheses stay below 0.18 while the median rejected one is at 0.4, but
+   true views of thin ellipses (b 2-3 px) near 60 degrees of slant reach
+   0.3-0.55 (the recognizer's limit is 0.6; their pose residual decides).
    Pairs with a repeated pencil eigenvalue (concentric circles) fix ``H``
    only up to a one-parameter family, so they are not judged here.
 2. :func:`fast_pair_poses`: the pose from the pair's projective
