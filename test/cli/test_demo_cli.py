@@ -20,8 +20,8 @@ def test_demo_recognises_the_orbit_bag_through_the_nodes(ros_env, tmp_path: Path
     models.mkdir()
     (models / "pair_03.yaml").write_text((ROOT / "bags" / "models" / "pair_03.yaml").read_text())
     out = subprocess.run(
-        [sys.executable, "-m", "invariant_recognition", "demo", "--bag", "labels_orbit", "--models", str(models), "--rate", "1"],
-        env=dict(ros_env, OPENBLAS_NUM_THREADS="1"), capture_output=True, text=True, timeout=240, cwd=ROOT,
+        [sys.executable, "-m", "invariant_recognition", "demo", "--bag", "labels_orbit", "--models", str(models), "--rate", "1", "--timeout", "120"],
+        env=dict(ros_env, OPENBLAS_NUM_THREADS="1"), capture_output=True, text=True, timeout=290, cwd=ROOT,
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     frames = json.loads((ROOT / "bags" / "labels_orbit.ground_truth.json").read_text())["frames"]

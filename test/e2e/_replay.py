@@ -44,6 +44,9 @@ INFO_TOPIC = "/camera/camera_info"
 #: camera_info lost under load would drop its image, and the test compares every frame.
 QUEUE_SIZE = 64
 STARTUP_TIMEOUT_S = 60.0
+#: Longest wait for the last detections after the replay, seconds (generous: a loaded
+#: 2-core machine runs the pipeline several times slower than an idle one).
+DETECTIONS_TIMEOUT_S = 150.0
 #: Time allowed after the graph is connected for every endpoint to match, seconds.
 SETTLE_S = 2.0
 #: One BLAS thread in every process: OpenBLAS' threaded reductions round differently
@@ -153,7 +156,7 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
                                      "--wait-timeout", "20"), env=env, cwd=ROOT, capture_output=True, text=True,
                                 timeout=120)
         assert player.returncode == 0, player.stderr
-        _wait(lambda: probe.count >= expected, f"{expected} detections messages", 60.0, procs,
+        _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
               lambda: f"(got {probe.count})")
         time.sleep(0.5)  # let the recorder write the last ones
     except AssertionError as exc:
