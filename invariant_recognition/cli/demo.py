@@ -145,11 +145,13 @@ def run(args: argparse.Namespace) -> int:
         with NodeProcesses(commands) as procs:
             try:
                 deadline = time.monotonic() + args.timeout
-                while not (node.count_publishers("/recognizer/detections") >= 1 and lookup.service_is_ready()
-                           and all(player.publisher(t).get_subscription_count() >= 1 for t in player.topics)):
+                while not _connected(node, lookup, image_topics[0], info_topics[0]):
                     if procs.exited() or time.monotonic() > deadline:
                         raise InputError(f"the nodes did not come up: {procs.exited() or 'timed out'}")
                     time.sleep(0.05)
+                # The graph is known here; give every process time to match its own endpoints
+                # too (a reliable, volatile message sent before its reader matched is lost).
+                time.sleep(_SETTLE_S)
                 print(f"replaying at rate {args.rate:g}...\n")
                 result = player.play()
                 if not done.wait(args.timeout):
@@ -168,6 +170,18 @@ def run(args: argparse.Namespace) -> int:
               else f"\nprocesses that did not stop cleanly: {bad}")
         _print_summary(arrived, truth)
         return status or (1 if bad else 0)
+
+
+#: Seconds between the graph being connected and the first frame.
+_SETTLE_S = 2.0
+
+
+def _connected(node, lookup, image_topic: str, info_topic: str) -> bool:
+    """Every stage of the pipeline is subscribed to its inputs and the model base answers."""
+    return (node.count_subscribers(image_topic) >= 1 and node.count_subscribers(info_topic) >= 2
+            and node.count_subscribers("/conics") >= 2 and node.count_subscribers("/descriptors") >= 1
+            and node.count_subscribers("/conic_detector/edges") >= 1
+            and node.count_publishers("/recognizer/detections") >= 1 and lookup.service_is_ready())
 
 
 def _stamp(obj: dict) -> int:
