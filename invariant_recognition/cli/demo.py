@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from ..model_file import load_model_file
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
-    from ..nodes.launch import NodeProcesses, pipeline_commands
+    from ..nodes.launch import NodeProcesses, pipeline_commands, pipeline_ready
 
     bag = _resolve_bag(args.bag)
     models_dir = Path(args.models) if args.models else bundled_bags() / "models"
@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         with NodeProcesses(commands) as procs:
             try:
                 deadline = time.monotonic() + args.timeout
-                while not _connected(node, lookup, image_topics[0], info_topics[0]):
+                while not pipeline_ready(node, lookup, image_topics[0], info_topics[0]):
                     if procs.exited() or time.monotonic() > deadline:
                         raise InputError(f"the nodes did not come up: {procs.exited() or 'timed out'}")
                     time.sleep(0.05)
@@ -174,14 +174,6 @@ def run(args: argparse.Namespace) -> int:
 
 #: Seconds between the graph being connected and the first frame.
 _SETTLE_S = 2.0
-
-
-def _connected(node, lookup, image_topic: str, info_topic: str) -> bool:
-    """Every stage of the pipeline is subscribed to its inputs and the model base answers."""
-    return (node.count_subscribers(image_topic) >= 1 and node.count_subscribers(info_topic) >= 2
-            and node.count_subscribers("/conics") >= 2 and node.count_subscribers("/descriptors") >= 1
-            and node.count_subscribers("/conic_detector/edges") >= 1
-            and node.count_publishers("/recognizer/detections") >= 1 and lookup.service_is_ready())
 
 
 def _stamp(obj: dict) -> int:

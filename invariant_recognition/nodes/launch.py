@@ -21,7 +21,7 @@ from typing import IO
 
 from ..errors import InputError
 
-__all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
+__all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "pipeline_ready", "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
 
 #: Topics between the stages of the separate-process set-up (resolved names).
 PIPELINE_TOPICS = ("/conics", "/descriptors", "/conic_detector/edges")
@@ -71,6 +71,18 @@ def pipeline_commands(
         "invariant_descriptor": node_command("invariant_descriptor", queue),
         "recognizer": node_command("recognizer", [*remaps, *queue]),
     }
+
+
+def pipeline_ready(node, lookup_client, image_topic: str, camera_info_topic: str) -> bool:
+    """True when every stage of the pipeline is subscribed to its inputs and the model base answers.
+
+    ``node``: any rclpy node on the pipeline's domain (its graph view is
+    used); ``lookup_client``: a client of ``/model_base/lookup``.
+    """
+    return (node.count_subscribers(image_topic) >= 1 and node.count_subscribers(camera_info_topic) >= 2
+            and node.count_subscribers("/conics") >= 2 and node.count_subscribers("/descriptors") >= 1
+            and node.count_subscribers("/conic_detector/edges") >= 1
+            and node.count_publishers("/recognizer/detections") >= 1 and lookup_client.service_is_ready())
 
 
 @dataclass(frozen=True)

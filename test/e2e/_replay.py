@@ -30,7 +30,7 @@ from std_msgs.msg import String
 
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.nodes.launch import pipeline_commands
+from invariant_recognition.nodes.launch import pipeline_commands, pipeline_ready
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
 
@@ -108,14 +108,10 @@ class _Probe:
         self.count += 1
 
     def connected(self) -> bool:
-        n = self.node
-        return (n.count_subscribers(IMAGE_TOPIC) >= 1 and n.count_subscribers(INFO_TOPIC) >= 2
-                and n.count_subscribers("/conics") >= 2 and n.count_subscribers("/descriptors") >= 1
-                and n.count_subscribers("/conic_detector/edges") >= 1
-                # the recorder and this probe
-                and n.count_subscribers("/recognizer/detections") >= 2
-                and n.count_subscribers("/recognizer/poses") >= 1
-                and self._lookup.service_is_ready())
+        # The pipeline, plus the recorder on the outputs (besides this probe).
+        return (pipeline_ready(self.node, self._lookup, IMAGE_TOPIC, INFO_TOPIC)
+                and self.node.count_subscribers("/recognizer/detections") >= 2
+                and self.node.count_subscribers("/recognizer/poses") >= 1)
 
     def close(self) -> None:
         self._executor.shutdown()
