@@ -203,10 +203,20 @@ def spin_nodes(nodes: Sequence[Node], threads: int | None = None) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A callback still running when SIGINT/SIGTERM shut the context down can
+        # touch an entity being destroyed ("destruction was requested"): that is
+        # the shutdown itself, not an error of the run.  While running, re-raise.
+        if rclpy.ok():
+            raise
     finally:
         executor.shutdown()
         for node in nodes:
-            node.destroy_node()
+            try:
+                node.destroy_node()
+            except Exception:  # already being torn down by the shutdown
+                if rclpy.ok():
+                    raise
         rclpy.try_shutdown()
 
 
