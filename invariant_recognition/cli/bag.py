@@ -13,9 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
-import signal
 import sys
-import threading
 from pathlib import Path
 from typing import Iterator
 
@@ -49,6 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     play.add_argument("--delay", type=float, default=0.0, metavar="SEC", help="sleep SEC seconds before playing")
     play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                       help="before playing, wait until every topic has N subscribers (see --wait-timeout)")
+    play.add_argument("--wait-for", nargs="+", default=[], metavar="TOPIC=N",
+                      help="before playing, wait until published topic TOPIC has N subscribers (instead of "
+                      "--wait-for-subscribers for that topic)")
     play.add_argument("--wait-timeout", type=float, default=5.0, metavar="SEC",
                       help="longest wait for subscribers in seconds (default 5)")
     play.set_defaults(func=_play)
@@ -147,35 +148,23 @@ def _ros_node(name: str) -> Iterator[tuple[object, object]]:
         context.try_shutdown()
 
 
-@contextlib.contextmanager
-def _stop_on_signals() -> Iterator[threading.Event]:
-    """An event set by SIGINT or SIGTERM while the block runs (old handlers restored after)."""
-    stop = threading.Event()
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, lambda *_: stop.set())
-    try:
-        yield stop
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
 # -- play -------------------------------------------------------------------------------------
 
 
 def _play(args: argparse.Namespace) -> int:
     from msg_adapters.bag import BagReader
 
-    from ..nodes.bag_player import BagPlayer, PlayOptions, parse_remaps
+    from ..nodes._node_base import stop_on_signals
+    from ..nodes.bag_player import BagPlayer, PlayOptions, parse_remaps, parse_waits
 
     options = PlayOptions(
         rate=args.rate, loop=args.loop, max_loops=args.loops, topics=args.topics, start_offset_s=args.start_offset,
         clock_hz=args.clock, remap=parse_remaps(args.remap), delay_s=args.delay,
-        wait_for_subscribers=args.wait_for_subscribers, wait_timeout_s=args.wait_timeout,
+        wait_for_subscribers=args.wait_for_subscribers, wait_for=parse_waits(args.wait_for),
+        wait_timeout_s=args.wait_timeout,
     )
     reader = BagReader(args.bag, on_damage="stop")
-    with _stop_on_signals() as stop, _ros_node("bag_player") as (node, _):
+    with stop_on_signals() as stop, _ros_node("bag_player") as (node, _):
         player = BagPlayer(node, reader, options)
         result = player.play(stop)
         player.destroy()
@@ -195,13 +184,14 @@ def _play(args: argparse.Namespace) -> int:
 def _record(args: argparse.Namespace) -> int:
     from msg_adapters.bag import BagWriter
 
+    from ..nodes._node_base import stop_on_signals
     from ..nodes.bag_recorder import BagRecorder, RecordOptions
 
     options = RecordOptions(topics=args.topics, all_topics=args.all, max_duration_s=args.max_duration,
                             max_messages=args.max_messages)
     if args.output.exists():
         raise BagError(f"{args.output} exists already; not overwriting it")
-    with _stop_on_signals() as stop, _ros_node("bag_recorder") as (node, executor):
+    with stop_on_signals() as stop, _ros_node("bag_recorder") as (node, executor):
         with BagWriter(args.output, compression=args.compression) as writer:
             recorder = BagRecorder(node, writer, options)
             try:

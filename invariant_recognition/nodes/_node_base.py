@@ -9,20 +9,26 @@
   ``diagnostics_period`` seconds).  Besides the statistics, the report
   carries for every reason the last text given (``reason.<key>``) and how
   often it was actually logged (``logged.<key>``), so an operator sees why
-  inputs are dropped without reading the log.
+  inputs are dropped without reading the log, and for every output topic
+  how many subscriptions are matched to it (``matched.<topic>``: 0 means
+  nobody receives what the node publishes there).
 - :class:`LifecycleGate`: for the processing nodes (``rclpy.lifecycle``
   nodes): inputs are ignored (and counted) unless the node is *active*, so a
   robot can activate the stages in order, downstream first; ``autostart``
   (:data:`AUTOSTART`) configures and activates at start-up.
-- :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM and
-  shuts down cleanly (exit code 0).
+- :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM
+  (:func:`stop_on_signals`), destroys them, then shuts the context down
+  (exit code 0).
 """
 
 from __future__ import annotations
 
+import contextlib
+import faulthandler
+import signal
 import sys
 import threading
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -32,6 +38,7 @@ from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.signals import SignalHandlerOptions
 
 from msg_adapters.diagnostics import diagnostic_array
 
@@ -40,7 +47,7 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
 __all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
-           "spin_nodes", "main_of"]
+           "stop_on_signals", "spin_nodes", "main_of"]
 
 #: Parameters every node declares.
 COMMON_PARAMS = (
@@ -50,6 +57,10 @@ COMMON_PARAMS = (
               minimum=0.0, maximum=3600.0),
 )
 
+
+#: Publishers every node has that the report leaves out of ``matched.<topic>`` (with lifecycle
+#: nodes' ``~/transition_event``).
+_INFRASTRUCTURE_TOPICS = frozenset({"/diagnostics", "/rosout", "/parameter_events"})
 
 #: The lifecycle nodes' start-up switch.
 AUTOSTART = ParamSpec("autostart", True, "configure and activate at start-up; false: wait for lifecycle "
@@ -140,6 +151,7 @@ class NodeKit:
             values = self.stats.summary()
             values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
             dropped = self.stats.dropped
+        values.update(self._matched())
         if self._status is not None:
             level, message = self._status()
         elif dropped > self._last_dropped:
@@ -149,6 +161,11 @@ class NodeKit:
         self._last_dropped = dropped
         stamp = self.node.get_clock().now().to_msg()
         self._diagnostics.publish(diagnostic_array(stamp, self.node.get_fully_qualified_name(), level, message, values))
+
+    def _matched(self) -> dict[str, int]:
+        """``matched.<topic>``: subscriptions matched to each of the node's own publishers."""
+        return {f"matched.{pub.topic_name}": pub.get_subscription_count() for pub in self.node.publishers
+                if pub.topic_name not in _INFRASTRUCTURE_TOPICS and not pub.topic_name.endswith("/transition_event")}
 
     def _changed(self, changed: dict) -> None:
         if "reason_log_period" in changed:
@@ -190,21 +207,76 @@ class LifecycleGate:
         return self.active
 
 
-def spin_nodes(nodes: Sequence[Node], threads: int | None = None) -> None:
-    """Spin ``nodes`` until shutdown (SIGINT/SIGTERM or ``rclpy.shutdown``), then destroy them.
+#: How often the spin loop looks at the stop request, seconds.
+STOP_POLL_S = 0.1
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT or SIGTERM while the block runs (the old handlers are restored after).
+
+    A second signal while the event is already set raises ``KeyboardInterrupt``,
+    so a stuck shutdown can still be interrupted.  Call from the main thread.
+    """
+    stop = threading.Event()
+
+    def handler(signum, frame) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+class _JoiningMultiThreadedExecutor(MultiThreadedExecutor):
+    """A multi-threaded executor whose :meth:`shutdown` waits for the callbacks still running.
+
+    ``Executor.shutdown`` of rclpy 7 (Jazzy) returns without waiting for
+    them, and the thread pool is never shut down, so a service callback could
+    still run while its node is destroyed.
+    """
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        done = super().shutdown(timeout_sec)
+        pool = getattr(self, "_executor", None)  # the ThreadPoolExecutor running the callbacks
+        if pool is not None:
+            pool.shutdown(wait=True)  # the queued callbacks run too: cancelling leaves coroutines never awaited
+        return done
+
+
+def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threading.Event | None = None) -> None:
+    """Spin ``nodes`` until ``stop`` is set (or the context shuts down), then destroy them and shut down.
 
     ``threads``: None for a single-threaded executor, else a multi-threaded
-    one with that many threads (0: one per CPU).
+    one with that many threads (0: one per CPU).  ``stop``: the event of
+    :func:`stop_on_signals` when rclpy was initialised without its own
+    signal handlers (as :func:`main_of` does): the nodes are then destroyed
+    while the context is still valid — callbacks finished first — and the
+    context is shut down last.  Destroying a service after rclpy's SIGINT
+    handler has already shut the context down can crash Fast DDS when a
+    request arrives at that moment (a segmentation fault, seen in about 1 of
+    10 stops under load).  Without ``stop`` the executor spins until the
+    context is shut down by someone else.
     """
-    executor = SingleThreadedExecutor() if threads is None else MultiThreadedExecutor(num_threads=threads or None)
+    executor = SingleThreadedExecutor() if threads is None else _JoiningMultiThreadedExecutor(
+        num_threads=threads or None)
     for node in nodes:
         executor.add_node(node)
     try:
-        executor.spin()
+        if stop is None:
+            executor.spin()
+        else:
+            while rclpy.ok() and not stop.is_set():
+                executor.spin_once(timeout_sec=STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        # A callback still running when SIGINT/SIGTERM shut the context down can
+        # A callback still running when the context was shut down from outside can
         # touch an entity being destroyed ("destruction was requested"): that is
         # the shutdown itself, not an error of the run.  While running, re-raise.
         if rclpy.ok():
@@ -214,7 +286,7 @@ def spin_nodes(nodes: Sequence[Node], threads: int | None = None) -> None:
         for node in nodes:
             try:
                 node.destroy_node()
-            except Exception:  # already being torn down by the shutdown
+            except Exception:  # already being torn down by an outside shutdown
                 if rclpy.ok():
                     raise
         rclpy.try_shutdown()
@@ -223,20 +295,24 @@ def spin_nodes(nodes: Sequence[Node], threads: int | None = None) -> None:
 def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> Callable[[list[str] | None], int]:
     """A console-script ``main(argv)`` that builds nodes with ``make()`` and spins them.
 
-    ``rclpy.init`` installs the SIGINT/SIGTERM handlers; a bad start-up value
+    SIGINT/SIGTERM stop the spin loop (:func:`stop_on_signals`; rclpy's own
+    handlers are not installed, so the nodes are destroyed before the context
+    is shut down); a bad start-up value
     (a package error, or a parameter outside its declared range or type) is
     printed as one line and gives exit code 2.
     """
 
     def main(argv: list[str] | None = None) -> int:
-        rclpy.init(args=sys.argv if argv is None else argv)
-        try:
-            nodes = make()
-        except (InvariantRecognitionError, ParameterException) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            rclpy.try_shutdown()
-            return 2
-        spin_nodes(nodes, threads)
+        faulthandler.enable()  # a crash in a C library leaves the Python stacks in the log
+        rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
+        with stop_on_signals() as stop:
+            try:
+                nodes = make()
+            except (InvariantRecognitionError, ParameterException) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                rclpy.try_shutdown()
+                return 2
+            spin_nodes(nodes, threads, stop)
         return 0
 
     return main

@@ -1,0 +1,76 @@
+"""Stopping a node executable with SIGINT/SIGTERM while requests arrive: exit code 0, no crash.
+
+rclpy's own SIGINT handler shuts the context down before the nodes are
+destroyed; destroying a service after that, while a request arrives, crashed
+``model_base`` with a segmentation fault in about 1 stop in 10.  The
+executables now stop their spin loop on the signal, destroy the nodes and
+shut the context down last (``_node_base.stop_on_signals`` / ``spin_nodes``).
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from diagnostic_msgs.srv import AddDiagnostics
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from _node_rig import model_base_file
+from invariant_recognition.nodes.launch import node_command
+from msg_adapters import model_service as proto
+
+ROOT = Path(__file__).resolve().parents[2]
+#: Stops per signal; each under a stream of lookups.
+STOPS = 5
+
+
+@pytest.fixture
+def hammer(ros_env):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("hammer", context=context)
+    client = node.create_client(AddDiagnostics, "/model_base/lookup")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield client
+    executor.shutdown()
+    thread.join(timeout=5)
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_model_base_stops_cleanly_while_lookups_arrive(hammer, ros_env, tmp_path, sig) -> None:
+    database = model_base_file(tmp_path / "models.sqlite")
+    request = proto.service_request(proto.lookup_request([[3.0, 3.0]] * 50))
+    for stop in range(STOPS):
+        proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}"]), env=ros_env, cwd=ROOT,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            assert hammer.wait_for_service(timeout_sec=30), proc.stderr
+            answered = []
+            end = time.monotonic() + 0.4 + 0.15 * stop
+            while time.monotonic() < end:
+                hammer.call_async(request).add_done_callback(answered.append)
+                time.sleep(0.002)
+            proc.send_signal(sig)
+            _, log = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 0, log
+        assert "Fatal Python error" not in log
+        assert answered, "no lookup was answered before the stop"
+        # The next start must not see this one's service.
+        deadline = time.monotonic() + 10
+        while hammer.service_is_ready() and time.monotonic() < deadline:
+            time.sleep(0.05)
