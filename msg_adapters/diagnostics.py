@@ -17,7 +17,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.errors import InputError
 
-__all__ = ["LEVELS", "diagnostic_array"]
+__all__ = ["LEVELS", "diagnostic_array", "diagnostic_values"]
 
 #: Level names accepted by :func:`diagnostic_array`.
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR, "stale": DiagnosticStatus.STALE}
@@ -35,3 +35,8 @@ def diagnostic_array(stamp: Time, name: str, level: str, message: str, values: M
         values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()],
     )
     return DiagnosticArray(header=Header(stamp=stamp), status=[status])
+
+
+def diagnostic_values(msg: DiagnosticArray) -> dict[str, dict[str, str]]:
+    """The ``values`` of every status in ``msg`` as ``{status name: {key: value}}`` (the last of a repeated name)."""
+    return {status.name: {kv.key: kv.value for kv in status.values} for status in msg.status}

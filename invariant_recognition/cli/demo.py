@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from ..model_file import load_model_file
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
-    from ..nodes.launch import NodeProcesses, pipeline_commands, pipeline_ready
+    from ..nodes.launch import NodeProcesses, PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
 
     bag = _resolve_bag(args.bag)
     models_dir = Path(args.models) if args.models else bundled_bags() / "models"
@@ -136,21 +136,24 @@ def run(args: argparse.Namespace) -> int:
 
         node.create_subscription(String, "/recognizer/detections", on_detections, QoSProfile(depth=100))
         lookup = node.create_client(AddDiagnostics, "/model_base/lookup")
+        watch = PipelineWatch(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
-        player = BagPlayer(node, reader, PlayOptions(rate=args.rate, wait_for_subscribers=1, wait_timeout_s=args.timeout))
+        waits = input_subscribers(image_topics[0], info_topics[0])
+        player = BagPlayer(node, reader, PlayOptions(rate=args.rate, wait_for=waits, wait_timeout_s=args.timeout))
         status = 0
         with NodeProcesses(commands) as procs:
             try:
                 deadline = time.monotonic() + args.timeout
-                while not pipeline_ready(node, lookup, image_topics[0], info_topics[0]):
+                while not (pipeline_ready(node, lookup, image_topics[0], info_topics[0], watch)
+                           and watch.matched("/recognizer", "/recognizer/detections") >= 1):
                     if procs.exited() or time.monotonic() > deadline:
                         raise InputError(f"the nodes did not come up: {procs.exited() or 'timed out'}")
                     time.sleep(0.05)
-                # The graph is known here; give every process time to match its own endpoints
-                # too (a reliable, volatile message sent before its reader matched is lost).
+                # Every link is matched at its writer here; give the readers time to match
+                # the writers too (a reliable, volatile message sent before that is lost).
                 time.sleep(_SETTLE_S)
                 print(f"replaying at rate {args.rate:g}...\n")
                 result = player.play()
@@ -172,8 +175,8 @@ def run(args: argparse.Namespace) -> int:
         return status or (1 if bad else 0)
 
 
-#: Seconds between the graph being connected and the first frame.
-_SETTLE_S = 2.0
+#: Seconds between every link being matched at its writer and the first frame.
+_SETTLE_S = 1.0
 
 
 def _stamp(obj: dict) -> int:

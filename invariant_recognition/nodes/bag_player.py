@@ -9,8 +9,8 @@ With a clock rate it also publishes ``/clock`` (``rosgraph_msgs/Clock``) with
 the bag time being played, so nodes with ``use_sim_time`` follow the bag.
 
 Before the first message it waits ``delay_s`` and, if asked, until every
-publisher has ``wait_for_subscribers`` matched subscriptions (at most
-``wait_timeout_s``), so that short bags are not published before anyone
+publisher has ``wait_for_subscribers`` matched subscriptions (or the
+count ``wait_for`` gives its topic; at most ``wait_timeout_s``), so that short bags are not published before anyone
 listens.  After the last message it waits (bounded) for reliable subscribers
 to acknowledge everything.  A damaged bag is played up to the damage; the
 result carries the damage description.
@@ -31,7 +31,7 @@ from rclpy.qos import QoSProfile
 from invariant_recognition.errors import BagError, InputError
 from msg_adapters.bag import BagReader, message_class, playback_qos
 
-__all__ = ["PlayOptions", "PlayResult", "BagPlayer", "parse_remaps"]
+__all__ = ["PlayOptions", "PlayResult", "BagPlayer", "parse_remaps", "parse_waits"]
 
 _LOG = logging.getLogger(__name__)
 _NS = 1_000_000_000
@@ -47,7 +47,9 @@ class PlayOptions:
     ``clock_hz``: publish ``/clock`` at this rate in Hz (None = not);
     ``remap``: bag topic → published topic; ``delay_s``: seconds to sleep
     before playing; ``wait_for_subscribers``: matched subscriptions every
-    publisher must have before playing, waited for at most ``wait_timeout_s``,
+    publisher must have before playing, and ``wait_for``: published topic →
+    matched subscriptions that topic must have instead (a camera_info read
+    by two nodes needs 2, the image 1), waited for at most ``wait_timeout_s``,
     then ``settle_s`` more seconds: a publisher sees a subscription match
     before the subscriber has matched the publisher, and messages sent in
     between arrive late (reliable) or never (best effort).  After the last
@@ -64,6 +66,7 @@ class PlayOptions:
     remap: dict[str, str] = field(default_factory=dict)
     delay_s: float = 0.0
     wait_for_subscribers: int = 0
+    wait_for: dict[str, int] = field(default_factory=dict)
     wait_timeout_s: float = 5.0
     settle_s: float = 0.25
     ack_timeout_s: float = 1.0
@@ -80,6 +83,10 @@ class PlayOptions:
                              f"{self.ack_timeout_s}")
         if self.wait_for_subscribers < 0:
             raise InputError(f"wait_for_subscribers must be >= 0, got {self.wait_for_subscribers}")
+        self.wait_for = {_absolute(topic): count for topic, count in self.wait_for.items()}
+        bad = {topic: count for topic, count in self.wait_for.items() if count < 0}
+        if bad:
+            raise InputError(f"subscriber counts to wait for must be >= 0, got {bad}")
         if self.max_loops is not None and self.max_loops < 1:
             raise InputError(f"max_loops must be >= 1, got {self.max_loops}")
 
@@ -95,6 +102,21 @@ class PlayResult:
     damage: str | None = None
     stopped: bool = False
     wall_duration_s: float = 0.0
+
+
+def parse_waits(rules: Sequence[str]) -> dict[str, int]:
+    """``["topic=N", ...]`` → ``{"/topic": N}`` (names made absolute).
+
+    Raises :class:`InputError` for a rule without ``=``, an empty topic or a
+    count that is not an integer >= 0.
+    """
+    out: dict[str, int] = {}
+    for rule in rules:
+        topic, sep, count = rule.rpartition("=")
+        if not sep or not topic or not count.isdigit():
+            raise InputError(f"subscriber wait must be TOPIC=N with N >= 0, got {rule!r}")
+        out[_absolute(topic)] = int(count)
+    return out
 
 
 def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
@@ -153,6 +175,10 @@ class BagPlayer:
             from rosgraph_msgs.msg import Clock
 
             self._clock_publisher = node.create_publisher(Clock, "/clock", QoSProfile(depth=1))
+        unknown = sorted(set(self.options.wait_for) - {pub.topic_name for pub in self._publishers.values()})
+        if unknown:
+            raise InputError(f"cannot wait for subscribers of {', '.join(unknown)}: not played "
+                             f"(played: {', '.join(sorted(self.topics.values())) or 'nothing'})")
 
     @property
     def topics(self) -> dict[str, str]:
@@ -163,12 +189,17 @@ class BagPlayer:
         """The rclpy publisher of ``bag_topic``."""
         return self._publishers[bag_topic]
 
-    def wait_for_subscribers(self, count: int, timeout_s: float, stop: threading.Event | None = None) -> bool:
-        """Wait until every publisher has ``count`` matched subscriptions; False on timeout."""
+    def wait_for_subscribers(self, count: int, timeout_s: float, stop: threading.Event | None = None,
+                             per_topic: dict[str, int] | None = None) -> bool:
+        """Wait until every publisher has ``count`` matched subscriptions; False on timeout.
+
+        ``per_topic``: published topic → the count that topic needs instead.
+        """
         stop = stop or threading.Event()
+        needed = [(p, (per_topic or {}).get(p.topic_name, count)) for p in self._publishers.values()]
         deadline = self._now() + timeout_s
         while True:
-            if all(p.get_subscription_count() >= count for p in self._publishers.values()):
+            if all(p.get_subscription_count() >= n for p, n in needed):
                 return True
             if self._now() >= deadline or stop.is_set():
                 return False
@@ -182,12 +213,13 @@ class BagPlayer:
         began = self._now()
         if opts.delay_s > 0:
             stop.wait(opts.delay_s)
-        if opts.wait_for_subscribers > 0 and not self.wait_for_subscribers(
-            opts.wait_for_subscribers, opts.wait_timeout_s, stop
-        ):
-            _LOG.warning("not every topic has %d subscriber(s) after %.1f s; playing anyway",
-                         opts.wait_for_subscribers, opts.wait_timeout_s)
-        elif opts.wait_for_subscribers > 0:
+        waiting = opts.wait_for_subscribers > 0 or any(n > 0 for n in opts.wait_for.values())
+        if waiting and not self.wait_for_subscribers(opts.wait_for_subscribers, opts.wait_timeout_s, stop,
+                                                     opts.wait_for):
+            _LOG.warning("not every topic has its subscribers (%d each%s) after %.1f s; playing anyway",
+                         opts.wait_for_subscribers, "".join(f", {t}: {n}" for t, n in opts.wait_for.items()),
+                         opts.wait_timeout_s)
+        elif waiting:
             stop.wait(opts.settle_s)
         t0 = self.reader.start_ns + int(round(opts.start_offset_s * _NS))
         while not stop.is_set():

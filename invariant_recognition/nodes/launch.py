@@ -15,13 +15,21 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import IO
 
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile
+
+from msg_adapters.diagnostics import diagnostic_values
+
 from ..errors import InputError
 
-__all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "pipeline_ready", "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
+__all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "PIPELINE_LINKS", "PipelineWatch", "input_subscribers", "pipeline_ready",
+           "node_command",
+           "pipeline_commands", "NodeProcesses", "Stopped"]
 
 #: Topics between the stages of the separate-process set-up (resolved names).
 PIPELINE_TOPICS = ("/conics", "/descriptors", "/conic_detector/edges")
@@ -73,16 +81,70 @@ def pipeline_commands(
     }
 
 
-def pipeline_ready(node, lookup_client, image_topic: str, camera_info_topic: str) -> bool:
+#: Subscriptions the stages' outputs must have matched before the first frame is sent:
+#: (node, topic) -> count.  A reliable, volatile message published before its
+#: reader is matched is lost, and a node's graph entry appears before its
+#: endpoints are matched (seen under load as the first frames of a replay lost).
+PIPELINE_LINKS = {
+    ("/conic_detector", "/conics"): 2,  # invariant_descriptor, recognizer
+    ("/conic_detector", "/conic_detector/edges"): 1,  # recognizer
+    ("/invariant_descriptor", "/descriptors"): 1,  # recognizer
+}
+
+
+class PipelineWatch:
+    """The latest ``/diagnostics`` values of every node, as seen by ``node`` (any rclpy node).
+
+    Every node of the package reports ``matched.<topic>`` for its outputs
+    (:class:`~._node_base.NodeKit`), so this tells from outside the
+    processes whether the pipeline's internal links are matched.
+    """
+
+    def __init__(self, node) -> None:
+        self._latest: dict[str, dict[str, str]] = {}
+        self._lock = threading.Lock()
+        self._sub = node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, QoSProfile(depth=50))
+
+    def _on_diagnostics(self, msg) -> None:
+        with self._lock:
+            self._latest.update(diagnostic_values(msg))
+
+    def values(self, node_name: str) -> dict[str, str]:
+        """The last reported values of ``node_name`` (fully qualified, e.g. ``/recognizer``); {} if none yet."""
+        with self._lock:
+            return dict(self._latest.get(node_name, {}))
+
+    def matched(self, node_name: str, topic: str) -> int:
+        """Subscriptions matched to ``node_name``'s publisher on ``topic`` at its last report (0: unknown)."""
+        return int(self.values(node_name).get(f"matched.{topic}", 0))
+
+    def links_matched(self) -> bool:
+        """True when every link of :data:`PIPELINE_LINKS` has its subscriptions matched."""
+        return all(self.matched(name, topic) >= count for (name, topic), count in PIPELINE_LINKS.items())
+
+
+def input_subscribers(image_topic: str, camera_info_topic: str) -> dict[str, int]:
+    """Subscriptions the pipeline has on its inputs: the detector reads the image, it and the recognizer
+    the camera_info (what a replayer must see matched before the first frame: ``bag play --wait-for``)."""
+    return {image_topic: 1, camera_info_topic: 2}
+
+
+def pipeline_ready(node, lookup_client, image_topic: str, camera_info_topic: str,
+                   watch: PipelineWatch | None = None) -> bool:
     """True when every stage of the pipeline is subscribed to its inputs and the model base answers.
 
     ``node``: any rclpy node on the pipeline's domain (its graph view is
-    used); ``lookup_client``: a client of ``/model_base/lookup``.
+    used); ``lookup_client``: a client of ``/model_base/lookup``;
+    ``watch``: a :class:`PipelineWatch` on ``node``, to also require the
+    internal links matched (:data:`PIPELINE_LINKS`; the replayer checks its
+    own publishers itself, with :func:`input_subscribers`).
     """
-    return (node.count_subscribers(image_topic) >= 1 and node.count_subscribers(camera_info_topic) >= 2
+    inputs = input_subscribers(image_topic, camera_info_topic)
+    return (all(node.count_subscribers(topic) >= count for topic, count in inputs.items())
             and node.count_subscribers("/conics") >= 2 and node.count_subscribers("/descriptors") >= 1
             and node.count_subscribers("/conic_detector/edges") >= 1
-            and node.count_publishers("/recognizer/detections") >= 1 and lookup_client.service_is_ready())
+            and node.count_publishers("/recognizer/detections") >= 1 and lookup_client.service_is_ready()
+            and (watch is None or watch.links_matched()))
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from invariant_recognition.errors import InputError
-from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions, parse_remaps
+from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions, parse_remaps, parse_waits
 from msg_adapters.bag import BagReader, BagWriter
 
 T0 = 1_700_000_000_000_000_000
@@ -240,6 +240,34 @@ def test_bad_clock_rate_is_refused():
 def test_bad_remap_is_refused():
     with pytest.raises(InputError, match="remap rule must be old:=new, got '/a=/b'"):
         parse_remaps(["/a=/b"])
+
+
+def test_per_topic_wait_needs_that_many_subscribers(tmp_path, listener_factory, player_node):
+    bag = make_bag(tmp_path / "two.mcap", topics=("/a", "/b"))
+    listener_factory(["/a", "/b"])
+    player = BagPlayer(player_node, BagReader(bag), PlayOptions(wait_for={"b": 2}))
+    assert not player.wait_for_subscribers(1, 1.0, per_topic=player.options.wait_for)  # /b has one subscriber
+    listener_factory(["/b"])
+    assert player.wait_for_subscribers(1, 10.0, per_topic=player.options.wait_for)
+    assert player.play().published == 2 * N
+
+
+def test_waiting_for_a_topic_that_is_not_played_is_refused(tmp_path, player_node):
+    bag = make_bag(tmp_path / "one.mcap")
+    with pytest.raises(InputError, match="cannot wait for subscribers of /c: not played"):
+        BagPlayer(player_node, BagReader(bag), PlayOptions(wait_for={"/c": 1}))
+
+
+def test_bad_wait_rule_is_refused():
+    assert parse_waits(["/a=2", "b=0"]) == {"/a": 2, "/b": 0}
+    for rule in ("/a", "=2", "/a=-1", "/a=two"):
+        with pytest.raises(InputError, match="subscriber wait must be TOPIC=N"):
+            parse_waits([rule])
+
+
+def test_negative_wait_count_is_refused():
+    with pytest.raises(InputError, match="subscriber counts to wait for must be >= 0"):
+        PlayOptions(wait_for={"/a": -1})
 
 
 def test_cli_plays_a_rosbags_written_bag(tmp_path, listener_factory, ros_env):

@@ -30,7 +30,7 @@ from std_msgs.msg import String
 
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.nodes.launch import pipeline_commands, pipeline_ready
+from invariant_recognition.nodes.launch import PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
 
@@ -47,8 +47,9 @@ STARTUP_TIMEOUT_S = 60.0
 #: Longest wait for the last detections after the replay, seconds (generous: a loaded
 #: 2-core machine runs the pipeline several times slower than an idle one).
 DETECTIONS_TIMEOUT_S = 150.0
-#: Time allowed after the graph is connected for every endpoint to match, seconds.
-SETTLE_S = 2.0
+#: Time allowed after every link is matched at the writers (PipelineWatch) for the
+#: readers to match the writers too, seconds.
+SETTLE_S = 1.0
 #: One BLAS thread in every process: OpenBLAS' threaded reductions round differently
 #: from run to run (a concentric-circle pose moved by ~2e-6 between two runs of
 #: ``process``), and the two paths are compared to 1e-9.
@@ -80,6 +81,12 @@ def image_count(bag: Path) -> int:
     return next(t.count for t in BagReader(bag).topics() if t.name == IMAGE_TOPIC)
 
 
+def image_stamps(bag: Path) -> list[int]:
+    """Header stamps (ns) of the bag's images, in bag order."""
+    headers = [m.deserialize().header for m in BagReader(bag).messages([IMAGE_TOPIC])]
+    return [h.stamp.sec * 1_000_000_000 + h.stamp.nanosec for h in headers]
+
+
 def _cli(*args: str) -> list[str]:
     return [PYTHON, "-m", "invariant_recognition", *args]
 
@@ -96,22 +103,35 @@ class _Probe:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node("e2e_probe", context=self.context)
-        self.count = 0
+        self.stamps: list[int] = []
         self.node.create_subscription(String, "/recognizer/detections", self._seen, QoSProfile(depth=100))
         self._lookup = self.node.create_client(AddDiagnostics, "/model_base/lookup")
+        self.watch = PipelineWatch(self.node)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._executor.spin, daemon=True)
         self._thread.start()
 
-    def _seen(self, _msg: String) -> None:
-        self.count += 1
+    def _seen(self, msg: String) -> None:
+        self.stamps.append(stamp_of(parse_detections(msg)))
+
+    @property
+    def count(self) -> int:
+        return len(self.stamps)
+
+    def report(self, bag: Path) -> str:
+        """Which frames of ``bag`` have not come back, and what each node last reported it received."""
+        missing = [i for i, s in enumerate(image_stamps(bag)) if s not in set(self.stamps)]
+        counts = {name: {k: v for k, v in self.watch.values(f"/{name}").items()
+                         if k.startswith(("received", "published", "dropped", "matched"))}
+                  for name in ("conic_detector", "invariant_descriptor", "recognizer")}
+        return f"frames missing (indices): {missing}; last diagnostics: {counts}"
 
     def connected(self) -> bool:
         # The pipeline, plus the recorder on the outputs (besides this probe).
-        return (pipeline_ready(self.node, self._lookup, IMAGE_TOPIC, INFO_TOPIC)
-                and self.node.count_subscribers("/recognizer/detections") >= 2
-                and self.node.count_subscribers("/recognizer/poses") >= 1)
+        return (pipeline_ready(self.node, self._lookup, IMAGE_TOPIC, INFO_TOPIC, self.watch)
+                and self.watch.matched("/recognizer", "/recognizer/detections") >= 2
+                and self.watch.matched("/recognizer", "/recognizer/poses") >= 1)
 
     def close(self) -> None:
         self._executor.shutdown()
@@ -148,12 +168,13 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
         _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
         # The graph is known here; give every process time to match its endpoints too.
         time.sleep(SETTLE_S)
-        player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for-subscribers", "1",
+        waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC).items()]
+        player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for", *waits,
                                      "--wait-timeout", "20"), env=env, cwd=ROOT, capture_output=True, text=True,
                                 timeout=120)
         assert player.returncode == 0, player.stderr
         _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
-              lambda: f"(got {probe.count})")
+              lambda: f"(got {probe.count}; {probe.report(bag)})")
         time.sleep(0.5)  # let the recorder write the last ones
     except AssertionError as exc:
         failure = exc

@@ -87,6 +87,16 @@ def test_diagnostics_report_stage_timings_and_counts(rig: Rig) -> None:
     assert "queue.detector" in values and "queue.pairing" in values
 
 
+def test_diagnostics_report_subscriptions_matched_to_each_output(rig: Rig) -> None:
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("matched./conics") == "1", "matched./conics == 1")
+    assert rig.diagnostics(NODE)["matched./conic_detector/edges"] == "0"  # nobody reads the edges
+    rig.listen("/conics", PointCloud2)  # a second reader
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("matched./conics") == "2", "matched./conics == 2")
+    values = rig.diagnostics(NODE)
+    assert not any(key.startswith(("matched./diagnostics", "matched./rosout")) or key.endswith("transition_event")
+                   for key in values)
+
+
 def _still_running(rig: Rig, before: int) -> None:
     _send_good(rig, 5)
     rig.wait_messages("/conics", before + 1)

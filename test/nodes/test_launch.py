@@ -6,9 +6,11 @@ import sys
 import time
 
 import pytest
+from builtin_interfaces.msg import Time
 
 from invariant_recognition.errors import InputError
-from invariant_recognition.nodes.launch import NodeProcesses, node_command, pipeline_commands
+from invariant_recognition.nodes.launch import PIPELINE_LINKS, NodeProcesses, PipelineWatch, node_command, pipeline_commands
+from msg_adapters.diagnostics import diagnostic_array
 
 
 def test_separate_and_one_process_commands() -> None:
@@ -53,3 +55,30 @@ def test_stop_escalates_for_a_process_that_ignores_sigint() -> None:
         time.sleep(0.05)
     stopped = procs.stop(timeout_s=0.5)
     assert stopped["b"].returncode == -15  # SIGTERM after SIGINT was ignored
+
+
+class _FakeNode:
+    """Just enough of an rclpy node for PipelineWatch: keeps the subscription callback."""
+
+    def create_subscription(self, msg_type, topic, callback, qos):
+        self.topic, self.callback = topic, callback
+
+
+def _report(watch_node: _FakeNode, name: str, **matched: int) -> None:
+    values = {f"matched.{topic.replace('__', '/')}": n for topic, n in matched.items()}
+    watch_node.callback(diagnostic_array(Time(), name, "ok", "running", values))
+
+
+def test_pipeline_watch_needs_every_link_matched() -> None:
+    node = _FakeNode()
+    watch = PipelineWatch(node)
+    assert node.topic == "/diagnostics" and not watch.links_matched()
+    _report(node, "/conic_detector", **{"__conics": 2, "__conic_detector__edges": 1})
+    assert watch.matched("/conic_detector", "/conics") == 2 and not watch.links_matched()
+    _report(node, "/invariant_descriptor", **{"__descriptors": 0})
+    assert not watch.links_matched()
+    _report(node, "/invariant_descriptor", **{"__descriptors": 1})
+    assert watch.links_matched()
+    _report(node, "/conic_detector", **{"__conics": 1, "__conic_detector__edges": 1})  # a reader went away
+    assert not watch.links_matched()
+    assert {name for name, _ in PIPELINE_LINKS} == {"/conic_detector", "/invariant_descriptor"}
