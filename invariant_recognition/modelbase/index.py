@@ -14,21 +14,23 @@ integer, ``s`` = :data:`_STEPS_PER_OCTAVE` = 0.5: powers of 4) is the
 smallest such size that covers the half-width ``w`` of its tolerance box at
 :attr:`InvariantIndex.reach` standard deviations (``reach * sigma`` in
 ``I``, mapped to ``u``).  Entries of similar tolerance share a grid (a
-"level").  A lookup probes, on every level, the query's cell and those of
-its neighbours that lie within the level's widest ``w`` of the query (at
-most 3 x 3 cells), so every entry whose box contains the query is a
-candidate, and the cost depends on the number of levels and on how many
+"level").  A lookup probes, on every level, the rows ``a`` (cells in
+``u_hi``) within the level's widest ``w`` of the query (at most 3), and in
+each the entries within ``w`` of it in ``u_lo``, so every entry whose box
+contains the query is a candidate, and the cost depends on the number of levels and on how many
 entries really lie near the query, not on the size of the base.
 
 Layout.  Inserts and discards only record the entries; the first lookup
 after a change lays all of them out afresh (:class:`_Layout`, ~50-100 ms at
-100 000 entries in bench_modelbase), sorted by ``(level, a, b)`` into one
-flat float64 block and, per level, a map from ``a`` to the sorted ``b`` of
-that row's cells and their start offsets (CSR).  The probed cells of one
-row are then one contiguous slice of the block, found by two bisections, so
-a lookup reaches at most three slices per level and touches few Python
-objects (at 100 000 entries, one-hit lookups in a random stream take ~1.7x
-as long as the same lookups repeated in a loop: cache misses).
+100 000 entries in bench_modelbase), sorted by ``(level, a, u_lo)`` into one
+flat float64 block and, per level, a map from ``a`` to the range of that
+row's entries.  Within a row the entries are in ``u_lo`` order, so the
+entries of a probed row whose ``u_lo`` lies within the level's widest ``w``
+of the query's are one contiguous slice, found by two bisections: a lookup
+reaches at most three slices per level, holding only entries near the query
+in both ``u`` (at 100 000 entries and 0.3 % tolerance a one-hit lookup
+reaches a median of 3 entries; a row's cells in ``u_lo`` are kept for the
+statistics only), and touches few Python objects.
 
 Candidates.  A lookup that reaches at least :data:`_VECTOR_MIN` entries
 computes the distances of all of them with a few numpy operations on the
@@ -129,15 +131,13 @@ class _Level(NamedTuple):
 
     ``inv_size = 1 / h``.  ``width``: the widest tolerance box half-width
     (in ``u``, ``<= h``) of its entries, which bounds how far from a query a
-    matching entry can lie.  ``rows``: ``a -> array('q')`` holding the
-    row's ``m`` cell numbers ``b`` (ascending) then the ``m + 1`` offsets
-    into the layout at which those cells start (the last one: where the
-    row's last cell ends).
+    matching entry can lie.  ``rows``: ``a -> (start, stop)``, the
+    positions of the row's entries in the layout (sorted there by ``u_lo``).
     """
 
     inv_size: float
     width: float
-    rows: dict[int, array]
+    rows: dict[int, tuple[int, int]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,6 +149,10 @@ class _Layout:
     so both assignments of a query take one operation; positions are exact
     in float64).  ``values``: ``I1, I2, 1/sigma1, 1/sigma2`` of position
     ``p`` at ``[4p, 4p + 4)``, the same numbers for the plain-float path.
+    ``u_lo``: ``asinh(min(I1, I2))`` by position (ascending within a row;
+    a list, which bisects faster than an array).
+    ``cells``, ``max_cell``: number of occupied ``(level, a, b)`` cells and
+    the most entries in one (statistics).
     ``ids``, ``labels``, ``pairs``: ``model_id``, label and ``(i, j)`` per
     position.  ``levels``: by ascending ``k``.  Columns and flat arrays
     rather than a tuple per entry: laying out 100 000 entries makes few
@@ -157,6 +161,7 @@ class _Layout:
 
     block: np.ndarray
     values: array
+    u_lo: list[float]
     ids: list[int]
     labels: list[str]
     pairs: list[tuple[int, int]]
@@ -315,20 +320,21 @@ class InvariantIndex:
         hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
         u_hi, u_lo = math.asinh(hi), math.asinh(lo)
         floor = math.floor
+        keys = layout.u_lo
         ranges: list[tuple[int, int]] = []
         count = 0
         for inv, width, rows in layout.levels:
-            # Only the cells an entry of this level can lie in when the
-            # query is inside its box: |u_entry - u_query| <= width.
-            b_first, b_last = floor((u_lo - width) * inv), floor((u_lo + width) * inv)
+            # Only the entries of this level whose box can hold the query:
+            # |u_entry - u_query| <= width on both axes.  Rows are cells in
+            # u_hi; within a row the entries are sorted by u_lo, so the
+            # window in u_lo is found by bisection.
+            low, high = u_lo - width, u_lo + width
             for a in range(floor((u_hi - width) * inv), floor((u_hi + width) * inv) + 1):
                 row = rows.get(a)
                 if row is not None:
-                    cells = len(row) >> 1
-                    first = bisect_left(row, b_first, 0, cells)
-                    last = bisect_right(row, b_last, first, cells)
-                    if first < last:
-                        start, stop = row[cells + first], row[cells + last]
+                    start = bisect_left(keys, low, *row)
+                    stop = bisect_right(keys, high, start, row[1])
+                    if start < stop:
                         ranges.append((start, stop))
                         count += stop - start
         if count >= _VECTOR_MIN:
@@ -371,11 +377,13 @@ def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) 
     """
     slots = np.flatnonzero(np.frombuffer(live, dtype=np.uint8))
     if not len(slots):
-        return _Layout(np.zeros((9, 0)), array("d"), [], [], [], (), 0, 0)
+        return _Layout(np.zeros((9, 0)), array("d"), [], [], [], [], (), 0, 0)
     table = np.frombuffer(records, dtype=np.float64).reshape(-1, 8)[slots]
     keys = table[:, 4:7].astype(np.int64)
-    order = np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))
-    table, keys = table[order], keys[order]
+    u_lo = np.arcsinh(np.minimum(table[:, 0], table[:, 1]))
+    # By (k, a, u_lo), which is also by (k, a, b): b = floor(u_lo / h) is monotone in u_lo.
+    order = np.lexsort((u_lo, keys[:, 1], keys[:, 0]))
+    table, keys, u_lo = table[order], keys[order], u_lo[order]
     n = len(order)
     block = np.empty((9, n))
     block[0:2], block[2:4], block[4:6], block[6:8] = table[:, 0], table[:, 1], table[:, 2], table[:, 3]
@@ -388,18 +396,17 @@ def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) 
         return np.flatnonzero(np.concatenate(([True], changed)))
 
     cell_starts = starts_of(np.any(keys[1:] != keys[:-1], axis=1))
-    cell_keys = keys[cell_starts]
-    row_starts = starts_of(np.any(cell_keys[1:, :2] != cell_keys[:-1, :2], axis=1))
+    row_starts = starts_of(np.any(keys[1:, :2] != keys[:-1, :2], axis=1))
     level_starts = starts_of(keys[1:, 0] != keys[:-1, 0])
     widths = np.maximum.reduceat(table[:, 7], level_starts).tolist()
-    bounds = np.append(cell_starts, n)
-    offsets = bounds.tolist()
-    ks, rows_a, cells_b = cell_keys[:, 0].tolist(), cell_keys[:, 1].tolist(), cell_keys[:, 2].tolist()
-    levels: dict[int, dict[int, array]] = {}
-    for first, end in zip(row_starts.tolist(), np.append(row_starts[1:], len(cell_starts)).tolist()):
-        levels.setdefault(ks[first], {})[rows_a[first]] = array("q", cells_b[first:end] + offsets[first:end + 1])
+    row_ends = np.append(row_starts[1:], n).tolist()
+    levels: dict[int, dict[int, tuple[int, int]]] = {}
+    for first, end, k, a in zip(row_starts.tolist(), row_ends, keys[row_starts, 0].tolist(),
+                                keys[row_starts, 1].tolist()):
+        levels.setdefault(k, {})[a] = (first, end)
     grids = tuple(_Level(_inv_size(k), width, levels[k]) for k, width in zip(sorted(levels), widths))
-    return _Layout(block, values, ids, labels, pairs, grids, len(cell_starts), int(np.diff(bounds).max()))
+    max_cell = int(np.diff(np.append(cell_starts, n)).max())
+    return _Layout(block, values, u_lo.tolist(), ids, labels, pairs, grids, len(cell_starts), max_cell)
 
 
 def _hits_loop(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float, ordered: bool,
