@@ -6,6 +6,7 @@ function on them in arrival order.  When the queue is full the *oldest*
 waiting item is dropped (a live robot wants the newest frame) and counted,
 with the reason, through the node's :class:`~._node_base.NodeKit`.  The
 current depth is reported as ``queue.<name>`` on ``/diagnostics``.
+:class:`WorkerNode` is the mixin of the nodes that own one.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Generic, TypeVar
 from ..errors import InvariantRecognitionError
 from ._node_base import NodeKit
 
-__all__ = ["Worker"]
+__all__ = ["Worker", "WorkerNode"]
 
 T = TypeVar("T")
 
@@ -102,3 +103,28 @@ class Worker(Generic[T]):
             finally:
                 with self._cond:
                     self._busy = False
+
+
+class WorkerNode:
+    """Mixin (first among the bases) of a node whose per-frame work runs on ``self._worker``.
+
+    Destroying the node stops the worker first (the frame in hand is
+    finished, so nothing publishes on a destroyed publisher); :meth:`idle`
+    says whether any work waits (for tests and benchmarks).  ``slop_ns``:
+    the node's ``slop`` parameter (seconds) in nanoseconds, for nodes that
+    join stamps.
+    """
+
+    _worker: Worker
+    _kit: NodeKit
+
+    def destroy_node(self) -> None:
+        self._worker.stop()
+        super().destroy_node()
+
+    def idle(self) -> bool:
+        """True when no input waits and none is being processed."""
+        return self._worker.idle()
+
+    def slop_ns(self) -> int:
+        return int(round(float(self._kit.params["slop"]) * 1e9))

@@ -52,7 +52,7 @@ from ..edges import Edgels, detect_edges
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
-from ._worker import Worker
+from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 from .sync import Pair, StampPairer
 
@@ -81,14 +81,14 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-class ConicDetectorNode(LifecycleGate, LifecycleNode):
+class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
     """The conic detector node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
 
     def __init__(self, name: str = "conic_detector", **kwargs) -> None:
         super().__init__(name, **kwargs)
         self._kit = NodeKit(self, PARAMS)
         p = self._kit.params
-        self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self._slop_ns())
+        self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self.slop_ns())
         self._worker: Worker[Pair[Image, CameraInfo]] = Worker(self._kit, "detector", self._process,
                                                                 int(p["queue_size"]))
         self._params = self._detector_params()
@@ -101,18 +101,7 @@ class ConicDetectorNode(LifecycleGate, LifecycleNode):
                                  qos_overriding_options=overrides())
         self.autostart(bool(p["autostart"]))
 
-    def destroy_node(self) -> None:
-        self._worker.stop()
-        super().destroy_node()
-
-    def idle(self) -> bool:
-        """True when no frame waits or is being processed (for tests and benches)."""
-        return self._worker.idle()
-
     # --- parameters -----------------------------------------------------------------
-
-    def _slop_ns(self) -> int:
-        return int(round(float(self._kit.params["slop"]) * 1e9))
 
     def _detector_params(self) -> DetectorParams:
         p = self._kit.params
@@ -123,7 +112,7 @@ class ConicDetectorNode(LifecycleGate, LifecycleNode):
 
     def _changed(self, changed: dict) -> None:
         if "slop" in changed or "queue_size" in changed:
-            self._pairer = StampPairer(int(self._kit.params["queue_size"]), self._slop_ns())
+            self._pairer = StampPairer(int(self._kit.params["queue_size"]), self.slop_ns())
             self._worker.capacity = int(self._kit.params["queue_size"])
         self._params = self._detector_params()
 

@@ -27,7 +27,7 @@ from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
-from ._worker import Worker
+from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
 __all__ = ["PARAMS", "InvariantDescriptorNode", "main"]
@@ -45,7 +45,7 @@ PARAMS = (
 )
 
 
-class InvariantDescriptorNode(LifecycleGate, LifecycleNode):
+class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
     """The descriptor node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
 
     def __init__(self, name: str = "invariant_descriptor", **kwargs) -> None:
@@ -59,14 +59,6 @@ class InvariantDescriptorNode(LifecycleGate, LifecycleNode):
         self.create_subscription(PointCloud2, "conics", self._on_conics, input_qos(),
                                  qos_overriding_options=overrides())
         self.autostart(bool(self._kit.params["autostart"]))
-
-    def destroy_node(self) -> None:
-        self._worker.stop()
-        super().destroy_node()
-
-    def idle(self) -> bool:
-        """True when no conic set waits or is being processed."""
-        return self._worker.idle()
 
     def _changed(self, changed: dict) -> None:
         if "queue_size" in changed:

@@ -68,7 +68,7 @@ from ..recognition import Detection, RecognitionParams, model_outlines
 from ._joiner import Joined, StampJoiner
 from ._model_client import ServiceModelSource
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
-from ._worker import Worker
+from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
 __all__ = ["PARAMS", "RecognizerNode", "main"]
@@ -127,7 +127,7 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-class RecognizerNode(LifecycleGate, LifecycleNode):
+class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
     """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
 
     def __init__(self, name: str = "recognizer", **kwargs) -> None:
@@ -141,7 +141,7 @@ class RecognizerNode(LifecycleGate, LifecycleNode):
         self._with_edges = bool(p["verify_with_edges"])
         self._streams = ("descriptors", "conics", "edges") if self._with_edges else ("descriptors", "conics")
         self._join_lock = threading.Lock()
-        self._joiner = StampJoiner(self._streams, int(p["queue_size"]), self._slop_ns())
+        self._joiner = StampJoiner(self._streams, int(p["queue_size"]), self.slop_ns())
         self._recognition = self._recognition_params()
         p.on_change(self._changed)
         self._lookup = self.create_client(AddDiagnostics, "model_base/lookup",
@@ -167,18 +167,7 @@ class RecognizerNode(LifecycleGate, LifecycleNode):
         self.create_timer(0.5, self._follow_debug_subscribers)
         self.autostart(bool(p["autostart"]))
 
-    def destroy_node(self) -> None:
-        self._worker.stop()
-        super().destroy_node()
-
-    def idle(self) -> bool:
-        """True when no complete frame waits or is being recognised."""
-        return self._worker.idle()
-
     # --- parameters -----------------------------------------------------------------
-
-    def _slop_ns(self) -> int:
-        return int(round(float(self._kit.params["slop"]) * 1e9))
 
     def _recognition_params(self) -> RecognitionParams:
         # Fields without a node parameter keep the one-process pipeline's defaults.
@@ -198,7 +187,7 @@ class RecognizerNode(LifecycleGate, LifecycleNode):
     def _changed(self, changed: dict) -> None:
         if "slop" in changed or "queue_size" in changed:
             with self._join_lock:
-                self._joiner = StampJoiner(self._streams, int(self._kit.params["queue_size"]), self._slop_ns())
+                self._joiner = StampJoiner(self._streams, int(self._kit.params["queue_size"]), self.slop_ns())
             self._worker.capacity = int(self._kit.params["queue_size"])
         self._recognition = self._recognition_params()
 
