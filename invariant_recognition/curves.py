@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._scratch import scratch
 from .edges import Edgels
 from .errors import InputError
 
@@ -147,7 +148,8 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     """
     index_map = edgels.index_map
     h, w = index_map.shape
-    pad = np.zeros((h + 2, w + 2), dtype=np.uint8)
+    pad = scratch("curves.pad", (h + 2, w + 2), np.uint8)
+    pad.fill(0)
     lin = (edgels.pixels[:, 1].astype(np.intp) + 1) * (w + 2) + edgels.pixels[:, 0].astype(np.intp) + 1
     pad.ravel()[lin] = 1
     if params.repair_gaps:
@@ -467,7 +469,9 @@ def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
     cid = np.repeat(np.arange(len(contours)), lengths)
     lin = pts[:, 1] * edge_map.shape[1] + pts[:, 0]
     order = np.arange(len(lin), dtype=np.int32)
-    first = np.full(edge_map.size, len(lin), dtype=np.int32)
+    # First visit of each pixel: a scratch map, set only where the points fall.
+    first = scratch("curves.first", (edge_map.size,), np.int32)
+    first[lin] = len(lin)
     np.minimum.at(first, lin, order)
     keep = first[lin] == order
     # A run breaks where "kept" switches or a new contour begins.

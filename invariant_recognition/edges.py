@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._scratch import scratch
 from .errors import InputError
 
 __all__ = ["EdgeParams", "Edgels", "checked_grey", "to_grey_levels", "estimate_noise", "effective_sigma", "detect_edges"]
@@ -173,7 +174,8 @@ def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
     else:
         part = grey
         bands = [(1, h - 1)]
-    resp = cv2.filter2D(part, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)
+    resp = cv2.filter2D(part, cv2.CV_32F, kernel, dst=scratch("edges.noise", part.shape, np.float32),
+                        borderType=cv2.BORDER_REPLICATE)
     np.abs(resp, out=resp)
     total = sum(float(resp[a:b, 1:-1].sum(dtype=np.float64)) for a, b in bands)
     count = sum(b - a for a, b in bands) * (w - 2)
@@ -194,19 +196,24 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
         # sepFilter2D straight from uint8: the same float32 result without a
         # float copy of the image (three times faster than GaussianBlur here).
         kernel = cv2.getGaussianKernel(int(round(sigma * 8 + 1)) | 1, sigma, cv2.CV_32F)
-        smooth = cv2.sepFilter2D(grey, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
+        # The image-sized temporaries are per-thread scratch arrays (see ._scratch).
+        smooth = cv2.sepFilter2D(grey, cv2.CV_32F, kernel, kernel, dst=scratch("edges.smooth", (h, w), np.float32),
+                                 borderType=cv2.BORDER_REPLICATE)
     else:
         smooth = grey.astype(np.float32)
     # Sobel 3x3 is 8x the derivative; store 1/_GRAD_SCALE grey levels per px
     # in int16 (rounded, saturated) for Canny and the sub-pixel step alike.
     scale = _GRAD_SCALE / 8.0
-    dx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0, ksize=3, scale=scale, borderType=cv2.BORDER_REPLICATE)
-    dy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1, ksize=3, scale=scale, borderType=cv2.BORDER_REPLICATE)
+    dx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0, dst=scratch("edges.dx", (h, w), np.int16), ksize=3, scale=scale,
+                   borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1, dst=scratch("edges.dy", (h, w), np.int16), ksize=3, scale=scale,
+                   borderType=cv2.BORDER_REPLICATE)
     noise = estimate_noise(grey)
     grad_noise = noise * _gradient_noise_gain(sigma)
     low = max(params.low_floor, params.low_noise_factor * grad_noise)
     high = max(params.high_floor, params.high_noise_factor * grad_noise)
-    edges = cv2.Canny(dx, dy, low * _GRAD_SCALE, high * _GRAD_SCALE, L2gradient=True)
+    edges = cv2.Canny(dx, dy, low * _GRAD_SCALE, high * _GRAD_SCALE, edges=scratch("edges.canny", (h, w), np.uint8),
+                      L2gradient=True)
     # Keep a one-pixel frame clear so every edgel has both neighbours.
     edges[0, :] = edges[-1, :] = 0
     edges[:, 0] = edges[:, -1] = 0
@@ -271,23 +278,33 @@ def _subpixel(
     magnitude is sampled (bilinearly) one pixel either side of the edge
     pixel along the gradient direction; the vertex of the parabola through
     the three samples is the sub-pixel position (offset clipped to +-0.5 px).
+    Both sides of every edgel are sampled in one pass (:func:`_bilinear_magnitude`).
     """
-    gxe = dx[ys, xs].astype(np.float64)
-    gye = dy[ys, xs].astype(np.float64)
+    n = len(xs)
+    w = dx.shape[1]
+    lin = ys * w + xs
+    gxe = dx.ravel().take(lin).astype(np.float64)
+    gye = dy.ravel().take(lin).astype(np.float64)
     m0 = np.hypot(gxe, gye)
-    normals = np.column_stack([gxe, gye]) / np.maximum(m0, 1e-12)[:, None]
-    centres = np.column_stack([xs, ys]).astype(np.float64)
-    m_minus = _bilinear_magnitude(dx, dy, centres - normals)
-    m_plus = _bilinear_magnitude(dx, dy, centres + normals)
+    safe = np.maximum(m0, 1e-12)
+    nx, ny = gxe / safe, gye / safe
+    cx, cy = xs.astype(np.float64), ys.astype(np.float64)
+    sides = _bilinear_magnitude(dx, dy, np.concatenate([cx - nx, cx + nx]), np.concatenate([cy - ny, cy + ny]))
+    m_minus, m_plus = sides[:n], sides[n:]
     denom = m_minus - 2.0 * m0 + m_plus
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(denom < 0, 0.5 * (m_minus - m_plus) / denom, 0.0)
-    offset = np.clip(offset, -0.5, 0.5)
-    return centres + offset[:, None] * normals, normals, m0 / _GRAD_SCALE
+    np.clip(offset, -0.5, 0.5, out=offset)
+    positions = np.empty((n, 2))
+    positions[:, 0] = cx + offset * nx
+    positions[:, 1] = cy + offset * ny
+    normals = np.empty((n, 2))
+    normals[:, 0], normals[:, 1] = nx, ny
+    return positions, normals, m0 / _GRAD_SCALE
 
 
-def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``hypot(dx, dy)`` at (n, 2) points ``(x, y)``, in float64.
+def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``hypot(dx, dy)`` at the points ``(px, py)``, in float64.
 
     Done in numpy on the four neighbouring pixels rather than with
     ``cv2.remap``: OpenCV's float32 result depends (in the last bit) on how
@@ -295,16 +312,26 @@ def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, points: np.ndarray) -> n
     differing by 1e-7 px from one thread to another.
     """
     h, w = dx.shape
-    x = np.clip(points[:, 0], 0.0, w - 1.000001)
-    y = np.clip(points[:, 1], 0.0, h - 1.000001)
+    x = np.clip(px, 0.0, w - 1.000001)
+    y = np.clip(py, 0.0, h - 1.000001)
     x0 = x.astype(np.intp)
     y0 = y.astype(np.intp)
     fx, fy = x - x0, y - y0
+    gx_fx, gy_fy = 1 - fx, 1 - fy
     base = y0 * w + x0
     flat_x, flat_y = dx.ravel(), dy.ravel()
-    out = np.zeros(len(points))
-    for off, weight in ((0, (1 - fx) * (1 - fy)), (1, fx * (1 - fy)), (w, (1 - fx) * fy), (w + 1, fx * fy)):
-        gx = flat_x.take(base + off).astype(np.float64)
-        gy = flat_y.take(base + off).astype(np.float64)
-        out += weight * np.sqrt(gx * gx + gy * gy)
+    out = None
+    for off, weight in ((0, gx_fx * gy_fy), (1, fx * gy_fy), (w, gx_fx * fy), (w + 1, fx * fy)):
+        idx = base + off if off else base
+        gx = flat_x.take(idx).astype(np.float64)
+        gy = flat_y.take(idx).astype(np.float64)
+        gx *= gx
+        gy *= gy
+        gx += gy
+        np.sqrt(gx, out=gx)
+        gx *= weight
+        if out is None:
+            out = gx
+        else:
+            out += gx
     return out

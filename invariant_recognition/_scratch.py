@@ -1,0 +1,35 @@
+"""Per-thread scratch arrays reused from frame to frame by the detector's stages.
+
+A fresh image-sized array costs a page fault per 4 KiB page on first touch
+when the allocator hands back memory it returned to the kernel after the
+previous frame: about 1000 faults and 1 ms per 640x480 frame for the
+edge and curve stages' temporaries (the smoothed image, the gradients, the
+Canny map, the padded link map), measured with ``getrusage``.  Arrays from
+:func:`scratch` are reused instead.  Their contents are undefined on
+return, and a caller must not hand one out of the stage that asked for it
+(the next call of the same thread overwrites it).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+__all__ = ["scratch"]
+
+_LOCAL = threading.local()
+
+
+def scratch(name: str, shape: tuple[int, ...], dtype: type | np.dtype) -> np.ndarray:
+    """This thread's scratch array ``name`` of ``shape`` and ``dtype`` (contents undefined).
+
+    One array is kept per name: asking for another shape or dtype replaces it.
+    """
+    arrays: dict[str, np.ndarray] | None = getattr(_LOCAL, "arrays", None)
+    if arrays is None:
+        arrays = _LOCAL.arrays = {}
+    arr = arrays.get(name)
+    if arr is None or arr.shape != tuple(shape) or arr.dtype != np.dtype(dtype):
+        arr = arrays[name] = np.empty(shape, dtype=dtype)
+    return arr
