@@ -29,6 +29,7 @@ axis-aligned variant, measured on the test images of test_edges.py).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -163,7 +164,9 @@ def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
     h, w = grey.shape
     if h < 3 or w < 3:
         return 0.0
-    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
+    # The kernel [[1, -2, 1], [-2, 4, -2], [1, -2, 1]] is [1, -2, 1] (x) [1, -2, 1]: a separable pass,
+    # and cv2.norm sums the absolute response in float64 without an |.| pass.
+    second = np.array([1, -2, 1], dtype=np.float32)
     if h > max_rows:
         band = max(max_rows // 4, 3)
         starts = np.linspace(0, h - band, 4).astype(int)
@@ -174,10 +177,9 @@ def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
     else:
         part = grey
         bands = [(1, h - 1)]
-    resp = cv2.filter2D(part, cv2.CV_32F, kernel, dst=scratch("edges.noise", part.shape, np.float32),
-                        borderType=cv2.BORDER_REPLICATE)
-    np.abs(resp, out=resp)
-    total = sum(float(resp[a:b, 1:-1].sum(dtype=np.float64)) for a, b in bands)
+    resp = cv2.sepFilter2D(part, cv2.CV_32F, second, second, dst=scratch("edges.noise", part.shape, np.float32),
+                           borderType=cv2.BORDER_REPLICATE)
+    total = sum(cv2.norm(resp[a:b, 1:-1], cv2.NORM_L1) for a, b in bands)
     count = sum(b - a for a, b in bands) * (w - 2)
     return float(math.sqrt(math.pi / 2.0) * total / count / 6.0)
 
@@ -253,6 +255,7 @@ def effective_sigma(params: EdgeParams, shape: tuple[int, int]) -> float:
     return params.blur_sigma * max(1.0, diagonal / REFERENCE_DIAGONAL)
 
 
+@functools.lru_cache(maxsize=16)
 def _gradient_noise_gain(sigma: float) -> float:
     """Std of one gradient component per unit std of white pixel noise.
 
