@@ -23,6 +23,7 @@ edgel of their own and are left out of the chains (they only link).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -172,9 +173,12 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     return CurveChains(edgel_index=idx.astype(np.int32), offsets=offsets, closed=closed)
 
 
+@functools.lru_cache(maxsize=8)
 def _ring_offsets(width: int) -> np.ndarray:
-    """Flat-index offsets of the 8-neighbours (in :data:`_RING` order) in a map ``width`` wide."""
-    return np.array([dy * width + dx for dy, dx in _RING], dtype=np.intp)
+    """Flat-index offsets of the 8-neighbours (in :data:`_RING` order) in a map ``width`` wide (read-only, cached)."""
+    out = np.array([dy * width + dx for dy, dx in _RING], dtype=np.intp)
+    out.flags.writeable = False
+    return out
 
 
 def _ring_values(flat: np.ndarray, lin: np.ndarray, width: int) -> np.ndarray:
@@ -359,14 +363,15 @@ def corner_pieces(
     k = len(off) - 1
     lengths = np.diff(off)
     chain = np.repeat(np.arange(k), lengths)
-    local = np.arange(len(pts)) - off[chain]
-    n_of = lengths[chain]
+    start = np.repeat(off[:-1], lengths)
+    local = np.arange(len(pts)) - start
+    n_of = np.repeat(lengths, lengths)
     span = params.corner_span
-    is_closed = np.asarray(closed, dtype=bool)[chain]
+    is_closed = np.repeat(np.asarray(closed, dtype=bool), lengths)
     back = np.where(is_closed, (local - span) % np.maximum(n_of, 1), np.clip(local - span, 0, n_of - 1))
     ahead = np.where(is_closed, (local + span) % np.maximum(n_of, 1), np.clip(local + span, 0, n_of - 1))
-    v1 = pts - pts[off[chain] + back]
-    v2 = pts[off[chain] + ahead] - pts
+    v1 = pts - pts[start + back]
+    v2 = pts[start + ahead] - pts
     # Turning by more than the corner angle: cos(turn) < cos(corner angle); the
     # angle itself (arctan2) is only needed at the sharp points.
     dot = np.einsum("ij,ij->i", v1, v2)
@@ -428,12 +433,10 @@ def line_rms_many(points: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     counts = np.diff(offsets).astype(np.float64)
     if len(starts) == 0:
         return np.zeros(0)
-    seg = np.repeat(np.arange(len(starts)), np.diff(offsets))
     centre = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
-    rel = pts - centre[seg]
-    sxx = np.add.reduceat(rel[:, 0] ** 2, starts) / counts
-    syy = np.add.reduceat(rel[:, 1] ** 2, starts) / counts
-    sxy = np.add.reduceat(rel[:, 0] * rel[:, 1], starts) / counts
+    rel = np.ascontiguousarray((pts - np.repeat(centre, np.diff(offsets), axis=0)).T)  # (2, n): x, y rows
+    sxx, syy = np.add.reduceat(rel * rel, starts, axis=1) / counts
+    sxy = np.add.reduceat(rel[0] * rel[1], starts) / counts
     lam_min = (sxx + syy) / 2 - np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
     return np.where(counts >= 3, np.sqrt(np.maximum(lam_min, 0.0)), 0.0)
 
