@@ -469,7 +469,6 @@ def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
         return []
     lengths = np.array([len(c) for c in contours])
     pts = np.concatenate(contours).reshape(-1, 2)
-    cid = np.repeat(np.arange(len(contours)), lengths)
     lin = pts[:, 1] * edge_map.shape[1] + pts[:, 0]
     order = np.arange(len(lin), dtype=np.int32)
     # First visit of each pixel: a scratch map, set only where the points fall.
@@ -478,12 +477,14 @@ def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
     np.minimum.at(first, lin, order)
     keep = first[lin] == order
     # A run breaks where "kept" switches or a new contour begins.
-    new_contour = np.concatenate([[True], cid[1:] != cid[:-1]])
-    starts = keep & (new_contour | np.concatenate([[True], ~keep[:-1]]))
-    start_idx = np.nonzero(starts)[0]
+    breaks = np.empty(len(lin), dtype=bool)
+    breaks[0] = True
+    np.logical_not(keep[:-1], out=breaks[1:])
+    breaks[np.cumsum(lengths[:-1])] = True
+    start_idx = np.nonzero(keep & breaks)[0]
     kept_idx = np.nonzero(keep)[0]
-    run_of_kept = np.searchsorted(start_idx, kept_idx, side="right") - 1
-    bounds = np.searchsorted(run_of_kept, np.arange(len(start_idx) + 1))
+    # Runs are consecutive among the kept points: each starts where its first point is.
+    bounds = np.append(np.searchsorted(kept_idx, start_idx), len(kept_idx))
     ordered = pts[kept_idx]
     return [ordered[bounds[k] : bounds[k + 1]] for k in range(len(start_idx))]
 

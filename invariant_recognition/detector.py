@@ -291,7 +291,8 @@ def _fit_chains(
         # Likely duplicates (see _Builder.merge_duplicates) have their unions fitted in this round too,
         # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
         if params.merge_duplicates:
-            pairs = _similar_pairs(_ellipses(first.matrices[chosen]), slack=_MERGE_SLACK)
+            first_ellipses = builder.ellipses(first)
+            pairs = _similar_pairs([first_ellipses[j] for j in chosen.tolist()], slack=_MERGE_SLACK)
         if pairs:
             assumed = positions.copy()
             assumed[idx] = moved
@@ -448,6 +449,15 @@ class _Builder:
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
         # Union fits of curve-id pairs already made (fits, row, exact, edgels), see merge_duplicates.
         self.unions: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]] = {}
+        # Ellipse parameters of every row of a fits object (by id; the object is kept alive with them).
+        self._ellipses: dict[int, tuple[ConicFits, list[Ellipse | None]]] = {}
+
+    def ellipses(self, fits: ConicFits) -> list[Ellipse | None]:
+        """:func:`_ellipses` of all of ``fits.matrices``, computed once per fits object."""
+        got = self._ellipses.get(id(fits))
+        if got is None:
+            got = self._ellipses[id(fits)] = (fits, _ellipses(fits.matrices))
+        return got[1]
 
     def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> list[int]:
         """Record ``fits[which[n]]`` for the edgels ``curves[n]``; return their curve ids."""
@@ -455,10 +465,11 @@ class _Builder:
         if len(which) == 0:
             return []
         first = len(self.curves)
-        for idx, j, ellipse in zip(curves, which, _ellipses(fits.matrices[which])):
+        ellipses = self.ellipses(fits)
+        for idx, j in zip(curves, which.tolist()):
             cid = len(self.curves)
             self.curves.append(idx)
-            self.fits.append(_Entry(fits, int(j), kind, cid, ellipse))
+            self.fits.append(_Entry(fits, j, kind, cid, ellipses[j]))
             self.edgel_curve[idx] = cid
         return list(range(first, len(self.curves)))
 

@@ -756,12 +756,7 @@ def _theta_hyper(batch: SetMoments) -> np.ndarray:
     second = (quad + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
     w = batch.whitener
     a = np.transpose(w, (0, 2, 1)) @ (first - second) @ w
-    if "eigen_ratio" in batch.__dict__:
-        mu, y = np.linalg.eigh(a)
-    else:  # the eigenvalue ratios' problem in the same LAPACK pass (same per-matrix numbers)
-        mu, y = np.linalg.eigh(np.concatenate([a, _whitened_v0(batch)]))
-        batch.__dict__["eigen_ratio"] = _ratios_of(mu[k:], batch.valid)
-        mu, y = mu[:k], y[:k]
+    mu, y = np.linalg.eigh(a)
     return _pick(w @ y, np.argmax(np.abs(mu), axis=1))
 
 
@@ -832,7 +827,7 @@ _BATCH_METHODS: dict[str, Callable[[SetMoments], np.ndarray]] = {
 
 
 def _eigen_ratios(batch: SetMoments) -> np.ndarray:
-    return _ratios_of(np.linalg.eigh(_whitened_v0(batch))[0], batch.valid)
+    return _ratios_of(np.linalg.eigvalsh(_whitened_v0(batch)), batch.valid)  # values only: 40 % cheaper than eigh
 
 
 def _whitened_v0(batch: SetMoments) -> np.ndarray:
