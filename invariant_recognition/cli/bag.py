@@ -50,6 +50,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     play.add_argument("--wait-for", nargs="+", default=[], metavar="TOPIC=N",
                       help="before playing, wait until published topic TOPIC has N subscribers (instead of "
                       "--wait-for-subscribers for that topic)")
+    play.add_argument("--depth", type=int, default=10, metavar="N",
+                      help="history depth of the publishers (default 10): a reliable subscriber more than N "
+                      "messages behind loses the oldest")
+    play.add_argument("--ack-timeout", type=float, default=1.0, metavar="SEC",
+                      help="after the last message, wait at most SEC seconds for reliable subscribers to "
+                      "acknowledge everything (default 1)")
     play.add_argument("--wait-timeout", type=float, default=5.0, metavar="SEC",
                       help="longest wait for subscribers in seconds (default 5)")
     play.set_defaults(func=_play)
@@ -161,7 +167,7 @@ def _play(args: argparse.Namespace) -> int:
         rate=args.rate, loop=args.loop, max_loops=args.loops, topics=args.topics, start_offset_s=args.start_offset,
         clock_hz=args.clock, remap=parse_remaps(args.remap), delay_s=args.delay,
         wait_for_subscribers=args.wait_for_subscribers, wait_for=parse_waits(args.wait_for),
-        wait_timeout_s=args.wait_timeout,
+        wait_timeout_s=args.wait_timeout, depth=args.depth, ack_timeout_s=args.ack_timeout,
     )
     reader = BagReader(args.bag, on_damage="stop")
     with stop_on_signals() as stop, _ros_node("bag_player") as (node, _):
@@ -171,6 +177,9 @@ def _play(args: argparse.Namespace) -> int:
     print(f"published {result.published} messages on {len(result.per_topic)} topics in {result.loops} pass(es)"
           + (f", {result.clock_messages} /clock messages" if options.clock_hz else "")
           + (" (interrupted)" if result.stopped else ""))
+    if result.unacknowledged:
+        print(f"invariant-recognition bag play: subscribers of {', '.join(result.unacknowledged)} had not "
+              f"acknowledged every message after {options.ack_timeout_s:g} s (raise --ack-timeout)", file=sys.stderr)
     if result.damage is not None:
         print(f"invariant-recognition bag play: {reader.path}: damaged bag played up to the damage: {result.damage}",
               file=sys.stderr)

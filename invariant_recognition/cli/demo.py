@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"model base: {len(model_files)} models from {models_dir}")
         print(f"bag: {bag} ({frames} frames on {image_topics[0]})")
         commands = pipeline_commands(database, image_topics[0], info_topics[0], one_process=args.one_process,
-                                     queue_size=64, reliable_inputs=True)
+                                     queue_size=_QUEUE_SIZE, reliable_inputs=True)
         print("starting: " + ", ".join(commands))
         rclpy.init()
         node = rclpy.create_node("invariant_recognition_demo")
@@ -142,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         waits = input_subscribers(image_topics[0], info_topics[0])
-        player = BagPlayer(node, reader, PlayOptions(rate=args.rate, wait_for=waits, wait_timeout_s=args.timeout))
+        player = BagPlayer(node, reader, PlayOptions(rate=args.rate, wait_for=waits, wait_timeout_s=args.timeout,
+                                                     depth=_QUEUE_SIZE, ack_timeout_s=args.timeout))
         status = 0
         with NodeProcesses(commands) as procs:
             try:
@@ -174,6 +175,10 @@ def run(args: argparse.Namespace) -> int:
         _print_summary(arrived, truth)
         return status or (1 if bad else 0)
 
+
+#: Frames each node (and the replayer's publishers) keep: a bundled bag replayed at any
+#: rate is delivered whole however far behind the pipeline falls.
+_QUEUE_SIZE = 64
 
 #: Seconds between every link being matched at its writer and the first frame.
 _SETTLE_S = 1.0

@@ -53,8 +53,11 @@ class PlayOptions:
     then ``settle_s`` more seconds: a publisher sees a subscription match
     before the subscriber has matched the publisher, and messages sent in
     between arrive late (reliable) or never (best effort).  After the last
-    message, reliable publishers wait at most ``ack_timeout_s`` for their
-    subscribers' acknowledgements.
+    message, reliable publishers wait at most ``ack_timeout_s`` (in all) for
+    their subscribers' acknowledgements.  ``depth``: history depth of every
+    publisher (keep last): a reliable subscriber that falls more than
+    ``depth`` messages behind loses the oldest, so a replay that must deliver
+    every message to a slow pipeline needs a depth of the bag's length.
     """
 
     rate: float = 1.0
@@ -70,6 +73,7 @@ class PlayOptions:
     wait_timeout_s: float = 5.0
     settle_s: float = 0.25
     ack_timeout_s: float = 1.0
+    depth: int = 10
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -87,13 +91,20 @@ class PlayOptions:
         bad = {topic: count for topic, count in self.wait_for.items() if count < 0}
         if bad:
             raise InputError(f"subscriber counts to wait for must be >= 0, got {bad}")
+        if self.depth < 1:
+            raise InputError(f"publisher depth must be >= 1, got {self.depth}")
         if self.max_loops is not None and self.max_loops < 1:
             raise InputError(f"max_loops must be >= 1, got {self.max_loops}")
 
 
 @dataclass
 class PlayResult:
-    """What a :meth:`BagPlayer.play` did: messages published (per bag topic), passes, damage, stop."""
+    """What a :meth:`BagPlayer.play` did: messages published (per bag topic), passes, damage, stop.
+
+    ``unacknowledged``: published topics whose reliable subscribers had not
+    acknowledged every message when ``ack_timeout_s`` ran out (what they
+    miss is lost once the player goes away).
+    """
 
     published: int = 0
     per_topic: dict[str, int] = field(default_factory=dict)
@@ -102,6 +113,7 @@ class PlayResult:
     damage: str | None = None
     stopped: bool = False
     wall_duration_s: float = 0.0
+    unacknowledged: list[str] = field(default_factory=list)
 
 
 def parse_waits(rules: Sequence[str]) -> dict[str, int]:
@@ -168,7 +180,7 @@ class BagPlayer:
             except BagError as exc:
                 _LOG.warning("%s: not playing %s: %s", reader.path, name, exc)
                 continue
-            qos: QoSProfile = playback_qos(info.qos_profiles)
+            qos: QoSProfile = playback_qos(info.qos_profiles, depth=self.options.depth)
             self._publishers[name] = node.create_publisher(cls, self.options.remap.get(name, name), qos)
         self._clock_publisher = None
         if self.options.clock_hz is not None:
@@ -230,7 +242,7 @@ class BagPlayer:
             if opts.max_loops is not None and result.loops >= opts.max_loops:
                 break
         result.stopped = stop.is_set()
-        self._wait_acked()
+        result.unacknowledged = self._wait_acked()
         result.wall_duration_s = self._now() - began
         return result
 
@@ -275,12 +287,18 @@ class BagPlayer:
         self._clock_publisher.publish(clock)
         result.clock_messages += 1
 
-    def _wait_acked(self) -> None:
+    def _wait_acked(self) -> list[str]:
+        """Wait (``ack_timeout_s`` in all) for every reliable subscriber's acknowledgements; topics still short."""
+        deadline = self._now() + self.options.ack_timeout_s
+        short = []
         for publisher in self._publishers.values():
+            left = max(deadline - self._now(), 0.0)
             try:
-                publisher.wait_for_all_acked(Duration(nanoseconds=int(self.options.ack_timeout_s * _NS)))
+                if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * _NS))):
+                    short.append(publisher.topic_name)
             except Exception as exc:  # not every rmw implements it
                 _LOG.debug("wait_for_all_acked on %s: %s", publisher.topic_name, exc)
+        return short
 
     def destroy(self) -> None:
         """Destroy the publishers this player created."""

@@ -58,8 +58,12 @@ def pipeline_commands(
     ``database``: the model base's SQLite file; ``queue_size``: frames each
     node keeps waiting (None: the nodes' default).  ``reliable_inputs``
     overrides the sensor-data (best-effort) QoS of every input with
-    reliable delivery and a history of ``queue_size``: for replaying a bag
-    where every frame must arrive, not for a live camera.  Outputs are the
+    reliable delivery and a history of ``queue_size``, and gives the
+    internal topics' publishers that history too (a reliable keep-last
+    writer overwrites what a slow reader has not acknowledged): for
+    replaying a bag where every frame must arrive, not for a live camera
+    (the replayer needs a deep enough history as well, ``bag play
+    --depth``).  Outputs are the
     recognizer's ``/recognizer/detections``, ``/recognizer/poses`` and
     ``/recognizer/markers``.
     """
@@ -70,6 +74,10 @@ def pipeline_commands(
         for topic in (image_topic, camera_info_topic, *PIPELINE_TOPICS):
             queue += ["-p", f"qos_overrides.{topic}.subscription.reliability:=reliable",
                       "-p", f"qos_overrides.{topic}.subscription.depth:={depth}"]
+        # A reliable keep-last writer drops its oldest unacknowledged message when its
+        # history is full: the stages' writers need the readers' depth too.
+        for topic in PIPELINE_TOPICS:
+            queue += ["-p", f"qos_overrides.{topic}.publisher.depth:={depth}"]
     db = ["-p", f"database:={os.fspath(database)}"]
     if one_process:
         return {"pipeline": node_command("pipeline", [*remaps, *queue, *db])}

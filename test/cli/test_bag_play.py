@@ -8,6 +8,7 @@ enough for a loaded two-core machine, far below the effects measured.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -129,7 +130,7 @@ def test_rate_scales_the_recorded_timing(tmp_path, listener_factory, player_node
     result = _play(player_node, bag, rate=rate)
     got = listener.wait_for(N)
     assert [text for _, text, _ in got] == [f"/a {i}" for i in range(N)]
-    assert result.published == N and result.damage is None
+    assert result.published == N and result.damage is None and result.unacknowledged == []
     expected = (N - 1) * STEP_NS / 1e9 / rate
     assert abs(_span(got) - expected) < TOLERANCE_S, (_span(got), expected)
 
@@ -263,6 +264,43 @@ def test_bad_wait_rule_is_refused():
     for rule in ("/a", "=2", "/a=-1", "/a=two"):
         with pytest.raises(InputError, match="subscriber wait must be TOPIC=N"):
             parse_waits([rule])
+
+
+def test_publishers_keep_the_depth_asked_for(tmp_path, player_node):
+    bag = make_bag(tmp_path / "one.mcap")
+    assert BagPlayer(player_node, BagReader(bag)).publisher("/a").qos_profile.depth == 10
+    assert BagPlayer(player_node, BagReader(bag), PlayOptions(depth=64)).publisher("/a").qos_profile.depth == 64
+
+
+_STALLED_LISTENER = """
+import rclpy
+from rclpy.qos import QoSProfile
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("stalled")
+node.create_subscription(String, "/a", lambda m: None, QoSProfile(depth=100))
+rclpy.spin(node)
+"""
+
+
+def test_subscribers_that_do_not_acknowledge_are_reported(tmp_path, player_node, ros_env):
+    bag = make_bag(tmp_path / "one.mcap")
+    listener = subprocess.Popen([sys.executable, "-c", _STALLED_LISTENER], env=ros_env)
+    try:
+        player = BagPlayer(player_node, BagReader(bag), PlayOptions(wait_for_subscribers=1, ack_timeout_s=0.5))
+        assert player.wait_for_subscribers(1, 30.0)
+        listener.send_signal(signal.SIGSTOP)  # matched, but acknowledges nothing from now on
+        result = player.play()
+        assert result.published == N and result.unacknowledged == ["/a"]
+    finally:
+        listener.send_signal(signal.SIGCONT)
+        listener.kill()
+        listener.wait()
+
+
+def test_zero_depth_is_refused():
+    with pytest.raises(InputError, match="publisher depth must be >= 1, got 0"):
+        PlayOptions(depth=0)
 
 
 def test_negative_wait_count_is_refused():

@@ -170,7 +170,7 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
         time.sleep(SETTLE_S)
         waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC).items()]
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for", *waits,
-                                     "--wait-timeout", "20"), env=env, cwd=ROOT, capture_output=True, text=True,
+                                     "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"), env=env, cwd=ROOT, capture_output=True, text=True,
                                 timeout=120)
         assert player.returncode == 0, player.stderr
         _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,

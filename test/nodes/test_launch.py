@@ -27,6 +27,8 @@ def test_reliable_inputs_override_every_input() -> None:
     for topic in ("/cam/image", "/cam/info", "/conics", "/descriptors", "/conic_detector/edges"):
         assert f"qos_overrides.{topic}.subscription.reliability:=reliable" in cmd
         assert f"qos_overrides.{topic}.subscription.depth:=32" in cmd
+    for topic in ("/conics", "/descriptors", "/conic_detector/edges"):  # the stages' own writers too
+        assert f"qos_overrides.{topic}.publisher.depth:=32" in cmd
 
 
 def test_rejects_unknown_node() -> None:
