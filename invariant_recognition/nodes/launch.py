@@ -207,23 +207,40 @@ class NodeProcesses:
         log.seek(0)
         return log.read()[-tail:]
 
-    def stop(self, timeout_s: float = 10.0) -> dict[str, Stopped]:
-        """SIGINT every process, then SIGTERM / SIGKILL stragglers; returns how each ended."""
+    def stop(self, timeout_s: float = 10.0, first: Sequence[str] = (),
+             sig: int = signal.SIGINT) -> dict[str, Stopped]:
+        """Stop every process with ``sig`` (default SIGINT), escalating to SIGTERM / SIGKILL; how each ended.
+
+        ``first``: processes stopped (and waited for) one by one before the
+        others, e.g. a recorder that must close its bag while the publishers
+        it records still exist.  Each gets ``timeout_s`` to exit before the
+        escalation.
+        """
+        unknown = [name for name in first if name not in self._procs]
+        if unknown:
+            raise InputError(f"cannot stop {unknown} first: not started (started: {', '.join(self._procs)})")
+        for name in first:
+            self._stop_one(name, sig, timeout_s)
         for proc in self._procs.values():
             if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for name, proc in self._procs.items():
-            for sig in (None, signal.SIGTERM, signal.SIGKILL):
-                if sig is not None and proc.poll() is None:
-                    proc.send_signal(sig)
-                try:
-                    proc.wait(timeout=timeout_s if sig is None else 5.0)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
-            self.stopped[name] = Stopped(name, proc.returncode, self.log(name))
+                proc.send_signal(sig)
+        for name in self._procs:
+            if name not in self.stopped:
+                self._stop_one(name, sig, timeout_s)
         for log in self._logs.values():
             log.close()
         self._procs.clear()
         self._logs.clear()
         return self.stopped
+
+    def _stop_one(self, name: str, sig: int, timeout_s: float) -> None:
+        proc = self._procs[name]
+        for escalation in (sig, signal.SIGTERM, signal.SIGKILL):
+            if proc.poll() is None:
+                proc.send_signal(escalation)
+            try:
+                proc.wait(timeout=timeout_s if escalation == sig else 5.0)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        self.stopped[name] = Stopped(name, proc.returncode, self.log(name))

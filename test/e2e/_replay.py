@@ -30,7 +30,7 @@ from std_msgs.msg import String
 
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.nodes.launch import PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
+from invariant_recognition.nodes.launch import NodeProcesses, PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
 
@@ -140,12 +140,11 @@ class _Probe:
         rclpy.shutdown(context=self.context)
 
 
-def _wait(condition, what: str, timeout: float, procs: dict[str, subprocess.Popen], detail=lambda: "") -> None:
+def _wait(condition, what: str, timeout: float, procs: NodeProcesses, detail=lambda: "") -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        for name, proc in procs.items():
-            if proc.poll() is not None:
-                raise AssertionError(f"{name} exited early with {proc.returncode}: {proc.stderr.read()[-2000:]}")
+        for name in procs.exited():
+            raise AssertionError(f"{name} exited early: {procs.log(name, 2000)}")
         if condition():
             return
         time.sleep(0.05)
@@ -159,19 +158,19 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
     env = dict(env, **DETERMINISTIC)
     commands = node_commands(database, one_process)
     commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out))
-    procs = {name: subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                    text=True) for name, cmd in commands.items()}
+    procs = NodeProcesses(commands, env, cwd=ROOT)
+    procs.start()
     probe = _Probe()
     expected = image_count(bag)
     failure: AssertionError | None = None
     try:
         _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
-        # The graph is known here; give every process time to match its endpoints too.
+        # Every link is matched at its writer here; give the readers time to match the writers too.
         time.sleep(SETTLE_S)
         waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC).items()]
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for", *waits,
-                                     "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"), env=env, cwd=ROOT, capture_output=True, text=True,
-                                timeout=120)
+                                     "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"),
+                                env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert player.returncode == 0, player.stderr
         _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
               lambda: f"(got {probe.count}; {probe.report(bag)})")
@@ -180,18 +179,10 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
         failure = exc
     finally:
         probe.close()
-        codes, logs = {}, {}
         # The recorder first, so it closes its bag while the publishers still exist.
-        for name in ["recorder", *[n for n in procs if n != "recorder"]]:
-            proc = procs[name]
-            if proc.poll() is None:
-                proc.send_signal(stop_signal)
-            try:
-                _, err = proc.communicate(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                _, err = proc.communicate()
-            codes[name], logs[name] = proc.returncode, err
+        stopped = procs.stop(timeout_s=20.0, first=["recorder"], sig=stop_signal)
+    codes = {name: s.returncode for name, s in stopped.items()}
+    logs = {name: s.log for name, s in stopped.items()}
     if failure is not None:
         tails = "\n".join(f"--- {name} (exit {codes[name]}):\n{logs[name][-1500:]}" for name in logs)
         raise AssertionError(f"{failure}\n{tails}")

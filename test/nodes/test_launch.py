@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 
@@ -57,6 +58,37 @@ def test_stop_escalates_for_a_process_that_ignores_sigint() -> None:
         time.sleep(0.05)
     stopped = procs.stop(timeout_s=0.5)
     assert stopped["b"].returncode == -15  # SIGTERM after SIGINT was ignored
+
+
+def _wait_up(procs: NodeProcesses, *names: str) -> None:
+    deadline = time.monotonic() + 10
+    while not all("up" in procs.log(n) for n in names) and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
+def test_stop_takes_the_first_ones_first_with_the_signal_asked_for() -> None:
+    # Each prints the time it got SIGTERM and exits; "rec" must be gone before the others are signalled.
+    stamps = ("import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: (print('got', time.monotonic(), "
+              "flush=True), sys.exit(0))); print('up', flush=True); time.sleep(60)")
+    slow_exit = ("import signal, sys, time\n"
+                 "def bye(*a):\n    time.sleep(0.5); print('left', time.monotonic(), flush=True); sys.exit(0)\n"
+                 "signal.signal(signal.SIGTERM, bye); print('up', flush=True); time.sleep(60)")
+    procs = NodeProcesses({"node": [sys.executable, "-c", stamps], "rec": [sys.executable, "-c", slow_exit]})
+    procs.start()
+    _wait_up(procs, "node", "rec")
+    stopped = procs.stop(first=["rec"], sig=signal.SIGTERM)
+    assert {n: s.returncode for n, s in stopped.items()} == {"rec": 0, "node": 0}
+    left = float(stopped["rec"].log.split("left")[1].split()[0])
+    got = float(stopped["node"].log.split("got")[1].split()[0])
+    assert got > left
+
+
+def test_stop_refuses_to_take_first_a_process_it_did_not_start() -> None:
+    procs = NodeProcesses({"a": [sys.executable, "-c", "import time; time.sleep(60)"]})
+    procs.start()
+    with pytest.raises(InputError, match=r"cannot stop \['recorder'\] first: not started \(started: a\)"):
+        procs.stop(first=["recorder"])
+    assert procs.stop()["a"].returncode == -2  # the plain SIGINT default
 
 
 class _FakeNode:
