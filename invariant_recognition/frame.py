@@ -8,7 +8,7 @@ separate nodes do (detector -> descriptor -> recognizer):
 1. conic detection, :func:`invariant_recognition.detector.detect_conics`
    (edges, curves, conic fits in undistorted pixels);
 2. :func:`describe`: one conic-pair descriptor (``I1, I2, S1, S2``, and
-   first-order sigmas on request) for every pair of exact conics (§III-A;
+   their first-order sigmas) for every pair of exact conics (§III-A;
    also invariant-fit conics with ``use_invariant_fits``, §III-C);
 3. :func:`recognize`: model-base lookup, grouping per object instance,
    verification by back-projection onto the image edges (rigid, through the
@@ -41,7 +41,7 @@ from .detector import DetectorParams, FittedConic, detect_conics
 from .edges import Edgels, detect_edges
 from .errors import CalibrationError, GeometryError, InputError
 from .recognition import Detection, ModelSource, RecognitionParams, recognize_descriptors
-from .uncertainty import pair_invariants_covariance
+from .uncertainty import pair_table_variances
 
 __all__ = ["FrameParams", "FrameResult", "describe", "recognize", "process_frame"]
 
@@ -60,15 +60,16 @@ class FrameParams:
     ``max_conics``: only the ``max_conics`` best-supported conics are paired
     (bounds the ``n (n - 1) / 2`` descriptors of a cluttered frame).
     ``descriptor_sigmas``: propagate the conics' covariances into the
-    descriptors' sigmas (costs about 2 ms per pair; recognition does not
-    use them).
+    descriptors' sigmas (all pairs at once, about 1 ms for 60 conics);
+    recognition uses them for per-query tolerances
+    (``RecognitionParams.query_sigma_scale``).
     """
 
     detector: DetectorParams = field(default_factory=DetectorParams)
     recognition: RecognitionParams = field(default_factory=RecognitionParams)
     use_invariant_fits: bool = False
     max_conics: int = 60
-    descriptor_sigmas: bool = False
+    descriptor_sigmas: bool = True
 
     def __post_init__(self) -> None:
         if self.max_conics < 2:
@@ -102,7 +103,7 @@ def describe(
     *,
     use_invariant_fits: bool = False,
     max_conics: int = 60,
-    sigmas: bool = False,
+    sigmas: bool = True,
 ) -> list[Descriptor]:
     """Conic-pair descriptors of a frame's conics.
 
@@ -114,9 +115,11 @@ def describe(
     ``features = (i, j)`` (indices into ``conics``), ``values = (I1, I2,
     S1, S2)`` and ``position`` the mean of the two centres (px).  With
     ``sigmas`` and a covariance on both conics, ``sigmas`` are the
-    first-order standard deviations
-    (:func:`invariant_recognition.uncertainty.pair_invariants_covariance`,
-    about 2 ms a pair); otherwise NaN.  Degenerate conics are skipped.
+    first-order standard deviations (the law of
+    :func:`invariant_recognition.uncertainty.pair_invariants_covariance`,
+    evaluated for all pairs at once by
+    :func:`~invariant_recognition.uncertainty.pair_table_variances`, about
+    1 ms for 60 conics); otherwise NaN.  Degenerate conics are skipped.
 
     The invariants of all pairs are computed at once: every conic is mapped
     by one similarity (mean centre to the origin, mean radius to 1), scaled
@@ -131,7 +134,8 @@ def describe(
             eligible.append((support, idx, matrix, covariance))
     eligible.sort(key=lambda e: -e[0])
     chosen = sorted(eligible[:max_conics], key=lambda e: e[1])
-    table, centres, usable = _invariant_table([e[2] for e in chosen])
+    table, centres, usable, sim = _invariant_table([e[2] for e in chosen])
+    spread = _sigma_table([e[2] for e in chosen], [e[3] for e in chosen], sim) if sigmas else None
     out = []
     for a in range(len(chosen)):
         for b in range(a + 1, len(chosen)):
@@ -140,11 +144,10 @@ def describe(
             i1, i2 = float(table[a, b]), float(table[b, a])
             if not (math.isfinite(i1) and math.isfinite(i2)):
                 continue
-            _, i, ci, cov_i = chosen[a]
-            _, j, cj, cov_j = chosen[b]
-            spread = _sigmas(ci, cov_i, cj, cov_j) if sigmas else (math.nan,) * 4
+            i, j = chosen[a][1], chosen[b][1]
+            sig = _pair_sigmas(spread, a, b, i1, i2) if spread is not None else (math.nan,) * 4
             position = tuple(float(v) for v in (centres[a] + centres[b]) / 2)
-            out.append(Descriptor(DescriptorKind.CONIC_PAIR, (i, j), (i1, i2, i1 + i2, i1 * i2), spread, position))
+            out.append(Descriptor(DescriptorKind.CONIC_PAIR, (i, j), (i1, i2, i1 + i2, i1 * i2), sig, position))
     return out
 
 
@@ -232,11 +235,12 @@ def _fields(conic: FittedConic | np.ndarray, idx: int) -> tuple[np.ndarray, str,
     return mat, kind, support, covariance
 
 
-def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(I, centres, usable)``: ``I[a, b] = Tr(N_a^-1 N_b)`` for all conics (see :func:`describe`).
+def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(I, centres, usable, sim)``: ``I[a, b] = Tr(N_a^-1 N_b)`` for all conics (see :func:`describe`).
 
     ``centres``: (n, 2) conic centres in px (NaN for a conic without one);
-    ``usable``: False for conics that are degenerate or have no centre.
+    ``usable``: False for conics that are degenerate or have no centre;
+    ``sim``: the conditioning similarity (pixels ``x = sim x'``).
     """
     n = len(mats)
     centres = np.full((n, 2), np.nan)
@@ -251,7 +255,7 @@ def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
         except GeometryError:
             continue
     if not np.any(usable):
-        return np.full((n, n), np.nan), centres, usable
+        return np.full((n, n), np.nan), centres, usable, np.eye(3)
     centre = centres[usable].mean(axis=0)
     scale = float(np.mean(radii[usable]))
     sim = np.array([[scale, 0.0, centre[0]], [0.0, scale, centre[1]], [0.0, 0.0, 1.0]])
@@ -264,19 +268,36 @@ def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
     normed[~usable] = np.eye(3)
     inverse_t = np.linalg.inv(normed).transpose(0, 2, 1)
     table = inverse_t.reshape(n, 9) @ normed.reshape(n, 9).T
-    return table, centres, usable
+    return table, centres, usable, sim
 
 
-def _sigmas(ci: np.ndarray, cov_i: np.ndarray | None, cj: np.ndarray, cov_j: np.ndarray | None) -> tuple[float, ...]:
-    """First-order sigmas of ``(I1, I2, S1, S2)``, NaN without both covariances."""
-    if cov_i is None or cov_j is None:
+def _sigma_table(mats: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray) -> np.ndarray | None:
+    """``(variance, cross)`` tables of the chosen conics' pair invariants, stacked (2, n, n).
+
+    :func:`invariant_recognition.uncertainty.pair_table_variances` for all
+    pairs at once; NaN in the rows and columns of conics without a
+    covariance.  None when there are no conics.
+    """
+    n = len(mats)
+    if n == 0:
+        return None
+    known = np.array([c is not None for c in covariances])
+    covs = np.stack([c if c is not None else np.zeros((6, 6)) for c in covariances])
+    stack = np.stack([m / np.linalg.norm(m) for m in mats])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        found = pair_table_variances(stack, covs, sim)
+    out = np.stack([found.variance, found.cross])
+    out[:, ~known] = np.nan
+    out[:, :, ~known] = np.nan
+    return out
+
+
+def _pair_sigmas(spread: np.ndarray, a: int, b: int, i1: float, i2: float) -> tuple[float, ...]:
+    """First-order sigmas of ``(I1, I2, S1, S2)`` of chosen conics ``a < b`` (NaN without covariances)."""
+    var1, var2, cross = float(spread[0, a, b]), float(spread[0, b, a]), float(spread[1, a, b])
+    if not all(math.isfinite(v) for v in (var1, var2, cross)):
         return (math.nan,) * 4
-    try:
-        values, cov = pair_invariants_covariance(ci, cov_i, cj, cov_j)
-    except GeometryError:
-        return (math.nan,) * 4
-    i1, i2 = float(values[0]), float(values[1])
     # S1 = I1 + I2, S2 = I1 I2: variances through their gradients.
-    g_s1, g_s2 = np.array([1.0, 1.0]), np.array([i2, i1])
-    variances = [cov[0, 0], cov[1, 1], g_s1 @ cov @ g_s1, g_s2 @ cov @ g_s2]
-    return tuple(math.sqrt(max(float(v), 0.0)) for v in variances)
+    var_s1 = var1 + var2 + 2 * cross
+    var_s2 = i2 * i2 * var1 + i1 * i1 * var2 + 2 * i1 * i2 * cross
+    return tuple(math.sqrt(max(v, 0.0)) for v in (var1, var2, var_s1, var_s2))

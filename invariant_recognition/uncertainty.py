@@ -52,6 +52,8 @@ __all__ = [
     "symmetric_pair_invariants_jacobian",
     "symmetric_pair_invariants_covariance",
     "pair_descriptor_covariance",
+    "PairTableVariances",
+    "pair_table_variances",
     "five_point_invariants_jacobian",
     "five_point_invariants_covariance",
     "cross_ratio_jacobian",
@@ -144,6 +146,88 @@ def pair_descriptor_covariance(
     chain = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [i2, i1]])
     cov = _block_diag([_as_covariance(cov1, 6, "cov1"), _as_covariance(cov2, 6, "cov2")])
     return _propagate(np.array([i1, i2, i1 + i2, i1 * i2]), chain @ jac, cov)
+
+
+class PairTableVariances(NamedTuple):
+    """First-order variances of the pair invariants of every ordered pair of a frame's conics.
+
+    ``values[a, b] = I(a, b) = Tr(N_a^-1 N_b)`` (``det N = 1``), so the pair
+    ``(a, b)`` has ``I1 = values[a, b]`` and ``I2 = values[b, a]``;
+    ``variance[a, b]`` is the variance of ``I(a, b)`` and ``cross[a, b]``
+    the covariance of ``I(a, b)`` with ``I(b, a)`` (symmetric).  Squared
+    invariant units; the diagonal is meaningless (a conic with itself).
+    """
+
+    values: np.ndarray
+    variance: np.ndarray
+    cross: np.ndarray
+
+
+#: Where the coefficients (a, b, c, d, e, f) sit in a symmetric matrix
+#: gradient: ``Tr(G dC) = sum G[r, c] dp`` for these entries (see
+#: :func:`_coefficient_gradient`).
+_COEFF_ROWS = np.array([0, 0, 1, 0, 1, 2])
+_COEFF_COLS = np.array([0, 1, 1, 2, 2, 2])
+
+
+def pair_table_variances(conics: np.ndarray, covariances: np.ndarray, conditioning: np.ndarray) -> PairTableVariances:
+    """Pair invariants of all ``n (n - 1)`` ordered pairs of ``n`` conics and their first-order variances.
+
+    The same law as :func:`pair_invariants_covariance`, for a whole frame at
+    once with a few vectorised products (no per-pair call): ``conics``
+    ``(n, 3, 3)`` symmetric matrices at unit Frobenius norm (pixels, either
+    sign); ``covariances`` ``(n, 6, 6)`` of their ``conic_to_coefficients``
+    (module docstring; conics independent); ``conditioning`` a 3x3
+    similarity ``T`` with pixel points ``x = T x'``: the conics are
+    evaluated as ``K = T^T C T`` (a similarity leaves the invariants and
+    their variances unchanged; it keeps the arithmetic well conditioned, so
+    pass one that maps the conics near the unit circle).
+
+    With ``N = K / s``, ``s = det(K)^(1/3)``, ``W = N^-1`` and ``I = I(a, b)``:
+    ``dI/dK_a = (-W_a N_b W_a + I W_a / 3) / s_a`` and
+    ``dI/dK_b = (W_a - I W_b / 3) / s_b``, carried back to ``C`` by
+    ``dI/dC = T (dI/dK) T^T``.  Degenerate conics (``det K = 0``) give NaN
+    rows and columns.
+    """
+    mats = np.asarray(conics, dtype=float)
+    covs = np.asarray(covariances, dtype=float)
+    n = mats.shape[0]
+    if mats.shape != (n, 3, 3) or covs.shape != (n, 6, 6):
+        raise InputError(f"need (n, 3, 3) conics and (n, 6, 6) covariances, got {mats.shape} and {covs.shape}")
+    sim = np.asarray(conditioning, dtype=float)
+    k = sim.T @ ((mats + mats.transpose(0, 2, 1)) / 2) @ sim
+    det = np.linalg.det(k)
+    bad = ~(np.isfinite(det) & (det != 0))
+    s = np.cbrt(np.where(bad, 1.0, det))
+    norm = k / s[:, None, None]
+    norm[bad] = np.eye(3)
+    w = np.linalg.inv(norm)
+    values = w.reshape(n, 9) @ norm.transpose(0, 2, 1).reshape(n, 9).T
+    # The coefficients of K are linear in those of C (p_K = L p_C), so the
+    # covariances go to K once per conic and the gradients stay in K.
+    lift = _congruence_map(sim)
+    cov_k = lift @ covs @ lift.T
+    # Gradients of I(a, b) w.r.t. the coefficients of K_a (first argument)
+    # and of K_b (second), each (n, n, 6).
+    w6 = w[:, _COEFF_ROWS, _COEFF_COLS]
+    wnw6 = (w[:, None] @ norm[None, :] @ w[:, None])[:, :, _COEFF_ROWS, _COEFF_COLS]
+    g_first = (values[:, :, None] * w6[:, None] / 3 - wnw6) / s[:, None, None]
+    g_second = (w6[:, None] - values[:, :, None] * w6[None, :] / 3) / s[None, :, None]
+    # var I(a, b) = g1[a, b] S_a g1[a, b] + g2[a, b] S_b g2[a, b].
+    var_first = np.sum((g_first @ cov_k) * g_first, axis=2)
+    g_second_t = g_second.transpose(1, 0, 2)  # [b, a]: I(a, b) w.r.t. conic b, grouped by b
+    s_second_t = g_second_t @ cov_k  # [b, a] = S_b g2[a, b]
+    variance = var_first + np.sum(s_second_t * g_second_t, axis=2).T
+    # cov(I(a, b), I(b, a)) = g1[a, b] S_a g2[b, a] + g2[a, b] S_b g1[b, a]; the terms are transposes.
+    cross_a = np.sum(g_first * s_second_t, axis=2)
+    cross = cross_a + cross_a.T
+    values[bad] = np.nan
+    values[:, bad] = np.nan
+    variance[bad] = np.nan
+    variance[:, bad] = np.nan
+    cross[bad] = np.nan
+    cross[:, bad] = np.nan
+    return PairTableVariances(values, variance, cross)
 
 
 # --------------------------------------------------------------------------
@@ -325,6 +409,19 @@ def _coefficient_gradient(grad: np.ndarray) -> np.ndarray:
     ``Tr(G dC)`` with ``dC = [[da, db/2, dd/2], [db/2, dc, de/2], [dd/2, de/2, df]]``.
     """
     return np.array([grad[0, 0], grad[0, 1], grad[1, 1], grad[0, 2], grad[1, 2], grad[2, 2]])
+
+
+def _congruence_map(sim: np.ndarray) -> np.ndarray:
+    """6x6 ``L`` with ``coefficients(T^T C T) = L coefficients(C)`` (layout of :func:`_coefficient_gradient`)."""
+    lift = np.empty((6, 6))
+    for col in range(6):
+        basis = np.zeros(6)
+        basis[col] = 1.0
+        a, b, c, d, e, f = basis
+        mat = np.array([[a, b / 2, d / 2], [b / 2, c, e / 2], [d / 2, e / 2, f]])
+        out = sim.T @ mat @ sim
+        lift[:, col] = [out[0, 0], 2 * out[0, 1], out[1, 1], 2 * out[0, 2], 2 * out[1, 2], out[2, 2]]
+    return lift
 
 
 def _conditioned_norm(conic: np.ndarray, sim: np.ndarray) -> float:

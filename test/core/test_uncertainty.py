@@ -41,6 +41,7 @@ from invariant_recognition.uncertainty import (
     pair_descriptor_covariance,
     pair_invariants_covariance,
     pair_invariants_jacobian,
+    pair_table_variances,
     symmetric_pair_invariants_covariance,
     symmetric_pair_invariants_jacobian,
 )
@@ -348,3 +349,58 @@ def test_invariant_tolerances_reject_a_non_square_matrix() -> None:
 def test_invariant_tolerances_reject_a_bad_sigma_count() -> None:
     with pytest.raises(InputError, match="sigmas must be a positive number, got -1"):
         invariant_tolerances(np.eye(2), sigmas=-1.0)
+
+
+# --- all pairs of a frame at once --------------------------------------------
+
+
+def test_pair_table_matches_the_per_pair_covariance() -> None:
+    """Every ordered pair of five pixel conics: values, variances and cross terms to 1e-9 relative."""
+    rng = np.random.default_rng(4)
+    mats, covs = [], []
+    for k in range(5):
+        ellipse = Ellipse(rng.uniform(80, 560), rng.uniform(60, 420), rng.uniform(8, 60), rng.uniform(2, 8),
+                          rng.uniform(0, math.pi))
+        mat = ellipse_to_matrix(ellipse)
+        mats.append(mat / np.linalg.norm(mat) * (-1) ** k)  # either sign
+        root = rng.normal(size=(6, 6)) * 1e-4
+        covs.append(root @ root.T)
+    sim = np.array([[40.0, 0.0, 320.0], [0.0, 40.0, 240.0], [0.0, 0.0, 1.0]])
+    table = pair_table_variances(np.array(mats), np.array(covs), sim)
+    for a in range(5):
+        for b in range(a + 1, 5):
+            values, cov = pair_invariants_covariance(mats[a], covs[a], mats[b], covs[b])
+            assert table.values[a, b] == pytest.approx(values[0], rel=1e-9)
+            assert table.values[b, a] == pytest.approx(values[1], rel=1e-9)
+            assert table.variance[a, b] == pytest.approx(cov[0, 0], rel=1e-9)
+            assert table.variance[b, a] == pytest.approx(cov[1, 1], rel=1e-9)
+            assert table.cross[a, b] == pytest.approx(cov[0, 1], rel=1e-9, abs=1e-9 * math.sqrt(cov[0, 0] * cov[1, 1]))
+            assert table.cross[b, a] == table.cross[a, b]
+
+
+def test_pair_table_does_not_depend_on_the_conditioning() -> None:
+    mats = np.array([coefficients_matrix(C1), coefficients_matrix(C2)])
+    covs = np.array([np.eye(6) * 1e-6, np.diag([1e-6, 2e-6, 1e-6, 3e-6, 1e-6, 1e-6])])
+    one = pair_table_variances(mats, covs, np.eye(3))
+    other = pair_table_variances(mats, covs, np.array([[2.0, 0.0, 1.0], [0.0, 2.0, 0.5], [0.0, 0.0, 1.0]]))
+    for field in ("values", "variance", "cross"):
+        got, want = getattr(other, field), getattr(one, field)
+        off = ~np.eye(2, dtype=bool)
+        assert np.allclose(got[off], want[off], rtol=1e-9)
+
+
+def test_pair_table_marks_a_degenerate_conic_nan() -> None:
+    line_pair = np.diag([1.0, -1.0, 0.0]) / math.sqrt(2)
+    mats = np.array([coefficients_matrix(C1), line_pair, coefficients_matrix(C2)])
+    table = pair_table_variances(mats, np.stack([np.eye(6) * 1e-6] * 3), np.eye(3))
+    assert np.all(np.isnan(table.values[1])) and np.all(np.isnan(table.variance[:, 1]))
+    assert math.isfinite(table.values[0, 2]) and math.isfinite(table.variance[2, 0])
+
+
+def test_pair_table_rejects_mismatched_shapes() -> None:
+    with pytest.raises(InputError, match="covariances"):
+        pair_table_variances(np.stack([C1, C2]), np.zeros((3, 6, 6)), np.eye(3))
+
+
+def coefficients_matrix(c: np.ndarray) -> np.ndarray:
+    return c / np.linalg.norm(c)
