@@ -31,6 +31,7 @@ __all__ = [
     "conic_to_coefficients",
     "transform_conic",
     "normalise_conic",
+    "unit_conic",
     "is_ellipse",
     "conic_centre",
     "sample_ellipse",
@@ -182,10 +183,24 @@ def algebraic_residuals(conic: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.einsum("ij,jk,ik->i", hom, mat, hom)
 
 
-def _as_conic(conic: np.ndarray) -> np.ndarray:
+def _as_conic(conic: np.ndarray, what: str = "conic") -> np.ndarray:
+    """``conic`` as a float 3x3 matrix with finite entries, or :class:`GeometryError` naming ``what``."""
     mat = np.asarray(conic, dtype=float)
     if mat.shape != (3, 3):
-        raise GeometryError(f"a conic is a 3x3 matrix, got shape {mat.shape}")
+        raise GeometryError(f"{what}: a conic is a 3x3 matrix, got shape {mat.shape}")
     if not np.all(np.isfinite(mat)):
-        raise GeometryError("conic matrix has NaN or infinite entries")
+        raise GeometryError(f"{what}: conic matrix has NaN or infinite entries: {mat.tolist()}")
     return mat
+
+
+def unit_conic(conic: np.ndarray, what: str = "conic") -> np.ndarray:
+    """``conic`` validated (3x3, finite, not zero), symmetrised and scaled to unit Frobenius norm.
+
+    Raises :class:`GeometryError` naming ``what``.
+    """
+    mat = _as_conic(conic, what)
+    mat = (mat + mat.T) / 2
+    norm = float(np.linalg.norm(mat))
+    if norm == 0:
+        raise GeometryError(f"{what}: conic matrix is zero")
+    return mat / norm

@@ -43,6 +43,7 @@ from itertools import combinations
 
 import numpy as np
 
+from .conic import unit_conic
 from .errors import GeometryError, InputError
 
 __all__ = [
@@ -181,20 +182,6 @@ def _as_point(point: np.ndarray, what: str) -> np.ndarray:
     if not np.all(np.isfinite(pt)):
         raise InputError(f"{what} must be finite, got {pt.tolist()}")
     return pt
-
-
-def _unit_conic(conic: np.ndarray, what: str) -> np.ndarray:
-    """``conic`` as a validated float matrix at unit Frobenius norm."""
-    mat = np.asarray(conic, dtype=float)
-    if mat.shape != (3, 3):
-        raise GeometryError(f"{what}: a conic is a 3x3 matrix, got shape {mat.shape}")
-    if not np.all(np.isfinite(mat)):
-        raise GeometryError(f"{what}: conic matrix has NaN or infinite entries: {mat.tolist()}")
-    mat = (mat + mat.T) / 2
-    norm = float(np.linalg.norm(mat))
-    if norm == 0:
-        raise GeometryError(f"{what}: conic matrix is zero")
-    return mat / norm
 
 
 def _apply_to_conic(conic: np.ndarray, sim: np.ndarray) -> np.ndarray:
@@ -417,7 +404,7 @@ def _cross_ratio_1d(t: np.ndarray) -> float:
 def _conditioned_conic_points(
     conic: np.ndarray, x1: np.ndarray, x2: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    unit = _unit_conic(conic, "distinguished conic")
+    unit = unit_conic(conic, "distinguished conic")
     q1, q2 = _as_point(x1, "x1"), _as_point(x2, "x2")
     sim = _conditioning_similarity([unit], np.array([q1, q2]))
     c = _apply_to_conic(unit, sim)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..conic import is_ellipse
+from ..conic import is_ellipse, unit_conic
 from ..errors import CalibrationError, GeometryError, InputError
 
 __all__ = ["as_camera_matrix", "as_ellipse_conic", "as_positive"]
@@ -38,16 +38,7 @@ def as_camera_matrix(K: np.ndarray) -> np.ndarray:
 
 def as_ellipse_conic(conic: np.ndarray, name: str) -> np.ndarray:
     """``conic`` symmetrised and scaled to unit Frobenius norm; must be a real ellipse."""
-    mat = np.asarray(conic, dtype=float)
-    if mat.shape != (3, 3):
-        raise GeometryError(f"{name} must be a 3x3 conic matrix, got shape {mat.shape}")
-    if not np.all(np.isfinite(mat)):
-        raise GeometryError(f"{name} has NaN or infinite entries")
-    mat = (mat + mat.T) / 2
-    norm = np.linalg.norm(mat)
-    if norm == 0:
-        raise GeometryError(f"{name} is the zero matrix")
-    mat = mat / norm
+    mat = unit_conic(conic, name)
     det = _equilibrated_det(mat)
     if abs(det) < _SINGULAR_TOLERANCE:
         raise GeometryError(f"{name} is singular (det of the unit-norm matrix is {det:.3g}): a degenerate conic")
