@@ -728,6 +728,28 @@ def _pinv5(m: np.ndarray, eig: tuple[np.ndarray, np.ndarray] | None = None) -> n
     return (keep / np.maximum(evals[:, None, 1:], floor[:, None])) @ np.transpose(keep, (0, 2, 1))
 
 
+def _pinv_off(a: np.ndarray, outer: np.ndarray, proj: np.ndarray) -> np.ndarray:
+    """Pseudo-inverses of the stack ``a = P M P`` (``P = I - theta theta^T``, ``outer = theta theta^T``).
+
+    ``a`` is zero along its unit vector ``theta`` and, for a positive
+    definite ``M`` on the complement, ``a + theta theta^T`` is positive
+    definite with ``a^+ = P (a + theta theta^T)^-1 P``, computed as ``X^T X``
+    with ``L X = P`` (``L`` its Cholesky factor; forward substitution):
+    the rank-5 pseudo-inverse of :func:`_pinv5` without an eigen
+    decomposition (a fifth of the cost for 6x6 stacks).  Falls back to
+    :func:`_pinv5` if any factorisation fails (``M`` singular off ``theta``).
+    """
+    try:
+        low = np.linalg.cholesky(a + outer)
+    except np.linalg.LinAlgError:
+        return _pinv5(a)
+    x = np.empty_like(proj)
+    for i in range(6):
+        rest = proj[:, i] - (low[:, i : i + 1, :i] @ x[:, :i])[:, 0] if i else proj[:, 0]
+        x[:, i] = rest / low[:, i, i : i + 1]
+    return np.transpose(x, (0, 2, 1)) @ x
+
+
 def _pick(vecs: np.ndarray, column: np.ndarray) -> np.ndarray:
     """(k, 6): column ``column[i]`` of ``vecs[i]``."""
     return vecs[np.arange(len(vecs)), :, column]
@@ -918,8 +940,9 @@ def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.
     c_n = np.transpose(t_inv, (0, 2, 1)) @ mats @ t_inv  # conic in normalised coordinates
     theta = np.stack([c_n[:, 0, 0], c_n[:, 0, 1], c_n[:, 1, 1], c_n[:, 0, 2], c_n[:, 1, 2], c_n[:, 2, 2]], axis=1)
     theta /= np.linalg.norm(theta, axis=1, keepdims=True)
-    proj = np.eye(6)[None] - theta[:, :, None] * theta[:, None, :]
-    m5 = _pinv5(proj @ batch.m @ proj)
+    outer = theta[:, :, None] * theta[:, None, :]
+    proj = np.eye(6)[None] - outer
+    m5 = _pinv_off(proj @ batch.m @ proj, outer, proj)
     # mean(w_a xi_a xi_a^T) with w_a = (theta, V0[xi_a] theta) = sum_s W_s m_s.
     w_s = np.einsum("ka,abs,kb->ks", theta, _V0_COEF, theta)
     meat = np.einsum("ks,ksij->kij", w_s, batch.weighted)
