@@ -291,8 +291,7 @@ def _fit_chains(
         # Likely duplicates (see _Builder.merge_duplicates) have their unions fitted in this round too,
         # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
         if params.merge_duplicates:
-            first_ellipses = builder.ellipses(first)
-            pairs = _similar_pairs([first_ellipses[j] for j in chosen.tolist()], slack=_MERGE_SLACK)
+            pairs = _similar_pairs(builder.ellipses(first, chosen), slack=_MERGE_SLACK)
         if pairs:
             assumed = positions.copy()
             assumed[idx] = moved
@@ -449,15 +448,17 @@ class _Builder:
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
         # Union fits of curve-id pairs already made (fits, row, exact, edgels), see merge_duplicates.
         self.unions: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]] = {}
-        # Ellipse parameters of every row of a fits object (by id; the object is kept alive with them).
-        self._ellipses: dict[int, tuple[ConicFits, list[Ellipse | None]]] = {}
+        # Ellipse parameters of rows of fits objects, by id (the object is kept alive with them).
+        self._ellipses: dict[int, tuple[ConicFits, dict[int, Ellipse | None]]] = {}
 
-    def ellipses(self, fits: ConicFits) -> list[Ellipse | None]:
-        """:func:`_ellipses` of all of ``fits.matrices``, computed once per fits object."""
-        got = self._ellipses.get(id(fits))
-        if got is None:
-            got = self._ellipses[id(fits)] = (fits, _ellipses(fits.matrices))
-        return got[1]
+    def ellipses(self, fits: ConicFits, rows: np.ndarray) -> list[Ellipse | None]:
+        """:func:`_ellipses` of ``fits.matrices[rows]``, each row computed once (in one call per request)."""
+        known = self._ellipses.setdefault(id(fits), (fits, {}))[1]
+        rows = np.asarray(rows, dtype=np.intp).tolist()
+        missing = sorted({r for r in rows if r not in known})
+        if missing:
+            known.update(zip(missing, _ellipses(fits.matrices[missing])))
+        return [known[r] for r in rows]
 
     def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> list[int]:
         """Record ``fits[which[n]]`` for the edgels ``curves[n]``; return their curve ids."""
@@ -465,11 +466,10 @@ class _Builder:
         if len(which) == 0:
             return []
         first = len(self.curves)
-        ellipses = self.ellipses(fits)
-        for idx, j in zip(curves, which.tolist()):
+        for idx, j, ellipse in zip(curves, which.tolist(), self.ellipses(fits, which)):
             cid = len(self.curves)
             self.curves.append(idx)
-            self.fits.append(_Entry(fits, j, kind, cid, ellipses[j]))
+            self.fits.append(_Entry(fits, j, kind, cid, ellipse))
             self.edgel_curve[idx] = cid
         return list(range(first, len(self.curves)))
 
