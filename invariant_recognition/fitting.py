@@ -736,8 +736,9 @@ def _pinv_off(a: np.ndarray, outer: np.ndarray, proj: np.ndarray) -> np.ndarray:
     definite with ``a^+ = P (a + theta theta^T)^-1 P``, computed as ``X^T X``
     with ``L X = P`` (``L`` its Cholesky factor; forward substitution):
     the rank-5 pseudo-inverse of :func:`_pinv5` without an eigen
-    decomposition (a fifth of the cost for 6x6 stacks).  Falls back to
-    :func:`_pinv5` if any factorisation fails (``M`` singular off ``theta``).
+    decomposition (a fifth of the cost for 6x6 stacks).  Where ``M`` is
+    (numerically) singular off ``theta`` -- the factorisation fails, or a
+    pivot is below 1e-6 of the largest -- the sets get :func:`_pinv5`.
     """
     try:
         low = np.linalg.cholesky(a + outer)
@@ -747,7 +748,12 @@ def _pinv_off(a: np.ndarray, outer: np.ndarray, proj: np.ndarray) -> np.ndarray:
     for i in range(6):
         rest = proj[:, i] - (low[:, i : i + 1, :i] @ x[:, :i])[:, 0] if i else proj[:, 0]
         x[:, i] = rest / low[:, i, i : i + 1]
-    return np.transpose(x, (0, 2, 1)) @ x
+    out = np.transpose(x, (0, 2, 1)) @ x
+    pivots = np.abs(np.diagonal(low, axis1=1, axis2=2))
+    weak = np.nonzero(~(pivots.min(axis=1) > 1e-6 * pivots.max(axis=1)))[0]
+    if len(weak):
+        out[weak] = _pinv5(a[weak])
+    return out
 
 
 def _pick(vecs: np.ndarray, column: np.ndarray) -> np.ndarray:

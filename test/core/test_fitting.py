@@ -469,3 +469,33 @@ def test_covariances_for_the_wrong_number_of_sets_are_rejected() -> None:
     many = fit_conics(*_batch_of(sets))
     with pytest.raises(InputError, match="need 4 conic matrices"):
         moment_covariances(many.matrices[:3], many.moments, many.rms[:3])
+
+
+def test_covariance_pseudo_inverse_equals_the_rank_5_eigen_inverse_and_falls_back() -> None:
+    """The Cholesky form of (P M P)^+ used by the covariances is the eigen-based one to rounding."""
+    from invariant_recognition import fitting as fitting_module
+
+    rng = np.random.default_rng(5)
+    pts = np.concatenate([
+        sample_ellipse(Ellipse(200.0, 150.0, 40.0 + 5 * k, 15.0 + 2 * k, 0.3 * k), 60, 0.0, 4.0 + k)
+        + rng.normal(0.0, 0.2, (60, 2))
+        for k in range(4)
+    ])
+    offsets = np.arange(5) * 60
+    fits = fit_conics(pts, offsets, covariance=False)
+    moments = fits.moments
+    # theta and P M P exactly as the covariances form them (normalised frame).
+    c_n = np.transpose(moments.t_inv, (0, 2, 1)) @ fits.matrices @ moments.t_inv
+    theta = c_n.reshape(4, 9)[:, [0, 1, 4, 2, 5, 8]]
+    theta /= np.linalg.norm(theta, axis=1, keepdims=True)
+    outer = theta[:, :, None] * theta[:, None, :]
+    proj = np.eye(6)[None] - outer
+    pmp = proj @ moments.m @ proj
+    ref = fitting_module._pinv5(pmp)
+    got = fitting_module._pinv_off(pmp, outer, proj)
+    assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
+    # Singular off theta (M of rank 4): no Cholesky factor, the eigen form is used.
+    flat = pmp.copy()
+    u = np.linalg.eigh(pmp[0])[1][:, -1]  # an eigenvector orthogonal to theta
+    flat[0] -= np.linalg.eigh(pmp[0])[0][-1] * np.outer(u, u)
+    np.testing.assert_array_equal(fitting_module._pinv_off(flat, outer, proj)[0], fitting_module._pinv5(flat[:1])[0])
