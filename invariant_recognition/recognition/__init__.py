@@ -19,7 +19,7 @@ from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .outlines import model_outlines
 from .projective import PairHomography, conic_mismatch, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses
-from .recognizer import Detection, ModelSource, RecognitionParams, recognize_descriptors
+from .recognizer import Detection, ModelSource, RecognitionParams, query_distance, recognize_descriptors
 from .verification import (
     ConicSupport,
     VerificationParams,
@@ -34,6 +34,7 @@ __all__ = [
     "RecognitionParams",
     "ModelSource",
     "recognize_descriptors",
+    "query_distance",
     "Hypothesis",
     "Match",
     "group_matches",

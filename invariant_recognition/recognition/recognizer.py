@@ -1,8 +1,11 @@
 """Recognition with verification (Forsyth et al. §III-A, §III-C, Fig. 5).
 
 For every conic-pair descriptor of a frame the model base is indexed with the
-pair invariants ``(I1, I2)``; each hit is a correspondence between two image
-conics and two model conics (:mod:`.hypotheses`).  Consistent hits of one
+pair invariants ``(I1, I2)``; a hit is kept when it also lies within the
+descriptor's own window, its propagated sigmas combined with the model's
+tolerance (§VI-B; :func:`query_distance`), and each kept hit is a
+correspondence between two image conics and two model conics
+(:mod:`.hypotheses`).  Consistent hits of one
 model become one hypothesis (one object instance, however many of its conic
 pairs were seen), and each hypothesis is verified by back-projection:
 
@@ -65,7 +68,7 @@ from ..edges import Edgels
 from ..errors import GeometryError, InputError
 from ..model_file import UNIT_IN_METRES
 from ..modelbase.index import Hit
-from ..modelbase.model import Model
+from ..modelbase.model import Model, PairInvariants
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
@@ -80,7 +83,7 @@ from .verification import (
     conic_set_support,
 )
 
-__all__ = ["ModelSource", "RecognitionParams", "Detection", "recognize_descriptors"]
+__all__ = ["ModelSource", "RecognitionParams", "Detection", "recognize_descriptors", "query_distance"]
 
 
 
@@ -101,7 +104,19 @@ class RecognitionParams:
     """Parameters of recognition and verification.
 
     ``max_distance``: largest lookup distance, in units of each model's
-    tolerance (standard deviations).  ``min_score``: hypotheses whose
+    tolerance (standard deviations).  ``query_sigma_scale``,
+    ``model_tolerance_floor``: per-query tolerances (Forsyth et al.
+    §VI-B): a hit is kept only when its distance is at most
+    ``max_distance`` in units of ``min(sigma_m, sqrt((floor sigma_m)^2 +
+    (scale sigma_q)^2))`` per invariant, ``sigma_m`` the model's stored
+    tolerance and ``sigma_q`` the descriptor's propagated sigma: a
+    well-measured image pair (big, sharp ellipses) is held to a window down
+    to ``model_tolerance_floor`` of the model's, an uncertain one (small or
+    thin ellipses) gets the model's whole window.  The scale accounts for
+    the fit covariances' underestimate of the real scatter (on the
+    benchmark's true pairs the errors are 1.5-2 propagated sigmas RMS, with
+    the camera blur given to the detector).  A scale of 0, or descriptors
+    without sigmas (NaN), leave the model's tolerance alone.  ``min_score``: hypotheses whose
     verification score (fraction in [0, 1]) is below this are dropped.
     ``supported_fraction``: a model conic with at least this support counts
     as found.  ``alternative_margin``: candidates scoring within this of the
@@ -171,6 +186,8 @@ class RecognitionParams:
     """
 
     max_distance: float = 3.0
+    query_sigma_scale: float = 3.0
+    model_tolerance_floor: float = 0.5
     min_score: float = 0.9
     projective_min_score: float = 0.6
     supported_fraction: float = 0.5
@@ -192,6 +209,10 @@ class RecognitionParams:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_distance) and self.max_distance > 0):
             raise InputError(f"max_distance must be positive (tolerance units), got {self.max_distance!r}")
+        if not (math.isfinite(self.query_sigma_scale) and self.query_sigma_scale >= 0):
+            raise InputError(f"query_sigma_scale must be >= 0 (propagated sigmas), got {self.query_sigma_scale!r}")
+        if not (0 < self.model_tolerance_floor <= 1):
+            raise InputError(f"model_tolerance_floor must be a fraction in (0, 1], got {self.model_tolerance_floor!r}")
         for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
@@ -291,7 +312,7 @@ def recognize_descriptors(
     for idx, mat in enumerate(mats):
         if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
             raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
-    rows, pairs = [], []
+    rows, sigmas, pairs = [], [], []
     for desc in descriptors:
         if desc.kind != DescriptorKind.CONIC_PAIR:
             continue
@@ -299,25 +320,40 @@ def recognize_descriptors(
         if not (0 <= i < len(mats) and 0 <= j < len(mats)) or i == j:
             raise InputError(f"descriptor features {desc.features} do not index two of the {len(mats)} conics")
         rows.append(desc.values[:2])
+        sigmas.append(desc.sigmas[:2])
         pairs.append((i, j))
     if not rows:
         return []
     hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance)
     models: dict[int, Model] = {}
+    entries: dict[tuple[int, tuple[int, int]], PairInvariants] = {}
 
     def model_of(model_id: int) -> Model:
         if model_id not in models:
             models[model_id] = model_base.get(model_id)
+            entries.update({(model_id, (p.i, p.j)): p for p in models[model_id].pairs})
         return models[model_id]
 
     matches: list[Match] = []
-    for pair, row, row_hits in zip(pairs, rows, hits):
+    for pair, row, sigma, row_hits in zip(pairs, rows, sigmas, hits):
+        query = (float(row[0]), float(row[1]))
         for hit in row_hits:
-            other = _other_assignment_distance(model_of(hit.model_id), hit, row, params.max_distance)
-            matches.extend(
-                match_from_hit(pair, (float(row[0]), float(row[1])), hit.model_id, hit.label,
-                               hit.pair, hit.swapped, hit.distance, other)
-            )
+            model_of(hit.model_id)
+            entry = entries.get((hit.model_id, tuple(hit.pair)))
+            if entry is None or hit.swapped is None:
+                matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, hit.swapped,
+                                              hit.distance))
+                continue
+            near = query_distance(entry, query, sigma, hit.swapped, params)
+            other = query_distance(entry, query, sigma, not hit.swapped, params)
+            kept = [(d, swapped) for d, swapped in ((near, hit.swapped), (other, not hit.swapped))
+                    if d <= params.max_distance]
+            if not kept:
+                continue
+            kept.sort()
+            (best, swapped), rest = kept[0], kept[1:]
+            matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, swapped, best,
+                                          rest[0][0] if rest else None))
     hypotheses = group_matches(matches)[: params.max_hypotheses]
     screened = []
     for hyp in hypotheses:
@@ -342,20 +378,25 @@ def recognize_descriptors(
     return [_to_detection(v) for v in _resolve_conflicts(verified)]
 
 
-def _other_assignment_distance(model: Model, hit: Hit, row: Sequence[float], limit: float) -> float | None:
-    """Lookup distance of the assignment of ``row`` to the model pair that the hit did not choose.
+def query_distance(entry: PairInvariants, query: tuple[float, float], sigma: Sequence[float], swapped: bool,
+                    params: RecognitionParams) -> float:
+    """Distance of the image pair ``query = (I1, I2)`` from a model pair, per-query tolerance units.
 
-    Same measure as the index (tolerance units); None when it is beyond
-    ``limit`` or the hit is order-free.
+    ``swapped``: the query's first conic is the model pair's second.
+    ``sigma``: the query's propagated sigmas of ``(I1, I2)`` (NaN when
+    unknown).  Each invariant's tolerance is ``min(sigma_m, sqrt((floor
+    sigma_m)^2 + (scale sigma_q)^2))`` (:class:`RecognitionParams`), so the
+    distance is never below the index's (model tolerance) distance.
     """
-    if hit.swapped is None:
-        return None
-    entry = next((p for p in model.pairs if (p.i, p.j) == tuple(hit.pair)), None)
-    if entry is None:
-        return None
-    q1, q2 = (float(row[0]), float(row[1])) if hit.swapped else (float(row[1]), float(row[0]))
-    distance = math.hypot((q1 - entry.i1) / entry.sigma1, (q2 - entry.i2) / entry.sigma2)
-    return distance if distance <= limit else None
+    q1, q2 = (query[1], query[0]) if swapped else query
+    s1, s2 = (float(sigma[1]), float(sigma[0])) if swapped else (float(sigma[0]), float(sigma[1]))
+    total = 0.0
+    for q, value, model_sigma, query_sigma in ((q1, entry.i1, entry.sigma1, s1), (q2, entry.i2, entry.sigma2, s2)):
+        tol = model_sigma
+        if params.query_sigma_scale > 0 and math.isfinite(query_sigma):
+            tol = min(tol, math.hypot(params.model_tolerance_floor * model_sigma, params.query_sigma_scale * query_sigma))
+        total += ((q - value) / tol) ** 2
+    return math.sqrt(total)
 
 
 def _verify(

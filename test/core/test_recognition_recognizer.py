@@ -12,6 +12,7 @@ curved ellipses, which moves pair invariants by a few percent).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -22,7 +23,8 @@ from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.frame import FrameParams, describe, process_frame, recognize
 from invariant_recognition.model_file import ModelSpec
 from invariant_recognition.modelbase import ModelBase, model_from_spec
-from invariant_recognition.recognition import RecognitionParams
+from invariant_recognition.modelbase.model import PairInvariants
+from invariant_recognition.recognition import RecognitionParams, query_distance
 from invariant_recognition.render import (
     Card,
     Placement,
@@ -274,3 +276,63 @@ def test_ring_of_another_radius_ratio_is_rejected_without_calibration_too(tmp_pa
         loose = FrameParams(recognition=RecognitionParams(max_self_calibrated_residual_px=math.inf))
         [det] = process_frame(image, None, base, loose).detections
         assert det.label == "ring_122" and det.score >= RecognitionParams().min_score
+
+
+# --- per-query tolerances (propagated sigmas of the descriptors) -------------
+
+ENTRY = PairInvariants(0, 1, 4.0, -2.0, 0.2, 0.1)
+
+
+def test_query_distance_without_sigmas_is_the_model_distance() -> None:
+    params = RecognitionParams()
+    d = query_distance(ENTRY, (4.3, -2.1), (math.nan, math.nan), False, params)
+    assert d == pytest.approx(math.hypot(0.3 / 0.2, 0.1 / 0.1), rel=1e-12)
+    # Swapped: the query's first conic is the model's second.
+    assert query_distance(ENTRY, (-2.1, 4.3), (math.nan, math.nan), True, params) == pytest.approx(d, rel=1e-12)
+
+
+def test_query_distance_narrows_to_the_floor_for_a_precise_pair() -> None:
+    params = RecognitionParams(query_sigma_scale=3.0, model_tolerance_floor=0.5)
+    # sigma_q = 1e-6: tolerance -> 0.5 sigma_m, distance doubles.
+    d = query_distance(ENTRY, (4.3, -2.1), (1e-6, 1e-6), False, params)
+    assert d == pytest.approx(2 * math.hypot(0.3 / 0.2, 0.1 / 0.1), rel=1e-6)
+    # A large sigma_q gives back the model's window, never a wider one.
+    wide = query_distance(ENTRY, (4.3, -2.1), (10.0, 10.0), False, params)
+    assert wide == pytest.approx(math.hypot(0.3 / 0.2, 0.1 / 0.1), rel=1e-12)
+    # In between: sqrt((0.5 sigma_m)^2 + (3 sigma_q)^2) per invariant.
+    mid = query_distance(ENTRY, (4.3, -2.1), (0.04, 0.01), False, params)
+    assert mid == pytest.approx(math.hypot(0.3 / math.hypot(0.1, 0.12), 0.1 / math.hypot(0.05, 0.03)), rel=1e-12)
+    # Scale 0 switches it off.
+    off = RecognitionParams(query_sigma_scale=0.0)
+    assert query_distance(ENTRY, (4.3, -2.1), (1e-6, 1e-6), False, off) == pytest.approx(wide, rel=1e-12)
+
+
+def test_a_well_measured_pair_is_held_to_its_own_window(frame, base, calibrated) -> None:
+    # pair_01's true descriptor moved 2.5 model sigmas along I1: inside the
+    # model's window (3), outside the per-query one when the pair's own
+    # sigma is tiny (2.5 / 0.5 = 5 floor tolerances).
+    [det] = [d for d in calibrated.detections if d.label == "pair_01"]
+    entry = base.get("pair_01").pairs[0]
+    [desc] = [d for d in calibrated.descriptors if set(d.features) == set(det.conics)]
+    model_pair = det.model_conics if desc.features == det.conics else det.model_conics[::-1]
+    first = 0 if model_pair[0] == entry.i else 1  # the descriptor's value that is the model's I1
+    values = list(desc.values)
+    values[first] = entry.i1 + 2.5 * entry.sigma1
+    values[1 - first] = entry.i2
+    values[2:] = [values[0] + values[1], values[0] * values[1]]
+
+    def found(sigmas):
+        moved = replace(desc, values=tuple(values), sigmas=sigmas)
+        others = [d for d in calibrated.descriptors if d is not desc]
+        dets = recognize([moved, *others], calibrated.conics, base, INTRINSICS, calibrated.edgels)
+        return any(d.label == "pair_01" for d in dets)
+
+    assert found((math.nan,) * 4)
+    assert not found((1e-9,) * 4)
+
+
+def test_bad_per_query_parameters_are_rejected() -> None:
+    with pytest.raises(InputError, match="query_sigma_scale"):
+        RecognitionParams(query_sigma_scale=-1.0)
+    with pytest.raises(InputError, match="model_tolerance_floor"):
+        RecognitionParams(model_tolerance_floor=0.0)
