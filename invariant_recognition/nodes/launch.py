@@ -190,6 +190,7 @@ class NodeProcesses:
         self.stop()
 
     def start(self) -> None:
+        self.stopped = {}
         for name, cmd in self._commands.items():
             log = tempfile.TemporaryFile(mode="w+", prefix=f"{name}-")
             self._logs[name] = log
@@ -202,10 +203,11 @@ class NodeProcesses:
 
     def log(self, name: str, tail: int = 4000) -> str:
         """The last ``tail`` characters ``name`` logged so far."""
-        log = self._logs[name]
-        log.flush()
-        log.seek(0)
-        return log.read()[-tail:]
+        # pread: the file offset is shared with the writing child, so reading must not move it.
+        fd = self._logs[name].fileno()
+        size = os.fstat(fd).st_size
+        start = max(0, size - 4 * tail)  # up to 4 bytes a character
+        return os.pread(fd, size - start, start).decode("utf-8", errors="replace")[-tail:]
 
     def stop(self, timeout_s: float = 10.0, first: Sequence[str] = (),
              sig: int = signal.SIGINT) -> dict[str, Stopped]:
@@ -220,27 +222,36 @@ class NodeProcesses:
         if unknown:
             raise InputError(f"cannot stop {unknown} first: not started (started: {', '.join(self._procs)})")
         for name in first:
-            self._stop_one(name, sig, timeout_s)
-        for proc in self._procs.values():
-            if proc.poll() is None:
+            self._stop_one(name, sig, timeout_s, signalled=False)
+        for name, proc in self._procs.items():
+            if name not in self.stopped and proc.poll() is None:
                 proc.send_signal(sig)
         for name in self._procs:
             if name not in self.stopped:
-                self._stop_one(name, sig, timeout_s)
+                self._stop_one(name, sig, timeout_s, signalled=True)
         for log in self._logs.values():
             log.close()
         self._procs.clear()
         self._logs.clear()
         return self.stopped
 
-    def _stop_one(self, name: str, sig: int, timeout_s: float) -> None:
+    def _stop_one(self, name: str, sig: int, timeout_s: float, signalled: bool) -> None:
+        """Wait ``timeout_s`` for ``name`` to exit after ``sig`` (sent now unless ``signalled``), then escalate.
+
+        ``sig`` is not sent twice: a second SIGINT interrupts a node's clean stop.
+        """
         proc = self._procs[name]
-        for escalation in (sig, signal.SIGTERM, signal.SIGKILL):
-            if proc.poll() is None:
-                proc.send_signal(escalation)
-            try:
-                proc.wait(timeout=timeout_s if escalation == sig else 5.0)
-                break
-            except subprocess.TimeoutExpired:
-                continue
+        if not signalled and proc.poll() is None:
+            proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            for escalation in (signal.SIGTERM, signal.SIGKILL):
+                if proc.poll() is None:
+                    proc.send_signal(escalation)
+                try:
+                    proc.wait(timeout=5.0)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
         self.stopped[name] = Stopped(name, proc.returncode, self.log(name))

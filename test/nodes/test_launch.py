@@ -83,6 +83,18 @@ def test_stop_takes_the_first_ones_first_with_the_signal_asked_for() -> None:
     assert got > left
 
 
+def test_log_reading_does_not_disturb_what_the_process_writes() -> None:
+    # The log file's offset is shared with the child: reading it must not make later lines overwrite earlier ones.
+    chatty = "import time\nfor i in range(40):\n    print(f'line {i:02d}', flush=True); time.sleep(0.01)"
+    procs = NodeProcesses({"c": [sys.executable, "-c", chatty]})
+    procs.start()
+    deadline = time.monotonic() + 20
+    while not procs.exited() and time.monotonic() < deadline:
+        procs.log("c")
+    log = procs.stop()["c"].log
+    assert log.split() == [w for i in range(40) for w in ("line", f"{i:02d}")]
+
+
 def test_stop_refuses_to_take_first_a_process_it_did_not_start() -> None:
     procs = NodeProcesses({"a": [sys.executable, "-c", "import time; time.sleep(60)"]})
     procs.start()
