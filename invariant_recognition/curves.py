@@ -227,7 +227,7 @@ def _thin_padded(pad: np.ndarray, lin: np.ndarray, iterations: int) -> None:
     """
     width = pad.shape[1]
     flat = pad.ravel()
-    parity = ((lin // width) + (lin % width)) & 1
+    parity = (lin - (lin // width) * (width - 1)) & 1  # (row + column) & 1
     by_phase = [lin[parity == 0], lin[parity == 1]]
     offsets = _ring_offsets(width)
     for _ in range(iterations):
@@ -368,8 +368,13 @@ def corner_pieces(
     n_of = np.repeat(lengths, lengths)
     span = params.corner_span
     is_closed = np.repeat(np.asarray(closed, dtype=bool), lengths)
-    back = np.where(is_closed, (local - span) % np.maximum(n_of, 1), np.clip(local - span, 0, n_of - 1))
-    ahead = np.where(is_closed, (local + span) % np.maximum(n_of, 1), np.clip(local + span, 0, n_of - 1))
+    back, ahead = local - span, local + span
+    if span < lengths.min(initial=span + 1):  # one turn at most: wrap by adding or subtracting the length
+        back = np.where(is_closed & (back < 0), back + n_of, np.maximum(back, 0))
+        ahead = np.where(is_closed & (ahead >= n_of), ahead - n_of, np.minimum(ahead, n_of - 1))
+    else:
+        back = np.where(is_closed, back % np.maximum(n_of, 1), np.clip(back, 0, n_of - 1))
+        ahead = np.where(is_closed, ahead % np.maximum(n_of, 1), np.clip(ahead, 0, n_of - 1))
     v1 = pts - pts[start + back]
     v2 = pts[start + ahead] - pts
     # Turning by more than the corner angle: cos(turn) < cos(corner angle); the
