@@ -114,10 +114,12 @@ class RecognitionParams:
     to ``model_tolerance_floor`` of the model's, an uncertain one (small or
     thin ellipses) gets the model's whole window.  The scale accounts for
     the fit covariances' underestimate of the real scatter (on the
-    benchmark's true pairs the errors are 1.5-2 propagated sigmas RMS, with
-    the camera blur given to the detector).  A scale of 0, or descriptors
-    without sigmas (NaN), leave the model's tolerance alone.  ``min_score``: hypotheses whose
-    verification score (fraction in [0, 1]) is below this are dropped.
+    benchmark's true pairs the errors are 1.1-2 propagated sigmas RMS per
+    label, up to 4 for ``pair_11``, with the camera blur given to the
+    detector; without it the uncorrected blur adds a bias of 2-6 sigmas).
+    A scale of 0, or descriptors without sigmas (NaN), leave the model's
+    tolerance alone.  ``min_score``: hypotheses whose verification score
+    (fraction in [0, 1]) is below this are dropped.
     ``supported_fraction``: a model conic with at least this support counts
     as found.  ``alternative_margin``: candidates scoring within this of the
     best are equally supported by the image: the first of them in the pose
@@ -129,6 +131,12 @@ class RecognitionParams:
     hypotheses are verified per frame (best lookup distance first).
     ``projective_min_score``: before a rigid stage, hypotheses whose
     projective score is below this are dropped without solving a pose.
+    0.5: the pair homography of an image pair whose invariants are a few
+    percent off the model's can be poor where the rigid pose is good;
+    true views of ``pair_11`` (two near-circles of one size, b 8-13 px)
+    score 0.56-0.58 projectively and 0.99 rigidly on the benchmark.  From
+    0.6 to 0.5 lets about one more hypothesis a frame reach the pose
+    (about a third more recognition time on the benchmark's frames).
     ``skip_explained``: verify hypotheses in order of their number of conics
     and projective score, and skip those whose image conics an accepted
     hypothesis already explains (saves the pose solves of models competing
@@ -189,7 +197,7 @@ class RecognitionParams:
     query_sigma_scale: float = 3.0
     model_tolerance_floor: float = 0.5
     min_score: float = 0.9
-    projective_min_score: float = 0.6
+    projective_min_score: float = 0.5
     supported_fraction: float = 0.5
     alternative_margin: float = 0.05
     pairs_per_hypothesis: int = 2
