@@ -23,11 +23,23 @@ frame, measured in this process): the cost of describing, recognising,
 verifying and posing relative to finding the conics.
 
 The model base stores each label with a relative invariant tolerance of
-``--tolerance`` (default 5 %: small, thin image ellipses move the pair
-invariants by a few percent; at the model base's 1 % default recall falls,
-see ``--tolerance 0.01``).  Run::
+``--tolerance`` (default 10 %: small, thin image ellipses at high slant move
+the pair invariants by several percent, ``pair_11`` -- two near-circles of
+one size -- by up to 8 % even when large).  Each descriptor carries the
+first-order sigmas of its invariants, propagated from the fitted conics'
+covariances (§VI-B), and recognition holds it to its own window inside the
+model's (``--query-sigma-scale``, ``--tolerance-floor``; see
+``RecognitionParams.query_sigma_scale``), which halves the clutter pairs
+that reach a model at 10 % on these scenes.  The detector is told the
+renderer's blur (``--camera-blur``, default the rendered 1 px; 0 is a
+camera of unknown blur) so it can undo its pull on curved edges.
+``--set NAME=VALUE`` overrides a RecognitionParams field; ``--diagnose``
+says, for every label the calibrated pass missed, where the pipeline lost
+it (conic not detected, not exact, outside the model's or the per-query
+window, or the verification gate that dropped it), and lists every wrong
+label of both passes.  Run::
 
-    .venv/bin/python bench/bench_recognition.py [--frames 300] [--seed 11] [--tolerance 0.05]
+    .venv/bin/python bench/bench_recognition.py [--frames 300] [--seed 11] [--tolerance 0.1] [--diagnose]
 """
 
 from __future__ import annotations
@@ -40,7 +52,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 # Small-matrix LAPACK calls (3x3 solves, inverses: thousands per frame) are
 # many times slower with OpenBLAS's threads competing for two cores; the
@@ -52,8 +64,9 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from invariant_recognition.camera import Intrinsics  # noqa: E402
-from invariant_recognition.detector import detect_conics  # noqa: E402
-from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
+from invariant_recognition.detector import DetectorParams, detect_conics  # noqa: E402
+from invariant_recognition.frame import FrameParams, FrameResult, process_frame, recognize  # noqa: E402
+from invariant_recognition.recognition import RecognitionParams, conic_distance_px, query_distance  # noqa: E402
 from invariant_recognition.modelbase import ModelBase, model_from_spec  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
     MODEL_BASE_15,
@@ -164,8 +177,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=300, help="frames to render and process (default 300)")
     parser.add_argument("--seed", type=int, default=11, help="scene seed (default 11)")
-    parser.add_argument("--tolerance", type=float, default=0.05,
-                        help="relative tolerance of the stored pair invariants (default 0.05)")
+    parser.add_argument("--tolerance", type=float, default=0.1,
+                        help="relative tolerance of the stored pair invariants (default 0.1)")
+    parser.add_argument("--camera-blur", type=float, default=SETTINGS.blur_sigma_px, metavar="PX",
+                        help="camera blur sigma given to the detector (optics_blur_sigma; default the rendered "
+                             f"{SETTINGS.blur_sigma_px:g} px; 0: unknown)")
+    parser.add_argument("--query-sigma-scale", type=float, default=RecognitionParams().query_sigma_scale,
+                        help="per-query tolerance scale (RecognitionParams.query_sigma_scale; 0: model tolerances only)")
+    parser.add_argument("--tolerance-floor", type=float, default=RecognitionParams().model_tolerance_floor,
+                        help="narrowest per-query window as a fraction of the model's (RecognitionParams.model_tolerance_floor)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a float RecognitionParams field, e.g. --set projective_min_score=0.5 (repeatable)")
+    parser.add_argument("--diagnose", action="store_true",
+                        help="print why each label of the calibrated pass was missed")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -173,9 +197,14 @@ def main(argv: list[str] | None = None) -> int:
         base.add_many([model_from_spec(s, tolerance=args.tolerance) for name in MODEL_BASE_15 for s in model_specs(name)])
         scenes = still_scenes(list(MODEL_BASE_15), INTRINSICS, args.frames, args.seed, per_frame=(1, 3),
                               slant_max_deg=SLANT_MAX_DEG, distance_m=DISTANCE_M)
-        params = FrameParams()
+        params = FrameParams(
+            detector=DetectorParams(optics_blur_sigma=args.camera_blur),
+            recognition=RecognitionParams(query_sigma_scale=args.query_sigma_scale,
+                                          model_tolerance_floor=args.tolerance_floor, **_settings(args.set)),
+        )
         calibrated, uncalibrated = PassStats("calibrated: labels and pose"), PassStats("uncalibrated: labels only")
         detector_s: list[float] = []
+        diagnoses: list[str] = []
         start = time.perf_counter()
         for k, placements in enumerate(scenes):
             frame = render_frame(INTRINSICS, placements, SETTINGS, make_background("clutter", args.seed * 100003 + k),
@@ -183,8 +212,19 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             detect_conics(frame.image, INTRINSICS, params.detector)
             detector_s.append(time.perf_counter() - t0)
-            calibrated.add(frame.truth, process_frame(frame.image, INTRINSICS, base, params), True)
-            uncalibrated.add(frame.truth, process_frame(frame.image, None, base, params), False)
+            result = process_frame(frame.image, INTRINSICS, base, params)
+            calibrated.add(frame.truth, result, True)
+            if args.diagnose:
+                diagnoses.extend(_diagnose(k, frame.truth, result, base, params))
+            labels_only = process_frame(frame.image, None, base, params)
+            uncalibrated.add(frame.truth, labels_only, False)
+            if args.diagnose:
+                present = {c.label for c in frame.truth.cards}
+                for name, res in (("calibrated", result), ("uncalibrated", labels_only)):
+                    diagnoses.extend(f"frame {k:3d} {d.label:14s} WRONG ({name}): score {d.score:.3f}, lookup distance "
+                                     f"{d.distance:.2f}, image conics {d.conics}, supports "
+                                     f"{', '.join(f'{v:.2f}' for v in d.supports)}"
+                                     for d in res.detections if d.label not in present)
             if (k + 1) % 50 == 0:
                 print(f"  {k + 1}/{len(scenes)} frames ({time.perf_counter() - start:.0f} s)", file=sys.stderr)
         base.close()
@@ -192,11 +232,99 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_recognition: {args.frames} frames, seed {args.seed}, 15 models at {100 * args.tolerance:g} % "
           f"tolerance, 1-3 labels a frame, clutter, blur {SETTINGS.blur_sigma_px} px, noise {SETTINGS.noise_sigma}, "
           f"slant <= {SLANT_MAX_DEG:g} deg, {DISTANCE_M[0]}-{DISTANCE_M[1]} m")
+    print(f"  camera blur given to the detector {args.camera_blur:g} px; per-query tolerance: "
+          f"scale {args.query_sigma_scale:g} x propagated sigma, floor {args.tolerance_floor:g} of the model's"
+          + (f"; set {', '.join(args.set)}" if args.set else ""))
     print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     print(f"  detect_conics alone: median {1e3 * np.median(detector_s):.1f} ms per frame (the baseline)")
     print(calibrated.report(detector_s))
     print(uncalibrated.report(detector_s))
+    if args.diagnose:
+        print("[diagnosis: misses of the calibrated pass, wrong labels of both]")
+        for line in diagnoses:
+            print(f"  {line}")
     return 0
+
+
+def _settings(items: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` strings as RecognitionParams keyword arguments (floats)."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in RecognitionParams.__dataclass_fields__:
+            raise SystemExit(f"--set takes NAME=VALUE with NAME a RecognitionParams field, got {item!r}")
+        out[name] = float(value)
+    return out
+
+
+#: One gate of recognition relaxed at a time, to name the one that dropped a label.
+_RELAXED = (
+    ("max_non_rigidity", {"max_non_rigidity": 1.0}),
+    ("max_pose_residual_px", {"max_pose_residual_px": 1e9, "fast_pose_give_up_px": 1e9}),
+    ("projective_min_score", {"projective_min_score": 0.0}),
+    ("min_score", {"min_score": 0.5}),
+    ("skip_explained", {"skip_explained": False}),
+)
+
+
+def _diagnose(k: int, truth: FrameTruth, result: FrameResult, base: ModelBase, params: FrameParams) -> list[str]:
+    """Why each label of frame ``k`` is missing from ``result``: one line per miss.
+
+    In pipeline order: a true image conic of the label with no detected
+    conic within 1 px (RMS Sampson distance of its true ellipse), or one
+    found but not exact; the pair not described; its invariants outside
+    the model's lookup window, or inside it but outside the per-query
+    window; else verification dropped it, named by the one relaxed gate
+    (:data:`_RELAXED`) that lets it through, if any.
+    """
+    found = {d.label for d in result.detections}
+    rec = params.recognition
+    out = []
+    for card in truth.cards:
+        if card.label in found:
+            continue
+        axes = [c.ellipse.b for c in card.conics if c.ellipse is not None]
+        head = f"frame {k:3d} {card.label:14s} slant {card.pose.slant_deg:4.1f} deg, b {min(axes):5.2f} px:"
+        matched = []
+        for ct in card.conics:
+            best = min(((conic_distance_px(ct.image_conic, c.matrix, ct.ellipse), i) for i, c in enumerate(result.conics)),
+                       default=(math.inf, -1))
+            matched.append(best)
+        if any(d > 1.0 for d, _ in matched):
+            out.append(f"{head} conic not detected (nearest {', '.join(f'{d:.2f}' for d, _ in matched)} px)")
+            continue
+        kinds = [result.conics[i].kind for _, i in matched]
+        if any(kind != "exact" for kind in kinds):
+            out.append(f"{head} not exact ({', '.join(kinds)})")
+            continue
+        pair = tuple(sorted(i for _, i in matched))
+        desc = next((d for d in result.descriptors if tuple(sorted(d.features)) == pair), None)
+        if desc is None:
+            out.append(f"{head} exact pair {pair} not described")
+            continue
+        model = base.get(card.label)
+        entry = model.pairs[0]
+        query = (desc.values[0], desc.values[1])
+        model_d = min(query_distance(entry, query, (math.nan, math.nan), s, rec) for s in (False, True))
+        own_d = min(query_distance(entry, query, desc.sigmas[:2], s, rec) for s in (False, True))
+        where = (f"I = ({query[0]:.3f}, {query[1]:.3f}) +- ({desc.sigmas[0]:.3f}, {desc.sigmas[1]:.3f}), model "
+                 f"({entry.i1:.3f}, {entry.i2:.3f}) +- ({entry.sigma1:.3f}, {entry.sigma2:.3f}): distance {model_d:.2f} "
+                 f"model, {own_d:.2f} per-query")
+        if model_d > rec.max_distance:
+            out.append(f"{head} outside the model's window; {where}")
+            continue
+        if own_d > rec.max_distance:
+            out.append(f"{head} outside the per-query window; {where}")
+            continue
+        gate = "none of the single gates"
+        for name, change in _RELAXED:
+            relaxed = replace(rec, **change)
+            dets = recognize(result.descriptors, result.conics, base, INTRINSICS, result.edgels, relaxed)
+            if any(d.label == card.label for d in dets):
+                gate = name
+                break
+        out.append(f"{head} dropped by verification ({gate}); {where}")
+    return out
 
 
 if __name__ == "__main__":
