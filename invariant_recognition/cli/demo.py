@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from ..model_file import load_model_file
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
+    from ..nodes._node_base import BackgroundSpin
     from ..nodes.launch import NodeProcesses, PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
 
     bag = _resolve_bag(args.bag)
@@ -139,8 +140,7 @@ def run(args: argparse.Namespace) -> int:
         watch = PipelineWatch(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+        spinner = BackgroundSpin(executor)
         waits = input_subscribers(image_topics[0], info_topics[0])
         player = BagPlayer(node, reader, PlayOptions(rate=args.rate, wait_for=waits, wait_timeout_s=args.timeout,
                                                      depth=_QUEUE_SIZE, ack_timeout_s=args.timeout))
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"--- {name} log:\n{procs.log(name)}", file=sys.stderr)
                 raise
             finally:
-                executor.shutdown()
+                spinner.close()
                 node.destroy_node()
                 rclpy.try_shutdown()
         bad = {s.name: s.returncode for s in procs.stopped.values() if s.returncode not in (0, -2, 130)}

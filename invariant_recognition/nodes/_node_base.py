@@ -16,6 +16,7 @@
   nodes): inputs are ignored (and counted) unless the node is *active*, so a
   robot can activate the stages in order, downstream first; ``autostart``
   (:data:`AUTOSTART`) configures and activates at start-up.
+- :class:`BackgroundSpin`: an executor spun on a thread, stopped cleanly.
 - :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM
   (:func:`stop_on_signals`), destroys them, then shuts the context down
   (exit code 0).
@@ -33,7 +34,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
@@ -47,7 +48,7 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
 __all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
-           "stop_on_signals", "spin_nodes", "main_of"]
+           "stop_on_signals", "BackgroundSpin", "spin_nodes", "main_of"]
 
 #: Parameters every node declares.
 COMMON_PARAMS = (
@@ -231,6 +232,34 @@ def stop_on_signals() -> Iterator[threading.Event]:
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+class BackgroundSpin:
+    """Spins ``executor`` on a daemon thread until :meth:`close` (for a node living beside other work).
+
+    ``close`` ends the loop, joins the thread and only then shuts the executor
+    down: shutting an executor down while another thread spins it fails in
+    that thread (its guard condition is destroyed under it).
+    """
+
+    def __init__(self, executor: Executor, poll_s: float = 0.05) -> None:
+        self.executor = executor
+        self._poll_s = poll_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set() and self.executor.context.ok():
+                self.executor.spin_once(timeout_sec=self._poll_s)
+        except ExternalShutdownException:
+            pass
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout_s)
+        self.executor.shutdown()
 
 
 class _JoiningMultiThreadedExecutor(MultiThreadedExecutor):

@@ -15,7 +15,6 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from std_msgs.msg import String
 
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.nodes.launch import NodeProcesses, PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
@@ -109,8 +109,7 @@ class _Probe:
         self.watch = PipelineWatch(self.node)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
-        self._thread.start()
+        self._spin = BackgroundSpin(self._executor)
 
     def _seen(self, msg: String) -> None:
         self.stamps.append(stamp_of(parse_detections(msg)))
@@ -134,8 +133,7 @@ class _Probe:
                 and self.watch.matched("/recognizer", "/recognizer/poses") >= 1)
 
     def close(self) -> None:
-        self._executor.shutdown()
-        self._thread.join(timeout=5)
+        self._spin.close()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 

@@ -28,6 +28,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.render import RenderSettings, model_specs, render_frame, still_scenes
 from msg_adapters.camera_info import intrinsics_to_camera_info
 from msg_adapters.image import array_to_image
@@ -98,8 +99,7 @@ class Rig:
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         for node in [*self.nodes, self.probe]:
             self.executor.add_node(node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        self._spin = BackgroundSpin(self.executor)
 
     def listen(self, topic: str, msg_type: type, qos: QoSProfile | None = None) -> None:
         def keep(msg: Any) -> None:
@@ -159,8 +159,7 @@ class Rig:
         return self.diagnostics(node_name)[f"reason.{key}"]
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self._thread.join(timeout=5)
+        self._spin.close()
         for node in [*self.nodes, self.probe]:
             node.destroy_node()
         rclpy.shutdown(context=self.context)

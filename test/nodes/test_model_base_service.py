@@ -32,6 +32,7 @@ from invariant_recognition.errors import InputError, ModelBaseError
 from invariant_recognition.invariants import conic_pair_invariants
 from invariant_recognition.model_file import parse_model
 from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.nodes.model_base import ModelBaseNode
 from msg_adapters import model_service as proto
 
@@ -70,8 +71,7 @@ class _Rig:
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self.executor.add_node(self.server)
         self.executor.add_node(self.client_node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        self.spin = BackgroundSpin(self.executor)
         for client in self.clients.values():
             assert client.wait_for_service(timeout_sec=TIMEOUT_S)
 
@@ -84,8 +84,7 @@ class _Rig:
         return proto.answer_of(self.raw(service, text))
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.thread.join(timeout=5)
+        self.spin.close()
         self.server.destroy_node()
         self.client_node.destroy_node()
         rclpy.shutdown(context=self.context)

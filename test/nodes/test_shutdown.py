@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import sys
 import threading
+import sys
 import time
 from pathlib import Path
 
@@ -23,6 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from _node_rig import model_base_file
+from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.nodes.launch import node_command
 from msg_adapters import model_service as proto
 
@@ -39,11 +40,9 @@ def hammer(ros_env):
     client = node.create_client(AddDiagnostics, "/model_base/lookup")
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+    spin = BackgroundSpin(executor)
     yield client
-    executor.shutdown()
-    thread.join(timeout=5)
+    spin.close()
     node.destroy_node()
     rclpy.shutdown(context=context)
 
@@ -74,3 +73,26 @@ def test_model_base_stops_cleanly_while_lookups_arrive(hammer, ros_env, tmp_path
         deadline = time.monotonic() + 10
         while hammer.service_is_ready() and time.monotonic() < deadline:
             time.sleep(0.05)
+
+
+def test_background_spin_runs_callbacks_and_stops_without_an_error_in_its_thread(ros_env, monkeypatch) -> None:
+    errors = []
+    monkeypatch.setattr(threading, "excepthook", errors.append)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("ticker", context=context)
+    ticks = []
+    node.create_timer(0.001, lambda: ticks.append(1))
+    for _ in range(5):  # stop while callbacks are due
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spin = BackgroundSpin(executor)
+        before = len(ticks)
+        deadline = time.monotonic() + 5
+        while len(ticks) == before and time.monotonic() < deadline:
+            time.sleep(0.001)
+        spin.close()
+        assert len(ticks) > before and not spin._thread.is_alive()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+    assert errors == []
