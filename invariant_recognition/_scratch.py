@@ -7,7 +7,9 @@ edge and curve stages' temporaries (the smoothed image, the gradients, the
 Canny map, the padded link map), measured with ``getrusage``.  Arrays from
 :func:`scratch` are reused instead.  Their contents are undefined on
 return, and a caller must not hand one out of the stage that asked for it
-(the next call of the same thread overwrites it).
+(the next call of the same thread overwrites it).  Arrays larger than
+:data:`MAX_BYTES` are not kept (a 4096x4096 image would otherwise pin
+hundreds of MB per thread).
 """
 
 from __future__ import annotations
@@ -16,7 +18,10 @@ import threading
 
 import numpy as np
 
-__all__ = ["scratch"]
+__all__ = ["MAX_BYTES", "scratch"]
+
+#: Largest scratch array kept for reuse, bytes (a 2048x2048 float32 image).
+MAX_BYTES = 16 * 1024 * 1024
 
 _LOCAL = threading.local()
 
@@ -24,12 +29,17 @@ _LOCAL = threading.local()
 def scratch(name: str, shape: tuple[int, ...], dtype: type | np.dtype) -> np.ndarray:
     """This thread's scratch array ``name`` of ``shape`` and ``dtype`` (contents undefined).
 
-    One array is kept per name: asking for another shape or dtype replaces it.
+    One array is kept per name: asking for another shape or dtype replaces it;
+    one of more than :data:`MAX_BYTES` is made fresh and not kept.
     """
     arrays: dict[str, np.ndarray] | None = getattr(_LOCAL, "arrays", None)
     if arrays is None:
         arrays = _LOCAL.arrays = {}
     arr = arrays.get(name)
     if arr is None or arr.shape != tuple(shape) or arr.dtype != np.dtype(dtype):
-        arr = arrays[name] = np.empty(shape, dtype=dtype)
+        arr = np.empty(shape, dtype=dtype)
+        if arr.nbytes <= MAX_BYTES:
+            arrays[name] = arr
+        else:
+            arrays.pop(name, None)
     return arr

@@ -12,7 +12,7 @@ import threading
 
 import numpy as np
 
-from invariant_recognition._scratch import scratch
+from invariant_recognition._scratch import MAX_BYTES, scratch
 from invariant_recognition.conic import Ellipse
 from invariant_recognition.detector import detect_conics
 from test_edges import draw_filled_ellipses
@@ -24,6 +24,14 @@ def test_same_request_reuses_the_array_and_a_new_shape_replaces_it() -> None:
     b = scratch("test.a", (4, 6), np.float32)
     assert b is not a and b.shape == (4, 6) and b.dtype == np.float32
     assert scratch("test.a", (4, 6), np.int16).dtype == np.int16
+
+
+def test_arrays_over_the_size_cap_are_not_kept() -> None:
+    n = MAX_BYTES // 8 + 1
+    big = scratch("test.big", (n,), np.float64)
+    assert big.nbytes > MAX_BYTES and scratch("test.big", (n,), np.float64) is not big
+    small = scratch("test.big", (4,), np.float64)
+    assert scratch("test.big", (4,), np.float64) is small
 
 
 def test_threads_get_their_own_arrays() -> None:
