@@ -21,7 +21,9 @@ Measurement layouts (what each ``cov`` argument is the covariance of):
 
 The results are :class:`PropagatedInvariants` records; the model base can
 turn them into per-model tolerances with :func:`invariant_tolerances`
-instead of one global tolerance.
+instead of one global tolerance.  :func:`pair_table_variances` evaluates the
+conic-pair law for every pair of a frame's conics at once (the descriptor
+stage, whose sigmas give the recognizer its per-query tolerances).
 """
 
 from __future__ import annotations
