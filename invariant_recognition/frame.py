@@ -122,7 +122,7 @@ def describe(
     1 ms for 60 conics); otherwise NaN.  Degenerate conics are skipped.
 
     The invariants of all pairs are computed at once: every conic is mapped
-    by one similarity (mean centre to the origin, mean radius to 1), scaled
+    by one similarity (median centre to the origin, median radius to 1), scaled
     to ``det = 1``, and ``I1(i, j) = Tr(N_i^-1 N_j)`` is the table
     ``vec(N_i^-T) . vec(N_j)``.  A similarity leaves the invariants
     unchanged; the conditioning keeps them accurate for pixel conics.
@@ -256,8 +256,12 @@ def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
             continue
     if not np.any(usable):
         return np.full((n, n), np.nan), centres, usable, np.eye(3)
-    centre = centres[usable].mean(axis=0)
-    scale = float(np.mean(radii[usable]))
+    # Medians, not means: one far-fetched "ellipse" (a straight edge pair
+    # fitted as a = 77 000 px, b = 7 px, centre 70 000 px away) would move
+    # the mean far off the image and make every other conic there
+    # numerically singular.
+    centre = np.median(centres[usable], axis=0)
+    scale = float(np.median(radii[usable]))
     sim = np.array([[scale, 0.0, centre[0]], [0.0, scale, centre[1]], [0.0, 0.0, 1.0]])
     stack = np.stack([sim.T @ (m / np.linalg.norm(m)) @ sim for m in mats])
     dets = np.linalg.det(stack)

@@ -75,6 +75,18 @@ def test_describe_sigmas_are_the_propagated_ones() -> None:
     assert d.sigmas[2] == pytest.approx(math.sqrt(g @ expected @ g), rel=1e-9)
 
 
+def test_describe_is_not_thrown_by_a_far_fetched_ellipse() -> None:
+    # A straight edge pair fitted as an "ellipse" 77 000 px long, centred far
+    # off the image (seen on bench_recognition seed 5, frame 95): the other
+    # conics' pairs must keep their invariants (1e-9 relative).
+    far = ellipse_to_matrix(Ellipse(-67218.0, 31121.0, 76944.5, 6.57, -0.43))
+    descriptors = describe([*CONICS, far / np.linalg.norm(far)])
+    found = {d.features: d.values[:2] for d in descriptors}
+    for i in range(len(CONICS)):
+        for j in range(i + 1, len(CONICS)):
+            assert found[(i, j)] == pytest.approx(conic_pair_invariants(CONICS[i], CONICS[j]), rel=1e-9)
+
+
 def test_describe_skips_degenerate_conics() -> None:
     line_pair = np.diag([1.0, -1.0, 0.0])
     assert [d.features for d in describe([CONICS[0], line_pair, CONICS[1]])] == [(0, 2)]
