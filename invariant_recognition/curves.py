@@ -561,9 +561,16 @@ def _join_touching_runs(runs: list[np.ndarray]) -> list[tuple[np.ndarray, bool]]
 def _touching_end_pairs(ends: np.ndarray) -> np.ndarray:
     """(p, 2) index pairs ``(i, j)``, ``i != j``, of 8-adjacent or coincident end pixels.
 
-    Looks each end's 3x3 neighbourhood up in the sorted end pixels (one
-    ``searchsorted`` per offset) instead of comparing all pairs.
+    Up to :data:`_ALL_PAIRS_MAX` ends, all pairs are compared at once;
+    beyond, each end's 3x3 neighbourhood is looked up in the sorted end
+    pixels (one ``searchsorted`` per offset).  The pairs come in no
+    particular order.
     """
+    if len(ends) <= _ALL_PAIRS_MAX:
+        ex, ey = ends[:, 0].astype(np.int64), ends[:, 1].astype(np.int64)
+        near = (np.abs(ex[:, None] - ex[None, :]) <= 1) & (np.abs(ey[:, None] - ey[None, :]) <= 1)
+        np.fill_diagonal(near, False)
+        return np.column_stack(np.nonzero(near))
     key_x = ends[:, 0].astype(np.int64) + 1
     key_y = ends[:, 1].astype(np.int64) + 1
     width = int(key_x.max()) + 2
@@ -586,6 +593,10 @@ def _touching_end_pairs(ends: np.ndarray) -> np.ndarray:
     b = np.concatenate(found_b) if found_b else np.zeros(0, dtype=np.int64)
     distinct = a != b
     return np.column_stack([a[distinct], b[distinct]])
+
+
+# Most ends compared all against all in _touching_end_pairs (a 512 x 512 boolean table).
+_ALL_PAIRS_MAX = 512
 
 
 def _pack(chains: list[np.ndarray], closed: list[bool]) -> CurveChains:
