@@ -181,11 +181,6 @@ def _ring_offsets(width: int) -> np.ndarray:
     return out
 
 
-def _ring_values(flat: np.ndarray, lin: np.ndarray, width: int) -> np.ndarray:
-    """(8, n) int8 values of the 8-neighbours of flat pixels ``lin``."""
-    return flat[lin[None, :] + _ring_offsets(width)[:, None]].astype(np.int8)
-
-
 def _repair_padded(pad: np.ndarray, lin: np.ndarray) -> np.ndarray:
     """Fill drop-outs in the padded 0/1 map in place; return the new flat pixel list.
 
@@ -197,7 +192,7 @@ def _repair_padded(pad: np.ndarray, lin: np.ndarray) -> np.ndarray:
         return lin
     width = pad.shape[1]
     flat = pad.ravel()
-    ends = lin[_ring_values(flat, lin, width).sum(axis=0) == 1].astype(np.int64)
+    ends = lin[flat[lin[None, :] + _ring_offsets(width)[:, None]].sum(axis=0, dtype=np.uint8) == 1].astype(np.int64)
     if len(ends) < 2:
         return lin
     sorted_keys = np.sort(ends)
