@@ -51,7 +51,7 @@ from .curves import CurveChains, CurveParams, corner_pieces, line_rms_many, link
 from .edges import EdgeParams, Edgels, checked_grey, detect_edges
 from .errors import CalibrationError, InputError
 from .fitting import (
-    ConicFits, FitParams, SetMoments, fit_conics, fit_invariants, moment_covariances,
+    ConicFits, FitParams, SetMoments, fit_conics, fit_conics_and_invariants, fit_invariants, moment_covariances,
 )
 
 __all__ = ["DetectorParams", "FittedConic", "ConicDetections", "detect_conics", "KINDS"]
@@ -233,7 +233,8 @@ def _fit_chains(
     parts of the exactness test pass): the first fits every chain and,
     speculatively, the corner pieces of every chain (used only where the
     whole chain is not exact); the second refits all exact conics to their
-    corrected edgels.  The invariant fits reuse the first round's moments.
+    corrected edgels (the invariant fits, which reuse the first round's
+    moments, have their residuals computed in the same pass).
     """
     min_len = params.curves.min_length
     straight = params.curves.straight_rms
@@ -281,6 +282,12 @@ def _fit_chains(
         [np.array([j for j in singles if j >= 0], dtype=np.intp), n_whole + np.nonzero(piece_used & ~piece_exact)[0]]
     )
     chosen = np.concatenate(exact_idx)
+    inv_fits = None
+    with_invariants = bool(params.invariant_fits and len(general_idx))
+    if with_invariants:
+        general = [curves[j] for j in general_idx]
+        g_idx, g_offsets = _segments(r1_idx, r1_off, general_idx)
+        g_moments = first.moments.take(general_idx)
     second = None
     still = np.zeros(len(chosen), dtype=bool)
     pairs: list[tuple[int, int]] = []
@@ -298,7 +305,14 @@ def _fit_chains(
         union_idx = [np.concatenate([curves[chosen[a]], curves[chosen[b]]]) for a, b in pairs]
         unions = [assumed[u] for u in union_idx]
         union_offsets = offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
-        second = _fit_sets(np.concatenate([moved] + unions), np.concatenate([offsets, union_offsets]), params)
+        r2_points, r2_offsets = np.concatenate([moved] + unions), np.concatenate([offsets, union_offsets])
+        if with_invariants:  # one residual pass for the refits and the invariant fits
+            # General curves share no edgels with exact ones: the corrections below leave their points as they are.
+            second, inv_fits = fit_conics_and_invariants(
+                r2_points, r2_offsets, params.fit, positions[g_idx], g_offsets, g_moments
+            )
+        else:
+            second = _fit_sets(r2_points, r2_offsets, params)
         second_exact = second.exact(params.fit)
         still = second_exact[: len(chosen)]
         kept = np.repeat(still, counts)
@@ -318,11 +332,10 @@ def _fit_chains(
         if still[a] and still[b] and np.array_equal(unions[n], positions[union_idx[n]]):
             row = len(chosen) + n
             builder.unions[(int(curve_id[a]), int(curve_id[b]))] = (second, row, bool(second_exact[row]), union_idx[n])
-    if params.invariant_fits and len(general_idx):
-        general = [curves[j] for j in general_idx]
-        g_idx, offsets = _segments(r1_idx, r1_off, general_idx)
-        fits = fit_invariants(positions[g_idx], offsets, covariance=False, moments=first.moments.take(general_idx))
-        builder.add_many(general, fits, np.nonzero(fits.valid)[0], "invariant_fit")
+    if with_invariants:
+        if inv_fits is None:
+            inv_fits = fit_invariants(positions[g_idx], g_offsets, covariance=False, moments=g_moments)
+        builder.add_many(general, inv_fits, np.nonzero(inv_fits.valid)[0], "invariant_fit")
 
 
 def _fit_sets(points: np.ndarray, offsets: np.ndarray, params: DetectorParams) -> ConicFits:

@@ -104,6 +104,7 @@ __all__ = [
     "ConicFits",
     "fit_conic",
     "fit_conics",
+    "fit_conics_and_invariants",
     "fit_invariant",
     "fit_invariants",
     "fit_matrix",
@@ -311,6 +312,27 @@ def fit_conics(
     ``rms`` NaN (and NaN covariances); those failing the eigenvalue ratio
     are not refitted by the ellipse fallback either.
     """
+    return _finish_groups([_conic_group(points, offsets, params, covariance, screen)])[0]
+
+
+def fit_conics_and_invariants(
+    points: np.ndarray, offsets: np.ndarray, params: FitParams | None,
+    inv_points: np.ndarray, inv_offsets: np.ndarray, inv_moments: SetMoments | None = None,
+    covariance: bool = False, screen: bool = True,
+) -> tuple[ConicFits, ConicFits]:
+    """``fit_conics(points, offsets, params, covariance, screen)`` and ``fit_invariants(inv_points, inv_offsets,
+    covariance, inv_moments)`` in one call: the same numbers, with one pass over the points of both for
+    the residuals (a frame's conic refits and invariant fits, see :mod:`.detector`).
+    """
+    return tuple(_finish_groups([
+        _conic_group(points, offsets, params, covariance, screen),
+        _invariant_group(inv_points, inv_offsets, covariance, inv_moments),
+    ]))
+
+
+def _conic_group(points: np.ndarray, offsets: np.ndarray, params: FitParams | None, covariance: bool,
+                 screen: bool) -> tuple:
+    """The fits of :func:`fit_conics`, as arguments of :func:`_finish_groups`."""
     params = FitParams() if params is None else params
     pts, offsets = _check_batch(points, offsets)
     batch = _batch(pts, offsets)
@@ -328,7 +350,7 @@ def fit_conics(
             mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
             methods[redo] = "direct"
             minor[redo] = _minor_axes(mats[redo])
-    return _finish(pts, batch, mats, methods, covariance, params if screen else None, minor, params)
+    return (pts, batch, mats, methods, covariance, params if screen else None, minor, params)
 
 
 def fit_invariant(points: np.ndarray, covariance: bool = True) -> ConicFit:
@@ -352,6 +374,11 @@ def fit_invariants(
     ``moments`` of an earlier :func:`fit_conics` of the same sets, or
     ``take`` of them): then the points are only used for the residuals.
     """
+    return _finish_groups([_invariant_group(points, offsets, covariance, moments)])[0]
+
+
+def _invariant_group(points: np.ndarray, offsets: np.ndarray, covariance: bool, moments: SetMoments | None) -> tuple:
+    """The fits of :func:`fit_invariants`, as arguments of :func:`_finish_groups`."""
     pts, offsets = _check_batch(points, offsets)
     if moments is None:
         batch = _batch(pts, offsets)
@@ -363,7 +390,7 @@ def fit_invariants(
     else:
         batch = moments
     mats = _to_pixels(_theta_invariant(batch), batch.t)
-    return _finish(pts, batch, mats, np.full(len(mats), "invariant", dtype=object), covariance)
+    return (pts, batch, mats, np.full(len(mats), "invariant", dtype=object), covariance, None, None, None)
 
 
 def is_exact(fit: ConicFit, params: FitParams | None = None) -> bool:
@@ -994,37 +1021,60 @@ def _finish(
     of the sets that pass the screen; with ``screen``, thin ellipses whose points do not
     go round them get no residual either.
     """
-    ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
-    mats = np.where(ok[:, None, None], mats, np.nan)
-    minor = _minor_axes(mats) if minor is None else np.where(ok, minor, np.nan)
-    ratio = batch.eigen_ratio
-    todo = ok
-    if screen is not None:
-        todo = ok & (ratio <= screen.max_eigen_ratio) & (np.isnan(minor) | (minor >= screen.min_minor_axis))
-    reach = sectors = None
-    if thin is not None:
-        # Measured first: a thin ellipse whose points do not go round it is not exact whatever its residual.
-        reach, sectors = _thin_coverage(
-            mats, pts, batch.counts, np.nonzero(todo & (minor < thin.thin_minor_axis))[0], thin.thin_end_reach
-        )
+    return _finish_groups([(pts, batch, mats, methods, covariance, screen, minor, thin)])[0]
+
+
+def _finish_groups(groups: list[tuple]) -> list[ConicFits]:
+    """:func:`_finish` of several groups of fits (its arguments, one tuple per group), one residual pass for all.
+
+    The residuals are per point and summed per set, so each group gets the
+    numbers it would get alone.
+    """
+    staged = []
+    for pts, batch, mats, methods, covariance, screen, minor, thin in groups:
+        ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
+        mats = np.where(ok[:, None, None], mats, np.nan)
+        minor = _minor_axes(mats) if minor is None else np.where(ok, minor, np.nan)
+        ratio = batch.eigen_ratio
+        todo = ok
         if screen is not None:
-            todo &= ~(minor < screen.thin_minor_axis) | (
-                (reach >= screen.thin_end_reach) & (sectors >= screen.thin_sectors)
+            todo = ok & (ratio <= screen.max_eigen_ratio) & (np.isnan(minor) | (minor >= screen.min_minor_axis))
+        reach = sectors = None
+        if thin is not None:
+            # Measured first: a thin ellipse whose points do not go round it is not exact whatever its residual.
+            reach, sectors = _thin_coverage(
+                mats, pts, batch.counts, np.nonzero(todo & (minor < thin.thin_minor_axis))[0], thin.thin_end_reach
             )
-    rms = np.where(ok, np.nan, np.inf)
-    sel = np.nonzero(todo)[0]
-    if len(sel) == len(mats):
-        d = _distances(mats, pts, batch.counts)
-        rms = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(batch.counts)[:-1]])) / batch.counts)
-    elif len(sel):
-        counts = batch.counts[sel]
-        starts = np.concatenate([[0], np.cumsum(batch.counts)[:-1]])
-        d = _distances(mats[sel], pts[_set_points(starts[sel], counts)], counts)
-        rms[sel] = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
-    cov = moment_covariances(mats, batch, rms) if covariance else None
-    fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch, reach, sectors)
-    fits.__dict__["minor_axes"] = minor  # the cached property, already known
-    return fits
+            if screen is not None:
+                todo &= ~(minor < screen.thin_minor_axis) | (
+                    (reach >= screen.thin_end_reach) & (sectors >= screen.thin_sectors)
+                )
+        sel = np.nonzero(todo)[0]
+        if len(sel) == len(mats):
+            sel_mats, sel_pts = mats, pts
+        else:
+            starts = np.concatenate([[0], np.cumsum(batch.counts)[:-1]])
+            sel_mats, sel_pts = mats[sel], pts[_set_points(starts[sel], batch.counts[sel])]
+        staged.append((batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, sel_mats, sel_pts))
+    counts = np.concatenate([batch.counts[sel] for batch, *_, sel, _m, _p in staged])
+    rms_all = np.zeros(0)
+    if len(counts):
+        if len(staged) == 1:
+            d = _distances(staged[0][10], staged[0][11], counts)
+        else:
+            d = _distances(np.concatenate([st[10] for st in staged]), np.concatenate([st[11] for st in staged]), counts)
+        rms_all = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
+    out = []
+    start = 0
+    for batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, _m, _p in staged:
+        rms = np.where(ok, np.nan, np.inf)
+        rms[sel] = rms_all[start : start + len(sel)]
+        start += len(sel)
+        cov = moment_covariances(mats, batch, rms) if covariance else None
+        fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch, reach, sectors)
+        fits.__dict__["minor_axes"] = minor  # the cached property, already known
+        out.append(fits)
+    return out
 
 
 _SECTORS = 12  # parametric-angle sectors of a thin ellipse (30 degrees each)

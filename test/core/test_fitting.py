@@ -26,6 +26,7 @@ from invariant_recognition.fitting import (
     coefficient_covariances,
     fit_conic,
     fit_conics,
+    fit_conics_and_invariants,
     fit_invariant,
     fit_invariants,
     fit_matrix,
@@ -499,3 +500,21 @@ def test_covariance_pseudo_inverse_equals_the_rank_5_eigen_inverse_and_falls_bac
     u = np.linalg.eigh(pmp[0])[1][:, -1]  # an eigenvector orthogonal to theta
     flat[0] -= np.linalg.eigh(pmp[0])[0][-1] * np.outer(u, u)
     np.testing.assert_array_equal(fitting_module._pinv_off(flat, outer, proj)[0], fitting_module._pinv5(flat[:1])[0])
+
+
+def test_conic_and_invariant_fits_in_one_call_equal_the_separate_calls() -> None:
+    rng = np.random.default_rng(31)
+    pts, offsets = _batch_of(_sets(rng))
+    inv_pts, inv_offsets = _batch_of(_sets(np.random.default_rng(32))[::-1])
+    inv_moments = set_moments(inv_pts, inv_offsets)
+    for covariance, screen in ((False, True), (True, False)):
+        conics, invariants = fit_conics_and_invariants(
+            pts, offsets, FitParams(), inv_pts, inv_offsets, inv_moments, covariance=covariance, screen=screen
+        )
+        alone = fit_conics(pts, offsets, FitParams(), covariance=covariance, screen=screen)
+        inv_alone = fit_invariants(inv_pts, inv_offsets, covariance=covariance, moments=inv_moments)
+        for got, ref in ((conics, alone), (invariants, inv_alone)):
+            for name in ("matrices", "rms", "eigen_ratio", "support", "covariance", "end_reach", "sectors"):
+                a, b = getattr(got, name), getattr(ref, name)
+                assert (a is None and b is None) or np.array_equal(a, b, equal_nan=True), name
+            assert got.methods.tolist() == ref.methods.tolist()
