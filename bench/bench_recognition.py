@@ -29,8 +29,8 @@ one size -- by up to 8 % even when large).  Each descriptor carries the
 first-order sigmas of its invariants, propagated from the fitted conics'
 covariances (§VI-B), and recognition holds it to its own window inside the
 model's (``--query-sigma-scale``, ``--tolerance-floor``; see
-``RecognitionParams.query_sigma_scale``), which halves the clutter pairs
-that reach a model at 10 % on these scenes.  The detector is told the
+``RecognitionParams.query_sigma_scale``), which cuts the clutter pairs
+that reach a model at 10 % on these scenes from about 20 to 12 a frame.  The detector is told the
 renderer's blur (``--camera-blur``, default the rendered 1 px; 0 is a
 camera of unknown blur) so it can undo its pull on curved edges.
 ``--set NAME=VALUE`` overrides a RecognitionParams field; ``--diagnose``

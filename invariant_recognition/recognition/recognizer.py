@@ -117,6 +117,13 @@ class RecognitionParams:
     benchmark's true pairs the errors are 1.1-2 propagated sigmas RMS per
     label, up to 4 for ``pair_11``, with the camera blur given to the
     detector; without it the uncorrected blur adds a bias of 2-6 sigmas).
+    The floor (0.7) is the share of the model's window that the query's
+    sigma cannot take away: some true pairs at high slant lie 10 or more
+    propagated sigmas off (biases the covariance does not describe).  On
+    the benchmark (10 % models) 0.7 keeps a true pair on seed 5 that 0.5
+    drops, with the same recall on seeds 11 and 23, and the clutter pairs
+    reaching a model fall from about 20 a frame without per-query windows
+    to 12 (10 at 0.5).
     A scale of 0, or descriptors without sigmas (NaN), leave the model's
     tolerance alone.  ``min_score``: hypotheses whose verification score
     (fraction in [0, 1]) is below this are dropped.
@@ -195,7 +202,7 @@ class RecognitionParams:
 
     max_distance: float = 3.0
     query_sigma_scale: float = 3.0
-    model_tolerance_floor: float = 0.5
+    model_tolerance_floor: float = 0.7
     min_score: float = 0.9
     projective_min_score: float = 0.5
     supported_fraction: float = 0.5
