@@ -220,16 +220,14 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     edges[0, :] = edges[-1, :] = 0
     edges[:, 0] = edges[:, -1] = 0
     found = cv2.findNonZero(edges)
-    if found is None:
-        xs = ys = np.zeros(0, dtype=np.intp)
-    else:
-        xs, ys = found[:, 0, 0].astype(np.intp), found[:, 0, 1].astype(np.intp)
+    pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)  # (x, y), int32
+    xs, ys = pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp)
     positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
     index_map = np.full((h, w), -1, dtype=np.int32)
-    index_map[ys, xs] = np.arange(len(xs), dtype=np.int32)
+    index_map.ravel()[ys * w + xs] = np.arange(len(xs), dtype=np.int32)
     return Edgels(
         positions=positions,
-        pixels=np.column_stack([xs, ys]).astype(np.int32),
+        pixels=pixels,
         normals=normals,
         magnitude=magnitude,
         index_map=index_map,
