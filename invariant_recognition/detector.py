@@ -142,7 +142,12 @@ class ConicDetections:
     edgel list ``curve_edgels[curve_offsets[k]:curve_offsets[k + 1]]``
     (indices into ``edgels``).  ``timings_ms``: wall time per stage, ms
     (``edges``, ``curves``, ``undistort``, ``fits``, ``total``).
-    ``image_shape``: (h, w) of the input.
+    ``image_shape``: (h, w) of the input.  ``edges``: the
+    :class:`~.edges.Edgels` the conics were found in, as
+    :func:`~.edges.detect_edges` gave them (distorted pixels, with gradient
+    directions and the pixel map: what verification by back-projection
+    needs, without detecting the edges again); None for an image too small
+    to search.
     """
 
     conics: list[FittedConic]
@@ -152,6 +157,7 @@ class ConicDetections:
     curve_edgels: np.ndarray
     timings_ms: dict[str, float]
     image_shape: tuple[int, int]
+    edges: Edgels | None = None
 
     def curve_points(self, curve_id: int) -> np.ndarray:
         """(m, 2) undistorted edgel positions of curve ``curve_id``, in order."""
@@ -208,7 +214,7 @@ def detect_conics(
         "fits": (t4 - t3) * 1e3,
         "total": (t4 - t0) * 1e3,
     }
-    return builder.result(conics, shape, timings)
+    return builder.result(conics, shape, timings, edgels)
 
 
 def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:
@@ -563,7 +569,8 @@ class _Builder:
             for e, mat, r, n, method, ratio, cov in zip(self.fits, mats, rms.tolist(), support, methods, ratios, covs)
         ]
 
-    def result(self, conics: list[FittedConic], shape: tuple[int, int], timings: dict[str, float]) -> ConicDetections:
+    def result(self, conics: list[FittedConic], shape: tuple[int, int], timings: dict[str, float],
+               edges: Edgels) -> ConicDetections:
         lengths = np.array([len(c) for c in self.curves], dtype=np.int64)
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
         flat = np.concatenate(self.curves).astype(np.int32) if self.curves else np.zeros(0, dtype=np.int32)
@@ -575,6 +582,7 @@ class _Builder:
             curve_edgels=flat,
             timings_ms=timings,
             image_shape=shape,
+            edges=edges,
         )
 
 

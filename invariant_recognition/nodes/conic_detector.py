@@ -48,7 +48,7 @@ from msg_adapters.image import array_to_image, image_to_array, to_gray
 
 from ..camera import Intrinsics
 from ..detector import DetectorParams, FittedConic, detect_conics
-from ..edges import Edgels, detect_edges
+from ..edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
@@ -159,11 +159,9 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._kit.record(f"detect.{stage}", ms)
         self._conics.publish(conics_to_pointcloud2(image.header, found.conics))
         if self._edges.get_subscription_count() > 0:
-            t_edges = time.perf_counter()
-            # As invariant_recognition.frame.process_frame: verification edgels
-            # from the detector's edge parameters (none when no conic was found).
-            edgels = detect_edges(grey, params.edges) if found.conics else None
-            self._kit.record("edges", (time.perf_counter() - t_edges) * 1e3)
+            # As invariant_recognition.frame.process_frame: the edgels the conics were
+            # found in, for verification (none when no conic was found).
+            edgels = found.edges if found.conics else None
             self._edges.publish(edgels_to_pointcloud2(image.header, edgels) if edgels is not None
                                 else _empty_edges(image.header))
         if self._debug.get_subscription_count() > 0:

@@ -23,6 +23,7 @@ import pytest
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detector import ConicDetections, DetectorParams, detect_conics
+from invariant_recognition.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.fitting import fit_conic, geometric_distances
 from invariant_recognition.render import (
@@ -218,6 +219,9 @@ def test_result_fields_are_consistent() -> None:
     assert set(det.timings_ms) == {"edges", "curves", "undistort", "fits", "total"}
     assert all(v >= 0 for v in det.timings_ms.values())
     assert det.edgels.shape == (len(det.edgel_curve), 2)
+    again = detect_edges(frame.image, DetectorParams().edges)  # the edges the conics were found in
+    assert np.array_equal(det.edges.positions, again.positions) and np.array_equal(det.edges.normals, again.normals)
+    assert np.array_equal(det.edges.index_map, again.index_map)
     for c in det.conics:
         assert c.kind in ("exact", "invariant_fit")
         assert np.linalg.norm(c.matrix) == pytest.approx(1.0)
