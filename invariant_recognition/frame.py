@@ -16,10 +16,9 @@ separate nodes do (detector -> descriptor -> recognizer):
    there is no calibration), pose when calibrated
    (:mod:`invariant_recognition.recognition`).
 
-The detector's result keeps only the undistorted edgel positions, so
-:func:`process_frame` runs :func:`invariant_recognition.edges.detect_edges`
-once more (same parameters, same edgels) for the gradient directions and the
-pixel map that verification needs (``verify_edges`` in the timings).
+Verification uses the edgels the detector found the conics in
+(``ConicDetections.edges``: positions, gradient directions and the pixel
+map), as the detector node publishes them on ``~/edges``.
 
 Timings are wall-clock seconds per stage, measured with
 ``time.perf_counter``.
@@ -38,7 +37,7 @@ from .camera import Intrinsics
 from .conic import conic_centre, matrix_to_ellipse
 from .descriptor import Descriptor, DescriptorKind
 from .detector import DetectorParams, FittedConic, detect_conics
-from .edges import Edgels, detect_edges
+from .edges import Edgels
 from .errors import CalibrationError, GeometryError, InputError
 from .recognition import Detection, ModelSource, RecognitionParams, recognize_descriptors
 from .uncertainty import pair_table_variances
@@ -86,8 +85,7 @@ class FrameResult:
     ``detections``: verified detections, best score first.  ``timings``:
     seconds per stage: the detector's (``detect_edges``, ``detect_curves``,
     ``detect_undistort``, ``detect_fits``, ``detect_total``), then
-    ``verify_edges`` (edgels with gradients for verification), ``describe``,
-    ``recognize`` and ``total``.  ``edgels``: the frame's edges (distorted
+    ``describe``, ``recognize`` and ``total``.  ``edgels``: the frame's edges (distorted
     pixels), None when no conic was found.
     """
 
@@ -199,12 +197,8 @@ def process_frame(
     found = detect_conics(pixels, intrinsics, params.detector)
     timings = {f"detect_{name}": value / 1e3 for name, value in found.timings_ms.items()}
     conics = tuple(found.conics)
-    t_edges = time.perf_counter()
-    # The detector keeps only the undistorted edgel positions; verification
-    # needs the gradient directions and the pixel map as well.
-    edgels = detect_edges(pixels, params.detector.edges) if conics else None
+    edgels = found.edges if conics else None
     t0 = time.perf_counter()
-    timings["verify_edges"] = t0 - t_edges
     descriptors = describe(conics, use_invariant_fits=params.use_invariant_fits, max_conics=params.max_conics,
                            sigmas=params.descriptor_sigmas)
     t1 = time.perf_counter()
