@@ -89,6 +89,14 @@ PARAMS = (
               minimum=0.1, maximum=4.0),
     ParamSpec("min_score", _DEFAULT.min_score, "hypotheses whose verification score is below this are dropped",
               unit="fraction of the projected perimeter supported", minimum=0.0, maximum=1.0),
+    ParamSpec("query_sigma_scale", _DEFAULT.query_sigma_scale, "per-query lookup windows: a descriptor's propagated "
+              "sigmas times this narrow the model's window (0: the model's tolerance only)", unit="sigma",
+              minimum=0.0, maximum=100.0),
+    ParamSpec("model_tolerance_floor", _DEFAULT.model_tolerance_floor, "narrowest per-query window, as a fraction "
+              "of the model's tolerance", unit="fraction", minimum=0.01, maximum=1.0),
+    ParamSpec("projective_min_score", _DEFAULT.projective_min_score, "with calibration, hypotheses whose "
+              "projective score is below this are dropped before a pose is solved", unit="score",
+              minimum=0.0, maximum=1.0),
     ParamSpec("supported_fraction", _DEFAULT.supported_fraction,
               "a model conic with at least this support counts as found", unit="fraction", minimum=0.0, maximum=1.0),
     ParamSpec("alternative_margin", _DEFAULT.alternative_margin,
@@ -107,8 +115,9 @@ PARAMS = (
     AUTOSTART,
 )
 
-_RECOGNITION_FIELDS = ("max_distance", "min_score", "supported_fraction", "alternative_margin",
-                       "pairs_per_hypothesis", "max_hypotheses", "refine_pose")
+_RECOGNITION_FIELDS = ("max_distance", "min_score", "query_sigma_scale", "model_tolerance_floor",
+                       "projective_min_score", "supported_fraction", "alternative_margin", "pairs_per_hypothesis",
+                       "max_hypotheses", "refine_pose")
 
 
 def _range_problem(near: float, far: float) -> str | None:

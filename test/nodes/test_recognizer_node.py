@@ -198,6 +198,20 @@ def test_working_range_is_applied_and_an_empty_range_refused(recognizer_only: Ri
     assert node.get_parameter("min_range").value == 0.0 and node._recognition.range_m == (0.0, 0.8)  # noqa: SLF001
 
 
+def test_per_query_window_and_projective_gate_parameters_reach_recognition(recognizer_only: Rig) -> None:
+    node = recognizer_only.nodes[1]
+    live = node._recognition  # noqa: SLF001 - the node's live settings
+    defaults = FrameParams().recognition
+    assert (live.query_sigma_scale, live.model_tolerance_floor, live.projective_min_score) == (
+        defaults.query_sigma_scale, defaults.model_tolerance_floor, defaults.projective_min_score)
+    assert node.set_parameters([Parameter("query_sigma_scale", value=0.0), Parameter("model_tolerance_floor", value=0.4),
+                                Parameter("projective_min_score", value=0.6)])[0].successful
+    live = node._recognition  # noqa: SLF001
+    assert (live.query_sigma_scale, live.model_tolerance_floor, live.projective_min_score) == (0.0, 0.4, 0.6)
+    (result,) = node.set_parameters([Parameter("model_tolerance_floor", value=0.0)])
+    assert not result.successful and "out of range" in result.reason
+
+
 def test_detections_json_is_version_1(chain: Rig) -> None:
     shot = frames(1)[0]
     chain.publish("/image", image_msg(shot))
