@@ -1,7 +1,8 @@
 """What every node of this package shares: QoS, diagnostics, rejected input, the main loop.
 
-- :func:`input_qos` / :func:`output_qos`: sensor-data QoS for subscriptions,
-  system-default for publishers, both with QoS overrides declared
+- :func:`input_qos` / :func:`stage_input_qos` / :func:`output_qos`:
+  sensor-data QoS for the camera's topics, reliable for the stages' own
+  topics, reliable for publishers, all with QoS overrides declared
   (``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters).
 - :class:`NodeKit`: the node's :class:`~.params.Parameters`, its
   :class:`~.stats.NodeStats`, a :class:`~.stats.ReasonLimiter` for bad
@@ -37,7 +38,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 
@@ -47,7 +48,7 @@ from ..errors import InvariantRecognitionError
 from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
-__all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "spin_nodes", "main_of"]
 
 #: Parameters every node declares.
@@ -77,12 +78,24 @@ def input_qos(depth: int = 5) -> QoSProfile:
     return profile
 
 
-def output_qos(depth: int = 10) -> QoSProfile:
-    """System-default QoS (reliable, volatile, keep last ``depth``) for output topics."""
+def stage_input_qos(depth: int = 10) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth``: for the stages' own topics (conics, descriptors, edges).
+
+    Unlike a camera stream these are products of work already done, and a
+    frame needs all of them: lost best effort (large edge clouds are, now and
+    then, on a loaded machine), the frame would wait for the part in vain.
+    The publishers are reliable (:func:`output_qos`), so the two match.
+    """
     profile = QoSProfile(depth=depth)
-    profile.reliability = qos_profile_system_default.reliability
-    profile.durability = qos_profile_system_default.durability
+    # Explicitly: "system default" reliability is best effort for DDS readers.
+    profile.reliability = ReliabilityPolicy.RELIABLE
+    profile.durability = DurabilityPolicy.VOLATILE
     return profile
+
+
+def output_qos(depth: int = 10) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth`` for output topics (explicitly, not the rmw's default)."""
+    return stage_input_qos(depth)
 
 
 def overrides() -> QoSOverridingOptions:
@@ -271,11 +284,12 @@ class _JoiningMultiThreadedExecutor(MultiThreadedExecutor):
     """
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
-        done = super().shutdown(timeout_sec)
+        # First the callbacks (the spin loop has ended, so none is added): they use the
+        # executor's guard condition, which the base shutdown destroys.
         pool = getattr(self, "_executor", None)  # the ThreadPoolExecutor running the callbacks
         if pool is not None:
             pool.shutdown(wait=True)  # the queued callbacks run too: cancelling leaves coroutines never awaited
-        return done
+        return super().shutdown(timeout_sec)
 
 
 def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threading.Event | None = None) -> None:

@@ -14,7 +14,7 @@ image, with the calibration when the camera_info is calibrated and of the
 image's size (otherwise without: conics in raw pixels, and the recognizer
 gives labels without pose — the reason is logged).
 
-Outputs (system-default QoS, overridable), each under the image's header:
+Outputs (reliable, volatile, overridable), each under the image's header:
 
 - ``conics``: ``sensor_msgs/PointCloud2``, one row per conic
   (:mod:`msg_adapters.conics`);

@@ -1,7 +1,7 @@
 """The ``invariant_descriptor`` node: ``conics`` → ``descriptors``.
 
-Input (sensor-data QoS): ``conics`` (``sensor_msgs/PointCloud2``,
-:mod:`msg_adapters.conics`).  Output (system-default QoS, overridable):
+Input (reliable, the detector's product): ``conics`` (``sensor_msgs/PointCloud2``,
+:mod:`msg_adapters.conics`).  Output (reliable, volatile, overridable):
 ``descriptors`` (``PointCloud2``, :mod:`msg_adapters.descriptors`) under the
 same header (the image's stamp and frame_id), computed by
 :func:`invariant_recognition.frame.describe` — the descriptor stage of the
@@ -26,7 +26,7 @@ from msg_adapters.conics import pointcloud2_to_conics
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
-from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, LifecycleGate, NodeKit, main_of, output_qos, overrides, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -56,7 +56,7 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._kit.params.on_change(self._changed)
         self._descriptors_pub = self.create_publisher(PointCloud2, "descriptors", output_qos(),
                                                   qos_overriding_options=overrides())
-        self.create_subscription(PointCloud2, "conics", self._on_conics, input_qos(),
+        self.create_subscription(PointCloud2, "conics", self._on_conics, stage_input_qos(),
                                  qos_overriding_options=overrides())
         self.autostart(bool(self._kit.params["autostart"]))
 

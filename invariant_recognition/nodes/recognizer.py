@@ -1,10 +1,11 @@
 """The ``recognizer`` node: ``descriptors`` + ``conics`` + ``camera_info`` → detections, poses, markers.
 
-Inputs (sensor-data QoS): ``descriptors`` and ``conics``
-(``PointCloud2``, :mod:`msg_adapters.descriptors`, :mod:`msg_adapters.conics`),
-``camera_info``, and — with ``verify_with_edges`` (the default) —
-``conic_detector/edges``, the detector's ``~/edges`` cloud (remap ``edges``
-if the detector runs under another name).  The parts of one frame carry the
+Inputs: ``descriptors`` and ``conics`` (``PointCloud2``,
+:mod:`msg_adapters.descriptors`, :mod:`msg_adapters.conics`), and — with
+``verify_with_edges`` (the default) — ``conic_detector/edges``, the
+detector's ``~/edges`` cloud (remap ``edges`` if the detector runs under
+another name), all reliable (the stages' own products: a frame needs every
+part); ``camera_info`` with sensor-data QoS.  The parts of one frame carry the
 image's stamp and are joined by it (:class:`~._joiner.StampJoiner`, a
 buffer of ``queue_size`` frames); the camera_info nearest in stamp within
 ``slop`` seconds is used.
@@ -17,7 +18,7 @@ each hypothesis by back-projection against the edgels (or, with
 ``verify_with_edges`` false, against the detected conics only) and recovers
 the plane pose when the camera is calibrated.
 
-Outputs (system-default QoS, overridable), each under the image's header:
+Outputs (reliable, volatile, overridable), each under the image's header:
 
 - ``~/detections``: ``std_msgs/String``, version-1 JSON (:mod:`msg_adapters.detections`);
 - ``~/poses``: ``geometry_msgs/PoseArray``, the same poses in the same order;
@@ -67,7 +68,7 @@ from ..frame import FrameParams, recognize
 from ..recognition import Detection, RecognitionParams, model_outlines
 from ._joiner import Joined, StampJoiner
 from ._model_client import ServiceModelSource
-from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -162,13 +163,13 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._markers = self.create_publisher(MarkerArray, "~/markers", output_qos(),
                                               qos_overriding_options=overrides())
         self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
-        self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m), input_qos(),
-                                 qos_overriding_options=overrides())
-        self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m), input_qos(),
+        self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m),
+                                 stage_input_qos(), qos_overriding_options=overrides())
+        self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m), stage_input_qos(),
                                  qos_overriding_options=overrides())
         if self._with_edges:
             self.create_subscription(PointCloud2, "conic_detector/edges", lambda m: self._on_part("edges", m),
-                                     input_qos(), qos_overriding_options=overrides())
+                                     stage_input_qos(), qos_overriding_options=overrides())
         self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
                                  qos_overriding_options=overrides())
         self._images: OrderedDict[int, Image] = OrderedDict()

@@ -168,8 +168,8 @@ def test_parameters_are_described_with_units_and_ranges(rig: Rig) -> None:
     (slop,) = node.describe_parameters(["slop"])
     assert "[s]" in slop.description and slop.type == ParameterType.PARAMETER_DOUBLE
     assert (slop.floating_point_range[0].from_value, slop.floating_point_range[0].to_value) == (0.0, 1.0)
-    # Outputs system-default, inputs sensor-data, both overridable at start-up.
-    assert node.get_parameter("qos_overrides./conics.publisher.reliability").value == "system_default"
+    # Outputs reliable, camera inputs sensor-data, both overridable at start-up.
+    assert node.get_parameter("qos_overrides./conics.publisher.reliability").value == "reliable"
     assert node.get_parameter("qos_overrides./image.subscription.reliability").value == "best_effort"
 
 

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
+from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -210,6 +211,21 @@ def test_per_query_window_and_projective_gate_parameters_reach_recognition(recog
     assert (live.query_sigma_scale, live.model_tolerance_floor, live.projective_min_score) == (0.0, 0.4, 0.6)
     (result,) = node.set_parameters([Parameter("model_tolerance_floor", value=0.0)])
     assert not result.successful and "out of range" in result.reason
+
+
+def test_the_stages_topics_are_read_reliably_and_the_camera_best_effort(chain: Rig) -> None:
+    # Best effort, Fast DDS lost every edge cloud over 512 KB between processes (frame 14 of
+    # labels_still, 556 KB); and "system default" reliability is best effort for a reader.
+    probe = chain.probe
+    for topic, node in (("/conics", "invariant_descriptor"), ("/conics", "recognizer"), ("/descriptors", "recognizer"),
+                        ("/conic_detector/edges", "recognizer"), ("/camera_info", "recognizer"),
+                        ("/camera_info", "conic_detector"), ("/image", "conic_detector")):
+        (info,) = [i for i in probe.get_subscriptions_info_by_topic(topic) if i.node_name == node]
+        expected = ReliabilityPolicy.BEST_EFFORT if topic in ("/image", "/camera_info") else ReliabilityPolicy.RELIABLE
+        assert info.qos_profile.reliability == expected, (topic, node)
+    for topic in ("/conics", "/descriptors", "/conic_detector/edges", "/recognizer/detections", "/recognizer/poses"):
+        assert all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for i in probe.get_publishers_info_by_topic(topic)), topic
 
 
 def test_detections_json_is_version_1(chain: Rig) -> None:
