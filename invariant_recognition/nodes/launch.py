@@ -28,8 +28,7 @@ from msg_adapters.diagnostics import diagnostic_values
 from ..errors import InputError
 
 __all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "PIPELINE_LINKS", "PipelineWatch", "input_subscribers", "pipeline_ready",
-           "node_command",
-           "pipeline_commands", "NodeProcesses", "Stopped"]
+           "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
 
 #: Topics between the stages of the separate-process set-up (resolved names).
 PIPELINE_TOPICS = ("/conics", "/descriptors", "/conic_detector/edges")
