@@ -218,17 +218,23 @@ def test_skipping_explained_hypotheses_changes_nothing_here(frame, base, calibra
     assert [(d.label, d.conics) for d in result.detections] == [(d.label, d.conics) for d in calibrated.detections]
 
 
+def _ring_of_ratio_130_and_model_of_122() -> tuple[np.ndarray, ModelSpec]:
+    """A rendered ring of edge radii 22 and 16.9 mm, and a model of concentric circles of 22 and 18 mm."""
+    ring = Card("ring_130", 84.0, 84.0, (Annulus(Ellipse(0, 0, 22.0, 22.0, 0), Ellipse(0, 0, 16.9, 16.9, 0)),))
+    model = ModelSpec("ring_122", "mm", [ellipse_to_matrix(Ellipse(0, 0, r, r, 0)) for r in (22.0, 18.0)])
+    placement = Placement(ring, pose_from_plane_angles(30, 20, 0, np.array([0.0, 0.0, 0.4])))
+    image = render_frame(INTRINSICS, [placement], RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0),
+                         make_background("clutter", 5), seed=5).image
+    return image, model
+
+
 def test_ring_of_another_radius_ratio_is_rejected_by_the_pose_residual(tmp_path) -> None:
     # A ring whose edge circles have the radius ratio 22 / 16.9 = 1.30 seen
     # by a model of concentric circles of ratio 22 / 18 = 1.22: the pair
     # invariants (near 3 for any concentric pair) are 1.2 % apart, inside
     # the 5 % tolerance, and the projected model edges stay within ~0.5 px
     # of the image edges; no rigid view makes the ratio 1.30 from 1.22.
-    ring = Card("ring_130", 84.0, 84.0, (Annulus(Ellipse(0, 0, 22.0, 22.0, 0), Ellipse(0, 0, 16.9, 16.9, 0)),))
-    model = ModelSpec("ring_122", "mm", [ellipse_to_matrix(Ellipse(0, 0, r, r, 0)) for r in (22.0, 18.0)])
-    placement = Placement(ring, pose_from_plane_angles(30, 20, 0, np.array([0.0, 0.0, 0.4])))
-    image = render_frame(INTRINSICS, [placement], RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0),
-                         make_background("clutter", 5), seed=5).image
+    image, model = _ring_of_ratio_130_and_model_of_122()
     with _base(tmp_path / "ring.sqlite", [model]) as base:
         assert process_frame(image, INTRINSICS, base).detections == ()
         loose = FrameParams(recognition=RecognitionParams(max_pose_residual_px=math.inf))
@@ -266,11 +272,7 @@ def test_give_up_limit_below_the_accept_limit_is_rejected() -> None:
 def test_ring_of_another_radius_ratio_is_rejected_without_calibration_too(tmp_path) -> None:
     # As above, labels only: the pose at the self-calibrated focal length
     # leaves the same kind of residual.
-    ring = Card("ring_130", 84.0, 84.0, (Annulus(Ellipse(0, 0, 22.0, 22.0, 0), Ellipse(0, 0, 16.9, 16.9, 0)),))
-    model = ModelSpec("ring_122", "mm", [ellipse_to_matrix(Ellipse(0, 0, r, r, 0)) for r in (22.0, 18.0)])
-    placement = Placement(ring, pose_from_plane_angles(30, 20, 0, np.array([0.0, 0.0, 0.4])))
-    image = render_frame(INTRINSICS, [placement], RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0),
-                         make_background("clutter", 5), seed=5).image
+    image, model = _ring_of_ratio_130_and_model_of_122()
     with _base(tmp_path / "ring.sqlite", [model]) as base:
         assert process_frame(image, None, base).detections == ()
         loose = FrameParams(recognition=RecognitionParams(max_self_calibrated_residual_px=math.inf))
