@@ -78,24 +78,29 @@ def input_qos(depth: int = 5) -> QoSProfile:
     return profile
 
 
-def stage_input_qos(depth: int = 10) -> QoSProfile:
-    """Reliable, volatile, keep last ``depth``: for the stages' own topics (conics, descriptors, edges).
-
-    Unlike a camera stream these are products of work already done, and a
-    frame needs all of them: lost best effort (large edge clouds are, now and
-    then, on a loaded machine), the frame would wait for the part in vain.
-    The publishers are reliable (:func:`output_qos`), so the two match.
-    """
+def _reliable_qos(depth: int) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth``, set explicitly: "system default" is best effort for a DDS reader."""
     profile = QoSProfile(depth=depth)
-    # Explicitly: "system default" reliability is best effort for DDS readers.
     profile.reliability = ReliabilityPolicy.RELIABLE
     profile.durability = DurabilityPolicy.VOLATILE
     return profile
 
 
+def stage_input_qos(depth: int = 10) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth``: for the stages' own topics (conics, descriptors, edges).
+
+    Unlike a camera stream these are products of work already done, and a
+    frame needs all of them.  Best effort, Fast DDS delivered no message over
+    about 512 KB between processes (a 556 KB edge cloud never arrived, and
+    its frame waited for it in vain).  The publishers are reliable
+    (:func:`output_qos`), so the two match.
+    """
+    return _reliable_qos(depth)
+
+
 def output_qos(depth: int = 10) -> QoSProfile:
-    """Reliable, volatile, keep last ``depth`` for output topics (explicitly, not the rmw's default)."""
-    return stage_input_qos(depth)
+    """Reliable, volatile, keep last ``depth`` for output topics."""
+    return _reliable_qos(depth)
 
 
 def overrides() -> QoSOverridingOptions:
