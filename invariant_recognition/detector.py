@@ -446,13 +446,16 @@ def _segments(flat: np.ndarray, bounds: np.ndarray, which: np.ndarray) -> tuple[
 
 @dataclass
 class _Entry:
-    """One recorded fit: row ``row`` of ``fits`` (its moments: ``fits.moments``), kind, curve id and ellipse."""
+    """One recorded fit: row ``row`` of ``fits`` (its moments: ``fits.moments``), kind, curve id and ellipse.
+
+    ``ellipse``: (5,) ``cx, cy, a, b, theta`` (see :func:`_ellipse_rows`; NaN: not an ellipse).
+    """
 
     fits: ConicFits
     row: int
     kind: str
     curve_id: int
-    ellipse: Ellipse | None
+    ellipse: np.ndarray
 
 
 class _Builder:
@@ -467,17 +470,15 @@ class _Builder:
         self.edgel_curve = np.full(len(positions), -1, dtype=np.int32)
         # Union fits of curve-id pairs already made (fits, row, exact, edgels), see merge_duplicates.
         self.unions: dict[tuple[int, int], tuple[ConicFits, int, bool, np.ndarray]] = {}
-        # Ellipse parameters of rows of fits objects, by id (the object is kept alive with them).
-        self._ellipses: dict[int, tuple[ConicFits, dict[int, Ellipse | None]]] = {}
+        # Ellipse parameters (_ellipse_rows) of all rows of fits objects, by id (the object is kept alive with them).
+        self._ellipses: dict[int, tuple[ConicFits, np.ndarray]] = {}
 
-    def ellipses(self, fits: ConicFits, rows: np.ndarray) -> list[Ellipse | None]:
-        """:func:`_ellipses` of ``fits.matrices[rows]``, each row computed once (in one call per request)."""
-        known = self._ellipses.setdefault(id(fits), (fits, {}))[1]
-        rows = np.asarray(rows, dtype=np.intp).tolist()
-        missing = sorted({r for r in rows if r not in known})
-        if missing:
-            known.update(zip(missing, _ellipses(fits.matrices[missing])))
-        return [known[r] for r in rows]
+    def ellipses(self, fits: ConicFits, rows: np.ndarray) -> np.ndarray:
+        """(len(rows), 5) :func:`_ellipse_rows` of ``fits.matrices[rows]`` (all rows of ``fits`` computed once)."""
+        known = self._ellipses.get(id(fits))
+        if known is None:
+            known = self._ellipses[id(fits)] = (fits, _ellipse_rows(fits.matrices))
+        return known[1][np.asarray(rows, dtype=np.intp)]
 
     def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> list[int]:
         """Record ``fits[which[n]]`` for the edgels ``curves[n]``; return their curve ids."""
@@ -506,8 +507,10 @@ class _Builder:
         tried: set[tuple[int, int]] = set()
         unions = self.unions
         while True:
-            exact = [i for i, e in enumerate(self.fits) if e.kind == "exact" and e.ellipse is not None]
-            pairs = [(exact[a], exact[b]) for a, b in _similar_pairs([self.fits[i].ellipse for i in exact])]
+            exact = [i for i, e in enumerate(self.fits) if e.kind == "exact" and e.ellipse[3] > 0]
+            if len(exact) < 2:
+                return
+            pairs = [(exact[a], exact[b]) for a, b in _similar_pairs(np.stack([self.fits[i].ellipse for i in exact]))]
             todo = [(i, j, (self.fits[i].curve_id, self.fits[j].curve_id)) for i, j in pairs]
             todo = [t for t in todo if t[2] not in tried]
             if not todo:
@@ -557,7 +560,7 @@ class _Builder:
         return [
             FittedConic(
                 matrix=mat,
-                ellipse=e.ellipse,
+                ellipse=Ellipse(*e.ellipse.tolist()) if e.ellipse[3] > 0 else None,
                 rms=r,
                 support=n,
                 curve_id=e.curve_id,
@@ -586,44 +589,42 @@ class _Builder:
         )
 
 
-def _ellipses(mats: np.ndarray) -> list[Ellipse | None]:
-    """Ellipse parameters of a stack of conics (None where not a real ellipse).
+def _ellipse_rows(mats: np.ndarray) -> np.ndarray:
+    """(k, 5) ellipse parameters ``cx, cy, a, b, theta`` of a stack of conics (NaN rows: not a real ellipse).
 
     Vectorised form of :func:`.conic.matrix_to_ellipse` (same conventions:
-    ``a >= b``, ``theta`` of the major axis in (-pi/2, pi/2]).
+    ``a >= b > 0``, ``theta`` of the major axis in (-pi/2, pi/2]).
     """
     a, b, c = mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1]
     d, e, f = mats[:, 0, 2], mats[:, 1, 2], mats[:, 2, 2]
     det = a * c - b * b
-    out: list[Ellipse | None] = [None] * len(mats)
+    out = np.empty((len(mats), 5))
     with np.errstate(invalid="ignore", divide="ignore"):
-        cx = (b * e - c * d) / det
-        cy = (b * d - a * e) / det
+        out[:, 0] = cx = (b * e - c * d) / det
+        out[:, 1] = cy = (b * d - a * e) / det
         k = f + d * cx + e * cy  # value at the centre: offsets u satisfy u^T Q u = -k
         half_tr, root = (a + c) / 2, np.sqrt(((a - c) / 2) ** 2 + b * b)
-        lam_small, lam_big = half_tr - root, half_tr + root
-        major = np.sqrt(-k / lam_small)
-        minor = np.sqrt(-k / lam_big)
+        out[:, 2] = major = np.sqrt(-k / (half_tr - root))
+        out[:, 3] = minor = np.sqrt(-k / (half_tr + root))
         # Major axis: eigenvector of the smaller eigenvalue of Q.
         theta = 0.5 * np.arctan2(2 * b, a - c) + np.pi / 2
     ok = (det > 0) & np.isfinite(major) & np.isfinite(minor) & (minor > 0)
-    theta = np.where(theta > np.pi / 2, theta - np.pi, theta)
-    sel = np.nonzero(ok)[0]
-    for i, *params in zip(sel.tolist(), *(v[sel].tolist() for v in (cx, cy, major, minor, theta))):
-        out[i] = Ellipse(*params)
+    out[:, 4] = np.where(theta > np.pi / 2, theta - np.pi, theta)
+    out[~ok] = np.nan
     return out
 
 
-def _similar_pairs(ellipses: list[Ellipse | None], slack: float = 0.0) -> list[tuple[int, int]]:
+def _similar_pairs(ellipses: np.ndarray, slack: float = 0.0) -> list[tuple[int, int]]:
     """Pairs ``(i, j)``, ``i < j`` in row order, of ellipses that are the same to 10 % of the minor axis.
 
-    Same: centres, major and minor semi-axes each within ``max(0.1 min(b_i,
-    b_j), 1) + slack`` px.  None entries (not ellipses) pair with nothing.
+    ``ellipses``: (m, 5) rows of :func:`_ellipse_rows`.  Same: centres, major
+    and minor semi-axes each within ``max(0.1 min(b_i, b_j), 1) + slack`` px.
+    NaN rows (not ellipses) pair with nothing.
     """
-    real = [i for i, e in enumerate(ellipses) if e is not None]
+    real = np.nonzero(ellipses[:, 3] > 0)[0]
     if len(real) < 2:
         return []
-    cx, cy, a, b = np.array([[ellipses[i].cx, ellipses[i].cy, ellipses[i].a, ellipses[i].b] for i in real]).T
+    cx, cy, a, b = ellipses[real, :4].T
     lim = np.maximum(0.1 * np.minimum(b[:, None], b[None, :]), 1.0) + slack
     same = (
         (np.hypot(cx[:, None] - cx[None, :], cy[:, None] - cy[None, :]) <= lim)
@@ -631,7 +632,7 @@ def _similar_pairs(ellipses: list[Ellipse | None], slack: float = 0.0) -> list[t
         & (np.abs(b[:, None] - b[None, :]) <= lim)
     )
     i, j = np.nonzero(np.triu(same, 1))
-    return [(real[p], real[q]) for p, q in zip(i.tolist(), j.tolist())]
+    return list(zip(real[i].tolist(), real[j].tolist()))
 
 
 # Extra tolerance (px) when picking likely duplicates from the first fits, whose

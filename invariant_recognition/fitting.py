@@ -203,7 +203,8 @@ class ConicFits:
     ``covariance`` (k, 6, 6) or None.  A degenerate point set (coincident
     or collinear points) has a NaN matrix, infinite ``rms`` and
     ``eigen_ratio`` 1.  ``rms`` is NaN where a screened fit (``screen`` of
-    :func:`fit_conics`) skipped it.  ``moments``: the sets'
+    :func:`fit_conics`) skipped it, and so is the matrix where the set failed
+    the eigenvalue-ratio test.  ``moments``: the sets'
     :class:`SetMoments`, for later fits or covariances of the same sets.
     ``end_reach`` (k,): for an ellipse thinner than the fit's
     ``FitParams.thin_minor_axis``, the smaller of the points' two extents
@@ -310,7 +311,7 @@ def fit_conics(
     that pass the other parts of the exactness test (eigenvalue ratio,
     minor axis); the others are not exact whatever their residual and get
     ``rms`` NaN (and NaN covariances); those failing the eigenvalue ratio
-    are not refitted by the ellipse fallback either.
+    are not fitted at all (NaN matrix; the ratio needs only the moments).
     """
     return _finish_groups([_conic_group(points, offsets, params, covariance, screen)])[0]
 
@@ -336,13 +337,22 @@ def _conic_group(points: np.ndarray, offsets: np.ndarray, params: FitParams | No
     params = FitParams() if params is None else params
     pts, offsets = _check_batch(points, offsets)
     batch = _batch(pts, offsets)
-    theta = _BATCH_METHODS[params.method](batch)
-    mats = _to_pixels(theta, batch.t)
+    method = _BATCH_METHODS[params.method]
+    if screen:  # sets that fail the eigenvalue-ratio test are not exact whatever the fit: not fitted
+        fit = np.nonzero(batch.valid & (batch.eigen_ratio <= params.max_eigen_ratio))[0]
+        mats = np.full((len(batch), 3, 3), np.nan)
+        if len(fit) == len(batch):
+            mats = _to_pixels(method(batch), batch.t)
+        elif len(fit):
+            sub = batch.take(fit)
+            mats[fit] = _to_pixels(method(sub), sub.t)
+    else:
+        mats = _to_pixels(method(batch), batch.t)
     methods = np.full(len(mats), params.method, dtype=object)
     minor = _minor_axes(mats)
     if params.ellipse_fallback:
         redo = np.isnan(minor) & batch.valid
-        if screen:  # sets that fail the eigenvalue-ratio test are not exact whatever the fit
+        if screen:
             redo &= batch.eigen_ratio <= params.max_eigen_ratio
         redo = np.nonzero(redo)[0]
         if len(redo):
@@ -717,8 +727,9 @@ def _batch(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
     # Block by block (rows p, q = 0..6-p of MOMENT_POWERS): small temporaries
     # stay in the allocator's cache, one (28, n) array would not.
     sums = np.empty((len(MOMENT_POWERS), len(counts)))
-    row = 0
-    for p in range(7):
+    sums[:7] = np.add.reduceat(yp, starts, axis=1)  # p = 0: the powers of y themselves
+    row = 7
+    for p in range(1, 7):
         sums[row : row + 7 - p] = np.add.reduceat(yp[: 7 - p] * xp[p], starts, axis=1)
         row += 7 - p
     moments = np.ascontiguousarray((sums / counts).T)
@@ -949,22 +960,66 @@ def _distances(mats: np.ndarray, x0: np.ndarray, counts: np.ndarray, iterations:
     coef = mats.reshape(len(mats), 9)[:, _UPPER].T
     a, b, c, d, e, f = np.repeat(coef, counts, axis=1)
     px, py = np.array(x0[:, 0]), np.array(x0[:, 1])
-    ux, uy = a * px + b * py + d, b * px + c * py + e
-    q0 = px * (ux + d) + py * (uy + e) + f
-    x, y = px, py
+    # In place, one temporary per quantity (the same operations, in the same order, as the plain expressions).
+    ux = a * px
+    t = b * py
+    ux += t
+    ux += d  # a x + b y + d
+    uy = b * px
+    np.multiply(c, py, out=t)
+    uy += t
+    uy += e  # b x + c y + e
+    q0 = ux + d
+    q0 *= px
+    np.add(uy, e, out=t)
+    t *= py
+    q0 += t
+    q0 += f  # x (ux + d) + y (uy + e) + f
+    den, t2 = np.empty_like(px), np.empty_like(px)
+    x, y, step = np.empty_like(px), np.empty_like(px), np.empty_like(px)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for it in range(iterations):
-            if it == 0:  # from x0 itself: the step is q / (2 |u|^2)
-                step = q0 / np.maximum(2 * (ux * ux + uy * uy), 1e-250)
-            else:
-                ux, uy = a * x + b * y + d, b * x + c * y + e
-                q = x * (ux + d) + y * (uy + e) + f
-                step = (q + 2 * (ux * (px - x) + uy * (py - y))) / np.maximum(2 * (ux * ux + uy * uy), 1e-250)
-            x = px - ux * step
-            y = py - uy * step
-    dist = np.hypot(x - px, y - py)
+            if it:
+                np.multiply(a, x, out=ux)
+                np.multiply(b, y, out=t)
+                ux += t
+                ux += d
+                np.multiply(b, x, out=uy)
+                np.multiply(c, y, out=t)
+                uy += t
+                uy += e
+                # step = (q + 2 (ux (px - x) + uy (py - y))) / (2 |u|^2), q at (x, y)
+                np.add(ux, d, out=step)
+                step *= x
+                np.add(uy, e, out=t)
+                t *= y
+                step += t
+                step += f
+                np.subtract(px, x, out=t)
+                t *= ux
+                np.subtract(py, y, out=t2)
+                t2 *= uy
+                t += t2
+                t *= 2
+                step += t
+            else:  # from x0 itself: the step is q / (2 |u|^2)
+                step[:] = q0
+            np.multiply(ux, ux, out=den)
+            np.multiply(uy, uy, out=t)
+            den += t
+            den *= 2
+            np.maximum(den, 1e-250, out=den)
+            step /= den
+            np.multiply(ux, step, out=x)
+            np.subtract(px, x, out=x)
+            np.multiply(uy, step, out=y)
+            np.subtract(py, y, out=y)
+    x -= px
+    y -= py
+    dist = np.hypot(x, y, out=x)
     # Positive outside: x^T C x there has the sign of the quadratic part's trace.
-    return np.where((q0 >= 0) == (a + c >= 0), dist, -dist)
+    np.negative(dist, out=dist, where=(q0 >= 0) != (a + c >= 0))
+    return dist
 
 
 def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.ndarray:
@@ -1055,8 +1110,8 @@ def _finish_groups(groups: list[tuple]) -> list[ConicFits]:
         else:
             starts = np.concatenate([[0], np.cumsum(batch.counts)[:-1]])
             sel_mats, sel_pts = mats[sel], pts[_set_points(starts[sel], batch.counts[sel])]
-        staged.append((batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, sel_mats, sel_pts))
-    counts = np.concatenate([batch.counts[sel] for batch, *_, sel, _m, _p in staged])
+        staged.append((batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, sel_mats, sel_pts, screen))
+    counts = np.concatenate([st[0].counts[st[9]] for st in staged])
     rms_all = np.zeros(0)
     if len(counts):
         if len(staged) == 1:
@@ -1066,8 +1121,10 @@ def _finish_groups(groups: list[tuple]) -> list[ConicFits]:
         rms_all = np.sqrt(np.add.reduceat(d * d, np.concatenate([[0], np.cumsum(counts)[:-1]])) / counts)
     out = []
     start = 0
-    for batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, _m, _p in staged:
+    for batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, _m, _p, screen in staged:
         rms = np.where(ok, np.nan, np.inf)
+        if screen is not None:  # not fitted (see _conic_group): skipped, not failed
+            rms[batch.valid & ~(ratio <= screen.max_eigen_ratio)] = np.nan
         rms[sel] = rms_all[start : start + len(sel)]
         start += len(sel)
         cov = moment_covariances(mats, batch, rms) if covariance else None
