@@ -8,29 +8,30 @@ carries the same information as ``(S1, S2)``: the unordered roots of
 ``t^2 - S1 t + S2``), so a pair of image conics hashes to the same place
 whichever conic comes first.
 
-Cells.  Each entry is stored once, in the cell ``(a, b)`` of its quantised
-``(u_hi, u_lo)`` on a grid whose cell size ``h = 2^(k / s)`` (``k`` an
-integer, ``s`` = :data:`_STEPS_PER_OCTAVE` = 0.5: powers of 4) is the
-smallest such size that covers the half-width ``w`` of its tolerance box at
-:attr:`InvariantIndex.reach` standard deviations (``reach * sigma`` in
-``I``, mapped to ``u``).  Entries of similar tolerance share a grid (a
-"level").  A lookup probes, on every level, the rows ``a`` (cells in
-``u_hi``) within the level's widest ``w`` of the query (at most 3), and in
-each the entries within ``w`` of it in ``u_lo``, so every entry whose box
-contains the query is a candidate, and the cost depends on the number of levels and on how many
-entries really lie near the query, not on the size of the base.
+Levels and cells.  Each entry has a tolerance box: half-width ``w`` in
+``u`` on both axes, the widest ``u`` extent of ``reach * sigma`` in ``I``
+at :attr:`InvariantIndex.reach` standard deviations.  Entries of similar
+``w`` share a grid (a "level": ``k = ceil(s log2 w)``, ``s`` =
+:data:`_STEPS_PER_OCTAVE` = 0.5, so ``w`` within a factor of 4), whose
+square cells are as wide as its widest box (times :data:`_CELL_SCALE`).
+An entry is copied into every cell of its level that its box overlaps (at
+most 3 x 3).  A lookup then probes exactly one cell per level, the one
+that holds the query's ``(u_hi, u_lo)``: every entry whose box holds the
+query is there.  So a lookup costs one hash probe per level plus the
+entries of that cell, whatever the size of the base; the candidates are
+the entries whose boxes come within one cell of the query (at 100 000
+entries and 1 % tolerance a one-hit lookup reaches a median of 3).
 
 Layout.  Inserts and discards only record the entries; the first lookup
-after a change lays all of them out afresh (:class:`_Layout`, ~50-100 ms at
-100 000 entries in bench_modelbase), sorted by ``(level, a, u_lo)`` into one
-flat float64 block and, per level, a map from ``a`` to the range of that
-row's entries.  Within a row the entries are in ``u_lo`` order, so the
-entries of a probed row whose ``u_lo`` lies within the level's widest ``w``
-of the query's are one contiguous slice, found by two bisections: a lookup
-reaches at most three slices per level, holding only entries near the query
-in both ``u`` (at 100 000 entries and 0.3 % tolerance a one-hit lookup
-reaches a median of 3 entries; a row's cells in ``u_lo`` are kept for the
-statistics only), and touches few Python objects.
+after a change lays all of them out afresh (:class:`_Layout`; ~0.2-0.3 s at
+100 000 entries in bench_modelbase), the copies sorted by ``(level, a, b)``
+into one flat float64 array, so a cell's entries are one contiguous run,
+and per level a dict from the cell to that run.  A lookup touches a few
+Python objects: the dict slot, one slice of the array, and the hits' ids,
+labels and pairs.  (An earlier layout stored each entry once, in rows of
+``u_hi`` sorted by ``u_lo``, and bisected each of up to three rows per
+level: at 100 000 entries its one-hit lookups took 2.3-3.0x as long as at
+10, against 1.75-2.2x for the copies.)
 
 Candidates.  A lookup that reaches at least :data:`_VECTOR_MIN` entries
 computes the distances of all of them with a few numpy operations on the
@@ -59,7 +60,6 @@ import itertools
 import math
 import operator
 from array import array
-from bisect import bisect_left, bisect_right
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -77,25 +77,34 @@ DEFAULT_REACH = 3.0
 #: ``"I"``: rows are ordered ``(I1, I2)``; ``"S"``: rows are ``(S1, S2)``.
 QUERY_KINDS = ("I", "S")
 
-#: Grids per factor of two in cell size (cells of 2^(k/steps)): finer steps
-#: fit the cells closer to the tolerance boxes (fewer candidates) at the cost
-#: of more grids to probe.  With the candidates' distances computed by numpy
-#: a candidate costs little and a probed cell more.  Medians of single-row
-#: lookups at 100 000 bench_modelbase models, all queries / one-hit queries,
-#: measured in one process (per-cell blocks, before the flat layout):
-#: steps 1: 68 / 23 us (1 % tolerance), 29 / 19 us (0.3 %); 0.5: 59 / 22,
-#: 30 / 19; 0.25: 57 / 24, 30 / 27.  0.5 (cell sizes 4^k) is the best of both.
+#: Levels per factor of two in box width (a level holds widths within a
+#: factor 2^(1/steps)): more levels fit the cells closer to the boxes, at
+#: the cost of a probe each.  Medians of one-hit lookups at 100 000
+#: bench_modelbase models (1 %), one process, cell layout: 0.5 (2 levels):
+#: 7.4-7.5 us; 0.25 (2 levels): 7.3-7.4; 0.125 (1 level): 7.4-7.7.
 _STEPS_PER_OCTAVE = 0.5
+
+#: Cell size of a level in units of its widest box half-width.  Medians of
+#: one-hit lookups at 100 000 bench_modelbase models (1 %), one process:
+#: 0.5: 7.2-7.5 us, 0.7: 7.5-7.6, 1: 7.4-7.5, 1.5: 8.5-8.8, 2: 9.1-9.3.
+#: Below 1 the copies multiply (up to (2 / scale + 1)^2 an entry) for no gain.
+_CELL_SCALE = 1.0
+
+#: Cell ``(a, b)`` of a level is the dict key ``a * _KEY + b`` (unique:
+#: ``|a|, |b| <= asinh(max float) / _MIN_WIDTH < 2^50``), its run of slots
+#: ``(start, stop)`` the value ``start * _SPAN + stop`` (an int is one
+#: object for a lookup to touch, a tuple three).
+_KEY = 2**52
+_SPAN = 2**40
 
 #: Narrowest box half-width in u (tolerances below ~1e-12 count as this).
 _MIN_WIDTH = 2.0**-40
 
 #: Candidate count from which a lookup computes distances with numpy over
-#: the block instead of a Python loop.  Measured on bench_modelbase with the
-#: flat layout: the loop costs ~0.35 us a candidate plus ~0.3 us a slice,
-#: the numpy pass ~9 us (five slices, one hit) plus ~5 ns a candidate; in
-#: the bench's random query stream 24, 48 and 96 are within 1 us of each
-#: other (median, 100 000 models).
+#: the array instead of a Python loop.  Measured on bench_modelbase's
+#: queries at 100 000 models and 1 % tolerance (Hit records included):
+#: 16-31 candidates 12.6 us (loop) / 18.6 us (numpy), 32-47 16.7 / 19.6,
+#: 48-63 22.6 / 21.4, 64-79 28.7 / 22.7.
 _VECTOR_MIN = 48
 
 
@@ -127,41 +136,34 @@ class IndexStats:
 
 
 class _Level(NamedTuple):
-    """One grid of a layout: cells of size ``h = 2^(k / _STEPS_PER_OCTAVE)`` in ``u``.
+    """One grid of a layout.
 
-    ``inv_size = 1 / h``.  ``width``: the widest tolerance box half-width
-    (in ``u``, ``<= h``) of its entries, which bounds how far from a query a
-    matching entry can lie.  ``rows``: ``a -> (start, stop)``, the
-    positions of the row's entries in the layout (sorted there by ``u_lo``).
+    ``inv_size``: ``1 / h`` for its cells of size ``h`` in ``u`` (both
+    axes): cell ``(a, b) = (floor(u_hi / h), floor(u_lo / h))``.
+    ``cells``: ``a * _KEY + b -> start * _SPAN + stop``, the slots of the
+    layout's ``values`` that hold the entries whose tolerance box overlaps
+    the cell.
     """
 
     inv_size: float
-    width: float
-    rows: dict[int, tuple[int, int]]
+    cells: dict[int, int]
 
 
 @dataclass(frozen=True, slots=True)
 class _Layout:
-    """Every entry of an index, sorted by ``(level, a, b)``; position = rank in that order.
+    """Every entry of an index, copied into every cell its box overlaps.
 
-    ``block``: C-contiguous ``(9, n)`` float64 with rows ``I1, I1, I2, I2,
-    1/sigma1, 1/sigma1, 1/sigma2, 1/sigma2, position`` (each value twice
-    so both assignments of a query take one operation; positions are exact
-    in float64).  ``values``: ``I1, I2, 1/sigma1, 1/sigma2`` of position
-    ``p`` at ``[4p, 4p + 4)``, the same numbers for the plain-float path.
-    ``u_lo``: ``asinh(min(I1, I2))`` by position (ascending within a row;
-    a list, which bisects faster than an array).
-    ``cells``, ``max_cell``: number of occupied ``(level, a, b)`` cells and
-    the most entries in one (statistics).
-    ``ids``, ``labels``, ``pairs``: ``model_id``, label and ``(i, j)`` per
-    position.  ``levels``: by ascending ``k``.  Columns and flat arrays
-    rather than a tuple per entry: laying out 100 000 entries makes few
-    Python objects.
+    ``values``: 5 float64 a slot, ``I1, I2, 1/sigma1, 1/sigma2, position``
+    (positions are exact in float64), slots sorted by ``(level, a, b)`` so
+    each cell's entries are one contiguous run; ``grid``: the same numbers
+    as a ``(slots, 5)`` array (a view) for the numpy path.  ``ids``,
+    ``labels``, ``pairs``: ``model_id``, label and ``(i, j)`` by position
+    (each entry once).  ``levels``: by ascending cell size.  ``cells``,
+    ``max_cell``: occupied cells and the most entries in one (statistics).
     """
 
-    block: np.ndarray
     values: array
-    u_lo: list[float]
+    grid: np.ndarray
     ids: list[int]
     labels: list[str]
     pairs: list[tuple[int, int]]
@@ -188,8 +190,9 @@ class InvariantIndex:
     def clear(self) -> None:
         """Drop every entry."""
         # Per slot: _ids, _names, _pairs[slot] = model_id, label, (i, j);
-        # _records[8 slot: 8 slot + 8] = I1, I2, 1/sigma1, 1/sigma2, k, a,
-        # b, width (see _lay_out); _live[slot] = 1 (0 for a free slot).
+        # _records[8 slot: 8 slot + 8] = I1, I2, 1/sigma1, 1/sigma2, k,
+        # u_hi, u_lo, width (see _lay_out); _live[slot] = 1 (0 for a free
+        # slot).
         self._ids: list[int | None] = []
         self._names: list[str | None] = []
         self._pairs: list[tuple[int, int] | None] = []
@@ -214,12 +217,9 @@ class InvariantIndex:
         slots = []
         for p in pairs:
             k, width = self._level_of(p)
-            inv = _inv_size(k)
-            # k, a, b are integers below 2^53 (|a|, |b| <= asinh(max float)
-            # * 2^40), exact as float64.
+            # The query side computes u with the same math.asinh.
             record = array("d", (p.i1, p.i2, 1.0 / p.sigma1, 1.0 / p.sigma2, k,
-                                 math.floor(math.asinh(max(p.i1, p.i2)) * inv),
-                                 math.floor(math.asinh(min(p.i1, p.i2)) * inv), width))
+                                 math.asinh(max(p.i1, p.i2)), math.asinh(min(p.i1, p.i2)), width))
             pair = _PAIRS.setdefault((p.i, p.j), (p.i, p.j))
             if self._free:
                 slot = self._free.pop()
@@ -320,23 +320,16 @@ class InvariantIndex:
         hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
         u_hi, u_lo = math.asinh(hi), math.asinh(lo)
         floor = math.floor
-        keys = layout.u_lo
         ranges: list[tuple[int, int]] = []
         count = 0
-        for inv, width, rows in layout.levels:
-            # Only the entries of this level whose box can hold the query:
-            # |u_entry - u_query| <= width on both axes.  Rows are cells in
-            # u_hi; within a row the entries are sorted by u_lo, so the
-            # window in u_lo is found by bisection.
-            low, high = u_lo - width, u_lo + width
-            for a in range(floor((u_hi - width) * inv), floor((u_hi + width) * inv) + 1):
-                row = rows.get(a)
-                if row is not None:
-                    start = bisect_left(keys, low, *row)
-                    stop = bisect_right(keys, high, start, row[1])
-                    if start < stop:
-                        ranges.append((start, stop))
-                        count += stop - start
+        for inv, cells in layout.levels:
+            # One cell per level: every entry whose box holds the query was
+            # copied into the cell that holds the query.
+            cell = cells.get(floor(u_hi * inv) * _KEY + floor(u_lo * inv))
+            if cell is not None:
+                start, stop = divmod(cell, _SPAN)
+                ranges.append((start, stop))
+                count += stop - start
         if count >= _VECTOR_MIN:
             return _hits_vectorised(layout, ranges, q1, q2, limit, ordered, max_hits)
         if count:
@@ -363,94 +356,99 @@ _PAIRS: dict[tuple[int, int], tuple[int, int]] = {}
 _make_hit = functools.partial(tuple.__new__, Hit)
 
 
-def _inv_size(k: int) -> float:
-    """``1 / h`` of level ``k`` (the one expression both placing and probing use)."""
-    return 1.0 / 2.0 ** (k / _STEPS_PER_OCTAVE)
-
-
 def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) -> _Layout:
     """The :class:`_Layout` of the live slots.
 
-    ``records``: 8 float64 a slot (``I1, I2, 1/sigma1, 1/sigma2, k, a, b,
-    width``); ``live``: 1 for a slot in use; ``columns``: model ids, labels
-    and pairs by slot.
+    ``records``: 8 float64 a slot (``I1, I2, 1/sigma1, 1/sigma2, k, u_hi,
+    u_lo, width``); ``live``: 1 for a slot in use; ``columns``: model ids,
+    labels and pairs by slot.
     """
     slots = np.flatnonzero(np.frombuffer(live, dtype=np.uint8))
     if not len(slots):
-        return _Layout(np.zeros((9, 0)), array("d"), [], [], [], [], (), 0, 0)
+        return _Layout(array("d"), np.zeros((0, 5)), [], [], [], (), 0, 0)
     table = np.frombuffer(records, dtype=np.float64).reshape(-1, 8)[slots]
-    keys = table[:, 4:7].astype(np.int64)
-    u_lo = np.arcsinh(np.minimum(table[:, 0], table[:, 1]))
-    # By (k, a, u_lo), which is also by (k, a, b): b = floor(u_lo / h) is monotone in u_lo.
-    order = np.lexsort((u_lo, keys[:, 1], keys[:, 0]))
-    table, keys, u_lo = table[order], keys[order], u_lo[order]
-    n = len(order)
-    block = np.empty((9, n))
-    block[0:2], block[2:4], block[4:6], block[6:8] = table[:, 0], table[:, 1], table[:, 2], table[:, 3]
-    block[8] = np.arange(n)
-    values = array("d", np.ascontiguousarray(table[:, :4]).tobytes())
-    by_position = slots[order].tolist()
+    n = len(slots)
+    by_position = slots.tolist()
     ids, labels, pairs = (list(map(column.__getitem__, by_position)) for column in columns)
-
-    def starts_of(changed: np.ndarray) -> np.ndarray:
-        return np.flatnonzero(np.concatenate(([True], changed)))
-
-    cell_starts = starts_of(np.any(keys[1:] != keys[:-1], axis=1))
-    row_starts = starts_of(np.any(keys[1:, :2] != keys[:-1, :2], axis=1))
-    level_starts = starts_of(keys[1:, 0] != keys[:-1, 0])
-    widths = np.maximum.reduceat(table[:, 7], level_starts).tolist()
-    row_ends = np.append(row_starts[1:], n).tolist()
-    levels: dict[int, dict[int, tuple[int, int]]] = {}
-    for first, end, k, a in zip(row_starts.tolist(), row_ends, keys[row_starts, 0].tolist(),
-                                keys[row_starts, 1].tolist()):
-        levels.setdefault(k, {})[a] = (first, end)
-    grids = tuple(_Level(_inv_size(k), width, levels[k]) for k, width in zip(sorted(levels), widths))
-    max_cell = int(np.diff(np.append(cell_starts, n)).max())
-    return _Layout(block, values, u_lo.tolist(), ids, labels, pairs, grids, len(cell_starts), max_cell)
+    width = table[:, 7]
+    keys, level = np.unique(table[:, 4], return_inverse=True)
+    widest = np.zeros(len(keys))
+    np.maximum.at(widest, level, width)
+    inv_sizes = 1.0 / (_CELL_SCALE * widest)
+    inv = inv_sizes[level]
+    # The cells each box covers: [a0, a1] x [b0, b1] (floor(u * inv), as a lookup computes it).
+    u_hi, u_lo = table[:, 5], table[:, 6]
+    a0, a1 = np.floor((u_hi - width) * inv).astype(np.int64), np.floor((u_hi + width) * inv).astype(np.int64)
+    b0, b1 = np.floor((u_lo - width) * inv).astype(np.int64), np.floor((u_lo + width) * inv).astype(np.int64)
+    rows_a, rows_b = a1 - a0 + 1, b1 - b0 + 1
+    copies = rows_a * rows_b
+    entry = np.repeat(np.arange(n), copies)
+    within = np.arange(len(entry)) - np.repeat(np.cumsum(copies) - copies, copies)
+    cell_a = a0[entry] + within // rows_b[entry]
+    cell_b = b0[entry] + within % rows_b[entry]
+    cell_level = level[entry]
+    # By (level, a, b), and by position within a cell (lexsort is stable).
+    order = np.lexsort((cell_b, cell_a, cell_level))
+    entry, cell_a, cell_b, cell_level = entry[order], cell_a[order], cell_b[order], cell_level[order]
+    grid = np.empty((len(entry), 5))
+    grid[:, :4] = table[entry, :4]
+    grid[:, 4] = entry
+    values = array("d", grid.tobytes())
+    changed = (cell_level[1:] != cell_level[:-1]) | (cell_a[1:] != cell_a[:-1]) | (cell_b[1:] != cell_b[:-1])
+    starts = np.flatnonzero(np.concatenate(([True], changed)))
+    stops = np.append(starts[1:], len(entry))
+    cells: list[dict[int, int]] = [{} for _ in keys]
+    for first, stop, lv, ca, cb in zip(starts.tolist(), stops.tolist(), cell_level[starts].tolist(),
+                                       cell_a[starts].tolist(), cell_b[starts].tolist()):
+        cells[lv][ca * _KEY + cb] = first * _SPAN + stop
+    grids = tuple(_Level(float(inv_sizes[lv]), cells[lv]) for lv in np.argsort(widest).tolist())
+    max_cell = int((stops - starts).max())
+    return _Layout(values, np.frombuffer(values, dtype=np.float64).reshape(-1, 5), ids, labels, pairs, grids,
+                   len(starts), max_cell)
 
 
 def _hits_loop(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float, ordered: bool,
                max_hits: int | None) -> list[Hit]:
-    """Hits among the entries of ``ranges`` within ``limit`` (= d_max^2), nearest first, in plain floats."""
+    """Hits among the slots of ``ranges`` within ``limit`` (= d_max^2), nearest first, in plain floats."""
     values, ids, labels, pairs = layout.values, layout.ids, layout.labels, layout.pairs
     found = []
     for start, stop in ranges:
-        numbers = iter(values[4 * start: 4 * stop])
-        for p, m1, m2, w1, w2 in zip(range(start, stop), numbers, numbers, numbers, numbers):
+        numbers = iter(values[5 * start: 5 * stop])
+        for m1, m2, w1, w2, p in zip(numbers, numbers, numbers, numbers, numbers):
             x, y = (q1 - m1) * w1, (q2 - m2) * w2
             direct = x * x + y * y
             x, y = (q2 - m1) * w1, (q1 - m2) * w2
             swap = x * x + y * y
             if direct <= swap:
                 if direct <= limit:
-                    found.append((direct, ids[p], labels[p], pairs[p], False))
+                    k = int(p)
+                    found.append((direct, ids[k], labels[k], pairs[k], False))
             elif swap <= limit:
-                found.append((swap, ids[p], labels[p], pairs[p], True))
+                k = int(p)
+                found.append((swap, ids[k], labels[k], pairs[k], True))
     return _sorted_hits(found, ordered, max_hits)
 
 
 def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float,
                      ordered: bool, max_hits: int | None) -> list[Hit]:
-    """As :func:`_hits_loop`, with the distances computed by numpy over the block's slices.
+    """As :func:`_hits_loop`, with the distances computed by numpy over the slots.
 
-    The same IEEE expressions in the same order (``x * x + y * y`` with
-    ``x = (I - q) / sigma``, the exact negative of the loop's; the direct
-    assignment kept on ties; ``sqrt`` correctly rounded in both), so the
-    hits are exactly those of the loop.  Only the survivors become Python
-    objects.
+    The same IEEE expressions (``x * x + y * y`` with ``x = (q - I) /
+    sigma``; the direct assignment kept on ties; ``sqrt`` correctly rounded
+    in both), so the hits are exactly those of the loop.  Only the
+    survivors become Python objects.
     """
-    flat = layout.block
+    grid = layout.grid
     if len(ranges) == 1:
         start, stop = ranges[0]
-        block = flat[:, start:stop]
+        rows = grid[start:stop]
     else:
-        block = np.concatenate([flat[:, start:stop] for start, stop in ranges], axis=1)
-    # Rows of x: (I1 - q1), (I1 - q2), (I2 - q2), (I2 - q1), over sigma, squared;
-    # rows 0 and 2 are the query as given, 1 and 3 swapped.
-    x = block[:4] - np.array(((q1,), (q2,), (q2,), (q1,)))
-    x *= block[4:8]
+        rows = np.concatenate([grid[start:stop] for start, stop in ranges])
+    # x[0]: the query as given, x[1]: swapped; last axis (I1, I2).
+    x = np.array(((q1, q2), (q2, q1)))[:, None, :] - rows[None, :, :2]
+    x *= rows[None, :, 2:4]
     x *= x
-    sums = x[:2] + x[2:]
+    sums = x[..., 0] + x[..., 1]
     direct, swap = sums[0], sums[1]
     best = np.minimum(direct, swap)  # the direct value on ties, as in the loop
     keep = (best <= limit).nonzero()[0]
@@ -459,28 +457,27 @@ def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, 
         return []
     if count == 1:
         (k,) = keep.tolist()
-        p = int(block[8, k])
+        p = int(rows[k, 4])
         return [_make_hit((layout.ids[p], layout.labels[p], layout.pairs[p],
                            bool(swap[k] < direct[k]) if ordered else None, math.sqrt(best[k])))]
     keep = keep[best[keep].argsort()]
     squared = best[keep]
+    positions = rows[keep, 4].astype(np.intp).tolist()
+    ids, labels, pairs = layout.ids, layout.labels, layout.pairs
     if (squared[1:] == squared[:-1]).any():
         # Equal distances: order those by model id, label and pair, as the loop does.
-        positions = block[8, keep].astype(np.intp).tolist()
         flags = (swap[keep] < direct[keep]).tolist()
-        ids, labels, pairs = layout.ids, layout.labels, layout.pairs
         found = [(d, ids[p], labels[p], pairs[p], s) for d, p, s in zip(squared.tolist(), positions, flags)]
         return _sorted_hits(found, ordered, max_hits)
     if max_hits is not None and max_hits < count:
-        keep, squared, count = keep[:max_hits], squared[:max_hits], max_hits
+        keep, squared, positions, count = keep[:max_hits], squared[:max_hits], positions[:max_hits], max_hits
     distances = np.sqrt(squared).tolist()
-    positions = block[8, keep].astype(np.intp).tolist()
     flags = (swap[keep] < direct[keep]).tolist() if ordered else itertools.repeat(None, count)
     if count == 1:
         (p,) = positions
-        return [_make_hit((layout.ids[p], layout.labels[p], layout.pairs[p], *flags, *distances))]
+        return [_make_hit((ids[p], labels[p], pairs[p], *flags, *distances))]
     pick = operator.itemgetter(*positions)
-    fields = zip(pick(layout.ids), pick(layout.labels), pick(layout.pairs), flags, distances)
+    fields = zip(pick(ids), pick(labels), pick(pairs), flags, distances)
     return list(map(tuple.__new__, itertools.repeat(Hit, count), fields))
 
 

@@ -265,11 +265,28 @@ def test_lookups_follow_inserts_and_discards_made_after_a_lookup():
 
 def test_stats_count_levels_cells_and_the_fullest_cell():
     index = InvariantIndex(reach=3.0)
-    # Two entries in one cell, one far away; the third has a tolerance 1000x wider (another level).
+    # Two equal entries, whose boxes cover the same cells; the third has a
+    # tolerance 1000x wider (another level) and lies far away.
     index.insert(1, "a", [PairInvariants(0, 1, 10.0, 20.0, 0.01, 0.01)])
     index.insert(2, "b", [PairInvariants(0, 1, 10.0, 20.0, 0.01, 0.01)])
+    one = index.stats()
+    assert (one.entries, one.models, one.levels, one.max_cell) == (2, 2, 1, 2)
+    # A box as wide as its level's cells overlaps 2 or 3 of them on each axis.
+    assert one.cells in (4, 6, 9)
     index.insert(3, "c", [PairInvariants(0, 1, -40.0, 70.0, 10.0, 10.0)])
-    assert index.stats() == index_module.IndexStats(entries=3, models=3, levels=2, cells=2, max_cell=2)
+    both = index.stats()
+    assert (both.entries, both.models, both.levels, both.max_cell) == (3, 3, 2, 2)
+    assert both.cells - one.cells in (4, 6, 9)
+
+
+def test_a_query_on_a_cell_border_finds_the_entry():
+    # The entry's box ends exactly where the query is, on both axes.
+    index = InvariantIndex(reach=3.0)
+    index.insert(1, "edge", [PairInvariants(0, 1, 8.0, 2.0, 0.5, 0.25)])
+    assert len(index.query(8.0 + 3.0 * 0.5 * (1 - 1e-12), 2.0 - 3.0 * 0.25 * (1 - 1e-12))) == 0  # d = 3 sqrt 2
+    assert len(index.query(8.0 + 1.5 * 0.5, 2.0 - 1.5 * 0.25)) == 1
+    for da, db in ((2.999, 0.0), (0.0, -2.999), (-2.999, 0.0), (0.0, 2.999)):
+        assert len(index.query(8.0 + da * 0.5, 2.0 + db * 0.25)) == 1
 
 
 @pytest.mark.parametrize("max_hits", [0, -2, 2.0, True])
