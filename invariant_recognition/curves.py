@@ -498,9 +498,11 @@ def _join_touching_runs(runs: list[np.ndarray]) -> list[tuple[np.ndarray, bool]]
     """
     if not runs:
         return []
-    ends = np.array([[r[0], r[-1]] for r in runs]).reshape(-1, 2)  # end 2k: start, 2k+1: stop
-    run_of_end = np.arange(len(ends)) // 2
     lengths = np.array([len(r) for r in runs])
+    first = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    # End 2k: start of run k, 2k+1: its stop.
+    ends = np.concatenate(runs)[np.column_stack([first, first + lengths - 1]).ravel()]
+    run_of_end = np.arange(len(ends)) // 2
     pairs = _touching_end_pairs(ends)
     a, b = pairs[:, 0], pairs[:, 1]
     same_run = run_of_end[a] == run_of_end[b]
@@ -517,7 +519,9 @@ def _join_touching_runs(runs: list[np.ndarray]) -> list[tuple[np.ndarray, bool]]
     partner = np.where(mutual, partner, -1)
 
     out: list[tuple[np.ndarray, bool]] = []
-    used = np.zeros(len(runs), dtype=bool)
+    # The walk below looks single entries up: Python lists do that several times faster than arrays.
+    partner, run_of_end, closed_runs = partner.tolist(), run_of_end.tolist(), closed_runs.tolist()
+    used = [False] * len(runs)
     for r in range(len(runs)):
         if used[r]:
             continue
