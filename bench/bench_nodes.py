@@ -1,7 +1,8 @@
 """Bench (not a test): the node pipeline fed with a 640x480 bag, as separate processes and as one.
 
     .venv/bin/python bench/bench_nodes.py [--bag bags/labels_still.mcap] [--rate 30] [--frames 60]
-        [--rates 2,4,6,8,10,15,20,30] [--step-frames 30] [--rss-duration 10] [--setups separate,one]
+        [--rates 2,4,6,8,10,15,20,30] [--step-frames 30] [--rss-duration 10] [--rss-log FILE]
+        [--setups separate,one]
 
 For each set-up (``separate``: model_base, conic_detector,
 invariant_descriptor and recognizer as four processes; ``one``: the
@@ -20,7 +21,8 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
 3. **Resident memory** (VmRSS of each process, sampled once a second) over a
    replay of ``--rss-duration`` seconds at the highest sustained rate: first
    and last sample after a warm-up, and the change in percent (the issue asks
-   10 minutes flat within +-5 %: ``--rss-duration 600``).
+   10 minutes flat within +-5 %: ``--rss-duration 600``); ``--rss-log``
+   keeps every sample.
 
 Baseline, measured in this process: ``process_frame`` (the same per-frame
 code, no ROS) on the same images; latencies are also printed as a ratio to
@@ -265,6 +267,10 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
         stop.set()
         sampler.join()
         warm = max(1, len(next(iter(samples.values()))) // 10)
+        if args.rss_log:
+            with open(args.rss_log, "a") as log:
+                for name, values in samples.items():
+                    log.writelines(f"{setup},{name},{t},{kib}\n" for t, kib in enumerate(values))
         for name, values in samples.items():
             if len(values) <= warm:
                 print(f"[{setup}] rss {name}: too short a replay to sample")
@@ -295,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="rates tried for the highest sustained rate, Hz, comma-separated")
     parser.add_argument("--step-frames", type=int, default=30, help="images per rate step")
     parser.add_argument("--rss-duration", type=float, default=10.0, help="seconds of replay for resident memory")
+    parser.add_argument("--rss-log", type=Path, help="append every resident-memory sample (setup,node,second,KiB) "
+                        "to this CSV file")
     parser.add_argument("--setups", default="separate,one", help="separate, one, or both (comma-separated)")
     args = parser.parse_args(argv)
     env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

@@ -45,6 +45,7 @@ from rclpy.signals import SignalHandlerOptions
 from msg_adapters.diagnostics import diagnostic_array
 
 from ..errors import InvariantRecognitionError
+from ._memory import resident_mib, trim_heap
 from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
@@ -57,6 +58,8 @@ COMMON_PARAMS = (
               read_only=True),
     ParamSpec("reason_log_period", 5.0, "a rejected-input reason is logged at most once per this period", unit="s",
               minimum=0.0, maximum=3600.0),
+    ParamSpec("trim_heap", True, "give freed heap memory back to the system once per diagnostics period "
+              "(glibc malloc_trim), so the resident set follows the live data"),
 )
 
 
@@ -165,12 +168,25 @@ class NodeKit:
             self.stats.depths[name] = int(value)
 
     def report(self) -> None:
-        """Publish one ``DiagnosticArray`` with the node's statistics now."""
+        """Publish one ``DiagnosticArray`` with the node's statistics now.
+
+        First, with ``trim_heap``, returns freed heap memory to the system
+        (at most once per period for the whole process) and records the
+        time it took as the stage ``trim_heap``; the report carries the
+        process's resident set, ``rss_mib``.
+        """
+        if self.params["trim_heap"]:
+            took = trim_heap(0.5 * float(self.params["diagnostics_period"]))
+            if took is not None:
+                self.record("trim_heap", took)
         with self.lock:
             values = self.stats.summary()
             values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
             dropped = self.stats.dropped
         values.update(self._matched())
+        rss = resident_mib()
+        if rss is not None:
+            values["rss_mib"] = f"{rss:.1f}"
         if self._status is not None:
             level, message = self._status()
         elif dropped > self._last_dropped:

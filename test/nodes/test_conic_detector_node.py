@@ -13,6 +13,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from _node_rig import INTRINSICS, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg, stamp_ns
 from invariant_recognition.detector import detect_conics
+from invariant_recognition.nodes import _memory
 from invariant_recognition.edges import detect_edges
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
@@ -85,6 +86,13 @@ def test_diagnostics_report_stage_timings_and_counts(rig: Rig) -> None:
     assert float(values["detect.total.p50_ms"]) > 0
     assert values["received.image"] == "1" and values["received.camera_info"] == "1"
     assert "queue.detector" in values and "queue.pairing" in values
+
+
+def test_diagnostics_report_resident_memory_and_heap_trims(rig: Rig) -> None:
+    # The rig runs the node in this process: its resident set is ours.
+    values = rig.wait_counter(NODE, "trim_heap.count")
+    assert float(values["rss_mib"]) == pytest.approx(_memory.resident_mib(), rel=0.2)
+    assert float(values["trim_heap.p50_ms"]) >= 0
 
 
 def test_diagnostics_report_subscriptions_matched_to_each_output(rig: Rig) -> None:
