@@ -20,9 +20,11 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
    detections.
 3. **Resident memory** (VmRSS of each process, sampled once a second) over a
    replay of ``--rss-duration`` seconds at the highest sustained rate: first
-   and last sample after a warm-up, and the change in percent (the issue asks
-   10 minutes flat within +-5 %: ``--rss-duration 600``); ``--rss-log``
-   keeps every sample.
+   and last sample after a warm-up (the first tenth) and the change in
+   percent, the range (min, max), the medians of the first and the last
+   minute, and the least-squares trend per 10 minutes (the issue asks 10
+   minutes flat within +-5 %: ``--rss-duration 600``); ``--rss-log`` keeps
+   every sample.
 
 Baseline, measured in this process: ``process_frame`` (the same per-frame
 code, no ROS) on the same images; latencies are also printed as a ratio to
@@ -42,6 +44,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -276,9 +280,15 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
                 print(f"[{setup}] rss {name}: too short a replay to sample")
                 continue
             first, last = values[warm], values[-1]
+            kept = np.array(values[warm:], dtype=float) / 1024
+            minute = min(60, len(kept) // 2)
+            early, late = float(np.median(kept[:minute])), float(np.median(kept[-minute:]))
+            slope = float(np.polyfit(np.arange(len(kept)), kept, 1)[0]) * 600 if len(kept) > 2 else float("nan")
             print(f"[{setup}] rss {name}: {first / 1024:.1f} -> {last / 1024:.1f} MiB over {args.rss_duration:g} s "
-                  f"at {rss_rate:g} Hz ({100 * (last - first) / first:+.1f} %; min {min(values[warm:]) / 1024:.1f}, "
-                  f"max {max(values[warm:]) / 1024:.1f} MiB)")
+                  f"at {rss_rate:g} Hz ({100 * (last - first) / first:+.1f} %; min {kept.min():.1f}, "
+                  f"max {kept.max():.1f} MiB, {100 * (kept.max() - kept.min()) / kept[0]:.1f} % of the first); "
+                  f"median of the first / last {minute} s {early:.1f} / {late:.1f} MiB ({100 * (late - early) / early:+.1f} %), "
+                  f"trend {slope:+.2f} MiB per 10 min ({100 * slope / early:+.1f} %)")
     finally:
         replayer.close()
         for proc in procs.values():
