@@ -27,6 +27,7 @@ Used ``values`` must be finite; ``kind`` and the counts must agree
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -85,24 +86,24 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
         raise MessageFormatError(
             f"descriptors cloud must have features×{MAX_FEATURES}, values×{MAX_VALUES} and sigmas×{MAX_VALUES}")
     has_position = "x" in names and "y" in names
+    # Whole columns to Python lists once: indexing the structured rows one by
+    # one costs ~10 us a row (170 rows: 2 ms a frame).
+    counts = zip(table["n_features"].tolist(), table["n_values"].tolist())
+    columns = (table["kind"].tolist(), table["features"].tolist(), table["values"].astype(float).tolist(),
+               table["sigmas"].astype(float).tolist())
+    positions = (zip(table["x"].astype(float).tolist(), table["y"].astype(float).tolist()) if has_position
+                 else itertools.repeat((math.nan, math.nan)))
     out = []
-    for k in range(len(table)):
-        row = table[k]
-        n_features, n_values = int(row["n_features"]), int(row["n_values"])
+    for k, ((n_features, n_values), kind, features, values, sigmas, position) in enumerate(
+            zip(counts, *columns, positions)):
         if n_features > MAX_FEATURES or n_values > MAX_VALUES:
             raise MessageFormatError(f"descriptors row {k} claims {n_features} features and {n_values} values")
-        values = tuple(float(v) for v in row["values"][:n_values])
-        if not all(math.isfinite(v) for v in values):
+        values = tuple(values[:n_values])
+        if not all(map(math.isfinite, values)):
             raise MessageFormatError(f"descriptors row {k} has non-finite invariant values {list(values)}")
         try:
-            kind = DescriptorKind(int(row["kind"]))
-            out.append(Descriptor(
-                kind=kind,
-                features=tuple(int(f) for f in row["features"][:n_features]),
-                values=values,
-                sigmas=tuple(float(s) for s in row["sigmas"][:n_values]),
-                position=(float(row["x"]), float(row["y"])) if has_position else (math.nan, math.nan),
-            ))
+            out.append(Descriptor(kind=DescriptorKind(kind), features=tuple(features[:n_features]), values=values,
+                                  sigmas=tuple(sigmas[:n_values]), position=tuple(position)))
         except (ValueError, InvariantRecognitionError) as exc:
             raise MessageFormatError(f"descriptors row {k}: {exc}") from None
     return out
