@@ -14,12 +14,14 @@ Targets (not tests), see the task notes in the report:
   invariants) on one core, ratio against a baseline measured in the same run
   (``cv2.Canny`` alone on the same frames), and OpenCV contrib's
   ``cv2.ximgproc.findEllipses`` run on the same frames in a separate venv
-  (``bench/.venv-contrib``, created on first use).
+  (``bench/.venv-contrib``, created on first use).  ``--passes N`` times
+  every frame N times and keeps its fastest pass, ours and findEllipses
+  alike (on a machine other work is using, that work only adds time).
 
 - ``--profile``: the functions detect_conics spends most time in (cProfile,
   own time per frame), to see where the remaining time goes.
 
-Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed] [--profile]``
+Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed [--passes N]] [--profile]``
 (no flag: all but ``--profile``).
 """
 
@@ -262,17 +264,20 @@ import cv2, numpy as np
 cv2.setNumThreads(1)
 data = np.load(sys.argv[1])
 frames = data["frames"]
-out = {"ellipses": [], "ms": [], "canny_ms": [], "version": cv2.__version__}
-for img in frames:
-    t0 = time.perf_counter()
-    cv2.Canny(cv2.GaussianBlur(img, (0, 0), 1.0), 20, 50, L2gradient=True)
-    t1 = time.perf_counter()
-    found = cv2.ximgproc.findEllipses(img)
-    t2 = time.perf_counter()
-    out["canny_ms"].append((t1 - t0) * 1e3)
-    out["ms"].append((t2 - t1) * 1e3)
-    rows = [] if found is None else found.reshape(-1, 6).tolist()
-    out["ellipses"].append(rows)
+passes = int(sys.argv[2])
+out = {"ellipses": [], "ms": [float("inf")] * len(frames), "canny_ms": [float("inf")] * len(frames),
+       "version": cv2.__version__}
+for n in range(passes):  # per frame the fastest pass
+    for i, img in enumerate(frames):
+        t0 = time.perf_counter()
+        cv2.Canny(cv2.GaussianBlur(img, (0, 0), 1.0), 20, 50, L2gradient=True)
+        t1 = time.perf_counter()
+        found = cv2.ximgproc.findEllipses(img)
+        t2 = time.perf_counter()
+        out["canny_ms"][i] = min(out["canny_ms"][i], (t1 - t0) * 1e3)
+        out["ms"][i] = min(out["ms"][i], (t2 - t1) * 1e3)
+        if n == 0:
+            out["ellipses"].append([] if found is None else found.reshape(-1, 6).tolist())
 json.dump(out, sys.stdout)
 """
 
@@ -296,8 +301,8 @@ def _contrib_python() -> Path | None:
     return python
 
 
-def _find_ellipses(frames) -> dict | None:
-    """Run cv2.ximgproc.findEllipses on the frames in the contrib venv."""
+def _find_ellipses(frames, passes: int = 1) -> dict | None:
+    """Run cv2.ximgproc.findEllipses on the frames in the contrib venv (per frame the fastest of ``passes``)."""
     import json
     import subprocess
     import tempfile
@@ -311,7 +316,8 @@ def _find_ellipses(frames) -> dict | None:
         np.savez(npz, frames=np.stack([f.image for f in frames]))
         script.write_text(_CONTRIB_SCRIPT)
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-        proc = subprocess.run([str(python), str(script), str(npz)], capture_output=True, text=True, env=env)
+        proc = subprocess.run([str(python), str(script), str(npz), str(passes)], capture_output=True, text=True,
+                              env=env)
     if proc.returncode != 0:
         print(f"  findEllipses run failed: {proc.stderr.strip()[-500:]}")
         return None
@@ -332,7 +338,7 @@ def _pair_invariants(conics: np.ndarray) -> np.ndarray:
     return np.einsum("iab,jba->ij", inv, unit)
 
 
-def run_speed(n_frames: int) -> None:
+def run_speed(n_frames: int, passes: int = 1) -> None:
     import cv2
 
     from invariant_recognition.detector import detect_conics
@@ -342,28 +348,34 @@ def run_speed(n_frames: int) -> None:
     frames = render_scenes(n_frames)
     for f in frames[:3]:  # warm-up
         detect_conics(f.image, f.truth.intrinsics)
-    stages: dict[str, list[float]] = {}
-    baseline, inv_ms, found, cpu_ms, base_cpu = [], [], [], [], []
-    for f in frames:
-        t0, c0 = time.perf_counter(), time.process_time()
-        cv2.Canny(cv2.GaussianBlur(f.image, (0, 0), 1.0), 20, 50, L2gradient=True)
-        baseline.append((time.perf_counter() - t0) * 1e3)
-        base_cpu.append((time.process_time() - c0) * 1e3)
-        c0 = time.process_time()
-        det = detect_conics(f.image, f.truth.intrinsics)
-        cpu_ms.append((time.process_time() - c0) * 1e3)
-        for k, v in det.timings_ms.items():
-            stages.setdefault(k, []).append(v)
-        t1 = time.perf_counter()
-        pair = _pair_invariants(np.array([c.matrix for c in det.exact]).reshape(-1, 3, 3))
-        inv_ms.append((time.perf_counter() - t1) * 1e3)
-        if len(det.exact) >= 2:  # same numbers as the package's per-pair function
-            ref = conic_pair_invariants(det.exact[0].matrix, det.exact[1].matrix)
-            assert np.allclose(pair[0, 1], ref[0], rtol=1e-9) and np.allclose(pair[1, 0], ref[1], rtol=1e-9)
-        found.append(_exact_ellipses(det))
-    total = np.array(stages["total"]) + np.array(inv_ms)
+    # Per frame and measured quantity: the fastest of the passes (other load on the machine only adds time).
+    stages: dict[str, np.ndarray] = {}
+    baseline, inv_ms, cpu_ms, base_cpu = (np.full(n_frames, np.inf) for _ in range(4))
+    found: list[list[Ellipse]] = []
+    for n in range(passes):
+        for i, f in enumerate(frames):
+            t0, c0 = time.perf_counter(), time.process_time()
+            cv2.Canny(cv2.GaussianBlur(f.image, (0, 0), 1.0), 20, 50, L2gradient=True)
+            baseline[i] = min(baseline[i], (time.perf_counter() - t0) * 1e3)
+            base_cpu[i] = min(base_cpu[i], (time.process_time() - c0) * 1e3)
+            c0 = time.process_time()
+            det = detect_conics(f.image, f.truth.intrinsics)
+            cpu_ms[i] = min(cpu_ms[i], (time.process_time() - c0) * 1e3)
+            for k, v in det.timings_ms.items():
+                stage = stages.setdefault(k, np.full(n_frames, np.inf))
+                stage[i] = min(stage[i], v)
+            t1 = time.perf_counter()
+            pair = _pair_invariants(np.array([c.matrix for c in det.exact]).reshape(-1, 3, 3))
+            inv_ms[i] = min(inv_ms[i], (time.perf_counter() - t1) * 1e3)
+            if n == 0:
+                if len(det.exact) >= 2:  # same numbers as the package's per-pair function
+                    ref = conic_pair_invariants(det.exact[0].matrix, det.exact[1].matrix)
+                    assert np.allclose(pair[0, 1], ref[0], rtol=1e-9) and np.allclose(pair[1, 0], ref[1], rtol=1e-9)
+                found.append(_exact_ellipses(det))
+    total = stages["total"] + inv_ms
     base = float(np.median(baseline))
-    print(f"Speed: {n_frames} rendered 640x480 frames, one core (cv2.setNumThreads(1), OPENBLAS_NUM_THREADS=1)")
+    print(f"Speed: {n_frames} rendered 640x480 frames, one core (cv2.setNumThreads(1), OPENBLAS_NUM_THREADS=1)"
+          + (f"; per frame the fastest of {passes} passes (ours and findEllipses alike)" if passes > 1 else ""))
     for k in ("edges", "curves", "undistort", "fits"):
         print(f"  {k:>10}: median {np.median(stages[k]):6.2f} ms")
     print(f"  {'pair inv.':>10}: median {np.median(inv_ms):6.2f} ms")
@@ -377,7 +389,7 @@ def run_speed(n_frames: int) -> None:
           f"{os.cpu_count()} cores")
     ours = score_scenes(frames, found)
     _print_score("detect_conics", ours)
-    fe = _find_ellipses(frames)
+    fe = _find_ellipses(frames, passes)
     if fe is None:
         return
     # Rows are (x, y, a, b, score, angle rad): checked on drawn ellipses (the
@@ -432,6 +444,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="where detect_conics spends its time (cProfile over the frames, one core)")
     parser.add_argument("--trials", type=int, default=200, help="trials per fit-comparison cell")
     parser.add_argument("--frames", type=int, default=40, help="rendered frames for --scenes and --speed")
+    parser.add_argument("--passes", type=int, default=1,
+                        help="--speed: time every frame this many times and keep its fastest pass (ours and "
+                             "findEllipses alike; for a machine other work is using)")
     args = parser.parse_args(argv)
     run_all = not (args.fits or args.scenes or args.speed or args.profile)
     if args.fits or run_all:
@@ -439,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenes or run_all:
         run_scenes(args.frames)
     if args.speed or run_all:
-        run_speed(args.frames)
+        run_speed(args.frames, max(args.passes, 1))
     if args.profile:
         run_profile(args.frames)
     return 0
