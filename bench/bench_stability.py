@@ -21,13 +21,44 @@ Patterns (plane units mm; design values computed from the geometry):
   2.618), B and C built (fifth vertex solved linearly in the canonical frame
   of the first four) to the paper's design values (0.401, 4.41) and
   (0.858, 1.197).
-- ``conics`` (Tables XII and XIII): a black disc A holding a white disc B
-  (concentric, radius ratio solved for I1 = 4.47), a black disc D placed and
-  sized so that (I_AD) = (-30.4, -70.1), holding a white ellipse C solved for
-  (I_CD) = (9.02, 6.46); and a black square whose corners x1..x4 give the
-  non-Euclidean distances (Eq. 13) with A as the distinguished conic.  The
-  square's design distances are our own (the paper does not give its
-  figure), so Table XIII's values are printed for scale only.
+- ``pentagon_conics`` (Tables XII and XIII; the paper's pattern, §VI-D:
+  "four pentagons.  The vertices of each pentagon define a unique
+  ellipse"): four black pentagons A, B, C, D; each conic is the one
+  through a pentagon's five corners.  Table XII's values fix how the conics
+  lie: AB's pencil has a complex pair of eigenvalues (A and B cross at two
+  points, close to the double contact of a circle inside a 3.1 : 1
+  ellipse), AD's two negative ones (disjoint), CD's three positive ones
+  (nested; with pentagons that must not overlap, D inside C).  So B's
+  conic surrounds most of A's and C's surrounds D's, and the corners of B
+  and C sit on the parts of their conics away from A and D.  The base
+  conics are solved by Newton (:func:`pentagon_base_conics`), then placed
+  by projective motions that preserve A (or D) and so every invariant
+  (:class:`PentagonLayout`); the placement and the corners' positions on
+  their ellipses came from an offline search for the smallest first-order
+  sigma with measurable pentagons (:data:`PENTAGON_LAYOUT`,
+  ``bench/search_pentagon_layout.py``).  Corner-to-
+  centroid radii A 25, B 42, C 41, D 19 mm (the five-point pentagons: 26);
+  shortest sides 14, 12, 11, 13 mm; corners 68-135 deg.  The residual of
+  the design (conics through the design corners against Table XII) is
+  printed.  Table XIII: distances between corners x1..x4 of D with the
+  conic through C's corners (our choice; the paper does not say which of
+  its points it used, so its figures are for scale).
+- ``conics`` (Table XII again, on discs, measured both on the bench
+  renderer and through the project's renderer and detector, which is what
+  the recognition system uses): a black disc A (radius 36 mm, 69 px at
+  26 cm) holding a white disc B (11.6 mm, 22 px), concentric, ``I1 = 4.47``
+  solved (a concentric pair has one degree of freedom: ``I2`` is 5.454
+  against the paper's 5.46); a white disc D (11.3 mm, 22 px), its radius and
+  distance from A solved for AD, inside a black ellipse C (68.9 x 17.7 mm,
+  132 x 34 px), concentric, both CD values solved.  Until this version C
+  was an ellipse *inside* D, 0.257 x 0.164 of D's radius (5.6 x 3.6 px at
+  26 cm): too few edge pixels, the detector lost it beyond 30 deg and CD's
+  sigma/I was 3-6e-3.  CD's values force C and D to nest or to cross at
+  four points (two disjoint ovals give negative eigenvalues, so "C beside
+  D" is impossible), and D inside C is the nesting in which both are large.  The black ring between
+  them is 6.4 mm wide (12 px at 26 cm, 2 px at 175 cm), so at the far end of
+  the translation sequence D's and C's edges blur together and AD and CD
+  degrade there.
 
 Camera: 640 x 484 px (the paper's frame grabber), f = 500 px, principal
 point at the centre.  Images are rendered exactly (analytic inside tests at
@@ -59,9 +90,14 @@ Features:
   curvature), with the project's conic fitter
   (``invariant_recognition.fitting.fit_conic``, which also gives the 6x6
   covariance used for the first-order prediction) when it is importable,
-  else ``cv2.fitEllipseAMS``.  Table XII is printed a second time for the
-  project's own pipeline: ``render.scene.render_frame`` (A and D as annuli
-  on a card) and ``detector.detect_conics``, when both are importable.
+  else ``cv2.fitEllipseAMS``.  The disc pattern's Table XII is printed a
+  second time for the project's own pipeline: ``render.scene.render_frame``
+  (A-B and C-D as annuli on a card) and ``detector.detect_conics``, when
+  both are importable.
+- **five-point conics** (pentagon pattern): the conic through a pentagon's
+  five refined corners (null vector of the 5 x 6 design matrix), with its
+  6x6 covariance propagated to first order from the corners' 2x2
+  covariances (:func:`conic_through_points`).
 
 Correspondence is given (as in the paper, "points are uniquely labelled"):
 features are matched to the design by the known homography.
@@ -70,11 +106,14 @@ Output, per table: the design values (ours, then the paper's), mean +- std
 per motion range for our runs with the paper's figures under them, the
 "All" row and sigma/|I| (and, for the conic pairs, sigma/I^2 as the
 paper's last row of Table XII), the first-order sigma predicted by
-:mod:`invariant_recognition.uncertainty` from the fitted features, and the
-check of the target: conic-pair invariants sigma/|I| <= 2e-3 up to 60 deg.
+:mod:`invariant_recognition.uncertainty` from the fitted features, and,
+under each Table XII, the target of issue 3 per pair for that pattern:
+"AB met" / "AB NOT met" for sigma/|I| <= 2e-3 over rotation 0-60 deg (a
+pair not measured at every angle up to 60 deg is not met).
 
 Run: ``.venv/bin/python bench/bench_stability.py [--quick] [--seed N]``
-(about two minutes on one core; ``--quick`` uses 10-degree steps).
+(about a minute on one core, 230 images; ``--quick`` uses 10-degree steps
+and every other distance, 120 images in about 25 s).
 """
 
 from __future__ import annotations
@@ -98,7 +137,7 @@ from invariant_recognition.conic import (  # noqa: E402
     matrix_to_ellipse,
     transform_conic,
 )
-from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
+from invariant_recognition.errors import GeometryError, InvariantRecognitionError  # noqa: E402
 from invariant_recognition.invariants import (  # noqa: E402
     conic_pair_invariants,
     cross_ratio,
@@ -343,7 +382,21 @@ PAPER_CONICS = {"AB": (4.47, 5.46), "AD": (-30.4, -70.1), "CD": (9.02, 6.46)}  #
 
 
 def conic_pattern(radius_a: float = 36.0) -> Pattern:
-    """Discs A (holding B), D (holding C) and a square, solved for Table XII's design values."""
+    """Discs for Table XII: A holding B, and D inside an elongated ellipse C, solved for its design values.
+
+    A is a circle of ``radius_a`` mm; B a concentric circle inside it (one
+    equation, ``I1 = 4.47``: a concentric pair has one degree of freedom, so
+    ``I2`` comes out 5.454 against the paper's 5.46); D a circle beside A,
+    its radius and centre distance solved for both AD values; C an ellipse
+    concentric with D and *containing* it, its two semi-axes solved for
+    both CD values (``C`` = 6.10 x 1.57 times D's radius, major axis along
+    the plane's x).  The nesting is forced by the values, not chosen: CD's
+    pencil has three real positive eigenvalues, which two disjoint ovals
+    cannot give, so C and D must nest (or cross at four points); of the two
+    nestings, C inside D would be 0.257 x 0.164 of D (that was this
+    pattern's C until now, 5.6 x 3.6 px at 26 cm: too small to fit, lost
+    beyond 30 deg), D inside C is the one where both are large.
+    """
     unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 1.0, 0.0))
     # AB: concentric circles, inner radius r = s^1.5 with I1 = 2/s + s^2.
     s = _newton(lambda x: np.array([2 / x[0] + x[0] ** 2 - PAPER_CONICS["AB"][0]]), np.array([0.47]))[0]
@@ -353,12 +406,12 @@ def conic_pattern(radius_a: float = 36.0) -> Pattern:
         return np.array(conic_pair_invariants(unit, ellipse_to_matrix(Ellipse(x[1], 0.0, x[0], x[0], 0.0)))) - PAPER_CONICS["AD"]
 
     r_d, dist = _newton(ad, np.array([0.31, 4.0]))
-    # CD: ellipse C inside D (unit), concentric, axes solved.
+    # CD: ellipse C around D (unit), concentric, axes solved.
     def cd(x: np.ndarray) -> np.ndarray:
-        inner = ellipse_to_matrix(Ellipse(0.0, 0.0, abs(x[0]), abs(x[1]), 0.0))
-        return np.array(conic_pair_invariants(inner, unit)) - PAPER_CONICS["CD"]
+        outer = ellipse_to_matrix(Ellipse(0.0, 0.0, abs(x[0]), abs(x[1]), 0.0))
+        return np.array(conic_pair_invariants(outer, unit)) - PAPER_CONICS["CD"]
 
-    c_a, c_b = np.abs(_newton(cd, np.array([0.26, 0.16])))
+    c_a, c_b = np.abs(_newton(cd, np.array([6.1, 1.57])))
     ya = -dist * radius_a / 2
     yd = ya + dist * radius_a
     rd = r_d * radius_a
@@ -369,12 +422,165 @@ def conic_pattern(radius_a: float = 36.0) -> Pattern:
         "C": Ellipse(0.0, yd, max(c_a, c_b) * rd, min(c_a, c_b) * rd, 0.0),
     }
     pattern = Pattern("conics", [], conics=ellipses)
-    for name, grey in (("A", BLACK), ("B", WHITE), ("D", BLACK), ("C", WHITE)):
+    for name, grey in (("A", BLACK), ("B", WHITE), ("C", BLACK), ("D", WHITE)):
         pattern.shapes.append(Disc(ellipses[name], grey))
-    square = _square(42.0, 0.0, 11.0)  # x1..x4 counter-clockwise from the upper left
-    pattern.shapes.append(Polygon(square, BLACK))
-    pattern.polygons["square"] = square
     return pattern
+
+
+@dataclass(frozen=True)
+class PentagonLayout:
+    """Where the pentagon pattern's conics and corners are (angles in degrees, lengths in mm).
+
+    The conics are built in the frame where A is the unit circle.  ``b_motion``
+    and ``d_motion`` are projective motions *preserving A* (rotation phi1,
+    hyperbolic translation t along the x axis, rotation phi2, applied right
+    to left: :func:`_circle_motion`), applied to the solved base conics B0,
+    D0; ``c_motion`` is one preserving D (the same motion in D's own
+    unit-circle frame) applied to the base C0.  Such motions leave every pair
+    invariant unchanged, so AB, AD and CD keep the values the bases were
+    solved for wherever the motions put B, C and D.  ``scale``,
+    ``rotation_deg``, ``shift`` and ``stretch`` (factor along the direction
+    ``stretch_deg``) then take the unit frame to the plane.  ``angles``: the
+    eccentric anomalies of each pentagon's five corners on its ellipse,
+    counted from the major axis (``Ellipse.theta``).
+    """
+
+    b_motion: tuple[float, float, float]
+    d_motion: tuple[float, float, float]
+    c_motion: tuple[float, float, float]
+    scale: float
+    rotation_deg: float
+    shift: tuple[float, float]
+    stretch: float
+    stretch_deg: float
+    angles: dict[str, tuple[float, ...]]
+
+
+#: Found by ``bench/search_pentagon_layout.py`` (CMA-ES over these numbers,
+#: then rounded) for the smallest largest first-order sigma/|I| of the six
+#: pair invariants at 0 and 60 deg slant, with 8 mm between pentagons,
+#: interior angles 55-135 deg, sides of at least 10 mm, corner-to-centroid
+#: radii of 15-42 mm and every corner in the image from 0 to 70 deg (it
+#: predicts sigma/|I| <= 5.8e-3 for 0.05 px of edge-point scatter).  Any
+#: values give the design invariants exactly; these make the pentagons
+#: measurable.
+PENTAGON_LAYOUT = PentagonLayout(
+    b_motion=(-36.39, -0.2340, -17.73),
+    d_motion=(-6.0, -0.0941, 8.72),
+    c_motion=(-8.84, -0.0794, 84.66),
+    scale=25.37,
+    rotation_deg=-13.96,
+    shift=(-46.32, -11.08),
+    stretch=0.8123,
+    stretch_deg=45.61,
+    angles={"A": (29.4, 118.0, 180.4, 248.2, 350.0), "B": (277.7, 335.6, 0.3, 23.5, 82.1),
+            "C": (284.5, 338.9, 0.4, 20.7, 75.0), "D": (52.8, 108.0, 188.1, 243.0, 349.7)},
+)
+
+
+DISTANCE_REFERENCE = "C"  # Table XIII: the conic through C's corners ...
+DISTANCE_POINTS = "D"  # ... and the corners x1..x4 of D (inside C)
+
+
+def _circle_motion(phi1_deg: float, t: float, phi2_deg: float) -> np.ndarray:
+    """3x3 projective map preserving the unit circle: rotation, hyperbolic translation ``t`` along x, rotation."""
+    def rot(deg: float) -> np.ndarray:
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    boost = np.array([[math.cosh(t), 0.0, math.sinh(t)], [0.0, 1.0, 0.0], [math.sinh(t), 0.0, math.cosh(t)]])
+    return rot(phi1_deg) @ boost @ rot(phi2_deg)
+
+
+def _ellipse_frame(conic: np.ndarray) -> np.ndarray:
+    """Affine map taking the unit circle to the ellipse ``conic`` (axes along ``Ellipse.theta``)."""
+    e = matrix_to_ellipse(conic)
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    return np.array([[e.a * c, -e.b * s, e.cx], [e.a * s, e.b * c, e.cy], [0.0, 0.0, 1.0]])
+
+
+def pentagon_base_conics() -> dict[str, np.ndarray]:
+    """Base conics in A's unit-circle frame with Table XII's values (A, B0, D0) and C0 in D0's unit frame.
+
+    - **AB** has a complex pair of pencil eigenvalues, so A and B cross at
+      two real points; close to the double contact of a unit circle inside a
+      3.1 : 1 ellipse touching it at two points.  B0: the ellipse of semi-axes
+      1 (along x) and ``a`` (along y), centre ``(c, 0)``; ``a``, ``c`` solved.
+    - **AD**: disjoint (two negative eigenvalues): D0 the circle of radius
+      ``r`` centred at ``(t, 0)``; ``r``, ``t`` solved.
+    - **CD**: three real positive eigenvalues, nested; for pentagons that
+      cannot overlap, D inside C (C0 = the concentric ellipse of semi-axes
+      ``p``, ``q`` times D's radius; ``p``, ``q`` solved).
+    """
+    unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 1.0, 0.0))
+
+    def ab(x: np.ndarray) -> np.ndarray:
+        b0 = ellipse_to_matrix(Ellipse(x[1], 0.0, abs(x[0]), 1.0, math.pi / 2))
+        return np.array(conic_pair_invariants(unit, b0)) - PAPER_CONICS["AB"]
+
+    a, c = _newton(ab, np.array([3.1, 0.1]))
+
+    def ad(x: np.ndarray) -> np.ndarray:
+        d0 = ellipse_to_matrix(Ellipse(x[1], 0.0, x[0], x[0], 0.0))
+        return np.array(conic_pair_invariants(unit, d0)) - PAPER_CONICS["AD"]
+
+    r, t = _newton(ad, np.array([0.31, 4.0]))
+
+    def cd(x: np.ndarray) -> np.ndarray:
+        outer = ellipse_to_matrix(Ellipse(0.0, 0.0, abs(x[0]), abs(x[1]), 0.0))
+        return np.array(conic_pair_invariants(outer, unit)) - PAPER_CONICS["CD"]
+
+    p, q = np.abs(_newton(cd, np.array([6.1, 1.57])))
+    return {
+        "A": unit,
+        "B": ellipse_to_matrix(Ellipse(c, 0.0, abs(a), 1.0, math.pi / 2)),
+        "D": ellipse_to_matrix(Ellipse(t, 0.0, r, r, 0.0)),
+        "C": ellipse_to_matrix(Ellipse(0.0, 0.0, p, q, 0.0)),
+    }
+
+
+def pentagon_conic_pattern(layout: PentagonLayout | None = None) -> Pattern:
+    """Four black pentagons A-D whose corners' conics have Table XII's design values (the paper's pattern).
+
+    The corners are points of the conics of :func:`pentagon_base_conics`
+    placed by ``layout`` (default :data:`PENTAGON_LAYOUT`); the pattern's
+    ``polygons`` are the corners in label order, its ``conics`` the ellipses
+    they lie on (for reference; the bench measures the conics through the
+    detected corners).
+    """
+    lay = layout or PENTAGON_LAYOUT
+    base = pentagon_base_conics()
+    d = transform_conic(base["D"], _circle_motion(*lay.d_motion))
+    unit_frame = {
+        "A": base["A"],
+        "B": transform_conic(base["B"], _circle_motion(*lay.b_motion)),
+        "D": d,
+        "C": transform_conic(base["C"], _ellipse_frame(d) @ _circle_motion(*lay.c_motion)),
+    }
+    rot = math.radians(lay.rotation_deg)
+    c, s = math.cos(rot), math.sin(rot)
+    to_plane = np.array([[lay.scale * c, -lay.scale * s, lay.shift[0]], [lay.scale * s, lay.scale * c, lay.shift[1]],
+                         [0.0, 0.0, 1.0]])
+    psi = math.radians(lay.stretch_deg)
+    cp, sp = math.cos(psi), math.sin(psi)
+    turn = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
+    to_plane = to_plane @ turn @ np.diag([lay.stretch, 1.0, 1.0]) @ turn.T
+    pattern = Pattern("pentagon_conics", [])
+    for name in "ABCD":
+        e = matrix_to_ellipse(transform_conic(unit_frame[name], to_plane))
+        u = np.radians(np.sort(np.mod(lay.angles[name], 360.0)))
+        ct, st = math.cos(e.theta), math.sin(e.theta)
+        x, y = e.a * np.cos(u), e.b * np.sin(u)
+        corners = np.column_stack([e.cx + ct * x - st * y, e.cy + st * x + ct * y])
+        pattern.shapes.append(Polygon(corners, BLACK))
+        pattern.polygons[name] = corners
+        pattern.conics[name] = e
+    return pattern
+
+
+def _design_residual(design: dict[str, np.ndarray]) -> float:
+    """Largest |design value - Table XII's| over the three pairs."""
+    return max(float(np.abs(design[pair] - np.array(PAPER_CONICS[pair])).max()) for pair in PAPER_CONICS)
 
 
 # Rendering ----------------------------------------------------------------------
@@ -503,22 +709,36 @@ def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, fl
     return normal, float(normal @ centroid), sigma, centroid, spread
 
 
-def polygon_corners(image: np.ndarray, contour: np.ndarray, count: int, min_step: float) -> Corners | None:
+def polygon_corners(
+    image: np.ndarray, contour: np.ndarray, count: int, min_step: float, replace_coarse: bool = False
+) -> Corners | None:
     """``count`` corners of the polygon outlined by ``contour``, or None when it is not one.
 
     The coarse polygon of ``cv2.approxPolyDP`` (:func:`_coarse_polygon`)
     gives the sides; each side is
     measured between 15 % and 85 % of its length (away from the blurred
     corners), and the measurement is repeated once between the refined
-    corners.
+    corners.  ``approxPolyDP`` puts a vertex on a contour pixel, which near
+    an obtuse corner can be several pixels from it, so that a short side's
+    profiles miss its edge; with ``replace_coarse``, when a side fails on
+    the coarse polygon the coarse corners are re-placed at the intersections
+    of lines fitted to the contour pixels of each side
+    (:func:`_contour_polygon`) and the sides measured again.  The pentagon
+    conic pattern needs that (corners up to 135 deg next to 11-14 mm sides:
+    without it A, B or D were lost at 0, 30, 50 and 60 deg); the other
+    patterns do not use it, because there the only polygons it rescued were
+    squares too small to measure (cross ratio sigma/I 0.005 -> 0.018).
     """
     curve = contour.astype(np.float32).reshape(-1, 1, 2)
     vertices = _coarse_polygon(curve, count)
     if vertices is None:
         return None
     corners = None
-    for _ in range(2):
+    for attempt in range(2):
         lines = _side_lines(image, vertices, min_step)
+        if lines is None and attempt == 0 and replace_coarse:
+            vertices = _contour_polygon(contour, vertices)
+            lines = None if vertices is None else _side_lines(image, vertices, min_step)
         if lines is None:
             return None
         corners = _intersect_sides(lines)
@@ -526,6 +746,33 @@ def polygon_corners(image: np.ndarray, contour: np.ndarray, count: int, min_step
             return None
         vertices = corners.points
     return corners
+
+
+def _contour_polygon(contour: np.ndarray, vertices: np.ndarray) -> np.ndarray | None:
+    """Corners of the lines fitted (TLS) to the contour pixels of each side of a coarse polygon, or None.
+
+    Each side's pixels are those of the contour between the nearest
+    contour points to its two coarse vertices, less a fifth at each end.
+    """
+    idx = [int(np.argmin(np.linalg.norm(contour - v, axis=1))) for v in vertices]
+    n, count = len(contour), len(vertices)
+    lines = []
+    for k in range(count):
+        start, stop = idx[k], idx[(k + 1) % count]
+        span = (stop - start) % n
+        if span < 10:
+            return None
+        picked = contour[(start + np.arange(int(0.2 * span), int(0.8 * span) + 1)) % n]
+        normal, offset = _fit_line(picked)[:2]
+        lines.append((normal, offset))
+    out = []
+    for k in range(count):
+        (n1, c1), (n2, c2) = lines[k - 1], lines[k]
+        mat = np.array([n1, n2])
+        if abs(np.linalg.det(mat)) < 1e-6:
+            return None
+        out.append(np.linalg.solve(mat, [c1, c2]))
+    return np.array(out)
 
 
 def _coarse_polygon(curve: np.ndarray, count: int) -> np.ndarray | None:
@@ -691,20 +938,97 @@ def _curvature_corrected(conic: np.ndarray, pts: np.ndarray, sigma2: float) -> n
     return pts + (sigma2 * kappa / 2)[:, None] * outward
 
 
+# The conic through five points ------------------------------------------------------
+
+
+def conic_through_points(
+    points: np.ndarray, covariances: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The conic through five points, at unit Frobenius norm, and its 6x6 covariance.
+
+    ``points``: shape (5, 2) in any frame (px here); ``covariances``: their
+    2x2 covariances, shape (5, 2, 2), or None.  The conic is the null
+    vector of the 5 x 6 design matrix ``[u^2, uv, v^2, u, v, 1]``, solved
+    in a similarity frame (centroid, mean distance sqrt 2) and mapped back;
+    its covariance is ``J diag(cov_i) J^T`` with the analytic ``J`` of the
+    null vector (``dk = -M^+ dM k``) carried through the change of frame and
+    the normalisation, in the layout of :mod:`invariant_recognition.uncertainty`
+    (coefficients ``(a, b, c, d, e, f)`` of the unit-norm matrix).  Raises
+    :class:`GeometryError` when the five points do not fix one conic (four
+    collinear or coincident points).
+    """
+    pts = np.asarray(points, dtype=float)
+    mean = pts.mean(axis=0)
+    spread = float(np.sqrt(((pts - mean) ** 2).sum(axis=1)).mean())
+    if pts.shape != (5, 2) or not np.all(np.isfinite(pts)) or spread <= 0:
+        raise GeometryError(f"conic through five points needs five distinct finite points, got {pts.tolist()}")
+    scale = math.sqrt(2) / spread
+    x, y = ((pts - mean) * scale).T
+    design = np.column_stack([x * x, x * y, y * y, x, y, np.ones(5)])
+    _, sv, vt = np.linalg.svd(design)
+    if sv[-1] < 1e-9 * sv[0]:
+        raise GeometryError(f"five points {pts.tolist()} do not fix one conic (four of them collinear?)")
+    k = vt[-1]
+    frame = np.array([[scale, 0.0, -scale * mean[0]], [0.0, scale, -scale * mean[1]], [0.0, 0.0, 1.0]])
+    lift = _coefficient_congruence(frame)
+    raw = lift @ k
+    norm = float(np.linalg.norm(_coefficient_matrix(raw)))
+    coeffs = raw / norm
+    if covariances is None:
+        return _coefficient_matrix(coeffs), None
+    pinv = np.linalg.pinv(design)
+    jac = np.zeros((6, 10))
+    for i in range(5):
+        jac[:, 2 * i] = -pinv[:, i] * (np.array([2 * x[i], y[i], 0.0, 1.0, 0.0, 0.0]) @ k) * scale
+        jac[:, 2 * i + 1] = -pinv[:, i] * (np.array([0.0, x[i], 2 * y[i], 0.0, 1.0, 0.0]) @ k) * scale
+    # coeffs = raw / ||M(raw)||_F: d coeffs = (I - coeffs w^T) d raw / norm, w = d||M||_F / d raw at unit norm.
+    w = coeffs * np.array([1.0, 0.5, 1.0, 0.5, 0.5, 1.0])
+    jac = (np.eye(6) - np.outer(coeffs, w)) / norm @ lift @ jac
+    cov = np.zeros((10, 10))
+    for i in range(5):
+        cov[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = covariances[i]
+    out = jac @ cov @ jac.T
+    return _coefficient_matrix(coeffs), (out + out.T) / 2
+
+
+def _coefficient_matrix(p: np.ndarray) -> np.ndarray:
+    a, b, c, d, e, f = p
+    return np.array([[a, b / 2, d / 2], [b / 2, c, e / 2], [d / 2, e / 2, f]])
+
+
+def _coefficient_congruence(frame: np.ndarray) -> np.ndarray:
+    """6x6 ``L``: coefficients of ``T^T C T`` = ``L`` times the coefficients of ``C``."""
+    lift = np.empty((6, 6))
+    for col in range(6):
+        out = frame.T @ _coefficient_matrix(np.eye(6)[col]) @ frame
+        lift[:, col] = [out[0, 0], 2 * out[0, 1], out[1, 1], 2 * out[0, 2], 2 * out[1, 2], out[2, 2]]
+    return lift
+
+
 # Measuring one image ---------------------------------------------------------------
 
 
-def _match_polygons(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, Corners]:
-    """Detected corners of each design polygon, ordered like its design vertices."""
+def _match_polygons(
+    pattern: Pattern, image: np.ndarray, hom: np.ndarray, replace_coarse: bool = False
+) -> dict[str, Corners]:
+    """Detected corners of each design polygon, ordered like its design vertices.
+
+    A contour is tried for a polygon when their area centroids are within a
+    quarter of the polygon's mean corner distance (area centroids: the mean
+    of the contour points and the mean of the corners differ for a polygon
+    with short and long sides).  ``replace_coarse``: see :func:`polygon_corners`.
+    """
     found: dict[str, Corners] = {}
     contours, min_step = _contours(image)
+    centroids = [_area_centroid(c) for c in contours]
     for name, verts in pattern.polygons.items():
         expected = _project(hom, verts)
         size = float(np.linalg.norm(expected - expected.mean(axis=0), axis=1).mean())
-        for contour in contours:
-            if np.linalg.norm(contour.mean(axis=0) - expected.mean(axis=0)) > 0.25 * size:
+        centre = _area_centroid(_boundary_order(expected))
+        for contour, centroid in zip(contours, centroids):
+            if np.linalg.norm(centroid - centre) > 0.25 * size:
                 continue
-            corners = polygon_corners(image, contour, len(verts), min_step)
+            corners = polygon_corners(image, contour, len(verts), min_step, replace_coarse)
             if corners is None:
                 continue
             dist = np.linalg.norm(expected[:, None, :] - corners.points[None, :, :], axis=2)
@@ -713,6 +1037,16 @@ def _match_polygons(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dic
                 found[name] = Corners(corners.points[order], corners.covariances[order])
                 break
     return found
+
+
+def _area_centroid(outline: np.ndarray) -> np.ndarray:
+    """Centroid of the area inside a closed outline (vertices or contour points in order; px)."""
+    x, y = outline[:, 0], outline[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = cross.sum() / 2
+    if abs(area) < 1e-9:
+        return outline.mean(axis=0)
+    return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
 
 
 def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, FittedConic]:
@@ -790,7 +1124,42 @@ DISTANCES_MEASURED = (("d34", 2, 3), ("d13", 0, 2), ("d12", 0, 1))  # delta(x3, 
 
 
 def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
-    conics = _match_conics(pattern, image, hom)
+    """The disc pattern: conics fitted to sub-pixel edge points."""
+    return _pair_measurements(_match_conics(pattern, image, hom))
+
+
+def measure_pentagon_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
+    """The pentagon pattern: the conic through each pentagon's five detected corners.
+
+    Each conic's 6x6 covariance is propagated from its corners' 2x2
+    covariances (:func:`conic_through_points`), so the first-order sigmas of
+    the pair invariants and of the distances come from the corners alone.
+    The distances (Table XIII) are between corners of pentagon
+    ``DISTANCE_POINTS`` with the conic of ``DISTANCE_REFERENCE``.
+    """
+    corners = _match_polygons(pattern, image, hom, replace_coarse=True)
+    conics: dict[str, FittedConic] = {}
+    for name, found in corners.items():
+        try:
+            conics[name] = FittedConic(*conic_through_points(found.points, found.covariances))
+        except InvariantRecognitionError:
+            continue
+    out = _pair_measurements(conics)
+    points, ref = corners.get(DISTANCE_POINTS), conics.get(DISTANCE_REFERENCE)
+    if points is None or ref is None:
+        return out
+    for key, i, j in DISTANCES_MEASURED:
+        try:
+            res = non_euclidean_distance_covariance(ref.matrix, ref.covariance, points.points[i],
+                                                    points.covariances[i], points.points[j], points.covariances[j])
+        except InvariantRecognitionError:
+            continue
+        out[key] = (res.values[None, :], np.sqrt(res.covariance).reshape(1, 1))
+    return out
+
+
+def _pair_measurements(conics: dict[str, FittedConic]) -> Measurement:
+    """Table XII's pair invariants (with first-order sigmas when the conics have covariances)."""
     out: Measurement = {}
     for pair in PAPER_CONICS:
         a, b = pair[0], pair[1]
@@ -802,21 +1171,6 @@ def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Meas
                     out[pair] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
                 else:
                     out[pair] = (np.array([conic_pair_invariants(ca.matrix, cb.matrix)]), None)
-            except InvariantRecognitionError:
-                pass
-    corners = _match_polygons(pattern, image, hom).get("square")
-    if corners is not None and "A" in conics:
-        ref = conics["A"]
-        for key, i, j in DISTANCES_MEASURED:
-            xi, xj = corners.points[i], corners.points[j]
-            try:
-                if ref.covariance is not None:
-                    res = non_euclidean_distance_covariance(
-                        ref.matrix, ref.covariance, xi, corners.covariances[i], xj, corners.covariances[j]
-                    )
-                    out[key] = (res.values[None, :], np.sqrt(res.covariance)[None, :1].reshape(1, 1))
-                else:
-                    out[key] = (np.array([[non_euclidean_distance(ref.matrix, xi, xj)]]), None)
             except InvariantRecognitionError:
                 pass
     return out
@@ -834,11 +1188,14 @@ def design_values(pattern: Pattern, labels: dict | None) -> dict[str, np.ndarray
         return out
     if pattern.name == "five_points":
         return {name: np.array(five_point_invariants(v)) for name, v in pattern.polygons.items()}
-    mats = {n: ellipse_to_matrix(e) for n, e in pattern.conics.items()}
+    if pattern.name == "conics":
+        mats = {n: ellipse_to_matrix(e) for n, e in pattern.conics.items()}
+        return {pair: np.array(conic_pair_invariants(mats[pair[0]], mats[pair[1]])) for pair in PAPER_CONICS}
+    mats = {n: conic_through_points(v)[0] for n, v in pattern.polygons.items()}
     out = {pair: np.array(conic_pair_invariants(mats[pair[0]], mats[pair[1]])) for pair in PAPER_CONICS}
-    sq = pattern.polygons["square"]
+    pts = pattern.polygons[DISTANCE_POINTS]
     for key, i, j in DISTANCES_MEASURED:
-        out[key] = np.array([non_euclidean_distance(mats["A"], sq[i], sq[j])])
+        out[key] = np.array([non_euclidean_distance(mats[DISTANCE_REFERENCE], pts[i], pts[j])])
     return out
 
 
@@ -863,6 +1220,8 @@ def run_pattern(pattern: Pattern, labels: dict | None, rotations: list[int], dis
             return measure_cross_ratio(pattern, labels, image, hom)
         if pattern.name == "five_points":
             return measure_five_points(pattern, image, hom)
+        if pattern.name == "pentagon_conics":
+            return measure_pentagon_conics(pattern, image, hom)
         return measure_conics(pattern, image, hom)
 
     for angle in rotations:
@@ -896,7 +1255,7 @@ def run_project_conics(pattern: Pattern, rotations: list[int], distances: list[i
         return None
     e = pattern.conics
     ink = (BLACK, BLACK, BLACK)
-    card = Card("stability_conics", 400.0, 400.0, (Annulus(e["A"], e["B"], ink), Annulus(e["D"], e["C"], ink)),
+    card = Card("stability_conics", 400.0, 400.0, (Annulus(e["A"], e["B"], ink), Annulus(e["C"], e["D"], ink)),
                 colour=(WHITE, WHITE, WHITE))
     intrinsics = Intrinsics(WIDTH, HEIGHT, K)
     settings = RenderSettings(supersampling=8, blur_sigma_px=BLUR_SIGMA, noise_sigma=NOISE_SIGMA)
@@ -975,8 +1334,16 @@ def _fmt(values: np.ndarray, digits: int) -> str:
 
 def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row], samples: list[Sample],
                 design: dict[str, np.ndarray], paper_design: dict[str, str], paper_rel: dict[str, str],
-                rel_power: int = 1, target: float | None = None) -> list[tuple[str, float]]:
-    """Print one table; ``columns``: (header, invariant key, value index).  Returns sigma/|I| per column."""
+                rel_power: int | tuple[int, ...] = 1, target: float | None = None,
+                pattern_label: str = "") -> list[tuple[str, float]]:
+    """Print one table; ``columns``: (header, invariant key, value index).  Returns sigma/|I| per column.
+
+    ``rel_power``: the powers ``p`` of the ``sigma/|I|^p`` rows printed (the
+    paper's own figures go under the last one).
+
+    With ``target``, a last line says per invariant key (conic pair) whether
+    sigma/|I| over rotation 0-60 deg is within it (:func:`_target_line`).
+    """
     width = 19
     print(f"\n{title}")
     print(f"{'motion':<12}{'range':<16}" + "".join(f"{h:>{width}}" for h, _, _ in columns))
@@ -989,33 +1356,55 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
         counts = [len(_collect(samples, [row], k, c)[0]) for _, k, c in columns]
         print(f"{row.label:<12}{rng:<16}{cells}   n={min(counts)}..{max(counts)}")
         print(f"{'  paper':<12}{'':<16}" + "".join(f"{row.paper.get(h, ''):>{width}}" for h, _, _ in columns))
+    powers = (rel_power,) if isinstance(rel_power, int) else tuple(rel_power)
     rels = []
-    all_cells, rel_cells, pred_cells = "", "", ""
+    all_cells, pred_cells = "", ""
+    rel_cells = {p: "" for p in powers}
     for h, k, c in columns:
         v, pred = _collect(samples, rows, k, c)
         all_cells += f"{_fmt(v, digits):>{width}}"
-        rel = v.std(ddof=1) / abs(v.mean()) ** rel_power if len(v) > 1 else math.nan
+        for p in powers:
+            rel = v.std(ddof=1) / abs(v.mean()) ** p if len(v) > 1 else math.nan
+            rel_cells[p] += f"{rel:>{width}.2g}"
         rels.append((h, v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan))
-        rel_cells += f"{rel:>{width}.2g}"
         pred_cells += f"{(np.median(pred) if len(pred) else math.nan):>{width}.2g}"
     print(f"{'All':<12}{'':<16}{all_cells}")
-    label = "σ/I" if rel_power == 1 else f"σ/I^{rel_power}"
-    print(f"{label:<12}{'ours':<16}{rel_cells}")
+    for p in powers:  # the paper's figures sit under the last (its Table XII gives sigma/I^2)
+        label = "σ/I" if p == 1 else f"σ/I^{p}"
+        print(f"{label:<12}{'ours':<16}{rel_cells[p]}")
     print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_rel.get(h, ''):>{width}}" for h, _, _ in columns))
     print(f"{'first-order σ':<16}{'(median)':<12}{pred_cells}")
     if target is not None:
-        # Met only where the invariant was measured at every angle up to 60 deg.
-        angles = sorted({s.parameter for s in samples if s.motion == "rotation" and s.parameter <= 60})
-        worst = []
-        for h, k, c in columns:
-            v, _ = _collect(samples, [Row("", "rotation", 0, 60, {})], k, c)
-            seen = [s.parameter for s in samples if s.motion == "rotation" and s.parameter <= 60 and k in s.values]
-            rel = v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan
-            worst.append((h, rel, len(seen) == len(angles)))
-        ok = all(np.isfinite(r) and r <= target and full for _, r, full in worst)
-        cells = ", ".join(f"{h} {r:.2g}" + ("" if full else " (not at every angle)") for h, r, full in worst)
-        print(f"target σ/|I| <= {target:g} over rotation 0°↔60°: {'MET' if ok else 'NOT MET'} ({cells})")
+        print(_target_line(samples, columns, target, pattern_label))
     return rels
+
+
+def _target_line(samples: list[Sample], columns: list[tuple[str, str, int]], target: float, pattern_label: str) -> str:
+    """``target: <pattern>: AB met (s1, s2); ...`` over rotation 0-60 deg, one verdict per invariant key.
+
+    A key is met when every one of its columns has sigma/|I| <= ``target``
+    over the rotation images up to 60 deg *and* was measured at every one
+    of those angles (a pair lost at some angles is "not met", with the
+    angles it was missing at).
+    """
+    window = Row("", "rotation", 0, 60, {})
+    angles = sorted({s.parameter for s in samples if s.motion == "rotation" and s.parameter <= 60})
+    verdicts = []
+    for key in dict.fromkeys(k for _, k, _ in columns):
+        missing = [a for a in angles if not any(s.motion == "rotation" and s.parameter == a and key in s.values
+                                                for s in samples)]
+        rels = []
+        for _, k, c in columns:
+            if k == key:
+                v, _ = _collect(samples, [window], k, c)
+                rels.append(v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan)
+        met = not missing and all(np.isfinite(r) and r <= target for r in rels)
+        detail = ", ".join(f"{r:.2g}" for r in rels)
+        if missing:
+            detail += f"; not measured at {', '.join(f'{a:g}°' for a in missing)}"
+        verdicts.append(f"{key} {'met' if met else 'NOT met'} (σ/|I| {detail})")
+    label = f" [{pattern_label}]" if pattern_label else ""
+    return f"target σ/|I| <= {target:g} up to 60° slant{label}: " + "; ".join(verdicts)
 
 
 def _limits(samples: list[Sample], key: str) -> str:
@@ -1072,7 +1461,7 @@ def table_xi(samples: list[Sample], design: dict) -> None:
         print("  " + _limits(samples, key))
 
 
-def table_xii(samples: list[Sample], design: dict, source: str) -> None:
+def table_xii(samples: list[Sample], design: dict, source: str, pattern_label: str) -> None:
     """Seed Table XII: the conic-pair invariants (paper's pairs AB, AD, CD); ``source``: how conics were found."""
     heads = ["IAB_1", "IAB_2", "IAD_1", "IAD_2", "ICD_1", "ICD_2"]
     paper = {
@@ -1092,14 +1481,14 @@ def table_xii(samples: list[Sample], design: dict, source: str) -> None:
     print_table(f"Table XII (seed) — two coplanar conics; {source}",
                 cols, [r for r in rows if r.paper or r.high == 60], samples, design,
                 dict(zip(heads, ["4.47", "5.46", "-30.4", "-70.1", "9.02", "6.46"])),
-                dict(zip(heads, ["5e-4", "7e-4", "6e-4", "2e-4", "7e-4", "7e-4"])), rel_power=2,
-                target=TARGET_SIGMA_REL)
+                dict(zip(heads, ["5e-4", "7e-4", "6e-4", "2e-4", "7e-4", "7e-4"])), rel_power=(1, 2),
+                target=TARGET_SIGMA_REL, pattern_label=pattern_label)
     for key in PAPER_CONICS:
         print("  " + _limits(samples, key))
 
 
 def table_xiii(samples: list[Sample], design: dict) -> None:
-    """Seed Table XIII: the non-Euclidean distance (our square's corners, conic A)."""
+    """Seed Table XIII: the non-Euclidean distance on the pentagon pattern (one pentagon's corners, another's conic)."""
     heads = ["δ(x3,x4)", "δ(x1,x3)", "δ(x1,x2)"]
     keys = ["d34", "d13", "d12"]
     paper = {
@@ -1115,8 +1504,9 @@ def table_xiii(samples: list[Sample], design: dict) -> None:
         Row("Translation", "translation", 260, 2100, dict(zip(heads, paper["tra"]))),
     ]
     cols = [(h, k, 0) for h, k in zip(heads, keys)]
-    print_table("Table XIII (seed) — non-Euclidean distance (Eq. 13), conic A, corners of our square "
-                "(paper's figure differs: its values are for scale)",
+    print_table(f"Table XIII (seed) — non-Euclidean distance (Eq. 13) on the pentagon pattern: x1..x4 = corners 1-4 "
+                f"of pentagon {DISTANCE_POINTS}, c = the conic through pentagon {DISTANCE_REFERENCE}'s corners "
+                "(the paper does not say which points it used: its values are for scale)",
                 cols, rows, samples, design,
                 dict(zip(heads, ["0.381", "1.096", "0.0222"])), {})
 
@@ -1139,20 +1529,28 @@ def main(argv: list[str] | None = None) -> int:
     fp_pattern = five_point_pattern()
     fp_samples = run_pattern(fp_pattern, None, rotations, distances, args.seed + 1)
     table_xi(fp_samples, design_values(fp_pattern, None))
+    pn_pattern = pentagon_conic_pattern()
+    pn_design = design_values(pn_pattern, None)
+    print(f"\npentagon pattern: Table XII design values solved to {_design_residual(pn_design):.1e} "
+          "(largest |design - paper|, from the conics through the design vertices)")
+    pn_samples = run_pattern(pn_pattern, None, rotations, distances, args.seed + 4)
+    table_xii(pn_samples, pn_design, "the paper's pattern: four pentagons, each conic the one through its five corners "
+              "(edge-line intersections), σ propagated from the corner covariances", "pentagons")
+    table_xiii(pn_samples, pn_design)
     cn_pattern = conic_pattern()
     cn_samples = run_pattern(cn_pattern, None, rotations, distances, args.seed + 2)
     cn_design = design_values(cn_pattern, None)
-    table_xii(cn_samples, cn_design, "bench renderer; conics fitted ("
+    table_xii(cn_samples, cn_design, "disc pattern, bench renderer; conics fitted ("
               + ("fitting.fit_conic" if _project_fit_conic else "cv2.fitEllipseAMS")
-              + ") to the bench's sub-pixel edge points, curvature bias undone")
-    table_xiii(cn_samples, cn_design)
+              + ") to the bench's sub-pixel edge points, curvature bias undone", "discs, bench renderer")
     project = run_project_conics(cn_pattern, rotations, distances, args.seed + 3)
     if project is None:
         print("\n(project renderer / detect_conics not importable: Table XII through the pipeline skipped)")
     else:
-        table_xii(project, cn_design, "project pipeline: render.scene.render_frame (A, D as annuli) -> "
-                  "detector.detect_conics (exact conics)")
+        table_xii(project, cn_design, "disc pattern, project pipeline: render.scene.render_frame (annuli A-B, C-D) "
+                  "-> detector.detect_conics (exact conics)", "discs, project renderer + detector")
         cn_samples = cn_samples + project
+    cn_samples = cn_samples + pn_samples
     print(f"\n{sum(len(s) for s in (cr_samples, fp_samples, cn_samples))} images in {time.perf_counter() - start:.0f} s")
     return 0
 
