@@ -63,7 +63,7 @@ from invariant_recognition.frame import process_frame  # noqa: E402
 from invariant_recognition.model_file import load_model_file  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402
 from invariant_recognition.render import MODEL_BASE_15  # noqa: E402
-from invariant_recognition.nodes.launch import pipeline_commands  # noqa: E402
+from invariant_recognition.nodes.launch import pipeline_commands, pipeline_ready  # noqa: E402
 from msg_adapters.bag import BagReader  # noqa: E402
 from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
 from msg_adapters.image import image_to_array, to_gray  # noqa: E402
@@ -169,12 +169,8 @@ class _Replayer:
                      for reason, n in sorted(counts.items()) if n]
         return ", ".join(parts) or "none"
 
-    def ready(self) -> bool:
-        n = self.node
-        return (n.count_subscribers(IMAGE_TOPIC) >= 1 and n.count_subscribers(INFO_TOPIC) >= 2
-                and n.count_publishers("/recognizer/detections") >= 1 and n.count_subscribers("/conics") >= 2
-                and n.count_subscribers("/descriptors") >= 1 and n.count_subscribers("/conic_detector/edges") >= 1
-                and self.lookup.service_is_ready())
+    def ready(self, one_process: bool) -> bool:
+        return pipeline_ready(self.node, self.lookup, IMAGE_TOPIC, INFO_TOPIC, one_process=one_process)
 
     def play(self, frames: list[tuple[Image, CameraInfo]], rate_hz: float, count: int, drain_s: float = 3.0) -> _Run:
         with self._lock:
@@ -230,7 +226,7 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
     replayer = _Replayer()
     try:
         end = time.monotonic() + 60
-        while not replayer.ready():
+        while not replayer.ready(setup == "one"):
             if time.monotonic() > end or any(p.poll() is not None for p in procs.values()):
                 raise SystemExit(f"{setup}: the nodes did not come up")
             time.sleep(0.1)
@@ -287,7 +283,8 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
             print(f"[{setup}] rss {name}: {first / 1024:.1f} -> {last / 1024:.1f} MiB over {args.rss_duration:g} s "
                   f"at {rss_rate:g} Hz ({100 * (last - first) / first:+.1f} %; min {kept.min():.1f}, "
                   f"max {kept.max():.1f} MiB, {100 * (kept.max() - kept.min()) / kept[0]:.1f} % of the first); "
-                  f"median of the first / last {minute} s {early:.1f} / {late:.1f} MiB ({100 * (late - early) / early:+.1f} %), "
+                  f"median of the first / last {minute} s {early:.1f} / {late:.1f} MiB "
+                  f"({100 * (late - early) / early:+.1f} %), "
                   f"trend {slope:+.2f} MiB per 10 min ({100 * slope / early:+.1f} %)")
     finally:
         replayer.close()

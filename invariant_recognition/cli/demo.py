@@ -141,14 +141,14 @@ def run(args: argparse.Namespace) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinner = BackgroundSpin(executor)
-        waits = input_subscribers(image_topics[0], info_topics[0])
+        waits = input_subscribers(image_topics[0], info_topics[0], args.one_process)
         player = BagPlayer(node, reader, PlayOptions(rate=args.rate, wait_for=waits, wait_timeout_s=args.timeout,
                                                      depth=_QUEUE_SIZE, ack_timeout_s=args.timeout))
         status = 0
         with NodeProcesses(commands) as procs:
             try:
                 deadline = time.monotonic() + args.timeout
-                while not (pipeline_ready(node, lookup, image_topics[0], info_topics[0], watch)
+                while not (pipeline_ready(node, lookup, image_topics[0], info_topics[0], watch, args.one_process)
                            and watch.matched("/recognizer", "/recognizer/detections") >= 1):
                     if procs.exited() or time.monotonic() > deadline:
                         raise InputError(f"the nodes did not come up: {procs.exited() or 'timed out'}")

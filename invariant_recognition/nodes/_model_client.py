@@ -1,14 +1,18 @@
-"""A model source that answers the recognizer's lookups through the model_base node.
+"""Model sources that answer the recognizer's lookups from the model_base node.
 
-:class:`ServiceModelSource` satisfies
-:class:`invariant_recognition.recognition.ModelSource`: ``lookup`` calls the
-``~/lookup`` service (one batched request per frame, the answer carrying the
-entries of every model hit) and ``get`` returns those entries.  Make one per
-frame, so the entries a frame is verified against are those of the same
-answer its hits came from.
+Both satisfy :class:`invariant_recognition.recognition.ModelSource`:
+``lookup`` asks the model base once per frame (one batched request, the
+answer carrying the entries of every model hit) and ``get`` returns those
+entries.  Make one per frame, so the entries a frame is verified against
+are those of the same answer its hits came from.
 
-It must be called from a thread other than the one spinning the client's
-node (the recognizer calls it from its worker thread).
+- :class:`ServiceModelSource` calls the ``~/lookup`` service.  It must be
+  called from a thread other than the one spinning the client's node (the
+  recognizer calls it from its worker thread).
+- :class:`LocalModelSource` calls :meth:`ModelBaseNode.lookup
+  <invariant_recognition.nodes.model_base.ModelBaseNode.lookup>` of a node
+  in the same process (the one-process ``pipeline``): the same answer
+  without serialising it.
 """
 
 from __future__ import annotations
@@ -23,10 +27,26 @@ from ..errors import ModelBaseError
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
 
-__all__ = ["ServiceModelSource"]
+__all__ = ["LocalModelSource", "ServiceModelSource"]
 
 
-class ServiceModelSource:
+class _AnswerSource:
+    """The ``get`` of a source: the entries of the models its lookups answered."""
+
+    def __init__(self) -> None:
+        self._models: dict[int, Model] = {}
+        self.calls = 0
+
+    def get(self, key: int | str) -> Model:
+        if isinstance(key, int) and key in self._models:
+            return self._models[key]
+        for model in self._models.values():
+            if model.label == key:
+                return model
+        raise ModelBaseError(f"model {key!r} was not in the lookup answer")
+
+
+class ServiceModelSource(_AnswerSource):
     """Lookups through ``client`` (an ``AddDiagnostics`` client of ``~/lookup``).
 
     ``timeout_s``: how long one lookup waits for its answer, seconds.
@@ -36,11 +56,10 @@ class ServiceModelSource:
     """
 
     def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = 16) -> None:
+        super().__init__()
         self._client = client
         self._timeout = timeout_s
         self._max_hits = max_hits
-        self._models: dict[int, Model] = {}
-        self.calls = 0
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
         if not self._client.service_is_ready() and not self._client.wait_for_service(timeout_sec=self._timeout):
@@ -56,10 +75,17 @@ class ServiceModelSource:
         self._models.update(answer.models)
         return answer.hits
 
-    def get(self, key: int | str) -> Model:
-        if isinstance(key, int) and key in self._models:
-            return self._models[key]
-        for model in self._models.values():
-            if model.label == key:
-                return model
-        raise ModelBaseError(f"model {key!r} was not in the lookup answer")
+
+class LocalModelSource(_AnswerSource):
+    """Lookups through ``node.lookup`` (a model-base node in this process); ``max_hits`` per query row."""
+
+    def __init__(self, node, max_hits: int = 16) -> None:
+        super().__init__()
+        self._node = node
+        self._max_hits = max_hits
+
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
+        self.calls += 1
+        hits, models = self._node.lookup(np.asarray(invariants, dtype=float), kind, max_distance, self._max_hits)
+        self._models.update(models)
+        return hits

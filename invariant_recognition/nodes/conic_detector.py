@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -51,6 +52,7 @@ from ..detector import DetectorParams, FittedConic, detect_conics
 from ..edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
+from ._direct import DirectFrame
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -82,10 +84,17 @@ def _stamp_ns(header) -> int:
 
 
 class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
-    """The conic detector node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
+    """The conic detector node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
 
-    def __init__(self, name: str = "conic_detector", **kwargs) -> None:
+    ``downstream``: in the one-process pipeline, called with each frame's
+    :class:`~._direct.DirectFrame` (from the worker thread); ``conics`` is
+    then published only while someone subscribes to it.
+    """
+
+    def __init__(self, name: str = "conic_detector", downstream: Callable[[DirectFrame], None] | None = None,
+                 **kwargs) -> None:
         super().__init__(name, **kwargs)
+        self._downstream = downstream
         self._kit = NodeKit(self, PARAMS)
         p = self._kit.params
         self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self.slop_ns())
@@ -157,7 +166,13 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         found = detect_conics(grey, intrinsics, params)
         for stage, ms in found.timings_ms.items():
             self._kit.record(f"detect.{stage}", ms)
-        self._conics.publish(conics_to_pointcloud2(image.header, found.conics))
+        if self._downstream is not None:
+            self._downstream(DirectFrame(image.header, pair.secondary, found.conics,
+                                         found.edges if found.conics else None))
+            self._kit.count("passed.conics")
+        if self._downstream is None or self._conics.get_subscription_count() > 0:
+            self._conics.publish(conics_to_pointcloud2(image.header, found.conics))
+            self._kit.count("published.conics")
         if self._edges.get_subscription_count() > 0:
             # As invariant_recognition.frame.process_frame: the edgels the conics were
             # found in, for verification (none when no conic was found).
@@ -166,7 +181,6 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                 else _empty_edges(image.header))
         if self._debug.get_subscription_count() > 0:
             self._debug.publish(array_to_image(_overlay(grey, found.conics), "bgr8", image.header))
-        self._kit.count("published.conics")
         self._kit.record("convert", (t_convert - start) * 1e3)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)
 

@@ -17,7 +17,9 @@ inputs are ignored unless active (``autostart``, the default, activates it).
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Callable
 
 from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import PointCloud2
@@ -26,6 +28,7 @@ from msg_adapters.conics import pointcloud2_to_conics
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
+from ._direct import DirectFrame
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, main_of, output_qos, overrides, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -46,19 +49,35 @@ PARAMS = (
 
 
 class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
-    """The descriptor node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
+    """The descriptor node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
 
-    def __init__(self, name: str = "invariant_descriptor", **kwargs) -> None:
+    ``downstream``: in the one-process pipeline, frames come in through
+    :meth:`accept` (not from ``conics``) and go on, with their descriptors,
+    to ``downstream`` (called from the worker thread); ``descriptors`` is
+    then published only while someone subscribes to it.
+    """
+
+    def __init__(self, name: str = "invariant_descriptor",
+                 downstream: Callable[[DirectFrame], None] | None = None, **kwargs) -> None:
         super().__init__(name, **kwargs)
         self._kit = NodeKit(self, PARAMS)
-        self._worker: Worker[PointCloud2] = Worker(self._kit, "descriptor", self._process,
-                                                   int(self._kit.params["queue_size"]))
+        self._downstream = downstream
+        self._worker: Worker[PointCloud2 | DirectFrame] = Worker(self._kit, "descriptor", self._process,
+                                                                 int(self._kit.params["queue_size"]))
         self._kit.params.on_change(self._changed)
         self._descriptors_pub = self.create_publisher(PointCloud2, "descriptors", output_qos(),
                                                   qos_overriding_options=overrides())
-        self.create_subscription(PointCloud2, "conics", self._on_conics, stage_input_qos(),
-                                 qos_overriding_options=overrides())
+        if downstream is None:
+            self.create_subscription(PointCloud2, "conics", self._on_conics, stage_input_qos(),
+                                     qos_overriding_options=overrides())
         self.autostart(bool(self._kit.params["autostart"]))
+
+    def accept(self, frame: DirectFrame) -> None:
+        """A frame's conics from the detector in this process (the one-process pipeline)."""
+        if not self.admit(self._kit):
+            return
+        self._kit.count("received.direct")
+        self._worker.submit(frame)
 
     def _changed(self, changed: dict) -> None:
         if "queue_size" in changed:
@@ -70,15 +89,19 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._kit.count("received.conics")
         self._worker.submit(msg)
 
-    def _process(self, msg: PointCloud2) -> None:
+    def _process(self, item: PointCloud2 | DirectFrame) -> None:
         start = time.perf_counter()
-        conics = pointcloud2_to_conics(msg)
+        conics = item.conics if isinstance(item, DirectFrame) else pointcloud2_to_conics(item)
         t_parse = time.perf_counter()
         descriptors = describe(conics, use_invariant_fits=bool(self._kit.params["use_invariant_fits"]),
                                max_conics=int(self._kit.params["max_conics"]))
         t_describe = time.perf_counter()
-        self._descriptors_pub.publish(descriptors_to_pointcloud2(msg.header, descriptors))
-        self._kit.count("published.descriptors")
+        if self._downstream is not None:
+            self._downstream(dataclasses.replace(item, descriptors=descriptors))
+            self._kit.count("passed.descriptors")
+        if self._downstream is None or self._descriptors_pub.get_subscription_count() > 0:
+            self._descriptors_pub.publish(descriptors_to_pointcloud2(item.header, descriptors))
+            self._kit.count("published.descriptors")
         self._kit.record("parse", (t_parse - start) * 1e3)
         self._kit.record("describe", (t_describe - t_parse) * 1e3)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)

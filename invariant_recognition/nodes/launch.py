@@ -130,14 +130,15 @@ class PipelineWatch:
         return all(self.matched(name, topic) >= count for (name, topic), count in PIPELINE_LINKS.items())
 
 
-def input_subscribers(image_topic: str, camera_info_topic: str) -> dict[str, int]:
+def input_subscribers(image_topic: str, camera_info_topic: str, one_process: bool = False) -> dict[str, int]:
     """Subscriptions the pipeline has on its inputs: the detector reads the image, it and the recognizer
-    the camera_info (what a replayer must see matched before the first frame: ``bag play --wait-for``)."""
-    return {image_topic: 1, camera_info_topic: 2}
+    the camera_info (what a replayer must see matched before the first frame: ``bag play --wait-for``);
+    in the one-process ``pipeline`` only the detector reads the camera_info (it hands it on)."""
+    return {image_topic: 1, camera_info_topic: 1 if one_process else 2}
 
 
 def pipeline_ready(node, lookup_client, image_topic: str, camera_info_topic: str,
-                   watch: PipelineWatch | None = None) -> bool:
+                   watch: PipelineWatch | None = None, one_process: bool = False) -> bool:
     """True when every stage of the pipeline is subscribed to its inputs and the model base answers.
 
     ``node``: any rclpy node on the pipeline's domain (its graph view is
@@ -145,13 +146,15 @@ def pipeline_ready(node, lookup_client, image_topic: str, camera_info_topic: str
     ``watch``: a :class:`PipelineWatch` on ``node``, to also require the
     internal links matched (:data:`PIPELINE_LINKS`; the replayer checks its
     own publishers itself, with :func:`input_subscribers`).
+    ``one_process``: the ``pipeline`` executable, whose stages are linked
+    inside the process (no internal topics to wait for).
     """
-    inputs = input_subscribers(image_topic, camera_info_topic)
-    return (all(node.count_subscribers(topic) >= count for topic, count in inputs.items())
-            and node.count_subscribers("/conics") >= 2 and node.count_subscribers("/descriptors") >= 1
-            and node.count_subscribers("/conic_detector/edges") >= 1
-            and node.count_publishers("/recognizer/detections") >= 1 and lookup_client.service_is_ready()
-            and (watch is None or watch.links_matched()))
+    inputs = input_subscribers(image_topic, camera_info_topic, one_process)
+    linked = one_process or (
+        node.count_subscribers("/conics") >= 2 and node.count_subscribers("/descriptors") >= 1
+        and node.count_subscribers("/conic_detector/edges") >= 1 and (watch is None or watch.links_matched()))
+    return (all(node.count_subscribers(topic) >= count for topic, count in inputs.items()) and linked
+            and node.count_publishers("/recognizer/detections") >= 1 and lookup_client.service_is_ready())
 
 
 @dataclass(frozen=True)

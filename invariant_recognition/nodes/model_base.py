@@ -22,7 +22,9 @@ run in one reentrant callback group on a multi-threaded executor, and every
 use of the model base is under one lock, so a lookup sees the library either
 before or after a concurrent write, never half of it.  Writes made by other
 processes (e.g. ``invariant-recognition models add``) are picked up before
-each request (``ModelBase.refresh``).  Bad requests are answered
+each request (``ModelBase.refresh``).  In the one-process ``pipeline`` the
+recognizer looks up through :meth:`ModelBaseNode.lookup` directly (the
+same answer, without the service).  Bad requests are answered
 ``success = false`` with the reason, logged (rate-limited) and counted on
 ``/diagnostics``; the node keeps running.
 """
@@ -40,7 +42,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from msg_adapters import model_service as proto
 
 from ..errors import InvariantRecognitionError, MessageFormatError, ModelBaseError
-from ..modelbase import ModelBase
+from ..modelbase import Hit, Model, ModelBase
 from ._node_base import NodeKit, main_of
 from .params import ParamSpec
 
@@ -168,20 +170,34 @@ class ModelBaseNode(LifecycleNode):
 
     # --- the four services -------------------------------------------------------------
 
-    def _lookup(self, text: str) -> str:
-        request = proto.parse_lookup_request(text)
+    def lookup(self, queries, kind: str = "I", max_distance: float = 3.0, max_hits: int | None = None,
+               with_models: bool = True) -> tuple[list[list[Hit]], dict[int, Model]]:
+        """What ``~/lookup`` answers, for callers in this process (the one-process pipeline).
+
+        ``(hits, models)``: the hits of every query row and, with
+        ``with_models``, the entry of every model hit, taken under one lock
+        (a concurrent write is seen entirely or not at all).  Raises
+        :class:`~invariant_recognition.errors.ModelBaseError` when the node is
+        inactive and :class:`~invariant_recognition.errors.MessageFormatError`
+        for a ``max_distance`` beyond the index reach.
+        """
         with self._base_lock:
             base = self._ready()
             base.refresh()
-            if request.max_distance > base.reach:
-                raise MessageFormatError(
-                    f"lookup: max_distance {request.max_distance} exceeds the index reach {base.reach}")
-            hits = base.lookup(request.queries, request.kind, request.max_distance, max_hits=request.max_hits)
+            if max_distance > base.reach:
+                raise MessageFormatError(f"lookup: max_distance {max_distance} exceeds the index reach {base.reach}")
+            hits = base.lookup(queries, kind, max_distance, max_hits=max_hits)
             models = {}
-            if request.include_models:
+            if with_models:
                 for model_id in sorted({h.model_id for row in hits for h in row}):
                     models[model_id] = base.get(model_id)
-        self._kit.count("lookup.queries", len(request.queries))
+        self._kit.count("lookup.queries", len(queries))
+        return hits, models
+
+    def _lookup(self, text: str) -> str:
+        request = proto.parse_lookup_request(text)
+        hits, models = self.lookup(request.queries, request.kind, request.max_distance, request.max_hits,
+                                   request.include_models)
         return proto.lookup_answer(hits, models)
 
     def _add(self, text: str) -> str:

@@ -1,14 +1,24 @@
 """The ``pipeline`` executable: all four nodes in one process on a multi-threaded executor.
 
 ``conic_detector``, ``invariant_descriptor``, ``model_base`` and
-``recognizer`` are created exactly as their own executables create them
-(same names, topics, services and parameters), and spun together on one
+``recognizer`` are created as their own executables create them (same
+names, topics, services and parameters), and spun together on one
 :class:`rclpy.executors.MultiThreadedExecutor`.  Give per-node parameters
 with a parameters file (``--ros-args --params-file p.yaml``, one section per
 node name); a ``-p name:=value`` applies to every node that declares it.
-Messages between the nodes still go through the middleware (rclpy has no
-intra-process transport), so what is published is what the separate
-processes publish.
+
+rclpy has no intra-process transport, so inside the process the stages do
+not talk over topics: the detector hands each frame's conics and edgels to
+the descriptor node, which hands them on with the descriptors to the
+recognizer (:class:`~._direct.DirectFrame` on the nodes' worker queues), and
+the recognizer looks up in the model-base node directly
+(:meth:`~.model_base.ModelBaseNode.lookup`).  Nothing is serialised
+between the stages; ``conics`` and ``descriptors`` are published only while
+someone outside subscribes (``~/edges`` and the debug images, as always,
+only while watched), and ``~/lookup`` and the other services still answer
+other clients.  The detector alone reads ``camera_info`` (it hands each
+frame's on with it).  ``make_pipeline(direct=False)`` builds the nodes
+linked by topics instead, exactly as the separate processes are.
 """
 
 from __future__ import annotations
@@ -26,10 +36,20 @@ from .recognizer import RecognizerNode
 __all__ = ["make_pipeline", "main"]
 
 
-def make_pipeline(**kwargs) -> list[Node]:
-    """The four nodes of the pipeline (``kwargs`` go to each ``rclpy.node.Node``)."""
-    return [ModelBaseNode(**kwargs), ConicDetectorNode(**kwargs), InvariantDescriptorNode(**kwargs),
-            RecognizerNode(**kwargs)]
+def make_pipeline(direct: bool = True, **kwargs) -> list[Node]:
+    """The four nodes of the pipeline (``kwargs`` go to each ``rclpy.node.Node``).
+
+    ``direct``: the stages hand each other their results in the process
+    (see the module docstring); False: they are linked by topics.
+    """
+    models = ModelBaseNode(**kwargs)
+    if not direct:
+        return [models, ConicDetectorNode(**kwargs), InvariantDescriptorNode(**kwargs), RecognizerNode(**kwargs)]
+    recognizer = RecognizerNode(direct=True, models=models, **kwargs)
+    descriptor = InvariantDescriptorNode(downstream=recognizer.accept, **kwargs)
+    # Upstream first: nodes are destroyed in this order, so a stage never hands a
+    # frame to a destroyed one, and the model base goes last.
+    return [ConicDetectorNode(downstream=descriptor.accept, **kwargs), descriptor, recognizer, models]
 
 
 #: ``ros2 run invariant_recognition pipeline`` (one thread per CPU, at least four).

@@ -67,7 +67,8 @@ from ..errors import CalibrationError, GeometryError, InputError
 from ..frame import FrameParams, recognize
 from ..recognition import Detection, RecognitionParams, model_outlines
 from ._joiner import Joined, StampJoiner
-from ._model_client import ServiceModelSource
+from ._direct import DirectFrame
+from ._model_client import LocalModelSource, ServiceModelSource
 from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -138,10 +139,18 @@ def _stamp_ns(header) -> int:
 
 
 class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
-    """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``."""
+    """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
 
-    def __init__(self, name: str = "recognizer", **kwargs) -> None:
+    In the one-process pipeline: with ``direct``, frames come in through
+    :meth:`accept` (complete, with their camera_info) instead of from the
+    ``descriptors``, ``conics``, ``edges`` and ``camera_info`` topics; with
+    ``models`` (a :class:`~.model_base.ModelBaseNode` in this process),
+    lookups go to it directly instead of through ``model_base/lookup``.
+    """
+
+    def __init__(self, name: str = "recognizer", direct: bool = False, models=None, **kwargs) -> None:
         super().__init__(name, **kwargs)
+        self._models = models
         self._kit = NodeKit(self, PARAMS)
         p = self._kit.params
         reason = _range_problem(float(p["min_range"]), float(p["max_range"]))
@@ -154,24 +163,26 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._joiner = StampJoiner(self._streams, int(p["queue_size"]), self.slop_ns())
         self._recognition = self._recognition_params()
         p.on_change(self._changed)
-        self._lookup = self.create_client(AddDiagnostics, "model_base/lookup",
-                                          callback_group=MutuallyExclusiveCallbackGroup())
-        self._worker: Worker[Joined] = Worker(self._kit, "recognizer", self._process, int(p["queue_size"]))
+        self._lookup = None if models is not None else self.create_client(
+            AddDiagnostics, "model_base/lookup", callback_group=MutuallyExclusiveCallbackGroup())
+        self._worker: Worker[Joined | DirectFrame] = Worker(self._kit, "recognizer", self._process,
+                                                            int(p["queue_size"]))
         self._detections = self.create_publisher(String, "~/detections", output_qos(),
                                                  qos_overriding_options=overrides())
         self._poses = self.create_publisher(PoseArray, "~/poses", output_qos(), qos_overriding_options=overrides())
         self._markers = self.create_publisher(MarkerArray, "~/markers", output_qos(),
                                               qos_overriding_options=overrides())
         self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
-        self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m),
-                                 stage_input_qos(), qos_overriding_options=overrides())
-        self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m), stage_input_qos(),
-                                 qos_overriding_options=overrides())
-        if self._with_edges:
-            self.create_subscription(PointCloud2, "conic_detector/edges", lambda m: self._on_part("edges", m),
+        if not direct:
+            self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m),
                                      stage_input_qos(), qos_overriding_options=overrides())
-        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
-                                 qos_overriding_options=overrides())
+            self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m),
+                                     stage_input_qos(), qos_overriding_options=overrides())
+            if self._with_edges:
+                self.create_subscription(PointCloud2, "conic_detector/edges", lambda m: self._on_part("edges", m),
+                                         stage_input_qos(), qos_overriding_options=overrides())
+            self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
+                                     qos_overriding_options=overrides())
         self._images: OrderedDict[int, Image] = OrderedDict()
         self._image_sub = None
         self.create_timer(0.5, self._follow_debug_subscribers)
@@ -221,6 +232,13 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             depth = self._joiner.depth
         self._offer(done, dropped, depth)
 
+    def accept(self, frame: DirectFrame) -> None:
+        """A complete frame from the descriptor node in this process (the one-process pipeline)."""
+        if not self.admit(self._kit):
+            return
+        self._kit.count("received.direct")
+        self._worker.submit(frame)
+
     def _offer(self, done: list[Joined], dropped: list, depth: int) -> None:
         self._kit.depth("joining", depth)
         for item in dropped:
@@ -246,18 +264,25 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     # --- the frame -----------------------------------------------------------------------
 
-    def _process(self, frame: Joined) -> None:
+    def _process(self, frame: Joined | DirectFrame) -> None:
         start = time.perf_counter()
-        header = frame.parts["descriptors"].header
-        conics = pointcloud2_to_conics(frame.parts["conics"])
-        descriptors = pointcloud2_to_descriptors(frame.parts["descriptors"])
-        intrinsics = self._intrinsics(frame.camera_info)
-        edgels = None
-        if self._with_edges and frame.parts["edges"].width * frame.parts["edges"].height > 0:
-            edgels = pointcloud2_to_edgels(frame.parts["edges"], self._image_shape(frame.camera_info, intrinsics))
+        if isinstance(frame, DirectFrame):
+            header, info = frame.header, frame.camera_info
+            conics, descriptors = frame.conics, frame.descriptors
+            intrinsics = self._intrinsics(info)
+            edgels = frame.edgels if self._with_edges else None
+        else:
+            header, info = frame.parts["descriptors"].header, frame.camera_info
+            conics = pointcloud2_to_conics(frame.parts["conics"])
+            descriptors = pointcloud2_to_descriptors(frame.parts["descriptors"])
+            intrinsics = self._intrinsics(info)
+            edgels = None
+            if self._with_edges and frame.parts["edges"].width * frame.parts["edges"].height > 0:
+                edgels = pointcloud2_to_edgels(frame.parts["edges"], self._image_shape(info, intrinsics))
         t_parse = time.perf_counter()
-        source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]),
-                                    int(self._kit.params["max_hits"]))
+        max_hits = int(self._kit.params["max_hits"])
+        source = (LocalModelSource(self._models, max_hits) if self._models is not None else
+                  ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]), max_hits))
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         outlines = [model_outlines(source.get(d.model_id), d.pose) for d in detections]
@@ -291,7 +316,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         raise InputError("camera_info gives no image size (width = height = 0), which the edges need")
 
 
-def _overlay(image: Image, detections: list[Detection], source: ServiceModelSource) -> np.ndarray:
+def _overlay(image: Image, detections: list[Detection],
+             source: ServiceModelSource | LocalModelSource) -> np.ndarray:
     """The image as BGR with each detection's model conics projected and labelled."""
     grey = to_gray(image_to_array(image), image.encoding)
     if grey.dtype != np.uint8:

@@ -99,7 +99,8 @@ def node_commands(database: Path, one_process: bool) -> dict[str, list[str]]:
 class _Probe:
     """A node in the test process that watches the graph and counts detections."""
 
-    def __init__(self) -> None:
+    def __init__(self, one_process: bool = False) -> None:
+        self.one_process = one_process
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node("e2e_probe", context=self.context)
@@ -128,7 +129,7 @@ class _Probe:
 
     def connected(self) -> bool:
         # The pipeline, plus the recorder on the outputs (besides this probe).
-        return (pipeline_ready(self.node, self._lookup, IMAGE_TOPIC, INFO_TOPIC, self.watch)
+        return (pipeline_ready(self.node, self._lookup, IMAGE_TOPIC, INFO_TOPIC, self.watch, self.one_process)
                 and self.watch.matched("/recognizer", "/recognizer/detections") >= 2
                 and self.watch.matched("/recognizer", "/recognizer/poses") >= 1)
 
@@ -158,14 +159,14 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
     commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out))
     procs = NodeProcesses(commands, env, cwd=ROOT)
     procs.start()
-    probe = _Probe()
+    probe = _Probe(one_process)
     expected = image_count(bag)
     failure: AssertionError | None = None
     try:
         _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
         # Every link is matched at its writer here; give the readers time to match the writers too.
         time.sleep(SETTLE_S)
-        waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC).items()]
+        waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC, one_process).items()]
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for", *waits,
                                      "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"),
                                 env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
