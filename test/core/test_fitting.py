@@ -428,6 +428,11 @@ def test_screened_fits_keep_the_exact_ones_and_skip_the_rest() -> None:
     assert np.allclose(screened.matrices[done], full.matrices[done], rtol=0, atol=1e-12)
     # ... and the sets they skip could not be exact whatever their residual.
     assert not full.exact()[~done].any() and (~done).any()
+    # Sets failing the eigenvalue ratio are not fitted at all (skipped: NaN residual, not a failed fit's inf).
+    unfitted = full.eigen_ratio > 0.05
+    assert unfitted.any()
+    assert np.isnan(screened.matrices[unfitted]).all() and np.isnan(screened.rms[unfitted]).all()
+    assert np.isfinite(screened.matrices[~unfitted]).all()
 
 
 def test_invariant_fits_from_known_moments_equal_fits_from_the_points() -> None:
