@@ -14,7 +14,7 @@ Targets (not tests), see the task notes in the report:
   invariants) on one core, ratio against a baseline measured in the same run
   (``cv2.Canny`` alone on the same frames), and OpenCV contrib's
   ``cv2.ximgproc.findEllipses`` run on the same frames in a separate venv
-  (``bench/.venv-contrib``, created on first use).  ``--passes N`` times
+  (``bench/.venv-contrib``, created on first use), wall and CPU time.  ``--passes N`` times
   every frame N times and keeps its fastest pass, ours and findEllipses
   alike (on a machine other work is using, that work only adds time).
 
@@ -265,17 +265,18 @@ cv2.setNumThreads(1)
 data = np.load(sys.argv[1])
 frames = data["frames"]
 passes = int(sys.argv[2])
-out = {"ellipses": [], "ms": [float("inf")] * len(frames), "canny_ms": [float("inf")] * len(frames),
-       "version": cv2.__version__}
+out = {"ellipses": [], "version": cv2.__version__}
+for key in ("ms", "canny_ms", "cpu_ms", "canny_cpu_ms"):
+    out[key] = [float("inf")] * len(frames)
 for n in range(passes):  # per frame the fastest pass
     for i, img in enumerate(frames):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cv2.Canny(cv2.GaussianBlur(img, (0, 0), 1.0), 20, 50, L2gradient=True)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         found = cv2.ximgproc.findEllipses(img)
-        t2 = time.perf_counter()
-        out["canny_ms"][i] = min(out["canny_ms"][i], (t1 - t0) * 1e3)
-        out["ms"][i] = min(out["ms"][i], (t2 - t1) * 1e3)
+        t2, c2 = time.perf_counter(), time.process_time()
+        for key, value in (("canny_ms", t1 - t0), ("ms", t2 - t1), ("canny_cpu_ms", c1 - c0), ("cpu_ms", c2 - c1)):
+            out[key][i] = min(out[key][i], value * 1e3)
         if n == 0:
             out["ellipses"].append([] if found is None else found.reshape(-1, 6).tolist())
 json.dump(out, sys.stdout)
@@ -402,6 +403,9 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
           f"median {fe_ms:.2f} ms, its process's Canny baseline {fe_base:.2f} ms, ratio {fe_ms / fe_base:.1f}")
     print(f"  time ratio findEllipses / detect_conics (each against its own Canny baseline): "
           f"{(fe_ms / fe_base) / (np.median(total) / base):.2f}; raw: {fe_ms / np.median(total):.2f}")
+    fe_cpu = float(np.median(fe["cpu_ms"]))
+    print(f"  CPU time: findEllipses median {fe_cpu:.2f} ms, its Canny baseline {np.median(fe['canny_cpu_ms']):.2f} ms; "
+          f"ratio findEllipses / detect_conics {fe_cpu / np.median(cpu_ms):.2f}")
     _print_score("findEllipses", score_scenes(frames, fe_found))
 
 
