@@ -279,7 +279,8 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
             kept = np.array(values[warm:], dtype=float) / 1024
             minute = min(60, len(kept) // 2)
             early, late = float(np.median(kept[:minute])), float(np.median(kept[-minute:]))
-            slope = float(np.polyfit(np.arange(len(kept)), kept, 1)[0]) * 600 if len(kept) > 2 else float("nan")
+            # A trend needs a minute of samples at least (one a second).
+            slope = float(np.polyfit(np.arange(len(kept)), kept, 1)[0]) * 600 if len(kept) >= 60 else float("nan")
             print(f"[{setup}] rss {name}: {first / 1024:.1f} -> {last / 1024:.1f} MiB over {args.rss_duration:g} s "
                   f"at {rss_rate:g} Hz ({100 * (last - first) / first:+.1f} %; min {kept.min():.1f}, "
                   f"max {kept.max():.1f} MiB, {100 * (kept.max() - kept.min()) / kept[0]:.1f} % of the first); "
