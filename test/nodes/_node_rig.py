@@ -172,3 +172,12 @@ def fast_diagnostics() -> list:
     return [Parameter("diagnostics_period", value=0.2)]
 
 
+
+
+def assert_same_as_core(answer: dict, expected: list) -> None:
+    """A detections message (parsed) gives the core's detections: labels and conics exact, poses to 1e-9."""
+    assert [d["label"] for d in answer["detections"]] == [d.label for d in expected]
+    assert [tuple(d["conics"]) for d in answer["detections"]] == [d.conics for d in expected]
+    for d, e in zip(answer["detections"], expected):
+        np.testing.assert_allclose(d["pose"]["position"], e.pose.t, atol=1e-9)
+        np.testing.assert_allclose(d["pose"]["orientation"], e.pose.quaternion, atol=1e-9)

@@ -17,7 +17,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from _node_rig import INTRINSICS, Rig, camera_info_msg, fast_diagnostics, frames, image_msg, model_base_file
+from _node_rig import (INTRINSICS, Rig, assert_same_as_core, camera_info_msg, fast_diagnostics, frames, image_msg,
+                       model_base_file)
 from invariant_recognition.detector import detect_conics
 from invariant_recognition.frame import process_frame
 from invariant_recognition.modelbase import ModelBase
@@ -55,11 +56,7 @@ def test_detections_match_the_core_and_the_ground_truth(rig: Rig, database: Path
         for shot, msg in zip(shots, rig.messages("/recognizer/detections")):
             answer = parse_detections(msg)
             expected = process_frame(shot.image, INTRINSICS, base).detections
-            assert [d["label"] for d in answer["detections"]] == [d.label for d in expected]
-            assert [tuple(d["conics"]) for d in answer["detections"]] == [d.conics for d in expected]
-            for d, e in zip(answer["detections"], expected):
-                np.testing.assert_allclose(d["pose"]["position"], e.pose.t, atol=1e-9)
-                np.testing.assert_allclose(d["pose"]["orientation"], e.pose.quaternion, atol=1e-9)
+            assert_same_as_core(answer, expected)
             assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
 
 

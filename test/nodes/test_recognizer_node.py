@@ -25,6 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from _node_rig import (
     INTRINSICS,
     Rig,
+    assert_same_as_core,
     camera_info_msg,
     fast_diagnostics,
     frames,
@@ -111,11 +112,7 @@ def test_detections_match_the_core_and_the_ground_truth(chain: Rig, database: Pa
             expected = process_frame(shot.image, INTRINSICS, base).detections
             assert answer["stamp"] == {"sec": shot.stamp_ns // 10**9, "nanosec": shot.stamp_ns % 10**9}
             assert stamp_ns(pose_array.header) == shot.stamp_ns
-            assert [d["label"] for d in answer["detections"]] == [d.label for d in expected]
-            assert [tuple(d["conics"]) for d in answer["detections"]] == [d.conics for d in expected]
-            for d, e in zip(answer["detections"], expected):
-                np.testing.assert_allclose(d["pose"]["position"], e.pose.t, atol=1e-9)
-                np.testing.assert_allclose(d["pose"]["orientation"], e.pose.quaternion, atol=1e-9)
+            assert_same_as_core(answer, expected)
             assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
             truth = {c.label: c for c in shot.truth.cards}
             for d, p in zip(answer["detections"], pose_array.poses):
