@@ -14,7 +14,8 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
 1. **Replay at ``--rate``** (default 30 Hz, ``--frames`` images): dropped
    frames (images without a detections message), and latency from the
    replayer's publish of an image to the arrival of the detections with the
-   same stamp, p50 / p95 (targets p50 <= 15 ms, p95 <= 30 ms).
+   same stamp, p50 / p95 (targets p50 <= 15 ms, p95 <= 30 ms), and the CPU
+   time each process spent per recognised frame in that replay.
 2. **Highest rate sustained without drops**: ``--step-frames`` images at each
    rate of ``--rates``; the highest rate at which every image got its
    detections.
@@ -211,6 +212,13 @@ def _rss_kib(pid: int) -> int:
     return 0
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) process ``pid`` has used so far."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _percentile(values: list[float], q: float) -> float:
     if not values:
         return float("nan")
@@ -231,13 +239,19 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
                 raise SystemExit(f"{setup}: the nodes did not come up")
             time.sleep(0.1)
         replayer.play(frames, 2.0, 4)  # warm-up: imports, first allocations, discovery of the detections publisher
+        cpu_before = {name: _cpu_s(proc.pid) for name, proc in procs.items()}
         run = replayer.play(frames, args.rate, args.frames)
+        cpu = {name: (_cpu_s(proc.pid) - cpu_before[name]) * 1e3 / max(1, len(run.arrived))
+               for name, proc in procs.items()}
         lat = run.latencies_ms()
         p50, p95 = _percentile(lat, 50), _percentile(lat, 95)
         print(f"[{setup}] replay at {args.rate:g} Hz, {len(run.published)} images: dropped {run.dropped} "
               f"({100 * run.dropped / max(1, len(run.published)):.0f} %); latency p50 {p50:.1f} ms, p95 {p95:.1f} ms "
               f"(targets 15 / 30 ms; {p50 / baseline_ms:.2f}x / {p95 / baseline_ms:.2f}x the baseline "
               f"{baseline_ms:.1f} ms)")
+        print(f"[{setup}] CPU per recognised frame in that replay (user + system, all threads): "
+              + ", ".join(f"{name} {ms:.1f} ms" for name, ms in cpu.items())
+              + f"; total {sum(cpu.values()):.1f} ms ({sum(cpu.values()) / baseline_ms:.2f}x the baseline)")
         sustained = 0.0
         for rate in sorted(args.rates):
             step = replayer.play(frames, rate, args.step_frames)
@@ -277,7 +291,7 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
                 continue
             first, last = values[warm], values[-1]
             kept = np.array(values[warm:], dtype=float) / 1024
-            minute = min(60, len(kept) // 2)
+            minute = max(1, min(60, len(kept) // 2))
             early, late = float(np.median(kept[:minute])), float(np.median(kept[-minute:]))
             # A trend needs a minute of samples at least (one a second).
             slope = float(np.polyfit(np.arange(len(kept)), kept, 1)[0]) * 600 if len(kept) >= 60 else float("nan")
