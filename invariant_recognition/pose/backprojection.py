@@ -16,12 +16,21 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from ..conic import Ellipse, matrix_to_ellipse, sample_ellipse, transform_conic
+from ..errors import GeometryError
 
-__all__ = ["BackProjection", "ellipse_distances", "sampson_distances", "score_pose", "refine_pose"]
+__all__ = [
+    "BackProjection",
+    "ellipse_distances",
+    "sampson_distances",
+    "score_pose",
+    "refine_pose",
+    "refine_pose_and_focal",
+]
 
 #: Points sampled on each model conic for scoring and refinement.
 SAMPLES_PER_CONIC = 64
@@ -31,6 +40,8 @@ EDGE_TRUNCATION_PX = 3.0
 # bracket the iteration is monotone and converges in ~10 for axis ratios
 # down to 1/300 (test_pose_backprojection.py checks against a dense search).
 _FOOT_ITERATIONS = 40
+# A refinement step lowering the sum of squares by less than this fraction ends it.
+_CONVERGED = 1e-9
 
 
 @dataclass(frozen=True)
@@ -72,6 +83,11 @@ class BackProjection:
         models = tuple(np.asarray(c, dtype=float) for c in model_conics)
         return cls(models, images, ellipses, samples, targets, edges)
 
+    @cached_property
+    def points(self) -> np.ndarray:
+        """All samples stacked, ``(N, 2)`` metres (the rows of ``targets``)."""
+        return np.vstack(self.samples)
+
 
 def ellipse_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     """Signed orthogonal distance of ``points`` (shape ``(..., 2)``) to ``ellipse``, negative inside.
@@ -102,15 +118,22 @@ def _folded_distances(u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np
 
 
 def _foot_points(
-    u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np.ndarray | float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Signed distance and foot point ``(x, y)`` of first-quadrant points on axis-aligned ellipses."""
+    u: np.ndarray, v: np.ndarray, a: np.ndarray | float, b: np.ndarray | float, start: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Signed distance, foot point ``(x, y)`` and Newton root ``s`` of first-quadrant points on axis-aligned ellipses.
+
+    ``start``: roots of nearby points (e.g. the previous evaluation of a
+    refinement) to start from instead of the lower bracket.  A start above
+    the root is carried below it by the first step (the function is convex
+    and decreasing), after which the iteration climbs monotonically as from
+    the lower bracket; the root found is the same.
+    """
     u = np.maximum(u, 1e-12 * a)
     v = np.maximum(v, 1e-12 * b)
     gap, au, bv = a * a - b * b, a * u, b * v
     # Each term of the sum is at most 1: s >= b v and s + a^2 - b^2 >= a u.
     lower, upper = np.maximum(bv, au - gap), np.hypot(au, bv)
-    root = lower.copy()
+    root = lower.copy() if start is None else np.clip(start, lower, upper)
     for _ in range(_FOOT_ITERATIONS):
         p, q = au / (root + gap), bv / root
         value = p * p + q * q - 1
@@ -122,7 +145,7 @@ def _foot_points(
             break
     x, y = a * a * u / (root + gap), b * b * v / root
     dist = np.hypot(x - u, y - v)
-    return np.where((u / a) ** 2 + (v / b) ** 2 < 1, -dist, dist), x, y
+    return np.where((u / a) ** 2 + (v / b) ** 2 < 1, -dist, dist), x, y, root
 
 
 def sampson_distances(conic: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -160,11 +183,57 @@ def refine_pose(
     translation additively (metres).  The Jacobian is analytic: the
     derivative of an orthogonal distance with respect to the image point is
     the ellipse's outward unit normal at the foot point, chained with the
-    pinhole projection.  Returns the refined ``(R, t)``; never worse than
-    the start.
+    pinhole projection.  Stops after ``iterations`` steps, or when a step
+    lowers the sum of squares by less than a relative ``1e-9`` (the RMS by
+    less than ``5e-10`` of itself).  Returns the refined ``(R, t)``; never
+    worse than the start.
     """
-    rot, trans = np.array(R, dtype=float), np.array(t, dtype=float)
-    res, jac = _residuals_and_jacobian(data, K, rot, trans)
+    rot, trans, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
+    return rot, trans
+
+
+def refine_pose_and_focal(
+    data: BackProjection,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    iterations: int = 20,
+    focal_range: tuple[float, float] = (0.0, math.inf),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`refine_pose` with the focal length as a seventh unknown: ``(R, t, K)`` refined.
+
+    ``K``: the starting camera matrix (pixels, square pixels and no skew
+    assumed: ``fx = fy = f``); the principal point is kept, ``f`` is updated
+    multiplicatively (``log f`` is the parameter, so it stays positive)
+    and kept within ``focal_range`` (``(f_min, f_max)`` px: a pair that
+    hardly constrains ``f``, e.g. concentric circles, would let it drift).
+    For verification without calibration, where ``f`` is only a guess.
+    Never worse than the start; like :func:`refine_pose` a local method,
+    so the start must lie in the right basin (a pose solved at a focal
+    length some 10 % off converges; one 15 % off may not).
+    """
+    camera = np.array(K, dtype=float)
+    if not (camera[0, 0] > 0 and camera[0, 0] == camera[1, 1] and camera[0, 1] == 0):
+        raise GeometryError(f"refine_pose_and_focal needs fx = fy > 0 and no skew, got K = {camera.tolist()}")
+    lo, hi = focal_range
+    if not 0 <= lo < hi:
+        raise GeometryError(f"focal_range must be (f_min, f_max) px with 0 <= f_min < f_max, got {focal_range}")
+    camera = _scaled_focal(camera, 0.0, focal_range)  # a start outside the range starts at its end
+    return _refine(data, camera, R, t, iterations, focal_range)
+
+
+def _refine(
+    data: BackProjection,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    iterations: int,
+    focal_range: tuple[float, float] | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter)."""
+    focal = focal_range is not None
+    rot, trans, camera = np.array(R, dtype=float), np.array(t, dtype=float), K
+    res, jac, roots = _residuals_and_jacobian(data, camera, rot, trans, focal=focal)
     cost = float(res @ res)
     damping = 1e-3
     for _ in range(iterations):
@@ -177,31 +246,49 @@ def refine_pose(
                 delta = -np.linalg.solve(lhs, grad)
             except np.linalg.LinAlgError:
                 break
-            cand_r, cand_t = _apply(rot, trans, delta[None])
-            cand_res, cand_jac = _residuals_and_jacobian(data, K, cand_r[0], cand_t[0])
+            cand_r, cand_t = _apply(rot, trans, delta[None, :6])
+            cand_k = _scaled_focal(camera, delta[6], focal_range) if focal_range is not None else camera
+            cand_res, cand_jac, cand_roots = _residuals_and_jacobian(data, cand_k, cand_r[0], cand_t[0], roots, focal)
             cand_cost = float(cand_res @ cand_res)
             if cand_cost < cost:
-                small = cost - cand_cost < 1e-12 * cost
-                rot, trans, res, jac, cost = cand_r[0], cand_t[0], cand_res, cand_jac, cand_cost
+                small = cost - cand_cost < _CONVERGED * cost
+                rot, trans, camera, res, jac, roots, cost = (cand_r[0], cand_t[0], cand_k, cand_res, cand_jac,
+                                                             cand_roots, cand_cost)
                 damping = max(damping / 10, 1e-12)
                 improved = not small
                 break
             damping *= 10
         if not improved or np.abs(delta[:3]).max() < 1e-13:
             break
-    return rot, trans
+    return rot, trans, camera
+
+
+def _scaled_focal(K: np.ndarray, log_step: float, focal_range: tuple[float, float]) -> np.ndarray:
+    """``K`` with ``fx = fy`` multiplied by ``exp(log_step)``, kept within ``focal_range`` (px)."""
+    out = K.copy()
+    f = K[0, 0] * math.exp(min(max(log_step, -1.0), 1.0))
+    out[0, 0] = out[1, 1] = min(max(f, focal_range[0]), focal_range[1])
+    return out
 
 
 def _residuals_and_jacobian(
-    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Orthogonal distances (pixels) of the mapped samples and their ``(n, 6)`` Jacobian.
+    data: BackProjection,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    start: np.ndarray | None = None,
+    focal: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orthogonal distances (pixels) of the mapped samples, their ``(n, 6)`` Jacobian and the foot-point roots.
 
     Columns: rotation increment ``w`` (radians, ``R <- exp([w]x) R``), then
-    translation (metres).  With ``a = R X`` and ``g = n^T d(uv)/dP`` for the
-    foot-point normal ``n``, the rows are ``(a x g, g)``.
+    translation (metres); with ``focal`` a seventh, ``log f`` (``fx = fy =
+    f``).  With ``a = R X`` and ``g = n^T d(uv)/dP`` for the foot-point
+    normal ``n``, the rows are ``(a x g, g)``; ``d(uv)/d log f = uv - c``
+    for the principal point ``c``.  ``start``: the roots of a nearby pose
+    (see :func:`_foot_points`).
     """
-    pts = np.vstack(data.samples)
+    pts = data.points
     cx, cy, c, s, a, b = data.targets.T
     arm = pts @ R[:, :2].T  # R X, camera frame, metres
     cam = arm + t
@@ -210,7 +297,7 @@ def _residuals_and_jacobian(
     safe = np.where(front, depth, 1.0)
     uv = (cam @ K.T)[:, :2] / safe[:, None]
     lx, ly = (uv[:, 0] - cx) * c + (uv[:, 1] - cy) * s, (uv[:, 1] - cy) * c - (uv[:, 0] - cx) * s
-    dist, fx, fy = _foot_points(np.abs(lx), np.abs(ly), a, b)
+    dist, fx, fy, roots = _foot_points(np.abs(lx), np.abs(ly), a, b, start)
     # Outward normal at the foot point, unfolded and rotated back to the image.
     nx, ny = np.copysign(fx / a**2, lx), np.copysign(fy / b**2, ly)
     norm = np.hypot(nx, ny)
@@ -219,9 +306,13 @@ def _residuals_and_jacobian(
     # d(uv)/dP = (K[:2] - uv e_z^T) / z, so g = n^T d(uv)/dP.
     g = (normal @ K[:2]) / safe[:, None]
     g[:, 2] -= np.einsum("ij,ij->i", normal, uv) / safe
-    rows = np.column_stack([np.cross(arm, g), g])
+    columns = [arm[:, 1] * g[:, 2] - arm[:, 2] * g[:, 1], arm[:, 2] * g[:, 0] - arm[:, 0] * g[:, 2],
+               arm[:, 0] * g[:, 1] - arm[:, 1] * g[:, 0], g[:, 0], g[:, 1], g[:, 2]]
+    if focal:
+        columns.append(np.einsum("ij,ij->i", normal, uv - K[:2, 2]))
+    rows = np.column_stack(columns)
     res = np.where(front & np.isfinite(dist), dist, 1e6)
-    return res, np.where(front[:, None], rows, 0.0)
+    return res, np.where(front[:, None], rows, 0.0), roots
 
 
 def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

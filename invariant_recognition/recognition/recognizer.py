@@ -33,9 +33,10 @@ pairs were seen), and each hypothesis is verified by back-projection:
    ``max_pose_residual_px`` is not a rigid view of the model and is
    dropped (concentric clutter rings of nearly the model's radius ratio
    pass the projective checks), as is one whose poses all lie outside
-   the working range ``range_m``.  Without
-   calibration, the same is done at the focal length that makes the
-   hypothesis most rigid (:mod:`.focal`), and no pose is reported.  The
+   the working range ``range_m``.  Both checks come before the poses'
+   edge support is measured.  Without calibration, the same is done
+   starting from the focal length that makes the hypothesis most rigid
+   (:mod:`.focal`), refined with each pose, and no pose is reported.  The
    rigid score replaces the projective one; below ``min_score`` the
    hypothesis is dropped.
 
@@ -74,7 +75,7 @@ from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .focal import rigid_focal
 from .projective import PairHomography, pair_homographies
-from .rigid import best_non_rigidity, fast_pair_poses
+from .rigid import best_non_rigidity, fast_pair_poses, focal_refined_poses, self_calibrated_pair_poses
 from .verification import (
     ConicSupport,
     VerificationParams,
@@ -154,6 +155,7 @@ class RecognitionParams:
     ``self_calibrate``: without calibration, verify metric models through
     the rigid pose at the focal length that makes them most rigid
     (:mod:`.focal`; square pixels, principal point at the image centre),
+    refined with the pose (:func:`.rigid.self_calibrated_pair_poses`),
     which rejects clutter that is only projectively like the model.
     ``focal_range``: the focal lengths searched, as multiples of the image
     width (``(0.3, 5.0)``: fields of view from about 11 to 118 degrees).
@@ -168,11 +170,17 @@ class RecognitionParams:
     but leaves 0.15-0.9 px of residual, where true views leave 0.04 px
     (median; p99 0.11 px over 1160 benchmark detections).
     ``max_self_calibrated_residual_px``: the same limit without
-    calibration, for the poses at the self-calibrated focal length (a
-    guess, so looser): on the benchmark's labels-only pass (600 frames,
-    seeds 11 and 23) true detections leave 0.025 px (median; p99 0.15 and
-    0.40 px), the 27 wrong ones (clutter rings taken for ``ring_01``
-    above all) 0.28-0.73 px.
+    calibration, for the poses whose focal length is refined with them
+    (from the rigidity guess of :mod:`.focal`, within ``focal_range``).
+    With the focal length a free parameter of the fit, a true view leaves
+    about what it leaves at the true focal length, so the limit is the
+    calibrated one.  (With the focal length fixed at the rigidity guess,
+    true views left up to 0.40 px and the limit was a looser 0.3 px,
+    which let through a stroked clutter ellipse taken for ``pair_01``
+    (0.29 px) and a clutter ring taken for ``ring_01`` (0.27 px) on the
+    benchmark's seeds 23 and 11; refined, the true detections of the
+    hypotheses that reach the pose on seed 23 leave at most 0.19 px and
+    the clutter ones 0.27 px or more.)
     ``max_non_rigidity``: with calibration, a metric hypothesis whose best
     pair's projective homographies are all farther than this from a rigid
     view (:func:`.rigid.best_non_rigidity`, dimensionless in [0, 1]) is
@@ -186,8 +194,9 @@ class RecognitionParams:
     the pose comes from the pair's own homographies refined
     (:func:`.rigid.fast_pair_poses`) when that leaves at most this
     back-projection RMS (px); otherwise from the full solver, except that
-    with calibration a fast pose leaving more than ``fast_pose_give_up_px``
-    (and than ``max_pose_residual_px``) is final, and then rejected: over 450
+    a fast pose leaving more than ``fast_pose_give_up_px`` (and than the
+    residual limit) is final, and then rejected (without calibration too,
+    now that the fast poses refine the focal length): over 450
     benchmark frames (seeds 11 and 23) the full solver brought calibrated
     hypotheses back under the residual limit only from fast residuals of
     0.84 px or less, and 70 % of its calls were above 1.5 px.
@@ -214,7 +223,7 @@ class RecognitionParams:
     self_calibrate: bool = True
     focal_range: tuple[float, float] = (0.3, 5.0)
     max_pose_residual_px: float = 0.25
-    max_self_calibrated_residual_px: float = 0.3
+    max_self_calibrated_residual_px: float = 0.25
     max_non_rigidity: float = 0.6
     fast_pose_accept_px: float = 0.1
     fast_pose_give_up_px: float = 1.5
@@ -451,16 +460,16 @@ def _verify(
         if intrinsics is not None:
             if not _may_be_rigid(solutions, intrinsics, params):
                 return None
-            rigid = _score_all(_rigid_candidates(hyp, model, conics, intrinsics, params, True), model, conics,
-                               intrinsics, edgels, params)
-            if rigid:
-                if min(c.pose.residual for _, _, c, _ in rigid) > params.max_pose_residual_px:
+            poses = _rigid_poses(hyp, model, conics, intrinsics.K, params, solutions, None)
+            if poses:
+                # Both checks before any edge is looked at: most clutter ends here.
+                if min(pose.residual for pose, _ in poses) > params.max_pose_residual_px:
                     return None  # no rigid view of the model makes this image pair
                 near, far = params.range_m
-                rigid = [item for item in rigid if near <= item[2].pose.origin_distance <= far]
-                if not rigid:
+                poses = [item for item in poses if near <= item[0].origin_distance <= far]
+                if not poses:
                     return None  # only views outside the working range
-                scored = rigid
+                scored = _score_all(_pose_homographies(poses, model, True), model, conics, intrinsics, edgels, params)
         else:
             scored = _self_calibrated(hyp, model, conics, edgels, params, solutions)
             if not scored:
@@ -498,25 +507,40 @@ def _self_calibrated(
 
     Without calibration: the best pair's projective homographies give a
     focal length (:func:`.focal.rigid_focal`, principal point at the image
-    centre); the pose solver's candidates at that focal length are verified
-    as with calibration.  Their poses are not kept (the focal length is a
-    guess).  Empty when no rigid candidate exists or when even the best
-    leaves more than ``max_self_calibrated_residual_px``.  ``solutions``:
-    the best pair's projective homographies.
+    centre), and the pose candidates at that focal length are refined with
+    the focal length free (:func:`.rigid.self_calibrated_pair_poses`,
+    :func:`.rigid.focal_refined_poses`, within ``focal_range``), then
+    verified as with calibration, each through its own camera.  Their poses
+    are not kept (the focal length is a guess).  Empty when no rigid
+    candidate exists or when even the best leaves more than
+    ``max_self_calibrated_residual_px``.  ``solutions``: the best pair's
+    projective homographies.
     """
     height, width = edgels.index_map.shape
     homographies = [s.H for s in solutions]
     if not homographies:
         return []
     lo, hi = params.focal_range
-    focal, _, _ = rigid_focal(homographies, (width, height), (lo * width, hi * width))
-    guess = Intrinsics(width, height, np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2],
-                                                [0.0, 0.0, 1.0]]))
-    rigid = _score_all(_rigid_candidates(hyp, model, conics, guess, params, False), model, conics, None, edgels,
-                       params)
-    if rigid and min(c.pose.residual for _, _, c, _ in rigid) > params.max_self_calibrated_residual_px:
-        return []  # no rigid view at the guessed focal length makes this image pair
+    focal_range = (lo * width, hi * width)
+    focal, _, _ = rigid_focal(homographies, (width, height), focal_range)
+    guess = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    poses = _rigid_poses(hyp, model, conics, guess, params, solutions, focal_range)
+    if not poses:
+        return []
+    if min(pose.residual for pose, _ in poses) > params.max_self_calibrated_residual_px:
+        return []  # no rigid view at any focal length near the guess makes this image pair
+    rigid = _score_all(_pose_homographies(poses, model, False), model, conics, None, edgels, params)
     return [(score, found, _Candidate(cand.H, None), supports) for score, found, cand, supports in rigid]
+
+
+def _pose_homographies(poses: list[tuple[PlanePose, np.ndarray]], model: Model, keep_pose: bool) -> list[_Candidate]:
+    """Candidates ``K [s r1, s r2, t]`` (unit norm) of ``(pose, K)`` pairs, the pose kept when ``keep_pose``."""
+    scale = UNIT_IN_METRES[model.units]
+    out = []
+    for pose, camera in poses:
+        h = homography_from_pose(camera, pose.R, pose.t, scale)
+        out.append(_Candidate(h / np.linalg.norm(h), pose if keep_pose else None))
+    return out
 
 
 def _score_all(
@@ -583,55 +607,53 @@ def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, param
     return best_non_rigidity([s.H for s in solutions], intrinsics.K) <= params.max_non_rigidity
 
 
-def _rigid_candidates(
+def _rigid_poses(
     hyp: Hypothesis,
     model: Model,
     conics: list[np.ndarray],
-    intrinsics: Intrinsics,
-    params: RecognitionParams,
-    calibrated: bool,
-) -> list[_Candidate]:
-    """Homographies ``K [s r1, s r2, t]`` of the pose candidates for the best pair.
-
-    ``calibrated``: ``intrinsics`` is the real camera, not a self-calibrated
-    guess (``fast_pose_give_up_px`` applies).
-    """
-    out: list[_Candidate] = []
-    scale = UNIT_IN_METRES[model.units]
-    for model_pair, image_pair in _pairs_of(hyp, model, conics, 1):
-        try:
-            give_up = max(params.fast_pose_give_up_px, params.max_pose_residual_px) if calibrated else math.inf
-            poses = _pose_candidates(intrinsics.K, model_pair, image_pair, scale, params, give_up)
-        except GeometryError:
-            continue
-        for pose in poses:
-            h = homography_from_pose(intrinsics.K, pose.R, pose.t, scale)
-            out.append(_Candidate(h / np.linalg.norm(h), pose))
-    return out
-
-
-def _pose_candidates(
     K: np.ndarray,
-    model_pair: tuple[np.ndarray, np.ndarray],
-    image_pair: tuple[np.ndarray, np.ndarray],
-    scale: float,
     params: RecognitionParams,
-    give_up_px: float,
-) -> list[PlanePose]:
-    """Pose candidates for one pair, best back-projection first.
+    solutions: list[PairHomography],
+    focal_range: tuple[float, float] | None,
+) -> list[tuple[PlanePose, np.ndarray]]:
+    """``(pose, K_pose)`` candidates for the best pair, best back-projection first (empty if none).
 
-    With ``refine_pose`` the pair's own homographies, refined
-    (:func:`.rigid.fast_pair_poses`), when their best leaves at most
-    ``fast_pose_accept_px`` or more than ``give_up_px`` (RMS px); otherwise
-    the full solver, which polishes the candidates that score near its best
+    ``K``: the camera, or with ``focal_range`` (px) a guess whose focal
+    length is refined with each pose.  ``solutions``: the best pair's
+    projective homographies, reused as the fast poses' starting points.
+    With ``refine_pose`` the fast poses (:func:`.rigid.fast_pair_poses`,
+    :func:`.rigid.self_calibrated_pair_poses`) stand when their best leaves
+    at most ``fast_pose_accept_px`` or more than ``fast_pose_give_up_px``
+    (and than the residual limit, which they then fail); otherwise the full
+    solver decides, which polishes the candidates that score near its best
     by least squares (needed with fitted, noisy conics).
     """
-    if params.refine_pose:
-        fast = fast_pair_poses(K, model_pair, image_pair, scale, math.inf)
-        if fast is not None and not (params.fast_pose_accept_px < fast[0].residual <= give_up_px):
-            return fast
-    solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose)
-    return [solved.pose, *solved.alternatives]
+    for model_pair, image_pair in _pairs_of(hyp, model, conics, 1):
+        scale = UNIT_IN_METRES[model.units]
+        limit = params.max_pose_residual_px if focal_range is None else params.max_self_calibrated_residual_px
+        give_up = max(params.fast_pose_give_up_px, limit)
+        try:
+            if params.refine_pose:
+                fast = None
+                if solutions and not solutions[0].degenerate:
+                    homographies = [s.H for s in solutions]
+                    if focal_range is None:
+                        found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies)
+                        fast = None if found is None else [(pose, K) for pose in found]
+                    else:
+                        fast = self_calibrated_pair_poses(K, model_pair, image_pair, scale, focal_range, homographies)
+                if fast and not (params.fast_pose_accept_px < fast[0][0].residual <= give_up):
+                    return fast
+                if fast:
+                    K = fast[0][1]  # the full solver starts from the fast poses' focal length
+            solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose)
+        except GeometryError:
+            return []
+        poses = [solved.pose, *solved.alternatives]
+        if focal_range is None or not params.refine_pose:
+            return [(pose, K) for pose in poses]
+        return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
+    return []
 
 
 def _supports(

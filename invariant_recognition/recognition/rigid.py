@@ -42,10 +42,10 @@ import numpy as np
 from ..conic import transform_conic
 from ..errors import GeometryError
 from ..pose import PlanePose, homographies_from_conic_pair, pose_from_homography
-from ..pose.backprojection import BackProjection, refine_pose, score_pose
+from ..pose.backprojection import BackProjection, refine_pose, refine_pose_and_focal, score_pose
 from .focal import non_rigidity
 
-__all__ = ["best_non_rigidity", "fast_pair_poses"]
+__all__ = ["best_non_rigidity", "fast_pair_poses", "self_calibrated_pair_poses", "focal_refined_poses"]
 
 # Candidates scoring within (factor x best + margin px) of the best are
 # refined, as in the full solver's final round.
@@ -67,44 +67,125 @@ def fast_pair_poses(
     image_pair: tuple[np.ndarray, np.ndarray],
     scale: float,
     accept_px: float,
+    homographies: Sequence[np.ndarray] | None = None,
 ) -> list[PlanePose] | None:
     """Poses of the plane from one conic pair, best first, or None for the full solver.
 
     ``model_pair``: two 3x3 model conics (model units, ``scale`` metres per
     unit); ``image_pair``: their images (undistorted px), same order.
     ``accept_px``: largest back-projection RMS (px) of the refined best pose
-    for this fast result to stand.  Each pose's ``residual`` is its
-    back-projection RMS in px against the image conics.  Ranking as the full
-    solver: by residual, doubled (plus a hair) for a plane frame whose Z
-    axis points towards the camera.
+    for this fast result to stand.  ``homographies``: the pair's projective
+    homographies (model units to px) when the caller has them already
+    (:func:`.projective.pair_homographies`, not a concentric pair's);
+    otherwise they are computed here
+    (:func:`invariant_recognition.pose.homographies_from_conic_pair`).
+    Each pose's ``residual`` is its back-projection RMS in px against the
+    image conics.  Ranking as the full solver: by residual, doubled (plus a
+    hair) for a plane frame whose Z axis points towards the camera.
     """
+    found = _pair_poses(K, model_pair, image_pair, scale, homographies, None)
+    if found is None or found[0][0].residual > accept_px:
+        return None
+    return [pose for pose, _ in found]
+
+
+def self_calibrated_pair_poses(
+    K: np.ndarray,
+    model_pair: tuple[np.ndarray, np.ndarray],
+    image_pair: tuple[np.ndarray, np.ndarray],
+    scale: float,
+    focal_range: tuple[float, float],
+    homographies: Sequence[np.ndarray] | None = None,
+) -> list[tuple[PlanePose, np.ndarray]] | None:
+    """:func:`fast_pair_poses` without calibration: ``(pose, K_pose)`` pairs, best first, or None.
+
+    ``K``: a guessed camera (square pixels, no skew, e.g. from
+    :func:`.focal.rigid_focal`); the near-best candidates are refined with
+    the focal length free within ``focal_range`` (px;
+    :func:`invariant_recognition.pose.backprojection.refine_pose_and_focal`),
+    each giving its own ``K_pose``, under which its ``residual`` (RMS px)
+    is measured.  None when the pair gives no homography (concentric
+    pairs: use the full solver and :func:`focal_refined_poses`).
+    """
+    return _pair_poses(K, model_pair, image_pair, scale, homographies, focal_range)
+
+
+def focal_refined_poses(
+    K: np.ndarray,
+    model_pair: tuple[np.ndarray, np.ndarray],
+    image_pair: tuple[np.ndarray, np.ndarray],
+    scale: float,
+    poses: Sequence[PlanePose],
+    focal_range: tuple[float, float],
+) -> list[tuple[PlanePose, np.ndarray]]:
+    """``poses`` (e.g. the full solver's at the guessed camera ``K``) refined with the focal length free.
+
+    As :func:`self_calibrated_pair_poses`, from given poses (their
+    ``residual`` under ``K``) instead of the pair's homographies.
+    """
+    data = _back_projection(model_pair, image_pair, scale)
+    return _polished(data, np.asarray(K, dtype=float), [(p.residual, p.R, p.t) for p in poses], focal_range)
+
+
+def _back_projection(
+    model_pair: tuple[np.ndarray, np.ndarray], image_pair: tuple[np.ndarray, np.ndarray], scale: float
+) -> BackProjection:
     to_metres = np.diag([scale, scale, 1.0])
     model = tuple(transform_conic(np.asarray(c, dtype=float), to_metres) for c in model_pair)
+    return BackProjection.build(model, image_pair)
+
+
+def _pair_poses(
+    K: np.ndarray,
+    model_pair: tuple[np.ndarray, np.ndarray],
+    image_pair: tuple[np.ndarray, np.ndarray],
+    scale: float,
+    homographies: Sequence[np.ndarray] | None,
+    focal_range: tuple[float, float] | None,
+) -> list[tuple[PlanePose, np.ndarray]] | None:
+    """The pair's homographies made rigid under ``K``, scored, the near-best refined (``focal_range``: with f)."""
     try:
-        homographies = homographies_from_conic_pair(model, image_pair)
-        data = BackProjection.build(model, image_pair)
+        data = _back_projection(model_pair, image_pair, scale)
+        if homographies is None:
+            homographies = homographies_from_conic_pair(data.model_conics, image_pair)
+        else:
+            from_metres = np.diag([1.0 / scale, 1.0 / scale, 1.0])
+            homographies = [np.asarray(h, dtype=float) @ from_metres for h in homographies]
     except GeometryError:
         return None
+    camera = np.asarray(K, dtype=float)
     scored = []
     for hom in homographies:
         try:
-            rot, trans = pose_from_homography(K, hom)
+            rot, trans = pose_from_homography(camera, hom)
         except GeometryError:
             continue
-        scored.append((score_pose(data, K, rot, trans), rot, trans))
+        scored.append((score_pose(data, camera, rot, trans), rot, trans))
     if not scored:
         return None
+    return _polished(data, camera, scored, focal_range)
+
+
+def _polished(
+    data: BackProjection,
+    K: np.ndarray,
+    scored: list[tuple[float, np.ndarray, np.ndarray]],
+    focal_range: tuple[float, float] | None,
+) -> list[tuple[PlanePose, np.ndarray]]:
+    """``(score, R, t)`` candidates with those near the best refined and rescored; ``(pose, K_pose)``, ranked."""
     best = min(item[0] for item in scored)
     polished = []
     for score, rot, trans in scored:
+        camera = K
         if score <= _NEAR[0] * best + _NEAR[1]:
-            rot, trans = refine_pose(data, K, rot, trans, iterations=_ITERATIONS)
-            score = score_pose(data, K, rot, trans)
-        polished.append((score, rot, trans))
-    polished.sort(key=lambda item: _rank(*item))
-    if polished[0][0] > accept_px:
-        return None
-    return [PlanePose.from_rt(rot, trans, score) for score, rot, trans in polished]
+            if focal_range is None:
+                rot, trans = refine_pose(data, K, rot, trans, iterations=_ITERATIONS)
+            else:
+                rot, trans, camera = refine_pose_and_focal(data, K, rot, trans, _ITERATIONS, focal_range)
+            score = score_pose(data, camera, rot, trans)
+        polished.append((score, rot, trans, camera))
+    polished.sort(key=lambda item: _rank(*item[:3]))
+    return [(PlanePose.from_rt(rot, trans, score), camera) for score, rot, trans, camera in polished]
 
 
 def _rank(score: float, rot: np.ndarray, trans: np.ndarray) -> float:

@@ -98,9 +98,16 @@ def test_analytic_jacobian_matches_central_differences() -> None:
     data = BackProjection.build(MODEL_M, image)
     tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.02), -math.sin(0.02)], [0.0, math.sin(0.02), math.cos(0.02)]])
     start_r, start_t = tilt @ rot, trans + np.array([0.003, 0.0, 0.01])  # off the curves: non-zero residuals
-    res, jac = _residuals_and_jacobian(data, K, start_r, start_t)
+    res, jac, _ = _residuals_and_jacobian(data, K, start_r, start_t, focal=True)
     step = 1e-7
     numeric = np.empty_like(jac)
+    # Seventh column, d / d log f: fx = fy scaled by exp(+-step).
+    focal_cols = []
+    for sign in (1.0, -1.0):
+        scaled = np.array(K, dtype=float)
+        scaled[0, 0] = scaled[1, 1] = K[0, 0] * math.exp(sign * step)
+        focal_cols.append(_residuals_and_jacobian(data, scaled, start_r, start_t)[0])
+    numeric[:, 6] = (focal_cols[0] - focal_cols[1]) / (2 * step)
     for j in range(6):
         delta = np.zeros(6)
         delta[j] = step
@@ -126,3 +133,31 @@ def test_refinement_never_makes_the_score_worse() -> None:
     far_r = rot @ np.diag([1.0, -1.0, -1.0])  # a half turn away: a poor start
     got_r, got_t = refine_pose(data, K, far_r, trans, iterations=3)
     assert score_pose(data, K, got_r, got_t) <= score_pose(data, K, far_r, trans)
+
+
+@pytest.mark.parametrize("factor", [0.95, 1.1])
+def test_refinement_with_a_free_focal_length_recovers_the_camera(factor: float) -> None:
+    from invariant_recognition.pose.backprojection import refine_pose_and_focal
+
+    rot, trans, image = _scene(36)
+    data = BackProjection.build(MODEL_M, image)
+    guess = np.array(K, dtype=float)
+    guess[0, 0] = guess[1, 1] = factor * K[0, 0]  # a focal length 5 % short or 10 % long
+    start_r, start_t = refine_pose(data, guess, rot, trans)
+    assert score_pose(data, guess, start_r, start_t) > 0.01  # no pose at the wrong focal length explains the image
+    got_r, got_t, got_k = refine_pose_and_focal(data, guess, start_r, start_t, iterations=50)
+    assert got_k[0, 0] == got_k[1, 1] and got_k[0, 2] == K[0, 2] and got_k[1, 2] == K[1, 2]
+    assert got_k[0, 0] == pytest.approx(K[0, 0], rel=1e-6)
+    assert math.degrees(rotation_angle(got_r, rot)) < 1e-4
+    assert score_pose(data, got_k, got_r, got_t) < 1e-6
+
+
+def test_free_focal_refinement_refuses_a_camera_with_skew() -> None:
+    from invariant_recognition.errors import GeometryError
+    from invariant_recognition.pose.backprojection import refine_pose_and_focal
+
+    rot, trans, image = _scene(36)
+    skewed = np.array(K, dtype=float)
+    skewed[0, 1] = 1.0
+    with pytest.raises(GeometryError, match="no skew"):
+        refine_pose_and_focal(BackProjection.build(MODEL_M, image), skewed, rot, trans)
