@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..conic import matrix_to_ellipse, normalise_conic
+from ..conic import normalise_conic
 from ..errors import GeometryError
 
 __all__ = ["PairHomography", "pair_homographies", "conic_mismatch"]
@@ -44,6 +44,8 @@ __all__ = ["PairHomography", "pair_homographies", "conic_mismatch"]
 _DEGENERATE_GAP = 1e-3
 # Largest |imag| / |real| accepted when making a complex solution real.
 _REAL_TOLERANCE = 1e-6
+# Signs (1, s1, s2) of the square roots, in the order of the four solutions.
+_SIGNS = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [1.0, -1.0, -1.0]])
 
 
 @dataclass(frozen=True)
@@ -101,19 +103,24 @@ def pair_homographies(
     except np.linalg.LinAlgError:
         return []
     t_model_inv = np.linalg.inv(t_model)
+    # The eight sign choices at once: D = roots * (1, s1, s2) for the scale
+    # +1 and -1, in the order (s1, s2) = (1, 1), (1, -1), (-1, 1), (-1, -1).
+    roots = np.sqrt(np.stack([squares, -squares]).astype(complex))
+    d = (roots[:, None, :] * _SIGNS[None, :, :]).reshape(-1, 3)
+    conditioned, usable = _make_real_all((vec_c[None, :, :] * d[:, None, :]) @ vm_inv)
     solutions: list[PairHomography] = []
-    for scale in (1.0, -1.0):
-        roots = np.sqrt((scale * squares).astype(complex))
-        for signs in itertools.product((1.0, -1.0), repeat=2):
-            d = roots * np.array([1.0, *signs])
-            conditioned = _make_real(vec_c @ np.diag(d) @ vm_inv)
-            if conditioned is None:
-                continue
-            h = _unit(t_image @ conditioned @ t_model_inv)
-            if _is_duplicate(h, solutions):
-                continue
-            residual = max(conic_mismatch(_map(m1, conditioned), c1), conic_mismatch(_map(m2, conditioned), c2))
-            solutions.append(PairHomography(H=h, residual=residual, degenerate=degenerate))
+    if not np.any(usable):
+        return solutions
+    full = t_image @ conditioned @ t_model_inv
+    full /= np.linalg.norm(full, axis=(1, 2))[:, None, None]
+    full[full[:, 2, 2] < 0] *= -1.0
+    inverse = np.linalg.inv(np.where(usable[:, None, None], conditioned, np.eye(3)))
+    residuals = np.maximum(_mismatches(inverse, m1, c1), _mismatches(inverse, m2, c2))
+    for k in np.flatnonzero(usable):
+        h = full[k]
+        if _is_duplicate(h, solutions):
+            continue
+        solutions.append(PairHomography(H=h, residual=float(residuals[k]), degenerate=degenerate))
     solutions.sort(key=lambda s: s.residual)
     return solutions
 
@@ -133,27 +140,34 @@ def _conditioner(pair: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
 
     The conditioned conics ``T^T C T`` have their mean centre at the origin
     and their mean radius ``sqrt(a b)`` at 1; identity when a conic is not
-    an ellipse.
+    a real ellipse.  Closed form per conic ``[[A, b], [b^T, c]]`` (``A``
+    positive definite): centre ``-A^-1 b``, ``k = c + b . centre < 0`` and
+    ``a b = -k / sqrt(det A)``.
     """
-    try:
-        ellipses = [matrix_to_ellipse(c) for c in pair]
-    except GeometryError:
+    shapes = [_centre_and_radius(np.asarray(c, dtype=float)) for c in pair]
+    if any(shape is None for shape in shapes):
         return np.eye(3)
-    cx = sum(e.cx for e in ellipses) / 2
-    cy = sum(e.cy for e in ellipses) / 2
-    r = sum(math.sqrt(e.a * e.b) for e in ellipses) / 2
+    cx = (shapes[0][0] + shapes[1][0]) / 2
+    cy = (shapes[0][1] + shapes[1][1]) / 2
+    r = (shapes[0][2] + shapes[1][2]) / 2
     return np.array([[r, 0.0, cx], [0.0, r, cy], [0.0, 0.0, 1.0]])
 
 
-def _unit(h: np.ndarray) -> np.ndarray:
-    h = h / np.linalg.norm(h)
-    return -h if h[2, 2] < 0 else h
-
-
-def _map(conic: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """``H^-T C H^-1`` (not normalised)."""
-    inv = np.linalg.inv(h)
-    return inv.T @ conic @ inv
+def _centre_and_radius(conic: np.ndarray) -> tuple[float, float, float] | None:
+    """``(cx, cy, sqrt(a b))`` of a real ellipse's matrix, None for any other conic."""
+    (p, q, d), (_, r, e), (_, _, f) = conic.tolist()
+    q = (q + conic[1, 0]) / 2
+    d, e = (d + conic[2, 0]) / 2, (e + conic[2, 1]) / 2
+    if p + r < 0:
+        p, q, r, d, e, f = -p, -q, -r, -d, -e, -f
+    det = p * r - q * q
+    if not (det > 0 and math.isfinite(det)):
+        return None
+    cx, cy = (q * e - r * d) / det, (q * d - p * e) / det
+    k = f + d * cx + e * cy
+    if not k < 0:
+        return None
+    return cx, cy, math.sqrt(-k / math.sqrt(det))
 
 
 def _match_eigenvalues(lam_m: np.ndarray, lam_c: np.ndarray) -> list[int]:
@@ -168,20 +182,38 @@ def _min_gap(lam: np.ndarray) -> float:
     return min(abs(lam[i] - lam[j]) for i, j in ((0, 1), (0, 2), (1, 2))) / scale
 
 
-def _make_real(h: np.ndarray) -> np.ndarray | None:
-    """``h`` divided by the phase of its largest entry, if the result is real; else None."""
-    if not np.all(np.isfinite(h)):
-        return None
-    big = h.flat[int(np.argmax(np.abs(h)))]
-    if abs(big) == 0:
-        return None
-    h = h / (big / abs(big))
-    if np.max(np.abs(h.imag)) > _REAL_TOLERANCE * np.max(np.abs(h.real)):
-        return None
-    real = h.real / np.linalg.norm(h.real)
-    if abs(np.linalg.det(real)) < 1e-12:
-        return None
-    return real
+def _make_real_all(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(real, usable)`` for a stack ``(n, 3, 3)`` of complex homographies.
+
+    Each divided by the phase of its largest entry; ``usable[k]`` when that
+    is real (imaginary parts within ``_REAL_TOLERANCE`` of the real ones),
+    finite and not singular, and then ``real[k]`` is its real part at unit
+    Frobenius norm (identity where not usable).
+    """
+    flat = h.reshape(len(h), 9)
+    finite = np.all(np.isfinite(flat), axis=1)
+    flat = np.where(finite[:, None], flat, 0.0)
+    big = flat[np.arange(len(flat)), np.argmax(np.abs(flat), axis=1)]
+    size = np.abs(big)
+    usable = finite & (size > 0)
+    phase = np.where(usable, big / np.where(size > 0, size, 1.0), 1.0)
+    flat = flat / phase[:, None]
+    usable &= np.max(np.abs(flat.imag), axis=1) <= _REAL_TOLERANCE * np.max(np.abs(flat.real), axis=1)
+    real = flat.real
+    norms = np.linalg.norm(real, axis=1)
+    usable &= norms > 0
+    real = (real / np.where(norms > 0, norms, 1.0)[:, None]).reshape(-1, 3, 3)
+    usable &= np.abs(np.linalg.det(real)) >= 1e-12
+    real[~usable] = np.eye(3)
+    return real, usable
+
+
+def _mismatches(inverse: np.ndarray, model: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """:func:`conic_mismatch` of ``H^-T model H^-1`` and ``image`` for a stack of ``H^-1``."""
+    mapped = inverse.transpose(0, 2, 1) @ model @ inverse
+    mapped /= np.linalg.norm(mapped, axis=(1, 2))[:, None, None]
+    target = image / np.linalg.norm(image)
+    return np.minimum(np.linalg.norm(mapped - target, axis=(1, 2)), np.linalg.norm(mapped + target, axis=(1, 2)))
 
 
 def _is_duplicate(h: np.ndarray, found: list[PairHomography]) -> bool:
