@@ -40,8 +40,10 @@ EDGE_TRUNCATION_PX = 3.0
 # bracket the iteration is monotone and converges in ~10 for axis ratios
 # down to 1/300 (test_pose_backprojection.py checks against a dense search).
 _FOOT_ITERATIONS = 40
-# A refinement step lowering the sum of squares by less than this fraction ends it.
+# A refinement step lowering the sum of squares by less than this fraction,
+# or the RMS residual by less than this many pixels, ends it.
 _CONVERGED = 1e-9
+_CONVERGED_PX = 1e-5
 
 
 @dataclass(frozen=True)
@@ -184,8 +186,8 @@ def refine_pose(
     derivative of an orthogonal distance with respect to the image point is
     the ellipse's outward unit normal at the foot point, chained with the
     pinhole projection.  Stops after ``iterations`` steps, or when a step
-    lowers the sum of squares by less than a relative ``1e-9`` (the RMS by
-    less than ``5e-10`` of itself).  Returns the refined ``(R, t)``; never
+    lowers the RMS residual by less than ``1e-5`` px or the sum of squares
+    by less than a relative ``1e-9``.  Returns the refined ``(R, t)``; never
     worse than the start.
     """
     rot, trans, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
@@ -251,7 +253,8 @@ def _refine(
             cand_res, cand_jac, cand_roots = _residuals_and_jacobian(data, cand_k, cand_r[0], cand_t[0], roots, focal)
             cand_cost = float(cand_res @ cand_res)
             if cand_cost < cost:
-                small = cost - cand_cost < _CONVERGED * cost
+                gain_px = (math.sqrt(cost) - math.sqrt(cand_cost)) / math.sqrt(len(cand_res))
+                small = cost - cand_cost < _CONVERGED * cost or gain_px < _CONVERGED_PX
                 rot, trans, camera, res, jac, roots, cost = (cand_r[0], cand_t[0], cand_k, cand_res, cand_jac,
                                                              cand_roots, cand_cost)
                 damping = max(damping / 10, 1e-12)

@@ -551,10 +551,27 @@ def _score_all(
     edgels: Edgels | None,
     params: RecognitionParams,
 ) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
-    """``(score, found, candidate, supports)`` per candidate, in the proposer's order."""
+    """``(score, found, candidate, supports)`` per candidate, in the proposer's order.
+
+    With edgels, the projected conics of all candidates are checked in one
+    pass (:func:`.verification.conic_edge_supports`).
+    """
+    if edgels is not None:
+        projected = [_projected(cand.H, model) for cand in candidates]
+        flat = [c for conics_k in projected if conics_k is not None for c in conics_k]
+        found_all = conic_edge_supports(flat, edgels, intrinsics, params.verification) if flat else []
+        per_candidate, start = [], 0
+        for conics_k in projected:
+            if conics_k is None:
+                per_candidate.append([ConicSupport(0.0, 0.0, True) for _ in model.conics])
+            else:
+                per_candidate.append(found_all[start:start + len(conics_k)])
+                start += len(conics_k)
+    else:
+        per_candidate = [_supports(cand.H, model, conics, intrinsics, edgels, params.verification)
+                         for cand in candidates]
     scored = []
-    for cand in candidates:
-        supports = _supports(cand.H, model, conics, intrinsics, edgels, params.verification)
+    for cand, supports in zip(candidates, per_candidate):
         usable = [s.support for s in supports if s.usable]
         score = float(np.mean(usable)) if usable else 0.0
         found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
@@ -665,17 +682,25 @@ def _supports(
     params: VerificationParams,
 ) -> list[ConicSupport]:
     """Support of every model conic projected through ``H`` (``H^-T C H^-1``)."""
+    projected = _projected(H, model)
+    if projected is None:
+        return [ConicSupport(0.0, 0.0, True) for _ in model.conics]
+    if edgels is not None:
+        return conic_edge_supports(projected, edgels, intrinsics, params)
+    return [conic_set_support(c, conics, params) for c in projected]
+
+
+def _projected(H: np.ndarray, model: Model) -> list[np.ndarray] | None:
+    """The model's conics mapped through ``H`` (symmetric, unit norm); None for a singular ``H``."""
     try:
         inv = np.linalg.inv(H)
     except np.linalg.LinAlgError:
-        return [ConicSupport(0.0, 0.0, True) for _ in model.conics]
+        return None
     projected = []
     for conic in model.conics:
         mapped = inv.T @ conic @ inv
         projected.append((mapped + mapped.T) / (2 * np.linalg.norm(mapped)))
-    if edgels is not None:
-        return conic_edge_supports(projected, edgels, intrinsics, params)
-    return [conic_set_support(c, conics, params) for c in projected]
+    return projected
 
 
 def _extend_correspondences(
