@@ -59,23 +59,44 @@ def rigid_focal(
         raise InputError("rigid_focal needs at least one homography")
     width, height = image_size
     cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
-
-    def cost(log_f: float, h: np.ndarray) -> float:
-        f = math.exp(log_f)
-        return non_rigidity(h, np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]]))
-
     grid = np.linspace(math.log(lo), math.log(hi), _GRID)
     best = (math.inf, 0.0, 0)
     for k, h in enumerate(homographies):
-        values = [cost(g, h) for g in grid]
+        cost = _focal_cost(np.asarray(h, dtype=float), cx, cy)
+        values = [cost(g) for g in grid]
         i = int(np.argmin(values))
         a, b = grid[max(i - 1, 0)], grid[min(i + 1, _GRID - 1)]
-        log_f, value = _golden(lambda x: cost(x, h), a, b)
+        log_f, value = _golden(cost, a, b)
         if values[i] < value:
             log_f, value = grid[i], values[i]
         if value < best[0]:
             best = (value, math.exp(log_f), k)
     return best[1], best[0], best[2]
+
+
+def _focal_cost(h: np.ndarray, cx: float, cy: float) -> Callable[[float], float]:
+    """``log f -> non_rigidity(h, K(f))`` in closed form (principal point ``(cx, cy)``).
+
+    The first two columns of ``K^-1 H`` are ``((u_j / f, v_j / f, w_j))``
+    with ``u_j = h_0j - cx h_2j``, ``v_j = h_1j - cy h_2j``, ``w_j = h_2j``;
+    their singular values are the square roots of the eigenvalues of the
+    2x2 Gram matrix.
+    """
+    (u0, u1), (v0, v1), (w0, w1) = (h[0, :2] - cx * h[2, :2]).tolist(), (h[1, :2] - cy * h[2, :2]).tolist(), \
+        h[2, :2].tolist()
+    uu00, uu01, uu11 = u0 * u0 + v0 * v0, u0 * u1 + v0 * v1, u1 * u1 + v1 * v1
+    ww00, ww01, ww11 = w0 * w0, w0 * w1, w1 * w1
+
+    def cost(log_f: float) -> float:
+        inv2 = math.exp(-2.0 * log_f)
+        g00, g01, g11 = uu00 * inv2 + ww00, uu01 * inv2 + ww01, uu11 * inv2 + ww11
+        half = (g00 + g11) / 2
+        root = math.sqrt(max(half * half - (g00 * g11 - g01 * g01), 0.0))
+        s1, s2 = math.sqrt(half + root), math.sqrt(max(half - root, 0.0))
+        total = s1 + s2
+        return (s1 - s2) / total if total > 0 else 1.0
+
+    return cost
 
 
 def _golden(fn: Callable[[float], float], a: float, b: float) -> tuple[float, float]:

@@ -100,11 +100,12 @@ def self_calibrated_pair_poses(
     """:func:`fast_pair_poses` without calibration: ``(pose, K_pose)`` pairs, best first, or None.
 
     ``K``: a guessed camera (square pixels, no skew, e.g. from
-    :func:`.focal.rigid_focal`); the near-best candidates are refined with
-    the focal length free within ``focal_range`` (px;
+    :func:`.focal.rigid_focal`); the near-best candidates are refined as
+    in :func:`fast_pair_poses`, then the best of them with the focal length
+    free within ``focal_range`` (px;
     :func:`invariant_recognition.pose.backprojection.refine_pose_and_focal`),
-    each giving its own ``K_pose``, under which its ``residual`` (RMS px)
-    is measured.  None when the pair gives no homography (concentric
+    which gives its own ``K_pose``; the others keep ``K``.  Each
+    ``residual`` (RMS px) is measured under the pose's camera.  None when the pair gives no homography (concentric
     pairs: use the full solver and :func:`focal_refined_poses`).
     """
     return _pair_poses(K, model_pair, image_pair, scale, homographies, focal_range)
@@ -121,10 +122,12 @@ def focal_refined_poses(
     """``poses`` (e.g. the full solver's at the guessed camera ``K``) refined with the focal length free.
 
     As :func:`self_calibrated_pair_poses`, from given poses (their
-    ``residual`` under ``K``) instead of the pair's homographies.
+    ``residual`` under ``K``) instead of the pair's homographies; the poses
+    are taken as refined at ``K`` already, so only the best is refined
+    again, with the focal length free.
     """
     data = _back_projection(model_pair, image_pair, scale)
-    return _polished(data, np.asarray(K, dtype=float), [(p.residual, p.R, p.t) for p in poses], focal_range)
+    return _polished(data, np.asarray(K, dtype=float), [(p.residual, p.R, p.t) for p in poses], focal_range, True)
 
 
 def _back_projection(
@@ -171,20 +174,30 @@ def _polished(
     K: np.ndarray,
     scored: list[tuple[float, np.ndarray, np.ndarray]],
     focal_range: tuple[float, float] | None,
+    refined: bool = False,
 ) -> list[tuple[PlanePose, np.ndarray]]:
-    """``(score, R, t)`` candidates with those near the best refined and rescored; ``(pose, K_pose)``, ranked."""
+    """``(score, R, t)`` candidates with those near the best refined and rescored; ``(pose, K_pose)``, ranked.
+
+    ``refined``: the candidates are refined already (the full solver's), so
+    only the free-focal step below remains.
+    With ``focal_range`` the best of them is then refined again with the
+    focal length free (the others keep ``K``: without calibration only the
+    best pose's residual decides, and the free focal length makes the
+    refinement several times slower).
+    """
     best = min(item[0] for item in scored)
     polished = []
     for score, rot, trans in scored:
-        camera = K
-        if score <= _NEAR[0] * best + _NEAR[1]:
-            if focal_range is None:
-                rot, trans = refine_pose(data, K, rot, trans, iterations=_ITERATIONS)
-            else:
-                rot, trans, camera = refine_pose_and_focal(data, K, rot, trans, _ITERATIONS, focal_range)
-            score = score_pose(data, camera, rot, trans)
-        polished.append((score, rot, trans, camera))
+        if not refined and score <= _NEAR[0] * best + _NEAR[1]:
+            rot, trans = refine_pose(data, K, rot, trans, iterations=_ITERATIONS)
+            score = score_pose(data, K, rot, trans)
+        polished.append((score, rot, trans, K))
     polished.sort(key=lambda item: _rank(*item[:3]))
+    if focal_range is not None:
+        _, rot, trans, _ = polished[0]
+        rot, trans, camera = refine_pose_and_focal(data, K, rot, trans, _ITERATIONS, focal_range)
+        polished[0] = (score_pose(data, camera, rot, trans), rot, trans, camera)
+        polished.sort(key=lambda item: _rank(*item[:3]))
     return [(PlanePose.from_rt(rot, trans, score), camera) for score, rot, trans, camera in polished]
 
 
