@@ -1,6 +1,6 @@
 """Rigid checks of a conic-pair hypothesis: cheap before the pose, fast for the pose.
 
-Two steps sit between the projective verification of a hypothesis and its
+These steps sit between the projective verification of a hypothesis and its
 pose (:mod:`.recognizer`):
 
 1. :func:`best_non_rigidity`: with calibration a real view of the model
@@ -26,7 +26,17 @@ pose (:mod:`.recognizer`):
    pair is concentric, has no real homography, or when the refined best
    pose still leaves more than ``accept_px`` of residual (the extra
    starting points of the full solver are for exactly those cases:
-   nearly circular or very thin members thrown off by noise).
+   nearly circular or very thin members thrown off by noise).  The
+   pair's homographies can be handed in (the recognizer has them from its
+   projective stage, :func:`.projective.pair_homographies`), so they are
+   not solved twice.
+3. Without calibration, :func:`self_calibrated_pair_poses` does the same
+   at a guessed focal length (:func:`.focal.rigid_focal`) and then refines
+   the best pose with the focal length free
+   (:func:`invariant_recognition.pose.backprojection.refine_pose_and_focal`);
+   :func:`focal_refined_poses` gives the full solver's poses the same last
+   step.  A true view then leaves about the residual it leaves at the true
+   focal length, so the calibrated residual limit applies.
 
 Units: model conics in model units with ``scale`` metres per unit; image
 conics in undistorted pixels; ``K`` in pixels; poses in metres (plane

@@ -58,3 +58,35 @@ def test_true_pair_is_rigid_and_an_affine_stretch_is_not() -> None:
 
 def test_no_homography_is_not_rigid() -> None:
     assert best_non_rigidity([], K) == 1.0
+
+
+def test_fast_pose_from_given_homographies_matches_its_own() -> None:
+    given = [s.H for s in pair_homographies(MODEL, IMAGE)]
+    ours = fast_pair_poses(K, MODEL, IMAGE, MM, ACCEPT_PX)
+    theirs = fast_pair_poses(K, MODEL, IMAGE, MM, ACCEPT_PX, given)
+    assert theirs is not None and ours is not None
+    assert rotation_angle(theirs[0].R, ours[0].R) < 1e-8
+    np.testing.assert_allclose(theirs[0].t, ours[0].t, atol=1e-10)
+
+
+@pytest.mark.parametrize("factor", [0.92, 1.1])
+def test_self_calibrated_poses_find_the_focal_length(factor: float) -> None:
+    from invariant_recognition.recognition.rigid import self_calibrated_pair_poses
+
+    guess = K.copy()
+    guess[0, 0] = guess[1, 1] = factor * K[0, 0]
+    fixed = fast_pair_poses(guess, MODEL, IMAGE, MM, np.inf)
+    assert fixed is not None and fixed[0].residual > 0.05  # no pose at the guessed focal length fits
+    [(best, camera), *_] = self_calibrated_pair_poses(guess, MODEL, IMAGE, MM, (0.3 * 640, 5.0 * 640))
+    assert camera[0, 0] == pytest.approx(K[0, 0], rel=1e-6) and camera[1, 1] == camera[0, 0]
+    assert best.residual < 1e-6
+    assert rotation_angle(best.R, POSE.R) < 1e-6
+
+
+def test_self_calibrated_focal_length_stays_in_its_range() -> None:
+    from invariant_recognition.recognition.rigid import self_calibrated_pair_poses
+
+    guess = K.copy()
+    guess[0, 0] = guess[1, 1] = 0.92 * K[0, 0]
+    [(_, camera), *_] = self_calibrated_pair_poses(guess, MODEL, IMAGE, MM, (500.0, 560.0))
+    assert camera[0, 0] == pytest.approx(560.0)
