@@ -137,10 +137,13 @@ def _foot_points(
     lower, upper = np.maximum(bv, au - gap), np.hypot(au, bv)
     root = lower.copy() if start is None else np.clip(start, lower, upper)
     for _ in range(_FOOT_ITERATIONS):
-        p, q = au / (root + gap), bv / root
-        value = p * p + q * q - 1
-        slope = -2 * (p * p / (root + gap) + q * q / root)
-        step = np.clip(root - value / slope, lower, upper)
+        shifted = root + gap
+        pp, qq = au / shifted, bv / root
+        pp *= pp
+        qq *= qq
+        # Newton: value pp + qq - 1, slope -2 (pp / shifted + qq / root).
+        step = root + (pp + qq - 1) / (2 * (pp / shifted + qq / root))
+        np.minimum(np.maximum(step, lower, out=step), upper, out=step)
         done = np.abs(step - root) <= 1e-13 * root
         root = step
         if done.all():

@@ -46,6 +46,8 @@ _DEGENERATE_GAP = 1e-3
 _REAL_TOLERANCE = 1e-6
 # Signs (1, s1, s2) of the square roots, in the order of the four solutions.
 _SIGNS = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [1.0, -1.0, -1.0]])
+# The orderings of three eigenvalues, in itertools.permutations order.
+_PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
 
 
 @dataclass(frozen=True)
@@ -116,11 +118,15 @@ def pair_homographies(
     full[full[:, 2, 2] < 0] *= -1.0
     inverse = np.linalg.inv(np.where(usable[:, None, None], conditioned, np.eye(3)))
     residuals = np.maximum(_mismatches(inverse, m1, c1), _mismatches(inverse, m2, c2))
-    for k in np.flatnonzero(usable):
-        h = full[k]
-        if _is_duplicate(h, solutions):
+    # Same solution up to sign: Frobenius distance below 1e-9 to an earlier kept one.
+    flat = full.reshape(len(full), 9)
+    apart = np.minimum(np.linalg.norm(flat[:, None] - flat[None], axis=2), np.linalg.norm(flat[:, None] + flat[None], axis=2))
+    kept: list[int] = []
+    for k in np.flatnonzero(usable).tolist():
+        if any(apart[k, j] < 1e-9 for j in kept):
             continue
-        solutions.append(PairHomography(H=h, residual=float(residuals[k]), degenerate=degenerate))
+        kept.append(k)
+        solutions.append(PairHomography(H=full[k], residual=float(residuals[k]), degenerate=degenerate))
     solutions.sort(key=lambda s: s.residual)
     return solutions
 
@@ -171,9 +177,9 @@ def _centre_and_radius(conic: np.ndarray) -> tuple[float, float, float] | None:
 
 
 def _match_eigenvalues(lam_m: np.ndarray, lam_c: np.ndarray) -> list[int]:
-    """Permutation of ``lam_c`` closest (sum of |differences|) to ``lam_m``."""
-    best = min(itertools.permutations(range(3)), key=lambda p: float(np.sum(np.abs(lam_m - lam_c[list(p)]))))
-    return list(best)
+    """Permutation of ``lam_c`` closest (sum of |differences|) to ``lam_m`` (the first such)."""
+    cost = np.abs(lam_m[None, :] - lam_c[_PERMUTATIONS]).sum(axis=1)
+    return _PERMUTATIONS[int(np.argmin(cost))].tolist()
 
 
 def _min_gap(lam: np.ndarray) -> float:
@@ -214,8 +220,3 @@ def _mismatches(inverse: np.ndarray, model: np.ndarray, image: np.ndarray) -> np
     mapped /= np.linalg.norm(mapped, axis=(1, 2))[:, None, None]
     target = image / np.linalg.norm(image)
     return np.minimum(np.linalg.norm(mapped - target, axis=(1, 2)), np.linalg.norm(mapped + target, axis=(1, 2)))
-
-
-def _is_duplicate(h: np.ndarray, found: list[PairHomography]) -> bool:
-    return any(min(np.linalg.norm(h - s.H), np.linalg.norm(h + s.H)) < 1e-9 for s in found)
-
