@@ -144,7 +144,9 @@ class RecognitionParams:
     true views of ``pair_11`` (two near-circles of one size, b 8-13 px)
     score 0.56-0.58 projectively and 0.99 rigidly on the benchmark.  From
     0.6 to 0.5 lets about one more hypothesis a frame reach the pose
-    (about a third more recognition time on the benchmark's frames).
+    (about a third more recognition time on the benchmark's frames, as
+    measured before the pose residual was checked ahead of the poses' edge
+    support and the fast poses reused the projective homographies).
     ``skip_explained``: verify hypotheses in order of their number of conics
     and projective score, and skip those whose image conics an accepted
     hypothesis already explains (saves the pose solves of models competing
