@@ -1,7 +1,7 @@
 """Bench (not a test): the node pipeline fed with a 640x480 bag, as separate processes and as one.
 
     .venv/bin/python bench/bench_nodes.py [--bag bags/labels_still.mcap] [--rate 30] [--frames 60]
-        [--rates 2,4,6,8,10,15,20,30] [--step-frames 30] [--rss-duration 10] [--rss-log FILE]
+        [--rates 2,4,6,8,10,12,15,20,25,30] [--step-frames 30] [--rss-duration 10] [--rss-log FILE]
         [--setups separate,one]
 
 For each set-up (``separate``: model_base, conic_detector,
@@ -14,11 +14,10 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
 1. **Replay at ``--rate``** (default 30 Hz, ``--frames`` images): dropped
    frames (images without a detections message), and latency from the
    replayer's publish of an image to the arrival of the detections with the
-   same stamp, p50 / p95 (targets p50 <= 15 ms, p95 <= 30 ms), and the CPU
-   time each process spent per recognised frame in that replay.
+   same stamp, p50 / p95 (targets p50 <= 15 ms, p95 <= 30 ms).
 2. **Highest rate sustained without drops**: ``--step-frames`` images at each
    rate of ``--rates``; the highest rate at which every image got its
-   detections.
+   detections, and the CPU time each process spent per image at that rate.
 3. **Resident memory** (VmRSS of each process, sampled once a second) over a
    replay of ``--rss-duration`` seconds at the highest sustained rate: first
    and last sample after a warm-up (the first tenth) and the change in
@@ -239,28 +238,30 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
                 raise SystemExit(f"{setup}: the nodes did not come up")
             time.sleep(0.1)
         replayer.play(frames, 2.0, 4)  # warm-up: imports, first allocations, discovery of the detections publisher
-        cpu_before = {name: _cpu_s(proc.pid) for name, proc in procs.items()}
         run = replayer.play(frames, args.rate, args.frames)
-        cpu = {name: (_cpu_s(proc.pid) - cpu_before[name]) * 1e3 / max(1, len(run.arrived))
-               for name, proc in procs.items()}
         lat = run.latencies_ms()
         p50, p95 = _percentile(lat, 50), _percentile(lat, 95)
         print(f"[{setup}] replay at {args.rate:g} Hz, {len(run.published)} images: dropped {run.dropped} "
               f"({100 * run.dropped / max(1, len(run.published)):.0f} %); latency p50 {p50:.1f} ms, p95 {p95:.1f} ms "
               f"(targets 15 / 30 ms; {p50 / baseline_ms:.2f}x / {p95 / baseline_ms:.2f}x the baseline "
               f"{baseline_ms:.1f} ms)")
-        print(f"[{setup}] CPU per recognised frame in that replay (user + system, all threads): "
-              + ", ".join(f"{name} {ms:.1f} ms" for name, ms in cpu.items())
-              + f"; total {sum(cpu.values()):.1f} ms ({sum(cpu.values()) / baseline_ms:.2f}x the baseline)")
-        sustained = 0.0
+        sustained, sustained_cpu = 0.0, {}
         for rate in sorted(args.rates):
+            cpu_before = {name: _cpu_s(proc.pid) for name, proc in procs.items()}
             step = replayer.play(frames, rate, args.step_frames)
+            cpu = {name: (_cpu_s(proc.pid) - cpu_before[name]) * 1e3 / max(1, len(step.published))
+                   for name, proc in procs.items()}
             ok = step.dropped == 0
             print(f"[{setup}]   {rate:5.1f} Hz x {args.step_frames}: dropped {step.dropped}, latency p50 "
                   f"{_percentile(step.latencies_ms(), 50):.1f} ms" + ("" if ok else "  <- drops"))
             if not ok:
                 break
-            sustained = rate
+            sustained, sustained_cpu = rate, cpu
+        if sustained_cpu:
+            total = sum(sustained_cpu.values())
+            print(f"[{setup}] CPU per image at {sustained:g} Hz (user + system, all threads, drain included): "
+                  + ", ".join(f"{name} {ms:.1f} ms" for name, ms in sustained_cpu.items())
+                  + f"; total {total:.1f} ms ({total / baseline_ms:.2f}x the baseline)")
         time.sleep(1.2)  # one more /diagnostics report
         print(f"[{setup}] drops the nodes counted (cumulative): {replayer.drop_counts()}")
         print(f"[{setup}] stage p50 (ms, last {300} frames per node): {replayer.stage_times()}")
@@ -319,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=ROOT / "bags" / "labels_still.mcap", help="640x480 bag to replay")
     parser.add_argument("--rate", type=float, default=30.0, help="replay rate for drops and latency, Hz")
     parser.add_argument("--frames", type=int, default=60, help="images replayed for drops and latency")
-    parser.add_argument("--rates", type=lambda s: [float(v) for v in s.split(",")], default=[2, 4, 6, 8, 10, 15, 20, 30],
+    parser.add_argument("--rates", type=lambda s: [float(v) for v in s.split(",")], default=[2, 4, 6, 8, 10, 12, 15, 20, 25, 30],
                         help="rates tried for the highest sustained rate, Hz, comma-separated")
     parser.add_argument("--step-frames", type=int, default=30, help="images per rate step")
     parser.add_argument("--rss-duration", type=float, default=10.0, help="seconds of replay for resident memory")

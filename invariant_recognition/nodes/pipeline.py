@@ -1,9 +1,11 @@
-"""The ``pipeline`` executable: all four nodes in one process on a multi-threaded executor.
+"""The ``pipeline`` executable: all four nodes in one process on one executor.
 
 ``conic_detector``, ``invariant_descriptor``, ``model_base`` and
 ``recognizer`` are created as their own executables create them (same
 names, topics, services and parameters), and spun together on one
-:class:`rclpy.executors.MultiThreadedExecutor`.  Give per-node parameters
+single-threaded executor: the stages' work runs on their own worker threads,
+and rclpy 7's multi-threaded executor costs CPU on every wake-up (see
+:mod:`.recognizer`).  Give per-node parameters
 with a parameters file (``--ros-args --params-file p.yaml``, one section per
 node name); a ``-p name:=value`` applies to every node that declares it.
 
@@ -23,7 +25,6 @@ linked by topics instead, exactly as the separate processes are.
 
 from __future__ import annotations
 
-import os
 
 from rclpy.node import Node
 
@@ -52,8 +53,8 @@ def make_pipeline(direct: bool = True, **kwargs) -> list[Node]:
     return [ConicDetectorNode(downstream=descriptor.accept, **kwargs), descriptor, recognizer, models]
 
 
-#: ``ros2 run invariant_recognition pipeline`` (one thread per CPU, at least four).
-main = main_of(make_pipeline, threads=max(4, os.cpu_count() or 1))
+#: ``ros2 run invariant_recognition pipeline``.
+main = main_of(make_pipeline)
 
 
 if __name__ == "__main__":

@@ -342,8 +342,11 @@ def _overlay(image: Image, detections: list[Detection],
     return canvas
 
 
-#: ``ros2 run invariant_recognition recognizer`` (two threads: the lookup's answer arrives while a frame waits).
-main = main_of(lambda: [RecognizerNode()], threads=2)
+#: ``ros2 run invariant_recognition recognizer``.  A single-threaded executor: the frames wait for
+#: their lookups on the worker thread, so the one executor thread takes the answers.  rclpy 7's
+#: multi-threaded executor (two threads) cost the process 66 ms of CPU per image against 26 ms
+#: with this one (bench_nodes, 30 Hz: it then dropped frames from 8 Hz up).
+main = main_of(lambda: [RecognizerNode()])
 
 
 if __name__ == "__main__":
