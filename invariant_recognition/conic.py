@@ -27,6 +27,7 @@ __all__ = [
     "Ellipse",
     "ellipse_to_matrix",
     "matrix_to_ellipse",
+    "matrices_to_ellipses",
     "conic_from_coefficients",
     "conic_to_coefficients",
     "transform_conic",
@@ -104,6 +105,48 @@ def matrix_to_ellipse(conic: np.ndarray) -> Ellipse:
     elif theta > math.pi / 2:
         theta -= math.pi
     return Ellipse(float(centre[0]), float(centre[1]), float(axes[0]), float(axes[1]), theta)
+
+
+def matrices_to_ellipses(conics: np.ndarray) -> list[Ellipse | None]:
+    """:func:`matrix_to_ellipse` of each of an ``(n, 3, 3)`` stack of finite conic matrices, None where
+    that raises :class:`GeometryError` (not a real, non-degenerate ellipse).
+
+    The same arithmetic on the stack (LAPACK runs matrix by matrix either
+    way), so each ellipse is exactly the one :func:`matrix_to_ellipse` gives;
+    about 20x faster for a frame's conics.
+    """
+    mats = np.array(conics, dtype=float).reshape(-1, 3, 3)
+    if not np.all(np.isfinite(mats)):
+        raise GeometryError("conic matrices have NaN or infinite entries")
+    if not len(mats):
+        return []
+    flip = np.trace(mats[:, :2, :2], axis1=1, axis2=2) < 0
+    mats[flip] = -mats[flip]
+    q = mats[:, :2, :2]
+    ellipse = np.linalg.det(q) > 0
+    out: list[Ellipse | None] = [None] * len(mats)
+    index = np.flatnonzero(ellipse)
+    if not len(index):
+        return out
+    mats, q = mats[index], q[index]
+    centres = np.linalg.solve(q, -mats[:, :2, 2:3])[:, :, 0]
+    # matmul, as the 1-D @ of matrix_to_ellipse (an einsum or explicit sum rounds differently).
+    k = mats[:, 2, 2] + np.matmul(mats[:, None, :2, 2], centres[:, :, None])[:, 0, 0]
+    evals, evecs = np.linalg.eigh(q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = -k[:, None] / evals
+    real = (k != 0) & np.all(ratios > 0, axis=1)
+    for n, c, r, v, ok in zip(index.tolist(), centres.tolist(), ratios.tolist(), evecs[:, :, 0].tolist(),
+                              real.tolist()):
+        if not ok:
+            continue
+        theta = math.atan2(v[1], v[0])
+        if theta <= -math.pi / 2:
+            theta += math.pi
+        elif theta > math.pi / 2:
+            theta -= math.pi
+        out[n] = Ellipse(c[0], c[1], math.sqrt(r[0]), math.sqrt(r[1]), theta)
+    return out
 
 
 def conic_from_coefficients(a: float, b: float, c: float, d: float, e: float, f: float) -> np.ndarray:

@@ -54,7 +54,7 @@ import numpy as np
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
-from invariant_recognition.conic import conic_centre, conic_from_coefficients, conic_to_coefficients, matrix_to_ellipse
+from invariant_recognition.conic import conic_centre, conic_to_coefficients, matrices_to_ellipses
 from invariant_recognition.detector import FittedConic
 from invariant_recognition.edges import Edgels
 from invariant_recognition.errors import GeometryError, MessageFormatError
@@ -130,23 +130,23 @@ def pointcloud2_to_conics(msg: PointCloud2) -> list[FittedConic]:
     zero = np.flatnonzero(~np.any(coefficients, axis=1))
     if len(zero):
         raise MessageFormatError(f"conics row {int(zero[0])} has all coefficients zero (no conic)")
-    kinds = table["kind"] if "kind" in names else np.full(len(table), CONIC_KINDS["exact"])
-    covs = table["cov"] if "cov" in names and table.dtype["cov"].shape == (21,) else None
-    out = []
-    for k in range(len(table)):
-        kind = _KIND_NAMES.get(int(kinds[k]))
-        if kind is None:
-            raise MessageFormatError(f"conics row {k} has unknown kind {int(kinds[k])}; known: {sorted(_KIND_NAMES)}")
-        matrix = conic_from_coefficients(*coefficients[k])
-        covariance = np.full((6, 6), math.nan)
-        if covs is not None:
-            covariance[_UPPER] = covs[k]
-            covariance.T[_UPPER] = covs[k]
-        out.append(FittedConic(
-            matrix=matrix, ellipse=_ellipse(matrix), rms=float(table["rms"][k]), support=int(table["support"][k]),
-            curve_id=int(table["curve_id"][k]), kind=kind, covariance=covariance,
-        ))
-    return out
+    kinds = (table["kind"] if "kind" in names else np.full(len(table), CONIC_KINDS["exact"])).tolist()
+    unknown = next((k for k, code in enumerate(kinds) if code not in _KIND_NAMES), None)
+    if unknown is not None:
+        raise MessageFormatError(f"conics row {unknown} has unknown kind {kinds[unknown]}; known: {sorted(_KIND_NAMES)}")
+    # All rows at once (row by row costs ~30 us a conic, most of it the ellipse).
+    a, b, c, d, e, f = coefficients.T
+    matrices = np.stack([a, b / 2, d / 2, b / 2, c, e / 2, d / 2, e / 2, f], axis=1).reshape(-1, 3, 3)
+    covariances = np.full((len(table), 6, 6), math.nan)
+    if "cov" in names and table.dtype["cov"].shape == (21,):
+        covs = table["cov"]
+        covariances[:, _UPPER[0], _UPPER[1]] = covs
+        covariances[:, _UPPER[1], _UPPER[0]] = covs
+    return [FittedConic(matrix=matrix, ellipse=ellipse, rms=rms, support=support, curve_id=curve_id,
+                        kind=_KIND_NAMES[code], covariance=covariance)
+            for matrix, ellipse, rms, support, curve_id, code, covariance in zip(
+                matrices, matrices_to_ellipses(matrices), table["rms"].astype(float).tolist(),
+                table["support"].tolist(), table["curve_id"].tolist(), kinds, covariances)]
 
 
 def edgels_to_pointcloud2(header: Header | None, edgels: Edgels) -> PointCloud2:
@@ -201,10 +201,3 @@ def _centre(conic: FittedConic) -> tuple[float, float]:
     except GeometryError:
         return math.nan, math.nan
     return float(centre[0]), float(centre[1])
-
-
-def _ellipse(matrix: np.ndarray):
-    try:
-        return matrix_to_ellipse(matrix)
-    except GeometryError:
-        return None

@@ -15,6 +15,7 @@ from invariant_recognition.conic import (
     conic_to_coefficients,
     ellipse_to_matrix,
     is_ellipse,
+    matrices_to_ellipses,
     matrix_to_ellipse,
     normalise_conic,
     sample_ellipse,
@@ -113,3 +114,31 @@ def test_rejects_singular_homography() -> None:
 def test_rejects_parabola_centre() -> None:
     with pytest.raises(GeometryError, match="no centre"):
         conic_centre(conic_from_coefficients(1, 0, 0, 0, -1, 0))  # y = x^2
+
+
+def test_matrices_to_ellipses_is_matrix_to_ellipse_for_each_conic():
+    # Ellipses at any scale and sign, and random symmetric matrices (mostly not ellipses).
+    rng = np.random.default_rng(11)
+    mats = []
+    for k in range(2000):
+        if k % 3:
+            e = Ellipse(*rng.uniform(-500, 500, 2), *sorted(rng.uniform(0.5, 300, 2), reverse=True), rng.uniform(-3, 3))
+            mats.append(ellipse_to_matrix(e) * rng.choice([-1.0, 1.0]) * 10 ** rng.uniform(-3, 3))
+        else:
+            m = rng.normal(size=(3, 3))
+            mats.append(m + m.T)
+    got = matrices_to_ellipses(np.array(mats))
+    expected = []
+    for m in mats:
+        try:
+            expected.append(matrix_to_ellipse(m))
+        except GeometryError:
+            expected.append(None)
+    assert got == expected  # exactly: the same arithmetic
+    assert 300 < sum(e is None for e in expected) < 1000  # both kinds were checked
+
+
+def test_matrices_to_ellipses_of_nothing_and_of_nan():
+    assert matrices_to_ellipses(np.zeros((0, 3, 3))) == []
+    with pytest.raises(GeometryError, match="NaN or infinite"):
+        matrices_to_ellipses(np.full((2, 3, 3), np.nan))
