@@ -132,6 +132,8 @@ class _Replayer:
         self._lock = threading.Lock()
         self.node.create_subscription(String, "/recognizer/detections", self._arrived, QoSProfile(depth=100))
         self.drops: dict[str, dict[str, int]] = {}
+        self.reasons: dict[str, dict[str, str]] = {}
+        self.flows: dict[str, dict[str, str]] = {}
         self.stages: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, QoSProfile(depth=100))
         self._executor = SingleThreadedExecutor(context=self.context)
@@ -151,9 +153,13 @@ class _Replayer:
     def _diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             counts = {kv.key: int(kv.value) for kv in status.values if kv.key.startswith("dropped.")}
+            reasons = {kv.key[7:]: kv.value for kv in status.values if kv.key.startswith("reason.")}
+            flows = {kv.key: kv.value for kv in status.values if kv.key.startswith(("received.", "published."))}
             stages = {kv.key[:-7]: kv.value for kv in status.values if kv.key.endswith(".p50_ms")}
             with self._lock:
                 self.drops[status.name] = counts
+                self.reasons[status.name] = reasons
+                self.flows[status.name] = flows
                 self.stages[status.name] = stages
 
     def stage_times(self) -> str:
@@ -162,11 +168,17 @@ class _Replayer:
             return "; ".join(f"{node}: " + ", ".join(f"{k} {v}" for k, v in sorted(stages.items()))
                              for node, stages in sorted(self.stages.items()) if stages)
 
+    def flow_counts(self) -> str:
+        """Messages each node reported received and published so far (cumulative)."""
+        with self._lock:
+            return "; ".join(f"{node}: " + ", ".join(f"{k} {v}" for k, v in sorted(flows.items()))
+                             for node, flows in sorted(self.flows.items()) if flows)
+
     def drop_counts(self) -> str:
         """Drop counters the nodes reported on /diagnostics so far, by node and reason."""
         with self._lock:
-            parts = [f"{node} {reason[8:]}={n}" for node, counts in sorted(self.drops.items())
-                     for reason, n in sorted(counts.items()) if n]
+            parts = [f"{node} {reason[8:]}={n} (last: {self.reasons.get(node, {}).get(reason[8:], '?')})"
+                     for node, counts in sorted(self.drops.items()) for reason, n in sorted(counts.items()) if n]
         return ", ".join(parts) or "none"
 
     def ready(self, one_process: bool) -> bool:
@@ -264,6 +276,7 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
                   + f"; total {total:.1f} ms ({total / baseline_ms:.2f}x the baseline)")
         time.sleep(1.2)  # one more /diagnostics report
         print(f"[{setup}] drops the nodes counted (cumulative): {replayer.drop_counts()}")
+        print(f"[{setup}] messages the nodes counted (cumulative): {replayer.flow_counts()}")
         print(f"[{setup}] stage p50 (ms, last {300} frames per node): {replayer.stage_times()}")
         print(f"[{setup}] highest rate without drops: {sustained:g} Hz "
               f"({sustained * baseline_ms / 1e3:.2f}x the baseline's {1e3 / baseline_ms:.1f} frames/s)")

@@ -67,7 +67,9 @@ def pipeline_commands(
     ``/recognizer/markers``.
     """
     remaps = ["-r", f"image:={image_topic}", "-r", f"camera_info:={camera_info_topic}"]
-    queue = [] if queue_size is None else ["-p", f"queue_size:={int(queue_size)}"]
+    # The recognizer's join buffer holds at least as many frames as its queue.
+    queue = [] if queue_size is None else ["-p", f"queue_size:={int(queue_size)}",
+                                           "-p", f"join_size:={max(int(queue_size), 30)}"]
     if reliable_inputs:
         depth = 64 if queue_size is None else int(queue_size)
         for topic in (image_topic, camera_info_topic, *PIPELINE_TOPICS):

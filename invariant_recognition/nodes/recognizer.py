@@ -7,8 +7,9 @@ detector's ``~/edges`` cloud (remap ``edges`` if the detector runs under
 another name), all reliable (the stages' own products: a frame needs every
 part); ``camera_info`` with sensor-data QoS.  The parts of one frame carry the
 image's stamp and are joined by it (:class:`~._joiner.StampJoiner`, a
-buffer of ``queue_size`` frames); the camera_info nearest in stamp within
-``slop`` seconds is used.
+buffer of ``join_size`` frames); the camera_info nearest in stamp within
+``slop`` seconds is used.  Complete frames wait for recognition in a queue
+of ``queue_size``.
 
 Per frame the node runs :func:`invariant_recognition.frame.recognize` — the
 recognizer stage of the one-process pipeline — with a model source that
@@ -80,8 +81,11 @@ _DEFAULT: RecognitionParams = FrameParams().recognition
 PARAMS = (
     ParamSpec("slop", 0.05, "largest stamp difference between a frame and its camera_info", unit="s",
               minimum=0.0, maximum=1.0),
-    ParamSpec("queue_size", 5, "incomplete frames kept while their parts arrive, and complete frames waiting "
-              "for recognition; the oldest is dropped beyond this", minimum=1, maximum=100),
+    ParamSpec("queue_size", 5, "complete frames waiting for recognition; the oldest is dropped beyond this",
+              minimum=1, maximum=100),
+    ParamSpec("join_size", 30, "incomplete frames kept while their parts (conics, descriptors, edges, camera_info) "
+              "arrive; the oldest is dropped beyond this. The parts of a frame come from two processes and "
+              "arrive skewed under load: at 30 Hz 5 frames were too few", minimum=1, maximum=1000),
     ParamSpec("verify_with_edges", True, "verify hypotheses against the detector's edgels (subscribes to "
               "conic_detector/edges); false: against the detected conics only", read_only=True),
     ParamSpec("lookup_timeout", 1.0, "how long one model-base lookup may take", unit="s", minimum=0.01,
@@ -160,7 +164,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._with_edges = bool(p["verify_with_edges"])
         self._streams = ("descriptors", "conics", "edges") if self._with_edges else ("descriptors", "conics")
         self._join_lock = threading.Lock()
-        self._joiner = StampJoiner(self._streams, int(p["queue_size"]), self.slop_ns())
+        self._joiner = StampJoiner(self._streams, int(p["join_size"]), self.slop_ns())
         self._recognition = self._recognition_params()
         p.on_change(self._changed)
         self._lookup = None if models is not None else self.create_client(
@@ -206,9 +210,10 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _changed(self, changed: dict) -> None:
-        if "slop" in changed or "queue_size" in changed:
+        if "slop" in changed or "join_size" in changed:
             with self._join_lock:
-                self._joiner = StampJoiner(self._streams, int(self._kit.params["queue_size"]), self.slop_ns())
+                self._joiner = StampJoiner(self._streams, int(self._kit.params["join_size"]), self.slop_ns())
+        if "queue_size" in changed:
             self._worker.capacity = int(self._kit.params["queue_size"])
         self._recognition = self._recognition_params()
 

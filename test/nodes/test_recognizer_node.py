@@ -37,7 +37,7 @@ from _node_rig import (
 from invariant_recognition.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.detector import detect_conics
 from invariant_recognition.edges import detect_edges
-from invariant_recognition.frame import FrameParams, process_frame
+from invariant_recognition.frame import FrameParams, describe, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
@@ -232,3 +232,38 @@ def test_detections_json_is_version_1(chain: Rig) -> None:
     (msg,) = chain.wait_messages("/recognizer/detections", timeout=30)
     obj = json.loads(msg.data)
     assert obj["version"] == 1 and obj["frame_id"] == "camera_optical_frame"
+
+
+def _parts(shot):
+    h = header(shot.stamp_ns)
+    found = detect_conics(shot.image, INTRINSICS)
+    return (conics_to_pointcloud2(h, found.conics), edgels_to_pointcloud2(h, found.edges),
+            descriptors_to_pointcloud2(h, describe(found.conics)), camera_info_msg(shot.stamp_ns))
+
+
+def test_parts_arriving_several_frames_apart_are_still_joined(recognizer_only: Rig) -> None:
+    # As under load: the detector's conics and edges of eight frames come before any of
+    # their descriptors (the descriptor process lagging); join_size (30) holds them.
+    rig = recognizer_only
+    parts = [_parts(shot) for shot in frames(8, seed=5)]
+    for k, (conics, edges, _, info) in enumerate(parts):
+        rig.publish("/camera_info", info)
+        rig.publish("/conics", conics)
+        rig.publish("/conic_detector/edges", edges)
+        rig.wait_counter(NODE, "received.edges", k + 1)  # a camera's pace (its camera_info is best effort)
+    assert rig.messages("/recognizer/detections") == []
+    for k, (_, _, descriptors, _) in enumerate(parts):
+        rig.publish("/descriptors", descriptors)
+        rig.wait_messages("/recognizer/detections", k + 1, timeout=30)  # one at a time: the queue holds 5
+    assert "dropped.incomplete_frame" not in rig.diagnostics(NODE)
+
+
+def test_beyond_join_size_the_oldest_incomplete_frame_is_dropped_with_a_reason(recognizer_only: Rig) -> None:
+    rig = recognizer_only
+    node = rig.nodes[1]
+    assert node.set_parameters([Parameter("join_size", value=3)])[0].successful
+    parts = [_parts(shot) for shot in frames(5, seed=5)]
+    for conics, _, _, _ in parts:
+        rig.publish("/conics", conics)
+    rig.wait_counter(NODE, "dropped.incomplete_frame", 2)
+    assert rig.wait_reason(NODE, "incomplete_frame", "missing descriptors, edges before the buffer of 3 frames")
