@@ -7,7 +7,9 @@
 For each set-up (``separate``: model_base, conic_detector,
 invariant_descriptor and recognizer as four processes; ``one``: the
 ``pipeline`` executable) the bench starts the real executables with their
-default parameters in a private ROS domain, and an in-bench replayer that
+default parameters (and the package's Fast DDS profile,
+``invariant_recognition/config/fastdds_profile.xml``, unless
+``FASTRTPS_DEFAULT_PROFILES_FILE`` is set) in a private ROS domain, and an in-bench replayer that
 publishes the bag's images and camera_infos (restamped with the current
 time, looping over the bag) and listens to ``/recognizer/detections``:
 
@@ -63,7 +65,7 @@ from invariant_recognition.frame import process_frame  # noqa: E402
 from invariant_recognition.model_file import load_model_file  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402
 from invariant_recognition.render import MODEL_BASE_15  # noqa: E402
-from invariant_recognition.nodes.launch import pipeline_commands, pipeline_ready  # noqa: E402
+from invariant_recognition.nodes.launch import dds_environment, pipeline_commands, pipeline_ready  # noqa: E402
 from msg_adapters.bag import BagReader  # noqa: E402
 from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
 from msg_adapters.image import image_to_array, to_gray  # noqa: E402
@@ -240,7 +242,7 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, env: dict[str, str]) -> None:
-    procs = {name: subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    procs = {name: subprocess.Popen(cmd, env=dds_environment(env), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                     text=True) for name, cmd in _commands(setup, database).items()}
     replayer = _Replayer()
     try:
@@ -341,7 +343,9 @@ def main(argv: list[str] | None = None) -> int:
                         "to this CSV file")
     parser.add_argument("--setups", default="separate,one", help="separate, one, or both (comma-separated)")
     args = parser.parse_args(argv)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    # The package's Fast DDS profile (as its launch helpers give it) for the nodes and this replayer.
+    env = dds_environment(dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80),
+                               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     os.environ.update(env)
     frames = _load_frames(args.bag)
     width, height = frames[0][0].width, frames[0][0].height

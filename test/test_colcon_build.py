@@ -93,3 +93,15 @@ def test_installed_cli_runs_from_the_install_space(install_space: Path) -> None:
     assert where.returncode == 0, where.stderr
     for line in where.stdout.split():
         assert Path(line).is_relative_to(site), f"imported {line}, not the installed copy in {site}"
+
+
+def test_the_fastdds_profile_is_installed_beside_the_code_and_in_share(install_space: Path) -> None:
+    site = next((install_space / "lib").glob("python3.*/site-packages"))
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(install_space), PYTHONPATH=str(site))
+    code = "from invariant_recognition.nodes.launch import FASTDDS_PROFILE; print(FASTDDS_PROFILE.is_file(), FASTDDS_PROFILE)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60,
+                         cwd=install_space)
+    assert out.returncode == 0, out.stderr
+    found, path = out.stdout.split()
+    assert found == "True" and Path(path).is_relative_to(site)
+    assert (install_space / "share" / PACKAGE / "config" / "fastdds_profile.xml").is_file()

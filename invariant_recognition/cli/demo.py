@@ -11,6 +11,7 @@ sits beside the bag, when there is one — and stops everything cleanly.
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import math
 import sys
@@ -98,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
     from ..nodes._node_base import BackgroundSpin
-    from ..nodes.launch import NodeProcesses, PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
+    from ..nodes.launch import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers, pipeline_commands,
+                                pipeline_ready)
 
     bag = _resolve_bag(args.bag)
     models_dir = Path(args.models) if args.models else bundled_bags() / "models"
@@ -123,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
         commands = pipeline_commands(database, image_topics[0], info_topics[0], one_process=args.one_process,
                                      queue_size=_QUEUE_SIZE, reliable_inputs=True)
         print("starting: " + ", ".join(commands))
+        # This process replays the images: it needs the nodes' Fast DDS profile too.
+        os.environ.update(dds_environment())
         rclpy.init()
         node = rclpy.create_node("invariant_recognition_demo")
         arrived: list[dict] = []

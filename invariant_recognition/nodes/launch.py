@@ -18,6 +18,7 @@ import tempfile
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -27,8 +28,28 @@ from msg_adapters.diagnostics import diagnostic_values
 
 from ..errors import InputError
 
-__all__ = ["NODE_NAMES", "PIPELINE_TOPICS", "PIPELINE_LINKS", "PipelineWatch", "input_subscribers", "pipeline_ready",
-           "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
+__all__ = ["FASTDDS_PROFILE", "dds_environment", "NODE_NAMES", "PIPELINE_TOPICS", "PIPELINE_LINKS", "PipelineWatch",
+           "input_subscribers", "pipeline_ready", "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
+
+#: The package's Fast DDS profile: a 4 MiB shared-memory segment instead of 512 KiB (see the file).
+FASTDDS_PROFILE = Path(__file__).resolve().parents[1] / "config" / "fastdds_profile.xml"
+
+#: The environment variable Fast DDS 2.x (ROS 2 Jazzy) reads its XML profiles from.
+FASTDDS_PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def dds_environment(env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``env`` (default: this process's) with :data:`FASTDDS_PROFILE` as Fast DDS's profile file.
+
+    Left as it is when a profile file is already set, or when another RMW
+    than Fast DDS is chosen (``RMW_IMPLEMENTATION``).
+    """
+    out = dict(os.environ if env is None else env)
+    rmw = out.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
+    if rmw.startswith("rmw_fastrtps") and not out.get(FASTDDS_PROFILE_VARIABLE):
+        out[FASTDDS_PROFILE_VARIABLE] = str(FASTDDS_PROFILE)
+    return out
+
 
 #: Topics between the stages of the separate-process set-up (resolved names).
 PIPELINE_TOPICS = ("/conics", "/descriptors", "/conic_detector/edges")
@@ -172,7 +193,7 @@ class NodeProcesses:
     """A set of node processes started together and stopped together.
 
     ``commands``: name → command line; ``env``: their environment (default:
-    this process's).  Logs go to temporary files (no pipe can fill up and
+    this process's), with the package's Fast DDS profile (:func:`dds_environment`).  Logs go to temporary files (no pipe can fill up and
     block a node).  Use as a context manager: leaving the block stops every
     process.
     """
@@ -180,7 +201,7 @@ class NodeProcesses:
     def __init__(self, commands: Mapping[str, Sequence[str]], env: Mapping[str, str] | None = None,
                  cwd: str | os.PathLike[str] | None = None) -> None:
         self._commands = {name: list(cmd) for name, cmd in commands.items()}
-        self._env = dict(os.environ if env is None else env)
+        self._env = dds_environment(env)
         self._cwd = cwd
         self._procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, IO[str]] = {}

@@ -30,7 +30,8 @@ from std_msgs.msg import String
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
-from invariant_recognition.nodes.launch import NodeProcesses, PipelineWatch, input_subscribers, pipeline_commands, pipeline_ready
+from invariant_recognition.nodes.launch import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers,
+                                                pipeline_commands, pipeline_ready)
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
 
@@ -154,7 +155,7 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
            rate: float = 0.5, stop_signal: int = signal.SIGINT) -> Replay:
     """Replay ``bag`` into the nodes and record their detections (see the module docstring)."""
     out = tmp / "recorded.mcap"
-    env = dict(env, **DETERMINISTIC)
+    env = dds_environment(dict(env, **DETERMINISTIC))
     commands = node_commands(database, one_process)
     commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out))
     procs = NodeProcesses(commands, env, cwd=ROOT)

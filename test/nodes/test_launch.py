@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -128,3 +129,40 @@ def test_pipeline_watch_needs_every_link_matched() -> None:
     _report(node, "/conic_detector", **{"__conics": 1, "__conic_detector__edges": 1})  # a reader went away
     assert not watch.links_matched()
     assert {name for name, _ in PIPELINE_LINKS} == {"/conic_detector", "/invariant_descriptor"}
+
+
+def test_the_fastdds_profile_gives_a_4_mib_shared_memory_segment() -> None:
+    import xml.etree.ElementTree as ET
+
+    from invariant_recognition.nodes.launch import FASTDDS_PROFILE
+
+    root = ET.parse(FASTDDS_PROFILE).getroot()
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    (shm,) = [t for t in root.iterfind(".//p:transport_descriptor", ns) if t.findtext("p:type", namespaces=ns) == "SHM"]
+    assert int(shm.findtext("p:segment_size", namespaces=ns)) == 4 * 2**20
+    participant = root.find("p:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    used = [t.text for t in participant.iterfind(".//p:userTransports/p:transport_id", ns)]
+    assert used == [shm.findtext("p:transport_id", namespaces=ns), "udpv4"]  # UDP still there for other hosts
+
+
+def test_dds_environment_sets_the_profile_unless_one_is_set_or_another_rmw_runs() -> None:
+    from invariant_recognition.nodes.launch import FASTDDS_PROFILE, dds_environment
+
+    assert dds_environment({"A": "1"}) == {"A": "1", "FASTRTPS_DEFAULT_PROFILES_FILE": str(FASTDDS_PROFILE)}
+    mine = {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}
+    assert dds_environment(mine) == mine
+    cyclone = {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}
+    assert dds_environment(cyclone) == cyclone
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" in dds_environment({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})
+
+
+def test_node_processes_run_with_the_profile(tmp_path) -> None:
+    from invariant_recognition.nodes.launch import FASTDDS_PROFILE
+
+    probe = [sys.executable, "-c", "import os; print(os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'))"]
+    with NodeProcesses({"probe": probe}, env={"PATH": os.environ.get("PATH", "")}) as procs:
+        deadline = time.monotonic() + 20
+        while procs.exited() != ["probe"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert procs.log("probe").strip() == str(FASTDDS_PROFILE)
