@@ -98,13 +98,18 @@ def matrix_to_ellipse(conic: np.ndarray) -> Ellipse:
         raise GeometryError("conic is an imaginary or degenerate ellipse")
     axes = np.sqrt(-k / evals)  # ascending eigenvalues -> descending axes
     major = evecs[:, 0]
-    theta = math.atan2(major[1], major[0])
-    # Keep theta in (-pi/2, pi/2]: an ellipse is symmetric under a half turn.
+    return Ellipse(float(centre[0]), float(centre[1]), float(axes[0]), float(axes[1]),
+                   _axis_angle(major[0], major[1]))
+
+
+def _axis_angle(x: float, y: float) -> float:
+    """Angle of the axis along ``(x, y)`` in ``(-pi/2, pi/2]``: an ellipse is symmetric under a half turn."""
+    theta = math.atan2(y, x)
     if theta <= -math.pi / 2:
         theta += math.pi
     elif theta > math.pi / 2:
         theta -= math.pi
-    return Ellipse(float(centre[0]), float(centre[1]), float(axes[0]), float(axes[1]), theta)
+    return theta
 
 
 def matrices_to_ellipses(conics: np.ndarray) -> list[Ellipse | None]:
@@ -138,14 +143,8 @@ def matrices_to_ellipses(conics: np.ndarray) -> list[Ellipse | None]:
     real = (k != 0) & np.all(ratios > 0, axis=1)
     for n, c, r, v, ok in zip(index.tolist(), centres.tolist(), ratios.tolist(), evecs[:, :, 0].tolist(),
                               real.tolist()):
-        if not ok:
-            continue
-        theta = math.atan2(v[1], v[0])
-        if theta <= -math.pi / 2:
-            theta += math.pi
-        elif theta > math.pi / 2:
-            theta -= math.pi
-        out[n] = Ellipse(c[0], c[1], math.sqrt(r[0]), math.sqrt(r[1]), theta)
+        if ok:
+            out[n] = Ellipse(c[0], c[1], math.sqrt(r[0]), math.sqrt(r[1]), _axis_angle(v[0], v[1]))
     return out
 
 

@@ -112,7 +112,9 @@ class WorkerNode:
     finished, so nothing publishes on a destroyed publisher); :meth:`idle`
     says whether any work waits (for tests and benchmarks).  ``slop_ns``:
     the node's ``slop`` parameter (seconds) in nanoseconds, for nodes that
-    join stamps.
+    join stamps.  :meth:`accept` queues a frame handed on by the stage
+    before in the one-process pipeline (the node is also a
+    :class:`~._node_base.LifecycleGate`).
     """
 
     _worker: Worker
@@ -125,6 +127,13 @@ class WorkerNode:
     def idle(self) -> bool:
         """True when no input waits and none is being processed."""
         return self._worker.idle()
+
+    def accept(self, frame) -> None:
+        """A frame handed on by the stage before, in this process; ignored (and counted) while inactive."""
+        if not self.admit(self._kit):
+            return
+        self._kit.count("received.direct")
+        self._worker.submit(frame)
 
     def slop_ns(self) -> int:
         return int(round(float(self._kit.params["slop"]) * 1e9))

@@ -72,13 +72,6 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                      qos_overriding_options=overrides())
         self.autostart(bool(self._kit.params["autostart"]))
 
-    def accept(self, frame: DirectFrame) -> None:
-        """A frame's conics from the detector in this process (the one-process pipeline)."""
-        if not self.admit(self._kit):
-            return
-        self._kit.count("received.direct")
-        self._worker.submit(frame)
-
     def _changed(self, changed: dict) -> None:
         if "queue_size" in changed:
             self._worker.capacity = int(changed["queue_size"])

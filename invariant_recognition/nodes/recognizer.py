@@ -237,13 +237,6 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             depth = self._joiner.depth
         self._offer(done, dropped, depth)
 
-    def accept(self, frame: DirectFrame) -> None:
-        """A complete frame from the descriptor node in this process (the one-process pipeline)."""
-        if not self.admit(self._kit):
-            return
-        self._kit.count("received.direct")
-        self._worker.submit(frame)
-
     def _offer(self, done: list[Joined], dropped: list, depth: int) -> None:
         self._kit.depth("joining", depth)
         for item in dropped:
