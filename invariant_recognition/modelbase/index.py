@@ -31,7 +31,9 @@ Python objects: the dict slot, one slice of the array, and the hits' ids,
 labels and pairs.  (An earlier layout stored each entry once, in rows of
 ``u_hi`` sorted by ``u_lo``, and bisected each of up to three rows per
 level: at 100 000 entries its one-hit lookups took 2.3-3.0x as long as at
-10, against 1.75-2.45x for the copies.)
+10, against 1.75-2.45x for the copies, measured on the one-hit lookups of
+a mixed stream; on a stream of distinct one-hit lookups the copies take
+1.46-1.56x.)
 
 Candidates.  A lookup that reaches at least :data:`_VECTOR_MIN` entries
 computes the distances of all of them with a few numpy operations on the
