@@ -105,11 +105,21 @@ features are matched to the design by the known homography.
 Output, per table: the design values (ours, then the paper's), mean +- std
 per motion range for our runs with the paper's figures under them, the
 "All" row and sigma/|I| (and, for the conic pairs, sigma/I^2 as the
-paper's last row of Table XII), the first-order sigma predicted by
+paper's last row of Table XII; under Table XII also the paper's "All" row
+and the sigma/|I| it implies), the first-order sigma predicted by
 :mod:`invariant_recognition.uncertainty` from the fitted features, and,
 under each Table XII, the target of issue 3 per pair for that pattern:
 "AB met" / "AB NOT met" for sigma/|I| <= 2e-3 over rotation 0-60 deg (a
 pair not measured at every angle up to 60 deg is not met).
+
+Which pattern the target speaks for: the recognition system's conics are
+fitted to edge curves, as the disc pattern's are (through the project's
+renderer and detector); the pentagon pattern reproduces the paper's own
+construction, a conic through exactly five detected corners, whose sigma
+grows with I^2 (§VI-D).  With it the paper's own "All" row gives
+sigma/|I| of 2.2e-3 to 1.7e-2, every one of the six above 2e-3, so the
+pentagon lines compare our corners and five-point conics with the paper's,
+and the disc lines carry the target.
 
 Run: ``.venv/bin/python bench/bench_stability.py [--quick] [--seed N]``
 (about a minute on one core, 230 images; ``--quick`` uses 10-degree steps
@@ -1335,7 +1345,7 @@ def _fmt(values: np.ndarray, digits: int) -> str:
 def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row], samples: list[Sample],
                 design: dict[str, np.ndarray], paper_design: dict[str, str], paper_rel: dict[str, str],
                 rel_power: int | tuple[int, ...] = 1, target: float | None = None,
-                pattern_label: str = "") -> list[tuple[str, float]]:
+                pattern_label: str = "", paper_all: dict[str, str] | None = None) -> list[tuple[str, float]]:
     """Print one table; ``columns``: (header, invariant key, value index).  Returns sigma/|I| per column.
 
     ``rel_power``: the powers ``p`` of the ``sigma/|I|^p`` rows printed (the
@@ -1343,6 +1353,8 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
 
     With ``target``, a last line says per invariant key (conic pair) whether
     sigma/|I| over rotation 0-60 deg is within it (:func:`_target_line`).
+    ``paper_all``: the paper's "All" row (``"mean ± std"`` per column), printed
+    under ours with the sigma/|I| it implies.
     """
     width = 19
     print(f"\n{title}")
@@ -1369,14 +1381,27 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
         rels.append((h, v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan))
         pred_cells += f"{(np.median(pred) if len(pred) else math.nan):>{width}.2g}"
     print(f"{'All':<12}{'':<16}{all_cells}")
+    if paper_all:
+        print(f"{'  paper':<12}{'':<16}" + "".join(f"{paper_all.get(h, ''):>{width}}" for h, _, _ in columns))
     for p in powers:  # the paper's figures sit under the last (its Table XII gives sigma/I^2)
         label = "σ/I" if p == 1 else f"σ/I^{p}"
         print(f"{label:<12}{'ours':<16}{rel_cells[p]}")
+        if p == 1 and paper_all:
+            print(f"{'':<12}{'paper (All)':<16}" + "".join(f"{_paper_rel(paper_all.get(h, '')):>{width}}"
+                                                         for h, _, _ in columns))
     print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_rel.get(h, ''):>{width}}" for h, _, _ in columns))
     print(f"{'first-order σ':<16}{'(median)':<12}{pred_cells}")
     if target is not None:
         print(_target_line(samples, columns, target, pattern_label))
     return rels
+
+
+def _paper_rel(cell: str) -> str:
+    """sigma/|I| of a paper cell ``"mean ± std"`` (empty when the cell is empty)."""
+    if not cell:
+        return ""
+    mean, std = (float(x) for x in cell.split("±"))
+    return f"{std / abs(mean):.2g}"
 
 
 def _target_line(samples: list[Sample], columns: list[tuple[str, str, int]], target: float, pattern_label: str) -> str:
@@ -1482,7 +1507,9 @@ def table_xii(samples: list[Sample], design: dict, source: str, pattern_label: s
                 cols, [r for r in rows if r.paper or r.high == 60], samples, design,
                 dict(zip(heads, ["4.47", "5.46", "-30.4", "-70.1", "9.02", "6.46"])),
                 dict(zip(heads, ["5e-4", "7e-4", "6e-4", "2e-4", "7e-4", "7e-4"])), rel_power=(1, 2),
-                target=TARGET_SIGMA_REL, pattern_label=pattern_label)
+                target=TARGET_SIGMA_REL, pattern_label=pattern_label,
+                paper_all=dict(zip(heads, ("4.46 ± 0.01", "5.44 ± 0.02", "-30.1 ± 0.5", "-69.7 ± 0.8",
+                                           "9.01 ± 0.06", "6.45 ± 0.03"))))
     for key in PAPER_CONICS:
         print("  " + _limits(samples, key))
 
