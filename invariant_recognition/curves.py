@@ -162,7 +162,7 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     # Border-follower points are in padded coordinates; map them to edgels at once.
     lengths = np.array([len(r) for r, _ in runs])
     pix = np.concatenate([r for r, _ in runs])
-    idx = index_map[pix[:, 1] - 1, pix[:, 0] - 1]
+    idx = index_map.ravel().take((pix[:, 1] - 1) * w + (pix[:, 0] - 1))  # (take: ten times faster than [y, x])
     run_of = np.repeat(np.arange(len(runs)), lengths)
     good = idx >= 0
     idx, run_of = idx[good], run_of[good]
@@ -370,12 +370,14 @@ def corner_pieces(
     else:
         back = np.where(is_closed, back % np.maximum(n_of, 1), np.clip(back, 0, n_of - 1))
         ahead = np.where(is_closed, ahead % np.maximum(n_of, 1), np.clip(ahead, 0, n_of - 1))
-    v1 = pts - pts[start + back]
-    v2 = pts[start + ahead] - pts
+    v1 = pts - pts.take(start + back, axis=0)
+    v2 = pts.take(start + ahead, axis=0) - pts
     # Turning by more than the corner angle: cos(turn) < cos(corner angle); the
     # angle itself (arctan2) is only needed at the sharp points.
-    dot = np.einsum("ij,ij->i", v1, v2)
-    norms = np.sqrt(np.einsum("ij,ij->i", v1, v1) * np.einsum("ij,ij->i", v2, v2))
+    # (Products written out: the same sums as einsum("ij,ij->i"), at less than half its cost on (n, 2).)
+    x1, y1, x2, y2 = v1[:, 0], v1[:, 1], v2[:, 0], v2[:, 1]
+    dot = x1 * x2 + y1 * y2
+    norms = np.sqrt((x1 * x1 + y1 * y1) * (x2 * x2 + y2 * y2))
     sharp = (dot < math.cos(math.radians(params.corner_angle_deg)) * norms) & (n_of >= 3)
     if not np.any(sharp):
         none = np.zeros(0, dtype=np.int64)
@@ -485,7 +487,7 @@ def _first_visit_runs(edge_map: np.ndarray) -> list[np.ndarray]:
     kept_idx = np.nonzero(keep)[0]
     # Runs are consecutive among the kept points: each starts where its first point is.
     bounds = np.append(np.searchsorted(kept_idx, start_idx), len(kept_idx))
-    ordered = pts[kept_idx]
+    ordered = pts.take(kept_idx, axis=0)
     return [ordered[bounds[k] : bounds[k + 1]] for k in range(len(start_idx))]
 
 

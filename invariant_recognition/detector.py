@@ -248,13 +248,13 @@ def _fit_chains(
     if len(long_k) == 0:
         return
     idx, off = _segments(chains.edgel_index, chains.offsets, long_k)
-    curved = line_rms_many(positions[idx], off) >= straight
+    curved = line_rms_many(positions.take(idx, axis=0), off) >= straight
     whole_k = long_k[curved]
     if len(whole_k) == 0:
         return
     idx, off = _segments(idx, off, np.nonzero(curved)[0])  # the candidate chains' edgels
     n_whole = len(whole_k)
-    found = corner_pieces(edgels.pixels[idx], off, chains.closed[whole_k], params.curves)
+    found = corner_pieces(edgels.pixels.take(idx, axis=0), off, chains.closed[whole_k], params.curves)
     piece_len = np.diff(found.bounds)
     piece_edgels = idx[np.repeat(off[found.chain], piece_len) + found.index]
     count = np.bincount(found.chain, minlength=n_whole)
@@ -265,7 +265,7 @@ def _fit_chains(
     cand = np.nonzero(several & long_piece)[0]
     if len(cand):
         c_idx, c_off = _segments(piece_edgels, found.bounds, cand)
-        cand = cand[line_rms_many(positions[c_idx], c_off) >= straight]
+        cand = cand[line_rms_many(positions.take(c_idx, axis=0), c_off) >= straight]
     trimmed = np.nonzero(~several & long_piece)[0]
     p_idx, p_off = _segments(piece_edgels, found.bounds, np.concatenate([cand, trimmed]))
     r1_idx = np.concatenate([idx, p_idx])
@@ -274,7 +274,7 @@ def _fit_chains(
     curves = [r1_idx[bounds[j] : bounds[j + 1]] for j in range(len(bounds) - 1)]
     n_pieces = len(cand)
     owners = found.chain[cand]
-    first = _fit_sets(positions[r1_idx], r1_off, params)
+    first = _fit_sets(positions.take(r1_idx, axis=0), r1_off, params)
     exact = first.exact(params.fit)
     whole_exact = exact[:n_whole]
     piece_exact = exact[n_whole : n_whole + n_pieces]
@@ -300,7 +300,7 @@ def _fit_chains(
     if builder.blur_var > 0 and len(chosen):
         idx, offsets = _segments(r1_idx, r1_off, chosen)
         counts = np.diff(offsets)
-        moved = _undo_curvature_bias(first.matrices[chosen], positions[idx], counts, builder.blur_var)
+        moved = _undo_curvature_bias(first.matrices[chosen], positions.take(idx, axis=0), counts, builder.blur_var)
         # Likely duplicates (see _Builder.merge_duplicates) have their unions fitted in this round too,
         # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
         if params.merge_duplicates:
@@ -309,20 +309,20 @@ def _fit_chains(
             assumed = positions.copy()
             assumed[idx] = moved
         union_idx = [np.concatenate([curves[chosen[a]], curves[chosen[b]]]) for a, b in pairs]
-        unions = [assumed[u] for u in union_idx]
+        unions = [assumed.take(u, axis=0) for u in union_idx]
         union_offsets = offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
         r2_points, r2_offsets = np.concatenate([moved] + unions), np.concatenate([offsets, union_offsets])
         if with_invariants:  # one residual pass for the refits and the invariant fits
             # General curves share no edgels with exact ones: the corrections below leave their points as they are.
             second, inv_fits = fit_conics_and_invariants(
-                r2_points, r2_offsets, params.fit, positions[g_idx], g_offsets, g_moments
+                r2_points, r2_offsets, params.fit, positions.take(g_idx, axis=0), g_offsets, g_moments
             )
         else:
             second = _fit_sets(r2_points, r2_offsets, params)
         second_exact = second.exact(params.fit)
         still = second_exact[: len(chosen)]
         kept = np.repeat(still, counts)
-        positions[idx[kept]] = moved[kept]
+        positions[idx[kept]] = moved.compress(kept, axis=0)
     # Whole chains first, then pieces; in each, the kept refits first.
     curve_id = np.full(len(chosen), -1)
     start = 0
@@ -335,12 +335,12 @@ def _fit_chains(
         builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact")
     for n, (a, b) in enumerate(pairs):
         # Kept where it is the union merge_duplicates would fit: both refits kept, same positions.
-        if still[a] and still[b] and np.array_equal(unions[n], positions[union_idx[n]]):
+        if still[a] and still[b] and np.array_equal(unions[n], positions.take(union_idx[n], axis=0)):
             row = len(chosen) + n
             builder.unions[(int(curve_id[a]), int(curve_id[b]))] = (second, row, bool(second_exact[row]), union_idx[n])
     if with_invariants:
         if inv_fits is None:
-            inv_fits = fit_invariants(positions[g_idx], g_offsets, covariance=False, moments=g_moments)
+            inv_fits = fit_invariants(positions.take(g_idx, axis=0), g_offsets, covariance=False, moments=g_moments)
         builder.add_many(general, inv_fits, np.nonzero(inv_fits.valid)[0], "invariant_fit")
 
 
@@ -397,6 +397,8 @@ def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int =
     """
     out = np.zeros(len(half_width))
     near = np.nonzero(half_width * half_width < 6.25 * var_n)[0]
+    if len(near) == 0:  # no thin ellipse: nothing to iterate
+        return out
     h, var = half_width[near], var_n[near]
     delta = np.zeros(len(near))
     for _ in range(iterations):
@@ -535,7 +537,7 @@ class _Builder:
             return
         idx = [np.concatenate([self.curves[a], self.curves[b]]) for a, b in keys]
         offsets = np.concatenate([[0], np.cumsum([len(i) for i in idx])])
-        fits = fit_conics(self.positions[np.concatenate(idx)], offsets, params, covariance=False, screen=True)
+        fits = fit_conics(self.positions.take(np.concatenate(idx), axis=0), offsets, params, covariance=False, screen=True)
         exact = fits.exact(params)
         for n, key in enumerate(keys):
             out[key] = (fits, n, bool(exact[n]), idx[n])

@@ -579,6 +579,8 @@ def _v0_coefficients() -> np.ndarray:
 
 
 _V0_COEF = _v0_coefficients()
+_XI_INDEX = np.array([_POWER_INDEX[(p, q)] for _, p, q in _XI])  # mean(xi) = _XI_COEF * moments[:, _XI_INDEX]
+_XI_COEF = np.array([float(c) for c, _, _ in _XI])
 _V0_BY_S = np.ascontiguousarray(_V0_COEF.reshape(36, 6).T)  # (s, ab)
 _V0_A_SC = np.ascontiguousarray(_V0_COEF.transpose(0, 2, 1).reshape(6, 36))  # (a, sc)
 # mean(m_s xi_i xi_j): m_s a monomial of degree <= 2, xi_i, xi_j carrier entries (degree <= 6 in all).
@@ -679,7 +681,7 @@ class SetMoments:
 
     @cached_property
     def xbar(self) -> np.ndarray:
-        return np.stack([self.moments[:, _POWER_INDEX[(p, q)]] * c for c, p, q in _XI], axis=1)
+        return self.moments[:, _XI_INDEX] * _XI_COEF
 
     @cached_property
     def weighted(self) -> np.ndarray:
@@ -713,14 +715,16 @@ def _batch(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
     counts = np.diff(offsets)
     centre = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
     rel = pts - np.repeat(centre, counts, axis=0)
-    scale = np.sqrt(np.add.reduceat(np.einsum("ij,ij->i", rel, rel), starts) / counts)
+    rx, ry = rel[:, 0], rel[:, 1]
+    scale = np.sqrt(np.add.reduceat(rx * rx + ry * ry, starts) / counts)
     valid = scale > 1e-9 * (1.0 + np.abs(centre).max(axis=1))
     scale = np.where(valid, scale, 1.0)
-    rel *= np.repeat(1.0 / scale, counts)[:, None]
     n = len(rel)
     xp, yp = np.empty((7, n)), np.empty((7, n))
     xp[0] = yp[0] = 1.0
-    xp[1], yp[1] = rel[:, 0], rel[:, 1]
+    inv = np.repeat(1.0 / scale, counts)
+    np.multiply(rx, inv, out=xp[1])  # the normalised points
+    np.multiply(ry, inv, out=yp[1])
     for i in range(2, 7):
         np.multiply(xp[i - 1], xp[1], out=xp[i])
         np.multiply(yp[i - 1], yp[1], out=yp[i])
@@ -920,7 +924,8 @@ def _to_pixels(theta: np.ndarray, t: np.ndarray) -> np.ndarray:
     mats = np.transpose(t, (0, 2, 1)) @ _matrices_of(theta) @ t
     mats = (mats + np.transpose(mats, (0, 2, 1))) / 2
     sign = np.where(mats[:, 0, 0] + mats[:, 1, 1] < 0, -1.0, 1.0)
-    norm = np.linalg.norm(mats.reshape(len(mats), -1), axis=1)
+    flat = mats.reshape(len(mats), -1)
+    norm = np.sqrt(np.add.reduce(flat * flat, axis=1))  # np.linalg.norm's arithmetic, without its checks
     with np.errstate(invalid="ignore", divide="ignore"):
         return mats * (sign / norm)[:, None, None]
 
@@ -932,6 +937,7 @@ def _matrices_of(theta: np.ndarray) -> np.ndarray:
 
 _SYMMETRIC = np.array([0, 1, 3, 1, 2, 4, 3, 4, 5])  # theta index of each matrix entry, row-major
 _UPPER = np.array([0, 1, 4, 2, 5, 8])  # flat matrix index of A, B, C, D, E, F
+_DIST_ENTRIES = np.array([0, 1, 1, 4, 2, 5, 8])  # flat matrix index of A, B, B, C, D, E, F (see _distances)
 
 
 def _minor_axes(mats: np.ndarray) -> np.ndarray:
@@ -957,68 +963,56 @@ def _distances(mats: np.ndarray, x0: np.ndarray, counts: np.ndarray, iterations:
     ``q(x) = x^T A x + 2 l^T x + f``) each step moves the foot point to
     ``x0 - u (q + 2 u.(x0 - x)) / (2 |u|^2)``.
     """
-    coef = mats.reshape(len(mats), 9)[:, _UPPER].T
-    a, b, c, d, e, f = np.repeat(coef, counts, axis=1)
-    px, py = np.array(x0[:, 0]), np.array(x0[:, 1])
-    # In place, one temporary per quantity (the same operations, in the same order, as the plain expressions).
-    ux = a * px
-    t = b * py
-    ux += t
-    ux += d  # a x + b y + d
-    uy = b * px
-    np.multiply(c, py, out=t)
-    uy += t
-    uy += e  # b x + c y + e
-    q0 = ux + d
-    q0 *= px
-    np.add(uy, e, out=t)
-    t *= py
-    q0 += t
+    # Per point a, b, b, c, d, e, f: rows 0-1 (a, b) and 2-3 (b, c) multiply x and y in
+    # u = (a x + b y + d, b x + c y + e), rows 4-5 are l = (d, e).  Both components of
+    # every 2-vector are done in one operation on a (2, n) array, with the same
+    # arithmetic, in the same order, as the plain per-component expressions.
+    coef = mats.reshape(len(mats), 9)[:, _DIST_ENTRIES].T
+    per_point = np.repeat(coef, counts, axis=1)
+    ab, bc, de, f = per_point[0:2], per_point[2:4], per_point[4:6], per_point[6]
+    p0 = np.ascontiguousarray(np.asarray(x0).T)  # (2, n): x, y
+    px, py = p0[0], p0[1]
+    u = ab * px
+    t2 = bc * py
+    u += t2
+    u += de  # (a x + b y + d, b x + c y + e)
+    np.add(u, de, out=t2)
+    t2 *= p0
+    q0 = t2[0] + t2[1]
     q0 += f  # x (ux + d) + y (uy + e) + f
-    den, t2 = np.empty_like(px), np.empty_like(px)
-    x, y, step = np.empty_like(px), np.empty_like(px), np.empty_like(px)
+    n = len(px)
+    den, t = np.empty(n), np.empty(n)
+    xy, step = np.empty((2, n)), np.empty(n)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for it in range(iterations):
             if it:
-                np.multiply(a, x, out=ux)
-                np.multiply(b, y, out=t)
-                ux += t
-                ux += d
-                np.multiply(b, x, out=uy)
-                np.multiply(c, y, out=t)
-                uy += t
-                uy += e
+                np.multiply(ab, xy[0], out=u)
+                np.multiply(bc, xy[1], out=t2)
+                u += t2
+                u += de
                 # step = (q + 2 (ux (px - x) + uy (py - y))) / (2 |u|^2), q at (x, y)
-                np.add(ux, d, out=step)
-                step *= x
-                np.add(uy, e, out=t)
-                t *= y
-                step += t
+                np.add(u, de, out=t2)
+                t2 *= xy
+                np.add(t2[0], t2[1], out=step)
                 step += f
-                np.subtract(px, x, out=t)
-                t *= ux
-                np.subtract(py, y, out=t2)
-                t2 *= uy
-                t += t2
+                np.subtract(p0, xy, out=t2)
+                t2 *= u
+                np.add(t2[0], t2[1], out=t)
                 t *= 2
                 step += t
             else:  # from x0 itself: the step is q / (2 |u|^2)
                 step[:] = q0
-            np.multiply(ux, ux, out=den)
-            np.multiply(uy, uy, out=t)
-            den += t
+            np.multiply(u, u, out=t2)
+            np.add(t2[0], t2[1], out=den)
             den *= 2
             np.maximum(den, 1e-250, out=den)
             step /= den
-            np.multiply(ux, step, out=x)
-            np.subtract(px, x, out=x)
-            np.multiply(uy, step, out=y)
-            np.subtract(py, y, out=y)
-    x -= px
-    y -= py
-    dist = np.hypot(x, y, out=x)
+            np.multiply(u, step, out=xy)
+            np.subtract(p0, xy, out=xy)
+    xy -= p0
+    dist = np.hypot(xy[0], xy[1], out=den)
     # Positive outside: x^T C x there has the sign of the quadratic part's trace.
-    np.negative(dist, out=dist, where=(q0 >= 0) != (a + c >= 0))
+    np.negative(dist, out=dist, where=(q0 >= 0) != (ab[0] + bc[1] >= 0))
     return dist
 
 
@@ -1027,7 +1021,7 @@ def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.
     t, t_inv = batch.t, batch.t_inv
     c_n = np.transpose(t_inv, (0, 2, 1)) @ mats @ t_inv  # conic in normalised coordinates
     theta = np.stack([c_n[:, 0, 0], c_n[:, 0, 1], c_n[:, 1, 1], c_n[:, 0, 2], c_n[:, 1, 2], c_n[:, 2, 2]], axis=1)
-    theta /= np.linalg.norm(theta, axis=1, keepdims=True)
+    theta /= np.sqrt(np.add.reduce(theta * theta, axis=1, keepdims=True))  # np.linalg.norm's arithmetic
     outer = theta[:, :, None] * theta[:, None, :]
     proj = np.eye(6)[None] - outer
     m5 = _pinv_off(proj @ batch.m @ proj, outer, proj)
@@ -1109,7 +1103,7 @@ def _finish_groups(groups: list[tuple]) -> list[ConicFits]:
             sel_mats, sel_pts = mats, pts
         else:
             starts = np.concatenate([[0], np.cumsum(batch.counts)[:-1]])
-            sel_mats, sel_pts = mats[sel], pts[_set_points(starts[sel], batch.counts[sel])]
+            sel_mats, sel_pts = mats[sel], pts.take(_set_points(starts[sel], batch.counts[sel]), axis=0)
         staged.append((batch, mats, methods, covariance, minor, ratio, reach, sectors, ok, sel, sel_mats, sel_pts, screen))
     counts = np.concatenate([st[0].counts[st[9]] for st in staged])
     rms_all = np.zeros(0)
@@ -1160,7 +1154,7 @@ def _thin_coverage(
     theta = 0.5 * np.arctan2(2 * b, a - c) + np.pi / 2  # major axis: the smaller eigenvalue's direction
     sub = np.asarray(counts)[sel]
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[sel]
-    p = pts[_set_points(starts, sub)]
+    p = pts.take(_set_points(starts, sub), axis=0)
     owner = np.repeat(np.arange(len(sel)), sub)
     dx, dy = p[:, 0] - cx[owner], p[:, 1] - cy[owner]
     ct, st = np.cos(theta)[owner], np.sin(theta)[owner]
