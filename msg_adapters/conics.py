@@ -91,6 +91,8 @@ EDGEL_DTYPE = np.dtype([
 CONIC_KINDS = {"exact": 1, "invariant_fit": 2}
 _KIND_NAMES = {code: name for name, code in CONIC_KINDS.items()}
 _COEFFICIENTS = ("a", "b", "c", "d", "e", "f")
+#: Matrix entry and factor of each coefficient (``conic_to_coefficients``).
+_COEFFICIENT_ENTRIES = ((0, 0, 1.0), (0, 1, 2.0), (1, 1, 1.0), (0, 2, 2.0), (1, 2, 2.0), (2, 2, 1.0))
 _UPPER = np.triu_indices(6)
 
 #: Largest image side the edge adapter accepts, px (the uint16 pixel fields).
@@ -100,19 +102,26 @@ MAX_IMAGE_SIDE = 65535
 def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) -> PointCloud2:
     """The ``conics`` cloud of a frame's fitted conics, in their order (row ``k`` = conic ``k``)."""
     table = np.zeros(len(conics), dtype=CONIC_DTYPE)
-    for k, conic in enumerate(conics):
-        row = table[k]
-        coefficients = conic_to_coefficients(conic.matrix)
-        for name, value in zip(_COEFFICIENTS, coefficients):
-            row[name] = value
-        centre = _centre(conic)
-        row["x"], row["y"] = centre
-        row["rms"] = conic.rms
-        row["support"] = conic.support
-        row["curve_id"] = conic.curve_id
-        row["kind"] = CONIC_KINDS.get(conic.kind, 0)
-        covariance = np.asarray(conic.covariance, dtype=float) if conic.covariance is not None else None
-        row["cov"] = covariance[_UPPER] if covariance is not None and covariance.shape == (6, 6) else math.nan
+    if not conics:
+        return structured_to_pointcloud2(table, header)
+    # Column by column (row by row costs ~13 us a conic: 0.45 ms for 32).
+    matrices = [np.asarray(conic.matrix, dtype=float) for conic in conics]
+    stack = np.stack(matrices) if all(m.shape == (3, 3) for m in matrices) else None
+    if stack is None or not np.isfinite(stack).all():
+        for m in matrices:
+            conic_to_coefficients(m)  # raises GeometryError for the bad matrix
+    for name, (i, j, factor) in zip(_COEFFICIENTS, _COEFFICIENT_ENTRIES):
+        table[name] = factor * stack[:, i, j]
+    table["x"], table["y"] = _centres(conics, stack).T
+    table["rms"] = [conic.rms for conic in conics]
+    table["support"] = [conic.support for conic in conics]
+    table["curve_id"] = [conic.curve_id for conic in conics]
+    table["kind"] = [CONIC_KINDS.get(conic.kind, 0) for conic in conics]
+    table["cov"] = math.nan
+    covariances = [np.asarray(c.covariance, dtype=float) if c.covariance is not None else None for c in conics]
+    known = [k for k, c in enumerate(covariances) if c is not None and c.shape == (6, 6)]
+    if known:
+        table["cov"][known] = np.stack([covariances[k] for k in known])[:, _UPPER[0], _UPPER[1]]
     return structured_to_pointcloud2(table, header)
 
 
@@ -191,6 +200,20 @@ def pointcloud2_to_edgels(msg: PointCloud2, image_shape: tuple[int, int]) -> Edg
     return Edgels(positions=positions, pixels=pixels, normals=normals,
                   magnitude=np.asarray(table["magnitude"], dtype=float) if len(table) else np.zeros(0),
                   index_map=index_map, sigma=math.nan, thresholds=(math.nan, math.nan), noise=math.nan)
+
+
+def _centres(conics: Sequence[FittedConic], stack: np.ndarray) -> np.ndarray:
+    """(n, 2) centres of the conics (matrices ``stack``), px: :func:`_centre` of each, those without an
+    ellipse solved together."""
+    centres = np.array([(c.ellipse.cx, c.ellipse.cy) if c.ellipse is not None else (math.nan, math.nan)
+                        for c in conics], dtype=float)
+    rest = [k for k, c in enumerate(conics) if c.ellipse is None]
+    if rest:
+        try:
+            centres[rest] = np.linalg.solve(stack[rest, :2, :2], -stack[rest, :2, 2:])[:, :, 0]
+        except np.linalg.LinAlgError:  # one of them has no centre: one by one
+            centres[rest] = [_centre(conics[k]) for k in rest]
+    return centres
 
 
 def _centre(conic: FittedConic) -> tuple[float, float]:

@@ -63,14 +63,25 @@ def descriptors_to_pointcloud2(header: Header | None, descriptors: Sequence[Desc
     table["features"] = UNUSED_FEATURE
     table["values"] = math.nan
     table["sigmas"] = math.nan
-    for k, desc in enumerate(descriptors):
-        row = table[k]
-        row["x"], row["y"] = desc.position
-        row["kind"] = int(desc.kind)
-        row["n_features"], row["n_values"] = len(desc.features), len(desc.values)
-        row["features"][: len(desc.features)] = desc.features
-        row["values"][: len(desc.values)] = desc.values
-        row["sigmas"][: len(desc.sigmas)] = desc.sigmas
+    if not descriptors:
+        return structured_to_pointcloud2(table, header)
+    # Column by column (row by row costs ~4 us a descriptor: 0.65 ms for 171).
+    table["x"], table["y"] = np.array([d.position for d in descriptors], dtype=float).reshape(-1, 2).T
+    table["kind"] = [int(d.kind) for d in descriptors]
+    table["n_features"] = [len(d.features) for d in descriptors]
+    table["n_values"] = [len(d.values) for d in descriptors]
+    # The rows of one shape (a frame's descriptors are usually all conic pairs) at once.
+    shapes: dict[tuple[int, int, int], list[int]] = {}
+    for k, d in enumerate(descriptors):
+        shapes.setdefault((len(d.features), len(d.values), len(d.sigmas)), []).append(k)
+    for (n_features, n_values, n_sigmas), rows in shapes.items():
+        chosen = [descriptors[k] for k in rows]
+        if n_features:
+            table["features"][rows, :n_features] = [d.features for d in chosen]
+        if n_values:
+            table["values"][rows, :n_values] = [d.values for d in chosen]
+        if n_sigmas:
+            table["sigmas"][rows, :n_sigmas] = [d.sigmas for d in chosen]
     return structured_to_pointcloud2(table, header)
 
 

@@ -228,12 +228,7 @@ def parse_lookup_request(text: str) -> LookupRequest:
         raise MessageFormatError(f"lookup: queries must be a list of [v1, v2] rows, got {type(queries).__name__}")
     if len(queries) > MAX_QUERIES:
         raise MessageFormatError(f"lookup: {len(queries)} queries, more than the limit of {MAX_QUERIES}")
-    rows = np.empty((len(queries), 2), dtype=float)
-    for n, row in enumerate(queries):
-        if not isinstance(row, list) or len(row) != 2:
-            raise MessageFormatError(f"lookup: queries[{n}] must be a list of two numbers, got {row!r}")
-        rows[n] = [_number(v, f"lookup: queries[{n}]") for v in row]
-    return LookupRequest(rows, kind, max_distance, max_hits, include)
+    return LookupRequest(_query_rows(queries), kind, max_distance, max_hits, include)
 
 
 def parse_add_request(text: str) -> AddRequest:
@@ -468,9 +463,34 @@ def _load_answer(text: Any) -> dict[str, Any]:
 
 
 def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MessageFormatError(f"{where} must be a finite number, got {value!r}")
+    try:
+        finite = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    except OverflowError:  # an integer beyond float64
+        finite = False
+    if not finite:
+        text = repr(value)
+        raise MessageFormatError(f"{where} must be a finite number, got {text if len(text) <= 60 else text[:57] + '...'}")
     return float(value)
+
+
+def _query_rows(queries: list[Any]) -> np.ndarray:
+    """The ``(n, 2)`` float64 rows of a lookup's ``queries``; MessageFormatError naming the first bad row."""
+    # All rows checked at once when they are well formed (per value, the check below costs
+    # ~0.25 ms for a frame's 170 rows), the first bad one found row by row otherwise.
+    if all(type(row) is list and len(row) == 2 for row in queries) and \
+            all(type(v) is float or type(v) is int for row in queries for v in row):
+        try:
+            rows = np.array(queries, dtype=float).reshape(-1, 2)
+        except OverflowError:
+            rows = None
+        if rows is not None and np.isfinite(rows).all():
+            return rows
+    rows = np.empty((len(queries), 2), dtype=float)
+    for n, row in enumerate(queries):
+        if not isinstance(row, list) or len(row) != 2:
+            raise MessageFormatError(f"lookup: queries[{n}] must be a list of two numbers, got {row!r}")
+        rows[n] = [_number(v, f"lookup: queries[{n}]") for v in row]
+    return rows
 
 
 def _hit_to_json(hit: Hit) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -13,7 +14,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.detector import detect_conics
 from invariant_recognition.edges import detect_edges
-from invariant_recognition.errors import MessageFormatError
+from invariant_recognition.errors import GeometryError, MessageFormatError
 from invariant_recognition.frame import describe
 from msg_adapters.conics import (
     CONIC_DTYPE,
@@ -63,6 +64,30 @@ def test_conic_centres_are_the_ellipse_centres(found) -> None:
     table = pointcloud2_to_structured(conics_to_pointcloud2(None, found.conics))
     for row, conic in zip(table, found.conics):
         assert (row["x"], row["y"], row["z"]) == pytest.approx((conic.ellipse.cx, conic.ellipse.cy, 0.0), abs=1e-4)
+
+
+def test_conics_without_an_ellipse_get_their_centre_or_nan(found) -> None:
+    # A hyperbola (centre (3, -2)) and a parabola (no centre) among real ellipses.
+    hyperbola = np.array([[1.0, 0.0, -3.0], [0.0, -1.0, -2.0], [-3.0, -2.0, 4.0]])
+    parabola = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -0.5], [0.0, -0.5, 0.0]])
+    extra = [dataclasses.replace(found.conics[0], matrix=m / np.linalg.norm(m), ellipse=None, kind="invariant_fit")
+             for m in (hyperbola, parabola)]
+    conics = [found.conics[0], *extra, found.conics[1]]
+    table = pointcloud2_to_structured(conics_to_pointcloud2(None, conics))
+    assert (table["x"][1], table["y"][1]) == pytest.approx((3.0, -2.0), abs=1e-6)
+    assert math.isnan(table["x"][2]) and math.isnan(table["y"][2])
+    for k in (0, 3):
+        assert (table["x"][k], table["y"][k]) == pytest.approx((conics[k].ellipse.cx, conics[k].ellipse.cy), abs=1e-4)
+    back = pointcloud2_to_conics(_cdr(conics_to_pointcloud2(None, conics)))
+    for a, b in zip(conics, back):
+        np.testing.assert_array_equal(a.matrix, b.matrix)
+    assert [b.kind for b in back] == ["exact", "invariant_fit", "invariant_fit", "exact"]
+
+
+def test_a_non_finite_conic_matrix_cannot_be_written(found) -> None:
+    bad = dataclasses.replace(found.conics[0], matrix=np.full((3, 3), np.nan))
+    with pytest.raises(GeometryError, match="NaN or infinite"):
+        conics_to_pointcloud2(None, [found.conics[0], bad])
 
 
 def test_a_cloud_with_only_the_design_fields_reads_as_exact_conics(found) -> None:

@@ -275,8 +275,10 @@ def test_a_json_array_is_refused_by_every_service(writable: _Rig, service: str) 
     ('{"version": 1, "queries": [[1.0, NaN]]}', "not valid JSON"),
     ('{"version": 1, "queries": [[1.0, "2"]]}', "queries[0] must be a finite number"),
     ('{"version": 1, "queries": [[1e400, 2.0]]}', "queries[0] must be a finite number"),
+    ('{"version": 1, "queries": [[1.0, 2.0], [1' + "0" * 400 + ', 2.0]]}', "queries[1] must be a finite number"),
+    ('{"version": 1, "queries": [[1.0, 2.0], [true, 2.0]]}', "queries[1] must be a finite number"),
 ], ids=["kind", "negative_distance", "beyond_reach", "max_hits", "include_models", "queries_type",
-        "row_length", "nan", "string", "infinite"])
+        "row_length", "nan", "string", "infinite", "integer_beyond_float", "boolean"])
 def test_bad_lookup_fields_are_refused(writable: _Rig, text: str, reason: str) -> None:
     _refused(writable, "lookup", text, reason)
 
