@@ -488,12 +488,16 @@ class _Builder:
         if len(which) == 0:
             return []
         first = len(self.curves)
-        for idx, j, ellipse in zip(curves, which.tolist(), self.ellipses(fits, which)):
-            cid = len(self.curves)
-            self.curves.append(idx)
-            self.fits.append(_Entry(fits, j, kind, cid, ellipse))
-            self.edgel_curve[idx] = cid
-        return list(range(first, len(self.curves)))
+        ids = list(range(first, first + len(which)))
+        self.curves.extend(curves)
+        self.fits.extend(_Entry(fits, j, kind, cid, ellipse)
+                         for j, cid, ellipse in zip(which.tolist(), ids, self.ellipses(fits, which)))
+        # The curves of one call share no edgels (a later call's curves overwrite earlier ones').
+        if len(curves) == 1:
+            self.edgel_curve[curves[0]] = first
+        else:
+            self.edgel_curve[np.concatenate(curves)] = np.repeat(ids, [len(c) for c in curves])
+        return ids
 
     def merge_duplicates(self, params: FitParams) -> None:
         """Merge exact ellipses of the same curve found in different chains.
@@ -555,7 +559,11 @@ class _Builder:
         rows = np.array([parts[id(e.fits)] + e.row for e in self.fits])
         mats = np.concatenate([s.matrices for s in stacks])[rows]
         rms = np.concatenate([s.rms for s in stacks])[rows]
-        covs = moment_covariances(mats, SetMoments.concat([s.moments for s in stacks]).take(rows), rms)
+        # The rows' moments only: their derived arrays are computed afresh for these rows (the same
+        # numbers as carrying them over, at a fraction of the gathers).
+        moments = SetMoments(*(np.concatenate([getattr(s.moments, name) for s in stacks])[rows]
+                               for name in ("counts", "centre", "scale", "valid", "moments")))
+        covs = moment_covariances(mats, moments, rms)
         support = np.concatenate([s.support for s in stacks])[rows].tolist()
         methods = np.concatenate([s.methods for s in stacks])[rows].tolist()
         ratios = np.concatenate([s.eigen_ratio for s in stacks])[rows].tolist()

@@ -356,8 +356,7 @@ def _conic_group(points: np.ndarray, offsets: np.ndarray, params: FitParams | No
             redo &= batch.eigen_ratio <= params.max_eigen_ratio
         redo = np.nonzero(redo)[0]
         if len(redo):
-            sub = batch.take(redo)
-            mats[redo] = _to_pixels(_theta_direct(sub), sub.t)
+            mats[redo] = _to_pixels(_direct_of(batch.m[redo]), batch.t[redo])
             methods[redo] = "direct"
             minor[redo] = _minor_axes(mats[redo])
     return (pts, batch, mats, methods, covariance, params if screen else None, minor, params)
@@ -579,12 +578,15 @@ def _v0_coefficients() -> np.ndarray:
 
 
 _V0_COEF = _v0_coefficients()
+_EYE6 = np.eye(6)
+_EYE6.flags.writeable = False
 _XI_INDEX = np.array([_POWER_INDEX[(p, q)] for _, p, q in _XI])  # mean(xi) = _XI_COEF * moments[:, _XI_INDEX]
 _XI_COEF = np.array([float(c) for c, _, _ in _XI])
 _V0_BY_S = np.ascontiguousarray(_V0_COEF.reshape(36, 6).T)  # (s, ab)
 _V0_A_SC = np.ascontiguousarray(_V0_COEF.transpose(0, 2, 1).reshape(6, 36))  # (a, sc)
 # mean(m_s xi_i xi_j): m_s a monomial of degree <= 2, xi_i, xi_j carrier entries (degree <= 6 in all).
 _LOW_XI_XI = _product_spec(_LOW, _XI, _XI)
+_M_SPEC = (_LOW_XI_XI[0][0], _LOW_XI_XI[1][0])  # mean(xi_i xi_j): the m_0 = 1 slice
 
 
 def _from_moments(spec: tuple[np.ndarray, np.ndarray], moments: np.ndarray) -> np.ndarray:
@@ -668,15 +670,15 @@ class SetMoments:
 
     @cached_property
     def m(self) -> np.ndarray:
-        m = self.weighted[:, 0].copy()  # m_0 = 1
-        m[~self.valid] = np.eye(6)
+        m = _from_moments(_M_SPEC, self.moments)  # = weighted[:, 0] (m_0 = 1), without the other five
+        m[~self.valid] = _EYE6
         return m
 
     @cached_property
     def v0(self) -> np.ndarray:
         low = self.moments[:, [_POWER_INDEX[(p, q)] for _, p, q in _LOW]]
         v0 = np.einsum("ks,abs->kab", low, _V0_COEF)
-        v0[~self.valid] = np.eye(6)
+        v0[~self.valid] = _EYE6
         return v0
 
     @cached_property
@@ -755,7 +757,7 @@ def _gen_eigs(a: np.ndarray, whitener: np.ndarray) -> tuple[np.ndarray, np.ndarr
     give the exact conic as the largest ``|mu|``.  Returns (k, 6)
     eigenvalues and (k, 6, 6) eigenvectors (columns).
     """
-    mu, y = np.linalg.eigh(np.transpose(whitener, (0, 2, 1)) @ a @ whitener)
+    mu, y = np.linalg.eigh(whitener.transpose(0, 2, 1) @ a @ whitener)
     return mu, whitener @ y
 
 
@@ -767,7 +769,7 @@ def _pinv5(m: np.ndarray, eig: tuple[np.ndarray, np.ndarray] | None = None) -> n
     evals, evecs = np.linalg.eigh(m) if eig is None else eig
     keep = evecs[:, :, 1:]
     floor = 1e-300 + 1e-15 * np.abs(evals[:, -1:])
-    return (keep / np.maximum(evals[:, None, 1:], floor[:, None])) @ np.transpose(keep, (0, 2, 1))
+    return (keep / np.maximum(evals[:, None, 1:], floor[:, None])) @ keep.transpose(0, 2, 1)
 
 
 def _pinv_off(a: np.ndarray, outer: np.ndarray, proj: np.ndarray) -> np.ndarray:
@@ -790,7 +792,7 @@ def _pinv_off(a: np.ndarray, outer: np.ndarray, proj: np.ndarray) -> np.ndarray:
     for i in range(6):
         rest = proj[:, i] - (low[:, i : i + 1, :i] @ x[:, :i])[:, 0] if i else proj[:, 0]
         x[:, i] = rest / low[:, i, i : i + 1]
-    out = np.transpose(x, (0, 2, 1)) @ x
+    out = x.transpose(0, 2, 1) @ x
     pivots = np.abs(np.diagonal(low, axis1=1, axis2=2))
     weak = np.nonzero(~(pivots.min(axis=1) > 1e-6 * pivots.max(axis=1)))[0]
     if len(weak):
@@ -814,7 +816,7 @@ def _theta_hyper(batch: SetMoments) -> np.ndarray:
     """
     e = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 0.0])
     xe = batch.xbar[:, :, None] * e[None, None, :]
-    first = batch.v0 + xe + np.transpose(xe, (0, 2, 1))
+    first = batch.v0 + xe + xe.transpose(0, 2, 1)
     m5 = _pinv5(batch.m, batch.m_eigh)
     weighted = batch.weighted  # mean(m_s xi_i xi_j); V0_ab = sum_s _V0_COEF[a, b, s] m_s
     k = len(m5)
@@ -823,9 +825,9 @@ def _theta_hyper(batch: SetMoments) -> np.ndarray:
     quad = (per_s.reshape(k, 6) @ _V0_BY_S).reshape(k, 6, 6)
     # mean((V0 M5 xi)_a xi_b) = sum_cs _V0_COEF[a, c, s] sum_i M5_ci mean(m_s xi_i xi_b)
     outer = _V0_A_SC @ (m5[:, None] @ weighted).reshape(k, 36, 6)
-    second = (quad + outer + np.transpose(outer, (0, 2, 1))) / batch.counts[:, None, None]
+    second = (quad + outer + outer.transpose(0, 2, 1)) / batch.counts[:, None, None]
     w = batch.whitener
-    a = np.transpose(w, (0, 2, 1)) @ (first - second) @ w
+    a = w.transpose(0, 2, 1) @ (first - second) @ w
     mu, y = np.linalg.eigh(a)
     return _pick(w @ y, np.argmax(np.abs(mu), axis=1))
 
@@ -841,8 +843,8 @@ _C1 = np.array([[0.0, 0.0, 0.5], [0.0, -1.0, 0.0], [0.5, 0.0, 0.0]])
 _C1_INV = np.array([[0.0, 0.0, 2.0], [0.0, -1.0, 0.0], [2.0, 0.0, 0.0]])
 
 
-def _reduced(batch: SetMoments) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Halir-Flusser reduction of ``M theta = lambda C theta`` for every set.
+def _reduced(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Halir-Flusser reduction of ``M theta = lambda C theta`` for every set (``m``: (k, 6, 6) scatter matrices).
 
     With ``theta = (theta_1, theta_2)`` (quadratic, linear+constant parts),
     ``theta_2 = back @ theta_1`` and ``theta_1`` is an eigenvector of
@@ -851,11 +853,11 @@ def _reduced(batch: SetMoments) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     ``theta_1^T C1 theta_1`` and costs ``theta^T M theta`` (k, 3), and
     ``back`` (k, 3, 3).
     """
-    s1, s2, s3 = batch.m[:, :3, :3], batch.m[:, :3, 3:], batch.m[:, 3:, 3:]
+    s1, s2, s3 = m[:, :3, :3], m[:, :3, 3:], m[:, 3:, 3:]
     lam3, u3 = np.linalg.eigh(s3)
     lam3 = np.maximum(lam3, 1e-300)
-    s3_inv = (u3 / lam3[:, None, :]) @ np.transpose(u3, (0, 2, 1))
-    back = -s3_inv @ np.transpose(s2, (0, 2, 1))
+    s3_inv = (u3 / lam3[:, None, :]) @ u3.transpose(0, 2, 1)
+    back = -s3_inv @ s2.transpose(0, 2, 1)
     reduced = s1 + s2 @ back
     lam, vecs = np.linalg.eig(_C1_INV @ reduced)
     real = np.abs(lam.imag) <= 1e-9 * np.maximum(1.0, np.abs(lam).max(axis=1, keepdims=True))
@@ -872,7 +874,12 @@ def _theta_from_reduced(vecs: np.ndarray, back: np.ndarray, column: np.ndarray) 
 
 def _theta_direct(batch: SetMoments) -> np.ndarray:
     """Halir-Flusser: min sum Q^2 s.t. AC - B^2 = 1 (an ellipse, always)."""
-    vecs, constraint, cost, back = _reduced(batch)
+    return _direct_of(batch.m)
+
+
+def _direct_of(m: np.ndarray) -> np.ndarray:
+    """:func:`_theta_direct` of the sets with scatter matrices ``m`` (k, 6, 6): it needs nothing else."""
+    vecs, constraint, cost, back = _reduced(m)
     score = np.where(constraint > 0, cost / np.where(constraint > 0, constraint, 1.0), np.inf)
     theta = _theta_from_reduced(vecs, back, np.argmin(score, axis=1))
     theta[~np.isfinite(score).any(axis=1)] = np.nan
@@ -881,7 +888,7 @@ def _theta_direct(batch: SetMoments) -> np.ndarray:
 
 def _theta_invariant(batch: SetMoments) -> np.ndarray:
     """Min sum Q^2 s.t. |AC - B^2| = 1: the smallest ``cost / |constraint|``."""
-    vecs, constraint, cost, back = _reduced(batch)
+    vecs, constraint, cost, back = _reduced(batch.m)
     nonzero = np.abs(constraint) > 1e-300
     score = np.where(nonzero, np.abs(cost) / np.where(nonzero, np.abs(constraint), 1.0), np.inf)
     theta = _theta_from_reduced(vecs, back, np.argmin(score, axis=1))
@@ -903,7 +910,7 @@ def _eigen_ratios(batch: SetMoments) -> np.ndarray:
 def _whitened_v0(batch: SetMoments) -> np.ndarray:
     """``W^T V0 W``: its eigenvalues are the ``mu`` of ``V0 theta = mu M theta`` (1/lambda of the scatter)."""
     w = batch.whitener
-    return np.transpose(w, (0, 2, 1)) @ batch.v0 @ w
+    return w.transpose(0, 2, 1) @ batch.v0 @ w
 
 
 def _ratios_of(mu: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -921,8 +928,8 @@ def _to_pixels(theta: np.ndarray, t: np.ndarray) -> np.ndarray:
     (for an ellipse: ``x^T C x < 0`` inside, as ``conic.ellipse_to_matrix``).
     Failed fits (NaN theta) give NaN matrices.
     """
-    mats = np.transpose(t, (0, 2, 1)) @ _matrices_of(theta) @ t
-    mats = (mats + np.transpose(mats, (0, 2, 1))) / 2
+    mats = t.transpose(0, 2, 1) @ _matrices_of(theta) @ t
+    mats = (mats + mats.transpose(0, 2, 1)) / 2
     sign = np.where(mats[:, 0, 0] + mats[:, 1, 1] < 0, -1.0, 1.0)
     flat = mats.reshape(len(mats), -1)
     norm = np.sqrt(np.add.reduce(flat * flat, axis=1))  # np.linalg.norm's arithmetic, without its checks
@@ -1019,27 +1026,27 @@ def _distances(mats: np.ndarray, x0: np.ndarray, counts: np.ndarray, iterations:
 def _covariances(mats: np.ndarray, batch: SetMoments, sigma2: np.ndarray) -> np.ndarray:
     """(k, 6, 6) covariances of the pixel coefficient vectors (see coefficient_covariance)."""
     t, t_inv = batch.t, batch.t_inv
-    c_n = np.transpose(t_inv, (0, 2, 1)) @ mats @ t_inv  # conic in normalised coordinates
+    c_n = t_inv.transpose(0, 2, 1) @ mats @ t_inv  # conic in normalised coordinates
     theta = np.stack([c_n[:, 0, 0], c_n[:, 0, 1], c_n[:, 1, 1], c_n[:, 0, 2], c_n[:, 1, 2], c_n[:, 2, 2]], axis=1)
     theta /= np.sqrt(np.add.reduce(theta * theta, axis=1, keepdims=True))  # np.linalg.norm's arithmetic
     outer = theta[:, :, None] * theta[:, None, :]
-    proj = np.eye(6)[None] - outer
+    proj = _EYE6 - outer
     m5 = _pinv_off(proj @ batch.m @ proj, outer, proj)
     # mean(w_a xi_a xi_a^T) with w_a = (theta, V0[xi_a] theta) = sum_s W_s m_s.
     w_s = np.einsum("ka,abs,kb->ks", theta, _V0_COEF, theta)
     meat = np.einsum("ks,ksij->kij", w_s, batch.weighted)
     v_theta = (sigma2 / batch.scale**2 / batch.counts)[:, None, None] * (m5 @ meat @ m5)
     # Linear map theta (normalised) -> raw pixel coefficients: column i is the image of basis vector i.
-    basis = np.transpose(t, (0, 2, 1))[:, None] @ _BASIS_MATRICES[None] @ t[:, None]
-    lin = np.transpose(_coeffs_raw(basis.reshape(-1, 3, 3)).reshape(len(mats), 6, 6), (0, 2, 1))
+    basis = t.transpose(0, 2, 1)[:, None] @ _BASIS_MATRICES[None] @ t[:, None]
+    lin = _coeffs_raw(basis.reshape(-1, 3, 3)).reshape(len(mats), 6, 6).transpose(0, 2, 1)
     c_raw = np.einsum("kij,kj->ki", lin, theta)
     weight = np.array([1.0, 0.5, 1.0, 0.5, 0.5, 1.0])  # ||C||_F^2 = c^T W c
     norm = np.sqrt(np.einsum("ki,ki->k", c_raw, weight * c_raw))
     g = c_raw / norm[:, None]
-    jac_norm = (np.eye(6)[None] - g[:, :, None] * (weight * g)[:, None, :]) / norm[:, None, None]
+    jac_norm = (_EYE6 - g[:, :, None] * (weight * g)[:, None, :]) / norm[:, None, None]
     full = jac_norm @ lin
-    cov = full @ v_theta @ np.transpose(full, (0, 2, 1))
-    return (cov + np.transpose(cov, (0, 2, 1))) / 2
+    cov = full @ v_theta @ full.transpose(0, 2, 1)
+    return (cov + cov.transpose(0, 2, 1)) / 2
 
 
 def _coeffs_raw(mats: np.ndarray) -> np.ndarray:
