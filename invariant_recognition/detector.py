@@ -293,7 +293,7 @@ def _fit_chains(
     if with_invariants:
         general = [curves[j] for j in general_idx]
         g_idx, g_offsets = _segments(r1_idx, r1_off, general_idx)
-        g_moments = first.moments.take(general_idx)
+        g_moments = first.moments.take(general_idx, derived=("m", "t", "eigen_ratio"))  # what the invariant fits use
     second = None
     still = np.zeros(len(chosen), dtype=bool)
     pairs: list[tuple[int, int]] = []

@@ -630,11 +630,15 @@ class SetMoments:
     def __len__(self) -> int:
         return len(self.counts)
 
-    def take(self, which: np.ndarray) -> SetMoments:
-        """The moments of the sets ``which`` (indices), in that order."""
+    def take(self, which: np.ndarray, derived: tuple[str, ...] | None = None) -> SetMoments:
+        """The moments of the sets ``which`` (indices), in that order.
+
+        The derived arrays already computed are carried over; ``derived``: only these (names of
+        :data:`_DERIVED`; the others are computed again if asked for, to the same numbers).
+        """
         w = np.asarray(which, dtype=np.intp)
         out = SetMoments(self.counts[w], self.centre[w], self.scale[w], self.valid[w], self.moments[w])
-        for name in _DERIVED:
+        for name in _DERIVED if derived is None else derived:
             if name in self.__dict__:
                 value = self.__dict__[name]
                 out.__dict__[name] = tuple(v[w] for v in value) if isinstance(value, tuple) else value[w]
@@ -1090,7 +1094,11 @@ def _finish_groups(groups: list[tuple]) -> list[ConicFits]:
     for pts, batch, mats, methods, covariance, screen, minor, thin in groups:
         ok = batch.valid & np.all(np.isfinite(mats.reshape(len(mats), -1)), axis=1)
         mats = np.where(ok[:, None, None], mats, np.nan)
-        minor = _minor_axes(mats) if minor is None else np.where(ok, minor, np.nan)
+        if minor is not None:
+            minor = np.where(ok, minor, np.nan)
+        elif screen is not None or thin is not None:
+            minor = _minor_axes(mats)
+        # (else, as for invariant fits, the minor axes are left to ConicFits.minor_axes, on demand)
         ratio = batch.eigen_ratio
         todo = ok
         if screen is not None:
@@ -1130,7 +1138,8 @@ def _finish_groups(groups: list[tuple]) -> list[ConicFits]:
         start += len(sel)
         cov = moment_covariances(mats, batch, rms) if covariance else None
         fits = ConicFits(mats, methods, rms, batch.counts.copy(), ratio, cov, batch, reach, sectors)
-        fits.__dict__["minor_axes"] = minor  # the cached property, already known
+        if minor is not None:
+            fits.__dict__["minor_axes"] = minor  # the cached property, already known
         out.append(fits)
     return out
 
