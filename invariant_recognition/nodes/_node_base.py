@@ -18,6 +18,9 @@
   robot can activate the stages in order, downstream first; ``autostart``
   (:data:`AUTOSTART`) configures and activates at start-up.
 - :class:`BackgroundSpin`: an executor spun on a thread, stopped cleanly.
+- :func:`make_executor`: the executor the executables spin, chosen by name
+  (:data:`EXECUTORS`) from the environment variable ``INVARIANT_RECOGNITION_EXECUTOR``:
+  ``events`` (the default where rclpy has it) or ``single``.
 - :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM
   (:func:`stop_on_signals`), destroys them, then shuts the context down
   (exit code 0).
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import faulthandler
+import os
 import signal
 import sys
 import threading
@@ -50,7 +54,8 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
 __all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
-           "stop_on_signals", "BackgroundSpin", "spin_nodes", "main_of"]
+           "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "make_executor", "spin_nodes",
+           "main_of"]
 
 #: Parameters every node declares.
 COMMON_PARAMS = (
@@ -313,11 +318,64 @@ class _JoiningMultiThreadedExecutor(MultiThreadedExecutor):
         return super().shutdown(timeout_sec)
 
 
-def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threading.Event | None = None) -> None:
+def _events_executor() -> Executor:
+    """rclpy's ``EventsExecutor`` (``rclpy.experimental``, rclpy 7.1.4 and later on Jazzy)."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
+def _events_available() -> bool:
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+#: The environment variable naming the executor of the executables (:data:`EXECUTORS`).
+EXECUTOR_VARIABLE = "INVARIANT_RECOGNITION_EXECUTOR"
+
+#: Executors the executables can spin, by name.  Both run every callback on the one thread
+#: that spins (the stages' work runs on their worker threads).  ``events``: rclpy's
+#: EventsExecutor, which waits in C++ and dispatches each ready entity as it comes; ``single``:
+#: rclpy's SingleThreadedExecutor, which rebuilds a wait set of every entity of every node in
+#: Python on each wake-up.  Measured with a lifecycle node of this package's size (4
+#: subscriptions, 5 publishers, 2 timers, a client, 12 services, 20 QoS event handlers), the
+#: thread that spins used 460-520 us of CPU per message received with ``single`` and
+#: 104-109 us with ``events``.
+EXECUTORS: dict[str, Callable[[], Executor]] = {
+    "events": _events_executor,
+    "single": SingleThreadedExecutor,
+}
+
+
+def make_executor(name: str | None = None) -> Executor:
+    """A new executor of :data:`EXECUTORS` named ``name``.
+
+    None: the value of :data:`EXECUTOR_VARIABLE`, or when it is unset or
+    empty ``events`` where this rclpy has it (Jazzy's rclpy 7.1.4 and later),
+    else ``single``.  Raises InvariantRecognitionError for an unknown name,
+    or ``events`` on an rclpy without it.
+    """
+    if name is None:
+        name = os.environ.get(EXECUTOR_VARIABLE, "").strip() or ("events" if _events_available() else "single")
+    if name not in EXECUTORS:
+        raise InvariantRecognitionError(f"{EXECUTOR_VARIABLE}={name!r} names no executor; known: "
+                                        f"{', '.join(sorted(EXECUTORS))}")
+    if name == "events" and not _events_available():
+        raise InvariantRecognitionError(f"{EXECUTOR_VARIABLE}=events: this rclpy has no "
+                                        "rclpy.experimental.EventsExecutor (Jazzy's rclpy 7.1.4 and later); use single")
+    return EXECUTORS[name]()
+
+
+def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threading.Event | None = None,
+               executor: Executor | None = None) -> None:
     """Spin ``nodes`` until ``stop`` is set (or the context shuts down), then destroy them and shut down.
 
-    ``threads``: None for a single-threaded executor, else a multi-threaded
-    one with that many threads (0: one per CPU).  ``stop``: the event of
+    ``executor``: the executor to spin them on (not yet spinning anything);
+    None: :func:`make_executor`'s choice, or with ``threads`` a
+    multi-threaded one with that many threads (0: one per CPU).  ``stop``: the event of
     :func:`stop_on_signals` when rclpy was initialised without its own
     signal handlers (as :func:`main_of` does): the nodes are then destroyed
     while the context is still valid — callbacks finished first — and the
@@ -327,8 +385,8 @@ def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threadin
     10 stops under load).  Without ``stop`` the executor spins until the
     context is shut down by someone else.
     """
-    executor = SingleThreadedExecutor() if threads is None else _JoiningMultiThreadedExecutor(
-        num_threads=threads or None)
+    if executor is None:
+        executor = make_executor() if threads is None else _JoiningMultiThreadedExecutor(num_threads=threads or None)
     for node in nodes:
         executor.add_node(node)
     try:
@@ -361,22 +419,28 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
 
     SIGINT/SIGTERM stop the spin loop (:func:`stop_on_signals`; rclpy's own
     handlers are not installed, so the nodes are destroyed before the context
-    is shut down); a bad start-up value
-    (a package error, or a parameter outside its declared range or type) is
-    printed as one line and gives exit code 2.
+    is shut down); the nodes spin on :func:`make_executor`'s executor (or,
+    with ``threads``, a multi-threaded one); a bad start-up value (a package
+    error, a parameter outside its declared range or type, or an unknown
+    ``INVARIANT_RECOGNITION_EXECUTOR``) is printed as one line and gives exit
+    code 2.
     """
 
     def main(argv: list[str] | None = None) -> int:
         faulthandler.enable()  # a crash in a C library leaves the Python stacks in the log
         rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
         with stop_on_signals() as stop:
+            executor = None
             try:
+                executor = None if threads is not None else make_executor()
                 nodes = make()
             except (InvariantRecognitionError, ParameterException) as exc:
                 print(f"error: {exc}", file=sys.stderr)
+                if executor is not None:
+                    executor.shutdown()
                 rclpy.try_shutdown()
                 return 2
-            spin_nodes(nodes, threads, stop)
+            spin_nodes(nodes, threads, stop, executor)
         return 0
 
     return main

@@ -18,8 +18,8 @@ opened stops the executable with exit code 2.
 
 Writes are refused (``success = false``) unless ``allow_writes`` is true;
 then the file is opened writable (created if missing).  All four services
-run in one reentrant callback group (the executable spins a single-threaded
-executor; in a multi-threaded one they may run at once), and every
+run in one reentrant callback group (the executable spins them on one
+thread; in a multi-threaded executor they may run at once), and every
 use of the model base is under one lock, so a lookup sees the library either
 before or after a concurrent write, never half of it.  Writes made by other
 processes (e.g. ``invariant-recognition models add``) are picked up before
@@ -231,7 +231,7 @@ class ModelBaseNode(LifecycleNode):
         return proto.list_answer(rows)
 
 
-#: ``ros2 run invariant_recognition model_base`` (single-threaded: every use of the model base is
+#: ``ros2 run invariant_recognition model_base`` (one thread spins: every use of the model base is
 #: under one lock anyway, and rclpy's multi-threaded executor costs CPU on every wake-up).
 main = main_of(lambda: [ModelBaseNode()])
 

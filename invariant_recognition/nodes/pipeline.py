@@ -2,10 +2,11 @@
 
 ``conic_detector``, ``invariant_descriptor``, ``model_base`` and
 ``recognizer`` are created as their own executables create them (same
-names, topics, services and parameters), and spun together on one
-single-threaded executor: the stages' work runs on their own worker threads,
-and rclpy 7's multi-threaded executor costs CPU on every wake-up (see
-:mod:`.recognizer`).  Give per-node parameters
+names, topics, services and parameters), and spun together by one thread
+(:func:`~._node_base.make_executor`'s executor: rclpy's EventsExecutor by
+default): the stages' work runs on their own worker threads, and rclpy 7's
+multi-threaded executor costs CPU on every wake-up (see :mod:`.recognizer`).
+Give per-node parameters
 with a parameters file (``--ros-args --params-file p.yaml``, one section per
 node name); a ``-p name:=value`` applies to every node that declares it.
 

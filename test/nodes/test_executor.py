@@ -1,0 +1,107 @@
+"""The executables' executor: chosen by name from INVARIANT_RECOGNITION_EXECUTOR, an unknown one fails at start-up.
+
+Under either executor an executable answers its service and stops with exit
+code 0 on SIGINT (the shutdown tests run the default under load).
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+import rclpy
+from diagnostic_msgs.srv import AddDiagnostics
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from _node_rig import model_base_file
+from invariant_recognition.errors import InvariantRecognitionError
+from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, EXECUTORS, BackgroundSpin, make_executor
+from invariant_recognition.nodes.launch import node_command
+from msg_adapters import model_service as proto
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _events_available() -> bool:
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.fixture
+def context(ros_env):
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+def test_single_is_rclpys_single_threaded_executor(context) -> None:
+    executor = make_executor("single")
+    assert type(executor) is SingleThreadedExecutor
+    executor.shutdown()
+
+
+def test_the_variable_chooses_and_events_is_the_default_where_rclpy_has_it(context, monkeypatch) -> None:
+    monkeypatch.setenv(EXECUTOR_VARIABLE, "single")
+    executor = make_executor()
+    assert type(executor) is SingleThreadedExecutor
+    executor.shutdown()
+    monkeypatch.delenv(EXECUTOR_VARIABLE)
+    executor = make_executor()
+    if _events_available():
+        from rclpy.experimental import EventsExecutor
+
+        assert type(executor) is type(EventsExecutor())
+    else:
+        assert type(executor) is SingleThreadedExecutor
+    executor.shutdown()
+
+
+def test_an_unknown_name_is_refused_with_the_known_ones() -> None:
+    with pytest.raises(InvariantRecognitionError, match="names no executor; known: events, single"):
+        make_executor("multi")
+    assert sorted(EXECUTORS) == ["events", "single"]
+
+
+def test_an_executable_with_an_unknown_executor_exits_2_and_says_why(ros_env, tmp_path) -> None:
+    database = model_base_file(tmp_path / "models.sqlite")
+    env = dict(ros_env, **{EXECUTOR_VARIABLE: "fastest"})
+    done = subprocess.run(node_command("model_base", ["-p", f"database:={database}"]), env=env, cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert f"{EXECUTOR_VARIABLE}='fastest' names no executor" in done.stderr
+
+
+@pytest.mark.parametrize("name", [n for n in sorted(EXECUTORS) if n != "events" or _events_available()])
+def test_an_executable_answers_and_stops_cleanly_under_each_executor(ros_env, tmp_path, name) -> None:
+    database = model_base_file(tmp_path / "models.sqlite")
+    env = dict(ros_env, **{EXECUTOR_VARIABLE: name})
+    proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}"]), env=env, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("asker", context=context)
+    client = node.create_client(AddDiagnostics, "/model_base/lookup")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spin = BackgroundSpin(executor)
+    try:
+        assert client.wait_for_service(timeout_sec=30)
+        response = client.call(proto.service_request(proto.lookup_request([[3.0, 3.0]])), timeout_sec=10)
+        assert response is not None and response.success, response
+        assert len(proto.parse_lookup_answer(proto.answer_of(response)).hits) == 1
+        proc.send_signal(signal.SIGINT)
+        _, log = proc.communicate(timeout=20)
+    finally:
+        spin.close()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, log
+    assert "Fatal Python error" not in log
