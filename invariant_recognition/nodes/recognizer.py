@@ -22,8 +22,10 @@ the plane pose when the camera is calibrated.
 Outputs (reliable, volatile, overridable), each under the image's header:
 
 - ``~/detections``: ``std_msgs/String``, version-1 JSON (:mod:`msg_adapters.detections`);
-- ``~/poses``: ``geometry_msgs/PoseArray``, the same poses in the same order;
-- ``~/markers``: ``visualization_msgs/MarkerArray``, model outlines in the camera frame;
+- ``~/poses``: ``geometry_msgs/PoseArray``, the same poses in the same order
+  — only while someone subscribes;
+- ``~/markers``: ``visualization_msgs/MarkerArray``, model outlines in the camera frame
+  — computed and published only while someone subscribes;
 - ``~/debug_image``: ``bgr8``, the input image with the recognised model
   conics projected into it and labelled — only while someone subscribes
   (the node then subscribes to ``image`` too).
@@ -283,11 +285,17 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                   ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]), max_hits))
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
-        outlines = [model_outlines(source.get(d.model_id), d.pose) for d in detections]
         self._detections.publish(detections_to_string(header, detections))
-        self._poses.publish(detections_to_pose_array(header, detections))
-        self._markers.publish(detections_to_markers(header, detections, outlines,
-                                                    lifetime_s=float(self._kit.params["marker_lifetime"])))
+        # Poses and markers only for someone who receives them: the markers alone (outlines,
+        # a Marker per curve, their serialisation) cost about 1 ms a frame.
+        if self._poses.get_subscription_count() > 0:
+            self._poses.publish(detections_to_pose_array(header, detections))
+            self._kit.count("published.poses")
+        if self._markers.get_subscription_count() > 0:
+            outlines = [model_outlines(source.get(d.model_id), d.pose) for d in detections]
+            self._markers.publish(detections_to_markers(header, detections, outlines,
+                                                        lifetime_s=float(self._kit.params["marker_lifetime"])))
+            self._kit.count("published.markers")
         image = self._images.get(_stamp_ns(header))
         if image is not None and self._debug.get_subscription_count() > 0:
             self._debug.publish(array_to_image(_overlay(image, detections, source), "bgr8", header))
@@ -340,8 +348,8 @@ def _overlay(image: Image, detections: list[Detection],
     return canvas
 
 
-#: ``ros2 run invariant_recognition recognizer``.  A single-threaded executor: the frames wait for
-#: their lookups on the worker thread, so the one executor thread takes the answers.  rclpy 7's
+#: ``ros2 run invariant_recognition recognizer``.  One thread spins (``make_executor``'s executor): the
+#: frames wait for their lookups on the worker thread, so the one executor thread takes the answers.  rclpy 7's
 #: multi-threaded executor (two threads) cost the process 66 ms of CPU per image against 26 ms
 #: with this one (bench_nodes, 30 Hz: it then dropped frames from 8 Hz up).
 main = main_of(lambda: [RecognizerNode()])
