@@ -364,23 +364,31 @@ def _undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, 
     ``(F_y^2 F_xx - 2 F_x F_y F_xy + F_x^2 F_yy) / |grad F|^3``.  The shift
     is capped at 0.5 px (where ``s kappa`` is not small the formula fails).
     """
-    coef = np.stack([mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1], mats[:, 0, 2], mats[:, 1, 2]])
-    a, b, c, d, e = np.repeat(coef, counts, axis=1)
-    x, y = pts[:, 0], pts[:, 1]
-    fx = 2 * (a * x + b * y + d)
-    fy = 2 * (b * x + c * y + e)
+    # Per point (a, b), (b, c), (d, e): the gradient's two components come from one operation on
+    # (2, n) arrays, with the same arithmetic as the per-component expressions.
+    coef = mats.reshape(len(mats), 9)[:, [0, 1, 1, 4, 2, 5]].T
+    per_point = np.repeat(coef, counts, axis=1)
+    ab, bc, de = per_point[0:2], per_point[2:4], per_point[4:6]
+    a, b, c = ab[0], ab[1], bc[1]
+    grad = ab * pts[:, 0]
+    grad += bc * pts[:, 1]
+    grad += de
+    grad *= 2  # (F_x, F_y) = 2 (a x + b y + d, b x + c y + e)
+    fx, fy = grad[0], grad[1]
     g = np.hypot(fx, fy)
     g = np.where(g > 0, g, np.inf)
     kappa = (fy * fy * 2 * a - 2 * fx * fy * 2 * b + fx * fx * 2 * c) / g**3
-    cos, sin = np.abs(fx / g), np.abs(fy / g)
-    shift = np.clip(_tangential_variance(cos, sin, blur_var) * kappa / 2, -0.5, 0.5)
+    cos, sin = np.abs(grad / g)
+    sin2phi_sq = (2 * sin * cos) ** 2
+    var_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12  # variance across the edge (see _tangential_variance)
+    shift = np.clip(_tangential_variance(cos, sin, blur_var, sin2phi_sq, var_n) * kappa / 2, -0.5, 0.5)
     # Across a thin ellipse the opposite edge is near: the width along the normal is
     # the other root of F(p + t n) = 0, t = 2 |grad F| / (n^T grad^2 F n) (grad^2 F = 2 Q).
     curv_n = 2 * (a * fx * fx + 2 * b * fx * fy + c * fy * fy) / (g * g)
     with np.errstate(divide="ignore", invalid="ignore"):
         half_width = np.where(curv_n > 0, g / curv_n, np.inf)
-    shift = shift - _band_repulsion(half_width, blur_var + 1.0 / 3.0 + (2 * sin * cos) ** 2 / 12)
-    return pts + (shift / g)[:, None] * np.column_stack([fx, fy])
+    shift = shift - _band_repulsion(half_width, var_n)
+    return pts + (shift / g)[:, None] * grad.T
 
 
 def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int = 6) -> np.ndarray:
@@ -407,7 +415,10 @@ def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int =
     return out
 
 
-def _tangential_variance(cos: np.ndarray, sin: np.ndarray, blur_var: float) -> np.ndarray:
+def _tangential_variance(
+    cos: np.ndarray, sin: np.ndarray, blur_var: float, sin2phi_sq: np.ndarray | None = None,
+    s_n: np.ndarray | None = None,
+) -> np.ndarray:
     """Variance (px^2) along the edge of all the smoothing an edgel of unit normal ``(cos, sin)`` has seen.
 
     ``cos, sin``: absolute normal components.  The sum of
@@ -427,10 +438,15 @@ def _tangential_variance(cos: np.ndarray, sin: np.ndarray, blur_var: float) -> n
       ``1 / (2 s_n^2 (exp(1 / (2 s_n^2)) - 1))`` of their shift for a
       Gaussian profile of variance ``s_n^2`` across the edge (``blur_var``
       plus the Sobel pair's ``1/3 + sin^2(2 phi) / 12``).
+
+    ``sin2phi_sq`` (``(2 sin cos)^2``) and ``s_n`` (that variance across the
+    edge): the same numbers, when the caller has them already.
     """
-    sin2phi_sq = (2 * sin * cos) ** 2
+    if sin2phi_sq is None:
+        sin2phi_sq = (2 * sin * cos) ** 2
     sobel_t = 0.5 - sin2phi_sq / 12
-    s_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12
+    if s_n is None:
+        s_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12
     bilinear_t = sin * sin * cos * (1 - cos) + cos * cos * sin * (1 - sin)
     return blur_var + sobel_t + bilinear_t / (2 * s_n * np.expm1(0.5 / s_n))
 

@@ -169,7 +169,7 @@ def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
     second = np.array([1, -2, 1], dtype=np.float32)
     if h > max_rows:
         band = max(max_rows // 4, 3)
-        starts = np.linspace(0, h - band, 4).astype(int)
+        starts = [int(k * ((h - band) / 3)) for k in range(3)] + [h - band]  # np.linspace(0, h - band, 4), truncated
         # One filter pass over the bands stacked; the rows where two bands
         # meet are left out like each band's own border rows.
         part = np.concatenate([grey[s : s + band] for s in starts])
