@@ -470,6 +470,18 @@ def test_covariances_from_moments_equal_those_from_the_points() -> None:
     assert len(MOMENT_POWERS) == parts.moments.shape[1] == 28
 
 
+def test_moments_taken_with_some_derived_arrays_recompute_the_others_to_the_same_numbers() -> None:
+    sets = _sets(np.random.default_rng(27))
+    many = fit_conics(*_batch_of(sets))  # computes m, v0, whitener, weighted, eigen_ratio, ...
+    full = many.moments.take([2, 0])
+    light = many.moments.take([2, 0], derived=("m", "eigen_ratio"))
+    assert {"m", "eigen_ratio", "weighted", "whitener"} <= set(full.__dict__)
+    assert "m" in light.__dict__ and "eigen_ratio" in light.__dict__
+    assert "weighted" not in light.__dict__ and "whitener" not in light.__dict__
+    for name in ("m", "eigen_ratio", "weighted", "whitener", "t", "v0"):
+        assert np.array_equal(getattr(light, name), getattr(full, name)), name
+
+
 def test_covariances_for_the_wrong_number_of_sets_are_rejected() -> None:
     sets = _sets(np.random.default_rng(26))
     many = fit_conics(*_batch_of(sets))
