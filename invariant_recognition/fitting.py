@@ -618,7 +618,7 @@ class SetMoments:
     them, so this is all the second-order terms of hyper LS and the
     covariances need), and ``t`` / ``t_inv`` (k, 3, 3), pixels to
     normalised coordinates and back.  Derived arrays are computed once and
-    carried over by :meth:`take` and :meth:`concat`.
+    carried over by :meth:`take` (all, or the ones named) and :meth:`concat`.
     """
 
     counts: np.ndarray
