@@ -122,6 +122,7 @@ def pose_from_conic_pair(
     scale: float = 1.0,
     edge_points: np.ndarray | None = None,
     refine: bool = True,
+    give_up_px: float = math.inf,
 ) -> ConicPairPose:
     """Pose of the model plane from two model conics and their two image conics.
 
@@ -131,7 +132,12 @@ def pose_from_conic_pair(
     undistorted pixels.  ``edge_points``: optional ``(n, 2)`` undistorted
     edge pixels of the two curves, added to the score (not to the
     refinement).  ``refine``: polish the candidates that score near the best
-    by least squares (:func:`.backprojection.refine_pose`).
+    by least squares (:func:`.backprojection.refine_pose`).  ``give_up_px``:
+    for concentric circles, whose candidates are Appendix A's closed-form
+    poses (exact for the first circle), those are returned unpolished when
+    even the best leaves more than this back-projection RMS (pixels): for a
+    caller that rejects poses above a residual limit well below it, the
+    polishing would be wasted (the recognizer's ``fast_pose_give_up_px``).
 
     Raises :class:`CalibrationError` for a bad ``K`` and
     :class:`GeometryError` for a singular conic, a conic that is not a real
@@ -185,7 +191,7 @@ def pose_from_conic_pair(
         raise GeometryError("no candidate homography puts the plane in front of the camera")
 
     scored = [(score_pose(data, k, rot, trans), rot, trans) for rot, trans in candidates]
-    if refine:
+    if refine and not (recoverable == "concentric_circles" and min(item[0] for item in scored) > give_up_px):
         # A few steps for every candidate near the best (the far ones are the
         # other members of the stabiliser), then full refinement of the
         # distinct ones that are still near the best.

@@ -201,7 +201,14 @@ class RecognitionParams:
     now that the fast poses refine the focal length): over 450
     benchmark frames (seeds 11 and 23) the full solver brought calibrated
     hypotheses back under the residual limit only from fast residuals of
-    0.84 px or less, and 70 % of its calls were above 1.5 px.
+    0.84 px or less, and 70 % of its calls were above 1.5 px.  Concentric
+    circles have no fast poses (the pair fixes no unique homography); with
+    calibration the same limit applies to their closed-form poses (Appendix
+    A, exact for the outer circle) before the full solver polishes them:
+    over 600 benchmark frames (seeds 23 and 11, calibrated pass) true views
+    left at most 0.54 px unpolished, 183 of the 369 calls left more than
+    1.5 px, and polished those would have come down to 0.33 px at the least
+    (above the residual limit: skipping them changes no detection).
     ``range_m``: with calibration, the working range ``(nearest,
     farthest)`` in metres of the plane origin from the camera
     (``origin_distance``); pose candidates outside it are not plausible
@@ -665,7 +672,9 @@ def _rigid_poses(
                     return fast
                 if fast:
                     K = fast[0][1]  # the full solver starts from the fast poses' focal length
-            solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose)
+            # Calibrated, concentric circles' closed-form poses face the same give-up as the fast poses.
+            solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose,
+                                          give_up_px=give_up if focal_range is None else math.inf)
         except GeometryError:
             return []
         poses = [solved.pose, *solved.alternatives]

@@ -19,7 +19,7 @@ from invariant_recognition.pose import (
 )
 from invariant_recognition.pose._seeds import weak_perspective_seeds
 from invariant_recognition.pose.backprojection import BackProjection, score_pose
-from invariant_recognition.pose.circle import circle_frame
+from invariant_recognition.pose.circle import circle_frame, circle_poses
 
 # Model pairs in millimetres, one per kind of intersection.
 DISJOINT = (Ellipse(0, 0, 40, 25, 0.2), Ellipse(70, 10, 20, 15, 1.0))  # 4 complex points
@@ -175,6 +175,28 @@ def test_concentric_circles_give_normal_centre_and_distance() -> None:
         assert np.linalg.norm(solved.pose.t - trans) / np.linalg.norm(trans) < 1e-8
         # The spin about the normal is not observable: the circle convention.
         np.testing.assert_allclose(solved.pose.R, circle_frame(rot[:, 2]), atol=1e-8)
+
+
+def test_concentric_circles_give_up_unpolished_only_above_the_limit() -> None:
+    """``give_up_px``: a ring whose radius ratio is not the model's keeps its closed-form poses unpolished
+    when they leave more than the limit, and is polished below it; a true ring is solved exactly either way."""
+    model = _matrices((Ellipse(0, 0, 40, 40, 0.0), Ellipse(0, 0, 20, 20, 0.0)))
+    wrong_ratio = _matrices((Ellipse(0, 0, 40, 40, 0.0), Ellipse(0, 0, 23, 23, 0.0)))
+    rot, trans = random_pose(np.random.default_rng(18), max_slant_deg=40.0, distance=(0.3, 0.5))
+    image = _image(wrong_ratio, rot, trans)
+    polished = pose_from_conic_pair(K, model, image, scale=MM)
+    kept = pose_from_conic_pair(K, model, image, scale=MM, give_up_px=0.5)
+    metres = tuple(transform_conic(c, np.diag([MM, MM, 1.0])) for c in model)
+    data = BackProjection.build(metres, image)
+    unpolished = min(score_pose(data, K, p.R, p.t) for p in circle_poses(K, image[0], 40 * MM))
+    assert unpolished > 0.5
+    assert kept.pose.residual == pytest.approx(unpolished, rel=1e-12)  # returned as the closed form left them
+    assert polished.pose.residual < unpolished - 0.1  # what the polishing would have gained (px)
+    again = pose_from_conic_pair(K, model, image, scale=MM, give_up_px=unpolished * 1.01)
+    assert again.pose.residual == pytest.approx(polished.pose.residual, rel=1e-9)  # below the limit: polished
+    exact = pose_from_conic_pair(K, model, _image(model, rot, trans), scale=MM, give_up_px=0.5)
+    assert exact.pose.residual < 1e-6
+    assert np.linalg.norm(exact.pose.t - trans) / np.linalg.norm(trans) < 1e-8
 
 
 def test_concentric_homothetic_ellipses_give_the_pose_up_to_a_half_turn() -> None:
