@@ -105,6 +105,11 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
     positions = (zip(table["x"].astype(float).tolist(), table["y"].astype(float).tolist()) if has_position
                  else itertools.repeat((math.nan, math.nan)))
     out = []
+    # The first row of each (kind, counts) is checked by Descriptor itself; the others of that
+    # shape are copies of it with their own values (Descriptor's checks depend only on the
+    # shape, apart from the finite values checked here and indices, unsigned in the cloud):
+    # its constructor costs ~3 us a row, 0.5 ms for a frame's 170.
+    checked: dict[tuple[int, int, int], Descriptor] = {}
     for k, ((n_features, n_values), kind, features, values, sigmas, position) in enumerate(
             zip(counts, *columns, positions)):
         if n_features > MAX_FEATURES or n_values > MAX_VALUES:
@@ -112,9 +117,24 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
         values = tuple(values[:n_values])
         if not all(map(math.isfinite, values)):
             raise MessageFormatError(f"descriptors row {k} has non-finite invariant values {list(values)}")
-        try:
-            out.append(Descriptor(kind=DescriptorKind(kind), features=tuple(features[:n_features]), values=values,
-                                  sigmas=tuple(sigmas[:n_values]), position=tuple(position)))
-        except (ValueError, InvariantRecognitionError) as exc:
-            raise MessageFormatError(f"descriptors row {k}: {exc}") from None
+        fields = {"features": tuple(features[:n_features]), "values": values, "sigmas": tuple(sigmas[:n_values]),
+                  "position": tuple(position)}
+        first = checked.get((kind, n_features, n_values))
+        if first is None or not hasattr(first, "__dict__"):
+            try:
+                first = Descriptor(kind=DescriptorKind(kind), **fields)
+            except (ValueError, InvariantRecognitionError) as exc:
+                raise MessageFormatError(f"descriptors row {k}: {exc}") from None
+            checked[(kind, n_features, n_values)] = first
+            out.append(first)
+        else:
+            out.append(_same_shape(first, fields))
     return out
+
+
+def _same_shape(first: Descriptor, fields: dict[str, tuple]) -> Descriptor:
+    """A Descriptor with ``first``'s kind (and any other field) and ``fields``, of ``first``'s shape."""
+    desc = object.__new__(Descriptor)
+    desc.__dict__.update(first.__dict__)
+    desc.__dict__.update(fields)
+    return desc

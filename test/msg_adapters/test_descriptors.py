@@ -36,6 +36,40 @@ def test_descriptors_round_trip_exactly_through_cdr() -> None:
         np.testing.assert_allclose(a.position, b.position, rtol=1e-7)  # float32 display position
 
 
+def _many() -> list[Descriptor]:
+    """A frame's worth of descriptors: 60 conic pairs, then the other kinds, then conic pairs again."""
+    rng = np.random.default_rng(5)
+    pairs = [Descriptor(DescriptorKind.CONIC_PAIR, (int(i), int(i) + 1 + int(j)), tuple(rng.normal(3.0, 1.0, 4)),
+                        tuple(rng.uniform(0.0, 0.1, 4)), tuple(rng.uniform(0.0, 640.0, 2)))
+             for i, j in rng.integers(0, 40, (80, 2))]
+    return pairs[:60] + DESCRIPTORS + pairs[60:]
+
+
+def test_many_descriptors_of_one_shape_come_back_equal_with_their_own_values() -> None:
+    many = _many()
+    back = pointcloud2_to_descriptors(deserialize_message(serialize_message(descriptors_to_pointcloud2(None, many)),
+                                                          PointCloud2))
+    assert len(back) == len(many)
+    for a, b in zip(many, back):
+        assert type(b) is Descriptor and b.kind is a.kind
+        assert (b.features, b.values) == (a.features, a.values)
+        assert all(type(f) is int for f in b.features) and all(type(v) is float for v in b.values + b.sigmas)
+        np.testing.assert_array_equal(a.sigmas, b.sigmas)
+        np.testing.assert_allclose(a.position, b.position, rtol=1e-7)  # float32 display position
+    assert len({id(d.values) for d in back}) == len(back)  # no row shares another's values
+
+
+def test_a_bad_row_among_many_of_one_shape_is_refused_by_its_number() -> None:
+    table = pointcloud2_to_structured(descriptors_to_pointcloud2(None, _many())).copy()
+    table["values"][37, 0] = math.inf
+    with pytest.raises(MessageFormatError, match="descriptors row 37 has non-finite invariant values"):
+        pointcloud2_to_descriptors(structured_to_pointcloud2(table))
+    table["values"][37, 0] = 1.0
+    table["n_features"][41] = 3
+    with pytest.raises(MessageFormatError, match="descriptors row 41: CONIC_PAIR takes 2 features, got 3"):
+        pointcloud2_to_descriptors(structured_to_pointcloud2(table))
+
+
 def test_unused_slots_are_marked() -> None:
     row = _table()[0]
     assert (row["n_features"], row["n_values"]) == (2, 4)
