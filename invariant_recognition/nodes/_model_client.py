@@ -17,6 +17,8 @@ are those of the same answer its hits came from.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.client import Client
@@ -31,11 +33,15 @@ __all__ = ["LocalModelSource", "ServiceModelSource"]
 
 
 class _AnswerSource:
-    """The ``get`` of a source: the entries of the models its lookups answered."""
+    """The ``get`` of a source: the entries of the models its lookups answered.
+
+    ``calls``: lookups made; ``lookup_ms``: wall time they took, milliseconds.
+    """
 
     def __init__(self) -> None:
         self._models: dict[int, Model] = {}
         self.calls = 0
+        self.lookup_ms = 0.0
 
     def get(self, key: int | str) -> Model:
         if isinstance(key, int) and key in self._models:
@@ -65,6 +71,7 @@ class ServiceModelSource(_AnswerSource):
         if not self._client.service_is_ready() and not self._client.wait_for_service(timeout_sec=self._timeout):
             raise ModelBaseError(f"model base service {self._client.srv_name} is not available "
                                  f"(waited {self._timeout} s)")
+        start = time.perf_counter()
         text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=self._max_hits)
         self.calls += 1
         response: AddDiagnostics.Response | None = self._client.call(proto.service_request(text),
@@ -73,6 +80,7 @@ class ServiceModelSource(_AnswerSource):
             raise ModelBaseError(f"model base service {self._client.srv_name} did not answer within {self._timeout} s")
         answer = proto.parse_lookup_answer(proto.answer_of(response))
         self._models.update(answer.models)
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
         return answer.hits
 
 
@@ -85,7 +93,9 @@ class LocalModelSource(_AnswerSource):
         self._max_hits = max_hits
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
+        start = time.perf_counter()
         self.calls += 1
         hits, models = self._node.lookup(np.asarray(invariants, dtype=float), kind, max_distance, self._max_hits)
         self._models.update(models)
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
         return hits

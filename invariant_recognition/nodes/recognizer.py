@@ -303,6 +303,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._kit.count("detections", len(detections))
         self._kit.record("parse", (t_parse - start) * 1e3)
         self._kit.record("recognize", (t_recognize - t_parse) * 1e3)
+        if source.calls:
+            self._kit.record("lookup", source.lookup_ms)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)
 
     def _intrinsics(self, info: CameraInfo) -> Intrinsics | None:
