@@ -209,6 +209,14 @@ class RecognitionParams:
     left at most 0.54 px unpolished, 183 of the 369 calls left more than
     1.5 px, and polished those would have come down to 0.33 px at the least
     (above the residual limit: skipping them changes no detection).
+    ``unpolished_give_up_px``: with calibration, a pair whose projective
+    homographies, made rigid under ``K``, all leave more than this
+    back-projection RMS (px) is not refined at all (the fast poses are then
+    final and fail the residual limit).  The homographies of a noisy pair
+    can be far from rigid where the refined pose is good: over 600
+    benchmark frames (seeds 23 and 11) true views started from up to
+    5.4 px, and of the 688 of 2213 calls above 20 px the refinement would
+    have brought none below 0.96 px.
     ``range_m``: with calibration, the working range ``(nearest,
     farthest)`` in metres of the plane origin from the camera
     (``origin_distance``); pose candidates outside it are not plausible
@@ -236,6 +244,7 @@ class RecognitionParams:
     max_non_rigidity: float = 0.6
     fast_pose_accept_px: float = 0.1
     fast_pose_give_up_px: float = 1.5
+    unpolished_give_up_px: float = 20.0
     range_m: tuple[float, float] = (0.0, math.inf)
     verification: VerificationParams = field(default_factory=VerificationParams)
 
@@ -246,7 +255,8 @@ class RecognitionParams:
             raise InputError(f"query_sigma_scale must be >= 0 (propagated sigmas), got {self.query_sigma_scale!r}")
         if not (0 < self.model_tolerance_floor <= 1):
             raise InputError(f"model_tolerance_floor must be a fraction in (0, 1], got {self.model_tolerance_floor!r}")
-        for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px"):
+        for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px",
+                     "unpolished_give_up_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
         if not self.fast_pose_give_up_px >= self.fast_pose_accept_px:
@@ -664,7 +674,8 @@ def _rigid_poses(
                 if solutions and not solutions[0].degenerate:
                     homographies = [s.H for s in solutions]
                     if focal_range is None:
-                        found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies)
+                        found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies,
+                                                params.unpolished_give_up_px)
                         fast = None if found is None else [(pose, K) for pose in found]
                     else:
                         fast = self_calibrated_pair_poses(K, model_pair, image_pair, scale, focal_range, homographies)

@@ -45,6 +45,7 @@ frame in the camera optical frame).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -78,6 +79,7 @@ def fast_pair_poses(
     scale: float,
     accept_px: float,
     homographies: Sequence[np.ndarray] | None = None,
+    unpolished_give_up_px: float = math.inf,
 ) -> list[PlanePose] | None:
     """Poses of the plane from one conic pair, best first, or None for the full solver.
 
@@ -92,8 +94,11 @@ def fast_pair_poses(
     Each pose's ``residual`` is its back-projection RMS in px against the
     image conics.  Ranking as the full solver: by residual, doubled (plus a
     hair) for a plane frame whose Z axis points towards the camera.
+    ``unpolished_give_up_px``: when even the best of the homographies made
+    rigid leaves more than this, the poses are returned as they are, not
+    refined (for a caller that rejects a residual far below it).
     """
-    found = _pair_poses(K, model_pair, image_pair, scale, homographies, None)
+    found = _pair_poses(K, model_pair, image_pair, scale, homographies, None, unpolished_give_up_px)
     if found is None or found[0][0].residual > accept_px:
         return None
     return [pose for pose, _ in found]
@@ -155,8 +160,12 @@ def _pair_poses(
     scale: float,
     homographies: Sequence[np.ndarray] | None,
     focal_range: tuple[float, float] | None,
+    unpolished_give_up_px: float = math.inf,
 ) -> list[tuple[PlanePose, np.ndarray]] | None:
-    """The pair's homographies made rigid under ``K``, scored, the near-best refined (``focal_range``: with f)."""
+    """The pair's homographies made rigid under ``K``, scored, the near-best refined (``focal_range``: with f).
+
+    None are refined when the best leaves more than ``unpolished_give_up_px``.
+    """
     try:
         data = _back_projection(model_pair, image_pair, scale)
         if homographies is None:
@@ -176,6 +185,9 @@ def _pair_poses(
         scored.append((score_pose(data, camera, rot, trans), rot, trans))
     if not scored:
         return None
+    if min(item[0] for item in scored) > unpolished_give_up_px:
+        scored.sort(key=lambda item: _rank(*item))
+        return [(PlanePose.from_rt(rot, trans, score), camera) for score, rot, trans in scored]
     return _polished(data, camera, scored, focal_range)
 
 

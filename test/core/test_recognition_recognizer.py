@@ -269,6 +269,12 @@ def test_give_up_limit_below_the_accept_limit_is_rejected() -> None:
         RecognitionParams(fast_pose_give_up_px=0.05)
 
 
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_unpolished_give_up_limit_must_be_positive(value: float) -> None:
+    with pytest.raises(InputError, match="unpolished_give_up_px"):
+        RecognitionParams(unpolished_give_up_px=value)
+
+
 def test_ring_of_another_radius_ratio_is_rejected_without_calibration_too(tmp_path) -> None:
     # As above, labels only: the pose at the self-calibrated focal length
     # leaves the same kind of residual.

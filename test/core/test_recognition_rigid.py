@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
-from invariant_recognition.pose import homography_from_pose, rotation_angle
+from invariant_recognition.pose import homography_from_pose, pose_from_homography, rotation_angle
+from invariant_recognition.pose.backprojection import score_pose
 from invariant_recognition.recognition import best_non_rigidity, fast_pair_poses, pair_homographies
+from invariant_recognition.recognition.rigid import _back_projection
 from invariant_recognition.render import model_specs, pose_from_plane_angles
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
@@ -37,6 +39,25 @@ def test_fast_pose_defers_when_no_rigid_view_fits() -> None:
     # The second model ellipse 15 % larger than the one that made the image.
     grown = ellipse_to_matrix(Ellipse(23.0, 0.0, 19.0 * 1.15, 8.0 * 1.15, np.radians(-15.0)))
     assert fast_pair_poses(K, (MODEL[0], grown), IMAGE, MM, ACCEPT_PX) is None
+
+
+def test_fast_pose_gives_up_unpolished_only_above_the_limit() -> None:
+    # The image seen through a stretch no rigid view makes: its homographies made rigid leave pixels.
+    stretch = np.array([[1.5, 0.0, -0.5 * 320.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    stretched = tuple(transform_conic(c, stretch) for c in IMAGE)
+    polished = fast_pair_poses(K, MODEL, stretched, MM, np.inf)
+    assert polished is not None
+    data = _back_projection(MODEL, stretched, MM)
+    start = min(score_pose(data, K, *pose_from_homography(K, h @ np.diag([1 / MM, 1 / MM, 1.0])))
+                for h in (s.H for s in pair_homographies(MODEL, stretched)))
+    assert polished[0].residual < start - 1.0  # refinement gains pixels
+    kept = fast_pair_poses(K, MODEL, stretched, MM, np.inf, unpolished_give_up_px=start / 2)
+    assert kept is not None
+    assert kept[0].residual == pytest.approx(start, rel=1e-12)  # as made rigid, not refined
+    again = fast_pair_poses(K, MODEL, stretched, MM, np.inf, unpolished_give_up_px=start * 1.01)
+    assert again is not None and again[0].residual == pytest.approx(polished[0].residual, rel=1e-12)
+    exact = fast_pair_poses(K, MODEL, IMAGE, MM, ACCEPT_PX, unpolished_give_up_px=1.0)
+    assert exact is not None and exact[0].residual < 1e-6
 
 
 def test_fast_pose_defers_for_concentric_circles() -> None:
