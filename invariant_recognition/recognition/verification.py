@@ -271,13 +271,13 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     px = np.rint(probe[..., 0]).astype(np.int64)
     py = np.rint(probe[..., 1]).astype(np.int64)
     valid = (px >= 0) & (px < width) & (py >= 0) & (py < height)
-    idx = np.full(px.shape, -1, dtype=np.int64)
-    idx[valid] = index_map[py[valid], px[valid]]
+    # Gathers by take: fancy indexing of (n, 2) rows is ~10x slower in numpy 1.26 (same values).
+    idx = np.where(valid, np.ravel(index_map).take(np.where(valid, py * width + px, 0)), -1)
     found = idx >= 0
     if not np.any(found):
         return np.full(len(points), np.inf)
     safe = np.where(found, idx, 0)
-    cosine = np.abs(np.einsum("nkd,nd->nk", edgels.normals[safe], normals))
-    offset = np.abs(np.einsum("nkd,nd->nk", edgels.positions[safe] - points[:, None, :], normals))
+    cosine = np.abs(np.einsum("nkd,nd->nk", edgels.normals.take(safe, axis=0), normals))
+    offset = np.abs(np.einsum("nkd,nd->nk", edgels.positions.take(safe, axis=0) - points[:, None, :], normals))
     ok = found & (cosine >= math.cos(math.radians(params.max_angle_deg))) & (offset <= radius)
     return np.where(ok, offset, np.inf).min(axis=1)
