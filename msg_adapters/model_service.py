@@ -469,7 +469,8 @@ def _number(value: Any, where: str) -> float:
         finite = False
     if not finite:
         text = repr(value)
-        raise MessageFormatError(f"{where} must be a finite number, got {text if len(text) <= 60 else text[:57] + '...'}")
+        shown = text if len(text) <= 60 else text[:57] + "..."
+        raise MessageFormatError(f"{where} must be a finite number, got {shown}")
     return float(value)
 
 
