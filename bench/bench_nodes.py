@@ -9,7 +9,9 @@ invariant_descriptor and recognizer as four processes; ``one``: the
 ``pipeline`` executable) the bench starts the real executables with their
 default parameters (and the package's Fast DDS profile,
 ``invariant_recognition/config/fastdds_profile.xml``, unless
-``FASTRTPS_DEFAULT_PROFILES_FILE`` is set) in a private ROS domain, and an in-bench replayer that
+``FASTRTPS_DEFAULT_PROFILES_FILE`` is set; their executor as
+``INVARIANT_RECOGNITION_EXECUTOR`` chooses, printed in the first line) in a
+private ROS domain, and an in-bench replayer that
 publishes the bag's images and camera_infos (restamped with the current
 time, looping over the bag) and listens to ``/recognizer/detections``:
 
@@ -65,6 +67,7 @@ from invariant_recognition.frame import process_frame  # noqa: E402
 from invariant_recognition.model_file import load_model_file  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402
 from invariant_recognition.render import MODEL_BASE_15  # noqa: E402
+from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, executor_name  # noqa: E402
 from invariant_recognition.nodes.launch import dds_environment, pipeline_commands, pipeline_ready  # noqa: E402
 from msg_adapters.bag import BagReader  # noqa: E402
 from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
@@ -355,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
             base.add_many([load_model_file(ROOT / "bags" / "models" / f"{n}.yaml") for n in MODEL_BASE_15])
         times = _baseline(frames, database)
         baseline_ms = statistics.median(times) * 1e3
-        print(f"bag {args.bag.name}: {len(frames)} frames of {width}x{height}; cpus {os.cpu_count()}")
+        print(f"bag {args.bag.name}: {len(frames)} frames of {width}x{height}; cpus {os.cpu_count()}; "
+              f"executor of the executables: {executor_name()} ({EXECUTOR_VARIABLE})")
         print(f"baseline process_frame (same code, no ROS): median {baseline_ms:.1f} ms, "
               f"p95 {_percentile(sorted(t * 1e3 for t in times), 95):.1f} ms per frame")
         for setup in args.setups.split(","):

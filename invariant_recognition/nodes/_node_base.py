@@ -54,8 +54,8 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 
 __all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
-           "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "make_executor", "spin_nodes",
-           "main_of"]
+           "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
+           "spin_nodes", "main_of"]
 
 #: Parameters every node declares.
 COMMON_PARAMS = (
@@ -350,16 +350,20 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
 }
 
 
-def make_executor(name: str | None = None) -> Executor:
-    """A new executor of :data:`EXECUTORS` named ``name``.
+def executor_name() -> str:
+    """The executor :func:`make_executor` makes by default: the value of :data:`EXECUTOR_VARIABLE`, or when
+    it is unset or empty ``events`` where this rclpy has it (Jazzy's rclpy 7.1.4 and later), else ``single``."""
+    return os.environ.get(EXECUTOR_VARIABLE, "").strip() or ("events" if _events_available() else "single")
 
-    None: the value of :data:`EXECUTOR_VARIABLE`, or when it is unset or
-    empty ``events`` where this rclpy has it (Jazzy's rclpy 7.1.4 and later),
-    else ``single``.  Raises InvariantRecognitionError for an unknown name,
-    or ``events`` on an rclpy without it.
+
+def make_executor(name: str | None = None) -> Executor:
+    """A new executor of :data:`EXECUTORS` named ``name`` (None: :func:`executor_name`).
+
+    Raises InvariantRecognitionError for an unknown name, or ``events`` on
+    an rclpy without it.
     """
     if name is None:
-        name = os.environ.get(EXECUTOR_VARIABLE, "").strip() or ("events" if _events_available() else "single")
+        name = executor_name()
     if name not in EXECUTORS:
         raise InvariantRecognitionError(f"{EXECUTOR_VARIABLE}={name!r} names no executor; known: "
                                         f"{', '.join(sorted(EXECUTORS))}")

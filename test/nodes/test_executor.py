@@ -18,7 +18,8 @@ from rclpy.node import Node
 
 from _node_rig import model_base_file
 from invariant_recognition.errors import InvariantRecognitionError
-from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, EXECUTORS, BackgroundSpin, make_executor
+from invariant_recognition.nodes._node_base import (EXECUTOR_VARIABLE, EXECUTORS, BackgroundSpin, executor_name,
+                                                      make_executor)
 from invariant_recognition.nodes.launch import node_command
 from msg_adapters import model_service as proto
 
@@ -47,11 +48,13 @@ def test_single_is_rclpys_single_threaded_executor(context) -> None:
 
 
 def test_the_variable_chooses_and_events_is_the_default_where_rclpy_has_it(context, monkeypatch) -> None:
-    monkeypatch.setenv(EXECUTOR_VARIABLE, "single")
+    monkeypatch.setenv(EXECUTOR_VARIABLE, " single ")
+    assert executor_name() == "single"
     executor = make_executor()
     assert type(executor) is SingleThreadedExecutor
     executor.shutdown()
     monkeypatch.delenv(EXECUTOR_VARIABLE)
+    assert executor_name() == ("events" if _events_available() else "single")
     executor = make_executor()
     if _events_available():
         from rclpy.experimental import EventsExecutor
