@@ -5,7 +5,9 @@ so adding a module adds a command) and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to a
 callable taking the parsed arguments and returning an exit code.  Errors of
 the package's family are printed as one line on stderr with exit code 2;
-anything else is a bug and keeps its traceback.
+anything else is a bug and keeps its traceback.  The command runs with
+numpy's OpenBLAS on one thread (:func:`.._blas.limit_blas_threads`, unless
+``OPENBLAS_NUM_THREADS`` is set): its work is thousands of tiny matrices.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import importlib
 import pkgutil
 import sys
 
+from .._blas import limit_blas_threads
 from ..errors import InvariantRecognitionError
 
 __all__ = ["subcommand_modules", "build_parser", "main"]
@@ -41,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``invariant-recognition`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    limit_blas_threads()
     try:
         return int(args.func(args) or 0)
     except InvariantRecognitionError as exc:
