@@ -6,7 +6,7 @@ so adding a module adds a command) and exposes
 callable taking the parsed arguments and returning an exit code.  Errors of
 the package's family are printed as one line on stderr with exit code 2;
 anything else is a bug and keeps its traceback.  The command runs with
-numpy's OpenBLAS on one thread (:func:`.._blas.limit_blas_threads`, unless
+numpy's OpenBLAS on one thread (:func:`..blas.limit_blas_threads`, unless
 ``OPENBLAS_NUM_THREADS`` is set): its work is thousands of tiny matrices.
 """
 
@@ -17,7 +17,7 @@ import importlib
 import pkgutil
 import sys
 
-from .._blas import limit_blas_threads
+from ..blas import limit_blas_threads
 from ..errors import InvariantRecognitionError
 
 __all__ = ["subcommand_modules", "build_parser", "main"]

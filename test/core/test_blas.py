@@ -1,4 +1,4 @@
-"""The BLAS thread limit of the package's executables (invariant_recognition._blas)."""
+"""The BLAS thread limit of the package's executables (invariant_recognition.blas)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from invariant_recognition._blas import _loaded_openblas, limit_blas_threads
+from invariant_recognition.blas import _loaded_openblas, limit_blas_threads
 
 _GETTERS = ("openblas_get_num_threads", "openblas_get_num_threads64_", "scipy_openblas_get_num_threads64_",
             "scipy_openblas_get_num_threads")
