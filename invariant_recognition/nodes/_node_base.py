@@ -48,6 +48,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from msg_adapters.diagnostics import diagnostic_array
 
+from ..blas import limit_blas_threads
 from ..errors import InvariantRecognitionError
 from ._memory import resident_mib, trim_heap
 from .params import Parameters, ParamSpec
@@ -427,11 +428,13 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
     with ``threads``, a multi-threaded one); a bad start-up value (a package
     error, a parameter outside its declared range or type, or an unknown
     ``INVARIANT_RECOGNITION_EXECUTOR``) is printed as one line and gives exit
-    code 2.
+    code 2.  numpy's OpenBLAS runs on one thread unless
+    ``OPENBLAS_NUM_THREADS`` is set (:func:`invariant_recognition.blas.limit_blas_threads`).
     """
 
     def main(argv: list[str] | None = None) -> int:
         faulthandler.enable()  # a crash in a C library leaves the Python stacks in the log
+        limit_blas_threads()  # the stages' thousands of 3x3 and 6x6 LAPACK calls a frame: no thread pool
         rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
         with stop_on_signals() as stop:
             executor = None
