@@ -20,7 +20,7 @@
 - :class:`BackgroundSpin`: an executor spun on a thread, stopped cleanly.
 - :func:`make_executor`: the executor the executables spin, chosen by name
   (:data:`EXECUTORS`) from the environment variable ``INVARIANT_RECOGNITION_EXECUTOR``:
-  ``events`` (the default where rclpy has it) or ``single``.
+  ``single`` (the default) or ``events``.
 - :func:`spin_nodes`: runs nodes on an executor until SIGINT/SIGTERM
   (:func:`stop_on_signals`), destroys them, then shuts the context down
   (exit code 0).
@@ -344,7 +344,12 @@ EXECUTOR_VARIABLE = "INVARIANT_RECOGNITION_EXECUTOR"
 #: Python on each wake-up.  Measured with a lifecycle node of this package's size (4
 #: subscriptions, 5 publishers, 2 timers, a client, 12 services, 20 QoS event handlers), the
 #: thread that spins used 460-520 us of CPU per message received with ``single`` and
-#: 104-109 us with ``events``.
+#: 104-109 us with ``events`` (over the four node processes replaying labels_still at 30 Hz:
+#: 36 ms of CPU per image against 39-50 ms, latency p50 37 ms against 44-45 ms).  ``single`` is
+#: the default all the same: rclpy ships the EventsExecutor as experimental, and its open
+#: segfault when a subscription or publisher with event callbacks is destroyed while the graph
+#: changes (ros2/rclpy#1644) is a path the recognizer takes whenever a ``~/debug_image``
+#: watcher comes or goes (its ``image`` subscription exists only while watched).
 EXECUTORS: dict[str, Callable[[], Executor]] = {
     "events": _events_executor,
     "single": SingleThreadedExecutor,
@@ -353,8 +358,9 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
 
 def executor_name() -> str:
     """The executor :func:`make_executor` makes by default: the value of :data:`EXECUTOR_VARIABLE`, or when
-    it is unset or empty ``events`` where this rclpy has it (Jazzy's rclpy 7.1.4 and later), else ``single``."""
-    return os.environ.get(EXECUTOR_VARIABLE, "").strip() or ("events" if _events_available() else "single")
+    it is unset or empty ``single`` (``events``, rclpy's experimental EventsExecutor, is an opt-in:
+    :data:`EXECUTORS`)."""
+    return os.environ.get(EXECUTOR_VARIABLE, "").strip() or "single"
 
 
 def make_executor(name: str | None = None) -> Executor:

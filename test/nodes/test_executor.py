@@ -47,21 +47,20 @@ def test_single_is_rclpys_single_threaded_executor(context) -> None:
     executor.shutdown()
 
 
-def test_the_variable_chooses_and_events_is_the_default_where_rclpy_has_it(context, monkeypatch) -> None:
-    monkeypatch.setenv(EXECUTOR_VARIABLE, " single ")
+def test_the_variable_chooses_and_single_is_the_default(context, monkeypatch) -> None:
+    monkeypatch.delenv(EXECUTOR_VARIABLE, raising=False)
     assert executor_name() == "single"
     executor = make_executor()
     assert type(executor) is SingleThreadedExecutor
     executor.shutdown()
-    monkeypatch.delenv(EXECUTOR_VARIABLE)
-    assert executor_name() == ("events" if _events_available() else "single")
-    executor = make_executor()
-    if _events_available():
-        from rclpy.experimental import EventsExecutor
+    if not _events_available():
+        pytest.skip("this rclpy has no EventsExecutor")
+    from rclpy.experimental import EventsExecutor
 
-        assert type(executor) is type(EventsExecutor())
-    else:
-        assert type(executor) is SingleThreadedExecutor
+    monkeypatch.setenv(EXECUTOR_VARIABLE, " events ")
+    assert executor_name() == "events"
+    executor = make_executor()
+    assert type(executor) is type(EventsExecutor())  # a factory in rclpy.experimental, not a class
     executor.shutdown()
 
 
