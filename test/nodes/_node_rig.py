@@ -10,10 +10,13 @@ and how often that was logged.
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import subprocess
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,7 +24,8 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import MultiThreadedExecutor
+from diagnostic_msgs.srv import AddDiagnostics
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Header
@@ -67,6 +71,37 @@ def frames(count: int = 2, seed: int = 3) -> list[Frame]:
         out.append(Frame(rendered.image, tuple(p.item.name for p in scene), 1_000_000_000 + k * 33_333_333,
                          rendered.truth))
     return out
+
+
+@contextlib.contextmanager
+def lookup_client(name: str = "asker") -> Iterator[Any]:
+    """A ``/model_base/lookup`` client on a node of its own context, spun in the background."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node(name, context=context)
+    client = node.create_client(AddDiagnostics, "/model_base/lookup")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spin = BackgroundSpin(executor)
+    try:
+        yield client
+    finally:
+        spin.close()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def stop_cleanly(proc: subprocess.Popen, sig: int = signal.SIGINT) -> str:
+    """Send ``sig`` to a node process and check that it stops cleanly (exit 0, no fatal error); its stderr."""
+    try:
+        proc.send_signal(sig)
+        _, log = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, log
+    assert "Fatal Python error" not in log
+    return log
 
 
 def model_base_file(path: Path) -> Path:

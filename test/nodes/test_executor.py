@@ -6,20 +6,16 @@ code 0 on SIGINT (the shutdown tests run the default under load).
 
 from __future__ import annotations
 
-import signal
 import subprocess
 from pathlib import Path
 
 import pytest
 import rclpy
-from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 
-from _node_rig import model_base_file
+from _node_rig import lookup_client, model_base_file, stop_cleanly
 from invariant_recognition.errors import InvariantRecognitionError
-from invariant_recognition.nodes._node_base import (EXECUTOR_VARIABLE, EXECUTORS, BackgroundSpin, executor_name,
-                                                      make_executor)
+from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, EXECUTORS, executor_name, make_executor
 from invariant_recognition.nodes.launch import node_command
 from msg_adapters import model_service as proto
 
@@ -85,25 +81,11 @@ def test_an_executable_answers_and_stops_cleanly_under_each_executor(ros_env, tm
     env = dict(ros_env, **{EXECUTOR_VARIABLE: name})
     proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}"]), env=env, cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = Node("asker", context=context)
-    client = node.create_client(AddDiagnostics, "/model_base/lookup")
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spin = BackgroundSpin(executor)
     try:
-        assert client.wait_for_service(timeout_sec=30)
-        response = client.call(proto.service_request(proto.lookup_request([[3.0, 3.0]])), timeout_sec=10)
-        assert response is not None and response.success, response
-        assert len(proto.parse_lookup_answer(proto.answer_of(response)).hits) == 1
-        proc.send_signal(signal.SIGINT)
-        _, log = proc.communicate(timeout=20)
+        with lookup_client() as client:
+            assert client.wait_for_service(timeout_sec=30)
+            response = client.call(proto.service_request(proto.lookup_request([[3.0, 3.0]])), timeout_sec=10)
+            assert response is not None and response.success, response
+            assert len(proto.parse_lookup_answer(proto.answer_of(response)).hits) == 1
     finally:
-        spin.close()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, log
-    assert "Fatal Python error" not in log
+        stop_cleanly(proc)

@@ -18,11 +18,10 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from _node_rig import model_base_file
+from _node_rig import lookup_client, model_base_file, stop_cleanly
 from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.nodes.launch import node_command
 from msg_adapters import model_service as proto
@@ -34,17 +33,8 @@ STOPS = 5
 
 @pytest.fixture
 def hammer(ros_env):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = Node("hammer", context=context)
-    client = node.create_client(AddDiagnostics, "/model_base/lookup")
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spin = BackgroundSpin(executor)
-    yield client
-    spin.close()
-    node.destroy_node()
-    rclpy.shutdown(context=context)
+    with lookup_client("hammer") as client:
+        yield client
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -61,13 +51,8 @@ def test_model_base_stops_cleanly_while_lookups_arrive(hammer, ros_env, tmp_path
             while time.monotonic() < end:
                 hammer.call_async(request).add_done_callback(answered.append)
                 time.sleep(0.002)
-            proc.send_signal(sig)
-            _, log = proc.communicate(timeout=20)
         finally:
-            if proc.poll() is None:
-                proc.kill()
-        assert proc.returncode == 0, log
-        assert "Fatal Python error" not in log
+            stop_cleanly(proc, sig)
         assert answered, "no lookup was answered before the stop"
         # The next start must not see this one's service.
         deadline = time.monotonic() + 10
