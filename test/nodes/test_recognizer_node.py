@@ -138,6 +138,33 @@ def test_diagnostics_report_recognition_timings(chain: Rig) -> None:
     assert "queue.recognizer" in values and "queue.joining" in values
 
 
+def test_poses_and_markers_are_published_while_subscribed(chain: Rig) -> None:
+    shot = frames(1)[0]
+    chain.publish("/image", image_msg(shot))
+    chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+    chain.wait_messages("/recognizer/poses", timeout=30)
+    chain.wait_messages("/recognizer/markers", timeout=30)
+    values = chain.wait_counter(NODE, "published.markers")
+    assert int(values["published.poses"]) == int(values["published.markers"]) == 1
+
+
+def test_without_subscribers_poses_and_markers_are_not_built(ros_env, database: Path) -> None:
+    rig = Rig(_chain(database))
+    try:
+        rig.listen("/recognizer/detections", String)
+        rig.wait_subscribed("/recognizer/detections")
+        rig.wait_for(lambda: rig.nodes[1]._lookup.service_is_ready(), "the lookup service")
+        shot = frames(1)[0]
+        rig.publish("/image", image_msg(shot))
+        rig.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+        (msg,) = rig.wait_messages("/recognizer/detections", timeout=30)
+        assert parse_detections(msg)["detections"]  # recognised, with poses in the JSON
+        values = rig.wait_counter(NODE, "published.detections")
+        assert "published.poses" not in values and "published.markers" not in values
+    finally:
+        rig.close()
+
+
 def test_uncalibrated_frames_give_labels_without_pose(chain: Rig) -> None:
     shot = frames(1)[0]
     info = camera_info_msg(shot.stamp_ns)
