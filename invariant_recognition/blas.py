@@ -10,7 +10,7 @@ took 6 us on one thread and about 85 us on two, and a whole frame of
 60-79 ms while other processes used the CPU (as the pipeline's do).
 
 :func:`limit_blas_threads` sets the pool of every OpenBLAS loaded in the
-process (numpy's own wheel copy or a system one) through OpenBLAS's
+process (numpy's own wheel copy, opencv-python's, or a system one) through OpenBLAS's
 ``openblas_set_num_threads``, so it works whenever it is called, also
 after numpy is imported; an ``OPENBLAS_NUM_THREADS`` set in the
 environment wins.  The package's executables call it at start-up; a

@@ -40,8 +40,10 @@ def openblas() -> list[str]:
 def test_every_loaded_openblas_gets_one_thread(openblas, monkeypatch) -> None:
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     assert limit_blas_threads(2) == len(openblas)
-    if not _LIMITED_AT_LOAD and (os.cpu_count() or 1) >= 2:
-        assert [_threads_of(p) for p in openblas] == [2] * len(openblas)
+    # numpy's copy sizes its pool from the CPUs (others, e.g. OpenCV's own OpenBLAS 0.3.3, may stay at 1).
+    numpy_copies = [p for p in openblas if "numpy" in p]
+    if numpy_copies and not _LIMITED_AT_LOAD and (os.cpu_count() or 1) >= 2:
+        assert [_threads_of(p) for p in numpy_copies] == [2] * len(numpy_copies)
     assert limit_blas_threads(1) == len(openblas)
     assert [_threads_of(p) for p in openblas] == [1] * len(openblas)
 
