@@ -11,9 +11,9 @@ sits beside the bag, when there is one — and stops everything cleanly.
 from __future__ import annotations
 
 import argparse
-import os
 import json
 import math
+import os
 import sys
 import tempfile
 import threading

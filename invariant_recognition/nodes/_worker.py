@@ -14,7 +14,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from ..errors import InvariantRecognitionError
 from ._node_base import NodeKit
@@ -114,11 +114,14 @@ class WorkerNode:
     the node's ``slop`` parameter (seconds) in nanoseconds, for nodes that
     join stamps.  :meth:`accept` queues a frame handed on by the stage
     before in the one-process pipeline (the node is also a
-    :class:`~._node_base.LifecycleGate`).
+    :class:`~._node_base.LifecycleGate`), and :meth:`hand_on` gives a
+    frame's result to the stage after (``_downstream``, set by a node of
+    the pipeline) or publishes it.
     """
 
     _worker: Worker
     _kit: NodeKit
+    _downstream: Callable[[Any], None] | None = None
 
     def destroy_node(self) -> None:
         self._worker.stop()
@@ -134,6 +137,16 @@ class WorkerNode:
             return
         self._kit.count("received.direct")
         self._worker.submit(frame)
+
+    def hand_on(self, frame: Callable[[], Any], publisher: Any, message: Callable[[], Any], topic: str) -> None:
+        """``frame()`` to the stage after in this process, if there is one (counted ``passed.<topic>``); and,
+        without one or while someone subscribes, ``message()`` on ``publisher`` (``published.<topic>``)."""
+        if self._downstream is not None:
+            self._downstream(frame())
+            self._kit.count(f"passed.{topic}")
+        if self._downstream is None or publisher.get_subscription_count() > 0:
+            publisher.publish(message())
+            self._kit.count(f"published.{topic}")
 
     def slop_ns(self) -> int:
         return int(round(float(self._kit.params["slop"]) * 1e9))

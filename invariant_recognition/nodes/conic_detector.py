@@ -166,13 +166,9 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         found = detect_conics(grey, intrinsics, params)
         for stage, ms in found.timings_ms.items():
             self._kit.record(f"detect.{stage}", ms)
-        if self._downstream is not None:
-            self._downstream(DirectFrame(image.header, pair.secondary, found.conics,
-                                         found.edges if found.conics else None))
-            self._kit.count("passed.conics")
-        if self._downstream is None or self._conics.get_subscription_count() > 0:
-            self._conics.publish(conics_to_pointcloud2(image.header, found.conics))
-            self._kit.count("published.conics")
+        self.hand_on(lambda: DirectFrame(image.header, pair.secondary, found.conics,
+                                         found.edges if found.conics else None),
+                     self._conics, lambda: conics_to_pointcloud2(image.header, found.conics), "conics")
         if self._edges.get_subscription_count() > 0:
             # As invariant_recognition.frame.process_frame: the edgels the conics were
             # found in, for verification (none when no conic was found).

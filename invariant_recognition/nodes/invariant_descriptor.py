@@ -89,12 +89,8 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
         descriptors = describe(conics, use_invariant_fits=bool(self._kit.params["use_invariant_fits"]),
                                max_conics=int(self._kit.params["max_conics"]))
         t_describe = time.perf_counter()
-        if self._downstream is not None:
-            self._downstream(dataclasses.replace(item, descriptors=descriptors))
-            self._kit.count("passed.descriptors")
-        if self._downstream is None or self._descriptors_pub.get_subscription_count() > 0:
-            self._descriptors_pub.publish(descriptors_to_pointcloud2(item.header, descriptors))
-            self._kit.count("published.descriptors")
+        self.hand_on(lambda: dataclasses.replace(item, descriptors=descriptors),
+                     self._descriptors_pub, lambda: descriptors_to_pointcloud2(item.header, descriptors), "descriptors")
         self._kit.record("parse", (t_parse - start) * 1e3)
         self._kit.record("describe", (t_describe - t_parse) * 1e3)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)

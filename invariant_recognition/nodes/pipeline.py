@@ -3,8 +3,9 @@
 ``conic_detector``, ``invariant_descriptor``, ``model_base`` and
 ``recognizer`` are created as their own executables create them (same
 names, topics, services and parameters), and spun together by one thread
-(:func:`~._node_base.make_executor`'s executor: rclpy's EventsExecutor by
-default): the stages' work runs on their own worker threads, and rclpy 7's
+(:func:`~._node_base.make_executor`'s executor: rclpy's
+SingleThreadedExecutor by default): the stages' work runs on their own
+worker threads, and rclpy 7's
 multi-threaded executor costs CPU on every wake-up (see :mod:`.recognizer`).
 Give per-node parameters
 with a parameters file (``--ros-args --params-file p.yaml``, one section per
@@ -25,7 +26,6 @@ linked by topics instead, exactly as the separate processes are.
 """
 
 from __future__ import annotations
-
 
 from rclpy.node import Node
 

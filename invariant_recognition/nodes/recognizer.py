@@ -266,19 +266,20 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     def _process(self, frame: Joined | DirectFrame) -> None:
         start = time.perf_counter()
-        if isinstance(frame, DirectFrame):
-            header, info = frame.header, frame.camera_info
-            conics, descriptors = frame.conics, frame.descriptors
-            intrinsics = self._intrinsics(info)
-            edgels = frame.edgels if self._with_edges else None
+        direct = isinstance(frame, DirectFrame)
+        if direct:
+            header, conics, descriptors = frame.header, frame.conics, frame.descriptors
         else:
-            header, info = frame.parts["descriptors"].header, frame.camera_info
+            header = frame.parts["descriptors"].header
             conics = pointcloud2_to_conics(frame.parts["conics"])
             descriptors = pointcloud2_to_descriptors(frame.parts["descriptors"])
-            intrinsics = self._intrinsics(info)
-            edgels = None
-            if self._with_edges and frame.parts["edges"].width * frame.parts["edges"].height > 0:
-                edgels = pointcloud2_to_edgels(frame.parts["edges"], self._image_shape(info, intrinsics))
+        intrinsics = self._intrinsics(frame.camera_info)
+        edgels = None
+        if self._with_edges:
+            if direct:
+                edgels = frame.edgels
+            elif frame.parts["edges"].width * frame.parts["edges"].height > 0:
+                edgels = pointcloud2_to_edgels(frame.parts["edges"], self._image_shape(frame.camera_info, intrinsics))
         t_parse = time.perf_counter()
         max_hits = int(self._kit.params["max_hits"])
         source = (LocalModelSource(self._models, max_hits) if self._models is not None else

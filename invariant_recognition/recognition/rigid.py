@@ -185,10 +185,8 @@ def _pair_poses(
         scored.append((score_pose(data, camera, rot, trans), rot, trans))
     if not scored:
         return None
-    if min(item[0] for item in scored) > unpolished_give_up_px:
-        scored.sort(key=lambda item: _rank(*item))
-        return [(PlanePose.from_rt(rot, trans, score), camera) for score, rot, trans in scored]
-    return _polished(data, camera, scored, focal_range)
+    unpolished = min(item[0] for item in scored) > unpolished_give_up_px
+    return _polished(data, camera, scored, focal_range, refined=unpolished)
 
 
 def _polished(
@@ -200,8 +198,9 @@ def _polished(
 ) -> list[tuple[PlanePose, np.ndarray]]:
     """``(score, R, t)`` candidates with those near the best refined and rescored; ``(pose, K_pose)``, ranked.
 
-    ``refined``: the candidates are refined already (the full solver's), so
-    only the free-focal step below remains.
+    ``refined``: the candidates are not refined here (the full solver's are
+    refined already; or none is worth it), so only the free-focal step below
+    remains.
     With ``focal_range`` the best of them is then refined again with the
     focal length free (the others keep ``K``: without calibration only the
     best pose's residual decides, and the free focal length makes the
