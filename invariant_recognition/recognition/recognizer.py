@@ -572,23 +572,25 @@ def _score_all(
 ) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
     """``(score, found, candidate, supports)`` per candidate, in the proposer's order.
 
-    With edgels, the projected conics of all candidates are checked in one
-    pass (:func:`.verification.conic_edge_supports`).
+    Each model conic projected through a candidate's ``H`` (``H^-T C H^-1``)
+    is checked against the edgels, the projected conics of all candidates
+    in one pass (:func:`.verification.conic_edge_supports`), or without
+    edgels against the detected conics (:func:`.verification.conic_set_support`);
+    a singular ``H`` supports none.
     """
+    projected = [_projected(cand.H, model) for cand in candidates]
+    flat = [c for conics_k in projected if conics_k is not None for c in conics_k]
     if edgels is not None:
-        projected = [_projected(cand.H, model) for cand in candidates]
-        flat = [c for conics_k in projected if conics_k is not None for c in conics_k]
         found_all = conic_edge_supports(flat, edgels, intrinsics, params.verification) if flat else []
-        per_candidate, start = [], 0
-        for conics_k in projected:
-            if conics_k is None:
-                per_candidate.append([ConicSupport(0.0, 0.0, True) for _ in model.conics])
-            else:
-                per_candidate.append(found_all[start:start + len(conics_k)])
-                start += len(conics_k)
     else:
-        per_candidate = [_supports(cand.H, model, conics, intrinsics, edgels, params.verification)
-                         for cand in candidates]
+        found_all = [conic_set_support(c, conics, params.verification) for c in flat]
+    per_candidate, start = [], 0
+    for conics_k in projected:
+        if conics_k is None:
+            per_candidate.append([ConicSupport(0.0, 0.0, True) for _ in model.conics])
+        else:
+            per_candidate.append(found_all[start:start + len(conics_k)])
+            start += len(conics_k)
     scored = []
     for cand, supports in zip(candidates, per_candidate):
         usable = [s.support for s in supports if s.usable]
@@ -693,23 +695,6 @@ def _rigid_poses(
             return [(pose, K) for pose in poses]
         return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
     return []
-
-
-def _supports(
-    H: np.ndarray,
-    model: Model,
-    conics: list[np.ndarray],
-    intrinsics: Intrinsics | None,
-    edgels: Edgels | None,
-    params: VerificationParams,
-) -> list[ConicSupport]:
-    """Support of every model conic projected through ``H`` (``H^-T C H^-1``)."""
-    projected = _projected(H, model)
-    if projected is None:
-        return [ConicSupport(0.0, 0.0, True) for _ in model.conics]
-    if edgels is not None:
-        return conic_edge_supports(projected, edgels, intrinsics, params)
-    return [conic_set_support(c, conics, params) for c in projected]
 
 
 def _projected(H: np.ndarray, model: Model) -> list[np.ndarray] | None:
