@@ -73,3 +73,28 @@ class Descriptor:
         object.__setattr__(self, "features", tuple(int(f) for f in self.features))
         object.__setattr__(self, "values", tuple(float(v) for v in self.values))
         object.__setattr__(self, "sigmas", tuple(float(s) for s in sigmas))
+
+    @classmethod
+    def _from_checked(
+        cls, kind: DescriptorKind, features: list[tuple[int, ...]], values: list[tuple[float, ...]],
+        sigmas: list[tuple[float, ...]], positions: list[tuple[float, float]],
+    ) -> list[Descriptor]:
+        """Descriptors of fields already in their final form, without :meth:`__post_init__`'s checks.
+
+        For a producer that has checked them all at once (the frame's conic pairs, see
+        :func:`invariant_recognition.frame.describe`): ``kind`` a :class:`DescriptorKind`, and per
+        descriptor a tuple of ``int`` features, tuples of ``float`` values and sigmas of its kind's
+        lengths, and a ``(float, float)`` position.  A fifth of the cost per descriptor.
+        """
+        n_features, n_values = _SHAPES[kind]
+        if not all(len(f) == n_features for f in features) or not all(
+            len(v) == n_values and len(s) == n_values for v, s in zip(values, sigmas)
+        ):
+            raise InputError(f"{kind.name} takes {n_features} features and {n_values} values and sigmas")
+        out = []
+        new = object.__new__
+        for f, v, s, p in zip(features, values, sigmas, positions):
+            d = new(cls)
+            d.__dict__.update(kind=kind, features=f, values=v, sigmas=s, position=p)
+            out.append(d)
+        return out

@@ -34,11 +34,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .conic import conic_centre, matrix_to_ellipse
+from .conic import matrices_to_ellipses
 from .descriptor import Descriptor, DescriptorKind
 from .detector import DetectorParams, FittedConic, detect_conics
 from .edges import Edgels
-from .errors import CalibrationError, GeometryError, InputError
+from .errors import CalibrationError, InputError
 from .recognition import Detection, ModelSource, RecognitionParams, recognize_descriptors
 from .uncertainty import pair_table_variances
 
@@ -133,20 +133,21 @@ def describe(
     eligible.sort(key=lambda e: -e[0])
     chosen = sorted(eligible[:max_conics], key=lambda e: e[1])
     table, centres, usable, sim = _invariant_table([e[2] for e in chosen])
-    spread = _sigma_table([e[2] for e in chosen], [e[3] for e in chosen], sim) if sigmas else None
-    out = []
-    for a in range(len(chosen)):
-        for b in range(a + 1, len(chosen)):
-            if not (usable[a] and usable[b]):
-                continue
-            i1, i2 = float(table[a, b]), float(table[b, a])
-            if not (math.isfinite(i1) and math.isfinite(i2)):
-                continue
-            i, j = chosen[a][1], chosen[b][1]
-            sig = _pair_sigmas(spread, a, b, i1, i2) if spread is not None else (math.nan,) * 4
-            position = tuple(float(v) for v in (centres[a] + centres[b]) / 2)
-            out.append(Descriptor(DescriptorKind.CONIC_PAIR, (i, j), (i1, i2, i1 + i2, i1 * i2), sig, position))
-    return out
+    first, second = np.triu_indices(len(chosen), 1)  # pairs (a, b), a < b, a then b ascending
+    i1, i2 = table[first, second], table[second, first]
+    keep = np.flatnonzero(usable[first] & usable[second] & np.isfinite(i1) & np.isfinite(i2))
+    first, second, i1, i2 = first[keep], second[keep], i1[keep], i2[keep]
+    if sigmas and len(keep):
+        spread = _sigma_table([e[2] for e in chosen], [e[3] for e in chosen], sim)
+        sig = _pair_sigmas(spread, first, second, i1, i2).tolist()
+    else:
+        sig = [(math.nan,) * 4] * len(keep)
+    index = np.array([e[1] for e in chosen], dtype=np.intp)
+    values = np.stack([i1, i2, i1 + i2, i1 * i2], axis=1).tolist()
+    positions = ((centres[first] + centres[second]) / 2).tolist()
+    features = zip(index[first].tolist(), index[second].tolist())
+    return Descriptor._from_checked(DescriptorKind.CONIC_PAIR, list(features), [tuple(v) for v in values],
+                                    [tuple(v) for v in sig], [tuple(p) for p in positions])
 
 
 def recognize(
@@ -232,22 +233,19 @@ def _fields(conic: FittedConic | np.ndarray, idx: int) -> tuple[np.ndarray, str,
 def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(I, centres, usable, sim)``: ``I[a, b] = Tr(N_a^-1 N_b)`` for all conics (see :func:`describe`).
 
-    ``centres``: (n, 2) conic centres in px (NaN for a conic without one);
-    ``usable``: False for conics that are degenerate or have no centre;
+    ``centres``: (n, 2) ellipse centres in px (NaN for a conic that is not a real ellipse);
+    ``usable``: False for conics that are not real ellipses, or degenerate;
     ``sim``: the conditioning similarity (pixels ``x = sim x'``).
     """
     n = len(mats)
     centres = np.full((n, 2), np.nan)
     usable = np.zeros(n, dtype=bool)
     radii = np.full(n, np.nan)
-    for k, mat in enumerate(mats):
-        try:
-            centres[k] = conic_centre(mat)
-            ellipse = matrix_to_ellipse(mat)
+    for k, ellipse in enumerate(matrices_to_ellipses(np.array(mats, dtype=float).reshape(n, 3, 3))):
+        if ellipse is not None:
+            centres[k] = ellipse.cx, ellipse.cy
             radii[k] = math.sqrt(ellipse.a * ellipse.b)
             usable[k] = True
-        except GeometryError:
-            continue
     if not np.any(usable):
         return np.full((n, n), np.nan), centres, usable, np.eye(3)
     # Medians, not means: one far-fetched "ellipse" (a straight edge pair
@@ -290,12 +288,13 @@ def _sigma_table(mats: list[np.ndarray], covariances: list[np.ndarray | None], s
     return out
 
 
-def _pair_sigmas(spread: np.ndarray, a: int, b: int, i1: float, i2: float) -> tuple[float, ...]:
-    """First-order sigmas of ``(I1, I2, S1, S2)`` of chosen conics ``a < b`` (NaN without covariances)."""
-    var1, var2, cross = float(spread[0, a, b]), float(spread[0, b, a]), float(spread[1, a, b])
-    if not all(math.isfinite(v) for v in (var1, var2, cross)):
-        return (math.nan,) * 4
+def _pair_sigmas(spread: np.ndarray, a: np.ndarray, b: np.ndarray, i1: np.ndarray, i2: np.ndarray) -> np.ndarray:
+    """(k, 4) first-order sigmas of ``(I1, I2, S1, S2)`` of the chosen conics' pairs ``a < b`` (NaN rows where
+    a conic has no covariance)."""
+    var1, var2, cross = spread[0, a, b], spread[0, b, a], spread[1, a, b]
     # S1 = I1 + I2, S2 = I1 I2: variances through their gradients.
     var_s1 = var1 + var2 + 2 * cross
     var_s2 = i2 * i2 * var1 + i1 * i1 * var2 + 2 * i1 * i2 * cross
-    return tuple(math.sqrt(max(v, 0.0)) for v in (var1, var2, var_s1, var_s2))
+    out = np.sqrt(np.maximum(np.stack([var1, var2, var_s1, var_s2], axis=1), 0.0))
+    out[~(np.isfinite(var1) & np.isfinite(var2) & np.isfinite(cross))] = np.nan
+    return out

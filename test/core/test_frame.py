@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, transform_conic
-from invariant_recognition.descriptor import DescriptorKind
+from invariant_recognition.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.detector import FittedConic
 from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameParams, describe, process_frame
@@ -73,6 +73,49 @@ def test_describe_sigmas_are_the_propagated_ones() -> None:
     assert d.sigmas[1] == pytest.approx(math.sqrt(expected[1, 1]), rel=1e-9)
     g = np.array([1.0, 1.0])
     assert d.sigmas[2] == pytest.approx(math.sqrt(g @ expected @ g), rel=1e-9)
+    i1, i2 = d.values[:2]
+    g = np.array([i2, i1])  # S2 = I1 I2
+    assert d.sigmas[3] == pytest.approx(math.sqrt(g @ expected @ g), rel=1e-9)
+
+
+def test_describe_gives_descriptors_the_checked_constructor_accepts_as_they_are() -> None:
+    # describe builds its records without Descriptor's per-record checks: they must be what
+    # the checks would have made (Python ints and floats, equal field by field).
+    cov = np.diag([1e-9, 2e-9, 1e-9, 5e-8, 5e-8, 1e-7])
+    records = [_fitted(c, "exact", 10, cov) for c in CONICS]
+    for sigmas in (True, False):
+        found = describe(records, sigmas=sigmas)
+        assert len(found) == 6
+        for d in found:
+            assert d == Descriptor(d.kind, d.features, d.values, d.sigmas, d.position)
+            assert type(d.kind) is DescriptorKind
+            assert all(type(v) is int for v in d.features)
+            assert all(type(v) is float for v in (*d.values, *d.sigmas, *d.position))
+            assert all(math.isnan(s) for s in d.sigmas) != sigmas
+
+
+def test_describe_sigmas_are_nan_only_for_pairs_with_a_conic_without_covariance() -> None:
+    cov = np.diag([1e-9, 2e-9, 1e-9, 5e-8, 5e-8, 1e-7])
+    records = [_fitted(c, "exact", 10, cov) for c in CONICS]
+    records[1] = FittedConic(matrix=CONICS[1], ellipse=None, rms=0.05, support=10, curve_id=0, kind="exact",
+                             covariance=np.full((6, 6), np.nan))
+    for d in describe(records):
+        assert all(math.isnan(s) for s in d.sigmas) == (1 in d.features), d.features
+        assert all(math.isfinite(s) for s in d.sigmas) == (1 not in d.features), d.features
+
+
+def test_describe_of_fewer_than_two_conics_is_empty() -> None:
+    assert describe([]) == []
+    assert describe([_fitted(CONICS[0], "exact", 10)]) == []
+    assert describe([_fitted(CONICS[0], "exact", 10)], sigmas=False) == []
+
+
+def test_unchecked_descriptors_of_the_wrong_shape_are_refused() -> None:
+    with pytest.raises(InputError, match="CONIC_PAIR takes 2 features and 4 values"):
+        Descriptor._from_checked(DescriptorKind.CONIC_PAIR, [(0, 1, 2)], [(1.0, 2.0, 3.0, 2.0)],
+                                 [(0.0,) * 4], [(0.0, 0.0)])
+    with pytest.raises(InputError, match="CONIC_PAIR takes 2 features and 4 values"):
+        Descriptor._from_checked(DescriptorKind.CONIC_PAIR, [(0, 1)], [(1.0, 2.0)], [(0.0,) * 4], [(0.0, 0.0)])
 
 
 def test_describe_is_not_thrown_by_a_far_fetched_ellipse() -> None:
