@@ -104,12 +104,12 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
                table["sigmas"].astype(float).tolist())
     positions = (zip(table["x"].astype(float).tolist(), table["y"].astype(float).tolist()) if has_position
                  else itertools.repeat((math.nan, math.nan)))
-    out = []
     # The first row of each (kind, counts) is checked by Descriptor itself; the others of that
-    # shape are copies of it with their own values (Descriptor's checks depend only on the
-    # shape, apart from the finite values checked here and indices, unsigned in the cloud):
+    # shape are made without its checks (Descriptor._from_checked), which depend only on the
+    # shape apart from the finite values checked here and the indices, unsigned in the cloud:
     # its constructor costs ~3 us a row, 0.5 ms for a frame's 170.
-    checked: dict[tuple[int, int, int], Descriptor] = {}
+    out: list[Descriptor | None] = []
+    same: dict[tuple[int, int, int], tuple[DescriptorKind, list]] = {}  # shape -> (kind, rows of its other rows)
     for k, ((n_features, n_values), kind, features, values, sigmas, position) in enumerate(
             zip(counts, *columns, positions)):
         if n_features > MAX_FEATURES or n_values > MAX_VALUES:
@@ -117,24 +117,21 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
         values = tuple(values[:n_values])
         if not all(map(math.isfinite, values)):
             raise MessageFormatError(f"descriptors row {k} has non-finite invariant values {list(values)}")
-        fields = {"features": tuple(features[:n_features]), "values": values, "sigmas": tuple(sigmas[:n_values]),
-                  "position": tuple(position)}
-        first = checked.get((kind, n_features, n_values))
-        if first is None or not hasattr(first, "__dict__"):
+        fields = (tuple(features[:n_features]), values, tuple(sigmas[:n_values]), tuple(position))
+        shape = (kind, n_features, n_values)
+        if shape not in same:
             try:
-                first = Descriptor(kind=DescriptorKind(kind), **fields)
+                first = Descriptor(DescriptorKind(kind), *fields)
             except (ValueError, InvariantRecognitionError) as exc:
                 raise MessageFormatError(f"descriptors row {k}: {exc}") from None
-            checked[(kind, n_features, n_values)] = first
+            same[shape] = (first.kind, [])
             out.append(first)
         else:
-            out.append(_same_shape(first, fields))
+            same[shape][1].append((k, fields))
+            out.append(None)
+    for kind, rows in same.values():
+        if rows:
+            made = Descriptor._from_checked(kind, *(list(column) for column in zip(*(f for _, f in rows))))
+            for (k, _), desc in zip(rows, made):
+                out[k] = desc
     return out
-
-
-def _same_shape(first: Descriptor, fields: dict[str, tuple]) -> Descriptor:
-    """A Descriptor with ``first``'s kind (and any other field) and ``fields``, of ``first``'s shape."""
-    desc = object.__new__(Descriptor)
-    desc.__dict__.update(first.__dict__)
-    desc.__dict__.update(fields)
-    return desc
