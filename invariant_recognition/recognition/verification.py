@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Intrinsics
-from ..conic import Ellipse, matrix_to_ellipse
+from ..conic import Ellipse, matrices_to_ellipses, matrix_to_ellipse
 from ..edges import Edgels
 from ..errors import GeometryError, InputError
 
@@ -114,25 +114,7 @@ def conic_edge_support(
     below ``min_axis_px`` is usable but unsupported: it cannot be what the
     camera saw.
     """
-    height, width = edgels.index_map.shape
-    try:
-        ellipse = matrix_to_ellipse(conic)
-    except GeometryError:
-        return ConicSupport(0.0, 0.0, True)
-    if ellipse.b < params.min_axis_px:
-        return ConicSupport(0.0, 1.0, True)
-    points, normals, weights = _perimeter_samples(ellipse, params)
-    if intrinsics is not None and intrinsics.has_distortion:
-        points, normals = _distort(points, normals, intrinsics)
-    inside = (points[:, 0] >= 0) & (points[:, 0] <= width - 1) & (points[:, 1] >= 0) & (points[:, 1] <= height - 1)
-    total = float(weights.sum())
-    visible = float(weights[inside].sum()) / total if total > 0 else 0.0
-    if visible < params.min_visible or visible == 0.0:
-        return ConicSupport(0.0, visible, False)
-    offset = _edge_offsets(points[inside], normals[inside], edgels, params)
-    closeness = np.clip(1.0 - (offset / params.search_radius_px) ** 2, 0.0, 1.0)
-    support = float((weights[inside] * closeness).sum() / weights[inside].sum())
-    return ConicSupport(support, visible, True)
+    return conic_edge_supports([conic], edgels, intrinsics, params)[0]
 
 
 def conic_edge_supports(
@@ -141,30 +123,33 @@ def conic_edge_supports(
     intrinsics: Intrinsics | None = None,
     params: VerificationParams = VerificationParams(),
 ) -> list[ConicSupport]:
-    """:func:`conic_edge_support` of every conic in ``conics`` (3x3, undistorted px), same values.
+    """:func:`conic_edge_support` of every conic in ``conics`` (3x3, undistorted px).
 
-    The perimeter samples of all conics are distorted and looked up in the
-    edge map in one vectorised pass (one call per hypothesis' homography
-    instead of one per model conic).
+    The ellipses of all conics (:func:`~invariant_recognition.conic.matrices_to_ellipses`) and
+    their perimeter samples are made, distorted and looked up in the edge map in one vectorised
+    pass (one call per hypothesis' homographies instead of one per model conic).
     """
     height, width = edgels.index_map.shape
-    out: list[ConicSupport | None] = []
-    batches: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-    for k, conic in enumerate(conics):
-        try:
-            ellipse = matrix_to_ellipse(conic)
-        except GeometryError:
-            out.append(ConicSupport(0.0, 0.0, True))
+    not_ellipse = ConicSupport(0.0, 0.0, True)
+    out: list[ConicSupport] = [not_ellipse] * len(conics)
+    mats = [np.asarray(c, dtype=float) for c in conics]
+    shaped = [k for k, m in enumerate(mats) if m.shape == (3, 3)]
+    if not shaped:
+        return out
+    stack = np.stack([mats[k] for k in shaped])
+    finite = np.isfinite(stack).all(axis=(1, 2))
+    rows, shapes = [], []
+    for k, ellipse in zip(np.asarray(shaped)[finite].tolist(), matrices_to_ellipses(stack[finite])):
+        if ellipse is None:
             continue
         if ellipse.b < params.min_axis_px:
-            out.append(ConicSupport(0.0, 1.0, True))
+            out[k] = ConicSupport(0.0, 1.0, True)
             continue
-        out.append(None)
-        batches.append((k, *_perimeter_samples(ellipse, params)))
-    if not batches:
-        return out  # type: ignore[return-value]
-    points = np.vstack([b[1] for b in batches])
-    normals = np.vstack([b[2] for b in batches])
+        rows.append(k)
+        shapes.append((ellipse.cx, ellipse.cy, ellipse.a, ellipse.b, ellipse.theta))
+    if not rows:
+        return out
+    points, normals, weights, counts = _perimeter_samples(np.array(shapes), params)
     if intrinsics is not None and intrinsics.has_distortion:
         points, normals = _distort(points, normals, intrinsics)
     inside = (points[:, 0] >= 0) & (points[:, 0] <= width - 1) & (points[:, 1] >= 0) & (points[:, 1] <= height - 1)
@@ -172,19 +157,20 @@ def conic_edge_supports(
     if np.any(inside):
         offset = _edge_offsets(points[inside], normals[inside], edgels, params)
         closeness[inside] = np.clip(1.0 - (offset / params.search_radius_px) ** 2, 0.0, 1.0)
-    start = 0
-    for k, _, _, weights in batches:
-        stop = start + len(weights)
-        seen = inside[start:stop]
-        total = float(weights.sum())
-        visible = float(weights[seen].sum()) / total if total > 0 else 0.0
-        if visible < params.min_visible or visible == 0.0:
-            out[k] = ConicSupport(0.0, visible, False)
+    starts = np.cumsum(counts) - counts
+    seen_weights = np.where(inside, weights, 0.0)
+    total = np.add.reduceat(weights, starts)
+    seen = np.add.reduceat(seen_weights, starts)
+    supported = np.add.reduceat(seen_weights * closeness, starts)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        visible = np.where(total > 0, seen / total, 0.0)
+        support = supported / seen
+    for k, vis, sup in zip(rows, visible.tolist(), support.tolist()):
+        if vis < params.min_visible or vis == 0.0:
+            out[k] = ConicSupport(0.0, vis, False)
         else:
-            support = float((weights[seen] * closeness[start:stop][seen]).sum() / weights[seen].sum())
-            out[k] = ConicSupport(support, visible, True)
-        start = stop
-    return out  # type: ignore[return-value]
+            out[k] = ConicSupport(sup, vis, True)
+    return out
 
 
 def conic_set_support(
@@ -229,21 +215,33 @@ def conic_distance_px(a: np.ndarray, b: np.ndarray, ellipse_a: Ellipse | None = 
     return float(np.sqrt(np.mean((value / norm) ** 2)))
 
 
-def _perimeter_samples(ellipse: Ellipse, params: VerificationParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points, unit outward normals and arc-length weights along ``ellipse``."""
-    a, b = ellipse.a, ellipse.b
+def _perimeter_samples(
+    ellipses: np.ndarray, params: VerificationParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Points, unit outward normals and arc-length weights along ellipses, and the samples per ellipse.
+
+    ``ellipses``: (k, 5) rows ``cx, cy, a, b, theta``.  Each ellipse gets
+    ``ceil(perimeter / sample_spacing_px)`` samples (within ``min_samples``
+    and ``max_samples``) at equal steps of its parameter angle; the
+    samples of the ellipses come one after another.
+    """
+    cx, cy, a, b, theta = ellipses.T
     h = ((a - b) / (a + b)) ** 2
-    perimeter = math.pi * (a + b) * (1 + 3 * h / (10 + math.sqrt(4 - 3 * h)))  # Ramanujan
-    count = int(np.clip(math.ceil(perimeter / params.sample_spacing_px), params.min_samples, params.max_samples))
-    t = np.linspace(0.0, 2 * math.pi, count, endpoint=False)
-    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
-    rot = np.array([[c, -s], [s, c]])
-    local = np.column_stack([a * np.cos(t), b * np.sin(t)])
-    points = local @ rot.T + np.array([ellipse.cx, ellipse.cy])
-    tangent = np.column_stack([-a * np.sin(t), b * np.cos(t)]) @ rot.T
-    weights = np.linalg.norm(tangent, axis=1)
-    normals = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / weights[:, None]
-    return points, normals, weights
+    perimeter = math.pi * (a + b) * (1 + 3 * h / (10 + np.sqrt(4 - 3 * h)))  # Ramanujan
+    counts = np.clip(np.ceil(perimeter / params.sample_spacing_px), params.min_samples, params.max_samples)
+    counts = counts.astype(np.intp)
+    starts = np.cumsum(counts) - counts
+    t = (np.arange(int(counts.sum())) - np.repeat(starts, counts)) * np.repeat(2 * math.pi / counts, counts)
+    cos_t, sin_t = np.cos(t), np.sin(t)
+    c, s = np.repeat(np.cos(theta), counts), np.repeat(np.sin(theta), counts)
+    ra, rb = np.repeat(a, counts), np.repeat(b, counts)
+    x, y = ra * cos_t, rb * sin_t  # along the axes
+    points = np.column_stack([c * x - s * y + np.repeat(cx, counts), s * x + c * y + np.repeat(cy, counts)])
+    tx, ty = -ra * sin_t, rb * cos_t  # d/dt along the axes
+    tangent_x, tangent_y = c * tx - s * ty, s * tx + c * ty
+    weights = np.hypot(tangent_x, tangent_y)
+    normals = np.column_stack([tangent_y / weights, -tangent_x / weights])
+    return points, normals, weights, counts
 
 
 def _distort(points: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:

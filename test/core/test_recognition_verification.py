@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,9 @@ from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_el
 from invariant_recognition.edges import detect_edges
 from invariant_recognition.errors import InputError
 from invariant_recognition.recognition.verification import (
+    ConicSupport,
     VerificationParams,
+    _perimeter_samples,
     conic_distance_px,
     conic_edge_support,
     conic_edge_supports,
@@ -108,6 +112,48 @@ def test_batched_supports_equal_one_by_one(which, request) -> None:
     assert batched == [conic_edge_support(c, edgels, intrinsics) for c in conics]
     assert [s.usable for s in batched] == [True, True, True, True, False, True, True]
     assert batched[0].support > 0.9 and 0.05 < batched[2].support < batched[0].support
+
+
+def test_conics_that_are_not_finite_3x3_matrices_are_unsupported(pinhole) -> None:
+    frame, edgels = pinhole
+    true_conic = frame.truth.card("pair_03").conics[0].image_conic
+    nan_conic = true_conic.copy()
+    nan_conic[0, 2] = np.nan
+    found = conic_edge_supports([nan_conic, true_conic, np.eye(2), np.full((3, 3), np.inf)], edgels)
+    assert found[0] == found[2] == found[3] == ConicSupport(0.0, 0.0, True)
+    assert found[1].usable and found[1].support > 0.9
+
+
+def test_perimeter_samples_lie_on_their_ellipses_with_outward_unit_normals() -> None:
+    ellipses = [Ellipse(100.0, 50.0, 40.0, 10.0, 0.3), Ellipse(-20.0, 300.0, 5.0, 4.0, -1.2),
+                Ellipse(0.0, 0.0, 3000.0, 2.0, 2.0)]
+    params = VerificationParams()
+    points, normals, weights, counts = _perimeter_samples(
+        np.array([(e.cx, e.cy, e.a, e.b, e.theta) for e in ellipses]), params)
+    # One sample per sample_spacing_px of perimeter (the first; the second has too few for min_samples,
+    # the third too many for max_samples).
+    t = np.linspace(0.0, 2 * np.pi, 200001)
+    perimeters = [np.trapz(np.hypot(e.a * np.sin(t), e.b * np.cos(t)), t) for e in ellipses]
+    assert perimeters[1] / params.sample_spacing_px < params.min_samples
+    assert perimeters[2] / params.sample_spacing_px > params.max_samples
+    assert counts.tolist() == [math.ceil(perimeters[0] / params.sample_spacing_px), params.min_samples,
+                               params.max_samples]
+    start = 0
+    for e, n in zip(ellipses, counts.tolist()):
+        p, nrm, w = points[start:start + n], normals[start:start + n], weights[start:start + n]
+        start += n
+        c, s = np.cos(e.theta), np.sin(e.theta)
+        u = (p[:, 0] - e.cx) * c + (p[:, 1] - e.cy) * s  # along the major axis
+        v = -(p[:, 0] - e.cx) * s + (p[:, 1] - e.cy) * c
+        np.testing.assert_allclose((u / e.a) ** 2 + (v / e.b) ** 2, 1.0, rtol=1e-9)
+        np.testing.assert_allclose(np.hypot(nrm[:, 0], nrm[:, 1]), 1.0, rtol=1e-12)
+        # Outward: along the gradient of (u/a)^2 + (v/b)^2, perpendicular to the tangent.
+        grad = np.column_stack([u / e.a**2 * c - v / e.b**2 * s, u / e.a**2 * s + v / e.b**2 * c])
+        cosine = np.einsum("ij,ij->i", grad, nrm) / np.hypot(grad[:, 0], grad[:, 1])
+        np.testing.assert_allclose(cosine, 1.0, rtol=1e-9)
+        # Arc-length weights: |d point / d t| with t at equal steps of 2 pi / n.
+        t = np.arange(n) * (2 * np.pi / n)
+        np.testing.assert_allclose(w, np.hypot(e.a * np.sin(t), e.b * np.cos(t)), rtol=1e-12)
 
 
 def test_lens_distortion_is_applied_before_looking_up_edgels(barrel) -> None:
