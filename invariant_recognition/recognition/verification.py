@@ -265,17 +265,24 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     height, width = index_map.shape
     radius = params.search_radius_px
     offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
-    probe = points[:, None, :] + offsets[None, :, None] * normals[:, None, :]
-    px = np.rint(probe[..., 0]).astype(np.int64)
-    py = np.rint(probe[..., 1]).astype(np.int64)
+    px = np.rint(points[:, 0:1] + offsets * normals[:, 0:1]).astype(np.int64)  # (n, probes per sample)
+    py = np.rint(points[:, 1:2] + offsets * normals[:, 1:2]).astype(np.int64)
     valid = (px >= 0) & (px < width) & (py >= 0) & (py < height)
     # Gathers by take: fancy indexing of (n, 2) rows is ~10x slower in numpy 1.26 (same values).
     idx = np.where(valid, np.ravel(index_map).take(np.where(valid, py * width + px, 0)), -1)
-    found = idx >= 0
-    if not np.any(found):
-        return np.full(len(points), np.inf)
-    safe = np.where(found, idx, 0)
-    cosine = np.abs(np.einsum("nkd,nd->nk", edgels.normals.take(safe, axis=0), normals))
-    offset = np.abs(np.einsum("nkd,nd->nk", edgels.positions.take(safe, axis=0) - points[:, None, :], normals))
-    ok = found & (cosine >= math.cos(math.radians(params.max_angle_deg))) & (offset <= radius)
-    return np.where(ok, offset, np.inf).min(axis=1)
+    # Only the probes that land on an edgel (a few of each sample's) are measured, sample by sample.
+    hit = np.flatnonzero(idx >= 0)
+    out = np.full(len(points), np.inf)
+    if not len(hit):
+        return out
+    edgel = idx.ravel().take(hit)
+    sample = hit // idx.shape[1]
+    normal = normals.take(sample, axis=0)
+    cosine = np.abs(np.einsum("nd,nd->n", edgels.normals.take(edgel, axis=0), normal))
+    offset = np.abs(np.einsum("nd,nd->n", edgels.positions.take(edgel, axis=0) - points.take(sample, axis=0), normal))
+    ok = np.flatnonzero((cosine >= math.cos(math.radians(params.max_angle_deg))) & (offset <= radius))
+    if len(ok):
+        sample, offset = sample.take(ok), offset.take(ok)
+        first = np.flatnonzero(np.concatenate([[True], sample[1:] != sample[:-1]]))  # hits come sample by sample
+        out[sample.take(first)] = np.minimum.reduceat(offset, first)
+    return out
