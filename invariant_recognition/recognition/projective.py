@@ -29,6 +29,7 @@ units to the image conics' units (undistorted pixels).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -77,19 +78,19 @@ def pair_homographies(
     eigenvalues differ in kind).  Raises :class:`GeometryError` for a
     degenerate conic.
     """
-    t_model, t_image = _conditioner(model_pair), _conditioner(image_pair)
-    m1, m2 = (normalise_conic(t_model.T @ np.asarray(c, dtype=float) @ t_model) for c in model_pair)
+    model = _model_side(np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes())
+    t_image = _conditioner(image_pair)
     c1, c2 = (normalise_conic(t_image.T @ np.asarray(c, dtype=float) @ t_image) for c in image_pair)
-    lam_m, vec_m = np.linalg.eig(np.linalg.solve(m1, m2))
+    if model is None:
+        return []
+    m1, m2, lam_m = model.m1, model.m2, model.lam_m
     lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
     order = _match_eigenvalues(lam_m, lam_c)
     lam_c, vec_c = lam_c[order], vec_c[:, order]
-    degenerate = _min_gap(lam_m) < _DEGENERATE_GAP
     ratios = []
-    for m, c in ((m1, c1), (m2, c2)):
-        a = np.einsum("ik,ij,jk->k", vec_m, m, vec_m)
+    for a, c in zip(model.a, (c1, c2)):
         b = np.einsum("ik,ij,jk->k", vec_c, c, vec_c)
-        if np.any(np.abs(a) < 1e-300) or np.any(np.abs(b) < 1e-300):
+        if np.any(np.abs(b) < 1e-300):
             return []
         ratios.append(a / b)
     # D^2 ~ a / b holds for both conics; their geometric mean shares a noisy
@@ -100,11 +101,7 @@ def pair_homographies(
         squares = signs_of * np.sqrt(product.real)
     else:
         squares = ratios[0]
-    try:
-        vm_inv = np.linalg.inv(vec_m)
-    except np.linalg.LinAlgError:
-        return []
-    t_model_inv = np.linalg.inv(t_model)
+    vm_inv, t_model_inv, degenerate = model.vm_inv, model.t_model_inv, model.degenerate
     # The eight sign choices at once: D = roots * (1, s1, s2) for the scale
     # +1 and -1, in the order (s1, s2) = (1, 1), (1, -1), (-1, 1), (-1, -1).
     roots = np.sqrt(np.stack([squares, -squares]).astype(complex))
@@ -129,6 +126,53 @@ def pair_homographies(
         solutions.append(PairHomography(H=full[k], residual=float(residuals[k]), degenerate=degenerate))
     solutions.sort(key=lambda s: s.residual)
     return solutions
+
+
+@dataclass(frozen=True)
+class _ModelSide:
+    """What :func:`pair_homographies` computes from the model pair alone (arrays read-only).
+
+    ``m1, m2``: the conditioned model conics (unit norm); ``lam_m``: the
+    eigenvalues of their pencil ``m1^-1 m2``, ``vm_inv`` the inverse of its
+    eigenvectors; ``a``: ``diag(Vm^T mk Vm)`` for both conics;
+    ``t_model_inv``: the inverse of the model's conditioner; ``degenerate``:
+    a repeated pencil eigenvalue.
+    """
+
+    m1: np.ndarray
+    m2: np.ndarray
+    lam_m: np.ndarray
+    vm_inv: np.ndarray
+    a: tuple[np.ndarray, np.ndarray]
+    t_model_inv: np.ndarray
+    degenerate: bool
+
+
+@functools.lru_cache(maxsize=1024)
+def _model_side(key: bytes) -> _ModelSide | None:
+    """The :class:`_ModelSide` of the model pair whose (2, 3, 3) float64 matrices are ``key``'s bytes.
+
+    A model's pairs come back frame after frame, so this part is computed
+    once per pair (``lru_cache``: thread-safe, the 1024 pairs last used).
+    None when no homography can come of the pair (a conic's diagonal
+    ``Vm^T mk Vm`` has a zero, or the eigenvectors are singular).  Raises
+    :class:`GeometryError` for a degenerate conic.
+    """
+    model_pair = np.frombuffer(key, dtype=float).reshape(2, 3, 3)
+    t_model = _conditioner(model_pair)
+    m1, m2 = (normalise_conic(t_model.T @ c @ t_model) for c in model_pair)
+    lam_m, vec_m = np.linalg.eig(np.linalg.solve(m1, m2))
+    a = tuple(np.einsum("ik,ij,jk->k", vec_m, m, vec_m) for m in (m1, m2))
+    if any(np.any(np.abs(v) < 1e-300) for v in a):
+        return None
+    try:
+        vm_inv = np.linalg.inv(vec_m)
+    except np.linalg.LinAlgError:
+        return None
+    side = _ModelSide(m1, m2, lam_m, vm_inv, a, np.linalg.inv(t_model), _min_gap(lam_m) < _DEGENERATE_GAP)
+    for array in (m1, m2, lam_m, vm_inv, *a, side.t_model_inv):
+        array.flags.writeable = False
+    return side
 
 
 def conic_mismatch(a: np.ndarray, b: np.ndarray) -> float:

@@ -80,3 +80,31 @@ def test_mismatch_ignores_scale_and_sign() -> None:
     unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 0.6, 0.0))
     shifted = ellipse_to_matrix(Ellipse(0.5, 0.0, 1.0, 0.6, 0.0))
     assert conic_mismatch(unit, shifted) > 0.1
+
+
+def test_the_model_side_is_computed_once_per_pair_and_gives_the_same_solutions() -> None:
+    from invariant_recognition.recognition import projective
+
+    model = tuple(ellipse_to_matrix(e) for e in NESTED)
+    image = tuple(transform_conic(m, H_TRUE) for m in model)
+    projective._model_side.cache_clear()
+    first = pair_homographies(model, image)
+    again = pair_homographies(tuple(m.copy() for m in model), image)  # equal matrices, other arrays
+    info = projective._model_side.cache_info()
+    assert (info.misses, info.hits) == (1, 1)
+    assert [(s.H.tolist(), s.residual, s.degenerate) for s in again] == \
+        [(s.H.tolist(), s.residual, s.degenerate) for s in first]
+    # Another image of the same model pair reuses it and still finds its own homography.
+    other = np.array([[6.0, -0.4, 300.0], [0.5, 6.5, 200.0], [-0.001, 0.0015, 1.0]])
+    sols = pair_homographies(model, tuple(transform_conic(m, other) for m in model))
+    assert projective._model_side.cache_info().hits == 2
+    assert min(np.linalg.norm(s.H - _unit(other)) for s in sols) < 1e-8
+
+
+def test_a_degenerate_model_conic_is_rejected_every_time() -> None:
+    # Errors are not cached: the second call raises as the first.
+    model = (ellipse_to_matrix(DISJOINT[0]), np.diag([1.0, 1.0, 0.0]))
+    image = tuple(ellipse_to_matrix(e) for e in DISJOINT)
+    for _ in range(2):
+        with pytest.raises(GeometryError):
+            pair_homographies(model, image)
