@@ -28,6 +28,7 @@ __all__ = [
     "ellipse_distances",
     "sampson_distances",
     "score_pose",
+    "score_poses",
     "refine_pose",
     "refine_pose_and_focal",
 ]
@@ -169,7 +170,28 @@ def score_pose(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray
     edge points, the mean of that and the RMS truncated distance of each edge
     point to the nearest mapped model conic.
     """
-    rms = float(np.sqrt(np.mean(_conic_residuals(data, K, R, t) ** 2)))
+    return _scored(data, K, R, t, float(np.sqrt(np.mean(_conic_residuals(data, K, R, t) ** 2))))
+
+
+def score_poses(
+    data: BackProjection, K: np.ndarray, poses: Sequence[tuple[np.ndarray, np.ndarray]]
+) -> list[float]:
+    """:func:`score_pose` of every ``(R, t)`` of ``poses``, the model samples of all mapped in one pass.
+
+    The same scores as one call per pose to within the foot-point
+    iteration's tolerance (its Newton steps run until every sample of every
+    pose has converged, to 1e-13 relative).
+    """
+    if not poses:
+        return []
+    rots = np.stack([np.asarray(r, dtype=float) for r, _ in poses])
+    transs = np.stack([np.asarray(t, dtype=float).reshape(3) for _, t in poses])
+    rms = np.sqrt(np.mean(_residuals(data, K, rots, transs) ** 2, axis=1)).tolist()
+    return [_scored(data, K, rot, trans, value) for rot, trans, value in zip(rots, transs, rms)]
+
+
+def _scored(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, rms: float) -> float:
+    """The score of :func:`score_pose` from the samples' RMS ``rms`` (px): with edge points, their part too."""
     if data.edge_points is None or len(data.edge_points) == 0:
         return rms
     hom = K @ np.column_stack([R[:, 0], R[:, 1], t])

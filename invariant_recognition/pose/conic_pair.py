@@ -47,7 +47,7 @@ from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_ellipse_conic, as_positive
 from ._pencil import pencil_eigenvalues, pencil_homographies
 from ._seeds import weak_perspective_seeds
-from .backprojection import BackProjection, refine_pose, score_pose
+from .backprojection import BackProjection, refine_pose, score_pose, score_poses
 from .circle import circle_frame, circle_poses
 from .homography import PlanePose, pose_from_homography, rotation_angle
 
@@ -190,7 +190,7 @@ def pose_from_conic_pair(
     if not candidates:
         raise GeometryError("no candidate homography puts the plane in front of the camera")
 
-    scored = [(score_pose(data, k, rot, trans), rot, trans) for rot, trans in candidates]
+    scored = [(score, rot, trans) for score, (rot, trans) in zip(score_poses(data, k, candidates), candidates)]
     if refine and not (recoverable == "concentric_circles" and min(item[0] for item in scored) > give_up_px):
         # A few steps for every candidate near the best (the far ones are the
         # other members of the stabiliser), then full refinement of the

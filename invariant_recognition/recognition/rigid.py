@@ -53,7 +53,7 @@ import numpy as np
 from ..conic import transform_conic
 from ..errors import GeometryError
 from ..pose import PlanePose, homographies_from_conic_pair, pose_from_homography
-from ..pose.backprojection import BackProjection, refine_pose, refine_pose_and_focal, score_pose
+from ..pose.backprojection import BackProjection, refine_pose, refine_pose_and_focal, score_pose, score_poses
 from .focal import non_rigidity
 
 __all__ = ["best_non_rigidity", "fast_pair_poses", "self_calibrated_pair_poses", "focal_refined_poses"]
@@ -176,15 +176,15 @@ def _pair_poses(
     except GeometryError:
         return None
     camera = np.asarray(K, dtype=float)
-    scored = []
+    poses = []
     for hom in homographies:
         try:
-            rot, trans = pose_from_homography(camera, hom)
+            poses.append(pose_from_homography(camera, hom))
         except GeometryError:
             continue
-        scored.append((score_pose(data, camera, rot, trans), rot, trans))
-    if not scored:
+    if not poses:
         return None
+    scored = [(score, rot, trans) for score, (rot, trans) in zip(score_poses(data, camera, poses), poses)]
     unpolished = min(item[0] for item in scored) > unpolished_give_up_px
     return _polished(data, camera, scored, focal_range, refined=unpolished)
 

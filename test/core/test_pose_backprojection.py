@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_pose_scenes import MM, K, random_pose
 
-from invariant_recognition.conic import Ellipse, ellipse_to_matrix, sample_ellipse, transform_conic
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, sample_ellipse, transform_conic
 from invariant_recognition.pose import homography_from_pose, rotation_angle
 from invariant_recognition.pose.backprojection import (
     EDGE_TRUNCATION_PX,
@@ -17,6 +17,7 @@ from invariant_recognition.pose.backprojection import (
     refine_pose,
     sampson_distances,
     score_pose,
+    score_poses,
 )
 
 MODEL_MM = (ellipse_to_matrix(Ellipse(0, 0, 40, 25, 0.2)), ellipse_to_matrix(Ellipse(70, 10, 20, 15, 1.0)))
@@ -79,6 +80,21 @@ def test_far_edge_points_are_truncated() -> None:
     data = BackProjection.build(MODEL_M, image, far)
     # Conic term 0, edge term exactly the truncation: the mean of the two.
     assert score_pose(data, K, rot, trans) == pytest.approx(EDGE_TRUNCATION_PX / 2, rel=1e-9)
+
+
+def test_scores_of_many_poses_at_once_equal_one_by_one() -> None:
+    rot, trans, image = _scene(32)
+    rng = np.random.default_rng(5)
+    near = [(rot, trans + rng.normal(0.0, 0.002, 3)) for _ in range(4)]
+    behind = (rot, -trans)  # every sample behind the camera: the penalty
+    poses = [(rot, trans), *near, behind]
+    edges = np.vstack([sample_ellipse(matrix_to_ellipse(c), 50) for c in image]) + rng.normal(0.0, 0.3, (100, 2))
+    for data in (BackProjection.build(MODEL_M, image), BackProjection.build(MODEL_M, image, edges)):
+        batched = score_poses(data, K, poses)
+        one_by_one = [score_pose(data, K, r, t) for r, t in poses]
+        np.testing.assert_allclose(batched, one_by_one, rtol=1e-12, atol=1e-12)
+        assert batched[0] < 0.3 < min(batched[1:])  # the truth best (0 with no edge points)
+    assert score_poses(BackProjection.build(MODEL_M, image), K, []) == []
 
 
 def test_refinement_converges_to_the_truth_from_a_nearby_pose() -> None:
