@@ -63,7 +63,7 @@ from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from invariant_recognition.blas import limit_blas_threads  # noqa: E402
+from invariant_recognition.blas import limit_blas_threads, limit_opencv_threads  # noqa: E402
 from invariant_recognition.frame import process_frame  # noqa: E402
 from invariant_recognition.model_file import load_model_file  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402
@@ -100,6 +100,7 @@ def _load_frames(bag: Path) -> list[tuple[Image, CameraInfo]]:
 def _baseline(frames: list[tuple[Image, CameraInfo]], database: Path) -> list[float]:
     """Seconds per frame of process_frame on the bag's frames (no ROS), with OpenBLAS as the nodes run it."""
     limit_blas_threads()  # as every executable does at start-up
+    limit_opencv_threads()
     times = []
     with ModelBase.open(database) as base:
         for image, info in frames[:3]:  # warm-up: first calls allocate and fill caches

@@ -18,6 +18,15 @@ program using the core library in a process of its own can call it too
 (the library itself leaves the process's BLAS alone).  Linux only (the
 loaded libraries are read from ``/proc/self/maps``); elsewhere, or without
 OpenBLAS, it does nothing.
+
+:func:`limit_opencv_threads` does the same for OpenCV's own thread pool
+(``cv2.setNumThreads``), which splits each blur, Sobel and Canny of a
+640x480 image over the cores: measured with ``bench/bench_nodes.py`` on
+the bundled bag (two cores, the four node processes at 30 Hz), the
+detector's edge stage took 2.9-3.0 ms a frame on one thread against
+3.8 ms on two, its process 12.3-13.0 ms of CPU a frame against 14.0 ms,
+and the latency p50 32-35 ms against 39 ms.  An ``OPENCV_FOR_THREADS_NUM``
+set in the environment (which OpenCV reads itself) wins.
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ from __future__ import annotations
 import ctypes
 import os
 
-__all__ = ["limit_blas_threads"]
+__all__ = ["limit_blas_threads", "limit_opencv_threads"]
 
 #: ``openblas_set_num_threads`` under the names OpenBLAS builds export it: plain (system
 #: packages), with the 64-bit-integer suffix of numpy 1.x wheels, and scipy-openblas' (numpy 2.x).
@@ -58,6 +67,22 @@ def limit_blas_threads(threads: int = 1) -> int:
                 done += 1
                 break
     return done
+
+
+def limit_opencv_threads(threads: int = 1) -> bool:
+    """Give OpenCV's parallel loops ``threads`` threads; returns whether the count was set.
+
+    Nothing is changed (False is returned) when ``OPENCV_FOR_THREADS_NUM`` is
+    set in the environment: the user's choice stands.
+    """
+    if threads < 1:
+        raise ValueError(f"threads must be at least 1, got {threads}")
+    if os.environ.get("OPENCV_FOR_THREADS_NUM", "").strip():
+        return False
+    import cv2
+
+    cv2.setNumThreads(threads)
+    return True
 
 
 def _loaded_openblas() -> list[str]:

@@ -7,7 +7,9 @@ callable taking the parsed arguments and returning an exit code.  Errors of
 the package's family are printed as one line on stderr with exit code 2;
 anything else is a bug and keeps its traceback.  The command runs with
 numpy's OpenBLAS on one thread (:func:`..blas.limit_blas_threads`, unless
-``OPENBLAS_NUM_THREADS`` is set): its work is thousands of tiny matrices.
+``OPENBLAS_NUM_THREADS`` is set): its work is thousands of tiny matrices;
+and OpenCV on one (:func:`..blas.limit_opencv_threads`, unless
+``OPENCV_FOR_THREADS_NUM`` is set).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import importlib
 import pkgutil
 import sys
 
-from ..blas import limit_blas_threads
+from ..blas import limit_blas_threads, limit_opencv_threads
 from ..errors import InvariantRecognitionError
 
 __all__ = ["subcommand_modules", "build_parser", "main"]
@@ -45,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     limit_blas_threads()
+    limit_opencv_threads()
     try:
         return int(args.func(args) or 0)
     except InvariantRecognitionError as exc:

@@ -48,7 +48,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from msg_adapters.diagnostics import diagnostic_array
 
-from ..blas import limit_blas_threads
+from ..blas import limit_blas_threads, limit_opencv_threads
 from ..errors import InvariantRecognitionError
 from ._memory import resident_mib, trim_heap
 from .params import Parameters, ParamSpec
@@ -435,12 +435,14 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
     error, a parameter outside its declared range or type, or an unknown
     ``INVARIANT_RECOGNITION_EXECUTOR``) is printed as one line and gives exit
     code 2.  numpy's OpenBLAS runs on one thread unless
-    ``OPENBLAS_NUM_THREADS`` is set (:func:`invariant_recognition.blas.limit_blas_threads`).
+    ``OPENBLAS_NUM_THREADS`` is set (:func:`invariant_recognition.blas.limit_blas_threads`), and
+    OpenCV on one unless ``OPENCV_FOR_THREADS_NUM`` is (:func:`~invariant_recognition.blas.limit_opencv_threads`).
     """
 
     def main(argv: list[str] | None = None) -> int:
         faulthandler.enable()  # a crash in a C library leaves the Python stacks in the log
         limit_blas_threads()  # the stages' thousands of 3x3 and 6x6 LAPACK calls a frame: no thread pool
+        limit_opencv_threads()  # nor for one image's filters
         rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
         with stop_on_signals() as stop:
             executor = None

@@ -1,14 +1,15 @@
-"""The BLAS thread limit of the package's executables (invariant_recognition.blas)."""
+"""The BLAS and OpenCV thread limits of the package's executables (invariant_recognition.blas)."""
 
 from __future__ import annotations
 
 import ctypes
 import os
 
+import cv2
 import numpy as np
 import pytest
 
-from invariant_recognition.blas import _loaded_openblas, limit_blas_threads
+from invariant_recognition.blas import _loaded_openblas, limit_blas_threads, limit_opencv_threads
 
 _GETTERS = ("openblas_get_num_threads", "openblas_get_num_threads64_", "scipy_openblas_get_num_threads64_",
             "scipy_openblas_get_num_threads")
@@ -60,3 +61,32 @@ def test_the_environment_variable_wins(openblas, monkeypatch) -> None:
 def test_fewer_than_one_thread_is_refused(threads: int) -> None:
     with pytest.raises(ValueError, match="at least 1"):
         limit_blas_threads(threads)
+
+
+@pytest.fixture
+def opencv_threads():
+    before = cv2.getNumThreads()
+    yield
+    cv2.setNumThreads(before)
+
+
+def test_opencv_gets_the_threads_asked_for(opencv_threads, monkeypatch) -> None:
+    monkeypatch.delenv("OPENCV_FOR_THREADS_NUM", raising=False)
+    assert limit_opencv_threads(2) is True
+    assert cv2.getNumThreads() == 2
+    assert limit_opencv_threads() is True
+    assert cv2.getNumThreads() == 1
+
+
+def test_opencv_environment_variable_wins(opencv_threads, monkeypatch) -> None:
+    monkeypatch.delenv("OPENCV_FOR_THREADS_NUM", raising=False)
+    limit_opencv_threads(2)
+    monkeypatch.setenv("OPENCV_FOR_THREADS_NUM", "3")
+    assert limit_opencv_threads(1) is False  # nothing changed
+    assert cv2.getNumThreads() == 2
+
+
+@pytest.mark.parametrize("threads", [0, -1])
+def test_opencv_with_fewer_than_one_thread_is_refused(threads: int) -> None:
+    with pytest.raises(ValueError, match="at least 1"):
+        limit_opencv_threads(threads)
