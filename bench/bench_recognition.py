@@ -59,10 +59,12 @@ from dataclasses import dataclass, field, replace
 # pipeline is single-threaded, so is the benchmark (set before numpy loads).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from invariant_recognition.blas import limit_opencv_threads  # noqa: E402
 from invariant_recognition.camera import Intrinsics  # noqa: E402
 from invariant_recognition.detector import DetectorParams, detect_conics  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame, recognize  # noqa: E402
@@ -191,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--diagnose", action="store_true",
                         help="print why each label of the calibrated pass was missed")
     args = parser.parse_args(argv)
+    limit_opencv_threads()  # as the executables run (the one-thread OpenBLAS is set above)
 
     with tempfile.TemporaryDirectory() as tmp:
         base = ModelBase.open(os.path.join(tmp, "models.sqlite"), writable=True)
@@ -235,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  camera blur given to the detector {args.camera_blur:g} px; per-query tolerance: "
           f"scale {args.query_sigma_scale:g} x propagated sigma, floor {args.tolerance_floor:g} of the model's"
           + (f"; set {', '.join(args.set)}" if args.set else ""))
-    print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, OpenCV threads {cv2.getNumThreads()}")
     print(f"  detect_conics alone: median {1e3 * np.median(detector_s):.1f} ms per frame (the baseline)")
     print(calibrated.report(detector_s))
     print(uncalibrated.report(detector_s))
