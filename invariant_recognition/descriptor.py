@@ -75,7 +75,7 @@ class Descriptor:
         object.__setattr__(self, "sigmas", tuple(float(s) for s in sigmas))
 
     @classmethod
-    def _from_checked(
+    def from_checked(
         cls, kind: DescriptorKind, features: list[tuple[int, ...]], values: list[tuple[float, ...]],
         sigmas: list[tuple[float, ...]], positions: list[tuple[float, float]],
     ) -> list[Descriptor]:

@@ -146,8 +146,8 @@ def describe(
     values = np.stack([i1, i2, i1 + i2, i1 * i2], axis=1).tolist()
     positions = ((centres[first] + centres[second]) / 2).tolist()
     features = zip(index[first].tolist(), index[second].tolist())
-    return Descriptor._from_checked(DescriptorKind.CONIC_PAIR, list(features), [tuple(v) for v in values],
-                                    [tuple(v) for v in sig], [tuple(p) for p in positions])
+    return Descriptor.from_checked(DescriptorKind.CONIC_PAIR, list(features), [tuple(v) for v in values],
+                                   [tuple(v) for v in sig], [tuple(p) for p in positions])
 
 
 def recognize(

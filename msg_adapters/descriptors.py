@@ -105,7 +105,7 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
     positions = (zip(table["x"].astype(float).tolist(), table["y"].astype(float).tolist()) if has_position
                  else itertools.repeat((math.nan, math.nan)))
     # The first row of each (kind, counts) is checked by Descriptor itself; the others of that
-    # shape are made without its checks (Descriptor._from_checked), which depend only on the
+    # shape are made without its checks (Descriptor.from_checked), which depend only on the
     # shape apart from the finite values checked here and the indices, unsigned in the cloud:
     # its constructor costs ~3 us a row, 0.5 ms for a frame's 170.
     out: list[Descriptor | None] = []
@@ -131,7 +131,7 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
             out.append(None)
     for kind, rows in same.values():
         if rows:
-            made = Descriptor._from_checked(kind, *(list(column) for column in zip(*(f for _, f in rows))))
+            made = Descriptor.from_checked(kind, *(list(column) for column in zip(*(f for _, f in rows))))
             for (k, _), desc in zip(rows, made):
                 out[k] = desc
     return out
