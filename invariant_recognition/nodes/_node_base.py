@@ -346,10 +346,11 @@ EXECUTOR_VARIABLE = "INVARIANT_RECOGNITION_EXECUTOR"
 #: thread that spins used 460-520 us of CPU per message received with ``single`` and
 #: 104-109 us with ``events`` (over the four node processes replaying labels_still at 30 Hz:
 #: 36 ms of CPU per image against 39-50 ms, latency p50 37 ms against 44-45 ms).  ``single`` is
-#: the default all the same: rclpy ships the EventsExecutor as experimental, and its open
+#: the default all the same: rclpy ships the EventsExecutor as experimental, with an open
 #: segfault when a subscription or publisher with event callbacks is destroyed while the graph
-#: changes (ros2/rclpy#1644) is a path the recognizer takes whenever a ``~/debug_image``
-#: watcher comes or goes (its ``image`` subscription exists only while watched).
+#: changes (ros2/rclpy#1644).  The recognizer's ``image`` subscription, which exists only while
+#: ``~/debug_image`` is watched, has no event handlers for that reason; every node's other
+#: subscriptions and publishers are still destroyed at shutdown.
 EXECUTORS: dict[str, Callable[[], Executor]] = {
     "events": _events_executor,
     "single": SingleThreadedExecutor,

@@ -51,6 +51,7 @@ import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
@@ -255,8 +256,11 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         """Subscribe to ``image`` only while someone watches ``~/debug_image``."""
         watched = self._debug.get_subscription_count() > 0
         if watched and self._image_sub is None:
-            self._image_sub = self.create_subscription(Image, "image", self._on_image, input_qos(),
-                                                       qos_overriding_options=overrides())
+            # Without QoS event handlers: destroying a subscription that has them while the graph
+            # changes can crash rclpy's EventsExecutor (ros2/rclpy#1644), and this one comes and goes.
+            self._image_sub = self.create_subscription(
+                Image, "image", self._on_image, input_qos(), qos_overriding_options=overrides(),
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         elif not watched and self._image_sub is not None:
             self.destroy_subscription(self._image_sub)
             self._image_sub = None

@@ -187,6 +187,8 @@ def test_debug_image_is_published_while_subscribed(chain: Rig) -> None:
     chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
     (debug,) = chain.wait_messages("/recognizer/debug_image", timeout=30)
     assert (debug.encoding, stamp_ns(debug.header)) == ("bgr8", shot.stamp_ns)
+    # That subscription comes and goes with the watchers: it has no QoS event handlers (ros2/rclpy#1644).
+    assert list(chain.nodes[1]._image_sub.event_handlers) == []
 
 
 def test_descriptors_referencing_missing_conics_are_dropped_with_a_reason(recognizer_only: Rig) -> None:
