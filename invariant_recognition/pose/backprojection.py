@@ -362,21 +362,19 @@ def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.n
 
 
 def _residuals(data: BackProjection, K: np.ndarray, rots: np.ndarray, transs: np.ndarray) -> np.ndarray:
-    """Orthogonal distances (pixels) of the mapped samples, shape ``(poses, samples)``."""
-    us, vs, axes_a, axes_b, fronts = [], [], [], [], []
-    for pts, ellipse in zip(data.samples, data.image_ellipses):
-        # Camera points of every sample under every pose: (m, n, 3).
-        cam = np.einsum("mij,nj->mni", rots[:, :, :2], pts) + transs[:, None, :]
-        pix = cam @ K.T
-        front = cam[..., 2] > 0
-        w = np.where(front, pix[..., 2], 1.0)
-        u, v = _axis_frame(ellipse, pix[..., :2] / w[..., None])
-        us.append(u)
-        vs.append(v)
-        axes_a.append(np.full(u.shape, ellipse.a))
-        axes_b.append(np.full(u.shape, ellipse.b))
-        fronts.append(front)
-    # One Newton iteration for all conics at once.
-    dist = _folded_distances(*(np.concatenate(x, axis=1) for x in (us, vs, axes_a, axes_b)))
+    """Orthogonal distances (pixels) of the mapped samples, shape ``(poses, samples)``.
+
+    The samples of all conics at once, each in the axis frame of its own
+    image ellipse (``targets``); one Newton iteration for all.
+    """
+    cx, cy, c, s, a, b = data.targets.T
+    # Camera points of every sample under every pose: (m, n, 3).
+    cam = np.einsum("mij,nj->mni", rots[:, :, :2], data.points) + transs[:, None, :]
+    pix = cam @ K.T
+    front = cam[..., 2] > 0
+    w = np.where(front, pix[..., 2], 1.0)
+    uv = pix[..., :2] / w[..., None]
+    x, y = uv[..., 0] - cx, uv[..., 1] - cy
+    dist = _folded_distances(np.abs(x * c + y * s), np.abs(y * c - x * s), a, b)
     # Points behind the camera cannot be seen: a large, finite penalty.
-    return np.where(np.concatenate(fronts, axis=1) & np.isfinite(dist), dist, 1e6)
+    return np.where(front & np.isfinite(dist), dist, 1e6)
