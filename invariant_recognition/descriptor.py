@@ -86,6 +86,9 @@ class Descriptor:
         descriptor a tuple of ``int`` features, tuples of ``float`` values and sigmas of its kind's
         lengths, and a ``(float, float)`` position.  A fifth of the cost per descriptor.
         """
+        if not len(features) == len(values) == len(sigmas) == len(positions):
+            raise InputError(f"{len(features)} feature tuples, {len(values)} values, {len(sigmas)} sigmas and "
+                             f"{len(positions)} positions: one of each per descriptor")
         n_features, n_values = _SHAPES[kind]
         if not all(len(f) == n_features for f in features) or not all(
             len(v) == n_values and len(s) == n_values for v, s in zip(values, sigmas)

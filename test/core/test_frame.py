@@ -116,6 +116,9 @@ def test_unchecked_descriptors_of_the_wrong_shape_are_refused() -> None:
                                  [(0.0,) * 4], [(0.0, 0.0)])
     with pytest.raises(InputError, match="CONIC_PAIR takes 2 features and 4 values"):
         Descriptor.from_checked(DescriptorKind.CONIC_PAIR, [(0, 1)], [(1.0, 2.0)], [(0.0,) * 4], [(0.0, 0.0)])
+    with pytest.raises(InputError, match="one of each per descriptor"):
+        Descriptor.from_checked(DescriptorKind.CONIC_PAIR, [(0, 1), (0, 2)], [(1.0, 2.0, 3.0, 2.0)] * 2,
+                                [(0.0,) * 4] * 2, [(0.0, 0.0)])
 
 
 def test_describe_is_not_thrown_by_a_far_fetched_ellipse() -> None:
