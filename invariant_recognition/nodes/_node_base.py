@@ -344,8 +344,10 @@ EXECUTOR_VARIABLE = "INVARIANT_RECOGNITION_EXECUTOR"
 #: Python on each wake-up.  Measured with a lifecycle node of this package's size (4
 #: subscriptions, 5 publishers, 2 timers, a client, 12 services, 20 QoS event handlers), the
 #: thread that spins used 460-520 us of CPU per message received with ``single`` and
-#: 104-109 us with ``events`` (over the four node processes replaying labels_still at 30 Hz:
-#: 36 ms of CPU per image against 39-50 ms, latency p50 37 ms against 44-45 ms).  ``single`` is
+#: 104-109 us with ``events`` (over the four node processes replaying labels_still at 30 Hz,
+#: with an earlier, slower version of the stages: 36 ms of CPU per image against 39-50 ms,
+#: latency p50 37 ms against 44-45 ms; with the current stages the two are within this
+#: machine's run-to-run spread, see the README).  ``single`` is
 #: the default all the same: rclpy ships the EventsExecutor as experimental, with an open
 #: segfault when a subscription or publisher with event callbacks is destroyed while the graph
 #: changes (ros2/rclpy#1644).  The recognizer's ``image`` subscription, which exists only while
@@ -437,7 +439,8 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
     ``INVARIANT_RECOGNITION_EXECUTOR``) is printed as one line and gives exit
     code 2.  numpy's OpenBLAS runs on one thread unless
     ``OPENBLAS_NUM_THREADS`` is set (:func:`invariant_recognition.blas.limit_blas_threads`), and
-    OpenCV on one unless ``OPENCV_FOR_THREADS_NUM`` is (:func:`~invariant_recognition.blas.limit_opencv_threads`).
+    OpenCV on one unless ``OPENCV_FOR_THREADS_NUM`` is
+    (:func:`~invariant_recognition.blas.limit_opencv_threads`).
     """
 
     def main(argv: list[str] | None = None) -> int:
