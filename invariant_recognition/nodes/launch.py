@@ -193,8 +193,9 @@ class NodeProcesses:
     """A set of node processes started together and stopped together.
 
     ``commands``: name → command line; ``env``: their environment (default:
-    this process's), with the package's Fast DDS profile (:func:`dds_environment`).  Logs go to temporary files (no pipe can fill up and
-    block a node).  Use as a context manager: leaving the block stops every
+    this process's), with the package's Fast DDS profile
+    (:func:`dds_environment`).  Logs go to temporary files (no pipe can fill
+    up and block a node).  Use as a context manager: leaving the block stops every
     process.
     """
 

@@ -15,19 +15,12 @@ from rclpy.executors import SingleThreadedExecutor
 
 from _node_rig import lookup_client, model_base_file, stop_cleanly
 from invariant_recognition.errors import InvariantRecognitionError
-from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, EXECUTORS, executor_name, make_executor
+from invariant_recognition.nodes._node_base import (EXECUTOR_VARIABLE, EXECUTORS, _events_available, executor_name,
+                                                    make_executor)
 from invariant_recognition.nodes.launch import node_command
 from msg_adapters import model_service as proto
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _events_available() -> bool:
-    try:
-        from rclpy.experimental import EventsExecutor  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 @pytest.fixture
