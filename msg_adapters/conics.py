@@ -41,7 +41,9 @@ px, py     uint16     the Canny pixel (column, row) of the edgel
 
 The edge map needs the image size, which a point cloud does not carry:
 :func:`pointcloud2_to_edgels` takes it as an argument (the recognizer has it
-from ``camera_info``).  Malformed clouds raise
+from ``camera_info``; it reads a cloud as it arrives with
+:func:`pointcloud2_to_edgel_rows`, and makes the edge map when the frame is
+complete).  Malformed clouds raise
 :class:`~invariant_recognition.errors.MessageFormatError`.
 """
 
@@ -49,6 +51,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2
@@ -70,6 +73,8 @@ __all__ = [
     "pointcloud2_to_conics",
     "edgels_to_pointcloud2",
     "pointcloud2_to_edgels",
+    "pointcloud2_to_edgel_rows",
+    "EdgelRows",
 ]
 
 #: Row layout of ``conics``.
@@ -172,34 +177,78 @@ def edgels_to_pointcloud2(header: Header | None, edgels: Edgels) -> PointCloud2:
     return structured_to_pointcloud2(table, header)
 
 
-def pointcloud2_to_edgels(msg: PointCloud2, image_shape: tuple[int, int]) -> Edgels:
-    """The :class:`Edgels` of an ``~/edges`` cloud for an image of ``image_shape = (h, w)`` px.
+@dataclass(frozen=True)
+class EdgelRows:
+    """The rows of an ``~/edges`` cloud, checked, before the image size is known.
 
-    ``index_map`` is rebuilt from the pixel fields; ``sigma``,
-    ``thresholds`` and ``noise`` are not carried and come back NaN.
-    Raises MessageFormatError for missing fields, non-finite positions or
-    normals, or a pixel outside the image.
+    ``positions``, ``normals``: (n, 2) float64; ``magnitude``: (n,) float64;
+    ``pixels``: (n, 2) int32 (column, row).  :meth:`edgels` makes the
+    :class:`Edgels` of an image of a given size.
     """
-    h, w = (int(v) for v in image_shape)
-    if not (0 < h <= MAX_IMAGE_SIDE and 0 < w <= MAX_IMAGE_SIDE):
-        raise MessageFormatError(f"edges need an image size of 1..{MAX_IMAGE_SIDE} px per side, got {w}x{h}")
+
+    positions: np.ndarray
+    normals: np.ndarray
+    magnitude: np.ndarray
+    pixels: np.ndarray
+
+    def edgels(self, image_shape: tuple[int, int]) -> Edgels:
+        """The :class:`Edgels` of these rows for an image of ``image_shape = (h, w)`` px.
+
+        ``index_map`` is built from the pixels; ``sigma``, ``thresholds``
+        and ``noise`` are not carried and come back NaN.  Raises
+        MessageFormatError for an image size outside 1..MAX_IMAGE_SIDE or a
+        pixel outside the image.
+        """
+        h, w = _image_size(image_shape)
+        pixels = self.pixels
+        if len(pixels) and (pixels[:, 0].max() >= w or pixels[:, 1].max() >= h):
+            raise MessageFormatError(f"edges cloud has a pixel outside the {w}x{h} image")
+        index_map = np.full((h, w), -1, dtype=np.int32)
+        index_map[pixels[:, 1], pixels[:, 0]] = np.arange(len(pixels), dtype=np.int32)
+        return Edgels(positions=self.positions, pixels=pixels, normals=self.normals, magnitude=self.magnitude,
+                      index_map=index_map, sigma=math.nan, thresholds=(math.nan, math.nan), noise=math.nan)
+
+
+def pointcloud2_to_edgel_rows(msg: PointCloud2) -> EdgelRows:
+    """The checked rows of an ``~/edges`` cloud (what needs no image size).
+
+    Raises MessageFormatError for missing fields or non-finite positions or
+    normals.  The recognizer reads a cloud when it arrives and makes its
+    :class:`Edgels` once the frame's camera_info gives the image size.
+    """
     table = pointcloud2_to_structured(msg)
     names = table.dtype.names or ()
     missing = [n for n in ("u", "v", "nx", "ny", "magnitude", "px", "py") if n not in names]
     if missing:
         raise MessageFormatError(f"edges cloud lacks field(s) {', '.join(missing)}")
-    positions = np.stack([table["u"], table["v"]], axis=1).astype(float) if len(table) else np.zeros((0, 2))
-    normals = np.stack([table["nx"], table["ny"]], axis=1).astype(float) if len(table) else np.zeros((0, 2))
+    if not len(table):
+        return EdgelRows(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), np.int32))
+    positions = np.stack([table["u"], table["v"]], axis=1).astype(float)
+    normals = np.stack([table["nx"], table["ny"]], axis=1).astype(float)
     if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(normals))):
         raise MessageFormatError("edges cloud has non-finite positions or normals")
-    pixels = np.stack([table["px"], table["py"]], axis=1).astype(np.int32) if len(table) else np.zeros((0, 2), np.int32)
-    if len(pixels) and (pixels[:, 0].max() >= w or pixels[:, 1].max() >= h):
-        raise MessageFormatError(f"edges cloud has a pixel outside the {w}x{h} image")
-    index_map = np.full((h, w), -1, dtype=np.int32)
-    index_map[pixels[:, 1], pixels[:, 0]] = np.arange(len(pixels), dtype=np.int32)
-    return Edgels(positions=positions, pixels=pixels, normals=normals,
-                  magnitude=np.asarray(table["magnitude"], dtype=float) if len(table) else np.zeros(0),
-                  index_map=index_map, sigma=math.nan, thresholds=(math.nan, math.nan), noise=math.nan)
+    pixels = np.stack([table["px"], table["py"]], axis=1).astype(np.int32)
+    return EdgelRows(positions, normals, np.asarray(table["magnitude"], dtype=float), pixels)
+
+
+def pointcloud2_to_edgels(msg: PointCloud2, image_shape: tuple[int, int]) -> Edgels:
+    """The :class:`Edgels` of an ``~/edges`` cloud for an image of ``image_shape = (h, w)`` px.
+
+    :func:`pointcloud2_to_edgel_rows` then :meth:`EdgelRows.edgels`
+    (the image size is checked first).  Raises MessageFormatError for
+    missing fields, non-finite positions or normals, or a pixel outside the
+    image.
+    """
+    shape = _image_size(image_shape)
+    return pointcloud2_to_edgel_rows(msg).edgels(shape)
+
+
+def _image_size(image_shape: tuple[int, int]) -> tuple[int, int]:
+    """``(h, w)`` as ints; MessageFormatError outside 1..MAX_IMAGE_SIDE px per side."""
+    h, w = (int(v) for v in image_shape)
+    if not (0 < h <= MAX_IMAGE_SIDE and 0 < w <= MAX_IMAGE_SIDE):
+        raise MessageFormatError(f"edges need an image size of 1..{MAX_IMAGE_SIDE} px per side, got {w}x{h}")
+    return h, w
 
 
 def _centres(conics: Sequence[FittedConic], stack: np.ndarray) -> np.ndarray:

@@ -60,7 +60,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from msg_adapters.camera_info import camera_info_to_intrinsics
-from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
+from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgel_rows
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
 from msg_adapters.image import array_to_image, image_to_array, to_gray
@@ -226,8 +226,9 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if not self.admit(self._kit):
             return
         self._kit.count(f"received.{stream}")
+        part = _Part.read(stream, msg)  # now, while the frame's other parts are still being made
         with self._join_lock:
-            done, dropped = self._joiner.add(stream, _stamp_ns(msg.header), msg)
+            done, dropped = self._joiner.add(stream, _stamp_ns(msg.header), part)
             depth = self._joiner.depth
         self._offer(done, dropped, depth)
 
@@ -275,15 +276,17 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             header, conics, descriptors = frame.header, frame.conics, frame.descriptors
         else:
             header = frame.parts["descriptors"].header
-            conics = pointcloud2_to_conics(frame.parts["conics"])
-            descriptors = pointcloud2_to_descriptors(frame.parts["descriptors"])
+            conics = frame.parts["conics"].value()
+            descriptors = frame.parts["descriptors"].value()
         intrinsics = self._intrinsics(frame.camera_info)
         edgels = None
         if self._with_edges:
             if direct:
                 edgels = frame.edgels
-            elif frame.parts["edges"].width * frame.parts["edges"].height > 0:
-                edgels = pointcloud2_to_edgels(frame.parts["edges"], self._image_shape(frame.camera_info, intrinsics))
+            else:
+                rows = frame.parts["edges"].value()
+                if rows is not None:
+                    edgels = rows.edgels(self._image_shape(frame.camera_info, intrinsics))
         t_parse = time.perf_counter()
         max_hits = int(self._kit.params["max_hits"])
         source = (LocalModelSource(self._models, max_hits) if self._models is not None else
@@ -327,6 +330,41 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if info.width > 0 and info.height > 0:
             return int(info.height), int(info.width)
         raise InputError("camera_info gives no image size (width = height = 0), which the edges need")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Part:
+    """One part of a frame as it arrived: its header and what it holds, or why it could not be read.
+
+    The clouds are read when they arrive (the conics and edges while the
+    descriptor node is still working on the frame, off the critical path);
+    a cloud that cannot be read fails its frame when the frame is
+    processed, so a bad part is dropped once, with its reason, as before.
+    """
+
+    header: object
+    parsed: object = None
+    error: Exception | None = None
+
+    _READERS = {
+        "descriptors": pointcloud2_to_descriptors,
+        "conics": pointcloud2_to_conics,
+        # An empty cloud: a frame without conics, which needs no verification.
+        "edges": lambda msg: pointcloud2_to_edgel_rows(msg) if msg.width * msg.height > 0 else None,
+    }
+
+    @classmethod
+    def read(cls, stream: str, msg: PointCloud2) -> "_Part":
+        try:
+            return cls(msg.header, cls._READERS[stream](msg))
+        except Exception as exc:  # noqa: BLE001 - raised again, and classified, by the worker (see value)
+            return cls(msg.header, error=exc)
+
+    def value(self):
+        """What the part holds; raises the reading's error."""
+        if self.error is not None:
+            raise self.error
+        return self.parsed
 
 
 def _overlay(image: Image, detections: list[Detection],

@@ -21,6 +21,7 @@ from msg_adapters.conics import (
     conics_to_pointcloud2,
     edgels_to_pointcloud2,
     pointcloud2_to_conics,
+    pointcloud2_to_edgel_rows,
     pointcloud2_to_edgels,
 )
 from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
@@ -141,6 +142,28 @@ def test_edgels_round_trip_exactly() -> None:
     np.testing.assert_array_equal(back.pixels, edgels.pixels)
     np.testing.assert_array_equal(back.index_map, edgels.index_map)
     np.testing.assert_allclose(back.magnitude, edgels.magnitude, rtol=1e-6)
+
+
+def test_edgel_rows_read_without_the_image_size_give_the_same_edgels() -> None:
+    # What the recognizer does: read the cloud on arrival, make the edge map once camera_info gives the size.
+    edgels = detect_edges(_image())
+    msg = _cdr(edgels_to_pointcloud2(None, edgels))
+    rows = pointcloud2_to_edgel_rows(msg)
+    back, direct = rows.edgels(edgels.index_map.shape), pointcloud2_to_edgels(msg, edgels.index_map.shape)
+    for name in ("positions", "normals", "pixels", "index_map", "magnitude"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(direct, name))
+    np.testing.assert_array_equal(back.index_map, edgels.index_map)
+    with pytest.raises(MessageFormatError, match="outside the 100x100 image"):
+        rows.edgels((100, 100))
+    with pytest.raises(MessageFormatError, match="need an image size"):
+        rows.edgels((120, 0))
+
+
+def test_an_empty_edges_cloud_reads_as_no_edgels() -> None:
+    table = pointcloud2_to_structured(edgels_to_pointcloud2(None, detect_edges(_image())))[:0]
+    edgels = pointcloud2_to_edgel_rows(structured_to_pointcloud2(table)).edgels((120, 160))
+    assert edgels.positions.shape == (0, 2) and edgels.pixels.shape == (0, 2) and len(edgels.magnitude) == 0
+    assert edgels.index_map.shape == (120, 160) and np.all(edgels.index_map == -1)
 
 
 def test_an_edgel_outside_the_image_is_refused() -> None:

@@ -46,6 +46,7 @@ from invariant_recognition.nodes.recognizer import RecognizerNode
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 from msg_adapters.detections import parse_detections
+from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
 
 NODE = "/recognizer"
 #: Position error allowed against the renderer's ground truth, as a fraction of the distance.
@@ -204,6 +205,39 @@ def test_descriptors_referencing_missing_conics_are_dropped_with_a_reason(recogn
     rig.wait_counter(NODE, "dropped.recognizer.InputError")
     assert rig.wait_reason(NODE, "recognizer.InputError", f"do not index two of the {len(conics)} conics")
     assert rig.messages("/recognizer/detections") == []
+
+
+def _publish_frame(rig: Rig, conics, edges, descriptors, info) -> None:
+    for topic, msg in (("/camera_info", info), ("/conics", conics), ("/conic_detector/edges", edges),
+                       ("/descriptors", descriptors)):
+        rig.publish(topic, msg)
+
+
+def _with_nan(cloud, field: str, row: int):
+    table = pointcloud2_to_structured(cloud).copy()
+    table[field][row] = math.nan
+    return structured_to_pointcloud2(table, cloud.header)
+
+
+@pytest.mark.parametrize("part", ["conics", "edges"])
+def test_an_unreadable_cloud_drops_its_frame_with_a_reason_and_the_next_frame_is_recognised(
+        recognizer_only: Rig, part: str) -> None:
+    # The clouds are read as they arrive; a bad one fails its frame when the frame is complete.
+    rig = recognizer_only
+    bad_shot, good_shot = frames(2, seed=5)
+    conics, edges, descriptors, info = _parts(bad_shot)
+    if part == "conics":
+        conics, reason = _with_nan(conics, "e", 1), "non-finite coefficients"
+    else:
+        edges, reason = _with_nan(edges, "u", 3), "non-finite positions or normals"
+    _publish_frame(rig, conics, edges, descriptors, info)
+    rig.wait_counter(NODE, "dropped.recognizer.MessageFormatError")
+    assert rig.wait_reason(NODE, "recognizer.MessageFormatError", reason)
+    assert "dropped.incomplete_frame" not in rig.diagnostics(NODE)  # dropped once, for its reason
+    _publish_frame(rig, *_parts(good_shot))
+    (answer,) = rig.wait_messages("/recognizer/detections", timeout=30)
+    assert parse_detections(answer)["stamp"] == {"sec": good_shot.stamp_ns // 10**9,
+                                                 "nanosec": good_shot.stamp_ns % 10**9}
 
 
 def test_a_bad_parameter_change_is_refused(recognizer_only: Rig) -> None:
