@@ -398,13 +398,13 @@ def recognize_descriptors(
             matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, swapped, best,
                                           rest[0][0] if rest else None))
     hypotheses = group_matches(matches)[: params.max_hypotheses]
-    screened = []
-    for hyp in hypotheses:
-        model = model_of(hyp.model_id)
-        candidates, solutions = _projective_candidates(hyp, model, mats, params)
-        projective = _score_all(candidates, model, mats, intrinsics, edgels, params)
-        if projective:
-            screened.append((hyp, model, projective, solutions))
+    proposed = [(hyp, model_of(hyp.model_id)) for hyp in hypotheses]
+    proposed = [(hyp, model, *_projective_candidates(hyp, model, mats, params)) for hyp, model in proposed]
+    # The projective candidates of all hypotheses are scored in one pass over the edgels.
+    scores = _score_groups([(candidates, model) for _, model, candidates, _ in proposed], mats, intrinsics, edgels,
+                           params)
+    screened = [(hyp, model, projective, solutions)
+                for (hyp, model, _, solutions), projective in zip(proposed, scores) if projective]
     # Most conics first, then best projective score: with skip_explained, a
     # hypothesis whose image conics an accepted one already explains is not
     # verified rigidly (that is where the time goes).
@@ -570,34 +570,48 @@ def _score_all(
     edgels: Edgels | None,
     params: RecognitionParams,
 ) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
-    """``(score, found, candidate, supports)`` per candidate, in the proposer's order.
+    """``(score, found, candidate, supports)`` per candidate of ``model``, in the proposer's order (see
+    :func:`_score_groups`)."""
+    return _score_groups([(candidates, model)], conics, intrinsics, edgels, params)[0]
+
+
+def _score_groups(
+    groups: list[tuple[list[_Candidate], Model]],
+    conics: list[np.ndarray],
+    intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
+    params: RecognitionParams,
+) -> list[list[tuple[float, int, _Candidate, list[ConicSupport]]]]:
+    """Per group ``(candidates, model)``: ``(score, found, candidate, supports)`` per candidate, in order.
 
     Each model conic projected through a candidate's ``H`` (``H^-T C H^-1``)
     is checked against the edgels, the projected conics of all candidates
-    in one pass (:func:`.verification.conic_edge_supports`), or without
-    edgels against the detected conics (:func:`.verification.conic_set_support`);
-    a singular ``H`` supports none.
+    of all groups in one pass (:func:`.verification.conic_edge_supports`;
+    each conic's support is its own, whatever else is in the pass), or
+    without edgels against the detected conics
+    (:func:`.verification.conic_set_support`); a singular ``H`` supports none.
     """
-    projected = [_projected(cand.H, model) for cand in candidates]
-    flat = [c for conics_k in projected if conics_k is not None for c in conics_k]
+    projected = [[_projected(cand.H, model) for cand in candidates] for candidates, model in groups]
+    flat = [c for group in projected for conics_k in group if conics_k is not None for c in conics_k]
     if edgels is not None:
         found_all = conic_edge_supports(flat, edgels, intrinsics, params.verification) if flat else []
     else:
         found_all = [conic_set_support(c, conics, params.verification) for c in flat]
-    per_candidate, start = [], 0
-    for conics_k in projected:
-        if conics_k is None:
-            per_candidate.append([ConicSupport(0.0, 0.0, True) for _ in model.conics])
-        else:
-            per_candidate.append(found_all[start:start + len(conics_k)])
-            start += len(conics_k)
-    scored = []
-    for cand, supports in zip(candidates, per_candidate):
-        usable = [s.support for s in supports if s.usable]
-        score = float(np.mean(usable)) if usable else 0.0
-        found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
-        scored.append((score, found, cand, supports))
-    return scored
+    out, start = [], 0
+    for (candidates, model), group in zip(groups, projected):
+        scored = []
+        for cand, conics_k in zip(candidates, group):
+            if conics_k is None:
+                supports = [ConicSupport(0.0, 0.0, True) for _ in model.conics]
+            else:
+                supports = found_all[start:start + len(conics_k)]
+                start += len(conics_k)
+            usable = [s.support for s in supports if s.usable]
+            score = float(np.mean(usable)) if usable else 0.0
+            found = sum(1 for s in supports if s.usable and s.support >= params.supported_fraction)
+            scored.append((score, found, cand, supports))
+        out.append(scored)
+    return out
 
 
 def _pairs_of(
