@@ -41,6 +41,11 @@ EDGE_TRUNCATION_PX = 3.0
 # bracket the iteration is monotone and converges in ~10 for axis ratios
 # down to 1/300 (test_pose_backprojection.py checks against a dense search).
 _FOOT_ITERATIONS = 40
+# The iteration stops after a step of at most this relative size: Newton's
+# error after a step of relative size d is about (3/2) d^2 (f''/2f' ~ 3/2s
+# here), so the root is then good to ~1e-14 relative, as iterating on until
+# a step of 1e-13 would leave it, one iteration (of 3-8) sooner.
+_FOOT_STEP_TOL = 1e-7
 # A refinement step lowering the sum of squares by less than this fraction,
 # or the RMS residual by less than this many pixels, ends it.
 _CONVERGED = 1e-9
@@ -145,7 +150,7 @@ def _foot_points(
         # Newton: value pp + qq - 1, slope -2 (pp / shifted + qq / root).
         step = root + (pp + qq - 1) / (2 * (pp / shifted + qq / root))
         np.minimum(np.maximum(step, lower, out=step), upper, out=step)
-        done = np.abs(step - root) <= 1e-13 * root
+        done = np.abs(step - root) <= _FOOT_STEP_TOL * root
         root = step
         if done.all():
             break
@@ -180,7 +185,7 @@ def score_poses(
 
     The same scores as one call per pose to within the foot-point
     iteration's tolerance (its Newton steps run until every sample of every
-    pose has converged, to 1e-13 relative).
+    pose has converged, to ~1e-14 relative).
     """
     if not poses:
         return []

@@ -9,7 +9,7 @@ import pytest
 from test_pose_scenes import MM, K, random_pose
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, sample_ellipse, transform_conic
-from invariant_recognition.pose import homography_from_pose, rotation_angle
+from invariant_recognition.pose import backprojection, homography_from_pose, rotation_angle
 from invariant_recognition.pose.backprojection import (
     EDGE_TRUNCATION_PX,
     BackProjection,
@@ -54,6 +54,24 @@ def test_orthogonal_distance_matches_a_dense_search(ratio: float) -> None:
     inside = np.einsum("ij,jk,ik->i", np.column_stack([points, np.ones(120)]), ellipse_to_matrix(ellipse),
                        np.column_stack([points, np.ones(120)])) < 0
     assert np.all((got < 0) == inside)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 0.3, 0.02, 1 / 300])
+def test_foot_point_iteration_stops_at_the_converged_root(ratio: float, monkeypatch) -> None:
+    # The Newton loop stops after a step of 1e-7 relative: the root is then as good as when
+    # iterated to its fixed point (cold, and warm from 1e-3 away), to 2e-14 relative.
+    rng = np.random.default_rng(35)
+    u, v = np.abs(rng.normal(0.0, 25.0, (2, 4000)))
+    u[:40], v[40:80] = 0.0, 0.0
+    got, *_, root = backprojection._foot_points(u, v, 20.0, 20.0 * ratio)
+    warm, *_, warm_root = backprojection._foot_points(u, v, 20.0, 20.0 * ratio,
+                                                       root * (1 + rng.normal(0.0, 1e-3, len(root))))
+    monkeypatch.setattr(backprojection, "_FOOT_STEP_TOL", 0.0)
+    monkeypatch.setattr(backprojection, "_FOOT_ITERATIONS", 200)
+    ref, *_, ref_root = backprojection._foot_points(u, v, 20.0, 20.0 * ratio)
+    for found, found_root in ((got, root), (warm, warm_root)):
+        np.testing.assert_allclose(found_root, ref_root, rtol=2e-14)
+        np.testing.assert_allclose(found, ref, rtol=0, atol=1e-13)
 
 
 def test_orthogonal_distance_at_the_centre_and_on_the_axes() -> None:
