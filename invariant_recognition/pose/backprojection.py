@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -79,8 +79,16 @@ class BackProjection:
         image_conics: Sequence[np.ndarray],
         edge_points: np.ndarray | None = None,
     ) -> "BackProjection":
-        """Sample :data:`SAMPLES_PER_CONIC` points on each model conic (all must be ellipses)."""
-        samples = tuple(sample_ellipse(matrix_to_ellipse(c), SAMPLES_PER_CONIC) for c in model_conics)
+        """Sample :data:`SAMPLES_PER_CONIC` points on each model conic (all must be ellipses).
+
+        The samples of a model's conics are computed once and kept (read-only,
+        :func:`_model_samples`): the same models come back frame after frame.
+        """
+        models = tuple(np.asarray(c, dtype=float) for c in model_conics)
+        if all(m.shape == (3, 3) for m in models):
+            samples = _model_samples(np.ascontiguousarray(np.stack(models)).tobytes()) if models else ()
+        else:  # matrix_to_ellipse says what is wrong
+            samples = tuple(sample_ellipse(matrix_to_ellipse(c), SAMPLES_PER_CONIC) for c in models)
         edges = None if edge_points is None else np.asarray(edge_points, dtype=float).reshape(-1, 2)
         images = tuple(np.asarray(c, dtype=float) / np.linalg.norm(c) for c in image_conics)
         ellipses = tuple(matrix_to_ellipse(c) for c in images)
@@ -88,13 +96,26 @@ class BackProjection:
             np.tile([e.cx, e.cy, math.cos(e.theta), math.sin(e.theta), e.a, e.b], (len(pts), 1))
             for e, pts in zip(ellipses, samples)
         ])
-        models = tuple(np.asarray(c, dtype=float) for c in model_conics)
         return cls(models, images, ellipses, samples, targets, edges)
 
     @cached_property
     def points(self) -> np.ndarray:
         """All samples stacked, ``(N, 2)`` metres (the rows of ``targets``)."""
         return np.vstack(self.samples)
+
+
+@lru_cache(maxsize=1024)
+def _model_samples(key: bytes) -> tuple[np.ndarray, ...]:
+    """:data:`SAMPLES_PER_CONIC` points (read-only) on each of the model conics whose (k, 3, 3) float64
+    matrices are ``key``'s bytes (``lru_cache``: thread-safe, the 1024 conic sets last used).
+
+    Raises :class:`GeometryError` (not cached) when one of them is not an ellipse.
+    """
+    samples = tuple(sample_ellipse(matrix_to_ellipse(c), SAMPLES_PER_CONIC)
+                    for c in np.frombuffer(key, dtype=float).reshape(-1, 3, 3))
+    for pts in samples:
+        pts.flags.writeable = False
+    return samples
 
 
 def ellipse_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:

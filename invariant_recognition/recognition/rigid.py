@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -148,9 +149,21 @@ def focal_refined_poses(
 def _back_projection(
     model_pair: tuple[np.ndarray, np.ndarray], image_pair: tuple[np.ndarray, np.ndarray], scale: float
 ) -> BackProjection:
+    mats = [np.asarray(c, dtype=float) for c in model_pair]
+    if any(m.shape != (3, 3) for m in mats):
+        raise GeometryError(f"model conics must be 3x3, got shapes {[m.shape for m in mats]}")
+    return BackProjection.build(_in_metres(np.ascontiguousarray(np.stack(mats)).tobytes(), scale), image_pair)
+
+
+@lru_cache(maxsize=1024)
+def _in_metres(key: bytes, scale: float) -> tuple[np.ndarray, ...]:
+    """The model conics whose (k, 3, 3) float64 matrices are ``key``'s bytes, in metres (``scale`` m per model
+    unit; read-only, computed once per model pair and unit)."""
     to_metres = np.diag([scale, scale, 1.0])
-    model = tuple(transform_conic(np.asarray(c, dtype=float), to_metres) for c in model_pair)
-    return BackProjection.build(model, image_pair)
+    out = tuple(transform_conic(c, to_metres) for c in np.frombuffer(key, dtype=float).reshape(-1, 3, 3))
+    for mat in out:
+        mat.flags.writeable = False
+    return out
 
 
 def _pair_poses(

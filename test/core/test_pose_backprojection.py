@@ -9,6 +9,7 @@ import pytest
 from test_pose_scenes import MM, K, random_pose
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, sample_ellipse, transform_conic
+from invariant_recognition.errors import GeometryError
 from invariant_recognition.pose import backprojection, homography_from_pose, rotation_angle
 from invariant_recognition.pose.backprojection import (
     EDGE_TRUNCATION_PX,
@@ -187,7 +188,6 @@ def test_refinement_with_a_free_focal_length_recovers_the_camera(factor: float) 
 
 
 def test_free_focal_refinement_refuses_a_camera_with_skew() -> None:
-    from invariant_recognition.errors import GeometryError
     from invariant_recognition.pose.backprojection import refine_pose_and_focal
 
     rot, trans, image = _scene(36)
@@ -195,3 +195,12 @@ def test_free_focal_refinement_refuses_a_camera_with_skew() -> None:
     skewed[0, 1] = 1.0
     with pytest.raises(GeometryError, match="no skew"):
         refine_pose_and_focal(BackProjection.build(MODEL_M, image), skewed, rot, trans)
+
+
+def test_a_model_conic_that_is_no_ellipse_is_refused_every_time() -> None:
+    # Errors are not cached with the samples: a second build raises again.
+    hyperbola = np.diag([1.0, -1.0, -1.0])
+    _, _, image = _scene(30)
+    for _ in range(2):
+        with pytest.raises(GeometryError):
+            BackProjection.build((MODEL_M[0], hyperbola), image)

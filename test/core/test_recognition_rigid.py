@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
+from invariant_recognition.errors import GeometryError
 from invariant_recognition.pose import homography_from_pose, pose_from_homography, rotation_angle
 from invariant_recognition.pose.backprojection import score_pose
 from invariant_recognition.recognition import best_non_rigidity, fast_pair_poses, pair_homographies
@@ -111,3 +112,21 @@ def test_self_calibrated_focal_length_stays_in_its_range() -> None:
     guess[0, 0] = guess[1, 1] = 0.92 * K[0, 0]
     [(_, camera), *_] = self_calibrated_pair_poses(guess, MODEL, IMAGE, MM, (500.0, 560.0))
     assert camera[0, 0] == pytest.approx(560.0)
+
+
+def test_back_projection_model_side_is_made_once_and_read_only() -> None:
+    # The metric conics and their samples are cached per model pair: the same arrays, frame after frame.
+    first, second = _back_projection(MODEL, IMAGE, MM), _back_projection(MODEL, IMAGE[::-1], MM)
+    assert all(a is b for a, b in zip(first.model_conics, second.model_conics))
+    assert all(a is b for a, b in zip(first.samples, second.samples))
+    assert not any(m.flags.writeable for m in (*first.model_conics, *first.samples))
+    expected = tuple(transform_conic(c, np.diag([MM, MM, 1.0])) for c in MODEL)
+    for got, want in zip(first.model_conics, expected):
+        np.testing.assert_array_equal(got, want)
+    # The image side is each call's own.
+    np.testing.assert_array_equal(second.image_conics[0], first.image_conics[1])
+
+
+def test_back_projection_refuses_a_model_conic_that_is_not_3x3() -> None:
+    with pytest.raises(GeometryError, match="must be 3x3"):
+        _back_projection((MODEL[0], np.eye(2)), IMAGE, MM)
