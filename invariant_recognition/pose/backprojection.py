@@ -17,6 +17,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -283,13 +284,20 @@ def _refine(
     iterations: int,
     focal_range: tuple[float, float] | None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter)."""
+    """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter).
+
+    A candidate step's residuals are computed first; its Jacobian only once
+    the step is taken and the iteration goes on (not for rejected steps, nor
+    for the last, converged one).
+    """
     focal = focal_range is not None
     rot, trans, camera = np.array(R, dtype=float), np.array(t, dtype=float), K
-    res, jac, roots = _residuals_and_jacobian(data, camera, rot, trans, focal=focal)
+    at = _sample_residuals(data, camera, rot, trans)
+    res = at.res
     cost = float(res @ res)
     damping = 1e-3
     for _ in range(iterations):
+        jac = _jacobian(at, camera, focal)
         normal = jac.T @ jac
         grad = jac.T @ res
         improved = False
@@ -301,13 +309,12 @@ def _refine(
                 break
             cand_r, cand_t = _apply(rot, trans, delta[None, :6])
             cand_k = _scaled_focal(camera, delta[6], focal_range) if focal_range is not None else camera
-            cand_res, cand_jac, cand_roots = _residuals_and_jacobian(data, cand_k, cand_r[0], cand_t[0], roots, focal)
-            cand_cost = float(cand_res @ cand_res)
+            cand = _sample_residuals(data, cand_k, cand_r[0], cand_t[0], at.roots)
+            cand_cost = float(cand.res @ cand.res)
             if cand_cost < cost:
-                gain_px = (math.sqrt(cost) - math.sqrt(cand_cost)) / math.sqrt(len(cand_res))
+                gain_px = (math.sqrt(cost) - math.sqrt(cand_cost)) / math.sqrt(len(cand.res))
                 small = cost - cand_cost < _CONVERGED * cost or gain_px < _CONVERGED_PX
-                rot, trans, camera, res, jac, roots, cost = (cand_r[0], cand_t[0], cand_k, cand_res, cand_jac,
-                                                             cand_roots, cand_cost)
+                rot, trans, camera, at, res, cost = cand_r[0], cand_t[0], cand_k, cand, cand.res, cand_cost
                 damping = max(damping / 10, 1e-12)
                 improved = not small
                 break
@@ -337,10 +344,40 @@ def _residuals_and_jacobian(
 
     Columns: rotation increment ``w`` (radians, ``R <- exp([w]x) R``), then
     translation (metres); with ``focal`` a seventh, ``log f`` (``fx = fy =
-    f``).  With ``a = R X`` and ``g = n^T d(uv)/dP`` for the foot-point
-    normal ``n``, the rows are ``(a x g, g)``; ``d(uv)/d log f = uv - c``
-    for the principal point ``c``.  ``start``: the roots of a nearby pose
-    (see :func:`_foot_points`).
+    f``).  ``start``: the roots of a nearby pose (see :func:`_foot_points`).
+    :func:`_sample_residuals` then :func:`_jacobian`.
+    """
+    at = _sample_residuals(data, K, R, t, start)
+    return at.res, _jacobian(at, K, focal), at.roots
+
+
+class _AtPose(NamedTuple):
+    """The sample residuals at one pose, with what their Jacobian needs (see :func:`_sample_residuals`).
+
+    ``res``: distances, px; ``roots``: the foot points' Newton roots;
+    ``arm``: ``R X`` (metres); ``uv``: mapped samples, px; ``safe``: their
+    depths (1 behind the camera); ``front``: in front of the camera;
+    ``foot``: the foot points ``(x, y)`` and the samples ``(lx, ly)`` in
+    their target ellipse's axis frame; ``targets``: ``data.targets``.
+    """
+
+    res: np.ndarray
+    roots: np.ndarray
+    arm: np.ndarray
+    uv: np.ndarray
+    safe: np.ndarray
+    front: np.ndarray
+    foot: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    targets: np.ndarray
+
+
+def _sample_residuals(
+    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, start: np.ndarray | None = None
+) -> _AtPose:
+    """Orthogonal distances (pixels) of the samples mapped by ``K [r1, r2, t]``, and the foot points' roots.
+
+    ``start``: the roots of a nearby pose (see :func:`_foot_points`).
+    Samples behind the camera, or whose distance is not finite, get 1e6.
     """
     pts = data.points
     cx, cy, c, s, a, b = data.targets.T
@@ -352,6 +389,20 @@ def _residuals_and_jacobian(
     uv = (cam @ K.T)[:, :2] / safe[:, None]
     lx, ly = (uv[:, 0] - cx) * c + (uv[:, 1] - cy) * s, (uv[:, 1] - cy) * c - (uv[:, 0] - cx) * s
     dist, fx, fy, roots = _foot_points(np.abs(lx), np.abs(ly), a, b, start)
+    res = np.where(front & np.isfinite(dist), dist, 1e6)
+    return _AtPose(res, roots, arm, uv, safe, front, (fx, fy, lx, ly), data.targets)
+
+
+def _jacobian(at: _AtPose, K: np.ndarray, focal: bool = False) -> np.ndarray:
+    """The ``(n, 6)`` (with ``focal``: ``(n, 7)``) Jacobian of :func:`_sample_residuals` at ``at``.
+
+    With ``a = R X`` and ``g = n^T d(uv)/dP`` for the foot-point normal
+    ``n``, the rows are ``(a x g, g)``; ``d(uv)/d log f = uv - c`` for the
+    principal point ``c``.  Rows of samples behind the camera are 0.
+    """
+    fx, fy, lx, ly = at.foot
+    _, _, c, s, a, b = at.targets.T
+    arm, uv, safe = at.arm, at.uv, at.safe
     # Outward normal at the foot point, unfolded and rotated back to the image.
     nx, ny = np.copysign(fx / a**2, lx), np.copysign(fy / b**2, ly)
     norm = np.hypot(nx, ny)
@@ -365,8 +416,7 @@ def _residuals_and_jacobian(
     if focal:
         columns.append(np.einsum("ij,ij->i", normal, uv - K[:2, 2]))
     rows = np.column_stack(columns)
-    res = np.where(front & np.isfinite(dist), dist, 1e6)
-    return res, np.where(front[:, None], rows, 0.0), roots
+    return np.where(at.front[:, None], rows, 0.0)
 
 
 def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
