@@ -111,6 +111,21 @@ class Edgels:
         """(h, w) uint8 map, 1 at edge pixels."""
         return (self.index_map >= 0).astype(np.uint8)
 
+    def padded_index_map(self, pad: int) -> np.ndarray:
+        """``index_map`` inside a border of ``pad`` px of -1: ``(h + 2 pad, w + 2 pad)`` int32, read-only.
+
+        Made once per ``pad`` and kept with these edgels (so lookups near
+        the image border need no bounds checks); it assumes ``index_map`` is
+        not changed afterwards.
+        """
+        cache = self.__dict__.setdefault("_padded_index_maps", {})
+        padded = cache.get(pad)
+        if padded is None:
+            padded = np.pad(self.index_map, int(pad), constant_values=-1)
+            padded.flags.writeable = False
+            cache[pad] = padded
+        return padded
+
 
 def checked_grey(image: np.ndarray, max_pixels: int | None = None) -> np.ndarray:
     """``image`` as a 2-D grey array, unconverted, after checking it can be used.

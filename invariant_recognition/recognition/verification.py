@@ -259,17 +259,25 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     """Per sample: distance (px, along the normal) to the nearest compatible edgel, ``inf`` if none.
 
     Compatible: within ``search_radius_px`` along the normal, gradient
-    within ``max_angle_deg`` of the normal.
+    within ``max_angle_deg`` of the normal.  ``points`` must lie in the
+    image (``0 <= x <= w - 1``, ``0 <= y <= h - 1``): their probes are
+    looked up in the edge map padded by the search radius
+    (:meth:`~invariant_recognition.edges.Edgels.padded_index_map`), where
+    those off the image find no edgel, without a bounds check per probe.
     """
-    index_map = edgels.index_map
-    height, width = index_map.shape
     radius = params.search_radius_px
+    pad = int(math.ceil(radius)) + 1
+    padded = edgels.padded_index_map(pad)
     offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
-    px = np.rint(points[:, 0:1] + offsets * normals[:, 0:1]).astype(np.int64)  # (n, probes per sample)
-    py = np.rint(points[:, 1:2] + offsets * normals[:, 1:2]).astype(np.int64)
-    valid = (px >= 0) & (px < width) & (py >= 0) & (py < height)
+    # Probe pixels (n, probes per sample) in the padded map, as one linear index (exact in float64).
+    px = np.rint(points[:, 0:1] + offsets * normals[:, 0:1])
+    py = np.rint(points[:, 1:2] + offsets * normals[:, 1:2])
+    py *= padded.shape[1]
+    py += px
+    lin = py.astype(np.intp)
+    lin += pad * padded.shape[1] + pad
     # Gathers by take: fancy indexing of (n, 2) rows is ~10x slower in numpy 1.26 (same values).
-    idx = np.where(valid, np.ravel(index_map).take(np.where(valid, py * width + px, 0)), -1)
+    idx = padded.ravel().take(lin)
     # Only the probes that land on an edgel (a few of each sample's) are measured, sample by sample.
     hit = np.flatnonzero(idx >= 0)
     out = np.full(len(points), np.inf)

@@ -109,6 +109,18 @@ def test_index_map_points_to_each_edgel() -> None:
     assert np.all(np.abs(edgels.positions - edgels.pixels) <= 0.5 + 1e-12)
 
 
+def test_padded_index_map_is_the_index_map_inside_a_border_of_no_edgel() -> None:
+    edgels = detect_edges(draw_filled_ellipses((120, 160), [Ellipse(80, 60, 30, 20, 0.3)]))
+    padded = edgels.padded_index_map(4)
+    assert padded.shape == (128, 168) and padded.dtype == np.int32
+    np.testing.assert_array_equal(padded[4:-4, 4:-4], edgels.index_map)
+    border = np.ones(padded.shape, dtype=bool)
+    border[4:-4, 4:-4] = False
+    assert np.all(padded[border] == -1)
+    assert not padded.flags.writeable
+    assert edgels.padded_index_map(4) is padded and edgels.padded_index_map(2).shape == (124, 164)
+
+
 def test_constant_image_has_no_edgels() -> None:
     edgels = detect_edges(np.full((480, 640), 77, np.uint8))
     assert len(edgels.positions) == 0

@@ -178,3 +178,46 @@ def test_bad_parameters_are_rejected() -> None:
         VerificationParams(search_radius_px=0.0)
     with pytest.raises(InputError, match="max_angle_deg"):
         VerificationParams(max_angle_deg=120.0)
+
+
+def _edge_offsets_by_probe(points, normals, edgels, params: VerificationParams) -> np.ndarray:
+    """The definition, sample by sample and probe by probe: the reference for _edge_offsets."""
+    h, w = edgels.index_map.shape
+    radius = params.search_radius_px
+    probes = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
+    out = np.full(len(points), np.inf)
+    for k, (p, n) in enumerate(zip(points, normals)):
+        for o in probes:
+            x, y = (int(v) for v in np.rint(p + o * n))
+            if not (0 <= x < w and 0 <= y < h) or edgels.index_map[y, x] < 0:
+                continue
+            e = edgels.index_map[y, x]
+            offset = abs(float((edgels.positions[e] - p) @ n))
+            if abs(float(edgels.normals[e] @ n)) >= math.cos(math.radians(params.max_angle_deg)) and offset <= radius:
+                out[k] = min(out[k], offset)
+    return out
+
+
+def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border() -> None:
+    # Edges along all four borders (the detector leaves a one-pixel frame clear: it is drawn inside it),
+    # samples anywhere in the image, most within the search radius of a border.
+    from invariant_recognition.recognition.verification import _edge_offsets
+
+    image = np.full((120, 160), 60, np.uint8)
+    image[2:-2, 2:-2] = 200
+    image[40:80, 50:110] = 30
+    edgels = detect_edges(image)
+    params = VerificationParams()
+    rng = np.random.default_rng(7)
+    near = rng.uniform(0.0, 4.0, (3000, 2))
+    points = np.column_stack([np.where(rng.random(3000) < 0.5, near[:, 0], 159.0 - near[:, 0]),
+                              rng.uniform(0.0, 119.0, 3000)])
+    points[1500:] = points[1500:, ::-1] * [160 / 120, 120 / 160]  # near the top and bottom too
+    points = np.vstack([points, rng.uniform([0.0, 0.0], [159.0, 119.0], (1000, 2))])
+    angle = rng.uniform(0.0, 2 * math.pi, len(points))
+    normals = np.column_stack([np.cos(angle), np.sin(angle)])
+    got = _edge_offsets(points, normals, edgels, params)
+    ref = _edge_offsets_by_probe(points, normals, edgels, params)
+    np.testing.assert_array_equal(np.isfinite(got), np.isfinite(ref))  # the same samples find an edgel
+    np.testing.assert_allclose(got[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-14)
+    assert np.isfinite(got).sum() > 500  # most near-border samples found their edge
