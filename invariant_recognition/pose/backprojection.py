@@ -31,6 +31,7 @@ __all__ = [
     "score_pose",
     "score_poses",
     "refine_pose",
+    "refine_and_score_pose",
     "refine_pose_and_focal",
 ]
 
@@ -242,8 +243,21 @@ def refine_pose(
     by less than a relative ``1e-9``.  Returns the refined ``(R, t)``; never
     worse than the start.
     """
-    rot, trans, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
+    rot, trans, _, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
     return rot, trans
+
+
+def refine_and_score_pose(
+    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, iterations: int = 20
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`refine_pose` and the refined pose's :func:`score_pose`, from the refinement's last residuals.
+
+    The score equals ``score_pose`` of the result to rounding (the same
+    residuals, computed for the refinement rather than again).
+    """
+    camera = np.asarray(K, dtype=float)
+    rot, trans, _, res = _refine(data, camera, R, t, iterations, None)
+    return rot, trans, _scored(data, camera, rot, trans, float(np.sqrt(np.mean(res * res))))
 
 
 def refine_pose_and_focal(
@@ -273,7 +287,7 @@ def refine_pose_and_focal(
     if not 0 <= lo < hi:
         raise GeometryError(f"focal_range must be (f_min, f_max) px with 0 <= f_min < f_max, got {focal_range}")
     camera = _scaled_focal(camera, 0.0, focal_range)  # a start outside the range starts at its end
-    return _refine(data, camera, R, t, iterations, focal_range)
+    return _refine(data, camera, R, t, iterations, focal_range)[:3]
 
 
 def _refine(
@@ -283,8 +297,10 @@ def _refine(
     t: np.ndarray,
     iterations: int,
     focal_range: tuple[float, float] | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter).
+
+    Returns the refined ``R``, ``t``, ``K`` and the sample residuals there.
 
     A candidate step's residuals are computed first; its Jacobian only once
     the step is taken and the iteration goes on (not for rejected steps, nor
@@ -321,7 +337,7 @@ def _refine(
             damping *= 10
         if not improved or np.abs(delta[:3]).max() < 1e-13:
             break
-    return rot, trans, camera
+    return rot, trans, camera, res
 
 
 def _scaled_focal(K: np.ndarray, log_step: float, focal_range: tuple[float, float]) -> np.ndarray:

@@ -54,7 +54,9 @@ import numpy as np
 from ..conic import transform_conic
 from ..errors import GeometryError
 from ..pose import PlanePose, homographies_from_conic_pair, pose_from_homography
-from ..pose.backprojection import BackProjection, refine_pose, refine_pose_and_focal, score_pose, score_poses
+from ..pose.backprojection import (
+    BackProjection, refine_and_score_pose, refine_pose_and_focal, score_pose, score_poses,
+)
 from .focal import non_rigidity
 
 __all__ = ["best_non_rigidity", "fast_pair_poses", "self_calibrated_pair_poses", "focal_refined_poses"]
@@ -223,8 +225,7 @@ def _polished(
     polished = []
     for score, rot, trans in scored:
         if not refined and score <= _NEAR[0] * best + _NEAR[1]:
-            rot, trans = refine_pose(data, K, rot, trans, iterations=_ITERATIONS)
-            score = score_pose(data, K, rot, trans)
+            rot, trans, score = refine_and_score_pose(data, K, rot, trans, iterations=_ITERATIONS)
         polished.append((score, rot, trans, K))
     polished.sort(key=lambda item: _rank(*item[:3]))
     if focal_range is not None:

@@ -15,6 +15,7 @@ from invariant_recognition.pose.backprojection import (
     EDGE_TRUNCATION_PX,
     BackProjection,
     ellipse_distances,
+    refine_and_score_pose,
     refine_pose,
     sampson_distances,
     score_pose,
@@ -124,6 +125,20 @@ def test_refinement_converges_to_the_truth_from_a_nearby_pose() -> None:
     got_r, got_t = refine_pose(data, K, start_r, start_t)
     assert math.degrees(rotation_angle(got_r, rot)) < 1e-6
     assert np.linalg.norm(got_t - trans) / np.linalg.norm(trans) < 1e-8
+
+
+def test_refine_and_score_gives_the_refined_pose_and_its_score() -> None:
+    rot, trans, image = _scene(32)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.03), -math.sin(0.03)], [0.0, math.sin(0.03), math.cos(0.03)]])
+    start_r, start_t = tilt @ rot, trans + np.array([0.01, -0.005, 0.02])
+    edges = np.array([[100.0, 100.0], [320.0, 240.0], [400.0, 260.0]])
+    for data in (BackProjection.build(MODEL_M, image), BackProjection.build(MODEL_M, image, edges)):
+        got_r, got_t, score = refine_and_score_pose(data, K, start_r, start_t, iterations=3)
+        want_r, want_t = refine_pose(data, K, start_r, start_t, iterations=3)
+        np.testing.assert_array_equal(got_r, want_r)
+        np.testing.assert_array_equal(got_t, want_t)
+        assert score == pytest.approx(score_pose(data, K, got_r, got_t), rel=1e-12, abs=1e-12)
+        assert score > 0  # three steps from a pose 2 degrees off: not at the truth yet, the score is real
 
 
 def test_analytic_jacobian_matches_central_differences() -> None:
