@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,7 @@ import numpy as np
 from ..conic import normalise_conic
 from ..errors import GeometryError
 
-__all__ = ["PairHomography", "pair_homographies", "conic_mismatch"]
+__all__ = ["PairHomography", "pair_homographies", "pair_homographies_many", "conic_mismatch"]
 
 # Relative eigenvalue gap below which the pencil is treated as degenerate.
 _DEGENERATE_GAP = 1e-3
@@ -78,54 +79,116 @@ def pair_homographies(
     eigenvalues differ in kind).  Raises :class:`GeometryError` for a
     degenerate conic.
     """
+    prepared = _prepared(model_pair, image_pair)
+    return [] if prepared is None else _solved([prepared])[0]
+
+
+def pair_homographies_many(
+    pairs: Sequence[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]],
+) -> list[list[PairHomography] | None]:
+    """:func:`pair_homographies` of every ``(model_pair, image_pair)`` of ``pairs``, solved together.
+
+    The pencils of all pairs are solved as stacks (one call per step for
+    all pairs instead of one per pair: a frame's hypotheses have tens of
+    pairs); the same solutions as one call per pair, to rounding.  None for
+    a pair on which :func:`pair_homographies` raises :class:`GeometryError`.
+    """
+    out: list[list[PairHomography] | None] = []
+    todo: list[tuple[int, _Prepared]] = []
+    for model_pair, image_pair in pairs:
+        try:
+            prepared = _prepared(model_pair, image_pair)
+        except GeometryError:
+            out.append(None)
+            continue
+        if prepared is not None:
+            todo.append((len(out), prepared))
+        out.append([])
+    for (k, _), solutions in zip(todo, _solved([p for _, p in todo]) if todo else []):
+        out[k] = solutions
+    return out
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    """A pair ready to solve: its model side, the image conditioner and the conditioned image conics."""
+
+    model: "_ModelSide"
+    t_image: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+
+
+def _prepared(model_pair: tuple[np.ndarray, np.ndarray], image_pair: tuple[np.ndarray, np.ndarray]) -> _Prepared | None:
+    """The pair's :class:`_Prepared`; None when no homography can come of the model pair.
+
+    Raises :class:`GeometryError` for a degenerate conic (the model's first).
+    """
     model = _model_side(np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes())
     t_image = _conditioner(image_pair)
     c1, c2 = (normalise_conic(t_image.T @ np.asarray(c, dtype=float) @ t_image) for c in image_pair)
-    if model is None:
-        return []
-    m1, m2, lam_m = model.m1, model.m2, model.lam_m
+    return None if model is None else _Prepared(model, t_image, c1, c2)
+
+
+def _solved(pairs: list[_Prepared]) -> list[list[PairHomography]]:
+    """The solutions of each prepared pair, best residual first (see the module docstring)."""
+    n = len(pairs)
+    models = [p.model for p in pairs]
+    c1 = np.stack([p.c1 for p in pairs])
+    c2 = np.stack([p.c2 for p in pairs])
+    lam_m = np.stack([m.lam_m for m in models])
     lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
-    order = _match_eigenvalues(lam_m, lam_c)
-    lam_c, vec_c = lam_c[order], vec_c[:, order]
+    # Each pair's image eigenvalues in the order closest to its model's (the first such permutation).
+    cost = np.abs(lam_m[:, None, :] - lam_c[:, _PERMUTATIONS]).sum(axis=2)
+    order = _PERMUTATIONS[np.argmin(cost, axis=1)]
+    lam_c = np.take_along_axis(lam_c, order, axis=1)
+    vec_c = np.take_along_axis(vec_c, order[:, None, :], axis=2)
     ratios = []
-    for a, c in zip(model.a, (c1, c2)):
-        b = np.einsum("ik,ij,jk->k", vec_c, c, vec_c)
-        if np.any(np.abs(b) < 1e-300):
-            return []
-        ratios.append(a / b)
+    solvable = np.ones(n, dtype=bool)
+    for k, c in enumerate((c1, c2)):
+        b = np.einsum("nik,nij,njk->nk", vec_c, c, vec_c)
+        solvable &= ~np.any(np.abs(b) < 1e-300, axis=1)
+        a = np.stack([m.a[k] for m in models])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratios.append(a / b)
     # D^2 ~ a / b holds for both conics; their geometric mean shares a noisy
     # correspondence's error between the two instead of fitting one exactly.
     product = ratios[0] * ratios[1]
-    if np.all(np.isreal(product)) and np.all(product.real > 0):
-        signs_of = np.sign(ratios[0].real)
-        squares = signs_of * np.sqrt(product.real)
-    else:
-        squares = ratios[0]
-    vm_inv, t_model_inv, degenerate = model.vm_inv, model.t_model_inv, model.degenerate
+    mean = np.all(np.isreal(product), axis=1) & np.all(product.real > 0, axis=1)
+    with np.errstate(invalid="ignore"):
+        squares = np.where(mean[:, None], np.sign(ratios[0].real) * np.sqrt(product.real), ratios[0])
     # The eight sign choices at once: D = roots * (1, s1, s2) for the scale
     # +1 and -1, in the order (s1, s2) = (1, 1), (1, -1), (-1, 1), (-1, -1).
-    roots = np.sqrt(np.stack([squares, -squares]).astype(complex))
-    d = (roots[:, None, :] * _SIGNS[None, :, :]).reshape(-1, 3)
-    conditioned, usable = _make_real_all((vec_c[None, :, :] * d[:, None, :]) @ vm_inv)
-    solutions: list[PairHomography] = []
-    if not np.any(usable):
-        return solutions
-    full = t_image @ conditioned @ t_model_inv
-    full /= np.linalg.norm(full, axis=(1, 2))[:, None, None]
-    full[full[:, 2, 2] < 0] *= -1.0
-    inverse = np.linalg.inv(np.where(usable[:, None, None], conditioned, np.eye(3)))
+    roots = np.sqrt(np.stack([squares, -squares], axis=1).astype(complex))
+    d = (roots[:, :, None, :] * _SIGNS[None, None, :, :]).reshape(n, 8, 3)
+    vm_inv = np.stack([m.vm_inv for m in models])
+    conditioned, usable = _make_real_all(((vec_c[:, None, :, :] * d[:, :, None, :]) @ vm_inv[:, None]).reshape(-1, 3, 3))
+    conditioned, usable = conditioned.reshape(n, 8, 3, 3), usable.reshape(n, 8) & solvable[:, None]
+    t_image = np.stack([p.t_image for p in pairs])
+    t_model_inv = np.stack([m.t_model_inv for m in models])
+    full = t_image[:, None] @ conditioned @ t_model_inv[:, None]
+    full /= np.linalg.norm(full, axis=(2, 3))[:, :, None, None]
+    full[full[:, :, 2, 2] < 0] *= -1.0
+    inverse = np.linalg.inv(np.where(usable[:, :, None, None], conditioned, np.eye(3)))
+    m1 = np.stack([m.m1 for m in models])
+    m2 = np.stack([m.m2 for m in models])
     residuals = np.maximum(_mismatches(inverse, m1, c1), _mismatches(inverse, m2, c2))
     # Same solution up to sign: Frobenius distance below 1e-9 to an earlier kept one.
-    flat = full.reshape(len(full), 9)
-    apart = np.minimum(np.linalg.norm(flat[:, None] - flat[None], axis=2), np.linalg.norm(flat[:, None] + flat[None], axis=2))
-    kept: list[int] = []
-    for k in np.flatnonzero(usable).tolist():
-        if any(apart[k, j] < 1e-9 for j in kept):
-            continue
-        kept.append(k)
-        solutions.append(PairHomography(H=full[k], residual=float(residuals[k]), degenerate=degenerate))
-    solutions.sort(key=lambda s: s.residual)
-    return solutions
+    flat = full.reshape(n, 8, 9)
+    apart = np.minimum(np.linalg.norm(flat[:, :, None] - flat[:, None], axis=3),
+                       np.linalg.norm(flat[:, :, None] + flat[:, None], axis=3))
+    out = []
+    for p, model in enumerate(models):
+        solutions: list[PairHomography] = []
+        kept: list[int] = []
+        for k in np.flatnonzero(usable[p]).tolist():
+            if any(apart[p, k, j] < 1e-9 for j in kept):
+                continue
+            kept.append(k)
+            solutions.append(PairHomography(H=full[p, k], residual=float(residuals[p, k]), degenerate=model.degenerate))
+        solutions.sort(key=lambda s: s.residual)
+        out.append(solutions)
+    return out
 
 
 @dataclass(frozen=True)
@@ -220,12 +283,6 @@ def _centre_and_radius(conic: np.ndarray) -> tuple[float, float, float] | None:
     return cx, cy, math.sqrt(-k / math.sqrt(det))
 
 
-def _match_eigenvalues(lam_m: np.ndarray, lam_c: np.ndarray) -> list[int]:
-    """Permutation of ``lam_c`` closest (sum of |differences|) to ``lam_m`` (the first such)."""
-    cost = np.abs(lam_m[None, :] - lam_c[_PERMUTATIONS]).sum(axis=1)
-    return _PERMUTATIONS[int(np.argmin(cost))].tolist()
-
-
 def _min_gap(lam: np.ndarray) -> float:
     """Smallest pairwise eigenvalue distance relative to the largest magnitude."""
     scale = max(float(np.max(np.abs(lam))), 1e-300)
@@ -259,8 +316,11 @@ def _make_real_all(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _mismatches(inverse: np.ndarray, model: np.ndarray, image: np.ndarray) -> np.ndarray:
-    """:func:`conic_mismatch` of ``H^-T model H^-1`` and ``image`` for a stack of ``H^-1``."""
-    mapped = inverse.transpose(0, 2, 1) @ model @ inverse
-    mapped /= np.linalg.norm(mapped, axis=(1, 2))[:, None, None]
-    target = image / np.linalg.norm(image)
-    return np.minimum(np.linalg.norm(mapped - target, axis=(1, 2)), np.linalg.norm(mapped + target, axis=(1, 2)))
+    """:func:`conic_mismatch` of ``H^-T model H^-1`` and ``image`` for stacks ``(n, m, 3, 3)`` of ``H^-1``.
+
+    ``model``, ``image``: ``(n, 3, 3)``, one per row of ``inverse``.
+    """
+    mapped = inverse.transpose(0, 1, 3, 2) @ model[:, None] @ inverse
+    mapped /= np.linalg.norm(mapped, axis=(2, 3))[:, :, None, None]
+    target = (image / np.linalg.norm(image, axis=(1, 2))[:, None, None])[:, None]
+    return np.minimum(np.linalg.norm(mapped - target, axis=(2, 3)), np.linalg.norm(mapped + target, axis=(2, 3)))

@@ -74,7 +74,7 @@ from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .focal import rigid_focal
-from .projective import PairHomography, pair_homographies
+from .projective import PairHomography, pair_homographies_many
 from .rigid import best_non_rigidity, fast_pair_poses, focal_refined_poses, self_calibrated_pair_poses
 from .verification import (
     ConicSupport,
@@ -398,8 +398,9 @@ def recognize_descriptors(
             matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, swapped, best,
                                           rest[0][0] if rest else None))
     hypotheses = group_matches(matches)[: params.max_hypotheses]
-    proposed = [(hyp, model_of(hyp.model_id)) for hyp in hypotheses]
-    proposed = [(hyp, model, *_projective_candidates(hyp, model, mats, params)) for hyp, model in proposed]
+    with_models = [(hyp, model_of(hyp.model_id)) for hyp in hypotheses]
+    proposed = [(hyp, model, *found) for (hyp, model), found in
+                zip(with_models, _projective_candidates_many(with_models, mats, params))]
     # The projective candidates of all hypotheses are scored in one pass over the edgels.
     scores = _score_groups([(candidates, model) for _, model, candidates, _ in proposed], mats, intrinsics, edgels,
                            params)
@@ -624,28 +625,33 @@ def _pairs_of(
         yield model_pair, image_pair
 
 
-def _projective_candidates(
-    hyp: Hypothesis, model: Model, conics: list[np.ndarray], params: RecognitionParams
-) -> tuple[list[_Candidate], list[PairHomography]]:
-    """Homographies (model units to undistorted px) from the best pairs alone, no calibration.
+def _projective_candidates_many(
+    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray], params: RecognitionParams
+) -> list[tuple[list[_Candidate], list[PairHomography]]]:
+    """Per ``(hypothesis, model)``: homographies (model units to undistorted px) from its best pairs alone,
+    no calibration, and all solutions of its best pair (empty if it has none).
 
     The up to four solutions of one pair map that pair identically, so for a
-    model of two conics only the first (best residual) is kept.  Also
-    returns all solutions of the best pair (empty if it has none).
+    model of two conics only the first (best residual) is kept.  The pairs
+    of all hypotheses are solved together (:func:`.projective.pair_homographies_many`).
     """
-    out: list[_Candidate] = []
-    first: list[PairHomography] = []
-    for k, (model_pair, image_pair) in enumerate(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis)):
-        try:
-            solutions = pair_homographies(model_pair, image_pair)
-        except GeometryError:
-            continue
-        if k == 0:
-            first = solutions
-        if len(model.conics) == 2:
-            solutions = solutions[:1]
-        out.extend(_Candidate(s.H, None) for s in solutions)
-    return out, first
+    pairs = [list(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis)) for hyp, model in hypotheses]
+    solved = iter(pair_homographies_many([pair for group in pairs for pair in group]))
+    out = []
+    for (_, model), group in zip(hypotheses, pairs):
+        candidates: list[_Candidate] = []
+        first: list[PairHomography] = []
+        for k in range(len(group)):
+            solutions = next(solved)
+            if solutions is None:  # a degenerate conic in this pair
+                continue
+            if k == 0:
+                first = solutions
+            if len(model.conics) == 2:
+                solutions = solutions[:1]
+            candidates.extend(_Candidate(s.H, None) for s in solutions)
+        out.append((candidates, first))
+    return out
 
 
 def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, params: RecognitionParams) -> bool:

@@ -108,3 +108,36 @@ def test_a_degenerate_model_conic_is_rejected_every_time() -> None:
     for _ in range(2):
         with pytest.raises(GeometryError):
             pair_homographies(model, image)
+
+
+def test_pairs_solved_together_give_each_pair_s_own_solutions() -> None:
+    # A frame's pairs mixed: real and complex pencil eigenvalues (crossing conics) in one stack,
+    # concentric circles (degenerate), a pair with a degenerate conic (None), a poor fit.
+    from invariant_recognition.recognition.projective import pair_homographies_many
+
+    other = np.array([[6.0, -0.4, 300.0], [0.5, 6.5, 200.0], [-0.001, 0.0015, 1.0]])
+    circles = (ellipse_to_matrix(Ellipse(0, 0, 30, 30, 0.0)), ellipse_to_matrix(Ellipse(0, 0, 18, 18, 0.0)))
+    pairs = []
+    for h in (H_TRUE, other):
+        for shapes in (DISJOINT, CROSSING, NESTED):
+            model = tuple(ellipse_to_matrix(e) for e in shapes)
+            pairs.append((model, tuple(transform_conic(m, h) for m in model)))
+        pairs.append((circles, tuple(transform_conic(m, h) for m in circles)))
+    good = ellipse_to_matrix(DISJOINT[0])
+    pairs.insert(3, ((np.diag([1.0, -1.0, 0.0]), good), (good, good)))
+    e = matrix_to_ellipse(pairs[0][1][0])
+    pairs.append((pairs[0][0], (ellipse_to_matrix(Ellipse(e.cx + 0.3, e.cy, e.a * 1.01, e.b, e.theta)), pairs[0][1][1])))
+    together = pair_homographies_many(pairs)
+    assert together[3] is None
+    assert [len(s) for k, s in enumerate(together) if k != 3] == [4, 2, 4, 4, 4, 2, 4, 4, 4]
+    assert together[4][0].degenerate and together[8][0].degenerate and not together[0][0].degenerate
+    for k, (pair, found) in enumerate(zip(pairs, together)):
+        if k == 3:
+            continue
+        alone = pair_homographies(*pair)
+        assert [s.degenerate for s in found] == [s.degenerate for s in alone]
+        np.testing.assert_allclose([s.residual for s in found], [s.residual for s in alone], rtol=0, atol=1e-12)
+        # The same solutions (those of equal residual, here exact fits, may come in another order).
+        for a in found:
+            assert min(np.abs(a.H - b.H).max() for b in alone) < 1e-12
+    assert pair_homographies_many([]) == []
