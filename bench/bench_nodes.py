@@ -1,7 +1,7 @@
 """Bench (not a test): the node pipeline fed with a 640x480 bag, as separate processes and as one.
 
     .venv/bin/python bench/bench_nodes.py [--bag bags/labels_still.mcap] [--rate 30] [--frames 60]
-        [--rates 2,4,6,8,10,12,15,20,25,30] [--step-frames 30] [--rss-duration 10] [--rss-log FILE]
+        [--rates 2,4,6,8,10,12,15,20,25,30,35,40,45,50] [--step-frames 30] [--rss-duration 10] [--rss-log FILE]
         [--setups separate,one]
 
 For each set-up (``separate``: model_base, conic_detector,
@@ -20,7 +20,9 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
    replayer's publish of an image to the arrival of the detections with the
    same stamp, p50 / p95 (targets p50 <= 15 ms, p95 <= 30 ms).
 2. **Highest rate sustained without drops**: ``--step-frames`` images at each
-   rate of ``--rates``; the highest rate at which every image got its
+   rate of ``--rates`` (up to 50 Hz by default, past the camera's 30 Hz, so
+   the figure is the pipeline's and not the sweep's limit), stopping at the
+   first rate with a drop; the highest rate at which every image got its
    detections, and the CPU time each process spent per image at that rate.
 3. **Resident memory** (VmRSS of each process, sampled once a second) over a
    replay of ``--rss-duration`` seconds at the highest sustained rate: first
@@ -341,7 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=ROOT / "bags" / "labels_still.mcap", help="640x480 bag to replay")
     parser.add_argument("--rate", type=float, default=30.0, help="replay rate for drops and latency, Hz")
     parser.add_argument("--frames", type=int, default=60, help="images replayed for drops and latency")
-    parser.add_argument("--rates", type=lambda s: [float(v) for v in s.split(",")], default=[2, 4, 6, 8, 10, 12, 15, 20, 25, 30],
+    parser.add_argument("--rates", type=lambda s: [float(v) for v in s.split(",")],
+                        default=[2, 4, 6, 8, 10, 12, 15, 20, 25, 30, 35, 40, 45, 50],
                         help="rates tried for the highest sustained rate, Hz, comma-separated")
     parser.add_argument("--step-frames", type=int, default=30, help="images per rate step")
     parser.add_argument("--rss-duration", type=float, default=10.0, help="seconds of replay for resident memory")

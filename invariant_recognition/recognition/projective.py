@@ -162,7 +162,8 @@ def _solved(pairs: list[_Prepared]) -> list[list[PairHomography]]:
     roots = np.sqrt(np.stack([squares, -squares], axis=1).astype(complex))
     d = (roots[:, :, None, :] * _SIGNS[None, None, :, :]).reshape(n, 8, 3)
     vm_inv = np.stack([m.vm_inv for m in models])
-    conditioned, usable = _make_real_all(((vec_c[:, None, :, :] * d[:, :, None, :]) @ vm_inv[:, None]).reshape(-1, 3, 3))
+    homographies = (vec_c[:, None, :, :] * d[:, :, None, :]) @ vm_inv[:, None]  # (pairs, 8, 3, 3)
+    conditioned, usable = _make_real_all(homographies.reshape(-1, 3, 3))
     conditioned, usable = conditioned.reshape(n, 8, 3, 3), usable.reshape(n, 8) & solvable[:, None]
     t_image = np.stack([p.t_image for p in pairs])
     t_model_inv = np.stack([m.t_model_inv for m in models])

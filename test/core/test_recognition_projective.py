@@ -126,7 +126,8 @@ def test_pairs_solved_together_give_each_pair_s_own_solutions() -> None:
     good = ellipse_to_matrix(DISJOINT[0])
     pairs.insert(3, ((np.diag([1.0, -1.0, 0.0]), good), (good, good)))
     e = matrix_to_ellipse(pairs[0][1][0])
-    pairs.append((pairs[0][0], (ellipse_to_matrix(Ellipse(e.cx + 0.3, e.cy, e.a * 1.01, e.b, e.theta)), pairs[0][1][1])))
+    poor = ellipse_to_matrix(Ellipse(e.cx + 0.3, e.cy, e.a * 1.01, e.b, e.theta))
+    pairs.append((pairs[0][0], (poor, pairs[0][1][1])))
     together = pair_homographies_many(pairs)
     assert together[3] is None
     assert [len(s) for k, s in enumerate(together) if k != 3] == [4, 2, 4, 4, 4, 2, 4, 4, 4]
