@@ -259,7 +259,8 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     """Per sample: distance (px, along the normal) to the nearest compatible edgel, ``inf`` if none.
 
     Compatible: within ``search_radius_px`` along the normal, gradient
-    within ``max_angle_deg`` of the normal.  ``points`` must lie in the
+    within ``max_angle_deg`` of the normal (``normals``: unit, or not
+    finite: no edgel).  ``points`` must lie in the
     image (``0 <= x <= w - 1``, ``0 <= y <= h - 1``): their probes are
     looked up in the edge map padded by the search radius
     (:meth:`~invariant_recognition.edges.Edgels.padded_index_map`), where
@@ -268,6 +269,9 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     radius = params.search_radius_px
     pad = int(math.ceil(radius)) + 1
     padded = edgels.padded_index_map(pad)
+    # A sample without a finite normal (a degenerate distortion) probes only its own pixel, where no
+    # edgel is compatible with a zero normal: it finds none, as its probes off the map did before.
+    normals = np.where(np.isfinite(normals), normals, 0.0)
     offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
     # Probe pixels (n, probes per sample) in the padded map, as one linear index (exact in float64).
     px = np.rint(points[:, 0:1] + offsets * normals[:, 0:1])

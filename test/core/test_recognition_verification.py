@@ -221,3 +221,14 @@ def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border
     np.testing.assert_array_equal(np.isfinite(got), np.isfinite(ref))  # the same samples find an edgel
     np.testing.assert_allclose(got[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-14)
     assert np.isfinite(got).sum() > 500  # most near-border samples found their edge
+
+
+def test_a_sample_without_a_finite_normal_finds_no_edgel(pinhole) -> None:
+    from invariant_recognition.recognition.verification import _edge_offsets
+
+    frame, edgels = pinhole
+    on_edge = edgels.positions[:3]
+    normals = edgels.normals[:3].copy()
+    normals[1] = np.nan
+    got = _edge_offsets(on_edge, normals, edgels, VerificationParams())
+    assert np.isfinite(got[0]) and np.isfinite(got[2]) and got[1] == np.inf
