@@ -31,13 +31,12 @@ from __future__ import annotations
 
 import functools
 import itertools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..conic import normalise_conic
+from ..conic import _as_conic, normalise_conic
 from ..errors import GeometryError
 
 __all__ = ["PairHomography", "pair_homographies", "pair_homographies_many", "conic_mismatch"]
@@ -79,8 +78,7 @@ def pair_homographies(
     eigenvalues differ in kind).  Raises :class:`GeometryError` for a
     degenerate conic.
     """
-    prepared = _prepared(model_pair, image_pair)
-    return [] if prepared is None else _solved([prepared])[0]
+    return _homographies_of([(model_pair, image_pair)], raise_errors=True)[0]
 
 
 def pair_homographies_many(
@@ -88,54 +86,65 @@ def pair_homographies_many(
 ) -> list[list[PairHomography] | None]:
     """:func:`pair_homographies` of every ``(model_pair, image_pair)`` of ``pairs``, solved together.
 
-    The pencils of all pairs are solved as stacks (one call per step for
-    all pairs instead of one per pair: a frame's hypotheses have tens of
-    pairs); the same solutions as one call per pair, to rounding.  None for
-    a pair on which :func:`pair_homographies` raises :class:`GeometryError`.
+    The image pairs are conditioned and the pencils of all pairs solved as
+    stacks (one call per step for all pairs instead of one per pair: a
+    frame's hypotheses have tens of pairs); the same solutions as one call
+    per pair, to rounding.  None for a pair on which :func:`pair_homographies`
+    raises :class:`GeometryError`.
     """
-    out: list[list[PairHomography] | None] = []
-    todo: list[tuple[int, _Prepared]] = []
-    for model_pair, image_pair in pairs:
+    return _homographies_of(pairs, raise_errors=False)
+
+
+def _homographies_of(
+    pairs: Sequence[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]], raise_errors: bool
+) -> list[list[PairHomography] | None]:
+    """The solutions of each pair; a pair with a degenerate conic raises (``raise_errors``) or gets None."""
+    out: list[list[PairHomography] | None] = [None] * len(pairs)
+    sides: list[_ModelSide | None] = []
+    images: list[np.ndarray] = []
+    rows: list[int] = []
+    for k, (model_pair, image_pair) in enumerate(pairs):
         try:
-            prepared = _prepared(model_pair, image_pair)
+            side = _model_side(np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes())
+            image = np.stack([_as_conic(c) for c in image_pair])
         except GeometryError:
-            out.append(None)
+            if raise_errors:
+                raise
             continue
-        if prepared is not None:
-            todo.append((len(out), prepared))
-        out.append([])
-    for (k, _), solutions in zip(todo, _solved([p for _, p in todo]) if todo else []):
-        out[k] = solutions
+        sides.append(side)
+        images.append(image)
+        rows.append(k)
+    if not rows:
+        return out
+    stack = np.stack(images)
+    t_image = _conditioners(stack)
+    conditioned = t_image.transpose(0, 2, 1)[:, None] @ stack @ t_image[:, None]
+    dets = np.linalg.det(conditioned)
+    normal = np.isfinite(dets).all(axis=1) & (np.abs(dets) >= 1e-300).all(axis=1)
+    if raise_errors and not normal.all():
+        raise GeometryError("conic is degenerate (det C = 0); it cannot be normalised")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        conditioned = conditioned / np.cbrt(dets)[:, :, None, None]  # det C = 1 (normalise_conic)
+    for n in np.flatnonzero(normal).tolist():
+        out[rows[n]] = []
+    todo = [n for n in np.flatnonzero(normal).tolist() if sides[n] is not None]
+    if todo:
+        solved = _solved([sides[n] for n in todo], t_image[todo], conditioned[todo, 0], conditioned[todo, 1])
+        for n, solutions in zip(todo, solved):
+            out[rows[n]] = solutions
     return out
 
 
-@dataclass(frozen=True)
-class _Prepared:
-    """A pair ready to solve: its model side, the image conditioner and the conditioned image conics."""
+def _solved(
+    models: list["_ModelSide"], t_image: np.ndarray, c1: np.ndarray, c2: np.ndarray
+) -> list[list[PairHomography]]:
+    """The solutions of each pair, best residual first (see the module docstring).
 
-    model: "_ModelSide"
-    t_image: np.ndarray
-    c1: np.ndarray
-    c2: np.ndarray
-
-
-def _prepared(model_pair: tuple[np.ndarray, np.ndarray], image_pair: tuple[np.ndarray, np.ndarray]) -> _Prepared | None:
-    """The pair's :class:`_Prepared`; None when no homography can come of the model pair.
-
-    Raises :class:`GeometryError` for a degenerate conic (the model's first).
+    ``models``: the pairs' model sides; ``t_image``: ``(n, 3, 3)`` their
+    image conditioners; ``c1``, ``c2``: ``(n, 3, 3)`` the conditioned image
+    conics at ``det = 1``.
     """
-    model = _model_side(np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes())
-    t_image = _conditioner(image_pair)
-    c1, c2 = (normalise_conic(t_image.T @ np.asarray(c, dtype=float) @ t_image) for c in image_pair)
-    return None if model is None else _Prepared(model, t_image, c1, c2)
-
-
-def _solved(pairs: list[_Prepared]) -> list[list[PairHomography]]:
-    """The solutions of each prepared pair, best residual first (see the module docstring)."""
-    n = len(pairs)
-    models = [p.model for p in pairs]
-    c1 = np.stack([p.c1 for p in pairs])
-    c2 = np.stack([p.c2 for p in pairs])
+    n = len(models)
     lam_m = np.stack([m.lam_m for m in models])
     lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
     # Each pair's image eigenvalues in the order closest to its model's (the first such permutation).
@@ -165,7 +174,6 @@ def _solved(pairs: list[_Prepared]) -> list[list[PairHomography]]:
     homographies = (vec_c[:, None, :, :] * d[:, :, None, :]) @ vm_inv[:, None]  # (pairs, 8, 3, 3)
     conditioned, usable = _make_real_all(homographies.reshape(-1, 3, 3))
     conditioned, usable = conditioned.reshape(n, 8, 3, 3), usable.reshape(n, 8) & solvable[:, None]
-    t_image = np.stack([p.t_image for p in pairs])
     t_model_inv = np.stack([m.t_model_inv for m in models])
     full = t_image[:, None] @ conditioned @ t_model_inv[:, None]
     full /= np.linalg.norm(full, axis=(2, 3))[:, :, None, None]
@@ -250,38 +258,38 @@ def conic_mismatch(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _conditioner(pair: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """Similarity ``T`` (conditioned -> original coordinates) centring and scaling a conic pair.
+    """Similarity ``T`` (conditioned -> original coordinates) centring and scaling a conic pair (see
+    :func:`_conditioners`)."""
+    return _conditioners(np.asarray(pair, dtype=float)[None])[0]
+
+
+def _conditioners(pairs: np.ndarray) -> np.ndarray:
+    """Per conic pair of the ``(n, 2, 3, 3)`` stack ``pairs``: the similarity ``T`` (conditioned ->
+    original coordinates) centring and scaling it, ``(n, 3, 3)``.
 
     The conditioned conics ``T^T C T`` have their mean centre at the origin
     and their mean radius ``sqrt(a b)`` at 1; identity when a conic is not
     a real ellipse.  Closed form per conic ``[[A, b], [b^T, c]]`` (``A``
-    positive definite): centre ``-A^-1 b``, ``k = c + b . centre < 0`` and
-    ``a b = -k / sqrt(det A)``.
+    positive definite, the matrix's sign chosen so): centre ``-A^-1 b``,
+    ``k = c + b . centre < 0`` and ``a b = -k / sqrt(det A)``.
     """
-    shapes = [_centre_and_radius(np.asarray(c, dtype=float)) for c in pair]
-    if any(shape is None for shape in shapes):
-        return np.eye(3)
-    cx = (shapes[0][0] + shapes[1][0]) / 2
-    cy = (shapes[0][1] + shapes[1][1]) / 2
-    r = (shapes[0][2] + shapes[1][2]) / 2
-    return np.array([[r, 0.0, cx], [0.0, r, cy], [0.0, 0.0, 1.0]])
-
-
-def _centre_and_radius(conic: np.ndarray) -> tuple[float, float, float] | None:
-    """``(cx, cy, sqrt(a b))`` of a real ellipse's matrix, None for any other conic."""
-    (p, q, d), (_, r, e), (_, _, f) = conic.tolist()
-    q = (q + conic[1, 0]) / 2
-    d, e = (d + conic[2, 0]) / 2, (e + conic[2, 1]) / 2
-    if p + r < 0:
-        p, q, r, d, e, f = -p, -q, -r, -d, -e, -f
-    det = p * r - q * q
-    if not (det > 0 and math.isfinite(det)):
-        return None
-    cx, cy = (q * e - r * d) / det, (q * d - p * e) / det
-    k = f + d * cx + e * cy
-    if not k < 0:
-        return None
-    return cx, cy, math.sqrt(-k / math.sqrt(det))
+    p, r, f = pairs[..., 0, 0], pairs[..., 1, 1], pairs[..., 2, 2]
+    q = (pairs[..., 0, 1] + pairs[..., 1, 0]) / 2
+    d = (pairs[..., 0, 2] + pairs[..., 2, 0]) / 2
+    e = (pairs[..., 1, 2] + pairs[..., 2, 1]) / 2
+    sign = np.where(p + r < 0, -1.0, 1.0)
+    p, q, r, d, e, f = (v * sign for v in (p, q, r, d, e, f))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        det = p * r - q * q
+        cx, cy = (q * e - r * d) / det, (q * d - p * e) / det
+        k = f + d * cx + e * cy
+        radius = np.sqrt(-k / np.sqrt(det))
+    ellipse = ((det > 0) & np.isfinite(det) & (k < 0)).all(axis=1)
+    out = np.repeat(np.eye(3)[None], len(pairs), axis=0)
+    out[ellipse, 0, 0] = out[ellipse, 1, 1] = ((radius[:, 0] + radius[:, 1]) / 2)[ellipse]
+    out[ellipse, 0, 2] = ((cx[:, 0] + cx[:, 1]) / 2)[ellipse]
+    out[ellipse, 1, 2] = ((cy[:, 0] + cy[:, 1]) / 2)[ellipse]
+    return out
 
 
 def _min_gap(lam: np.ndarray) -> float:

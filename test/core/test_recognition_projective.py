@@ -142,3 +142,21 @@ def test_pairs_solved_together_give_each_pair_s_own_solutions() -> None:
         for a in found:
             assert min(np.abs(a.H - b.H).max() for b in alone) < 1e-12
     assert pair_homographies_many([]) == []
+
+
+def test_conditioners_centre_and_scale_each_pair_and_leave_non_ellipses_alone() -> None:
+    from invariant_recognition.recognition.projective import _conditioners
+
+    pairs = [tuple(transform_conic(ellipse_to_matrix(e), H_TRUE) for e in shapes) for shapes in (DISJOINT, NESTED)]
+    hyperbola = np.diag([1.0, -1.0, -4.0])
+    pairs.append((ellipse_to_matrix(DISJOINT[0]), hyperbola))
+    pairs.append((-3.0 * pairs[0][0], pairs[0][1]))  # the sign and scale of a conic matrix do not matter
+    found = _conditioners(np.array(pairs))
+    for pair, t in zip(pairs[:2], found[:2]):
+        shapes = [matrix_to_ellipse(transform_conic(c, np.linalg.inv(t))) for c in pair]  # T^T C T
+        assert np.mean([s.cx for s in shapes]) == pytest.approx(0.0, abs=1e-9)
+        assert np.mean([s.cy for s in shapes]) == pytest.approx(0.0, abs=1e-9)
+        assert np.mean([np.sqrt(s.a * s.b) for s in shapes]) == pytest.approx(1.0, rel=1e-9)
+        assert t[0, 1] == t[1, 0] == t[2, 0] == t[2, 1] == 0.0 and t[0, 0] == t[1, 1] and t[2, 2] == 1.0
+    np.testing.assert_array_equal(found[2], np.eye(3))
+    np.testing.assert_allclose(found[3], found[0], rtol=1e-15)
