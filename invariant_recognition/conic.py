@@ -33,6 +33,7 @@ __all__ = [
     "transform_conic",
     "normalise_conic",
     "unit_conic",
+    "checked_conic",
     "is_ellipse",
     "conic_centre",
     "sample_ellipse",
@@ -84,7 +85,7 @@ def matrix_to_ellipse(conic: np.ndarray) -> Ellipse:
     Raises :class:`GeometryError` when ``conic`` is not a real, non-degenerate
     ellipse (a hyperbola, parabola, imaginary ellipse, or degenerate pair).
     """
-    mat = _as_conic(conic)
+    mat = checked_conic(conic)
     if np.trace(mat[:2, :2]) < 0:
         mat = -mat  # the same conic; make its quadratic part positive definite
     q = mat[:2, :2]
@@ -155,7 +156,7 @@ def conic_from_coefficients(a: float, b: float, c: float, d: float, e: float, f:
 
 def conic_to_coefficients(conic: np.ndarray) -> np.ndarray:
     """Coefficients ``(a, b, c, d, e, f)`` of a conic matrix (inverse of the above)."""
-    mat = _as_conic(conic)
+    mat = checked_conic(conic)
     return np.array([mat[0, 0], 2 * mat[0, 1], mat[1, 1], 2 * mat[0, 2], 2 * mat[1, 2], mat[2, 2]])
 
 
@@ -164,7 +165,7 @@ def transform_conic(conic: np.ndarray, homography: np.ndarray) -> np.ndarray:
 
     The result is symmetrised and scaled to unit Frobenius norm.
     """
-    mat = _as_conic(conic)
+    mat = checked_conic(conic)
     hom = np.asarray(homography, dtype=float)
     if hom.shape != (3, 3):
         raise GeometryError(f"homography must be 3x3, got shape {hom.shape}")
@@ -179,7 +180,7 @@ def transform_conic(conic: np.ndarray, homography: np.ndarray) -> np.ndarray:
 
 def normalise_conic(conic: np.ndarray) -> np.ndarray:
     """``conic`` scaled so that ``det C = 1`` (the normalisation of §II-A)."""
-    mat = _as_conic(conic)
+    mat = checked_conic(conic)
     det = np.linalg.det(mat)
     if not np.isfinite(det) or abs(det) < 1e-300:
         raise GeometryError("conic is degenerate (det C = 0); it cannot be normalised")
@@ -197,7 +198,7 @@ def is_ellipse(conic: np.ndarray) -> bool:
 
 def conic_centre(conic: np.ndarray) -> np.ndarray:
     """Centre ``(u, v)`` of a central conic (pole of the line at infinity)."""
-    mat = _as_conic(conic)
+    mat = checked_conic(conic)
     try:
         return np.linalg.solve(mat[:2, :2], -mat[:2, 2])
     except np.linalg.LinAlgError:
@@ -219,13 +220,13 @@ def sample_ellipse(ellipse: Ellipse, count: int, start: float = 0.0, stop: float
 
 def algebraic_residuals(conic: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``x^T C x`` for each row of ``points`` (shape ``(n, 2)``)."""
-    mat = _as_conic(conic)
+    mat = checked_conic(conic)
     pts = np.asarray(points, dtype=float)
     hom = np.column_stack([pts, np.ones(len(pts))])
     return np.einsum("ij,jk,ik->i", hom, mat, hom)
 
 
-def _as_conic(conic: np.ndarray, what: str = "conic") -> np.ndarray:
+def checked_conic(conic: np.ndarray, what: str = "conic") -> np.ndarray:
     """``conic`` as a float 3x3 matrix with finite entries, or :class:`GeometryError` naming ``what``."""
     mat = np.asarray(conic, dtype=float)
     if mat.shape != (3, 3):
@@ -240,7 +241,7 @@ def unit_conic(conic: np.ndarray, what: str = "conic") -> np.ndarray:
 
     Raises :class:`GeometryError` naming ``what``.
     """
-    mat = _as_conic(conic, what)
+    mat = checked_conic(conic, what)
     mat = (mat + mat.T) / 2
     norm = float(np.linalg.norm(mat))
     if norm == 0:

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..conic import _as_conic, normalise_conic
+from ..conic import checked_conic, normalise_conic
 from ..errors import GeometryError
 
 __all__ = ["PairHomography", "pair_homographies", "pair_homographies_many", "conic_mismatch"]
@@ -106,7 +106,7 @@ def _homographies_of(
     for k, (model_pair, image_pair) in enumerate(pairs):
         try:
             side = _model_side(np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes())
-            image = np.stack([_as_conic(c) for c in image_pair])
+            image = np.stack([checked_conic(c) for c in image_pair])
         except GeometryError:
             if raise_errors:
                 raise
