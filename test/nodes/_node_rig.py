@@ -91,6 +91,23 @@ def lookup_client(name: str = "asker") -> Iterator[Any]:
         rclpy.shutdown(context=context)
 
 
+def call_answered(client: Any, request: Any, timeout_sec: float = 10.0, tries: int = 3) -> Any:
+    """``client.call(request)``, sent again (up to ``tries`` times) when no response comes within ``timeout_sec``.
+
+    Right after discovery a service's response can be lost: its response
+    writer may not have matched the client's reader yet, and Fast DDS drops
+    the response after waiting 100 ms (ros2/rmw_fastrtps#842, open for
+    Jazzy).  A server that never answers still fails the call: None after
+    the last try.
+    """
+    response = None
+    for _ in range(tries):
+        response = client.call(request, timeout_sec=timeout_sec)
+        if response is not None:
+            break
+    return response
+
+
 def stop_cleanly(proc: subprocess.Popen, sig: int = signal.SIGINT) -> str:
     """Send ``sig`` to a node process and check that it stops cleanly (exit 0, no fatal error); its stderr."""
     try:

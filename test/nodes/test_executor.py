@@ -13,7 +13,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from _node_rig import lookup_client, model_base_file, stop_cleanly
+from _node_rig import call_answered, lookup_client, model_base_file, stop_cleanly
 from invariant_recognition.errors import InvariantRecognitionError
 from invariant_recognition.nodes._node_base import (EXECUTOR_VARIABLE, EXECUTORS, _events_available, executor_name,
                                                     make_executor)
@@ -77,7 +77,7 @@ def test_an_executable_answers_and_stops_cleanly_under_each_executor(ros_env, tm
     try:
         with lookup_client() as client:
             assert client.wait_for_service(timeout_sec=30)
-            response = client.call(proto.service_request(proto.lookup_request([[3.0, 3.0]])), timeout_sec=10)
+            response = call_answered(client, proto.service_request(proto.lookup_request([[3.0, 3.0]])))
             assert response is not None and response.success, response
             assert len(proto.parse_lookup_answer(proto.answer_of(response)).hits) == 1
     finally:
