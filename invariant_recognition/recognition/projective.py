@@ -36,11 +36,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..conic import checked_conic, normalise_conic
+from ..conic import checked_conic
 from ..errors import GeometryError
 
 __all__ = ["PairHomography", "pair_homographies", "pair_homographies_many", "conic_mismatch"]
 
+# Why a pair with a degenerate conic (det C = 0) has no homography.
+_DEGENERATE = "conic is degenerate (det C = 0); it cannot be normalised"
 # Relative eigenvalue gap below which the pencil is treated as degenerate.
 _DEGENERATE_GAP = 1e-3
 # Largest |imag| / |real| accepted when making a complex solution real.
@@ -116,15 +118,9 @@ def _homographies_of(
         rows.append(k)
     if not rows:
         return out
-    stack = np.stack(images)
-    t_image = _conditioners(stack)
-    conditioned = t_image.transpose(0, 2, 1)[:, None] @ stack @ t_image[:, None]
-    dets = np.linalg.det(conditioned)
-    normal = np.isfinite(dets).all(axis=1) & (np.abs(dets) >= 1e-300).all(axis=1)
+    t_image, conditioned, normal = _conditioned(np.stack(images))
     if raise_errors and not normal.all():
-        raise GeometryError("conic is degenerate (det C = 0); it cannot be normalised")
-    with np.errstate(divide="ignore", invalid="ignore"):
-        conditioned = conditioned / np.cbrt(dets)[:, :, None, None]  # det C = 1 (normalise_conic)
+        raise GeometryError(_DEGENERATE)
     for n in np.flatnonzero(normal).tolist():
         out[rows[n]] = []
     todo = [n for n in np.flatnonzero(normal).tolist() if sides[n] is not None]
@@ -150,7 +146,6 @@ def _solved(
     # Each pair's image eigenvalues in the order closest to its model's (the first such permutation).
     cost = np.abs(lam_m[:, None, :] - lam_c[:, _PERMUTATIONS]).sum(axis=2)
     order = _PERMUTATIONS[np.argmin(cost, axis=1)]
-    lam_c = np.take_along_axis(lam_c, order, axis=1)
     vec_c = np.take_along_axis(vec_c, order[:, None, :], axis=2)
     ratios = []
     solvable = np.ones(n, dtype=bool)
@@ -230,9 +225,9 @@ def _model_side(key: bytes) -> _ModelSide | None:
     ``Vm^T mk Vm`` has a zero, or the eigenvectors are singular).  Raises
     :class:`GeometryError` for a degenerate conic.
     """
-    model_pair = np.frombuffer(key, dtype=float).reshape(2, 3, 3)
-    t_model = _conditioner(model_pair)
-    m1, m2 = (normalise_conic(t_model.T @ c @ t_model) for c in model_pair)
+    (t_model,), ((m1, m2),), (normal,) = _conditioned(np.frombuffer(key, dtype=float).reshape(1, 2, 3, 3))
+    if not normal:
+        raise GeometryError(_DEGENERATE)
     lam_m, vec_m = np.linalg.eig(np.linalg.solve(m1, m2))
     a = tuple(np.einsum("ik,ij,jk->k", vec_m, m, vec_m) for m in (m1, m2))
     if any(np.any(np.abs(v) < 1e-300) for v in a):
@@ -257,10 +252,21 @@ def conic_mismatch(a: np.ndarray, b: np.ndarray) -> float:
     return float(min(np.linalg.norm(an - bn), np.linalg.norm(an + bn)))
 
 
-def _conditioner(pair: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """Similarity ``T`` (conditioned -> original coordinates) centring and scaling a conic pair (see
-    :func:`_conditioners`)."""
-    return _conditioners(np.asarray(pair, dtype=float)[None])[0]
+def _conditioned(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The conic pairs of the ``(n, 2, 3, 3)`` stack ``pairs`` conditioned and normalised.
+
+    Returns the conditioners ``T`` (:func:`_conditioners`, ``(n, 3, 3)``),
+    the conics ``T^T C T`` scaled to ``det = 1`` (as
+    :func:`~invariant_recognition.conic.normalise_conic`, ``(n, 2, 3, 3)``)
+    and, per pair, whether both could be (``(n,)``; not for a degenerate
+    conic, ``det = 0``).
+    """
+    t = _conditioners(pairs)
+    conditioned = t.transpose(0, 2, 1)[:, None] @ pairs @ t[:, None]
+    dets = np.linalg.det(conditioned)
+    normal = np.isfinite(dets).all(axis=1) & (np.abs(dets) >= 1e-300).all(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return t, conditioned / np.cbrt(dets)[:, :, None, None], normal
 
 
 def _conditioners(pairs: np.ndarray) -> np.ndarray:
