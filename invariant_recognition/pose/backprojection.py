@@ -392,18 +392,21 @@ def _sample_residuals(
 ) -> _AtPose:
     """Orthogonal distances (pixels) of the samples mapped by ``K [r1, r2, t]``, and the foot points' roots.
 
-    ``start``: the roots of a nearby pose (see :func:`_foot_points`).
-    Samples behind the camera, or whose distance is not finite, get 1e6.
+    ``R`` (3, 3) and ``t`` (3,) for one pose (arrays ``(n, ...)``), or
+    ``(m, 3, 3)`` and ``(m, 3)`` for ``m`` poses at once (``(m, n, ...)``;
+    :func:`_jacobian` takes one pose).  ``start``: the roots of a nearby
+    pose (see :func:`_foot_points`).  Samples behind the camera, or whose
+    distance is not finite, get 1e6.
     """
-    pts = data.points
     cx, cy, c, s, a, b = data.targets.T
-    arm = pts @ R[:, :2].T  # R X, camera frame, metres
-    cam = arm + t
-    depth = cam[:, 2]
+    arm = data.points @ np.swapaxes(R[..., :2], -1, -2)  # R X, camera frame, metres
+    cam = arm + t[..., None, :]
+    depth = cam[..., 2]
     front = depth > 0
     safe = np.where(front, depth, 1.0)
-    uv = (cam @ K.T)[:, :2] / safe[:, None]
-    lx, ly = (uv[:, 0] - cx) * c + (uv[:, 1] - cy) * s, (uv[:, 1] - cy) * c - (uv[:, 0] - cx) * s
+    uv = (cam @ K.T)[..., :2] / safe[..., None]
+    du, dv = uv[..., 0] - cx, uv[..., 1] - cy
+    lx, ly = du * c + dv * s, dv * c - du * s
     dist, fx, fy, roots = _foot_points(np.abs(lx), np.abs(ly), a, b, start)
     res = np.where(front & np.isfinite(dist), dist, 1e6)
     return _AtPose(res, roots, arm, uv, safe, front, (fx, fy, lx, ly), data.targets)
@@ -454,19 +457,6 @@ def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.n
 
 
 def _residuals(data: BackProjection, K: np.ndarray, rots: np.ndarray, transs: np.ndarray) -> np.ndarray:
-    """Orthogonal distances (pixels) of the mapped samples, shape ``(poses, samples)``.
-
-    The samples of all conics at once, each in the axis frame of its own
-    image ellipse (``targets``); one Newton iteration for all.
-    """
-    cx, cy, c, s, a, b = data.targets.T
-    # Camera points of every sample under every pose: (m, n, 3).
-    cam = np.einsum("mij,nj->mni", rots[:, :, :2], data.points) + transs[:, None, :]
-    pix = cam @ K.T
-    front = cam[..., 2] > 0
-    w = np.where(front, pix[..., 2], 1.0)
-    uv = pix[..., :2] / w[..., None]
-    x, y = uv[..., 0] - cx, uv[..., 1] - cy
-    dist = _folded_distances(np.abs(x * c + y * s), np.abs(y * c - x * s), a, b)
-    # Points behind the camera cannot be seen: a large, finite penalty.
-    return np.where(front & np.isfinite(dist), dist, 1e6)
+    """Orthogonal distances (pixels) of the mapped samples, shape ``(poses, samples)`` (:func:`_sample_residuals`
+    of the poses ``rots`` (m, 3, 3), ``transs`` (m, 3))."""
+    return _sample_residuals(data, K, rots, transs).res
