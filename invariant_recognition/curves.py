@@ -147,8 +147,7 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     is thinned (:func:`thin_edges`).  Chains are not split at corners and not
     filtered here; see :func:`split_at_corners` and :func:`is_straight`.
     """
-    index_map = edgels.index_map
-    h, w = index_map.shape
+    h, w = edgels.index_map.shape
     pad = scratch("curves.pad", (h + 2, w + 2), np.uint8)
     pad.fill(0)
     lin = (edgels.pixels[:, 1].astype(np.intp) + 1) * (w + 2) + edgels.pixels[:, 0].astype(np.intp) + 1
@@ -162,7 +161,7 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     # Border-follower points are in padded coordinates; map them to edgels at once.
     lengths = np.array([len(r) for r, _ in runs])
     pix = np.concatenate([r for r, _ in runs])
-    idx = index_map.ravel().take((pix[:, 1] - 1) * w + (pix[:, 0] - 1))  # (take: ten times faster than [y, x])
+    idx = edgels.indices_at(pix[:, 0] - 1, pix[:, 1] - 1)  # (a gather: ten times faster than [y, x])
     run_of = np.repeat(np.arange(len(runs)), lengths)
     good = idx >= 0
     idx, run_of = idx[good], run_of[good]

@@ -39,10 +39,16 @@ import numpy as np
 from ._scratch import scratch
 from .errors import InputError
 
-__all__ = ["EdgeParams", "Edgels", "checked_grey", "to_grey_levels", "estimate_noise", "effective_sigma", "detect_edges"]
+__all__ = ["EdgeParams", "Edgels", "INDEX_MAP_PAD", "checked_grey", "to_grey_levels", "estimate_noise",
+           "effective_sigma", "detect_edges"]
 
 #: Image diagonal (px) at which ``EdgeParams.blur_sigma`` applies unscaled (640x480).
 REFERENCE_DIAGONAL = 800.0
+
+#: Border (px) of no edgel around the index map of :meth:`Edgels.of_pixels` (see
+#: :meth:`Edgels.padded_index_map`): the verification probes' border at their
+#: default search radius (2.5 px).
+INDEX_MAP_PAD = 4
 
 # Canny's derivative interface takes int16: gradients are stored in units of
 # 1/_GRAD_SCALE grey levels per pixel (max 255 * 64 < 32767).
@@ -111,12 +117,38 @@ class Edgels:
         """(h, w) uint8 map, 1 at edge pixels."""
         return (self.index_map >= 0).astype(np.uint8)
 
+    @classmethod
+    def of_pixels(
+        cls, positions: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magnitude: np.ndarray,
+        shape: tuple[int, int], sigma: float, thresholds: tuple[float, float], noise: float,
+    ) -> Edgels:
+        """Edgels whose ``index_map`` of an ``(h, w) = shape`` image is built from ``pixels``.
+
+        ``pixels``: (n, 2) int ``(x, y)``, all inside the image (a pixel given twice maps to its last edgel).
+        The map is made inside a border of :data:`INDEX_MAP_PAD` px of -1
+        and ``index_map`` is its (read-only) interior, so
+        :meth:`padded_index_map` of that border costs nothing: a fresh
+        image-sized map costs about 0.3 ms a 640x480 frame in page faults
+        alone.
+        """
+        h, w = shape
+        pad = INDEX_MAP_PAD
+        padded = np.full((h + 2 * pad, w + 2 * pad), -1, dtype=np.int32)
+        lin = (pixels[:, 1].astype(np.intp) + pad) * (w + 2 * pad) + pixels[:, 0].astype(np.intp) + pad
+        padded.ravel()[lin] = np.arange(len(pixels), dtype=np.int32)
+        padded.flags.writeable = False
+        out = cls(positions=positions, pixels=pixels, normals=normals, magnitude=magnitude,
+                  index_map=padded[pad : pad + h, pad : pad + w], sigma=sigma, thresholds=thresholds, noise=noise)
+        out.__dict__["_padded_index_maps"] = {pad: padded}
+        return out
+
     def padded_index_map(self, pad: int) -> np.ndarray:
-        """``index_map`` inside a border of ``pad`` px of -1: ``(h + 2 pad, w + 2 pad)`` int32, read-only.
+        """``index_map`` inside a border of ``pad`` px of -1: ``(h + 2 pad, w + 2 pad)`` int32, C-contiguous, read-only.
 
         Made once per ``pad`` and kept with these edgels (so lookups near
-        the image border need no bounds checks); it assumes ``index_map`` is
-        not changed afterwards.
+        the image border need no bounds checks; edgels from
+        :meth:`of_pixels` come with the one of :data:`INDEX_MAP_PAD`); it
+        assumes ``index_map`` is not changed afterwards.
         """
         cache = self.__dict__.setdefault("_padded_index_maps", {})
         padded = cache.get(pad)
@@ -125,6 +157,13 @@ class Edgels:
             padded.flags.writeable = False
             cache[pad] = padded
         return padded
+
+    def indices_at(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """``index_map[ys, xs]`` for integer pixel arrays inside the image, by one gather of a padded map."""
+        pad = INDEX_MAP_PAD
+        padded = self.padded_index_map(pad)
+        lin = (np.asarray(ys, dtype=np.intp) + pad) * padded.shape[1] + (np.asarray(xs, dtype=np.intp) + pad)
+        return padded.ravel().take(lin)
 
 
 def checked_grey(image: np.ndarray, max_pixels: int | None = None) -> np.ndarray:
@@ -238,18 +277,7 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)  # (x, y), int32
     xs, ys = pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp)
     positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
-    index_map = np.full((h, w), -1, dtype=np.int32)
-    index_map.ravel()[ys * w + xs] = np.arange(len(xs), dtype=np.int32)
-    return Edgels(
-        positions=positions,
-        pixels=pixels,
-        normals=normals,
-        magnitude=magnitude,
-        index_map=index_map,
-        sigma=sigma,
-        thresholds=(float(low), float(high)),
-        noise=noise,
-    )
+    return Edgels.of_pixels(positions, pixels, normals, magnitude, (h, w), sigma, (float(low), float(high)), noise)
 
 
 def _filter_input(image: np.ndarray) -> np.ndarray:

@@ -203,10 +203,8 @@ class EdgelRows:
         pixels = self.pixels
         if len(pixels) and (pixels[:, 0].max() >= w or pixels[:, 1].max() >= h):
             raise MessageFormatError(f"edges cloud has a pixel outside the {w}x{h} image")
-        index_map = np.full((h, w), -1, dtype=np.int32)
-        index_map[pixels[:, 1], pixels[:, 0]] = np.arange(len(pixels), dtype=np.int32)
-        return Edgels(positions=self.positions, pixels=pixels, normals=self.normals, magnitude=self.magnitude,
-                      index_map=index_map, sigma=math.nan, thresholds=(math.nan, math.nan), noise=math.nan)
+        return Edgels.of_pixels(self.positions, pixels, self.normals, self.magnitude, (h, w), math.nan,
+                                (math.nan, math.nan), math.nan)
 
 
 def pointcloud2_to_edgel_rows(msg: PointCloud2) -> EdgelRows:

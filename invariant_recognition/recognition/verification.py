@@ -33,7 +33,7 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..conic import Ellipse, matrices_to_ellipses, matrix_to_ellipse
-from ..edges import Edgels
+from ..edges import INDEX_MAP_PAD, Edgels
 from ..errors import GeometryError, InputError
 
 __all__ = [
@@ -267,7 +267,8 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     those off the image find no edgel, without a bounds check per probe.
     """
     radius = params.search_radius_px
-    pad = int(math.ceil(radius)) + 1
+    # The map's border needs to hold the probes beyond the image; the edgels' own (INDEX_MAP_PAD) if it does.
+    pad = max(int(math.ceil(radius)) + 1, INDEX_MAP_PAD)
     padded = edgels.padded_index_map(pad)
     # A sample without a finite normal (a degenerate distortion) probes only its own pixel, where no
     # edgel is compatible with a zero normal: it finds none, as its probes off the map did before.

@@ -17,6 +17,7 @@ import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix
 from invariant_recognition.edges import (
+    INDEX_MAP_PAD,
     EdgeParams,
     detect_edges,
     effective_sigma,
@@ -119,6 +120,29 @@ def test_padded_index_map_is_the_index_map_inside_a_border_of_no_edgel() -> None
     assert np.all(padded[border] == -1)
     assert not padded.flags.writeable
     assert edgels.padded_index_map(4) is padded and edgels.padded_index_map(2).shape == (124, 164)
+
+
+def test_detected_edgels_come_with_their_padded_index_map() -> None:
+    # The detector builds the map inside the border, so verification's padded map is the same memory.
+    edgels = detect_edges(draw_filled_ellipses((120, 160), [Ellipse(80, 60, 30, 20, 0.3)]))
+    pad = INDEX_MAP_PAD
+    padded = edgels.padded_index_map(pad)
+    assert padded.shape == (120 + 2 * pad, 160 + 2 * pad) and padded.flags.c_contiguous
+    assert np.shares_memory(padded, edgels.index_map)
+    np.testing.assert_array_equal(padded[pad:-pad, pad:-pad], edgels.index_map)
+    assert np.all(padded[:pad] == -1) and np.all(padded[:, -pad:] == -1)
+    assert not edgels.index_map.flags.writeable
+
+
+def test_indices_at_reads_the_index_map_up_to_the_border() -> None:
+    edgels = detect_edges(draw_filled_ellipses((120, 160), [Ellipse(80, 60, 30, 20, 0.3)]))
+    rng = np.random.default_rng(3)
+    xs, ys = rng.integers(0, 160, 500), rng.integers(0, 120, 500)
+    xs = np.concatenate([xs, [0, 159, 0, 159], edgels.pixels[:, 0]])
+    ys = np.concatenate([ys, [0, 0, 119, 119], edgels.pixels[:, 1]])
+    np.testing.assert_array_equal(edgels.indices_at(xs, ys), edgels.index_map[ys, xs])
+    np.testing.assert_array_equal(edgels.indices_at(edgels.pixels[:, 0], edgels.pixels[:, 1]),
+                                  np.arange(len(edgels.pixels)))
 
 
 def test_constant_image_has_no_edgels() -> None:

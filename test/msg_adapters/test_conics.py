@@ -13,7 +13,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
 from invariant_recognition.detector import detect_conics
-from invariant_recognition.edges import detect_edges
+from invariant_recognition.edges import INDEX_MAP_PAD, detect_edges
 from invariant_recognition.errors import GeometryError, MessageFormatError
 from invariant_recognition.frame import describe
 from msg_adapters.conics import (
@@ -153,6 +153,8 @@ def test_edgel_rows_read_without_the_image_size_give_the_same_edgels() -> None:
     for name in ("positions", "normals", "pixels", "index_map", "magnitude"):
         np.testing.assert_array_equal(getattr(back, name), getattr(direct, name))
     np.testing.assert_array_equal(back.index_map, edgels.index_map)
+    # The edge map is made inside verification's border: no second image-sized copy for it.
+    assert np.shares_memory(back.padded_index_map(INDEX_MAP_PAD), back.index_map)
     with pytest.raises(MessageFormatError, match="outside the 100x100 image"):
         rows.edgels((100, 100))
     with pytest.raises(MessageFormatError, match="need an image size"):
