@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from ..conic import Ellipse, matrix_to_ellipse
+from .plane import cross3
 
 __all__ = ["weak_perspective_seeds"]
 
@@ -69,7 +70,7 @@ def weak_perspective_seeds(
             r1 /= np.linalg.norm(r1)
             r2 -= (r2 @ r1) * r1
             r2 /= np.linalg.norm(r2)
-            rot = np.column_stack([r1, r2, np.cross(r1, r2)])
+            rot = np.column_stack([r1, r2, cross3(r1, r2)])
             trans = depth * np.array([x0[0], x0[1], 1.0]) - rot[:, :2] @ np.array([m0.cx, m0.cy])
             if trans[2] > 0:
                 out.append((rot, trans))

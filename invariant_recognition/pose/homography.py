@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_positive
-from .plane import optical_axis_depth, slant_tilt_deg
+from .plane import cross3, norm3, optical_axis_depth, slant_tilt_deg
 
 __all__ = [
     "PlanePose",
@@ -71,7 +71,7 @@ class PlanePose:
             slant_deg=slant,
             tilt_deg=tilt,
             distance=optical_axis_depth(rot[:, 2], trans),
-            origin_distance=float(np.linalg.norm(trans)),
+            origin_distance=norm3(trans),
             residual=float(residual),
         )
 
@@ -139,7 +139,7 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
         z = math.sqrt(1.0 - m[0, 0] - m[1, 1] + m[2, 2]) / 2
         q = [(m[0, 2] + m[2, 0]) / (4 * z), (m[1, 2] + m[2, 1]) / (4 * z), z, (m[1, 0] - m[0, 1]) / (4 * z)]
     quat = np.array(q)
-    quat /= np.linalg.norm(quat)
+    quat /= norm3(quat)
     return -quat if quat[3] < 0 else quat
 
 
@@ -169,7 +169,7 @@ def _decompose(K: np.ndarray, H: np.ndarray, scale: float) -> tuple[np.ndarray, 
     cols = u @ vt
     if lam * a[2, 2] < 0:
         lam, cols = -lam, -cols
-    rot = np.column_stack([cols[:, 0], cols[:, 1], np.cross(cols[:, 0], cols[:, 1])])
+    rot = np.column_stack([cols[:, 0], cols[:, 1], cross3(cols[:, 0], cols[:, 1])])
     trans = lam * a[:, 2]
     if trans[2] <= 0:
         raise GeometryError(f"homography puts the plane origin on the camera plane (t = {trans.tolist()})")

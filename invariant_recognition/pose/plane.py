@@ -57,9 +57,21 @@ def optical_axis_depth(normal: np.ndarray, point: np.ndarray) -> float:
     return offset / float(n[2])
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, to the last bit (the same products and differences), without its
+    per-call cost (about 15 us; the pose solvers make a few hundred a frame)."""
+    (a0, a1, a2), (b0, b1, b2) = np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def norm3(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a float 3-vector, to the last bit (its ``sqrt(v . v)``), without its checks."""
+    return math.sqrt(v.dot(v))
+
+
 def _unit(vector: np.ndarray) -> np.ndarray:
     v = np.asarray(vector, dtype=float).reshape(-1)
-    norm = np.linalg.norm(v) if v.shape == (3,) else 0.0
+    norm = norm3(v) if v.shape == (3,) else 0.0
     if not (np.isfinite(norm) and norm > 0):
         raise GeometryError(f"plane normal must be a finite non-zero 3-vector, got {vector!r}")
     return v / norm

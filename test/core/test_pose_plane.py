@@ -9,6 +9,7 @@ import pytest
 
 from invariant_recognition.errors import GeometryError
 from invariant_recognition.pose import PlanePose, optical_axis_depth, plane_gradient, slant_tilt_deg
+from invariant_recognition.pose.plane import cross3, norm3
 
 
 def _normal(p: float, q: float) -> np.ndarray:
@@ -69,3 +70,13 @@ def test_edge_on_plane_never_meets_the_optical_axis() -> None:
 def test_zero_normal_is_rejected() -> None:
     with pytest.raises(GeometryError, match="non-zero 3-vector"):
         slant_tilt_deg(np.zeros(3))
+
+
+def test_cross3_and_norm3_are_numpys_to_the_last_bit() -> None:
+    # The pose solvers' fast stand-ins for np.cross and np.linalg.norm must not move a pose by one ulp.
+    rng = np.random.default_rng(11)
+    for scale in (1e-9, 1.0, 1e6):
+        for a, b in zip(rng.normal(size=(500, 3)) * scale, rng.normal(size=(500, 3))):
+            assert np.array_equal(cross3(a, b), np.cross(a, b))
+            assert norm3(a) == np.linalg.norm(a)
+    assert np.array_equal(cross3([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0])
