@@ -31,6 +31,7 @@ __all__ = [
     "score_pose",
     "score_poses",
     "refine_pose",
+    "refine_pose_converged",
     "refine_and_score_pose",
     "refine_pose_and_focal",
 ]
@@ -243,8 +244,20 @@ def refine_pose(
     by less than a relative ``1e-9``.  Returns the refined ``(R, t)``; never
     worse than the start.
     """
-    rot, trans, _, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
+    rot, trans, _, _, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
     return rot, trans
+
+
+def refine_pose_converged(
+    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, iterations: int = 20
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """:func:`refine_pose`, and whether it converged: stopped on a step that gained less than its
+    tolerances (or on finding no step that lowers the residual), not by running out of ``iterations``.
+
+    A converged result is where :func:`refine_pose` would leave it again, to within one such step.
+    """
+    rot, trans, _, _, converged = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
+    return rot, trans, converged
 
 
 def refine_and_score_pose(
@@ -256,7 +269,7 @@ def refine_and_score_pose(
     residuals, computed for the refinement rather than again).
     """
     camera = np.asarray(K, dtype=float)
-    rot, trans, _, res = _refine(data, camera, R, t, iterations, None)
+    rot, trans, _, res, _ = _refine(data, camera, R, t, iterations, None)
     return rot, trans, _scored(data, camera, rot, trans, float(np.sqrt(np.mean(res * res))))
 
 
@@ -297,10 +310,11 @@ def _refine(
     t: np.ndarray,
     iterations: int,
     focal_range: tuple[float, float] | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter).
 
-    Returns the refined ``R``, ``t``, ``K`` and the sample residuals there.
+    Returns the refined ``R``, ``t``, ``K``, the sample residuals there, and whether it converged
+    (see :func:`refine_pose_converged`).
 
     A candidate step's residuals are computed first; its Jacobian only once
     the step is taken and the iteration goes on (not for rejected steps, nor
@@ -336,8 +350,8 @@ def _refine(
                 break
             damping *= 10
         if not improved or np.abs(delta[:3]).max() < 1e-13:
-            break
-    return rot, trans, camera, res
+            return rot, trans, camera, res, True
+    return rot, trans, camera, res, False
 
 
 def _scaled_focal(K: np.ndarray, log_step: float, focal_range: tuple[float, float]) -> np.ndarray:

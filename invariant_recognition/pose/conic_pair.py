@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -47,7 +48,7 @@ from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_ellipse_conic, as_positive
 from ._pencil import pencil_eigenvalues, pencil_homographies
 from ._seeds import weak_perspective_seeds
-from .backprojection import BackProjection, refine_pose, score_pose, score_poses
+from .backprojection import BackProjection, refine_pose_converged, score_pose, score_poses
 from .circle import circle_frame, circle_poses
 from .homography import PlanePose, pose_from_homography, rotation_angle
 
@@ -146,22 +147,18 @@ def pose_from_conic_pair(
     """
     k = as_camera_matrix(K)
     s = as_positive(scale, "scale")
-    model_to_metres = np.diag([s, s, 1.0])  # plane points: x_metres = diag(s, s, 1) x_model
-    model = tuple(transform_conic(c, model_to_metres) for c in _checked_pair(model_conics, "model"))
-    model = _checked_pair(model, "model (in metres)")
+    side = _model_side(model_conics, s)
+    model, t_model, model_c = side.model, side.t_model, side.conditioned
     image_px = _checked_pair(image_conics, "image")
     # Normalised camera coordinates x_n = K^-1 x: conics K^T c K.
     image_n = _checked_pair(tuple(k.T @ c @ k for c in image_px), "image (normalised by K)")
     data = BackProjection.build(model, image_px, edge_points)
 
-    t_model = _conditioner(model)
-    model_c = tuple(transform_conic(c, t_model) for c in model)
-    if _is_repeated(model_c):
-        if _is_circle(model[0]):
+    if side.repeated:
+        if side.circle_radius is not None:
             # The ellipse shapes fix the normal up to Appendix A's two-fold
             # ambiguity far better than the vanishing line does at long range.
-            radius = matrix_to_ellipse(model[0]).a
-            candidates = [(p.R, p.t) for p in circle_poses(k, image_px[0], radius)]
+            candidates = [(p.R, p.t) for p in circle_poses(k, image_px[0], side.circle_radius)]
             recoverable = "concentric_circles"
         else:
             candidates = _concentric_candidates(model, image_n)
@@ -195,13 +192,16 @@ def pose_from_conic_pair(
         # A few steps for every candidate near the best (the far ones are the
         # other members of the stabiliser), then full refinement of the
         # distinct ones that are still near the best.
-        screened = _polish(data, k, scored, _SCREEN_ITERATIONS, recoverable, _SCREEN_NEAR)
-        screened.sort(key=lambda item: item[0])
+        # A candidate whose screening refinement converged already is not refined again.
+        screened, settled = _polish(data, k, scored, _SCREEN_ITERATIONS, recoverable, _SCREEN_NEAR)
+        order = sorted(range(len(screened)), key=lambda n: screened[n][0])
         distinct: list[tuple[float, np.ndarray, np.ndarray]] = []
-        for item in screened:
-            if not any(_same(item, kept, _SCREEN_ROTATION, _SCREEN_TRANSLATION) for kept in distinct):
-                distinct.append(item)
-        scored = _polish(data, k, distinct, _FULL_ITERATIONS, recoverable, _FULL_NEAR)
+        done: list[bool] = []
+        for n in order:
+            if not any(_same(screened[n], kept, _SCREEN_ROTATION, _SCREEN_TRANSLATION) for kept in distinct):
+                distinct.append(screened[n])
+                done.append(settled[n])
+        scored, _ = _polish(data, k, distinct, _FULL_ITERATIONS, recoverable, _FULL_NEAR, done)
     scored.sort(key=lambda item: _rank(item[0], item[1], item[2]))
     unique: list[tuple[float, np.ndarray, np.ndarray]] = []
     for item in scored:
@@ -211,6 +211,56 @@ def pose_from_conic_pair(
     best = poses[0]
     hom = k @ np.column_stack([s * best.R[:, 0], s * best.R[:, 1], best.t])
     return ConicPairPose(best, tuple(poses[1:]), hom, recoverable)
+
+
+@dataclass(frozen=True)
+class _ModelSide:
+    """What :func:`pose_from_conic_pair` needs of the model pair alone (read-only arrays).
+
+    ``model``: the checked conics in metres; ``t_model``: their conditioner
+    (:func:`_conditioner`) and ``conditioned`` the conics through it;
+    ``repeated``: the pair is concentric and homothetic (:func:`_is_repeated`);
+    ``circle_radius``: then, when the first conic is a circle, its radius in
+    metres (else None).
+    """
+
+    model: tuple[np.ndarray, np.ndarray]
+    t_model: np.ndarray
+    conditioned: tuple[np.ndarray, np.ndarray]
+    repeated: bool
+    circle_radius: float | None
+
+
+def _model_side(model_conics: Sequence[np.ndarray], scale: float) -> _ModelSide:
+    """The :class:`_ModelSide` of a model pair (``scale`` metres per unit), made once per pair and scale.
+
+    The same models come back frame after frame, and their checks and
+    conditioning cost about a fifth of a concentric pair's pose.  Errors
+    (:class:`GeometryError` from the checks) are raised, not kept.
+    """
+    mats = [np.asarray(c, dtype=float) for c in model_conics] if len(model_conics) == 2 else []
+    if len(mats) == 2 and all(m.shape == (3, 3) for m in mats):
+        return _model_side_of(np.ascontiguousarray(np.stack(mats)).tobytes(), scale)
+    return _make_model_side(model_conics, scale)  # raises the check's error
+
+
+@lru_cache(maxsize=1024)
+def _model_side_of(key: bytes, scale: float) -> _ModelSide:
+    """:func:`_make_model_side` of the (2, 3, 3) float64 conics whose bytes are ``key`` (thread-safe cache)."""
+    return _make_model_side(tuple(np.frombuffer(key, dtype=float).reshape(2, 3, 3)), scale)
+
+
+def _make_model_side(model_conics: Sequence[np.ndarray], scale: float) -> _ModelSide:
+    model_to_metres = np.diag([scale, scale, 1.0])  # plane points: x_metres = diag(s, s, 1) x_model
+    model = tuple(transform_conic(c, model_to_metres) for c in _checked_pair(model_conics, "model"))
+    model = _checked_pair(model, "model (in metres)")
+    t_model = _conditioner(model)
+    conditioned = tuple(transform_conic(c, t_model) for c in model)
+    repeated = _is_repeated(conditioned)
+    radius = matrix_to_ellipse(model[0]).a if repeated and _is_circle(model[0]) else None
+    for mat in (*model, t_model, *conditioned):
+        mat.flags.writeable = False
+    return _ModelSide(model, t_model, conditioned, repeated, radius)
 
 
 def _rank(score: float, rot: np.ndarray, trans: np.ndarray) -> float:
@@ -232,22 +282,28 @@ def _polish(
     iterations: int,
     recoverable: str,
     near: tuple[float, float],
-) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    settled: Sequence[bool] | None = None,
+) -> tuple[list[tuple[float, np.ndarray, np.ndarray]], list[bool]]:
     """``scored`` with the candidates near the best refined by ``iterations`` LM steps and rescored.
 
     ``near = (factor, margin)``: refined are those scoring at most
-    ``factor * best + margin`` (pixels).
+    ``factor * best + margin`` (pixels), except those ``settled`` (per
+    candidate: the converged result of an earlier refinement, which another
+    would move by less than its tolerances).  Returns the candidates and,
+    per candidate, whether it is now such a converged result.
     """
     best_score = min(item[0] for item in scored)
-    out = []
-    for score, rot, trans in scored:
-        if score <= near[0] * best_score + near[1]:
-            rot, trans = refine_pose(data, k, rot, trans, iterations=iterations)
+    out, converged = [], []
+    for n, (score, rot, trans) in enumerate(scored):
+        done = bool(settled[n]) if settled is not None else False
+        if not done and score <= near[0] * best_score + near[1]:
+            rot, trans, done = refine_pose_converged(data, k, rot, trans, iterations=iterations)
             if recoverable == "concentric_circles":
                 rot = circle_frame(rot[:, 2])  # the spin about the normal is not observable
             score = score_pose(data, k, rot, trans)
         out.append((score, rot, trans))
-    return out
+        converged.append(done)
+    return out, converged
 
 
 def _same(

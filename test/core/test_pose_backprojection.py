@@ -17,6 +17,7 @@ from invariant_recognition.pose.backprojection import (
     ellipse_distances,
     refine_and_score_pose,
     refine_pose,
+    refine_pose_converged,
     sampson_distances,
     score_pose,
     score_poses,
@@ -139,6 +140,23 @@ def test_refine_and_score_gives_the_refined_pose_and_its_score() -> None:
         np.testing.assert_array_equal(got_t, want_t)
         assert score == pytest.approx(score_pose(data, K, got_r, got_t), rel=1e-12, abs=1e-12)
         assert score > 0  # three steps from a pose 2 degrees off: not at the truth yet, the score is real
+
+
+def test_refinement_says_whether_it_converged() -> None:
+    rot, trans, image = _scene(32)
+    data = BackProjection.build(MODEL_M, image)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.03), -math.sin(0.03)], [0.0, math.sin(0.03), math.cos(0.03)]])
+    start_r, start_t = tilt @ rot, trans + np.array([0.01, -0.005, 0.02])
+    got_r, got_t, converged = refine_pose_converged(data, K, start_r, start_t, iterations=20)
+    want_r, want_t = refine_pose(data, K, start_r, start_t, iterations=20)
+    np.testing.assert_array_equal(got_r, want_r)
+    np.testing.assert_array_equal(got_t, want_t)
+    assert converged
+    assert not refine_pose_converged(data, K, start_r, start_t, iterations=2)[2]  # 2 degrees off: not in two steps
+    # From a converged pose another refinement moves it by less than its tolerances.
+    again_r, again_t, again = refine_pose_converged(data, K, got_r, got_t, iterations=20)
+    assert again and math.degrees(rotation_angle(again_r, got_r)) < 1e-6
+    assert np.linalg.norm(again_t - got_t) / np.linalg.norm(got_t) < 1e-8
 
 
 def test_analytic_jacobian_matches_central_differences() -> None:

@@ -225,6 +225,46 @@ def test_concentric_ellipses_of_different_shape_take_the_general_route() -> None
     assert min(math.degrees(rotation_angle(c.R, rot)) for c in candidates) < 1e-6
 
 
+def test_the_model_side_is_made_once_per_pair_and_bad_models_are_refused_every_time() -> None:
+    from invariant_recognition.pose import conic_pair
+
+    model = _matrices((Ellipse(0, 0, 40, 40, 0.0), Ellipse(0, 0, 20, 20, 0.0)))
+    rot, trans = random_pose(np.random.default_rng(21))
+    image = _image(model, rot, trans)
+    first = pose_from_conic_pair(K, model, image, scale=MM)
+    hits = conic_pair._model_side_of.cache_info().hits
+    again = pose_from_conic_pair(K, [np.array(m) for m in model], image, scale=MM)  # equal matrices, new objects
+    assert conic_pair._model_side_of.cache_info().hits == hits + 1
+    np.testing.assert_array_equal(again.pose.R, first.pose.R)
+    np.testing.assert_array_equal(again.pose.t, first.pose.t)
+    side = conic_pair._model_side(model, MM)
+    assert side.repeated and side.circle_radius == pytest.approx(40 * MM, rel=1e-12)
+    assert not any(m.flags.writeable for m in (*side.model, side.t_model, *side.conditioned))
+    # Errors are not kept: a singular model is refused on every call.
+    bad = (np.diag([1.0, 1.0, 0.0]), model[1])
+    for _ in range(2):
+        with pytest.raises(GeometryError, match="singular"):
+            pose_from_conic_pair(K, bad, image, scale=MM)
+
+
+def test_a_candidate_the_screening_refinement_converged_is_not_refined_again() -> None:
+    from invariant_recognition.pose import conic_pair
+
+    model = _matrices(DISJOINT)
+    rot, trans = random_pose(np.random.default_rng(22))
+    image = _image(model, rot, trans)
+    metres = tuple(transform_conic(c, np.diag([MM, MM, 1.0])) for c in model)
+    data = BackProjection.build(metres, image)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.02), -math.sin(0.02)], [0.0, math.sin(0.02), math.cos(0.02)]])
+    start = (score_pose(data, K, tilt @ rot, trans), tilt @ rot, trans)
+    (kept,), kept_done = conic_pair._polish(data, K, [start], 20, "full", (3.0, 0.1), [True])
+    assert kept[1] is start[1] and kept[2] is start[2] and kept_done == [True]  # settled: left as it is
+    (polished,), done = conic_pair._polish(data, K, [start], 20, "full", (3.0, 0.1), [False])
+    assert done == [True] and polished[0] < 1e-6  # refined to convergence at the truth
+    (short,), short_done = conic_pair._polish(data, K, [start], 1, "full", (3.0, 0.1))
+    assert short_done == [False] and short[0] < start[0]  # one step: better, not converged
+
+
 def test_singular_conic_is_rejected() -> None:
     model = _matrices(DISJOINT)
     with pytest.raises(GeometryError, match="singular"):
