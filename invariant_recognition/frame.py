@@ -166,8 +166,7 @@ def recognize(
     see :mod:`invariant_recognition.recognition.recognizer`).
     ``intrinsics``: None gives labels without pose.
     """
-    mats = [_fields(c, idx)[0] for idx, c in enumerate(conics)]
-    return recognize_descriptors(descriptors, mats, model_base, intrinsics, edgels, params)
+    return recognize_descriptors(descriptors, _matrices(conics), model_base, intrinsics, edgels, params)
 
 
 def process_frame(
@@ -209,6 +208,17 @@ def process_frame(
     timings["recognize"] = t2 - t1
     timings["total"] = t2 - start
     return FrameResult(conics, tuple(descriptors), tuple(detections), timings, edgels)
+
+
+def _matrices(conics: Sequence[FittedConic | np.ndarray]) -> list[np.ndarray]:
+    """The matrices of :func:`_fields` (the same check and error), all checked at once."""
+    mats = [np.asarray(c if isinstance(c, np.ndarray) or not hasattr(c, "matrix") else c.matrix, dtype=float)
+            for c in conics]
+    if all(m.shape == (3, 3) for m in mats) and (not mats or np.isfinite(np.stack(mats)).all()):
+        return mats
+    for idx, conic in enumerate(conics):
+        _fields(conic, idx)  # raises for the first bad one (the same conditions, conic by conic)
+    return mats
 
 
 def _fields(conic: FittedConic | np.ndarray, idx: int) -> tuple[np.ndarray, str, float, np.ndarray | None]:

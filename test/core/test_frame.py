@@ -11,7 +11,7 @@ from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_el
 from invariant_recognition.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.detector import FittedConic
 from invariant_recognition.errors import InputError
-from invariant_recognition.frame import FrameParams, describe, process_frame
+from invariant_recognition.frame import FrameParams, describe, process_frame, recognize
 from invariant_recognition.invariants import conic_pair_invariants
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.uncertainty import pair_invariants_covariance
@@ -143,6 +143,17 @@ def test_describe_rejects_a_non_finite_conic() -> None:
     bad[0, 0] = np.nan
     with pytest.raises(InputError, match="conic 1 must be a finite 3x3 matrix"):
         describe([CONICS[1], bad])
+
+
+@pytest.mark.parametrize("bad", ["nan", "shape"])
+def test_recognize_rejects_a_bad_conic_by_its_index(bad: str) -> None:
+    wrong = CONICS[0].copy()
+    if bad == "nan":
+        wrong[1, 2] = np.inf
+    else:
+        wrong = wrong[:2]
+    with pytest.raises(InputError, match="conic 2 must be a finite 3x3 matrix"):
+        recognize([], [CONICS[0], CONICS[1], wrong, CONICS[0][:1]], None)
 
 
 def test_constant_image_gives_empty_results_and_timings(tmp_path) -> None:
