@@ -28,6 +28,7 @@ __all__ = [
     "ellipse_to_matrix",
     "matrix_to_ellipse",
     "matrices_to_ellipses",
+    "ellipse_rows",
     "conic_from_coefficients",
     "conic_to_coefficients",
     "transform_conic",
@@ -121,19 +122,33 @@ def matrices_to_ellipses(conics: np.ndarray) -> list[Ellipse | None]:
     way), so each ellipse is exactly the one :func:`matrix_to_ellipse` gives;
     about 20x faster for a frame's conics.
     """
+    index, rows = ellipse_rows(conics)
+    out: list[Ellipse | None] = [None] * len(np.asarray(conics).reshape(-1, 9))
+    for n, row in zip(index.tolist(), rows.tolist()):
+        out[n] = Ellipse(*row)
+    return out
+
+
+def ellipse_rows(conics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ellipses of :func:`matrices_to_ellipses` as arrays: ``(index, rows)``.
+
+    ``index`` (m,): the conics of the stack that are real, non-degenerate
+    ellipses, in order; ``rows`` (m, 5): their ``cx, cy, a, b, theta``, the
+    numbers of :func:`matrix_to_ellipse` to the last bit (for callers that
+    want the numbers, not :class:`Ellipse` records).
+    """
     mats = np.array(conics, dtype=float).reshape(-1, 3, 3)
     if not np.all(np.isfinite(mats)):
         raise GeometryError("conic matrices have NaN or infinite entries")
+    empty = (np.zeros(0, dtype=np.intp), np.zeros((0, 5)))
     if not len(mats):
-        return []
+        return empty
     flip = np.trace(mats[:, :2, :2], axis1=1, axis2=2) < 0
     mats[flip] = -mats[flip]
     q = mats[:, :2, :2]
-    ellipse = np.linalg.det(q) > 0
-    out: list[Ellipse | None] = [None] * len(mats)
-    index = np.flatnonzero(ellipse)
+    index = np.flatnonzero(np.linalg.det(q) > 0)
     if not len(index):
-        return out
+        return empty
     mats, q = mats[index], q[index]
     centres = np.linalg.solve(q, -mats[:, :2, 2:3])[:, :, 0]
     # matmul, as the 1-D @ of matrix_to_ellipse (an einsum or explicit sum rounds differently).
@@ -142,11 +157,12 @@ def matrices_to_ellipses(conics: np.ndarray) -> list[Ellipse | None]:
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = -k[:, None] / evals
     real = (k != 0) & np.all(ratios > 0, axis=1)
-    for n, c, r, v, ok in zip(index.tolist(), centres.tolist(), ratios.tolist(), evecs[:, :, 0].tolist(),
-                              real.tolist()):
-        if ok:
-            out[n] = Ellipse(c[0], c[1], math.sqrt(r[0]), math.sqrt(r[1]), _axis_angle(v[0], v[1]))
-    return out
+    rows = np.empty((int(real.sum()), 5))
+    rows[:, :2] = centres[real]
+    rows[:, 2:4] = np.sqrt(ratios[real])  # correctly rounded, as math.sqrt
+    # math.atan2 one by one: numpy's vectorised arctan2 may differ from it in the last bit.
+    rows[:, 4] = [_axis_angle(x, y) for x, y in evecs[real, :, 0].tolist()]
+    return index[real], rows
 
 
 def conic_from_coefficients(a: float, b: float, c: float, d: float, e: float, f: float) -> np.ndarray:

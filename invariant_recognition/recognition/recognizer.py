@@ -558,8 +558,14 @@ def _pose_homographies(poses: list[tuple[PlanePose, np.ndarray]], model: Model, 
     scale = UNIT_IN_METRES[model.units]
     out = []
     for pose, camera in poses:
-        h = homography_from_pose(camera, pose.R, pose.t, scale)
-        out.append(_Candidate(h / np.linalg.norm(h), pose if keep_pose else None))
+        # homography_from_pose's arithmetic without its checks: the poses are the solvers' own (rotations, finite
+        # translations, checked cameras); only a non-finite result goes through them, which then say why.
+        rot = pose.R
+        h = camera @ np.column_stack([scale * rot[:, 0], scale * rot[:, 1], pose.t])
+        if not np.isfinite(h).all():
+            h = homography_from_pose(camera, pose.R, pose.t, scale)
+        flat = h.ravel()
+        out.append(_Candidate(h / math.sqrt(flat.dot(flat)), pose if keep_pose else None))  # np.linalg.norm's sum
     return out
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Intrinsics
-from ..conic import Ellipse, matrices_to_ellipses, matrix_to_ellipse
+from ..conic import Ellipse, ellipse_rows, matrix_to_ellipse
 from ..edges import INDEX_MAP_PAD, Edgels
 from ..errors import GeometryError, InputError
 
@@ -125,7 +125,7 @@ def conic_edge_supports(
 ) -> list[ConicSupport]:
     """:func:`conic_edge_support` of every conic in ``conics`` (3x3, undistorted px).
 
-    The ellipses of all conics (:func:`~invariant_recognition.conic.matrices_to_ellipses`) and
+    The ellipses of all conics (:func:`~invariant_recognition.conic.ellipse_rows`) and
     their perimeter samples are made, distorted and looked up in the edge map in one vectorised
     pass (one call per hypothesis' homographies instead of one per model conic).
     """
@@ -138,18 +138,15 @@ def conic_edge_supports(
         return out
     stack = np.stack([mats[k] for k in shaped])
     finite = np.isfinite(stack).all(axis=(1, 2))
-    rows, shapes = [], []
-    for k, ellipse in zip(np.asarray(shaped)[finite].tolist(), matrices_to_ellipses(stack[finite])):
-        if ellipse is None:
-            continue
-        if ellipse.b < params.min_axis_px:
-            out[k] = ConicSupport(0.0, 1.0, True)
-            continue
-        rows.append(k)
-        shapes.append((ellipse.cx, ellipse.cy, ellipse.a, ellipse.b, ellipse.theta))
+    index, shapes = ellipse_rows(stack[finite])
+    ks = np.asarray(shaped)[finite][index]
+    thin = shapes[:, 3] < params.min_axis_px
+    for k in ks[thin].tolist():
+        out[k] = ConicSupport(0.0, 1.0, True)
+    rows, shapes = ks[~thin].tolist(), shapes[~thin]
     if not rows:
         return out
-    points, normals, weights, counts = _perimeter_samples(np.array(shapes), params)
+    points, normals, weights, counts = _perimeter_samples(shapes, params)
     if intrinsics is not None and intrinsics.has_distortion:
         points, normals = _distort(points, normals, intrinsics)
     inside = (points[:, 0] >= 0) & (points[:, 0] <= width - 1) & (points[:, 1] >= 0) & (points[:, 1] <= height - 1)

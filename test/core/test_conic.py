@@ -13,6 +13,7 @@ from invariant_recognition.conic import (
     conic_centre,
     conic_from_coefficients,
     conic_to_coefficients,
+    ellipse_rows,
     ellipse_to_matrix,
     is_ellipse,
     matrices_to_ellipses,
@@ -136,9 +137,17 @@ def test_matrices_to_ellipses_is_matrix_to_ellipse_for_each_conic():
             expected.append(None)
     assert got == expected  # exactly: the same arithmetic
     assert 300 < sum(e is None for e in expected) < 1000  # both kinds were checked
+    index, rows = ellipse_rows(np.array(mats))  # the numbers without the records, to the last bit
+    assert index.tolist() == [n for n, e in enumerate(expected) if e is not None]
+    assert rows.tolist() == [[e.cx, e.cy, e.a, e.b, e.theta] for e in (expected[n] for n in index.tolist())]
 
 
 def test_matrices_to_ellipses_of_nothing_and_of_nan():
     assert matrices_to_ellipses(np.zeros((0, 3, 3))) == []
+    index, rows = ellipse_rows(np.zeros((0, 3, 3)))
+    assert index.shape == (0,) and rows.shape == (0, 5)
+    assert ellipse_rows(np.diag([1.0, -1.0, 1.0])[None])[1].shape == (0, 5)  # a hyperbola: no row
     with pytest.raises(GeometryError, match="NaN or infinite"):
         matrices_to_ellipses(np.full((2, 3, 3), np.nan))
+    with pytest.raises(GeometryError, match="NaN or infinite"):
+        ellipse_rows(np.full((1, 3, 3), np.inf))
