@@ -8,7 +8,12 @@ are those of the same answer its hits came from.
 
 - :class:`ServiceModelSource` calls the ``~/lookup`` service.  It must be
   called from a thread other than the one spinning the client's node (the
-  recognizer calls it from its worker thread).
+  recognizer calls it from its worker thread).  A request not answered
+  within :data:`RESEND_S` is sent again, until the lookup's timeout: right
+  after discovery Fast DDS can lose a response whose writer has not yet
+  matched the client's reader (ros2/rmw_fastrtps#842), which cost the
+  recognizer its first frame after start-up.  Lookups only read, so a
+  repeated request is harmless; the first answer counts.
 - :class:`LocalModelSource` calls :meth:`ModelBaseNode.lookup
   <invariant_recognition.nodes.model_base.ModelBaseNode.lookup>` of a node
   in the same process (the one-process ``pipeline``): the same answer
@@ -17,6 +22,7 @@ are those of the same answer its hits came from.
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -29,19 +35,24 @@ from ..errors import ModelBaseError
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
 
-__all__ = ["LocalModelSource", "ServiceModelSource"]
+__all__ = ["LocalModelSource", "RESEND_S", "ServiceModelSource"]
+
+#: Seconds a lookup request waits for its answer before it is sent again (within the lookup's timeout).
+RESEND_S = 0.1
 
 
 class _AnswerSource:
     """The ``get`` of a source: the entries of the models its lookups answered.
 
-    ``calls``: lookups made; ``lookup_ms``: wall time they took, milliseconds.
+    ``calls``: lookups made; ``lookup_ms``: wall time they took, milliseconds;
+    ``resent``: requests sent again for want of an answer (see :data:`RESEND_S`).
     """
 
     def __init__(self) -> None:
         self._models: dict[int, Model] = {}
         self.calls = 0
         self.lookup_ms = 0.0
+        self.resent = 0
 
     def get(self, key: int | str) -> Model:
         if isinstance(key, int) and key in self._models:
@@ -55,10 +66,11 @@ class _AnswerSource:
 class ServiceModelSource(_AnswerSource):
     """Lookups through ``client`` (an ``AddDiagnostics`` client of ``~/lookup``).
 
-    ``timeout_s``: how long one lookup waits for its answer, seconds.
-    ``max_hits``: hits asked for per query row.  Raises
-    :class:`~invariant_recognition.errors.ModelBaseError` when the service
-    is unavailable, times out or refuses the request.
+    ``timeout_s``: how long one lookup waits for its answer, seconds (the
+    request is sent again every :data:`RESEND_S` until then; ``resent``
+    counts the repeats).  ``max_hits``: hits asked for per query row.
+    Raises :class:`~invariant_recognition.errors.ModelBaseError` when the
+    service is unavailable, times out or refuses the request.
     """
 
     def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = 16) -> None:
@@ -74,14 +86,39 @@ class ServiceModelSource(_AnswerSource):
         start = time.perf_counter()
         text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=self._max_hits)
         self.calls += 1
-        response: AddDiagnostics.Response | None = self._client.call(proto.service_request(text),
-                                                                      timeout_sec=self._timeout)
+        response = self._call(proto.service_request(text))
         if response is None:
             raise ModelBaseError(f"model base service {self._client.srv_name} did not answer within {self._timeout} s")
         answer = proto.parse_lookup_answer(proto.answer_of(response))
         self._models.update(answer.models)
         self.lookup_ms += (time.perf_counter() - start) * 1e3
         return answer.hits
+
+    def _call(self, request: AddDiagnostics.Request) -> AddDiagnostics.Response | None:
+        """The first answer to ``request``, sent again every RESEND_S until the timeout; None if none came."""
+        answered = threading.Event()
+        sent = []
+        deadline = time.monotonic() + self._timeout
+        try:
+            while True:
+                future = self._client.call_async(request)
+                future.add_done_callback(lambda _: answered.set())
+                sent.append(future)
+                wait = min(RESEND_S, deadline - time.monotonic())
+                if wait > 0:
+                    answered.wait(wait)
+                done = next((f for f in sent if f.done()), None)
+                if done is not None:
+                    if done.exception() is not None:
+                        raise done.exception()
+                    return done.result()
+                if time.monotonic() >= deadline:
+                    return None
+                self.resent += 1
+        finally:
+            for future in sent:
+                if not future.done():
+                    self._client.remove_pending_request(future)
 
 
 class LocalModelSource(_AnswerSource):

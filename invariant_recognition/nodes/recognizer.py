@@ -313,6 +313,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._kit.record("recognize", (t_recognize - t_parse) * 1e3)
         if source.calls:
             self._kit.record("lookup", source.lookup_ms)
+        if source.resent:
+            self._kit.count("lookup.resent", source.resent)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)
 
     def _intrinsics(self, info: CameraInfo) -> Intrinsics | None:
