@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .conic import matrices_to_ellipses
+from .conic import ellipse_rows
 from .descriptor import Descriptor, DescriptorKind
 from .detector import DetectorParams, FittedConic, detect_conics
 from .edges import Edgels
@@ -126,19 +126,20 @@ def describe(
     unchanged; the conditioning keeps them accurate for pixel conics.
     """
     eligible = []
-    for idx, conic in enumerate(conics):
-        matrix, kind, support, covariance = _fields(conic, idx)
+    for idx, (conic, matrix) in enumerate(zip(conics, _matrices(conics))):
+        kind, support, covariance = _record_fields(conic)
         if kind == "exact" or (use_invariant_fits and kind == "invariant_fit"):
             eligible.append((support, idx, matrix, covariance))
     eligible.sort(key=lambda e: -e[0])
     chosen = sorted(eligible[:max_conics], key=lambda e: e[1])
-    table, centres, usable, sim = _invariant_table([e[2] for e in chosen])
+    units = [_unit_norm(e[2]) for e in chosen]  # for both tables
+    table, centres, usable, sim = _invariant_table([e[2] for e in chosen], units)
     first, second = np.triu_indices(len(chosen), 1)  # pairs (a, b), a < b, a then b ascending
     i1, i2 = table[first, second], table[second, first]
     keep = np.flatnonzero(usable[first] & usable[second] & np.isfinite(i1) & np.isfinite(i2))
     first, second, i1, i2 = first[keep], second[keep], i1[keep], i2[keep]
     if sigmas and len(keep):
-        spread = _sigma_table([e[2] for e in chosen], [e[3] for e in chosen], sim)
+        spread = _sigma_table(units, _checked_covariances([e[3] for e in chosen]), sim)
         sig = _pair_sigmas(spread, first, second, i1, i2).tolist()
     else:
         sig = [(math.nan,) * 4] * len(keep)
@@ -211,38 +212,51 @@ def process_frame(
 
 
 def _matrices(conics: Sequence[FittedConic | np.ndarray]) -> list[np.ndarray]:
-    """The matrices of :func:`_fields` (the same check and error), all checked at once."""
+    """The conics' 3x3 matrices (records' ``matrix``, or bare matrices), checked as one stack.
+
+    Raises :class:`InputError` naming the first conic that is not a finite 3x3 matrix.
+    """
     mats = [np.asarray(c if isinstance(c, np.ndarray) or not hasattr(c, "matrix") else c.matrix, dtype=float)
             for c in conics]
     if all(m.shape == (3, 3) for m in mats) and (not mats or np.isfinite(np.stack(mats)).all()):
         return mats
-    for idx, conic in enumerate(conics):
-        _fields(conic, idx)  # raises for the first bad one (the same conditions, conic by conic)
+    for idx, mat in enumerate(mats):
+        if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
+            raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
     return mats
 
 
-def _fields(conic: FittedConic | np.ndarray, idx: int) -> tuple[np.ndarray, str, float, np.ndarray | None]:
-    """``(matrix, kind, support, covariance)`` of a record or a bare matrix."""
+def _record_fields(conic: FittedConic | np.ndarray) -> tuple[str, float, object]:
+    """``(kind, support, covariance)`` of a record; a bare matrix is exact, of infinite support, without one.
+
+    The covariance is as the record holds it (see :func:`_checked_covariances`).
+    """
     if isinstance(conic, np.ndarray) or not hasattr(conic, "matrix"):
-        mat = np.asarray(conic, dtype=float)
-        kind, support, covariance = "exact", math.inf, None
-    else:
-        mat = np.asarray(conic.matrix, dtype=float)
-        kind = str(conic.kind)
-        support = float(conic.support)
-        covariance = getattr(conic, "covariance", None)
-    if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
-        raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
-    if covariance is not None:
-        covariance = np.asarray(covariance, dtype=float)
-        if covariance.shape != (6, 6) or not np.all(np.isfinite(covariance)):
-            covariance = None
-    return mat, kind, support, covariance
+        return "exact", math.inf, None
+    return str(conic.kind), float(conic.support), getattr(conic, "covariance", None)
 
 
-def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _checked_covariances(covariances: Sequence[object]) -> list[np.ndarray | None]:
+    """Each covariance as a (6, 6) float array, or None where it is missing, of another shape or not finite."""
+    out = [None if c is None else np.asarray(c, dtype=float) for c in covariances]
+    shaped = [k for k, c in enumerate(out) if c is not None and c.shape == (6, 6)]
+    finite = np.isfinite(np.stack([out[k] for k in shaped])).all(axis=(1, 2)).tolist() if shaped else []
+    kept = {k for k, ok in zip(shaped, finite) if ok}
+    return [c if k in kept else None for k, c in enumerate(out)]
+
+
+def _unit_norm(mat: np.ndarray) -> np.ndarray:
+    """``mat / np.linalg.norm(mat)`` (its Frobenius norm, the same sum) without its checks."""
+    flat = mat.ravel(order="K")
+    return mat / math.sqrt(flat.dot(flat))
+
+
+def _invariant_table(
+    mats: list[np.ndarray], units: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(I, centres, usable, sim)``: ``I[a, b] = Tr(N_a^-1 N_b)`` for all conics (see :func:`describe`).
 
+    ``units``: the matrices at unit Frobenius norm (:func:`_unit_norm`).
     ``centres``: (n, 2) ellipse centres in px (NaN for a conic that is not a real ellipse);
     ``usable``: False for conics that are not real ellipses, or degenerate;
     ``sim``: the conditioning similarity (pixels ``x = sim x'``).
@@ -251,11 +265,10 @@ def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
     centres = np.full((n, 2), np.nan)
     usable = np.zeros(n, dtype=bool)
     radii = np.full(n, np.nan)
-    for k, ellipse in enumerate(matrices_to_ellipses(np.array(mats, dtype=float).reshape(n, 3, 3))):
-        if ellipse is not None:
-            centres[k] = ellipse.cx, ellipse.cy
-            radii[k] = math.sqrt(ellipse.a * ellipse.b)
-            usable[k] = True
+    index, rows = ellipse_rows(np.array(mats, dtype=float).reshape(n, 3, 3))
+    centres[index] = rows[:, :2]
+    radii[index] = np.sqrt(rows[:, 2] * rows[:, 3])
+    usable[index] = True
     if not np.any(usable):
         return np.full((n, n), np.nan), centres, usable, np.eye(3)
     # Medians, not means: one far-fetched "ellipse" (a straight edge pair
@@ -265,7 +278,7 @@ def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
     centre = np.median(centres[usable], axis=0)
     scale = float(np.median(radii[usable]))
     sim = np.array([[scale, 0.0, centre[0]], [0.0, scale, centre[1]], [0.0, 0.0, 1.0]])
-    stack = np.stack([sim.T @ (m / np.linalg.norm(m)) @ sim for m in mats])
+    stack = np.stack([sim.T @ m @ sim for m in units])
     dets = np.linalg.det(stack)
     norms = np.linalg.norm(stack.reshape(n, 9), axis=1)
     usable &= np.abs(dets) > _SINGULAR * norms**3
@@ -277,19 +290,19 @@ def _invariant_table(mats: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
     return table, centres, usable, sim
 
 
-def _sigma_table(mats: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray) -> np.ndarray | None:
+def _sigma_table(units: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray) -> np.ndarray | None:
     """``(variance, cross)`` tables of the chosen conics' pair invariants, stacked (2, n, n).
 
     :func:`invariant_recognition.uncertainty.pair_table_variances` for all
     pairs at once; NaN in the rows and columns of conics without a
     covariance.  None when there are no conics.
     """
-    n = len(mats)
+    n = len(units)
     if n == 0:
         return None
     known = np.array([c is not None for c in covariances])
     covs = np.stack([c if c is not None else np.zeros((6, 6)) for c in covariances])
-    stack = np.stack([m / np.linalg.norm(m) for m in mats])
+    stack = np.stack(units)
     with np.errstate(invalid="ignore", divide="ignore"):
         found = pair_table_variances(stack, covs, sim)
     out = np.stack([found.variance, found.cross])

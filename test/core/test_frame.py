@@ -94,11 +94,13 @@ def test_describe_gives_descriptors_the_checked_constructor_accepts_as_they_are(
             assert all(math.isnan(s) for s in d.sigmas) != sigmas
 
 
-def test_describe_sigmas_are_nan_only_for_pairs_with_a_conic_without_covariance() -> None:
+@pytest.mark.parametrize("bad", ["nan", "shape", "none"])
+def test_describe_sigmas_are_nan_only_for_pairs_with_a_conic_without_covariance(bad: str) -> None:
     cov = np.diag([1e-9, 2e-9, 1e-9, 5e-8, 5e-8, 1e-7])
     records = [_fitted(c, "exact", 10, cov) for c in CONICS]
+    unusable = {"nan": np.full((6, 6), np.nan), "shape": np.eye(5) * 1e-9, "none": None}[bad]
     records[1] = FittedConic(matrix=CONICS[1], ellipse=None, rms=0.05, support=10, curve_id=0, kind="exact",
-                             covariance=np.full((6, 6), np.nan))
+                             covariance=unusable)
     for d in describe(records):
         assert all(math.isnan(s) for s in d.sigmas) == (1 in d.features), d.features
         assert all(math.isfinite(s) for s in d.sigmas) == (1 not in d.features), d.features
