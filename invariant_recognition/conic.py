@@ -17,11 +17,12 @@ through a homography ``H`` (plane -> image, points ``x' = H x``) is
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import GeometryError
+from .errors import GeometryError, InputError
 
 __all__ = [
     "Ellipse",
@@ -29,6 +30,7 @@ __all__ = [
     "matrix_to_ellipse",
     "matrices_to_ellipses",
     "ellipse_rows",
+    "conic_matrices",
     "conic_from_coefficients",
     "conic_to_coefficients",
     "transform_conic",
@@ -163,6 +165,21 @@ def ellipse_rows(conics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # math.atan2 one by one: numpy's vectorised arctan2 may differ from it in the last bit.
     rows[:, 4] = [_axis_angle(x, y) for x, y in evecs[real, :, 0].tolist()]
     return index[real], rows
+
+
+def conic_matrices(conics: Sequence[object]) -> list[np.ndarray]:
+    """The 3x3 float matrices of ``conics`` (records with a ``matrix``, or bare matrices), checked as one stack.
+
+    Raises :class:`InputError` naming the first that is not a finite 3x3 matrix.
+    """
+    mats = [np.asarray(c if isinstance(c, np.ndarray) or not hasattr(c, "matrix") else c.matrix, dtype=float)
+            for c in conics]
+    if all(m.shape == (3, 3) for m in mats) and (not mats or np.isfinite(np.stack(mats)).all()):
+        return mats
+    for idx, mat in enumerate(mats):
+        if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
+            raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
+    return mats
 
 
 def conic_from_coefficients(a: float, b: float, c: float, d: float, e: float, f: float) -> np.ndarray:

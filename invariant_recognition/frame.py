@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .conic import ellipse_rows
+from .conic import conic_matrices, ellipse_rows
 from .descriptor import Descriptor, DescriptorKind
 from .detector import DetectorParams, FittedConic, detect_conics
 from .edges import Edgels
@@ -126,7 +126,7 @@ def describe(
     unchanged; the conditioning keeps them accurate for pixel conics.
     """
     eligible = []
-    for idx, (conic, matrix) in enumerate(zip(conics, _matrices(conics))):
+    for idx, (conic, matrix) in enumerate(zip(conics, conic_matrices(conics))):
         kind, support, covariance = _record_fields(conic)
         if kind == "exact" or (use_invariant_fits and kind == "invariant_fit"):
             eligible.append((support, idx, matrix, covariance))
@@ -167,7 +167,7 @@ def recognize(
     see :mod:`invariant_recognition.recognition.recognizer`).
     ``intrinsics``: None gives labels without pose.
     """
-    return recognize_descriptors(descriptors, _matrices(conics), model_base, intrinsics, edgels, params)
+    return recognize_descriptors(descriptors, conic_matrices(conics), model_base, intrinsics, edgels, params)
 
 
 def process_frame(
@@ -209,21 +209,6 @@ def process_frame(
     timings["recognize"] = t2 - t1
     timings["total"] = t2 - start
     return FrameResult(conics, tuple(descriptors), tuple(detections), timings, edgels)
-
-
-def _matrices(conics: Sequence[FittedConic | np.ndarray]) -> list[np.ndarray]:
-    """The conics' 3x3 matrices (records' ``matrix``, or bare matrices), checked as one stack.
-
-    Raises :class:`InputError` naming the first conic that is not a finite 3x3 matrix.
-    """
-    mats = [np.asarray(c if isinstance(c, np.ndarray) or not hasattr(c, "matrix") else c.matrix, dtype=float)
-            for c in conics]
-    if all(m.shape == (3, 3) for m in mats) and (not mats or np.isfinite(np.stack(mats)).all()):
-        return mats
-    for idx, mat in enumerate(mats):
-        if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
-            raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
-    return mats
 
 
 def _record_fields(conic: FittedConic | np.ndarray) -> tuple[str, float, object]:

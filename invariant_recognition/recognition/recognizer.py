@@ -63,7 +63,7 @@ from typing import Protocol
 import numpy as np
 
 from ..camera import Intrinsics
-from ..conic import transform_conic
+from ..conic import conic_matrices, transform_conic
 from ..descriptor import Descriptor, DescriptorKind
 from ..edges import Edgels
 from ..errors import GeometryError, InputError
@@ -351,10 +351,7 @@ def recognize_descriptors(
     Returns detections, best score first.  An empty model base or a frame
     without descriptors gives an empty list.
     """
-    mats = [np.asarray(c, dtype=float) for c in conics]
-    for idx, mat in enumerate(mats):
-        if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
-            raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
+    mats = conic_matrices(conics)
     rows, sigmas, pairs = [], [], []
     for desc in descriptors:
         if desc.kind != DescriptorKind.CONIC_PAIR:

@@ -11,6 +11,7 @@ from invariant_recognition.conic import (
     Ellipse,
     algebraic_residuals,
     conic_centre,
+    conic_matrices,
     conic_from_coefficients,
     conic_to_coefficients,
     ellipse_rows,
@@ -22,7 +23,7 @@ from invariant_recognition.conic import (
     sample_ellipse,
     transform_conic,
 )
-from invariant_recognition.errors import GeometryError
+from invariant_recognition.errors import GeometryError, InputError
 
 RNG = np.random.default_rng(7)
 
@@ -151,3 +152,19 @@ def test_matrices_to_ellipses_of_nothing_and_of_nan():
         matrices_to_ellipses(np.full((2, 3, 3), np.nan))
     with pytest.raises(GeometryError, match="NaN or infinite"):
         ellipse_rows(np.full((1, 3, 3), np.inf))
+
+
+def test_conic_matrices_of_records_and_bare_matrices_and_their_rejection() -> None:
+    class Record:
+        matrix = np.diag([1.0, 2.0, -3.0])
+
+    got = conic_matrices([np.eye(3), Record(), [[1, 0, 0], [0, 1, 0], [0, 0, -1]]])
+    assert [m.dtype for m in got] == [np.float64] * 3
+    np.testing.assert_array_equal(got[1], Record.matrix)
+    assert conic_matrices([]) == []
+    bad = np.eye(3)
+    bad[2, 2] = np.nan
+    with pytest.raises(InputError, match="conic 1 must be a finite 3x3 matrix"):
+        conic_matrices([np.eye(3), bad, np.eye(2)])
+    with pytest.raises(InputError, match=r"conic 0 must be a finite 3x3 matrix, got shape \(2, 2\)"):
+        conic_matrices([np.eye(2), bad])
