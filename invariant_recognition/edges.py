@@ -98,7 +98,9 @@ class Edgels:
     pixel ``(x, y)`` of each edgel.  ``normals``: (n, 2) unit gradient
     direction (dark to bright).  ``magnitude``: (n,) gradient magnitude,
     grey levels per px.  ``index_map``: (h, w) int32, edgel index of each
-    edge pixel, -1 elsewhere.  ``sigma``: the blur sigma used (px);
+    edge pixel, -1 elsewhere (from :meth:`of_pixels`, as :func:`detect_edges`
+    makes them: a read-only view inside a border, not C-contiguous; use
+    :meth:`indices_at` for flat lookups).  ``sigma``: the blur sigma used (px);
     ``thresholds``: the (low, high) hysteresis thresholds used, grey/px;
     ``noise``: the estimated image noise std, grey levels.
     """

@@ -27,8 +27,10 @@ pairs were seen), and each hypothesis is verified by back-projection:
    or when that leaves more than ``fast_pose_accept_px`` the full solver
    :func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`)
    give the homographies ``K [s r1, s r2, t]``,
-   scored the same way; the best is the pose, those scoring within
-   ``alternative_margin`` of it the ``pose_alternatives``; a hypothesis
+   scored the same way (those leaving more back-projection residual than
+   ``alternative_residual_px`` and than the best are not); the best is the
+   pose, those scoring within ``alternative_margin`` of it the
+   ``pose_alternatives``; a hypothesis
    whose best pose leaves more back-projection residual than
    ``max_pose_residual_px`` is not a rigid view of the model and is
    dropped (concentric clutter rings of nearly the model's radius ratio
@@ -217,6 +219,13 @@ class RecognitionParams:
     benchmark frames (seeds 23 and 11) true views started from up to
     5.4 px, and of the 688 of 2213 calls above 20 px the refinement would
     have brought none below 0.96 px.
+    ``alternative_residual_px``: pose candidates leaving more back-projection
+    RMS (px) than this, and than the best of them, are neither the pose nor
+    an alternative and are not verified against the edges: over 649
+    verifications of benchmark frames (seeds 23 and 5, both passes) no
+    candidate above 0.6 px scored within ``alternative_margin`` of the
+    best, and 69 % of the candidates were above 2 px (the pair's other
+    homographies made rigid, unrefined).
     ``range_m``: with calibration, the working range ``(nearest,
     farthest)`` in metres of the plane origin from the camera
     (``origin_distance``); pose candidates outside it are not plausible
@@ -245,6 +254,7 @@ class RecognitionParams:
     fast_pose_accept_px: float = 0.1
     fast_pose_give_up_px: float = 1.5
     unpolished_give_up_px: float = 20.0
+    alternative_residual_px: float = 1.5
     range_m: tuple[float, float] = (0.0, math.inf)
     verification: VerificationParams = field(default_factory=VerificationParams)
 
@@ -256,7 +266,7 @@ class RecognitionParams:
         if not (0 < self.model_tolerance_floor <= 1):
             raise InputError(f"model_tolerance_floor must be a fraction in (0, 1], got {self.model_tolerance_floor!r}")
         for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px",
-                     "unpolished_give_up_px"):
+                     "unpolished_give_up_px", "alternative_residual_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
         if not self.fast_pose_give_up_px >= self.fast_pose_accept_px:
@@ -486,7 +496,8 @@ def _verify(
                 poses = [item for item in poses if near <= item[0].origin_distance <= far]
                 if not poses:
                     return None  # only views outside the working range
-                scored = _score_all(_pose_homographies(poses, model, True), model, conics, intrinsics, edgels, params)
+                scored = _score_all(_pose_homographies(_plausible(poses, params), model, True), model, conics,
+                                    intrinsics, edgels, params)
         else:
             scored = _self_calibrated(hyp, model, conics, edgels, params, solutions)
             if not scored:
@@ -546,8 +557,17 @@ def _self_calibrated(
         return []
     if min(pose.residual for pose, _ in poses) > params.max_self_calibrated_residual_px:
         return []  # no rigid view at any focal length near the guess makes this image pair
-    rigid = _score_all(_pose_homographies(poses, model, False), model, conics, None, edgels, params)
+    rigid = _score_all(_pose_homographies(_plausible(poses, params), model, False), model, conics, None, edgels,
+                       params)
     return [(score, found, _Candidate(cand.H, None), supports) for score, found, cand, supports in rigid]
+
+
+def _plausible(
+    poses: list[tuple[PlanePose, np.ndarray]], params: RecognitionParams
+) -> list[tuple[PlanePose, np.ndarray]]:
+    """The ``(pose, K)`` candidates worth verifying: residual within ``alternative_residual_px`` or the best's."""
+    limit = max(params.alternative_residual_px, min(pose.residual for pose, _ in poses))
+    return [item for item in poses if item[0].residual <= limit]
 
 
 def _pose_homographies(poses: list[tuple[PlanePose, np.ndarray]], model: Model, keep_pose: bool) -> list[_Candidate]:

@@ -275,6 +275,40 @@ def test_unpolished_give_up_limit_must_be_positive(value: float) -> None:
         RecognitionParams(unpolished_give_up_px=value)
 
 
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_alternative_residual_limit_must_be_positive(value: float) -> None:
+    with pytest.raises(InputError, match="alternative_residual_px"):
+        RecognitionParams(alternative_residual_px=value)
+
+
+@pytest.mark.parametrize("calibrated_camera", [True, False])
+def test_pose_candidates_far_from_rigid_are_not_verified(frame, base, monkeypatch, calibrated_camera) -> None:
+    """The pair's other homographies made rigid (pixels off) are neither the pose nor an alternative: the same
+    detections without verifying them, and fewer conics checked against the edges."""
+    from invariant_recognition.recognition import recognizer
+
+    checked = []
+    real = recognizer.conic_edge_supports
+
+    def counting(conics, *args, **kwargs):
+        checked.append(len(conics))
+        return real(conics, *args, **kwargs)
+
+    monkeypatch.setattr(recognizer, "conic_edge_supports", counting)
+    camera = INTRINSICS if calibrated_camera else None
+    every = FrameParams(recognition=replace(FrameParams().recognition, alternative_residual_px=1e9))
+    all_checked = process_frame(frame.image, camera, base, every)
+    n_all, checked[:] = sum(checked), []
+    plausible = process_frame(frame.image, camera, base)
+    assert sum(checked) < n_all
+    assert [d.label for d in plausible.detections] == [d.label for d in all_checked.detections]
+    for got, want in zip(plausible.detections, all_checked.detections):
+        assert got.score == want.score and got.conics == want.conics
+        assert len(got.pose_alternatives) == len(want.pose_alternatives)
+        if want.pose is not None:
+            np.testing.assert_array_equal(got.pose.R, want.pose.R)
+
+
 def test_ring_of_another_radius_ratio_is_rejected_without_calibration_too(tmp_path) -> None:
     # As above, labels only: the pose at the self-calibrated focal length
     # leaves the same kind of residual.
