@@ -30,6 +30,8 @@ __all__ = [
     "sampson_distances",
     "score_pose",
     "score_poses",
+    "score_poses_with_starts",
+    "RefineStarts",
     "refine_pose",
     "refine_pose_converged",
     "refine_and_score_pose",
@@ -219,6 +221,40 @@ def score_poses(
     return [_scored(data, K, rot, trans, value) for rot, trans, value in zip(rots, transs, rms)]
 
 
+def score_poses_with_starts(
+    data: BackProjection, K: np.ndarray, poses: Sequence[tuple[np.ndarray, np.ndarray]]
+) -> tuple[list[float], "RefineStarts"]:
+    """:func:`score_poses`, and the sample residuals at each pose as a start for :func:`refine_and_score_pose`.
+
+    ``starts[k]`` (made when asked for) lets the refinement of pose ``k``
+    begin from the residuals already computed here instead of evaluating
+    them again (one of the four or five evaluations a refinement makes); they
+    are the residuals of one evaluation to within the foot-point tolerance
+    (~1e-14 relative).
+    """
+    if not poses:
+        return [], RefineStarts(None)
+    rots = np.stack([np.asarray(r, dtype=float) for r, _ in poses])
+    transs = np.stack([np.asarray(t, dtype=float).reshape(3) for _, t in poses])
+    at = _sample_residuals(data, K, rots, transs)
+    rms = np.sqrt(np.mean(at.res ** 2, axis=1)).tolist()
+    return [_scored(data, K, rot, trans, value) for rot, trans, value in zip(rots, transs, rms)], RefineStarts(at)
+
+
+class RefineStarts:
+    """The sample residuals of several poses (:func:`score_poses_with_starts`); ``starts[k]`` is pose ``k``'s."""
+
+    def __init__(self, stacked: "_AtPose | None") -> None:
+        self._stacked = stacked
+
+    def __getitem__(self, k: int) -> "_AtPose":
+        at = self._stacked
+        if at is None:
+            raise IndexError("no poses were scored")
+        return _AtPose(at.res[k], at.roots[k], at.arm[k], at.uv[k], at.safe[k], at.front[k],
+                       tuple(part[k] for part in at.foot), at.targets)
+
+
 def _scored(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, rms: float) -> float:
     """The score of :func:`score_pose` from the samples' RMS ``rms`` (px): with edge points, their part too."""
     if data.edge_points is None or len(data.edge_points) == 0:
@@ -261,15 +297,18 @@ def refine_pose_converged(
 
 
 def refine_and_score_pose(
-    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, iterations: int = 20
+    data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, iterations: int = 20,
+    start: "_AtPose | None" = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """:func:`refine_pose` and the refined pose's :func:`score_pose`, from the refinement's last residuals.
 
     The score equals ``score_pose`` of the result to rounding (the same
-    residuals, computed for the refinement rather than again).
+    residuals, computed for the refinement rather than again).  ``start``:
+    the residuals at ``(R, t)`` under ``K`` from :func:`score_poses_with_starts`
+    (``starts[k]`` of this pose), not evaluated again.
     """
     camera = np.asarray(K, dtype=float)
-    rot, trans, _, res, _ = _refine(data, camera, R, t, iterations, None)
+    rot, trans, _, res, _ = _refine(data, camera, R, t, iterations, None, start)
     return rot, trans, _scored(data, camera, rot, trans, float(np.sqrt(np.mean(res * res))))
 
 
@@ -310,11 +349,12 @@ def _refine(
     t: np.ndarray,
     iterations: int,
     focal_range: tuple[float, float] | None,
+    start: "_AtPose | None" = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter).
 
     Returns the refined ``R``, ``t``, ``K``, the sample residuals there, and whether it converged
-    (see :func:`refine_pose_converged`).
+    (see :func:`refine_pose_converged`).  ``start``: the residuals at ``(R, t, K)`` when already known.
 
     A candidate step's residuals are computed first; its Jacobian only once
     the step is taken and the iteration goes on (not for rejected steps, nor
@@ -322,7 +362,7 @@ def _refine(
     """
     focal = focal_range is not None
     rot, trans, camera = np.array(R, dtype=float), np.array(t, dtype=float), K
-    at = _sample_residuals(data, camera, rot, trans)
+    at = _sample_residuals(data, camera, rot, trans) if start is None else start
     res = at.res
     cost = float(res @ res)
     damping = 1e-3

@@ -55,7 +55,7 @@ from ..conic import transform_conic
 from ..errors import GeometryError
 from ..pose import PlanePose, homographies_from_conic_pair, pose_from_homography
 from ..pose.backprojection import (
-    BackProjection, refine_and_score_pose, refine_pose_and_focal, score_pose, score_poses,
+    BackProjection, RefineStarts, refine_and_score_pose, refine_pose_and_focal, score_pose, score_poses_with_starts,
 )
 from .focal import non_rigidity
 
@@ -199,9 +199,10 @@ def _pair_poses(
             continue
     if not poses:
         return None
-    scored = [(score, rot, trans) for score, (rot, trans) in zip(score_poses(data, camera, poses), poses)]
+    scores, starts = score_poses_with_starts(data, camera, poses)
+    scored = [(score, rot, trans) for score, (rot, trans) in zip(scores, poses)]
     unpolished = min(item[0] for item in scored) > unpolished_give_up_px
-    return _polished(data, camera, scored, focal_range, refined=unpolished)
+    return _polished(data, camera, scored, focal_range, refined=unpolished, starts=starts)
 
 
 def _polished(
@@ -210,12 +211,15 @@ def _polished(
     scored: list[tuple[float, np.ndarray, np.ndarray]],
     focal_range: tuple[float, float] | None,
     refined: bool = False,
+    starts: RefineStarts | None = None,
 ) -> list[tuple[PlanePose, np.ndarray]]:
     """``(score, R, t)`` candidates with those near the best refined and rescored; ``(pose, K_pose)``, ranked.
 
     ``refined``: the candidates are not refined here (the full solver's are
     refined already; or none is worth it), so only the free-focal step below
-    remains.
+    remains.  ``starts``: the candidates' residuals under ``K``
+    (:func:`~invariant_recognition.pose.backprojection.score_poses_with_starts`),
+    where their refinements begin.
     With ``focal_range`` the best of them is then refined again with the
     focal length free (the others keep ``K``: without calibration only the
     best pose's residual decides, and the free focal length makes the
@@ -223,9 +227,10 @@ def _polished(
     """
     best = min(item[0] for item in scored)
     polished = []
-    for score, rot, trans in scored:
+    for n, (score, rot, trans) in enumerate(scored):
         if not refined and score <= _NEAR[0] * best + _NEAR[1]:
-            rot, trans, score = refine_and_score_pose(data, K, rot, trans, iterations=_ITERATIONS)
+            rot, trans, score = refine_and_score_pose(data, K, rot, trans, iterations=_ITERATIONS,
+                                                      start=None if starts is None else starts[n])
         polished.append((score, rot, trans, K))
     polished.sort(key=lambda item: _rank(*item[:3]))
     if focal_range is not None:

@@ -21,6 +21,7 @@ from invariant_recognition.pose.backprojection import (
     sampson_distances,
     score_pose,
     score_poses,
+    score_poses_with_starts,
 )
 
 MODEL_MM = (ellipse_to_matrix(Ellipse(0, 0, 40, 25, 0.2)), ellipse_to_matrix(Ellipse(70, 10, 20, 15, 1.0)))
@@ -157,6 +158,25 @@ def test_refinement_says_whether_it_converged() -> None:
     again_r, again_t, again = refine_pose_converged(data, K, got_r, got_t, iterations=20)
     assert again and math.degrees(rotation_angle(again_r, got_r)) < 1e-6
     assert np.linalg.norm(again_t - got_t) / np.linalg.norm(got_t) < 1e-8
+
+
+def test_a_refinement_can_start_from_the_residuals_of_a_stacked_score() -> None:
+    rot, trans, image = _scene(32)
+    data = BackProjection.build(MODEL_M, image)
+    tilts = [np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
+             for a in (0.03, -0.05, 0.1)]
+    poses = [(tilt @ rot, trans + np.array([0.01, -0.005, 0.02]) * k) for k, tilt in enumerate(tilts)]
+    scores, starts = score_poses_with_starts(data, K, poses)
+    assert scores == pytest.approx(score_poses(data, K, poses), rel=1e-12)
+    for k, (r, t) in enumerate(poses):
+        got_r, got_t, got = refine_and_score_pose(data, K, r, t, iterations=20, start=starts[k])
+        want_r, want_t, want = refine_and_score_pose(data, K, r, t, iterations=20)
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-12)
+        assert math.degrees(rotation_angle(got_r, want_r)) < 1e-9
+        np.testing.assert_allclose(got_t, want_t, rtol=1e-9, atol=1e-15)
+    assert score_poses_with_starts(data, K, [])[0] == []
+    with pytest.raises(IndexError):
+        score_poses_with_starts(data, K, [])[1][0]
 
 
 def test_analytic_jacobian_matches_central_differences() -> None:
