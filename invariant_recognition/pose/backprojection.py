@@ -213,12 +213,7 @@ def score_poses(
     iteration's tolerance (its Newton steps run until every sample of every
     pose has converged, to ~1e-14 relative).
     """
-    if not poses:
-        return []
-    rots = np.stack([np.asarray(r, dtype=float) for r, _ in poses])
-    transs = np.stack([np.asarray(t, dtype=float).reshape(3) for _, t in poses])
-    rms = np.sqrt(np.mean(_residuals(data, K, rots, transs) ** 2, axis=1)).tolist()
-    return [_scored(data, K, rot, trans, value) for rot, trans, value in zip(rots, transs, rms)]
+    return score_poses_with_starts(data, K, poses)[0]
 
 
 def score_poses_with_starts(
