@@ -65,7 +65,8 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def norm3(v: np.ndarray) -> float:
-    """``np.linalg.norm`` of a float 3-vector, to the last bit (its ``sqrt(v . v)``), without its checks."""
+    """``np.linalg.norm`` of a 1-D float vector (a 3-vector, a quaternion), to the last bit (its
+    ``sqrt(v . v)``), without its checks."""
     return math.sqrt(v.dot(v))
 
 
