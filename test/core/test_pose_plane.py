@@ -80,3 +80,5 @@ def test_cross3_and_norm3_are_numpys_to_the_last_bit() -> None:
             assert np.array_equal(cross3(a, b), np.cross(a, b))
             assert norm3(a) == np.linalg.norm(a)
     assert np.array_equal(cross3([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0])
+    for quaternion in rng.normal(size=(200, 4)):  # rotation_to_quaternion normalises a 4-vector with it
+        assert norm3(quaternion) == np.linalg.norm(quaternion)
