@@ -275,8 +275,7 @@ def refine_pose(
     by less than a relative ``1e-9``.  Returns the refined ``(R, t)``; never
     worse than the start.
     """
-    rot, trans, _, _, _ = _refine(data, np.asarray(K, dtype=float), R, t, iterations, None)
-    return rot, trans
+    return refine_pose_converged(data, K, R, t, iterations)[:2]
 
 
 def refine_pose_converged(
@@ -397,25 +396,6 @@ def _scaled_focal(K: np.ndarray, log_step: float, focal_range: tuple[float, floa
     return out
 
 
-def _residuals_and_jacobian(
-    data: BackProjection,
-    K: np.ndarray,
-    R: np.ndarray,
-    t: np.ndarray,
-    start: np.ndarray | None = None,
-    focal: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Orthogonal distances (pixels) of the mapped samples, their ``(n, 6)`` Jacobian and the foot-point roots.
-
-    Columns: rotation increment ``w`` (radians, ``R <- exp([w]x) R``), then
-    translation (metres); with ``focal`` a seventh, ``log f`` (``fx = fy =
-    f``).  ``start``: the roots of a nearby pose (see :func:`_foot_points`).
-    :func:`_sample_residuals` then :func:`_jacobian`.
-    """
-    at = _sample_residuals(data, K, R, t, start)
-    return at.res, _jacobian(at, K, focal), at.roots
-
-
 class _AtPose(NamedTuple):
     """The sample residuals at one pose, with what their Jacobian needs (see :func:`_sample_residuals`).
 
@@ -464,7 +444,9 @@ def _sample_residuals(
 def _jacobian(at: _AtPose, K: np.ndarray, focal: bool = False) -> np.ndarray:
     """The ``(n, 6)`` (with ``focal``: ``(n, 7)``) Jacobian of :func:`_sample_residuals` at ``at``.
 
-    With ``a = R X`` and ``g = n^T d(uv)/dP`` for the foot-point normal
+    Columns: rotation increment ``w`` (radians, ``R <- exp([w]x) R``), then
+    translation (metres); with ``focal`` a seventh, ``log f`` (``fx = fy =
+    f``).  With ``a = R X`` and ``g = n^T d(uv)/dP`` for the foot-point normal
     ``n``, the rows are ``(a x g, g)``; ``d(uv)/d log f = uv - c`` for the
     principal point ``c``.  Rows of samples behind the camera are 0.
     """

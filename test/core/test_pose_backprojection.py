@@ -180,13 +180,14 @@ def test_a_refinement_can_start_from_the_residuals_of_a_stacked_score() -> None:
 
 
 def test_analytic_jacobian_matches_central_differences() -> None:
-    from invariant_recognition.pose.backprojection import _residuals_and_jacobian
+    from invariant_recognition.pose.backprojection import _jacobian, _sample_residuals
 
     rot, trans, image = _scene(35)
     data = BackProjection.build(MODEL_M, image)
     tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.02), -math.sin(0.02)], [0.0, math.sin(0.02), math.cos(0.02)]])
     start_r, start_t = tilt @ rot, trans + np.array([0.003, 0.0, 0.01])  # off the curves: non-zero residuals
-    res, jac, _ = _residuals_and_jacobian(data, K, start_r, start_t, focal=True)
+    at = _sample_residuals(data, K, start_r, start_t)
+    res, jac = at.res, _jacobian(at, K, focal=True)
     step = 1e-7
     numeric = np.empty_like(jac)
     # Seventh column, d / d log f: fx = fy scaled by exp(+-step).
@@ -194,7 +195,7 @@ def test_analytic_jacobian_matches_central_differences() -> None:
     for sign in (1.0, -1.0):
         scaled = np.array(K, dtype=float)
         scaled[0, 0] = scaled[1, 1] = K[0, 0] * math.exp(sign * step)
-        focal_cols.append(_residuals_and_jacobian(data, scaled, start_r, start_t)[0])
+        focal_cols.append(_sample_residuals(data, scaled, start_r, start_t).res)
     numeric[:, 6] = (focal_cols[0] - focal_cols[1]) / (2 * step)
     for j in range(6):
         delta = np.zeros(6)
@@ -209,7 +210,7 @@ def test_analytic_jacobian_matches_central_differences() -> None:
                 turn = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
             else:
                 turn = np.eye(3)
-            cols.append(_residuals_and_jacobian(data, K, turn @ start_r, start_t + sign * delta[3:])[0])
+            cols.append(_sample_residuals(data, K, turn @ start_r, start_t + sign * delta[3:]).res)
         numeric[:, j] = (cols[0] - cols[1]) / (2 * step)
     assert np.abs(res).max() > 0.1
     np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(numeric).max())
