@@ -50,7 +50,7 @@ from ._pencil import pencil_eigenvalues, pencil_homographies
 from ._seeds import weak_perspective_seeds
 from .backprojection import BackProjection, refine_pose_converged, score_pose, score_poses
 from .circle import circle_frame, circle_poses
-from .homography import PlanePose, pose_from_homography, rotation_angle
+from .homography import PlanePose, plane_homography, pose_from_homography, rotation_angle
 
 __all__ = ["RECOVERABLE", "ConicPairPose", "pose_from_conic_pair", "homographies_from_conic_pair"]
 
@@ -209,7 +209,7 @@ def pose_from_conic_pair(
             unique.append(item)
     poses = [PlanePose.from_rt(rot, trans, score) for score, rot, trans in unique]
     best = poses[0]
-    hom = k @ np.column_stack([s * best.R[:, 0], s * best.R[:, 1], best.t])
+    hom = plane_homography(k, best.R, best.t, s)
     return ConicPairPose(best, tuple(poses[1:]), hom, recoverable)
 
 

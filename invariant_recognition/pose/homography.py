@@ -26,6 +26,7 @@ from .plane import cross3, norm3, optical_axis_depth, slant_tilt_deg
 __all__ = [
     "PlanePose",
     "homography_from_pose",
+    "plane_homography",
     "pose_from_homography",
     "plane_pose_from_homography",
     "rotation_to_quaternion",
@@ -94,7 +95,13 @@ def homography_from_pose(K: np.ndarray, R: np.ndarray, t: np.ndarray, scale: flo
     trans = np.asarray(t, dtype=float).reshape(-1)
     if trans.shape != (3,) or not np.all(np.isfinite(trans)):
         raise GeometryError(f"t must be a finite 3-vector, got {t!r}")
-    return k @ np.column_stack([s * rot[:, 0], s * rot[:, 1], trans])
+    return plane_homography(k, rot, trans, s)
+
+
+def plane_homography(K: np.ndarray, R: np.ndarray, t: np.ndarray, scale: float) -> np.ndarray:
+    """:func:`homography_from_pose` of float arrays already known to be a camera, a rotation and a
+    3-vector, without its checks (the pose solvers' own poses)."""
+    return K @ np.column_stack([scale * R[:, 0], scale * R[:, 1], t])
 
 
 def pose_from_homography(K: np.ndarray, H: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

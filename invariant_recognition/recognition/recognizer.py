@@ -73,7 +73,7 @@ from ..model_file import UNIT_IN_METRES
 from ..modelbase.index import Hit
 from ..modelbase.model import Model, PairInvariants
 from ..pose.conic_pair import pose_from_conic_pair
-from ..pose.homography import PlanePose, homography_from_pose
+from ..pose.homography import PlanePose, homography_from_pose, plane_homography
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .focal import rigid_focal
 from .projective import PairHomography, pair_homographies_many
@@ -575,10 +575,9 @@ def _pose_homographies(poses: list[tuple[PlanePose, np.ndarray]], model: Model, 
     scale = UNIT_IN_METRES[model.units]
     out = []
     for pose, camera in poses:
-        # homography_from_pose's arithmetic without its checks: the poses are the solvers' own (rotations, finite
-        # translations, checked cameras); only a non-finite result goes through them, which then say why.
-        rot = pose.R
-        h = camera @ np.column_stack([scale * rot[:, 0], scale * rot[:, 1], pose.t])
+        # Without homography_from_pose's checks: the poses are the solvers' own (rotations, finite translations,
+        # checked cameras); only a non-finite result goes through them, which then say why.
+        h = plane_homography(camera, pose.R, pose.t, scale)
         if not np.isfinite(h).all():
             h = homography_from_pose(camera, pose.R, pose.t, scale)
         flat = h.ravel()
