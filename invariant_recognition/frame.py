@@ -39,6 +39,7 @@ from .descriptor import Descriptor, DescriptorKind
 from .detector import DetectorParams, FittedConic, detect_conics
 from .edges import Edgels
 from .errors import CalibrationError, InputError
+from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionParams, recognize_descriptors
 from .uncertainty import pair_table_variances
 
@@ -232,8 +233,7 @@ def _checked_covariances(covariances: Sequence[object]) -> list[np.ndarray | Non
 
 def _unit_norm(mat: np.ndarray) -> np.ndarray:
     """``mat / np.linalg.norm(mat)`` (its Frobenius norm, the same sum) without its checks."""
-    flat = mat.ravel(order="K")
-    return mat / math.sqrt(flat.dot(flat))
+    return mat / vector_norm(mat.ravel(order="K"))
 
 
 def _invariant_table(

@@ -38,7 +38,7 @@ from ..conic import matrix_to_ellipse
 from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_ellipse_conic, as_positive
 from .homography import PlanePose
-from .plane import cross3, norm3
+from .plane import cross3, vector_norm
 
 __all__ = ["CirclePose", "circle_poses", "circle_pose", "circle_frame"]
 
@@ -153,7 +153,7 @@ def circle_frame(z_axis: np.ndarray) -> np.ndarray:
     """Rotation with this Z axis (camera coordinates) and X the camera x axis projected onto the plane."""
     z = z_axis / np.linalg.norm(z_axis)
     x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if norm3(x) < 1e-6:
+    if vector_norm(x) < 1e-6:
         x = np.array([0.0, 1.0, 0.0]) - z[1] * z
-    x /= norm3(x)
+    x /= vector_norm(x)
     return np.column_stack([x, cross3(z, x), z])

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_positive
-from .plane import cross3, norm3, optical_axis_depth, slant_tilt_deg
+from .plane import cross3, optical_axis_depth, slant_tilt_deg, vector_norm
 
 __all__ = [
     "PlanePose",
@@ -72,7 +72,7 @@ class PlanePose:
             slant_deg=slant,
             tilt_deg=tilt,
             distance=optical_axis_depth(rot[:, 2], trans),
-            origin_distance=norm3(trans),
+            origin_distance=vector_norm(trans),
             residual=float(residual),
         )
 
@@ -146,7 +146,7 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
         z = math.sqrt(1.0 - m[0, 0] - m[1, 1] + m[2, 2]) / 2
         q = [(m[0, 2] + m[2, 0]) / (4 * z), (m[1, 2] + m[2, 1]) / (4 * z), z, (m[1, 0] - m[0, 1]) / (4 * z)]
     quat = np.array(q)
-    quat /= norm3(quat)
+    quat /= vector_norm(quat)
     return -quat if quat[3] < 0 else quat
 
 

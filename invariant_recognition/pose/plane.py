@@ -64,15 +64,15 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
-def norm3(v: np.ndarray) -> float:
-    """``np.linalg.norm`` of a 1-D float vector (a 3-vector, a quaternion), to the last bit (its
-    ``sqrt(v . v)``), without its checks."""
+def vector_norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 1-D float vector (a 3-vector, a quaternion, a raveled matrix), to the last
+    bit (its ``sqrt(v . v)``), without its checks."""
     return math.sqrt(v.dot(v))
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
     v = np.asarray(vector, dtype=float).reshape(-1)
-    norm = norm3(v) if v.shape == (3,) else 0.0
+    norm = vector_norm(v) if v.shape == (3,) else 0.0
     if not (np.isfinite(norm) and norm > 0):
         raise GeometryError(f"plane normal must be a finite non-zero 3-vector, got {vector!r}")
     return v / norm

@@ -74,6 +74,7 @@ from ..modelbase.index import Hit
 from ..modelbase.model import Model, PairInvariants
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose, plane_homography
+from ..pose.plane import vector_norm
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .focal import rigid_focal
 from .projective import PairHomography, pair_homographies_many
@@ -580,8 +581,7 @@ def _pose_homographies(poses: list[tuple[PlanePose, np.ndarray]], model: Model, 
         h = plane_homography(camera, pose.R, pose.t, scale)
         if not np.isfinite(h).all():
             h = homography_from_pose(camera, pose.R, pose.t, scale)
-        flat = h.ravel()
-        out.append(_Candidate(h / math.sqrt(flat.dot(flat)), pose if keep_pose else None))  # np.linalg.norm's sum
+        out.append(_Candidate(h / vector_norm(h.ravel()), pose if keep_pose else None))
     return out
 
 

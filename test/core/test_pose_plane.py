@@ -9,7 +9,7 @@ import pytest
 
 from invariant_recognition.errors import GeometryError
 from invariant_recognition.pose import PlanePose, optical_axis_depth, plane_gradient, slant_tilt_deg
-from invariant_recognition.pose.plane import cross3, norm3
+from invariant_recognition.pose.plane import cross3, vector_norm
 
 
 def _normal(p: float, q: float) -> np.ndarray:
@@ -72,13 +72,13 @@ def test_zero_normal_is_rejected() -> None:
         slant_tilt_deg(np.zeros(3))
 
 
-def test_cross3_and_norm3_are_numpys_to_the_last_bit() -> None:
+def test_cross3_and_vector_norm_are_numpys_to_the_last_bit() -> None:
     # The pose solvers' fast stand-ins for np.cross and np.linalg.norm must not move a pose by one ulp.
     rng = np.random.default_rng(11)
     for scale in (1e-9, 1.0, 1e6):
         for a, b in zip(rng.normal(size=(500, 3)) * scale, rng.normal(size=(500, 3))):
             assert np.array_equal(cross3(a, b), np.cross(a, b))
-            assert norm3(a) == np.linalg.norm(a)
+            assert vector_norm(a) == np.linalg.norm(a)
     assert np.array_equal(cross3([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0])
     for quaternion in rng.normal(size=(200, 4)):  # rotation_to_quaternion normalises a 4-vector with it
-        assert norm3(quaternion) == np.linalg.norm(quaternion)
+        assert vector_norm(quaternion) == np.linalg.norm(quaternion)
