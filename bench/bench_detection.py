@@ -18,6 +18,11 @@ Targets (not tests), see the task notes in the report:
   every frame N times and keeps its fastest pass, ours and findEllipses
   alike (on a machine other work is using, that work only adds time).
 
+  ``--speed`` also prints where the time goes (see ``_print_floor``): the
+  time inside the OpenCV calls detect_conics makes, its Python-level calls
+  per frame, and the time without curvature correction, duplicate merging
+  and invariant fits.
+
 - ``--profile``: the functions detect_conics spends most time in (cProfile,
   own time per frame), to see where the remaining time goes.
 
@@ -390,6 +395,7 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
           f"{os.cpu_count()} cores")
     ours = score_scenes(frames, found)
     _print_score("detect_conics", ours)
+    _print_floor(frames, passes)
     fe = _find_ellipses(frames, passes)
     if fe is None:
         return
@@ -407,6 +413,96 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
     print(f"  CPU time: findEllipses median {fe_cpu:.2f} ms, its Canny baseline {np.median(fe['canny_cpu_ms']):.2f} ms; "
           f"ratio findEllipses / detect_conics {fe_cpu / np.median(cpu_ms):.2f}")
     _print_score("findEllipses", score_scenes(frames, fe_found))
+
+
+class _TimedCv2:
+    """``cv2`` as the detector's modules see it, adding the wall time of every call to ``ms``.
+
+    Constants pass through; each call costs about a microsecond more than
+    it would (a dozen calls a frame), so ``ms`` is a little high.
+    """
+
+    def __init__(self, cv2) -> None:
+        self._cv2 = cv2
+        self.ms = 0.0
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._cv2, name)
+        if not callable(attr):
+            return attr
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return attr(*args, **kwargs)
+            finally:
+                self.ms += (time.perf_counter() - start) * 1e3
+
+        return timed
+
+
+def _print_floor(frames, passes: int) -> None:
+    """Where the time per frame goes: OpenCV's share, Python's calls, and a stripped-down configuration.
+
+    On the same frames, per frame the fastest of ``passes``, the three runs
+    of a frame one after another (so a slow moment of the machine slows
+    all three):
+
+    - the default ``detect_conics``, and the time spent inside the OpenCV
+      calls it makes (blur, Sobel, Canny, findNonZero, findContours, the
+      noise estimate), measured by timing every ``cv2`` call of the
+      detector's modules in a second run;
+    - ``detect_conics`` without the curvature-correction refit, duplicate
+      merging and invariant fits: one fitting round and the covariances
+      after the edges and chains, the least a detector with the exactness
+      test and error propagation does;
+    - the Python-level calls of a frame (function calls and C calls seen
+      by ``sys.setprofile``; numpy's ufunc applications are not among
+      them), one pass.
+    """
+    import cv2
+
+    from invariant_recognition import camera, curves, edges, fitting
+    from invariant_recognition.detector import DetectorParams, detect_conics
+
+    modules = [m for m in (edges, curves, fitting, camera) if getattr(m, "cv2", None) is cv2]
+    timed = _TimedCv2(cv2)
+    bare = DetectorParams(curvature_correction=False, merge_duplicates=False, invariant_fits=False)
+    default, opencv, stripped = (np.full(len(frames), np.inf) for _ in range(3))
+    for _ in range(passes):
+        for i, f in enumerate(frames):
+            default[i] = min(default[i], detect_conics(f.image, f.truth.intrinsics).timings_ms["total"])
+            stripped[i] = min(stripped[i], detect_conics(f.image, f.truth.intrinsics, bare).timings_ms["total"])
+            timed.ms = 0.0
+            try:
+                for m in modules:
+                    m.cv2 = timed
+                detect_conics(f.image, f.truth.intrinsics)
+            finally:
+                for m in modules:
+                    m.cv2 = cv2
+            opencv[i] = min(opencv[i], timed.ms)
+    calls = [0, 0]
+
+    def count(_frame, event, _arg):
+        if event == "call":
+            calls[0] += 1
+        elif event == "c_call":
+            calls[1] += 1
+
+    sys.setprofile(count)
+    try:
+        for f in frames:
+            detect_conics(f.image, f.truth.intrinsics)
+    finally:
+        sys.setprofile(None)
+    total, ocv, bare_ms = (float(np.median(v)) for v in (default, opencv, stripped))
+    print(f"  floor (default detect.total again, alongside): {total:.2f} ms; inside its OpenCV calls {ocv:.2f} ms "
+          f"({ocv / total:.0%}); Python-level calls per frame: {calls[0] / len(frames):.0f} Python functions, "
+          f"{calls[1] / len(frames):.0f} C functions (numpy's ufunc applications come on top)")
+    print(f"  floor: without curvature correction, duplicate merging and invariant fits "
+          f"(DetectorParams(curvature_correction=False, merge_duplicates=False, invariant_fits=False)): "
+          f"median {bare_ms:.2f} ms, ratio {bare_ms / total:.2f} to the default")
 
 
 def run_profile(n_frames: int, top: int = 25) -> None:
