@@ -75,6 +75,12 @@ PARAMS = (
               "also pass curves that are not exact conics on as affine-invariant fits (§III-B)"),
     ParamSpec("merge_duplicates", _DEFAULT.merge_duplicates,
               "merge exact conics found in several chains of one curve"),
+    ParamSpec("curvature_correction", _DEFAULT.curvature_correction,
+              "refit exact conics to edgels corrected for the smoothing's pull toward the centre of curvature "
+              "(false saves that fitting round, and shapes are less accurate)"),
+    ParamSpec("optics_blur_sigma", _DEFAULT.optics_blur_sigma,
+              "the camera's own blur (Gaussian sigma), corrected for with curvature_correction; 0: not known",
+              unit="px", minimum=0.0, maximum=5.0),
     AUTOSTART,
 )
 
@@ -117,7 +123,9 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         # Fields without a node parameter keep the one-process pipeline's defaults.
         return dataclasses.replace(_DEFAULT, min_side=int(p["min_side"]), max_pixels=int(p["max_image_pixels"]),
                                    invariant_fits=bool(p["invariant_fits"]),
-                                   merge_duplicates=bool(p["merge_duplicates"]))
+                                   merge_duplicates=bool(p["merge_duplicates"]),
+                                   curvature_correction=bool(p["curvature_correction"]),
+                                   optics_blur_sigma=float(p["optics_blur_sigma"]))
 
     def _changed(self, changed: dict) -> None:
         if "slop" in changed or "queue_size" in changed:

@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from _node_rig import INTRINSICS, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg, stamp_ns
-from invariant_recognition.detector import detect_conics
+from invariant_recognition.detector import DetectorParams, detect_conics
 from invariant_recognition.nodes import _memory
 from invariant_recognition.edges import detect_edges
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
@@ -52,6 +52,35 @@ def test_conics_are_those_of_the_core_under_the_image_header(rig: Rig) -> None:
     for a, b in zip(got, expected.conics):
         np.testing.assert_array_equal(a.matrix, b.matrix)
         assert (a.kind, a.support, a.curve_id) == (b.kind, b.support, b.curve_id)
+
+
+def test_blur_and_curvature_parameters_reach_the_detector(ros_env) -> None:
+    """optics_blur_sigma at start-up, then curvature_correction changed at run time: the core's conics each time."""
+    overrides = [*fast_diagnostics(), Parameter("optics_blur_sigma", value=0.7)]
+    rig = Rig(lambda ctx: [ConicDetectorNode(context=ctx, parameter_overrides=overrides)])
+    try:
+        rig.listen("/conics", PointCloud2)
+        rig.wait_subscribed("/conics")
+        node = rig.nodes[0]
+        cases = [DetectorParams(optics_blur_sigma=0.7), DetectorParams(optics_blur_sigma=0.7, curvature_correction=False)]
+        for k, (params, frame) in enumerate(zip(cases, frames(2, seed=11))):
+            if k:
+                (result,) = node.set_parameters([Parameter("curvature_correction", value=False)])
+                assert result.successful
+            _send(rig, image_msg(frame), camera_info_msg(frame.stamp_ns))
+            got = pointcloud2_to_conics(rig.wait_messages("/conics", k + 1)[k])
+            expected = detect_conics(frame.image, INTRINSICS, params).conics
+            default = detect_conics(frame.image, INTRINSICS).conics
+            assert len(got) == len(expected) >= 4
+            for a, b in zip(got, expected):
+                np.testing.assert_array_equal(a.matrix, b.matrix)
+            # Each setting changes the exact conics (same curves, other edgels or none corrected).
+            assert any(not np.array_equal(a.matrix, b.matrix) for a, b in zip(got, default) if a.kind == "exact")
+        (result,) = node.set_parameters([Parameter("optics_blur_sigma", value=-0.1)])
+        assert not result.successful and "out of range" in result.reason
+        assert node.get_parameter("optics_blur_sigma").value == 0.7
+    finally:
+        rig.close()
 
 
 def test_edges_are_published_only_while_subscribed(rig: Rig) -> None:
