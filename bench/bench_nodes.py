@@ -35,6 +35,9 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
 Baseline, measured in this process: ``process_frame`` (the same per-frame
 code, no ROS) on the same images; latencies are also printed as a ratio to
 its median, and the sustained rate as a ratio to its frames per second.
+Also measured in this process: ``process_frame`` on each frame after 0.2 s
+asleep against the same frame at once after it, the price of waiting
+between frames that the nodes pay at low rates.
 """
 
 from __future__ import annotations
@@ -113,6 +116,26 @@ def _baseline(frames: list[tuple[Image, CameraInfo]], database: Path) -> list[fl
             process_frame(grey, camera_info_to_intrinsics(info), base)
             times.append(time.perf_counter() - start)
     return times
+
+
+def _idle_penalty(frames: list[tuple[Image, CameraInfo]], database: Path, idle_s: float = 0.2) -> tuple[float, float]:
+    """Median seconds of process_frame on a frame after ``idle_s`` of sleep, and on the same frame at once after.
+
+    The pairs are adjacent in time, so a slow moment of the machine slows
+    both: the ratio is what a process that waits between frames (as the
+    nodes do below 50 Hz) pays for waiting.
+    """
+    idle, warm = [], []
+    with ModelBase.open(database) as base:
+        for image, info in frames:
+            grey, intrinsics = to_gray(image_to_array(image), image.encoding), camera_info_to_intrinsics(info)
+            for out in (idle, warm):
+                if out is idle:
+                    time.sleep(idle_s)
+                start = time.perf_counter()
+                process_frame(grey, intrinsics, base)
+                out.append(time.perf_counter() - start)
+    return statistics.median(idle), statistics.median(warm)
 
 
 @dataclass
@@ -368,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
               f"executor of the executables: {executor_name()} ({EXECUTOR_VARIABLE})")
         print(f"baseline process_frame (same code, no ROS): median {baseline_ms:.1f} ms, "
               f"p95 {_percentile(sorted(t * 1e3 for t in times), 95):.1f} ms per frame")
+        idle, warm = _idle_penalty(frames, database)
+        print(f"process_frame after 0.2 s asleep: median {idle * 1e3:.1f} ms, against {warm * 1e3:.1f} ms on the same "
+              f"frame at once after it ({idle / warm:.2f}x)")
         for setup in args.setups.split(","):
             _bench_setup(setup.strip(), frames, database, args, baseline_ms, env)
     return 0
