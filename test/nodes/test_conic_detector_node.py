@@ -62,7 +62,8 @@ def test_blur_and_curvature_parameters_reach_the_detector(ros_env) -> None:
         rig.listen("/conics", PointCloud2)
         rig.wait_subscribed("/conics")
         node = rig.nodes[0]
-        cases = [DetectorParams(optics_blur_sigma=0.7), DetectorParams(optics_blur_sigma=0.7, curvature_correction=False)]
+        cases = [DetectorParams(optics_blur_sigma=0.7),
+                 DetectorParams(optics_blur_sigma=0.7, curvature_correction=False)]
         for k, (params, frame) in enumerate(zip(cases, frames(2, seed=11))):
             if k:
                 (result,) = node.set_parameters([Parameter("curvature_correction", value=False)])
