@@ -484,10 +484,6 @@ def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.n
 
 
 def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return _residuals(data, K, R[None], t[None])[0]
-
-
-def _residuals(data: BackProjection, K: np.ndarray, rots: np.ndarray, transs: np.ndarray) -> np.ndarray:
-    """Orthogonal distances (pixels) of the mapped samples, shape ``(poses, samples)`` (:func:`_sample_residuals`
-    of the poses ``rots`` (m, 3, 3), ``transs`` (m, 3))."""
-    return _sample_residuals(data, K, rots, transs).res
+    """Orthogonal distances (pixels) of the mapped samples at one pose: :func:`_sample_residuals` of a
+    stack of one pose, as :func:`score_poses` computes its stacks."""
+    return _sample_residuals(data, K, R[None], t[None]).res[0]
