@@ -9,7 +9,11 @@ there and a camera_info lies within the slop.  At most ``capacity``
 incomplete frames wait; the oldest is dropped (with the parts it was
 missing as the reason) when a newer one needs room, and camera_infos are
 kept for the last ``capacity`` stamps (one camera_info may serve several
-frames).
+frames).  The joiner never holds a frame back because of stamp order, so
+a jump back in time (a bag replayed or looped, a restarted clock) needs no
+clearing: frames of the old time still in flight complete as usual, and
+those of the new time join from their own parts.  A jump is still
+reported (:class:`~.sync.JumpWatch`), for the node to log and count.
 """
 
 from __future__ import annotations
@@ -17,9 +21,11 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
-__all__ = ["Joined", "JoinDropped", "StampJoiner"]
+from .sync import DEFAULT_JUMP_TOLERANCE_NS, JumpWatch, TimeJump
+
+__all__ = ["Joined", "JoinDropped", "JoinOffered", "StampJoiner"]
 
 
 @dataclass(frozen=True)
@@ -39,15 +45,25 @@ class JoinDropped:
     reason: str
 
 
+class JoinOffered(NamedTuple):
+    """What offering one part gave: frames now complete, frames dropped, and the jump back it made, if any."""
+
+    done: list[Joined]
+    dropped: list[JoinDropped]
+    jump: TimeJump | None = None
+
+
 class StampJoiner:
     """Joins the exact-stamp ``streams`` of a frame with the nearest camera_info.
 
     ``capacity``: incomplete frames (and camera_infos) kept, >= 1.
     ``slop_ns``: largest stamp difference between a frame and its
-    camera_info, nanoseconds.
+    camera_info, nanoseconds.  ``jump_tolerance_ns``: a stamp older than
+    the newest of its stream by more than this is reported as a jump back.
     """
 
-    def __init__(self, streams: Iterable[str], capacity: int = 10, slop_ns: int = 0) -> None:
+    def __init__(self, streams: Iterable[str], capacity: int = 10, slop_ns: int = 0,
+                 jump_tolerance_ns: int = DEFAULT_JUMP_TOLERANCE_NS) -> None:
         self.streams = tuple(streams)
         if not self.streams:
             raise ValueError("a joiner needs at least one stream")
@@ -59,34 +75,38 @@ class StampJoiner:
         self.slop_ns = slop_ns
         self._frames: OrderedDict[int, dict[str, Any]] = OrderedDict()
         self._infos: OrderedDict[int, Any] = OrderedDict()
+        self._watch = JumpWatch(jump_tolerance_ns)
 
     @property
     def depth(self) -> int:
         """Incomplete frames waiting."""
         return len(self._frames)
 
-    def add(self, stream: str, stamp_ns: int, item: Any) -> tuple[list[Joined], list[JoinDropped]]:
+    def add(self, stream: str, stamp_ns: int, item: Any) -> JoinOffered:
         """Offer one part of a frame; returns frames now complete and frames dropped."""
         if stream not in self.streams:
             raise KeyError(f"unknown stream {stream!r}; known: {list(self.streams)}")
+        jump = self._watch.observe(stamp_ns, stream)
         parts = self._frames.get(stamp_ns)
         if parts is None:
             parts = self._frames[stamp_ns] = {}
         parts[stream] = item
         dropped = self._trim()
-        return self._complete(), dropped
+        return JoinOffered(self._complete(), dropped, jump)
 
-    def add_camera_info(self, stamp_ns: int, item: Any) -> tuple[list[Joined], list[JoinDropped]]:
+    def add_camera_info(self, stamp_ns: int, item: Any) -> JoinOffered:
         """Offer a camera_info; returns frames now complete."""
+        jump = self._watch.observe(stamp_ns, "camera_info")
         self._infos[stamp_ns] = item
         self._infos.move_to_end(stamp_ns)
         while len(self._infos) > self.capacity:
             self._infos.popitem(last=False)
-        return self._complete(), []
+        return JoinOffered(self._complete(), [], jump)
 
     def clear(self) -> None:
         self._frames.clear()
         self._infos.clear()
+        self._watch.reset()
 
     def _trim(self) -> list[JoinDropped]:
         dropped = []

@@ -53,8 +53,9 @@ from ..errors import InvariantRecognitionError
 from ._memory import resident_mib, trim_heap
 from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
+from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
-__all__ = ["COMMON_PARAMS", "AUTOSTART", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "TIME_JUMP_TOLERANCE", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
            "spin_nodes", "main_of"]
 
@@ -76,6 +77,13 @@ _INFRASTRUCTURE_TOPICS = frozenset({"/diagnostics", "/rosout", "/parameter_event
 #: The lifecycle nodes' start-up switch.
 AUTOSTART = ParamSpec("autostart", True, "configure and activate at start-up; false: wait for lifecycle "
                       "transitions (e.g. from a lifecycle manager bringing the pipeline up in order)", read_only=True)
+
+#: How far back (s) a stamp may go before the nodes that join stamps take it for a jump back in time.
+TIME_JUMP_TOLERANCE = ParamSpec(
+    "time_jump_tolerance", DEFAULT_JUMP_TOLERANCE_NS * 1e-9,
+    "a stamp older than the newest of its topic by more than this is a jump back in time (a bag replayed or "
+    "looped, a restarted driver or clock): it is logged and counted (time_jump), inputs paired by order of "
+    "stamps are cleared, and the frames after it are processed", unit="s", minimum=0.0, maximum=86400.0)
 
 
 def input_qos(depth: int = 5) -> QoSProfile:

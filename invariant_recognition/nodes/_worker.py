@@ -150,3 +150,12 @@ class WorkerNode:
 
     def slop_ns(self) -> int:
         return int(round(float(self._kit.params["slop"]) * 1e9))
+
+    def jump_tolerance_ns(self) -> int:
+        """The ``time_jump_tolerance`` parameter (seconds) in nanoseconds."""
+        return int(round(float(self._kit.params["time_jump_tolerance"]) * 1e9))
+
+    def time_jumped(self, jump, action: str) -> None:
+        """Log (rate-limited) and count (``time_jump``) a jump back in time (a :class:`~.sync.TimeJump`), and
+        what the node did about it."""
+        self._kit.note("time_jump", f"{jump.describe()}: {action}")

@@ -5,7 +5,9 @@ Inputs (sensor-data QoS): ``image`` (``sensor_msgs/Image``, any encoding
 ``camera_info`` (``sensor_msgs/CameraInfo``), paired by header stamp within
 ``slop`` seconds in a buffer of ``queue_size`` per side
 (:class:`~.sync.StampPairer`).  An image with no camera_info is dropped
-when the buffer fills, with the reason logged.
+when the buffer fills, with the reason logged.  Stamps going back by more
+than ``time_jump_tolerance`` (a bag looped, a driver restarted) clear the
+buffers, and pairing goes on from the new stamps.
 
 Per pair the node runs the detector stage of
 :mod:`invariant_recognition.frame` (as ``invariant-recognition process``
@@ -53,10 +55,10 @@ from ..edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, TIME_JUMP_TOLERANCE, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
-from .sync import Pair, StampPairer
+from .sync import Offered, Pair, StampPairer
 
 __all__ = ["PARAMS", "ConicDetectorNode", "main"]
 
@@ -87,6 +89,7 @@ PARAMS = (
     ParamSpec("group_arcs", _DEFAULT.group_arcs,
               "also find exact ellipses made of two arcs of the general curves (an outline cut by an occluder or "
               "joined to other edges); false saves that search, which costs most in textured images"),
+    TIME_JUMP_TOLERANCE,
     AUTOSTART,
 )
 
@@ -109,7 +112,8 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._downstream = downstream
         self._kit = NodeKit(self, PARAMS)
         p = self._kit.params
-        self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self.slop_ns())
+        self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self.slop_ns(),
+                                                                   self.jump_tolerance_ns())
         self._worker: Worker[Pair[Image, CameraInfo]] = Worker(self._kit, "detector", self._process,
                                                                 int(p["queue_size"]))
         self._params = self._detector_params()
@@ -136,8 +140,8 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                    group_arcs=bool(p["group_arcs"]))
 
     def _changed(self, changed: dict) -> None:
-        if "slop" in changed or "queue_size" in changed:
-            self._pairer = StampPairer(int(self._kit.params["queue_size"]), self.slop_ns())
+        if "slop" in changed or "queue_size" in changed or "time_jump_tolerance" in changed:
+            self._pairer = StampPairer(int(self._kit.params["queue_size"]), self.slop_ns(), self.jump_tolerance_ns())
             self._worker.capacity = int(self._kit.params["queue_size"])
         self._params = self._detector_params()
 
@@ -155,8 +159,11 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._kit.count("received.camera_info")
         self._offer(self._pairer.add_secondary(_stamp_ns(msg.header), msg))
 
-    def _offer(self, result) -> None:
-        pairs, dropped = result
+    def _offer(self, result: Offered[Image, CameraInfo]) -> None:
+        pairs, dropped, jump = result
+        if jump is not None:
+            self.time_jumped(jump, "the images and camera_infos waiting for a partner were dropped; pairing goes "
+                             "on from the new stamps")
         for item in dropped:
             what = "image" if item.side == "primary" else "camera_info"
             self._kit.reject(f"unpaired_{what}",

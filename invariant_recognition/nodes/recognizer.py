@@ -70,10 +70,11 @@ from ..conic import matrix_to_ellipse, transform_conic
 from ..errors import CalibrationError, GeometryError, InputError
 from ..frame import FrameParams, recognize
 from ..recognition import Detection, RecognitionParams, model_outlines
-from ._joiner import Joined, StampJoiner
+from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
 from ._model_client import LocalModelSource, ServiceModelSource
-from ._node_base import AUTOSTART, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides, stage_input_qos
+from ._node_base import (AUTOSTART, TIME_JUMP_TOLERANCE, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
+                         overrides, stage_input_qos)
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -127,6 +128,7 @@ PARAMS = (
               "(0: no limit; otherwise it must exceed min_range)", unit="m", minimum=0.0, maximum=1000.0),
     ParamSpec("marker_lifetime", 0.5, "how long a marker stays unless replaced", unit="s", minimum=0.0,
               maximum=3600.0),
+    TIME_JUMP_TOLERANCE,
     AUTOSTART,
 )
 
@@ -173,7 +175,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._with_edges = bool(p["verify_with_edges"])
         self._streams = ("descriptors", "conics", "edges") if self._with_edges else ("descriptors", "conics")
         self._join_lock = threading.Lock()
-        self._joiner = StampJoiner(self._streams, int(p["join_size"]), self.slop_ns())
+        self._joiner = StampJoiner(self._streams, int(p["join_size"]), self.slop_ns(), self.jump_tolerance_ns())
         self._recognition = self._recognition_params()
         p.on_change(self._changed)
         self._lookup = None if models is not None else self.create_client(
@@ -219,9 +221,10 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _changed(self, changed: dict) -> None:
-        if "slop" in changed or "join_size" in changed:
+        if "slop" in changed or "join_size" in changed or "time_jump_tolerance" in changed:
             with self._join_lock:
-                self._joiner = StampJoiner(self._streams, int(self._kit.params["join_size"]), self.slop_ns())
+                self._joiner = StampJoiner(self._streams, int(self._kit.params["join_size"]), self.slop_ns(),
+                                           self.jump_tolerance_ns())
         if "queue_size" in changed:
             self._worker.capacity = int(self._kit.params["queue_size"])
         self._recognition = self._recognition_params()
@@ -234,20 +237,23 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._kit.count(f"received.{stream}")
         part = _Part.read(stream, msg)  # now, while the frame's other parts are still being made
         with self._join_lock:
-            done, dropped = self._joiner.add(stream, _stamp_ns(msg.header), part)
+            offered = self._joiner.add(stream, _stamp_ns(msg.header), part)
             depth = self._joiner.depth
-        self._offer(done, dropped, depth)
+        self._offer(offered, depth)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if not self.admit(self._kit):
             return
         self._kit.count("received.camera_info")
         with self._join_lock:
-            done, dropped = self._joiner.add_camera_info(_stamp_ns(msg.header), msg)
+            offered = self._joiner.add_camera_info(_stamp_ns(msg.header), msg)
             depth = self._joiner.depth
-        self._offer(done, dropped, depth)
+        self._offer(offered, depth)
 
-    def _offer(self, done: list[Joined], dropped: list, depth: int) -> None:
+    def _offer(self, offered: JoinOffered, depth: int) -> None:
+        done, dropped, jump = offered
+        if jump is not None:
+            self.time_jumped(jump, "frames go on joining from their own parts")
         self._kit.depth("joining", depth)
         for item in dropped:
             self._kit.reject("incomplete_frame", f"dropped the frame stamped {item.stamp_ns} ns: {item.reason}")

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import array
 from collections.abc import Iterator
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+import rclpy
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
@@ -18,7 +20,9 @@ from _node_rig import (
 from invariant_recognition.detector import DetectorParams, detect_conics
 from invariant_recognition.nodes import _memory
 from invariant_recognition.edges import detect_edges
+from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
+from msg_adapters.bag import BagReader
 from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
 
 NODE = "/conic_detector"
@@ -308,3 +312,46 @@ def test_without_autostart_inputs_are_ignored_until_activated(ros_env) -> None:
         rig.wait_messages("/conics")
     finally:
         rig.close()
+
+
+def _send_at(rig: Rig, frame: Frame, stamp: int, count: int) -> None:
+    """``frame`` stamped ``stamp``; waits for its conics, the ``count``-th message on /conics."""
+    moved = image_msg(frame)
+    moved.header = header(stamp)
+    _send(rig, moved, camera_info_msg(stamp))
+    (last,) = rig.wait_messages("/conics", count)[count - 1:]
+    assert stamp_ns(last.header) == stamp
+
+
+def test_a_bag_played_again_is_processed_again_and_the_jump_counted(rig: Rig) -> None:
+    shown = frames(3, seed=11)
+    stamps = [f.stamp_ns for f in shown]
+    for k, frame in enumerate(shown + shown):
+        _send_at(rig, frame, stamps[k % 3], k + 1)
+    values = rig.wait_counter(NODE, "time_jump")
+    assert values["time_jump"] == "1" and "jumped back" in values["reason.time_jump"]
+
+
+def test_a_frame_stamped_in_2038_does_not_stop_later_frames(rig: Rig) -> None:
+    shown = frames(3, seed=11)
+    _send_at(rig, shown[0], 2_147_000_000 * 1_000_000_000, 1)  # January 2038
+    for k, frame in enumerate(shown[1:]):
+        _send_at(rig, frame, frame.stamp_ns, k + 2)
+    assert rig.wait_counter(NODE, "time_jump")["time_jump"] == "1"
+
+
+def test_the_bundled_bag_looped_three_times_gives_conics_for_every_image(rig: Rig) -> None:
+    """``bag play --loop --loops 3`` into the running node: 54 images, 54 conics messages, 2 jumps."""
+    bag = Path(__file__).resolve().parents[2] / "bags" / "labels_still.mcap"
+    player_node = rclpy.create_node("player", context=rig.context)
+    try:
+        remap = {"/camera/image_raw": "/image", "/camera/camera_info": "/camera_info"}
+        # Slowed down so that the detector keeps up on a loaded machine: drops would be the worker's.
+        options = PlayOptions(rate=0.25, loop=True, max_loops=3, remap=remap, wait_for_subscribers=1)
+        result = BagPlayer(player_node, BagReader(bag), options).play()
+        assert result.published == 108
+        got = rig.wait_messages("/conics", 54, timeout=30.0)
+        assert len(got) == 54
+        assert rig.wait_counter(NODE, "time_jump", at_least=2)["time_jump"] == "2"
+    finally:
+        player_node.destroy_node()

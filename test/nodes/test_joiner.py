@@ -14,7 +14,7 @@ MS = 1_000_000
 def _feed(joiner: StampJoiner, stamp: int, streams=STREAMS):
     done, dropped = [], []
     for stream in streams:
-        d, x = joiner.add(stream, stamp, f"{stream}@{stamp}")
+        d, x, _ = joiner.add(stream, stamp, f"{stream}@{stamp}")
         done += d
         dropped += x
     return done, dropped
@@ -35,7 +35,7 @@ def test_a_frame_waits_for_a_camera_info_within_the_slop():
     joiner = StampJoiner(STREAMS, capacity=4, slop_ns=10 * MS)
     joiner.add_camera_info(0, "too early")
     assert _feed(joiner, 50 * MS) == ([], []) and joiner.depth == 1
-    done, _ = joiner.add_camera_info(58 * MS, "in time")
+    done, _, _ = joiner.add_camera_info(58 * MS, "in time")
     assert [(f.stamp_ns, f.camera_info) for f in done] == [(50 * MS, "in time")]
 
 
@@ -82,3 +82,19 @@ def test_bad_settings_are_refused(streams, capacity, slop, message):
 def test_an_unknown_stream_is_refused():
     with pytest.raises(KeyError, match="unknown stream 'images'"):
         StampJoiner(STREAMS).add("images", 0, None)
+
+
+def test_a_replayed_bag_joins_again_and_the_jump_is_reported() -> None:
+    s = 1_000_000_000
+    joiner = StampJoiner(("descriptors", "conics"), capacity=30, slop_ns=0)
+    stamps = [10 * s + k * s // 30 for k in range(18)]
+    jumps = []
+    for _ in range(2):
+        for stamp in stamps:
+            jumps.append(joiner.add_camera_info(stamp, stamp).jump)
+            jumps.append(joiner.add("conics", stamp, stamp).jump)
+            done, _, jump = joiner.add("descriptors", stamp, stamp)
+            jumps.append(jump)
+            assert [d.stamp_ns for d in done] == [stamp]
+    reported = [j for j in jumps if j is not None]
+    assert len(reported) == 1 and (reported[0].from_ns, reported[0].to_ns) == (stamps[-1], stamps[0])

@@ -9,12 +9,12 @@ from invariant_recognition.nodes.sync import StampPairer
 
 def test_pairs_in_either_order() -> None:
     p: StampPairer[str, str] = StampPairer(capacity=4)
-    pairs, dropped = p.add_primary(100, "img100")
+    pairs, dropped, _ = p.add_primary(100, "img100")
     assert pairs == [] and dropped == []
-    pairs, _ = p.add_secondary(100, "info100")
+    pairs, _, _ = p.add_secondary(100, "info100")
     assert [(x.stamp_ns, x.primary, x.secondary) for x in pairs] == [(100, "img100", "info100")]
-    pairs, _ = p.add_secondary(200, "info200")
-    pairs, _ = p.add_primary(200, "img200")
+    pairs, _, _ = p.add_secondary(200, "info200")
+    pairs, _, _ = p.add_primary(200, "img200")
     assert [(x.primary, x.secondary) for x in pairs] == [("img200", "info200")]
     assert p.depths == (0, 0)
 
@@ -23,18 +23,18 @@ def test_slop_accepts_close_stamps_and_picks_the_closest() -> None:
     p: StampPairer[str, str] = StampPairer(capacity=4, slop_ns=10)
     p.add_secondary(95, "a")
     p.add_secondary(103, "b")
-    pairs, dropped = p.add_primary(100, "img")
+    pairs, dropped, _ = p.add_primary(100, "img")
     assert pairs[0].secondary == "b"
     assert dropped == [] and p.depths == (0, 1)  # 95 may still pair with a primary up to 105
     p.add_primary(120, "img2")
-    _, dropped = p.add_secondary(120, "c")
+    _, dropped, _ = p.add_secondary(120, "c")
     assert [(d.side, d.stamp_ns) for d in dropped] == [("secondary", 95)]
 
 
 def test_exact_mode_refuses_near_stamps() -> None:
     p: StampPairer[str, str] = StampPairer(capacity=4, slop_ns=0)
     p.add_secondary(99, "a")
-    pairs, _ = p.add_primary(100, "img")
+    pairs, _, _ = p.add_primary(100, "img")
     assert pairs == []
 
 
@@ -42,17 +42,17 @@ def test_full_buffer_drops_oldest_with_reason() -> None:
     p: StampPairer[str, str] = StampPairer(capacity=2)
     p.add_primary(1, "a")
     p.add_primary(2, "b")
-    _, dropped = p.add_primary(3, "c")
+    _, dropped, _ = p.add_primary(3, "c")
     assert [(d.side, d.stamp_ns) for d in dropped] == [("primary", 1)]
     assert "buffer of 2" in dropped[0].reason
     assert p.depths == (2, 0)
 
 
 def test_late_item_is_dropped() -> None:
-    p: StampPairer[str, str] = StampPairer(capacity=4)
+    p: StampPairer[str, str] = StampPairer(capacity=4, jump_tolerance_ns=100)
     p.add_primary(10, "a")
     p.add_secondary(10, "x")
-    _, dropped = p.add_primary(5, "old")
+    _, dropped, _ = p.add_primary(5, "old")
     assert dropped and "after a newer pair" in dropped[0].reason
 
 
@@ -64,3 +64,51 @@ def test_rejects_bad_capacity() -> None:
 def test_rejects_negative_slop() -> None:
     with pytest.raises(ValueError, match="slop"):
         StampPairer(slop_ns=-1)
+
+
+S = 1_000_000_000
+
+
+def _pair(p: StampPairer, stamp: int) -> list:
+    p.add_primary(stamp, f"img{stamp}")
+    return p.add_secondary(stamp, f"info{stamp}").pairs
+
+
+def test_a_bag_replayed_pairs_every_frame_again() -> None:
+    p: StampPairer[str, str] = StampPairer(capacity=4, slop_ns=50_000_000)
+    stamps = [10 * S + k * S // 30 for k in range(18)]
+    assert all(len(_pair(p, s)) == 1 for s in stamps)
+    jump = p.add_primary(stamps[0], "again").jump
+    assert jump is not None and (jump.from_ns, jump.to_ns) == (stamps[-1], stamps[0])
+    offered = p.add_secondary(stamps[0], "info again")
+    assert [x.primary for x in offered.pairs] == ["again"] and offered.jump is None
+    assert all(len(_pair(p, s)) == 1 for s in stamps[1:])
+
+
+def test_the_jump_is_reported_once_and_drops_what_waited_with_the_reason() -> None:
+    p: StampPairer[str, str] = StampPairer(capacity=4, slop_ns=0)
+    p.add_primary(100 * S, "unpaired")
+    offered = p.add_primary(5 * S, "after the jump")
+    assert offered.jump is not None and offered.jump.back_s == pytest.approx(95.0)
+    assert [(d.side, d.stamp_ns) for d in offered.dropped] == [("primary", 100 * S)]
+    assert "jumped back 95.000 s" in offered.dropped[0].reason
+    assert p.add_secondary(5 * S, "info").jump is None  # the camera_info following it back is no second jump
+
+
+def test_a_far_future_frame_does_not_poison_later_ones() -> None:
+    p: StampPairer[str, str] = StampPairer(capacity=4, slop_ns=0)
+    assert len(_pair(p, 20 * S)) == 1
+    assert len(_pair(p, 2_150_000_000 * S)) == 1  # stamped in 2038
+    assert [len(_pair(p, 20 * S + k * S // 30)) for k in range(1, 6)] == [1] * 5
+
+
+def test_late_within_the_tolerance_is_late_not_a_jump() -> None:
+    p: StampPairer[str, str] = StampPairer(capacity=4, slop_ns=0, jump_tolerance_ns=S)
+    _pair(p, 10 * S)
+    offered = p.add_primary(10 * S - S // 2, "late")
+    assert offered.jump is None and "after a newer pair" in offered.dropped[0].reason
+
+
+def test_rejects_negative_jump_tolerance() -> None:
+    with pytest.raises(ValueError, match="time jump tolerance"):
+        StampPairer(jump_tolerance_ns=-1)
