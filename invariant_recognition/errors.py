@@ -16,6 +16,7 @@ __all__ = [
     "ModelBaseError",
     "GeometryError",
     "InputError",
+    "shown",
 ]
 
 
@@ -53,3 +54,18 @@ class ModelBaseError(InvariantRecognitionError):
 
 class GeometryError(InvariantRecognitionError, ValueError):
     """A geometric construction is degenerate (singular conic, collinear points)."""
+
+
+def shown(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for a message about a bad value of any size.
+
+    An integer too long for ``repr`` (Python limits conversions to 4300
+    digits) is described by its number of digits instead.
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 1000:
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+    try:
+        text = repr(value)
+    except ValueError:  # a container holding such an integer
+        return f"a {type(value).__name__} too large to show"
+    return text if len(text) <= limit else text[: limit - 3] + "..."

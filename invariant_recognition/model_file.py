@@ -38,12 +38,15 @@ import numpy as np
 import yaml
 
 from .conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
-from .errors import GeometryError, ModelFileError
+from .errors import GeometryError, ModelFileError, shown
+from .yaml_text import load_yaml
 
 __all__ = [
     "MODEL_FILE_VERSION",
     "UNIT_IN_METRES",
     "FRAMES",
+    "MAX_LENGTH",
+    "MIN_SEMI_AXIS",
     "ModelSpec",
     "parse_model",
     "make_spec",
@@ -68,6 +71,13 @@ _TOP_KEYS = {"version", "label", "units", "frame", "conics"}
 _ELLIPSE_KEYS = ("cx", "cy", "a", "b", "theta_deg")
 #: Two conics closer than this (unit-norm matrices, up to sign) are coincident.
 _COINCIDENT_TOL = 1e-6
+
+#: Largest centre coordinate or semi-axis, and smallest semi-axis, in the file's units.  Within
+#: them every product the invariants and the index form stays far inside float64 (beyond them a
+#: semi-axis of 1e300 overflows and one of 1e-300 underflows to a degenerate conic); they span
+#: a nanometre to a thousand kilometres in m.
+MAX_LENGTH = 1e6
+MIN_SEMI_AXIS = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,16 +157,11 @@ def load_model_file(path: str | os.PathLike[str]) -> ModelSpec:
     name = os.fspath(path)
     try:
         with open(name, encoding="utf-8") as stream:
-            mapping = yaml.safe_load(stream)
+            mapping = load_yaml(stream, lambda reason: ModelFileError(f"{name}: {reason}"))
     except OSError as exc:
         raise ModelFileError(f"{name}: cannot read model file: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise ModelFileError(f"{name}: not a text file: {exc.reason} at byte {exc.start}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ModelFileError(f"{name}: malformed YAML{at}: {problem}") from None
     return parse_model(mapping, name)
 
 
@@ -249,11 +254,23 @@ def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:
 
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ModelFileError(f"{where}: must be a number, got {value!r}")
-    out = float(value)
+        raise ModelFileError(f"{where}: must be a number, got {shown(value)}")
+    try:
+        out = float(value)
+    except OverflowError:  # an integer beyond float64
+        out = math.inf
     if not math.isfinite(out):
-        raise ModelFileError(f"{where}: must be finite, got {value!r}")
+        raise ModelFileError(f"{where}: must be finite, got {shown(value)}")
     return out
+
+
+def _length(value: float, where: str, *, semi_axis: bool = False) -> float:
+    """``value`` if it is a length the model base can compute with (see :data:`MAX_LENGTH`)."""
+    if abs(value) > MAX_LENGTH:
+        raise ModelFileError(f"{where}: {value!r} is beyond the largest length of {MAX_LENGTH:g} units")
+    if semi_axis and value < MIN_SEMI_AXIS:
+        raise ModelFileError(f"{where}: semi-axis must be at least {MIN_SEMI_AXIS:g} units, got {value!r}")
+    return value
 
 
 def _parse_conic(entry: Any, where: str) -> np.ndarray:
@@ -279,6 +296,8 @@ def _parse_ellipse(value: Any, where: str) -> np.ndarray:
     for key in ("a", "b"):
         if params[key] <= 0:
             raise ModelFileError(f"{where}.{key}: semi-axis must be positive, got {params[key]!r}")
+    for key in ("cx", "cy", "a", "b"):
+        _length(params[key], f"{where}.{key}", semi_axis=key in ("a", "b"))
     ellipse = Ellipse(params["cx"], params["cy"], params["a"], params["b"], math.radians(params["theta_deg"]))
     return ellipse_to_matrix(ellipse)
 
@@ -307,8 +326,10 @@ def _check_matrix(mat: np.ndarray, where: str) -> tuple[np.ndarray, tuple[float,
     sym = np.array(rows)
     try:
         shape, sign = _shape(sym)
-    except GeometryError as exc:
+    except (GeometryError, OverflowError, ZeroDivisionError) as exc:
         raise ModelFileError(f"{where}: not a real ellipse ({exc})") from None
+    for name, length in zip(("centre x", "centre y", "semi-major axis", "semi-minor axis"), shape):
+        _length(length, f"{where}: {name}", semi_axis=name.startswith("semi"))
     # Sign convention of ellipse_to_matrix: negative at the centre; unit Frobenius norm.
     return sym * (sign / math.sqrt(sum(v * v for row in rows for v in row))), shape
 

@@ -73,9 +73,9 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 
-from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError
+from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError, shown
 from invariant_recognition.model_file import parse_model
-from invariant_recognition.modelbase import Model, ModelSummary, PairInvariants, model_from_spec
+from invariant_recognition.modelbase import MAX_MODEL_ID, Model, ModelSummary, PairInvariants, model_from_spec
 from invariant_recognition.modelbase.index import Hit
 
 __all__ = [
@@ -266,7 +266,10 @@ def parse_remove_request(text: str) -> RemoveRequest:
     obj = _load_request(text, {"model"})
     key = obj.get("model")
     if isinstance(key, bool) or not isinstance(key, (int, str)) or (isinstance(key, str) and not key):
-        raise MessageFormatError(f"remove_model: model must be a model id (integer) or a label (string), got {key!r}")
+        raise MessageFormatError(f"remove_model: model must be a model id (integer) or a label (string), "
+                                 f"got {shown(key)}")
+    if isinstance(key, int) and not 1 <= key <= MAX_MODEL_ID:
+        raise MessageFormatError(f"remove_model: a model id is an integer from 1 to {MAX_MODEL_ID}, got {shown(key)}")
     return RemoveRequest(key)
 
 
@@ -468,9 +471,7 @@ def _number(value: Any, where: str) -> float:
     except OverflowError:  # an integer beyond float64
         finite = False
     if not finite:
-        text = repr(value)
-        shown = text if len(text) <= 60 else text[:57] + "..."
-        raise MessageFormatError(f"{where} must be a finite number, got {shown}")
+        raise MessageFormatError(f"{where} must be a finite number, got {shown(value)}")
     return float(value)
 
 

@@ -44,6 +44,7 @@ from ..camera import DISTORTION_MODELS, Intrinsics
 from ..conic import matrix_to_ellipse
 from ..errors import CalibrationError, GeometryError, InputError, ModelBaseError
 from ..model_file import dump_model_file, load_model_file, model_to_mapping
+from ..yaml_text import load_yaml
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_spec, model_to_spec
 from ..modelbase.acquisition import (
     DEFAULT_MIN_RELATIVE_TOLERANCE,
@@ -191,13 +192,11 @@ def _intrinsics(args: argparse.Namespace, shape: tuple[int, ...]) -> Intrinsics 
 def _camera_yaml(path: Path) -> Intrinsics:
     """Intrinsics from a ROS camera calibration YAML file (module docstring)."""
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text(), lambda reason: CalibrationError(f"{path}: not YAML: {reason}"))
     except OSError as exc:
         raise CalibrationError(f"{path}: cannot read camera info: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise CalibrationError(f"{path}: not YAML (not UTF-8 text)") from None
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f"{path}: not YAML: {exc}") from None
     if not isinstance(data, dict):
         raise CalibrationError(f"{path}: camera info must be a mapping, got {type(data).__name__}")
     try:

@@ -35,9 +35,10 @@ from .model import (
     tolerance_from_views,
 )
 from .schema import SCHEMA_VERSION
-from .store import ModelStore, ModelSummary
+from .store import MAX_MODEL_ID, ModelStore, ModelSummary
 
 __all__ = [
+    "MAX_MODEL_ID",
     "ModelBase",
     "ModelStore",
     "ModelSummary",

@@ -29,7 +29,7 @@ from ..model_file import FRAMES
 from . import schema
 from .model import Model, PairInvariants, Provenance, pair_indices
 
-__all__ = ["ModelSummary", "ModelStore"]
+__all__ = ["MAX_MODEL_ID", "ModelSummary", "ModelStore"]
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _HEADER_SIZE = 100
@@ -50,6 +50,10 @@ class ModelSummary:
     source_file: str | None
     source_image: str | None
     tolerance: str
+
+
+#: Largest model id SQLite can store (a signed 64-bit integer).
+MAX_MODEL_ID = 2**63 - 1
 
 
 class ModelStore:
@@ -122,6 +126,8 @@ class ModelStore:
         if isinstance(key, bool) or not isinstance(key, (int, str)):
             raise InputError(f"a model is named by its id (int) or label (str), got {key!r}")
         column = "id" if isinstance(key, int) else "label"
+        if isinstance(key, int) and not 0 <= key <= MAX_MODEL_ID:
+            raise ModelBaseError(f"{self.path}: no model with id {key!r} (ids are integers from 1 to {MAX_MODEL_ID})")
         row = self._sql(f"SELECT id FROM models WHERE {column} = ?", (key,)).fetchone()
         if row is None:
             raise ModelBaseError(f"{self.path}: no model with {column} {key!r}")

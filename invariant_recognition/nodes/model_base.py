@@ -27,7 +27,10 @@ each request (``ModelBase.refresh``).  In the one-process ``pipeline`` the
 recognizer looks up through :meth:`ModelBaseNode.lookup` directly (the
 same answer, without the service).  Bad requests are answered
 ``success = false`` with the reason, logged (rate-limited) and counted on
-``/diagnostics``; the node keeps running.
+``/diagnostics``; the node keeps running.  An unexpected exception while
+answering (a bug) is answered the same way, as ``internal error``: the
+write it interrupted is rolled back by its transaction, and the service
+goes on.
 """
 
 from __future__ import annotations
@@ -151,6 +154,10 @@ class ModelBaseNode(LifecycleNode):
             except InvariantRecognitionError as exc:
                 self._kit.reject(f"{service}.refused", f"~/{service}: refused: {exc}")
                 return proto.service_response(response, False, proto.error_answer(str(exc)))
+            except Exception as exc:  # noqa: BLE001 - a bug, but one request must not stop the service
+                reason = f"internal error: {type(exc).__name__}: {str(exc)[:200]}"
+                self._kit.reject(f"{service}.internal_error", f"~/{service}: {reason}")
+                return proto.service_response(response, False, proto.error_answer(reason))
             self._kit.count(f"{service}.answered")
             self._kit.record(service, (time.perf_counter() - start) * 1e3)
             return proto.service_response(response, True, text)

@@ -13,9 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-import yaml
-
 from invariant_recognition.errors import BagError
+from invariant_recognition.yaml_text import load_yaml
 
 from . import _yaml
 from .qos import OfferedQos, qos_profiles_from_yaml
@@ -109,10 +108,7 @@ def parse_bag_metadata(text: str) -> dict[str, Any]:
     list of :class:`TopicEntry` (QoS strings of versions <= 8 parsed too).
     Raises :class:`BagError` if it is not a mapping of the expected shape.
     """
-    try:
-        node = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BagError(f"rosbag2 metadata is not YAML: {exc}") from None
+    node = load_yaml(text, lambda reason: BagError(f"rosbag2 metadata is not YAML: {reason}"))
     if isinstance(node, dict) and "rosbag2_bagfile_information" in node:
         node = node["rosbag2_bagfile_information"]
     if not isinstance(node, dict) or "version" not in node:

@@ -28,9 +28,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
-import yaml
-
 from invariant_recognition.errors import BagError
+from invariant_recognition.yaml_text import load_yaml
 
 from . import _yaml
 
@@ -158,10 +157,7 @@ def qos_profiles_from_yaml(text: str | list | None) -> list[OfferedQos]:
     if text is None or text == "":
         return []
     if isinstance(text, str):
-        try:
-            node = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise BagError(f"offered_qos_profiles is not YAML: {exc}") from None
+        node = load_yaml(text, lambda reason: BagError(f"offered_qos_profiles is not YAML: {reason}"))
     else:
         node = text
     if node is None:

@@ -128,6 +128,21 @@ def test_bad_file_exits_2_and_leaves_the_base_unchanged(tmp_path, files, capsys)
         assert [s.label for s in base.list()] == ["tape"]
 
 
+@pytest.mark.parametrize("text, reason", [
+    ("semi_axis", "beyond the largest length of 1e+06 units"),
+    ("digits", "a YAML value cannot be read: Exceeds the limit (4300 digits)"),
+    ("nested", "YAML nested too deeply to read"),
+], ids=["semi_axis_1e300", "5000_digits", "nested"])
+def test_hostile_numbers_and_nesting_exit_2_with_the_reason(tmp_path, capsys, text, reason):
+    path = tmp_path / "hostile.yaml"
+    good = yaml.safe_dump(TAPE)
+    path.write_text({"semi_axis": good.replace("40.0", "1.0e+300", 1), "digits": good.replace("40.0", "9" * 5000, 1),
+                     "nested": "label: " + "[" * 50_000 + "]" * 50_000}[text])
+    code, out, err = _run(capsys, "add", "--db", tmp_path / "models.sqlite", path)
+    assert code == 2 and out == "" and "Traceback" not in err
+    assert err.startswith(f"invariant-recognition models: error: {path}") and reason in err
+
+
 def test_bad_file_does_not_create_a_new_base(tmp_path, files, capsys):
     db = tmp_path / "new.sqlite"
     code, _, err = _run(capsys, "add", "--db", db, files["bad"])

@@ -232,6 +232,35 @@ def test_rejects_non_positive_radius(key, value):
         parse_model(_model(conics=[{"ellipse": bad}, {"matrix": CIRCLE_MATRIX}]), "f.yaml")
 
 
+@pytest.mark.parametrize("key, value, reason", [
+    ("a", 1e308, "1e\\+308 is beyond the largest length of 1e\\+06 units"),
+    ("cx", -2e6, "-2000000.0 is beyond the largest length"),
+    ("b", 5e-324, "semi-axis must be at least 1e-09 units, got 5e-324"),
+    ("a", 10**5000, "must be finite, got an integer of about 5000 digits"),
+], ids=["semi_axis_1e308", "centre_beyond", "semi_axis_5e-324", "5000_digits"])
+def test_rejects_lengths_the_model_base_cannot_compute_with(key, value, reason):
+    bad = dict(ELLIPSE, **{key: value})
+    with pytest.raises(ModelFileError, match=rf"conics\[0\]\.ellipse\.{key}: {reason}"):
+        parse_model(_model(conics=[{"ellipse": bad}, {"matrix": CIRCLE_MATRIX}]), "f.yaml")
+
+
+def test_rejects_a_matrix_whose_ellipse_is_beyond_the_largest_length():
+    huge = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1e14]]  # a circle of radius 1e7
+    with pytest.raises(ModelFileError, match=r"conics\[1\]\.matrix: semi-major axis: 10000000.0 is beyond"):
+        parse_model(_model(conics=[{"ellipse": ELLIPSE}, {"matrix": huge}]), "f.yaml")
+
+
+def test_rejects_a_5000_digit_integer_read_from_yaml(tmp_path):
+    text = yaml.safe_dump(_model()).replace("40.0", "4" * 5000, 1)
+    with pytest.raises(ModelFileError, match=r"m\.yaml: a YAML value cannot be read: Exceeds the limit"):
+        load_model_file(_write(tmp_path, text))
+
+
+def test_rejects_deeply_nested_yaml(tmp_path):
+    with pytest.raises(ModelFileError, match=r"m\.yaml: YAML nested too deeply to read"):
+        load_model_file(_write(tmp_path, "label: " + "[" * 100_000 + "]" * 100_000))
+
+
 @pytest.mark.parametrize("matrix", [[[1, 0, 0], [0, 1, 0]], [[1, 0], [0, 1], [0, 0]], "eye"])
 def test_rejects_matrix_of_wrong_shape(matrix):
     with pytest.raises(ModelFileError, match=r"conics\[1\]\.matrix: must be a 3x3 list of lists"):

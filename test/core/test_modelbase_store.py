@@ -312,6 +312,15 @@ def test_get_unknown_model_is_refused(db):
     store.close()
 
 
+@pytest.mark.parametrize("key", [2**63, -1], ids=["beyond_int64", "negative"])
+def test_an_id_sqlite_cannot_hold_is_no_model_and_the_store_goes_on(db, key):
+    store = ModelStore.open(db, writable=True)
+    with pytest.raises(ModelBaseError, match=r"no model with id .* \(ids are integers from 1 to 9223372036854775807\)"):
+        store.delete_many([key])
+    assert len(store.list()) > 0
+    store.close()
+
+
 @pytest.mark.parametrize("key", [1.0, None, True])
 def test_rejects_model_key_of_wrong_type(db, key):
     store = ModelStore.open(db)
@@ -356,7 +365,7 @@ def test_rejects_non_model_record(tmp_path):
 
 
 def test_store_module_exports():
-    assert set(store_module.__all__) == {"ModelSummary", "ModelStore"}
+    assert set(store_module.__all__) == {"MAX_MODEL_ID", "ModelSummary", "ModelStore"}
 
 
 _WRITER = """

@@ -288,6 +288,13 @@ def test_too_many_lookup_queries_are_refused(writable: _Rig) -> None:
     _refused(writable, "lookup", text, f"more than the limit of {proto.MAX_QUERIES}")
 
 
+def _with_a(a: float) -> dict:
+    """DISK with the semi-major axis of its first conic set to ``a``."""
+    conics = [dict(c) for c in DISK["conics"]]
+    conics[0] = {"ellipse": dict(conics[0]["ellipse"], a=a)}
+    return dict(DISK, label="hostile", conics=conics)
+
+
 @pytest.mark.parametrize("text, reason", [
     ('{"version": 1, "models": []}', "models must be a non-empty list"),
     ('{"version": 1, "models": [{"label": "x", "units": "mm"}]}', "conics"),
@@ -295,7 +302,11 @@ def test_too_many_lookup_queries_are_refused(writable: _Rig) -> None:
     ('{"version": 1, "models": [' + json.dumps(DISK) + ', ' + json.dumps(DISK) + ']}', "appears twice"),
     ('{"version": 1, "models": [' + json.dumps(DISK) + '], "replace": "yes"}', "replace must be true or false"),
     ('{"version": 1, "models": [' + json.dumps(DISK) + '], "tolerance": 0}', "tolerance must be a positive"),
-], ids=["empty", "no_conics", "bad_units", "duplicate", "replace_type", "tolerance"])
+    ('{"version": 1, "models": [' + json.dumps(_with_a(1e308)) + ']}', "beyond the largest length"),
+    ('{"version": 1, "models": [' + json.dumps(_with_a(5e-324)) + ']}', "semi-axis must be at least"),
+    ('{"version": 1, "models": [' + json.dumps(_with_a(10 ** 400)) + ']}', "must be finite, got an integer of"),
+], ids=["empty", "no_conics", "bad_units", "duplicate", "replace_type", "tolerance", "semi_axis_1e308",
+        "semi_axis_5e-324", "semi_axis_400_digits"])
 def test_bad_add_requests_are_refused(writable: _Rig, text: str, reason: str) -> None:
     _refused(writable, "add_model", text, reason)
 
@@ -309,6 +320,23 @@ def test_too_many_models_in_one_add_are_refused(writable: _Rig) -> None:
 def test_bad_remove_keys_are_refused(writable: _Rig, key: object) -> None:
     text = json.dumps({"version": 1} if key is None else {"version": 1, "model": key})
     _refused(writable, "remove_model", text, "model must be a model id")
+
+
+@pytest.mark.parametrize("key", [2**63, 0, -1], ids=["beyond_int64", "zero", "negative"])
+def test_remove_of_an_id_out_of_range_is_refused(writable: _Rig, key: int) -> None:
+    _refused(writable, "remove_model", json.dumps({"version": 1, "model": key}), "a model id is an integer from 1")
+
+
+def test_an_internal_error_is_answered_and_the_service_goes_on(writable: _Rig, monkeypatch) -> None:
+    def broken(*args, **kwargs):
+        raise OverflowError("a bug")
+
+    monkeypatch.setattr(ModelBase, "list", broken)
+    response = writable.raw("list_models", "")
+    assert response.success is False
+    assert json.loads(response.message)["error"] == "internal error: OverflowError: a bug"
+    monkeypatch.undo()
+    assert [m["label"] for m in proto.parse_list_answer(writable.call("list_models", ""))] == ["tape"]
 
 
 def test_bad_list_option_is_refused(writable: _Rig) -> None:

@@ -1,0 +1,39 @@
+"""Parsing YAML that may be hostile: every way the parser fails becomes one error of the caller's kind.
+
+``yaml.safe_load`` raises more than ``YAMLError``: ``RecursionError`` for
+deeply nested collections and ``ValueError`` for an integer beyond
+Python's digit limit for conversions.  Model files, camera calibration
+files and rosbag2 metadata all come from users, so each of these is a
+reason, not a traceback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import IO, Any
+
+import yaml
+
+__all__ = ["load_yaml"]
+
+
+def load_yaml(source: str | IO[str], fail: Callable[[str], Exception]) -> Any:
+    """``yaml.safe_load(source)``, or ``fail(reason)`` raised for any parse failure.
+
+    The reason names the line and column where the parser gives one.
+    ``UnicodeDecodeError`` (a file that is not UTF-8) is not caught: the
+    caller names the file.
+    """
+    try:
+        return yaml.safe_load(source)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise fail(f"malformed YAML{at}: {problem}") from None
+    except RecursionError:
+        raise fail("YAML nested too deeply to read") from None
+    except ValueError as exc:  # UnicodeDecodeError is a ValueError too: the caller's to name
+        if isinstance(exc, UnicodeDecodeError):
+            raise
+        raise fail(f"a YAML value cannot be read: {str(exc)[:120]}") from None
