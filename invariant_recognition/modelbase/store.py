@@ -11,7 +11,11 @@ Safety rules:
   while one writes (WAL); a second writer waits up to ``timeout`` seconds and
   is then refused.
 - ``writable=False`` opens the file read-only (SQLite ``mode=ro``): every
-  write is refused, an older schema is refused rather than migrated.
+  write is refused, an older schema is refused rather than migrated.  A WAL
+  reader needs the ``-shm`` index beside the file; in a folder this process
+  cannot write (a read-only mount, a system install) no other process can
+  be writing either, so the file is opened ``immutable`` instead, which
+  needs neither ``-shm`` nor ``-wal``.
 """
 
 from __future__ import annotations
@@ -86,6 +90,8 @@ class ModelStore:
             _check_file(name)
         mode = "rwc" if writable else "ro"
         uri = f"file:{urllib.parse.quote(os.path.abspath(name))}?mode={mode}"
+        if not writable and _unwritable_folder(name):
+            uri += "&immutable=1"
         try:
             conn = sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None, check_same_thread=False)
         except sqlite3.Error as exc:
@@ -317,6 +323,17 @@ def _check_file(name: str) -> None:
     wal = f"{name}-wal"
     if header_valid and pages and not (os.path.exists(wal) and os.path.getsize(wal) > 0) and size < pages * page_size:
         raise ModelBaseError(f"{name}: model base is truncated ({size} bytes, its header says {pages * page_size})")
+
+
+def _unwritable_folder(name: str) -> bool:
+    """True when this process cannot create files beside ``name`` and no ``-wal`` journal waits there.
+
+    A ``-wal`` left by a writer that stopped uncleanly holds committed
+    writes that ``immutable`` would not read: then the file is opened as
+    usual (SQLite reads the journal when its ``-shm`` is there too).
+    """
+    folder = os.path.dirname(os.path.abspath(name))
+    return not os.access(folder, os.W_OK) and not os.path.exists(f"{name}-wal")
 
 
 def _prepare(conn: sqlite3.Connection, name: str, writable: bool) -> int:

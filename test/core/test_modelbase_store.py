@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import sqlite3
 
 import numpy as np
@@ -414,3 +415,17 @@ def test_writable_open_puts_the_file_back_in_wal_mode(db):
     conn = sqlite3.connect(db)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     conn.close()
+
+
+
+def test_a_folder_this_process_cannot_write_is_read_without_shm_or_wal_files(db, monkeypatch):
+    """As on a read-only mount, where SQLite cannot create the ``-shm`` a WAL reader needs.  The folder is
+    reported unwritable through ``os.access`` (permissions do not stop root, and mounting needs privileges)."""
+    folder = str(db.parent)
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode: False if (str(path), mode) == (folder, os.W_OK)
+                        else real_access(path, mode))
+    store = ModelStore.open(db)
+    assert [s.label for s in store.list()] == ["tape", "gasket"]
+    store.close()
+    assert sorted(p.name for p in db.parent.iterdir()) == ["models.sqlite"]
