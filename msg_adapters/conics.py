@@ -62,7 +62,7 @@ from invariant_recognition.detector import FittedConic
 from invariant_recognition.edges import Edgels
 from invariant_recognition.errors import GeometryError, MessageFormatError
 
-from .pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+from .pointcloud import check_fields, pointcloud2_to_structured, structured_to_pointcloud2
 
 __all__ = [
     "CONIC_DTYPE",
@@ -133,10 +133,7 @@ def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) 
 def pointcloud2_to_conics(msg: PointCloud2) -> list[FittedConic]:
     """The fitted conics of a ``conics`` cloud; MessageFormatError naming the bad row."""
     table = pointcloud2_to_structured(msg)
-    names = table.dtype.names or ()
-    missing = [n for n in (*_COEFFICIENTS, "rms", "support", "curve_id") if n not in names]
-    if missing:
-        raise MessageFormatError(f"conics cloud lacks field(s) {', '.join(missing)}")
+    names = check_fields(table, CONIC_DTYPE, (*_COEFFICIENTS, "rms", "support", "curve_id"), "conics")
     coefficients = np.stack([table[n].astype(float) for n in _COEFFICIENTS], axis=1) if len(table) else np.zeros((0, 6))
     bad = np.flatnonzero(~np.all(np.isfinite(coefficients), axis=1))
     if len(bad):
@@ -152,7 +149,7 @@ def pointcloud2_to_conics(msg: PointCloud2) -> list[FittedConic]:
     a, b, c, d, e, f = coefficients.T
     matrices = np.stack([a, b / 2, d / 2, b / 2, c, e / 2, d / 2, e / 2, f], axis=1).reshape(-1, 3, 3)
     covariances = np.full((len(table), 6, 6), math.nan)
-    if "cov" in names and table.dtype["cov"].shape == (21,):
+    if "cov" in names:
         covs = table["cov"]
         covariances[:, _UPPER[0], _UPPER[1]] = covs
         covariances[:, _UPPER[1], _UPPER[0]] = covs
@@ -215,10 +212,7 @@ def pointcloud2_to_edgel_rows(msg: PointCloud2) -> EdgelRows:
     :class:`Edgels` once the frame's camera_info gives the image size.
     """
     table = pointcloud2_to_structured(msg)
-    names = table.dtype.names or ()
-    missing = [n for n in ("u", "v", "nx", "ny", "magnitude", "px", "py") if n not in names]
-    if missing:
-        raise MessageFormatError(f"edges cloud lacks field(s) {', '.join(missing)}")
+    check_fields(table, EDGEL_DTYPE, ("u", "v", "nx", "ny", "magnitude", "px", "py"), "edges")
     if not len(table):
         return EdgelRows(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), np.int32))
     positions = np.stack([table["u"], table["v"]], axis=1).astype(float)

@@ -38,7 +38,7 @@ from std_msgs.msg import Header
 from invariant_recognition.descriptor import MAX_FEATURES, MAX_VALUES, Descriptor, DescriptorKind
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError
 
-from .pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+from .pointcloud import check_fields, pointcloud2_to_structured, structured_to_pointcloud2
 
 __all__ = ["DESCRIPTOR_DTYPE", "UNUSED_FEATURE", "descriptors_to_pointcloud2", "pointcloud2_to_descriptors"]
 
@@ -88,14 +88,7 @@ def descriptors_to_pointcloud2(header: Header | None, descriptors: Sequence[Desc
 def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
     """The descriptors of a ``descriptors`` cloud; MessageFormatError naming the bad row."""
     table = pointcloud2_to_structured(msg)
-    names = table.dtype.names or ()
-    missing = [n for n in _REQUIRED if n not in names]
-    if missing:
-        raise MessageFormatError(f"descriptors cloud lacks field(s) {', '.join(missing)}")
-    if table.dtype["features"].shape != (MAX_FEATURES,) or table.dtype["values"].shape != (MAX_VALUES,) \
-            or table.dtype["sigmas"].shape != (MAX_VALUES,):
-        raise MessageFormatError(
-            f"descriptors cloud must have features×{MAX_FEATURES}, values×{MAX_VALUES} and sigmas×{MAX_VALUES}")
+    names = check_fields(table, DESCRIPTOR_DTYPE, _REQUIRED, "descriptors")
     has_position = "x" in names and "y" in names
     # Whole columns to Python lists once: indexing the structured rows one by
     # one costs ~10 us a row (170 rows: 2 ms a frame).

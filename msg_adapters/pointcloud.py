@@ -19,6 +19,7 @@ arrays that cannot be written raise :class:`~invariant_recognition.errors.InputE
 from __future__ import annotations
 
 import array as _array
+from collections.abc import Sequence
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
@@ -26,7 +27,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.errors import InputError, MessageFormatError
 
-__all__ = ["POINTFIELD_DTYPES", "structured_to_pointcloud2", "pointcloud2_to_structured"]
+__all__ = ["POINTFIELD_DTYPES", "structured_to_pointcloud2", "pointcloud2_to_structured", "check_fields"]
 
 #: ``PointField`` datatype constant -> numpy element type (native byte order).
 POINTFIELD_DTYPES = {
@@ -114,6 +115,34 @@ def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
     else:
         rows = np.ndarray((height, width), dtype=dtype, buffer=buffer, strides=(row_step, point_step)).reshape(-1)
     return rows if rows.dtype.isnative else rows.astype(dtype.newbyteorder("="))
+
+
+def check_fields(table: np.ndarray, layout: np.dtype, required: Sequence[str], what: str) -> tuple[str, ...]:
+    """The field names of ``table`` after checking them against the cloud's ``layout``.
+
+    Every name in ``required`` must be there, and every field of ``table``
+    that ``layout`` names must have the layout's count (a sub-array shape)
+    and a type of its kind: an integer where the layout has one (indices,
+    counts, codes), any number where it has a float.  Other fields are
+    left alone.  MessageFormatError names the ``what`` cloud and the field.
+    """
+    names = table.dtype.names or ()
+    missing = [n for n in required if n not in names]
+    if missing:
+        raise MessageFormatError(f"{what} cloud lacks field(s) {', '.join(missing)}")
+    for name in names:
+        if name not in layout.names:
+            continue
+        got, want = table.dtype[name], layout[name]
+        if got.shape != want.shape:
+            raise MessageFormatError(f"{what} cloud field {name!r} has count {int(np.prod(got.shape))}, expected "
+                                     f"{int(np.prod(want.shape))}")
+        allowed = "iu" if want.base.kind in "iu" else "fiu"
+        if got.base.kind not in allowed:
+            kind = "an integer" if allowed == "iu" else "a number"
+            raise MessageFormatError(f"{what} cloud field {name!r} is of type {got.base}, expected {kind} type "
+                                     f"(as {want.base})")
+    return names
 
 
 def _point_field(name: str, dtype: np.dtype, offset: int) -> PointField:

@@ -18,6 +18,7 @@ from invariant_recognition.errors import GeometryError, MessageFormatError
 from invariant_recognition.frame import describe
 from msg_adapters.conics import (
     CONIC_DTYPE,
+    EDGEL_DTYPE,
     conics_to_pointcloud2,
     edgels_to_pointcloud2,
     pointcloud2_to_conics,
@@ -126,6 +127,29 @@ def test_an_unknown_conic_kind_is_refused(found) -> None:
     table["kind"][0] = 9
     with pytest.raises(MessageFormatError, match="conics row 0 has unknown kind 9"):
         pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def _with_field(layout: np.dtype, name: str, spec: tuple) -> np.dtype:
+    """``layout`` with field ``name`` of another type or count, ``spec`` as in a dtype list: (type,) or (type, shape)."""
+    return np.dtype([(n, *spec) if n == name else (n, layout[n].base.str, layout[n].shape) for n in layout.names])
+
+
+def test_a_coefficient_of_count_three_is_refused() -> None:
+    table = np.ones(2, dtype=_with_field(CONIC_DTYPE, "c", ("<f8", (3,))))
+    with pytest.raises(MessageFormatError, match="conics cloud field 'c' has count 3, expected 1"):
+        pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def test_a_curve_id_of_float_type_is_refused() -> None:
+    table = np.ones(2, dtype=_with_field(CONIC_DTYPE, "curve_id", ("<f4",)))
+    with pytest.raises(MessageFormatError, match="field 'curve_id' is of type float32, expected an integer type"):
+        pointcloud2_to_conics(structured_to_pointcloud2(table))
+
+
+def test_edgel_pixels_of_count_two_are_refused() -> None:
+    table = np.ones(2, dtype=_with_field(EDGEL_DTYPE, "px", ("<u2", (2,))))
+    with pytest.raises(MessageFormatError, match="edges cloud field 'px' has count 2, expected 1"):
+        pointcloud2_to_edgel_rows(structured_to_pointcloud2(table))
 
 
 def test_a_conics_cloud_without_coefficients_is_refused() -> None:

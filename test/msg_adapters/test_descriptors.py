@@ -11,7 +11,8 @@ from sensor_msgs.msg import PointCloud2
 
 from invariant_recognition.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.errors import MessageFormatError
-from msg_adapters.descriptors import UNUSED_FEATURE, descriptors_to_pointcloud2, pointcloud2_to_descriptors
+from msg_adapters.descriptors import (DESCRIPTOR_DTYPE, UNUSED_FEATURE, descriptors_to_pointcloud2,
+                                      pointcloud2_to_descriptors)
 from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
 
 DESCRIPTORS = [
@@ -114,5 +115,13 @@ def test_a_cloud_without_the_descriptor_fields_is_refused() -> None:
 def test_a_cloud_with_other_slot_counts_is_refused() -> None:
     table = np.zeros(1, dtype=[("kind", "u1"), ("n_features", "u1"), ("n_values", "u1"), ("features", "<u4", (2,)),
                                ("values", "<f8", (4,)), ("sigmas", "<f8", (4,))])
-    with pytest.raises(MessageFormatError, match="must have features"):
+    with pytest.raises(MessageFormatError, match="descriptors cloud field 'features' has count 2, expected 5"):
+        pointcloud2_to_descriptors(structured_to_pointcloud2(table))
+
+
+def test_a_count_field_of_float_type_is_refused() -> None:
+    layout = [(n, "<f4") if n == "n_values" else (n, DESCRIPTOR_DTYPE[n].base.str, DESCRIPTOR_DTYPE[n].shape)
+              for n in DESCRIPTOR_DTYPE.names]
+    table = np.zeros(1, dtype=layout)
+    with pytest.raises(MessageFormatError, match="field 'n_values' is of type float32, expected an integer type"):
         pointcloud2_to_descriptors(structured_to_pointcloud2(table))
