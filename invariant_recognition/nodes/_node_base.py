@@ -55,7 +55,7 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter
 from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
-__all__ = ["COMMON_PARAMS", "AUTOSTART", "TIME_JUMP_TOLERANCE", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
            "spin_nodes", "main_of"]
 
@@ -77,6 +77,12 @@ _INFRASTRUCTURE_TOPICS = frozenset({"/diagnostics", "/rosout", "/parameter_event
 #: The lifecycle nodes' start-up switch.
 AUTOSTART = ParamSpec("autostart", True, "configure and activate at start-up; false: wait for lifecycle "
                       "transitions (e.g. from a lifecycle manager bringing the pipeline up in order)", read_only=True)
+
+#: Largest point cloud a stage node reads: a larger one is refused unread, so one oversized message
+#: (a foreign publisher, a corrupt size) cannot take the process's memory.  64 MiB holds the edgels
+#: (52 bytes each) of one pixel in twenty of a 4096x4096 image.
+MAX_CLOUD_BYTES = ParamSpec("max_cloud_bytes", 64 * 2**20, "point clouds (conics, descriptors, edges) with more "
+                            "data than this are refused unread", unit="bytes", minimum=1024, maximum=2**31 - 1)
 
 #: How far back (s) a stamp may go before the nodes that join stamps take it for a jump back in time.
 TIME_JUMP_TOLERANCE = ParamSpec(

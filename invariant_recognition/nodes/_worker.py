@@ -101,6 +101,8 @@ class Worker(Generic[T]):
                 self._kit.reject(f"{self._name}.internal_error",
                                  f"{self._name}: internal error on a frame: {type(exc).__name__}: {exc}")
             finally:
+                # Not kept while waiting for the next: one large frame would hold its memory until then.
+                del item
                 with self._cond:
                     self._busy = False
 
@@ -150,6 +152,15 @@ class WorkerNode:
 
     def slop_ns(self) -> int:
         return int(round(float(self._kit.params["slop"]) * 1e9))
+
+    def admit_cloud(self, msg, stream: str) -> bool:
+        """False (refused, counted ``<stream>.too_large`` with the reason) for a cloud over ``max_cloud_bytes``."""
+        size, limit = len(msg.data), int(self._kit.params["max_cloud_bytes"])
+        if size <= limit:
+            return True
+        self._kit.reject(f"{stream}.too_large", f"refused {stream} cloud of {size} bytes ({msg.width}x{msg.height} "
+                         f"rows), more than max_cloud_bytes = {limit}")
+        return False
 
     def jump_tolerance_ns(self) -> int:
         """The ``time_jump_tolerance`` parameter (seconds) in nanoseconds."""

@@ -30,7 +30,7 @@ from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, LifecycleGate, NodeKit, main_of, output_qos, overrides, stage_input_qos
+from ._node_base import AUTOSTART, MAX_CLOUD_BYTES, LifecycleGate, NodeKit, main_of, output_qos, overrides, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -49,6 +49,7 @@ PARAMS = (
               unit="sum of the two semi-major axes", minimum=0.1, maximum=1e6),
     ParamSpec("queue_size", 5, "conic sets waiting to be described; the oldest is dropped beyond this",
               minimum=1, maximum=100),
+    MAX_CLOUD_BYTES,
     AUTOSTART,
 )
 
@@ -85,7 +86,8 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
         if not self.admit(self._kit):
             return
         self._kit.count("received.conics")
-        self._worker.submit(msg)
+        if self.admit_cloud(msg, "conics"):
+            self._worker.submit(msg)
 
     def _process(self, item: PointCloud2 | DirectFrame) -> None:
         start = time.perf_counter()

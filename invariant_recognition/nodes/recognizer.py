@@ -73,7 +73,7 @@ from ..recognition import Detection, RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
 from ._model_client import LocalModelSource, ServiceModelSource
-from ._node_base import (AUTOSTART, TIME_JUMP_TOLERANCE, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
+from ._node_base import (AUTOSTART, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
                          overrides, stage_input_qos)
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -128,6 +128,7 @@ PARAMS = (
               "(0: no limit; otherwise it must exceed min_range)", unit="m", minimum=0.0, maximum=1000.0),
     ParamSpec("marker_lifetime", 0.5, "how long a marker stays unless replaced", unit="s", minimum=0.0,
               maximum=3600.0),
+    MAX_CLOUD_BYTES,
     TIME_JUMP_TOLERANCE,
     AUTOSTART,
 )
@@ -235,6 +236,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if not self.admit(self._kit):
             return
         self._kit.count(f"received.{stream}")
+        if not self.admit_cloud(msg, stream):
+            return
         part = _Part.read(stream, msg)  # now, while the frame's other parts are still being made
         with self._join_lock:
             offered = self._joiner.add(stream, _stamp_ns(msg.header), part)

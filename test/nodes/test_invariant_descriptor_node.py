@@ -59,6 +59,15 @@ def test_nan_in_conics_is_dropped_with_a_reason_and_the_node_keeps_running(rig: 
     assert stamp_ns(msg.header) == 2
 
 
+def test_a_conics_cloud_over_max_cloud_bytes_is_refused_unread(rig: Rig, conics) -> None:
+    cloud = conics_to_pointcloud2(header(1), conics)
+    (result,) = rig.nodes[0].set_parameters([Parameter("max_cloud_bytes", value=len(cloud.data) - 1)])
+    assert result.successful
+    rig.publish("/conics", cloud)
+    reason = rig.wait_reason(NODE, "conics.too_large", f"refused conics cloud of {len(cloud.data)} bytes")
+    assert f"more than max_cloud_bytes = {len(cloud.data) - 1}" in reason and rig.messages("/descriptors") == []
+
+
 def test_max_conics_bounds_the_pairs(rig: Rig, conics) -> None:
     node = rig.nodes[0]
     assert node.set_parameters([Parameter("max_conics", value=3), Parameter("pair_reach", value=1e6)])[0].successful

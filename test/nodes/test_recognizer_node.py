@@ -240,6 +240,22 @@ def test_an_unreadable_cloud_drops_its_frame_with_a_reason_and_the_next_frame_is
                                                  "nanosec": good_shot.stamp_ns % 10**9}
 
 
+def test_a_cloud_over_max_cloud_bytes_is_refused_unread_and_the_next_frame_is_recognised(
+        recognizer_only: Rig) -> None:
+    rig = recognizer_only
+    big_shot, good_shot = frames(2, seed=5)
+    conics, edges, descriptors, info = _parts(big_shot)
+    (result,) = rig.nodes[1].set_parameters([Parameter("max_cloud_bytes", value=len(edges.data) - 1)])
+    assert result.successful
+    _publish_frame(rig, conics, edges, descriptors, info)
+    reason = rig.wait_reason(NODE, "edges.too_large", f"refused edges cloud of {len(edges.data)} bytes")
+    assert f"more than max_cloud_bytes = {len(edges.data) - 1}" in reason
+    (result,) = rig.nodes[1].set_parameters([Parameter("max_cloud_bytes", value=64 * 2**20)])
+    _publish_frame(rig, *_parts(good_shot))
+    (answer,) = rig.wait_messages("/recognizer/detections", timeout=30)
+    assert parse_detections(answer)["stamp"]["nanosec"] == good_shot.stamp_ns % 10**9
+
+
 def test_a_bad_parameter_change_is_refused(recognizer_only: Rig) -> None:
     node = recognizer_only.nodes[1]
     (result,) = node.set_parameters([Parameter("min_score", value=1.5)])
