@@ -60,7 +60,7 @@ def test_nan_in_conics_is_dropped_with_a_reason_and_the_node_keeps_running(rig: 
 
 
 def test_a_conics_cloud_over_max_cloud_bytes_is_refused_unread(rig: Rig, conics) -> None:
-    cloud = conics_to_pointcloud2(header(1), conics)
+    cloud = conics_to_pointcloud2(header(1), list(conics) * 8)  # over the smallest limit allowed, 1024 bytes
     (result,) = rig.nodes[0].set_parameters([Parameter("max_cloud_bytes", value=len(cloud.data) - 1)])
     assert result.successful
     rig.publish("/conics", cloud)
