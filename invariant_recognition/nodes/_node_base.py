@@ -32,8 +32,10 @@ import contextlib
 import faulthandler
 import os
 import signal
+import socket
 import sys
 import threading
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import rclpy
@@ -52,12 +54,15 @@ from ..blas import limit_blas_threads, limit_opencv_threads
 from ..errors import InvariantRecognitionError
 from ._memory import resident_mib, trim_heap
 from .params import Parameters, ParamSpec
-from .stats import NodeStats, ReasonLimiter
+from .stats import NodeStats, ReasonLimiter, period_health, worst
 from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
 __all__ = ["COMMON_PARAMS", "AUTOSTART", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
            "spin_nodes", "main_of"]
+
+#: ``hardware_id`` of every status: the machine the node runs on.
+_HOST = socket.gethostname()
 
 #: Parameters every node declares.
 COMMON_PARAMS = (
@@ -135,9 +140,12 @@ class NodeKit:
     """Parameters, statistics, rate-limited rejection logging and ``/diagnostics`` of one node.
 
     ``specs``: the node's own parameters (:data:`COMMON_PARAMS` are added).
-    ``status``: optional callable returning ``(level, message)`` for the
-    report (levels of :data:`msg_adapters.diagnostics.LEVELS`); by default
-    ``warn`` when inputs were dropped since the last report, else ``ok``.
+    ``status``: optional callable returning the node's own ``(level,
+    message)`` (levels of :data:`msg_adapters.diagnostics.LEVELS`).  The
+    report's level is the worse of that and the period's
+    (:func:`~.stats.period_health`: ``error`` when every input since the
+    last report was dropped, ``warn`` when some were, with the commonest
+    reason); ``hardware_id`` is the host name.
     """
 
     def __init__(self, node: Node, specs: Iterable[ParamSpec],
@@ -150,7 +158,7 @@ class NodeKit:
         self.limiter = ReasonLimiter(self._log, float(self.params["reason_log_period"]))
         self.params.on_change(self._changed)
         self._status = status
-        self._last_dropped = 0
+        self._last_counters: Counter = Counter()
         self._diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", output_qos(),
                                                   qos_overriding_options=overrides())
         self._timer = node.create_timer(float(self.params["diagnostics_period"]), self.report)
@@ -202,20 +210,22 @@ class NodeKit:
         with self.lock:
             values = self.stats.summary()
             values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
-            dropped = self.stats.dropped
+            counters = Counter(self.stats.counters)
+            reasons = dict(self._reasons)
         values.update(self._matched())
         rss = resident_mib()
         if rss is not None:
             values["rss_mib"] = f"{rss:.1f}"
+        health = period_health(self._last_counters, counters, reasons)
+        level, message = health.level, health.message
         if self._status is not None:
-            level, message = self._status()
-        elif dropped > self._last_dropped:
-            level, message = "warn", f"{dropped - self._last_dropped} inputs dropped since the last report"
-        else:
-            level, message = "ok", "running"
-        self._last_dropped = dropped
+            own_level, own_message = self._status()
+            if worst(own_level, level) == own_level:
+                level, message = own_level, own_message if health.level == "ok" else f"{own_message}; {message}"
+        self._last_counters = counters
         stamp = self.node.get_clock().now().to_msg()
-        self._diagnostics.publish(diagnostic_array(stamp, self.node.get_fully_qualified_name(), level, message, values))
+        self._diagnostics.publish(diagnostic_array(stamp, self.node.get_fully_qualified_name(), level, message, values,
+                                                   hardware_id=_HOST))
 
     def _matched(self) -> dict[str, int]:
         """``matched.<topic>``: subscriptions matched to each of the node's own publishers."""

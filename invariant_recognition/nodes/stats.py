@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-__all__ = ["StageTimes", "NodeStats", "ReasonLimiter"]
+__all__ = ["StageTimes", "NodeStats", "ReasonLimiter", "Health", "period_health", "worst"]
 
 
 class StageTimes:
@@ -85,6 +85,47 @@ class NodeStats:
         for name, value in sorted(self.depths.items()):
             out[f"queue.{name}"] = str(value)
         return out
+
+
+@dataclass(frozen=True)
+class Health:
+    """A node's level over one report period (``ok``, ``warn`` or ``error``) and the one-line reason."""
+
+    level: str
+    message: str
+
+
+#: Worst first, as diagnostic levels order them.
+_SEVERITY = {"ok": 0, "warn": 1, "error": 2, "stale": 3}
+
+
+def period_health(before: Counter, now: Counter, reasons: dict[str, str]) -> Health:
+    """The level of the period between two snapshots of :attr:`NodeStats.counters`.
+
+    ``error`` when inputs were dropped and nothing was produced
+    (``published.*``, ``passed.*`` or a service's ``*.answered``): the node is doing no useful work,
+    e.g. images without camera_info, or a full queue dropping every frame;
+    ``warn`` when some inputs were dropped; ``ok`` otherwise.  The message
+    names the commonest drop reason of the period and its last text
+    (``reasons``: reason -> text).
+    """
+    drops = Counter({k[len("dropped."):]: now[k] - before.get(k, 0) for k in now
+                     if k.startswith("dropped.") and now[k] > before.get(k, 0)})
+    if not drops:
+        return Health("ok", "running")
+    produced = sum(now[k] - before.get(k, 0) for k in now
+                   if k.startswith(("published.", "passed.")) or k.endswith(".answered"))
+    reason, count = drops.most_common(1)[0]
+    why = f"{reason} ({count}): {reasons.get(reason, '')}"[:300]
+    total = sum(drops.values())
+    if produced <= 0:
+        return Health("error", f"every input dropped since the last report ({total}); {why}")
+    return Health("warn", f"{total} inputs dropped since the last report; {why}")
+
+
+def worst(*levels: str) -> str:
+    """The most severe of ``levels``."""
+    return max(levels, key=_SEVERITY.__getitem__)
 
 
 class ReasonLimiter:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import array
+import socket
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
@@ -355,3 +358,22 @@ def test_the_bundled_bag_looped_three_times_gives_conics_for_every_image(rig: Ri
         assert rig.wait_counter(NODE, "time_jump", at_least=2)["time_jump"] == "2"
     finally:
         player_node.destroy_node()
+
+
+def test_images_without_camera_info_make_the_diagnostics_an_error_that_says_why(rig: Rig) -> None:
+    shown = frames(1, seed=11)[0]
+    level, status = None, None
+    for k in range(40):  # 5 wait for a partner, each later one pushes the oldest out
+        moved = image_msg(shown)
+        moved.header = header(shown.stamp_ns + k * 1000)
+        rig.publish("/image", moved)
+        time.sleep(0.02)
+        errors = [s for a in rig.messages("/diagnostics") for s in a.status
+                  if s.name == NODE and s.level == DiagnosticStatus.ERROR]
+        if errors:
+            status = errors[-1]
+            break
+    assert status is not None, "no ERROR while every image was dropped"
+    assert "every input dropped since the last report" in status.message
+    assert "unpaired_image" in status.message and "no partner within" in status.message
+    assert status.hardware_id == socket.gethostname()

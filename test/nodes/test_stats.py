@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
-from invariant_recognition.nodes.stats import NodeStats, ReasonLimiter, StageTimes
+from invariant_recognition.nodes.stats import NodeStats, ReasonLimiter, StageTimes, period_health, worst
 
 
 def test_percentiles_match_numpy() -> None:
@@ -48,3 +50,34 @@ def test_reason_limiter_holds_back_repeats_per_reason() -> None:
     now[0] = 6.0
     assert limiter.log("enc", "bad encoding")
     assert lines == ["bad encoding", "short data", "bad encoding (1 more like this in the last 5 s)"]
+
+
+def _counters(**values: int) -> Counter:
+    return Counter({k.replace("__", "."): v for k, v in values.items()})
+
+
+def test_a_period_without_drops_is_ok() -> None:
+    health = period_health(_counters(received__image=3), _counters(received__image=9, published__conics=6), {})
+    assert (health.level, health.message) == ("ok", "running")
+
+
+def test_a_period_in_which_every_input_was_dropped_is_an_error_with_the_commonest_reason() -> None:
+    before = _counters(received__image=10, published__conics=10, dropped__unpaired_image=1)
+    now = _counters(received__image=20, published__conics=10, dropped__unpaired_image=8, dropped__queue_full=2)
+    health = period_health(before, now, {"unpaired_image": "no partner within 50 ms"})
+    assert health.level == "error"
+    assert health.message == "every input dropped since the last report (9); unpaired_image (7): no partner within 50 ms"
+
+
+def test_a_period_with_some_drops_and_some_output_is_a_warning() -> None:
+    health = period_health(_counters(), _counters(published__conics=4, dropped__queue_full=1), {})
+    assert health.level == "warn" and health.message.startswith("1 inputs dropped since the last report; queue_full")
+
+
+def test_answered_requests_count_as_output() -> None:
+    health = period_health(_counters(), _counters(lookup__answered=5, dropped__lookup__bad_request=1), {})
+    assert health.level == "warn"
+
+
+def test_worst_orders_levels_by_severity() -> None:
+    assert worst("ok", "error", "warn") == "error" and worst("ok", "ok") == "ok"
