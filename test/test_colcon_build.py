@@ -15,6 +15,7 @@ import os
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -105,3 +106,26 @@ def test_the_fastdds_profile_is_installed_beside_the_code_and_in_share(install_s
     found, path = out.stdout.split()
     assert found == "True" and Path(path).is_relative_to(site)
     assert (install_space / "share" / PACKAGE / "config" / "fastdds_profile.xml").is_file()
+
+
+def test_the_launch_files_and_the_parameters_file_are_installed_in_share(install_space: Path) -> None:
+    share = install_space / "share" / PACKAGE
+    for path in sorted((ROOT / "launch").glob("*.launch.xml")):
+        assert (share / "launch" / path.name).read_bytes() == path.read_bytes()
+    assert (share / "config" / "params.yaml").read_bytes() == (ROOT / "config" / "params.yaml").read_bytes()
+
+
+def test_colcon_test_runs_the_suite(install_space: Path) -> None:
+    """``colcon test`` finds pytest as the package's test dependency and runs the tests it is given."""
+    work = install_space.parents[1]
+    result = subprocess.run(
+        [str(COLCON), "test", "--base-paths", "src", "--build-base", "build", "--install-base", "install",
+         "--pytest-args", "test/test_readme.py", "-p", "no:cacheprovider"],
+        cwd=work, capture_output=True, text=True, timeout=600,
+    )
+    assert result.returncode == 0, f"colcon test failed:\n{result.stdout}\n{result.stderr}"
+    report = work / "build" / PACKAGE / "pytest.xml"
+    assert report.is_file(), f"colcon test ran no pytest:\n{result.stdout}"
+    suite = ET.parse(report).getroot()
+    suite = suite if suite.tag == "testsuite" else suite.find("testsuite")
+    assert int(suite.get("tests")) >= 3 and int(suite.get("failures")) == 0 and int(suite.get("errors")) == 0

@@ -1,0 +1,70 @@
+# Every parameter of invariant_recognition's nodes at its default, one section per node name
+# (the names the executables and the pipeline give their nodes).  Copy this file, change what
+# your robot needs, and pass it as the launch files' params_file:=... or with
+# --ros-args --params-file.  The README's node tables say what each parameter means.
+conic_detector:
+  ros__parameters:
+    slop: 0.05
+    queue_size: 5
+    max_image_pixels: 16777216
+    min_side: 16
+    invariant_fits: true
+    merge_duplicates: true
+    curvature_correction: true
+    optics_blur_sigma: 0.0
+    min_arc_coverage_deg: 120.0
+    group_arcs: true
+    time_jump_tolerance: 0.0
+    autostart: true
+    diagnostics_period: 1.0
+    reason_log_period: 5.0
+    trim_heap: true
+invariant_descriptor:
+  ros__parameters:
+    use_invariant_fits: false
+    max_conics: 60
+    pair_reach: 3.5
+    queue_size: 5
+    max_cloud_bytes: 67108864
+    autostart: true
+    diagnostics_period: 1.0
+    reason_log_period: 5.0
+    trim_heap: true
+model_base:
+  ros__parameters:
+    database: models.sqlite
+    allow_writes: false
+    autostart: true
+    diagnostics_period: 1.0
+    reason_log_period: 5.0
+    trim_heap: true
+recognizer:
+  ros__parameters:
+    slop: 0.05
+    queue_size: 5
+    join_size: 30
+    verify_with_edges: true
+    lookup_timeout: 1.0
+    max_hits: 16
+    max_distance: 3.0
+    min_score: 0.75
+    query_sigma_scale: 3.0
+    model_tolerance_floor: 0.7
+    projective_min_score: 0.5
+    supported_fraction: 0.5
+    alternative_margin: 0.05
+    pairs_per_hypothesis: 2
+    max_hypotheses: 32
+    screen_max_samples: 64
+    max_pose_solves: 16
+    refine_pose: true
+    min_range: 0.0
+    max_range: 0.0
+    marker_lifetime: 0.5
+    max_cloud_bytes: 67108864
+    time_jump_tolerance: 0.0
+    autostart: true
+    diagnostics_period: 1.0
+    reason_log_period: 5.0
+    trim_heap: true
+
