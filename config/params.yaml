@@ -6,6 +6,7 @@ conic_detector:
   ros__parameters:
     slop: 0.05
     queue_size: 5
+    image_transport: raw
     max_image_pixels: 16777216
     min_side: 16
     invariant_fits: true
@@ -63,6 +64,7 @@ recognizer:
     marker_lifetime: 0.5
     max_cloud_bytes: 67108864
     time_jump_tolerance: 0.0
+    image_transport: raw
     autostart: true
     diagnostics_period: 1.0
     reason_log_period: 5.0

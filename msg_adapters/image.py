@@ -40,6 +40,7 @@ __all__ = [
     "image_to_array",
     "array_to_image",
     "compressed_to_array",
+    "message_to_gray",
     "array_to_compressed",
     "opencv_encoding",
     "to_gray",
@@ -237,6 +238,14 @@ def opencv_encoding(array: np.ndarray) -> str:
             f"not an OpenCV image: shape {pixels.shape}, dtype {pixels.dtype} (need uint8/uint16, 1, 3 or 4 channels)"
         )
     return f"{names[channels]}{bits}"
+
+
+def message_to_gray(msg: Image | CompressedImage) -> np.ndarray:
+    """The grey pixels (uint8 or uint16) of an ``Image`` or a ``CompressedImage`` (see :func:`to_gray`)."""
+    if isinstance(msg, CompressedImage):
+        pixels = compressed_to_array(msg)
+        return to_gray(pixels, opencv_encoding(pixels))
+    return to_gray(image_to_array(msg), msg.encoding)
 
 
 def to_gray(array: np.ndarray, encoding: str) -> np.ndarray:

@@ -57,7 +57,7 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter, period_health, worst
 from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
-__all__ = ["COMMON_PARAMS", "AUTOSTART", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "IMAGE_TRANSPORT", "image_topic", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
            "spin_nodes", "main_of"]
 
@@ -82,6 +82,20 @@ _INFRASTRUCTURE_TOPICS = frozenset({"/diagnostics", "/rosout", "/parameter_event
 #: The lifecycle nodes' start-up switch.
 AUTOSTART = ParamSpec("autostart", True, "configure and activate at start-up; false: wait for lifecycle "
                       "transitions (e.g. from a lifecycle manager bringing the pipeline up in order)", read_only=True)
+
+#: How the camera's images arrive, as image_transport names its plugins.
+IMAGE_TRANSPORT = ParamSpec("image_transport", "raw", "raw: sensor_msgs/Image on image; compressed: "
+                            "sensor_msgs/CompressedImage (JPEG or PNG) on image/compressed, as image_transport's "
+                            "compressed plugin publishes it (a remap of image applies to both)",
+                            choices=("raw", "compressed"), read_only=True)
+
+
+def image_topic(node: Node, transport: str) -> str:
+    """The topic of ``node``'s images for ``transport``, as image_transport names it: the base topic
+    ``image`` resolved (so a remap of ``image`` applies), then ``/<transport>`` unless raw."""
+    base = node.resolve_topic_name("image")
+    return base if transport == "raw" else f"{base}/{transport}"
+
 
 #: Largest point cloud a stage node reads: a larger one is refused unread, so one oversized message
 #: (a foreign publisher, a corrupt size) cannot take the process's memory.  64 MiB holds the edgels

@@ -1,7 +1,10 @@
 """The ``conic_detector`` node: ``image`` + ``camera_info`` → ``conics`` (and ``~/edges``, ``~/debug_image``).
 
 Inputs (sensor-data QoS): ``image`` (``sensor_msgs/Image``, any encoding
-``msg_adapters.image`` knows; colour is converted to grey) and
+``msg_adapters.image`` knows; colour is converted to grey), or with
+``image_transport:=compressed`` ``image/compressed``
+(``sensor_msgs/CompressedImage``, JPEG or PNG, as image_transport's
+compressed plugin publishes it), and
 ``camera_info`` (``sensor_msgs/CameraInfo``), paired by header stamp within
 ``slop`` seconds in a buffer of ``queue_size`` per side
 (:class:`~.sync.StampPairer`).  An image with no camera_info is dropped
@@ -43,11 +46,11 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 from rclpy.lifecycle import LifecycleNode
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from msg_adapters.camera_info import camera_info_to_intrinsics
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
-from msg_adapters.image import array_to_image, image_to_array, to_gray
+from msg_adapters.image import array_to_image, message_to_gray
 
 from ..camera import Intrinsics
 from ..detector import DetectorParams, FittedConic, detect_conics
@@ -55,7 +58,7 @@ from ..edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, TIME_JUMP_TOLERANCE, LifecycleGate, NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, TIME_JUMP_TOLERANCE, LifecycleGate, image_topic, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 from .sync import Offered, Pair, StampPairer
@@ -69,6 +72,7 @@ PARAMS = (
               minimum=0.0, maximum=1.0),
     ParamSpec("queue_size", 5, "images (and camera_infos) waiting for a partner, and pairs waiting for the "
               "detector; the oldest is dropped beyond this", minimum=1, maximum=100),
+    IMAGE_TRANSPORT,
     ParamSpec("max_image_pixels", 4096 * 4096, "images with more pixels (width x height) are refused", unit="px",
               minimum=256, maximum=_DEFAULT.max_pixels),
     ParamSpec("min_side", _DEFAULT.min_side, "images with a side shorter than this give no conics", unit="px",
@@ -112,16 +116,18 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._downstream = downstream
         self._kit = NodeKit(self, PARAMS)
         p = self._kit.params
-        self._pairer: StampPairer[Image, CameraInfo] = StampPairer(int(p["queue_size"]), self.slop_ns(),
+        self._pairer: StampPairer[Image | CompressedImage, CameraInfo] = StampPairer(int(p["queue_size"]), self.slop_ns(),
                                                                    self.jump_tolerance_ns())
-        self._worker: Worker[Pair[Image, CameraInfo]] = Worker(self._kit, "detector", self._process,
+        self._worker: Worker[Pair[Image | CompressedImage, CameraInfo]] = Worker(self._kit, "detector", self._process,
                                                                 int(p["queue_size"]))
         self._params = self._detector_params()
         p.on_change(self._changed)
         self._conics = self.create_publisher(PointCloud2, "conics", output_qos(), qos_overriding_options=overrides())
         self._edges = self.create_publisher(PointCloud2, "~/edges", output_qos(), qos_overriding_options=overrides())
         self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
-        self.create_subscription(Image, "image", self._on_image, input_qos(), qos_overriding_options=overrides())
+        transport = str(p["image_transport"])
+        self.create_subscription(CompressedImage if transport == "compressed" else Image, image_topic(self, transport),
+                                 self._on_image, input_qos(), qos_overriding_options=overrides())
         self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
                                  qos_overriding_options=overrides())
         self.autostart(bool(p["autostart"]))
@@ -147,7 +153,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     # --- inputs ------------------------------------------------------------------------
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image | CompressedImage) -> None:
         if not self.admit(self._kit):
             return
         self._kit.count("received.image")
@@ -174,15 +180,18 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     # --- the frame -----------------------------------------------------------------------
 
-    def _process(self, pair: Pair[Image, CameraInfo]) -> None:
+    def _process(self, pair: Pair[Image | CompressedImage, CameraInfo]) -> None:
         start = time.perf_counter()
         image = pair.primary
-        pixels = int(image.width) * int(image.height)
         limit = int(self._kit.params["max_image_pixels"])
-        if pixels > limit:
-            raise InputError(f"image of {image.width}x{image.height} px = {pixels} px is larger than "
-                             f"max_image_pixels = {limit}")
-        grey = to_gray(image_to_array(image), image.encoding)
+        if isinstance(image, Image):
+            _check_size(int(image.width), int(image.height), limit)
+        elif len(image.data) > limit * 2:  # more bytes than 16-bit pixels of the largest image
+            raise InputError(f"compressed image of {len(image.data)} bytes is larger than max_image_pixels = {limit} "
+                             "allows")
+        grey = message_to_gray(image)
+        if isinstance(image, CompressedImage):
+            _check_size(grey.shape[1], grey.shape[0], limit)
         intrinsics = self._intrinsics(pair.secondary, grey.shape)
         t_convert = time.perf_counter()
         params = self._params
@@ -215,6 +224,11 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
                            f"px, the image is {shape[1]}x{shape[0]}: detecting without calibration")
             return None
         return intrinsics
+
+
+def _check_size(width: int, height: int, limit: int) -> None:
+    if width * height > limit:
+        raise InputError(f"image of {width}x{height} px = {width * height} px is larger than max_image_pixels = {limit}")
 
 
 def _empty_edges(header) -> PointCloud2:

@@ -55,7 +55,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
@@ -63,7 +63,7 @@ from msg_adapters.camera_info import camera_info_to_intrinsics
 from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgel_rows
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
-from msg_adapters.image import array_to_image, image_to_array, to_gray
+from msg_adapters.image import array_to_image, message_to_gray
 
 from ..camera import Intrinsics
 from ..conic import matrix_to_ellipse, transform_conic
@@ -73,7 +73,7 @@ from ..recognition import Detection, RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
 from ._model_client import LocalModelSource, ServiceModelSource
-from ._node_base import (AUTOSTART, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
+from ._node_base import (AUTOSTART, IMAGE_TRANSPORT, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, image_topic, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
                          overrides, stage_input_qos)
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -130,6 +130,7 @@ PARAMS = (
               maximum=3600.0),
     MAX_CLOUD_BYTES,
     TIME_JUMP_TOLERANCE,
+    IMAGE_TRANSPORT,
     AUTOSTART,
 )
 
@@ -199,7 +200,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                                          stage_input_qos(), qos_overriding_options=overrides())
             self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
                                      qos_overriding_options=overrides())
-        self._images: OrderedDict[int, Image] = OrderedDict()
+        self._images: OrderedDict[int, Image | CompressedImage] = OrderedDict()
         self._image_sub = None
         self.create_timer(0.5, self._follow_debug_subscribers)
         self.autostart(bool(p["autostart"]))
@@ -263,7 +264,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         for frame in done:
             self._worker.submit(frame)
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image | CompressedImage) -> None:
         self._images[_stamp_ns(msg.header)] = msg
         while len(self._images) > 2 * int(self._kit.params["queue_size"]):
             self._images.popitem(last=False)
@@ -274,8 +275,10 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if watched and self._image_sub is None:
             # Without QoS event handlers: destroying a subscription that has them while the graph
             # changes can crash rclpy's EventsExecutor (ros2/rclpy#1644), and this one comes and goes.
+            transport = str(self._kit.params["image_transport"])
             self._image_sub = self.create_subscription(
-                Image, "image", self._on_image, input_qos(), qos_overriding_options=overrides(),
+                CompressedImage if transport == "compressed" else Image, image_topic(self, transport), self._on_image,
+                input_qos(), qos_overriding_options=overrides(),
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         elif not watched and self._image_sub is not None:
             self.destroy_subscription(self._image_sub)
@@ -384,10 +387,10 @@ class _Part:
         return self.parsed
 
 
-def _overlay(image: Image, detections: list[Detection],
+def _overlay(image: Image | CompressedImage, detections: list[Detection],
              source: ServiceModelSource | LocalModelSource) -> np.ndarray:
     """The image as BGR with each detection's model conics projected and labelled."""
-    grey = to_gray(image_to_array(image), image.encoding)
+    grey = message_to_gray(image)
     if grey.dtype != np.uint8:
         grey = (grey / 257).astype(np.uint8)
     canvas = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)

@@ -21,12 +21,14 @@ from _node_rig import (
     INTRINSICS, Frame, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg, stamp_ns,
 )
 from invariant_recognition.detector import DetectorParams, detect_conics
+from invariant_recognition.errors import InputError
 from invariant_recognition.nodes import _memory
 from invariant_recognition.edges import detect_edges
 from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from msg_adapters.bag import BagReader
 from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
+from msg_adapters.image import array_to_compressed
 
 NODE = "/conic_detector"
 
@@ -377,3 +379,48 @@ def test_images_without_camera_info_make_the_diagnostics_an_error_that_says_why(
     assert "every input dropped since the last report" in status.message
     assert "unpaired_image" in status.message and "no partner within" in status.message
     assert status.hardware_id == socket.gethostname()
+
+
+@pytest.fixture
+def compressed_rig(ros_env) -> Iterator[Rig]:
+    overrides = [*fast_diagnostics(), Parameter("image_transport", value="compressed")]
+    rig = Rig(lambda ctx: [ConicDetectorNode(context=ctx, parameter_overrides=overrides)])
+    rig.listen("/conics", PointCloud2)
+    rig.wait_subscribed("/conics")
+    yield rig
+    rig.close()
+
+
+def test_compressed_images_give_the_conics_of_their_pixels(compressed_rig: Rig) -> None:
+    """image_transport:=compressed: PNG (lossless) on image/compressed gives the core's conics of the same pixels."""
+    rig = compressed_rig
+    frame = frames(1, seed=11)[0]
+    rig.publish("/image/compressed", array_to_compressed(frame.image, "png", header(frame.stamp_ns)))
+    rig.publish("/camera_info", camera_info_msg(frame.stamp_ns))
+    (msg,) = rig.wait_messages("/conics")
+    expected = detect_conics(frame.image, INTRINSICS).conics
+    got = pointcloud2_to_conics(msg)
+    assert len(got) == len(expected) >= 4
+    for a, b in zip(got, expected):
+        np.testing.assert_array_equal(a.matrix, b.matrix)
+    assert rig.nodes[0].count_subscribers("/image") == 0
+
+
+def test_undecodable_compressed_data_is_dropped_with_a_reason(compressed_rig: Rig) -> None:
+    rig = compressed_rig
+    frame = frames(1, seed=11)[0]
+    bad = array_to_compressed(frame.image, "png", header(frame.stamp_ns))
+    bad.data = bytes(bad.data[:40])
+    rig.publish("/image/compressed", bad)
+    rig.publish("/camera_info", camera_info_msg(frame.stamp_ns))
+    assert "cannot decode 40 bytes" in rig.wait_reason(NODE, "detector.MessageFormatError", "cannot decode")
+
+
+def test_an_unknown_image_transport_is_refused_at_start_up(ros_env) -> None:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(InputError, match="image_transport.*not one of"):
+            ConicDetectorNode(context=context, parameter_overrides=[Parameter("image_transport", value="theora")])
+    finally:
+        context.try_shutdown()

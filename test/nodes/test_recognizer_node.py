@@ -46,6 +46,7 @@ from invariant_recognition.nodes.recognizer import RecognizerNode
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 from msg_adapters.detections import parse_detections
+from msg_adapters.image import array_to_compressed
 from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
 
 NODE = "/recognizer"
@@ -190,6 +191,27 @@ def test_debug_image_is_published_while_subscribed(chain: Rig) -> None:
     assert (debug.encoding, stamp_ns(debug.header)) == ("bgr8", shot.stamp_ns)
     # That subscription comes and goes with the watchers: it has no QoS event handlers (ros2/rclpy#1644).
     assert list(chain.nodes[1]._image_sub.event_handlers) == []
+
+
+def test_with_compressed_transport_the_debug_image_is_drawn_on_the_compressed_images(ros_env, database: Path) -> None:
+    def make(ctx):
+        nodes = _chain(database)(ctx)
+        compressed = [*fast_diagnostics(), Parameter("image_transport", value="compressed")]
+        return [nodes[0], RecognizerNode(context=ctx, parameter_overrides=compressed),
+                ConicDetectorNode(context=ctx, parameter_overrides=compressed), nodes[3]]
+
+    rig = Rig(make)
+    try:
+        rig.listen("/recognizer/debug_image", Image)
+        rig.wait_for(lambda: rig.probe.count_subscribers("/image/compressed") >= 2,
+                     "the recognizer to subscribe to image/compressed")
+        shot = frames(1)[0]
+        rig.publish("/image/compressed", array_to_compressed(shot.image, "png", header(shot.stamp_ns)), subscribers=2)
+        rig.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+        (debug,) = rig.wait_messages("/recognizer/debug_image", timeout=30)
+        assert (debug.encoding, stamp_ns(debug.header), debug.width) == ("bgr8", shot.stamp_ns, shot.image.shape[1])
+    finally:
+        rig.close()
 
 
 def test_descriptors_referencing_missing_conics_are_dropped_with_a_reason(recognizer_only: Rig) -> None:
