@@ -6,7 +6,7 @@ Format (DESIGN.md, "Model base"), one object per file::
     label: tape_label        # non-empty string, unique in a model base
     units: mm                # mm | cm | m | in: the unit of every length below
     frame: plane             # optional: plane (default) or image, see below
-    conics:                  # two or more distinct real ellipses
+    conics:                  # 2 to 64 distinct real ellipses
       - ellipse: {cx: 0.0, cy: 0.0, a: 40.0, b: 25.0, theta_deg: 10.0}
       - matrix: [[A, B, D], [B, C, E], [D, E, F]]   # x^T M x = 0, x = (X, Y, 1)
 
@@ -45,6 +45,7 @@ __all__ = [
     "MODEL_FILE_VERSION",
     "UNIT_IN_METRES",
     "FRAMES",
+    "MAX_CONICS",
     "MAX_LENGTH",
     "MIN_SEMI_AXIS",
     "ModelSpec",
@@ -71,6 +72,11 @@ _TOP_KEYS = {"version", "label", "units", "frame", "conics"}
 _ELLIPSE_KEYS = ("cx", "cy", "a", "b", "theta_deg")
 #: Two conics closer than this (unit-norm matrices, up to sign) are coincident.
 _COINCIDENT_TOL = 1e-6
+
+#: Most conics in one model.  A model is indexed by all n(n-1)/2 pairs of its conics, so adding
+#: one costs the square of its conics; 64 (2016 pairs) is far beyond any label's layout and keeps
+#: one write to a fraction of a second.
+MAX_CONICS = 64
 
 #: Largest centre coordinate or semi-axis, and smallest semi-axis, in the file's units.  Within
 #: them every product the invariants and the index form stays far inside float64 (beyond them a
@@ -244,6 +250,9 @@ def _check_header(label: Any, units: Any, frame: Any, where: str) -> None:
 def _check_count(count: int, where: str) -> None:
     if count < 2:
         raise ModelFileError(f"{where}: conics: need at least two conics to index a pair, got {count}")
+    if count > MAX_CONICS:
+        raise ModelFileError(f"{where}: conics: {count} conics, more than the limit of {MAX_CONICS} (a model is "
+                             f"indexed by every pair of its conics)")
 
 
 def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:

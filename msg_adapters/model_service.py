@@ -85,6 +85,7 @@ __all__ = [
     "MAX_QUERIES",
     "MAX_HITS",
     "MAX_MODELS_PER_ADD",
+    "MAX_CONICS_PER_ADD",
     "SERVICE_TYPE",
     "LookupRequest",
     "AddRequest",
@@ -127,6 +128,9 @@ MAX_QUERIES = 4096
 MAX_HITS = 256
 #: Most models in one add request.
 MAX_MODELS_PER_ADD = 64
+#: Most conics, all models together, in one add request: the model base is locked while a write
+#: stores and indexes its pairs, so this bounds how long a write holds lookups up.
+MAX_CONICS_PER_ADD = 512
 
 #: The ROS service type every model-base service uses.
 SERVICE_TYPE = AddDiagnostics
@@ -247,6 +251,11 @@ def parse_add_request(text: str) -> AddRequest:
         tolerance = _number(tolerance, "add_model: tolerance")
         if not tolerance > 0:
             raise MessageFormatError(f"add_model: tolerance must be a positive relative error, got {tolerance!r}")
+    conics = sum(len(m.get("conics") or ()) if isinstance(m, dict) and isinstance(m.get("conics"), list) else 0
+                 for m in models)
+    if conics > MAX_CONICS_PER_ADD:
+        raise MessageFormatError(f"add_model: {conics} conics in all, more than the limit of {MAX_CONICS_PER_ADD} "
+                                 "per request (send the models in several requests)")
     entries = []
     labels: set[str] = set()
     for n, mapping in enumerate(models):

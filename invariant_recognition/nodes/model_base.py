@@ -17,11 +17,14 @@ configures and activates itself at start-up, and a file that cannot be
 opened stops the executable with exit code 2.
 
 Writes are refused (``success = false``) unless ``allow_writes`` is true;
-then the file is opened writable (created if missing).  All four services
-run in one reentrant callback group (the executable spins them on one
-thread; in a multi-threaded executor they may run at once), and every
-use of the model base is under one lock, so a lookup sees the library either
-before or after a concurrent write, never half of it.  Writes made by other
+then the file is opened writable (created if missing).  The reads
+(``~/lookup``, ``~/list_models``) run in one reentrant callback group and
+the writes in another, one at a time; the executable spins them on two
+threads, so a write's parsing and checking (the cost of a model grows with
+the square of its conics, up to :data:`~invariant_recognition.model_file.MAX_CONICS`)
+does not hold up lookups.  Every use of the model base is under one lock,
+held by a write only while it stores and indexes, so a lookup sees the
+library either before or after a concurrent write, never half of it.  Writes made by other
 processes (e.g. ``invariant-recognition models add``) are picked up before
 each request (``ModelBase.refresh``).  In the one-process ``pipeline`` the
 recognizer looks up through :meth:`ModelBaseNode.lookup` directly (the
@@ -40,7 +43,7 @@ import time
 from collections.abc import Callable
 
 from diagnostic_msgs.srv import AddDiagnostics
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from msg_adapters import model_service as proto
@@ -77,16 +80,16 @@ class ModelBaseNode(LifecycleNode):
         self._base: ModelBase | None = None
         self._active = False
         self._open_error: InvariantRecognitionError | None = None
-        group = ReentrantCallbackGroup()
-        handlers: dict[str, Callable[[str], str]] = {
-            "lookup": self._lookup,
-            "add_model": self._add,
-            "remove_model": self._remove,
-            "list_models": self._list,
+        reads, writes = ReentrantCallbackGroup(), MutuallyExclusiveCallbackGroup()
+        handlers: dict[str, tuple[Callable[[str], str], CallbackGroup]] = {
+            "lookup": (self._lookup, reads),
+            "add_model": (self._add, writes),
+            "remove_model": (self._remove, writes),
+            "list_models": (self._list, reads),
         }
         self._service_handles = [
             self.create_service(AddDiagnostics, f"~/{service}", self._handler(service, fn), callback_group=group)
-            for service, fn in handlers.items()
+            for service, (fn, group) in handlers.items()
         ]
         if self._kit.params["autostart"]:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
@@ -238,9 +241,10 @@ class ModelBaseNode(LifecycleNode):
         return proto.list_answer(rows)
 
 
-#: ``ros2 run invariant_recognition model_base`` (one thread spins: every use of the model base is
-#: under one lock anyway, and rclpy's multi-threaded executor costs CPU on every wake-up).
-main = main_of(lambda: [ModelBaseNode()])
+#: ``ros2 run invariant_recognition model_base``: two threads, so that a write does not hold up lookups
+#: (the services are called far less often than the stages' topics arrive, so the multi-threaded
+#: executor's cost per wake-up does not matter here).
+main = main_of(lambda: [ModelBaseNode()], threads=2)
 
 
 if __name__ == "__main__":

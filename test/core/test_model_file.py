@@ -12,6 +12,7 @@ from invariant_recognition.conic import Ellipse, algebraic_residuals, ellipse_to
 from invariant_recognition.errors import ModelFileError
 from invariant_recognition.invariants import conic_pair_invariants
 from invariant_recognition.model_file import (
+    MAX_CONICS,
     MODEL_FILE_VERSION,
     ModelSpec,
     conics_in_metres,
@@ -180,6 +181,12 @@ def test_rejects_conics_not_a_list():
 def test_rejects_fewer_than_two_conics(count):
     with pytest.raises(ModelFileError, match=rf"f\.yaml: conics: need at least two conics to index a pair, got {count}"):
         parse_model(_model(conics=[{"ellipse": ELLIPSE}][:count]), "f.yaml")
+
+
+def test_rejects_more_conics_than_the_limit():
+    many = [{"ellipse": dict(ELLIPSE, cx=100.0 * k)} for k in range(MAX_CONICS + 1)]
+    with pytest.raises(ModelFileError, match=rf"f\.yaml: conics: {MAX_CONICS + 1} conics, more than the limit of {MAX_CONICS}"):
+        parse_model(_model(conics=many), "f.yaml")
 
 
 @pytest.mark.parametrize("entry", [{"circle": {"r": 1}}, {"ellipse": ELLIPSE, "matrix": CIRCLE_MATRIX}, [1, 2]])

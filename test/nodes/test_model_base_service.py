@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,11 +32,14 @@ from rclpy.parameter import Parameter
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
 from invariant_recognition.errors import InputError, ModelBaseError
 from invariant_recognition.invariants import conic_pair_invariants
-from invariant_recognition.model_file import parse_model
+from invariant_recognition.model_file import MAX_CONICS, parse_model
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
+from invariant_recognition.nodes.launch import node_command
 from invariant_recognition.nodes.model_base import ModelBaseNode
 from msg_adapters import model_service as proto
+
+from _node_rig import stop_cleanly
 
 TAPE = {"label": "tape", "units": "mm", "conics": [
     {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 40.0, "b": 25.0, "theta_deg": 10.0}},
@@ -433,3 +438,59 @@ def test_a_write_by_another_process_is_seen_by_the_next_lookup(read_only: _Rig, 
         other.add(parse_model(DISK, "disk.yaml"))
     (hit,), = proto.parse_lookup_answer(read_only.call("lookup", query)).hits
     assert hit.label == "disk"
+
+
+def _many_conics(label: str, count: int) -> dict:
+    return {"label": label, "units": "mm", "conics": [
+        {"ellipse": {"cx": 10.0 * (k % 8), "cy": 10.0 * (k // 8), "a": 3.0 + 0.01 * k, "b": 2.0, "theta_deg": k % 180}}
+        for k in range(count)]}
+
+
+def test_a_model_over_the_conic_limit_is_refused(writable: _Rig) -> None:
+    text = proto.add_request([_many_conics("big", MAX_CONICS + 1)])
+    _refused(writable, "add_model", text, f"{MAX_CONICS + 1} conics, more than the limit of {MAX_CONICS}")
+
+
+def test_a_request_over_the_total_conic_limit_is_refused(writable: _Rig) -> None:
+    count = proto.MAX_CONICS_PER_ADD // MAX_CONICS + 1
+    text = proto.add_request([_many_conics(f"big{k}", MAX_CONICS) for k in range(count)])
+    _refused(writable, "add_model", text, f"{count * MAX_CONICS} conics in all, more than the limit of "
+                                          f"{proto.MAX_CONICS_PER_ADD}")
+
+
+def test_the_executable_answers_lookups_while_a_write_is_being_checked(ros_env, database: Path) -> None:
+    """The model_base executable (two threads): lookups sent after a large add are answered before it."""
+    proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}", "-p", "allow_writes:=true"]),
+                            env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("writer_and_reader", context=context)
+    adder = node.create_client(AddDiagnostics, "/model_base/add_model")
+    looker = node.create_client(AddDiagnostics, "/model_base/lookup")
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    spin = BackgroundSpin(executor)
+    try:
+        assert adder.wait_for_service(timeout_sec=30) and looker.wait_for_service(timeout_sec=30), proc.stderr
+        lookup = proto.service_request(proto.lookup_request([_image_invariants(TAPE)]))
+        assert looker.call(lookup, timeout_sec=10) is not None  # matched both ways before timing anything
+        added_at: list[float] = []
+        add = adder.call_async(proto.service_request(
+            proto.add_request([_many_conics(f"big{k}", MAX_CONICS) for k in range(8)])))
+        add.add_done_callback(lambda _: added_at.append(time.monotonic()))
+        answered_at: list[float] = []
+        time.sleep(0.05)
+        for _ in range(5):
+            response = looker.call(lookup, timeout_sec=30)
+            assert response is not None and response.success
+            answered_at.append(time.monotonic())
+        deadline = time.monotonic() + 60
+        while not added_at and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert added_at and add.result().success, add.result()
+        assert answered_at[0] < added_at[0], "the first lookup waited for the write"
+    finally:
+        spin.close()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        stop_cleanly(proc)
