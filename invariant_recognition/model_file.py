@@ -1,6 +1,6 @@
 """Model files: the YAML description of one planar object made of conics.
 
-Format (DESIGN.md, "Model base"), one object per file::
+Format, one object per file::
 
     version: 1               # optional on input (1 assumed); always written
     label: tape_label        # non-empty string, unique in a model base

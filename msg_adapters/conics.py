@@ -1,8 +1,9 @@
 """The conic detector's tables as ``sensor_msgs/PointCloud2``: ``conics`` and ``~/edges``.
 
-``conics`` — one row per fitted conic, under the image's header.  The fields
-of DESIGN.md come first, then two this package adds so the descriptor stage
-downstream computes exactly what the one-process pipeline computes:
+``conics`` — one row per fitted conic, under the image's header.  The
+centre and the six coefficients come first, then the fit's quality and the
+fields that let the descriptor stage downstream compute exactly what the
+one-process pipeline computes:
 
 =========  =========  =====================================================
 field      type       meaning

@@ -1,7 +1,7 @@
 """Recognised objects → ``~/detections`` JSON, ``~/poses`` and ``~/markers``.
 
-``~/detections`` is a ``std_msgs/String`` holding one JSON object per image
-(DESIGN.md), version 1::
+``~/detections`` is a ``std_msgs/String`` holding one JSON object per image,
+version 1::
 
     {"version": 1, "stamp": {"sec": 0, "nanosec": 0}, "frame_id": "camera_optical_frame",
      "detections": [

@@ -26,7 +26,7 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
     request  {"version": 1, "models": [MODEL_FILE, ...], "replace": false, "tolerance": null}
     answer   {"version": 1, "model_ids": [4, 5]}
 
-  ``MODEL_FILE`` is a model-file mapping (DESIGN.md: ``label``, ``units``,
+  ``MODEL_FILE`` is a model-file mapping (:mod:`invariant_recognition.model_file`: ``label``, ``units``,
   ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``);
   ``tolerance`` the base relative tolerance of the pair invariants (a
   positive float) or null for the default.  All models are added or none.

@@ -1,4 +1,4 @@
-"""The import direction of DESIGN.md's layers holds in every source file.
+"""The import direction of docs/architecture.md's layers holds in every source file.
 
 1. Core (``invariant_recognition/`` except ``nodes/``, ``cli/`` and ``__main__``): numpy,
    OpenCV, yaml and the standard library; never rclpy, message packages,

@@ -24,7 +24,7 @@ def test_demo_recognises_the_orbit_bag_through_the_nodes(ros_env, tmp_path: Path
         env=dict(ros_env, OPENBLAS_NUM_THREADS="1"), capture_output=True, text=True, timeout=290, cwd=ROOT,
     )
     # At the demo's default rate (0.5): at full speed (30 Hz) the nodes fall behind and a
-    # frame can be lost (issue 5), which is what the node benchmark measures.
+    # frame can be lost, which is what the node benchmark measures.
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     frames = json.loads((ROOT / "bags" / "labels_orbit.ground_truth.json").read_text())["frames"]
     printed = re.findall(r"^frame +\d+/(\d+) ", out.stdout, re.M)

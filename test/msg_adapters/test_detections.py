@@ -1,4 +1,4 @@
-"""Detections adapter: JSON layout of DESIGN.md, PoseArray order, markers."""
+"""Detections adapter: JSON layout of docs/architecture.md, PoseArray order, markers."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_poi
 
 RNG = np.random.default_rng(7)
 
-#: DESIGN.md's ``conics`` table.
+#: The ``conics`` table's leading fields (msg_adapters.conics).
 CONICS = np.dtype(
     [("x", "f4"), ("y", "f4"), ("z", "f4")]
     + [(name, "f8") for name in "abcdef"]
