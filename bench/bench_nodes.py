@@ -34,7 +34,10 @@ time, looping over the bag) and listens to ``/recognizer/detections``:
 
 Baseline, measured in this process: ``process_frame`` (the same per-frame
 code, no ROS) on the same images; latencies are also printed as a ratio to
-its median, and the sustained rate as a ratio to its frames per second.
+its median, the sustained rate as a ratio to its frames per second, and the
+CPU time all the processes spend per image in the replay at ``--rate`` as a
+ratio to its CPU time per frame (targets: CPU <= 1.3x, no drops, p95
+latency <= 2x its median).
 Also measured in this process: ``process_frame`` on each frame after 0.2 s
 asleep against the same frame at once after it, the price of waiting
 between frames that the nodes pay at low rates.
@@ -102,20 +105,22 @@ def _load_frames(bag: Path) -> list[tuple[Image, CameraInfo]]:
     return frames
 
 
-def _baseline(frames: list[tuple[Image, CameraInfo]], database: Path) -> list[float]:
-    """Seconds per frame of process_frame on the bag's frames (no ROS), with OpenBLAS as the nodes run it."""
+def _baseline(frames: list[tuple[Image, CameraInfo]], database: Path) -> tuple[list[float], list[float]]:
+    """Seconds per frame of process_frame on the bag's frames (no ROS), wall and CPU (user + system, this
+    process), with OpenBLAS as the nodes run it."""
     limit_blas_threads()  # as every executable does at start-up
     limit_opencv_threads()
-    times = []
+    times, cpu = [], []
     with ModelBase.open(database) as base:
         for image, info in frames[:3]:  # warm-up: first calls allocate and fill caches
             process_frame(to_gray(image_to_array(image), image.encoding), camera_info_to_intrinsics(info), base)
         for image, info in frames:
             grey = to_gray(image_to_array(image), image.encoding)
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             process_frame(grey, camera_info_to_intrinsics(info), base)
             times.append(time.perf_counter() - start)
-    return times
+            cpu.append(time.process_time() - start_cpu)
+    return times, cpu
 
 
 def _idle_penalty(frames: list[tuple[Image, CameraInfo]], database: Path, idle_s: float = 0.2) -> tuple[float, float]:
@@ -272,7 +277,8 @@ def _percentile(values: list[float], q: float) -> float:
     return values[low] + (values[high] - values[low]) * (rank - low)
 
 
-def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, env: dict[str, str]) -> None:
+def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, baseline_cpu_ms: float,
+                 env: dict[str, str]) -> None:
     procs = {name: subprocess.Popen(cmd, env=dds_environment(env), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                     text=True) for name, cmd in _commands(setup, database).items()}
     replayer = _Replayer()
@@ -283,13 +289,23 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, e
                 raise SystemExit(f"{setup}: the nodes did not come up")
             time.sleep(0.1)
         replayer.play(frames, 2.0, 4)  # warm-up: imports, first allocations, discovery of the detections publisher
+        cpu_before = {name: _cpu_s(proc.pid) for name, proc in procs.items()}
         run = replayer.play(frames, args.rate, args.frames)
+        run_cpu = {name: (_cpu_s(proc.pid) - cpu_before[name]) * 1e3 / max(1, len(run.published))
+                   for name, proc in procs.items()}
         lat = run.latencies_ms()
         p50, p95 = _percentile(lat, 50), _percentile(lat, 95)
         print(f"[{setup}] replay at {args.rate:g} Hz, {len(run.published)} images: dropped {run.dropped} "
               f"({100 * run.dropped / max(1, len(run.published)):.0f} %); latency p50 {p50:.1f} ms, p95 {p95:.1f} ms "
               f"(targets 15 / 30 ms; {p50 / baseline_ms:.2f}x / {p95 / baseline_ms:.2f}x the baseline "
               f"{baseline_ms:.1f} ms)")
+        total_cpu = sum(run_cpu.values())
+        print(f"[{setup}] CPU per image at {args.rate:g} Hz (user + system, all threads, drain included): "
+              + ", ".join(f"{name} {ms:.1f} ms" for name, ms in run_cpu.items())
+              + f"; total {total_cpu:.1f} ms = {total_cpu / baseline_cpu_ms:.2f}x process_frame's "
+              f"{baseline_cpu_ms:.1f} ms (target <= 1.3x)")
+        print(f"[{setup}] targets at {args.rate:g} Hz: CPU {total_cpu / baseline_cpu_ms:.2f}x (<= 1.3x), "
+              f"dropped {run.dropped} (0), p95 latency {p95 / baseline_ms:.2f}x process_frame's median (<= 2x)")
         sustained, sustained_cpu = 0.0, {}
         for rate in sorted(args.rates):
             cpu_before = {name: _cpu_s(proc.pid) for name, proc in procs.items()}
@@ -385,17 +401,19 @@ def main(argv: list[str] | None = None) -> int:
         database = Path(tmp) / "models.sqlite"
         with ModelBase.open(database, writable=True) as base:
             base.add_many([load_model_file(ROOT / "bags" / "models" / f"{n}.yaml") for n in MODEL_BASE_15])
-        times = _baseline(frames, database)
+        times, cpu = _baseline(frames, database)
         baseline_ms = statistics.median(times) * 1e3
+        baseline_cpu_ms = statistics.mean(cpu) * 1e3
         print(f"bag {args.bag.name}: {len(frames)} frames of {width}x{height}; cpus {os.cpu_count()}; "
               f"executor of the executables: {executor_name()} ({EXECUTOR_VARIABLE})")
         print(f"baseline process_frame (same code, no ROS): median {baseline_ms:.1f} ms, "
-              f"p95 {_percentile(sorted(t * 1e3 for t in times), 95):.1f} ms per frame")
+              f"p95 {_percentile(sorted(t * 1e3 for t in times), 95):.1f} ms per frame; CPU {baseline_cpu_ms:.1f} ms "
+              "per frame (mean)")
         idle, warm = _idle_penalty(frames, database)
         print(f"process_frame after 0.2 s asleep: median {idle * 1e3:.1f} ms, against {warm * 1e3:.1f} ms on the same "
               f"frame at once after it ({idle / warm:.2f}x)")
         for setup in args.setups.split(","):
-            _bench_setup(setup.strip(), frames, database, args, baseline_ms, env)
+            _bench_setup(setup.strip(), frames, database, args, baseline_ms, baseline_cpu_ms, env)
     return 0
 
 
