@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -36,6 +37,7 @@ __all__ = [
     "ellipse_iou",
     "match_ellipses",
     "prf",
+    "stored_result_counts",
 ]
 
 
@@ -228,3 +230,24 @@ def prf(counts: MatchCounts) -> Scores:
     p = counts.matched / counts.detections if counts.detections else 0.0
     r = counts.matched / counts.annotations if counts.annotations else 0.0
     return Scores(p, r, 2 * p * r / (p + r) if p + r > 0 else 0.0)
+
+
+def stored_result_counts(data: Path, dataset: str, names: list[str], gt_format: str,
+                         threshold: float = 0.8) -> MatchCounts:
+    """AAMED's stored results against the ground truth, summed over the images ``names`` of ``dataset``.
+
+    Reads ``<data>/<dataset>/gt/gt_<name>.txt`` (format ``gt_format``) and
+    ``<data>/<dataset>/aamed/<name>.fled.txt``, the layout
+    ``bench/fetch_datasets.py`` assembles; no photograph is needed.  Raises
+    :class:`FileNotFoundError` naming the first missing file.
+    """
+    total = MatchCounts(0, 0, 0)
+    for name in names:
+        gt_path = data / dataset / "gt" / f"gt_{name}.txt"
+        result_path = data / dataset / "aamed" / f"{name}.fled.txt"
+        for path in (gt_path, result_path):
+            if not path.is_file():
+                raise FileNotFoundError(f"{path} is missing: run bench/fetch_datasets.py first")
+        truth = parse_ground_truth(gt_path.read_text(), gt_format)
+        total += match_ellipses(parse_aamed_result(result_path.read_text()), truth, threshold)
+    return total

@@ -22,9 +22,14 @@ ellipse detection", IEEE Transactions on Image Processing 29 (2020)
 4406-4420) is scored on the same images from its own stored detections
 (``<data>/<dataset>/aamed/<name>.fled.txt``, the results its evaluation
 wrote, see ``ellipse_datasets.json``), at the same criterion, where the
-manifest lists them.  Its F-measures as published per whole dataset are
-printed where :data:`AAMED_PUBLISHED_F` has them; it is empty where the
-paper's table could not be read, and the column then says so.
+manifest lists them.  Where a dataset's ``stored_only`` list names more
+images of the set whose photographs are not reachable but whose ground
+truth and AAMED results are, AAMED is also scored on all the images it has
+results for, with and without photographs: a figure for AAMED on a larger
+part of the set, that ours and findEllipses cannot be run on.  Its
+F-measures as published per whole dataset are printed where
+:data:`AAMED_PUBLISHED_F` has them; it is empty where the paper's table
+could not be read, and the column then says so.
 
 ``--code DIR`` imports ``invariant_recognition`` from another checkout
 ``DIR`` (its own ``FrameParams`` defaults), to compare two versions of the
@@ -65,7 +70,7 @@ if "--code" in sys.argv[:-1]:
     sys.path.insert(0, str(Path(sys.argv[sys.argv.index("--code") + 1]).resolve()))
 
 from _photos import (  # noqa: E402
-    MatchCounts, ellipse_iou, match_ellipses, parse_aamed_result, parse_ground_truth, prf,
+    MatchCounts, ellipse_iou, match_ellipses, parse_aamed_result, parse_ground_truth, prf, stored_result_counts,
 )
 from invariant_recognition.conic import Ellipse  # noqa: E402
 from invariant_recognition.detector import detect_conics  # noqa: E402
@@ -187,6 +192,19 @@ def run(data: Path, manifest: dict, max_images: int | None, verbose: bool) -> No
     if not AAMED_PUBLISHED_F:
         print("AAMED published F: not found here (neither the paper's tables nor a copy of them in the AAMED "
               "repository or elsewhere could be read)")
+    _print_stored_only(data, manifest)
+
+
+def _print_stored_only(data: Path, manifest: dict) -> None:
+    """AAMED per dataset on every image whose stored results the manifest lists, photographed or not."""
+    for name, ds in manifest["datasets"].items():
+        extra = [f["name"] for f in ds.get("stored_only", [])]
+        if not extra:
+            continue
+        shot = [f["name"] for f in ds["files"] if "aamed" in f]
+        counts = stored_result_counts(data, name, shot + extra, ds["gt_format"])
+        print(f"AAMED's stored results on {len(shot) + len(extra)} images of {name} ({len(shot)} photographed, "
+              f"{len(extra)} whose photographs are not reachable): {_fmt(counts)}")
 
 
 def _reexec_in_contrib_venv() -> None:

@@ -5,8 +5,11 @@ checksums are listed in ``bench/datasets/ellipse_datasets.json``.  Each file
 lands at ``<data>/<dataset>/images/<name>`` (image) or
 ``<data>/<dataset>/gt/gt_<name>.txt`` (ground truth) or, where the manifest
 has them, ``<data>/<dataset>/aamed/<name>.fled.txt`` (AAMED's own detections
-on that image, as its authors' evaluation stored them).  Each file is taken
-from the first place that has it, in this order:
+on that image, as its authors' evaluation stored them).  A dataset's
+``stored_only`` list names images of the same set whose photograph is not
+listed (not reachable where the manifest was made) but whose ground truth and
+AAMED results are: only those two files are assembled for them.  Each file
+is taken from the first place that has it, in this order:
 
 - ``--from-mirror DIR``: git mirrors of the source repositories under
   ``DIR`` (``DIR/<owner>+<name>/repo`` or ``DIR/<owner>+<name>``, bare git
@@ -59,14 +62,23 @@ class Entry:
 
 
 def entries(manifest: dict) -> list[Entry]:
-    """Every file of ``manifest`` (the parsed JSON), images and ground truth."""
+    """Every file of ``manifest`` (the parsed JSON): images, ground truth and AAMED's results.
+
+    Raises :class:`FetchError` for a ``stored_only`` entry that lists an
+    image or lacks its ground truth or AAMED's results.
+    """
     sources = manifest["sources"]
     out = []
     for name, ds in manifest["datasets"].items():
-        for f in ds["files"]:
+        stored_only = ds.get("stored_only", [])
+        for f in stored_only:
+            if "image" in f or "gt" not in f or "aamed" not in f:
+                raise FetchError(f"{name}/{f['name']}: a stored_only entry has ground truth and AAMED's results, "
+                                 "and no image")
+        for f in [*ds["files"], *stored_only]:
             for role, target in (("image", f"{name}/images/{f['name']}"), ("gt", f"{name}/gt/gt_{f['name']}.txt"),
                                  ("aamed", f"{name}/aamed/{f['name']}.fled.txt")):
-                if role not in f:  # AAMED's own results are optional
+                if role not in f:  # AAMED's own results are optional, and stored_only entries have no image
                     continue
                 spec = f[role]
                 src = sources[spec["source"]]
@@ -138,7 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-files", type=Path, help="a data folder assembled before (same layout)")
     ap.add_argument("--download", action="store_true", help="download what is still missing from the source host")
     args = ap.parse_args(argv)
-    files = entries(json.loads(args.manifest.read_text()))
+    try:
+        files = entries(json.loads(args.manifest.read_text()))
+    except FetchError as exc:
+        print(f"{args.manifest}: {exc}", file=sys.stderr)
+        return 1
     problems = fetch_all(args.data, files, args.from_mirror, args.from_files, args.download)
     if problems:
         print(f"{len(problems)} of {len(files)} files not in place:", *problems, sep="\n  ", file=sys.stderr)

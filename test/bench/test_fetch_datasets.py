@@ -12,7 +12,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
-from fetch_datasets import MANIFEST, entries, fetch_all, main  # noqa: E402
+from fetch_datasets import MANIFEST, FetchError, entries, fetch_all, main  # noqa: E402
 
 IMAGE = b"\x89PNG not really an image"
 GT = b"1\n1 2 3 4 5\n"
@@ -64,6 +64,41 @@ def test_aamed_results_are_fetched_where_the_manifest_lists_them(tmp_path: Path)
     assert (tmp_path / "data" / "set" / "aamed" / "a.png.fled.txt").read_bytes() == GT
 
 
+def test_stored_only_entries_bring_ground_truth_and_aamed_results_without_an_image(tmp_path: Path) -> None:
+    commit = _mirror(tmp_path)
+    manifest = _manifest(commit)
+    manifest["datasets"]["set"]["stored_only"] = [
+        {"name": "b.png", "gt": {"source": "s", "path": "gt_a.png.txt", "sha256": _sha(GT)},
+         "aamed": {"source": "s", "path": "gt_a.png.txt", "sha256": _sha(GT)}}]
+    files = entries(manifest)
+    assert [e.target for e in files][2:] == ["set/gt/gt_b.png.txt", "set/aamed/b.png.fled.txt"]
+    assert fetch_all(tmp_path / "data", files, mirror=tmp_path / "mirrors") == []
+    assert not (tmp_path / "data" / "set" / "images" / "b.png").exists()
+    assert (tmp_path / "data" / "set" / "aamed" / "b.png.fled.txt").read_bytes() == GT
+
+
+@pytest.mark.parametrize("drop", ["gt", "aamed"])
+def test_a_stored_only_entry_without_its_ground_truth_or_results_is_refused(drop: str) -> None:
+    manifest = _manifest("f" * 40)
+    entry = {"name": "b.png", "gt": {"source": "s", "path": "g", "sha256": "0" * 64},
+             "aamed": {"source": "s", "path": "r", "sha256": "0" * 64}}
+    del entry[drop]
+    manifest["datasets"]["set"]["stored_only"] = [entry]
+    with pytest.raises(FetchError, match="set/b.png: a stored_only entry has ground truth and AAMED's results"):
+        entries(manifest)
+
+
+def test_a_stored_only_entry_with_an_image_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    manifest = _manifest("f" * 40)
+    image = manifest["datasets"]["set"]["files"][0]["image"]
+    gt = manifest["datasets"]["set"]["files"][0]["gt"]
+    manifest["datasets"]["set"]["stored_only"] = [{"name": "b.png", "image": image, "gt": gt, "aamed": gt}]
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(manifest))
+    assert main(["--data", str(tmp_path / "data"), "--manifest", str(path)]) == 1
+    assert "and no image" in capsys.readouterr().err
+
+
 def test_files_come_from_an_earlier_copy(tmp_path: Path) -> None:
     commit = _mirror(tmp_path)
     fetch_all(tmp_path / "first", entries(_manifest(commit)), mirror=tmp_path / "mirrors")
@@ -97,3 +132,6 @@ def test_the_shipped_manifest_names_a_licence_commit_and_checksum_for_everything
     files = entries(manifest)
     assert files and all(len(e.sha256) == 64 for e in files)
     assert len({e.target for e in files}) == len(files)
+    for ds in manifest["datasets"].values():
+        assert all("image" in f and "gt" in f for f in ds["files"])
+        assert all("image" not in f and "gt" in f and "aamed" in f for f in ds.get("stored_only", []))

@@ -12,6 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
 from _photos import (  # noqa: E402
     GroundTruthError, MatchCounts, ellipse_iou, match_ellipses, parse_aamed_result, parse_ground_truth, prf,
+    stored_result_counts,
 )
 
 from invariant_recognition.conic import Ellipse  # noqa: E402
@@ -157,3 +158,26 @@ def test_scores() -> None:
     assert (s.precision, s.recall) == pytest.approx((0.75, 0.5))
     assert s.f == pytest.approx(0.6)
     assert prf(MatchCounts(0, 0, 0)) == (0.0, 0.0, 0.0)
+
+
+def _stored(data: Path, name: str, gt: str, result: str) -> None:
+    (data / "set" / "gt").mkdir(parents=True, exist_ok=True)
+    (data / "set" / "aamed").mkdir(parents=True, exist_ok=True)
+    (data / "set" / "gt" / f"gt_{name}.txt").write_text(gt)
+    (data / "set" / "aamed" / f"{name}.fled.txt").write_text(result)
+
+
+def test_stored_results_are_scored_without_the_photograph(tmp_path: Path) -> None:
+    # a: two annotations, AAMED finds the first (row 20, col 10, full axes, angle -30 deg = +30 deg ours) and a
+    # false one; b: one annotation, AAMED finds nothing.
+    _stored(tmp_path, "a.bmp", "2\n10 20 30 15 30\n200 100 20 20 0\n", "5.0\n1 20 10 60 30 -30\n1 300 300 40 20 0\n")
+    _stored(tmp_path, "b.bmp", "1\n50 50 10 5 0\n", "3.0\n")
+    assert stored_result_counts(tmp_path, "set", ["a.bmp", "b.bmp"], "fornaciari") == MatchCounts(1, 2, 3)
+    assert stored_result_counts(tmp_path, "set", [], "fornaciari") == MatchCounts(0, 0, 0)
+
+
+def test_stored_results_name_a_missing_file(tmp_path: Path) -> None:
+    _stored(tmp_path, "a.bmp", "0\n", "5.0\n")
+    (tmp_path / "set" / "aamed" / "a.bmp.fled.txt").unlink()
+    with pytest.raises(FileNotFoundError, match="a.bmp.fled.txt is missing: run bench/fetch_datasets.py first"):
+        stored_result_counts(tmp_path, "set", ["a.bmp"], "fornaciari")
