@@ -384,8 +384,10 @@ def _fit_chains(
         start += len(group)
         ok = still[rows]
         if second is not None:
-            curve_id[rows[ok]] = builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact")
-        builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact")
+            curve_id[rows[ok]] = builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact",
+                                                  own=(first, chosen[rows[ok]]))
+        builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact",
+                         own=(first, chosen[rows[~ok]]))
     for n, (a, b) in enumerate(pairs):
         # Kept where it is the union merge_duplicates would fit: both refits kept, same positions.
         if still[a] and still[b] and np.array_equal(unions[n], positions.take(union_idx[n], axis=0)):
@@ -394,7 +396,9 @@ def _fit_chains(
     if with_invariants:
         if inv_fits is None:
             inv_fits = fit_invariants(positions.take(g_idx, axis=0), g_offsets, covariance=False, moments=g_moments)
-        builder.add_many(general, inv_fits, np.nonzero(inv_fits.valid)[0], "invariant_fit")
+        valid = np.nonzero(inv_fits.valid)[0]
+        builder.add_many([general[n] for n in valid.tolist()], inv_fits, valid, "invariant_fit",
+                         own=(first, general_idx[valid]))
 
 
 def _fit_sets(points: np.ndarray, offsets: np.ndarray, params: DetectorParams) -> ConicFits:
@@ -520,6 +524,9 @@ class _Entry:
     """One recorded fit: row ``row`` of ``fits`` (its moments: ``fits.moments``), kind, curve id and ellipse.
 
     ``ellipse``: (5,) ``cx, cy, a, b, theta`` (see :func:`_ellipse_rows`; NaN: not an ellipse).
+    ``own``, ``own_row``: where known, the screened conic fit (:func:`_fit_sets`) of the curve's
+    edgels as measured (before any curvature correction), row ``own_row`` of ``own``: what the
+    curve is as a general curve again (its moments) and as the first piece of its arcs.
     """
 
     fits: ConicFits
@@ -527,6 +534,8 @@ class _Entry:
     kind: str
     curve_id: int
     ellipse: np.ndarray
+    own: ConicFits | None = None
+    own_row: int = -1
 
 
 class _Builder:
@@ -551,16 +560,21 @@ class _Builder:
             known = self._ellipses[id(fits)] = (fits, _ellipse_rows(fits.matrices))
         return known[1][np.asarray(rows, dtype=np.intp)]
 
-    def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str) -> list[int]:
-        """Record ``fits[which[n]]`` for the edgels ``curves[n]``; return their curve ids."""
+    def add_many(self, curves: list[np.ndarray], fits: ConicFits, which: np.ndarray, kind: str,
+                 own: tuple[ConicFits, np.ndarray] | None = None) -> list[int]:
+        """Record ``fits[which[n]]`` for the edgels ``curves[n]``; return their curve ids.
+
+        ``own``: the screened conic fits of the curves' measured edgels and their rows (see :class:`_Entry`), if known.
+        """
         which = np.asarray(which, dtype=np.intp)
         if len(which) == 0:
             return []
         first = len(self.curves)
         ids = list(range(first, first + len(which)))
         self.curves.extend(curves)
-        self.fits.extend(_Entry(fits, j, kind, cid, ellipse)
-                         for j, cid, ellipse in zip(which.tolist(), ids, self.ellipses(fits, which)))
+        own_fits, own_rows = (None, [-1] * len(which)) if own is None else (own[0], np.asarray(own[1]).tolist())
+        self.fits.extend(_Entry(fits, j, kind, cid, ellipse, own_fits, o)
+                         for j, cid, ellipse, o in zip(which.tolist(), ids, self.ellipses(fits, which), own_rows))
         # The curves of one call share no edgels (a later call's curves overwrite earlier ones').
         if len(curves) == 1:
             self.edgel_curve[curves[0]] = first
@@ -630,12 +644,19 @@ class _Builder:
             return
         g_curves = [self.curves[self.fits[i].curve_id] for i in failed]
         g_offsets = np.concatenate([[0], np.cumsum([len(c) for c in g_curves])]).astype(np.int64)
-        inv = fit_invariants(self.positions.take(np.concatenate(g_curves), axis=0), g_offsets, covariance=False)
+        # The measured edgels' moments, where all come from one known fit (those of the chains' first fits).
+        owns = {id(self.fits[i].own) for i in failed}
+        own = self.fits[failed[0]].own
+        moments = (own.moments.take([self.fits[i].own_row for i in failed], derived=("m", "t", "eigen_ratio"))
+                   if len(owns) == 1 and own is not None else None)
+        inv = fit_invariants(self.positions.take(np.concatenate(g_curves), axis=0), g_offsets, covariance=False,
+                             moments=moments)
         ellipses = self.ellipses(inv, np.arange(len(failed)))
         keep = []
         for n, i in enumerate(failed):
             if inv.valid[n]:
-                self.fits[i] = _Entry(inv, n, "invariant_fit", self.fits[i].curve_id, ellipses[n])
+                e = self.fits[i]
+                self.fits[i] = _Entry(inv, n, "invariant_fit", e.curve_id, ellipses[n], e.own, e.own_row)
             else:
                 keep.append(i)
         if keep:
@@ -661,9 +682,9 @@ class _Builder:
         ``normals``: (n, 2) unit image gradients of the edgels.
         """
         min_len = params.curves.min_length
-        general = [self.curves[e.curve_id] for e in self.fits
-                   if e.kind != "exact" and len(self.curves[e.curve_id]) >= min_len]
-        arcs = self._split_into_arcs(general, params)
+        general = [e for e in self.fits if e.kind != "exact" and len(self.curves[e.curve_id]) >= min_len]
+        arcs = self._split_into_arcs([self.curves[e.curve_id] for e in general], params,
+                                     [(e.own, e.own_row) for e in general])
         if len(arcs) < 2:
             return
         pos = self.positions
@@ -705,9 +726,12 @@ class _Builder:
         good = _arc_evidence(pos[sub], normals[sub], ellipses[rows], counts[rows], params)
         good &= _polarity_share(pos[sub], normals[sub], ellipses[rows], counts[rows]) >= _GROUP_MIN_POLARITY
         rows = rows[good]
-        taken = [e.ellipse for e in self.fits if e.kind == "exact" and e.ellipse[3] > 0]
+        found = [e.ellipse for e in self.fits if e.kind == "exact" and e.ellipse[3] > 0]
+        # Unions that repeat an exact ellipse found before grouping, all at once; then one another, in order.
+        repeats = _same_ellipses(ellipses[rows], np.array(found).reshape(-1, 5)).any(axis=1)
+        taken: list[np.ndarray] = []
         used: set[int] = set()
-        for r in sorted(rows.tolist(), key=lambda r: -counts[r]):
+        for r in sorted(rows[~repeats].tolist(), key=lambda r: -counts[r]):
             i, j = int(first[r]), int(second[r])
             if i in used or j in used or any(_same_ellipse(ellipses[r], t) for t in taken):
                 continue
@@ -715,7 +739,8 @@ class _Builder:
             taken.append(ellipses[r])
             self.add_many([sets[r]], fits, np.array([r]), "exact")
 
-    def _split_into_arcs(self, curves: list[np.ndarray], params: DetectorParams) -> list[np.ndarray]:
+    def _split_into_arcs(self, curves: list[np.ndarray], params: DetectorParams,
+                         own: list[tuple[ConicFits | None, int]]) -> list[np.ndarray]:
         """The pieces of ``curves``, halved until each fits a real ellipse to ``_ARC_RMS`` px, that are not straight.
 
         Piece ``i`` of level ``d`` of a curve of ``n`` edgels is edgels
@@ -725,42 +750,67 @@ class _Builder:
         determined or thinner than ``fit.min_minor_axis``, by the cheap
         parts of the exactness test, gets no residual and does not fit); a
         curve's arcs are its largest pieces that fit (a straight piece is
-        not halved further).
+        not halved further).  ``own[k]``: curve ``k``'s own screened fit
+        and its row (:class:`_Entry`; ``(None, -1)``: not known), its level
+        0, which is not fitted again: a curve that fits whole is its one
+        arc and is not cut.
         """
+        straight = params.curves.straight_rms
+        # Level 0 where the curve's own fit is known: "arc" (it fits whole), "flat" (straight: no arcs),
+        # "cut" (it does not fit: its pieces are tried); None: fitted with the pieces.
+        whole: list[str | None] = [None] * len(curves)
+        known = [k for k, (fits, _) in enumerate(own) if fits is not None]
+        if known:
+            w_idx, w_off = _concat([curves[k] for k in known])
+            w_bent = line_rms_many(self.positions.take(w_idx, axis=0), w_off) >= straight
+            for n, k in enumerate(known):
+                fits, row = own[k]
+                with np.errstate(invalid="ignore"):
+                    fits_whole = fits.rms[row] <= _ARC_RMS and self.ellipses(fits, [row])[0, 3] > 0
+                whole[k] = "flat" if not w_bent[n] else "arc" if fits_whole else "cut"
         pieces: list[np.ndarray] = []
-        first_piece: list[list[int]] = []  # per curve, per level: index of its piece 0 in ``pieces``
-        for c in curves:
+        first_piece: list[list[int]] = []  # per curve cut, per level: index of its piece 0 in ``pieces``
+        level0: list[int] = []  # pieces whose fit is known not to be an arc: not fitted again
+        for c, w in zip(curves, whole):
             n, levels, parts = len(c), [], 1
+            if w in ("arc", "flat"):
+                first_piece.append(levels)
+                continue
+            if w == "cut":
+                level0.append(len(pieces))
             while n // parts >= _MIN_ARC:
                 levels.append(len(pieces))
                 pieces += [c[i * n // parts : (i + 1) * n // parts] for i in range(parts)]
                 parts *= 2
             first_piece.append(levels)
-        if not pieces:
-            return []
-        idx, offsets = _concat(pieces)
-        pts = self.positions.take(idx, axis=0)
-        # Straight pieces (and their halves, straight too) are not fitted.
-        bent = np.nonzero(line_rms_many(pts, offsets) >= params.curves.straight_rms)[0]
-        fitted = np.zeros(len(pieces), dtype=bool)
-        if len(bent):
-            b_idx, b_off = _concat([pieces[k] for k in bent.tolist()])
-            fits = fit_conics(self.positions.take(b_idx, axis=0), b_off, params.fit, covariance=False, screen=True)
-            with np.errstate(invalid="ignore"):
-                fitted[bent] = (fits.rms <= _ARC_RMS) & (_ellipse_rows(fits.matrices)[:, 3] > 0)
-        bent_set = np.zeros(len(pieces), dtype=bool)
-        bent_set[bent] = True
-        fitted_l, bent_l = fitted.tolist(), bent_set.tolist()
+        fitted_l: list[bool] = []
+        bent_l: list[bool] = []
+        if pieces:
+            idx, offsets = _concat(pieces)
+            # Straight pieces (and their halves, straight too) are not fitted.
+            bent = line_rms_many(self.positions.take(idx, axis=0), offsets) >= straight
+            todo = bent.copy()
+            todo[level0] = False
+            todo = np.nonzero(todo)[0]
+            fitted = np.zeros(len(pieces), dtype=bool)
+            if len(todo):
+                b_idx, b_off = _concat([pieces[k] for k in todo.tolist()])
+                fits = fit_conics(self.positions.take(b_idx, axis=0), b_off, params.fit, covariance=False, screen=True)
+                with np.errstate(invalid="ignore"):
+                    fitted[todo] = (fits.rms <= _ARC_RMS) & (_ellipse_rows(fits.matrices)[:, 3] > 0)
+            fitted_l, bent_l = fitted.tolist(), bent.tolist()
         arcs: list[np.ndarray] = []
-        for levels in first_piece:
-            todo = [(0, 0)] if levels else []
-            while todo:
-                d, i = todo.pop()
+        for c, w, levels in zip(curves, whole, first_piece):
+            if w == "arc":
+                arcs.append(c)
+            todo_levels = [(0, 0)] if levels else []
+            while todo_levels:
+                d, i = todo_levels.pop()
                 row = levels[d] + i
                 if fitted_l[row]:
                     arcs.append(pieces[row])
                 elif bent_l[row] and d + 1 < len(levels):
-                    todo += [(d + 1, 2 * i + 1), (d + 1, 2 * i)]
+                    todo_levels += [(d + 1, 2 * i + 1), (d + 1, 2 * i)]
         return arcs
 
     def _fit_unions(
@@ -955,6 +1005,15 @@ def _same_ellipse(e: np.ndarray, f: np.ndarray) -> bool:
     if np.hypot(e[0] - f[0], e[1] - f[1]) > 0.5 * min(e[3], f[3]):
         return False
     return bool(abs(e[2] - f[2]) <= 0.3 * max(e[2], f[2]) and abs(e[3] - f[3]) <= 0.3 * max(e[3], f[3]))
+
+
+def _same_ellipses(e: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(len(e), len(f)) :func:`_same_ellipse` of every row of ``e`` (m, 5) with every row of ``f`` (k, 5)."""
+    ea, fa = e[:, None, :], f[None, :, :]
+    near = np.hypot(ea[..., 0] - fa[..., 0], ea[..., 1] - fa[..., 1]) <= 0.5 * np.minimum(ea[..., 3], fa[..., 3])
+    for axis in (2, 3):
+        near &= np.abs(ea[..., axis] - fa[..., axis]) <= 0.3 * np.maximum(ea[..., axis], fa[..., axis])
+    return near
 
 
 # Arcs for grouping (see _Builder.group_arcs): fewest edgels, RMS residual (px) of a piece that is

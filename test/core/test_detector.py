@@ -23,7 +23,7 @@ import pytest
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detector import (
-    ConicDetections, DetectorParams, _arc_evidence, _polarity_share, _same_ellipse, detect_conics,
+    ConicDetections, DetectorParams, _arc_evidence, _polarity_share, _same_ellipse, _same_ellipses, detect_conics,
 )
 from invariant_recognition.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
@@ -367,6 +367,44 @@ def test_same_ellipse_allows_half_the_minor_axis_in_centre_and_30_percent_in_the
     assert _same_ellipse(e, np.array([109.0, 100.0, 62.0, 24.0, 0.5]))
     assert not _same_ellipse(e, np.array([111.0, 100.0, 50.0, 20.0, 0.0]))  # centre 11 px off, b/2 = 10
     assert not _same_ellipse(e, np.array([100.0, 100.0, 75.0, 20.0, 0.0]))  # a 50 % longer
+
+
+def test_same_ellipses_is_same_ellipse_for_every_pair_of_rows() -> None:
+    rng = np.random.default_rng(5)
+    e = np.column_stack([rng.uniform(90, 110, 30), rng.uniform(90, 110, 30), rng.uniform(40, 60, 30),
+                         rng.uniform(15, 25, 30), rng.uniform(-1.5, 1.5, 30)])
+    table = _same_ellipses(e[:12], e[12:])
+    assert table.shape == (12, 18)
+    assert table.tolist() == [[_same_ellipse(a, b) for b in e[12:]] for a in e[:12]]
+    assert 0 < table.sum() < table.size  # both answers occur
+    assert _same_ellipses(e[:3], np.zeros((0, 5))).shape == (3, 0)
+
+
+def test_arcs_of_curves_whose_own_fit_is_known_are_the_arcs_found_without_it() -> None:
+    """The curves' own fits (level 0 of the halving, kept from the chains' fitting round) give the
+    arcs that fitting every level again gives, on the frames of the occluded class."""
+    from invariant_recognition.detector import _Builder, _fit_chains
+    from invariant_recognition.curves import link_edgels
+    from invariant_recognition.edges import detect_edges
+    from invariant_recognition.render.scene_classes import scene_class
+
+    params = DetectorParams()
+    checked = 0
+    for k in range(3):
+        image = scene_class("occluded").render(3, k).image
+        edgels = detect_edges(image, params.edges)
+        positions = np.array(edgels.positions, dtype=np.float64)
+        builder = _Builder(positions, edgels.sigma**2 + 1.0 / 12.0, params.fit)
+        _fit_chains(edgels, link_edgels(edgels, params.curves), positions, params, builder)
+        general = [e for e in builder.fits if e.kind != "exact" and len(builder.curves[e.curve_id]) >= 20]
+        curves = [builder.curves[e.curve_id] for e in general]
+        own = [(e.own, e.own_row) for e in general]
+        assert all(fits is not None for fits, _ in own)
+        with_own = builder._split_into_arcs(curves, params, own)
+        without = builder._split_into_arcs(curves, params, [(None, -1)] * len(curves))
+        assert [a.tolist() for a in with_own] == [a.tolist() for a in without]
+        checked += len(with_own)
+    assert checked > 0
 
 
 def test_uint16_and_float_images_give_the_uint8_conics() -> None:
