@@ -25,9 +25,14 @@ Targets (not tests), see the task notes in the report:
 
 - ``--profile``: the functions detect_conics spends most time in (cProfile,
   own time per frame), to see where the remaining time goes.
+- ``--clutter``: the detection part of ``bench_clutter.py``: its label
+  scenes (``--frames`` of them, seed ``--seed``), clean and with 50, 100 and
+  200 clutter conics (the same frames, built by its code), and the CPU time
+  of ``detect_conics`` per frame at the shipped defaults (fastest of
+  ``--passes``), with its stages, against the clean frame in the same run.
 
-Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed [--passes N]] [--profile]``
-(no flag: all but ``--profile``).
+Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed [--passes N]] [--profile]
+[--clutter [--frames N] [--seed S]]`` (no flag: all but ``--profile`` and ``--clutter``).
 """
 
 from __future__ import annotations
@@ -535,6 +540,57 @@ def run_profile(n_frames: int, top: int = 25) -> None:
               f"{calls / n_frames:6.1f} calls  {name}")
 
 
+def run_clutter(n_frames: int, seed: int, passes: int) -> None:
+    """CPU time of detect_conics per frame against the clutter conics of bench_clutter's frames."""
+    import bench_clutter as clutter
+
+    from invariant_recognition.blas import limit_opencv_threads
+    from invariant_recognition.detector import detect_conics
+    from invariant_recognition.render import UniformBackground, catalogue_item, render_frame, still_placements
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
+
+    limit_opencv_threads()
+    params = clutter.PARAMS.detector
+    items = [catalogue_item(n) for n in clutter.LABELS]
+    levels = (0, *clutter.LEVELS)
+    images: dict[int, list[np.ndarray]] = {n: [] for n in levels}
+    reached: dict[int, list[int]] = {n: [] for n in levels}
+    for k in range(n_frames):  # as bench_clutter.main builds its frames
+        placements = still_placements(items, SCENE_INTRINSICS, np.random.default_rng([seed, k]), (1, 3), 65.0,
+                                      (0.35, 0.7))
+        frame_seed = seed * 100003 + k
+        clean = render_frame(SCENE_INTRINSICS, placements, clutter.SETTINGS, UniformBackground(), seed=frame_seed)
+        clean_conics = len(detect_conics(clean.image, SCENE_INTRINSICS, params).conics)
+        images[0].append(clean.image)
+        reached[0].append(0)
+        for target in clutter.LEVELS:
+            frame, _drawn, count = clutter._clutter_frame(placements, frame_seed, clean_conics, target)
+            images[target].append(frame.image)
+            reached[target].append(count)
+    cpu = {n: np.full(n_frames, np.inf) for n in levels}
+    stages: dict[int, dict[str, np.ndarray]] = {n: {} for n in levels}
+    conics = {n: np.zeros(n_frames) for n in levels}
+    for _ in range(passes):
+        for i in range(n_frames):
+            for n in levels:  # the levels of one scene one after another: the same load on each
+                c0 = time.process_time()
+                det = detect_conics(images[n][i], SCENE_INTRINSICS, params)
+                cpu[n][i] = min(cpu[n][i], (time.process_time() - c0) * 1e3)
+                conics[n][i] = len(det.conics)
+                for key, value in det.timings_ms.items():
+                    stage = stages[n].setdefault(key, np.full(n_frames, np.inf))
+                    stage[i] = min(stage[i], value)
+    print(f"Clutter: detect_conics on bench_clutter's {n_frames} label scenes (seed {seed}), shipped defaults, "
+          f"calibrated, CPU time (time.process_time), fastest of {passes} passes a frame, one core")
+    clean_ms = float(np.median(cpu[0]))
+    for n in levels:
+        ms = float(np.median(cpu[n]))
+        parts = "  ".join(f"{key} {np.median(v):.2f}" for key, v in stages[n].items() if key != "total")
+        print(f"  {'clean' if n == 0 else f'{n} clutter':>11s}: clutter conics {np.median(reached[n]):4.0f}, "
+              f"conics {np.median(conics[n]):4.0f}, detect_conics median {ms:6.2f} ms CPU, x clean {ms / clean_ms:5.2f}"
+              f"  (wall ms by stage, medians: {parts})")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fits", action="store_true", help="compare fitting methods on partial arcs")
@@ -542,13 +598,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speed", action="store_true", help="per-frame timing and findEllipses comparison")
     parser.add_argument("--profile", action="store_true",
                         help="where detect_conics spends its time (cProfile over the frames, one core)")
+    parser.add_argument("--clutter", action="store_true",
+                        help="detect_conics time against clutter conics, on bench_clutter.py's frames")
+    parser.add_argument("--seed", type=int, default=7, help="--clutter: scene seed (bench_clutter's default 7)")
     parser.add_argument("--trials", type=int, default=200, help="trials per fit-comparison cell")
-    parser.add_argument("--frames", type=int, default=40, help="rendered frames for --scenes and --speed")
+    parser.add_argument("--frames", type=int, default=40, help="rendered frames for --scenes and --speed, label scenes for --clutter")
     parser.add_argument("--passes", type=int, default=1,
                         help="--speed: time every frame this many times and keep its fastest pass (ours and "
                              "findEllipses alike; for a machine other work is using)")
     args = parser.parse_args(argv)
-    run_all = not (args.fits or args.scenes or args.speed or args.profile)
+    run_all = not (args.fits or args.scenes or args.speed or args.profile or args.clutter)
     if args.fits or run_all:
         print_fit_table(compare_fits(args.trials))
     if args.scenes or run_all:
@@ -557,6 +616,8 @@ def main(argv: list[str] | None = None) -> int:
         run_speed(args.frames, max(args.passes, 1))
     if args.profile:
         run_profile(args.frames)
+    if args.clutter:
+        run_clutter(args.frames, args.seed, max(args.passes, 1))
     return 0
 
 
