@@ -617,6 +617,7 @@ _XI_INDEX = np.array([_POWER_INDEX[(p, q)] for _, p, q in _XI])  # mean(xi) = _X
 _XI_COEF = np.array([float(c) for c, _, _ in _XI])
 _V0_BY_S = np.ascontiguousarray(_V0_COEF.reshape(36, 6).T)  # (s, ab)
 _V0_A_SC = np.ascontiguousarray(_V0_COEF.transpose(0, 2, 1).reshape(6, 36))  # (a, sc)
+_LOW_MOMENTS = np.array([_POWER_INDEX[(p, q)] for _, p, q in _LOW])  # moments of the monomials of _LOW
 # mean(m_s xi_i xi_j): m_s a monomial of degree <= 2, xi_i, xi_j carrier entries (degree <= 6 in all).
 _LOW_XI_XI = _product_spec(_LOW, _XI, _XI)
 _M_SPEC = (_LOW_XI_XI[0][0], _LOW_XI_XI[1][0])  # mean(xi_i xi_j): the m_0 = 1 slice
@@ -713,8 +714,7 @@ class SetMoments:
 
     @cached_property
     def v0(self) -> np.ndarray:
-        low = self.moments[:, [_POWER_INDEX[(p, q)] for _, p, q in _LOW]]
-        v0 = np.einsum("ks,abs->kab", low, _V0_COEF)
+        v0 = (self.moments[:, _LOW_MOMENTS] @ _V0_BY_S).reshape(len(self), 6, 6)
         v0[~self.valid] = _EYE6
         return v0
 
