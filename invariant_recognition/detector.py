@@ -22,8 +22,9 @@
 6. exact conics that are the same curve seen in several chains (an ellipse
    cut by a crossing edge) are merged when their union is still exact;
 7. each exact ellipse must show on its own edgels the evidence that makes
-   the claim hold on real edges (arc coverage, gradients along its normal;
-   see :class:`DetectorParams`), else it is a general curve;
+   the claim hold on real edges (arc coverage, gradients along its normal,
+   both ends of an elongated one; see :class:`DetectorParams`), else it is
+   a general curve;
 8. with ``params.group_arcs``, the general curves are cut into elliptic
    arcs, and pairs of arcs whose union is an exact ellipse with that
    evidence (and one gradient polarity) add it: an outline cut by an
@@ -110,7 +111,11 @@ class DetectorParams:
     camera's or motion's, mixes the two edges' gradients there), and
     ellipses thinner than ``fit.thin_minor_axis``, whose gradients the
     opposite edge bends all round, are held to the thin-ellipse rule of
-    :class:`~.fitting.FitParams` instead.
+    :class:`~.fitting.FitParams` instead.  An ellipse at least 5 times as
+    long as wide (the limit of grouped ellipses below) must reach both ends
+    of its major axis, to ``fit.thin_end_reach`` of the semi-major axis:
+    short of one end, its edgels may be a bar's two nearly straight edges
+    and its rounded end, which fit such an ellipse closely.
 
     ``group_arcs``: look for exact ellipses made of two arcs of the general
     curves (an outline cut by an occluder or merged with other edges at
@@ -967,6 +972,14 @@ def _arc_evidence(
         share = np.bincount(set_of, weights=agree & counted, minlength=k) / np.maximum(n_counted, 1)
         # A thin ellipse's gradients are bent by its opposite edge; it has the thin-ellipse rule instead.
         ok &= (share >= params.min_normal_agreement) | (ellipses[:, 3] < params.fit.thin_minor_axis)
+    # An elongated ellipse must reach both ends of its major axis: short of one, its edgels are a bar's
+    # two nearly straight edges and its rounded end, which fit such an ellipse closely.
+    elongated = np.nonzero(ellipses[:, 2] >= _GROUP_MAX_ASPECT * ellipses[:, 3])[0]
+    if len(elongated):
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        reach = u / per[:, 2]
+        ends = np.minimum(np.maximum.reduceat(reach, starts), -np.minimum.reduceat(reach, starts))
+        ok[elongated] &= ends[elongated] >= params.fit.thin_end_reach
     return ok
 
 

@@ -502,6 +502,21 @@ def test_edge_gradients_must_follow_the_ellipse_normal(turn_deg: float, agrees: 
     assert _arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
 
 
+@pytest.mark.parametrize(("b", "reach", "shows"), [
+    (6.0, 0.2, False),  # a / b = 5: one end missing, a bar's edges and its rounded end
+    (6.0, 0.9, True),  # both ends reached to 0.8 a
+    (7.0, 0.2, True),  # a / b = 4.3: not elongated, its edgels' curvature fixes the far end
+])
+def test_an_elongated_ellipse_must_reach_both_ends_of_its_major_axis(b: float, reach: float, shows: bool) -> None:
+    e = Ellipse(60.0, 50.0, 30.0, b, 0.2)
+    pts, normals = _ring_with_normals(e, 0.0, n=400)
+    u = (pts[:, 0] - e.cx) * math.cos(e.theta) + (pts[:, 1] - e.cy) * math.sin(e.theta)
+    keep = u <= reach * e.a + 1e-9  # the edgels up to ``reach`` of the major axis on one side
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    found = _arc_evidence(pts[keep], normals[keep], row, np.array([int(keep.sum())]), DetectorParams())
+    assert found.tolist() == [shows]
+
+
 def test_a_thin_ellipse_has_a_wider_normal_tolerance_at_its_ends() -> None:
     # Normals 30 deg off at the fifth of the points nearest the ends of the major axis: a b = 2 px,
     # a = 15 px ellipse's ends (curvature up to 3.75 /px) allow it; a 40 x 30 px one's do not.
