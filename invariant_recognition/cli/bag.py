@@ -1,11 +1,12 @@
-"""``invariant-recognition bag info|play|record``: inspect, play and record rosbag2 MCAP bags.
+"""``invariant-recognition bag info|play|record``: inspect, play and record rosbag2 bags.
 
 The work is done by :class:`msg_adapters.bag.BagReader`/``BagWriter`` and by
 :class:`~invariant_recognition.nodes.bag_player.BagPlayer` and
 :class:`~invariant_recognition.nodes.bag_recorder.BagRecorder`; this module
 parses arguments, owns the rclpy context and turns SIGINT/SIGTERM into a
 clean stop.  Exit codes: 0 done, 1 a damaged bag was played up to the damage
-(reported on stderr), 2 a package error (bad bag, bad argument).
+(reported on stderr), 2 a package error (bad bag, a bag damaged before its
+first message, bad argument).
 """
 
 from __future__ import annotations
@@ -26,16 +27,17 @@ _NS = 1_000_000_000
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``bag`` and its sub-commands ``info``, ``play``, ``record``."""
-    parser = subparsers.add_parser("bag", help="inspect, play and record rosbag2 MCAP bags",
-                                   description="Inspect, play and record rosbag2-compatible MCAP bags.")
+    parser = subparsers.add_parser("bag", help="inspect, play and record rosbag2 bags",
+                                   description="Inspect and play rosbag2 bags (MCAP or sqlite3, split, compressed); "
+                                               "record rosbag2 MCAP bags.")
     commands = parser.add_subparsers(dest="bag_command", metavar="BAG_COMMAND", required=True)
 
     info = commands.add_parser("info", help="topics, types, counts, duration, size of a bag")
-    info.add_argument("bag", type=Path, help="an .mcap file or a rosbag2 bag directory")
+    info.add_argument("bag", type=Path, help="a rosbag2 bag directory, or an .mcap or .db3 file")
     info.set_defaults(func=_info)
 
     play = commands.add_parser("play", help="publish a bag's messages with their recorded timing")
-    play.add_argument("bag", type=Path, help="an .mcap file or a rosbag2 bag directory")
+    play.add_argument("bag", type=Path, help="a rosbag2 bag directory, or an .mcap or .db3 file")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1.0)")
     play.add_argument("--loop", action="store_true", help="play again and again until interrupted")
     play.add_argument("--loops", type=int, default=None, metavar="N", help="with --loop: stop after N passes")
@@ -62,7 +64,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     record = commands.add_parser("record", help="record topics into a new bag")
     record.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
-    record.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mcap", help="bag file to create")
+    record.add_argument("-o", "--output", type=Path, required=True, metavar="NAME",
+                        help="bag directory to create: NAME/NAME_0.mcap and NAME/metadata.yaml, as ros2 bag record")
     record.add_argument("--all", action="store_true", help="record every (non-hidden) topic")
     record.add_argument("--compression", default="zstd", help="chunk compression: zstd, lz4 or none (default zstd)")
     record.add_argument("--max-duration", type=float, default=None, metavar="SEC", help="stop after SEC seconds")
@@ -86,6 +89,16 @@ def _size(n: int) -> str:
     return f"{n} B"  # pragma: no cover
 
 
+def _compression(reader) -> str:
+    """rosbag2's compression (file or message) and the MCAP chunks' compression, as stored."""
+    parts = []
+    if reader.compression_mode:
+        parts.append(f"{reader.compression_format} (rosbag2 {reader.compression_mode} compression)")
+    if reader.storage_identifier == "mcap" and reader.compression_mode != "file":
+        parts.append(f"{', '.join(sorted(reader.compressions)) or 'none'} (MCAP chunks)")
+    return "; ".join(parts) or "none"
+
+
 def format_info(reader) -> str:
     """The text ``bag info`` prints for an open :class:`~msg_adapters.bag.BagReader`.
 
@@ -97,12 +110,14 @@ def format_info(reader) -> str:
         first.setdefault(msg.topic, msg.log_time_ns)
         last[msg.topic] = msg.log_time_ns
     lines = [
-        f"Files:             {reader.path}",
+        "Files:             " + "\n                   ".join(str(f) for f in reader.files),
         f"Bag size:          {_size(reader.size_bytes)}",
-        "Storage id:        mcap",
-        f"Profile:           {reader.profile}",
-        f"Library:           {reader.library}",
-        f"Compression:       {', '.join(sorted(reader.compressions)) or 'none'}",
+        f"Storage id:        {reader.storage_identifier}",
+    ]
+    if reader.profile:
+        lines += [f"Profile:           {reader.profile}", f"Library:           {reader.library}"]
+    lines += [
+        f"Compression:       {_compression(reader)}",
         f"Duration:          {reader.duration_ns / _NS:.9f}s",
     ]
     if reader.message_count:
@@ -170,6 +185,8 @@ def _play(args: argparse.Namespace) -> int:
         wait_timeout_s=args.wait_timeout, depth=args.depth, ack_timeout_s=args.ack_timeout,
     )
     reader = BagReader(args.bag, on_damage="stop")
+    if reader.damage is not None and reader.message_count == 0:
+        raise BagCorruptError(f"{reader.path}: damaged before its first message, nothing to play: {reader.damage}")
     with stop_on_signals() as stop, _ros_node("bag_player") as (node, _):
         player = BagPlayer(node, reader, options)
         result = player.play(stop)
@@ -191,7 +208,7 @@ def _play(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from msg_adapters.bag import BagWriter
+    from msg_adapters.bag import BagDirectoryWriter
 
     from ..nodes._node_base import stop_on_signals
     from ..nodes.bag_recorder import BagRecorder, RecordOptions
@@ -201,7 +218,7 @@ def _record(args: argparse.Namespace) -> int:
     if args.output.exists():
         raise BagError(f"{args.output} exists already; not overwriting it")
     with stop_on_signals() as stop, _ros_node("bag_recorder") as (node, executor):
-        with BagWriter(args.output, compression=args.compression) as writer:
+        with BagDirectoryWriter(args.output, compression=args.compression) as writer:
             recorder = BagRecorder(node, writer, options)
             try:
                 result = recorder.run(executor, stop)

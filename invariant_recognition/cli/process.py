@@ -14,6 +14,13 @@ and writes ``OUT`` holding every input topic unchanged plus, per image,
 with the image's header and log time.  Without camera info (or with an
 uncalibrated one) frames are recognised without pose.
 
+``IN`` is any bag :class:`msg_adapters.bag.BagReader` opens (MCAP or
+sqlite3, split, compressed).  A topic whose type is not installed here is
+copied with the definition the input stores for it, or left out with a note
+when it stores none, so ``OUT`` always carries a definition for every
+channel.  A damaged input is processed up to the damage; the summary says
+where it stopped and the exit code is 1.
+
 ``--models`` builds a temporary model base from model files (YAML; a
 directory stands for its ``*.yaml`` and ``*.yml`` files; comma-separated or
 repeated) instead of ``--db``, with ``--tolerance`` as the relative
@@ -38,7 +45,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..camera import Intrinsics
-from ..errors import CalibrationError, InputError, InvariantRecognitionError
+from ..errors import BagCorruptError, BagError, CalibrationError, InputError, InvariantRecognitionError
 from ..frame import FrameParams, FrameResult, process_frame
 from ..model_file import load_model_file
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec
@@ -64,7 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run recognition over every image of a bag and write a bag with the results",
         description=__doc__.split("\n\n")[0],
     )
-    parser.add_argument("input", metavar="IN.mcap", help="input bag (an .mcap file or a rosbag2 directory)")
+    parser.add_argument("input", metavar="IN", help="input bag (a rosbag2 directory, or an .mcap or .db3 file)")
     parser.add_argument("--out", required=True, metavar="OUT.mcap", help="output bag (.mcap file, overwritten)")
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--db", metavar="DB", help="model base (SQLite file), opened read-only")
@@ -85,26 +92,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Process ``args.input`` into ``args.out``; returns the exit code (0)."""
+    """Process ``args.input`` into ``args.out``; returns the exit code (0, or 1 for a damaged input)."""
     from msg_adapters.bag import BagReader, BagWriter
 
     if args.stamp_tolerance < 0:
         raise InputError(f"--stamp-tolerance must be >= 0 seconds, got {args.stamp_tolerance}")
     if Path(args.out).resolve() == Path(args.input).resolve():
         raise InputError(f"--out {args.out} is the input bag; choose another file")
-    reader = BagReader(args.input)
+    reader = BagReader(args.input, on_damage="stop")
+    if reader.damage is not None and reader.message_count == 0:
+        raise BagCorruptError(f"{reader.path}: damaged before its first message, nothing to process: {reader.damage}")
     image_topic, info_topic = _choose_topics(reader, args.image_topic, args.camera_info_topic)
     cameras = _CameraInfos(reader, info_topic, int(round(args.stamp_tolerance * 1e9)))
     names = {key: _topic_name(args.namespace, key) for key in _OUTPUTS}
     total = next(t.count for t in reader.topics() if t.name == image_topic)
     stats = _Summary()
     with _model_base(args) as base, BagWriter(args.out) as writer:
-        for info in reader.topics():
-            writer.add_topic(info.name, info.type, list(info.qos_profiles) or None)
+        copied = _add_input_topics(reader, writer, stats)
         for key, type_name in _OUTPUTS.items():
             writer.add_topic(names[key], type_name)
         progress = _Progress(total, sys.stderr)
-        for message in reader.messages():
+        for message in reader.messages(copied, skip_unknown_types=False):
             writer.write_serialized(message.topic, message.type_name, message.data,
                                     message.log_time_ns, message.publish_time_ns)
             if message.topic != image_topic:
@@ -113,7 +121,40 @@ def run(args: argparse.Namespace) -> int:
             progress.step()
         progress.done()
     print(stats.report(args.out, names), file=sys.stderr)
+    if reader.damage is not None:
+        print(f"invariant-recognition process: {reader.path} is damaged; stopped there after {stats.frames} images: "
+              f"{reader.damage}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _add_input_topics(reader: Any, writer: Any, stats: _Summary) -> list[str]:
+    """Declare in ``writer`` every input topic that can be copied; returns their names.
+
+    A type that is not installed is copied with the definition and type
+    hash the input stores; a topic without a stored definition is left out
+    with a note (a channel without a schema does not open in other tools).
+    """
+    from msg_adapters.bag import message_class
+
+    copied = []
+    for info in reader.topics():
+        qos = list(info.qos_profiles) or None
+        try:
+            message_class(info.type)
+        except BagError:
+            definition = reader.definition(info.name)
+            if definition is None:
+                stats.note(f"left out {info.name}: its type {info.type} is not installed and the input stores "
+                           "no definition of it")
+                continue
+            writer.add_topic(info.name, info.type, qos, definition=definition,
+                             type_hash=reader.type_hashes().get(info.name, ""))
+            stats.note(f"copied {info.name} ({info.type}, not installed here) with the definition the input stores")
+        else:
+            writer.add_topic(info.name, info.type, qos)
+        copied.append(info.name)
+    return copied
 
 
 def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer: Any,
@@ -203,7 +244,10 @@ class _CameraInfos:
         self._tolerance = tolerance_ns
         if topic is not None:
             for message in reader.messages([topic]):
-                msg = message.deserialize()
+                try:
+                    msg = message.deserialize()
+                except BagCorruptError:
+                    continue  # an undecodable camera info pairs with nothing
                 self._messages[_stamp_ns(msg.header)] = msg
         self._stamps = sorted(self._messages)
 

@@ -237,7 +237,7 @@ class BagPlayer:
         while not stop.is_set():
             self._play_once(t0, stop, result)
             result.loops += 1
-            if result.damage is not None or not opts.loop:
+            if result.damage is not None or not opts.loop or not self._publishers:
                 break
             if opts.max_loops is not None and result.loops >= opts.max_loops:
                 break
@@ -253,7 +253,8 @@ class BagPlayer:
         next_clock = wall0
         self._last_clock_ns = 0
         topics = list(self._publishers)
-        if not topics:
+        if not topics:  # nothing to play: a damage found at open is still the result's
+            result.damage = self.reader.damage
             return
         for msg in self.reader.messages(topics, start_ns=t0, on_damage="stop"):
             due = wall0 + (msg.log_time_ns - t0) / _NS / rate

@@ -1,19 +1,22 @@
-"""rosbag2-compatible MCAP bags: write with :class:`BagWriter`, read with :class:`BagReader`.
+"""rosbag2 bags: write MCAP with :class:`BagWriter` (a bag directory: :class:`BagDirectoryWriter`), read every form with :class:`BagReader`.
 
-The files follow rosbag2's MCAP storage plugin (Jazzy): profile ``ros2``,
-``ros2msg`` schemas, ``cdr`` messages, channel metadata
+The files written follow rosbag2's MCAP storage plugin (Jazzy): profile
+``ros2``, ``ros2msg`` schemas, ``cdr`` messages, channel metadata
 ``offered_qos_profiles`` and ``topic_type_hash``, a Statistics record and the
-``rosbag2`` metadata record, so every ROS 2 bag tool opens them.
+``rosbag2`` metadata record, so every ROS 2 bag tool opens them.  The reader
+takes MCAP and sqlite3 storage, split bags and rosbag2's file and message
+compression, from Foxy to Jazzy.
 """
 
-from .metadata import TopicEntry, parse_bag_metadata, serialize_bag_metadata
+from .metadata import BagDirectory, TopicEntry, parse_bag_metadata, read_bag_directory, serialize_bag_metadata
 from .qos import DEFAULT_OFFERED_QOS, OfferedQos, playback_qos, qos_profiles_from_yaml, qos_profiles_to_yaml, recording_qos
 from .reader import ON_DAMAGE, BagMessage, BagReader, TopicInfo
 from .schema import MessageDefinition, message_class, message_definition, type_description_hash, type_name_of
-from .writer import COMPRESSIONS, BagWriter
+from .writer import COMPRESSIONS, BagDirectoryWriter, BagWriter
 
 __all__ = [
     "BagWriter",
+    "BagDirectoryWriter",
     "BagReader",
     "BagMessage",
     "TopicInfo",
@@ -28,6 +31,8 @@ __all__ = [
     "TopicEntry",
     "serialize_bag_metadata",
     "parse_bag_metadata",
+    "BagDirectory",
+    "read_bag_directory",
     "MessageDefinition",
     "message_definition",
     "type_description_hash",

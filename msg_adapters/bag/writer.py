@@ -19,6 +19,10 @@ The file is laid out as rosbag2's MCAP storage plugin (Jazzy) lays it out, so
 
 Closing (also when the ``with`` block raises) finishes the file, flushes it
 and fsyncs it, so a closed bag is complete on disk.
+
+:class:`BagDirectoryWriter` writes the same file inside a rosbag2 bag
+directory, with the ``metadata.yaml`` beside it, as ``ros2 bag record``
+lays a bag out.
 """
 
 from __future__ import annotations
@@ -34,11 +38,19 @@ from mcap.writer import CompressionType, Writer
 from invariant_recognition import __version__
 from invariant_recognition.errors import BagError, InputError
 
-from .metadata import METADATA_KEY, METADATA_NAME, TopicEntry, serialize_bag_metadata
+from .metadata import (
+    METADATA_FILE,
+    METADATA_KEY,
+    METADATA_NAME,
+    FileEntry,
+    TopicEntry,
+    metadata_file_text,
+    serialize_bag_metadata,
+)
 from .qos import DEFAULT_OFFERED_QOS, OfferedQos, offered_qos_from_rclpy, qos_profiles_from_yaml, qos_profiles_to_yaml
-from .schema import message_definition, type_description_hash, type_name_of
+from .schema import MessageDefinition, message_definition, type_description_hash, type_name_of
 
-__all__ = ["COMPRESSIONS", "BagWriter"]
+__all__ = ["COMPRESSIONS", "BagWriter", "BagDirectoryWriter"]
 
 #: Chunk compression by name; each entry names the Python module it needs.
 COMPRESSIONS: dict[str, tuple[CompressionType, str | None]] = {
@@ -119,14 +131,25 @@ class BagWriter:
 
     # -- topics ---------------------------------------------------------------------------
 
-    def add_topic(self, topic: str, type_name: str, qos: Any = None) -> None:
+    def add_topic(
+        self,
+        topic: str,
+        type_name: str,
+        qos: Any = None,
+        *,
+        definition: MessageDefinition | None = None,
+        type_hash: str | None = None,
+    ) -> None:
         """Declare ``topic`` of ``type_name`` (``pkg/msg/Type``) with its offered QoS.
 
         ``qos``: ``None`` (records :data:`~msg_adapters.bag.qos.DEFAULT_OFFERED_QOS`),
         an :class:`~msg_adapters.bag.qos.OfferedQos`, an rclpy ``QoSProfile``,
         a list of those (one per publisher), or an ``offered_qos_profiles``
-        YAML string.  Adding a topic again with the same type does nothing;
-        with another type raises :class:`BagError`.
+        YAML string.  ``definition``/``type_hash``: the schema and RIHS01 hash
+        to store, for a type copied from another bag that is not installed
+        here (default: looked up from the installed type).  Adding a topic
+        again with the same type does nothing; with another type raises
+        :class:`BagError`.
         """
         self._check_open()
         if not isinstance(topic, str) or not topic:
@@ -139,12 +162,14 @@ class BagWriter:
         offers = _offers(qos)
         schema_id = self._schemas.get(type_name)
         if schema_id is None:
-            definition = message_definition(type_name)
+            if definition is None:
+                definition = message_definition(type_name)
             schema_id = self._writer.register_schema(
                 name=type_name, encoding=definition.encoding, data=definition.text.encode("utf-8")
             )
             self._schemas[type_name] = schema_id
-        type_hash = type_description_hash(type_name)
+        if type_hash is None:
+            type_hash = type_description_hash(type_name)
         channel_id = self._writer.register_channel(
             topic=topic,
             message_encoding="cdr",
@@ -227,12 +252,9 @@ class BagWriter:
         if stream is None:
             return
         try:
-            entries = [
-                TopicEntry(t.name, t.type_name, t.count, tuple(t.offers), t.type_hash) for t in self._topics.values()
-            ]
             self._writer.add_metadata(
                 METADATA_NAME,
-                {METADATA_KEY: serialize_bag_metadata(self.path.name, entries, self._start_ns, self._end_ns)},
+                {METADATA_KEY: serialize_bag_metadata(self.path.name, self._entries(), self._start_ns, self._end_ns)},
             )
             self._writer.finish()
             stream.flush()
@@ -241,6 +263,9 @@ class BagWriter:
             raise BagError(f"cannot finish bag {self.path}: {exc.strerror or exc}") from None
         finally:
             stream.close()
+
+    def _entries(self) -> list[TopicEntry]:
+        return [TopicEntry(t.name, t.type_name, t.count, tuple(t.offers), t.type_hash) for t in self._topics.values()]
 
     def __enter__(self) -> "BagWriter":
         return self
@@ -251,3 +276,47 @@ class BagWriter:
     def __repr__(self) -> str:
         state = "closed" if self.closed else "open"
         return f"BagWriter({str(self.path)!r}, compression={self.compression!r}, {state}, {self.message_count} messages)"
+
+
+class BagDirectoryWriter(BagWriter):
+    """A rosbag2 bag directory being written: ``path/`` holding ``<name>_0.mcap`` and ``metadata.yaml``.
+
+    The layout of ``ros2 bag record -o <name>``.  ``path`` must not exist
+    yet.  The MCAP file is a :class:`BagWriter`'s (arguments as there);
+    :meth:`close` finishes it, then writes ``metadata.yaml``
+    (:func:`~msg_adapters.bag.metadata.metadata_file_text`) through a
+    temporary file, so a bag directory with a ``metadata.yaml`` is complete.
+    """
+
+    def __init__(self, path: str | os.PathLike, compression: str = "zstd", *, chunk_size: int = _DEFAULT_CHUNK_SIZE) -> None:
+        directory = Path(path)
+        if directory.exists():
+            raise BagError(f"{directory} exists already; not overwriting it")
+        try:
+            directory.mkdir(parents=True)
+        except OSError as exc:
+            raise BagError(f"cannot create bag directory {directory}: {exc.strerror or exc}") from None
+        self.directory = directory
+        super().__init__(directory / f"{directory.name}_0.mcap", compression, chunk_size=chunk_size)
+
+    def close(self) -> None:
+        """Finish the MCAP file, then write ``metadata.yaml``; idempotent."""
+        if self.closed:
+            return
+        super().close()
+        text = metadata_file_text([FileEntry(self.path.name, self.message_count, self._start_ns, self._end_ns)],
+                                  self._entries())
+        final = self.directory / METADATA_FILE
+        partial = final.with_name(f".{METADATA_FILE}.partial")
+        try:
+            with open(partial, "w", encoding="utf-8") as stream:
+                stream.write(text)
+                stream.flush()
+                os.fsync(stream.fileno())
+            os.replace(partial, final)
+        except OSError as exc:
+            raise BagError(f"cannot write {final}: {exc.strerror or exc}") from None
+
+    def __repr__(self) -> str:
+        state = "closed" if self.closed else "open"
+        return f"BagDirectoryWriter({str(self.directory)!r}, compression={self.compression!r}, {state}, {self.message_count} messages)"
