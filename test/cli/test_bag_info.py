@@ -5,10 +5,13 @@ from __future__ import annotations
 import re
 
 import pytest
+import yaml
 from std_msgs.msg import String
 
 from invariant_recognition.cli import main
 from msg_adapters.bag import BagWriter
+
+from rosbag2_forms import rows, write_form
 
 T0 = 1_700_000_000_000_000_000
 
@@ -60,3 +63,44 @@ def test_info_of_a_garbage_file_fails_naming_it(tmp_path, capsys):
 def test_info_of_a_missing_file_fails_naming_it(tmp_path, capsys):
     assert main(["bag", "info", str(tmp_path / "absent.mcap")]) == 2
     assert "cannot open bag" in capsys.readouterr().err
+
+
+# -- every rosbag2 form, and bad metadata.yaml --------------------------------------------------
+
+@pytest.mark.parametrize("storage,compression,expected", [
+    ("mcap", "none", "none (MCAP chunks)"),
+    ("mcap", "message", "zstd (rosbag2 message compression); none (MCAP chunks)"),
+    ("mcap", "file", "zstd (rosbag2 file compression)"),
+    ("sqlite3", "none", "none"),
+    ("sqlite3", "message", "zstd (rosbag2 message compression)"),
+    ("sqlite3", "file", "zstd (rosbag2 file compression)"),
+])
+def test_info_names_the_storage_and_its_compression(tmp_path, capsys, storage, compression, expected):
+    data = rows(10)
+    bag = write_form(tmp_path / "bag", storage, compression, data, files=2)
+    assert main(["bag", "info", str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert f"Storage id:        {storage}\n" in out
+    assert f"Compression:       {expected}\n" in out
+    assert f"Messages:          {len(data)}\n" in out
+    files = sorted(p for p in bag.iterdir() if p.name != "metadata.yaml")
+    assert f"Files:             {files[0]}\n                   {files[1]}\n" in out
+    assert re.search(r"Topic: /chatter +\| Type: std_msgs/msg/String \| Count: 10 \| Frequency: 100.000 Hz", out)
+
+
+def test_info_of_a_bag_directory_with_wrong_value_types_fails_naming_the_value(tmp_path, capsys):
+    bag = write_form(tmp_path / "bag", "mcap", "none", rows(4))
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+    meta["rosbag2_bagfile_information"]["message_count"] = "five"
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    assert main(["bag", "info", str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {bag}/metadata.yaml: rosbag2_bagfile_information.message_count must be an integer, got 'five'" in err
+    assert "Traceback" not in err
+
+
+def test_info_of_a_bag_directory_whose_metadata_is_not_utf8_fails_naming_it(tmp_path, capsys):
+    bag = write_form(tmp_path / "bag", "mcap", "none", rows(4))
+    (bag / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes().replace(b"/chatter", b"/ch\xe9tter"))
+    assert main(["bag", "info", str(bag)]) == 2
+    assert f"error: {bag}/metadata.yaml: not UTF-8 text (byte 0xe9" in capsys.readouterr().err

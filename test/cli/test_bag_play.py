@@ -22,9 +22,12 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
+from invariant_recognition.cli import main
 from invariant_recognition.errors import InputError
 from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions, parse_remaps, parse_waits
 from msg_adapters.bag import BagReader, BagWriter
+
+from rosbag2_forms import rows, write_form
 
 T0 = 1_700_000_000_000_000_000
 STEP_NS = 40_000_000  # 40 ms between messages
@@ -344,3 +347,60 @@ def test_cli_refuses_a_garbage_file(tmp_path, ros_env):
     proc = subprocess.run(CLI + ["bag", "play", str(path)], env=ros_env, capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2
     assert f"error: {path}: not an MCAP bag" in proc.stderr
+
+
+# -- every rosbag2 form; damage before the first message; bad metadata.yaml ----------------------
+
+
+@pytest.mark.parametrize("storage,compression", [("mcap", "message"), ("sqlite3", "none"), ("sqlite3", "message"),
+                                                 ("mcap", "file")])
+def test_compressed_and_sqlite3_bags_play_decodable_messages(tmp_path, listener_factory, player_node, storage,
+                                                             compression):
+    data = rows(6)
+    bag = write_form(tmp_path / "bag", storage, compression, data, files=2)
+    listener = listener_factory(["/chatter", "/other"])
+    result = _play(player_node, bag, rate=4.0)
+    got = listener.wait_for(len(data))
+    assert sorted((topic, text) for topic, text, _ in got) == sorted((r.topic, r.text) for r in data)
+    assert result.published == len(data) and result.damage is None
+
+
+def _cut_after_header(bag: Path, tmp_path: Path) -> Path:
+    """``bag`` cut 10 bytes after its Header record: inside the first chunk, before any message."""
+    from mcap.stream_reader import StreamReader
+
+    with open(bag, "rb") as stream:
+        next(StreamReader(stream).records)
+        end = stream.tell()
+    cut = tmp_path / "head.mcap"
+    cut.write_bytes(bag.read_bytes()[: end + 10])
+    return cut
+
+
+def test_cli_refuses_a_bag_damaged_before_its_first_message(tmp_path, ros_env, capsys):
+    cut = _cut_after_header(make_bag(tmp_path / "whole.mcap", n=3), tmp_path)
+    assert main(["bag", "play", str(cut)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {cut}: damaged before its first message, nothing to play: truncated" in err
+
+
+def test_player_reports_damage_found_at_open_when_nothing_is_played(tmp_path, player_node):
+    cut = _cut_after_header(make_bag(tmp_path / "whole.mcap", n=3), tmp_path)
+    result = BagPlayer(player_node, BagReader(cut, on_damage="stop"), PlayOptions(loop=True)).play()
+    assert (result.published, result.loops) == (0, 1)
+    assert result.damage is not None and "truncated" in result.damage
+
+
+def test_cli_refuses_a_bag_directory_with_wrong_value_types(tmp_path, ros_env, capsys):
+    bag = write_form(tmp_path / "bag", "mcap", "none", rows(3))
+    (bag / "metadata.yaml").write_text((bag / "metadata.yaml").read_text().replace("version: 9", "version: [9]"))
+    assert main(["bag", "play", str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {bag}/metadata.yaml: rosbag2_bagfile_information.version must be an integer, got [9]" in err
+
+
+def test_cli_refuses_a_bag_directory_whose_metadata_is_not_utf8(tmp_path, ros_env, capsys):
+    bag = write_form(tmp_path / "bag", "mcap", "none", rows(3))
+    (bag / "metadata.yaml").write_bytes(b"\xff\xfe" + (bag / "metadata.yaml").read_bytes())
+    assert main(["bag", "play", str(bag)]) == 2
+    assert f"error: {bag}/metadata.yaml: not UTF-8 text (byte 0xff at offset 0)" in capsys.readouterr().err

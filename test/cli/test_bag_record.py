@@ -65,7 +65,7 @@ def _texts(path: Path, topic: str = "/chatter") -> list[str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_cli_record_keeps_everything_on_signal(tmp_path, talker, ros_env, sig):
     _, publisher = talker
-    out = tmp_path / "recorded.mcap"
+    out = tmp_path / "recorded"
     proc = subprocess.Popen(CLI + ["bag", "record", "-o", str(out), "/chatter"], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -86,11 +86,19 @@ def test_cli_record_keeps_everything_on_signal(tmp_path, talker, ros_env, sig):
     assert (topic.name, topic.type, topic.count) == ("/chatter", "std_msgs/msg/String", 25)
     # The talker's offer as the graph reports it: reliable, volatile.
     assert [(q.reliability, q.durability) for q in topic.qos_profiles] == [("reliable", "volatile")]
+    # A rosbag2 directory, as ros2 bag record -o recorded writes it, which rosbags reads from its metadata.yaml.
+    assert sorted(p.name for p in out.iterdir()) == ["metadata.yaml", "recorded_0.mcap"]
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out) as theirs:
+        assert theirs.message_count == 25 and theirs.storage.files[0]["path"] == "recorded_0.mcap"
+        assert [(c.topic, c.msgtype, c.msgcount) for c in theirs.connections] == [("/chatter", "std_msgs/msg/String", 25)]
+        assert theirs.start_time == reader.start_ns and theirs.end_time == reader.end_ns + 1  # rosbags' end is exclusive
 
 
 def test_cli_record_stops_at_max_messages(tmp_path, talker, ros_env):
     _, publisher = talker
-    out = tmp_path / "limited.mcap"
+    out = tmp_path / "limited"
     proc = subprocess.Popen(CLI + ["bag", "record", "-o", str(out), "chatter", "--max-messages", "5",
                                    "--compression", "none"], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -161,3 +161,148 @@ def test_negative_stamp_tolerance_is_refused(rendered: Path, tmp_path: Path, cap
                  "--out", str(tmp_path / "o.mcap"), "--stamp-tolerance", "-1"])
     assert code == 2
     assert "--stamp-tolerance" in capsys.readouterr().err
+
+
+# -- the bags users bring: damaged, sqlite3, types not installed, bad metadata.yaml ---------------
+
+BATTERY_MSG = "float32 voltage\nuint8 cells\nstring serial\n"
+BATTERY = "my_robot_msgs/msg/Battery"  # a type not installed here
+
+
+def _rosbags_input(rendered: Path, path: Path, storage: str) -> list[tuple[int, float, int, str]]:
+    """The rendered scene's images and camera infos plus 4 Battery messages, written by rosbags; the Batteries."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg(BATTERY_MSG, BATTERY))
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
+    batteries = [(1_000 + k, 11.1 + k, 3, f"SN{k}") for k in range(4)]
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        conns = {}
+        for message in BagReader(rendered / "scene.mcap").messages():
+            if message.topic not in conns:
+                conns[message.topic] = writer.add_connection(message.topic, message.type_name, typestore=store)
+            writer.write(conns[message.topic], message.log_time_ns, message.data)
+        battery = writer.add_connection("/battery", BATTERY, typestore=store)
+        cls = store.types[BATTERY]
+        for stamp, volts, cells, serial in batteries:
+            writer.write(battery, stamp, store.serialize_cdr(cls(voltage=volts, cells=cells, serial=serial), BATTERY))
+    return batteries
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_type_not_installed_is_copied_with_its_schema(rendered: Path, tmp_path: Path, ros_env, capsys,
+                                                        storage) -> None:
+    """The output opens in rosbags, which decodes the copied messages from the schema alone."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = tmp_path / "input"
+    batteries = _rosbags_input(rendered, bag, storage)
+    out = tmp_path / "out.mcap"
+    assert main(["process", "--models", str(rendered / "models"), str(bag), "--out", str(out),
+                 "--tolerance", "0.05"]) == 0
+    err = capsys.readouterr().err
+    assert "processed 3 images (3 with calibration, 0 skipped)" in err
+    assert f"copied /battery ({BATTERY}, not installed here) with the definition the input stores" in err
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        got = [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()
+               if c.topic == "/battery"]
+    assert counts["/camera/image_raw"] == 3 and all(counts[t] == 3 for t in OUTPUTS)
+    assert [(t, round(m.voltage, 4), m.cells, m.serial) for t, m in got] == [
+        (s, round(v, 4), c, n) for s, v, c, n in batteries]
+
+
+def test_a_type_not_installed_without_a_definition_is_left_out_with_a_note(rendered: Path, tmp_path: Path,
+                                                                             ros_env, capsys) -> None:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from msg_adapters.bag import MessageDefinition
+
+    bag = tmp_path / "mystery.mcap"
+    with BagWriter(bag) as writer:
+        for message in BagReader(rendered / "scene.mcap").messages():
+            writer.write_serialized(message.topic, message.type_name, message.data, message.log_time_ns)
+        writer.add_topic("/mystery", "no_such_msgs/msg/Thing",
+                         definition=MessageDefinition("no_such_msgs/msg/Thing", "unknown", ""), type_hash="")
+        writer.write_serialized("/mystery", "no_such_msgs/msg/Thing", b"\x00\x01\x00\x00", 5)
+    out = tmp_path / "out.mcap"
+    assert main(["process", "--models", str(rendered / "models"), str(bag), "--out", str(out),
+                 "--tolerance", "0.05"]) == 0
+    err = capsys.readouterr().err
+    assert "left out /mystery: its type no_such_msgs/msg/Thing is not installed and the input stores no definition" in err
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        topics = {c.topic for c in reader.connections}
+        assert sum(1 for _ in reader.messages()) == 6 + 3 * len(OUTPUTS)
+    assert topics == {"/camera/image_raw", "/camera/camera_info", *OUTPUTS}
+
+
+def _image_chunk_ends(path: Path) -> list[tuple[int, int]]:
+    """(byte offset where each chunk ends, images in it), read with the mcap library."""
+    from mcap.records import Channel, Chunk, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    out, channels = [], {}
+    with open(path, "rb") as stream:
+        for record in StreamReader(stream, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                images = 0
+                for inner in breakup_chunk(record):
+                    if isinstance(inner, Channel):
+                        channels[inner.id] = inner.topic
+                    elif isinstance(inner, Message):
+                        images += channels[inner.channel_id] == "/camera/image_raw"
+                out.append((stream.tell(), images))
+    return out
+
+
+def test_a_damaged_bag_is_processed_up_to_the_damage(rendered: Path, tmp_path: Path, ros_env, capsys) -> None:
+    whole = tmp_path / "whole.mcap"
+    with BagWriter(whole, chunk_size=1) as writer:  # one message a chunk
+        for message in BagReader(rendered / "scene.mcap").messages():
+            writer.write_serialized(message.topic, message.type_name, message.data, message.log_time_ns)
+    ends = _image_chunk_ends(whole)
+    cut_at = [end for end, images in ends if images][1] + 100  # just past the chunk of the second image
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[:cut_at])
+    assert sum(images for end, images in ends if end <= cut_at) == 2
+    out = tmp_path / "out.mcap"
+    code = main(["process", "--models", str(rendered / "models"), str(cut), "--out", str(out), "--tolerance", "0.05"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "processed 2 images (2 with calibration, 0 skipped)" in err
+    assert f"{cut} is damaged; stopped there after 2 images: truncated" in err
+    messages = _read(out)
+    assert len(messages["/camera/image_raw"]) == 2 and len(messages["/detections"]) == 2
+
+
+def test_a_bag_damaged_before_its_first_message_is_refused(rendered: Path, tmp_path: Path, capsys) -> None:
+    cut = tmp_path / "head.mcap"
+    cut.write_bytes((rendered / "scene.mcap").read_bytes()[:200])
+    code = main(["process", "--models", str(rendered / "models"), str(cut), "--out", str(tmp_path / "o.mcap")])
+    assert code == 2
+    assert f"error: {cut}: damaged before its first message, nothing to process" in capsys.readouterr().err
+
+
+def test_a_bag_directory_with_bad_metadata_is_refused(rendered: Path, tmp_path: Path, capsys) -> None:
+    bag = tmp_path / "input"
+    _rosbags_input(rendered, bag, "mcap")
+    (bag / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes().replace(b"storage_identifier: mcap",
+                                                                                     b"storage_identifier: [mcap]"))
+    code = main(["process", "--models", str(rendered / "models"), str(bag), "--out", str(tmp_path / "o.mcap")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f"error: {bag}/metadata.yaml: rosbag2_bagfile_information.storage_identifier must be a string" in err
+    assert "Traceback" not in err
+
+
+def test_a_bag_directory_whose_metadata_is_not_utf8_is_refused(rendered: Path, tmp_path: Path, capsys) -> None:
+    bag = tmp_path / "input"
+    _rosbags_input(rendered, bag, "mcap")
+    (bag / "metadata.yaml").write_bytes(b"# \xc0\n" + (bag / "metadata.yaml").read_bytes())
+    code = main(["process", "--models", str(rendered / "models"), str(bag), "--out", str(tmp_path / "o.mcap")])
+    assert code == 2
+    assert f"error: {bag}/metadata.yaml: not UTF-8 text (byte 0xc0 at offset 2)" in capsys.readouterr().err

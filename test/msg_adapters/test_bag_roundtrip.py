@@ -9,7 +9,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from invariant_recognition.errors import BagError, InputError
-from msg_adapters.bag import COMPRESSIONS, BagReader, BagWriter, OfferedQos
+from msg_adapters.bag import COMPRESSIONS, BagDirectoryWriter, BagReader, BagWriter, OfferedQos, read_bag_directory
 
 from test_bag_samples import sample_messages
 
@@ -179,3 +179,20 @@ def test_missing_bag_is_refused(tmp_path):
 def test_bad_on_damage_policy_is_refused(tmp_path):
     with pytest.raises(InputError, match="on_damage must be one of"):
         BagReader(tmp_path / "x.mcap", on_damage="ignore")
+
+
+def test_directory_writer_lays_out_a_rosbag2_directory(tmp_path):
+    with BagDirectoryWriter(tmp_path / "run") as bag:
+        for i in range(3):
+            bag.write("/chatter", String(data=f"n{i}"), 5_000 + i * 10)
+    info = read_bag_directory(tmp_path / "run")
+    assert info.files == (tmp_path / "run" / "run_0.mcap",)
+    assert (info.message_count, info.start_ns, info.duration_ns) == (3, 5_000, 20)
+    assert [(t.name, t.message_count) for t in info.topics] == [("/chatter", 3)]
+    assert [m.deserialize().data for m in BagReader(tmp_path / "run").messages()] == ["n0", "n1", "n2"]
+
+
+def test_directory_writer_refuses_an_existing_path(tmp_path):
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(BagError, match="taken exists already; not overwriting it"):
+        BagDirectoryWriter(tmp_path / "taken")
