@@ -1,4 +1,4 @@
-"""Play a rosbag2 MCAP bag on ROS topics with its recorded timing.
+"""Play a rosbag2 bag (any form :class:`msg_adapters.bag.BagReader` reads) on ROS topics with its recorded timing.
 
 :class:`BagPlayer` publishes the CDR bytes of every message as it was
 recorded (no deserialisation), each at ``wall_start + (log_time - t0) / rate``

@@ -1,10 +1,11 @@
-"""Record ROS topics into a rosbag2 MCAP bag.
+"""Record ROS topics into a rosbag2 MCAP bag (a file, or a bag directory with ``metadata.yaml``).
 
 :class:`BagRecorder` discovers the requested topics (or all of them) in the
 ROS graph, learns each one's type and its publishers' offered QoS, and
 subscribes with a *serialised* subscription (``raw=True``) whose QoS matches
 every publisher (:func:`msg_adapters.bag.recording_qos`).  Each message is
-written as it arrives through :class:`msg_adapters.bag.BagWriter`: log time =
+written as it arrives through a :class:`msg_adapters.bag.BagWriter` (or
+:class:`~msg_adapters.bag.BagDirectoryWriter`): log time =
 receive time on the node's clock (ns), publish time = the source timestamp
 DDS reports.  Discovery repeats every ``discovery_period_s`` so topics that
 appear later are recorded too.  :meth:`BagRecorder.run` stops when a stop

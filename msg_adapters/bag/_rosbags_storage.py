@@ -71,7 +71,7 @@ def _qos_node(qos: Any) -> dict[str, Any]:
 
 
 class RosbagsStorage:
-    """A rosbag2 bag directory, or a bare ``.db3`` file, opened with ``rosbags``.
+    """A rosbag2 bag directory, or a bare ``.db3`` file, opened with ``rosbags``; ``files``: its storage files.
 
     Raises :class:`BagCorruptError` naming the bag if ``rosbags`` cannot open
     it.  Attributes as :class:`~msg_adapters.bag._mcap_file.McapFile`'s;
@@ -83,7 +83,7 @@ class RosbagsStorage:
     compressions: frozenset[str] = frozenset()
     damage: str | None = None
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, files: tuple[Path, ...]) -> None:
         from rosbags.rosbag2 import Reader
 
         self.path = path
@@ -99,10 +99,8 @@ class RosbagsStorage:
         self.message_count = int(reader.message_count)
         self.start_ns = int(reader.start_time) if self.message_count else None
         self.end_ns = int(reader.end_time) - 1 if self.message_count else None  # rosbags' end is exclusive
-        files = getattr(reader.storage, "storages", None)
-        self.size_bytes = sum(p.stat().st_size for p in ([path] if path.is_file() else path.iterdir()) if p.is_file())
+        self.size_bytes = sum(f.stat().st_size for f in files)
         self._topics = self._read_topics()
-        self._files = len(files) if files is not None else 1
 
     def _read_topics(self) -> list[StorageTopic]:
         from rosbags.interfaces import MessageDefinitionFormat

@@ -153,7 +153,7 @@ class BagReader:
         self.compression_mode = layout.compression_mode
         self._storages: list[_Storage] = []
         if layout.through_rosbags:
-            self._storages.append(RosbagsStorage(self.path if self.path.is_dir() else layout.files[0]))
+            self._storages.append(RosbagsStorage(self.path if self.path.is_dir() else layout.files[0], layout.files))
         else:
             for k, file in enumerate(layout.files):
                 storage = McapFile(file, on_damage=on_damage)
