@@ -27,6 +27,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_xml</exec_depend>
