@@ -163,10 +163,11 @@ def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer:
     from msg_adapters.conics import conics_to_pointcloud2
     from msg_adapters.descriptors import descriptors_to_pointcloud2
     from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
+    from msg_adapters.image import message_to_gray
 
     try:
         msg = message.deserialize()
-        grey = _grey(msg)
+        grey = message_to_gray(msg)
     except InvariantRecognitionError as exc:
         stats.skip(f"{message.topic} at {message.log_time_ns} ns: {exc}")
         return
@@ -188,16 +189,6 @@ def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer:
     writer.write(names["detections"], detections_to_string(header, result.detections), log_time)
     writer.write(names["poses"], detections_to_pose_array(header, result.detections), log_time)
     writer.write(names["markers"], detections_to_markers(header, result.detections, outlines), log_time)
-
-
-def _grey(msg: Any) -> Any:
-    """The grey pixels of an Image or CompressedImage message."""
-    from msg_adapters.image import compressed_to_array, image_to_array, opencv_encoding, to_gray
-
-    if hasattr(msg, "encoding"):
-        return to_gray(image_to_array(msg), msg.encoding)
-    pixels = compressed_to_array(msg)
-    return to_gray(pixels, opencv_encoding(pixels))
 
 
 def _stamp_ns(header: Any) -> int:
