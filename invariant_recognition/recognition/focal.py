@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["non_rigidity", "rigid_focal"]
+__all__ = ["non_rigidity", "rigid_focal", "grid_non_rigidities"]
 
 _GRID = 24
 _POLISH_STEPS = 20
@@ -72,6 +72,43 @@ def rigid_focal(
         if value < best[0]:
             best = (value, math.exp(log_f), k)
     return best[1], best[0], best[2]
+
+
+def grid_non_rigidities(
+    homographies: np.ndarray,
+    image_size: tuple[int, int],
+    focal_range: tuple[float, float],
+) -> np.ndarray:
+    """Per homography, the least non-rigidity over the logarithmic grid of focal lengths :func:`rigid_focal` starts from.
+
+    ``homographies``: ``(n, 3, 3)``, plane to undistorted pixels;
+    ``image_size``: ``(width, height)`` px (principal point at its centre);
+    ``focal_range``: ``(f_min, f_max)`` px.  An ``(n,)`` array in [0, 1]
+    (1 where both singular values vanish), all homographies and grid
+    points at once: a cheap ranking of many hypotheses, without the polish
+    of :func:`rigid_focal` (which can only lower a value).
+    """
+    lo, hi = focal_range
+    if not (0 < lo < hi and math.isfinite(hi)):
+        raise InputError(f"focal_range must be 0 < f_min < f_max (px), got {focal_range}")
+    h = np.asarray(homographies, dtype=float).reshape(-1, 3, 3)
+    width, height = image_size
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    u = h[:, 0, :2] - cx * h[:, 2, :2]
+    v = h[:, 1, :2] - cy * h[:, 2, :2]
+    w = h[:, 2, :2]
+    uu = np.stack([u[:, 0] * u[:, 0] + v[:, 0] * v[:, 0], u[:, 0] * u[:, 1] + v[:, 0] * v[:, 1],
+                   u[:, 1] * u[:, 1] + v[:, 1] * v[:, 1]], axis=1)[:, :, None]
+    ww = np.stack([w[:, 0] * w[:, 0], w[:, 0] * w[:, 1], w[:, 1] * w[:, 1]], axis=1)[:, :, None]
+    inv2 = np.exp(-2.0 * np.linspace(math.log(lo), math.log(hi), _GRID))[None, None, :]
+    g00, g01, g11 = (uu * inv2 + ww).transpose(1, 0, 2)  # each (n, grid)
+    half = (g00 + g11) / 2
+    root = np.sqrt(np.maximum(half * half - (g00 * g11 - g01 * g01), 0.0))
+    s1, s2 = np.sqrt(half + root), np.sqrt(np.maximum(half - root, 0.0))
+    total = s1 + s2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        values = np.where(total > 0, (s1 - s2) / total, 1.0)
+    return values.min(axis=1) if len(h) else np.zeros(0)
 
 
 def _focal_cost(h: np.ndarray, cx: float, cy: float) -> Callable[[float], float]:

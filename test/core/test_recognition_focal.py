@@ -12,7 +12,7 @@ from invariant_recognition.frame import FrameParams, process_frame
 from invariant_recognition.modelbase import ModelBase, model_from_spec
 from invariant_recognition.pose.homography import homography_from_pose
 from invariant_recognition.recognition import RecognitionParams
-from invariant_recognition.recognition.focal import non_rigidity, rigid_focal
+from invariant_recognition.recognition.focal import grid_non_rigidities, non_rigidity, rigid_focal
 from invariant_recognition.render import model_specs, pose_from_plane_angles
 
 WIDTH, HEIGHT = 640, 480
@@ -62,6 +62,31 @@ def test_sheared_view_is_not_rigid_at_any_focal_length() -> None:
 def test_bad_focal_range_is_rejected() -> None:
     with pytest.raises(InputError, match="focal_range"):
         rigid_focal([SHEAR], (WIDTH, HEIGHT), (600.0, 300.0))
+
+
+def test_grid_non_rigidities_bad_focal_range_is_rejected() -> None:
+    with pytest.raises(InputError, match="focal_range"):
+        grid_non_rigidities(SHEAR[None], (WIDTH, HEIGHT), (0.0, 300.0))
+
+
+def test_grid_non_rigidities_bound_the_polished_values_and_rank_rigid_views_first() -> None:
+    # Rigid views at focal lengths across the range, and the shear: each grid value is the closed-form
+    # non-rigidity at one grid focal length (so at least the polished minimum of rigid_focal), a rigid view
+    # stays near 0 (the grid's spacing in log f bounds how far off its focal length the nearest point is)
+    # and the shear keeps its value at every focal length.
+    focal_range = (0.3 * WIDTH, 5 * WIDTH)
+    views = [homography_from_pose(_k(f), pose_from_plane_angles(slant, 30, 10, np.array([0.02, -0.01, 0.5])).R,
+                                  np.array([0.02, -0.01, 0.5]), 1e-3)
+             for f, slant in ((250.0, 55.0), (600.0, 40.0), (2500.0, 25.0))]
+    stack = np.stack([*views, SHEAR])
+    values = grid_non_rigidities(stack, (WIDTH, HEIGHT), focal_range)
+    polished = [rigid_focal([h], (WIDTH, HEIGHT), focal_range)[1] for h in stack]
+    assert values.shape == (4,)
+    assert np.all(values >= np.array(polished) - 1e-12)
+    assert np.all(values[:3] < 0.05)
+    assert values[3] == pytest.approx(polished[3], abs=0.01)
+    assert values[3] > 0.2
+    assert grid_non_rigidities(np.zeros((0, 3, 3)), (WIDTH, HEIGHT), focal_range).shape == (0,)
 
 
 def test_uncalibrated_recognition_rejects_a_projective_only_lookalike(tmp_path) -> None:
