@@ -58,8 +58,10 @@ a ring, nested rings), which is verified through them (Appendix A's poses
 for circles) once two conics are matched, or three pairwise when the model
 has more.  Hypotheses are screened in order (:func:`.hypotheses.group_matches`),
 at most ``max_hypotheses``, projectively with at most ``screen_max_samples``
-samples per conic (with calibration, after those whose homographies are
-all far from a rigid view are dropped, :func:`.rigid.non_rigidities`), then
+samples per conic (after those whose homographies are all far from a rigid
+view are dropped, :func:`.rigid.non_rigidities`, without calibration at the
+most rigid focal length of ``focal_range``, :func:`.focal.grid_non_rigidities`;
+the places go to the most rigid of the rest), then
 verified in order of triangles and of projective score less non-rigidity
 until ``max_pose_solves`` have been posed.
 
@@ -102,7 +104,7 @@ from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose, plane_homography
 from ..pose.plane import vector_norm
 from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
-from .focal import rigid_focal
+from .focal import grid_non_rigidities, rigid_focal
 from .projective import PairHomography, pair_homographies_many
 from .rigid import (
     best_non_rigidity,
@@ -445,7 +447,8 @@ class _Verified:
 
 class _Screened(NamedTuple):
     """A hypothesis past the projective screen: its scored projective candidates, its best pair's
-    homographies and their non-rigidity (0 without calibration)."""
+    homographies and their non-rigidity (at the most rigid focal length without calibration; 0 when
+    not judged)."""
 
     hypothesis: Hypothesis
     model: Model
@@ -538,18 +541,30 @@ def recognize_descriptors(
     matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
                or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
     grouped = [hyp for hyp in group_matches(matches) if _worth_verifying(hyp, model_of(hyp.model_id))]
-    shortlist = grouped[: (_RIGIDITY_SHORTLIST if intrinsics is not None else 1) * int(params.max_hypotheses)]
+    # Without calibration, rigidity at the most rigid focal length of the range stands in for it.
+    self_calibrating = intrinsics is None and params.self_calibrate and edgels is not None
+    ranked_by_rigidity = intrinsics is not None or self_calibrating
+    shortlist = grouped[: (_RIGIDITY_SHORTLIST if ranked_by_rigidity else 1) * int(params.max_hypotheses)]
     with_models = [(hyp, model_of(hyp.model_id)) for hyp in shortlist]
     proposed = [(hyp, model, *found) for (hyp, model), found in
                 zip(with_models, _projective_candidates_many(with_models, mats, params))]
-    # With calibration, a metric hypothesis none of whose homographies is near a rigid view is dropped
-    # before it takes one of the max_hypotheses places (its verification would drop it before the pose), and
-    # the least rigid of the others are verified last.
+    # With calibration (without: at the most rigid focal length of the range), a metric hypothesis none of
+    # whose homographies is near a rigid view is dropped before it takes one of the max_hypotheses places (its
+    # verification would drop it before the pose), and the places go to the most rigid of the others (most
+    # triangles of matched pairs first): a true pair whose lookup distance is inflated by a biased edge is
+    # still a near-rigid view, clutter rarely is.
     rigidity = [0.0] * len(proposed)
-    if intrinsics is not None:
-        rigidity = _non_rigidity([solutions for _, _, _, solutions in proposed], intrinsics)
+    if ranked_by_rigidity:
+        groups = [solutions for _, _, _, solutions in proposed]
+        if intrinsics is not None:
+            rigidity = _non_rigidity(groups, intrinsics)
+        else:
+            height, width = edgels.index_map.shape
+            lo, hi = params.focal_range
+            rigidity = _non_rigidity(groups, None, ((width, height), (lo * width, hi * width)))
         kept = [k for k, (item, value) in enumerate(zip(proposed, rigidity))
                 if value <= params.max_non_rigidity or not item[1].is_metric]
+        kept.sort(key=lambda k: (-proposed[k][0].triangles, rigidity[k]))
         proposed, rigidity = [proposed[k] for k in kept], [rigidity[k] for k in kept]
     cap = int(params.max_hypotheses)
     proposed, rigidity = proposed[:cap], rigidity[:cap]
@@ -987,13 +1002,21 @@ def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, param
     return best_non_rigidity([s.H for s in solutions], intrinsics.K) <= params.max_non_rigidity
 
 
-def _non_rigidity(solutions: list[list[PairHomography]], intrinsics: Intrinsics) -> list[float]:
+def _non_rigidity(solutions: list[list[PairHomography]], intrinsics: Intrinsics | None,
+                  self_calibration: tuple[tuple[int, int], tuple[float, float]] | None = None) -> list[float]:
     """Per hypothesis, the least non-rigidity of its best pair's homographies under ``K``, all computed at once.
 
+    Without ``intrinsics``, ``self_calibration`` = ``(image size (width, height) px, focal range px)``: the
+    least non-rigidity over the focal lengths of the range (:func:`.focal.grid_non_rigidities`).
     0 where :func:`_may_be_rigid` does not judge (a pair with a repeated pencil eigenvalue, or none).
     """
     flat = [s.H for group in solutions if group and not group[0].degenerate for s in group]
-    values = iter(non_rigidities(flat, intrinsics.K).tolist()) if flat else iter(())
+    if not flat:
+        values = iter(())
+    elif intrinsics is not None:
+        values = iter(non_rigidities(flat, intrinsics.K).tolist())
+    else:
+        values = iter(grid_non_rigidities(np.asarray(flat), *self_calibration).tolist())
     return [0.0 if not group or group[0].degenerate else min(next(values) for _ in group) for group in solutions]
 
 
