@@ -431,23 +431,33 @@ def _diagnose(k: int, truth: FrameTruth, result: FrameResult, base: ModelBase, p
         if any(kind != "exact" for kind in kinds):
             out.append(f"{head} not exact ({', '.join(kinds)})")
             continue
-        pair = tuple(sorted(i for _, i in matched))
-        desc = next((d for d in result.descriptors if tuple(sorted(d.features)) == pair), None)
-        if desc is None:
-            out.append(f"{head} exact pair {pair} not described")
-            continue
         model = base.get(card.label)
-        entry = model.pairs[0]
-        query = (desc.values[0], desc.values[1])
-        model_d = min(query_distance(entry, query, (math.nan, math.nan), s, rec) for s in (False, True))
-        own_d = min(query_distance(entry, query, desc.sigmas[:2], s, rec) for s in (False, True))
-        where = (f"I = ({query[0]:.3f}, {query[1]:.3f}) +- ({desc.sigmas[0]:.3f}, {desc.sigmas[1]:.3f}), model "
-                 f"({entry.i1:.3f}, {entry.i2:.3f}) +- ({entry.sigma1:.3f}, {entry.sigma2:.3f}): distance {model_d:.2f} "
-                 f"model, {own_d:.2f} per-query")
-        if model_d > rec.max_distance:
+        # The model pair that got furthest: described, then inside the model's window, then the per-query one
+        # (a pair of concentric conics only where every pair of the model is one: it fixes no homography).
+        usable = [p for p in model.pairs if model.only_concentric or (p.i, p.j) not in model.concentric_pairs]
+        stages = []
+        for entry in usable:
+            pair = tuple(sorted((matched[entry.i][1], matched[entry.j][1])))
+            desc = next((d for d in result.descriptors if tuple(sorted(d.features)) == pair), None)
+            if desc is None:
+                stages.append((0, 0.0, f"model pair {(entry.i, entry.j)}: exact image pair {pair} not described"))
+                continue
+            query = (desc.values[0], desc.values[1])  # either order: the distances below try both
+            model_d = min(query_distance(entry, query, (math.nan, math.nan), s, rec) for s in (False, True))
+            own_d = min(query_distance(entry, query, desc.sigmas[:2], s, rec) for s in (False, True))
+            where = (f"model pair {(entry.i, entry.j)}: I = ({query[0]:.3f}, {query[1]:.3f}) +- ({desc.sigmas[0]:.3f}, "
+                     f"{desc.sigmas[1]:.3f}), model ({entry.i1:.3f}, {entry.i2:.3f}) +- ({entry.sigma1:.3f}, "
+                     f"{entry.sigma2:.3f}): distance {model_d:.2f} model, {own_d:.2f} per-query")
+            stage = 1 if model_d > rec.max_distance else 2 if own_d > rec.max_distance else 3
+            stages.append((stage, -own_d, where))
+        stage, _, where = max(stages, default=(0, 0.0, "no pair of the model fixes a homography"))
+        if stage == 0:
+            out.append(f"{head} {where}")
+            continue
+        if stage == 1:
             out.append(f"{head} outside the model's window; {where}")
             continue
-        if own_d > rec.max_distance:
+        if stage == 2:
             out.append(f"{head} outside the per-query window; {where}")
             continue
         gate = "none of the single gates"
