@@ -15,6 +15,16 @@ by arc length), in [0, 1]; the parts outside the image are not counted
 either way.  The weighting makes a conic projected a pixel off score
 clearly lower than one projected onto its edge.
 
+Hidden arcs: a sample whose probes along the normal meet no edgel at all
+(of any direction) has no evidence either way; an outline covered by a
+nearer object of uniform surface shows as one contiguous arc of such
+samples.  The longest contiguous run of them on each conic is taken to be
+hidden and left out of its visible perimeter, up to ``1 - min_evidence``
+of it; shorter runs (gaps in the edges, or a second run) and the rest
+of a longer one count as unsupported.  A sample off any compatible edgel where the
+image does have edges (clutter, texture, the edge of the occluder where it
+crosses the outline) is evidence against.
+
 Frames: projected conics are in *undistorted* pixels (the frame of the
 fitted conics); edgels are where the camera saw them, in distorted pixels.
 With ``intrinsics`` the samples and their normals are distorted before the
@@ -58,7 +68,9 @@ class VerificationParams:
     ``min_visible``: a projected conic with less than this fraction of its
     perimeter inside the image is not used for verification.
     ``min_axis_px``: a projected conic with a smaller semi-minor axis (px)
-    cannot be verified and counts as unsupported.  ``conic_match_px``:
+    cannot be verified and counts as unsupported.  ``min_evidence``: the
+    share of the visible perimeter (arc length) that is never left out as
+    hidden (module docstring); 1: every visible sample counts.  ``conic_match_px``:
     without edgels, the RMS distance (px) within which a detected conic
     counts as the projected one (:func:`conic_set_support`).
     """
@@ -70,6 +82,7 @@ class VerificationParams:
     max_samples: int = 720
     min_visible: float = 0.5
     min_axis_px: float = 1.5
+    min_evidence: float = 0.5
     conic_match_px: float = 2.0
 
     def __post_init__(self) -> None:
@@ -83,6 +96,8 @@ class VerificationParams:
             raise InputError(f"need 3 <= min_samples <= max_samples, got {self.min_samples}, {self.max_samples}")
         if not (0 <= self.min_visible <= 1):
             raise InputError(f"min_visible must be a fraction in [0, 1], got {self.min_visible!r}")
+        if not (0 < self.min_evidence <= 1):
+            raise InputError(f"min_evidence must be a fraction in (0, 1], got {self.min_evidence!r}")
 
 
 @dataclass(frozen=True)
@@ -90,7 +105,7 @@ class ConicSupport:
     """Evidence for one projected conic.
 
     ``support``: closeness-weighted supported fraction of the visible
-    perimeter, in [0, 1] (module docstring).
+    perimeter less its hidden arc, in [0, 1] (module docstring).
     ``visible``: fraction of the perimeter inside the image, in [0, 1].
     ``usable``: the conic could be checked (real ellipse, large enough,
     ``visible >= min_visible``); an unusable conic is left out of a score.
@@ -151,17 +166,20 @@ def conic_edge_supports(
         points, normals = _distort(points, normals, intrinsics)
     inside = (points[:, 0] >= 0) & (points[:, 0] <= width - 1) & (points[:, 1] >= 0) & (points[:, 1] <= height - 1)
     closeness = np.zeros(len(points))
+    blank = np.zeros(len(points), dtype=bool)
     if np.any(inside):
-        offset = _edge_offsets(points[inside], normals[inside], edgels, params)
+        offset, evidence = _edge_offsets(points[inside], normals[inside], edgels, params)
         closeness[inside] = np.clip(1.0 - (offset / params.search_radius_px) ** 2, 0.0, 1.0)
+        blank[inside] = ~evidence
     starts = np.cumsum(counts) - counts
     seen_weights = np.where(inside, weights, 0.0)
     total = np.add.reduceat(weights, starts)
     seen = np.add.reduceat(seen_weights, starts)
     supported = np.add.reduceat(seen_weights * closeness, starts)
+    hidden = np.minimum(_longest_runs(blank, seen_weights, counts), (1.0 - params.min_evidence) * seen)
     with np.errstate(invalid="ignore", divide="ignore"):
         visible = np.where(total > 0, seen / total, 0.0)
-        support = supported / seen
+        support = supported / (seen - hidden)
     for k, vis, sup in zip(rows, visible.tolist(), support.tolist()):
         if vis < params.min_visible or vis == 0.0:
             out[k] = ConicSupport(0.0, vis, False)
@@ -252,8 +270,40 @@ def _distort(points: np.ndarray, normals: np.ndarray, intrinsics: Intrinsics) ->
     return out, direction / length[:, None]
 
 
-def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, params: VerificationParams) -> np.ndarray:
-    """Per sample: distance (px, along the normal) to the nearest compatible edgel, ``inf`` if none.
+def _longest_runs(flags: np.ndarray, weights: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per conic, the weight of its longest circular run of flagged samples.
+
+    ``flags``, ``weights``: per sample, the samples of the conics one after
+    another, ``counts[k]`` of conic ``k`` in order round it.  A run may wrap
+    from a conic's last sample to its first.
+    """
+    out = np.zeros(len(counts))
+    if not flags.any():
+        return out
+    starts = np.cumsum(counts) - counts
+    owner = np.repeat(np.arange(len(counts)), counts)
+    first = np.zeros(len(flags), dtype=bool)
+    first[starts] = True
+    begins = flags & (first | ~np.roll(flags, 1))
+    run = np.cumsum(begins) - 1  # run index of each flagged sample (where flags)
+    idx = np.flatnonzero(flags)
+    run_weight = np.bincount(run[idx], weights=weights[idx], minlength=int(begins.sum()))
+    run_owner = owner[np.flatnonzero(begins)]
+    # A run ending on a conic's last sample continues into the one starting on its first sample.
+    ends = starts + counts - 1
+    wraps = flags[starts] & flags[ends] & (run[ends] != run[starts])
+    for k in np.flatnonzero(wraps).tolist():
+        run_weight[run[starts[k]]] += run_weight[run[ends[k]]]
+        run_weight[run[ends[k]]] = 0.0
+    np.maximum.at(out, run_owner, run_weight)
+    return out
+
+
+def _edge_offsets(
+    points: np.ndarray, normals: np.ndarray, edgels: Edgels, params: VerificationParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: distance (px, along the normal) to the nearest compatible edgel, ``inf`` if none, and
+    whether any edgel (of any direction) lies on its probes.
 
     Compatible: within ``search_radius_px`` along the normal, gradient
     within ``max_angle_deg`` of the normal (``normals``: unit, or not
@@ -269,6 +319,7 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     padded = edgels.padded_index_map(pad)
     # A sample without a finite normal (a degenerate distortion) probes only its own pixel, where no
     # edgel is compatible with a zero normal: it finds none, as its probes off the map did before.
+    finite = np.isfinite(normals).all(axis=1)
     normals = np.where(np.isfinite(normals), normals, 0.0)
     offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
     # Probe pixels (n, probes per sample) in the padded map, as one linear index (exact in float64).
@@ -283,10 +334,13 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
     # Only the probes that land on an edgel (a few of each sample's) are measured, sample by sample.
     hit = np.flatnonzero(idx >= 0)
     out = np.full(len(points), np.inf)
+    evidence = np.zeros(len(points), dtype=bool)
     if not len(hit):
-        return out
+        return out, evidence
     edgel = idx.ravel().take(hit)
     sample = hit // idx.shape[1]
+    evidence[sample] = True
+    evidence &= finite  # a sample without a normal has no probes
     normal = normals.take(sample, axis=0)
     cosine = np.abs(np.einsum("nd,nd->n", edgels.normals.take(edgel, axis=0), normal))
     offset = np.abs(np.einsum("nd,nd->n", edgels.positions.take(edgel, axis=0) - points.take(sample, axis=0), normal))
@@ -295,4 +349,4 @@ def _edge_offsets(points: np.ndarray, normals: np.ndarray, edgels: Edgels, param
         sample, offset = sample.take(ok), offset.take(ok)
         first = np.flatnonzero(np.concatenate([[True], sample[1:] != sample[:-1]]))  # hits come sample by sample
         out[sample.take(first)] = np.minimum.reduceat(offset, first)
-    return out
+    return out, evidence

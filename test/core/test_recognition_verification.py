@@ -180,22 +180,24 @@ def test_bad_parameters_are_rejected() -> None:
         VerificationParams(max_angle_deg=120.0)
 
 
-def _edge_offsets_by_probe(points, normals, edgels, params: VerificationParams) -> np.ndarray:
+def _edge_offsets_by_probe(points, normals, edgels, params: VerificationParams) -> tuple[np.ndarray, np.ndarray]:
     """The definition, sample by sample and probe by probe: the reference for _edge_offsets."""
     h, w = edgels.index_map.shape
     radius = params.search_radius_px
     probes = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
     out = np.full(len(points), np.inf)
+    evidence = np.zeros(len(points), dtype=bool)
     for k, (p, n) in enumerate(zip(points, normals)):
         for o in probes:
             x, y = (int(v) for v in np.rint(p + o * n))
             if not (0 <= x < w and 0 <= y < h) or edgels.index_map[y, x] < 0:
                 continue
+            evidence[k] = True
             e = edgels.index_map[y, x]
             offset = abs(float((edgels.positions[e] - p) @ n))
             if abs(float(edgels.normals[e] @ n)) >= math.cos(math.radians(params.max_angle_deg)) and offset <= radius:
                 out[k] = min(out[k], offset)
-    return out
+    return out, evidence
 
 
 def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border() -> None:
@@ -216,11 +218,13 @@ def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border
     points = np.vstack([points, rng.uniform([0.0, 0.0], [159.0, 119.0], (1000, 2))])
     angle = rng.uniform(0.0, 2 * math.pi, len(points))
     normals = np.column_stack([np.cos(angle), np.sin(angle)])
-    got = _edge_offsets(points, normals, edgels, params)
-    ref = _edge_offsets_by_probe(points, normals, edgels, params)
+    got, evidence = _edge_offsets(points, normals, edgels, params)
+    ref, ref_evidence = _edge_offsets_by_probe(points, normals, edgels, params)
     np.testing.assert_array_equal(np.isfinite(got), np.isfinite(ref))  # the same samples find an edgel
     np.testing.assert_allclose(got[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(evidence, ref_evidence)  # and the same meet any edgel at all
     assert np.isfinite(got).sum() > 500  # most near-border samples found their edge
+    assert (evidence & ~np.isfinite(got)).sum() > 100  # samples whose probes cross edges at an angle
 
 
 def test_a_sample_without_a_finite_normal_finds_no_edgel(pinhole) -> None:
@@ -230,5 +234,79 @@ def test_a_sample_without_a_finite_normal_finds_no_edgel(pinhole) -> None:
     on_edge = edgels.positions[:3]
     normals = edgels.normals[:3].copy()
     normals[1] = np.nan
-    got = _edge_offsets(on_edge, normals, edgels, VerificationParams())
+    got, evidence = _edge_offsets(on_edge, normals, edgels, VerificationParams())
     assert np.isfinite(got[0]) and np.isfinite(got[2]) and got[1] == np.inf
+    assert evidence.tolist() == [True, False, True]
+
+
+def _covered(frame, cover: float, pattern: str) -> tuple[np.ndarray, float]:
+    """The frame's image with the right ``cover`` share (of its width) of pair_03's first ellipse painted over,
+    a uniform grey or a checkerboard of 3 px squares, and the share of that ellipse's perimeter left in view."""
+    conic = frame.truth.card("pair_03").conics[0].image_conic
+    e = matrix_to_ellipse(conic)
+    half = math.hypot(e.a * math.cos(e.theta), e.b * math.sin(e.theta))  # half-width of the bounding box
+    x0 = int(round(e.cx + half - 2 * half * cover))
+    image = frame.image.copy()
+    if pattern == "uniform":
+        image[:, x0:] = 150
+    else:
+        ys, xs = np.mgrid[0:image.shape[0], x0:image.shape[1]]
+        image[:, x0:] = np.where(((xs // 3) + (ys // 3)) % 2 == 0, 70, 220)
+    points, _, weights, _ = _perimeter_samples(np.array([[e.cx, e.cy, e.a, e.b, e.theta]]), VerificationParams())
+    left = points[:, 0] < x0 - 2.5  # in view and clear of the cover's own edge
+    return image, float(weights[left].sum() / weights.sum())
+
+
+def test_an_outline_hidden_by_a_uniform_surface_is_left_out(pinhole) -> None:
+    # 35 % of the width covered: the hidden arc has no edgel at all and is left out, where counting every
+    # visible sample would give about the share still in view.
+    frame, _ = pinhole
+    image, in_view = _covered(frame, 0.35, "uniform")
+    edgels = detect_edges(image)
+    conic = frame.truth.card("pair_03").conics[0].image_conic
+    assert 0.5 < in_view < 0.8
+    assert conic_edge_support(conic, edgels).support > 0.9
+    every_sample = conic_edge_support(conic, edgels, params=VerificationParams(min_evidence=1.0)).support
+    assert every_sample == pytest.approx(in_view, abs=0.1)
+
+
+def test_the_hidden_share_is_at_most_one_minus_min_evidence(pinhole) -> None:
+    # 80 % covered: at most half the perimeter is left out, so the support is about the share in view over 0.5.
+    frame, _ = pinhole
+    image, in_view = _covered(frame, 0.8, "uniform")
+    conic = frame.truth.card("pair_03").conics[0].image_conic
+    support = conic_edge_support(conic, detect_edges(image)).support
+    assert in_view < 0.4
+    assert support == pytest.approx(in_view / 0.5, abs=0.12)
+
+
+def test_a_missing_outline_where_the_image_has_edges_counts_against(pinhole) -> None:
+    # The same 35 % under a checkerboard: its edges are evidence (nothing is left out as hidden, so the
+    # support is what counting every sample gives), and they do not follow the outline.
+    frame, _ = pinhole
+    image, in_view = _covered(frame, 0.35, "checkerboard")
+    edgels = detect_edges(image)
+    conic = frame.truth.card("pair_03").conics[0].image_conic
+    support = conic_edge_support(conic, edgels).support
+    every_sample = conic_edge_support(conic, edgels, params=VerificationParams(min_evidence=1.0)).support
+    assert support == pytest.approx(every_sample, abs=0.02)
+    assert support < 0.8
+
+
+def test_longest_runs_wrap_round_each_conic() -> None:
+    from invariant_recognition.recognition.verification import _longest_runs
+
+    flags = np.array([1, 1, 0, 1, 1, 1, 0, 1,   0, 0, 1, 0,   1, 1, 1,   0, 0], dtype=bool)
+    counts = np.array([8, 4, 3, 2])
+    weights = np.arange(1.0, len(flags) + 1.0)
+    # Conic 0: runs {0, 1, 7} (wrapping: 1 + 2 + 8) and {3, 4, 5} (4 + 5 + 6); conic 1: {10};
+    # conic 2: every sample; conic 3: none.
+    np.testing.assert_allclose(_longest_runs(flags, weights, counts), [15.0, 11.0, 13.0 + 14.0 + 15.0, 0.0])
+    np.testing.assert_allclose(_longest_runs(np.zeros(4, dtype=bool), np.ones(4), np.array([4])), [0.0])
+
+
+def test_min_evidence_must_be_a_positive_fraction() -> None:
+    with pytest.raises(InputError, match="min_evidence"):
+        VerificationParams(min_evidence=0.0)
+    with pytest.raises(InputError, match="min_evidence"):
+        VerificationParams(min_evidence=1.5)
