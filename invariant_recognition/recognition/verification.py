@@ -20,8 +20,11 @@ Hidden arcs: a sample whose probes along the normal meet no edgel at all
 nearer object of uniform surface shows as one contiguous arc of such
 samples.  The longest contiguous run of them on each conic is taken to be
 hidden and left out of its visible perimeter, up to ``1 - min_evidence``
-of it; shorter runs (gaps in the edges, or a second run) and the rest
-of a longer one count as unsupported.  A sample off any compatible edgel where the
+of it, when the rest of the visible perimeter has a support of at least
+``min_rest_support`` (an occluder hides part of an outline that is
+otherwise seen; a projected conic mostly off any edge is not one);
+shorter runs (gaps in the edges, or a second run) and the rest of a
+longer one count as unsupported.  A sample off any compatible edgel where the
 image does have edges (clutter, texture, the edge of the occluder where it
 crosses the outline) is evidence against.
 
@@ -70,7 +73,9 @@ class VerificationParams:
     ``min_axis_px``: a projected conic with a smaller semi-minor axis (px)
     cannot be verified and counts as unsupported.  ``min_evidence``: the
     share of the visible perimeter (arc length) that is never left out as
-    hidden (module docstring); 1: every visible sample counts.  ``conic_match_px``:
+    hidden (module docstring); 1: every visible sample counts.
+    ``min_rest_support``: the support the rest of the visible perimeter
+    needs for an arc to be left out as hidden.  ``conic_match_px``:
     without edgels, the RMS distance (px) within which a detected conic
     counts as the projected one (:func:`conic_set_support`).
     """
@@ -83,6 +88,7 @@ class VerificationParams:
     min_visible: float = 0.5
     min_axis_px: float = 1.5
     min_evidence: float = 0.5
+    min_rest_support: float = 0.8
     conic_match_px: float = 2.0
 
     def __post_init__(self) -> None:
@@ -98,6 +104,8 @@ class VerificationParams:
             raise InputError(f"min_visible must be a fraction in [0, 1], got {self.min_visible!r}")
         if not (0 < self.min_evidence <= 1):
             raise InputError(f"min_evidence must be a fraction in (0, 1], got {self.min_evidence!r}")
+        if not (0 <= self.min_rest_support <= 1):
+            raise InputError(f"min_rest_support must be a fraction in [0, 1], got {self.min_rest_support!r}")
 
 
 @dataclass(frozen=True)
@@ -179,7 +187,8 @@ def conic_edge_supports(
     hidden = np.minimum(_longest_runs(blank, seen_weights, counts), (1.0 - params.min_evidence) * seen)
     with np.errstate(invalid="ignore", divide="ignore"):
         visible = np.where(total > 0, seen / total, 0.0)
-        support = supported / (seen - hidden)
+        rest = supported / (seen - hidden)
+        support = np.where(rest >= params.min_rest_support, rest, supported / seen)
     for k, vis, sup in zip(rows, visible.tolist(), support.tolist()):
         if vis < params.min_visible or vis == 0.0:
             out[k] = ConicSupport(0.0, vis, False)

@@ -271,13 +271,17 @@ def test_an_outline_hidden_by_a_uniform_surface_is_left_out(pinhole) -> None:
 
 
 def test_the_hidden_share_is_at_most_one_minus_min_evidence(pinhole) -> None:
-    # 80 % covered: at most half the perimeter is left out, so the support is about the share in view over 0.5.
+    # 80 % covered: at most half the perimeter is left out, so the support is about the share in view over 0.5
+    # (with any support of the rest accepted), and with the default that rest is not seen well enough.
     frame, _ = pinhole
     image, in_view = _covered(frame, 0.8, "uniform")
+    edgels = detect_edges(image)
     conic = frame.truth.card("pair_03").conics[0].image_conic
-    support = conic_edge_support(conic, detect_edges(image)).support
+    support = conic_edge_support(conic, edgels, params=VerificationParams(min_rest_support=0.0)).support
     assert in_view < 0.4
     assert support == pytest.approx(in_view / 0.5, abs=0.12)
+    every_sample = conic_edge_support(conic, edgels, params=VerificationParams(min_evidence=1.0)).support
+    assert conic_edge_support(conic, edgels).support == every_sample
 
 
 def test_a_missing_outline_where_the_image_has_edges_counts_against(pinhole) -> None:
@@ -310,3 +314,24 @@ def test_min_evidence_must_be_a_positive_fraction() -> None:
         VerificationParams(min_evidence=0.0)
     with pytest.raises(InputError, match="min_evidence"):
         VerificationParams(min_evidence=1.5)
+
+
+def test_min_rest_support_must_be_a_fraction() -> None:
+    with pytest.raises(InputError, match="min_rest_support"):
+        VerificationParams(min_rest_support=-0.1)
+
+
+def test_no_arc_is_left_out_of_an_outline_that_is_not_otherwise_seen(pinhole) -> None:
+    # The true conic shifted 2 px (weight about 0.36 where the edge is) with 35 % of it under a uniform
+    # cover: the rest is not supported well enough for the blank arc to be an occlusion, so every visible
+    # sample counts.
+    frame, _ = pinhole
+    image, _ = _covered(frame, 0.35, "uniform")
+    edgels = detect_edges(image)
+    conic = _grown(frame.truth.card("pair_03").conics[0].image_conic, 2.0)
+    default = conic_edge_support(conic, edgels).support
+    every_sample = conic_edge_support(conic, edgels, params=VerificationParams(min_evidence=1.0)).support
+    assert default == every_sample
+    assert default < 0.4
+    relaxed = conic_edge_support(conic, edgels, params=VerificationParams(min_rest_support=0.0)).support
+    assert relaxed > default + 0.1
