@@ -564,7 +564,13 @@ def recognize_descriptors(
             rigidity = _non_rigidity(groups, None, ((width, height), (lo * width, hi * width)))
         kept = [k for k, (item, value) in enumerate(zip(proposed, rigidity))
                 if value <= params.max_non_rigidity or not item[1].is_metric]
-        kept.sort(key=lambda k: (-proposed[k][0].triangles, rigidity[k]))
+        # Only the hypotheses whose rigidity was judged are reordered, among their own places (a pair that
+        # fixes no unique homography, e.g. a concentric one, has no rigidity to rank by).
+        judged = [k for k in kept if groups[k] and not groups[k][0].degenerate and proposed[k][1].is_metric]
+        judged_set = set(judged)
+        places = [i for i, k in enumerate(kept) if k in judged_set]
+        for i, k in zip(places, sorted(judged, key=lambda k: (-proposed[k][0].triangles, rigidity[k]))):
+            kept[i] = k
         proposed, rigidity = [proposed[k] for k in kept], [rigidity[k] for k in kept]
     cap = int(params.max_hypotheses)
     proposed, rigidity = proposed[:cap], rigidity[:cap]
