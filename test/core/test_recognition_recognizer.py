@@ -393,3 +393,23 @@ def test_process_frame_counts_its_work(calibrated) -> None:
     assert counts.descriptors == len(calibrated.descriptors)
     assert counts.matches >= counts.hypotheses >= counts.verified >= len(calibrated.detections)
     assert counts.pose_solves >= len(calibrated.detections)  # every detection of a metric model was posed
+
+
+def test_a_rigid_true_pair_ranked_late_by_lookup_distance_still_gets_a_place(tmp_path) -> None:
+    # Still-class frame 37 of seed 3 against the 28 catalogue and layout labels: pair_11 (slant 63 degrees)
+    # is looked up at 2.3 per-query tolerances, behind about a hundred clutter hypotheses of the 32 places,
+    # but its pair is a near-rigid view; it is found, with its pose, with calibration and without.
+    from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS, scene_class
+
+    frame = scene_class("still").render(3, 37)
+    truth = frame.truth.card("pair_11")
+    with ModelBase.open(tmp_path / "m.sqlite", writable=True) as base:
+        base.add_many([model_from_spec(s, tolerance=0.1) for n in (*MODEL_BASE_15, *MODEL_BASE_LAYOUTS)
+                       for s in model_specs(n)])
+        calibrated = {d.label: d for d in process_frame(frame.image, SCENE_INTRINSICS, base).detections}
+        uncalibrated = {d.label for d in process_frame(frame.image, None, base).detections}
+    present = {c.label for c in frame.truth.cards}
+    assert "pair_11" in calibrated and "pair_11" in uncalibrated
+    assert set(calibrated) <= present and uncalibrated <= present
+    assert calibrated["pair_11"].pose.slant_deg == pytest.approx(truth.pose.slant_deg, abs=1.0)
