@@ -54,7 +54,8 @@ stored models' relative tolerance), ``--camera-blur`` (the detector's
 unknown) and ``--set NAME=VALUE`` (a RecognitionParams field).
 ``--diagnose`` says, for every label the calibrated pass missed, where the
 pipeline lost it (conic not detected, not exact, outside the model's or
-the per-query window, or the verification gate that dropped it), and lists
+the per-query window, for a model of more than two conics those of the
+pair that got furthest, or the verification gate that dropped it), and lists
 every wrong label of both passes.  Run::
 
     .venv/bin/python bench/bench_recognition.py [--frames 300] [--seed 11] [--diagnose]
