@@ -301,9 +301,9 @@ def _longest_runs(flags: np.ndarray, weights: np.ndarray, counts: np.ndarray) ->
     # A run ending on a conic's last sample continues into the one starting on its first sample.
     ends = starts + counts - 1
     wraps = flags[starts] & flags[ends] & (run[ends] != run[starts])
-    for k in np.flatnonzero(wraps).tolist():
-        run_weight[run[starts[k]]] += run_weight[run[ends[k]]]
-        run_weight[run[ends[k]]] = 0.0
+    head, tail = run[starts[wraps]], run[ends[wraps]]  # one pair of distinct runs per wrapping conic
+    run_weight[head] += run_weight[tail]
+    run_weight[tail] = 0.0
     np.maximum.at(out, run_owner, run_weight)
     return out
 
