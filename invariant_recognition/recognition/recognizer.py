@@ -58,10 +58,10 @@ a ring, nested rings), which is verified through them (Appendix A's poses
 for circles) once two conics are matched, or three pairwise when the model
 has more.  Hypotheses are screened in order (:func:`.hypotheses.group_matches`),
 at most ``max_hypotheses``, projectively with at most ``screen_max_samples``
-samples per conic (after those whose homographies are all far from a rigid
-view are dropped, :func:`.rigid.non_rigidities`, without calibration at the
-most rigid focal length of ``focal_range``, :func:`.focal.grid_non_rigidities`;
-the places go to the most rigid of the rest), then
+samples per conic (with calibration, after those whose homographies are
+all far from a rigid view are dropped, :func:`.rigid.non_rigidities`; the
+places go to the most rigid, without calibration at the most rigid focal
+length of ``focal_range``, :func:`.focal.grid_non_rigidities`), then
 verified in order of triangles and of projective score less non-rigidity
 until ``max_pose_solves`` have been posed.
 
@@ -548,11 +548,11 @@ def recognize_descriptors(
     with_models = [(hyp, model_of(hyp.model_id)) for hyp in shortlist]
     proposed = [(hyp, model, *found) for (hyp, model), found in
                 zip(with_models, _projective_candidates_many(with_models, mats, params))]
-    # With calibration (without: at the most rigid focal length of the range), a metric hypothesis none of
-    # whose homographies is near a rigid view is dropped before it takes one of the max_hypotheses places (its
-    # verification would drop it before the pose), and the places go to the most rigid of the others (most
-    # triangles of matched pairs first): a true pair whose lookup distance is inflated by a biased edge is
-    # still a near-rigid view, clutter rarely is.
+    # With calibration, a metric hypothesis none of whose homographies is near a rigid view is dropped before
+    # it takes one of the max_hypotheses places (its verification would drop it before the pose), and the
+    # places go to the most rigid of the others (most triangles of matched pairs first; without calibration,
+    # at the most rigid focal length of the range): a true pair whose lookup distance is inflated by a biased
+    # edge is still a near-rigid view, clutter rarely is.
     rigidity = [0.0] * len(proposed)
     if ranked_by_rigidity:
         groups = [solutions for _, _, _, solutions in proposed]
@@ -562,8 +562,10 @@ def recognize_descriptors(
             height, width = edgels.index_map.shape
             lo, hi = params.focal_range
             rigidity = _non_rigidity(groups, None, ((width, height), (lo * width, hi * width)))
+        # Without calibration the grid's rigidity only ranks: off the grid's focal lengths a true view's
+        # value can be above the limit its rigid pose would meet.
         kept = [k for k, (item, value) in enumerate(zip(proposed, rigidity))
-                if value <= params.max_non_rigidity or not item[1].is_metric]
+                if value <= params.max_non_rigidity or not item[1].is_metric or intrinsics is None]
         # Only the hypotheses whose rigidity was judged are reordered, among their own places (a pair that
         # fixes no unique homography, e.g. a concentric one, has no rigidity to rank by).
         judged = [k for k in kept if groups[k] and not groups[k][0].degenerate and proposed[k][1].is_metric]
