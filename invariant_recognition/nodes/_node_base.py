@@ -471,8 +471,9 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
 
     SIGINT/SIGTERM stop the spin loop (:func:`stop_on_signals`; rclpy's own
     handlers are not installed, so the nodes are destroyed before the context
-    is shut down); the nodes spin on :func:`make_executor`'s executor (or,
-    with ``threads``, a multi-threaded one); a bad start-up value (a package
+    is shut down); the nodes spin on :func:`make_executor`'s executor (with
+    ``threads``, a multi-threaded one instead of the default single-threaded
+    one; ``events`` is kept); a bad start-up value (a package
     error, a parameter outside its declared range or type, or an unknown
     ``INVARIANT_RECOGNITION_EXECUTOR``) is printed as one line and gives exit
     code 2.  numpy's OpenBLAS runs on one thread unless
@@ -489,7 +490,12 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
         with stop_on_signals() as stop:
             executor = None
             try:
-                executor = None if threads is not None else make_executor()
+                # The executor variable is checked in every case; with ``threads``, the default
+                # single-threaded executor gives way to a multi-threaded one.
+                executor = make_executor()
+                if threads is not None and executor_name() == "single":
+                    executor.shutdown()
+                    executor = _JoiningMultiThreadedExecutor(num_threads=threads or None)
                 nodes = make()
             except (InvariantRecognitionError, ParameterException) as exc:
                 print(f"error: {exc}", file=sys.stderr)
@@ -497,7 +503,7 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
                     executor.shutdown()
                 rclpy.try_shutdown()
                 return 2
-            spin_nodes(nodes, threads, stop, executor)
+            spin_nodes(nodes, stop=stop, executor=executor)
         return 0
 
     return main

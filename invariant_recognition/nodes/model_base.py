@@ -243,7 +243,8 @@ class ModelBaseNode(LifecycleNode):
 
 #: ``ros2 run invariant_recognition model_base``: two threads, so that a write does not hold up lookups
 #: (the services are called far less often than the stages' topics arrive, so the multi-threaded
-#: executor's cost per wake-up does not matter here).
+#: executor's cost per wake-up does not matter here); with ``INVARIANT_RECOGNITION_EXECUTOR=events``
+#: one thread, as that executor has.
 main = main_of(lambda: [ModelBaseNode()], threads=2)
 
 
