@@ -8,7 +8,7 @@ invariant_recognition.nodes.<node>``).  Nodes convert messages through
 =======================  ==========================================================
 executable               what it does
 =======================  ==========================================================
-``conic_detector``       ``image`` + ``camera_info`` → ``conics``, ``~/edges``,
+``conic_detector``       ``image`` (or ``image/compressed``) + ``camera_info`` → ``conics``, ``~/edges``,
                          ``~/debug_image``
 ``invariant_descriptor`` ``conics`` → ``descriptors``
 ``model_base``           the SQLite library; ``~/lookup``, ``~/add_model``,
@@ -16,7 +16,7 @@ executable               what it does
 ``recognizer``           ``descriptors`` + ``conics`` + ``conic_detector/edges`` +
                          ``camera_info`` → ``~/detections``, ``~/poses``,
                          ``~/markers``, ``~/debug_image``
-``pipeline``             all four in one process (multi-threaded executor)
+``pipeline``             all four in one process, the stages handing frames on in it
 =======================  ==========================================================
 
 (:mod:`.bag_player` and :mod:`.bag_recorder` serve ``invariant-recognition bag play|record``.)
