@@ -34,11 +34,15 @@ from msg_adapters import model_service as proto
 from ..errors import ModelBaseError
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
+from ..recognition import RecognitionParams
 
 __all__ = ["LocalModelSource", "RESEND_S", "ServiceModelSource"]
 
 #: Seconds a lookup request waits for its answer before it is sent again (within the lookup's timeout).
 RESEND_S = 0.1
+
+#: Hits per query row when a lookup does not say: recognition's default.
+_MAX_HITS = RecognitionParams().max_hits
 
 
 class _AnswerSource:
@@ -68,23 +72,26 @@ class ServiceModelSource(_AnswerSource):
 
     ``timeout_s``: how long one lookup waits for its answer, seconds (the
     request is sent again every :data:`RESEND_S` until then; ``resent``
-    counts the repeats).  ``max_hits``: hits asked for per query row.
+    counts the repeats).  ``max_hits``: hits asked for per query row when a
+    lookup does not say.
     Raises :class:`~invariant_recognition.errors.ModelBaseError` when the
     service is unavailable, times out or refuses the request.
     """
 
-    def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = 16) -> None:
+    def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = _MAX_HITS) -> None:
         super().__init__()
         self._client = client
         self._timeout = timeout_s
         self._max_hits = max_hits
 
-    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
+               max_hits: int | None = None) -> list[list[Hit]]:
         if not self._client.service_is_ready() and not self._client.wait_for_service(timeout_sec=self._timeout):
             raise ModelBaseError(f"model base service {self._client.srv_name} is not available "
                                  f"(waited {self._timeout} s)")
         start = time.perf_counter()
-        text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=self._max_hits)
+        asked = self._max_hits if max_hits is None else max_hits
+        text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=asked)
         self.calls += 1
         response = self._call(proto.service_request(text))
         if response is None:
@@ -122,17 +129,20 @@ class ServiceModelSource(_AnswerSource):
 
 
 class LocalModelSource(_AnswerSource):
-    """Lookups through ``node.lookup`` (a model-base node in this process); ``max_hits`` per query row."""
+    """Lookups through ``node.lookup`` (a model-base node in this process); ``max_hits`` per query row when a lookup
+    does not say."""
 
-    def __init__(self, node, max_hits: int = 16) -> None:
+    def __init__(self, node, max_hits: int = _MAX_HITS) -> None:
         super().__init__()
         self._node = node
         self._max_hits = max_hits
 
-    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]:
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
+               max_hits: int | None = None) -> list[list[Hit]]:
         start = time.perf_counter()
         self.calls += 1
-        hits, models = self._node.lookup(np.asarray(invariants, dtype=float), kind, max_distance, self._max_hits)
+        hits, models = self._node.lookup(np.asarray(invariants, dtype=float), kind, max_distance,
+                                         self._max_hits if max_hits is None else max_hits)
         self._models.update(models)
         self.lookup_ms += (time.perf_counter() - start) * 1e3
         return hits

@@ -93,7 +93,8 @@ PARAMS = (
               "conic_detector/edges); false: against the detected conics only", read_only=True),
     ParamSpec("lookup_timeout", 1.0, "how long one model-base lookup may take", unit="s", minimum=0.01,
               maximum=60.0),
-    ParamSpec("max_hits", 16, "model-base hits asked for per descriptor", minimum=1, maximum=256),
+    ParamSpec("max_hits", _DEFAULT.max_hits, "model-base hits asked for per descriptor (the nearest)", minimum=1,
+              maximum=256),
     ParamSpec("max_distance", _DEFAULT.max_distance, "largest lookup distance", unit="model tolerances (sigma)",
               minimum=0.1, maximum=4.0),
     ParamSpec("min_score", _DEFAULT.min_score, "hypotheses whose verification score is below this are dropped",
@@ -130,7 +131,7 @@ PARAMS = (
     AUTOSTART,
 )
 
-_RECOGNITION_FIELDS = ("max_distance", "min_score", "query_sigma_scale", "model_tolerance_floor",
+_RECOGNITION_FIELDS = ("max_distance", "max_hits", "min_score", "query_sigma_scale", "model_tolerance_floor",
                        "projective_min_score", "supported_fraction", "alternative_margin", "pairs_per_hypothesis",
                        "max_hypotheses", "screen_max_samples", "max_pose_solves", "refine_pose")
 
@@ -294,9 +295,9 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                 if rows is not None:
                     edgels = rows.edgels(self._image_shape(frame.camera_info, intrinsics))
         t_parse = time.perf_counter()
-        max_hits = int(self._kit.params["max_hits"])
-        source = (LocalModelSource(self._models, max_hits) if self._models is not None else
-                  ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]), max_hits))
+        # The lookups ask for RecognitionParams.max_hits (the node's max_hits parameter).
+        source = (LocalModelSource(self._models) if self._models is not None else
+                  ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"])))
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         self._detections.publish(detections_to_string(header, detections))

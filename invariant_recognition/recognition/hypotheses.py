@@ -16,10 +16,10 @@ conics; model conic indices are positions in the model's list of conics.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches"]
+__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "interleave_models"]
 
 
 @dataclass(frozen=True)
@@ -123,7 +123,15 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     conic at a time, while the conics of a real instance are matched pair by
     pair.
     """
-    groups: list[_Group | None] = []
+    ordered = sorted(matches, key=lambda m: m.distance)
+    # A match none of whose correspondences another match holds can join no group: it is a hypothesis of its
+    # own, made here without the bookkeeping (most matches of a cluttered frame).
+    held: dict[tuple[int, int, int], int] = {}
+    for match in ordered:
+        for mod, img in zip(match.model_pair, match.image_pair):
+            key = (match.model_id, mod, img)
+            held[key] = held.get(key, 0) + 1
+    groups: list[_Group | Hypothesis | None] = []
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, oldest first
 
     def index(n: int) -> None:
@@ -137,7 +145,10 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     def sharing(model_id: int, mapping: Mapping[int, int]) -> list[int]:
         return sorted({n for mod, img in mapping.items() for n in where.get((model_id, mod, img), ())})
 
-    for match in sorted(matches, key=lambda m: m.distance):
+    for match in ordered:
+        if all(held[(match.model_id, mod, img)] == 1 for mod, img in zip(match.model_pair, match.image_pair)):
+            groups.append(Hypothesis(match.model_id, match.label, match.correspondences, (match,)))
+            continue
         correspondences = match.correspondences
         for n in sharing(match.model_id, correspondences):
             if groups[n].accepts(correspondences):
@@ -163,7 +174,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     x = 0
     while x < len(groups):
         group = groups[x]
-        partner = None if group is None else next(
+        partner = None if not isinstance(group, _Group) else next(
             (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(groups[y].mapping)), None)
         if partner is None:
             x += 1
@@ -172,7 +183,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         lower = [w for w in sharing(group.model_id, group.mapping)
                  if w < x and groups[w].accepts(group.mapping)]
         x = lower[0] if lower else x
-    hypotheses = [g.freeze() for g in groups if g is not None]
+    hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
     hypotheses.sort(key=lambda h: (-h.triangles, h.distance))
     return hypotheses
 
@@ -216,3 +227,20 @@ class _Group:
         triangles = sum(1 for a, b, c in itertools.combinations(images, 3)
                         if {frozenset((a, b)), frozenset((a, c)), frozenset((b, c))} <= paired)
         return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
+
+
+def interleave_models(hypotheses: Sequence[Hypothesis]) -> list[Hypothesis]:
+    """``hypotheses`` (strongest first, as :func:`group_matches` ranks them) taken model by model in turn.
+
+    Every model's best hypothesis comes first, in the given order, then every
+    model's second best, and so on: a model whose many pairs give a cluttered
+    frame hundreds of chance hypotheses (a label of many conics) takes one
+    place per round, like a model of one pair, so a budget of the first ``n``
+    reaches the best few of every model that has any.
+    """
+    seen: dict[int, int] = {}
+    rounds = []
+    for position, hyp in enumerate(hypotheses):
+        rounds.append((seen.get(hyp.model_id, 0), position))
+        seen[hyp.model_id] = seen.get(hyp.model_id, 0) + 1
+    return [hypotheses[position] for _, position in sorted(rounds)]

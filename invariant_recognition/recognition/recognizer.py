@@ -83,7 +83,7 @@ that do not are dropped (``RecognitionParams.focal_consensus``).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Protocol
 
@@ -101,7 +101,7 @@ from ..modelbase.model import Model, PairInvariants
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose, plane_homography
 from ..pose.plane import vector_norm
-from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
+from .hypotheses import Hypothesis, Match, group_matches, interleave_models, match_from_hit
 from .focal import rigid_focal
 from .projective import PairHomography, pair_homographies_many
 from .rigid import (
@@ -127,15 +127,21 @@ __all__ = ["ModelSource", "RecognitionParams", "RecognitionCounts", "Detection",
 #: hypotheses (the strongest), so a frame's cost does not grow with all of its weak hypotheses.
 _RIGIDITY_SHORTLIST = 4
 
+#: Weight of a hypothesis' lookup distance (tolerance units) in its verification order, against its projective
+#: score less its non-rigidity (both fractions).
+_DISTANCE_WEIGHT = 0.3
+
 
 class ModelSource(Protocol):
     """What recognition needs of a model base (``invariant_recognition.modelbase``).
 
     ``lookup``: hits for each ``(I1, I2)`` row of an ``(n, 2)`` array, one
-    list per row, nearest first; ``get``: the stored entry of a model id.
+    list per row, nearest first, at most ``max_hits`` of them (None: all);
+    ``get``: the stored entry of a model id.
     """
 
-    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]: ...
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
+               max_hits: int | None = None) -> list[list[Hit]]: ...
 
     def get(self, key: int | str) -> Model: ...
 
@@ -145,7 +151,10 @@ class RecognitionParams:
     """Parameters of recognition and verification.
 
     ``max_distance``: largest lookup distance, in units of each model's
-    tolerance (standard deviations).  ``query_sigma_scale``,
+    tolerance (standard deviations).  ``max_hits``: the model base answers
+    each descriptor with at most this many hits, the nearest (a bound on
+    the matches one image pair makes, whatever the size of the base; the
+    model-base service takes at most 256).  ``query_sigma_scale``,
     ``model_tolerance_floor``: per-query tolerances (Forsyth et al.
     §VI-B): a hit is kept only when its distance is at most
     ``max_distance`` in units of ``min(sigma_m, sqrt((floor sigma_m)^2 +
@@ -304,6 +313,7 @@ class RecognitionParams:
     """
 
     max_distance: float = 3.0
+    max_hits: int = 16
     query_sigma_scale: float = 3.0
     model_tolerance_floor: float = 0.7
     min_score: float = 0.75
@@ -326,6 +336,7 @@ class RecognitionParams:
     range_m: tuple[float, float] = (0.0, math.inf)
     screen_max_samples: int = 64
     max_pose_solves: int = 16
+    max_failed_poses: int = 4
     focal_consensus: bool = True
     focal_consensus_ratio: float = 3.0
     focal_consensus_floor_px: float = 0.1
@@ -360,8 +371,12 @@ class RecognitionParams:
                 raise InputError(f"{name} must be a fraction in [0, 1], got {value!r}")
         if self.max_pose_solves < 1:
             raise InputError(f"max_pose_solves must be at least 1 (per frame), got {self.max_pose_solves!r}")
+        if self.max_failed_poses < 1:
+            raise InputError(f"max_failed_poses must be at least 1 (per frame), got {self.max_failed_poses!r}")
         if self.screen_max_samples < 3:
             raise InputError(f"screen_max_samples must be at least 3 (samples per conic), got {self.screen_max_samples!r}")
+        if isinstance(self.max_hits, bool) or not isinstance(self.max_hits, int) or self.max_hits < 1:
+            raise InputError(f"max_hits must be a positive integer (hits per descriptor), got {self.max_hits!r}")
         if self.pairs_per_hypothesis < 1 or self.max_hypotheses < 1:
             raise InputError(
                 f"pairs_per_hypothesis and max_hypotheses must be >= 1, got "
@@ -443,6 +458,24 @@ class _Verified:
     correspondences: dict[int, int]
 
 
+class _PoseBudget:
+    """A frame's verification budget: ``max_pose_solves`` pose solves, of which ``max_failed_poses`` may give
+    no detection."""
+
+    def __init__(self, params: RecognitionParams) -> None:
+        self._params = params
+        self.failed = 0
+
+    def spent(self, work: RecognitionCounts) -> bool:
+        """True when no further hypothesis may be posed (``work``: what the frame has done)."""
+        return work.pose_solves >= self._params.max_pose_solves or self.failed >= self._params.max_failed_poses
+
+    def count(self, posed: bool, accepted: bool) -> None:
+        """Record one verification: whether it solved a pose, and whether it gave a detection."""
+        if posed and not accepted:
+            self.failed += 1
+
+
 class _Screened(NamedTuple):
     """A hypothesis past the projective screen: its scored projective candidates, its best pair's
     homographies and their non-rigidity (0 without calibration)."""
@@ -490,7 +523,7 @@ def recognize_descriptors(
         pairs.append((i, j))
     if not rows:
         return []
-    hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance)
+    hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance, params.max_hits)
     models: dict[int, Model] = {}
     entries: dict[tuple[int, tuple[int, int]], PairInvariants] = {}
 
@@ -504,29 +537,7 @@ def recognize_descriptors(
     # a hit whose model pair is of the other kind is no view of it.
     shapes = ellipse_shapes(mats)
     concentric_image = concentric_table(shapes, IMAGE_TOLERANCE)
-    matches: list[Match] = []
-    for pair, row, sigma, row_hits in zip(pairs, rows, sigmas, hits):
-        query = (float(row[0]), float(row[1]))
-        image_concentric = bool(concentric_image[pair])
-        for hit in row_hits:
-            ratio_only = tuple(hit.pair) in model_of(hit.model_id).concentric_pairs
-            if ratio_only != image_concentric:
-                continue
-            entry = entries.get((hit.model_id, tuple(hit.pair)))
-            if entry is None or hit.swapped is None:
-                matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, hit.swapped,
-                                              hit.distance, ratio_only=ratio_only))
-                continue
-            near = query_distance(entry, query, sigma, hit.swapped, params)
-            other = query_distance(entry, query, sigma, not hit.swapped, params)
-            kept = [(d, swapped) for d, swapped in ((near, hit.swapped), (other, not hit.swapped))
-                    if d <= params.max_distance]
-            if not kept:
-                continue
-            kept.sort()
-            (best, swapped), rest = kept[0], kept[1:]
-            matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, swapped, best,
-                                          rest[0][0] if rest else None, ratio_only))
+    matches = _matches_of(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
     # An instance seen only through concentric pairs of a model that has other pairs has no homography to
     # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
     # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
@@ -538,21 +549,23 @@ def recognize_descriptors(
     matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
                or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
     grouped = [hyp for hyp in group_matches(matches) if _worth_verifying(hyp, model_of(hyp.model_id))]
+    grouped = interleave_models(grouped)
     shortlist = grouped[: (_RIGIDITY_SHORTLIST if intrinsics is not None else 1) * int(params.max_hypotheses)]
     with_models = [(hyp, model_of(hyp.model_id)) for hyp in shortlist]
-    proposed = [(hyp, model, *found) for (hyp, model), found in
-                zip(with_models, _projective_candidates_many(with_models, mats, params))]
+    best = _best_pair_solutions(with_models, mats)
     # With calibration, a metric hypothesis none of whose homographies is near a rigid view is dropped
     # before it takes one of the max_hypotheses places (its verification would drop it before the pose), and
     # the least rigid of the others are verified last.
-    rigidity = [0.0] * len(proposed)
+    rigidity = [0.0] * len(with_models)
     if intrinsics is not None:
-        rigidity = _non_rigidity([solutions for _, _, _, solutions in proposed], intrinsics)
-        kept = [k for k, (item, value) in enumerate(zip(proposed, rigidity))
-                if value <= params.max_non_rigidity or not item[1].is_metric]
-        proposed, rigidity = [proposed[k] for k in kept], [rigidity[k] for k in kept]
+        rigidity = _non_rigidity(best, intrinsics)
+        kept = [k for k, ((_, model), value) in enumerate(zip(with_models, rigidity))
+                if value <= params.max_non_rigidity or not model.is_metric]
+        with_models, best, rigidity = ([items[k] for k in kept] for items in (with_models, best, rigidity))
     cap = int(params.max_hypotheses)
-    proposed, rigidity = proposed[:cap], rigidity[:cap]
+    with_models, best, rigidity = with_models[:cap], best[:cap], rigidity[:cap]
+    proposed = [(hyp, model, candidates, solutions) for (hyp, model), candidates, solutions in
+                zip(with_models, _projective_candidates_many(with_models, mats, params, best), best)]
     if counts is not None:
         counts.descriptors += len(rows)
         counts.matches += found_matches
@@ -570,27 +583,113 @@ def recognize_descriptors(
     # projective score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity
     # tells a view of it from clutter): with skip_explained, a hypothesis whose image conics an accepted one
     # already explains is not verified rigidly (that is where the time goes).
-    screened.sort(key=lambda item: (-item.hypothesis.triangles, item.non_rigidity - max(x[0] for x in item.projective)))
+    screened.sort(key=lambda item: item.non_rigidity - max(x[0] for x in item.projective)
+                  + _DISTANCE_WEIGHT * item.hypothesis.distance)
     verified = []
-    explained: set[int] = set()
+    explained: dict[int, int] = {}
     work = RecognitionCounts()
+    budget = _PoseBudget(params)
     for hyp, model, projective, solutions, _ in screened:
-        if params.skip_explained and explained & set(hyp.correspondences.values()):
+        if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
+                                         for i in hyp.correspondences.values()):
             continue
-        if work.pose_solves >= params.max_pose_solves:
+        if budget.spent(work):
             break  # the frame's budget: the hypotheses left are the weakest
         work.verified += 1
+        posed = work.pose_solves
         result = _verify(hyp, model, mats, intrinsics, edgels, params, projective, solutions, work, shapes)
-        if result is not None and result.score >= params.min_score:
+        accepted = result is not None and result.score >= params.min_score
+        budget.count(work.pose_solves > posed, accepted)
+        if accepted:
             verified.append(result)
-            explained |= set(result.correspondences.values())
+            for i in result.correspondences.values():
+                explained[i] = max(explained.get(i, 0), len(result.correspondences))
     kept = _resolve_conflicts(verified)
     if intrinsics is None and edgels is not None and params.focal_consensus:
-        kept = _focal_consensus(kept, verified, screened, mats, edgels, params, work)
+        kept = _focal_consensus(kept, verified, screened, mats, edgels, params, work, budget)
     if counts is not None:
         counts.verified += work.verified
         counts.pose_solves += work.pose_solves
     return [_to_detection(v) for v in kept]
+
+
+def _matches_of(
+    pairs: list[tuple[int, int]],
+    rows: list[Sequence[float]],
+    sigmas: list[Sequence[float]],
+    hits: list[list[Hit]],
+    model_of: Callable[[int], Model],
+    entries: dict[tuple[int, tuple[int, int]], PairInvariants],
+    concentric_image: np.ndarray,
+    params: RecognitionParams,
+) -> list[Match]:
+    """The matches of a frame's hits, per descriptor and hit in order (see :func:`recognize_descriptors`).
+
+    ``pairs``, ``rows``, ``sigmas``: per descriptor its image conics, ``(I1, I2)`` and their sigmas; ``hits``:
+    its model-base hits; ``model_of``: a model by id (filling ``entries``, the model pairs by ``(model id,
+    pair)``); ``concentric_image``: whether two image conics are concentric and homothetic.  A hit whose model
+    pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
+    distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
+    """
+    plain: list[tuple[int, Hit, bool]] = []  # (descriptor, hit, ratio_only) of hits without a per-query distance
+    ordered: list[tuple[int, Hit, bool, PairInvariants]] = []
+    kinds: dict[tuple[int, tuple[int, int]], bool] = {}
+    slots: list[tuple[bool, int]] = []  # per kept hit, in order: (ordered?, its index in that list)
+    for n, (pair, row_hits) in enumerate(zip(pairs, hits)):
+        image_concentric = bool(concentric_image[pair])
+        for hit in row_hits:
+            key = (hit.model_id, tuple(hit.pair))
+            ratio_only = kinds.get(key)
+            if ratio_only is None:
+                ratio_only = kinds[key] = key[1] in model_of(hit.model_id).concentric_pairs
+            if ratio_only != image_concentric:
+                continue
+            entry = entries.get(key)
+            if entry is None or hit.swapped is None:
+                slots.append((False, len(plain)))
+                plain.append((n, hit, ratio_only))
+            else:
+                slots.append((True, len(ordered)))
+                ordered.append((n, hit, ratio_only, entry))
+    near = other = np.zeros(0)
+    if ordered:
+        index = np.array([n for n, _, _, _ in ordered], dtype=np.intp)
+        query = np.asarray(rows, dtype=float)[index, :2]
+        sigma = np.asarray(sigmas, dtype=float)[index, :2]
+        model = np.array([(e.i1, e.i2, e.sigma1, e.sigma2) for _, _, _, e in ordered], dtype=float)
+        swapped = np.array([hit.swapped for _, hit, _, _ in ordered], dtype=bool)
+        straight = _query_distances(model, query, sigma, params)
+        crossed = _query_distances(model, query[:, ::-1], sigma[:, ::-1], params)
+        near = np.where(swapped, crossed, straight).tolist()
+        other = np.where(swapped, straight, crossed).tolist()
+    matches: list[Match] = []
+    limit = params.max_distance
+    for is_ordered, k in slots:
+        if not is_ordered:
+            n, hit, ratio_only = plain[k]
+            matches.extend(match_from_hit(pairs[n], (float(rows[n][0]), float(rows[n][1])), hit.model_id, hit.label,
+                                          hit.pair, hit.swapped, hit.distance, ratio_only=ratio_only))
+            continue
+        n, hit, ratio_only, _ = ordered[k]
+        kept = [(d, swapped) for d, swapped in ((near[k], hit.swapped), (other[k], not hit.swapped)) if d <= limit]
+        if not kept:
+            continue
+        kept.sort()
+        (best, swapped), rest = kept[0], kept[1:]
+        matches.extend(match_from_hit(pairs[n], (float(rows[n][0]), float(rows[n][1])), hit.model_id, hit.label,
+                                      hit.pair, swapped, best, rest[0][0] if rest else None, ratio_only))
+    return matches
+
+
+def _query_distances(model: np.ndarray, query: np.ndarray, sigma: np.ndarray, params: RecognitionParams) -> np.ndarray:
+    """:func:`query_distance` of ``(n, 2)`` queries (in the model pair's conic order) and their ``(n, 2)`` sigmas
+    from ``(n, 4)`` model pairs ``(i1, i2, sigma1, sigma2)``, as an ``(n,)`` array."""
+    tol = model[:, 2:].copy()
+    if params.query_sigma_scale > 0:
+        with np.errstate(invalid="ignore"):
+            narrow = np.hypot(params.model_tolerance_floor * tol, params.query_sigma_scale * sigma)
+            tol = np.where(np.isfinite(sigma), np.minimum(tol, narrow), tol)
+    return np.sqrt((((query - model[:, :2]) / tol) ** 2).sum(axis=1))
 
 
 def _worth_verifying(hyp: Hypothesis, model: Model) -> bool:
@@ -752,6 +851,7 @@ def _focal_consensus(
     edgels: Edgels,
     params: RecognitionParams,
     work: RecognitionCounts,
+    budget: "_PoseBudget",
 ) -> list[_Verified]:
     """``kept`` less the self-calibrated detections inconsistent with the frame's focal length (one camera).
 
@@ -760,7 +860,8 @@ def _focal_consensus(
     hypotheses in verification order,
     from which the hypotheses that a dropped detection kept from
     verification are verified now, within what is left of the frame's
-    ``max_pose_solves`` (``work`` counts what verification has done).
+    pose budget (``work`` counts what verification has done, ``budget``
+    what it has spent).
     """
     members = [v for v in kept if v.candidate.focal_pose is not None]
     if len(members) < 2:
@@ -805,13 +906,15 @@ def _focal_consensus(
         used = set(hyp.correspondences.values())
         if id(hyp) in tried or not used & freed or used & claimed:
             continue
-        if work.pose_solves >= params.max_pose_solves:
+        if budget.spent(work):
             break
         work.verified += 1
+        posed = work.pose_solves
         result = _verify(hyp, model, conics, None, edgels, params, projective, sols, work)
-        if result is None or result.score < params.min_score:
-            continue
-        if result.candidate.focal_pose is not None and not consistent(result, focal):
+        accepted = (result is not None and result.score >= params.min_score
+                    and (result.candidate.focal_pose is None or consistent(result, focal)))
+        budget.count(work.pose_solves > posed, accepted)
+        if not accepted:
             continue
         out.append(result)
         claimed |= set(result.correspondences.values())
@@ -947,32 +1050,39 @@ def _pairs_of(
         yield model_pair, image_pair
 
 
+def _best_pair_solutions(
+    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray]
+) -> list[list[PairHomography]]:
+    """Per ``(hypothesis, model)``: every homography (model units to undistorted px, no calibration) of its best
+    pair (empty if it has none, or a degenerate conic), the pairs of all solved together
+    (:func:`.projective.pair_homographies_many`)."""
+    firsts = [next(_pairs_of(hyp, model, conics, 1), None) for hyp, model in hypotheses]
+    solved = iter(pair_homographies_many([pair for pair in firsts if pair is not None]))
+    return [[] if pair is None else (next(solved) or []) for pair in firsts]
+
+
 def _projective_candidates_many(
-    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray], params: RecognitionParams
-) -> list[tuple[list[_Candidate], list[PairHomography]]]:
-    """Per ``(hypothesis, model)``: homographies (model units to undistorted px) from its best pairs alone,
-    no calibration, and all solutions of its best pair (empty if it has none).
+    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray], params: RecognitionParams,
+    best: list[list[PairHomography]],
+) -> list[list[_Candidate]]:
+    """Per ``(hypothesis, model)``: homographies (model units to undistorted px) from its best pairs alone, no
+    calibration: those of ``best`` (its best pair's, :func:`_best_pair_solutions`), then those of its next
+    ``pairs_per_hypothesis - 1`` pairs.
 
     The up to four solutions of one pair map that pair identically, so for a
-    model of two conics only the first (best residual) is kept.  The pairs
-    of all hypotheses are solved together (:func:`.projective.pair_homographies_many`).
+    model of two conics only the first (best residual) is kept.  The further
+    pairs of all hypotheses are solved together (:func:`.projective.pair_homographies_many`).
     """
-    pairs = [list(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis)) for hyp, model in hypotheses]
-    solved = iter(pair_homographies_many([pair for group in pairs for pair in group]))
+    rest = [list(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis))[1:] for hyp, model in hypotheses]
+    solved = iter(pair_homographies_many([pair for group in rest for pair in group]))
     out = []
-    for (_, model), group in zip(hypotheses, pairs):
+    for (_, model), first, group in zip(hypotheses, best, rest):
         candidates: list[_Candidate] = []
-        first: list[PairHomography] = []
-        for k in range(len(group)):
-            solutions = next(solved)
-            if solutions is None:  # a degenerate conic in this pair
-                continue
-            if k == 0:
-                first = solutions
+        for solutions in [first, *(next(solved) or [] for _ in group)]:
             if len(model.conics) == 2:
                 solutions = solutions[:1]
             candidates.extend(_Candidate(s.H, None) for s in solutions)
-        out.append((candidates, first))
+        out.append(candidates)
     return out
 
 
