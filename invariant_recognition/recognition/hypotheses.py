@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable, Mapping, Sequence
+from bisect import insort
 from dataclasses import dataclass
+from operator import attrgetter
+from typing import NamedTuple
 
 __all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "interleave_models"]
 
 
-@dataclass(frozen=True)
-class Match:
+class Match(NamedTuple):
     """Image conics ``image_pair`` correspond to model conics ``model_pair`` (same order).
 
     ``distance``: the lookup distance in units of the model's tolerance;
@@ -31,6 +33,7 @@ class Match:
     ``ratio_only``: the model pair is concentric and homothetic
     (:mod:`invariant_recognition.concentric`): the match says that the
     image pair has the model's size ratio, and fixes no homography.
+    (A named tuple: a cluttered frame makes thousands.)
     """
 
     model_id: int
@@ -123,41 +126,44 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     conic at a time, while the conics of a real instance are matched pair by
     pair.
     """
-    ordered = sorted(matches, key=lambda m: m.distance)
+    ordered = sorted(matches, key=attrgetter("distance"))
     # A match none of whose correspondences another match holds can join no group: it is a hypothesis of its
     # own, made here without the bookkeeping (most matches of a cluttered frame).
+    keys = [((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
+            for m in ordered]
     held: dict[tuple[int, int, int], int] = {}
-    for match in ordered:
-        for mod, img in zip(match.model_pair, match.image_pair):
-            key = (match.model_id, mod, img)
-            held[key] = held.get(key, 0) + 1
+    for first, second in keys:
+        held[first] = held.get(first, 0) + 1
+        held[second] = held.get(second, 0) + 1
     groups: list[_Group | Hypothesis | None] = []
-    where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, oldest first
+    where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
 
-    def index(n: int) -> None:
-        group = groups[n]
-        for mod, img in group.mapping.items():
-            holders = where.setdefault((group.model_id, mod, img), [])
-            if n not in holders:
-                holders.append(n)
-                holders.sort()
+    def note(n: int, key: tuple[int, int, int]) -> None:
+        holders = where.get(key)
+        if holders is None:
+            where[key] = [n]
+        elif n not in holders:
+            insort(holders, n)
 
     def sharing(model_id: int, mapping: Mapping[int, int]) -> list[int]:
         return sorted({n for mod, img in mapping.items() for n in where.get((model_id, mod, img), ())})
 
-    for match in ordered:
-        if all(held[(match.model_id, mod, img)] == 1 for mod, img in zip(match.model_pair, match.image_pair)):
+    for match, (first, second) in zip(ordered, keys):
+        if held[first] == 1 and held[second] == 1:
             groups.append(Hypothesis(match.model_id, match.label, match.correspondences, (match,)))
             continue
+        one, two = where.get(first, ()), where.get(second, ())
+        candidates = sorted(set(one) | set(two)) if one and two else (one or two)
         correspondences = match.correspondences
-        for n in sharing(match.model_id, correspondences):
+        for n in candidates:
             if groups[n].accepts(correspondences):
                 groups[n].add(match)
-                index(n)
                 break
         else:
+            n = len(groups)
             groups.append(_Group(match))
-            index(len(groups) - 1)
+        note(n, first)
+        note(n, second)
 
     def absorb(x: int, y: int) -> None:
         group = groups[x]
@@ -166,7 +172,12 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         for mod, img in groups[y].mapping.items():
             where[(group.model_id, mod, img)].remove(y)
         groups[y] = None
-        index(x)
+        for mod, img in group.mapping.items():
+            note(x, (group.model_id, mod, img))
+
+    def shares(group: _Group) -> bool:
+        """Whether another group holds one of ``group``'s correspondences."""
+        return any(len(where[(group.model_id, mod, img)]) > 1 for mod, img in group.mapping.items())
 
     # Merge joinable groups, always the lowest joinable index first and its lowest partner above it.
     # After a merge into g only pairs that involve g can have become joinable: a lower group that
@@ -174,7 +185,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     x = 0
     while x < len(groups):
         group = groups[x]
-        partner = None if not isinstance(group, _Group) else next(
+        partner = None if not isinstance(group, _Group) or not shares(group) else next(
             (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(groups[y].mapping)), None)
         if partner is None:
             x += 1
@@ -213,7 +224,7 @@ class _Group:
         return shared
 
     def add(self, match: Match) -> None:
-        for mod, img in match.correspondences.items():
+        for mod, img in zip(match.model_pair, match.image_pair):
             self.mapping[mod] = img
             self.inverse[img] = mod
         if match not in self._held:

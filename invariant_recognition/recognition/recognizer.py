@@ -82,6 +82,7 @@ that do not are dropped (``RecognitionParams.focal_consensus``).
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
@@ -126,6 +127,9 @@ __all__ = ["ModelSource", "RecognitionParams", "RecognitionCounts", "Detection",
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
 #: hypotheses (the strongest), so a frame's cost does not grow with all of its weak hypotheses.
 _RIGIDITY_SHORTLIST = 4
+
+#: Hypotheses screened together (one pass over the edgels) as the verification order reaches them.
+_SCREEN_BATCH = 8
 
 #: Weight of a hypothesis' lookup distance (tolerance units) in its verification order, against its projective
 #: score less its non-rigidity (both fractions).
@@ -476,6 +480,76 @@ class _PoseBudget:
             self.failed += 1
 
 
+class _ScreenQueue:
+    """A frame's capped hypotheses in verification order, each screened when the order needs it.
+
+    The order is by projective score less non-rigidity and ``_DISTANCE_WEIGHT`` times the lookup distance,
+    best first; the projective score (the cheap edge test: each projected conic sampled at most
+    ``screen_max_samples`` times) is at most 1, so a hypothesis not yet screened can come before a screened one
+    only when its non-rigidity and distance alone say so.  Hypotheses are screened ``_SCREEN_BATCH`` at a time
+    (all candidates of a batch in one pass over the edgels), those that could come first first: the order is
+    that of screening them all, and a frame whose budget ends early screens only some.  Iterating yields
+    :class:`_Screened` records (those with a candidate) in that order.
+    """
+
+    def __init__(
+        self,
+        proposed: list[tuple[Hypothesis, Model, list[_Candidate], list[PairHomography]]],
+        rigidity: list[float],
+        conics: list[np.ndarray],
+        intrinsics: Intrinsics | None,
+        edgels: Edgels | None,
+        params: RecognitionParams,
+    ) -> None:
+        bounds = [value - 1.0 + _DISTANCE_WEIGHT * item[0].distance for item, value in zip(proposed, rigidity)]
+        self._pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
+        self._bounds = bounds
+        self._proposed = proposed
+        self._rigidity = rigidity
+        self._conics = conics
+        self._intrinsics = intrinsics
+        self._edgels = edgels
+        self._params = params
+        checks = params.verification
+        self._checks = replace(checks, min_samples=min(checks.min_samples, params.screen_max_samples),
+                               max_samples=min(checks.max_samples, params.screen_max_samples))
+        self._next = 0
+        self._ready: list[tuple[float, int, _Screened]] = []  # a heap
+        self._done: list[_Screened] = []
+
+    def __iter__(self) -> Iterator[_Screened]:
+        while True:
+            bound = self._bounds[self._pending[self._next]] if self._next < len(self._pending) else math.inf
+            if self._ready and self._ready[0][0] < bound:
+                item = heapq.heappop(self._ready)[2]
+                self._done.append(item)
+                yield item
+            elif self._next < len(self._pending):
+                self._screen_batch()
+            elif self._ready:
+                item = heapq.heappop(self._ready)[2]
+                self._done.append(item)
+                yield item
+            else:
+                return
+
+    def everything(self) -> list[_Screened]:
+        """Every screened hypothesis in verification order: those yielded, then the rest (screened now)."""
+        return self._done + list(self)
+
+    def _screen_batch(self) -> None:
+        batch = self._pending[self._next:self._next + _SCREEN_BATCH]
+        self._next += len(batch)
+        scores = _score_groups([(self._proposed[k][2], self._proposed[k][1]) for k in batch], self._conics,
+                               self._intrinsics, self._edgels, self._params, self._checks)
+        for k, projective in zip(batch, scores):
+            if not projective:
+                continue
+            hyp, model, _, solutions = self._proposed[k]
+            key = self._rigidity[k] - max(x[0] for x in projective) + _DISTANCE_WEIGHT * hyp.distance
+            heapq.heappush(self._ready, (key, k, _Screened(hyp, model, projective, solutions, self._rigidity[k])))
+
+
 class _Screened(NamedTuple):
     """A hypothesis past the projective screen: its scored projective candidates, its best pair's
     homographies and their non-rigidity (0 without calibration)."""
@@ -564,32 +638,22 @@ def recognize_descriptors(
         with_models, best, rigidity = ([items[k] for k in kept] for items in (with_models, best, rigidity))
     cap = int(params.max_hypotheses)
     with_models, best, rigidity = with_models[:cap], best[:cap], rigidity[:cap]
-    proposed = [(hyp, model, candidates, solutions) for (hyp, model), candidates, solutions in
-                zip(with_models, _projective_candidates_many(with_models, mats, params, best), best)]
+    # The screen tries the best pair's homographies; the next pairs' join them where the projective result stands.
+    proposed = [(hyp, model, _candidates_of(model, solutions), solutions)
+                for (hyp, model), solutions in zip(with_models, best)]
     if counts is not None:
         counts.descriptors += len(rows)
         counts.matches += found_matches
         counts.hypotheses += len(proposed)
-    # The projective candidates of all hypotheses are scored in one pass over the edgels.
-    # A cheap edge test first: each conic sampled at most screen_max_samples times.
-    screen = params.verification
-    screen = replace(screen, min_samples=min(screen.min_samples, params.screen_max_samples),
-                     max_samples=min(screen.max_samples, params.screen_max_samples))
-    scores = _score_groups([(candidates, model) for _, model, candidates, _ in proposed], mats, intrinsics, edgels,
-                           params, screen)
-    screened = [_Screened(hyp, model, projective, solutions, value)
-                for (hyp, model, _, solutions), projective, value in zip(proposed, scores, rigidity) if projective]
-    # Most triangles of matched pairs first, then best projective score less non-rigidity (a two-conic model's
-    # projective score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity
-    # tells a view of it from clutter): with skip_explained, a hypothesis whose image conics an accepted one
-    # already explains is not verified rigidly (that is where the time goes).
-    screened.sort(key=lambda item: item.non_rigidity - max(x[0] for x in item.projective)
-                  + _DISTANCE_WEIGHT * item.hypothesis.distance)
+    # Verified in order of projective score less non-rigidity and lookup distance (a two-conic model's projective
+    # score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity and the
+    # distance tell a view of it from clutter), the projective scores measured as the order needs them.
+    queue = _ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params)
     verified = []
     explained: dict[int, int] = {}
     work = RecognitionCounts()
     budget = _PoseBudget(params)
-    for hyp, model, projective, solutions, _ in screened:
+    for hyp, model, projective, solutions, _ in queue:
         if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
                                          for i in hyp.correspondences.values()):
             continue
@@ -606,7 +670,7 @@ def recognize_descriptors(
                 explained[i] = max(explained.get(i, 0), len(result.correspondences))
     kept = _resolve_conflicts(verified)
     if intrinsics is None and edgels is not None and params.focal_consensus:
-        kept = _focal_consensus(kept, verified, screened, mats, edgels, params, work, budget)
+        kept = _focal_consensus(kept, verified, queue.everything(), mats, edgels, params, work, budget)
     if counts is not None:
         counts.verified += work.verified
         counts.pose_solves += work.pose_solves
@@ -779,8 +843,9 @@ def _verify(
             scored = _self_calibrated(hyp, model, conics, edgels, params, solutions)
             if not scored:
                 return None
-    if scored is projective:  # the screen's scores stand: measured again at full sampling
-        scored = _score_all([cand for _, _, cand, _ in projective], model, conics, intrinsics, edgels, params)
+    if scored is projective:  # the projective result stands: measured again at full sampling, with the next pairs
+        candidates = _projective_candidates_many([(hyp, model)], conics, params, [solutions])[0]
+        scored = _score_all(candidates, model, conics, intrinsics, edgels, params)
     # Candidates the image supports about equally well (within the margin of
     # the top score) are told apart by the proposer's order: for poses the
     # solver's back-projection ranking, which is finer than edge support.
@@ -1075,15 +1140,14 @@ def _projective_candidates_many(
     """
     rest = [list(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis))[1:] for hyp, model in hypotheses]
     solved = iter(pair_homographies_many([pair for group in rest for pair in group]))
-    out = []
-    for (_, model), first, group in zip(hypotheses, best, rest):
-        candidates: list[_Candidate] = []
-        for solutions in [first, *(next(solved) or [] for _ in group)]:
-            if len(model.conics) == 2:
-                solutions = solutions[:1]
-            candidates.extend(_Candidate(s.H, None) for s in solutions)
-        out.append(candidates)
-    return out
+    return [[cand for solutions in [first, *(next(solved) or [] for _ in group)]
+             for cand in _candidates_of(model, solutions)] for (_, model), first, group in zip(hypotheses, best, rest)]
+
+
+def _candidates_of(model: Model, solutions: list[PairHomography]) -> list[_Candidate]:
+    """Projective candidates of one pair's homographies: all of them, or for a model of two conics the first
+    (they map that pair identically)."""
+    return [_Candidate(s.H, None) for s in (solutions[:1] if len(model.conics) == 2 else solutions)]
 
 
 def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, params: RecognitionParams) -> bool:
