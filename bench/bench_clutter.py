@@ -17,9 +17,11 @@ processed with :func:`invariant_recognition.frame.process_frame` and
    (up to ``_CALIBRATION_ROUNDS`` renders) until ``detect_conics`` finds
    about that many more conics than in the clean frame; the counts reached
    are printed.  Printed per level: median time per image, its ratio to
-   the clean frame's (target at 100 clutter conics: <= 1.5x), the conics,
-   descriptors and detections per frame (FrameResult does not expose the
-   hypotheses), and the labels found.
+   the clean frame's (target at 100 clutter conics: <= 1.5x), the same for
+   recognition alone (describing and recognising, without detection), the
+   conics, descriptors, matches, hypotheses screened and poses solved per
+   frame (``FrameResult.counts``), the labels found and the wrong labels
+   (detections of a label not in the frame, or second detections of one).
 2. **Textured background against the bundled bag.**  Time per image of the
    ``textured`` scene class (grey texture of 3-24 px grain) against that of
    ``bags/labels_still.mcap`` (its images and camera info), both in this
@@ -93,31 +95,51 @@ class LevelStats:
     seconds: list[float] = field(default_factory=list)
     conics: list[int] = field(default_factory=list)
     clutter: list[int] = field(default_factory=list)
+    recognition: list[float] = field(default_factory=list)
     descriptors: list[int] = field(default_factory=list)
+    matches: list[int] = field(default_factory=list)
+    hypotheses: list[int] = field(default_factory=list)
+    poses: list[int] = field(default_factory=list)
     detections: list[int] = field(default_factory=list)
     found: int = 0
     labels: int = 0
+    wrong: int = 0
 
     def add(self, seconds: float, result: FrameResult, clutter: int, present: set[str]) -> None:
         self.seconds.append(seconds)
+        self.recognition.append(result.timings["describe"] + result.timings["recognize"])
         self.conics.append(len(result.conics))
         self.clutter.append(clutter)
         self.descriptors.append(len(result.descriptors))
+        self.matches.append(result.counts.matches)
+        self.hypotheses.append(result.counts.hypotheses)
+        self.poses.append(result.counts.pose_solves)
         self.detections.append(len(result.detections))
         self.labels += len(present)
-        self.found += len({d.label for d in result.detections} & present)
+        labels = [d.label for d in result.detections]
+        found = len(set(labels) & present)
+        self.found += found
+        self.wrong += len(labels) - found  # a label not in the frame, or a second detection of one
 
     @property
     def median_ms(self) -> float:
         return 1e3 * statistics.median(self.seconds)
 
+    @property
+    def recognition_ms(self) -> float:
+        """Median time (ms) of describing and recognising, in the runs timed."""
+        return 1e3 * statistics.median(self.recognition)
+
 
 def _timed(image: np.ndarray, intrinsics, base: ModelBase, repeat: int) -> tuple[float, FrameResult]:
+    """The fastest of ``repeat`` runs: its time (s) and its result."""
     best, result = float("inf"), None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        result = process_frame(image, intrinsics, base, PARAMS)
-        best = min(best, time.perf_counter() - t0)
+        found = process_frame(image, intrinsics, base, PARAMS)
+        seconds = time.perf_counter() - t0
+        if seconds < best:
+            best, result = seconds, found
     return best, result
 
 
@@ -202,20 +224,26 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_clutter: {args.frames} label scenes, seed {args.seed}, {len(LABELS)} models at "
           f"{100 * TOLERANCE:g} % tolerance, shipped FrameParams(), calibrated, fastest of {args.repeat} runs a frame, "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
-    print("[time per image against clutter conics (detected beyond the clean frame's); FrameResult does not expose "
-          "hypotheses, so descriptors stand for the work per frame]")
-    print(f"  {'level':12s} {'clutter conics':>15s} {'drawn':>6s} {'conics':>7s} {'descriptors':>12s} "
-          f"{'detections':>11s} {'found':>9s} {'ms/image':>9s} {'x clean':>8s}")
-    clean_ms = levels[0].median_ms
+    print("[time per image against clutter conics (detected beyond the clean frame's); per frame, medians: conics, "
+          "descriptors, matches, hypotheses screened, poses solved; recognition: describing and recognising alone]")
+    print(f"  {'level':12s} {'clutter conics':>15s} {'drawn':>6s} {'conics':>7s} {'descr.':>7s} {'matches':>8s} "
+          f"{'hyps':>5s} {'poses':>6s} {'found':>9s} {'wrong':>6s} {'ms/image':>9s} {'x clean':>8s} "
+          f"{'recog. ms':>10s} {'x clean':>8s}")
+    clean_ms, clean_recognition_ms = levels[0].median_ms, levels[0].recognition_ms
     for stats, target in zip(levels, (0, *LEVELS)):
         drawn_text = f"{statistics.median(drawn[target]):6.0f}" if target else f"{'-':>6s}"
         clutter = f"{statistics.median(stats.clutter):6.0f} ({min(stats.clutter)}-{max(stats.clutter)})"
         print(f"  {stats.name:12s} {clutter:>15s} {drawn_text} {statistics.median(stats.conics):7.0f} "
-              f"{statistics.median(stats.descriptors):12.0f} {statistics.mean(stats.detections):11.2f} "
-              f"{stats.found:4d}/{stats.labels:<4d} {stats.median_ms:9.1f} {stats.median_ms / clean_ms:8.2f}")
-    ratio = levels[LEVELS.index(100) + 1].median_ms / clean_ms
+              f"{statistics.median(stats.descriptors):7.0f} {statistics.median(stats.matches):8.0f} "
+              f"{statistics.median(stats.hypotheses):5.0f} {statistics.median(stats.poses):6.0f} "
+              f"{stats.found:4d}/{stats.labels:<4d} {stats.wrong:6d} {stats.median_ms:9.1f} "
+              f"{stats.median_ms / clean_ms:8.2f} {stats.recognition_ms:10.1f} "
+              f"{stats.recognition_ms / clean_recognition_ms:8.2f}")
+    at_100 = levels[LEVELS.index(100) + 1]
+    ratio = at_100.median_ms / clean_ms
     print(f"  target: <= {CLUTTER_TARGET:g}x the clean frame at 100 clutter conics: "
-          f"{'met' if ratio <= CLUTTER_TARGET else 'NOT met'} ({ratio:.2f}x)")
+          f"{'met' if ratio <= CLUTTER_TARGET else 'NOT met'} ({ratio:.2f}x; recognition alone "
+          f"{at_100.recognition_ms / clean_recognition_ms:.2f}x)")
     print("[textured background against the bundled bag, same process, same model base]")
     for number, (textured, bag) in enumerate(comparisons):
         for stats in (textured, bag):

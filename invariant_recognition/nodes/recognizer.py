@@ -121,6 +121,8 @@ PARAMS = (
               unit="samples", minimum=3, maximum=720),
     ParamSpec("max_pose_solves", _DEFAULT.max_pose_solves, "verification budget: at most this many hypotheses are "
               "posed per frame, strongest first; the rest are dropped", minimum=1, maximum=4096),
+    ParamSpec("max_failed_poses", _DEFAULT.max_failed_poses, "verification budget: once this many poses of a frame "
+              "gave no detection, the hypotheses left are dropped", minimum=1, maximum=4096),
     ParamSpec("refine_pose", _DEFAULT.refine_pose, "polish each pose by least squares"),
     ParamSpec("min_range", 0.0, "with calibration, detections whose plane origin is nearer than this are dropped",
               unit="m", minimum=0.0, maximum=1000.0),
@@ -133,7 +135,8 @@ PARAMS = (
 
 _RECOGNITION_FIELDS = ("max_distance", "max_hits", "min_score", "query_sigma_scale", "model_tolerance_floor",
                        "projective_min_score", "supported_fraction", "alternative_margin", "pairs_per_hypothesis",
-                       "max_hypotheses", "screen_max_samples", "max_pose_solves", "refine_pose")
+                       "max_hypotheses", "screen_max_samples", "max_pose_solves", "max_failed_poses",
+                       "refine_pose")
 
 
 def _range_problem(near: float, far: float) -> str | None:

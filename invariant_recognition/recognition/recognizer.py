@@ -56,12 +56,19 @@ hypothesis' other pairs.  A hypothesis of ratio-only matches alone is not
 verified, unless every pair of its model is concentric (concentric circles,
 a ring, nested rings), which is verified through them (Appendix A's poses
 for circles) once two conics are matched, or three pairwise when the model
-has more.  Hypotheses are screened in order (:func:`.hypotheses.group_matches`),
-at most ``max_hypotheses``, projectively with at most ``screen_max_samples``
-samples per conic (with calibration, after those whose homographies are
-all far from a rigid view are dropped, :func:`.rigid.non_rigidities`), then
-verified in order of triangles and of projective score less non-rigidity
-until ``max_pose_solves`` have been posed.
+has more.  Hypotheses are ranked per model (:func:`.hypotheses.group_matches`)
+and taken model by model in turn (:func:`.hypotheses.interleave_models`), so
+that the hundreds of chance hypotheses a cluttered frame gives a model of
+many conics cannot crowd out a model of one pair; at most ``max_hypotheses``
+of them (with calibration, after those whose homographies are all far from
+a rigid view are dropped, :func:`.rigid.non_rigidities`) are verified, in
+order of projective score (the cheap edge test: at most
+``screen_max_samples`` samples per conic, measured as the order reaches
+the hypothesis) less non-rigidity and less ``_DISTANCE_WEIGHT`` times the
+lookup distance, until ``max_pose_solves`` poses have been solved or
+``max_failed_poses`` of them gave no detection: the cost of a frame is
+bounded whatever its clutter, and a frame's true labels, which come first
+in that order, leave the budget to the clutter that follows them.
 
 Verified hypotheses then compete for image conics: ranked by the number of
 supported model conics, then score, then lookup distance, each is accepted
@@ -158,7 +165,13 @@ class RecognitionParams:
     tolerance (standard deviations).  ``max_hits``: the model base answers
     each descriptor with at most this many hits, the nearest (a bound on
     the matches one image pair makes, whatever the size of the base; the
-    model-base service takes at most 256).  ``query_sigma_scale``,
+    model-base service takes at most 256).  ``matches_per_model``: of a
+    frame's matches, only each model's this many nearest (lookup distance)
+    are grouped into hypotheses: the matches a cluttered frame gives a
+    model of many pairs grow with the clutter, while a view of it is
+    matched pair by pair at small distances, and the hypotheses verified
+    are each model's strongest few anyway (``max_hypotheses``).
+    ``query_sigma_scale``,
     ``model_tolerance_floor``: per-query tolerances (Forsyth et al.
     §VI-B): a hit is kept only when its distance is at most
     ``max_distance`` in units of ``min(sigma_m, sqrt((floor sigma_m)^2 +
@@ -192,10 +205,11 @@ class RecognitionParams:
     ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
     matches propose projective homographies (the rigid pose comes from the
     best one).  ``max_hypotheses``: at most this many
-    hypotheses are screened per frame (most triangles of matched pairs,
-    then best lookup distance, first: :func:`.hypotheses.group_matches`;
-    with calibration, of the four times as many strongest, those far from
-    a rigid view are dropped first).
+    hypotheses are screened per frame, taken model by model in turn, each
+    model's strongest first (most triangles of matched pairs, then best
+    lookup distance: :func:`.hypotheses.group_matches`,
+    :func:`.hypotheses.interleave_models`); with calibration, of the four
+    times as many taken so, those far from a rigid view are dropped first.
     ``projective_min_score``: before a rigid stage, hypotheses whose
     projective score is below this are dropped without solving a pose.
     0.5: the pair homography of an image pair whose invariants are a few
@@ -206,10 +220,11 @@ class RecognitionParams:
     (about a third more recognition time on the benchmark's frames, as
     measured before the pose residual was checked ahead of the poses' edge
     support and the fast poses reused the projective homographies).
-    ``skip_explained``: verify hypotheses in order of their number of conics
-    and projective score, and skip those whose image conics an accepted
-    hypothesis already explains (saves the pose solves of models competing
-    for a recognised label's conics).
+    ``skip_explained``: skip a hypothesis one of whose image conics an
+    accepted hypothesis of at least as many conics already explains (saves
+    the pose solves of models competing for a recognised label's conics; a
+    larger one is still verified, as a label may hold a smaller label's
+    conics, and the conflicts between them are resolved afterwards).
     ``refine_pose``: let the pose solver polish its near-best candidates by
     least squares on the back-projection residuals (needed with fitted,
     noisy conics).
@@ -310,14 +325,18 @@ class RecognitionParams:
     ``verification``.
     ``max_pose_solves``: the verification budget of a frame: at most this
     many hypotheses are posed (calibrated or self-calibrated), in the
-    order they are verified (most triangles of matched pairs, then best
-    projective score less non-rigidity); the rest are dropped.  It bounds
-    the cost of a cluttered frame; on the benchmark's frames a frame
-    rarely needs all of it.
+    order they are verified (best projective score less non-rigidity and
+    lookup distance first); the rest are dropped.
+    ``max_failed_poses``: of those, at most this many may give no
+    detection: once that many poses have failed, the hypotheses left (the
+    weakest) are dropped.  It bounds the cost of a cluttered frame, whose
+    clutter fails after its labels have been found, without limiting the
+    labels of a frame that shows many.
     """
 
     max_distance: float = 3.0
     max_hits: int = 16
+    matches_per_model: int = 32
     query_sigma_scale: float = 3.0
     model_tolerance_floor: float = 0.7
     min_score: float = 0.75
@@ -379,8 +398,10 @@ class RecognitionParams:
             raise InputError(f"max_failed_poses must be at least 1 (per frame), got {self.max_failed_poses!r}")
         if self.screen_max_samples < 3:
             raise InputError(f"screen_max_samples must be at least 3 (samples per conic), got {self.screen_max_samples!r}")
-        if isinstance(self.max_hits, bool) or not isinstance(self.max_hits, int) or self.max_hits < 1:
-            raise InputError(f"max_hits must be a positive integer (hits per descriptor), got {self.max_hits!r}")
+        for name, what in (("max_hits", "hits per descriptor"), ("matches_per_model", "matches per model")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{name} must be a positive integer ({what}), got {value!r}")
         if self.pairs_per_hypothesis < 1 or self.max_hypotheses < 1:
             raise InputError(
                 f"pairs_per_hypothesis and max_hypotheses must be >= 1, got "
@@ -622,6 +643,7 @@ def recognize_descriptors(
     anchored = {(m.model_id, i) for m in matches if not m.ratio_only for i in m.image_pair}
     matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
                or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
+    matches = _nearest_per_model(matches, params.matches_per_model)
     grouped = [hyp for hyp in group_matches(matches) if _worth_verifying(hyp, model_of(hyp.model_id))]
     grouped = interleave_models(grouped)
     shortlist = grouped[: (_RIGIDITY_SHORTLIST if intrinsics is not None else 1) * int(params.max_hypotheses)]
@@ -675,6 +697,17 @@ def recognize_descriptors(
         counts.verified += work.verified
         counts.pose_solves += work.pose_solves
     return [_to_detection(v) for v in kept]
+
+
+def _nearest_per_model(matches: list[Match], count: int) -> list[Match]:
+    """``matches`` less all but the ``count`` nearest (lookup distance) of each model, in their order."""
+    by_model: dict[int, list[int]] = {}
+    for k, match in enumerate(matches):
+        by_model.setdefault(match.model_id, []).append(k)
+    if all(len(ks) <= count for ks in by_model.values()):
+        return matches
+    kept = sorted(k for ks in by_model.values() for k in sorted(ks, key=lambda k: matches[k].distance)[:count])
+    return [matches[k] for k in kept]
 
 
 def _matches_of(

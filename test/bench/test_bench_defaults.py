@@ -88,3 +88,11 @@ def test_overrides_are_off_by_default_and_named_when_used(recognition_bench) -> 
     assert settings.frame.detector.optics_blur_sigma == 1.0 and settings.tolerance == 0.05
     assert settings.frame.recognition.min_score == 0.6
     assert settings.overrides == ("camera blur 1 px", "min_score=0.6", "tolerance 0.05")
+
+
+def test_process_frame_and_the_node_ask_the_model_base_for_the_same_hits(clutter_bench) -> None:
+    from invariant_recognition.nodes import recognizer
+
+    node_default = next(spec.default for spec in recognizer.PARAMS if spec.name == "max_hits")
+    assert node_default == clutter_bench.PARAMS.recognition.max_hits == FrameParams().recognition.max_hits
+    assert "max_hits" in recognizer._RECOGNITION_FIELDS  # the node's lookups take it from its RecognitionParams

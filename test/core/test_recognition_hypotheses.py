@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from invariant_recognition.recognition.hypotheses import Match, group_matches, match_from_hit
+import pytest
+
+from invariant_recognition.recognition.hypotheses import Match, group_matches, interleave_models, match_from_hit
 
 
 def _m(model_id: int, image_pair: tuple[int, int], model_pair: tuple[int, int], distance: float = 1.0) -> Match:
@@ -80,3 +82,23 @@ def test_ratio_only_matches_join_an_instance_but_come_last() -> None:
 def test_match_from_hit_carries_ratio_only() -> None:
     matches = match_from_hit((3, 5), (3.5, 3.7), 2, "ring", (0, 1), False, 0.4, 0.6, ratio_only=True)
     assert [m.ratio_only for m in matches] == [True, True]
+
+
+def test_models_take_turns_in_the_interleaved_order() -> None:
+    # Model 1's chance hypotheses all rank above model 2's one; interleaved, each model's best comes first.
+    chain = [_m(1, (2 * k, 2 * k + 1), (0, 1), 0.1 * (k + 1)) for k in range(4)]
+    other = [_m(2, (20, 21), (0, 1), 2.0)]
+    ranked = group_matches(chain + other)
+    assert [h.model_id for h in ranked] == [1, 1, 1, 1, 2]
+    interleaved = interleave_models(ranked)
+    assert [(h.model_id, h.distance) for h in interleaved] == [(1, 0.1), (2, 2.0), (1, 0.2), (1, pytest.approx(0.3)),
+                                                            (1, 0.4)]
+
+
+def test_isolated_matches_are_hypotheses_of_their_own_in_distance_order() -> None:
+    # Matches 0-1 and 5-6 share no correspondence with any other; 2-3 and 3-4 share image conic 3.
+    matches = [_m(1, (5, 6), (0, 1), 0.9), _m(1, (0, 1), (0, 1), 0.2), _m(1, (2, 3), (0, 1), 0.5),
+               _m(1, (3, 4), (1, 2), 0.6)]
+    hyps = group_matches(matches)
+    assert [(dict(h.correspondences), len(h.matches)) for h in hyps] == [
+        ({0: 0, 1: 1}, 1), ({0: 2, 1: 3, 2: 4}, 2), ({0: 5, 1: 6}, 1)]

@@ -136,7 +136,7 @@ def test_rings_of_the_same_ratio_beside_the_label_give_no_wrong_label(base) -> N
 
 def test_the_frames_pose_budget_bounds_verification(base) -> None:
     # The ring clutter of the full base is posed for the labels that are rings alone; a budget of 3
-    # stops there, and the label beside the rings (verified first: it has triangles) is still found.
+    # stops there, and the label beside the rings (verified first: its projective score is the best) is still found.
     rings = [p for k, p in enumerate(_same_ratio_rings(0.51)) if k not in (5, 6)]
     label = Placement(catalogue_item("annulus_disk_02"), _pose(20.0, 0.0, 0.0, 0.55, (320.0, 240.0)))
     frame = render_frame(INTRINSICS, [*rings, label], SETTINGS, seed=6)
@@ -151,3 +151,17 @@ def test_the_frames_pose_budget_bounds_verification(base) -> None:
 def test_a_pose_budget_below_one_is_rejected() -> None:
     with pytest.raises(InputError, match="max_pose_solves must be at least 1"):
         RecognitionParams(max_pose_solves=0)
+
+
+def test_the_failed_pose_budget_bounds_the_poses_that_give_no_detection(base) -> None:
+    # The same ring clutter: its poses fail; with a budget of one failure the label (verified first) is still found.
+    rings = [p for k, p in enumerate(_same_ratio_rings(0.51)) if k not in (5, 6)]
+    label = Placement(catalogue_item("annulus_disk_02"), _pose(20.0, 0.0, 0.0, 0.55, (320.0, 240.0)))
+    frame = render_frame(INTRINSICS, [*rings, label], SETTINGS, seed=6)
+    free = process_frame(frame.image, INTRINSICS, base,
+                         FrameParams(recognition=RecognitionParams(max_failed_poses=1000, max_pose_solves=1000)))
+    assert free.counts.pose_solves - len(free.detections) > 1
+    bounded = process_frame(frame.image, INTRINSICS, base,
+                            FrameParams(recognition=RecognitionParams(max_failed_poses=1, max_pose_solves=1000)))
+    assert bounded.counts.pose_solves - len(bounded.detections) == 1
+    assert [d.label for d in bounded.detections] == [d.label for d in free.detections] == ["annulus_disk_02"]

@@ -393,3 +393,52 @@ def test_process_frame_counts_its_work(calibrated) -> None:
     assert counts.descriptors == len(calibrated.descriptors)
     assert counts.matches >= counts.hypotheses >= counts.verified >= len(calibrated.detections)
     assert counts.pose_solves >= len(calibrated.detections)  # every detection of a metric model was posed
+
+
+class _CountingSource:
+    """A model base that records the hits per descriptor each lookup asks for."""
+
+    def __init__(self, base: ModelBase) -> None:
+        self._base = base
+        self.asked: list[int | None] = []
+
+    def lookup(self, invariants, kind="I", max_distance=3.0, max_hits=None):
+        self.asked.append(max_hits)
+        return self._base.lookup(invariants, kind, max_distance, max_hits=max_hits)
+
+    def get(self, key):
+        return self._base.get(key)
+
+
+def test_lookups_ask_for_max_hits_and_a_cap_keeps_the_nearest(calibrated, base) -> None:
+    source = _CountingSource(base)
+    found = recognize(calibrated.descriptors, calibrated.conics, source, INTRINSICS, calibrated.edgels)
+    assert source.asked == [RecognitionParams().max_hits]
+    assert [(d.label, d.conics) for d in found] == [(d.label, d.conics) for d in calibrated.detections]
+    # One hit per descriptor: the nearest model pair of each image pair, which for these labels is theirs.
+    one = recognize(calibrated.descriptors, calibrated.conics, source, INTRINSICS, calibrated.edgels,
+                    RecognitionParams(max_hits=1))
+    assert source.asked[-1] == 1
+    assert {d.label for d in one} <= {d.label for d in calibrated.detections}
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("max_hits", 0, "max_hits must be a positive integer"),
+    ("max_hits", True, "max_hits must be a positive integer"),
+    ("matches_per_model", 0, "matches_per_model must be a positive integer"),
+    ("max_failed_poses", 0, "max_failed_poses must be at least 1"),
+])
+def test_bad_budgets_are_rejected(field: str, value, reason: str) -> None:
+    with pytest.raises(InputError, match=reason):
+        RecognitionParams(**{field: value})
+
+
+def test_a_model_keeps_only_its_nearest_matches() -> None:
+    from invariant_recognition.recognition.hypotheses import Match
+    from invariant_recognition.recognition.recognizer import _nearest_per_model
+
+    matches = [Match(m, "x", (k, k + 1), (0, 1), d, (3.0, 4.0)) for k, (m, d) in
+               enumerate([(1, 0.9), (1, 0.1), (2, 2.5), (1, 0.5), (2, 0.3)])]
+    kept = _nearest_per_model(matches, 2)
+    assert [(m.model_id, m.distance) for m in kept] == [(1, 0.1), (2, 2.5), (1, 0.5), (2, 0.3)]
+    assert _nearest_per_model(matches, 3) == matches
