@@ -132,7 +132,8 @@ __all__ = ["ModelSource", "RecognitionParams", "RecognitionCounts", "Detection",
            "query_distance"]
 
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
-#: hypotheses (the strongest), so a frame's cost does not grow with all of its weak hypotheses.
+#: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
+#: weak hypotheses.
 _RIGIDITY_SHORTLIST = 4
 
 #: Hypotheses screened together (one pass over the edgels) as the verification order reaches them.
