@@ -337,7 +337,7 @@ class RecognitionParams:
 
     max_distance: float = 3.0
     max_hits: int = 16
-    matches_per_model: int = 32
+    matches_per_model: int = 256
     query_sigma_scale: float = 3.0
     model_tolerance_floor: float = 0.7
     min_score: float = 0.75
