@@ -16,14 +16,16 @@ conics; model conic indices are positions in the model's list of conics.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
+from bisect import insort
 from dataclasses import dataclass
+from operator import attrgetter
+from typing import NamedTuple
 
-__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches"]
+__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "interleave_models"]
 
 
-@dataclass(frozen=True)
-class Match:
+class Match(NamedTuple):
     """Image conics ``image_pair`` correspond to model conics ``model_pair`` (same order).
 
     ``distance``: the lookup distance in units of the model's tolerance;
@@ -31,6 +33,7 @@ class Match:
     ``ratio_only``: the model pair is concentric and homothetic
     (:mod:`invariant_recognition.concentric`): the match says that the
     image pair has the model's size ratio, and fixes no homography.
+    (A named tuple: a cluttered frame makes thousands.)
     """
 
     model_id: int
@@ -123,30 +126,44 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     conic at a time, while the conics of a real instance are matched pair by
     pair.
     """
-    groups: list[_Group | None] = []
-    where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, oldest first
+    ordered = sorted(matches, key=attrgetter("distance"))
+    # A match none of whose correspondences another match holds can join no group: it is a hypothesis of its
+    # own, made here without the bookkeeping (most matches of a cluttered frame).
+    keys = [((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
+            for m in ordered]
+    held: dict[tuple[int, int, int], int] = {}
+    for first, second in keys:
+        held[first] = held.get(first, 0) + 1
+        held[second] = held.get(second, 0) + 1
+    groups: list[_Group | Hypothesis | None] = []
+    where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
 
-    def index(n: int) -> None:
-        group = groups[n]
-        for mod, img in group.mapping.items():
-            holders = where.setdefault((group.model_id, mod, img), [])
-            if n not in holders:
-                holders.append(n)
-                holders.sort()
+    def note(n: int, key: tuple[int, int, int]) -> None:
+        holders = where.get(key)
+        if holders is None:
+            where[key] = [n]
+        elif n not in holders:
+            insort(holders, n)
 
     def sharing(model_id: int, mapping: Mapping[int, int]) -> list[int]:
         return sorted({n for mod, img in mapping.items() for n in where.get((model_id, mod, img), ())})
 
-    for match in sorted(matches, key=lambda m: m.distance):
+    for match, (first, second) in zip(ordered, keys):
+        if held[first] == 1 and held[second] == 1:
+            groups.append(Hypothesis(match.model_id, match.label, match.correspondences, (match,)))
+            continue
+        one, two = where.get(first, ()), where.get(second, ())
+        candidates = sorted(set(one) | set(two)) if one and two else (one or two)
         correspondences = match.correspondences
-        for n in sharing(match.model_id, correspondences):
+        for n in candidates:
             if groups[n].accepts(correspondences):
                 groups[n].add(match)
-                index(n)
                 break
         else:
+            n = len(groups)
             groups.append(_Group(match))
-            index(len(groups) - 1)
+        note(n, first)
+        note(n, second)
 
     def absorb(x: int, y: int) -> None:
         group = groups[x]
@@ -155,7 +172,12 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         for mod, img in groups[y].mapping.items():
             where[(group.model_id, mod, img)].remove(y)
         groups[y] = None
-        index(x)
+        for mod, img in group.mapping.items():
+            note(x, (group.model_id, mod, img))
+
+    def shares(group: _Group) -> bool:
+        """Whether another group holds one of ``group``'s correspondences."""
+        return any(len(where[(group.model_id, mod, img)]) > 1 for mod, img in group.mapping.items())
 
     # Merge joinable groups, always the lowest joinable index first and its lowest partner above it.
     # After a merge into g only pairs that involve g can have become joinable: a lower group that
@@ -163,7 +185,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     x = 0
     while x < len(groups):
         group = groups[x]
-        partner = None if group is None else next(
+        partner = None if not isinstance(group, _Group) or not shares(group) else next(
             (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(groups[y].mapping)), None)
         if partner is None:
             x += 1
@@ -172,7 +194,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         lower = [w for w in sharing(group.model_id, group.mapping)
                  if w < x and groups[w].accepts(group.mapping)]
         x = lower[0] if lower else x
-    hypotheses = [g.freeze() for g in groups if g is not None]
+    hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
     hypotheses.sort(key=lambda h: (-h.triangles, h.distance))
     return hypotheses
 
@@ -202,7 +224,7 @@ class _Group:
         return shared
 
     def add(self, match: Match) -> None:
-        for mod, img in match.correspondences.items():
+        for mod, img in zip(match.model_pair, match.image_pair):
             self.mapping[mod] = img
             self.inverse[img] = mod
         if match not in self._held:
@@ -216,3 +238,20 @@ class _Group:
         triangles = sum(1 for a, b, c in itertools.combinations(images, 3)
                         if {frozenset((a, b)), frozenset((a, c)), frozenset((b, c))} <= paired)
         return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
+
+
+def interleave_models(hypotheses: Sequence[Hypothesis]) -> list[Hypothesis]:
+    """``hypotheses`` (strongest first, as :func:`group_matches` ranks them) taken model by model in turn.
+
+    Every model's best hypothesis comes first, in the given order, then every
+    model's second best, and so on: a model whose many pairs give a cluttered
+    frame hundreds of chance hypotheses (a label of many conics) takes one
+    place per round, like a model of one pair, so a budget of the first ``n``
+    reaches the best few of every model that has any.
+    """
+    seen: dict[int, int] = {}
+    rounds = []
+    for position, hyp in enumerate(hypotheses):
+        rounds.append((seen.get(hyp.model_id, 0), position))
+        seen[hyp.model_id] = seen.get(hyp.model_id, 0) + 1
+    return [hypotheses[position] for _, position in sorted(rounds)]

@@ -56,14 +56,22 @@ hypothesis' other pairs.  A hypothesis of ratio-only matches alone is not
 verified, unless every pair of its model is concentric (concentric circles,
 a ring, nested rings), which is verified through them (Appendix A's poses
 for circles) once two conics are matched, or three pairwise when the model
-has more.  Hypotheses are screened in order (:func:`.hypotheses.group_matches`),
-at most ``max_hypotheses``, projectively with at most ``screen_max_samples``
-samples per conic (with calibration, after those whose homographies are
-all far from a rigid view are dropped, :func:`.rigid.non_rigidities`; the
-places go to the most rigid, without calibration at the most rigid focal
-length of ``focal_range``, :func:`.focal.grid_non_rigidities`), then
-verified in order of triangles and of projective score less non-rigidity
-until ``max_pose_solves`` have been posed.
+has more.  Hypotheses are ranked per model (:func:`.hypotheses.group_matches`)
+and taken model by model in turn (:func:`.hypotheses.interleave_models`), so
+that the hundreds of chance hypotheses a cluttered frame gives a model of
+many conics cannot crowd out a model of one pair; at most ``max_hypotheses``
+of them are verified: with calibration, those whose homographies are all
+far from a rigid view are dropped (:func:`.rigid.non_rigidities`), and the
+places go to the most rigid of the others (without calibration, at the
+most rigid focal length of ``focal_range``,
+:func:`.focal.grid_non_rigidities`).  They are verified in order of
+projective score (the cheap edge test: at most ``screen_max_samples``
+samples per conic, measured as the order reaches the hypothesis) less
+non-rigidity and less ``_DISTANCE_WEIGHT`` times the lookup distance, until
+``max_pose_solves`` poses have been solved or ``max_failed_poses`` of them
+gave no detection: the cost of a frame is bounded whatever its clutter,
+and a frame's true labels, which come first in that order, leave the
+budget to the clutter that follows them.
 
 Verified hypotheses then compete for image conics: ranked by the number of
 supported model conics, then score, then lookup distance, each is accepted
@@ -84,8 +92,9 @@ that do not are dropped (``RecognitionParams.focal_consensus``).
 
 from __future__ import annotations
 
+import heapq
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Protocol
 
@@ -103,7 +112,7 @@ from ..modelbase.model import Model, PairInvariants
 from ..pose.conic_pair import pose_from_conic_pair
 from ..pose.homography import PlanePose, homography_from_pose, plane_homography
 from ..pose.plane import vector_norm
-from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
+from .hypotheses import Hypothesis, Match, group_matches, interleave_models, match_from_hit
 from .focal import grid_non_rigidities, rigid_focal
 from .projective import PairHomography, pair_homographies_many
 from .rigid import (
@@ -126,18 +135,28 @@ __all__ = ["ModelSource", "RecognitionParams", "RecognitionCounts", "Detection",
            "query_distance"]
 
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
-#: hypotheses (the strongest), so a frame's cost does not grow with all of its weak hypotheses.
+#: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
+#: weak hypotheses.
 _RIGIDITY_SHORTLIST = 4
+
+#: Hypotheses screened together (one pass over the edgels) as the verification order reaches them.
+_SCREEN_BATCH = 8
+
+#: Weight of a hypothesis' lookup distance (tolerance units) in its verification order, against its projective
+#: score less its non-rigidity (both fractions).
+_DISTANCE_WEIGHT = 0.3
 
 
 class ModelSource(Protocol):
     """What recognition needs of a model base (``invariant_recognition.modelbase``).
 
     ``lookup``: hits for each ``(I1, I2)`` row of an ``(n, 2)`` array, one
-    list per row, nearest first; ``get``: the stored entry of a model id.
+    list per row, nearest first, at most ``max_hits`` of them (None: all);
+    ``get``: the stored entry of a model id.
     """
 
-    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0) -> list[list[Hit]]: ...
+    def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
+               max_hits: int | None = None) -> list[list[Hit]]: ...
 
     def get(self, key: int | str) -> Model: ...
 
@@ -147,7 +166,16 @@ class RecognitionParams:
     """Parameters of recognition and verification.
 
     ``max_distance``: largest lookup distance, in units of each model's
-    tolerance (standard deviations).  ``query_sigma_scale``,
+    tolerance (standard deviations).  ``max_hits``: the model base answers
+    each descriptor with at most this many hits, the nearest (a bound on
+    the matches one image pair makes, whatever the size of the base; the
+    model-base service takes at most 256).  ``matches_per_model``: of a
+    frame's matches, only each model's this many nearest (lookup distance)
+    are grouped into hypotheses: the matches a cluttered frame gives a
+    model of many pairs grow with the clutter, while a view of it is
+    matched pair by pair at small distances, and the hypotheses verified
+    are each model's strongest few anyway (``max_hypotheses``).
+    ``query_sigma_scale``,
     ``model_tolerance_floor``: per-query tolerances (Forsyth et al.
     §VI-B): a hit is kept only when its distance is at most
     ``max_distance`` in units of ``min(sigma_m, sqrt((floor sigma_m)^2 +
@@ -181,10 +209,11 @@ class RecognitionParams:
     ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
     matches propose projective homographies (the rigid pose comes from the
     best one).  ``max_hypotheses``: at most this many
-    hypotheses are screened per frame (most triangles of matched pairs,
-    then best lookup distance, first: :func:`.hypotheses.group_matches`;
-    with calibration, of the four times as many strongest, those far from
-    a rigid view are dropped first).
+    hypotheses are screened per frame, taken model by model in turn, each
+    model's strongest first (most triangles of matched pairs, then best
+    lookup distance: :func:`.hypotheses.group_matches`,
+    :func:`.hypotheses.interleave_models`); with calibration, of the four
+    times as many taken so, those far from a rigid view are dropped first.
     ``projective_min_score``: before a rigid stage, hypotheses whose
     projective score is below this are dropped without solving a pose.
     0.5: the pair homography of an image pair whose invariants are a few
@@ -195,10 +224,11 @@ class RecognitionParams:
     (about a third more recognition time on the benchmark's frames, as
     measured before the pose residual was checked ahead of the poses' edge
     support and the fast poses reused the projective homographies).
-    ``skip_explained``: verify hypotheses in order of their number of conics
-    and projective score, and skip those whose image conics an accepted
-    hypothesis already explains (saves the pose solves of models competing
-    for a recognised label's conics).
+    ``skip_explained``: skip a hypothesis one of whose image conics an
+    accepted hypothesis of at least as many conics already explains (saves
+    the pose solves of models competing for a recognised label's conics; a
+    larger one is still verified, as a label may hold a smaller label's
+    conics, and the conflicts between them are resolved afterwards).
     ``refine_pose``: let the pose solver polish its near-best candidates by
     least squares on the back-projection residuals (needed with fitted,
     noisy conics).
@@ -299,13 +329,18 @@ class RecognitionParams:
     ``verification``.
     ``max_pose_solves``: the verification budget of a frame: at most this
     many hypotheses are posed (calibrated or self-calibrated), in the
-    order they are verified (most triangles of matched pairs, then best
-    projective score less non-rigidity); the rest are dropped.  It bounds
-    the cost of a cluttered frame; on the benchmark's frames a frame
-    rarely needs all of it.
+    order they are verified (best projective score less non-rigidity and
+    lookup distance first); the rest are dropped.
+    ``max_failed_poses``: of those, at most this many may give no
+    detection: once that many poses have failed, the hypotheses left (the
+    weakest) are dropped.  It bounds the cost of a cluttered frame, whose
+    clutter fails after its labels have been found, without limiting the
+    labels of a frame that shows many.
     """
 
     max_distance: float = 3.0
+    max_hits: int = 16
+    matches_per_model: int = 256
     query_sigma_scale: float = 3.0
     model_tolerance_floor: float = 0.7
     min_score: float = 0.75
@@ -328,6 +363,7 @@ class RecognitionParams:
     range_m: tuple[float, float] = (0.0, math.inf)
     screen_max_samples: int = 64
     max_pose_solves: int = 16
+    max_failed_poses: int = 5
     focal_consensus: bool = True
     focal_consensus_ratio: float = 3.0
     focal_consensus_floor_px: float = 0.1
@@ -362,8 +398,14 @@ class RecognitionParams:
                 raise InputError(f"{name} must be a fraction in [0, 1], got {value!r}")
         if self.max_pose_solves < 1:
             raise InputError(f"max_pose_solves must be at least 1 (per frame), got {self.max_pose_solves!r}")
+        if self.max_failed_poses < 1:
+            raise InputError(f"max_failed_poses must be at least 1 (per frame), got {self.max_failed_poses!r}")
         if self.screen_max_samples < 3:
             raise InputError(f"screen_max_samples must be at least 3 (samples per conic), got {self.screen_max_samples!r}")
+        for name, what in (("max_hits", "hits per descriptor"), ("matches_per_model", "matches per model")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{name} must be a positive integer ({what}), got {value!r}")
         if self.pairs_per_hypothesis < 1 or self.max_hypotheses < 1:
             raise InputError(
                 f"pairs_per_hypothesis and max_hypotheses must be >= 1, got "
@@ -445,6 +487,94 @@ class _Verified:
     correspondences: dict[int, int]
 
 
+class _PoseBudget:
+    """A frame's verification budget: ``max_pose_solves`` pose solves, of which ``max_failed_poses`` may give
+    no detection."""
+
+    def __init__(self, params: RecognitionParams) -> None:
+        self._params = params
+        self.failed = 0
+
+    def spent(self, work: RecognitionCounts) -> bool:
+        """True when no further hypothesis may be posed (``work``: what the frame has done)."""
+        return work.pose_solves >= self._params.max_pose_solves or self.failed >= self._params.max_failed_poses
+
+    def count(self, posed: bool, accepted: bool) -> None:
+        """Record one verification: whether it solved a pose, and whether it gave a detection."""
+        if posed and not accepted:
+            self.failed += 1
+
+
+class _ScreenQueue:
+    """A frame's capped hypotheses in verification order, each screened when the order needs it.
+
+    The order is by projective score less non-rigidity and ``_DISTANCE_WEIGHT`` times the lookup distance,
+    best first; the projective score (the cheap edge test: each projected conic sampled at most
+    ``screen_max_samples`` times) is at most 1, so a hypothesis not yet screened can come before a screened one
+    only when its non-rigidity and distance alone say so.  Hypotheses are screened ``_SCREEN_BATCH`` at a time
+    (all candidates of a batch in one pass over the edgels), those that could come first first: the order is
+    that of screening them all, and a frame whose budget ends early screens only some.  Iterating yields
+    :class:`_Screened` records (those with a candidate) in that order.
+    """
+
+    def __init__(
+        self,
+        proposed: list[tuple[Hypothesis, Model, list[_Candidate], list[PairHomography]]],
+        rigidity: list[float],
+        conics: list[np.ndarray],
+        intrinsics: Intrinsics | None,
+        edgels: Edgels | None,
+        params: RecognitionParams,
+    ) -> None:
+        bounds = [value - 1.0 + _DISTANCE_WEIGHT * item[0].distance for item, value in zip(proposed, rigidity)]
+        self._pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
+        self._bounds = bounds
+        self._proposed = proposed
+        self._rigidity = rigidity
+        self._conics = conics
+        self._intrinsics = intrinsics
+        self._edgels = edgels
+        self._params = params
+        checks = params.verification
+        self._checks = replace(checks, min_samples=min(checks.min_samples, params.screen_max_samples),
+                               max_samples=min(checks.max_samples, params.screen_max_samples))
+        self._next = 0
+        self._ready: list[tuple[float, int, _Screened]] = []  # a heap
+        self._done: list[_Screened] = []
+
+    def __iter__(self) -> Iterator[_Screened]:
+        while True:
+            bound = self._bounds[self._pending[self._next]] if self._next < len(self._pending) else math.inf
+            if self._ready and self._ready[0][0] < bound:
+                item = heapq.heappop(self._ready)[2]
+                self._done.append(item)
+                yield item
+            elif self._next < len(self._pending):
+                self._screen_batch()
+            elif self._ready:
+                item = heapq.heappop(self._ready)[2]
+                self._done.append(item)
+                yield item
+            else:
+                return
+
+    def everything(self) -> list[_Screened]:
+        """Every screened hypothesis in verification order: those yielded, then the rest (screened now)."""
+        return self._done + list(self)
+
+    def _screen_batch(self) -> None:
+        batch = self._pending[self._next:self._next + _SCREEN_BATCH]
+        self._next += len(batch)
+        scores = _score_groups([(self._proposed[k][2], self._proposed[k][1]) for k in batch], self._conics,
+                               self._intrinsics, self._edgels, self._params, self._checks)
+        for k, projective in zip(batch, scores):
+            if not projective:
+                continue
+            hyp, model, _, solutions = self._proposed[k]
+            key = self._rigidity[k] - max(x[0] for x in projective) + _DISTANCE_WEIGHT * hyp.distance
+            heapq.heappush(self._ready, (key, k, _Screened(hyp, model, projective, solutions, self._rigidity[k])))
+
+
 class _Screened(NamedTuple):
     """A hypothesis past the projective screen: its scored projective candidates, its best pair's
     homographies and their non-rigidity (at the most rigid focal length without calibration; 0 when
@@ -493,7 +623,7 @@ def recognize_descriptors(
         pairs.append((i, j))
     if not rows:
         return []
-    hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance)
+    hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance, params.max_hits)
     models: dict[int, Model] = {}
     entries: dict[tuple[int, tuple[int, int]], PairInvariants] = {}
 
@@ -507,29 +637,7 @@ def recognize_descriptors(
     # a hit whose model pair is of the other kind is no view of it.
     shapes = ellipse_shapes(mats)
     concentric_image = concentric_table(shapes, IMAGE_TOLERANCE)
-    matches: list[Match] = []
-    for pair, row, sigma, row_hits in zip(pairs, rows, sigmas, hits):
-        query = (float(row[0]), float(row[1]))
-        image_concentric = bool(concentric_image[pair])
-        for hit in row_hits:
-            ratio_only = tuple(hit.pair) in model_of(hit.model_id).concentric_pairs
-            if ratio_only != image_concentric:
-                continue
-            entry = entries.get((hit.model_id, tuple(hit.pair)))
-            if entry is None or hit.swapped is None:
-                matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, hit.swapped,
-                                              hit.distance, ratio_only=ratio_only))
-                continue
-            near = query_distance(entry, query, sigma, hit.swapped, params)
-            other = query_distance(entry, query, sigma, not hit.swapped, params)
-            kept = [(d, swapped) for d, swapped in ((near, hit.swapped), (other, not hit.swapped))
-                    if d <= params.max_distance]
-            if not kept:
-                continue
-            kept.sort()
-            (best, swapped), rest = kept[0], kept[1:]
-            matches.extend(match_from_hit(pair, query, hit.model_id, hit.label, hit.pair, swapped, best,
-                                          rest[0][0] if rest else None, ratio_only))
+    matches = _matches_of(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
     # An instance seen only through concentric pairs of a model that has other pairs has no homography to
     # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
     # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
@@ -540,80 +648,169 @@ def recognize_descriptors(
     anchored = {(m.model_id, i) for m in matches if not m.ratio_only for i in m.image_pair}
     matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
                or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
+    matches = _nearest_per_model(matches, params.matches_per_model)
     grouped = [hyp for hyp in group_matches(matches) if _worth_verifying(hyp, model_of(hyp.model_id))]
+    grouped = interleave_models(grouped)
     # Without calibration, rigidity at the most rigid focal length of the range stands in for it.
     self_calibrating = intrinsics is None and params.self_calibrate and edgels is not None
     ranked_by_rigidity = intrinsics is not None or self_calibrating
     shortlist = grouped[: (_RIGIDITY_SHORTLIST if ranked_by_rigidity else 1) * int(params.max_hypotheses)]
     with_models = [(hyp, model_of(hyp.model_id)) for hyp in shortlist]
-    proposed = [(hyp, model, *found) for (hyp, model), found in
-                zip(with_models, _projective_candidates_many(with_models, mats, params))]
+    best = _best_pair_solutions(with_models, mats)
     # With calibration, a metric hypothesis none of whose homographies is near a rigid view is dropped before
     # it takes one of the max_hypotheses places (its verification would drop it before the pose), and the
-    # places go to the most rigid of the others (most triangles of matched pairs first; without calibration,
-    # at the most rigid focal length of the range): a true pair whose lookup distance is inflated by a biased
-    # edge is still a near-rigid view, clutter rarely is.
-    rigidity = [0.0] * len(proposed)
+    # places go to the most rigid of the others (without calibration, at the most rigid focal length of the
+    # range): a true pair whose lookup distance is inflated by a biased edge is still a near-rigid view,
+    # clutter rarely is.
+    rigidity = [0.0] * len(with_models)
     if ranked_by_rigidity:
-        groups = [solutions for _, _, _, solutions in proposed]
         if intrinsics is not None:
-            rigidity = _non_rigidity(groups, intrinsics)
+            rigidity = _non_rigidity(best, intrinsics)
         else:
             height, width = edgels.index_map.shape
             lo, hi = params.focal_range
-            rigidity = _non_rigidity(groups, None, ((width, height), (lo * width, hi * width)))
+            rigidity = _non_rigidity(best, None, ((width, height), (lo * width, hi * width)))
         # Without calibration the grid's rigidity only ranks: off the grid's focal lengths a true view's
         # value can be above the limit its rigid pose would meet.
-        kept = [k for k, (item, value) in enumerate(zip(proposed, rigidity))
-                if value <= params.max_non_rigidity or not item[1].is_metric or intrinsics is None]
+        kept = [k for k, ((_, model), value) in enumerate(zip(with_models, rigidity))
+                if value <= params.max_non_rigidity or not model.is_metric or intrinsics is None]
         # Only the hypotheses whose rigidity was judged are reordered, among their own places (a pair that
         # fixes no unique homography, e.g. a concentric one, has no rigidity to rank by).
-        judged = [k for k in kept if groups[k] and not groups[k][0].degenerate and proposed[k][1].is_metric]
+        judged = [k for k in kept if best[k] and not best[k][0].degenerate and with_models[k][1].is_metric]
         judged_set = set(judged)
         places = [i for i, k in enumerate(kept) if k in judged_set]
-        for i, k in zip(places, sorted(judged, key=lambda k: (-proposed[k][0].triangles, rigidity[k]))):
+        for i, k in zip(places, sorted(judged, key=rigidity.__getitem__)):
             kept[i] = k
-        proposed, rigidity = [proposed[k] for k in kept], [rigidity[k] for k in kept]
+        with_models, best, rigidity = ([items[k] for k in kept] for items in (with_models, best, rigidity))
     cap = int(params.max_hypotheses)
-    proposed, rigidity = proposed[:cap], rigidity[:cap]
+    with_models, best, rigidity = with_models[:cap], best[:cap], rigidity[:cap]
+    # The screen tries the best pair's homographies; the next pairs' join them where the projective result stands.
+    proposed = [(hyp, model, _candidates_of(model, solutions), solutions)
+                for (hyp, model), solutions in zip(with_models, best)]
     if counts is not None:
         counts.descriptors += len(rows)
         counts.matches += found_matches
         counts.hypotheses += len(proposed)
-    # The projective candidates of all hypotheses are scored in one pass over the edgels.
-    # A cheap edge test first: each conic sampled at most screen_max_samples times.
-    screen = params.verification
-    screen = replace(screen, min_samples=min(screen.min_samples, params.screen_max_samples),
-                     max_samples=min(screen.max_samples, params.screen_max_samples))
-    scores = _score_groups([(candidates, model) for _, model, candidates, _ in proposed], mats, intrinsics, edgels,
-                           params, screen)
-    screened = [_Screened(hyp, model, projective, solutions, value)
-                for (hyp, model, _, solutions), projective, value in zip(proposed, scores, rigidity) if projective]
-    # Most triangles of matched pairs first, then best projective score less non-rigidity (a two-conic model's
-    # projective score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity
-    # tells a view of it from clutter): with skip_explained, a hypothesis whose image conics an accepted one
-    # already explains is not verified rigidly (that is where the time goes).
-    screened.sort(key=lambda item: (-item.hypothesis.triangles, item.non_rigidity - max(x[0] for x in item.projective)))
+    # Verified in order of projective score less non-rigidity and lookup distance (a two-conic model's projective
+    # score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity and the
+    # distance tell a view of it from clutter), the projective scores measured as the order needs them.
+    queue = _ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params)
     verified = []
-    explained: set[int] = set()
+    explained: dict[int, int] = {}
     work = RecognitionCounts()
-    for hyp, model, projective, solutions, _ in screened:
-        if params.skip_explained and explained & set(hyp.correspondences.values()):
+    budget = _PoseBudget(params)
+    for hyp, model, projective, solutions, _ in queue:
+        if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
+                                         for i in hyp.correspondences.values()):
             continue
-        if work.pose_solves >= params.max_pose_solves:
+        if budget.spent(work):
             break  # the frame's budget: the hypotheses left are the weakest
         work.verified += 1
+        posed = work.pose_solves
         result = _verify(hyp, model, mats, intrinsics, edgels, params, projective, solutions, work, shapes)
-        if result is not None and result.score >= params.min_score:
+        accepted = result is not None and result.score >= params.min_score
+        budget.count(work.pose_solves > posed, accepted)
+        if accepted:
             verified.append(result)
-            explained |= set(result.correspondences.values())
+            for i in result.correspondences.values():
+                explained[i] = max(explained.get(i, 0), len(result.correspondences))
     kept = _resolve_conflicts(verified)
     if intrinsics is None and edgels is not None and params.focal_consensus:
-        kept = _focal_consensus(kept, verified, screened, mats, edgels, params, work)
+        kept = _focal_consensus(kept, verified, queue.everything(), mats, edgels, params, work, budget)
     if counts is not None:
         counts.verified += work.verified
         counts.pose_solves += work.pose_solves
     return [_to_detection(v) for v in kept]
+
+
+def _nearest_per_model(matches: list[Match], count: int) -> list[Match]:
+    """``matches`` less all but the ``count`` nearest (lookup distance) of each model, in their order."""
+    by_model: dict[int, list[int]] = {}
+    for k, match in enumerate(matches):
+        by_model.setdefault(match.model_id, []).append(k)
+    if all(len(ks) <= count for ks in by_model.values()):
+        return matches
+    kept = sorted(k for ks in by_model.values() for k in sorted(ks, key=lambda k: matches[k].distance)[:count])
+    return [matches[k] for k in kept]
+
+
+def _matches_of(
+    pairs: list[tuple[int, int]],
+    rows: list[Sequence[float]],
+    sigmas: list[Sequence[float]],
+    hits: list[list[Hit]],
+    model_of: Callable[[int], Model],
+    entries: dict[tuple[int, tuple[int, int]], PairInvariants],
+    concentric_image: np.ndarray,
+    params: RecognitionParams,
+) -> list[Match]:
+    """The matches of a frame's hits, per descriptor and hit in order (see :func:`recognize_descriptors`).
+
+    ``pairs``, ``rows``, ``sigmas``: per descriptor its image conics, ``(I1, I2)`` and their sigmas; ``hits``:
+    its model-base hits; ``model_of``: a model by id (filling ``entries``, the model pairs by ``(model id,
+    pair)``); ``concentric_image``: whether two image conics are concentric and homothetic.  A hit whose model
+    pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
+    distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
+    """
+    plain: list[tuple[int, Hit, bool]] = []  # (descriptor, hit, ratio_only) of hits without a per-query distance
+    ordered: list[tuple[int, Hit, bool, PairInvariants]] = []
+    kinds: dict[tuple[int, tuple[int, int]], bool] = {}
+    slots: list[tuple[bool, int]] = []  # per kept hit, in order: (ordered?, its index in that list)
+    for n, (pair, row_hits) in enumerate(zip(pairs, hits)):
+        image_concentric = bool(concentric_image[pair])
+        for hit in row_hits:
+            key = (hit.model_id, tuple(hit.pair))
+            ratio_only = kinds.get(key)
+            if ratio_only is None:
+                ratio_only = kinds[key] = key[1] in model_of(hit.model_id).concentric_pairs
+            if ratio_only != image_concentric:
+                continue
+            entry = entries.get(key)
+            if entry is None or hit.swapped is None:
+                slots.append((False, len(plain)))
+                plain.append((n, hit, ratio_only))
+            else:
+                slots.append((True, len(ordered)))
+                ordered.append((n, hit, ratio_only, entry))
+    near = other = np.zeros(0)
+    if ordered:
+        index = np.array([n for n, _, _, _ in ordered], dtype=np.intp)
+        query = np.asarray(rows, dtype=float)[index, :2]
+        sigma = np.asarray(sigmas, dtype=float)[index, :2]
+        model = np.array([(e.i1, e.i2, e.sigma1, e.sigma2) for _, _, _, e in ordered], dtype=float)
+        swapped = np.array([hit.swapped for _, hit, _, _ in ordered], dtype=bool)
+        straight = _query_distances(model, query, sigma, params)
+        crossed = _query_distances(model, query[:, ::-1], sigma[:, ::-1], params)
+        near = np.where(swapped, crossed, straight).tolist()
+        other = np.where(swapped, straight, crossed).tolist()
+    matches: list[Match] = []
+    limit = params.max_distance
+    for is_ordered, k in slots:
+        if not is_ordered:
+            n, hit, ratio_only = plain[k]
+            matches.extend(match_from_hit(pairs[n], (float(rows[n][0]), float(rows[n][1])), hit.model_id, hit.label,
+                                          hit.pair, hit.swapped, hit.distance, ratio_only=ratio_only))
+            continue
+        n, hit, ratio_only, _ = ordered[k]
+        kept = [(d, swapped) for d, swapped in ((near[k], hit.swapped), (other[k], not hit.swapped)) if d <= limit]
+        if not kept:
+            continue
+        kept.sort()
+        (best, swapped), rest = kept[0], kept[1:]
+        matches.extend(match_from_hit(pairs[n], (float(rows[n][0]), float(rows[n][1])), hit.model_id, hit.label,
+                                      hit.pair, swapped, best, rest[0][0] if rest else None, ratio_only))
+    return matches
+
+
+def _query_distances(model: np.ndarray, query: np.ndarray, sigma: np.ndarray, params: RecognitionParams) -> np.ndarray:
+    """:func:`query_distance` of ``(n, 2)`` queries (in the model pair's conic order) and their ``(n, 2)`` sigmas
+    from ``(n, 4)`` model pairs ``(i1, i2, sigma1, sigma2)``, as an ``(n,)`` array."""
+    tol = model[:, 2:].copy()
+    if params.query_sigma_scale > 0:
+        with np.errstate(invalid="ignore"):
+            narrow = np.hypot(params.model_tolerance_floor * tol, params.query_sigma_scale * sigma)
+            tol = np.where(np.isfinite(sigma), np.minimum(tol, narrow), tol)
+    return np.sqrt((((query - model[:, :2]) / tol) ** 2).sum(axis=1))
 
 
 def _worth_verifying(hyp: Hypothesis, model: Model) -> bool:
@@ -703,8 +900,9 @@ def _verify(
             scored = _self_calibrated(hyp, model, conics, edgels, params, solutions)
             if not scored:
                 return None
-    if scored is projective:  # the screen's scores stand: measured again at full sampling
-        scored = _score_all([cand for _, _, cand, _ in projective], model, conics, intrinsics, edgels, params)
+    if scored is projective:  # the projective result stands: measured again at full sampling, with the next pairs
+        candidates = _projective_candidates_many([(hyp, model)], conics, params, [solutions])[0]
+        scored = _score_all(candidates, model, conics, intrinsics, edgels, params)
     # Candidates the image supports about equally well (within the margin of
     # the top score) are told apart by the proposer's order: for poses the
     # solver's back-projection ranking, which is finer than edge support.
@@ -775,6 +973,7 @@ def _focal_consensus(
     edgels: Edgels,
     params: RecognitionParams,
     work: RecognitionCounts,
+    budget: "_PoseBudget",
 ) -> list[_Verified]:
     """``kept`` less the self-calibrated detections inconsistent with the frame's focal length (one camera).
 
@@ -783,7 +982,8 @@ def _focal_consensus(
     hypotheses in verification order,
     from which the hypotheses that a dropped detection kept from
     verification are verified now, within what is left of the frame's
-    ``max_pose_solves`` (``work`` counts what verification has done).
+    pose budget (``work`` counts what verification has done, ``budget``
+    what it has spent).
     """
     members = [v for v in kept if v.candidate.focal_pose is not None]
     if len(members) < 2:
@@ -828,13 +1028,15 @@ def _focal_consensus(
         used = set(hyp.correspondences.values())
         if id(hyp) in tried or not used & freed or used & claimed:
             continue
-        if work.pose_solves >= params.max_pose_solves:
+        if budget.spent(work):
             break
         work.verified += 1
+        posed = work.pose_solves
         result = _verify(hyp, model, conics, None, edgels, params, projective, sols, work)
-        if result is None or result.score < params.min_score:
-            continue
-        if result.candidate.focal_pose is not None and not consistent(result, focal):
+        accepted = (result is not None and result.score >= params.min_score
+                    and (result.candidate.focal_pose is None or consistent(result, focal)))
+        budget.count(work.pose_solves > posed, accepted)
+        if not accepted:
             continue
         out.append(result)
         claimed |= set(result.correspondences.values())
@@ -970,33 +1172,39 @@ def _pairs_of(
         yield model_pair, image_pair
 
 
+def _best_pair_solutions(
+    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray]
+) -> list[list[PairHomography]]:
+    """Per ``(hypothesis, model)``: every homography (model units to undistorted px, no calibration) of its best
+    pair (empty if it has none, or a degenerate conic), the pairs of all solved together
+    (:func:`.projective.pair_homographies_many`)."""
+    firsts = [next(_pairs_of(hyp, model, conics, 1), None) for hyp, model in hypotheses]
+    solved = iter(pair_homographies_many([pair for pair in firsts if pair is not None]))
+    return [[] if pair is None else (next(solved) or []) for pair in firsts]
+
+
 def _projective_candidates_many(
-    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray], params: RecognitionParams
-) -> list[tuple[list[_Candidate], list[PairHomography]]]:
-    """Per ``(hypothesis, model)``: homographies (model units to undistorted px) from its best pairs alone,
-    no calibration, and all solutions of its best pair (empty if it has none).
+    hypotheses: list[tuple[Hypothesis, Model]], conics: list[np.ndarray], params: RecognitionParams,
+    best: list[list[PairHomography]],
+) -> list[list[_Candidate]]:
+    """Per ``(hypothesis, model)``: homographies (model units to undistorted px) from its best pairs alone, no
+    calibration: those of ``best`` (its best pair's, :func:`_best_pair_solutions`), then those of its next
+    ``pairs_per_hypothesis - 1`` pairs.
 
     The up to four solutions of one pair map that pair identically, so for a
-    model of two conics only the first (best residual) is kept.  The pairs
-    of all hypotheses are solved together (:func:`.projective.pair_homographies_many`).
+    model of two conics only the first (best residual) is kept.  The further
+    pairs of all hypotheses are solved together (:func:`.projective.pair_homographies_many`).
     """
-    pairs = [list(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis)) for hyp, model in hypotheses]
-    solved = iter(pair_homographies_many([pair for group in pairs for pair in group]))
-    out = []
-    for (_, model), group in zip(hypotheses, pairs):
-        candidates: list[_Candidate] = []
-        first: list[PairHomography] = []
-        for k in range(len(group)):
-            solutions = next(solved)
-            if solutions is None:  # a degenerate conic in this pair
-                continue
-            if k == 0:
-                first = solutions
-            if len(model.conics) == 2:
-                solutions = solutions[:1]
-            candidates.extend(_Candidate(s.H, None) for s in solutions)
-        out.append((candidates, first))
-    return out
+    rest = [list(_pairs_of(hyp, model, conics, params.pairs_per_hypothesis))[1:] for hyp, model in hypotheses]
+    solved = iter(pair_homographies_many([pair for group in rest for pair in group]))
+    return [[cand for solutions in [first, *(next(solved) or [] for _ in group)]
+             for cand in _candidates_of(model, solutions)] for (_, model), first, group in zip(hypotheses, best, rest)]
+
+
+def _candidates_of(model: Model, solutions: list[PairHomography]) -> list[_Candidate]:
+    """Projective candidates of one pair's homographies: all of them, or for a model of two conics the first
+    (they map that pair identically)."""
+    return [_Candidate(s.H, None) for s in (solutions[:1] if len(model.conics) == 2 else solutions)]
 
 
 def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, params: RecognitionParams) -> bool:
