@@ -659,9 +659,9 @@ def recognize_descriptors(
     best = _best_pair_solutions(with_models, mats)
     # With calibration, a metric hypothesis none of whose homographies is near a rigid view is dropped before
     # it takes one of the max_hypotheses places (its verification would drop it before the pose), and the
-    # places go to the most rigid of the others (without calibration, at the most rigid focal length of the
-    # range): a true pair whose lookup distance is inflated by a biased edge is still a near-rigid view,
-    # clutter rarely is.
+    # places go to the most rigid of the others, most triangles of matched pairs first (without calibration,
+    # at the most rigid focal length of the range): a true pair whose lookup distance is inflated by a biased
+    # edge is still a near-rigid view, clutter rarely is.
     rigidity = [0.0] * len(with_models)
     if ranked_by_rigidity:
         if intrinsics is not None:
@@ -679,7 +679,7 @@ def recognize_descriptors(
         judged = [k for k in kept if best[k] and not best[k][0].degenerate and with_models[k][1].is_metric]
         judged_set = set(judged)
         places = [i for i, k in enumerate(kept) if k in judged_set]
-        for i, k in zip(places, sorted(judged, key=rigidity.__getitem__)):
+        for i, k in zip(places, sorted(judged, key=lambda k: (-with_models[k][0].triangles, rigidity[k]))):
             kept[i] = k
         with_models, best, rigidity = ([items[k] for k in kept] for items in (with_models, best, rigidity))
     cap = int(params.max_hypotheses)
