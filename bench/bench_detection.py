@@ -1,6 +1,6 @@
 """Benchmark of conic detection: fit-method comparison, accuracy and speed.
 
-Targets (not tests), see the task notes in the report:
+Targets (not tests; each mode prints whether it meets its own):
 
 - ``--fits``: Taubin (``cv2.fitEllipseAMS``, and numpy Taubin), Halir-Flusser
   (``cv2.fitEllipseDirect`` and numpy), Kanatani's hyper LS on partial noisy

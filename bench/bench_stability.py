@@ -108,7 +108,7 @@ per motion range for our runs with the paper's figures under them, the
 paper's last row of Table XII; under Table XII also the paper's "All" row
 and the sigma/|I| it implies), the first-order sigma predicted by
 :mod:`invariant_recognition.uncertainty` from the fitted features, and,
-under each Table XII, the target of issue 3 per pair for that pattern:
+under each Table XII, the stability target per pair for that pattern:
 "AB met" / "AB NOT met" for sigma/|I| <= 2e-3 over rotation 0-60 deg (a
 pair not measured at every angle up to 60 deg is not met).
 

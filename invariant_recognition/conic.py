@@ -1,6 +1,6 @@
 """Conics as 3x3 symmetric matrices, and the few operations everything uses.
 
-Convention (DESIGN.md): a conic is a real symmetric 3x3 matrix ``C`` with
+Convention (docs/architecture.md): a conic is a real symmetric 3x3 matrix ``C`` with
 ``x^T C x = 0`` for homogeneous points ``x = (u, v, 1)``.  The coefficient
 form ``a u^2 + b uv + c v^2 + d u + e v + f = 0`` maps to::
 

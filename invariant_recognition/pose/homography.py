@@ -1,6 +1,6 @@
 """Plane-to-image homographies and the plane pose they encode.
 
-Frames (DESIGN.md): the plane frame has X, Y on the plane and Z its normal;
+Frames (docs/architecture.md): the plane frame has X, Y on the plane and Z its normal;
 the camera frame is the optical frame of REP 103 (x right, y down, z forward);
 a pose ``(R, t)`` maps plane-frame points to camera-frame points,
 ``P_cam = R P_plane + t``, in metres.  Model coordinates ``(X, Y)`` are in the

@@ -11,7 +11,7 @@ For every card drawn (a label, a gasket or one face of a 3-D object):
 - ``homography``: card millimetres to undistorted pixels, ``K [r1 r2 t]``
   with the mm-to-m scale, normalised to ``H[2, 2] = 1``;
 - for each edge conic: the plane conic (mm), the image conic in undistorted
-  pixels (DESIGN.md convention ``x^T C x = 0``, pixel centres at integers,
+  pixels (docs/architecture.md convention ``x^T C x = 0``, pixel centres at integers,
   unit Frobenius norm, negative inside), its ellipse parameters in the
   image, and its visible fraction (share of the curve's image length that
   is inside the distorted image and not covered by a card drawn over it);
