@@ -47,6 +47,13 @@ def test_model_base_stops_cleanly_while_lookups_arrive(hammer, ros_env, tmp_path
         try:
             assert hammer.wait_for_service(timeout_sec=30), proc.stderr
             answered = []
+            # Until the first answer (right after discovery Fast DDS can lose responses whose writer has not
+            # matched the client yet, ros2/rmw_fastrtps#842), then for the window: the stop comes while
+            # lookups are being answered.
+            first = time.monotonic() + 20
+            while not answered and time.monotonic() < first:
+                hammer.call_async(request).add_done_callback(answered.append)
+                time.sleep(0.002)
             end = time.monotonic() + 0.4 + 0.15 * stop
             while time.monotonic() < end:
                 hammer.call_async(request).add_done_callback(answered.append)
