@@ -162,14 +162,14 @@ def _clutter_frame(placements, seed: int, clean_conics: int, target: int):
 def _bag_frames(path: Path) -> list[tuple[np.ndarray, object]]:
     from msg_adapters.bag import BagReader
     from msg_adapters.camera_info import camera_info_to_intrinsics
-    from msg_adapters.image import image_to_array, to_gray
+    from msg_adapters.image import message_to_gray
 
     images, infos = {}, {}
     for message in BagReader(path).messages():
         msg = message.deserialize()
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if message.topic.endswith("image_raw"):
-            images[stamp] = to_gray(image_to_array(msg), msg.encoding)
+            images[stamp] = message_to_gray(msg)
         elif message.topic.endswith("camera_info"):
             infos[stamp] = camera_info_to_intrinsics(msg)
     return [(images[s], infos[s]) for s in sorted(images) if s in infos]

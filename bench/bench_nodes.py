@@ -80,7 +80,7 @@ from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, executor_n
 from invariant_recognition.nodes.launch import dds_environment, pipeline_commands, pipeline_ready  # noqa: E402
 from msg_adapters.bag import BagReader  # noqa: E402
 from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
-from msg_adapters.image import image_to_array, to_gray  # noqa: E402
+from msg_adapters.image import message_to_gray  # noqa: E402
 
 IMAGE_TOPIC = "/bench/image"
 INFO_TOPIC = "/bench/camera_info"
@@ -113,9 +113,9 @@ def _baseline(frames: list[tuple[Image, CameraInfo]], database: Path) -> tuple[l
     times, cpu = [], []
     with ModelBase.open(database) as base:
         for image, info in frames[:3]:  # warm-up: first calls allocate and fill caches
-            process_frame(to_gray(image_to_array(image), image.encoding), camera_info_to_intrinsics(info), base)
+            process_frame(message_to_gray(image), camera_info_to_intrinsics(info), base)
         for image, info in frames:
-            grey = to_gray(image_to_array(image), image.encoding)
+            grey = message_to_gray(image)
             start, start_cpu = time.perf_counter(), time.process_time()
             process_frame(grey, camera_info_to_intrinsics(info), base)
             times.append(time.perf_counter() - start)
@@ -133,7 +133,7 @@ def _idle_penalty(frames: list[tuple[Image, CameraInfo]], database: Path, idle_s
     idle, warm = [], []
     with ModelBase.open(database) as base:
         for image, info in frames:
-            grey, intrinsics = to_gray(image_to_array(image), image.encoding), camera_info_to_intrinsics(info)
+            grey, intrinsics = message_to_gray(image), camera_info_to_intrinsics(info)
             for out in (idle, warm):
                 if out is idle:
                     time.sleep(idle_s)

@@ -421,13 +421,11 @@ def make_executor(name: str | None = None) -> Executor:
     return EXECUTORS[name]()
 
 
-def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threading.Event | None = None,
-               executor: Executor | None = None) -> None:
+def spin_nodes(nodes: Sequence[Node], stop: threading.Event | None = None, executor: Executor | None = None) -> None:
     """Spin ``nodes`` until ``stop`` is set (or the context shuts down), then destroy them and shut down.
 
     ``executor``: the executor to spin them on (not yet spinning anything);
-    None: :func:`make_executor`'s choice, or with ``threads`` a
-    multi-threaded one with that many threads (0: one per CPU).  ``stop``: the event of
+    None: :func:`make_executor`'s choice.  ``stop``: the event of
     :func:`stop_on_signals` when rclpy was initialised without its own
     signal handlers (as :func:`main_of` does): the nodes are then destroyed
     while the context is still valid — callbacks finished first — and the
@@ -438,7 +436,7 @@ def spin_nodes(nodes: Sequence[Node], threads: int | None = None, stop: threadin
     context is shut down by someone else.
     """
     if executor is None:
-        executor = make_executor() if threads is None else _JoiningMultiThreadedExecutor(num_threads=threads or None)
+        executor = make_executor()
     for node in nodes:
         executor.add_node(node)
     try:

@@ -364,7 +364,7 @@ def test_the_bundled_bag_looped_three_times_gives_conics_for_every_image(rig: Ri
 
 def test_images_without_camera_info_make_the_diagnostics_an_error_that_says_why(rig: Rig) -> None:
     shown = frames(1, seed=11)[0]
-    level, status = None, None
+    status = None
     for k in range(40):  # 5 wait for a partner, each later one pushes the oldest out
         moved = image_msg(shown)
         moved.header = header(shown.stamp_ns + k * 1000)
