@@ -3,11 +3,8 @@
 Detection, description and recognition make thousands of LAPACK calls a
 frame on 3x3 and 6x6 matrices (``inv``, ``solve``, ``eig``).  OpenBLAS runs
 each of them on its whole thread pool by default, and synchronising the
-pool costs far more than the arithmetic: measured on the bundled bag with
-numpy 1.26's OpenBLAS on two cores, ``numpy.linalg.inv`` of a 3x3 matrix
-took 6 us on one thread and about 85 us on two, and a whole frame of
-:func:`invariant_recognition.frame.process_frame` 40-41 ms against
-60-79 ms while other processes used the CPU (as the pipeline's do).
+pool costs far more than the arithmetic (docs/runtime.md gives the
+measurements).
 
 :func:`limit_blas_threads` sets the pool of every OpenBLAS loaded in the
 process (numpy's own wheel copy, opencv-python's, or a system one) through OpenBLAS's
@@ -20,12 +17,9 @@ loaded libraries are read from ``/proc/self/maps``); elsewhere, or without
 OpenBLAS, it does nothing.
 
 :func:`limit_opencv_threads` does the same for OpenCV's own thread pool
-(``cv2.setNumThreads``), which splits each blur, Sobel and Canny of a
-640x480 image over the cores: measured with ``bench/bench_nodes.py`` on
-the bundled bag (two cores, the four node processes at 30 Hz), the
-detector's edge stage took 2.9-3.0 ms a frame on one thread against
-3.8 ms on two, its process 12.3-13.0 ms of CPU a frame against 14.0 ms,
-and the latency p50 32-35 ms against 39 ms.  An ``OPENCV_FOR_THREADS_NUM``
+(``cv2.setNumThreads``), which splits each blur, Sobel and Canny of an
+image over the cores, for less than it costs where the node processes
+share the cores.  An ``OPENCV_FOR_THREADS_NUM``
 set in the environment (which OpenCV reads itself) wins.
 """
 

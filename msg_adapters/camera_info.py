@@ -78,7 +78,7 @@ def intrinsics_to_camera_info(intr: Intrinsics, header: Header | None = None) ->
         d=[float(c) for c in coefficients],
         k=intr.K.ravel().astype(float),
         r=np.eye(3).ravel(),
-        p=intr.P.ravel().astype(float),
+        p=np.asarray(intr.P, dtype=float).ravel(),  # never None: Intrinsics fills in [K | 0]
     )
     if header is not None:
         msg.header = header

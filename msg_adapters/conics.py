@@ -116,6 +116,7 @@ def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) 
     if stack is None or not np.isfinite(stack).all():
         for m in matrices:
             conic_to_coefficients(m)  # raises GeometryError for the bad matrix
+    assert stack is not None
     for name, (i, j, factor) in zip(_COEFFICIENTS, _COEFFICIENT_ENTRIES):
         table[name] = factor * stack[:, i, j]
     table["x"], table["y"] = _centres(conics, stack).T

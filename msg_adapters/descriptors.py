@@ -30,6 +30,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2
@@ -127,4 +128,4 @@ def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
             made = Descriptor.from_checked(kind, *(list(column) for column in zip(*(f for _, f in rows))))
             for (k, _), desc in zip(rows, made):
                 out[k] = desc
-    return out
+    return cast("list[Descriptor]", out)  # every None was filled in just above

@@ -25,6 +25,7 @@ from __future__ import annotations
 import array as _array
 import re
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -69,7 +70,7 @@ _NAMED = {
     for bits in (8, 16)
 }
 #: Depth prefixes of the generic encodings (``8UC3`` etc.).
-_GENERIC_DEPTHS = {
+_GENERIC_DEPTHS: dict[str, np.dtype] = {
     "8U": np.dtype(np.uint8),
     "8S": np.dtype(np.int8),
     "16U": np.dtype(np.uint16),
@@ -136,7 +137,7 @@ def image_to_array(msg: Image) -> np.ndarray:
     if info.channels > 1:
         shape += (info.channels,)
         strides += (info.dtype.itemsize,)
-    pixels = np.ndarray(shape, dtype=dtype, buffer=_buffer(msg.data), strides=strides)
+    pixels: np.ndarray = np.ndarray(shape, dtype=dtype, buffer=_buffer(msg.data), strides=strides)
     return pixels if dtype.isnative else pixels.astype(info.dtype)
 
 
@@ -291,7 +292,7 @@ def _codec_of(fmt: str) -> str:
     return codec
 
 
-def _buffer(data: object) -> object:
+def _buffer(data: Any) -> bytes | bytearray | memoryview | _array.array | np.ndarray:
     """A buffer-protocol object for a message's byte field (array.array, bytes or a list)."""
     if isinstance(data, (bytes, bytearray, memoryview, _array.array, np.ndarray)):
         return data
@@ -301,5 +302,5 @@ def _buffer(data: object) -> object:
 def _bytes_array(pixels: np.ndarray) -> _array.array:
     """``array('B')`` holding the bytes of a contiguous array: one copy, no per-byte check."""
     out = _array.array("B")
-    out.frombytes(np.ascontiguousarray(pixels).reshape(-1).view(np.uint8))
+    out.frombytes(np.ascontiguousarray(pixels).reshape(-1).view(np.uint8).data)
     return out

@@ -19,7 +19,8 @@ arrays that cannot be written raise :class:`~invariant_recognition.errors.InputE
 from __future__ import annotations
 
 import array as _array
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Literal
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
@@ -30,7 +31,7 @@ from invariant_recognition.errors import InputError, MessageFormatError
 __all__ = ["POINTFIELD_DTYPES", "structured_to_pointcloud2", "pointcloud2_to_structured", "check_fields"]
 
 #: ``PointField`` datatype constant -> numpy element type (native byte order).
-POINTFIELD_DTYPES = {
+POINTFIELD_DTYPES: dict[int, np.dtype] = {
     PointField.INT8: np.dtype(np.int8),
     PointField.UINT8: np.dtype(np.uint8),
     PointField.INT16: np.dtype(np.int16),
@@ -56,7 +57,8 @@ def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None) -
     table = np.asarray(array)
     if table.dtype.names is None or table.ndim != 1:
         raise InputError(f"a table must be a 1-D structured array, got shape {table.shape} dtype {table.dtype}")
-    fields = [_point_field(name, *table.dtype.fields[name][:2]) for name in table.dtype.names]
+    columns: Mapping[str, tuple] = table.dtype.fields or {}
+    fields = [_point_field(name, *columns[name][:2]) for name in table.dtype.names]
     little = table.dtype.newbyteorder("<")
     packed = np.ascontiguousarray(table.astype(little, copy=False))
     msg = PointCloud2(
@@ -69,7 +71,7 @@ def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None) -
         is_dense=_is_dense(packed),
     )
     data = _array.array("B")
-    data.frombytes(packed.view(np.uint8))
+    data.frombytes(packed.view(np.uint8).data)
     msg.data = data
     if header is not None:
         msg.header = header
@@ -89,10 +91,12 @@ def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
     field name, a count of 0, a field reaching beyond ``point_step``,
     ``row_step < width * point_step``, or ``len(data) != row_step * height``.
     """
-    order = ">" if msg.is_bigendian else "<"
+    order: Literal["<", ">"] = ">" if msg.is_bigendian else "<"
     point_step, row_step = int(msg.point_step), int(msg.row_step)
     height, width = int(msg.height), int(msg.width)
-    names, formats, offsets = [], [], []
+    names: list[str] = []
+    formats: list[np.dtype] = []
+    offsets: list[int] = []
     for field in msg.fields:
         names.append(_checked_name(field.name, names))
         formats.append(_field_format(field, point_step, order))
@@ -126,12 +130,13 @@ def check_fields(table: np.ndarray, layout: np.dtype, required: Sequence[str], w
     counts, codes), any number where it has a float.  Other fields are
     left alone.  MessageFormatError names the ``what`` cloud and the field.
     """
-    names = table.dtype.names or ()
+    names: tuple[str, ...] = table.dtype.names or ()
     missing = [n for n in required if n not in names]
     if missing:
         raise MessageFormatError(f"{what} cloud lacks field(s) {', '.join(missing)}")
+    known = layout.names or ()
     for name in names:
-        if name not in layout.names:
+        if name not in known:
             continue
         got, want = table.dtype[name], layout[name]
         if got.shape != want.shape:
@@ -167,7 +172,7 @@ def _checked_name(name: str, seen: list[str]) -> str:
     return name
 
 
-def _field_format(field: PointField, point_step: int, order: str) -> np.dtype:
+def _field_format(field: PointField, point_step: int, order: Literal["<", ">"]) -> np.dtype:
     """numpy type of one ``PointField`` in byte order ``order``, checked against ``point_step``."""
     base = POINTFIELD_DTYPES.get(int(field.datatype))
     if base is None:

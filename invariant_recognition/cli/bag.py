@@ -16,9 +16,13 @@ import contextlib
 import datetime
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 from ..errors import BagCorruptError, BagError
+
+if TYPE_CHECKING:  # rclpy is imported where a command needs it, not at start-up
+    from rclpy.executors import Executor
+    from rclpy.node import Node
 
 __all__ = ["register", "format_info"]
 
@@ -81,12 +85,13 @@ def _stamp(ns: int) -> str:
     return f"{when:%b %d %Y %H:%M:%S}.{ns % _NS:09d} UTC ({ns // _NS}.{ns % _NS:09d})"
 
 
-def _size(n: int) -> str:
+def _size(n_bytes: int) -> str:
+    n = float(n_bytes)
     for unit in ("B", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":
-            return f"{n} B" if unit == "B" else f"{n:.1f} {unit}"
+            return f"{n_bytes} B" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1024
-    return f"{n} B"  # pragma: no cover
+    return f"{n_bytes} B"  # pragma: no cover
 
 
 def _compression(reader) -> str:
@@ -150,7 +155,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 @contextlib.contextmanager
-def _ros_node(name: str) -> Iterator[tuple[object, object]]:
+def _ros_node(name: str) -> Iterator[tuple[Node, Executor]]:
     """An rclpy context, node and executor of their own, shut down on exit."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

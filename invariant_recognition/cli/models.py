@@ -33,6 +33,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ from ..conic import matrix_to_ellipse
 from ..errors import CalibrationError, GeometryError, InputError, ModelBaseError
 from ..model_file import dump_model_file, load_model_file, model_to_mapping
 from ..yaml_text import load_yaml
-from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_spec, model_to_spec
+from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, ModelSummary, model_from_spec, model_to_spec
 from ..modelbase.acquisition import (
     DEFAULT_MIN_RELATIVE_TOLERANCE,
     AcquisitionParams,
@@ -240,7 +241,7 @@ def _remove(args: argparse.Namespace) -> int:
 
 def _list(args: argparse.Namespace) -> int:
     with ModelBase.open(args.db) as base:
-        rows = base.list()
+        rows = base.summaries()
     if args.json:
         for s in rows:
             print(json.dumps(s.__dict__))
@@ -274,7 +275,7 @@ def _export(args: argparse.Namespace) -> int:
 # --- formatting -------------------------------------------------------------------
 
 
-def format_list(rows: list) -> str:
+def format_list(rows: Sequence[ModelSummary]) -> str:
     """A fixed-width table of :class:`~invariant_recognition.modelbase.ModelSummary` rows."""
     header = ("ID", "LABEL", "UNITS", "FRAME", "CONICS", "PAIRS", "TOLERANCE", "CREATED", "SOURCE")
     table = [header] + [
@@ -296,7 +297,7 @@ def format_model(model: Model) -> str:
         "",
         "conics (centre, semi-axes, angle of the first axis from +X):",
     ]
-    conics = [("#", "CX", "CY", "A", "B", "THETA_DEG")]
+    conics: list[tuple[str, ...]] = [("#", "CX", "CY", "A", "B", "THETA_DEG")]
     for k, c in enumerate(model.conics):
         try:
             e = matrix_to_ellipse(c)
@@ -305,7 +306,7 @@ def format_model(model: Model) -> str:
             conics.append((str(k), f"not an ellipse: {exc}", "", "", "", ""))
     lines.append(_table(conics))
     lines += ["", "pair invariants, I1 = Tr(Ci^-1 Cj), I2 = Tr(Cj^-1 Ci) (det C = 1), S1 = I1 + I2, S2 = I1 I2:"]
-    pairs = [("I", "J", "I1", "SIGMA_I1", "I2", "SIGMA_I2", "S1", "S2")]
+    pairs: list[tuple[str, ...]] = [("I", "J", "I1", "SIGMA_I1", "I2", "SIGMA_I2", "S1", "S2")]
     for q in model.pairs:
         pairs.append((str(q.i), str(q.j), *(f"{v:.8g}" for v in (q.i1, q.sigma1, q.i2, q.sigma2, q.s1, q.s2))))
     lines.append(_table(pairs))
@@ -323,7 +324,7 @@ def _model_json(model: Model) -> dict[str, Any]:
     }
 
 
-def _table(rows: list[tuple[str, ...]]) -> str:
+def _table(rows: Sequence[Sequence[str]]) -> str:
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
 

@@ -66,6 +66,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -96,6 +97,8 @@ __all__ = [
     "acquire_view",
     "acquire_model",
 ]
+
+_T = TypeVar("_T")
 
 #: Least relative tolerance (one sigma) of an acquired model's invariants:
 #: the default tolerance of model files, so a model recognises as well
@@ -219,11 +222,12 @@ def acquire_view(
     if not len(found.edgels):
         raise InputError(f"{name}: the image shows no edges (blank or unusable)")
     ellipses = [k for k, c in enumerate(found.conics) if c.kind == "exact" and c.ellipse is not None]
-    inside = {k for k in ellipses if _in_region(found.conics[k].ellipse, params.region)}
+    inside = {k for k in ellipses if _in_region(_ellipse(found.conics[k]), params.region)}
     claimed: tuple[int, ...] = ()
     homography = None
     units = "px"
     if target is not None:
+        assert intrinsics is not None  # checked on entry
         searched = [k for k in ellipses if k not in inside] if params.region is not None else ellipses
         claimed, homography = _locate_target(intrinsics.K, found.conics, searched, target, params, name)
         units = target.units if isinstance(target, CalibrationCircle) else target.spec.units
@@ -268,7 +272,7 @@ def acquire_model(
     views = [views[0]] + [_reordered(views[0], v, params, name) for v, name in zip(views[1:], names[1:])]
     metric = target is not None
     units, frame = (views[0].units, "plane") if metric else ("px", "image")
-    conics = [_object_frame(v.plane_conics) if metric else list(v.image_conics) for v in views]
+    conics = [_object_frame(_plane_conics(v)) if metric else list(v.image_conics) for v in views]
     floor = params.min_relative_tolerance
     if len(views) > 1:
         return model_from_views(label, conics, units=units, frame=frame, image=", ".join(names), floor=floor)
@@ -295,7 +299,7 @@ def _locate_target(K: np.ndarray, conics: list[FittedConic], searched: list[int]
 def _locate_circle(K: np.ndarray, conics: list[FittedConic], searched: list[int], target: CalibrationCircle,
                    tol: float, name: str) -> tuple[tuple[int, ...], np.ndarray]:
     unit = UNIT_IN_METRES[target.units]
-    by_size = sorted(searched, key=lambda k: -conics[k].ellipse.a * conics[k].ellipse.b)
+    by_size = sorted(searched, key=lambda k: -_ellipse(conics[k]).a * _ellipse(conics[k]).b)
     families = []
     used: set[int] = set()
     for pos, outer in enumerate(by_size):
@@ -381,7 +385,7 @@ def _matching_ellipse(expected: np.ndarray, conics: list[FittedConic], candidate
     except GeometryError:
         return None
     for k in candidates:
-        e = conics[k].ellipse
+        e = _ellipse(conics[k])
         if (math.hypot(e.cx - want.cx, e.cy - want.cy) <= 0.05 * want.a
                 and abs(e.a - want.a) <= 0.05 * want.a and abs(e.b - want.b) <= 0.05 * want.a):
             return k
@@ -389,6 +393,20 @@ def _matching_ellipse(expected: np.ndarray, conics: list[FittedConic], candidate
 
 
 # --- object conics ------------------------------------------------------------------
+
+
+def _ellipse(conic: FittedConic) -> Ellipse:
+    """The ellipse of an exact conic the detector found; GeometryError for one that has none."""
+    if conic.ellipse is None:
+        raise GeometryError("the conic is not an ellipse")
+    return conic.ellipse
+
+
+def _plane_conics(view: AcquiredView) -> tuple[np.ndarray, ...]:
+    """The view's conics on the target plane; CalibrationError for a view without a target."""
+    if view.plane_conics is None:
+        raise CalibrationError("the view has no conics on a calibration target's plane")
+    return view.plane_conics
 
 
 def _in_region(ellipse: Ellipse, region: tuple[float, float, float, float] | None) -> bool:
@@ -430,8 +448,12 @@ def _reordered(reference: AcquiredView, view: AcquiredView, params: AcquisitionP
         raise InputError(f"{name}: its conics do not match the first image's (pair invariants differ by "
                          f"{worst[best]:.3g} at best, more than {params.view_tolerance:g}): not the same object?")
     order = perms[best].tolist()
-    pick = lambda seq: None if seq is None else tuple(seq[k] for k in order)  # noqa: E731
-    return AcquiredView(pick(view.image_conics), pick(view.covariances), pick(view.plane_conics), view.homography,
+
+    def pick(seq: tuple[_T, ...]) -> tuple[_T, ...]:
+        return tuple(seq[k] for k in order)
+
+    plane = None if view.plane_conics is None else pick(view.plane_conics)
+    return AcquiredView(pick(view.image_conics), pick(view.covariances), plane, view.homography,
                         view.units, view.target, pick(view.objects), view.detections)
 
 

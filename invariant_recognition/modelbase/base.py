@@ -101,10 +101,10 @@ class ModelBase:
 
     # --- reading ----------------------------------------------------------------
 
-    def list(self) -> list[ModelSummary]:
+    def summaries(self) -> list[ModelSummary]:
         """A summary of every model, by id."""
         with self._lock:
-            return self._store.list()
+            return self._store.summaries()
 
     def get(self, key: int | str) -> Model:
         """The model with id (int) or label (str) ``key``, conics and pairs included."""
@@ -158,10 +158,10 @@ class ModelBase:
                 old = self._ids.pop(model.label, None)
                 if old is not None:
                     self._index.discard(old)
-                self._index.insert(model.model_id, model.label, model.pairs)
-                self._ids[model.label] = model.model_id
+                self._index.insert(model.stored_id, model.label, model.pairs)
+                self._ids[model.label] = model.stored_id
             self._seen = self._store.data_version()
-        return [m.model_id for m in stored]
+        return [m.stored_id for m in stored]
 
     def remove(self, key: int | str) -> int:
         """Delete the model with id or label ``key``; returns its id."""

@@ -46,7 +46,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from ..concentric import MODEL_TOLERANCE, concentric_pairs
-from ..errors import GeometryError, InputError
+from ..errors import GeometryError, InputError, ModelBaseError
 from ..invariants import conic_pair_invariants
 from ..model_file import ModelSpec, make_spec
 from ..uncertainty import pair_invariants_covariance
@@ -157,6 +157,13 @@ class Model:
     def only_concentric(self) -> bool:
         """True when every conic pair is concentric and homothetic (concentric circles, a ring, nested rings)."""
         return len(self.concentric_pairs) == len(self.pairs)
+
+    @property
+    def stored_id(self) -> int:
+        """``model_id`` of an entry the store returned; ModelBaseError for one not stored."""
+        if self.model_id is None:
+            raise ModelBaseError(f"model {self.label!r} is not stored, it has no id")
+        return self.model_id
 
     def with_id(self, model_id: int | None) -> Model:
         """A copy of this entry with ``model_id`` set."""
@@ -355,7 +362,7 @@ def _resolve_tolerance(tolerance: float | np.ndarray | None, conics: Sequence[np
         return relative_tolerance(conics, invariants=values), f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"
     if isinstance(tolerance, (int, float)) and not isinstance(tolerance, bool):
         return relative_tolerance(conics, float(tolerance), values), f"relative:{float(tolerance):g}"
-    sigmas = _pair_array(tolerance, len(values), "tolerance")
+    sigmas = _pair_array(np.asarray(tolerance), len(values), "tolerance")
     if np.any(sigmas <= 0):
         raise InputError(f"tolerance must be positive, got {sigmas.tolist()}")
     return sigmas, "explicit"

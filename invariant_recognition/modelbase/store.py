@@ -117,7 +117,7 @@ class ModelStore:
         """Number of stored models."""
         return int(self._sql("SELECT COUNT(*) FROM models").fetchone()[0])
 
-    def list(self) -> list[ModelSummary]:
+    def summaries(self) -> list[ModelSummary]:
         """Every stored model, by id."""
         rows = self._sql(
             "SELECT m.id, m.label, m.units, m.frame,"
@@ -152,7 +152,8 @@ class ModelStore:
         """``(model_id, label, pairs)`` of every model, by id (what the index needs)."""
         labels = dict(self._sql("SELECT id, label FROM models").fetchall())
         rows = self._sql("SELECT model_id, i, j, i1, i2, sigma1, sigma2 FROM pairs ORDER BY model_id, i, j")
-        current, pairs = None, []
+        current: int | None = None
+        pairs: list[PairInvariants] = []
         for model_id, i, j, i1, i2, s1, s2 in rows:
             if model_id != current:
                 if current is not None:
@@ -232,6 +233,7 @@ class ModelStore:
             " VALUES (?, ?, ?, ?, ?, ?, ?)",
             (model.label, model.units, model.frame, p.file, p.image, p.created, p.tolerance),
         )
+        assert cur.lastrowid is not None  # sqlite3 sets it after every INSERT
         return int(cur.lastrowid)
 
     @staticmethod
@@ -288,18 +290,18 @@ class _Transaction:
             raise ModelBaseError(f"{self._path}: model base is closed ({exc})") from None
         return self._conn
 
-    def __exit__(self, kind, value, traceback) -> bool:
+    def __exit__(self, kind, value, traceback) -> None:
         if kind is None:
             try:
                 self._conn.execute("COMMIT")
-                return False
+                return
             except sqlite3.Error as exc:
                 self._conn.execute("ROLLBACK")
                 raise ModelBaseError(f"{self._path}: write failed and was rolled back: {exc}") from None
         self._conn.execute("ROLLBACK")
         if isinstance(value, sqlite3.Error):
             raise ModelBaseError(f"{self._path}: write failed and was rolled back: {value}") from None
-        return False
+        return
 
 
 def _check_file(name: str) -> None:

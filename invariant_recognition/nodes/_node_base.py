@@ -37,6 +37,7 @@ import sys
 import threading
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -59,7 +60,7 @@ from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
 __all__ = ["COMMON_PARAMS", "AUTOSTART", "IMAGE_TRANSPORT", "image_topic", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
-           "spin_nodes", "main_of"]
+           "spin_nodes", "ConsoleMain", "main_of"]
 
 #: ``hardware_id`` of every status: the machine the node runs on.
 _HOST = socket.gethostname()
@@ -226,7 +227,7 @@ class NodeKit:
             values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
             counters = Counter(self.stats.counters)
             reasons = dict(self._reasons)
-        values.update(self._matched())
+        values.update({key: str(n) for key, n in self._matched().items()})
         rss = resident_mib()
         if rss is not None:
             values["rss_mib"] = f"{rss:.1f}"
@@ -260,6 +261,11 @@ class LifecycleGate:
     """
 
     active = False
+
+    if TYPE_CHECKING:  # provided by rclpy.lifecycle.LifecycleNode, which follows this mixin
+        def trigger_configure(self) -> Any: ...
+
+        def trigger_activate(self) -> Any: ...
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True
@@ -377,20 +383,13 @@ EXECUTOR_VARIABLE = "INVARIANT_RECOGNITION_EXECUTOR"
 
 #: Executors the executables can spin, by name.  Both run every callback on the one thread
 #: that spins (the stages' work runs on their worker threads).  ``events``: rclpy's
-#: EventsExecutor, which waits in C++ and dispatches each ready entity as it comes; ``single``:
-#: rclpy's SingleThreadedExecutor, which rebuilds a wait set of every entity of every node in
-#: Python on each wake-up.  Measured with a lifecycle node of this package's size (4
-#: subscriptions, 5 publishers, 2 timers, a client, 12 services, 20 QoS event handlers), the
-#: thread that spins used 460-520 us of CPU per message received with ``single`` and
-#: 104-109 us with ``events`` (over the four node processes replaying labels_still at 30 Hz,
-#: with an earlier, slower version of the stages: 36 ms of CPU per image against 39-50 ms,
-#: latency p50 37 ms against 44-45 ms; with the current stages the two are within this
-#: machine's run-to-run spread, see the README).  ``single`` is
-#: the default all the same: rclpy ships the EventsExecutor as experimental, with an open
-#: segfault when a subscription or publisher with event callbacks is destroyed while the graph
-#: changes (ros2/rclpy#1644).  The recognizer's ``image`` subscription, which exists only while
-#: ``~/debug_image`` is watched, has no event handlers for that reason; every node's other
-#: subscriptions and publishers are still destroyed at shutdown.
+#: EventsExecutor, which waits in C++ and dispatches each ready entity as it comes; ``single``
+#: (the default): rclpy's SingleThreadedExecutor, which rebuilds a wait set of every entity in
+#: Python on each wake-up.  ``events`` costs less CPU per message but rclpy ships it as
+#: experimental, with an open segfault when a subscription or publisher with event callbacks is
+#: destroyed while the graph changes (ros2/rclpy#1644); the recognizer's ``image``
+#: subscription, which comes and goes with ``~/debug_image``'s subscribers, has no event handlers
+#: for that reason.  docs/runtime.md gives the measurements.
 EXECUTORS: dict[str, Callable[[], Executor]] = {
     "events": _events_executor,
     "single": SingleThreadedExecutor,
@@ -464,7 +463,13 @@ def spin_nodes(nodes: Sequence[Node], stop: threading.Event | None = None, execu
         rclpy.try_shutdown()
 
 
-def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> Callable[[list[str] | None], int]:
+class ConsoleMain(Protocol):
+    """A console script's entry point: ``main(argv=None)`` returns the exit code."""
+
+    def __call__(self, argv: list[str] | None = None) -> int: ...
+
+
+def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> ConsoleMain:
     """A console-script ``main(argv)`` that builds nodes with ``make()`` and spins them.
 
     SIGINT/SIGTERM stop the spin loop (:func:`stop_on_signals`; rclpy's own

@@ -14,10 +14,18 @@ from __future__ import annotations
 import threading
 from collections import deque
 from collections.abc import Callable
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from ..errors import InvariantRecognitionError
-from ._node_base import NodeKit
+from ._node_base import LifecycleGate, NodeKit
+
+if TYPE_CHECKING:  # the node classes put this mixin before LifecycleGate and rclpy's LifecycleNode
+    from rclpy.lifecycle import LifecycleNode
+
+    class _NodeBases(LifecycleGate, LifecycleNode):
+        pass
+else:
+    _NodeBases = object
 
 __all__ = ["Worker", "WorkerNode"]
 
@@ -107,7 +115,7 @@ class Worker(Generic[T]):
                     self._busy = False
 
 
-class WorkerNode:
+class WorkerNode(_NodeBases):
     """Mixin (first among the bases) of a node whose per-frame work runs on ``self._worker``.
 
     Destroying the node stops the worker first (the frame in hand is

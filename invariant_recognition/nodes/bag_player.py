@@ -285,7 +285,8 @@ class BagPlayer:
         self._last_clock_ns = stamp_ns
         clock = Clock()
         clock.clock.sec, clock.clock.nanosec = divmod(max(stamp_ns, 0), _NS)
-        self._clock_publisher.publish(clock)
+        if self._clock_publisher is not None:  # made whenever a clock is asked for
+            self._clock_publisher.publish(clock)
         result.clock_messages += 1
 
     def _wait_acked(self) -> list[str]:

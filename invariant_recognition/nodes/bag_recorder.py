@@ -23,6 +23,7 @@ from typing import Sequence
 
 from rclpy.executors import Executor
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 from invariant_recognition.errors import BagError, InputError
 from msg_adapters.bag import BagWriter, message_class, recording_qos
@@ -83,7 +84,7 @@ class BagRecorder:
         self.writer = writer
         self.options = options
         self._wanted = {_absolute(t) for t in options.topics}
-        self._subscriptions: dict[str, object] = {}
+        self._subscriptions: dict[str, Subscription] = {}
         self._refused: set[str] = set()
         self.result = RecordResult()
         self._full = threading.Event()

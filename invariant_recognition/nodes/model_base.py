@@ -236,7 +236,7 @@ class ModelBaseNode(LifecycleNode):
         with self._base_lock:
             base = self._ready()
             base.refresh()
-            summaries = base.list()
+            summaries = base.summaries()
             rows = [base.get(s.model_id) for s in summaries] if request.with_conics else summaries
         return proto.list_answer(rows)
 

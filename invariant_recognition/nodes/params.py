@@ -103,7 +103,12 @@ class Parameters:
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._apply)
 
-    def __getitem__(self, name: str) -> Value:
+    def __getitem__(self, name: str) -> Any:
+        """The current value of ``name``, of the type its spec's default has.
+
+        Typed ``Any``: the type is chosen per parameter by its spec at run
+        time, so a caller states it (``int(params["queue_size"])``).
+        """
         return self.values[name]
 
     def on_change(self, callback: Callable[[dict[str, Value]], None]) -> None:

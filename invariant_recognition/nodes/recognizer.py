@@ -55,6 +55,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -205,7 +206,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
                                      qos_overriding_options=overrides())
         self._images: OrderedDict[int, Image | CompressedImage] = OrderedDict()
-        self._image_sub = None
+        self._image_sub: Subscription | None = None
         self.create_timer(0.5, self._follow_debug_subscribers)
         self.autostart(bool(p["autostart"]))
 
@@ -293,31 +294,34 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     def _process(self, frame: Joined | DirectFrame) -> None:
         start = time.perf_counter()
-        direct = isinstance(frame, DirectFrame)
-        if direct:
+        intrinsics = self._intrinsics(frame.camera_info)
+        edgels = None
+        if isinstance(frame, DirectFrame):
+            if frame.descriptors is None:
+                raise InputError("a frame was handed on without descriptors")
             header, conics, descriptors = frame.header, frame.conics, frame.descriptors
+            if self._with_edges:
+                edgels = frame.edgels
         else:
             header = frame.parts["descriptors"].header
             conics = frame.parts["conics"].value()
             descriptors = frame.parts["descriptors"].value()
-        intrinsics = self._intrinsics(frame.camera_info)
-        edgels = None
-        if self._with_edges:
-            if direct:
-                edgels = frame.edgels
-            else:
+            if self._with_edges:
                 rows = frame.parts["edges"].value()
                 if rows is not None:
                     edgels = rows.edgels(self._image_shape(frame.camera_info, intrinsics))
         t_parse = time.perf_counter()
         # The lookups ask for RecognitionParams.max_hits (the node's max_hits parameter).
-        source = (LocalModelSource(self._models) if self._models is not None else
-                  ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"])))
+        if self._models is not None:
+            source: LocalModelSource | ServiceModelSource = LocalModelSource(self._models)
+        else:
+            assert self._lookup is not None  # made whenever no local model base is given
+            source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]))
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         self._detections.publish(detections_to_string(header, detections))
-        # Poses and markers only for someone who receives them: the markers alone (outlines,
-        # a Marker per curve, their serialisation) cost about 1 ms a frame.
+        # Poses and markers only for someone who receives them: the markers (outlines, a Marker
+        # per curve, their serialisation) are the costliest output to build.
         if self._poses.get_subscription_count() > 0:
             self._poses.publish(detections_to_pose_array(header, detections))
             self._kit.count("published.poses")
@@ -418,9 +422,8 @@ def _overlay(image: Image | CompressedImage, detections: list[Detection],
 
 
 #: ``ros2 run invariant_recognition recognizer``.  One thread spins (``make_executor``'s executor): the
-#: frames wait for their lookups on the worker thread, so the one executor thread takes the answers.  rclpy 7's
-#: multi-threaded executor (two threads) cost the process 66 ms of CPU per image against 26 ms
-#: with this one (bench_nodes, 30 Hz: it then dropped frames from 8 Hz up).
+#: frames wait for their lookups on the worker thread, so the one executor thread takes the answers
+#: (docs/runtime.md: why not a multi-threaded executor).
 main = main_of(lambda: [RecognizerNode()])
 
 

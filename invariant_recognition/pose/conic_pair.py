@@ -104,8 +104,8 @@ def homographies_from_conic_pair(
     model = _checked_pair(model_conics, "model")
     image = _checked_pair(image_conics, "image")
     t_model, t_image = _conditioner(model), _conditioner(image)
-    model_c = tuple(transform_conic(c, t_model) for c in model)
-    image_c = tuple(transform_conic(c, t_image) for c in image)
+    model_c = _transformed(model, t_model)
+    image_c = _transformed(image, t_image)
     if _is_repeated(model_c):
         raise GeometryError("model conics are concentric and homothetic: the pencil has a repeated vertex")
     out = []
@@ -165,7 +165,7 @@ def pose_from_conic_pair(
             recoverable = "concentric_ellipses"
     else:
         t_image = _conditioner(image_n)
-        image_c = tuple(transform_conic(c, t_image) for c in image_n)
+        image_c = _transformed(image_n, t_image)
         seeds = weak_perspective_seeds(model, image_n) if refine else []
         try:
             homographies = pencil_homographies(model_c, image_c)
@@ -252,10 +252,10 @@ def _model_side_of(key: bytes, scale: float) -> _ModelSide:
 
 def _make_model_side(model_conics: Sequence[np.ndarray], scale: float) -> _ModelSide:
     model_to_metres = np.diag([scale, scale, 1.0])  # plane points: x_metres = diag(s, s, 1) x_model
-    model = tuple(transform_conic(c, model_to_metres) for c in _checked_pair(model_conics, "model"))
+    model = _transformed(_checked_pair(model_conics, "model"), model_to_metres)
     model = _checked_pair(model, "model (in metres)")
     t_model = _conditioner(model)
-    conditioned = tuple(transform_conic(c, t_model) for c in model)
+    conditioned = _transformed(model, t_model)
     repeated = _is_repeated(conditioned)
     radius = matrix_to_ellipse(model[0]).a if repeated and _is_circle(model[0]) else None
     for mat in (*model, t_model, *conditioned):
@@ -339,6 +339,11 @@ def _conditioner(conics: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     cy = np.mean([e.cy for e in ellipses])
     size = np.mean([math.sqrt(e.a * e.b) for e in ellipses])
     return np.array([[1 / size, 0, -cx / size], [0, 1 / size, -cy / size], [0, 0, 1]])
+
+
+def _transformed(pair: tuple[np.ndarray, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both conics of ``pair`` under the point transform ``t`` (:func:`transform_conic`)."""
+    return transform_conic(pair[0], t), transform_conic(pair[1], t)
 
 
 def _is_repeated(conics: tuple[np.ndarray, np.ndarray]) -> bool:

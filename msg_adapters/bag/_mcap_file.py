@@ -65,7 +65,7 @@ class StorageTopic(NamedTuple):
 
     name: str
     type: str
-    count: int
+    count: int  # type: ignore[assignment]  # the field shadows tuple.count, as rosbag2's message count
     qos_profiles: tuple[OfferedQos, ...]
     type_hash: str
     definition: MessageDefinition | None
@@ -144,7 +144,7 @@ class McapFile:
         stream.seek(0)
         try:
             header = next(StreamReader(stream, record_size_limit=max(self.size_bytes, 1)).records)
-        except (StopIteration, *DAMAGE_ERRORS) as exc:
+        except (StopIteration, *DAMAGE_ERRORS) as exc:  # type: ignore[misc]  # mypy reads no starred tuple here
             raise self._corrupt(f"truncated or damaged header record ({describe(exc)})") from None
         if not isinstance(header, Header):
             raise self._corrupt(f"first record is a {type(header).__name__}, not a Header")
@@ -323,12 +323,12 @@ class McapFile:
                     continue
                 if end_ns is not None and record.log_time >= end_ns:
                     continue
-                channel = channels.get(record.channel_id) or self._channels.get(record.channel_id)
-                if channel is None:
+                known = channels.get(record.channel_id) or self._channels.get(record.channel_id)
+                if known is None:
                     raise McapError(f"message on unknown channel {record.channel_id}")
-                if topics is not None and channel.topic not in topics:
+                if topics is not None and known.topic not in topics:
                     continue
-                yield channel, record
+                yield known, record
 
     def __repr__(self) -> str:
         return f"McapFile({str(self.path)!r}, {self.message_count} messages, {len(self._channels)} channels)"

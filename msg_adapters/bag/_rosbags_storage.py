@@ -113,7 +113,7 @@ class RosbagsStorage:
                 topics[conn.topic] = previous._replace(count=previous.count + int(conn.msgcount))
                 continue
             try:
-                qos = tuple(qos_profiles_from_yaml([_qos_node(q) for q in conn.ext.offered_qos_profiles]))
+                qos = tuple(qos_profiles_from_yaml([_qos_node(q) for q in conn.ext.offered_qos_profiles]))  # type: ignore[union-attr]
             except (BagError, AttributeError, ValueError):
                 qos = ()
             encoding = encodings.get(conn.msgdef.format)
@@ -150,9 +150,8 @@ class RosbagsStorage:
 
     def close(self) -> None:
         """Close the bag (and remove the decompressed copies of a file-compressed one)."""
-        reader, self._reader = self._reader, None
-        if reader is not None and reader.is_open:
-            reader.close()
+        if self._reader.is_open:
+            self._reader.close()
 
     def __repr__(self) -> str:
         return f"RosbagsStorage({str(self.path)!r}, {self.message_count} messages)"

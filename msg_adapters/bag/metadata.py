@@ -216,7 +216,7 @@ class _Fields:
     def _fail(self, key: str, what: str) -> BagError:
         return BagError(f"{self.file}: {self.where}{key} must be {what}, got {shown(self.node.get(key))}")
 
-    def get(self, key: str, kind: type, what: str, default: Any = None, required: bool = True) -> Any:
+    def get(self, key: str, kind: type | tuple[type, ...], what: str, default: Any = None, required: bool = True) -> Any:
         if key not in self.node or self.node[key] is None:
             if required and default is None:
                 raise BagError(f"{self.file}: {self.where}{key} is missing")

@@ -55,7 +55,7 @@ class TopicInfo(NamedTuple):
 
     name: str
     type: str
-    count: int
+    count: int  # type: ignore[assignment]  # the field shadows tuple.count, as rosbag2's message count
     qos_profiles: tuple[OfferedQos, ...]
 
 

@@ -179,7 +179,7 @@ def test_best_effort_offer_is_recorded_and_matched(tmp_path, ros_env):
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("both", context=context)
-    publisher = node.create_publisher(String, "/lossy", QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    node.create_publisher(String, "/lossy", QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:

@@ -125,7 +125,7 @@ def test_bad_file_exits_2_and_leaves_the_base_unchanged(tmp_path, files, capsys)
                            " for frame plane, got 'furlong'")
     assert _digest(db) == digest
     with ModelBase.open(db) as base:
-        assert [s.label for s in base.list()] == ["tape"]
+        assert [s.label for s in base.summaries()] == ["tape"]
 
 
 @pytest.mark.parametrize("text, reason", [

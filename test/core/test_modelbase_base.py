@@ -98,11 +98,11 @@ def test_rejects_bad_max_hits(base):
 
 
 def test_failed_write_leaves_index_and_file_unchanged(base):
-    before = [(s.model_id, s.label) for s in base.list()]
+    before = [(s.model_id, s.label) for s in base.summaries()]
     p = base.get("tape").pairs[0]
     with pytest.raises(ModelBaseError, match=r"a model labelled 'gasket' exists"):
         base.add_many([ModelSpec("new", "mm", _spec("tape").conics), _spec("gasket")])
-    assert [(s.model_id, s.label) for s in base.list()] == before and len(base) == 3
+    assert [(s.model_id, s.label) for s in base.summaries()] == before and len(base) == 3
     assert [h.label for h in base.lookup([[p.i1, p.i2]])[0]] == ["tape"]
 
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 
 from invariant_recognition.errors import InputError
-from invariant_recognition.modelbase import Hit, InvariantIndex, PairInvariants, invariants_from_symmetric
+from invariant_recognition.modelbase import InvariantIndex, PairInvariants, invariants_from_symmetric
 from invariant_recognition.modelbase import index as index_module
 
 

@@ -47,8 +47,8 @@ def test_models_persist_exactly(db):
     # The fixture made its model a moment before this one: all but the time of making agree.
     assert replace(back.provenance, created="") == replace(original.provenance, created="")
     assert back.provenance.created and len(back.provenance.created) == len(original.provenance.created)
-    assert [s.label for s in store.list()] == ["tape", "gasket"]
-    summary = store.list()[0]
+    assert [s.label for s in store.summaries()] == ["tape", "gasket"]
+    summary = store.summaries()[0]
     assert (summary.conics, summary.pairs, summary.units, summary.frame) == (3, 3, "mm", "plane")
     assert [m.label for m in store.read_all()] == ["tape", "gasket"]
     assert [(i, label, len(p)) for i, label, p in store.iter_pairs()] == [(1, "tape", 3), (2, "gasket", 3)]
@@ -71,7 +71,7 @@ def test_duplicate_label_refused_unless_replaced(db):
     with pytest.raises(ModelBaseError, match=r"a model labelled 'tape' exists \(id 1\)"):
         store.insert([_model("tape", 1.0)])
     (new,) = store.insert([_model("tape", 1.0)], replace=True)
-    assert new.model_id == 3 and [s.label for s in store.list()] == ["gasket", "tape"]
+    assert new.model_id == 3 and [s.label for s in store.summaries()] == ["gasket", "tape"]
     assert store.get("tape").pairs == _model("tape", 1.0).pairs
     store.close()
 
@@ -98,7 +98,7 @@ def test_delete_by_id_and_by_label(db):
 
 
 def test_failure_in_sqlite_mid_write_leaves_nothing(db):
-    before = ModelStore.open(db).list()
+    before = ModelStore.open(db).summaries()
     conn = sqlite3.connect(db)
     conn.execute("CREATE TRIGGER fail BEFORE INSERT ON pairs WHEN NEW.model_id = 4 AND NEW.j = 2"
                  " BEGIN SELECT RAISE(ABORT, 'injected failure'); END")
@@ -109,7 +109,7 @@ def test_failure_in_sqlite_mid_write_leaves_nothing(db):
         store.insert([_model("c"), _model("d", 1.0), _model("e", 2.0)])
     store.close()
     store = ModelStore.open(db)
-    assert store.list() == before
+    assert store.summaries() == before
     store.close()
     conn = sqlite3.connect(db)
     assert conn.execute("SELECT COUNT(*) FROM pairs").fetchone()[0] == 6
@@ -132,7 +132,7 @@ def test_exception_in_python_mid_write_leaves_nothing(db, monkeypatch):
     with pytest.raises(RuntimeError, match="injected crash"):
         store.insert([_model("c"), _model("tape", 3.0)], replace=True)
     assert calls == [3, 4]
-    assert [s.label for s in store.list()] == ["tape", "gasket"]
+    assert [s.label for s in store.summaries()] == ["tape", "gasket"]
     assert store.get("tape").pairs == _model("tape").pairs  # the replaced model is back
     store.close()
 
@@ -231,7 +231,7 @@ def test_migration_hook_upgrades_an_old_file_in_place(db, monkeypatch):
     with pytest.raises(ModelBaseError, match=r"has the older schema version 1; open it writable to create or migrate"):
         ModelStore.open(db)
     store = ModelStore.open(db, writable=True)
-    assert store.schema_version == 2 and [s.label for s in store.list()] == ["tape", "gasket"]
+    assert store.schema_version == 2 and [s.label for s in store.summaries()] == ["tape", "gasket"]
     store.close()
     conn = sqlite3.connect(db)
     assert [r[0] for r in conn.execute("SELECT version FROM schema_version ORDER BY version")] == [1, 2]
@@ -301,7 +301,7 @@ def test_closed_store_refuses_use(db):
     store = ModelStore.open(db)
     store.close()
     with pytest.raises(ModelBaseError, match=r"model base is closed"):
-        store.list()
+        store.summaries()
 
 
 # --- rejections of bad arguments --------------------------------------------------
@@ -321,7 +321,7 @@ def test_an_id_sqlite_cannot_hold_is_no_model_and_the_store_goes_on(db, key):
     store = ModelStore.open(db, writable=True)
     with pytest.raises(ModelBaseError, match=r"no model with id .* \(ids are integers from 1 to 9223372036854775807\)"):
         store.delete_many([key])
-    assert len(store.list()) > 0
+    assert len(store.summaries()) > 0
     store.close()
 
 
@@ -399,7 +399,7 @@ def test_reader_in_another_process_never_sees_half_a_model(db):
     deadline = time.monotonic() + 60
     try:
         while time.monotonic() < deadline:
-            rows = reader.list()
+            rows = reader.summaries()
             assert all((s.conics, s.pairs) == (3, 3) for s in rows)  # every visible model is whole
             seen.add(len(rows))
             if writer.poll() is not None and len(rows) == 2 + count:
@@ -429,6 +429,6 @@ def test_a_folder_this_process_cannot_write_is_read_without_shm_or_wal_files(db,
     monkeypatch.setattr(os, "access", lambda path, mode: False if (str(path), mode) == (folder, os.W_OK)
                         else real_access(path, mode))
     store = ModelStore.open(db)
-    assert [s.label for s in store.list()] == ["tape", "gasket"]
+    assert [s.label for s in store.summaries()] == ["tape", "gasket"]
     store.close()
     assert sorted(p.name for p in db.parent.iterdir()) == ["models.sqlite"]

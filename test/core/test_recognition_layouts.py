@@ -9,7 +9,6 @@ flood the hypotheses nor make a wrong label.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

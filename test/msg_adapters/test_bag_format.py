@@ -46,7 +46,7 @@ def test_each_dependency_appears_once_in_sorted_order():
 
 
 def test_unqualified_field_types_resolve_in_the_same_package():
-    names = [l[5:] for l in message_definition("geometry_msgs/msg/PoseStamped").text.splitlines() if l.startswith("MSG: ")]
+    names = [line[5:] for line in message_definition("geometry_msgs/msg/PoseStamped").text.splitlines() if line.startswith("MSG: ")]
     assert names == ["geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion", "std_msgs/Header",
                      "builtin_interfaces/Time"]
 

@@ -29,7 +29,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
+from invariant_recognition.conic import transform_conic
 from invariant_recognition.errors import InputError, ModelBaseError
 from invariant_recognition.invariants import conic_pair_invariants
 from invariant_recognition.model_file import MAX_CONICS, parse_model

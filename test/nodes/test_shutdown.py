@@ -12,7 +12,6 @@ from __future__ import annotations
 import signal
 import subprocess
 import threading
-import sys
 import time
 from pathlib import Path
 
