@@ -161,10 +161,7 @@ from invariant_recognition.uncertainty import (  # noqa: E402
     pair_invariants_covariance,
 )
 
-try:  # the project's conic fitter (another developer's module)
-    from invariant_recognition.fitting import fit_conic as _project_fit_conic  # noqa: E402
-except ImportError:  # pragma: no cover - depends on the state of the tree
-    _project_fit_conic = None
+from invariant_recognition.fitting import fit_conic  # noqa: E402
 
 # Camera and imaging model -----------------------------------------------------
 
@@ -841,8 +838,8 @@ def _intersect_sides(lines: list[tuple]) -> Corners | None:
 
 
 @dataclass(frozen=True)
-class FittedConic:
-    """A conic fitted to sub-pixel edge points (unit Frobenius, px) and its covariance (or None)."""
+class MeasuredConic:
+    """A conic of a test pattern measured in an image (unit Frobenius, px) and its covariance (or None)."""
 
     matrix: np.ndarray
     covariance: np.ndarray | None
@@ -850,7 +847,7 @@ class FittedConic:
 
 def fit_contour_conic(
     image: np.ndarray, contour: np.ndarray, min_step: float, blur: float | None = None
-) -> FittedConic | None:
+) -> MeasuredConic | None:
     """Conic of a closed elliptical contour, refined to sub-pixel edges.
 
     Edge points are taken across the coarse ``cv2.fitEllipse`` of the
@@ -909,12 +906,9 @@ def _sample_rect_ellipse(cx: float, cy: float, w: float, h: float, angle_deg: fl
     )
 
 
-def _fit(points: np.ndarray) -> FittedConic:
-    if _project_fit_conic is not None:
-        fit = _project_fit_conic(points)
-        return FittedConic(fit.matrix, fit.covariance)
-    (ex, ey), (ew, eh), ea = cv2.fitEllipseAMS(points.astype(np.float32))
-    return FittedConic(ellipse_to_matrix(Ellipse(ex, ey, ew / 2, eh / 2, math.radians(ea))), None)
+def _fit(points: np.ndarray) -> MeasuredConic:
+    fit = fit_conic(points)
+    return MeasuredConic(fit.matrix, fit.covariance)
 
 
 def _conic_normals(conic: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -1059,8 +1053,8 @@ def _area_centroid(outline: np.ndarray) -> np.ndarray:
     return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
 
 
-def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, FittedConic]:
-    found: dict[str, FittedConic] = {}
+def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, MeasuredConic]:
+    found: dict[str, MeasuredConic] = {}
     contours, min_step = _contours(image)
     blur = image_blur(image, contours, min_step)
     for name, ellipse in pattern.conics.items():
@@ -1148,10 +1142,10 @@ def measure_pentagon_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray
     ``DISTANCE_POINTS`` with the conic of ``DISTANCE_REFERENCE``.
     """
     corners = _match_polygons(pattern, image, hom, replace_coarse=True)
-    conics: dict[str, FittedConic] = {}
+    conics: dict[str, MeasuredConic] = {}
     for name, found in corners.items():
         try:
-            conics[name] = FittedConic(*conic_through_points(found.points, found.covariances))
+            conics[name] = MeasuredConic(*conic_through_points(found.points, found.covariances))
         except InvariantRecognitionError:
             continue
     out = _pair_measurements(conics)
@@ -1168,7 +1162,7 @@ def measure_pentagon_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray
     return out
 
 
-def _pair_measurements(conics: dict[str, FittedConic]) -> Measurement:
+def _pair_measurements(conics: dict[str, MeasuredConic]) -> Measurement:
     """Table XII's pair invariants (with first-order sigmas when the conics have covariances)."""
     out: Measurement = {}
     for pair in PAPER_CONICS:
@@ -1548,7 +1542,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"camera {WIDTH}x{HEIGHT} px, f = {FOCAL:g} px; blur σ = {BLUR_SIGMA} px, noise σ = {NOISE_SIGMA} grey levels; "
           f"rotation at {ROTATION_DISTANCE / 10:g} cm, {rotations[0]}°..{rotations[-1]}°; "
           f"translation {distances[0] / 10:g}..{distances[-1] / 10:g} cm; reduction {REDUCTION:.0%}; "
-          f"conic fit: {'invariant_recognition.fitting.fit_conic' if _project_fit_conic else 'cv2.fitEllipseAMS'}")
+          "conic fit: invariant_recognition.fitting.fit_conic")
     start = time.perf_counter()
     cr_pattern, cr_labels = cross_ratio_pattern()
     cr_samples = run_pattern(cr_pattern, cr_labels, rotations, distances, args.seed)
@@ -1567,9 +1561,8 @@ def main(argv: list[str] | None = None) -> int:
     cn_pattern = conic_pattern()
     cn_samples = run_pattern(cn_pattern, None, rotations, distances, args.seed + 2)
     cn_design = design_values(cn_pattern, None)
-    table_xii(cn_samples, cn_design, "disc pattern, bench renderer; conics fitted ("
-              + ("fitting.fit_conic" if _project_fit_conic else "cv2.fitEllipseAMS")
-              + ") to the bench's sub-pixel edge points, curvature bias undone", "discs, bench renderer")
+    table_xii(cn_samples, cn_design, "disc pattern, bench renderer; conics fitted (fitting.fit_conic) to the "
+              "bench's sub-pixel edge points, curvature bias undone", "discs, bench renderer")
     project = run_project_conics(cn_pattern, rotations, distances, args.seed + 3)
     if project is None:
         print("\n(project renderer / detect_conics not importable: Table XII through the pipeline skipped)")

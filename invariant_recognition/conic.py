@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import finite_array
 from .errors import GeometryError, InputError
 
 __all__ = [
@@ -177,8 +178,7 @@ def conic_matrices(conics: Sequence[object]) -> list[np.ndarray]:
     if all(m.shape == (3, 3) for m in mats) and (not mats or np.isfinite(np.stack(mats)).all()):
         return mats
     for idx, mat in enumerate(mats):
-        if mat.shape != (3, 3) or not np.all(np.isfinite(mat)):
-            raise InputError(f"conic {idx} must be a finite 3x3 matrix, got shape {mat.shape}")
+        finite_array(mat, (3, 3), f"conic {idx}", InputError, shown=f"shape {mat.shape}")
     return mats
 
 

@@ -33,18 +33,18 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import GeometryError, InputError
-from .invariants import (
-    _as_points,
-    _check_triples,
-    _conditioned_conic_points,
-    _conditioned_pair,
-    _conditioning_similarity,
-    _cross_ratio_1d,
-    _delta_from_f,
-    _f_terms,
-    _homogeneous,
-    _line_positions,
-    _triple_dets,
+from ._invariant_algebra import (
+    as_points,
+    check_triples,
+    conditioned_conic_points,
+    conditioned_pair,
+    conditioning_similarity,
+    cross_ratio_1d,
+    delta_from_f,
+    f_terms,
+    homogeneous,
+    line_positions,
+    triple_dets,
 )
 
 __all__ = [
@@ -88,7 +88,7 @@ def pair_invariants_jacobian(c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray
     ``pN = conic_to_coefficients(cN / ||cN||_F)``; columns 0-5 are ``p1``,
     6-11 are ``p2``.  Raises :class:`GeometryError` for a degenerate conic.
     """
-    k1, k2, sim = _conditioned_pair(c1, c2)
+    k1, k2, sim = conditioned_pair(c1, c2)
     inv = np.linalg.inv(sim)
     n1, n2 = _det_normalised(k1), _det_normalised(k2)
     w1, w2 = np.linalg.inv(n1), np.linalg.inv(n2)
@@ -238,11 +238,11 @@ def pair_table_variances(conics: np.ndarray, covariances: np.ndarray, conditioni
 
 def five_point_invariants_jacobian(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(I1, I2)`` of five points and ``d(I1, I2) / d(u1, v1, ..., u5, v5)``, shape ``(2, 10)``."""
-    pts = _as_points(points, 5, "five_point_invariants_jacobian")
-    sim = _conditioning_similarity([], pts)
-    p = _homogeneous(pts * sim[0, 0] + sim[:2, 2])
-    _check_triples(p)
-    m = _triple_dets(p)
+    pts = as_points(points, 5, "five_point_invariants_jacobian")
+    sim = conditioning_similarity([], pts)
+    p = homogeneous(pts * sim[0, 0] + sim[:2, 2])
+    check_triples(p)
+    m = triple_dets(p)
     i1 = m[4, 3, 1] * m[5, 2, 1] / (m[4, 2, 1] * m[5, 3, 1])
     i2 = m[4, 2, 1] * m[5, 3, 2] / (m[4, 3, 2] * m[5, 2, 1])
     # d log I = sum of +- d log Mijk; d Mijk / d p_i = p_j x p_k (cyclic).
@@ -287,15 +287,15 @@ def cross_ratio_jacobian(points: np.ndarray, collinearity_tol: float = 1e-2) -> 
     line, which moves the positions only to second order), so the gradient
     of each point is ``d cr / d t_i`` times the line direction.
     """
-    pts = _as_points(points, 4, "cross_ratio_jacobian")
-    t = _line_positions(pts, collinearity_tol)
+    pts = as_points(points, 4, "cross_ratio_jacobian")
+    t = line_positions(pts, collinearity_tol)
     centred = pts - pts.mean(axis=0)
     direction = np.linalg.svd(centred)[2][0]
     extent = float(np.ptp(centred @ direction))
     if float(np.dot(centred @ direction, t)) < 0:
         direction = -direction
     a, b, c, d = t
-    cr = _cross_ratio_1d(t)
+    cr = cross_ratio_1d(t)
     # d log cr / d t for cr = (c - a)(d - b) / ((c - b)(d - a)).
     dlog = np.array(
         [1 / (d - a) - 1 / (c - a), 1 / (c - b) - 1 / (d - b), 1 / (c - a) - 1 / (c - b), 1 / (d - b) - 1 / (d - a)]
@@ -324,9 +324,9 @@ def non_euclidean_distance_jacobian(conic: np.ndarray, x1: np.ndarray, x2: np.nd
     differentiable: ``delta = 0`` (``f = 1``, coincident points) and
     ``f = 0`` (``delta = pi/2``).
     """
-    c, sim, p1, p2 = _conditioned_conic_points(conic, x1, x2)
-    f, a, b, d = _f_terms(c, p1, p2)
-    delta = _delta_from_f(f)
+    c, sim, p1, p2 = conditioned_conic_points(conic, x1, x2)
+    f, a, b, d = f_terms(c, p1, p2)
+    delta = delta_from_f(f)
     edge = f * abs(f - 1)
     if edge <= 1e-12:
         raise GeometryError(

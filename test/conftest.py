@@ -2,7 +2,9 @@
 
 Every test process that talks DDS gets its own ``ROS_DOMAIN_ID`` (so parallel
 runs and leftover processes never cross-talk) and discovery limited to this
-machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).  Every test that uses
+:func:`ros_env`, directly or through another fixture, is marked ``ros``
+(``scripts/test -m "not ros"`` leaves them out).
 """
 
 from __future__ import annotations
@@ -34,3 +36,10 @@ def ros_env(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
     return dict(os.environ)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark ``ros`` every test that gets a ROS domain of its own (:func:`ros_env`)."""
+    for item in items:
+        if "ros_env" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.ros)

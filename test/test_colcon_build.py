@@ -20,6 +20,9 @@ from pathlib import Path
 
 import pytest
 
+# A colcon build into a ROS install space, then ROS tools on it.
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "invariant_recognition"
 COLCON = Path(sys.executable).with_name("colcon")

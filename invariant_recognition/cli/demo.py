@@ -99,8 +99,8 @@ def run(args: argparse.Namespace) -> int:
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
     from ..nodes._node_base import BackgroundSpin
-    from ..nodes.launch import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers, pipeline_commands,
-                                pipeline_ready)
+    from ..nodes.launch import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers, inputs_read,
+                                pipeline_commands, pipeline_ready)
 
     bag = _resolve_bag(args.bag)
     models_dir = Path(args.models) if args.models else bundled_bags() / "models"
@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
             if len(arrived) >= frames:
                 done.set()
 
-        node.create_subscription(String, "/recognizer/detections", on_detections, QoSProfile(depth=100))
+        detections = node.create_subscription(String, "/recognizer/detections", on_detections, QoSProfile(depth=100))
         lookup = node.create_client(AddDiagnostics, "/model_base/lookup")
         watch = PipelineWatch(node)
         executor = SingleThreadedExecutor()
@@ -152,14 +152,14 @@ def run(args: argparse.Namespace) -> int:
         with NodeProcesses(commands) as procs:
             try:
                 deadline = time.monotonic() + args.timeout
+                # Every link matched at both ends: a reliable, volatile message sent before that is lost.
                 while not (pipeline_ready(node, lookup, image_topics[0], info_topics[0], watch, args.one_process)
-                           and watch.matched("/recognizer", "/recognizer/detections") >= 1):
+                           and watch.matched("/recognizer", "/recognizer/detections") >= 1
+                           and detections.get_publisher_count() >= 1
+                           and inputs_read(watch, image_topics[0], info_topics[0], args.one_process)):
                     if procs.exited() or time.monotonic() > deadline:
                         raise InputError(f"the nodes did not come up: {procs.exited() or 'timed out'}")
                     time.sleep(0.05)
-                # Every link is matched at its writer here; give the readers time to match
-                # the writers too (a reliable, volatile message sent before that is lost).
-                time.sleep(_SETTLE_S)
                 print(f"replaying at rate {args.rate:g}...\n")
                 result = player.play()
                 if not done.wait(args.timeout):
@@ -183,9 +183,6 @@ def run(args: argparse.Namespace) -> int:
 #: Frames each node (and the replayer's publishers) keep: a bundled bag replayed at any
 #: rate is delivered whole however far behind the pipeline falls.
 _QUEUE_SIZE = 64
-
-#: Seconds between every link being matched at its writer and the first frame.
-_SETTLE_S = 1.0
 
 
 def _stamp(obj: dict) -> int:

@@ -44,6 +44,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TextIO
 
+from msg_adapters.stamps import header_ns
+
 from ..camera import Intrinsics
 from ..errors import BagCorruptError, BagError, CalibrationError, InputError, InvariantRecognitionError
 from ..frame import FrameParams, FrameResult, process_frame
@@ -171,7 +173,7 @@ def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer:
     except InvariantRecognitionError as exc:
         stats.skip(f"{message.topic} at {message.log_time_ns} ns: {exc}")
         return
-    intrinsics = cameras.for_stamp(_stamp_ns(msg.header), stats)
+    intrinsics = cameras.for_stamp(header_ns(msg.header), stats)
     if intrinsics is not None and (intrinsics.width, intrinsics.height) != (grey.shape[1], grey.shape[0]):
         stats.note(f"camera info is for {intrinsics.width}x{intrinsics.height}, images are "
                    f"{grey.shape[1]}x{grey.shape[0]}: recognising without pose")
@@ -189,10 +191,6 @@ def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer:
     writer.write(names["detections"], detections_to_string(header, result.detections), log_time)
     writer.write(names["poses"], detections_to_pose_array(header, result.detections), log_time)
     writer.write(names["markers"], detections_to_markers(header, result.detections, outlines), log_time)
-
-
-def _stamp_ns(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def _choose_topics(reader: Any, image_topic: str | None, info_topic: str | None) -> tuple[str, str | None]:
@@ -239,7 +237,7 @@ class _CameraInfos:
                     msg = message.deserialize()
                 except BagCorruptError:
                     continue  # an undecodable camera info pairs with nothing
-                self._messages[_stamp_ns(msg.header)] = msg
+                self._messages[header_ns(msg.header)] = msg
         self._stamps = sorted(self._messages)
 
     def for_stamp(self, stamp: int, stats: _Summary) -> Intrinsics | None:

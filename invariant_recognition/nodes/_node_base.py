@@ -227,7 +227,7 @@ class NodeKit:
             values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
             counters = Counter(self.stats.counters)
             reasons = dict(self._reasons)
-        values.update({key: str(n) for key, n in self._matched().items()})
+        values.update({key: str(n) for key, n in self._links().items()})
         rss = resident_mib()
         if rss is not None:
             values["rss_mib"] = f"{rss:.1f}"
@@ -242,10 +242,14 @@ class NodeKit:
         self._diagnostics.publish(diagnostic_array(stamp, self.node.get_fully_qualified_name(), level, message, values,
                                                    hardware_id=_HOST))
 
-    def _matched(self) -> dict[str, int]:
-        """``matched.<topic>``: subscriptions matched to each of the node's own publishers."""
-        return {f"matched.{pub.topic_name}": pub.get_subscription_count() for pub in self.node.publishers
-                if pub.topic_name not in _INFRASTRUCTURE_TOPICS and not pub.topic_name.endswith("/transition_event")}
+    def _links(self) -> dict[str, int]:
+        """``matched.<topic>``: subscriptions matched to each of the node's own publishers;
+        ``publishers.<topic>``: publishers matched to each of its subscriptions."""
+        out = {f"matched.{pub.topic_name}": pub.get_subscription_count() for pub in self.node.publishers
+               if pub.topic_name not in _INFRASTRUCTURE_TOPICS and not pub.topic_name.endswith("/transition_event")}
+        out.update({f"publishers.{sub.topic_name}": sub.get_publisher_count() for sub in self.node.subscriptions
+                    if sub.topic_name not in _INFRASTRUCTURE_TOPICS})
+        return out
 
     def _changed(self, changed: dict) -> None:
         if "reason_log_period" in changed:

@@ -30,6 +30,7 @@ from rclpy.qos import QoSProfile
 
 from invariant_recognition.errors import BagError, InputError
 from msg_adapters.bag import BagReader, message_class, playback_qos
+from msg_adapters.stamps import ns_to_stamp
 
 __all__ = ["PlayOptions", "PlayResult", "BagPlayer", "parse_remaps", "parse_waits"]
 
@@ -284,7 +285,7 @@ class BagPlayer:
         stamp_ns = max(stamp_ns, self._last_clock_ns)
         self._last_clock_ns = stamp_ns
         clock = Clock()
-        clock.clock.sec, clock.clock.nanosec = divmod(max(stamp_ns, 0), _NS)
+        clock.clock = ns_to_stamp(max(stamp_ns, 0))
         if self._clock_publisher is not None:  # made whenever a clock is asked for
             self._clock_publisher.publish(clock)
         result.clock_messages += 1

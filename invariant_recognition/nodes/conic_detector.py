@@ -51,6 +51,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from msg_adapters.camera_info import camera_info_to_intrinsics
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
 from msg_adapters.image import array_to_image, message_to_gray
+from msg_adapters.stamps import header_ns
 
 from ..camera import Intrinsics
 from ..detector import DetectorParams, FittedConic, detect_conics
@@ -96,10 +97,6 @@ PARAMS = (
     TIME_JUMP_TOLERANCE,
     AUTOSTART,
 )
-
-
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
@@ -157,13 +154,13 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         if not self.admit(self._kit):
             return
         self._kit.count("received.image")
-        self._offer(self._pairer.add_primary(_stamp_ns(msg.header), msg))
+        self._offer(self._pairer.add_primary(header_ns(msg.header), msg))
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if not self.admit(self._kit):
             return
         self._kit.count("received.camera_info")
-        self._offer(self._pairer.add_secondary(_stamp_ns(msg.header), msg))
+        self._offer(self._pairer.add_secondary(header_ns(msg.header), msg))
 
     def _offer(self, result: Offered[Image, CameraInfo]) -> None:
         pairs, dropped, jump = result

@@ -28,7 +28,8 @@ from msg_adapters.diagnostics import diagnostic_values
 
 from ..errors import InputError
 
-__all__ = ["FASTDDS_PROFILE", "dds_environment", "NODE_NAMES", "PIPELINE_TOPICS", "PIPELINE_LINKS", "PipelineWatch",
+__all__ = ["FASTDDS_PROFILE", "dds_environment", "NODE_NAMES", "PIPELINE_TOPICS", "PIPELINE_LINKS", "PIPELINE_READS",
+           "PipelineWatch", "inputs_read",
            "input_subscribers", "pipeline_ready", "node_command", "pipeline_commands", "NodeProcesses", "Stopped"]
 
 #: The package's Fast DDS profile: a 4 MiB shared-memory segment instead of 512 KiB (see the file).
@@ -120,14 +121,22 @@ PIPELINE_LINKS = {
     ("/conic_detector", "/conic_detector/edges"): 1,  # recognizer
     ("/invariant_descriptor", "/descriptors"): 1,  # recognizer
 }
+#: The same links seen from their readers: ``(node, topic)`` -> publishers matched to its subscription.
+PIPELINE_READS = {
+    ("/invariant_descriptor", "/conics"): 1,
+    ("/recognizer", "/conics"): 1,
+    ("/recognizer", "/conic_detector/edges"): 1,
+    ("/recognizer", "/descriptors"): 1,
+}
 
 
 class PipelineWatch:
     """The latest ``/diagnostics`` values of every node, as seen by ``node`` (any rclpy node).
 
     Every node of the package reports ``matched.<topic>`` for its outputs
-    (:class:`~._node_base.NodeKit`), so this tells from outside the
-    processes whether the pipeline's internal links are matched.
+    and ``publishers.<topic>`` for its inputs (:class:`~._node_base.NodeKit`),
+    so this tells from outside the processes whether the pipeline's
+    internal links are matched at both ends.
     """
 
     def __init__(self, node) -> None:
@@ -148,9 +157,15 @@ class PipelineWatch:
         """Subscriptions matched to ``node_name``'s publisher on ``topic`` at its last report (0: unknown)."""
         return int(self.values(node_name).get(f"matched.{topic}", 0))
 
+    def publishers(self, node_name: str, topic: str) -> int:
+        """Publishers matched to ``node_name``'s subscription on ``topic`` at its last report (0: unknown)."""
+        return int(self.values(node_name).get(f"publishers.{topic}", 0))
+
     def links_matched(self) -> bool:
-        """True when every link of :data:`PIPELINE_LINKS` has its subscriptions matched."""
-        return all(self.matched(name, topic) >= count for (name, topic), count in PIPELINE_LINKS.items())
+        """True when every link is matched at its writer (:data:`PIPELINE_LINKS`) and at its readers
+        (:data:`PIPELINE_READS`): from then on nothing a stage publishes is lost to discovery."""
+        return (all(self.matched(name, topic) >= count for (name, topic), count in PIPELINE_LINKS.items())
+                and all(self.publishers(name, topic) >= count for (name, topic), count in PIPELINE_READS.items()))
 
 
 def input_subscribers(image_topic: str, camera_info_topic: str, one_process: bool = False) -> dict[str, int]:
@@ -158,6 +173,15 @@ def input_subscribers(image_topic: str, camera_info_topic: str, one_process: boo
     the camera_info (what a replayer must see matched before the first frame: ``bag play --wait-for``);
     in the one-process ``pipeline`` only the detector reads the camera_info (it hands it on)."""
     return {image_topic: 1, camera_info_topic: 1 if one_process else 2}
+
+
+def inputs_read(watch: PipelineWatch, image_topic: str, camera_info_topic: str, one_process: bool = False) -> bool:
+    """True when the pipeline's input subscriptions have each matched a publisher (a replayer's made
+    beforehand), as the nodes last reported: from then on no frame it sends is lost to discovery."""
+    readers = [("/conic_detector", image_topic), ("/conic_detector", camera_info_topic)]
+    if not one_process:
+        readers.append(("/recognizer", camera_info_topic))
+    return all(watch.publishers(name, topic) >= 1 for name, topic in readers)
 
 
 def pipeline_ready(node, lookup_client, image_topic: str, camera_info_topic: str,

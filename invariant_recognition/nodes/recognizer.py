@@ -65,6 +65,7 @@ from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgel_rows
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
 from msg_adapters.image import array_to_image, message_to_gray
+from msg_adapters.stamps import header_ns
 
 from ..camera import Intrinsics
 from ..conic import matrix_to_ellipse, transform_conic
@@ -156,10 +157,6 @@ def _working_range(near: float, far: float) -> tuple[float, float]:
     return (near, far if far > 0 else math.inf)
 
 
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
     """The recognizer node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
 
@@ -246,7 +243,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             return
         part = _Part.read(stream, msg)  # now, while the frame's other parts are still being made
         with self._join_lock:
-            offered = self._joiner.add(stream, _stamp_ns(msg.header), part)
+            offered = self._joiner.add(stream, header_ns(msg.header), part)
             depth = self._joiner.depth
         self._offer(offered, depth)
 
@@ -255,7 +252,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             return
         self._kit.count("received.camera_info")
         with self._join_lock:
-            offered = self._joiner.add_camera_info(_stamp_ns(msg.header), msg)
+            offered = self._joiner.add_camera_info(header_ns(msg.header), msg)
             depth = self._joiner.depth
         self._offer(offered, depth)
 
@@ -270,7 +267,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._worker.submit(frame)
 
     def _on_image(self, msg: Image | CompressedImage) -> None:
-        self._images[_stamp_ns(msg.header)] = msg
+        self._images[header_ns(msg.header)] = msg
         while len(self._images) > 2 * int(self._kit.params["queue_size"]):
             self._images.popitem(last=False)
 
@@ -330,7 +327,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._markers.publish(detections_to_markers(header, detections, outlines,
                                                         lifetime_s=float(self._kit.params["marker_lifetime"])))
             self._kit.count("published.markers")
-        image = self._images.get(_stamp_ns(header))
+        image = self._images.get(header_ns(header))
         if image is not None and self._debug.get_subscription_count() > 0:
             self._debug.publish(array_to_image(_overlay(image, detections, source), "bgr8", header))
         self._kit.count("published.detections")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._checks import finite_array
 from ..errors import GeometryError
 from ._checks import as_camera_matrix, as_positive
 from .plane import cross3, optical_axis_depth, slant_tilt_deg, vector_norm
@@ -92,9 +93,7 @@ def homography_from_pose(K: np.ndarray, R: np.ndarray, t: np.ndarray, scale: flo
     k = as_camera_matrix(K)
     s = as_positive(scale, "scale")
     rot = _as_rotation(R)
-    trans = np.asarray(t, dtype=float).reshape(-1)
-    if trans.shape != (3,) or not np.all(np.isfinite(trans)):
-        raise GeometryError(f"t must be a finite 3-vector, got {t!r}")
+    trans = finite_array(np.asarray(t, dtype=float).reshape(-1), (3,), "t", shown=repr(t))
     return plane_homography(k, rot, trans, s)
 
 
@@ -164,9 +163,7 @@ def rotation_angle(R1: np.ndarray, R2: np.ndarray) -> float:
 def _decompose(K: np.ndarray, H: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, float]:
     k = as_camera_matrix(K)
     s = as_positive(scale, "scale")
-    hom = np.asarray(H, dtype=float)
-    if hom.shape != (3, 3) or not np.all(np.isfinite(hom)):
-        raise GeometryError(f"homography must be a finite 3x3 matrix, got {H!r}")
+    hom = finite_array(H, (3, 3), "homography")
     a = np.linalg.solve(k, hom)
     a[:, :2] /= s
     u, sv, vt = np.linalg.svd(a[:, :2], full_matrices=False)
@@ -184,9 +181,7 @@ def _decompose(K: np.ndarray, H: np.ndarray, scale: float) -> tuple[np.ndarray, 
 
 
 def _as_rotation(R: np.ndarray) -> np.ndarray:
-    rot = np.asarray(R, dtype=float)
-    if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
-        raise GeometryError(f"R must be a finite 3x3 matrix, got {R!r}")
+    rot = finite_array(R, (3, 3), "R")
     if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-9 or np.linalg.det(rot) < 0:
         raise GeometryError(f"R is not a rotation matrix (R^T R != I or det < 0): {rot.tolist()}")
     return rot

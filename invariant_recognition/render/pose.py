@@ -23,15 +23,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import GeometryError, InputError
+from ..pose.homography import plane_homography as _plane_to_pixels
+from ..pose.homography import rotation_to_quaternion
 from ..pose.plane import optical_axis_depth, slant_tilt_deg
 
 __all__ = [
     "Pose",
     "PlaneAngles",
     "rotation_about",
-    "rotation_to_quaternion",
     "quaternion_to_rotation",
     "plane_angles",
     "pose_from_plane_angles",
@@ -100,7 +102,7 @@ class PlaneAngles:
     origin_distance: float
 
 
-def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+def rotation_about(axis: npt.ArrayLike, angle: float) -> np.ndarray:
     """Rotation matrix of ``angle`` radians about ``axis`` (right-hand rule)."""
     a = np.asarray(axis, dtype=float)
     norm = np.linalg.norm(a)
@@ -109,30 +111,6 @@ def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     x, y, z = a / norm
     skew = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
     return np.eye(3) + math.sin(angle) * skew + (1 - math.cos(angle)) * skew @ skew
-
-
-def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a rotation matrix."""
-    m = np.asarray(rotation, dtype=float)
-    trace = np.trace(m)
-    # Shepperd's method: divide by the largest of the four candidates.
-    candidates = [trace, m[0, 0], m[1, 1], m[2, 2]]
-    k = int(np.argmax(candidates))
-    if k == 0:
-        s = 2 * math.sqrt(1 + trace)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    elif k == 1:
-        s = 2 * math.sqrt(1 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif k == 2:
-        s = 2 * math.sqrt(1 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2 * math.sqrt(1 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-    quat = np.array(q)
-    quat /= np.linalg.norm(quat)
-    return -quat if quat[3] < 0 else quat
 
 
 def quaternion_to_rotation(quaternion: np.ndarray) -> np.ndarray:
@@ -190,7 +168,7 @@ def plane_homography(K: np.ndarray, pose: Pose, unit: float = 1e-3) -> np.ndarra
     centres at integer coordinates.  Normalised so that ``H[2, 2] = 1`` when
     possible.
     """
-    hom = np.asarray(K, dtype=float) @ np.column_stack([pose.R[:, 0] * unit, pose.R[:, 1] * unit, pose.t])
+    hom = _plane_to_pixels(np.asarray(K, dtype=float), pose.R, pose.t, unit)
     if abs(hom[2, 2]) > 1e-12:
         hom = hom / hom[2, 2]
     return hom

@@ -26,6 +26,7 @@ from invariant_recognition.cli import main
 from invariant_recognition.errors import InputError
 from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions, parse_remaps, parse_waits
 from msg_adapters.bag import BagReader, BagWriter
+from msg_adapters.stamps import stamp_to_ns
 
 from rosbag2_forms import rows, write_form
 
@@ -70,7 +71,7 @@ class Listener:
 
     def _on_clock(self, msg: Clock) -> None:
         with self._lock:
-            self.clock.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+            self.clock.append(stamp_to_ns(msg.clock))
 
     def wait_for(self, count: int, timeout: float = 5.0) -> list[tuple[str, str, float]]:
         deadline = time.monotonic() + timeout

@@ -24,6 +24,7 @@ from msg_adapters.bag import BagReader, BagWriter
 from msg_adapters.conics import pointcloud2_to_conics
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import parse_detections
+from msg_adapters.stamps import header_ns
 
 NS = 1_000_000_000
 OUTPUTS = ("/conics", "/descriptors", "/detections", "/poses", "/markers")
@@ -46,10 +47,6 @@ def _read(bag: Path) -> dict[str, list]:
     return out
 
 
-def _stamp(header) -> int:
-    return header.stamp.sec * NS + header.stamp.nanosec
-
-
 def test_process_writes_inputs_and_results(rendered: Path, tmp_path: Path, ros_env, capsys) -> None:
     out = tmp_path / "out.mcap"
     code = main(["process", "--models", str(rendered / "models"), str(rendered / "scene.mcap"),
@@ -70,7 +67,7 @@ def test_process_writes_inputs_and_results(rendered: Path, tmp_path: Path, ros_e
             continue
         for (_, msg), (_, image) in zip(messages[topic], images):
             header = msg.markers[0].header if topic == "/markers" else msg.header
-            assert _stamp(header) == _stamp(image.header)
+            assert header_ns(header) == header_ns(image.header)
             assert header.frame_id == image.header.frame_id
     for (_, msg), (_, image) in zip(messages["/detections"], images):
         doc = parse_detections(msg)

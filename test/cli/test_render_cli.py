@@ -22,6 +22,7 @@ from invariant_recognition.render.ground_truth import frames_from_document
 from msg_adapters.bag import BagReader
 from msg_adapters.camera_info import camera_info_to_intrinsics
 from msg_adapters.image import image_to_array
+from msg_adapters.stamps import header_ns
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "core"))
 from _render_edges import conic_normals, edge_offsets  # noqa: E402
@@ -51,7 +52,7 @@ def test_still_bag_frames_match_their_ground_truth(tmp_path: Path, ros_env, caps
     np.testing.assert_allclose(np.diff(stamps), NS / 30, atol=1)
     for (stamp, image), (_, info), truth in zip(images, infos, frames):
         assert image.header.frame_id == info.header.frame_id == doc["frame_id"] == "camera_optical_frame"
-        assert image.header.stamp.sec * NS + image.header.stamp.nanosec == stamp
+        assert header_ns(image.header) == stamp
         intr = camera_info_to_intrinsics(info)
         np.testing.assert_allclose(intr.K, truth.intrinsics.K)
         np.testing.assert_allclose(intr.D, truth.intrinsics.D)

@@ -24,7 +24,7 @@ from invariant_recognition.curves import (
 from invariant_recognition.edges import Edgels, detect_edges
 from invariant_recognition.errors import InputError
 
-from test_edges import conic_distances, draw_filled_ellipses
+from _drawn_ellipses import conic_distances, draw_filled_ellipses
 
 
 def _drop_edgels(edgels: Edgels, keep: np.ndarray) -> Edgels:

@@ -39,7 +39,7 @@ from invariant_recognition.render import (
     scene_class,
 )
 
-from test_edges import draw_filled_ellipses
+from _drawn_ellipses import draw_filled_ellipses
 
 K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
 PINHOLE = Intrinsics(640, 480, K)

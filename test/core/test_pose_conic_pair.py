@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from test_pose_scenes import MM, K, angle_deg, noisy_conic, random_pose
+from _pose_scenes import MM, K, angle_deg, noisy_conic, random_pose
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, sample_ellipse, transform_conic
 from invariant_recognition.errors import CalibrationError, GeometryError, InputError

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from test_pose_scenes import MM, K, random_pose
+from _pose_scenes import MM, K, random_pose
 
 from invariant_recognition.errors import CalibrationError, GeometryError, InputError
 from invariant_recognition.pose import (

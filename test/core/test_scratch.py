@@ -15,7 +15,7 @@ import numpy as np
 from invariant_recognition._scratch import MAX_BYTES, scratch
 from invariant_recognition.conic import Ellipse
 from invariant_recognition.detector import detect_conics
-from test_edges import draw_filled_ellipses
+from _drawn_ellipses import draw_filled_ellipses
 
 
 def test_same_request_reuses_the_array_and_a_new_shape_replaces_it() -> None:

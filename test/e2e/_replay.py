@@ -34,6 +34,7 @@ from invariant_recognition.nodes.launch import (NodeProcesses, PipelineWatch, dd
                                                 pipeline_commands, pipeline_ready)
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections
+from msg_adapters.stamps import header_ns
 
 ROOT = Path(__file__).resolve().parents[2]
 BAGS = ROOT / "bags"
@@ -48,9 +49,9 @@ STARTUP_TIMEOUT_S = 60.0
 #: Longest wait for the last detections after the replay, seconds (generous: a loaded
 #: 2-core machine runs the pipeline several times slower than an idle one).
 DETECTIONS_TIMEOUT_S = 150.0
-#: Time allowed after every link is matched at the writers (PipelineWatch) for the
-#: readers to match the writers too, seconds.
-SETTLE_S = 1.0
+#: Longest wait for the recorder, once the probe has every detections message, to
+#: receive the last ones too and close its bag, seconds.
+RECORDER_TIMEOUT_S = 30.0
 #: One BLAS thread in every process: OpenBLAS' threaded reductions round differently
 #: from run to run (a concentric-circle pose moved by ~2e-6 between two runs of
 #: ``process``), and the two paths are compared to 1e-9.
@@ -85,7 +86,7 @@ def image_count(bag: Path) -> int:
 def image_stamps(bag: Path) -> list[int]:
     """Header stamps (ns) of the bag's images, in bag order."""
     headers = [m.deserialize().header for m in BagReader(bag).messages([IMAGE_TOPIC])]
-    return [h.stamp.sec * 1_000_000_000 + h.stamp.nanosec for h in headers]
+    return [header_ns(h) for h in headers]
 
 
 def _cli(*args: str) -> list[str]:
@@ -106,7 +107,8 @@ class _Probe:
         rclpy.init(context=self.context)
         self.node = Node("e2e_probe", context=self.context)
         self.stamps: list[int] = []
-        self.node.create_subscription(String, "/recognizer/detections", self._seen, QoSProfile(depth=100))
+        self._detections = self.node.create_subscription(String, "/recognizer/detections", self._seen,
+                                                         QoSProfile(depth=100))
         self._lookup = self.node.create_client(AddDiagnostics, "/model_base/lookup")
         self.watch = PipelineWatch(self.node)
         self._executor = SingleThreadedExecutor(context=self.context)
@@ -129,10 +131,12 @@ class _Probe:
         return f"frames missing (indices): {missing}; last diagnostics: {counts}"
 
     def connected(self) -> bool:
-        # The pipeline, plus the recorder on the outputs (besides this probe).
+        # The pipeline with its links matched at both ends, plus the recorder on the outputs
+        # (besides this probe, whose own subscription must have matched the recognizer too).
         return (pipeline_ready(self.node, self._lookup, IMAGE_TOPIC, INFO_TOPIC, self.watch, self.one_process)
                 and self.watch.matched("/recognizer", "/recognizer/detections") >= 2
-                and self.watch.matched("/recognizer", "/recognizer/poses") >= 1)
+                and self.watch.matched("/recognizer", "/recognizer/poses") >= 1
+                and self._detections.get_publisher_count() >= 1)
 
     def close(self) -> None:
         self._spin.close()
@@ -151,22 +155,35 @@ def _wait(condition, what: str, timeout: float, procs: NodeProcesses, detail=lam
     raise AssertionError(f"timed out after {timeout} s waiting for {what} {detail()}")
 
 
+def _wait_for_exit(procs: NodeProcesses, name: str, timeout: float) -> None:
+    """Until ``name`` has exited by itself; AssertionError when another process exits first or on timeout."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        exited = procs.exited()
+        if name in exited:
+            return
+        if exited:
+            raise AssertionError(f"{exited[0]} exited early: {procs.log(exited[0], 2000)}")
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {name} to exit: {procs.log(name, 2000)}")
+
+
 def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_process: bool = False,
            rate: float = 0.5, stop_signal: int = signal.SIGINT) -> Replay:
     """Replay ``bag`` into the nodes and record their detections (see the module docstring)."""
     out = tmp / "recorded.mcap"
     env = dds_environment(dict(env, **DETERMINISTIC))
     commands = node_commands(database, one_process)
-    commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out))
+    expected = image_count(bag)
+    # A detections and a poses message per image: the recorder stops by itself once it has them all.
+    commands["recorder"] = _cli("bag", "record", "/recognizer/detections", "/recognizer/poses", "-o", str(out),
+                                "--max-messages", str(2 * expected))
     procs = NodeProcesses(commands, env, cwd=ROOT)
     procs.start()
     probe = _Probe(one_process)
-    expected = image_count(bag)
     failure: AssertionError | None = None
     try:
         _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
-        # Every link is matched at its writer here; give the readers time to match the writers too.
-        time.sleep(SETTLE_S)
         waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC, one_process).items()]
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for", *waits,
                                      "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"),
@@ -174,7 +191,7 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
         assert player.returncode == 0, player.stderr
         _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
               lambda: f"(got {probe.count}; {probe.report(bag)})")
-        time.sleep(0.5)  # let the recorder write the last ones
+        _wait_for_exit(procs, "recorder", RECORDER_TIMEOUT_S)
     except AssertionError as exc:
         failure = exc
     finally:
@@ -197,7 +214,7 @@ def _read(path: Path) -> tuple[dict[int, dict[str, Any]], dict[int, Any]]:
             obj = parse_detections(msg)
             detections[stamp_of(obj)] = obj
         elif message.topic == "/recognizer/poses":
-            poses[int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)] = msg
+            poses[header_ns(msg.header)] = msg
     return detections, poses
 
 

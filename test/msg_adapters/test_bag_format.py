@@ -19,7 +19,7 @@ from msg_adapters.bag import BagWriter, OfferedQos, message_definition, qos_prof
 from msg_adapters.bag.qos import INFINITE_NS, playback_qos, recording_qos
 from msg_adapters.bag.schema import share_directory
 
-from test_bag_samples import image
+from _bag_samples import image
 
 DELIMITER = "=" * 80
 

@@ -15,7 +15,7 @@ from std_msgs.msg import String
 
 from msg_adapters.bag import BagReader, BagWriter
 
-from test_bag_samples import sample_messages
+from _bag_samples import sample_messages
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 

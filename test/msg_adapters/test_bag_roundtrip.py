@@ -11,7 +11,7 @@ from std_msgs.msg import String
 from invariant_recognition.errors import BagError, InputError
 from msg_adapters.bag import COMPRESSIONS, BagDirectoryWriter, BagReader, BagWriter, OfferedQos, read_bag_directory
 
-from test_bag_samples import sample_messages
+from _bag_samples import sample_messages
 
 
 @pytest.mark.parametrize("compression", sorted(COMPRESSIONS))

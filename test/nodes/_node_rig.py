@@ -36,6 +36,7 @@ from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.render import RenderSettings, model_specs, render_frame, still_scenes
 from msg_adapters.camera_info import intrinsics_to_camera_info
 from msg_adapters.image import array_to_image
+from msg_adapters.stamps import ns_to_stamp
 
 TIMEOUT_S = 15.0
 K = np.array([[400.0, 0.0, 159.5], [0.0, 400.0, 119.5], [0.0, 0.0, 1.0]])
@@ -44,13 +45,7 @@ LABELS = ("pair_01", "pair_03")
 
 
 def header(stamp_ns: int, frame_id: str = "camera_optical_frame") -> Header:
-    h = Header(frame_id=frame_id)
-    h.stamp.sec, h.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    return h
-
-
-def stamp_ns(h: Header) -> int:
-    return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
+    return Header(stamp=ns_to_stamp(stamp_ns), frame_id=frame_id)
 
 
 @dataclass(eq=False)

@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from _node_rig import (
-    INTRINSICS, Frame, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg, stamp_ns,
+    INTRINSICS, Frame, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg,
 )
 from invariant_recognition.detector import DetectorParams, detect_conics
 from invariant_recognition.errors import InputError
@@ -29,6 +29,7 @@ from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from msg_adapters.bag import BagReader
 from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgels
 from msg_adapters.image import array_to_compressed
+from msg_adapters.stamps import header_ns
 
 NODE = "/conic_detector"
 
@@ -57,7 +58,7 @@ def _send_good(rig: Rig, k: int = 0):
 def test_conics_are_those_of_the_core_under_the_image_header(rig: Rig) -> None:
     frame = _send_good(rig)
     (msg,) = rig.wait_messages("/conics")
-    assert (stamp_ns(msg.header), msg.header.frame_id) == (frame.stamp_ns, "camera_optical_frame")
+    assert (header_ns(msg.header), msg.header.frame_id) == (frame.stamp_ns, "camera_optical_frame")
     expected = detect_conics(frame.image, INTRINSICS)
     got = pointcloud2_to_conics(msg)
     assert len(got) == len(expected.conics) >= 4
@@ -157,7 +158,7 @@ def test_edges_are_published_only_while_subscribed(rig: Rig) -> None:
     rig.wait_for(lambda: rig.nodes[0].count_subscribers("/conic_detector/edges") >= 1, "edges subscriber")
     frame = _send_good(rig, 1)
     (edges,) = rig.wait_messages("/conic_detector/edges", 1)
-    assert stamp_ns(edges.header) == frame.stamp_ns
+    assert header_ns(edges.header) == frame.stamp_ns
     expected = detect_edges(frame.image)
     got = pointcloud2_to_edgels(edges, frame.image.shape)
     np.testing.assert_array_equal(got.positions, expected.positions)
@@ -170,7 +171,7 @@ def test_debug_image_is_published_while_subscribed(rig: Rig) -> None:
     frame = _send_good(rig)
     (debug,) = rig.wait_messages("/conic_detector/debug_image")
     assert (debug.encoding, debug.width, debug.height) == ("bgr8", 320, 240)
-    assert stamp_ns(debug.header) == frame.stamp_ns
+    assert header_ns(debug.header) == frame.stamp_ns
 
 
 def test_diagnostics_report_stage_timings_and_counts(rig: Rig) -> None:
@@ -198,6 +199,14 @@ def test_diagnostics_report_subscriptions_matched_to_each_output(rig: Rig) -> No
     values = rig.diagnostics(NODE)
     assert not any(key.startswith(("matched./diagnostics", "matched./rosout")) or key.endswith("transition_event")
                    for key in values)
+
+
+def test_diagnostics_report_publishers_matched_to_each_input(rig: Rig) -> None:
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("publishers./image") == "0", "publishers./image == 0")
+    rig.publisher("/image", Image)
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("publishers./image") == "1", "publishers./image == 1")
+    assert rig.diagnostics(NODE)["publishers./camera_info"] == "0"
+    assert not any(key.startswith("publishers./parameter_events") for key in rig.diagnostics(NODE))
 
 
 def _still_running(rig: Rig, before: int) -> None:
@@ -325,7 +334,7 @@ def _send_at(rig: Rig, frame: Frame, stamp: int, count: int) -> None:
     moved.header = header(stamp)
     _send(rig, moved, camera_info_msg(stamp))
     (last,) = rig.wait_messages("/conics", count)[count - 1:]
-    assert stamp_ns(last.header) == stamp
+    assert header_ns(last.header) == stamp
 
 
 def test_a_bag_played_again_is_processed_again_and_the_jump_counted(rig: Rig) -> None:
@@ -416,11 +425,6 @@ def test_undecodable_compressed_data_is_dropped_with_a_reason(compressed_rig: Ri
     assert "cannot decode 40 bytes" in rig.wait_reason(NODE, "detector.MessageFormatError", "cannot decode")
 
 
-def test_an_unknown_image_transport_is_refused_at_start_up(ros_env) -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        with pytest.raises(InputError, match="image_transport.*not one of"):
-            ConicDetectorNode(context=context, parameter_overrides=[Parameter("image_transport", value="theora")])
-    finally:
-        context.try_shutdown()
+def test_an_unknown_image_transport_is_refused_at_start_up(ros_context) -> None:
+    with pytest.raises(InputError, match="image_transport.*not one of"):
+        ConicDetectorNode(context=ros_context, parameter_overrides=[Parameter("image_transport", value="theora")])

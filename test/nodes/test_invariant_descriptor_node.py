@@ -10,13 +10,14 @@ import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 
-from _node_rig import INTRINSICS, Rig, fast_diagnostics, frames, header, stamp_ns
+from _node_rig import INTRINSICS, Rig, fast_diagnostics, frames, header
 from invariant_recognition.detector import detect_conics
 from invariant_recognition.frame import FrameParams, describe
 from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
 from msg_adapters.conics import conics_to_pointcloud2
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+from msg_adapters.stamps import header_ns
 
 NODE = "/invariant_descriptor"
 
@@ -38,7 +39,7 @@ def rig(ros_env) -> Iterator[Rig]:
 def test_descriptors_are_the_core_descriptors_under_the_same_header(rig: Rig, conics) -> None:
     rig.publish("/conics", conics_to_pointcloud2(header(777, "cam"), conics))
     (msg,) = rig.wait_messages("/descriptors")
-    assert (stamp_ns(msg.header), msg.header.frame_id) == (777, "cam")
+    assert (header_ns(msg.header), msg.header.frame_id) == (777, "cam")
     got = pointcloud2_to_descriptors(msg)
     expected = describe(conics)
     assert len(got) == len(expected) > 0
@@ -56,7 +57,7 @@ def test_nan_in_conics_is_dropped_with_a_reason_and_the_node_keeps_running(rig: 
     assert rig.messages("/descriptors") == []
     rig.publish("/conics", conics_to_pointcloud2(header(2), conics))
     (msg,) = rig.wait_messages("/descriptors")
-    assert stamp_ns(msg.header) == 2
+    assert header_ns(msg.header) == 2
 
 
 def test_a_conics_cloud_over_max_cloud_bytes_is_refused_unread(rig: Rig, conics) -> None:

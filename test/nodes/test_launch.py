@@ -11,7 +11,8 @@ import pytest
 from builtin_interfaces.msg import Time
 
 from invariant_recognition.errors import InputError
-from invariant_recognition.nodes.launch import PIPELINE_LINKS, NodeProcesses, PipelineWatch, node_command, pipeline_commands
+from invariant_recognition.nodes.launch import (PIPELINE_LINKS, PIPELINE_READS, NodeProcesses, PipelineWatch,
+                                                inputs_read, node_command, pipeline_commands)
 from msg_adapters.diagnostics import diagnostic_array
 
 
@@ -111,24 +112,56 @@ class _FakeNode:
         self.topic, self.callback = topic, callback
 
 
-def _report(watch_node: _FakeNode, name: str, **matched: int) -> None:
-    values = {f"matched.{topic.replace('__', '/')}": n for topic, n in matched.items()}
+def _report(watch_node: _FakeNode, name: str, matched: dict[str, int] | None = None,
+            publishers: dict[str, int] | None = None) -> None:
+    """One ``/diagnostics`` report of node ``name``: subscriptions per output, publishers per input."""
+    values = {f"matched.{topic}": n for topic, n in (matched or {}).items()}
+    values.update({f"publishers.{topic}": n for topic, n in (publishers or {}).items()})
     watch_node.callback(diagnostic_array(Time(), name, "ok", "running", values))
 
 
-def test_pipeline_watch_needs_every_link_matched() -> None:
+DESCRIPTOR_READS = {"/conics": 1}
+RECOGNIZER_READS = {"/conics": 1, "/conic_detector/edges": 1, "/descriptors": 1}
+
+
+def test_pipeline_watch_needs_every_link_matched_at_its_writer() -> None:
     node = _FakeNode()
     watch = PipelineWatch(node)
     assert node.topic == "/diagnostics" and not watch.links_matched()
-    _report(node, "/conic_detector", **{"__conics": 2, "__conic_detector__edges": 1})
+    _report(node, "/recognizer", publishers=RECOGNIZER_READS)
+    _report(node, "/conic_detector", {"/conics": 2, "/conic_detector/edges": 1})
     assert watch.matched("/conic_detector", "/conics") == 2 and not watch.links_matched()
-    _report(node, "/invariant_descriptor", **{"__descriptors": 0})
+    _report(node, "/invariant_descriptor", {"/descriptors": 0}, DESCRIPTOR_READS)
     assert not watch.links_matched()
-    _report(node, "/invariant_descriptor", **{"__descriptors": 1})
+    _report(node, "/invariant_descriptor", {"/descriptors": 1}, DESCRIPTOR_READS)
     assert watch.links_matched()
-    _report(node, "/conic_detector", **{"__conics": 1, "__conic_detector__edges": 1})  # a reader went away
+    _report(node, "/conic_detector", {"/conics": 1, "/conic_detector/edges": 1})  # a reader went away
     assert not watch.links_matched()
     assert {name for name, _ in PIPELINE_LINKS} == {"/conic_detector", "/invariant_descriptor"}
+
+
+def test_pipeline_watch_needs_every_link_matched_at_its_readers() -> None:
+    node = _FakeNode()
+    watch = PipelineWatch(node)
+    _report(node, "/conic_detector", {"/conics": 2, "/conic_detector/edges": 1})
+    _report(node, "/invariant_descriptor", {"/descriptors": 1})
+    assert not watch.links_matched()  # matched at the writers only
+    _report(node, "/invariant_descriptor", {"/descriptors": 1}, DESCRIPTOR_READS)
+    _report(node, "/recognizer", publishers=dict(RECOGNIZER_READS, **{"/conic_detector/edges": 0}))
+    assert watch.publishers("/recognizer", "/conics") == 1 and not watch.links_matched()
+    _report(node, "/recognizer", publishers=RECOGNIZER_READS)
+    assert watch.links_matched()
+    assert {name for name, _ in PIPELINE_READS} == {"/invariant_descriptor", "/recognizer"}
+
+
+def test_inputs_read_needs_the_detector_and_the_recognizer_on_camera_info() -> None:
+    node = _FakeNode()
+    watch = PipelineWatch(node)
+    _report(node, "/conic_detector", publishers={"/cam/image": 1, "/cam/info": 1})
+    assert inputs_read(watch, "/cam/image", "/cam/info", one_process=True)
+    assert not inputs_read(watch, "/cam/image", "/cam/info")
+    _report(node, "/recognizer", publishers={"/cam/info": 1})
+    assert inputs_read(watch, "/cam/image", "/cam/info")
 
 
 def test_the_fastdds_profile_gives_a_4_mib_shared_memory_segment() -> None:

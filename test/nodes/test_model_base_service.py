@@ -336,7 +336,7 @@ def test_an_internal_error_is_answered_and_the_service_goes_on(writable: _Rig, m
     def broken(*args, **kwargs):
         raise OverflowError("a bug")
 
-    monkeypatch.setattr(ModelBase, "list", broken)
+    monkeypatch.setattr(ModelBase, "summaries", broken)
     response = writable.raw("list_models", "")
     assert response.success is False
     assert json.loads(response.message)["error"] == "internal error: OverflowError: a bug"
@@ -354,25 +354,15 @@ def test_a_refused_answer_raises_model_base_error_with_the_reason() -> None:
         proto.answer_of(response)
 
 
-def test_a_missing_read_only_database_fails_at_start_up(ros_env, tmp_path: Path) -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        with pytest.raises(ModelBaseError, match="missing.sqlite"):
-            ModelBaseNode(context=context, parameter_overrides=[
-                Parameter("database", value=str(tmp_path / "missing.sqlite"))])
-    finally:
-        rclpy.shutdown(context=context)
+def test_a_missing_read_only_database_fails_at_start_up(ros_context, tmp_path: Path) -> None:
+    with pytest.raises(ModelBaseError, match="missing.sqlite"):
+        ModelBaseNode(context=ros_context, parameter_overrides=[
+            Parameter("database", value=str(tmp_path / "missing.sqlite"))])
 
 
-def test_an_empty_database_parameter_fails_at_start_up(ros_env) -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        with pytest.raises(InputError, match="database must not be empty"):
-            ModelBaseNode(context=context, parameter_overrides=[Parameter("database", value="  ")])
-    finally:
-        rclpy.shutdown(context=context)
+def test_an_empty_database_parameter_fails_at_start_up(ros_context) -> None:
+    with pytest.raises(InputError, match="database must not be empty"):
+        ModelBaseNode(context=ros_context, parameter_overrides=[Parameter("database", value="  ")])
 
 
 def test_answers_with_nan_cannot_be_built() -> None:

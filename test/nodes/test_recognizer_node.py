@@ -32,7 +32,6 @@ from _node_rig import (
     header,
     image_msg,
     model_base_file,
-    stamp_ns,
 )
 from invariant_recognition.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.detector import detect_conics
@@ -48,6 +47,7 @@ from msg_adapters.descriptors import descriptors_to_pointcloud2
 from msg_adapters.detections import parse_detections
 from msg_adapters.image import array_to_compressed
 from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+from msg_adapters.stamps import header_ns
 
 NODE = "/recognizer"
 #: Position error allowed against the renderer's ground truth, as a fraction of the distance.
@@ -113,7 +113,7 @@ def test_detections_match_the_core_and_the_ground_truth(chain: Rig, database: Pa
         for shot, answer, pose_array in zip(shots, got, poses):
             expected = process_frame(shot.image, INTRINSICS, base).detections
             assert answer["stamp"] == {"sec": shot.stamp_ns // 10**9, "nanosec": shot.stamp_ns % 10**9}
-            assert stamp_ns(pose_array.header) == shot.stamp_ns
+            assert header_ns(pose_array.header) == shot.stamp_ns
             assert_same_as_core(answer, expected)
             assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
             truth = {c.label: c for c in shot.truth.cards}
@@ -188,7 +188,7 @@ def test_debug_image_is_published_while_subscribed(chain: Rig) -> None:
     chain.publish("/image", image_msg(shot), subscribers=2)
     chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
     (debug,) = chain.wait_messages("/recognizer/debug_image", timeout=30)
-    assert (debug.encoding, stamp_ns(debug.header)) == ("bgr8", shot.stamp_ns)
+    assert (debug.encoding, header_ns(debug.header)) == ("bgr8", shot.stamp_ns)
     # That subscription comes and goes with the watchers: it has no QoS event handlers (ros2/rclpy#1644).
     assert list(chain.nodes[1]._image_sub.event_handlers) == []
 
@@ -209,7 +209,7 @@ def test_with_compressed_transport_the_debug_image_is_drawn_on_the_compressed_im
         rig.publish("/image/compressed", array_to_compressed(shot.image, "png", header(shot.stamp_ns)), subscribers=2)
         rig.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
         (debug,) = rig.wait_messages("/recognizer/debug_image", timeout=30)
-        assert (debug.encoding, stamp_ns(debug.header), debug.width) == ("bgr8", shot.stamp_ns, shot.image.shape[1])
+        assert (debug.encoding, header_ns(debug.header), debug.width) == ("bgr8", shot.stamp_ns, shot.image.shape[1])
     finally:
         rig.close()
 
