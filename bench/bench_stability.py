@@ -50,10 +50,7 @@ Patterns (plane units mm; design values computed from the geometry):
   solved (a concentric pair has one degree of freedom: ``I2`` is 5.454
   against the paper's 5.46); a white disc D (11.3 mm, 22 px), its radius and
   distance from A solved for AD, inside a black ellipse C (68.9 x 17.7 mm,
-  132 x 34 px), concentric, both CD values solved.  Until this version C
-  was an ellipse *inside* D, 0.257 x 0.164 of D's radius (5.6 x 3.6 px at
-  26 cm): too few edge pixels, the detector lost it beyond 30 deg and CD's
-  sigma/I was 3-6e-3.  CD's values force C and D to nest or to cross at
+  132 x 34 px), concentric, both CD values solved.  CD's values force C and D to nest or to cross at
   four points (two disjoint ovals give negative eigenvalues, so "C beside
   D" is impossible), and D inside C is the nesting in which both are large.  The black ring between
   them is 6.4 mm wide (12 px at 26 cm, 2 px at 175 cm), so at the far end of
@@ -122,19 +119,19 @@ pentagon lines compare our corners and five-point conics with the paper's,
 and the disc lines carry the target.
 
 Run: ``.venv/bin/python bench/bench_stability.py [--quick] [--seed N]``
-(about a minute on one core, 230 images; ``--quick`` uses 10-degree steps
-and every other distance, 120 images in about 25 s).
+(230 images; ``--quick`` uses 10-degree steps and every other distance, 120
+images).  The patterns are in ``_stability_patterns.py``, the camera,
+renderer and feature extraction in ``_stability_imaging.py``.
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -142,12 +139,11 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from invariant_recognition.conic import (  # noqa: E402
-    Ellipse,
     ellipse_to_matrix,
     matrix_to_ellipse,
     transform_conic,
 )
-from invariant_recognition.errors import GeometryError, InvariantRecognitionError  # noqa: E402
+from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
 from invariant_recognition.invariants import (  # noqa: E402
     conic_pair_invariants,
     cross_ratio,
@@ -161,17 +157,38 @@ from invariant_recognition.uncertainty import (  # noqa: E402
     pair_invariants_covariance,
 )
 
-from invariant_recognition.fitting import fit_conic  # noqa: E402
 
-# Camera and imaging model -----------------------------------------------------
-
-WIDTH, HEIGHT = 640, 484
-FOCAL = 500.0
-K = np.array([[FOCAL, 0.0, (WIDTH - 1) / 2], [0.0, FOCAL, (HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])
-BLUR_SIGMA = 0.8  # px
-NOISE_SIGMA = 2.0  # grey levels
-WHITE, BLACK = 220.0, 35.0
-SUPERSAMPLE = (89, 55)  # Fibonacci lattice: 89 samples per edge pixel, 89 distinct offsets on every axis
+from _stability_imaging import (  # noqa: E402
+    BLUR_SIGMA,
+    conic_through_points,
+    Corners,
+    find_contours,
+    fit_contour_conic,
+    FOCAL,
+    HEIGHT,
+    homography,
+    image_blur,
+    K,
+    MeasuredConic,
+    NOISE_SIGMA,
+    polygon_corners,
+    render,
+    WIDTH,
+)
+from _stability_patterns import (  # noqa: E402
+    BLACK,
+    boundary_order,
+    conic_pattern,
+    cross_ratio_pattern,
+    design_residual,
+    DISTANCE_POINTS,
+    DISTANCE_REFERENCE,
+    five_point_pattern,
+    PAPER_CONICS,
+    Pattern,
+    pentagon_conic_pattern,
+    WHITE,
+)
 
 ROTATION_DISTANCE = 260.0  # mm
 ROTATIONS = list(range(0, 81, 5))  # deg
@@ -180,833 +197,6 @@ REDUCTION = 0.75
 #: Full image -> reduced image pixels: cv2.resize maps x_small = (x + 0.5) * s - 0.5.
 REDUCE = np.array([[REDUCTION, 0, 0.5 * REDUCTION - 0.5], [0, REDUCTION, 0.5 * REDUCTION - 0.5], [0, 0, 1]])
 TARGET_SIGMA_REL = 2e-3  # conic-pair sigma/|I| up to 60 deg
-
-
-# Shapes and patterns (plane frame, mm) ----------------------------------------
-
-
-@dataclass(frozen=True)
-class Polygon:
-    """Convex polygon, vertices in order (either orientation), filled with ``grey``."""
-
-    vertices: np.ndarray
-    grey: float
-
-    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        v = self.vertices
-        sign = np.sign(_signed_area(v))
-        inside = np.ones(x.shape, dtype=bool)
-        for (x0, y0), (x1, y1) in zip(v, np.roll(v, -1, axis=0)):
-            inside &= sign * ((x1 - x0) * (y - y0) - (y1 - y0) * (x - x0)) >= 0
-        return inside
-
-
-@dataclass(frozen=True)
-class Disc:
-    """Filled ellipse."""
-
-    ellipse: Ellipse
-    grey: float
-
-    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        c = ellipse_to_matrix(self.ellipse)
-        q = c[0, 0] * x * x + 2 * c[0, 1] * x * y + c[1, 1] * y * y + 2 * c[0, 2] * x + 2 * c[1, 2] * y + c[2, 2]
-        return q < 0
-
-
-@dataclass
-class Pattern:
-    """Shapes painted in order, plus the design features measured on them.
-
-    ``polygons``: name -> vertex array (mm) of each polygon whose corners are
-    measured; ``conics``: name -> design ellipse of each measured conic.
-    """
-
-    name: str
-    shapes: list
-    polygons: dict[str, np.ndarray] = field(default_factory=dict)
-    conics: dict[str, Ellipse] = field(default_factory=dict)
-
-
-def _signed_area(v: np.ndarray) -> float:
-    x, y = v[:, 0], v[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
-def _square(cx: float, cy: float, half: float) -> np.ndarray:
-    """Corners counter-clockwise from the upper-left ``(cx - h, cy + h)``."""
-    return np.array([[cx - half, cy + half], [cx - half, cy - half], [cx + half, cy - half], [cx + half, cy + half]])
-
-
-def _cross_ratio_orbit(value: float) -> list[float]:
-    v = value
-    return [v, 1 / v, 1 - v, 1 / (1 - v), v / (v - 1), (v - 1) / v]
-
-
-def cross_ratio_design(value: float, inner: float = 6.0, outer: float = 24.0) -> tuple[np.ndarray, tuple[int, ...]]:
-    """Half-sizes (ascending, mm) of four concentric squares and the label order giving ``value``.
-
-    Positions ``0, g, 1 - g, 1`` (scaled to ``[inner, outer]``) have the
-    ascending cross ratio ``(1 - g)^2 / (1 - 2 g)``; of the members of
-    ``value``'s permutation orbit above 1, the one giving the most even
-    spacing (``g`` nearest 1/3) is used, then the labelling ``A, B, C, D``
-    that yields ``value`` itself.
-    """
-    best = None
-    for lam in _cross_ratio_orbit(value):
-        if lam <= 1:
-            continue
-        g = -(lam - 1) + math.sqrt((lam - 1) ** 2 + (lam - 1))
-        if best is None or abs(g - 1 / 3) < abs(best - 1 / 3):
-            best = g
-    t = inner + (outer - inner) * np.array([0.0, best, 1 - best, 1.0])
-    for order in itertools.permutations(range(4)):
-        pts = np.column_stack([t[list(order)], np.zeros(4)])
-        if abs(cross_ratio(pts) - value) < 1e-9 * value:
-            return t, order
-    raise RuntimeError(f"no labelling of {t} gives cross ratio {value}")
-
-
-def cross_ratio_pattern() -> tuple[Pattern, dict[str, tuple[float, list[str]]]]:
-    pattern = Pattern("cross_ratio", [])
-    labels: dict[str, tuple[float, list[str]]] = {}
-    for name, value, cx in (("cr_A", 8 / 3, -60.0), ("cr_B", 12.0, 0.0), ("cr_C", 4.0, 60.0)):
-        halves, order = cross_ratio_design(value)
-        for k, half in enumerate(halves[::-1]):  # outermost first: black, white, black, white
-            square = _square(cx, 0.0, float(half))
-            pattern.shapes.append(Polygon(square, BLACK if k % 2 == 0 else WHITE))
-            pattern.polygons[f"{name}/{len(halves) - 1 - k}"] = square
-        labels[name] = (value, [f"{name}/{i}" for i in order])
-    return pattern, labels
-
-
-def _fifth_point(base: np.ndarray, i1: float, i2: float) -> np.ndarray:
-    """``p5`` with five-point invariants ``(i1, i2)`` given ``p1..p4`` (two linear equations)."""
-    p = np.column_stack([base, np.ones(4)])
-
-    def det(i: int, j: int, k: int) -> float:
-        return float(np.linalg.det(p[[i - 1, j - 1, k - 1]]))
-
-    def row(j: int, k: int) -> np.ndarray:  # M5jk = row . p5
-        return np.cross(p[j - 1], p[k - 1])
-
-    e1 = det(4, 3, 1) * row(2, 1) - i1 * det(4, 2, 1) * row(3, 1)
-    e2 = det(4, 2, 1) * row(3, 2) - i2 * det(4, 3, 2) * row(2, 1)
-    x = np.cross(e1, e2)
-    with np.errstate(divide="ignore", invalid="ignore"):  # parallel lines: p5 at infinity (rejected)
-        return x[:2] / x[2]
-
-
-def _min_angle_deg(v: np.ndarray) -> float:
-    """Smallest interior angle of a polygon, or 0 when it is not convex."""
-    n = len(v)
-    sign = np.sign(_signed_area(v))
-    angles = []
-    for k in range(n):
-        a, b, c = v[k - 1], v[k], v[(k + 1) % n]
-        u, w = a - b, c - b
-        if sign * (w[0] * u[1] - w[1] * u[0]) <= 0:  # reflex or straight turn
-            return 0.0
-        angles.append(math.degrees(math.acos(np.dot(u, w) / (np.linalg.norm(u) * np.linalg.norm(w)))))
-    return min(angles)
-
-
-def _max_angle_deg(v: np.ndarray) -> float:
-    """Largest interior angle of a convex polygon."""
-    n = len(v)
-    out = []
-    for k in range(n):
-        u, w = v[k - 1] - v[k], v[(k + 1) % n] - v[k]
-        out.append(math.degrees(math.acos(np.dot(u, w) / (np.linalg.norm(u) * np.linalg.norm(w)))))
-    return max(out)
-
-
-def pentagon_design(i1: float, i2: float, radius: float) -> np.ndarray:
-    """Vertices ``p1..p5`` (label order, mm) of a convex pentagon with invariants ``(i1, i2)``.
-
-    Labels 1-4 are put near the corners of a regular pentagon (every
-    labelling with ``p1`` first, corners moved by -18, 0 or 18 degrees),
-    ``p5`` is solved linearly; the roundest convex result is kept (score:
-    the smallest interior angle, three times the smallest exterior angle --
-    a corner near 180 degrees is not detectable -- and 200 times the
-    shortest-to-longest side ratio, whichever is least).  The
-    labels need not run around the boundary.
-    """
-    best, best_score = None, -1.0
-    for rest in itertools.permutations(range(1, 5)):
-        perm = np.array((0,) + rest)
-        for deltas in itertools.product((-18, 0, 18), repeat=4):
-            angles = np.radians(90 + 72 * perm[:4] + np.array(deltas))
-            base = np.column_stack([np.cos(angles), np.sin(angles)])
-            p5 = _fifth_point(base, i1, i2)
-            if not np.all(np.isfinite(p5)) or np.linalg.norm(p5) > 1.6:
-                continue
-            labelled = np.vstack([base, p5])
-            outline = _boundary_order(labelled)
-            sides = np.linalg.norm(outline - np.roll(outline, -1, axis=0), axis=1)
-            score = min(_min_angle_deg(outline), 3 * (180 - _max_angle_deg(outline)), 200 * sides.min() / sides.max())
-            if score > best_score:
-                best, best_score = labelled, score
-    if best is None:
-        raise RuntimeError(f"no convex pentagon found for ({i1}, {i2})")
-    best = best - best.mean(axis=0)
-    return best * radius / np.linalg.norm(best, axis=1).max()
-
-
-def _boundary_order(vertices: np.ndarray) -> np.ndarray:
-    """The vertices sorted by angle about their centroid (the outline of a convex polygon)."""
-    rel = vertices - vertices.mean(axis=0)
-    return vertices[np.argsort(np.arctan2(rel[:, 1], rel[:, 0]))]
-
-
-PAPER_FIVE = {"A": (0.618, 2.618), "B": (0.401, 4.41), "C": (0.858, 1.197)}  # Table XI design values
-
-
-def five_point_pattern() -> Pattern:
-    pattern = Pattern("five_points", [])
-    phi = (1 + math.sqrt(5)) / 2
-    designs = {"A": (1 / phi, phi**2), "B": PAPER_FIVE["B"], "C": PAPER_FIVE["C"]}
-    for (name, (i1, i2)), cx in zip(designs.items(), (-62.0, 0.0, 62.0)):
-        v = pentagon_design(i1, i2, 26.0) + [cx, 0.0]
-        pattern.shapes.append(Polygon(_boundary_order(v), BLACK))
-        pattern.polygons[name] = v
-    return pattern
-
-
-def _newton(func, x0: np.ndarray, iterations: int = 60) -> np.ndarray:
-    """Damped Newton with forward-difference Jacobian; raises if it does not converge."""
-    x = np.asarray(x0, dtype=float)
-    for _ in range(iterations):
-        f = func(x)
-        if np.abs(f).max() < 1e-12:
-            return x
-        jac = np.column_stack([(func(x + d) - f) / 1e-8 for d in np.eye(len(x)) * 1e-8])
-        x = x + np.clip(np.linalg.lstsq(jac, -f, rcond=None)[0], -0.05, 0.05)
-    raise RuntimeError(f"design solve did not converge (residual {np.abs(func(x)).max():.3g})")
-
-
-PAPER_CONICS = {"AB": (4.47, 5.46), "AD": (-30.4, -70.1), "CD": (9.02, 6.46)}  # Table XII design values
-
-
-def conic_pattern(radius_a: float = 36.0) -> Pattern:
-    """Discs for Table XII: A holding B, and D inside an elongated ellipse C, solved for its design values.
-
-    A is a circle of ``radius_a`` mm; B a concentric circle inside it (one
-    equation, ``I1 = 4.47``: a concentric pair has one degree of freedom, so
-    ``I2`` comes out 5.454 against the paper's 5.46); D a circle beside A,
-    its radius and centre distance solved for both AD values; C an ellipse
-    concentric with D and *containing* it, its two semi-axes solved for
-    both CD values (``C`` = 6.10 x 1.57 times D's radius, major axis along
-    the plane's x).  The nesting is forced by the values, not chosen: CD's
-    pencil has three real positive eigenvalues, which two disjoint ovals
-    cannot give, so C and D must nest (or cross at four points); of the two
-    nestings, C inside D would be 0.257 x 0.164 of D (that was this
-    pattern's C until now, 5.6 x 3.6 px at 26 cm: too small to fit, lost
-    beyond 30 deg), D inside C is the one where both are large.
-    """
-    unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 1.0, 0.0))
-    # AB: concentric circles, inner radius r = s^1.5 with I1 = 2/s + s^2.
-    s = _newton(lambda x: np.array([2 / x[0] + x[0] ** 2 - PAPER_CONICS["AB"][0]]), np.array([0.47]))[0]
-    r_b = s**1.5
-    # AD: disjoint circles, radius r and centre distance t (both equations).
-    def ad(x: np.ndarray) -> np.ndarray:
-        return np.array(conic_pair_invariants(unit, ellipse_to_matrix(Ellipse(x[1], 0.0, x[0], x[0], 0.0)))) - PAPER_CONICS["AD"]
-
-    r_d, dist = _newton(ad, np.array([0.31, 4.0]))
-    # CD: ellipse C around D (unit), concentric, axes solved.
-    def cd(x: np.ndarray) -> np.ndarray:
-        outer = ellipse_to_matrix(Ellipse(0.0, 0.0, abs(x[0]), abs(x[1]), 0.0))
-        return np.array(conic_pair_invariants(outer, unit)) - PAPER_CONICS["CD"]
-
-    c_a, c_b = np.abs(_newton(cd, np.array([6.1, 1.57])))
-    ya = -dist * radius_a / 2
-    yd = ya + dist * radius_a
-    rd = r_d * radius_a
-    ellipses = {
-        "A": Ellipse(0.0, ya, radius_a, radius_a, 0.0),
-        "B": Ellipse(0.0, ya, r_b * radius_a, r_b * radius_a, 0.0),
-        "D": Ellipse(0.0, yd, rd, rd, 0.0),
-        "C": Ellipse(0.0, yd, max(c_a, c_b) * rd, min(c_a, c_b) * rd, 0.0),
-    }
-    pattern = Pattern("conics", [], conics=ellipses)
-    for name, grey in (("A", BLACK), ("B", WHITE), ("C", BLACK), ("D", WHITE)):
-        pattern.shapes.append(Disc(ellipses[name], grey))
-    return pattern
-
-
-@dataclass(frozen=True)
-class PentagonLayout:
-    """Where the pentagon pattern's conics and corners are (angles in degrees, lengths in mm).
-
-    The conics are built in the frame where A is the unit circle.  ``b_motion``
-    and ``d_motion`` are projective motions *preserving A* (rotation phi1,
-    hyperbolic translation t along the x axis, rotation phi2, applied right
-    to left: :func:`_circle_motion`), applied to the solved base conics B0,
-    D0; ``c_motion`` is one preserving D (the same motion in D's own
-    unit-circle frame) applied to the base C0.  Such motions leave every pair
-    invariant unchanged, so AB, AD and CD keep the values the bases were
-    solved for wherever the motions put B, C and D.  ``scale``,
-    ``rotation_deg``, ``shift`` and ``stretch`` (factor along the direction
-    ``stretch_deg``) then take the unit frame to the plane.  ``angles``: the
-    eccentric anomalies of each pentagon's five corners on its ellipse,
-    counted from the major axis (``Ellipse.theta``).
-    """
-
-    b_motion: tuple[float, float, float]
-    d_motion: tuple[float, float, float]
-    c_motion: tuple[float, float, float]
-    scale: float
-    rotation_deg: float
-    shift: tuple[float, float]
-    stretch: float
-    stretch_deg: float
-    angles: dict[str, tuple[float, ...]]
-
-
-#: Found by ``bench/search_pentagon_layout.py`` (CMA-ES over these numbers,
-#: then rounded) for the smallest largest first-order sigma/|I| of the six
-#: pair invariants at 0 and 60 deg slant, with 8 mm between pentagons,
-#: interior angles 55-135 deg, sides of at least 10 mm, corner-to-centroid
-#: radii of 15-42 mm and every corner in the image from 0 to 70 deg (it
-#: predicts sigma/|I| <= 5.8e-3 for 0.05 px of edge-point scatter).  Any
-#: values give the design invariants exactly; these make the pentagons
-#: measurable.
-PENTAGON_LAYOUT = PentagonLayout(
-    b_motion=(-36.39, -0.2340, -17.73),
-    d_motion=(-6.0, -0.0941, 8.72),
-    c_motion=(-8.84, -0.0794, 84.66),
-    scale=25.37,
-    rotation_deg=-13.96,
-    shift=(-46.32, -11.08),
-    stretch=0.8123,
-    stretch_deg=45.61,
-    angles={"A": (29.4, 118.0, 180.4, 248.2, 350.0), "B": (277.7, 335.6, 0.3, 23.5, 82.1),
-            "C": (284.5, 338.9, 0.4, 20.7, 75.0), "D": (52.8, 108.0, 188.1, 243.0, 349.7)},
-)
-
-
-DISTANCE_REFERENCE = "C"  # Table XIII: the conic through C's corners ...
-DISTANCE_POINTS = "D"  # ... and the corners x1..x4 of D (inside C)
-
-
-def _circle_motion(phi1_deg: float, t: float, phi2_deg: float) -> np.ndarray:
-    """3x3 projective map preserving the unit circle: rotation, hyperbolic translation ``t`` along x, rotation."""
-    def rot(deg: float) -> np.ndarray:
-        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-    boost = np.array([[math.cosh(t), 0.0, math.sinh(t)], [0.0, 1.0, 0.0], [math.sinh(t), 0.0, math.cosh(t)]])
-    return rot(phi1_deg) @ boost @ rot(phi2_deg)
-
-
-def _ellipse_frame(conic: np.ndarray) -> np.ndarray:
-    """Affine map taking the unit circle to the ellipse ``conic`` (axes along ``Ellipse.theta``)."""
-    e = matrix_to_ellipse(conic)
-    c, s = math.cos(e.theta), math.sin(e.theta)
-    return np.array([[e.a * c, -e.b * s, e.cx], [e.a * s, e.b * c, e.cy], [0.0, 0.0, 1.0]])
-
-
-def pentagon_base_conics() -> dict[str, np.ndarray]:
-    """Base conics in A's unit-circle frame with Table XII's values (A, B0, D0) and C0 in D0's unit frame.
-
-    - **AB** has a complex pair of pencil eigenvalues, so A and B cross at
-      two real points; close to the double contact of a unit circle inside a
-      3.1 : 1 ellipse touching it at two points.  B0: the ellipse of semi-axes
-      1 (along x) and ``a`` (along y), centre ``(c, 0)``; ``a``, ``c`` solved.
-    - **AD**: disjoint (two negative eigenvalues): D0 the circle of radius
-      ``r`` centred at ``(t, 0)``; ``r``, ``t`` solved.
-    - **CD**: three real positive eigenvalues, nested; for pentagons that
-      cannot overlap, D inside C (C0 = the concentric ellipse of semi-axes
-      ``p``, ``q`` times D's radius; ``p``, ``q`` solved).
-    """
-    unit = ellipse_to_matrix(Ellipse(0.0, 0.0, 1.0, 1.0, 0.0))
-
-    def ab(x: np.ndarray) -> np.ndarray:
-        b0 = ellipse_to_matrix(Ellipse(x[1], 0.0, abs(x[0]), 1.0, math.pi / 2))
-        return np.array(conic_pair_invariants(unit, b0)) - PAPER_CONICS["AB"]
-
-    a, c = _newton(ab, np.array([3.1, 0.1]))
-
-    def ad(x: np.ndarray) -> np.ndarray:
-        d0 = ellipse_to_matrix(Ellipse(x[1], 0.0, x[0], x[0], 0.0))
-        return np.array(conic_pair_invariants(unit, d0)) - PAPER_CONICS["AD"]
-
-    r, t = _newton(ad, np.array([0.31, 4.0]))
-
-    def cd(x: np.ndarray) -> np.ndarray:
-        outer = ellipse_to_matrix(Ellipse(0.0, 0.0, abs(x[0]), abs(x[1]), 0.0))
-        return np.array(conic_pair_invariants(outer, unit)) - PAPER_CONICS["CD"]
-
-    p, q = np.abs(_newton(cd, np.array([6.1, 1.57])))
-    return {
-        "A": unit,
-        "B": ellipse_to_matrix(Ellipse(c, 0.0, abs(a), 1.0, math.pi / 2)),
-        "D": ellipse_to_matrix(Ellipse(t, 0.0, r, r, 0.0)),
-        "C": ellipse_to_matrix(Ellipse(0.0, 0.0, p, q, 0.0)),
-    }
-
-
-def pentagon_conic_pattern(layout: PentagonLayout | None = None) -> Pattern:
-    """Four black pentagons A-D whose corners' conics have Table XII's design values (the paper's pattern).
-
-    The corners are points of the conics of :func:`pentagon_base_conics`
-    placed by ``layout`` (default :data:`PENTAGON_LAYOUT`); the pattern's
-    ``polygons`` are the corners in label order, its ``conics`` the ellipses
-    they lie on (for reference; the bench measures the conics through the
-    detected corners).
-    """
-    lay = layout or PENTAGON_LAYOUT
-    base = pentagon_base_conics()
-    d = transform_conic(base["D"], _circle_motion(*lay.d_motion))
-    unit_frame = {
-        "A": base["A"],
-        "B": transform_conic(base["B"], _circle_motion(*lay.b_motion)),
-        "D": d,
-        "C": transform_conic(base["C"], _ellipse_frame(d) @ _circle_motion(*lay.c_motion)),
-    }
-    rot = math.radians(lay.rotation_deg)
-    c, s = math.cos(rot), math.sin(rot)
-    to_plane = np.array([[lay.scale * c, -lay.scale * s, lay.shift[0]], [lay.scale * s, lay.scale * c, lay.shift[1]],
-                         [0.0, 0.0, 1.0]])
-    psi = math.radians(lay.stretch_deg)
-    cp, sp = math.cos(psi), math.sin(psi)
-    turn = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
-    to_plane = to_plane @ turn @ np.diag([lay.stretch, 1.0, 1.0]) @ turn.T
-    pattern = Pattern("pentagon_conics", [])
-    for name in "ABCD":
-        e = matrix_to_ellipse(transform_conic(unit_frame[name], to_plane))
-        u = np.radians(np.sort(np.mod(lay.angles[name], 360.0)))
-        ct, st = math.cos(e.theta), math.sin(e.theta)
-        x, y = e.a * np.cos(u), e.b * np.sin(u)
-        corners = np.column_stack([e.cx + ct * x - st * y, e.cy + st * x + ct * y])
-        pattern.shapes.append(Polygon(corners, BLACK))
-        pattern.polygons[name] = corners
-        pattern.conics[name] = e
-    return pattern
-
-
-def _design_residual(design: dict[str, np.ndarray]) -> float:
-    """Largest |design value - Table XII's| over the three pairs."""
-    return max(float(np.abs(design[pair] - np.array(PAPER_CONICS[pair])).max()) for pair in PAPER_CONICS)
-
-
-# Rendering ----------------------------------------------------------------------
-
-
-def homography(slant_deg: float, distance: float) -> np.ndarray:
-    """Plane (mm) -> image (px): pattern centre on the optical axis, rotated about the vertical axis."""
-    a = math.radians(slant_deg)
-    rot = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-    return K @ np.column_stack([rot[:, 0], rot[:, 1], [0.0, 0.0, distance]])
-
-
-def _top_labels(shapes: list, hinv: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Index of the topmost shape at image points ``(u, v)``; -1 for the white background."""
-    w = hinv[2, 0] * u + hinv[2, 1] * v + hinv[2, 2]
-    x = (hinv[0, 0] * u + hinv[0, 1] * v + hinv[0, 2]) / w
-    y = (hinv[1, 0] * u + hinv[1, 1] * v + hinv[1, 2]) / w
-    labels = np.full(u.shape, -1, dtype=np.int32)
-    visible = w > 0  # in front of the camera
-    for k, shape in enumerate(shapes):
-        labels[visible & shape.contains(x, y)] = k
-    return labels
-
-
-def render(pattern: Pattern, hom: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """8-bit grey image of ``pattern`` seen through ``hom`` (exact coverage, blur, noise)."""
-    hinv = np.linalg.inv(hom)
-    palette = np.array([WHITE] + [s.grey for s in pattern.shapes])
-    uc, vc = np.meshgrid(np.arange(WIDTH + 1) - 0.5, np.arange(HEIGHT + 1) - 0.5)
-    corners = _top_labels(pattern.shapes, hinv, uc, vc)
-    a, b, c, d = corners[:-1, :-1], corners[1:, :-1], corners[:-1, 1:], corners[1:, 1:]
-    mixed = ((a != b) | (a != c) | (a != d)).astype(np.uint8)
-    mixed = cv2.dilate(mixed, np.ones((3, 3), np.uint8)).astype(bool)
-    image = palette[a + 1].astype(float)
-    rows, cols = np.nonzero(mixed)
-    count, step = SUPERSAMPLE
-    du = (np.arange(count) + 0.5) / count - 0.5
-    dv = ((np.arange(count) * step) % count + 0.5) / count - 0.5
-    for start in range(0, len(rows), 20000):
-        r, q = rows[start : start + 20000], cols[start : start + 20000]
-        labels = _top_labels(pattern.shapes, hinv, q[:, None] + du[None, :], r[:, None] + dv[None, :])
-        image[r, q] = palette[labels + 1].mean(axis=1)
-    image = cv2.GaussianBlur(image, (0, 0), BLUR_SIGMA)
-    image += rng.normal(0.0, NOISE_SIGMA, image.shape)
-    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
-
-
-# Feature extraction --------------------------------------------------------------
-
-
-#: An edge point needs a grey-level step across its profile of at least this
-#: fraction of the image contrast (the Otsu classes' means): a neighbouring
-#: edge inside the profile lowers the step and would bias the crossing.
-MIN_STEP_FRACTION = 0.7
-
-
-def _contours(image: np.ndarray) -> tuple[list[np.ndarray], float]:
-    """Boundaries of the dark regions (Otsu threshold) and the smallest usable edge step (grey levels)."""
-    threshold, mask = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
-    dark = image[mask > 0]
-    light = image[mask == 0]
-    contrast = float(light.mean() - dark.mean()) if len(dark) and len(light) else 0.0
-    found, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-    return [c.reshape(-1, 2).astype(float) for c in found if len(c) >= 12], MIN_STEP_FRACTION * contrast
-
-
-def _subpixel_edges(
-    image: np.ndarray, points: np.ndarray, normals: np.ndarray, min_step: float, half: float = 2.5
-) -> np.ndarray:
-    """Where the grey level crosses its mid level along each normal (rows of the result, px).
-
-    Profiles of +-``half`` px (bilinear samples every 1/4 px) are taken twice:
-    once about the given points, then again centred on the first crossing,
-    so that the mid level (mean of the profile's two ends) is not biased by
-    a start point off the edge.  Points without a crossing, or whose
-    profile's ends differ by less than ``min_step`` grey levels, are dropped.
-    """
-    image32 = image.astype(np.float32)
-    pts = np.asarray(points, dtype=float)
-    keep = np.ones(len(pts), dtype=bool)
-    for _ in range(2):
-        offsets, ok = _crossings(image32, pts, normals, half, min_step)
-        pts = pts + np.nan_to_num(offsets)[:, None] * normals
-        keep &= ok
-    return pts[keep]
-
-
-def _crossings(
-    image32: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float, min_step: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Offset along each normal of the mid-level crossing nearest the point, and whether there is one."""
-    steps = np.arange(-half, half + 1e-9, 0.25)
-    xs = (points[:, 0:1] + steps[None, :] * normals[:, 0:1]).astype(np.float32)
-    ys = (points[:, 1:2] + steps[None, :] * normals[:, 1:2]).astype(np.float32)
-    prof = cv2.remap(image32, xs, ys, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE).astype(float)
-    level = (prof[:, :2].mean(axis=1) + prof[:, -2:].mean(axis=1)) / 2
-    diff = prof - level[:, None]
-    centre = (len(steps) - 1) / 2
-    offsets = np.full(len(points), np.nan)
-    for k in range(len(points)):
-        crossings = np.nonzero(np.sign(diff[k, :-1]) * np.sign(diff[k, 1:]) < 0)[0]
-        if len(crossings) == 0 or abs(prof[k, 0] - prof[k, -1]) < min_step:
-            continue
-        j = crossings[np.argmin(np.abs(crossings + 0.5 - centre))]
-        frac = diff[k, j] / (diff[k, j] - diff[k, j + 1])
-        offsets[k] = steps[j] + frac * 0.25
-    return offsets, np.isfinite(offsets)
-
-
-@dataclass(frozen=True)
-class Corners:
-    """Refined polygon corners and their first-order 2x2 covariances (px, px^2)."""
-
-    points: np.ndarray
-    covariances: np.ndarray
-
-
-def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, float]:
-    """TLS line ``n . x = c``: normal, offset, residual sigma, centroid, RMS spread along it."""
-    centroid = pts.mean(axis=0)
-    _, _, vt = np.linalg.svd(pts - centroid)
-    direction, normal = vt[0], vt[1]
-    resid = (pts - centroid) @ normal
-    sigma = float(np.sqrt(resid @ resid / max(len(pts) - 2, 1)))
-    spread = float(np.sqrt(np.mean(((pts - centroid) @ direction) ** 2)))
-    return normal, float(normal @ centroid), sigma, centroid, spread
-
-
-def polygon_corners(
-    image: np.ndarray, contour: np.ndarray, count: int, min_step: float, replace_coarse: bool = False
-) -> Corners | None:
-    """``count`` corners of the polygon outlined by ``contour``, or None when it is not one.
-
-    The coarse polygon of ``cv2.approxPolyDP`` (:func:`_coarse_polygon`)
-    gives the sides; each side is
-    measured between 15 % and 85 % of its length (away from the blurred
-    corners), and the measurement is repeated once between the refined
-    corners.  ``approxPolyDP`` puts a vertex on a contour pixel, which near
-    an obtuse corner can be several pixels from it, so that a short side's
-    profiles miss its edge; with ``replace_coarse``, when a side fails on
-    the coarse polygon the coarse corners are re-placed at the intersections
-    of lines fitted to the contour pixels of each side
-    (:func:`_contour_polygon`) and the sides measured again.  The pentagon
-    conic pattern needs that (corners up to 135 deg next to 11-14 mm sides:
-    without it A, B or D were lost at 0, 30, 50 and 60 deg); the other
-    patterns do not use it, because there the only polygons it rescued were
-    squares too small to measure (cross ratio sigma/I 0.005 -> 0.018).
-    """
-    curve = contour.astype(np.float32).reshape(-1, 1, 2)
-    vertices = _coarse_polygon(curve, count)
-    if vertices is None:
-        return None
-    corners = None
-    for attempt in range(2):
-        lines = _side_lines(image, vertices, min_step)
-        if lines is None and attempt == 0 and replace_coarse:
-            vertices = _contour_polygon(contour, vertices)
-            lines = None if vertices is None else _side_lines(image, vertices, min_step)
-        if lines is None:
-            return None
-        corners = _intersect_sides(lines)
-        if corners is None:
-            return None
-        vertices = corners.points
-    return corners
-
-
-def _contour_polygon(contour: np.ndarray, vertices: np.ndarray) -> np.ndarray | None:
-    """Corners of the lines fitted (TLS) to the contour pixels of each side of a coarse polygon, or None.
-
-    Each side's pixels are those of the contour between the nearest
-    contour points to its two coarse vertices, less a fifth at each end.
-    """
-    idx = [int(np.argmin(np.linalg.norm(contour - v, axis=1))) for v in vertices]
-    n, count = len(contour), len(vertices)
-    lines = []
-    for k in range(count):
-        start, stop = idx[k], idx[(k + 1) % count]
-        span = (stop - start) % n
-        if span < 10:
-            return None
-        picked = contour[(start + np.arange(int(0.2 * span), int(0.8 * span) + 1)) % n]
-        normal, offset = _fit_line(picked)[:2]
-        lines.append((normal, offset))
-    out = []
-    for k in range(count):
-        (n1, c1), (n2, c2) = lines[k - 1], lines[k]
-        mat = np.array([n1, n2])
-        if abs(np.linalg.det(mat)) < 1e-6:
-            return None
-        out.append(np.linalg.solve(mat, [c1, c2]))
-    return np.array(out)
-
-
-def _coarse_polygon(curve: np.ndarray, count: int) -> np.ndarray | None:
-    """``cv2.approxPolyDP`` vertices, the tolerance stepped from 2 % of the perimeter until there are ``count``."""
-    perimeter = cv2.arcLength(curve, True)
-    vertices = cv2.approxPolyDP(curve, 0.02 * perimeter, True)
-    # Ragged small contours give too many vertices (coarser tolerance);
-    # corners near 180 degrees are merged (finer tolerance).
-    ladder = (0.03, 0.045, 0.06) if len(vertices) > count else (0.014, 0.01, 0.007)
-    for eps in ladder:
-        if len(vertices) == count:
-            break
-        vertices = cv2.approxPolyDP(curve, eps * perimeter, True)
-    return vertices.reshape(-1, 2).astype(float) if len(vertices) == count else None
-
-
-def _side_lines(image: np.ndarray, vertices: np.ndarray, min_step: float) -> list[tuple] | None:
-    """TLS line of each side (see :func:`_fit_line`, plus the point count); None if a side is unusable."""
-    count = len(vertices)
-    lines = []
-    for k in range(count):
-        a, b = vertices[k], vertices[(k + 1) % count]
-        length = float(np.linalg.norm(b - a))
-        if length < 6:
-            return None
-        tangent = (b - a) / length
-        normal = np.array([-tangent[1], tangent[0]])
-        t = np.linspace(0.15, 0.85, max(int(1.4 * length), 6))
-        edge = _subpixel_edges(image, a + t[:, None] * (b - a), np.repeat(normal[None], len(t), axis=0), min_step)
-        if len(edge) < max(5, 0.6 * len(t)):
-            return None
-        lines.append(_fit_line(edge) + (len(edge),))
-    return lines
-
-
-def _intersect_sides(lines: list[tuple]) -> Corners | None:
-    points, covs = [], []
-    for k in range(len(lines)):
-        (n1, c1, s1, m1, w1, k1), (n2, c2, s2, m2, w2, k2) = lines[k - 1], lines[k]
-        mat = np.array([n1, n2])
-        if abs(np.linalg.det(mat)) < 1e-6:
-            return None
-        corner = np.linalg.solve(mat, [c1, c2])
-        # Displacement of each line at the corner: offset plus tilt times the
-        # lever arm from the line's centroid (TLS: var offset = s^2 / n,
-        # var angle = s^2 / (n w^2)).  Lines are independent; corners sharing
-        # a line are correlated, which this per-corner covariance ignores.
-        var = [
-            s**2 / n * (1 + float(np.sum((corner - m) ** 2)) / max(w**2, 1e-12))
-            for s, m, w, n in ((s1, m1, w1, k1), (s2, m2, w2, k2))
-        ]
-        inv = np.linalg.inv(mat)
-        points.append(corner)
-        covs.append(inv @ np.diag(var) @ inv.T)
-    return Corners(np.array(points), np.array(covs))
-
-
-@dataclass(frozen=True)
-class MeasuredConic:
-    """A conic of a test pattern measured in an image (unit Frobenius, px) and its covariance (or None)."""
-
-    matrix: np.ndarray
-    covariance: np.ndarray | None
-
-
-def fit_contour_conic(
-    image: np.ndarray, contour: np.ndarray, min_step: float, blur: float | None = None
-) -> MeasuredConic | None:
-    """Conic of a closed elliptical contour, refined to sub-pixel edges.
-
-    Edge points are taken across the coarse ``cv2.fitEllipse`` of the
-    contour.  The mid-level contour of a blurred curved edge lies inside the
-    true edge by ``sigma^2 kappa / 2`` (``sigma``: the edge's blur, px, given
-    as ``blur`` or measured from this contour's profiles; ``kappa``:
-    curvature), which matters for small ellipses; the points are moved back
-    by that much along the first fit's normals and the conic is fitted
-    again.
-    """
-    (cx, cy), (w, h), angle = cv2.fitEllipse(contour.astype(np.float32))
-    if min(w, h) < 4:
-        return None
-    coarse = ellipse_to_matrix(Ellipse(cx, cy, w / 2, h / 2, math.radians(angle)))
-    count = int(max(40, 2 * math.pi * max(w, h) / 2))
-    pts = _sample_rect_ellipse(cx, cy, w, h, angle, count)
-    half = min(2.5, 0.3 * min(w, h))
-    normals = _conic_normals(coarse, pts)
-    edge = _subpixel_edges(image, pts, normals, min_step, half=half)
-    if len(edge) < max(12, 0.6 * count):
-        return None
-    first = _fit(edge)
-    if blur is None:
-        blur = _blur_width(image, edge, _conic_normals(first.matrix, edge), half)
-    return _fit(_curvature_corrected(first.matrix, edge, blur**2))
-
-
-def image_blur(image: np.ndarray, contours: list[np.ndarray], min_step: float) -> float | None:
-    """Blur (px) of the image's edges, measured on its longest contour's ellipse.
-
-    Profiles across a small ellipse are too short to measure the blur (they
-    are cut at 0.3 of its minor axis), so one figure per image, from the
-    longest boundary, serves every conic in it.
-    """
-    if not contours:
-        return None
-    longest = max(contours, key=len)
-    (cx, cy), (w, h), angle = cv2.fitEllipse(longest.astype(np.float32))
-    if min(w, h) < 20:
-        return None
-    coarse = ellipse_to_matrix(Ellipse(cx, cy, w / 2, h / 2, math.radians(angle)))
-    pts = _sample_rect_ellipse(cx, cy, w, h, angle, 200)
-    edge = _subpixel_edges(image, pts, _conic_normals(coarse, pts), min_step)
-    if len(edge) < 50:
-        return None
-    return _blur_width(image, edge, _conic_normals(coarse, edge), 2.5)
-
-
-def _sample_rect_ellipse(cx: float, cy: float, w: float, h: float, angle_deg: float, count: int) -> np.ndarray:
-    """``count`` points on the ellipse of a ``cv2.fitEllipse`` rotated rectangle (px)."""
-    t = np.linspace(0, 2 * math.pi, count, endpoint=False)
-    th = math.radians(angle_deg)
-    return np.column_stack(
-        [cx + w / 2 * np.cos(t) * math.cos(th) - h / 2 * np.sin(t) * math.sin(th),
-         cy + w / 2 * np.cos(t) * math.sin(th) + h / 2 * np.sin(t) * math.cos(th)]
-    )
-
-
-def _fit(points: np.ndarray) -> MeasuredConic:
-    fit = fit_conic(points)
-    return MeasuredConic(fit.matrix, fit.covariance)
-
-
-def _conic_normals(conic: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Unit normals of the conic's level curves at ``pts``, pointing to where ``x^T C x`` grows."""
-    grad = np.column_stack([pts, np.ones(len(pts))]) @ conic[:, :2]
-    return grad / np.linalg.norm(grad, axis=1, keepdims=True)
-
-
-def _blur_width(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half: float) -> float:
-    """Median standard deviation (px) of the intensity derivative across the edge at ``points``."""
-    steps = np.arange(-half, half + 1e-9, 0.125)
-    xs = (points[:, 0:1] + steps[None, :] * normals[:, 0:1]).astype(np.float32)
-    ys = (points[:, 1:2] + steps[None, :] * normals[:, 1:2]).astype(np.float32)
-    prof = cv2.remap(image.astype(np.float32), xs, ys, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
-    deriv = np.abs(np.diff(prof.astype(float), axis=1))
-    mids = (steps[:-1] + steps[1:]) / 2
-    weight = deriv.sum(axis=1)
-    mean = (deriv * mids).sum(axis=1) / weight
-    var = (deriv * (mids[None, :] - mean[:, None]) ** 2).sum(axis=1) / weight
-    return float(np.sqrt(np.median(var)))
-
-
-def _curvature_corrected(conic: np.ndarray, pts: np.ndarray, sigma2: float) -> np.ndarray:
-    """``pts`` moved outwards (away from the centres of curvature) by ``sigma2 * kappa / 2``."""
-    hom = np.column_stack([pts, np.ones(len(pts))])
-    grad = 2 * hom @ conic[:, :2]
-    norm = np.linalg.norm(grad, axis=1)
-    tangent = np.column_stack([-grad[:, 1], grad[:, 0]]) / norm[:, None]
-    kappa = np.abs(np.einsum("ij,jk,ik->i", tangent, 2 * conic[:2, :2], tangent)) / norm
-    outward = grad / norm[:, None] * -np.sign(hom.mean(axis=0) @ conic @ hom.mean(axis=0))
-    return pts + (sigma2 * kappa / 2)[:, None] * outward
-
-
-# The conic through five points ------------------------------------------------------
-
-
-def conic_through_points(
-    points: np.ndarray, covariances: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The conic through five points, at unit Frobenius norm, and its 6x6 covariance.
-
-    ``points``: shape (5, 2) in any frame (px here); ``covariances``: their
-    2x2 covariances, shape (5, 2, 2), or None.  The conic is the null
-    vector of the 5 x 6 design matrix ``[u^2, uv, v^2, u, v, 1]``, solved
-    in a similarity frame (centroid, mean distance sqrt 2) and mapped back;
-    its covariance is ``J diag(cov_i) J^T`` with the analytic ``J`` of the
-    null vector (``dk = -M^+ dM k``) carried through the change of frame and
-    the normalisation, in the layout of :mod:`invariant_recognition.uncertainty`
-    (coefficients ``(a, b, c, d, e, f)`` of the unit-norm matrix).  Raises
-    :class:`GeometryError` when the five points do not fix one conic (four
-    collinear or coincident points).
-    """
-    pts = np.asarray(points, dtype=float)
-    mean = pts.mean(axis=0)
-    spread = float(np.sqrt(((pts - mean) ** 2).sum(axis=1)).mean())
-    if pts.shape != (5, 2) or not np.all(np.isfinite(pts)) or spread <= 0:
-        raise GeometryError(f"conic through five points needs five distinct finite points, got {pts.tolist()}")
-    scale = math.sqrt(2) / spread
-    x, y = ((pts - mean) * scale).T
-    design = np.column_stack([x * x, x * y, y * y, x, y, np.ones(5)])
-    _, sv, vt = np.linalg.svd(design)
-    if sv[-1] < 1e-9 * sv[0]:
-        raise GeometryError(f"five points {pts.tolist()} do not fix one conic (four of them collinear?)")
-    k = vt[-1]
-    frame = np.array([[scale, 0.0, -scale * mean[0]], [0.0, scale, -scale * mean[1]], [0.0, 0.0, 1.0]])
-    lift = _coefficient_congruence(frame)
-    raw = lift @ k
-    norm = float(np.linalg.norm(_coefficient_matrix(raw)))
-    coeffs = raw / norm
-    if covariances is None:
-        return _coefficient_matrix(coeffs), None
-    pinv = np.linalg.pinv(design)
-    jac = np.zeros((6, 10))
-    for i in range(5):
-        jac[:, 2 * i] = -pinv[:, i] * (np.array([2 * x[i], y[i], 0.0, 1.0, 0.0, 0.0]) @ k) * scale
-        jac[:, 2 * i + 1] = -pinv[:, i] * (np.array([0.0, x[i], 2 * y[i], 0.0, 1.0, 0.0]) @ k) * scale
-    # coeffs = raw / ||M(raw)||_F: d coeffs = (I - coeffs w^T) d raw / norm, w = d||M||_F / d raw at unit norm.
-    w = coeffs * np.array([1.0, 0.5, 1.0, 0.5, 0.5, 1.0])
-    jac = (np.eye(6) - np.outer(coeffs, w)) / norm @ lift @ jac
-    cov = np.zeros((10, 10))
-    for i in range(5):
-        cov[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = covariances[i]
-    out = jac @ cov @ jac.T
-    return _coefficient_matrix(coeffs), (out + out.T) / 2
-
-
-def _coefficient_matrix(p: np.ndarray) -> np.ndarray:
-    a, b, c, d, e, f = p
-    return np.array([[a, b / 2, d / 2], [b / 2, c, e / 2], [d / 2, e / 2, f]])
-
-
-def _coefficient_congruence(frame: np.ndarray) -> np.ndarray:
-    """6x6 ``L``: coefficients of ``T^T C T`` = ``L`` times the coefficients of ``C``."""
-    lift = np.empty((6, 6))
-    for col in range(6):
-        out = frame.T @ _coefficient_matrix(np.eye(6)[col]) @ frame
-        lift[:, col] = [out[0, 0], 2 * out[0, 1], out[1, 1], 2 * out[0, 2], 2 * out[1, 2], out[2, 2]]
-    return lift
 
 
 # Measuring one image ---------------------------------------------------------------
@@ -1023,12 +213,12 @@ def _match_polygons(
     with short and long sides).  ``replace_coarse``: see :func:`polygon_corners`.
     """
     found: dict[str, Corners] = {}
-    contours, min_step = _contours(image)
+    contours, min_step = find_contours(image)
     centroids = [_area_centroid(c) for c in contours]
     for name, verts in pattern.polygons.items():
         expected = _project(hom, verts)
         size = float(np.linalg.norm(expected - expected.mean(axis=0), axis=1).mean())
-        centre = _area_centroid(_boundary_order(expected))
+        centre = _area_centroid(boundary_order(expected))
         for contour, centroid in zip(contours, centroids):
             if np.linalg.norm(centroid - centre) > 0.25 * size:
                 continue
@@ -1055,7 +245,7 @@ def _area_centroid(outline: np.ndarray) -> np.ndarray:
 
 def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, MeasuredConic]:
     found: dict[str, MeasuredConic] = {}
-    contours, min_step = _contours(image)
+    contours, min_step = find_contours(image)
     blur = image_blur(image, contours, min_step)
     for name, ellipse in pattern.conics.items():
         design = transform_conic(ellipse_to_matrix(ellipse), hom)
@@ -1552,7 +742,7 @@ def main(argv: list[str] | None = None) -> int:
     table_xi(fp_samples, design_values(fp_pattern, None))
     pn_pattern = pentagon_conic_pattern()
     pn_design = design_values(pn_pattern, None)
-    print(f"\npentagon pattern: Table XII design values solved to {_design_residual(pn_design):.1e} "
+    print(f"\npentagon pattern: Table XII design values solved to {design_residual(pn_design):.1e} "
           "(largest |design - paper|, from the conics through the design vertices)")
     pn_samples = run_pattern(pn_pattern, None, rotations, distances, args.seed + 4)
     table_xii(pn_samples, pn_design, "the paper's pattern: four pentagons, each conic the one through its five corners "

@@ -1,12 +1,12 @@
-"""The offline search behind ``bench_stability.PENTAGON_LAYOUT`` (the paper's pentagon pattern for Table XII).
+"""The offline search behind ``_stability_patterns.PENTAGON_LAYOUT`` (the paper's pentagon pattern for Table XII).
 
-Every :class:`bench_stability.PentagonLayout` gives Table XII's design
+Every :class:`_stability_patterns.PentagonLayout` gives Table XII's design
 values exactly (the bases are solved, the motions preserve the invariants);
 what the layout decides is whether the four pentagons can be measured and
 how precisely.  This script scores a layout by the largest first-order
 ``sigma/|I|`` of the six pair invariants at 0 and 60 deg slant (26 cm), with
 each corner's covariance from the bench's own model of a corner
-(``_intersect_sides``: two total-least-squares side lines, 1.4 edge points
+(``_stability_imaging.intersect_sides``: two total-least-squares side lines, 1.4 edge points
 per px over the middle 70 % of each side, ``EDGE_SIGMA`` px per point), plus
 penalties for what the bench cannot measure:
 
@@ -22,7 +22,7 @@ stretch, the 20 corner anomalies).  Run
 ``.venv/bin/python bench/search_pentagon_layout.py`` to score the committed
 layout, ``--search [--start committed|plain] [--seed N] [--iterations N]``
 to search (about a minute per 300 iterations on one core) and print a
-layout to paste into ``bench_stability.py``.
+layout to paste into ``_stability_patterns.py``.
 """
 
 from __future__ import annotations
@@ -36,6 +36,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import _stability_imaging as imaging  # noqa: E402
+import _stability_patterns as patterns  # noqa: E402
 import bench_stability as bs  # noqa: E402
 
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
@@ -49,18 +51,18 @@ SCORED_SLANTS = (0.0, 60.0)  # deg, at bs.ROTATION_DISTANCE
 CHECKED_SLANTS = (0.0, 60.0, 70.0)  # deg: corners in the image
 
 
-def layout_from_vector(x: np.ndarray) -> bs.PentagonLayout:
+def layout_from_vector(x: np.ndarray) -> patterns.PentagonLayout:
     """``x``: motions B, D, C (rad, t, rad) x 3, scale, rotation (rad), shift x 2, 20 anomalies (rad), stretch, its direction (rad)."""
     deg = [math.degrees(v) for v in x]
     angles = {name: tuple(deg[13 + 5 * k : 18 + 5 * k]) for k, name in enumerate("ABCD")}
-    return bs.PentagonLayout(
+    return patterns.PentagonLayout(
         b_motion=(deg[0], float(x[1]), deg[2]), d_motion=(deg[3], float(x[4]), deg[5]),
         c_motion=(deg[6], float(x[7]), deg[8]), scale=float(x[9]), rotation_deg=deg[10],
         shift=(float(x[11]), float(x[12])), stretch=float(x[33]), stretch_deg=deg[34], angles=angles,
     )
 
 
-def vector_from_layout(lay: bs.PentagonLayout) -> np.ndarray:
+def vector_from_layout(lay: patterns.PentagonLayout) -> np.ndarray:
     r = math.radians
     head = [r(lay.b_motion[0]), lay.b_motion[1], r(lay.b_motion[2]), r(lay.d_motion[0]), lay.d_motion[1],
             r(lay.d_motion[2]), r(lay.c_motion[0]), lay.c_motion[1], r(lay.c_motion[2]), lay.scale,
@@ -87,7 +89,7 @@ def _corner_covariances(v: np.ndarray) -> np.ndarray:
         mid = (a + b) / 2
         lines.append((normal, float(normal @ mid), EDGE_SIGMA, mid, 0.7 * length / math.sqrt(12),
                       max(int(1.4 * length), 6)))
-    return bs._intersect_sides(lines).covariances
+    return imaging.intersect_sides(lines).covariances
 
 
 def _polygon_gap(p: np.ndarray, q: np.ndarray) -> float:
@@ -113,10 +115,10 @@ def _polygon_gap(p: np.ndarray, q: np.ndarray) -> float:
 def score(x: np.ndarray) -> tuple[float, float, float]:
     """(log of the largest predicted sigma/|I|) + penalty, that sigma, the penalty; inf when invalid."""
     try:
-        pattern = bs.pentagon_conic_pattern(layout_from_vector(x))
+        pattern = patterns.pentagon_conic_pattern(layout_from_vector(x))
     except (InvariantRecognitionError, RuntimeError, np.linalg.LinAlgError):
         return math.inf, math.inf, math.inf
-    polys = {n: bs._boundary_order(v) for n, v in pattern.polygons.items()}
+    polys = {n: patterns.boundary_order(v) for n, v in pattern.polygons.items()}
     penalty = 0.0
     for v in polys.values():
         sides = np.linalg.norm(v - np.roll(v, -1, axis=0), axis=1)
@@ -129,16 +131,16 @@ def score(x: np.ndarray) -> tuple[float, float, float]:
             penalty += 10 * max(0.0, GAP - _polygon_gap(polys[a], polys[b])) ** 2
     worst = 0.0
     for slant in CHECKED_SLANTS:
-        hom = bs.homography(slant, bs.ROTATION_DISTANCE)
+        hom = imaging.homography(slant, bs.ROTATION_DISTANCE)
         image = {n: bs._project(hom, v) for n, v in pattern.polygons.items()}
         for v in image.values():
             penalty += float(np.sum(np.maximum(0, 15 - v) ** 2))
-            penalty += float(np.sum(np.maximum(0, v - [bs.WIDTH - 16, bs.HEIGHT - 16]) ** 2))
+            penalty += float(np.sum(np.maximum(0, v - [imaging.WIDTH - 16, imaging.HEIGHT - 16]) ** 2))
         if slant not in SCORED_SLANTS:
-            penalty += sum(_angle_penalty(bs._boundary_order(v), 30, 160) for v in image.values())
+            penalty += sum(_angle_penalty(patterns.boundary_order(v), 30, 160) for v in image.values())
             continue
-        conics = {n: bs.conic_through_points(v, _corner_covariances(v)) for n, v in image.items()}
-        for pair in bs.PAPER_CONICS:
+        conics = {n: imaging.conic_through_points(v, _corner_covariances(v)) for n, v in image.items()}
+        for pair in patterns.PAPER_CONICS:
             (ma, ca), (mb, cb) = conics[pair[0]], conics[pair[1]]
             try:
                 res = pair_invariants_covariance(ma, ca, mb, cb)
@@ -200,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=300)
     parser.add_argument("--step", type=float, default=0.3, help="scale of the initial search steps")
     args = parser.parse_args(argv)
-    x = vector_from_layout(bs.PENTAGON_LAYOUT)
+    x = vector_from_layout(patterns.PENTAGON_LAYOUT)
     total, worst, penalty = score(x)
     print(f"committed layout: largest predicted sigma/|I| {worst:.3g} (edge sigma {EDGE_SIGMA} px), penalty {penalty:.3g}")
     if not args.search:
