@@ -144,11 +144,14 @@ class _Probe:
         rclpy.shutdown(context=self.context)
 
 
-def _wait(condition, what: str, timeout: float, procs: NodeProcesses, detail=lambda: "") -> None:
+def _wait(condition, what: str, timeout: float, procs: NodeProcesses, detail=lambda: "",
+          may_exit: tuple[str, ...] = ()) -> None:
+    """Until ``condition()``; AssertionError on timeout or when a process not in ``may_exit`` exits."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         for name in procs.exited():
-            raise AssertionError(f"{name} exited early: {procs.log(name, 2000)}")
+            if name not in may_exit:
+                raise AssertionError(f"{name} exited early: {procs.log(name, 2000)}")
         if condition():
             return
         time.sleep(0.05)
@@ -189,8 +192,9 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
                                      "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"),
                                 env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert player.returncode == 0, player.stderr
+        # The recorder may get the last messages before the probe does, and stop.
         _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
-              lambda: f"(got {probe.count}; {probe.report(bag)})")
+              lambda: f"(got {probe.count}; {probe.report(bag)})", may_exit=("recorder",))
         _wait_for_exit(procs, "recorder", RECORDER_TIMEOUT_S)
     except AssertionError as exc:
         failure = exc
