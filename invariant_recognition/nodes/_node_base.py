@@ -244,11 +244,13 @@ class NodeKit:
 
     def _links(self) -> dict[str, int]:
         """``matched.<topic>``: subscriptions matched to each of the node's own publishers;
-        ``publishers.<topic>``: publishers matched to each of its subscriptions."""
+        ``publishers.<topic>``: publishers matched to each of its subscriptions;
+        ``service.<name>``: 1 when the service each of its clients calls is ready, else 0."""
         out = {f"matched.{pub.topic_name}": pub.get_subscription_count() for pub in self.node.publishers
                if pub.topic_name not in _INFRASTRUCTURE_TOPICS and not pub.topic_name.endswith("/transition_event")}
         out.update({f"publishers.{sub.topic_name}": sub.get_publisher_count() for sub in self.node.subscriptions
                     if sub.topic_name not in _INFRASTRUCTURE_TOPICS})
+        out.update({f"service.{client.service_name}": int(client.service_is_ready()) for client in self.node.clients})
         return out
 
     def _changed(self, changed: dict) -> None:

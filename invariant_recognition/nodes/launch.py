@@ -161,11 +161,17 @@ class PipelineWatch:
         """Publishers matched to ``node_name``'s subscription on ``topic`` at its last report (0: unknown)."""
         return int(self.values(node_name).get(f"publishers.{topic}", 0))
 
+    def service_ready(self, node_name: str, service: str) -> bool:
+        """Whether ``node_name``'s client of ``service`` saw it ready at its last report (False: unknown)."""
+        return self.values(node_name).get(f"service.{service}") == "1"
+
     def links_matched(self) -> bool:
         """True when every link is matched at its writer (:data:`PIPELINE_LINKS`) and at its readers
-        (:data:`PIPELINE_READS`): from then on nothing a stage publishes is lost to discovery."""
+        (:data:`PIPELINE_READS`), and the recognizer's lookup client sees the model base: from then
+        on nothing a stage sends is lost to discovery."""
         return (all(self.matched(name, topic) >= count for (name, topic), count in PIPELINE_LINKS.items())
-                and all(self.publishers(name, topic) >= count for (name, topic), count in PIPELINE_READS.items()))
+                and all(self.publishers(name, topic) >= count for (name, topic), count in PIPELINE_READS.items())
+                and self.service_ready("/recognizer", "/model_base/lookup"))
 
 
 def input_subscribers(image_topic: str, camera_info_topic: str, one_process: bool = False) -> dict[str, int]:

@@ -113,22 +113,25 @@ class _FakeNode:
 
 
 def _report(watch_node: _FakeNode, name: str, matched: dict[str, int] | None = None,
-            publishers: dict[str, int] | None = None) -> None:
-    """One ``/diagnostics`` report of node ``name``: subscriptions per output, publishers per input."""
+            publishers: dict[str, int] | None = None, services: dict[str, int] | None = None) -> None:
+    """One ``/diagnostics`` report of node ``name``: subscriptions per output, publishers per input,
+    readiness of the services its clients call."""
     values = {f"matched.{topic}": n for topic, n in (matched or {}).items()}
     values.update({f"publishers.{topic}": n for topic, n in (publishers or {}).items()})
+    values.update({f"service.{name}": n for name, n in (services or {}).items()})
     watch_node.callback(diagnostic_array(Time(), name, "ok", "running", values))
 
 
 DESCRIPTOR_READS = {"/conics": 1}
 RECOGNIZER_READS = {"/conics": 1, "/conic_detector/edges": 1, "/descriptors": 1}
+LOOKUP_READY = {"/model_base/lookup": 1}
 
 
 def test_pipeline_watch_needs_every_link_matched_at_its_writer() -> None:
     node = _FakeNode()
     watch = PipelineWatch(node)
     assert node.topic == "/diagnostics" and not watch.links_matched()
-    _report(node, "/recognizer", publishers=RECOGNIZER_READS)
+    _report(node, "/recognizer", publishers=RECOGNIZER_READS, services=LOOKUP_READY)
     _report(node, "/conic_detector", {"/conics": 2, "/conic_detector/edges": 1})
     assert watch.matched("/conic_detector", "/conics") == 2 and not watch.links_matched()
     _report(node, "/invariant_descriptor", {"/descriptors": 0}, DESCRIPTOR_READS)
@@ -147,10 +150,13 @@ def test_pipeline_watch_needs_every_link_matched_at_its_readers() -> None:
     _report(node, "/invariant_descriptor", {"/descriptors": 1})
     assert not watch.links_matched()  # matched at the writers only
     _report(node, "/invariant_descriptor", {"/descriptors": 1}, DESCRIPTOR_READS)
-    _report(node, "/recognizer", publishers=dict(RECOGNIZER_READS, **{"/conic_detector/edges": 0}))
+    _report(node, "/recognizer", publishers=dict(RECOGNIZER_READS, **{"/conic_detector/edges": 0}),
+            services=LOOKUP_READY)
     assert watch.publishers("/recognizer", "/conics") == 1 and not watch.links_matched()
-    _report(node, "/recognizer", publishers=RECOGNIZER_READS)
-    assert watch.links_matched()
+    _report(node, "/recognizer", publishers=RECOGNIZER_READS, services={"/model_base/lookup": 0})
+    assert not watch.links_matched()  # its lookup client does not see the model base yet
+    _report(node, "/recognizer", publishers=RECOGNIZER_READS, services=LOOKUP_READY)
+    assert watch.service_ready("/recognizer", "/model_base/lookup") and watch.links_matched()
     assert {name for name, _ in PIPELINE_READS} == {"/invariant_descriptor", "/recognizer"}
 
 

@@ -380,3 +380,16 @@ def test_beyond_join_size_the_oldest_incomplete_frame_is_dropped_with_a_reason(r
         rig.publish("/conics", conics)
     rig.wait_counter(NODE, "dropped.incomplete_frame", 2)
     assert rig.wait_reason(NODE, "incomplete_frame", "missing descriptors, edges before the buffer of 3 frames")
+
+
+def test_diagnostics_say_whether_the_lookup_service_is_ready(ros_env) -> None:
+    rig = Rig(lambda ctx: [RecognizerNode(context=ctx, parameter_overrides=fast_diagnostics())])
+    try:
+        rig.wait_for(lambda: rig.diagnostics(NODE).get("service./model_base/lookup") == "0", "service not ready")
+    finally:
+        rig.close()
+
+
+def test_diagnostics_report_the_lookup_service_ready_once_the_model_base_runs(chain: Rig) -> None:
+    rig = chain
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("service./model_base/lookup") == "1", "service ready")
