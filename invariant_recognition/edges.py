@@ -25,6 +25,13 @@ pixel and one pixel either side along the gradient direction gives the
 offset of the maximum.  On anti-aliased 8-bit ellipse edges (sigma 1 px)
 the edgels lie 0.07 px RMS from the true curve (0.086 px with Devernay's
 axis-aligned variant, measured on the test images of test_edges.py).
+
+Clipped edges: where one side of an edge is saturated (0 or 255 grey
+levels: a highlight, a bright sky), the gradient of what the image kept
+peaks on the unclipped side, short of the edge.  With
+``EdgeParams.clip_aware`` such edgels are placed by a blurred-step model
+fitted to the unclipped part of their intensity profile, at the blur the
+image's unclipped edges show (see ``_relocate_clipped``).
 """
 
 from __future__ import annotations
@@ -66,6 +73,8 @@ class EdgeParams:
     per px of gradient magnitude.  ``low_noise_factor, high_noise_factor``:
     thresholds as multiples of the estimated std of the gradient noise (per
     component); the larger of floor and noise term is used.
+    ``clip_aware``: relocate the edgels whose intensity profile is clipped
+    at 0 or 255 grey levels (see :func:`detect_edges`).
     """
 
     blur_sigma: float = 1.0
@@ -74,6 +83,7 @@ class EdgeParams:
     high_floor: float = 5.0
     low_noise_factor: float = 2.5
     high_noise_factor: float = 5.0
+    clip_aware: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.blur_sigma) and self.blur_sigma >= 0):
@@ -279,6 +289,8 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)  # (x, y), int32
     xs, ys = pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp)
     positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
+    if params.clip_aware and len(pixels):
+        _relocate_clipped(grey, pixels, positions, normals, magnitude, noise)
     return Edgels.of_pixels(positions, pixels, normals, magnitude, (h, w), sigma, (float(low), float(high)), noise)
 
 
@@ -381,3 +393,232 @@ def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.n
         else:
             out += gx
     return out
+
+
+# Clipped edges (see _relocate_clipped).  Offsets (px) along the normal at which the intensity profile
+# across an edgel is sampled; an edgel is clipped when a sample within _CLIP_NEAR_PX of it is saturated.
+_PROFILE_T = np.arange(-4.0, 4.0 + 1e-9, 0.5)
+_CLIP_NEAR_PX = 3.0
+# Grey levels below / above which a sample is taken to be clipped (8-bit: 0 and 255).
+_CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
+# Edgels (of the unclipped ones, strongest half) whose profiles give the image's blur scale, at most.
+_SCALE_SAMPLES = 128
+# A profile's plateau ends where it strays this many noise stds (plus 2 grey levels) from its extreme.
+_PLATEAU_NOISE = 3.0
+# Largest RMS residual of a profile, as a share of its step, that counts as a clean step for the blur scale.
+_STEP_RMS = 0.05
+# Fewest unclipped edgels for a blur scale, and fewest unclipped samples of a profile to fit.
+_MIN_SCALE_EDGELS = 32
+_MIN_PROFILE_SAMPLES = 6
+# Largest move (px) of a relocated edgel from its parabolic position.
+_MAX_RELOCATION_PX = 1.5
+
+
+def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarray, normals: np.ndarray,
+                      magnitude: np.ndarray, noise: float) -> None:
+    """Move the edgels of edges clipped at 0 or 255 grey levels to the step's own position (in place).
+
+    Where one side of an edge is saturated (a highlight, a bright sky),
+    the image holds the blurred step ``D + A Phi((t - t0) / s)`` across the
+    edge only up to the clip level; the gradient of what is left peaks on
+    the unclipped side, up to about a pixel from the step's centre ``t0``.
+    For such an edgel (a saturated profile sample within
+    ``_CLIP_NEAR_PX`` px), ``t0`` is fitted to the profile's unclipped
+    samples along the normal (:func:`_fit_steps`: ``D``, ``A`` and ``t0``
+    free), with the blur scale ``s`` that unclipped edges of the same image
+    show (:func:`_blur_scale`).  Nothing moves
+    in an image without saturated pixels, or without enough unclipped
+    edges to measure the blur, and an edgel whose fit is not determined
+    (too few unclipped samples on its slope) or moves it by more than
+    ``_MAX_RELOCATION_PX`` keeps its parabolic position.
+
+    Only the samples of the step itself are fitted (:func:`_step_samples`:
+    not those past a neighbouring edge).
+
+    ``grey``: (h, w) uint8 image, or float32 in 8-bit grey levels (see
+    :func:`to_grey_levels`); ``pixels``, ``positions``, ``normals``:
+    ``magnitude``: the edgels as :func:`_subpixel` gives them (``positions``
+    is updated); ``noise``: the image's noise std, grey levels.
+    """
+    low, high, _, _ = cv2.minMaxLoc(grey)
+    if low > _CLIP_LOW and high < _CLIP_HIGH:
+        return
+    inside = (1, 254) if grey.dtype == np.uint8 else (_CLIP_LOW + 1e-3, _CLIP_HIGH - 1e-3)
+    saturated = cv2.bitwise_not(cv2.inRange(grey, *inside))
+    reach = int(math.ceil(_PROFILE_T[-1]))
+    near = cv2.dilate(saturated, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+    near_px = near[pixels[:, 1], pixels[:, 0]] > 0
+    cand = np.nonzero(near_px)[0]
+    if len(cand) == 0:
+        return
+    profiles, clipped_sample = _profiles(grey, pixels[cand], normals[cand])
+    inner = np.abs(_PROFILE_T) <= _CLIP_NEAR_PX
+    clipped = clipped_sample[:, inner].any(axis=1)
+    if not clipped.any():
+        return
+    scale = _blur_scale(grey, pixels, normals, magnitude, np.nonzero(~near_px)[0])
+    if scale is None:
+        return
+    which = cand[clipped]
+    start = np.einsum("ij,ij->i", positions[which] - pixels[which], normals[which])
+    profiles = profiles[clipped]
+    valid = _step_samples(profiles, ~clipped_sample[clipped], start, noise)
+    fit = _fit_steps(profiles, valid, start, scale, free_scale=False)
+    moved = fit.ok & (np.abs(fit.offset - start) <= _MAX_RELOCATION_PX)
+    which, offset = which[moved], fit.offset[moved]
+    positions[which] = pixels[which] + offset[:, None] * normals[which]
+
+
+@dataclass(frozen=True)
+class _StepFits:
+    """Blurred steps fitted to intensity profiles.
+
+    ``offset``: ``t0``, px along the normal from the edge pixel; ``scale``:
+    ``s``, px; ``amplitude``: ``A``, grey levels; ``rms``: RMS residual of
+    the valid samples, grey levels; ``ok``: the fit is determined.
+    """
+
+    offset: np.ndarray
+    scale: np.ndarray
+    amplitude: np.ndarray
+    rms: np.ndarray
+    ok: np.ndarray
+
+
+def _profiles(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Intensity profiles across edgels: (n, len(_PROFILE_T)) bilinear grey levels at ``pixel + t normal``.
+
+    Also returns which samples are clipped: any of their four pixels at
+    or beyond a clip level (a blend of a clipped pixel is clipped too).
+    """
+    h, w = grey.shape
+    x = np.clip(pixels[:, 0, None] + _PROFILE_T[None, :] * normals[:, 0, None], 0.0, w - 1.000001)
+    y = np.clip(pixels[:, 1, None] + _PROFILE_T[None, :] * normals[:, 1, None], 0.0, h - 1.000001)
+    x0, y0 = x.astype(np.intp), y.astype(np.intp)
+    fx, fy = x - x0, y - y0
+    flat = grey.ravel()
+    base = y0 * w + x0
+    taps = [flat.take(base), flat.take(base + 1), flat.take(base + w), flat.take(base + w + 1)]
+    clipped = np.zeros(base.shape, dtype=bool)
+    for tap in taps:
+        clipped |= (tap < _CLIP_LOW) | (tap > _CLIP_HIGH)
+    top = taps[0] * (1 - fx) + taps[1] * fx
+    bottom = taps[2] * (1 - fx) + taps[3] * fx
+    return top * (1 - fy) + bottom * fy, clipped
+
+
+def _step_samples(profiles: np.ndarray, valid: np.ndarray, start: np.ndarray, noise: float) -> np.ndarray:
+    """``valid`` less the samples of each profile beyond the step's own plateaus.
+
+    On the dark side of the edge (offsets below ``start``), the samples
+    further out than the profile's lowest point that rise more than
+    ``_PLATEAU_NOISE`` noise stds (and 2 grey levels) above it belong to
+    something else (the far edge of a thin band, a neighbouring edge) and
+    are dropped; likewise on the bright side past its highest point.
+    """
+    t = _PROFILE_T[None, :]
+    tol = _PLATEAU_NOISE * noise + 2.0
+    cols = np.arange(profiles.shape[1])[None, :]
+    dark = t < start[:, None]
+    low = np.where(dark, profiles, np.inf)
+    at_low = low.argmin(axis=1)
+    rising = dark & (cols < at_low[:, None]) & (profiles > low.min(axis=1)[:, None] + tol)
+    cut_low = np.where(rising, cols, -1).max(axis=1)
+    bright = (t > start[:, None]) & valid
+    high = np.where(bright, profiles, -np.inf)
+    at_high = high.argmax(axis=1)
+    falling = bright & (cols > at_high[:, None]) & (profiles < high.max(axis=1)[:, None] - tol)
+    cut_high = np.where(falling, cols, profiles.shape[1]).min(axis=1)
+    return valid & (cols > cut_low[:, None]) & (cols < cut_high[:, None])
+
+
+def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magnitude: np.ndarray,
+                unclipped: np.ndarray) -> float | None:
+    """The image's edge blur scale (px): median fitted ``s`` over clean unclipped steps, None if too few.
+
+    ``unclipped``: indices of edgels with no saturated pixel near; the
+    stronger half of them (by gradient ``magnitude``) is thinned evenly to
+    at most ``_SCALE_SAMPLES``, fitted with ``s`` free, and those whose fit
+    leaves an RMS residual under ``_STEP_RMS`` of the step are counted.
+    """
+    if len(unclipped) < 2 * _MIN_SCALE_EDGELS:
+        return None
+    strong = unclipped[magnitude[unclipped] >= np.median(magnitude[unclipped])]
+    strong = strong[:: max(1, len(strong) // _SCALE_SAMPLES)]
+    profiles, _ = _profiles(grey, pixels[strong], normals[strong])
+    fit = _fit_steps(profiles, np.ones(profiles.shape, dtype=bool), np.zeros(len(profiles)), 1.0, free_scale=True)
+    # Only profiles that are a clean step (a line, a corner or a second edge within reach is not).
+    scales = fit.scale[fit.ok & (fit.rms <= _STEP_RMS * fit.amplitude)]
+    if len(scales) < _MIN_SCALE_EDGELS:
+        return None
+    return float(np.median(scales))
+
+
+def _fit_steps(profiles: np.ndarray, valid: np.ndarray, offset: np.ndarray, scale: float, free_scale: bool,
+               iterations: int = 4) -> _StepFits:
+    """Least-squares fits of ``D + A Phi((t - t0) / s)`` to the ``valid`` samples of each profile.
+
+    ``profiles``, ``valid``: (n, m) grey levels at the offsets
+    :data:`_PROFILE_T` and which of them to use; ``offset``: (n,) starting
+    ``t0``; ``scale``: ``s`` (px), fixed, or the start when ``free_scale``.
+    Gauss-Newton on all parameters at once (``D``, ``A`` linear, started
+    at their exact solution; ``t0`` and ``s`` steps of at most 0.5 px):
+    with only the lower part of a clipped step to go by, ``A`` and ``t0``
+    are strongly coupled, and alternating between them crawls.  ``ok``:
+    ``A > 0`` (dark to bright along the normal, as the gradient points), at
+    least ``_MIN_PROFILE_SAMPLES`` valid samples of which three on the
+    slope (``|t - t0| <= 2 s``), and ``s`` in [0.3, 4] px.
+    """
+    n = len(profiles)
+    t = _PROFILE_T[None, :]
+    wgt = valid.astype(np.float64)
+    t0 = np.array(offset, dtype=np.float64)
+    s = np.full(n, float(scale))
+    count = wgt.sum(axis=1)
+    # Start: D and A exact for the starting t0 and s.
+    phi = _normal_cdf((t - t0[:, None]) / s[:, None])
+    sp, spp = (wgt * phi).sum(axis=1), (wgt * phi * phi).sum(axis=1)
+    sy, syp = (wgt * profiles).sum(axis=1), (wgt * profiles * phi).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        amp = np.nan_to_num((count * syp - sp * sy) / (count * spp - sp * sp))
+        base = np.nan_to_num((sy - amp * sp) / count)
+    k = 4 if free_scale else 3
+    ridge = 1e-9 * np.eye(k)
+    for _ in range(iterations):
+        z = (t - t0[:, None]) / s[:, None]
+        phi = _normal_cdf(z)
+        resid = (profiles - base[:, None] - amp[:, None] * phi) * wgt
+        j_t = -(amp / s)[:, None] * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+        jac = np.empty((n, k, t.shape[1]))  # (n, parameters, samples), transposed
+        jac[:, 0] = wgt
+        np.multiply(phi, wgt, out=jac[:, 1])
+        np.multiply(j_t, wgt, out=jac[:, 2])
+        if free_scale:
+            np.multiply(jac[:, 2], z, out=jac[:, 3])
+        # The normal equations entry by entry: numpy's stacked matmul is slow on tiny matrices.
+        normal = np.empty((n, k, k))
+        for i in range(k):
+            for j in range(i, k):
+                normal[:, i, j] = normal[:, j, i] = np.einsum("nm,nm->n", jac[:, i], jac[:, j])
+        rhs = np.einsum("nkm,nm->nk", jac, resid)
+        step = np.nan_to_num(np.linalg.solve(normal + ridge, rhs[:, :, None])[:, :, 0])
+        base += step[:, 0]
+        amp += step[:, 1]
+        t0 += np.clip(step[:, 2], -0.5, 0.5)
+        if free_scale:
+            s = np.clip(s + np.clip(step[:, 3], -0.5, 0.5), 0.2, 5.0)
+    on_slope = (valid & (np.abs(t - t0[:, None]) <= 2.0 * s[:, None])).sum(axis=1)
+    ok = (amp > 0) & (count >= _MIN_PROFILE_SAMPLES) & (on_slope >= 3) & (s >= 0.3) & (s <= 4.0)
+    z = (t - t0[:, None]) / s[:, None]
+    resid = (profiles - base[:, None] - amp[:, None] * _normal_cdf(z)) * wgt
+    rms = np.sqrt((resid * resid).sum(axis=1) / np.maximum(count, 1))
+    return _StepFits(t0, s, amp, rms, ok)
+
+
+def _normal_cdf(z: np.ndarray) -> np.ndarray:
+    """The standard normal distribution function (Abramowitz and Stegun 7.1.26 for erf, error < 1.5e-7)."""
+    x = np.abs(z) / math.sqrt(2.0)
+    k = 1.0 / (1.0 + 0.3275911 * x)
+    poly = k * (0.254829592 + k * (-0.284496736 + k * (1.421413741 + k * (-1.453152027 + k * 1.061405429))))
+    half_erfc = 0.5 * poly * np.exp(-x * x)
+    return np.where(z >= 0, 1.0 - half_erfc, half_erfc)

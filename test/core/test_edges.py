@@ -251,3 +251,65 @@ def test_edgels_are_bitwise_the_same_from_any_thread() -> None:
     worker.start()
     worker.join()
     assert np.array_equal(here, there[0])
+
+
+def _blurred_clipped(shape: tuple[int, int], ellipses: list[tuple[Ellipse, float]], bg: float, blur: float,
+                     noise: float, seed: int = 0) -> np.ndarray:
+    """uint8 image of filled ellipses (each with its grey level, painted in order over ``bg``), blurred, then clipped.
+
+    Grey levels may lie outside [0, 255]: the blur sees them as they are,
+    and the quantisation clips them, as a camera saturates.
+    """
+    import cv2
+
+    img = np.full(shape, bg, dtype=np.float64)
+    offsets = (np.arange(8) + 0.5) / 8 - 0.5
+    for e, level in ellipses:
+        c = ellipse_to_matrix(e)
+        gx, gy = np.meshgrid((np.arange(shape[1])[:, None] + offsets).ravel(), (np.arange(shape[0])[:, None] + offsets).ravel())
+        q = c[0, 0] * gx * gx + 2 * c[0, 1] * gx * gy + c[1, 1] * gy * gy + 2 * c[0, 2] * gx + 2 * c[1, 2] * gy + c[2, 2]
+        cover = (q < 0).reshape(shape[0], 8, shape[1], 8).mean(axis=(1, 3))
+        img = img * (1 - cover) + level * cover
+    img = cv2.GaussianBlur(img, (0, 0), blur)
+    img += np.random.default_rng(seed).normal(0.0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+# A label whose outline is clipped on its bright side (on a saturated patch), and an unclipped one beside it
+# (what the blur is measured on), over a mid-grey background.
+_CLIPPED = Ellipse(200.3, 240.6, 70.2, 45.1, 0.3)
+_PATCH = Ellipse(200.0, 240.0, 150.0, 110.0, 0.0)
+_UNCLIPPED = Ellipse(500.4, 230.2, 80.3, 60.4, -0.5)
+
+
+def _mean_offset(ellipse: Ellipse, edgels) -> float:
+    """Mean first-order signed distance (px, positive outside) of the edgels within 1.5 px of ``ellipse``."""
+    d = conic_distances(ellipse, edgels.positions)
+    return float(np.mean(d[np.abs(d) < 1.5]))
+
+
+@pytest.mark.parametrize(("inside", "patch"), [(120.0, 330.0), (150.0, -90.0)], ids=["clipped-at-255", "clipped-at-0"])
+def test_clipped_edges_are_placed_on_the_step(inside: float, patch: float) -> None:
+    # Dark inside a saturated bright patch, and bright inside a patch crushed to black: without the
+    # clipped-edge model the edge moves toward its unclipped side, the inside, by tenths of a px.
+    image = _blurred_clipped((480, 640), [(_PATCH, patch), (_CLIPPED, inside), (_UNCLIPPED, 200.0)], 100.0,
+                             blur=1.0, noise=1.0)
+    shifted = _mean_offset(_CLIPPED, detect_edges(image, EdgeParams(clip_aware=False)))
+    placed = _mean_offset(_CLIPPED, detect_edges(image))
+    assert shifted <= -0.2
+    # Left: the smoothing's own pull toward the centre of curvature (up to 0.06 px at these radii, which
+    # the detector corrects later) and the fit's noise.
+    assert abs(placed) <= 0.1
+
+
+def test_edges_without_clipped_pixels_do_not_move() -> None:
+    image = draw_filled_ellipses((480, 640), ELLIPSES[:1], noise=2.0)
+    assert image.max() < 255 and image.min() > 0
+    np.testing.assert_array_equal(detect_edges(image).positions, detect_edges(image, EdgeParams(clip_aware=False)).positions)
+
+
+def test_clipped_edges_stay_where_no_unclipped_edge_shows_the_blur() -> None:
+    # Only the clipped outline on a saturated surround: the blur cannot be measured, so its edgels keep
+    # their parabolic positions.
+    image = _blurred_clipped((480, 640), [(_CLIPPED, 120.0)], 330.0, blur=1.0, noise=1.0)
+    np.testing.assert_array_equal(detect_edges(image).positions, detect_edges(image, EdgeParams(clip_aware=False)).positions)
