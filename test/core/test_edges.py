@@ -291,15 +291,15 @@ def _mean_offset(ellipse: Ellipse, edgels) -> float:
 @pytest.mark.parametrize(("inside", "patch"), [(120.0, 330.0), (150.0, -90.0)], ids=["clipped-at-255", "clipped-at-0"])
 def test_clipped_edges_are_placed_on_the_step(inside: float, patch: float) -> None:
     # Dark inside a saturated bright patch, and bright inside a patch crushed to black: without the
-    # clipped-edge model the edge moves toward its unclipped side, the inside, by tenths of a px.
+    # clipped-edge model the edge moves toward its unclipped side, the inside, by half a px.
     image = _blurred_clipped((480, 640), [(_PATCH, patch), (_CLIPPED, inside), (_UNCLIPPED, 200.0)], 100.0,
                              blur=1.0, noise=1.0)
     shifted = _mean_offset(_CLIPPED, detect_edges(image, EdgeParams(clip_aware=False)))
     placed = _mean_offset(_CLIPPED, detect_edges(image))
-    assert shifted <= -0.2
+    assert shifted <= -0.4
     # Left: the smoothing's own pull toward the centre of curvature (up to 0.06 px at these radii, which
-    # the detector corrects later) and the fit's noise.
-    assert abs(placed) <= 0.1
+    # the detector corrects later), the blur scale's error and the fit's noise.
+    assert abs(placed) <= 0.15
 
 
 def test_edges_without_clipped_pixels_do_not_move() -> None:
