@@ -18,7 +18,9 @@ and many-chain (vectorised, pieces of all chains in one pass) forms.
 
 Chains are ordered lists of edgel indices into :class:`~.edges.Edgels`, so
 they carry the sub-pixel positions.  Pixels added by drop-out repair have no
-edgel of their own and are left out of the chains (they only link).
+edgel of their own and are left out of the chains (they only link), and so
+are edgels whose position is not reliable (``Edgels.reliable``: a clipped
+edge whose step could not be placed).
 """
 
 from __future__ import annotations
@@ -164,6 +166,8 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     idx = edgels.indices_at(pix[:, 0] - 1, pix[:, 1] - 1)  # (a gather: ten times faster than [y, x])
     run_of = np.repeat(np.arange(len(runs)), lengths)
     good = idx >= 0
+    if edgels.reliable is not None:  # unreliable edgels link their neighbours but are left out of the chains
+        good[good] = edgels.reliable[idx[good]]
     idx, run_of = idx[good], run_of[good]
     counts = np.bincount(run_of, minlength=len(runs))
     keep = counts > 0

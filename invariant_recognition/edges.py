@@ -112,7 +112,10 @@ class Edgels:
     makes them: a read-only view inside a border, not C-contiguous; use
     :meth:`indices_at` for flat lookups).  ``sigma``: the blur sigma used (px);
     ``thresholds``: the (low, high) hysteresis thresholds used, grey/px;
-    ``noise``: the estimated image noise std, grey levels.
+    ``noise``: the estimated image noise std, grey levels.  ``reliable``:
+    (n,) bool, False for edgels of a clipped edge whose position could not
+    be fixed to ``_RELIABLE_PX`` (see :func:`detect_edges`); None: all are.
+    Curves leave the unreliable ones out of their fits (they only link).
     """
 
     positions: np.ndarray
@@ -123,6 +126,7 @@ class Edgels:
     sigma: float
     thresholds: tuple[float, float]
     noise: float
+    reliable: np.ndarray | None = None
 
     @property
     def edge_map(self) -> np.ndarray:
@@ -133,6 +137,7 @@ class Edgels:
     def of_pixels(
         cls, positions: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magnitude: np.ndarray,
         shape: tuple[int, int], sigma: float, thresholds: tuple[float, float], noise: float,
+        reliable: np.ndarray | None = None,
     ) -> Edgels:
         """Edgels whose ``index_map`` of an ``(h, w) = shape`` image is built from ``pixels``.
 
@@ -150,7 +155,8 @@ class Edgels:
         padded.ravel()[lin] = np.arange(len(pixels), dtype=np.int32)
         padded.flags.writeable = False
         out = cls(positions=positions, pixels=pixels, normals=normals, magnitude=magnitude,
-                  index_map=padded[pad : pad + h, pad : pad + w], sigma=sigma, thresholds=thresholds, noise=noise)
+                  index_map=padded[pad : pad + h, pad : pad + w], sigma=sigma, thresholds=thresholds, noise=noise,
+                  reliable=reliable)
         out.__dict__["_padded_index_maps"] = {pad: padded}
         return out
 
@@ -289,9 +295,11 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)  # (x, y), int32
     xs, ys = pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp)
     positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
+    reliable = None
     if params.clip_aware and len(pixels):
-        _relocate_clipped(grey, pixels, positions, normals, magnitude, noise)
-    return Edgels.of_pixels(positions, pixels, normals, magnitude, (h, w), sigma, (float(low), float(high)), noise)
+        reliable = _relocate_clipped(grey, pixels, positions, normals, magnitude, noise)
+    return Edgels.of_pixels(positions, pixels, normals, magnitude, (h, w), sigma, (float(low), float(high)), noise,
+                            reliable)
 
 
 def _filter_input(image: np.ndarray) -> np.ndarray:
@@ -412,10 +420,14 @@ _MIN_SCALE_EDGELS = 32
 _MIN_PROFILE_SAMPLES = 6
 # Largest move (px) of a relocated edgel from its parabolic position.
 _MAX_RELOCATION_PX = 1.5
+# Largest std (px) of a relocated edgel's position for it to be reliable, and the least noise (grey
+# levels: 8-bit quantisation and more) assumed for that std.
+_RELIABLE_PX = 0.15
+_MIN_NOISE = 0.5
 
 
 def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarray, normals: np.ndarray,
-                      magnitude: np.ndarray, noise: float) -> None:
+                      magnitude: np.ndarray, noise: float) -> np.ndarray | None:
     """Move the edgels of edges clipped at 0 or 255 grey levels to the step's own position (in place).
 
     Where one side of an edge is saturated (a highlight, a bright sky),
@@ -430,7 +442,12 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     in an image without saturated pixels, or without enough unclipped
     edges to measure the blur, and an edgel whose fit is not determined
     (too few unclipped samples on its slope) or moves it by more than
-    ``_MAX_RELOCATION_PX`` keeps its parabolic position.
+    ``_MAX_RELOCATION_PX`` keeps its parabolic position.  Returns which
+    edgels are reliable (None: all): not those of clipped edges that kept
+    their parabolic position, nor those whose fitted ``t0`` has a std
+    (from the sample noise, at least ``_MIN_NOISE`` grey levels) over
+    ``_RELIABLE_PX``: where the clip leaves little of the step's slope, its
+    centre is not determined.
 
     Only the samples of the step itself are fitted (:func:`_step_samples`:
     not those past a neighbouring edge).
@@ -442,7 +459,7 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     """
     low, high, _, _ = cv2.minMaxLoc(grey)
     if low > _CLIP_LOW and high < _CLIP_HIGH:
-        return
+        return None
     inside = (1, 254) if grey.dtype == np.uint8 else (_CLIP_LOW + 1e-3, _CLIP_HIGH - 1e-3)
     saturated = cv2.bitwise_not(cv2.inRange(grey, *inside))
     reach = int(math.ceil(_PROFILE_T[-1]))
@@ -450,23 +467,26 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     near_px = near[pixels[:, 1], pixels[:, 0]] > 0
     cand = np.nonzero(near_px)[0]
     if len(cand) == 0:
-        return
+        return None
     profiles, clipped_sample = _profiles(grey, pixels[cand], normals[cand])
     inner = np.abs(_PROFILE_T) <= _CLIP_NEAR_PX
     clipped = clipped_sample[:, inner].any(axis=1)
     if not clipped.any():
-        return
+        return None
     scale = _blur_scale(grey, pixels, normals, magnitude, np.nonzero(~near_px)[0])
     if scale is None:
-        return
+        return None
     which = cand[clipped]
     start = np.einsum("ij,ij->i", positions[which] - pixels[which], normals[which])
     profiles = profiles[clipped]
     valid = _step_samples(profiles, ~clipped_sample[clipped], start, noise)
     fit = _fit_steps(profiles, valid, start, scale, free_scale=False)
     moved = fit.ok & (np.abs(fit.offset - start) <= _MAX_RELOCATION_PX)
+    reliable = np.ones(len(pixels), dtype=bool)
+    reliable[which] = moved & (fit.offset_sd * max(noise, _MIN_NOISE) <= _RELIABLE_PX)
     which, offset = which[moved], fit.offset[moved]
     positions[which] = pixels[which] + offset[:, None] * normals[which]
+    return reliable
 
 
 @dataclass(frozen=True)
@@ -475,13 +495,17 @@ class _StepFits:
 
     ``offset``: ``t0``, px along the normal from the edge pixel; ``scale``:
     ``s``, px; ``amplitude``: ``A``, grey levels; ``rms``: RMS residual of
-    the valid samples, grey levels; ``ok``: the fit is determined.
+    the valid samples, grey levels; ``offset_sd``: first-order std of
+    ``t0`` per grey level of independent sample noise, px; ``base``: ``D``,
+    grey levels; ``ok``: the fit is determined.
     """
 
     offset: np.ndarray
     scale: np.ndarray
     amplitude: np.ndarray
     rms: np.ndarray
+    offset_sd: np.ndarray
+    base: np.ndarray
     ok: np.ndarray
 
 
@@ -612,7 +636,11 @@ def _fit_steps(profiles: np.ndarray, valid: np.ndarray, offset: np.ndarray, scal
     z = (t - t0[:, None]) / s[:, None]
     resid = (profiles - base[:, None] - amp[:, None] * _normal_cdf(z)) * wgt
     rms = np.sqrt((resid * resid).sum(axis=1) / np.maximum(count, 1))
-    return _StepFits(t0, s, amp, rms, ok)
+    # Std of t0 per grey level of sample noise: the t0 entry of the inverse normal matrix (last step's).
+    unit = np.zeros((n, k, 1))
+    unit[:, 2] = 1.0
+    offset_sd = np.sqrt(np.abs(np.nan_to_num(np.linalg.solve(normal + ridge, unit)[:, 2, 0], nan=np.inf)))
+    return _StepFits(t0, s, amp, rms, offset_sd, base, ok)
 
 
 def _normal_cdf(z: np.ndarray) -> np.ndarray:

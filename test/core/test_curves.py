@@ -66,6 +66,20 @@ def test_closed_ellipse_is_one_closed_ordered_chain() -> None:
     assert np.all(np.sign(np.diff(ang)) == np.sign(ang[-1] - ang[0]))
 
 
+def test_unreliable_edgels_link_but_are_left_out_of_the_chain() -> None:
+    ellipse = Ellipse(320.3, 240.7, 60.2, 30.1, 0.4)
+    edgels = detect_edges(draw_filled_ellipses((480, 640), [ellipse]))
+    whole = link_edgels(edgels).chain(0)
+    # Every third edgel of one quarter of the outline unreliable: the outline is still one closed chain.
+    reliable = np.ones(len(edgels.positions), dtype=bool)
+    quarter = whole[: len(whole) // 4]
+    reliable[quarter[::3]] = False
+    chains = link_edgels(dataclasses.replace(edgels, reliable=reliable))
+    assert len(chains) == 1
+    assert bool(chains.closed[0])
+    np.testing.assert_array_equal(chains.chain(0), whole[reliable[whole]])
+
+
 def test_two_ellipses_give_two_chains_that_carry_sub_pixel_edgels() -> None:
     e1, e2 = Ellipse(160.0, 120.0, 50.0, 30.0, 0.2), Ellipse(460.0, 300.0, 40.0, 25.0, -0.7)
     edgels = detect_edges(draw_filled_ellipses((480, 640), [e1, e2]))

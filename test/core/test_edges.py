@@ -313,3 +313,21 @@ def test_clipped_edges_stay_where_no_unclipped_edge_shows_the_blur() -> None:
     # their parabolic positions.
     image = _blurred_clipped((480, 640), [(_CLIPPED, 120.0)], 330.0, blur=1.0, noise=1.0)
     np.testing.assert_array_equal(detect_edges(image).positions, detect_edges(image, EdgeParams(clip_aware=False)).positions)
+
+
+def test_a_step_clipped_near_its_foot_is_unreliable_and_one_clipped_near_its_middle_is_not() -> None:
+    # On a patch of 330 grey levels the unclipped part of the step from 120 holds most of its slope; on
+    # one of 600 little more than its foot, which leaves the step's centre poorly determined.
+    def reliable_share(patch: float) -> float:
+        image = _blurred_clipped((480, 640), [(_PATCH, patch), (_CLIPPED, 120.0), (_UNCLIPPED, 200.0)], 100.0,
+                                 blur=1.0, noise=1.0)
+        edgels = detect_edges(image)
+        on = np.abs(conic_distances(_CLIPPED, edgels.positions)) < 1.5
+        return float(np.mean(edgels.reliable[on]))
+
+    assert reliable_share(330.0) >= 0.85
+    assert reliable_share(600.0) <= 0.45
+
+
+def test_edgels_without_clipped_pixels_are_all_reliable() -> None:
+    assert detect_edges(draw_filled_ellipses((480, 640), ELLIPSES[:1], noise=2.0)).reliable is None
