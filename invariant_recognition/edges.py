@@ -453,7 +453,7 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     not those past a neighbouring edge).
 
     ``grey``: (h, w) uint8 image, or float32 in 8-bit grey levels (see
-    :func:`to_grey_levels`); ``pixels``, ``positions``, ``normals``:
+    :func:`to_grey_levels`); ``pixels``, ``positions``, ``normals``,
     ``magnitude``: the edgels as :func:`_subpixel` gives them (``positions``
     is updated); ``noise``: the image's noise std, grey levels.
     """
@@ -462,6 +462,7 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
         return None
     inside = (1, 254) if grey.dtype == np.uint8 else (_CLIP_LOW + 1e-3, _CLIP_HIGH - 1e-3)
     saturated = cv2.bitwise_not(cv2.inRange(grey, *inside))
+    # Edgels with a saturated pixel within a profile's reach (px) are the candidates.
     reach = int(math.ceil(_PROFILE_T[-1]))
     near = cv2.dilate(saturated, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
     near_px = near[pixels[:, 1], pixels[:, 0]] > 0
