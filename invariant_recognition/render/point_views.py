@@ -1,0 +1,75 @@
+"""Views of 3-D point sets with exact ground truth: the test sequences of Weinshall §4.2.1.
+
+A point set seen by a camera at ``distance`` from its centroid (in the
+set's units), rotated by ``rotation``: under ``perspective`` projection a
+point ``P`` goes to ``focal_px * (X, Y) / Z + principal`` with
+``(X, Y, Z) = R (P - centroid) + (0, 0, distance)``; under
+``weak_perspective`` every point shares the centroid's depth, so the image is
+``focal_px / distance * (X, Y) + principal``.  Noise is Gaussian, per
+coordinate, in pixels.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["PointViews", "random_rotations", "view_points"]
+
+#: Projection models :func:`view_points` renders.
+POINT_PROJECTIONS = ("perspective", "weak_perspective")
+
+
+class PointViews(NamedTuple):
+    """``tracks``: ``(frames, points, 2)`` image positions in pixels; ``rotations``: ``(frames, 3, 3)``
+    the rotation of each view; ``points``: ``(points, 3)`` the 3-D set."""
+
+    tracks: np.ndarray
+    rotations: np.ndarray
+    points: np.ndarray
+
+
+def random_rotations(rng: np.random.Generator, count: int) -> np.ndarray:
+    """``count`` rotations drawn uniformly over SO(3) (normalised Gaussian quaternions), ``(count, 3, 3)``."""
+    q = rng.normal(size=(count, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def view_points(points: np.ndarray, rotations: np.ndarray, distance: float, focal_px: float = 800.0,
+                principal: tuple[float, float] = (320.0, 240.0), projection: str = "perspective",
+                noise_px: float = 0.0, rng: np.random.Generator | None = None) -> PointViews:
+    """Images of ``points`` ``(n, 3)`` under each of ``rotations`` ``(frames, 3, 3)``.
+
+    Raises InputError on bad shapes, a projection not in
+    :data:`POINT_PROJECTIONS`, a point at or behind the camera, or noise
+    without a generator.
+    """
+    cloud = np.asarray(points, dtype=np.float64)
+    turns = np.asarray(rotations, dtype=np.float64)
+    if cloud.ndim != 2 or cloud.shape[1] != 3 or turns.ndim != 3 or turns.shape[1:] != (3, 3):
+        raise InputError(f"points must be (n, 3) and rotations (frames, 3, 3), got {cloud.shape} and {turns.shape}")
+    if projection not in POINT_PROJECTIONS:
+        raise InputError(f"unknown projection {projection!r}; known: {', '.join(POINT_PROJECTIONS)}")
+    if noise_px > 0 and rng is None:
+        raise InputError("noise needs a random generator")
+    camera = np.einsum("fij,nj->fni", turns, cloud - cloud.mean(axis=0))
+    camera[..., 2] += distance
+    if projection == "perspective":
+        if not (camera[..., 2] > 0).all():
+            raise InputError(f"at distance {distance} a point is at or behind the camera")
+        image = focal_px * camera[..., :2] / camera[..., 2:3]
+    else:
+        image = focal_px / distance * camera[..., :2]
+    image = image + np.asarray(principal, dtype=np.float64)
+    if noise_px > 0:
+        image = image + rng.normal(scale=noise_px, size=image.shape)  # type: ignore[union-attr]
+    return PointViews(image, turns, cloud)

@@ -1,0 +1,92 @@
+"""Model-based invariant functions of a view (Weinshall §3.2, Eq. 9-11).
+
+For one model, ``f_B`` (rigid, Eq. 9) and ``f_b`` (affine, Eq. 10) are zero
+for every weak-perspective view of that model and grow as a view departs
+from it; both are normalised so that they do not depend on the image scale.
+``x`` and ``y`` are the image coordinates of the three basis points relative
+to the origin's image; ``‖B‖`` is the spectral norm.  The composite ``F``
+(Eq. 11) names the model whose function is smallest and below a threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import InputError, shown
+from .tracks import Basis, check_view, relative_view
+
+__all__ = ["basis_coordinates", "composite", "f_B", "f_b"]
+
+
+def basis_coordinates(view: object, basis: Basis) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(x, y)`` of the basis points relative to the origin in one view ``(points, 2)``; None if one is unseen."""
+    array = np.asarray(view, dtype=np.float64) if not isinstance(view, np.ndarray) else view
+    if array.ndim != 2:
+        raise InputError(f"a view must have shape (points, 2), got {array.shape}")
+    rel = relative_view(check_view(array, array.shape[0]), basis)
+    if rel is None:
+        return None
+    coords = rel[list(basis.vectors)]
+    return coords[:, 0], coords[:, 1]
+
+
+def f_B(B: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Eq. 9 for views ``x``, ``y`` of shape ``(3,)`` or ``(views, 3)``: ``(|x'By| + |x'Bx - y'By|) / (|x| ‖B‖ |y|)``.
+
+    NaN for a view whose ``x`` or ``y`` is zero (all basis points on one image line through the origin).
+    """
+    matrix, xs, ys = _checked(B, x, y)
+    bx, by = xs @ matrix, ys @ matrix
+    numerator = np.abs(np.einsum("ij,ij->i", bx, ys)) + np.abs(np.einsum("ij,ij->i", bx, xs) - np.einsum("ij,ij->i", by, ys))
+    denominator = np.linalg.norm(xs, axis=1) * np.linalg.norm(ys, axis=1) * np.linalg.norm(matrix, 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        value = np.where(denominator > 0, numerator / denominator, np.nan)
+    return value if np.ndim(x) == 2 else value[0]
+
+
+def f_b(b: np.ndarray, x: np.ndarray, y: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Eq. 10 for a fifth point at ``point`` ``(2,)`` or ``(views, 2)`` (relative to the origin) with affine shape ``b``.
+
+    ``(|x4 - b.x| / |x| + |y4 - b.y| / |y|) / |b|``; NaN where ``x`` or ``y`` is zero.
+    """
+    coefficients = np.asarray(b, dtype=np.float64)
+    if coefficients.shape != (3,) or not np.isfinite(coefficients).all() or not coefficients.any():
+        raise InputError(f"b must be a finite, non-zero 3-vector, got {shown(b)}")
+    _, xs, ys = _checked(np.eye(3), x, y)
+    p = np.asarray(point, dtype=np.float64).reshape(-1, 2)
+    if len(p) != len(xs) or not np.isfinite(p).all():
+        raise InputError(f"point must be finite and give one (x, y) per view, got shape {np.shape(point)}")
+    nx, ny = np.linalg.norm(xs, axis=1), np.linalg.norm(ys, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        value = (np.abs(p[:, 0] - xs @ coefficients) / nx + np.abs(p[:, 1] - ys @ coefficients) / ny) / np.linalg.norm(coefficients)
+    value = np.where((nx > 0) & (ny > 0), value, np.nan)
+    return value if np.ndim(x) == 2 else value[0]
+
+
+def composite(values: Sequence[float], threshold: float) -> int | None:
+    """Eq. 11: the index of the smallest of the models' function ``values`` when it is below ``threshold``, else None.
+
+    NaN values never win.
+    """
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise InputError(f"threshold must be finite and > 0, got {shown(threshold)}")
+    array = np.asarray(values, dtype=np.float64).reshape(-1)
+    if not len(array) or np.isnan(array).all():
+        return None
+    best = int(np.nanargmin(array))
+    return best if array[best] < threshold else None
+
+
+def _checked(B: object, x: object, y: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    matrix = np.asarray(B, dtype=np.float64)
+    if matrix.shape != (3, 3) or not np.isfinite(matrix).all() or not matrix.any():
+        raise InputError(f"B must be a finite, non-zero 3x3 matrix, got shape {matrix.shape}")
+    xs, ys = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if xs.shape != ys.shape or xs.shape[-1:] != (3,) or xs.ndim > 2:
+        raise InputError(f"x and y must both have shape (3,) or (views, 3), got {xs.shape} and {ys.shape}")
+    if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
+        raise InputError("x and y must be finite")
+    return matrix, xs.reshape(-1, 3), ys.reshape(-1, 3)
