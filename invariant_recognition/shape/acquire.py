@@ -20,6 +20,7 @@ from .affine import AffineShapeEstimator
 from .basis import choose_basis
 from .functions import f_B, f_b
 from .model_file import PointSetSpec
+from .refine import refine_affine
 from .rigid import RigidShapeEstimator
 from .tracks import Basis, check_tracks, relative_view
 
@@ -37,10 +38,15 @@ class ViewScore(NamedTuple):
 
 
 def acquire_point_set(tracks: object, label: str, basis: object | None = None, units: str = "px",
-                      projection: str = "weak_perspective", frames: slice | None = None) -> PointSetSpec:
+                      projection: str = "weak_perspective", frames: slice | None = None,
+                      refine: bool = True) -> PointSetSpec:
     """A point-set model of ``tracks`` ``(frames, points, 2)``; ``basis`` (origin first) or chosen by :func:`choose_basis`.
 
-    ``frames``: the views to learn from (all by default).  Raises
+    ``frames``: the views to learn from (all by default).  ``refine``: after
+    the linear algorithm, fit every view's affine camera and every point's
+    ``b`` to all the points (:func:`~.refine.refine_affine`) and solve ``B``
+    from the cameras, which reads each view's basis through every point
+    instead of four; the rigidity residual is then that of the cameras.  Raises
     InputError on bad tracks or basis, GeometryError when the views do not
     determine ``B``, ``B`` is not positive definite (the views do not fit
     one rigid basis), or fewer than one point beyond the basis is
@@ -51,23 +57,30 @@ def acquire_point_set(tracks: object, label: str, basis: object | None = None, u
     chosen = choose_basis(used) if basis is None else Basis.of(basis, array.shape[1])
     rigid = RigidShapeEstimator(array.shape[1], chosen, projection=projection)
     affine = AffineShapeEstimator(array.shape[1], chosen)
-    columns = list(chosen.vectors)
     for view in used:
         rel = relative_view(view, chosen)
         if rel is not None:
-            rigid._add(rel[columns])
-            affine._add(rel)
+            rigid.add_coordinates(rel[list(chosen.vectors)])
+            affine._add(rel, np.isnan(rel[:, 0]))
+    first = affine.shape()
+    kept = np.flatnonzero(first.determined)
+    if len(kept) < 5:
+        raise GeometryError(f"only the basis has a determined affine shape in the {rigid.views} views that see it")
+    position = {int(p): n for n, p in enumerate(kept)}
+    model_basis = Basis(*(position[p] for p in chosen))
+    b = first.b[kept]
+    if refine:
+        fit = refine_affine(used[:, kept], b, list(model_basis))
+        b = fit.b
+        rigid = RigidShapeEstimator(len(kept), model_basis, projection=projection)
+        for camera in fit.cameras:
+            if np.isfinite(camera).all():
+                rigid.add_coordinates(camera[1:])
     shape = rigid.shape()
     if not shape.positive_definite:
         raise GeometryError(f"B of basis {list(chosen)} is not positive definite: the {shape.views} views do not fit "
                             "one rigid basis under weak perspective")
-    b = affine.shape()
-    kept = np.flatnonzero(b.determined)
-    if len(kept) < 5:
-        raise GeometryError(f"only the basis has a determined affine shape in the {shape.views} views that see it")
-    position = {int(p): n for n, p in enumerate(kept)}
-    model_basis = Basis(*(position[p] for p in chosen))
-    return PointSetSpec(label, units, projection, model_basis, shape.B, b.b[kept], kept.astype(np.int64),
+    return PointSetSpec(label, units, projection, model_basis, shape.B, b, kept.astype(np.int64),
                         shape.residual_px, shape.views)
 
 

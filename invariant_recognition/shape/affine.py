@@ -8,10 +8,12 @@ to the origin's image), two linear equations in ``b`` per view.  ``b`` is
 therefore the least-squares solution over the views, and it needs no camera
 calibration.
 
-The estimator keeps, per point, only the 3x3 normal matrix and the
-3-vector of its least-squares system (and the sum of squared image
-coordinates, for the residual), so a view costs the same whatever the number
-of views before it.
+The estimator keeps, per point, only the 3-vector of its least-squares
+system and the sum of its squared image coordinates (for the residual); the
+3x3 normal matrix, the same for every point a view sees, is kept once, with
+per point the part of it from the views that did not see the point.  A view
+therefore costs the same whatever the number of views before it, and little
+per point.
 """
 
 from __future__ import annotations
@@ -54,27 +56,48 @@ class AffineShapeEstimator:
     def __init__(self, points: int, basis: Basis) -> None:
         self.points = points
         self.basis = Basis.of(basis, points)
-        self._normal = np.zeros((points, 3, 3))
+        self._total = np.zeros((3, 3))
+        self._missing = np.zeros((points, 3, 3))
         self._rhs = np.zeros((points, 3))
         self._sq = np.zeros(points)
         self._views = np.zeros(points, dtype=np.int64)
+        self._rows = np.array(list(self.basis))
+        self._vectors = np.array(list(self.basis.vectors))
 
     def add_view(self, view: object) -> bool:
-        """Adds one view ``(points, 2)`` in pixels (NaN: unseen); False when a basis point is unseen."""
-        rel = relative_view(check_view(view, self.points), self.basis)
-        if rel is None:
-            return False
-        self._add(rel)
+        """Adds one view ``(points, 2)`` in pixels (NaN: unseen); False when a basis point is unseen.
+
+        Raises InputError like :func:`~.tracks.check_view`.
+        """
+        array = np.asarray(view, dtype=np.float64) if not isinstance(view, np.ndarray) else view
+        if array.shape != (self.points, 2) or array.dtype != np.float64 or not np.isfinite(array.sum()):
+            array = check_view(view, self.points)  # the slow path: every point is checked, unseen ones found
+            unseen = np.isnan(array[:, 0])
+            if unseen[self._rows].any():
+                return False
+        else:
+            unseen = None
+        self._add(array - array[self.basis.origin], unseen)
         return True
 
-    def _add(self, rel: np.ndarray) -> None:
-        basis = rel[list(self.basis.vectors)]  # (3, 2): rows are the basis points, columns x and y
-        seen = ~np.isnan(rel[:, 0])
-        values = rel[seen]
-        self._normal[seen] += basis @ basis.T
-        self._rhs[seen] += values @ basis.T
-        self._sq[seen] += np.einsum("ij,ij->i", values, values)
-        self._views[seen] += 1
+    def _add(self, rel: np.ndarray, unseen: np.ndarray | None) -> None:
+        """One view, positions relative to the origin's image ``(points, 2)`` (a copy: its NaNs are zeroed);
+        ``unseen``: the points it does not see, or None when it sees them all."""
+        basis = rel[self._vectors]  # (3, 2): rows are the basis points, columns x and y
+        gram = basis @ basis.T
+        self._total += gram
+        if unseen is not None and unseen.any():
+            self._missing[unseen] += gram
+            rel[unseen] = 0.0
+            self._views += ~unseen
+        else:
+            self._views += 1
+        self._rhs += rel @ basis.T
+        self._sq += np.einsum("ij,ij->i", rel, rel)
+
+    @property
+    def _normal(self) -> np.ndarray:
+        return self._total - self._missing
 
     def shape(self) -> AffineShape:
         """The least-squares ``b`` of every point from the views added so far."""
@@ -109,7 +132,7 @@ def affine_shape(tracks: object, basis: object) -> AffineShape:
     for view in array:
         rel = relative_view(view, estimator.basis)
         if rel is not None:
-            estimator._add(rel)
+            estimator._add(rel, np.isnan(rel[:, 0]))
             used += 1
     if used < 2:
         raise GeometryError(f"the affine shape needs two views of the whole basis, the tracks hold {used}")

@@ -31,12 +31,14 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import GeometryError, InputError, shown
-from .tracks import Basis, check_tracks, check_view, relative_view
+from .tracks import Basis, check_tracks, relative_view
 
 __all__ = ["PROJECTIONS", "SYMMETRIES", "RigidShape", "RigidShapeEstimator", "rigid_shape"]
 
 #: The six elements of a symmetric 3x3 matrix, in the order of Eq. 12's ``h`` followed by ``B33``.
 _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+#: The upper triangle of the 7x7 moment matrix of the homogeneous rows.
+_PAIRS = tuple((a, b) for a in range(7) for b in range(a, 7))
 
 
 def _constraint(*columns: dict[int, float]) -> np.ndarray:
@@ -109,9 +111,12 @@ class RigidShapeEstimator:
         self.basis = Basis.of(basis, points)
         self.symmetry = symmetry
         self.projection = projection
-        self._columns = list(self.basis.vectors)
-        self._moments = np.zeros((7, 7))  # homogeneous rows (B's six elements, the constant) squared
-        self._spread = np.zeros((3, 3))  # sum over views of x x^T + y y^T
+        self._rows = list(self.basis)
+        # Moments of the homogeneous rows (B's six elements, then the constant), upper triangle in _PAIRS
+        # order, and the upper triangle of the sum of x x^T + y y^T over the views: plain floats, because a
+        # view's update is a few dozen products and numpy's per-call cost would be most of it.
+        self._m = [0.0] * len(_PAIRS)
+        self._s = [0.0] * 6
         self.views = 0
 
     @property
@@ -121,27 +126,59 @@ class RigidShapeEstimator:
         return -(-(free + 1) // PROJECTIONS[self.projection])
 
     def add_view(self, view: object) -> bool:
-        """Adds one view ``(points, 2)`` in pixels (NaN: unseen); False when a basis point is unseen."""
-        rel = relative_view(check_view(view, self.points), self.basis)
-        if rel is None:
-            return False
-        self._add(rel[self._columns])
+        """Adds one view ``(points, 2)`` in pixels (NaN: unseen); False when a basis point is unseen.
+
+        Only the basis points are read.  Raises InputError for a view of the
+        wrong shape or type, or an infinite or half-NaN basis point.
+        """
+        try:
+            array = np.asarray(view, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"a view must be a numeric array, got {type(view).__name__}") from None
+        if array.shape != (self.points, 2):
+            raise InputError(f"a view must have shape ({self.points}, 2), got {array.shape}")
+        (ox, oy), (ix, iy), (jx, jy), (kx, ky) = array[self._rows].tolist()
+        if not all(map(math.isfinite, (ox, oy, ix, iy, jx, jy, kx, ky))):
+            return _unseen(ox, oy, ix, iy, jx, jy, kx, ky)
+        self._add(ix - ox, jx - ox, kx - ox, iy - oy, jy - oy, ky - oy)
         return True
 
-    def _add(self, coords: np.ndarray) -> None:
-        x, y = coords[:, 0], coords[:, 1]
-        rows = np.zeros((3, 7))
-        rows[0, :6] = _bilinear(x, y)
+    def _add(self, x1: float, x2: float, x3: float, y1: float, y2: float, y3: float) -> None:
+        """One view of the basis: coordinates relative to the origin's image."""
+        r1 = (x1 * y1, x1 * y2 + x2 * y1, x1 * y3 + x3 * y1, x2 * y2, x2 * y3 + x3 * y2, x3 * y3, 0.0)
         if self.projection == "weak_perspective":
-            rows[1, :6] = _bilinear(x, x) - _bilinear(y, y)
-            used = rows[:2]
+            r2 = (x1 * x1 - y1 * y1, 2 * (x1 * x2 - y1 * y2), 2 * (x1 * x3 - y1 * y3), x2 * x2 - y2 * y2,
+                  2 * (x2 * x3 - y2 * y3), x3 * x3 - y3 * y3, 0.0)
+            m = [v + r1[a] * r1[b] + r2[a] * r2[b] for v, (a, b) in zip(self._m, _PAIRS)]
         else:
-            rows[1, :6], rows[1, 6] = _bilinear(x, x), -1.0
-            rows[2, :6], rows[2, 6] = _bilinear(y, y), -1.0
-            used = rows
-        self._moments += used.T @ used
-        self._spread += coords @ coords.T
+            rx = (x1 * x1, 2 * x1 * x2, 2 * x1 * x3, x2 * x2, 2 * x2 * x3, x3 * x3, -1.0)
+            ry = (y1 * y1, 2 * y1 * y2, 2 * y1 * y3, y2 * y2, 2 * y2 * y3, y3 * y3, -1.0)
+            m = [v + r1[a] * r1[b] + rx[a] * rx[b] + ry[a] * ry[b] for v, (a, b) in zip(self._m, _PAIRS)]
+        self._m = m
+        s = self._s
+        s[0] += x1 * x1 + y1 * y1
+        s[1] += x1 * x2 + y1 * y2
+        s[2] += x1 * x3 + y1 * y3
+        s[3] += x2 * x2 + y2 * y2
+        s[4] += x2 * x3 + y2 * y3
+        s[5] += x3 * x3 + y3 * y3
         self.views += 1
+
+    def add_coordinates(self, coords: np.ndarray) -> None:
+        """One view given as the basis points' coordinates relative to the origin, ``(3, 2)``, finite."""
+        (x1, y1), (x2, y2), (x3, y3) = np.asarray(coords, dtype=np.float64).tolist()
+        self._add(x1, x2, x3, y1, y2, y3)
+
+    @property
+    def _moments(self) -> np.ndarray:
+        full = np.zeros((7, 7))
+        for value, (a, b) in zip(self._m, _PAIRS):
+            full[a, b] = full[b, a] = value
+        return full
+
+    @property
+    def _spread(self) -> np.ndarray:
+        return _symmetric(self._s)
 
     def shape(self) -> RigidShape:
         """``B`` from the views added so far, with the rigidity figures.
@@ -173,9 +210,7 @@ class RigidShapeEstimator:
         g = np.linalg.solve(normal, -equilibrated[:free, free])
         phi = np.append(g, 1.0) * scale / scale[-1]
         theta = lifted @ phi
-        B = np.zeros((3, 3))
-        for value, (r, c) in zip(theta[:6], _UPPER):
-            B[r, c] = B[c, r] = value
+        B = _symmetric(theta[:6])
         ssr = float(max(phi @ reduced @ phi, 0.0))
         equations = self.views * PROJECTIONS[self.projection]
         residual = math.nan
@@ -200,11 +235,22 @@ def rigid_shape(tracks: object, basis: object, symmetry: str = "none", projectio
     for view in array:
         rel = relative_view(view, estimator.basis)
         if rel is not None:
-            estimator._add(rel[estimator._columns])
+            estimator.add_coordinates(rel[list(estimator.basis.vectors)])
     return estimator.shape()
 
 
-def _bilinear(u: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Coefficients of ``u^T B w`` in ``(B11, B12, B13, B22, B23, B33)`` for a symmetric ``B``."""
-    return np.array([u[0] * w[0], u[0] * w[1] + u[1] * w[0], u[0] * w[2] + u[2] * w[0],
-                     u[1] * w[1], u[1] * w[2] + u[2] * w[1], u[2] * w[2]])
+def _symmetric(upper: object) -> np.ndarray:
+    """The symmetric 3x3 matrix of the six elements ``(11, 12, 13, 22, 23, 33)``."""
+    matrix = np.zeros((3, 3))
+    for value, (r, c) in zip(upper, _UPPER):  # type: ignore[call-overload]
+        matrix[r, c] = matrix[c, r] = value
+    return matrix
+
+
+def _unseen(*values: float) -> bool:
+    """False for a basis with an unseen (NaN in both coordinates) point; InputError for inf or half-NaN."""
+    if any(math.isinf(v) for v in values):
+        raise InputError("a basis point has an infinite coordinate")
+    if any(math.isnan(values[n]) != math.isnan(values[n + 1]) for n in range(0, 8, 2)):
+        raise InputError("a tracked point has one coordinate NaN and the other not")
+    return False

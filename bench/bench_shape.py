@@ -1,0 +1,228 @@
+"""Benchmark of the invariant shape of point sets (Weinshall): §4.2.1's simulations, shape accuracy, cost.
+
+``--fig3``: the simulations of §4.2.1 (Fig. 3).  A test object of four
+points (I: random in [0,1]^3; II: four non-coplanar corners of the unit
+cube) is learned from 20 random views (``B``), and ``f_B`` (Eq. 9) is
+evaluated on ``--views`` new random views of the test object and of two
+comparison types (I: random objects, cube corners; II: random objects,
+corners of a 1x2x3 box), for ``--objects`` random objects, at each camera
+distance (from the camera to the object's centroid, object units, from about
+the object's size to far; focal 800 px; under perspective a cell is n/a
+where the camera would be inside the object).
+Conditions: (a) weak perspective, (b) full perspective, (c) full perspective
+with Gaussian noise of 1 % of the object's radius (learning views too), and
+(d) weak perspective with that noise.  Printed: mean and half the standard
+deviation of ``f_B`` per distance (the figure's points and error bars), how
+often the paper's fixed threshold 0.3 separates them (test views below it,
+other views above it), and the share of other views above the test views'
+95th percentile (the separation any one threshold could reach there).
+Targets: at 1 % noise under weak perspective, mean ``f_B`` of the test
+object <= 0.03 and >= 95 % of the other views above 0.3.
+
+``--accuracy``: RMS 3-D error, after the best similarity, of the Cartesian
+shape ``Q b`` (§2.3.2) acquired by the linear algorithm of §4.1 and by the
+shipped acquisition (refined with every point), and of Tomasi-Kanade
+factorization (the baseline, run on the same tracks in the same process),
+for 12-point random objects seen in 20 weak-perspective views, per noise
+level (percent of the object's radius).  Target: the acquisition no worse
+than Tomasi-Kanade at 1 %.
+
+``--cost``: time of one incremental update (a view added to ``B``'s and
+``b``'s estimators) against recomputing both from all the views so far
+(the baseline, same process), for 4-point bases and for 100 and 1000 extra
+points.  Targets: an update <= 20 us per view for a 4-point basis, plus
+<= 1 us per extra point.
+
+Run: ``.venv/bin/python bench/bench_shape.py [--fig3] [--accuracy] [--cost] [--objects N] [--views N] [--seed S]``
+(no flag: all three).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from invariant_recognition.render.point_views import random_rotations, view_points  # noqa: E402
+from invariant_recognition.shape import (  # noqa: E402
+    AffineShapeEstimator,
+    Basis,
+    RigidShapeEstimator,
+    affine_shape,
+    cartesian_shape,
+    f_B,
+    rigid_shape,
+)
+from invariant_recognition.shape.acquire import acquire_point_set  # noqa: E402
+from invariant_recognition.shape.factorization import aligned_rms, factorize  # noqa: E402
+
+BASIS = Basis(0, 1, 2, 3)
+FOCAL_PX = 800.0
+DISTANCES = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0)
+THRESHOLD = 0.3
+CUBE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+BOX = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [0, 0, 3]], dtype=float)
+CONDITIONS = {"a": ("weak_perspective", 0.0), "b": ("perspective", 0.0), "c": ("perspective", 0.01),
+              "d": ("weak_perspective", 0.01)}
+
+
+def _radius(points: np.ndarray) -> float:
+    return float(np.linalg.norm(points - points.mean(axis=0), axis=1).max())
+
+
+def _xy(points: np.ndarray, rotations: np.ndarray, distance: float, projection: str, noise: float,
+        rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Basis coordinates relative to the origin, ``(views, 3)`` each; noise in fractions of the radius."""
+    noise_px = noise * _radius(points) * FOCAL_PX / distance
+    tracks = view_points(points, rotations, distance, focal_px=FOCAL_PX, projection=projection, noise_px=noise_px,
+                         rng=rng).tracks
+    rel = tracks - tracks[:, :1]
+    return rel[:, 1:4, 0], rel[:, 1:4, 1]
+
+
+def _fit(points: np.ndarray, distance: float, projection: str, noise: float, rng: np.random.Generator) -> np.ndarray:
+    noise_px = noise * _radius(points) * FOCAL_PX / distance
+    tracks = view_points(points, random_rotations(rng, 20), distance, focal_px=FOCAL_PX, projection=projection,
+                         noise_px=noise_px, rng=rng).tracks
+    return rigid_shape(tracks, BASIS).B
+
+
+def run_fig3(objects: int, views: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    print(f"Fig. 3 simulations: {objects} objects x {views} views per distance and type; B from 20 views; "
+          f"f_B mean +- half std; threshold {THRESHOLD}")
+    for test_name, make_test, others in (
+        ("I (random test object)", lambda: rng.uniform(0, 1, (4, 3)), (("random", lambda: rng.uniform(0, 1, (4, 3))),
+                                                                     ("cube", lambda: CUBE))),
+        ("II (cube test object)", lambda: CUBE, (("random", lambda: rng.uniform(0, 1, (4, 3))), ("box 1x2x3", lambda: BOX))),
+    ):
+        for condition, (projection, noise) in CONDITIONS.items():
+            print(f"\n{test_name}, condition ({condition}): {projection}, noise {100 * noise:g} % of the radius")
+            print(f"  {'distance':>8}  {'test object':>17}  {others[0][0]:>17}  {others[1][0]:>17}  "
+                  f"{'test < 0.3':>10}  {'others > 0.3':>12}  {'others > test p95':>17}")
+            for distance in DISTANCES:
+                values: dict[str, list[np.ndarray]] = {"test": [], others[0][0]: [], others[1][0]: []}
+                for _ in range(objects):
+                    test = make_test()
+                    B = _fit(test, distance, projection, noise, rng)
+                    for name, make in (("test", lambda: test), *others):
+                        shape = make()
+                        if projection == "perspective" and _radius(shape) >= distance:
+                            continue  # the camera would be inside the object
+                        x, y = _xy(shape, random_rotations(rng, views), distance, projection, noise, rng)
+                        values[name].append(f_B(B, x, y))
+                cells = []
+                for name in values:
+                    v = np.concatenate(values[name]) if values[name] else np.empty(0)
+                    v = v[np.isfinite(v)]
+                    cells.append(f"{v.mean():7.4f} +- {v.std() / 2:6.4f}" if len(v) else "n/a (camera inside)")
+                test_all = np.concatenate(values["test"])
+                rest = [np.concatenate(values[n]) for n in list(values)[1:] if values[n]]
+                other_all = np.concatenate(rest) if rest else np.empty(0)
+                print(f"  {distance:8g}  {cells[0]:>17}  {cells[1]:>17}  {cells[2]:>19}  "
+                      f"{np.mean(test_all < THRESHOLD):10.1%}  {np.mean(other_all > THRESHOLD):12.1%}  "
+                      f"{np.mean(other_all > np.nanpercentile(test_all, 95)):17.1%}")
+
+
+def run_accuracy(trials: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    print(f"\nShape accuracy: 12-point random objects in [0,1]^3, 20 weak-perspective views at distance 4 "
+          f"(focal {FOCAL_PX:g} px), {trials} trials; mean RMS 3-D error after the best similarity, object units; "
+          "basis chosen by choose_basis")
+    print(f"  {'noise':>6}  {'Q b linear':>11}  {'Q b refined':>11}  {'Tomasi-Kanade':>14}  {'linear/TK':>9}  "
+          f"{'refined/TK':>10}")
+    for noise in (0.0, 0.005, 0.01, 0.02, 0.05):
+        linear, refined, baseline = [], [], []
+        for _ in range(trials):
+            points = rng.uniform(0, 1, (12, 3))
+            noise_px = noise * _radius(points) * FOCAL_PX / 4.0
+            tracks = view_points(points, random_rotations(rng, 20), 4.0, focal_px=FOCAL_PX, projection="weak_perspective",
+                                 noise_px=noise_px, rng=rng).tracks
+            for out, refine in ((linear, False), (refined, True)):
+                spec = acquire_point_set(tracks, "bench", refine=refine)
+                out.append(aligned_rms(cartesian_shape(spec.B, spec.b).points, points[spec.track_points]))
+            baseline.append(aligned_rms(factorize(tracks).points, points))
+        a, r, b = float(np.mean(linear)), float(np.mean(refined)), float(np.mean(baseline))
+        print(f"  {100 * noise:5g}%  {a:11.2e}  {r:11.2e}  {b:14.2e}  {a / b if b else float('nan'):9.2f}  "
+              f"{r / b if b else float('nan'):10.2f}")
+    print("  target: refined/TK <= 1.00 at 1 % (acquisition no worse than Tomasi-Kanade)")
+
+
+def _time(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        best = min(best, (time.perf_counter() - start) / repeats)
+    return best
+
+
+def run_cost(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    print("\nCost of one view: incremental update against recomputing from all views (baseline), best of 3")
+    print(f"  {'points':>6}  {'views so far':>12}  {'update us':>10}  {'recompute us':>12}  {'ratio':>7}  "
+          f"{'us per extra point':>18}")
+    base_update = None
+    for extra in (0, 100, 1000):
+        points = rng.uniform(0, 1, (4 + extra, 3))
+        tracks = view_points(points, random_rotations(rng, 200), 4.0, projection="weak_perspective").tracks
+        for frames in (20, 200):
+            rigid = RigidShapeEstimator(len(points), BASIS)
+            affine = AffineShapeEstimator(len(points), BASIS) if extra else None
+            view = tracks[frames - 1]
+
+            def update() -> None:
+                rigid.add_view(view)
+                if affine is not None:
+                    affine.add_view(view)
+
+            def recompute() -> None:
+                rigid_shape(tracks[:frames], BASIS)
+                if extra:
+                    affine_shape(tracks[:frames], BASIS)
+
+            update_s = _time(update, 200)
+            recompute_s = _time(recompute, 3)
+            if extra == 0 and base_update is None:
+                base_update = update_s
+            per_point = (update_s - base_update) / extra * 1e6 if extra else float("nan")
+            print(f"  {4 + extra:6d}  {frames:12d}  {update_s * 1e6:10.1f}  {recompute_s * 1e6:12.0f}  "
+                  f"{recompute_s / update_s:7.0f}  {per_point:18.3f}")
+    print("  targets: update <= 20 us for a 4-point basis, + <= 1 us per extra point")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--fig3", action="store_true", help="§4.2.1 simulations (Fig. 3)")
+    parser.add_argument("--accuracy", action="store_true", help="shape accuracy against Tomasi-Kanade")
+    parser.add_argument("--cost", action="store_true", help="incremental update against recomputing")
+    parser.add_argument("--objects", type=int, default=100, help="random objects per distance and type (--fig3)")
+    parser.add_argument("--views", type=int, default=10, help="new views per object (--fig3)")
+    parser.add_argument("--trials", type=int, default=50, help="objects per noise level (--accuracy)")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args(argv)
+    everything = not (args.fig3 or args.accuracy or args.cost)
+    print(f"bench_shape {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()}, "
+          f"{os.cpu_count()} cpus, load {os.getloadavg()[0]:.2f}")
+    if args.fig3 or everything:
+        run_fig3(args.objects, args.views, args.seed)
+    if args.accuracy or everything:
+        run_accuracy(args.trials, args.seed)
+    if args.cost or everything:
+        run_cost(args.seed)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
