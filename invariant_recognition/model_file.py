@@ -3,6 +3,7 @@
 Format, one object per file::
 
     version: 1               # optional on input (1 assumed); always written
+    kind: conics             # optional (``kind: point_set`` marks a point-set model instead)
     label: tape_label        # non-empty string, unique in a model base
     units: mm                # mm | cm | m | in: the unit of every length below
     frame: plane             # optional: plane (default) or image, see below
@@ -39,7 +40,9 @@ import yaml
 
 from .conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
 from .errors import GeometryError, ModelFileError, shown
-from .yaml_text import load_yaml
+from .shape.model_file import KIND as POINT_SET
+from .shape.model_file import PointSetSpec, parse_point_set
+from .yaml_text import load_model_yaml
 
 __all__ = [
     "MODEL_FILE_VERSION",
@@ -52,6 +55,7 @@ __all__ = [
     "parse_model",
     "make_spec",
     "load_model_file",
+    "load_any_model_file",
     "model_to_mapping",
     "dump_model_file",
     "scale_conic",
@@ -68,7 +72,7 @@ UNIT_IN_METRES: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.02
 FRAMES = ("plane", "image")
 
 _IMAGE_UNITS = "px"
-_TOP_KEYS = {"version", "label", "units", "frame", "conics"}
+_TOP_KEYS = {"version", "kind", "label", "units", "frame", "conics"}
 _ELLIPSE_KEYS = ("cx", "cy", "a", "b", "theta_deg")
 #: Two conics closer than this (unit-norm matrices, up to sign) are coincident.
 _COINCIDENT_TOL = 1e-6
@@ -127,6 +131,8 @@ def parse_model(mapping: Any, source: str | None = None) -> ModelSpec:
     version = mapping.get("version", MODEL_FILE_VERSION)
     if isinstance(version, bool) or version != MODEL_FILE_VERSION:
         raise ModelFileError(f"{where}: version: unsupported model file version {version!r} (this reads {MODEL_FILE_VERSION})")
+    if mapping.get("kind", "conics") != "conics":
+        raise ModelFileError(f"{where}: kind: a conic model's kind is 'conics' (or none), got {shown(mapping.get('kind'))}")
     label = _required(mapping, "label", where)
     units = _required(mapping, "units", where)
     frame = mapping.get("frame", "plane")
@@ -159,16 +165,16 @@ def make_spec(label: str, units: str, conics: Sequence[np.ndarray], *, frame: st
 
 
 def load_model_file(path: str | os.PathLike[str]) -> ModelSpec:
-    """Read and validate the model file at ``path`` (see the module docstring)."""
-    name = os.fspath(path)
-    try:
-        with open(name, encoding="utf-8") as stream:
-            mapping = load_yaml(stream, lambda reason: ModelFileError(f"{name}: {reason}"))
-    except OSError as exc:
-        raise ModelFileError(f"{name}: cannot read model file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ModelFileError(f"{name}: not a text file: {exc.reason} at byte {exc.start}") from None
-    return parse_model(mapping, name)
+    """Read and validate the conic model file at ``path`` (see the module docstring)."""
+    return parse_model(load_model_yaml(path, ModelFileError), os.fspath(path))
+
+
+def load_any_model_file(path: str | os.PathLike[str]) -> ModelSpec | PointSetSpec:
+    """Read and validate the model file at ``path``: a point-set model when its ``kind`` says so, else a conic model."""
+    mapping = load_model_yaml(path, ModelFileError)
+    if isinstance(mapping, Mapping) and mapping.get("kind") == POINT_SET:
+        return parse_point_set(mapping, os.fspath(path))
+    return parse_model(mapping, os.fspath(path))
 
 
 def model_to_mapping(spec: ModelSpec, form: str = "ellipse") -> dict[str, Any]:

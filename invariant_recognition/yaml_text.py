@@ -10,11 +10,12 @@ reason, not a traceback.
 from __future__ import annotations
 
 from collections.abc import Callable
+import os
 from typing import IO, Any
 
 import yaml
 
-__all__ = ["load_yaml"]
+__all__ = ["load_yaml", "load_model_yaml"]
 
 
 def load_yaml(source: str | IO[str], fail: Callable[[str], Exception]) -> Any:
@@ -37,3 +38,16 @@ def load_yaml(source: str | IO[str], fail: Callable[[str], Exception]) -> Any:
         if isinstance(exc, UnicodeDecodeError):
             raise
         raise fail(f"a YAML value cannot be read: {str(exc)[:120]}") from None
+
+
+def load_model_yaml(path: str | os.PathLike[str], fail: Callable[[str], Exception]) -> Any:
+    """The decoded YAML of the file at ``path``; ``fail(reason)`` raised, the reason naming the file, when it cannot
+    be read, is not UTF-8 text or is not YAML."""
+    name = os.fspath(path)
+    try:
+        with open(name, encoding="utf-8") as stream:
+            return load_yaml(stream, lambda reason: fail(f"{name}: {reason}"))
+    except OSError as exc:
+        raise fail(f"{name}: cannot read model file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise fail(f"{name}: not a text file: {exc.reason} at byte {exc.start}") from None

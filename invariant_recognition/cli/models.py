@@ -43,7 +43,8 @@ import yaml
 from ..camera import DISTORTION_MODELS, Intrinsics
 from ..conic import matrix_to_ellipse
 from ..errors import CalibrationError, GeometryError, InputError, ModelBaseError
-from ..model_file import dump_model_file, load_model_file, model_to_mapping
+from ..model_file import dump_model_file, load_any_model_file, load_model_file, model_to_mapping
+from ..shape.model_file import PointSetSpec, dump_point_set_file, point_set_to_mapping
 from ..yaml_text import load_yaml
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_spec, model_to_spec
 from ..modelbase.acquisition import (
@@ -55,7 +56,7 @@ from ..modelbase.acquisition import (
     acquire_model,
 )
 
-__all__ = ["register", "format_list", "format_model"]
+__all__ = ["register", "format_list", "format_model", "format_point_set"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -123,22 +124,33 @@ def _add(args: argparse.Namespace) -> int:
     acquired = _acquire(args)
     if not args.files and acquired is None:
         raise InputError("give model files or --label NAME --image IMAGE")
-    records = [model_from_spec(load_model_file(path), tolerance=args.tolerance) for path in args.files]
+    records: list[Model | PointSetSpec] = []
+    for path in args.files:
+        spec = load_any_model_file(path)
+        records.append(spec if isinstance(spec, PointSetSpec) else model_from_spec(spec, tolerance=args.tolerance))
     if acquired is not None:
         records.append(acquired)
     labels = [m.label for m in records]
     for label in labels:
         if labels.count(label) > 1:
-            files = [str(m.provenance.file) for m in records if m.label == label]
+            files = [str(_source(m)) for m in records if m.label == label]
             raise ModelBaseError(f"label {label!r} is given by more than one file: {', '.join(files)}")
     with ModelBase.open(args.db, writable=True) as base:
         ids = base.add_many(records, replace=args.replace)
     for model_id, model in zip(ids, records):
-        source = model.provenance.file if model.provenance.file else model.provenance.image
+        if isinstance(model, PointSetSpec):
+            print(f"added {model_id} {model.label} (point set: {len(model.b)} points) from {model.source}")
+            continue
         frame = "" if model.provenance.file else f", frame {model.frame}"
         print(f"added {model_id} {model.label} ({len(model.conics)} conics, {len(model.pairs)} pairs{frame})"
-              f" from {source}")
+              f" from {_source(model)}")
     return 0
+
+
+def _source(model: Model | PointSetSpec) -> str | None:
+    if isinstance(model, PointSetSpec):
+        return model.source
+    return model.provenance.file if model.provenance.file else model.provenance.image
 
 
 def _acquire(args: argparse.Namespace) -> Model | None:
@@ -231,7 +243,7 @@ def _region(text: str | None) -> tuple[float, float, float, float] | None:
 def _remove(args: argparse.Namespace) -> int:
     keys = [_key(k, args.by_label) for k in args.keys]
     with ModelBase.open(args.db, writable=True) as base:
-        labels = [base.get(k).label for k in keys]
+        labels = [_label(base, k) for k in keys]
         ids = base.remove_many(keys)
     for model_id, label in zip(ids, labels):
         print(f"removed {model_id} {label}")
@@ -249,9 +261,21 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _label(base: ModelBase, key: int | str) -> str:
+    if base.kind(key) == "point_set":
+        return base.get_point_set(key)[1].label
+    return base.get(key).label
+
+
 def _show(args: argparse.Namespace) -> int:
+    key = _key(args.key, args.by_label)
     with ModelBase.open(args.db) as base:
-        model = base.get(_key(args.key, args.by_label))
+        if base.kind(key) == "point_set":
+            model_id, spec = base.get_point_set(key)
+            print(json.dumps({"model_id": model_id, **point_set_to_mapping(spec)}, indent=2) if args.json
+                  else format_point_set(model_id, spec))
+            return 0
+        model = base.get(key)
     if args.json:
         print(json.dumps(_model_json(model), indent=2))
     else:
@@ -260,8 +284,17 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    key = _key(args.key, args.by_label)
     with ModelBase.open(args.db) as base:
-        model = base.get(_key(args.key, args.by_label))
+        if base.kind(key) == "point_set":
+            model_id, point_set = base.get_point_set(key)
+            if args.out == "-":
+                sys.stdout.write(yaml.safe_dump(point_set_to_mapping(point_set), sort_keys=False, default_flow_style=None))
+            else:
+                dump_point_set_file(point_set, args.out)
+                print(f"exported {model_id} {point_set.label} to {args.out}")
+            return 0
+        model = base.get(key)
     spec = model_to_spec(model)
     if args.out == "-":
         sys.stdout.write(yaml.safe_dump(model_to_mapping(spec, args.form), sort_keys=False, default_flow_style=None))
@@ -276,10 +309,10 @@ def _export(args: argparse.Namespace) -> int:
 
 def format_list(rows: list) -> str:
     """A fixed-width table of :class:`~invariant_recognition.modelbase.ModelSummary` rows."""
-    header = ("ID", "LABEL", "UNITS", "FRAME", "CONICS", "PAIRS", "TOLERANCE", "CREATED", "SOURCE")
+    header = ("ID", "LABEL", "KIND", "UNITS", "FRAME", "CONICS", "PAIRS", "POINTS", "TOLERANCE", "CREATED", "SOURCE")
     table = [header] + [
-        (str(s.model_id), s.label, s.units, s.frame, str(s.conics), str(s.pairs), s.tolerance, s.created,
-         s.source_file or s.source_image or "-")
+        (str(s.model_id), s.label, s.kind, s.units, s.frame, str(s.conics), str(s.pairs), str(s.points), s.tolerance,
+         s.created, s.source_file or s.source_image or "-")
         for s in rows
     ]
     return _table(table) + f"\n{len(rows)} model(s)"
@@ -309,6 +342,20 @@ def format_model(model: Model) -> str:
     for q in model.pairs:
         pairs.append((str(q.i), str(q.j), *(f"{v:.8g}" for v in (q.i1, q.sigma1, q.i2, q.sigma2, q.s1, q.s2))))
     lines.append(_table(pairs))
+    return "\n".join(lines)
+
+
+def format_point_set(model_id: int, spec: PointSetSpec) -> str:
+    """One point-set model as text: its basis, B and every point's affine coordinates."""
+    basis = ", ".join(f"{name} {int(spec.basis[k])}" for k, name in enumerate(("origin", "i", "j", "k")))
+    lines = [f"model {model_id}: {spec.label} (point set, {spec.projection})", f"  units {spec.units}; basis {basis}",
+             f"  rigidity residual {spec.residual_px:.4g} px over {spec.views} views", f"  file {spec.source or '-'}", "",
+             "B (inverse Gramian of the basis):"]
+    lines.append(_table([tuple(f"{v:.8g}" for v in row) for row in spec.B]))
+    lines += ["", "points (affine coordinates b in the basis, index in the tracks):"]
+    points = [("#", "TRACK", "B1", "B2", "B3")]
+    points += [(str(k), str(int(t)), *(f"{v:.8g}" for v in row)) for k, (t, row) in enumerate(zip(spec.track_points, spec.b))]
+    lines.append(_table(points))
     return "\n".join(lines)
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model_file import ModelSpec
+from ..shape.model_file import PointSetSpec
 from .index import DEFAULT_REACH, Hit, IndexStats, InvariantIndex
 from .model import Model, model_from_spec
 from .store import ModelStore, ModelSummary
@@ -111,6 +112,21 @@ class ModelBase:
         with self._lock:
             return self._store.get(key)
 
+    def kind(self, key: int | str) -> str:
+        """``conics`` or ``point_set``: the kind of the model with id or label ``key``."""
+        with self._lock:
+            return self._store.kind(key)
+
+    def get_point_set(self, key: int | str) -> tuple[int, PointSetSpec]:
+        """``(model_id, spec)`` of the point-set model with id (int) or label (str) ``key``."""
+        with self._lock:
+            return self._store.get_point_set(key)
+
+    def point_sets(self) -> list[tuple[int, PointSetSpec]]:
+        """``(model_id, spec)`` of every point-set model, by id."""
+        with self._lock:
+            return self._store.read_point_sets()
+
     def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
                max_distance: float = DEFAULT_REACH, max_hits: int | None = None) -> list[list[Hit]]:
         """Model pairs near each query row, one list of :class:`Hit` per row, nearest first.
@@ -142,26 +158,31 @@ class ModelBase:
 
     # --- writing ----------------------------------------------------------------
 
-    def add(self, model: Model | ModelSpec, *, replace: bool = False) -> int:
-        """Store one model (a :class:`Model`, or a :class:`ModelSpec` with default tolerances).
+    def add(self, model: Model | ModelSpec | PointSetSpec, *, replace: bool = False) -> int:
+        """Store one model (a :class:`Model`, a :class:`ModelSpec` with default tolerances, or a point set).
 
         Returns its id.  A label already present is refused unless ``replace``.
         """
         return self.add_many([model], replace=replace)[0]
 
-    def add_many(self, models: Iterable[Model | ModelSpec], *, replace: bool = False) -> list[int]:
+    def add_many(self, models: Iterable[Model | ModelSpec | PointSetSpec], *, replace: bool = False) -> list[int]:
         """Store several models in one transaction (all or none); returns their ids."""
         records = [_as_model(m) for m in models]
         with self._lock:
             stored = self._store.insert(records, replace=replace)
-            for model in stored:
-                old = self._ids.pop(model.label, None)
+            ids = []
+            for record, model in zip(records, stored):
+                old = self._ids.pop(record.label, None)
                 if old is not None:
                     self._index.discard(old)
-                self._index.insert(model.model_id, model.label, model.pairs)
-                self._ids[model.label] = model.model_id
+                if isinstance(model, Model):
+                    self._index.insert(model.model_id, model.label, model.pairs)
+                    ids.append(model.model_id)
+                else:
+                    ids.append(model)
+                self._ids[record.label] = ids[-1]
             self._seen = self._store.data_version()
-        return [m.model_id for m in stored]
+        return ids
 
     def remove(self, key: int | str) -> int:
         """Delete the model with id or label ``key``; returns its id."""
@@ -187,9 +208,9 @@ class ModelBase:
             self._ids[label] = model_id
 
 
-def _as_model(model: Model | ModelSpec) -> Model:
-    if isinstance(model, Model):
+def _as_model(model: Model | ModelSpec | PointSetSpec) -> Model | PointSetSpec:
+    if isinstance(model, (Model, PointSetSpec)):
         return model
     if isinstance(model, ModelSpec):
         return model_from_spec(model)
-    raise InputError(f"add takes a Model or a ModelSpec, got {type(model).__name__}")
+    raise InputError(f"add takes a Model, a ModelSpec or a PointSetSpec, got {type(model).__name__}")

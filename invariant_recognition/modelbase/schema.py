@@ -15,6 +15,17 @@ matrices stored by their upper triangle ``c00 c01 c02 c11 c12 c22``):
   invariants ``I1 = Tr(Ci^-1 Cj)``, ``I2 = Tr(Cj^-1 Ci)`` (``det C = 1``),
   ``S1 = I1 + I2``, ``S2 = I1 I2``, one-sigma tolerances on ``I1``, ``I2``.
 
+Schema v2 adds point-set models (Weinshall's invariant shape of a 3-D
+point set; ``B`` stored by its upper triangle ``b11 b12 b13 b22 b23 b33``):
+
+- ``models.kind``: ``conics`` (every v1 model) or ``point_set``;
+- ``point_sets(model_id, projection, origin, bi, bj, bk, b11, b12, b13,
+  b22, b23, b33, residual_px, views)`` — the basis (indices into the
+  model's points) and its inverse Gramian;
+- ``point_set_points(model_id, idx, track_point, b1, b2, b3)`` — every
+  point's affine coordinates in the basis and its index in the tracks it
+  was learned from.
+
 Migrations.  ``MIGRATIONS[v]`` upgrades a database from version ``v`` to
 ``v + 1`` inside the caller's transaction (``MIGRATIONS[0]`` creates v1 in
 an empty file), so a new file and an old file take the same path and a
@@ -34,7 +45,7 @@ __all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "MIGRATIONS", "stored_version", "
 APPLICATION_ID = 0x49524D42
 
 #: The schema version this code reads and writes.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 _V1 = """
 CREATE TABLE schema_version (
@@ -79,8 +90,35 @@ def _create_v1(conn: sqlite3.Connection) -> None:
     conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
 
 
+_V2 = """
+ALTER TABLE models ADD COLUMN kind TEXT NOT NULL DEFAULT 'conics' CHECK (kind IN ('conics', 'point_set'));
+CREATE TABLE point_sets (
+    model_id INTEGER NOT NULL PRIMARY KEY REFERENCES models(id) ON DELETE CASCADE,
+    projection TEXT NOT NULL CHECK (projection IN ('weak_perspective', 'orthographic')),
+    origin INTEGER NOT NULL, bi INTEGER NOT NULL, bj INTEGER NOT NULL, bk INTEGER NOT NULL,
+    b11 REAL NOT NULL, b12 REAL NOT NULL, b13 REAL NOT NULL,
+    b22 REAL NOT NULL, b23 REAL NOT NULL, b33 REAL NOT NULL,
+    residual_px REAL,
+    views INTEGER NOT NULL CHECK (views >= 0)
+);
+CREATE TABLE point_set_points (
+    model_id INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL CHECK (idx >= 0),
+    track_point INTEGER NOT NULL CHECK (track_point >= 0),
+    b1 REAL NOT NULL, b2 REAL NOT NULL, b3 REAL NOT NULL,
+    PRIMARY KEY (model_id, idx)
+) WITHOUT ROWID;
+"""
+
+
+def _add_point_sets(conn: sqlite3.Connection) -> None:
+    for statement in _V2.split(";"):
+        if statement.strip():
+            conn.execute(statement)
+
+
 #: ``MIGRATIONS[v]``: upgrade from version ``v`` to ``v + 1`` (in a transaction).
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {0: _create_v1}
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {0: _create_v1, 1: _add_point_sets}
 
 
 def stored_version(conn: sqlite3.Connection) -> int:

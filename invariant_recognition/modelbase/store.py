@@ -20,6 +20,8 @@ Safety rules:
 
 from __future__ import annotations
 
+import datetime as _dt
+import math
 import os
 import sqlite3
 import urllib.parse
@@ -30,6 +32,8 @@ import numpy as np
 
 from ..errors import InputError, ModelBaseError
 from ..model_file import FRAMES
+from ..shape.model_file import PointSetSpec
+from ..shape.tracks import Basis
 from . import schema
 from .model import Model, PairInvariants, Provenance, pair_indices
 
@@ -42,7 +46,10 @@ _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 @dataclass(frozen=True)
 class ModelSummary:
-    """One row of :meth:`ModelStore.list`: an entry without its conics."""
+    """One row of :meth:`ModelStore.list`: an entry without its conics (or points).
+
+    ``kind``: ``conics`` or ``point_set``; ``points``: a point set's number of points (0 for conics).
+    """
 
     model_id: int
     label: str
@@ -54,6 +61,8 @@ class ModelSummary:
     source_file: str | None
     source_image: str | None
     tolerance: str
+    kind: str = "conics"
+    points: int = 0
 
 
 #: Largest model id SQLite can store (a signed 64-bit integer).
@@ -123,7 +132,8 @@ class ModelStore:
             "SELECT m.id, m.label, m.units, m.frame,"
             " (SELECT COUNT(*) FROM conics c WHERE c.model_id = m.id),"
             " (SELECT COUNT(*) FROM pairs p WHERE p.model_id = m.id),"
-            " m.created, m.source_file, m.source_image, m.tolerance FROM models m ORDER BY m.id"
+            " m.created, m.source_file, m.source_image, m.tolerance, m.kind,"
+            " (SELECT COUNT(*) FROM point_set_points q WHERE q.model_id = m.id) FROM models m ORDER BY m.id"
         ).fetchall()
         return [ModelSummary(*row) for row in rows]
 
@@ -139,14 +149,33 @@ class ModelStore:
             raise ModelBaseError(f"{self.path}: no model with {column} {key!r}")
         return int(row[0])
 
+    def kind(self, key: int | str) -> str:
+        """``conics`` or ``point_set``: the kind of the model with id or label ``key``."""
+        return str(self._sql("SELECT kind FROM models WHERE id = ?", (self.resolve(key),)).fetchone()[0])
+
     def get(self, key: int | str) -> Model:
-        """The stored model with id or label ``key``."""
+        """The stored conic model with id or label ``key``."""
         model_id = self.resolve(key)
-        return next(self._read(" WHERE m.id = ?", (model_id,)))
+        model = next(self._read(" WHERE m.id = ?", (model_id,)), None)
+        if model is None:
+            raise ModelBaseError(f"{self.path}: model {key!r} is a point-set model, not a conic model")
+        return model
 
     def read_all(self) -> list[Model]:
-        """Every stored model, by id."""
+        """Every stored conic model, by id."""
         return list(self._read("", ()))
+
+    def get_point_set(self, key: int | str) -> tuple[int, PointSetSpec]:
+        """``(model_id, spec)`` of the stored point-set model with id or label ``key``."""
+        model_id = self.resolve(key)
+        found = self._read_point_sets(" WHERE m.id = ?", (model_id,))
+        if not found:
+            raise ModelBaseError(f"{self.path}: model {key!r} is a conic model, not a point-set model")
+        return found[0]
+
+    def read_point_sets(self) -> list[tuple[int, PointSetSpec]]:
+        """``(model_id, spec)`` of every stored point-set model, by id."""
+        return self._read_point_sets("", ())
 
     def iter_pairs(self) -> Iterator[tuple[int, str, list[PairInvariants]]]:
         """``(model_id, label, pairs)`` of every model, by id (what the index needs)."""
@@ -164,15 +193,17 @@ class ModelStore:
 
     # --- writing ---------------------------------------------------------------
 
-    def insert(self, models: Sequence[Model], replace: bool = False) -> list[Model]:
-        """Store ``models`` in one transaction; returns them with their new ids.
+    def insert(self, models: Sequence[Model | PointSetSpec], replace: bool = False) -> list[Model | int]:
+        """Store conic ``Model`` records and point-set specs in one transaction.
 
-        A label already stored is refused unless ``replace``, which deletes
-        the old entry (its id is not reused) in the same transaction; a label
-        repeated within ``models`` is always refused.
+        Returns each conic model with its new id, and each point set's new
+        id.  A label already stored is refused unless ``replace``, which
+        deletes the old entry (its id is not reused) in the same
+        transaction; a label repeated within ``models`` is always refused.
         """
         for model in models:
-            _check_model(model)
+            if not isinstance(model, PointSetSpec):
+                _check_model(model)
         labels = [m.label for m in models]
         if len(set(labels)) != len(labels):
             dup = sorted({x for x in labels if labels.count(x) > 1})
@@ -185,6 +216,9 @@ class ModelStore:
                     if not replace:
                         raise ModelBaseError(f"{self.path}: a model labelled {model.label!r} exists (id {old[0]}); remove it or replace it")
                     self._delete(conn, int(old[0]))
+                if isinstance(model, PointSetSpec):
+                    stored.append(self._insert_point_set(conn, model))
+                    continue
                 model_id = self._insert_model(conn, model)
                 self._insert_conics(conn, model_id, model)
                 self._insert_pairs(conn, model_id, model)
@@ -220,6 +254,8 @@ class ModelStore:
 
     @staticmethod
     def _delete(conn: sqlite3.Connection, model_id: int) -> None:
+        conn.execute("DELETE FROM point_set_points WHERE model_id = ?", (model_id,))
+        conn.execute("DELETE FROM point_sets WHERE model_id = ?", (model_id,))
         conn.execute("DELETE FROM pairs WHERE model_id = ?", (model_id,))
         conn.execute("DELETE FROM conics WHERE model_id = ?", (model_id,))
         conn.execute("DELETE FROM models WHERE id = ?", (model_id,))
@@ -248,10 +284,28 @@ class ModelStore:
             [(model_id, p.i, p.j, p.i1, p.i2, p.s1, p.s2, p.sigma1, p.sigma2) for p in model.pairs],
         )
 
+    @staticmethod
+    def _insert_point_set(conn: sqlite3.Connection, spec: PointSetSpec) -> int:
+        created = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+        cur = conn.execute(
+            "INSERT INTO models (label, units, frame, source_file, source_image, created, tolerance, kind)"
+            " VALUES (?, ?, 'image', ?, NULL, ?, 'none', 'point_set')", (spec.label, spec.units, spec.source, created))
+        model_id = int(cur.lastrowid)
+        residual = None if math.isnan(spec.residual_px) else float(spec.residual_px)
+        conn.execute(
+            "INSERT INTO point_sets (model_id, projection, origin, bi, bj, bk, b11, b12, b13, b22, b23, b33,"
+            " residual_px, views) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (model_id, spec.projection, *(int(v) for v in spec.basis), *(float(spec.B[r, c]) for r, c in _UPPER),
+             residual, int(spec.views)))
+        conn.executemany(
+            "INSERT INTO point_set_points (model_id, idx, track_point, b1, b2, b3) VALUES (?, ?, ?, ?, ?, ?)",
+            [(model_id, k, int(t), *(float(v) for v in row)) for k, (t, row) in enumerate(zip(spec.track_points, spec.b))])
+        return model_id
+
     def _read(self, where: str, args: tuple) -> Iterator[Model]:
         rows = self._sql(
             "SELECT m.id, m.label, m.units, m.frame, m.source_file, m.source_image, m.created, m.tolerance"
-            f" FROM models m{where} ORDER BY m.id", args
+            f" FROM models m{where or ' WHERE 1'} AND m.kind = 'conics' ORDER BY m.id", args
         ).fetchall()
         for model_id, label, units, frame, file, image, created, tolerance in rows:
             conics = []
@@ -270,6 +324,27 @@ class ModelStore:
             ]
             yield Model(label, units, frame, tuple(conics), tuple(pairs),
                         Provenance(file, image, created, tolerance), model_id)
+
+
+    def _read_point_sets(self, where: str, args: tuple) -> list[tuple[int, PointSetSpec]]:
+        rows = self._sql(
+            "SELECT m.id, m.label, m.units, m.source_file, p.projection, p.origin, p.bi, p.bj, p.bk,"
+            " p.b11, p.b12, p.b13, p.b22, p.b23, p.b33, p.residual_px, p.views"
+            f" FROM models m JOIN point_sets p ON p.model_id = m.id{where} ORDER BY m.id", args).fetchall()
+        found = []
+        for model_id, label, units, source, projection, o, i, j, k, *rest in rows:
+            upper, residual, views = rest[:6], rest[6], rest[7]
+            B = np.empty((3, 3))
+            for (r, c), v in zip(_UPPER, upper):
+                B[r, c] = B[c, r] = v
+            points = self._sql("SELECT track_point, b1, b2, b3 FROM point_set_points WHERE model_id = ? ORDER BY idx",
+                               (model_id,)).fetchall()
+            track = np.array([p[0] for p in points], dtype=np.int64)
+            b = np.array([p[1:] for p in points], dtype=np.float64).reshape(-1, 3)
+            found.append((int(model_id), PointSetSpec(label, units, projection, Basis(o, i, j, k), B, b, track,
+                                                      math.nan if residual is None else float(residual), int(views),
+                                                      source)))
+        return found
 
 
 class _Transaction:

@@ -34,7 +34,7 @@ import numpy as np
 import yaml
 
 from ..errors import ModelFileError, shown
-from ..yaml_text import load_yaml
+from ..yaml_text import load_model_yaml
 from .rigid import PROJECTIONS
 from .tracks import Basis
 
@@ -124,15 +124,7 @@ def parse_point_set(mapping: Any, source: str | None = None) -> PointSetSpec:
 
 def load_point_set_file(path: str | os.PathLike[str]) -> PointSetSpec:
     """Read and validate the point-set model file at ``path``."""
-    name = os.fspath(path)
-    try:
-        with open(name, encoding="utf-8") as stream:
-            mapping = load_yaml(stream, lambda reason: ModelFileError(f"{name}: {reason}"))
-    except OSError as exc:
-        raise ModelFileError(f"{name}: cannot read model file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ModelFileError(f"{name}: not a text file: {exc.reason} at byte {exc.start}") from None
-    return parse_point_set(mapping, name)
+    return parse_point_set(load_model_yaml(path, ModelFileError), os.fspath(path))
 
 
 def point_set_to_mapping(spec: PointSetSpec) -> dict[str, Any]:

@@ -15,6 +15,9 @@ from invariant_recognition.cli import main
 from invariant_recognition.invariants import conic_pair_invariants
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase
+from invariant_recognition.render.point_views import random_rotations, view_points
+from invariant_recognition.shape.acquire import acquire_point_set
+from invariant_recognition.shape.model_file import dump_point_set_file, load_point_set_file
 
 TAPE = {"version": 1, "label": "tape", "units": "mm", "conics": [
     {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 40.0, "b": 25.0, "theta_deg": 10.0}},
@@ -57,9 +60,10 @@ def test_add_list_show_export_remove(tmp_path, files, capsys):
 
     code, out, _ = _run(capsys, "list", "--db", db)
     lines = out.splitlines()
-    assert code == 0 and lines[0].split()[:6] == ["ID", "LABEL", "UNITS", "FRAME", "CONICS", "PAIRS"]
-    assert lines[1].split()[:7] == ["1", "tape", "mm", "plane", "2", "1", f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"]
-    assert lines[2].split()[:6] == ["2", "gasket", "cm", "plane", "3", "3"] and lines[-1] == "2 model(s)"
+    assert code == 0 and lines[0].split()[:8] == ["ID", "LABEL", "KIND", "UNITS", "FRAME", "CONICS", "PAIRS", "POINTS"]
+    assert lines[1].split()[:9] == ["1", "tape", "conics", "mm", "plane", "2", "1", "0",
+                                    f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"]
+    assert lines[2].split()[:8] == ["2", "gasket", "conics", "cm", "plane", "3", "3", "0"] and lines[-1] == "2 model(s)"
 
     spec = load_model_file(files["gasket"])
     code, out, _ = _run(capsys, "show", "--db", db, "gasket")
@@ -331,3 +335,61 @@ def test_bad_camera_yaml_exits_2(tmp_path, pngs, capsys):
     code, _, err = _run(capsys, "add", "--db", tmp_path / "m.sqlite", "--label", "x", "--image", pngs["alone"],
                         "--camera-info", calib)
     assert code == 2 and "camera info lacks 'camera_matrix'" in err
+
+
+# --- point-set models ----------------------------------------------------------------
+
+
+def _point_set_file(tmp_path, label: str = "tetra"):
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0, 1, (7, 3))
+    tracks = view_points(points, random_rotations(rng, 8), 4.0, projection="weak_perspective").tracks
+    spec = acquire_point_set(tracks, label, basis=[0, 1, 2, 3])
+    path = tmp_path / f"{label}.yaml"
+    dump_point_set_file(spec, path)
+    return path, spec
+
+
+def test_point_set_models_are_added_listed_shown_exported_and_removed(tmp_path, capsys, files):
+    path, spec = _point_set_file(tmp_path)
+    db = tmp_path / "m.sqlite"
+    code, out, _ = _run(capsys, "add", "--db", db, files["tape"], path)
+    assert code == 0 and out.splitlines()[1] == f"added 2 tetra (point set: 7 points) from {path}"
+    code, out, _ = _run(capsys, "list", "--db", db)
+    assert out.splitlines()[2].split()[:8] == ["2", "tetra", "point_set", "px", "image", "0", "0", "7"]
+    code, out, _ = _run(capsys, "show", "--db", db, "tetra")
+    assert code == 0 and out.startswith("model 2: tetra (point set, weak_perspective)")
+    code, out, _ = _run(capsys, "show", "--db", db, "tetra", "--json")
+    shown = json.loads(out)
+    np.testing.assert_array_equal(np.array(shown["B"]), spec.B)
+    exported = tmp_path / "back.yaml"
+    code, out, _ = _run(capsys, "export", "--db", db, "tetra", "--out", exported)
+    assert code == 0
+    back = load_point_set_file(exported)
+    np.testing.assert_array_equal(back.b, spec.b)
+    np.testing.assert_array_equal(back.B, spec.B)
+    code, out, _ = _run(capsys, "remove", "--db", db, "tetra")
+    assert code == 0 and out.strip() == "removed 2 tetra"
+    with ModelBase.open(db) as base:
+        assert [s.label for s in base.list()] == ["tape"]
+
+
+def test_a_point_set_and_a_conic_model_with_one_label_are_refused_together(tmp_path, capsys, files):
+    path, _ = _point_set_file(tmp_path, label="tape")
+    db = tmp_path / "m.sqlite"
+    code, _, err = _run(capsys, "add", "--db", db, files["tape"], path)
+    assert code == 2 and "label 'tape' is given by more than one file" in err
+    assert not db.exists()
+
+
+def test_a_bad_point_set_file_leaves_the_base_unchanged(tmp_path, capsys, files):
+    path, _ = _point_set_file(tmp_path)
+    db = tmp_path / "m.sqlite"
+    assert _run(capsys, "add", "--db", db, files["tape"])[0] == 0
+    mapping = yaml.safe_load(path.read_text())
+    mapping["B"][0][1] = 99.0  # no longer symmetric
+    path.write_text(yaml.safe_dump(mapping))
+    code, _, err = _run(capsys, "add", "--db", db, files["gasket"], path)
+    assert code == 2 and "B: must be symmetric" in err
+    with ModelBase.open(db) as base:
+        assert [s.label for s in base.list()] == ["tape"]

@@ -12,7 +12,7 @@ from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_co
 from invariant_recognition.errors import InputError, ModelBaseError
 from invariant_recognition.invariants import conic_pair_invariants
 from invariant_recognition.model_file import ModelSpec
-from invariant_recognition.modelbase import ModelBase, model_from_conics
+from invariant_recognition.modelbase import ModelBase, model_from_conics, schema
 
 LABELS = {
     "tape": [Ellipse(0.0, 0.0, 40.0, 25.0, 0.2), Ellipse(0.0, 0.0, 12.0, 12.0, 0.0)],
@@ -110,7 +110,7 @@ def test_reopened_base_answers_the_same(base):
     rows = np.array([[p.i1, p.i2] for name in LABELS for p in base.get(name).pairs])
     expected = base.lookup(rows)
     with ModelBase.open(base.path) as again:
-        assert not again.writable and again.schema_version == 1 and len(again) == 3
+        assert not again.writable and again.schema_version == schema.SCHEMA_VERSION and len(again) == 3
         assert again.lookup(rows) == expected
 
 
@@ -145,7 +145,7 @@ def test_read_only_base_refuses_add_and_remove(base):
 
 
 def test_rejects_adding_something_that_is_not_a_model(base):
-    with pytest.raises(InputError, match=r"add takes a Model or a ModelSpec, got str"):
+    with pytest.raises(InputError, match=r"add takes a Model, a ModelSpec or a PointSetSpec, got str"):
         base.add("tape.yaml")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from contextlib import closing
 from dataclasses import replace
 import os
 import sqlite3
@@ -14,6 +15,8 @@ from invariant_recognition.conic import Ellipse, ellipse_to_matrix
 from invariant_recognition.errors import InputError, ModelBaseError
 from invariant_recognition.modelbase import Model, ModelStore, PairInvariants, model_from_conics, schema
 from invariant_recognition.modelbase import store as store_module
+from invariant_recognition.render.point_views import random_rotations, view_points
+from invariant_recognition.shape.acquire import acquire_point_set
 
 
 def _model(label: str, shift: float = 0.0) -> Model:
@@ -59,7 +62,7 @@ def test_file_is_wal_with_schema_version_and_application_id(db):
     conn = sqlite3.connect(db)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("PRAGMA application_id").fetchone()[0] == schema.APPLICATION_ID
-    assert [r[0] for r in conn.execute("SELECT version FROM schema_version")] == [1]
+    assert [r[0] for r in conn.execute("SELECT version FROM schema_version")] == list(range(1, schema.SCHEMA_VERSION + 1))
     # S1, S2 are stored alongside I1, I2 for other tools.
     i1, i2, s1, s2 = conn.execute("SELECT i1, i2, s1, s2 FROM pairs LIMIT 1").fetchone()
     assert s1 == pytest.approx(i1 + i2) and s2 == pytest.approx(i1 * i2)
@@ -181,11 +184,12 @@ def test_refuses_corrupt_pages(db):
 @pytest.mark.parametrize("writable", [False, True])
 def test_refuses_newer_schema_and_leaves_it(db, writable):
     conn = sqlite3.connect(db)
-    conn.execute("INSERT INTO schema_version VALUES (2, 'future')")
+    future = schema.SCHEMA_VERSION + 1
+    conn.execute(f"INSERT INTO schema_version VALUES ({future}, 'future')")
     conn.commit()
     conn.close()
     digest = _digest(db)
-    with pytest.raises(ModelBaseError, match=r"schema version 2, newer than this software reads \(1\)"):
+    with pytest.raises(ModelBaseError, match=rf"schema version {future}, newer than this software reads \({future - 1}\)"):
         ModelStore.open(db, writable=writable)
     assert _digest(db) == digest
 
@@ -214,55 +218,83 @@ def test_refuses_empty_file_read_only_but_initialises_it_writable(tmp_path):
     with pytest.raises(ModelBaseError, match=r"empty\.sqlite: model base is empty; open it writable"):
         ModelStore.open(path)
     store = ModelStore.open(path, writable=True)
-    assert store.schema_version == 1 and store.count() == 0
+    assert store.schema_version == schema.SCHEMA_VERSION and store.count() == 0
     store.close()
 
 
 # --- migrations ----------------------------------------------------------------
 
 
-def _v2(conn):
+CURRENT = schema.SCHEMA_VERSION
+
+
+def _next(conn):
     conn.execute("ALTER TABLE models ADD COLUMN colour TEXT NOT NULL DEFAULT 'grey'")
 
 
 def test_migration_hook_upgrades_an_old_file_in_place(db, monkeypatch):
-    monkeypatch.setattr(schema, "SCHEMA_VERSION", 2)
-    monkeypatch.setitem(schema.MIGRATIONS, 1, _v2)
-    with pytest.raises(ModelBaseError, match=r"has the older schema version 1; open it writable to create or migrate"):
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", CURRENT + 1)
+    monkeypatch.setitem(schema.MIGRATIONS, CURRENT, _next)
+    with pytest.raises(ModelBaseError, match=rf"has the older schema version {CURRENT}; open it writable to create or migrate"):
         ModelStore.open(db)
     store = ModelStore.open(db, writable=True)
-    assert store.schema_version == 2 and [s.label for s in store.list()] == ["tape", "gasket"]
+    assert store.schema_version == CURRENT + 1 and [s.label for s in store.list()] == ["tape", "gasket"]
     store.close()
     conn = sqlite3.connect(db)
-    assert [r[0] for r in conn.execute("SELECT version FROM schema_version ORDER BY version")] == [1, 2]
+    versions = [r[0] for r in conn.execute("SELECT version FROM schema_version ORDER BY version")]
+    assert versions == list(range(1, CURRENT + 2))
     assert conn.execute("SELECT colour FROM models WHERE label = 'tape'").fetchone()[0] == "grey"
     conn.close()
-    assert ModelStore.open(db).schema_version == 2
+    assert ModelStore.open(db).schema_version == CURRENT + 1
 
 
 def test_failed_migration_leaves_the_old_schema(db, monkeypatch):
     def broken(conn):
-        _v2(conn)
+        _next(conn)
         conn.execute("UPDATE no_such_table SET x = 1")
 
-    monkeypatch.setattr(schema, "SCHEMA_VERSION", 2)
-    monkeypatch.setitem(schema.MIGRATIONS, 1, broken)
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", CURRENT + 1)
+    monkeypatch.setitem(schema.MIGRATIONS, CURRENT, broken)
     with pytest.raises(ModelBaseError, match=r"write failed and was rolled back: no such table: no_such_table"):
         ModelStore.open(db, writable=True)
-    monkeypatch.setattr(schema, "SCHEMA_VERSION", 1)
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", CURRENT)
     conn = sqlite3.connect(db)
-    assert [r[0] for r in conn.execute("SELECT version FROM schema_version")] == [1]
+    assert [r[0] for r in conn.execute("SELECT version FROM schema_version")] == list(range(1, CURRENT + 1))
     assert "colour" not in [r[1] for r in conn.execute("PRAGMA table_info(models)")]
     conn.close()
 
 
 def test_missing_migration_step_is_refused(db, monkeypatch):
-    monkeypatch.setattr(schema, "SCHEMA_VERSION", 3)
-    monkeypatch.setitem(schema.MIGRATIONS, 1, _v2)
-    with pytest.raises(ModelBaseError, match=r"no migration from schema version 2"):
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", CURRENT + 2)
+    monkeypatch.setitem(schema.MIGRATIONS, CURRENT, _next)
+    with pytest.raises(ModelBaseError, match=rf"no migration from schema version {CURRENT + 1}"):
         ModelStore.open(db, writable=True)
-    monkeypatch.setattr(schema, "SCHEMA_VERSION", 1)
-    assert ModelStore.open(db).schema_version == 1  # step 1 -> 2 was rolled back too
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", CURRENT)
+    assert ModelStore.open(db).schema_version == CURRENT  # the first step was rolled back too
+
+
+def test_a_version_1_file_gains_point_sets_and_keeps_its_models(tmp_path):
+    """A model base written before point sets existed opens writable as the current schema, models intact."""
+    path = tmp_path / "v1.sqlite"
+    conn = sqlite3.connect(path, isolation_level=None)
+    conn.execute("BEGIN")
+    schema.migrate(conn, 0, 1)
+    conn.execute("COMMIT")
+    tape = _model("tape")
+    conn.execute("INSERT INTO models (id, label, units, frame, created, tolerance) VALUES (1, 'tape', ?, ?, ?, ?)",
+                 (tape.units, tape.frame, tape.provenance.created, tape.provenance.tolerance))
+    conn.executemany("INSERT INTO conics VALUES (1, ?, ?, ?, ?, ?, ?, ?)",
+                     [(k, c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2]) for k, c in enumerate(tape.conics)])
+    conn.executemany("INSERT INTO pairs VALUES (1, ?, ?, ?, ?, ?, ?, ?, ?)",
+                     [(p.i, p.j, p.i1, p.i2, p.s1, p.s2, p.sigma1, p.sigma2) for p in tape.pairs])
+    conn.close()
+    with pytest.raises(ModelBaseError, match="has the older schema version 1"):
+        ModelStore.open(path)
+    store = ModelStore.open(path, writable=True)
+    assert store.schema_version == CURRENT and [(s.label, s.kind) for s in store.list()] == [("tape", "conics")]
+    again = store.get("tape")
+    assert all(np.array_equal(a, b) for a, b in zip(again.conics, tape.conics)) and again.pairs == tape.pairs
+    store.close()
 
 
 # --- read-only mode and concurrency ------------------------------------------------
@@ -432,3 +464,54 @@ def test_a_folder_this_process_cannot_write_is_read_without_shm_or_wal_files(db,
     assert [s.label for s in store.list()] == ["tape", "gasket"]
     store.close()
     assert sorted(p.name for p in db.parent.iterdir()) == ["models.sqlite"]
+
+
+# --- point-set models ----------------------------------------------------------------
+
+
+def _point_set(label: str = "tetra", seed: int = 3):
+    rng = np.random.default_rng(seed)
+    tracks = view_points(rng.uniform(0, 1, (6, 3)), random_rotations(rng, 8), 4.0, projection="weak_perspective").tracks
+    return acquire_point_set(tracks, label, basis=[0, 1, 2, 3])
+
+
+def test_point_sets_persist_exactly_beside_conic_models(db):
+    spec = _point_set()
+    with closing(ModelStore.open(db, writable=True)) as store:
+        (model_id,) = store.insert([spec])
+    with closing(ModelStore.open(db)) as store:
+        found_id, back = store.get_point_set("tetra")
+        assert found_id == model_id and store.kind("tetra") == "point_set" and store.kind("tape") == "conics"
+        np.testing.assert_array_equal(back.B, spec.B)
+        np.testing.assert_array_equal(back.b, spec.b)
+        np.testing.assert_array_equal(back.track_points, spec.track_points)
+        assert (back.basis, back.projection, back.views) == (spec.basis, spec.projection, spec.views)
+        assert back.residual_px == spec.residual_px
+        assert [m.label for m in store.read_all()] == ["tape", "gasket"]
+        assert [(s.label, s.kind, s.points) for s in store.list()][-1] == ("tetra", "point_set", 6)
+
+
+def test_a_point_set_replaces_a_conic_model_only_when_asked(db):
+    with closing(ModelStore.open(db, writable=True)) as store:
+        with pytest.raises(ModelBaseError, match="a model labelled 'tape' exists"):
+            store.insert([_point_set("tape")])
+        store.insert([_point_set("tape")], replace=True)
+        assert store.kind("tape") == "point_set"
+        with pytest.raises(ModelBaseError, match="'tape' is a point-set model, not a conic model"):
+            store.get("tape")
+
+
+def test_a_conic_model_is_not_read_as_a_point_set(db):
+    with closing(ModelStore.open(db)) as store:
+        with pytest.raises(ModelBaseError, match="'gasket' is a conic model, not a point-set model"):
+            store.get_point_set("gasket")
+
+
+def test_removing_a_point_set_removes_its_rows(db):
+    with closing(ModelStore.open(db, writable=True)) as store:
+        store.insert([_point_set()])
+        store.delete("tetra")
+    conn = sqlite3.connect(db)
+    assert conn.execute("SELECT COUNT(*) FROM point_sets").fetchone()[0] == 0
+    assert conn.execute("SELECT COUNT(*) FROM point_set_points").fetchone()[0] == 0
+    conn.close()
