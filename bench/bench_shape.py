@@ -33,8 +33,17 @@ than Tomasi-Kanade at 1 %.
 points.  Targets: an update <= 20 us per view for a 4-point basis, plus
 <= 1 us per extra point.
 
-Run: ``.venv/bin/python bench/bench_shape.py [--fig3] [--accuracy] [--cost] [--objects N] [--views N] [--seed S]``
-(no flag: all three).
+``--index``: the affine tables of §5.2 (:class:`PointSetIndex`, shipped
+defaults) holding 10 to 100 000 random five-point models: time of one
+lookup (the five-tuples of one view of a stored model: its basis and fifth
+point) against the same lookup at 10 models (the baseline, same process),
+with the candidates read and the hits.  Target: <= 2x at 100 000.  Then
+recognition in frames of a stored seven-point model's view plus clutter
+points (``recognise_points``, defaults): recall and wrong labels against
+``--models`` stored models, per image noise.
+
+Run: ``.venv/bin/python bench/bench_shape.py [--fig3] [--accuracy] [--cost] [--index] [--objects N] [--views N]
+[--seed S]`` (no flag: all four).
 """
 
 from __future__ import annotations
@@ -65,6 +74,9 @@ from invariant_recognition.shape import (  # noqa: E402
 )
 from invariant_recognition.shape.acquire import acquire_point_set  # noqa: E402
 from invariant_recognition.shape.factorization import aligned_rms, factorize  # noqa: E402
+from invariant_recognition.shape.index import PointSetIndex  # noqa: E402
+from invariant_recognition.shape.model_file import PointSetSpec  # noqa: E402
+from invariant_recognition.shape.recognition import recognise_points  # noqa: E402
 
 BASIS = Basis(0, 1, 2, 3)
 FOCAL_PX = 800.0
@@ -202,6 +214,59 @@ def run_cost(seed: int) -> None:
     print("  targets: update <= 20 us for a 4-point basis, + <= 1 us per extra point")
 
 
+def _truth_spec(points: np.ndarray, label: str) -> PointSetSpec:
+    rel = points - points[0]
+    A = rel[1:4]
+    B = np.linalg.inv(A @ A.T)
+    b = np.linalg.solve(A.T, rel.T).T
+    return PointSetSpec(label, "px", "weak_perspective", BASIS, B / B[2, 2], b, np.arange(len(points)))
+
+
+def run_index(seed: int, frames: int, models: int) -> None:
+    rng = np.random.default_rng(seed)
+    print("\nIndex lookup against the number of stored five-point models (one view's five-tuple; best of 50)")
+    print(f"  {'models':>7}  {'build s':>8}  {'lookup us':>10}  {'ratio':>6}  {'hits':>5}")
+    probe = rng.uniform(0, 1, (5, 3))
+    rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0]
+    rel = rel - rel[0]
+    x, y, fifth = rel[1:4, 0][None], rel[1:4, 1][None], rel[4][None]
+    baseline = None
+    for count in (10, 100, 1000, 10_000, 100_000):
+        index = PointSetIndex()
+        index.add(0, _truth_spec(probe, "probe"))
+        for m in range(1, count):
+            index.add(m, _truth_spec(rng.uniform(0, 1, (5, 3)), f"m{m}"))
+        start = time.perf_counter()
+        hits = index.lookup(x, y, fifth)
+        build = time.perf_counter() - start
+        lookup = _time(lambda: index.lookup(x, y, fifth), 50)
+        baseline = lookup if baseline is None else baseline
+        print(f"  {count:7d}  {build:8.2f}  {lookup * 1e6:10.1f}  {lookup / baseline:6.2f}  {len(hits):5d}")
+    print("  target: <= 2x at 100 000 models")
+    print(f"\nRecognition: {models} stored seven-point models, frames of one of them (random view) plus 4 clutter points, "
+          f"{frames} frames per noise level")
+    print(f"  {'noise px':>8}  {'recall':>7}  {'wrong':>6}  {'ms/frame':>9}")
+    shapes = [rng.uniform(0, 1, (7, 3)) for _ in range(models)]
+    index = PointSetIndex()
+    for m, shape in enumerate(shapes):
+        index.add(m, _truth_spec(shape, f"m{m}"))
+    for noise in (0.0, 0.3, 1.0):
+        found = wrong = 0
+        elapsed = 0.0
+        for _ in range(frames):
+            m = int(rng.integers(models))
+            view = view_points(shapes[m], random_rotations(rng, 1), 4.0, projection="weak_perspective", noise_px=noise,
+                               rng=rng).tracks[0]
+            points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])[rng.permutation(11)]
+            start = time.perf_counter()
+            detections = recognise_points(index, points)
+            elapsed += time.perf_counter() - start
+            labels = {d.label for d in detections}
+            found += f"m{m}" in labels
+            wrong += len(labels - {f"m{m}"})
+        print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fig3", action="store_true", help="§4.2.1 simulations (Fig. 3)")
@@ -210,9 +275,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objects", type=int, default=100, help="random objects per distance and type (--fig3)")
     parser.add_argument("--views", type=int, default=10, help="new views per object (--fig3)")
     parser.add_argument("--trials", type=int, default=50, help="objects per noise level (--accuracy)")
+    parser.add_argument("--index", action="store_true", help="index lookup against stored models, recognition")
+    parser.add_argument("--frames", type=int, default=40, help="recognition frames per noise level (--index)")
+    parser.add_argument("--models", type=int, default=50, help="stored models for recognition (--index)")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
-    everything = not (args.fig3 or args.accuracy or args.cost)
+    everything = not (args.fig3 or args.accuracy or args.cost or args.index)
     print(f"bench_shape {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()}, "
           f"{os.cpu_count()} cpus, load {os.getloadavg()[0]:.2f}")
     if args.fig3 or everything:
@@ -221,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
         run_accuracy(args.trials, args.seed)
     if args.cost or everything:
         run_cost(args.seed)
+    if args.index or everything:
+        run_index(args.seed, args.frames, args.models)
     return 0
 
 

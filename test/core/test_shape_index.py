@@ -1,0 +1,110 @@
+"""Indexing point-set models by the affine invariant with the rigid check (Weinshall §5.2), and recognition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from invariant_recognition.errors import InputError
+from invariant_recognition.render.point_views import random_rotations, view_points
+from invariant_recognition.shape.acquire import acquire_point_set
+from invariant_recognition.shape.index import PointSetIndex, table_directions
+from invariant_recognition.shape.recognition import MAX_POINTS, recognise_points
+
+
+def _model(seed: int, points: int = 7, label: str | None = None):
+    rng = np.random.default_rng(seed)
+    shape = rng.uniform(0, 1, (points, 3))
+    tracks = view_points(shape, random_rotations(rng, 10), 4.0, projection="weak_perspective").tracks
+    return shape, acquire_point_set(tracks, label or f"m{seed}", basis=[0, 1, 2, 3])
+
+
+def _view(shape: np.ndarray, seed: int, noise_px: float = 0.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return view_points(shape, random_rotations(rng, 1), 4.0, projection="weak_perspective", noise_px=noise_px, rng=rng).tracks[0]
+
+
+def _fives(view: np.ndarray, basis: list[int], fifth: list[int]):
+    rel = view - view[basis[0]]
+    x = np.repeat(rel[basis[1:], 0][None], len(fifth), axis=0)
+    y = np.repeat(rel[basis[1:], 1][None], len(fifth), axis=0)
+    return x, y, rel[fifth]
+
+
+def test_every_view_of_a_model_point_lies_on_its_circle_in_both_tables() -> None:
+    shape, spec = _model(1)
+    b = spec.b[4:]
+    for seed in range(5):
+        x, y, p = _fives(_view(shape, seed), [0, 1, 2, 3], [4, 5, 6])
+        w_a, w_b = table_directions(x, y, p)
+        np.testing.assert_allclose(np.einsum("ij,ij->i", w_a, np.stack([b[:, 1], b[:, 2], -np.ones(3)], 1)), 0, atol=1e-9)
+        np.testing.assert_allclose(np.einsum("ij,ij->i", w_b, np.stack([b[:, 0], b[:, 2], -np.ones(3)], 1)), 0, atol=1e-9)
+
+
+def test_lookup_finds_the_model_point_of_each_five_tuple() -> None:
+    index = PointSetIndex()
+    shapes = {}
+    for seed in range(1, 30):
+        shapes[seed], spec = _model(seed)
+        index.add(seed, spec)
+    x, y, p = _fives(_view(shapes[7], 99, noise_px=0.3), [0, 1, 2, 3], [4, 5, 6])
+    hits = index.lookup(x, y, p)
+    found = {(h.query, h.point) for h in hits if h.model_id == 7}
+    assert found == {(0, 4), (1, 5), (2, 6)}
+    assert all(h.f_B < 0.05 for h in hits if h.model_id == 7)
+
+
+def test_discarded_models_are_not_found() -> None:
+    index = PointSetIndex()
+    shape, spec = _model(3)
+    index.add(3, spec)
+    x, y, p = _fives(_view(shape, 5), [0, 1, 2, 3], [4])
+    assert [h.model_id for h in index.lookup(x, y, p)] == [3]
+    index.discard(3)
+    assert index.lookup(x, y, p) == [] and len(index) == 0
+
+
+def test_recognition_finds_the_model_and_its_correspondences_among_clutter() -> None:
+    index = PointSetIndex()
+    shapes = {}
+    for seed in range(1, 6):
+        shapes[seed], spec = _model(seed)
+        index.add(seed, spec)
+    rng = np.random.default_rng(4)
+    view = _view(shapes[2], 8, noise_px=0.3)
+    points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])
+    order = rng.permutation(len(points))
+    where = np.argsort(order)  # image index of each original point
+    detections = recognise_points(index, points[order])
+    best = detections[0]
+    assert (best.label, best.model_id) == ("m2", 2)
+    assert best.basis == tuple(int(where[p]) for p in range(4))
+    assert set(best.matches) == {(p, int(where[p])) for p in range(4, 7)}
+
+
+def test_a_frame_of_unrelated_points_recognises_nothing_with_three_points_required() -> None:
+    index = PointSetIndex()
+    for seed in range(1, 6):
+        index.add(seed, _model(seed)[1])
+    points = np.random.default_rng(11).uniform(100, 540, (10, 2))
+    assert recognise_points(index, points) == []
+
+
+def test_too_many_points_are_refused() -> None:
+    with pytest.raises(InputError, match=f"a search takes at most {MAX_POINTS}"):
+        recognise_points(PointSetIndex(), np.zeros((MAX_POINTS + 1, 2)))
+
+
+def test_non_finite_points_are_refused() -> None:
+    with pytest.raises(InputError, match="finite"):
+        recognise_points(PointSetIndex(), np.full((6, 2), np.nan))
+
+
+def test_lookup_of_mismatched_shapes_is_refused() -> None:
+    with pytest.raises(InputError, match=r"x, y must be \(n, 3\)"):
+        PointSetIndex().lookup(np.zeros((2, 3)), np.zeros((3, 3)), np.zeros((2, 2)))
+
+
+def test_a_bad_tolerance_is_refused() -> None:
+    with pytest.raises(InputError, match="tolerance must be in"):
+        PointSetIndex(tolerance=0.0)
