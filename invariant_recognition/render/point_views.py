@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["PointViews", "random_rotations", "view_points"]
+__all__ = ["PointViews", "random_rotations", "view_points", "draw_points", "turntable"]
 
 #: Projection models :func:`view_points` renders.
 POINT_PROJECTIONS = ("perspective", "weak_perspective")
@@ -73,3 +73,43 @@ def view_points(points: np.ndarray, rotations: np.ndarray, distance: float, foca
     if noise_px > 0:
         image = image + rng.normal(scale=noise_px, size=image.shape)  # type: ignore[union-attr]
     return PointViews(image, turns, cloud)
+
+
+def turntable(frames: int, degrees_per_frame: float = 3.0, tilt_deg: float = 25.0) -> np.ndarray:
+    """Rotations of an object turning about its vertical axis in front of a camera tilted by ``tilt_deg``, ``(frames, 3, 3)``."""
+    tilt = np.radians(tilt_deg)
+    tilt_matrix = np.array([[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]])
+    out = []
+    for k in range(frames):
+        a = np.radians(degrees_per_frame * k)
+        spin = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        out.append(tilt_matrix @ spin)
+    return np.stack(out)
+
+
+def draw_points(positions: np.ndarray, size: tuple[int, int] = (480, 640), sigma_px: float = 3.0,
+                contrast: float = 160.0, noise: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+    """A grey uint8 image ``size`` (h, w) with a saddle mark centred on each of ``positions`` ``(n, 2)``.
+
+    A mark is ``-contrast * u v / sigma^2 * exp(-(u^2 + v^2) / (2 sigma^2))`` around grey 128 (``u``,
+    ``v``: offsets from its centre): a Gaussian-windowed checker whose one corner (of the Shi-Tomasi kind)
+    is its centre.  NaN positions are not drawn.  ``noise``: Gaussian grey-level sigma.
+    """
+    h, w = size
+    image = np.full(size, 128.0)
+    reach = int(np.ceil(4 * sigma_px))
+    for x, y in np.asarray(positions, dtype=np.float64):
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        x0, x1 = max(int(x) - reach, 0), min(int(x) + reach + 2, w)
+        y0, y1 = max(int(y) - reach, 0), min(int(y) + reach + 2, h)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        u = np.arange(x0, x1)[None, :] - x
+        v = np.arange(y0, y1)[:, None] - y
+        image[y0:y1, x0:x1] -= contrast * u * v / sigma_px**2 * np.exp(-(u * u + v * v) / (2 * sigma_px**2))
+    if noise > 0:
+        if rng is None:
+            raise InputError("noise needs a random generator")
+        image = image + rng.normal(scale=noise, size=image.shape)
+    return np.clip(np.round(image), 0, 255).astype(np.uint8)
