@@ -14,6 +14,7 @@ CONSOLE_SCRIPTS = [
     "model_base = invariant_recognition.nodes.model_base:main",
     "recognizer = invariant_recognition.nodes.recognizer:main",
     "pipeline = invariant_recognition.nodes.pipeline:main",
+    "shape_acquisition = invariant_recognition.nodes.shape_acquisition:main",
 ]
 
 setup(

@@ -71,3 +71,20 @@ recognizer:
     reason_log_period: 5.0
     trim_heap: true
 
+shape_acquisition:
+  ros__parameters:
+    input: image
+    image_transport: raw
+    warmup_frames: 10
+    min_seen: 0.9
+    basis: ''
+    noise_px: 1.0
+    max_features: 100
+    quality: 0.05
+    model_base_service: /model_base/add_model
+    store_timeout: 5.0
+    queue_size: 5
+    autostart: true
+    diagnostics_period: 1.0
+    reason_log_period: 5.0
+    trim_heap: true

@@ -27,7 +27,8 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
     answer   {"version": 1, "model_ids": [4, 5]}
 
   ``MODEL_FILE`` is a model-file mapping (:mod:`invariant_recognition.model_file`: ``label``, ``units``,
-  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``);
+  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``), or a point-set model mapping
+  (``kind: point_set``, :mod:`invariant_recognition.shape.model_file`);
   ``tolerance`` the base relative tolerance of the pair invariants (a
   positive float) or null for the default.  All models are added or none.
 
@@ -48,7 +49,8 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
      "pairs": [[i, j, I1, I2, sigma1, sigma2], ...]}
 
 ``SUMMARY``: ``model_id, label, units, frame, conics`` (a count), ``pairs``
-(a count), ``created``, ``source_file``, ``source_image``, ``tolerance``.
+(a count), ``created``, ``source_file``, ``source_image``, ``tolerance``,
+``kind`` (``conics`` or ``point_set``), ``points`` (a point set's count).
 
 A refused request answers ``success = false`` and
 ``{"version": 1, "error": "<reason>"}``.  Requests longer than
@@ -75,6 +77,8 @@ from diagnostic_msgs.srv import AddDiagnostics
 
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError, shown
 from invariant_recognition.model_file import parse_model
+from invariant_recognition.shape.model_file import KIND as POINT_SET
+from invariant_recognition.shape.model_file import PointSetSpec, parse_point_set
 from invariant_recognition.modelbase import MAX_MODEL_ID, Model, ModelSummary, PairInvariants, model_from_spec
 from invariant_recognition.modelbase.index import Hit
 
@@ -156,7 +160,7 @@ class LookupRequest:
 class AddRequest:
     """Models to add (already validated into entries), all or none."""
 
-    models: tuple[Model, ...]
+    models: tuple[Model | PointSetSpec, ...]
     replace: bool = False
 
 
@@ -260,7 +264,10 @@ def parse_add_request(text: str) -> AddRequest:
     labels: set[str] = set()
     for n, mapping in enumerate(models):
         try:
-            entry = model_from_spec(parse_model(mapping, f"models[{n}]"), tolerance=tolerance)
+            if isinstance(mapping, dict) and mapping.get("kind") == POINT_SET:
+                entry = parse_point_set(mapping, f"models[{n}]")
+            else:
+                entry = model_from_spec(parse_model(mapping, f"models[{n}]"), tolerance=tolerance)
         except InvariantRecognitionError as exc:
             raise MessageFormatError(f"add_model: {exc}") from None
         if entry.label in labels:
@@ -520,4 +527,5 @@ def _hit_from_json(obj: dict[str, Any]) -> Hit:
 def _summary_to_json(summary: ModelSummary) -> dict[str, Any]:
     return {"model_id": summary.model_id, "label": summary.label, "units": summary.units, "frame": summary.frame,
             "conics": summary.conics, "pairs": summary.pairs, "created": summary.created,
-            "source_file": summary.source_file, "source_image": summary.source_image, "tolerance": summary.tolerance}
+            "source_file": summary.source_file, "source_image": summary.source_image, "tolerance": summary.tolerance,
+            "kind": summary.kind, "points": summary.points}

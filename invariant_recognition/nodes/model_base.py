@@ -237,7 +237,8 @@ class ModelBaseNode(LifecycleNode):
             base = self._ready()
             base.refresh()
             summaries = base.list()
-            rows = [base.get(s.model_id) for s in summaries] if request.with_conics else summaries
+            rows = ([base.get(s.model_id) if s.kind == "conics" else s for s in summaries] if request.with_conics
+                    else summaries)
         return proto.list_answer(rows)
 
 

@@ -32,7 +32,7 @@ class TrackerParams:
     error kept; ``redetect_ratio``: look for new corners when fewer than this share of ``max_features`` remain."""
 
     max_features: int = 100
-    quality: float = 0.01
+    quality: float = 0.05
     min_distance_px: float = 8.0
     window_px: int = 21
     levels: int = 3
