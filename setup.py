@@ -15,6 +15,7 @@ CONSOLE_SCRIPTS = [
     "recognizer = invariant_recognition.nodes.recognizer:main",
     "pipeline = invariant_recognition.nodes.pipeline:main",
     "shape_acquisition = invariant_recognition.nodes.shape_acquisition:main",
+    "point_recognizer = invariant_recognition.nodes.point_recognizer:main",
 ]
 
 setup(

@@ -88,3 +88,20 @@ shape_acquisition:
     diagnostics_period: 1.0
     reason_log_period: 5.0
     trim_heap: true
+point_recognizer:
+  ros__parameters:
+    input: features
+    image_transport: raw
+    max_points: 12
+    min_points: 3
+    max_f_B: 0.3
+    max_f_b: 0.1
+    tolerance: 0.03
+    quality: 0.05
+    model_base_service: /model_base/point_sets
+    refresh_period: 5.0
+    queue_size: 2
+    autostart: true
+    diagnostics_period: 1.0
+    reason_log_period: 5.0
+    trim_heap: true

@@ -21,6 +21,17 @@ pose are skipped).  ``~/markers`` (``visualization_msgs/MarkerArray``) starts
 with a DELETEALL marker, then for each posed detection one LINE_STRIP per
 model outline (points in the camera frame, metres) and a text label.
 
+The point recognizer's detections (``"kind": "point_set"``) have the same
+keys, with ``conics`` empty, ``pose`` null, ``invariants`` ``[f_B, f_b]``
+(Eq. 9 and 10), ``score`` the share of the model's non-basis points
+matched, and two more: ``basis`` (the image indices of the origin and the
+three basis points) and ``matches`` (``[model point, image point]`` pairs
+of the other points)::
+
+    {"kind": "point_set", "label": "dinosaur", "model_id": 7, "score": 0.75, "conics": [],
+     "invariants": [0.012, 0.008], "pose": null, "pose_alternatives": [],
+     "basis": [3, 0, 5, 9], "matches": [[4, 1], [6, 8], [7, 2]]}
+
 A detection is any object with the attributes ``label``, ``model_id``,
 ``score``, ``conics`` (indices into the frame's conics), ``invariants``,
 ``pose`` (``None`` or a pose with ``t`` (3,) metres, ``quaternion`` (4,)
@@ -49,6 +60,7 @@ __all__ = [
     "parse_detections",
     "detections_to_pose_array",
     "detections_to_markers",
+    "point_detections_to_string",
 ]
 
 DETECTIONS_VERSION = 1
@@ -93,6 +105,26 @@ def detections_to_json(header: Header, detections: Sequence[Any]) -> dict[str, A
 def detections_to_string(header: Header, detections: Sequence[Any]) -> String:
     """``detections_to_json`` serialised into a ``std_msgs/String``."""
     return String(data=json.dumps(detections_to_json(header, detections), separators=(",", ":"), allow_nan=False))
+
+
+def point_detections_to_string(header: Header, detections: Sequence[Any], points_of: dict[int, int]) -> String:
+    """The ``~/detections`` message of recognised point sets (:class:`~invariant_recognition.shape.recognition.PointDetection`).
+
+    ``points_of``: each model's number of non-basis points (for ``score``).
+    """
+    obj = {
+        "version": DETECTIONS_VERSION,
+        "stamp": {"sec": int(header.stamp.sec), "nanosec": int(header.stamp.nanosec)},
+        "frame_id": header.frame_id,
+        "detections": [
+            {"kind": "point_set", "label": str(d.label), "model_id": int(d.model_id),
+             "score": round(d.matched / max(points_of.get(int(d.model_id), d.matched), 1), 6), "conics": [],
+             "invariants": [float(d.f_B), float(d.f_b)], "pose": None, "pose_alternatives": [],
+             "basis": [int(i) for i in d.basis], "matches": [[int(m), int(i)] for m, i in d.matches]}
+            for d in detections
+        ],
+    }
+    return String(data=json.dumps(obj, separators=(",", ":"), allow_nan=False))
 
 
 def parse_detections(msg: String | str) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """The model-base service protocol: versioned JSON in ``diagnostic_msgs/srv/AddDiagnostics``.
 
-The model-base node offers four services of type ``AddDiagnostics``.  The
+The model-base node offers five services of type ``AddDiagnostics``.  The
 request's ``load_namespace`` holds one JSON object, the response's
 ``message`` one JSON object, and ``success`` says whether the request was
 carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
@@ -42,6 +42,15 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
     request  {"version": 1, "with_conics": false}
     answer   {"version": 1, "models": [SUMMARY or MODEL, ...]}
 
+``~/point_sets`` (read-only; what the point recognizer indexes)::
+
+    request  {"version": 1}
+    answer   {"version": 1, "models": [{"model_id": 7, POINT_SET_FILE...}, ...]}
+
+  ``POINT_SET_FILE``: the fields of a point-set model file
+  (:mod:`invariant_recognition.shape.model_file`: ``kind: point_set``,
+  ``label``, ``basis``, ``B``, ``points``, ...).
+
 ``MODEL`` (a stored entry)::
 
     {"model_id": 3, "label": "tape", "units": "mm", "frame": "plane",
@@ -78,7 +87,7 @@ from diagnostic_msgs.srv import AddDiagnostics
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError, shown
 from invariant_recognition.model_file import parse_model
 from invariant_recognition.shape.model_file import KIND as POINT_SET
-from invariant_recognition.shape.model_file import PointSetSpec, parse_point_set
+from invariant_recognition.shape.model_file import PointSetSpec, parse_point_set, point_set_to_mapping
 from invariant_recognition.modelbase import MAX_MODEL_ID, Model, ModelSummary, PairInvariants, model_from_spec
 from invariant_recognition.modelbase.index import Hit
 
@@ -324,6 +333,36 @@ def list_answer(models: Sequence[ModelSummary | Model]) -> str:
     """The JSON text of a ``~/list_models`` answer (summaries or full entries)."""
     rows = [model_to_json(m) if isinstance(m, Model) else _summary_to_json(m) for m in models]
     return _dumps({"version": PROTOCOL_VERSION, "models": rows})
+
+
+def parse_point_sets_request(text: str) -> None:
+    """Validate a ``~/point_sets`` request (``{"version": 1}``); MessageFormatError if bad."""
+    _load_request(text, set())
+
+
+def point_sets_answer(models: Sequence[tuple[int, PointSetSpec]]) -> str:
+    """The JSON text of a ``~/point_sets`` answer: every point-set model, as its model-file mapping with its id."""
+    return _dumps({"version": PROTOCOL_VERSION,
+                   "models": [{"model_id": int(model_id), **point_set_to_mapping(spec)} for model_id, spec in models]})
+
+
+def parse_point_sets_answer(text: str) -> list[tuple[int, PointSetSpec]]:
+    """``(model_id, spec)`` of every model of a ``~/point_sets`` answer; MessageFormatError if malformed."""
+    obj = _load_answer(text)
+    models = obj.get("models")
+    if not isinstance(models, list):
+        raise MessageFormatError("point_sets answer has no 'models' list")
+    found = []
+    for n, mapping in enumerate(models):
+        if not isinstance(mapping, dict) or isinstance(mapping.get("model_id"), bool) \
+                or not isinstance(mapping.get("model_id"), int):
+            raise MessageFormatError(f"point_sets answer: models[{n}] has no integer model_id")
+        entry = {k: v for k, v in mapping.items() if k != "model_id"}
+        try:
+            found.append((int(mapping["model_id"]), parse_point_set(entry, f"point_sets models[{n}]")))
+        except InvariantRecognitionError as exc:
+            raise MessageFormatError(f"point_sets answer: {exc}") from None
+    return found
 
 
 def error_answer(reason: str) -> str:

@@ -21,7 +21,8 @@ import rclpy
 import yaml
 from rclpy.parameter import Parameter
 
-from invariant_recognition.nodes import conic_detector, invariant_descriptor, model_base, recognizer, shape_acquisition
+from invariant_recognition.nodes import (conic_detector, invariant_descriptor, model_base, point_recognizer, recognizer,
+                                         shape_acquisition)
 from invariant_recognition.nodes._node_base import COMMON_PARAMS
 from invariant_recognition.nodes.pipeline import make_pipeline
 
@@ -29,7 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((ROOT / "launch").glob("*.launch.xml"))
 PARAMS_FILE = "$(find-pkg-share invariant_recognition)/config/params.yaml"
 MODULES = {"conic_detector": conic_detector, "invariant_descriptor": invariant_descriptor,
-           "model_base": model_base, "recognizer": recognizer, "shape_acquisition": shape_acquisition}
+           "model_base": model_base, "recognizer": recognizer, "shape_acquisition": shape_acquisition,
+           "point_recognizer": point_recognizer}
 
 
 def _console_scripts() -> set[str]:
@@ -52,7 +54,8 @@ def nodes_of(tmp_path_factory) -> dict[str, list]:
                                           ("invariant_descriptor", invariant_descriptor, "InvariantDescriptorNode"),
                                           ("model_base", model_base, "ModelBaseNode"),
                                           ("recognizer", recognizer, "RecognizerNode"),
-                                          ("shape_acquisition", shape_acquisition, "ShapeAcquisitionNode"))})
+                                          ("shape_acquisition", shape_acquisition, "ShapeAcquisitionNode"),
+                                          ("point_recognizer", point_recognizer, "PointRecognizerNode"))})
     yield made
     for nodes in made.values():
         for node in nodes:

@@ -1,4 +1,4 @@
-"""The ``model_base`` node: owns the SQLite model library and answers its four services.
+"""The ``model_base`` node: owns the SQLite model library and answers its five services.
 
 Services (all ``diagnostic_msgs/srv/AddDiagnostics``, versioned JSON in
 ``load_namespace`` and ``message``, protocol in :mod:`msg_adapters.model_service`):
@@ -6,7 +6,8 @@ Services (all ``diagnostic_msgs/srv/AddDiagnostics``, versioned JSON in
 - ``~/lookup``: batched lookup of invariant rows (read-only);
 - ``~/add_model``: add model-file mappings (a write);
 - ``~/remove_model``: remove a model by id or label (a write);
-- ``~/list_models``: every model (summaries, or full entries).
+- ``~/list_models``: every model (summaries, or full entries);
+- ``~/point_sets``: every point-set model, whole (read-only; the point recognizer indexes them).
 
 The node is a lifecycle node (``rclpy.lifecycle``) so a robot can bring the
 pipeline up in order: *configure* opens the model base (a missing, corrupt
@@ -18,7 +19,7 @@ opened stops the executable with exit code 2.
 
 Writes are refused (``success = false``) unless ``allow_writes`` is true;
 then the file is opened writable (created if missing).  The reads
-(``~/lookup``, ``~/list_models``) run in one reentrant callback group and
+(``~/lookup``, ``~/list_models``, ``~/point_sets``) run in one reentrant callback group and
 the writes in another, one at a time; the executable spins them on two
 threads, so a write's parsing and checking (the cost of a model grows with
 the square of its conics, up to :data:`~invariant_recognition.model_file.MAX_CONICS`)
@@ -86,6 +87,7 @@ class ModelBaseNode(LifecycleNode):
             "add_model": (self._add, writes),
             "remove_model": (self._remove, writes),
             "list_models": (self._list, reads),
+            "point_sets": (self._point_sets, reads),
         }
         self._service_handles = [
             self.create_service(AddDiagnostics, f"~/{service}", self._handler(service, fn), callback_group=group)
@@ -179,7 +181,7 @@ class ModelBaseNode(LifecycleNode):
             raise InvariantRecognitionError(
                 f"{service} refused: the model base is read-only (start the node with allow_writes:=true)")
 
-    # --- the four services -------------------------------------------------------------
+    # --- the services -------------------------------------------------------------
 
     def lookup(self, queries, kind: str = "I", max_distance: float = 3.0, max_hits: int | None = None,
                with_models: bool = True) -> tuple[list[list[Hit]], dict[int, Model]]:
@@ -240,6 +242,16 @@ class ModelBaseNode(LifecycleNode):
             rows = ([base.get(s.model_id) if s.kind == "conics" else s for s in summaries] if request.with_conics
                     else summaries)
         return proto.list_answer(rows)
+
+
+    def _point_sets(self, text: str) -> str:
+        if text.strip():
+            proto.parse_point_sets_request(text)
+        with self._base_lock:
+            base = self._ready()
+            base.refresh()
+            models = base.point_sets()
+        return proto.point_sets_answer(models)
 
 
 #: ``ros2 run invariant_recognition model_base``: two threads, so that a write does not hold up lookups
