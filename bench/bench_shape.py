@@ -42,14 +42,28 @@ recognition in frames of a stored seven-point model's view plus clutter
 points (``recognise_points``, defaults): recall and wrong labels against
 ``--models`` stored models, per image noise.
 
-Run: ``.venv/bin/python bench/bench_shape.py [--fig3] [--accuracy] [--cost] [--index] [--objects N] [--views N]
-[--seed S]`` (no flag: all four).
+``--real FILE``: the protocol of §4.2.2 on real tracked sequences: the
+rotating-dinosaur tracks (Oxford VGG, Buchanan's copy: ``data/rotdino.M_inliers.txt``
+of github.com/awf/awf-matrix-factorization at commit
+bb248b402c8414e428f3365d1afe42ba0ef927da, 72 rows (x, y of 36 frames) x
+319 points, 0 where unseen; the bench checks its sha256 and refuses another
+file; it is not part of the repository).  In every window of ``--window``
+frames, the points seen throughout it make a model acquired on every other
+frame (``acquire_point_set``, shipped defaults) and scored on all of them
+(``score_point_set``), with the correct correspondences and with random
+wrong ones (the points permuted).  Printed: ``f_B`` and ``f_b`` mean +- std
+over all scores, correct and wrong, with the paper's figures for its
+ping-pong sequence beside them.  Target: wrong >= 5x correct.
+
+Run: ``.venv/bin/python bench/bench_shape.py [--fig3] [--accuracy] [--cost] [--index] [--real FILE] [--objects N]
+[--views N] [--seed S]`` (no flag: all but ``--real``).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import hashlib
 import os
 import platform
 import sys
@@ -72,7 +86,7 @@ from invariant_recognition.shape import (  # noqa: E402
     f_B,
     rigid_shape,
 )
-from invariant_recognition.shape.acquire import acquire_point_set  # noqa: E402
+from invariant_recognition.shape.acquire import acquire_point_set, score_point_set  # noqa: E402
 from invariant_recognition.shape.factorization import aligned_rms, factorize  # noqa: E402
 from invariant_recognition.shape.index import PointSetIndex  # noqa: E402
 from invariant_recognition.shape.model_file import PointSetSpec  # noqa: E402
@@ -267,6 +281,51 @@ def run_index(seed: int, frames: int, models: int) -> None:
         print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
 
 
+DINOSAUR_SHA256 = "5437096f2f5be23db43fabe95a678490f9768eccd429b0fafd1e484f02b15fa0"
+
+
+def load_measurement_matrix(path: Path) -> np.ndarray:
+    """A ``(2 frames, points)`` measurement matrix (0 where unseen) as a track array ``(frames, points, 2)``."""
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    if digest != DINOSAUR_SHA256:
+        raise SystemExit(f"{path}: sha256 {digest} is not the dinosaur tracks' {DINOSAUR_SHA256}")
+    M = np.loadtxt(path)
+    x, y = M[0::2], M[1::2]
+    seen = (x != 0) & (y != 0)
+    return np.stack([np.where(seen, x, np.nan), np.where(seen, y, np.nan)], axis=2)
+
+
+def run_real(path: Path, window: int, wrong: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    tracks = load_measurement_matrix(path)
+    correct_B, correct_b, wrong_B, wrong_b, models = [], [], [], [], 0
+    for start in range(len(tracks) - window + 1):
+        block = tracks[start:start + window]
+        whole = np.flatnonzero(~np.isnan(block[..., 0]).any(axis=0))
+        if len(whole) < 8:
+            continue
+        block = block[:, whole]
+        spec = acquire_point_set(block, "dinosaur", frames=slice(0, None, 2))
+        models += 1
+        scores = score_point_set(spec, block)
+        correct_B += [v.f_B for v in scores]
+        correct_b += [v.f_b for v in scores]
+        for _ in range(wrong):
+            shuffled = score_point_set(spec, block[:, rng.permutation(len(whole))])
+            wrong_B += [v.f_B for v in shuffled]
+            wrong_b += [v.f_b for v in shuffled]
+    cB, cb, wB, wb = (np.array(v) for v in (correct_B, correct_b, wrong_B, wrong_b))
+    print(f"\nReal tracks (§4.2.2): {path.name}, {len(tracks)} frames; {models} models, one per {window}-frame window "
+          f"with >= 8 points seen throughout, acquired on every other frame, scored on all; {wrong} random wrong "
+          "correspondences per model")
+    print(f"  {'':22}  {'f_B mean +- std':>20}  {'f_b mean +- std':>20}")
+    print(f"  {'correct':22}  {np.mean(cB):9.4f} +- {np.std(cB):7.4f}  {np.mean(cb):9.4f} +- {np.std(cb):7.4f}")
+    print(f"  {'wrong':22}  {np.nanmean(wB):9.4f} +- {np.nanstd(wB):7.4f}  {np.nanmean(wb):9.4f} +- {np.nanstd(wb):7.4f}")
+    print(f"  {'paper, correct':22}  {0.0264:9.4f} +- {0.0157:7.4f}  {0.0194:9.4f} +- {0.0217:7.4f}  (ping-pong sequence)")
+    print(f"  wrong / correct: f_B {np.nanmean(wB) / np.mean(cB):.0f}x, f_b {np.nanmean(wb) / np.mean(cb):.0f}x "
+          "(target >= 5x)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fig3", action="store_true", help="§4.2.1 simulations (Fig. 3)")
@@ -278,9 +337,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--index", action="store_true", help="index lookup against stored models, recognition")
     parser.add_argument("--frames", type=int, default=40, help="recognition frames per noise level (--index)")
     parser.add_argument("--models", type=int, default=50, help="stored models for recognition (--index)")
+    parser.add_argument("--real", type=Path, metavar="FILE", help="§4.2.2 on the dinosaur tracks (see the docstring)")
+    parser.add_argument("--window", type=int, default=10, help="frames per model (--real)")
+    parser.add_argument("--wrong", type=int, default=20, help="wrong correspondences per model (--real)")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
-    everything = not (args.fig3 or args.accuracy or args.cost or args.index)
+    everything = not (args.fig3 or args.accuracy or args.cost or args.index or args.real)
     print(f"bench_shape {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()}, "
           f"{os.cpu_count()} cpus, load {os.getloadavg()[0]:.2f}")
     if args.fig3 or everything:
@@ -291,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         run_cost(args.seed)
     if args.index or everything:
         run_index(args.seed, args.frames, args.models)
+    if args.real:
+        run_real(args.real, args.window, args.wrong, args.seed)
     return 0
 
 
