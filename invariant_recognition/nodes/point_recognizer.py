@@ -29,18 +29,18 @@ import cv2
 import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.lifecycle import LifecycleNode
-from sensor_msgs.msg import CompressedImage, Image, PointCloud2
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from msg_adapters import model_service as proto
 from msg_adapters.detections import point_detections_to_string
-from msg_adapters.image import message_to_gray
 from msg_adapters.points import pointcloud2_to_points
 
 from ..errors import InvariantRecognitionError
 from ..shape.index import DEFAULT_MAX_F_B, DEFAULT_TOLERANCE, PointSetIndex
 from ..shape.recognition import DEFAULT_MAX_F_b, MAX_POINTS, recognise_points
-from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, image_topic, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides
+from ._point_input import PointInput, grey_uint8, subscribe_point_input
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -80,17 +80,10 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._index = PointSetIndex(tolerance=float(p["tolerance"]))
         self._points_of: dict[int, int] = {}
         self._models_seen: str | None = None
-        self._worker: Worker[Image | CompressedImage | PointCloud2] = Worker(self._kit, "search", self._process,
+        self._worker: Worker[PointInput] = Worker(self._kit, "search", self._process,
                                                                            int(p["queue_size"]))
         self._detections = self.create_publisher(String, "~/detections", output_qos(), qos_overriding_options=overrides())
-        if str(p["input"]) == "image":
-            transport = str(p["image_transport"])
-            self.create_subscription(CompressedImage if transport == "compressed" else Image,
-                                     image_topic(self, transport), self._on_input, input_qos(),
-                                     qos_overriding_options=overrides())
-        else:
-            self.create_subscription(PointCloud2, "features", self._on_input, input_qos(),
-                                     qos_overriding_options=overrides())
+        subscribe_point_input(self, str(p["input"]), str(p["image_transport"]), self._on_input)
         self._client = self.create_client(AddDiagnostics, str(p["model_base_service"]))
         self._pending = None
         self.create_timer(float(p["refresh_period"]), self._refresh)
@@ -129,13 +122,13 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._models_seen = text
         self._kit.count("models.read")
 
-    def _on_input(self, msg: Image | CompressedImage | PointCloud2) -> None:
+    def _on_input(self, msg: PointInput) -> None:
         if not self.admit(self._kit):
             return
         self._kit.count("received.input")
         self._worker.submit(msg)
 
-    def _process(self, msg: Image | CompressedImage | PointCloud2) -> None:
+    def _process(self, msg: PointInput) -> None:
         start = time.perf_counter()
         p = self._kit.params
         limit = int(p["max_points"])
@@ -145,9 +138,7 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                 self._kit.note("too_many_points", f"searched the first {limit} of {len(points)} features")
                 points = points[:limit]
         else:
-            grey = message_to_gray(msg)
-            if grey.dtype != np.uint8:
-                grey = (grey.astype(np.float64) * (255.0 / max(float(grey.max()), 1.0))).astype(np.uint8)
+            grey = grey_uint8(msg)
             corners = cv2.goodFeaturesToTrack(grey, limit, float(p["quality"]), 8.0)
             points = np.zeros((0, 2)) if corners is None else corners.reshape(-1, 2).astype(np.float64)
         with self._index_lock:

@@ -39,17 +39,17 @@ import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode
-from sensor_msgs.msg import CompressedImage, Image, PointCloud2
+from sensor_msgs.msg import PointCloud2
 
 from msg_adapters import model_service as proto
-from msg_adapters.image import message_to_gray
 from msg_adapters.points import pointcloud2_to_points, points_to_pointcloud2
 
 from ..errors import GeometryError, InvariantRecognitionError, MessageFormatError
 from ..shape.model_file import point_set_to_mapping
 from ..shape.online import OnlineShape, ShapeState
 from ..shape.tracker import FeatureTracker, TrackerParams
-from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, image_topic, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides
+from ._point_input import PointInput, grey_uint8, subscribe_point_input
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -107,39 +107,30 @@ class ShapeAcquisitionNode(WorkerNode, LifecycleGate, LifecycleNode):
                                     tuple(int(v) for v in basis.split(",")) if basis else None)  # type: ignore[arg-type]
         self._tracker = FeatureTracker(TrackerParams(max_features=int(p["max_features"]), quality=float(p["quality"])))
         self._state: ShapeState = self._learner.state()
-        self._worker: Worker[Image | CompressedImage | PointCloud2] = Worker(self._kit, "acquisition", self._process,
+        self._worker: Worker[PointInput] = Worker(self._kit, "acquisition", self._process,
                                                                            int(p["queue_size"]))
         self._shape_pub = self.create_publisher(PointCloud2, "~/shape", output_qos(), qos_overriding_options=overrides())
         self._features_pub = self.create_publisher(PointCloud2, "~/features", output_qos(),
                                                    qos_overriding_options=overrides())
-        if str(p["input"]) == "image":
-            transport = str(p["image_transport"])
-            self.create_subscription(CompressedImage if transport == "compressed" else Image,
-                                     image_topic(self, transport), self._on_input, input_qos(),
-                                     qos_overriding_options=overrides())
-        else:
-            self.create_subscription(PointCloud2, "features", self._on_input, input_qos(),
-                                     qos_overriding_options=overrides())
+        subscribe_point_input(self, str(p["input"]), str(p["image_transport"]), self._on_input)
         group = ReentrantCallbackGroup()
         self._add_client = self.create_client(AddDiagnostics, str(p["model_base_service"]), callback_group=group)
         self.create_service(AddDiagnostics, "~/store", self._store, callback_group=group)
         self.create_service(AddDiagnostics, "~/reset", self._reset)
         self.autostart(bool(p["autostart"]))
 
-    def _on_input(self, msg: Image | CompressedImage | PointCloud2) -> None:
+    def _on_input(self, msg: PointInput) -> None:
         if not self.admit(self._kit):
             return
         self._kit.count("received.input")
         self._worker.submit(msg)
 
-    def _process(self, msg: Image | CompressedImage | PointCloud2) -> None:
+    def _process(self, msg: PointInput) -> None:
         start = time.perf_counter()
         if isinstance(msg, PointCloud2):
             ids, positions = pointcloud2_to_points(msg)
         else:
-            grey = message_to_gray(msg)
-            if grey.dtype != np.uint8:
-                grey = (grey.astype(np.float64) * (255.0 / max(float(grey.max()), 1.0))).astype(np.uint8)
+            grey = grey_uint8(msg)
             tracked = self._tracker.track(grey)
             ids, positions = tracked.ids, tracked.positions
             if self._features_pub.get_subscription_count() > 0:

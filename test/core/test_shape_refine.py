@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+from _point_views import weak_tracks
 
-from invariant_recognition.render.point_views import random_rotations, view_points
 from invariant_recognition.shape import Basis, affine_shape, cartesian_shape
 from invariant_recognition.shape.acquire import acquire_point_set
 from invariant_recognition.shape.factorization import aligned_rms, factorize
@@ -13,15 +13,11 @@ from invariant_recognition.shape.refine import refine_affine
 BASIS = Basis(0, 1, 2, 3)
 
 
-def _tracks(points: np.ndarray, frames: int, seed: int, noise_px: float = 0.0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return view_points(points, random_rotations(rng, frames), 4.0, projection="weak_perspective", noise_px=noise_px,
-                       rng=rng).tracks
 
 
 def test_exact_views_are_a_fixed_point_with_zero_residual() -> None:
     points = np.random.default_rng(1).uniform(0, 1, (9, 3))
-    tracks = _tracks(points, 6, seed=2)
+    tracks = weak_tracks(points, 6, seed=2)
     start = affine_shape(tracks, BASIS).b
     fit = refine_affine(tracks, start, list(BASIS))
     np.testing.assert_allclose(fit.b, start, atol=1e-9)
@@ -36,7 +32,7 @@ def test_refined_shape_is_as_accurate_as_factorization_with_noise() -> None:
     refined, linear, baseline = [], [], []
     for seed in range(20):
         points = rng.uniform(0, 1, (12, 3))
-        tracks = _tracks(points, 20, seed=seed, noise_px=1.0)
+        tracks = weak_tracks(points, 20, seed=seed, noise_px=1.0)
         for out, refine in ((refined, True), (linear, False)):
             spec = acquire_point_set(tracks, "t", basis=[0, 1, 2, 3], refine=refine)
             out.append(aligned_rms(cartesian_shape(spec.B, spec.b).points, points))
@@ -47,7 +43,7 @@ def test_refined_shape_is_as_accurate_as_factorization_with_noise() -> None:
 
 def test_points_missing_from_views_are_left_out_of_their_sums() -> None:
     points = np.random.default_rng(1).uniform(0, 1, (10, 3))
-    tracks = _tracks(points, 12, seed=2)
+    tracks = weak_tracks(points, 12, seed=2)
     tracks[::2, 7] = np.nan
     tracks[3, 9] = np.nan
     fit = refine_affine(tracks, affine_shape(tracks, BASIS).b, list(BASIS))
