@@ -269,9 +269,10 @@ def parse_add_request(text: str) -> AddRequest:
     if conics > MAX_CONICS_PER_ADD:
         raise MessageFormatError(f"add_model: {conics} conics in all, more than the limit of {MAX_CONICS_PER_ADD} "
                                  "per request (send the models in several requests)")
-    entries = []
+    entries: list[Model | PointSetSpec] = []
     labels: set[str] = set()
     for n, mapping in enumerate(models):
+        entry: Model | PointSetSpec
         try:
             if isinstance(mapping, dict) and mapping.get("kind") == POINT_SET:
                 entry = parse_point_set(mapping, f"models[{n}]")

@@ -209,7 +209,7 @@ class ModelStore:
             dup = sorted({x for x in labels if labels.count(x) > 1})
             raise ModelBaseError(f"{self.path}: label(s) {', '.join(map(repr, dup))} given more than once")
         with self._write() as conn:
-            stored = []
+            stored: list[Model | int] = []
             for model in models:
                 old = conn.execute("SELECT id FROM models WHERE label = ?", (model.label,)).fetchone()
                 if old is not None:

@@ -9,6 +9,7 @@ OpenCV's corner detectors (16-bit images scaled by their largest value).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TypeAlias, Union
 
 import numpy as np
 from rclpy.node import Node
@@ -21,7 +22,7 @@ from ._node_base import image_topic, input_qos, overrides
 __all__ = ["PointInput", "subscribe_point_input", "grey_uint8"]
 
 #: What the point-set nodes receive.
-PointInput = Image | CompressedImage | PointCloud2
+PointInput: TypeAlias = Union[Image, CompressedImage, PointCloud2]
 
 
 def subscribe_point_input(node: Node, source: str, transport: str, callback: Callable[[PointInput], None]) -> None:

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.lifecycle import LifecycleNode
+from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
@@ -85,7 +86,7 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._detections = self.create_publisher(String, "~/detections", output_qos(), qos_overriding_options=overrides())
         subscribe_point_input(self, str(p["input"]), str(p["image_transport"]), self._on_input)
         self._client = self.create_client(AddDiagnostics, str(p["model_base_service"]))
-        self._pending = None
+        self._pending: Future | None = None
         self.create_timer(float(p["refresh_period"]), self._refresh)
         self.create_timer(0.2, self._first_refresh)
         self.autostart(bool(p["autostart"]))
@@ -97,8 +98,9 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
     def _refresh(self) -> None:
         if self._pending is not None or not self._client.service_is_ready():
             return
-        self._pending = self._client.call_async(proto.service_request('{"version": 1}'))
-        self._pending.add_done_callback(self._answered)
+        pending = self._client.call_async(proto.service_request('{"version": 1}'))
+        self._pending = pending
+        pending.add_done_callback(self._answered)
 
     def _answered(self, future) -> None:
         self._pending = None

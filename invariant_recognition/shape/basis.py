@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import itertools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -47,7 +47,7 @@ def _square(matrix: object, name: str) -> np.ndarray:
     return array
 
 
-def change_basis(B: object, b: object, new_basis: object) -> tuple[np.ndarray, np.ndarray]:
+def change_basis(B: object, b: object, new_basis: Any) -> tuple[np.ndarray, np.ndarray]:
     """``(D, d)``: the inverse Gramian and the affine shape in the basis of points ``new_basis`` ``(l, m, n)``.
 
     ``b``: ``(points, 3)`` affine shape in the old basis.  Raises InputError
@@ -59,7 +59,7 @@ def change_basis(B: object, b: object, new_basis: object) -> tuple[np.ndarray, n
     if shape.ndim != 2 or shape.shape[1] != 3:
         raise InputError(f"b must have shape (points, 3), got {shape.shape}")
     try:
-        rows = [int(v) for v in new_basis]  # type: ignore[union-attr]
+        rows = [int(v) for v in new_basis]
     except (TypeError, ValueError):
         raise InputError(f"the new basis is three point indices, got {shown(new_basis)}") from None
     if len(rows) != 3 or len(set(rows)) != 3 or min(rows) < 0 or max(rows) >= len(shape):

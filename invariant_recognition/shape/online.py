@@ -115,7 +115,7 @@ class OnlineShape:
         Raises GeometryError while ``B`` is not solvable or not positive definite.
         """
         state = self.state()
-        if state.rigid is None or self._affine is None:
+        if state.rigid is None or self._affine is None or self._rigid is None:
             raise GeometryError(f"no model yet: {state.frames} frames, {state.phase}")
         if not state.rigid.positive_definite:
             raise GeometryError("B is not positive definite: the views so far do not fit one rigid basis")

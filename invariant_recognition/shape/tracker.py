@@ -86,10 +86,11 @@ class FeatureTracker:
             raise InputError(f"frame size changed from {self._previous.shape} to {image.shape}; reset the tracker")
         p = self.params
         if self._previous is not None and len(self._points):
-            lk = dict(winSize=(p.window_px, p.window_px), maxLevel=p.levels,
-                      criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
-            moved, status, _ = cv2.calcOpticalFlowPyrLK(self._previous, image, self._points, None, **lk)
-            back, status_back, _ = cv2.calcOpticalFlowPyrLK(image, self._previous, moved, None, **lk)
+            window, criteria = (p.window_px, p.window_px), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+            moved, status, _ = cv2.calcOpticalFlowPyrLK(self._previous, image, self._points, None, winSize=window,
+                                                        maxLevel=p.levels, criteria=criteria)
+            back, status_back, _ = cv2.calcOpticalFlowPyrLK(image, self._previous, moved, None, winSize=window,
+                                                            maxLevel=p.levels, criteria=criteria)
             h, w = image.shape
             ok = ((status.ravel() == 1) & (status_back.ravel() == 1)
                   & (np.linalg.norm(back - self._points, axis=1) <= p.max_backtrack_px)

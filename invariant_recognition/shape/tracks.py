@@ -10,7 +10,7 @@ basis.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -36,13 +36,13 @@ class Basis(NamedTuple):
         return (self.i, self.j, self.k)
 
     @classmethod
-    def of(cls, indices: object, points: int) -> Basis:
+    def of(cls, indices: Any, points: int) -> Basis:
         """A basis from four distinct indices in ``[0, points)`` (origin first).
 
         Raises InputError for anything else.
         """
         try:
-            values = [int(v) for v in indices]  # type: ignore[union-attr]
+            values = [int(v) for v in indices]
         except (TypeError, ValueError):
             raise InputError(f"a basis is four point indices, got {shown(indices)}") from None
         if len(values) != 4:

@@ -20,7 +20,7 @@ from invariant_recognition.render.point_views import draw_points, random_rotatio
 from invariant_recognition.shape.factorization import aligned_rms
 from msg_adapters.image import array_to_image
 from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
-from msg_adapters.points import POINT_DTYPE, points_to_pointcloud2
+from msg_adapters.points import points_to_pointcloud2
 
 NODE = "/shape_acquisition"
 POINTS = np.random.default_rng(1).uniform(0, 1, (9, 3))
