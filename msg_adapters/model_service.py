@@ -1,6 +1,6 @@
 """The model-base service protocol: versioned JSON in ``diagnostic_msgs/srv/AddDiagnostics``.
 
-The model-base node offers four services of type ``AddDiagnostics``.  The
+The model-base node offers five services of type ``AddDiagnostics``.  The
 request's ``load_namespace`` holds one JSON object, the response's
 ``message`` one JSON object, and ``success`` says whether the request was
 carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
@@ -27,7 +27,8 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
     answer   {"version": 1, "model_ids": [4, 5]}
 
   ``MODEL_FILE`` is a model-file mapping (:mod:`invariant_recognition.model_file`: ``label``, ``units``,
-  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``);
+  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``), or a point-set model mapping
+  (``kind: point_set``, :mod:`invariant_recognition.shape.model_file`);
   ``tolerance`` the base relative tolerance of the pair invariants (a
   positive float) or null for the default.  All models are added or none.
 
@@ -41,6 +42,15 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
     request  {"version": 1, "with_conics": false}
     answer   {"version": 1, "models": [SUMMARY or MODEL, ...]}
 
+``~/point_sets`` (read-only; what the point recognizer indexes)::
+
+    request  {"version": 1}
+    answer   {"version": 1, "models": [{"model_id": 7, POINT_SET_FILE...}, ...]}
+
+  ``POINT_SET_FILE``: the fields of a point-set model file
+  (:mod:`invariant_recognition.shape.model_file`: ``kind: point_set``,
+  ``label``, ``basis``, ``B``, ``points``, ...).
+
 ``MODEL`` (a stored entry)::
 
     {"model_id": 3, "label": "tape", "units": "mm", "frame": "plane",
@@ -48,7 +58,8 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
      "pairs": [[i, j, I1, I2, sigma1, sigma2], ...]}
 
 ``SUMMARY``: ``model_id, label, units, frame, conics`` (a count), ``pairs``
-(a count), ``created``, ``source_file``, ``source_image``, ``tolerance``.
+(a count), ``created``, ``source_file``, ``source_image``, ``tolerance``,
+``kind`` (``conics`` or ``point_set``), ``points`` (a point set's count).
 
 A refused request answers ``success = false`` and
 ``{"version": 1, "error": "<reason>"}``.  Requests longer than
@@ -75,6 +86,8 @@ from diagnostic_msgs.srv import AddDiagnostics
 
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError, shown
 from invariant_recognition.model_file import parse_model
+from invariant_recognition.shape.model_file import KIND as POINT_SET
+from invariant_recognition.shape.model_file import PointSetSpec, parse_point_set, point_set_to_mapping
 from invariant_recognition.modelbase import MAX_MODEL_ID, Model, ModelSummary, PairInvariants, model_from_spec
 from invariant_recognition.modelbase.index import Hit
 
@@ -156,7 +169,7 @@ class LookupRequest:
 class AddRequest:
     """Models to add (already validated into entries), all or none."""
 
-    models: tuple[Model, ...]
+    models: tuple[Model | PointSetSpec, ...]
     replace: bool = False
 
 
@@ -256,11 +269,15 @@ def parse_add_request(text: str) -> AddRequest:
     if conics > MAX_CONICS_PER_ADD:
         raise MessageFormatError(f"add_model: {conics} conics in all, more than the limit of {MAX_CONICS_PER_ADD} "
                                  "per request (send the models in several requests)")
-    entries = []
+    entries: list[Model | PointSetSpec] = []
     labels: set[str] = set()
     for n, mapping in enumerate(models):
+        entry: Model | PointSetSpec
         try:
-            entry = model_from_spec(parse_model(mapping, f"models[{n}]"), tolerance=tolerance)
+            if isinstance(mapping, dict) and mapping.get("kind") == POINT_SET:
+                entry = parse_point_set(mapping, f"models[{n}]")
+            else:
+                entry = model_from_spec(parse_model(mapping, f"models[{n}]"), tolerance=tolerance)
         except InvariantRecognitionError as exc:
             raise MessageFormatError(f"add_model: {exc}") from None
         if entry.label in labels:
@@ -317,6 +334,36 @@ def list_answer(models: Sequence[ModelSummary | Model]) -> str:
     """The JSON text of a ``~/list_models`` answer (summaries or full entries)."""
     rows = [model_to_json(m) if isinstance(m, Model) else _summary_to_json(m) for m in models]
     return _dumps({"version": PROTOCOL_VERSION, "models": rows})
+
+
+def parse_point_sets_request(text: str) -> None:
+    """Validate a ``~/point_sets`` request (``{"version": 1}``); MessageFormatError if bad."""
+    _load_request(text, set())
+
+
+def point_sets_answer(models: Sequence[tuple[int, PointSetSpec]]) -> str:
+    """The JSON text of a ``~/point_sets`` answer: every point-set model, as its model-file mapping with its id."""
+    return _dumps({"version": PROTOCOL_VERSION,
+                   "models": [{"model_id": int(model_id), **point_set_to_mapping(spec)} for model_id, spec in models]})
+
+
+def parse_point_sets_answer(text: str) -> list[tuple[int, PointSetSpec]]:
+    """``(model_id, spec)`` of every model of a ``~/point_sets`` answer; MessageFormatError if malformed."""
+    obj = _load_answer(text)
+    models = obj.get("models")
+    if not isinstance(models, list):
+        raise MessageFormatError("point_sets answer has no 'models' list")
+    found = []
+    for n, mapping in enumerate(models):
+        if not isinstance(mapping, dict) or isinstance(mapping.get("model_id"), bool) \
+                or not isinstance(mapping.get("model_id"), int):
+            raise MessageFormatError(f"point_sets answer: models[{n}] has no integer model_id")
+        entry = {k: v for k, v in mapping.items() if k != "model_id"}
+        try:
+            found.append((int(mapping["model_id"]), parse_point_set(entry, f"point_sets models[{n}]")))
+        except InvariantRecognitionError as exc:
+            raise MessageFormatError(f"point_sets answer: {exc}") from None
+    return found
 
 
 def error_answer(reason: str) -> str:
@@ -520,4 +567,5 @@ def _hit_from_json(obj: dict[str, Any]) -> Hit:
 def _summary_to_json(summary: ModelSummary) -> dict[str, Any]:
     return {"model_id": summary.model_id, "label": summary.label, "units": summary.units, "frame": summary.frame,
             "conics": summary.conics, "pairs": summary.pairs, "created": summary.created,
-            "source_file": summary.source_file, "source_image": summary.source_image, "tolerance": summary.tolerance}
+            "source_file": summary.source_file, "source_image": summary.source_image, "tolerance": summary.tolerance,
+            "kind": summary.kind, "points": summary.points}
