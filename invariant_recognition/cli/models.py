@@ -354,7 +354,7 @@ def format_point_set(model_id: int, spec: PointSetSpec) -> str:
              "B (inverse Gramian of the basis):"]
     lines.append(_table([tuple(f"{v:.8g}" for v in row) for row in spec.B]))
     lines += ["", "points (affine coordinates b in the basis, index in the tracks):"]
-    points = [("#", "TRACK", "B1", "B2", "B3")]
+    points: list[tuple[str, ...]] = [("#", "TRACK", "B1", "B2", "B3")]
     points += [(str(k), str(int(t)), *(f"{v:.8g}" for v in row)) for k, (t, row) in enumerate(zip(spec.track_points, spec.b))]
     lines.append(_table(points))
     return "\n".join(lines)

@@ -292,6 +292,7 @@ class ModelStore:
         cur = conn.execute(
             "INSERT INTO models (label, units, frame, source_file, source_image, created, tolerance, kind)"
             " VALUES (?, ?, 'image', ?, NULL, ?, 'none', 'point_set')", (spec.label, spec.units, spec.source, created))
+        assert cur.lastrowid is not None  # sqlite3 sets it after every INSERT
         model_id = int(cur.lastrowid)
         residual = None if math.isnan(spec.residual_px) else float(spec.residual_px)
         conn.execute(

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from invariant_recognition.conic import Ellipse
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix
 from invariant_recognition.edges import (
     INDEX_MAP_PAD,
     EdgeParams,
