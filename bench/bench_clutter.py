@@ -21,7 +21,10 @@ processed with :func:`invariant_recognition.frame.process_frame` and
    recognition alone (describing and recognising, without detection), the
    conics, descriptors, matches, hypotheses screened and poses solved per
    frame (``FrameResult.counts``), the labels found and the wrong labels
-   (detections of a label not in the frame, or second detections of one).
+   (detections of a label not in the frame, or second detections of one);
+   then recognition's time per stage (describing: pairing and invariants,
+   then ``RECOGNITION_STAGES``, from ``FrameResult.counts.seconds``), mean
+   ms per frame of the runs timed, with its ratio to the clean frame's.
 2. **Textured background against the bundled bag.**  Time per image of the
    ``textured`` scene class (grey texture of 3-24 px grain) against that of
    ``bags/labels_still.mcap`` (its images and camera info), both in this
@@ -58,6 +61,7 @@ from invariant_recognition.blas import limit_opencv_threads  # noqa: E402
 from invariant_recognition.detector import detect_conics  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
+from invariant_recognition.recognition import RECOGNITION_STAGES  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
     MODEL_BASE_15,
     MODEL_BASE_LAYOUTS,
@@ -101,6 +105,7 @@ class LevelStats:
     hypotheses: list[int] = field(default_factory=list)
     poses: list[int] = field(default_factory=list)
     detections: list[int] = field(default_factory=list)
+    stages: dict[str, list[float]] = field(default_factory=dict)
     found: int = 0
     labels: int = 0
     wrong: int = 0
@@ -115,6 +120,9 @@ class LevelStats:
         self.hypotheses.append(result.counts.hypotheses)
         self.poses.append(result.counts.pose_solves)
         self.detections.append(len(result.detections))
+        stages = {"describe": result.timings["describe"], **result.counts.seconds}
+        for stage in ("describe", *RECOGNITION_STAGES):
+            self.stages.setdefault(stage, []).append(stages.get(stage, 0.0))
         self.labels += len(present)
         labels = [d.label for d in result.detections]
         found = len(set(labels) & present)
@@ -124,6 +132,10 @@ class LevelStats:
     @property
     def median_ms(self) -> float:
         return 1e3 * statistics.median(self.seconds)
+
+    def stage_ms(self, stage: str) -> float:
+        """Mean time (ms) per frame of one recognition stage, in the runs timed."""
+        return 1e3 * statistics.fmean(self.stages[stage])
 
     @property
     def recognition_ms(self) -> float:
@@ -173,6 +185,12 @@ def _bag_frames(path: Path) -> list[tuple[np.ndarray, object]]:
         elif message.topic.endswith("camera_info"):
             infos[stamp] = camera_info_to_intrinsics(msg)
     return [(images[s], infos[s]) for s in sorted(images) if s in infos]
+
+
+def _ratio_cell(ms: float, clean_ms: float) -> str:
+    """``ms`` and its ratio to ``clean_ms``, for a table cell."""
+    ratio = f"{ms / clean_ms:.1f}x" if clean_ms > 0 else "-"
+    return f"{ms:.1f} ({ratio})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -244,6 +262,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  target: <= {CLUTTER_TARGET:g}x the clean frame at 100 clutter conics: "
           f"{'met' if ratio <= CLUTTER_TARGET else 'NOT met'} ({ratio:.2f}x; recognition alone "
           f"{at_100.recognition_ms / clean_recognition_ms:.2f}x)")
+    print("[recognition per stage, mean ms per frame (x clean): describe = pairing and invariants, then "
+          "RECOGNITION_STAGES]")
+    names = ("describe", *RECOGNITION_STAGES)
+    print(f"  {'stage':14s} " + " ".join(f"{stats.name:>15s}" for stats in levels))
+    clean = levels[0]
+    for name in names:
+        print(f"  {name:14s} " + " ".join(f"{_ratio_cell(stats.stage_ms(name), clean.stage_ms(name)):>15s}"
+                                          for stats in levels))
+    totals = [sum(stats.stage_ms(name) for name in names) for stats in levels]
+    print(f"  {'sum':14s} " + " ".join(f"{_ratio_cell(total, totals[0]):>15s}" for total in totals))
     print("[textured background against the bundled bag, same process, same model base]")
     for number, (textured, bag) in enumerate(comparisons):
         for stats in (textured, bag):

@@ -107,7 +107,7 @@ class FrameResult:
     ``describe``, ``recognize`` and ``total``.  ``edgels``: the frame's edges (distorted
     pixels), None when no conic was found.  ``counts``: the work recognition
     did (descriptors looked up, matches, hypotheses, verifications, pose
-    solves).
+    solves) and the seconds of its stages (``counts.seconds``).
     """
 
     conics: tuple[FittedConic, ...]

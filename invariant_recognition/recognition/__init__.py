@@ -20,6 +20,7 @@ from .outlines import model_outlines
 from .projective import PairHomography, conic_mismatch, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses
 from .recognizer import (
+    RECOGNITION_STAGES,
     Detection,
     ModelSource,
     RecognitionCounts,
@@ -40,6 +41,7 @@ __all__ = [
     "Detection",
     "RecognitionParams",
     "RecognitionCounts",
+    "RECOGNITION_STAGES",
     "ModelSource",
     "recognize_descriptors",
     "query_distance",

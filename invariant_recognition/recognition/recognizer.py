@@ -94,7 +94,9 @@ from __future__ import annotations
 
 import heapq
 import math
+import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Protocol
 
@@ -131,8 +133,18 @@ from .verification import (
     conic_set_support,
 )
 
-__all__ = ["ModelSource", "RecognitionParams", "RecognitionCounts", "Detection", "recognize_descriptors",
-           "query_distance"]
+__all__ = ["ModelSource", "RecognitionParams", "RecognitionCounts", "RECOGNITION_STAGES", "Detection",
+           "recognize_descriptors", "query_distance"]
+
+#: The stages of recognition whose wall-clock seconds :attr:`RecognitionCounts.seconds` holds, in pipeline order:
+#: ``lookup`` (the model-base index), ``matches`` (hits to matches: kinds, per-query distances, the nearest per
+#: model), ``grouping`` (matches to ranked hypotheses), ``homographies`` (the shortlist's best-pair homographies),
+#: ``ranking`` (their rigidity and the places it gives), ``screen`` (the projective edge test in verification
+#: order), ``pose`` (rigid and self-calibrated pose solves), ``verification`` (the edge support of the pose
+#: candidates, the full-sampling projective scores, further correspondences) and ``consensus`` (conflicts
+#: between detections and, without calibration, the focal-length consensus).
+RECOGNITION_STAGES = ("lookup", "matches", "grouping", "homographies", "ranking", "screen", "pose", "verification",
+                      "consensus")
 
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
 #: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
@@ -421,7 +433,9 @@ class RecognitionCounts:
     model-base hits kept as matches; ``hypotheses``: object hypotheses
     scored projectively; ``verified``: those verified further (rigidly,
     or projectively without a rigid stage); ``pose_solves``: rigid pose
-    solves (calibrated or self-calibrated).
+    solves (calibrated or self-calibrated).  ``seconds``: wall-clock seconds
+    (``time.perf_counter``) spent per stage, keyed by the names of
+    :data:`RECOGNITION_STAGES`.
     """
 
     descriptors: int = 0
@@ -429,6 +443,33 @@ class RecognitionCounts:
     hypotheses: int = 0
     verified: int = 0
     pose_solves: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)
+    _open: list[float] = field(default_factory=list, repr=False, compare=False)
+
+    @contextmanager
+    def timing(self, stage: str) -> Iterator[None]:
+        """Add the wall-clock seconds of the ``with`` block to ``seconds[stage]``, less those of the stages timed
+        inside it (each second is counted once, in the innermost stage)."""
+        start = time.perf_counter()
+        self._open.append(0.0)
+        try:
+            yield
+        finally:
+            elapsed = time.perf_counter() - start
+            inner = self._open.pop()
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + elapsed - inner
+            if self._open:
+                self._open[-1] += elapsed
+
+    def add(self, other: "RecognitionCounts") -> None:
+        """Add ``other``'s counts and seconds per stage to this record's."""
+        self.descriptors += other.descriptors
+        self.matches += other.matches
+        self.hypotheses += other.hypotheses
+        self.verified += other.verified
+        self.pose_solves += other.pose_solves
+        for stage, value in other.seconds.items():
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + value
 
 
 @dataclass(frozen=True)
@@ -514,7 +555,8 @@ class _ScreenQueue:
     only when its non-rigidity and distance alone say so.  Hypotheses are screened ``_SCREEN_BATCH`` at a time
     (all candidates of a batch in one pass over the edgels), those that could come first first: the order is
     that of screening them all, and a frame whose budget ends early screens only some.  Iterating yields
-    :class:`_Screened` records (those with a candidate) in that order.
+    :class:`_Screened` records (those with a candidate) in that order; ``work`` times the screening (stage
+    ``screen``).
     """
 
     def __init__(
@@ -525,6 +567,7 @@ class _ScreenQueue:
         intrinsics: Intrinsics | None,
         edgels: Edgels | None,
         params: RecognitionParams,
+        work: RecognitionCounts,
     ) -> None:
         bounds = [value - 1.0 + _DISTANCE_WEIGHT * item[0].distance for item, value in zip(proposed, rigidity)]
         self._pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
@@ -535,6 +578,7 @@ class _ScreenQueue:
         self._intrinsics = intrinsics
         self._edgels = edgels
         self._params = params
+        self._work = work
         checks = params.verification
         self._checks = replace(checks, min_samples=min(checks.min_samples, params.screen_max_samples),
                                max_samples=min(checks.max_samples, params.screen_max_samples))
@@ -565,8 +609,9 @@ class _ScreenQueue:
     def _screen_batch(self) -> None:
         batch = self._pending[self._next:self._next + _SCREEN_BATCH]
         self._next += len(batch)
-        scores = _score_groups([(self._proposed[k][2], self._proposed[k][1]) for k in batch], self._conics,
-                               self._intrinsics, self._edgels, self._params, self._checks)
+        with self._work.timing("screen"):
+            scores = _score_groups([(self._proposed[k][2], self._proposed[k][1]) for k in batch], self._conics,
+                                   self._intrinsics, self._edgels, self._params, self._checks)
         for k, projective in zip(batch, scores):
             if not projective:
                 continue
@@ -623,7 +668,31 @@ def recognize_descriptors(
         pairs.append((i, j))
     if not rows:
         return []
-    hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance, params.max_hits)
+    work = RecognitionCounts()
+    with work.timing("lookup"):
+        hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance, params.max_hits)
+    detections = _recognized(rows, sigmas, pairs, hits, mats, model_base, intrinsics, edgels, params, work)
+    if counts is not None:
+        counts.add(work)
+    return detections
+
+
+def _recognized(
+    rows: list[Sequence[float]],
+    sigmas: list[Sequence[float]],
+    pairs: list[tuple[int, int]],
+    hits: list[list[Hit]],
+    mats: list[np.ndarray],
+    model_base: ModelSource,
+    intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
+    params: RecognitionParams,
+    work: RecognitionCounts,
+) -> list[Detection]:
+    """:func:`recognize_descriptors` from the frame's descriptors' ``(I1, I2)`` rows, sigmas, image pairs and
+    model-base hits; ``work`` counts what is done and times the stages (:data:`RECOGNITION_STAGES`)."""
+    clock = work.timing
+    work.descriptors += len(rows)
     models: dict[int, Model] = {}
     entries: dict[tuple[int, tuple[int, int]], PairInvariants] = {}
 
@@ -633,35 +702,87 @@ def recognize_descriptors(
             entries.update({(model_id, (p.i, p.j)): p for p in models[model_id].pairs})
         return models[model_id]
 
-    # Whether each image pair is concentric and homothetic: a view keeps a double contact and makes none, so
-    # a hit whose model pair is of the other kind is no view of it.
-    shapes = ellipse_shapes(mats)
-    concentric_image = concentric_table(shapes, IMAGE_TOLERANCE)
-    matches = _matches_of(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
-    # An instance seen only through concentric pairs of a model that has other pairs has no homography to
-    # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
-    # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
-    # pairwise (one ratio, which any ring of the clutter may have, is not enough when it has more).
-    # So a ratio-only match of such a model that shares no image conic with one of its other matches can
-    # join nothing: it is left out before grouping (the rings of a cluttered frame give many).
-    found_matches = len(matches)
-    anchored = {(m.model_id, i) for m in matches if not m.ratio_only for i in m.image_pair}
-    matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
-               or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
-    matches = _nearest_per_model(matches, params.matches_per_model)
-    grouped = [hyp for hyp in group_matches(matches) if _worth_verifying(hyp, model_of(hyp.model_id))]
-    grouped = interleave_models(grouped)
+    with clock("matches"):
+        # Whether each image pair is concentric and homothetic: a view keeps a double contact and makes none, so
+        # a hit whose model pair is of the other kind is no view of it.
+        shapes = ellipse_shapes(mats)
+        concentric_image = concentric_table(shapes, IMAGE_TOLERANCE)
+        matches = _matches_of(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
+        # An instance seen only through concentric pairs of a model that has other pairs has no homography to
+        # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
+        # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
+        # pairwise (one ratio, which any ring of the clutter may have, is not enough when it has more).
+        # So a ratio-only match of such a model that shares no image conic with one of its other matches can
+        # join nothing: it is left out before grouping (the rings of a cluttered frame give many).
+        work.matches += len(matches)
+        anchored = {(m.model_id, i) for m in matches if not m.ratio_only for i in m.image_pair}
+        matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
+                   or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
+        matches = _nearest_per_model(matches, params.matches_per_model)
+    with clock("grouping"):
+        grouped = [hyp for hyp in group_matches(matches) if _worth_verifying(hyp, model_of(hyp.model_id))]
+        grouped = interleave_models(grouped)
     # Without calibration, rigidity at the most rigid focal length of the range stands in for it.
     self_calibrating = intrinsics is None and params.self_calibrate and edgels is not None
     ranked_by_rigidity = intrinsics is not None or self_calibrating
     shortlist = grouped[: (_RIGIDITY_SHORTLIST if ranked_by_rigidity else 1) * int(params.max_hypotheses)]
     with_models = [(hyp, model_of(hyp.model_id)) for hyp in shortlist]
-    best = _best_pair_solutions(with_models, mats)
+    with clock("homographies"):
+        best = _best_pair_solutions(with_models, mats)
     # With calibration, a metric hypothesis none of whose homographies is near a rigid view is dropped before
     # it takes one of the max_hypotheses places (its verification would drop it before the pose), and the
     # places go to the most rigid of the others, most triangles of matched pairs first (without calibration,
     # at the most rigid focal length of the range): a true pair whose lookup distance is inflated by a biased
     # edge is still a near-rigid view, clutter rarely is.
+    with clock("ranking"):
+        with_models, best, rigidity = _rigid_places(with_models, best, intrinsics, edgels, params,
+                                                    ranked_by_rigidity)
+    # The screen tries the best pair's homographies; the next pairs' join them where the projective result stands.
+    proposed = [(hyp, model, _candidates_of(model, solutions), solutions)
+                for (hyp, model), solutions in zip(with_models, best)]
+    work.hypotheses += len(proposed)
+    # Verified in order of projective score less non-rigidity and lookup distance (a two-conic model's projective
+    # score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity and the
+    # distance tell a view of it from clutter), the projective scores measured as the order needs them.
+    queue = _ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params, work)
+    verified = []
+    explained: dict[int, int] = {}
+    budget = _PoseBudget(params)
+    for hyp, model, projective, solutions, _ in queue:
+        if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
+                                         for i in hyp.correspondences.values()):
+            continue
+        if budget.spent(work):
+            break  # the frame's budget: the hypotheses left are the weakest
+        work.verified += 1
+        posed = work.pose_solves
+        with clock("verification"):
+            result = _verify(hyp, model, mats, intrinsics, edgels, params, projective, solutions, work, shapes)
+        accepted = result is not None and result.score >= params.min_score
+        budget.count(work.pose_solves > posed, accepted)
+        if accepted:
+            verified.append(result)
+            for i in result.correspondences.values():
+                explained[i] = max(explained.get(i, 0), len(result.correspondences))
+    with clock("consensus"):
+        kept = _resolve_conflicts(verified)
+        if intrinsics is None and edgels is not None and params.focal_consensus:
+            kept = _focal_consensus(kept, verified, queue.everything(), mats, edgels, params, work, budget)
+    return [_to_detection(v) for v in kept]
+
+
+def _rigid_places(
+    with_models: list[tuple[Hypothesis, Model]],
+    best: list[list[PairHomography]],
+    intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
+    params: RecognitionParams,
+    ranked_by_rigidity: bool,
+) -> tuple[list[tuple[Hypothesis, Model]], list[list[PairHomography]], list[float]]:
+    """The ``max_hypotheses`` places of the shortlist ``with_models`` (with ``best``, their best pairs'
+    homographies) and their non-rigidities, with calibration or self-calibration (``ranked_by_rigidity``) those
+    far from a rigid view dropped and the judged ones reordered among their places (most triangles, then most
+    rigid); otherwise the first ``max_hypotheses`` at non-rigidity 0."""
     rigidity = [0.0] * len(with_models)
     if ranked_by_rigidity:
         if intrinsics is not None:
@@ -683,44 +804,7 @@ def recognize_descriptors(
             kept[i] = k
         with_models, best, rigidity = ([items[k] for k in kept] for items in (with_models, best, rigidity))
     cap = int(params.max_hypotheses)
-    with_models, best, rigidity = with_models[:cap], best[:cap], rigidity[:cap]
-    # The screen tries the best pair's homographies; the next pairs' join them where the projective result stands.
-    proposed = [(hyp, model, _candidates_of(model, solutions), solutions)
-                for (hyp, model), solutions in zip(with_models, best)]
-    if counts is not None:
-        counts.descriptors += len(rows)
-        counts.matches += found_matches
-        counts.hypotheses += len(proposed)
-    # Verified in order of projective score less non-rigidity and lookup distance (a two-conic model's projective
-    # score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity and the
-    # distance tell a view of it from clutter), the projective scores measured as the order needs them.
-    queue = _ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params)
-    verified = []
-    explained: dict[int, int] = {}
-    work = RecognitionCounts()
-    budget = _PoseBudget(params)
-    for hyp, model, projective, solutions, _ in queue:
-        if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
-                                         for i in hyp.correspondences.values()):
-            continue
-        if budget.spent(work):
-            break  # the frame's budget: the hypotheses left are the weakest
-        work.verified += 1
-        posed = work.pose_solves
-        result = _verify(hyp, model, mats, intrinsics, edgels, params, projective, solutions, work, shapes)
-        accepted = result is not None and result.score >= params.min_score
-        budget.count(work.pose_solves > posed, accepted)
-        if accepted:
-            verified.append(result)
-            for i in result.correspondences.values():
-                explained[i] = max(explained.get(i, 0), len(result.correspondences))
-    kept = _resolve_conflicts(verified)
-    if intrinsics is None and edgels is not None and params.focal_consensus:
-        kept = _focal_consensus(kept, verified, queue.everything(), mats, edgels, params, work, budget)
-    if counts is not None:
-        counts.verified += work.verified
-        counts.pose_solves += work.pose_solves
-    return [_to_detection(v) for v in kept]
+    return with_models[:cap], best[:cap], rigidity[:cap]
 
 
 def _nearest_per_model(matches: list[Match], count: int) -> list[Match]:
@@ -850,7 +934,7 @@ def _verify(
     params: RecognitionParams,
     projective: list[tuple[float, int, _Candidate, list[ConicSupport]]],
     solutions: list[PairHomography],
-    counts: RecognitionCounts | None = None,
+    counts: RecognitionCounts,
     shapes: EllipseShapes | None = None,
 ) -> _Verified | None:
     """Verify ``hyp``: projectively first (cheap, ``projective`` holds those scores), then rigidly.
@@ -881,9 +965,9 @@ def _verify(
         if intrinsics is not None:
             if not _may_be_rigid(solutions, intrinsics, params):
                 return None
-            if counts is not None:
-                counts.pose_solves += 1
-            poses = _rigid_poses(hyp, model, conics, intrinsics.K, params, solutions, None)
+            counts.pose_solves += 1
+            with counts.timing("pose"):
+                poses = _rigid_poses(hyp, model, conics, intrinsics.K, params, solutions, None)
             if poses:
                 # Both checks before any edge is looked at: most clutter ends here.
                 if min(pose.residual for pose, _ in poses) > params.max_pose_residual_px:
@@ -895,9 +979,8 @@ def _verify(
                 scored = _score_all(_pose_homographies(_plausible(poses, params), model, True), model, conics,
                                     intrinsics, edgels, params)
         else:
-            if counts is not None:
-                counts.pose_solves += 1
-            scored = _self_calibrated(hyp, model, conics, edgels, params, solutions)
+            counts.pose_solves += 1
+            scored = _self_calibrated(hyp, model, conics, edgels, params, solutions, counts)
             if not scored:
                 return None
     if scored is projective:  # the projective result stands: measured again at full sampling, with the next pairs
@@ -932,6 +1015,7 @@ def _self_calibrated(
     edgels: Edgels,
     params: RecognitionParams,
     solutions: list[PairHomography],
+    counts: RecognitionCounts,
 ) -> list[tuple[float, int, _Candidate, list[ConicSupport]]]:
     """Scores through the rigid poses at the focal length that makes the hypothesis most rigid.
 
@@ -944,7 +1028,7 @@ def _self_calibrated(
     are not kept (the focal length is a guess).  Empty when no rigid
     candidate exists or when even the best leaves more than
     ``max_self_calibrated_residual_px``.  ``solutions``: the best pair's
-    projective homographies.
+    projective homographies.  ``counts`` times the pose solve (stage ``pose``).
     """
     height, width = edgels.index_map.shape
     homographies = [s.H for s in solutions]
@@ -952,9 +1036,10 @@ def _self_calibrated(
         return []
     lo, hi = params.focal_range
     focal_range = (lo * width, hi * width)
-    focal, _, _ = rigid_focal(homographies, (width, height), focal_range)
-    guess = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
-    poses = _rigid_poses(hyp, model, conics, guess, params, solutions, focal_range)
+    with counts.timing("pose"):
+        focal, _, _ = rigid_focal(homographies, (width, height), focal_range)
+        guess = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
+        poses = _rigid_poses(hyp, model, conics, guess, params, solutions, focal_range)
     if not poses:
         return []
     if min(pose.residual for pose, _ in poses) > params.max_self_calibrated_residual_px:
@@ -1032,7 +1117,8 @@ def _focal_consensus(
             break
         work.verified += 1
         posed = work.pose_solves
-        result = _verify(hyp, model, conics, None, edgels, params, projective, sols, work)
+        with work.timing("verification"):
+            result = _verify(hyp, model, conics, None, edgels, params, projective, sols, work)
         accepted = (result is not None and result.score >= params.min_score
                     and (result.candidate.focal_pose is None or consistent(result, focal)))
         budget.count(work.pose_solves > posed, accepted)

@@ -24,7 +24,8 @@ from invariant_recognition.frame import FrameParams, describe, process_frame, re
 from invariant_recognition.model_file import ModelSpec
 from invariant_recognition.modelbase import ModelBase, model_from_spec
 from invariant_recognition.modelbase.model import PairInvariants
-from invariant_recognition.recognition import RecognitionParams, query_distance
+from invariant_recognition.recognition import RECOGNITION_STAGES, RecognitionCounts, RecognitionParams, query_distance
+from invariant_recognition.recognition import recognizer as recognizer_module
 from invariant_recognition.render import (
     Card,
     Placement,
@@ -393,6 +394,27 @@ def test_process_frame_counts_its_work(calibrated) -> None:
     assert counts.descriptors == len(calibrated.descriptors)
     assert counts.matches >= counts.hypotheses >= counts.verified >= len(calibrated.detections)
     assert counts.pose_solves >= len(calibrated.detections)  # every detection of a metric model was posed
+
+
+def test_process_frame_times_every_recognition_stage_once(calibrated) -> None:
+    seconds = calibrated.counts.seconds
+    assert set(seconds) == set(RECOGNITION_STAGES)  # the frame has descriptors, so every stage ran
+    assert all(value >= 0 for value in seconds.values())
+    # Each second is counted in one stage only: together they are at most what recognition took.
+    assert sum(seconds.values()) <= calibrated.timings["recognize"] + 1e-6
+
+
+def test_a_nested_stage_is_counted_in_itself_not_in_the_enclosing_one(monkeypatch) -> None:
+    ticks = iter([10.0, 11.0, 13.5, 20.0])  # outer opens, inner opens, inner closes, outer closes
+    monkeypatch.setattr(recognizer_module.time, "perf_counter", lambda: next(ticks))
+    counts = RecognitionCounts()
+    with counts.timing("verification"):
+        with counts.timing("pose"):
+            pass
+    assert counts.seconds == {"pose": 2.5, "verification": 7.5}
+    total = RecognitionCounts(seconds={"pose": 1.0})
+    total.add(counts)
+    assert total.seconds == {"pose": 3.5, "verification": 7.5}
 
 
 def test_a_rigid_true_pair_ranked_late_by_lookup_distance_still_gets_a_place(tmp_path) -> None:
