@@ -284,17 +284,20 @@ class RecognitionParams:
     back-projection RMS (px); otherwise from the full solver, except that
     a fast pose leaving more than ``fast_pose_give_up_px`` (and than the
     residual limit) is final, and then rejected (without calibration too,
-    now that the fast poses refine the focal length): over 450
-    benchmark frames (seeds 11 and 23) the full solver brought calibrated
-    hypotheses back under the residual limit only from fast residuals of
-    0.84 px or less, and 70 % of its calls were above 1.5 px.  Concentric
+    now that the fast poses refine the focal length).  The full solver
+    starts from the same homographies and polishes the same way, so it
+    seldom brings a pair that the fast poses leave well above the residual
+    limit under it; in a cluttered frame most pose solves are such clutter
+    pairs, and the full solver is several times the fast poses' cost.
+    ``closed_form_give_up_px``: concentric
     circles have no fast poses (the pair fixes no unique homography); with
-    calibration the same limit applies to their closed-form poses (Appendix
-    A, exact for the outer circle) before the full solver polishes them:
-    over 600 benchmark frames (seeds 23 and 11, calibrated pass) true views
-    left at most 0.54 px unpolished, 183 of the 369 calls left more than
-    1.5 px, and polished those would have come down to 0.33 px at the least
-    (above the residual limit: skipping them changes no detection).
+    calibration their closed-form poses (Appendix A, exact for the outer
+    circle) leaving more than this (and than the residual limit) are final
+    before the full solver polishes them: over 600 benchmark frames (seeds
+    23 and 11, calibrated pass) true views left at most 0.54 px unpolished,
+    183 of the 369 calls left more than 1.5 px, and polished those would
+    have come down to 0.33 px at the least (above the residual limit:
+    skipping them changes no detection).
     ``unpolished_give_up_px``: with calibration, a pair whose projective
     homographies, made rigid under ``K``, all leave more than this
     back-projection RMS (px) is not refined at all (the fast poses are then
@@ -369,7 +372,8 @@ class RecognitionParams:
     max_self_calibrated_residual_px: float = 0.25
     max_non_rigidity: float = 0.6
     fast_pose_accept_px: float = 0.1
-    fast_pose_give_up_px: float = 1.5
+    fast_pose_give_up_px: float = 0.3
+    closed_form_give_up_px: float = 1.5
     unpolished_give_up_px: float = 20.0
     alternative_residual_px: float = 1.5
     range_m: tuple[float, float] = (0.0, math.inf)
@@ -389,7 +393,8 @@ class RecognitionParams:
         if not (0 < self.model_tolerance_floor <= 1):
             raise InputError(f"model_tolerance_floor must be a fraction in (0, 1], got {self.model_tolerance_floor!r}")
         for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px",
-                     "unpolished_give_up_px", "alternative_residual_px", "focal_consensus_floor_px"):
+                     "unpolished_give_up_px", "alternative_residual_px", "focal_consensus_floor_px",
+                     "closed_form_give_up_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
         if not self.fast_pose_give_up_px >= self.fast_pose_accept_px:
@@ -1362,9 +1367,10 @@ def _rigid_poses(
                     return fast
                 if fast:
                     K = fast[0][1]  # the full solver starts from the fast poses' focal length
-            # Calibrated, concentric circles' closed-form poses face the same give-up as the fast poses.
+            # Calibrated, concentric circles' closed-form poses face a give-up of their own.
+            closed_form_give_up = max(params.closed_form_give_up_px, limit) if focal_range is None else math.inf
             solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose,
-                                          give_up_px=give_up if focal_range is None else math.inf)
+                                          give_up_px=closed_form_give_up)
         except GeometryError:
             return []
         poses = [solved.pose, *solved.alternatives]

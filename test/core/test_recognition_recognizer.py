@@ -18,13 +18,20 @@ import numpy as np
 import pytest
 
 from invariant_recognition.camera import Intrinsics
-from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, transform_conic
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.frame import FrameParams, describe, process_frame, recognize
 from invariant_recognition.model_file import ModelSpec
 from invariant_recognition.modelbase import ModelBase, model_from_spec
 from invariant_recognition.modelbase.model import PairInvariants
-from invariant_recognition.recognition import RECOGNITION_STAGES, RecognitionCounts, RecognitionParams, query_distance
+from invariant_recognition.pose import homography_from_pose
+from invariant_recognition.recognition import (
+    RECOGNITION_STAGES,
+    RecognitionCounts,
+    RecognitionParams,
+    pair_homographies,
+    query_distance,
+)
 from invariant_recognition.recognition import recognizer as recognizer_module
 from invariant_recognition.render import (
     Card,
@@ -277,6 +284,42 @@ def test_give_up_limit_below_the_accept_limit_is_rejected() -> None:
 def test_unpolished_give_up_limit_must_be_positive(value: float) -> None:
     with pytest.raises(InputError, match="unpolished_give_up_px"):
         RecognitionParams(unpolished_give_up_px=value)
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_closed_form_give_up_limit_must_be_positive(value: float) -> None:
+    with pytest.raises(InputError, match="closed_form_give_up_px"):
+        RecognitionParams(closed_form_give_up_px=value)
+
+
+def test_a_fast_pose_beyond_the_give_up_limit_is_final(monkeypatch) -> None:
+    """Calibrated, a pair whose fast poses leave more than ``fast_pose_give_up_px`` is not handed to the full
+    solver: its fast poses are the result (and fail the residual limit); under a wider give-up they are."""
+    from invariant_recognition.recognition.hypotheses import Hypothesis, Match
+
+    recognizer = recognizer_module
+    # pair_05 seen at 0.5 m, slant 40 degrees, its second ellipse drawn 8 % larger than the model's: the
+    # fast poses leave 0.64 px (between the accept limit and a give-up of 1.5 px).
+    pose = pose_from_plane_angles(40, 30, 15, np.array([0.03, -0.02, 0.5]))
+    model = model_from_spec(model_specs("pair_05")[0], tolerance=TOLERANCE)
+    H = homography_from_pose(K, pose.R, pose.t, 1e-3)
+    second = matrix_to_ellipse(model.conics[1])
+    grown = ellipse_to_matrix(Ellipse(second.cx, second.cy, 1.08 * second.a, 1.08 * second.b, second.theta))
+    image = [transform_conic(model.conics[0], H), transform_conic(grown, H)]
+    match = Match(0, "pair_05", (0, 1), (0, 1), 0.5, (0.0, 0.0))
+    hyp = Hypothesis(0, "pair_05", match.correspondences, (match,))
+    solutions = pair_homographies(tuple(model.conics), tuple(image))
+    calls = []
+    real = recognizer.pose_from_conic_pair
+    monkeypatch.setattr(recognizer, "pose_from_conic_pair", lambda *a, **k: calls.append(1) or real(*a, **k))
+    params = RecognitionParams()
+    shipped = recognizer._rigid_poses(hyp, model, image, K, params, solutions, None)
+    assert calls == []
+    fast = shipped[0][0].residual
+    assert params.fast_pose_give_up_px < fast < 1.5 and fast > params.max_pose_residual_px
+    wide = recognizer._rigid_poses(hyp, model, image, K, replace(params, fast_pose_give_up_px=1.5), solutions, None)
+    assert calls == [1]
+    assert wide[0][0].residual > params.max_pose_residual_px  # the full solver does not bring it under the limit
 
 
 @pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
