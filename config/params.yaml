@@ -56,7 +56,7 @@ recognizer:
     alternative_margin: 0.05
     pairs_per_hypothesis: 2
     max_hypotheses: 32
-    screen_max_samples: 64
+    screen_max_samples: 32
     max_pose_solves: 16
     max_failed_poses: 5
     refine_pose: true

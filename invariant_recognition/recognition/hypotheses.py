@@ -233,10 +233,12 @@ class _Group:
 
     def freeze(self) -> Hypothesis:
         ordered = tuple(sorted(self.matches, key=lambda m: (m.ratio_only, m.distance)))
-        paired = {frozenset(m.image_pair) for m in ordered}
-        images = sorted({i for pair in paired for i in pair})
-        triangles = sum(1 for a, b, c in itertools.combinations(images, 3)
-                        if {frozenset((a, b)), frozenset((a, c)), frozenset((b, c))} <= paired)
+        triangles = 0
+        if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
+            paired = {frozenset(m.image_pair) for m in ordered}
+            images = sorted({i for pair in paired for i in pair})
+            triangles = sum(1 for a, b, c in itertools.combinations(images, 3)
+                            if {frozenset((a, b)), frozenset((a, c)), frozenset((b, c))} <= paired)
         return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
 
 

@@ -181,15 +181,16 @@ def _solved(
     flat = full.reshape(n, 8, 9)
     apart = np.minimum(np.linalg.norm(flat[:, :, None] - flat[:, None], axis=3),
                        np.linalg.norm(flat[:, :, None] + flat[:, None], axis=3))
+    # A usable solution is kept unless it repeats an earlier usable one.  Repeats are the same matrix to
+    # rounding, so repeating any earlier usable solution is repeating an earlier kept one.
+    earlier = np.tril(np.ones((8, 8), dtype=bool), -1)
+    repeats = ((apart < 1e-9) & earlier[None] & usable[:, None, :]).any(axis=2)
+    keep = usable & ~repeats
+    values = residuals.tolist()
     out = []
     for p, model in enumerate(models):
-        solutions: list[PairHomography] = []
-        kept: list[int] = []
-        for k in np.flatnonzero(usable[p]).tolist():
-            if any(apart[p, k, j] < 1e-9 for j in kept):
-                continue
-            kept.append(k)
-            solutions.append(PairHomography(H=full[p, k], residual=float(residuals[p, k]), degenerate=model.degenerate))
+        solutions = [PairHomography(H=full[p, k], residual=values[p][k], degenerate=model.degenerate)
+                     for k in np.flatnonzero(keep[p]).tolist()]
         solutions.sort(key=lambda s: s.residual)
         out.append(solutions)
     return out

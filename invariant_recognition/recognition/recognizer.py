@@ -377,7 +377,7 @@ class RecognitionParams:
     unpolished_give_up_px: float = 20.0
     alternative_residual_px: float = 1.5
     range_m: tuple[float, float] = (0.0, math.inf)
-    screen_max_samples: int = 64
+    screen_max_samples: int = 32
     max_pose_solves: int = 16
     max_failed_poses: int = 5
     focal_consensus: bool = True
