@@ -845,8 +845,9 @@ def _matches_of(
     ordered: list[tuple[int, Hit, bool, PairInvariants]] = []
     kinds: dict[tuple[int, tuple[int, int]], bool] = {}
     slots: list[tuple[bool, int]] = []  # per kept hit, in order: (ordered?, its index in that list)
-    for n, (pair, row_hits) in enumerate(zip(pairs, hits)):
-        image_concentric = bool(concentric_image[pair])
+    concentric = concentric_image.tolist()
+    for n, ((i, j), row_hits) in enumerate(zip(pairs, hits)):
+        image_concentric = concentric[i][j]
         for hit in row_hits:
             key = (hit.model_id, tuple(hit.pair))
             ratio_only = kinds.get(key)
@@ -861,7 +862,7 @@ def _matches_of(
             else:
                 slots.append((True, len(ordered)))
                 ordered.append((n, hit, ratio_only, entry))
-    near = other = np.zeros(0)
+    near = other = []
     if ordered:
         index = np.array([n for n, _, _, _ in ordered], dtype=np.intp)
         query = np.asarray(rows, dtype=float)[index, :2]
@@ -872,22 +873,26 @@ def _matches_of(
         crossed = _query_distances(model, query[:, ::-1], sigma[:, ::-1], params)
         near = np.where(swapped, crossed, straight).tolist()
         other = np.where(swapped, straight, crossed).tolist()
+    invariants = [(float(row[0]), float(row[1])) for row in rows]
     matches: list[Match] = []
     limit = params.max_distance
     for is_ordered, k in slots:
         if not is_ordered:
             n, hit, ratio_only = plain[k]
-            matches.extend(match_from_hit(pairs[n], (float(rows[n][0]), float(rows[n][1])), hit.model_id, hit.label,
+            matches.extend(match_from_hit(pairs[n], invariants[n], hit.model_id, hit.label,
                                           hit.pair, hit.swapped, hit.distance, ratio_only=ratio_only))
             continue
         n, hit, ratio_only, _ = ordered[k]
-        kept = [(d, swapped) for d, swapped in ((near[k], hit.swapped), (other[k], not hit.swapped)) if d <= limit]
-        if not kept:
+        # The hit's conic order and the other one, each kept within the limit (inf: not kept), the nearer first
+        # (on a tie, the order that is not swapped).
+        first = (near[k] if near[k] <= limit else math.inf, hit.swapped)
+        second = (other[k] if other[k] <= limit else math.inf, not hit.swapped)
+        if second < first:
+            first, second = second, first
+        if first[0] == math.inf:
             continue
-        kept.sort()
-        (best, swapped), rest = kept[0], kept[1:]
-        matches.extend(match_from_hit(pairs[n], (float(rows[n][0]), float(rows[n][1])), hit.model_id, hit.label,
-                                      hit.pair, swapped, best, rest[0][0] if rest else None, ratio_only))
+        matches.extend(match_from_hit(pairs[n], invariants[n], hit.model_id, hit.label, hit.pair, first[1], first[0],
+                                      None if second[0] == math.inf else second[0], ratio_only))
     return matches
 
 
