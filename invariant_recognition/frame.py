@@ -44,7 +44,7 @@ from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
 from .uncertainty import pair_table_variances
 
-__all__ = ["DEFAULT_PAIR_REACH", "FrameParams", "FrameResult", "describe", "recognize", "process_frame"]
+__all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize", "process_frame"]
 
 # |det| of a conditioned unit-norm conic below this (relative to its norm
 # cubed): numerically singular, no invariants.
@@ -55,10 +55,19 @@ _SINGULAR = 1e-12
 #: at most about 3 times the sum of their semi-major axes apart.
 DEFAULT_PAIR_REACH = 3.5
 
+#: Default :attr:`FrameParams.pair_neighbours`: a layout label of the renderer's catalogue (up to 8 conics,
+#: rings among them) meets the partners its recognition needs among each conic's 6 nearest.
+DEFAULT_PAIR_NEIGHBOURS = 6
+
 
 def _check_reach(pair_reach: float) -> None:
     if not (isinstance(pair_reach, (int, float)) and not isinstance(pair_reach, bool) and pair_reach > 0):
         raise InputError(f"pair_reach must be a positive number (or inf), got {pair_reach!r}")
+
+
+def _check_neighbours(pair_neighbours: int) -> None:
+    if isinstance(pair_neighbours, bool) or not isinstance(pair_neighbours, int) or pair_neighbours < 1:
+        raise InputError(f"pair_neighbours must be a positive integer (conics), got {pair_neighbours!r}")
 
 
 @dataclass(frozen=True)
@@ -75,6 +84,11 @@ class FrameParams:
     size, so a conic of a cluttered frame meets a bounded number of
     partners and the descriptors grow with the number of conics, not with
     its square (``inf``: every pair).
+    ``pair_neighbours``: of those, a pair is kept only when one of its conics
+    is among the ``pair_neighbours`` nearest of the other (centre distance
+    over the sum of the semi-major axes): however densely a frame is
+    cluttered, a conic then meets about ``2 pair_neighbours`` partners at
+    most, while the conics of a label lie close together for their size.
     ``descriptor_sigmas``: propagate the conics' covariances into the
     descriptors' sigmas (all pairs at once, about 1 ms for 60 conics);
     recognition uses them for per-query tolerances
@@ -87,11 +101,13 @@ class FrameParams:
     max_conics: int = 60
     descriptor_sigmas: bool = True
     pair_reach: float = DEFAULT_PAIR_REACH
+    pair_neighbours: int = DEFAULT_PAIR_NEIGHBOURS
 
     def __post_init__(self) -> None:
         if self.max_conics < 2:
             raise InputError(f"max_conics must be at least 2 to form a pair, got {self.max_conics}")
         _check_reach(self.pair_reach)
+        _check_neighbours(self.pair_neighbours)
 
 
 @dataclass(frozen=True)
@@ -125,6 +141,7 @@ def describe(
     max_conics: int = 60,
     sigmas: bool = True,
     pair_reach: float = DEFAULT_PAIR_REACH,
+    pair_neighbours: int = DEFAULT_PAIR_NEIGHBOURS,
 ) -> list[Descriptor]:
     """Conic-pair descriptors of a frame's conics.
 
@@ -143,7 +160,9 @@ def describe(
     :func:`~invariant_recognition.uncertainty.pair_table_variances`, about
     1 ms for 60 conics); otherwise NaN.  Degenerate conics are skipped.
     ``pair_reach``: only conics whose centres lie at most this many times
-    the sum of their semi-major axes apart are paired (:class:`FrameParams`).
+    the sum of their semi-major axes apart are paired, and of those only
+    pairs with one conic among the ``pair_neighbours`` nearest of the other
+    (:class:`FrameParams`).
 
     The invariants of all pairs are computed at once: every conic is mapped
     by one similarity (median centre to the origin, median radius to 1), scaled
@@ -157,6 +176,7 @@ def describe(
         if kind == "exact" or (use_invariant_fits and kind == "invariant_fit"):
             eligible.append((support, idx, matrix, covariance))
     _check_reach(pair_reach)
+    _check_neighbours(pair_neighbours)
     eligible.sort(key=lambda e: -e[0])
     chosen = sorted(eligible[:max_conics], key=lambda e: e[1])
     units = [_unit_norm(e[2]) for e in chosen]  # for both tables
@@ -168,6 +188,8 @@ def describe(
         with np.errstate(invalid="ignore"):
             apart = np.linalg.norm(centres[first] - centres[second], axis=1)
             ok &= apart <= pair_reach * (majors[first] + majors[second])
+    if pair_neighbours < len(chosen) - 1:
+        ok &= _near_neighbours(centres, majors, pair_neighbours)[first, second]
     keep = np.flatnonzero(ok)
     first, second, i1, i2 = first[keep], second[keep], i1[keep], i2[keep]
     if sigmas and len(keep):
@@ -235,7 +257,8 @@ def process_frame(
     edgels = found.edges if conics else None
     t0 = time.perf_counter()
     descriptors = describe(conics, use_invariant_fits=params.use_invariant_fits, max_conics=params.max_conics,
-                           sigmas=params.descriptor_sigmas, pair_reach=params.pair_reach)
+                           sigmas=params.descriptor_sigmas, pair_reach=params.pair_reach,
+                           pair_neighbours=params.pair_neighbours)
     t1 = time.perf_counter()
     counts = RecognitionCounts()
     detections = recognize(descriptors, conics, model_base, intrinsics, edgels, params.recognition, counts)
@@ -244,6 +267,24 @@ def process_frame(
     timings["recognize"] = t2 - t1
     timings["total"] = t2 - start
     return FrameResult(conics, tuple(descriptors), tuple(detections), timings, edgels, counts)
+
+
+def _near_neighbours(centres: np.ndarray, majors: np.ndarray, count: int) -> np.ndarray:
+    """(n, n) bool: conic ``b`` is among the ``count`` nearest of ``a``, or ``a`` among those of ``b``.
+
+    Nearness is the centres' distance over the sum of the two semi-major axes (dimensionless); a conic
+    without a centre (not a real ellipse) is nobody's neighbour.  ``count`` must be below ``n - 1``.
+    """
+    n = len(centres)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        relative = np.linalg.norm(centres[:, None] - centres[None], axis=2) / (majors[:, None] + majors[None])
+    relative[~np.isfinite(relative)] = np.inf
+    np.fill_diagonal(relative, np.inf)
+    nearest = np.argpartition(relative, count - 1, axis=1)[:, :count]
+    near = np.zeros((n, n), dtype=bool)
+    near[np.arange(n)[:, None], nearest] = True
+    near &= np.isfinite(relative)
+    return near | near.T
 
 
 def _record_fields(conic: FittedConic | np.ndarray) -> tuple[str, float, object]:

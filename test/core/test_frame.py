@@ -51,6 +51,25 @@ def test_describe_pairs_only_conics_close_together_for_their_size() -> None:
     assert [d.features for d in describe(small, pair_reach=math.inf)] == [(0, 1), (0, 2), (1, 2)]
 
 
+def test_describe_pairs_a_conic_only_with_its_nearest_neighbours() -> None:
+    # Eight ellipses in a row, 10 px apart, semi-major axes 5 px: conic i's nearest are i -+ 1, then i -+ 2
+    # (nearness d / (a_i + a_j) = |i - j|).  With two neighbours, the ends' second nearest is two along.
+    row = [ellipse_to_matrix(Ellipse(10.0 * i, 0.0, 5.0, 4.0, 0.1 * i)) for i in range(8)]
+    kept = {d.features for d in describe(row, pair_reach=math.inf, pair_neighbours=2)}
+    assert kept == {(i, i + 1) for i in range(7)} | {(0, 2), (5, 7)}
+    every = {d.features for d in describe(row, pair_reach=math.inf, pair_neighbours=7)}
+    assert len(every) == 28  # as many neighbours as there are other conics: every pair
+    assert {d.features for d in describe(row, pair_reach=1.5, pair_neighbours=2)} == {(i, i + 1) for i in range(7)}
+
+
+@pytest.mark.parametrize("neighbours", [0, -1, 2.5, True])
+def test_describe_refuses_a_bad_pair_neighbours(neighbours) -> None:
+    with pytest.raises(InputError, match="pair_neighbours must be a positive integer"):
+        describe(CONICS, pair_neighbours=neighbours)
+    with pytest.raises(InputError, match="pair_neighbours must be a positive integer"):
+        FrameParams(pair_neighbours=neighbours)
+
+
 @pytest.mark.parametrize("reach", [0.0, -1.0, math.nan, True])
 def test_describe_refuses_a_bad_pair_reach(reach: float) -> None:
     with pytest.raises(InputError, match="pair_reach must be a positive number"):
