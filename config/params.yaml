@@ -23,7 +23,7 @@ conic_detector:
 invariant_descriptor:
   ros__parameters:
     use_invariant_fits: false
-    max_conics: 60
+    max_conics: 90
     pair_reach: 3.5
     queue_size: 5
     max_cloud_bytes: 67108864

@@ -98,7 +98,7 @@ class FrameParams:
     detector: DetectorParams = field(default_factory=DetectorParams)
     recognition: RecognitionParams = field(default_factory=RecognitionParams)
     use_invariant_fits: bool = False
-    max_conics: int = 60
+    max_conics: int = 90
     descriptor_sigmas: bool = True
     pair_reach: float = DEFAULT_PAIR_REACH
     pair_neighbours: int = DEFAULT_PAIR_NEIGHBOURS
@@ -138,7 +138,7 @@ def describe(
     conics: Sequence[FittedConic | np.ndarray],
     *,
     use_invariant_fits: bool = False,
-    max_conics: int = 60,
+    max_conics: int = 90,
     sigmas: bool = True,
     pair_reach: float = DEFAULT_PAIR_REACH,
     pair_neighbours: int = DEFAULT_PAIR_NEIGHBOURS,

@@ -80,7 +80,7 @@ def test_a_max_conics_below_two_is_refused(rig: Rig) -> None:
     node = rig.nodes[0]
     (result,) = node.set_parameters([Parameter("max_conics", value=1)])
     assert not result.successful and "out of range" in result.reason
-    assert node.get_parameter("max_conics").value == 60
+    assert node.get_parameter("max_conics").value == FrameParams().max_conics
 
 
 def test_pair_reach_bounds_the_pairs_and_a_bad_reach_is_refused(rig: Rig, conics) -> None:
