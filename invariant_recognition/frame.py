@@ -44,7 +44,8 @@ from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
 from .uncertainty import pair_table_variances
 
-__all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize", "process_frame"]
+__all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize",
+           "process_frame"]
 
 # |det| of a conditioned unit-norm conic below this (relative to its norm
 # cubed): numerically singular, no invariants.

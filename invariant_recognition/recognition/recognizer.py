@@ -449,7 +449,7 @@ class RecognitionCounts:
     verified: int = 0
     pose_solves: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
-    _open: list[float] = field(default_factory=list, repr=False, compare=False)
+    _open: list[float] = field(default_factory=list, init=False, repr=False, compare=False)
 
     @contextmanager
     def timing(self, stage: str) -> Iterator[None]:
