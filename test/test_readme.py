@@ -13,7 +13,8 @@ from invariant_recognition.nodes.params import ParamSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
-NODES = ("conic_detector", "invariant_descriptor", "model_base", "recognizer", "_node_base")
+NODES = ("conic_detector", "invariant_descriptor", "model_base", "recognizer", "shape_acquisition", "point_recognizer",
+         "_node_base")
 
 
 def _specs(module: str) -> list[ParamSpec]:
