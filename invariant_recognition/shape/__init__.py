@@ -10,7 +10,15 @@
 - :mod:`.basis`: changes of basis, the extended ``B~``, symmetries and the
   choice of a basis (§2.3-2.4);
 - :mod:`.functions`: the model-based invariant functions ``f_B``, ``f_b`` and
-  the composite ``F`` (§3.2, Eq. 9-11).
+  the composite ``F`` (§3.2, Eq. 9-11);
+- :mod:`.alignment`: alignment without transformation (§5.1) and ``b`` from
+  one view plus normal flow (§2.2.1);
+- :mod:`.index`, :mod:`.recognition`: the affine tables of §5.2 and
+  recognition in one frame;
+- :mod:`.refine`, :mod:`.factorization`, :mod:`.acquire`, :mod:`.online`,
+  :mod:`.tracker`, :mod:`.model_file`: acquisition with every point, the
+  Tomasi-Kanade baseline, acquisition from tracks and frame by frame,
+  feature tracking, point-set model files.
 """
 
 from .affine import AffineShape, AffineShapeEstimator, affine_shape
