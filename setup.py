@@ -1,7 +1,14 @@
-"""ament_python build of invariant_recognition (works with colcon and with pip)."""
+"""ament_python build of invariant_recognition (works with colcon and with pip).
+
+The conic-fit kernel (``invariant_recognition/_kernels/conic_fits.cpp``) is a
+C++ extension built here with pybind11, so ``pip install`` and ``colcon build``
+both compile it; portable optimisation flags only (the build may run on
+another machine than the one that uses it).
+"""
 
 from glob import glob
 
+from pybind11.setup_helpers import Pybind11Extension, build_ext
 from setuptools import find_packages, setup
 
 PACKAGE = "invariant_recognition"
@@ -14,6 +21,15 @@ CONSOLE_SCRIPTS = [
     "model_base = invariant_recognition.nodes.model_base:main",
     "recognizer = invariant_recognition.nodes.recognizer:main",
     "pipeline = invariant_recognition.nodes.pipeline:main",
+]
+
+KERNELS = [
+    Pybind11Extension(
+        f"{PACKAGE}._conic_kernel",
+        [f"{PACKAGE}/_kernels/conic_fits.cpp"],
+        cxx_std=17,
+        extra_compile_args=["-O3"],
+    ),
 ]
 
 setup(
@@ -29,10 +45,12 @@ setup(
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.xml"))),
     ],
     package_data={PACKAGE: ["config/*.xml"]},
+    ext_modules=KERNELS,
+    cmdclass={"build_ext": build_ext},
     install_requires=["setuptools"],
     # colcon test runs pytest when the package declares it as its test dependency.
     extras_require={"test": ["pytest"]},
-    zip_safe=True,
+    zip_safe=False,
     maintainer="invariant_recognition maintainers",
     maintainer_email="maintainers@invariant-recognition.dev",
     description="Object recognition and plane pose from invariant descriptors of conics and point sets.",

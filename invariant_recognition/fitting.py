@@ -77,6 +77,14 @@ sets need no second pass.  Screened fits (``fit_conics(..., screen=True)``)
 compute geometric residuals (the costly per-point part, 4 foot-point
 steps) only for sets that pass the cheap parts of the exactness test.
 
+Compiled kernel: the batch fits (:func:`fit_conics`, :func:`fit_invariants`,
+:func:`set_moments` and the residuals) run in C++ (``_kernels/conic_fits.cpp``,
+built by setup.py) when it is importable: a frame's fits are many small
+sets, where numpy's cost per call, not the arithmetic, sets the time.  The
+numpy code here is the reference it is tested against; without the
+extension the package runs on it, with one logged warning
+(:func:`use_compiled_kernel` switches between them).
+
 Points are ``(x, y)`` pixels; conics are 3x3 symmetric matrices (see
 :mod:`.conic`) returned at unit Frobenius norm, with the sign that makes
 the quadratic part's trace non-negative (negative inside an ellipse).
@@ -84,16 +92,26 @@ the quadratic part's trace non-negative (negative inside an ellipse).
 
 from __future__ import annotations
 
+import logging
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
 
 from .conic import Ellipse, ellipse_to_matrix
 from .errors import GeometryError, InputError
+
+try:
+    from . import _conic_kernel
+except ImportError as _exc:  # a build without the extension: the numpy reference does the fits
+    _conic_kernel = None
+    logging.getLogger(__name__).warning(
+        "compiled conic-fit kernel not importable (%s); fitting on the numpy path, several times slower", _exc
+    )
 
 __all__ = [
     "FIT_METHODS",
@@ -115,7 +133,29 @@ __all__ = [
     "set_moments",
     "scatter_eigen_ratio",
     "is_exact",
+    "kernel_available",
+    "use_compiled_kernel",
 ]
+
+# The kernel module while it is in use (None: the numpy reference).
+_kernel = _conic_kernel
+
+
+def kernel_available() -> bool:
+    """True when the compiled kernel was built and imported."""
+    return _conic_kernel is not None
+
+
+@contextmanager
+def use_compiled_kernel(enabled: bool) -> Iterator[None]:
+    """Within the block, fit with the compiled kernel (``enabled``, when available) or the numpy reference."""
+    global _kernel
+    previous = _kernel
+    _kernel = _conic_kernel if enabled else None
+    try:
+        yield
+    finally:
+        _kernel = previous
 
 
 @dataclass(frozen=True)
@@ -345,6 +385,8 @@ def fit_conics(
     ``rms`` NaN (and NaN covariances); those failing the eigenvalue ratio
     are not fitted at all (NaN matrix; the ratio needs only the moments).
     """
+    if _kernel is not None:
+        return _kernel_conic_fits(points, offsets, params, covariance, screen)
     return _finish_groups([_conic_group(points, offsets, params, covariance, screen)])[0]
 
 
@@ -357,6 +399,9 @@ def fit_conics_and_invariants(
     covariance, inv_moments)`` in one call: the same numbers, with one pass over the points of both for
     the residuals (a frame's conic refits and invariant fits, see :mod:`.detector`).
     """
+    if _kernel is not None:
+        return (_kernel_conic_fits(points, offsets, params, covariance, screen),
+                _kernel_invariant_fits(inv_points, inv_offsets, covariance, inv_moments))
     return tuple(_finish_groups([
         _conic_group(points, offsets, params, covariance, screen),
         _invariant_group(inv_points, inv_offsets, covariance, inv_moments),
@@ -415,23 +460,69 @@ def fit_invariants(
     ``moments`` of an earlier :func:`fit_conics` of the same sets, or
     ``take`` of them): then the points are only used for the residuals.
     """
+    if _kernel is not None:
+        return _kernel_invariant_fits(points, offsets, covariance, moments)
     return _finish_groups([_invariant_group(points, offsets, covariance, moments)])[0]
 
 
 def _invariant_group(points: np.ndarray, offsets: np.ndarray, covariance: bool, moments: SetMoments | None) -> tuple:
     """The fits of :func:`fit_invariants`, as arguments of :func:`_finish_groups`."""
+    pts, offsets, batch = _invariant_input(points, offsets, moments)
+    mats = _to_pixels(_theta_invariant(batch), batch.t)
+    return (pts, batch, mats, np.full(len(mats), "invariant", dtype=object), covariance, None, None, None)
+
+
+def _invariant_input(
+    points: np.ndarray, offsets: np.ndarray, moments: SetMoments | None
+) -> tuple[np.ndarray, np.ndarray, SetMoments]:
+    """Checked points and offsets of :func:`fit_invariants`, and the sets' moments (given or computed)."""
     pts, offsets = _check_batch(points, offsets)
     if moments is None:
-        batch = _batch(pts, offsets)
-    elif len(moments) != len(offsets) - 1 or not np.array_equal(moments.counts, np.diff(offsets)):
+        return pts, offsets, _batch(pts, offsets)
+    if len(moments) != len(offsets) - 1 or not np.array_equal(moments.counts, np.diff(offsets)):
         raise InputError(
             f"moments are of {len(moments)} sets of {moments.counts[:3].tolist()}... points, "
             f"the offsets give {len(offsets) - 1} sets of {np.diff(offsets)[:3].tolist()}..."
         )
-    else:
-        batch = moments
-    mats = _to_pixels(_theta_invariant(batch), batch.t)
-    return (pts, batch, mats, np.full(len(mats), "invariant", dtype=object), covariance, None, None, None)
+    return pts, offsets, moments
+
+
+_KERNEL_METHODS = {"hyper": 0, "taubin": 1, "direct": 2}  # method codes of the kernel's conic_fits
+
+
+def _kernel_conic_fits(
+    points: np.ndarray, offsets: np.ndarray, params: FitParams | None, covariance: bool, screen: bool
+) -> ConicFits:
+    """:func:`fit_conics` by the compiled kernel: the same fits, residuals and thin-ellipse coverage."""
+    params = FitParams() if params is None else params
+    pts, offsets = _check_batch(points, offsets)
+    out = _kernel.conic_fits(
+        pts, offsets, _KERNEL_METHODS[params.method], params.ellipse_fallback, screen, params.max_eigen_ratio,
+        params.min_minor_axis, params.thin_minor_axis, params.thin_end_reach, params.thin_sectors,
+    )
+    batch = SetMoments(np.diff(offsets), out["centre"], out["scale"], out["valid"], out["moments"])
+    batch.__dict__["eigen_ratio"] = out["eigen_ratio"]
+    mats, rms = out["matrices"], out["rms"]
+    methods = np.where(out["direct"], "direct", params.method).astype(object)
+    cov = moment_covariances(mats, batch, rms) if covariance else None
+    fits = ConicFits(mats, methods, rms, batch.counts.copy(), batch.eigen_ratio, cov, batch,
+                     out["end_reach"], out["sectors"])
+    fits.__dict__["minor_axes"] = out["minor"]  # the cached property, already known
+    return fits
+
+
+def _kernel_invariant_fits(
+    points: np.ndarray, offsets: np.ndarray, covariance: bool, moments: SetMoments | None
+) -> ConicFits:
+    """:func:`fit_invariants` by the compiled kernel."""
+    pts, offsets, batch = _invariant_input(points, offsets, moments)
+    mats, rms = _kernel.invariant_fits(
+        pts, offsets, np.asarray(batch.centre, dtype=np.float64), np.asarray(batch.scale, dtype=np.float64),
+        np.asarray(batch.valid, dtype=bool), np.asarray(batch.moments, dtype=np.float64),
+    )
+    cov = moment_covariances(mats, batch, rms) if covariance else None
+    return ConicFits(mats, np.full(len(mats), "invariant", dtype=object), rms, batch.counts.copy(),
+                     batch.eigen_ratio, cov, batch, None, None)
 
 
 def is_exact(fit: ConicFit, params: FitParams | None = None) -> bool:
@@ -466,6 +557,9 @@ def geometric_distances(conic: np.ndarray, points: np.ndarray, iterations: int =
     """
     mat = np.asarray(conic, dtype=float)
     x0 = np.asarray(points, dtype=float)
+    if _kernel is not None and x0.ndim == 2 and x0.shape[1] == 2 and mat.shape == (3, 3) and iterations >= 1:
+        if np.all(np.isfinite(x0)):
+            return _kernel.distances(mat[None], x0, np.array([0, len(x0)], dtype=np.int64), iterations)
     return _distances(mat[None], x0, np.array([len(x0)]), iterations)
 
 
@@ -529,7 +623,7 @@ def coefficient_covariances(
         raise InputError(f"need {len(off) - 1} conic matrices of shape (3, 3), got {mats.shape}")
     batch = _batch(pts, off)
     if rms is None:
-        d = _distances(mats, pts, batch.counts)
+        d = _distances(mats, pts, batch.counts) if _kernel is None else _kernel.distances(mats, pts, off)
         rms = np.sqrt(np.add.reduceat(d * d, off[:-1]) / batch.counts)
     return moment_covariances(mats, batch, rms)
 
@@ -749,7 +843,20 @@ _DERIVED = ("t", "t_inv", "m", "v0", "xbar", "weighted", "m_eigh", "whitener", "
 
 
 def _batch(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
-    """Moments of the point sets ``pts[offsets[i]:offsets[i+1]]`` (checked input)."""
+    """Moments of the point sets ``pts[offsets[i]:offsets[i+1]]`` (checked input).
+
+    By the compiled kernel when in use (with the sets' eigenvalue ratios), else :func:`_batch_numpy`.
+    """
+    if _kernel is None:
+        return _batch_numpy(pts, offsets)
+    centre, scale, valid, moments, ratio = _kernel.set_moments(pts, np.asarray(offsets, dtype=np.int64))
+    batch = SetMoments(np.diff(offsets), centre, scale, valid, moments)
+    batch.__dict__["eigen_ratio"] = ratio
+    return batch
+
+
+def _batch_numpy(pts: np.ndarray, offsets: np.ndarray) -> SetMoments:
+    """Moments of the point sets ``pts[offsets[i]:offsets[i+1]]`` (checked input), in numpy."""
     starts = offsets[:-1]
     counts = np.diff(offsets)
     centre = np.add.reduceat(pts, starts, axis=0) / counts[:, None]
@@ -941,6 +1048,11 @@ _BATCH_METHODS: dict[str, Callable[[SetMoments], np.ndarray]] = {
 
 
 def _eigen_ratios(batch: SetMoments) -> np.ndarray:
+    if _kernel is not None:
+        return _kernel.eigen_ratios(
+            np.asarray(batch.centre, dtype=np.float64), np.asarray(batch.scale, dtype=np.float64),
+            np.asarray(batch.valid, dtype=bool), np.asarray(batch.moments, dtype=np.float64),
+        )
     return _ratios_of(np.linalg.eigvalsh(_whitened_v0(batch)), batch.valid)  # values only: 40 % cheaper than eigh
 
 

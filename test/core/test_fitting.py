@@ -35,6 +35,7 @@ from invariant_recognition.fitting import (
     moment_covariances,
     scatter_eigen_ratio,
     set_moments,
+    use_compiled_kernel,
 )
 
 TRUTH = Ellipse(320.3, 240.7, 60.0, 30.0, 0.4)
@@ -472,7 +473,8 @@ def test_covariances_from_moments_equal_those_from_the_points() -> None:
 
 def test_moments_taken_with_some_derived_arrays_recompute_the_others_to_the_same_numbers() -> None:
     sets = _sets(np.random.default_rng(27))
-    many = fit_conics(*_batch_of(sets))  # computes m, v0, whitener, weighted, eigen_ratio, ...
+    with use_compiled_kernel(False):  # the numpy reference's derived arrays (the kernel keeps its own)
+        many = fit_conics(*_batch_of(sets))  # computes m, v0, whitener, weighted, eigen_ratio, ...
     full = many.moments.take([2, 0])
     light = many.moments.take([2, 0], derived=("m", "eigen_ratio"))
     assert {"m", "eigen_ratio", "weighted", "whitener"} <= set(full.__dict__)
