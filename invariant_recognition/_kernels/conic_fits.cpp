@@ -88,11 +88,32 @@ const Tables& tables() {
 // ---------------------------------------------------------------------------
 // Small dense linear algebra.
 
+// Rounds of a cyclic Jacobi sweep: the pairs (p, q) of one round are disjoint, so their rotations
+// are found from the same matrix (the 2x2 block of one pair is not changed by the others') and
+// their square roots and divisions overlap.  Six indices: five rounds of three pairs; three: three
+// rounds of one.
+template <int N>
+struct Rounds;
+template <>
+struct Rounds<6> {
+  static constexpr int count = 5, size = 3;
+  static constexpr int pairs[5][3][2] = {{{0, 1}, {2, 3}, {4, 5}}, {{0, 2}, {1, 4}, {3, 5}}, {{0, 3}, {1, 5}, {2, 4}},
+                                         {{0, 4}, {1, 3}, {2, 5}}, {{0, 5}, {1, 2}, {3, 4}}};
+};
+template <>
+struct Rounds<3> {
+  static constexpr int count = 3, size = 1;
+  static constexpr int pairs[3][1][2] = {{{0, 1}}, {{0, 2}}, {{1, 2}}};
+};
+
 // Eigen-decomposition of the symmetric n x n matrix a (row-major, lower triangle read) by
 // cyclic Jacobi rotations: eigenvalues ascending in evals, eigenvectors as the columns of
-// evecs (row-major) when evecs is not null.
+// evecs (row-major) when evecs is not null.  An off-diagonal entry is rotated away unless it is
+// negligible against both its diagonal entries (then it is set to zero), which gives small
+// eigenvalues to high relative accuracy.
 template <int N>
 void eigh(const double* a_in, double* evals, double* evecs) {
+  using R = Rounds<N>;
   double a[N * N];
   double v[N * N];
   for (int i = 0; i < N; ++i)
@@ -101,18 +122,18 @@ void eigh(const double* a_in, double* evals, double* evecs) {
   for (int i = 0; i < N; ++i) v[i * N + i] = 1.0;
   for (int sweep = 0; sweep < 60; ++sweep) {
     bool rotated = false;
-    for (int p = 0; p < N - 1; ++p) {
-      for (int q = p + 1; q < N; ++q) {
-        const double apq = a[p * N + q];
-        if (apq == 0.0) continue;
-        const double app = a[p * N + p], aqq = a[q * N + q];
+    for (int r = 0; r < R::count; ++r) {
+      double cs[R::size], sn[R::size], tn[R::size];
+      bool active[R::size];
+      for (int j = 0; j < R::size; ++j) {
+        const int p = R::pairs[r][j][0], q = R::pairs[r][j][1];
+        const double apq = a[p * N + q], app = a[p * N + p], aqq = a[q * N + q];
         const double g = 100.0 * std::fabs(apq);
-        // Negligible against both diagonal entries: set to zero (relative accuracy of small eigenvalues).
-        if (std::fabs(app) + g == std::fabs(app) && std::fabs(aqq) + g == std::fabs(aqq)) {
+        active[j] = apq != 0.0 && !(std::fabs(app) + g == std::fabs(app) && std::fabs(aqq) + g == std::fabs(aqq));
+        if (!active[j]) {
           a[p * N + q] = a[q * N + p] = 0.0;
           continue;
         }
-        rotated = true;
         const double theta = (aqq - app) / (2.0 * apq);
         double t;
         if (std::fabs(theta) > 1e150) {
@@ -121,15 +142,23 @@ void eigh(const double* a_in, double* evals, double* evecs) {
           t = 1.0 / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
           if (theta < 0) t = -t;
         }
-        const double c = 1.0 / std::sqrt(t * t + 1.0), s = t * c;
+        tn[j] = t;
+        cs[j] = 1.0 / std::sqrt(t * t + 1.0);
+        sn[j] = t * cs[j];
+      }
+      for (int j = 0; j < R::size; ++j) {
+        if (!active[j]) continue;
+        rotated = true;
+        const int p = R::pairs[r][j][0], q = R::pairs[r][j][1];
+        const double c = cs[j], s = sn[j], t = tn[j], apq = a[p * N + q];
         for (int k = 0; k < N; ++k) {
           if (k == p || k == q) continue;
           const double akp = a[k * N + p], akq = a[k * N + q];
           a[k * N + p] = a[p * N + k] = c * akp - s * akq;
           a[k * N + q] = a[q * N + k] = s * akp + c * akq;
         }
-        a[p * N + p] = app - t * apq;
-        a[q * N + q] = aqq + t * apq;
+        a[p * N + p] -= t * apq;
+        a[q * N + q] += t * apq;
         a[p * N + q] = a[q * N + p] = 0.0;
         if (evecs)
           for (int k = 0; k < N; ++k) {
