@@ -11,6 +11,9 @@
   <maintainer email="maintainers@invariant-recognition.dev">invariant_recognition maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- setup.py builds the compiled conic-fit kernel (C++) with pybind11. -->
+  <build_depend>python3-pybind11</build_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -32,7 +32,8 @@ if [ -z "$python" ]; then
 fi
 
 stamp="$venv/.invariant_recognition-$profile"
-want=$(cat "${reqs[@]}" "$root/setup.py" | sha256sum | cut -d' ' -f1)
+# The compiled kernel's sources too: a changed kernel is rebuilt by the editable install below.
+want=$(cat "${reqs[@]}" "$root/setup.py" "$root"/invariant_recognition/_kernels/*.cpp | sha256sum | cut -d' ' -f1)
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x "$venv/bin/python" ]; then
   exit 0
 fi
