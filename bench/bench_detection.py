@@ -21,7 +21,9 @@ Targets (not tests; each mode prints whether it meets its own):
   ``--speed`` also prints where the time goes (see ``_print_floor``): the
   time inside the OpenCV calls detect_conics makes, its Python-level calls
   per frame, and the time without curvature correction, duplicate merging
-  and invariant fits.
+  and invariant fits; and the same frames fitted by the numpy reference
+  instead of the compiled kernel (``fitting.use_compiled_kernel(False)``),
+  frame by frame alongside, with the ratio of the two.
 
 - ``--profile``: the functions detect_conics spends most time in (cProfile,
   own time per frame), to see where the remaining time goes.
@@ -29,7 +31,9 @@ Targets (not tests; each mode prints whether it meets its own):
   scenes (``--frames`` of them, seed ``--seed``), clean and with 50, 100 and
   200 clutter conics (the same frames, built by its code), and the CPU time
   of ``detect_conics`` per frame at the shipped defaults (fastest of
-  ``--passes``), with its stages, against the clean frame in the same run.
+  ``--passes``), with its stages, against the clean frame in the same run;
+  and the same with the numpy reference of the fits instead of the
+  compiled kernel, alongside.
 
 Run: ``.venv/bin/python bench/bench_detection.py [--fits] [--scenes] [--speed [--passes N]] [--profile]
 [--clutter [--frames N] [--seed S]]`` (no flag: all but ``--profile`` and ``--clutter``).
@@ -353,6 +357,7 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
     import cv2
 
     from invariant_recognition.detector import detect_conics
+    from invariant_recognition.fitting import kernel_available, use_compiled_kernel
     from invariant_recognition.invariants import conic_pair_invariants
 
     cv2.setNumThreads(1)
@@ -362,6 +367,7 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
     # Per frame and measured quantity: the fastest of the passes (other load on the machine only adds time).
     stages: dict[str, np.ndarray] = {}
     baseline, inv_ms, cpu_ms, base_cpu = (np.full(n_frames, np.inf) for _ in range(4))
+    numpy_cpu, numpy_fits = np.full(n_frames, np.inf), np.full(n_frames, np.inf)
     found: list[list[Ellipse]] = []
     for n in range(passes):
         for i, f in enumerate(frames):
@@ -375,6 +381,11 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
             for k, v in det.timings_ms.items():
                 stage = stages.setdefault(k, np.full(n_frames, np.inf))
                 stage[i] = min(stage[i], v)
+            with use_compiled_kernel(False):  # the numpy reference of the fits, on the same frame
+                c0 = time.process_time()
+                ref = detect_conics(f.image, f.truth.intrinsics)
+                numpy_cpu[i] = min(numpy_cpu[i], (time.process_time() - c0) * 1e3)
+                numpy_fits[i] = min(numpy_fits[i], ref.timings_ms["fits"])
             t1 = time.perf_counter()
             pair = _pair_invariants(np.array([c.matrix for c in det.exact]).reshape(-1, 3, 3))
             inv_ms[i] = min(inv_ms[i], (time.perf_counter() - t1) * 1e3)
@@ -398,6 +409,10 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
           f"{np.median(cpu_ms):.2f} ms, baseline {np.median(base_cpu):.2f} ms, ratio "
           f"{np.median(cpu_ms) / np.median(base_cpu):.1f}; load average now {os.getloadavg()[0]:.1f} on "
           f"{os.cpu_count()} cores")
+    print(f"  fits by the numpy reference instead of the compiled kernel (kernel built: {kernel_available()}), "
+          f"same frames alongside: fits median {np.median(numpy_fits):.2f} ms, detect_conics CPU median "
+          f"{np.median(numpy_cpu):.2f} ms; ratio kernel / numpy: fits {np.median(stages['fits']) / np.median(numpy_fits):.2f}, "
+          f"detect_conics CPU {np.median(cpu_ms) / np.median(numpy_cpu):.2f}")
     ours = score_scenes(frames, found)
     _print_score("detect_conics", ours)
     _print_floor(frames, passes)
@@ -546,6 +561,7 @@ def run_clutter(n_frames: int, seed: int, passes: int) -> None:
 
     from invariant_recognition.blas import limit_opencv_threads
     from invariant_recognition.detector import detect_conics
+    from invariant_recognition.fitting import use_compiled_kernel
     from invariant_recognition.render import UniformBackground, catalogue_item, render_frame, still_placements
     from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
 
@@ -568,6 +584,7 @@ def run_clutter(n_frames: int, seed: int, passes: int) -> None:
             images[target].append(frame.image)
             reached[target].append(count)
     cpu = {n: np.full(n_frames, np.inf) for n in levels}
+    numpy_cpu = {n: np.full(n_frames, np.inf) for n in levels}
     stages: dict[int, dict[str, np.ndarray]] = {n: {} for n in levels}
     conics = {n: np.zeros(n_frames) for n in levels}
     for _ in range(passes):
@@ -580,15 +597,25 @@ def run_clutter(n_frames: int, seed: int, passes: int) -> None:
                 for key, value in det.timings_ms.items():
                     stage = stages[n].setdefault(key, np.full(n_frames, np.inf))
                     stage[i] = min(stage[i], value)
+                with use_compiled_kernel(False):  # the numpy reference of the fits, alongside
+                    c0 = time.process_time()
+                    detect_conics(images[n][i], SCENE_INTRINSICS, params)
+                    numpy_cpu[n][i] = min(numpy_cpu[n][i], (time.process_time() - c0) * 1e3)
     print(f"Clutter: detect_conics on bench_clutter's {n_frames} label scenes (seed {seed}), shipped defaults, "
           f"calibrated, CPU time (time.process_time), fastest of {passes} passes a frame, one core")
     clean_ms = float(np.median(cpu[0]))
+    numpy_clean = float(np.median(numpy_cpu[0]))
     for n in levels:
         ms = float(np.median(cpu[n]))
         parts = "  ".join(f"{key} {np.median(v):.2f}" for key, v in stages[n].items() if key != "total")
         print(f"  {'clean' if n == 0 else f'{n} clutter':>11s}: clutter conics {np.median(reached[n]):4.0f}, "
               f"conics {np.median(conics[n]):4.0f}, detect_conics median {ms:6.2f} ms CPU, x clean {ms / clean_ms:5.2f}"
               f"  (wall ms by stage, medians: {parts})")
+    print("  the same frames with the fits by the numpy reference instead of the compiled kernel, alongside:")
+    for n in levels:
+        ms = float(np.median(numpy_cpu[n]))
+        print(f"  {'clean' if n == 0 else f'{n} clutter':>11s}: detect_conics median {ms:6.2f} ms CPU, "
+              f"x clean {ms / numpy_clean:5.2f}; kernel / numpy {np.median(cpu[n]) / ms:5.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:

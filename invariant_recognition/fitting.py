@@ -643,6 +643,12 @@ def moment_covariances(matrices: np.ndarray, moments: SetMoments, rms: np.ndarra
             f"need {len(moments)} conic matrices (3, 3) and rms values for {len(moments)} sets, "
             f"got {mats.shape} and {rms.shape}"
         )
+    if _kernel is not None:
+        return _kernel.covariances(
+            np.ascontiguousarray(mats), np.asarray(moments.counts, dtype=np.int64),
+            np.asarray(moments.centre, dtype=np.float64), np.asarray(moments.scale, dtype=np.float64),
+            np.asarray(moments.valid, dtype=bool), np.asarray(moments.moments, dtype=np.float64), rms,
+        )
     n = moments.counts
     sigma2 = rms**2 * n / np.maximum(n - 5, 1)
     out = np.full((len(mats), 6, 6), np.nan)

@@ -43,7 +43,8 @@ def install_space(tmp_path_factory: pytest.TempPathFactory) -> Path:
     shutil.copytree(
         ROOT,
         src,
-        ignore=shutil.ignore_patterns(".venv*", ".git", "build", "install", "log", "__pycache__", "*.egg-info", ".pytest_cache"),
+        ignore=shutil.ignore_patterns(".venv*", ".git", "build", "install", "log", "__pycache__", "*.egg-info", ".pytest_cache",
+                                      "*.so"),  # the kernel is built by colcon, not copied
     )
     result = subprocess.run(
         [str(COLCON), "build", "--base-paths", "src", "--build-base", "build", "--install-base", "install"],
@@ -94,6 +95,19 @@ def test_installed_cli_runs_from_the_install_space(install_space: Path) -> None:
     assert where.returncode == 0, where.stderr
     for line in where.stdout.split():
         assert Path(line).is_relative_to(site), f"imported {line}, not the installed copy in {site}"
+
+
+def test_the_compiled_kernel_is_built_into_the_install_space(install_space: Path) -> None:
+    site = next((install_space / "lib").glob("python3.*/site-packages"))
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(install_space), PYTHONPATH=str(site))
+    code = ("from invariant_recognition import fitting, _conic_kernel; "
+            "print(fitting.kernel_available(), _conic_kernel.__file__)")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60,
+                         cwd=install_space)
+    assert out.returncode == 0, out.stderr
+    found, path = out.stdout.split()
+    assert found == "True" and Path(path).is_relative_to(site)
+    assert "kernel not importable" not in out.stderr
 
 
 def test_the_fastdds_profile_is_installed_beside_the_code_and_in_share(install_space: Path) -> None:

@@ -527,45 +527,62 @@ double minor_axis(const Mat3& m) {
 }
 
 // Signed orthogonal distances of the n points to the conic m (see fitting._distances), into dist.
+// Points are taken in chunks, x and y apart, so that every loop below runs over plain arrays
+// (the compiler turns them into vector instructions).
+constexpr int64_t kChunk = 256;
+
 void distances(const double* m, const double* pts, int64_t n, int iterations, double* dist) {
   const double a = m[0], b = m[1], c = m[4], d = m[2], e = m[5], f = m[8];
   const bool positive_trace = a + c >= 0;
-  for (int64_t i = 0; i < n; ++i) {
-    const double px = pts[2 * i], py = pts[2 * i + 1];
-    double ux = a * px + b * py + d, uy = b * px + c * py + e;
-    const double q0 = (ux + d) * px + (uy + e) * py + f;
-    double x = px, y = py;
-    for (int it = 0; it < iterations; ++it) {
-      double step;
-      if (it) {
-        ux = a * x + b * y + d;
-        uy = b * x + c * y + e;
-        step = (ux + d) * x + (uy + e) * y + f;
-        step += ((px - x) * ux + (py - y) * uy) * 2;
-      } else {
-        step = q0;
-      }
-      const double den = std::max(2 * (ux * ux + uy * uy), 1e-250);
-      step /= den;
-      x = px - ux * step;
-      y = py - uy * step;
+  double px[kChunk], py[kChunk], x[kChunk], y[kChunk], q0[kChunk];
+  for (int64_t start = 0; start < n; start += kChunk) {
+    const int64_t len = std::min(kChunk, n - start);
+    for (int64_t i = 0; i < len; ++i) {
+      px[i] = pts[2 * (start + i)];
+      py[i] = pts[2 * (start + i) + 1];
     }
-    double dd = std::hypot(x - px, y - py);
-    if ((q0 >= 0) != positive_trace) dd = -dd;
-    dist[i] = dd;
+    // From x0 itself the step is q / (2 |u|^2), u = A x + l (half the gradient).
+    for (int64_t i = 0; i < len; ++i) {
+      const double ux = a * px[i] + b * py[i] + d, uy = b * px[i] + c * py[i] + e;
+      const double q = (ux + d) * px[i] + (uy + e) * py[i] + f;
+      q0[i] = q;
+      const double step = q / std::max(2 * (ux * ux + uy * uy), 1e-250);
+      x[i] = px[i] - ux * step;
+      y[i] = py[i] - uy * step;
+    }
+    // Then from the foot point estimate (x, y): step = (q + 2 u.(x0 - x)) / (2 |u|^2).
+    for (int it = 1; it < iterations; ++it)
+      for (int64_t i = 0; i < len; ++i) {
+        const double ux = a * x[i] + b * y[i] + d, uy = b * x[i] + c * y[i] + e;
+        double step = (ux + d) * x[i] + (uy + e) * y[i] + f;
+        step += ((px[i] - x[i]) * ux + (py[i] - y[i]) * uy) * 2;
+        step /= std::max(2 * (ux * ux + uy * uy), 1e-250);
+        x[i] = px[i] - ux * step;
+        y[i] = py[i] - uy * step;
+      }
+    // Positive outside: x^T C x there has the sign of the quadratic part's trace.
+    for (int64_t i = 0; i < len; ++i) {
+      const double dx = x[i] - px[i], dy = y[i] - py[i];
+      const double dd = std::sqrt(dx * dx + dy * dy);
+      dist[start + i] = ((q0[i] >= 0) != positive_trace) ? -dd : dd;
+    }
   }
 }
 
 double rms_of(const Mat3& m, const double* pts, int64_t n, int iterations) {
-  double acc = 0;
-  // Chunks keep the distances on the stack.
-  double buf[256];
-  for (int64_t start = 0; start < n; start += 256) {
-    const int64_t len = std::min<int64_t>(256, n - start);
+  double buf[kChunk];
+  double acc[2] = {0, 0};
+  for (int64_t start = 0; start < n; start += kChunk) {
+    const int64_t len = std::min(kChunk, n - start);
     distances(m.data(), pts + 2 * start, len, iterations, buf);
-    for (int64_t i = 0; i < len; ++i) acc += buf[i] * buf[i];
+    int64_t i = 0;
+    for (; i + 1 < len; i += 2) {
+      acc[0] += buf[i] * buf[i];
+      acc[1] += buf[i + 1] * buf[i + 1];
+    }
+    if (i < len) acc[0] += buf[i] * buf[i];
   }
-  return std::sqrt(acc / n);
+  return std::sqrt((acc[0] + acc[1]) / n);
 }
 
 // How far the points go round a thin ellipse (see fitting._thin_coverage): the smaller extent along
@@ -605,6 +622,197 @@ void thin_coverage(const Mat3& m, const double* pts, int64_t n, double min_reach
   int64_t count = 0;
   for (bool h : hit) count += h;
   *sectors = count;
+}
+
+// Rank-5 pseudo-inverse of the symmetric 6x6 a (its smallest eigenvalue dropped; see fitting._pinv5).
+Mat6 pinv5(const double* a) {
+  Vec6 lam;
+  Mat6 u, out = {};
+  eigh<6>(a, lam.data(), u.data());
+  const double floor = 1e-300 + 1e-15 * std::fabs(lam[5]);
+  for (int k = 1; k < 6; ++k) {
+    const double inv = 1.0 / std::max(lam[k], floor);
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) out[i * 6 + j] += u[i * 6 + k] * inv * u[j * 6 + k];
+  }
+  return out;
+}
+
+// Pseudo-inverse of a = P M P (P = I - theta theta^T) as P (a + theta theta^T)^-1 P by Cholesky
+// (see fitting._pinv_off); pinv5 where the factorisation fails or a pivot is below 1e-6 of the largest.
+Mat6 pinv_off(const Mat6& a, const Vec6& theta) {
+  Mat6 low = {};
+  bool ok = true;
+  for (int j = 0; j < 6 && ok; ++j) {
+    double diag = a[j * 6 + j] + theta[j] * theta[j];
+    for (int k = 0; k < j; ++k) diag -= low[j * 6 + k] * low[j * 6 + k];
+    if (!(diag > 0)) {
+      ok = false;
+      break;
+    }
+    low[j * 6 + j] = std::sqrt(diag);
+    for (int i = j + 1; i < 6; ++i) {
+      double v = a[i * 6 + j] + theta[i] * theta[j];
+      for (int k = 0; k < j; ++k) v -= low[i * 6 + k] * low[j * 6 + k];
+      low[i * 6 + j] = v / low[j * 6 + j];
+    }
+  }
+  if (ok) {
+    double lo = kInf, hi = 0;
+    for (int i = 0; i < 6; ++i) {
+      lo = std::min(lo, std::fabs(low[i * 6 + i]));
+      hi = std::max(hi, std::fabs(low[i * 6 + i]));
+    }
+    ok = lo > 1e-6 * hi;
+  }
+  if (!ok) return pinv5(a.data());
+  // L X = P by forward substitution; a^+ = X^T X.
+  Mat6 x;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) {
+      double v = double(i == j) - theta[i] * theta[j];
+      for (int k = 0; k < i; ++k) v -= low[i * 6 + k] * x[k * 6 + j];
+      x[i * 6 + j] = v / low[i * 6 + i];
+    }
+  Mat6 out;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) {
+      double v = 0;
+      for (int k = 0; k < 6; ++k) v += x[k * 6 + i] * x[k * 6 + j];
+      out[i * 6 + j] = v;
+    }
+  return out;
+}
+
+// First-order covariance (6x6) of the pixel coefficient vector of the unit-Frobenius conic m fitted
+// to a set with moments s, noise variance sigma2 (px^2) and count points (see fitting._covariances).
+Mat6 covariance_of(const Mat3& mat, const Moments& s, double sigma2, int64_t count) {
+  const Tables& tb = tables();
+  const double t[9] = {1 / s.scale, 0, -s.cx / s.scale, 0, 1 / s.scale, -s.cy / s.scale, 0, 0, 1};
+  const double t_inv[9] = {s.scale, 0, s.cx, 0, s.scale, s.cy, 0, 0, 1};
+  // The conic in normalised coordinates: t_inv^T mat t_inv.
+  double tmp[9], cn[9];
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      double v = 0;
+      for (int k = 0; k < 3; ++k) v += mat[i * 3 + k] * t_inv[k * 3 + j];
+      tmp[i * 3 + j] = v;
+    }
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      double v = 0;
+      for (int k = 0; k < 3; ++k) v += t_inv[k * 3 + i] * tmp[k * 3 + j];
+      cn[i * 3 + j] = v;
+    }
+  Vec6 theta = {cn[0], cn[1], cn[4], cn[2], cn[5], cn[8]};
+  double norm = 0;
+  for (double v : theta) norm += v * v;
+  norm = std::sqrt(norm);
+  for (double& v : theta) v /= norm;
+  Mat6 m, proj, pmp;
+  scatter(s, m.data());
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) proj[i * 6 + j] = double(i == j) - theta[i] * theta[j];
+  {
+    Mat6 mp;
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) {
+        double v = 0;
+        for (int k = 0; k < 6; ++k) v += m[i * 6 + k] * proj[k * 6 + j];
+        mp[i * 6 + j] = v;
+      }
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) {
+        double v = 0;
+        for (int k = 0; k < 6; ++k) v += proj[i * 6 + k] * mp[k * 6 + j];
+        pmp[i * 6 + j] = v;
+      }
+  }
+  const Mat6 m5 = pinv_off(pmp, theta);
+  // meat = mean(w_a xi_a xi_a^T) = sum_s w_s weighted[s], w_s = theta^T V0COEF[:, :, s] theta.
+  Mat6 meat = {};
+  for (int l = 0; l < 6; ++l) {
+    double w = 0;
+    for (int a = 0; a < 6; ++a)
+      for (int b = 0; b < 6; ++b) w += theta[a] * tb.v0_coef[a][b][l] * theta[b];
+    if (w == 0) continue;
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j)
+        meat[i * 6 + j] += w * double(kLow[l].c * kXi[i].c * kXi[j].c) *
+                           moment(s.mom, kLow[l].p + kXi[i].p + kXi[j].p, kLow[l].q + kXi[i].q + kXi[j].q);
+  }
+  Mat6 v_theta;
+  {
+    Mat6 mm;
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) {
+        double v = 0;
+        for (int k = 0; k < 6; ++k) v += meat[i * 6 + k] * m5[k * 6 + j];
+        mm[i * 6 + j] = v;
+      }
+    const double factor = sigma2 / (s.scale * s.scale) / double(count);
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) {
+        double v = 0;
+        for (int k = 0; k < 6; ++k) v += m5[i * 6 + k] * mm[k * 6 + j];
+        v_theta[i * 6 + j] = factor * v;
+      }
+  }
+  // lin: theta (normalised) -> raw pixel coefficients (a, 2b, c, 2d, 2e, f) of t^T C(theta) t.
+  static const int sym[9] = {0, 1, 3, 1, 2, 4, 3, 4, 5};
+  static const int upper[6] = {0, 1, 4, 2, 5, 8};
+  static const double twice[6] = {1, 2, 1, 2, 2, 1};
+  Mat6 lin;
+  for (int col = 0; col < 6; ++col) {
+    double basis[9], bt[9], out[9];
+    for (int i = 0; i < 9; ++i) basis[i] = sym[i] == col ? 1.0 : 0.0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        double v = 0;
+        for (int k = 0; k < 3; ++k) v += basis[i * 3 + k] * t[k * 3 + j];
+        bt[i * 3 + j] = v;
+      }
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        double v = 0;
+        for (int k = 0; k < 3; ++k) v += t[k * 3 + i] * bt[k * 3 + j];
+        out[i * 3 + j] = v;
+      }
+    for (int r = 0; r < 6; ++r) lin[r * 6 + col] = out[upper[r]] * twice[r];
+  }
+  static const double weight[6] = {1.0, 0.5, 1.0, 0.5, 0.5, 1.0};  // ||C||_F^2 = c^T W c
+  double c_raw[6], g[6], cnorm = 0;
+  for (int i = 0; i < 6; ++i) {
+    double v = 0;
+    for (int k = 0; k < 6; ++k) v += lin[i * 6 + k] * theta[k];
+    c_raw[i] = v;
+    cnorm += weight[i] * v * v;
+  }
+  cnorm = std::sqrt(cnorm);
+  for (int i = 0; i < 6; ++i) g[i] = c_raw[i] / cnorm;
+  Mat6 full;  // Jacobian of the unit-Frobenius normalisation times lin
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) {
+      double v = 0;
+      for (int k = 0; k < 6; ++k) v += ((double(i == k) - g[i] * weight[k] * g[k]) / cnorm) * lin[k * 6 + j];
+      full[i * 6 + j] = v;
+    }
+  Mat6 fv, cov;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) {
+      double v = 0;
+      for (int k = 0; k < 6; ++k) v += full[i * 6 + k] * v_theta[k * 6 + j];
+      fv[i * 6 + j] = v;
+    }
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) {
+      double v = 0;
+      for (int k = 0; k < 6; ++k) v += fv[i * 6 + k] * full[j * 6 + k];
+      cov[i * 6 + j] = v;
+    }
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < i; ++j) cov[i * 6 + j] = cov[j * 6 + i] = (cov[i * 6 + j] + cov[j * 6 + i]) / 2;
+  return cov;
 }
 
 // ---------------------------------------------------------------------------
@@ -866,6 +1074,38 @@ py::array_t<double> py_distances(const py::object& matrices, const py::object& p
   return out;
 }
 
+py::array_t<double> py_covariances(const py::object& matrices, const py::object& counts_obj, const py::object& centre,
+                                   const py::object& scale, const py::object& valid, const py::object& moments,
+                                   const py::object& rms_obj) {
+  Ints counts = ints(counts_obj, "counts");
+  if (counts.ndim() != 1) fail("counts must be 1-D, got " + shape_of(counts));
+  const int64_t k = counts.shape(0);
+  const std::vector<Moments> ms = checked_moments(centre, scale, valid, moments, k);
+  Doubles mats = doubles(matrices, "matrices"), rms = doubles(rms_obj, "rms");
+  if (mats.ndim() != 3 || mats.shape(0) != k || mats.shape(1) != 3 || mats.shape(2) != 3)
+    fail("matrices must have shape (" + std::to_string(k) + ", 3, 3), got " + shape_of(mats));
+  if (rms.ndim() != 1 || rms.shape(0) != k) fail("rms must have shape (" + std::to_string(k) + ",), got " + shape_of(rms));
+  auto out = empty<double>({k, 6, 6});
+  {
+    py::gil_scoped_release release;
+    for (int64_t i = 0; i < k; ++i) {
+      Mat3 mat;
+      std::copy(mats.data() + 9 * i, mats.data() + 9 * (i + 1), mat.begin());
+      const double r = rms.data()[i];
+      const int64_t n = counts.data()[i];
+      Mat6 cov;
+      if (ms[i].valid && all_finite(mat) && std::isfinite(r) && n > 0) {
+        const double sigma2 = r * r * double(n) / double(std::max<int64_t>(n - 5, 1));
+        cov = covariance_of(mat, ms[i], sigma2, n);
+      } else {
+        cov.fill(kNaN);
+      }
+      std::copy(cov.begin(), cov.end(), out.mutable_data() + 36 * i);
+    }
+  }
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_conic_kernel, mod) {
@@ -883,6 +1123,10 @@ PYBIND11_MODULE(_conic_kernel, mod) {
   mod.def("invariant_fits", &py_invariant_fits, py::arg("points"), py::arg("offsets"), py::arg("centre"),
           py::arg("scale"), py::arg("valid"), py::arg("moments"), py::arg("iterations") = 4,
           "(matrices (k, 3, 3), rms (k,)) of the affine-invariant fits of the sets with the given moments.");
+  mod.def("covariances", &py_covariances, py::arg("matrices"), py::arg("counts"), py::arg("centre"), py::arg("scale"),
+          py::arg("valid"), py::arg("moments"), py::arg("rms"),
+          "(k, 6, 6) first-order covariances of the unit-Frobenius conics' pixel coefficient vectors (NaN for "
+          "invalid sets, non-finite conics or residuals).");
   mod.def("distances", &py_distances, py::arg("matrices"), py::arg("points"), py::arg("offsets"),
           py::arg("iterations") = 4, "(n,) signed orthogonal distances (px) of each set's points to its conic.");
 }

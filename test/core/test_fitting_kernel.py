@@ -335,3 +335,15 @@ def test_kernel_rejects_nan_moments_and_non_positive_scales() -> None:
         kernel.eigen_ratios(centre, scale, valid, bad)
     with pytest.raises(ValueError, match="scale must be positive, set 0 has 0"):
         kernel.invariant_fits(_PTS, _OFF, centre, np.array([0.0, 1.0]), valid, moments)
+
+
+def test_kernel_rejects_covariance_inputs_of_the_wrong_shape_or_dtype() -> None:
+    centre, scale, valid, moments = _moments()
+    counts = np.array([10, 10], dtype=np.int64)
+    mats = np.stack([ellipse_to_matrix(TRUTH)] * 2)
+    with pytest.raises(ValueError, match="counts must be int64, got int32"):
+        kernel.covariances(mats, counts.astype(np.int32), centre, scale, valid, moments, np.ones(2))
+    with pytest.raises(ValueError, match=r"matrices must have shape \(2, 3, 3\), got \(2, 9\)"):
+        kernel.covariances(mats.reshape(2, 9), counts, centre, scale, valid, moments, np.ones(2))
+    with pytest.raises(ValueError, match=r"rms must have shape \(2,\), got \(1,\)"):
+        kernel.covariances(mats, counts, centre, scale, valid, moments, np.ones(1))
