@@ -68,15 +68,26 @@ int low_index(int p, int q) {
   throw std::logic_error("no monomial of degree <= 2 with these powers");
 }
 
-// Tables built once: V0[xi]_ab = sum_s v0_coef[a][b][s] * m_s.
+// A nonzero entry of v0_coef.
+struct V0Term {
+  int a, c, l;
+  double coef;
+};
+
+// Tables built once: V0[xi]_ab = sum_s v0_coef[a][b][s] * m_s, and its nonzero entries.
 struct Tables {
   double v0_coef[6][6][6] = {};
+  std::vector<V0Term> v0_terms;
   Tables() {
     for (const Term* jac : {kJ1, kJ2})
       for (int a = 0; a < 6; ++a)
         for (int b = 0; b < 6; ++b)
           if (jac[a].c * jac[b].c)
             v0_coef[a][b][low_index(jac[a].p + jac[b].p, jac[a].q + jac[b].q)] += jac[a].c * jac[b].c;
+    for (int a = 0; a < 6; ++a)
+      for (int c = 0; c < 6; ++c)
+        for (int l = 0; l < 6; ++l)
+          if (v0_coef[a][c][l] != 0) v0_terms.push_back({a, c, l, v0_coef[a][c][l]});
   }
 };
 
@@ -239,20 +250,51 @@ Moments set_moments_of(const double* pts, int64_t n) {
   bool valid = scale > 1e-9 * (1.0 + std::max(std::fabs(out.cx), std::fabs(out.cy)));
   if (!valid) scale = 1.0;
   const double inv = 1.0 / scale;
+  // Chunk by chunk: the powers of the normalised coordinates as arrays, then each moment's sum
+  // over them in two interleaved partial sums (plain loops the compiler vectorises).
   double sums[kMoments] = {};
-  for (int64_t i = 0; i < n; ++i) {
-    const double x = (pts[2 * i] - out.cx) * inv, y = (pts[2 * i + 1] - out.cy) * inv;
-    double xp[7], yp[7];
-    xp[0] = yp[0] = 1.0;
-    xp[1] = x;
-    yp[1] = y;
-    for (int k = 2; k < 7; ++k) {
-      xp[k] = xp[k - 1] * x;
-      yp[k] = yp[k - 1] * y;
+  constexpr int64_t chunk = 128;
+  double xp[7][chunk], yp[7][chunk];
+  for (int64_t start = 0; start < n; start += chunk) {
+    const int64_t len = std::min(chunk, n - start);
+    for (int64_t i = 0; i < len; ++i) {
+      xp[1][i] = (pts[2 * (start + i)] - out.cx) * inv;
+      yp[1][i] = (pts[2 * (start + i) + 1] - out.cy) * inv;
     }
+    for (int k = 2; k < 7; ++k)
+      for (int64_t i = 0; i < len; ++i) {
+        xp[k][i] = xp[k - 1][i] * xp[1][i];
+        yp[k][i] = yp[k - 1][i] * yp[1][i];
+      }
     int row = 0;
     for (int p = 0; p < 7; ++p)
-      for (int q = 0; q < 7 - p; ++q) sums[row++] += yp[q] * xp[p];
+      for (int q = 0; q < 7 - p; ++q, ++row) {
+        double acc0 = 0, acc1 = 0;
+        int64_t i = 0;
+        if (p == 0 && q == 0) {
+          acc0 = double(len);
+          i = len;
+        } else if (p == 0) {
+          for (; i + 1 < len; i += 2) {
+            acc0 += yp[q][i];
+            acc1 += yp[q][i + 1];
+          }
+          if (i < len) acc0 += yp[q][i];
+        } else if (q == 0) {
+          for (; i + 1 < len; i += 2) {
+            acc0 += xp[p][i];
+            acc1 += xp[p][i + 1];
+          }
+          if (i < len) acc0 += xp[p][i];
+        } else {
+          for (; i + 1 < len; i += 2) {
+            acc0 += yp[q][i] * xp[p][i];
+            acc1 += yp[q][i + 1] * xp[p][i + 1];
+          }
+          if (i < len) acc0 += yp[q][i] * xp[p][i];
+        }
+        sums[row] += acc0 + acc1;
+      }
   }
   for (int r = 0; r < kMoments; ++r) out.mom[r] = sums[r] / n;
   // Collinear sets: the normalised points' 2x2 covariance (trace 1) is singular.
@@ -288,6 +330,7 @@ void taubin_normalisation(const Moments& s, double* v0) {
 struct Scatter {
   Mat6 m, lam_u, w;
   Vec6 lam;
+  Vec6 taubin_y;  // whitened eigenvector of W^T V0 W of largest |mu|: Taubin's fit is w taubin_y
   double ratio = 1.0;
 };
 
@@ -296,11 +339,15 @@ Scatter scatter_of(const Moments& s) {
   scatter(s, out.m.data());
   eigh<6>(out.m.data(), out.lam.data(), out.lam_u.data());
   whitener<6>(out.lam.data(), out.lam_u.data(), out.w.data());
-  Mat6 v0, a;
+  Mat6 v0, a, y;
   taubin_normalisation(s, v0.data());
   congruence<6>(out.w.data(), v0.data(), a.data());
   Vec6 mu;
-  eigh<6>(a.data(), mu.data(), nullptr);
+  eigh<6>(a.data(), mu.data(), y.data());
+  int best = 0;
+  for (int i = 1; i < 6; ++i)
+    if (std::fabs(mu[i]) > std::fabs(mu[best])) best = i;
+  for (int i = 0; i < 6; ++i) out.taubin_y[i] = y[i * 6 + best];
   double first = 0, second = 0;  // the two largest |mu|
   for (double x : mu) {
     const double m = std::fabs(x);
@@ -316,21 +363,58 @@ Scatter scatter_of(const Moments& s) {
   return out;
 }
 
-// theta = w y for the eigenvector y of largest |eigenvalue| of a (6x6, whitened).
-Vec6 largest_whitened(const double* a, const double* w) {
-  Vec6 mu;
-  Mat6 y;
-  eigh<6>(a, mu.data(), y.data());
-  int best = 0;
-  for (int i = 1; i < 6; ++i)
-    if (std::fabs(mu[i]) > std::fabs(mu[best])) best = i;
+Vec6 times_w(const double* w, const Vec6& y) {
   Vec6 theta;
   for (int i = 0; i < 6; ++i) {
     double s = 0;
-    for (int k = 0; k < 6; ++k) s += w[i * 6 + k] * y[k * 6 + best];
+    for (int k = 0; k < 6; ++k) s += w[i * 6 + k] * y[k];
     theta[i] = s;
   }
   return theta;
+}
+
+// theta = w y for the eigenvector y of largest |eigenvalue| of the symmetric a (6x6, whitened).
+// From start (an approximation of it), by power iteration on a^2 while that converges (a clear
+// gap between the two largest |eigenvalues|: each step shrinks the error by their squared ratio),
+// else by the full eigen-decomposition.
+Vec6 largest_whitened(const double* a, const double* w, const Vec6& start) {
+  Mat6 b;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) {
+      double v = 0;
+      for (int k = 0; k < 6; ++k) v += a[i * 6 + k] * a[k * 6 + j];
+      b[i * 6 + j] = v;
+    }
+  Vec6 y = start;
+  for (int it = 0; it < 40; ++it) {
+    Vec6 z;
+    double norm = 0, dot = 0;
+    for (int i = 0; i < 6; ++i) {
+      double v = 0;
+      for (int k = 0; k < 6; ++k) v += b[i * 6 + k] * y[k];
+      z[i] = v;
+      norm += v * v;
+      dot += v * y[i];
+    }
+    norm = std::sqrt(norm);
+    if (!(norm > 0) || !std::isfinite(norm)) break;
+    const double sign = dot < 0 ? -1.0 : 1.0;
+    double change = 0;
+    for (int i = 0; i < 6; ++i) {
+      z[i] *= sign / norm;
+      change = std::max(change, std::fabs(z[i] - y[i]));
+    }
+    y = z;
+    if (change <= 1e-15) return times_w(w, y);
+  }
+  Vec6 mu;
+  Mat6 vecs;
+  eigh<6>(a, mu.data(), vecs.data());
+  int best = 0;
+  for (int i = 1; i < 6; ++i)
+    if (std::fabs(mu[i]) > std::fabs(mu[best])) best = i;
+  for (int i = 0; i < 6; ++i) y[i] = vecs[i * 6 + best];
+  return times_w(w, y);
 }
 
 // Kanatani's hyper least squares (see fitting._theta_hyper).
@@ -358,30 +442,25 @@ Vec6 theta_hyper(const Moments& s, const Scatter& sc, int64_t count) {
       for (int j = 0; j < 6; ++j)
         weighted[l][i][j] = double(kLow[l].c * kXi[i].c * kXi[j].c) *
                             moment(s.mom, kLow[l].p + kXi[i].p + kXi[j].p, kLow[l].q + kXi[i].q + kXi[j].q);
-  // per_s[s] = sum_ij M5_ij weighted[s][i][j]; m5w[s] = M5 @ weighted[s].
+  // per_s[l] = sum_ij M5_ij weighted[l][i][j].
   double per_s[6];
-  double m5w[6][6][6];
   for (int l = 0; l < 6; ++l) {
     double acc = 0;
     for (int i = 0; i < 6; ++i)
       for (int j = 0; j < 6; ++j) acc += weighted[l][i][j] * m5[i * 6 + j];
     per_s[l] = acc;
-    for (int c = 0; c < 6; ++c)
-      for (int b = 0; b < 6; ++b) {
-        double t = 0;
-        for (int i = 0; i < 6; ++i) t += m5[c * 6 + i] * weighted[l][i][b];
-        m5w[l][c][b] = t;
-      }
   }
-  Mat6 n;
-  double outer[6][6];
-  for (int a = 0; a < 6; ++a)
+  // outer[a][b] = sum_{c, l} V0COEF[a][c][l] (M5 weighted[l])[c][b], over the nonzero V0COEF only.
+  double outer[6][6] = {};
+  for (const V0Term& term : tb.v0_terms) {
+    const int l = term.l, c = term.c;
     for (int b = 0; b < 6; ++b) {
       double t = 0;
-      for (int l = 0; l < 6; ++l)
-        for (int c = 0; c < 6; ++c) t += tb.v0_coef[a][c][l] * m5w[l][c][b];
-      outer[a][b] = t;
+      for (int i = 0; i < 6; ++i) t += m5[c * 6 + i] * weighted[l][i][b];
+      outer[term.a][b] += term.coef * t;
     }
+  }
+  Mat6 n;
   for (int a = 0; a < 6; ++a)
     for (int b = 0; b < 6; ++b) {
       double quad = 0;
@@ -390,16 +469,11 @@ Vec6 theta_hyper(const Moments& s, const Scatter& sc, int64_t count) {
     }
   Mat6 a;
   congruence<6>(sc.w.data(), n.data(), a.data());
-  return largest_whitened(a.data(), sc.w.data());
+  return largest_whitened(a.data(), sc.w.data(), sc.taubin_y);
 }
 
-// Taubin's fit: N = V0.
-Vec6 theta_taubin(const Moments& s, const Scatter& sc) {
-  Mat6 v0, a;
-  taubin_normalisation(s, v0.data());
-  congruence<6>(sc.w.data(), v0.data(), a.data());
-  return largest_whitened(a.data(), sc.w.data());
-}
+// Taubin's fit: N = V0 (its eigenvector is found with the eigenvalue ratio).
+Vec6 theta_taubin(const Scatter& sc) { return times_w(sc.w.data(), sc.taubin_y); }
 
 // Halir-Flusser reduction (see fitting._reduced) and the choice among its three solutions:
 // direct = smallest cost / constraint with a positive constraint (an ellipse), else the
@@ -980,7 +1054,7 @@ py::dict py_conic_fits(const py::object& points, const py::object& offsets, int 
       bool used_direct = false;
       double mn = kNaN;
       if (s.valid && (!screen || ratio <= max_eigen_ratio)) {
-        const Vec6 th = method == kHyper ? theta_hyper(s, sc, n) : method == kTaubin ? theta_taubin(s, sc) : theta_reduced(sc.m.data(), true);
+        const Vec6 th = method == kHyper ? theta_hyper(s, sc, n) : method == kTaubin ? theta_taubin(sc) : theta_reduced(sc.m.data(), true);
         mat = to_pixels(th, s);
         mn = minor_axis(mat);
         if (ellipse_fallback && std::isnan(mn)) {
