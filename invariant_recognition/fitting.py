@@ -222,15 +222,16 @@ class FitParams:
         if not (0 <= self.min_radius_per_rms < math.inf):
             raise InputError(f"min_radius_per_rms must be a finite number >= 0, got {self.min_radius_per_rms}")
 
-    def rms_limit(self, mats: np.ndarray, minor: np.ndarray | None = None) -> np.ndarray:
+    def rms_limit(self, mats: np.ndarray, minor: np.ndarray | None = None,
+                  radius: np.ndarray | None = None) -> np.ndarray:
         """Largest RMS residual (px) of an exact conic, for each of the (k, 3, 3) conics ``mats`` (px).
 
-        ``minor``: their semi-minor axes (px, NaN for a conic that is not an
-        ellipse) when the caller has them already.
+        ``minor``, ``radius``: their semi-minor axes and mean radii ``sqrt(a b)``
+        (px, NaN for a conic that is not an ellipse) when the caller has them already.
         """
         mats = np.asarray(mats, dtype=float)
         minor = _minor_axes(mats) if minor is None else minor
-        radius = _mean_radii(mats)
+        radius = _mean_radii(mats) if radius is None else radius
         with np.errstate(invalid="ignore"):
             limit = np.maximum(self.exact_rms, self.exact_rms_per_minor * minor)
             if self.min_radius_per_rms > 0:
@@ -334,11 +335,18 @@ class ConicFits:
         """(k,) semi-minor axis (px) of each fit that is a real ellipse, NaN otherwise."""
         return _minor_axes(self.matrices)
 
+    @cached_property
+    def mean_radii(self) -> np.ndarray:
+        """(k,) ``sqrt(a b)`` (px) of each fit that is a real ellipse (semi-axes ``a``, ``b``), NaN otherwise."""
+        return _mean_radii(self.matrices)
+
     def exact(self, params: FitParams | None = None) -> np.ndarray:
         """(k,) the exactness test of :func:`is_exact` for every fit."""
         params = FitParams() if params is None else params
         minor = self.minor_axes
-        good = (self.rms <= params.rms_limit(self.matrices, minor)) & (self.eigen_ratio <= params.max_eigen_ratio)
+        good = (self.rms <= params.rms_limit(self.matrices, minor, self.mean_radii)) & (
+            self.eigen_ratio <= params.max_eigen_ratio
+        )
         # An exact hyperbola or parabola (only without ellipse_fallback) has no minor axis.
         good &= np.isnan(minor) | (minor >= params.min_minor_axis)
         if self.end_reach is None or self.sectors is None:
@@ -507,7 +515,8 @@ def _kernel_conic_fits(
     cov = moment_covariances(mats, batch, rms) if covariance else None
     fits = ConicFits(mats, methods, rms, batch.counts.copy(), batch.eigen_ratio, cov, batch,
                      out["end_reach"], out["sectors"])
-    fits.__dict__["minor_axes"] = out["minor"]  # the cached property, already known
+    fits.__dict__["minor_axes"] = out["minor"]  # the cached properties, already known
+    fits.__dict__["mean_radii"] = out["radius"]
     return fits
 
 

@@ -600,6 +600,15 @@ double minor_axis(const Mat3& m) {
   return (det > 0 && k * (a + c) < 0 && std::isfinite(minor)) ? minor : kNaN;
 }
 
+// sqrt(a b) (px) of a real ellipse (semi-axes a, b), NaN otherwise (see fitting._mean_radii).
+double mean_radius(const Mat3& m) {
+  const double a = m[0], b = m[1], c = m[4], d = m[2], e = m[5], f = m[8];
+  const double det = a * c - b * b;
+  const double k = f + d * (b * e - c * d) / det + e * (b * d - a * e) / det;
+  const double radius = std::sqrt(std::fabs(k) / std::sqrt(det));
+  return (det > 0 && k * (a + c) < 0 && std::isfinite(radius)) ? radius : kNaN;
+}
+
 // Signed orthogonal distances of the n points to the conic m (see fitting._distances), into dist.
 // Points are taken in chunks, x and y apart, so that every loop below runs over plain arrays
 // (the compiler turns them into vector instructions).
@@ -1037,6 +1046,7 @@ py::dict py_conic_fits(const py::object& points, const py::object& offsets, int 
   auto mats = empty<double>({k, 3, 3});
   auto direct = empty<bool>({k});
   auto minor = empty<double>({k});
+  auto radius = empty<double>({k});
   auto rms = empty<double>({k});
   auto reach = empty<double>({k});
   auto sectors = empty<int64_t>({k});
@@ -1082,6 +1092,7 @@ py::dict py_conic_fits(const py::object& points, const py::object& offsets, int 
       std::copy(mat.begin(), mat.end(), mat_out + 9 * i);
       direct.mutable_data()[i] = used_direct;
       minor.mutable_data()[i] = mn;
+      radius.mutable_data()[i] = ok ? mean_radius(mat) : kNaN;
       rms.mutable_data()[i] = res;
       reach.mutable_data()[i] = r;
       sectors.mutable_data()[i] = sec;
@@ -1097,6 +1108,7 @@ py::dict py_conic_fits(const py::object& points, const py::object& offsets, int 
   out["matrices"] = mats;
   out["direct"] = direct;
   out["minor"] = minor;
+  out["radius"] = radius;
   out["rms"] = rms;
   out["end_reach"] = reach;
   out["sectors"] = sectors;

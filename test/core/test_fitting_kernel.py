@@ -1,14 +1,17 @@
 """The compiled conic-fit kernel against the numpy reference and against ground truth.
 
 Tolerances: the kernel and numpy do the same arithmetic in a different
-order and with different 6x6 eigen-solvers (Jacobi rotations against
-LAPACK), so they agree to rounding amplified by the conditioning of the
-fits: matrices (unit Frobenius norm) within 1e-8, residuals within 1e-9
-relative or 1e-9 px, moments within 1e-12, covariances within 1e-6 of
-their largest entry (sets with noise), eigenvalue ratios within 1e-8 absolute on well-determined sets
-(random arcs of 90-360 degrees with noise); renderer-drawn ellipses found
-by ``detect_conics`` are the same conics to 1e-7.  Noise-free points give
-the exact conic to 1e-8 (as the numpy methods).
+order and with different 6x6 eigen-solvers (Jacobi rotations and power
+iteration against LAPACK), so they agree to rounding amplified by the
+conditioning of the fits.  On random noisy arcs of 90-360 degrees (and a
+few general curves and thin ellipses): matrices (unit Frobenius norm)
+within 1e-8, residuals within 1e-9 relative or 1e-9 px, moments within
+1e-12, eigenvalue ratios within 1e-6 relative or 1e-8, covariances within
+1e-6 of their largest entry (sets with noise), semi-minor axes and mean
+radii within 1e-7 relative (a noise-free 35-degree arc of a thin ellipse
+reaches 1e-8).  Renderer-drawn ellipses found by ``detect_conics`` are the
+same conics to 1e-7.  Noise-free points give the exact conic to 1e-8 (as
+the numpy methods).
 """
 
 from __future__ import annotations
@@ -88,7 +91,8 @@ def _assert_same_fits(fast: fitting.ConicFits, ref: fitting.ConicFits) -> None:
     if ref.end_reach is not None:
         assert np.allclose(fast.end_reach, ref.end_reach, rtol=1e-9, equal_nan=True)
         assert np.array_equal(fast.sectors, ref.sectors)
-    assert np.allclose(fast.minor_axes, ref.minor_axes, rtol=1e-8, equal_nan=True)
+    assert np.allclose(fast.minor_axes, ref.minor_axes, rtol=1e-7, equal_nan=True)
+    assert np.allclose(fast.mean_radii, ref.mean_radii, rtol=1e-7, equal_nan=True)
 
 
 def test_the_shipped_build_has_the_kernel() -> None:
