@@ -110,7 +110,7 @@ try:
 except ImportError as _exc:  # a build without the extension: the numpy reference does the fits
     _conic_kernel = None
     logging.getLogger(__name__).warning(
-        "compiled conic-fit kernel not importable (%s); fitting on the numpy path, several times slower", _exc
+        "compiled conic-fit kernel not importable (%s); fitting on the numpy path (slower)", _exc
     )
 
 __all__ = [
@@ -148,7 +148,10 @@ def kernel_available() -> bool:
 
 @contextmanager
 def use_compiled_kernel(enabled: bool) -> Iterator[None]:
-    """Within the block, fit with the compiled kernel (``enabled``, when available) or the numpy reference."""
+    """Within the block, fit with the compiled kernel (``enabled``, when available) or the numpy reference.
+
+    The choice is process-wide (for tests and benches that compare the two), not per thread.
+    """
     global _kernel
     previous = _kernel
     _kernel = _conic_kernel if enabled else None
