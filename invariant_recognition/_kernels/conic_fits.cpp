@@ -2,12 +2,12 @@
 // point sets in one call.
 //
 // The numpy code of fitting.py is the reference; this file computes the same
-// quantities set by set, in the same order of operations where that matters
-// (moments of the normalised points, scatter matrix M, Taubin's normalisation
-// V0, hyper least squares, Halir-Flusser, the invariant fit, the geometric
-// residuals by foot-point iteration, the coverage of thin ellipses), so the
-// numbers agree to rounding.  What numpy does as many small vectorised calls
-// over a frame's sets is one loop here.
+// quantities set by set (moments of the normalised points, scatter matrix M,
+// Taubin's normalisation V0, the eigenvalue ratio, hyper least squares,
+// Halir-Flusser, the invariant fit, the covariances, the geometric residuals
+// by foot-point iteration, the coverage of thin ellipses), so the numbers
+// agree to rounding (the tests state by how much).  What numpy does as many
+// small vectorised calls over a frame's sets is one loop here.
 //
 // Layouts: points (n, 2) float64 px, C order; offsets (k + 1,) int64, set i
 // being points[offsets[i]:offsets[i + 1]], at least 5 points each; conic
@@ -18,7 +18,9 @@
 // which give eigenvalues to high relative accuracy; generalised problems
 // A v = mu B v with B positive semi-definite by whitening with B's
 // eigen-decomposition (B's eigenvalues floored at 1e-13 of their sum, as in
-// fitting._gen_eigs), so they stay symmetric.
+// fitting._gen_eigs), so they stay symmetric.  Where only the eigenvector of
+// the largest |eigenvalue| is wanted and a good start is known (hyper least
+// squares, started from Taubin's solution), power iteration finds it.
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
