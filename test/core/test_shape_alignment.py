@@ -33,7 +33,17 @@ def test_alignment_finds_the_model_among_clutter_with_its_correspondences() -> N
     best = align_points(B, b, BASIS, image[order], tolerance_px=2.0, min_matches=3)[0]
     assert best.basis == tuple(int(where[p]) for p in range(4))
     truth = {(p, int(where[p])) for p in range(4, 8)}
-    assert set(best.matches) <= truth and len(best.matches) >= 3 and best.residual_px < 1.0
+    assert set(best.matches) <= truth and len(best.matches) >= 3  # an extrapolated point can miss by over 2 px
+
+
+def test_alignment_of_an_exact_view_matches_every_point_on_its_prediction() -> None:
+    points = np.random.default_rng(5).uniform(0, 1, (8, 3))
+    tracks = weak_tracks(points, 6, seed=2)
+    B, b = rigid_shape(tracks, BASIS).B, affine_shape(tracks, BASIS).b
+    view = weak_tracks(points, 1, seed=9)[0]
+    best = align_points(B, b, BASIS, view, tolerance_px=0.5, min_matches=4)[0]
+    assert best.basis == (0, 1, 2, 3) and best.matches == tuple((p, p) for p in range(4, 8))
+    assert best.residual_px < 1e-6
 
 
 def test_alignment_refuses_a_non_positive_tolerance() -> None:
