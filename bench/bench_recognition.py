@@ -285,11 +285,12 @@ def main(argv: list[str] | None = None) -> int:
     detector_s: dict[str, list[float]] = {}
     results: dict[str, tuple[PassStats, PassStats]] = {}
     diagnoses: list[str] = []
+    base: ModelBase | None = None
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         for number, cls in enumerate(classes):
             if number == 0 or args.base == "each":
-                if number:
+                if base is not None:
                     base.close()
                 base = ModelBase.open(os.path.join(tmp, f"models{number}.sqlite"), writable=True)
                 names = labels if args.base == "all" else _model_labels([cls])
@@ -320,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"  {cls.name}: {k + 1}/{args.frames} frames ({time.perf_counter() - start:.0f} s)",
                           file=sys.stderr)
             results[cls.name] = (calibrated, uncalibrated)
-        base.close()
+        if base is not None:
+            base.close()
 
     models = f"one base of {len(labels)} models" if args.base == "all" else "a base of each class's own labels"
     print(f"bench_recognition: {args.frames} frames per class, seed {args.seed}, classes {', '.join(c.name for c in classes)}; "

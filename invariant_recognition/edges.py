@@ -400,6 +400,7 @@ def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.n
             out = gx
         else:
             out += gx
+    assert out is not None  # four neighbours, always
     return out
 
 

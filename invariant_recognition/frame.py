@@ -195,6 +195,7 @@ def describe(
     first, second, i1, i2 = first[keep], second[keep], i1[keep], i2[keep]
     if sigmas and len(keep):
         spread = _sigma_table(units, _checked_covariances([e[3] for e in chosen]), sim)
+        assert spread is not None  # len(keep) > 0: there are conics
         sig = _pair_sigmas(spread, first, second, i1, i2).tolist()
     else:
         sig = [(math.nan,) * 4] * len(keep)
@@ -302,7 +303,8 @@ def _checked_covariances(covariances: Sequence[object]) -> list[np.ndarray | Non
     """Each covariance as a (6, 6) float array, or None where it is missing, of another shape or not finite."""
     out = [None if c is None else np.asarray(c, dtype=float) for c in covariances]
     shaped = [k for k, c in enumerate(out) if c is not None and c.shape == (6, 6)]
-    finite = np.isfinite(np.stack([out[k] for k in shaped])).all(axis=(1, 2)).tolist() if shaped else []
+    finite = np.isfinite(np.stack([c for k in shaped if (c := out[k]) is not None])).all(axis=(1, 2)).tolist() \
+        if shaped else []
     kept = {k for k, ok in zip(shaped, finite) if ok}
     return [c if k in kept else None for k, c in enumerate(out)]
 

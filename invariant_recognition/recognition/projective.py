@@ -80,7 +80,9 @@ def pair_homographies(
     eigenvalues differ in kind).  Raises :class:`GeometryError` for a
     degenerate conic.
     """
-    return _homographies_of([(model_pair, image_pair)], raise_errors=True)[0]
+    found = _homographies_of([(model_pair, image_pair)], raise_errors=True)[0]
+    assert found is not None  # raise_errors: a degenerate pair raised instead
+    return found
 
 
 def pair_homographies_many(

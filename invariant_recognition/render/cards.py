@@ -132,4 +132,4 @@ def _centre_m(card: Card) -> np.ndarray:
 
 def _line_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     cos = abs(float(a @ b)) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return math.degrees(math.acos(min(1.0, cos)))
+    return math.degrees(math.acos(min(1.0, float(cos))))

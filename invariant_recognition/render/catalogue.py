@@ -36,7 +36,7 @@ from ..model_file import ModelSpec
 from .cards import Card, Face, Item, RigidObject
 from .layouts import LAYOUT_NAMES, MODEL_BASE_LAYOUTS, layout_cards
 from .pose import Pose, rotation_about
-from .shapes import Annulus, FilledEllipse, Gasket, RoundedPolygon, Superellipse, ring
+from .shapes import FilledEllipse, Gasket, RoundedPolygon, Superellipse, ring
 
 __all__ = [
     "LABEL_NAMES",

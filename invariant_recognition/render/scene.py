@@ -301,7 +301,9 @@ def still_placements(
     for j in chosen:
         pose = random_view(rng, intrinsics, items[j], slant_max_deg, distance_m, avoid=() if allow_overlap else hulls)
         placements.append(Placement(items[j], pose))
-        hulls.append(cv2.convexHull(project_outline(intrinsics, items[j], pose).astype(np.float32)))
+        outline = project_outline(intrinsics, items[j], pose)
+        assert outline is not None  # random_view places the whole card in front of the camera
+        hulls.append(cv2.convexHull(outline.astype(np.float32)))
     return placements
 
 

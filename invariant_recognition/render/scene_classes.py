@@ -187,6 +187,7 @@ def _cut_placements(items: Sequence[Item], intrinsics: Intrinsics, rng: np.rando
     for j, edge in zip(chosen, edges):
         pose = random_view(rng, intrinsics, items[j], slant_max_deg, distance_m)
         outline = project_outline(intrinsics, items[j], pose)
+        assert outline is not None  # random_view places the whole card in front of the camera
         centre = intrinsics.K @ pose.t
         centre = centre[:2] / centre[2]
         s = extra.uniform(-0.9, 0.2)
