@@ -2,11 +2,8 @@
 
 A fresh image-sized array costs a page fault per 4 KiB page on first touch
 when the allocator hands back memory it returned to the kernel after the
-previous frame: about 1000 faults and 1 ms per 640x480 frame for the
-edge and curve stages' temporaries (the smoothed image, the gradients, the
-Canny map, the padded link map), measured with ``getrusage`` over 40 frames
-in a fresh process (a process whose heap other work has already grown, such
-as the bench after rendering its scenes, faults far less).  Arrays from
+previous frame, for each of the edge and curve stages' temporaries (the
+smoothed image, the gradients, the Canny map, the padded link map).  Arrays from
 :func:`scratch` are reused instead.  Their contents are undefined on
 return, and a caller must not hand one out of the stage that asked for it
 (the next call of the same thread overwrites it).  Arrays larger than

@@ -22,9 +22,9 @@ that of 640x480, so larger images of the same scene give the same edges.
 
 Sub-pixel position: a parabola through the gradient magnitude at the edge
 pixel and one pixel either side along the gradient direction gives the
-offset of the maximum.  On anti-aliased 8-bit ellipse edges (sigma 1 px)
-the edgels lie 0.07 px RMS from the true curve (0.086 px with Devernay's
-axis-aligned variant, measured on the test images of test_edges.py).
+offset of the maximum, which on anti-aliased ellipse edges lies closer to
+the true curve than Devernay's axis-aligned variant (``test_edges.py``
+checks the accuracy).
 
 Clipped edges: where one side of an edge is saturated (0 or 255 grey
 levels: a highlight, a bright sky), the gradient of what the image kept
@@ -144,9 +144,8 @@ class Edgels:
         ``pixels``: (n, 2) int ``(x, y)``, all inside the image (a pixel given twice maps to its last edgel).
         The map is made inside a border of :data:`INDEX_MAP_PAD` px of -1
         and ``index_map`` is its (read-only) interior, so
-        :meth:`padded_index_map` of that border costs nothing: a fresh
-        image-sized map costs about 0.3 ms a 640x480 frame in page faults
-        alone.
+        :meth:`padded_index_map` of that border costs nothing (a fresh
+        image-sized map would cost its page faults every frame).
         """
         h, w = shape
         pad = INDEX_MAP_PAD

@@ -15,24 +15,11 @@ Methods (registry :data:`FIT_METHODS`, chosen by name):
   that does not scale with n, opencv/opencv#28627, fixed after 4.10), so
   the ellipse-only fallback uses this one.
 
-Choice, with numbers (``bench/bench_detection.py --fits``: 200 trials per
-cell, ellipse a = 60, b = 30 px, ~1 point per px of arc; median centre
-error px / mean bias of the semi-minor axis px):
-
-    arc  noise | hyper            taubin           cv2 AMS*         Halir-Flusser
-    360  1.0   | 0.103 / +0.004   0.103 / +0.025   0.103 / +0.115   0.103 / +0.074
-    270  1.0   | 0.175 / -0.003   0.175 / +0.017   0.166 / +0.098   0.176 / +0.054
-    180  1.0   | 1.10  / +0.099   1.08  / +0.137   1.08  / +0.144   3.32  / -1.059
-    180  0.3   | 0.323 / +0.010   0.325 / +0.013   0.325 / +0.022   0.482 / -0.114
-     90  0.3   | 8.39  / +3.2     8.56  / +6.6     8.57  / +6.5     22.8  / -12.6
-     60  0.1   | 17.3 (6 % not ellipses; 0 % with the fallback)     31.5
-
-    (* above ~100 points OpenCV 4.10's AMS is cv2.fitEllipse, see below.)
-
-Hyper LS has the smallest axis bias everywhere and the smallest or equal
-centre error from 90 deg of arc up; Halir-Flusser is two to three times
-worse on half ellipses.  Arcs of 60 deg or less do not determine an ellipse
-of this size at any noise level for any method (errors of tens of px); the
+Choice (``bench/bench_detection.py --fits`` prints the comparison on
+partial noisy arcs): hyper least squares has the smallest bias of the
+semi-minor axis on every arc and the smallest or equal centre error from a
+quarter ellipse up; Halir-Flusser is worse on half ellipses; arcs much
+shorter than a quarter do not determine an ellipse for any method, and the
 exactness test below rejects them.  So ``"hyper"`` is the default; when its
 result is not an ellipse the fit falls back to ``"direct"``, which always
 returns one.
@@ -178,9 +165,7 @@ class FitParams:
     semi-major axis, and they fall in at least ``thin_sectors`` of the twelve
     30-degree sectors of the ellipse's parametric angle.  The outline of a
     thick straight stroke, or two parallel edges, fits a needle-thin ellipse
-    closely, but only near its minor vertices (on the bench scenes'
-    clutter: 268 such needles in 60 frames, 20 reaching 0.8 of both ends;
-    every true ellipse with b < 3 px reached 0.84 and 10 sectors).
+    closely, but only near its minor vertices.
     ``exact_rms_per_minor``: an ellipse may have an RMS residual up to this
     fraction of its semi-minor axis where that exceeds ``exact_rms``: the
     outline of a real round object departs from an ellipse by a fraction of
@@ -913,8 +898,8 @@ def _gen_eigs(a: np.ndarray, whitener: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
     Solved by whitening with the eigen-decomposition of ``b``
     (:attr:`SetMoments.whitener`; symmetric ``eigh`` only: no LAPACK
-    ``gesv``, whose threading costs ~0.5 ms per 6x6 call under
-    multi-threaded OpenBLAS).  ``b``'s eigenvalues are floored at 1e-13 of
+    ``gesv``, whose threading dominates a 6x6 call under multi-threaded
+    OpenBLAS).  ``b``'s eigenvalues are floored at 1e-13 of
     their sum so that noise-free points (a singular scatter matrix) still
     give the exact conic as the largest ``|mu|``.  Returns (k, 6)
     eigenvalues and (k, 6, 6) eigenvectors (columns).

@@ -91,7 +91,7 @@ class FrameParams:
     cluttered, a conic then meets about ``2 pair_neighbours`` partners at
     most, while the conics of a label lie close together for their size.
     ``descriptor_sigmas``: propagate the conics' covariances into the
-    descriptors' sigmas (all pairs at once, about 1 ms for 60 conics);
+    descriptors' sigmas (all pairs at once);
     recognition uses them for per-query tolerances
     (``RecognitionParams.query_sigma_scale``).
     """
@@ -158,8 +158,8 @@ def describe(
     first-order standard deviations (the law of
     :func:`invariant_recognition.uncertainty.pair_invariants_covariance`,
     evaluated for all pairs at once by
-    :func:`~invariant_recognition.uncertainty.pair_table_variances`, about
-    1 ms for 60 conics); otherwise NaN.  Degenerate conics are skipped.
+    :func:`~invariant_recognition.uncertainty.pair_table_variances`);
+    otherwise NaN.  Degenerate conics are skipped.
     ``pair_reach``: only conics whose centres lie at most this many times
     the sum of their semi-major axes apart are paired, and of those only
     pairs with one conic among the ``pair_neighbours`` nearest of the other

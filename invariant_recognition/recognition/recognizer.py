@@ -177,180 +177,113 @@ class ModelSource(Protocol):
 class RecognitionParams:
     """Parameters of recognition and verification.
 
-    ``max_distance``: largest lookup distance, in units of each model's
-    tolerance (standard deviations).  ``max_hits``: the model base answers
-    each descriptor with at most this many hits, the nearest (a bound on
-    the matches one image pair makes, whatever the size of the base; the
-    model-base service takes at most 256).  ``matches_per_model``: of a
-    frame's matches, only each model's this many nearest (lookup distance)
-    are grouped into hypotheses: the matches a cluttered frame gives a
-    model of many pairs grow with the clutter, while a view of it is
-    matched pair by pair at small distances, and the hypotheses verified
-    are each model's strongest few anyway (``max_hypotheses``).
-    ``query_sigma_scale``,
-    ``model_tolerance_floor``: per-query tolerances (Forsyth et al.
-    §VI-B): a hit is kept only when its distance is at most
-    ``max_distance`` in units of ``min(sigma_m, sqrt((floor sigma_m)^2 +
-    (scale sigma_q)^2))`` per invariant, ``sigma_m`` the model's stored
-    tolerance and ``sigma_q`` the descriptor's propagated sigma: a
-    well-measured image pair (big, sharp ellipses) is held to a window down
-    to ``model_tolerance_floor`` of the model's, an uncertain one (small or
-    thin ellipses) gets the model's whole window.  The scale accounts for
-    the fit covariances' underestimate of the real scatter (on the
-    benchmark's true pairs the errors are 1.1-2 propagated sigmas RMS per
-    label, up to 4 for ``pair_11``, with the camera blur given to the
-    detector; without it the uncorrected blur adds a bias of 2-6 sigmas).
-    The floor (0.7) is the share of the model's window that the query's
-    sigma cannot take away: some true pairs at high slant lie 10 or more
-    propagated sigmas off (biases the covariance does not describe).  On
-    the benchmark (10 % models) 0.7 keeps a true pair on seed 5 that 0.5
-    drops, with the same recall on seeds 11 and 23, and the clutter pairs
-    reaching a model fall from about 20 a frame without per-query windows
-    to 12 (10 at 0.5).
-    A scale of 0, or descriptors without sigmas (NaN), leave the model's
-    tolerance alone.  ``min_score``: hypotheses whose verification score
-    (fraction in [0, 1]) is below this are dropped; below 1 so that a
-    label partly covered by another object, whose hidden outline no edge
-    supports, is still recognised (the pose residual and rigidity checks,
-    not this share, are what keep clutter out).
-    ``supported_fraction``: a model conic with at least this support counts
-    as found.  ``alternative_margin``: candidates scoring within this of the
-    best are equally supported by the image: the first of them in the pose
-    solver's order (best back-projection) is the pose, the others are the
-    ``pose_alternatives``.
-    ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
-    matches propose projective homographies (the rigid pose comes from the
-    best one).  ``max_hypotheses``: at most this many
-    hypotheses are screened per frame, taken model by model in turn, each
-    model's strongest first (most triangles of matched pairs, then best
-    lookup distance: :func:`.hypotheses.group_matches`,
-    :func:`.hypotheses.interleave_models`); with calibration, of the four
-    times as many taken so, those far from a rigid view are dropped first.
-    ``projective_min_score``: before a rigid stage, hypotheses whose
-    projective score is below this are dropped without solving a pose.
-    0.5: the pair homography of an image pair whose invariants are a few
-    percent off the model's can be poor where the rigid pose is good;
-    true views of ``pair_11`` (two near-circles of one size, b 8-13 px)
-    score 0.56-0.58 projectively and 0.99 rigidly on the benchmark.  From
-    0.6 to 0.5 lets about one more hypothesis a frame reach the pose
-    (about a third more recognition time on the benchmark's frames, as
-    measured before the pose residual was checked ahead of the poses' edge
-    support and the fast poses reused the projective homographies).
-    ``skip_explained``: skip a hypothesis one of whose image conics an
-    accepted hypothesis of at least as many conics already explains (saves
-    the pose solves of models competing for a recognised label's conics; a
-    larger one is still verified, as a label may hold a smaller label's
-    conics, and the conflicts between them are resolved afterwards).
-    ``refine_pose``: let the pose solver polish its near-best candidates by
-    least squares on the back-projection residuals (needed with fitted,
-    noisy conics).
-    ``self_calibrate``: without calibration, verify metric models through
-    the rigid pose at the focal length that makes them most rigid
-    (:mod:`.focal`; square pixels, principal point at the image centre),
-    refined with the pose (:func:`.rigid.self_calibrated_pair_poses`),
-    which rejects clutter that is only projectively like the model.
-    ``focal_range``: the focal lengths searched, as multiples of the image
-    width (``(0.3, 5.0)``: fields of view from about 11 to 118 degrees).
-    ``max_pose_residual_px``: with calibration, a metric hypothesis is
-    dropped when no rigid view of the model reproduces its best image pair
-    to within this back-projection RMS (pixels, the pose solver's
-    residual against the image conics).  A projective match need not be a
-    rigid one: a clutter ring whose radius ratio is a few percent off a
-    concentric-circle model (pair invariants near 3 hardly tell such
-    ratios apart) or whose stroke has constant width in the image (not a
-    perspective view of concentric circles) keeps edge support above 0.9
-    but leaves 0.15-0.9 px of residual, where true views leave 0.04 px
-    (median; p99 0.11 px over 1160 benchmark detections).
-    ``max_self_calibrated_residual_px``: the same limit without
-    calibration, for the poses whose focal length is refined with them
-    (from the rigidity guess of :mod:`.focal`, within ``focal_range``).
-    With the focal length a free parameter of the fit, a true view leaves
-    about what it leaves at the true focal length, so the limit is the
-    calibrated one.  The free focal length leaves a clutter pair one
-    constraint fewer to meet than a calibrated view; in frames with more
-    than one label ``focal_consensus`` gives it back.
-    ``max_non_rigidity``: with calibration, a metric hypothesis whose best
-    pair's projective homographies are all farther than this from a rigid
-    view (:func:`.rigid.best_non_rigidity`, dimensionless in [0, 1]) is
-    dropped before its pose is solved (pairs with a repeated pencil
-    eigenvalue are exempt).  The limit is loose (0.6): true views of thin
-    ellipses (b of 2-3 px) at slants near 60 degrees, whose fitted major
-    axes come out a few tenths of a pixel long, reach 0.3-0.55 on the
-    benchmark (seed 23) while their rigid pose still reproduces the pair to
-    0.07-0.15 px; the pose residual and the score decide those.
-    ``fast_pose_accept_px``: with ``refine_pose``,
-    the pose comes from the pair's own homographies refined
-    (:func:`.rigid.fast_pair_poses`) when that leaves at most this
-    back-projection RMS (px); otherwise from the full solver, except that
-    a fast pose leaving more than ``fast_pose_give_up_px`` (and than the
-    residual limit) is final, and then rejected (without calibration too,
-    now that the fast poses refine the focal length).  The full solver
-    starts from the same homographies and polishes the same way, so it
-    seldom brings a pair that the fast poses leave well above the residual
-    limit under it; in a cluttered frame most pose solves are such clutter
-    pairs, and the full solver is several times the fast poses' cost.
-    ``closed_form_give_up_px``: concentric
-    circles have no fast poses (the pair fixes no unique homography); with
-    calibration their closed-form poses (Appendix A, exact for the outer
-    circle) leaving more than this (and than the residual limit) are final
-    before the full solver polishes them: over 600 benchmark frames (seeds
-    23 and 11, calibrated pass) true views left at most 0.54 px unpolished,
-    183 of the 369 calls left more than 1.5 px, and polished those would
-    have come down to 0.33 px at the least (above the residual limit:
-    skipping them changes no detection).
-    ``unpolished_give_up_px``: with calibration, a pair whose projective
-    homographies, made rigid under ``K``, all leave more than this
-    back-projection RMS (px) is not refined at all (the fast poses are then
-    final and fail the residual limit).  The homographies of a noisy pair
-    can be far from rigid where the refined pose is good: over 600
-    benchmark frames (seeds 23 and 11) true views started from up to
-    5.4 px, and of the 688 of 2213 calls above 20 px the refinement would
-    have brought none below 0.96 px.
-    ``alternative_residual_px``: pose candidates leaving more back-projection
-    RMS (px) than this, and than the best of them, are neither the pose nor
-    an alternative and are not verified against the edges: over 649
-    verifications of benchmark frames (seeds 23 and 5, both passes) no
-    candidate above 0.6 px scored within ``alternative_margin`` of the
-    best, and 69 % of the candidates were above 2 px (the pair's other
-    homographies made rigid, unrefined).
-    ``focal_consensus``: without calibration, the labels of one frame are
-    seen by one camera, so they must share its focal length.  When a frame
-    has two or more self-calibrated detections, each one's own focal
-    length is tried as the frame's: a detection is consistent with a focal
-    length when its rigid pose there (solved at that fixed camera) leaves
-    at most ``focal_consensus_ratio`` times the residual it leaves at its
-    own focal length, or ``focal_consensus_floor_px`` (px) if that is more.
-    The focal length consistent with the most detections (then with more
-    model conics found, then the one at which they leave the least residual
-    in sum) is the frame's; the detections inconsistent with it are dropped, and the
-    hypotheses they kept from verification (by explaining their conics)
-    are verified and held to the same test.  A clutter pair that mimics a
-    label rigidly does so only at a focal length of its own (the free focal
-    length leaves it one constraint fewer than a calibrated view), where
-    the frame's true labels would leave many times their residual.  The
-    floor is about the largest residual true views leave at the true
-    focal length; the ratio lets a nearly fronto-parallel view, which
-    hardly fixes its focal length, agree with any.
-    ``range_m``: with calibration, the working range ``(nearest,
-    farthest)`` in metres of the plane origin from the camera
-    (``origin_distance``); pose candidates outside it are not plausible
-    views, and a hypothesis left without one is dropped.  Unbounded by
-    default: a deployment that knows its range sets it (a clutter ring
-    that is a near-exact image of a two-circle model is only told apart
-    by where that would put the model).
-    ``screen_max_samples``: the projective screen of every hypothesis (the
-    cheap edge test ahead of the poses) samples each projected conic at most
-    this many times; the scores that decide use the sampling of
-    ``verification``.
-    ``max_pose_solves``: the verification budget of a frame: at most this
-    many hypotheses are posed (calibrated or self-calibrated), in the
-    order they are verified (best projective score less non-rigidity and
-    lookup distance first); the rest are dropped.
-    ``max_failed_poses``: of those, at most this many may give no
-    detection: once that many poses have failed, the hypotheses left (the
-    weakest) are dropped.  It bounds the cost of a cluttered frame, whose
-    clutter fails after its labels have been found, without limiting the
-    labels of a frame that shows many.
+    Lookup:
+
+    - ``max_distance``: largest lookup distance, in units of each model's
+      tolerance (standard deviations).
+    - ``max_hits``: hits per descriptor, the nearest (bounds the matches one
+      image pair makes, whatever the size of the base; the model-base
+      service takes at most 256).
+    - ``matches_per_model``: only each model's this many nearest matches
+      are grouped: a cluttered frame's matches to a many-pair model grow
+      with the clutter, while a view of it matches pair by pair at small
+      distances.
+    - ``query_sigma_scale``, ``model_tolerance_floor``: per-query windows
+      (Forsyth et al. §VI-B): a hit is kept when its distance is at most
+      ``max_distance`` in units of ``min(sigma_m, sqrt((floor sigma_m)^2 +
+      (scale sigma_q)^2))`` per invariant (``sigma_m`` the model's tolerance,
+      ``sigma_q`` the descriptor's propagated sigma): a well-measured pair is
+      held to a narrower window, an uncertain one gets the model's.  The
+      scale covers the fit covariances' underestimate of the real scatter;
+      the floor is the share of the model's window a query cannot take away
+      (biases at high slant that no covariance describes).  A scale of 0, or
+      descriptors without sigmas, leave the model's tolerance alone.
+
+    Hypotheses and their budget:
+
+    - ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
+      matches propose projective homographies.
+    - ``max_hypotheses``: hypotheses screened per frame, model by model in
+      turn, each model's strongest first (most triangles of matched pairs,
+      then lookup distance: :func:`.hypotheses.group_matches`,
+      :func:`.hypotheses.interleave_models`); with calibration, of four times
+      as many taken so, those farthest from a rigid view go first.
+    - ``projective_min_score``: hypotheses scoring less in the projective
+      screen get no pose (low, because the pair homography of an image pair a
+      few percent off the model can be poor where the rigid pose is good).
+    - ``screen_max_samples``: the projective screen (the cheap edge test
+      ahead of the poses) samples each projected conic at most this often;
+      the scores that decide use ``verification``'s sampling.
+    - ``skip_explained``: skip a hypothesis one of whose image conics an
+      accepted hypothesis of at least as many conics explains (a larger one
+      is still verified: a label may hold a smaller label's conics).
+    - ``max_pose_solves``: at most this many hypotheses are posed per frame,
+      in verification order (projective score less non-rigidity and lookup
+      distance); ``max_failed_poses``: once this many poses gave no
+      detection, the hypotheses left are dropped — it bounds a cluttered
+      frame, whose clutter fails after its labels are found, without
+      limiting a frame of many labels.
+
+    Verification:
+
+    - ``min_score``: hypotheses whose verification score (fraction of the
+      projected perimeter supported) is lower are dropped; below 1 so that a
+      partly covered label is recognised (the residual and rigidity checks
+      keep clutter out).
+    - ``supported_fraction``: support from which a model conic counts as
+      found.
+    - ``alternative_margin``: candidates scoring within this of the best are
+      equally supported: the first in the pose solver's order is the pose,
+      the others are ``pose_alternatives``.
+
+    Pose:
+
+    - ``refine_pose``: polish the near-best candidates by least squares on
+      the back-projection residuals (needed with fitted, noisy conics).
+    - ``self_calibrate``: without calibration, verify metric models through
+      the rigid pose at the focal length that makes them most rigid
+      (:mod:`.focal`; square pixels, principal point at the centre), refined
+      with the pose (:func:`.rigid.self_calibrated_pair_poses`): it rejects
+      clutter that is only projectively like the model.
+    - ``focal_range``: the focal lengths searched, as multiples of the image
+      width (``(0.3, 5.0)``: fields of view from about 11 to 118 degrees).
+    - ``max_pose_residual_px``: with calibration, a metric hypothesis is
+      dropped when no rigid view reproduces its best image pair within this
+      back-projection RMS (px): a projective match need not be a rigid one
+      (a clutter ring a few percent off a concentric-circle model keeps its
+      edge support).  ``max_self_calibrated_residual_px``: the same without
+      calibration, for the poses whose focal length is refined with them (a
+      true view leaves about what it leaves at the true focal length).
+    - ``max_non_rigidity``: with calibration, a hypothesis whose best pair's
+      homographies are all farther than this from a rigid view
+      (:func:`.rigid.best_non_rigidity`, in [0, 1]) gets no pose (pairs with
+      a repeated pencil eigenvalue exempt); loose, because thin ellipses at
+      high slant come out far from rigid and the residual decides them.
+    - ``fast_pose_accept_px``: with ``refine_pose``, the pose comes from the
+      pair's own homographies refined (:func:`.rigid.fast_pair_poses`) when
+      that leaves at most this RMS (px), otherwise from the full solver;
+      ``fast_pose_give_up_px``: a fast pose leaving more than this (and than
+      the residual limit) is final and rejected, as the full solver starts
+      from the same homographies and seldom rescues such a pair.
+      ``closed_form_give_up_px``: the same for concentric circles' closed-form
+      poses (Appendix A), which have no fast poses.
+    - ``unpolished_give_up_px``: with calibration, a pair whose homographies,
+      made rigid under ``K``, all leave more than this RMS (px) is not
+      refined at all.
+    - ``alternative_residual_px``: candidates leaving more RMS (px) than
+      this, and than the best, are neither the pose nor an alternative, and
+      are not verified against the edges.
+    - ``focal_consensus``: without calibration a frame's labels share one
+      camera: when a frame has two or more self-calibrated detections, each
+      one's focal length is tried as the frame's (a detection agrees when its
+      rigid pose there leaves at most ``focal_consensus_ratio`` times its own
+      residual, or ``focal_consensus_floor_px`` px); the focal length most
+      detections agree with wins, the others are dropped and the hypotheses
+      they kept from verification are verified.  A clutter pair that mimics
+      a label rigidly does so only at a focal length of its own.
+    - ``range_m``: with calibration, the working range ``(nearest,
+      farthest)`` in metres of the plane origin from the camera; candidates
+      outside it are not plausible views (unbounded by default).
     """
 
     max_distance: float = 3.0
