@@ -26,13 +26,15 @@ Service ``~/store`` (``diagnostic_msgs/srv/AddDiagnostics``, JSON in
 stores the model learned so far in the model base through its
 ``add_model`` service (``model_base_service``) and answers
 ``{"version": 1, "model_ids": [ID]}``; ``~/reset`` (same type, ``{"version": 1}``)
-starts a new warm-up.  Bad input is logged with the reason (rate-limited),
+starts a new warm-up and forgets the tracked features (e.g. after the
+camera's resolution changed).  Bad input is logged with the reason (rate-limited),
 counted and dropped; the node keeps running.
 """
 
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 import numpy as np
@@ -105,7 +107,9 @@ class ShapeAcquisitionNode(WorkerNode, LifecycleGate, LifecycleNode):
         basis = str(p["basis"]).strip()
         self._learner = OnlineShape(int(p["warmup_frames"]), float(p["min_seen"]),
                                     tuple(int(v) for v in basis.split(",")) if basis else None)  # type: ignore[arg-type]
-        self._tracker = FeatureTracker(TrackerParams(max_features=int(p["max_features"]), quality=float(p["quality"])))
+        self._tracker = FeatureTracker(TrackerParams(max_features=int(p["max_features"]), quality=float(p["quality"])),
+                                       keep_history=False)
+        self._learner_lock = threading.Lock()  # the worker adds frames; ~/store and ~/reset read and reset
         self._state: ShapeState = self._learner.state()
         self._worker: Worker[PointInput] = Worker(self._kit, "acquisition", self._process,
                                                                            int(p["queue_size"]))
@@ -131,13 +135,15 @@ class ShapeAcquisitionNode(WorkerNode, LifecycleGate, LifecycleNode):
             ids, positions = pointcloud2_to_points(msg)
         else:
             grey = grey_uint8(msg)
-            tracked = self._tracker.track(grey)
+            with self._learner_lock:
+                tracked = self._tracker.track(grey)
             ids, positions = tracked.ids, tracked.positions
             if self._features_pub.get_subscription_count() > 0:
                 self._features_pub.publish(points_to_pointcloud2(msg.header, ids, positions))
         t_track = time.perf_counter()
         try:
-            state = self._learner.add(ids, positions)
+            with self._learner_lock:
+                state = self._learner.add(ids, positions)
         except GeometryError as exc:
             self._kit.note("warmup_failed", f"a new warm-up starts: {exc}")
             return
@@ -169,7 +175,8 @@ class ShapeAcquisitionNode(WorkerNode, LifecycleGate, LifecycleNode):
                     or not obj["label"].strip() or set(obj) - {"version", "label", "replace"} \
                     or not isinstance(obj.get("replace", False), bool):
                 raise MessageFormatError('store: the request is {"version": 1, "label": NAME, "replace": false}')
-            spec = self._learner.spec(obj["label"])
+            with self._learner_lock:
+                spec = self._learner.spec(obj["label"])
             call = AddDiagnostics.Request()
             call.load_namespace = json.dumps({"version": 1, "models": [point_set_to_mapping(spec)],
                                               "replace": bool(obj.get("replace", False))})
@@ -190,8 +197,10 @@ class ShapeAcquisitionNode(WorkerNode, LifecycleGate, LifecycleNode):
         return response
 
     def _reset(self, request: AddDiagnostics.Request, response: AddDiagnostics.Response) -> AddDiagnostics.Response:
-        self._learner.reset()
-        self._state = self._learner.state()
+        with self._learner_lock:
+            self._learner.reset()
+            self._tracker.reset()
+            self._state = self._learner.state()
         response.success = True
         response.message = json.dumps({"version": 1, "reset": True})
         return response

@@ -6,9 +6,11 @@ followed; a feature is dropped when Lucas-Kanade loses it, when tracking it
 back to the previous frame misses its start by more than
 ``max_backtrack_px`` (the forward-backward check), or when it leaves the
 image.  When fewer than ``redetect_ratio`` of ``max_features`` are left,
-new corners are found away from the ones followed and get new ids.
-:meth:`FeatureTracker.tracks` gives the track array of everything seen so
-far, ``(frames, ids, 2)`` with NaN where a feature was not followed.
+new corners are found away from the ones followed and get new ids.  With
+``keep_history`` (offline use), :meth:`FeatureTracker.tracks` gives the
+track array of everything seen so far, ``(frames, ids, 2)`` with NaN where
+a feature was not followed; a tracker running on a live stream keeps only
+the last frame.
 """
 
 from __future__ import annotations
@@ -64,18 +66,19 @@ class TrackedFrame(NamedTuple):
 class FeatureTracker:
     """Follows corners from frame to frame (see the module docstring)."""
 
-    def __init__(self, params: TrackerParams | None = None) -> None:
+    def __init__(self, params: TrackerParams | None = None, keep_history: bool = True) -> None:
         self.params = TrackerParams() if params is None else params
+        self.keep_history = keep_history
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the features and the history: the next frame starts afresh (any size)."""
         self._previous: np.ndarray | None = None
         self._ids = np.empty(0, dtype=np.int64)
         self._points = np.empty((0, 2), dtype=np.float32)
         self._next_id = 0
         self._history: list[TrackedFrame] = []
-
-    @property
-    def frames(self) -> int:
-        """Frames tracked so far."""
-        return len(self._history)
+        self.frames = 0
 
     def track(self, grey: np.ndarray) -> TrackedFrame:
         """Follow the features into ``grey`` (uint8 ``(h, w)``); the same size as the frames before it."""
@@ -100,11 +103,18 @@ class FeatureTracker:
             self._detect(image)
         self._previous = image.copy()
         frame = TrackedFrame(self._ids.copy(), self._points.astype(np.float64))
-        self._history.append(frame)
+        self.frames += 1
+        if self.keep_history:
+            self._history.append(frame)
         return frame
 
     def tracks(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(ids, tracks)``: every id seen, and the track array ``(frames, len(ids), 2)`` (NaN: not followed)."""
+        """``(ids, tracks)``: every id seen, and the track array ``(frames, len(ids), 2)`` (NaN: not followed).
+
+        Raises InputError for a tracker made without ``keep_history``.
+        """
+        if not self.keep_history:
+            raise InputError("this tracker keeps no history (keep_history=False)")
         ids = np.unique(np.concatenate([f.ids for f in self._history])) if self._history else np.empty(0, np.int64)
         array = np.full((len(self._history), len(ids), 2), np.nan)
         for k, frame in enumerate(self._history):

@@ -74,3 +74,20 @@ def test_a_colour_frame_is_refused() -> None:
 def test_bad_tracker_parameters_are_refused() -> None:
     with pytest.raises(InputError, match="max_features must be an integer"):
         TrackerParams(max_features=2)
+
+
+def test_a_tracker_without_history_keeps_only_the_last_frame() -> None:
+    tracker = FeatureTracker(keep_history=False)
+    for k in range(3):
+        frame = tracker.track(draw_points(np.array([[100.0 + k, 120.0], [300.0, 200.0 + k]])))
+    assert tracker.frames == 3 and len(frame.ids) >= 2
+    with pytest.raises(InputError, match="keeps no history"):
+        tracker.tracks()
+
+
+def test_a_reset_tracker_takes_a_frame_of_another_size() -> None:
+    tracker = FeatureTracker()
+    tracker.track(draw_points(np.array([[50.0, 50.0]])))
+    tracker.reset()
+    tracker.track(np.zeros((100, 100), dtype=np.uint8))
+    assert tracker.frames == 1 and tracker.tracks()[1].shape[0] == 1

@@ -149,19 +149,45 @@ def test_images_of_a_turning_object_give_its_shape(ros_env) -> None:
     rig = Rig(lambda ctx: [ShapeAcquisitionNode(context=ctx, parameter_overrides=overrides)])
     try:
         rig.listen("/shape_acquisition/shape", PointCloud2)
+        rig.listen("/shape_acquisition/features", PointCloud2)
         rig.wait_subscribed("/shape_acquisition/shape")
+        rig.wait_for(lambda: rig.nodes[0]._features_pub.get_subscription_count() > 0, "the features subscription")
         rng = np.random.default_rng(0)
         for k, positions in enumerate(views.tracks):
             _send(rig, "/image", array_to_image(draw_points(positions, noise=1.0, rng=rng), "mono8", header(k + 1)))
         ids, shape = _shape(rig.wait_messages("/shape_acquisition/shape", 10)[-1])
-        first = views.tracks[0]
-        seen = ~np.isnan(shape[:, 0])
-        assert seen.sum() >= 8
-        # Which object point each id is: its first tracked position is the nearest mark of frame 1.
-        tracker_first = rig.nodes[0]._tracker.tracks()[1][0]
-        where = np.searchsorted(rig.nodes[0]._tracker.tracks()[0], ids)
-        marks = np.linalg.norm(tracker_first[where][:, None] - first[None], axis=2).argmin(axis=1)
+        assert len(ids) >= 8
+        # Which object point each id is: the mark nearest the id in the first frame it was published in.
+        first_seen: dict[int, np.ndarray] = {}
+        for msg in rig.wait_messages("/shape_acquisition/features", 10):
+            frame = msg.header.stamp.nanosec - 1
+            for i, x, y in zip(*(pointcloud2_to_structured(msg)[f] for f in ("id", "x", "y"))):
+                first_seen.setdefault(int(i), np.array([x, y, frame]))
+        marks = []
+        for i in ids:
+            x, y, frame = first_seen[int(i)]
+            marks.append(int(np.linalg.norm(views.tracks[int(frame)] - (x, y), axis=1).argmin()))
         assert aligned_rms(shape, points[marks]) < 0.02
+    finally:
+        rig.close()
+
+
+def test_a_reset_after_the_resolution_changed_starts_afresh(ros_env) -> None:
+    """The tracker refuses a frame of another size; ~/reset makes the next one a new start."""
+    overrides = [*fast_diagnostics(), Parameter("warmup_frames", value=3)]
+    rig = Rig(lambda ctx: [ShapeAcquisitionNode(context=ctx, parameter_overrides=overrides)])
+    try:
+        _send(rig, "/image", array_to_image(draw_points(np.array([[100.0, 100.0]])), "mono8", header(1)))
+        small = draw_points(np.array([[50.0, 50.0]]), size=(240, 320))
+        _send(rig, "/image", array_to_image(small, "mono8", header(2)))
+        assert rig.wait_reason(NODE, "acquisition.InputError", "frame size changed")
+        client = rig.probe.create_client(AddDiagnostics, "/shape_acquisition/reset")
+        assert client.wait_for_service(timeout_sec=10.0)
+        assert call_answered(client, AddDiagnostics.Request(load_namespace='{"version": 1}')).success
+        before = rig.wait_counter(NODE, "dropped.acquisition.InputError")["dropped.acquisition.InputError"]
+        _send(rig, "/image", array_to_image(small, "mono8", header(3)))
+        rig.wait_for(lambda: rig.nodes[0]._tracker.frames == 1, "the frame after the reset to be tracked")
+        assert rig.diagnostics(NODE)["dropped.acquisition.InputError"] == before
     finally:
         rig.close()
 
