@@ -88,7 +88,7 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._client = self.create_client(AddDiagnostics, str(p["model_base_service"]))
         self._pending: Future | None = None
         self.create_timer(float(p["refresh_period"]), self._refresh)
-        self.create_timer(0.2, self._first_refresh)
+        self._first_timer = self.create_timer(0.2, self._first_refresh)
         self.autostart(bool(p["autostart"]))
 
     def _first_refresh(self) -> None:
@@ -122,6 +122,7 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._index = index
             self._points_of = {model_id: len(spec.b) - 4 for model_id, spec in models}
             self._models_seen = text
+        self._first_timer.cancel()  # the first read is done: refresh_period's timer goes on
         self._kit.count("models.read")
 
     def _on_input(self, msg: PointInput) -> None:

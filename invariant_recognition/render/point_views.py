@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError
+from .pose import quaternion_to_rotation
 
 __all__ = ["PointViews", "random_rotations", "view_points", "draw_points", "turntable"]
 
@@ -34,14 +35,8 @@ class PointViews(NamedTuple):
 
 def random_rotations(rng: np.random.Generator, count: int) -> np.ndarray:
     """``count`` rotations drawn uniformly over SO(3) (normalised Gaussian quaternions), ``(count, 3, 3)``."""
-    q = rng.normal(size=(count, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=1)
+    q = rng.normal(size=(count, 4))  # (w, x, y, z)
+    return np.array([quaternion_to_rotation(np.roll(row, -1)) for row in q]).reshape(count, 3, 3)
 
 
 def view_points(points: np.ndarray, rotations: np.ndarray, distance: float, focal_px: float = 800.0,

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .._checks import finite_array
 from ..errors import GeometryError, InputError, shown
 from .tracks import Basis, check_tracks
 
@@ -40,11 +41,8 @@ class BasisSymmetry(NamedTuple):
     sides: tuple[float, float, float] | None
 
 
-def _square(matrix: object, name: str) -> np.ndarray:
-    array = np.asarray(matrix, dtype=np.float64)
-    if array.shape != (3, 3) or not np.isfinite(array).all():
-        raise InputError(f"{name} must be a finite 3x3 matrix, got shape {array.shape}")
-    return array
+def _square(matrix: Any, name: str) -> np.ndarray:
+    return finite_array(matrix, (3, 3), name, InputError, shown=f"shape {np.shape(matrix)}")
 
 
 def change_basis(B: object, b: object, new_basis: Any) -> tuple[np.ndarray, np.ndarray]:

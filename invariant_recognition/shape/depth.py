@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._checks import finite_array
 from ..errors import InputError
 
 __all__ = ["CartesianShape", "GramRoot", "cartesian_shape", "gram_root"]
@@ -50,9 +51,7 @@ def gram_root(B: np.ndarray) -> GramRoot:
     Raises InputError when ``B`` is not a finite symmetric 3x3 matrix or is
     negative semi-definite (no positive-definite matrix is near it).
     """
-    matrix = np.asarray(B, dtype=np.float64)
-    if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
-        raise InputError(f"B must be a finite 3x3 matrix, got shape {matrix.shape}")
+    matrix = finite_array(B, (3, 3), "B", InputError, shown=f"shape {np.shape(B)}")
     if not np.allclose(matrix, matrix.T, rtol=1e-9, atol=1e-12 * np.abs(matrix).max()):
         raise InputError("B must be symmetric")
     values, vectors = np.linalg.eigh(matrix)

@@ -36,12 +36,17 @@ def basis_coordinates(view: object, basis: Basis) -> tuple[np.ndarray, np.ndarra
 def f_B(B: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Eq. 9 for views ``x``, ``y`` of shape ``(3,)`` or ``(views, 3)``: ``(|x'By| + |x'Bx - y'By|) / (|x| ‖B‖ |y|)``.
 
+    ``B``: one model's ``(3, 3)``, or ``(views, 3, 3)``, a model per view.
     NaN for a view whose ``x`` or ``y`` is zero (all basis points on one image line through the origin).
     """
     matrix, xs, ys = _checked(B, x, y)
-    bx, by = xs @ matrix, ys @ matrix
+    if matrix.ndim == 2:
+        bx, by, size = xs @ matrix, ys @ matrix, np.linalg.norm(matrix, 2)
+    else:
+        bx, by = np.einsum("vi,vij->vj", xs, matrix), np.einsum("vi,vij->vj", ys, matrix)
+        size = np.linalg.norm(matrix, 2, axis=(1, 2))
     numerator = np.abs(np.einsum("ij,ij->i", bx, ys)) + np.abs(np.einsum("ij,ij->i", bx, xs) - np.einsum("ij,ij->i", by, ys))
-    denominator = np.linalg.norm(xs, axis=1) * np.linalg.norm(ys, axis=1) * np.linalg.norm(matrix, 2)
+    denominator = np.linalg.norm(xs, axis=1) * np.linalg.norm(ys, axis=1) * size
     with np.errstate(divide="ignore", invalid="ignore"):
         value = np.where(denominator > 0, numerator / denominator, np.nan)
     return value if np.ndim(x) == 2 else value[0]
@@ -81,12 +86,14 @@ def composite(values: Sequence[float], threshold: float) -> int | None:
 
 
 def _checked(B: object, x: object, y: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    matrix = np.asarray(B, dtype=np.float64)
-    if matrix.shape != (3, 3) or not np.isfinite(matrix).all() or not matrix.any():
-        raise InputError(f"B must be a finite, non-zero 3x3 matrix, got shape {matrix.shape}")
     xs, ys = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if xs.shape != ys.shape or xs.shape[-1:] != (3,) or xs.ndim > 2:
         raise InputError(f"x and y must both have shape (3,) or (views, 3), got {xs.shape} and {ys.shape}")
     if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
         raise InputError("x and y must be finite")
-    return matrix, xs.reshape(-1, 3), ys.reshape(-1, 3)
+    xs, ys = xs.reshape(-1, 3), ys.reshape(-1, 3)
+    matrix = np.asarray(B, dtype=np.float64)
+    if matrix.shape not in ((3, 3), (len(xs), 3, 3)) or not np.isfinite(matrix).all() \
+            or not matrix.reshape(-1, 9).any(axis=1).all():
+        raise InputError(f"B must be a finite, non-zero 3x3 matrix (or one per view), got shape {matrix.shape}")
+    return matrix, xs, ys

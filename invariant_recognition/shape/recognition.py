@@ -92,9 +92,10 @@ def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, 
         b = index.shape_of(model_id)
         rel = array - array[basis[0]]
         x, y = rel[list(basis[1:]), 0], rel[list(basis[1:]), 1]
-        checked = {m: i for m, i in matches.items() if f_b(b[m], x, y, rel[i]) <= max_f_b}
+        values = {m: float(f_b(b[m], x, y, rel[i])) for m, i in matches.items()}
+        checked = {m: i for m, i in matches.items() if values[m] <= max_f_b}
         if len(checked) >= min_points:
-            affine = float(np.mean([f_b(b[m], x, y, rel[i]) for m, i in checked.items()]))
+            affine = float(np.mean([values[m] for m in checked]))
             detections.append(PointDetection(model_id, labels[model_id], basis, tuple(sorted(checked.items())),  # type: ignore[arg-type]
                                              rigid[(basis, model_id)], affine))
     detections.sort(key=lambda d: (-d.matched, d.f_b + d.f_B, d.model_id, d.basis))
