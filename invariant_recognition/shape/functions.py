@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InputError, shown
 from .tracks import Basis, check_view, relative_view
 
-__all__ = ["basis_coordinates", "composite", "f_B", "f_b"]
+__all__ = ["basis_coordinates", "composite", "f_B", "f_b", "rigid_values"]
 
 
 def basis_coordinates(view: object, basis: Basis) -> tuple[np.ndarray, np.ndarray] | None:
@@ -41,15 +41,23 @@ def f_B(B: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """
     matrix, xs, ys = _checked(B, x, y)
     if matrix.ndim == 2:
-        bx, by, size = xs @ matrix, ys @ matrix, np.linalg.norm(matrix, 2)
+        value = rigid_values(matrix / np.linalg.norm(matrix, 2), xs, ys)
     else:
-        bx, by = np.einsum("vi,vij->vj", xs, matrix), np.einsum("vi,vij->vj", ys, matrix)
-        size = np.linalg.norm(matrix, 2, axis=(1, 2))
-    numerator = np.abs(np.einsum("ij,ij->i", bx, ys)) + np.abs(np.einsum("ij,ij->i", bx, xs) - np.einsum("ij,ij->i", by, ys))
-    denominator = np.linalg.norm(xs, axis=1) * np.linalg.norm(ys, axis=1) * size
-    with np.errstate(divide="ignore", invalid="ignore"):
-        value = np.where(denominator > 0, numerator / denominator, np.nan)
+        value = rigid_values(matrix / np.linalg.norm(matrix, 2, axis=(1, 2))[:, None, None], xs, ys)
     return value if np.ndim(x) == 2 else value[0]
+
+
+def rigid_values(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """:func:`f_B` of ``(views, 3)`` views against ``B`` already divided by its spectral norm (``(3, 3)`` or one
+    per view), unchecked: for callers that hold many views and normalise each model once."""
+    if unit_B.ndim == 2:
+        bx, by = xs @ unit_B, ys @ unit_B
+    else:
+        bx, by = np.einsum("vi,vij->vj", xs, unit_B), np.einsum("vi,vij->vj", ys, unit_B)
+    numerator = np.abs(np.einsum("ij,ij->i", bx, ys)) + np.abs(np.einsum("ij,ij->i", bx, xs) - np.einsum("ij,ij->i", by, ys))
+    denominator = np.linalg.norm(xs, axis=1) * np.linalg.norm(ys, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(denominator > 0, numerator / denominator, np.nan)
 
 
 def f_b(b: np.ndarray, x: np.ndarray, y: np.ndarray, point: np.ndarray) -> np.ndarray:

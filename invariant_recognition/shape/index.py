@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError, shown
-from .functions import f_B
+from .functions import rigid_values
 from .model_file import PointSetSpec
 
 __all__ = ["DEFAULT_CELLS", "DEFAULT_MAX_F_B", "DEFAULT_TOLERANCE", "PointHit", "PointSetIndex", "table_directions"]
@@ -105,7 +105,7 @@ class PointSetIndex:
         b = spec.b[points]
         normals = np.stack([_unit(np.stack([b[:, 1], b[:, 2], -np.ones(len(b))], axis=1)),
                             _unit(np.stack([b[:, 0], b[:, 2], -np.ones(len(b))], axis=1))], axis=1)
-        self._models[model_id] = (spec.label, spec.B)
+        self._models[model_id] = (spec.label, spec.B / np.linalg.norm(spec.B, 2))
         self._shapes[model_id] = spec.b
         self._normals.append(normals)
         self._owners.append((model_id, points))
@@ -147,7 +147,7 @@ class PointSetIndex:
         if not len(both):
             return []
         query, entry = np.divmod(both, layout.entries)
-        value = f_B(layout.rigid[layout.slot[entry]], xs[query], ys[query])  # each hit against its model's B
+        value = rigid_values(layout.rigid[layout.slot[entry]], xs[query], ys[query])  # each hit against its model's B
         keep = np.flatnonzero(value <= max_f_B)
         owners = layout.owner[entry[keep]].tolist()
         return [PointHit(q, m, self._models[m][0], p, f) for q, m, p, f in
