@@ -9,18 +9,19 @@ reason, so the node can count and log it.
 Stamps normally increase, but a bag replayed or looped into running nodes,
 a restarted driver or a restarted simulation clock sends them back in time.
 A stamp older than the newest of its own stream by more than a tolerance
-(none by default) is such a jump
-(:class:`JumpWatch`): as tf2 clears its buffer when time jumps back, the
-pairer then forgets what waits and starts again from the new stamp, so the
-frames after the jump are paired.  A frame stamped far in the future costs
-only itself: the next ordinary stamp is a jump back from it.
+(none by default) is such a jump.  As tf2 clears its buffer when time jumps
+back, the pairer forgets what waited from the old time once both streams
+have jumped, and pairs the frames after the jump; items of the old time
+that arrive after the other stream has already jumped still find their
+partners.  A frame stamped far in the future costs only itself: the next
+ordinary stamp is a jump back from it.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Generic, NamedTuple, TypeVar
+from typing import Any, Generic, NamedTuple, TypeVar
 
 __all__ = ["DEFAULT_JUMP_TOLERANCE_NS", "Pair", "Dropped", "TimeJump", "JumpWatch", "Offered", "StampPairer"]
 
@@ -113,10 +114,22 @@ class StampPairer(Generic[A, B]):
     stamp difference accepted, nanoseconds (0: exact stamps only).  Stamps
     are expected to increase on each side; an item that arrives older than
     the newest paired stamp is dropped as late, unless it is older than the
-    newest stamp seen by more than ``jump_tolerance_ns``: then time jumped
-    back, everything waiting is dropped (with that reason) and the item
-    starts afresh.
+    newest stamp of its side by more than ``jump_tolerance_ns``: then time
+    jumped back.
+
+    The two sides are separate topics, so around a jump their items arrive
+    in either order: the images of the new time may come before the last
+    camera_infos of the old.  Each side therefore keeps its own *epoch*, the
+    number of jumps it has made, and items pair only within one epoch.  The
+    side that jumps first opens the new epoch; the other side stays in the
+    old one, so that its late items still find their partners, until it
+    jumps too (or at once, when it has nothing to jump back from; or when
+    its stamps turn out to be the new time's).  When both sides are in the new
+    epoch, what still waits from the old one is dropped with the jump as the
+    reason.
     """
+
+    _SIDES = ("primary", "secondary")
 
     def __init__(self, capacity: int = 10, slop_ns: int = 0,
                  jump_tolerance_ns: int = DEFAULT_JUMP_TOLERANCE_NS) -> None:
@@ -124,70 +137,123 @@ class StampPairer(Generic[A, B]):
             raise ValueError(f"capacity must be at least 1, got {capacity}")
         if slop_ns < 0:
             raise ValueError(f"slop must not be negative, got {slop_ns} ns")
+        if jump_tolerance_ns < 0:
+            raise ValueError(f"the time jump tolerance must not be negative, got {jump_tolerance_ns} ns")
         self.capacity = capacity
         self.slop_ns = slop_ns
-        self._primaries: OrderedDict[int, A] = OrderedDict()
-        self._secondaries: OrderedDict[int, B] = OrderedDict()
-        self._last_paired = -1
-        self._watch = JumpWatch(jump_tolerance_ns)
+        self.jump_tolerance_ns = jump_tolerance_ns
+        self._buffers: dict[str, OrderedDict[tuple[int, int], Any]] = {s: OrderedDict() for s in self._SIDES}
+        self._epoch = dict.fromkeys(self._SIDES, 0)
+        self._newest: dict[str, int | None] = dict.fromkeys(self._SIDES, None)
+        self._last_paired: dict[int, int] = {}
+        self._jumps: dict[int, TimeJump] = {}
 
     @property
     def depths(self) -> tuple[int, int]:
         """Items waiting: (primaries, secondaries)."""
-        return len(self._primaries), len(self._secondaries)
+        return len(self._buffers["primary"]), len(self._buffers["secondary"])
 
     def add_primary(self, stamp_ns: int, item: A) -> Offered[A, B]:
         """Offer a primary; returns the pairs now complete and the items dropped."""
-        return self._add(stamp_ns, item, self._primaries, self._secondaries, "primary")
+        return self._add(stamp_ns, item, "primary")
 
     def add_secondary(self, stamp_ns: int, item: B) -> Offered[A, B]:
         """Offer a secondary; returns the pairs now complete and the items dropped."""
-        return self._add(stamp_ns, item, self._secondaries, self._primaries, "secondary")
+        return self._add(stamp_ns, item, "secondary")
 
     def clear(self) -> None:
-        """Forget everything waiting (e.g. after a jump back in time)."""
-        self._primaries.clear()
-        self._secondaries.clear()
-        self._last_paired = -1
-        self._watch.reset()
+        """Forget everything waiting and every stamp seen."""
+        for buffer in self._buffers.values():
+            buffer.clear()
+        self._epoch = dict.fromkeys(self._SIDES, 0)
+        self._newest = dict.fromkeys(self._SIDES, None)
+        self._last_paired.clear()
+        self._jumps.clear()
 
-    def _add(self, stamp_ns, item, own: OrderedDict, other: OrderedDict, side: str) -> Offered:
-        pairs: list[Pair] = []
+    def _add(self, stamp_ns: int, item: Any, side: str) -> Offered:
+        other = "secondary" if side == "primary" else "primary"
         dropped: list[Dropped] = []
-        jump = self._watch.observe(stamp_ns, side)
-        if jump is not None:
-            reason = f"cleared: {jump.describe()}"
-            dropped += [Dropped(name, old, reason) for name, buffer in
-                        (("primary", self._primaries), ("secondary", self._secondaries)) for old in buffer]
-            self._primaries.clear()
-            self._secondaries.clear()
-            self._last_paired = -1
-        if stamp_ns <= self._last_paired - self.slop_ns and self._last_paired >= 0:
+        jump = self._observe(stamp_ns, side, other, dropped)
+        epoch, other_epoch = self._epoch[side], self._epoch[other]
+        if epoch != other_epoch and self._closest(other, epoch, stamp_ns) is None \
+                and self._closest(other, other_epoch, stamp_ns) is not None:
+            # The sides meet across epochs: the one behind never jumped back, its stamps are the new time's.
+            if epoch < other_epoch:
+                self._move_to(side, other_epoch, dropped)
+            else:
+                self._move_to(other, epoch, dropped, carry=True)
+            epoch = self._epoch[side]
+        last = self._last_paired.get(epoch, -1)
+        if last >= 0 and stamp_ns <= last - self.slop_ns:
             dropped.append(Dropped(side, stamp_ns, "arrived after a newer pair was formed"))
-            return Offered(pairs, dropped, jump)
-        match = self._closest(other, stamp_ns)
+            return Offered([], dropped, jump)
+        match = self._closest(other, epoch, stamp_ns)
+        own = self._buffers[side]
         if match is None:
-            own[stamp_ns] = item
+            own[(epoch, stamp_ns)] = item
             while len(own) > self.capacity:
-                old, _ = own.popitem(last=False)
-                dropped.append(Dropped(side, old, f"no partner within {self.slop_ns} ns before the buffer of {self.capacity} filled"))
-            return Offered(pairs, dropped, jump)
-        partner = other.pop(match)
+                (_, old), _ = own.popitem(last=False)
+                dropped.append(Dropped(side, old, f"no partner within {self.slop_ns} ns before the buffer of "
+                                                  f"{self.capacity} filled"))
+            return Offered([], dropped, jump)
+        partner = self._buffers[other].pop((epoch, match))
         primary, secondary = (item, partner) if side == "primary" else (partner, item)
-        stamp = stamp_ns if side == "primary" else match
-        pairs.append(Pair(stamp, primary, secondary))
-        self._last_paired = max(self._last_paired, stamp_ns, match)
-        # Anything older on either side can no longer be paired.
-        for name, buffer in (("primary", self._primaries), ("secondary", self._secondaries)):
-            for old in [s for s in buffer if s < self._last_paired - self.slop_ns]:
-                del buffer[old]
-                dropped.append(Dropped(name, old, "superseded: a newer pair was formed"))
-        return Offered(pairs, dropped, jump)
+        pair = Pair(stamp_ns if side == "primary" else match, primary, secondary)
+        last = self._last_paired[epoch] = max(last, stamp_ns, match)
+        # Anything older of this epoch, on either side, can no longer be paired.
+        for name in self._SIDES:
+            buffer = self._buffers[name]
+            for key in [k for k in buffer if k[0] == epoch and k[1] < last - self.slop_ns]:
+                del buffer[key]
+                dropped.append(Dropped(name, key[1], "superseded: a newer pair was formed"))
+        return Offered([pair], dropped, jump)
 
-    def _closest(self, buffer: OrderedDict, stamp_ns: int) -> int | None:
+    def _observe(self, stamp_ns: int, side: str, other: str, dropped: list[Dropped]) -> TimeJump | None:
+        """Track ``side``'s newest stamp; on a jump back, move it to the next epoch (returned when it is new)."""
+        newest = self._newest[side]
+        if newest is None or stamp_ns > newest:
+            self._newest[side] = stamp_ns
+            return None
+        if stamp_ns >= newest - self.jump_tolerance_ns:
+            return None
+        self._newest[side] = stamp_ns
+        if self._epoch[side] < self._epoch[other]:  # following the other side into the time it jumped to
+            self._move_to(side, self._epoch[other], dropped)
+            return None
+        jump = TimeJump(newest, stamp_ns)
+        self._jumps[self._epoch[side] + 1] = jump
+        self._move_to(side, self._epoch[side] + 1, dropped)
+        # The other side jumps back too unless it has nothing to jump back from: no stamp newer than this
+        # one, or only this very stamp, waiting for its partner.
+        other_newest = self._newest[other]
+        if other_newest is None or other_newest < stamp_ns or (
+                other_newest <= stamp_ns + self.jump_tolerance_ns
+                and self._closest(other, self._epoch[other], stamp_ns) is not None):
+            self._move_to(other, self._epoch[side], dropped, carry=True)  # nothing to jump back from
+        return jump
+
+    def _move_to(self, side: str, epoch: int, dropped: list[Dropped], carry: bool = False) -> None:
+        """Put ``side`` in ``epoch``; with ``carry`` its waiting items come too (no jump separates them from it)."""
+        if carry:
+            buffer = self._buffers[side]
+            self._buffers[side] = OrderedDict(((epoch, s), v) for (_, s), v in buffer.items())
+        self._epoch[side] = epoch
+        self._drop_past_epochs(dropped)
+
+    def _drop_past_epochs(self, dropped: list[Dropped]) -> None:
+        floor = min(self._epoch.values())
+        for name in self._SIDES:
+            buffer = self._buffers[name]
+            for key in [k for k in buffer if k[0] < floor]:
+                del buffer[key]
+                dropped.append(Dropped(name, key[1], f"cleared: {self._jumps[floor].describe()}"))
+        for epoch in [e for e in self._last_paired if e < floor]:
+            del self._last_paired[epoch]
+
+    def _closest(self, side: str, epoch: int, stamp_ns: int) -> int | None:
         best = None
-        for s in buffer:
+        for e, s in self._buffers[side]:
             diff = abs(s - stamp_ns)
-            if diff <= self.slop_ns and (best is None or diff < abs(best - stamp_ns)):
+            if e == epoch and diff <= self.slop_ns and (best is None or diff < abs(best - stamp_ns)):
                 best = s
         return best

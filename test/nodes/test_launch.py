@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import sys
 import time
@@ -97,9 +98,14 @@ def test_log_reading_does_not_disturb_what_the_process_writes() -> None:
     assert log.split() == [w for i in range(40) for w in ("line", f"{i:02d}")]
 
 
-def test_stop_refuses_to_take_first_a_process_it_did_not_start() -> None:
-    procs = NodeProcesses({"a": [sys.executable, "-c", "import time; time.sleep(60)"]})
+def test_stop_refuses_to_take_first_a_process_it_did_not_start(tmp_path: Path) -> None:
+    up = tmp_path / "up"
+    procs = NodeProcesses({"a": [sys.executable, "-c", f"import pathlib, time; pathlib.Path({str(up)!r}).touch(); "
+                                                       "time.sleep(60)"]})
     procs.start()
+    deadline = time.monotonic() + 60.0
+    while not up.exists() and time.monotonic() < deadline:  # a SIGINT during start-up ends it otherwise
+        time.sleep(0.01)
     with pytest.raises(InputError, match=r"cannot stop \['recorder'\] first: not started \(started: a\)"):
         procs.stop(first=["recorder"])
     assert procs.stop()["a"].returncode == -2  # the plain SIGINT default
