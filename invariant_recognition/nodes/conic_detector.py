@@ -9,8 +9,10 @@ compressed plugin publishes it), and
 ``slop`` seconds in a buffer of ``queue_size`` per side
 (:class:`~.sync.StampPairer`).  An image with no camera_info is dropped
 when the buffer fills, with the reason logged.  Stamps going back by more
-than ``time_jump_tolerance`` (a bag looped, a driver restarted) clear the
-buffers, and pairing goes on from the new stamps.
+than ``time_jump_tolerance`` (a bag looped, a driver restarted) start a
+new time: what still waits from the old one pairs if its partner comes
+before that topic jumps too, and is dropped after; pairing goes on from the
+new stamps.
 
 Per pair the node runs the detector stage of
 :mod:`invariant_recognition.frame` (as ``invariant-recognition process``
@@ -165,7 +167,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
     def _offer(self, result: Offered[Image, CameraInfo]) -> None:
         pairs, dropped, jump = result
         if jump is not None:
-            self.time_jumped(jump, "the images and camera_infos waiting for a partner were dropped; pairing goes "
+            self.time_jumped(jump, "what waits from the old time pairs until both topics have jumped; pairing goes "
                              "on from the new stamps")
         for item in dropped:
             what = "image" if item.side == "primary" else "camera_info"

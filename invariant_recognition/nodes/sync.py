@@ -247,8 +247,9 @@ class StampPairer(Generic[A, B]):
             for key in [k for k in buffer if k[0] < floor]:
                 del buffer[key]
                 dropped.append(Dropped(name, key[1], f"cleared: {self._jumps[floor].describe()}"))
-        for epoch in [e for e in self._last_paired if e < floor]:
-            del self._last_paired[epoch]
+        for record in (self._last_paired, self._jumps):
+            for epoch in [e for e in record if e < floor]:
+                del record[epoch]
 
     def _closest(self, side: str, epoch: int, stamp_ns: int) -> int | None:
         best = None
