@@ -109,7 +109,8 @@ TIME_JUMP_TOLERANCE = ParamSpec(
     "time_jump_tolerance", DEFAULT_JUMP_TOLERANCE_NS * 1e-9,
     "a stamp older than the newest of its topic by more than this is a jump back in time (a bag replayed or "
     "looped, a restarted driver or clock): it is logged and counted (time_jump), inputs paired by order of "
-    "stamps are cleared, and the frames after it are processed", unit="s", minimum=0.0, maximum=86400.0)
+    "stamps that are still waiting from the old time are dropped once every topic has jumped, and the frames "
+    "after it are processed", unit="s", minimum=0.0, maximum=86400.0)
 
 
 def input_qos(depth: int = 5) -> QoSProfile:
