@@ -21,19 +21,16 @@ import os
 import struct
 import sys
 import tempfile
-import time
 from pathlib import Path
 
+from _common import HEIGHT, WIDTH, JsonReport, add_json_option, best_seconds
+
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
 from msg_adapters.bag import BagReader, BagWriter  # noqa: E402
 
-WIDTH, HEIGHT = 640, 480
 TOPIC = "/camera/image_raw"
 
 
@@ -91,38 +88,38 @@ def bag_read(path: Path) -> int:
     return count
 
 
-def _best(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--repeat", type=int, default=3, help="runs per measurement; the best is kept")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     frames = make_frames(args.frames)
     raw_mb = args.frames * WIDTH * HEIGHT / 1e6
     with tempfile.TemporaryDirectory(prefix="bench_bag_io_") as tmp:
         tmp_dir = Path(tmp)
         plain = tmp_dir / "frames.cdr"
-        base_w = _best(lambda: baseline_write(plain, frames), args.repeat)
-        base_r = _best(lambda: baseline_read(plain), args.repeat)
+        base_w = best_seconds(lambda: baseline_write(plain, frames), args.repeat)
+        base_r = best_seconds(lambda: baseline_read(plain), args.repeat)
         print(f"{args.frames} frames {WIDTH}x{HEIGHT} mono8 ({raw_mb:.1f} MB of pixels), best of {args.repeat}")
         print(f"{'method':<22}{'write s':>9}{'read s':>9}{'size MB':>9}{'write x':>9}{'read x':>9}")
-        print(f"{'baseline plain CDR':<22}{base_w:>9.3f}{base_r:>9.3f}{plain.stat().st_size / 1e6:>9.1f}"
+        plain_mb = plain.stat().st_size / 1e6
+        results: dict = {"frames": args.frames, "repeat": args.repeat, "pixels_mb": raw_mb,
+                         "baseline": {"write_s": base_w, "read_s": base_r, "size_mb": plain_mb}}
+        print(f"{'baseline plain CDR':<22}{base_w:>9.3f}{base_r:>9.3f}{plain_mb:>9.1f}"
               f"{1.0:>9.2f}{1.0:>9.2f}")
         for compression in ("none", "zstd"):
             path = tmp_dir / f"bag_{compression}.mcap"
-            write_s = _best(lambda: bag_write(path, frames, compression), args.repeat)
+            write_s = best_seconds(lambda: bag_write(path, frames, compression), args.repeat)
             assert bag_read(path) == args.frames
-            read_s = _best(lambda: bag_read(path), args.repeat)
-            print(f"{'bag ' + compression:<22}{write_s:>9.3f}{read_s:>9.3f}{path.stat().st_size / 1e6:>9.1f}"
+            read_s = best_seconds(lambda: bag_read(path), args.repeat)
+            size_mb = path.stat().st_size / 1e6
+            results[f"bag_{compression}"] = {"write_s": write_s, "read_s": read_s, "size_mb": size_mb,
+                                             "write_ratio": write_s / base_w, "read_ratio": read_s / base_r}
+            print(f"{'bag ' + compression:<22}{write_s:>9.3f}{read_s:>9.3f}{size_mb:>9.1f}"
                   f"{write_s / base_w:>9.2f}{read_s / base_r:>9.2f}")
+    report.write(results)
     return 0
 
 

@@ -49,13 +49,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from _common import ROOT, JsonReport, add_json_option, render_settings, scene_camera
+
 # The pipeline is single-threaded; so is OpenBLAS here (set before numpy loads), as the executables run.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from invariant_recognition.blas import limit_opencv_threads  # noqa: E402
 from invariant_recognition.detector import detect_conics  # noqa: E402
@@ -66,7 +65,6 @@ from invariant_recognition.render import (  # noqa: E402
     MODEL_BASE_15,
     MODEL_BASE_LAYOUTS,
     ClutterBackground,
-    RenderSettings,
     UniformBackground,
     catalogue_item,
     model_specs,
@@ -74,13 +72,15 @@ from invariant_recognition.render import (  # noqa: E402
     still_placements,
 )
 from invariant_recognition.render.background import Background  # noqa: E402
-from invariant_recognition.render.scene_classes import SCENE_INTRINSICS, scene_class  # noqa: E402
+from invariant_recognition.render.scene_classes import scene_class  # noqa: E402
+
+SCENE_INTRINSICS = scene_camera()
 
 #: The models' relative tolerance and the per-frame parameters: the shipped defaults.
 TOLERANCE = DEFAULT_RELATIVE_TOLERANCE
 PARAMS = FrameParams()
 LABELS = (*MODEL_BASE_15, *MODEL_BASE_LAYOUTS)
-SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+SETTINGS = render_settings()
 #: Clutter conics per level (conics the detector returns beyond the clean frame's).
 LEVELS = (50, 100, 200)
 #: Targets: time at 100 clutter conics / clean, textured class / bundled bag.
@@ -199,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=7, help="scene seed (default 7)")
     parser.add_argument("--repeat", type=int, default=2, help="runs per frame, the fastest kept (default 2)")
     parser.add_argument("--bag", type=Path, default=ROOT / "bags" / "labels_still.mcap", help="the bundled bag")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     limit_opencv_threads()
     items = [catalogue_item(n) for n in LABELS]
     with tempfile.TemporaryDirectory() as tmp:
@@ -248,7 +250,20 @@ def main(argv: list[str] | None = None) -> int:
           f"{'hyps':>5s} {'poses':>6s} {'found':>9s} {'wrong':>6s} {'ms/image':>9s} {'x clean':>8s} "
           f"{'recog. ms':>10s} {'x clean':>8s}")
     clean_ms, clean_recognition_ms = levels[0].median_ms, levels[0].recognition_ms
+    results: dict = {"frames": args.frames, "seed": args.seed, "models": len(LABELS), "tolerance": TOLERANCE,
+                     "repeat": args.repeat, "levels": {}}
     for stats, target in zip(levels, (0, *LEVELS)):
+        results["levels"][stats.name] = {
+            "clutter_conics": statistics.median(stats.clutter), "clutter_conics_range": [min(stats.clutter),
+                                                                                        max(stats.clutter)],
+            "drawn": statistics.median(drawn[target]) if target else None,
+            "conics": statistics.median(stats.conics), "descriptors": statistics.median(stats.descriptors),
+            "matches": statistics.median(stats.matches), "hypotheses": statistics.median(stats.hypotheses),
+            "poses": statistics.median(stats.poses), "found": stats.found, "labels": stats.labels,
+            "wrong": stats.wrong, "ms_per_image": stats.median_ms, "x_clean": stats.median_ms / clean_ms,
+            "recognition_ms": stats.recognition_ms, "recognition_x_clean": stats.recognition_ms / clean_recognition_ms,
+            "stages_ms": {name: stats.stage_ms(name) for name in ("describe", *RECOGNITION_STAGES)},
+        }
         drawn_text = f"{statistics.median(drawn[target]):6.0f}" if target else f"{'-':>6s}"
         clutter = f"{statistics.median(stats.clutter):6.0f} ({min(stats.clutter)}-{max(stats.clutter)})"
         print(f"  {stats.name:12s} {clutter:>15s} {drawn_text} {statistics.median(stats.conics):7.0f} "
@@ -259,6 +274,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{stats.recognition_ms / clean_recognition_ms:8.2f}")
     at_100 = levels[LEVELS.index(100) + 1]
     ratio = at_100.median_ms / clean_ms
+    results["clutter_target"] = {"target": CLUTTER_TARGET, "ratio": ratio, "met": ratio <= CLUTTER_TARGET,
+                                 "recognition_ratio": at_100.recognition_ms / clean_recognition_ms}
     print(f"  target: <= {CLUTTER_TARGET:g}x the clean frame at 100 clutter conics: "
           f"{'met' if ratio <= CLUTTER_TARGET else 'NOT met'} ({ratio:.2f}x; recognition alone "
           f"{at_100.recognition_ms / clean_recognition_ms:.2f}x)")
@@ -272,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
                                           for stats in levels))
     totals = [sum(stats.stage_ms(name) for name in names) for stats in levels]
     print(f"  {'sum':14s} " + " ".join(f"{_ratio_cell(total, totals[0]):>15s}" for total in totals))
+    for stats, total in zip(levels, totals):
+        results["levels"][stats.name]["stages_sum_ms"] = total
+    results["textured_vs_bag"] = []
     print("[textured background against the bundled bag, same process, same model base]")
     for number, (textured, bag) in enumerate(comparisons):
         for stats in (textured, bag):
@@ -281,6 +301,14 @@ def main(argv: list[str] | None = None) -> int:
         ratio = textured.median_ms / bag.median_ms
         target = f"; target <= {TEXTURE_TARGET:g}x: {'met' if ratio <= TEXTURE_TARGET else 'NOT met'}" if number == 0 else ""
         print(f"  textured / bag: {ratio:.2f}x{target}")
+        results["textured_vs_bag"].append({
+            "models": (len(LABELS), len(MODEL_BASE_15))[number],
+            **{kind: {"name": stats.name, "ms_per_image": stats.median_ms, "conics": statistics.median(stats.conics),
+                      "descriptors": statistics.median(stats.descriptors), "frames": len(stats.seconds),
+                      "found": stats.found, "labels": stats.labels}
+               for kind, stats in (("textured", textured), ("bag", bag))},
+            "ratio": ratio, **({"target": TEXTURE_TARGET, "met": ratio <= TEXTURE_TARGET} if number == 0 else {})})
+    report.write(results)
     return 0
 
 

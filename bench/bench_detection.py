@@ -48,13 +48,11 @@ import sys
 import time
 from pathlib import Path
 
-# One core: OpenBLAS's thread pool costs ~0.5 ms per small LAPACK call.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from _common import JsonReport, add_json_option, centred_camera, one_thread, render_settings
+
+one_thread()  # one core: OpenBLAS's thread pool makes every small LAPACK call slower
 
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse  # noqa: E402
 from invariant_recognition.errors import GeometryError  # noqa: E402
@@ -112,6 +110,13 @@ def compare_fits(trials: int = 200, seed: int = 7) -> dict[tuple[int, float], di
     return table
 
 
+def fit_results(table) -> list[dict]:
+    """The fit comparison as records: per cell and method the four figures :func:`compare_fits` gives."""
+    return [{"arc_deg": arc, "noise_px": noise,
+             **{m: {"centre_px": c, "shape_px": sh, "b_bias_px": b, "non_ellipse": f} for m, (c, sh, b, f) in row.items()}}
+            for (arc, noise), row in table.items()]
+
+
 def print_fit_table(table) -> None:
     print("Fit comparison: ellipse a=60 b=30 px, ~1 point/px of arc, 'centre/shape/b-bias/non-ellipse%'")
     print("  centre: median centre error px; shape: median RMS distance of the true ellipse to the fit, px;")
@@ -138,15 +143,12 @@ def render_scenes(n_frames: int, seed: int = 11, scale: int = 1):
     edge mode.  Returns a list of ``RenderedFrame`` (image + exact ground
     truth).
     """
-    from invariant_recognition.camera import Intrinsics
-    from invariant_recognition.render import (
-        LABEL_NAMES, ClutterBackground, RenderSettings, render_frame, still_scenes)
+    from invariant_recognition.render import LABEL_NAMES, ClutterBackground, render_frame, still_scenes
 
-    c = (319.5 + 0.5) * scale - 0.5, (239.5 + 0.5) * scale - 0.5
-    intr = Intrinsics(640 * scale, 480 * scale, np.array([[600.0 * scale, 0, c[0]], [0, 600.0 * scale, c[1]], [0, 0, 1]]))
+    intr = centred_camera(scale)
     scenes = still_scenes(list(LABEL_NAMES), intr, n_frames, seed, per_frame=(1, 3),
                           slant_max_deg=SLANT_MAX_DEG, distance_m=(0.35, 0.8))
-    settings = RenderSettings(supersampling=4 if scale == 1 else 2, blur_sigma_px=0.7 * scale, noise_sigma=2.0)
+    settings = render_settings(blur_sigma_px=0.7 * scale, supersampling=4 if scale == 1 else 2)
     return [render_frame(intr, pl, settings, ClutterBackground(seed=seed * 1000 + k), seed=k, index=k)
             for k, pl in enumerate(scenes)]
 
@@ -230,6 +232,12 @@ def score_scenes(frames, found_per_frame: list[list[Ellipse]], min_minor_px: flo
     }
 
 
+def score_results(s: dict) -> dict:
+    """A :func:`score_scenes` result as JSON data (the bins as records)."""
+    return {**{k: v for k, v in s.items() if k != "bins"},
+            "bins": [{"b_low_px": lo, "b_high_px": hi, "targets": t, "hits": h} for lo, hi, t, h in s["bins"]]}
+
+
 def _print_score(name: str, s: dict[str, float]) -> None:
     print(f"  {name}: recall {100 * s['recall']:.1f} % (target >= 98 %), precision {100 * s['precision']:.1f} % "
           f"(target >= 95 %; {s['on_card']} detections wholly on cards, {s['off_card']} elsewhere), "
@@ -253,7 +261,7 @@ def _exact_ellipses(det) -> list[Ellipse]:
     return [c.ellipse for c in det.conics if c.kind == "exact" and c.ellipse is not None]
 
 
-def run_scenes(n_frames: int) -> None:
+def run_scenes(n_frames: int) -> dict:
     from invariant_recognition.detector import detect_conics
 
     frames = render_scenes(n_frames)
@@ -262,6 +270,7 @@ def run_scenes(n_frames: int) -> None:
     print(f"Scenes: {n_frames} frames 640x480, labels over clutter, blur 0.7 px, noise sigma 2 grey levels")
     print(f"  targets (exact, b >= {MIN_MINOR_PX} px, slant <= {SLANT_MAX_DEG} deg, >= 98 % visible): {s['targets']}")
     _print_score("detect_conics", s)
+    out = {"frames": n_frames, "detect_conics": score_results(s)}
     big = render_scenes(max(n_frames // 2, 1), scale=2)
     t0 = time.perf_counter()
     found = [_exact_ellipses(detect_conics(f.image, f.truth.intrinsics)) for f in big]
@@ -270,6 +279,8 @@ def run_scenes(n_frames: int) -> None:
     print(f"Scale-aware mode: {len(big)} of the same views at 1280x960 (blur 1.4 px, b >= {2 * MIN_MINOR_PX} px): "
           f"{s['targets']} targets, {ms:.1f} ms per frame")
     _print_score("detect_conics", s)
+    out["scale_aware"] = {"frames": len(big), "ms_per_frame": ms, "detect_conics": score_results(s)}
+    return out
 
 
 _CONTRIB_SCRIPT = r"""
@@ -353,7 +364,7 @@ def _pair_invariants(conics: np.ndarray) -> np.ndarray:
     return np.einsum("iab,jba->ij", inv, unit)
 
 
-def run_speed(n_frames: int, passes: int = 1) -> None:
+def run_speed(n_frames: int, passes: int = 1) -> dict:
     import cv2
 
     from invariant_recognition.detector import detect_conics
@@ -396,6 +407,19 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
                 found.append(_exact_ellipses(det))
     total = stages["total"] + inv_ms
     base = float(np.median(baseline))
+    out: dict = {
+        "frames": n_frames, "passes": passes,
+        "stages_ms": {k: float(np.median(stages[k])) for k in ("edges", "curves", "undistort", "fits")},
+        "pair_invariants_ms": float(np.median(inv_ms)), "total_ms": float(np.median(total)),
+        "total_p90_ms": float(np.percentile(total, 90)), "baseline_ms": base,
+        "ratio_total_baseline": float(np.median(total)) / base,
+        "cpu_ms": float(np.median(cpu_ms)), "baseline_cpu_ms": float(np.median(base_cpu)),
+        "ratio_cpu": float(np.median(cpu_ms) / np.median(base_cpu)), "load_now": os.getloadavg()[0],
+        "kernel_built": kernel_available(), "numpy_fits_ms": float(np.median(numpy_fits)),
+        "numpy_cpu_ms": float(np.median(numpy_cpu)),
+        "ratio_kernel_numpy_fits": float(np.median(stages["fits"]) / np.median(numpy_fits)),
+        "ratio_kernel_numpy_cpu": float(np.median(cpu_ms) / np.median(numpy_cpu)),
+    }
     print(f"Speed: {n_frames} rendered 640x480 frames, one core (cv2.setNumThreads(1), OPENBLAS_NUM_THREADS=1)"
           + (f"; per frame the fastest of {passes} passes (ours and findEllipses alike)" if passes > 1 else ""))
     for k in ("edges", "curves", "undistort", "fits"):
@@ -407,7 +431,7 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
           f"ratio total / baseline = {np.median(total) / base:.1f}")
     print(f"  CPU time (time.process_time, less sensitive to other load on the machine): detect_conics median "
           f"{np.median(cpu_ms):.2f} ms, baseline {np.median(base_cpu):.2f} ms, ratio "
-          f"{np.median(cpu_ms) / np.median(base_cpu):.1f}; load average now {os.getloadavg()[0]:.1f} on "
+          f"{np.median(cpu_ms) / np.median(base_cpu):.1f}; load average now {out['load_now']:.1f} on "
           f"{os.cpu_count()} cores")
     print(f"  fits by the numpy reference instead of the compiled kernel (kernel built: {kernel_available()}), "
           f"same frames alongside: fits median {np.median(numpy_fits):.2f} ms, detect_conics CPU median "
@@ -415,10 +439,11 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
           f"detect_conics CPU {np.median(cpu_ms) / np.median(numpy_cpu):.2f}")
     ours = score_scenes(frames, found)
     _print_score("detect_conics", ours)
-    _print_floor(frames, passes)
+    out["detect_conics"] = score_results(ours)
+    out["floor"] = _print_floor(frames, passes)
     fe = _find_ellipses(frames, passes)
     if fe is None:
-        return
+        return out
     # Rows are (x, y, a, b, score, angle rad): checked on drawn ellipses (the
     # docstring's "radius, score" order is not what 4.10 returns).
     fe_found = [[Ellipse(x, y, max(a, b), min(a, b), ang if a >= b else ang + math.pi / 2)
@@ -432,7 +457,15 @@ def run_speed(n_frames: int, passes: int = 1) -> None:
     fe_cpu = float(np.median(fe["cpu_ms"]))
     print(f"  CPU time: findEllipses median {fe_cpu:.2f} ms, its Canny baseline {np.median(fe['canny_cpu_ms']):.2f} ms; "
           f"ratio findEllipses / detect_conics {fe_cpu / np.median(cpu_ms):.2f}")
-    _print_score("findEllipses", score_scenes(frames, fe_found))
+    fe_score = score_scenes(frames, fe_found)
+    _print_score("findEllipses", fe_score)
+    out["find_ellipses"] = {
+        "version": fe["version"], "ms": fe_ms, "canny_ms": fe_base, "ratio_canny": fe_ms / fe_base,
+        "ratio_to_ours_each_against_canny": (fe_ms / fe_base) / (np.median(total) / base),
+        "ratio_to_ours_raw": fe_ms / np.median(total), "cpu_ms": fe_cpu,
+        "canny_cpu_ms": float(np.median(fe["canny_cpu_ms"])), "ratio_cpu_to_ours": fe_cpu / np.median(cpu_ms),
+        "score": score_results(fe_score)}
+    return out
 
 
 class _TimedCv2:
@@ -461,7 +494,7 @@ class _TimedCv2:
         return timed
 
 
-def _print_floor(frames, passes: int) -> None:
+def _print_floor(frames, passes: int) -> dict:
     """Where the time per frame goes: OpenCV's share, Python's calls, and a stripped-down configuration.
 
     On the same frames, per frame the fastest of ``passes``, the three runs
@@ -523,9 +556,12 @@ def _print_floor(frames, passes: int) -> None:
     print(f"  floor: without curvature correction, duplicate merging and invariant fits "
           f"(DetectorParams(curvature_correction=False, merge_duplicates=False, invariant_fits=False)): "
           f"median {bare_ms:.2f} ms, ratio {bare_ms / total:.2f} to the default")
+    return {"total_ms": total, "opencv_ms": ocv, "opencv_share": ocv / total,
+            "python_calls_per_frame": calls[0] / len(frames), "c_calls_per_frame": calls[1] / len(frames),
+            "stripped_ms": bare_ms, "ratio_stripped": bare_ms / total}
 
 
-def run_profile(n_frames: int, top: int = 25) -> None:
+def run_profile(n_frames: int, top: int = 25) -> dict:
     """Functions taking the most time (own time) in detect_conics over the rendered frames."""
     import cProfile
     import io
@@ -549,13 +585,17 @@ def run_profile(n_frames: int, top: int = 25) -> None:
     print(f"Profile: {n_frames} frames, own time per frame (cProfile adds its own overhead to every call)")
     root = str(Path(__file__).resolve().parents[1]) + "/"
     rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]
+    out: dict = {"frames": n_frames, "functions": []}
     for fn, (_cc, calls, own, cum, _callers) in rows:
         name = pstats.func_std_string(fn).replace(root, "").split("site-packages/")[-1]
+        out["functions"].append({"function": name, "own_ms": own / n_frames * 1e3, "cumulative_ms": cum / n_frames * 1e3,
+                                 "calls": calls / n_frames})
         print(f"  {own / n_frames * 1e3:7.3f} ms own {cum / n_frames * 1e3:7.3f} ms with callees "
               f"{calls / n_frames:6.1f} calls  {name}")
+    return out
 
 
-def run_clutter(n_frames: int, seed: int, passes: int) -> None:
+def run_clutter(n_frames: int, seed: int, passes: int) -> dict:
     """CPU time of detect_conics per frame against the clutter conics of bench_clutter's frames."""
     import bench_clutter as clutter
 
@@ -605,8 +645,12 @@ def run_clutter(n_frames: int, seed: int, passes: int) -> None:
           f"calibrated, CPU time (time.process_time), fastest of {passes} passes a frame, one core")
     clean_ms = float(np.median(cpu[0]))
     numpy_clean = float(np.median(numpy_cpu[0]))
+    out: dict = {"frames": n_frames, "seed": seed, "passes": passes, "levels": {}}
     for n in levels:
         ms = float(np.median(cpu[n]))
+        out["levels"][str(n)] = {"clutter_conics": float(np.median(reached[n])), "conics": float(np.median(conics[n])),
+                                 "cpu_ms": ms, "x_clean": ms / clean_ms,
+                                 "stages_ms": {key: float(np.median(v)) for key, v in stages[n].items() if key != "total"}}
         parts = "  ".join(f"{key} {np.median(v):.2f}" for key, v in stages[n].items() if key != "total")
         print(f"  {'clean' if n == 0 else f'{n} clutter':>11s}: clutter conics {np.median(reached[n]):4.0f}, "
               f"conics {np.median(conics[n]):4.0f}, detect_conics median {ms:6.2f} ms CPU, x clean {ms / clean_ms:5.2f}"
@@ -614,8 +658,11 @@ def run_clutter(n_frames: int, seed: int, passes: int) -> None:
     print("  the same frames with the fits by the numpy reference instead of the compiled kernel, alongside:")
     for n in levels:
         ms = float(np.median(numpy_cpu[n]))
+        out["levels"][str(n)].update(numpy_cpu_ms=ms, numpy_x_clean=ms / numpy_clean,
+                                     ratio_kernel_numpy=float(np.median(cpu[n]) / ms))
         print(f"  {'clean' if n == 0 else f'{n} clutter':>11s}: detect_conics median {ms:6.2f} ms CPU, "
               f"x clean {ms / numpy_clean:5.2f}; kernel / numpy {np.median(cpu[n]) / ms:5.2f}")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -633,18 +680,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--passes", type=int, default=1,
                         help="--speed: time every frame this many times and keep its fastest pass (ours and "
                              "findEllipses alike; for a machine other work is using)")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
+    results: dict = {}
     run_all = not (args.fits or args.scenes or args.speed or args.profile or args.clutter)
     if args.fits or run_all:
-        print_fit_table(compare_fits(args.trials))
+        table = compare_fits(args.trials)
+        print_fit_table(table)
+        results["fits"] = {"trials": args.trials, "cells": fit_results(table)}
     if args.scenes or run_all:
-        run_scenes(args.frames)
+        results["scenes"] = run_scenes(args.frames)
     if args.speed or run_all:
-        run_speed(args.frames, max(args.passes, 1))
+        results["speed"] = run_speed(args.frames, max(args.passes, 1))
     if args.profile:
-        run_profile(args.frames)
+        results["profile"] = run_profile(args.frames)
     if args.clutter:
-        run_clutter(args.frames, args.seed, max(args.passes, 1))
+        results["clutter"] = run_clutter(args.frames, args.seed, max(args.passes, 1))
+    report.write(results)
     return 0
 
 

@@ -17,24 +17,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-import timeit
-from pathlib import Path
 from typing import Callable
 
+from _common import HEIGHT, WIDTH, JsonReport, add_json_option, best_seconds
+
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from msg_adapters.image import array_to_image, image_to_array  # noqa: E402
+from msg_adapters.image import array_to_image, image_to_array
 
 __all__ = ["main"]
-
-HEIGHT, WIDTH = 480, 640
 
 
 def _best_us(call: Callable[[], object], number: int, repeat: int) -> float:
     """Best time of one call in microseconds."""
-    return min(timeit.repeat(call, number=number, repeat=repeat)) / number * 1e6
+    return best_seconds(call, repeat, number) * 1e6
 
 
 def _messages() -> dict[str, tuple[object, tuple[int, ...]]]:
@@ -60,7 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--number", type=int, default=200, help="calls per timing run")
     parser.add_argument("--repeat", type=int, default=7, help="timing runs; the best is reported")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
+    results: dict = {"number": args.number, "repeat": args.repeat, "cases": {}}
     n, r = args.number, args.repeat
 
     print(f"{HEIGHT}x{WIDTH} frames, best of {r} x {n} calls, µs/frame")
@@ -68,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, (msg, shape) in _messages().items():
         baseline = _best_us(lambda: np.frombuffer(msg.data, np.uint8).reshape(shape), n, r)
         cost = _best_us(lambda: image_to_array(msg), n, r)
+        results["cases"][f"image_to_array {name}"] = {"us": cost, "baseline_us": baseline, "ratio": cost / baseline}
         print(f"{'image_to_array ' + name:<34}{cost:>10.2f}{baseline:>14.2f}{cost / baseline:>9.2f}")
 
     rng = np.random.default_rng(1)
@@ -78,8 +77,11 @@ def main(argv: list[str] | None = None) -> int:
         memcpy = _best_us(pixels.tobytes, n, r)
         cost = _best_us(lambda: array_to_image(pixels, encoding), n, r)
         label = f"array_to_image {encoding}"
+        results["cases"][label] = {"us": cost, "baseline_us": view, "ratio": cost / view,
+                                   "tobytes_us": memcpy, "tobytes_ratio": cost / memcpy}
         print(f"{label:<34}{cost:>10.2f}{view:>14.2f}{cost / view:>9.2f}")
         print(f"{'  (vs tobytes memcpy)':<34}{cost:>10.2f}{memcpy:>14.2f}{cost / memcpy:>9.2f}")
+    report.write(results)
     return 0
 
 

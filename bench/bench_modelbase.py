@@ -58,13 +58,12 @@ import tempfile
 import time
 from dataclasses import replace
 
+from _common import JsonReport, add_json_option
+
 import numpy as np
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from invariant_recognition.conic import Ellipse, ellipse_to_matrix  # noqa: E402
-from invariant_recognition.invariants import conic_pair_invariants  # noqa: E402
-from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_conics  # noqa: E402
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_conics
 
 
 def random_models(count: int, seed: int) -> list[Model]:
@@ -211,10 +210,13 @@ def with_tolerance_scaled(models: list[Model], factor: float) -> list[Model]:
             for m in models]
 
 
-def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
-              tag: str) -> tuple[dict[int, float], dict[int, float], dict[int, float], float]:
+def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str, tag: str,
+              figures: dict | None = None) -> tuple[dict[int, float], dict[int, float], dict[int, float], float]:
     """Lookup medians per library size (all queries, one-hit queries in the random stream, a stream of
-    distinct one-hit queries) and the add_many time of the largest."""
+    distinct one-hit queries) and the add_many time of the largest.
+
+    ``figures``: when given, every printed figure of each size goes in it, keyed by the size.
+    """
     medians, single, stream, insert_s = {}, {}, {}, 0.0
     for n in sizes:
         path = os.path.join(tmp, f"models_{tag}_{n}.sqlite")
@@ -242,6 +244,13 @@ def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
             stream_med, _ = median_lookup_us(base, stream_rows[50:], repeat=1)
             mixed_med = median_after_others_us(base, stream_rows[50:], rows)
         medians[n], single[n], stream[n] = med, one_med, stream_med
+        row = {"add_many_s": insert_s, "open_index_s": open_s, "lookup_median_us": med, "hits_per_query": hits,
+               "one_hit_us": one_med, "one_hit_lookups": len(ones), "one_hit_cycling_us": warm_med,
+               "one_hit_cycling_rows": len(warm_rows), "one_hit_stream_us": stream_med,
+               "one_hit_stream_rows": len(stream_rows) - 50, "after_random_us": mixed_med,
+               "levels": stats.levels, "cells": stats.cells, "fullest_cell": stats.max_cell}
+        if figures is not None:
+            figures[str(n)] = row
         print(f"  {n:>7} models: add_many {insert_s:7.2f} s, open+index {open_s:6.2f} s, "
               f"lookup median {med:6.1f} us ({hits:5.2f} hits/query), "
               f"one-hit queries {one_med:5.1f} us ({len(ones)} lookups; {warm_med:.1f} us cycling through "
@@ -250,12 +259,17 @@ def run_sizes(models: list[Model], sizes: list[int], queries: int, tmp: str,
               f"query); "
               f"{stats.levels} levels, {stats.cells} cells, fullest cell {stats.max_cell}")
         if n == max(sizes):
-            parts = ", ".join(f"{name}: {us:.1f} us ({count})" for name, us, count in medians_by_hits(samples))
+            by_hits = medians_by_hits(samples)
+            parts = ", ".join(f"{name}: {us:.1f} us ({count})" for name, us, count in by_hits)
             print(f"  {'':>7}         median by hits per query (lookups): {parts}")
             with ModelBase.open(path) as base:
                 record_us, record_rows = per_record_us(base, rows)
             first_ms, second_ms = relayout_ms(path, replace(models[0], label="extra"), rows[:1])
-            print(f"  {'':>7}         per hit: {per_hit_us(samples):.2f} us (slope over all lookups), "
+            slope = per_hit_us(samples)
+            row.update(by_hits=[{"hits": name, "median_us": us, "lookups": count} for name, us, count in by_hits],
+                       per_hit_us=slope, per_record_us=record_us, per_record_rows=record_rows,
+                       first_lookup_after_add_ms=first_ms, next_lookup_us=second_ms * 1e3)
+            print(f"  {'':>7}         per hit: {slope:.2f} us (slope over all lookups), "
                   f"of which the Hit record {record_us:.2f} us (over {record_rows} rows of >= 11 hits); "
                   f"first lookup after adding a model {first_ms:.1f} ms (the index laid out again), "
                   f"the next {second_ms * 1e3:.1f} us")
@@ -266,7 +280,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", type=int, default=100_000, help="largest library size (default 100000)")
     parser.add_argument("--queries", type=int, default=2000, help="queries per library size")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     sizes = sorted({n for n in (10, 1_000, args.models) if n <= args.models})
     largest = max(sizes)
     load = os.getloadavg()
@@ -282,14 +298,22 @@ def main(argv: list[str] | None = None) -> int:
     inv_us = (time.perf_counter() - start) / len(sample) * 1e6
     print(f"built {len(models)} model records in {build_s:.2f} s ({build_s / len(models) * 1e6:.0f} us each, "
           f"of which conic_pair_invariants {inv_us:.0f} us)")
+    figures: dict = {"load": list(load), "models": len(models), "build_s": build_s,
+                     "build_us_each": build_s / len(models) * 1e6, "conic_pair_invariants_us": inv_us, "tolerances": {}}
 
     with tempfile.TemporaryDirectory() as tmp:
         results = {}
         for rel, tag in ((DEFAULT_RELATIVE_TOLERANCE, "default"), (0.003, "tight")):
             print(f"relative tolerance {rel:g} ({tag}):")
+            sized: dict = {}
             medians, single, stream, insert_s = run_sizes(with_tolerance_scaled(models, rel / DEFAULT_RELATIVE_TOLERANCE),
-                                                  sizes, args.queries, tmp, tag)
+                                                  sizes, args.queries, tmp, tag, sized)
             results[tag] = insert_s
+            figures["tolerances"][tag] = {
+                "relative_tolerance": rel, "sizes": sized,
+                "all_queries": {"median_us": medians[largest], "ratio_to_10": medians[largest] / medians[10]},
+                "one_hit_queries": {"median_us": single[largest], "ratio_to_10": single[largest] / single[10]},
+                "one_hit_stream": {"median_us": stream[largest], "ratio_to_10": stream[largest] / stream[10]}}
             print(f"  all queries:     median at {largest} {medians[largest]:6.1f} us (target <= 50 us), "
                   f"ratio {largest}:10 = {medians[largest] / medians[10]:.2f} (target <= 2)")
             print(f"  one-hit queries: median at {largest} {single[largest]:6.1f} us (target <= 50 us), "
@@ -300,6 +324,9 @@ def main(argv: list[str] | None = None) -> int:
         insert_s = results["default"]
         print(f"bulk insert (add_many) of {largest} models: {insert_s:.2f} s (target <= 30 s); "
               f"with building the records first: {insert_s + build_s * largest / len(models):.2f} s")
+        figures["bulk_insert"] = {"models": largest, "add_many_s": insert_s,
+                                  "with_building_s": insert_s + build_s * largest / len(models)}
+    report.write(figures)
     return 0
 
 

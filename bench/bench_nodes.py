@@ -57,11 +57,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from _common import ROOT, JsonReport, add_json_option
+
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from diagnostic_msgs.srv import AddDiagnostics  # noqa: E402
@@ -200,6 +198,14 @@ class _Replayer:
                 self.flows[status.name] = flows
                 self.stages[status.name] = stages
 
+    def reported(self) -> dict[str, dict[str, dict]]:
+        """What the nodes reported on /diagnostics so far, by node: drops (by reason), flows and stage p50s."""
+        with self._lock:
+            return {"drops": {node: {reason[8:]: n for reason, n in counts.items()}
+                              for node, counts in self.drops.items()},
+                    "flows": {node: dict(flows) for node, flows in self.flows.items()},
+                    "stage_p50_ms": {node: dict(stages) for node, stages in self.stages.items()}}
+
     def stage_times(self) -> str:
         """Median stage times the nodes reported (their rolling windows), ms."""
         with self._lock:
@@ -278,7 +284,9 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, baseline_cpu_ms: float,
-                 env: dict[str, str]) -> None:
+                 env: dict[str, str]) -> dict:
+    """Run one set-up and print its figures; returns them."""
+    out: dict = {}
     procs = {name: subprocess.Popen(cmd, env=dds_environment(env), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                     text=True) for name, cmd in _commands(setup, database).items()}
     replayer = _Replayer()
@@ -300,6 +308,11 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
               f"(targets 15 / 30 ms; {p50 / baseline_ms:.2f}x / {p95 / baseline_ms:.2f}x the baseline "
               f"{baseline_ms:.1f} ms)")
         total_cpu = sum(run_cpu.values())
+        out["replay"] = {"rate_hz": args.rate, "images": len(run.published), "dropped": run.dropped,
+                         "latency_p50_ms": p50, "latency_p95_ms": p95, "latency_p50_x_baseline": p50 / baseline_ms,
+                         "latency_p95_x_baseline": p95 / baseline_ms, "cpu_ms_per_image": run_cpu,
+                         "cpu_total_ms": total_cpu, "cpu_x_baseline": total_cpu / baseline_cpu_ms}
+        out["steps"] = []
         print(f"[{setup}] CPU per image at {args.rate:g} Hz (user + system, all threads, drain included): "
               + ", ".join(f"{name} {ms:.1f} ms" for name, ms in run_cpu.items())
               + f"; total {total_cpu:.1f} ms = {total_cpu / baseline_cpu_ms:.2f}x process_frame's "
@@ -313,6 +326,8 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
             cpu = {name: (_cpu_s(proc.pid) - cpu_before[name]) * 1e3 / max(1, len(step.published))
                    for name, proc in procs.items()}
             ok = step.dropped == 0
+            out["steps"].append({"rate_hz": rate, "images": args.step_frames, "dropped": step.dropped,
+                                 "latency_p50_ms": _percentile(step.latencies_ms(), 50)})
             print(f"[{setup}]   {rate:5.1f} Hz x {args.step_frames}: dropped {step.dropped}, latency p50 "
                   f"{_percentile(step.latencies_ms(), 50):.1f} ms" + ("" if ok else "  <- drops"))
             if not ok:
@@ -323,12 +338,19 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
             print(f"[{setup}] CPU per image at {sustained:g} Hz (user + system, all threads, drain included): "
                   + ", ".join(f"{name} {ms:.1f} ms" for name, ms in sustained_cpu.items())
                   + f"; total {total:.1f} ms ({total / baseline_ms:.2f}x the baseline)")
+            out["sustained_cpu_ms_per_image"] = sustained_cpu
+            out["sustained_cpu_total_ms"] = total
+            out["sustained_cpu_x_baseline"] = total / baseline_ms
         time.sleep(1.2)  # one more /diagnostics report
+        out["reported"] = replayer.reported()
         print(f"[{setup}] drops the nodes counted (cumulative): {replayer.drop_counts()}")
         print(f"[{setup}] messages the nodes counted (cumulative): {replayer.flow_counts()}")
         print(f"[{setup}] stage p50 (ms, last {300} frames per node): {replayer.stage_times()}")
         print(f"[{setup}] highest rate without drops: {sustained:g} Hz "
               f"({sustained * baseline_ms / 1e3:.2f}x the baseline's {1e3 / baseline_ms:.1f} frames/s)")
+        out["sustained_hz"] = sustained
+        out["sustained_x_baseline"] = sustained * baseline_ms / 1e3
+        out["rss"] = {}
         rss_rate = sustained or min(args.rates)
         samples: dict[str, list[int]] = {name: [] for name in procs}
         stop = threading.Event()
@@ -351,6 +373,7 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
         for name, values in samples.items():
             if len(values) <= warm:
                 print(f"[{setup}] rss {name}: too short a replay to sample")
+                out["rss"][name] = None
                 continue
             first, last = values[warm], values[-1]
             kept = np.array(values[warm:], dtype=float) / 1024
@@ -358,6 +381,13 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
             early, late = float(np.median(kept[:minute])), float(np.median(kept[-minute:]))
             # A trend needs a minute of samples at least (one a second).
             slope = float(np.polyfit(np.arange(len(kept)), kept, 1)[0]) * 600 if len(kept) >= 60 else float("nan")
+            out["rss"][name] = {
+                "duration_s": args.rss_duration, "rate_hz": rss_rate, "first_mib": first / 1024, "last_mib": last / 1024,
+                "change_percent": 100 * (last - first) / first, "min_mib": float(kept.min()),
+                "max_mib": float(kept.max()), "range_percent": float(100 * (kept.max() - kept.min()) / kept[0]),
+                "window_s": minute, "early_median_mib": early, "late_median_mib": late,
+                "median_change_percent": 100 * (late - early) / early, "trend_mib_per_10min": slope,
+                "trend_percent": 100 * slope / early}
             print(f"[{setup}] rss {name}: {first / 1024:.1f} -> {last / 1024:.1f} MiB over {args.rss_duration:g} s "
                   f"at {rss_rate:g} Hz ({100 * (last - first) / first:+.1f} %; min {kept.min():.1f}, "
                   f"max {kept.max():.1f} MiB, {100 * (kept.max() - kept.min()) / kept[0]:.1f} % of the first); "
@@ -375,6 +405,8 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
                 proc.kill()
             if proc.returncode not in (0, None):
                 print(f"[{setup}] {name} exited {proc.returncode}: {proc.stderr.read()[-500:]}")
+                out.setdefault("exits", {})[name] = proc.returncode
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -390,7 +422,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rss-log", type=Path, help="append every resident-memory sample (setup,node,second,KiB) "
                         "to this CSV file")
     parser.add_argument("--setups", default="separate,one", help="separate, one, or both (comma-separated)")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     # The package's Fast DDS profile (as its launch helpers give it) for the nodes and this replayer.
     env = dds_environment(dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80),
                                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
@@ -412,8 +446,16 @@ def main(argv: list[str] | None = None) -> int:
         idle, warm = _idle_penalty(frames, database)
         print(f"process_frame after 0.2 s asleep: median {idle * 1e3:.1f} ms, against {warm * 1e3:.1f} ms on the same "
               f"frame at once after it ({idle / warm:.2f}x)")
+        results: dict = {
+            "bag": args.bag.name, "frames": len(frames), "width": width, "height": height, "executor": executor_name(),
+            "baseline": {"median_ms": baseline_ms, "p95_ms": _percentile(sorted(t * 1e3 for t in times), 95),
+                         "cpu_ms": baseline_cpu_ms},
+            "idle": {"after_sleep_ms": idle * 1e3, "at_once_ms": warm * 1e3, "ratio": idle / warm},
+            "setups": {}}
         for setup in args.setups.split(","):
-            _bench_setup(setup.strip(), frames, database, args, baseline_ms, baseline_cpu_ms, env)
+            results["setups"][setup.strip()] = _bench_setup(setup.strip(), frames, database, args, baseline_ms,
+                                                            baseline_cpu_ms, env)
+    report.write(results)
     return 0
 
 

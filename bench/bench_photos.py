@@ -56,12 +56,9 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from _common import ROOT, JsonReport, add_json_option, one_thread
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+one_thread()
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
@@ -121,7 +118,15 @@ def _describe(found: list[Ellipse], truth: list[Ellipse]) -> list[str]:
     return out
 
 
-def run(data: Path, manifest: dict, max_images: int | None, verbose: bool) -> None:
+def _counts(c: MatchCounts) -> dict:
+    """A dataset's counts and their precision, recall and F-measure, as JSON data."""
+    s = prf(c)
+    return {"precision": s.precision, "recall": s.recall, "f": s.f, "matched": c.matched, "detections": c.detections,
+            "annotations": c.annotations}
+
+
+def run(data: Path, manifest: dict, max_images: int | None, verbose: bool) -> dict:
+    """Score every dataset, print the table; returns its figures."""
     params = FrameParams().detector
     import invariant_recognition
 
@@ -185,6 +190,18 @@ def run(data: Path, manifest: dict, max_images: int | None, verbose: bool) -> No
               f"{(f'{ref:.3f}' if ref is not None else 'not found'):>18s}")
         print(f"{'':12s} {'':6s}  median {ours_ms:6.1f} ms per image{'':22s} median {fe_ms:6.1f} ms "
               f"(ratio findEllipses / ours {fe_ms / ours_ms:.2f})")
+    results: dict = {"opencv": cv2.__version__, "datasets": {}}
+    for name, n, n_aamed, counts, ours_ms, fe_ms in rows:
+        results["datasets"][name] = {
+            "images": n, "ours": _counts(counts["ours"]), "find_ellipses": _counts(counts["fe"]),
+            "aamed": {**_counts(counts["aamed"]), "images": n_aamed} if n_aamed else None,
+            "aamed_published_f": AAMED_PUBLISHED_F.get(name), "ours_ms": ours_ms, "find_ellipses_ms": fe_ms,
+            "ratio_find_ellipses_ours": fe_ms / ours_ms}
+    results["all"] = {
+        "images": sum(r[1] for r in rows), "ours": _counts(total["ours"]), "find_ellipses": _counts(total["fe"]),
+        "aamed": {**_counts(total["aamed"]), "images": aamed_images} if aamed_images else None,
+        "ours_ms": float(np.median(times["ours"])), "find_ellipses_ms": float(np.median(times["fe"])),
+        "ratio_find_ellipses_ours": float(np.median(times["fe"]) / np.median(times["ours"]))}
     aamed = f"{_fmt(total['aamed'])} on {aamed_images}" if aamed_images else "no stored results"
     print(f"{'all':12s} {sum(r[1] for r in rows):6d}  {_fmt(total['ours']):{w}s} {_fmt(total['fe']):{w}s} {aamed:{w}s}")
     print(f"{'':12s} {'':6s}  median {np.median(times['ours']):6.1f} ms per image{'':22s} "
@@ -192,11 +209,13 @@ def run(data: Path, manifest: dict, max_images: int | None, verbose: bool) -> No
     if not AAMED_PUBLISHED_F:
         print("AAMED published F: not found here (neither the paper's tables nor a copy of them in the AAMED "
               "repository or elsewhere could be read)")
-    _print_stored_only(data, manifest)
+    results["aamed_stored_only"] = _print_stored_only(data, manifest)
+    return results
 
 
-def _print_stored_only(data: Path, manifest: dict) -> None:
-    """AAMED per dataset on every image whose stored results the manifest lists, photographed or not."""
+def _print_stored_only(data: Path, manifest: dict) -> dict:
+    """AAMED per dataset on every image whose stored results the manifest lists, photographed or not; returns them."""
+    out = {}
     for name, ds in manifest["datasets"].items():
         extra = [f["name"] for f in ds.get("stored_only", [])]
         if not extra:
@@ -205,6 +224,8 @@ def _print_stored_only(data: Path, manifest: dict) -> None:
         counts = stored_result_counts(data, name, shot + extra, ds["gt_format"])
         print(f"AAMED's stored results on {len(shot) + len(extra)} images of {name} ({len(shot)} photographed, "
               f"{len(extra)} whose photographs are not reachable): {_fmt(counts)}")
+        out[name] = {**_counts(counts), "images": len(shot) + len(extra), "photographed": len(shot)}
+    return out
 
 
 def _reexec_in_contrib_venv() -> None:
@@ -221,7 +242,7 @@ def _reexec_in_contrib_venv() -> None:
     os.execv(str(python), [str(python), __file__, *sys.argv[1:]])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=ROOT / "bench" / "data", help="data folder (bench/fetch_datasets.py)")
     ap.add_argument("--manifest", type=Path, default=MANIFEST)
@@ -229,11 +250,14 @@ def main() -> None:
     ap.add_argument("--verbose", action="store_true", help="per image: scores and every detection's best IoU")
     ap.add_argument("--code", type=Path, default=None,
                     help="import invariant_recognition from this checkout instead of this one")
-    args = ap.parse_args()
+    add_json_option(ap)
+    args = ap.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     if not hasattr(cv2, "ximgproc"):
         _reexec_in_contrib_venv()
-    run(args.data, json.loads(args.manifest.read_text()), args.images, args.verbose)
+    report.write(run(args.data, json.loads(args.manifest.read_text()), args.images, args.verbose))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -48,14 +48,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from _common import ROOT, JsonReport, add_json_option, centred_camera, render_settings
+
 # Single-threaded BLAS for both methods (the AprilTag detector runs with one
 # thread too): on a loaded two-core machine OpenBLAS threads make every small
 # solve ~10x slower.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
-
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
@@ -96,6 +95,7 @@ TAG_ID = 0
 TAG_CELLS = 8  # tag36h11: 6x6 data cells inside a one-cell black border
 TAG_CELL_MM = 9.0
 INK, PAPER = 30.0, 225.0  # grey levels, as the catalogue's labels
+FOCAL_PX = 800.0  # the camera of the views: 640x480 px, principal point at the image centre
 MATCH_PX = 3.0  # detected and true image ellipse centres closer than this are the same conic
 
 # Runs inside the AprilTag venv: reads the images, prints one JSON line per image.
@@ -157,9 +157,10 @@ class Errors:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
-    k = np.array([[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]])
-    intrinsics = Intrinsics(640, 480, k)
-    settings = RenderSettings(supersampling=4, blur_sigma_px=args.blur, noise_sigma=args.noise)
+    report = JsonReport.start(__file__, args)
+    intrinsics = centred_camera(focal_px=FOCAL_PX)
+    k = intrinsics.K
+    settings = render_settings(blur_sigma_px=args.blur, noise_sigma=args.noise)
     label = catalogue_item(args.label)
     model = label.model_conics()
     tag_card = Card("apriltag", label.width_mm, label.height_mm, ())
@@ -214,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
             pass
     if worker is not None:
         worker.close()
-    _report(args, conic, detect_ms, solve_ms, tag if worker is not None else None, debiased, beta)
+    results = _report(args, conic, detect_ms, solve_ms, tag if worker is not None else None, debiased, beta)
+    report.write(results)
     return 0
 
 
@@ -228,6 +230,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--blur", type=float, default=0.5, help="Gaussian blur sigma, pixels")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-apriltag", action="store_true", help="skip the AprilTag reference")
+    add_json_option(parser)
     return parser.parse_args(argv)
 
 
@@ -364,6 +367,14 @@ def _stats(values: list[float], scale: float = 1.0) -> str:
     return f"median {np.median(v):8.3f}  p95 {np.percentile(v, 95):8.3f}  max {v.max():8.3f}"
 
 
+def _summary(values: list[float], scale: float = 1.0) -> dict | None:
+    """What :func:`_stats` prints, as JSON data (None without values)."""
+    if not values:
+        return None
+    v = np.asarray(values) * scale
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
 def _report(
     args: argparse.Namespace,
     conic: Errors,
@@ -372,7 +383,8 @@ def _report(
     tag: Errors | None,
     debiased: Errors,
     beta: float,
-) -> None:
+) -> dict:
+    """Print the figures; returns them."""
     print(
         f"bench_pose: {args.count} views of {args.label}, slant <= {args.slant_max} deg, "
         f"distance {args.distance[0]}-{args.distance[1]} m, noise {args.noise} grey levels, blur {args.blur} px"
@@ -380,7 +392,12 @@ def _report(
     rows = [("conic pair", conic)] + ([("apriltag", tag)] if tag is not None else [])
     if debiased.detected:
         rows.append((f"conic pair, diagnostic: detected conics grown by {beta:.3f} px^2 x curvature", debiased))
+    results: dict = {"views": args.count, "label": args.label, "methods": {}}
     for name, e in rows:
+        results["methods"][name] = {
+            "detected": e.detected, "slant_error_deg": _summary(e.slant_deg), "normal_error_deg": _summary(e.normal_deg),
+            "distance_error_percent": _summary(e.distance_rel, 100.0), "range_error_percent": _summary(e.range_rel, 100.0),
+            "time_ms": _summary(e.ms)}
         print(f"\n[{name}] detected {e.detected}/{args.count}")
         print(f"  slant error, deg       {_stats(e.slant_deg)}")
         print(f"  normal error, deg      {_stats(e.normal_deg)}")
@@ -399,6 +416,8 @@ def _report(
         and np.median(conic.distance_rel) <= 0.01
     )
     verdict = "met" if targets else "NOT met"
+    results.update(bias_px2=beta, detect_ms=float(np.median(detect_ms)), solve_ms=float(np.median(solve_ms)),
+                   targets_met=bool(targets))
     print(f"  targets (median slant <= 0.5 deg, p95 <= 1.5 deg, median distance <= 1 %): {verdict}")
     if tag is not None and tag.slant_deg and conic.slant_deg:
         print("\nratios conic pair / apriltag (median):")
@@ -409,6 +428,8 @@ def _report(
             ("time per frame", conic.ms, tag.ms),
         ):
             print(f"  {what:16s} {np.median(a) / max(np.median(b), 1e-12):8.3f}")
+            results.setdefault("ratios_to_apriltag", {})[what] = float(np.median(a) / max(np.median(b), 1e-12))
+    return results
 
 
 if __name__ == "__main__":

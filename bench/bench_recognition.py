@@ -74,6 +74,8 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
 
+from _common import JsonReport, add_json_option, scene_camera
+
 # Small-matrix LAPACK calls (3x3 solves, inverses: thousands per frame) are
 # many times slower with OpenBLAS's threads competing for two cores; the
 # pipeline is single-threaded, so is the benchmark (set before numpy loads).
@@ -81,8 +83,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from invariant_recognition.blas import limit_opencv_threads  # noqa: E402
 from invariant_recognition.detector import detect_conics  # noqa: E402
@@ -95,12 +95,11 @@ from invariant_recognition.render.ground_truth import CardTruth, FrameTruth  # n
 from invariant_recognition.render.scene_classes import (  # noqa: E402
     OCCLUDER_KIND,
     SCENE_CLASSES,
-    SCENE_INTRINSICS,
     SceneClass,
     scene_class,
 )
 
-INTRINSICS = SCENE_INTRINSICS
+INTRINSICS = scene_camera()
 #: Slant bins (name, upper bound in degrees) for the recall breakdown.
 SLANT_BINS = (("0-30 deg", 30.0), ("30-50 deg", 50.0), ("50-65 deg", 90.0))
 #: A label counts for recall when every model conic is at least this visible ...
@@ -204,6 +203,35 @@ class PassStats:
         return (f"{100 * self.recall:7.2f} % {self.found:4d}/{self.labels:<4d} {wrong:5d}  {ms:8.1f} ms  {met}"
                 f"{'  ' + str(dict(self.wrong)) if self.wrong else ''}")
 
+    def figures(self, detector_s: list[float] | None = None) -> dict:
+        """What :meth:`row` and :meth:`report` print, as JSON data."""
+        wrong = sum(self.wrong.values())
+        out: dict = {
+            "recall": self.recall, "found": self.found, "labels": self.labels, "uncounted": self.uncounted,
+            "wrong": wrong, "wrong_by_label": dict(self.wrong), "missed_by_label": dict(sorted(self.missed.items())),
+            "met": bool(self.labels and self.recall >= RECALL_TARGET and wrong <= WRONG_TARGET),
+            "ms_per_image": 1e3 * float(np.median(self.seconds)) if self.seconds else math.nan}
+        if detector_s is None:
+            return out
+        out["recall_by_slant"] = {k: {"found": v[0], "labels": v[1]} for k, v in self.by_slant.items()}
+        out["recall_by_ellipse"] = {k: {"found": v[0], "labels": v[1]} for k, v in self.by_axis.items()}
+        if self.true_scores:
+            out["scores"] = {"true_min": min(self.true_scores), "true_p5": float(np.percentile(self.true_scores, 5)),
+                             "true_median": statistics.median(self.true_scores),
+                             "wrong": sorted(self.wrong_scores, reverse=True)}
+        if self.slant_err:
+            out["pose"] = {"poses": len(self.slant_err), "slant_error_median_deg": statistics.median(self.slant_err),
+                           "slant_error_p95_deg": float(np.percentile(self.slant_err, 95)),
+                           "distance_error_median_percent": 100 * statistics.median(self.distance_err),
+                           "position_error_median_percent": 100 * statistics.median(self.position_err),
+                           "position_error_p95_percent": 100 * float(np.percentile(self.position_err, 95))}
+        out["no_pose"] = self.no_pose
+        total_ms = 1e3 * np.array(self.seconds)
+        out["ms_p95"] = float(np.percentile(total_ms, 95))
+        out["stage_medians_ms"] = {k: 1e3 * statistics.median(v) for k, v in self.stages.items() if k != "total"}
+        out["ratio_to_detect_conics"] = float(np.median(self.seconds) / np.median(detector_s))
+        return out
+
     def report(self, detector_s: list[float]) -> str:
         lines = [f"[{self.name}]"]
         recall = self.found / self.labels if self.labels else math.nan
@@ -256,6 +284,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="override a float RecognitionParams field, e.g. --set projective_min_score=0.5 (repeatable)")
     parser.add_argument("--diagnose", action="store_true",
                         help="print why each label of the calibrated pass was missed")
+    add_json_option(parser)
     return parser.parse_args(argv)
 
 
@@ -277,6 +306,7 @@ def bench_settings(args: argparse.Namespace) -> BenchSettings:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    report = JsonReport.start(__file__, args)
     settings = bench_settings(args)
     params = settings.frame
     limit_opencv_threads()  # as the executables run (the one-thread OpenBLAS is set above)
@@ -333,6 +363,13 @@ def main(argv: list[str] | None = None) -> int:
           f"b >= {_RESOLVED_MINOR_AXIS_PX:g} px, >= {MIN_SIZE_PX:g} px across; targets: recall >= {100 * RECALL_TARGET:g} % per class, "
           f"{WRONG_TARGET} wrong labels")
     print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, OpenCV threads {cv2.getNumThreads()}")
+    figures: dict = {
+        "frames": args.frames, "seed": args.seed, "classes": [c.name for c in classes], "models": len(labels),
+        "base": args.base, "tolerance": settings.tolerance, "overrides": list(settings.overrides),
+        "per_class": {cls.name: {"detect_conics_ms": 1e3 * float(np.median(detector_s[cls.name])),
+                                 "calibrated": results[cls.name][0].figures(detector_s[cls.name]),
+                                 "uncalibrated": results[cls.name][1].figures(detector_s[cls.name])}
+                      for cls in classes}}
     if len(classes) == 1:
         cls = classes[0]
         print(f"  {cls.name}: {cls.description}; 1-3 labels a frame, blur {cls.settings.blur_sigma_px} px, noise "
@@ -341,11 +378,15 @@ def main(argv: list[str] | None = None) -> int:
         for stats in results[cls.name]:
             print(stats.report(detector_s[cls.name]))
     else:
-        print(_table(classes, results, detector_s))
+        table, totals = _table(classes, results, detector_s)
+        print(table)
+        figures["total"] = {name: total.figures() for name, total in zip(("calibrated", "uncalibrated"), totals)}
     if args.diagnose:
         print("[diagnosis: misses of the calibrated pass, wrong labels of both]")
         for line in diagnoses:
             print(f"  {line}")
+        figures["diagnoses"] = diagnoses
+    report.write(figures)
     return 0
 
 
@@ -365,7 +406,8 @@ def _model_labels(classes: list[SceneClass]) -> list[str]:
 
 
 def _table(classes: list[SceneClass], results: dict[str, tuple[PassStats, PassStats]],
-           detector_s: dict[str, list[float]]) -> str:
+           detector_s: dict[str, list[float]]) -> tuple[str, list[PassStats]]:
+    """The table over the classes, and the two total passes (calibrated, uncalibrated) it ends with."""
     head = f"  {'class':12s} {'pass':13s} {'recall':>9s} {'found':>9s} {'wrong':>5s}  {'per image':>11s}  target"
     lines = [head]
     totals = [PassStats("total, calibrated"), PassStats("total, uncalibrated")]
@@ -380,7 +422,7 @@ def _table(classes: list[SceneClass], results: dict[str, tuple[PassStats, PassSt
                      f"{1e3 * np.median(detector_s[cls.name]):8.1f} ms")
     for name, total in zip(("calibrated", "uncalibrated"), totals):
         lines.append(f"  {'TOTAL':12s} {name:13s} {total.row()}")
-    return "\n".join(lines)
+    return "\n".join(lines), totals
 
 
 def _settings(items: list[str]) -> dict[str, float]:

@@ -70,11 +70,11 @@ import sys
 import time
 from pathlib import Path
 
+from _common import JsonReport, add_json_option, best_seconds
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from invariant_recognition.render.point_views import random_rotations, view_points  # noqa: E402
 from invariant_recognition.shape import (  # noqa: E402
@@ -123,8 +123,10 @@ def _fit(points: np.ndarray, distance: float, projection: str, noise: float, rng
     return rigid_shape(tracks, BASIS).B
 
 
-def run_fig3(objects: int, views: int, seed: int) -> None:
+def run_fig3(objects: int, views: int, seed: int) -> list[dict]:
+    """Print the Fig. 3 tables; returns one record per test object, condition and distance."""
     rng = np.random.default_rng(seed)
+    out: list[dict] = []
     print(f"Fig. 3 simulations: {objects} objects x {views} views per distance and type; B from 20 views; "
           f"f_B mean +- half std; threshold {THRESHOLD}")
     for test_name, make_test, others in (
@@ -148,20 +150,30 @@ def run_fig3(objects: int, views: int, seed: int) -> None:
                         x, y = _xy(shape, random_rotations(rng, views), distance, projection, noise, rng)
                         values[name].append(f_B(B, x, y))
                 cells = []
+                record: dict = {"test_object": test_name, "condition": condition, "projection": projection,
+                                "noise": noise, "distance": distance, "f_B": {}}
                 for name in values:
                     v = np.concatenate(values[name]) if values[name] else np.empty(0)
                     v = v[np.isfinite(v)]
                     cells.append(f"{v.mean():7.4f} +- {v.std() / 2:6.4f}" if len(v) else "n/a (camera inside)")
+                    record["f_B"][name] = {"mean": float(v.mean()), "half_std": float(v.std() / 2)} if len(v) else None
                 test_all = np.concatenate(values["test"])
                 rest = [np.concatenate(values[n]) for n in list(values)[1:] if values[n]]
                 other_all = np.concatenate(rest) if rest else np.empty(0)
+                record.update(test_below=float(np.mean(test_all < THRESHOLD)),
+                              others_above=float(np.mean(other_all > THRESHOLD)),
+                              others_above_test_p95=float(np.mean(other_all > np.nanpercentile(test_all, 95))))
+                out.append(record)
                 print(f"  {distance:8g}  {cells[0]:>17}  {cells[1]:>17}  {cells[2]:>19}  "
                       f"{np.mean(test_all < THRESHOLD):10.1%}  {np.mean(other_all > THRESHOLD):12.1%}  "
                       f"{np.mean(other_all > np.nanpercentile(test_all, 95)):17.1%}")
+    return out
 
 
-def run_accuracy(trials: int, seed: int) -> None:
+def run_accuracy(trials: int, seed: int) -> list[dict]:
+    """Print the accuracy table; returns its rows."""
     rng = np.random.default_rng(seed)
+    out: list[dict] = []
     print(f"\nShape accuracy: 12-point random objects in [0,1]^3, 20 weak-perspective views at distance 4 "
           f"(focal {FOCAL_PX:g} px), {trials} trials; mean RMS 3-D error after the best similarity, object units; "
           "basis chosen by choose_basis")
@@ -179,23 +191,23 @@ def run_accuracy(trials: int, seed: int) -> None:
                 out.append(aligned_rms(cartesian_shape(spec.B, spec.b).points, points[spec.track_points]))
             baseline.append(aligned_rms(factorize(tracks).points, points))
         a, r, b = float(np.mean(linear)), float(np.mean(refined)), float(np.mean(baseline))
+        out.append({"noise": noise, "linear_rms": a, "refined_rms": r, "tomasi_kanade_rms": b,
+                    "linear_ratio": a / b if b else float("nan"), "refined_ratio": r / b if b else float("nan")})
         print(f"  {100 * noise:5g}%  {a:11.2e}  {r:11.2e}  {b:14.2e}  {a / b if b else float('nan'):9.2f}  "
               f"{r / b if b else float('nan'):10.2f}")
     print("  target: refined/TK <= 1.00 at 1 % (acquisition no worse than Tomasi-Kanade)")
+    return out
 
 
 def _time(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(repeats):
-            fn()
-        best = min(best, (time.perf_counter() - start) / repeats)
-    return best
+    """Seconds per call: the fastest of 3 runs of ``repeats`` calls."""
+    return best_seconds(fn, 3, repeats)
 
 
-def run_cost(seed: int) -> None:
+def run_cost(seed: int) -> list[dict]:
+    """Print the cost table; returns its rows."""
     rng = np.random.default_rng(seed)
+    out: list[dict] = []
     print("\nCost of one view: incremental update against recomputing from all views (baseline), best of 3")
     print(f"  {'points':>6}  {'views so far':>12}  {'update us':>10}  {'recompute us':>12}  {'ratio':>7}  "
           f"{'us per extra point':>18}")
@@ -223,9 +235,13 @@ def run_cost(seed: int) -> None:
             if extra == 0 and base_update is None:
                 base_update = update_s
             per_point = (update_s - base_update) / extra * 1e6 if extra else float("nan")
+            out.append({"points": 4 + extra, "views": frames, "update_us": update_s * 1e6,
+                        "recompute_us": recompute_s * 1e6, "ratio": recompute_s / update_s,
+                        "us_per_extra_point": per_point})
             print(f"  {4 + extra:6d}  {frames:12d}  {update_s * 1e6:10.1f}  {recompute_s * 1e6:12.0f}  "
                   f"{recompute_s / update_s:7.0f}  {per_point:18.3f}")
     print("  targets: update <= 20 us for a 4-point basis, + <= 1 us per extra point")
+    return out
 
 
 def _truth_spec(points: np.ndarray, label: str) -> PointSetSpec:
@@ -236,8 +252,10 @@ def _truth_spec(points: np.ndarray, label: str) -> PointSetSpec:
     return PointSetSpec(label, "px", "weak_perspective", BASIS, B / B[2, 2], b, np.arange(len(points)))
 
 
-def run_index(seed: int, frames: int, models: int) -> None:
+def run_index(seed: int, frames: int, models: int) -> dict:
+    """Print the lookup and recognition tables; returns their rows."""
     rng = np.random.default_rng(seed)
+    out: dict = {"lookup": [], "recognition": []}
     print("\nIndex lookup against the number of stored five-point models (one view's five-tuple; best of 50)")
     print(f"  {'models':>7}  {'build s':>8}  {'lookup us':>10}  {'ratio':>6}  {'hits':>5}")
     probe = rng.uniform(0, 1, (5, 3))
@@ -255,6 +273,8 @@ def run_index(seed: int, frames: int, models: int) -> None:
         build = time.perf_counter() - start
         lookup = _time(lambda: index.lookup(x, y, fifth), 50)
         baseline = lookup if baseline is None else baseline
+        out["lookup"].append({"models": count, "build_s": build, "lookup_us": lookup * 1e6, "ratio": lookup / baseline,
+                              "hits": len(hits)})
         print(f"  {count:7d}  {build:8.2f}  {lookup * 1e6:10.1f}  {lookup / baseline:6.2f}  {len(hits):5d}")
     print("  target: <= 2x at 100 000 models")
     print(f"\nRecognition: {models} stored seven-point models, frames of one of them (random view) plus 4 clutter points, "
@@ -279,6 +299,9 @@ def run_index(seed: int, frames: int, models: int) -> None:
             found += f"m{m}" in labels
             wrong += len(labels - {f"m{m}"})
         print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
+        out["recognition"].append({"noise_px": noise, "recall": found / frames, "wrong": wrong,
+                                   "ms_per_frame": elapsed / frames * 1e3})
+    return out
 
 
 DINOSAUR_SHA256 = "5437096f2f5be23db43fabe95a678490f9768eccd429b0fafd1e484f02b15fa0"
@@ -295,7 +318,8 @@ def load_measurement_matrix(path: Path) -> np.ndarray:
     return np.stack([np.where(seen, x, np.nan), np.where(seen, y, np.nan)], axis=2)
 
 
-def run_real(path: Path, window: int, wrong: int, seed: int) -> None:
+def run_real(path: Path, window: int, wrong: int, seed: int) -> dict:
+    """Print the real-track scores; returns them."""
     rng = np.random.default_rng(seed)
     tracks = load_measurement_matrix(path)
     correct_B, correct_b, wrong_B, wrong_b, models = [], [], [], [], 0
@@ -324,6 +348,12 @@ def run_real(path: Path, window: int, wrong: int, seed: int) -> None:
     print(f"  {'paper, correct':22}  {0.0264:9.4f} +- {0.0157:7.4f}  {0.0194:9.4f} +- {0.0217:7.4f}  (ping-pong sequence)")
     print(f"  wrong / correct: f_B {np.nanmean(wB) / np.mean(cB):.0f}x, f_b {np.nanmean(wb) / np.mean(cb):.0f}x "
           "(target >= 5x)")
+    return {"file": path.name, "frames": len(tracks), "models": models, "window": window, "wrong_per_model": wrong,
+            "correct": {"f_B_mean": float(np.mean(cB)), "f_B_std": float(np.std(cB)), "f_b_mean": float(np.mean(cb)),
+                        "f_b_std": float(np.std(cb))},
+            "wrong": {"f_B_mean": float(np.nanmean(wB)), "f_B_std": float(np.nanstd(wB)),
+                      "f_b_mean": float(np.nanmean(wb)), "f_b_std": float(np.nanstd(wb))},
+            "ratio_f_B": float(np.nanmean(wB) / np.mean(cB)), "ratio_f_b": float(np.nanmean(wb) / np.mean(cb))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -341,20 +371,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=int, default=10, help="frames per model (--real)")
     parser.add_argument("--wrong", type=int, default=20, help="wrong correspondences per model (--real)")
     parser.add_argument("--seed", type=int, default=1)
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
+    results: dict = {}
     everything = not (args.fig3 or args.accuracy or args.cost or args.index or args.real)
     print(f"bench_shape {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()}, "
           f"{os.cpu_count()} cpus, load {os.getloadavg()[0]:.2f}")
     if args.fig3 or everything:
-        run_fig3(args.objects, args.views, args.seed)
+        results["fig3"] = run_fig3(args.objects, args.views, args.seed)
     if args.accuracy or everything:
-        run_accuracy(args.trials, args.seed)
+        results["accuracy"] = run_accuracy(args.trials, args.seed)
     if args.cost or everything:
-        run_cost(args.seed)
+        results["cost"] = run_cost(args.seed)
     if args.index or everything:
-        run_index(args.seed, args.frames, args.models)
+        results["index"] = run_index(args.seed, args.frames, args.models)
     if args.real:
-        run_real(args.real, args.window, args.wrong, args.seed)
+        results["real"] = run_real(args.real, args.window, args.wrong, args.seed)
+    report.write(results)
     return 0
 
 
