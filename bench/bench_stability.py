@@ -121,379 +121,44 @@ and the disc lines carry the target.
 Run: ``.venv/bin/python bench/bench_stability.py [--quick] [--seed N]``
 (230 images; ``--quick`` uses 10-degree steps and every other distance, 120
 images).  The patterns are in ``_stability_patterns.py``, the camera,
-renderer and feature extraction in ``_stability_imaging.py``.
+renderer and feature extraction in ``_stability_imaging.py``, the
+sequences and the measurement of each image in ``_stability_measure.py``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
 
-import cv2
+from _common import JsonReport, add_json_option
+
 import numpy as np
-
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from invariant_recognition.conic import (  # noqa: E402
-    ellipse_to_matrix,
-    matrix_to_ellipse,
-    transform_conic,
+from _stability_imaging import BLUR_SIGMA, FOCAL, HEIGHT, NOISE_SIGMA, WIDTH
+from _stability_measure import (
+    DISTANCES,
+    REDUCTION,
+    ROTATION_DISTANCE,
+    ROTATIONS,
+    Sample,
+    design_values,
+    run_pattern,
+    run_project_conics,
 )
-from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
-from invariant_recognition.invariants import (  # noqa: E402
-    conic_pair_invariants,
-    cross_ratio,
-    five_point_invariants,
-    non_euclidean_distance,
-)
-from invariant_recognition.uncertainty import (  # noqa: E402
-    cross_ratio_covariance,
-    five_point_invariants_covariance,
-    non_euclidean_distance_covariance,
-    pair_invariants_covariance,
-)
-
-
-from _stability_imaging import (  # noqa: E402
-    BLUR_SIGMA,
-    conic_through_points,
-    Corners,
-    find_contours,
-    fit_contour_conic,
-    FOCAL,
-    HEIGHT,
-    homography,
-    image_blur,
-    K,
-    MeasuredConic,
-    NOISE_SIGMA,
-    polygon_corners,
-    render,
-    WIDTH,
-)
-from _stability_patterns import (  # noqa: E402
-    BLACK,
-    boundary_order,
+from _stability_patterns import (
+    DISTANCE_POINTS,
+    DISTANCE_REFERENCE,
+    PAPER_CONICS,
     conic_pattern,
     cross_ratio_pattern,
     design_residual,
-    DISTANCE_POINTS,
-    DISTANCE_REFERENCE,
     five_point_pattern,
-    PAPER_CONICS,
-    Pattern,
     pentagon_conic_pattern,
-    WHITE,
 )
 
-ROTATION_DISTANCE = 260.0  # mm
-ROTATIONS = list(range(0, 81, 5))  # deg
-DISTANCES = [260, 320, 400, 500, 620, 760, 920, 1100, 1300, 1500, 1750, 2100]  # mm
-REDUCTION = 0.75
-#: Full image -> reduced image pixels: cv2.resize maps x_small = (x + 0.5) * s - 0.5.
-REDUCE = np.array([[REDUCTION, 0, 0.5 * REDUCTION - 0.5], [0, REDUCTION, 0.5 * REDUCTION - 0.5], [0, 0, 1]])
 TARGET_SIGMA_REL = 2e-3  # conic-pair sigma/|I| up to 60 deg
-
-
-# Measuring one image ---------------------------------------------------------------
-
-
-def _match_polygons(
-    pattern: Pattern, image: np.ndarray, hom: np.ndarray, replace_coarse: bool = False
-) -> dict[str, Corners]:
-    """Detected corners of each design polygon, ordered like its design vertices.
-
-    A contour is tried for a polygon when their area centroids are within a
-    quarter of the polygon's mean corner distance (area centroids: the mean
-    of the contour points and the mean of the corners differ for a polygon
-    with short and long sides).  ``replace_coarse``: see :func:`polygon_corners`.
-    """
-    found: dict[str, Corners] = {}
-    contours, min_step = find_contours(image)
-    centroids = [_area_centroid(c) for c in contours]
-    for name, verts in pattern.polygons.items():
-        expected = _project(hom, verts)
-        size = float(np.linalg.norm(expected - expected.mean(axis=0), axis=1).mean())
-        centre = _area_centroid(boundary_order(expected))
-        for contour, centroid in zip(contours, centroids):
-            if np.linalg.norm(centroid - centre) > 0.25 * size:
-                continue
-            corners = polygon_corners(image, contour, len(verts), min_step, replace_coarse)
-            if corners is None:
-                continue
-            dist = np.linalg.norm(expected[:, None, :] - corners.points[None, :, :], axis=2)
-            order = dist.argmin(axis=1)
-            if len(set(order.tolist())) == len(verts) and dist[np.arange(len(verts)), order].max() < max(3.0, 0.15 * size):
-                found[name] = Corners(corners.points[order], corners.covariances[order])
-                break
-    return found
-
-
-def _area_centroid(outline: np.ndarray) -> np.ndarray:
-    """Centroid of the area inside a closed outline (vertices or contour points in order; px)."""
-    x, y = outline[:, 0], outline[:, 1]
-    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
-    area = cross.sum() / 2
-    if abs(area) < 1e-9:
-        return outline.mean(axis=0)
-    return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
-
-
-def _match_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> dict[str, MeasuredConic]:
-    found: dict[str, MeasuredConic] = {}
-    contours, min_step = find_contours(image)
-    blur = image_blur(image, contours, min_step)
-    for name, ellipse in pattern.conics.items():
-        design = transform_conic(ellipse_to_matrix(ellipse), hom)
-        try:
-            expected = matrix_to_ellipse(design)
-        except InvariantRecognitionError:
-            continue
-        for contour in contours:
-            if len(contour) < 12:
-                continue
-            (cx, cy), (w, h), _ = cv2.fitEllipse(contour.astype(np.float32))
-            if math.hypot(cx - expected.cx, cy - expected.cy) > 0.3 * expected.b + 1.0:
-                continue
-            if abs(max(w, h) / 2 - expected.a) > 0.2 * expected.a + 1.0:
-                continue
-            fitted = fit_contour_conic(image, contour, min_step, blur)
-            if fitted is not None:
-                found[name] = fitted
-                break
-    return found
-
-
-def _project(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    h = np.column_stack([pts, np.ones(len(pts))]) @ hom.T
-    return h[:, :2] / h[:, 2:]
-
-
-Measurement = dict[str, tuple[np.ndarray, np.ndarray | None]]  # invariant -> (values, predicted sigmas)
-
-
-def measure_cross_ratio(pattern: Pattern, labels: dict, image: np.ndarray, hom: np.ndarray) -> Measurement:
-    corners = _match_polygons(pattern, image, hom)
-    out: Measurement = {}
-    for name, (_, order) in labels.items():
-        if not all(o in corners for o in order):
-            continue
-        upper = np.array([corners[o].points[0] for o in order])  # upper-left corners
-        lower = np.array([corners[o].points[2] for o in order])  # lower-right corners
-        ucov = np.array([corners[o].covariances[0] for o in order])
-        lcov = np.array([corners[o].covariances[2] for o in order])
-        allpts = np.vstack([upper, lower])
-        centroid = allpts.mean(axis=0)
-        direction = np.linalg.svd(allpts - centroid)[2][0]
-        values, sigmas = [], []
-        for pts, cov in ((upper, ucov), (lower, lcov)):
-            on_line = centroid + np.outer((pts - centroid) @ direction, direction)
-            try:
-                res = cross_ratio_covariance(on_line, cov)
-            except InvariantRecognitionError:
-                continue
-            values.append(res.values[0])
-            sigmas.append(math.sqrt(res.covariance[0, 0]))
-        if values:
-            out[name] = (np.array(values)[:, None], np.array(sigmas)[:, None])
-    return out
-
-
-def measure_five_points(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
-    out: Measurement = {}
-    for name, corners in _match_polygons(pattern, image, hom).items():
-        try:
-            res = five_point_invariants_covariance(corners.points, corners.covariances)
-        except InvariantRecognitionError:
-            continue
-        out[name] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
-    return out
-
-
-DISTANCES_MEASURED = (("d34", 2, 3), ("d13", 0, 2), ("d12", 0, 1))  # delta(x3, x4), delta(x1, x3), delta(x1, x2)
-
-
-def measure_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
-    """The disc pattern: conics fitted to sub-pixel edge points."""
-    return _pair_measurements(_match_conics(pattern, image, hom))
-
-
-def measure_pentagon_conics(pattern: Pattern, image: np.ndarray, hom: np.ndarray) -> Measurement:
-    """The pentagon pattern: the conic through each pentagon's five detected corners.
-
-    Each conic's 6x6 covariance is propagated from its corners' 2x2
-    covariances (:func:`conic_through_points`), so the first-order sigmas of
-    the pair invariants and of the distances come from the corners alone.
-    The distances (Table XIII) are between corners of pentagon
-    ``DISTANCE_POINTS`` with the conic of ``DISTANCE_REFERENCE``.
-    """
-    corners = _match_polygons(pattern, image, hom, replace_coarse=True)
-    conics: dict[str, MeasuredConic] = {}
-    for name, found in corners.items():
-        try:
-            conics[name] = MeasuredConic(*conic_through_points(found.points, found.covariances))
-        except InvariantRecognitionError:
-            continue
-    out = _pair_measurements(conics)
-    points, ref = corners.get(DISTANCE_POINTS), conics.get(DISTANCE_REFERENCE)
-    if points is None or ref is None:
-        return out
-    for key, i, j in DISTANCES_MEASURED:
-        try:
-            res = non_euclidean_distance_covariance(ref.matrix, ref.covariance, points.points[i],
-                                                    points.covariances[i], points.points[j], points.covariances[j])
-        except InvariantRecognitionError:
-            continue
-        out[key] = (res.values[None, :], np.sqrt(res.covariance).reshape(1, 1))
-    return out
-
-
-def _pair_measurements(conics: dict[str, MeasuredConic]) -> Measurement:
-    """Table XII's pair invariants (with first-order sigmas when the conics have covariances)."""
-    out: Measurement = {}
-    for pair in PAPER_CONICS:
-        a, b = pair[0], pair[1]
-        if a in conics and b in conics:
-            ca, cb = conics[a], conics[b]
-            try:
-                if ca.covariance is not None and cb.covariance is not None:
-                    res = pair_invariants_covariance(ca.matrix, ca.covariance, cb.matrix, cb.covariance)
-                    out[pair] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
-                else:
-                    out[pair] = (np.array([conic_pair_invariants(ca.matrix, cb.matrix)]), None)
-            except InvariantRecognitionError:
-                pass
-    return out
-
-
-# Design values ---------------------------------------------------------------------
-
-
-def design_values(pattern: Pattern, labels: dict | None) -> dict[str, np.ndarray]:
-    if pattern.name == "cross_ratio":
-        out = {}
-        for name, (_, order) in labels.items():
-            pts = np.array([pattern.polygons[o][0] for o in order])
-            out[name] = np.array([cross_ratio(pts)])
-        return out
-    if pattern.name == "five_points":
-        return {name: np.array(five_point_invariants(v)) for name, v in pattern.polygons.items()}
-    if pattern.name == "conics":
-        mats = {n: ellipse_to_matrix(e) for n, e in pattern.conics.items()}
-        return {pair: np.array(conic_pair_invariants(mats[pair[0]], mats[pair[1]])) for pair in PAPER_CONICS}
-    mats = {n: conic_through_points(v)[0] for n, v in pattern.polygons.items()}
-    out = {pair: np.array(conic_pair_invariants(mats[pair[0]], mats[pair[1]])) for pair in PAPER_CONICS}
-    pts = pattern.polygons[DISTANCE_POINTS]
-    for key, i, j in DISTANCES_MEASURED:
-        out[key] = np.array([non_euclidean_distance(mats[DISTANCE_REFERENCE], pts[i], pts[j])])
-    return out
-
-
-# Sequences and statistics ------------------------------------------------------------
-
-
-@dataclass
-class Sample:
-    """One image's measurements: motion kind, its parameter (deg or mm) and the values."""
-
-    motion: str
-    parameter: float
-    values: Measurement
-
-
-def run_pattern(pattern: Pattern, labels: dict | None, rotations: list[int], distances: list[int], seed: int) -> list[Sample]:
-    samples: list[Sample] = []
-    rng = np.random.default_rng(seed)
-
-    def measure(image: np.ndarray, hom: np.ndarray) -> Measurement:
-        if pattern.name == "cross_ratio":
-            return measure_cross_ratio(pattern, labels, image, hom)
-        if pattern.name == "five_points":
-            return measure_five_points(pattern, image, hom)
-        if pattern.name == "pentagon_conics":
-            return measure_pentagon_conics(pattern, image, hom)
-        return measure_conics(pattern, image, hom)
-
-    for angle in rotations:
-        hom = homography(angle, ROTATION_DISTANCE)
-        image = render(pattern, hom, rng)
-        samples.append(Sample("rotation", angle, measure(image, hom)))
-        small = cv2.resize(image, None, fx=REDUCTION, fy=REDUCTION, interpolation=cv2.INTER_LINEAR)
-        samples.append(Sample("reduction", angle, measure(small, REDUCE @ hom)))
-    for dist in distances:
-        hom = homography(0.0, dist)
-        samples.append(Sample("translation", dist, measure(render(pattern, hom, rng), hom)))
-    return samples
-
-
-def run_project_conics(pattern: Pattern, rotations: list[int], distances: list[int], seed: int) -> list[Sample] | None:
-    """The conic pattern through the project's renderer and ``detect_conics``; None if they are missing.
-
-    A and D are drawn as :class:`~invariant_recognition.render.shapes.Annulus`
-    (holding B and C) on a 400 x 400 mm card; the detector's exact conics are
-    matched to the design by centre and size, and their covariances give
-    the first-order prediction.
-    """
-    try:
-        from invariant_recognition.camera import Intrinsics
-        from invariant_recognition.detector import detect_conics
-        from invariant_recognition.render.cards import Card
-        from invariant_recognition.render.pose import Pose
-        from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
-        from invariant_recognition.render.shapes import Annulus
-    except ImportError:
-        return None
-    e = pattern.conics
-    ink = (BLACK, BLACK, BLACK)
-    card = Card("stability_conics", 400.0, 400.0, (Annulus(e["A"], e["B"], ink), Annulus(e["C"], e["D"], ink)),
-                colour=(WHITE, WHITE, WHITE))
-    intrinsics = Intrinsics(WIDTH, HEIGHT, K)
-    settings = RenderSettings(supersampling=8, blur_sigma_px=BLUR_SIGMA, noise_sigma=NOISE_SIGMA)
-
-    def measure(image: np.ndarray, hom: np.ndarray) -> Measurement:
-        found: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        detected = [c for c in detect_conics(image).conics if c.kind == "exact" and c.ellipse is not None]
-        for name, ellipse in e.items():
-            try:
-                expected = matrix_to_ellipse(transform_conic(ellipse_to_matrix(ellipse), hom))
-            except InvariantRecognitionError:
-                continue
-            for c in detected:
-                if (math.hypot(c.ellipse.cx - expected.cx, c.ellipse.cy - expected.cy) <= 0.3 * expected.b + 1.0
-                        and abs(c.ellipse.a - expected.a) <= 0.2 * expected.a + 1.0):
-                    found[name] = (c.matrix, c.covariance)
-                    break
-        out: Measurement = {}
-        for pair in PAPER_CONICS:
-            if pair[0] in found and pair[1] in found:
-                (ma, ca), (mb, cb) = found[pair[0]], found[pair[1]]
-                try:
-                    res = pair_invariants_covariance(ma, ca, mb, cb)
-                except InvariantRecognitionError:
-                    continue
-                out[pair] = (res.values[None, :], np.sqrt(np.diag(res.covariance))[None, :])
-        return out
-
-    samples: list[Sample] = []
-    frame = 0
-    for motion, params in (("rotation", rotations), ("translation", distances)):
-        for value in params:
-            angle, dist = (value, ROTATION_DISTANCE) if motion == "rotation" else (0.0, value)
-            a = math.radians(angle)
-            rot = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-            image = render_frame(intrinsics, [Placement(card, Pose(rot, np.array([0.0, 0.0, dist / 1000])))],
-                                 settings, seed=seed + frame).image
-            frame += 1
-            hom = homography(angle, dist)
-            samples.append(Sample(motion, value, measure(image, hom)))
-            if motion == "rotation":
-                small = cv2.resize(image, None, fx=REDUCTION, fy=REDUCTION, interpolation=cv2.INTER_LINEAR)
-                samples.append(Sample("reduction", value, measure(small, REDUCE @ hom)))
-    return samples
 
 
 @dataclass(frozen=True)
@@ -529,8 +194,8 @@ def _fmt(values: np.ndarray, digits: int) -> str:
 def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row], samples: list[Sample],
                 design: dict[str, np.ndarray], paper_design: dict[str, str], paper_rel: dict[str, str],
                 rel_power: int | tuple[int, ...] = 1, target: float | None = None,
-                pattern_label: str = "", paper_all: dict[str, str] | None = None) -> list[tuple[str, float]]:
-    """Print one table; ``columns``: (header, invariant key, value index).  Returns sigma/|I| per column.
+                pattern_label: str = "", paper_all: dict[str, str] | None = None) -> dict:
+    """Print one table; ``columns``: (header, invariant key, value index).  Returns its figures.
 
     ``rel_power``: the powers ``p`` of the ``sigma/|I|^p`` rows printed (the
     paper's own figures go under the last one).
@@ -546,14 +211,17 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
     print(f"{'design':<12}{'ours':<16}" + "".join(f"{design[k][c]:>{width}.4g}" for _, k, c in columns))
     print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_design[h]:>{width}}" for h, _, _ in columns))
     digits = 4
+    figures: dict = {"title": title, "columns": {h: {"design": design[k][c], "rows": []} for h, k, c in columns}}
     for row in rows:
+        for h, k, c in columns:
+            figures["columns"][h]["rows"].append({"label": row.label, "motion": row.motion, "low": row.low,
+                                                  "high": row.high, **_moments(_collect(samples, [row], k, c)[0])})
         rng = f"{row.low:g}°↔{row.high:g}°" if row.motion != "translation" else f"{row.low / 10:g}↔{row.high / 10:g} cm"
         cells = "".join(f"{_fmt(_collect(samples, [row], k, c)[0], digits):>{width}}" for _, k, c in columns)
         counts = [len(_collect(samples, [row], k, c)[0]) for _, k, c in columns]
         print(f"{row.label:<12}{rng:<16}{cells}   n={min(counts)}..{max(counts)}")
         print(f"{'  paper':<12}{'':<16}" + "".join(f"{row.paper.get(h, ''):>{width}}" for h, _, _ in columns))
     powers = (rel_power,) if isinstance(rel_power, int) else tuple(rel_power)
-    rels = []
     all_cells, pred_cells = "", ""
     rel_cells = {p: "" for p in powers}
     for h, k, c in columns:
@@ -562,8 +230,11 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
         for p in powers:
             rel = v.std(ddof=1) / abs(v.mean()) ** p if len(v) > 1 else math.nan
             rel_cells[p] += f"{rel:>{width}.2g}"
-        rels.append((h, v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan))
-        pred_cells += f"{(np.median(pred) if len(pred) else math.nan):>{width}.2g}"
+        predicted = np.median(pred) if len(pred) else math.nan
+        pred_cells += f"{predicted:>{width}.2g}"
+        figures["columns"][h].update(
+            all=_moments(v), first_order_sigma=predicted,
+            sigma_rel={str(p): v.std(ddof=1) / abs(v.mean()) ** p if len(v) > 1 else math.nan for p in powers})
     print(f"{'All':<12}{'':<16}{all_cells}")
     if paper_all:
         print(f"{'  paper':<12}{'':<16}" + "".join(f"{paper_all.get(h, ''):>{width}}" for h, _, _ in columns))
@@ -576,8 +247,17 @@ def print_table(title: str, columns: list[tuple[str, str, int]], rows: list[Row]
     print(f"{'':<12}{'paper':<16}" + "".join(f"{paper_rel.get(h, ''):>{width}}" for h, _, _ in columns))
     print(f"{'first-order σ':<16}{'(median)':<12}{pred_cells}")
     if target is not None:
-        print(_target_line(samples, columns, target, pattern_label))
-    return rels
+        verdicts = _target_verdicts(samples, columns, target)
+        print(_target_line(verdicts, target, pattern_label))
+        figures["target"] = {"sigma_rel": target, "pattern": pattern_label, "pairs": verdicts}
+    return figures
+
+
+def _moments(values: np.ndarray) -> dict:
+    """Mean, sample std and count, as :func:`_fmt` prints them (mean and std None below two values)."""
+    if len(values) < 2:
+        return {"mean": None, "std": None, "n": len(values)}
+    return {"mean": float(values.mean()), "std": float(values.std(ddof=1)), "n": len(values)}
 
 
 def _paper_rel(cell: str) -> str:
@@ -588,8 +268,8 @@ def _paper_rel(cell: str) -> str:
     return f"{std / abs(mean):.2g}"
 
 
-def _target_line(samples: list[Sample], columns: list[tuple[str, str, int]], target: float, pattern_label: str) -> str:
-    """``target: <pattern>: AB met (s1, s2); ...`` over rotation 0-60 deg, one verdict per invariant key.
+def _target_verdicts(samples: list[Sample], columns: list[tuple[str, str, int]], target: float) -> list[dict]:
+    """Per invariant key over rotation 0-60 deg: ``key``, ``met``, ``sigma_rel`` per column, angles ``missing``.
 
     A key is met when every one of its columns has sigma/|I| <= ``target``
     over the rotation images up to 60 deg *and* was measured at every one
@@ -608,29 +288,47 @@ def _target_line(samples: list[Sample], columns: list[tuple[str, str, int]], tar
                 v, _ = _collect(samples, [window], k, c)
                 rels.append(v.std(ddof=1) / abs(v.mean()) if len(v) > 1 else math.nan)
         met = not missing and all(np.isfinite(r) and r <= target for r in rels)
-        detail = ", ".join(f"{r:.2g}" for r in rels)
-        if missing:
-            detail += f"; not measured at {', '.join(f'{a:g}°' for a in missing)}"
-        verdicts.append(f"{key} {'met' if met else 'NOT met'} (σ/|I| {detail})")
+        verdicts.append({"key": key, "met": met, "sigma_rel": rels, "missing": missing})
+    return verdicts
+
+
+def _target_line(verdicts: list[dict], target: float, pattern_label: str) -> str:
+    """``target: <pattern>: AB met (s1, s2); ...``: the verdicts of :func:`_target_verdicts` as one line."""
+    cells = []
+    for v in verdicts:
+        detail = ", ".join(f"{r:.2g}" for r in v["sigma_rel"])
+        if v["missing"]:
+            detail += f"; not measured at {', '.join(f'{a:g}°' for a in v['missing'])}"
+        cells.append(f"{v['key']} {'met' if v['met'] else 'NOT met'} (σ/|I| {detail})")
     label = f" [{pattern_label}]" if pattern_label else ""
-    return f"target σ/|I| <= {target:g} up to 60° slant{label}: " + "; ".join(verdicts)
+    return f"target σ/|I| <= {target:g} up to 60° slant{label}: " + "; ".join(cells)
 
 
-def _limits(samples: list[Sample], key: str) -> str:
-    """Largest angle / distance at which ``key`` was measured in each sequence."""
-    def largest(motion: str, unit: str, div: float) -> str:
-        found = [s.parameter for s in samples if s.motion == motion and key in s.values]
-        return f"{max(found) / div:g}{unit} ({motion})" if found else f"never ({motion})"
+def _largest(samples: list[Sample], key: str) -> dict[str, float | None]:
+    """Largest angle (deg) / distance (mm) at which ``key`` was measured, per sequence (None: never)."""
+    found = {motion: [s.parameter for s in samples if s.motion == motion and key in s.values]
+             for motion in ("rotation", "reduction", "translation")}
+    return {motion: max(values) if values else None for motion, values in found.items()}
+
+
+def _limits(samples: list[Sample], key: str, figures: dict) -> str:
+    """Largest angle / distance at which ``key`` was measured in each sequence; kept in ``figures["found_up_to"]``."""
+    largest = _largest(samples, key)
+    figures.setdefault("found_up_to", {})[key] = largest
+
+    def cell(motion: str, unit: str, div: float) -> str:
+        value = largest[motion]
+        return f"{value / div:g}{unit} ({motion})" if value is not None else f"never ({motion})"
 
     return f"{key}: found up to " + ", ".join(
-        [largest("rotation", "°", 1), largest("reduction", "°", 1), largest("translation", " cm", 10)]
+        [cell("rotation", "°", 1), cell("reduction", "°", 1), cell("translation", " cm", 10)]
     )
 
 
 # Tables --------------------------------------------------------------------------------
 
 
-def table_x(samples: list[Sample], design: dict) -> None:
+def table_x(samples: list[Sample], design: dict) -> dict:
     """Seed Table X: the cross ratio."""
     rows = [
         Row("Rotation", "rotation", 0, 60, {"cr_A": "2.69 ± 0.02", "cr_B": "11.9 ± 0.1", "cr_C": "4.02 ± 0.06"}),
@@ -639,14 +337,15 @@ def table_x(samples: list[Sample], design: dict) -> None:
         Row("Translation", "translation", 260, 920, {"cr_A": "2.74 ± 0.03", "cr_B": "12.3 ± 0.2", "cr_C": "4.08 ± 0.05"}),
     ]
     cols = [("cr_A", "cr_A", 0), ("cr_B", "cr_B", 0), ("cr_C", "cr_C", 0)]
-    print_table("Table X (seed) — cross ratio; points: corners as intersections of sub-pixel edge lines",
+    figures = print_table("Table X (seed) — cross ratio; points: corners as intersections of sub-pixel edge lines",
                 cols, rows, samples, design, {"cr_A": "2 2/3", "cr_B": "12", "cr_C": "4"},
                 {"cr_A": "0.02", "cr_B": "0.02", "cr_C": "0.02"})
     for key in ("cr_A", "cr_B", "cr_C"):
-        print("  " + _limits(samples, key))
+        print("  " + _limits(samples, key, figures))
+    return figures
 
 
-def table_xi(samples: list[Sample], design: dict) -> None:
+def table_xi(samples: list[Sample], design: dict) -> dict:
     """Seed Table XI: the five-point invariants."""
     paper = {
         "Rotation": ("0.60 ± 0.02", "2.7 ± 0.1", "0.401 ± 0.003", "4.4 ± 0.1", "0.853 ± 0.003", "1.199 ± 0.005"),
@@ -662,15 +361,16 @@ def table_xi(samples: list[Sample], design: dict) -> None:
         Row("Translation", "translation", 260, 2050, dict(zip(heads, paper["Translation"]))),
     ]
     cols = [(h, h[1], int(h[-1]) - 1) for h in heads]
-    print_table("Table XI (seed) — five coplanar points; points: pentagon vertices as edge-line intersections",
+    figures = print_table("Table XI (seed) — five coplanar points; points: pentagon vertices as edge-line intersections",
                 cols, rows, samples, design,
                 dict(zip(heads, ["0.618", "2.618", "0.401", "4.41", "0.858", "1.197"])),
                 dict(zip(heads, ["0.02", "0.03", "0.02", "0.02", "0.006", "0.007"])))
     for key in ("A", "B", "C"):
-        print("  " + _limits(samples, key))
+        print("  " + _limits(samples, key, figures))
+    return figures
 
 
-def table_xii(samples: list[Sample], design: dict, source: str, pattern_label: str) -> None:
+def table_xii(samples: list[Sample], design: dict, source: str, pattern_label: str) -> dict:
     """Seed Table XII: the conic-pair invariants (paper's pairs AB, AD, CD); ``source``: how conics were found."""
     heads = ["IAB_1", "IAB_2", "IAD_1", "IAD_2", "ICD_1", "ICD_2"]
     paper = {
@@ -687,7 +387,7 @@ def table_xii(samples: list[Sample], design: dict, source: str, pattern_label: s
         Row("Translation", "translation", 260, 2100, dict(zip(heads, paper["tra"]))),
     ]
     cols = [(h, h[1:3], int(h[-1]) - 1) for h in heads]
-    print_table(f"Table XII (seed) — two coplanar conics; {source}",
+    figures = print_table(f"Table XII (seed) — two coplanar conics; {source}",
                 cols, [r for r in rows if r.paper or r.high == 60], samples, design,
                 dict(zip(heads, ["4.47", "5.46", "-30.4", "-70.1", "9.02", "6.46"])),
                 dict(zip(heads, ["5e-4", "7e-4", "6e-4", "2e-4", "7e-4", "7e-4"])), rel_power=(1, 2),
@@ -695,10 +395,11 @@ def table_xii(samples: list[Sample], design: dict, source: str, pattern_label: s
                 paper_all=dict(zip(heads, ("4.46 ± 0.01", "5.44 ± 0.02", "-30.1 ± 0.5", "-69.7 ± 0.8",
                                            "9.01 ± 0.06", "6.45 ± 0.03"))))
     for key in PAPER_CONICS:
-        print("  " + _limits(samples, key))
+        print("  " + _limits(samples, key, figures))
+    return figures
 
 
-def table_xiii(samples: list[Sample], design: dict) -> None:
+def table_xiii(samples: list[Sample], design: dict) -> dict:
     """Seed Table XIII: the non-Euclidean distance on the pentagon pattern (one pentagon's corners, another's conic)."""
     heads = ["δ(x3,x4)", "δ(x1,x3)", "δ(x1,x2)"]
     keys = ["d34", "d13", "d12"]
@@ -715,7 +416,7 @@ def table_xiii(samples: list[Sample], design: dict) -> None:
         Row("Translation", "translation", 260, 2100, dict(zip(heads, paper["tra"]))),
     ]
     cols = [(h, k, 0) for h, k in zip(heads, keys)]
-    print_table(f"Table XIII (seed) — non-Euclidean distance (Eq. 13) on the pentagon pattern: x1..x4 = corners 1-4 "
+    return print_table(f"Table XIII (seed) — non-Euclidean distance (Eq. 13) on the pentagon pattern: x1..x4 = corners 1-4 "
                 f"of pentagon {DISTANCE_POINTS}, c = the conic through pentagon {DISTANCE_REFERENCE}'s corners "
                 "(the paper does not say which points it used: its values are for scale)",
                 cols, rows, samples, design,
@@ -726,7 +427,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="10-degree steps and half the distances")
     parser.add_argument("--seed", type=int, default=1991, help="noise seed")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     rotations = ROTATIONS[::2] if args.quick else ROTATIONS
     distances = DISTANCES[::2] if args.quick else DISTANCES
     print(f"camera {WIDTH}x{HEIGHT} px, f = {FOCAL:g} px; blur σ = {BLUR_SIGMA} px, noise σ = {NOISE_SIGMA} grey levels; "
@@ -736,32 +439,37 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     cr_pattern, cr_labels = cross_ratio_pattern()
     cr_samples = run_pattern(cr_pattern, cr_labels, rotations, distances, args.seed)
-    table_x(cr_samples, design_values(cr_pattern, cr_labels))
+    results: dict = {"quick": args.quick, "seed": args.seed}
+    results["table_x"] = table_x(cr_samples, design_values(cr_pattern, cr_labels))
     fp_pattern = five_point_pattern()
     fp_samples = run_pattern(fp_pattern, None, rotations, distances, args.seed + 1)
-    table_xi(fp_samples, design_values(fp_pattern, None))
+    results["table_xi"] = table_xi(fp_samples, design_values(fp_pattern, None))
     pn_pattern = pentagon_conic_pattern()
     pn_design = design_values(pn_pattern, None)
+    results["pentagon_design_residual"] = design_residual(pn_design)
     print(f"\npentagon pattern: Table XII design values solved to {design_residual(pn_design):.1e} "
           "(largest |design - paper|, from the conics through the design vertices)")
     pn_samples = run_pattern(pn_pattern, None, rotations, distances, args.seed + 4)
-    table_xii(pn_samples, pn_design, "the paper's pattern: four pentagons, each conic the one through its five corners "
+    results["table_xii_pentagons"] = table_xii(pn_samples, pn_design, "the paper's pattern: four pentagons, each conic the one through its five corners "
               "(edge-line intersections), σ propagated from the corner covariances", "pentagons")
-    table_xiii(pn_samples, pn_design)
+    results["table_xiii"] = table_xiii(pn_samples, pn_design)
     cn_pattern = conic_pattern()
     cn_samples = run_pattern(cn_pattern, None, rotations, distances, args.seed + 2)
     cn_design = design_values(cn_pattern, None)
-    table_xii(cn_samples, cn_design, "disc pattern, bench renderer; conics fitted (fitting.fit_conic) to the "
+    results["table_xii_discs"] = table_xii(cn_samples, cn_design, "disc pattern, bench renderer; conics fitted (fitting.fit_conic) to the "
               "bench's sub-pixel edge points, curvature bias undone", "discs, bench renderer")
     project = run_project_conics(cn_pattern, rotations, distances, args.seed + 3)
     if project is None:
         print("\n(project renderer / detect_conics not importable: Table XII through the pipeline skipped)")
     else:
-        table_xii(project, cn_design, "disc pattern, project pipeline: render.scene.render_frame (annuli A-B, C-D) "
+        results["table_xii_discs_project"] = table_xii(project, cn_design, "disc pattern, project pipeline: render.scene.render_frame (annuli A-B, C-D) "
                   "-> detector.detect_conics (exact conics)", "discs, project renderer + detector")
         cn_samples = cn_samples + project
     cn_samples = cn_samples + pn_samples
-    print(f"\n{sum(len(s) for s in (cr_samples, fp_samples, cn_samples))} images in {time.perf_counter() - start:.0f} s")
+    images, seconds = sum(len(s) for s in (cr_samples, fp_samples, cn_samples)), time.perf_counter() - start
+    print(f"\n{images} images in {seconds:.0f} s")
+    results.update(images=images, seconds=seconds)
+    report.write(results)
     return 0
 
 

@@ -38,10 +38,11 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
+from _common import BENCH_DIR, JsonReport, add_json_option
+
 __all__ = ["MANIFEST", "Entry", "FetchError", "entries", "fetch_all", "main"]
 
-BENCH = Path(__file__).resolve().parent
-MANIFEST = BENCH / "datasets" / "ellipse_datasets.json"
+MANIFEST = BENCH_DIR / "datasets" / "ellipse_datasets.json"
 RAW_HOST = "https://raw.githubusercontent.com"
 
 
@@ -144,18 +145,21 @@ def fetch_all(data: Path, files: list[Entry], mirror: Path | None = None, copies
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", type=Path, default=BENCH / "data", help="data folder to fill (default bench/data)")
+    ap.add_argument("--data", type=Path, default=BENCH_DIR / "data", help="data folder to fill (default bench/data)")
     ap.add_argument("--manifest", type=Path, default=MANIFEST)
     ap.add_argument("--from-mirror", type=Path, help="folder of git mirrors of the source repositories")
     ap.add_argument("--from-files", type=Path, help="a data folder assembled before (same layout)")
     ap.add_argument("--download", action="store_true", help="download what is still missing from the source host")
+    add_json_option(ap)
     args = ap.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     try:
         files = entries(json.loads(args.manifest.read_text()))
     except FetchError as exc:
         print(f"{args.manifest}: {exc}", file=sys.stderr)
         return 1
     problems = fetch_all(args.data, files, args.from_mirror, args.from_files, args.download)
+    report.write({"data": args.data, "files": len(files), "in_place": len(files) - len(problems), "problems": problems})
     if problems:
         print(f"{len(problems)} of {len(files)} files not in place:", *problems, sep="\n  ", file=sys.stderr)
         return 1

@@ -29,25 +29,22 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 
+from _common import JsonReport, add_json_option
+
+import _stability_imaging as imaging
+import _stability_measure as measure
+import _stability_patterns as patterns
 import numpy as np
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-import _stability_imaging as imaging  # noqa: E402
-import _stability_patterns as patterns  # noqa: E402
-import bench_stability as bs  # noqa: E402
-
-from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
-from invariant_recognition.uncertainty import pair_invariants_covariance  # noqa: E402
+from invariant_recognition.errors import InvariantRecognitionError
+from invariant_recognition.uncertainty import pair_invariants_covariance
 
 EDGE_SIGMA = 0.05  # px, scatter of one sub-pixel edge point about its side line (scale only)
 GAP = 8.0  # mm between pentagons
 MIN_SIDE = 10.0  # mm
 MAX_RADIUS = 42.0  # mm, corner to centroid
-SCORED_SLANTS = (0.0, 60.0)  # deg, at bs.ROTATION_DISTANCE
+SCORED_SLANTS = (0.0, 60.0)  # deg, at measure.ROTATION_DISTANCE
 CHECKED_SLANTS = (0.0, 60.0, 70.0)  # deg: corners in the image
 
 
@@ -131,8 +128,8 @@ def score(x: np.ndarray) -> tuple[float, float, float]:
             penalty += 10 * max(0.0, GAP - _polygon_gap(polys[a], polys[b])) ** 2
     worst = 0.0
     for slant in CHECKED_SLANTS:
-        hom = imaging.homography(slant, bs.ROTATION_DISTANCE)
-        image = {n: bs._project(hom, v) for n, v in pattern.polygons.items()}
+        hom = imaging.homography(slant, measure.ROTATION_DISTANCE)
+        image = {n: measure.project_points(hom, v) for n, v in pattern.polygons.items()}
         for v in image.values():
             penalty += float(np.sum(np.maximum(0, 15 - v) ** 2))
             penalty += float(np.sum(np.maximum(0, v - [imaging.WIDTH - 16, imaging.HEIGHT - 16]) ** 2))
@@ -201,11 +198,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--iterations", type=int, default=300)
     parser.add_argument("--step", type=float, default=0.3, help="scale of the initial search steps")
+    add_json_option(parser)
     args = parser.parse_args(argv)
+    report = JsonReport.start(__file__, args)
     x = vector_from_layout(patterns.PENTAGON_LAYOUT)
     total, worst, penalty = score(x)
     print(f"committed layout: largest predicted sigma/|I| {worst:.3g} (edge sigma {EDGE_SIGMA} px), penalty {penalty:.3g}")
+    results: dict = {"edge_sigma_px": EDGE_SIGMA, "committed": {"sigma_rel": worst, "penalty": penalty, "score": total}}
     if not args.search:
+        report.write(results)
         return 0
     start = x if args.start == "committed" else plain_start()
     steps = args.step * np.concatenate([[0.15] * 9, [2, 0.1, 5, 5], [0.12] * 20, [0.05, 0.3]])
@@ -213,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     total, worst, penalty = score(found)
     print(f"found: largest predicted sigma/|I| {worst:.3g}, penalty {penalty:.3g}")
     print(layout_from_vector(found))
+    results["found"] = {"sigma_rel": worst, "penalty": penalty, "score": total, "start": args.start, "seed": args.seed,
+                        "iterations": args.iterations, "layout": repr(layout_from_vector(found))}
+    report.write(results)
     return 0
 
 

@@ -5,14 +5,11 @@ from __future__ import annotations
 import hashlib
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-
-from fetch_datasets import MANIFEST, FetchError, entries, fetch_all, main  # noqa: E402
+from fetch_datasets import MANIFEST, FetchError, entries, fetch_all, main
 
 IMAGE = b"\x89PNG not really an image"
 GT = b"1\n1 2 3 4 5\n"

@@ -3,19 +3,16 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-
-from _photos import (  # noqa: E402
+from _photos import (
     GroundTruthError, MatchCounts, ellipse_iou, match_ellipses, parse_aamed_result, parse_ground_truth, prf,
     stored_result_counts,
 )
 
-from invariant_recognition.conic import Ellipse  # noqa: E402
+from invariant_recognition.conic import Ellipse
 
 # IoU is sampled on a 512 x 512 grid: its error is a few 1e-3 on these sizes.
 IOU_TOL = 5e-3
