@@ -203,8 +203,9 @@ class _Replayer:
         with self._lock:
             return {"drops": {node: {reason[8:]: n for reason, n in counts.items()}
                               for node, counts in self.drops.items()},
-                    "flows": {node: dict(flows) for node, flows in self.flows.items()},
-                    "stage_p50_ms": {node: dict(stages) for node, stages in self.stages.items()}}
+                    "flows": {node: {k: _number(v) for k, v in flows.items()} for node, flows in self.flows.items()},
+                    "stage_p50_ms": {node: {k: _number(v) for k, v in stages.items()}
+                                     for node, stages in self.stages.items()}}
 
     def stage_times(self) -> str:
         """Median stage times the nodes reported (their rolling windows), ms."""
@@ -257,6 +258,16 @@ class _Replayer:
         self._thread.join(timeout=5)
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+
+
+def _number(text: str) -> int | float | str:
+    """A /diagnostics value as the number it holds (the text itself when it is none)."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _rss_kib(pid: int) -> int:

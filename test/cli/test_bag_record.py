@@ -42,20 +42,32 @@ def talker(ros_env):
 
 
 def _wait_matched(publisher, timeout: float = 10.0) -> None:
+    """Until the recorder's subscription has matched ``publisher``.
+
+    The recorder subscribes only once its graph shows the publisher, so its
+    reader pairs with the known writer as it is created; the publisher then
+    counts the reader once the reader's announcement arrives, and from then
+    on both ends are matched.
+    """
     deadline = time.monotonic() + timeout
     while publisher.get_subscription_count() < 1:
         assert time.monotonic() < deadline, "recorder never subscribed"
         time.sleep(0.02)
-    time.sleep(0.3)  # let the subscriber side finish matching too
 
 
 def _publish(publisher, texts: list[str], period: float = 0.01) -> None:
     for text in texts:
         publisher.publish(String(data=text))
         time.sleep(period)
-    # Acknowledgements from another process can wait for a DDS heartbeat (seconds): bound the wait,
-    # the bag read back afterwards is the real check that everything arrived.
-    publisher.wait_for_all_acked(Duration(seconds=1))
+
+
+def _wait_acknowledged(publisher, timeout_s: float = 20.0) -> None:
+    """Until every subscriber has acknowledged every message ``publisher`` sent.
+
+    The recorder's reader acknowledges what it holds; acknowledgements from
+    another process come with the writer's next heartbeat (seconds).
+    """
+    assert publisher.wait_for_all_acked(Duration(seconds=timeout_s)), "the recorder did not acknowledge every message"
 
 
 def _texts(path: Path, topic: str = "/chatter") -> list[str]:
@@ -72,7 +84,7 @@ def test_cli_record_keeps_everything_on_signal(tmp_path, talker, ros_env, sig):
         _wait_matched(publisher)
         sent = [f"hello {i}" for i in range(25)]
         _publish(publisher, sent)
-        time.sleep(0.2)
+        _wait_acknowledged(publisher)
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=20)
     finally:

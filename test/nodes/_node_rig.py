@@ -1,7 +1,8 @@
 """Helpers for the node tests: nodes spinning in-process, a probe node, rendered frames.
 
 :class:`Rig` spins the nodes under test and a probe node on a background
-multi-threaded executor in a private rclpy context; the probe publishes
+executor of the kind the executables spin (:func:`production_executor`)
+in a private rclpy context; the probe publishes
 inputs (reliable, which sensor-data subscriptions accept) and records every
 message of the topics it listens to, including ``/diagnostics``, whose
 ``reason.<key>`` and ``logged.<key>`` values tell why input was dropped
@@ -25,14 +26,14 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.srv import AddDiagnostics
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Header
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.nodes._node_base import BackgroundSpin
+from invariant_recognition.nodes._node_base import EXECUTORS, BackgroundSpin, executor_name
 from invariant_recognition.render import RenderSettings, model_specs, render_frame, still_scenes
 from msg_adapters.camera_info import intrinsics_to_camera_info
 from msg_adapters.image import array_to_image
@@ -42,6 +43,23 @@ TIMEOUT_S = 15.0
 K = np.array([[400.0, 0.0, 159.5], [0.0, 400.0, 119.5], [0.0, 0.0, 1.0]])
 INTRINSICS = Intrinsics(320, 240, K)
 LABELS = ("pair_01", "pair_03")
+
+
+def production_executor(context: rclpy.Context) -> Executor:
+    """An executor in ``context`` of the kind the one-process pipeline spins (``make_executor``'s choice).
+
+    That is :func:`~invariant_recognition.nodes._node_base.executor_name`:
+    rclpy's single-threaded executor unless ``INVARIANT_RECOGNITION_EXECUTOR``
+    says ``events``.  ``make_executor`` itself builds in the default context,
+    which the rigs do not use.
+    """
+    name = executor_name()
+    assert name in EXECUTORS, f"{name!r} names no executor of the package"
+    if name == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def header(stamp_ns: int, frame_id: str = "camera_optical_frame") -> Header:
@@ -143,7 +161,7 @@ class Rig:
         self._lock = threading.Lock()
         self._publishers: dict[str, Any] = {}
         self.listen("/diagnostics", DiagnosticArray)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = production_executor(self.context)
         for node in [*self.nodes, self.probe]:
             self.executor.add_node(node)
         self._spin = BackgroundSpin(self.executor)

@@ -13,7 +13,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from _node_rig import call_answered, lookup_client, model_base_file, stop_cleanly
+from _node_rig import call_answered, lookup_client, model_base_file, production_executor, stop_cleanly
 from invariant_recognition.errors import InvariantRecognitionError
 from invariant_recognition.nodes._node_base import (EXECUTOR_VARIABLE, EXECUTORS, _events_available, executor_name,
                                                     make_executor)
@@ -51,6 +51,23 @@ def test_the_variable_chooses_and_single_is_the_default(context, monkeypatch) ->
     executor = make_executor()
     assert type(executor) is type(EventsExecutor())  # a factory in rclpy.experimental, not a class
     executor.shutdown()
+
+
+@pytest.mark.parametrize("name", ["", "single", "events"])
+def test_the_node_rigs_spin_the_executor_the_executables_make(context, monkeypatch, name: str) -> None:
+    if name == "events" and not _events_available():
+        pytest.skip("this rclpy has no EventsExecutor")
+    monkeypatch.setenv(EXECUTOR_VARIABLE, name)
+    made = make_executor()
+    own = rclpy.Context()
+    rclpy.init(context=own)
+    try:
+        rig = production_executor(own)
+        assert type(rig) is type(made) and rig.context is own
+        rig.shutdown()
+    finally:
+        made.shutdown()
+        rclpy.shutdown(context=own)
 
 
 def test_an_unknown_name_is_refused_with_the_known_ones() -> None:

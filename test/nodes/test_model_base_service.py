@@ -73,7 +73,8 @@ class _Rig:
         self.client_node = Node("model_base_client", context=self.context)
         self.clients = {name: self.client_node.create_client(AddDiagnostics, f"/model_base/{name}")
                         for name in ("lookup", "add_model", "remove_model", "list_models")}
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        # Two threads, as the model_base executable spins (its main_of(..., threads=2)).
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.server)
         self.executor.add_node(self.client_node)
         self.spin = BackgroundSpin(self.executor)
