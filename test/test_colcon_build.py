@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 # A colcon build into a ROS install space, then ROS tools on it.
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "invariant_recognition"

@@ -79,6 +79,7 @@ def test_the_bench_scripts_are_the_ones_the_readme_lists() -> None:
         assert f"`{name}.py`" in readme, name
 
 
+@pytest.mark.slow
 def test_bag_io_json_holds_the_printed_table(tmp_path: Path) -> None:
     doc, lines = _run("bench_bag_io", "--frames", "3", "--repeat", "1", out=tmp_path / "bag.json")
     _check_envelope(doc, "bench_bag_io")
@@ -98,6 +99,7 @@ def test_bag_io_json_holds_the_printed_table(tmp_path: Path) -> None:
         assert row["read_ratio"] == pytest.approx(row["read_s"] / res["baseline"]["read_s"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_image_conversion_json_holds_every_case(tmp_path: Path) -> None:
     doc, lines = _run("bench_image_conversion", "--number", "3", "--repeat", "1", out=tmp_path / "conv.json")
     _check_envelope(doc, "bench_image_conversion")
@@ -112,6 +114,7 @@ def test_image_conversion_json_holds_every_case(tmp_path: Path) -> None:
             assert memcpy[-3:] == [f"{case['us']:.2f}", f"{case['tobytes_us']:.2f}", f"{case['tobytes_ratio']:.2f}"]
 
 
+@pytest.mark.slow
 def test_shape_cost_json_holds_the_printed_rows(tmp_path: Path) -> None:
     doc, lines = _run("bench_shape", "--cost", out=tmp_path / "shape.json")
     _check_envelope(doc, "bench_shape")
@@ -128,6 +131,7 @@ def test_shape_cost_json_holds_the_printed_rows(tmp_path: Path) -> None:
         assert (row["us_per_extra_point"] is None) == (row["points"] == 4)
 
 
+@pytest.mark.slow
 def test_detection_fits_json_holds_every_cell(tmp_path: Path) -> None:
     doc, lines = _run("bench_detection", "--fits", "--trials", "3", out=tmp_path / "det.json")
     _check_envelope(doc, "bench_detection")
@@ -145,6 +149,7 @@ def test_detection_fits_json_holds_every_cell(tmp_path: Path) -> None:
             assert _same(bias, m["b_bias_px"], "+.3f") and fails == f"{100 * m['non_ellipse']:.0f}%", text
 
 
+@pytest.mark.slow
 def test_pentagon_layout_json_holds_the_committed_score(tmp_path: Path) -> None:
     doc, lines = _run("search_pentagon_layout", out=tmp_path / "layout.json")
     _check_envelope(doc, "search_pentagon_layout")

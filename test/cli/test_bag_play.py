@@ -211,6 +211,7 @@ def test_topic_of_unknown_type_is_skipped_with_a_warning(tmp_path, listener_fact
     assert "not playing /mystery" in caplog.text and "no_such_msgs/msg/Thing" in caplog.text
 
 
+@pytest.mark.slow
 def test_cli_loop_and_clock(tmp_path, listener_factory, ros_env):
     bag = make_bag(tmp_path / "cli_loop.mcap", n=4)
     listener = listener_factory(["/a"], clock=True)
@@ -287,6 +288,7 @@ rclpy.spin(node)
 """
 
 
+@pytest.mark.slow
 def test_subscribers_that_do_not_acknowledge_are_reported(tmp_path, player_node, ros_env):
     bag = make_bag(tmp_path / "one.mcap")
     listener = subprocess.Popen([sys.executable, "-c", _STALLED_LISTENER], env=ros_env)
@@ -312,6 +314,7 @@ def test_negative_wait_count_is_refused():
         PlayOptions(wait_for={"/a": -1})
 
 
+@pytest.mark.slow
 def test_cli_plays_a_rosbags_written_bag(tmp_path, listener_factory, ros_env):
     """A bag written by rosbags' own rosbag2 writer (a bag directory) plays through ``bag play``."""
     from rosbags.rosbag2 import StoragePlugin, Writer

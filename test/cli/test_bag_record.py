@@ -74,6 +74,7 @@ def _texts(path: Path, topic: str = "/chatter") -> list[str]:
     return [m.deserialize().data for m in BagReader(path).messages([topic])]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_cli_record_keeps_everything_on_signal(tmp_path, talker, ros_env, sig):
     _, publisher = talker

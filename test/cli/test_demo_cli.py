@@ -15,6 +15,7 @@ from invariant_recognition.cli import main
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_demo_recognises_the_orbit_bag_through_the_nodes(ros_env, tmp_path: Path) -> None:
     models = tmp_path / "models"
     models.mkdir()

@@ -135,7 +135,7 @@ def test_bad_file_exits_2_and_leaves_the_base_unchanged(tmp_path, files, capsys)
 @pytest.mark.parametrize("text, reason", [
     ("semi_axis", "beyond the largest length of 1e+06 units"),
     ("digits", "a YAML value cannot be read: Exceeds the limit (4300 digits)"),
-    ("nested", "YAML nested too deeply to read"),
+    pytest.param("nested", "YAML nested too deeply to read", marks=pytest.mark.slow),
 ], ids=["semi_axis_1e300", "5000_digits", "nested"])
 def test_hostile_numbers_and_nesting_exit_2_with_the_reason(tmp_path, capsys, text, reason):
     path = tmp_path / "hostile.yaml"
@@ -206,6 +206,7 @@ def test_by_label_names_a_label_made_of_digits(tmp_path, capsys):
     assert code == 0 and out.startswith("model 1: 1234")
 
 
+@pytest.mark.slow
 def test_console_entry_point_runs_the_command(tmp_path, files):
     db = tmp_path / "models.sqlite"
     result = subprocess.run([sys.executable, "-m", "invariant_recognition", "models", "add", "--db", str(db), str(files["bad"])],

@@ -253,6 +253,7 @@ def _mean_offset(ellipse: Ellipse, edgels) -> float:
     return float(np.mean(d[np.abs(d) < 1.5]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("inside", "patch"), [(120.0, 330.0), (150.0, -90.0)], ids=["clipped-at-255", "clipped-at-0"])
 def test_clipped_edges_are_placed_on_the_step(inside: float, patch: float) -> None:
     # Dark inside a saturated bright patch, and bright inside a patch crushed to black: without the
@@ -280,6 +281,7 @@ def test_clipped_edges_stay_where_no_unclipped_edge_shows_the_blur() -> None:
     np.testing.assert_array_equal(detect_edges(image).positions, detect_edges(image, EdgeParams(clip_aware=False)).positions)
 
 
+@pytest.mark.slow
 def test_a_step_clipped_near_its_foot_is_unreliable_and_one_clipped_near_its_middle_is_not() -> None:
     # On a patch of 330 grey levels the unclipped part of the step from 120 holds most of its slope; on
     # one of 600 little more than its foot, which leaves the step's centre poorly determined.

@@ -263,6 +263,7 @@ def test_rejects_a_5000_digit_integer_read_from_yaml(tmp_path):
         load_model_file(_write(tmp_path, text))
 
 
+@pytest.mark.slow
 def test_rejects_deeply_nested_yaml(tmp_path):
     with pytest.raises(ModelFileError, match=r"m\.yaml: YAML nested too deeply to read"):
         load_model_file(_write(tmp_path, "label: " + "[" * 100_000 + "]" * 100_000))

@@ -419,6 +419,7 @@ store.close()
 """
 
 
+@pytest.mark.slow
 def test_reader_in_another_process_never_sees_half_a_model(db):
     import subprocess
     import sys

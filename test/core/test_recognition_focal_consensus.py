@@ -67,6 +67,7 @@ def test_clutter_inconsistent_with_the_frame_focal_length_is_no_label(base, seed
     assert sorted(found) == sorted(present)
 
 
+@pytest.mark.slow
 def test_the_consensus_keeps_the_true_labels(base) -> None:
     labels = found = wrong = 0
     for index in range(RECALL_FRAMES):

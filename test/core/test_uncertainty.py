@@ -251,6 +251,7 @@ def _noisy(rng: np.random.Generator, pts: np.ndarray, covs: np.ndarray, n: int) 
     return pts[None] + np.einsum("kij,nkj->nki", roots, rng.standard_normal((n,) + pts.shape))
 
 
+@pytest.mark.slow
 def test_five_point_covariance_matches_monte_carlo() -> None:
     rng = np.random.default_rng(13)
     covs = _point_covs(rng, 5, 0.05)  # px^2: corners localised to ~0.05 px

@@ -28,6 +28,9 @@ from _replay import BAGS, model_base, process_offline, replay
 from invariant_recognition.render import MODEL_BASE_15
 from invariant_recognition.render.ground_truth import frames_from_document
 
+#: Every test here replays a bag through node processes.
+pytestmark = pytest.mark.slow
+
 #: Pose tolerances per bag: (position error as a fraction of the true distance to the
 #: plane origin, angle between recovered and true plane normal in degrees).  The
 #: still bag is noisier (noise sigma 2, blur 0.8 px, clutter) and its labels smaller

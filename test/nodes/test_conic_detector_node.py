@@ -354,6 +354,7 @@ def test_a_frame_stamped_in_2038_does_not_stop_later_frames(rig: Rig) -> None:
     assert rig.wait_counter(NODE, "time_jump")["time_jump"] == "1"
 
 
+@pytest.mark.slow
 def test_the_bundled_bag_looped_three_times_gives_conics_for_every_image(rig: Rig) -> None:
     """``bag play --loop --loops 3`` into the running node: 54 images, 54 conics messages, 2 jumps."""
     bag = Path(__file__).resolve().parents[2] / "bags" / "labels_still.mcap"

@@ -85,6 +85,7 @@ def test_an_executable_with_an_unknown_executor_exits_2_and_says_why(ros_env, tm
     assert f"{EXECUTOR_VARIABLE}='fastest' names no executor" in done.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [n for n in sorted(EXECUTORS) if n != "events" or _events_available()])
 def test_an_executable_answers_and_stops_cleanly_under_each_executor(ros_env, tmp_path, name) -> None:
     database = model_base_file(tmp_path / "models.sqlite")

@@ -449,6 +449,7 @@ def test_a_request_over_the_total_conic_limit_is_refused(writable: _Rig) -> None
                                           f"{proto.MAX_CONICS_PER_ADD}")
 
 
+@pytest.mark.slow
 def test_the_executable_answers_lookups_while_a_write_is_being_checked(ros_env, database: Path) -> None:
     """The model_base executable (two threads): lookups sent after a large add are answered before it."""
     proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}", "-p", "allow_writes:=true"]),

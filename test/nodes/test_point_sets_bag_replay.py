@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import rclpy
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.parameter import Parameter
@@ -49,6 +50,7 @@ def _play(rig: Rig, bag: Path) -> None:
         player.destroy_node()
 
 
+@pytest.mark.slow
 def test_a_model_learned_from_a_bag_is_stored_and_recognised_in_the_same_bag(ros_env, tmp_path) -> None:
     bag = _bag(tmp_path / "turntable.mcap")
     database = tmp_path / "models.sqlite"

@@ -36,6 +36,7 @@ def hammer(ros_env):
         yield client
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_model_base_stops_cleanly_while_lookups_arrive(hammer, ros_env, tmp_path, sig) -> None:
     database = model_base_file(tmp_path / "models.sqlite")
