@@ -55,7 +55,6 @@ __all__ = [
     "host_description",
     "jsonable",
     "one_thread",
-    "ratio",
     "render_settings",
     "scene_camera",
 ]
@@ -123,13 +122,6 @@ def best_seconds(call: Callable[[], object], repeat: int, number: int = 1) -> fl
     steadier figure.  Timed by :mod:`timeit` (garbage collection off while timing).
     """
     return min(timeit.repeat(call, number=number, repeat=repeat)) / number
-
-
-def ratio(value: float, baseline: float) -> float:
-    """``value / baseline``; NaN when the baseline is zero or not finite."""
-    if baseline == 0 or not math.isfinite(baseline):
-        return math.nan
-    return value / baseline
 
 
 class LoadAverage(NamedTuple):
