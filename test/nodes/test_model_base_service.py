@@ -73,7 +73,8 @@ class _Rig:
         self.client_node = Node("model_base_client", context=self.context)
         self.clients = {name: self.client_node.create_client(AddDiagnostics, f"/model_base/{name}")
                         for name in ("lookup", "add_model", "remove_model", "list_models")}
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        # Two threads, as the model_base executable spins (its main_of(..., threads=2)).
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.server)
         self.executor.add_node(self.client_node)
         self.spin = BackgroundSpin(self.executor)
@@ -448,6 +449,7 @@ def test_a_request_over_the_total_conic_limit_is_refused(writable: _Rig) -> None
                                           f"{proto.MAX_CONICS_PER_ADD}")
 
 
+@pytest.mark.slow
 def test_the_executable_answers_lookups_while_a_write_is_being_checked(ros_env, database: Path) -> None:
     """The model_base executable (two threads): lookups sent after a large add are answered before it."""
     proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}", "-p", "allow_writes:=true"]),
