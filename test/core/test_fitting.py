@@ -477,9 +477,9 @@ def test_moments_taken_with_some_derived_arrays_recompute_the_others_to_the_same
         many = fit_conics(*_batch_of(sets))  # computes m, v0, whitener, weighted, eigen_ratio, ...
     full = many.moments.take([2, 0])
     light = many.moments.take([2, 0], derived=("m", "eigen_ratio"))
-    assert {"m", "eigen_ratio", "weighted", "whitener"} <= set(full.__dict__)
-    assert "m" in light.__dict__ and "eigen_ratio" in light.__dict__
-    assert "weighted" not in light.__dict__ and "whitener" not in light.__dict__
+    assert {"m", "eigen_ratio", "weighted", "whitener"} <= set(full.derived)
+    assert "m" in light.derived and "eigen_ratio" in light.derived
+    assert "weighted" not in light.derived and "whitener" not in light.derived
     for name in ("m", "eigen_ratio", "weighted", "whitener", "t", "v0"):
         assert np.array_equal(getattr(light, name), getattr(full, name)), name
 
@@ -493,7 +493,7 @@ def test_covariances_for_the_wrong_number_of_sets_are_rejected() -> None:
 
 def test_covariance_pseudo_inverse_equals_the_rank_5_eigen_inverse_and_falls_back() -> None:
     """The Cholesky form of (P M P)^+ used by the covariances is the eigen-based one to rounding."""
-    from invariant_recognition import fitting as fitting_module
+    from invariant_recognition.fitting import covariance, methods
 
     rng = np.random.default_rng(5)
     pts = np.concatenate([
@@ -511,14 +511,14 @@ def test_covariance_pseudo_inverse_equals_the_rank_5_eigen_inverse_and_falls_bac
     outer = theta[:, :, None] * theta[:, None, :]
     proj = np.eye(6)[None] - outer
     pmp = proj @ moments.m @ proj
-    ref = fitting_module._pinv5(pmp)
-    got = fitting_module._pinv_off(pmp, outer, proj)
+    ref = methods.pinv5(pmp)
+    got = covariance._pinv_off(pmp, outer, proj)
     assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
     # Singular off theta (M of rank 4): no Cholesky factor, the eigen form is used.
     flat = pmp.copy()
     u = np.linalg.eigh(pmp[0])[1][:, -1]  # an eigenvector orthogonal to theta
     flat[0] -= np.linalg.eigh(pmp[0])[0][-1] * np.outer(u, u)
-    np.testing.assert_array_equal(fitting_module._pinv_off(flat, outer, proj)[0], fitting_module._pinv5(flat[:1])[0])
+    np.testing.assert_array_equal(covariance._pinv_off(flat, outer, proj)[0], methods.pinv5(flat[:1])[0])
 
 
 def test_conic_and_invariant_fits_in_one_call_equal_the_separate_calls() -> None:

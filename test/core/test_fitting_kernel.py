@@ -210,11 +210,11 @@ def test_rendered_ellipses_are_the_same_conics_with_the_kernel_and_match_the_tru
 
 def test_use_compiled_kernel_restores_the_previous_choice() -> None:
     with use_compiled_kernel(False):
-        assert fitting._kernel is None
+        assert fitting.kernel.active() is None
         with use_compiled_kernel(True):
-            assert fitting._kernel is kernel
-        assert fitting._kernel is None
-    assert fitting._kernel is kernel
+            assert fitting.kernel.active() is kernel
+        assert fitting.kernel.active() is None
+    assert fitting.kernel.active() is kernel
 
 
 def test_without_the_extension_the_package_fits_on_numpy_and_says_so_once() -> None:
@@ -226,7 +226,7 @@ def test_without_the_extension_the_package_fits_on_numpy_and_says_so_once() -> N
         "from invariant_recognition import fitting\n"
         "importlib.import_module('invariant_recognition.detector')\n"
         "from invariant_recognition.conic import Ellipse, sample_ellipse\n"
-        "print(fitting.kernel_available(), fitting._kernel)\n"
+        "print(fitting.kernel_available(), fitting.kernel.active())\n"
         "fit = fitting.fit_conic(sample_ellipse(Ellipse(320.3, 240.7, 60.0, 30.0, 0.4), 80))\n"
         "print(repr(fit.matrix.tolist()), fit.rms)\n"
     )
