@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -156,7 +156,7 @@ class SetMoments:
     def __len__(self) -> int:
         return len(self.counts)
 
-    def take(self, which: np.ndarray, derived: tuple[str, ...] | None = None) -> SetMoments:
+    def take(self, which: np.ndarray | Sequence[int], derived: tuple[str, ...] | None = None) -> SetMoments:
         """The moments of the sets ``which`` (indices), in that order.
 
         The derived arrays already computed are carried over; ``derived``: only these (names of

@@ -22,9 +22,9 @@ import pytest
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
-from invariant_recognition.detector import (
-    ConicDetections, DetectorParams, _arc_evidence, _polarity_share, _same_ellipse, _same_ellipses, detect_conics,
-)
+from invariant_recognition.detector import ConicDetections, DetectorParams, detect_conics
+from invariant_recognition.detector.ellipses import same_ellipse, same_ellipses
+from invariant_recognition.detector.evidence import arc_evidence, polarity_share
 from invariant_recognition.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.fitting import fit_conic, geometric_distances
@@ -338,11 +338,11 @@ def test_edgels_near_the_opposite_edge_neither_agree_nor_disagree() -> None:
     row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
     bent = normals.copy()
     bent[near] = turned[near]
-    assert _arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [True]
+    assert arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [True]
     far = np.nonzero(~near)[0][: int(near.sum())]
     bent = normals.copy()
     bent[far] = turned[far]
-    assert _arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [False]
+    assert arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [False]
 
 
 def test_polarity_share_is_one_for_an_outline_and_half_for_mixed_edges() -> None:
@@ -356,34 +356,36 @@ def test_polarity_share_is_one_for_an_outline_and_half_for_mixed_edges() -> None
     normals /= np.hypot(normals[:, 0], normals[:, 1])[:, None]
     row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
     counts = np.array([len(t)])
-    assert _polarity_share(pts, normals, row, counts)[0] == pytest.approx(1.0)
-    assert _polarity_share(pts, -normals, row, counts)[0] == pytest.approx(1.0)  # dark inside or bright inside
+    assert polarity_share(pts, normals, row, counts)[0] == pytest.approx(1.0)
+    assert polarity_share(pts, -normals, row, counts)[0] == pytest.approx(1.0)  # dark inside or bright inside
     mixed = normals * np.where(np.arange(len(t)) % 2 == 0, 1.0, -1.0)[:, None]
-    assert _polarity_share(pts, mixed, row, counts)[0] == pytest.approx(0.5)
+    assert polarity_share(pts, mixed, row, counts)[0] == pytest.approx(0.5)
 
 
 def test_same_ellipse_allows_half_the_minor_axis_in_centre_and_30_percent_in_the_axes() -> None:
     e = np.array([100.0, 100.0, 50.0, 20.0, 0.0])
-    assert _same_ellipse(e, np.array([109.0, 100.0, 62.0, 24.0, 0.5]))
-    assert not _same_ellipse(e, np.array([111.0, 100.0, 50.0, 20.0, 0.0]))  # centre 11 px off, b/2 = 10
-    assert not _same_ellipse(e, np.array([100.0, 100.0, 75.0, 20.0, 0.0]))  # a 50 % longer
+    assert same_ellipse(e, np.array([109.0, 100.0, 62.0, 24.0, 0.5]))
+    assert not same_ellipse(e, np.array([111.0, 100.0, 50.0, 20.0, 0.0]))  # centre 11 px off, b/2 = 10
+    assert not same_ellipse(e, np.array([100.0, 100.0, 75.0, 20.0, 0.0]))  # a 50 % longer
 
 
 def test_same_ellipses_is_same_ellipse_for_every_pair_of_rows() -> None:
     rng = np.random.default_rng(5)
     e = np.column_stack([rng.uniform(90, 110, 30), rng.uniform(90, 110, 30), rng.uniform(40, 60, 30),
                          rng.uniform(15, 25, 30), rng.uniform(-1.5, 1.5, 30)])
-    table = _same_ellipses(e[:12], e[12:])
+    table = same_ellipses(e[:12], e[12:])
     assert table.shape == (12, 18)
-    assert table.tolist() == [[_same_ellipse(a, b) for b in e[12:]] for a in e[:12]]
+    assert table.tolist() == [[same_ellipse(a, b) for b in e[12:]] for a in e[:12]]
     assert 0 < table.sum() < table.size  # both answers occur
-    assert _same_ellipses(e[:3], np.zeros((0, 5))).shape == (3, 0)
+    assert same_ellipses(e[:3], np.zeros((0, 5))).shape == (3, 0)
 
 
 def test_arcs_of_curves_whose_own_fit_is_known_are_the_arcs_found_without_it() -> None:
     """The curves' own fits (level 0 of the halving, kept from the chains' fitting round) give the
     arcs that fitting every level again gives, on the frames of the occluded class."""
-    from invariant_recognition.detector import _Builder, _fit_chains
+    from invariant_recognition.detector.arcs import split_into_arcs
+    from invariant_recognition.detector.builder import Builder
+    from invariant_recognition.detector.chains import fit_chains
     from invariant_recognition.curves import link_edgels
     from invariant_recognition.edges import detect_edges
     from invariant_recognition.render.scene_classes import scene_class
@@ -394,14 +396,14 @@ def test_arcs_of_curves_whose_own_fit_is_known_are_the_arcs_found_without_it() -
         image = scene_class("occluded").render(3, k).image
         edgels = detect_edges(image, params.edges)
         positions = np.array(edgels.positions, dtype=np.float64)
-        builder = _Builder(positions, edgels.sigma**2 + 1.0 / 12.0, params.fit)
-        _fit_chains(edgels, link_edgels(edgels, params.curves), positions, params, builder)
+        builder = Builder(positions, edgels.sigma**2 + 1.0 / 12.0, params.fit)
+        fit_chains(edgels, link_edgels(edgels, params.curves), positions, params, builder)
         general = [e for e in builder.fits if e.kind != "exact" and len(builder.curves[e.curve_id]) >= 20]
         curves = [builder.curves[e.curve_id] for e in general]
         own = [(e.own, e.own_row) for e in general]
         assert all(fits is not None for fits, _ in own)
-        with_own = builder._split_into_arcs(curves, params, own)
-        without = builder._split_into_arcs(curves, params, [(None, -1)] * len(curves))
+        with_own = split_into_arcs(builder, curves, params, own)
+        without = split_into_arcs(builder, curves, params, [(None, -1)] * len(curves))
         assert [a.tolist() for a in with_own] == [a.tolist() for a in without]
         checked += len(with_own)
     assert checked > 0
@@ -499,7 +501,7 @@ def test_edge_gradients_must_follow_the_ellipse_normal(turn_deg: float, agrees: 
     e = Ellipse(50.0, 40.0, 40.0, 30.0, 0.5)
     pts, normals = _ring_with_normals(e, turn_deg)
     row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
-    assert _arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
+    assert arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
 
 
 @pytest.mark.parametrize(("b", "reach", "shows"), [
@@ -513,7 +515,7 @@ def test_an_elongated_ellipse_must_reach_both_ends_of_its_major_axis(b: float, r
     u = (pts[:, 0] - e.cx) * math.cos(e.theta) + (pts[:, 1] - e.cy) * math.sin(e.theta)
     keep = u <= reach * e.a + 1e-9  # the edgels up to ``reach`` of the major axis on one side
     row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
-    found = _arc_evidence(pts[keep], normals[keep], row, np.array([int(keep.sum())]), DetectorParams())
+    found = arc_evidence(pts[keep], normals[keep], row, np.array([int(keep.sum())]), DetectorParams())
     assert found.tolist() == [shows]
 
 
@@ -527,7 +529,7 @@ def test_a_thin_ellipse_has_a_wider_normal_tolerance_at_its_ends() -> None:
         ends = np.abs(np.cos(t)) >= np.quantile(np.abs(np.cos(t)), 0.8)
         normals[ends] = turned[ends]
         row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
-        assert _arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
+        assert arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
 
 
 @pytest.mark.parametrize(("field", "value"), [("min_arc_coverage_deg", -1.0), ("min_arc_coverage_deg", 361.0),

@@ -1,0 +1,164 @@
+"""The fitting rounds over a frame's edgel chains: whole chains, their corner pieces, and the refits."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..curves import CurveChains, corner_pieces, line_rms_many
+from ..edges import Edgels
+from ..fitting import ConicFits, fit_conics, fit_conics_and_invariants, fit_invariants
+from .builder import Builder, UnionFit
+from .curvature import undo_curvature_bias
+from .ellipses import MERGE_SLACK, similar_pairs
+
+if TYPE_CHECKING:
+    from .params import DetectorParams
+
+__all__ = ["fit_chains", "fit_sets", "segments"]
+
+
+def fit_chains(
+    edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: Builder
+) -> None:
+    """Fit every chain: whole if it is an exact conic, else piece by piece.
+
+    A chain that is not an exact conic is broken at its sharp corners; each
+    piece that is long enough and not straight is an exact conic or, failing
+    that (and with ``params.invariant_fits``), an invariant fit.  Exact
+    conics are refitted to their edgels corrected for the blur's curvature
+    bias (when ``builder.blur_var`` > 0; the corrected positions replace the
+    measured ones in ``positions``, the builder's copy).
+
+    Two fitting rounds, each vectorised over all its sets
+    (:func:`.fitting.fit_conics`, screened: residuals only where the cheap
+    parts of the exactness test pass): the first fits every chain and,
+    speculatively, the corner pieces of every chain (used only where the
+    whole chain is not exact); the second refits all exact conics to their
+    corrected edgels (the invariant fits, which reuse the first round's
+    moments, have their residuals computed in the same pass).
+    """
+    min_len = params.curves.min_length
+    straight = params.curves.straight_rms
+    long_k = np.nonzero(chains.lengths() >= min_len)[0]
+    if len(long_k) == 0:
+        return
+    idx, off = segments(chains.edgel_index, chains.offsets, long_k)
+    curved = line_rms_many(positions.take(idx, axis=0), off) >= straight
+    whole_k = long_k[curved]
+    if len(whole_k) == 0:
+        return
+    idx, off = segments(idx, off, np.nonzero(curved)[0])  # the candidate chains' edgels
+    n_whole = len(whole_k)
+    found = corner_pieces(edgels.pixels.take(idx, axis=0), off, chains.closed[whole_k], params.curves)
+    piece_len = np.diff(found.bounds)
+    piece_edgels = idx[np.repeat(off[found.chain], piece_len) + found.index]
+    count = np.bincount(found.chain, minlength=n_whole)
+    several = count[found.chain] > 1
+    long_piece = piece_len >= min_len
+    # Pieces of chains with several: fitted if long and not straight.  A chain broken
+    # into one piece (it lost a corner point) is a general curve as that piece.
+    cand = np.nonzero(several & long_piece)[0]
+    if len(cand):
+        c_idx, c_off = segments(piece_edgels, found.bounds, cand)
+        cand = cand[line_rms_many(positions.take(c_idx, axis=0), c_off) >= straight]
+    trimmed = np.nonzero(~several & long_piece)[0]
+    p_idx, p_off = segments(piece_edgels, found.bounds, np.concatenate([cand, trimmed]))
+    r1_idx = np.concatenate([idx, p_idx])
+    r1_off = np.concatenate([off, off[-1] + p_off[1:]])
+    bounds = r1_off.tolist()
+    curves = [r1_idx[bounds[j] : bounds[j + 1]] for j in range(len(bounds) - 1)]
+    n_pieces = len(cand)
+    owners = found.chain[cand]
+    first = fit_sets(positions.take(r1_idx, axis=0), r1_off, params)
+    exact = first.exact(params.fit)
+    whole_exact = exact[:n_whole]
+    piece_exact = exact[n_whole : n_whole + n_pieces]
+    piece_used = ~whole_exact[owners]
+    trimmed_row = {int(found.chain[r]): n_whole + n_pieces + n for n, r in enumerate(trimmed)}
+    # General curves: one-piece chains that are not exact (as split), then the pieces that are not.
+    one_part = ~found.broken | (count == 1)
+    singles = [j if not found.broken[j] else trimmed_row.get(j, -1) for j in np.nonzero(~whole_exact & one_part)[0]]
+    exact_idx = [np.nonzero(whole_exact)[0], n_whole + np.nonzero(piece_used & piece_exact)[0]]
+    general_idx = np.concatenate(
+        [np.array([j for j in singles if j >= 0], dtype=np.intp), n_whole + np.nonzero(piece_used & ~piece_exact)[0]]
+    )
+    chosen = np.concatenate(exact_idx)
+    inv_fits = None
+    with_invariants = bool(params.invariant_fits and len(general_idx))
+    if with_invariants:
+        general = [curves[j] for j in general_idx]
+        g_idx, g_offsets = segments(r1_idx, r1_off, general_idx)
+        assert first.moments is not None  # fit_conics returns the sets' moments
+        g_moments = first.moments.take(general_idx, derived=("m", "t", "eigen_ratio"))  # what the invariant fits use
+    second = None
+    still = np.zeros(len(chosen), dtype=bool)
+    pairs: list[tuple[int, int]] = []
+    if builder.blur_var > 0 and len(chosen):
+        idx, offsets = segments(r1_idx, r1_off, chosen)
+        counts = np.diff(offsets)
+        moved = undo_curvature_bias(first.matrices[chosen], positions.take(idx, axis=0), counts, builder.blur_var)
+        # Likely duplicates (see Builder.merge_duplicates) have their unions fitted in this round too,
+        # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
+        if params.merge_duplicates:
+            pairs = similar_pairs(builder.ellipses(first, chosen), slack=MERGE_SLACK)
+        if pairs:
+            assumed = positions.copy()
+            assumed[idx] = moved
+        union_idx = [np.concatenate([curves[chosen[a]], curves[chosen[b]]]) for a, b in pairs]
+        unions = [assumed.take(u, axis=0) for u in union_idx]
+        union_offsets = offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
+        r2_points, r2_offsets = np.concatenate([moved] + unions), np.concatenate([offsets, union_offsets])
+        if with_invariants:  # one residual pass for the refits and the invariant fits
+            # General curves share no edgels with exact ones: the corrections below leave their points as they are.
+            second, inv_fits = fit_conics_and_invariants(
+                r2_points, r2_offsets, params.fit, positions.take(g_idx, axis=0), g_offsets, g_moments
+            )
+        else:
+            second = fit_sets(r2_points, r2_offsets, params)
+        second_exact = second.exact(params.fit)
+        still = second_exact[: len(chosen)]
+        kept = np.repeat(still, counts)
+        positions[idx[kept]] = moved.compress(kept, axis=0)
+    # Whole chains first, then pieces; in each, the kept refits first.
+    curve_id = np.full(len(chosen), -1)
+    start = 0
+    for group in exact_idx:
+        rows = np.arange(start, start + len(group))
+        start += len(group)
+        ok = still[rows]
+        if second is not None:
+            curve_id[rows[ok]] = builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact",
+                                                  own=(first, chosen[rows[ok]]))
+        builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact",
+                         own=(first, chosen[rows[~ok]]))
+    for n, (a, b) in enumerate(pairs):
+        # Kept where it is the union merge_duplicates would fit: both refits kept, same positions.
+        if still[a] and still[b] and np.array_equal(unions[n], positions.take(union_idx[n], axis=0)):
+            row = len(chosen) + n
+            assert second is not None  # the refits are made whenever there are pairs
+            builder.unions[(int(curve_id[a]), int(curve_id[b]))] = UnionFit(second, row, bool(second_exact[row]),
+                                                                            union_idx[n])
+    if with_invariants:
+        if inv_fits is None:
+            inv_fits = fit_invariants(positions.take(g_idx, axis=0), g_offsets, covariance=False, moments=g_moments)
+        valid = np.nonzero(inv_fits.valid)[0]
+        builder.add_many([general[n] for n in valid.tolist()], inv_fits, valid, "invariant_fit",
+                         own=(first, general_idx[valid]))
+
+
+def fit_sets(points: np.ndarray, offsets: np.ndarray, params: DetectorParams) -> ConicFits:
+    """Screened :func:`.fitting.fit_conics` of the point sets ``points[offsets[i]:offsets[i+1]]``."""
+    return fit_conics(points, offsets, params.fit, covariance=False, screen=True)
+
+
+def segments(flat: np.ndarray, bounds: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Segments ``which`` of ``flat`` (segment ``i``: ``flat[bounds[i]:bounds[i + 1]]``), one after another.
+
+    Returns the gathered values and their (len(which) + 1,) offsets.
+    """
+    which = np.asarray(which, dtype=np.intp)
+    counts = bounds[which + 1] - bounds[which]
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return flat[np.arange(offsets[-1]) + np.repeat(bounds[which] - offsets[:-1], counts)], offsets

@@ -1,0 +1,114 @@
+"""Undoing the smoothing's bias on the edgels of an exact conic before it is refitted.
+
+Smoothing pulls an edge toward its centre of curvature, and on a thin
+ellipse pushes its two opposite edges apart (see
+:class:`~.params.DetectorParams`, ``curvature_correction``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["undo_curvature_bias"]
+
+
+def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
+    """Edgels moved away from their centre of curvature by ``s_t^2 kappa / 2``.
+
+    Smoothing a curved step edge with a kernel of variance ``s_t^2`` along
+    the edge (tangentially) moves the gradient maximum toward the centre of
+    curvature by ``s_t^2 kappa / 2`` (``kappa``: curvature, 1/px; exact to
+    first order in ``s kappa``; the gradient-magnitude profile along the
+    normal stays a Gaussian, so the parabolic sub-pixel step is unbiased
+    about it).  ``s_t^2`` is :func:`_tangential_variance` at each point's
+    normal, with ``blur_var`` the isotropic part.  ``kappa`` is that of the
+    fitted conic ``mats[i]`` (for the ``counts[i]`` points of set ``i``, sets
+    one after another) at each point:
+    ``(F_y^2 F_xx - 2 F_x F_y F_xy + F_x^2 F_yy) / |grad F|^3``.  The shift
+    is capped at 0.5 px (where ``s kappa`` is not small the formula fails).
+    """
+    # Per point (a, b), (b, c), (d, e): the gradient's two components come from one operation on
+    # (2, n) arrays, with the same arithmetic as the per-component expressions.
+    coef = mats.reshape(len(mats), 9)[:, [0, 1, 1, 4, 2, 5]].T
+    per_point = np.repeat(coef, counts, axis=1)
+    ab, bc, de = per_point[0:2], per_point[2:4], per_point[4:6]
+    a, b, c = ab[0], ab[1], bc[1]
+    grad = ab * pts[:, 0]
+    grad += bc * pts[:, 1]
+    grad += de
+    grad *= 2  # (F_x, F_y) = 2 (a x + b y + d, b x + c y + e)
+    fx, fy = grad[0], grad[1]
+    g = np.hypot(fx, fy)
+    g = np.where(g > 0, g, np.inf)
+    kappa = (fy * fy * 2 * a - 2 * fx * fy * 2 * b + fx * fx * 2 * c) / g**3
+    cos, sin = np.abs(grad / g)
+    sin2phi_sq = (2 * sin * cos) ** 2
+    var_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12  # variance across the edge (see _tangential_variance)
+    shift = np.clip(_tangential_variance(cos, sin, blur_var, sin2phi_sq, var_n) * kappa / 2, -0.5, 0.5)
+    # Across a thin ellipse the opposite edge is near: the width along the normal is
+    # the other root of F(p + t n) = 0, t = 2 |grad F| / (n^T grad^2 F n) (grad^2 F = 2 Q).
+    curv_n = 2 * (a * fx * fx + 2 * b * fx * fy + c * fy * fy) / (g * g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half_width = np.where(curv_n > 0, g / curv_n, np.inf)
+    shift = shift - _band_repulsion(half_width, var_n)
+    return pts + (shift / g)[:, None] * grad.T
+
+
+def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int = 6) -> np.ndarray:
+    """Outward shift (px) of the gradient maximum of each edge of a band ``2 half_width`` px wide.
+
+    Smoothing a band between two opposite step edges at ``+-h`` with a
+    Gaussian of variance ``var_n`` (across the edges) gives the gradient
+    magnitude ``G(y - h) - G(y + h)``, whose maximum lies at ``y = h +
+    delta`` with ``delta = (2 h + delta) exp(-2 h (h + delta) / var_n)``
+    (solved by fixed-point iteration from 0): the two edges push each other
+    apart.  Negligible (< 0.01 px) where ``h > 1.9 sqrt(var_n)``, and taken
+    as 0 where ``h > 2.5 sqrt(var_n)`` (< 1e-4 px); capped at 0.5 px (where
+    the two maxima merge the model fails).
+    """
+    out = np.zeros(len(half_width))
+    near = np.nonzero(half_width * half_width < 6.25 * var_n)[0]
+    if len(near) == 0:  # no thin ellipse: nothing to iterate
+        return out
+    h, var = half_width[near], var_n[near]
+    delta = np.zeros(len(near))
+    for _ in range(iterations):
+        delta = np.minimum((2 * h + delta) * np.exp(-2 * h * (h + delta) / var), 0.5)
+    out[near] = delta
+    return out
+
+
+def _tangential_variance(
+    cos: np.ndarray, sin: np.ndarray, blur_var: float, sin2phi_sq: np.ndarray | None = None,
+    s_n: np.ndarray | None = None,
+) -> np.ndarray:
+    """Variance (px^2) along the edge of all the smoothing an edgel of unit normal ``(cos, sin)`` has seen.
+
+    ``cos, sin``: absolute normal components.  The sum of
+
+    - ``blur_var``: isotropic Gaussian variances (the detector's blur, the
+      pixel area's 1/12, the optics' blur);
+    - the 3x3 Sobel pair: ``dx`` smooths by ``[1, 2, 1] / 4`` across x
+      (variance 1/2) and differentiates by the central difference (a box of
+      variance 1/3) along x, ``dy`` likewise; the magnitude weights them by
+      ``cos^2`` and ``sin^2``, giving ``1/2 - sin^2(2 phi) / 12`` along the
+      edge;
+    - the bilinear interpolation of the two side samples of the sub-pixel
+      step (at the pixel centre plus or minus the normal): weights of
+      variance ``f (1 - f)`` per axis for the fractional offsets ``f = cos,
+      sin``, ``sin^2 cos (1 - cos) + cos^2 sin (1 - sin)`` along the edge.
+      Only the side samples see it; the parabola's vertex moves by
+      ``1 / (2 s_n^2 (exp(1 / (2 s_n^2)) - 1))`` of their shift for a
+      Gaussian profile of variance ``s_n^2`` across the edge (``blur_var``
+      plus the Sobel pair's ``1/3 + sin^2(2 phi) / 12``).
+
+    ``sin2phi_sq`` (``(2 sin cos)^2``) and ``s_n`` (that variance across the
+    edge): the same numbers, when the caller has them already.
+    """
+    if sin2phi_sq is None:
+        sin2phi_sq = (2 * sin * cos) ** 2
+    sobel_t = 0.5 - sin2phi_sq / 12
+    if s_n is None:
+        s_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12
+    bilinear_t = sin * sin * cos * (1 - cos) + cos * cos * sin * (1 - sin)
+    return blur_var + sobel_t + bilinear_t / (2 * s_n * np.expm1(0.5 / s_n))
