@@ -21,7 +21,7 @@ from invariant_recognition.conic import (
     ellipse_to_matrix,
 )
 from invariant_recognition.errors import GeometryError
-from invariant_recognition.fitting import fit_conic
+from invariant_recognition.detection.fitting import fit_conic
 
 from _stability_patterns import WHITE, Pattern
 
@@ -400,7 +400,7 @@ def conic_through_points(
     in a similarity frame (centroid, mean distance sqrt 2) and mapped back;
     its covariance is ``J diag(cov_i) J^T`` with the analytic ``J`` of the
     null vector (``dk = -M^+ dM k``) carried through the change of frame and
-    the normalisation, in the layout of :mod:`invariant_recognition.uncertainty`
+    the normalisation, in the layout of :mod:`invariant_recognition.invariants.uncertainty`
     (coefficients ``(a, b, c, d, e, f)`` of the unit-norm matrix).  Raises
     :class:`GeometryError` when the five points do not fix one conic (four
     collinear or coincident points).

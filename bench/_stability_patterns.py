@@ -20,7 +20,7 @@ from invariant_recognition.conic import (
     matrix_to_ellipse,
     transform_conic,
 )
-from invariant_recognition.invariants import (
+from invariant_recognition.invariants.projective import (
     conic_pair_invariants,
     cross_ratio,
 )

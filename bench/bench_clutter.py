@@ -57,8 +57,8 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from invariant_recognition.blas import limit_opencv_threads  # noqa: E402
-from invariant_recognition.detector import detect_conics  # noqa: E402
+from invariant_recognition.threads import limit_opencv_threads  # noqa: E402
+from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
 from invariant_recognition.recognition import RECOGNITION_STAGES  # noqa: E402

@@ -58,7 +58,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse  # noqa: E402
 from invariant_recognition.errors import GeometryError  # noqa: E402
-from invariant_recognition.fitting import fit_conic, fit_matrix, geometric_distances  # noqa: E402
+from invariant_recognition.detection.fitting import fit_conic, fit_matrix, geometric_distances  # noqa: E402
 
 FIT_NAMES = ["hyper", "hyper+fb", "taubin", "ams", "direct", "direct_cv"]
 
@@ -254,7 +254,7 @@ def _exact_ellipses(det) -> list[Ellipse]:
 
 
 def run_scenes(n_frames: int) -> None:
-    from invariant_recognition.detector import detect_conics
+    from invariant_recognition.detection.detector import detect_conics
 
     frames = render_scenes(n_frames)
     found = [_exact_ellipses(detect_conics(f.image, f.truth.intrinsics)) for f in frames]
@@ -343,7 +343,7 @@ def _pair_invariants(conics: np.ndarray) -> np.ndarray:
     """(k, k) ``I[i, j] = Tr(C_i^-1 C_j)`` with every conic at det 1, all pairs at once.
 
     ``(I[i, j], I[j, i])`` are the pair invariants of
-    :func:`invariant_recognition.invariants.conic_pair_invariants`.
+    :func:`invariant_recognition.invariants.projective.conic_pair_invariants`.
     """
     if len(conics) < 2:
         return np.zeros((len(conics), len(conics)))
@@ -356,9 +356,9 @@ def _pair_invariants(conics: np.ndarray) -> np.ndarray:
 def run_speed(n_frames: int, passes: int = 1) -> None:
     import cv2
 
-    from invariant_recognition.detector import detect_conics
-    from invariant_recognition.fitting import kernel_available, use_compiled_kernel
-    from invariant_recognition.invariants import conic_pair_invariants
+    from invariant_recognition.detection.detector import detect_conics
+    from invariant_recognition.detection.fitting import kernel_available, use_compiled_kernel
+    from invariant_recognition.invariants.projective import conic_pair_invariants
 
     cv2.setNumThreads(1)
     frames = render_scenes(n_frames)
@@ -482,8 +482,9 @@ def _print_floor(frames, passes: int) -> None:
     """
     import cv2
 
-    from invariant_recognition import camera, curves, edges, fitting
-    from invariant_recognition.detector import DetectorParams, detect_conics
+    from invariant_recognition import camera
+    from invariant_recognition.detection import curves, edges, fitting
+    from invariant_recognition.detection.detector import DetectorParams, detect_conics
 
     modules = [m for m in (edges, curves, fitting, camera) if getattr(m, "cv2", None) is cv2]
     timed = _TimedCv2(cv2)
@@ -533,7 +534,7 @@ def run_profile(n_frames: int, top: int = 25) -> None:
 
     import cv2
 
-    from invariant_recognition.detector import detect_conics
+    from invariant_recognition.detection.detector import detect_conics
 
     cv2.setNumThreads(1)
     frames = render_scenes(n_frames)
@@ -559,9 +560,9 @@ def run_clutter(n_frames: int, seed: int, passes: int) -> None:
     """CPU time of detect_conics per frame against the clutter conics of bench_clutter's frames."""
     import bench_clutter as clutter
 
-    from invariant_recognition.blas import limit_opencv_threads
-    from invariant_recognition.detector import detect_conics
-    from invariant_recognition.fitting import use_compiled_kernel
+    from invariant_recognition.threads import limit_opencv_threads
+    from invariant_recognition.detection.detector import detect_conics
+    from invariant_recognition.detection.fitting import use_compiled_kernel
     from invariant_recognition.render import UniformBackground, catalogue_item, render_frame, still_placements
     from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
 

@@ -63,7 +63,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix  # noqa: E402
-from invariant_recognition.invariants import conic_pair_invariants  # noqa: E402
+from invariant_recognition.invariants.projective import conic_pair_invariants  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_conics  # noqa: E402
 
 

@@ -71,13 +71,13 @@ from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from invariant_recognition.blas import limit_blas_threads, limit_opencv_threads  # noqa: E402
+from invariant_recognition.threads import limit_blas_threads, limit_opencv_threads  # noqa: E402
 from invariant_recognition.frame import process_frame  # noqa: E402
 from invariant_recognition.model_file import load_model_file  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402
 from invariant_recognition.render import MODEL_BASE_15  # noqa: E402
 from invariant_recognition.nodes._node_base import EXECUTOR_VARIABLE, executor_name  # noqa: E402
-from invariant_recognition.nodes.launch import dds_environment, pipeline_commands, pipeline_ready  # noqa: E402
+from invariant_recognition.launcher import dds_environment, pipeline_commands, pipeline_ready  # noqa: E402
 from msg_adapters.bag import BagReader  # noqa: E402
 from msg_adapters.camera_info import camera_info_to_intrinsics  # noqa: E402
 from msg_adapters.image import message_to_gray  # noqa: E402

@@ -2,7 +2,7 @@
 
 Every image of the data folder (``bench/fetch_datasets.py`` assembles it from
 ``bench/datasets/ellipse_datasets.json``) goes, as the ``conic_detector``
-node would see it, through :func:`invariant_recognition.detector.detect_conics`
+node would see it, through :func:`invariant_recognition.detection.detector.detect_conics`
 with the node's default parameters (``FrameParams().detector``; photographs
 are uncalibrated, so nothing is undistorted): the image is decoded by OpenCV
 (BGR, or grey as stored) and turned grey with ``cv2.cvtColor(...,
@@ -73,7 +73,7 @@ from _photos import (  # noqa: E402
     MatchCounts, ellipse_iou, match_ellipses, parse_aamed_result, parse_ground_truth, prf, stored_result_counts,
 )
 from invariant_recognition.conic import Ellipse  # noqa: E402
-from invariant_recognition.detector import detect_conics  # noqa: E402
+from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.frame import FrameParams  # noqa: E402
 
 MANIFEST = ROOT / "bench" / "datasets" / "ellipse_datasets.json"

@@ -7,7 +7,7 @@ distance uniform in ``--distance`` metres, card fully in a 640x480 image,
 1. renders the label card (``--label``, a 130 x 84 mm catalogue card) with
    the project's renderer (:mod:`invariant_recognition.render`, 4x
    supersampling, blur and noise as given), finds its conics with
-   :func:`invariant_recognition.detector.detect_conics`, associates the two
+   :func:`invariant_recognition.detection.detector.detect_conics`, associates the two
    detected ellipses with the label's two model conics by the ground-truth
    image centres (recognition is not what is measured here), and solves
    :func:`invariant_recognition.pose.pose_from_conic_pair`;
@@ -68,7 +68,7 @@ from invariant_recognition.conic import (  # noqa: E402
     matrix_to_ellipse,
     sample_ellipse,
 )
-from invariant_recognition.detector import detect_conics  # noqa: E402
+from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
 from invariant_recognition.pose import PlanePose, pose_from_conic_pair  # noqa: E402
 from invariant_recognition.pose.backprojection import ellipse_distances  # noqa: E402

@@ -84,9 +84,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from invariant_recognition.blas import limit_opencv_threads  # noqa: E402
-from invariant_recognition.detector import detect_conics  # noqa: E402
-from invariant_recognition.fitting import FitParams  # noqa: E402
+from invariant_recognition.threads import limit_opencv_threads  # noqa: E402
+from invariant_recognition.detection.detector import detect_conics  # noqa: E402
+from invariant_recognition.detection.fitting import FitParams  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame, recognize  # noqa: E402
 from invariant_recognition.recognition import RecognitionParams, conic_distance_px, query_distance  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402

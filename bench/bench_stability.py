@@ -85,7 +85,7 @@ Features:
   (the mid-level contour of a blurred curved edge lies inside it; ``sigma``
   is the image's edge blur measured on its longest boundary, ``kappa`` the
   curvature), with the project's conic fitter
-  (``invariant_recognition.fitting.fit_conic``, which also gives the 6x6
+  (``invariant_recognition.detection.fitting.fit_conic``, which also gives the 6x6
   covariance used for the first-order prediction) when it is importable,
   else ``cv2.fitEllipseAMS``.  The disc pattern's Table XII is printed a
   second time for the project's own pipeline: ``render.scene.render_frame``
@@ -104,7 +104,7 @@ per motion range for our runs with the paper's figures under them, the
 "All" row and sigma/|I| (and, for the conic pairs, sigma/I^2 as the
 paper's last row of Table XII; under Table XII also the paper's "All" row
 and the sigma/|I| it implies), the first-order sigma predicted by
-:mod:`invariant_recognition.uncertainty` from the fitted features, and,
+:mod:`invariant_recognition.invariants.uncertainty` from the fitted features, and,
 under each Table XII, the stability target per pair for that pattern:
 "AB met" / "AB NOT met" for sigma/|I| <= 2e-3 over rotation 0-60 deg (a
 pair not measured at every angle up to 60 deg is not met).
@@ -144,13 +144,13 @@ from invariant_recognition.conic import (  # noqa: E402
     transform_conic,
 )
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
-from invariant_recognition.invariants import (  # noqa: E402
+from invariant_recognition.invariants.projective import (  # noqa: E402
     conic_pair_invariants,
     cross_ratio,
     five_point_invariants,
     non_euclidean_distance,
 )
-from invariant_recognition.uncertainty import (  # noqa: E402
+from invariant_recognition.invariants.uncertainty import (  # noqa: E402
     cross_ratio_covariance,
     five_point_invariants_covariance,
     non_euclidean_distance_covariance,
@@ -440,9 +440,9 @@ def run_project_conics(pattern: Pattern, rotations: list[int], distances: list[i
     """
     try:
         from invariant_recognition.camera import Intrinsics
-        from invariant_recognition.detector import detect_conics
+        from invariant_recognition.detection.detector import detect_conics
         from invariant_recognition.render.cards import Card
-        from invariant_recognition.render.pose import Pose
+        from invariant_recognition.render.camera_pose import Pose
         from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
         from invariant_recognition.render.shapes import Annulus
     except ImportError:
@@ -732,7 +732,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"camera {WIDTH}x{HEIGHT} px, f = {FOCAL:g} px; blur σ = {BLUR_SIGMA} px, noise σ = {NOISE_SIGMA} grey levels; "
           f"rotation at {ROTATION_DISTANCE / 10:g} cm, {rotations[0]}°..{rotations[-1]}°; "
           f"translation {distances[0] / 10:g}..{distances[-1] / 10:g} cm; reduction {REDUCTION:.0%}; "
-          "conic fit: invariant_recognition.fitting.fit_conic")
+          "conic fit: invariant_recognition.detection.fitting.fit_conic")
     start = time.perf_counter()
     cr_pattern, cr_labels = cross_ratio_pattern()
     cr_samples = run_pattern(cr_pattern, cr_labels, rotations, distances, args.seed)

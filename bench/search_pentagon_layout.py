@@ -41,7 +41,7 @@ import _stability_patterns as patterns  # noqa: E402
 import bench_stability as bs  # noqa: E402
 
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
-from invariant_recognition.uncertainty import pair_invariants_covariance  # noqa: E402
+from invariant_recognition.invariants.uncertainty import pair_invariants_covariance  # noqa: E402
 
 EDGE_SIGMA = 0.05  # px, scatter of one sub-pixel edge point about its side line (scale only)
 GAP = 8.0  # mm between pentagons

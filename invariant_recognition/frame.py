@@ -5,7 +5,7 @@ this module, so a bag processed offline gives what the nodes publish live.
 The stages can run together (:func:`process_frame`) or apart, as the
 separate nodes do (detector -> descriptor -> recognizer):
 
-1. conic detection, :func:`invariant_recognition.detector.detect_conics`
+1. conic detection, :func:`invariant_recognition.detection.detector.detect_conics`
    (edges, curves, conic fits in undistorted pixels);
 2. :func:`describe`: one conic-pair descriptor (``I1, I2, S1, S2``, and
    their first-order sigmas) for every pair of exact conics that lie
@@ -36,13 +36,13 @@ import numpy as np
 
 from .camera import Intrinsics
 from .conic import conic_matrices, ellipse_rows
-from .descriptor import Descriptor, DescriptorKind
-from .detector import DetectorParams, FittedConic, detect_conics
-from .edges import Edgels
+from .invariants.descriptor import Descriptor, DescriptorKind
+from .detection.detector import DetectorParams, FittedConic, detect_conics
+from .detection.edges import Edgels
 from .errors import CalibrationError, InputError
 from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
-from .uncertainty import pair_table_variances
+from .invariants.uncertainty import pair_table_variances
 
 __all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize",
            "process_frame"]
@@ -146,7 +146,7 @@ def describe(
 ) -> list[Descriptor]:
     """Conic-pair descriptors of a frame's conics.
 
-    ``conics``: :class:`~invariant_recognition.detector.FittedConic`
+    ``conics``: :class:`~invariant_recognition.detection.detector.FittedConic`
     records or bare 3x3 matrices (taken as exact, without covariance).
     Every pair ``(i, j)``, ``i < j``, of eligible conics (exact ones, and
     invariant fits with ``use_invariant_fits``; at most ``max_conics`` of
@@ -156,9 +156,9 @@ def describe(
     S1, S2)`` and ``position`` the mean of the two centres (px).  With
     ``sigmas`` and a covariance on both conics, ``sigmas`` are the
     first-order standard deviations (the law of
-    :func:`invariant_recognition.uncertainty.pair_invariants_covariance`,
+    :func:`invariant_recognition.invariants.uncertainty.pair_invariants_covariance`,
     evaluated for all pairs at once by
-    :func:`~invariant_recognition.uncertainty.pair_table_variances`);
+    :func:`~invariant_recognition.invariants.uncertainty.pair_table_variances`);
     otherwise NaN.  Degenerate conics are skipped.
     ``pair_reach``: only conics whose centres lie at most this many times
     the sum of their semi-major axes apart are paired, and of those only
@@ -359,7 +359,7 @@ def _invariant_table(
 def _sigma_table(units: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray) -> np.ndarray | None:
     """``(variance, cross)`` tables of the chosen conics' pair invariants, stacked (2, n, n).
 
-    :func:`invariant_recognition.uncertainty.pair_table_variances` for all
+    :func:`invariant_recognition.invariants.uncertainty.pair_table_variances` for all
     pairs at once; NaN in the rows and columns of conics without a
     covariance.  None when there are no conics.
     """

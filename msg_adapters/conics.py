@@ -59,8 +59,8 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
 from invariant_recognition.conic import conic_centre, conic_to_coefficients, matrices_to_ellipses
-from invariant_recognition.detector import FittedConic
-from invariant_recognition.edges import Edgels
+from invariant_recognition.detection.detector import FittedConic
+from invariant_recognition.detection.edges import Edgels
 from invariant_recognition.errors import GeometryError, MessageFormatError
 
 from .pointcloud import check_fields, pointcloud2_to_structured, structured_to_pointcloud2

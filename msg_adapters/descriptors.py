@@ -1,14 +1,14 @@
 """``descriptors`` as ``sensor_msgs/PointCloud2``: one row per invariant descriptor.
 
 Under the image's header; row ``k`` is the frame's descriptor ``k``
-(:class:`invariant_recognition.descriptor.Descriptor`):
+(:class:`invariant_recognition.invariants.descriptor.Descriptor`):
 
 ==========  ==========  ==================================================
 field       type        meaning
 ==========  ==========  ==================================================
 x, y, z     float32     display position, px (mean of the features'
                         centres; z = 0; NaN when unknown), for viewers
-kind        uint8       :class:`~invariant_recognition.descriptor.DescriptorKind`:
+kind        uint8       :class:`~invariant_recognition.invariants.descriptor.DescriptorKind`:
                         1 conic pair, 2 five points, 3 cross ratio
 n_features  uint8       how many entries of ``features`` are used
 n_values    uint8       how many entries of ``values``/``sigmas`` are used
@@ -36,7 +36,7 @@ import numpy as np
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
-from invariant_recognition.descriptor import MAX_FEATURES, MAX_VALUES, Descriptor, DescriptorKind
+from invariant_recognition.invariants.descriptor import MAX_FEATURES, MAX_VALUES, Descriptor, DescriptorKind
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError
 
 from .pointcloud import check_fields, pointcloud2_to_structured, structured_to_pointcloud2

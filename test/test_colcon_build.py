@@ -103,7 +103,7 @@ def test_installed_cli_runs_from_the_install_space(install_space: Path) -> None:
 def test_the_compiled_kernel_is_built_into_the_install_space(install_space: Path) -> None:
     site = next((install_space / "lib").glob("python3.*/site-packages"))
     env = dict(os.environ, AMENT_PREFIX_PATH=str(install_space), PYTHONPATH=str(site))
-    code = ("from invariant_recognition import fitting, _conic_kernel; "
+    code = ("from invariant_recognition import _conic_kernel; from invariant_recognition.detection import fitting; "
             "print(fitting.kernel_available(), _conic_kernel.__file__)")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60,
                          cwd=install_space)
@@ -116,7 +116,7 @@ def test_the_compiled_kernel_is_built_into_the_install_space(install_space: Path
 def test_the_fastdds_profile_is_installed_beside_the_code_and_in_share(install_space: Path) -> None:
     site = next((install_space / "lib").glob("python3.*/site-packages"))
     env = dict(os.environ, AMENT_PREFIX_PATH=str(install_space), PYTHONPATH=str(site))
-    code = "from invariant_recognition.nodes.launch import FASTDDS_PROFILE; print(FASTDDS_PROFILE.is_file(), FASTDDS_PROFILE)"
+    code = "from invariant_recognition.launcher import FASTDDS_PROFILE; print(FASTDDS_PROFILE.is_file(), FASTDDS_PROFILE)"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60,
                          cwd=install_space)
     assert out.returncode == 0, out.stderr

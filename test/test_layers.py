@@ -1,6 +1,6 @@
 """The import direction of docs/architecture.md's layers holds in every source file.
 
-1. Core (``invariant_recognition/`` except ``nodes/``, ``cli/`` and ``__main__``): numpy,
+1. Core (``invariant_recognition/`` except ``nodes/``, ``cli/``, ``launcher`` and ``__main__``): numpy,
    OpenCV, yaml and the standard library; never rclpy, message packages,
    bag libraries or ``msg_adapters``.
 2. Adapters (``msg_adapters/``): may import the core, never the nodes or CLI.
@@ -39,7 +39,7 @@ def _imports(path: Path) -> set[str]:
 
 def _core_files() -> list[Path]:
     pkg = ROOT / "invariant_recognition"
-    glue = ("nodes", "cli", "__main__.py")
+    glue = ("nodes", "cli", "launcher.py", "__main__.py")
     return sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).parts[0] not in glue)
 
 

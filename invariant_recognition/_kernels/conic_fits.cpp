@@ -1,7 +1,7 @@
-// Compiled kernel of invariant_recognition.fitting: conic fits of many small
+// Compiled kernel of invariant_recognition.detection.fitting: conic fits of many small
 // point sets in one call.
 //
-// The numpy code of fitting.py is the reference; this file computes the same
+// The numpy code of detection/fitting/ is the reference; this file computes the same
 // quantities set by set (moments of the normalised points, scatter matrix M,
 // Taubin's normalisation V0, the eigenvalue ratio, hyper least squares,
 // Halir-Flusser, the invariant fit, the covariances, the geometric residuals
@@ -12,13 +12,13 @@
 // Layouts: points (n, 2) float64 px, C order; offsets (k + 1,) int64, set i
 // being points[offsets[i]:offsets[i + 1]], at least 5 points each; conic
 // matrices (k, 3, 3) float64; moments (k, 28), the per-set means of x^p y^q of
-// the normalised points in the order of fitting.MOMENT_POWERS.
+// the normalised points in the order of fitting.moments.MOMENT_POWERS.
 //
 // Symmetric eigenproblems (6x6 and 3x3) are solved by cyclic Jacobi rotations,
 // which give eigenvalues to high relative accuracy; generalised problems
 // A v = mu B v with B positive semi-definite by whitening with B's
 // eigen-decomposition (B's eigenvalues floored at 1e-13 of their sum, as in
-// fitting._gen_eigs), so they stay symmetric.  Where only the eigenvector of
+// fitting.methods._gen_eigs), so they stay symmetric.  Where only the eigenvector of
 // the largest |eigenvalue| is wanted and a good start is known (hyper least
 // squares, started from Taubin's solution), power iteration finds it.
 
@@ -419,7 +419,7 @@ Vec6 largest_whitened(const double* a, const double* w, const Vec6& start) {
   return times_w(w, y);
 }
 
-// Kanatani's hyper least squares (see fitting._theta_hyper).
+// Kanatani's hyper least squares (see fitting.methods._theta_hyper).
 Vec6 theta_hyper(const Moments& s, const Scatter& sc, int64_t count) {
   const Tables& tb = tables();
   const double e[6] = {1, 0, 1, 0, 0, 0};
@@ -477,7 +477,7 @@ Vec6 theta_hyper(const Moments& s, const Scatter& sc, int64_t count) {
 // Taubin's fit: N = V0 (its eigenvector is found with the eigenvalue ratio).
 Vec6 theta_taubin(const Scatter& sc) { return times_w(sc.w.data(), sc.taubin_y); }
 
-// Halir-Flusser reduction (see fitting._reduced) and the choice among its three solutions:
+// Halir-Flusser reduction (see fitting.methods._reduced) and the choice among its three solutions:
 // direct = smallest cost / constraint with a positive constraint (an ellipse), else the
 // smallest |cost| / |constraint| (the invariant fit).  NaN theta when there is none.
 Vec6 theta_reduced(const double* m, bool direct) {
@@ -591,7 +591,7 @@ bool all_finite(const Mat3& m) {
   return true;
 }
 
-// Semi-minor axis (px) of a real ellipse, NaN otherwise (see fitting._minor_axes).
+// Semi-minor axis (px) of a real ellipse, NaN otherwise (see fitting.exactness.ellipse_minor_axes).
 double minor_axis(const Mat3& m) {
   const double a = m[0], b = m[1], c = m[4], d = m[2], e = m[5], f = m[8];
   const double det = a * c - b * b;
@@ -602,7 +602,7 @@ double minor_axis(const Mat3& m) {
   return (det > 0 && k * (a + c) < 0 && std::isfinite(minor)) ? minor : kNaN;
 }
 
-// sqrt(a b) (px) of a real ellipse (semi-axes a, b), NaN otherwise (see fitting._mean_radii).
+// sqrt(a b) (px) of a real ellipse (semi-axes a, b), NaN otherwise (see fitting.exactness.ellipse_mean_radii).
 double mean_radius(const Mat3& m) {
   const double a = m[0], b = m[1], c = m[4], d = m[2], e = m[5], f = m[8];
   const double det = a * c - b * b;
@@ -611,7 +611,7 @@ double mean_radius(const Mat3& m) {
   return (det > 0 && k * (a + c) < 0 && std::isfinite(radius)) ? radius : kNaN;
 }
 
-// Signed orthogonal distances of the n points to the conic m (see fitting._distances), into dist.
+// Signed orthogonal distances of the n points to the conic m (see fitting.residuals.foot_point_distances), into dist.
 // Points are taken in chunks, x and y apart, so that every loop below runs over plain arrays
 // (the compiler turns them into vector instructions).
 constexpr int64_t kChunk = 256;
@@ -670,7 +670,7 @@ double rms_of(const Mat3& m, const double* pts, int64_t n, int iterations) {
   return std::sqrt((acc[0] + acc[1]) / n);
 }
 
-// How far the points go round a thin ellipse (see fitting._thin_coverage): the smaller extent along
+// How far the points go round a thin ellipse (see fitting.exactness.thin_coverage): the smaller extent along
 // the major axis in units of the semi-major axis, and the number of 30-degree sectors of the
 // parametric angle holding points (counted only when the extent reaches min_reach, else -1).
 void thin_coverage(const Mat3& m, const double* pts, int64_t n, double min_reach, double* reach, int64_t* sectors) {
@@ -709,7 +709,7 @@ void thin_coverage(const Mat3& m, const double* pts, int64_t n, double min_reach
   *sectors = count;
 }
 
-// Rank-5 pseudo-inverse of the symmetric 6x6 a (its smallest eigenvalue dropped; see fitting._pinv5).
+// Rank-5 pseudo-inverse of the symmetric 6x6 a (its smallest eigenvalue dropped; see fitting.methods.pinv5).
 Mat6 pinv5(const double* a) {
   Vec6 lam;
   Mat6 u, out = {};
@@ -724,7 +724,7 @@ Mat6 pinv5(const double* a) {
 }
 
 // Pseudo-inverse of a = P M P (P = I - theta theta^T) as P (a + theta theta^T)^-1 P by Cholesky
-// (see fitting._pinv_off); pinv5 where the factorisation fails or a pivot is below 1e-6 of the largest.
+// (see fitting.covariance._pinv_off); pinv5 where the factorisation fails or a pivot is below 1e-6 of the largest.
 Mat6 pinv_off(const Mat6& a, const Vec6& theta) {
   Mat6 low = {};
   bool ok = true;
@@ -770,7 +770,7 @@ Mat6 pinv_off(const Mat6& a, const Vec6& theta) {
 }
 
 // First-order covariance (6x6) of the pixel coefficient vector of the unit-Frobenius conic m fitted
-// to a set with moments s, noise variance sigma2 (px^2) and count points (see fitting._covariances).
+// to a set with moments s, noise variance sigma2 (px^2) and count points (see fitting.covariance._covariances).
 Mat6 covariance_of(const Mat3& mat, const Moments& s, double sigma2, int64_t count) {
   const Tables& tb = tables();
   const double t[9] = {1 / s.scale, 0, -s.cx / s.scale, 0, 1 / s.scale, -s.cy / s.scale, 0, 0, 1};
@@ -1198,7 +1198,7 @@ py::array_t<double> py_covariances(const py::object& matrices, const py::object&
 
 PYBIND11_MODULE(_conic_kernel, mod) {
   mod.doc() =
-      "Compiled conic fits of many point sets per call (the numpy code of invariant_recognition.fitting is "
+      "Compiled conic fits of many point sets per call (the numpy code of invariant_recognition.detection.fitting is "
       "the reference).  Bad input raises ValueError with the reason.";
   mod.def("set_moments", &py_set_moments, py::arg("points"), py::arg("offsets"),
           "(centre (k, 2), scale (k,), valid (k,), moments (k, 28), eigen_ratio (k,)) of the point sets.");

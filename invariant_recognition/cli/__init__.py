@@ -19,7 +19,7 @@ import importlib
 import pkgutil
 import sys
 
-from ..blas import limit_blas_threads, limit_opencv_threads
+from ..threads import limit_blas_threads, limit_opencv_threads
 from ..errors import InvariantRecognitionError
 
 __all__ = ["subcommand_modules", "build_parser", "main"]

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
     from ..nodes._node_base import BackgroundSpin
-    from ..nodes.launch import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers, inputs_read,
+    from ..launcher import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers, inputs_read,
                                 pipeline_commands, pipeline_ready)
 
     bag = _resolve_bag(args.bag)

@@ -72,9 +72,9 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..conic import Ellipse, matrix_to_ellipse, transform_conic
-from ..detector import ConicDetections, DetectorParams, FittedConic, detect_conics
+from ..detection.detector import ConicDetections, DetectorParams, FittedConic, detect_conics
 from ..errors import CalibrationError, GeometryError, InputError
-from ..invariants import conic_pair_invariants
+from ..invariants.projective import conic_pair_invariants
 from ..model_file import UNIT_IN_METRES, ModelSpec
 from ..pose import circle_poses, homography_from_pose, pose_from_conic_pair
 from .model import (

@@ -27,7 +27,7 @@ the model's ``units``; ``frame == "plane"`` means metric plane coordinates
 (indexing only).
 
 Concentric homothetic pairs (the two edges of a ring, an elliptical
-annulus, nested homothetic ellipses: :mod:`invariant_recognition.concentric`)
+annulus, nested homothetic ellipses: :mod:`invariant_recognition.invariants.concentric`)
 hold only their size ratio; :attr:`Model.concentric_pairs` names them (from
 the conics, so every entry has them however it was made or stored), and
 recognition takes them as evidence for a label but not as a source of its
@@ -45,11 +45,11 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-from ..concentric import MODEL_TOLERANCE, concentric_pairs
+from ..invariants.concentric import MODEL_TOLERANCE, concentric_pairs
 from ..errors import GeometryError, InputError, ModelBaseError
-from ..invariants import conic_pair_invariants
+from ..invariants.projective import conic_pair_invariants
 from ..model_file import ModelSpec, make_spec
-from ..uncertainty import pair_invariants_covariance
+from ..invariants.uncertainty import pair_invariants_covariance
 
 __all__ = [
     "DEFAULT_RELATIVE_TOLERANCE",
@@ -148,8 +148,8 @@ class Model:
         """Conic pairs ``(i, j)``, ``i < j``, that are concentric and homothetic (model tolerance).
 
         Their invariants are a size ratio only and their homographies a
-        one-parameter family (:mod:`invariant_recognition.concentric`,
-        :data:`~invariant_recognition.concentric.MODEL_TOLERANCE`).
+        one-parameter family (:mod:`invariant_recognition.invariants.concentric`,
+        :data:`~invariant_recognition.invariants.concentric.MODEL_TOLERANCE`).
         """
         return _concentric_pairs_of(np.ascontiguousarray(np.stack(self.conics), dtype=float).tobytes())
 
@@ -187,7 +187,7 @@ def relative_tolerance(conics: Sequence[np.ndarray], base: float = DEFAULT_RELAT
     i.e. an error proportional to the invariant (as §VI-D finds for conic
     pairs), larger when one conic is much smaller than the other, and never
     below ``base`` in absolute terms near ``I = 0``.  It stands in until the
-    propagation of error (``invariant_recognition.uncertainty``) is used.
+    propagation of error (``invariant_recognition.invariants.uncertainty``) is used.
     ``invariants``: the ``(n_pairs, 2)`` values when already computed.
     """
     if not (isinstance(base, (int, float)) and math.isfinite(base) and base > 0):
@@ -226,7 +226,7 @@ def tolerance_from_conic_covariances(conics: Sequence[np.ndarray], covariances: 
 
     ``covariances[k]``: 6x6 covariance of ``conic_to_coefficients(C_k /
     ||C_k||_F)`` (what the conic fitter reports), conics independent; see
-    :mod:`invariant_recognition.uncertainty`.  Returns the standard
+    :mod:`invariant_recognition.invariants.uncertainty`.  Returns the standard
     deviations of ``I1`` and ``I2`` per pair, at least ``floor * max(|I|, 1)``
     (an exactly known conic pair would otherwise get a zero tolerance).
     """
@@ -315,7 +315,7 @@ def model_to_spec(model: Model) -> ModelSpec:
 
 @lru_cache(maxsize=4096)
 def _concentric_pairs_of(key: bytes) -> frozenset[tuple[int, int]]:
-    """:func:`~invariant_recognition.concentric.concentric_pairs` of the (n, 3, 3) float64 conics whose bytes are
+    """:func:`~invariant_recognition.invariants.concentric.concentric_pairs` of the (n, 3, 3) float64 conics whose bytes are
     ``key`` (a model read again from its store keeps its answer; thread-safe cache)."""
     return concentric_pairs(list(np.frombuffer(key, dtype=float).reshape(-1, 3, 3)), MODEL_TOLERANCE)
 

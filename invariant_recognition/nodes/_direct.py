@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
-from ..descriptor import Descriptor
-from ..edges import Edgels
-from ..detector import FittedConic
+from ..invariants.descriptor import Descriptor
+from ..detection.edges import Edgels
+from ..detection.detector import FittedConic
 
 __all__ = ["DirectFrame"]
 

@@ -51,7 +51,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from msg_adapters.diagnostics import diagnostic_array
 
-from ..blas import limit_blas_threads, limit_opencv_threads
+from ..threads import limit_blas_threads, limit_opencv_threads
 from ..errors import InvariantRecognitionError
 from ._memory import resident_mib, trim_heap
 from .params import Parameters, ParamSpec
@@ -486,9 +486,9 @@ def main_of(make: Callable[[], Sequence[Node]], threads: int | None = None) -> C
     error, a parameter outside its declared range or type, or an unknown
     ``INVARIANT_RECOGNITION_EXECUTOR``) is printed as one line and gives exit
     code 2.  numpy's OpenBLAS runs on one thread unless
-    ``OPENBLAS_NUM_THREADS`` is set (:func:`invariant_recognition.blas.limit_blas_threads`), and
+    ``OPENBLAS_NUM_THREADS`` is set (:func:`invariant_recognition.threads.limit_blas_threads`), and
     OpenCV on one unless ``OPENCV_FOR_THREADS_NUM`` is
-    (:func:`~invariant_recognition.blas.limit_opencv_threads`).
+    (:func:`~invariant_recognition.threads.limit_opencv_threads`).
     """
 
     def main(argv: list[str] | None = None) -> int:

@@ -14,7 +14,7 @@ buffers, and pairing goes on from the new stamps.
 
 Per pair the node runs the detector stage of
 :mod:`invariant_recognition.frame` (as ``invariant-recognition process``
-does): :func:`~invariant_recognition.detector.detect_conics` on the grey
+does): :func:`~invariant_recognition.detection.detector.detect_conics` on the grey
 image, with the calibration when the camera_info is calibrated and of the
 image's size (otherwise without: conics in raw pixels, and the recognizer
 gives labels without pose — the reason is logged).
@@ -54,8 +54,8 @@ from msg_adapters.image import array_to_image, message_to_gray
 from msg_adapters.stamps import header_ns
 
 from ..camera import Intrinsics
-from ..detector import DetectorParams, FittedConic, detect_conics
-from ..edges import Edgels
+from ..detection.detector import DetectorParams, FittedConic, detect_conics
+from ..detection.edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._direct import DirectFrame

@@ -3,7 +3,7 @@
 For conics ``C1, C2`` (scaled to ``det = 1``) the eigenvectors of
 ``C1^-1 C2`` are the vertices of the pair's common self-polar triangle, and
 the eigenvalues are projective invariants of the pair (their sum is the
-``I1`` of :mod:`invariant_recognition.invariants`).  A homography ``H`` with
+``I1`` of :mod:`invariant_recognition.invariants.projective`).  A homography ``H`` with
 ``c_i ~ H^-T C_i H^-1`` maps the model's vertices ``v_i`` onto the image's
 ``v'_i``, so ``H = V' S V^-1`` with ``S = diag(s_i)`` and
 ``s_i^2 ~ (v_i^T C1 v_i) / (v'_i^T c1 v'_i)``.  The signs of the ``s_i``

@@ -31,7 +31,7 @@ class Match(NamedTuple):
     ``distance``: the lookup distance in units of the model's tolerance;
     ``invariants``: the image pair's ``(I1, I2)`` in ``image_pair`` order.
     ``ratio_only``: the model pair is concentric and homothetic
-    (:mod:`invariant_recognition.concentric`): the match says that the
+    (:mod:`invariant_recognition.invariants.concentric`): the match says that the
     image pair has the model's size ratio, and fixes no homography.
     (A named tuple: a cluttered frame makes thousands.)
     """

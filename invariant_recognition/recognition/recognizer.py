@@ -42,7 +42,7 @@ pairs were seen), and each hypothesis is verified by back-projection:
    rigid score replaces the projective one; below ``min_score`` the
    hypothesis is dropped.
 
-Concentric homothetic pairs (:mod:`invariant_recognition.concentric`: the
+Concentric homothetic pairs (:mod:`invariant_recognition.invariants.concentric`: the
 two edges of a ring, nested homothetic ellipses) have a size ratio for
 their only invariant, and the homographies that carry such a model pair
 onto its image are a one-parameter family.  A hit is kept only when the
@@ -103,10 +103,10 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from ..camera import Intrinsics
-from ..concentric import IMAGE_TOLERANCE, EllipseShapes, concentric_table, ellipse_shapes
+from ..invariants.concentric import IMAGE_TOLERANCE, EllipseShapes, concentric_table, ellipse_shapes
 from ..conic import conic_matrices, matrix_to_ellipse, transform_conic
-from ..descriptor import Descriptor, DescriptorKind
-from ..edges import Edgels
+from ..invariants.descriptor import Descriptor, DescriptorKind
+from ..detection.edges import Edgels
 from ..errors import GeometryError, InputError
 from ..model_file import UNIT_IN_METRES
 from ..modelbase.index import Hit
@@ -581,7 +581,7 @@ def recognize_descriptors(
 ) -> list[Detection]:
     """Verified detections for one frame's conic-pair descriptors.
 
-    ``descriptors``: :class:`~invariant_recognition.descriptor.Descriptor`
+    ``descriptors``: :class:`~invariant_recognition.invariants.descriptor.Descriptor`
     records (other kinds than ``CONIC_PAIR`` are ignored) whose ``features``
     index ``conics``; ``conics``: the frame's fitted conics, 3x3 matrices in
     undistorted pixels.  ``intrinsics``: the camera (for pose, and to
@@ -895,7 +895,7 @@ def _verify(
     pose solver finds none, the projective result stands without pose.
     ``solutions``: all projective homographies of the best pair (for the
     rigidity check before the pose).  ``shapes``: the ellipses of ``conics``
-    (:func:`~invariant_recognition.concentric.ellipse_shapes`), computed here
+    (:func:`~invariant_recognition.invariants.concentric.ellipse_shapes`), computed here
     when not given.  Returns None when no candidate homography exists.
     """
     if not projective:

@@ -4,7 +4,7 @@ Forsyth et al. (Fig. 5) remove false matches, such as the micrometer taken
 for a gasket, "by verifying the model using backprojection".  Here a
 hypothesis' model conics are mapped into the image through its homography
 and each projected conic is checked against the frame's edgels
-(:class:`invariant_recognition.edges.Edgels`): the conic is sampled along its
+(:class:`invariant_recognition.detection.edges.Edgels`): the conic is sampled along its
 perimeter, and a sample is *supported* by the nearest edgel within
 ``search_radius_px`` of it along the conic's normal with a gradient direction
 within ``max_angle_deg`` of that normal (either contrast polarity), with
@@ -46,7 +46,7 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..conic import Ellipse, ellipse_rows, matrix_to_ellipse
-from ..edges import INDEX_MAP_PAD, Edgels
+from ..detection.edges import INDEX_MAP_PAD, Edgels
 from ..errors import GeometryError, InputError
 
 __all__ = [
@@ -319,7 +319,7 @@ def _edge_offsets(
     finite: no edgel).  ``points`` must lie in the
     image (``0 <= x <= w - 1``, ``0 <= y <= h - 1``): their probes are
     looked up in the edge map padded by the search radius
-    (:meth:`~invariant_recognition.edges.Edgels.padded_index_map`), where
+    (:meth:`~invariant_recognition.detection.edges.Edgels.padded_index_map`), where
     those off the image find no edgel, without a bounds check per probe.
     """
     radius = params.search_radius_px

@@ -30,7 +30,7 @@ from .catalogue import (
     model_specs,
 )
 from .ground_truth import CardTruth, ConicTruth, FrameTruth, ObjectTruth, PoseTruth
-from .pose import Pose, plane_angles, plane_homography, pose_from_plane_angles
+from .camera_pose import Pose, plane_angles, plane_homography, pose_from_plane_angles
 from .lighting import Highlight, Lighting
 from .raster import ENCODINGS
 from .scene import (

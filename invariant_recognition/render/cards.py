@@ -23,7 +23,7 @@ import numpy as np
 
 from ..conic import conic_centre
 from ..errors import InputError
-from .pose import Pose
+from .camera_pose import Pose
 from .shapes import Annulus, Colour, EdgeCurve, FilledEllipse, Gasket
 
 __all__ = ["Shape", "Card", "Face", "RigidObject", "Item"]

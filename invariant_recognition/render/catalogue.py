@@ -35,7 +35,7 @@ from ..errors import InputError
 from ..model_file import ModelSpec
 from .cards import Card, Face, Item, RigidObject
 from .layouts import LAYOUT_NAMES, MODEL_BASE_LAYOUTS, layout_cards
-from .pose import Pose, rotation_about
+from .camera_pose import Pose, rotation_about
 from .shapes import FilledEllipse, Gasket, RoundedPolygon, Superellipse, ring
 
 __all__ = [

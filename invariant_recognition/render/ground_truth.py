@@ -40,7 +40,7 @@ import numpy as np
 from ..camera import Intrinsics
 from ..conic import Ellipse, sample_ellipse
 from ..errors import InputError
-from .pose import Pose, plane_angles
+from .camera_pose import Pose, plane_angles
 
 __all__ = [
     "GROUND_TRUTH_VERSION",

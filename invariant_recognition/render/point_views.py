@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError
-from .pose import quaternion_to_rotation
+from .camera_pose import quaternion_to_rotation
 
 __all__ = ["PointViews", "random_rotations", "view_points", "draw_points", "turntable"]
 

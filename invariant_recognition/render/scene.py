@@ -35,7 +35,7 @@ from .cards import Card, Item, RigidObject
 from .catalogue import catalogue_item
 from .ground_truth import CardTruth, ConicTruth, FrameTruth, ObjectTruth, pose_truth
 from .lighting import Lighting
-from .pose import Pose, plane_homography
+from .camera_pose import Pose, plane_homography
 from .raster import (
     ENCODINGS,
     apply_lens,

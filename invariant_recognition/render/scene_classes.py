@@ -52,7 +52,7 @@ from .cards import Card, Item
 from .catalogue import MODEL_BASE_15, catalogue_item
 from .layouts import MODEL_BASE_LAYOUTS
 from .lighting import Highlight, Lighting
-from .pose import Pose, pose_from_plane_angles
+from .camera_pose import Pose, pose_from_plane_angles
 from .scene import Placement, RenderedFrame, RenderSettings, render_frame, still_placements
 from .trajectory import MIN_DEPTH_M, project_outline, random_view
 

@@ -30,7 +30,7 @@ import numpy as np
 from ..camera import Intrinsics
 from ..errors import GeometryError, InputError
 from .cards import Card, Item, RigidObject
-from .pose import Pose, pose_from_plane_angles
+from .camera_pose import Pose, pose_from_plane_angles
 
 __all__ = [
     "item_outline_m",

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from invariant_recognition.cli import main
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase
 from invariant_recognition.render.point_views import random_rotations, view_points

@@ -16,7 +16,7 @@ import pytest
 
 from invariant_recognition.cli import main
 from invariant_recognition.conic import sample_ellipse
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.render.ground_truth import frames_from_document
 from msg_adapters.bag import BagReader

@@ -23,7 +23,7 @@ from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.frame import process_frame
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import ModelSpec
 from invariant_recognition.modelbase import ModelBase, model_from_spec
 from invariant_recognition.modelbase.acquisition import (

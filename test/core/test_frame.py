@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, transform_conic
-from invariant_recognition.descriptor import Descriptor, DescriptorKind
-from invariant_recognition.detector import FittedConic
+from invariant_recognition.invariants.descriptor import Descriptor, DescriptorKind
+from invariant_recognition.detection.detector import FittedConic
 from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameParams, describe, process_frame, recognize
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.uncertainty import pair_invariants_covariance
+from invariant_recognition.invariants.uncertainty import pair_invariants_covariance
 
 # Pixel conics of very different sizes far from the origin (conditioning matters).
 H = np.array([[5.0, 0.3, 900.0], [-0.2, 4.0, 700.0], [1e-4, 2e-4, 1.0]])

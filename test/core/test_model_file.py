@@ -10,7 +10,7 @@ import yaml
 
 from invariant_recognition.conic import Ellipse, algebraic_residuals, ellipse_to_matrix, sample_ellipse
 from invariant_recognition.errors import ModelFileError
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import (
     MAX_CONICS,
     MODEL_FILE_VERSION,

@@ -10,7 +10,7 @@ import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
 from invariant_recognition.errors import InputError, ModelBaseError
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import ModelSpec
 from invariant_recognition.modelbase import ModelBase, model_from_conics, schema
 

@@ -9,7 +9,7 @@ import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, transform_conic
 from invariant_recognition.errors import InputError, ModelFileError
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.modelbase import (
     DEFAULT_RELATIVE_TOLERANCE,
     PairInvariants,

@@ -22,7 +22,7 @@ from invariant_recognition.recognition import RecognitionParams
 from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS, RenderSettings, model_specs, render_frame
 from invariant_recognition.render.cards import Card
 from invariant_recognition.render.catalogue import catalogue_item
-from invariant_recognition.render.pose import pose_from_plane_angles
+from invariant_recognition.render.camera_pose import pose_from_plane_angles
 from invariant_recognition.render.scene import Placement
 from invariant_recognition.render.shapes import Annulus
 

@@ -9,7 +9,7 @@ import pytest
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
-from invariant_recognition.edges import detect_edges
+from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import InputError
 from invariant_recognition.recognition.verification import (
     ConicSupport,

@@ -10,7 +10,7 @@ import pytest
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import transform_conic
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import dump_model_file, load_model_file
 from invariant_recognition.render import (
     GASKET_NAMES,

@@ -17,7 +17,7 @@ import pytest
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import conic_centre, matrix_to_ellipse, sample_ellipse, transform_conic
 from invariant_recognition.errors import InputError
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.render import (
     LABEL_NAMES,
     LAYOUT_NAMES,

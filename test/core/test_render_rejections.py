@@ -29,7 +29,7 @@ from invariant_recognition.render import (
     still_scenes,
 )
 from invariant_recognition.render.cards import Face
-from invariant_recognition.render.pose import quaternion_to_rotation, rotation_about
+from invariant_recognition.render.camera_pose import quaternion_to_rotation, rotation_about
 from invariant_recognition.render.raster import finish_image
 from invariant_recognition.render.shapes import Annulus, FilledEllipse, Gasket, RoundedPolygon, Superellipse, ring
 

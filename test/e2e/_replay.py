@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from invariant_recognition.model_file import load_model_file
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
-from invariant_recognition.nodes.launch import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers,
+from invariant_recognition.launcher import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers,
                                                 pipeline_commands, pipeline_ready)
 from msg_adapters.bag import BagReader
 from msg_adapters.detections import parse_detections

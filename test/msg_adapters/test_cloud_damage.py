@@ -24,7 +24,7 @@ from sensor_msgs.msg import PointCloud2
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "nodes"))
 from _node_rig import INTRINSICS, frames, header, model_base_file  # noqa: E402
 
-from invariant_recognition.detector import detect_conics  # noqa: E402
+from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.errors import InvariantRecognitionError  # noqa: E402
 from invariant_recognition.frame import describe, recognize  # noqa: E402
 from invariant_recognition.modelbase import ModelBase  # noqa: E402

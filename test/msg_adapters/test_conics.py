@@ -12,8 +12,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
-from invariant_recognition.detector import detect_conics
-from invariant_recognition.edges import INDEX_MAP_PAD, detect_edges
+from invariant_recognition.detection.detector import detect_conics
+from invariant_recognition.detection.edges import INDEX_MAP_PAD, detect_edges
 from invariant_recognition.errors import GeometryError, MessageFormatError
 from invariant_recognition.frame import describe
 from msg_adapters.conics import (

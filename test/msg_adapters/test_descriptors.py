@@ -9,7 +9,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2
 
-from invariant_recognition.descriptor import Descriptor, DescriptorKind
+from invariant_recognition.invariants.descriptor import Descriptor, DescriptorKind
 from invariant_recognition.errors import MessageFormatError
 from msg_adapters.descriptors import (DESCRIPTOR_DTYPE, UNUSED_FEATURE, descriptors_to_pointcloud2,
                                       pointcloud2_to_descriptors)

@@ -20,10 +20,10 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from _node_rig import (
     INTRINSICS, Frame, Rig, camera_info_msg, fast_diagnostics, frames, header, image_msg,
 )
-from invariant_recognition.detector import DetectorParams, detect_conics
+from invariant_recognition.detection.detector import DetectorParams, detect_conics
 from invariant_recognition.errors import InputError
 from invariant_recognition.nodes import _memory
-from invariant_recognition.edges import detect_edges
+from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.nodes.bag_player import BagPlayer, PlayOptions
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from msg_adapters.bag import BagReader

@@ -17,7 +17,7 @@ from _node_rig import call_answered, lookup_client, model_base_file, stop_cleanl
 from invariant_recognition.errors import InvariantRecognitionError
 from invariant_recognition.nodes._node_base import (EXECUTOR_VARIABLE, EXECUTORS, _events_available, executor_name,
                                                     make_executor)
-from invariant_recognition.nodes.launch import node_command
+from invariant_recognition.launcher import node_command
 from msg_adapters import model_service as proto
 
 ROOT = Path(__file__).resolve().parents[2]

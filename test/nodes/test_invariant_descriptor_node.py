@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 
 from _node_rig import INTRINSICS, Rig, fast_diagnostics, frames, header
-from invariant_recognition.detector import detect_conics
+from invariant_recognition.detection.detector import detect_conics
 from invariant_recognition.frame import FrameParams, describe
 from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
 from msg_adapters.conics import conics_to_pointcloud2

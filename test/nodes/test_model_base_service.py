@@ -31,11 +31,11 @@ from rclpy.parameter import Parameter
 
 from invariant_recognition.conic import transform_conic
 from invariant_recognition.errors import InputError, ModelBaseError
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import MAX_CONICS, parse_model
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
-from invariant_recognition.nodes.launch import node_command
+from invariant_recognition.launcher import node_command
 from invariant_recognition.nodes.model_base import ModelBaseNode
 from msg_adapters import model_service as proto
 

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from _node_rig import (INTRINSICS, Rig, assert_same_as_core, camera_info_msg, fast_diagnostics, frames, image_msg,
                        model_base_file)
-from invariant_recognition.detector import detect_conics
+from invariant_recognition.detection.detector import detect_conics
 from invariant_recognition.frame import process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes.pipeline import make_pipeline

@@ -33,9 +33,9 @@ from _node_rig import (
     image_msg,
     model_base_file,
 )
-from invariant_recognition.descriptor import Descriptor, DescriptorKind
-from invariant_recognition.detector import detect_conics
-from invariant_recognition.edges import detect_edges
+from invariant_recognition.invariants.descriptor import Descriptor, DescriptorKind
+from invariant_recognition.detection.detector import detect_conics
+from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.frame import FrameParams, describe, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes.conic_detector import ConicDetectorNode

@@ -22,7 +22,7 @@ from rclpy.node import Node
 
 from _node_rig import lookup_client, model_base_file, stop_cleanly
 from invariant_recognition.nodes._node_base import BackgroundSpin
-from invariant_recognition.nodes.launch import node_command
+from invariant_recognition.launcher import node_command
 from msg_adapters import model_service as proto
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -1,0 +1,73 @@
+"""The detector's driver, :func:`detect_conics`: image -> edges -> curves -> conics (see the package docstring)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...camera import Intrinsics
+from ..curves import link_edgels
+from ..edges import checked_grey, detect_edges
+from ...errors import CalibrationError
+from .arcs import group_arcs
+from .builder import Builder
+from .chains import fit_chains
+from .params import DetectorParams
+from .records import ConicDetections, empty_detections
+
+__all__ = ["detect_conics"]
+
+
+def detect_conics(
+    image: np.ndarray, intrinsics: Intrinsics | None = None, params: DetectorParams | None = None
+) -> ConicDetections:
+    """Find conics in a grey ``image`` (uint8, uint16 or float; (h, w) or (h, w, 1)).
+
+    ``intrinsics``: when given and distorting, edgels are undistorted
+    before fitting; its size must match the image.  Constant and tiny
+    images give an empty result; empty, NaN-laden, colour, oversized or
+    wrongly typed images raise :class:`InputError`.
+    """
+    params = DetectorParams() if params is None else params
+    t0 = time.perf_counter()
+    shape = _check_shape(image, params)
+    if intrinsics is not None and (intrinsics.width, intrinsics.height) != (shape[1], shape[0]):
+        raise CalibrationError(
+            f"calibration is for {intrinsics.width}x{intrinsics.height} px, image is {shape[1]}x{shape[0]}"
+        )
+    if min(shape) < params.min_side:
+        return empty_detections(shape, {"total": (time.perf_counter() - t0) * 1e3})
+    edgels = detect_edges(image, params.edges)
+    t1 = time.perf_counter()
+    chains = link_edgels(edgels, params.curves)
+    t2 = time.perf_counter()
+    positions = edgels.positions
+    if intrinsics is not None and intrinsics.has_distortion and len(positions):
+        positions = intrinsics.undistort_points(positions)
+    t3 = time.perf_counter()
+    measured = positions
+    positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
+    blur_var = edgels.sigma**2 + 1.0 / 12.0 + params.optics_blur_sigma**2 if params.curvature_correction else 0.0
+    builder = Builder(positions, blur_var, params.fit)
+    fit_chains(edgels, chains, positions, params, builder)
+    if params.merge_duplicates:
+        builder.merge_duplicates(params.fit)
+    builder.verify_arcs(edgels.normals, measured, params)
+    if params.group_arcs:
+        group_arcs(builder, edgels.normals, params)
+    conics = builder.conics()
+    t4 = time.perf_counter()
+    timings = {
+        "edges": (t1 - t0) * 1e3,
+        "curves": (t2 - t1) * 1e3,
+        "undistort": (t3 - t2) * 1e3,
+        "fits": (t4 - t3) * 1e3,
+        "total": (t4 - t0) * 1e3,
+    }
+    return builder.result(conics, shape, timings, edgels)
+
+
+def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:
+    arr = checked_grey(image, params.max_pixels)
+    return int(arr.shape[0]), int(arr.shape[1])

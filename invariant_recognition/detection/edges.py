@@ -1,0 +1,653 @@
+"""Edge detection with sub-pixel edgels (Forsyth et al. §III-A, "Edge Detection").
+
+The image is smoothed with a Gaussian (``cv2.GaussianBlur``'s kernel,
+applied by ``cv2.sepFilter2D`` straight from uint8 into float32),
+differentiated with a 3x3 Sobel operator and passed to OpenCV's Canny
+(non-maximum suppression plus hysteresis) through its derivative
+interface, so Canny sees exactly the gradient used for sub-pixel
+localisation.  Sub-pixel work reads only the Canny pixels and their
+neighbours.
+
+Units and frames: pixel centres at integer coordinates (OpenCV), ``x`` to the
+right, ``y`` down.  Gradients are in grey levels per pixel of an 8-bit image
+(a ``uint16`` image is divided by 257, a float image in ``[0, 1]`` is
+multiplied by 255, other float images are taken to be in 8-bit grey levels).
+
+Thresholds: each hysteresis threshold is the larger of a floor in grey
+levels per pixel and a multiple of the gradient noise, estimated from the
+image (Immerkaer's fast noise estimate times the noise gain of the
+smoothing-plus-Sobel filter, which is computed, not assumed).  With
+``scale_with_size`` the Gaussian's sigma grows with the image diagonal above
+that of 640x480, so larger images of the same scene give the same edges.
+
+Sub-pixel position: a parabola through the gradient magnitude at the edge
+pixel and one pixel either side along the gradient direction gives the
+offset of the maximum, which on anti-aliased ellipse edges lies closer to
+the true curve than Devernay's axis-aligned variant (``test_edges.py``
+checks the accuracy).
+
+Clipped edges: where one side of an edge is saturated (0 or 255 grey
+levels: a highlight, a bright sky), the gradient of what the image kept
+peaks on the unclipped side, short of the edge.  With
+``EdgeParams.clip_aware`` such edgels are placed by a blurred-step model
+fitted to the unclipped part of their intensity profile, at the blur the
+image's unclipped edges show (see ``_relocate_clipped``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ._scratch import scratch
+from ..errors import InputError
+
+__all__ = ["EdgeParams", "Edgels", "INDEX_MAP_PAD", "checked_grey", "to_grey_levels", "estimate_noise",
+           "effective_sigma", "detect_edges"]
+
+#: Image diagonal (px) at which ``EdgeParams.blur_sigma`` applies unscaled (640x480).
+REFERENCE_DIAGONAL = 800.0
+
+#: Border (px) of no edgel around the index map of :meth:`Edgels.of_pixels` (see
+#: :meth:`Edgels.padded_index_map`): the verification probes' border at their
+#: default search radius (2.5 px).
+INDEX_MAP_PAD = 4
+
+# Canny's derivative interface takes int16: gradients are stored in units of
+# 1/_GRAD_SCALE grey levels per pixel (max 255 * 64 < 32767).
+_GRAD_SCALE = 64.0
+
+
+@dataclass(frozen=True)
+class EdgeParams:
+    """Parameters of :func:`detect_edges`.
+
+    ``blur_sigma``: Gaussian sigma in px before differentiation (0: none),
+    at the 640x480 reference size.  ``scale_with_size``: scale the sigma by
+    ``diagonal / 800`` for images larger than the reference.
+    ``low_floor, high_floor``: lowest hysteresis thresholds, grey levels
+    per px of gradient magnitude.  ``low_noise_factor, high_noise_factor``:
+    thresholds as multiples of the estimated std of the gradient noise (per
+    component); the larger of floor and noise term is used.
+    ``clip_aware``: relocate the edgels whose intensity profile is clipped
+    at 0 or 255 grey levels (see :func:`detect_edges`).
+    """
+
+    blur_sigma: float = 1.0
+    scale_with_size: bool = True
+    low_floor: float = 2.0
+    high_floor: float = 5.0
+    low_noise_factor: float = 2.5
+    high_noise_factor: float = 5.0
+    clip_aware: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.blur_sigma) and self.blur_sigma >= 0):
+            raise InputError(f"blur_sigma must be >= 0 px, got {self.blur_sigma}")
+        if not (0 < self.low_floor <= self.high_floor):
+            raise InputError(
+                f"need 0 < low_floor <= high_floor, got {self.low_floor}, {self.high_floor}"
+            )
+        if not (0 <= self.low_noise_factor <= self.high_noise_factor):
+            raise InputError(
+                "need 0 <= low_noise_factor <= high_noise_factor, got "
+                f"{self.low_noise_factor}, {self.high_noise_factor}"
+            )
+
+
+@dataclass(frozen=True)
+class Edgels:
+    """Sub-pixel edge points of one image.
+
+    ``positions``: (n, 2) float64 sub-pixel positions ``(x, y)`` in px (image
+    frame, distorted if the lens distorts).  ``pixels``: (n, 2) int32 Canny
+    pixel ``(x, y)`` of each edgel.  ``normals``: (n, 2) unit gradient
+    direction (dark to bright).  ``magnitude``: (n,) gradient magnitude,
+    grey levels per px.  ``index_map``: (h, w) int32, edgel index of each
+    edge pixel, -1 elsewhere (from :meth:`of_pixels`, as :func:`detect_edges`
+    makes them: a read-only view inside a border, not C-contiguous; use
+    :meth:`indices_at` for flat lookups).  ``sigma``: the blur sigma used (px);
+    ``thresholds``: the (low, high) hysteresis thresholds used, grey/px;
+    ``noise``: the estimated image noise std, grey levels.  ``reliable``:
+    (n,) bool, False for edgels of a clipped edge whose position could not
+    be fixed to ``_RELIABLE_PX`` (see :func:`detect_edges`); None: all are.
+    Curves leave the unreliable ones out of their fits (they only link).
+    """
+
+    positions: np.ndarray
+    pixels: np.ndarray
+    normals: np.ndarray
+    magnitude: np.ndarray
+    index_map: np.ndarray
+    sigma: float
+    thresholds: tuple[float, float]
+    noise: float
+    reliable: np.ndarray | None = None
+
+    @property
+    def edge_map(self) -> np.ndarray:
+        """(h, w) uint8 map, 1 at edge pixels."""
+        return (self.index_map >= 0).astype(np.uint8)
+
+    @classmethod
+    def of_pixels(
+        cls, positions: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magnitude: np.ndarray,
+        shape: tuple[int, int], sigma: float, thresholds: tuple[float, float], noise: float,
+        reliable: np.ndarray | None = None,
+    ) -> Edgels:
+        """Edgels whose ``index_map`` of an ``(h, w) = shape`` image is built from ``pixels``.
+
+        ``pixels``: (n, 2) int ``(x, y)``, all inside the image (a pixel given twice maps to its last edgel).
+        The map is made inside a border of :data:`INDEX_MAP_PAD` px of -1
+        and ``index_map`` is its (read-only) interior, so
+        :meth:`padded_index_map` of that border costs nothing (a fresh
+        image-sized map would cost its page faults every frame).
+        """
+        h, w = shape
+        pad = INDEX_MAP_PAD
+        padded = np.full((h + 2 * pad, w + 2 * pad), -1, dtype=np.int32)
+        lin = (pixels[:, 1].astype(np.intp) + pad) * (w + 2 * pad) + pixels[:, 0].astype(np.intp) + pad
+        padded.ravel()[lin] = np.arange(len(pixels), dtype=np.int32)
+        padded.flags.writeable = False
+        out = cls(positions=positions, pixels=pixels, normals=normals, magnitude=magnitude,
+                  index_map=padded[pad : pad + h, pad : pad + w], sigma=sigma, thresholds=thresholds, noise=noise,
+                  reliable=reliable)
+        out.__dict__["_padded_index_maps"] = {pad: padded}
+        return out
+
+    def padded_index_map(self, pad: int) -> np.ndarray:
+        """``index_map`` inside a border of ``pad`` px of -1: ``(h + 2 pad, w + 2 pad)`` int32, C-contiguous, read-only.
+
+        Made once per ``pad`` and kept with these edgels (so lookups near
+        the image border need no bounds checks; edgels from
+        :meth:`of_pixels` come with the one of :data:`INDEX_MAP_PAD`); it
+        assumes ``index_map`` is not changed afterwards.
+        """
+        cache = self.__dict__.setdefault("_padded_index_maps", {})
+        padded = cache.get(pad)
+        if padded is None:
+            padded = np.pad(self.index_map, int(pad), constant_values=-1)
+            padded.flags.writeable = False
+            cache[pad] = padded
+        return padded
+
+    def indices_at(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """``index_map[ys, xs]`` for integer pixel arrays inside the image, by one gather of a padded map."""
+        pad = INDEX_MAP_PAD
+        padded = self.padded_index_map(pad)
+        lin = (np.asarray(ys, dtype=np.intp) + pad) * padded.shape[1] + (np.asarray(xs, dtype=np.intp) + pad)
+        return padded.ravel().take(lin)
+
+
+def checked_grey(image: np.ndarray, max_pixels: int | None = None) -> np.ndarray:
+    """``image`` as a 2-D grey array, unconverted, after checking it can be used.
+
+    Accepts 2-D arrays or (h, w, 1) of uint8, uint16 or float.  Raises
+    :class:`InputError` for other shapes and dtypes, empty images, images of
+    more than ``max_pixels`` pixels (checked before anything reads the
+    pixels) and non-finite pixels.
+    """
+    arr = np.asarray(image)
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim != 2:
+        raise InputError(f"expected a grey image of shape (h, w), got shape {arr.shape}")
+    if arr.size == 0:
+        raise InputError(f"image is empty (shape {arr.shape})")
+    if max_pixels is not None and arr.size > max_pixels:
+        raise InputError(f"image of {arr.shape[1]}x{arr.shape[0]} px exceeds max_pixels={max_pixels}")
+    if arr.dtype != np.uint8 and arr.dtype != np.uint16 and arr.dtype.kind != "f":
+        raise InputError(f"image dtype must be uint8, uint16 or float, got {arr.dtype}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InputError(f"image has {bad} NaN or infinite pixels")
+    return arr
+
+
+def to_grey_levels(image: np.ndarray) -> np.ndarray:
+    """``image`` as float32 in 8-bit grey levels (see the module docstring).
+
+    Accepts what :func:`checked_grey` accepts and raises what it raises.
+    """
+    arr = checked_grey(image)
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32)
+    if arr.dtype == np.uint16:
+        return arr.astype(np.float32) / np.float32(257.0)
+    out = arr.astype(np.float32)
+    if float(out.max()) <= 1.0 and float(out.min()) >= 0.0:
+        out = out * np.float32(255.0)
+    return out
+
+
+def estimate_noise(grey: np.ndarray, max_rows: int = 96) -> float:
+    """Std of additive white noise in ``grey`` (uint8 or float32 grey levels; Immerkaer 1996), grey levels.
+
+    Uses the mean absolute response to the difference of two Laplacians,
+    which cancels locally linear image content; edges inflate it slightly.
+    For speed, at most ``max_rows`` rows are used, in four bands spread over
+    the image (the noise of a camera is the same everywhere).
+    """
+    h, w = grey.shape
+    if h < 3 or w < 3:
+        return 0.0
+    # The kernel [[1, -2, 1], [-2, 4, -2], [1, -2, 1]] is [1, -2, 1] (x) [1, -2, 1]: a separable pass,
+    # and cv2.norm sums the absolute response in float64 without an |.| pass.
+    second = np.array([1, -2, 1], dtype=np.float32)
+    if h > max_rows:
+        band = max(max_rows // 4, 3)
+        starts = [int(k * ((h - band) / 3)) for k in range(3)] + [h - band]  # np.linspace(0, h - band, 4), truncated
+        # One filter pass over the bands stacked; the rows where two bands
+        # meet are left out like each band's own border rows.
+        part = np.concatenate([grey[s : s + band] for s in starts])
+        bands = [(k * band + 1, (k + 1) * band - 1) for k in range(4)]
+    else:
+        part = grey
+        bands = [(1, h - 1)]
+    resp = cv2.sepFilter2D(part, cv2.CV_32F, second, second, dst=scratch("edges.noise", part.shape, np.float32),
+                           borderType=cv2.BORDER_REPLICATE)
+    total = sum(cv2.norm(resp[a:b, 1:-1], cv2.NORM_L1) for a, b in bands)
+    count = sum(b - a for a, b in bands) * (w - 2)
+    return float(math.sqrt(math.pi / 2.0) * total / count / 6.0)
+
+
+def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels:
+    """Canny edges of ``image`` with sub-pixel positions.
+
+    ``image``: grey image (see :func:`to_grey_levels`).  Returns
+    :class:`Edgels`; a constant image gives none.
+    """
+    grey = _filter_input(image)
+    h, w = grey.shape
+    sigma = effective_sigma(params, (h, w))
+    if sigma > 0:
+        # cv2.GaussianBlur's float kernel (size 2 round(4 sigma) + 1), applied by
+        # sepFilter2D straight from uint8: the same float32 result without a
+        # float copy of the image (three times faster than GaussianBlur here).
+        kernel = cv2.getGaussianKernel(int(round(sigma * 8 + 1)) | 1, sigma, cv2.CV_32F)
+        # The image-sized temporaries are per-thread scratch arrays (see ._scratch).
+        smooth = cv2.sepFilter2D(grey, cv2.CV_32F, kernel, kernel, dst=scratch("edges.smooth", (h, w), np.float32),
+                                 borderType=cv2.BORDER_REPLICATE)
+    else:
+        smooth = grey.astype(np.float32)
+    # Sobel 3x3 is 8x the derivative; store 1/_GRAD_SCALE grey levels per px
+    # in int16 (rounded, saturated) for Canny and the sub-pixel step alike.
+    scale = _GRAD_SCALE / 8.0
+    dx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0, dst=scratch("edges.dx", (h, w), np.int16), ksize=3, scale=scale,
+                   borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1, dst=scratch("edges.dy", (h, w), np.int16), ksize=3, scale=scale,
+                   borderType=cv2.BORDER_REPLICATE)
+    noise = estimate_noise(grey)
+    grad_noise = noise * _gradient_noise_gain(sigma)
+    low = max(params.low_floor, params.low_noise_factor * grad_noise)
+    high = max(params.high_floor, params.high_noise_factor * grad_noise)
+    edges = cv2.Canny(dx, dy, low * _GRAD_SCALE, high * _GRAD_SCALE, edges=scratch("edges.canny", (h, w), np.uint8),
+                      L2gradient=True)
+    # Keep a one-pixel frame clear so every edgel has both neighbours.
+    edges[0, :] = edges[-1, :] = 0
+    edges[:, 0] = edges[:, -1] = 0
+    found = cv2.findNonZero(edges)
+    pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)  # (x, y), int32
+    xs, ys = pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp)
+    positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
+    reliable = None
+    if params.clip_aware and len(pixels):
+        reliable = _relocate_clipped(grey, pixels, positions, normals, magnitude, noise)
+    return Edgels.of_pixels(positions, pixels, normals, magnitude, (h, w), sigma, (float(low), float(high)), noise,
+                            reliable)
+
+
+def _filter_input(image: np.ndarray) -> np.ndarray:
+    """``image`` checked as by :func:`to_grey_levels`: a 2-D uint8 image as it is, others as float32 grey levels."""
+    arr = np.asarray(image)
+    if arr.dtype == np.uint8 and (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 1)) and arr.size:
+        return arr.reshape(arr.shape[:2])
+    return to_grey_levels(arr)
+
+
+def effective_sigma(params: EdgeParams, shape: tuple[int, int]) -> float:
+    """Blur sigma (px) used for an image of ``shape`` (h, w) under ``params``."""
+    if not params.scale_with_size:
+        return params.blur_sigma
+    diagonal = math.hypot(shape[0], shape[1])
+    return params.blur_sigma * max(1.0, diagonal / REFERENCE_DIAGONAL)
+
+
+@functools.lru_cache(maxsize=16)
+def _gradient_noise_gain(sigma: float) -> float:
+    """Std of one gradient component per unit std of white pixel noise.
+
+    The L2 norm of the impulse response of Gaussian(sigma) then Sobel/8,
+    computed on a delta image large enough to hold the kernel.
+    """
+    radius = int(math.ceil(4 * sigma)) + 3
+    size = 2 * radius + 1
+    delta = np.zeros((size, size), dtype=np.float64)
+    delta[radius, radius] = 1.0
+    if sigma > 0:
+        delta = cv2.GaussianBlur(delta, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+    resp = cv2.Sobel(delta, cv2.CV_64F, 1, 0, ksize=3, scale=1.0 / 8.0, borderType=cv2.BORDER_CONSTANT)
+    return float(np.sqrt(np.sum(resp * resp)))
+
+
+def _subpixel(
+    xs: np.ndarray, ys: np.ndarray, dx: np.ndarray, dy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel positions, unit normals and magnitudes at edge pixels ``(xs, ys)``.
+
+    ``dx, dy``: int16 gradients in 1/_GRAD_SCALE grey levels per px (C-contiguous).  The
+    magnitude is sampled (bilinearly) one pixel either side of the edge
+    pixel along the gradient direction; the vertex of the parabola through
+    the three samples is the sub-pixel position (offset clipped to +-0.5 px).
+    Both sides of every edgel are sampled in one pass (:func:`_bilinear_magnitude`).
+    """
+    n = len(xs)
+    w = dx.shape[1]
+    lin = ys * w + xs
+    gxe = dx.ravel().take(lin).astype(np.float64)
+    gye = dy.ravel().take(lin).astype(np.float64)
+    m0 = np.hypot(gxe, gye)
+    safe = np.maximum(m0, 1e-12)
+    nx, ny = gxe / safe, gye / safe
+    cx, cy = xs.astype(np.float64), ys.astype(np.float64)
+    sides = _bilinear_magnitude(dx, dy, np.concatenate([cx - nx, cx + nx]), np.concatenate([cy - ny, cy + ny]))
+    m_minus, m_plus = sides[:n], sides[n:]
+    denom = m_minus - 2.0 * m0 + m_plus
+    with np.errstate(divide="ignore", invalid="ignore"):
+        offset = np.where(denom < 0, 0.5 * (m_minus - m_plus) / denom, 0.0)
+    np.clip(offset, -0.5, 0.5, out=offset)
+    positions = np.empty((n, 2))
+    positions[:, 0] = cx + offset * nx
+    positions[:, 1] = cy + offset * ny
+    normals = np.empty((n, 2))
+    normals[:, 0], normals[:, 1] = nx, ny
+    return positions, normals, m0 / _GRAD_SCALE
+
+
+def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``hypot(dx, dy)`` at the points ``(px, py)``, in float64.
+
+    Done in numpy on the four neighbouring pixels rather than with
+    ``cv2.remap``: OpenCV's float32 result depends (in the last bit) on how
+    its thread pool splits the work, so the same image would give edgels
+    differing by 1e-7 px from one thread to another.
+    """
+    h, w = dx.shape
+    x = np.clip(px, 0.0, w - 1.000001)
+    y = np.clip(py, 0.0, h - 1.000001)
+    x0 = x.astype(np.intp)
+    y0 = y.astype(np.intp)
+    fx, fy = x - x0, y - y0
+    gx_fx, gy_fy = 1 - fx, 1 - fy
+    base = y0 * w + x0
+    flat_x, flat_y = dx.ravel(), dy.ravel()
+    out = None
+    for off, weight in ((0, gx_fx * gy_fy), (1, fx * gy_fy), (w, gx_fx * fy), (w + 1, fx * fy)):
+        idx = base + off if off else base
+        gx = flat_x.take(idx).astype(np.float64)
+        gy = flat_y.take(idx).astype(np.float64)
+        gx *= gx
+        gy *= gy
+        gx += gy
+        np.sqrt(gx, out=gx)
+        gx *= weight
+        if out is None:
+            out = gx
+        else:
+            out += gx
+    assert out is not None  # four neighbours, always
+    return out
+
+
+# Clipped edges (see _relocate_clipped).  Offsets (px) along the normal at which the intensity profile
+# across an edgel is sampled; an edgel is clipped when a sample within _CLIP_NEAR_PX of it is saturated.
+_PROFILE_T = np.arange(-4.0, 4.0 + 1e-9, 0.5)
+_CLIP_NEAR_PX = 3.0
+# Grey levels below / above which a sample is taken to be clipped (8-bit: 0 and 255).
+_CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
+# Edgels (of the unclipped ones, strongest half) whose profiles give the image's blur scale, at most.
+_SCALE_SAMPLES = 128
+# A profile's plateau ends where it strays this many noise stds (plus 2 grey levels) from its extreme.
+_PLATEAU_NOISE = 3.0
+# Largest RMS residual of a profile, as a share of its step, that counts as a clean step for the blur scale.
+_STEP_RMS = 0.05
+# Fewest unclipped edgels for a blur scale, and fewest unclipped samples of a profile to fit.
+_MIN_SCALE_EDGELS = 32
+_MIN_PROFILE_SAMPLES = 6
+# Largest move (px) of a relocated edgel from its parabolic position.
+_MAX_RELOCATION_PX = 1.5
+# Largest std (px) of a relocated edgel's position for it to be reliable, and the least noise (grey
+# levels: 8-bit quantisation and more) assumed for that std.
+_RELIABLE_PX = 0.15
+_MIN_NOISE = 0.5
+
+
+def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarray, normals: np.ndarray,
+                      magnitude: np.ndarray, noise: float) -> np.ndarray | None:
+    """Move the edgels of edges clipped at 0 or 255 grey levels to the step's own position (in place).
+
+    Where one side of an edge is saturated (a highlight, a bright sky),
+    the image holds the blurred step ``D + A Phi((t - t0) / s)`` across the
+    edge only up to the clip level; the gradient of what is left peaks on
+    the unclipped side, up to about a pixel from the step's centre ``t0``.
+    For such an edgel (a saturated profile sample within
+    ``_CLIP_NEAR_PX`` px), ``t0`` is fitted to the profile's unclipped
+    samples along the normal (:func:`_fit_steps`: ``D``, ``A`` and ``t0``
+    free), with the blur scale ``s`` that unclipped edges of the same image
+    show (:func:`_blur_scale`).  Nothing moves
+    in an image without saturated pixels, or without enough unclipped
+    edges to measure the blur, and an edgel whose fit is not determined
+    (too few unclipped samples on its slope) or moves it by more than
+    ``_MAX_RELOCATION_PX`` keeps its parabolic position.  Returns which
+    edgels are reliable (None: all): not those of clipped edges that kept
+    their parabolic position, nor those whose fitted ``t0`` has a std
+    (from the sample noise, at least ``_MIN_NOISE`` grey levels) over
+    ``_RELIABLE_PX``: where the clip leaves little of the step's slope, its
+    centre is not determined.
+
+    Only the samples of the step itself are fitted (:func:`_step_samples`:
+    not those past a neighbouring edge).
+
+    ``grey``: (h, w) uint8 image, or float32 in 8-bit grey levels (see
+    :func:`to_grey_levels`); ``pixels``, ``positions``, ``normals``,
+    ``magnitude``: the edgels as :func:`_subpixel` gives them (``positions``
+    is updated); ``noise``: the image's noise std, grey levels.
+    """
+    low, high, _, _ = cv2.minMaxLoc(grey)
+    if low > _CLIP_LOW and high < _CLIP_HIGH:
+        return None
+    inside = (1, 254) if grey.dtype == np.uint8 else (_CLIP_LOW + 1e-3, _CLIP_HIGH - 1e-3)
+    saturated = cv2.bitwise_not(cv2.inRange(grey, *inside))
+    # Edgels with a saturated pixel within a profile's reach (px) are the candidates.
+    reach = int(math.ceil(_PROFILE_T[-1]))
+    near = cv2.dilate(saturated, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+    near_px = near[pixels[:, 1], pixels[:, 0]] > 0
+    cand = np.nonzero(near_px)[0]
+    if len(cand) == 0:
+        return None
+    profiles, clipped_sample = _profiles(grey, pixels[cand], normals[cand])
+    inner = np.abs(_PROFILE_T) <= _CLIP_NEAR_PX
+    clipped = clipped_sample[:, inner].any(axis=1)
+    if not clipped.any():
+        return None
+    scale = _blur_scale(grey, pixels, normals, magnitude, np.nonzero(~near_px)[0])
+    if scale is None:
+        return None
+    which = cand[clipped]
+    start = np.einsum("ij,ij->i", positions[which] - pixels[which], normals[which])
+    profiles = profiles[clipped]
+    valid = _step_samples(profiles, ~clipped_sample[clipped], start, noise)
+    fit = _fit_steps(profiles, valid, start, scale, free_scale=False)
+    moved = fit.ok & (np.abs(fit.offset - start) <= _MAX_RELOCATION_PX)
+    reliable = np.ones(len(pixels), dtype=bool)
+    reliable[which] = moved & (fit.offset_sd * max(noise, _MIN_NOISE) <= _RELIABLE_PX)
+    which, offset = which[moved], fit.offset[moved]
+    positions[which] = pixels[which] + offset[:, None] * normals[which]
+    return reliable
+
+
+@dataclass(frozen=True)
+class _StepFits:
+    """Blurred steps fitted to intensity profiles.
+
+    ``offset``: ``t0``, px along the normal from the edge pixel; ``scale``:
+    ``s``, px; ``amplitude``: ``A``, grey levels; ``rms``: RMS residual of
+    the valid samples, grey levels; ``offset_sd``: first-order std of
+    ``t0`` per grey level of independent sample noise, px; ``base``: ``D``,
+    grey levels; ``ok``: the fit is determined.
+    """
+
+    offset: np.ndarray
+    scale: np.ndarray
+    amplitude: np.ndarray
+    rms: np.ndarray
+    offset_sd: np.ndarray
+    base: np.ndarray
+    ok: np.ndarray
+
+
+def _profiles(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Intensity profiles across edgels: (n, len(_PROFILE_T)) bilinear grey levels at ``pixel + t normal``.
+
+    Also returns which samples are clipped: any of their four pixels at
+    or beyond a clip level (a blend of a clipped pixel is clipped too).
+    """
+    h, w = grey.shape
+    x = np.clip(pixels[:, 0, None] + _PROFILE_T[None, :] * normals[:, 0, None], 0.0, w - 1.000001)
+    y = np.clip(pixels[:, 1, None] + _PROFILE_T[None, :] * normals[:, 1, None], 0.0, h - 1.000001)
+    x0, y0 = x.astype(np.intp), y.astype(np.intp)
+    fx, fy = x - x0, y - y0
+    flat = grey.ravel()
+    base = y0 * w + x0
+    taps = [flat.take(base), flat.take(base + 1), flat.take(base + w), flat.take(base + w + 1)]
+    clipped = np.zeros(base.shape, dtype=bool)
+    for tap in taps:
+        clipped |= (tap < _CLIP_LOW) | (tap > _CLIP_HIGH)
+    top = taps[0] * (1 - fx) + taps[1] * fx
+    bottom = taps[2] * (1 - fx) + taps[3] * fx
+    return top * (1 - fy) + bottom * fy, clipped
+
+
+def _step_samples(profiles: np.ndarray, valid: np.ndarray, start: np.ndarray, noise: float) -> np.ndarray:
+    """``valid`` less the samples of each profile beyond the step's own plateaus.
+
+    On the dark side of the edge (offsets below ``start``), the samples
+    further out than the profile's lowest point that rise more than
+    ``_PLATEAU_NOISE`` noise stds (and 2 grey levels) above it belong to
+    something else (the far edge of a thin band, a neighbouring edge) and
+    are dropped; likewise on the bright side past its highest point.
+    """
+    t = _PROFILE_T[None, :]
+    tol = _PLATEAU_NOISE * noise + 2.0
+    cols = np.arange(profiles.shape[1])[None, :]
+    dark = t < start[:, None]
+    low = np.where(dark, profiles, np.inf)
+    at_low = low.argmin(axis=1)
+    rising = dark & (cols < at_low[:, None]) & (profiles > low.min(axis=1)[:, None] + tol)
+    cut_low = np.where(rising, cols, -1).max(axis=1)
+    bright = (t > start[:, None]) & valid
+    high = np.where(bright, profiles, -np.inf)
+    at_high = high.argmax(axis=1)
+    falling = bright & (cols > at_high[:, None]) & (profiles < high.max(axis=1)[:, None] - tol)
+    cut_high = np.where(falling, cols, profiles.shape[1]).min(axis=1)
+    return valid & (cols > cut_low[:, None]) & (cols < cut_high[:, None])
+
+
+def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magnitude: np.ndarray,
+                unclipped: np.ndarray) -> float | None:
+    """The image's edge blur scale (px): median fitted ``s`` over clean unclipped steps, None if too few.
+
+    ``unclipped``: indices of edgels with no saturated pixel near; the
+    stronger half of them (by gradient ``magnitude``) is thinned evenly to
+    at most ``_SCALE_SAMPLES``, fitted with ``s`` free, and those whose fit
+    leaves an RMS residual under ``_STEP_RMS`` of the step are counted.
+    """
+    if len(unclipped) < 2 * _MIN_SCALE_EDGELS:
+        return None
+    strong = unclipped[magnitude[unclipped] >= np.median(magnitude[unclipped])]
+    strong = strong[:: max(1, len(strong) // _SCALE_SAMPLES)]
+    profiles, _ = _profiles(grey, pixels[strong], normals[strong])
+    fit = _fit_steps(profiles, np.ones(profiles.shape, dtype=bool), np.zeros(len(profiles)), 1.0, free_scale=True)
+    # Only profiles that are a clean step (a line, a corner or a second edge within reach is not).
+    scales = fit.scale[fit.ok & (fit.rms <= _STEP_RMS * fit.amplitude)]
+    if len(scales) < _MIN_SCALE_EDGELS:
+        return None
+    return float(np.median(scales))
+
+
+def _fit_steps(profiles: np.ndarray, valid: np.ndarray, offset: np.ndarray, scale: float, free_scale: bool,
+               iterations: int = 4) -> _StepFits:
+    """Least-squares fits of ``D + A Phi((t - t0) / s)`` to the ``valid`` samples of each profile.
+
+    ``profiles``, ``valid``: (n, m) grey levels at the offsets
+    :data:`_PROFILE_T` and which of them to use; ``offset``: (n,) starting
+    ``t0``; ``scale``: ``s`` (px), fixed, or the start when ``free_scale``.
+    Gauss-Newton on all parameters at once (``D``, ``A`` linear, started
+    at their exact solution; ``t0`` and ``s`` steps of at most 0.5 px):
+    with only the lower part of a clipped step to go by, ``A`` and ``t0``
+    are strongly coupled, and alternating between them crawls.  ``ok``:
+    ``A > 0`` (dark to bright along the normal, as the gradient points), at
+    least ``_MIN_PROFILE_SAMPLES`` valid samples of which three on the
+    slope (``|t - t0| <= 2 s``), and ``s`` in [0.3, 4] px.
+    """
+    n = len(profiles)
+    t = _PROFILE_T[None, :]
+    wgt = valid.astype(np.float64)
+    t0 = np.array(offset, dtype=np.float64)
+    s = np.full(n, float(scale))
+    count = wgt.sum(axis=1)
+    # Start: D and A exact for the starting t0 and s.
+    phi = _normal_cdf((t - t0[:, None]) / s[:, None])
+    sp, spp = (wgt * phi).sum(axis=1), (wgt * phi * phi).sum(axis=1)
+    sy, syp = (wgt * profiles).sum(axis=1), (wgt * profiles * phi).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        amp = np.nan_to_num((count * syp - sp * sy) / (count * spp - sp * sp))
+        base = np.nan_to_num((sy - amp * sp) / count)
+    k = 4 if free_scale else 3
+    ridge = 1e-9 * np.eye(k)
+    for _ in range(iterations):
+        z = (t - t0[:, None]) / s[:, None]
+        phi = _normal_cdf(z)
+        resid = (profiles - base[:, None] - amp[:, None] * phi) * wgt
+        j_t = -(amp / s)[:, None] * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+        jac = np.empty((n, k, t.shape[1]))  # (n, parameters, samples), transposed
+        jac[:, 0] = wgt
+        np.multiply(phi, wgt, out=jac[:, 1])
+        np.multiply(j_t, wgt, out=jac[:, 2])
+        if free_scale:
+            np.multiply(jac[:, 2], z, out=jac[:, 3])
+        # The normal equations entry by entry: numpy's stacked matmul is slow on tiny matrices.
+        normal = np.empty((n, k, k))
+        for i in range(k):
+            for j in range(i, k):
+                normal[:, i, j] = normal[:, j, i] = np.einsum("nm,nm->n", jac[:, i], jac[:, j])
+        rhs = np.einsum("nkm,nm->nk", jac, resid)
+        step = np.nan_to_num(np.linalg.solve(normal + ridge, rhs[:, :, None])[:, :, 0])
+        base += step[:, 0]
+        amp += step[:, 1]
+        t0 += np.clip(step[:, 2], -0.5, 0.5)
+        if free_scale:
+            s = np.clip(s + np.clip(step[:, 3], -0.5, 0.5), 0.2, 5.0)
+    on_slope = (valid & (np.abs(t - t0[:, None]) <= 2.0 * s[:, None])).sum(axis=1)
+    ok = (amp > 0) & (count >= _MIN_PROFILE_SAMPLES) & (on_slope >= 3) & (s >= 0.3) & (s <= 4.0)
+    z = (t - t0[:, None]) / s[:, None]
+    resid = (profiles - base[:, None] - amp[:, None] * _normal_cdf(z)) * wgt
+    rms = np.sqrt((resid * resid).sum(axis=1) / np.maximum(count, 1))
+    # Std of t0 per grey level of sample noise: the t0 entry of the inverse normal matrix (last step's).
+    unit = np.zeros((n, k, 1))
+    unit[:, 2] = 1.0
+    offset_sd = np.sqrt(np.abs(np.nan_to_num(np.linalg.solve(normal + ridge, unit)[:, 2, 0], nan=np.inf)))
+    return _StepFits(t0, s, amp, rms, offset_sd, base, ok)
+
+
+def _normal_cdf(z: np.ndarray) -> np.ndarray:
+    """The standard normal distribution function (Abramowitz and Stegun 7.1.26 for erf, error < 1.5e-7)."""
+    x = np.abs(z) / math.sqrt(2.0)
+    k = 1.0 / (1.0 + 0.3275911 * x)
+    poly = k * (0.254829592 + k * (-0.284496736 + k * (1.421413741 + k * (-1.453152027 + k * 1.061405429))))
+    half_erfc = 0.5 * poly * np.exp(-x * x)
+    return np.where(z >= 0, 1.0 - half_erfc, half_erfc)

@@ -1,0 +1,540 @@
+"""detect_conics on rendered cards (exact ground truth from the renderer).
+
+Tolerances: on 640x480 renders (4x supersampling, blur 0.7 px, noise 2
+grey levels) the centre of a detected label ellipse is within 0.1 px of the
+true image conic's centre (measured 0.01-0.03 px).  Blur moves a curved
+edge toward its centre of curvature by about sigma^2 / 2R, which would
+shorten the major axis of a slanted ellipse (whose ends have radius
+b^2 / a) by 0.1-0.3 px; the detector corrects this for its own blur, which
+leaves semi-axes within 0.2 px (measured <= 0.15 px, the worst on a
+b = 6 px ellipse whose ends have a 1.5 px radius, where the first-order
+correction runs out) and the true curve within 0.08 px RMS of the detected
+conic (measured 0.015-0.058 px; the renderer's own 0.7 px blur is the rest).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
+from invariant_recognition.detection.detector import ConicDetections, DetectorParams, detect_conics
+from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
+from invariant_recognition.detection.detector.evidence import arc_evidence, polarity_share
+from invariant_recognition.detection.edges import detect_edges
+from invariant_recognition.errors import CalibrationError, InputError
+from invariant_recognition.detection.fitting import fit_conic, geometric_distances
+from invariant_recognition.render import (
+    SCENE_INTRINSICS,
+    Placement,
+    RenderSettings,
+    UniformBackground,
+    catalogue_item,
+    pose_from_plane_angles,
+    render_frame,
+    scene_class,
+)
+
+from _drawn_ellipses import draw_filled_ellipses
+
+K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
+PINHOLE = Intrinsics(640, 480, K)
+BARREL = Intrinsics(640, 480, K, np.array([-0.3, 0.1, 0.0005, -0.0005, 0.0]))
+SETTINGS = RenderSettings(supersampling=4, blur_sigma_px=0.7, noise_sigma=2.0)
+
+
+def _render(name: str, intr: Intrinsics = PINHOLE, slant: float = 35.0, tilt: float = 20.0,
+            t: tuple[float, float, float] = (0.0, 0.0, 0.45), seed: int = 1):
+    pose = pose_from_plane_angles(slant, tilt, 15.0, np.array(t))
+    return render_frame(intr, [Placement(catalogue_item(name), pose)], SETTINGS, UniformBackground((90, 90, 90)), seed=seed)
+
+
+def _shape_error(conic, truth_ellipse) -> float:
+    """RMS distance (px) of the true ellipse from a detected conic."""
+    d = geometric_distances(conic.matrix, sample_ellipse(truth_ellipse, 200))
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def _match(det: ConicDetections, truth_ellipse, tol: float = 0.08):
+    """Exact detections within ``tol`` px RMS of a true ellipse."""
+    return [c for c in det.exact if _shape_error(c, truth_ellipse) <= tol]
+
+
+def _check_against_truth(det: ConicDetections, conic_truth, centre_tol: float = 0.1) -> None:
+    found = _match(det, conic_truth.ellipse)
+    assert len(found) == 1, f"expected one detection of {conic_truth.ellipse}, got {len(found)}"
+    e, t = found[0].ellipse, conic_truth.ellipse
+    assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= centre_tol
+    assert abs(e.a - t.a) <= 0.2 and abs(e.b - t.b) <= 0.2
+
+
+@pytest.mark.parametrize(("name", "slant"), [("pair_01", 35.0), ("pair_03", 60.0), ("concentric_01", 20.0)])
+def test_label_ellipses_match_the_ground_truth(name: str, slant: float) -> None:
+    frame = _render(name, slant=slant)
+    det = detect_conics(frame.image, PINHOLE)
+    truths = frame.truth.cards[0].conics
+    for ct in truths:
+        _check_against_truth(det, ct)
+    # Nothing else on the card is a conic: its outline breaks into straight sides.
+    assert len(det.exact) == len(truths)
+    assert len(det.conics) == len(truths)
+
+
+def test_curvature_correction_removes_the_blur_bias() -> None:
+    frame = _render("pair_02")
+    truths = [ct.ellipse for ct in frame.truth.cards[0].conics]
+    plain = detect_conics(frame.image, PINHOLE, DetectorParams(curvature_correction=False))
+    own = detect_conics(frame.image, PINHOLE)
+    # Told the renderer's blur too, the correction is (nearly) complete.
+    full = detect_conics(frame.image, PINHOLE, DetectorParams(optics_blur_sigma=SETTINGS.blur_sigma_px))
+    for t in truths:
+        err = [min(_shape_error(c, t) for c in det.exact) for det in (plain, own, full)]
+        assert err[0] > 0.08  # uncorrected: the major axis is short by 0.17-0.24 px
+        assert err[1] < 0.6 * err[0]
+        assert err[2] < 0.035
+
+
+def _blurred(img: np.ndarray, sigma: float = 0.7, noise: float = 2.0, seed: int = 1) -> np.ndarray:
+    """``img`` blurred by a Gaussian of ``sigma`` px (the optics) with noise of ``noise`` grey levels."""
+    out = cv2.GaussianBlur(img.astype(np.float64), (0, 0), sigma) if sigma > 0 else img.astype(np.float64)
+    out = out + np.random.default_rng(seed).normal(0.0, noise, img.shape)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def test_own_smoothing_correction_leaves_no_curvature_bias_on_sharp_discs() -> None:
+    # Sharp (area-sampled) discs: all the blur is the detector's own, so its
+    # correction should leave no bias.  Measured mean radius error x r: -0.84
+    # px^2 uncorrected, -0.45 with the Gaussian's and pixel's variance only,
+    # +0.04 with the Sobel pair's and the sub-pixel step's too.
+    rng = np.random.default_rng(5)
+    for r in (5.0, 8.0, 12.0, 20.0):
+        errors = {False: [], True: []}
+        for _ in range(4):
+            truth = Ellipse(60 + rng.uniform(-1, 1), 60 + rng.uniform(-1, 1), r, r, 0.0)
+            img = draw_filled_ellipses((120, 120), [truth])
+            for corrected in (False, True):
+                det = detect_conics(img, params=DetectorParams(curvature_correction=corrected))
+                (found,) = [c.ellipse for c in det.exact]
+                errors[corrected].append((found.a + found.b) / 2 - r)
+        assert np.mean(errors[False]) * r < -0.6
+        assert abs(np.mean(errors[True])) * r <= 0.12
+
+
+@pytest.mark.parametrize("minor", [2.0, 2.5])
+@pytest.mark.parametrize("theta", [0.3, 1.1])
+def test_thin_ellipse_is_an_exact_conic_with_its_axes(minor: float, theta: float) -> None:
+    # b = 2 px, a = 15 px under 0.7 px optics blur (not told to the detector):
+    # measured a +0.15..+0.82 px (the optics' pull at the 0.27 px tips is
+    # uncorrected), b +0.02..+0.16 px, centre <= 0.08 px.
+    truth = Ellipse(80.3, 60.6, 15.0, minor, theta)
+    det = detect_conics(_blurred(draw_filled_ellipses((120, 160), [truth])))
+    (found,) = [c.ellipse for c in det.exact]
+    assert math.hypot(found.cx - truth.cx, found.cy - truth.cy) <= 0.15
+    assert abs(found.a - truth.a) <= 0.07 * truth.a
+    assert abs(found.b - truth.b) <= 0.25
+    assert abs(math.remainder(found.theta - truth.theta, math.pi)) <= math.radians(2.0)
+
+
+def _stroke(width: float, length: float, theta: float, round_caps: bool, samples: int = 8) -> np.ndarray:
+    """160x120 image of a straight stroke (light on dark) ``width`` px wide, ``length`` px between its cap centres."""
+    h, w = 120, 160
+    ys, xs = np.mgrid[0 : h * samples, 0 : w * samples]
+    x = (xs + 0.5) / samples - 0.5 - 80.3
+    y = (ys + 0.5) / samples - 0.5 - 60.6
+    u = x * math.cos(theta) + y * math.sin(theta)
+    v = -x * math.sin(theta) + y * math.cos(theta)
+    if round_caps:
+        inside = np.clip(np.abs(u) - length / 2, 0, None) ** 2 + v**2 < (width / 2) ** 2
+    else:
+        inside = (np.abs(u) < (length + width) / 2) & (np.abs(v) < width / 2)
+    return _blurred(np.where(inside, 200.0, 50.0).reshape(h, samples, w, samples).mean(axis=(1, 3)), seed=2)
+
+
+@pytest.mark.parametrize("width", [3.0, 4.0, 5.0, 6.0, 8.0])
+@pytest.mark.parametrize("round_caps", [True, False])
+def test_thick_straight_stroke_is_not_an_exact_conic(width: float, round_caps: bool) -> None:
+    # Its two long edges fit a needle ellipse closely near the minor vertices
+    # only.  (A short round-capped stroke is nearly an ellipse: 5 x 30 px
+    # passes as one of b = 2.7 px, rms 0.33 px.)
+    for length in (40.0, 80.0):
+        det = detect_conics(_stroke(width, length, 0.4, round_caps))
+        assert det.exact == [], [(c.ellipse, c.rms) for c in det.exact]
+
+
+def test_thick_ring_gives_two_separate_exact_conics() -> None:
+    frame = _render("ring_01")
+    det = detect_conics(frame.image, PINHOLE)
+    outer, inner = frame.truth.cards[0].conics
+    for ct in (outer, inner):
+        _check_against_truth(det, ct)
+    assert len(det.exact) == 2
+    a, b = det.exact
+    assert a.curve_id != b.curve_id
+    assert not np.intersect1d(det.curve_edgels[det.curve_offsets[a.curve_id]:det.curve_offsets[a.curve_id + 1]],
+                              det.curve_edgels[det.curve_offsets[b.curve_id]:det.curve_offsets[b.curve_id + 1]]).size
+    # Under perspective the images of concentric circles are not concentric:
+    # the detected centres are apart as the true ones are.
+    true_gap = np.subtract([outer.ellipse.cx, outer.ellipse.cy], [inner.ellipse.cx, inner.ellipse.cy])
+    big, small = sorted([a, b], key=lambda c: -c.ellipse.a)
+    gap = np.subtract([big.ellipse.cx, big.ellipse.cy], [small.ellipse.cx, small.ellipse.cy])
+    assert np.linalg.norm(true_gap) > 0.5
+    assert np.linalg.norm(gap - true_gap) <= 0.1
+
+
+def test_distorted_image_gives_conics_in_undistorted_pixels() -> None:
+    frame = _render("pair_01", BARREL, slant=30.0, t=(0.09, 0.06, 0.45))
+    with_lens = detect_conics(frame.image, BARREL)
+    for ct in frame.truth.cards[0].conics:
+        _check_against_truth(with_lens, ct, centre_tol=0.15)
+    # Ignoring the lens, the same curves are off the true conics by pixels.
+    ignoring = detect_conics(frame.image)
+    for ct in frame.truth.cards[0].conics:
+        near = [c for c in ignoring.conics if c.ellipse is not None
+                and math.hypot(c.ellipse.cx - ct.ellipse.cx, c.ellipse.cy - ct.ellipse.cy) < 20]
+        assert near
+        d = geometric_distances(near[0].matrix, sample_ellipse(ct.ellipse, 200))
+        assert np.sqrt(np.mean(d * d)) > 1.0
+
+
+def test_gasket_outline_is_an_invariant_fit_and_its_holes_are_exact() -> None:
+    frame = _render("gasket_flange", slant=25.0)
+    det = detect_conics(frame.image, PINHOLE)
+    outline, *holes = frame.truth.cards[0].conics
+    assert not outline.exact and all(h.exact for h in holes)
+    for hole in holes:
+        _check_against_truth(det, hole)
+    assert len(det.exact) == len(holes)
+    fits = [c for c in det.conics if c.kind == "invariant_fit"
+            and c.ellipse is not None
+            and math.hypot(c.ellipse.cx - outline.ellipse.cx, c.ellipse.cy - outline.ellipse.cy) < 10]
+    assert len(fits) == 1
+    assert fits[0].rms > 0.35  # the outline is not a conic
+    assert fits[0].method == "invariant"
+
+
+def test_result_fields_are_consistent() -> None:
+    frame = _render("gasket_flange", slant=25.0)  # exact conics and invariant fits
+    det = detect_conics(frame.image, PINHOLE)
+    assert det.image_shape == (480, 640)
+    assert set(det.timings_ms) == {"edges", "curves", "undistort", "fits", "total"}
+    assert all(v >= 0 for v in det.timings_ms.values())
+    assert det.edgels.shape == (len(det.edgel_curve), 2)
+    again = detect_edges(frame.image, DetectorParams().edges)  # the edges the conics were found in
+    assert np.array_equal(det.edges.positions, again.positions) and np.array_equal(det.edges.normals, again.normals)
+    assert np.array_equal(det.edges.index_map, again.index_map)
+    for c in det.conics:
+        assert c.kind in ("exact", "invariant_fit")
+        assert np.linalg.norm(c.matrix) == pytest.approx(1.0)
+        assert c.covariance.shape == (6, 6) and np.allclose(c.covariance, c.covariance.T)
+        assert np.linalg.eigvalsh(c.covariance).min() >= -1e-9 * np.abs(c.covariance).max()
+        if c.ellipse is not None:  # the conic's own ellipse parameters
+            ref = matrix_to_ellipse(c.matrix)
+            assert np.allclose([c.ellipse.cx, c.ellipse.cy, c.ellipse.a, c.ellipse.b],
+                               [ref.cx, ref.cy, ref.a, ref.b], rtol=1e-9)
+            turn = (c.ellipse.theta - ref.theta) % math.pi
+            assert min(turn, math.pi - turn) <= 1e-6 or abs(ref.a - ref.b) < 1e-6 * ref.a
+        pts = det.curve_points(c.curve_id)
+        assert len(pts) == c.support
+        d = geometric_distances(c.matrix, pts)
+        assert np.sqrt(np.mean(d * d)) == pytest.approx(c.rms, rel=1e-9)
+    for c in det.exact:
+        assert np.all(det.edgel_curve[det.curve_edgels[det.curve_offsets[c.curve_id]:det.curve_offsets[c.curve_id + 1]]]
+                      == c.curve_id)
+
+
+def test_detections_are_bitwise_the_same_from_any_thread() -> None:
+    """Nodes detect in a worker thread; their conics must equal the core's."""
+    import threading
+
+    frame = _render("ring_01", BARREL, t=(0.05, 0.03, 0.45))
+    here = detect_conics(frame.image, BARREL)
+    there: list[ConicDetections] = []
+    worker = threading.Thread(target=lambda: there.append(detect_conics(frame.image, BARREL)))
+    worker.start()
+    worker.join()
+    assert len(here.conics) == len(there[0].conics) >= 2
+    for a, b in zip(here.conics, there[0].conics):
+        assert np.array_equal(a.matrix, b.matrix) and np.array_equal(a.covariance, b.covariance)
+
+
+def test_ellipse_cut_by_a_stripe_is_merged_into_one_exact_conic() -> None:
+    """The two halves are exact conics of their own; merged, their union is
+    the fit of the (curvature-corrected) edgels of both, in that order."""
+    truth = Ellipse(320.3, 240.7, 90.0, 60.0, 0.0)
+    img = draw_filled_ellipses((480, 640), [truth], noise=2.0, seed=1)
+    img[:, 316:324] = 50  # a dark stripe through the middle
+    halves = detect_conics(img, params=DetectorParams(merge_duplicates=False)).exact
+    merged = detect_conics(img)
+    assert len(halves) == 2 and len(merged.exact) == len(merged.conics) == 1
+    one = merged.exact[0]
+    assert one.support == sum(h.support for h in halves)
+    assert math.hypot(one.ellipse.cx - truth.cx, one.ellipse.cy - truth.cy) <= 0.05
+    assert abs(one.ellipse.a - truth.a) <= 0.05 and abs(one.ellipse.b - truth.b) <= 0.05
+    again = fit_conic(merged.curve_points(one.curve_id), covariance=False)
+    assert np.allclose(again.matrix, one.matrix, rtol=0, atol=1e-12)
+    assert again.rms == pytest.approx(one.rms, rel=1e-12)
+
+
+def test_ellipse_cut_into_four_arcs_by_a_cross_is_grouped_from_two_of_them() -> None:
+    """Two bands of another grey cross the ellipse: each visible arc, joined to the bands' edges,
+    is no exact conic (nor covers 120 deg); two of them together are the ellipse."""
+    truth = Ellipse(320.3, 240.7, 90.0, 60.0, 0.3)
+    img = draw_filled_ellipses((480, 640), [truth], noise=2.0, seed=1)
+    img[:, 306:334] = 120
+    img[226:254, :] = 120
+    assert detect_conics(img, params=DetectorParams(group_arcs=False)).exact == []
+    (one,) = detect_conics(img).exact
+    e = one.ellipse
+    # Grouped arcs are fitted to the edgels as measured (no curvature correction): tenths of a px.
+    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.3
+    assert abs(e.a - truth.a) <= 0.3 and abs(e.b - truth.b) <= 0.3
+    assert abs(e.theta - truth.theta) <= 0.01
+
+
+def test_outline_whose_chain_runs_on_along_an_occluder_is_grouped_from_clean_arcs() -> None:
+    """Frame 16 of the occluded class, seed 3: a blank card covers a quarter of pair_08's second
+    ellipse (b = 11.6 px), whose edge chain runs on along the card's edge.  Arcs that take in the
+    card's edgels at their ends fit an ellipse to half a px but no union of them is exact; arcs
+    held to a quarter px leave those edgels out, and two of them are the ellipse."""
+    frame = scene_class("occluded").render(3, 16)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_08").conics[1]
+    assert 0.5 <= truth.visible_fraction <= 0.8
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    # Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
+    assert _shape_error(found, truth.ellipse) <= 0.25
+    e, t = found.ellipse, truth.ellipse
+    assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= 0.15
+    assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+
+
+def test_small_ellipse_under_motion_blur_keeps_its_normal_evidence() -> None:
+    """Frame 8 of the motion-blur class, seed 3: pair_06's second ellipse (a = 15 px, b = 3.8 px)
+    under a motion blur of several px.  Near its ends the opposite edge is within the blur's reach
+    and bends the gradients by tens of degrees; those edgels are not counted, and the ellipse is
+    exact, its shape within 0.15 px RMS of the truth (the blur lengthens it)."""
+    frame = scene_class("motion-blur").render(3, 8)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_06").conics[1]
+    assert 3.0 < truth.ellipse.b < 4.5
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    assert _shape_error(found, truth.ellipse) <= 0.15
+    assert math.hypot(found.ellipse.cx - truth.ellipse.cx, found.ellipse.cy - truth.ellipse.cy) <= 0.1
+
+
+def test_edgels_near_the_opposite_edge_neither_agree_nor_disagree() -> None:
+    # A 30 x 5 px ellipse: normals 40 deg off wherever the chord along the normal is under 2 * 3 px
+    # (thin_minor_axis) leave it agreeing; the same turn where the chord is longer does not.
+    e = Ellipse(50.0, 40.0, 30.0, 5.0, 0.3)
+    pts, normals = _ring_with_normals(e, 0.0, n=400)
+    _, turned = _ring_with_normals(e, 40.0, n=400)
+    t = np.linspace(0.0, 2 * math.pi, len(pts), endpoint=False)
+    g = np.stack([np.cos(t) / e.a, np.sin(t) / e.b], axis=1)  # (u / a^2, v / b^2) on the ellipse
+    half_chord = np.linalg.norm(g, axis=1) ** 3 / (g[:, 0] ** 2 / e.a**2 + g[:, 1] ** 2 / e.b**2)
+    near = half_chord < DetectorParams().fit.thin_minor_axis
+    assert 0.15 <= near.mean() <= 0.5
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    bent = normals.copy()
+    bent[near] = turned[near]
+    assert arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [True]
+    far = np.nonzero(~near)[0][: int(near.sum())]
+    bent = normals.copy()
+    bent[far] = turned[far]
+    assert arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [False]
+
+
+def test_polarity_share_is_one_for_an_outline_and_half_for_mixed_edges() -> None:
+    e = Ellipse(50.0, 40.0, 30.0, 12.0, 0.4)
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    pts = sample_ellipse(e, len(t))
+    # Outward normals of the ellipse at the samples: gradient of (u/a)^2 + (v/b)^2.
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    nu, nv = np.cos(t) / e.a, np.sin(t) / e.b
+    normals = np.stack([nu * c - nv * s, nu * s + nv * c], axis=1)
+    normals /= np.hypot(normals[:, 0], normals[:, 1])[:, None]
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    counts = np.array([len(t)])
+    assert polarity_share(pts, normals, row, counts)[0] == pytest.approx(1.0)
+    assert polarity_share(pts, -normals, row, counts)[0] == pytest.approx(1.0)  # dark inside or bright inside
+    mixed = normals * np.where(np.arange(len(t)) % 2 == 0, 1.0, -1.0)[:, None]
+    assert polarity_share(pts, mixed, row, counts)[0] == pytest.approx(0.5)
+
+
+def test_same_ellipse_allows_half_the_minor_axis_in_centre_and_30_percent_in_the_axes() -> None:
+    e = np.array([100.0, 100.0, 50.0, 20.0, 0.0])
+    assert same_ellipse(e, np.array([109.0, 100.0, 62.0, 24.0, 0.5]))
+    assert not same_ellipse(e, np.array([111.0, 100.0, 50.0, 20.0, 0.0]))  # centre 11 px off, b/2 = 10
+    assert not same_ellipse(e, np.array([100.0, 100.0, 75.0, 20.0, 0.0]))  # a 50 % longer
+
+
+def test_same_ellipses_is_same_ellipse_for_every_pair_of_rows() -> None:
+    rng = np.random.default_rng(5)
+    e = np.column_stack([rng.uniform(90, 110, 30), rng.uniform(90, 110, 30), rng.uniform(40, 60, 30),
+                         rng.uniform(15, 25, 30), rng.uniform(-1.5, 1.5, 30)])
+    table = same_ellipses(e[:12], e[12:])
+    assert table.shape == (12, 18)
+    assert table.tolist() == [[same_ellipse(a, b) for b in e[12:]] for a in e[:12]]
+    assert 0 < table.sum() < table.size  # both answers occur
+    assert same_ellipses(e[:3], np.zeros((0, 5))).shape == (3, 0)
+
+
+def test_arcs_of_curves_whose_own_fit_is_known_are_the_arcs_found_without_it() -> None:
+    """The curves' own fits (level 0 of the halving, kept from the chains' fitting round) give the
+    arcs that fitting every level again gives, on the frames of the occluded class."""
+    from invariant_recognition.detection.detector.arcs import split_into_arcs
+    from invariant_recognition.detection.detector.builder import Builder
+    from invariant_recognition.detection.detector.chains import fit_chains
+    from invariant_recognition.detection.curves import link_edgels
+    from invariant_recognition.detection.edges import detect_edges
+    from invariant_recognition.render.scene_classes import scene_class
+
+    params = DetectorParams()
+    checked = 0
+    for k in range(3):
+        image = scene_class("occluded").render(3, k).image
+        edgels = detect_edges(image, params.edges)
+        positions = np.array(edgels.positions, dtype=np.float64)
+        builder = Builder(positions, edgels.sigma**2 + 1.0 / 12.0, params.fit)
+        fit_chains(edgels, link_edgels(edgels, params.curves), positions, params, builder)
+        general = [e for e in builder.fits if e.kind != "exact" and len(builder.curves[e.curve_id]) >= 20]
+        curves = [builder.curves[e.curve_id] for e in general]
+        own = [(e.own, e.own_row) for e in general]
+        assert all(fits is not None for fits, _ in own)
+        with_own = split_into_arcs(builder, curves, params, own)
+        without = split_into_arcs(builder, curves, params, [(None, -1)] * len(curves))
+        assert [a.tolist() for a in with_own] == [a.tolist() for a in without]
+        checked += len(with_own)
+    assert checked > 0
+
+
+def test_uint16_and_float_images_give_the_uint8_conics() -> None:
+    frame = _render("pair_01")
+    ref = detect_conics(frame.image)
+    for img in (frame.image.astype(np.uint16) * 257, frame.image.astype(np.float32) / 255.0):
+        got = detect_conics(img)
+        assert len(got.exact) == len(ref.exact)
+        for a, b in zip(got.exact, ref.exact):
+            assert np.allclose(a.matrix, b.matrix, atol=1e-6)
+
+
+def test_without_invariant_fits_only_exact_conics_are_returned() -> None:
+    frame = _render("gasket_flange", slant=25.0)
+    det = detect_conics(frame.image, PINHOLE, DetectorParams(invariant_fits=False))
+    assert det.conics and all(c.kind == "exact" for c in det.conics)
+
+
+def test_constant_image_gives_an_empty_result() -> None:
+    det = detect_conics(np.full((480, 640), 128, np.uint8))
+    assert det.conics == [] and len(det.edgels) == 0
+
+
+def test_tiny_image_gives_an_empty_result() -> None:
+    det = detect_conics(np.random.default_rng(0).integers(0, 255, (12, 15), dtype=np.uint8))
+    assert det.conics == [] and det.image_shape == (12, 15)
+
+
+def test_empty_image_is_rejected() -> None:
+    with pytest.raises(InputError, match="empty"):
+        detect_conics(np.zeros((0, 640), np.uint8))
+
+
+def test_huge_image_is_rejected() -> None:
+    huge = np.broadcast_to(np.uint8(0), (6000, 8000))  # no 48 MB allocation
+    with pytest.raises(InputError, match="8000x6000 px exceeds max_pixels"):
+        detect_conics(huge)
+
+
+def test_nan_image_is_rejected() -> None:
+    img = np.full((480, 640), 0.5, np.float32)
+    img[100:110, 200] = np.nan
+    with pytest.raises(InputError, match="10 NaN"):
+        detect_conics(img)
+
+
+def test_colour_image_is_rejected() -> None:
+    with pytest.raises(InputError, match="grey image"):
+        detect_conics(np.zeros((480, 640, 3), np.uint8))
+
+
+def test_calibration_of_another_size_is_rejected() -> None:
+    with pytest.raises(CalibrationError, match="calibration is for 640x480 px, image is 320x240"):
+        detect_conics(np.zeros((240, 320), np.uint8), PINHOLE)
+
+
+def test_bad_detector_params_are_rejected() -> None:
+    with pytest.raises(InputError, match="min_side"):
+        DetectorParams(min_side=2)
+
+
+def test_negative_optics_blur_is_rejected() -> None:
+    with pytest.raises(InputError, match="optics_blur_sigma"):
+        DetectorParams(optics_blur_sigma=-0.5)
+
+
+def test_short_arc_is_a_general_curve_not_an_exact_ellipse() -> None:
+    # A disc mostly off the image: its visible edge covers about 100 deg of the ellipse.
+    img = _blurred(draw_filled_ellipses((120, 160), [Ellipse(-40.0, 60.0, 60.0, 50.0, 0.2)]))
+    (arc,) = detect_conics(img).conics
+    assert arc.kind == "invariant_fit"
+    (exact,) = detect_conics(img, None, DetectorParams(min_arc_coverage_deg=0.0)).conics
+    assert exact.kind == "exact" and exact.ellipse.a == pytest.approx(60.0, abs=0.5)
+    # Without invariant fits the demoted arc gives nothing.
+    assert detect_conics(img, None, DetectorParams(invariant_fits=False)).conics == []
+
+
+def _ring_with_normals(ellipse: Ellipse, turn_deg: float, n: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """Points of ``ellipse`` and their true unit normals turned by ``turn_deg``."""
+    t = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    u, v = ellipse.a * np.cos(t), ellipse.b * np.sin(t)
+    pts = np.stack([ellipse.cx + c * u - s * v, ellipse.cy + s * u + c * v], axis=1)
+    nu, nv = np.cos(t) / ellipse.a, np.sin(t) / ellipse.b
+    ang = np.arctan2(s * nu + c * nv, c * nu - s * nv) + math.radians(turn_deg)
+    return pts, np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+
+@pytest.mark.parametrize(("turn_deg", "agrees"), [(0.0, True), (180.0, True), (8.0, True), (25.0, False)])
+def test_edge_gradients_must_follow_the_ellipse_normal(turn_deg: float, agrees: bool) -> None:
+    # A 40 x 30 px ellipse: its curvature adds at most atan(0.5 px * 40 / 30^2) = 1.3 deg to the 10 deg tolerance.
+    e = Ellipse(50.0, 40.0, 40.0, 30.0, 0.5)
+    pts, normals = _ring_with_normals(e, turn_deg)
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    assert arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
+
+
+@pytest.mark.parametrize(("b", "reach", "shows"), [
+    (6.0, 0.2, False),  # a / b = 5: one end missing, a bar's edges and its rounded end
+    (6.0, 0.9, True),  # both ends reached to 0.8 a
+    (7.0, 0.2, True),  # a / b = 4.3: not elongated, its edgels' curvature fixes the far end
+])
+def test_an_elongated_ellipse_must_reach_both_ends_of_its_major_axis(b: float, reach: float, shows: bool) -> None:
+    e = Ellipse(60.0, 50.0, 30.0, b, 0.2)
+    pts, normals = _ring_with_normals(e, 0.0, n=400)
+    u = (pts[:, 0] - e.cx) * math.cos(e.theta) + (pts[:, 1] - e.cy) * math.sin(e.theta)
+    keep = u <= reach * e.a + 1e-9  # the edgels up to ``reach`` of the major axis on one side
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    found = arc_evidence(pts[keep], normals[keep], row, np.array([int(keep.sum())]), DetectorParams())
+    assert found.tolist() == [shows]
+
+
+def test_a_thin_ellipse_has_a_wider_normal_tolerance_at_its_ends() -> None:
+    # Normals 30 deg off at the fifth of the points nearest the ends of the major axis: a b = 2 px,
+    # a = 15 px ellipse's ends (curvature up to 3.75 /px) allow it; a 40 x 30 px one's do not.
+    for e, agrees in ((Ellipse(50.0, 40.0, 15.0, 2.0, 0.3), True), (Ellipse(50.0, 40.0, 40.0, 30.0, 0.3), False)):
+        pts, normals = _ring_with_normals(e, 0.0)
+        _, turned = _ring_with_normals(e, 30.0)
+        t = np.linspace(0.0, 2 * math.pi, len(pts), endpoint=False)
+        ends = np.abs(np.cos(t)) >= np.quantile(np.abs(np.cos(t)), 0.8)
+        normals[ends] = turned[ends]
+        row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+        assert arc_evidence(pts, normals, row, np.array([len(pts)]), DetectorParams()).tolist() == [agrees]
+
+
+@pytest.mark.parametrize(("field", "value"), [("min_arc_coverage_deg", -1.0), ("min_arc_coverage_deg", 361.0),
+                                              ("max_normal_error_deg", 0.0), ("max_normal_error_deg", 91.0),
+                                              ("min_normal_agreement", -0.1), ("min_normal_agreement", 1.5)])
+def test_bad_arc_evidence_params_are_rejected(field: str, value: float) -> None:
+    with pytest.raises(InputError, match=field):
+        DetectorParams(**{field: value})
