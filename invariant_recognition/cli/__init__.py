@@ -6,9 +6,9 @@ so adding a module adds a command) and exposes
 callable taking the parsed arguments and returning an exit code.  Errors of
 the package's family are printed as one line on stderr with exit code 2;
 anything else is a bug and keeps its traceback.  The command runs with
-numpy's OpenBLAS on one thread (:func:`..blas.limit_blas_threads`, unless
+numpy's OpenBLAS on one thread (:func:`~invariant_recognition.threads.limit_blas_threads`, unless
 ``OPENBLAS_NUM_THREADS`` is set): its work is thousands of tiny matrices;
-and OpenCV on one (:func:`..blas.limit_opencv_threads`, unless
+and OpenCV on one (:func:`~invariant_recognition.threads.limit_opencv_threads`, unless
 ``OPENCV_FOR_THREADS_NUM`` is set).
 """
 

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -116,6 +116,8 @@ class Edgels:
     (n,) bool, False for edgels of a clipped edge whose position could not
     be fixed to ``_RELIABLE_PX`` (see :func:`detect_edges`); None: all are.
     Curves leave the unreliable ones out of their fits (they only link).
+    ``_padded``: the padded index maps made so far, by border width (see
+    :meth:`padded_index_map`).
     """
 
     positions: np.ndarray
@@ -127,6 +129,7 @@ class Edgels:
     thresholds: tuple[float, float]
     noise: float
     reliable: np.ndarray | None = None
+    _padded: dict[int, np.ndarray] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def edge_map(self) -> np.ndarray:
@@ -156,7 +159,7 @@ class Edgels:
         out = cls(positions=positions, pixels=pixels, normals=normals, magnitude=magnitude,
                   index_map=padded[pad : pad + h, pad : pad + w], sigma=sigma, thresholds=thresholds, noise=noise,
                   reliable=reliable)
-        out.__dict__["_padded_index_maps"] = {pad: padded}
+        out._padded[pad] = padded
         return out
 
     def padded_index_map(self, pad: int) -> np.ndarray:
@@ -167,12 +170,11 @@ class Edgels:
         :meth:`of_pixels` come with the one of :data:`INDEX_MAP_PAD`); it
         assumes ``index_map`` is not changed afterwards.
         """
-        cache = self.__dict__.setdefault("_padded_index_maps", {})
-        padded = cache.get(pad)
+        padded = self._padded.get(pad)
         if padded is None:
             padded = np.pad(self.index_map, int(pad), constant_values=-1)
             padded.flags.writeable = False
-            cache[pad] = padded
+            self._padded[pad] = padded
         return padded
 
     def indices_at(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
