@@ -22,13 +22,13 @@ import numpy as np
 
 from invariant_recognition.conic import ellipse_to_matrix, matrix_to_ellipse, transform_conic
 from invariant_recognition.errors import InvariantRecognitionError
-from invariant_recognition.invariants import (
+from invariant_recognition.invariants.projective import (
     conic_pair_invariants,
     cross_ratio,
     five_point_invariants,
     non_euclidean_distance,
 )
-from invariant_recognition.uncertainty import (
+from invariant_recognition.invariants.uncertainty import (
     cross_ratio_covariance,
     five_point_invariants_covariance,
     non_euclidean_distance_covariance,
@@ -332,9 +332,9 @@ def run_project_conics(pattern: Pattern, rotations: list[int], distances: list[i
     """
     try:
         from invariant_recognition.camera import Intrinsics
-        from invariant_recognition.detector import detect_conics
+        from invariant_recognition.detection.detector import detect_conics
         from invariant_recognition.render.cards import Card
-        from invariant_recognition.render.pose import Pose
+        from invariant_recognition.render.camera_pose import Pose
         from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
         from invariant_recognition.render.shapes import Annulus
     except ImportError:

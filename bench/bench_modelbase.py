@@ -62,7 +62,7 @@ from _common import JsonReport, add_json_option
 
 import numpy as np
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix
-from invariant_recognition.invariants import conic_pair_invariants
+from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, model_from_conics
 
 

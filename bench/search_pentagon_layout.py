@@ -38,7 +38,7 @@ import _stability_measure as measure
 import _stability_patterns as patterns
 import numpy as np
 from invariant_recognition.errors import InvariantRecognitionError
-from invariant_recognition.uncertainty import pair_invariants_covariance
+from invariant_recognition.invariants.uncertainty import pair_invariants_covariance
 
 EDGE_SIGMA = 0.05  # px, scatter of one sub-pixel edge point about its side line (scale only)
 GAP = 8.0  # mm between pentagons
