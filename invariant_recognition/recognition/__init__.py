@@ -10,6 +10,16 @@
 - :mod:`.rigid`: is a projective match a rigid view (before the pose), and
   the fast pose from the pair's own homographies;
 - :mod:`.outlines`: a recognised model's curves in the camera frame;
+- :mod:`.params`: :class:`RecognitionParams`; :mod:`.counts`: the work done
+  and the seconds of each stage;
+- :mod:`.matching`: model-base hits to matches (per-query distances);
+- :mod:`.candidates`: the records of hypotheses and candidate
+  homographies, and how the candidates are made and scored;
+- :mod:`.screening`: which hypotheses are verified, in what order, within
+  the frame's budget;
+- :mod:`.hypothesis_verification`: one hypothesis verified, projectively
+  and through its rigid poses;
+- :mod:`.consensus`: the verified hypotheses that stand together;
 - :mod:`.recognizer`: the whole step, descriptors in, verified detections
   (label, score, conics, pose) out.
 """
@@ -19,15 +29,10 @@ from .hypotheses import Hypothesis, Match, group_matches, match_from_hit
 from .outlines import model_outlines
 from .projective import PairHomography, conic_mismatch, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses
-from .recognizer import (
-    RECOGNITION_STAGES,
-    Detection,
-    ModelSource,
-    RecognitionCounts,
-    RecognitionParams,
-    query_distance,
-    recognize_descriptors,
-)
+from .counts import RECOGNITION_STAGES, RecognitionCounts
+from .matching import query_distance
+from .params import RecognitionParams
+from .recognizer import Detection, ModelSource, recognize_descriptors
 from .verification import (
     ConicSupport,
     VerificationParams,

@@ -135,7 +135,8 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     for first, second in keys:
         held[first] = held.get(first, 0) + 1
         held[second] = held.get(second, 0) + 1
-    groups: list[_Group | Hypothesis | None] = []
+    groups: list[_Group | Hypothesis | None] = []  # in the order made; None once merged into another
+    live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
 
     def note(n: int, key: tuple[int, int, int]) -> None:
@@ -156,20 +157,21 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         candidates = sorted(set(one) | set(two)) if one and two else (one or two)
         correspondences = match.correspondences
         for n in candidates:
-            if groups[n].accepts(correspondences):
-                groups[n].add(match)
+            if live[n].accepts(correspondences):
+                live[n].add(match)
                 break
         else:
             n = len(groups)
-            groups.append(_Group(match))
+            live[n] = _Group(match)
+            groups.append(live[n])
         note(n, first)
         note(n, second)
 
     def absorb(x: int, y: int) -> None:
-        group = groups[x]
-        for match in groups[y].matches:
+        group, other = live[x], live.pop(y)
+        for match in other.matches:
             group.add(match)
-        for mod, img in groups[y].mapping.items():
+        for mod, img in other.mapping.items():
             where[(group.model_id, mod, img)].remove(y)
         groups[y] = None
         for mod, img in group.mapping.items():
@@ -184,15 +186,15 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     # accepts g's mapping is the next merge (g is its only new partner), else g's own partners are.
     x = 0
     while x < len(groups):
-        group = groups[x]
-        partner = None if not isinstance(group, _Group) or not shares(group) else next(
-            (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(groups[y].mapping)), None)
-        if partner is None:
+        group = live.get(x)
+        partner = None if group is None or not shares(group) else next(
+            (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(live[y].mapping)), None)
+        if group is None or partner is None:
             x += 1
             continue
         absorb(x, partner)
         lower = [w for w in sharing(group.model_id, group.mapping)
-                 if w < x and groups[w].accepts(group.mapping)]
+                 if w < x and live[w].accepts(group.mapping)]
         x = lower[0] if lower else x
     hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
     hypotheses.sort(key=lambda h: (-h.triangles, h.distance))

@@ -32,7 +32,9 @@ from invariant_recognition.recognition import (
     pair_homographies,
     query_distance,
 )
-from invariant_recognition.recognition import recognizer as recognizer_module
+from invariant_recognition.recognition import candidates as candidates_module
+from invariant_recognition.recognition import counts as counts_module
+from invariant_recognition.recognition import hypothesis_verification as verification_module
 from invariant_recognition.render import (
     Card,
     Placement,
@@ -297,7 +299,6 @@ def test_a_fast_pose_beyond_the_give_up_limit_is_final(monkeypatch) -> None:
     solver: its fast poses are the result (and fail the residual limit); under a wider give-up they are."""
     from invariant_recognition.recognition.hypotheses import Hypothesis, Match
 
-    recognizer = recognizer_module
     # pair_05 seen at 0.5 m, slant 40 degrees, its second ellipse drawn 8 % larger than the model's: the
     # fast poses leave 0.64 px (between the accept limit and a give-up of 1.5 px).
     pose = pose_from_plane_angles(40, 30, 15, np.array([0.03, -0.02, 0.5]))
@@ -310,14 +311,14 @@ def test_a_fast_pose_beyond_the_give_up_limit_is_final(monkeypatch) -> None:
     hyp = Hypothesis(0, "pair_05", match.correspondences, (match,))
     solutions = pair_homographies(tuple(model.conics), tuple(image))
     calls = []
-    real = recognizer.pose_from_conic_pair
-    monkeypatch.setattr(recognizer, "pose_from_conic_pair", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = verification_module.pose_from_conic_pair
+    monkeypatch.setattr(verification_module, "pose_from_conic_pair", lambda *a, **k: calls.append(1) or real(*a, **k))
     params = RecognitionParams()
-    shipped = recognizer._rigid_poses(hyp, model, image, K, params, solutions, None)
+    shipped = verification_module.rigid_poses(hyp, model, image, K, params, solutions, None)
     assert calls == []
     fast = shipped[0][0].residual
     assert params.fast_pose_give_up_px < fast < 1.5 and fast > params.max_pose_residual_px
-    wide = recognizer._rigid_poses(hyp, model, image, K, replace(params, fast_pose_give_up_px=1.5), solutions, None)
+    wide = verification_module.rigid_poses(hyp, model, image, K, replace(params, fast_pose_give_up_px=1.5), solutions, None)
     assert calls == [1]
     assert wide[0][0].residual > params.max_pose_residual_px  # the full solver does not bring it under the limit
 
@@ -332,16 +333,14 @@ def test_alternative_residual_limit_must_be_positive(value: float) -> None:
 def test_pose_candidates_far_from_rigid_are_not_verified(frame, base, monkeypatch, calibrated_camera) -> None:
     """The pair's other homographies made rigid (pixels off) are neither the pose nor an alternative: the same
     detections without verifying them, and fewer conics checked against the edges."""
-    from invariant_recognition.recognition import recognizer
-
     checked = []
-    real = recognizer.conic_edge_supports
+    real = candidates_module.conic_edge_supports
 
     def counting(conics, *args, **kwargs):
         checked.append(len(conics))
         return real(conics, *args, **kwargs)
 
-    monkeypatch.setattr(recognizer, "conic_edge_supports", counting)
+    monkeypatch.setattr(candidates_module, "conic_edge_supports", counting)
     camera = INTRINSICS if calibrated_camera else None
     every = FrameParams(recognition=replace(FrameParams().recognition, alternative_residual_px=1e9))
     all_checked = process_frame(frame.image, camera, base, every)
@@ -449,7 +448,7 @@ def test_process_frame_times_every_recognition_stage_once(calibrated) -> None:
 
 def test_a_nested_stage_is_counted_in_itself_not_in_the_enclosing_one(monkeypatch) -> None:
     ticks = iter([10.0, 11.0, 13.5, 20.0])  # outer opens, inner opens, inner closes, outer closes
-    monkeypatch.setattr(recognizer_module.time, "perf_counter", lambda: next(ticks))
+    monkeypatch.setattr(counts_module.time, "perf_counter", lambda: next(ticks))
     counts = RecognitionCounts()
     with counts.timing("verification"):
         with counts.timing("pose"):
@@ -520,10 +519,10 @@ def test_bad_budgets_are_rejected(field: str, value, reason: str) -> None:
 
 def test_a_model_keeps_only_its_nearest_matches() -> None:
     from invariant_recognition.recognition.hypotheses import Match
-    from invariant_recognition.recognition.recognizer import _nearest_per_model
+    from invariant_recognition.recognition.matching import nearest_per_model
 
     matches = [Match(m, "x", (k, k + 1), (0, 1), d, (3.0, 4.0)) for k, (m, d) in
                enumerate([(1, 0.9), (1, 0.1), (2, 2.5), (1, 0.5), (2, 0.3)])]
-    kept = _nearest_per_model(matches, 2)
+    kept = nearest_per_model(matches, 2)
     assert [(m.model_id, m.distance) for m in kept] == [(1, 0.1), (2, 2.5), (1, 0.5), (2, 0.3)]
-    assert _nearest_per_model(matches, 3) == matches
+    assert nearest_per_model(matches, 3) == matches

@@ -1,0 +1,195 @@
+"""Which hypotheses of a frame are verified, and in what order.
+
+The shortlist's places go to the hypotheses nearest a rigid view
+(:func:`rigid_places`); those are screened by the cheap projective edge test
+as the verification order reaches them (:class:`ScreenQueue`), and posed
+until the frame's budget is spent (:class:`PoseBudget`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Iterator
+from dataclasses import replace
+
+import numpy as np
+
+from ..camera import Intrinsics
+from ..edges import Edgels
+from ..modelbase.model import Model
+from .candidates import Proposal, Screened, score_groups
+from .counts import RecognitionCounts
+from .focal import grid_non_rigidities
+from .hypotheses import Hypothesis
+from .params import RecognitionParams
+from .projective import PairHomography
+from .rigid import non_rigidities
+
+__all__ = ["RIGIDITY_SHORTLIST", "PoseBudget", "ScreenQueue", "rigid_places", "non_rigidity"]
+
+#: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
+#: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
+#: weak hypotheses.
+RIGIDITY_SHORTLIST = 4
+
+#: Hypotheses screened together (one pass over the edgels) as the verification order reaches them.
+_SCREEN_BATCH = 8
+
+#: Weight of a hypothesis' lookup distance (tolerance units) in its verification order, against its projective
+#: score less its non-rigidity (both fractions).
+_DISTANCE_WEIGHT = 0.3
+
+
+class PoseBudget:
+    """A frame's verification budget: ``max_pose_solves`` pose solves, of which ``max_failed_poses`` may give
+    no detection."""
+
+    def __init__(self, params: RecognitionParams) -> None:
+        self._params = params
+        self.failed = 0
+
+    def spent(self, work: RecognitionCounts) -> bool:
+        """True when no further hypothesis may be posed (``work``: what the frame has done)."""
+        return work.pose_solves >= self._params.max_pose_solves or self.failed >= self._params.max_failed_poses
+
+    def count(self, posed: bool, accepted: bool) -> None:
+        """Record one verification: whether it solved a pose, and whether it gave a detection."""
+        if posed and not accepted:
+            self.failed += 1
+
+
+class ScreenQueue:
+    """A frame's capped hypotheses in verification order, each screened when the order needs it.
+
+    The order is by projective score less non-rigidity and ``_DISTANCE_WEIGHT`` times the lookup distance,
+    best first; the projective score (the cheap edge test: each projected conic sampled at most
+    ``screen_max_samples`` times) is at most 1, so a hypothesis not yet screened can come before a screened one
+    only when its non-rigidity and distance alone say so.  Hypotheses are screened ``_SCREEN_BATCH`` at a time
+    (all candidates of a batch in one pass over the edgels), those that could come first first: the order is
+    that of screening them all, and a frame whose budget ends early screens only some.  Iterating yields
+    :class:`.candidates.Screened` records (those with a candidate) in that order; ``work`` times the screening
+    (stage ``screen``).
+    """
+
+    def __init__(
+        self,
+        proposed: list[Proposal],
+        rigidity: list[float],
+        conics: list[np.ndarray],
+        intrinsics: Intrinsics | None,
+        edgels: Edgels | None,
+        params: RecognitionParams,
+        work: RecognitionCounts,
+    ) -> None:
+        bounds = [value - 1.0 + _DISTANCE_WEIGHT * item.hypothesis.distance for item, value in zip(proposed, rigidity)]
+        self._pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
+        self._bounds = bounds
+        self._proposed = proposed
+        self._rigidity = rigidity
+        self._conics = conics
+        self._intrinsics = intrinsics
+        self._edgels = edgels
+        self._params = params
+        self._work = work
+        checks = params.verification
+        self._checks = replace(checks, min_samples=min(checks.min_samples, params.screen_max_samples),
+                               max_samples=min(checks.max_samples, params.screen_max_samples))
+        self._next = 0
+        self._ready: list[tuple[float, int, Screened]] = []  # a heap
+        self._done: list[Screened] = []
+
+    def __iter__(self) -> Iterator[Screened]:
+        while True:
+            bound = self._bounds[self._pending[self._next]] if self._next < len(self._pending) else math.inf
+            if self._ready and self._ready[0][0] < bound:
+                item = heapq.heappop(self._ready)[2]
+                self._done.append(item)
+                yield item
+            elif self._next < len(self._pending):
+                self._screen_batch()
+            elif self._ready:
+                item = heapq.heappop(self._ready)[2]
+                self._done.append(item)
+                yield item
+            else:
+                return
+
+    def everything(self) -> list[Screened]:
+        """Every screened hypothesis in verification order: those yielded, then the rest (screened now)."""
+        return self._done + list(self)
+
+    def _screen_batch(self) -> None:
+        batch = self._pending[self._next:self._next + _SCREEN_BATCH]
+        self._next += len(batch)
+        with self._work.timing("screen"):
+            scores = score_groups([(self._proposed[k].candidates, self._proposed[k].model) for k in batch],
+                                  self._conics, self._intrinsics, self._edgels, self._params, self._checks)
+        for k, projective in zip(batch, scores):
+            if not projective:
+                continue
+            hyp, model, _, solutions = self._proposed[k]
+            key = self._rigidity[k] - max(x.score for x in projective) + _DISTANCE_WEIGHT * hyp.distance
+            heapq.heappush(self._ready, (key, k, Screened(hyp, model, projective, solutions, self._rigidity[k])))
+
+
+def rigid_places(
+    with_models: list[tuple[Hypothesis, Model]],
+    best: list[list[PairHomography]],
+    intrinsics: Intrinsics | None,
+    edgels: Edgels | None,
+    params: RecognitionParams,
+    ranked_by_rigidity: bool,
+) -> tuple[list[tuple[Hypothesis, Model]], list[list[PairHomography]], list[float]]:
+    """The ``max_hypotheses`` places of the shortlist ``with_models`` (with ``best``, their best pairs'
+    homographies) and their non-rigidities, with calibration or self-calibration (``ranked_by_rigidity``) those
+    far from a rigid view dropped and the judged ones reordered among their places (most triangles, then most
+    rigid); otherwise the first ``max_hypotheses`` at non-rigidity 0.  Self-calibration needs ``edgels`` (for
+    the image size)."""
+    rigidity = [0.0] * len(with_models)
+    if ranked_by_rigidity:
+        if intrinsics is not None:
+            rigidity = non_rigidity(best, intrinsics)
+        else:
+            if edgels is None:
+                raise ValueError("ranking by rigidity without calibration needs the frame's edgels")
+            height, width = edgels.index_map.shape
+            lo, hi = params.focal_range
+            rigidity = non_rigidity(best, None, ((width, height), (lo * width, hi * width)))
+        # Without calibration the grid's rigidity only ranks: off the grid's focal lengths a true view's
+        # value can be above the limit its rigid pose would meet.
+        kept = [k for k, ((_, model), value) in enumerate(zip(with_models, rigidity))
+                if value <= params.max_non_rigidity or not model.is_metric or intrinsics is None]
+        # Only the hypotheses whose rigidity was judged are reordered, among their own places (a pair that
+        # fixes no unique homography, e.g. a concentric one, has no rigidity to rank by).
+        judged = [k for k in kept if best[k] and not best[k][0].degenerate and with_models[k][1].is_metric]
+        judged_set = set(judged)
+        places = [i for i, k in enumerate(kept) if k in judged_set]
+        for i, k in zip(places, sorted(judged, key=lambda k: (-with_models[k][0].triangles, rigidity[k]))):
+            kept[i] = k
+        with_models = [with_models[k] for k in kept]
+        best = [best[k] for k in kept]
+        rigidity = [rigidity[k] for k in kept]
+    cap = int(params.max_hypotheses)
+    return with_models[:cap], best[:cap], rigidity[:cap]
+
+
+def non_rigidity(solutions: list[list[PairHomography]], intrinsics: Intrinsics | None,
+                 self_calibration: tuple[tuple[int, int], tuple[float, float]] | None = None) -> list[float]:
+    """Per hypothesis, the least non-rigidity of its best pair's homographies under ``K``, all computed at once.
+
+    Without ``intrinsics``, ``self_calibration`` = ``(image size (width, height) px, focal range px)``: the
+    least non-rigidity over the focal lengths of the range (:func:`.focal.grid_non_rigidities`).
+    0 where the pair is not judged (a pair with a repeated pencil eigenvalue, or none).
+    """
+    flat = [s.H for group in solutions if group and not group[0].degenerate for s in group]
+    values: Iterator[float]
+    if not flat:
+        values = iter(())
+    elif intrinsics is not None:
+        values = iter(non_rigidities(flat, intrinsics.K).tolist())
+    elif self_calibration is None:
+        raise ValueError("non-rigidity without calibration needs the image size and focal range")
+    else:
+        values = iter(grid_non_rigidities(np.asarray(flat), *self_calibration).tolist())
+    return [0.0 if not group or group[0].degenerate else min(next(values) for _ in group) for group in solutions]
