@@ -1,8 +1,8 @@
 """ament_python build of invariant_recognition (works with colcon and with pip).
 
-The conic-fit kernel (``invariant_recognition/_kernels/conic_fits.cpp``) is a
-C++ extension built here with pybind11, so ``pip install`` and ``colcon build``
-both compile it; portable optimisation flags only (the build may run on
+The conic-fit and pose-refinement kernels (``invariant_recognition/_kernels/``)
+are C++ extensions built here with pybind11, so ``pip install`` and ``colcon build``
+both compile them; portable optimisation flags only (the build may run on
 another machine than the one that uses it).
 """
 
@@ -29,6 +29,12 @@ KERNELS = [
     Pybind11Extension(
         f"{PACKAGE}._conic_kernel",
         [f"{PACKAGE}/_kernels/conic_fits.cpp"],
+        cxx_std=17,
+        extra_compile_args=["-O3"],
+    ),
+    Pybind11Extension(
+        f"{PACKAGE}._pose_kernel",
+        [f"{PACKAGE}/_kernels/pose_refine.cpp"],
         cxx_std=17,
         extra_compile_args=["-O3"],
     ),

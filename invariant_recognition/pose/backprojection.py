@@ -9,20 +9,40 @@ verification by back-projection of Forsyth et al. §III/§IV).  The sample
 residuals are true orthogonal distances because the first-order ones bend
 the cost around thin ellipses (a few pixels wide at high slant) into false
 minima that trap the refinement.
+
+Compiled kernel: the sample residuals of the poses scored and the whole
+refinement loop run in C++ (``_kernels/pose_refine.cpp``, built by
+setup.py) when it is importable: a refinement is twenty or so steps over a
+hundred or so samples, where numpy's cost per call, not the arithmetic, sets
+the time.  The numpy code here is the reference it is tested against;
+without the extension the package runs on it, with one logged warning
+(:func:`use_compiled_kernel` switches between them).
 """
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from types import ModuleType
 from typing import NamedTuple
 
 import numpy as np
 
 from ..conic import Ellipse, matrix_to_ellipse, sample_ellipse, transform_conic
 from ..errors import GeometryError
+
+_pose_kernel: ModuleType | None
+try:
+    from .. import _pose_kernel
+except ImportError as _exc:  # a build without the extension: the numpy reference refines
+    _pose_kernel = None
+    logging.getLogger(__name__).warning(
+        "compiled pose kernel not importable (%s); refining poses on the numpy path (slower)", _exc
+    )
 
 __all__ = [
     "BackProjection",
@@ -31,11 +51,14 @@ __all__ = [
     "score_pose",
     "score_poses",
     "score_poses_with_starts",
+    "RefineStart",
     "RefineStarts",
     "refine_pose",
     "refine_pose_converged",
     "refine_and_score_pose",
     "refine_pose_and_focal",
+    "kernel_available",
+    "use_compiled_kernel",
 ]
 
 #: Points sampled on each model conic for scoring and refinement.
@@ -55,6 +78,30 @@ _FOOT_STEP_TOL = 1e-7
 # or the RMS residual by less than this many pixels, ends it.
 _CONVERGED = 1e-9
 _CONVERGED_PX = 1e-5
+
+# The kernel module while it is in use (None: the numpy reference).
+_kernel = _pose_kernel
+
+
+def kernel_available() -> bool:
+    """True when the compiled pose kernel was built and imported."""
+    return _pose_kernel is not None
+
+
+@contextmanager
+def use_compiled_kernel(enabled: bool) -> Iterator[None]:
+    """Within the block, score and refine with the compiled kernel (``enabled``, when available) or the numpy
+    reference.
+
+    The choice is process-wide (for tests and benches that compare the two), not per thread.
+    """
+    global _kernel
+    previous = _kernel
+    _kernel = _pose_kernel if enabled else None
+    try:
+        yield
+    finally:
+        _kernel = previous
 
 
 @dataclass(frozen=True)
@@ -231,23 +278,39 @@ def score_poses_with_starts(
         return [], RefineStarts(None)
     rots = np.stack([np.asarray(r, dtype=float) for r, _ in poses])
     transs = np.stack([np.asarray(t, dtype=float).reshape(3) for _, t in poses])
-    at = _sample_residuals(data, K, rots, transs)
-    rms = np.sqrt(np.mean(at.res ** 2, axis=1)).tolist()
-    return [_scored(data, K, rot, trans, value) for rot, trans, value in zip(rots, transs, rms)], RefineStarts(at)
+    if _kernel is not None:
+        res, roots = _kernel.residuals(data.points, data.targets, np.asarray(K, dtype=float), rots, transs)
+        starts = RefineStarts(roots)
+    else:
+        at = _sample_residuals(data, K, rots, transs)
+        res, starts = at.res, RefineStarts(at.roots, at)
+    rms = np.sqrt(np.mean(res ** 2, axis=1)).tolist()
+    return [_scored(data, K, rot, trans, value) for rot, trans, value in zip(rots, transs, rms)], starts
+
+
+class RefineStart(NamedTuple):
+    """The sample residuals at one scored pose, where its refinement begins: the foot points' Newton roots and,
+    from the numpy reference, everything the Jacobian needs there (None from the kernel, which recomputes it)."""
+
+    roots: np.ndarray
+    at: "_AtPose | None"
 
 
 class RefineStarts:
     """The sample residuals of several poses (:func:`score_poses_with_starts`); ``starts[k]`` is pose ``k``'s."""
 
-    def __init__(self, stacked: "_AtPose | None") -> None:
+    def __init__(self, roots: np.ndarray | None, stacked: "_AtPose | None" = None) -> None:
+        self._roots = roots
         self._stacked = stacked
 
-    def __getitem__(self, k: int) -> "_AtPose":
+    def __getitem__(self, k: int) -> RefineStart:
+        if self._roots is None:
+            raise IndexError("no poses were scored")
         at = self._stacked
         if at is None:
-            raise IndexError("no poses were scored")
-        return _AtPose(at.res[k], at.roots[k], at.arm[k], at.uv[k], at.safe[k], at.front[k],
-                       tuple(part[k] for part in at.foot), at.targets)
+            return RefineStart(self._roots[k], None)
+        return RefineStart(at.roots[k], _AtPose(at.res[k], at.roots[k], at.arm[k], at.uv[k], at.safe[k], at.front[k],
+                                                tuple(part[k] for part in at.foot), at.targets))
 
 
 def _scored(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, rms: float) -> float:
@@ -292,7 +355,7 @@ def refine_pose_converged(
 
 def refine_and_score_pose(
     data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray, iterations: int = 20,
-    start: "_AtPose | None" = None,
+    start: RefineStart | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """:func:`refine_pose` and the refined pose's :func:`score_pose`, from the refinement's last residuals.
 
@@ -343,20 +406,29 @@ def _refine(
     t: np.ndarray,
     iterations: int,
     focal_range: tuple[float, float] | None,
-    start: "_AtPose | None" = None,
+    start: RefineStart | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     """Levenberg-Marquardt of :func:`refine_pose` (with ``focal_range``: ``log f`` a seventh parameter).
 
     Returns the refined ``R``, ``t``, ``K``, the sample residuals there, and whether it converged
-    (see :func:`refine_pose_converged`).  ``start``: the residuals at ``(R, t, K)`` when already known.
+    (see :func:`refine_pose_converged`).  ``start``: the residuals at ``(R, t, K)`` when already known (the
+    kernel takes only their roots, where its first evaluation starts the foot points).
 
     A candidate step's residuals are computed first; its Jacobian only once
     the step is taken and the iteration goes on (not for rejected steps, nor
     for the last, converged one).
     """
+    if _kernel is not None:
+        rot, trans, camera, res, _, converged = _kernel.refine(
+            data.points, data.targets, np.asarray(K, dtype=float), np.asarray(R, dtype=float),
+            np.asarray(t, dtype=float).reshape(3), iterations, focal_range, None if start is None else start.roots)
+        return rot, trans, camera, res, converged
     focal = focal_range is not None
     rot, trans, camera = np.array(R, dtype=float), np.array(t, dtype=float), K
-    at = _sample_residuals(data, camera, rot, trans) if start is None else start
+    if start is None:
+        at = _sample_residuals(data, camera, rot, trans)
+    else:
+        at = start.at if start.at is not None else _sample_residuals(data, camera, rot, trans, start.roots)
     res = at.res
     cost = float(res @ res)
     damping = 1e-3
@@ -486,4 +558,7 @@ def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.n
 def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Orthogonal distances (pixels) of the mapped samples at one pose: :func:`_sample_residuals` of a
     stack of one pose, as :func:`score_poses` computes its stacks."""
+    if _kernel is not None:
+        return _kernel.residuals(data.points, data.targets, np.asarray(K, dtype=float), np.asarray(R, dtype=float)[None],
+                                 np.asarray(t, dtype=float).reshape(1, 3))[0][0]
     return _sample_residuals(data, K, R[None], t[None]).res[0]
