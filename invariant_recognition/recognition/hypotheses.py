@@ -15,7 +15,6 @@ conics; model conic indices are positions in the model's list of conics.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Iterable, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
@@ -151,14 +150,15 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
 
     for match, (first, second) in zip(ordered, keys):
         if held[first] == 1 and held[second] == 1:
-            groups.append(Hypothesis(match.model_id, match.label, match.correspondences, (match,)))
+            groups.append(Hypothesis(match.model_id, match.label, {first[1]: first[2], second[1]: second[2]},
+                                     (match,)))
             continue
         one, two = where.get(first, ()), where.get(second, ())
         candidates = sorted(set(one) | set(two)) if one and two else (one or two)
-        correspondences = match.correspondences
         for n in candidates:
-            if live[n].accepts(correspondences):
-                live[n].add(match)
+            joined = live[n]
+            if joined.accepts_match(match):
+                joined.add(match)
                 break
         else:
             n = len(groups)
@@ -225,6 +225,18 @@ class _Group:
             shared = shared or self.mapping.get(mod) == img
         return shared
 
+    def accepts_match(self, match: Match) -> bool:
+        """:meth:`accepts` of the match's correspondences."""
+        (m0, m1), (i0, i1) = match.model_pair, match.image_pair
+        mapping, inverse = self.mapping, self.inverse
+        held0, held1 = mapping.get(m0), mapping.get(m1)
+        if (held0 is not None and held0 != i0) or (held1 is not None and held1 != i1):
+            return False
+        back0, back1 = inverse.get(i0), inverse.get(i1)
+        if (back0 is not None and back0 != m0) or (back1 is not None and back1 != m1):
+            return False
+        return held0 == i0 or held1 == i1
+
     def add(self, match: Match) -> None:
         for mod, img in zip(match.model_pair, match.image_pair):
             self.mapping[mod] = img
@@ -234,14 +246,23 @@ class _Group:
             self.matches.append(match)
 
     def freeze(self) -> Hypothesis:
+        if len(self.matches) == 1:
+            return Hypothesis(self.model_id, self.label, dict(self.mapping), (self.matches[0],))
         ordered = tuple(sorted(self.matches, key=lambda m: (m.ratio_only, m.distance)))
         triangles = 0
         if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
-            paired = {frozenset(m.image_pair) for m in ordered}
-            images = sorted({i for pair in paired for i in pair})
-            triangles = sum(1 for a, b, c in itertools.combinations(images, 3)
-                            if {frozenset((a, b)), frozenset((a, c)), frozenset((b, c))} <= paired)
+            triangles = _triangles({(min(m.image_pair), max(m.image_pair)) for m in ordered})
         return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
+
+
+def _triangles(edges: set[tuple[int, int]]) -> int:
+    """Triangles of the graph whose edges are the image conic pairs ``(a, b)``, ``a < b``: each counted once,
+    from its edge of the two smallest conics."""
+    neighbours: dict[int, set[int]] = {}
+    for a, b in edges:
+        neighbours.setdefault(a, set()).add(b)
+        neighbours.setdefault(b, set()).add(a)
+    return sum(1 for a, b in edges for c in neighbours[a] & neighbours[b] if c > b)
 
 
 def interleave_models(hypotheses: Sequence[Hypothesis]) -> list[Hypothesis]:
