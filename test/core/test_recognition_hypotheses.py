@@ -69,6 +69,17 @@ def test_triangles_of_matched_pairs_rank_an_instance_above_a_longer_chain() -> N
     assert (second.model_id, second.triangles, len(second.correspondences)) == (1, 0, 5)
 
 
+@pytest.mark.parametrize(("pairs", "triangles"), [
+    ([(a, b) for a in range(5) for b in range(a + 1, 5)], 10),  # five conics matched pairwise: C(5, 3)
+    ([(a, b) for a in range(4) for b in range(a + 1, 4)] + [(3, 4)], 4),  # four pairwise, one more hanging on
+    ([(0, 1), (1, 2), (2, 3), (3, 0)], 0),  # a cycle of four: no three matched pairwise
+])
+def test_triangles_count_every_three_conics_matched_pairwise_once(pairs: list, triangles: int) -> None:
+    # Image conic k is model conic k: every match is consistent with every other.
+    [hyp] = group_matches([_m(3, pair, pair, 0.1 * (n + 1)) for n, pair in enumerate(pairs)])
+    assert hyp.triangles == triangles
+
+
 def test_ratio_only_matches_join_an_instance_but_come_last() -> None:
     ring = Match(4, "m4", (0, 1), (0, 1), 0.05, (3.5, 3.7), ratio_only=True)  # the nearest
     disk = [_m(4, (0, 2), (0, 2), 0.8), _m(4, (1, 2), (1, 2), 0.9)]
