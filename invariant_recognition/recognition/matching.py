@@ -47,7 +47,7 @@ def matches_of(
     for n, ((i, j), row_hits) in enumerate(zip(pairs, hits)):
         image_concentric = concentric[i][j]
         for hit in row_hits:
-            key = (hit.model_id, (hit.pair[0], hit.pair[1]))
+            key = (hit.model_id, hit.pair)
             ratio_only = kinds.get(key)
             if ratio_only is None:
                 ratio_only = kinds[key] = key[1] in model_of(hit.model_id).concentric_pairs
@@ -82,16 +82,21 @@ def matches_of(
                                           hit.pair, hit.swapped, hit.distance, ratio_only=ratio_only))
             continue
         n, hit, ratio_only, _ = ordered[k]
-        # The hit's conic order and the other one, each kept within the limit (inf: not kept), the nearer first
-        # (on a tie, the order that is not swapped).
-        first = (in_order[k] if in_order[k] <= limit else math.inf, hit.swapped)
-        second = (reversed_order[k] if reversed_order[k] <= limit else math.inf, not hit.swapped)
-        if second < first:
-            first, second = second, first
-        if first[0] == math.inf:
+        # The hit's conic order and the other one, each kept within the limit (not kept: beyond it), the nearer
+        # first (on a tie, the order that is not swapped); as match_from_hit makes them.
+        own, other = in_order[k], reversed_order[k]
+        own_ok, other_ok = own <= limit, other <= limit
+        if not (own_ok or other_ok):
             continue
-        matches.extend(match_from_hit(pairs[n], invariants[n], hit.model_id, hit.label, hit.pair, first[1], first[0],
-                                      None if second[0] == math.inf else second[0], ratio_only))
+        a, b = hit.pair
+        forward, backward = (a, b), (b, a)
+        own_pair, other_pair = (backward, forward) if hit.swapped else (forward, backward)
+        if other_ok and (not own_ok or (other, not hit.swapped) < (own, hit.swapped)):
+            own, other, own_pair, other_pair, other_ok = other, own, other_pair, own_pair, own_ok
+        image, values = pairs[n], invariants[n]
+        matches.append(Match(hit.model_id, hit.label, image, own_pair, own, values, ratio_only))
+        if other_ok:
+            matches.append(Match(hit.model_id, hit.label, image, other_pair, other, values, ratio_only))
     return matches
 
 
