@@ -34,13 +34,22 @@ With ``intrinsics`` the samples and their normals are distorted before the
 edgels are looked up.  Without ``edgels`` (a recognizer that only has the
 conics), :func:`conic_set_support` is the weaker check: is there a detected
 conic where the model says one should be?
+
+Compiled kernel: the edge probes of the samples run in C++
+(``_kernels/edge_support.cpp``, built by setup.py) when it is importable;
+the numpy code here is the reference it is tested against, and without the
+extension the package runs on it, with one logged warning
+(:func:`use_compiled_kernel` switches between them).
 """
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -49,6 +58,18 @@ from ..conic import Ellipse, ellipse_rows, matrix_to_ellipse
 from ..edges import INDEX_MAP_PAD, Edgels
 from ..errors import GeometryError, InputError
 
+_edge_kernel: ModuleType | None
+try:
+    from .. import _edge_kernel
+except ImportError as _exc:  # a build without the extension: the numpy reference probes the edges
+    _edge_kernel = None
+    logging.getLogger(__name__).warning(
+        "compiled edge-probe kernel not importable (%s); verifying on the numpy path (slower)", _exc
+    )
+
+# The kernel module while it is in use (None: the numpy reference).
+_kernel = _edge_kernel
+
 __all__ = [
     "VerificationParams",
     "ConicSupport",
@@ -56,7 +77,30 @@ __all__ = [
     "conic_edge_supports",
     "conic_set_support",
     "conic_distance_px",
+    "kernel_available",
+    "use_compiled_kernel",
 ]
+
+
+def kernel_available() -> bool:
+    """True when the compiled edge-probe kernel was built and imported."""
+    return _edge_kernel is not None
+
+
+@contextmanager
+def use_compiled_kernel(enabled: bool) -> Iterator[None]:
+    """Within the block, probe the edges with the compiled kernel (``enabled``, when available) or the numpy
+    reference.
+
+    The choice is process-wide (for tests and benches that compare the two), not per thread.
+    """
+    global _kernel
+    previous = _kernel
+    _kernel = _edge_kernel if enabled else None
+    try:
+        yield
+    finally:
+        _kernel = previous
 
 
 @dataclass(frozen=True)
@@ -326,11 +370,14 @@ def _edge_offsets(
     # The map's border needs to hold the probes beyond the image; the edgels' own (INDEX_MAP_PAD) if it does.
     pad = max(int(math.ceil(radius)) + 1, INDEX_MAP_PAD)
     padded = edgels.padded_index_map(pad)
+    offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
+    if _kernel is not None:
+        return _kernel.edge_offsets(points, normals, padded, pad, edgels.positions, edgels.normals, offsets, radius,
+                                    math.cos(math.radians(params.max_angle_deg)))
     # A sample without a finite normal (a degenerate distortion) probes only its own pixel, where no
     # edgel is compatible with a zero normal: it finds none, as its probes off the map did before.
     finite = np.isfinite(normals).all(axis=1)
     normals = np.where(np.isfinite(normals), normals, 0.0)
-    offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
     # Probe pixels (n, probes per sample) in the padded map, as one linear index (exact in float64).
     px = np.rint(points[:, 0:1] + offsets * normals[:, 0:1])
     py = np.rint(points[:, 1:2] + offsets * normals[:, 1:2])

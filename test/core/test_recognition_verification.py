@@ -200,10 +200,11 @@ def _edge_offsets_by_probe(points, normals, edgels, params: VerificationParams) 
     return out, evidence
 
 
-def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border() -> None:
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "numpy"])
+def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border(compiled: bool) -> None:
     # Edges along all four borders (the detector leaves a one-pixel frame clear: it is drawn inside it),
     # samples anywhere in the image, most within the search radius of a border.
-    from invariant_recognition.recognition.verification import _edge_offsets
+    from invariant_recognition.recognition.verification import _edge_offsets, use_compiled_kernel
 
     image = np.full((120, 160), 60, np.uint8)
     image[2:-2, 2:-2] = 200
@@ -218,7 +219,8 @@ def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border
     points = np.vstack([points, rng.uniform([0.0, 0.0], [159.0, 119.0], (1000, 2))])
     angle = rng.uniform(0.0, 2 * math.pi, len(points))
     normals = np.column_stack([np.cos(angle), np.sin(angle)])
-    got, evidence = _edge_offsets(points, normals, edgels, params)
+    with use_compiled_kernel(compiled):
+        got, evidence = _edge_offsets(points, normals, edgels, params)
     ref, ref_evidence = _edge_offsets_by_probe(points, normals, edgels, params)
     np.testing.assert_array_equal(np.isfinite(got), np.isfinite(ref))  # the same samples find an edgel
     np.testing.assert_allclose(got[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-14)
@@ -227,14 +229,16 @@ def test_edge_offsets_match_the_probe_by_probe_definition_up_to_the_image_border
     assert (evidence & ~np.isfinite(got)).sum() > 100  # samples whose probes cross edges at an angle
 
 
-def test_a_sample_without_a_finite_normal_finds_no_edgel(pinhole) -> None:
-    from invariant_recognition.recognition.verification import _edge_offsets
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "numpy"])
+def test_a_sample_without_a_finite_normal_finds_no_edgel(pinhole, compiled: bool) -> None:
+    from invariant_recognition.recognition.verification import _edge_offsets, use_compiled_kernel
 
     frame, edgels = pinhole
     on_edge = edgels.positions[:3]
     normals = edgels.normals[:3].copy()
     normals[1] = np.nan
-    got, evidence = _edge_offsets(on_edge, normals, edgels, VerificationParams())
+    with use_compiled_kernel(compiled):
+        got, evidence = _edge_offsets(on_edge, normals, edgels, VerificationParams())
     assert np.isfinite(got[0]) and np.isfinite(got[2]) and got[1] == np.inf
     assert evidence.tolist() == [True, False, True]
 
