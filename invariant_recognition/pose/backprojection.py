@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..conic import Ellipse, matrix_to_ellipse, sample_ellipse, transform_conic
+from ..conic import Ellipse, matrices_to_ellipses, matrix_to_ellipse, sample_ellipse, transform_conic
 from ..errors import GeometryError
 
 _pose_kernel: ModuleType | None
@@ -143,17 +143,30 @@ class BackProjection:
             samples = tuple(sample_ellipse(matrix_to_ellipse(c), SAMPLES_PER_CONIC) for c in models)
         edges = None if edge_points is None else np.asarray(edge_points, dtype=float).reshape(-1, 2)
         images = tuple(np.asarray(c, dtype=float) / np.linalg.norm(c) for c in image_conics)
-        ellipses = tuple(matrix_to_ellipse(c) for c in images)
-        targets = np.vstack([
-            np.tile([e.cx, e.cy, math.cos(e.theta), math.sin(e.theta), e.a, e.b], (len(pts), 1))
-            for e, pts in zip(ellipses, samples)
-        ])
+        ellipses = _ellipses_of(images)
+        paired = list(zip(ellipses, samples))
+        if not paired:
+            raise GeometryError("back-projection needs at least one model conic and its image")
+        rows = np.array([[e.cx, e.cy, math.cos(e.theta), math.sin(e.theta), e.a, e.b] for e, _ in paired])
+        targets = np.repeat(rows, [len(pts) for _, pts in paired], axis=0)
         return cls(models, images, ellipses, samples, targets, edges)
 
     @cached_property
     def points(self) -> np.ndarray:
         """All samples stacked, ``(N, 2)`` metres (the rows of ``targets``)."""
         return np.vstack(self.samples)
+
+
+def _ellipses_of(images: tuple[np.ndarray, ...]) -> tuple[Ellipse, ...]:
+    """:func:`~invariant_recognition.conic.matrix_to_ellipse` of each of ``images`` (the same numbers), all at once;
+    one that is not a real ellipse (or not a finite 3x3 matrix) raises as ``matrix_to_ellipse`` does."""
+    if images and all(c.shape == (3, 3) for c in images):
+        stack = np.stack(images)
+        if np.isfinite(stack).all():
+            found = matrices_to_ellipses(stack)
+            if all(e is not None for e in found):
+                return tuple(e for e in found if e is not None)
+    return tuple(matrix_to_ellipse(c) for c in images)
 
 
 @lru_cache(maxsize=1024)
