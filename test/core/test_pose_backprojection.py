@@ -258,3 +258,24 @@ def test_a_model_conic_that_is_no_ellipse_is_refused_every_time() -> None:
     for _ in range(2):
         with pytest.raises(GeometryError):
             BackProjection.build((MODEL_M[0], hyperbola), image)
+
+
+def test_back_projection_needs_a_conic() -> None:
+    with pytest.raises(GeometryError, match="at least one model conic"):
+        BackProjection.build([], [])
+
+
+def test_back_projection_of_an_image_conic_that_is_not_an_ellipse_says_so() -> None:
+    hyperbola = np.diag([1.0, -1.0, -100.0])
+    with pytest.raises(GeometryError, match="not an ellipse"):
+        BackProjection.build(MODEL_M, [MODEL_MM[0], hyperbola])
+
+
+def test_back_projection_targets_are_the_image_ellipses_of_each_sample() -> None:
+    rot, trans, image = _scene(37)
+    data = BackProjection.build(MODEL_M, image)
+    for k, conic in enumerate(image):
+        e = matrix_to_ellipse(conic / np.linalg.norm(conic))
+        rows = data.targets[k * len(data.samples[0]):(k + 1) * len(data.samples[0])]
+        np.testing.assert_array_equal(rows, np.tile([e.cx, e.cy, math.cos(e.theta), math.sin(e.theta), e.a, e.b],
+                                                    (len(rows), 1)))
