@@ -15,7 +15,6 @@ conics; model conic indices are positions in the model's list of conics.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Iterable, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
@@ -135,7 +134,8 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     for first, second in keys:
         held[first] = held.get(first, 0) + 1
         held[second] = held.get(second, 0) + 1
-    groups: list[_Group | Hypothesis | None] = []
+    groups: list[_Group | Hypothesis | None] = []  # in the order made; None once merged into another
+    live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
 
     def note(n: int, key: tuple[int, int, int]) -> None:
@@ -150,26 +150,28 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
 
     for match, (first, second) in zip(ordered, keys):
         if held[first] == 1 and held[second] == 1:
-            groups.append(Hypothesis(match.model_id, match.label, match.correspondences, (match,)))
+            groups.append(Hypothesis(match.model_id, match.label, {first[1]: first[2], second[1]: second[2]},
+                                     (match,)))
             continue
         one, two = where.get(first, ()), where.get(second, ())
         candidates = sorted(set(one) | set(two)) if one and two else (one or two)
-        correspondences = match.correspondences
         for n in candidates:
-            if groups[n].accepts(correspondences):
-                groups[n].add(match)
+            joined = live[n]
+            if joined.accepts_match(match):
+                joined.add(match)
                 break
         else:
             n = len(groups)
-            groups.append(_Group(match))
+            live[n] = _Group(match)
+            groups.append(live[n])
         note(n, first)
         note(n, second)
 
     def absorb(x: int, y: int) -> None:
-        group = groups[x]
-        for match in groups[y].matches:
+        group, other = live[x], live.pop(y)
+        for match in other.matches:
             group.add(match)
-        for mod, img in groups[y].mapping.items():
+        for mod, img in other.mapping.items():
             where[(group.model_id, mod, img)].remove(y)
         groups[y] = None
         for mod, img in group.mapping.items():
@@ -184,15 +186,15 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     # accepts g's mapping is the next merge (g is its only new partner), else g's own partners are.
     x = 0
     while x < len(groups):
-        group = groups[x]
-        partner = None if not isinstance(group, _Group) or not shares(group) else next(
-            (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(groups[y].mapping)), None)
-        if partner is None:
+        group = live.get(x)
+        partner = None if group is None or not shares(group) else next(
+            (y for y in sharing(group.model_id, group.mapping) if y > x and group.accepts(live[y].mapping)), None)
+        if group is None or partner is None:
             x += 1
             continue
         absorb(x, partner)
         lower = [w for w in sharing(group.model_id, group.mapping)
-                 if w < x and groups[w].accepts(group.mapping)]
+                 if w < x and live[w].accepts(group.mapping)]
         x = lower[0] if lower else x
     hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
     hypotheses.sort(key=lambda h: (-h.triangles, h.distance))
@@ -223,6 +225,18 @@ class _Group:
             shared = shared or self.mapping.get(mod) == img
         return shared
 
+    def accepts_match(self, match: Match) -> bool:
+        """:meth:`accepts` of the match's correspondences."""
+        (m0, m1), (i0, i1) = match.model_pair, match.image_pair
+        mapping, inverse = self.mapping, self.inverse
+        held0, held1 = mapping.get(m0), mapping.get(m1)
+        if (held0 is not None and held0 != i0) or (held1 is not None and held1 != i1):
+            return False
+        back0, back1 = inverse.get(i0), inverse.get(i1)
+        if (back0 is not None and back0 != m0) or (back1 is not None and back1 != m1):
+            return False
+        return held0 == i0 or held1 == i1
+
     def add(self, match: Match) -> None:
         for mod, img in zip(match.model_pair, match.image_pair):
             self.mapping[mod] = img
@@ -232,14 +246,23 @@ class _Group:
             self.matches.append(match)
 
     def freeze(self) -> Hypothesis:
+        if len(self.matches) == 1:
+            return Hypothesis(self.model_id, self.label, dict(self.mapping), (self.matches[0],))
         ordered = tuple(sorted(self.matches, key=lambda m: (m.ratio_only, m.distance)))
         triangles = 0
         if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
-            paired = {frozenset(m.image_pair) for m in ordered}
-            images = sorted({i for pair in paired for i in pair})
-            triangles = sum(1 for a, b, c in itertools.combinations(images, 3)
-                            if {frozenset((a, b)), frozenset((a, c)), frozenset((b, c))} <= paired)
+            triangles = _triangles({(min(m.image_pair), max(m.image_pair)) for m in ordered})
         return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
+
+
+def _triangles(edges: set[tuple[int, int]]) -> int:
+    """Triangles of the graph whose edges are the image conic pairs ``(a, b)``, ``a < b``: each counted once,
+    from its edge of the two smallest conics."""
+    neighbours: dict[int, set[int]] = {}
+    for a, b in edges:
+        neighbours.setdefault(a, set()).add(b)
+        neighbours.setdefault(b, set()).add(a)
+    return sum(1 for a, b in edges for c in neighbours[a] & neighbours[b] if c > b)
 
 
 def interleave_models(hypotheses: Sequence[Hypothesis]) -> list[Hypothesis]:
