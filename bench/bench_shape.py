@@ -64,6 +64,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import hashlib
+import itertools
 import os
 import platform
 import sys
@@ -88,7 +89,7 @@ from invariant_recognition.shape import (  # noqa: E402
 )
 from invariant_recognition.shape.acquire import acquire_point_set, score_point_set  # noqa: E402
 from invariant_recognition.shape.factorization import aligned_rms, factorize  # noqa: E402
-from invariant_recognition.shape.index import PointSetIndex  # noqa: E402
+from invariant_recognition.shape.index import DEFAULT_NOISE_PX, PointSetIndex  # noqa: E402
 from invariant_recognition.shape.model_file import PointSetSpec  # noqa: E402
 from invariant_recognition.shape.recognition import recognise_points  # noqa: E402
 
@@ -96,6 +97,8 @@ BASIS = Basis(0, 1, 2, 3)
 FOCAL_PX = 800.0
 DISTANCES = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0)
 THRESHOLD = 0.3
+PROBES = 20
+ROUNDS = 15
 CUBE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
 BOX = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [0, 0, 3]], dtype=float)
 CONDITIONS = {"a": ("weak_perspective", 0.0), "b": ("perspective", 0.0), "c": ("perspective", 0.01),
@@ -229,34 +232,59 @@ def run_cost(seed: int) -> None:
 
 
 def _truth_spec(points: np.ndarray, label: str) -> PointSetSpec:
-    rel = points - points[0]
-    A = rel[1:4]
+    """The exact model of ``points``, on the four that span the largest tetrahedron (the basis acquisition chooses)."""
+    four = max(itertools.combinations(range(len(points)), 4),
+               key=lambda f: abs(np.linalg.det(points[list(f[1:])] - points[f[0]])))
+    basis = Basis(*four)
+    rel = points - points[basis.origin]
+    A = rel[list(basis.vectors)]
     B = np.linalg.inv(A @ A.T)
     b = np.linalg.solve(A.T, rel.T).T
-    return PointSetSpec(label, "px", "weak_perspective", BASIS, B / B[2, 2], b, np.arange(len(points)))
+    return PointSetSpec(label, "px", "weak_perspective", basis, B / B[2, 2], b, np.arange(len(points)))
 
 
-def run_index(seed: int, frames: int, models: int) -> None:
+def run_index(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    print("\nIndex lookup against the number of stored five-point models (one view's five-tuple; best of 50)")
-    print(f"  {'models':>7}  {'build s':>8}  {'lookup us':>10}  {'ratio':>6}  {'hits':>5}")
-    probe = rng.uniform(0, 1, (5, 3))
-    rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0]
-    rel = rel - rel[0]
-    x, y, fifth = rel[1:4, 0][None], rel[1:4, 1][None], rel[4][None]
-    baseline = None
-    for count in (10, 100, 1000, 10_000, 100_000):
+    counts = (10, 100, 1000, 10_000, 100_000)
+    probes = [rng.uniform(0, 1, (5, 3)) for _ in range(PROBES)]
+    queries = []
+    for probe in probes:
+        rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0]
+        rel = rel - rel[0]
+        queries.append((rel[1:4, 0][None], rel[1:4, 1][None], rel[4][None]))
+    indexes, builds = [], []
+    for count in counts:
         index = PointSetIndex()
-        index.add(0, _truth_spec(probe, "probe"))
-        for m in range(1, count):
+        for k, probe in enumerate(probes):
+            index.add(k, _truth_spec(probe, f"probe{k}"))
+        for m in range(len(probes), count):
             index.add(m, _truth_spec(rng.uniform(0, 1, (5, 3)), f"m{m}"))
         start = time.perf_counter()
-        hits = index.lookup(x, y, fifth)
-        build = time.perf_counter() - start
-        lookup = _time(lambda: index.lookup(x, y, fifth), 50)
-        baseline = lookup if baseline is None else baseline
-        print(f"  {count:7d}  {build:8.2f}  {lookup * 1e6:10.1f}  {lookup / baseline:6.2f}  {len(hits):5d}")
+        index.lookup(*queries[0])
+        builds.append(time.perf_counter() - start)
+        indexes.append(index)
+    best = [float("inf")] * len(counts)
+    for _ in range(ROUNDS):  # the sizes interleaved, so that a change of load reaches all of them alike
+        for k, index in enumerate(indexes):
+            start = time.perf_counter()
+            for query in queries:
+                index.lookup(*query)
+            best[k] = min(best[k], (time.perf_counter() - start) / len(queries))
+    print(f"\nIndex lookup against the number of stored five-point models (one five-tuple per lookup, shipped defaults; "
+          f"mean over {PROBES} views of stored models, best of {ROUNDS} interleaved rounds)")
+    print(f"  {'models':>7}  {'build s':>8}  {'lookup us':>10}  {'ratio':>6}  {'cell entries':>12}  {'hits':>5}  "
+          f"{'found':>5}")
+    for count, index, build, seconds in zip(counts, indexes, builds, best):
+        read = float(np.mean([index.cell_entries(*query) for query in queries]))
+        hits = [index.lookup(*query) for query in queries]
+        found = sum(int(k in h.model_id.tolist()) for k, h in enumerate(hits))
+        print(f"  {count:7d}  {build:8.2f}  {seconds * 1e6:10.1f}  {seconds / best[0]:6.2f}  {read:12.0f}  "
+              f"{np.mean([len(h) for h in hits]):5.1f}  {found:2d}/{PROBES}")
     print("  target: <= 2x at 100 000 models")
+
+
+def run_recognition(seed: int, frames: int, models: int) -> None:
+    rng = np.random.default_rng(seed)
     print(f"\nRecognition: {models} stored seven-point models, frames of one of them (random view) plus 4 clutter points, "
           f"{frames} frames per noise level")
     print(f"  {'noise px':>8}  {'recall':>7}  {'wrong':>6}  {'ms/frame':>9}")
@@ -279,6 +307,8 @@ def run_index(seed: int, frames: int, models: int) -> None:
             found += f"m{m}" in labels
             wrong += len(labels - {f"m{m}"})
         print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
+    print(f"  thresholds derived from the shipped image noise ({DEFAULT_NOISE_PX:g} px); targets: recall holds and no "
+          "wrong label at 1 px")
 
 
 DINOSAUR_SHA256 = "5437096f2f5be23db43fabe95a678490f9768eccd429b0fafd1e484f02b15fa0"
@@ -352,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.cost or everything:
         run_cost(args.seed)
     if args.index or everything:
-        run_index(args.seed, args.frames, args.models)
+        run_index(args.seed)
+        run_recognition(args.seed, args.frames, args.models)
     if args.real:
         run_real(args.real, args.window, args.wrong, args.seed)
     return 0

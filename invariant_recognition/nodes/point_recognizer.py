@@ -38,8 +38,8 @@ from msg_adapters.detections import point_detections_to_string
 from msg_adapters.points import pointcloud2_to_points
 
 from ..errors import InvariantRecognitionError
-from ..shape.index import DEFAULT_MAX_F_B, DEFAULT_TOLERANCE, PointSetIndex
-from ..shape.recognition import DEFAULT_MAX_F_b, MAX_POINTS, recognise_points
+from ..shape.index import DEFAULT_MAX_F_B, DEFAULT_MAX_F_b, DEFAULT_NOISE_PX, DEFAULT_TOLERANCE, PointSetIndex
+from ..shape.recognition import MAX_POINTS, recognise_points
 from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides
 from ._point_input import PointInput, grey_uint8, subscribe_point_input
 from ._worker import Worker, WorkerNode
@@ -54,6 +54,8 @@ PARAMS = (
     ParamSpec("max_points", MAX_POINTS, "features searched at most (the search grows with their fifth power)",
               minimum=5, maximum=MAX_POINTS),
     ParamSpec("min_points", 3, "non-basis model points a detection must match", minimum=1, maximum=1000),
+    ParamSpec("noise_px", DEFAULT_NOISE_PX, "image noise of the features (standard deviation per coordinate) the "
+              "residual and rigid checks allow for", unit="px", minimum=1e-3, maximum=100.0),
     ParamSpec("max_f_B", DEFAULT_MAX_F_B, "largest rigid invariant f_B (Eq. 9) of a match", minimum=1e-6, maximum=10.0),
     ParamSpec("max_f_b", DEFAULT_MAX_F_b, "largest affine invariant f_b (Eq. 10) of a matched point", minimum=1e-6,
               maximum=10.0),
@@ -146,7 +148,8 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             points = np.zeros((0, 2)) if corners is None else corners.reshape(-1, 2).astype(np.float64)
         with self._index_lock:
             index, points_of = self._index, self._points_of
-        found = recognise_points(index, points, int(p["min_points"]), float(p["max_f_B"]), float(p["max_f_b"]))
+        found = recognise_points(index, points, int(p["min_points"]), float(p["noise_px"]), float(p["max_f_B"]),
+                                 float(p["max_f_b"]))
         self._detections.publish(point_detections_to_string(msg.header, found, points_of))
         self._kit.count("published.detections")
         self._kit.record("search", (time.perf_counter() - start) * 1e3)

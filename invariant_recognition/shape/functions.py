@@ -6,6 +6,18 @@ from it; both are normalised so that they do not depend on the image scale.
 ``x`` and ``y`` are the image coordinates of the three basis points relative
 to the origin's image; ``‖B‖`` is the spectral norm.  The composite ``F``
 (Eq. 11) names the model whose function is smallest and below a threshold.
+
+Image noise (Gaussian, ``sigma`` px per coordinate, independent per point)
+is propagated to first order: for a view of the model itself the two terms
+of Eq. 9's numerator, ``R = x'By`` and ``D = x'Bx - y'By``, are uncorrelated,
+zero-mean, with ``var D = 4 var R`` and ``var R = sigma^2 (g(x) + g(y))``,
+``g(v) = |Bv|^2 + (1'Bv)^2`` (the relative coordinates share the origin's
+noise); so ``(R^2 + D^2 / 4) / var R`` is chi-square with two degrees of
+freedom (:func:`rigid_statistic`).  The residual of the fifth point,
+``e = p - (b.x, b.y)``, is linear in the image points: each coordinate has
+variance ``sigma^2 (1 + |b|^2 + (1 - sum b)^2)`` exactly, and
+``|e|^2 / that`` is chi-square with two degrees of freedom
+(:func:`affine_statistic`).
 """
 
 from __future__ import annotations
@@ -18,7 +30,12 @@ import numpy as np
 from ..errors import InputError, shown
 from .tracks import Basis, check_view, relative_view
 
-__all__ = ["basis_coordinates", "composite", "f_B", "f_b", "rigid_values"]
+__all__ = ["CHI2_2DOF_999", "affine_statistic", "affine_variance", "basis_coordinates", "composite", "f_B", "f_b",
+           "rigid_statistic", "rigid_values", "rigid_variance"]
+
+#: The 99.9 % quantile of chi-square with two degrees of freedom (``-2 ln 0.001``): the acceptance limit of
+#: :func:`rigid_statistic` and :func:`affine_statistic` for a view of the model.
+CHI2_2DOF_999 = -2.0 * math.log(1e-3)
 
 
 def basis_coordinates(view: object, basis: Basis) -> tuple[np.ndarray, np.ndarray] | None:
@@ -50,14 +67,69 @@ def f_B(B: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def rigid_values(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """:func:`f_B` of ``(views, 3)`` views against ``B`` already divided by its spectral norm (``(3, 3)`` or one
     per view), unchecked: for callers that hold many views and normalise each model once."""
-    if unit_B.ndim == 2:
-        bx, by = xs @ unit_B, ys @ unit_B
-    else:
-        bx, by = np.einsum("vi,vij->vj", xs, unit_B), np.einsum("vi,vij->vj", ys, unit_B)
-    numerator = np.abs(np.einsum("ij,ij->i", bx, ys)) + np.abs(np.einsum("ij,ij->i", bx, xs) - np.einsum("ij,ij->i", by, ys))
-    denominator = np.linalg.norm(xs, axis=1) * np.linalg.norm(ys, axis=1)
+    bx, by = _times_B(unit_B, xs, ys)
+    numerator = np.abs(_dot(bx, ys)) + np.abs(_dot(bx, xs) - _dot(by, ys))
+    denominator = np.sqrt(_dot(xs, xs) * _dot(ys, ys))
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(denominator > 0, numerator / denominator, np.nan)
+
+
+def rigid_variance(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """``var R / sigma^2`` (px^2 per px^2 of noise, scaled as ``unit_B``) of ``(views, 3)`` views: ``g(x) + g(y)``.
+
+    ``unit_B``: ``(3, 3)`` or one per view, as in :func:`rigid_values`; ``var D`` is four times this.
+    """
+    bx, by = _times_B(unit_B, xs, ys)
+    return _spread(bx, by)
+
+
+def rigid_statistic(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray, noise_px: float) -> np.ndarray:
+    """``(R^2 + D^2 / 4) / var R`` of ``(views, 3)`` views at image noise ``noise_px`` (> 0, px per coordinate).
+
+    Chi-square with two degrees of freedom, to first order, for views of the model; compare with
+    :data:`CHI2_2DOF_999`.  ``unit_B`` as in :func:`rigid_values`.
+    """
+    bx, by = _times_B(unit_B, xs, ys)
+    r = _dot(bx, ys)
+    d = _dot(bx, xs) - _dot(by, ys)
+    variance = _spread(bx, by) * noise_px**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(variance > 0, (r * r + d * d / 4) / variance, np.inf)
+
+
+def _times_B(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if unit_B.ndim == 2:
+        return xs @ unit_B, ys @ unit_B
+    return np.matmul(xs[:, None, :], unit_B)[:, 0], np.matmul(ys[:, None, :], unit_B)[:, 0]
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a * b).sum(axis=1)
+
+
+def _spread(bx: np.ndarray, by: np.ndarray) -> np.ndarray:
+    return _dot(bx, bx) + bx.sum(axis=1) ** 2 + _dot(by, by) + by.sum(axis=1) ** 2
+
+
+def affine_variance(b: np.ndarray) -> np.ndarray:
+    """Variance per coordinate of the fifth point's residual, per px^2 of noise: ``1 + |b|^2 + (1 - sum b)^2``.
+
+    ``b``: ``(3,)`` or ``(points, 3)``.
+    """
+    coefficients = np.asarray(b, dtype=np.float64)
+    return 1.0 + (coefficients**2).sum(axis=-1) + (1.0 - coefficients.sum(axis=-1)) ** 2
+
+
+def affine_statistic(b: np.ndarray, xs: np.ndarray, ys: np.ndarray, point: np.ndarray, noise_px: float) -> np.ndarray:
+    """``|e|^2 / (noise_px^2 affine_variance(b))`` of the fifth points ``point`` ``(views, 2)`` (relative to the
+    origin) with affine shapes ``b`` ``(views, 3)`` (or one ``(3,)``), unchecked.
+
+    Chi-square with two degrees of freedom for views of the model; compare with :data:`CHI2_2DOF_999`.
+    """
+    coefficients = np.broadcast_to(np.asarray(b, dtype=np.float64), xs.shape)
+    ex = point[:, 0] - _dot(xs, coefficients)
+    ey = point[:, 1] - _dot(ys, coefficients)
+    return (ex * ex + ey * ey) / (affine_variance(coefficients) * noise_px**2)
 
 
 def f_b(b: np.ndarray, x: np.ndarray, y: np.ndarray, point: np.ndarray) -> np.ndarray:

@@ -16,28 +16,42 @@ each table, the set of ``w`` its ``b`` allows, and an image five-tuple is
 one direction.  Each table is a cube map of the sphere of directions,
 ``cells`` x ``cells`` per face (``w`` and ``-w`` are one index); a model
 point's circle is written into every cell within ``tolerance`` radians of
-it.  A lookup reads one cell per table; an entry is a hit when ``w`` lies
-within ``tolerance`` of its circle in both tables (same model, same point),
-and the model's rigid invariant ``f_B`` (Eq. 9) of the four basis points is
-at most ``max_f_B``.
+it, and each cell's entries are stored contiguously, each with its point's
+``b``.
 
-The cells a lookup reads do not depend on the number of models; what it
-then checks is the entries of those cells, about ``2 tolerance / pi`` of the
-stored points in each table before the two are intersected.
+A lookup reads the cell its index falls in, in each table.  Both tables'
+constraints are components of one quantity, the fifth point's residual
+``e = p_l - (b.x, b.y)``: table A's is ``c(1, e)``, table B's ``c(2, e)``.
+So every entry of the two cells is checked at once (vectorised over the
+cell, on contiguous memory) by that residual, within what image noise of
+``noise_px`` explains (:func:`~.functions.affine_statistic`, chi-square,
+99.9 %), and the survivors by the basis' rigid invariant against the
+model's ``B`` (:func:`~.functions.rigid_statistic`), with ``f_B`` (Eq. 9)
+and ``f_b`` (Eq. 10) at most ``max_f_B`` and ``max_f_b``.  A model point is
+read when its circle passes within ``tolerance`` of the image's index in
+either table: noise moves the index of a thin basis far in one table but
+seldom in both.
+
+The cells a lookup reads do not depend on the number of models, nor does
+the number of array operations; the entries a cell holds are about
+``2 (tolerance + cell radius) / pi`` of the stored points, each crossed off
+with a few element-wise operations, and the hits that survive grow with
+the models only as accidental matches do.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError, shown
-from .functions import rigid_values
+from .functions import CHI2_2DOF_999, affine_variance, rigid_statistic, rigid_values
 from .model_file import PointSetSpec
 
-__all__ = ["DEFAULT_CELLS", "DEFAULT_MAX_F_B", "DEFAULT_TOLERANCE", "PointHit", "PointSetIndex", "table_directions"]
+__all__ = ["DEFAULT_CELLS", "DEFAULT_MAX_F_B", "DEFAULT_MAX_F_b", "DEFAULT_NOISE_PX", "DEFAULT_TOLERANCE", "PointHits",
+           "PointSetIndex", "table_directions"]
 
 #: Cells per cube face edge of each table.
 DEFAULT_CELLS = 32
@@ -45,17 +59,26 @@ DEFAULT_CELLS = 32
 DEFAULT_TOLERANCE = 0.03
 #: Largest ``f_B`` of a hit (the paper's fixed threshold).
 DEFAULT_MAX_F_B = 0.3
+#: Largest affine invariant ``f_b`` of a hit (the paper's fixed threshold of ``f_B``, applied to ``f_b``).
+DEFAULT_MAX_F_b = 0.3
+#: Image noise (px, standard deviation per coordinate) the residual and rigid checks allow for.
+DEFAULT_NOISE_PX = 1.0
 
 
-class PointHit(NamedTuple):
-    """One model point matching one image five-tuple: ``query`` (row of the lookup), ``model_id``,
-    ``label``, ``point`` (index into the model's points) and the rigid invariant ``f_B``."""
+@dataclass(frozen=True)
+class PointHits:
+    """The model points matching image five-tuples, one row each: ``query`` (row of the lookup), ``model_id``,
+    ``point`` (index into the model's points), the rigid invariant ``f_B`` of the basis and the affine invariant
+    ``f_b`` of the fifth point (all ``(hits,)`` arrays)."""
 
-    query: int
-    model_id: int
-    label: str
-    point: int
-    f_B: float
+    query: np.ndarray
+    model_id: np.ndarray
+    point: np.ndarray
+    f_B: np.ndarray
+    f_b: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.query)
 
 
 def table_directions(x: np.ndarray, y: np.ndarray, fifth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -89,7 +112,6 @@ class PointSetIndex:
         self.tolerance = tolerance
         self._models: dict[int, tuple[str, np.ndarray]] = {}
         self._shapes: dict[int, np.ndarray] = {}
-        self._normals: list[np.ndarray] = []  # per model: (points, 2, 3) unit normals of its circles
         self._owners: list[tuple[int, np.ndarray]] = []
         self._layout: _Layout | None = None
         self._centres, self._radius = _cell_centres(cells)
@@ -102,12 +124,8 @@ class PointSetIndex:
         if model_id in self._models:
             self.discard(model_id)
         points = np.array([p for p in range(len(spec.b)) if p not in set(spec.basis)], dtype=np.int64)
-        b = spec.b[points]
-        normals = np.stack([_unit(np.stack([b[:, 1], b[:, 2], -np.ones(len(b))], axis=1)),
-                            _unit(np.stack([b[:, 0], b[:, 2], -np.ones(len(b))], axis=1))], axis=1)
         self._models[model_id] = (spec.label, spec.B / np.linalg.norm(spec.B, 2))
         self._shapes[model_id] = spec.b
-        self._normals.append(normals)
         self._owners.append((model_id, points))
         self._layout = None
 
@@ -117,93 +135,168 @@ class PointSetIndex:
             return
         del self._models[model_id]
         del self._shapes[model_id]
-        keep = [k for k, (owner, _) in enumerate(self._owners) if owner != model_id]
-        self._normals = [self._normals[k] for k in keep]
-        self._owners = [self._owners[k] for k in keep]
+        self._owners = [(owner, points) for owner, points in self._owners if owner != model_id]
         self._layout = None
 
     def shape_of(self, model_id: int) -> np.ndarray:
         """The affine shape ``b`` ``(points, 3)`` of an indexed model."""
         return self._shapes[model_id]
 
-    def lookup(self, x: np.ndarray, y: np.ndarray, fifth: np.ndarray, max_f_B: float = DEFAULT_MAX_F_B) -> list[PointHit]:
-        """Hits of ``n`` image five-tuples (``x``, ``y``: ``(n, 3)``, ``fifth``: ``(n, 2)``, relative to the origin).
+    def label_of(self, model_id: int) -> str:
+        """The label of an indexed model."""
+        return self._models[model_id][0]
 
-        Raises InputError on mismatched shapes or non-finite coordinates.
+    def lookup(self, x: np.ndarray, y: np.ndarray, fifth: np.ndarray, noise_px: float = DEFAULT_NOISE_PX,
+               max_f_B: float = DEFAULT_MAX_F_B, max_f_b: float = DEFAULT_MAX_F_b) -> PointHits:
+        """Hits of ``n`` image five-tuples (``x``, ``y``: ``(n, 3)``, ``fifth``: ``(n, 2)``, pixels relative to the
+        origin) for image noise ``noise_px`` (px per coordinate), ordered by query.
+
+        Raises InputError on mismatched shapes, non-finite coordinates or a noise that is not > 0.
         """
         xs, ys, ps = (np.asarray(a, dtype=np.float64) for a in (x, y, fifth))
         if xs.ndim != 2 or xs.shape[1] != 3 or ys.shape != xs.shape or ps.shape != (len(xs), 2):
             raise InputError(f"x, y must be (n, 3) and fifth (n, 2), got {xs.shape}, {ys.shape}, {ps.shape}")
         if not (np.isfinite(xs).all() and np.isfinite(ys).all() and np.isfinite(ps).all()):
             raise InputError("five-tuple coordinates must be finite")
+        if not (math.isfinite(noise_px) and noise_px > 0):
+            raise InputError(f"noise_px must be finite and > 0, got {shown(noise_px)}")
         if not self._models or not len(xs):
-            return []
+            return _NO_HITS
         layout = self._laid_out()
         w_a, w_b = table_directions(xs, ys, ps)
-        limit = math.sin(self.tolerance)
-        pairs_a = layout.tables[0].candidates(w_a, self.cells, limit)
-        pairs_b = layout.tables[1].candidates(w_b, self.cells, limit)
-        both = np.intersect1d(pairs_a, pairs_b, assume_unique=True)
-        if not len(both):
-            return []
-        query, entry = np.divmod(both, layout.entries)
-        value = rigid_values(layout.rigid[layout.slot[entry]], xs[query], ys[query])  # each hit against its model's B
-        keep = np.flatnonzero(value <= max_f_B)
-        owners = layout.owner[entry[keep]].tolist()
-        return [PointHit(q, m, self._models[m][0], p, f) for q, m, p, f in
-                zip(query[keep].tolist(), owners, layout.point[entry[keep]].tolist(), value[keep].tolist())]
+        limit_px2 = CHI2_2DOF_999 * noise_px**2
+        query, entry = layout.candidates(w_a, w_b, xs, ys, ps, limit_px2)
+        qx, qy, qp, b = xs[query], ys[query], ps[query], layout.b[entry]
+        ex, ey = qp[:, 0] - _dot(qx, b), qp[:, 1] - _dot(qy, b)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            affine = (np.abs(ex) / _norm(qx) + np.abs(ey) / _norm(qy)) / layout.b_norm[entry]
+        keep = ((ex * ex + ey * ey) <= limit_px2 * layout.variance[entry]) & (affine <= max_f_b)
+        query, entry, affine = query[keep], entry[keep], affine[keep]
+        unit_B = layout.rigid[layout.slot[entry]]
+        qx, qy = xs[query], ys[query]
+        value = rigid_values(unit_B, qx, qy)
+        keep = (value <= max_f_B) & (rigid_statistic(unit_B, qx, qy, noise_px) <= CHI2_2DOF_999)
+        entry = entry[keep]
+        return PointHits(query[keep], layout.owner[entry], layout.point[entry], value[keep], affine[keep])
+
+    def cell_entries(self, x: np.ndarray, y: np.ndarray, fifth: np.ndarray) -> int:
+        """The table entries a :meth:`lookup` of these five-tuples reads (both tables' cells), for a bench."""
+        if not self._models:
+            return 0
+        layout = self._laid_out()
+        total = 0
+        for key, start in zip(layout.keys(*table_directions(*(np.asarray(a, dtype=np.float64) for a in (x, y, fifth)))),
+                              (layout.start_a, layout.start_b)):
+            total += int((start[key + 1] - start[key]).sum())
+        return total
 
     def _laid_out(self) -> _Layout:
         if self._layout is None:
-            self._layout = _Layout(self._normals, self._owners, self._centres, self._radius, self.tolerance,
+            self._layout = _Layout(self._owners, self._shapes, self.cells, self._centres, self._radius, self.tolerance,
                                    {m: B for m, (_, B) in self._models.items()})
         return self._layout
 
 
-class _Table:
-    """One table: for each stored circle, the cells it passes within the tolerance of, as sorted runs."""
+_NO_HITS = PointHits(np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0),
+                     np.empty(0))
 
-    def __init__(self, normals: np.ndarray, centres: np.ndarray, reach: float) -> None:
-        self.normals = normals
-        cells, entries = [], []
-        for start in range(0, len(normals), 4096):  # chunks keep the (circles x cells) product small
-            chunk = normals[start:start + 4096]
-            near = np.abs(chunk @ centres.T) <= reach
-            e, c = np.nonzero(near)
-            cells.append(c)
-            entries.append(e + start)
-        cell = np.concatenate(cells) if cells else np.empty(0, dtype=np.int64)
-        entry = np.concatenate(entries) if entries else np.empty(0, dtype=np.int64)
-        order = np.argsort(cell, kind="stable")
-        self.cell, self.entry = cell[order], entry[order]
 
-    def candidates(self, w: np.ndarray, cells: int, limit: float) -> np.ndarray:
-        """``query * entries + entry`` of every stored circle within ``limit`` (a sine) of each query direction."""
-        keys = _cell_keys(w, cells)
-        lo = np.searchsorted(self.cell, keys, side="left")
-        hi = np.searchsorted(self.cell, keys, side="right")
-        counts = np.where(np.abs(w).sum(axis=1) > 0, hi - lo, 0)  # a zero index (collinear points) matches nothing
-        if not counts.sum():
-            return np.empty(0, dtype=np.int64)
-        query = np.repeat(np.arange(len(w)), counts)
-        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        entry = self.entry[np.repeat(lo, counts) + offsets]
-        close = np.abs(np.einsum("ij,ij->i", self.normals[entry], w[query])) <= limit
-        return np.unique(query[close] * len(self.normals) + entry[close])
+def _table(normals: np.ndarray, centres: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """One table in compressed rows, ``(entry, start)``: the stored circles passing within ``reach`` (a sine) of
+    cell ``c`` are ``entry[start[c]:start[c + 1]]``."""
+    cells, entries = [], []
+    for first in range(0, len(normals), 4096):  # chunks keep the (circles x cells) product small
+        e, c = np.nonzero(np.abs(normals[first:first + 4096] @ centres.T) <= reach)
+        cells.append(c.astype(np.int32))
+        entries.append((e + first).astype(np.int32))
+    cell = np.concatenate(cells) if cells else np.empty(0, dtype=np.int32)
+    entry = np.concatenate(entries) if entries else np.empty(0, dtype=np.int32)
+    order = np.argsort(cell, kind="stable")
+    return entry[order], np.searchsorted(cell[order], np.arange(len(centres) + 1)).astype(np.int64)
 
 
 class _Layout:
-    def __init__(self, normals: list[np.ndarray], owners: list[tuple[int, np.ndarray]], centres: np.ndarray,
-                 radius: float, tolerance: float, rigid: dict[int, np.ndarray]) -> None:
-        stacked = np.concatenate(normals) if normals else np.empty((0, 2, 3))
-        self.entries = len(stacked)
-        self.owner = np.concatenate([np.full(len(p), m, dtype=np.int64) for m, p in owners]) if owners else np.empty(0, np.int64)
-        self.point = np.concatenate([p for _, p in owners]) if owners else np.empty(0, np.int64)
+    """Every stored point's two circles, its ``b`` and the checks' constants, and the two tables."""
+
+    def __init__(self, owners: list[tuple[int, np.ndarray]], shapes: dict[int, np.ndarray], cells: int,
+                 centres: np.ndarray, radius: float, tolerance: float, rigid: dict[int, np.ndarray]) -> None:
+        empty = np.empty(0, np.int64)
+        self.owner = np.concatenate([np.full(len(p), m, dtype=np.int64) for m, p in owners]) if owners else empty
+        self.point = np.concatenate([p for _, p in owners]) if owners else empty
+        self.slot = np.concatenate([np.full(len(p), k, dtype=np.int64) for k, (_, p) in enumerate(owners)]) \
+            if owners else empty
         self.rigid = np.stack([rigid[m] for m, _ in owners]) if owners else np.empty((0, 3, 3))
-        self.slot = np.concatenate([np.full(len(p), k, dtype=np.int64) for k, (_, p) in enumerate(owners)]) if owners \
-            else np.empty(0, np.int64)
+        self.b = np.concatenate([shapes[m][p] for m, p in owners]) if owners else np.empty((0, 3))
+        self.cells = cells
+        self.b_norm = np.linalg.norm(self.b, axis=1)
+        self.variance = affine_variance(self.b)
+        ones = np.ones(len(self.b))
+        normal_a = _unit(np.stack([self.b[:, 1], self.b[:, 2], -ones], axis=1))
+        normal_b = _unit(np.stack([self.b[:, 0], self.b[:, 2], -ones], axis=1))
         reach = math.sin(min(tolerance + radius, math.pi / 2))
-        self.tables = (_Table(stacked[:, 0], centres, reach), _Table(stacked[:, 1], centres, reach))
+        entry_a, self.start_a = _table(normal_a, centres, reach)
+        entry_b, start_b = _table(normal_b, centres, reach)
+        self.start_b = start_b + len(entry_a)
+        self.entries = np.concatenate([entry_a, entry_b])  # table A's rows, then table B's
+        # each row also holds its point's b, so that a cell is screened in one pass over contiguous memory
+        self.row_b = np.ascontiguousarray(self.b[self.entries].T, dtype=np.float32)  # (3, rows)
+
+    def keys(self, u_a: np.ndarray, u_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The cells of unit indices ``u_a`` (table A) and ``u_b`` (table B)."""
+        return _cell_keys(u_a, self.cells), _cell_keys(u_b, self.cells)
+
+    def candidates(self, u_a: np.ndarray, u_b: np.ndarray, xs: np.ndarray, ys: np.ndarray, ps: np.ndarray,
+                   limit_px2: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(query, entry)``, without repeats, of the entries of each query's cells in both tables (unit
+        indices ``u_a``, ``u_b``; none for a zero index) whose fifth-point residual ``|e|^2`` is about
+        ``limit_px2`` times their :func:`~.functions.affine_variance` or less."""
+        rows_of = []
+        for key, start in zip(self.keys(u_a, u_b), (self.start_a, self.start_b)):
+            lo = start[key]
+            counts = np.where((np.abs(u_a).sum(axis=1) > 0) & (np.abs(u_b).sum(axis=1) > 0), start[key + 1] - lo, 0)
+            rows_of.append((lo, counts))
+        screen = limit_px2 * (1 + _FLOAT32_SLACK)
+        if len(xs) == 1:  # one query: two slices
+            found = []
+            for lo, counts in rows_of:
+                cut = slice(int(lo[0]), int(lo[0] + counts[0]))
+                near = _screen(self.row_b[0, cut], self.row_b[1, cut], self.row_b[2, cut], xs[0], ys[0], ps[0], screen)
+                found.append(self.entries[cut][near])
+            entry = np.unique(np.concatenate(found)).astype(np.int64)
+            return np.zeros(len(entry), dtype=np.int64), entry
+        queries, rows = [], []
+        for lo, counts in rows_of:
+            total = int(counts.sum())
+            queries.append(np.repeat(np.arange(len(counts)), counts))
+            rows.append(np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(total))
+        query, row = np.concatenate(queries), np.concatenate(rows)
+        qx, qy, qp = (np.ascontiguousarray(a.T)[:, query] for a in (xs, ys, ps))  # one gather per coordinate
+        b = self.row_b[:, row].astype(np.float64)
+        near = _screen(b[0], b[1], b[2], qx, qy, qp, screen)
+        pair = np.unique(query[near] * len(self.b) + self.entries[row[near]])
+        return np.divmod(pair, len(self.b))
+
+
+def _screen(b0: np.ndarray, b1: np.ndarray, b2: np.ndarray, x: np.ndarray, y: np.ndarray, p: np.ndarray,
+            limit_px2: float) -> np.ndarray:
+    """Rows whose residual ``|e|^2`` is at most ``limit_px2`` times their affine variance (``x``, ``y``, ``p``:
+    one five-tuple's coordinates, or one column per row)."""
+    total = b0 + b1 + b2
+    ex = p[0] - (x[0] * b0 + x[1] * b1 + x[2] * b2)
+    ey = p[1] - (y[0] * b0 + y[1] * b1 + y[2] * b2)
+    return ex * ex + ey * ey <= limit_px2 * (1 + b0 * b0 + b1 * b1 + b2 * b2 + (1 - total) * (1 - total))
+
+
+#: Relative margin of the float32 screen of a cell over the exact float64 check that follows it.
+_FLOAT32_SLACK = 1e-3
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a * b).sum(axis=1)
+
+
+def _norm(a: np.ndarray) -> np.ndarray:
+    return np.sqrt((a * a).sum(axis=1))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -2,10 +2,11 @@
 
 Every ordered four-tuple of the frame's points is a candidate basis (origin,
 i, j, k) and every other point a candidate fifth point; each five-tuple is
-looked up in the :class:`~.index.PointSetIndex` (the affine tables, then the
-rigid check ``f_B`` at each entry).  The matches are then verified as in
-§5.1's alignment: each matched point's affine invariant ``f_b`` (Eq. 10),
-from the model's ``b`` and the image basis, must be at most ``max_f_b``.  A
+looked up in the :class:`~.index.PointSetIndex` (the affine tables, then at
+each entry the fifth point's residual against the model's ``b`` and the
+rigid check of the basis against its ``B``, both within what image noise of
+``noise_px`` explains, and ``f_B`` (Eq. 9), ``f_b`` (Eq. 10) at most
+``max_f_B``, ``max_f_b``: the verification of §5.1's alignment).  A
 model is recognised in a four-tuple when at least ``min_points`` of its
 non-basis points are matched there by distinct image points.  An image
 point belongs to one object: detections are taken best first (most points
@@ -23,13 +24,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError, shown
-from .functions import f_b
-from .index import DEFAULT_MAX_F_B, PointSetIndex
+from .index import DEFAULT_MAX_F_B, DEFAULT_MAX_F_b, DEFAULT_NOISE_PX, PointSetIndex
 
-__all__ = ["DEFAULT_MAX_F_b", "MAX_POINTS", "PointDetection", "recognise_points"]
-
-#: Largest affine invariant ``f_b`` of a verified match.
-DEFAULT_MAX_F_b = 0.1
+__all__ = ["MAX_POINTS", "PointDetection", "recognise_points"]
 
 #: Most image points one search takes (n (n-1) (n-2) (n-3) (n-4) five-tuples: 95 040 at 12).
 MAX_POINTS = 12
@@ -53,12 +50,13 @@ class PointDetection(NamedTuple):
         return len(self.matches)
 
 
-def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, max_f_B: float = DEFAULT_MAX_F_B,
-                     max_f_b: float = DEFAULT_MAX_F_b) -> list[PointDetection]:
-    """The models of ``index`` recognised among image ``points`` ``(n, 2)`` (pixels), most points matched first.
+def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, noise_px: float = DEFAULT_NOISE_PX,
+                     max_f_B: float = DEFAULT_MAX_F_B, max_f_b: float = DEFAULT_MAX_F_b) -> list[PointDetection]:
+    """The models of ``index`` recognised among image ``points`` ``(n, 2)`` (pixels) whose positions carry noise
+    of ``noise_px`` (px per coordinate), most points matched first.
 
     Raises InputError for more than :data:`MAX_POINTS` points, non-finite
-    coordinates or ``min_points`` below 1.
+    coordinates, ``min_points`` below 1 or a noise that is not > 0.
     """
     array = np.asarray(points, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] != 2 or not np.isfinite(array).all():
@@ -67,37 +65,31 @@ def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, 
         raise InputError(f"{len(array)} points: a search takes at most {MAX_POINTS}")
     if isinstance(min_points, bool) or not isinstance(min_points, int) or min_points < 1:
         raise InputError(f"min_points must be an integer >= 1, got {shown(min_points)}")
+    if not (np.isfinite(noise_px) and noise_px > 0):
+        raise InputError(f"noise_px must be finite and > 0, got {shown(noise_px)}")
     n = len(array)
     if n < 5:
         return []
     tuples = _five_tuples(n)  # origin, i, j, k, fifth
     rel = array[tuples] - array[tuples[:, :1]]
-    hits = index.lookup(rel[:, 1:4, 0], rel[:, 1:4, 1], rel[:, 4], max_f_B)
-    found: dict[tuple[tuple[int, ...], int], dict[int, int]] = {}
+    hits = index.lookup(rel[:, 1:4, 0], rel[:, 1:4, 1], rel[:, 4], noise_px, max_f_B, max_f_b)
+    found: dict[tuple[tuple[int, ...], int], dict[int, tuple[int, float]]] = {}
     rigid: dict[tuple[tuple[int, ...], int], float] = {}
-    labels: dict[int, str] = {}
-    for hit in hits:
-        basis = tuple(int(v) for v in tuples[hit.query, :4])
-        key = (basis, hit.model_id)
+    for query, model_id, point, rigid_value, affine in zip(hits.query.tolist(), hits.model_id.tolist(),
+                                                           hits.point.tolist(), hits.f_B.tolist(), hits.f_b.tolist()):
+        basis = tuple(tuples[query, :4].tolist())
+        key = (basis, model_id)
         matches = found.setdefault(key, {})
-        image = int(tuples[hit.query, 4])
-        if hit.point not in matches and image not in matches.values():
-            matches[hit.point] = image
-        rigid[key] = hit.f_B
-        labels[hit.model_id] = hit.label
+        image = int(tuples[query, 4])
+        if point not in matches and all(image != i for i, _ in matches.values()):
+            matches[point] = (image, affine)
+        rigid[key] = rigid_value
     detections = []
     for (basis, model_id), matches in found.items():
-        if len(matches) < min_points:
-            continue
-        b = index.shape_of(model_id)
-        rel = array - array[basis[0]]
-        x, y = rel[list(basis[1:]), 0], rel[list(basis[1:]), 1]
-        values = {m: float(f_b(b[m], x, y, rel[i])) for m, i in matches.items()}
-        checked = {m: i for m, i in matches.items() if values[m] <= max_f_b}
-        if len(checked) >= min_points:
-            affine = float(np.mean([values[m] for m in checked]))
-            detections.append(PointDetection(model_id, labels[model_id], basis, tuple(sorted(checked.items())),  # type: ignore[arg-type]
-                                             rigid[(basis, model_id)], affine))
+        if len(matches) >= min_points:
+            pairs = tuple(sorted((m, i) for m, (i, _) in matches.items()))
+            detections.append(PointDetection(model_id, index.label_of(model_id), basis, pairs,  # type: ignore[arg-type]
+                                             rigid[(basis, model_id)], float(np.mean([v for _, v in matches.values()]))))
     detections.sort(key=lambda d: (-d.matched, d.f_b + d.f_B, d.model_id, d.basis))
     accepted: list[PointDetection] = []
     used: set[int] = set()

@@ -8,6 +8,7 @@ import pytest
 from invariant_recognition.errors import InputError
 from invariant_recognition.render.point_views import random_rotations, view_points
 from invariant_recognition.shape import Basis, affine_shape, basis_coordinates, composite, f_B, f_b, rigid_shape
+from invariant_recognition.shape.functions import CHI2_2DOF_999, affine_statistic, rigid_statistic, rigid_variance
 
 BASIS = Basis(0, 1, 2, 3)
 
@@ -85,6 +86,41 @@ def test_composite_over_models_recognises_each_model_from_noisy_views() -> None:
         values = np.stack([f_B(B, x, y) for B in Bs], axis=1)
         hits += sum(composite(row, 0.03) == s for row in values)
     assert hits >= 0.8 * 300
+
+
+def _exact(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The exact unit-norm ``B`` and affine shapes ``b`` of ``points`` on basis 0-3."""
+    rel = points - points[0]
+    A = rel[1:4]
+    B = np.linalg.inv(A @ A.T)
+    return B / np.linalg.norm(B, 2), np.linalg.solve(A.T, rel.T).T
+
+
+def test_the_rigid_statistic_of_noisy_views_of_the_model_is_chi_square_with_two_degrees() -> None:
+    points = np.array([[0, 0, 0], [1, 0, 0], [0.2, 1, 0], [0.1, 0.3, 1.0]])
+    unit_B, _ = _exact(points)
+    noise = 0.2  # px, small against the 200 px image of the object: first order holds
+    x, y = _xy(_views(points, 20000, seed=7, noise_px=noise))
+    statistic = rigid_statistic(unit_B, x, y, noise)
+    assert abs(statistic.mean() - 2.0) < 0.1  # the mean of chi-square(2)
+    assert abs(np.mean(statistic > CHI2_2DOF_999) - 1e-3) < 1e-3
+    exact_x, exact_y = _xy(_views(points, 20000, seed=7))  # the same rotations without noise
+    predicted = 3 * np.sqrt(2 / np.pi) * noise * np.sqrt(rigid_variance(unit_B, exact_x, exact_y))
+    predicted /= np.linalg.norm(exact_x, axis=1) * np.linalg.norm(exact_y, axis=1)
+    assert f_B(unit_B, x, y).mean() == pytest.approx(predicted.mean(), rel=0.05)  # E f_B to first order
+
+
+def test_the_affine_statistic_of_noisy_views_of_the_model_is_chi_square_with_two_degrees() -> None:
+    points = np.random.default_rng(4).uniform(0, 1, (6, 3))
+    _, b = _exact(points)
+    noise = 1.5
+    tracks = _views(points, 20000, seed=8, noise_px=noise)
+    x, y = _xy(tracks)
+    rel = tracks - tracks[:, :1]
+    for p in (4, 5):
+        statistic = affine_statistic(b[p], x, y, rel[:, p], noise)  # linear in the image: exact at any noise
+        assert abs(statistic.mean() - 2.0) < 0.06
+        assert abs(np.mean(statistic > CHI2_2DOF_999) - 1e-3) < 1e-3
 
 
 def test_a_zero_b_matrix_is_refused() -> None:

@@ -48,10 +48,36 @@ def test_lookup_finds_the_model_point_of_each_five_tuple() -> None:
         shapes[seed], spec = _model(seed)
         index.add(seed, spec)
     x, y, p = _fives(_view(shapes[7], 99, noise_px=0.3), [0, 1, 2, 3], [4, 5, 6])
-    hits = index.lookup(x, y, p)
-    found = {(h.query, h.point) for h in hits if h.model_id == 7}
-    assert found == {(0, 4), (1, 5), (2, 6)}
-    assert all(h.f_B < 0.05 for h in hits if h.model_id == 7)
+    hits = index.lookup(x, y, p, noise_px=0.3)
+    mine = hits.model_id == 7
+    assert set(zip(hits.query[mine].tolist(), hits.point[mine].tolist())) == {(0, 4), (1, 5), (2, 6)}
+    assert (hits.f_B[mine] < 0.05).all() and (hits.f_b[mine] < 0.05).all()
+
+
+def test_a_lookup_reads_both_tables_cells_and_no_more() -> None:
+    index = PointSetIndex()
+    for seed in range(1, 30):
+        index.add(seed, _model(seed)[1])
+    shape, spec = _model(40)
+    x, y, p = _fives(_view(shape, 3), [0, 1, 2, 3], [4])
+    layout = index._laid_out()
+    key_a, key_b = layout.keys(*table_directions(x, y, p))
+    expected = int(layout.start_a[key_a[0] + 1] - layout.start_a[key_a[0]]
+                   + layout.start_b[key_b[0] + 1] - layout.start_b[key_b[0]])
+    assert index.cell_entries(x, y, p) == expected > 0
+
+
+def test_the_noise_sets_the_acceptance_of_a_noisy_view() -> None:
+    index = PointSetIndex()
+    shape, spec = _model(12)
+    index.add(12, spec)
+    accepted = {0.1: 0, 2.0: 0}
+    for seed in range(40):
+        x, y, p = _fives(_view(shape, 200 + seed, noise_px=2.0), [0, 1, 2, 3], [4, 5, 6])
+        for noise in accepted:
+            accepted[noise] += len(index.lookup(x, y, p, noise_px=noise))
+    assert accepted[2.0] >= 0.95 * 120  # views with 2 px of noise pass the checks made for 2 px (99.9 % each)
+    assert accepted[0.1] <= 0.05 * 120  # and fail those made for 0.1 px
 
 
 def test_discarded_models_are_not_found() -> None:
@@ -59,9 +85,9 @@ def test_discarded_models_are_not_found() -> None:
     shape, spec = _model(3)
     index.add(3, spec)
     x, y, p = _fives(_view(shape, 5), [0, 1, 2, 3], [4])
-    assert [h.model_id for h in index.lookup(x, y, p)] == [3]
+    assert index.lookup(x, y, p).model_id.tolist() == [3]
     index.discard(3)
-    assert index.lookup(x, y, p) == [] and len(index) == 0
+    assert len(index.lookup(x, y, p)) == 0 and len(index) == 0
 
 
 def test_recognition_finds_the_model_and_its_correspondences_among_clutter() -> None:
@@ -88,6 +114,44 @@ def test_a_frame_of_unrelated_points_recognises_nothing_with_three_points_requir
         index.add(seed, _model(seed)[1])
     points = np.random.default_rng(11).uniform(100, 540, (10, 2))
     assert recognise_points(index, points) == []
+
+
+def _well_conditioned_model(seed: int, points: int = 7):
+    rng = np.random.default_rng(seed)
+    shape = rng.uniform(0, 1, (points, 3))
+    tracks = view_points(shape, random_rotations(rng, 10), 4.0, projection="weak_perspective").tracks
+    return shape, acquire_point_set(tracks, f"m{seed}")
+
+
+def test_recognition_at_one_pixel_of_noise_finds_every_model_with_its_correspondences_and_nothing_else() -> None:
+    index = PointSetIndex()
+    shapes, specs = {}, {}
+    for seed in range(1, 21):
+        shapes[seed], specs[seed] = _well_conditioned_model(seed)
+        index.add(seed, specs[seed])
+    rng = np.random.default_rng(21)
+    found = 0
+    for frame in range(12):
+        seed = 1 + frame % 20
+        view = _view(shapes[seed], 300 + frame, noise_px=1.0)
+        points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])
+        order = rng.permutation(len(points))
+        where = np.argsort(order)
+        detections = recognise_points(index, points[order], noise_px=1.0)
+        assert {d.model_id for d in detections} <= {seed}  # no other model
+        track = specs[seed].track_points  # model point -> point of the view
+        for d in detections:
+            assert d.basis == tuple(int(where[track[p]]) for p in specs[seed].basis)
+            assert set(d.matches) == {(p, int(where[track[p]])) for p in range(7) if p not in specs[seed].basis}
+        found += bool(detections)
+    assert found >= 11
+
+
+def test_a_bad_noise_is_refused() -> None:
+    with pytest.raises(InputError, match="noise_px must be finite and > 0"):
+        PointSetIndex().lookup(np.ones((1, 3)), np.ones((1, 3)), np.ones((1, 2)), noise_px=0.0)
+    with pytest.raises(InputError, match="noise_px must be finite and > 0"):
+        recognise_points(PointSetIndex(), np.zeros((6, 2)), noise_px=-1.0)
 
 
 def test_too_many_points_are_refused() -> None:
