@@ -87,6 +87,7 @@ from invariant_recognition.shape import (  # noqa: E402
     f_B,
     rigid_shape,
 )
+from invariant_recognition.shape.functions import rigid_variance  # noqa: E402
 from invariant_recognition.shape.acquire import acquire_point_set, score_point_set  # noqa: E402
 from invariant_recognition.shape.factorization import aligned_rms, factorize  # noqa: E402
 from invariant_recognition.shape.index import DEFAULT_NOISE_PX, PointSetIndex  # noqa: E402
@@ -126,6 +127,17 @@ def _fit(points: np.ndarray, distance: float, projection: str, noise: float, rng
     return rigid_shape(tracks, BASIS).B
 
 
+def _first_order_mean(points: np.ndarray, rotations: np.ndarray, distance: float, noise: float) -> float:
+    """Mean ``f_B`` of the exact ``B`` over noisy weak-perspective views of ``points``, to first order in the noise
+    (:func:`rigid_variance`: ``E f_B = 3 sqrt(2 / pi) sigma sqrt(var R / sigma^2) / (|x| |y|)``)."""
+    rel = points - points[0]
+    B = np.linalg.inv(rel[1:4] @ rel[1:4].T)
+    x, y = _xy(points, rotations, distance, "weak_perspective", 0.0, np.random.default_rng(0))
+    sigma = noise * _radius(points) * FOCAL_PX / distance
+    spread = np.sqrt(rigid_variance(B / np.linalg.norm(B, 2), x, y))
+    return float(np.mean(3 * np.sqrt(2 / np.pi) * sigma * spread / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1))))
+
+
 def run_fig3(objects: int, views: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     print(f"Fig. 3 simulations: {objects} objects x {views} views per distance and type; B from 20 views; "
@@ -137,10 +149,12 @@ def run_fig3(objects: int, views: int, seed: int) -> None:
     ):
         for condition, (projection, noise) in CONDITIONS.items():
             print(f"\n{test_name}, condition ({condition}): {projection}, noise {100 * noise:g} % of the radius")
-            print(f"  {'distance':>8}  {'test object':>17}  {others[0][0]:>17}  {others[1][0]:>17}  "
-                  f"{'test < 0.3':>10}  {'others > 0.3':>12}  {'others > test p95':>17}")
+            print(f"  {'distance':>8}  {'test object':>17}  {'first order':>11}  {others[0][0]:>17}  {others[1][0]:>17}  "
+                  f"{'test < 0.3':>10}  {others[0][0] + ' > 0.3':>12}  {others[1][0] + ' > 0.3':>13}  "
+                  f"{'others > test p95':>17}")
             for distance in DISTANCES:
                 values: dict[str, list[np.ndarray]] = {"test": [], others[0][0]: [], others[1][0]: []}
+                predicted = []
                 for _ in range(objects):
                     test = make_test()
                     B = _fit(test, distance, projection, noise, rng)
@@ -148,8 +162,11 @@ def run_fig3(objects: int, views: int, seed: int) -> None:
                         shape = make()
                         if projection == "perspective" and _radius(shape) >= distance:
                             continue  # the camera would be inside the object
-                        x, y = _xy(shape, random_rotations(rng, views), distance, projection, noise, rng)
+                        rotations = random_rotations(rng, views)
+                        x, y = _xy(shape, rotations, distance, projection, noise, rng)
                         values[name].append(f_B(B, x, y))
+                        if name == "test" and noise > 0 and projection == "weak_perspective":
+                            predicted.append(_first_order_mean(shape, rotations, distance, noise))
                 cells = []
                 for name in values:
                     v = np.concatenate(values[name]) if values[name] else np.empty(0)
@@ -158,9 +175,15 @@ def run_fig3(objects: int, views: int, seed: int) -> None:
                 test_all = np.concatenate(values["test"])
                 rest = [np.concatenate(values[n]) for n in list(values)[1:] if values[n]]
                 other_all = np.concatenate(rest) if rest else np.empty(0)
-                print(f"  {distance:8g}  {cells[0]:>17}  {cells[1]:>17}  {cells[2]:>19}  "
-                      f"{np.mean(test_all < THRESHOLD):10.1%}  {np.mean(other_all > THRESHOLD):12.1%}  "
+                above = [f"{np.mean(np.concatenate(values[n]) > THRESHOLD):.1%}" if values[n] else "n/a"
+                         for n in list(values)[1:]]
+                first = f"{np.mean(predicted):11.4f}" if predicted else f"{'':>11}"
+                print(f"  {distance:8g}  {cells[0]:>17}  {first}  {cells[1]:>17}  {cells[2]:>19}  "
+                      f"{np.mean(test_all < THRESHOLD):10.1%}  {above[0]:>12}  {above[1]:>13}  "
                       f"{np.mean(other_all > np.nanpercentile(test_all, 95)):17.1%}")
+    print("\n  first order: the mean f_B the test object's exact B gives under the condition's noise, propagated to "
+          "first order (a floor set by Eq. 9 and the noise, whatever B is learned)")
+    print("  targets: weak perspective at 1 % noise (d): test object mean f_B <= 0.03; >= 95 % of other views > 0.3")
 
 
 def run_accuracy(trials: int, seed: int) -> None:
