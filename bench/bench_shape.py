@@ -271,8 +271,10 @@ def run_index(seed: int) -> None:
     counts = (10, 100, 1000, 10_000, 100_000)
     probes = [rng.uniform(0, 1, (5, 3)) for _ in range(PROBES)]
     queries = []
-    for probe in probes:
-        rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0]
+    for probe in probes:  # each probe's five-tuple in its model's order: origin, basis, fifth point
+        basis = _truth_spec(probe, "").basis
+        order = [*basis, *(p for p in range(5) if p not in basis)]
+        rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0][order]
         rel = rel - rel[0]
         queries.append((rel[1:4, 0][None], rel[1:4, 1][None], rel[4][None]))
     indexes, builds = [], []
@@ -315,7 +317,7 @@ def run_recognition(seed: int, frames: int, models: int) -> None:
     index = PointSetIndex()
     for m, shape in enumerate(shapes):
         index.add(m, _truth_spec(shape, f"m{m}"))
-    for noise in (0.0, 0.3, 1.0):
+    for noise in (0.0, 0.3, 1.0, 2.0):
         found = wrong = 0
         elapsed = 0.0
         for _ in range(frames):

@@ -31,7 +31,7 @@ from ..errors import InputError, shown
 from .tracks import Basis, check_view, relative_view
 
 __all__ = ["CHI2_2DOF_999", "affine_statistic", "affine_variance", "basis_coordinates", "composite", "f_B", "f_b",
-           "rigid_statistic", "rigid_values", "rigid_variance"]
+           "rigid_check", "rigid_statistic", "rigid_values", "rigid_variance"]
 
 #: The 99.9 % quantile of chi-square with two degrees of freedom (``-2 ln 0.001``): the acceptance limit of
 #: :func:`rigid_statistic` and :func:`affine_statistic` for a view of the model.
@@ -97,10 +97,25 @@ def rigid_statistic(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray, noise_px
         return np.where(variance > 0, (r * r + d * d / 4) / variance, np.inf)
 
 
+def rigid_check(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray, noise_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rigid_values` and :func:`rigid_statistic` of the same views at once (one product with ``B``)."""
+    bx, by = _times_B(unit_B, xs, ys)
+    r = _dot(bx, ys)
+    d = _dot(bx, xs) - _dot(by, ys)
+    denominator = np.sqrt(_dot(xs, xs) * _dot(ys, ys))
+    variance = _spread(bx, by) * noise_px**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (np.where(denominator > 0, (np.abs(r) + np.abs(d)) / denominator, np.nan),
+                np.where(variance > 0, (r * r + d * d / 4) / variance, np.inf))
+
+
 def _times_B(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if unit_B.ndim == 2:
         return xs @ unit_B, ys @ unit_B
-    return np.matmul(xs[:, None, :], unit_B)[:, 0], np.matmul(ys[:, None, :], unit_B)[:, 0]
+    # one B per view: a sum of three scaled rows (faster than a batched 1x3 by 3x3 product)
+    bx = xs[:, 0, None] * unit_B[:, 0] + xs[:, 1, None] * unit_B[:, 1] + xs[:, 2, None] * unit_B[:, 2]
+    by = ys[:, 0, None] * unit_B[:, 0] + ys[:, 1, None] * unit_B[:, 1] + ys[:, 2, None] * unit_B[:, 2]
+    return bx, by
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

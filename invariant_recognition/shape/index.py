@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, shown
-from .functions import CHI2_2DOF_999, affine_variance, rigid_statistic, rigid_values
+from .functions import CHI2_2DOF_999, affine_variance, rigid_check
 from .model_file import PointSetSpec
 
 __all__ = ["DEFAULT_CELLS", "DEFAULT_MAX_F_B", "DEFAULT_MAX_F_b", "DEFAULT_NOISE_PX", "DEFAULT_TOLERANCE", "PointHits",
@@ -87,12 +87,18 @@ def table_directions(x: np.ndarray, y: np.ndarray, fifth: np.ndarray) -> tuple[n
     ``x``, ``y``: ``(n, 3)`` basis coordinates relative to the origin;
     ``fifth``: ``(n, 2)`` the fifth point relative to the origin.
     """
+    w_a, w_b = _crossings(x, y, fifth)
+    return _unit(w_a), _unit(w_b)
+
+
+def _crossings(x: np.ndarray, y: np.ndarray, fifth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(c(1,2), c(1,3), c(1,l))`` and ``(c(2,1), c(2,3), c(2,l))``, ``(n, 3)`` each (px^2)."""
     def cross(m: int, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         return x[:, m] * py - y[:, m] * px
 
     w_a = np.stack([cross(0, x[:, 1], y[:, 1]), cross(0, x[:, 2], y[:, 2]), cross(0, fifth[:, 0], fifth[:, 1])], axis=1)
     w_b = np.stack([cross(1, x[:, 0], y[:, 0]), cross(1, x[:, 2], y[:, 2]), cross(1, fifth[:, 0], fifth[:, 1])], axis=1)
-    return _unit(w_a), _unit(w_b)
+    return w_a, w_b
 
 
 class PointSetIndex:
@@ -163,9 +169,8 @@ class PointSetIndex:
         if not self._models or not len(xs):
             return _NO_HITS
         layout = self._laid_out()
-        w_a, w_b = table_directions(xs, ys, ps)
         limit_px2 = CHI2_2DOF_999 * noise_px**2
-        query, entry = layout.candidates(w_a, w_b, xs, ys, ps, limit_px2)
+        query, entry = layout.candidates(*_crossings(xs, ys, ps), xs, ys, ps, limit_px2)
         qx, qy, qp, b = xs[query], ys[query], ps[query], layout.b[entry]
         ex, ey = qp[:, 0] - _dot(qx, b), qp[:, 1] - _dot(qy, b)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -174,8 +179,8 @@ class PointSetIndex:
         query, entry, affine = query[keep], entry[keep], affine[keep]
         unit_B = layout.rigid[layout.slot[entry]]
         qx, qy = xs[query], ys[query]
-        value = rigid_values(unit_B, qx, qy)
-        keep = (value <= max_f_B) & (rigid_statistic(unit_B, qx, qy, noise_px) <= CHI2_2DOF_999)
+        value, statistic = rigid_check(unit_B, qx, qy, noise_px)
+        keep = (value <= max_f_B) & (statistic <= CHI2_2DOF_999)
         entry = entry[keep]
         return PointHits(query[keep], layout.owner[entry], layout.point[entry], value[keep], affine[keep])
 
@@ -183,12 +188,9 @@ class PointSetIndex:
         """The table entries a :meth:`lookup` of these five-tuples reads (both tables' cells), for a bench."""
         if not self._models:
             return 0
-        layout = self._laid_out()
-        total = 0
-        for key, start in zip(layout.keys(*table_directions(*(np.asarray(a, dtype=np.float64) for a in (x, y, fifth)))),
-                              (layout.start_a, layout.start_b)):
-            total += int((start[key + 1] - start[key]).sum())
-        return total
+        xs, ys, ps = (np.asarray(a, dtype=np.float64) for a in (x, y, fifth))
+        _, (lo, counts) = self._laid_out().cells_read(*_crossings(xs, ys, ps), xs, ys)
+        return int(counts.sum())
 
     def _laid_out(self) -> _Layout:
         if self._layout is None:
@@ -240,55 +242,64 @@ class _Layout:
         self.entries = np.concatenate([entry_a, entry_b])  # table A's rows, then table B's
         # each row also holds its point's b, so that a cell is screened in one pass over contiguous memory
         self.row_b = np.ascontiguousarray(self.b[self.entries].T, dtype=np.float32)  # (3, rows)
+        self.row_deviation = np.sqrt(self.variance[self.entries]).astype(np.float32)  # per px of noise
 
-    def keys(self, u_a: np.ndarray, u_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The cells of unit indices ``u_a`` (table A) and ``u_b`` (table B)."""
-        return _cell_keys(u_a, self.cells), _cell_keys(u_b, self.cells)
+    def cells_read(self, w_a: np.ndarray, w_b: np.ndarray, xs: np.ndarray,
+                   ys: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """Per query (unnormalised indices ``w_a``, ``w_b``; basis ``xs``, ``ys``): whether table A is read, and
+        the first row and the row count of the cell read (none for a zero index).
 
-    def candidates(self, u_a: np.ndarray, u_b: np.ndarray, xs: np.ndarray, ys: np.ndarray, ps: np.ndarray,
+        The table read is the one whose index noise moves least: image noise ``e`` perpendicular to basis
+        point ``m`` turns table ``m``'s index by about ``|p_m| |e| / |w_m|``.
+        """
+        norm_a, norm_b = _norm(w_a), _norm(w_b)
+        use_a = np.hypot(xs[:, 0], ys[:, 0]) * norm_b <= np.hypot(xs[:, 1], ys[:, 1]) * norm_a
+        key = np.where(use_a, _cell_keys(w_a, self.cells), _cell_keys(w_b, self.cells))
+        start = np.where(use_a, self.start_a[key], self.start_b[key])
+        end = np.where(use_a, self.start_a[key + 1], self.start_b[key + 1])
+        counts = np.where((norm_a > 0) & (norm_b > 0), end - start, 0)
+        return use_a, (start, counts)
+
+    def candidates(self, w_a: np.ndarray, w_b: np.ndarray, xs: np.ndarray, ys: np.ndarray, ps: np.ndarray,
                    limit_px2: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(query, entry)``, without repeats, of the entries of each query's cells in both tables (unit
-        indices ``u_a``, ``u_b``; none for a zero index) whose fifth-point residual ``|e|^2`` is about
-        ``limit_px2`` times their :func:`~.functions.affine_variance` or less."""
-        rows_of = []
-        for key, start in zip(self.keys(u_a, u_b), (self.start_a, self.start_b)):
-            lo = start[key]
-            counts = np.where((np.abs(u_a).sum(axis=1) > 0) & (np.abs(u_b).sum(axis=1) > 0), start[key + 1] - lo, 0)
-            rows_of.append((lo, counts))
-        screen = limit_px2 * (1 + _FLOAT32_SLACK)
-        if len(xs) == 1:  # one query: two slices
-            found = []
-            for lo, counts in rows_of:
-                cut = slice(int(lo[0]), int(lo[0] + counts[0]))
-                near = _screen(self.row_b[0, cut], self.row_b[1, cut], self.row_b[2, cut], xs[0], ys[0], ps[0], screen)
-                found.append(self.entries[cut][near])
-            entry = np.unique(np.concatenate(found)).astype(np.int64)
-            return np.zeros(len(entry), dtype=np.int64), entry
-        queries, rows = [], []
-        for lo, counts in rows_of:
-            total = int(counts.sum())
-            queries.append(np.repeat(np.arange(len(counts)), counts))
-            rows.append(np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(total))
-        query, row = np.concatenate(queries), np.concatenate(rows)
+        """``(query, entry)`` of the entries of each query's cell (:meth:`cells_read`) whose fifth-point residual
+        ``|e|^2`` is about ``limit_px2`` times their :func:`~.functions.affine_variance` or less."""
+        _, (lo, counts) = self.cells_read(w_a, w_b, xs, ys)
+        reach = np.float32(math.sqrt(limit_px2) * (1 + _FLOAT32_SLACK))
+        if len(xs) == 1:  # one query: a slice
+            cut = slice(int(lo[0]), int(lo[0] + counts[0]))
+            rows = int(lo[0]) + _screen(self.row_b[:, cut], self.row_deviation[cut], xs[0], ys[0], ps[0], reach)
+            return np.zeros(len(rows), dtype=np.int64), self.entries[rows].astype(np.int64)
+        total = int(counts.sum())
+        query = np.repeat(np.arange(len(counts)), counts)
+        row = np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(total)
         qx, qy, qp = (np.ascontiguousarray(a.T)[:, query] for a in (xs, ys, ps))  # one gather per coordinate
-        b = self.row_b[:, row].astype(np.float64)
-        near = _screen(b[0], b[1], b[2], qx, qy, qp, screen)
-        pair = np.unique(query[near] * len(self.b) + self.entries[row[near]])
-        return np.divmod(pair, len(self.b))
-
-
-def _screen(b0: np.ndarray, b1: np.ndarray, b2: np.ndarray, x: np.ndarray, y: np.ndarray, p: np.ndarray,
-            limit_px2: float) -> np.ndarray:
-    """Rows whose residual ``|e|^2`` is at most ``limit_px2`` times their affine variance (``x``, ``y``, ``p``:
-    one five-tuple's coordinates, or one column per row)."""
-    total = b0 + b1 + b2
-    ex = p[0] - (x[0] * b0 + x[1] * b1 + x[2] * b2)
-    ey = p[1] - (y[0] * b0 + y[1] * b1 + y[2] * b2)
-    return ex * ex + ey * ey <= limit_px2 * (1 + b0 * b0 + b1 * b1 + b2 * b2 + (1 - total) * (1 - total))
+        near = _screen(self.row_b[:, row], self.row_deviation[row], qx, qy, qp, reach)
+        return query[near], self.entries[row[near]].astype(np.int64)
 
 
 #: Relative margin of the float32 screen of a cell over the exact float64 check that follows it.
 _FLOAT32_SLACK = 1e-3
+
+
+def _screen(b: np.ndarray, deviation: np.ndarray, x: np.ndarray, y: np.ndarray, p: np.ndarray,
+            reach: np.floating) -> np.ndarray:
+    """Indices of the rows whose residual ``|e|`` is at most ``reach`` times their ``deviation`` (``b``:
+    ``(3, rows)``; ``x``, ``y``, ``p``: one five-tuple's coordinates, or one column per row).
+
+    ``e_x`` alone first, over every row; ``|e|`` over the few that pass.
+    """
+    x = x.astype(np.float32)
+    ex = b[0] * x[0]
+    ex += b[1] * x[1]
+    ex += b[2] * x[2]
+    ex -= p[0].astype(np.float32)
+    limit = deviation * reach
+    near = np.flatnonzero(np.abs(ex, out=ex) <= limit)
+    if x.ndim == 2:
+        x, y, p = x[:, near], y[:, near], p[:, near]
+    ey = p[1] - (y[0] * b[0, near] + y[1] * b[1, near] + y[2] * b[2, near])
+    return near[ex[near] ** 2 + ey * ey <= limit[near] ** 2]
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ import pytest
 from invariant_recognition.errors import InputError
 from invariant_recognition.render.point_views import random_rotations, view_points
 from invariant_recognition.shape.acquire import acquire_point_set
-from invariant_recognition.shape.index import PointSetIndex, table_directions
+from invariant_recognition.shape.index import PointSetIndex, _cell_keys, table_directions
 from invariant_recognition.shape.recognition import MAX_POINTS, recognise_points
 
 
@@ -54,17 +54,22 @@ def test_lookup_finds_the_model_point_of_each_five_tuple() -> None:
     assert (hits.f_B[mine] < 0.05).all() and (hits.f_b[mine] < 0.05).all()
 
 
-def test_a_lookup_reads_both_tables_cells_and_no_more() -> None:
+def test_a_lookup_reads_one_cell_of_the_table_its_index_is_steadiest_in() -> None:
     index = PointSetIndex()
     for seed in range(1, 30):
         index.add(seed, _model(seed)[1])
-    shape, spec = _model(40)
-    x, y, p = _fives(_view(shape, 3), [0, 1, 2, 3], [4])
-    layout = index._laid_out()
-    key_a, key_b = layout.keys(*table_directions(x, y, p))
-    expected = int(layout.start_a[key_a[0] + 1] - layout.start_a[key_a[0]]
-                   + layout.start_b[key_b[0] + 1] - layout.start_b[key_b[0]])
-    assert index.cell_entries(x, y, p) == expected > 0
+    shape, _ = _model(40)
+    for seed in range(5):
+        x, y, p = _fives(_view(shape, seed), [0, 1, 2, 3], [4])
+        (x1, x2, x3), (y1, y2, y3), (xl, yl) = x[0], y[0], p[0]
+        w_a = np.array([x1 * y2 - y1 * x2, x1 * y3 - y1 * x3, x1 * yl - y1 * xl])  # c(1, 2), c(1, 3), c(1, l)
+        w_b = np.array([x2 * y1 - y2 * x1, x2 * y3 - y2 * x3, x2 * yl - y2 * xl])  # c(2, 1), c(2, 3), c(2, l)
+        use_a = np.hypot(x1, y1) / np.linalg.norm(w_a) <= np.hypot(x2, y2) / np.linalg.norm(w_b)
+        layout = index._laid_out()
+        unit_a, unit_b = table_directions(x, y, p)
+        key_a, key_b = (int(_cell_keys(u, index.cells)[0]) for u in (unit_a, unit_b))
+        size = int(np.diff(layout.start_a)[key_a]) if use_a else int(np.diff(layout.start_b)[key_b])
+        assert index.cell_entries(x, y, p) == size
 
 
 def test_the_noise_sets_the_acceptance_of_a_noisy_view() -> None:
