@@ -11,10 +11,16 @@ the object's size to far; focal 800 px; under perspective a cell is n/a
 where the camera would be inside the object).
 Conditions: (a) weak perspective, (b) full perspective, (c) full perspective
 with Gaussian noise of 1 % of the object's radius (learning views too), and
-(d) weak perspective with that noise.  Printed: mean and half the standard
-deviation of ``f_B`` per distance (the figure's points and error bars), how
-often the paper's fixed threshold 0.3 separates them (test views below it,
-other views above it), and the share of other views above the test views'
+(d) weak perspective with that noise.  Noise is set at 1 % of the radius
+of the object's image at every distance; the paper sets 1 % of the radius
+at unit focal length, so its noise grows with the distance (10 % of the
+image at 10 units), which only raises ``f_B`` beyond 1 unit.  Printed: mean
+and half the standard deviation of ``f_B`` per distance (the figure's
+points and error bars); under weak perspective with noise, the mean the
+test object's exact ``B`` gives to first order in the noise (the floor of
+Eq. 9 at that noise, whatever ``B`` is learned); how often the paper's
+fixed threshold 0.3 separates them (test views below it, each comparison
+type's views above it), and the share of other views above the test views'
 95th percentile (the separation any one threshold could reach there).
 Targets: at 1 % noise under weak perspective, mean ``f_B`` of the test
 object <= 0.03 and >= 95 % of the other views above 0.3.
@@ -34,13 +40,17 @@ points.  Targets: an update <= 20 us per view for a 4-point basis, plus
 <= 1 us per extra point.
 
 ``--index``: the affine tables of §5.2 (:class:`PointSetIndex`, shipped
-defaults) holding 10 to 100 000 random five-point models: time of one
-lookup (the five-tuples of one view of a stored model: its basis and fifth
-point) against the same lookup at 10 models (the baseline, same process),
-with the candidates read and the hits.  Target: <= 2x at 100 000.  Then
-recognition in frames of a stored seven-point model's view plus clutter
-points (``recognise_points``, defaults): recall and wrong labels against
-``--models`` stored models, per image noise.
+defaults) holding 10 to 100 000 random five-point models, each on the basis
+of its largest tetrahedron (as acquisition chooses): time of one lookup
+(one five-tuple: a view of a stored model's basis and fifth point), the
+mean over 20 such views, best of 15 rounds that interleave the sizes,
+against the same at 10 models (the baseline, same process), with the
+table rows the lookup reads, the hits and how many of the 20 models were
+found.  Target: <= 2x at 100 000.  Then recognition in frames of a stored
+seven-point model's view plus 4 clutter points (``recognise_points``,
+defaults, whose checks assume 1 px of noise): recall and wrong labels
+against ``--models`` stored models, per image noise (0 to 2 px).  Targets:
+recall holds and no wrong label at 1 px.
 
 ``--real FILE``: the protocol of §4.2.2 on real tracked sequences: the
 rotating-dinosaur tracks (Oxford VGG, Buchanan's copy: ``data/rotdino.M_inliers.txt``

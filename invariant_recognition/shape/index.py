@@ -19,23 +19,23 @@ point's circle is written into every cell within ``tolerance`` radians of
 it, and each cell's entries are stored contiguously, each with its point's
 ``b``.
 
-A lookup reads the cell its index falls in, in each table.  Both tables'
-constraints are components of one quantity, the fifth point's residual
-``e = p_l - (b.x, b.y)``: table A's is ``c(1, e)``, table B's ``c(2, e)``.
-So every entry of the two cells is checked at once (vectorised over the
-cell, on contiguous memory) by that residual, within what image noise of
-``noise_px`` explains (:func:`~.functions.affine_statistic`, chi-square,
-99.9 %), and the survivors by the basis' rigid invariant against the
-model's ``B`` (:func:`~.functions.rigid_statistic`), with ``f_B`` (Eq. 9)
-and ``f_b`` (Eq. 10) at most ``max_f_B`` and ``max_f_b``.  A model point is
-read when its circle passes within ``tolerance`` of the image's index in
-either table: noise moves the index of a thin basis far in one table but
-seldom in both.
+A lookup reads one cell: the one its index falls in, in the table where
+image noise moves that index least (noise ``e`` perpendicular to basis
+point ``m`` turns table ``m``'s index by about ``|p_m| |e| / |w_m|``).  Both
+tables' constraints are components of one quantity, the fifth point's
+residual ``e = p_l - (b.x, b.y)``: table A's is ``c(1, e)``, table B's
+``c(2, e)``.  So every entry of the cell is checked at once (vectorised
+over the cell, on contiguous memory) by that residual, within what image
+noise of ``noise_px`` explains (:func:`~.functions.affine_statistic`,
+chi-square, 99.9 %), and the survivors by the basis' rigid invariant
+against the model's ``B`` (:func:`~.functions.rigid_statistic`), with
+``f_B`` (Eq. 9) and ``f_b`` (Eq. 10) at most ``max_f_B`` and ``max_f_b``.
 
 The cells a lookup reads do not depend on the number of models, nor does
-the number of array operations; the entries a cell holds are about
-``2 (tolerance + cell radius) / pi`` of the stored points, each crossed off
-with a few element-wise operations, and the hits that survive grow with
+the number of array operations; the entries a cell holds are a fixed share
+of the stored points (those whose circle passes within ``tolerance`` plus
+the cell's radius of it), each crossed off with a few element-wise
+operations, and the hits that survive grow with
 the models only as accidental matches do.
 """
 
@@ -185,7 +185,7 @@ class PointSetIndex:
         return PointHits(query[keep], layout.owner[entry], layout.point[entry], value[keep], affine[keep])
 
     def cell_entries(self, x: np.ndarray, y: np.ndarray, fifth: np.ndarray) -> int:
-        """The table entries a :meth:`lookup` of these five-tuples reads (both tables' cells), for a bench."""
+        """The table rows a :meth:`lookup` of these five-tuples reads (one cell each), for a bench."""
         if not self._models:
             return 0
         xs, ys, ps = (np.asarray(a, dtype=np.float64) for a in (x, y, fifth))

@@ -150,8 +150,9 @@ def _recognise(database: Path, env: dict[str, str], out: Path) -> dict[str, int]
 
 def test_the_bundled_bag_is_what_its_generator_writes(tmp_path) -> None:
     fresh = write(tmp_path / BAG.name)
-    ours = [(m.topic, m.log_time_ns, bytes(m.data)) for m in BagReader(BAG).messages()]
-    theirs = [(m.topic, m.log_time_ns, bytes(m.data)) for m in BagReader(fresh).messages()]
+    # messages compared decoded: the serialiser's alignment padding is not initialised
+    ours = [(m.topic, m.log_time_ns, m.deserialize()) for m in BagReader(BAG).messages()]
+    theirs = [(m.topic, m.log_time_ns, m.deserialize()) for m in BagReader(fresh).messages()]
     assert ours == theirs and len(ours) == FRAMES
     assert json.loads(truth_path(fresh).read_text()) == json.loads(truth_path(BAG).read_text())
 
