@@ -94,8 +94,9 @@ point_recognizer:
     image_transport: raw
     max_points: 12
     min_points: 3
+    noise_px: 1.0
     max_f_B: 0.3
-    max_f_b: 0.1
+    max_f_b: 0.3
     tolerance: 0.03
     quality: 0.05
     model_base_service: /model_base/point_sets
