@@ -148,6 +148,10 @@ class PointSetIndex:
         """The affine shape ``b`` ``(points, 3)`` of an indexed model."""
         return self._shapes[model_id]
 
+    def unit_B_of(self, model_id: int) -> np.ndarray:
+        """The rigid shape ``B`` of an indexed model divided by its spectral norm."""
+        return self._models[model_id][1]
+
     def label_of(self, model_id: int) -> str:
         """The label of an indexed model."""
         return self._models[model_id][0]

@@ -8,10 +8,19 @@ rigid check of the basis against its ``B``, both within what image noise of
 ``noise_px`` explains, and ``f_B`` (Eq. 9), ``f_b`` (Eq. 10) at most
 ``max_f_B``, ``max_f_b``: the verification of §5.1's alignment).  A
 model is recognised in a four-tuple when at least ``min_points`` of its
-non-basis points are matched there by distinct image points.  An image
-point belongs to one object: detections are taken best first (most points
-matched, then smallest ``f_b + f_B``) and one that shares a point with a
-better one is dropped.  The search is ``O(n^5)`` in the number of points
+non-basis points are matched there by distinct image points, and when the
+match is unlikely to be chance: ``chance``, the expected number of such
+detections among points spread at random over the frame's bounding box,
+is at most :data:`MAX_CHANCE`.  It is the number of hypotheses tried
+(ordered bases times models) times the chance that the basis passes the
+rigid test by accident (its acceptance ellipse over the range ``R`` and
+``D`` can take at that basis) times, for each matched point, the chance
+that one of the other image points falls inside its acceptance disk (the
+residual test's, ``CHI2 noise^2 (1 + |b|^2 + (1 - sum b)^2)`` of area
+times pi): a model whose basis is nearly coplanar, whose ``b`` are large,
+accepts almost anything and earns nothing.  An image point belongs to one
+object: detections are taken most significant first (smallest
+``chance``) and one that shares a point with a better one is dropped.  The search is ``O(n^5)`` in the number of points
 ``n``, as the paper says; :data:`MAX_POINTS` bounds ``n``.
 """
 
@@ -19,14 +28,19 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import InputError, shown
+from .functions import CHI2_2DOF_999, affine_variance, rigid_variance
 from .index import DEFAULT_MAX_F_B, DEFAULT_MAX_F_b, DEFAULT_NOISE_PX, PointSetIndex
 
-__all__ = ["MAX_POINTS", "PointDetection", "recognise_points"]
+__all__ = ["MAX_CHANCE", "MAX_POINTS", "PointDetection", "recognise_points"]
+
+#: Largest expected number of chance detections as good as an accepted one.
+MAX_CHANCE = 1.0
 
 #: Most image points one search takes (n (n-1) (n-2) (n-3) (n-4) five-tuples: 95 040 at 12).
 MAX_POINTS = 12
@@ -35,7 +49,8 @@ MAX_POINTS = 12
 class PointDetection(NamedTuple):
     """A recognised point-set model: ``basis``, the image indices of its origin and basis points;
     ``matches``: ``(model point, image point)`` of its other points matched; ``f_B``: the rigid invariant
-    of the basis in the image; ``f_b``: the mean affine invariant of the matched points."""
+    of the basis in the image; ``f_b``: the mean affine invariant of the matched points; ``chance``: the number of
+    detections as good that the frame's points would give by chance (:func:`recognise_points`)."""
 
     model_id: int
     label: str
@@ -43,6 +58,7 @@ class PointDetection(NamedTuple):
     matches: tuple[tuple[int, int], ...]
     f_B: float
     f_b: float
+    chance: float
 
     @property
     def matched(self) -> int:
@@ -84,13 +100,23 @@ def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, 
         if point not in matches and all(image != i for i, _ in matches.values()):
             matches[point] = (image, affine)
         rigid[key] = rigid_value
+    span = array.max(axis=0) - array.min(axis=0)
+    area = max(float(span[0] * span[1]), 1.0)  # px^2: where chance points would fall
+    hypotheses = float(n * (n - 1) * (n - 2) * (n - 3) * max(len(index), 1))
     detections = []
     for (basis, model_id), matches in found.items():
         if len(matches) >= min_points:
+            b = index.shape_of(model_id)[sorted(matches)]
+            disks = math.pi * CHI2_2DOF_999 * noise_px**2 * affine_variance(b)
+            chance = hypotheses * _rigid_chance(index.unit_B_of(model_id), array, basis, noise_px) \
+                * float(np.prod(np.minimum((n - 4) * disks / area, 1.0)))
+            if chance > MAX_CHANCE:
+                continue
             pairs = tuple(sorted((m, i) for m, (i, _) in matches.items()))
             detections.append(PointDetection(model_id, index.label_of(model_id), basis, pairs,  # type: ignore[arg-type]
-                                             rigid[(basis, model_id)], float(np.mean([v for _, v in matches.values()]))))
-    detections.sort(key=lambda d: (-d.matched, d.f_b + d.f_B, d.model_id, d.basis))
+                                             rigid[(basis, model_id)], float(np.mean([v for _, v in matches.values()])),
+                                             chance))
+    detections.sort(key=lambda d: (d.chance, -d.matched, d.model_id, d.basis))
     accepted: list[PointDetection] = []
     used: set[int] = set()
     for detection in detections:  # an image point belongs to one object: the better-ranked one
@@ -99,6 +125,19 @@ def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, 
             accepted.append(detection)
             used |= own
     return accepted
+
+
+def _rigid_chance(unit_B: np.ndarray, points: np.ndarray, basis: tuple[int, ...], noise_px: float) -> float:
+    """The chance that a basis with this image spread passes the rigid test by accident: the test's ellipse
+    in ``(R, D)`` (semi-axes ``sqrt(CHI2) sigma_R`` and twice that) over the box ``R`` and ``D`` can fill at
+    this basis (``|R| <= |Bx| |y|``, ``|D| <= |Bx| |x| + |By| |y|``)."""
+    rel = points[list(basis[1:])] - points[basis[0]]
+    x, y = rel[:, 0], rel[:, 1]
+    bx, by = unit_B @ x, unit_B @ y
+    sigma2 = noise_px**2 * float(rigid_variance(unit_B, x[None], y[None])[0])
+    box = float(4 * np.linalg.norm(bx) * np.linalg.norm(y) * (np.linalg.norm(bx) * np.linalg.norm(x)
+                                                               + np.linalg.norm(by) * np.linalg.norm(y)))
+    return min(1.0, 2 * math.pi * CHI2_2DOF_999 * sigma2 / box) if box > 0 else 1.0
 
 
 @functools.lru_cache(maxsize=MAX_POINTS + 1)

@@ -9,7 +9,7 @@ from invariant_recognition.errors import InputError
 from invariant_recognition.render.point_views import random_rotations, view_points
 from invariant_recognition.shape.acquire import acquire_point_set
 from invariant_recognition.shape.index import PointSetIndex, _cell_keys, table_directions
-from invariant_recognition.shape.recognition import MAX_POINTS, recognise_points
+from invariant_recognition.shape.recognition import MAX_CHANCE, MAX_POINTS, recognise_points
 
 
 def _model(seed: int, points: int = 7, label: str | None = None):
@@ -150,6 +150,36 @@ def test_recognition_at_one_pixel_of_noise_finds_every_model_with_its_correspond
             assert set(d.matches) == {(p, int(where[track[p]])) for p in range(7) if p not in specs[seed].basis}
         found += bool(detections)
     assert found >= 11
+
+
+def _flat_model(label: str):
+    """A model whose basis is nearly coplanar (tetrahedron height 0.002 of its size): large ``b``, weak checks."""
+    shape = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.002], [0.3, 0.6, 0.5], [0.7, 0.2, 0.9], [0.5, 0.5, 0.3]])
+    rng = np.random.default_rng(9)
+    tracks = view_points(shape, random_rotations(rng, 10), 4.0, projection="weak_perspective").tracks
+    return acquire_point_set(tracks, label, basis=[0, 1, 2, 3])
+
+
+def test_a_model_with_a_nearly_coplanar_basis_is_too_weak_to_be_reported_even_in_its_own_views() -> None:
+    index = PointSetIndex()
+    flat = _flat_model("flat")
+    assert np.abs(flat.b).max() > 50  # the fifth points' residual disks are huge
+    index.add(99, flat)
+    shapes, specs = {}, {}
+    for seed in range(1, 6):
+        shapes[seed], specs[seed] = _well_conditioned_model(seed)
+        index.add(seed, specs[seed])
+    rng = np.random.default_rng(30)
+    flat_shape = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.002], [0.3, 0.6, 0.5], [0.7, 0.2, 0.9],
+                           [0.5, 0.5, 0.3]])
+    for frame in range(5):
+        seed = 1 + frame
+        points = np.concatenate([_view(shapes[seed], 400 + frame, noise_px=1.0), rng.uniform(100, 540, (4, 2))])
+        detections = recognise_points(index, points[rng.permutation(len(points))], noise_px=1.0)
+        assert [d.model_id for d in detections] == [seed]
+        assert 0 < detections[0].chance <= MAX_CHANCE
+        own = recognise_points(index, _view(flat_shape, 500 + frame, noise_px=1.0), noise_px=1.0)
+        assert 99 not in {d.model_id for d in own}  # it matches, but a chance match would be as good
 
 
 def test_a_bad_noise_is_refused() -> None:
