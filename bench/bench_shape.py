@@ -49,7 +49,9 @@ table rows the lookup reads, the hits and how many of the 20 models were
 found.  Target: <= 2x at 100 000.  Then recognition in frames of a stored
 seven-point model's view plus 4 clutter points (``recognise_points``,
 defaults, whose checks assume 1 px of noise): recall and wrong labels
-against ``--models`` stored models, per image noise (0 to 2 px).  Targets:
+against ``--models`` stored models, per image noise (0 to 2 px), for
+models on the basis acquisition chooses and on their first four points
+(some nearly coplanar: weak models, which must not take others' points).  Targets:
 recall holds and no wrong label at 1 px.
 
 ``--real FILE``: the protocol of §4.2.2 on real tracked sequences: the
@@ -264,10 +266,11 @@ def run_cost(seed: int) -> None:
     print("  targets: update <= 20 us for a 4-point basis, + <= 1 us per extra point")
 
 
-def _truth_spec(points: np.ndarray, label: str) -> PointSetSpec:
-    """The exact model of ``points``, on the four that span the largest tetrahedron (the basis acquisition chooses)."""
-    four = max(itertools.combinations(range(len(points)), 4),
-               key=lambda f: abs(np.linalg.det(points[list(f[1:])] - points[f[0]])))
+def _truth_spec(points: np.ndarray, label: str, first_four: bool = False) -> PointSetSpec:
+    """The exact model of ``points``, on the four that span the largest tetrahedron (the basis acquisition
+    chooses), or on the first four."""
+    four = (0, 1, 2, 3) if first_four else max(itertools.combinations(range(len(points)), 4),
+                                               key=lambda f: abs(np.linalg.det(points[list(f[1:])] - points[f[0]])))
     basis = Basis(*four)
     rel = points - points[basis.origin]
     A = rel[list(basis.vectors)]
@@ -319,29 +322,31 @@ def run_index(seed: int) -> None:
 
 
 def run_recognition(seed: int, frames: int, models: int) -> None:
-    rng = np.random.default_rng(seed)
-    print(f"\nRecognition: {models} stored seven-point models, frames of one of them (random view) plus 4 clutter points, "
-          f"{frames} frames per noise level")
-    print(f"  {'noise px':>8}  {'recall':>7}  {'wrong':>6}  {'ms/frame':>9}")
-    shapes = [rng.uniform(0, 1, (7, 3)) for _ in range(models)]
-    index = PointSetIndex()
-    for m, shape in enumerate(shapes):
-        index.add(m, _truth_spec(shape, f"m{m}"))
-    for noise in (0.0, 0.3, 1.0, 2.0):
-        found = wrong = 0
-        elapsed = 0.0
-        for _ in range(frames):
-            m = int(rng.integers(models))
-            view = view_points(shapes[m], random_rotations(rng, 1), 4.0, projection="weak_perspective", noise_px=noise,
-                               rng=rng).tracks[0]
-            points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])[rng.permutation(11)]
-            start = time.perf_counter()
-            detections = recognise_points(index, points)
-            elapsed += time.perf_counter() - start
-            labels = {d.label for d in detections}
-            found += f"m{m}" in labels
-            wrong += len(labels - {f"m{m}"})
-        print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
+    for bases, first_four in (("the largest tetrahedron, as acquisition chooses", False),
+                              ("the first four points, some nearly coplanar", True)):
+        rng = np.random.default_rng(seed)
+        print(f"\nRecognition: {models} stored seven-point models on {bases}; frames of one of them (random view) "
+              f"plus 4 clutter points, {frames} frames per noise level")
+        print(f"  {'noise px':>8}  {'recall':>7}  {'wrong':>6}  {'ms/frame':>9}")
+        shapes = [rng.uniform(0, 1, (7, 3)) for _ in range(models)]
+        index = PointSetIndex()
+        for m, shape in enumerate(shapes):
+            index.add(m, _truth_spec(shape, f"m{m}", first_four))
+        for noise in (0.0, 0.3, 1.0, 2.0):
+            found = wrong = 0
+            elapsed = 0.0
+            for _ in range(frames):
+                m = int(rng.integers(models))
+                view = view_points(shapes[m], random_rotations(rng, 1), 4.0, projection="weak_perspective",
+                                   noise_px=noise, rng=rng).tracks[0]
+                points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])[rng.permutation(11)]
+                start = time.perf_counter()
+                detections = recognise_points(index, points)
+                elapsed += time.perf_counter() - start
+                labels = {d.label for d in detections}
+                found += f"m{m}" in labels
+                wrong += len(labels - {f"m{m}"})
+            print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
     print(f"  thresholds derived from the shipped image noise ({DEFAULT_NOISE_PX:g} px); targets: recall holds and no "
           "wrong label at 1 px")
 

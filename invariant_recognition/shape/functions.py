@@ -31,7 +31,7 @@ from ..errors import InputError, shown
 from .tracks import Basis, check_view, relative_view
 
 __all__ = ["CHI2_2DOF_999", "affine_statistic", "affine_variance", "basis_coordinates", "composite", "f_B", "f_b",
-           "rigid_check", "rigid_statistic", "rigid_values", "rigid_variance"]
+           "rigid_check_forms", "rigid_forms", "rigid_statistic", "rigid_values", "rigid_variance"]
 
 #: The 99.9 % quantile of chi-square with two degrees of freedom (``-2 ln 0.001``): the acceptance limit of
 #: :func:`rigid_statistic` and :func:`affine_statistic` for a view of the model.
@@ -97,13 +97,30 @@ def rigid_statistic(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray, noise_px
         return np.where(variance > 0, (r * r + d * d / 4) / variance, np.inf)
 
 
-def rigid_check(unit_B: np.ndarray, xs: np.ndarray, ys: np.ndarray, noise_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`rigid_values` and :func:`rigid_statistic` of the same views at once (one product with ``B``)."""
-    bx, by = _times_B(unit_B, xs, ys)
-    r = _dot(bx, ys)
-    d = _dot(bx, xs) - _dot(by, ys)
+def rigid_forms(unit_B: np.ndarray) -> np.ndarray:
+    """The quadratic forms :func:`rigid_check_forms` evaluates, ``(models, 18)``: each model's ``B`` (row-major) and
+    ``G = B B + (B 1)(B 1)'`` (``g(v) = v' G v``), for many models against one view at a time."""
+    matrices = np.asarray(unit_B, dtype=np.float64).reshape(-1, 3, 3)
+    ones = matrices.sum(axis=2)  # B 1 (B is symmetric)
+    spread = np.matmul(matrices, matrices) + ones[:, :, None] * ones[:, None, :]
+    return np.concatenate([matrices.reshape(-1, 9), spread.reshape(-1, 9)], axis=1)
+
+
+def rigid_check_forms(forms: np.ndarray, xs: np.ndarray, ys: np.ndarray, noise_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rigid_values` and :func:`rigid_statistic` at once, from :func:`rigid_forms` ``(views, 18)``, one
+    model per view; with one view ``(1, 3)`` against every row of ``forms``, a single matrix product."""
+    xx, xy, yy = (np.einsum("vi,vj->vij", a, b).reshape(-1, 9) for a, b in ((xs, xs), (xs, ys), (ys, ys)))
+    if len(xs) == 1:
+        zero = np.zeros(9)
+        basis = np.stack([np.concatenate([xy[0], zero]), np.concatenate([xx[0] - yy[0], zero]),
+                          np.concatenate([zero, xx[0] + yy[0]])], axis=1)  # (18, 3): R, D, g(x) + g(y)
+        r, d, spread = (forms @ basis).T
+    else:
+        bilinear, quadratic = forms[:, :9], forms[:, 9:]
+        r, d = _dot(bilinear, xy), _dot(bilinear, xx - yy)
+        spread = _dot(quadratic, xx + yy)
     denominator = np.sqrt(_dot(xs, xs) * _dot(ys, ys))
-    variance = _spread(bx, by) * noise_px**2
+    variance = spread * noise_px**2
     with np.errstate(divide="ignore", invalid="ignore"):
         return (np.where(denominator > 0, (np.abs(r) + np.abs(d)) / denominator, np.nan),
                 np.where(variance > 0, (r * r + d * d / 4) / variance, np.inf))

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, shown
-from .functions import CHI2_2DOF_999, affine_variance, rigid_check
+from .functions import CHI2_2DOF_999, affine_variance, rigid_check_forms, rigid_forms
 from .model_file import PointSetSpec
 
 __all__ = ["DEFAULT_CELLS", "DEFAULT_MAX_F_B", "DEFAULT_MAX_F_b", "DEFAULT_NOISE_PX", "DEFAULT_TOLERANCE", "PointHits",
@@ -181,9 +181,9 @@ class PointSetIndex:
             affine = (np.abs(ex) / _norm(qx) + np.abs(ey) / _norm(qy)) / layout.b_norm[entry]
         keep = ((ex * ex + ey * ey) <= limit_px2 * layout.variance[entry]) & (affine <= max_f_b)
         query, entry, affine = query[keep], entry[keep], affine[keep]
-        unit_B = layout.rigid[layout.slot[entry]]
-        qx, qy = xs[query], ys[query]
-        value, statistic = rigid_check(unit_B, qx, qy, noise_px)
+        forms = layout.forms[layout.slot[entry]]
+        value, statistic = rigid_check_forms(forms, xs if len(xs) == 1 else xs[query],
+                                             ys if len(xs) == 1 else ys[query], noise_px)
         keep = (value <= max_f_B) & (statistic <= CHI2_2DOF_999)
         entry = entry[keep]
         return PointHits(query[keep], layout.owner[entry], layout.point[entry], value[keep], affine[keep])
@@ -231,7 +231,7 @@ class _Layout:
         self.point = np.concatenate([p for _, p in owners]) if owners else empty
         self.slot = np.concatenate([np.full(len(p), k, dtype=np.int64) for k, (_, p) in enumerate(owners)]) \
             if owners else empty
-        self.rigid = np.stack([rigid[m] for m, _ in owners]) if owners else np.empty((0, 3, 3))
+        self.forms = rigid_forms(np.stack([rigid[m] for m, _ in owners])) if owners else np.empty((0, 18))
         self.b = np.concatenate([shapes[m][p] for m, p in owners]) if owners else np.empty((0, 3))
         self.cells = cells
         self.b_norm = np.linalg.norm(self.b, axis=1)

@@ -8,7 +8,8 @@ import pytest
 from invariant_recognition.errors import InputError
 from invariant_recognition.render.point_views import random_rotations, view_points
 from invariant_recognition.shape import Basis, affine_shape, basis_coordinates, composite, f_B, f_b, rigid_shape
-from invariant_recognition.shape.functions import CHI2_2DOF_999, affine_statistic, rigid_statistic, rigid_variance
+from invariant_recognition.shape.functions import (CHI2_2DOF_999, affine_statistic, rigid_check_forms, rigid_forms,
+                                                   rigid_statistic, rigid_values, rigid_variance)
 
 BASIS = Basis(0, 1, 2, 3)
 
@@ -121,6 +122,24 @@ def test_the_affine_statistic_of_noisy_views_of_the_model_is_chi_square_with_two
         statistic = affine_statistic(b[p], x, y, rel[:, p], noise)  # linear in the image: exact at any noise
         assert abs(statistic.mean() - 2.0) < 0.06
         assert abs(np.mean(statistic > CHI2_2DOF_999) - 1e-3) < 1e-3
+
+
+def test_the_forms_give_f_b_upper_and_its_statistic_of_many_models_at_once() -> None:
+    rng = np.random.default_rng(12)
+    units = []
+    for _ in range(6):
+        unit_B, _ = _exact(rng.uniform(0, 1, (4, 3)))
+        units.append(unit_B)
+    stack = np.stack(units)
+    x, y = _xy(_views(rng.uniform(0, 1, (4, 3)), 6, seed=13, noise_px=0.5))
+    forms = rigid_forms(stack)
+    values, statistics = rigid_check_forms(forms, x, y, 0.5)  # one model per view
+    np.testing.assert_allclose(values, rigid_values(stack, x, y), rtol=1e-12)
+    np.testing.assert_allclose(statistics, rigid_statistic(stack, x, y, 0.5), rtol=1e-10)
+    values, statistics = rigid_check_forms(forms, x[:1], y[:1], 0.5)  # one view against every model
+    np.testing.assert_allclose(values, rigid_values(stack, np.repeat(x[:1], 6, 0), np.repeat(y[:1], 6, 0)), rtol=1e-12)
+    np.testing.assert_allclose(statistics, rigid_statistic(stack, np.repeat(x[:1], 6, 0), np.repeat(y[:1], 6, 0), 0.5),
+                               rtol=1e-10)
 
 
 def test_a_zero_b_matrix_is_refused() -> None:
