@@ -20,8 +20,9 @@ residual test's, ``CHI2 noise^2 (1 + |b|^2 + (1 - sum b)^2)`` of area
 times pi): a model whose basis is nearly coplanar, whose ``b`` are large,
 accepts almost anything and earns nothing.  An image point belongs to one
 object: detections are taken most significant first (smallest
-``chance``) and one that shares a point with a better one is dropped.  The search is ``O(n^5)`` in the number of points
-``n``, as the paper says; :data:`MAX_POINTS` bounds ``n``.
+``chance``) and one that shares a point with a better one is dropped.
+The search is ``O(n^5)`` in the number of points ``n``, as the paper says;
+:data:`MAX_POINTS` bounds ``n``.
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ class PointDetection(NamedTuple):
 def recognise_points(index: PointSetIndex, points: object, min_points: int = 3, noise_px: float = DEFAULT_NOISE_PX,
                      max_f_B: float = DEFAULT_MAX_F_B, max_f_b: float = DEFAULT_MAX_F_b) -> list[PointDetection]:
     """The models of ``index`` recognised among image ``points`` ``(n, 2)`` (pixels) whose positions carry noise
-    of ``noise_px`` (px per coordinate), most points matched first.
+    of ``noise_px`` (px per coordinate), the least likely by chance first.
 
     Raises InputError for more than :data:`MAX_POINTS` points, non-finite
     coordinates, ``min_points`` below 1 or a noise that is not > 0.
