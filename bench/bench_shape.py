@@ -89,6 +89,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from invariant_recognition.errors import GeometryError  # noqa: E402
 from invariant_recognition.render.point_views import random_rotations, view_points  # noqa: E402
 from invariant_recognition.shape import (  # noqa: E402
     AffineShapeEstimator,
@@ -169,7 +170,11 @@ def run_fig3(objects: int, views: int, seed: int) -> None:
                 predicted = []
                 for _ in range(objects):
                     test = make_test()
-                    B = _fit(test, distance, projection, noise, rng)
+                    try:
+                        B = _fit(test, distance, projection, noise, rng)
+                    except GeometryError:  # a random test object too flat for 20 views to determine B: drawn again
+                        test = make_test()
+                        B = _fit(test, distance, projection, noise, rng)
                     for name, make in (("test", lambda: test), *others):
                         shape = make()
                         if projection == "perspective" and _radius(shape) >= distance:
