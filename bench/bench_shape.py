@@ -11,10 +11,16 @@ the object's size to far; focal 800 px; under perspective a cell is n/a
 where the camera would be inside the object).
 Conditions: (a) weak perspective, (b) full perspective, (c) full perspective
 with Gaussian noise of 1 % of the object's radius (learning views too), and
-(d) weak perspective with that noise.  Printed: mean and half the standard
-deviation of ``f_B`` per distance (the figure's points and error bars), how
-often the paper's fixed threshold 0.3 separates them (test views below it,
-other views above it), and the share of other views above the test views'
+(d) weak perspective with that noise.  Noise is set at 1 % of the radius
+of the object's image at every distance; the paper sets 1 % of the radius
+at unit focal length, so its noise grows with the distance (10 % of the
+image at 10 units), which only raises ``f_B`` beyond 1 unit.  Printed: mean
+and half the standard deviation of ``f_B`` per distance (the figure's
+points and error bars); under weak perspective with noise, the mean the
+test object's exact ``B`` gives to first order in the noise (the floor of
+Eq. 9 at that noise, whatever ``B`` is learned); how often the paper's
+fixed threshold 0.3 separates them (test views below it, each comparison
+type's views above it), and the share of other views above the test views'
 95th percentile (the separation any one threshold could reach there).
 Targets: at 1 % noise under weak perspective, mean ``f_B`` of the test
 object <= 0.03 and >= 95 % of the other views above 0.3.
@@ -34,13 +40,19 @@ points.  Targets: an update <= 20 us per view for a 4-point basis, plus
 <= 1 us per extra point.
 
 ``--index``: the affine tables of §5.2 (:class:`PointSetIndex`, shipped
-defaults) holding 10 to 100 000 random five-point models: time of one
-lookup (the five-tuples of one view of a stored model: its basis and fifth
-point) against the same lookup at 10 models (the baseline, same process),
-with the candidates read and the hits.  Target: <= 2x at 100 000.  Then
-recognition in frames of a stored seven-point model's view plus clutter
-points (``recognise_points``, defaults): recall and wrong labels against
-``--models`` stored models, per image noise.
+defaults) holding 10 to 100 000 random five-point models, each on the basis
+of its largest tetrahedron (as acquisition chooses): time of one lookup
+(one five-tuple: a view of a stored model's basis and fifth point), the
+mean over 20 such views, best of 15 rounds that interleave the sizes,
+against the same at 10 models (the baseline, same process), with the
+table rows the lookup reads, the hits and how many of the 20 models were
+found.  Target: <= 2x at 100 000.  Then recognition in frames of a stored
+seven-point model's view plus 4 clutter points (``recognise_points``,
+defaults, whose checks assume 1 px of noise): recall and wrong labels
+against ``--models`` stored models, per image noise (0 to 2 px), for
+models on the basis acquisition chooses and on their first four points
+(some nearly coplanar: weak models, which must not take others' points).  Targets:
+recall holds and no wrong label at 1 px.
 
 ``--real FILE``: the protocol of §4.2.2 on real tracked sequences: the
 rotating-dinosaur tracks (Oxford VGG, Buchanan's copy: ``data/rotdino.M_inliers.txt``
@@ -64,6 +76,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import hashlib
+import itertools
 import os
 import platform
 import sys
@@ -76,6 +89,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from invariant_recognition.errors import GeometryError  # noqa: E402
 from invariant_recognition.render.point_views import random_rotations, view_points  # noqa: E402
 from invariant_recognition.shape import (  # noqa: E402
     AffineShapeEstimator,
@@ -86,9 +100,10 @@ from invariant_recognition.shape import (  # noqa: E402
     f_B,
     rigid_shape,
 )
+from invariant_recognition.shape.functions import rigid_variance  # noqa: E402
 from invariant_recognition.shape.acquire import acquire_point_set, score_point_set  # noqa: E402
 from invariant_recognition.shape.factorization import aligned_rms, factorize  # noqa: E402
-from invariant_recognition.shape.index import PointSetIndex  # noqa: E402
+from invariant_recognition.shape.index import DEFAULT_NOISE_PX, PointSetIndex  # noqa: E402
 from invariant_recognition.shape.model_file import PointSetSpec  # noqa: E402
 from invariant_recognition.shape.recognition import recognise_points  # noqa: E402
 
@@ -96,6 +111,8 @@ BASIS = Basis(0, 1, 2, 3)
 FOCAL_PX = 800.0
 DISTANCES = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0)
 THRESHOLD = 0.3
+PROBES = 20
+ROUNDS = 15
 CUBE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
 BOX = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [0, 0, 3]], dtype=float)
 CONDITIONS = {"a": ("weak_perspective", 0.0), "b": ("perspective", 0.0), "c": ("perspective", 0.01),
@@ -123,6 +140,17 @@ def _fit(points: np.ndarray, distance: float, projection: str, noise: float, rng
     return rigid_shape(tracks, BASIS).B
 
 
+def _first_order_mean(points: np.ndarray, rotations: np.ndarray, distance: float, noise: float) -> float:
+    """Mean ``f_B`` of the exact ``B`` over noisy weak-perspective views of ``points``, to first order in the noise
+    (:func:`rigid_variance`: ``E f_B = 3 sqrt(2 / pi) sigma sqrt(var R / sigma^2) / (|x| |y|)``)."""
+    rel = points - points[0]
+    B = np.linalg.inv(rel[1:4] @ rel[1:4].T)
+    x, y = _xy(points, rotations, distance, "weak_perspective", 0.0, np.random.default_rng(0))
+    sigma = noise * _radius(points) * FOCAL_PX / distance
+    spread = np.sqrt(rigid_variance(B / np.linalg.norm(B, 2), x, y))
+    return float(np.mean(3 * np.sqrt(2 / np.pi) * sigma * spread / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1))))
+
+
 def run_fig3(objects: int, views: int, seed: int) -> list[dict]:
     """Print the Fig. 3 tables; returns one record per test object, condition and distance."""
     rng = np.random.default_rng(seed)
@@ -136,19 +164,28 @@ def run_fig3(objects: int, views: int, seed: int) -> list[dict]:
     ):
         for condition, (projection, noise) in CONDITIONS.items():
             print(f"\n{test_name}, condition ({condition}): {projection}, noise {100 * noise:g} % of the radius")
-            print(f"  {'distance':>8}  {'test object':>17}  {others[0][0]:>17}  {others[1][0]:>17}  "
-                  f"{'test < 0.3':>10}  {'others > 0.3':>12}  {'others > test p95':>17}")
+            print(f"  {'distance':>8}  {'test object':>17}  {'first order':>11}  {others[0][0]:>17}  {others[1][0]:>17}  "
+                  f"{'test < 0.3':>10}  {others[0][0] + ' > 0.3':>12}  {others[1][0] + ' > 0.3':>13}  "
+                  f"{'others > test p95':>17}")
             for distance in DISTANCES:
                 values: dict[str, list[np.ndarray]] = {"test": [], others[0][0]: [], others[1][0]: []}
+                predicted = []
                 for _ in range(objects):
                     test = make_test()
-                    B = _fit(test, distance, projection, noise, rng)
+                    try:
+                        B = _fit(test, distance, projection, noise, rng)
+                    except GeometryError:  # a random test object too flat for 20 views to determine B: drawn again
+                        test = make_test()
+                        B = _fit(test, distance, projection, noise, rng)
                     for name, make in (("test", lambda: test), *others):
                         shape = make()
                         if projection == "perspective" and _radius(shape) >= distance:
                             continue  # the camera would be inside the object
-                        x, y = _xy(shape, random_rotations(rng, views), distance, projection, noise, rng)
+                        rotations = random_rotations(rng, views)
+                        x, y = _xy(shape, rotations, distance, projection, noise, rng)
                         values[name].append(f_B(B, x, y))
+                        if name == "test" and noise > 0 and projection == "weak_perspective":
+                            predicted.append(_first_order_mean(shape, rotations, distance, noise))
                 cells = []
                 record: dict = {"test_object": test_name, "condition": condition, "projection": projection,
                                 "noise": noise, "distance": distance, "f_B": {}}
@@ -160,20 +197,28 @@ def run_fig3(objects: int, views: int, seed: int) -> list[dict]:
                 test_all = np.concatenate(values["test"])
                 rest = [np.concatenate(values[n]) for n in list(values)[1:] if values[n]]
                 other_all = np.concatenate(rest) if rest else np.empty(0)
-                record.update(test_below=float(np.mean(test_all < THRESHOLD)),
-                              others_above=float(np.mean(other_all > THRESHOLD)),
+                above = [f"{np.mean(np.concatenate(values[n]) > THRESHOLD):.1%}" if values[n] else "n/a"
+                         for n in list(values)[1:]]
+                first = f"{np.mean(predicted):11.4f}" if predicted else f"{'':>11}"
+                record.update(first_order=float(np.mean(predicted)) if predicted else None,
+                              test_below=float(np.mean(test_all < THRESHOLD)),
+                              others_above={n: float(np.mean(np.concatenate(values[n]) > THRESHOLD)) if values[n] else None
+                                            for n in list(values)[1:]},
                               others_above_test_p95=float(np.mean(other_all > np.nanpercentile(test_all, 95))))
                 out.append(record)
-                print(f"  {distance:8g}  {cells[0]:>17}  {cells[1]:>17}  {cells[2]:>19}  "
-                      f"{np.mean(test_all < THRESHOLD):10.1%}  {np.mean(other_all > THRESHOLD):12.1%}  "
+                print(f"  {distance:8g}  {cells[0]:>17}  {first}  {cells[1]:>17}  {cells[2]:>19}  "
+                      f"{np.mean(test_all < THRESHOLD):10.1%}  {above[0]:>12}  {above[1]:>13}  "
                       f"{np.mean(other_all > np.nanpercentile(test_all, 95)):17.1%}")
+    print("\n  first order: the mean f_B the test object's exact B gives under the condition's noise, propagated to "
+          "first order (a floor set by Eq. 9 and the noise, whatever B is learned)")
+    print("  targets: weak perspective at 1 % noise (d): test object mean f_B <= 0.03; >= 95 % of other views > 0.3")
     return out
 
 
 def run_accuracy(trials: int, seed: int) -> list[dict]:
     """Print the accuracy table; returns its rows."""
     rng = np.random.default_rng(seed)
-    out: list[dict] = []
+    rows: list[dict] = []
     print(f"\nShape accuracy: 12-point random objects in [0,1]^3, 20 weak-perspective views at distance 4 "
           f"(focal {FOCAL_PX:g} px), {trials} trials; mean RMS 3-D error after the best similarity, object units; "
           "basis chosen by choose_basis")
@@ -191,12 +236,12 @@ def run_accuracy(trials: int, seed: int) -> list[dict]:
                 out.append(aligned_rms(cartesian_shape(spec.B, spec.b).points, points[spec.track_points]))
             baseline.append(aligned_rms(factorize(tracks).points, points))
         a, r, b = float(np.mean(linear)), float(np.mean(refined)), float(np.mean(baseline))
-        out.append({"noise": noise, "linear_rms": a, "refined_rms": r, "tomasi_kanade_rms": b,
-                    "linear_ratio": a / b if b else float("nan"), "refined_ratio": r / b if b else float("nan")})
+        rows.append({"noise": noise, "linear_rms": a, "refined_rms": r, "tomasi_kanade_rms": b,
+                     "linear_ratio": a / b if b else float("nan"), "refined_ratio": r / b if b else float("nan")})
         print(f"  {100 * noise:5g}%  {a:11.2e}  {r:11.2e}  {b:14.2e}  {a / b if b else float('nan'):9.2f}  "
               f"{r / b if b else float('nan'):10.2f}")
     print("  target: refined/TK <= 1.00 at 1 % (acquisition no worse than Tomasi-Kanade)")
-    return out
+    return rows
 
 
 def _time(fn, repeats: int) -> float:
@@ -244,63 +289,99 @@ def run_cost(seed: int) -> list[dict]:
     return out
 
 
-def _truth_spec(points: np.ndarray, label: str) -> PointSetSpec:
-    rel = points - points[0]
-    A = rel[1:4]
+def _truth_spec(points: np.ndarray, label: str, first_four: bool = False) -> PointSetSpec:
+    """The exact model of ``points``, on the four that span the largest tetrahedron (the basis acquisition
+    chooses), or on the first four."""
+    four = (0, 1, 2, 3) if first_four else max(itertools.combinations(range(len(points)), 4),
+                                               key=lambda f: abs(np.linalg.det(points[list(f[1:])] - points[f[0]])))
+    basis = Basis(*four)
+    rel = points - points[basis.origin]
+    A = rel[list(basis.vectors)]
     B = np.linalg.inv(A @ A.T)
     b = np.linalg.solve(A.T, rel.T).T
-    return PointSetSpec(label, "px", "weak_perspective", BASIS, B / B[2, 2], b, np.arange(len(points)))
+    return PointSetSpec(label, "px", "weak_perspective", basis, B / B[2, 2], b, np.arange(len(points)))
 
 
-def run_index(seed: int, frames: int, models: int) -> dict:
-    """Print the lookup and recognition tables; returns their rows."""
+def run_index(seed: int) -> list[dict]:
+    """Print the lookup table; returns its rows."""
     rng = np.random.default_rng(seed)
-    out: dict = {"lookup": [], "recognition": []}
-    print("\nIndex lookup against the number of stored five-point models (one view's five-tuple; best of 50)")
-    print(f"  {'models':>7}  {'build s':>8}  {'lookup us':>10}  {'ratio':>6}  {'hits':>5}")
-    probe = rng.uniform(0, 1, (5, 3))
-    rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0]
-    rel = rel - rel[0]
-    x, y, fifth = rel[1:4, 0][None], rel[1:4, 1][None], rel[4][None]
-    baseline = None
-    for count in (10, 100, 1000, 10_000, 100_000):
+    out: list[dict] = []
+    counts = (10, 100, 1000, 10_000, 100_000)
+    probes = [rng.uniform(0, 1, (5, 3)) for _ in range(PROBES)]
+    queries = []
+    for probe in probes:  # each probe's five-tuple in its model's order: origin, basis, fifth point
+        basis = _truth_spec(probe, "").basis
+        order = [*basis, *(p for p in range(5) if p not in basis)]
+        rel = view_points(probe, random_rotations(rng, 1), 4.0, projection="weak_perspective").tracks[0][order]
+        rel = rel - rel[0]
+        queries.append((rel[1:4, 0][None], rel[1:4, 1][None], rel[4][None]))
+    indexes, builds = [], []
+    for count in counts:
         index = PointSetIndex()
-        index.add(0, _truth_spec(probe, "probe"))
-        for m in range(1, count):
+        for k, probe in enumerate(probes):
+            index.add(k, _truth_spec(probe, f"probe{k}"))
+        for m in range(len(probes), count):
             index.add(m, _truth_spec(rng.uniform(0, 1, (5, 3)), f"m{m}"))
         start = time.perf_counter()
-        hits = index.lookup(x, y, fifth)
-        build = time.perf_counter() - start
-        lookup = _time(lambda: index.lookup(x, y, fifth), 50)
-        baseline = lookup if baseline is None else baseline
-        out["lookup"].append({"models": count, "build_s": build, "lookup_us": lookup * 1e6, "ratio": lookup / baseline,
-                              "hits": len(hits)})
-        print(f"  {count:7d}  {build:8.2f}  {lookup * 1e6:10.1f}  {lookup / baseline:6.2f}  {len(hits):5d}")
-    print("  target: <= 2x at 100 000 models")
-    print(f"\nRecognition: {models} stored seven-point models, frames of one of them (random view) plus 4 clutter points, "
-          f"{frames} frames per noise level")
-    print(f"  {'noise px':>8}  {'recall':>7}  {'wrong':>6}  {'ms/frame':>9}")
-    shapes = [rng.uniform(0, 1, (7, 3)) for _ in range(models)]
-    index = PointSetIndex()
-    for m, shape in enumerate(shapes):
-        index.add(m, _truth_spec(shape, f"m{m}"))
-    for noise in (0.0, 0.3, 1.0):
-        found = wrong = 0
-        elapsed = 0.0
-        for _ in range(frames):
-            m = int(rng.integers(models))
-            view = view_points(shapes[m], random_rotations(rng, 1), 4.0, projection="weak_perspective", noise_px=noise,
-                               rng=rng).tracks[0]
-            points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])[rng.permutation(11)]
+        index.lookup(*queries[0])
+        builds.append(time.perf_counter() - start)
+        indexes.append(index)
+    best = [float("inf")] * len(counts)
+    for _ in range(ROUNDS):  # the sizes interleaved, so that a change of load reaches all of them alike
+        for k, index in enumerate(indexes):
             start = time.perf_counter()
-            detections = recognise_points(index, points)
-            elapsed += time.perf_counter() - start
-            labels = {d.label for d in detections}
-            found += f"m{m}" in labels
-            wrong += len(labels - {f"m{m}"})
-        print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
-        out["recognition"].append({"noise_px": noise, "recall": found / frames, "wrong": wrong,
-                                   "ms_per_frame": elapsed / frames * 1e3})
+            for query in queries:
+                index.lookup(*query)
+            best[k] = min(best[k], (time.perf_counter() - start) / len(queries))
+    print(f"\nIndex lookup against the number of stored five-point models (one five-tuple per lookup, shipped defaults; "
+          f"mean over {PROBES} views of stored models, best of {ROUNDS} interleaved rounds)")
+    print(f"  {'models':>7}  {'build s':>8}  {'lookup us':>10}  {'ratio':>6}  {'cell entries':>12}  {'hits':>5}  "
+          f"{'found':>5}")
+    for count, index, build, seconds in zip(counts, indexes, builds, best):
+        read = float(np.mean([index.cell_entries(*query) for query in queries]))
+        hits = [index.lookup(*query) for query in queries]
+        found = sum(int(k in h.model_id.tolist()) for k, h in enumerate(hits))
+        out.append({"models": count, "build_s": build, "lookup_us": seconds * 1e6, "ratio": seconds / best[0],
+                    "cell_entries": read, "hits": float(np.mean([len(h) for h in hits])), "found": found,
+                    "probes": PROBES})
+        print(f"  {count:7d}  {build:8.2f}  {seconds * 1e6:10.1f}  {seconds / best[0]:6.2f}  {read:12.0f}  "
+              f"{np.mean([len(h) for h in hits]):5.1f}  {found:2d}/{PROBES}")
+    print("  target: <= 2x at 100 000 models")
+    return out
+
+
+def run_recognition(seed: int, frames: int, models: int) -> list[dict]:
+    """Print the recognition tables; returns their rows."""
+    out: list[dict] = []
+    for bases, first_four in (("the largest tetrahedron, as acquisition chooses", False),
+                              ("the first four points, some nearly coplanar", True)):
+        rng = np.random.default_rng(seed)
+        print(f"\nRecognition: {models} stored seven-point models on {bases}; frames of one of them (random view) "
+              f"plus 4 clutter points, {frames} frames per noise level")
+        print(f"  {'noise px':>8}  {'recall':>7}  {'wrong':>6}  {'ms/frame':>9}")
+        shapes = [rng.uniform(0, 1, (7, 3)) for _ in range(models)]
+        index = PointSetIndex()
+        for m, shape in enumerate(shapes):
+            index.add(m, _truth_spec(shape, f"m{m}", first_four))
+        for noise in (0.0, 0.3, 1.0, 2.0):
+            found = wrong = 0
+            elapsed = 0.0
+            for _ in range(frames):
+                m = int(rng.integers(models))
+                view = view_points(shapes[m], random_rotations(rng, 1), 4.0, projection="weak_perspective",
+                                   noise_px=noise, rng=rng).tracks[0]
+                points = np.concatenate([view, rng.uniform(100, 540, (4, 2))])[rng.permutation(11)]
+                start = time.perf_counter()
+                detections = recognise_points(index, points)
+                elapsed += time.perf_counter() - start
+                labels = {d.label for d in detections}
+                found += f"m{m}" in labels
+                wrong += len(labels - {f"m{m}"})
+            out.append({"bases": "first four" if first_four else "largest tetrahedron", "noise_px": noise,
+                        "recall": found / frames, "wrong": wrong, "ms_per_frame": elapsed / frames * 1e3})
+            print(f"  {noise:8g}  {found / frames:7.1%}  {wrong:6d}  {elapsed / frames * 1e3:9.1f}")
+    print(f"  thresholds derived from the shipped image noise ({DEFAULT_NOISE_PX:g} px); targets: recall holds and no "
+          "wrong label at 1 px")
     return out
 
 
@@ -385,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.cost or everything:
         results["cost"] = run_cost(args.seed)
     if args.index or everything:
-        results["index"] = run_index(args.seed, args.frames, args.models)
+        results["index"] = {"lookup": run_index(args.seed),
+                            "recognition": run_recognition(args.seed, args.frames, args.models)}
     if args.real:
         results["real"] = run_real(args.real, args.window, args.wrong, args.seed)
     report.write(results)

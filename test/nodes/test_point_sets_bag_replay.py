@@ -62,7 +62,8 @@ def test_a_model_learned_from_a_bag_is_stored_and_recognised_in_the_same_bag(ros
                                Parameter("database", value=str(database)), Parameter("allow_writes", value=True)])])
     try:
         _play(rig, bag)
-        rig.wait_for(lambda: rig.nodes[0].idle() and rig.nodes[0]._learner.frames >= FRAMES - 2, "the bag's frames")
+        rig.wait_for(lambda: rig.nodes[0].idle() and rig.nodes[0]._learner.frames >= FRAMES - 2, "the bag's frames",
+                     timeout=60.0)
         store = rig.probe.create_client(AddDiagnostics, "/shape_acquisition/store")
         assert store.wait_for_service(timeout_sec=10.0)
         answer = call_answered(store, AddDiagnostics.Request(load_namespace=json.dumps({"version": 1, "label": "cube"})))
@@ -82,7 +83,8 @@ def test_a_model_learned_from_a_bag_is_stored_and_recognised_in_the_same_bag(ros
         rig.wait_subscribed("/point_recognizer/detections")
         rig.wait_counter("/point_recognizer", "models.read")
         _play(rig, bag)
-        rig.wait_for(lambda: len(rig.messages("/point_recognizer/detections")) >= FRAMES - 2, "detections per frame")
+        rig.wait_for(lambda: len(rig.messages("/point_recognizer/detections")) >= FRAMES - 2, "detections per frame",
+                         timeout=60.0)  # a loaded machine recognises slowly; the wait ends as soon as they are in
         answers = [parse_detections(m) for m in rig.messages("/point_recognizer/detections")]
         labels = [[d["label"] for d in a["detections"]] for a in answers]
         assert sum(ls == ["cube"] for ls in labels) >= 0.8 * len(labels), labels
