@@ -21,28 +21,21 @@ without the extension the package runs on it, with one logged warning
 
 from __future__ import annotations
 
-import logging
 import math
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from types import ModuleType
 from typing import NamedTuple
 
 import numpy as np
 
 from ..conic import Ellipse, matrices_to_ellipses, matrix_to_ellipse, sample_ellipse, transform_conic
+from .._kernel_switch import KernelSwitch
 from ..errors import GeometryError
 
-_pose_kernel: ModuleType | None
-try:
-    from .. import _pose_kernel
-except ImportError as _exc:  # a build without the extension: the numpy reference refines
-    _pose_kernel = None
-    logging.getLogger(__name__).warning(
-        "compiled pose kernel not importable (%s); refining poses on the numpy path (slower)", _exc
-    )
+_switch = KernelSwitch("_pose_kernel", __name__, "refining poses on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
 
 __all__ = [
     "BackProjection",
@@ -79,29 +72,6 @@ _FOOT_STEP_TOL = 1e-7
 _CONVERGED = 1e-9
 _CONVERGED_PX = 1e-5
 
-# The kernel module while it is in use (None: the numpy reference).
-_kernel = _pose_kernel
-
-
-def kernel_available() -> bool:
-    """True when the compiled pose kernel was built and imported."""
-    return _pose_kernel is not None
-
-
-@contextmanager
-def use_compiled_kernel(enabled: bool) -> Iterator[None]:
-    """Within the block, score and refine with the compiled kernel (``enabled``, when available) or the numpy
-    reference.
-
-    The choice is process-wide (for tests and benches that compare the two), not per thread.
-    """
-    global _kernel
-    previous = _kernel
-    _kernel = _pose_kernel if enabled else None
-    try:
-        yield
-    finally:
-        _kernel = previous
 
 
 @dataclass(frozen=True)
@@ -291,8 +261,9 @@ def score_poses_with_starts(
         return [], RefineStarts(None)
     rots = np.stack([np.asarray(r, dtype=float) for r, _ in poses])
     transs = np.stack([np.asarray(t, dtype=float).reshape(3) for _, t in poses])
-    if _kernel is not None:
-        res, roots = _kernel.residuals(data.points, data.targets, np.asarray(K, dtype=float), rots, transs)
+    kernel = _switch.active
+    if kernel is not None:
+        res, roots = kernel.residuals(data.points, data.targets, np.asarray(K, dtype=float), rots, transs)
         starts = RefineStarts(roots)
     else:
         at = _sample_residuals(data, K, rots, transs)
@@ -431,8 +402,9 @@ def _refine(
     the step is taken and the iteration goes on (not for rejected steps, nor
     for the last, converged one).
     """
-    if _kernel is not None:
-        rot, trans, camera, res, _, converged = _kernel.refine(
+    kernel = _switch.active
+    if kernel is not None:
+        rot, trans, camera, res, _, converged = kernel.refine(
             data.points, data.targets, np.asarray(K, dtype=float), np.asarray(R, dtype=float),
             np.asarray(t, dtype=float).reshape(3), iterations, focal_range, None if start is None else start.roots)
         return rot, trans, camera, res, converged
@@ -571,7 +543,8 @@ def _apply(rot: np.ndarray, trans: np.ndarray, deltas: np.ndarray) -> tuple[np.n
 def _conic_residuals(data: BackProjection, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Orthogonal distances (pixels) of the mapped samples at one pose: :func:`_sample_residuals` of a
     stack of one pose, as :func:`score_poses` computes its stacks."""
-    if _kernel is not None:
-        return _kernel.residuals(data.points, data.targets, np.asarray(K, dtype=float), np.asarray(R, dtype=float)[None],
+    kernel = _switch.active
+    if kernel is not None:
+        return kernel.residuals(data.points, data.targets, np.asarray(K, dtype=float), np.asarray(R, dtype=float)[None],
                                  np.asarray(t, dtype=float).reshape(1, 3))[0][0]
     return _sample_residuals(data, K, R[None], t[None]).res[0]

@@ -44,31 +44,21 @@ extension the package runs on it, with one logged warning
 
 from __future__ import annotations
 
-import logging
 import math
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 
 from ..camera import Intrinsics
 from ..conic import Ellipse, ellipse_rows, matrix_to_ellipse
 from ..detection.edges import INDEX_MAP_PAD, Edgels
+from .._kernel_switch import KernelSwitch
 from ..errors import GeometryError, InputError
 
-_edge_kernel: ModuleType | None
-try:
-    from .. import _edge_kernel
-except ImportError as _exc:  # a build without the extension: the numpy reference probes the edges
-    _edge_kernel = None
-    logging.getLogger(__name__).warning(
-        "compiled edge-probe kernel not importable (%s); verifying on the numpy path (slower)", _exc
-    )
-
-# The kernel module while it is in use (None: the numpy reference).
-_kernel = _edge_kernel
+_switch = KernelSwitch("_edge_kernel", __name__, "verifying on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
 
 __all__ = [
     "VerificationParams",
@@ -80,27 +70,6 @@ __all__ = [
     "kernel_available",
     "use_compiled_kernel",
 ]
-
-
-def kernel_available() -> bool:
-    """True when the compiled edge-probe kernel was built and imported."""
-    return _edge_kernel is not None
-
-
-@contextmanager
-def use_compiled_kernel(enabled: bool) -> Iterator[None]:
-    """Within the block, probe the edges with the compiled kernel (``enabled``, when available) or the numpy
-    reference.
-
-    The choice is process-wide (for tests and benches that compare the two), not per thread.
-    """
-    global _kernel
-    previous = _kernel
-    _kernel = _edge_kernel if enabled else None
-    try:
-        yield
-    finally:
-        _kernel = previous
 
 
 @dataclass(frozen=True)
@@ -371,8 +340,9 @@ def _edge_offsets(
     pad = max(int(math.ceil(radius)) + 1, INDEX_MAP_PAD)
     padded = edgels.padded_index_map(pad)
     offsets = np.linspace(-radius, radius, 2 * int(math.ceil(2 * radius)) + 1)
-    if _kernel is not None:
-        return _kernel.edge_offsets(points, normals, padded, pad, edgels.positions, edgels.normals, offsets, radius,
+    kernel = _switch.active
+    if kernel is not None:
+        return kernel.edge_offsets(points, normals, padded, pad, edgels.positions, edgels.normals, offsets, radius,
                                     math.cos(math.radians(params.max_angle_deg)))
     # A sample without a finite normal (a degenerate distortion) probes only its own pixel, where no
     # edgel is compatible with a zero normal: it finds none, as its probes off the map did before.

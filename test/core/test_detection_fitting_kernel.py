@@ -233,7 +233,7 @@ def test_without_the_extension_the_package_fits_on_numpy_and_says_so_once() -> N
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 0, out.stderr
-    assert out.stderr.count("compiled conic-fit kernel not importable") == 1
+    assert out.stderr.count("compiled kernel not importable: invariant_recognition._conic_kernel") == 1
     first, second = out.stdout.splitlines()
     assert first == "False None"
     with use_compiled_kernel(False):

@@ -102,5 +102,5 @@ def test_an_index_beyond_the_edgels_is_rejected(scene) -> None:
 def test_the_reference_is_what_the_package_uses_without_the_kernel(scene) -> None:
     _, edgels = scene
     with use_compiled_kernel(False):
-        assert verification._kernel is None
-    assert verification._kernel is kernel
+        assert verification._switch.active is None
+    assert verification._switch.active is kernel
