@@ -144,7 +144,7 @@ class _Probe:
         rclpy.shutdown(context=self.context)
 
 
-def _wait(condition, what: str, timeout: float, procs: NodeProcesses, detail=lambda: "",
+def wait_until(condition, what: str, timeout: float, procs: NodeProcesses, detail=lambda: "",
           may_exit: tuple[str, ...] = ()) -> None:
     """Until ``condition()``; AssertionError on timeout or when a process not in ``may_exit`` exits."""
     end = time.monotonic() + timeout
@@ -186,14 +186,14 @@ def replay(bag: Path, database: Path, tmp: Path, env: dict[str, str], one_proces
     probe = _Probe(one_process)
     failure: AssertionError | None = None
     try:
-        _wait(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
+        wait_until(probe.connected, "the nodes, the recorder and the lookup service to connect", STARTUP_TIMEOUT_S, procs)
         waits = [f"{topic}={count}" for topic, count in input_subscribers(IMAGE_TOPIC, INFO_TOPIC, one_process).items()]
         player = subprocess.run(_cli("bag", "play", str(bag), "--rate", str(rate), "--wait-for", *waits,
                                      "--depth", str(QUEUE_SIZE), "--wait-timeout", "20", "--ack-timeout", "30"),
                                 env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert player.returncode == 0, player.stderr
         # The recorder may get the last messages before the probe does, and stop.
-        _wait(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
+        wait_until(lambda: probe.count >= expected, f"{expected} detections messages", DETECTIONS_TIMEOUT_S, procs,
               lambda: f"(got {probe.count}; {probe.report(bag)})", may_exit=("recorder",))
         _wait_for_exit(procs, "recorder", RECORDER_TIMEOUT_S)
     except AssertionError as exc:

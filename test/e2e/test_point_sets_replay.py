@@ -28,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from _point_set_bag import FRAMES, POINTS, TOPIC, truth_path, write
-from _replay import BAGS, PYTHON, ROOT, stamp_of
+from _replay import BAGS, PYTHON, ROOT, stamp_of, wait_until
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.launcher import NodeProcesses, PipelineWatch, dds_environment
@@ -77,16 +77,9 @@ class _Probe:
 
 
 def _wait(condition, what: str, procs: NodeProcesses, may_exit: tuple[str, ...] = ()) -> None:
-    end = time.monotonic() + TIMEOUT_S
-    while time.monotonic() < end:
-        for name in procs.exited():
-            if name not in may_exit:
-                raise AssertionError(f"{name} exited early: {procs.log(name, 2000)}")
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {TIMEOUT_S} s waiting for {what}; logs: "
-                         + "; ".join(f"{n}: {procs.log(n, 800)}" for n in ("model_base", *procs.exited())))
+    """Until ``condition()``, with the logs of the model base and of what exited on a timeout."""
+    wait_until(condition, what, TIMEOUT_S, procs, may_exit=may_exit, detail=lambda: "; logs: " + "; ".join(
+        f"{n}: {procs.log(n, 800)}" for n in ("model_base", *procs.exited())))
 
 
 def _play(env: dict[str, str], subscribers: int = 1) -> None:
