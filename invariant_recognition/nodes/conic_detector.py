@@ -45,7 +45,6 @@ import dataclasses
 import time
 from collections.abc import Callable
 
-import cv2
 import numpy as np
 from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
@@ -56,10 +55,11 @@ from msg_adapters.image import array_to_image, message_to_gray
 from msg_adapters.stamps import header_ns
 
 from ..camera import Intrinsics
-from ..detection.detector import DetectorParams, FittedConic, detect_conics
+from ..detection.detector import DetectorParams, detect_conics
 from ..detection.edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
+from ..overlays import conics_overlay
 from ._direct import DirectFrame
 from ._node_base import AUTOSTART, IMAGE_TRANSPORT, TIME_JUMP_TOLERANCE, LifecycleGate, image_topic, NodeKit, input_qos, main_of, output_qos, overrides
 from ._worker import Worker, WorkerNode
@@ -207,7 +207,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._edges.publish(edgels_to_pointcloud2(image.header, edgels) if edgels is not None
                                 else _empty_edges(image.header))
         if self._debug.get_subscription_count() > 0:
-            self._debug.publish(array_to_image(_overlay(grey, found.conics), "bgr8", image.header))
+            self._debug.publish(array_to_image(conics_overlay(grey, found.conics), "bgr8", image.header))
         self._kit.record("convert", (t_convert - start) * 1e3)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)
 
@@ -236,22 +236,6 @@ def _empty_edges(header) -> PointCloud2:
                    magnitude=np.zeros(0), index_map=np.zeros((0, 0), np.int32), sigma=0.0, thresholds=(0.0, 0.0),
                    noise=0.0)
     return edgels_to_pointcloud2(header, empty)
-
-
-def _overlay(grey: np.ndarray, conics: list[FittedConic]) -> np.ndarray:
-    """``grey`` as BGR with each fitted ellipse drawn (undistorted px, so approximate on distorted lenses)."""
-    if grey.dtype != np.uint8:
-        grey = (grey / 257).astype(np.uint8)
-    canvas = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    for conic in conics:
-        e = conic.ellipse
-        if e is None or not np.isfinite([e.cx, e.cy, e.a, e.b]).all() or max(e.a, e.b) > 1e5:
-            continue
-        colour = (0, 255, 0) if conic.kind == "exact" else (0, 255, 255)
-        cv2.ellipse(canvas, (int(round(e.cx * 16)), int(round(e.cy * 16))),
-                    (int(round(e.a * 16)), int(round(e.b * 16))), float(np.degrees(e.theta)), 0, 360, colour, 1,
-                    cv2.LINE_AA, 4)
-    return canvas
 
 
 #: ``ros2 run invariant_recognition conic_detector``.

@@ -46,8 +46,6 @@ import threading
 import time
 from collections import OrderedDict
 
-import cv2
-import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -68,10 +66,10 @@ from msg_adapters.image import array_to_image, message_to_gray
 from msg_adapters.stamps import header_ns
 
 from ..camera import Intrinsics
-from ..conic import matrix_to_ellipse, transform_conic
-from ..errors import CalibrationError, GeometryError, InputError
+from ..errors import CalibrationError, InputError
 from ..frame import FrameParams, recognize
-from ..recognition import Detection, RecognitionParams, model_outlines
+from ..overlays import detections_overlay
+from ..recognition import RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
 from ._model_client import LocalModelSource, ServiceModelSource
@@ -329,7 +327,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._kit.count("published.markers")
         image = self._images.get(header_ns(header))
         if image is not None and self._debug.get_subscription_count() > 0:
-            self._debug.publish(array_to_image(_overlay(image, detections, source), "bgr8", header))
+            self._debug.publish(array_to_image(
+                detections_overlay(message_to_gray(image), detections, lambda i: source.get(i).conics), "bgr8", header))
         self._kit.count("published.detections")
         self._kit.count("detections", len(detections))
         self._kit.record("parse", (t_parse - start) * 1e3)
@@ -390,32 +389,6 @@ class _Part:
         if self.error is not None:
             raise self.error
         return self.parsed
-
-
-def _overlay(image: Image | CompressedImage, detections: list[Detection],
-             source: ServiceModelSource | LocalModelSource) -> np.ndarray:
-    """The image as BGR with each detection's model conics projected and labelled."""
-    grey = message_to_gray(image)
-    if grey.dtype != np.uint8:
-        grey = (grey / 257).astype(np.uint8)
-    canvas = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    for det in detections:
-        model = source.get(det.model_id)
-        anchor = None
-        for conic in model.conics:
-            try:
-                e = matrix_to_ellipse(transform_conic(conic, det.homography))
-            except GeometryError:
-                continue
-            if not np.isfinite([e.cx, e.cy, e.a, e.b]).all() or max(e.a, e.b) > 1e5:
-                continue
-            cv2.ellipse(canvas, (int(round(e.cx)), int(round(e.cy))), (int(round(e.a)), int(round(e.b))),
-                        float(np.degrees(e.theta)), 0, 360, (0, 0, 255), 2, cv2.LINE_AA)
-            anchor = anchor or (int(e.cx), int(e.cy))
-        if anchor is not None:
-            cv2.putText(canvas, f"{det.label} {det.score:.2f}", anchor, cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                        (0, 0, 255), 1, cv2.LINE_AA)
-    return canvas
 
 
 #: ``ros2 run invariant_recognition recognizer``.  One thread spins (``make_executor``'s executor): the
