@@ -24,7 +24,7 @@ from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detection.detector import ConicDetections, DetectorParams, detect_conics
 from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
-from invariant_recognition.detection.detector.evidence import arc_evidence, polarity_share
+from invariant_recognition.detection.detector.evidence import arc_coverage_deg, arc_evidence, polarity_share
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.detection.fitting import fit_conic, geometric_distances
@@ -267,7 +267,7 @@ def test_ellipse_cut_by_a_stripe_is_merged_into_one_exact_conic() -> None:
     truth = Ellipse(320.3, 240.7, 90.0, 60.0, 0.0)
     img = draw_filled_ellipses((480, 640), [truth], noise=2.0, seed=1)
     img[:, 316:324] = 50  # a dark stripe through the middle
-    halves = detect_conics(img, params=DetectorParams(merge_duplicates=False)).exact
+    halves = detect_conics(img, params=DetectorParams(merge_duplicates=False, group_arcs=False)).exact
     merged = detect_conics(img)
     assert len(halves) == 2 and len(merged.exact) == len(merged.conics) == 1
     one = merged.exact[0]
@@ -309,6 +309,34 @@ def test_outline_whose_chain_runs_on_along_an_occluder_is_grouped_from_clean_arc
     e, t = found.ellipse, truth.ellipse
     assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= 0.15
     assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+
+
+def test_half_covered_ellipse_whose_clean_arc_is_exact_is_grouped_with_the_arc_beyond_the_occluder() -> None:
+    """Frame 0 of the occluded class, seed 3: a blank card covers about 40 % of pair_02's first
+    ellipse (b = 8.5 px).  One visible arc is an exact conic by itself, but covers only about half
+    the ellipse, and its fit puts the hidden half px away; the rest of the visible outline runs on
+    from the card's edge in another chain.  Grouped with that chain's elliptic arc, the ellipse is
+    within a quarter px of the truth."""
+    frame = scene_class("occluded").render(3, 0)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_02").conics[0]
+    assert 0.5 <= truth.visible_fraction <= 0.7
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 5.0]
+    # Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
+    assert _shape_error(found, truth.ellipse) <= 0.25
+    e, t = found.ellipse, truth.ellipse
+    assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= 0.15
+    assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+
+
+def test_arc_coverage_counts_the_10_degree_bins_of_the_parametric_angle_holding_edgels() -> None:
+    e = Ellipse(50.0, 40.0, 30.0, 12.0, 0.4)
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    whole = sample_ellipse(e, 360)
+    # Parametric angles 0.25 to 179.75 deg: the bins from 0 to 180 deg, 18 of the 36.
+    half = sample_ellipse(e, 360, math.radians(0.25), math.radians(180.25))
+    pts = np.concatenate([whole, half])
+    got = arc_coverage_deg(pts, np.concatenate([row, row]), np.array([len(whole), len(half)]))
+    assert got.tolist() == [360.0, 180.0]
 
 
 def test_small_ellipse_under_motion_blur_keeps_its_normal_evidence() -> None:

@@ -1,8 +1,9 @@
-"""Exact ellipses made of two arcs of general curves (an outline cut by an occluder or joined to other edges).
+"""Exact ellipses made of two arcs (an outline cut by an occluder or joined to other edges).
 
 With ``DetectorParams.group_arcs``, :func:`group_arcs` cuts the general
 curves into elliptic arcs (:func:`split_into_arcs`) and adds the exact
-ellipses that pairs of them make together.
+ellipses that pairs of these arcs and of the exact ellipses that cover too
+little of their outline make together.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from ..curves import line_rms_many
 from ..fitting import ConicFits, fit_conics
 from .builder import Builder
 from .ellipses import ellipse_rows, same_ellipse, same_ellipses
-from .evidence import GROUP_MAX_ASPECT, arc_evidence, polarity_share
+from .evidence import GROUP_MAX_ASPECT, arc_coverage_deg, arc_evidence, polarity_share
 
 if TYPE_CHECKING:
+    from .builder import Entry
     from .params import DetectorParams
 
 __all__ = ["group_arcs", "split_into_arcs"]
@@ -35,22 +37,31 @@ _ARC_MIN_SAGITTA = 0.5
 _GROUP_MIN_POLARITY = 0.9
 # Two arcs are tried together when their nearest ends are at most this share of their summed lengths apart.
 _GROUP_MAX_GAP = 0.25
+# An exact ellipse whose edgels cover less of its parametric angle than this (degrees) is an arc for
+# grouping too: the rest of its outline is extrapolated, and a few tenths of a px of bias or noise on a
+# half-covered ellipse move the other half by px.
+_PARTIAL_COVERAGE_DEG = 240.0
 
 
 def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) -> None:
     """Add the exact ellipses that pairs of arcs of the general curves make together.
 
     The general curves at least ``params.curves.min_length`` edgels long
-    are cut into arcs (:func:`split_into_arcs`); nearly flat arcs
-    (sagitta under ``_ARC_MIN_SAGITTA`` px) are dropped, the side they
-    curve to being unknown.
+    are cut into arcs (:func:`split_into_arcs`); the exact ellipses whose
+    edgels cover less than ``_PARTIAL_COVERAGE_DEG`` of their parametric
+    angle are arcs too, whole (a half-covered outline whose one visible arc
+    is exact, with the rest of it in a chain that runs on along the
+    occluder's edge).  Nearly flat arcs (sagitta under
+    ``_ARC_MIN_SAGITTA`` px) are dropped, the side they curve to being
+    unknown.
     Two arcs are tried together when they curve toward the side of the
     same gradient polarity (bright or dark on the inside), their
     centroids are no further apart than their summed lengths (two arcs
     covering the 120 degrees an exact ellipse needs are no further
     apart) and their nearest ends no further than a quarter of that.
     All pairs are fitted in one round; the unions that pass the tests of
-    :class:`DetectorParams` (``group_arcs``) are taken largest first.
+    :class:`DetectorParams` (``group_arcs``) are taken largest first, and
+    replace the exact ellipses among their arcs.
     Grouped ellipses are fitted to the edgels as measured (no curvature
     correction).
     ``normals``: (n, 2) unit image gradients of the edgels.
@@ -59,6 +70,10 @@ def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) ->
     general = [e for e in builder.fits if e.kind != "exact" and len(builder.curves[e.curve_id]) >= min_len]
     arcs = split_into_arcs(builder, [builder.curves[e.curve_id] for e in general], params,
                                  [(e.own, e.own_row) for e in general])
+    # Which exact ellipse each arc is (None: a piece of a general curve); a union replaces its exact arcs.
+    partial = _partial_exact(builder)
+    arc_entry: list[Entry | None] = [None] * len(arcs) + partial
+    arcs += [builder.curves[e.curve_id] for e in partial]
     if len(arcs) < 2:
         return
     pos = builder.positions
@@ -100,9 +115,17 @@ def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) ->
     good = arc_evidence(pos[sub], normals[sub], ellipses[rows], counts[rows], params)
     good &= polarity_share(pos[sub], normals[sub], ellipses[rows], counts[rows]) >= _GROUP_MIN_POLARITY
     rows = rows[good]
-    found = [e.ellipse for e in builder.fits if e.kind == "exact" and e.ellipse[3] > 0]
-    # Unions that repeat an exact ellipse found before grouping, all at once; then one another, in order.
-    repeats = same_ellipses(ellipses[rows], np.array(found).reshape(-1, 5)).any(axis=1)
+    found = [e for e in builder.fits if e.kind == "exact" and e.ellipse[3] > 0]
+    # Unions that repeat an exact ellipse found before grouping (other than their own exact arcs), all
+    # at once; then one another, in order.
+    same = same_ellipses(ellipses[rows], np.array([e.ellipse for e in found]).reshape(-1, 5))
+    column = {id(e): n for n, e in enumerate(found)}
+    for m, r in enumerate(rows.tolist()):
+        for a in (int(first[r]), int(second[r])):
+            own_entry = arc_entry[a]
+            if own_entry is not None:
+                same[m, column[id(own_entry)]] = False
+    repeats = same.any(axis=1)
     taken: list[np.ndarray] = []
     used: set[int] = set()
     for r in sorted(rows[~repeats].tolist(), key=lambda r: -counts[r]):
@@ -111,7 +134,21 @@ def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) ->
             continue
         used.update((i, j))
         taken.append(ellipses[r])
+        replaced = [arc_entry[a] for a in (i, j) if arc_entry[a] is not None]
+        if replaced:
+            builder.fits = [e for e in builder.fits if not any(e is x for x in replaced)]
         builder.add_many([sets[r]], fits, np.array([r]), "exact")
+
+
+def _partial_exact(builder: Builder) -> list[Entry]:
+    """The exact ellipses whose edgels cover less than ``_PARTIAL_COVERAGE_DEG`` of their parametric angle."""
+    exact = [e for e in builder.fits if e.kind == "exact" and e.ellipse[3] > 0]
+    if not exact:
+        return []
+    curves = [builder.curves[e.curve_id] for e in exact]
+    coverage = arc_coverage_deg(builder.positions[np.concatenate(curves)], np.stack([e.ellipse for e in exact]),
+                                np.array([len(c) for c in curves]))
+    return [e for e, deg in zip(exact, coverage.tolist()) if deg < _PARTIAL_COVERAGE_DEG]
 
 def split_into_arcs(builder: Builder, curves: list[np.ndarray], params: DetectorParams,
                 own: list[tuple[ConicFits | None, int]]) -> list[np.ndarray]:

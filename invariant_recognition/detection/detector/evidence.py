@@ -9,7 +9,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .params import DetectorParams
 
-__all__ = ["GROUP_MAX_ASPECT", "arc_evidence", "polarity_share"]
+__all__ = ["GROUP_MAX_ASPECT", "arc_coverage_deg", "arc_evidence", "polarity_share"]
 
 
 #: A grouped ellipse's largest ratio a / b (two arcs of a flatter one are nearly parallel strokes,
@@ -63,11 +63,7 @@ def arc_evidence(
     a2, b2 = per[:, 2] ** 2, per[:, 3] ** 2
     ok = np.ones(k, dtype=bool)
     if params.min_arc_coverage_deg > 0:
-        t = np.arctan2(v / per[:, 3], u / per[:, 2])
-        bins = np.minimum(((t + np.pi) * (_ARC_BINS / (2 * np.pi))).astype(np.int64), _ARC_BINS - 1)
-        hit = np.zeros((k, _ARC_BINS), dtype=bool)
-        hit[set_of, bins] = True
-        ok &= hit.sum(axis=1) * (360.0 / _ARC_BINS) >= params.min_arc_coverage_deg
+        ok &= _coverage_deg(set_of, per, u, v, k) >= params.min_arc_coverage_deg
     if params.min_normal_agreement > 0:
         # Normal in the ellipse frame (u / a^2, v / b^2), turned back to the image frame.
         nu, nv = u / a2, v / b2
@@ -100,6 +96,24 @@ def arc_evidence(
         ends = np.minimum(np.maximum.reduceat(reach, starts), -np.minimum.reduceat(reach, starts))
         ok[elongated] &= ends[elongated] >= params.fit.thin_end_reach
     return ok
+
+
+def arc_coverage_deg(pts: np.ndarray, ellipses: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(k,) how much of each ellipse's parametric angle its edgels cover (degrees, in 10-degree bins).
+
+    ``pts``, ``ellipses``, ``counts``: as in :func:`arc_evidence`.
+    """
+    set_of, per, _, _, u, v = _in_ellipse_frames(pts, ellipses, counts)
+    return _coverage_deg(set_of, per, u, v, len(counts))
+
+
+def _coverage_deg(set_of: np.ndarray, per: np.ndarray, u: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
+    """(k,) the parametric-angle coverage (degrees) of edgels in their ellipses' axis frames (:class:`EllipseFrames`)."""
+    t = np.arctan2(v / per[:, 3], u / per[:, 2])
+    bins = np.minimum(((t + np.pi) * (_ARC_BINS / (2 * np.pi))).astype(np.int64), _ARC_BINS - 1)
+    hit = np.zeros((k, _ARC_BINS), dtype=bool)
+    hit[set_of, bins] = True
+    return hit.sum(axis=1) * (360.0 / _ARC_BINS)
 
 
 # Position error (px) whose angle at the local radius of curvature is added to the normal tolerance:

@@ -62,12 +62,14 @@ class DetectorParams:
     ``group_arcs``: look for exact ellipses made of two arcs of the general
     curves (an outline cut by an occluder or merged with other edges at
     junctions, so that no single curve is exact; see
-    :func:`.arcs.group_arcs`).  The pair's union must be an exact
+    :func:`.arcs.group_arcs`), or of such arcs and exact ellipses whose edgels
+    cover less than 240 degrees of them (which the union replaces).
+    The pair's union must be an exact
     ellipse that bulges away from its centre on both arcs, shows the arc
     evidence above, has one gradient polarity (at least 90 % of its
     edgels bright inside, or dark inside) and is at most 5 times as long
     as wide; each arc is used once, and a union that repeats an exact
-    ellipse already found is left out.
+    ellipse already found (other than its own arcs) is left out.
     """
 
     edges: EdgeParams = field(default_factory=EdgeParams)
