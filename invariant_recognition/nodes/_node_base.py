@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
@@ -58,7 +59,7 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter, period_health, worst
 from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
-__all__ = ["COMMON_PARAMS", "AUTOSTART", "IMAGE_TRANSPORT", "image_topic", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "NodeKit", "LifecycleGate",
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "IMAGE_TRANSPORT", "image_topic", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "publisher_events", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
            "spin_nodes", "ConsoleMain", "main_of"]
 
@@ -152,6 +153,19 @@ def overrides() -> QoSOverridingOptions:
     return QoSOverridingOptions.with_default_policies()
 
 
+def publisher_events() -> PublisherEventCallbacks:
+    """QoS event callbacks of the nodes' publishers: none.
+
+    rclpy's default gives every publisher two event handlers (incompatible
+    QoS, incompatible type), and the single-threaded executor walks every
+    handler of the node on each wake-up, so they cost CPU on every message
+    the node receives.  An incompatible match is still reported: by the
+    subscription's handler, on the reading side (rclpy's and rclcpp's
+    subscriptions have one by default, as this package's do).
+    """
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
 class NodeKit:
     """Parameters, statistics, rate-limited rejection logging and ``/diagnostics`` of one node.
 
@@ -176,7 +190,7 @@ class NodeKit:
         self._status = status
         self._last_counters: Counter = Counter()
         self._diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", output_qos(),
-                                                  qos_overriding_options=overrides())
+                                                  qos_overriding_options=overrides(), event_callbacks=publisher_events())
         self._timer = node.create_timer(float(self.params["diagnostics_period"]), self.report)
 
     def reject(self, reason: str, text: str) -> None:

@@ -61,7 +61,7 @@ from ..detection.edges import Edgels
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, IMAGE_TRANSPORT, TIME_JUMP_TOLERANCE, LifecycleGate, image_topic, NodeKit, input_qos, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, TIME_JUMP_TOLERANCE, LifecycleGate, image_topic, NodeKit, input_qos, main_of, output_qos, overrides, publisher_events
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 from .sync import Offered, Pair, StampPairer
@@ -121,9 +121,9 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                                                 int(p["queue_size"]))
         self._params = self._detector_params()
         p.on_change(self._changed)
-        self._conics = self.create_publisher(PointCloud2, "conics", output_qos(), qos_overriding_options=overrides())
-        self._edges = self.create_publisher(PointCloud2, "~/edges", output_qos(), qos_overriding_options=overrides())
-        self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
+        self._conics = self.create_publisher(PointCloud2, "conics", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
+        self._edges = self.create_publisher(PointCloud2, "~/edges", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
+        self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         transport = str(p["image_transport"])
         self.create_subscription(CompressedImage if transport == "compressed" else Image, image_topic(self, transport),
                                  self._on_image, input_qos(), qos_overriding_options=overrides())

@@ -30,7 +30,7 @@ from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, MAX_CLOUD_BYTES, LifecycleGate, NodeKit, main_of, output_qos, overrides, stage_input_qos
+from ._node_base import AUTOSTART, MAX_CLOUD_BYTES, LifecycleGate, NodeKit, main_of, output_qos, overrides, publisher_events, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -72,7 +72,7 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                                                  int(self._kit.params["queue_size"]))
         self._kit.params.on_change(self._changed)
         self._descriptors_pub = self.create_publisher(PointCloud2, "descriptors", output_qos(),
-                                                  qos_overriding_options=overrides())
+                                                  qos_overriding_options=overrides(), event_callbacks=publisher_events())
         if downstream is None:
             self.create_subscription(PointCloud2, "conics", self._on_conics, stage_input_qos(),
                                      qos_overriding_options=overrides())

@@ -40,7 +40,7 @@ from msg_adapters.points import pointcloud2_to_points
 from ..errors import InvariantRecognitionError
 from ..shape.index import DEFAULT_MAX_F_B, DEFAULT_MAX_F_b, DEFAULT_NOISE_PX, DEFAULT_TOLERANCE, PointSetIndex
 from ..shape.recognition import MAX_POINTS, recognise_points
-from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides, publisher_events
 from ._point_input import PointInput, grey_uint8, subscribe_point_input
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -85,7 +85,7 @@ class PointRecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._models_seen: str | None = None
         self._worker: Worker[PointInput] = Worker(self._kit, "search", self._process,
                                                                            int(p["queue_size"]))
-        self._detections = self.create_publisher(String, "~/detections", output_qos(), qos_overriding_options=overrides())
+        self._detections = self.create_publisher(String, "~/detections", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         subscribe_point_input(self, str(p["input"]), str(p["image_transport"]), self._on_input)
         self._client = self.create_client(AddDiagnostics, str(p["model_base_service"]))
         self._pending: Future | None = None

@@ -76,7 +76,7 @@ from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
 from ._model_client import LocalModelSource, ServiceModelSource
 from ._node_base import (AUTOSTART, IMAGE_TRANSPORT, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, image_topic, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
-                         overrides, stage_input_qos)
+                         overrides, publisher_events, stage_input_qos)
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -187,11 +187,11 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._worker: Worker[Joined | DirectFrame] = Worker(self._kit, "recognizer", self._process,
                                                             int(p["queue_size"]))
         self._detections = self.create_publisher(String, "~/detections", output_qos(),
-                                                 qos_overriding_options=overrides())
-        self._poses = self.create_publisher(PoseArray, "~/poses", output_qos(), qos_overriding_options=overrides())
+                                                 qos_overriding_options=overrides(), event_callbacks=publisher_events())
+        self._poses = self.create_publisher(PoseArray, "~/poses", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         self._markers = self.create_publisher(MarkerArray, "~/markers", output_qos(),
-                                              qos_overriding_options=overrides())
-        self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides())
+                                              qos_overriding_options=overrides(), event_callbacks=publisher_events())
+        self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         if not direct:
             self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m),
                                      stage_input_qos(), qos_overriding_options=overrides())

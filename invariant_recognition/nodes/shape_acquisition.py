@@ -50,7 +50,7 @@ from ..errors import GeometryError, InvariantRecognitionError, MessageFormatErro
 from ..shape.model_file import point_set_to_mapping
 from ..shape.online import OnlineShape, ShapeState
 from ..shape.tracker import FeatureTracker, TrackerParams
-from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, LifecycleGate, NodeKit, main_of, output_qos, overrides, publisher_events
 from ._point_input import PointInput, grey_uint8, subscribe_point_input
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
@@ -113,9 +113,9 @@ class ShapeAcquisitionNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._state: ShapeState = self._learner.state()
         self._worker: Worker[PointInput] = Worker(self._kit, "acquisition", self._process,
                                                                            int(p["queue_size"]))
-        self._shape_pub = self.create_publisher(PointCloud2, "~/shape", output_qos(), qos_overriding_options=overrides())
+        self._shape_pub = self.create_publisher(PointCloud2, "~/shape", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         self._features_pub = self.create_publisher(PointCloud2, "~/features", output_qos(),
-                                                   qos_overriding_options=overrides())
+                                                   qos_overriding_options=overrides(), event_callbacks=publisher_events())
         subscribe_point_input(self, str(p["input"]), str(p["image_transport"]), self._on_input)
         group = ReentrantCallbackGroup()
         self._add_client = self.create_client(AddDiagnostics, str(p["model_base_service"]), callback_group=group)
