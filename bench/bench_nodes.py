@@ -37,7 +37,9 @@ code, no ROS) on the same images; latencies are also printed as a ratio to
 its median, the sustained rate as a ratio to its frames per second, and the
 CPU time all the processes spend per image in the replay at ``--rate`` as a
 ratio to its CPU time per frame (targets: CPU <= 1.3x, no drops, p95
-latency <= 2x its median).
+latency <= 2x its median).  That CPU time is also split by thread: the one
+that spins the executor (callbacks, wake-ups), the others (the stages'
+workers) and Fast DDS's.
 Also measured in this process: ``process_frame`` on each frame after 0.2 s
 asleep against the same frame at once after it, the price of waiting
 between frames that the nodes pay at low rates.
@@ -285,6 +287,23 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds (user + system) of process ``pid``'s threads so far, by kind: ``main`` (the thread that
+    spins the executor, so its callbacks and wake-ups), ``dds`` (Fast DDS's threads, named ``dds.*``) and
+    ``other`` (the stages' worker threads, a multi-threaded executor's pool)."""
+    out = {"main": 0.0, "other": 0.0, "dds": 0.0}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                text = f.read()
+        except OSError:  # the thread ended
+            continue
+        name, fields = text[text.index("(") + 1:text.rindex(")")], text.rsplit(")", 1)[1].split()
+        kind = "main" if int(tid) == pid else "dds" if name.startswith("dds.") else "other"
+        out[kind] += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return out
+
+
 def _percentile(values: list[float], q: float) -> float:
     if not values:
         return float("nan")
@@ -309,9 +328,12 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
             time.sleep(0.1)
         replayer.play(frames, 2.0, 4)  # warm-up: imports, first allocations, discovery of the detections publisher
         cpu_before = {name: _cpu_s(proc.pid) for name, proc in procs.items()}
+        threads_before = {name: _thread_cpu_s(proc.pid) for name, proc in procs.items()}
         run = replayer.play(frames, args.rate, args.frames)
         run_cpu = {name: (_cpu_s(proc.pid) - cpu_before[name]) * 1e3 / max(1, len(run.published))
                    for name, proc in procs.items()}
+        run_threads = {name: {kind: (s - threads_before[name].get(kind, 0.0)) * 1e3 / max(1, len(run.published))
+                              for kind, s in _thread_cpu_s(proc.pid).items()} for name, proc in procs.items()}
         lat = run.latencies_ms()
         p50, p95 = _percentile(lat, 50), _percentile(lat, 95)
         print(f"[{setup}] replay at {args.rate:g} Hz, {len(run.published)} images: dropped {run.dropped} "
@@ -328,6 +350,10 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
               + ", ".join(f"{name} {ms:.1f} ms" for name, ms in run_cpu.items())
               + f"; total {total_cpu:.1f} ms = {total_cpu / baseline_cpu_ms:.2f}x process_frame's "
               f"{baseline_cpu_ms:.1f} ms (target <= 1.3x)")
+        out["replay"]["cpu_ms_per_image_by_thread"] = run_threads
+        print(f"[{setup}] of which per thread (ms per image; main: spins the executor, other: workers and pools, "
+              "dds: Fast DDS): " + "; ".join(f"{name} " + ", ".join(f"{kind} {ms:.1f}" for kind, ms in kinds.items())
+                                              for name, kinds in run_threads.items()))
         print(f"[{setup}] targets at {args.rate:g} Hz: CPU {total_cpu / baseline_cpu_ms:.2f}x (<= 1.3x), "
               f"dropped {run.dropped} (0), p95 latency {p95 / baseline_ms:.2f}x process_frame's median (<= 2x)")
         sustained, sustained_cpu = 0.0, {}
