@@ -23,7 +23,7 @@ that of 640x480, so larger images of the same scene give the same edges.
 Sub-pixel position: a parabola through the gradient magnitude at the edge
 pixel and one pixel either side along the gradient direction gives the
 offset of the maximum, which on anti-aliased ellipse edges lies closer to
-the true curve than Devernay's axis-aligned variant (``test_edges.py``
+the true curve than Devernay's axis-aligned variant (``test_detection_edges.py``
 checks the accuracy).
 
 Clipped edges: where one side of an edge is saturated (0 or 255 grey

@@ -35,7 +35,7 @@ def coefficient_covariance(conic: np.ndarray, points: np.ndarray, rms: float | N
     normalisation.  ``sigma^2`` is the residual variance ``sum d_i^2 /
     (n - 5)`` (px^2), or ``rms^2 n / (n - 5)`` when ``rms`` is given.
     Checked against finite-difference propagation and Monte Carlo scatter
-    in test_fitting.py.
+    in test_detection_fitting.py.
     """
     pts = check_points(points)
     mat = np.asarray(conic, dtype=float)
