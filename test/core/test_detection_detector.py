@@ -295,6 +295,17 @@ def test_ellipse_cut_into_four_arcs_by_a_cross_is_grouped_from_two_of_them() -> 
     assert abs(e.theta - truth.theta) <= 0.01
 
 
+def _assert_grouped_fit(found, truth: Ellipse) -> None:
+    """A grouped ellipse within a quarter px of the truth (RMS), its centre within 0.15 px, its axes within 0.35 px.
+
+    Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
+    """
+    assert _shape_error(found, truth) <= 0.25
+    e = found.ellipse
+    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.15
+    assert abs(e.a - truth.a) <= 0.35 and abs(e.b - truth.b) <= 0.35
+
+
 def test_outline_whose_chain_runs_on_along_an_occluder_is_grouped_from_clean_arcs() -> None:
     """Frame 16 of the occluded class, seed 3: a blank card covers a quarter of pair_08's second
     ellipse (b = 11.6 px), whose edge chain runs on along the card's edge.  Arcs that take in the
@@ -304,11 +315,7 @@ def test_outline_whose_chain_runs_on_along_an_occluder_is_grouped_from_clean_arc
     truth = next(c for c in frame.truth.cards if c.label == "pair_08").conics[1]
     assert 0.5 <= truth.visible_fraction <= 0.8
     (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
-    # Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
-    assert _shape_error(found, truth.ellipse) <= 0.25
-    e, t = found.ellipse, truth.ellipse
-    assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= 0.15
-    assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+    _assert_grouped_fit(found, truth.ellipse)
 
 
 def test_half_covered_ellipse_whose_clean_arc_is_exact_is_grouped_with_the_arc_beyond_the_occluder() -> None:
@@ -321,11 +328,7 @@ def test_half_covered_ellipse_whose_clean_arc_is_exact_is_grouped_with_the_arc_b
     truth = next(c for c in frame.truth.cards if c.label == "pair_02").conics[0]
     assert 0.5 <= truth.visible_fraction <= 0.7
     (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 5.0]
-    # Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
-    assert _shape_error(found, truth.ellipse) <= 0.25
-    e, t = found.ellipse, truth.ellipse
-    assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= 0.15
-    assert abs(e.a - t.a) <= 0.35 and abs(e.b - t.b) <= 0.35
+    _assert_grouped_fit(found, truth.ellipse)
 
 
 def test_arc_coverage_counts_the_10_degree_bins_of_the_parametric_angle_holding_edgels() -> None:
