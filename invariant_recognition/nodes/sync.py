@@ -175,19 +175,19 @@ class StampPairer(Generic[A, B]):
         dropped: list[Dropped] = []
         jump = self._observe(stamp_ns, side, other, dropped)
         epoch, other_epoch = self._epoch[side], self._epoch[other]
-        if epoch != other_epoch and self._closest(other, epoch, stamp_ns) is None \
-                and self._closest(other, other_epoch, stamp_ns) is not None:
+        match = self._closest(other, epoch, stamp_ns)
+        if match is None and epoch != other_epoch and self._closest(other, other_epoch, stamp_ns) is not None:
             # The sides meet across epochs: the one behind never jumped back, its stamps are the new time's.
             if epoch < other_epoch:
                 self._move_to(side, other_epoch, dropped)
             else:
                 self._move_to(other, epoch, dropped, carry=True)
             epoch = self._epoch[side]
+            match = self._closest(other, epoch, stamp_ns)
         last = self._last_paired.get(epoch, -1)
         if last >= 0 and stamp_ns <= last - self.slop_ns:
             dropped.append(Dropped(side, stamp_ns, "arrived after a newer pair was formed"))
             return Offered([], dropped, jump)
-        match = self._closest(other, epoch, stamp_ns)
         own = self._buffers[side]
         if match is None:
             own[(epoch, stamp_ns)] = item
