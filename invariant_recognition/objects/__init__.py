@@ -1,0 +1,11 @@
+"""3-D objects made of rigidly joined planes (Forsyth et al. §V).
+
+An object's planes carry labels (conic models recognised per plane) or
+circles; its *Euclidean invariants* (angle between planes, centre distance
+over radius, plane separation, ...) do not change with its pose and index
+it in the model base.
+
+- :mod:`.geometry`: the Euclidean invariants of two planes (and the circles
+  on them) from their normals and centres, with degenerate configurations
+  named instead of given a number.
+"""
