@@ -15,6 +15,7 @@ __all__ = [
     "ModelFileError",
     "ModelBaseError",
     "GeometryError",
+    "DegenerateConfiguration",
     "InputError",
     "shown",
 ]
@@ -54,6 +55,11 @@ class ModelBaseError(InvariantRecognitionError):
 
 class GeometryError(InvariantRecognitionError, ValueError):
     """A geometric construction is degenerate (singular conic, collinear points)."""
+
+
+class DegenerateConfiguration(GeometryError):
+    """A view or configuration an invariant is not defined for (a circle seen edge-on, coincident
+    centres); the message says which."""
 
 
 def shown(value: object, limit: int = 60) -> str:
