@@ -32,7 +32,8 @@ change of a value divided by the step squared: ``J C J^T`` where the value
 is differentiable, and still the spread where an acute angle folds at 0 or
 90 degrees (there a central difference would wrongly give zero).
 ``focal_rate`` is the central difference over ``f (1 +/- FOCAL_STEP)``
-(principal point fixed), per percent.  A value whose perturbed configuration
+(principal point fixed), per percent; where the value turns back at ``f``
+(an acute angle folding at 0 or 90 degrees) the forward change instead.  A value whose perturbed configuration
 is no longer solvable (a circle so thin that its noise makes it no ellipse)
 has ``sigma = inf``.
 """
@@ -52,7 +53,7 @@ from ..pose._checks import as_camera_matrix, as_positive
 from ..pose.backprojection import BackProjection, refine_pose
 from ..pose.circle import circle_poses
 from ..pose.homography import PlanePose
-from .geometry import INVARIANT_NAMES, FacePairInvariants, face_pair_invariants
+from .geometry import COINCIDENT_TOLERANCE, INVARIANT_NAMES, FacePairInvariants, face_pair_invariants
 
 __all__ = [
     "SIGMA_STEP",
@@ -159,10 +160,12 @@ class _Side:
         conics: Sequence[np.ndarray],
         covariances: Sequence[np.ndarray | None],
         solve: Callable[[tuple[np.ndarray, ...], np.ndarray], list[_Plane]],
+        planes: list[_Plane] | None = None,
     ) -> None:
         self.conics = tuple(c / np.linalg.norm(c) for c in conics)
         self.covariances = tuple(covariances)
         self.solve = solve
+        self.planes = planes  # the planes of the unperturbed conics under the given K, when already solved
 
     def directions(self) -> list[tuple[int, np.ndarray]]:
         """``(conic index, 3x3 matrix step)`` for each principal direction of each covariance."""
@@ -178,23 +181,25 @@ class _Side:
         return out
 
 
-def plane_angle(first: LabelView, second: LabelView, K: np.ndarray) -> EuclideanMeasurement:
+def plane_angle(
+    first: LabelView, second: LabelView, K: np.ndarray, *, sensitivities: bool = True
+) -> EuclideanMeasurement:
     """Euclidean invariants of the planes of two recognised labels (§V-A).
 
     ``K``: 3x3 camera matrix, pixels.  Values: ``angle_deg`` between the
     planes, and ``d_c`` (metres), ``theta_n1_deg``, ``theta_n2_deg``,
     ``theta_u_deg`` of the vector joining the label frames' origins
     (``pose.t``); for parallel planes ``theta_u_deg`` is degenerate and
-    ``separation`` (metres) is given.  :class:`CalibrationError` for a bad
+    ``separation`` (metres) is given.  ``sensitivities`` False: sigma and
+    focal rate are NaN and the poses are not solved again (a quick look at
+    many pairs).  :class:`CalibrationError` for a bad
     ``K``; :class:`InputError` for conics or covariances of the wrong shape
     or not finite, or fewer than two conics per label.
     """
     k = as_camera_matrix(K)
     sides = [_label_side(view, name) for view, name in ((first, "first"), (second, "second"))]
     planes = [_Plane(view.pose.R[:, 2].copy(), view.pose.t.copy()) for view in (first, second)]
-    base = face_pair_invariants(planes[0].normal, planes[0].centre, planes[1].normal, planes[1].centre)
-    return _measure(sides, k, [(0, 0)], lambda a, b, parallel: face_pair_invariants(
-        a.normal, a.centre, b.normal, b.centre, parallel=parallel), {(0, 0): (base, planes)})[0]
+    return _measure(sides, k, [(0, 0)], None, None, {(0, 0): planes}, sensitivities)[0]
 
 
 def circle_pair_solutions(
@@ -204,6 +209,8 @@ def circle_pair_solutions(
     radius1: float = 1.0,
     radius2: float | None = None,
     covariances: Sequence[np.ndarray | None] = (None, None),
+    *,
+    sensitivities: bool = True,
 ) -> tuple[EuclideanMeasurement, ...]:
     """The four solutions (Table VII) of two circles on two planes (§V-B).
 
@@ -211,7 +218,9 @@ def circle_pair_solutions(
     ``K``: 3x3 camera matrix, pixels; ``radius1``, ``radius2``: the circles'
     radii in any one unit (``radius2`` None: equal to ``radius1``); the
     centres and lengths come out in that unit.  ``covariances``: the conics'
-    6x6 fitter covariances or None.  Solution ``2 i + j`` takes pose ``i``
+    6x6 fitter covariances or None.  ``sensitivities`` False: sigma and
+    focal rate NaN, nothing solved again (a quick look-up of many
+    pairs).  Solution ``2 i + j`` takes pose ``i``
     of circle 1 and pose ``j`` of circle 2 (``choice = (i, j)``); pose 0 of
     a circle is the one whose normal has the larger camera-x component.
     ``radius_ratio`` is ``radius1 / d_c``.
@@ -225,7 +234,7 @@ def circle_pair_solutions(
     """
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
     choices = [(i, j) for i in (0, 1) for j in (0, 1)]
-    found = _measure(sides, k, choices, _circle_combiner(r1, None))
+    found = _measure(sides, k, choices, r1, None, None, sensitivities)
     if all(m.value("d_c") == 0.0 or "d_c" in m.degenerate for m in found):
         raise DegenerateConfiguration("coincident centres: the two circles' centres coincide in every solution")
     return tuple(found)
@@ -238,6 +247,8 @@ def parallel_circles(
     radius1: float = 1.0,
     radius2: float | None = None,
     covariances: Sequence[np.ndarray | None] = (None, None),
+    *,
+    sensitivities: bool = True,
 ) -> EuclideanMeasurement:
     """Two circles on parallel planes (§V-B 2, Table IX): the solution whose normals are nearest parallel.
 
@@ -250,12 +261,12 @@ def parallel_circles(
     :func:`circle_pair_solutions`.
     """
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
-    planes = [side.solve(side.conics, k) for side in sides]
+    planes = [side.planes or side.solve(side.conics, k) for side in sides]
     choices = [(i, j) for i in (0, 1) for j in (0, 1)]
     angles = [face_pair_invariants(planes[0][i].normal, planes[0][i].centre, planes[1][j].normal,
                                    planes[1][j].centre).values["angle_deg"] for i, j in choices]
     choice = choices[int(np.argmin(angles))]
-    found = _measure(sides, k, [choice], _circle_combiner(r1, True))[0]
+    found = _measure(sides, k, [choice], r1, True, None, sensitivities)[0]
     if found.value("d_c") == 0.0:
         raise DegenerateConfiguration("coincident centres: the two circles' centres coincide")
     return found
@@ -357,8 +368,8 @@ def _circle_sides(
         raise DegenerateConfiguration("coincident centres: conic1 and conic2 are the same image curve")
     sides = []
     for n, (conic, radius) in enumerate(((c1, r1), (c2, r2))):
-        _circle_planes(conic, k, radius, f"circle {n + 1}")  # rejects an edge-on circle now, with its name
-        sides.append(_Side([conic], [covs[n]], _circle_solver(radius, f"circle {n + 1}")))
+        name = f"circle {n + 1}"
+        sides.append(_Side([conic], [covs[n]], _circle_solver(radius, name), _circle_planes(conic, k, radius, name)))
     return k, sides, r1
 
 
@@ -382,16 +393,6 @@ def _circle_planes(conic: np.ndarray, k: np.ndarray, radius: float, name: str) -
     return planes
 
 
-def _circle_combiner(
-    radius1: float, parallel: bool | None
-) -> Callable[[_Plane, _Plane, bool | None], FacePairInvariants]:
-    def combine(a: _Plane, b: _Plane, fixed: bool | None) -> FacePairInvariants:
-        return face_pair_invariants(a.normal, a.centre, b.normal, b.centre, radius=radius1,
-                                    parallel=parallel if fixed is None else fixed)
-
-    return combine
-
-
 # --- propagation ----------------------------------------------------------------------------------------
 
 
@@ -399,34 +400,38 @@ def _measure(
     sides: list[_Side],
     k: np.ndarray,
     choices: list[tuple[int, int]],
-    combine: Callable[[_Plane, _Plane, bool | None], FacePairInvariants],
-    reported: Mapping[tuple[int, int], tuple[FacePairInvariants, list[_Plane]]] | None = None,
+    radius: float | None,
+    parallel: bool | None,
+    reported: Mapping[tuple[int, int], list[_Plane]] | None = None,
+    sensitivities: bool = True,
 ) -> list[EuclideanMeasurement]:
     """Measurements of ``choices`` (pose index per side) with sigma and focal rate (module docstring).
 
-    ``reported``: per choice the invariants and planes to report instead of
-    the solved ones (a label's recognised pose); the sensitivities are those
-    of the solved ones.
+    ``radius``: the first circle's radius (None for labels); ``parallel``:
+    as for :func:`~.geometry.face_pair_invariants`.  ``reported``: per
+    choice the planes whose invariants to report instead of the solved ones
+    (a label's recognised pose); the sensitivities are those of the solved
+    ones.  ``sensitivities`` False: sigma and focal rate NaN, nothing
+    solved again.  All perturbed configurations are evaluated at once
+    (:func:`_invariant_rows`).
     """
-    base_planes = [side.solve(side.conics, k) for side in sides]
-    base = {ch: combine(base_planes[0][ch[0]], base_planes[1][ch[1]], None) for ch in choices}
-    shown = {ch: (reported or {}).get(ch, (base[ch], [base_planes[0][ch[0]], base_planes[1][ch[1]]]))
-             for ch in choices}
-    squares = {ch: dict.fromkeys(shown[ch][0].values, 0.0) for ch in choices}
-
-    def evaluate(planes: list[list[_Plane] | None]) -> dict[tuple[int, int], FacePairInvariants | None]:
-        out = {}
+    out = []
+    if not sensitivities:
         for ch in choices:
-            a, b = planes[0], planes[1]
-            out[ch] = None if a is None or b is None else combine(a[ch[0]], b[ch[1]], base[ch].parallel)
+            planes = (reported or {}).get(ch) or [(sides[s].planes or sides[s].solve(sides[s].conics, k))[ch[s]]
+                                                  for s in (0, 1)]
+            inv = face_pair_invariants(planes[0].normal, planes[0].centre, planes[1].normal, planes[1].centre,
+                                       radius=radius, parallel=parallel)
+            values = {name: Measured(float(inv.values[name]), math.nan, math.nan)
+                      for name in INVARIANT_NAMES if name in inv.values}
+            out.append(_measurement(values, inv, planes, ch))
         return out
-
-    def solved(s: int, conics: tuple[np.ndarray, ...], camera: np.ndarray) -> list[_Plane] | None:
-        try:
-            return _matched(sides[s].solve(conics, camera), base_planes[s])
-        except GeometryError:
-            return None
-
+    base_planes = [side.planes or side.solve(side.conics, k) for side in sides]
+    # Trials: the unperturbed solution, the focal pair, then each conic moved along each direction.
+    trials: list[list[list[_Plane] | None]] = [list(base_planes)]
+    for sign in (1.0, -1.0):
+        camera = _scaled_focal(k, 1.0 + sign * FOCAL_STEP)
+        trials.append([_solved(side, side.conics, camera, base_planes[s]) for s, side in enumerate(sides)])
     have_sigma = all(cov is not None for side in sides for cov in side.covariances)
     if have_sigma:
         for s, side in enumerate(sides):
@@ -435,29 +440,60 @@ def _measure(
                     moved = list(side.conics)
                     moved[index] = side.conics[index] + sign * SIGMA_STEP * step
                     trial: list[list[_Plane] | None] = list(base_planes)
-                    trial[s] = solved(s, tuple(moved), k)
-                    for ch, inv in evaluate(trial).items():
-                        for name in squares[ch]:
-                            change = _change(inv, base[ch], name)
-                            squares[ch][name] += change * change / (2 * SIGMA_STEP**2)
-    rates: dict[tuple[int, int], dict[str, float]] = {}
-    focal = []
-    for sign in (1.0, -1.0):
-        camera = _scaled_focal(k, 1.0 + sign * FOCAL_STEP)
-        focal.append(evaluate([solved(s, side.conics, camera) for s, side in enumerate(sides)]))
+                    trial[s] = _solved(side, tuple(moved), k, base_planes[s])
+                    trials.append(trial)
     for ch in choices:
-        rates[ch] = {name: _rate(focal[0][ch], focal[1][ch], name) for name in squares[ch]}
-    out = []
-    for ch in choices:
-        inv, planes = shown[ch]
-        values = {name: Measured(float(inv.values[name]),
-                                 math.sqrt(squares[ch][name]) if have_sigma else math.nan,
-                                 rates[ch][name])
-                  for name in INVARIANT_NAMES if name in inv.values}
-        out.append(EuclideanMeasurement(
-            values, dict(inv.degenerate), np.stack([p.normal for p in planes]),
-            np.stack([p.centre for p in planes]), ch, inv.parallel))
+        planes = (reported or {}).get(ch, [base_planes[0][ch[0]], base_planes[1][ch[1]]])
+        inv = face_pair_invariants(planes[0].normal, planes[0].centre, planes[1].normal, planes[1].centre,
+                                   radius=radius, parallel=parallel)
+        rows = _invariant_rows(
+            [None if t[0] is None or t[1] is None else (t[0][ch[0]], t[1][ch[1]]) for t in trials],
+            radius, inv.parallel)
+        values = {}
+        for name in INVARIANT_NAMES:
+            if name not in inv.values:
+                continue
+            row = rows.get(name)
+            if row is None:  # the solved configuration lacks it where the reported one has it
+                sigma, rate = math.inf, math.inf
+            else:
+                rate = _focal_rate(float(row[0]), float(row[1]), float(row[2]))
+                changes = row[3:] - row[0]
+                sigma = math.sqrt(float(changes @ changes) / (2 * SIGMA_STEP**2)) if have_sigma else math.nan
+                if have_sigma and math.isnan(sigma):
+                    sigma = math.inf
+            values[name] = Measured(float(inv.values[name]), sigma, rate)
+        out.append(_measurement(values, inv, planes, ch))
     return out
+
+
+def _measurement(
+    values: dict[str, Measured], inv: FacePairInvariants, planes: list[_Plane], choice: tuple[int, int]
+) -> EuclideanMeasurement:
+    return EuclideanMeasurement(values, dict(inv.degenerate), np.stack([p.normal for p in planes]),
+                                np.stack([p.centre for p in planes]), choice, inv.parallel)
+
+
+def _focal_rate(base: float, longer: float, shorter: float) -> float:
+    """Change per +1 % focal length from the values at ``f``, ``f (1 + FOCAL_STEP)``, ``f (1 - FOCAL_STEP)``.
+
+    The central difference; where the value turns back at ``f`` (both
+    changes of one sign: an acute angle folding at 0 or 90 degrees) the
+    forward change, whose size is what a longer focal length does there.
+    """
+    if not (math.isfinite(longer) and math.isfinite(shorter)):
+        return math.inf
+    up, down = longer - base, shorter - base
+    per_step = up if up * down > 0 else (longer - shorter) / 2
+    return per_step / (FOCAL_STEP * 100.0)
+
+
+def _solved(side: _Side, conics: tuple[np.ndarray, ...], camera: np.ndarray, base: list[_Plane]) -> list[_Plane] | None:
+    """The side's planes from perturbed ``conics`` or ``camera``, in the order of ``base``; None if unsolvable."""
+    try:
+        return _matched(side.solve(conics, camera), base)
+    except GeometryError:
+        return None
 
 
 def _matched(found: list[_Plane], base: list[_Plane]) -> list[_Plane]:
@@ -470,17 +506,55 @@ def _matched(found: list[_Plane], base: list[_Plane]) -> list[_Plane]:
     return found
 
 
-def _change(inv: FacePairInvariants | None, base: FacePairInvariants, name: str) -> float:
-    if inv is None or name not in inv.values or name not in base.values:
-        return math.inf
-    return float(inv.values[name]) - float(base.values[name])
+def _invariant_rows(
+    pairs: Sequence[tuple[_Plane, _Plane] | None], radius: float | None, parallel: bool
+) -> dict[str, np.ndarray]:
+    """:func:`~.geometry.face_pair_invariants` of many plane pairs at once: name to one value per pair.
+
+    The same definitions, vectorised (a value that is degenerate for a pair,
+    or a pair that is None, is NaN); names that ``parallel`` or a missing
+    ``radius`` leave undefined are absent.
+    """
+    nan = np.full(3, math.nan)
+    n1 = _unit_rows(np.array([nan if p is None else p[0].normal for p in pairs]))
+    n2 = _unit_rows(np.array([nan if p is None else p[1].normal for p in pairs]))
+    c1 = np.array([nan if p is None else p[0].centre for p in pairs])
+    c2 = np.array([nan if p is None else p[1].centre for p in pairs])
+    u = c2 - c1
+    d_c = np.linalg.norm(u, axis=1)
+    scale = np.maximum(np.maximum(np.linalg.norm(c1, axis=1), np.linalg.norm(c2, axis=1)), radius or 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        apart = np.where(d_c > COINCIDENT_TOLERANCE * np.maximum(scale, 1e-300), d_c, math.nan)
+        rows = {"angle_deg": _line_angles(n1, n2), "d_c": d_c,
+                "theta_n1_deg": _line_angles(u, n1) + 0 * apart, "theta_n2_deg": _line_angles(u, n2) + 0 * apart}
+        if radius is not None:
+            rows["radius_ratio"] = radius / apart
+        if parallel:
+            dots = np.einsum("ij,ij->i", n1, n2)
+            normal = n1 + np.where(dots >= 0, 1.0, -1.0)[:, None] * n2
+            separation = np.abs(np.einsum("ij,ij->i", u, normal)) / np.linalg.norm(normal, axis=1)
+            rows["separation"] = separation
+            if radius is not None:
+                rows["separation_ratio"] = separation / radius
+        else:
+            rows["theta_u_deg"] = _line_angles(u, _cross_rows(n1, n2)) + 0 * apart
+    return rows
 
 
-def _rate(plus: FacePairInvariants | None, minus: FacePairInvariants | None, name: str) -> float:
-    """Central difference per +1 % focal length."""
-    if plus is None or minus is None or name not in plus.values or name not in minus.values:
-        return math.inf
-    return (float(plus.values[name]) - float(minus.values[name])) / (2 * FOCAL_STEP * 100.0)
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=1)[:, None]
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
+def _line_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`~.geometry.line_angle_deg` (acute angle between lines, degrees)."""
+    across = np.linalg.norm(_cross_rows(a, b), axis=1)
+    along = np.abs(np.einsum("ij,ij->i", a, b))
+    return np.degrees(np.arctan2(across, along))
 
 
 def _scaled_focal(k: np.ndarray, factor: float) -> np.ndarray:

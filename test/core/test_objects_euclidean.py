@@ -7,8 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from invariant_recognition.conic import Ellipse
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
+from invariant_recognition.detection.detector import detect_conics
+from invariant_recognition.detection.fitting import fit_conic
+from invariant_recognition.detection.fitting.covariance import coefficient_covariance
 from invariant_recognition.errors import CalibrationError, DegenerateConfiguration, GeometryError, InputError
+from invariant_recognition.objects import euclidean
 from invariant_recognition.objects.euclidean import (
     EuclideanMeasurement,
     LabelView,
@@ -18,7 +23,7 @@ from invariant_recognition.objects.euclidean import (
     parallel_circles,
     plane_angle,
 )
-from invariant_recognition.objects.geometry import FacePairInvariants, face_pair_invariants
+from invariant_recognition.objects.geometry import FacePairInvariants, face_pair_invariants, line_angle_deg
 from invariant_recognition.pose.conic_pair import pose_from_conic_pair
 from invariant_recognition.render import (
     SCENE_INTRINSICS,
@@ -64,10 +69,15 @@ def _parallel_discs(separation: float, radii: tuple[float, float] = (32.0, 30.0)
     return RigidObject("glass", tuple(faces))
 
 
-def _view(item: RigidObject, seed: int, slant_max_deg: float = 40.0) -> FrameTruth:
+def _pose(item: RigidObject, seed: int, slant_max_deg: float = 40.0) -> Pose:
     rng = np.random.default_rng(seed)
-    pose = random_view(rng, SCENE_INTRINSICS, item, slant_max_deg=slant_max_deg, distance_m=(0.35, 0.6))
-    return render_frame(SCENE_INTRINSICS, [Placement(item, pose)], RenderSettings(supersampling=1)).truth
+    return random_view(rng, SCENE_INTRINSICS, item, slant_max_deg=slant_max_deg, distance_m=(0.35, 0.6))
+
+
+def _view(item: RigidObject, seed: int, slant_max_deg: float = 40.0, camera: Intrinsics = SCENE_INTRINSICS) -> FrameTruth:
+    """Exact ground truth of ``item`` seen from a random view ``seed`` (the image is not needed)."""
+    placement = Placement(item, _pose(item, seed, slant_max_deg))
+    return render_frame(camera, [placement], RenderSettings(supersampling=1)).truth
 
 
 def _face_cards(truth: FrameTruth) -> list[CardTruth]:
@@ -247,3 +257,220 @@ def test_choose_solution_rejects_unknown_names_and_bad_tolerances() -> None:
 def test_degenerate_configuration_is_a_geometry_error() -> None:
     assert issubclass(DegenerateConfiguration, GeometryError)
     assert Measured(1.0, 0.1, 0.0).value == 1.0
+
+
+# --- sensitivities ---------------------------------------------------------------------------------------
+
+NOISE_PX = 0.3
+POINTS = 150
+
+
+def _covariance(conic: np.ndarray) -> np.ndarray:
+    """The fitter's first-order covariance of ``conic`` fitted to POINTS points with NOISE_PX pixel noise."""
+    points = sample_ellipse(matrix_to_ellipse(conic), POINTS)
+    return coefficient_covariance(conic / np.linalg.norm(conic), points, rms=NOISE_PX)
+
+
+def _noisy(conic: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    points = sample_ellipse(matrix_to_ellipse(conic), POINTS) + rng.normal(0.0, NOISE_PX, (POINTS, 2))
+    return fit_conic(points, covariance=False).matrix
+
+
+def _nearest(found: tuple[EuclideanMeasurement, ...], normals: np.ndarray) -> EuclideanMeasurement:
+    """The solution whose normals are nearest ``normals`` (2, 3)."""
+    return max(found, key=lambda m: float(np.einsum("ij,ij->", m.normals, normals)))
+
+
+def _assert_sigma_is_the_spread(found: EuclideanMeasurement, samples: dict[str, list[float]], names: tuple[str, ...]) -> None:
+    for name in names:
+        spread = float(np.std(samples[name]))
+        # Monte Carlo std of a std with n >= 100 samples: about 7 %.
+        assert found.values[name].sigma == pytest.approx(spread, rel=0.25), name
+
+
+def test_circle_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> None:
+    cards = _face_cards(_view(_hinged_discs(60.0), 21))
+    exact = [c.conics[0].image_conic for c in cards]
+    truth = _truth_of(cards, 20.0)
+    found = circle_pair_solutions(*exact, K, 20.0, covariances=[_covariance(c) for c in exact])
+    best = found[choose_solution(found, truth)]
+    rng = np.random.default_rng(22)
+    names = ("angle_deg", "d_c", "theta_n1_deg", "theta_n2_deg", "radius_ratio")
+    samples: dict[str, list[float]] = {name: [] for name in names}
+    for _ in range(300):
+        trial = _nearest(circle_pair_solutions(*(_noisy(c, rng) for c in exact), K, 20.0, sensitivities=False),
+                         best.normals)
+        for name in names:
+            samples[name].append(trial.values[name].value)
+    _assert_sigma_is_the_spread(best, samples, names)
+
+
+def test_parallel_circles_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> None:
+    cards = _face_cards(_view(_parallel_discs(84.0), 23))
+    exact = [c.conics[0].image_conic for c in cards]
+    found = parallel_circles(*exact, K, 32.0, 30.0, covariances=[_covariance(c) for c in exact])
+    rng = np.random.default_rng(24)
+    names = ("separation", "separation_ratio", "d_c")
+    samples: dict[str, list[float]] = {name: [] for name in names}
+    for _ in range(300):
+        trial = parallel_circles(*(_noisy(c, rng) for c in exact), K, 32.0, 30.0, sensitivities=False)
+        for name in names:
+            samples[name].append(trial.values[name].value)
+    _assert_sigma_is_the_spread(found, samples, names)
+
+
+def test_label_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> None:
+    cards = _face_cards(_view(catalogue_item("wedge_60"), 25))
+    views = [_label_view(card, tuple(_covariance(c.image_conic) for c in card.conics)) for card in cards]
+    found = plane_angle(*views, K)
+    rng = np.random.default_rng(26)
+    # theta_u_deg is 90 degrees on this object, where the folded angle's spread is not its std.
+    names = ("angle_deg", "d_c", "theta_n1_deg", "theta_n2_deg")
+    samples: dict[str, list[float]] = {name: [] for name in names}
+    for _ in range(100):
+        noisy = []
+        for view in views:
+            images = tuple(_noisy(c, rng) for c in view.image_conics)
+            noisy.append(LabelView(pose_from_conic_pair(K, view.model_conics, images).pose, images, view.model_conics))
+        trial = plane_angle(*noisy, K, sensitivities=False)
+        for name in names:
+            samples[name].append(trial.values[name].value)
+    _assert_sigma_is_the_spread(found, samples, names)
+
+
+def _scaled_camera(factor: float) -> Intrinsics:
+    k = K.copy()
+    k[0, 0] *= factor
+    k[1, 1] *= factor
+    return Intrinsics(SCENE_INTRINSICS.width, SCENE_INTRINSICS.height, k)
+
+
+# The images are taken by a camera whose focal length is 0.1 % shorter than K says: K's is 0.1 % too long.
+ERROR_PERCENT = 0.1
+TRUE_FOCAL = 1.0 / (1.0 + ERROR_PERCENT / 100.0)
+
+
+def _assert_focal_rate_predicts(found: EuclideanMeasurement, truth: FacePairInvariants, length_scale: float) -> None:
+    """``found`` solved with K from images of a camera TRUE_FOCAL times K's: its error is rate * ERROR_PERCENT."""
+    for name, measured in found.values.items():
+        if name not in truth.values:
+            continue
+        expected = truth.values[name] * (length_scale if name in ("d_c", "separation") else 1.0)
+        error = measured.value - expected
+        # To first order: the second-order terms are below 2 % of the change here, 5 % at a fold of an
+        # acute angle (0 or 90 degrees, where the rate is a forward difference); the floor is rounding.
+        fold = name.endswith("_deg") and min(abs(expected), abs(expected - 90.0)) < 1e-6
+        floor = 1e-6 if name.endswith("_deg") else 1e-8 * max(abs(expected), 1e-3)
+        assert error == pytest.approx(measured.focal_rate * ERROR_PERCENT, rel=0.05 if fold else 0.02, abs=floor), name
+
+
+@pytest.mark.parametrize(("angle", "seed"), [(90.0, 31), (45.0, 32)])
+def test_circle_focal_rate_predicts_the_error_of_a_focal_length_error(angle: float, seed: int) -> None:
+    obj = _hinged_discs(angle)
+    cards = _face_cards(_view(obj, seed, camera=_scaled_camera(TRUE_FOCAL)))
+    truth = _truth_of(cards, 20.0)
+    found = circle_pair_solutions(*(c.conics[0].image_conic for c in cards), K, 20.0)
+    best = found[choose_solution(found, truth, {"angle_deg": 2.0})]
+    assert abs(best.values["d_c"].value - truth.values["d_c"]) > 1e-5 * truth.values["d_c"]  # the error is real
+    _assert_focal_rate_predicts(best, truth, 1.0)
+
+
+def test_parallel_circles_focal_rate_predicts_the_error_of_a_focal_length_error() -> None:
+    cards = _face_cards(_view(_parallel_discs(38.0), 33, camera=_scaled_camera(TRUE_FOCAL)))
+    found = parallel_circles(*(c.conics[0].image_conic for c in cards), K, 32.0, 30.0)
+    _assert_focal_rate_predicts(found, _truth_of(cards, 32.0, parallel=True), 1.0)
+
+
+def test_label_focal_rate_predicts_the_error_of_a_focal_length_error() -> None:
+    cards = _face_cards(_view(catalogue_item("wedge_60"), 34, camera=_scaled_camera(TRUE_FOCAL)))
+    # The labels' poses solved afresh with the wrong K, as the recognizer would.
+    found = plane_angle(*(_label_view(card) for card in cards), K)
+    _assert_focal_rate_predicts(found, _truth_of(cards, None), 1e-3)
+
+
+def test_without_sensitivities_sigma_and_focal_rate_are_nan() -> None:
+    good, other = _two_circles()
+    found = circle_pair_solutions(good, other, K, 20.0, covariances=(_covariance(good), _covariance(other)),
+                                  sensitivities=False)
+    assert all(math.isnan(v.sigma) and math.isnan(v.focal_rate) for m in found for v in m.values.values())
+    again = circle_pair_solutions(good, other, K, 20.0)
+    for a, b in zip(found, again):
+        assert {n: v.value for n, v in a.values.items()} == {n: v.value for n, v in b.values.items()}
+
+
+def test_the_batched_invariants_are_face_pair_invariants() -> None:
+    rng = np.random.default_rng(41)
+    for parallel in (False, True):
+        planes = []
+        for _ in range(50):
+            n1, n2 = rng.normal(size=3), rng.normal(size=3)
+            planes.append((euclidean._Plane(n1 / np.linalg.norm(n1), rng.normal(size=3)),
+                           euclidean._Plane(n2 / np.linalg.norm(n2), rng.normal(size=3))))
+        rows = euclidean._invariant_rows(planes, 0.7, parallel)
+        for k, (a, b) in enumerate(planes):
+            inv = face_pair_invariants(a.normal, a.centre, b.normal, b.centre, radius=0.7, parallel=parallel)
+            assert set(rows) == set(inv.values)
+            for name, value in inv.values.items():
+                assert rows[name][k] == pytest.approx(value, rel=1e-12, abs=1e-12), name
+    # A pair that could not be solved is NaN throughout.
+    assert all(math.isnan(row[0]) for row in euclidean._invariant_rows([None], 0.7, False).values())
+
+
+# --- detected conics -------------------------------------------------------------------------------------
+
+SETTINGS = RenderSettings(supersampling=4, blur_sigma_px=1.0, noise_sigma=2.0)
+
+
+def _detected(item: RigidObject, seed: int) -> tuple[list[CardTruth], list]:
+    """The faces' truth, and per face the detected conics nearest each of its exact image conics."""
+    placement = Placement(item, _pose(item, seed, 40.0))
+    frame = render_frame(SCENE_INTRINSICS, [placement], SETTINGS, seed=seed)
+    cards = _face_cards(frame.truth)
+    detections = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).conics if c.kind == "exact" and c.ellipse]
+    found = []
+    for card in cards:
+        per_face = []
+        for conic in card.conics:
+            e = matrix_to_ellipse(conic.image_conic)
+            near = min(detections, key=lambda d: math.hypot(d.ellipse.cx - e.cx, d.ellipse.cy - e.cy)
+                       + abs(d.ellipse.a - e.a) + abs(d.ellipse.b - e.b))
+            # The detection is this curve: centre and axes within a pixel.
+            assert math.hypot(near.ellipse.cx - e.cx, near.ellipse.cy - e.cy) < 1.0
+            assert abs(near.ellipse.a - e.a) < 1.0 and abs(near.ellipse.b - e.b) < 1.0
+            per_face.append(near)
+        found.append(per_face)
+    return cards, found
+
+
+@pytest.mark.parametrize(("angle", "seed"), [(90.0, 51), (45.0, 52), (0.0, 53)])
+def test_detected_circles_give_the_angle_within_1_deg_and_d_c_within_1_percent(angle: float, seed: int) -> None:
+    cards, found = _detected(_hinged_discs(angle), seed)
+    truth = _truth_of(cards, 20.0)
+    solutions = circle_pair_solutions(found[0][0].matrix, found[1][0].matrix, K, 20.0,
+                                      covariances=(found[0][0].covariance, found[1][0].covariance))
+    index = choose_solution(solutions, truth)
+    assert index is not None
+    best = solutions[index]
+    assert best.values["angle_deg"].value == pytest.approx(angle, abs=1.0)
+    assert best.values["d_c"].value == pytest.approx(truth.values["d_c"], rel=0.01)
+    assert best.values["radius_ratio"].value == pytest.approx(truth.values["radius_ratio"], rel=0.01)
+    assert all(0 < v.sigma < math.inf and math.isfinite(v.focal_rate) for v in best.values.values())
+
+
+@pytest.mark.parametrize("seed", [54, 55])
+def test_detected_labels_give_the_angle_within_1_deg_and_d_c_within_1_percent(seed: int) -> None:
+    cards, found = _detected(catalogue_item("wedge_60"), seed)
+    views = []
+    for card, detections in zip(cards, found):
+        models = tuple(MM_TO_M @ c.plane_conic @ MM_TO_M for c in card.conics)
+        images = tuple(d.matrix for d in detections)
+        views.append(LabelView(pose_from_conic_pair(K, models, images).pose, images, models,
+                               tuple(d.covariance for d in detections)))
+    truth = _truth_of(cards, None)
+    found_angle = plane_angle(*views, K)
+    assert found_angle.values["angle_deg"].value == pytest.approx(60.0, abs=1.0)
+    assert found_angle.values["d_c"].value == pytest.approx(truth.values["d_c"] * 1e-3, rel=0.01)
+    # The measured normals are the faces' within a degree.
+    for k, card in enumerate(cards):
+        assert line_angle_deg(found_angle.normals[k], card.pose.R[:, 2]) < 1.0
+    assert all(0 < v.sigma < math.inf for v in found_angle.values.values())
