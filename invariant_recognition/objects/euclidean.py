@@ -91,9 +91,10 @@ class Measured(NamedTuple):
     ``d_c`` and ``separation`` (metres for labels, the radius's unit for
     circles), dimensionless for ratios.  ``sigma``: first-order standard
     deviation propagated from the image conics' covariances, same unit (NaN
-    when not every conic has a covariance, inf when a perturbation within
-    the noise makes the configuration unsolvable).  ``focal_rate``:
-    first-order change of ``value`` per +1 % focal-length error, same unit.
+    when not every conic has a covariance or sensitivities were not asked
+    for, inf when a perturbation within the noise makes the configuration
+    unsolvable).  ``focal_rate``: first-order change of ``value`` per +1 %
+    focal-length error, same unit (NaN when not asked for).
     """
 
     value: float
@@ -225,19 +226,19 @@ def circle_pair_solutions(
     a circle is the one whose normal has the larger camera-x component.
     ``radius_ratio`` is ``radius1 / d_c``.
 
+    A solution whose two centres coincide (concentric circles) has ``d_c``
+    0 and the centre-vector angles and ``radius_ratio`` degenerate.
+
     Raises :class:`DegenerateConfiguration` for a circle seen edge-on (its
     image not a proper ellipse, its cone not a real elliptic cone) and for
-    coincident centres (both conics one curve, or the centres coinciding in
-    every solution); :class:`CalibrationError` for a bad ``K``;
+    coincident centres given as one curve twice (the two conics the same
+    up to scale); :class:`CalibrationError` for a bad ``K``;
     :class:`InputError` for wrong shapes, non-finite entries or radii that
     are not positive.
     """
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
     choices = [(i, j) for i in (0, 1) for j in (0, 1)]
-    found = _measure(sides, k, choices, r1, None, None, sensitivities)
-    if all(m.value("d_c") == 0.0 or "d_c" in m.degenerate for m in found):
-        raise DegenerateConfiguration("coincident centres: the two circles' centres coincide in every solution")
-    return tuple(found)
+    return tuple(_measure(sides, k, choices, r1, None, None, sensitivities))
 
 
 def parallel_circles(
@@ -257,8 +258,9 @@ def parallel_circles(
     of the radii), ``separation_ratio`` (``separation / radius1``),
     ``angle_deg`` (the residual non-parallelism of the chosen solution),
     ``d_c``, ``theta_n1_deg``, ``theta_n2_deg`` and ``radius_ratio``;
-    ``theta_u_deg`` is degenerate.  Same errors as
-    :func:`circle_pair_solutions`.
+    ``theta_u_deg`` is degenerate.  Concentric circles on one plane (a
+    ring) give ``separation`` 0 with the centre-vector angles degenerate.
+    Same errors as :func:`circle_pair_solutions`.
     """
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
     planes = [side.planes or side.solve(side.conics, k) for side in sides]
@@ -266,10 +268,7 @@ def parallel_circles(
     angles = [face_pair_invariants(planes[0][i].normal, planes[0][i].centre, planes[1][j].normal,
                                    planes[1][j].centre).values["angle_deg"] for i, j in choices]
     choice = choices[int(np.argmin(angles))]
-    found = _measure(sides, k, [choice], r1, True, None, sensitivities)[0]
-    if found.value("d_c") == 0.0:
-        raise DegenerateConfiguration("coincident centres: the two circles' centres coincide")
-    return found
+    return _measure(sides, k, [choice], r1, True, None, sensitivities)[0]
 
 
 def allowed_deviation(name: str, tolerance: float, model_value: float) -> float:

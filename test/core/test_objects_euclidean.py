@@ -158,6 +158,19 @@ def test_parallel_circles_give_the_exact_separation_on_exact_conics(separation: 
     assert "parallel" in found.degenerate["theta_u_deg"]
 
 
+def test_concentric_circles_of_a_ring_have_coincident_centres_and_no_separation() -> None:
+    ring = _face_cards(_view(catalogue_item("circles_90"), 8))[0]  # a ring: circles of 24 and 16 mm, one plane
+    outer, inner = (c.image_conic for c in ring.conics)
+    found = parallel_circles(outer, inner, K, 24.0, 16.0)
+    assert found.values["angle_deg"].value == pytest.approx(0.0, abs=1e-6)
+    assert found.values["d_c"].value == 0.0
+    assert found.values["separation"].value == pytest.approx(0.0, abs=1e-9)
+    for name in ("theta_n1_deg", "theta_n2_deg", "radius_ratio"):
+        assert name not in found.values and "coincident centres" in found.degenerate[name]
+    solutions = circle_pair_solutions(outer, inner, K, 24.0, 16.0)
+    assert sum("radius_ratio" in m.degenerate for m in solutions) >= 1
+
+
 def test_choose_solution_returns_none_when_no_solution_fits_the_model() -> None:
     cards = _face_cards(_view(_hinged_discs(90.0), 1))
     found = circle_pair_solutions(cards[0].conics[0].image_conic, cards[1].conics[0].image_conic, K, 20.0)
@@ -455,6 +468,18 @@ def test_detected_circles_give_the_angle_within_1_deg_and_d_c_within_1_percent(a
     assert best.values["d_c"].value == pytest.approx(truth.values["d_c"], rel=0.01)
     assert best.values["radius_ratio"].value == pytest.approx(truth.values["radius_ratio"], rel=0.01)
     assert all(0 < v.sigma < math.inf and math.isfinite(v.focal_rate) for v in best.values.values())
+
+
+def test_detected_rings_of_circles_90_give_the_angle_within_1_deg_and_d_c_within_1_percent() -> None:
+    cards, found = _detected(catalogue_item("circles_90"), 56)
+    # The outer edges of the two rings: radii 24 and 22 mm.
+    r1, r2 = (float(matrix_to_ellipse(c.conics[0].plane_conic).a) for c in cards)
+    truth = _truth_of(cards, r1)
+    solutions = circle_pair_solutions(found[0][0].matrix, found[1][0].matrix, K, r1, r2,
+                                      covariances=(found[0][0].covariance, found[1][0].covariance))
+    best = solutions[choose_solution(solutions, truth)]
+    assert best.values["angle_deg"].value == pytest.approx(90.0, abs=1.0)
+    assert best.values["d_c"].value == pytest.approx(truth.values["d_c"], rel=0.01)
 
 
 @pytest.mark.parametrize("seed", [54, 55])
