@@ -295,15 +295,20 @@ def choose_solution(
     is chosen.  :class:`InputError` for an unknown name or a tolerance that
     is not positive.
     """
+    checked: dict[str, float] = {}
     for name, tol in tolerances.items():
         if name not in INVARIANT_NAMES:
             raise InputError(f"unknown invariant {name!r} in tolerances; known: {', '.join(INVARIANT_NAMES)}")
-        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+        try:
+            checked[name] = float(tol)
+        except (TypeError, ValueError):
+            checked[name] = math.nan
+        if not (math.isfinite(checked[name]) and checked[name] > 0):
             raise InputError(f"tolerance of {name} must be a positive number, got {tol!r}")
     best, best_cost = None, math.inf
     for index, solution in enumerate(solutions):
         cost, compared = 0.0, 0
-        for name, tol in tolerances.items():
+        for name, tol in checked.items():
             expected, measured = model.values.get(name), solution.values.get(name)
             if expected is None or measured is None:
                 continue
@@ -327,6 +332,8 @@ def _label_side(view: LabelView, which: str) -> _Side:
         raise InputError(f"the {which} label must be a LabelView, got {type(view).__name__}")
     if not isinstance(view.pose, PlanePose):
         raise InputError(f"the {which} label's pose must be a PlanePose, got {type(view.pose).__name__}")
+    if not (np.all(np.isfinite(view.pose.R)) and np.all(np.isfinite(view.pose.t))):
+        raise InputError(f"the {which} label's pose has NaN or infinite entries: t = {view.pose.t.tolist()}")
     images = [_conic(c, f"{which} label image conic {n}") for n, c in enumerate(view.image_conics)]
     models = [_conic(c, f"{which} label model conic {n}") for n, c in enumerate(view.model_conics)]
     if len(images) < 2 or len(images) != len(models):
@@ -357,7 +364,7 @@ def _circle_sides(
     r2 = r1 if radius2 is None else as_positive(radius2, "radius2")
     covs = _covariances(covariances, 2, "circle pair")
     cones = []
-    for n, c in enumerate((c1, c2)):
+    for c in (c1, c2):
         cone = k.T @ c @ k
         cone /= np.linalg.norm(cone)
         if np.linalg.det(cone) < 0:

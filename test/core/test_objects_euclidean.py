@@ -25,6 +25,7 @@ from invariant_recognition.objects.euclidean import (
 )
 from invariant_recognition.objects.geometry import FacePairInvariants, face_pair_invariants, line_angle_deg
 from invariant_recognition.pose.conic_pair import pose_from_conic_pair
+from invariant_recognition.pose.homography import PlanePose
 from invariant_recognition.render import (
     SCENE_INTRINSICS,
     Card,
@@ -249,6 +250,16 @@ def test_wrong_shapes_are_rejected() -> None:
     short = LabelView(view.pose, view.image_conics[:1], view.model_conics[:1])
     with pytest.raises(InputError, match="two or more image conics"):
         plane_angle(short, _label_view(cards[1]), K)
+    with pytest.raises(InputError, match="the second label must be a LabelView"):
+        plane_angle(view, view.pose, K)
+
+
+def test_label_pose_with_nan_is_rejected() -> None:
+    cards = _face_cards(_view(catalogue_item("wedge_60"), 11))
+    view = _label_view(cards[0])
+    lost = PlanePose.from_rt(view.pose.R, np.array([0.0, math.nan, 0.5]))
+    with pytest.raises(InputError, match="first label's pose has NaN"):
+        plane_angle(LabelView(lost, view.image_conics, view.model_conics), _label_view(cards[1]), K)
 
 
 def test_radius_that_is_not_positive_is_rejected() -> None:
