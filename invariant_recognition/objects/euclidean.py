@@ -33,9 +33,9 @@ is differentiable, and still the spread where an acute angle folds at 0 or
 90 degrees (there a central difference would wrongly give zero).
 ``focal_rate`` is the central difference over ``f (1 +/- FOCAL_STEP)``
 (principal point fixed), per percent; where the value turns back at ``f``
-(an acute angle folding at 0 or 90 degrees) the forward change instead.  A value whose perturbed configuration
-is no longer solvable (a circle so thin that its noise makes it no ellipse)
-has ``sigma = inf``.
+(an acute angle folding at 0 or 90 degrees) the forward change instead.
+A value whose perturbed configuration is no longer solvable (a circle so
+thin that its noise makes it no ellipse) has ``sigma = inf``.
 """
 
 from __future__ import annotations

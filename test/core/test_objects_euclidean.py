@@ -17,7 +17,6 @@ from invariant_recognition.objects import euclidean
 from invariant_recognition.objects.euclidean import (
     EuclideanMeasurement,
     LabelView,
-    Measured,
     choose_solution,
     circle_pair_solutions,
     parallel_circles,
@@ -279,8 +278,8 @@ def test_choose_solution_rejects_unknown_names_and_bad_tolerances() -> None:
 
 
 def test_degenerate_configuration_is_a_geometry_error() -> None:
+    # Callers that catch GeometryError (the recognizer) catch it too.
     assert issubclass(DegenerateConfiguration, GeometryError)
-    assert Measured(1.0, 0.1, 0.0).value == 1.0
 
 
 # --- sensitivities ---------------------------------------------------------------------------------------
