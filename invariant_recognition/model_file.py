@@ -3,7 +3,7 @@
 Format, one object per file::
 
     version: 1               # optional on input (1 assumed); always written
-    kind: conics             # optional (``kind: point_set`` marks a point-set model instead)
+    kind: conics             # optional (``kind: point_set`` or ``object`` marks another kind of model)
     label: tape_label        # non-empty string, unique in a model base
     units: mm                # mm | cm | m | in: the unit of every length below
     frame: plane             # optional: plane (default) or image, see below
@@ -33,7 +33,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -43,6 +43,9 @@ from .errors import GeometryError, ModelFileError, shown
 from .shape.model_file import KIND as POINT_SET
 from .shape.model_file import PointSetSpec, parse_point_set
 from .yaml_text import load_model_yaml
+
+if TYPE_CHECKING:
+    from .objects.model_file import ObjectSpec
 
 __all__ = [
     "MODEL_FILE_VERSION",
@@ -169,11 +172,16 @@ def load_model_file(path: str | os.PathLike[str]) -> ModelSpec:
     return parse_model(load_model_yaml(path, ModelFileError), os.fspath(path))
 
 
-def load_any_model_file(path: str | os.PathLike[str]) -> ModelSpec | PointSetSpec:
-    """Read and validate the model file at ``path``: a point-set model when its ``kind`` says so, else a conic model."""
+def load_any_model_file(path: str | os.PathLike[str]) -> ModelSpec | PointSetSpec | ObjectSpec:
+    """Read and validate the model file at ``path``: a point-set or 3-D object model when its ``kind`` says so,
+    else a conic model."""
+    from .objects.model_file import KIND as OBJECT, parse_object  # objects.model_file imports this module
+
     mapping = load_model_yaml(path, ModelFileError)
     if isinstance(mapping, Mapping) and mapping.get("kind") == POINT_SET:
         return parse_point_set(mapping, os.fspath(path))
+    if isinstance(mapping, Mapping) and mapping.get("kind") == OBJECT:
+        return parse_object(mapping, os.fspath(path))
     return parse_model(mapping, os.fspath(path))
 
 

@@ -45,6 +45,7 @@ from ..camera import DISTORTION_MODELS, Intrinsics
 from ..conic import matrix_to_ellipse
 from ..errors import CalibrationError, GeometryError, InputError, ModelBaseError
 from ..model_file import dump_model_file, load_any_model_file, load_model_file, model_to_mapping
+from ..objects.model_file import ObjectSpec
 from ..shape.model_file import PointSetSpec, dump_point_set_file, point_set_to_mapping
 from ..yaml_text import load_yaml
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, ModelSummary, model_from_spec, model_to_spec
@@ -128,6 +129,8 @@ def _add(args: argparse.Namespace) -> int:
     records: list[Model | PointSetSpec] = []
     for path in args.files:
         spec = load_any_model_file(path)
+        if isinstance(spec, ObjectSpec):
+            raise ModelBaseError(f"{path}: this model base does not store 3-D object models yet")
         records.append(spec if isinstance(spec, PointSetSpec) else model_from_spec(spec, tolerance=args.tolerance))
     if acquired is not None:
         records.append(acquired)

@@ -8,4 +8,6 @@ it in the model base.
 - :mod:`.geometry`: the Euclidean invariants of two planes (and the circles
   on them) from their normals and centres, with degenerate configurations
   named instead of given a number.
+- :mod:`.model_file`: object model files (``kind: object``), the faces of
+  an object in its frame and their pair invariants.
 """
