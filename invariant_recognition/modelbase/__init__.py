@@ -6,7 +6,9 @@ SQLite file (:mod:`.store`, :mod:`.schema`) and looked up through an
 in-memory hash of quantised invariants (:mod:`.index`).  Entries are
 :class:`Model` records (:mod:`.model`), built from model files or from
 conics that come from anywhere, e.g. acquired from images of the object
-(:mod:`.acquisition`, §III-A and §IV-C).
+(:mod:`.acquisition`, §III-A and §IV-C).  3-D objects made of planes (§V)
+are stored beside them and indexed by their faces' labels and circle-pair
+invariants (:mod:`.objects`).
 """
 
 from .acquisition import (
@@ -34,6 +36,7 @@ from .model import (
     tolerance_from_conic_covariances,
     tolerance_from_views,
 )
+from .objects import CirclePair, ObjectIndex
 from .schema import SCHEMA_VERSION
 from .store import MAX_MODEL_ID, ModelStore, ModelSummary
 
@@ -48,6 +51,8 @@ __all__ = [
     "Hit",
     "IndexStats",
     "InvariantIndex",
+    "ObjectIndex",
+    "CirclePair",
     "DEFAULT_REACH",
     "DEFAULT_RELATIVE_TOLERANCE",
     "SCHEMA_VERSION",

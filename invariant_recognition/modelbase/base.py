@@ -7,6 +7,11 @@ This is the one object the recognizer and the model-base node talk to::
 
     with ModelBase.open("models.sqlite", writable=True) as base:
         model_id = base.add(load_model_file("tape.yaml"))    # ModelSpec or Model
+        base.add_object(load_object_file("wedge.yaml"))      # a 3-D object (ObjectSpec)
+
+3-D objects are found by the plane labels on their faces
+(:meth:`ModelBase.objects_with_faces`) or by the Euclidean invariants of
+two circles (:meth:`ModelBase.circle_objects`), see :mod:`.objects`.
 
 The index is built from the store when the base is opened and kept in step
 with every write made through this object.  Writes made by another process
@@ -24,9 +29,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..model_file import ModelSpec
+from ..objects.model_file import ObjectSpec, checked_object
 from ..shape.model_file import PointSetSpec
 from .index import DEFAULT_REACH, Hit, IndexStats, InvariantIndex
 from .model import Model, model_from_spec
+from .objects import ObjectIndex
 from .store import ModelStore, ModelSummary
 
 __all__ = ["ModelBase"]
@@ -43,6 +50,7 @@ class ModelBase:
         self._store = store
         self._lock = threading.RLock()
         self._index = InvariantIndex(reach)
+        self._objects = ObjectIndex()
         self._ids: dict[str, int] = {}
         self._seen = -1
         self._reload()
@@ -86,7 +94,7 @@ class ModelBase:
         return self._index.reach
 
     def __len__(self) -> int:
-        """Number of models."""
+        """Number of models (of every kind)."""
         return len(self._ids)
 
     def __enter__(self) -> ModelBase:
@@ -113,7 +121,7 @@ class ModelBase:
             return self._store.get(key)
 
     def kind(self, key: int | str) -> str:
-        """``conics`` or ``point_set``: the kind of the model with id or label ``key``."""
+        """``conics``, ``point_set`` or ``object``: the kind of the model with id or label ``key``."""
         with self._lock:
             return self._store.kind(key)
 
@@ -126,6 +134,38 @@ class ModelBase:
         """``(model_id, spec)`` of every point-set model, by id."""
         with self._lock:
             return self._store.read_point_sets()
+
+    def get_object(self, key: int | str) -> tuple[int, ObjectSpec]:
+        """``(model_id, spec)`` of the 3-D object model with id (int) or label (str) ``key``."""
+        with self._lock:
+            return self._store.get_object(key)
+
+    def objects(self) -> list[tuple[int, ObjectSpec]]:
+        """``(model_id, spec)`` of every 3-D object model, by id."""
+        with self._lock:
+            return self._store.read_objects()
+
+    def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
+        """The object models having a face that carries any of the plane labels ``labels``, by id, each once.
+
+        A dict lookup per label: the cost does not grow with the base.
+        """
+        with self._lock:
+            return self._objects.with_faces(labels)
+
+    def circle_objects(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[ObjectSpec]]:
+        """Per row of ``rows`` ``(n, 2)`` ``[angle_deg, radius_ratio]`` measured from two image circles,
+        the object models with two circle faces whose invariants are within the object's tolerances.
+
+        ``angle_deg``: the angle between the circles' planes, degrees in
+        [0, 90]; ``radius_ratio``: the first circle's radius over the
+        distance between the centres (radii taken equal).  A pair of faces
+        whose radii differ matches on the angle alone (see
+        :mod:`.objects`).  Each list is by model id, each object once; one
+        hash probe per row whatever the size of the base.
+        """
+        with self._lock:
+            return self._objects.circle_matches(rows)
 
     def lookup(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
                max_distance: float = DEFAULT_REACH, max_hits: int | None = None) -> list[list[Hit]]:
@@ -158,14 +198,27 @@ class ModelBase:
 
     # --- writing ----------------------------------------------------------------
 
-    def add(self, model: Model | ModelSpec | PointSetSpec, *, replace: bool = False) -> int:
-        """Store one model (a :class:`Model`, a :class:`ModelSpec` with default tolerances, or a point set).
+    def add(self, model: Model | ModelSpec | PointSetSpec | ObjectSpec, *, replace: bool = False) -> int:
+        """Store one model (a :class:`Model`, a :class:`ModelSpec` with default tolerances, a point set or a
+        3-D object).
 
         Returns its id.  A label already present is refused unless ``replace``.
         """
         return self.add_many([model], replace=replace)[0]
 
-    def add_many(self, models: Iterable[Model | ModelSpec | PointSetSpec], *, replace: bool = False) -> list[int]:
+    def add_object(self, spec: ObjectSpec, *, replace: bool = False) -> int:
+        """Store one 3-D object model; returns its id.
+
+        Checked as its file would be (a ModelFileError names the field).
+        Its face labels need not be in the base yet (the summaries list the
+        missing ones).
+        """
+        if not isinstance(spec, ObjectSpec):
+            raise InputError(f"add_object takes an ObjectSpec, got {type(spec).__name__}")
+        return self.add_many([spec], replace=replace)[0]
+
+    def add_many(self, models: Iterable[Model | ModelSpec | PointSetSpec | ObjectSpec], *,
+                 replace: bool = False) -> list[int]:
         """Store several models in one transaction (all or none); returns their ids."""
         records = [_as_model(m) for m in models]
         with self._lock:
@@ -175,11 +228,14 @@ class ModelBase:
                 old = self._ids.pop(record.label, None)
                 if old is not None:
                     self._index.discard(old)
+                    self._objects.discard(old)
                 if isinstance(model, Model):
                     self._index.insert(model.stored_id, model.label, model.pairs)
                     ids.append(model.stored_id)
                 else:
                     ids.append(model)
+                    if isinstance(record, ObjectSpec):
+                        self._objects.insert(model, record)
                 self._ids[record.label] = ids[-1]
             self._seen = self._store.data_version()
         return ids
@@ -195,6 +251,7 @@ class ModelBase:
             gone = set(ids)
             for model_id in gone:
                 self._index.discard(model_id)
+                self._objects.discard(model_id)
             self._ids = {label: i for label, i in self._ids.items() if i not in gone}
             self._seen = self._store.data_version()
         return ids
@@ -202,15 +259,19 @@ class ModelBase:
     def _reload(self) -> None:
         self._seen = self._store.data_version()
         self._index.clear()
-        self._ids = {}
+        self._objects.clear()
         for model_id, label, pairs in self._store.iter_pairs():
             self._index.insert(model_id, label, pairs)
-            self._ids[label] = model_id
+        for model_id, spec in self._store.read_objects():
+            self._objects.insert(model_id, spec)
+        self._ids = self._store.labels()
 
 
-def _as_model(model: Model | ModelSpec | PointSetSpec) -> Model | PointSetSpec:
+def _as_model(model: Model | ModelSpec | PointSetSpec | ObjectSpec) -> Model | PointSetSpec | ObjectSpec:
     if isinstance(model, (Model, PointSetSpec)):
         return model
+    if isinstance(model, ObjectSpec):
+        return checked_object(model)
     if isinstance(model, ModelSpec):
         return model_from_spec(model)
-    raise InputError(f"add takes a Model, a ModelSpec or a PointSetSpec, got {type(model).__name__}")
+    raise InputError(f"add takes a Model, a ModelSpec, a PointSetSpec or an ObjectSpec, got {type(model).__name__}")

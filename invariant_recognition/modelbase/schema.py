@@ -26,11 +26,23 @@ point set; ``B`` stored by its upper triangle ``b11 b12 b13 b22 b23 b33``):
   point's affine coordinates in the basis and its index in the tracks it
   was learned from.
 
+Schema v3 adds 3-D object models (planes rigidly joined, Forsyth et al.
+§V; lengths in the model's ``units``):
+
+- ``models.kind`` may also be ``object`` (the table is rebuilt to widen its
+  check; ids, and the next id, are kept);
+- ``object_faces(model_id, idx, name, label, circle_radius, r00 .. r22,
+  px, py, pz)`` — each face's plane frame in the object frame (rotation
+  ``r``, row-major; origin ``p``) and exactly one of ``label`` (a plane
+  model printed on it) or ``circle_radius``;
+- ``object_tolerances(model_id, name, tolerance)`` — one row per Euclidean
+  invariant name: degrees for angles, a fraction of the model value else.
+
 Migrations.  ``MIGRATIONS[v]`` upgrades a database from version ``v`` to
 ``v + 1`` inside the caller's transaction (``MIGRATIONS[0]`` creates v1 in
 an empty file), so a new file and an old file take the same path and a
-failed migration leaves the file as it was.  A future v2 adds
-``MIGRATIONS[1]`` and bumps :data:`SCHEMA_VERSION`.
+failed migration leaves the file as it was.  A new version adds its step
+and bumps :data:`SCHEMA_VERSION`.
 """
 
 from __future__ import annotations
@@ -45,7 +57,7 @@ __all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "MIGRATIONS", "stored_version", "
 APPLICATION_ID = 0x49524D42
 
 #: The schema version this code reads and writes.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 _V1 = """
 CREATE TABLE schema_version (
@@ -117,8 +129,64 @@ def _add_point_sets(conn: sqlite3.Connection) -> None:
             conn.execute(statement)
 
 
+_V3_MODELS = """
+CREATE TABLE models_v3 (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    label TEXT NOT NULL UNIQUE CHECK (length(trim(label)) > 0),
+    units TEXT NOT NULL,
+    frame TEXT NOT NULL CHECK (frame IN ('plane', 'image')),
+    source_file TEXT,
+    source_image TEXT,
+    created TEXT NOT NULL,
+    tolerance TEXT NOT NULL,
+    kind TEXT NOT NULL DEFAULT 'conics' CHECK (kind IN ('conics', 'point_set', 'object'))
+)
+"""
+_MODEL_COLUMNS = "id, label, units, frame, source_file, source_image, created, tolerance, kind"
+
+_V3_OBJECTS = """
+CREATE TABLE object_faces (
+    model_id INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL CHECK (idx >= 0),
+    name TEXT NOT NULL,
+    label TEXT,
+    circle_radius REAL CHECK (circle_radius > 0),
+    r00 REAL NOT NULL, r01 REAL NOT NULL, r02 REAL NOT NULL,
+    r10 REAL NOT NULL, r11 REAL NOT NULL, r12 REAL NOT NULL,
+    r20 REAL NOT NULL, r21 REAL NOT NULL, r22 REAL NOT NULL,
+    px REAL NOT NULL, py REAL NOT NULL, pz REAL NOT NULL,
+    PRIMARY KEY (model_id, idx),
+    UNIQUE (model_id, name),
+    CHECK ((label IS NULL) <> (circle_radius IS NULL))
+) WITHOUT ROWID;
+CREATE TABLE object_tolerances (
+    model_id INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    name TEXT NOT NULL,
+    tolerance REAL NOT NULL CHECK (tolerance > 0),
+    PRIMARY KEY (model_id, name)
+) WITHOUT ROWID;
+"""
+
+
+def _add_objects(conn: sqlite3.Connection) -> None:
+    # SQLite cannot change a column's check in place: copy the table into a new one that allows
+    # 'object' and rename it (the tables that refer to ``models`` by name then refer to the copy).
+    # Foreign keys are off while a file is prepared, so dropping the old table touches no rows.
+    row = conn.execute("SELECT seq FROM sqlite_sequence WHERE name = 'models'").fetchone()
+    conn.execute(_V3_MODELS)
+    conn.execute(f"INSERT INTO models_v3 ({_MODEL_COLUMNS}) SELECT {_MODEL_COLUMNS} FROM models")
+    conn.execute("DROP TABLE models")
+    conn.execute("ALTER TABLE models_v3 RENAME TO models")
+    if row is not None:  # ids of removed models are not reused
+        conn.execute("DELETE FROM sqlite_sequence WHERE name = 'models'")
+        conn.execute("INSERT INTO sqlite_sequence (name, seq) VALUES ('models', ?)", (int(row[0]),))
+    for statement in _V3_OBJECTS.split(";"):
+        if statement.strip():
+            conn.execute(statement)
+
+
 #: ``MIGRATIONS[v]``: upgrade from version ``v`` to ``v + 1`` (in a transaction).
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {0: _create_v1, 1: _add_point_sets}
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {0: _create_v1, 1: _add_point_sets, 2: _add_objects}
 
 
 def stored_version(conn: sqlite3.Connection) -> int:

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import InputError, ModelBaseError
 from ..model_file import FRAMES
+from ..objects.model_file import FaceSpec, ObjectSpec, checked_object
 from ..shape.model_file import PointSetSpec
 from ..shape.tracks import Basis
 from . import schema
@@ -46,9 +47,14 @@ _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 @dataclass(frozen=True)
 class ModelSummary:
-    """One row of :meth:`ModelStore.list`: an entry without its conics (or points).
+    """One row of :meth:`ModelStore.summaries`: an entry without its conics (or points, or faces).
 
-    ``kind``: ``conics`` or ``point_set``; ``points``: a point set's number of points (0 for conics).
+    ``kind``: ``conics``, ``point_set`` or ``object``; ``points``: a point
+    set's number of points (0 otherwise); ``faces``: an object's number of
+    faces (0 otherwise; ``pairs`` is then its number of face pairs);
+    ``missing_labels``: the plane labels an object's faces carry that no
+    conic model of the base has (the object cannot be recognised until
+    they are added).
     """
 
     model_id: int
@@ -63,6 +69,8 @@ class ModelSummary:
     tolerance: str
     kind: str = "conics"
     points: int = 0
+    faces: int = 0
+    missing_labels: tuple[str, ...] = ()
 
 
 #: Largest model id SQLite can store (a signed 64-bit integer).
@@ -133,9 +141,25 @@ class ModelStore:
             " (SELECT COUNT(*) FROM conics c WHERE c.model_id = m.id),"
             " (SELECT COUNT(*) FROM pairs p WHERE p.model_id = m.id),"
             " m.created, m.source_file, m.source_image, m.tolerance, m.kind,"
-            " (SELECT COUNT(*) FROM point_set_points q WHERE q.model_id = m.id) FROM models m ORDER BY m.id"
+            " (SELECT COUNT(*) FROM point_set_points q WHERE q.model_id = m.id),"
+            " (SELECT COUNT(*) FROM object_faces f WHERE f.model_id = m.id) FROM models m ORDER BY m.id"
         ).fetchall()
-        return [ModelSummary(*row) for row in rows]
+        planes = {label for (label,) in self._sql("SELECT label FROM models WHERE kind = 'conics'")}
+        face_labels: dict[int, list[str]] = {}
+        for model_id, label in self._sql("SELECT model_id, label FROM object_faces WHERE label IS NOT NULL"
+                                         " ORDER BY model_id, idx"):
+            face_labels.setdefault(int(model_id), []).append(str(label))
+        out = []
+        for (model_id, label, units, frame, conics, pairs, created, source_file, source_image, tolerance, kind, points,
+             faces) in rows:
+            missing = tuple(dict.fromkeys(x for x in face_labels.get(int(model_id), []) if x not in planes))
+            out.append(ModelSummary(model_id, label, units, frame, conics, faces * (faces - 1) // 2 if faces else pairs,
+                                    created, source_file, source_image, tolerance, kind, points, faces, missing))
+        return out
+
+    def labels(self) -> dict[str, int]:
+        """Label to id of every stored model."""
+        return {str(label): int(model_id) for model_id, label in self._sql("SELECT id, label FROM models")}
 
     def resolve(self, key: int | str) -> int:
         """The id of the model with id or label ``key``."""
@@ -150,7 +174,7 @@ class ModelStore:
         return int(row[0])
 
     def kind(self, key: int | str) -> str:
-        """``conics`` or ``point_set``: the kind of the model with id or label ``key``."""
+        """``conics``, ``point_set`` or ``object``: the kind of the model with id or label ``key``."""
         return str(self._sql("SELECT kind FROM models WHERE id = ?", (self.resolve(key),)).fetchone()[0])
 
     def get(self, key: int | str) -> Model:
@@ -158,7 +182,7 @@ class ModelStore:
         model_id = self.resolve(key)
         model = next(self._read(" WHERE m.id = ?", (model_id,)), None)
         if model is None:
-            raise ModelBaseError(f"{self.path}: model {key!r} is a point-set model, not a conic model")
+            raise ModelBaseError(f"{self.path}: model {key!r} is {_KIND_NAMES[self.kind(model_id)]}, not a conic model")
         return model
 
     def read_all(self) -> list[Model]:
@@ -170,12 +194,24 @@ class ModelStore:
         model_id = self.resolve(key)
         found = self._read_point_sets(" WHERE m.id = ?", (model_id,))
         if not found:
-            raise ModelBaseError(f"{self.path}: model {key!r} is a conic model, not a point-set model")
+            raise ModelBaseError(f"{self.path}: model {key!r} is {_KIND_NAMES[self.kind(model_id)]}, not a point-set model")
         return found[0]
 
     def read_point_sets(self) -> list[tuple[int, PointSetSpec]]:
         """``(model_id, spec)`` of every stored point-set model, by id."""
         return self._read_point_sets("", ())
+
+    def get_object(self, key: int | str) -> tuple[int, ObjectSpec]:
+        """``(model_id, spec)`` of the stored 3-D object model with id or label ``key``."""
+        model_id = self.resolve(key)
+        found = self._read_objects(" WHERE m.id = ?", (model_id,))
+        if not found:
+            raise ModelBaseError(f"{self.path}: model {key!r} is {_KIND_NAMES[self.kind(model_id)]}, not an object model")
+        return found[0]
+
+    def read_objects(self) -> list[tuple[int, ObjectSpec]]:
+        """``(model_id, spec)`` of every stored 3-D object model, by id."""
+        return self._read_objects("", ())
 
     def iter_pairs(self) -> Iterator[tuple[int, str, list[PairInvariants]]]:
         """``(model_id, label, pairs)`` of every model, by id (what the index needs)."""
@@ -194,16 +230,19 @@ class ModelStore:
 
     # --- writing ---------------------------------------------------------------
 
-    def insert(self, models: Sequence[Model | PointSetSpec], replace: bool = False) -> list[Model | int]:
-        """Store conic ``Model`` records and point-set specs in one transaction.
+    def insert(self, models: Sequence[Model | PointSetSpec | ObjectSpec], replace: bool = False) -> list[Model | int]:
+        """Store conic ``Model`` records, point-set specs and object specs in one transaction.
 
-        Returns each conic model with its new id, and each point set's new
-        id.  A label already stored is refused unless ``replace``, which
-        deletes the old entry (its id is not reused) in the same
-        transaction; a label repeated within ``models`` is always refused.
+        Returns each conic model with its new id, and each point set's or
+        object's new id.  A label already stored is refused unless
+        ``replace``, which deletes the old entry (its id is not reused) in
+        the same transaction; a label repeated within ``models`` is always
+        refused.  An object is checked as its file would be
+        (:class:`~invariant_recognition.errors.ModelFileError`).
         """
+        models = [checked_object(m) if isinstance(m, ObjectSpec) else m for m in models]
         for model in models:
-            if not isinstance(model, PointSetSpec):
+            if not isinstance(model, (PointSetSpec, ObjectSpec)):
                 _check_model(model)
         labels = [m.label for m in models]
         if len(set(labels)) != len(labels):
@@ -219,6 +258,9 @@ class ModelStore:
                     self._delete(conn, int(old[0]))
                 if isinstance(model, PointSetSpec):
                     stored.append(self._insert_point_set(conn, model))
+                    continue
+                if isinstance(model, ObjectSpec):
+                    stored.append(self._insert_object(conn, model))
                     continue
                 model_id = self._insert_model(conn, model)
                 self._insert_conics(conn, model_id, model)
@@ -255,6 +297,8 @@ class ModelStore:
 
     @staticmethod
     def _delete(conn: sqlite3.Connection, model_id: int) -> None:
+        conn.execute("DELETE FROM object_tolerances WHERE model_id = ?", (model_id,))
+        conn.execute("DELETE FROM object_faces WHERE model_id = ?", (model_id,))
         conn.execute("DELETE FROM point_set_points WHERE model_id = ?", (model_id,))
         conn.execute("DELETE FROM point_sets WHERE model_id = ?", (model_id,))
         conn.execute("DELETE FROM pairs WHERE model_id = ?", (model_id,))
@@ -305,6 +349,26 @@ class ModelStore:
             [(model_id, k, int(t), *(float(v) for v in row)) for k, (t, row) in enumerate(zip(spec.track_points, spec.b))])
         return model_id
 
+    @staticmethod
+    def _insert_object(conn: sqlite3.Connection, spec: ObjectSpec) -> int:
+        created = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+        tol = spec.tolerances
+        summary = f"angle_deg:{tol['angle_deg']:g},radius_ratio:{tol['radius_ratio']:g}"
+        cur = conn.execute(
+            "INSERT INTO models (label, units, frame, source_file, source_image, created, tolerance, kind)"
+            " VALUES (?, ?, 'plane', ?, NULL, ?, ?, 'object')", (spec.label, spec.units, spec.source, created, summary))
+        assert cur.lastrowid is not None  # sqlite3 sets it after every INSERT
+        model_id = int(cur.lastrowid)
+        conn.executemany(
+            "INSERT INTO object_faces (model_id, idx, name, label, circle_radius, r00, r01, r02, r10, r11, r12,"
+            " r20, r21, r22, px, py, pz) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [(model_id, k, f.name, f.label, None if f.circle_radius is None else float(f.circle_radius),
+              *(float(v) for v in np.asarray(f.rotation, dtype=float).reshape(9)),
+              *(float(v) for v in np.asarray(f.position, dtype=float).reshape(3))) for k, f in enumerate(spec.faces)])
+        conn.executemany("INSERT INTO object_tolerances (model_id, name, tolerance) VALUES (?, ?, ?)",
+                         [(model_id, name, float(value)) for name, value in spec.tolerances.items()])
+        return model_id
+
     def _read(self, where: str, args: tuple) -> Iterator[Model]:
         rows = self._sql(
             "SELECT m.id, m.label, m.units, m.frame, m.source_file, m.source_image, m.created, m.tolerance"
@@ -350,6 +414,25 @@ class ModelStore:
         return found
 
 
+    def _read_objects(self, where: str, args: tuple) -> list[tuple[int, ObjectSpec]]:
+        rows = self._sql(f"SELECT m.id, m.label, m.units, m.source_file FROM models m{where or ' WHERE 1'}"
+                         " AND m.kind = 'object' ORDER BY m.id", args).fetchall()
+        found = []
+        for model_id, label, units, source in rows:
+            faces = []
+            for name, face_label, radius, *numbers in self._sql(
+                "SELECT name, label, circle_radius, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz"
+                " FROM object_faces WHERE model_id = ? ORDER BY idx", (model_id,)
+            ):
+                faces.append(FaceSpec(name, np.array(numbers[:9], dtype=np.float64).reshape(3, 3),
+                                      np.array(numbers[9:], dtype=np.float64), face_label,
+                                      None if radius is None else float(radius)))
+            tolerances = {str(n): float(v) for n, v in self._sql(
+                "SELECT name, tolerance FROM object_tolerances WHERE model_id = ?", (model_id,))}
+            found.append((int(model_id), ObjectSpec(label, units, tuple(faces), tolerances, source)))
+        return found
+
+
 class _Transaction:
     """``with`` block around ``BEGIN IMMEDIATE ... COMMIT`` (ROLLBACK on any exception)."""
 
@@ -378,6 +461,9 @@ class _Transaction:
         if isinstance(value, sqlite3.Error):
             raise ModelBaseError(f"{self._path}: write failed and was rolled back: {value}") from None
         return
+
+
+_KIND_NAMES = {"conics": "a conic model", "point_set": "a point-set model", "object": "an object model"}
 
 
 def _check_file(name: str) -> None:

@@ -145,7 +145,7 @@ def test_read_only_base_refuses_add_and_remove(base):
 
 
 def test_rejects_adding_something_that_is_not_a_model(base):
-    with pytest.raises(InputError, match=r"add takes a Model, a ModelSpec or a PointSetSpec, got str"):
+    with pytest.raises(InputError, match=r"add takes a Model, a ModelSpec, a PointSetSpec or an ObjectSpec, got str"):
         base.add("tape.yaml")
 
 

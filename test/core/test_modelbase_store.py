@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import math
 from contextlib import closing
 from dataclasses import replace
 import os
@@ -12,9 +13,10 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix
-from invariant_recognition.errors import InputError, ModelBaseError
+from invariant_recognition.errors import InputError, ModelBaseError, ModelFileError
 from invariant_recognition.modelbase import Model, ModelStore, PairInvariants, model_from_conics, schema
 from invariant_recognition.modelbase import store as store_module
+from invariant_recognition.objects.model_file import DEFAULT_TOLERANCES, FaceSpec, ObjectSpec, checked_object
 from invariant_recognition.render.point_views import random_rotations, view_points
 from invariant_recognition.shape.acquire import acquire_point_set
 
@@ -515,4 +517,116 @@ def test_removing_a_point_set_removes_its_rows(db):
     conn = sqlite3.connect(db)
     assert conn.execute("SELECT COUNT(*) FROM point_sets").fetchone()[0] == 0
     assert conn.execute("SELECT COUNT(*) FROM point_set_points").fetchone()[0] == 0
+    conn.close()
+
+
+# --- 3-D object models -------------------------------------------------------------------
+
+
+def _object(label: str = "wedge", fold_deg: float = 60.0, radius: float | None = None) -> ObjectSpec:
+    """Two faces hinged on Y, ``fold_deg`` apart: labels ``tape`` and ``gasket``, or circles of ``radius``."""
+    c, s = math.cos(math.radians(fold_deg)), math.sin(math.radians(fold_deg))
+    second = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    if radius is None:
+        faces = (FaceSpec("a", np.eye(3), np.array([35.0, 0.0, 0.0]), label="tape"),
+                 FaceSpec("b", second, -35.0 * second[:, 0], label="gasket"))
+    else:
+        faces = (FaceSpec("a", np.eye(3), np.array([35.0, 0.0, 0.0]), circle_radius=radius),
+                 FaceSpec("b", second, -35.0 * second[:, 0], circle_radius=radius))
+    return ObjectSpec(label, "mm", faces, {"angle_deg": 1.5})
+
+
+def test_objects_persist_exactly_beside_other_kinds(db):
+    spec = checked_object(_object())
+    with closing(ModelStore.open(db, writable=True)) as store:
+        (model_id,) = store.insert([_object(), _point_set()])[:1]
+    with closing(ModelStore.open(db)) as store:
+        found_id, back = store.get_object("wedge")
+        assert found_id == model_id and store.kind("wedge") == "object"
+        assert (back.label, back.units, back.source) == ("wedge", "mm", None)
+        assert dict(back.tolerances) == {**DEFAULT_TOLERANCES, "angle_deg": 1.5}
+        for a, b in zip(spec.faces, back.faces):
+            assert (a.name, a.label, a.circle_radius) == (b.name, b.label, b.circle_radius)
+            np.testing.assert_array_equal(b.rotation, a.rotation)
+            np.testing.assert_array_equal(b.position, a.position)
+        assert back.pair_invariants()[(0, 1)].values == spec.pair_invariants()[(0, 1)].values
+        assert [(i, o.label) for i, o in store.read_objects()] == [(model_id, "wedge")]
+        summary = [s for s in store.summaries() if s.label == "wedge"][0]
+        assert (summary.kind, summary.faces, summary.pairs, summary.conics, summary.missing_labels) == \
+            ("object", 2, 1, 0, ())
+        assert [m.label for m in store.read_all()] == ["tape", "gasket"]
+
+
+def test_an_object_lists_the_face_labels_the_base_lacks(db):
+    with closing(ModelStore.open(db, writable=True)) as store:
+        store.insert([_object()])
+        store.delete("gasket")
+        (summary,) = [s for s in store.summaries() if s.kind == "object"]
+        assert summary.missing_labels == ("gasket",)
+
+
+def test_an_object_is_not_read_as_another_kind(db):
+    with closing(ModelStore.open(db, writable=True)) as store:
+        store.insert([_object()])
+        with pytest.raises(ModelBaseError, match="'wedge' is an object model, not a conic model"):
+            store.get("wedge")
+        with pytest.raises(ModelBaseError, match="'wedge' is an object model, not a point-set model"):
+            store.get_point_set("wedge")
+        with pytest.raises(ModelBaseError, match="'tape' is a conic model, not an object model"):
+            store.get_object("tape")
+
+
+def test_a_bad_object_built_in_code_is_refused_and_nothing_written(db):
+    bad = ObjectSpec("bad", "mm", (FaceSpec("a", np.eye(3), np.zeros(3), label="tape"),
+                                   FaceSpec("a", np.eye(3), np.ones(3), label="gasket")))
+    with closing(ModelStore.open(db, writable=True)) as store:
+        with pytest.raises(ModelFileError, match=r"object 'bad': faces\[1\]\.name: 'a' is also the name of faces\[0\]"):
+            store.insert([bad])
+        assert store.count() == 2
+
+
+def test_removing_an_object_removes_its_rows(db):
+    with closing(ModelStore.open(db, writable=True)) as store:
+        store.insert([_object(), _object("discs", 45.0, radius=20.0)])
+        store.delete_many(["wedge", "discs"])
+    conn = sqlite3.connect(db)
+    assert conn.execute("SELECT COUNT(*) FROM object_faces").fetchone()[0] == 0
+    assert conn.execute("SELECT COUNT(*) FROM object_tolerances").fetchone()[0] == 0
+    conn.close()
+
+
+def test_a_version_2_file_gains_objects_and_keeps_its_models_and_ids(tmp_path):
+    """A model base written before objects existed migrates in place: models, ids and the next id are kept."""
+    path = tmp_path / "v2.sqlite"
+    conn = sqlite3.connect(path, isolation_level=None)
+    conn.execute("BEGIN")
+    schema.migrate(conn, 0, 2)
+    for model in (_model("tape"), _model("old", 3.0)):
+        model_id = ModelStore._insert_model(conn, model)
+        ModelStore._insert_conics(conn, model_id, model)
+        ModelStore._insert_pairs(conn, model_id, model)
+    ModelStore._insert_point_set(conn, _point_set())
+    ModelStore._insert_model(conn, _model("gasket", 5.0))
+    conn.execute("DELETE FROM pairs WHERE model_id = 2")
+    conn.execute("DELETE FROM conics WHERE model_id = 2")
+    conn.execute("DELETE FROM models WHERE id IN (2, 4)")  # 4, the largest id, must not be given again
+    conn.execute("COMMIT")
+    conn.close()
+    tape = _model("tape")
+    with pytest.raises(ModelBaseError, match="has the older schema version 2"):
+        ModelStore.open(path)
+    with closing(ModelStore.open(path, writable=True)) as store:
+        assert store.schema_version == CURRENT
+        assert [(s.model_id, s.label, s.kind) for s in store.summaries()] == [(1, "tape", "conics"), (3, "tetra", "point_set")]
+        again = store.get("tape")
+        assert all(np.array_equal(a, b) for a, b in zip(again.conics, tape.conics)) and again.pairs == tape.pairs
+        assert store.get_point_set("tetra")[1].b.shape == (6, 3)
+        (new_id,) = store.insert([_object()])
+        assert new_id == 5 and store.get_object(5)[1].label == "wedge"
+    conn = sqlite3.connect(path)
+    conn.execute("PRAGMA foreign_keys = ON")
+    assert conn.execute("PRAGMA foreign_key_check").fetchall() == []
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    conn.execute("DELETE FROM models WHERE label = 'tape'")  # the conics follow: they still refer to models
+    assert conn.execute("SELECT COUNT(*) FROM conics").fetchone()[0] == 0
     conn.close()
