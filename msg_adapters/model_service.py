@@ -21,14 +21,32 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
   pose without a second round trip; it is consistent with ``hits`` (both
   are read under one lock).
 
+``~/lookup`` also finds 3-D object models (Forsyth et al. §V), by the plane
+labels on their faces or by the Euclidean invariants of two circles::
+
+    request  {"version": 1, "kind": "faces", "labels": ["wedge_60_left", ...]}
+    answer   {"version": 1, "objects": [7, 9], "object_models": {"7": OBJECT, ...}}
+
+    request  {"version": 1, "kind": "circles", "queries": [[angle_deg, radius_ratio], ...]}
+    answer   {"version": 1, "objects": [[7], [], ...], "object_models": {"7": OBJECT, ...}}
+
+  ``faces``: the objects having a face that carries any of ``labels`` (at
+  most :data:`MAX_QUERIES`), by id.  ``circles``: per row, the objects with
+  two circle faces within tolerance of the row (``angle_deg`` in [0, 90]
+  degrees, ``radius_ratio`` > 0; see ``ModelBase.circle_objects``).
+  ``OBJECT``: the object model file mapping
+  (:mod:`invariant_recognition.objects.model_file`) with its ``model_id``.
+  Each kind takes only its own fields.
+
 ``~/add_model`` (a write)::
 
     request  {"version": 1, "models": [MODEL_FILE, ...], "replace": false, "tolerance": null}
     answer   {"version": 1, "model_ids": [4, 5]}
 
   ``MODEL_FILE`` is a model-file mapping (:mod:`invariant_recognition.model_file`: ``label``, ``units``,
-  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``), or a point-set model mapping
-  (``kind: point_set``, :mod:`invariant_recognition.shape.model_file`);
+  ``conics`` as ``ellipse`` or ``matrix``, optional ``frame``), a point-set model mapping
+  (``kind: point_set``, :mod:`invariant_recognition.shape.model_file`) or a 3-D object model mapping
+  (``kind: object``, :mod:`invariant_recognition.objects.model_file`);
   ``tolerance`` the base relative tolerance of the pair invariants (a
   positive float) or null for the default.  All models are added or none.
 
@@ -59,7 +77,9 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
 
 ``SUMMARY``: ``model_id, label, units, frame, conics`` (a count), ``pairs``
 (a count), ``created``, ``source_file``, ``source_image``, ``tolerance``,
-``kind`` (``conics`` or ``point_set``), ``points`` (a point set's count).
+``kind`` (``conics``, ``point_set`` or ``object``), ``points`` (a point
+set's count), ``faces`` (an object's count; its ``pairs`` count face
+pairs), ``missing_labels`` (an object's face labels no conic model has).
 
 A refused request answers ``success = false`` and
 ``{"version": 1, "error": "<reason>"}``.  Requests longer than
@@ -86,6 +106,8 @@ from diagnostic_msgs.srv import AddDiagnostics
 
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError, ModelBaseError, shown
 from invariant_recognition.model_file import parse_model
+from invariant_recognition.objects.model_file import KIND as OBJECT
+from invariant_recognition.objects.model_file import ObjectSpec, object_to_mapping, parse_object
 from invariant_recognition.shape.model_file import KIND as POINT_SET
 from invariant_recognition.shape.model_file import PointSetSpec, parse_point_set, point_set_to_mapping
 from invariant_recognition.modelbase import MAX_MODEL_ID, Model, ModelSummary, PairInvariants, model_from_spec
@@ -101,11 +123,16 @@ __all__ = [
     "MAX_CONICS_PER_ADD",
     "SERVICE_TYPE",
     "LookupRequest",
+    "FacesRequest",
+    "CirclesRequest",
+    "ObjectAnswer",
     "AddRequest",
     "RemoveRequest",
     "ListRequest",
     "LookupAnswer",
     "lookup_request",
+    "faces_request",
+    "circles_request",
     "add_request",
     "remove_request",
     "list_request",
@@ -114,11 +141,15 @@ __all__ = [
     "parse_remove_request",
     "parse_list_request",
     "lookup_answer",
+    "faces_answer",
+    "circles_answer",
     "add_answer",
     "remove_answer",
     "list_answer",
     "error_answer",
     "parse_lookup_answer",
+    "parse_faces_answer",
+    "parse_circles_answer",
     "parse_add_answer",
     "parse_remove_answer",
     "parse_list_answer",
@@ -149,6 +180,8 @@ MAX_CONICS_PER_ADD = 512
 SERVICE_TYPE = AddDiagnostics
 
 _KINDS = ("I", "S")
+#: The ``kind`` of a ``~/lookup`` that finds object models.
+FACES, CIRCLES = "faces", "circles"
 
 
 # --- request records ------------------------------------------------------------
@@ -166,10 +199,24 @@ class LookupRequest:
 
 
 @dataclass(frozen=True)
+class FacesRequest:
+    """Find the object models having a face that carries any of ``labels``."""
+
+    labels: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class CirclesRequest:
+    """Find the circle object models near each row of ``queries`` ``(n, 2)``: ``[angle_deg, radius_ratio]``."""
+
+    queries: np.ndarray
+
+
+@dataclass(frozen=True)
 class AddRequest:
     """Models to add (already validated into entries), all or none."""
 
-    models: tuple[Model | PointSetSpec, ...]
+    models: tuple[Model | PointSetSpec | ObjectSpec, ...]
     replace: bool = False
 
 
@@ -195,6 +242,14 @@ class LookupAnswer:
     models: dict[int, Model]
 
 
+@dataclass(frozen=True)
+class ObjectAnswer:
+    """The object model ids found (one list for ``faces``, one per row for ``circles``) and their specs, by id."""
+
+    objects: list[int] | list[list[int]]
+    models: dict[int, ObjectSpec]
+
+
 # --- building requests (clients) ----------------------------------------------------
 
 
@@ -204,6 +259,17 @@ def lookup_request(queries: np.ndarray | Sequence[Sequence[float]], kind: str = 
     rows = np.asarray(queries, dtype=float).reshape(-1, 2)
     return _dumps({"version": PROTOCOL_VERSION, "kind": kind, "max_distance": float(max_distance),
                    "max_hits": int(max_hits), "include_models": bool(include_models), "queries": rows.tolist()})
+
+
+def faces_request(labels: Sequence[str]) -> str:
+    """The JSON text of a ``~/lookup`` request for the objects with faces carrying ``labels``."""
+    return _dumps({"version": PROTOCOL_VERSION, "kind": FACES, "labels": [str(x) for x in labels]})
+
+
+def circles_request(rows: np.ndarray | Sequence[Sequence[float]]) -> str:
+    """The JSON text of a ``~/lookup`` request for the circle objects near ``rows`` ``[angle_deg, radius_ratio]``."""
+    query = np.asarray(rows, dtype=float).reshape(-1, 2)
+    return _dumps({"version": PROTOCOL_VERSION, "kind": CIRCLES, "queries": query.tolist()})
 
 
 def add_request(models: Sequence[Mapping[str, Any]], replace: bool = False, tolerance: float | None = None) -> str:
@@ -225,12 +291,21 @@ def list_request(with_conics: bool = False) -> str:
 # --- parsing requests (the node) ----------------------------------------------------
 
 
-def parse_lookup_request(text: str) -> LookupRequest:
-    """Validate a ``~/lookup`` request; MessageFormatError with the reason if bad."""
-    obj = _load_request(text, {"kind", "max_distance", "max_hits", "include_models", "queries"})
+def parse_lookup_request(text: str) -> LookupRequest | FacesRequest | CirclesRequest:
+    """Validate a ``~/lookup`` request; MessageFormatError with the reason if bad.
+
+    A :class:`LookupRequest` for ``kind`` ``I`` or ``S`` (the default),
+    a :class:`FacesRequest` or a :class:`CirclesRequest` for the object kinds.
+    """
+    obj = _load(text, MAX_REQUEST_BYTES, "request")
     kind = obj.get("kind", "I")
-    if kind not in _KINDS:
-        raise MessageFormatError(f"lookup: kind must be one of {list(_KINDS)}, got {kind!r}")
+    if not isinstance(kind, str) or kind not in _KINDS + (FACES, CIRCLES):
+        raise MessageFormatError(f"lookup: kind must be one of {list(_KINDS) + [FACES, CIRCLES]}, got {shown(kind)}")
+    if kind == FACES:
+        return _faces_request(_load_request(text, {"kind", "labels"}, obj))
+    if kind == CIRCLES:
+        return _circles_request(_load_request(text, {"kind", "queries"}, obj))
+    obj = _load_request(text, {"kind", "max_distance", "max_hits", "include_models", "queries"}, obj)
     max_distance = _number(obj.get("max_distance", 3.0), "lookup: max_distance")
     if not max_distance > 0:
         raise MessageFormatError(f"lookup: max_distance must be positive (tolerance units), got {max_distance!r}")
@@ -246,6 +321,34 @@ def parse_lookup_request(text: str) -> LookupRequest:
     if len(queries) > MAX_QUERIES:
         raise MessageFormatError(f"lookup: {len(queries)} queries, more than the limit of {MAX_QUERIES}")
     return LookupRequest(_query_rows(queries), kind, max_distance, max_hits, include)
+
+
+def _faces_request(obj: dict[str, Any]) -> FacesRequest:
+    labels = obj.get("labels")
+    if not isinstance(labels, list):
+        raise MessageFormatError(f"lookup faces: labels must be a list of plane labels, got {shown(labels)}")
+    if len(labels) > MAX_QUERIES:
+        raise MessageFormatError(f"lookup faces: {len(labels)} labels, more than the limit of {MAX_QUERIES}")
+    for n, label in enumerate(labels):
+        if not isinstance(label, str) or not label:
+            raise MessageFormatError(f"lookup faces: labels[{n}] must be a non-empty string, got {shown(label)}")
+    return FacesRequest(tuple(labels))
+
+
+def _circles_request(obj: dict[str, Any]) -> CirclesRequest:
+    queries = obj.get("queries")
+    if not isinstance(queries, list):
+        raise MessageFormatError(f"lookup circles: queries must be a list of [angle_deg, radius_ratio] rows, "
+                                 f"got {shown(queries)}")
+    if len(queries) > MAX_QUERIES:
+        raise MessageFormatError(f"lookup circles: {len(queries)} queries, more than the limit of {MAX_QUERIES}")
+    rows = _query_rows(queries)
+    for n, (angle, ratio) in enumerate(rows.tolist()):
+        if not 0.0 <= angle <= 90.0:
+            raise MessageFormatError(f"lookup circles: queries[{n}]: angle_deg must be from 0 to 90 degrees, got {angle!r}")
+        if not ratio > 0.0:
+            raise MessageFormatError(f"lookup circles: queries[{n}]: radius_ratio must be positive, got {ratio!r}")
+    return CirclesRequest(rows)
 
 
 def parse_add_request(text: str) -> AddRequest:
@@ -269,13 +372,15 @@ def parse_add_request(text: str) -> AddRequest:
     if conics > MAX_CONICS_PER_ADD:
         raise MessageFormatError(f"add_model: {conics} conics in all, more than the limit of {MAX_CONICS_PER_ADD} "
                                  "per request (send the models in several requests)")
-    entries: list[Model | PointSetSpec] = []
+    entries: list[Model | PointSetSpec | ObjectSpec] = []
     labels: set[str] = set()
     for n, mapping in enumerate(models):
-        entry: Model | PointSetSpec
+        entry: Model | PointSetSpec | ObjectSpec
         try:
             if isinstance(mapping, dict) and mapping.get("kind") == POINT_SET:
                 entry = parse_point_set(mapping, f"models[{n}]")
+            elif isinstance(mapping, dict) and mapping.get("kind") == OBJECT:
+                entry = parse_object(mapping, f"models[{n}]")
             else:
                 entry = model_from_spec(parse_model(mapping, f"models[{n}]"), tolerance=tolerance)
         except InvariantRecognitionError as exc:
@@ -318,6 +423,19 @@ def lookup_answer(hits: Sequence[Sequence[Hit]], models: Mapping[int, Model] | N
         "hits": [[_hit_to_json(h) for h in row] for row in hits],
         "models": {str(k): model_to_json(m) for k, m in (models or {}).items()},
     })
+
+
+def faces_answer(objects: Sequence[tuple[int, ObjectSpec]]) -> str:
+    """The JSON text of a ``~/lookup`` ``faces`` answer: the ``(model_id, spec)`` found, by id."""
+    return _dumps({"version": PROTOCOL_VERSION, "objects": [int(i) for i, _ in objects],
+                   "object_models": {str(i): _object_json(i, spec) for i, spec in objects}})
+
+
+def circles_answer(rows: Sequence[Sequence[tuple[int, ObjectSpec]]]) -> str:
+    """The JSON text of a ``~/lookup`` ``circles`` answer: per query row the ``(model_id, spec)`` found."""
+    models = {i: spec for row in rows for i, spec in row}
+    return _dumps({"version": PROTOCOL_VERSION, "objects": [[int(i) for i, _ in row] for row in rows],
+                   "object_models": {str(i): _object_json(i, models[i]) for i in sorted(models)}})
 
 
 def add_answer(model_ids: Sequence[int]) -> str:
@@ -391,6 +509,24 @@ def parse_lookup_answer(text: str) -> LookupAnswer:
     return LookupAnswer(hits, models)
 
 
+def parse_faces_answer(text: str) -> list[ObjectSpec]:
+    """The object models of a ``~/lookup`` ``faces`` answer, in its order; MessageFormatError if malformed."""
+    obj = _load_answer(text)
+    ids, models = obj.get("objects"), _object_models(obj)
+    if not isinstance(ids, list):
+        raise MessageFormatError("lookup faces answer has no 'objects' list")
+    return [_answered(i, models) for i in ids]
+
+
+def parse_circles_answer(text: str) -> list[list[ObjectSpec]]:
+    """Per query row, the object models of a ``~/lookup`` ``circles`` answer; MessageFormatError if malformed."""
+    obj = _load_answer(text)
+    rows, models = obj.get("objects"), _object_models(obj)
+    if not isinstance(rows, list) or not all(isinstance(row, list) for row in rows):
+        raise MessageFormatError("lookup circles answer has no 'objects' list of lists")
+    return [[_answered(i, models) for i in row] for row in rows]
+
+
 def parse_add_answer(text: str) -> list[int]:
     """The new model ids of an ``~/add_model`` answer."""
     ids = _load_answer(text).get("model_ids")
@@ -443,6 +579,36 @@ def model_from_json(obj: Any) -> Model:
     if not all(np.all(np.isfinite(c)) for c in conics):
         raise MessageFormatError(f"model {model.label!r} has a non-finite conic")
     return model
+
+
+def _object_json(model_id: int, spec: ObjectSpec) -> dict[str, Any]:
+    return {"model_id": int(model_id), **object_to_mapping(spec)}
+
+
+def _object_models(obj: dict[str, Any]) -> dict[str, ObjectSpec]:
+    models = obj.get("object_models")
+    if not isinstance(models, dict):
+        raise MessageFormatError("lookup answer 'object_models' must be an object keyed by model id")
+    found = {}
+    for key, mapping in models.items():
+        if not isinstance(mapping, dict) or mapping.get("model_id") != _int_key(key):
+            raise MessageFormatError(f"lookup answer: object_models[{key!r}] does not carry model_id {key}")
+        entry = {k: v for k, v in mapping.items() if k != "model_id"}
+        try:
+            found[key] = parse_object(entry, f"lookup answer object_models[{key}]")
+        except InvariantRecognitionError as exc:
+            raise MessageFormatError(f"lookup answer: {exc}") from None
+    return found
+
+
+def _int_key(key: str) -> int | None:
+    return int(key) if key.isdigit() else None
+
+
+def _answered(model_id: Any, models: dict[str, ObjectSpec]) -> ObjectSpec:
+    if isinstance(model_id, bool) or not isinstance(model_id, int) or str(model_id) not in models:
+        raise MessageFormatError(f"lookup answer names object {shown(model_id)}, which it does not carry")
+    return models[str(model_id)]
 
 
 # --- the ROS service messages -------------------------------------------------------
@@ -506,8 +672,10 @@ def _load(text: Any, limit: int, what: str) -> dict[str, Any]:
     return obj
 
 
-def _load_request(text: Any, fields: set[str]) -> dict[str, Any]:
-    obj = _load(text, MAX_REQUEST_BYTES, "request")
+def _load_request(text: Any, fields: set[str], obj: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The request object of ``text`` (or ``obj``, when already loaded from it), with only known ``fields``."""
+    if obj is None:
+        obj = _load(text, MAX_REQUEST_BYTES, "request")
     unknown = sorted(k for k in obj if k != "version" and k not in fields)
     if unknown:
         raise MessageFormatError(f"request has unknown field(s) {', '.join(unknown)}; known: {sorted(fields)}")
@@ -568,4 +736,5 @@ def _summary_to_json(summary: ModelSummary) -> dict[str, Any]:
     return {"model_id": summary.model_id, "label": summary.label, "units": summary.units, "frame": summary.frame,
             "conics": summary.conics, "pairs": summary.pairs, "created": summary.created,
             "source_file": summary.source_file, "source_image": summary.source_image, "tolerance": summary.tolerance,
-            "kind": summary.kind, "points": summary.points}
+            "kind": summary.kind, "points": summary.points, "faces": summary.faces,
+            "missing_labels": list(summary.missing_labels)}

@@ -150,8 +150,18 @@ class ModelBase:
 
         A dict lookup per label: the cost does not grow with the base.
         """
+        return [spec for _, spec in self.object_entries_with_faces(labels)]
+
+    def object_entries_with_faces(self, labels: Sequence[str]) -> list[tuple[int, ObjectSpec]]:
+        """:meth:`objects_with_faces` as ``(model_id, spec)``."""
         with self._lock:
             return self._objects.with_faces(labels)
+
+    def missing_face_labels(self, spec: ObjectSpec) -> tuple[str, ...]:
+        """The plane labels on ``spec``'s faces that no conic model of the base has, in face order."""
+        with self._lock:
+            present = self._store.conic_labels(spec.face_labels)
+        return tuple(label for label in spec.face_labels if label not in present)
 
     def circle_objects(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[ObjectSpec]]:
         """Per row of ``rows`` ``(n, 2)`` ``[angle_deg, radius_ratio]`` measured from two image circles,
@@ -164,6 +174,10 @@ class ModelBase:
         :mod:`.objects`).  Each list is by model id, each object once; one
         hash probe per row whatever the size of the base.
         """
+        return [[spec for _, spec in row] for row in self.circle_object_entries(rows)]
+
+    def circle_object_entries(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[tuple[int, ObjectSpec]]]:
+        """:meth:`circle_objects` as ``(model_id, spec)``."""
         with self._lock:
             return self._objects.circle_matches(rows)
 

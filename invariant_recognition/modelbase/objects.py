@@ -128,8 +128,8 @@ class ObjectIndex:
         """The object stored as ``model_id``, or None."""
         return self._specs.get(model_id)
 
-    def with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
-        """The objects having a face that carries any of ``labels``, by id, each once."""
+    def with_faces(self, labels: Sequence[str]) -> list[tuple[int, ObjectSpec]]:
+        """``(model_id, spec)`` of the objects having a face that carries any of ``labels``, by id, each once."""
         if isinstance(labels, str) or not isinstance(labels, Iterable):
             raise InputError(f"objects_with_faces takes a sequence of plane labels, got {type(labels).__name__}")
         labels = list(labels)
@@ -138,19 +138,20 @@ class ObjectIndex:
         ids: set[int] = set()
         for label in labels:
             ids.update(self._by_label.get(label, ()))
-        return [self._specs[i] for i in sorted(ids)]
+        return [(i, self._specs[i]) for i in sorted(ids)]
 
-    def circle_matches(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[ObjectSpec]]:
-        """Per row ``[angle_deg, radius_ratio]``, the objects with a circle pair within tolerance, by id."""
+    def circle_matches(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[tuple[int, ObjectSpec]]]:
+        """Per row ``[angle_deg, radius_ratio]``, ``(model_id, spec)`` of the objects with a circle pair within
+        tolerance, by id."""
         query = _rows(rows)
-        out: list[list[ObjectSpec]] = []
+        out: list[list[tuple[int, ObjectSpec]]] = []
         for angle, ratio in query.tolist():
             a = math.floor(angle / ANGLE_CELL_DEG)
             r = math.floor(math.log(ratio) / LOG_RATIO_CELL)
             ids = {p.model_id for p in self._cells.get((a, r), ())
                    if abs(angle - p.angle_deg) <= p.angle_tol and abs(ratio - p.ratio) <= p.ratio_tol}
             ids.update(p.model_id for p in self._angle_cells.get(a, ()) if abs(angle - p.angle_deg) <= p.angle_tol)
-            out.append([self._specs[i] for i in sorted(ids)])
+            out.append([(i, self._specs[i]) for i in sorted(ids)])
         return out
 
     def circle_pairs(self) -> list[CirclePair]:

@@ -157,6 +157,17 @@ class ModelStore:
                                     created, source_file, source_image, tolerance, kind, points, faces, missing))
         return out
 
+    def conic_labels(self, labels: Sequence[str]) -> set[str]:
+        """The ones of ``labels`` that name a stored conic model."""
+        found: set[str] = set()
+        wanted = list(dict.fromkeys(labels))
+        for start in range(0, len(wanted), 500):  # SQLite's limit on bound parameters is far above 500
+            chunk = wanted[start:start + 500]
+            marks = ", ".join("?" * len(chunk))
+            found.update(str(x) for (x,) in self._sql(
+                f"SELECT label FROM models WHERE kind = 'conics' AND label IN ({marks})", tuple(chunk)))
+        return found
+
     def labels(self) -> dict[str, int]:
         """Label to id of every stored model."""
         return {str(label): int(model_id) for model_id, label in self._sql("SELECT id, label FROM models")}

@@ -3,8 +3,10 @@
 Both satisfy :class:`invariant_recognition.recognition.ModelSource`:
 ``lookup`` asks the model base once per frame (one batched request, the
 answer carrying the entries of every model hit) and ``get`` returns those
-entries.  Make one per frame, so the entries a frame is verified against
-are those of the same answer its hits came from.
+entries; ``objects_with_faces`` and ``circle_objects`` find 3-D object
+models (each one request, the answer carrying the object models whole).
+Make one per frame, so the entries a frame is verified against are those
+of the same answer its hits came from.
 
 - :class:`ServiceModelSource` calls the ``~/lookup`` service.  It must be
   called from a thread other than the one spinning the client's node (the
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
@@ -31,9 +34,10 @@ from rclpy.client import Client
 
 from msg_adapters import model_service as proto
 
-from ..errors import ModelBaseError
+from ..errors import InputError, ModelBaseError
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
+from ..objects.model_file import ObjectSpec
 from ..recognition import RecognitionParams
 
 __all__ = ["LocalModelSource", "RESEND_S", "ServiceModelSource"]
@@ -86,20 +90,40 @@ class ServiceModelSource(_AnswerSource):
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
                max_hits: int | None = None) -> list[list[Hit]]:
+        start = time.perf_counter()
+        asked = self._max_hits if max_hits is None else max_hits
+        text = self._ask(proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=asked))
+        answer = proto.parse_lookup_answer(text)
+        self._models.update(answer.models)
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
+        return answer.hits
+
+    def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
+        """The object models having a face that carries any of the plane labels ``labels``, by id."""
+        if isinstance(labels, str):
+            raise InputError("objects_with_faces takes a sequence of plane labels, got str")
+        start = time.perf_counter()
+        found = proto.parse_faces_answer(self._ask(proto.faces_request(list(labels))))
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
+        return found
+
+    def circle_objects(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[ObjectSpec]]:
+        """Per row ``[angle_deg, radius_ratio]``, the circle object models within tolerance, by id."""
+        start = time.perf_counter()
+        found = proto.parse_circles_answer(self._ask(proto.circles_request(rows)))
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
+        return found
+
+    def _ask(self, text: str) -> str:
+        """The answer text of the ``~/lookup`` request ``text``; ModelBaseError when none comes or it is refused."""
         if not self._client.service_is_ready() and not self._client.wait_for_service(timeout_sec=self._timeout):
             raise ModelBaseError(f"model base service {self._client.srv_name} is not available "
                                  f"(waited {self._timeout} s)")
-        start = time.perf_counter()
-        asked = self._max_hits if max_hits is None else max_hits
-        text = proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=asked)
         self.calls += 1
         response = self._call(proto.service_request(text))
         if response is None:
             raise ModelBaseError(f"model base service {self._client.srv_name} did not answer within {self._timeout} s")
-        answer = proto.parse_lookup_answer(proto.answer_of(response))
-        self._models.update(answer.models)
-        self.lookup_ms += (time.perf_counter() - start) * 1e3
-        return answer.hits
+        return proto.answer_of(response)
 
     def _call(self, request: AddDiagnostics.Request) -> AddDiagnostics.Response | None:
         """The first answer to ``request``, sent again every RESEND_S until the timeout; None if none came."""
@@ -146,3 +170,19 @@ class LocalModelSource(_AnswerSource):
         self._models.update(models)
         self.lookup_ms += (time.perf_counter() - start) * 1e3
         return hits
+
+    def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
+        """The object models having a face that carries any of the plane labels ``labels``, by id."""
+        start = time.perf_counter()
+        self.calls += 1
+        found = [spec for _, spec in self._node.objects_with_faces(labels)]
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
+        return found
+
+    def circle_objects(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[ObjectSpec]]:
+        """Per row ``[angle_deg, radius_ratio]``, the circle object models within tolerance, by id."""
+        start = time.perf_counter()
+        self.calls += 1
+        found = [[spec for _, spec in row] for row in self._node.circle_objects(rows)]
+        self.lookup_ms += (time.perf_counter() - start) * 1e3
+        return found

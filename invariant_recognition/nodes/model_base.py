@@ -3,7 +3,8 @@
 Services (all ``diagnostic_msgs/srv/AddDiagnostics``, versioned JSON in
 ``load_namespace`` and ``message``, protocol in :mod:`msg_adapters.model_service`):
 
-- ``~/lookup``: batched lookup of invariant rows (read-only);
+- ``~/lookup``: batched lookup of invariant rows, or of the 3-D object
+  models by face label or circle-pair invariants (read-only);
 - ``~/add_model``: add model-file mappings (a write);
 - ``~/remove_model``: remove a model by id or label (a write);
 - ``~/list_models``: every model (summaries, or full entries);
@@ -51,6 +52,7 @@ from msg_adapters import model_service as proto
 
 from ..errors import InvariantRecognitionError, MessageFormatError, ModelBaseError
 from ..modelbase import Hit, Model, ModelBase
+from ..objects.model_file import ObjectSpec
 from ._node_base import NodeKit, main_of
 from .params import ParamSpec
 
@@ -207,8 +209,32 @@ class ModelBaseNode(LifecycleNode):
         self._kit.count("lookup.queries", len(queries))
         return hits, models
 
+    def objects_with_faces(self, labels) -> list[tuple[int, ObjectSpec]]:
+        """``(model_id, spec)`` of the object models with a face carrying any of ``labels`` (what ``~/lookup``
+        ``faces`` answers), for callers in this process."""
+        with self._base_lock:
+            base = self._ready()
+            base.refresh()
+            found = base.object_entries_with_faces(labels)
+        self._kit.count("lookup.faces", len(labels))
+        return found
+
+    def circle_objects(self, rows) -> list[list[tuple[int, ObjectSpec]]]:
+        """Per row ``[angle_deg, radius_ratio]``, ``(model_id, spec)`` of the circle object models within
+        tolerance (what ``~/lookup`` ``circles`` answers), for callers in this process."""
+        with self._base_lock:
+            base = self._ready()
+            base.refresh()
+            found = base.circle_object_entries(rows)
+        self._kit.count("lookup.circles", len(found))
+        return found
+
     def _lookup(self, text: str) -> str:
         request = proto.parse_lookup_request(text)
+        if isinstance(request, proto.FacesRequest):
+            return proto.faces_answer(self.objects_with_faces(list(request.labels)))
+        if isinstance(request, proto.CirclesRequest):
+            return proto.circles_answer(self.circle_objects(request.queries))
         hits, models = self.lookup(request.queries, request.kind, request.max_distance, request.max_hits,
                                    request.include_models)
         return proto.lookup_answer(hits, models)
@@ -220,7 +246,12 @@ class ModelBaseNode(LifecycleNode):
             base = self._ready()
             base.refresh()
             ids = base.add_many(request.models, replace=request.replace)
+            missing = {m.label: base.missing_face_labels(m) for m in request.models if isinstance(m, ObjectSpec)}
         self.get_logger().info(f"added {[m.label for m in request.models]} as ids {ids}")
+        for label, faces in missing.items():
+            if faces:
+                self.get_logger().warning(f"object {label!r}: no conic model has its face label(s) "
+                                          f"{', '.join(map(repr, faces))} yet")
         return proto.add_answer(ids)
 
     def _remove(self, text: str) -> str:

@@ -486,3 +486,106 @@ def test_the_executable_answers_lookups_while_a_write_is_being_checked(ros_env, 
         node.destroy_node()
         rclpy.shutdown(context=context)
         stop_cleanly(proc)
+
+
+# --- 3-D object models over the services --------------------------------------------------
+
+ARM_MM, RADIUS_MM = 35.0, 20.0
+
+
+def _hinge(fold_deg: float) -> tuple[list, list]:
+    """Rotation and origin of the second face of a hinge on Y folded by ``fold_deg`` (the first is the identity,
+    ``ARM_MM`` along +X)."""
+    c, s = math.cos(math.radians(fold_deg)), math.sin(math.radians(fold_deg))
+    rot = [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+    return rot, [-ARM_MM * c, 0.0, ARM_MM * s]
+
+
+def _object(label: str, fold_deg: float, first: dict, second: dict) -> dict:
+    rot, origin = _hinge(fold_deg)
+    return {"version": 1, "kind": "object", "label": label, "units": "mm", "faces": [
+        {"name": "a", **first, "position": [ARM_MM, 0.0, 0.0], "rotation": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}},
+        {"name": "b", **second, "position": origin, "rotation": {"matrix": rot}}]}
+
+
+WEDGE = _object("wedge", 60.0, {"label": "tape"}, {"label": "disk"})
+DISCS = _object("discs", 45.0, {"circle": {"radius": RADIUS_MM}}, {"circle": {"radius": RADIUS_MM}})
+#: DISCS's invariants, by hand: the angle is the fold; radius over d_c = 2 arm cos(fold / 2).
+DISCS_ROW = [45.0, RADIUS_MM / (2 * ARM_MM * math.cos(math.radians(22.5)))]
+
+
+def test_objects_are_added_found_listed_and_removed_over_the_services(writable: _Rig) -> None:
+    ids = proto.parse_add_answer(writable.call("add_model", proto.add_request([WEDGE, DISCS])))
+    rows = {r["label"]: r for r in proto.parse_list_answer(writable.call("list_models", proto.list_request()))}
+    assert (rows["wedge"]["kind"], rows["wedge"]["faces"], rows["wedge"]["pairs"]) == ("object", 2, 1)
+    assert rows["wedge"]["missing_labels"] == ["disk"] and rows["discs"]["missing_labels"] == []
+    (wedge,) = proto.parse_faces_answer(writable.call("lookup", proto.faces_request(["tape"])))
+    assert wedge.label == "wedge" and [f.label for f in wedge.faces] == ["tape", "disk"]
+    assert wedge.pair_invariants()[(0, 1)].values["angle_deg"] == pytest.approx(60.0, abs=1e-9)
+    found = proto.parse_circles_answer(writable.call("lookup", proto.circles_request([DISCS_ROW, [80.0, 0.3]])))
+    assert [[s.label for s in row] for row in found] == [["discs"], []]
+    assert proto.parse_remove_answer(writable.call("remove_model", proto.remove_request("discs"))) == ids[1]
+    assert proto.parse_circles_answer(writable.call("lookup", proto.circles_request([DISCS_ROW]))) == [[]]
+
+
+def test_the_client_finds_objects_through_the_lookup_service(writable: _Rig) -> None:
+    from invariant_recognition.nodes._model_client import ServiceModelSource
+
+    writable.call("add_model", proto.add_request([WEDGE, DISCS]))
+    source = ServiceModelSource(writable.clients["lookup"], timeout_s=TIMEOUT_S)
+    assert [s.label for s in source.objects_with_faces(["disk", "nothing"])] == ["wedge"]
+    (row,) = source.circle_objects(np.array([DISCS_ROW]))
+    assert [s.label for s in row] == ["discs"] and row[0].circle_faces == (0, 1)
+    assert source.calls == 2
+    with pytest.raises(ModelBaseError, match=r"angle_deg must be from 0 to 90 degrees, got 95\.0"):
+        source.circle_objects([[95.0, 0.3]])
+
+
+def test_the_in_process_source_answers_as_the_service(writable: _Rig) -> None:
+    from invariant_recognition.nodes._model_client import LocalModelSource
+
+    writable.call("add_model", proto.add_request([WEDGE, DISCS]))
+    source = LocalModelSource(writable.server)
+    assert [s.label for s in source.objects_with_faces(["tape"])] == ["wedge"]
+    assert [[s.label for s in row] for row in source.circle_objects([DISCS_ROW])] == [["discs"]]
+
+
+@pytest.mark.parametrize("text, reason", [
+    ('{"version": 1, "kind": "faces"}', "lookup faces: labels must be a list of plane labels, got None"),
+    ('{"version": 1, "kind": "faces", "labels": "tape"}', "lookup faces: labels must be a list of plane labels"),
+    ('{"version": 1, "kind": "faces", "labels": ["tape", 3]}', "lookup faces: labels[1] must be a non-empty string"),
+    ('{"version": 1, "kind": "faces", "labels": [""]}', "lookup faces: labels[0] must be a non-empty string"),
+    ('{"version": 1, "kind": "faces", "labels": ["tape"], "max_hits": 3}', "unknown field(s) max_hits"),
+    ('{"version": 1, "kind": "circles"}', "lookup circles: queries must be a list of [angle_deg, radius_ratio] rows"),
+    ('{"version": 1, "kind": "circles", "queries": [[45.0]]}', "queries[0] must be a list of two numbers"),
+    ('{"version": 1, "kind": "circles", "queries": [[45.0, "x"]]}', "queries[0] must be a finite number"),
+    ('{"version": 1, "kind": "circles", "queries": [[-0.5, 0.3]]}', "queries[0]: angle_deg must be from 0 to 90"),
+    ('{"version": 1, "kind": "circles", "queries": [[45.0, 0.3], [45.0, 0.0]]}',
+     "queries[1]: radius_ratio must be positive"),
+    ('{"version": 1, "kind": "circles", "queries": [], "labels": []}', "unknown field(s) labels"),
+    ('{"version": 1, "kind": ["faces"], "labels": []}', "kind must be one of"),
+], ids=["faces_missing", "faces_string", "faces_not_string", "faces_empty_label", "faces_foreign_field",
+        "circles_missing", "circles_row_length", "circles_string", "circles_angle", "circles_ratio",
+        "circles_foreign_field", "kind_type"])
+def test_bad_object_lookups_are_refused(writable: _Rig, text: str, reason: str) -> None:
+    _refused(writable, "lookup", text, reason)
+
+
+def test_too_many_labels_are_refused(writable: _Rig) -> None:
+    text = json.dumps({"version": 1, "kind": "faces", "labels": ["tape"] * (proto.MAX_QUERIES + 1)})
+    _refused(writable, "lookup", text, f"{proto.MAX_QUERIES + 1} labels, more than the limit of {proto.MAX_QUERIES}")
+
+
+def test_too_many_circle_rows_are_refused(writable: _Rig) -> None:
+    text = json.dumps({"version": 1, "kind": "circles", "queries": [DISCS_ROW] * (proto.MAX_QUERIES + 1)})
+    _refused(writable, "lookup", text, f"{proto.MAX_QUERIES + 1} queries, more than the limit of {proto.MAX_QUERIES}")
+
+
+@pytest.mark.parametrize("model, reason", [
+    (dict(WEDGE, faces=WEDGE["faces"][:1]), "models[0]: faces: an object has 2 to 16 faces, got 1"),
+    (dict(WEDGE, faces=[WEDGE["faces"][0], dict(WEDGE["faces"][1], rotation={"matrix": [[2, 0, 0], [0, 1, 0], [0, 0, 1]]})]),
+     r"models[0]: faces[1].rotation.matrix: not orthonormal"),
+    (dict(WEDGE, tolerances={"angle_deg": 90.0}), "models[0]: tolerances.angle_deg: must be above 0 and at most 45"),
+], ids=["one_face", "not_a_rotation", "tolerance"])
+def test_bad_object_models_are_refused(writable: _Rig, model: dict, reason: str) -> None:
+    _refused(writable, "add_model", proto.add_request([model]), reason)
