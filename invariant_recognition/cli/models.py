@@ -4,7 +4,10 @@ Every command takes ``--db PATH``, the SQLite model-base file.  ``add``
 creates it if needed and reads every model file (and acquires every model
 from images) before it writes anything, then stores them all in one
 transaction, so a bad file (or a label already present, unless
-``--replace``) leaves the database exactly as it was.
+``--replace``) leaves the database exactly as it was.  Model files may be
+of any kind: conic models, point sets and 3-D objects (``kind: object``);
+an object whose face labels no conic model of the base has is stored, and
+``add`` and ``list`` say which labels it lacks.
 
 Acquisition from images (:mod:`invariant_recognition.modelbase.acquisition`)::
 
@@ -45,7 +48,8 @@ from ..camera import DISTORTION_MODELS, Intrinsics
 from ..conic import matrix_to_ellipse
 from ..errors import CalibrationError, GeometryError, InputError, ModelBaseError
 from ..model_file import dump_model_file, load_any_model_file, load_model_file, model_to_mapping
-from ..objects.model_file import ObjectSpec
+from ..objects.geometry import INVARIANT_NAMES
+from ..objects.model_file import ObjectSpec, dump_object_file, object_to_mapping
 from ..shape.model_file import PointSetSpec, dump_point_set_file, point_set_to_mapping
 from ..yaml_text import load_yaml
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, Model, ModelBase, ModelSummary, model_from_spec, model_to_spec
@@ -58,7 +62,7 @@ from ..modelbase.acquisition import (
     acquire_model,
 )
 
-__all__ = ["register", "format_list", "format_model", "format_point_set"]
+__all__ = ["register", "format_list", "format_model", "format_point_set", "format_object"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -105,7 +109,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     listing = command("list", "print a table of the stored models", _list)
     listing.add_argument("--json", action="store_true", help="one JSON object per model instead of a table")
 
-    show = command("show", "print one model: its conics and pair invariants with tolerances", _show)
+    show = command("show", "print one model: its conics and pair invariants with tolerances (an object: its faces "
+                           "and their Euclidean invariants)", _show)
     show.add_argument("key", metavar="MODEL", help="model id or label")
     show.add_argument("--by-label", action="store_true", help="treat MODEL as a label")
     show.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -126,12 +131,11 @@ def _add(args: argparse.Namespace) -> int:
     acquired = _acquire(args)
     if not args.files and acquired is None:
         raise InputError("give model files or --label NAME --image IMAGE")
-    records: list[Model | PointSetSpec] = []
+    records: list[Model | PointSetSpec | ObjectSpec] = []
     for path in args.files:
         spec = load_any_model_file(path)
-        if isinstance(spec, ObjectSpec):
-            raise ModelBaseError(f"{path}: this model base does not store 3-D object models yet")
-        records.append(spec if isinstance(spec, PointSetSpec) else model_from_spec(spec, tolerance=args.tolerance))
+        records.append(spec if isinstance(spec, (PointSetSpec, ObjectSpec))
+                       else model_from_spec(spec, tolerance=args.tolerance))
     if acquired is not None:
         records.append(acquired)
     labels = [m.label for m in records]
@@ -141,9 +145,17 @@ def _add(args: argparse.Namespace) -> int:
             raise ModelBaseError(f"label {label!r} is given by more than one file: {', '.join(files)}")
     with ModelBase.open(args.db, writable=True) as base:
         ids = base.add_many(records, replace=args.replace)
+        missing = {m.label: base.missing_face_labels(m) for m in records if isinstance(m, ObjectSpec)}
     for model_id, model in zip(ids, records):
         if isinstance(model, PointSetSpec):
             print(f"added {model_id} {model.label} (point set: {len(model.b)} points) from {model.source}")
+            continue
+        if isinstance(model, ObjectSpec):
+            faces = len(model.faces)
+            print(f"added {model_id} {model.label} (object: {faces} faces, {faces * (faces - 1) // 2} pairs)"
+                  f" from {model.source}")
+            if missing[model.label]:
+                print(f"warning: {_lacks(model.label, missing[model.label])}", file=sys.stderr)
             continue
         frame = "" if model.provenance.file else f", frame {model.frame}"
         print(f"added {model_id} {model.label} ({len(model.conics)} conics, {len(model.pairs)} pairs{frame})"
@@ -151,8 +163,13 @@ def _add(args: argparse.Namespace) -> int:
     return 0
 
 
-def _source(model: Model | PointSetSpec) -> str | None:
-    if isinstance(model, PointSetSpec):
+def _lacks(label: str, missing: Sequence[str]) -> str:
+    return (f"object {label!r}: no conic model of the base has its face label(s) {', '.join(map(repr, missing))}"
+            " (add them to recognise it)")
+
+
+def _source(model: Model | PointSetSpec | ObjectSpec) -> str | None:
+    if isinstance(model, (PointSetSpec, ObjectSpec)):
         return model.source
     return model.provenance.file if model.provenance.file else model.provenance.image
 
@@ -262,12 +279,18 @@ def _list(args: argparse.Namespace) -> int:
             print(json.dumps(s.__dict__))
     else:
         print(format_list(rows))
+    for s in rows:
+        if s.missing_labels:
+            print(f"warning: {_lacks(s.label, s.missing_labels)}", file=sys.stderr)
     return 0
 
 
 def _label(base: ModelBase, key: int | str) -> str:
-    if base.kind(key) == "point_set":
+    kind = base.kind(key)
+    if kind == "point_set":
         return base.get_point_set(key)[1].label
+    if kind == "object":
+        return base.get_object(key)[1].label
     return base.get(key).label
 
 
@@ -278,6 +301,10 @@ def _show(args: argparse.Namespace) -> int:
             model_id, spec = base.get_point_set(key)
             print(json.dumps({"model_id": model_id, **point_set_to_mapping(spec)}, indent=2) if args.json
                   else format_point_set(model_id, spec))
+            return 0
+        if base.kind(key) == "object":
+            model_id, obj = base.get_object(key)
+            print(json.dumps(_object_json(model_id, obj), indent=2) if args.json else format_object(model_id, obj))
             return 0
         model = base.get(key)
     if args.json:
@@ -298,6 +325,14 @@ def _export(args: argparse.Namespace) -> int:
                 dump_point_set_file(point_set, args.out)
                 print(f"exported {model_id} {point_set.label} to {args.out}")
             return 0
+        if base.kind(key) == "object":
+            model_id, obj = base.get_object(key)
+            if args.out == "-":
+                sys.stdout.write(yaml.safe_dump(object_to_mapping(obj), sort_keys=False, default_flow_style=None))
+            else:
+                dump_object_file(obj, args.out)
+                print(f"exported {model_id} {obj.label} to {args.out}")
+            return 0
         model = base.get(key)
     spec = model_to_spec(model)
     if args.out == "-":
@@ -313,10 +348,11 @@ def _export(args: argparse.Namespace) -> int:
 
 def format_list(rows: Sequence[ModelSummary]) -> str:
     """A fixed-width table of :class:`~invariant_recognition.modelbase.ModelSummary` rows."""
-    header = ("ID", "LABEL", "KIND", "UNITS", "FRAME", "CONICS", "PAIRS", "POINTS", "TOLERANCE", "CREATED", "SOURCE")
+    header = ("ID", "LABEL", "KIND", "UNITS", "FRAME", "CONICS", "PAIRS", "POINTS", "FACES", "TOLERANCE", "CREATED",
+              "SOURCE")
     table = [header] + [
-        (str(s.model_id), s.label, s.kind, s.units, s.frame, str(s.conics), str(s.pairs), str(s.points), s.tolerance,
-         s.created, s.source_file or s.source_image or "-")
+        (str(s.model_id), s.label, s.kind, s.units, s.frame, str(s.conics), str(s.pairs), str(s.points), str(s.faces),
+         s.tolerance, s.created, s.source_file or s.source_image or "-")
         for s in rows
     ]
     return _table(table) + f"\n{len(rows)} model(s)"
@@ -361,6 +397,36 @@ def format_point_set(model_id: int, spec: PointSetSpec) -> str:
     points += [(str(k), str(int(t)), *(f"{v:.8g}" for v in row)) for k, (t, row) in enumerate(zip(spec.track_points, spec.b))]
     lines.append(_table(points))
     return "\n".join(lines)
+
+
+def format_object(model_id: int, spec: ObjectSpec) -> str:
+    """One 3-D object model as text: its faces in the object frame and the Euclidean invariants of every face pair."""
+    lines = [f"model {model_id}: {spec.label} (object, {len(spec.faces)} faces)", f"  units {spec.units}",
+             "  tolerances " + ", ".join(f"{name} {spec.tolerances[name]:g}" for name in INVARIANT_NAMES),
+             f"  file {spec.source or '-'}", "", "faces (origin and normal in the object frame):"]
+    faces: list[tuple[str, ...]] = [("#", "NAME", "CARRIES", "X", "Y", "Z", "NX", "NY", "NZ")]
+    for k, face in enumerate(spec.faces):
+        carries = f"label {face.label}" if face.label is not None else f"circle r={face.circle_radius:g}"
+        faces.append((str(k), face.name, carries, *(f"{v + 0.0:.6g}" for v in face.position),
+                      *(f"{v + 0.0:.6g}" for v in face.normal)))
+    lines.append(_table(faces))
+    lines += ["", "face pair invariants (degrees; lengths in the object's units; '-' where not defined):"]
+    names = list(INVARIANT_NAMES)
+    pairs: list[tuple[str, ...]] = [("I", "J", *(n.upper() for n in names))]
+    notes = []
+    for (i, j), inv in spec.pair_invariants().items():
+        pairs.append((str(i), str(j), *(f"{inv.values[n]:.6g}" if n in inv.values else "-" for n in names)))
+        notes += [f"  ({i}, {j}) {name}: {reason}" for name, reason in inv.degenerate.items()]
+    lines.append(_table(pairs))
+    if notes:
+        lines += ["degenerate:", *notes]
+    return "\n".join(lines)
+
+
+def _object_json(model_id: int, spec: ObjectSpec) -> dict[str, Any]:
+    pairs = [{"i": i, "j": j, "values": dict(inv.values), "degenerate": dict(inv.degenerate)}
+             for (i, j), inv in spec.pair_invariants().items()]
+    return {"model_id": model_id, **object_to_mapping(spec), "pair_invariants": pairs}
 
 
 def _model_json(model: Model) -> dict[str, Any]:

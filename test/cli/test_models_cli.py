@@ -60,9 +60,10 @@ def test_add_list_show_export_remove(tmp_path, files, capsys):
 
     code, out, _ = _run(capsys, "list", "--db", db)
     lines = out.splitlines()
-    assert code == 0 and lines[0].split()[:8] == ["ID", "LABEL", "KIND", "UNITS", "FRAME", "CONICS", "PAIRS", "POINTS"]
-    assert lines[1].split()[:9] == ["1", "tape", "conics", "mm", "plane", "2", "1", "0",
-                                    f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"]
+    assert code == 0 and lines[0].split()[:9] == ["ID", "LABEL", "KIND", "UNITS", "FRAME", "CONICS", "PAIRS", "POINTS",
+                                                  "FACES"]
+    assert lines[1].split()[:10] == ["1", "tape", "conics", "mm", "plane", "2", "1", "0", "0",
+                                     f"relative:{DEFAULT_RELATIVE_TOLERANCE:g}"]
     assert lines[2].split()[:8] == ["2", "gasket", "conics", "cm", "plane", "3", "3", "0"] and lines[-1] == "2 model(s)"
 
     spec = load_model_file(files["gasket"])
@@ -394,3 +395,66 @@ def test_a_bad_point_set_file_leaves_the_base_unchanged(tmp_path, capsys, files)
     assert code == 2 and "B: must be symmetric" in err
     with ModelBase.open(db) as base:
         assert [s.label for s in base.summaries()] == ["tape"]
+
+
+# --- 3-D object models -----------------------------------------------------------------------
+
+#: Two faces hinged on the object's Y axis at 60 degrees, carrying the tape and gasket labels, 35 mm from the hinge.
+WEDGE = {"version": 1, "kind": "object", "label": "wedge", "units": "mm", "faces": [
+    {"name": "left", "label": "tape", "position": [35.0, 0.0, 0.0], "rotation": {"axis": [0, 1, 0], "angle_deg": 0}},
+    {"name": "right", "label": "gasket", "position": [-17.5, 0.0, 35.0 * 3 ** 0.5 / 2],
+     "rotation": {"axis": [0, 1, 0], "angle_deg": 60}}]}
+
+
+def _object_file(tmp_path, mapping=WEDGE):
+    path = tmp_path / f"{mapping['label']}.yaml"
+    path.write_text(yaml.safe_dump(mapping))
+    return path
+
+
+def test_object_models_are_added_listed_shown_exported_and_removed(tmp_path, capsys, files):
+    from invariant_recognition.objects.model_file import load_object_file
+
+    path, db = _object_file(tmp_path), tmp_path / "m.sqlite"
+    code, out, err = _run(capsys, "add", "--db", db, files["tape"], path)
+    assert code == 0 and out.splitlines()[1] == f"added 2 wedge (object: 2 faces, 1 pairs) from {path}"
+    assert err.strip() == ("warning: object 'wedge': no conic model of the base has its face label(s) 'gasket' "
+                           "(add them to recognise it)")
+    code, out, err = _run(capsys, "list", "--db", db)
+    assert out.splitlines()[2].split()[:10] == ["2", "wedge", "object", "mm", "plane", "0", "1", "0", "2",
+                                                "angle_deg:2,radius_ratio:0.03"]
+    assert "face label(s) 'gasket'" in err
+    assert _run(capsys, "add", "--db", db, files["gasket"])[0] == 0
+    code, out, err = _run(capsys, "list", "--db", db)
+    assert code == 0 and err == ""
+    code, out, _ = _run(capsys, "show", "--db", db, "wedge")
+    lines = out.splitlines()
+    assert code == 0 and lines[0] == "model 2: wedge (object, 2 faces)"
+    header = next(line for line in lines if line.startswith("I  J"))
+    row = lines[lines.index(header) + 1].split()
+    # The hinge geometry: 60 degrees between the faces; their origins 35 mm from the hinge along arms 120 degrees
+    # apart, so d_c = 2 * 35 sin(60 deg) = 35 sqrt(3) mm.
+    assert row[:2] == ["0", "1"] and float(row[2]) == pytest.approx(60.0, abs=1e-4)
+    assert float(row[3]) == pytest.approx(35.0 * 3 ** 0.5, abs=1e-4)
+    code, out, _ = _run(capsys, "show", "--db", db, "wedge", "--json")
+    shown = json.loads(out)
+    assert shown["pair_invariants"][0]["values"]["angle_deg"] == pytest.approx(60.0, abs=1e-9)
+    assert shown["pair_invariants"][0]["values"]["theta_u_deg"] == pytest.approx(90.0, abs=1e-9)
+    exported = tmp_path / "back.yaml"
+    assert _run(capsys, "export", "--db", db, "wedge", "--out", exported)[0] == 0
+    back = load_object_file(exported)
+    assert [f.label for f in back.faces] == ["tape", "gasket"]
+    np.testing.assert_allclose(back.faces[1].position, WEDGE["faces"][1]["position"], atol=1e-12)
+    code, out, _ = _run(capsys, "remove", "--db", db, "wedge")
+    assert code == 0 and out.strip() == "removed 2 wedge"
+
+
+def test_a_bad_object_file_exits_2_and_leaves_the_base_unchanged(tmp_path, capsys, files):
+    db = tmp_path / "m.sqlite"
+    assert _run(capsys, "add", "--db", db, files["tape"])[0] == 0
+    before = _digest(db)
+    faces = [WEDGE["faces"][0], dict(WEDGE["faces"][1], circle={"radius": 5.0})]
+    path = _object_file(tmp_path, dict(WEDGE, faces=faces))
+    code, _, err = _run(capsys, "add", "--db", db, files["gasket"], path)
+    assert code == 2 and "faces[1]: a face carries exactly one of label or circle, got both" in err
+    assert _digest(db) == before
