@@ -11,14 +11,16 @@ Two lookups, each a few dict probes whatever the number of objects:
 
 Circle-pair hash.  A pair of circle faces is an entry with a tolerance box
 around its model values: ``angle_deg +- t_a`` (degrees) and
-``radius_ratio +- t_r radius_ratio`` (``t_r`` relative).  The plane of
-``(angle_deg, log radius_ratio)`` is cut into cells of the default
-tolerances (:data:`ANGLE_CELL_DEG` by :data:`LOG_RATIO_CELL`: a relative
-tolerance is about constant in ``log``) and an entry is copied into every
-cell its box overlaps (at most 3 x 3 at the defaults; the largest
-tolerances an object file allows bound the count).  A query
-``(angle, ratio)`` probes the one cell that holds it and keeps the entries
-whose box holds it.
+``radius_ratio +- t_r radius_ratio`` (``t_r`` relative), in the plane of
+``(angle_deg, log radius_ratio)`` (a relative tolerance is about constant
+in ``log``).  Entries whose half-widths round up to the same powers of two
+times the default tolerances (:data:`ANGLE_CELL_DEG`,
+:data:`LOG_RATIO_CELL`) share a grid (a "level") whose cells are those
+widths, and an entry is copied into every cell of its level that its box
+overlaps (at most 3 x 3).  A query ``(angle, ratio)`` probes one cell per
+level, the one that holds it, and keeps the entries whose box holds it: a
+few probes and the entries near the query, whatever the number of
+objects.
 
 Unequal radii.  ``radius_ratio = r_i / d_c`` of a pair whose circles differ
 in radius cannot be measured from an image without knowing ``r_j / r_i``
@@ -70,8 +72,10 @@ class ObjectIndex:
     def __init__(self) -> None:
         self._specs: dict[int, ObjectSpec] = {}
         self._by_label: dict[str, set[int]] = {}
-        self._cells: dict[tuple[int, int], list[CirclePair]] = {}
-        self._angle_cells: dict[int, list[CirclePair]] = {}
+        self._cells: dict[tuple[int, int, int, int], list[CirclePair]] = {}
+        self._angle_cells: dict[tuple[int, int], list[CirclePair]] = {}
+        self._levels: dict[tuple[int, int], int] = {}  # (angle level, ratio level) -> entries there
+        self._angle_levels: dict[int, int] = {}
         self._keys: dict[int, list[tuple[str, object]]] = {}
 
     def __len__(self) -> int:
@@ -79,7 +83,8 @@ class ObjectIndex:
 
     def clear(self) -> None:
         """Forget every object."""
-        for table in (self._specs, self._by_label, self._cells, self._angle_cells, self._keys):
+        for table in (self._specs, self._by_label, self._cells, self._angle_cells, self._levels, self._angle_levels,
+                      self._keys):
             table.clear()
 
     def insert(self, model_id: int, spec: ObjectSpec) -> None:
@@ -91,19 +96,26 @@ class ObjectIndex:
             self._by_label.setdefault(label, set()).add(model_id)
             keys.append(("label", label))
         for pair in _circle_pairs(model_id, spec):
-            a_lo = math.floor((pair.angle_deg - pair.angle_tol) / ANGLE_CELL_DEG)
-            a_hi = math.floor((pair.angle_deg + pair.angle_tol) / ANGLE_CELL_DEG)
+            la = _level(pair.angle_tol, ANGLE_CELL_DEG)
+            width_a = ANGLE_CELL_DEG * 2.0**la
+            a_lo = math.floor((pair.angle_deg - pair.angle_tol) / width_a)
+            a_hi = math.floor((pair.angle_deg + pair.angle_tol) / width_a)
             if math.isnan(pair.ratio):
+                self._angle_levels[la] = self._angle_levels.get(la, 0) + 1
+                keys.append(("angle_level", la))
                 for a in range(a_lo, a_hi + 1):
-                    self._angle_cells.setdefault(a, []).append(pair)
-                    keys.append(("angle", a))
+                    self._angle_cells.setdefault((la, a), []).append(pair)
+                    keys.append(("angle", (la, a)))
                 continue
-            r_lo = math.floor(math.log(pair.ratio - pair.ratio_tol) / LOG_RATIO_CELL)
-            r_hi = math.floor(math.log(pair.ratio + pair.ratio_tol) / LOG_RATIO_CELL)
+            low, high = math.log(pair.ratio - pair.ratio_tol), math.log(pair.ratio + pair.ratio_tol)
+            lr = _level((high - low) / 2.0, LOG_RATIO_CELL)
+            width_r = LOG_RATIO_CELL * 2.0**lr
+            self._levels[(la, lr)] = self._levels.get((la, lr), 0) + 1
+            keys.append(("level", (la, lr)))
             for a in range(a_lo, a_hi + 1):
-                for r in range(r_lo, r_hi + 1):
-                    self._cells.setdefault((a, r), []).append(pair)
-                    keys.append(("cell", (a, r)))
+                for r in range(math.floor(low / width_r), math.floor(high / width_r) + 1):
+                    self._cells.setdefault((la, lr, a, r), []).append(pair)
+                    keys.append(("cell", (la, lr, a, r)))
         self._keys[model_id] = keys
 
     def discard(self, model_id: int) -> None:
@@ -116,6 +128,12 @@ class ObjectIndex:
                 ids.discard(model_id)
                 if not ids:
                     del self._by_label[key]  # type: ignore[arg-type]
+                continue
+            if kind in ("level", "angle_level"):
+                counts: dict = self._levels if kind == "level" else self._angle_levels
+                counts[key] -= 1
+                if not counts[key]:
+                    del counts[key]
                 continue
             table: dict = self._angle_cells if kind == "angle" else self._cells
             kept = [p for p in table[key] if p.model_id != model_id]
@@ -146,17 +164,27 @@ class ObjectIndex:
         query = _rows(rows)
         out: list[list[tuple[int, ObjectSpec]]] = []
         for angle, ratio in query.tolist():
-            a = math.floor(angle / ANGLE_CELL_DEG)
-            r = math.floor(math.log(ratio) / LOG_RATIO_CELL)
-            ids = {p.model_id for p in self._cells.get((a, r), ())
-                   if abs(angle - p.angle_deg) <= p.angle_tol and abs(ratio - p.ratio) <= p.ratio_tol}
-            ids.update(p.model_id for p in self._angle_cells.get(a, ()) if abs(angle - p.angle_deg) <= p.angle_tol)
+            log_ratio = math.log(ratio)
+            ids: set[int] = set()
+            for la, lr in self._levels:
+                cell = (la, lr, math.floor(angle / (ANGLE_CELL_DEG * 2.0**la)),
+                        math.floor(log_ratio / (LOG_RATIO_CELL * 2.0**lr)))
+                ids.update(p.model_id for p in self._cells.get(cell, ())
+                           if abs(angle - p.angle_deg) <= p.angle_tol and abs(ratio - p.ratio) <= p.ratio_tol)
+            for la in self._angle_levels:
+                ids.update(p.model_id for p in self._angle_cells.get((la, math.floor(angle / (ANGLE_CELL_DEG * 2.0**la))), ())
+                           if abs(angle - p.angle_deg) <= p.angle_tol)
             out.append([(i, self._specs[i]) for i in sorted(ids)])
         return out
 
     def circle_pairs(self) -> list[CirclePair]:
         """Every indexed circle pair, by object id and pair."""
         return [p for model_id in sorted(self._specs) for p in _circle_pairs(model_id, self._specs[model_id])]
+
+
+def _level(half_width: float, unit: float) -> int:
+    """The level of a box of ``half_width``: cells ``unit * 2**level`` wide, at least the half-width."""
+    return math.ceil(math.log2(half_width / unit))
 
 
 def _circle_pairs(model_id: int, spec: ObjectSpec) -> list[CirclePair]:

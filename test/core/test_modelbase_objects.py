@@ -192,4 +192,18 @@ def test_an_index_entry_is_copied_only_into_the_cells_its_box_overlaps():
     cells = index._keys[7]
     assert 1 <= len(cells) <= 9
     index.discard(7)
-    assert len(index) == 0 and index._cells == {} and index._keys == {}
+    assert len(index) == 0 and index._cells == {} and index._keys == {} and index._levels == {}
+
+
+def test_objects_of_different_tolerances_live_on_their_own_levels():
+    index = ObjectIndex()
+    tight = ObjectSpec("tight", "mm", _discs(45.0).faces, {"angle_deg": 0.1, "radius_ratio": 0.002})
+    index.insert(1, _discs(45.0))
+    index.insert(2, tight)
+    assert len(index._levels) == 2
+    ratio = _ratio(45.0)
+    rows = [[45.05, ratio], [45.5, ratio], [45.0, ratio * 1.001], [45.0, ratio * 1.01]]
+    assert [[i for i, _ in row] for row in index.circle_matches(rows)] == [[1, 2], [1], [1, 2], [1]]
+    index.discard(1)
+    assert list(index._levels) == [next(iter(index._levels))] and len(index._levels) == 1
+    assert [[i for i, _ in row] for row in index.circle_matches(rows)] == [[2], [], [2], []]
