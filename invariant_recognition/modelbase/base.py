@@ -171,8 +171,8 @@ class ModelBase:
         [0, 90]; ``radius_ratio``: the first circle's radius over the
         distance between the centres (radii taken equal).  A pair of faces
         whose radii differ matches on the angle alone (see
-        :mod:`.objects`).  Each list is by model id, each object once; one
-        hash probe per row whatever the size of the base.
+        :mod:`.objects`).  Each list is by model id, each object once; a
+        hash probe per row and tolerance level, whatever the size of the base.
         """
         return [[spec for _, spec in row] for row in self.circle_object_entries(rows)]
 

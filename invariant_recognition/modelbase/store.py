@@ -435,9 +435,11 @@ class ModelStore:
                 "SELECT name, label, circle_radius, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz"
                 " FROM object_faces WHERE model_id = ? ORDER BY idx", (model_id,)
             ):
-                faces.append(FaceSpec(name, np.array(numbers[:9], dtype=np.float64).reshape(3, 3),
-                                      np.array(numbers[9:], dtype=np.float64), face_label,
-                                      None if radius is None else float(radius)))
+                rotation = np.array(numbers[:9], dtype=np.float64).reshape(3, 3)
+                position = np.array(numbers[9:], dtype=np.float64)
+                rotation.setflags(write=False)
+                position.setflags(write=False)
+                faces.append(FaceSpec(name, rotation, position, face_label, None if radius is None else float(radius)))
             tolerances = {str(n): float(v) for n, v in self._sql(
                 "SELECT name, tolerance FROM object_tolerances WHERE model_id = ?", (model_id,))}
             found.append((int(model_id), ObjectSpec(label, units, tuple(faces), tolerances, source)))

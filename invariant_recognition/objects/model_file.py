@@ -335,6 +335,8 @@ def _parse_face(entry: Any, where: str) -> FaceSpec:
     if np.abs(position).max() > MAX_LENGTH:
         raise ModelFileError(f"{where}.position: beyond the largest coordinate of {MAX_LENGTH:g} units, got {position.tolist()}")
     rotation = _parse_rotation(_required(entry, "rotation", where), f"{where}.rotation")
+    for array in (rotation, position):
+        array.setflags(write=False)  # a spec is shared (e.g. by the model base's index): read-only
     return FaceSpec(name, rotation, position, label, radius)
 
 

@@ -213,3 +213,11 @@ def test_every_bad_field_is_named(mapping, match: str) -> None:
 def test_a_missing_file_is_named(tmp_path) -> None:
     with pytest.raises(ModelFileError, match=r"nothing\.yaml: cannot read model file"):
         load_object_file(tmp_path / "nothing.yaml")
+
+
+def test_a_parsed_spec_cannot_be_changed_in_place() -> None:
+    face = parse_object(_mapping()).faces[0]
+    with pytest.raises(ValueError, match="read-only"):
+        face.rotation[0, 0] = 2.0
+    with pytest.raises(ValueError, match="read-only"):
+        face.position[0] = 2.0
