@@ -11,8 +11,8 @@ face origins 20..80 mm from the object origin.  For each base size (10,
 - ``circle_objects([[angle_deg, radius_ratio]])`` for a row at a stored
   circle pair's invariants, perturbed within half its tolerance, kept only
   when its answer is exactly one object (the same answer at every size).
-  At the default tolerances (2 degrees, 3 %) the invariant plane is
-  crowded: at 10 000 objects a row truly matches several of them, and each
+  At the default tolerances (2 degrees, 3 %) the invariant plane gets
+  crowded: the more objects, the more a row truly matches, and each
   costs.  So the index's own cost is read on objects with tight tolerances
   (0.1 degree, 0.2 %: one-hit answers at every size), and the default
   tolerances are timed on all rows, with their mean answer length;
