@@ -18,12 +18,15 @@ paths), :mod:`.ground_truth`, :mod:`.scene` (rendering a frame),
 from .background import BACKGROUNDS, ClutterBackground, TextureBackground, UniformBackground, make_background
 from .cards import Card, Face, RigidObject
 from .catalogue import (
+    CIRCLES_EQ_NAMES,
     GASKET_NAMES,
+    GLASS_NAMES,
     LABEL_NAMES,
     LAYOUT_NAMES,
     MODEL_BASE_15,
     MODEL_BASE_LAYOUTS,
     OBJECT_NAMES,
+    WEDGE_NAMES,
     catalogue_cards,
     catalogue_item,
     catalogue_names,
@@ -50,6 +53,7 @@ __all__ = [
     "BACKGROUNDS", "ClutterBackground", "TextureBackground", "UniformBackground", "make_background",
     "Card", "Face", "RigidObject",
     "GASKET_NAMES", "LABEL_NAMES", "LAYOUT_NAMES", "MODEL_BASE_15", "MODEL_BASE_LAYOUTS", "OBJECT_NAMES",
+    "WEDGE_NAMES", "CIRCLES_EQ_NAMES", "GLASS_NAMES",
     "catalogue_cards", "catalogue_item", "catalogue_names", "model_specs",
     "CardTruth", "ConicTruth", "FrameTruth", "ObjectTruth", "PoseTruth",
     "Pose", "plane_angles", "plane_homography", "pose_from_plane_angles",

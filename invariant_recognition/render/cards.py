@@ -5,13 +5,17 @@ origin of its plane frame (X, Y on the plane in mm, Z its normal), with
 :mod:`shapes <invariant_recognition.render.shapes>` printed on it in order
 (later shapes cover earlier ones).  Its *edges* are the boundaries of those
 shapes, each with a conic; its *model* is its name plus those conics in mm
-(what a model file holds).
+(what a model file holds).  A *transparent* card is clear film: only its
+shapes are drawn, and what lies behind it shows through elsewhere (the rim
+of a glass over the liquid inside it, Forsyth et al. Fig. 11).
 
 A :class:`RigidObject` is two or more cards (:class:`Face`) rigidly joined,
 each at a fixed pose in the object frame (metres), e.g. two planes at 60
 degrees carrying conic-pair labels (Forsyth et al. Fig. 9) or two planes at
 90 degrees carrying circles (Fig. 10).  Its Euclidean invariants (§V) are
-computed from that geometry.
+computed from that geometry: :meth:`RigidObject.face_pair_invariants`
+gives those of :mod:`invariant_recognition.objects.geometry` between the
+origins of two faces (where their labels or circles are centred).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import numpy as np
 
 from ..conic import conic_centre
 from ..errors import InputError
+from ..objects.geometry import FacePairInvariants, face_pair_invariants
 from .camera_pose import Pose
 from .shapes import Annulus, Colour, EdgeCurve, FilledEllipse, Gasket
 
@@ -38,7 +43,8 @@ class Card:
 
     ``name``: the label it carries (model label).  ``kind``: ``"label"``,
     ``"gasket"`` or ``"face"`` (a face of a 3-D object), for bookkeeping.
-    ``colour``: BGR paper colour, grey levels.
+    ``colour``: BGR paper colour, grey levels.  ``transparent``: clear
+    film instead of paper (``colour`` unused): only the shapes are drawn.
     """
 
     name: str
@@ -47,6 +53,7 @@ class Card:
     shapes: tuple[Shape, ...]
     kind: str = "label"
     colour: Colour = (225.0, 225.0, 225.0)
+    transparent: bool = False
 
     def __post_init__(self) -> None:
         if not (self.width_mm > 0 and self.height_mm > 0):
@@ -77,10 +84,21 @@ class Card:
 
 @dataclass(frozen=True, eq=False)
 class Face:
-    """One card of a rigid object and its pose in the object frame (metres)."""
+    """One card of a rigid object and its pose in the object frame (metres).
+
+    ``circle_radius_mm``: when the face stands for one circle centred at the
+    card's origin (a circle object's face), its radius in mm; None for a
+    face that carries a label.
+    """
 
     card: Card
     pose: Pose
+    circle_radius_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        r = self.circle_radius_mm
+        if r is not None and not (math.isfinite(r) and r > 0):
+            raise InputError(f"face {self.card.name!r}: circle radius must be positive and finite, got {r!r} mm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,6 +137,20 @@ class RigidObject:
         if np.linalg.norm(u) > 1e-9:
             out["theta_u_deg"] = _line_angle_deg(joint, u)
         return out
+
+    def face_pair_invariants(self, first: int = 0, second: int = 1) -> FacePairInvariants:
+        """Euclidean invariants of faces ``first`` and ``second`` (:func:`~invariant_recognition.objects.geometry.face_pair_invariants`).
+
+        Normals are the faces' Z axes, centres the faces' origins in mm (the
+        label's or circle's centre), ``radius`` the first face's circle
+        radius in mm when it has one: ``d_c`` and ``separation`` in mm.
+        """
+        count = len(self.faces)
+        if not (0 <= first < count and 0 <= second < count and first != second):
+            raise InputError(f"object {self.name!r}: faces {first}, {second} are not two of its {count} faces")
+        f1, f2 = self.faces[first], self.faces[second]
+        return face_pair_invariants(f1.pose.R[:, 2], f1.pose.t * 1e3, f2.pose.R[:, 2], f2.pose.t * 1e3,
+                                    radius=f1.circle_radius_mm)
 
 
 #: What a scene can place: a single card or a rigid object.

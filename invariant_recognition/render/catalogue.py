@@ -14,10 +14,28 @@
 - 4 **gaskets** (§III-C, Fig. 5/8): dark parts with non-conic outlines
   (superellipses, rounded polygons) and circular holes; their model conics
   are the conic fitted to the outline and the holes.
-- 2 **3-D objects** (§V): ``wedge_60``, two planes at 60 degrees each
-  carrying an ellipse-pair label (Fig. 9), and ``circles_90``, two planes at
-  90 degrees each carrying a ring whose centres are 49.5 mm apart (Fig. 10,
-  Table VIII object 1: theta_n1 = theta_n2 = 45, theta_u = 90 degrees).
+- 12 **3-D objects** (§V), the objects of Tables VI-IX:
+
+  - ``wedge_00``, ``wedge_15``, ..., ``wedge_90`` (:data:`WEDGE_NAMES`):
+    two 110 x 80 mm planes hinged at 0 to 90 degrees in 15 degree steps,
+    each carrying an ellipse-pair label (Fig. 9, Table VI).  All of them
+    carry the same two labels, ``wedge_60_left`` and ``wedge_60_right``, as
+    the paper's objects do: the angle between the planes tells them apart;
+  - ``circles_eq_00``, ``circles_eq_45``, ``circles_eq_90``
+    (:data:`CIRCLES_EQ_NAMES`): a filled disc of radius 20 mm centred on
+    each of two 70 mm square planes hinged at 0, 45 and 90 degrees, centres
+    35 mm from the hinge, so 70.0, 64.7 and 49.5 mm apart (Fig. 10, Tables
+    VII-VIII);
+  - ``circles_90``: as ``circles_eq_90`` but each plane carries a ring
+    (edges at 24/16 and 22/18 mm) instead of a disc;
+  - ``glass_upper``, ``glass_lower`` (:data:`GLASS_NAMES`): a glass seen
+    from above (Fig. 11, Table IX): the rim, a band whose inner edge is a
+    circle of radius 32 mm, and the liquid surface below it, a disc of
+    radius 30 mm, on parallel planes 38 and 84 mm apart.  Both are drawn on
+    transparent cards, so the liquid shows through the rim.
+
+  Each face of a circle object records its circle's radius
+  (:attr:`~.cards.Face.circle_radius_mm`).
 
 Lengths are millimetres on the card, angles in the tables are degrees.
 :func:`model_specs` turns an entry into model-file records
@@ -36,7 +54,7 @@ from ..model_file import ModelSpec
 from .cards import Card, Face, Item, RigidObject
 from .layouts import LAYOUT_NAMES, MODEL_BASE_LAYOUTS, layout_cards
 from .camera_pose import Pose, rotation_about
-from .shapes import FilledEllipse, Gasket, RoundedPolygon, Superellipse, ring
+from .shapes import Annulus, FilledEllipse, Gasket, RoundedPolygon, Superellipse, ring
 
 __all__ = [
     "LABEL_NAMES",
@@ -45,6 +63,14 @@ __all__ = [
     "OBJECT_NAMES",
     "MODEL_BASE_15",
     "MODEL_BASE_LAYOUTS",
+    "WEDGE_ANGLES_DEG",
+    "WEDGE_NAMES",
+    "CIRCLES_EQ_ANGLES_DEG",
+    "CIRCLES_EQ_NAMES",
+    "GLASS_SEPARATIONS_MM",
+    "GLASS_NAMES",
+    "GLASS_RIM_RADIUS_MM",
+    "GLASS_LIQUID_RADIUS_MM",
     "catalogue_names",
     "catalogue_item",
     "catalogue_cards",
@@ -130,39 +156,93 @@ def _gaskets() -> dict[str, Card]:
     return {name: Card(name, w, h, (part,), "gasket") for name, part in parts.items()}
 
 
-def _hinged(name: str, left: Card, right: Card, angle_deg: float, description: str) -> RigidObject:
+def _hinged(name: str, left: Card, right: Card, angle_deg: float, description: str,
+            circle_radius_mm: float | None = None) -> RigidObject:
     """Two cards sharing the object's Y axis as hinge, their normals ``angle_deg`` apart.
 
     The left card's right edge and the right card's left edge lie on the
     hinge; each card is turned by half the angle about Y, so both face a
     camera looking along +Z of the object frame (a valley seen from inside).
+    ``circle_radius_mm``: the radius of the circle each face carries, if any.
     """
     half = math.radians(angle_deg) / 2
     faces = []
     for card, sign in ((left, -1.0), (right, 1.0)):
         rot = rotation_about([0.0, 1.0, 0.0], sign * half)
         centre = sign * (card.width_mm / 2 * 1e-3) * rot[:, 0]
-        faces.append(Face(card, Pose(rot, centre)))
+        faces.append(Face(card, Pose(rot, centre), circle_radius_mm))
     return RigidObject(name, tuple(faces), description)
+
+
+#: Angles between the planes of the two-label objects of Table VI, degrees.
+WEDGE_ANGLES_DEG: tuple[float, ...] = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0)
+#: Their names, in the order of :data:`WEDGE_ANGLES_DEG`.
+WEDGE_NAMES: tuple[str, ...] = tuple(f"wedge_{a:02.0f}" for a in WEDGE_ANGLES_DEG)
+#: Angles between the planes of the equal-circle objects of Tables VII-VIII, degrees.
+CIRCLES_EQ_ANGLES_DEG: tuple[float, ...] = (0.0, 45.0, 90.0)
+#: Their names, in the order of :data:`CIRCLES_EQ_ANGLES_DEG`.
+CIRCLES_EQ_NAMES: tuple[str, ...] = tuple(f"circles_eq_{a:02.0f}" for a in CIRCLES_EQ_ANGLES_DEG)
+#: Radius of the glass's rim (the band's inner edge) and of its liquid surface, mm (Table IX).
+GLASS_RIM_RADIUS_MM = 32.0
+GLASS_LIQUID_RADIUS_MM = 30.0
+#: Distance between the rim's plane and the liquid's, mm (Table IX: upper and lower liquid level).
+GLASS_SEPARATIONS_MM: dict[str, float] = {"glass_upper": 38.0, "glass_lower": 84.0}
+#: The glass objects' names.
+GLASS_NAMES: tuple[str, ...] = tuple(GLASS_SEPARATIONS_MM)
+
+#: Width of the glass rim's band outside the rim circle, mm.
+_RIM_BAND_MM = 3.0
+#: Colours of the rim (glass) and of the liquid.
+_GLASS = (90.0, 90.0, 90.0)
+_LIQUID = (40.0, 40.0, 40.0)
+#: Radius of the equal circles and side of their square faces, mm (Fig. 10).
+_CIRCLE_RADIUS_MM = 20.0
+_CIRCLE_FACE_MM = 70.0
+
+
+def _glass(name: str, separation_mm: float) -> RigidObject:
+    """The rim at the object origin, the liquid ``separation_mm`` further along +Z (away from the camera)."""
+    outer = GLASS_RIM_RADIUS_MM + _RIM_BAND_MM
+    rim = Card(f"{name}_rim", 2 * outer + 2, 2 * outer + 2,
+               (Annulus(Ellipse(0, 0, outer, outer, 0), Ellipse(0, 0, GLASS_RIM_RADIUS_MM, GLASS_RIM_RADIUS_MM, 0), _GLASS),),
+               "face", transparent=True)
+    r = GLASS_LIQUID_RADIUS_MM
+    liquid = Card(f"{name}_liquid", 2 * r + 2, 2 * r + 2, (FilledEllipse(Ellipse(0, 0, r, r, 0), _LIQUID),),
+                  "face", transparent=True)
+    faces = (
+        Face(rim, Pose.identity(), GLASS_RIM_RADIUS_MM),
+        Face(liquid, Pose(np.eye(3), np.array([0.0, 0.0, separation_mm * 1e-3])), GLASS_LIQUID_RADIUS_MM),
+    )
+    return RigidObject(name, faces, f"a glass: rim of radius {GLASS_RIM_RADIUS_MM:g} mm, liquid surface of radius "
+                                    f"{GLASS_LIQUID_RADIUS_MM:g} mm {separation_mm:g} mm below it (Forsyth et al. Fig. 11)")
 
 
 def _objects() -> dict[str, RigidObject]:
     w, h = 110.0, 80.0
-    wedge = _hinged(
-        "wedge_60",
-        _pair_card("wedge_60_left", _WEDGE_PAIRS["wedge_60_left"], (w, h), "face"),
-        _pair_card("wedge_60_right", _WEDGE_PAIRS["wedge_60_right"], (w, h), "face"),
-        60.0, "two planes at 60 degrees, an ellipse-pair label on each (Forsyth et al. Fig. 9)",
-    )
+    left = _pair_card("wedge_60_left", _WEDGE_PAIRS["wedge_60_left"], (w, h), "face")
+    right = _pair_card("wedge_60_right", _WEDGE_PAIRS["wedge_60_right"], (w, h), "face")
+    out: dict[str, RigidObject] = {}
+    for name, angle in zip(WEDGE_NAMES, WEDGE_ANGLES_DEG):
+        out[name] = _hinged(name, left, right, angle,
+                            f"two planes at {angle:g} degrees, an ellipse-pair label on each (Forsyth et al. Fig. 9)")
+    side = _CIRCLE_FACE_MM
+    for name, angle in zip(CIRCLES_EQ_NAMES, CIRCLES_EQ_ANGLES_DEG):
+        disc = (FilledEllipse(Ellipse(0, 0, _CIRCLE_RADIUS_MM, _CIRCLE_RADIUS_MM, 0), _INK),)
+        out[name] = _hinged(
+            name, Card(f"{name}_a", side, side, disc, "face"), Card(f"{name}_b", side, side, disc, "face"), angle,
+            f"two planes at {angle:g} degrees, a disc of radius {_CIRCLE_RADIUS_MM:g} mm on each (Forsyth et al. Fig. 10)",
+            circle_radius_mm=_CIRCLE_RADIUS_MM,
+        )
     # Circle centres 35 mm from the hinge on planes at 90 degrees: 35*sqrt(2) = 49.5 mm apart.
-    side = 70.0
-    circles = _hinged(
+    out["circles_90"] = _hinged(
         "circles_90",
         Card("circles_90_a", side, side, (ring(0, 0, 20.0, 8.0, _INK),), "face"),
         Card("circles_90_b", side, side, (ring(0, 0, 20.0, 4.0, _INK),), "face"),
         90.0, "two planes at 90 degrees, a ring of radius 20 mm on each (Forsyth et al. Fig. 10)",
     )
-    return {"wedge_60": wedge, "circles_90": circles}
+    for name, separation in GLASS_SEPARATIONS_MM.items():
+        out[name] = _glass(name, separation)
+    return out
 
 
 _LABELS = _labels()
@@ -198,9 +278,10 @@ def catalogue_cards(name: str) -> list[Card]:
 def model_specs(name: str) -> list[ModelSpec]:
     """Model-file records of entry ``name``: one per card, conics in mm.
 
-    A 3-D object gives one model per face (each face is a label of its own).
+    A 3-D object gives one model per face that carries a label (each is a
+    label of its own); a face that stands for one circle
+    (:attr:`~.cards.Face.circle_radius_mm`) is no plane model.
     """
-    return [
-        ModelSpec(label=card.name, units="mm", conics=[np.array(c) for c in card.model_conics()])
-        for card in catalogue_cards(name)
-    ]
+    item = catalogue_item(name)
+    cards = [f.card for f in item.faces if f.circle_radius_mm is None] if isinstance(item, RigidObject) else [item]
+    return [ModelSpec(label=card.name, units="mm", conics=[np.array(c) for c in card.model_conics()]) for card in cards]

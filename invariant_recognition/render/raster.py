@@ -114,13 +114,17 @@ def render_texture(card: Card, ppm: float, channels: int) -> np.ndarray:
     """The card's texture with an alpha channel: float32 ``(h, w, channels + 1)``.
 
     Colour channels in grey levels (BGR order for three channels, luma for
-    one), alpha 1 everywhere on the card.
+    one), premultiplied by alpha; alpha 1 everywhere on a paper card, and on
+    a transparent card the shapes' coverage (0 on the clear film).
     """
     width = max(int(round(card.width_mm * ppm)), 1)
     height = max(int(round(card.height_mm * ppm)), 1)
     tex = np.empty((height, width, channels + 1), np.float32)
-    tex[..., :channels] = _colour(card.colour, channels)
-    tex[..., channels] = 1.0
+    if card.transparent:
+        tex[...] = 0.0
+    else:
+        tex[..., :channels] = _colour(card.colour, channels)
+        tex[..., channels] = 1.0
     for shape in card.shapes:
         x0, y0, x1, y1 = shape.bounds()
         j0 = max(int(np.floor((x0 + card.width_mm / 2) * ppm)) - 2, 0)
@@ -133,9 +137,13 @@ def render_texture(card: Card, ppm: float, channels: int) -> np.ndarray:
         ys = -card.height_mm / 2 + (np.arange(i0, i1) + 0.5) / ppm
         gx, gy = np.meshgrid(xs, ys)
         alpha = np.clip(0.5 - shape.sdf(gx, gy) * ppm, 0.0, 1.0).astype(np.float32)[..., None]
-        sub = tex[i0:i1, j0:j1, :channels]
+        # "Over" compositing of premultiplied colour and alpha.
+        # "Over" compositing of premultiplied colour and alpha (a paper card's alpha stays 1).
+        sub = tex[i0:i1, j0:j1, :channels + 1] if card.transparent else tex[i0:i1, j0:j1, :channels]
         sub *= 1.0 - alpha
-        sub += alpha * _colour(shape.colour, channels)
+        sub[..., :channels] += alpha * _colour(shape.colour, channels)
+        if card.transparent:
+            sub[..., channels:] += alpha
     return tex
 
 

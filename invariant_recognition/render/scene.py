@@ -169,7 +169,7 @@ def render_frame(
         image = jpeg_round_trip(image, settings.jpeg_quality, settings.encoding)
     draw_rank = {i: rank for rank, i in enumerate(order)}
     cards = tuple(
-        _card_truth(i, inst, homographies[i], ids, to_canvas, intrinsics, draw_rank[i]) for i, inst in enumerate(instances)
+        _card_truth(i, inst, homographies[i], ids, to_canvas, intrinsics, draw_rank[i], order) for i, inst in enumerate(instances)
     )
     objects = tuple(
         ObjectTruth(p.item.name, pose_truth(p.pose), p.item.euclidean_invariants())
@@ -213,7 +213,7 @@ def _image_conic(plane_conic: np.ndarray, homography: np.ndarray) -> np.ndarray:
 
 def _card_truth(
     card_id: int, inst: _Instance, homography: np.ndarray, ids: np.ndarray, to_canvas: np.ndarray,
-    intrinsics: Intrinsics, draw_order: int,
+    intrinsics: Intrinsics, draw_order: int, order: list[int],
 ) -> CardTruth:
     conics = []
     for k, edge in enumerate(inst.card.edges()):
@@ -222,7 +222,7 @@ def _card_truth(
             ellipse = matrix_to_ellipse(image_conic)
         except GeometryError:
             ellipse = None
-        visible = _visible_fraction(_project(homography, edge.points), card_id, ids, to_canvas, intrinsics)
+        visible = _visible_fraction(_project(homography, edge.points), order[draw_order + 1:], ids, to_canvas, intrinsics)
         conics.append(ConicTruth(k, edge.exact, edge.conic, image_conic, ellipse, visible))
     return CardTruth(
         inst.card.name, inst.card.kind, inst.object, inst.face, pose_truth(inst.pose), homography,
@@ -231,16 +231,22 @@ def _card_truth(
 
 
 def _visible_fraction(
-    ideal: np.ndarray, card_id: int, ids: np.ndarray, to_canvas: np.ndarray, intrinsics: Intrinsics
+    ideal: np.ndarray, drawn_later: list[int], ids: np.ndarray, to_canvas: np.ndarray, intrinsics: Intrinsics
 ) -> float:
-    """Share of the closed curve's image length inside the image and on top."""
+    """Share of the closed curve's image length inside the image and on top.
+
+    A point is on top unless a card drawn later (``drawn_later``: their
+    ids) covers it: on a paper card that is where its own id is left, and on
+    a transparent card's shape edge, where the card itself covers half a
+    pixel, it is also where an earlier card or the background shows.
+    """
     seg = np.hypot(*np.diff(np.vstack([ideal, ideal[:1]]), axis=0).T)
     weight = (seg + np.roll(seg, 1)) / 2
     canvas_xy = np.rint(ideal @ to_canvas[:2, :2].T + to_canvas[:2, 2]).astype(np.int64)
     h, w = ids.shape
     in_canvas = (canvas_xy[:, 0] >= 0) & (canvas_xy[:, 0] < w) & (canvas_xy[:, 1] >= 0) & (canvas_xy[:, 1] < h)
     on_top = np.zeros(len(ideal), bool)
-    on_top[in_canvas] = ids[canvas_xy[in_canvas, 1], canvas_xy[in_canvas, 0]] == card_id
+    on_top[in_canvas] = ~np.isin(ids[canvas_xy[in_canvas, 1], canvas_xy[in_canvas, 0]], drawn_later)
     seen = intrinsics.distort_points(ideal)
     in_image = (
         (seen[:, 0] >= -0.5) & (seen[:, 0] < intrinsics.width - 0.5)

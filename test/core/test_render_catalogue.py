@@ -44,8 +44,8 @@ def _separation(a: np.ndarray, b: np.ndarray) -> float:
     return float(min(np.linalg.norm(ga - gb), np.linalg.norm(ga - gb[::-1])))
 
 
-def test_catalogue_has_twenty_labels_a_few_gaskets_and_two_objects() -> None:
-    assert len(LABEL_NAMES) >= 20 and len(GASKET_NAMES) >= 3 and len(OBJECT_NAMES) == 2
+def test_catalogue_has_twenty_labels_a_few_gaskets_and_the_papers_objects() -> None:
+    assert len(LABEL_NAMES) >= 20 and len(GASKET_NAMES) >= 3 and len(OBJECT_NAMES) == 13
     assert len(set(catalogue_names())) == len(catalogue_names())
     assert len(MODEL_BASE_15) == 15 and set(MODEL_BASE_15) <= set(LABEL_NAMES)
 

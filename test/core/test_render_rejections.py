@@ -28,6 +28,7 @@ from invariant_recognition.render import (
     render_frame,
     still_scenes,
 )
+from invariant_recognition.render.object_views import random_object_view, table_views
 from invariant_recognition.render.cards import Face
 from invariant_recognition.render.camera_pose import quaternion_to_rotation, rotation_about
 from invariant_recognition.render.raster import finish_image
@@ -224,3 +225,40 @@ def test_card_lookup_in_a_frame() -> None:
     frame = render_frame(INTR, [Placement(catalogue_item("ring_01"), Pose(np.eye(3), np.array([0, 0, 0.5])))])
     with pytest.raises(InputError, match="no card 'pair_01' in frame 0"):
         frame.truth.card("pair_01")
+
+
+def test_face_circle_radius_must_be_positive() -> None:
+    with pytest.raises(InputError, match="circle radius must be positive"):
+        Face(Card("c", 10, 10, ()), Pose.identity(), 0.0)
+
+
+def test_face_pair_invariants_need_two_faces_of_the_object() -> None:
+    with pytest.raises(InputError, match="are not two of its 2 faces"):
+        catalogue_item("wedge_30").face_pair_invariants(0, 2)
+
+
+def test_table_views_are_of_objects() -> None:
+    with pytest.raises(InputError, match="table views are of 3-D objects"):
+        table_views(INTR, catalogue_item("pair_01"))
+
+
+def test_table_view_of_an_object_too_large_to_fit() -> None:
+    tiny = Intrinsics(40, 30, np.array([[600.0, 0, 20], [0, 600.0, 15], [0, 0, 1]]))
+    with pytest.raises(GeometryError, match="does not fit"):
+        table_views(tiny, catalogue_item("wedge_90"))
+
+
+def test_random_object_views_are_of_objects() -> None:
+    with pytest.raises(InputError, match="object views are of 3-D objects"):
+        random_object_view(np.random.default_rng(0), INTR, catalogue_item("pair_01"))
+
+
+def test_random_object_view_slant_limit_range() -> None:
+    with pytest.raises(InputError, match="face slant limit must be in"):
+        random_object_view(np.random.default_rng(0), INTR, catalogue_item("wedge_90"), face_slant_max_deg=90.0)
+
+
+def test_random_object_view_that_no_draw_satisfies() -> None:
+    # The faces of a 90 degree wedge are 90 degrees apart: no view has both within 10 degrees of the axis.
+    with pytest.raises(GeometryError, match="shows every face from the front"):
+        random_object_view(np.random.default_rng(0), INTR, catalogue_item("wedge_90"), face_slant_max_deg=10.0, tries=5)
