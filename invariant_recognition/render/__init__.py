@@ -31,6 +31,7 @@ from .catalogue import (
     catalogue_item,
     catalogue_names,
     model_specs,
+    object_spec,
 )
 from .ground_truth import CardTruth, ConicTruth, FrameTruth, ObjectTruth, PoseTruth
 from .camera_pose import Pose, plane_angles, plane_homography, pose_from_plane_angles
@@ -54,7 +55,7 @@ __all__ = [
     "Card", "Face", "RigidObject",
     "GASKET_NAMES", "LABEL_NAMES", "LAYOUT_NAMES", "MODEL_BASE_15", "MODEL_BASE_LAYOUTS", "OBJECT_NAMES",
     "WEDGE_NAMES", "CIRCLES_EQ_NAMES", "GLASS_NAMES",
-    "catalogue_cards", "catalogue_item", "catalogue_names", "model_specs",
+    "catalogue_cards", "catalogue_item", "catalogue_names", "model_specs", "object_spec",
     "CardTruth", "ConicTruth", "FrameTruth", "ObjectTruth", "PoseTruth",
     "Pose", "plane_angles", "plane_homography", "pose_from_plane_angles",
     "Highlight", "Lighting",

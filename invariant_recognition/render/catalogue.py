@@ -39,7 +39,9 @@
 
 Lengths are millimetres on the card, angles in the tables are degrees.
 :func:`model_specs` turns an entry into model-file records
-(:class:`invariant_recognition.model_file.ModelSpec`, units mm).
+(:class:`invariant_recognition.model_file.ModelSpec`, units mm) and
+:func:`object_spec` a 3-D object into its object model record
+(:class:`invariant_recognition.objects.model_file.ObjectSpec`, units mm).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ import numpy as np
 from ..conic import Ellipse
 from ..errors import InputError
 from ..model_file import ModelSpec
+from ..objects.model_file import FaceSpec, ObjectSpec, checked_object
 from .cards import Card, Face, Item, RigidObject
 from .layouts import LAYOUT_NAMES, MODEL_BASE_LAYOUTS, layout_cards
 from .camera_pose import Pose, rotation_about
@@ -75,6 +78,7 @@ __all__ = [
     "catalogue_item",
     "catalogue_cards",
     "model_specs",
+    "object_spec",
 ]
 
 _INK = (30.0, 30.0, 30.0)
@@ -285,3 +289,22 @@ def model_specs(name: str) -> list[ModelSpec]:
     item = catalogue_item(name)
     cards = [f.card for f in item.faces if f.circle_radius_mm is None] if isinstance(item, RigidObject) else [item]
     return [ModelSpec(label=card.name, units="mm", conics=[np.array(c) for c in card.model_conics()]) for card in cards]
+
+
+def object_spec(name: str) -> ObjectSpec:
+    """The object model record of 3-D object ``name``: faces in the object frame, mm, default tolerances.
+
+    A face carrying a label names it (its card's name, the plane model of
+    :func:`model_specs`); a circle face gives its radius.  Face names are the
+    cards' names.  :class:`InputError` for an entry that is not a 3-D object.
+    """
+    item = catalogue_item(name)
+    if not isinstance(item, RigidObject):
+        raise InputError(f"catalogue entry {name!r} is a card, not a 3-D object; objects: {', '.join(OBJECT_NAMES)}")
+    faces = tuple(
+        FaceSpec(face.card.name, face.pose.R.copy(), face.pose.t * 1e3,
+                 label=face.card.name if face.circle_radius_mm is None else None,
+                 circle_radius=face.circle_radius_mm)
+        for face in item.faces
+    )
+    return checked_object(ObjectSpec(item.name, "mm", faces))

@@ -21,6 +21,7 @@ from invariant_recognition.render import (
     RenderSettings,
     catalogue_item,
     model_specs,
+    object_spec,
     render_frame,
 )
 from invariant_recognition.render.background import UniformBackground
@@ -204,3 +205,24 @@ def test_face_views_see_a_face_from_behind() -> None:
     views = face_views(obj, flipped)
     assert [v.front for v in views] == [False, False]
     assert [v.slant_deg for v in views] == pytest.approx([0.0, 0.0], abs=1e-9)
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_object_spec_has_the_objects_face_pair_invariants(name: str) -> None:
+    obj = catalogue_item(name)
+    spec = object_spec(name)
+    assert spec.label == name and spec.units == "mm" and len(spec.faces) == len(obj.faces)
+    for face, face_spec in zip(obj.faces, spec.faces):
+        assert face_spec.name == face.card.name
+        if face.circle_radius_mm is None:
+            assert face_spec.label == face.card.name and face_spec.circle_radius is None
+        else:
+            assert face_spec.label is None and face_spec.circle_radius == face.circle_radius_mm
+        np.testing.assert_allclose(spec.face_pose_m(obj.faces.index(face)).t, face.pose.t, atol=1e-15)
+    expected = obj.face_pair_invariants()
+    got = spec.pair_invariants()[(0, 1)]
+    assert set(got.values) == set(expected.values) and dict(got.degenerate) == dict(expected.degenerate)
+    for key, value in expected.values.items():
+        assert got.values[key] == pytest.approx(value, abs=1e-9), key
+    # The labels an object's faces carry are the catalogue's plane models.
+    assert set(spec.face_labels) == {m.label for m in model_specs(name)}

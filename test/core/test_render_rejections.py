@@ -28,6 +28,7 @@ from invariant_recognition.render import (
     render_frame,
     still_scenes,
 )
+from invariant_recognition.render.catalogue import object_spec
 from invariant_recognition.render.object_views import random_object_view, table_views
 from invariant_recognition.render.cards import Face
 from invariant_recognition.render.camera_pose import quaternion_to_rotation, rotation_about
@@ -262,3 +263,8 @@ def test_random_object_view_that_no_draw_satisfies() -> None:
     # The faces of a 90 degree wedge are 90 degrees apart: no view has both within 10 degrees of the axis.
     with pytest.raises(GeometryError, match="shows every face from the front"):
         random_object_view(np.random.default_rng(0), INTR, catalogue_item("wedge_90"), face_slant_max_deg=10.0, tries=5)
+
+
+def test_object_spec_is_of_objects() -> None:
+    with pytest.raises(InputError, match="is a card, not a 3-D object"):
+        object_spec("pair_01")
