@@ -23,6 +23,7 @@ import pytest
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detection.detector import ConicDetections, DetectorParams, detect_conics
+from invariant_recognition.detection.detector.curvature import near_facing_edges
 from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
 from invariant_recognition.detection.detector.evidence import arc_coverage_deg, arc_evidence, polarity_share
 from invariant_recognition.detection.edges import detect_edges
@@ -122,6 +123,40 @@ def test_own_smoothing_correction_leaves_no_curvature_bias_on_sharp_discs() -> N
                 errors[corrected].append((found.a + found.b) / 2 - r)
         assert np.mean(errors[False]) * r < -0.6
         assert abs(np.mean(errors[True])) * r <= 0.12
+
+
+@pytest.mark.parametrize("gap", [2.0, 3.0, 4.0])
+def test_two_ellipses_a_narrow_gap_apart_keep_their_axes(gap: float) -> None:
+    # Blurred, the bright gap's two edges push each other into the ellipses (without
+    # leaving the facing edgels out of the refit: b short by 0.28 px, centres 0.2 px
+    # apart too far, at a 2 px gap).
+    truths = [Ellipse(60, 60, 25, 7, 0.0), Ellipse(60, 60 + 14 + gap, 25, 7, 0.0)]
+    img = _blurred(draw_filled_ellipses((140, 120), truths), sigma=1.0)
+    found = sorted((c.ellipse for c in detect_conics(img).exact), key=lambda e: e.cy)
+    assert len(found) == 2
+    for e, t in zip(found, truths):
+        assert math.hypot(e.cx - t.cx, e.cy - t.cy) <= 0.05
+        assert abs(e.b - t.b) <= 0.05 and abs(e.a - t.a) <= 0.2
+
+
+def test_facing_edges_are_marked_only_across_a_narrow_band_of_the_other_polarity() -> None:
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    circle = lambda cx, r: np.column_stack([cx + r * np.cos(t), 50 + r * np.sin(t)])  # noqa: E731
+    conic = lambda cx, r: np.array([[1.0, 0, -cx], [0, 1.0, -50.0], [-cx, -50.0, cx * cx + 2500.0 - r * r]])  # noqa: E731
+    outward = np.column_stack([np.cos(t), np.sin(t)])
+    # Two dark discs of radius 20 px, 3 px apart: bright outside both (gradients point outward).
+    pts = np.vstack([circle(0, 20), circle(43, 20)])
+    marked = near_facing_edges(np.stack([conic(0, 20), conic(43, 20)]), pts, np.vstack([outward, outward]),
+                               np.array([200, 200]), blur_var=1.0)
+    gap_side = np.concatenate([np.cos(t) > 0.95, np.cos(t) < -0.95])
+    assert np.all(marked[gap_side]) and not np.any(marked[np.concatenate([np.cos(t) < 0, np.cos(t) > 0])])
+    # Dark disc, mid-grey gap, light disc (the second disc's gradients point inward): a staircase, not a band.
+    assert not np.any(near_facing_edges(np.stack([conic(0, 20), conic(43, 20)]), pts,
+                                        np.vstack([outward, -outward]), np.array([200, 200]), blur_var=1.0))
+    # A thin dark ring (edges at 20 and 23 px): its edges face each other all round, and all are kept.
+    ring = np.vstack([circle(0, 20), circle(0, 23)])
+    assert not np.any(near_facing_edges(np.stack([conic(0, 20), conic(0, 23)]), ring, np.vstack([-outward, outward]),
+                                        np.array([200, 200]), blur_var=1.0))
 
 
 @pytest.mark.parametrize("minor", [2.0, 2.5])

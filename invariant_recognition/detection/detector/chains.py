@@ -10,7 +10,7 @@ from ..curves import CurveChains, corner_pieces, line_rms_many
 from ..edges import Edgels
 from ..fitting import ConicFits, fit_conics, fit_conics_and_invariants, fit_invariants
 from .builder import Builder, UnionFit
-from .curvature import undo_curvature_bias
+from .curvature import near_facing_edges, undo_curvature_bias
 from .ellipses import MERGE_SLACK, similar_pairs
 
 if TYPE_CHECKING:
@@ -108,8 +108,14 @@ def fit_chains(
             assumed[idx] = moved
         union_idx = [np.concatenate([curves[chosen[a]], curves[chosen[b]]]) for a, b in pairs]
         unions = [assumed.take(u, axis=0) for u in union_idx]
-        union_offsets = offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
-        r2_points, r2_offsets = np.concatenate([moved] + unions), np.concatenate([offsets, union_offsets])
+        # Edgels facing another conic across a narrow band are pushed by it: the refits leave them out.
+        facing = near_facing_edges(first.matrices[chosen], moved, edgels.normals.take(idx, axis=0), counts,
+                                   builder.blur_var)
+        fitted = moved[~facing]
+        fitted_offsets = np.concatenate([[0], np.cumsum(np.add.reduceat((~facing).astype(np.int64), offsets[:-1]))])
+        union_offsets = fitted_offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
+        r2_points = np.concatenate([fitted] + unions)
+        r2_offsets = np.concatenate([fitted_offsets.astype(np.int64), union_offsets])
         if with_invariants:  # one residual pass for the refits and the invariant fits
             # General curves share no edgels with exact ones: the corrections below leave their points as they are.
             second, inv_fits = fit_conics_and_invariants(

@@ -2,14 +2,29 @@
 
 Smoothing pulls an edge toward its centre of curvature, and on a thin
 ellipse pushes its two opposite edges apart (see
-:class:`~.params.DetectorParams`, ``curvature_correction``).
+:class:`~.params.DetectorParams`, ``curvature_correction``).  It also
+pushes apart the edges of two *different* conics that face each other
+across a narrow band of the other polarity (two dark ellipses a few pixels
+apart, the two edges of a thin ring): by how much depends on the blur the
+image has seen, which the detector does not know, so
+:func:`near_facing_edges` finds those edgels and the refit leaves them out.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["undo_curvature_bias"]
+__all__ = ["undo_curvature_bias", "near_facing_edges", "FACING_REACH_SIGMAS", "FACING_MAX_SHARE"]
+
+#: Edges of two conics facing each other across a band narrower than this many
+#: standard deviations of the smoothing across the edge (at least the detector's own,
+#: more with the camera's blur) push each other measurably apart.
+FACING_REACH_SIGMAS = 6.0
+#: A conic keeps all its edgels when more than this share of them face another conic
+#: (a thin ring's two edges face each other all round: leaving them out leaves nothing).
+FACING_MAX_SHARE = 0.4
+#: Bands narrower than this (px) are one edge found twice, not two facing edges.
+_FACING_MIN_PX = 1.0
 
 
 def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
@@ -112,3 +127,86 @@ def _tangential_variance(
         s_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12
     bilinear_t = sin * sin * cos * (1 - cos) + cos * cos * sin * (1 - sin)
     return blur_var + sobel_t + bilinear_t / (2 * s_n * np.expm1(0.5 / s_n))
+
+
+def near_facing_edges(
+    mats: np.ndarray, pts: np.ndarray, gradients: np.ndarray, counts: np.ndarray, blur_var: float,
+    reach_sigmas: float = FACING_REACH_SIGMAS, max_share: float = FACING_MAX_SHARE,
+) -> np.ndarray:
+    """Bool per point: it lies on an edge facing another conic's edge across a narrow band.
+
+    ``mats``: ``(m, 3, 3)`` the fitted conics of the sets; ``pts``: their
+    points, ``counts[i]`` for set ``i``, sets one after another;
+    ``gradients``: the points' unit image gradients (dark to bright);
+    ``blur_var``: the isotropic smoothing variance the edges have seen
+    (px^2).  A point of conic ``i`` is marked when, along conic ``i``'s
+    normal, the nearest crossing of another conic ``j`` is between
+    :data:`_FACING_MIN_PX` and ``reach_sigmas`` standard deviations of the
+    smoothing across the edge (``blur_var`` plus the Sobel pair's 1/3) away
+    and the band between them has the other polarity (the image gradients at
+    the two edges point away from each other or toward each other: a bright
+    gap between two dark regions, or a dark stroke).  Conics with more than
+    ``max_share`` of their points marked have none marked.
+    """
+    n_sets = len(counts)
+    out = np.zeros(len(pts), dtype=bool)
+    if n_sets < 2:
+        return out
+    reach = reach_sigmas * np.sqrt(blur_var + 1.0 / 3.0)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    lo = np.array([pts[offsets[i]:offsets[i + 1]].min(axis=0) for i in range(n_sets)])
+    hi = np.array([pts[offsets[i]:offsets[i + 1]].max(axis=0) for i in range(n_sets)])
+    normals = []
+    polarity = np.zeros(n_sets)
+    for i in range(n_sets):
+        grad = _conic_gradient(mats[i], pts[offsets[i]:offsets[i + 1]])
+        normals.append(grad)
+        # +1 when the image gradient points along the conic's gradient on most of its points.
+        polarity[i] = 1.0 if float(np.sum(np.einsum("ij,ij->i", grad, gradients[offsets[i]:offsets[i + 1]]))) >= 0 else -1.0
+    close = np.all((lo[:, None, :] - reach <= hi[None, :, :]) & (lo[None, :, :] <= hi[:, None, :] + reach), axis=2)
+    np.fill_diagonal(close, False)
+    for i in range(n_sets):
+        partners = np.nonzero(close[i])[0]
+        if len(partners) == 0:
+            continue
+        p = pts[offsets[i]:offsets[i + 1]]
+        n = normals[i]
+        g = gradients[offsets[i]:offsets[i + 1]]
+        best = np.full(len(p), np.inf)
+        facing = np.zeros(len(p), dtype=bool)
+        for j in partners.tolist():
+            t = _nearest_crossing(mats[j], p, n)
+            hit = p + t[:, None] * n
+            with np.errstate(invalid="ignore"):
+                direction = np.sign(t)[:, None] * n
+                own = np.einsum("ij,ij->i", g, direction)
+                other = polarity[j] * np.einsum("ij,ij->i", _conic_gradient(mats[j], np.nan_to_num(hit)), direction)
+                ok = (np.abs(t) >= _FACING_MIN_PX) & (np.abs(t) <= reach) & (np.abs(t) < best)
+            best = np.where(ok, np.abs(t), best)
+            facing = np.where(ok, own * other < 0, facing)
+        if facing.mean() <= max_share:
+            out[offsets[i]:offsets[i + 1]] = facing
+    return out
+
+
+def _conic_gradient(mat: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Unit gradient of ``x^T C x`` at ``pts`` ``(n, 2)`` (zero where it vanishes)."""
+    grad = pts @ mat[:2, :2].T + mat[:2, 2]
+    norm = np.linalg.norm(grad, axis=1, keepdims=True)
+    return np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
+
+
+def _nearest_crossing(mat: np.ndarray, pts: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Signed ``t`` of the crossing of conic ``mat`` nearest to each point along ``pts + t dirs`` (NaN: none)."""
+    q, lin, f = mat[:2, :2], mat[:2, 2], mat[2, 2]
+    a = np.einsum("ij,jk,ik->i", dirs, q, dirs)
+    qp = pts @ q.T + lin
+    b = 2 * np.einsum("ij,ij->i", dirs, qp)
+    c = np.einsum("ij,ij->i", pts, pts @ q.T) + 2 * pts @ lin + f
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = np.sqrt(disc)
+        t1 = (-b - root) / (2 * a)
+        t2 = (-b + root) / (2 * a)
+        t = np.where(np.abs(t1) <= np.abs(t2), t1, t2)
+    return np.where((disc >= 0) & (np.abs(a) > 0), t, np.nan)

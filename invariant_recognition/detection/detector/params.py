@@ -34,7 +34,10 @@ class DetectorParams:
     and the detector's own Sobel and sub-pixel interpolation (about 0.55
     px^2, depending on the edge direction; see :mod:`.curvature`).
     Without ``optics_blur_sigma`` the camera's blur (``sigma_o^2 kappa / 2``)
-    is left uncorrected.
+    is left uncorrected.  The refit leaves out the edgels that face another
+    conic's edge across a narrow band of the other polarity (two dark
+    ellipses a few px apart): blur pushes such edges apart by an amount
+    that depends on the camera's blur (:func:`.curvature.near_facing_edges`).
 
     Evidence an exact ellipse must also show on its own edgels (checked on
     the final ellipses, after duplicates are merged; one that fails is a
