@@ -195,10 +195,10 @@ GLASS_SEPARATIONS_MM: dict[str, float] = {"glass_upper": 38.0, "glass_lower": 84
 GLASS_NAMES: tuple[str, ...] = tuple(GLASS_SEPARATIONS_MM)
 
 #: Width of the glass rim's band outside the rim circle, mm.
-_RIM_BAND_MM = 3.0
+_RIM_BAND_MM = 4.0
 #: Colours of the rim (glass) and of the liquid.
-_GLASS = (90.0, 90.0, 90.0)
-_LIQUID = (40.0, 40.0, 40.0)
+_GLASS = (30.0, 30.0, 30.0)
+_LIQUID = (170.0, 170.0, 170.0)
 #: Radius of the equal circles and side of their square faces, mm (Fig. 10).
 _CIRCLE_RADIUS_MM = 20.0
 _CIRCLE_FACE_MM = 70.0

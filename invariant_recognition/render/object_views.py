@@ -11,7 +11,7 @@ A view is the object frame's pose in the camera optical frame (a
   Z axis along the hinge (both faces of a hinged object equally slanted),
   view 2 from 12 degrees across and 15 degrees along the hinge with the
   image turned by 20 degrees; for the glasses 20 and 35 degrees off the
-  glass's axis.  Each is at the nearest distance, in 1 cm steps from 0.35 m,
+  glass's axis.  Each is at the nearest distance, in 1 cm steps from 0.2 m,
   that keeps every card inside the image with an 8 px margin.
 - :func:`random_object_view`: a random view (:func:`~.trajectory.random_view`)
   in which every face is seen from its printed side at a slant (angle
@@ -49,8 +49,8 @@ FACE_SLANT_MAX_DEG = 65.0
 
 #: Margin between every card's outline and the image border in a fixed view, px.
 _MARGIN_PX = 8.0
-#: Distances tried for a fixed view, metres: 0.35 m to 1.5 m in 1 cm steps.
-_DISTANCES_M = np.round(np.arange(0.35, 1.5001, 0.01), 2)
+#: Distances tried for a fixed view, metres: 0.2 m to 1.5 m in 1 cm steps.
+_DISTANCES_M = np.round(np.arange(0.2, 1.5001, 0.01), 2)
 
 
 class FaceView(NamedTuple):

@@ -159,7 +159,7 @@ def test_the_liquid_shows_through_the_rim_and_is_hidden_only_under_its_band() ->
     # Inside the rim, off the liquid: the background shows; on the liquid: the liquid's grey.
     image = frame.image.astype(int)
     cx, cy = np.rint([e.cx, e.cy]).astype(int)
-    assert image[cy, cx] == 40
+    assert image[cy, cx] == 170  # the liquid's grey
     ys, xs = np.mgrid[0:480, 0:640]
     grid = np.column_stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
     level = {name: np.einsum("ij,jk,ik->i", grid, c / np.linalg.norm(c), grid).reshape(480, 640)

@@ -1,0 +1,451 @@
+"""Benchmark of 3-D objects: Forsyth et al. §V, Tables VI-IX, rendered and measured.
+
+The renderer's objects of the paper's experiments (:mod:`invariant_recognition.render.catalogue`):
+two labelled planes hinged at 0-90 degrees in 15 degree steps (``wedge_00``
+.. ``wedge_90``, Table VI), two discs of radius 20 mm on planes at 0, 45 and
+90 degrees (``circles_eq_*``, Tables VII-VIII) and a glass, rim and liquid
+on parallel planes 38 and 84 mm apart (``glass_upper``, ``glass_lower``,
+Table IX).  Each object is seen from the two fixed viewpoints of the tables
+(:func:`~invariant_recognition.render.object_views.table_views`) and from
+``--views`` random views in which every face is at most 65 degrees slanted
+(:func:`~invariant_recognition.render.object_views.random_object_view`; at
+0.4-0.8 m, the glasses at 0.2-0.45 m), in
+640x480 frames (f = 600 px) over clutter with blur 1 px and noise sigma 2
+grey levels, as the recognition bench's scenes.
+
+Measured at shipped defaults (``FrameParams()``, models added at
+``DEFAULT_RELATIVE_TOLERANCE``), with one model base holding the 15 labels of
+``MODEL_BASE_15`` and the two face labels the wedges carry:
+
+- both-planes recall: the share of wedge views in which
+  :func:`invariant_recognition.frame.process_frame` recognises both face
+  labels (target >= 95 %), per angle, and wrong labels (a label not in the
+  frame, or one twice; target 0);
+- Table VI: the angle between the planes, from the two recognised labels'
+  poses and matched image conics through
+  :func:`invariant_recognition.objects.euclidean.plane_angle`;
+- Tables VII-VIII: from the detected image ellipses of the two discs (each
+  the detected conic nearest its true image conic, within 1 px RMS), the
+  four solutions of :func:`~invariant_recognition.objects.euclidean.circle_pair_solutions`
+  (radius 20 mm known) and the one :func:`~invariant_recognition.objects.euclidean.choose_solution`
+  picks against the object model (:func:`invariant_recognition.render.object_spec`);
+- Table IX: :func:`~invariant_recognition.objects.euclidean.parallel_circles`
+  of the detected rim (32 mm) and liquid (30 mm) ellipses: the residual angle
+  between the planes and their separation.
+
+Printed beside ours are the paper's figures, typed in from its tables as
+reference values (its objects and camera were not these; they are what the
+paper measured).  "actual" rows are computed from the renderer's geometry.
+Summary over every view: the angle between planes, error median and maximum
+(targets <= 1 and <= 1.5 degrees) and the distance error (``d_c`` of the
+labels and circles, the glass's separation; target <= 1 %).  Run::
+
+    .venv/bin/python bench/bench_objects.py [--views 40] [--seed 1] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from _common import JsonReport, add_json_option, scene_camera
+
+# The pipeline is single-threaded; OpenBLAS's threads only compete for the cores (set before numpy loads).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from invariant_recognition.detection.detector import detect_conics  # noqa: E402
+from invariant_recognition.errors import GeometryError  # noqa: E402
+from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
+from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
+from invariant_recognition.objects.euclidean import (  # noqa: E402
+    EuclideanMeasurement,
+    LabelView,
+    choose_solution,
+    circle_pair_solutions,
+    parallel_circles,
+    plane_angle,
+)
+from invariant_recognition.recognition import conic_distance_px  # noqa: E402
+from invariant_recognition.render import (  # noqa: E402
+    CIRCLES_EQ_NAMES,
+    GLASS_NAMES,
+    MODEL_BASE_15,
+    WEDGE_NAMES,
+    Placement,
+    RenderSettings,
+    catalogue_item,
+    model_specs,
+    object_spec,
+    render_frame,
+)
+from invariant_recognition.render.background import ClutterBackground  # noqa: E402
+from invariant_recognition.render.cards import RigidObject  # noqa: E402
+from invariant_recognition.render.ground_truth import FrameTruth  # noqa: E402
+from invariant_recognition.render.object_views import random_object_view, table_views  # noqa: E402
+from invariant_recognition.threads import limit_opencv_threads  # noqa: E402
+
+INTRINSICS = scene_camera()
+SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+#: A true image conic counts as detected by the nearest detected conic within this RMS distance, px.
+MATCH_PX = 1.0
+#: Targets.
+BOTH_PLANES_TARGET = 0.95
+ANGLE_MEDIAN_TARGET_DEG = 1.0
+ANGLE_MAX_TARGET_DEG = 1.5
+DISTANCE_TARGET = 0.01
+#: Paper's figures (Forsyth et al. 1991), typed in from its tables as reference values.
+PAPER_TABLE_VI = {  # object a-g: (view 1, view 2) degrees
+    "wedge_00": (0.6, 3.4), "wedge_15": (16.2, 12.8), "wedge_30": (33.2, 28.4), "wedge_45": (47.1, 45.1),
+    "wedge_60": (60.3, 61.8), "wedge_75": (78.8, 74.9), "wedge_90": (90.6, 92.1),
+}
+PAPER_TABLE_VII = (  # object at 90 degrees: solutions 1-4 of angle, d_c, theta_n1, theta_n2, theta_u; the 4th correct
+    (80.9, 47.9, 35.8, 45.9, 83.7), (67.9, 48.6, 36.4, 44.1, 83.7), (66.6, 48.5, 45.7, 46.3, 83.9),
+    (89.3, 49.3, 46.2, 44.6, 83.9),
+)
+PAPER_TABLE_VIII = {  # (view 1, view 2) of angle, distance, theta_n1, theta_n2, theta_u (None: not given)
+    "circles_eq_90": ((89.3, 49.3, 46.2, 44.6, 83.9), (88.2, 49.7, 46.1, 45.8, 73.3)),
+    "circles_eq_45": ((44.1, 64.1, 70.0, 66.0, 79.9), (44.5, 63.8, 67.4, 68.1, 83.4)),
+    "circles_eq_00": ((4.6, 72.6, 81.4, 82.0, None), (0.9, 64.9, 87.0, 87.8, None)),
+}
+PAPER_TABLE_IX = {"glass_upper": (2.5, 38.6), "glass_lower": (2.3, 87.7)}  # angle deg, recovered separation mm
+CIRCLE_NAMES = ("angle_deg", "d_c", "theta_n1_deg", "theta_n2_deg", "theta_u_deg")
+
+
+@dataclass
+class ObjectStats:
+    """What the views of one object measured."""
+
+    name: str
+    views: int = 0
+    both: int = 0
+    wrong: int = 0
+    unmeasured: int = 0
+    angle_err: list[float] = field(default_factory=list)
+    distance_err: list[float] = field(default_factory=list)
+    table: list[EuclideanMeasurement | None] = field(default_factory=list)
+    table_vii: tuple[EuclideanMeasurement, ...] = ()
+    chosen: int | None = None
+    face_slant_max: float = 0.0
+    seconds: list[float] = field(default_factory=list)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--views", type=int, default=40, help="random views per object, besides the two table views")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the random views, clutter and noise")
+    add_json_option(parser)
+    args = parser.parse_args(argv)
+    if args.views < 0:
+        parser.error(f"--views must be >= 0, got {args.views}")
+    return args
+
+
+#: Distance range of the random views, metres: the glass is a third of a wedge's size.
+DISTANCES_M = {"glass": (0.2, 0.45)}
+
+
+def _views(item: RigidObject, seed: int, number: int, count: int) -> list:
+    rng = np.random.default_rng([seed, number])
+    distance = DISTANCES_M.get(item.name.split("_")[0], (0.4, 0.8))
+    return [*table_views(INTRINSICS, item),
+            *(random_object_view(rng, INTRINSICS, item, distance_m=distance) for _ in range(count))]
+
+
+def _render(item: RigidObject, pose, seed: int, number: int, k: int):
+    return render_frame(INTRINSICS, [Placement(item, pose)], SETTINGS,
+                        ClutterBackground(seed=seed * 100003 + number * 1000 + k), seed=k, index=k)
+
+
+def _object(name: str) -> RigidObject:
+    item = catalogue_item(name)
+    assert isinstance(item, RigidObject)
+    return item
+
+
+def _actual(name: str) -> dict[str, float]:
+    """The object's Euclidean invariants from the renderer's geometry (lengths mm)."""
+    return dict(_object(name).face_pair_invariants().values)
+
+
+def _metres(conic_mm: np.ndarray) -> np.ndarray:
+    """A plane conic in mm as one in metres (``x_mm = 1000 x_m``)."""
+    scale = np.diag([1e3, 1e3, 1.0])
+    return scale @ conic_mm @ scale
+
+
+def _label_view(result: FrameResult, label: str) -> LabelView | None:
+    det = next((d for d in result.detections if d.label == label), None)
+    if det is None or det.pose is None:
+        return None
+    (spec,) = [s for s in model_specs("wedge_60") if s.label == label]
+    return LabelView(det.pose, tuple(result.conics[i].matrix for i in det.conics),
+                     tuple(_metres(spec.conics[j]) for j in det.model_conics),
+                     tuple(result.conics[i].covariance for i in det.conics))
+
+
+def _matched(truth: FrameTruth, result_conics: Sequence, card: int, edge: int):
+    """The detected conic nearest the true image conic ``edge`` of card ``card``, or None beyond MATCH_PX."""
+    ct = truth.cards[card].conics[edge]
+    if ct.ellipse is None or not result_conics:
+        return None
+    distance, best = min((conic_distance_px(ct.image_conic, c.matrix, ct.ellipse), i) for i, c in enumerate(result_conics))
+    return result_conics[best] if distance <= MATCH_PX else None
+
+
+def _rel(measured: float, actual: float) -> float:
+    return abs(measured - actual) / abs(actual)
+
+
+def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
+    item = _object(name)
+    actual = item.face_pair_invariants().values
+    stats = ObjectStats(name)
+    labels = [face.card.name for face in item.faces]
+    for k, pose in enumerate(_views(item, args.seed, number, args.views)):
+        frame = _render(item, pose, args.seed, number, k)
+        stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
+        t0 = time.perf_counter()
+        result = process_frame(frame.image, INTRINSICS, base, FrameParams())
+        stats.seconds.append(time.perf_counter() - t0)
+        found = [d.label for d in result.detections]
+        stats.views += 1
+        stats.wrong += sum(1 for f in found if f not in labels) + len(found) - len(set(found))
+        views = [_label_view(result, label) for label in labels]
+        measured = None
+        first, second = views
+        if first is not None and second is not None:
+            stats.both += 1
+            measured = plane_angle(first, second, INTRINSICS.K)
+            stats.angle_err.append(abs(measured.values["angle_deg"].value - actual["angle_deg"]))
+            stats.distance_err.append(_rel(measured.values["d_c"].value * 1e3, actual["d_c"]))
+        if k < 2:
+            stats.table.append(measured)
+    return stats
+
+
+def run_circles(name: str, number: int, args: argparse.Namespace) -> ObjectStats:
+    item = _object(name)
+    spec = object_spec(name)
+    model = spec.pair_invariants()[(0, 1)]
+    tolerances = {n: spec.tolerances[n] for n in ("angle_deg", "radius_ratio")}
+    actual = item.face_pair_invariants().values
+    radius = item.faces[0].circle_radius_mm
+    assert radius is not None  # a circle object's faces give their radii
+    stats = ObjectStats(name)
+    for k, pose in enumerate(_views(item, args.seed, number, args.views)):
+        frame = _render(item, pose, args.seed, number, k)
+        stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
+        stats.views += 1
+        conics = detect_conics(frame.image, INTRINSICS).conics
+        first, second = _matched(frame.truth, conics, 0, 0), _matched(frame.truth, conics, 1, 0)
+        chosen = None
+        if first is not None and second is not None:
+            try:
+                solutions = circle_pair_solutions(first.matrix, second.matrix, INTRINSICS.K, radius1=radius,
+                                                  covariances=(first.covariance, second.covariance))
+            except GeometryError:
+                solutions = ()
+            index = choose_solution(solutions, model, tolerances) if solutions else None
+            if index is not None:
+                chosen = solutions[index]
+                stats.both += 1
+                stats.angle_err.append(abs(chosen.values["angle_deg"].value - actual["angle_deg"]))
+                stats.distance_err.append(_rel(chosen.values["d_c"].value, actual["d_c"]))
+            if k == 0:
+                stats.table_vii, stats.chosen = solutions, index
+        if k < 2:
+            stats.table.append(chosen)
+    stats.unmeasured = stats.views - stats.both
+    return stats
+
+
+def run_glass(name: str, number: int, args: argparse.Namespace) -> ObjectStats:
+    item = _object(name)
+    actual = item.face_pair_invariants().values
+    rim, liquid = (face.circle_radius_mm for face in item.faces)
+    assert rim is not None and liquid is not None
+    stats = ObjectStats(name)
+    for k, pose in enumerate(_views(item, args.seed, number, args.views)):
+        frame = _render(item, pose, args.seed, number, k)
+        stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
+        stats.views += 1
+        conics = detect_conics(frame.image, INTRINSICS).conics
+        # The rim circle is the rim band's inner edge (edge 1); the liquid's disc has one edge.
+        first, second = _matched(frame.truth, conics, 0, 1), _matched(frame.truth, conics, 1, 0)
+        measured = None
+        if first is not None and second is not None:
+            try:
+                measured = parallel_circles(first.matrix, second.matrix, INTRINSICS.K, radius1=rim, radius2=liquid,
+                                            covariances=(first.covariance, second.covariance))
+            except GeometryError:
+                measured = None
+        if measured is not None:
+            stats.both += 1
+            stats.angle_err.append(measured.values["angle_deg"].value)
+            stats.distance_err.append(_rel(measured.values["separation"].value, actual["separation"]))
+        if k < 2:
+            stats.table.append(measured)
+    stats.unmeasured = stats.views - stats.both
+    return stats
+
+
+def _fmt(value: float | None, spec: str = "6.1f") -> str:
+    return format(value, spec) if value is not None else "     -"
+
+
+def _value(m: EuclideanMeasurement | None, name: str) -> float | None:
+    return None if m is None or name not in m.values else m.values[name].value
+
+
+def _summary(values: list[float]) -> tuple[float, float]:
+    return (statistics.median(values), max(values)) if values else (math.nan, math.nan)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    report = JsonReport.start(__file__, args)
+    limit_opencv_threads()
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        base = ModelBase.open(os.path.join(tmp, "models.sqlite"), writable=True)
+        base.add_many([model_from_spec(s, tolerance=DEFAULT_RELATIVE_TOLERANCE)
+                       for name in (*MODEL_BASE_15, "wedge_60") for s in model_specs(name)])
+        wedges = [run_wedge(name, n, args, base) for n, name in enumerate(WEDGE_NAMES)]
+        base.close()
+    circles = [run_circles(name, 100 + n, args) for n, name in enumerate(CIRCLES_EQ_NAMES)]
+    glasses = [run_glass(name, 200 + n, args) for n, name in enumerate(GLASS_NAMES)]
+    elapsed = time.perf_counter() - start
+
+    views = 2 + args.views
+    print(f"bench_objects: {views} views per object (2 table views + {args.views} random, every face <= 65 deg "
+          f"slanted), seed {args.seed}, 640x480 px f = 600 px, clutter, blur 1 px, noise 2; {elapsed:.0f} s")
+    print(f"  settings: shipped defaults (FrameParams(), models at {100 * DEFAULT_RELATIVE_TOLERANCE:g} % tolerance); "
+          f"model base: MODEL_BASE_15 + wedge_60_left, wedge_60_right")
+    print("  paper: Forsyth et al. 1991, figures typed in from its tables as reference values (its objects and "
+          "camera, not these); actual: the renderer's geometry")
+    figures: dict = {"views_per_object": views, "seed": args.seed, "seconds": elapsed}
+
+    both = sum(s.both for s in wedges)
+    total = sum(s.views for s in wedges)
+    wrong = sum(s.wrong for s in wedges)
+    print(f"\n[both planes recognised, wedges; target >= {100 * BOTH_PLANES_TARGET:g} % of views, 0 wrong labels]")
+    print("  object     angle   views   both   recall  wrong  max face slant  process_frame median")
+    for s, name in zip(wedges, WEDGE_NAMES):
+        angle = _actual(name)["angle_deg"]
+        print(f"  {name:9s} {angle:5.0f}  {s.views:6d} {s.both:6d} {100 * s.both / s.views:7.1f} % {s.wrong:5d} "
+              f"{s.face_slant_max:11.1f} deg {1e3 * statistics.median(s.seconds):13.1f} ms")
+    met = both / total >= BOTH_PLANES_TARGET and wrong == 0
+    print(f"  TOTAL           {total:6d} {both:6d} {100 * both / total:7.1f} % {wrong:5d}"
+          f"{'':27s}{'met' if met else 'NOT met'}")
+    figures["both_planes"] = {"views": total, "both": both, "recall": both / total, "wrong": wrong,
+                              "per_object": {s.name: {"views": s.views, "both": s.both, "recall": s.both / s.views,
+                                                      "wrong": s.wrong, "face_slant_max_deg": s.face_slant_max,
+                                                      "process_frame_median_ms": 1e3 * statistics.median(s.seconds)}
+                                             for s in wedges}}
+
+    print("\n[Table VI: angle between the planes from the two labels' poses, degrees]")
+    print("  object          " + "".join(f"{n[-2:]:>7s}" for n in WEDGE_NAMES))
+    print("  paper view 1    " + "".join(f"{PAPER_TABLE_VI[n][0]:7.1f}" for n in WEDGE_NAMES))
+    print("  paper view 2    " + "".join(f"{PAPER_TABLE_VI[n][1]:7.1f}" for n in WEDGE_NAMES))
+    for v in (0, 1):
+        print(f"  ours view {v + 1}     " + "".join(f"{_fmt(_value(s.table[v], 'angle_deg'), '7.1f')}" for s in wedges))
+    print("  actual          " + "".join(f"{_actual(n)['angle_deg']:7.1f}"
+                                         for n in WEDGE_NAMES))
+    wedge_angle = [e for s in wedges for e in s.angle_err]
+    wedge_dist = [e for s in wedges for e in s.distance_err]
+    med, worst = _summary(wedge_angle)
+    dmed, dworst = _summary(wedge_dist)
+    print(f"  all {len(wedge_angle)} views with both planes: angle error median {med:.2f} deg, max {worst:.2f} deg; "
+          f"d_c (label centres) error median {100 * dmed:.2f} %, max {100 * dworst:.2f} %")
+    figures["table_vi"] = {s.name: {"view_1": _value(s.table[0], "angle_deg"), "view_2": _value(s.table[1], "angle_deg"),
+                                    "paper": PAPER_TABLE_VI[s.name]} for s in wedges}
+
+    obj90 = circles[CIRCLES_EQ_NAMES.index("circles_eq_90")]
+    actual90 = _actual("circles_eq_90")
+    print("\n[Table VII: the four solutions of two circles, circles_eq_90 view 1; angles degrees, d_c mm]")
+    print("  invariant     actual | paper:  sol 1  sol 2  sol 3  sol 4 | ours: " +
+          "".join(f"{'*' if i == obj90.chosen else ''}sol {i + 1}".rjust(7) for i in range(len(obj90.table_vii))))
+    for n, name in enumerate(CIRCLE_NAMES):
+        paper = "".join(f"{row[n]:7.1f}" for row in PAPER_TABLE_VII)
+        ours = "".join(f"{_fmt(_value(m, name), '7.1f')}" for m in obj90.table_vii)
+        print(f"  {name:12s} {actual90.get(name, math.nan):7.1f} |       {paper} |       {ours}")
+    print("  (paper: its 4th solution is the correct one; ours: * the one choose_solution picks against the model)")
+    figures["table_vii"] = {"solutions": [{n: _value(m, n) for n in CIRCLE_NAMES} for m in obj90.table_vii],
+                            "chosen": obj90.chosen}
+
+    print("\n[Table VIII: the chosen solution per object and view; angles degrees, distance mm]")
+    print("  object          row        angle distance  theta_n1 theta_n2 theta_u")
+    figures["table_viii"] = {}
+    for s, name in sorted(zip(circles, CIRCLES_EQ_NAMES), key=lambda p: -_actual(p[1])["angle_deg"]):
+        actual = _actual(name)
+        rows = [("actual", [actual.get(n) for n in CIRCLE_NAMES])]
+        for v in (0, 1):
+            rows.append((f"paper view {v + 1}", list(PAPER_TABLE_VIII[name][v])))
+            rows.append((f"ours view {v + 1}", [_value(s.table[v], n) for n in CIRCLE_NAMES]))
+        for label, row in rows:
+            print(f"  {name:15s} {label:12s}" + "".join(_fmt(x, "9.1f") for x in row))
+        figures["table_viii"][name] = {label: row for label, row in rows}
+    circle_angle = [e for s in circles for e in s.angle_err]
+    circle_dist = [e for s in circles for e in s.distance_err]
+    cmed, cworst = _summary(circle_angle)
+    cdmed, cdworst = _summary(circle_dist)
+    measured = sum(s.both for s in circles)
+    print(f"  all views: {measured}/{sum(s.views for s in circles)} with both circles detected and a solution "
+          f"consistent with the model; angle error median {cmed:.2f} deg, max {cworst:.2f} deg; d_c error median "
+          f"{100 * cdmed:.2f} %, max {100 * cdworst:.2f} %")
+
+    print("\n[Table IX: circles on parallel planes (rim 32 mm, liquid 30 mm); angle degrees, separation mm]")
+    print("  object        angle: paper  ours v1  ours v2 | separation: actual  paper  ours v1  ours v2")
+    figures["table_ix"] = {}
+    for s, name in zip(glasses, GLASS_NAMES):
+        actual = _actual(name)
+        pair = [(_value(m, "angle_deg"), _value(m, "separation")) for m in s.table]
+        print(f"  {name:12s} {PAPER_TABLE_IX[name][0]:12.1f} {_fmt(pair[0][0], '8.2f')} {_fmt(pair[1][0], '8.2f')} | "
+              f"{actual['separation']:17.1f} {PAPER_TABLE_IX[name][1]:6.1f} {_fmt(pair[0][1], '8.2f')} "
+              f"{_fmt(pair[1][1], '8.2f')}")
+        figures["table_ix"][name] = {"actual_separation": actual["separation"], "paper": PAPER_TABLE_IX[name],
+                                     "view_1": pair[0], "view_2": pair[1]}
+    glass_dist = [e for s in glasses for e in s.distance_err]
+    glass_angle = [e for s in glasses for e in s.angle_err]
+    gmed, gworst = _summary(glass_dist)
+    amed, aworst = _summary(glass_angle)
+    print(f"  all views: {sum(s.both for s in glasses)}/{sum(s.views for s in glasses)} measured; residual angle "
+          f"median {amed:.2f} deg, max {aworst:.2f} deg; separation error median {100 * gmed:.2f} %, "
+          f"max {100 * gworst:.2f} %")
+
+    angles = wedge_angle + circle_angle
+    distances = wedge_dist + circle_dist + glass_dist
+    amed_all, amax_all = _summary(angles)
+    dmed_all, dmax_all = _summary(distances)
+    print("\n[summary over every measured view: angle between planes (wedges, circles), distances (d_c, separation)]")
+    print(f"  angle error median {amed_all:.2f} deg (target <= {ANGLE_MEDIAN_TARGET_DEG:g}), max {amax_all:.2f} deg "
+          f"(target <= {ANGLE_MAX_TARGET_DEG:g}): "
+          f"{'met' if amed_all <= ANGLE_MEDIAN_TARGET_DEG and amax_all <= ANGLE_MAX_TARGET_DEG else 'NOT met'}")
+    print(f"  distance error median {100 * dmed_all:.2f} %, max {100 * dmax_all:.2f} % (target <= "
+          f"{100 * DISTANCE_TARGET:g} %): {'met' if dmax_all <= DISTANCE_TARGET else 'NOT met'}")
+    figures["summary"] = {
+        "angle_error_median_deg": amed_all, "angle_error_max_deg": amax_all,
+        "distance_error_median": dmed_all, "distance_error_max": dmax_all,
+        "wedges": {"angle_error_median_deg": med, "angle_error_max_deg": worst,
+                   "d_c_error_median": dmed, "d_c_error_max": dworst},
+        "circles": {"measured": measured, "angle_error_median_deg": cmed, "angle_error_max_deg": cworst,
+                    "d_c_error_median": cdmed, "d_c_error_max": cdworst},
+        "glasses": {"separation_error_median": gmed, "separation_error_max": gworst,
+                    "residual_angle_median_deg": amed, "residual_angle_max_deg": aworst},
+    }
+    report.write(figures)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
