@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -164,8 +165,8 @@ def test_the_liquid_shows_through_the_rim_and_is_hidden_only_under_its_band() ->
     grid = np.column_stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
     level = {name: np.einsum("ij,jk,ik->i", grid, c / np.linalg.norm(c), grid).reshape(480, 640)
              for name, c in (("inner", inner), ("liquid", edge.image_conic))}
-    # Well inside the rim's opening and well outside the liquid (the conics' values scale with px^2).
-    clear = (level["inner"] < -1e-3) & (level["liquid"] > 1e-3)
+    # Inside the rim's opening and outside the liquid, 3 px clear of both edges.
+    clear = cv2.erode(((level["inner"] < 0) & (level["liquid"] > 0)).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
     assert clear.sum() > 100
     assert np.all(image[clear] == 200)
 
