@@ -15,7 +15,11 @@ separate nodes do (detector -> descriptor -> recognizer):
    verification by back-projection onto the image edges (rigid, through the
    pose, when the model is metric; with a self-calibrated focal length when
    there is no calibration), pose when calibrated
-   (:mod:`invariant_recognition.recognition`).
+   (:mod:`invariant_recognition.recognition`);
+4. :func:`~invariant_recognition.objects.recognition.recognize_objects`:
+   3-D objects from pairs of plane detections on the faces of one object
+   model and from pairs of the ellipses left over (circles on two faces),
+   by their Euclidean invariants; calibrated frames only.
 
 Verification uses the edgels the detector found the conics in
 (``ConicDetections.edges``: positions, gradient directions and the pixel
@@ -43,6 +47,7 @@ from .errors import CalibrationError, InputError
 from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
 from .invariants.uncertainty import pair_table_variances
+from .objects.recognition import ObjectDetection, ObjectParams, recognize_objects
 
 __all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize",
            "process_frame"]
@@ -93,11 +98,13 @@ class FrameParams:
     ``descriptor_sigmas``: propagate the conics' covariances into the
     descriptors' sigmas (all pairs at once);
     recognition uses them for per-query tolerances
-    (``RecognitionParams.query_sigma_scale``).
+    (``RecognitionParams.query_sigma_scale``).  ``objects``: how 3-D
+    objects are recognised from the detections and the ellipses left over.
     """
 
     detector: DetectorParams = field(default_factory=DetectorParams)
     recognition: RecognitionParams = field(default_factory=RecognitionParams)
+    objects: ObjectParams = field(default_factory=ObjectParams)
     use_invariant_fits: bool = False
     max_conics: int = 90
     descriptor_sigmas: bool = True
@@ -118,10 +125,13 @@ class FrameResult:
     ``conics``: the fitted conics (matrices in undistorted pixels); the
     indices in ``descriptors`` and ``detections`` point into this list.
     ``descriptors``: one conic-pair descriptor per paired conics.
-    ``detections``: verified detections, best score first.  ``timings``:
+    ``detections``: verified detections, best score first.  ``objects``:
+    the 3-D objects recognised (their ``faces`` index ``detections``, their
+    ``conics`` index ``conics``), best score first; empty without
+    calibration.  ``timings``:
     seconds per stage: the detector's (``detect_edges``, ``detect_curves``,
     ``detect_undistort``, ``detect_fits``, ``detect_total``), then
-    ``describe``, ``recognize`` and ``total``.  ``edgels``: the frame's edges (distorted
+    ``describe``, ``recognize``, ``objects`` and ``total``.  ``edgels``: the frame's edges (distorted
     pixels), None when no conic was found.  ``counts``: the work recognition
     did (descriptors looked up, matches, hypotheses, verifications, pose
     solves) and the seconds of its stages (``counts.seconds``).
@@ -133,6 +143,7 @@ class FrameResult:
     timings: dict[str, float]
     edgels: Edgels | None = None
     counts: RecognitionCounts = field(default_factory=RecognitionCounts)
+    objects: tuple[ObjectDetection, ...] = ()
 
 
 def describe(
@@ -238,7 +249,7 @@ def process_frame(
 
     ``image``: (h, w) uint8, uint16 or float grey image (as the camera saw
     it: distorted pixels).  ``intrinsics``: the camera, or None
-    (uncalibrated: labels only, no pose); its size must be the image's.
+    (uncalibrated: labels only, no pose, no 3-D objects); its size must be the image's.
     Raises :class:`InputError` for a bad image (wrong shape, NaN pixels)
     and :class:`CalibrationError` when ``intrinsics`` is for another size.
     """
@@ -265,10 +276,13 @@ def process_frame(
     counts = RecognitionCounts()
     detections = recognize(descriptors, conics, model_base, intrinsics, edgels, params.recognition, counts)
     t2 = time.perf_counter()
+    objects = recognize_objects(detections, conics, None, model_base, intrinsics, params.objects)
+    t3 = time.perf_counter()
     timings["describe"] = t1 - t0
     timings["recognize"] = t2 - t1
-    timings["total"] = t2 - start
-    return FrameResult(conics, tuple(descriptors), tuple(detections), timings, edgels, counts)
+    timings["objects"] = t3 - t2
+    timings["total"] = t3 - start
+    return FrameResult(conics, tuple(descriptors), tuple(detections), timings, edgels, counts, tuple(objects))
 
 
 def _near_neighbours(centres: np.ndarray, majors: np.ndarray, count: int) -> np.ndarray:

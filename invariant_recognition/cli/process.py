@@ -9,10 +9,12 @@ nearest one within ``--stamp-tolerance`` seconds), runs
 :func:`invariant_recognition.frame.process_frame` (the code the nodes run)
 and writes ``OUT`` holding every input topic unchanged plus, per image,
 ``conics``, ``descriptors`` (``sensor_msgs/PointCloud2``), ``detections``
-(``std_msgs/String`` JSON), ``poses`` (``geometry_msgs/PoseArray``) and
-``markers`` (``visualization_msgs/MarkerArray``) under ``--namespace``, each
-with the image's header and log time.  Without camera info (or with an
-uncalibrated one) frames are recognised without pose.
+(``std_msgs/String`` JSON: plane detections, then 3-D objects), ``poses``
+(``geometry_msgs/PoseArray``) and ``markers``
+(``visualization_msgs/MarkerArray``) under ``--namespace``, each with the
+image's header and log time, as the recognizer node publishes them.
+Without camera info (or with an uncalibrated one) frames are recognised
+without pose and without 3-D objects.
 
 ``IN`` is any bag :class:`msg_adapters.bag.BagReader` opens (MCAP or
 sqlite3, split, compressed).  A topic whose type is not installed here is
@@ -188,9 +190,10 @@ def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer:
     outlines = [model_outlines(base.get(d.model_id), d.pose) for d in result.detections]
     writer.write(names["conics"], conics_to_pointcloud2(header, result.conics), log_time)
     writer.write(names["descriptors"], descriptors_to_pointcloud2(header, result.descriptors), log_time)
-    writer.write(names["detections"], detections_to_string(header, result.detections), log_time)
-    writer.write(names["poses"], detections_to_pose_array(header, result.detections), log_time)
-    writer.write(names["markers"], detections_to_markers(header, result.detections, outlines), log_time)
+    writer.write(names["detections"], detections_to_string(header, result.detections, result.objects), log_time)
+    writer.write(names["poses"], detections_to_pose_array(header, result.detections, result.objects), log_time)
+    writer.write(names["markers"], detections_to_markers(header, result.detections, outlines, objects=result.objects),
+                 log_time)
 
 
 def _choose_topics(reader: Any, image_topic: str | None, info_topic: str | None) -> tuple[str, str | None]:
@@ -308,6 +311,7 @@ class _Summary:
         self.frames += 1
         self.posed_frames += int(calibrated)
         self.labels.update(d.label for d in result.detections)
+        self.labels.update(o.label for o in result.objects)
         self.seconds += result.timings.get("total", 0.0)
 
     def skip(self, reason: str) -> None:

@@ -17,14 +17,21 @@ sends one batched ``~/lookup`` request to the model base node (service
 ``model_base/lookup``, remappable; :mod:`._model_client`), then verifies
 each hypothesis by back-projection against the edgels (or, with
 ``verify_with_edges`` false, against the detected conics only) and recovers
-the plane pose when the camera is calibrated.
+the plane pose when the camera is calibrated.  With calibration it then
+recognises 3-D objects (:func:`invariant_recognition.objects.recognition.recognize_objects`,
+the code the one-process pipeline runs): pairs of its plane detections on
+the faces of one object model, and pairs of the ellipses left over that
+are two circles of one; without calibration there are none (the log says
+so once).
 
 Outputs (reliable, volatile, overridable), each under the image's header:
 
-- ``~/detections``: ``std_msgs/String``, version-1 JSON (:mod:`msg_adapters.detections`);
+- ``~/detections``: ``std_msgs/String``, version-1 JSON (:mod:`msg_adapters.detections`):
+  the plane detections, then the objects (``"kind": "object"``);
 - ``~/poses``: ``geometry_msgs/PoseArray``, the same poses in the same order
-  — only while someone subscribes;
-- ``~/markers``: ``visualization_msgs/MarkerArray``, model outlines in the camera frame
+  (object frames after the planes) — only while someone subscribes;
+- ``~/markers``: ``visualization_msgs/MarkerArray``, model outlines in the camera frame,
+  object frame axes and a line joining each object's faces
   — computed and published only while someone subscribes;
 - ``~/debug_image``: ``bgr8``, the input image with the recognised model
   conics projected into it and labelled — only while someone subscribes
@@ -68,6 +75,7 @@ from msg_adapters.stamps import header_ns
 from ..camera import Intrinsics
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams, recognize
+from ..objects.recognition import recognize_objects
 from ..overlays import detections_overlay
 from ..recognition import RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
@@ -81,6 +89,8 @@ from .params import ParamSpec
 __all__ = ["PARAMS", "RecognizerNode", "main"]
 
 _DEFAULT: RecognitionParams = FrameParams().recognition
+#: The one-process pipeline's object recognition parameters (the node has no parameters of its own for them).
+_OBJECTS = FrameParams().objects
 
 PARAMS = (
     ParamSpec("slop", 0.05, "largest stamp difference between a frame and its camera_info", unit="s",
@@ -179,6 +189,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._join_lock = threading.Lock()
         self._joiner = StampJoiner(self._streams, int(p["join_size"]), self.slop_ns(), self.jump_tolerance_ns())
         self._recognition = self._recognition_params()
+        self._said_uncalibrated = False
         p.on_change(self._changed)
         self._lookup = None if models is not None else self.create_client(
             AddDiagnostics, "model_base/lookup", callback_group=MutuallyExclusiveCallbackGroup())
@@ -314,16 +325,23 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]))
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
-        self._detections.publish(detections_to_string(header, detections))
+        objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS)
+        if intrinsics is None and not self._said_uncalibrated:
+            self._said_uncalibrated = True
+            self.get_logger().warning("no calibrated camera_info: 3-D objects are not recognised (their "
+                                      "Euclidean invariants need the camera matrix)")
+        t_objects = time.perf_counter()
+        self._detections.publish(detections_to_string(header, detections, objects))
         # Poses and markers only for someone who receives them: the markers (outlines, a Marker
         # per curve, their serialisation) are the costliest output to build.
         if self._poses.get_subscription_count() > 0:
-            self._poses.publish(detections_to_pose_array(header, detections))
+            self._poses.publish(detections_to_pose_array(header, detections, objects))
             self._kit.count("published.poses")
         if self._markers.get_subscription_count() > 0:
             outlines = [model_outlines(source.get(d.model_id), d.pose) for d in detections]
             self._markers.publish(detections_to_markers(header, detections, outlines,
-                                                        lifetime_s=float(self._kit.params["marker_lifetime"])))
+                                                        lifetime_s=float(self._kit.params["marker_lifetime"]),
+                                                        objects=objects))
             self._kit.count("published.markers")
         image = self._images.get(header_ns(header))
         if image is not None and self._debug.get_subscription_count() > 0:
@@ -331,8 +349,10 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                 detections_overlay(message_to_gray(image), detections, lambda i: source.get(i).conics), "bgr8", header))
         self._kit.count("published.detections")
         self._kit.count("detections", len(detections))
+        self._kit.count("objects", len(objects))
         self._kit.record("parse", (t_parse - start) * 1e3)
         self._kit.record("recognize", (t_recognize - t_parse) * 1e3)
+        self._kit.record("objects", (t_objects - t_recognize) * 1e3)
         if source.calls:
             self._kit.record("lookup", source.lookup_ms)
         if source.resent:

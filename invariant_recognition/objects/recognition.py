@@ -39,20 +39,26 @@ calibration: without intrinsics no object is recognised.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError
+from ..camera import Intrinsics
+from ..conic import conic_matrices, ellipse_rows
+from ..detection.detector import FittedConic
+from ..errors import GeometryError, InputError
+from ..model_file import UNIT_IN_METRES, scale_conic
 from ..pose.homography import PlanePose
+from ..recognition.recognizer import Detection, ModelSource
+from .euclidean import (EuclideanMeasurement, LabelView, Measured, allowed_deviation, choose_solution,
+                        circle_pair_solutions, parallel_circles, plane_angle)
+from .model_file import ObjectSpec
 
-if TYPE_CHECKING:
-    from .euclidean import Measured
-
-__all__ = ["ObjectDetection", "ObjectParams", "within_tolerance"]
+__all__ = ["CHOICE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams", "within_tolerance",
+           "recognize_objects"]
 
 
 @dataclass(frozen=True)
@@ -99,11 +105,15 @@ class ObjectParams:
     ``max_circles``: at most this many unexplained ellipses (the best
     supported) are paired as circle candidates (the pairs grow with its
     square).  ``min_face_score``: plane detections scoring below this are
-    not used as faces (verification score).  ``max_objects``: at most this
-    many objects per frame (best score first).
+    not used as faces (verification score).  ``max_face_disagreement_deg``:
+    the object rotations that two label faces imply (each face's pose with
+    the model's face pose) may differ by at most this, degrees; the
+    invariants do not see a label turned in its own plane, this does.
+    ``max_objects``: at most this many objects per frame (best score first).
     """
 
     sigma_scale: float = 3.0
+    max_face_disagreement_deg: float = 10.0
     max_circles: int = 12
     min_face_score: float = 0.0
     max_objects: int = 16
@@ -113,19 +123,25 @@ class ObjectParams:
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:
             raise InputError(f"max_circles must be an integer >= 0 (ellipses), got {self.max_circles!r}")
+        if not 0.0 < self.max_face_disagreement_deg <= 180.0:
+            raise InputError(f"max_face_disagreement_deg must be in (0, 180] degrees, got "
+                             f"{self.max_face_disagreement_deg!r}")
         if not 0.0 <= self.min_face_score <= 1.0:
             raise InputError(f"min_face_score must be in [0, 1], got {self.min_face_score!r}")
         if isinstance(self.max_objects, bool) or not isinstance(self.max_objects, int) or self.max_objects < 1:
             raise InputError(f"max_objects must be a positive integer, got {self.max_objects!r}")
 
 
+#: The invariants that choose among a circle pair's solutions (Table VII): the angle between the planes and
+#: the radius over the centre distance, which the paper finds stable; the centre vector's angles are not.
+CHOICE_NAMES: tuple[str, ...] = ("angle_deg", "radius_ratio")
+
+#: Fitted conic kinds that may be circles of a circle object: exact conics, and conics fitted to curves that are
+#: not exactly one (a circle partly hidden behind another face's band).
+CIRCLE_CONIC_KINDS = frozenset({"exact", "invariant_fit"})
+
 #: Invariants that are lengths (the object model's unit); the others are degrees or ratios.
 _LENGTHS = frozenset({"d_c", "separation"})
-
-
-def _allowed(name: str, model_value: float, tolerance: float) -> float:
-    """The model's tolerance of ``name`` as an absolute deviation: degrees for ``*_deg``, otherwise relative."""
-    return tolerance if name.endswith("_deg") else tolerance * abs(model_value)
 
 
 def within_tolerance(
@@ -150,10 +166,338 @@ def within_tolerance(
         if tolerance is None or m is None or not math.isfinite(float(m.value)):
             continue
         sigma = float(m.sigma) if math.isfinite(float(m.sigma)) else 0.0
-        allowed = math.hypot(_allowed(name, float(value), float(tolerance)), sigma_scale * sigma)
+        allowed = math.hypot(allowed_deviation(name, float(tolerance), float(value)), sigma_scale * sigma)
         deviation = abs(float(m.value) - float(value))
         if not deviation <= allowed:
             return None
         worst = max(worst, deviation / allowed if allowed > 0 else 0.0)
         checked += 1
     return worst if checked else None
+
+
+def recognize_objects(
+    detections: Sequence[Detection],
+    conics: Sequence[FittedConic | np.ndarray],
+    covariances: Sequence[np.ndarray | None] | None,
+    model_base: ModelSource,
+    intrinsics: Intrinsics | None,
+    params: ObjectParams = ObjectParams(),
+) -> list[ObjectDetection]:
+    """The 3-D objects of one frame (see the module docstring), best score first.
+
+    ``detections``: the frame's verified plane detections (their ``conics``
+    index ``conics``); ``conics``: the frame's conics, fitter records or
+    3x3 matrices in undistorted pixels; ``covariances``: per conic, the
+    fitter's 6x6 covariance of its unit-norm coefficients or None (None for
+    all: taken from the records).  ``model_base``: object models are found
+    through :meth:`ModelSource.objects_with_faces` and
+    :meth:`ModelSource.circle_objects`.  ``intrinsics``: the camera; None
+    gives no objects (Euclidean invariants need calibration).  A plane
+    detection or an image conic belongs to one object at most (the best
+    scoring).  :class:`InputError` when ``covariances`` does not match
+    ``conics`` or a detection indexes conics that do not exist.
+    """
+    if intrinsics is None:
+        return []
+    mats = conic_matrices(conics)
+    covs = _covariances(conics, covariances)
+    for k, det in enumerate(detections):
+        if any(not 0 <= int(i) < len(mats) for i in det.conics):
+            raise InputError(f"plane detection {k} ({det.label!r}) indexes conics {list(det.conics)}, "
+                             f"but there are {len(mats)}")
+    K = intrinsics.K
+    found = _label_objects(detections, mats, covs, model_base, K, params)
+    found += _circle_objects(detections, conics, mats, covs, model_base, K, params)
+    return _without_conflicts(found, params.max_objects)
+
+
+def _covariances(conics: Sequence[object], covariances: Sequence[np.ndarray | None] | None) -> list[np.ndarray | None]:
+    """Per conic a (6, 6) covariance or None, from ``covariances`` or, when it is None, the records."""
+    if covariances is None:
+        covariances = [getattr(c, "covariance", None) if not isinstance(c, np.ndarray) else None for c in conics]
+    elif len(covariances) != len(conics):
+        raise InputError(f"{len(covariances)} covariances for {len(conics)} conics")
+    out: list[np.ndarray | None] = []
+    for c in covariances:
+        cov = None if c is None else np.asarray(c, dtype=float)
+        out.append(cov if cov is not None and cov.shape == (6, 6) and np.isfinite(cov).all() else None)
+    return out
+
+
+# --- label objects ---------------------------------------------------------------------------------------------
+
+
+def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs: list[np.ndarray | None],
+                   model_base: ModelSource, K: np.ndarray, params: ObjectParams) -> list[ObjectDetection]:
+    """Objects from pairs of posed plane detections on two faces of one object model."""
+    posed = [k for k, d in enumerate(detections) if d.pose is not None and d.score >= params.min_face_score]
+    if len(posed) < 2:
+        return []
+    specs = model_base.objects_with_faces(sorted({detections[k].label for k in posed}))
+    measured: dict[tuple[int, int, int, int], EuclideanMeasurement | None] = {}
+    views: dict[tuple[int, int], LabelView] = {}
+
+    def view(k: int, which: int) -> LabelView:
+        if (k, which) not in views:
+            det = detections[k]
+            model = model_base.get(det.model_id)
+            factor = UNIT_IN_METRES[model.units]
+            views[k, which] = LabelView(
+                pose=_poses_of(det)[which],
+                image_conics=tuple(mats[i] for i in det.conics),
+                model_conics=tuple(scale_conic(model.conics[m], factor) for m in det.model_conics),
+                covariances=tuple(covs[i] for i in det.conics))
+        return views[k, which]
+
+    def measure(k1: int, p1: int, k2: int, p2: int) -> EuclideanMeasurement | None:
+        if (k1, p1, k2, p2) not in measured:
+            try:
+                measured[k1, p1, k2, p2] = plane_angle(view(k1, p1), view(k2, p2), K)
+            except GeometryError:
+                measured[k1, p1, k2, p2] = None
+        return measured[k1, p1, k2, p2]
+
+    out = []
+    for spec in specs:
+        pairs = spec.pair_invariants()
+        unit = UNIT_IN_METRES[spec.units]
+        seen = [(k, f) for k in posed for f, face in enumerate(spec.faces) if face.label == detections[k].label]
+        for (k1, f1), (k2, f2) in itertools.combinations(sorted(seen, key=lambda kf: kf[1]), 2):
+            if k1 == k2 or f1 == f2:
+                continue
+            model = pairs[f1, f2]
+            best: tuple[float, EuclideanMeasurement, PlanePose] | None = None
+            combos = [(p1, p2) for p1 in range(len(_poses_of(detections[k1])))
+                      for p2 in range(len(_poses_of(detections[k2])))]
+            for p1, p2 in combos:
+                # The invariants do not see a face turned in its own plane; the object pose each face implies
+                # does (and it is cheap: the measurement, with its sigmas, is solved only for combinations
+                # that pass it).
+                face_poses = [(_poses_of(detections[k1])[p1], spec.face_pose_m(f1)),
+                              (_poses_of(detections[k2])[p2], spec.face_pose_m(f2))]
+                apart = _rotation_deg(*[cam.R @ obj.R.T for cam, obj in face_poses])
+                if apart > params.max_face_disagreement_deg:
+                    continue
+                meas = measure(k1, p1, k2, p2)
+                if meas is None:
+                    continue
+                deviation = within_tolerance(_in_units(meas.values, unit), model.values, spec.tolerances,
+                                             params.sigma_scale)
+                if deviation is None:
+                    continue
+                deviation = max(deviation, apart / params.max_face_disagreement_deg)
+                if best is None or deviation < best[0]:
+                    best = (deviation, meas, _mean_pose(face_poses))
+            if best is None:
+                continue
+            deviation, meas, pose = best
+            score = 0.5 * (float(detections[k1].score) + float(detections[k2].score)) * (1.0 - 0.5 * deviation)
+            out.append(ObjectDetection(
+                label=spec.label, score=score, faces=(k1, k2), conics=(), pose=pose,
+                invariants=_in_units(meas.values, unit), degenerate=dict(meas.degenerate), solutions=len(combos),
+                model_faces=(f1, f2), face_centres=np.asarray(meas.centres, dtype=float).reshape(2, 3).copy()))
+    return out
+
+
+def _poses_of(det: Detection) -> tuple[PlanePose, ...]:
+    """A posed detection's pose, then its alternatives."""
+    assert det.pose is not None
+    return (det.pose, *det.pose_alternatives)
+
+
+def _in_units(values: Mapping[str, Measured], metres_per_unit: float) -> dict[str, Measured]:
+    """Measured invariants with their lengths (metres) in the object model's unit."""
+    return {name: (m._replace(value=m.value / metres_per_unit, sigma=m.sigma / metres_per_unit,
+                              focal_rate=m.focal_rate / metres_per_unit) if name in _LENGTHS else m)
+            for name, m in values.items()}
+
+
+def _mean_pose(face_poses: Sequence[tuple[PlanePose, PlanePose]]) -> PlanePose:
+    """The object frame in the camera from ``(face in camera, face in object)`` poses (metres), averaged.
+
+    Each face gives ``R = R_cam R_obj^T``, ``t = t_cam - R t_obj``; the
+    rotation is the chordal mean (the rotation nearest the sum), the
+    translation the mean of the faces' (each with the mean rotation).
+    """
+    rotations = [cam.R @ obj.R.T for cam, obj in face_poses]
+    rot = _nearest_rotation(np.sum(rotations, axis=0))
+    t = np.mean([cam.t - rot @ obj.t for cam, obj in face_poses], axis=0)
+    return PlanePose.from_rt(rot, t)
+
+
+def _rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle of the rotation between rotations ``a`` and ``b``, degrees in [0, 180]."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(a.T @ b)) - 1.0) / 2.0))))
+
+
+def _nearest_rotation(m: np.ndarray) -> np.ndarray:
+    """The rotation nearest ``m`` in the Frobenius norm (its polar factor, determinant +1)."""
+    u, _, vt = np.linalg.svd(m)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+# --- circle objects --------------------------------------------------------------------------------------------
+
+
+def _circle_candidates(detections: Sequence[Detection], conics: Sequence[object], mats: list[np.ndarray],
+                       limit: int) -> list[int]:
+    """Indices of the real ellipses of :data:`CIRCLE_CONIC_KINDS` that no plane detection explains, the
+    ``limit`` best supported."""
+    explained = {int(i) for d in detections for i in d.conics}
+    if not mats:
+        return []
+    index, _ = ellipse_rows(np.array(mats, dtype=float).reshape(len(mats), 3, 3))
+    free = []
+    for i in np.asarray(index, dtype=int).tolist():
+        record = conics[i]
+        kind = "exact" if isinstance(record, np.ndarray) else str(getattr(record, "kind", "exact"))
+        support = math.inf if isinstance(record, np.ndarray) else float(getattr(record, "support", math.inf))
+        if i not in explained and kind in CIRCLE_CONIC_KINDS:
+            free.append((-support, i))
+    return sorted(i for _, i in sorted(free)[:limit])
+
+
+def _circle_objects(detections: Sequence[Detection], conics: Sequence[object], mats: list[np.ndarray],
+                    covs: list[np.ndarray | None], model_base: ModelSource, K: np.ndarray,
+                    params: ObjectParams) -> list[ObjectDetection]:
+    """Objects from pairs of unexplained ellipses that are views of two circles of one object model."""
+    free = _circle_candidates(detections, conics, mats, params.max_circles)
+    pairs: list[tuple[int, int]] = []
+    unit_solutions: list[tuple[EuclideanMeasurement, ...]] = []
+    rows: list[tuple[float, float]] = []
+    owners: list[int] = []
+    for a, b in itertools.combinations(free, 2):
+        try:
+            solutions = circle_pair_solutions(mats[a], mats[b], K)
+        except GeometryError:
+            continue  # edge-on circles, coincident centres: no invariants to look up
+        for s in solutions:
+            angle, ratio = s.values.get("angle_deg"), s.values.get("radius_ratio")
+            if angle is not None and ratio is not None:
+                rows.append((float(angle.value), float(ratio.value)))
+                owners.append(len(pairs))
+        pairs.append((a, b))
+        unit_solutions.append(solutions)
+    if not rows:
+        return []
+    hits = model_base.circle_objects(np.array(rows, dtype=float))
+    specs_of: dict[int, dict[str, ObjectSpec]] = {}
+    for owner, listed in zip(owners, hits):
+        specs_of.setdefault(owner, {}).update({spec.label: spec for spec in listed})
+    out = []
+    for owner, by_label in specs_of.items():
+        for spec in by_label.values():
+            found = _circle_object(spec, pairs[owner], unit_solutions[owner], mats, covs, K, params)
+            if found is not None:
+                out.append(found)
+    return out
+
+
+def _circle_object(spec: ObjectSpec, pair: tuple[int, int], unit_solutions: tuple[EuclideanMeasurement, ...],
+                   mats: list[np.ndarray], covs: list[np.ndarray | None], K: np.ndarray,
+                   params: ObjectParams) -> ObjectDetection | None:
+    """The best agreeing reading of the ellipse ``pair`` as two circle faces of ``spec``, or None.
+
+    For each circle face pair of the model, each way round: the solution
+    consistent with the model is chosen by :data:`CHOICE_NAMES` (with the
+    model's radii; the parallel solution for parallel faces); that reading,
+    solved again with the conics' covariances, is then held to every
+    invariant's tolerance (:func:`within_tolerance`), and the first way
+    round that passes is the face pair's reading.  ``unit_solutions``: the
+    pair's four solutions with unit radii (the lookup's), which for equal
+    radii choose as the model's radii would (the choice names are free of
+    scale).
+    """
+    pairs = spec.pair_invariants()
+    choice_tolerances = {name: float(spec.tolerances[name]) for name in CHOICE_NAMES if name in spec.tolerances}
+    best: tuple[float, EuclideanMeasurement, int, int, int, int, int] | None = None
+    for (f1, f2), model in pairs.items():
+        r1, r2 = spec.faces[f1].circle_radius, spec.faces[f2].circle_radius
+        if r1 is None or r2 is None:
+            continue
+        for first, second in (pair, pair[::-1]):
+            try:
+                if (first, second) == pair and r1 == r2:
+                    cheap = ((min(unit_solutions, key=lambda m: m.values["angle_deg"].value),) if model.parallel
+                             else unit_solutions)
+                else:
+                    cheap = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel, (None, None))
+                chosen = choose_solution(cheap, model, choice_tolerances)
+                if chosen is None:
+                    continue
+                full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
+                                         (covs[first], covs[second]))
+            except GeometryError:
+                continue
+            deviation = within_tolerance(full[chosen].values, model.values, spec.tolerances, params.sigma_scale)
+            if deviation is None:
+                continue
+            if best is None or deviation < best[0]:
+                best = (deviation, full[chosen], 1 if model.parallel else len(full), f1, f2, first, second)
+            break
+    if best is None:
+        return None
+    deviation, meas, count, f1, f2, first, second = best
+    unit = UNIT_IN_METRES[spec.units]
+    centres = np.asarray(meas.centres, dtype=float).reshape(2, 3) * unit
+    return ObjectDetection(
+        label=spec.label, score=1.0 - 0.5 * deviation, faces=(), conics=(first, second),
+        pose=_circle_object_pose(spec, (f1, f2), np.asarray(meas.normals, dtype=float).reshape(2, 3), centres),
+        invariants=dict(meas.values), degenerate=dict(meas.degenerate), solutions=count, model_faces=(f1, f2),
+        face_centres=centres)
+
+
+def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,
+                      covariances: tuple[np.ndarray | None, np.ndarray | None]) -> tuple[EuclideanMeasurement, ...]:
+    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone."""
+    if parallel:
+        return (parallel_circles(first, second, K, r1, r2, covariances),)
+    return circle_pair_solutions(first, second, K, r1, r2, covariances)
+
+
+def _circle_object_pose(spec: ObjectSpec, faces: tuple[int, int], normals: np.ndarray,
+                        centres: np.ndarray) -> PlanePose:
+    """The object frame in the camera from two circle faces' normals and centres (camera frame, metres).
+
+    The rotation takes the faces' normals and their centre vector in the
+    object frame onto the measured ones (least squares over the three
+    directions, each normal's sign chosen to fit best: a circle's normal has
+    no sign a view fixes); the translation puts the faces' centres on the
+    measured ones, on average.  Two coaxial circles on parallel faces fix
+    no rotation about their axis: the one returned is the least-squares
+    solver's.
+    """
+    face_poses = [spec.face_pose_m(f) for f in faces]
+    p = np.array([fp.t for fp in face_poses])
+    z = np.array([fp.R[:, 2] for fp in face_poses])
+    u_obj, u_cam = p[1] - p[0], centres[1] - centres[0]
+    u_obj = u_obj / (np.linalg.norm(u_obj) or 1.0)
+    u_cam = u_cam / (np.linalg.norm(u_cam) or 1.0)
+    best: tuple[float, np.ndarray] | None = None
+    for s1, s2 in itertools.product((1.0, -1.0), repeat=2):
+        obj_dirs = np.array([u_obj, z[0], z[1]])
+        cam_dirs = np.array([u_cam, s1 * normals[0], s2 * normals[1]])
+        rot = _nearest_rotation(cam_dirs.T @ obj_dirs)
+        residual = float(np.sum((obj_dirs @ rot.T - cam_dirs) ** 2))
+        if best is None or residual < best[0]:
+            best = (residual, rot)
+    assert best is not None
+    rot = best[1]
+    t = np.mean(centres - p @ rot.T, axis=0)
+    return PlanePose.from_rt(rot, t)
+
+
+def _without_conflicts(found: list[ObjectDetection], limit: int) -> list[ObjectDetection]:
+    """Best score first, each keeping its plane detections and conics from the ones after it; at most ``limit``."""
+    kept: list[ObjectDetection] = []
+    faces: set[int] = set()
+    used: set[int] = set()
+    for obj in sorted(found, key=lambda o: -o.score):
+        if faces.isdisjoint(obj.faces) and used.isdisjoint(obj.conics):
+            kept.append(obj)
+            faces.update(obj.faces)
+            used.update(obj.conics)
+            if len(kept) == limit:
+                break
+    return kept

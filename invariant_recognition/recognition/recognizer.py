@@ -106,6 +106,7 @@ from ..detection.edges import Edgels
 from ..errors import InputError
 from ..modelbase.index import Hit
 from ..modelbase.model import Model, PairInvariants
+from ..objects.model_file import ObjectSpec
 from ..pose.homography import PlanePose
 from .candidates import Proposal, Verified, best_pair_solutions, candidates_of
 from .consensus import focal_consensus, resolve_conflicts
@@ -124,13 +125,23 @@ class ModelSource(Protocol):
 
     ``lookup``: hits for each ``(I1, I2)`` row of an ``(n, 2)`` array, one
     list per row, nearest first, at most ``max_hits`` of them (None: all);
-    ``get``: the stored entry of a model id.
+    ``get``: the stored entry of a model id.  For 3-D objects
+    (:mod:`invariant_recognition.objects.recognition`):
+    ``objects_with_faces``: the object models one of whose faces carries
+    one of these plane labels; ``circle_objects``: for each
+    ``(angle_deg, radius_ratio)`` row of an ``(n, 2)`` array (degrees,
+    circle radius over centre distance) measured from two image ellipses,
+    the circle object models with a face pair within its tolerances.
     """
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
                max_hits: int | None = None) -> list[list[Hit]]: ...
 
     def get(self, key: int | str) -> Model: ...
+
+    def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]: ...
+
+    def circle_objects(self, rows: np.ndarray) -> list[list[ObjectSpec]]: ...
 
 
 

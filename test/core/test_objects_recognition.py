@@ -1,0 +1,240 @@
+"""3-D objects recognised in rendered frames: label, pose and Euclidean invariants against the renderer's truth.
+
+Frames are the paper's objects (wedges at 0-90 degrees, Table VI; equal circles at 0/45/90 degrees,
+Tables VII-VIII; the glasses, Table IX) from the catalogue's two fixed viewpoints, 640x480, f = 800 px,
+Gaussian blur 1 px and noise 2 grey levels, through the whole per-frame pipeline
+(:func:`invariant_recognition.frame.process_frame`).  The model base holds the wedge's two face labels and
+every catalogue object, so the seven wedges share their faces and only the angle tells them apart.
+
+Tolerances: the angle between the planes within 1 degree of the truth (the issue's target median), centre
+distances and separations within 1 %, the object rotation within 1 degree and its origin within 1 % of its
+distance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.errors import InputError
+from invariant_recognition.frame import FrameResult, process_frame
+from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.objects.euclidean import Measured
+from invariant_recognition.objects.recognition import ObjectParams, recognize_objects, within_tolerance
+from invariant_recognition.pose.homography import PlanePose
+from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_item,
+                                                    model_specs, object_spec)
+from invariant_recognition.render.ground_truth import FrameTruth
+from invariant_recognition.render.object_views import table_views
+from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
+
+INTRINSICS = Intrinsics(640, 480, np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]]))
+SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+ANGLE_TOLERANCE_DEG = 1.0
+LENGTH_TOLERANCE = 0.01
+ROTATION_TOLERANCE_DEG = 1.0
+POSITION_TOLERANCE = 0.01
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory: pytest.TempPathFactory):
+    path = Path(tmp_path_factory.mktemp("objects")) / "models.sqlite"
+    with ModelBase.open(path, writable=True) as models:
+        models.add_many(model_specs("wedge_60"))
+        for name in OBJECT_NAMES:
+            models.add_object(object_spec(name))
+        yield models
+
+
+def _view(name: str, view: int) -> tuple[np.ndarray, FrameTruth]:
+    item = catalogue_item(name)
+    frame = render_frame(INTRINSICS, [Placement(item, table_views(INTRINSICS, item)[view])], SETTINGS, seed=view)
+    return frame.image, frame.truth
+
+
+def _rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(a.T @ b) - 1.0) / 2.0))))
+
+
+def _only_object(result: FrameResult, name: str):
+    assert [o.label for o in result.objects] == [name]
+    return result.objects[0]
+
+
+@pytest.mark.parametrize("view", [0, 1])
+@pytest.mark.parametrize("name", WEDGE_NAMES)
+def test_a_wedge_is_recognised_by_the_angle_between_its_labels(base, name: str, view: int) -> None:
+    image, truth = _view(name, view)
+    result = process_frame(image, INTRINSICS, base)
+    found = _only_object(result, name)
+    true_object = truth.objects[0]
+    # Built from the two plane detections, in the model's face order.
+    labels = [result.detections[k].label for k in found.faces]
+    assert sorted(labels) == ["wedge_60_left", "wedge_60_right"] and found.conics == ()
+    spec = object_spec(name)
+    assert [spec.faces[f].label for f in found.model_faces] == labels
+    assert found.invariants["angle_deg"].value == pytest.approx(true_object.invariants["angle_deg"],
+                                                                abs=ANGLE_TOLERANCE_DEG)
+    # d_c joins the two label origins: the cards' centres.
+    centres = [truth.card(label).pose.t for label in labels]
+    true_d_c_mm = 1e3 * float(np.linalg.norm(centres[1] - centres[0]))
+    assert found.invariants["d_c"].value == pytest.approx(true_d_c_mm, rel=LENGTH_TOLERANCE)
+    np.testing.assert_allclose(found.face_centres, centres, atol=POSITION_TOLERANCE * float(np.linalg.norm(centres[0])))
+    assert all(m.sigma > 0 and math.isfinite(m.sigma) for m in found.invariants.values())
+    assert found.solutions == math.prod(1 + len(result.detections[k].pose_alternatives) for k in found.faces)
+    assert found.pose is not None
+    assert _rotation_deg(found.pose.R, true_object.pose.pose.R) <= ROTATION_TOLERANCE_DEG
+    assert np.linalg.norm(found.pose.t - true_object.pose.t) <= POSITION_TOLERANCE * np.linalg.norm(true_object.pose.t)
+    if name == "wedge_00":
+        assert "theta_u_deg" not in found.invariants and "parallel" in found.degenerate["theta_u_deg"]
+    else:
+        assert found.degenerate == {}
+
+
+def _face_frames(truth: FrameTruth, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each face's centre (metres) and normal in the camera frame, from the renderer's placement of the object."""
+    pose = truth.objects[0].pose.pose
+    return [(pose.R @ face.pose.t + pose.t, pose.R @ face.pose.R[:, 2]) for face in catalogue_item(name).faces]
+
+
+def _check_circle_pose(found, truth: FrameTruth, name: str) -> None:
+    """The object pose puts the model's circle faces where the renderer put them.
+
+    Up to the object's own symmetry: two equal circles can be read either way round (which the
+    invariants cannot tell), and a circle does not fix its face's turn in its own plane, so each model
+    face, posed, must land on one of the true faces (centre within 1 % of the distance, normal within
+    1 degree, either sign).
+    """
+    spec = object_spec(name)
+    frames = _face_frames(truth, name)
+    for f in range(len(spec.faces)):
+        face = spec.face_pose_m(f)
+        centre = found.pose.R @ face.t + found.pose.t
+        normal = found.pose.R @ face.R[:, 2]
+        near = [k for k, (c, _) in enumerate(frames)
+                if np.linalg.norm(centre - c) <= POSITION_TOLERANCE * np.linalg.norm(c)]
+        assert len(near) == 1, (f, centre, frames)
+        tilt = math.degrees(math.acos(min(1.0, abs(float(normal @ frames[near[0]][1])))))
+        assert tilt <= ROTATION_TOLERANCE_DEG
+
+
+def _true_conics(result: FrameResult, truth: FrameTruth) -> set[int]:
+    """The detected conics whose centres lie within 2 px of a rendered circle's."""
+    found = set()
+    for card in truth.cards:
+        for conic in card.conics:
+            if conic.ellipse is None:
+                continue
+            for k, fitted in enumerate(result.conics):
+                if fitted.ellipse is not None and np.hypot(fitted.ellipse.cx - conic.ellipse.cx, fitted.ellipse.cy - conic.ellipse.cy) <= 2.0 \
+                        and abs(fitted.ellipse.a - conic.ellipse.a) <= 2.0:
+                    found.add(k)
+    return found
+
+
+@pytest.mark.parametrize("view", [0, 1])
+@pytest.mark.parametrize("name", CIRCLES_EQ_NAMES)
+def test_two_equal_circles_give_the_object_from_its_consistent_solution(base, name: str, view: int) -> None:
+    image, truth = _view(name, view)
+    result = process_frame(image, INTRINSICS, base)
+    found = _only_object(result, name)
+    invariants = truth.objects[0].invariants
+    assert found.faces == () and set(found.conics) == _true_conics(result, truth)
+    # Table VII: four candidate solutions, one chosen; on parallel faces only one is parallel (Table IX).
+    parallel = object_spec(name).pair_invariants()[0, 1].parallel
+    assert found.solutions == (1 if parallel else 4)
+    assert found.invariants["angle_deg"].value == pytest.approx(invariants["angle_deg"], abs=ANGLE_TOLERANCE_DEG)
+    assert found.invariants["d_c"].value == pytest.approx(invariants["d_c_mm"], rel=LENGTH_TOLERANCE)
+    assert found.invariants["radius_ratio"].value == pytest.approx(20.0 / invariants["d_c_mm"], rel=LENGTH_TOLERANCE)
+    _check_circle_pose(found, truth, name)
+
+
+@pytest.mark.parametrize("name, view", [("glass_upper", 1), ("glass_lower", 0)])
+def test_circles_on_parallel_planes_give_the_separation(base, name: str, view: int) -> None:
+    image, truth = _view(name, view)
+    result = process_frame(image, INTRINSICS, base)
+    found = _only_object(result, name)
+    separation = truth.objects[0].invariants["d_c_mm"]  # the glass's circles are coaxial
+    assert found.solutions == 1  # only one of the four solutions is parallel
+    assert found.invariants["separation"].value == pytest.approx(separation, rel=LENGTH_TOLERANCE)
+    assert found.invariants["separation_ratio"].value == pytest.approx(separation / 32.0, rel=LENGTH_TOLERANCE)
+    assert found.invariants["angle_deg"].value <= ANGLE_TOLERANCE_DEG
+    assert "theta_u_deg" in found.degenerate and "theta_u_deg" not in found.invariants
+    frames = _face_frames(truth, name)
+    np.testing.assert_allclose(found.face_centres, [c for c, _ in frames],
+                               atol=POSITION_TOLERANCE * float(np.linalg.norm(frames[0][0])))
+
+
+def test_without_calibration_there_are_no_objects(base) -> None:
+    image, _ = _view("wedge_60", 0)
+    result = process_frame(image, None, base)
+    assert sorted(d.label for d in result.detections) == ["wedge_60_left", "wedge_60_right"]
+    assert result.objects == ()
+    calibrated = process_frame(image, INTRINSICS, base)
+    assert recognize_objects(calibrated.detections, calibrated.conics, None, base, None) == []
+
+
+def test_a_label_turned_in_its_own_plane_is_no_face_of_the_object(base) -> None:
+    # The angle, the centre distance and the centre vector's angles do not change when a label is turned
+    # about its own normal; the object pose the two faces imply then disagrees by that turn.
+    image, _ = _view("wedge_60", 0)
+    result = process_frame(image, INTRINSICS, base)
+    assert [o.label for o in result.objects] == ["wedge_60"]
+    first = result.detections[0]
+    assert first.pose is not None
+    turn = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])  # 180 degrees about the face normal
+    turned = dataclasses.replace(first, pose=PlanePose.from_rt(first.pose.R @ turn, first.pose.t),
+                                 pose_alternatives=())
+    detections = [turned, *result.detections[1:]]
+    assert recognize_objects(detections, result.conics, None, base, INTRINSICS) == []
+    # Allowed a turn of 180 degrees, the same frame gives the object again.
+    loose = ObjectParams(max_face_disagreement_deg=180.0)
+    assert [o.label for o in recognize_objects(detections, result.conics, None, base, INTRINSICS, loose)] == \
+        ["wedge_60"]
+
+
+def test_covariances_must_match_the_conics(base) -> None:
+    image, _ = _view("wedge_60", 0)
+    result = process_frame(image, INTRINSICS, base)
+    with pytest.raises(InputError, match=rf"1 covariances for {len(result.conics)} conics"):
+        recognize_objects(result.detections, result.conics, [None], base, INTRINSICS)
+
+
+def test_a_detection_must_index_the_frames_conics(base) -> None:
+    image, _ = _view("wedge_60", 0)
+    result = process_frame(image, INTRINSICS, base)
+    with pytest.raises(InputError, match=r"plane detection 0 \('wedge_60_\w+'\) indexes conics"):
+        recognize_objects(result.detections, result.conics[:1], None, base, INTRINSICS)
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("sigma_scale", -1.0, "sigma_scale must be a finite number >= 0"),
+    ("sigma_scale", math.inf, "sigma_scale must be a finite number >= 0"),
+    ("max_circles", -1, "max_circles must be an integer >= 0"),
+    ("max_circles", True, "max_circles must be an integer >= 0"),
+    ("max_face_disagreement_deg", 0.0, r"max_face_disagreement_deg must be in \(0, 180\]"),
+    ("min_face_score", 1.5, r"min_face_score must be in \[0, 1\]"),
+    ("max_objects", 0, "max_objects must be a positive integer"),
+])
+def test_bad_object_params_are_rejected(field: str, value, reason: str) -> None:
+    with pytest.raises(InputError, match=reason):
+        ObjectParams(**{field: value})
+
+
+def test_the_tolerance_is_widened_by_the_measured_sigma() -> None:
+    model = {"angle_deg": 60.0, "d_c": 100.0}
+    tolerances = {"angle_deg": 2.0, "d_c": 0.02}
+    exact = {"angle_deg": Measured(62.5, 0.0, 0.0), "d_c": Measured(100.0, 0.0, 0.0)}
+    assert within_tolerance(exact, model, tolerances) is None  # 2.5 degrees off, 2 allowed
+    spread = {"angle_deg": Measured(62.5, 0.6, 0.0), "d_c": Measured(100.0, 0.0, 0.0)}
+    # Allowed sqrt(2^2 + (3 * 0.6)^2) degrees.
+    assert within_tolerance(spread, model, tolerances) == pytest.approx(2.5 / math.hypot(2.0, 1.8))
+    # Lengths are relative: 1.5 mm of 100 mm is 0.75 of the 2 % allowed.
+    near = {"angle_deg": Measured(60.0, float("nan"), 0.0), "d_c": Measured(101.5, float("nan"), 0.0)}
+    assert within_tolerance(near, model, tolerances) == pytest.approx(0.75)
+    assert within_tolerance({"theta_u_deg": Measured(1.0, 0.0, 0.0)}, model, tolerances) is None  # none compared
