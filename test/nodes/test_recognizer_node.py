@@ -24,6 +24,7 @@ from visualization_msgs.msg import MarkerArray
 
 from _node_rig import (
     INTRINSICS,
+    Frame,
     Rig,
     assert_same_as_core,
     camera_info_msg,
@@ -42,6 +43,9 @@ from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
 from invariant_recognition.nodes.model_base import ModelBaseNode
 from invariant_recognition.nodes.recognizer import RecognizerNode
+from invariant_recognition.render.catalogue import WEDGE_NAMES, catalogue_item, model_specs, object_spec
+from invariant_recognition.render.object_views import table_views
+from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 from msg_adapters.detections import parse_detections
@@ -128,6 +132,72 @@ def test_detections_match_the_core_and_the_ground_truth(chain: Rig, database: Pa
                 assert angle <= NORMAL_TOLERANCE_DEG, (d["label"], angle)
     markers = chain.messages("/recognizer/markers")
     assert len(markers) == len(shots) and markers[0].markers[0].action == 3  # DELETEALL first
+
+
+@pytest.fixture
+def object_chain(ros_env, tmp_path: Path) -> Iterator[tuple[Rig, Path]]:
+    """The chain with a model base of the wedge's two face labels and the seven wedges (0 to 90 degrees)."""
+    path = tmp_path / "objects.sqlite"
+    with ModelBase.open(path, writable=True) as base:
+        base.add_many(model_specs("wedge_60"))
+        for name in WEDGE_NAMES:
+            base.add_object(object_spec(name))
+    rig = Rig(_chain(path))
+    for topic, kind in (("/recognizer/detections", String), ("/recognizer/poses", PoseArray),
+                        ("/recognizer/markers", MarkerArray)):
+        rig.listen(topic, kind)
+        rig.wait_subscribed(topic)
+    rig.wait_for(lambda: rig.nodes[1]._lookup.service_is_ready(), "the lookup service")
+    yield rig, path
+    rig.close()
+
+
+def test_a_3d_object_is_one_more_detection_with_its_invariants(object_chain: tuple[Rig, Path]) -> None:
+    # wedge_60 from the catalogue's first fixed view: both face labels, then the object built from them,
+    # as the one-process pipeline gives it (its faces, angle and pose), against the renderer's truth
+    # (angle within 1 degree, object origin within 1 % of its distance, rotation within 1 degree).
+    chain, path = object_chain
+    item = catalogue_item("wedge_60")
+    rendered = render_frame(INTRINSICS, [Placement(item, table_views(INTRINSICS, item)[0])],
+                            RenderSettings(noise_sigma=1.0))
+    stamp = 1_000_000_000
+    chain.publish("/image", image_msg(Frame(rendered.image, ("wedge_60",), stamp, rendered.truth)))
+    chain.publish("/camera_info", camera_info_msg(stamp), subscribers=2)
+    (msg,) = chain.wait_messages("/recognizer/detections", timeout=30)
+    answer = parse_detections(msg)
+    planes = [d for d in answer["detections"] if "kind" not in d]
+    objects = [d for d in answer["detections"] if d.get("kind") == "object"]
+    assert sorted(d["label"] for d in planes) == ["wedge_60_left", "wedge_60_right"]
+    assert [o["label"] for o in objects] == ["wedge_60"]
+    (obj,) = objects
+    with ModelBase.open(path) as base:
+        expected = process_frame(rendered.image, INTRINSICS, base)
+    (core,) = expected.objects
+    assert obj["faces"] == list(core.faces) and sorted(obj["faces"]) == [0, 1]
+    assert obj["solutions"] == core.solutions and obj["degenerate"] == {}
+    assert core.pose is not None
+    np.testing.assert_allclose(obj["pose"]["position"], core.pose.t, atol=1e-9)
+    for name, measured in core.invariants.items():
+        assert obj["invariants"][name]["value"] == pytest.approx(measured.value, abs=1e-9)
+        assert obj["invariants"][name]["sigma"] == pytest.approx(measured.sigma, rel=1e-6)
+    truth = rendered.truth.objects[0]
+    assert obj["invariants"]["angle_deg"]["value"] == pytest.approx(60.0, abs=1.0)
+    assert obj["invariants"]["angle_deg"]["value"] == pytest.approx(truth.invariants["angle_deg"], abs=1.0)
+    true_t = np.asarray(truth.pose.t)
+    assert np.linalg.norm(np.asarray(obj["pose"]["position"]) - true_t) <= 0.01 * np.linalg.norm(true_t)
+    q, true_q = np.asarray(obj["pose"]["orientation"]), np.asarray(truth.pose.quaternion_xyzw)
+    assert math.degrees(2 * math.acos(min(1.0, abs(float(q @ true_q))))) <= 1.0
+    # ~/poses: the planes' poses, then the object's; ~/markers: its axes and the line joining its faces.
+    (poses,) = chain.wait_messages("/recognizer/poses", timeout=30)
+    assert len(poses.poses) == 3
+    assert [poses.poses[2].position.x, poses.poses[2].position.y, poses.poses[2].position.z] == \
+        obj["pose"]["position"]
+    (markers,) = chain.wait_messages("/recognizer/markers", timeout=30)
+    axes, joint, text = markers.markers[-3:]
+    assert len(axes.points) == 6 and len(joint.points) == 2 and "wedge_60" in text.text
+    face_centres = [planes[k]["pose"]["position"] for k in obj["faces"]]
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in joint.points], face_centres, atol=1e-9)
+    assert int(chain.wait_counter(NODE, "published.detections")["objects"]) == 1
 
 
 def test_diagnostics_report_recognition_timings(chain: Rig) -> None:
