@@ -25,8 +25,9 @@ where it stopped and the exit code is 1.
 
 ``--models`` builds a temporary model base from model files (YAML; a
 directory stands for its ``*.yaml`` and ``*.yml`` files; comma-separated or
-repeated) instead of ``--db``, with ``--tolerance`` as the relative
-tolerance of every pair invariant.
+repeated: conic models and 3-D object models, ``kind: object``) instead of
+``--db``, with ``--tolerance`` as the relative tolerance of every conic
+pair invariant (objects keep the tolerances of their files).
 Frames that cannot be decoded are skipped with a reason; the summary says
 how many.  Progress goes to stderr: a bar on a terminal, a line every 10 %
 otherwise.
@@ -51,8 +52,11 @@ from msg_adapters.stamps import header_ns
 from ..camera import Intrinsics
 from ..errors import BagCorruptError, BagError, CalibrationError, InputError, InvariantRecognitionError
 from ..frame import FrameParams, FrameResult, process_frame
-from ..model_file import load_model_file
+from ..model_file import ModelSpec, load_any_model_file
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec
+from ..modelbase.model import Model
+from ..objects.model_file import ObjectSpec
+from ..shape.model_file import PointSetSpec
 from ..recognition import model_outlines
 
 __all__ = ["register", "run"]
@@ -276,8 +280,17 @@ def _model_base(args: argparse.Namespace) -> Iterator[ModelBase]:
     files = _model_files(args.models)
     with tempfile.TemporaryDirectory(prefix="invariant-recognition-") as tmp:
         with ModelBase.open(os.path.join(tmp, "models.sqlite"), writable=True) as base:
-            base.add_many([model_from_spec(load_model_file(f), tolerance=args.tolerance) for f in files])
+            base.add_many([_model_entry(load_any_model_file(f), f, args.tolerance) for f in files])
             yield base
+
+
+def _model_entry(spec: ModelSpec | PointSetSpec | ObjectSpec, path: str, tolerance: float) -> Model | ObjectSpec:
+    """What a ``--models`` file adds to the base: a conic model with ``tolerance``, or an object as it is."""
+    if isinstance(spec, ObjectSpec):
+        return spec
+    if isinstance(spec, ModelSpec):
+        return model_from_spec(spec, tolerance=tolerance)
+    raise InputError(f"--models {path}: a point-set model; process recognises conic labels and 3-D objects")
 
 
 def _model_files(entries: list[str]) -> list[str]:

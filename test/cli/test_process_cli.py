@@ -16,14 +16,17 @@ import numpy as np
 import pytest
 
 from invariant_recognition.cli import main
-from invariant_recognition.frame import describe
+from invariant_recognition.frame import describe, process_frame
 from invariant_recognition.modelbase import ModelBase, model_from_spec
-from invariant_recognition.model_file import load_model_file
+from invariant_recognition.model_file import load_any_model_file, load_model_file
+from invariant_recognition.objects.model_file import ObjectSpec, dump_object_file
+from invariant_recognition.render.catalogue import object_spec
 from invariant_recognition.render.ground_truth import frames_from_document
 from msg_adapters.bag import BagReader, BagWriter
 from msg_adapters.conics import pointcloud2_to_conics
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import parse_detections
+from msg_adapters.image import message_to_gray
 from msg_adapters.stamps import header_ns
 
 NS = 1_000_000_000
@@ -303,3 +306,54 @@ def test_a_bag_directory_whose_metadata_is_not_utf8_is_refused(rendered: Path, t
     code = main(["process", "--models", str(rendered / "models"), str(bag), "--out", str(tmp_path / "o.mcap")])
     assert code == 2
     assert f"error: {bag}/metadata.yaml: not UTF-8 text (byte 0xc0 at offset 2)" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def wedge_bag(tmp_path_factory) -> Path:
+    """Two random still views of wedge_60 (blur 1 px, noise 2), with its face models and its object model file."""
+    out = tmp_path_factory.mktemp("wedge")
+    assert main(["render", "still", "--labels", "wedge_60", "--frames", "2", "--seed", "4", "--out", str(out),
+                 "--name", "scene", "--noise", "2", "--blur", "1"]) == 0
+    dump_object_file(object_spec("wedge_60"), out / "models" / "wedge_60.yaml")
+    return out
+
+
+def test_process_writes_the_objects_the_pipeline_recognises(wedge_bag: Path, tmp_path: Path, ros_env) -> None:
+    # The object files of --models go into the base; each frame's detections JSON, poses and markers carry the
+    # objects that process_frame (the nodes' code) finds in the image, and the wedge is found with its angle.
+    out = tmp_path / "out.mcap"
+    assert main(["process", "--models", str(wedge_bag / "models"), str(wedge_bag / "scene.mcap"),
+                 "--out", str(out), "--tolerance", "0.05"]) == 0
+    truth = frames_from_document(json.loads((wedge_bag / "scene.ground_truth.json").read_text()))
+    messages = _read(out)
+    found = 0
+    with ModelBase.open(tmp_path / "check.sqlite", writable=True) as base:
+        for path in sorted((wedge_bag / "models").glob("*.yaml")):
+            spec = load_any_model_file(path)
+            base.add_many([spec if isinstance(spec, ObjectSpec) else model_from_spec(spec, tolerance=0.05)])
+        for k, frame in enumerate(truth):
+            doc = parse_detections(messages["/detections"][k][1])
+            objects = [d for d in doc["detections"] if d.get("kind") == "object"]
+            image = message_to_gray(messages["/camera/image_raw"][k][1])
+            expected = process_frame(image, frame.intrinsics, base).objects
+            assert [o["label"] for o in objects] == [o.label for o in expected]
+            for obj in objects:
+                found += 1
+                assert obj["invariants"]["angle_deg"]["value"] == pytest.approx(
+                    frame.objects[0].invariants["angle_deg"], abs=1.0)
+                true_t = np.asarray(frame.objects[0].pose.t)
+                assert np.linalg.norm(np.asarray(obj["pose"]["position"]) - true_t) <= 0.01 * np.linalg.norm(true_t)
+            planes = [d for d in doc["detections"] if "kind" not in d]
+            assert len(messages["/poses"][k][1].poses) == len(planes) + len(objects)
+    assert found >= 1
+
+
+def test_a_point_set_model_is_refused(rendered: Path, tmp_path: Path, capsys) -> None:
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "points.yaml").write_text(
+        "version: 1\nkind: point_set\nlabel: four\nunits: px\nprojection: weak_perspective\nbasis: [0, 1, 2, 3]\n"
+        "B: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\npoints: [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]\n")
+    code = main(["process", "--models", str(models), str(rendered / "scene.mcap"), "--out", str(tmp_path / "o.mcap")])
+    assert code == 2
+    assert "a point-set model; process recognises conic labels and 3-D objects" in capsys.readouterr().err
