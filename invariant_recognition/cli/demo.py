@@ -194,6 +194,12 @@ def _print_frame(n: int, frames: int, obj: dict, truth: dict[int, list[dict]]) -
     print(f"frame {n:3d}/{frames}  stamp {obj['stamp']['sec']}.{obj['stamp']['nanosec']:09d}  "
           f"{len(obj['detections'])} recognised")
     for det in obj["detections"]:
+        if det.get("kind") == "object":
+            angle = det["invariants"].get("angle_deg", {}).get("value")
+            between = f"  planes at {angle:.1f} deg" if angle is not None else ""
+            print(f"    {det['label']:<16} score {det['score']:.2f}  object of detections {det['faces'] or det['conics']}"
+                  f"{between}  {_pose_text(det['pose'])}")
+            continue
         print(f"    {det['label']:<16} score {det['score']:.2f}  {_pose_text(det['pose'])}")
     cards = truth.get(stamp)
     if cards is not None:
@@ -209,7 +215,7 @@ def _print_summary(arrived: list[dict], truth: dict[int, list[dict]]) -> None:
     slant_errors = []
     for obj in arrived:
         labels = {c["label"]: c for c in truth.get(_stamp(obj), [])}
-        seen = {d["label"]: d for d in obj["detections"]}
+        seen = {d["label"]: d for d in obj["detections"] if d.get("kind") != "object"}  # the labels of cards
         expected += len(labels)
         found += len(set(labels) & set(seen))
         wrong += len(set(seen) - set(labels))

@@ -44,3 +44,22 @@ def test_demo_rejects_an_unknown_bag(capsys: pytest.CaptureFixture[str]) -> None
 def test_demo_rejects_an_empty_model_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--models", str(tmp_path)]) == 2
     assert "no model files" in capsys.readouterr().err
+
+
+def test_a_frame_with_an_object_prints_it_apart_from_the_labels(capsys: pytest.CaptureFixture[str]) -> None:
+    from invariant_recognition.cli.demo import _print_frame, _print_summary
+
+    pose = {"position": [0.0, 0.01, 0.4], "orientation": [0, 0, 0, 1], "slant_deg": 20.0, "tilt_deg": 90.0,
+            "distance": 0.4}
+    frame = {"stamp": {"sec": 1, "nanosec": 0}, "detections": [
+        {"label": "wedge_60_left", "score": 0.9, "pose": pose},
+        {"label": "wedge_60_right", "score": 0.8, "pose": pose},
+        {"kind": "object", "label": "wedge_60", "score": 0.85, "faces": [0, 1], "conics": [], "pose": pose,
+         "invariants": {"angle_deg": {"value": 59.93, "sigma": 0.03, "focal_rate": 0.0}}}]}
+    truth = {1_000_000_000: [{"label": name, "pose": {"slant_deg": 20.0, "t": [0.0, 0.0, 0.4]}}
+                             for name in ("wedge_60_left", "wedge_60_right")]}
+    _print_frame(1, 1, frame, truth)
+    _print_summary([frame], truth)
+    out = capsys.readouterr().out
+    assert re.search(r"wedge_60 +score 0\.85  object of detections \[0, 1\]  planes at 59\.9 deg", out)
+    assert "recognised 2 of 2 visible labels, 0 wrong labels" in out  # the object is no wrong label
