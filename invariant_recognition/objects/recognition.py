@@ -6,34 +6,40 @@ conics) or one circle.  Its Euclidean invariants (the angle between two
 faces, their centre distance, the circle radius over it, the separation of
 parallel faces; :mod:`.geometry`) do not change with its pose, and a view
 measures them (:mod:`.euclidean`).  :func:`recognize_objects` finds objects
-in one frame in two ways:
+in one frame from pairs of faces of the same kind, in two ways:
 
 - **label objects** (§V-A): two plane detections whose labels are faces
   of one object model (:meth:`ModelSource.objects_with_faces`) give the
   angle between the planes and the vector between the label origins
   (:func:`.euclidean.plane_angle`, from the recognised poses; every
-  combination of each detection's pose and its alternatives is tried);
+  combination of each detection's pose and its alternatives is tried).
+  The invariants do not see a label turned in its own plane, so the object
+  rotations the two faces imply must also agree
+  (:attr:`ObjectParams.max_face_disagreement_deg`);
 - **circle objects** (§V-B): two ellipses that no plane detection explains
-  give four solutions (each circle's two-fold pose;
-  :func:`.euclidean.circle_pair_solutions`); their angle and radius ratio
+  have four solutions (each circle's two-fold pose); their angles between
+  the planes and radius-over-distance ratios (closed form, unit radii)
   index the circle objects of the model base
-  (:meth:`ModelSource.circle_objects`), and the solution consistent with a
-  candidate model is chosen (:func:`.euclidean.choose_solution`, Table VII).
-  Circles on parallel faces (a glass's rim and its liquid, §V-B 2) take the
-  one solution whose normals are most nearly parallel
-  (:func:`.euclidean.parallel_circles`).
+  (:meth:`ModelSource.circle_objects`); for each candidate model the
+  solutions with its radii (:func:`.euclidean.circle_pair_solutions`) give
+  the one consistent with it (:func:`.euclidean.choose_solution` on
+  :data:`CHOICE_NAMES`, Table VII).  Circles on parallel faces (a glass's
+  rim and its liquid, §V-B 2) take the one solution whose normals are most
+  nearly parallel (:func:`.euclidean.parallel_circles`).
 
 A candidate is accepted when every invariant the model defines and the view
 measures lies within the model's tolerance of the model's value, the
 tolerance widened by the measurement's own first-order sigma
 (:func:`within_tolerance`): the angle between planes is accurate, the angles
-of the centre vector are not (Table VIII), and their sigmas say so.
+of the centre vector are not (Table VIII), and their sigmas say so.  A plane
+detection or an image conic belongs to one object at most (the best scoring).
 
 The object pose is the object frame in the camera optical frame: each face's
 pose in the camera composed with the inverse of its pose in the object frame,
 the faces' estimates averaged (rotations by their chordal mean).  A circle
 face fixes its plane's normal and centre only; the object rotation then comes
-from the two normals and the centre vector together.  Everything here needs
+from the two normals and the centre vector together, and an object whose two
+circles are alike is found either way round.  Everything here needs
 calibration: without intrinsics no object is recognised.
 """
 
@@ -52,9 +58,11 @@ from ..detection.detector import FittedConic
 from ..errors import GeometryError, InputError
 from ..model_file import UNIT_IN_METRES, scale_conic
 from ..pose.homography import PlanePose
+from ..pose.circle import circle_poses
 from ..recognition.recognizer import Detection, ModelSource
 from .euclidean import (EuclideanMeasurement, LabelView, Measured, allowed_deviation, choose_solution,
                         circle_pair_solutions, parallel_circles, plane_angle)
+from .geometry import COINCIDENT_TOLERANCE
 from .model_file import ObjectSpec
 
 __all__ = ["CHOICE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams", "within_tolerance",
@@ -65,15 +73,17 @@ __all__ = ["CHOICE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParam
 class ObjectDetection:
     """One recognised 3-D object.
 
-    ``label``: the object model.  ``score``: in [0, 1], the mean verification
-    score of the plane detections it was built from (label objects) or the
-    mean edge support of its two ellipses (circle objects), times how well
-    the invariants agree (1 at the model's values, falling to 0.5 at the
-    edge of the tolerance).  ``faces``: indices into the frame's plane
-    detections it was built from (empty for circle objects).  ``conics``:
-    the image conic indices of its circle faces (empty for label objects).
-    ``pose``: the object frame in the camera optical frame (metres), None
-    when it cannot be fixed.  ``invariants``: the chosen solution's measured
+    ``label``: the object model.  ``score``: in [0, 1], how well the view
+    agrees with the model (1 at the model's values, falling to 0.5 at the
+    edge of the tolerance, :func:`within_tolerance`; for label objects also
+    the faces' rotation agreement), times the mean verification score of
+    the plane detections it was built from (label objects).  ``faces``:
+    indices into the frame's plane detections it was built from (empty for
+    circle objects).  ``conics``: the image conic indices of its circle
+    faces (empty for label objects).  ``pose``: the object frame in the
+    camera optical frame (metres; two coaxial circles leave its turn about
+    their axis arbitrary); None only where there is no calibration, which
+    gives no objects at all.  ``invariants``: the chosen solution's measured
     Euclidean invariants, lengths in the object model's units.
     ``degenerate``: invariant name to why the view does not define it.
     ``solutions``: how many candidate solutions there were (the pose
@@ -361,42 +371,62 @@ def _circle_candidates(detections: Sequence[Detection], conics: Sequence[object]
 def _circle_objects(detections: Sequence[Detection], conics: Sequence[object], mats: list[np.ndarray],
                     covs: list[np.ndarray | None], model_base: ModelSource, K: np.ndarray,
                     params: ObjectParams) -> list[ObjectDetection]:
-    """Objects from pairs of unexplained ellipses that are views of two circles of one object model."""
+    """Objects from pairs of unexplained ellipses that are views of two circles of one object model.
+
+    The lookup rows are each pair's four ``(angle_deg, radius_ratio)``
+    with unit radii (:func:`_circle_rows`: closed form, no sigmas); only the
+    pairs that hit an object are measured in full.
+    """
     free = _circle_candidates(detections, conics, mats, params.max_circles)
-    pairs: list[tuple[int, int]] = []
-    unit_solutions: list[tuple[EuclideanMeasurement, ...]] = []
-    rows: list[tuple[float, float]] = []
-    owners: list[int] = []
-    for a, b in itertools.combinations(free, 2):
-        try:
-            solutions = circle_pair_solutions(mats[a], mats[b], K)
-        except GeometryError:
-            continue  # edge-on circles, coincident centres: no invariants to look up
-        for s in solutions:
-            angle, ratio = s.values.get("angle_deg"), s.values.get("radius_ratio")
-            if angle is not None and ratio is not None:
-                rows.append((float(angle.value), float(ratio.value)))
-                owners.append(len(pairs))
-        pairs.append((a, b))
-        unit_solutions.append(solutions)
-    if not rows:
+    pairs, rows = _circle_rows(free, mats, K)
+    if not len(rows):
         return []
-    hits = model_base.circle_objects(np.array(rows, dtype=float))
-    specs_of: dict[int, dict[str, ObjectSpec]] = {}
-    for owner, listed in zip(owners, hits):
-        specs_of.setdefault(owner, {}).update({spec.label: spec for spec in listed})
+    hits = model_base.circle_objects(rows)
+    specs_of: dict[tuple[int, int], dict[str, ObjectSpec]] = {}
+    for pair, listed in zip(pairs, hits):
+        specs_of.setdefault(pair, {}).update({spec.label: spec for spec in listed})
     out = []
-    for owner, by_label in specs_of.items():
+    for pair, by_label in specs_of.items():
         for spec in by_label.values():
-            found = _circle_object(spec, pairs[owner], unit_solutions[owner], mats, covs, K, params)
+            found = _circle_object(spec, pair, mats, covs, K, params)
             if found is not None:
                 out.append(found)
     return out
 
 
-def _circle_object(spec: ObjectSpec, pair: tuple[int, int], unit_solutions: tuple[EuclideanMeasurement, ...],
-                   mats: list[np.ndarray], covs: list[np.ndarray | None], K: np.ndarray,
-                   params: ObjectParams) -> ObjectDetection | None:
+def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray) -> tuple[list[tuple[int, int]],
+                                                                                      np.ndarray]:
+    """``(pairs, rows)``: for every pair of the ``free`` ellipses and each of its four solutions, the pair
+    and ``(angle_deg, radius_ratio)`` with unit radii (the angle between the two normals folded to
+    [0, 90] degrees, one over the centre distance); an ellipse that is no view of a circle, and solutions
+    whose centres coincide, give none."""
+    normals, centres, index = [], [], []
+    for i in free:
+        try:
+            poses = circle_poses(K, mats[i], 1.0)
+        except GeometryError:
+            continue  # seen edge-on, or no proper ellipse
+        normals.append([p.R[:, 2] for p in poses])
+        centres.append([p.t for p in poses])
+        index.append(i)
+    if len(index) < 2:
+        return [], np.zeros((0, 2))
+    n, c = np.array(normals), np.array(centres)  # (m, 2, 3): each ellipse's two solutions
+    first, second = np.triu_indices(len(index), 1)
+    n1, n2 = n[first][:, :, None], n[second][:, None, :]  # (p, 2, 1, 3), (p, 1, 2, 3): the four combinations
+    dot = np.abs(np.sum(n1 * n2, axis=-1))
+    cross = np.linalg.norm(np.cross(n1, n2), axis=-1)
+    angle = np.degrees(np.arctan2(cross, dot)).reshape(-1)
+    distance = np.linalg.norm(c[second][:, None, :] - c[first][:, :, None], axis=-1).reshape(-1)
+    owner = np.repeat(np.arange(len(first)), 4)
+    keep = distance > COINCIDENT_TOLERANCE * np.linalg.norm(c[first], axis=-1).max(axis=-1).repeat(4)
+    rows = np.column_stack([np.clip(angle[keep], 0.0, 90.0), 1.0 / distance[keep]])
+    pairs = [(index[first[k]], index[second[k]]) for k in owner[keep].tolist()]
+    return pairs, rows
+
+
+def _circle_object(spec: ObjectSpec, pair: tuple[int, int], mats: list[np.ndarray], covs: list[np.ndarray | None],
+                   K: np.ndarray, params: ObjectParams) -> ObjectDetection | None:
     """The best agreeing reading of the ellipse ``pair`` as two circle faces of ``spec``, or None.
 
     For each circle face pair of the model, each way round: the solution
@@ -404,10 +434,7 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], unit_solutions: tupl
     model's radii; the parallel solution for parallel faces); that reading,
     solved again with the conics' covariances, is then held to every
     invariant's tolerance (:func:`within_tolerance`), and the first way
-    round that passes is the face pair's reading.  ``unit_solutions``: the
-    pair's four solutions with unit radii (the lookup's), which for equal
-    radii choose as the model's radii would (the choice names are free of
-    scale).
+    round that passes is the face pair's reading.
     """
     pairs = spec.pair_invariants()
     choice_tolerances = {name: float(spec.tolerances[name]) for name in CHOICE_NAMES if name in spec.tolerances}
@@ -418,11 +445,7 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], unit_solutions: tupl
             continue
         for first, second in (pair, pair[::-1]):
             try:
-                if (first, second) == pair and r1 == r2:
-                    cheap = ((min(unit_solutions, key=lambda m: m.values["angle_deg"].value),) if model.parallel
-                             else unit_solutions)
-                else:
-                    cheap = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel, (None, None))
+                cheap = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel, (None, None))
                 chosen = choose_solution(cheap, model, choice_tolerances)
                 if chosen is None:
                     continue
