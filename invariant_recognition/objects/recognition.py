@@ -49,6 +49,7 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,11 +63,11 @@ from ..pose.circle import circle_poses
 from ..recognition.recognizer import Detection, ModelSource
 from .euclidean import (EuclideanMeasurement, LabelView, Measured, allowed_deviation, choose_solution,
                         circle_pair_solutions, parallel_circles, plane_angle)
-from .geometry import COINCIDENT_TOLERANCE
+from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
 from .model_file import ObjectSpec
 
 __all__ = ["CHOICE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams", "within_tolerance",
-           "recognize_objects"]
+           "informative", "recognize_objects"]
 
 
 @dataclass(frozen=True)
@@ -119,10 +120,15 @@ class ObjectParams:
     the object rotations that two label faces imply (each face's pose with
     the model's face pose) may differ by at most this, degrees; the
     invariants do not see a label turned in its own plane, this does.
-    ``max_objects``: at most this many objects per frame (best score first).
+    ``max_sigma_ratio``: a view whose angle between the planes or radius
+    ratio has a first-order sigma beyond this many times the model's
+    tolerance cannot tell the object from others and is not accepted
+    (:func:`informative`).  ``max_objects``: at most this many objects per
+    frame (best score first).
     """
 
     sigma_scale: float = 3.0
+    max_sigma_ratio: float = 1.0
     max_face_disagreement_deg: float = 10.0
     max_circles: int = 12
     min_face_score: float = 0.0
@@ -133,6 +139,8 @@ class ObjectParams:
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:
             raise InputError(f"max_circles must be an integer >= 0 (ellipses), got {self.max_circles!r}")
+        if not (math.isfinite(self.max_sigma_ratio) and self.max_sigma_ratio > 0):
+            raise InputError(f"max_sigma_ratio must be a finite number > 0, got {self.max_sigma_ratio!r}")
         if not 0.0 < self.max_face_disagreement_deg <= 180.0:
             raise InputError(f"max_face_disagreement_deg must be in (0, 180] degrees, got "
                              f"{self.max_face_disagreement_deg!r}")
@@ -183,6 +191,30 @@ def within_tolerance(
         worst = max(worst, deviation / allowed if allowed > 0 else 0.0)
         checked += 1
     return worst if checked else None
+
+
+def informative(
+    measured: Mapping[str, Measured],
+    model: Mapping[str, float],
+    tolerances: Mapping[str, float],
+    max_sigma_ratio: float = 1.0,
+) -> bool:
+    """Whether the view measures the invariants that tell objects apart (:data:`CHOICE_NAMES`) well enough.
+
+    Each of them that the model defines, the view measures and
+    ``tolerances`` names must have a first-order sigma of at most
+    ``max_sigma_ratio`` times its tolerance (a NaN sigma counts as known
+    well): a pair of ellipses so small or so thin that its radius ratio is
+    uncertain beyond the model's tolerance would match any model its
+    widened window reaches.
+    """
+    for name in CHOICE_NAMES:
+        tolerance, m = tolerances.get(name), measured.get(name)
+        if tolerance is None or m is None or name not in model:
+            continue
+        if float(m.sigma) > max_sigma_ratio * allowed_deviation(name, float(tolerance), float(model[name])):
+            return False
+    return True
 
 
 def recognize_objects(
@@ -291,8 +323,10 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
                 meas = measure(k1, p1, k2, p2)
                 if meas is None:
                     continue
-                deviation = within_tolerance(_in_units(meas.values, unit), model.values, spec.tolerances,
-                                             params.sigma_scale)
+                values = _in_units(meas.values, unit)
+                if not informative(values, model.values, spec.tolerances, params.max_sigma_ratio):
+                    continue
+                deviation = within_tolerance(values, model.values, spec.tolerances, params.sigma_scale)
                 if deviation is None:
                     continue
                 deviation = max(deviation, apart / params.max_face_disagreement_deg)
@@ -375,10 +409,10 @@ def _circle_objects(detections: Sequence[Detection], conics: Sequence[object], m
 
     The lookup rows are each pair's four ``(angle_deg, radius_ratio)``
     with unit radii (:func:`_circle_rows`: closed form, no sigmas); only the
-    pairs that hit an object are measured in full.
+    readings that a candidate model chooses are measured in full.
     """
     free = _circle_candidates(detections, conics, mats, params.max_circles)
-    pairs, rows = _circle_rows(free, mats, K)
+    planes, pairs, rows = _circle_rows(free, mats, K)
     if not len(rows):
         return []
     hits = model_base.circle_objects(rows)
@@ -388,30 +422,37 @@ def _circle_objects(detections: Sequence[Detection], conics: Sequence[object], m
     out = []
     for pair, by_label in specs_of.items():
         for spec in by_label.values():
-            found = _circle_object(spec, pair, mats, covs, K, params)
+            found = _circle_object(spec, pair, planes, mats, covs, K, params)
             if found is not None:
                 out.append(found)
     return out
 
 
-def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray) -> tuple[list[tuple[int, int]],
-                                                                                      np.ndarray]:
-    """``(pairs, rows)``: for every pair of the ``free`` ellipses and each of its four solutions, the pair
-    and ``(angle_deg, radius_ratio)`` with unit radii (the angle between the two normals folded to
-    [0, 90] degrees, one over the centre distance); an ellipse that is no view of a circle, and solutions
-    whose centres coincide, give none."""
-    normals, centres, index = [], [], []
+class _UnitCircle(NamedTuple):
+    """The two planes of one image ellipse seen as a circle of unit radius (camera frame)."""
+
+    normals: np.ndarray  # (2, 3) unit normals of the two solutions
+    centres: np.ndarray  # (2, 3) their circle centres, in units of the radius
+
+
+def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray) -> tuple[
+        dict[int, _UnitCircle], list[tuple[int, int]], np.ndarray]:
+    """``(planes, pairs, rows)``: each ``free`` ellipse's two planes as a unit circle, and for every pair of
+    them and each of its four solutions the pair and ``(angle_deg, radius_ratio)`` with unit radii (the
+    angle between the two normals folded to [0, 90] degrees, one over the centre distance).  An ellipse
+    that is no view of a circle gives no planes, and solutions whose centres coincide no row."""
+    planes: dict[int, _UnitCircle] = {}
     for i in free:
         try:
             poses = circle_poses(K, mats[i], 1.0)
         except GeometryError:
             continue  # seen edge-on, or no proper ellipse
-        normals.append([p.R[:, 2] for p in poses])
-        centres.append([p.t for p in poses])
-        index.append(i)
+        planes[i] = _UnitCircle(np.array([p.R[:, 2] for p in poses]), np.array([p.t for p in poses]))
+    index = sorted(planes)
     if len(index) < 2:
-        return [], np.zeros((0, 2))
-    n, c = np.array(normals), np.array(centres)  # (m, 2, 3): each ellipse's two solutions
+        return planes, [], np.zeros((0, 2))
+    n = np.array([planes[i].normals for i in index])  # (m, 2, 3)
+    c = np.array([planes[i].centres for i in index])
     first, second = np.triu_indices(len(index), 1)
     n1, n2 = n[first][:, :, None], n[second][:, None, :]  # (p, 2, 1, 3), (p, 1, 2, 3): the four combinations
     dot = np.abs(np.sum(n1 * n2, axis=-1))
@@ -422,19 +463,38 @@ def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray) -> 
     keep = distance > COINCIDENT_TOLERANCE * np.linalg.norm(c[first], axis=-1).max(axis=-1).repeat(4)
     rows = np.column_stack([np.clip(angle[keep], 0.0, 90.0), 1.0 / distance[keep]])
     pairs = [(index[first[k]], index[second[k]]) for k in owner[keep].tolist()]
-    return pairs, rows
+    return planes, pairs, rows
 
 
-def _circle_object(spec: ObjectSpec, pair: tuple[int, int], mats: list[np.ndarray], covs: list[np.ndarray | None],
-                   K: np.ndarray, params: ObjectParams) -> ObjectDetection | None:
+def _closed_form(first: _UnitCircle, second: _UnitCircle, r1: float, r2: float,
+                 parallel: bool) -> list[EuclideanMeasurement]:
+    """The four solutions of two circles of radii ``r1``, ``r2`` (model units) without sigmas, or the one
+    whose normals are nearest parallel when ``parallel``; NaN sigmas and focal rates."""
+    nan = math.nan
+    out = []
+    for i, j in itertools.product((0, 1), repeat=2):
+        n1, n2 = first.normals[i], second.normals[j]
+        c1, c2 = r1 * first.centres[i], r2 * second.centres[j]
+        inv = face_pair_invariants(n1, c1, n2, c2, radius=r1, parallel=True if parallel else None)
+        out.append(EuclideanMeasurement({name: Measured(v, nan, nan) for name, v in inv.values.items()},
+                                        dict(inv.degenerate), np.array([n1, n2]), np.array([c1, c2]), (i, j)))
+    if parallel:
+        return [max(out, key=lambda m: abs(float(m.normals[0] @ m.normals[1])))]
+    return out
+
+
+def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int, _UnitCircle],
+                   mats: list[np.ndarray], covs: list[np.ndarray | None], K: np.ndarray,
+                   params: ObjectParams) -> ObjectDetection | None:
     """The best agreeing reading of the ellipse ``pair`` as two circle faces of ``spec``, or None.
 
     For each circle face pair of the model, each way round: the solution
-    consistent with the model is chosen by :data:`CHOICE_NAMES` (with the
-    model's radii; the parallel solution for parallel faces); that reading,
-    solved again with the conics' covariances, is then held to every
-    invariant's tolerance (:func:`within_tolerance`), and the first way
-    round that passes is the face pair's reading.
+    consistent with the model is chosen by :data:`CHOICE_NAMES` (closed
+    form, with the model's radii; the parallel solution for parallel
+    faces); that reading, measured with the conics' covariances
+    (:mod:`.euclidean`), must be informative (:func:`informative`) and hold
+    every invariant to its tolerance (:func:`within_tolerance`); the first
+    way round that passes is the face pair's reading.
     """
     pairs = spec.pair_invariants()
     choice_tolerances = {name: float(spec.tolerances[name]) for name in CHOICE_NAMES if name in spec.tolerances}
@@ -444,20 +504,25 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], mats: list[np.ndarra
         if r1 is None or r2 is None:
             continue
         for first, second in (pair, pair[::-1]):
+            cheap = _closed_form(planes[first], planes[second], r1, r2, model.parallel)
+            chosen = choose_solution(cheap, model, choice_tolerances)
+            if chosen is None:
+                continue
             try:
-                cheap = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel, (None, None))
-                chosen = choose_solution(cheap, model, choice_tolerances)
-                if chosen is None:
-                    continue
                 full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
                                          (covs[first], covs[second]))
             except GeometryError:
                 continue
-            deviation = within_tolerance(full[chosen].values, model.values, spec.tolerances, params.sigma_scale)
+            # The full measurement of the chosen reading: the solution with the same two normals.
+            normals = cheap[chosen].normals
+            meas = max(full, key=lambda m: abs(float(m.normals[0] @ normals[0])) + abs(float(m.normals[1] @ normals[1])))
+            if not informative(meas.values, model.values, spec.tolerances, params.max_sigma_ratio):
+                continue
+            deviation = within_tolerance(meas.values, model.values, spec.tolerances, params.sigma_scale)
             if deviation is None:
                 continue
             if best is None or deviation < best[0]:
-                best = (deviation, full[chosen], 1 if model.parallel else len(full), f1, f2, first, second)
+                best = (deviation, meas, 1 if model.parallel else len(full), f1, f2, first, second)
             break
     if best is None:
         return None

@@ -25,7 +25,7 @@ from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameResult, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.objects.euclidean import Measured
-from invariant_recognition.objects.recognition import ObjectParams, recognize_objects, within_tolerance
+from invariant_recognition.objects.recognition import ObjectParams, informative, recognize_objects, within_tolerance
 from invariant_recognition.pose.homography import PlanePose
 from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_item,
                                                     model_specs, object_spec)
@@ -218,6 +218,7 @@ def test_a_detection_must_index_the_frames_conics(base) -> None:
     ("max_circles", -1, "max_circles must be an integer >= 0"),
     ("max_circles", True, "max_circles must be an integer >= 0"),
     ("max_face_disagreement_deg", 0.0, r"max_face_disagreement_deg must be in \(0, 180\]"),
+    ("max_sigma_ratio", 0.0, "max_sigma_ratio must be a finite number > 0"),
     ("min_face_score", 1.5, r"min_face_score must be in \[0, 1\]"),
     ("max_objects", 0, "max_objects must be a positive integer"),
 ])
@@ -238,3 +239,25 @@ def test_the_tolerance_is_widened_by_the_measured_sigma() -> None:
     near = {"angle_deg": Measured(60.0, float("nan"), 0.0), "d_c": Measured(101.5, float("nan"), 0.0)}
     assert within_tolerance(near, model, tolerances) == pytest.approx(0.75)
     assert within_tolerance({"theta_u_deg": Measured(1.0, 0.0, 0.0)}, model, tolerances) is None  # none compared
+
+
+def test_a_view_that_cannot_tell_the_radius_ratio_is_not_informative() -> None:
+    model = {"angle_deg": 45.0, "radius_ratio": 0.31}
+    tolerances = {"angle_deg": 2.0, "radius_ratio": 0.03}  # 2 degrees; 3 % of 0.31 = 0.0093
+    sharp = {"angle_deg": Measured(44.4, 1.5, 0.0), "radius_ratio": Measured(0.31, 0.009, 0.0)}
+    vague = {"angle_deg": Measured(44.4, 1.5, 0.0), "radius_ratio": Measured(0.31, 0.029, 0.0)}
+    assert informative(sharp, model, tolerances) and not informative(vague, model, tolerances)
+    assert informative(vague, model, tolerances, max_sigma_ratio=3.2)
+    assert not informative({"angle_deg": Measured(44.4, 2.1, 0.0)}, model, tolerances)
+
+
+def test_clutter_gives_no_objects(base) -> None:
+    # The recognition bench's cluttered frames (distractor ellipses, circles and lines, 1-3 labels, no object):
+    # no pair of their ellipses is read as two circles of an object, no pair of labels as a wedge.  (Without the
+    # informative() gate one of these frames gives circles_eq_45 from a thin ellipse cut by the image edge.)
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS, scene_class
+
+    still = scene_class("still")
+    for index in range(12):
+        result = process_frame(still.render(3, index).image, SCENE_INTRINSICS, base)
+        assert result.objects == (), index
