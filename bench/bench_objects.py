@@ -14,24 +14,29 @@ Table IX).  Each object is seen from the two fixed viewpoints of the tables
 grey levels, as the recognition bench's scenes.
 
 Measured at shipped defaults (``FrameParams()``, models added at
-``DEFAULT_RELATIVE_TOLERANCE``), with one model base holding the 15 labels of
-``MODEL_BASE_15`` and the two face labels the wedges carry:
+``DEFAULT_RELATIVE_TOLERANCE``) through the full pipeline a user runs,
+:func:`invariant_recognition.frame.process_frame` (plane detections, then
+:func:`~invariant_recognition.objects.recognition.recognize_objects`), with
+one model base holding the 15 labels of ``MODEL_BASE_15``, the two face
+labels the wedges carry and the object models of all twelve objects
+(:func:`invariant_recognition.render.object_spec`):
 
-- both-planes recall: the share of wedge views in which
-  :func:`invariant_recognition.frame.process_frame` recognises both face
-  labels (target >= 95 %), per angle, and wrong labels (a label not in the
-  frame, or one twice; target 0);
-- Table VI: the angle between the planes, from the two recognised labels'
-  poses and matched image conics through
-  :func:`invariant_recognition.objects.euclidean.plane_angle`;
-- Tables VII-VIII: from the detected image ellipses of the two discs (each
-  the detected conic nearest its true image conic, within 1 px RMS), the
-  four solutions of :func:`~invariant_recognition.objects.euclidean.circle_pair_solutions`
-  (radius 20 mm known) and the one :func:`~invariant_recognition.objects.euclidean.choose_solution`
-  picks against the object model (:func:`invariant_recognition.render.object_spec`);
-- Table IX: :func:`~invariant_recognition.objects.euclidean.parallel_circles`
-  of the detected rim (32 mm) and liquid (30 mm) ellipses: the residual angle
-  between the planes and their separation.
+- both-planes recall: the share of wedge views in which both face labels
+  are recognised (target >= 95 %), per angle, and wrong labels (a label not
+  in the frame, or one twice; target 0); beside it the share in which the
+  right object is recognised, and wrong objects;
+- Table VI: the angle between the planes of the recognised wedge (from its
+  two labels' poses, :func:`~invariant_recognition.objects.euclidean.plane_angle`);
+- Tables VII-VIII: the recognised circle object's invariants (Table VIII),
+  and for ``circles_eq_90`` view 1 all four solutions of the two image
+  ellipses it was recognised from
+  (:func:`~invariant_recognition.objects.euclidean.circle_pair_solutions`,
+  radius 20 mm known) with the one
+  :func:`~invariant_recognition.objects.euclidean.choose_solution` picks
+  against the model (Table VII);
+- Table IX: the recognised glass's residual angle between the planes and
+  their separation (rim 32 mm, liquid 30 mm:
+  :func:`~invariant_recognition.objects.euclidean.parallel_circles`).
 
 Printed beside ours are the paper's figures, typed in from its tables as
 reference values (its objects and camera were not these; they are what the
@@ -52,7 +57,6 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from _common import JsonReport, add_json_option, scene_camera
@@ -62,19 +66,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.errors import GeometryError  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
 from invariant_recognition.objects.euclidean import (  # noqa: E402
     EuclideanMeasurement,
-    LabelView,
     choose_solution,
     circle_pair_solutions,
-    parallel_circles,
-    plane_angle,
 )
-from invariant_recognition.recognition import conic_distance_px  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
     CIRCLES_EQ_NAMES,
     GLASS_NAMES,
@@ -89,14 +88,11 @@ from invariant_recognition.render import (  # noqa: E402
 )
 from invariant_recognition.render.background import ClutterBackground  # noqa: E402
 from invariant_recognition.render.cards import RigidObject  # noqa: E402
-from invariant_recognition.render.ground_truth import FrameTruth  # noqa: E402
 from invariant_recognition.render.object_views import random_object_view, table_views  # noqa: E402
 from invariant_recognition.threads import limit_opencv_threads  # noqa: E402
 
 INTRINSICS = scene_camera()
 SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
-#: A true image conic counts as detected by the nearest detected conic within this RMS distance, px.
-MATCH_PX = 1.0
 #: Targets.
 BOTH_PLANES_TARGET = 0.95
 ANGLE_MEDIAN_TARGET_DEG = 1.0
@@ -118,6 +114,8 @@ PAPER_TABLE_VIII = {  # (view 1, view 2) of angle, distance, theta_n1, theta_n2,
 }
 PAPER_TABLE_IX = {"glass_upper": (2.5, 38.6), "glass_lower": (2.3, 87.7)}  # angle deg, recovered separation mm
 CIRCLE_NAMES = ("angle_deg", "d_c", "theta_n1_deg", "theta_n2_deg", "theta_u_deg")
+#: The object models in the base: every object of the tables.
+OBJECTS = (*WEDGE_NAMES, *CIRCLES_EQ_NAMES, *GLASS_NAMES)
 
 
 @dataclass
@@ -127,8 +125,9 @@ class ObjectStats:
     name: str
     views: int = 0
     both: int = 0
+    recognised: int = 0
     wrong: int = 0
-    unmeasured: int = 0
+    wrong_objects: int = 0
     angle_err: list[float] = field(default_factory=list)
     distance_err: list[float] = field(default_factory=list)
     table: list[EuclideanMeasurement | None] = field(default_factory=list)
@@ -177,38 +176,27 @@ def _actual(name: str) -> dict[str, float]:
     return dict(_object(name).face_pair_invariants().values)
 
 
-def _metres(conic_mm: np.ndarray) -> np.ndarray:
-    """A plane conic in mm as one in metres (``x_mm = 1000 x_m``)."""
-    scale = np.diag([1e3, 1e3, 1.0])
-    return scale @ conic_mm @ scale
-
-
-def _label_view(result: FrameResult, label: str) -> LabelView | None:
-    det = next((d for d in result.detections if d.label == label), None)
-    if det is None or det.pose is None:
-        return None
-    (spec,) = [s for s in model_specs("wedge_60") if s.label == label]
-    return LabelView(det.pose, tuple(result.conics[i].matrix for i in det.conics),
-                     tuple(_metres(spec.conics[j]) for j in det.model_conics),
-                     tuple(result.conics[i].covariance for i in det.conics))
-
-
-def _matched(truth: FrameTruth, result_conics: Sequence, card: int, edge: int):
-    """The detected conic nearest the true image conic ``edge`` of card ``card``, or None beyond MATCH_PX."""
-    ct = truth.cards[card].conics[edge]
-    if ct.ellipse is None or not result_conics:
-        return None
-    distance, best = min((conic_distance_px(ct.image_conic, c.matrix, ct.ellipse), i) for i, c in enumerate(result_conics))
-    return result_conics[best] if distance <= MATCH_PX else None
-
-
 def _rel(measured: float, actual: float) -> float:
     return abs(measured - actual) / abs(actual)
 
 
+def _object_found(result: FrameResult, name: str):
+    """The frame's detection of object ``name`` (None: not recognised) and how many wrong object labels it has."""
+    found = [o for o in result.objects if o.label == name]
+    wrong = sum(1 for o in result.objects if o.label != name) + max(len(found) - 1, 0)
+    return (found[0] if found else None), wrong
+
+
+def _measured(obj) -> EuclideanMeasurement | None:
+    """The recognised object's invariants as a measurement record (for the tables), or None."""
+    if obj is None:
+        return None
+    return EuclideanMeasurement(dict(obj.invariants), dict(obj.degenerate), np.zeros((2, 3)), np.zeros((2, 3)), (0, 0))
+
+
 def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
     item = _object(name)
-    actual = item.face_pair_invariants().values
+    actual = _actual(name)
     stats = ObjectStats(name)
     labels = [face.card.name for face in item.faces]
     for k, pose in enumerate(_views(item, args.seed, number, args.views)):
@@ -220,25 +208,24 @@ def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase)
         found = [d.label for d in result.detections]
         stats.views += 1
         stats.wrong += sum(1 for f in found if f not in labels) + len(found) - len(set(found))
-        views = [_label_view(result, label) for label in labels]
-        measured = None
-        first, second = views
-        if first is not None and second is not None:
-            stats.both += 1
-            measured = plane_angle(first, second, INTRINSICS.K)
-            stats.angle_err.append(abs(measured.values["angle_deg"].value - actual["angle_deg"]))
-            stats.distance_err.append(_rel(measured.values["d_c"].value * 1e3, actual["d_c"]))
+        stats.both += all(label in found for label in labels)
+        obj, wrong = _object_found(result, name)
+        stats.wrong_objects += wrong
+        if obj is not None:
+            stats.recognised += 1
+            stats.angle_err.append(abs(obj.invariants["angle_deg"].value - actual["angle_deg"]))
+            stats.distance_err.append(_rel(obj.invariants["d_c"].value, actual["d_c"]))
         if k < 2:
-            stats.table.append(measured)
+            stats.table.append(_measured(obj))
     return stats
 
 
-def run_circles(name: str, number: int, args: argparse.Namespace) -> ObjectStats:
+def run_circles(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
     item = _object(name)
     spec = object_spec(name)
     model = spec.pair_invariants()[(0, 1)]
     tolerances = {n: spec.tolerances[n] for n in ("angle_deg", "radius_ratio")}
-    actual = item.face_pair_invariants().values
+    actual = _actual(name)
     radius = item.faces[0].circle_radius_mm
     assert radius is not None  # a circle object's faces give their radii
     stats = ObjectStats(name)
@@ -246,56 +233,50 @@ def run_circles(name: str, number: int, args: argparse.Namespace) -> ObjectStats
         frame = _render(item, pose, args.seed, number, k)
         stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
         stats.views += 1
-        conics = detect_conics(frame.image, INTRINSICS).conics
-        first, second = _matched(frame.truth, conics, 0, 0), _matched(frame.truth, conics, 1, 0)
-        chosen = None
-        if first is not None and second is not None:
-            try:
-                solutions = circle_pair_solutions(first.matrix, second.matrix, INTRINSICS.K, radius1=radius,
-                                                  covariances=(first.covariance, second.covariance))
-            except GeometryError:
-                solutions = ()
-            index = choose_solution(solutions, model, tolerances) if solutions else None
-            if index is not None:
-                chosen = solutions[index]
-                stats.both += 1
-                stats.angle_err.append(abs(chosen.values["angle_deg"].value - actual["angle_deg"]))
-                stats.distance_err.append(_rel(chosen.values["d_c"].value, actual["d_c"]))
+        t0 = time.perf_counter()
+        result = process_frame(frame.image, INTRINSICS, base, FrameParams())
+        stats.seconds.append(time.perf_counter() - t0)
+        stats.wrong += len(result.detections)  # no label is in these frames
+        obj, wrong = _object_found(result, name)
+        stats.wrong_objects += wrong
+        if obj is not None:
+            stats.recognised += 1
+            stats.angle_err.append(abs(obj.invariants["angle_deg"].value - actual["angle_deg"]))
+            stats.distance_err.append(_rel(obj.invariants["d_c"].value, actual["d_c"]))
             if k == 0:
-                stats.table_vii, stats.chosen = solutions, index
+                # Table VII: all four solutions of the two image ellipses the pipeline used.
+                first, second = (result.conics[i] for i in obj.conics)
+                try:
+                    stats.table_vii = circle_pair_solutions(first.matrix, second.matrix, INTRINSICS.K, radius1=radius,
+                                                            covariances=(first.covariance, second.covariance))
+                except GeometryError:
+                    stats.table_vii = ()
+                stats.chosen = choose_solution(stats.table_vii, model, tolerances) if stats.table_vii else None
         if k < 2:
-            stats.table.append(chosen)
-    stats.unmeasured = stats.views - stats.both
+            stats.table.append(_measured(obj))
     return stats
 
 
-def run_glass(name: str, number: int, args: argparse.Namespace) -> ObjectStats:
+def run_glass(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
     item = _object(name)
-    actual = item.face_pair_invariants().values
-    rim, liquid = (face.circle_radius_mm for face in item.faces)
-    assert rim is not None and liquid is not None
+    actual = _actual(name)
     stats = ObjectStats(name)
     for k, pose in enumerate(_views(item, args.seed, number, args.views)):
         frame = _render(item, pose, args.seed, number, k)
         stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
         stats.views += 1
-        conics = detect_conics(frame.image, INTRINSICS).conics
-        # The rim circle is the rim band's inner edge (edge 1); the liquid's disc has one edge.
-        first, second = _matched(frame.truth, conics, 0, 1), _matched(frame.truth, conics, 1, 0)
-        measured = None
-        if first is not None and second is not None:
-            try:
-                measured = parallel_circles(first.matrix, second.matrix, INTRINSICS.K, radius1=rim, radius2=liquid,
-                                            covariances=(first.covariance, second.covariance))
-            except GeometryError:
-                measured = None
-        if measured is not None:
-            stats.both += 1
-            stats.angle_err.append(measured.values["angle_deg"].value)
-            stats.distance_err.append(_rel(measured.values["separation"].value, actual["separation"]))
+        t0 = time.perf_counter()
+        result = process_frame(frame.image, INTRINSICS, base, FrameParams())
+        stats.seconds.append(time.perf_counter() - t0)
+        stats.wrong += len(result.detections)
+        obj, wrong = _object_found(result, name)
+        stats.wrong_objects += wrong
+        if obj is not None:
+            stats.recognised += 1
+            stats.angle_err.append(obj.invariants["angle_deg"].value)
+            stats.distance_err.append(_rel(obj.invariants["separation"].value, actual["separation"]))
         if k < 2:
-            stats.table.append(measured)
-    stats.unmeasured = stats.views - stats.both
+            stats.table.append(_measured(obj))
     return stats
 
 
@@ -320,17 +301,20 @@ def main(argv: list[str] | None = None) -> int:
         base = ModelBase.open(os.path.join(tmp, "models.sqlite"), writable=True)
         base.add_many([model_from_spec(s, tolerance=DEFAULT_RELATIVE_TOLERANCE)
                        for name in (*MODEL_BASE_15, "wedge_60") for s in model_specs(name)])
+        for name in OBJECTS:
+            base.add_object(object_spec(name))
         wedges = [run_wedge(name, n, args, base) for n, name in enumerate(WEDGE_NAMES)]
+        circles = [run_circles(name, 100 + n, args, base) for n, name in enumerate(CIRCLES_EQ_NAMES)]
+        glasses = [run_glass(name, 200 + n, args, base) for n, name in enumerate(GLASS_NAMES)]
         base.close()
-    circles = [run_circles(name, 100 + n, args) for n, name in enumerate(CIRCLES_EQ_NAMES)]
-    glasses = [run_glass(name, 200 + n, args) for n, name in enumerate(GLASS_NAMES)]
     elapsed = time.perf_counter() - start
 
     views = 2 + args.views
     print(f"bench_objects: {views} views per object (2 table views + {args.views} random, every face <= 65 deg "
           f"slanted), seed {args.seed}, 640x480 px f = 600 px, clutter, blur 1 px, noise 2; {elapsed:.0f} s")
     print(f"  settings: shipped defaults (FrameParams(), models at {100 * DEFAULT_RELATIVE_TOLERANCE:g} % tolerance); "
-          f"model base: MODEL_BASE_15 + wedge_60_left, wedge_60_right")
+          f"model base: MODEL_BASE_15 + wedge_60_left, wedge_60_right and the {len(OBJECTS)} objects' models "
+          "(render.object_spec)")
     print("  paper: Forsyth et al. 1991, figures typed in from its tables as reference values (its objects and "
           "camera, not these); actual: the renderer's geometry")
     figures: dict = {"views_per_object": views, "seed": args.seed, "seconds": elapsed}
@@ -339,21 +323,27 @@ def main(argv: list[str] | None = None) -> int:
     total = sum(s.views for s in wedges)
     wrong = sum(s.wrong for s in wedges)
     print(f"\n[both planes recognised, wedges; target >= {100 * BOTH_PLANES_TARGET:g} % of views, 0 wrong labels]")
-    print("  object     angle   views   both   recall  wrong  max face slant  process_frame median")
+    print("  object     angle   views   both   recall  wrong | object found  wrong | max face slant  process_frame median")
     for s, name in zip(wedges, WEDGE_NAMES):
         angle = _actual(name)["angle_deg"]
-        print(f"  {name:9s} {angle:5.0f}  {s.views:6d} {s.both:6d} {100 * s.both / s.views:7.1f} % {s.wrong:5d} "
-              f"{s.face_slant_max:11.1f} deg {1e3 * statistics.median(s.seconds):13.1f} ms")
+        print(f"  {name:9s} {angle:5.0f}  {s.views:6d} {s.both:6d} {100 * s.both / s.views:7.1f} % {s.wrong:5d} | "
+              f"{100 * s.recognised / s.views:10.1f} % {s.wrong_objects:5d} | "
+              f"{s.face_slant_max:10.1f} deg {1e3 * statistics.median(s.seconds):13.1f} ms")
     met = both / total >= BOTH_PLANES_TARGET and wrong == 0
-    print(f"  TOTAL           {total:6d} {both:6d} {100 * both / total:7.1f} % {wrong:5d}"
-          f"{'':27s}{'met' if met else 'NOT met'}")
+    found = sum(s.recognised for s in wedges)
+    wrong_objects = sum(s.wrong_objects for s in wedges)
+    print(f"  TOTAL           {total:6d} {both:6d} {100 * both / total:7.1f} % {wrong:5d} | "
+          f"{100 * found / total:10.1f} % {wrong_objects:5d} | {'met' if met else 'NOT met'}")
     figures["both_planes"] = {"views": total, "both": both, "recall": both / total, "wrong": wrong,
+                              "objects_found": found, "wrong_objects": wrong_objects,
                               "per_object": {s.name: {"views": s.views, "both": s.both, "recall": s.both / s.views,
-                                                      "wrong": s.wrong, "face_slant_max_deg": s.face_slant_max,
+                                                      "wrong": s.wrong, "objects_found": s.recognised,
+                                                      "wrong_objects": s.wrong_objects,
+                                                      "face_slant_max_deg": s.face_slant_max,
                                                       "process_frame_median_ms": 1e3 * statistics.median(s.seconds)}
                                              for s in wedges}}
 
-    print("\n[Table VI: angle between the planes from the two labels' poses, degrees]")
+    print("\n[Table VI: angle between the planes of the recognised object (from its two labels' poses), degrees]")
     print("  object          " + "".join(f"{n[-2:]:>7s}" for n in WEDGE_NAMES))
     print("  paper view 1    " + "".join(f"{PAPER_TABLE_VI[n][0]:7.1f}" for n in WEDGE_NAMES))
     print("  paper view 2    " + "".join(f"{PAPER_TABLE_VI[n][1]:7.1f}" for n in WEDGE_NAMES))
@@ -365,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     wedge_dist = [e for s in wedges for e in s.distance_err]
     med, worst = _summary(wedge_angle)
     dmed, dworst = _summary(wedge_dist)
-    print(f"  all {len(wedge_angle)} views with both planes: angle error median {med:.2f} deg, max {worst:.2f} deg; "
+    print(f"  all {len(wedge_angle)} views with the object recognised: angle error median {med:.2f} deg, max {worst:.2f} deg; "
           f"d_c (label centres) error median {100 * dmed:.2f} %, max {100 * dworst:.2f} %")
     figures["table_vi"] = {s.name: {"view_1": _value(s.table[0], "angle_deg"), "view_2": _value(s.table[1], "angle_deg"),
                                     "paper": PAPER_TABLE_VI[s.name]} for s in wedges}
@@ -399,9 +389,10 @@ def main(argv: list[str] | None = None) -> int:
     circle_dist = [e for s in circles for e in s.distance_err]
     cmed, cworst = _summary(circle_angle)
     cdmed, cdworst = _summary(circle_dist)
-    measured = sum(s.both for s in circles)
-    print(f"  all views: {measured}/{sum(s.views for s in circles)} with both circles detected and a solution "
-          f"consistent with the model; angle error median {cmed:.2f} deg, max {cworst:.2f} deg; d_c error median "
+    measured = sum(s.recognised for s in circles)
+    wrong_circles = sum(s.wrong_objects + s.wrong for s in circles)
+    print(f"  all views: the object recognised in {measured}/{sum(s.views for s in circles)}, {wrong_circles} wrong "
+          f"labels or objects; angle error median {cmed:.2f} deg, max {cworst:.2f} deg; d_c error median "
           f"{100 * cdmed:.2f} %, max {100 * cdworst:.2f} %")
 
     print("\n[Table IX: circles on parallel planes (rim 32 mm, liquid 30 mm); angle degrees, separation mm]")
@@ -419,7 +410,9 @@ def main(argv: list[str] | None = None) -> int:
     glass_angle = [e for s in glasses for e in s.angle_err]
     gmed, gworst = _summary(glass_dist)
     amed, aworst = _summary(glass_angle)
-    print(f"  all views: {sum(s.both for s in glasses)}/{sum(s.views for s in glasses)} measured; residual angle "
+    wrong_glass = sum(s.wrong_objects + s.wrong for s in glasses)
+    print(f"  all views: the glass recognised in {sum(s.recognised for s in glasses)}/{sum(s.views for s in glasses)}, "
+          f"{wrong_glass} wrong labels or objects; residual angle "
           f"median {amed:.2f} deg, max {aworst:.2f} deg; separation error median {100 * gmed:.2f} %, "
           f"max {100 * gworst:.2f} %")
 
