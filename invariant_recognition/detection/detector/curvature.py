@@ -154,55 +154,61 @@ def near_facing_edges(
         return out
     reach = reach_sigmas * np.sqrt(blur_var + 1.0 / 3.0)
     offsets = np.concatenate([[0], np.cumsum(counts)])
-    lo = np.array([pts[offsets[i]:offsets[i + 1]].min(axis=0) for i in range(n_sets)])
-    hi = np.array([pts[offsets[i]:offsets[i + 1]].max(axis=0) for i in range(n_sets)])
-    normals = []
-    polarity = np.zeros(n_sets)
-    for i in range(n_sets):
-        grad = _conic_gradient(mats[i], pts[offsets[i]:offsets[i + 1]])
-        normals.append(grad)
-        # +1 when the image gradient points along the conic's gradient on most of its points.
-        polarity[i] = 1.0 if float(np.sum(np.einsum("ij,ij->i", grad, gradients[offsets[i]:offsets[i + 1]]))) >= 0 else -1.0
+    owner = np.repeat(np.arange(n_sets), counts)
+    lo = np.minimum.reduceat(pts, offsets[:-1], axis=0)
+    hi = np.maximum.reduceat(pts, offsets[:-1], axis=0)
+    coef = mats.reshape(n_sets, 9)[:, [0, 1, 4, 2, 5, 8]]  # q11, q12, q22, l1, l2, f of x^T C x
+    normals = _gradients(coef[owner], pts)
+    # +1 when the image gradient points along the conic's gradient on most of the conic's points.
+    polarity = np.where(np.add.reduceat(np.einsum("ij,ij->i", normals, gradients), offsets[:-1]) >= 0, 1.0, -1.0)
     close = np.all((lo[:, None, :] - reach <= hi[None, :, :]) & (lo[None, :, :] <= hi[:, None, :] + reach), axis=2)
     np.fill_diagonal(close, False)
-    for i in range(n_sets):
-        partners = np.nonzero(close[i])[0]
-        if len(partners) == 0:
-            continue
-        p = pts[offsets[i]:offsets[i + 1]]
-        n = normals[i]
-        g = gradients[offsets[i]:offsets[i + 1]]
-        best = np.full(len(p), np.inf)
-        facing = np.zeros(len(p), dtype=bool)
-        for j in partners.tolist():
-            t = _nearest_crossing(mats[j], p, n)
-            hit = p + t[:, None] * n
-            with np.errstate(invalid="ignore"):
-                direction = np.sign(t)[:, None] * n
-                own = np.einsum("ij,ij->i", g, direction)
-                other = polarity[j] * np.einsum("ij,ij->i", _conic_gradient(mats[j], np.nan_to_num(hit)), direction)
-                ok = (np.abs(t) >= _FACING_MIN_PX) & (np.abs(t) <= reach) & (np.abs(t) < best)
-            best = np.where(ok, np.abs(t), best)
-            facing = np.where(ok, own * other < 0, facing)
-        if facing.mean() <= max_share:
-            out[offsets[i]:offsets[i + 1]] = facing
+    first, second = np.nonzero(close)
+    if len(first) == 0:
+        return out
+    # Every (point of conic i, partner j) whose point lies within reach of j's box: one row each.
+    point = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in first.tolist()])
+    partner = np.repeat(second, counts[first])
+    near = np.all((pts[point] >= lo[partner] - reach) & (pts[point] <= hi[partner] + reach), axis=1)
+    point, partner = point[near], partner[near]
+    p, n, c = pts[point], normals[point], coef[partner]
+    t = _nearest_crossings(c, p, n)
+    direction = np.sign(t)[:, None] * n
+    with np.errstate(invalid="ignore"):
+        ok = (np.abs(t) >= _FACING_MIN_PX) & (np.abs(t) <= reach)
+    point, partner, t, direction = point[ok], partner[ok], t[ok], direction[ok]
+    if len(point) == 0:
+        return out
+    # The nearest crossing of each point decides: a band of the other polarity faces it there.
+    order = np.lexsort((np.abs(t), point))
+    point, partner, t, direction = point[order], partner[order], t[order], direction[order]
+    lead = np.concatenate([[True], point[1:] != point[:-1]])
+    point, partner, t, direction = point[lead], partner[lead], t[lead], direction[lead]
+    hit = pts[point] + t[:, None] * normals[point]
+    own = np.einsum("ij,ij->i", gradients[point], direction)
+    other = polarity[partner] * np.einsum("ij,ij->i", _gradients(coef[partner], hit), direction)
+    out[point[own * other < 0]] = True
+    share = np.add.reduceat(out.astype(np.float64), offsets[:-1]) / counts
+    out &= np.repeat(share <= max_share, counts)
     return out
 
 
-def _conic_gradient(mat: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Unit gradient of ``x^T C x`` at ``pts`` ``(n, 2)`` (zero where it vanishes)."""
-    grad = pts @ mat[:2, :2].T + mat[:2, 2]
-    norm = np.linalg.norm(grad, axis=1, keepdims=True)
+def _gradients(coef: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Unit gradients of ``x^T C x`` at ``pts`` ``(n, 2)``, ``coef`` ``(n, 6)`` per point (zero where it vanishes)."""
+    gx = coef[:, 0] * pts[:, 0] + coef[:, 1] * pts[:, 1] + coef[:, 3]
+    gy = coef[:, 1] * pts[:, 0] + coef[:, 2] * pts[:, 1] + coef[:, 4]
+    grad = np.column_stack([gx, gy])
+    norm = np.hypot(gx, gy)[:, None]
     return np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
 
 
-def _nearest_crossing(mat: np.ndarray, pts: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """Signed ``t`` of the crossing of conic ``mat`` nearest to each point along ``pts + t dirs`` (NaN: none)."""
-    q, lin, f = mat[:2, :2], mat[:2, 2], mat[2, 2]
-    a = np.einsum("ij,jk,ik->i", dirs, q, dirs)
-    qp = pts @ q.T + lin
-    b = 2 * np.einsum("ij,ij->i", dirs, qp)
-    c = np.einsum("ij,ij->i", pts, pts @ q.T) + 2 * pts @ lin + f
+def _nearest_crossings(coef: np.ndarray, pts: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Signed ``t`` of the crossing of each row's conic nearest to ``pts + t dirs`` (NaN: none)."""
+    q11, q12, q22, l1, l2, f = coef.T
+    x, y, u, v = pts[:, 0], pts[:, 1], dirs[:, 0], dirs[:, 1]
+    a = q11 * u * u + 2 * q12 * u * v + q22 * v * v
+    b = 2 * (u * (q11 * x + q12 * y + l1) + v * (q12 * x + q22 * y + l2))
+    c = q11 * x * x + 2 * q12 * x * y + q22 * y * y + 2 * (l1 * x + l2 * y) + f
     disc = b * b - 4 * a * c
     with np.errstate(invalid="ignore", divide="ignore"):
         root = np.sqrt(disc)
