@@ -420,6 +420,20 @@ def main(argv: list[str] | None = None) -> int:
     distances = wedge_dist + circle_dist + glass_dist
     amed_all, amax_all = _summary(angles)
     dmed_all, dmax_all = _summary(distances)
+    print("\n[every object: views recognised through process_frame; errors of the recognised ones]")
+    print("  object          views  recognised  wrong | angle error median  max (deg) | distance error median  max")
+    figures["per_object"] = {}
+    for s in (*wedges, *circles, *glasses):
+        am, ax = _summary(s.angle_err)
+        dm, dx = _summary(s.distance_err)
+        print(f"  {s.name:14s} {s.views:6d} {100 * s.recognised / s.views:9.1f} % {s.wrong + s.wrong_objects:6d} | "
+              f"{am:18.2f} {ax:6.2f}     | {100 * dm:19.2f} % {100 * dx:5.2f} %")
+        figures["per_object"][s.name] = {"views": s.views, "recognised": s.recognised, "wrong": s.wrong + s.wrong_objects,
+                                         "angle_error_median_deg": am, "angle_error_max_deg": ax,
+                                         "distance_error_median": dm, "distance_error_max": dx}
+    print("  (distance: d_c of the wedges' label centres and of the circles, the glasses' separation; glasses' angle: "
+          "the residual angle between their parallel planes)")
+
     print("\n[summary over every measured view: angle between planes (wedges, circles), distances (d_c, separation)]")
     print(f"  angle error median {amed_all:.2f} deg (target <= {ANGLE_MEDIAN_TARGET_DEG:g}), max {amax_all:.2f} deg "
           f"(target <= {ANGLE_MAX_TARGET_DEG:g}): "
