@@ -251,7 +251,7 @@ class NodeProcesses:
             log = tempfile.TemporaryFile(mode="w+", prefix=f"{name}-")
             self._logs[name] = log
             self._procs[name] = subprocess.Popen(cmd, env=self._env, cwd=self._cwd, stdout=log, stderr=subprocess.STDOUT,
-                                                 stdin=subprocess.DEVNULL, text=True)
+                                                 stdin=subprocess.DEVNULL, text=True, preexec_fn=_default_sigint)
 
     def exited(self) -> list[str]:
         """Names of the processes that have already exited."""
@@ -311,3 +311,13 @@ class NodeProcesses:
                 except subprocess.TimeoutExpired:
                     continue
         self.stopped[name] = Stopped(name, proc.returncode, self.log(name))
+
+
+def _default_sigint() -> None:
+    """In a child before its command runs: SIGINT back to its default action.
+
+    A launcher started where SIGINT is ignored (a background job of a
+    non-interactive shell) would pass the ignoring on through exec, and its
+    nodes would then sit out the stop signal until the SIGTERM escalation.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -111,6 +111,21 @@ def test_stop_refuses_to_take_first_a_process_it_did_not_start(tmp_path: Path) -
     assert procs.stop()["a"].returncode == -2  # the plain SIGINT default
 
 
+def test_children_stop_on_sigint_even_when_the_launcher_ignores_it(tmp_path: Path) -> None:
+    up = tmp_path / "up"
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in a background job of a non-interactive shell
+    try:
+        procs = NodeProcesses({"a": [sys.executable, "-c", f"import pathlib, time; pathlib.Path({str(up)!r}).touch(); "
+                                                           "time.sleep(60)"]})
+        procs.start()
+    finally:
+        signal.signal(signal.SIGINT, before)
+    deadline = time.monotonic() + 60.0
+    while not up.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert procs.stop(timeout_s=30.0)["a"].returncode == -2  # SIGINT ended it, no SIGTERM escalation
+
+
 class _FakeNode:
     """Just enough of an rclpy node for PipelineWatch: keeps the subscription callback."""
 
