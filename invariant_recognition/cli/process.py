@@ -9,10 +9,12 @@ nearest one within ``--stamp-tolerance`` seconds), runs
 :func:`invariant_recognition.frame.process_frame` (the code the nodes run)
 and writes ``OUT`` holding every input topic unchanged plus, per image,
 ``conics``, ``descriptors`` (``sensor_msgs/PointCloud2``), ``detections``
-(``std_msgs/String`` JSON), ``poses`` (``geometry_msgs/PoseArray``) and
-``markers`` (``visualization_msgs/MarkerArray``) under ``--namespace``, each
-with the image's header and log time.  Without camera info (or with an
-uncalibrated one) frames are recognised without pose.
+(``std_msgs/String`` JSON: plane detections, then 3-D objects), ``poses``
+(``geometry_msgs/PoseArray``) and ``markers``
+(``visualization_msgs/MarkerArray``) under ``--namespace``, each with the
+image's header and log time, as the recognizer node publishes them.
+Without camera info (or with an uncalibrated one) frames are recognised
+without pose and without 3-D objects.
 
 ``IN`` is any bag :class:`msg_adapters.bag.BagReader` opens (MCAP or
 sqlite3, split, compressed).  A topic whose type is not installed here is
@@ -23,8 +25,9 @@ where it stopped and the exit code is 1.
 
 ``--models`` builds a temporary model base from model files (YAML; a
 directory stands for its ``*.yaml`` and ``*.yml`` files; comma-separated or
-repeated) instead of ``--db``, with ``--tolerance`` as the relative
-tolerance of every pair invariant.
+repeated: conic models and 3-D object models, ``kind: object``) instead of
+``--db``, with ``--tolerance`` as the relative tolerance of every conic
+pair invariant (objects keep the tolerances of their files).
 Frames that cannot be decoded are skipped with a reason; the summary says
 how many.  Progress goes to stderr: a bar on a terminal, a line every 10 %
 otherwise.
@@ -49,8 +52,11 @@ from msg_adapters.stamps import header_ns
 from ..camera import Intrinsics
 from ..errors import BagCorruptError, BagError, CalibrationError, InputError, InvariantRecognitionError
 from ..frame import FrameParams, FrameResult, process_frame
-from ..model_file import load_model_file
+from ..model_file import ModelSpec, load_any_model_file
 from ..modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec
+from ..modelbase.model import Model
+from ..objects.model_file import ObjectSpec
+from ..shape.model_file import PointSetSpec
 from ..recognition import model_outlines
 
 __all__ = ["register", "run"]
@@ -188,9 +194,10 @@ def _process_image(message: Any, cameras: _CameraInfos, base: ModelBase, writer:
     outlines = [model_outlines(base.get(d.model_id), d.pose) for d in result.detections]
     writer.write(names["conics"], conics_to_pointcloud2(header, result.conics), log_time)
     writer.write(names["descriptors"], descriptors_to_pointcloud2(header, result.descriptors), log_time)
-    writer.write(names["detections"], detections_to_string(header, result.detections), log_time)
-    writer.write(names["poses"], detections_to_pose_array(header, result.detections), log_time)
-    writer.write(names["markers"], detections_to_markers(header, result.detections, outlines), log_time)
+    writer.write(names["detections"], detections_to_string(header, result.detections, result.objects), log_time)
+    writer.write(names["poses"], detections_to_pose_array(header, result.detections, result.objects), log_time)
+    writer.write(names["markers"], detections_to_markers(header, result.detections, outlines, objects=result.objects),
+                 log_time)
 
 
 def _choose_topics(reader: Any, image_topic: str | None, info_topic: str | None) -> tuple[str, str | None]:
@@ -273,8 +280,17 @@ def _model_base(args: argparse.Namespace) -> Iterator[ModelBase]:
     files = _model_files(args.models)
     with tempfile.TemporaryDirectory(prefix="invariant-recognition-") as tmp:
         with ModelBase.open(os.path.join(tmp, "models.sqlite"), writable=True) as base:
-            base.add_many([model_from_spec(load_model_file(f), tolerance=args.tolerance) for f in files])
+            base.add_many([_model_entry(load_any_model_file(f), f, args.tolerance) for f in files])
             yield base
+
+
+def _model_entry(spec: ModelSpec | PointSetSpec | ObjectSpec, path: str, tolerance: float) -> Model | ObjectSpec:
+    """What a ``--models`` file adds to the base: a conic model with ``tolerance``, or an object as it is."""
+    if isinstance(spec, ObjectSpec):
+        return spec
+    if isinstance(spec, ModelSpec):
+        return model_from_spec(spec, tolerance=tolerance)
+    raise InputError(f"--models {path}: a point-set model; process recognises conic labels and 3-D objects")
 
 
 def _model_files(entries: list[str]) -> list[str]:
@@ -308,6 +324,7 @@ class _Summary:
         self.frames += 1
         self.posed_frames += int(calibrated)
         self.labels.update(d.label for d in result.detections)
+        self.labels.update(o.label for o in result.objects)
         self.seconds += result.timings.get("total", 0.0)
 
     def skip(self, reason: str) -> None:

@@ -2,14 +2,29 @@
 
 Smoothing pulls an edge toward its centre of curvature, and on a thin
 ellipse pushes its two opposite edges apart (see
-:class:`~.params.DetectorParams`, ``curvature_correction``).
+:class:`~.params.DetectorParams`, ``curvature_correction``).  It also
+pushes apart the edges of two *different* conics that face each other
+across a narrow band of the other polarity (two dark ellipses a few pixels
+apart, the two edges of a thin ring): by how much depends on the blur the
+image has seen, which the detector does not know, so
+:func:`near_facing_edges` finds those edgels and the refit leaves them out.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["undo_curvature_bias"]
+__all__ = ["undo_curvature_bias", "near_facing_edges", "FACING_REACH_SIGMAS", "FACING_MAX_SHARE"]
+
+#: Edges of two conics facing each other across a band narrower than this many
+#: standard deviations of the smoothing across the edge (at least the detector's own,
+#: more with the camera's blur) push each other measurably apart.
+FACING_REACH_SIGMAS = 6.0
+#: A conic keeps all its edgels when more than this share of them face another conic
+#: (a thin ring's two edges face each other all round: leaving them out leaves nothing).
+FACING_MAX_SHARE = 0.4
+#: Bands narrower than this (px) are one edge found twice, not two facing edges.
+_FACING_MIN_PX = 1.0
 
 
 def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
@@ -112,3 +127,92 @@ def _tangential_variance(
         s_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12
     bilinear_t = sin * sin * cos * (1 - cos) + cos * cos * sin * (1 - sin)
     return blur_var + sobel_t + bilinear_t / (2 * s_n * np.expm1(0.5 / s_n))
+
+
+def near_facing_edges(
+    mats: np.ndarray, pts: np.ndarray, gradients: np.ndarray, counts: np.ndarray, blur_var: float,
+    reach_sigmas: float = FACING_REACH_SIGMAS, max_share: float = FACING_MAX_SHARE,
+) -> np.ndarray:
+    """Bool per point: it lies on an edge facing another conic's edge across a narrow band.
+
+    ``mats``: ``(m, 3, 3)`` the fitted conics of the sets; ``pts``: their
+    points, ``counts[i]`` for set ``i``, sets one after another;
+    ``gradients``: the points' unit image gradients (dark to bright);
+    ``blur_var``: the isotropic smoothing variance the edges have seen
+    (px^2).  A point of conic ``i`` is marked when, along conic ``i``'s
+    normal, the nearest crossing of another conic ``j`` is between
+    :data:`_FACING_MIN_PX` and ``reach_sigmas`` standard deviations of the
+    smoothing across the edge (``blur_var`` plus the Sobel pair's 1/3) away
+    and the band between them has the other polarity (the image gradients at
+    the two edges point away from each other or toward each other: a bright
+    gap between two dark regions, or a dark stroke).  Conics with more than
+    ``max_share`` of their points marked have none marked.
+    """
+    n_sets = len(counts)
+    out = np.zeros(len(pts), dtype=bool)
+    if n_sets < 2:
+        return out
+    reach = reach_sigmas * np.sqrt(blur_var + 1.0 / 3.0)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    owner = np.repeat(np.arange(n_sets), counts)
+    lo = np.minimum.reduceat(pts, offsets[:-1], axis=0)
+    hi = np.maximum.reduceat(pts, offsets[:-1], axis=0)
+    coef = mats.reshape(n_sets, 9)[:, [0, 1, 4, 2, 5, 8]]  # q11, q12, q22, l1, l2, f of x^T C x
+    normals = _gradients(coef[owner], pts)
+    # +1 when the image gradient points along the conic's gradient on most of the conic's points.
+    polarity = np.where(np.add.reduceat(np.einsum("ij,ij->i", normals, gradients), offsets[:-1]) >= 0, 1.0, -1.0)
+    close = np.all((lo[:, None, :] - reach <= hi[None, :, :]) & (lo[None, :, :] <= hi[:, None, :] + reach), axis=2)
+    np.fill_diagonal(close, False)
+    first, second = np.nonzero(close)
+    if len(first) == 0:
+        return out
+    # Every (point of conic i, partner j) whose point lies within reach of j's box: one row each.
+    point = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in first.tolist()])
+    partner = np.repeat(second, counts[first])
+    near = np.all((pts[point] >= lo[partner] - reach) & (pts[point] <= hi[partner] + reach), axis=1)
+    point, partner = point[near], partner[near]
+    p, n, c = pts[point], normals[point], coef[partner]
+    t = _nearest_crossings(c, p, n)
+    direction = np.sign(t)[:, None] * n
+    with np.errstate(invalid="ignore"):
+        ok = (np.abs(t) >= _FACING_MIN_PX) & (np.abs(t) <= reach)
+    point, partner, t, direction = point[ok], partner[ok], t[ok], direction[ok]
+    if len(point) == 0:
+        return out
+    # The nearest crossing of each point decides: a band of the other polarity faces it there.
+    order = np.lexsort((np.abs(t), point))
+    point, partner, t, direction = point[order], partner[order], t[order], direction[order]
+    lead = np.concatenate([[True], point[1:] != point[:-1]])
+    point, partner, t, direction = point[lead], partner[lead], t[lead], direction[lead]
+    hit = pts[point] + t[:, None] * normals[point]
+    own = np.einsum("ij,ij->i", gradients[point], direction)
+    other = polarity[partner] * np.einsum("ij,ij->i", _gradients(coef[partner], hit), direction)
+    out[point[own * other < 0]] = True
+    share = np.add.reduceat(out.astype(np.float64), offsets[:-1]) / counts
+    out &= np.repeat(share <= max_share, counts)
+    return out
+
+
+def _gradients(coef: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Unit gradients of ``x^T C x`` at ``pts`` ``(n, 2)``, ``coef`` ``(n, 6)`` per point (zero where it vanishes)."""
+    gx = coef[:, 0] * pts[:, 0] + coef[:, 1] * pts[:, 1] + coef[:, 3]
+    gy = coef[:, 1] * pts[:, 0] + coef[:, 2] * pts[:, 1] + coef[:, 4]
+    grad = np.column_stack([gx, gy])
+    norm = np.hypot(gx, gy)[:, None]
+    return np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
+
+
+def _nearest_crossings(coef: np.ndarray, pts: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Signed ``t`` of the crossing of each row's conic nearest to ``pts + t dirs`` (NaN: none)."""
+    q11, q12, q22, l1, l2, f = coef.T
+    x, y, u, v = pts[:, 0], pts[:, 1], dirs[:, 0], dirs[:, 1]
+    a = q11 * u * u + 2 * q12 * u * v + q22 * v * v
+    b = 2 * (u * (q11 * x + q12 * y + l1) + v * (q12 * x + q22 * y + l2))
+    c = q11 * x * x + 2 * q12 * x * y + q22 * y * y + 2 * (l1 * x + l2 * y) + f
+    disc = b * b - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = np.sqrt(disc)
+        t1 = (-b - root) / (2 * a)
+        t2 = (-b + root) / (2 * a)
+        t = np.where(np.abs(t1) <= np.abs(t2), t1, t2)
+    return np.where((disc >= 0) & (np.abs(a) > 0), t, np.nan)
