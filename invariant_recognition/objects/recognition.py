@@ -114,8 +114,10 @@ class ObjectParams:
     ``sigma_scale``: a measured invariant's first-order sigma, times this,
     widens the model's tolerance (root sum of squares; sigma units).
     ``max_circles``: at most this many unexplained ellipses (the best
-    supported) are paired as circle candidates (the pairs grow with its
-    square).  ``min_face_score``: plane detections scoring below this are
+    supported) are paired as circle candidates: a frame's clutter has many
+    ellipses better supported than two small discs, so the limit must
+    reach past them; the pairs grow with its square (their lookup rows
+    are vectorised, the ellipses' circle poses are the cost).  ``min_face_score``: plane detections scoring below this are
     not used as faces (verification score).  ``max_face_disagreement_deg``:
     the object rotations that two label faces imply (each face's pose with
     the model's face pose) may differ by at most this, degrees; the
@@ -130,7 +132,7 @@ class ObjectParams:
     sigma_scale: float = 3.0
     max_sigma_ratio: float = 1.0
     max_face_disagreement_deg: float = 10.0
-    max_circles: int = 12
+    max_circles: int = 40
     min_face_score: float = 0.0
     max_objects: int = 16
 
@@ -172,7 +174,8 @@ def within_tolerance(
 
     Checked are the invariants that the model defines, the view measures
     and ``tolerances`` names (degrees for ``*_deg`` names, a fraction of the
-    model's value for the others).  The allowed deviation of one invariant
+    model's value for the others; a separation, of at least the centre
+    distance).  The allowed deviation of one invariant
     is ``sqrt(tolerance^2 + (sigma_scale * sigma)^2)``: a measurement that
     the image fixes poorly (a large first-order sigma) is not held to the
     model's tolerance alone; a NaN sigma adds nothing.  None when any
@@ -184,13 +187,31 @@ def within_tolerance(
         if tolerance is None or m is None or not math.isfinite(float(m.value)):
             continue
         sigma = float(m.sigma) if math.isfinite(float(m.sigma)) else 0.0
-        allowed = math.hypot(allowed_deviation(name, float(tolerance), float(value)), sigma_scale * sigma)
+        allowed = math.hypot(allowed_deviation(name, float(tolerance), _reference(name, model)), sigma_scale * sigma)
         deviation = abs(float(m.value) - float(value))
         if not deviation <= allowed:
             return None
         worst = max(worst, deviation / allowed if allowed > 0 else 0.0)
         checked += 1
     return worst if checked else None
+
+
+def _reference(name: str, model: Mapping[str, float]) -> float:
+    """The model value a relative tolerance of ``name`` is a fraction of.
+
+    The value itself, except that the separation of two planes (and its
+    ratio to the radius) is at least measured against the centre distance
+    (and its ratio to the radius): coplanar faces have a separation of 0,
+    of which no fraction allows any measurement.
+    """
+    value = abs(float(model[name]))
+    d_c = model.get("d_c")
+    if name == "separation" and d_c is not None:
+        return max(value, abs(float(d_c)))
+    ratio = model.get("radius_ratio")
+    if name == "separation_ratio" and ratio:
+        return max(value, 1.0 / abs(float(ratio)))
+    return value
 
 
 def informative(

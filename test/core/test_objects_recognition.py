@@ -261,3 +261,13 @@ def test_clutter_gives_no_objects(base) -> None:
     for index in range(12):
         result = process_frame(still.render(3, index).image, SCENE_INTRINSICS, base)
         assert result.objects == (), index
+
+
+def test_the_separation_of_coplanar_faces_is_held_to_a_fraction_of_the_centre_distance() -> None:
+    # Coplanar faces: a separation of 0 mm, of which 2 % allows nothing; 2 % of d_c = 110 mm allows 2.2 mm.
+    model = {"angle_deg": 0.0, "d_c": 110.0, "separation": 0.0}
+    tolerances = {"angle_deg": 2.0, "d_c": 0.02, "separation": 0.02}
+    seen = {"angle_deg": Measured(0.1, 0.0, 0.0), "d_c": Measured(110.1, 0.0, 0.0), "separation": Measured(0.32, 0.0, 0.0)}
+    assert within_tolerance(seen, model, tolerances) == pytest.approx(0.32 / 2.2)
+    off = dict(seen, separation=Measured(2.5, 0.0, 0.0))
+    assert within_tolerance(off, model, tolerances) is None
