@@ -59,7 +59,6 @@ from ..detection.detector import FittedConic
 from ..errors import GeometryError, InputError
 from ..model_file import UNIT_IN_METRES, scale_conic
 from ..pose.homography import PlanePose
-from ..pose.circle import circle_poses
 from ..recognition.recognizer import Detection, ModelSource
 from .euclidean import (EuclideanMeasurement, LabelView, Measured, allowed_deviation, choose_solution,
                         circle_pair_solutions, parallel_circles, plane_angle)
@@ -67,7 +66,7 @@ from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
 from .model_file import ObjectSpec
 
 __all__ = ["CHOICE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams", "within_tolerance",
-           "informative", "recognize_objects"]
+           "informative", "UnitCircle", "unit_circles", "recognize_objects"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +121,11 @@ class ObjectParams:
     the object rotations that two label faces imply (each face's pose with
     the model's face pose) may differ by at most this, degrees; the
     invariants do not see a label turned in its own plane, this does.
+    ``circle_reach``: two ellipses are paired only when their centres lie
+    at most this many times the sum of their semi-major axes apart
+    (dimensionless; ``inf``: every pair): the circles of one object lie
+    close together for their size, as the conics of one label do
+    (``FrameParams.pair_reach``, the same default).
     ``max_sigma_ratio``: a view whose angle between the planes or radius
     ratio has a first-order sigma beyond this many times the model's
     tolerance cannot tell the object from others and is not accepted
@@ -133,6 +137,7 @@ class ObjectParams:
     max_sigma_ratio: float = 1.0
     max_face_disagreement_deg: float = 10.0
     max_circles: int = 40
+    circle_reach: float = 3.5
     min_face_score: float = 0.0
     max_objects: int = 16
 
@@ -141,6 +146,8 @@ class ObjectParams:
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:
             raise InputError(f"max_circles must be an integer >= 0 (ellipses), got {self.max_circles!r}")
+        if not self.circle_reach > 0:
+            raise InputError(f"circle_reach must be a positive number (or inf), got {self.circle_reach!r}")
         if not (math.isfinite(self.max_sigma_ratio) and self.max_sigma_ratio > 0):
             raise InputError(f"max_sigma_ratio must be a finite number > 0, got {self.max_sigma_ratio!r}")
         if not 0.0 < self.max_face_disagreement_deg <= 180.0:
@@ -433,7 +440,7 @@ def _circle_objects(detections: Sequence[Detection], conics: Sequence[object], m
     readings that a candidate model chooses are measured in full.
     """
     free = _circle_candidates(detections, conics, mats, params.max_circles)
-    planes, pairs, rows = _circle_rows(free, mats, K)
+    planes, pairs, rows = _circle_rows(free, mats, K, params.circle_reach)
     if not len(rows):
         return []
     hits = model_base.circle_objects(rows)
@@ -449,32 +456,77 @@ def _circle_objects(detections: Sequence[Detection], conics: Sequence[object], m
     return out
 
 
-class _UnitCircle(NamedTuple):
+class UnitCircle(NamedTuple):
     """The two planes of one image ellipse seen as a circle of unit radius (camera frame)."""
 
     normals: np.ndarray  # (2, 3) unit normals of the two solutions
     centres: np.ndarray  # (2, 3) their circle centres, in units of the radius
 
 
-def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray) -> tuple[
-        dict[int, _UnitCircle], list[tuple[int, int]], np.ndarray]:
+def unit_circles(conics: Sequence[np.ndarray], K: np.ndarray) -> list[UnitCircle | None]:
+    """Both planes of each image ellipse seen as a circle of unit radius, all at once (Appendix A).
+
+    The batched form of :func:`invariant_recognition.pose.circle.circle_poses`
+    (same solutions, same order: normals pointing away from the camera,
+    centres in units of the radius), for the many ellipses of a cluttered
+    frame.  ``conics``: 3x3 ellipses in undistorted pixels; ``K``: 3x3
+    camera matrix, pixels.  None for a conic that is no real ellipse, whose
+    cone is not a real elliptic cone or whose centre would lie behind the
+    camera.
+    """
+    if not len(conics):
+        return []
+    cones = np.einsum("ji,njk,kl->nil", K, np.array(conics, dtype=float), K)
+    cones /= np.linalg.norm(cones, axis=(1, 2))[:, None, None]
+    cones[np.linalg.det(cones) > 0] *= -1.0
+    vals, vecs = np.linalg.eigh(cones)
+    lam_c, lam_b, lam_a = vals[:, 0], vals[:, 1], vals[:, 2]
+    e_c, e_a = vecs[:, :, 0], vecs[:, :, 2]
+    e_c = np.where(e_c[:, 2:3] < 0, -e_c, e_c)
+    ok = (lam_c < 0) & (lam_b > 0) & np.isfinite(vals).all(axis=1)
+    real = np.zeros(len(cones), dtype=bool)
+    real[np.asarray(ellipse_rows(np.array(conics, dtype=float))[0], dtype=int)] = True
+    ok &= real  # the image of a circle is an ellipse (a hyperbola's cone is real too)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.sqrt((lam_b - lam_c) / (lam_a - lam_c))
+        sin = np.sqrt(np.maximum(0.0, (lam_a - lam_b) / (lam_a - lam_c)))
+        depth = lam_b / np.sqrt(-lam_a * lam_c)
+        shift = depth * cos * (lam_a - lam_c) / lam_b
+    out: list[UnitCircle | None] = []
+    for k in range(len(cones)):
+        if not ok[k]:
+            out.append(None)
+            continue
+        normals, centres = [], []
+        for s_k in (sin[k], -sin[k]):
+            away = cos[k] * e_c[k] + s_k * e_a[k]
+            along = cos[k] * e_a[k] - s_k * e_c[k]
+            normals.append(away / np.linalg.norm(away))
+            centres.append(depth[k] * away - s_k * shift[k] * along)
+        out.append(UnitCircle(np.array(normals), np.array(centres))
+                   if min(c[2] for c in centres) > 0 and np.isfinite(centres).all() else None)
+    return out
+
+
+def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray, reach: float) -> tuple[
+        dict[int, UnitCircle], list[tuple[int, int]], np.ndarray]:
     """``(planes, pairs, rows)``: each ``free`` ellipse's two planes as a unit circle, and for every pair of
-    them and each of its four solutions the pair and ``(angle_deg, radius_ratio)`` with unit radii (the
-    angle between the two normals folded to [0, 90] degrees, one over the centre distance).  An ellipse
-    that is no view of a circle gives no planes, and solutions whose centres coincide no row."""
-    planes: dict[int, _UnitCircle] = {}
-    for i in free:
-        try:
-            poses = circle_poses(K, mats[i], 1.0)
-        except GeometryError:
-            continue  # seen edge-on, or no proper ellipse
-        planes[i] = _UnitCircle(np.array([p.R[:, 2] for p in poses]), np.array([p.t for p in poses]))
+    them within ``reach`` (:attr:`ObjectParams.circle_reach`) and each of its four solutions the pair and
+    ``(angle_deg, radius_ratio)`` with unit radii (the angle between the two normals folded to [0, 90]
+    degrees, one over the centre distance).  An ellipse that is no view of a circle gives no planes, and
+    solutions whose centres coincide no row."""
+    planes = {i: p for i, p in zip(free, unit_circles([mats[i] for i in free], K)) if p is not None}
     index = sorted(planes)
     if len(index) < 2:
         return planes, [], np.zeros((0, 2))
     n = np.array([planes[i].normals for i in index])  # (m, 2, 3)
     c = np.array([planes[i].centres for i in index])
     first, second = np.triu_indices(len(index), 1)
+    if math.isfinite(reach):
+        shapes = ellipse_rows(np.array([mats[i] for i in index]))[1]  # every one a real ellipse (unit_circles)
+        apart = np.hypot(*(shapes[first, :2] - shapes[second, :2]).T)
+        near = apart <= reach * (shapes[first, 2] + shapes[second, 2])
+        first, second = first[near], second[near]
     n1, n2 = n[first][:, :, None], n[second][:, None, :]  # (p, 2, 1, 3), (p, 1, 2, 3): the four combinations
     dot = np.abs(np.sum(n1 * n2, axis=-1))
     cross = np.linalg.norm(np.cross(n1, n2), axis=-1)
@@ -487,7 +539,7 @@ def _circle_rows(free: Sequence[int], mats: list[np.ndarray], K: np.ndarray) -> 
     return planes, pairs, rows
 
 
-def _closed_form(first: _UnitCircle, second: _UnitCircle, r1: float, r2: float,
+def _closed_form(first: UnitCircle, second: UnitCircle, r1: float, r2: float,
                  parallel: bool) -> list[EuclideanMeasurement]:
     """The four solutions of two circles of radii ``r1``, ``r2`` (model units) without sigmas, or the one
     whose normals are nearest parallel when ``parallel``; NaN sigmas and focal rates."""
@@ -504,7 +556,7 @@ def _closed_form(first: _UnitCircle, second: _UnitCircle, r1: float, r2: float,
     return out
 
 
-def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int, _UnitCircle],
+def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int, UnitCircle],
                    mats: list[np.ndarray], covs: list[np.ndarray | None], K: np.ndarray,
                    params: ObjectParams) -> ObjectDetection | None:
     """The best agreeing reading of the ellipse ``pair`` as two circle faces of ``spec``, or None.

@@ -25,7 +25,9 @@ from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameResult, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.objects.euclidean import Measured
-from invariant_recognition.objects.recognition import ObjectParams, informative, recognize_objects, within_tolerance
+from invariant_recognition.objects.recognition import (ObjectParams, informative, recognize_objects, unit_circles,
+                                                       within_tolerance)
+from invariant_recognition.pose.circle import circle_poses
 from invariant_recognition.pose.homography import PlanePose
 from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_item,
                                                     model_specs, object_spec)
@@ -219,6 +221,7 @@ def test_a_detection_must_index_the_frames_conics(base) -> None:
     ("max_circles", True, "max_circles must be an integer >= 0"),
     ("max_face_disagreement_deg", 0.0, r"max_face_disagreement_deg must be in \(0, 180\]"),
     ("max_sigma_ratio", 0.0, "max_sigma_ratio must be a finite number > 0"),
+    ("circle_reach", 0.0, r"circle_reach must be a positive number \(or inf\)"),
     ("min_face_score", 1.5, r"min_face_score must be in \[0, 1\]"),
     ("max_objects", 0, "max_objects must be a positive integer"),
 ])
@@ -271,3 +274,19 @@ def test_the_separation_of_coplanar_faces_is_held_to_a_fraction_of_the_centre_di
     assert within_tolerance(seen, model, tolerances) == pytest.approx(0.32 / 2.2)
     off = dict(seen, separation=Measured(2.5, 0.0, 0.0))
     assert within_tolerance(off, model, tolerances) is None
+
+
+def test_unit_circles_are_circle_poses_all_at_once(base) -> None:
+    # The rendered discs of circles_eq_45 and the frame's other ellipses: both solutions of each, as circle_poses
+    # gives them for a unit radius; a hyperbola has none.
+    image, _ = _view("circles_eq_45", 0)
+    result = process_frame(image, INTRINSICS, base)
+    ellipses = [c.matrix for c in result.conics if c.ellipse is not None]
+    hyperbola = np.diag([1.0, -1.0, -100.0])
+    found = unit_circles([*ellipses, hyperbola], INTRINSICS.K)
+    assert len(ellipses) >= 2 and found[-1] is None
+    for conic, planes in zip(ellipses, found):
+        assert planes is not None
+        for k, pose in enumerate(circle_poses(INTRINSICS.K, conic, 1.0)):
+            np.testing.assert_allclose(planes.normals[k], pose.R[:, 2], atol=1e-9)
+            np.testing.assert_allclose(planes.centres[k], pose.t, rtol=1e-9, atol=1e-12)
