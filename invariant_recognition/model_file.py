@@ -42,6 +42,7 @@ from .conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
 from .errors import GeometryError, ModelFileError, shown
 from .shape.model_file import KIND as POINT_SET
 from .shape.model_file import PointSetSpec, parse_point_set
+from ._fields import number, required
 from .yaml_text import load_model_yaml
 
 if TYPE_CHECKING:
@@ -136,11 +137,11 @@ def parse_model(mapping: Any, source: str | None = None) -> ModelSpec:
         raise ModelFileError(f"{where}: version: unsupported model file version {version!r} (this reads {MODEL_FILE_VERSION})")
     if mapping.get("kind", "conics") != "conics":
         raise ModelFileError(f"{where}: kind: a conic model's kind is 'conics' (or none), got {shown(mapping.get('kind'))}")
-    label = _required(mapping, "label", where)
-    units = _required(mapping, "units", where)
+    label = required(mapping, "label", where)
+    units = required(mapping, "units", where)
     frame = mapping.get("frame", "plane")
     _check_header(label, units, frame, where)
-    entries = _required(mapping, "conics", where)
+    entries = required(mapping, "conics", where)
     if not isinstance(entries, list):
         raise ModelFileError(f"{where}: conics: must be a list, got {type(entries).__name__}")
     _check_count(len(entries), where)
@@ -269,24 +270,6 @@ def _check_count(count: int, where: str) -> None:
                              f"indexed by every pair of its conics)")
 
 
-def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:
-    if key not in mapping:
-        raise ModelFileError(f"{where}: {key}: missing required field")
-    return mapping[key]
-
-
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ModelFileError(f"{where}: must be a number, got {shown(value)}")
-    try:
-        out = float(value)
-    except OverflowError:  # an integer beyond float64
-        out = math.inf
-    if not math.isfinite(out):
-        raise ModelFileError(f"{where}: must be finite, got {shown(value)}")
-    return out
-
-
 def _length(value: float, where: str, *, semi_axis: bool = False) -> float:
     """``value`` if it is a length the model base can compute with (see :data:`MAX_LENGTH`)."""
     if abs(value) > MAX_LENGTH:
@@ -315,7 +298,7 @@ def _parse_ellipse(value: Any, where: str) -> np.ndarray:
     for key in _ELLIPSE_KEYS:
         if key not in value:
             raise ModelFileError(f"{where}.{key}: missing required field")
-        params[key] = _number(value[key], f"{where}.{key}")
+        params[key] = number(value[key], f"{where}.{key}")
     for key in ("a", "b"):
         if params[key] <= 0:
             raise ModelFileError(f"{where}.{key}: semi-axis must be positive, got {params[key]!r}")
@@ -328,7 +311,7 @@ def _parse_ellipse(value: Any, where: str) -> np.ndarray:
 def _parse_matrix(value: Any, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in value):
         raise ModelFileError(f"{where}: must be a 3x3 list of lists, got {value!r}")
-    mat = np.array([[_number(v, f"{where}[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(value)])
+    mat = np.array([[number(v, f"{where}[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(value)])
     return _check_matrix(mat, where)[0]
 
 

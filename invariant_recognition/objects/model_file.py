@@ -47,6 +47,7 @@ import yaml
 from ..errors import ModelFileError, shown
 from ..model_file import MAX_LENGTH, MIN_SEMI_AXIS, UNIT_IN_METRES
 from ..pose.homography import PlanePose
+from .._fields import kind_header, number, required
 from ..yaml_text import load_model_yaml
 from .geometry import INVARIANT_NAMES, FacePairInvariants, face_pair_invariants
 
@@ -198,23 +199,11 @@ def parse_object(mapping: Any, source: str | None = None) -> ObjectSpec:
     ``source`` names it in error messages and is kept as provenance.
     """
     where = source if source is not None else "<model>"
-    if not isinstance(mapping, Mapping):
-        raise ModelFileError(f"{where}: a model file must be a mapping, got {type(mapping).__name__}")
-    unknown = sorted(str(k) for k in mapping if k not in _KEYS)
-    if unknown:
-        raise ModelFileError(f"{where}: unknown field(s) {', '.join(unknown)}")
-    version = mapping.get("version", VERSION)
-    if isinstance(version, bool) or version != VERSION:
-        raise ModelFileError(f"{where}: version: unsupported object model version {shown(version)} (this reads {VERSION})")
-    if mapping.get("kind") != KIND:
-        raise ModelFileError(f"{where}: kind: must be {KIND!r}, got {shown(mapping.get('kind'))}")
-    label = _required(mapping, "label", where)
-    if not isinstance(label, str) or not label.strip():
-        raise ModelFileError(f"{where}: label: must be a non-empty string, got {shown(label)}")
-    units = _required(mapping, "units", where)
+    label = kind_header(mapping, where, _KEYS, KIND, VERSION, "object model")
+    units = required(mapping, "units", where)
     if units not in UNIT_IN_METRES:
         raise ModelFileError(f"{where}: units: must be one of {', '.join(UNIT_IN_METRES)}, got {shown(units)}")
-    entries = _required(mapping, "faces", where)
+    entries = required(mapping, "faces", where)
     if not isinstance(entries, list):
         raise ModelFileError(f"{where}: faces: must be a list, got {type(entries).__name__}")
     if not MIN_FACES <= len(entries) <= MAX_FACES:
@@ -286,28 +275,10 @@ def checked_object(spec: ObjectSpec) -> ObjectSpec:
     return replace(parse_object(mapping, where), source=spec.source)
 
 
-def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:
-    if key not in mapping:
-        raise ModelFileError(f"{where}: {key}: missing required field")
-    return mapping[key]
-
-
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ModelFileError(f"{where}: must be a number, got {shown(value)}")
-    try:
-        out = float(value)
-    except OverflowError:  # an integer beyond float64
-        out = math.inf
-    if not math.isfinite(out):
-        raise ModelFileError(f"{where}: must be finite, got {shown(value)}")
-    return out
-
-
 def _vector(value: Any, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != 3:
         raise ModelFileError(f"{where}: must be a list of three numbers, got {shown(value)}")
-    return np.array([_number(v, f"{where}[{k}]") for k, v in enumerate(value)])
+    return np.array([number(v, f"{where}[{k}]") for k, v in enumerate(value)])
 
 
 def _parse_face(entry: Any, where: str) -> FaceSpec:
@@ -316,7 +287,7 @@ def _parse_face(entry: Any, where: str) -> FaceSpec:
     unknown = sorted(str(k) for k in entry if k not in _FACE_KEYS)
     if unknown:
         raise ModelFileError(f"{where}: unknown field(s) {', '.join(unknown)}")
-    name = _required(entry, "name", where)
+    name = required(entry, "name", where)
     if not isinstance(name, str) or not name.strip():
         raise ModelFileError(f"{where}.name: must be a non-empty string, got {shown(name)}")
     has_label, has_circle = "label" in entry, "circle" in entry
@@ -331,10 +302,10 @@ def _parse_face(entry: Any, where: str) -> FaceSpec:
             raise ModelFileError(f"{where}.label: must be a non-empty string, got {shown(label)}")
     else:
         radius = _parse_circle(entry["circle"], f"{where}.circle")
-    position = _vector(_required(entry, "position", where), f"{where}.position")
+    position = _vector(required(entry, "position", where), f"{where}.position")
     if np.abs(position).max() > MAX_LENGTH:
         raise ModelFileError(f"{where}.position: beyond the largest coordinate of {MAX_LENGTH:g} units, got {position.tolist()}")
-    rotation = _parse_rotation(_required(entry, "rotation", where), f"{where}.rotation")
+    rotation = _parse_rotation(required(entry, "rotation", where), f"{where}.rotation")
     for array in (rotation, position):
         array.setflags(write=False)  # a spec is shared (e.g. by the model base's index): read-only
     return FaceSpec(name, rotation, position, label, radius)
@@ -343,7 +314,7 @@ def _parse_face(entry: Any, where: str) -> FaceSpec:
 def _parse_circle(value: Any, where: str) -> float:
     if not isinstance(value, Mapping) or set(value) != {"radius"}:
         raise ModelFileError(f"{where}: must be a mapping with one field, radius, got {shown(value)}")
-    radius = _number(value["radius"], f"{where}.radius")
+    radius = number(value["radius"], f"{where}.radius")
     if not MIN_SEMI_AXIS <= radius <= MAX_LENGTH:
         raise ModelFileError(f"{where}.radius: must be from {MIN_SEMI_AXIS:g} to {MAX_LENGTH:g} units, got {radius!r}")
     return radius
@@ -356,7 +327,7 @@ def _parse_rotation(value: Any, where: str) -> np.ndarray:
         rows = value["matrix"]
         if not isinstance(rows, list) or len(rows) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in rows):
             raise ModelFileError(f"{where}.matrix: must be a 3x3 list of lists, got {shown(rows)}")
-        mat = np.array([[_number(v, f"{where}.matrix[{i}][{j}]") for j, v in enumerate(row)]
+        mat = np.array([[number(v, f"{where}.matrix[{i}][{j}]") for j, v in enumerate(row)]
                         for i, row in enumerate(rows)])
         departure = float(np.abs(mat.T @ mat - np.eye(3)).max())
         if departure > _ROTATION_TOL:
@@ -369,7 +340,7 @@ def _parse_rotation(value: Any, where: str) -> np.ndarray:
     axis = _vector(value["axis"], f"{where}.axis")
     if not np.linalg.norm(axis) > 0:
         raise ModelFileError(f"{where}.axis: must be a non-zero vector, got {axis.tolist()}")
-    angle = _number(value["angle_deg"], f"{where}.angle_deg")
+    angle = number(value["angle_deg"], f"{where}.angle_deg")
     return rotation_from_axis_angle(axis, angle)
 
 
@@ -381,7 +352,7 @@ def _parse_tolerances(value: Any, where: str) -> dict[str, float]:
         raise ModelFileError(f"{where}: unknown invariant(s) {', '.join(unknown)} (known: {', '.join(INVARIANT_NAMES)})")
     tolerances = dict(DEFAULT_TOLERANCES)
     for name, given in value.items():
-        tolerance = _number(given, f"{where}.{name}")
+        tolerance = number(given, f"{where}.{name}")
         unit = "degrees" if TOLERANCE_KINDS[name] == "angle" else "of the model value"
         if not 0 < tolerance <= MAX_TOLERANCES[name]:
             raise ModelFileError(f"{where}.{name}: must be above 0 and at most {MAX_TOLERANCES[name]:g} ({unit}), "

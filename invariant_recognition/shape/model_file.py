@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from ..errors import ModelFileError, shown
+from .._fields import kind_header, required
 from ..yaml_text import load_model_yaml
 from .rigid import PROJECTIONS
 from .tracks import Basis
@@ -83,30 +84,18 @@ class PointSetSpec:
 def parse_point_set(mapping: Any, source: str | None = None) -> PointSetSpec:
     """Validate a decoded point-set model file and build its :class:`PointSetSpec`."""
     where = source if source is not None else "<model>"
-    if not isinstance(mapping, Mapping):
-        raise ModelFileError(f"{where}: a model file must be a mapping, got {type(mapping).__name__}")
-    unknown = sorted(str(k) for k in mapping if k not in _KEYS)
-    if unknown:
-        raise ModelFileError(f"{where}: unknown field(s) {', '.join(unknown)}")
-    version = mapping.get("version", VERSION)
-    if isinstance(version, bool) or version != VERSION:
-        raise ModelFileError(f"{where}: version: unsupported point-set model version {version!r} (this reads {VERSION})")
-    if mapping.get("kind") != KIND:
-        raise ModelFileError(f"{where}: kind: must be {KIND!r}, got {shown(mapping.get('kind'))}")
-    label = _required(mapping, "label", where)
-    if not isinstance(label, str) or not label.strip():
-        raise ModelFileError(f"{where}: label: must be a non-empty string, got {shown(label)}")
-    units = _required(mapping, "units", where)
+    label = kind_header(mapping, where, _KEYS, KIND, VERSION, "point-set model")
+    units = required(mapping, "units", where)
     if not isinstance(units, str) or not units.strip():
         raise ModelFileError(f"{where}: units: must be a non-empty string, got {shown(units)}")
     projection = mapping.get("projection", "weak_perspective")
     if projection not in PROJECTIONS:
         raise ModelFileError(f"{where}: projection: must be one of {', '.join(PROJECTIONS)}, got {shown(projection)}")
-    b = _matrix(_required(mapping, "points", where), None, f"{where}: points")
+    b = _matrix(required(mapping, "points", where), None, f"{where}: points")
     if not 4 <= len(b) <= MAX_POINTS:
         raise ModelFileError(f"{where}: points: a model holds 4 to {MAX_POINTS} points, got {len(b)}")
-    basis = _basis(_required(mapping, "basis", where), len(b), f"{where}: basis")
-    B = _matrix(_required(mapping, "B", where), 3, f"{where}: B")
+    basis = _basis(required(mapping, "basis", where), len(b), f"{where}: basis")
+    B = _matrix(required(mapping, "B", where), 3, f"{where}: B")
     if B.shape != (3, 3):
         raise ModelFileError(f"{where}: B: must be 3x3, got {B.shape[0]} rows")
     if not np.allclose(B, B.T, rtol=1e-9, atol=1e-12 * np.abs(B).max()):
@@ -144,12 +133,6 @@ def dump_point_set_file(spec: PointSetSpec, path: str | os.PathLike[str]) -> Non
     """Write ``spec`` to ``path`` as YAML that :func:`load_point_set_file` reads back exactly."""
     with open(path, "w", encoding="utf-8") as stream:
         yaml.safe_dump(point_set_to_mapping(spec), stream, sort_keys=False, default_flow_style=None)
-
-
-def _required(mapping: Mapping[str, Any], key: str, where: str) -> Any:
-    if key not in mapping:
-        raise ModelFileError(f"{where}: {key}: missing")
-    return mapping[key]
 
 
 def _matrix(value: Any, columns: int | None, where: str) -> np.ndarray:
