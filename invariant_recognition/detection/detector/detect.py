@@ -15,6 +15,7 @@ from .builder import Builder
 from .chains import fit_chains
 from .params import DetectorParams
 from .records import ConicDetections, empty_detections
+from .straight_ends import trim_straight_ends
 
 __all__ = ["detect_conics"]
 
@@ -51,6 +52,8 @@ def detect_conics(
     blur_var = edgels.sigma**2 + 1.0 / 12.0 + params.optics_blur_sigma**2 if params.curvature_correction else 0.0
     builder = Builder(positions, blur_var, params.fit)
     fit_chains(edgels, chains, positions, params, builder)
+    if params.trim_straight_ends:
+        trim_straight_ends(builder, params)
     if params.merge_duplicates:
         builder.merge_duplicates(params.fit)
     builder.verify_arcs(edgels.normals, measured, params)

@@ -73,6 +73,11 @@ class DetectorParams:
     edgels bright inside, or dark inside) and is at most 5 times as long
     as wide; each arc is used once, and a union that repeats an exact
     ellipse already found (other than its own arcs) is left out.
+
+    ``trim_straight_ends``: cut the straight runs off the ends of general
+    curves and take what is left when it is an exact conic (an outline that
+    runs on, at an obtuse angle, into the straight edge of a card in front
+    of it; see :func:`.straight_ends.trim_straight_ends`).
     """
 
     edges: EdgeParams = field(default_factory=EdgeParams)
@@ -88,6 +93,7 @@ class DetectorParams:
     max_normal_error_deg: float = 10.0
     min_normal_agreement: float = 0.85
     group_arcs: bool = True
+    trim_straight_ends: bool = True
 
     def __post_init__(self) -> None:
         if self.min_side < 3:
