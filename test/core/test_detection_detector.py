@@ -26,6 +26,7 @@ from invariant_recognition.detection.detector import ConicDetections, DetectorPa
 from invariant_recognition.detection.detector.curvature import near_facing_edges
 from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
 from invariant_recognition.detection.detector.evidence import arc_coverage_deg, arc_evidence, polarity_share
+from invariant_recognition.detection.detector.straight_ends import straight_end_lengths
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.detection.fitting import fit_conic, geometric_distances
@@ -364,6 +365,42 @@ def test_half_covered_ellipse_whose_clean_arc_is_exact_is_grouped_with_the_arc_b
     assert 0.5 <= truth.visible_fraction <= 0.7
     (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 5.0]
     _assert_grouped_fit(found, truth.ellipse)
+
+
+def test_outline_that_runs_on_into_a_cards_straight_edge_is_cut_to_its_arc() -> None:
+    """Frame 10 of the occluded class, seed 3: a blank card covers about 40 % of pair_12's second
+    ellipse (b = 11.6 px); at one end the visible arc meets the card's edge at an obtuse angle, so
+    arc and edge are one chain with no corner, a general curve.  Cut off, the straight edge leaves
+    the arc, an exact ellipse within a quarter px of the truth (fitted to the edgels as measured)."""
+    frame = scene_class("occluded").render(3, 10)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_12").conics[1]
+    assert 0.5 <= truth.visible_fraction <= 0.7
+    untrimmed = detect_conics(frame.image, SCENE_INTRINSICS, DetectorParams(trim_straight_ends=False))
+    assert [c for c in untrimmed.exact if _shape_error(c, truth.ellipse) <= 1.0] == []
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    assert _shape_error(found, truth.ellipse) <= 0.25
+
+
+def test_straight_end_lengths_finds_the_straight_run_at_either_end_of_a_curve() -> None:
+    """A 30-edgel line joined (tangentially, no corner) to an arc of radius 20 px: the head is the line
+    and 4 edgels beyond it (a 12-edgel window is straight while it holds at most a few arc edgels);
+    the arc's end is not straight.  Reversed, the tail.  A whole arc, and a line too short to be a run
+    (12 edgels), have no straight end."""
+    rng = np.random.default_rng(5)
+    line = np.c_[np.arange(-30.0, 0.0), np.zeros(30)]
+    t = np.arange(1, 41) / 20.0
+    arc = np.c_[20 * np.sin(t), 20 * (1 - np.cos(t))]
+    curve = np.concatenate([line, arc]) + rng.normal(0.0, 0.03, (70, 2))
+    short = np.concatenate([line[-12:], arc]) + rng.normal(0.0, 0.03, (52, 2))
+    sets = [curve, curve[::-1], arc, short]
+    offsets = np.concatenate([[0], np.cumsum([len(s) for s in sets])])
+    head, tail = straight_end_lengths(np.concatenate(sets), offsets)
+    # Where the straight windows stop depends on how much arc a window takes in before its RMS reaches
+    # the limit: 30 line edgels plus 2 to 5 of the arc, plus the 4-edgel margin.
+    assert 34 <= head[0] <= 39 and tail[0] == 0
+    assert head[1] == 0 and 34 <= tail[1] <= 39
+    assert head[2] == 0 and tail[2] == 0
+    assert head[3] == 0 and tail[3] == 0
 
 
 def test_arc_coverage_counts_the_10_degree_bins_of_the_parametric_angle_holding_edgels() -> None:
