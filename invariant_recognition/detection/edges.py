@@ -424,7 +424,7 @@ _MIN_PROFILE_SAMPLES = 6
 _MAX_RELOCATION_PX = 1.5
 # Largest std (px) of a relocated edgel's position for it to be reliable, and the least noise (grey
 # levels: 8-bit quantisation and more) assumed for that std.
-_RELIABLE_PX = 0.15
+_RELIABLE_PX = 0.25
 _MIN_NOISE = 0.5
 
 

@@ -381,6 +381,17 @@ def test_outline_that_runs_on_into_a_cards_straight_edge_is_cut_to_its_arc() -> 
     assert _shape_error(found, truth.ellipse) <= 0.25
 
 
+def test_ellipse_on_a_clipped_white_background_is_found_from_its_relocated_edgels() -> None:
+    """Frame 23 of the lighting class, seed 3: pair_05's second ellipse (b = 10.5 px) lies on a
+    background clipped at 255 grey levels all round, so every edgel of its outline is relocated by the
+    clipped-step fit; with a step of about 100 grey levels the fitted centre's std is a few tenths of a
+    px at most, and the edgels that keep the outline one chain must count as reliable."""
+    frame = scene_class("lighting").render(3, 23)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_05").conics[1]
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    assert _shape_error(found, truth.ellipse) <= 0.35
+
+
 def test_straight_end_lengths_finds_the_straight_run_at_either_end_of_a_curve() -> None:
     """A 30-edgel line joined (tangentially, no corner) to an arc of radius 20 px: the head is the line
     and 4 edgels beyond it (a 12-edgel window is straight while it holds at most a few arc edgels);
