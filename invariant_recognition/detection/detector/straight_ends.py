@@ -35,9 +35,6 @@ _MIN_STRAIGHT = 16
 _MARGIN = 4
 # Edgels left out at the end of a cut curve that is not straight.
 _END_TRIM = 4
-# Least turning angle (degrees, between chords corner_span edgels long) against a curve's own turning
-# at which it is cut (see _reverse_turn_pieces).
-_REVERSE_TURN_DEG = 15.0
 # A straight run at an end may begin this many windows in from it.
 _END_SLACK = 2
 
@@ -115,60 +112,18 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     tail = np.where(head > 0, np.maximum(tail, _END_TRIM), tail)
     cut = [(n, c[h : len(c) - t]) for n, (c, h, t) in enumerate(zip(curves, head.tolist(), tail.tolist()))
            if (h or t) and len(c) - h - t >= min_len]
-    # Each cut curve, and the pieces of it between reverse turns: candidates, one round of fits.
-    cands: list[tuple[int, np.ndarray]] = []
-    for n, c in cut:
-        cands.append((n, c))
-        cands += [(n, piece) for piece in _reverse_turn_pieces(c, pos, params.curves.corner_span)
-                  if len(piece) >= min_len]
-    if not cands:
+    if not cut:
         return
-    sets = [s for _, s in cands]
+    sets = [s for _, s in cut]
     s_off = np.concatenate([[0], np.cumsum([len(s) for s in sets])]).astype(np.int64)
     flat = np.concatenate(sets)
     bent = line_rms_many(pos.take(flat, axis=0), s_off) >= params.curves.straight_rms
     fits = fit_conics(pos.take(flat, axis=0), s_off, params.fit, covariance=False, screen=True)
-    good = fits.exact(params.fit) & bent
-    # Per general curve, its longest exact candidate.
-    best: dict[int, int] = {}
-    for r in np.nonzero(good)[0].tolist():
-        n = cands[r][0]
-        if n not in best or len(sets[r]) > len(sets[best[n]]):
-            best[n] = r
-    if not best:
+    ok = np.nonzero(fits.exact(params.fit) & bent)[0]
+    if len(ok) == 0:
         return
-    ok = np.array(sorted(best.values()), dtype=np.intp)
-    replaced = [general[cands[r][0]] for r in ok.tolist()]
+    replaced = [general[cut[r][0]] for r in ok.tolist()]
     builder.fits = [e for e in builder.fits if not any(e is x for x in replaced)]
     for e in replaced:
         builder.edgel_curve[builder.curves[e.curve_id]] = -1  # the cut-off ends belong to no curve
     builder.add_many([sets[r] for r in ok.tolist()], fits, ok, "exact")
-
-
-def _reverse_turn_pieces(curve: np.ndarray, pos: np.ndarray, span: int) -> list[np.ndarray]:
-    """The pieces of ``curve`` between its reverse turns, each less ``_END_TRIM`` edgels at a cut.
-
-    An elliptic arc turns one way all along; where the chain leaves it
-    for an occluder's edge it turns the other way, at an angle too blunt
-    to be a corner.  A reverse turn: a run of points whose turning angle
-    (between the chords ``span`` edgels back and ahead, as for corners)
-    is at least ``_REVERSE_TURN_DEG`` against the curve's overall turning;
-    the curve is cut at each run's sharpest point.  Empty when there is
-    none.
-    """
-    n = len(curve)
-    if n <= 2 * span:
-        return []
-    pts = pos.take(curve, axis=0)
-    v1 = pts[span:-span] - pts[: -2 * span]
-    v2 = pts[2 * span :] - pts[span:-span]
-    turn = np.arctan2(v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0], np.einsum("ij,ij->i", v1, v2))
-    reverse = -np.sign(turn.sum()) * turn >= np.radians(_REVERSE_TURN_DEG)
-    if not reverse.any():
-        return []
-    flags = np.concatenate([[0], reverse.astype(np.int8), [0]])
-    starts, stops = np.nonzero(np.diff(flags) == 1)[0], np.nonzero(np.diff(flags) == -1)[0]
-    cuts = [span + a + int(np.argmax(np.abs(turn[a:b]))) for a, b in zip(starts.tolist(), stops.tolist())]
-    bounds = [0] + cuts + [n]
-    return [curve[lo + (_END_TRIM if lo else 0) : hi - (_END_TRIM if hi < n else 0)]
-            for lo, hi in zip(bounds[:-1], bounds[1:]) if hi - lo > 2 * _END_TRIM]
