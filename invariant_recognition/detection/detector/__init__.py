@@ -13,6 +13,10 @@
    affine-invariant fit of §III-B (``kind="invariant_fit"``) when
    ``params.invariant_fits`` (a rectangle's outline breaks into four
    straight sides and gives nothing);
+   with ``params.trim_straight_ends``, a general curve with a straight run
+   at an end (an outline that runs on, at an obtuse angle, into the
+   straight edge of a card in front of it) is cut to what lies between the
+   runs, which replaces it when it is an exact conic;
 5. exact conics are refitted to their edgels corrected for the smoothing's
    bias (see ``DetectorParams.curvature_correction``): the pull toward the
    centre of curvature, and on thin ellipses the push apart of the two
@@ -46,6 +50,7 @@ per-set moments.
 
 The package, by stage: :mod:`.detect` (the driver), :mod:`.chains` (the
 fitting rounds over the chains), :mod:`.curvature` (step 5's correction),
+:mod:`.straight_ends` (step 4's straight ends),
 :mod:`.builder` (the frame's curves and conics, duplicates merged, step 7's
 check), :mod:`.evidence` (the arc evidence), :mod:`.arcs` (step 8),
 :mod:`.ellipses` (ellipse rows and their comparison); :mod:`.params` and

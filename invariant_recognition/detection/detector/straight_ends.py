@@ -107,7 +107,7 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     pos = builder.positions
     head, tail = straight_end_lengths(pos.take(np.concatenate(curves), axis=0), offsets)
     # The other end of a curve cut at one end is often the arc's other meeting with the edge (at a
-    # corner): it loses its last _MARGIN edgels too.
+    # corner): it loses its last _END_TRIM edgels too.
     head = np.where(tail > 0, np.maximum(head, _END_TRIM), head)
     tail = np.where(head > 0, np.maximum(tail, _END_TRIM), tail)
     cut = [(n, c[h : len(c) - t]) for n, (c, h, t) in enumerate(zip(curves, head.tolist(), tail.tolist()))
