@@ -36,6 +36,15 @@ is differentiable, and still the spread where an acute angle folds at 0 or
 (an acute angle folding at 0 or 90 degrees) the forward change instead.
 A value whose perturbed configuration is no longer solvable (a circle so
 thin that its noise makes it no ellipse) has ``sigma = inf``.
+
+The covariances describe the edge points' scatter about each conic, not a
+bias common to all of them.  With ``blur_sigma_px`` (the camera blur that
+the detector's curvature correction does not know, px) every conic of both
+planes is also moved at once by its blur step
+(:func:`~..detection.fitting.covariance.blur_bias_step`), both ways: one
+more direction of the sum, common to all conics because one blur moves them
+all (uniform shrinking of round images changes their depths together; the
+ends of thin ellipses move far, and what depends on them says so).
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..conic import conic_from_coefficients
+from ..detection.fitting.covariance import blur_bias_step
 from ..errors import DegenerateConfiguration, GeometryError, InputError
 from ..pose._checks import as_camera_matrix, as_positive
 from ..pose.backprojection import BackProjection, refine_pose
@@ -183,7 +193,7 @@ class _Side:
 
 
 def plane_angle(
-    first: LabelView, second: LabelView, K: np.ndarray, *, sensitivities: bool = True
+    first: LabelView, second: LabelView, K: np.ndarray, *, sensitivities: bool = True, blur_sigma_px: float = 0.0
 ) -> EuclideanMeasurement:
     """Euclidean invariants of the planes of two recognised labels (§V-A).
 
@@ -193,14 +203,17 @@ def plane_angle(
     (``pose.t``); for parallel planes ``theta_u_deg`` is degenerate and
     ``separation`` (metres) is given.  ``sensitivities`` False: sigma and
     focal rate are NaN and the poses are not solved again (a quick look at
-    many pairs).  :class:`CalibrationError` for a bad
+    many pairs).  ``blur_sigma_px``: the unknown camera blur, px, whose
+    common bias enters the sigmas (module docstring; 0: none).
+    :class:`CalibrationError` for a bad
     ``K``; :class:`InputError` for conics or covariances of the wrong shape
-    or not finite, or fewer than two conics per label.
+    or not finite, fewer than two conics per label, or a bad ``blur_sigma_px``.
     """
     k = as_camera_matrix(K)
+    blur = _blur(blur_sigma_px)
     sides = [_label_side(view, name) for view, name in ((first, "first"), (second, "second"))]
     planes = [_Plane(view.pose.R[:, 2].copy(), view.pose.t.copy()) for view in (first, second)]
-    return _measure(sides, k, [(0, 0)], None, None, {(0, 0): planes}, sensitivities)[0]
+    return _measure(sides, k, [(0, 0)], None, None, {(0, 0): planes}, sensitivities, blur)[0]
 
 
 def circle_pair_solutions(
@@ -212,6 +225,7 @@ def circle_pair_solutions(
     covariances: Sequence[np.ndarray | None] = (None, None),
     *,
     sensitivities: bool = True,
+    blur_sigma_px: float = 0.0,
 ) -> tuple[EuclideanMeasurement, ...]:
     """The four solutions (Table VII) of two circles on two planes (§V-B).
 
@@ -221,7 +235,7 @@ def circle_pair_solutions(
     centres and lengths come out in that unit.  ``covariances``: the conics'
     6x6 fitter covariances or None.  ``sensitivities`` False: sigma and
     focal rate NaN, nothing solved again (a quick look-up of many
-    pairs).  Solution ``2 i + j`` takes pose ``i``
+    pairs).  ``blur_sigma_px``: as for :func:`plane_angle`.  Solution ``2 i + j`` takes pose ``i``
     of circle 1 and pose ``j`` of circle 2 (``choice = (i, j)``); pose 0 of
     a circle is the one whose normal has the larger camera-x component.
     ``radius_ratio`` is ``radius1 / d_c``.
@@ -238,7 +252,7 @@ def circle_pair_solutions(
     """
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
     choices = [(i, j) for i in (0, 1) for j in (0, 1)]
-    return tuple(_measure(sides, k, choices, r1, None, None, sensitivities))
+    return tuple(_measure(sides, k, choices, r1, None, None, sensitivities, _blur(blur_sigma_px)))
 
 
 def parallel_circles(
@@ -250,6 +264,7 @@ def parallel_circles(
     covariances: Sequence[np.ndarray | None] = (None, None),
     *,
     sensitivities: bool = True,
+    blur_sigma_px: float = 0.0,
 ) -> EuclideanMeasurement:
     """Two circles on parallel planes (§V-B 2, Table IX): the solution whose normals are nearest parallel.
 
@@ -268,7 +283,7 @@ def parallel_circles(
     angles = [face_pair_invariants(planes[0][i].normal, planes[0][i].centre, planes[1][j].normal,
                                    planes[1][j].centre).values["angle_deg"] for i, j in choices]
     choice = choices[int(np.argmin(angles))]
-    return _measure(sides, k, [choice], r1, True, None, sensitivities)[0]
+    return _measure(sides, k, [choice], r1, True, None, sensitivities, _blur(blur_sigma_px))[0]
 
 
 def allowed_deviation(name: str, tolerance: float, model_value: float) -> float:
@@ -410,6 +425,7 @@ def _measure(
     parallel: bool | None,
     reported: Mapping[tuple[int, int], list[_Plane]] | None = None,
     sensitivities: bool = True,
+    blur_sigma_px: float = 0.0,
 ) -> list[EuclideanMeasurement]:
     """Measurements of ``choices`` (pose index per side) with sigma and focal rate (module docstring).
 
@@ -418,7 +434,8 @@ def _measure(
     choice the planes whose invariants to report instead of the solved ones
     (a label's recognised pose); the sensitivities are those of the solved
     ones.  ``sensitivities`` False: sigma and focal rate NaN, nothing
-    solved again.  All perturbed configurations are evaluated at once
+    solved again.  ``blur_sigma_px`` > 0: also every conic moved by its
+    blur step at once, both ways.  All perturbed configurations are evaluated at once
     (:func:`_invariant_rows`).
     """
     out = []
@@ -448,6 +465,11 @@ def _measure(
                     trial: list[list[_Plane] | None] = list(base_planes)
                     trial[s] = _solved(side, tuple(moved), k, base_planes[s])
                     trials.append(trial)
+        if blur_sigma_px > 0:
+            steps = [[_blur_step(c, blur_sigma_px) for c in side.conics] for side in sides]
+            for sign in (1.0, -1.0):
+                trials.append([_solved(side, tuple(c + sign * SIGMA_STEP * d for c, d in zip(side.conics, steps[s])),
+                                       k, base_planes[s]) for s, side in enumerate(sides)])
     for ch in choices:
         planes = (reported or {}).get(ch, [base_planes[0][ch[0]], base_planes[1][ch[1]]])
         inv = face_pair_invariants(planes[0].normal, planes[0].centre, planes[1].normal, planes[1].centre,
@@ -471,6 +493,24 @@ def _measure(
             values[name] = Measured(float(inv.values[name]), sigma, rate)
         out.append(_measurement(values, inv, planes, ch))
     return out
+
+
+def _blur(value: float) -> float:
+    try:
+        blur = float(value)
+    except (TypeError, ValueError):
+        blur = math.nan
+    if not (math.isfinite(blur) and blur >= 0):
+        raise InputError(f"blur_sigma_px must be a finite number >= 0 px, got {value!r}")
+    return blur
+
+
+def _blur_step(conic: np.ndarray, blur_sigma_px: float) -> np.ndarray:
+    """The 3x3 matrix step of ``conic`` (unit Frobenius) that the unknown blur makes; zero for no real ellipse."""
+    try:
+        return conic_from_coefficients(*blur_bias_step(conic, blur_sigma_px))
+    except GeometryError:
+        return np.zeros((3, 3))
 
 
 def _measurement(

@@ -583,3 +583,53 @@ def test_rms_limit_of_a_non_ellipse_is_exact_rms() -> None:
 def test_bad_size_relative_residual_bounds_are_rejected(field: str, value: float) -> None:
     with pytest.raises(InputError, match=field):
         FitParams(**{field: value})
+
+
+# --- the unknown blur's bias term ---------------------------------------------------------------------------
+
+
+def test_blur_bias_step_of_a_circle_is_its_shrink():
+    """A circle of radius r under blur s shrinks evenly by s^2 / (2 r): the step is that change."""
+    from invariant_recognition.conic import Ellipse, conic_to_coefficients, ellipse_to_matrix
+    from invariant_recognition.detection.fitting.covariance import blur_bias_step
+
+    r, s = 25.0, 1.2
+    circle = ellipse_to_matrix(Ellipse(320.0, 240.0, r, r, 0.0))
+    shrunk = ellipse_to_matrix(Ellipse(320.0, 240.0, r - s * s / (2 * r), r - s * s / (2 * r), 0.0))
+    base = conic_to_coefficients(circle / np.linalg.norm(circle))
+    moved = conic_to_coefficients(shrunk / np.linalg.norm(shrunk))
+    moved = moved if moved @ base > 0 else -moved
+    d = moved - base
+    np.testing.assert_allclose(blur_bias_step(circle, s), d, rtol=1e-4, atol=1e-4 * float(np.linalg.norm(d)))
+
+
+def test_blur_bias_step_grows_with_thinness_and_vanishes_without_blur():
+    """The ends of a thin ellipse move far (curvature a / b^2): its term is larger than a round one's."""
+    from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+    from invariant_recognition.detection.fitting.covariance import blur_bias_step
+
+    def size(b: float) -> float:
+        mat = ellipse_to_matrix(Ellipse(300.0, 200.0, 20.0, b, 0.4))
+        return float(np.linalg.norm(blur_bias_step(mat, 1.0)) / np.linalg.norm(blur_bias_step(mat, 0.5)))
+
+    # Where the shift is below its cap it goes with s^2.
+    np.testing.assert_allclose(size(20.0), 4.0, rtol=1e-3)
+    thin = ellipse_to_matrix(Ellipse(300.0, 200.0, 20.0, 4.0, 0.4))
+    round_ = ellipse_to_matrix(Ellipse(300.0, 200.0, 20.0, 20.0, 0.4))
+    assert np.linalg.norm(blur_bias_step(thin, 1.0)) > 10 * np.linalg.norm(blur_bias_step(round_, 1.0))
+    assert not blur_bias_step(thin, 0.0).any()
+
+
+def test_blur_bias_step_rejects_a_bad_sigma():
+    from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+    from invariant_recognition.detection.fitting.covariance import blur_bias_step
+
+    with pytest.raises(InputError, match="blur_sigma_px must be a finite number >= 0"):
+        blur_bias_step(ellipse_to_matrix(Ellipse(0.0, 0.0, 5.0, 3.0, 0.0)), -1.0)
+
+
+def test_blur_bias_step_rejects_a_hyperbola():
+    from invariant_recognition.detection.fitting.covariance import blur_bias_step
+
+    with pytest.raises(GeometryError):
+        blur_bias_step(np.diag([1.0, -1.0, -1.0]), 1.0)

@@ -328,6 +328,50 @@ def test_circle_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> None:
     _assert_sigma_is_the_spread(best, samples, names)
 
 
+def _blurred(conic: np.ndarray, blur_px: float) -> np.ndarray:
+    """``conic`` fitted to its points moved toward their centre of curvature by ``blur_px^2 kappa / 2``.
+
+    The curvature comes from the sampled curve itself (the turn of its
+    tangent over arc length), not from the ellipse's formula.
+    """
+    points = sample_ellipse(matrix_to_ellipse(conic), 2000)
+    ahead, behind = np.roll(points, -1, axis=0), np.roll(points, 1, axis=0)
+    tangent = ahead - behind
+    step = np.linalg.norm(tangent, axis=1)
+    heading = np.arctan2(tangent[:, 1], tangent[:, 0])
+    dtheta = np.angle(np.exp(1j * (np.roll(heading, -1) - np.roll(heading, 1))))
+    kappa = np.abs(dtheta) / step  # two samples either way: arc length ~ step
+    inward = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / step[:, None]
+    centre = points.mean(axis=0)
+    inward *= np.where(np.einsum("ij,ij->i", inward, centre - points) > 0, 1.0, -1.0)[:, None]
+    return fit_conic(points + (blur_px**2 * kappa / 2)[:, None] * inward, covariance=False).matrix
+
+
+def test_blur_sigma_is_the_change_that_an_unknown_blur_makes() -> None:
+    """The blur term of a sigma (blur_sigma_px) is the change of the value when every conic is blurred so."""
+    cards = _face_cards(_view(_hinged_discs(60.0), 25, slant_max_deg=60.0))
+    exact = [c.conics[0].image_conic for c in cards]
+    covariances = [_covariance(c) for c in exact]
+    truth = _truth_of(cards, 20.0)
+    plain = circle_pair_solutions(*exact, K, 20.0, covariances=covariances)
+    chosen = choose_solution(plain, truth)
+    blurred = circle_pair_solutions(*exact, K, 20.0, covariances=covariances, blur_sigma_px=1.0)[chosen]
+    moved = _nearest(circle_pair_solutions(*(_blurred(c, 1.0) for c in exact), K, 20.0, sensitivities=False),
+                     plain[chosen].normals)
+    for name in ("angle_deg", "d_c", "radius_ratio", "theta_n1_deg"):
+        extra = math.sqrt(blurred.values[name].sigma ** 2 - plain[chosen].values[name].sigma ** 2)
+        change = abs(moved.values[name].value - plain[chosen].values[name].value)
+        assert extra == pytest.approx(change, rel=0.1, abs=1e-3 * abs(plain[chosen].values[name].sigma)), name
+        assert blurred.values[name].value == plain[chosen].values[name].value
+
+
+def test_a_blur_sigma_that_is_not_a_finite_number_above_0_is_rejected() -> None:
+    cards = _face_cards(_view(_hinged_discs(60.0), 25))
+    exact = [c.conics[0].image_conic for c in cards]
+    with pytest.raises(InputError, match="blur_sigma_px must be a finite number >= 0"):
+        circle_pair_solutions(*exact, K, 20.0, blur_sigma_px=-0.5)
+
+
 def test_parallel_circles_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> None:
     cards = _face_cards(_view(_parallel_discs(84.0), 23))
     exact = [c.conics[0].image_conic for c in cards]

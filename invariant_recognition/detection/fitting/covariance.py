@@ -5,20 +5,30 @@ Every fit can report a first-order 6x6 covariance of
 perturbation of an algebraic fit, with the noise variance estimated from the
 residuals): :func:`coefficient_covariance` for one point set,
 :func:`coefficient_covariances` for many, :func:`moment_covariances` from the
-sets' moments alone.
+sets' moments alone.  Those describe the points' scatter about the conic, not
+a bias shared by all of them: :func:`blur_bias_step` is the coefficient error
+that a blur the edge detector does not know leaves (it pulls every edge
+toward its centre of curvature), one error common to every conic of an image.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ...errors import InputError
+from ...conic import conic_to_coefficients, matrix_to_ellipse
+from ...errors import GeometryError, InputError
 from . import kernel
-from .methods import matrices_of, pinv5
+from .methods import fit_matrix, matrices_of, pinv5
 from .moments import EYE6, V0_COEF, SetMoments, check_batch, check_points, moments_of, raise_degenerate
 from .residuals import foot_point_distances, geometric_distances
 
-__all__ = ["coefficient_covariance", "coefficient_covariances", "moment_covariances"]
+__all__ = ["coefficient_covariance", "coefficient_covariances", "moment_covariances", "blur_bias_step"]
+
+#: Points sampled on the conic for :func:`blur_bias_step`.
+BIAS_SAMPLES = 128
+#: Largest edge shift of :func:`blur_bias_step`, px (where ``sigma kappa`` is not small the
+#: first-order shift fails; the detector caps its own correction there too).
+BIAS_MAX_SHIFT_PX = 0.5
 
 
 def coefficient_covariance(conic: np.ndarray, points: np.ndarray, rms: float | None = None) -> np.ndarray:
@@ -101,6 +111,51 @@ def moment_covariances(matrices: np.ndarray, moments: SetMoments, rms: np.ndarra
         sub = moments if len(sel) == len(mats) else moments.take(sel)
         out[sel] = _covariances(mats[sel], sub, sigma2[sel])
     return out
+
+
+def blur_bias_step(conic: np.ndarray, blur_sigma_px: float) -> np.ndarray:
+    """The change (6,) of ``conic_to_coefficients(C)`` (C unit Frobenius) that an unknown edge blur makes.
+
+    A blur of standard deviation ``s`` (px) that the detector's curvature
+    correction does not know moves every edge point of a real ellipse toward
+    its centre of curvature by ``s^2 kappa / 2`` (``kappa``: the curvature
+    there, 1/px; capped at :data:`BIAS_MAX_SHIFT_PX`): the ends of a thin
+    ellipse move far, a round one shrinks evenly.  The coefficient change
+    ``d`` of the conic fitted to :data:`BIAS_SAMPLES` points so moved (hyper
+    least squares; the same sign and norm as ``C``) is one systematic error
+    of all the points at once, which the scatter covariance does not see;
+    the same blur moves every conic of the image, so these steps of several
+    conics are one error, not independent ones.  Zero for ``s = 0``.  :class:`InputError` for a negative or
+    non-finite ``s``; :class:`GeometryError` when ``C`` is no real ellipse.
+    """
+    sigma = float(blur_sigma_px)
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise InputError(f"blur_sigma_px must be a finite number >= 0, got {blur_sigma_px!r}")
+    mat = np.asarray(conic, dtype=float)
+    mat = mat / np.linalg.norm(mat)
+    if sigma == 0:
+        return np.zeros(6)
+    ell = matrix_to_ellipse(mat)  # GeometryError when not a real ellipse
+    phase = np.linspace(0.0, 2 * np.pi, BIAS_SAMPLES, endpoint=False)
+    cos, sin = np.cos(phase), np.sin(phase)
+    a, b = ell.a, ell.b
+    # In the ellipse's axis frame: points, outward unit normals and curvature (1/px).
+    speed = np.sqrt((a * sin) ** 2 + (b * cos) ** 2)
+    kappa = a * b / speed**3
+    shift = np.minimum(sigma * sigma * kappa / 2, BIAS_MAX_SHIFT_PX)
+    normal = np.column_stack([b * cos, a * sin]) / speed[:, None]
+    local = np.column_stack([a * cos, b * sin]) - shift[:, None] * normal
+    rot = np.array([[np.cos(ell.theta), -np.sin(ell.theta)], [np.sin(ell.theta), np.cos(ell.theta)]])
+    moved = local @ rot.T + np.array([ell.cx, ell.cy])
+    try:
+        fitted = fit_matrix(moved, "hyper")
+    except (GeometryError, InputError, np.linalg.LinAlgError):
+        return np.zeros(6)
+    fitted = fitted / np.linalg.norm(fitted)
+    base, other = conic_to_coefficients(mat), conic_to_coefficients(fitted)
+    if float(base @ other) < 0:
+        other = -other
+    return other - base
 
 
 def _pinv_off(a: np.ndarray, outer: np.ndarray, proj: np.ndarray) -> np.ndarray:
