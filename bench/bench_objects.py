@@ -41,7 +41,9 @@ labels the wedges carry and the object models of all twelve objects
 Printed beside ours are the paper's figures, typed in from its tables as
 reference values (its objects and camera were not these; they are what the
 paper measured).  "actual" rows are computed from the renderer's geometry.
-Summary over every view: the angle between planes, error median and maximum
+The honesty of the sigmas: each recognised invariant's error over its
+reported first-order sigma (the share within 3 sigma, the median; for a
+Gaussian 99.7 % and 0.67).  Summary over every view: the angle between planes, error median and maximum
 (targets <= 1 and <= 1.5 degrees) and the distance error (``d_c`` of the
 labels and circles, the glass's separation; target <= 1 %).  Run::
 
@@ -134,6 +136,7 @@ class ObjectStats:
     table_vii: tuple[EuclideanMeasurement, ...] = ()
     chosen: int | None = None
     face_slant_max: float = 0.0
+    z_scores: dict[str, list[float]] = field(default_factory=dict)
     seconds: list[float] = field(default_factory=list)
 
 
@@ -215,6 +218,7 @@ def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase)
             stats.recognised += 1
             stats.angle_err.append(abs(obj.invariants["angle_deg"].value - actual["angle_deg"]))
             stats.distance_err.append(_rel(obj.invariants["d_c"].value, actual["d_c"]))
+            _z_scores(stats, obj, actual)
         if k < 2:
             stats.table.append(_measured(obj))
     return stats
@@ -243,6 +247,7 @@ def run_circles(name: str, number: int, args: argparse.Namespace, base: ModelBas
             stats.recognised += 1
             stats.angle_err.append(abs(obj.invariants["angle_deg"].value - actual["angle_deg"]))
             stats.distance_err.append(_rel(obj.invariants["d_c"].value, actual["d_c"]))
+            _z_scores(stats, obj, actual)
             if k == 0:
                 # Table VII: all four solutions of the two image ellipses the pipeline used.
                 first, second = (result.conics[i] for i in obj.conics)
@@ -275,9 +280,20 @@ def run_glass(name: str, number: int, args: argparse.Namespace, base: ModelBase)
             stats.recognised += 1
             stats.angle_err.append(obj.invariants["angle_deg"].value)
             stats.distance_err.append(_rel(obj.invariants["separation"].value, actual["separation"]))
+            _z_scores(stats, obj, actual)
         if k < 2:
             stats.table.append(_measured(obj))
     return stats
+
+
+def _z_scores(stats: ObjectStats, obj, actual: dict[str, float]) -> None:
+    """Each measured invariant's error in units of its reported sigma (the honesty of the sigmas)."""
+    if tuple(obj.model_faces) == (1, 0):  # theta_n1 is the angle to the first face seen: the model's second
+        actual = {**actual, "theta_n1_deg": actual.get("theta_n2_deg", math.nan),
+                  "theta_n2_deg": actual.get("theta_n1_deg", math.nan)}
+    for name, m in obj.invariants.items():
+        if name in actual and math.isfinite(m.sigma) and m.sigma > 0 and math.isfinite(actual[name]):
+            stats.z_scores.setdefault(name, []).append(abs(m.value - actual[name]) / m.sigma)
 
 
 def _fmt(value: float | None, spec: str = "6.1f") -> str:
@@ -433,6 +449,19 @@ def main(argv: list[str] | None = None) -> int:
                                          "distance_error_median": dm, "distance_error_max": dx}
     print("  (distance: d_c of the wedges' label centres and of the circles, the glasses' separation; glasses' angle: "
           "the residual angle between their parallel planes)")
+
+    print("\n[sigmas: |error| / reported sigma of each invariant over the recognised views (Gaussian: 99.7 % "
+          "within 3, median 0.67)]")
+    print("  objects   invariant        views  within 3 sigma  median  max")
+    figures["z_scores"] = {}
+    for group, members in (("wedges", wedges), ("circles", circles), ("glasses", glasses)):
+        names = sorted({n for s in members for n in s.z_scores})
+        for name in names:
+            z = [v for s in members for v in s.z_scores.get(name, [])]
+            share = sum(v <= 3.0 for v in z) / len(z)
+            print(f"  {group:9s} {name:14s} {len(z):7d} {100 * share:13.1f} % {statistics.median(z):7.2f} {max(z):6.1f}")
+            figures["z_scores"][f"{group}/{name}"] = {"views": len(z), "within_3_sigma": share,
+                                                     "median": statistics.median(z), "max": max(z)}
 
     print("\n[summary over every measured view: angle between planes (wedges, circles), distances (d_c, separation)]")
     print(f"  angle error median {amed_all:.2f} deg (target <= {ANGLE_MEDIAN_TARGET_DEG:g}), max {amax_all:.2f} deg "

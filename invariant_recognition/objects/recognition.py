@@ -31,7 +31,11 @@ A candidate is accepted when every invariant the model defines and the view
 measures lies within the model's tolerance of the model's value, the
 tolerance widened by the measurement's own first-order sigma
 (:func:`within_tolerance`): the angle between planes is accurate, the angles
-of the centre vector are not (Table VIII), and their sigmas say so.  A plane
+of the centre vector are not (Table VIII), and their sigmas say so.  The
+sigmas include the bias an unknown camera blur leaves in every conic
+(:attr:`ObjectParams.blur_bias_sigma_px`), and a view must measure the
+invariants that tell objects apart, and a label object's centre distance,
+well enough to be accepted (:func:`informative`).  A plane
 detection or an image conic belongs to one object at most (the best scoring).
 
 The object pose is the object frame in the camera optical frame: each face's
@@ -65,8 +69,8 @@ from .euclidean import (EuclideanMeasurement, LabelView, Measured, allowed_devia
 from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
 from .model_file import ObjectSpec
 
-__all__ = ["CHOICE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams", "within_tolerance",
-           "informative", "UnitCircle", "unit_circles", "recognize_objects"]
+__all__ = ["CHOICE_NAMES", "DISTANCE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams",
+           "within_tolerance", "informative", "UnitCircle", "unit_circles", "recognize_objects"]
 
 
 @dataclass(frozen=True)
@@ -129,19 +133,29 @@ class ObjectParams:
     ``max_sigma_ratio``: a view whose angle between the planes or radius
     ratio has a first-order sigma beyond this many times the model's
     tolerance cannot tell the object from others and is not accepted
-    (:func:`informative`).  ``max_objects``: at most this many objects per
-    frame (best score first).
+    (:func:`informative`).  ``max_distance_sigma_ratio``: the same for a
+    label object's centre distance (:data:`DISTANCE_NAMES`): a view whose
+    labels do not fix their depths to this many times the model's
+    tolerance is not accepted.  ``max_objects``: at most this many objects per
+    frame (best score first).  ``blur_bias_sigma_px``: the camera blur the
+    detector's curvature correction does not know, px (standard deviation):
+    the bias it leaves, common to every fitted conic, enters the measured
+    invariants' sigmas (:mod:`.euclidean`; 0: the fitters' scatter alone).
     """
 
     sigma_scale: float = 3.0
     max_sigma_ratio: float = 1.0
+    max_distance_sigma_ratio: float = 2.0
     max_face_disagreement_deg: float = 10.0
     max_circles: int = 40
     circle_reach: float = 3.5
     min_face_score: float = 0.0
     max_objects: int = 16
+    blur_bias_sigma_px: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.blur_bias_sigma_px) and self.blur_bias_sigma_px >= 0):
+            raise InputError(f"blur_bias_sigma_px must be a finite number >= 0 px, got {self.blur_bias_sigma_px!r}")
         if not (math.isfinite(self.sigma_scale) and self.sigma_scale >= 0):
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:
@@ -150,6 +164,9 @@ class ObjectParams:
             raise InputError(f"circle_reach must be a positive number (or inf), got {self.circle_reach!r}")
         if not (math.isfinite(self.max_sigma_ratio) and self.max_sigma_ratio > 0):
             raise InputError(f"max_sigma_ratio must be a finite number > 0, got {self.max_sigma_ratio!r}")
+        if not self.max_distance_sigma_ratio > 0:
+            raise InputError(f"max_distance_sigma_ratio must be a number > 0 (or inf), got "
+                             f"{self.max_distance_sigma_ratio!r}")
         if not 0.0 < self.max_face_disagreement_deg <= 180.0:
             raise InputError(f"max_face_disagreement_deg must be in (0, 180] degrees, got "
                              f"{self.max_face_disagreement_deg!r}")
@@ -162,6 +179,12 @@ class ObjectParams:
 #: The invariants that choose among a circle pair's solutions (Table VII): the angle between the planes and
 #: the radius over the centre distance, which the paper finds stable; the centre vector's angles are not.
 CHOICE_NAMES: tuple[str, ...] = ("angle_deg", "radius_ratio")
+
+#: Besides :data:`CHOICE_NAMES`, the invariant a label object's view must measure well enough
+#: (:func:`informative`, :attr:`ObjectParams.max_distance_sigma_ratio`): the centre distance, which rests on
+#: both labels' depths (a label whose conics are too thin to fix its depth gives an object whose every
+#: centre-vector invariant is off).
+DISTANCE_NAMES: tuple[str, ...] = ("d_c",)
 
 #: Fitted conic kinds that may be circles of a circle object: exact conics, and conics fitted to curves that are
 #: not exactly one (a circle partly hidden behind another face's band).
@@ -226,8 +249,10 @@ def informative(
     model: Mapping[str, float],
     tolerances: Mapping[str, float],
     max_sigma_ratio: float = 1.0,
+    names: Sequence[str] = CHOICE_NAMES,
 ) -> bool:
-    """Whether the view measures the invariants that tell objects apart (:data:`CHOICE_NAMES`) well enough.
+    """Whether the view measures the invariants ``names`` (by default those that tell objects apart,
+    :data:`CHOICE_NAMES`) well enough.
 
     Each of them that the model defines, the view measures and
     ``tolerances`` names must have a first-order sigma of at most
@@ -236,7 +261,7 @@ def informative(
     uncertain beyond the model's tolerance would match any model its
     widened window reaches.
     """
-    for name in CHOICE_NAMES:
+    for name in names:
         tolerance, m = tolerances.get(name), measured.get(name)
         if tolerance is None or m is None or name not in model:
             continue
@@ -322,7 +347,8 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
     def measure(k1: int, p1: int, k2: int, p2: int) -> EuclideanMeasurement | None:
         if (k1, p1, k2, p2) not in measured:
             try:
-                measured[k1, p1, k2, p2] = plane_angle(view(k1, p1), view(k2, p2), K)
+                measured[k1, p1, k2, p2] = plane_angle(view(k1, p1), view(k2, p2), K,
+                                                         blur_sigma_px=params.blur_bias_sigma_px)
             except GeometryError:
                 measured[k1, p1, k2, p2] = None
         return measured[k1, p1, k2, p2]
@@ -352,7 +378,9 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
                 if meas is None:
                     continue
                 values = _in_units(meas.values, unit)
-                if not informative(values, model.values, spec.tolerances, params.max_sigma_ratio):
+                if not (informative(values, model.values, spec.tolerances, params.max_sigma_ratio)
+                        and informative(values, model.values, spec.tolerances, params.max_distance_sigma_ratio,
+                                        DISTANCE_NAMES)):
                     continue
                 deviation = within_tolerance(values, model.values, spec.tolerances, params.sigma_scale)
                 if deviation is None:
@@ -583,7 +611,7 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 continue
             try:
                 full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
-                                         (covs[first], covs[second]))
+                                         (covs[first], covs[second]), params.blur_bias_sigma_px)
             except GeometryError:
                 continue
             # The full measurement of the chosen reading: the solution with the same two normals.
@@ -610,11 +638,12 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
 
 
 def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,
-                      covariances: tuple[np.ndarray | None, np.ndarray | None]) -> tuple[EuclideanMeasurement, ...]:
+                      covariances: tuple[np.ndarray | None, np.ndarray | None],
+                      blur_sigma_px: float) -> tuple[EuclideanMeasurement, ...]:
     """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone."""
     if parallel:
-        return (parallel_circles(first, second, K, r1, r2, covariances),)
-    return circle_pair_solutions(first, second, K, r1, r2, covariances)
+        return (parallel_circles(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px),)
+    return circle_pair_solutions(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px)
 
 
 def _circle_object_pose(spec: ObjectSpec, faces: tuple[int, int], normals: np.ndarray,

@@ -25,8 +25,8 @@ from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameResult, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.objects.euclidean import Measured
-from invariant_recognition.objects.recognition import (ObjectParams, informative, recognize_objects, unit_circles,
-                                                       within_tolerance)
+from invariant_recognition.objects.recognition import (DISTANCE_NAMES, ObjectParams, informative,
+                                                       recognize_objects, unit_circles, within_tolerance)
 from invariant_recognition.pose.circle import circle_poses
 from invariant_recognition.pose.homography import PlanePose
 from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_item,
@@ -224,6 +224,9 @@ def test_a_detection_must_index_the_frames_conics(base) -> None:
     ("circle_reach", 0.0, r"circle_reach must be a positive number \(or inf\)"),
     ("min_face_score", 1.5, r"min_face_score must be in \[0, 1\]"),
     ("max_objects", 0, "max_objects must be a positive integer"),
+    ("max_distance_sigma_ratio", 0.0, r"max_distance_sigma_ratio must be a number > 0 \(or inf\)"),
+    ("blur_bias_sigma_px", -0.5, "blur_bias_sigma_px must be a finite number >= 0 px"),
+    ("blur_bias_sigma_px", math.nan, "blur_bias_sigma_px must be a finite number >= 0 px"),
 ])
 def test_bad_object_params_are_rejected(field: str, value, reason: str) -> None:
     with pytest.raises(InputError, match=reason):
@@ -252,6 +255,16 @@ def test_a_view_that_cannot_tell_the_radius_ratio_is_not_informative() -> None:
     assert informative(sharp, model, tolerances) and not informative(vague, model, tolerances)
     assert informative(vague, model, tolerances, max_sigma_ratio=3.2)
     assert not informative({"angle_deg": Measured(44.4, 2.1, 0.0)}, model, tolerances)
+
+
+def test_a_label_view_that_cannot_tell_the_centre_distance_is_not_informative() -> None:
+    model = {"angle_deg": 60.0, "d_c": 100.0}
+    tolerances = {"angle_deg": 2.0, "d_c": 0.02}  # 2 degrees; 2 % of 100 mm = 2 mm
+    sharp = {"angle_deg": Measured(60.2, 0.3, 0.0), "d_c": Measured(100.4, 1.9, 0.0)}
+    vague = {"angle_deg": Measured(60.2, 0.3, 0.0), "d_c": Measured(100.4, 2.1, 0.0)}
+    assert informative(sharp, model, tolerances, names=DISTANCE_NAMES)
+    assert not informative(vague, model, tolerances, names=DISTANCE_NAMES)
+    assert informative(vague, model, tolerances)  # the circle objects' names do not include d_c
 
 
 def test_clutter_gives_no_objects(base) -> None:
