@@ -11,8 +11,9 @@ Renders frames with :mod:`invariant_recognition.render` and writes, in
   (:func:`invariant_recognition.render.ground_truth.sequence_document`);
 - ``DIR/models/<label>.yaml``: a model file for every card of the entries
   the scenes are drawn from (``--labels`` / ``--label``; a 3-D object gives
-  one per face), whether or not a given frame shows it — the model base
-  the bag is meant to be recognised against.
+  one per labelled face, and its object model, ``kind: object``, under its
+  own name), whether or not a given frame shows it — the model base the
+  bag is meant to be recognised against.
 
 ``still`` places 1..3 (``--per-frame``) of the ``--labels`` entries per frame
 at random poses; ``scenes`` renders frames of a scene class
@@ -42,9 +43,11 @@ import numpy as np
 from ..camera import DISTORTION_MODELS, Intrinsics
 from ..errors import InputError
 from ..model_file import dump_model_file
+from ..objects.model_file import dump_object_file
 from ..render import (
     BACKGROUNDS,
     ENCODINGS,
+    OBJECT_NAMES,
     SCENE_CLASSES,
     SCENE_INTRINSICS,
     RenderedFrame,
@@ -52,6 +55,7 @@ from ..render import (
     SceneClass,
     catalogue_item,
     catalogue_names,
+    object_spec,
     fly_by,
     frame_stamp_ns,
     make_background,
@@ -321,9 +325,14 @@ def _write(args: argparse.Namespace, intr: Intrinsics, encoding: str, frame_at, 
             bag.write(IMAGE_TOPIC, array_to_image(frame.image, encoding, header), stamp)
             bag.write(CAMERA_INFO_TOPIC, intrinsics_to_camera_info(intr, header), stamp)
             truths.append(truth)
+    files = 0
     for name in entries:
         for spec in model_specs(name):
             dump_model_file(spec, out / "models" / f"{spec.label}.yaml")
+            files += 1
+        if name in OBJECT_NAMES:
+            dump_object_file(object_spec(name), out / "models" / f"{name}.yaml")
+            files += 1
     document = sequence_document(args.name, truths, FRAME_ID, {"image": IMAGE_TOPIC, "camera_info": CAMERA_INFO_TOPIC},
                                  args.rate, settings_dict)
     gt_path = out / f"{args.name}.ground_truth.json"
@@ -332,5 +341,5 @@ def _write(args: argparse.Namespace, intr: Intrinsics, encoding: str, frame_at, 
     tmp.replace(gt_path)
     size_mb = bag_path.stat().st_size / 1e6
     print(f"wrote {bag_path} ({len(truths)} frames, {size_mb:.2f} MB), {gt_path.name}, "
-          f"{sum(len(model_specs(n)) for n in entries)} model files in {out / 'models'}", file=sys.stdout)
+          f"{files} model files in {out / 'models'}", file=sys.stdout)
     return 0

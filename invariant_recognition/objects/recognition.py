@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..camera import Intrinsics
-from ..conic import conic_matrices, ellipse_rows
+from ..conic import conic_matrices, ellipse_rows, matrix_to_ellipse
 from ..detection.detector import FittedConic
 from ..errors import GeometryError, InputError
 from ..model_file import UNIT_IN_METRES, scale_conic
@@ -189,6 +189,9 @@ DISTANCE_NAMES: tuple[str, ...] = ("d_c",)
 #: Fitted conic kinds that may be circles of a circle object: exact conics, and conics fitted to curves that are
 #: not exactly one (a circle partly hidden behind another face's band).
 CIRCLE_CONIC_KINDS = frozenset({"exact", "invariant_fit"})
+
+#: A circle's semi-axes and its centre's distance from the origin agree to this fraction of its radius.
+_AXIAL_TOLERANCE = 1e-6
 
 #: Invariants that are lengths (the object model's unit); the others are degrees or ratios.
 _LENGTHS = frozenset({"d_c", "separation"})
@@ -331,6 +334,7 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
     specs = model_base.objects_with_faces(sorted({detections[k].label for k in posed}))
     measured: dict[tuple[int, int, int, int], EuclideanMeasurement | None] = {}
     views: dict[tuple[int, int], LabelView] = {}
+    axial = {k: _axially_symmetric(model_base.get(detections[k].model_id).conics) for k in posed}
 
     def view(k: int, which: int) -> LabelView:
         if (k, which) not in views:
@@ -371,7 +375,9 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
                 # that pass it).
                 face_poses = [(_poses_of(detections[k1])[p1], spec.face_pose_m(f1)),
                               (_poses_of(detections[k2])[p2], spec.face_pose_m(f2))]
-                apart = _rotation_deg(*[cam.R @ obj.R.T for cam, obj in face_poses])
+                # A label of circles about its origin (a ring) has no in-plane turn to disagree about.
+                turnable = axial[k1] or axial[k2]
+                apart = 0.0 if turnable else _rotation_deg(*[cam.R @ obj.R.T for cam, obj in face_poses])
                 if apart > params.max_face_disagreement_deg:
                     continue
                 meas = measure(k1, p1, k2, p2)
@@ -387,7 +393,11 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
                     continue
                 deviation = max(deviation, apart / params.max_face_disagreement_deg)
                 if best is None or deviation < best[0]:
-                    best = (deviation, meas, _mean_pose(face_poses))
+                    # Such a label's pose turns freely about its normal: the object frame then comes from the
+                    # two normals and the centre vector, as for two circles.
+                    pose = (_circle_object_pose(spec, (f1, f2), meas.normals, meas.centres) if turnable
+                            else _mean_pose(face_poses))
+                    best = (deviation, meas, pose)
             if best is None:
                 continue
             deviation, meas, pose = best
@@ -397,6 +407,23 @@ def _label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs
                 invariants=_in_units(meas.values, unit), degenerate=dict(meas.degenerate), solutions=len(combos),
                 model_faces=(f1, f2), face_centres=np.asarray(meas.centres, dtype=float).reshape(2, 3).copy()))
     return out
+
+
+def _axially_symmetric(conics: Sequence[np.ndarray]) -> bool:
+    """Whether every conic (3x3, plane frame) is a circle centred at the plane origin.
+
+    Such a label looks the same turned about its normal, so the in-plane
+    rotation of its recognised pose is arbitrary (while its origin, the
+    circles' centre, is fixed).
+    """
+    for conic in conics:
+        try:
+            e = matrix_to_ellipse(conic)
+        except GeometryError:
+            return False
+        if abs(e.a - e.b) > _AXIAL_TOLERANCE * e.a or math.hypot(e.cx, e.cy) > _AXIAL_TOLERANCE * e.a:
+            return False
+    return True
 
 
 def _poses_of(det: Detection) -> tuple[PlanePose, ...]:
