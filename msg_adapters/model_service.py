@@ -19,7 +19,13 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
   at most ``max_hits`` long.  ``models`` holds the full entry of every model
   hit (only when ``include_models``), so a client can verify and recover
   pose without a second round trip; it is consistent with ``hits`` (both
-  are read under one lock).
+  are read under one lock).  Every ``~/lookup`` answer of every kind also
+  carries ``"object_catalogue": {"count": 2, "revision": "9f1c..."}``: how
+  many 3-D object models the base holds and a revision of that set (the
+  same text for the same objects, a new one when any is added, replaced or
+  removed; for an invariant lookup read under the hits' lock), so a client learns with each lookup
+  whether there are objects to look for and whether its copy of them is
+  current.
 
 ``~/lookup`` also finds 3-D object models (Forsyth et al. §V), by the plane
 labels on their faces or by the Euclidean invariants of two circles::
@@ -37,6 +43,17 @@ labels on their faces or by the Euclidean invariants of two circles::
   ``OBJECT``: the object model file mapping
   (:mod:`invariant_recognition.objects.model_file`) with its ``model_id``.
   Each kind takes only its own fields.
+
+``~/lookup`` ``objects`` gives every object model at once (there are
+few), for a client that keeps a copy and answers ``faces`` and ``circles``
+itself::
+
+    request  {"version": 1, "kind": "objects", "known_revision": "9f1c..."}
+    answer   {"version": 1, "object_catalogue": {"count": 2, "revision": "9f1c..."},
+              "object_models": {"7": OBJECT, ...}}
+
+  ``known_revision`` (optional, a string or null): the revision the client
+  holds; when it is still current the answer leaves ``object_models`` out.
 
 ``~/add_model`` (a write)::
 
@@ -95,6 +112,7 @@ with the service's reason when it answered ``success = false``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -125,7 +143,10 @@ __all__ = [
     "LookupRequest",
     "FacesRequest",
     "CirclesRequest",
+    "ObjectsRequest",
     "ObjectAnswer",
+    "ObjectCatalogue",
+    "ObjectsAnswer",
     "AddRequest",
     "RemoveRequest",
     "ListRequest",
@@ -133,6 +154,7 @@ __all__ = [
     "lookup_request",
     "faces_request",
     "circles_request",
+    "objects_request",
     "add_request",
     "remove_request",
     "list_request",
@@ -143,6 +165,8 @@ __all__ = [
     "lookup_answer",
     "faces_answer",
     "circles_answer",
+    "object_catalogue",
+    "objects_answer",
     "add_answer",
     "remove_answer",
     "list_answer",
@@ -150,6 +174,7 @@ __all__ = [
     "parse_lookup_answer",
     "parse_faces_answer",
     "parse_circles_answer",
+    "parse_objects_answer",
     "parse_add_answer",
     "parse_remove_answer",
     "parse_list_answer",
@@ -182,6 +207,10 @@ SERVICE_TYPE = AddDiagnostics
 _KINDS = ("I", "S")
 #: The ``kind`` of a ``~/lookup`` that finds object models.
 FACES, CIRCLES = "faces", "circles"
+#: The ``kind`` of a ``~/lookup`` that asks for every object model.
+OBJECTS = "objects"
+#: Longest ``known_revision`` accepted, characters (a revision is a hex digest).
+_MAX_REVISION = 128
 
 
 # --- request records ------------------------------------------------------------
@@ -213,6 +242,13 @@ class CirclesRequest:
 
 
 @dataclass(frozen=True)
+class ObjectsRequest:
+    """Every object model, unless ``known_revision`` is still the current revision of them."""
+
+    known_revision: str | None = None
+
+
+@dataclass(frozen=True)
 class AddRequest:
     """Models to add (already validated into entries), all or none."""
 
@@ -235,11 +271,29 @@ class ListRequest:
 
 
 @dataclass(frozen=True)
+class ObjectCatalogue:
+    """How many 3-D object models a base holds, and ``revision``: a digest of them (same objects, same text)."""
+
+    count: int
+    revision: str
+
+
+@dataclass(frozen=True)
 class LookupAnswer:
-    """Hits per query row (nearest first) and the entries of the models hit, by id."""
+    """Hits per query row (nearest first), the entries of the models hit, by id, and the base's object
+    catalogue (None from a model base that does not send one)."""
 
     hits: list[list[Hit]]
     models: dict[int, Model]
+    catalogue: ObjectCatalogue | None = None
+
+
+@dataclass(frozen=True)
+class ObjectsAnswer:
+    """The object catalogue and, unless the request's revision was current (None), every object spec by id."""
+
+    catalogue: ObjectCatalogue
+    models: dict[int, ObjectSpec] | None
 
 
 @dataclass(frozen=True)
@@ -272,6 +326,11 @@ def circles_request(rows: np.ndarray | Sequence[Sequence[float]]) -> str:
     return _dumps({"version": PROTOCOL_VERSION, "kind": CIRCLES, "queries": query.tolist()})
 
 
+def objects_request(known_revision: str | None = None) -> str:
+    """The JSON text of a ``~/lookup`` request for every object model (none when ``known_revision`` is current)."""
+    return _dumps({"version": PROTOCOL_VERSION, "kind": OBJECTS, "known_revision": known_revision})
+
+
 def add_request(models: Sequence[Mapping[str, Any]], replace: bool = False, tolerance: float | None = None) -> str:
     """The JSON text of an ``~/add_model`` request; ``models`` are model-file mappings."""
     return _dumps({"version": PROTOCOL_VERSION, "models": [_plain(m) for m in models], "replace": bool(replace),
@@ -291,16 +350,24 @@ def list_request(with_conics: bool = False) -> str:
 # --- parsing requests (the node) ----------------------------------------------------
 
 
-def parse_lookup_request(text: str) -> LookupRequest | FacesRequest | CirclesRequest:
+def parse_lookup_request(text: str) -> LookupRequest | FacesRequest | CirclesRequest | ObjectsRequest:
     """Validate a ``~/lookup`` request; MessageFormatError with the reason if bad.
 
     A :class:`LookupRequest` for ``kind`` ``I`` or ``S`` (the default),
-    a :class:`FacesRequest` or a :class:`CirclesRequest` for the object kinds.
+    a :class:`FacesRequest`, :class:`CirclesRequest` or
+    :class:`ObjectsRequest` for the object kinds.
     """
     obj = _load(text, MAX_REQUEST_BYTES, "request")
     kind = obj.get("kind", "I")
-    if not isinstance(kind, str) or kind not in _KINDS + (FACES, CIRCLES):
-        raise MessageFormatError(f"lookup: kind must be one of {list(_KINDS) + [FACES, CIRCLES]}, got {shown(kind)}")
+    kinds = [*_KINDS, FACES, CIRCLES, OBJECTS]
+    if not isinstance(kind, str) or kind not in kinds:
+        raise MessageFormatError(f"lookup: kind must be one of {kinds}, got {shown(kind)}")
+    if kind == OBJECTS:
+        known = _load_request(text, {"kind", "known_revision"}, obj).get("known_revision")
+        if known is not None and (not isinstance(known, str) or len(known) > _MAX_REVISION):
+            raise MessageFormatError(f"lookup objects: known_revision must be null or a string of at most "
+                                     f"{_MAX_REVISION} characters, got {shown(known)}")
+        return ObjectsRequest(known)
     if kind == FACES:
         return _faces_request(_load_request(text, {"kind", "labels"}, obj))
     if kind == CIRCLES:
@@ -416,26 +483,51 @@ def parse_list_request(text: str) -> ListRequest:
 # --- building answers (the node) ----------------------------------------------------
 
 
-def lookup_answer(hits: Sequence[Sequence[Hit]], models: Mapping[int, Model] | None = None) -> str:
-    """The JSON text of a ``~/lookup`` answer."""
+def object_catalogue(objects: Sequence[tuple[int, ObjectSpec]]) -> ObjectCatalogue:
+    """The catalogue of a base's ``(model_id, spec)`` object models: their count and a digest of their JSON."""
+    entries = sorted(objects, key=lambda entry: int(entry[0]))
+    text = _dumps([_object_json(i, spec) for i, spec in entries])
+    return ObjectCatalogue(len(entries), hashlib.sha1(text.encode("utf-8")).hexdigest())
+
+
+def lookup_answer(hits: Sequence[Sequence[Hit]], models: Mapping[int, Model] | None = None,
+                  catalogue: ObjectCatalogue | None = None) -> str:
+    """The JSON text of a ``~/lookup`` answer (with the object ``catalogue`` when given)."""
     return _dumps({
         "version": PROTOCOL_VERSION,
         "hits": [[_hit_to_json(h) for h in row] for row in hits],
         "models": {str(k): model_to_json(m) for k, m in (models or {}).items()},
+        **_catalogue_json(catalogue),
     })
 
 
-def faces_answer(objects: Sequence[tuple[int, ObjectSpec]]) -> str:
+def faces_answer(objects: Sequence[tuple[int, ObjectSpec]], catalogue: ObjectCatalogue | None = None) -> str:
     """The JSON text of a ``~/lookup`` ``faces`` answer: the ``(model_id, spec)`` found, by id."""
     return _dumps({"version": PROTOCOL_VERSION, "objects": [int(i) for i, _ in objects],
-                   "object_models": {str(i): _object_json(i, spec) for i, spec in objects}})
+                   "object_models": {str(i): _object_json(i, spec) for i, spec in objects},
+                   **_catalogue_json(catalogue)})
 
 
-def circles_answer(rows: Sequence[Sequence[tuple[int, ObjectSpec]]]) -> str:
+def circles_answer(rows: Sequence[Sequence[tuple[int, ObjectSpec]]], catalogue: ObjectCatalogue | None = None) -> str:
     """The JSON text of a ``~/lookup`` ``circles`` answer: per query row the ``(model_id, spec)`` found."""
     models = {i: spec for row in rows for i, spec in row}
     return _dumps({"version": PROTOCOL_VERSION, "objects": [[int(i) for i, _ in row] for row in rows],
-                   "object_models": {str(i): _object_json(i, models[i]) for i in sorted(models)}})
+                   "object_models": {str(i): _object_json(i, models[i]) for i in sorted(models)},
+                   **_catalogue_json(catalogue)})
+
+
+def objects_answer(catalogue: ObjectCatalogue, objects: Sequence[tuple[int, ObjectSpec]] | None) -> str:
+    """The JSON text of a ``~/lookup`` ``objects`` answer; ``objects`` None leaves the models out (current)."""
+    body: dict[str, Any] = {"version": PROTOCOL_VERSION, **_catalogue_json(catalogue)}
+    if objects is not None:
+        body["object_models"] = {str(i): _object_json(i, spec) for i, spec in objects}
+    return _dumps(body)
+
+
+def _catalogue_json(catalogue: ObjectCatalogue | None) -> dict[str, Any]:
+    if catalogue is None:
+        return {}
+    return {"object_catalogue": {"count": int(catalogue.count), "revision": catalogue.revision}}
 
 
 def add_answer(model_ids: Sequence[int]) -> str:
@@ -506,7 +598,35 @@ def parse_lookup_answer(text: str) -> LookupAnswer:
     if not isinstance(models_obj, dict):
         raise MessageFormatError("lookup answer 'models' must be an object keyed by model id")
     models = {int(k): model_from_json(v) for k, v in models_obj.items()}
-    return LookupAnswer(hits, models)
+    return LookupAnswer(hits, models, _catalogue_of(obj))
+
+
+def parse_objects_answer(text: str) -> ObjectsAnswer:
+    """The catalogue and object models of a ``~/lookup`` ``objects`` answer; MessageFormatError if malformed."""
+    obj = _load_answer(text)
+    catalogue = _catalogue_of(obj)
+    if catalogue is None:
+        raise MessageFormatError("lookup objects answer has no 'object_catalogue'")
+    if "object_models" not in obj:
+        return ObjectsAnswer(catalogue, None)
+    models = {int(key): spec for key, spec in _object_models(obj).items()}
+    if len(models) != catalogue.count:
+        raise MessageFormatError(f"lookup objects answer carries {len(models)} object models, but its catalogue "
+                                 f"counts {catalogue.count}")
+    return ObjectsAnswer(catalogue, models)
+
+
+def _catalogue_of(obj: dict[str, Any]) -> ObjectCatalogue | None:
+    """The ``object_catalogue`` of an answer, None when it has none; MessageFormatError if malformed."""
+    if "object_catalogue" not in obj:
+        return None
+    found = obj["object_catalogue"]
+    count = found.get("count") if isinstance(found, dict) else None
+    revision = found.get("revision") if isinstance(found, dict) else None
+    if isinstance(count, bool) or not isinstance(count, int) or count < 0 or not isinstance(revision, str):
+        raise MessageFormatError(f"answer: object_catalogue must hold an integer count >= 0 and a string "
+                                 f"revision, got {shown(found)}")
+    return ObjectCatalogue(count, revision)
 
 
 def parse_faces_answer(text: str) -> list[ObjectSpec]:

@@ -145,6 +145,11 @@ class ModelBase:
         with self._lock:
             return self._store.read_objects()
 
+    def has_objects(self) -> bool:
+        """True when the base holds any 3-D object model."""
+        with self._lock:
+            return len(self._objects) > 0
+
     def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
         """The object models having a face that carries any of the plane labels ``labels``, by id, each once.
 

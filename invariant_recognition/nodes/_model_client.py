@@ -3,10 +3,20 @@
 Both satisfy :class:`invariant_recognition.recognition.ModelSource`:
 ``lookup`` asks the model base once per frame (one batched request, the
 answer carrying the entries of every model hit) and ``get`` returns those
-entries; ``objects_with_faces`` and ``circle_objects`` find 3-D object
-models (each one request, the answer carrying the object models whole).
-Make one per frame, so the entries a frame is verified against are those
-of the same answer its hits came from.
+entries.  Make one per frame, so the entries a frame is verified against
+are those of the same answer its hits came from.
+
+The 3-D object models (``has_objects``, ``objects_with_faces``,
+``circle_objects``) are few and change rarely, so they cost no request of
+their own per frame: every ``~/lookup`` answer carries the base's object
+catalogue (a count and a revision), an :class:`ObjectCache` kept across
+frames holds a copy of the objects of one revision, indexed as the model
+base indexes them (:class:`~invariant_recognition.modelbase.objects.ObjectIndex`),
+and is fetched again (``~/lookup`` ``objects``) only when an answer names
+another revision.  With no objects in the base ``has_objects`` is false and
+the object stage does nothing; an object added through ``~/add_model`` is
+seen from the next frame's lookup on.  A frame that made no lookup asks
+for the catalogue once (one small request, the objects only if changed).
 
 - :class:`ServiceModelSource` calls the ``~/lookup`` service.  It must be
   called from a thread other than the one spinning the client's node (the
@@ -37,10 +47,11 @@ from msg_adapters import model_service as proto
 from ..errors import InputError, ModelBaseError
 from ..modelbase.index import Hit
 from ..modelbase.model import Model
+from ..modelbase.objects import ObjectIndex
 from ..objects.model_file import ObjectSpec
 from ..recognition import RecognitionParams
 
-__all__ = ["LocalModelSource", "RESEND_S", "ServiceModelSource"]
+__all__ = ["LocalModelSource", "ObjectCache", "RESEND_S", "ServiceModelSource"]
 
 #: Seconds a lookup request waits for its answer before it is sent again (within the lookup's timeout).
 RESEND_S = 0.1
@@ -71,22 +82,72 @@ class _AnswerSource:
         raise ModelBaseError(f"model {key!r} was not in the lookup answer")
 
 
+class ObjectCache:
+    """A client's copy of the model base's object models, kept across frames (see the module docstring).
+
+    ``catalogue``: the newest catalogue any answer carried (None before
+    the first); ``fetches``: how many times the objects were fetched.
+    """
+
+    def __init__(self) -> None:
+        self.catalogue: proto.ObjectCatalogue | None = None
+        self.fetches = 0
+        self._revision: str | None = None  # the revision the index holds
+        self._index = ObjectIndex()
+
+    @property
+    def revision(self) -> str | None:
+        """The revision of the objects held (None: none fetched yet)."""
+        return self._revision
+
+    def observe(self, catalogue: proto.ObjectCatalogue | None) -> None:
+        """Note the catalogue of an answer (None: the answer carried none)."""
+        if catalogue is not None:
+            self.catalogue = catalogue
+
+    def current(self) -> bool:
+        """True when the objects held are those of the newest catalogue."""
+        return self.catalogue is not None and self._revision == self.catalogue.revision
+
+    def load(self, answer: proto.ObjectsAnswer) -> None:
+        """Take a ``~/lookup`` ``objects`` answer (its models, or none when the revision held is current)."""
+        self.catalogue = answer.catalogue
+        if answer.models is not None:
+            index = ObjectIndex()
+            for model_id, spec in sorted(answer.models.items()):
+                index.insert(model_id, spec)
+            self._index = index
+            self.fetches += 1
+        elif answer.catalogue.revision != self._revision:
+            raise ModelBaseError(f"the model base sent no object models for revision {answer.catalogue.revision}, "
+                                 "which this client does not hold")
+        self._revision = answer.catalogue.revision
+
+    @property
+    def index(self) -> ObjectIndex:
+        return self._index
+
+
 class ServiceModelSource(_AnswerSource):
     """Lookups through ``client`` (an ``AddDiagnostics`` client of ``~/lookup``).
 
     ``timeout_s``: how long one lookup waits for its answer, seconds (the
     request is sent again every :data:`RESEND_S` until then; ``resent``
     counts the repeats).  ``max_hits``: hits asked for per query row when a
-    lookup does not say.
+    lookup does not say.  ``objects``: the cache of object models shared by
+    the frames (None: one of this source's own).
     Raises :class:`~invariant_recognition.errors.ModelBaseError` when the
     service is unavailable, times out or refuses the request.
     """
 
-    def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = _MAX_HITS) -> None:
+    def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = _MAX_HITS,
+                 objects: ObjectCache | None = None) -> None:
         super().__init__()
         self._client = client
         self._timeout = timeout_s
         self._max_hits = max_hits
+        self._objects = ObjectCache() if objects is None else objects
+        self._told = False  # an answer to this source carried the catalogue
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
                max_hits: int | None = None) -> list[list[Hit]]:
@@ -95,24 +156,40 @@ class ServiceModelSource(_AnswerSource):
         text = self._ask(proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=asked))
         answer = proto.parse_lookup_answer(text)
         self._models.update(answer.models)
+        self._objects.observe(answer.catalogue)
+        self._told = self._told or answer.catalogue is not None
         self.lookup_ms += (time.perf_counter() - start) * 1e3
         return answer.hits
+
+    def has_objects(self) -> bool:
+        """True when the model base holds any object model (from this frame's lookup answer, or one request)."""
+        if not self._told:
+            self._fetch_objects()
+        assert self._objects.catalogue is not None
+        return self._objects.catalogue.count > 0
 
     def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
         """The object models having a face that carries any of the plane labels ``labels``, by id."""
         if isinstance(labels, str):
             raise InputError("objects_with_faces takes a sequence of plane labels, got str")
-        start = time.perf_counter()
-        found = proto.parse_faces_answer(self._ask(proto.faces_request(list(labels))))
-        self.lookup_ms += (time.perf_counter() - start) * 1e3
-        return found
+        return [spec for _, spec in self._object_index().with_faces(list(labels))]
 
     def circle_objects(self, rows: np.ndarray | Sequence[Sequence[float]]) -> list[list[ObjectSpec]]:
         """Per row ``[angle_deg, radius_ratio]``, the circle object models within tolerance, by id."""
+        return [[spec for _, spec in row] for row in self._object_index().circle_matches(rows)]
+
+    def _object_index(self) -> ObjectIndex:
+        """The object index of the newest revision this frame knows of (fetched when not held)."""
+        if not self._told or not self._objects.current():
+            self._fetch_objects()
+        return self._objects.index
+
+    def _fetch_objects(self) -> None:
+        """One ``~/lookup`` ``objects`` request: the catalogue, and the objects unless the cache's are current."""
         start = time.perf_counter()
-        found = proto.parse_circles_answer(self._ask(proto.circles_request(rows)))
+        self._objects.load(proto.parse_objects_answer(self._ask(proto.objects_request(self._objects.revision))))
+        self._told = True
         self.lookup_ms += (time.perf_counter() - start) * 1e3
-        return found
 
     def _ask(self, text: str) -> str:
         """The answer text of the ``~/lookup`` request ``text``; ModelBaseError when none comes or it is refused."""
@@ -170,6 +247,10 @@ class LocalModelSource(_AnswerSource):
         self._models.update(models)
         self.lookup_ms += (time.perf_counter() - start) * 1e3
         return hits
+
+    def has_objects(self) -> bool:
+        """True when the model base holds any object model."""
+        return self._node.object_catalogue().count > 0
 
     def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]:
         """The object models having a face that carries any of the plane labels ``labels``, by id."""

@@ -4,7 +4,10 @@ Services (all ``diagnostic_msgs/srv/AddDiagnostics``, versioned JSON in
 ``load_namespace`` and ``message``, protocol in :mod:`msg_adapters.model_service`):
 
 - ``~/lookup``: batched lookup of invariant rows, or of the 3-D object
-  models by face label or circle-pair invariants (read-only);
+  models by face label or circle-pair invariants, or all of them (read-only);
+  every answer says how many object models there are and their revision,
+  so the recognizer skips its object stage while there are none and
+  keeps a copy of them otherwise;
 - ``~/add_model``: add model-file mappings (a write);
 - ``~/remove_model``: remove a model by id or label (a write);
 - ``~/list_models``: every model (summaries, or full entries);
@@ -81,6 +84,8 @@ class ModelBaseNode(LifecycleNode):
         self._base_lock = threading.Lock()
         self._allow_writes = bool(self._kit.params["allow_writes"])
         self._base: ModelBase | None = None
+        # The object catalogue every ~/lookup answer carries; None: to be made again (the base changed).
+        self._catalogue: proto.ObjectCatalogue | None = None
         self._active = False
         self._open_error: InvariantRecognitionError | None = None
         reads, writes = ReentrantCallbackGroup(), MutuallyExclusiveCallbackGroup()
@@ -115,6 +120,7 @@ class ModelBaseNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         with self._base_lock:
             self._base = base
+            self._catalogue = None
         self.get_logger().info(f"model base {base.path}: {len(base)} models, writes "
                                f"{'allowed' if self._allow_writes else 'refused'}")
         return TransitionCallbackReturn.SUCCESS
@@ -141,12 +147,26 @@ class ModelBaseNode(LifecycleNode):
             if self._base is not None:
                 self._base.close()
                 self._base = None
+            self._catalogue = None
 
     def _ready(self) -> ModelBase:
         """The open model base; raises when the node is not active (call under the lock)."""
         if not self._active or self._base is None:
             raise ModelBaseError("the model base node is inactive (lifecycle state is not active)")
         return self._base
+
+    def _fresh(self) -> ModelBase:
+        """:meth:`_ready`, with another process's writes read in (call under the lock)."""
+        base = self._ready()
+        if base.refresh():
+            self._catalogue = None
+        return base
+
+    def _current_catalogue(self, base: ModelBase) -> proto.ObjectCatalogue:
+        """The object catalogue of ``base`` (made again only after a change; call under the lock)."""
+        if self._catalogue is None:
+            self._catalogue = proto.object_catalogue(base.objects())
+        return self._catalogue
 
     # --- service plumbing --------------------------------------------------------------
 
@@ -196,9 +216,14 @@ class ModelBaseNode(LifecycleNode):
         inactive and :class:`~invariant_recognition.errors.MessageFormatError`
         for a ``max_distance`` beyond the index reach.
         """
+        hits, models, _ = self._lookup_entries(queries, kind, max_distance, max_hits, with_models)
+        return hits, models
+
+    def _lookup_entries(self, queries, kind: str, max_distance: float, max_hits: int | None,
+                        with_models: bool) -> tuple[list[list[Hit]], dict[int, Model], proto.ObjectCatalogue]:
+        """:meth:`lookup` and the object catalogue, under one lock."""
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             if max_distance > base.reach:
                 raise MessageFormatError(f"lookup: max_distance {max_distance} exceeds the index reach {base.reach}")
             hits = base.lookup(queries, kind, max_distance, max_hits=max_hits)
@@ -206,15 +231,34 @@ class ModelBaseNode(LifecycleNode):
             if with_models:
                 for model_id in sorted({h.model_id for row in hits for h in row}):
                     models[model_id] = base.get(model_id)
+            catalogue = self._current_catalogue(base)
         self._kit.count("lookup.queries", len(queries))
-        return hits, models
+        return hits, models, catalogue
+
+    def object_catalogue(self) -> proto.ObjectCatalogue:
+        """How many object models the base holds and their revision (what every ``~/lookup`` answer carries),
+        for callers in this process."""
+        with self._base_lock:
+            return self._current_catalogue(self._fresh())
+
+    def all_objects(self, known_revision: str | None = None) -> tuple[proto.ObjectCatalogue,
+                                                                      list[tuple[int, ObjectSpec]] | None]:
+        """The catalogue and ``(model_id, spec)`` of every object model (what ``~/lookup`` ``objects``
+        answers): None for the models when ``known_revision`` is the current revision."""
+        with self._base_lock:
+            base = self._fresh()
+            catalogue = self._current_catalogue(base)
+            if known_revision == catalogue.revision:
+                return catalogue, None
+            entries = base.objects()
+        self._kit.count("lookup.objects")
+        return catalogue, entries
 
     def objects_with_faces(self, labels) -> list[tuple[int, ObjectSpec]]:
         """``(model_id, spec)`` of the object models with a face carrying any of ``labels`` (what ``~/lookup``
         ``faces`` answers), for callers in this process."""
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             found = base.object_entries_with_faces(labels)
         self._kit.count("lookup.faces", len(labels))
         return found
@@ -223,29 +267,30 @@ class ModelBaseNode(LifecycleNode):
         """Per row ``[angle_deg, radius_ratio]``, ``(model_id, spec)`` of the circle object models within
         tolerance (what ``~/lookup`` ``circles`` answers), for callers in this process."""
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             found = base.circle_object_entries(rows)
         self._kit.count("lookup.circles", len(found))
         return found
 
     def _lookup(self, text: str) -> str:
         request = proto.parse_lookup_request(text)
+        if isinstance(request, proto.ObjectsRequest):
+            return proto.objects_answer(*self.all_objects(request.known_revision))
         if isinstance(request, proto.FacesRequest):
-            return proto.faces_answer(self.objects_with_faces(list(request.labels)))
+            return proto.faces_answer(self.objects_with_faces(list(request.labels)), self.object_catalogue())
         if isinstance(request, proto.CirclesRequest):
-            return proto.circles_answer(self.circle_objects(request.queries))
-        hits, models = self.lookup(request.queries, request.kind, request.max_distance, request.max_hits,
-                                   request.include_models)
-        return proto.lookup_answer(hits, models)
+            return proto.circles_answer(self.circle_objects(request.queries), self.object_catalogue())
+        hits, models, catalogue = self._lookup_entries(request.queries, request.kind, request.max_distance,
+                                                       request.max_hits, request.include_models)
+        return proto.lookup_answer(hits, models, catalogue)
 
     def _add(self, text: str) -> str:
         self._check_writable("add_model")
         request = proto.parse_add_request(text)
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             ids = base.add_many(request.models, replace=request.replace)
+            self._catalogue = None
             missing = {m.label: base.missing_face_labels(m) for m in request.models if isinstance(m, ObjectSpec)}
         self.get_logger().info(f"added {[m.label for m in request.models]} as ids {ids}")
         for label, faces in missing.items():
@@ -258,17 +303,16 @@ class ModelBaseNode(LifecycleNode):
         self._check_writable("remove_model")
         request = proto.parse_remove_request(text)
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             model_id = base.remove(request.key)
+            self._catalogue = None
         self.get_logger().info(f"removed model {request.key!r} (id {model_id})")
         return proto.remove_answer(model_id)
 
     def _list(self, text: str) -> str:
         request = proto.parse_list_request(text)
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             summaries = base.summaries()
             rows = ([base.get(s.model_id) if s.kind == "conics" else s for s in summaries] if request.with_conics
                     else summaries)
@@ -279,8 +323,7 @@ class ModelBaseNode(LifecycleNode):
         if text.strip():
             proto.parse_point_sets_request(text)
         with self._base_lock:
-            base = self._ready()
-            base.refresh()
+            base = self._fresh()
             models = base.point_sets()
         return proto.point_sets_answer(models)
 

@@ -22,7 +22,10 @@ recognises 3-D objects (:func:`invariant_recognition.objects.recognition.recogni
 the code the one-process pipeline runs): pairs of its plane detections on
 the faces of one object model, and pairs of the ellipses left over that
 are two circles of one; without calibration there are none (the log says
-so once).
+so once).  The object models come with the lookup answers (their count
+and revision; a copy kept across frames, fetched again when it changes),
+so objects cost no request per frame, and nothing at all while the model
+base holds none.
 
 Outputs (reliable, volatile, overridable), each under the image's header:
 
@@ -80,7 +83,7 @@ from ..overlays import detections_overlay
 from ..recognition import RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
-from ._model_client import LocalModelSource, ServiceModelSource
+from ._model_client import LocalModelSource, ObjectCache, ServiceModelSource
 from ._node_base import (AUTOSTART, IMAGE_TRANSPORT, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, image_topic, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
                          overrides, publisher_events, stage_input_qos)
 from ._worker import Worker, WorkerNode
@@ -191,6 +194,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._recognition = self._recognition_params()
         self._said_uncalibrated = False
         p.on_change(self._changed)
+        self._object_cache = ObjectCache()  # the model base's object models, kept across frames
         self._lookup = None if models is not None else self.create_client(
             AddDiagnostics, "model_base/lookup", callback_group=MutuallyExclusiveCallbackGroup())
         self._worker: Worker[Joined | DirectFrame] = Worker(self._kit, "recognizer", self._process,
@@ -322,7 +326,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             source: LocalModelSource | ServiceModelSource = LocalModelSource(self._models)
         else:
             assert self._lookup is not None  # made whenever no local model base is given
-            source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]))
+            source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]),
+                                        objects=self._object_cache)
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS)

@@ -275,6 +275,8 @@ def recognize_objects(
         if any(not 0 <= int(i) < len(mats) for i in det.conics):
             raise InputError(f"plane detection {k} ({det.label!r}) indexes conics {list(det.conics)}, "
                              f"but there are {len(mats)}")
+    if not model_base.has_objects():  # no object model to find: no circle poses, no lookups
+        return []
     K = intrinsics.K
     found = _label_objects(detections, mats, covs, model_base, K, params)
     found += _circle_objects(detections, conics, mats, covs, model_base, K, params)

@@ -131,13 +131,17 @@ class ModelSource(Protocol):
     one of these plane labels; ``circle_objects``: for each
     ``(angle_deg, radius_ratio)`` row of an ``(n, 2)`` array (degrees,
     circle radius over centre distance) measured from two image ellipses,
-    the circle object models with a face pair within its tolerances.
+    the circle object models with a face pair within its tolerances;
+    ``has_objects``: whether there are any object models (cheap: recognition
+    skips its object stage when there are none).
     """
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
                max_hits: int | None = None) -> list[list[Hit]]: ...
 
     def get(self, key: int | str) -> Model: ...
+
+    def has_objects(self) -> bool: ...
 
     def objects_with_faces(self, labels: Sequence[str]) -> list[ObjectSpec]: ...
 

@@ -37,6 +37,7 @@ from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.launcher import node_command
 from invariant_recognition.nodes.model_base import ModelBaseNode
+from invariant_recognition.objects.model_file import parse_object
 from msg_adapters import model_service as proto
 
 from _node_rig import stop_cleanly
@@ -533,19 +534,71 @@ def test_the_client_finds_objects_through_the_lookup_service(writable: _Rig) -> 
 
     writable.call("add_model", proto.add_request([WEDGE, DISCS]))
     source = ServiceModelSource(writable.clients["lookup"], timeout_s=TIMEOUT_S)
+    assert source.has_objects()
     assert [s.label for s in source.objects_with_faces(["disk", "nothing"])] == ["wedge"]
     (row,) = source.circle_objects(np.array([DISCS_ROW]))
     assert [s.label for s in row] == ["discs"] and row[0].circle_faces == (0, 1)
-    assert source.calls == 2
-    with pytest.raises(ModelBaseError, match=r"angle_deg must be from 0 to 90 degrees, got 95\.0"):
+    assert source.calls == 1  # one ~/lookup objects request; the rest is answered from the copy
+    with pytest.raises(InputError, match=r"angle_deg must be finite, from 0 to 90 degrees"):
         source.circle_objects([[95.0, 0.3]])
+
+
+def test_every_lookup_answer_carries_the_object_catalogue_and_its_revision(writable: _Rig) -> None:
+    def catalogue() -> proto.ObjectCatalogue:
+        answer = proto.parse_lookup_answer(writable.call("lookup", proto.lookup_request([_image_invariants(TAPE)])))
+        assert answer.catalogue is not None
+        return answer.catalogue
+
+    empty = catalogue()
+    assert empty.count == 0
+    writable.call("add_model", proto.add_request([WEDGE]))
+    one = catalogue()
+    assert one.count == 1 and one.revision != empty.revision
+    assert catalogue() == one  # same objects, same revision
+    faces = json.loads(writable.call("lookup", proto.faces_request(["tape"])))
+    assert faces["object_catalogue"] == {"count": 1, "revision": one.revision}
+    everything = proto.parse_objects_answer(writable.call("lookup", proto.objects_request()))
+    assert everything.catalogue == one and everything.models is not None
+    assert [spec.label for spec in everything.models.values()] == ["wedge"]
+    current = proto.parse_objects_answer(writable.call("lookup", proto.objects_request(one.revision)))
+    assert current == proto.ObjectsAnswer(one, None)  # the client's copy is current: no models sent
+    writable.call("add_model", proto.add_request([DISCS]))
+    two = catalogue()
+    assert two.count == 2 and two.revision not in (empty.revision, one.revision)
+    newer = proto.parse_objects_answer(writable.call("lookup", proto.objects_request(one.revision)))
+    assert newer.models is not None and sorted(s.label for s in newer.models.values()) == ["discs", "wedge"]
+    writable.call("remove_model", proto.remove_request("discs"))
+    writable.call("remove_model", proto.remove_request("wedge"))
+    assert catalogue() == empty
+
+
+def test_the_catalogue_sees_objects_written_by_another_process(writable: _Rig, database: Path) -> None:
+    before = proto.parse_objects_answer(writable.call("lookup", proto.objects_request())).catalogue
+    with ModelBase.open(database, writable=True) as other:
+        other.add_object(parse_object(DISCS))
+    after = proto.parse_lookup_answer(writable.call("lookup", proto.lookup_request([[0.5, 0.5]]))).catalogue
+    assert before.count == 0 and after is not None and after.count == 1 and after.revision != before.revision
+
+
+@pytest.mark.parametrize("text, reason", [
+    ('{"version": 1, "kind": "objects", "known_revision": 7}', "known_revision must be null or a string"),
+    ('{"version": 1, "kind": "objects", "known_revision": "' + "f" * 129 + '"}',
+     "known_revision must be null or a string of at most 128 characters"),
+    ('{"version": 1, "kind": "objects", "labels": []}', "unknown field(s) labels"),
+], ids=["revision_type", "revision_length", "foreign_field"])
+def test_bad_objects_lookups_are_refused(writable: _Rig, text: str, reason: str) -> None:
+    response = writable.raw("lookup", text)
+    assert not response.success and reason in json.loads(response.message)["error"]
+    assert proto.parse_objects_answer(writable.call("lookup", proto.objects_request())).catalogue.count == 0
 
 
 def test_the_in_process_source_answers_as_the_service(writable: _Rig) -> None:
     from invariant_recognition.nodes._model_client import LocalModelSource
 
+    assert not LocalModelSource(writable.server).has_objects()
     writable.call("add_model", proto.add_request([WEDGE, DISCS]))
     source = LocalModelSource(writable.server)
+    assert source.has_objects()
     assert [s.label for s in source.objects_with_faces(["tape"])] == ["wedge"]
     assert [[s.label for s in row] for row in source.circle_objects([DISCS_ROW])] == [["discs"]]
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
@@ -27,6 +28,7 @@ from _node_rig import (
     Frame,
     Rig,
     assert_same_as_core,
+    call_answered,
     camera_info_msg,
     fast_diagnostics,
     frames,
@@ -43,9 +45,11 @@ from invariant_recognition.nodes.conic_detector import ConicDetectorNode
 from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
 from invariant_recognition.nodes.model_base import ModelBaseNode
 from invariant_recognition.nodes.recognizer import RecognizerNode
+from invariant_recognition.objects.model_file import object_to_mapping
 from invariant_recognition.render.catalogue import WEDGE_NAMES, catalogue_item, model_specs, object_spec
 from invariant_recognition.render.object_views import table_views
 from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
+from msg_adapters import model_service as proto
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
 from msg_adapters.descriptors import descriptors_to_pointcloud2
 from msg_adapters.detections import parse_detections
@@ -463,3 +467,58 @@ def test_diagnostics_say_whether_the_lookup_service_is_ready(ros_env) -> None:
 def test_diagnostics_report_the_lookup_service_ready_once_the_model_base_runs(chain: Rig) -> None:
     rig = chain
     rig.wait_for(lambda: rig.diagnostics(NODE).get("service./model_base/lookup") == "1", "service ready")
+
+
+def test_an_object_added_through_add_model_is_seen_without_restart_and_no_objects_cost_no_lookups(
+        ros_env, tmp_path: Path) -> None:
+    # The wedge_60 face labels only: frames cost one ~/lookup each and no object request. Then the
+    # wedge_60 object arrives through ~/add_model: the next frame's lookup answer names a new object
+    # revision, the recognizer fetches the objects once and finds the wedge; later frames fetch nothing.
+    path = tmp_path / "objects.sqlite"
+    with ModelBase.open(path, writable=True) as base:
+        base.add_many(model_specs("wedge_60"))
+
+    def make(ctx):
+        fast = fast_diagnostics()
+        return [ModelBaseNode(context=ctx, parameter_overrides=[
+                    Parameter("database", value=str(path)), Parameter("allow_writes", value=True), *fast]),
+                RecognizerNode(context=ctx, parameter_overrides=fast),
+                ConicDetectorNode(context=ctx, parameter_overrides=fast),
+                InvariantDescriptorNode(context=ctx, parameter_overrides=fast)]
+
+    rig = Rig(make)
+    try:
+        rig.listen("/recognizer/detections", String)
+        rig.wait_subscribed("/recognizer/detections")
+        server, recognizer = rig.nodes[0], rig.nodes[1]
+        rig.wait_for(lambda: recognizer._lookup.service_is_ready(), "the lookup service")
+        item = catalogue_item("wedge_60")
+        rendered = render_frame(INTRINSICS, [Placement(item, table_views(INTRINSICS, item)[0])],
+                                RenderSettings(noise_sigma=1.0))
+
+        def recognise(k: int) -> tuple[list[str], list[str]]:
+            stamp = (k + 1) * 1_000_000_000
+            rig.publish("/image", image_msg(Frame(rendered.image, ("wedge_60",), stamp, rendered.truth)))
+            rig.publish("/camera_info", camera_info_msg(stamp), subscribers=2)
+            answer = parse_detections(rig.wait_messages("/recognizer/detections", k + 1, timeout=30)[k])
+            return (sorted(d["label"] for d in answer["detections"] if "kind" not in d),
+                    [d["label"] for d in answer["detections"] if d.get("kind") == "object"])
+
+        def lookups_within(expected: int) -> bool:
+            # A request unanswered for RESEND_S is sent again (and answered again) under load.
+            answered = server._kit.stats.counters["lookup.answered"]
+            return expected <= answered <= expected + recognizer._kit.stats.counters["lookup.resent"]
+
+        assert recognise(0) == (["wedge_60_left", "wedge_60_right"], [])
+        assert lookups_within(1) and recognizer._object_cache.fetches == 0
+        adder = rig.probe.create_client(AddDiagnostics, "/model_base/add_model")
+        assert adder.wait_for_service(timeout_sec=10)
+        request = proto.add_request([object_to_mapping(object_spec("wedge_60"))])
+        added = call_answered(adder, proto.service_request(request))
+        assert added is not None and added.success, added
+        assert recognise(1) == (["wedge_60_left", "wedge_60_right"], ["wedge_60"])
+        assert lookups_within(3) and recognizer._object_cache.fetches == 1  # its lookup, then the objects once
+        assert recognise(2) == (["wedge_60_left", "wedge_60_right"], ["wedge_60"])
+        assert lookups_within(4) and recognizer._object_cache.fetches == 1
+    finally:
+        rig.close()
