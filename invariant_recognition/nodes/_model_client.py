@@ -25,10 +25,7 @@ for the catalogue once (one small request, the objects only if changed).
   after discovery Fast DDS can lose a response whose writer has not yet
   matched the client's reader (ros2/rmw_fastrtps#842), which cost the
   recognizer its first frame after start-up.  Lookups only read, so a
-  repeated request is harmless; the first answer counts.  The answer wakes
-  the waiting worker from the executor thread that takes it
-  (:class:`_InlineFuture`), not from a task scheduled on the executor, so
-  an answer costs the recognizer's executor one wake-up, not two.
+  repeated request is harmless; the first answer counts.
 - :class:`LocalModelSource` calls :meth:`ModelBaseNode.lookup
   <invariant_recognition.nodes.model_base.ModelBaseNode.lookup>` of a node
   in the same process (the one-process ``pipeline``): the same answer
@@ -44,7 +41,6 @@ from collections.abc import Sequence
 import numpy as np
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.client import Client
-from rclpy.task import Future
 
 from msg_adapters import model_service as proto
 
@@ -62,21 +58,6 @@ RESEND_S = 0.1
 
 #: Hits per query row when a lookup does not say: recognition's default.
 _MAX_HITS = RecognitionParams().max_hits
-
-
-class _InlineFuture(Future):
-    """A client request's future whose done callbacks run where its result is set, on the executor thread.
-
-    rclpy's executor gives the future of a response its own executor just
-    before setting the result, which makes every done callback (the
-    client's own bookkeeping, and the waiter's wake-up) a task that the
-    executor runs on a later wake-up.  The callbacks here only release a
-    waiting thread and drop the request from the client's table, so they
-    run at once, and the answer costs one wake-up instead of two.
-    """
-
-    def _set_executor(self, executor) -> None:  # noqa: ARG002 - the callbacks stay inline (see the class)
-        return None
 
 
 class _AnswerSource:
@@ -229,7 +210,6 @@ class ServiceModelSource(_AnswerSource):
         try:
             while True:
                 future = self._client.call_async(request)
-                future.__class__ = _InlineFuture  # before its answer can arrive: call_async only sent it
                 future.add_done_callback(lambda _: answered.set())
                 sent.append(future)
                 wait = min(RESEND_S, deadline - time.monotonic())
