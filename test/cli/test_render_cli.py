@@ -18,6 +18,7 @@ from invariant_recognition.cli import main
 from invariant_recognition.conic import sample_ellipse
 from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import load_model_file
+from invariant_recognition.objects.model_file import load_object_file
 from invariant_recognition.render.ground_truth import frames_from_document
 from msg_adapters.bag import BagReader
 from msg_adapters.camera_info import camera_info_to_intrinsics
@@ -75,7 +76,12 @@ def test_model_files_are_written_for_every_card_of_the_entries(tmp_path: Path, r
                  "--out", str(tmp_path), "--size", "320x240", "--focal", "260", "--distance", "0.5,0.8"]) == 0
     truth = frames_from_document(json.loads((tmp_path / "still.ground_truth.json").read_text()))[0]
     files = sorted(p.stem for p in (tmp_path / "models").glob("*.yaml"))
-    assert files == sorted(c.label for c in truth.cards) == ["circles_90_a", "circles_90_b", "pair_05"]
+    # One per card, and the 3-D object's own model (kind: object) under its name.
+    assert files == sorted([*(c.label for c in truth.cards), "circles_90"])
+    assert sorted(c.label for c in truth.cards) == ["circles_90_a", "circles_90_b", "pair_05"]
+    obj = load_object_file(tmp_path / "models" / "circles_90.yaml")
+    assert [f.label for f in obj.faces] == ["circles_90_a", "circles_90_b"]
+    assert obj.pair_invariants()[0, 1].values["angle_deg"] == pytest.approx(truth.objects[0].invariants["angle_deg"])
     # Entries the frames happen not to show get their models too.
     assert main(["render", "still", "--labels", "ring_01,ring_02", "--per-frame", "1", "--frames", "1",
                  "--out", str(tmp_path / "one"), "--size", "320x240", "--focal", "260"]) == 0

@@ -98,6 +98,32 @@ def test_a_wedge_is_recognised_by_the_angle_between_its_labels(base, name: str, 
         assert found.degenerate == {}
 
 
+@pytest.fixture(scope="module")
+def ring_base(tmp_path_factory: pytest.TempPathFactory):
+    path = Path(tmp_path_factory.mktemp("rings")) / "models.sqlite"
+    with ModelBase.open(path, writable=True) as models:
+        models.add_many(model_specs("circles_90"))
+        models.add_object(object_spec("circles_90"))
+        yield models
+
+
+@pytest.mark.parametrize("view", [0, 1])
+def test_ring_labels_on_two_planes_give_the_object_though_each_turns_freely(ring_base, view: int) -> None:
+    # circles_90's faces carry rings: each face's recognised pose has an arbitrary turn about its normal, so
+    # the object frame must come from the two normals and the centre vector (Table VIII object 1).
+    image, truth = _view("circles_90", view)
+    result = process_frame(image, INTRINSICS, ring_base)
+    found = _only_object(result, "circles_90")
+    assert sorted(result.detections[k].label for k in found.faces) == ["circles_90_a", "circles_90_b"]
+    invariants = truth.objects[0].invariants
+    assert found.invariants["angle_deg"].value == pytest.approx(invariants["angle_deg"], abs=ANGLE_TOLERANCE_DEG)
+    assert found.invariants["d_c"].value == pytest.approx(invariants["d_c_mm"], rel=LENGTH_TOLERANCE)
+    true_object = truth.objects[0].pose
+    assert found.pose is not None
+    assert _rotation_deg(found.pose.R, true_object.pose.R) <= ROTATION_TOLERANCE_DEG
+    assert np.linalg.norm(found.pose.t - true_object.pose.t) <= POSITION_TOLERANCE * np.linalg.norm(true_object.pose.t)
+
+
 def _face_frames(truth: FrameTruth, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each face's centre (metres) and normal in the camera frame, from the renderer's placement of the object."""
     pose = truth.objects[0].pose.pose
