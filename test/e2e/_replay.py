@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
-from invariant_recognition.model_file import load_model_file
+from invariant_recognition.model_file import load_any_model_file
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.nodes._node_base import BackgroundSpin
 from invariant_recognition.launcher import (NodeProcesses, PipelineWatch, dds_environment, input_subscribers,
@@ -69,9 +69,9 @@ class Replay:
 
 
 def model_base(path: Path, labels: list[str]) -> Path:
-    """A model base at ``path`` holding ``bags/models/<label>.yaml`` for each label."""
+    """A model base at ``path`` holding ``bags/models/<label>.yaml`` for each label (any model kind)."""
     with ModelBase.open(path, writable=True) as base:
-        base.add_many([load_model_file(BAGS / "models" / f"{label}.yaml") for label in labels])
+        base.add_many([load_any_model_file(BAGS / "models" / f"{label}.yaml") for label in labels])
     return path
 
 

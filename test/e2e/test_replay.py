@@ -122,3 +122,47 @@ def test_still_bag_through_the_one_process_pipeline_matches_process(ros_env, dat
             reported += 1
     assert reported > 0
     _same_detections(result.detections, process_offline(bag, database, tmp_path, ros_env))
+
+
+#: The object bag's tolerances against the truth: angle between the planes (degrees), object origin (fraction
+#: of its distance), object rotation (degrees).  Its faces are small and it has clutter, noise sigma 1.5.
+OBJECT_TOLERANCES = (1.5, 0.02, 3.0)
+
+
+def _rotation_deg(quaternion_xyzw, R: np.ndarray) -> float:
+    x, y, z, w = (float(v) for v in quaternion_xyzw)
+    q = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return float(np.degrees(np.arccos(np.clip((np.trace(q.T @ R) - 1) / 2, -1.0, 1.0))))
+
+
+def test_object_bag_gives_its_3d_objects_with_their_pose_and_angle(ros_env, tmp_path) -> None:
+    bag = BAGS / "object3d.mcap"
+    database = model_base(tmp_path / "models.sqlite", ["wedge_60_left", "wedge_60_right", "circles_90_a",
+                                                         "circles_90_b", "wedge_60", "circles_90"])
+    result = replay(bag, database, tmp_path, ros_env)
+    assert result.exit_codes == {name: 0 for name in result.exit_codes}, result.logs
+    truth = _truth(bag)
+    assert sorted(result.detections) == sorted(truth)
+    angle_tol, position_tol, rotation_tol = OBJECT_TOLERANCES
+    found = 0
+    for stamp, obj in result.detections.items():
+        objects = {o.name: o for o in truth[stamp].objects}
+        planes = [d for d in obj["detections"] if d.get("kind") != "object"]
+        for d in obj["detections"]:
+            if d.get("kind") != "object":
+                continue
+            assert d["label"] in objects, (stamp, d["label"], sorted(objects))
+            true_object = objects[d["label"]]
+            # Built from two of this message's plane detections, the object's faces.
+            assert sorted(planes[k]["label"] for k in d["faces"]) == sorted(
+                c.label for c in truth[stamp].cards if c.label.startswith(d["label"]))
+            assert abs(d["invariants"]["angle_deg"]["value"] - true_object.invariants["angle_deg"]) <= angle_tol
+            true_t = np.asarray(true_object.pose.t)
+            assert np.linalg.norm(np.asarray(d["pose"]["position"]) - true_t) <= position_tol * np.linalg.norm(true_t)
+            assert _rotation_deg(d["pose"]["orientation"], true_object.pose.R) <= rotation_tol
+            found += 1
+    shown = sum(len(truth[s].objects) for s in truth)
+    assert found >= 0.6 * shown, (found, shown)
+    _same_detections(result.detections, process_offline(bag, database, tmp_path, ros_env))
