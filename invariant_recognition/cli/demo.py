@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     from msg_adapters.bag import BagReader
     from msg_adapters.detections import parse_detections
 
-    from ..model_file import load_model_file
+    from ..model_file import load_any_model_file
     from ..modelbase import ModelBase
     from ..nodes.bag_player import BagPlayer, PlayOptions
     from ..nodes._node_base import BackgroundSpin
@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="ir-demo-") as tmp:
         database = Path(tmp) / "models.sqlite"
         with ModelBase.open(database, writable=True) as base:
-            base.add_many([load_model_file(p) for p in model_files])
+            base.add_many([load_any_model_file(p) for p in model_files])
         print(f"model base: {len(model_files)} models from {models_dir}")
         print(f"bag: {bag} ({frames} frames on {image_topics[0]})")
         commands = pipeline_commands(database, image_topics[0], info_topics[0], one_process=args.one_process,
