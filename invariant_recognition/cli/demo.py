@@ -212,6 +212,7 @@ def _print_summary(arrived: list[dict], truth: dict[int, list[dict]]) -> None:
         print(f"{len(arrived)} frames; no ground truth beside the bag")
         return
     expected = found = wrong = 0
+    objects_expected = objects_found = objects_wrong = 0
     slant_errors = []
     for obj in arrived:
         labels = {c["label"]: c for c in truth.get(_stamp(obj), [])}
@@ -219,6 +220,17 @@ def _print_summary(arrived: list[dict], truth: dict[int, list[dict]]) -> None:
         expected += len(labels)
         found += len(set(labels) & set(seen))
         wrong += len(set(seen) - set(labels))
+        # A 3-D object counts as in view when two of its faces are (each face is one card of the truth): a pair
+        # of faces is what it is recognised from.
+        faces: dict[str, int] = {}
+        for card in labels.values():
+            if card.get("object"):
+                faces[card["object"]] = faces.get(card["object"], 0) + 1
+        in_view = {name for name, count in faces.items() if count >= 2}
+        objects = {d["label"] for d in obj["detections"] if d.get("kind") == "object"}
+        objects_expected += len(in_view)
+        objects_found += len(in_view & objects)
+        objects_wrong += len(objects - in_view)
         for label in set(labels) & set(seen):
             if seen[label]["pose"] is not None:
                 slant_errors.append(abs(seen[label]["pose"]["slant_deg"] - labels[label]["pose"]["slant_deg"]))
@@ -226,3 +238,6 @@ def _print_summary(arrived: list[dict], truth: dict[int, list[dict]]) -> None:
     median = slant_errors[len(slant_errors) // 2] if slant_errors else math.nan
     print(f"recognised {found} of {expected} visible labels, {wrong} wrong label{'' if wrong == 1 else 's'}; "
           f"median slant error {median:.2f} deg over {len(slant_errors)} poses")
+    if objects_expected or objects_wrong:
+        print(f"recognised {objects_found} of {objects_expected} 3-D objects in view (two faces visible), "
+              f"{objects_wrong} wrong")

@@ -56,10 +56,14 @@ def test_a_frame_with_an_object_prints_it_apart_from_the_labels(capsys: pytest.C
         {"label": "wedge_60_right", "score": 0.8, "pose": pose},
         {"kind": "object", "label": "wedge_60", "score": 0.85, "faces": [0, 1], "conics": [], "pose": pose,
          "invariants": {"angle_deg": {"value": 59.93, "sigma": 0.03, "focal_rate": 0.0}}}]}
-    truth = {1_000_000_000: [{"label": name, "pose": {"slant_deg": 20.0, "t": [0.0, 0.0, 0.4]}}
+    truth = {1_000_000_000: [{"label": name, "object": "wedge_60", "pose": {"slant_deg": 20.0, "t": [0.0, 0.0, 0.4]}}
                              for name in ("wedge_60_left", "wedge_60_right")]}
     _print_frame(1, 1, frame, truth)
     _print_summary([frame], truth)
     out = capsys.readouterr().out
     assert re.search(r"wedge_60 +score 0\.85  object of detections \[0, 1\]  planes at 59\.9 deg", out)
     assert "recognised 2 of 2 visible labels, 0 wrong labels" in out  # the object is no wrong label
+    assert "recognised 1 of 1 3-D objects in view (two faces visible), 0 wrong" in out
+    # An object reported where the truth has none of its faces is a wrong one.
+    _print_summary([frame], {1_000_000_000: [{"label": "wedge_60_left", "pose": {"slant_deg": 20.0, "t": [0, 0, 0.4]}}]})
+    assert "recognised 0 of 0 3-D objects in view (two faces visible), 1 wrong" in capsys.readouterr().out
