@@ -36,13 +36,14 @@ def number(value: Any, where: str) -> float:
     return out
 
 
-def kind_header(mapping: Any, where: str, keys: Collection[str], kind: str, version: int, what: str) -> str:
+def kind_header(mapping: Any, where: str, keys: Collection[str], kind: str, version: int, what: str,
+                kind_optional: bool = False) -> str:
     """The label of a model file of ``kind`` after checking its top level; returns the label.
 
     ``mapping`` must be a mapping with only ``keys``, ``version`` (optional)
-    equal to ``version``, ``kind`` equal to ``kind`` and a non-empty string
-    ``label``.  ``what`` names the kind in the messages (e.g. ``"object
-    model"``).
+    equal to ``version``, ``kind`` equal to ``kind`` (or absent, when
+    ``kind_optional``) and a non-empty string ``label``.  ``what`` names
+    the kind in the messages (e.g. ``"object model"``).
     """
     if not isinstance(mapping, Mapping):
         raise ModelFileError(f"{where}: a model file must be a mapping, got {type(mapping).__name__}")
@@ -52,8 +53,9 @@ def kind_header(mapping: Any, where: str, keys: Collection[str], kind: str, vers
     found = mapping.get("version", version)
     if isinstance(found, bool) or found != version:
         raise ModelFileError(f"{where}: version: unsupported {what} version {shown(found)} (this reads {version})")
-    if mapping.get("kind") != kind:
-        raise ModelFileError(f"{where}: kind: must be {kind!r}, got {shown(mapping.get('kind'))}")
+    if mapping.get("kind", kind if kind_optional else None) != kind:
+        raise ModelFileError(f"{where}: kind: must be {kind!r}{' (or none)' if kind_optional else ''}, "
+                             f"got {shown(mapping.get('kind'))}")
     label = required(mapping, "label", where)
     if not isinstance(label, str) or not label.strip():
         raise ModelFileError(f"{where}: label: must be a non-empty string, got {shown(label)}")

@@ -36,14 +36,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 from .conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
-from .errors import GeometryError, ModelFileError, shown
+from .errors import GeometryError, ModelFileError
 from .shape.model_file import KIND as POINT_SET
 from .shape.model_file import PointSetSpec, parse_point_set
-from ._fields import number, required
-from .yaml_text import load_model_yaml
+from ._fields import kind_header, number, required
+from .yaml_text import dump_model_yaml, load_model_yaml
 
 if TYPE_CHECKING:
     from .objects.model_file import ObjectSpec
@@ -127,17 +126,7 @@ def parse_model(mapping: Any, source: str | None = None) -> ModelSpec:
     Raises :class:`ModelFileError` naming ``source`` and the bad field.
     """
     where = source if source is not None else "<model>"
-    if not isinstance(mapping, Mapping):
-        raise ModelFileError(f"{where}: a model file must be a mapping, got {type(mapping).__name__}")
-    unknown = sorted(str(k) for k in mapping if k not in _TOP_KEYS)
-    if unknown:
-        raise ModelFileError(f"{where}: unknown field(s) {', '.join(unknown)}")
-    version = mapping.get("version", MODEL_FILE_VERSION)
-    if isinstance(version, bool) or version != MODEL_FILE_VERSION:
-        raise ModelFileError(f"{where}: version: unsupported model file version {version!r} (this reads {MODEL_FILE_VERSION})")
-    if mapping.get("kind", "conics") != "conics":
-        raise ModelFileError(f"{where}: kind: a conic model's kind is 'conics' (or none), got {shown(mapping.get('kind'))}")
-    label = required(mapping, "label", where)
+    label = kind_header(mapping, where, _TOP_KEYS, "conics", MODEL_FILE_VERSION, "model file", kind_optional=True)
     units = required(mapping, "units", where)
     frame = mapping.get("frame", "plane")
     _check_header(label, units, frame, where)
@@ -215,19 +204,7 @@ def dump_model_file(spec: ModelSpec, path: str | os.PathLike[str], form: str = "
     The file is written next to its destination and renamed into place, so a
     reader never sees half a file.
     """
-    name = os.fspath(path)
-    text = yaml.safe_dump(model_to_mapping(spec, form), sort_keys=False, default_flow_style=None)
-    tmp = f"{name}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(tmp, name)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise ModelFileError(f"{name}: cannot write model file: {exc.strerror or exc}") from None
+    dump_model_yaml(model_to_mapping(spec, form), path, ModelFileError)
 
 
 def scale_conic(conic: np.ndarray, factor: float) -> np.ndarray:

@@ -15,7 +15,7 @@ from typing import IO, Any
 
 import yaml
 
-__all__ = ["load_yaml", "load_model_yaml"]
+__all__ = ["load_yaml", "load_model_yaml", "dump_model_yaml"]
 
 
 def load_yaml(source: str | IO[str], fail: Callable[[str], Exception]) -> Any:
@@ -51,3 +51,24 @@ def load_model_yaml(path: str | os.PathLike[str], fail: Callable[[str], Exceptio
         raise fail(f"{name}: cannot read model file: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise fail(f"{name}: not a text file: {exc.reason} at byte {exc.start}") from None
+
+
+def dump_model_yaml(mapping: Any, path: str | os.PathLike[str], fail: Callable[[str], Exception]) -> None:
+    """Write ``mapping`` as YAML (block style, keys in order) to ``path``; ``fail(reason)`` raised when it cannot.
+
+    The text goes to a file beside the destination that is then renamed
+    into place, so a reader never sees half a model file.
+    """
+    name = os.fspath(path)
+    text = yaml.safe_dump(mapping, sort_keys=False, default_flow_style=None)
+    tmp = f"{name}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(tmp, name)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise fail(f"{name}: cannot write model file: {exc.strerror or exc}") from None

@@ -42,13 +42,12 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..errors import ModelFileError, shown
 from ..model_file import MAX_LENGTH, MIN_SEMI_AXIS, UNIT_IN_METRES
 from ..pose.homography import PlanePose
 from .._fields import kind_header, number, required
-from ..yaml_text import load_model_yaml
+from ..yaml_text import dump_model_yaml, load_model_yaml
 from .geometry import INVARIANT_NAMES, FacePairInvariants, face_pair_invariants
 
 __all__ = [
@@ -244,19 +243,7 @@ def dump_object_file(spec: ObjectSpec, path: str | os.PathLike[str]) -> None:
     Written beside the destination and renamed into place, so a reader
     never sees half a file.
     """
-    name = os.fspath(path)
-    text = yaml.safe_dump(object_to_mapping(spec), sort_keys=False, default_flow_style=None)
-    tmp = f"{name}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(tmp, name)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise ModelFileError(f"{name}: cannot write model file: {exc.strerror or exc}") from None
+    dump_model_yaml(object_to_mapping(spec), path, ModelFileError)
 
 
 def checked_object(spec: ObjectSpec) -> ObjectSpec:

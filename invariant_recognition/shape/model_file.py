@@ -31,11 +31,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..errors import ModelFileError, shown
 from .._fields import kind_header, required
-from ..yaml_text import load_model_yaml
+from ..yaml_text import dump_model_yaml, load_model_yaml
 from .rigid import PROJECTIONS
 from .tracks import Basis
 
@@ -130,9 +129,8 @@ def point_set_to_mapping(spec: PointSetSpec) -> dict[str, Any]:
 
 
 def dump_point_set_file(spec: PointSetSpec, path: str | os.PathLike[str]) -> None:
-    """Write ``spec`` to ``path`` as YAML that :func:`load_point_set_file` reads back exactly."""
-    with open(path, "w", encoding="utf-8") as stream:
-        yaml.safe_dump(point_set_to_mapping(spec), stream, sort_keys=False, default_flow_style=None)
+    """Write ``spec`` to ``path`` as YAML that :func:`load_point_set_file` reads back exactly (renamed into place)."""
+    dump_model_yaml(point_set_to_mapping(spec), path, ModelFileError)
 
 
 def _matrix(value: Any, columns: int | None, where: str) -> np.ndarray:
