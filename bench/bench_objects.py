@@ -59,6 +59,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from _common import JsonReport, add_json_option, scene_camera
@@ -71,6 +72,7 @@ import numpy as np  # noqa: E402
 from invariant_recognition.errors import GeometryError  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
+from invariant_recognition.objects.recognition import ObjectDetection  # noqa: E402
 from invariant_recognition.objects.euclidean import (  # noqa: E402
     EuclideanMeasurement,
     choose_solution,
@@ -197,92 +199,82 @@ def _measured(obj) -> EuclideanMeasurement | None:
     return EuclideanMeasurement(dict(obj.invariants), dict(obj.degenerate), np.zeros((2, 3)), np.zeros((2, 3)), (0, 0))
 
 
-def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
+def _observed(name: str, number: int, args: argparse.Namespace, base: ModelBase,
+              stats: ObjectStats) -> Iterator[tuple[int, FrameResult, ObjectDetection | None]]:
+    """Each view of object ``name``, rendered and processed at the shipped defaults: ``(k, result, object)``.
+
+    Counts the view, its time, the faces' largest slant, the object found (and wrong ones) in ``stats``,
+    and keeps the first two views' measurements for the tables.
+    """
     item = _object(name)
-    actual = _actual(name)
-    stats = ObjectStats(name)
-    labels = [face.card.name for face in item.faces]
     for k, pose in enumerate(_views(item, args.seed, number, args.views)):
         frame = _render(item, pose, args.seed, number, k)
         stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
+        stats.views += 1
         t0 = time.perf_counter()
         result = process_frame(frame.image, INTRINSICS, base, FrameParams())
         stats.seconds.append(time.perf_counter() - t0)
-        found = [d.label for d in result.detections]
-        stats.views += 1
-        stats.wrong += sum(1 for f in found if f not in labels) + len(found) - len(set(found))
-        stats.both += all(label in found for label in labels)
         obj, wrong = _object_found(result, name)
         stats.wrong_objects += wrong
-        if obj is not None:
-            stats.recognised += 1
-            stats.angle_err.append(abs(obj.invariants["angle_deg"].value - actual["angle_deg"]))
-            stats.distance_err.append(_rel(obj.invariants["d_c"].value, actual["d_c"]))
-            _z_scores(stats, obj, actual)
+        stats.recognised += obj is not None
+        yield k, result, obj
         if k < 2:
             stats.table.append(_measured(obj))
+
+
+def _errors(stats: ObjectStats, obj: ObjectDetection, actual: dict[str, float], angle: float, distance: str) -> None:
+    """A recognised object's angle error (against ``angle``), the relative error of invariant ``distance``,
+    and its errors in sigma units."""
+    stats.angle_err.append(abs(obj.invariants["angle_deg"].value - angle))
+    stats.distance_err.append(_rel(obj.invariants[distance].value, actual[distance]))
+    _z_scores(stats, obj, actual)
+
+
+def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
+    actual = _actual(name)
+    stats = ObjectStats(name)
+    labels = [face.card.name for face in _object(name).faces]
+    for _, result, obj in _observed(name, number, args, base, stats):
+        found = [d.label for d in result.detections]
+        stats.wrong += sum(1 for f in found if f not in labels) + len(found) - len(set(found))
+        stats.both += all(label in found for label in labels)
+        if obj is not None:
+            _errors(stats, obj, actual, actual["angle_deg"], "d_c")
     return stats
 
 
 def run_circles(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
-    item = _object(name)
     spec = object_spec(name)
     model = spec.pair_invariants()[(0, 1)]
     tolerances = {n: spec.tolerances[n] for n in ("angle_deg", "radius_ratio")}
     actual = _actual(name)
-    radius = item.faces[0].circle_radius_mm
+    radius = _object(name).faces[0].circle_radius_mm
     assert radius is not None  # a circle object's faces give their radii
     stats = ObjectStats(name)
-    for k, pose in enumerate(_views(item, args.seed, number, args.views)):
-        frame = _render(item, pose, args.seed, number, k)
-        stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
-        stats.views += 1
-        t0 = time.perf_counter()
-        result = process_frame(frame.image, INTRINSICS, base, FrameParams())
-        stats.seconds.append(time.perf_counter() - t0)
+    for k, result, obj in _observed(name, number, args, base, stats):
         stats.wrong += len(result.detections)  # no label is in these frames
-        obj, wrong = _object_found(result, name)
-        stats.wrong_objects += wrong
-        if obj is not None:
-            stats.recognised += 1
-            stats.angle_err.append(abs(obj.invariants["angle_deg"].value - actual["angle_deg"]))
-            stats.distance_err.append(_rel(obj.invariants["d_c"].value, actual["d_c"]))
-            _z_scores(stats, obj, actual)
-            if k == 0:
-                # Table VII: all four solutions of the two image ellipses the pipeline used.
-                first, second = (result.conics[i] for i in obj.conics)
-                try:
-                    stats.table_vii = circle_pair_solutions(first.matrix, second.matrix, INTRINSICS.K, radius1=radius,
-                                                            covariances=(first.covariance, second.covariance))
-                except GeometryError:
-                    stats.table_vii = ()
-                stats.chosen = choose_solution(stats.table_vii, model, tolerances) if stats.table_vii else None
-        if k < 2:
-            stats.table.append(_measured(obj))
+        if obj is None:
+            continue
+        _errors(stats, obj, actual, actual["angle_deg"], "d_c")
+        if k == 0:
+            # Table VII: all four solutions of the two image ellipses the pipeline used.
+            first, second = (result.conics[i] for i in obj.conics)
+            try:
+                stats.table_vii = circle_pair_solutions(first.matrix, second.matrix, INTRINSICS.K, radius1=radius,
+                                                        covariances=(first.covariance, second.covariance))
+            except GeometryError:
+                stats.table_vii = ()
+            stats.chosen = choose_solution(stats.table_vii, model, tolerances) if stats.table_vii else None
     return stats
 
 
 def run_glass(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
-    item = _object(name)
     actual = _actual(name)
     stats = ObjectStats(name)
-    for k, pose in enumerate(_views(item, args.seed, number, args.views)):
-        frame = _render(item, pose, args.seed, number, k)
-        stats.face_slant_max = max(stats.face_slant_max, *(c.pose.slant_deg for c in frame.truth.cards))
-        stats.views += 1
-        t0 = time.perf_counter()
-        result = process_frame(frame.image, INTRINSICS, base, FrameParams())
-        stats.seconds.append(time.perf_counter() - t0)
+    for _, result, obj in _observed(name, number, args, base, stats):
         stats.wrong += len(result.detections)
-        obj, wrong = _object_found(result, name)
-        stats.wrong_objects += wrong
         if obj is not None:
-            stats.recognised += 1
-            stats.angle_err.append(obj.invariants["angle_deg"].value)
-            stats.distance_err.append(_rel(obj.invariants["separation"].value, actual["separation"]))
-            _z_scores(stats, obj, actual)
-        if k < 2:
-            stats.table.append(_measured(obj))
+            _errors(stats, obj, actual, 0.0, "separation")  # the faces are parallel
     return stats
 
 
