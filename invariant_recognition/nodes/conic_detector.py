@@ -87,9 +87,10 @@ PARAMS = (
     ParamSpec("curvature_correction", _DEFAULT.curvature_correction,
               "refit exact conics to edgels corrected for the smoothing's pull toward the centre of curvature "
               "(false saves that fitting round, and shapes are less accurate)"),
-    ParamSpec("optics_blur_sigma", _DEFAULT.optics_blur_sigma,
-              "the camera's own blur (Gaussian sigma), corrected for with curvature_correction; 0: not known",
-              unit="px", minimum=0.0, maximum=5.0),
+    ParamSpec("optics_blur_sigma", -1.0,
+              "the camera's own blur (Gaussian sigma), corrected for with curvature_correction; negative: "
+              "estimated in each frame from its strong edges; 0: left uncorrected",
+              unit="px", minimum=-1.0, maximum=5.0),
     ParamSpec("min_arc_coverage_deg", _DEFAULT.min_arc_coverage_deg,
               "an exact ellipse's edgels must cover this much of its parametric angle (a shorter arc is a general "
               "curve); lower it to keep ellipses that are mostly hidden", unit="deg", minimum=0.0, maximum=360.0),
@@ -140,7 +141,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                    invariant_fits=bool(p["invariant_fits"]),
                                    merge_duplicates=bool(p["merge_duplicates"]),
                                    curvature_correction=bool(p["curvature_correction"]),
-                                   optics_blur_sigma=float(p["optics_blur_sigma"]),
+                                   optics_blur_sigma=_optics_blur(float(p["optics_blur_sigma"])),
                                    min_arc_coverage_deg=float(p["min_arc_coverage_deg"]),
                                    group_arcs=bool(p["group_arcs"]))
 
@@ -246,3 +247,8 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
+
+
+def _optics_blur(value: float) -> float | None:
+    """The detector's ``optics_blur_sigma`` for the node parameter ``value`` (px; negative: None, estimate it)."""
+    return None if value < 0 else value

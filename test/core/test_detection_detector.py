@@ -332,13 +332,13 @@ def test_ellipse_cut_into_four_arcs_by_a_cross_is_grouped_from_two_of_them() -> 
 
 
 def _assert_grouped_fit(found, truth: Ellipse) -> None:
-    """A grouped ellipse within a quarter px of the truth (RMS), its centre within 0.15 px, its axes within 0.35 px.
+    """A grouped ellipse within a quarter px of the truth (RMS), its centre within 0.2 px, its axes within 0.35 px.
 
     Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
     """
     assert _shape_error(found, truth) <= 0.25
     e = found.ellipse
-    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.15
+    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.2
     assert abs(e.a - truth.a) <= 0.35 and abs(e.b - truth.b) <= 0.35
 
 

@@ -90,7 +90,7 @@ def test_blur_and_curvature_parameters_reach_the_detector(ros_env) -> None:
                 np.testing.assert_array_equal(a.matrix, b.matrix)
             # Each setting changes the exact conics (same curves, other edgels or none corrected).
             assert any(not np.array_equal(a.matrix, b.matrix) for a, b in zip(got, default) if a.kind == "exact")
-        (result,) = node.set_parameters([Parameter("optics_blur_sigma", value=-0.1)])
+        (result,) = node.set_parameters([Parameter("optics_blur_sigma", value=-1.5)])
         assert not result.successful and "out of range" in result.reason
         assert node.get_parameter("optics_blur_sigma").value == 0.7
     finally:

@@ -8,7 +8,8 @@ import numpy as np
 
 from ...camera import Intrinsics
 from ..curves import link_edgels
-from ..edges import checked_grey, detect_edges
+from ..edges import Edgels, checked_grey, detect_edges
+from ..optics_blur import estimate_optics_blur
 from ...errors import CalibrationError
 from .arcs import group_arcs
 from .builder import Builder
@@ -49,7 +50,7 @@ def detect_conics(
     t3 = time.perf_counter()
     measured = positions
     positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
-    blur_var = edgels.sigma**2 + 1.0 / 12.0 + params.optics_blur_sigma**2 if params.curvature_correction else 0.0
+    blur_var = edgels.sigma**2 + 1.0 / 12.0 + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
     builder = Builder(positions, blur_var, params.fit)
     fit_chains(edgels, chains, positions, params, builder)
     if params.trim_straight_ends:
@@ -69,6 +70,14 @@ def detect_conics(
         "total": (t4 - t0) * 1e3,
     }
     return builder.result(conics, shape, timings, edgels)
+
+
+def _optics_blur(image: np.ndarray, edgels: Edgels, params: DetectorParams) -> float:
+    """The camera's blur sigma (px): ``params.optics_blur_sigma``, else estimated from the edges (0 if it cannot be)."""
+    if params.optics_blur_sigma is not None:
+        return params.optics_blur_sigma
+    estimate = estimate_optics_blur(image, edgels)
+    return 0.0 if estimate is None else estimate.sigma
 
 
 def _check_shape(image: np.ndarray, params: DetectorParams) -> tuple[int, int]:

@@ -30,10 +30,12 @@ class DetectorParams:
     which shortens the major axis of a slanted ellipse by tenths of a px),
     with ``s_t^2`` the variance along the edge of all the smoothing an edgel
     has seen: the detector's Gaussian blur, 1/12 (pixel area),
-    ``optics_blur_sigma^2`` (the camera's own blur, px, if known; default 0),
+    ``optics_blur_sigma^2`` (the camera's own blur, px; None, the default:
+    estimated in each frame from its strong edges, see
+    :func:`~..optics_blur.estimate_optics_blur`, 0 where it finds too few),
     and the detector's own Sobel and sub-pixel interpolation (about 0.55
     px^2, depending on the edge direction; see :mod:`.curvature`).
-    Without ``optics_blur_sigma`` the camera's blur (``sigma_o^2 kappa / 2``)
+    With ``optics_blur_sigma`` 0 the camera's blur (``sigma_o^2 kappa / 2``)
     is left uncorrected.  The refit leaves out the edgels that face another
     conic's edge across a narrow band of the other polarity (two dark
     ellipses a few px apart): blur pushes such edges apart by an amount
@@ -88,7 +90,7 @@ class DetectorParams:
     invariant_fits: bool = True
     merge_duplicates: bool = True
     curvature_correction: bool = True
-    optics_blur_sigma: float = 0.0
+    optics_blur_sigma: float | None = None
     min_arc_coverage_deg: float = 120.0
     max_normal_error_deg: float = 10.0
     min_normal_agreement: float = 0.85
@@ -100,7 +102,8 @@ class DetectorParams:
             raise InputError(f"min_side must be >= 3 px, got {self.min_side}")
         if self.max_pixels < self.min_side**2:
             raise InputError(f"max_pixels must be >= min_side^2, got {self.max_pixels}")
-        if not (self.optics_blur_sigma >= 0 and math.isfinite(self.optics_blur_sigma)):
+        if self.optics_blur_sigma is not None and not (self.optics_blur_sigma >= 0
+                                                       and math.isfinite(self.optics_blur_sigma)):
             raise InputError(f"optics_blur_sigma must be >= 0 px, got {self.optics_blur_sigma}")
         if not (0 <= self.min_arc_coverage_deg <= 360):
             raise InputError(f"min_arc_coverage_deg must be in [0, 360], got {self.min_arc_coverage_deg}")

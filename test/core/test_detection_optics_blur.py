@@ -1,0 +1,55 @@
+"""estimate_optics_blur on rendered cards (the renderer's blur is the ground truth).
+
+Tolerance: on 640x480 renders (4x supersampling, noise 2 grey levels) of
+label cards the estimate is within 0.07 px of the renderer's Gaussian blur
+for 0.5, 1 and 2 px (it reads slightly high, more so as the blur grows).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.detection.edges import detect_edges
+from invariant_recognition.detection.optics_blur import estimate_optics_blur
+from invariant_recognition.errors import InputError
+from invariant_recognition.render import (
+    Placement,
+    RenderSettings,
+    UniformBackground,
+    catalogue_item,
+    pose_from_plane_angles,
+    render_frame,
+)
+
+K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
+PINHOLE = Intrinsics(640, 480, K)
+
+
+def _render(name: str, blur: float, slant: float = 35.0) -> np.ndarray:
+    pose = pose_from_plane_angles(slant, 20.0, 15.0, np.array((0.0, 0.0, 0.45)))
+    settings = RenderSettings(supersampling=4, blur_sigma_px=blur, noise_sigma=2.0)
+    return render_frame(PINHOLE, [Placement(catalogue_item(name), pose)], settings, UniformBackground((90, 90, 90)),
+                        seed=1).image
+
+
+@pytest.mark.parametrize("blur", [0.5, 1.0, 2.0])
+@pytest.mark.parametrize(("name", "slant"), [("pair_01", 35.0), ("concentric_01", 20.0)])
+def test_estimate_matches_the_rendered_blur(name: str, slant: float, blur: float) -> None:
+    image = _render(name, blur, slant)
+    estimate = estimate_optics_blur(image, detect_edges(image))
+    assert estimate is not None
+    assert abs(estimate.sigma - blur) <= 0.07
+    assert estimate.n_edgels >= 100
+
+
+def test_blank_image_gives_no_estimate() -> None:
+    image = np.full((480, 640), 90, dtype=np.uint8)
+    assert estimate_optics_blur(image, detect_edges(image)) is None
+
+
+def test_edgels_of_another_size_are_rejected() -> None:
+    image = _render("pair_01", 1.0)
+    with pytest.raises(InputError, match="edgels are of"):
+        estimate_optics_blur(image[:240], detect_edges(image))
