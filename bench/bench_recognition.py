@@ -50,8 +50,8 @@ and the nodes (``FrameParams()``); :func:`bench_settings` builds them and
 ``test/bench/test_bench_defaults.py`` checks that they are the CLI's.
 Overrides, off by default and printed when used: ``--tolerance`` (the
 stored models' relative tolerance), ``--camera-blur`` (the detector's
-``optics_blur_sigma``, by default estimated from each frame's edges; the
-renderer's blur is 1 px) and ``--set NAME=VALUE`` (a RecognitionParams field).
+``optics_blur_sigma``: the renderer's blur is 1 px, a camera's usually
+unknown) and ``--set NAME=VALUE`` (a RecognitionParams field).
 ``--diagnose`` says, for every label the calibrated pass missed, where the
 pipeline lost it (conic not detected, not exact, outside the model's or
 the per-query window, for a model of more than two conics those of the
@@ -279,7 +279,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              f"DEFAULT_RELATIVE_TOLERANCE, {DEFAULT_RELATIVE_TOLERANCE:g})")
     parser.add_argument("--camera-blur", type=float, default=None, metavar="PX",
                         help="override: the detector's optics_blur_sigma (default: the shipped "
-                             "estimate from each frame's edges)")
+                             f"{FrameParams().detector.optics_blur_sigma:g} px, a camera of unknown blur)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="override a float RecognitionParams field, e.g. --set projective_min_score=0.5 (repeatable)")
     parser.add_argument("--diagnose", action="store_true",

@@ -87,9 +87,9 @@ PARAMS = (
     ParamSpec("curvature_correction", _DEFAULT.curvature_correction,
               "refit exact conics to edgels corrected for the smoothing's pull toward the centre of curvature "
               "(false saves that fitting round, and shapes are less accurate)"),
-    ParamSpec("optics_blur_sigma", -1.0,
-              "the camera's own blur (Gaussian sigma), corrected for with curvature_correction; negative: "
-              "estimated in each frame from its strong edges; 0: left uncorrected",
+    ParamSpec("optics_blur_sigma", (-1.0 if _DEFAULT.optics_blur_sigma is None else _DEFAULT.optics_blur_sigma),
+              "the camera's own blur (Gaussian sigma), corrected for with curvature_correction; 0: not known, "
+              "left uncorrected; negative: estimated in each frame from its strong edges",
               unit="px", minimum=-1.0, maximum=5.0),
     ParamSpec("min_arc_coverage_deg", _DEFAULT.min_arc_coverage_deg,
               "an exact ellipse's edgels must cover this much of its parametric angle (a shorter arc is a general "

@@ -75,13 +75,11 @@ def test_benches_process_frames_with_what_process_and_the_nodes_run(recognition_
                           (invariant_descriptor.PARAMS, frame)):
         fields = {f.name for f in dataclasses.fields(params)}
         for spec in specs:
-            if spec.name in fields and spec.name != "optics_blur_sigma":  # checked below
+            if spec.name in fields:
                 assert getattr(params, spec.name) == spec.default, spec.name
                 checked += 1
     assert checked >= 15
-    # Estimated in each frame, as the node parameter's negative default says.
-    blur_spec = next(spec for spec in conic_detector.PARAMS if spec.name == "optics_blur_sigma")
-    assert frame.detector.optics_blur_sigma is None and blur_spec.default < 0
+    assert frame.detector.optics_blur_sigma == 0.0  # a camera of unknown blur, as the node parameter says
 
 
 def test_overrides_are_off_by_default_and_named_when_used(recognition_bench) -> None:

@@ -93,11 +93,14 @@ def test_curvature_correction_removes_the_blur_bias() -> None:
     own = detect_conics(frame.image, PINHOLE)
     # Told the renderer's blur too, the correction is (nearly) complete.
     full = detect_conics(frame.image, PINHOLE, DetectorParams(optics_blur_sigma=SETTINGS.blur_sigma_px))
+    # Or estimating the blur from the frame's edges.
+    estimated = detect_conics(frame.image, PINHOLE, DetectorParams(optics_blur_sigma=None))
     for t in truths:
-        err = [min(_shape_error(c, t) for c in det.exact) for det in (plain, own, full)]
+        err = [min(_shape_error(c, t) for c in det.exact) for det in (plain, own, full, estimated)]
         assert err[0] > 0.08  # uncorrected: the major axis is short by 0.17-0.24 px
         assert err[1] < 0.6 * err[0]
         assert err[2] < 0.035
+        assert err[3] < 0.035
 
 
 def _blurred(img: np.ndarray, sigma: float = 0.7, noise: float = 2.0, seed: int = 1) -> np.ndarray:
@@ -332,13 +335,13 @@ def test_ellipse_cut_into_four_arcs_by_a_cross_is_grouped_from_two_of_them() -> 
 
 
 def _assert_grouped_fit(found, truth: Ellipse) -> None:
-    """A grouped ellipse within a quarter px of the truth (RMS), its centre within 0.2 px, its axes within 0.35 px.
+    """A grouped ellipse within a quarter px of the truth (RMS), its centre within 0.15 px, its axes within 0.35 px.
 
     Grouped arcs are fitted to the edgels as measured: the blur's curvature bias remains (tenths of a px).
     """
     assert _shape_error(found, truth) <= 0.25
     e = found.ellipse
-    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.2
+    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.15
     assert abs(e.a - truth.a) <= 0.35 and abs(e.b - truth.b) <= 0.35
 
 

@@ -30,8 +30,8 @@ class DetectorParams:
     which shortens the major axis of a slanted ellipse by tenths of a px),
     with ``s_t^2`` the variance along the edge of all the smoothing an edgel
     has seen: the detector's Gaussian blur, 1/12 (pixel area),
-    ``optics_blur_sigma^2`` (the camera's own blur, px; None, the default:
-    estimated in each frame from its strong edges, see
+    ``optics_blur_sigma^2`` (the camera's own blur, px, if known; default 0;
+    None: estimated in each frame from its strong edges, see
     :func:`~..optics_blur.estimate_optics_blur`, 0 where it finds too few),
     and the detector's own Sobel and sub-pixel interpolation (about 0.55
     px^2, depending on the edge direction; see :mod:`.curvature`).
@@ -90,7 +90,7 @@ class DetectorParams:
     invariant_fits: bool = True
     merge_duplicates: bool = True
     curvature_correction: bool = True
-    optics_blur_sigma: float | None = None
+    optics_blur_sigma: float | None = 0.0
     min_arc_coverage_deg: float = 120.0
     max_normal_error_deg: float = 10.0
     min_normal_agreement: float = 0.85
