@@ -10,7 +10,8 @@ the 3x3 Sobel and the sample at the edge pixel (:data:`DISCRETE_VARIANCE`),
 which are subtracted.  The contrast is read from the image itself, a few
 total sigmas either side of the edge along its normal, where both sides
 must be flat (an edge with another edge or texture within that reach says
-nothing about the blur).  The median over many edgels is the estimate.
+nothing about the blur).  The median over many edgels of the least blurred
+edge direction is the estimate (motion blurs the edges across its path).
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ MAX_OPTICS_BLUR = 3.0
 _MIN_EDGELS = 40  # valid edgels below which there is no estimate
 _MAX_SAMPLED = 3000  # strongest edgels examined (the rest add time, not accuracy)
 _FLATNESS = 0.06  # a side's change over 1 px, as a share of the contrast, at most
+_DIRECTIONS = 6  # bins of edge direction (over 180 deg) compared
+_MIN_PER_DIRECTION = 20  # edgels a direction's bin needs to count
 
 
 class BlurEstimate(NamedTuple):
@@ -99,5 +102,13 @@ def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tu
     off = np.einsum("ij,ij->i", edgels.positions[idx] - edgels.pixels[idx], edgels.normals[idx])
     peak = edgels.magnitude[idx] * np.exp(off * off / (2.0 * total * total))
     sigma_total = contrast[ok] / (peak[ok] * math.sqrt(2.0 * math.pi))
-    var = float(np.median(sigma_total**2)) - edgels.sigma**2 - DISCRETE_VARIANCE
+    # Motion blurs the edges across its path only: the least blurred edge
+    # direction shows the camera's own blur.
+    angle = np.arctan2(nrm[ok, 1], nrm[ok, 0]) % np.pi
+    bins = np.minimum((angle / (np.pi / _DIRECTIONS)).astype(np.intp), _DIRECTIONS - 1)
+    medians = [float(np.median(sigma_total[bins == k] ** 2)) for k in range(_DIRECTIONS)
+               if np.count_nonzero(bins == k) >= _MIN_PER_DIRECTION]
+    if not medians:
+        return None
+    var = min(medians) - edgels.sigma**2 - DISCRETE_VARIANCE
     return var, int(np.count_nonzero(ok))

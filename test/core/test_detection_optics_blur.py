@@ -2,7 +2,10 @@
 
 Tolerance: on 640x480 renders (4x supersampling, noise 2 grey levels) of
 label cards the estimate is within 0.07 px of the renderer's Gaussian blur
-for 0.5, 1 and 2 px (it reads slightly high, more so as the blur grows).
+for 0.5, 1 and 2 px (measured within 0.04 px).  With linear motion blur of
+3-5 px on top of 1 px, the least blurred edge direction still shows the
+Gaussian to 0.2 px (measured 0.03-0.15 px high; the mean over all
+directions would read 1.3-1.7 px).
 """
 
 from __future__ import annotations
@@ -27,9 +30,10 @@ K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
 PINHOLE = Intrinsics(640, 480, K)
 
 
-def _render(name: str, blur: float, slant: float = 35.0) -> np.ndarray:
+def _render(name: str, blur: float, slant: float = 35.0, motion: float = 0.0, motion_deg: float = 0.0) -> np.ndarray:
     pose = pose_from_plane_angles(slant, 20.0, 15.0, np.array((0.0, 0.0, 0.45)))
-    settings = RenderSettings(supersampling=4, blur_sigma_px=blur, noise_sigma=2.0)
+    settings = RenderSettings(supersampling=4, blur_sigma_px=blur, noise_sigma=2.0, motion_blur_px=motion,
+                              motion_blur_angle_deg=motion_deg)
     return render_frame(PINHOLE, [Placement(catalogue_item(name), pose)], settings, UniformBackground((90, 90, 90)),
                         seed=1).image
 
@@ -42,6 +46,14 @@ def test_estimate_matches_the_rendered_blur(name: str, slant: float, blur: float
     assert estimate is not None
     assert abs(estimate.sigma - blur) <= 0.07
     assert estimate.n_edgels >= 100
+
+
+@pytest.mark.parametrize(("motion", "motion_deg"), [(3.0, 0.0), (5.0, 30.0), (5.0, 100.0)])
+def test_motion_blur_leaves_the_estimate_near_the_gaussian(motion: float, motion_deg: float) -> None:
+    image = _render("pair_01", 1.0, motion=motion, motion_deg=motion_deg)
+    estimate = estimate_optics_blur(image, detect_edges(image))
+    assert estimate is not None
+    assert abs(estimate.sigma - 1.0) <= 0.2
 
 
 def test_blank_image_gives_no_estimate() -> None:
