@@ -239,6 +239,11 @@ def _empty_edges(header) -> PointCloud2:
     return edgels_to_pointcloud2(header, empty)
 
 
+def _optics_blur(value: float) -> float | None:
+    """The detector's ``optics_blur_sigma`` for the node parameter ``value`` (px; negative: None, estimate it)."""
+    return None if value < 0 else value
+
+
 #: ``ros2 run invariant_recognition conic_detector``.
 main = main_of(lambda: [ConicDetectorNode()])
 
@@ -248,7 +253,3 @@ if __name__ == "__main__":
 
     sys.exit(main())
 
-
-def _optics_blur(value: float) -> float | None:
-    """The detector's ``optics_blur_sigma`` for the node parameter ``value`` (px; negative: None, estimate it)."""
-    return None if value < 0 else value
