@@ -93,11 +93,14 @@ def test_curvature_correction_removes_the_blur_bias() -> None:
     own = detect_conics(frame.image, PINHOLE)
     # Told the renderer's blur too, the correction is (nearly) complete.
     full = detect_conics(frame.image, PINHOLE, DetectorParams(optics_blur_sigma=SETTINGS.blur_sigma_px))
+    # Or estimating the blur from the frame's edges.
+    estimated = detect_conics(frame.image, PINHOLE, DetectorParams(optics_blur_sigma=None))
     for t in truths:
-        err = [min(_shape_error(c, t) for c in det.exact) for det in (plain, own, full)]
+        err = [min(_shape_error(c, t) for c in det.exact) for det in (plain, own, full, estimated)]
         assert err[0] > 0.08  # uncorrected: the major axis is short by 0.17-0.24 px
         assert err[1] < 0.6 * err[0]
         assert err[2] < 0.035
+        assert err[3] < 0.035
 
 
 def _blurred(img: np.ndarray, sigma: float = 0.7, noise: float = 2.0, seed: int = 1) -> np.ndarray:
