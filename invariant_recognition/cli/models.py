@@ -33,10 +33,11 @@ and field).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -316,30 +317,27 @@ def _show(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     key = _key(args.key, args.by_label)
+    record: Any
+    model_id: int | None
+    dump: Callable[[Any, str], None]
     with ModelBase.open(args.db) as base:
-        if base.kind(key) == "point_set":
-            model_id, point_set = base.get_point_set(key)
-            if args.out == "-":
-                sys.stdout.write(yaml.safe_dump(point_set_to_mapping(point_set), sort_keys=False, default_flow_style=None))
-            else:
-                dump_point_set_file(point_set, args.out)
-                print(f"exported {model_id} {point_set.label} to {args.out}")
-            return 0
-        if base.kind(key) == "object":
-            model_id, obj = base.get_object(key)
-            if args.out == "-":
-                sys.stdout.write(yaml.safe_dump(object_to_mapping(obj), sort_keys=False, default_flow_style=None))
-            else:
-                dump_object_file(obj, args.out)
-                print(f"exported {model_id} {obj.label} to {args.out}")
-            return 0
-        model = base.get(key)
-    spec = model_to_spec(model)
+        kind = base.kind(key)
+        if kind == "point_set":
+            model_id, record = base.get_point_set(key)
+            mapping, dump = point_set_to_mapping(record), dump_point_set_file
+        elif kind == "object":
+            model_id, record = base.get_object(key)
+            mapping, dump = object_to_mapping(record), dump_object_file
+        else:
+            model = base.get(key)
+            model_id, record = model.model_id, model_to_spec(model)
+            mapping = model_to_mapping(record, args.form)
+            dump = functools.partial(dump_model_file, form=args.form)
     if args.out == "-":
-        sys.stdout.write(yaml.safe_dump(model_to_mapping(spec, args.form), sort_keys=False, default_flow_style=None))
+        sys.stdout.write(yaml.safe_dump(mapping, sort_keys=False, default_flow_style=None))
     else:
-        dump_model_file(spec, args.out, form=args.form)
-        print(f"exported {model.model_id} {model.label} to {args.out}")
+        dump(record, args.out)
+        print(f"exported {model_id} {record.label} to {args.out}")
     return 0
 
 
