@@ -26,7 +26,7 @@ from invariant_recognition.detection.detector import ConicDetections, DetectorPa
 from invariant_recognition.detection.detector.curvature import near_facing_edges
 from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
 from invariant_recognition.detection.detector.evidence import arc_coverage_deg, arc_evidence, polarity_share
-from invariant_recognition.detection.detector.straight_ends import straight_end_lengths
+from invariant_recognition.detection.detector.straight_ends import straight_end_lengths, within_reach
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.detection.fitting import fit_conic, geometric_distances
@@ -382,6 +382,33 @@ def test_outline_that_runs_on_into_a_cards_straight_edge_is_cut_to_its_arc() -> 
     assert [c for c in untrimmed.exact if _shape_error(c, truth.ellipse) <= 1.0] == []
     (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
     assert _shape_error(found, truth.ellipse) <= 0.25
+
+
+def test_arc_that_leaves_for_an_occluders_edges_at_blunt_reverse_turns_is_cut_out() -> None:
+    """Frame 13 of the occluded class, seed 3: a blank card covers about 45 % of pair_13's second
+    ellipse (b = 12.3 px); its visible arc is one chain with the card's edges, which it meets at turns
+    of 45 to 51 degrees (no corner) the other way round.  Cut at those turns (the label's other
+    ellipse lies near), the arc is an exact ellipse within a quarter px of the truth."""
+    frame = scene_class("occluded").render(3, 13)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_13").conics[1]
+    assert 0.5 <= truth.visible_fraction <= 0.6
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    assert _shape_error(found, truth.ellipse) <= 0.25
+
+
+def test_a_piece_cut_at_reverse_turns_is_within_reach_only_of_an_ellipse_close_for_its_size() -> None:
+    """Reach: centre distance <= 3.5 (a + min(a_found, a)); a large ellipse counts as long as the piece."""
+    piece = np.array([[100.0, 100.0, 10.0, 7.0, 0.0]])
+    near = np.array([[100.0 + 3.5 * 20.0 - 0.1, 100.0, 10.0, 5.0, 0.3]])  # just within 3.5 (10 + 10) px
+    far = np.array([[100.0 + 3.5 * 20.0 + 0.1, 100.0, 10.0, 5.0, 0.3]])
+    large = np.array([[100.0, 100.0 + 3.5 * 20.0 + 0.1, 90.0, 40.0, 0.0]])  # 3.5 (10 + 90) px would reach
+    not_ellipse = np.array([[100.0, 100.0, np.nan, np.nan, np.nan]])
+    assert within_reach(piece, near).tolist() == [True]
+    assert within_reach(piece, far).tolist() == [False]
+    assert within_reach(piece, large).tolist() == [False]
+    assert within_reach(piece, not_ellipse).tolist() == [False]
+    assert within_reach(piece, np.zeros((0, 5))).tolist() == [False]
+    assert within_reach(np.array([[100.0, 100.0, np.nan, np.nan, np.nan]]), near).tolist() == [False]
 
 
 def test_ellipse_on_a_clipped_white_background_is_found_from_its_relocated_edgels() -> None:

@@ -79,7 +79,9 @@ class DetectorParams:
     ``trim_straight_ends``: cut the straight runs off the ends of general
     curves and take what is left when it is an exact conic (an outline that
     runs on, at an obtuse angle, into the straight edge of a card in front
-    of it; see :func:`.straight_ends.trim_straight_ends`).
+    of it), or a piece of what is left between the turns where the chain
+    leaves the arc the other way, when that piece lies near another exact
+    ellipse (see :func:`.straight_ends.trim_straight_ends`).
     """
 
     edges: EdgeParams = field(default_factory=EdgeParams)

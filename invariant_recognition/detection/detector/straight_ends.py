@@ -4,7 +4,10 @@ An outline cut by the straight edge of a nearer card is linked, where the
 two meet at an obtuse angle (no corner), into one chain with that edge: the
 chain as a whole is a general curve although most of it is an elliptic
 arc.  :func:`trim_straight_ends` cuts straight runs off both ends of the
-general curves and keeps what is left when it is an exact conic.
+general curves and keeps what is left when it is an exact conic.  Where the
+arc meets an edge at an angle too blunt to be a corner and the chain turns
+the other way there, what is left is also cut at those reverse turns; a
+piece cut so is kept only near another exact ellipse (:func:`within_reach`).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from .builder import Builder
 if TYPE_CHECKING:
     from .params import DetectorParams
 
-__all__ = ["trim_straight_ends", "straight_end_lengths"]
+__all__ = ["trim_straight_ends", "straight_end_lengths", "within_reach"]
 
 # A window of this many consecutive edgels is straight when its RMS distance from its best line is below
 # _STRAIGHT_RMS px: a card's edge lies within a few hundredths of a px of a line, while an elliptic arc of
@@ -35,6 +38,15 @@ _MIN_STRAIGHT = 16
 _MARGIN = 4
 # Edgels left out at the end of a cut curve that is not straight.
 _END_TRIM = 4
+# Least turning angle (degrees, between chords corner_span edgels long) against a curve's own turning
+# at which it is cut (see _reverse_turn_pieces).
+_REVERSE_TURN_DEG = 15.0
+# A piece cut at a reverse turn is kept only when an exact ellipse already found has its centre within
+# this many times the sum of the two semi-major axes, the other's counted at most as long as the piece's
+# (dimensionless): an occluder's edge cuts one conic of a label, whose other conics lie that close for
+# their size (the reach within which conics are paired for recognition), while a lone disk on a post (a
+# round sign on its pole, which the same cut finds) has none; a large ellipse far off is no such context.
+_REVERSE_CUT_REACH = 3.5
 # A straight run at an end may begin this many windows in from it.
 _END_SLACK = 2
 
@@ -95,7 +107,10 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     between them; when that is at least ``params.curves.min_length``
     edgels long, not straight, and its screened conic fit is exact, it
     replaces the general curve as an exact conic (fitted to the edgels as
-    measured).  The arc evidence of :class:`DetectorParams` is checked
+    measured).  The pieces of the cut curve between its reverse turns
+    (:func:`_reverse_turn_pieces`) are candidates too, those within reach
+    of an exact ellipse already found (:func:`within_reach`); of a curve's
+    exact candidates the longest is kept.  The arc evidence of :class:`DetectorParams` is checked
     afterwards with every exact ellipse's.
     """
     min_len = params.curves.min_length
@@ -112,18 +127,86 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     tail = np.where(head > 0, np.maximum(tail, _END_TRIM), tail)
     cut = [(n, c[h : len(c) - t]) for n, (c, h, t) in enumerate(zip(curves, head.tolist(), tail.tolist()))
            if (h or t) and len(c) - h - t >= min_len]
-    if not cut:
+    # Each cut curve, and the pieces of it between reverse turns: candidates, one round of fits.
+    cands: list[tuple[int, np.ndarray]] = []
+    reverse: list[bool] = []
+    for n, c in cut:
+        cands.append((n, c))
+        pieces = [(n, piece) for piece in _reverse_turn_pieces(c, pos, params.curves.corner_span)
+                  if len(piece) >= min_len]
+        cands += pieces
+        reverse += [False] + [True] * len(pieces)
+    if not cands:
         return
-    sets = [s for _, s in cut]
+    sets = [s for _, s in cands]
     s_off = np.concatenate([[0], np.cumsum([len(s) for s in sets])]).astype(np.int64)
     flat = np.concatenate(sets)
     bent = line_rms_many(pos.take(flat, axis=0), s_off) >= params.curves.straight_rms
     fits = fit_conics(pos.take(flat, axis=0), s_off, params.fit, covariance=False, screen=True)
-    ok = np.nonzero(fits.exact(params.fit) & bent)[0]
-    if len(ok) == 0:
+    good = fits.exact(params.fit) & bent
+    rev = np.nonzero(good & np.array(reverse))[0]
+    if len(rev):
+        found = [e.ellipse for e in builder.fits if e.kind == "exact"]
+        good[rev] = within_reach(builder.ellipses(fits, rev), np.array(found).reshape(-1, 5))
+    # Per general curve, its longest exact candidate.
+    best: dict[int, int] = {}
+    for r in np.nonzero(good)[0].tolist():
+        n = cands[r][0]
+        if n not in best or len(sets[r]) > len(sets[best[n]]):
+            best[n] = r
+    if not best:
         return
-    replaced = [general[cut[r][0]] for r in ok.tolist()]
+    ok = np.array(sorted(best.values()), dtype=np.intp)
+    replaced = [general[cands[r][0]] for r in ok.tolist()]
     builder.fits = [e for e in builder.fits if not any(e is x for x in replaced)]
     for e in replaced:
         builder.edgel_curve[builder.curves[e.curve_id]] = -1  # the cut-off ends belong to no curve
     builder.add_many([sets[r] for r in ok.tolist()], fits, ok, "exact")
+
+
+def within_reach(pieces: np.ndarray, found: np.ndarray) -> np.ndarray:
+    """(k,) whether an ellipse of ``found`` lies within ``_REVERSE_CUT_REACH`` of each ellipse of ``pieces``.
+
+    ``pieces``, ``found``: (k, 5) and (m, 5) rows ``cx, cy, a, b, theta`` (px; a row with ``b <= 0``
+    or NaN, not an ellipse, is never within reach).  Reach: the centres' distance over the sum of the
+    two semi-major axes, the found ellipse's counted at most as long as the piece's own.
+    """
+    pieces = np.asarray(pieces, dtype=np.float64).reshape(-1, 5)
+    found = np.asarray(found, dtype=np.float64).reshape(-1, 5)
+    found = found[found[:, 3] > 0]
+    if len(found) == 0:
+        return np.zeros(len(pieces), dtype=bool)
+    gap = np.hypot(pieces[:, None, 0] - found[None, :, 0], pieces[:, None, 1] - found[None, :, 1])
+    own = pieces[:, None, 2]
+    with np.errstate(invalid="ignore"):
+        near = gap <= _REVERSE_CUT_REACH * (own + np.minimum(found[None, :, 2], own))
+        return near.any(axis=1) & (pieces[:, 3] > 0)
+
+
+def _reverse_turn_pieces(curve: np.ndarray, pos: np.ndarray, span: int) -> list[np.ndarray]:
+    """The pieces of ``curve`` between its reverse turns, each less ``_END_TRIM`` edgels at a cut.
+
+    An elliptic arc turns one way all along; where the chain leaves it
+    for an occluder's edge it turns the other way, at an angle too blunt
+    to be a corner.  A reverse turn: a run of points whose turning angle
+    (between the chords ``span`` edgels back and ahead, as for corners)
+    is at least ``_REVERSE_TURN_DEG`` against the curve's overall turning;
+    the curve is cut at each run's sharpest point.  Empty when there is
+    none.
+    """
+    n = len(curve)
+    if n <= 2 * span:
+        return []
+    pts = pos.take(curve, axis=0)
+    v1 = pts[span:-span] - pts[: -2 * span]
+    v2 = pts[2 * span :] - pts[span:-span]
+    turn = np.arctan2(v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0], np.einsum("ij,ij->i", v1, v2))
+    reverse = -np.sign(turn.sum()) * turn >= np.radians(_REVERSE_TURN_DEG)
+    if not reverse.any():
+        return []
+    flags = np.concatenate([[0], reverse.astype(np.int8), [0]])
+    starts, stops = np.nonzero(np.diff(flags) == 1)[0], np.nonzero(np.diff(flags) == -1)[0]
+    cuts = [span + a + int(np.argmax(np.abs(turn[a:b]))) for a, b in zip(starts.tolist(), stops.tolist())]
+    bounds = [0] + cuts + [n]
+    return [curve[lo + (_END_TRIM if lo else 0) : hi - (_END_TRIM if hi < n else 0)]
+            for lo, hi in zip(bounds[:-1], bounds[1:]) if hi - lo > 2 * _END_TRIM]
