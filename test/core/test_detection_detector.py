@@ -25,7 +25,9 @@ from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellip
 from invariant_recognition.detection.detector import ConicDetections, DetectorParams, detect_conics
 from invariant_recognition.detection.detector.curvature import near_facing_edges
 from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
-from invariant_recognition.detection.detector.evidence import arc_coverage_deg, arc_evidence, polarity_share
+from invariant_recognition.detection.detector.evidence import (
+    MIN_COUNTED_SHARE, MIXED_HALF_CHORD_PX, arc_coverage_deg, arc_evidence, polarity_share,
+)
 from invariant_recognition.detection.detector.straight_ends import straight_end_lengths, within_reach
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
@@ -469,15 +471,15 @@ def test_small_ellipse_under_motion_blur_keeps_its_normal_evidence() -> None:
 
 
 def test_edgels_near_the_opposite_edge_neither_agree_nor_disagree() -> None:
-    # A 30 x 5 px ellipse: normals 40 deg off wherever the chord along the normal is under 2 * 3 px
-    # (thin_minor_axis) leave it agreeing; the same turn where the chord is longer does not.
-    e = Ellipse(50.0, 40.0, 30.0, 5.0, 0.3)
+    # A 30 x 6 px ellipse: normals 40 deg off wherever the chord along the normal is under 2 * 4 px
+    # (MIXED_HALF_CHORD_PX) leave it agreeing; the same turn where the chord is longer does not.
+    e = Ellipse(50.0, 40.0, 30.0, 6.0, 0.3)
     pts, normals = _ring_with_normals(e, 0.0, n=400)
     _, turned = _ring_with_normals(e, 40.0, n=400)
     t = np.linspace(0.0, 2 * math.pi, len(pts), endpoint=False)
     g = np.stack([np.cos(t) / e.a, np.sin(t) / e.b], axis=1)  # (u / a^2, v / b^2) on the ellipse
     half_chord = np.linalg.norm(g, axis=1) ** 3 / (g[:, 0] ** 2 / e.a**2 + g[:, 1] ** 2 / e.b**2)
-    near = half_chord < DetectorParams().fit.thin_minor_axis
+    near = half_chord < max(MIXED_HALF_CHORD_PX, DetectorParams().fit.thin_minor_axis)
     assert 0.15 <= near.mean() <= 0.5
     row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
     bent = normals.copy()
@@ -487,6 +489,33 @@ def test_edgels_near_the_opposite_edge_neither_agree_nor_disagree() -> None:
     bent = normals.copy()
     bent[far] = turned[far]
     assert arc_evidence(pts, bent, row, np.array([len(pts)]), DetectorParams()).tolist() == [False]
+
+
+def test_ellipse_whose_edgels_mostly_face_their_opposite_edge_has_no_normal_test() -> None:
+    # A 12 x 3.6 px ellipse: more than two thirds of its edgels have their opposite edge within
+    # 2 * 4 px along the normal; with every normal 40 deg off it still shows the evidence, while a
+    # 30 x 12 px ellipse, whose edgels are all counted, does not.
+    for e, evidence in ((Ellipse(50.0, 40.0, 12.0, 3.6, 0.3), True), (Ellipse(50.0, 40.0, 30.0, 12.0, 0.3), False)):
+        pts, _ = _ring_with_normals(e, 0.0, n=400)
+        _, turned = _ring_with_normals(e, 40.0, n=400)
+        t = np.linspace(0.0, 2 * math.pi, len(pts), endpoint=False)
+        g = np.stack([np.cos(t) / e.a, np.sin(t) / e.b], axis=1)
+        half_chord = np.linalg.norm(g, axis=1) ** 3 / (g[:, 0] ** 2 / e.a**2 + g[:, 1] ** 2 / e.b**2)
+        assert ((half_chord >= MIXED_HALF_CHORD_PX).mean() < MIN_COUNTED_SHARE) == evidence
+        row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+        assert arc_evidence(pts, turned, row, np.array([len(pts)]), DetectorParams()).tolist() == [evidence]
+
+
+def test_small_thin_ellipse_under_strong_motion_blur_is_exact() -> None:
+    """Frame 31 of the motion-blur class, seed 3: pair_06's second ellipse (a = 12 px, b = 4.2 px)
+    under motion blur; the opposite edge, 6 to 8 px away along the normal, turns the gradients near
+    both ends by 20 to 35 degrees.  Those edgels are not counted, and the ellipse is exact, within
+    a quarter px RMS of the truth."""
+    frame = scene_class("motion-blur").render(3, 31)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_06").conics[1]
+    assert 4.0 < truth.ellipse.b < 4.5
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    assert _shape_error(found, truth.ellipse) <= 0.25
 
 
 def test_polarity_share_is_one_for_an_outline_and_half_for_mixed_edges() -> None:

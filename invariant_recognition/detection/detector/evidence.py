@@ -9,7 +9,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .params import DetectorParams
 
-__all__ = ["GROUP_MAX_ASPECT", "arc_coverage_deg", "arc_evidence", "polarity_share"]
+__all__ = ["GROUP_MAX_ASPECT", "MIXED_HALF_CHORD_PX", "MIN_COUNTED_SHARE", "arc_coverage_deg", "arc_evidence", "polarity_share"]
 
 
 #: A grouped ellipse's largest ratio a / b (two arcs of a flatter one are nearly parallel strokes,
@@ -78,15 +78,17 @@ def arc_evidence(
         tol = np.minimum(np.radians(params.max_normal_error_deg) + np.arctan(_NORMAL_POSITION_PX * kappa), np.pi / 2)
         agree = cos_err >= np.cos(tol)
         # Half the chord along the normal, |g|^3 / (g_u^2 / a^2 + g_v^2 / b^2) with g = (u / a^2, v / b^2):
-        # where the opposite edge is nearer than twice fit.thin_minor_axis, blur (the camera's, motion)
+        # where the opposite edge is nearer than 2 MIXED_HALF_CHORD_PX, blur (the camera's, motion)
         # mixes the two edges' gradients, and the edgel neither agrees nor disagrees.
         with np.errstate(invalid="ignore", divide="ignore"):
             half_chord = norm**3 / (nu * nu / a2 + nv * nv / b2)
-        counted = ~(half_chord < params.fit.thin_minor_axis)
+        counted = ~(half_chord < max(MIXED_HALF_CHORD_PX, params.fit.thin_minor_axis))
         n_counted = np.bincount(set_of, weights=counted, minlength=k)
         share = np.bincount(set_of, weights=agree & counted, minlength=k) / np.maximum(n_counted, 1)
-        # A thin ellipse's gradients are bent by its opposite edge; it has the thin-ellipse rule instead.
-        ok &= (share >= params.min_normal_agreement) | (ellipses[:, 3] < params.fit.thin_minor_axis)
+        # A thin ellipse's gradients are bent by its opposite edge; it has the thin-ellipse rule instead,
+        # and so has one most of whose edgels face their opposite edge that near (its normals tell nothing).
+        mixed = n_counted < MIN_COUNTED_SHARE * counts
+        ok &= (share >= params.min_normal_agreement) | (ellipses[:, 3] < params.fit.thin_minor_axis) | mixed
     # An elongated ellipse must reach both ends of its major axis: short of one, its edgels are a bar's
     # two nearly straight edges and its rounded end, which fit such an ellipse closely.
     elongated = np.nonzero(ellipses[:, 2] >= GROUP_MAX_ASPECT * ellipses[:, 3])[0]
@@ -119,6 +121,12 @@ def _coverage_deg(set_of: np.ndarray, per: np.ndarray, u: np.ndarray, v: np.ndar
 # Position error (px) whose angle at the local radius of curvature is added to the normal tolerance:
 # on a small or thin ellipse a sub-pixel offset turns the fitted normal by many degrees.
 _NORMAL_POSITION_PX = 0.5
+#: Half the chord along an edgel's normal (px) below which its gradient is not counted for or against the
+#: ellipse: the opposite edge, twice as far, lies within a few px of motion blur (a hand-held camera's over
+#: an exposure), which mixes the two edges' gradients and turns them by tens of degrees.
+MIXED_HALF_CHORD_PX = 4.0
+#: Least share of an ellipse's edgels that must be counted for its normals to be evidence at all.
+MIN_COUNTED_SHARE = 1.0 / 3.0
 # Bins of the parametric angle for the arc coverage (10 degrees each).
 _ARC_BINS = 36
 

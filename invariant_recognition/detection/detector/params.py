@@ -54,11 +54,13 @@ class DetectorParams:
     (the edge runs along the ellipse, not merely through points near it),
     widened at each edgel by the angle 0.5 px subtends at the ellipse's
     radius of curvature there; edgels whose opposite edge along the normal
-    is nearer than ``2 fit.thin_minor_axis`` px are not counted (blur, the
-    camera's or motion's, mixes the two edges' gradients there), and
-    ellipses thinner than ``fit.thin_minor_axis``, whose gradients the
-    opposite edge bends all round, are held to the thin-ellipse rule of
-    :class:`~.fitting.FitParams` instead.  An ellipse at least 5 times as
+    is nearer than 8 px (or ``2 fit.thin_minor_axis`` if more) are not
+    counted (blur, the camera's or a few px of motion, mixes the two
+    edges' gradients there), and ellipses thinner than
+    ``fit.thin_minor_axis``, whose gradients the opposite edge bends all
+    round, are held to the thin-ellipse rule of :class:`~.fitting.FitParams`
+    instead; an ellipse with fewer than a third of its edgels counted has
+    no normal test (its normals tell nothing).  An ellipse at least 5 times as
     long as wide (the limit of grouped ellipses below) must reach both ends
     of its major axis, to ``fit.thin_end_reach`` of the semi-major axis:
     short of one end, its edgels may be a bar's two nearly straight edges
