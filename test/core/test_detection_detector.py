@@ -398,6 +398,19 @@ def test_arc_that_leaves_for_an_occluders_edges_at_blunt_reverse_turns_is_cut_ou
     assert _shape_error(found, truth.ellipse) <= 0.25
 
 
+def test_short_arc_between_sharp_reverse_turns_is_cut_by_the_curves_own_sense_of_turning() -> None:
+    """Frame 0 of the occluded class, seed 5: a blank card covers about 47 % of pair_01's second
+    ellipse (b = 6.2 px); its visible arc (29 edgels) turns gently one way and the card's edges leave it
+    at turns of 30 to 56 degrees the other way, which outweigh it in a sum of turning.  Cut at those
+    turns, the arc is an exact ellipse within 1 px RMS of the truth (half its outline fixes it that
+    well)."""
+    frame = scene_class("occluded").render(5, 0)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_01").conics[1]
+    assert 0.5 <= truth.visible_fraction <= 0.6
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 3.0]
+    assert _shape_error(found, truth.ellipse) <= 1.0
+
+
 def test_a_piece_cut_at_reverse_turns_is_within_reach_only_of_an_ellipse_close_for_its_size() -> None:
     """Reach: centre distance <= 3.5 (a + min(a_found, a)); a large ellipse counts as long as the piece."""
     piece = np.array([[100.0, 100.0, 10.0, 7.0, 0.0]])

@@ -190,7 +190,7 @@ def _reverse_turn_pieces(curve: np.ndarray, pos: np.ndarray, span: int) -> list[
     for an occluder's edge it turns the other way, at an angle too blunt
     to be a corner.  A reverse turn: a run of points whose turning angle
     (between the chords ``span`` edgels back and ahead, as for corners)
-    is at least ``_REVERSE_TURN_DEG`` against the curve's overall turning;
+    is at least ``_REVERSE_TURN_DEG`` against the curve's own (its median);
     the curve is cut at each run's sharpest point.  Empty when there is
     none.
     """
@@ -201,7 +201,9 @@ def _reverse_turn_pieces(curve: np.ndarray, pos: np.ndarray, span: int) -> list[
     v1 = pts[span:-span] - pts[: -2 * span]
     v2 = pts[2 * span :] - pts[span:-span]
     turn = np.arctan2(v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0], np.einsum("ij,ij->i", v1, v2))
-    reverse = -np.sign(turn.sum()) * turn >= np.radians(_REVERSE_TURN_DEG)
+    # The curve's own sense of turning: its median point's (an arc's many points all turn one way, while
+    # the few of a blunt turn away from it, though sharp, can outweigh them in a sum).
+    reverse = -np.sign(np.median(turn)) * turn >= np.radians(_REVERSE_TURN_DEG)
     if not reverse.any():
         return []
     flags = np.concatenate([[0], reverse.astype(np.int8), [0]])
