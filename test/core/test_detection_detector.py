@@ -531,6 +531,33 @@ def test_small_thin_ellipse_under_strong_motion_blur_is_exact() -> None:
     assert _shape_error(found, truth.ellipse) <= 0.25
 
 
+def test_elongated_ellipse_need_not_reach_an_end_the_image_cuts_off() -> None:
+    # A 30 x 5 px ellipse along x whose points stop at u = 0.4 a on the +x side (short of the 0.8 a
+    # reach): in a 100 px wide image whose edge the +x end (x = 110) lies beyond, that end is excused;
+    # in a 200 px wide one, the end lies inside and the ellipse fails; without a shape, too.
+    e = Ellipse(80.0, 40.0, 30.0, 5.0, 0.0)
+    pts, normals = _ring_with_normals(e, 0.0, n=400)
+    keep = pts[:, 0] - e.cx <= 0.4 * e.a
+    pts, normals = pts[keep], normals[keep]
+    row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])
+    counts = np.array([len(pts)])
+    params = DetectorParams(min_arc_coverage_deg=0.0)
+    assert arc_evidence(pts, normals, row, counts, params, (80, 100)).tolist() == [True]
+    assert arc_evidence(pts, normals, row, counts, params, (80, 200)).tolist() == [False]
+    assert arc_evidence(pts, normals, row, counts, params).tolist() == [False]
+
+
+def test_elongated_ellipse_cut_by_the_frame_edge_is_exact() -> None:
+    """Frame 38 of the frame-cut class, seed 5: the image's bottom edge cuts one end of pair_02's
+    first ellipse (a = 26 px, b = 4.6 px, about 64 % visible) off; its visible edgels fit it to a
+    twentieth of a px RMS, and it is exact."""
+    frame = scene_class("frame-cut").render(5, 38)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_02").conics[0]
+    assert 0.5 <= truth.visible_fraction <= 0.7 and truth.ellipse.a >= 5 * truth.ellipse.b
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
+    assert _shape_error(found, truth.ellipse) <= 0.1
+
+
 def test_polarity_share_is_one_for_an_outline_and_half_for_mixed_edges() -> None:
     e = Ellipse(50.0, 40.0, 30.0, 12.0, 0.4)
     t = np.linspace(0, 2 * np.pi, 200, endpoint=False)

@@ -112,7 +112,7 @@ def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) ->
     if len(rows) == 0:
         return
     sub = np.concatenate([flat[offsets[r] : offsets[r + 1]] for r in rows])
-    good = arc_evidence(pos[sub], normals[sub], ellipses[rows], counts[rows], params)
+    good = arc_evidence(pos[sub], normals[sub], ellipses[rows], counts[rows], params, builder.image_shape)
     good &= polarity_share(pos[sub], normals[sub], ellipses[rows], counts[rows]) >= _GROUP_MIN_POLARITY
     rows = rows[good]
     found = [e for e in builder.fits if e.kind == "exact" and e.ellipse[3] > 0]

@@ -49,10 +49,16 @@ class UnionFit(NamedTuple):
 
 
 class Builder:
-    """Collects curves and conics; assigns curve ids."""
+    """Collects curves and conics; assigns curve ids.
 
-    def __init__(self, positions: np.ndarray, blur_var: float = 0.0, fit_params: FitParams | None = None) -> None:
+    ``image_shape``: ``(h, w)`` px of the image the edgels come from, if known (the arc evidence
+    excuses what the frame cuts off).
+    """
+
+    def __init__(self, positions: np.ndarray, blur_var: float = 0.0, fit_params: FitParams | None = None,
+                 image_shape: tuple[int, int] | None = None) -> None:
         self.positions = positions
+        self.image_shape = image_shape
         self.blur_var = blur_var
         self.fit_params = FitParams() if fit_params is None else fit_params
         self.curves: list[np.ndarray] = []
@@ -142,7 +148,7 @@ class Builder:
         counts = np.array([len(c) for c in curves])
         idx = np.concatenate(curves)
         ok = arc_evidence(self.positions[idx], normals[idx], np.stack([self.fits[i].ellipse for i in rows]),
-                           counts, params)
+                           counts, params, self.image_shape)
         failed = [i for i, good in zip(rows, ok) if not good]
         if not failed:
             return

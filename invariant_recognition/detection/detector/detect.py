@@ -51,7 +51,7 @@ def detect_conics(
     measured = positions
     positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
     blur_var = edgels.sigma**2 + 1.0 / 12.0 + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
-    builder = Builder(positions, blur_var, params.fit)
+    builder = Builder(positions, blur_var, params.fit, shape)
     fit_chains(edgels, chains, positions, params, builder)
     if params.trim_straight_ends:
         trim_straight_ends(builder, params)

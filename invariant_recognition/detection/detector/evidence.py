@@ -46,7 +46,8 @@ def _in_ellipse_frames(
 
 
 def arc_evidence(
-    pts: np.ndarray, normals: np.ndarray, ellipses: np.ndarray, counts: np.ndarray, params: DetectorParams
+    pts: np.ndarray, normals: np.ndarray, ellipses: np.ndarray, counts: np.ndarray, params: DetectorParams,
+    image_shape: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """(k,) whether each ellipse shows the arc evidence of ``params`` on its edgels.
 
@@ -56,7 +57,10 @@ def arc_evidence(
     the number of 10-degree bins of the parametric angle (the angle ``t`` of
     ``p = c + R(theta) (a cos t, b sin t)``) holding an edgel.  Normal: the
     ellipse's normal at an edgel is the gradient of its implicit function
-    ``(u/a)^2 + (v/b)^2`` in the ellipse frame ``(u, v)``.
+    ``(u/a)^2 + (v/b)^2`` in the ellipse frame ``(u, v)``.  ``image_shape``:
+    ``(h, w)`` px of the image, when known: an end of an elongated ellipse's
+    major axis outside the image (the frame cuts it off) need not be
+    reached.
     """
     k = len(counts)
     set_of, per, cos, sin, u, v = _in_ellipse_frames(pts, ellipses, counts)
@@ -95,9 +99,25 @@ def arc_evidence(
     if len(elongated):
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         reach = u / per[:, 2]
-        ends = np.minimum(np.maximum.reduceat(reach, starts), -np.minimum.reduceat(reach, starts))
-        ok[elongated] &= ends[elongated] >= params.fit.thin_end_reach
+        limit = params.fit.thin_end_reach
+        ahead = np.maximum.reduceat(reach, starts) >= limit
+        behind = -np.minimum.reduceat(reach, starts) >= limit
+        if image_shape is not None:
+            ahead |= _outside(ellipses, 1.0, image_shape)
+            behind |= _outside(ellipses, -1.0, image_shape)
+        ok[elongated] &= (ahead & behind)[elongated]
     return ok
+
+
+def _outside(ellipses: np.ndarray, side: float, image_shape: tuple[int, int]) -> np.ndarray:
+    """(k,) whether the end ``c + side a (cos theta, sin theta)`` of each ellipse's major axis lies outside the image.
+
+    Outside: beyond the outer edges of the border pixels (pixel centres at integer coordinates).
+    """
+    h, w = image_shape
+    x = ellipses[:, 0] + side * ellipses[:, 2] * np.cos(ellipses[:, 4])
+    y = ellipses[:, 1] + side * ellipses[:, 2] * np.sin(ellipses[:, 4])
+    return (x < -0.5) | (x > w - 0.5) | (y < -0.5) | (y > h - 0.5)
 
 
 def arc_coverage_deg(pts: np.ndarray, ellipses: np.ndarray, counts: np.ndarray) -> np.ndarray:

@@ -62,9 +62,10 @@ class DetectorParams:
     instead; an ellipse with fewer than a third of its edgels counted has
     no normal test (its normals tell nothing).  An ellipse at least 5 times as
     long as wide (the limit of grouped ellipses below) must reach both ends
-    of its major axis, to ``fit.thin_end_reach`` of the semi-major axis:
-    short of one end, its edgels may be a bar's two nearly straight edges
-    and its rounded end, which fit such an ellipse closely.
+    of its major axis, to ``fit.thin_end_reach`` of the semi-major axis
+    (an end outside the image excepted: the frame cut it off): short of
+    one end, its edgels may be a bar's two nearly straight edges and its
+    rounded end, which fit such an ellipse closely.
 
     ``group_arcs``: look for exact ellipses made of two arcs of the general
     curves (an outline cut by an occluder or merged with other edges at
