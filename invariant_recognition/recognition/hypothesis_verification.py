@@ -145,10 +145,17 @@ def _self_calibrated(
     the focal length free (:func:`.rigid.self_calibrated_pair_poses`,
     :func:`.rigid.focal_refined_poses`, within ``focal_range``), then
     verified as with calibration, each through its own camera.  Their poses
-    are not kept (the focal length is a guess).  Empty when no rigid
-    candidate exists or when even the best leaves more than
-    ``max_self_calibrated_residual_px``.  ``solutions``: the best pair's
-    projective homographies.  ``counts`` times the pose solve (stage ``pose``).
+    are not kept (the focal length is a guess).  The homographies of a pair
+    whose conics are thin or far apart for their size are poor, and their
+    focal length can lie far outside the basin from which the refinement
+    reaches the true one; so when the best pose leaves more than
+    ``max_self_calibrated_residual_px`` but less than
+    :data:`_RESTART_FACTOR` times it, the poses are solved again from the
+    focal lengths of :func:`_focal_restarts` until one start meets the
+    limit (each start is one pose solve of the frame's budget).  Empty when
+    no rigid candidate exists or when even the best leaves more than the
+    limit.  ``solutions``: the best pair's projective homographies.
+    ``counts`` times the pose solves (stage ``pose``).
     """
     height, width = edgels.index_map.shape
     homographies = [s.H for s in solutions]
@@ -156,18 +163,55 @@ def _self_calibrated(
         return []
     lo, hi = params.focal_range
     focal_range = (lo * width, hi * width)
+    limit = params.max_self_calibrated_residual_px
     with counts.timing("pose"):
         focal, _, _ = rigid_focal(homographies, (width, height), focal_range)
-        guess = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
-        poses = rigid_poses(hyp, model, conics, guess, params, solutions, focal_range)
-    if not poses:
-        return []
-    if min(pose.residual for pose, _ in poses) > params.max_self_calibrated_residual_px:
-        return []  # no rigid view at any focal length near the guess makes this image pair
+        poses = rigid_poses(hyp, model, conics, _centred_camera(focal, width, height), params, solutions, focal_range)
+        least = min((pose.residual for pose, _ in poses), default=math.inf)
+        if limit < least <= _RESTART_FACTOR * limit:
+            for start in _focal_restarts(focal, focal_range):
+                counts.pose_solves += 1
+                again = rigid_poses(hyp, model, conics, _centred_camera(start, width, height), params, solutions,
+                                    focal_range)
+                if again and again[0][0].residual < least:
+                    poses, least = again, again[0][0].residual
+                if least <= limit:
+                    break
+    if not poses or least > limit:
+        return []  # no rigid view at any focal length tried makes this image pair
     worth = plausible(poses, params)
     rigid = score_all(pose_homographies(worth, model, False), model, conics, None, edgels, params)
     return [ScoredCandidate(score, found, Candidate(cand.H, None, float(camera[0, 0]), pose), supports)
             for (score, found, cand, supports), (pose, camera) in zip(rigid, worth)]
+
+
+#: Self-calibrated poses are solved again from other focal lengths when their best leaves less than this many
+#: times ``max_self_calibrated_residual_px`` (a view from a poor starting focal length); clutter mostly leaves more.
+_RESTART_FACTOR = 4.0
+#: Starting focal lengths tried again: this many, evenly spaced in ``log f`` inside the focal range.
+_RESTARTS = 4
+#: A restart within this factor of the first guess (or of the range's ends) would repeat it, and is skipped.
+_RESTART_APART = 1.25
+
+
+def _focal_restarts(first: float, focal_range: tuple[float, float]) -> list[float]:
+    """Starting focal lengths (px) for another self-calibrated pose solve, nearest the first guess first.
+
+    :data:`_RESTARTS` points evenly spaced in ``log f`` strictly inside
+    ``focal_range`` (px), less those within :data:`_RESTART_APART` of
+    ``first`` (px).
+    """
+    lo, hi = focal_range
+    step = (math.log(hi) - math.log(lo)) / (_RESTARTS + 1)
+    starts = [math.exp(math.log(lo) + k * step) for k in range(1, _RESTARTS + 1)]
+    apart = math.log(_RESTART_APART)
+    starts = [f for f in starts if abs(math.log(f / first)) > apart]
+    return sorted(starts, key=lambda f: abs(math.log(f / first)))
+
+
+def _centred_camera(focal: float, width: int, height: int) -> np.ndarray:
+    """The self-calibrated camera: focal length ``focal`` (px), square pixels, principal point at the centre."""
+    return np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
 
 
 def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, params: RecognitionParams) -> bool:

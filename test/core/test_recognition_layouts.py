@@ -9,6 +9,8 @@ flood the hypotheses nor make a wrong label.
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,11 +21,13 @@ from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameParams, process_frame
 from invariant_recognition.modelbase import ModelBase, model_from_spec
 from invariant_recognition.recognition import RecognitionParams
+from invariant_recognition.recognition.hypothesis_verification import _focal_restarts
 from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS, RenderSettings, model_specs, render_frame
 from invariant_recognition.render.cards import Card
 from invariant_recognition.render.catalogue import catalogue_item
 from invariant_recognition.render.camera_pose import pose_from_plane_angles
 from invariant_recognition.render.scene import Placement
+from invariant_recognition.render.scene_classes import scene_class
 from invariant_recognition.render.shapes import Annulus
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
@@ -164,3 +168,35 @@ def test_the_failed_pose_budget_bounds_the_poses_that_give_no_detection(base) ->
                             FrameParams(recognition=RecognitionParams(max_failed_poses=1, max_pose_solves=1000)))
     assert bounded.counts.pose_solves - len(bounded.detections) == 1
     assert [d.label for d in bounded.detections] == [d.label for d in free.detections] == ["annulus_disk_02"]
+
+
+@pytest.mark.parametrize("index, label", [(1, "nested_01"), (13, "two_rings_01")])
+def test_uncalibrated_layouts_are_found_when_the_first_focal_guess_is_poor(index: int, label: str) -> None:
+    # Views of the layouts scene class (seed 3) whose best pair's projective homographies put the most rigid
+    # focal length at the end of the range (the ellipses are thin or far apart for their size): the
+    # self-calibrated pose from there stalls above the residual limit, the restarts from inside the range
+    # reach the view.  Without calibration the frame's labels are those found with it, the one above included.
+    cls = scene_class("layouts")
+    frame = cls.render(3, index)
+    with tempfile.TemporaryDirectory() as tmp, ModelBase.open(Path(tmp) / "models.sqlite", writable=True) as store:
+        store.add_many([model_from_spec(s) for name in cls.labels for s in model_specs(name)])
+        calibrated = process_frame(frame.image, INTRINSICS, store, FrameParams())
+        uncalibrated = process_frame(frame.image, None, store, FrameParams())
+    present = {c.label for c in frame.truth.cards}
+    assert label in present
+    assert sorted(d.label for d in uncalibrated.detections) == sorted(d.label for d in calibrated.detections)
+    assert label in {d.label for d in uncalibrated.detections}
+    assert {d.label for d in uncalibrated.detections} <= present
+
+
+def test_focal_restarts_lie_inside_the_range_evenly_in_log_f_nearest_the_first_guess_first() -> None:
+    lo, hi = 192.0, 3200.0
+    starts = _focal_restarts(lo, (lo, hi))
+    assert all(lo < f < hi for f in starts)
+    assert starts == sorted(starts)  # from the lower end of the range, nearest is lowest
+    logs = np.log([lo, *starts, hi])
+    assert np.allclose(np.diff(logs), np.diff(logs)[0])  # evenly spaced, the ends excluded
+    middle = starts[1]
+    around = _focal_restarts(middle, (lo, hi))
+    assert middle not in around and len(around) == len(starts) - 1  # the first guess is not tried again
+    assert all(abs(np.log(a / middle)) <= abs(np.log(b / middle)) for a, b in zip(around, around[1:]))
