@@ -37,7 +37,7 @@ from .counts import RecognitionCounts
 from .focal import rigid_focal
 from .hypotheses import Hypothesis
 from .params import RecognitionParams
-from .projective import PairHomography
+from .projective import PairHomography, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses, focal_refined_poses, self_calibrated_pair_poses
 from .verification import VerificationParams, conic_distance_px
 
@@ -63,7 +63,9 @@ def verify(
     below ``projective_min_score`` is dropped before any pose is computed
     (the projective homography of a nearly degenerate pair, e.g. two
     similar ellipses, can be poor where the rigid pose is good, so this
-    gate is lower than ``min_score``).  With calibration and a metric
+    gate is lower than ``min_score``; a pair that fixes no unique
+    homography, a concentric one, is not gated so: its one projective
+    member is arbitrary).  With calibration and a metric
     model the pose candidates are scored too and decide the result, unless
     even the best of them leaves more than ``max_pose_residual_px`` of
     back-projection residual or all of them lie outside ``range_m`` (then
@@ -79,7 +81,10 @@ def verify(
     scored = projective
     rigid_stage = model.is_metric and (intrinsics is not None or (params.self_calibrate and edgels is not None))
     if rigid_stage:
-        if max(item.score for item in projective) < params.projective_min_score:
+        # A pair that fixes no unique homography (a concentric one, of a model whose pairs all are) gives one
+        # arbitrary member of its one-parameter family, whose edge support says nothing of the view: its pose does.
+        determined = not (solutions and solutions[0].degenerate)
+        if determined and max(item.score for item in projective) < params.projective_min_score:
             return None
         if intrinsics is not None:
             if not _may_be_rigid(solutions, intrinsics, params):
@@ -234,48 +239,88 @@ def rigid_poses(
     solutions: list[PairHomography],
     focal_range: tuple[float, float] | None,
 ) -> list[PosedCamera]:
-    """``(pose, K_pose)`` candidates for the best pair, best back-projection first (empty if none).
+    """``(pose, K_pose)`` candidates of the hypothesis' best pair, best back-projection first (empty if none).
 
     ``K``: the camera, or with ``focal_range`` (px) a guess whose focal
     length is refined with each pose.  ``solutions``: the best pair's
     projective homographies, reused as the fast poses' starting points.
-    With ``refine_pose`` the fast poses (:func:`.rigid.fast_pair_poses`,
-    :func:`.rigid.self_calibrated_pair_poses`) stand when their best leaves
-    at most ``fast_pose_accept_px`` or more than ``fast_pose_give_up_px``
-    (and than the residual limit, which they then fail); otherwise the full
-    solver decides, which polishes the candidates that score near its best
-    by least squares (needed with fitted, noisy conics).
+    When the best pair's poses leave more than the residual limit
+    (``max_pose_residual_px``, or ``max_self_calibrated_residual_px`` with
+    ``focal_range``), the hypothesis' next pairs, up to
+    ``pairs_per_hypothesis``, are posed in turn, and the poses of the pair
+    that leaves least are returned: one pair's conics can be biased (thin
+    ellipses, a narrow band between two edges) or its homographies poor
+    where the label's other conics give a good view.
     """
-    for model_pair, image_pair in pairs_of(hyp, model, conics, 1):
-        scale = UNIT_IN_METRES[model.units]
-        limit = params.max_pose_residual_px if focal_range is None else params.max_self_calibrated_residual_px
-        give_up = max(params.fast_pose_give_up_px, limit)
-        try:
-            if params.refine_pose:
-                fast = None
-                if solutions and not solutions[0].degenerate:
-                    homographies = [s.H for s in solutions]
-                    if focal_range is None:
-                        found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies,
-                                                params.unpolished_give_up_px)
-                        fast = None if found is None else [(pose, K) for pose in found]
-                    else:
-                        fast = self_calibrated_pair_poses(K, model_pair, image_pair, scale, focal_range, homographies)
-                if fast and not (params.fast_pose_accept_px < fast[0][0].residual <= give_up):
-                    return fast
-                if fast:
-                    K = fast[0][1]  # the full solver starts from the fast poses' focal length
-            # Calibrated, concentric circles' closed-form poses face a give-up of their own.
-            closed_form_give_up = max(params.closed_form_give_up_px, limit) if focal_range is None else math.inf
-            solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose,
-                                          give_up_px=closed_form_give_up)
-        except GeometryError:
-            return []
-        poses = [solved.pose, *solved.alternatives]
-        if focal_range is None or not params.refine_pose:
-            return [(pose, K) for pose in poses]
-        return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
-    return []
+    limit = params.max_pose_residual_px if focal_range is None else params.max_self_calibrated_residual_px
+    best: list[PosedCamera] = []
+    for n, (model_pair, image_pair) in enumerate(pairs_of(hyp, model, conics, params.pairs_per_hypothesis)):
+        own = solutions if n == 0 else _solutions_of(model_pair, image_pair)
+        poses = _pair_rigid_poses(model, model_pair, image_pair, K, params, own, focal_range, limit)
+        if poses and (not best or poses[0][0].residual < best[0][0].residual):
+            best = poses
+        if best and best[0][0].residual <= limit:
+            break
+    return best
+
+
+def _solutions_of(model_pair: tuple[np.ndarray, np.ndarray],
+                  image_pair: tuple[np.ndarray, np.ndarray]) -> list[PairHomography]:
+    """The pair's projective homographies (:func:`.projective.pair_homographies`; empty when it has none)."""
+    try:
+        return pair_homographies(model_pair, image_pair)
+    except GeometryError:
+        return []
+
+
+def _pair_rigid_poses(
+    model: Model,
+    model_pair: tuple[np.ndarray, np.ndarray],
+    image_pair: tuple[np.ndarray, np.ndarray],
+    K: np.ndarray,
+    params: RecognitionParams,
+    solutions: list[PairHomography],
+    focal_range: tuple[float, float] | None,
+    limit: float,
+) -> list[PosedCamera]:
+    """``(pose, K_pose)`` candidates from one model pair and its image pair, best back-projection first.
+
+    ``solutions``: the pair's projective homographies, the fast poses'
+    starting points.  With ``refine_pose`` the fast poses
+    (:func:`.rigid.fast_pair_poses`, :func:`.rigid.self_calibrated_pair_poses`)
+    stand when their best leaves at most ``fast_pose_accept_px`` or more
+    than ``fast_pose_give_up_px`` (and than ``limit``, px, which they then
+    fail); otherwise the full solver decides, which polishes the candidates
+    that score near its best by least squares (needed with fitted, noisy
+    conics).
+    """
+    scale = UNIT_IN_METRES[model.units]
+    give_up = max(params.fast_pose_give_up_px, limit)
+    try:
+        if params.refine_pose:
+            fast = None
+            if solutions and not solutions[0].degenerate:
+                homographies = [s.H for s in solutions]
+                if focal_range is None:
+                    found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies,
+                                            params.unpolished_give_up_px)
+                    fast = None if found is None else [(pose, K) for pose in found]
+                else:
+                    fast = self_calibrated_pair_poses(K, model_pair, image_pair, scale, focal_range, homographies)
+            if fast and not (params.fast_pose_accept_px < fast[0][0].residual <= give_up):
+                return fast
+            if fast:
+                K = fast[0][1]  # the full solver starts from the fast poses' focal length
+        # Calibrated, concentric circles' closed-form poses face a give-up of their own.
+        closed_form_give_up = max(params.closed_form_give_up_px, limit) if focal_range is None else math.inf
+        solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose,
+                                      give_up_px=closed_form_give_up)
+    except GeometryError:
+        return []
+    poses = [solved.pose, *solved.alternatives]
+    if focal_range is None or not params.refine_pose:
+        return [(pose, K) for pose in poses]
+    return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
 
 
 def _extend_correspondences(

@@ -200,3 +200,32 @@ def test_focal_restarts_lie_inside_the_range_evenly_in_log_f_nearest_the_first_g
     around = _focal_restarts(middle, (lo, hi))
     assert middle not in around and len(around) == len(starts) - 1  # the first guess is not tried again
     assert all(abs(np.log(a / middle)) <= abs(np.log(b / middle)) for a, b in zip(around, around[1:]))
+
+
+@pytest.mark.parametrize("seed, index, label, passes", [
+    (5, 3, "nested_02", ("calibrated", "uncalibrated")),
+    (5, 17, "nested_02", ("calibrated", "uncalibrated")),
+    (5, 22, "mixed_03", ("calibrated",)),
+])
+def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index: int, label: str,
+                                                                 passes: tuple[str, ...]) -> None:
+    # Views of the layouts scene class: nested_02 nearly face-on (slant 14-16 degrees), whose concentric pairs'
+    # one projective homography is an arbitrary member of their family and supports its edges poorly (its
+    # pose decides, not that homography); mixed_03 at 57 degrees, whose best pair's projective homographies
+    # are poor starting points for its pose while its next pair's pose is a close rigid view (without
+    # calibration its best pair is rigid at a focal length its other conics rule out).
+    cls = scene_class("layouts")
+    frame = cls.render(seed, index)
+    with tempfile.TemporaryDirectory() as tmp, ModelBase.open(Path(tmp) / "models.sqlite", writable=True) as store:
+        store.add_many([model_from_spec(s) for name in cls.labels for s in model_specs(name)])
+        results = {"calibrated": process_frame(frame.image, INTRINSICS, store, FrameParams()),
+                   "uncalibrated": process_frame(frame.image, None, store, FrameParams())}
+    present = {c.label for c in frame.truth.cards}
+    for name, result in results.items():
+        if name in passes:
+            assert label in {d.label for d in result.detections}
+        assert {d.label for d in result.detections} <= present
+    det = next(d for d in results["calibrated"].detections if d.label == label)
+    truth = next(c for c in frame.truth.cards if c.label == label).pose
+    assert abs(det.pose.slant_deg - truth.slant_deg) < SLANT_TOL_DEG
+    assert np.linalg.norm(det.pose.t - truth.t) < POSITION_TOL * np.linalg.norm(truth.t)
