@@ -18,14 +18,18 @@ pairs were seen), and each hypothesis is verified by back-projection:
    (:func:`.verification.conic_set_support`).  The score is the mean support
    of the usable model conics, in [0, 1], for the best homography; below
    ``min_score`` (``projective_min_score`` when a rigid stage follows) the
-   hypothesis is dropped here, before any pose is solved;
+   hypothesis is dropped here, before any pose is solved (not one whose
+   pair fixes no unique homography: its one projective member is
+   arbitrary, its pose decides);
 2. rigidly, for metric models: with calibration, a hypothesis none of
    whose best pair's homographies is near a rigid view under ``K``
    (:func:`.rigid.best_non_rigidity` above ``max_non_rigidity``) is
    dropped without a pose; otherwise the pose candidates (the pair's own
    homographies made rigid and refined, :func:`.rigid.fast_pair_poses`,
    or when that leaves more than ``fast_pose_accept_px`` the full solver
-   :func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`)
+   :func:`invariant_recognition.pose.conic_pair.pose_from_conic_pair`;
+   when the best pair's poses leave more than the residual limit, those
+   of the hypothesis' next pairs, up to ``pairs_per_hypothesis``)
    give the homographies ``K [s r1, s r2, t]``,
    scored the same way (those leaving more back-projection residual than
    ``alternative_residual_px`` and than the best are not); the best is the
@@ -38,7 +42,9 @@ pairs were seen), and each hypothesis is verified by back-projection:
    the working range ``range_m``.  Both checks come before the poses'
    edge support is measured.  Without calibration, the same is done
    starting from the focal length that makes the hypothesis most rigid
-   (:mod:`.focal`), refined with each pose, and no pose is reported.  The
+   (:mod:`.focal`), refined with each pose (and, when that stalls a little
+   above the residual limit, from focal lengths spread over
+   ``focal_range``), and no pose is reported.  The
    rigid score replaces the projective one; below ``min_score`` the
    hypothesis is dropped.
 
