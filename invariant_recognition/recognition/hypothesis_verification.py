@@ -157,7 +157,11 @@ def _self_calibrated(
     ``max_self_calibrated_residual_px`` but less than
     :data:`_RESTART_FACTOR` times it, the poses are solved again from the
     focal lengths of :func:`_focal_restarts` until one start meets the
-    limit (each start is one pose solve of the frame's budget).  Empty when
+    limit (each start is one pose solve of the frame's budget).  A pair
+    can be about as rigid at a wrong focal length as at the camera's; so
+    when no candidate of a hypothesis of more than two conics reaches
+    ``min_score`` against the edges, the starts not tried yet are posed
+    too, and their candidates within the limit join the scored ones.  Empty when
     no rigid candidate exists or when even the best leaves more than the
     limit.  ``solutions``: the best pair's projective homographies.
     ``counts`` times the pose solves (stage ``pose``).
@@ -169,21 +173,43 @@ def _self_calibrated(
     lo, hi = params.focal_range
     focal_range = (lo * width, hi * width)
     limit = params.max_self_calibrated_residual_px
+
+    def posed(focal: float) -> list[PosedCamera]:
+        return rigid_poses(hyp, model, conics, _centred_camera(focal, width, height), params, solutions, focal_range)
+
     with counts.timing("pose"):
         focal, _, _ = rigid_focal(homographies, (width, height), focal_range)
-        poses = rigid_poses(hyp, model, conics, _centred_camera(focal, width, height), params, solutions, focal_range)
+        restarts = _focal_restarts(focal, focal_range)
+        poses = posed(focal)
         least = min((pose.residual for pose, _ in poses), default=math.inf)
         if limit < least <= _RESTART_FACTOR * limit:
-            for start in _focal_restarts(focal, focal_range):
+            while restarts and least > limit:
                 counts.pose_solves += 1
-                again = rigid_poses(hyp, model, conics, _centred_camera(start, width, height), params, solutions,
-                                    focal_range)
+                again = posed(restarts.pop(0))
                 if again and again[0][0].residual < least:
                     poses, least = again, again[0][0].residual
-                if least <= limit:
-                    break
     if not poses or least > limit:
         return []  # no rigid view at any focal length tried makes this image pair
+    scored = _scored_self_calibrated(poses, model, conics, edgels, params)
+    # A pair can be as rigid at a wrong focal length as at the camera's, which puts the model's other conics
+    # off their edges: the starts not tried yet are tried for a view that they support.
+    while len(hyp.correspondences) > 2 and restarts and max(item.score for item in scored) < params.min_score:
+        counts.pose_solves += 1
+        with counts.timing("pose"):
+            again = posed(restarts.pop(0))
+        if again and again[0][0].residual <= limit:
+            scored += _scored_self_calibrated(again, model, conics, edgels, params)
+    return scored
+
+
+def _scored_self_calibrated(
+    poses: list[PosedCamera],
+    model: Model,
+    conics: list[np.ndarray],
+    edgels: Edgels,
+    params: RecognitionParams,
+) -> list[ScoredCandidate]:
+    """The plausible self-calibrated ``poses`` scored against the edgels, each with its camera's focal length."""
     worth = plausible(poses, params)
     rigid = score_all(pose_homographies(worth, model, False), model, conics, None, edgels, params)
     return [ScoredCandidate(score, found, Candidate(cand.H, None, float(camera[0, 0]), pose), supports)

@@ -205,15 +205,17 @@ def test_focal_restarts_lie_inside_the_range_evenly_in_log_f_nearest_the_first_g
 @pytest.mark.parametrize("seed, index, label, passes", [
     (5, 3, "nested_02", ("calibrated", "uncalibrated")),
     (5, 17, "nested_02", ("calibrated", "uncalibrated")),
-    (5, 22, "mixed_03", ("calibrated",)),
+    (5, 22, "mixed_03", ("calibrated", "uncalibrated")),
+    (5, 12, "mixed_02", ("calibrated", "uncalibrated")),
 ])
 def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index: int, label: str,
                                                                  passes: tuple[str, ...]) -> None:
     # Views of the layouts scene class: nested_02 nearly face-on (slant 14-16 degrees), whose concentric pairs'
     # one projective homography is an arbitrary member of their family and supports its edges poorly (its
     # pose decides, not that homography); mixed_03 at 57 degrees, whose best pair's projective homographies
-    # are poor starting points for its pose while its next pair's pose is a close rigid view (without
-    # calibration its best pair is rigid at a focal length its other conics rule out).
+    # are poor starting points for its pose while its next pair's pose is a close rigid view.  Without
+    # calibration, the best pairs of mixed_03 there and of mixed_02 at 29 degrees are as rigid at a focal
+    # length that puts their labels' other conics off their edges: the focal restarts find the camera's.
     cls = scene_class("layouts")
     frame = cls.render(seed, index)
     with tempfile.TemporaryDirectory() as tmp, ModelBase.open(Path(tmp) / "models.sqlite", writable=True) as store:
