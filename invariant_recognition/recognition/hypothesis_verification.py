@@ -221,7 +221,7 @@ def _scored_self_calibrated(
 _RESTART_FACTOR = 4.0
 #: Starting focal lengths tried again: this many, evenly spaced in ``log f`` inside the focal range.
 _RESTARTS = 4
-#: A restart within this factor of the first guess (or of the range's ends) would repeat it, and is skipped.
+#: A restart within this factor of the first guess would repeat it, and is skipped.
 _RESTART_APART = 1.25
 
 
