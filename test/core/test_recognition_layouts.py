@@ -202,14 +202,9 @@ def test_focal_restarts_lie_inside_the_range_evenly_in_log_f_nearest_the_first_g
     assert all(abs(np.log(a / middle)) <= abs(np.log(b / middle)) for a, b in zip(around, around[1:]))
 
 
-@pytest.mark.parametrize("seed, index, label, passes", [
-    (5, 3, "nested_02", ("calibrated", "uncalibrated")),
-    (5, 17, "nested_02", ("calibrated", "uncalibrated")),
-    (5, 22, "mixed_03", ("calibrated", "uncalibrated")),
-    (5, 12, "mixed_02", ("calibrated", "uncalibrated")),
-])
-def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index: int, label: str,
-                                                                 passes: tuple[str, ...]) -> None:
+@pytest.mark.parametrize("seed, index, label", [(5, 3, "nested_02"), (5, 17, "nested_02"), (5, 22, "mixed_03"),
+                                               (5, 12, "mixed_02")])
+def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index: int, label: str) -> None:
     # Views of the layouts scene class: nested_02 nearly face-on (slant 14-16 degrees), whose concentric pairs'
     # one projective homography is an arbitrary member of their family and supports its edges poorly (its
     # pose decides, not that homography); mixed_03 at 57 degrees, whose best pair's projective homographies
@@ -223,9 +218,8 @@ def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index
         results = {"calibrated": process_frame(frame.image, INTRINSICS, store, FrameParams()),
                    "uncalibrated": process_frame(frame.image, None, store, FrameParams())}
     present = {c.label for c in frame.truth.cards}
-    for name, result in results.items():
-        if name in passes:
-            assert label in {d.label for d in result.detections}
+    for result in results.values():
+        assert label in {d.label for d in result.detections}
         assert {d.label for d in result.detections} <= present
     det = next(d for d in results["calibrated"].detections if d.label == label)
     truth = next(c for c in frame.truth.cards if c.label == label).pose
