@@ -37,7 +37,7 @@ from .counts import RecognitionCounts
 from .focal import rigid_focal
 from .hypotheses import Hypothesis
 from .params import RecognitionParams
-from .projective import PairHomography
+from .projective import PairHomography, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses, focal_refined_poses, self_calibrated_pair_poses
 from .verification import VerificationParams, conic_distance_px
 
@@ -63,7 +63,9 @@ def verify(
     below ``projective_min_score`` is dropped before any pose is computed
     (the projective homography of a nearly degenerate pair, e.g. two
     similar ellipses, can be poor where the rigid pose is good, so this
-    gate is lower than ``min_score``).  With calibration and a metric
+    gate is lower than ``min_score``; a pair that fixes no unique
+    homography, a concentric one, is not gated so: its one projective
+    member is arbitrary).  With calibration and a metric
     model the pose candidates are scored too and decide the result, unless
     even the best of them leaves more than ``max_pose_residual_px`` of
     back-projection residual or all of them lie outside ``range_m`` (then
@@ -79,7 +81,10 @@ def verify(
     scored = projective
     rigid_stage = model.is_metric and (intrinsics is not None or (params.self_calibrate and edgels is not None))
     if rigid_stage:
-        if max(item.score for item in projective) < params.projective_min_score:
+        # A pair that fixes no unique homography (a concentric one, of a model whose pairs all are) gives one
+        # arbitrary member of its one-parameter family, whose edge support says nothing of the view: its pose does.
+        determined = not (solutions and solutions[0].degenerate)
+        if determined and max(item.score for item in projective) < params.projective_min_score:
             return None
         if intrinsics is not None:
             if not _may_be_rigid(solutions, intrinsics, params):
@@ -145,10 +150,21 @@ def _self_calibrated(
     the focal length free (:func:`.rigid.self_calibrated_pair_poses`,
     :func:`.rigid.focal_refined_poses`, within ``focal_range``), then
     verified as with calibration, each through its own camera.  Their poses
-    are not kept (the focal length is a guess).  Empty when no rigid
-    candidate exists or when even the best leaves more than
-    ``max_self_calibrated_residual_px``.  ``solutions``: the best pair's
-    projective homographies.  ``counts`` times the pose solve (stage ``pose``).
+    are not kept (the focal length is a guess).  The homographies of a pair
+    whose conics are thin or far apart for their size are poor, and their
+    focal length can lie far outside the basin from which the refinement
+    reaches the true one; so when the best pose leaves more than
+    ``max_self_calibrated_residual_px`` but less than
+    :data:`_RESTART_FACTOR` times it, the poses are solved again from the
+    focal lengths of :func:`_focal_restarts` until one start meets the
+    limit (each start is one pose solve of the frame's budget).  A pair
+    can be about as rigid at a wrong focal length as at the camera's; so
+    when no candidate of a hypothesis of more than two conics reaches
+    ``min_score`` against the edges, the starts not tried yet are posed
+    too, and their candidates within the limit join the scored ones.  Empty when
+    no rigid candidate exists or when even the best leaves more than the
+    limit.  ``solutions``: the best pair's projective homographies.
+    ``counts`` times the pose solves (stage ``pose``).
     """
     height, width = edgels.index_map.shape
     homographies = [s.H for s in solutions]
@@ -156,18 +172,77 @@ def _self_calibrated(
         return []
     lo, hi = params.focal_range
     focal_range = (lo * width, hi * width)
+    limit = params.max_self_calibrated_residual_px
+
+    def posed(focal: float) -> list[PosedCamera]:
+        return rigid_poses(hyp, model, conics, _centred_camera(focal, width, height), params, solutions, focal_range)
+
     with counts.timing("pose"):
         focal, _, _ = rigid_focal(homographies, (width, height), focal_range)
-        guess = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
-        poses = rigid_poses(hyp, model, conics, guess, params, solutions, focal_range)
-    if not poses:
-        return []
-    if min(pose.residual for pose, _ in poses) > params.max_self_calibrated_residual_px:
-        return []  # no rigid view at any focal length near the guess makes this image pair
+        restarts = _focal_restarts(focal, focal_range)
+        poses = posed(focal)
+        least = min((pose.residual for pose, _ in poses), default=math.inf)
+        if limit < least <= _RESTART_FACTOR * limit:
+            while restarts and least > limit:
+                counts.pose_solves += 1
+                again = posed(restarts.pop(0))
+                if again and again[0][0].residual < least:
+                    poses, least = again, again[0][0].residual
+    if not poses or least > limit:
+        return []  # no rigid view at any focal length tried makes this image pair
+    scored = _scored_self_calibrated(poses, model, conics, edgels, params)
+    # A pair can be as rigid at a wrong focal length as at the camera's, which puts the model's other conics
+    # off their edges: the starts not tried yet are tried for a view that they support.
+    while len(hyp.correspondences) > 2 and restarts and max(item.score for item in scored) < params.min_score:
+        counts.pose_solves += 1
+        with counts.timing("pose"):
+            again = posed(restarts.pop(0))
+        if again and again[0][0].residual <= limit:
+            scored += _scored_self_calibrated(again, model, conics, edgels, params)
+    return scored
+
+
+def _scored_self_calibrated(
+    poses: list[PosedCamera],
+    model: Model,
+    conics: list[np.ndarray],
+    edgels: Edgels,
+    params: RecognitionParams,
+) -> list[ScoredCandidate]:
+    """The plausible self-calibrated ``poses`` scored against the edgels, each with its camera's focal length."""
     worth = plausible(poses, params)
     rigid = score_all(pose_homographies(worth, model, False), model, conics, None, edgels, params)
     return [ScoredCandidate(score, found, Candidate(cand.H, None, float(camera[0, 0]), pose), supports)
             for (score, found, cand, supports), (pose, camera) in zip(rigid, worth)]
+
+
+#: Self-calibrated poses are solved again from other focal lengths when their best leaves less than this many
+#: times ``max_self_calibrated_residual_px`` (a view from a poor starting focal length); clutter mostly leaves more.
+_RESTART_FACTOR = 4.0
+#: Starting focal lengths tried again: this many, evenly spaced in ``log f`` inside the focal range.
+_RESTARTS = 4
+#: A restart within this factor of the first guess would repeat it, and is skipped.
+_RESTART_APART = 1.25
+
+
+def _focal_restarts(first: float, focal_range: tuple[float, float]) -> list[float]:
+    """Starting focal lengths (px) for another self-calibrated pose solve, nearest the first guess first.
+
+    :data:`_RESTARTS` points evenly spaced in ``log f`` strictly inside
+    ``focal_range`` (px), less those within :data:`_RESTART_APART` of
+    ``first`` (px).
+    """
+    lo, hi = focal_range
+    step = (math.log(hi) - math.log(lo)) / (_RESTARTS + 1)
+    starts = [math.exp(math.log(lo) + k * step) for k in range(1, _RESTARTS + 1)]
+    apart = math.log(_RESTART_APART)
+    starts = [f for f in starts if abs(math.log(f / first)) > apart]
+    return sorted(starts, key=lambda f: abs(math.log(f / first)))
+
+
+def _centred_camera(focal: float, width: int, height: int) -> np.ndarray:
+    """The self-calibrated camera: focal length ``focal`` (px), square pixels, principal point at the centre."""
+    return np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
 
 
 def _may_be_rigid(solutions: list[PairHomography], intrinsics: Intrinsics, params: RecognitionParams) -> bool:
@@ -190,48 +265,88 @@ def rigid_poses(
     solutions: list[PairHomography],
     focal_range: tuple[float, float] | None,
 ) -> list[PosedCamera]:
-    """``(pose, K_pose)`` candidates for the best pair, best back-projection first (empty if none).
+    """``(pose, K_pose)`` candidates of the hypothesis' best pair, best back-projection first (empty if none).
 
     ``K``: the camera, or with ``focal_range`` (px) a guess whose focal
     length is refined with each pose.  ``solutions``: the best pair's
     projective homographies, reused as the fast poses' starting points.
-    With ``refine_pose`` the fast poses (:func:`.rigid.fast_pair_poses`,
-    :func:`.rigid.self_calibrated_pair_poses`) stand when their best leaves
-    at most ``fast_pose_accept_px`` or more than ``fast_pose_give_up_px``
-    (and than the residual limit, which they then fail); otherwise the full
-    solver decides, which polishes the candidates that score near its best
-    by least squares (needed with fitted, noisy conics).
+    When the best pair's poses leave more than the residual limit
+    (``max_pose_residual_px``, or ``max_self_calibrated_residual_px`` with
+    ``focal_range``), the hypothesis' next pairs, up to
+    ``pairs_per_hypothesis``, are posed in turn, and the poses of the pair
+    that leaves least are returned: one pair's conics can be biased (thin
+    ellipses, a narrow band between two edges) or its homographies poor
+    where the label's other conics give a good view.
     """
-    for model_pair, image_pair in pairs_of(hyp, model, conics, 1):
-        scale = UNIT_IN_METRES[model.units]
-        limit = params.max_pose_residual_px if focal_range is None else params.max_self_calibrated_residual_px
-        give_up = max(params.fast_pose_give_up_px, limit)
-        try:
-            if params.refine_pose:
-                fast = None
-                if solutions and not solutions[0].degenerate:
-                    homographies = [s.H for s in solutions]
-                    if focal_range is None:
-                        found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies,
-                                                params.unpolished_give_up_px)
-                        fast = None if found is None else [(pose, K) for pose in found]
-                    else:
-                        fast = self_calibrated_pair_poses(K, model_pair, image_pair, scale, focal_range, homographies)
-                if fast and not (params.fast_pose_accept_px < fast[0][0].residual <= give_up):
-                    return fast
-                if fast:
-                    K = fast[0][1]  # the full solver starts from the fast poses' focal length
-            # Calibrated, concentric circles' closed-form poses face a give-up of their own.
-            closed_form_give_up = max(params.closed_form_give_up_px, limit) if focal_range is None else math.inf
-            solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose,
-                                          give_up_px=closed_form_give_up)
-        except GeometryError:
-            return []
-        poses = [solved.pose, *solved.alternatives]
-        if focal_range is None or not params.refine_pose:
-            return [(pose, K) for pose in poses]
-        return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
-    return []
+    limit = params.max_pose_residual_px if focal_range is None else params.max_self_calibrated_residual_px
+    best: list[PosedCamera] = []
+    for n, (model_pair, image_pair) in enumerate(pairs_of(hyp, model, conics, params.pairs_per_hypothesis)):
+        own = solutions if n == 0 else _solutions_of(model_pair, image_pair)
+        poses = _pair_rigid_poses(model, model_pair, image_pair, K, params, own, focal_range, limit)
+        if poses and (not best or poses[0][0].residual < best[0][0].residual):
+            best = poses
+        if best and best[0][0].residual <= limit:
+            break
+    return best
+
+
+def _solutions_of(model_pair: tuple[np.ndarray, np.ndarray],
+                  image_pair: tuple[np.ndarray, np.ndarray]) -> list[PairHomography]:
+    """The pair's projective homographies (:func:`.projective.pair_homographies`; empty when it has none)."""
+    try:
+        return pair_homographies(model_pair, image_pair)
+    except GeometryError:
+        return []
+
+
+def _pair_rigid_poses(
+    model: Model,
+    model_pair: tuple[np.ndarray, np.ndarray],
+    image_pair: tuple[np.ndarray, np.ndarray],
+    K: np.ndarray,
+    params: RecognitionParams,
+    solutions: list[PairHomography],
+    focal_range: tuple[float, float] | None,
+    limit: float,
+) -> list[PosedCamera]:
+    """``(pose, K_pose)`` candidates from one model pair and its image pair, best back-projection first.
+
+    ``solutions``: the pair's projective homographies, the fast poses'
+    starting points.  With ``refine_pose`` the fast poses
+    (:func:`.rigid.fast_pair_poses`, :func:`.rigid.self_calibrated_pair_poses`)
+    stand when their best leaves at most ``fast_pose_accept_px`` or more
+    than ``fast_pose_give_up_px`` (and than ``limit``, px, which they then
+    fail); otherwise the full solver decides, which polishes the candidates
+    that score near its best by least squares (needed with fitted, noisy
+    conics).
+    """
+    scale = UNIT_IN_METRES[model.units]
+    give_up = max(params.fast_pose_give_up_px, limit)
+    try:
+        if params.refine_pose:
+            fast = None
+            if solutions and not solutions[0].degenerate:
+                homographies = [s.H for s in solutions]
+                if focal_range is None:
+                    found = fast_pair_poses(K, model_pair, image_pair, scale, math.inf, homographies,
+                                            params.unpolished_give_up_px)
+                    fast = None if found is None else [(pose, K) for pose in found]
+                else:
+                    fast = self_calibrated_pair_poses(K, model_pair, image_pair, scale, focal_range, homographies)
+            if fast and not (params.fast_pose_accept_px < fast[0][0].residual <= give_up):
+                return fast
+            if fast:
+                K = fast[0][1]  # the full solver starts from the fast poses' focal length
+        # Calibrated, concentric circles' closed-form poses face a give-up of their own.
+        closed_form_give_up = max(params.closed_form_give_up_px, limit) if focal_range is None else math.inf
+        solved = pose_from_conic_pair(K, model_pair, image_pair, scale=scale, refine=params.refine_pose,
+                                      give_up_px=closed_form_give_up)
+    except GeometryError:
+        return []
+    poses = [solved.pose, *solved.alternatives]
+    if focal_range is None or not params.refine_pose:
+        return [(pose, K) for pose in poses]
+    return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
 
 
 def _extend_correspondences(
