@@ -40,7 +40,8 @@ class RecognitionParams:
     Hypotheses and their budget:
 
     - ``pairs_per_hypothesis``: how many of a hypothesis' best conic-pair
-      matches propose projective homographies.
+      matches propose projective homographies, and are posed in turn when
+      the best one gives no rigid view.
     - ``max_hypotheses``: hypotheses screened per frame, model by model in
       turn, each model's strongest first (most triangles of matched pairs,
       then lookup distance: :func:`.hypotheses.group_matches`,
