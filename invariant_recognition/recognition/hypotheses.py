@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from operator import attrgetter
 from typing import NamedTuple
 
+import numpy as np
+
 __all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "interleave_models"]
 
 
@@ -126,14 +128,11 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     pair.
     """
     ordered = sorted(matches, key=attrgetter("distance"))
-    # A match none of whose correspondences another match holds can join no group: it is a hypothesis of its
-    # own, made here without the bookkeeping (most matches of a cluttered frame).
+    # A match that agrees with no other match sharing one of its correspondences can join no group: it is a
+    # hypothesis of its own, made here without the bookkeeping (most matches of a cluttered frame).
     keys = [((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
             for m in ordered]
-    held: dict[tuple[int, int, int], int] = {}
-    for first, second in keys:
-        held[first] = held.get(first, 0) + 1
-        held[second] = held.get(second, 0) + 1
+    isolated = _isolated(ordered)
     groups: list[_Group | Hypothesis | None] = []  # in the order made; None once merged into another
     live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
@@ -148,8 +147,8 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     def sharing(model_id: int, mapping: Mapping[int, int]) -> list[int]:
         return sorted({n for mod, img in mapping.items() for n in where.get((model_id, mod, img), ())})
 
-    for match, (first, second) in zip(ordered, keys):
-        if held[first] == 1 and held[second] == 1:
+    for match, (first, second), alone in zip(ordered, keys, isolated):
+        if alone:
             groups.append(Hypothesis(match.model_id, match.label, {first[1]: first[2], second[1]: second[2]},
                                      (match,)))
             continue
@@ -199,6 +198,43 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
     hypotheses.sort(key=lambda h: (-h.triangles, h.distance))
     return hypotheses
+
+
+def _isolated(matches: Sequence[Match]) -> list[bool]:
+    """Per match, whether no other match of ``matches`` shares one of its correspondences and agrees with it.
+
+    Two distinct matches of one model sharing the correspondence ``a -> i`` agree when their other
+    correspondences ``b -> j`` and ``c -> l`` are the same or share neither conic (``b != c`` and ``j != l``);
+    otherwise one conic would correspond to two.  A group's members each agree with the one they share a
+    correspondence with, so an isolated match stays a group of its own.  Counted per shared correspondence
+    from how many ends of matches hold it, and of those how many have the same ``b``, the same ``j``, or both,
+    all at once.
+    """
+    n = len(matches)
+    if n < 2:
+        return [True] * n
+    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                      for m in matches], dtype=np.int64)
+    # Both ends of every match: (model, shared model conic, shared image conic, other model conic, other image).
+    ends = np.concatenate([table, table[:, [0, 3, 4, 1, 2]]])
+    total = _run_sizes(ends[:, :3])
+    same_model = _run_sizes(ends[:, :4])
+    same_image = _run_sizes(ends[:, [0, 1, 2, 4]])
+    same_both = _run_sizes(ends)
+    # Others at this end that share neither conic of the other correspondence, and those that share both.
+    agreeing = (total - same_model - same_image + same_both) + (same_both - 1)
+    return ((agreeing[:n] == 0) & (agreeing[n:] == 0)).tolist()
+
+
+def _run_sizes(rows: np.ndarray) -> np.ndarray:
+    """Per row of ``rows`` (k, m) non-negative integers, how many rows equal it (itself included)."""
+    code = rows[:, 0]
+    for column in rows[:, 1:].T:
+        # Mixed radix, the codes so far renumbered from 0 first, so a code stays below k times a column's range.
+        _, code = np.unique(code, return_inverse=True)
+        code = code.ravel() * (int(column.max()) + 1) + column
+    _, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+    return counts[inverse.ravel()]
 
 
 class _Group:

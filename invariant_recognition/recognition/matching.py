@@ -15,7 +15,7 @@ import numpy as np
 
 from ..modelbase.index import Hit
 from ..modelbase.model import Model, PairInvariants
-from .hypotheses import Hypothesis, Match, match_from_hit
+from .hypotheses import Hypothesis, Match
 from .params import RecognitionParams
 
 __all__ = ["matches_of", "query_distance", "nearest_per_model", "worth_verifying"]
@@ -39,65 +39,71 @@ def matches_of(
     pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
     distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
     """
-    plain: list[tuple[int, Hit, bool]] = []  # (descriptor, hit, ratio_only) of hits without a per-query distance
-    ordered: list[tuple[int, Hit, bool, PairInvariants]] = []
-    kinds: dict[tuple[int, tuple[int, int]], bool] = {}
-    slots: list[tuple[bool, int]] = []  # per kept hit, in order: (ordered?, its index in that list)
-    concentric = concentric_image.tolist()
-    for n, ((i, j), row_hits) in enumerate(zip(pairs, hits)):
-        image_concentric = concentric[i][j]
-        for hit in row_hits:
-            key = (hit.model_id, hit.pair)
-            ratio_only = kinds.get(key)
-            if ratio_only is None:
-                ratio_only = kinds[key] = key[1] in model_of(hit.model_id).concentric_pairs
-            if ratio_only != image_concentric:
-                continue
-            entry = entries.get(key)
-            if entry is None or hit.swapped is None:
-                slots.append((False, len(plain)))
-                plain.append((n, hit, ratio_only))
-            else:
-                slots.append((True, len(ordered)))
-                ordered.append((n, hit, ratio_only, entry))
-    in_order: list[float] = []  # per ordered hit, its distance in the hit's conic order
-    reversed_order: list[float] = []  # ... and in the other
-    if ordered:
-        index = np.array([n for n, _, _, _ in ordered], dtype=np.intp)
-        query = np.asarray(rows, dtype=float)[index, :2]
-        sigma = np.asarray(sigmas, dtype=float)[index, :2]
-        model = np.array([(e.i1, e.i2, e.sigma1, e.sigma2) for _, _, _, e in ordered], dtype=float)
-        swapped = np.array([hit.swapped for _, hit, _, _ in ordered], dtype=bool)
+    flat = [hit for row_hits in hits for hit in row_hits]
+    if not flat:
+        return []
+    owner = np.repeat(np.arange(len(hits)), [len(row_hits) for row_hits in hits])
+    ids, labels, model_pairs, swapped_flags, distances = zip(*flat)
+    keys = list(zip(ids, model_pairs))
+    # Per distinct (model, model pair): its place in a table of kinds and model invariants.
+    places: dict[tuple[int, tuple[int, int]], int] = {}
+    for key in keys:
+        if key not in places:
+            places[key] = len(places)
+    kinds = [key[1] in model_of(key[0]).concentric_pairs for key in places]
+    known = [entries.get(key) for key in places]
+    place = np.fromiter(map(places.__getitem__, keys), dtype=np.intp, count=len(keys))
+    ratio_only = np.array(kinds, dtype=bool)[place]
+    image = np.asarray(pairs, dtype=np.intp)[owner]
+    kept = ratio_only == concentric_image[image[:, 0], image[:, 1]]
+    has_entry = np.array([e is not None for e in known], dtype=bool)[place]
+    unordered = np.array([s is None for s in swapped_flags], dtype=bool)
+    ordered = kept & has_entry & ~unordered
+    plain = kept & ~ordered
+    swapped = np.array([bool(s) for s in swapped_flags], dtype=bool)
+    # Each ordered hit in its own conic order and in the other (per-query distances, all at once).
+    model = np.array([(e.i1, e.i2, e.sigma1, e.sigma2) if e is not None else (np.nan,) * 4 for e in known],
+                     dtype=float)[place]
+    query = np.asarray(rows, dtype=float)[owner, :2]
+    sigma = np.asarray(sigmas, dtype=float)[owner, :2]
+    with np.errstate(invalid="ignore"):
         straight = _query_distances(model, query, sigma, params)
         crossed = _query_distances(model, query[:, ::-1], sigma[:, ::-1], params)
-        in_order = np.where(swapped, crossed, straight).tolist()
-        reversed_order = np.where(swapped, straight, crossed).tolist()
-    invariants = [(float(row[0]), float(row[1])) for row in rows]
-    matches: list[Match] = []
+    own = np.where(swapped, crossed, straight)
+    other = np.where(swapped, straight, crossed)
     limit = params.max_distance
-    for is_ordered, k in slots:
-        if not is_ordered:
-            n, hit, ratio_only = plain[k]
-            matches.extend(match_from_hit(pairs[n], invariants[n], hit.model_id, hit.label,
-                                          hit.pair, hit.swapped, hit.distance, ratio_only=ratio_only))
-            continue
-        n, hit, ratio_only, _ = ordered[k]
-        # The hit's conic order and the other one, each kept within the limit (not kept: beyond it), the nearer
-        # first (on a tie, the order that is not swapped); as match_from_hit makes them.
-        own, other = in_order[k], reversed_order[k]
-        own_ok, other_ok = own <= limit, other <= limit
-        if not (own_ok or other_ok):
-            continue
-        a, b = hit.pair
-        forward, backward = (a, b), (b, a)
-        own_pair, other_pair = (backward, forward) if hit.swapped else (forward, backward)
-        if other_ok and (not own_ok or (other, not hit.swapped) < (own, hit.swapped)):
-            own, other, own_pair, other_pair, other_ok = other, own, other_pair, own_pair, own_ok
-        image, values = pairs[n], invariants[n]
-        matches.append(Match(hit.model_id, hit.label, image, own_pair, own, values, ratio_only))
-        if other_ok:
-            matches.append(Match(hit.model_id, hit.label, image, other_pair, other, values, ratio_only))
-    return matches
+    own_ok, other_ok = own <= limit, other <= limit
+    ordered &= own_ok | other_ok
+    # The nearer order first (on a tie, the one that is not swapped): the other one when it is within the limit
+    # and the hit's own is not, or is farther.
+    flip = other_ok & (~own_ok | (other < own) | ((other == own) & swapped))
+    first_distance = np.where(flip, other, own)
+    second_distance = np.where(flip, own, other)
+    has_second = np.where(flip, own_ok, other_ok)
+    backward = swapped ^ flip  # the first match takes the model pair reversed
+    # A plain hit (order-free, or without stored model invariants) as match_from_hit makes it.
+    plain_distance = np.asarray(distances, dtype=float)
+    first_distance = np.where(plain, plain_distance, first_distance)
+    second_distance = np.where(plain, plain_distance, second_distance)
+    has_second = np.where(plain, unordered, has_second)
+    backward = np.where(plain, swapped & ~unordered, backward)
+    which = np.flatnonzero(ordered | plain)
+    second = which[has_second[which]]
+    # Per hit its first match, then its second, in hit order.
+    order = np.argsort(np.concatenate([2 * which, 2 * second + 1]), kind="stable")
+    hit_of = np.concatenate([which, second])[order]
+    is_second = np.concatenate([np.zeros(len(which), dtype=bool), np.ones(len(second), dtype=bool)])[order]
+    reverse = backward[hit_of] ^ is_second
+    distance = np.where(is_second, second_distance[hit_of], first_distance[hit_of]).tolist()
+    reversed_pairs = {pair: (pair[1], pair[0]) for pair in set(model_pairs)}
+    hit_list = hit_of.tolist()
+    descriptor = owner[hit_of].tolist()
+    invariants = [(float(row[0]), float(row[1])) for row in rows]
+    fields = zip(map(ids.__getitem__, hit_list), map(labels.__getitem__, hit_list),
+                 map(pairs.__getitem__, descriptor),
+                 [reversed_pairs[model_pairs[k]] if r else model_pairs[k] for k, r in zip(hit_list, reverse.tolist())],
+                 distance, map(invariants.__getitem__, descriptor), ratio_only[hit_of].tolist())
+    return list(map(Match._make, fields))
 
 
 def _query_distances(model: np.ndarray, query: np.ndarray, sigma: np.ndarray, params: RecognitionParams) -> np.ndarray:
