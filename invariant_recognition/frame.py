@@ -46,7 +46,7 @@ from .detection.edges import Edgels
 from .errors import CalibrationError, InputError
 from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
-from .invariants.uncertainty import pair_table_variances
+from .invariants.uncertainty import pair_list_variances
 from .objects.recognition import ObjectDetection, ObjectParams, recognize_objects
 
 __all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize",
@@ -168,8 +168,8 @@ def describe(
     ``sigmas`` and a covariance on both conics, ``sigmas`` are the
     first-order standard deviations (the law of
     :func:`invariant_recognition.invariants.uncertainty.pair_invariants_covariance`,
-    evaluated for all pairs at once by
-    :func:`~invariant_recognition.invariants.uncertainty.pair_table_variances`);
+    evaluated for the pairs kept at once by
+    :func:`~invariant_recognition.invariants.uncertainty.pair_list_variances`);
     otherwise NaN.  Degenerate conics are skipped.
     ``pair_reach``: only conics whose centres lie at most this many times
     the sum of their semi-major axes apart are paired, and of those only
@@ -205,9 +205,8 @@ def describe(
     keep = np.flatnonzero(ok)
     first, second, i1, i2 = first[keep], second[keep], i1[keep], i2[keep]
     if sigmas and len(keep):
-        spread = _sigma_table(units, _checked_covariances([e[3] for e in chosen]), sim)
-        assert spread is not None  # len(keep) > 0: there are conics
-        sig = _pair_sigmas(spread, first, second, i1, i2).tolist()
+        spread = _pair_spread(units, _checked_covariances([e[3] for e in chosen]), sim, first, second)
+        sig = _pair_sigmas(spread, i1, i2).tolist()
     else:
         sig = [(math.nan,) * 4] * len(keep)
     index = np.array([e[1] for e in chosen], dtype=np.intp)
@@ -370,31 +369,26 @@ def _invariant_table(
     return table, centres, usable, sim, majors
 
 
-def _sigma_table(units: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray) -> np.ndarray | None:
-    """``(variance, cross)`` tables of the chosen conics' pair invariants, stacked (2, n, n).
+def _pair_spread(units: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray,
+                 first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """``(variance1, variance2, cross)`` of the chosen conics' pairs ``(first, second)``, stacked (3, k).
 
-    :func:`invariant_recognition.invariants.uncertainty.pair_table_variances` for all
-    pairs at once; NaN in the rows and columns of conics without a
-    covariance.  None when there are no conics.
+    :func:`invariant_recognition.invariants.uncertainty.pair_list_variances` of those pairs; NaN where a
+    conic has no covariance.
     """
-    n = len(units)
-    if n == 0:
-        return None
     known = np.array([c is not None for c in covariances])
     covs = np.stack([c if c is not None else np.zeros((6, 6)) for c in covariances])
-    stack = np.stack(units)
     with np.errstate(invalid="ignore", divide="ignore"):
-        found = pair_table_variances(stack, covs, sim)
-    out = np.stack([found.variance, found.cross])
-    out[:, ~known] = np.nan
-    out[:, :, ~known] = np.nan
+        found = pair_list_variances(np.stack(units), covs, sim, first, second)
+    out = np.stack([found.variance1, found.variance2, found.cross])
+    out[:, ~(known[first] & known[second])] = np.nan
     return out
 
 
-def _pair_sigmas(spread: np.ndarray, a: np.ndarray, b: np.ndarray, i1: np.ndarray, i2: np.ndarray) -> np.ndarray:
-    """(k, 4) first-order sigmas of ``(I1, I2, S1, S2)`` of the chosen conics' pairs ``a < b`` (NaN rows where
-    a conic has no covariance)."""
-    var1, var2, cross = spread[0, a, b], spread[0, b, a], spread[1, a, b]
+def _pair_sigmas(spread: np.ndarray, i1: np.ndarray, i2: np.ndarray) -> np.ndarray:
+    """(k, 4) first-order sigmas of ``(I1, I2, S1, S2)`` of pairs from their ``(variance1, variance2, cross)``
+    (:func:`_pair_spread`; NaN rows where a conic has no covariance)."""
+    var1, var2, cross = spread
     # S1 = I1 + I2, S2 = I1 I2: variances through their gradients.
     var_s1 = var1 + var2 + 2 * cross
     var_s2 = i2 * i2 * var1 + i1 * i1 * var2 + 2 * i1 * i2 * cross

@@ -22,8 +22,10 @@ Measurement layouts (what each ``cov`` argument is the covariance of):
 The results are :class:`PropagatedInvariants` records; the model base can
 turn them into per-model tolerances with :func:`invariant_tolerances`
 instead of one global tolerance.  :func:`pair_table_variances` evaluates the
-conic-pair law for every pair of a frame's conics at once (the descriptor
-stage, whose sigmas give the recognizer its per-query tolerances).
+conic-pair law for every pair of a frame's conics at once, and
+:func:`pair_list_variances` for a list of pairs of them (the descriptor
+stage, whose sigmas give the recognizer its per-query tolerances: a frame
+pairs each conic with a few neighbours, not with all).
 """
 
 from __future__ import annotations
@@ -56,6 +58,8 @@ __all__ = [
     "pair_descriptor_covariance",
     "PairTableVariances",
     "pair_table_variances",
+    "PairListVariances",
+    "pair_list_variances",
     "five_point_invariants_jacobian",
     "five_point_invariants_covariance",
     "cross_ratio_jacobian",
@@ -231,6 +235,69 @@ def pair_table_variances(conics: np.ndarray, covariances: np.ndarray, conditioni
     cross[:, bad] = np.nan
     return PairTableVariances(values, variance, cross)
 
+
+
+class PairListVariances(NamedTuple):
+    """First-order variances of the pair invariants of listed pairs ``(a, b)`` of a frame's conics.
+
+    Per pair: ``variance1`` of ``I1 = I(a, b)``, ``variance2`` of ``I2 = I(b, a)``
+    and ``cross`` their covariance (squared invariant units), as
+    :class:`PairTableVariances` holds them at ``[a, b]``, ``[b, a]`` and
+    ``[a, b]``; NaN where a conic is degenerate.
+    """
+
+    variance1: np.ndarray
+    variance2: np.ndarray
+    cross: np.ndarray
+
+
+def pair_list_variances(conics: np.ndarray, covariances: np.ndarray, conditioning: np.ndarray,
+                        first: np.ndarray, second: np.ndarray) -> PairListVariances:
+    """:func:`pair_table_variances` of the pairs ``(first[k], second[k])`` alone (indices into ``conics``).
+
+    The same law and arguments; the cost grows with the pairs listed rather
+    than with the square of the conics.
+    """
+    mats = np.asarray(conics, dtype=float)
+    covs = np.asarray(covariances, dtype=float)
+    n = mats.shape[0]
+    if mats.shape != (n, 3, 3) or covs.shape != (n, 6, 6):
+        raise InputError(f"need (n, 3, 3) conics and (n, 6, 6) covariances, got {mats.shape} and {covs.shape}")
+    a, b = np.asarray(first, dtype=np.intp), np.asarray(second, dtype=np.intp)
+    if a.shape != b.shape or a.ndim != 1 or (len(a) and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n)):
+        raise InputError(f"pairs must be two equal (k,) arrays of indices below {n}, got shapes {a.shape}, {b.shape}")
+    sim = np.asarray(conditioning, dtype=float)
+    k = sim.T @ ((mats + mats.transpose(0, 2, 1)) / 2) @ sim
+    det = np.linalg.det(k)
+    bad = ~(np.isfinite(det) & (det != 0))
+    s = np.cbrt(np.where(bad, 1.0, det))
+    norm = k / s[:, None, None]
+    norm[bad] = np.eye(3)
+    w = np.linalg.inv(norm)
+    lift = _congruence_map(sim)
+    cov_k = lift @ covs @ lift.T
+    w6 = w[:, _COEFF_ROWS, _COEFF_COLS]
+
+    def gradients(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gradients of ``I(x, y)`` w.r.t. the coefficients of ``K_x`` and of ``K_y``, each (k, 6)."""
+        value = np.einsum("kij,kji->k", w[x], norm[y])[:, None]
+        wnw6 = (w[x] @ norm[y] @ w[x])[:, _COEFF_ROWS, _COEFF_COLS]
+        return (value * w6[x] / 3 - wnw6) / s[x, None], (w6[x] - value * w6[y] / 3) / s[y, None]
+
+    def quadratic(g: np.ndarray, cov: np.ndarray, h: np.ndarray) -> np.ndarray:
+        return np.einsum("ki,kij,kj->k", g, cov, h)
+
+    first_ab, second_ab = gradients(a, b)
+    first_ba, second_ba = gradients(b, a)
+    cov_a, cov_b = cov_k[a], cov_k[b]
+    variance1 = quadratic(first_ab, cov_a, first_ab) + quadratic(second_ab, cov_b, second_ab)
+    variance2 = quadratic(first_ba, cov_b, first_ba) + quadratic(second_ba, cov_a, second_ba)
+    # cov(I(a, b), I(b, a)): K_a enters the first through g1(a, b) and the second through g2(b, a).
+    cross = quadratic(first_ab, cov_a, second_ba) + quadratic(second_ab, cov_b, first_ba)
+    either = bad[a] | bad[b]
+    for out in (variance1, variance2, cross):
+        out[either] = np.nan
+    return PairListVariances(variance1, variance2, cross)
 
 # --------------------------------------------------------------------------
 # Five coplanar points (Example 6, §VI-C).

@@ -41,6 +41,7 @@ from invariant_recognition.invariants.uncertainty import (
     pair_descriptor_covariance,
     pair_invariants_covariance,
     pair_invariants_jacobian,
+    pair_list_variances,
     pair_table_variances,
     symmetric_pair_invariants_covariance,
     symmetric_pair_invariants_jacobian,
@@ -402,6 +403,39 @@ def test_pair_table_rejects_mismatched_shapes() -> None:
     with pytest.raises(InputError, match="covariances"):
         pair_table_variances(np.stack([C1, C2]), np.zeros((3, 6, 6)), np.eye(3))
 
+
+
+def test_pair_list_gives_the_table_at_the_pairs_listed() -> None:
+    rng = np.random.default_rng(9)
+    mats, covs = [], []
+    for k in range(6):
+        ellipse = Ellipse(rng.uniform(80, 560), rng.uniform(60, 420), rng.uniform(8, 60), rng.uniform(2, 8),
+                          rng.uniform(0, math.pi))
+        mat = ellipse_to_matrix(ellipse)
+        mats.append(mat / np.linalg.norm(mat) * (-1) ** k)
+        root = rng.normal(size=(6, 6)) * 1e-4
+        covs.append(root @ root.T)
+    mats[4] = np.diag([1.0, -1.0, 0.0]) / math.sqrt(2)  # degenerate: NaN wherever it takes part
+    sim = np.array([[40.0, 0.0, 320.0], [0.0, 40.0, 240.0], [0.0, 0.0, 1.0]])
+    first, second = np.array([0, 3, 1, 5, 4, 2]), np.array([2, 1, 5, 0, 3, 3])
+    table = pair_table_variances(np.array(mats), np.array(covs), sim)
+    listed = pair_list_variances(np.array(mats), np.array(covs), sim, first, second)
+    for got, want in ((listed.variance1, table.variance[first, second]), (listed.variance2, table.variance[second, first]),
+                      (listed.cross, table.cross[first, second])):
+        assert np.array_equal(np.isnan(got), np.isnan(want)) and np.isnan(got).sum() == 1
+        finite = ~np.isnan(want)
+        assert np.allclose(got[finite], want[finite], rtol=1e-12, atol=0)
+
+
+def test_pair_list_rejects_indices_out_of_range() -> None:
+    mats = np.array([coefficients_matrix(C1), coefficients_matrix(C2)])
+    with pytest.raises(InputError, match="indices below 2"):
+        pair_list_variances(mats, np.zeros((2, 6, 6)), np.eye(3), np.array([0]), np.array([2]))
+
+
+def test_pair_list_rejects_mismatched_shapes() -> None:
+    with pytest.raises(InputError, match="covariances"):
+        pair_list_variances(np.stack([C1, C2]), np.zeros((3, 6, 6)), np.eye(3), np.array([0]), np.array([1]))
 
 def coefficients_matrix(c: np.ndarray) -> np.ndarray:
     return c / np.linalg.norm(c)
