@@ -15,7 +15,7 @@ conics; model conic indices are positions in the model's list of conics.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
 from operator import attrgetter
@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "interleave_models"]
+__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "best_hypotheses", "interleave_models"]
 
 
 class Match(NamedTuple):
@@ -127,15 +127,86 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     conic at a time, while the conics of a real instance are matched pair by
     pair.
     """
-    ordered = sorted(matches, key=attrgetter("distance"))
-    # A match that agrees with no other match sharing one of its correspondences can join no group: it is a
-    # hypothesis of its own, made here without the bookkeeping (most matches of a cluttered frame).
-    keys = [((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
-            for m in ordered]
-    isolated = _isolated(ordered)
-    groups: list[_Group | Hypothesis | None] = []  # in the order made; None once merged into another
-    live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
+    ranked = _Ranked(matches)
+    return ranked.hypotheses(ranked.order())
+
+
+def best_hypotheses(matches: Iterable[Match], worth: Callable[[int, bool, bool], bool], count: int
+                    ) -> list[Hypothesis]:
+    """The first ``count`` of ``interleave_models`` of the hypotheses of :func:`group_matches` that are worth
+    verifying, without making the others.
+
+    ``worth(model_id, ratio_only, has_triangles)``: whether a hypothesis of that model, all of whose matches
+    are ratio-only or not, with or without triangles of matched pairs, is kept.  A cluttered frame's matches
+    make a thousand hypotheses, of which a shortlist is verified: only the shortlist's are built.
+    """
+    ranked = _Ranked(matches)
+    order = ranked.order()
+    verdicts: dict[tuple[int, bool, bool], bool] = {}
+    keep = []
+    for key in zip(ranked.model[order].tolist(), ranked.ratio_only[order].tolist(), (ranked.triangles[order] > 0).tolist()):
+        verdict = verdicts.get(key)
+        if verdict is None:
+            verdict = verdicts[key] = worth(*key)
+        keep.append(verdict)
+    order = order[np.array(keep, dtype=bool)]
+    # interleave_models: each model's r-th hypothesis in round r, the rounds in turn, in ranked order within one.
+    models = ranked.model[order]
+    by_model = np.argsort(models, kind="stable")
+    sorted_models = models[by_model]
+    starts = np.flatnonzero(np.concatenate(([True], sorted_models[1:] != sorted_models[:-1])))
+    lengths = np.diff(np.append(starts, len(order)))
+    rounds = np.empty(len(order), dtype=np.intp)
+    rounds[by_model] = np.arange(len(order)) - np.repeat(starts, lengths)
+    turns = np.lexsort((np.arange(len(order)), rounds))
+    return ranked.hypotheses(order[turns[:count]])
+
+
+class _Ranked:
+    """A frame's matches grouped: per hypothesis its model, kind, triangles, distance and place of making."""
+
+    def __init__(self, matches: Iterable[Match]) -> None:
+        ordered = sorted(matches, key=attrgetter("distance"))
+        # A match that agrees with no other match sharing one of its correspondences can join no group: it is a
+        # hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
+        isolated = _isolated(ordered)
+        alone = [k for k, flag in enumerate(isolated) if flag]
+        made, groups = _grouped(ordered, [k for k, flag in enumerate(isolated) if not flag])
+        lone = self._alone = [ordered[k] for k in alone]
+        self._groups = groups
+        self.model = np.array([m.model_id for m in lone] + [h.model_id for h in groups], dtype=np.int64)
+        self.ratio_only = np.array([m.ratio_only for m in lone] + [h.ratio_only for h in groups], dtype=bool)
+        self.triangles = np.array([0] * len(lone) + [h.triangles for h in groups], dtype=np.int64)
+        self.distance = np.array([m.distance for m in lone] + [h.distance for h in groups], dtype=float)
+        self.made = np.array(alone + made, dtype=np.int64)
+
+    def order(self) -> np.ndarray:
+        """The hypotheses strongest first: most triangles, then distance, then in the order they were made."""
+        return np.lexsort((self.made, self.distance, -self.triangles))
+
+    def hypotheses(self, picks: np.ndarray) -> list[Hypothesis]:
+        """The hypotheses at ``picks`` (places in this record), in that order."""
+        out = []
+        lone, groups = self._alone, self._groups
+        for k in picks.tolist():
+            if k < len(lone):
+                m = lone[k]
+                out.append(Hypothesis(m.model_id, m.label, {m.model_pair[0]: m.image_pair[0],
+                                                            m.model_pair[1]: m.image_pair[1]}, (m,)))
+            else:
+                out.append(groups[k - len(lone)])
+        return out
+
+
+def _grouped(ordered: Sequence[Match], joining: list[int]) -> tuple[list[int], list[Hypothesis]]:
+    """The groups of the matches ``ordered[k]`` for ``k`` in ``joining`` (ascending): per group the place of
+    its first match and the group (see :func:`group_matches`)."""
+    keys = {k: ((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
+            for k in joining for m in (ordered[k],)}
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
+    groups: list[_Group | None] = []  # in the order made; None once merged into another
+    made: list[int] = []  # per group, the place in ``ordered`` of its first match
+    live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
 
     def note(n: int, key: tuple[int, int, int]) -> None:
         holders = where.get(key)
@@ -147,11 +218,9 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     def sharing(model_id: int, mapping: Mapping[int, int]) -> list[int]:
         return sorted({n for mod, img in mapping.items() for n in where.get((model_id, mod, img), ())})
 
-    for match, (first, second), alone in zip(ordered, keys, isolated):
-        if alone:
-            groups.append(Hypothesis(match.model_id, match.label, {first[1]: first[2], second[1]: second[2]},
-                                     (match,)))
-            continue
+    for k in joining:
+        match = ordered[k]
+        first, second = keys[k]
         one, two = where.get(first, ()), where.get(second, ())
         candidates = sorted(set(one) | set(two)) if one and two else (one or two)
         for n in candidates:
@@ -163,6 +232,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
             n = len(groups)
             live[n] = _Group(match)
             groups.append(live[n])
+            made.append(k)
         note(n, first)
         note(n, second)
 
@@ -195,9 +265,8 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         lower = [w for w in sharing(group.model_id, group.mapping)
                  if w < x and live[w].accepts(group.mapping)]
         x = lower[0] if lower else x
-    hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
-    hypotheses.sort(key=lambda h: (-h.triangles, h.distance))
-    return hypotheses
+    kept = [(k, g.freeze()) for k, g in zip(made, groups) if g is not None]
+    return [k for k, _ in kept], [h for _, h in kept]
 
 
 def _isolated(matches: Sequence[Match]) -> list[bool]:

@@ -18,7 +18,7 @@ from ..modelbase.model import Model, PairInvariants
 from .hypotheses import Hypothesis, Match
 from .params import RecognitionParams
 
-__all__ = ["matches_of", "query_distance", "nearest_per_model", "worth_verifying"]
+__all__ = ["matches_of", "query_distance", "nearest_per_model", "worth_verifying", "worth_verifying_kind"]
 
 
 def matches_of(
@@ -119,9 +119,15 @@ def _query_distances(model: np.ndarray, query: np.ndarray, sigma: np.ndarray, pa
 
 def worth_verifying(hyp: Hypothesis, model: Model) -> bool:
     """Whether ``hyp`` can give a homography to verify (see :func:`.recognizer.recognize_descriptors`)."""
-    if not hyp.ratio_only:
+    return worth_verifying_kind(model, hyp.ratio_only, hyp.triangles > 0)
+
+
+def worth_verifying_kind(model: Model, ratio_only: bool, has_triangles: bool) -> bool:
+    """:func:`worth_verifying` of a hypothesis of ``model`` from whether all its matches are ratio-only and
+    whether it has triangles of matched pairs."""
+    if not ratio_only:
         return True
-    return model.only_concentric and (len(model.conics) == 2 or hyp.triangles > 0)
+    return model.only_concentric and (len(model.conics) == 2 or has_triangles)
 
 
 def query_distance(entry: PairInvariants, query: tuple[float, float], sigma: Sequence[float], swapped: bool,

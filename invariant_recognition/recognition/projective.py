@@ -105,22 +105,40 @@ def _homographies_of(
     """The solutions of each pair; a pair with a degenerate conic raises (``raise_errors``) or gets None."""
     out: list[list[PairHomography] | None] = [None] * len(pairs)
     sides: list[_ModelSide | None] = []
-    images: list[np.ndarray] = []
     rows: list[int] = []
-    for k, (model_pair, image_pair) in enumerate(pairs):
-        try:
-            side = _model_side(np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes())
-            image = np.stack([checked_conic(c) for c in image_pair])
-        except GeometryError:
-            if raise_errors:
-                raise
-            continue
-        sides.append(side)
-        images.append(image)
-        rows.append(k)
-    if not rows:
-        return out
-    t_image, conditioned, normal = _conditioned(np.stack(images))
+    stacked = _image_stack(pairs)
+    if stacked is None:  # a malformed image conic among them: one pair at a time says which
+        images: list[np.ndarray] = []
+        for k, (model_pair, image_pair) in enumerate(pairs):
+            try:
+                side = _model_side(_model_key(model_pair))
+                image = np.stack([checked_conic(c) for c in image_pair])
+            except GeometryError:
+                if raise_errors:
+                    raise
+                continue
+            sides.append(side)
+            images.append(image)
+            rows.append(k)
+        if not rows:
+            return out
+        stacked = np.stack(images)
+    else:
+        keep = []
+        for k, (model_pair, _) in enumerate(pairs):
+            try:
+                side = _model_side(_model_key(model_pair))
+            except GeometryError:
+                if raise_errors:
+                    raise
+                continue
+            sides.append(side)
+            rows.append(k)
+            keep.append(k)
+        if not rows:
+            return out
+        stacked = stacked[keep]
+    t_image, conditioned, normal = _conditioned(stacked)
     if raise_errors and not normal.all():
         raise GeometryError(_DEGENERATE)
     for n in np.flatnonzero(normal).tolist():
@@ -132,6 +150,26 @@ def _homographies_of(
             out[rows[n]] = solutions
     return out
 
+
+def _image_stack(pairs: Sequence[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]
+                 ) -> np.ndarray | None:
+    """The image pairs of ``pairs`` as one ``(n, 2, 3, 3)`` float stack, or None when one of them is not a
+    finite 3x3 matrix (then :func:`checked_conic` per pair says which)."""
+    try:
+        stack = np.array([image_pair for _, image_pair in pairs], dtype=float)
+    except (ValueError, TypeError):
+        return None
+    if stack.shape != (len(pairs), 2, 3, 3) or not np.isfinite(stack).all():
+        return None
+    return stack
+
+
+def _model_key(model_pair: tuple[np.ndarray, np.ndarray]) -> bytes:
+    """The cache key of a model pair for :func:`_model_side`: its (2, 3, 3) float64 matrices' bytes."""
+    first, second = (np.asarray(m, dtype=float) for m in model_pair)
+    if first.shape != (3, 3) or second.shape != (3, 3):
+        return np.ascontiguousarray(np.stack(model_pair), dtype=float).tobytes()  # raises for a bad shape
+    return first.tobytes() + second.tobytes()
 
 def _solved(
     models: list["_ModelSide"], t_image: np.ndarray, c1: np.ndarray, c2: np.ndarray

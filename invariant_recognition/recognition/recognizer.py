@@ -111,9 +111,9 @@ from ..pose.homography import PlanePose
 from .candidates import Proposal, Verified, best_pair_solutions, candidates_of
 from .consensus import focal_consensus, resolve_conflicts
 from .counts import RecognitionCounts
-from .hypotheses import group_matches, interleave_models
+from .hypotheses import best_hypotheses
 from .hypothesis_verification import verify
-from .matching import matches_of, nearest_per_model, worth_verifying
+from .matching import matches_of, nearest_per_model, worth_verifying_kind
 from .params import RecognitionParams
 from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places
 
@@ -267,13 +267,14 @@ def _recognized(
         matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
                    or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
         matches = nearest_per_model(matches, params.matches_per_model)
-    with clock("grouping"):
-        grouped = [hyp for hyp in group_matches(matches) if worth_verifying(hyp, model_of(hyp.model_id))]
-        grouped = interleave_models(grouped)
     # Without calibration, rigidity at the most rigid focal length of the range stands in for it.
     self_calibrating = intrinsics is None and params.self_calibrate and edgels is not None
     ranked_by_rigidity = intrinsics is not None or self_calibrating
-    shortlist = grouped[: (RIGIDITY_SHORTLIST if ranked_by_rigidity else 1) * int(params.max_hypotheses)]
+    with clock("grouping"):
+        shortlist = best_hypotheses(
+            matches, lambda model_id, ratio_only, triangles: worth_verifying_kind(model_of(model_id), ratio_only,
+                                                                                  triangles),
+            (RIGIDITY_SHORTLIST if ranked_by_rigidity else 1) * int(params.max_hypotheses))
     with_models = [(hyp, model_of(hyp.model_id)) for hyp in shortlist]
     with clock("homographies"):
         best = best_pair_solutions(with_models, mats)

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import random
+
 import pytest
 
-from invariant_recognition.recognition.hypotheses import Match, group_matches, interleave_models, match_from_hit
+from invariant_recognition.recognition.hypotheses import (
+    Match,
+    best_hypotheses,
+    group_matches,
+    interleave_models,
+    match_from_hit,
+)
 
 
 def _m(model_id: int, image_pair: tuple[int, int], model_pair: tuple[int, int], distance: float = 1.0) -> Match:
@@ -113,3 +121,39 @@ def test_isolated_matches_are_hypotheses_of_their_own_in_distance_order() -> Non
     hyps = group_matches(matches)
     assert [(dict(h.correspondences), len(h.matches)) for h in hyps] == [
         ({0: 0, 1: 1}, 1), ({0: 2, 1: 3, 2: 4}, 2), ({0: 5, 1: 6}, 1)]
+
+
+def test_a_match_that_agrees_with_none_sharing_its_conics_stays_alone() -> None:
+    # (0, 1) -> (0, 1) and (0, 2) -> (0, 1) share 0 -> 0 but map model conic 1 to two image conics; (0, 3) -> (0, 2)
+    # agrees with both and joins the first; the same match twice is one hypothesis of one match.
+    first, second, third = _m(4, (0, 1), (0, 1), 0.1), _m(4, (0, 2), (0, 1), 0.2), _m(4, (0, 3), (0, 2), 0.3)
+    hyps = group_matches([second, third, first, first])
+    assert [(dict(h.correspondences), h.matches) for h in hyps] == [
+        ({0: 0, 1: 1, 2: 3}, (first, third)), ({0: 0, 1: 2}, (second,))]
+
+
+def _random_matches(rng: random.Random, count: int) -> list[Match]:
+    """Chance matches of three models (2, 4 and 6 conics) among 12 image conics, some ratio-only."""
+    out = []
+    for _ in range(count):
+        model_id = rng.choice((1, 2, 3))
+        a, b = rng.sample(range((2, 4, 6)[model_id - 1]), 2)
+        i, j = rng.sample(range(12), 2)
+        out.append(Match(model_id, f"m{model_id}", (i, j), (a, b), round(rng.uniform(0, 3), 1), (3.0, 4.0),
+                         rng.random() < 0.2))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_best_hypotheses_are_the_first_interleaved_worth_verifying(seed: int) -> None:
+    # The reference: every hypothesis made, filtered, interleaved and cut; distances on a 0.1 grid make ties.
+    rng = random.Random(seed)
+    matches = _random_matches(rng, rng.choice((5, 40, 200)))
+
+    def worth(model_id: int, ratio_only: bool, has_triangles: bool) -> bool:
+        return not ratio_only or (model_id == 3 and has_triangles)
+
+    for count in (1, 7, 1000):
+        want = interleave_models([h for h in group_matches(matches) if worth(h.model_id, h.ratio_only,
+                                                                               h.triangles > 0)])[:count]
+        assert best_hypotheses(matches, worth, count) == want
