@@ -11,6 +11,10 @@ stay separate hypotheses; verification decides between them.
 
 Indices: image conic indices are positions in the frame's list of fitted
 conics; model conic indices are positions in the model's list of conics.
+
+The grouping loop runs in a compiled kernel (``_kernels/match_groups.cpp``,
+built by setup.py) when it is importable; the Python loop here is its
+reference and runs otherwise.
 """
 
 from __future__ import annotations
@@ -19,9 +23,12 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
 from operator import attrgetter
+from types import ModuleType
 from typing import NamedTuple
 
 import numpy as np
+
+from .._kernel_switch import KernelSwitch
 
 __all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "best_hypotheses", "interleave_models"]
 
@@ -50,6 +57,21 @@ class Match(NamedTuple):
         """Model conic index -> image conic index."""
         return {self.model_pair[0]: self.image_pair[0], self.model_pair[1]: self.image_pair[1]}
 
+
+#: The compiled grouping kernel (``_kernels/match_groups.cpp``) and whether it is in use.
+_switch = KernelSwitch("_group_kernel", __name__, "grouping matches on the Python path")
+
+#: Model ids and conic indices the kernel packs into one 64-bit key must be below these.
+_KERNEL_MODEL_LIMIT = 1 << 23
+_KERNEL_CONIC_LIMIT = 1 << 20
+
+
+def _fits_kernel(ordered: Sequence[Match], joining: list[int]) -> bool:
+    """Whether the kernel can key the matches: non-negative model ids and conic indices below its limits."""
+    models = [ordered[k].model_id for k in joining]
+    conics = [c for k in joining for c in (*ordered[k].model_pair, *ordered[k].image_pair)]
+    return (0 <= min(models) and max(models) < _KERNEL_MODEL_LIMIT and 0 <= min(conics)
+            and max(conics) < _KERNEL_CONIC_LIMIT)
 
 @dataclass(frozen=True)
 class Hypothesis:
@@ -200,7 +222,13 @@ class _Ranked:
 
 def _grouped(ordered: Sequence[Match], joining: list[int]) -> tuple[list[int], list[Hypothesis]]:
     """The groups of the matches ``ordered[k]`` for ``k`` in ``joining`` (ascending): per group the place of
-    its first match and the group (see :func:`group_matches`)."""
+    its first match and the group (see :func:`group_matches`), in the order the groups were made.
+
+    The compiled kernel does this when it is built and the indices fit it; this code is its reference.
+    """
+    kernel = _switch.active
+    if kernel is not None and joining and _fits_kernel(ordered, joining):
+        return _grouped_compiled(kernel, ordered, joining)
     keys = {k: ((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
             for k in joining for m in (ordered[k],)}
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
@@ -351,13 +379,40 @@ class _Group:
             self.matches.append(match)
 
     def freeze(self) -> Hypothesis:
-        if len(self.matches) == 1:
-            return Hypothesis(self.model_id, self.label, dict(self.mapping), (self.matches[0],))
-        ordered = tuple(sorted(self.matches, key=lambda m: (m.ratio_only, m.distance)))
-        triangles = 0
-        if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
-            triangles = _triangles({(min(m.image_pair), max(m.image_pair)) for m in ordered})
-        return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
+        return _hypothesis_of(self.model_id, self.label, dict(self.mapping), self.matches)
+
+
+def _hypothesis_of(model_id: int, label: str, mapping: dict[int, int], matches: Sequence[Match]) -> Hypothesis:
+    """The hypothesis of a group: its mapping and its distinct matches in the order they joined."""
+    if len(matches) == 1:
+        return Hypothesis(model_id, label, mapping, (matches[0],))
+    ordered = tuple(sorted(matches, key=lambda m: (m.ratio_only, m.distance)))
+    triangles = 0
+    if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
+        triangles = _triangles({(min(m.image_pair), max(m.image_pair)) for m in ordered})
+    return Hypothesis(model_id, label, mapping, ordered, triangles)
+
+
+def _grouped_compiled(kernel: ModuleType, ordered: Sequence[Match], joining: list[int]
+                      ) -> tuple[list[int], list[Hypothesis]]:
+    """:func:`_grouped` by the compiled kernel (``_kernels/match_groups.cpp``): the kernel groups the matches'
+    correspondences, and each group's hypothesis is made here from its matches in the order they joined."""
+    if not joining:
+        return [], []
+    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                      for m in (ordered[k] for k in joining)], dtype=np.int64)
+    _, _, members, sizes = kernel.group_matches(*table.T)
+    made, groups, start = [], [], 0
+    for size in sizes.tolist():
+        group = [ordered[joining[k]] for k in members[start:start + size].tolist()]
+        start += size
+        mapping: dict[int, int] = {}
+        for m in group:
+            mapping.setdefault(m.model_pair[0], m.image_pair[0])
+            mapping.setdefault(m.model_pair[1], m.image_pair[1])
+        made.append(joining[int(members[start - size])])
+        groups.append(_hypothesis_of(group[0].model_id, group[0].label, mapping, list(dict.fromkeys(group))))
+    return made, groups
 
 
 def _triangles(edges: set[tuple[int, int]]) -> int:
