@@ -109,6 +109,10 @@ _MIN_WIDTH = 2.0**-40
 #: 48-63 22.6 / 21.4, 64-79 28.7 / 22.7.
 _VECTOR_MIN = 48
 
+#: A lookup of at least this many rows computes the distances of all rows' candidates together
+#: (:func:`_hits_batch`); fewer rows go one at a time.
+_BATCH_MIN = 8
+
 
 class Hit(NamedTuple):
     """One model pair matched by a query row.
@@ -298,8 +302,10 @@ class InvariantIndex:
         layout = self._current_layout()
         limit = max_distance * max_distance
         ordered = kind == "I"
-        query = self._query
-        return [query(layout, q1, q2, limit, ordered, max_hits) for q1, q2 in values]
+        if len(values) < _BATCH_MIN:
+            query = self._query
+            return [query(layout, q1, q2, limit, ordered, max_hits) for q1, q2 in values]
+        return _hits_batch(layout, values, limit, ordered, max_hits)
 
     def _check_distance(self, max_distance: float) -> None:
         if not (isinstance(max_distance, (int, float)) and 0 <= max_distance <= self.reach):
@@ -482,6 +488,81 @@ def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, 
     fields = zip(pick(ids), pick(labels), pick(pairs), flags, distances)
     return list(map(tuple.__new__, itertools.repeat(Hit, count), fields))
 
+
+def _hits_batch(layout: _Layout, values: list[list[float]], limit: float, ordered: bool,
+                max_hits: int | None) -> list[list[Hit]]:
+    """The hits of every ``(q1, q2)`` row of ``values``, as :meth:`InvariantIndex._query` gives them row by row.
+
+    Each row probes its cell of every level; the candidates of all rows are gathered into one array and their
+    distances computed with the same IEEE expressions as the loop (so the same hits), then sorted per row by
+    squared distance, model id, label and pair, cut to ``max_hits``; only the survivors become Python objects.
+    """
+    floor, asinh = math.floor, math.asinh
+    starts: list[int] = []
+    stops: list[int] = []
+    owners: list[int] = []
+    for n, (q1, q2) in enumerate(values):
+        hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
+        u_hi, u_lo = asinh(hi), asinh(lo)
+        for inv, cells in layout.levels:
+            cell = cells.get(floor(u_hi * inv) * _KEY + floor(u_lo * inv))
+            if cell is not None:
+                start, stop = divmod(cell, _SPAN)
+                starts.append(start)
+                stops.append(stop)
+                owners.append(n)
+    out: list[list[Hit]] = [[] for _ in values]
+    if not starts:
+        return out
+    first, lengths = np.array(starts, dtype=np.intp), np.array(stops, dtype=np.intp) - np.array(starts, dtype=np.intp)
+    ends = np.cumsum(lengths)
+    slots = np.arange(int(ends[-1]), dtype=np.intp) - np.repeat(ends - lengths - first, lengths)
+    owner = np.repeat(np.array(owners, dtype=np.intp), lengths)
+    rows = layout.grid[slots]
+    query = np.asarray(values, dtype=float)[owner]
+    # x[0]: each query as given, x[1]: swapped; last axis (I1, I2); as in _hits_vectorised.
+    x = np.stack([query, query[:, ::-1]]) - rows[None, :, :2]
+    x *= rows[None, :, 2:4]
+    x *= x
+    sums = x[..., 0] + x[..., 1]
+    direct, swap = sums[0], sums[1]
+    best = np.minimum(direct, swap)  # the direct value on ties, as in the loop
+    keep = (best <= limit).nonzero()[0]
+    if not len(keep):
+        return out
+    owner, squared, positions = owner[keep], best[keep], rows[keep, 4].astype(np.intp)
+    flags = swap[keep] < direct[keep]
+    order = np.lexsort((squared, owner))
+    ids, labels, pairs = layout.ids, layout.labels, layout.pairs
+    tied = (owner[order][1:] == owner[order][:-1]) & (squared[order][1:] == squared[order][:-1])
+    if tied.any():
+        # Equal distances within a row: those by model id, label and pair, as the loop sorts them.
+        listed = positions.tolist()
+        _, label_rank = np.unique(np.array([labels[p] for p in listed], dtype=object), return_inverse=True)
+        pair_rows = np.array([pairs[p] for p in listed], dtype=np.int64).reshape(-1, 2)
+        model_ids = np.array([ids[p] for p in listed], dtype=np.int64)
+        order = np.lexsort((pair_rows[:, 1], pair_rows[:, 0], label_rank.ravel(), model_ids, squared, owner))
+    owner, squared, positions, flags = owner[order], squared[order], positions[order], flags[order]
+    if max_hits is not None:
+        run_start = np.flatnonzero(np.concatenate(([True], owner[1:] != owner[:-1])))
+        run_length = np.diff(np.append(run_start, len(owner)))
+        rank = np.arange(len(owner)) - np.repeat(run_start, run_length)
+        cut = rank < max_hits
+        owner, squared, positions, flags = owner[cut], squared[cut], positions[cut], flags[cut]
+    count = len(owner)
+    listed = positions.tolist()
+    pick = operator.itemgetter(*listed)
+    picked = (pick(ids), pick(labels), pick(pairs)) if count > 1 else ((ids[listed[0]],), (labels[listed[0]],),
+                                                                        (pairs[listed[0]],))
+    swapped = flags.tolist() if ordered else itertools.repeat(None, count)
+    hits = list(map(tuple.__new__, itertools.repeat(Hit, count), zip(*picked, swapped, np.sqrt(squared).tolist())))
+    bounds = np.cumsum(np.bincount(owner, minlength=len(values))).tolist()
+    start = 0
+    for n, stop in enumerate(bounds):
+        if stop > start:
+            out[n] = hits[start:stop]
+        start = stop
+    return out
 
 def _sorted_hits(found: list[tuple], ordered: bool, max_hits: int | None) -> list[Hit]:
     """Hits from ``(d^2, model_id, label, pair, swapped)`` tuples, nearest first (then by id, label, pair)."""

@@ -159,7 +159,8 @@ def test_rejects_symmetric_row_without_real_invariants():
 
 
 def _both_paths(monkeypatch, index, rows, kind="I", max_distance=3.0):
-    """Lookups with every candidate set taken by the loop, then by the vectorised path."""
+    """Lookups row by row with every candidate set taken by the loop, then by the vectorised path."""
+    monkeypatch.setattr(index_module, "_BATCH_MIN", 10**9)
     monkeypatch.setattr(index_module, "_VECTOR_MIN", 10**9)
     loop = index.lookup(rows, kind, max_distance)
     monkeypatch.setattr(index_module, "_VECTOR_MIN", 0)
@@ -197,6 +198,33 @@ def test_equal_distances_are_ordered_by_model_then_pair_in_both_paths(monkeypatc
     assert len({h.distance for h in vector[0]}) == 1
 
 
+@pytest.mark.parametrize("max_hits", [None, 1, 3])
+def test_rows_looked_up_together_get_the_hits_of_one_at_a_time(monkeypatch, max_hits):
+    rng = np.random.default_rng(13)
+    entries = _random_entries(rng, 1500)
+    index = InvariantIndex()
+    for model_id, p in entries:
+        index.insert(model_id, f"m{model_id}", [p])
+    # Models 9000.. share one pair (equal distances, ordered by model id, label and pair).
+    same = [PairInvariants(0, 1, 5.0, 9.0, 0.1, 0.2), PairInvariants(1, 2, 5.0, 9.0, 0.1, 0.2)]
+    for model_id in (9007, 9003, 9005):
+        index.insert(model_id, f"m{model_id}", same)
+    picks = [entries[k][1] for k in rng.integers(len(entries), size=200)]
+    rows = np.array([[p.i1, p.i2] for p in picks]) + rng.normal(0, 1.5, (200, 2)) * [[p.sigma1, p.sigma2] for p in picks]
+    rows[::2] = rows[::2, ::-1]
+    rows[::17] = [5.05, 9.1]
+    rows[5] = [1e6, -1e6]  # no hit
+    for kind, queries in (("I", rows), ("S", np.column_stack([rows.sum(axis=1), rows.prod(axis=1)])[1::2])):
+        monkeypatch.setattr(index_module, "_BATCH_MIN", 10**9)
+        one_by_one = index.lookup(queries, kind, 3.0, max_hits)
+        monkeypatch.setattr(index_module, "_BATCH_MIN", 0)
+        together = index.lookup(queries, kind, 3.0, max_hits)
+        assert together == one_by_one
+        assert sum(map(len, together)) > 50 and any(not hits for hits in together)
+    ties = index.lookup([[5.05, 9.1]] * 2, max_hits=max_hits)
+    assert [(h.model_id, h.pair) for h in ties[0]] == [(9003, (0, 1)), (9003, (1, 2)), (9005, (0, 1)),
+                                                       (9005, (1, 2)), (9007, (0, 1)), (9007, (1, 2))][:max_hits]
+
 def test_discarded_slots_are_reused_without_stale_hits():
     index = InvariantIndex()
     index.insert(1, "a", [PairInvariants(0, 1, 5.0, 6.0, 0.1, 0.1)])
@@ -229,6 +257,7 @@ def test_max_hits_is_the_full_answer_cut_short_in_both_paths(monkeypatch):
 
 
 def _both_paths_cut(monkeypatch, index, rows, max_hits):
+    monkeypatch.setattr(index_module, "_BATCH_MIN", 10**9)
     monkeypatch.setattr(index_module, "_VECTOR_MIN", 10**9)
     loop = index.lookup(rows, max_hits=max_hits)
     monkeypatch.setattr(index_module, "_VECTOR_MIN", 0)
