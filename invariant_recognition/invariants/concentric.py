@@ -38,7 +38,7 @@ import numpy as np
 from ..conic import ellipse_rows
 
 __all__ = ["ConcentricTolerance", "EllipseShapes", "MODEL_TOLERANCE", "IMAGE_TOLERANCE", "ellipse_shapes",
-           "concentric_table", "concentric_pairs"]
+           "concentric_table", "concentric_pair_flags", "concentric_pairs"]
 
 
 class ConcentricTolerance(NamedTuple):
@@ -102,6 +102,19 @@ def concentric_table(shapes: EllipseShapes, tolerance: ConcentricTolerance) -> n
     np.fill_diagonal(out, False)
     return out
 
+
+
+def concentric_pair_flags(shapes: EllipseShapes, tolerance: ConcentricTolerance, first: np.ndarray,
+                          second: np.ndarray) -> np.ndarray:
+    """(k,) bool: :func:`concentric_table` at the pairs ``(first[k], second[k])`` alone (False where they are one
+    conic), for a frame that tests a few pairs of each conic rather than all."""
+    centres, minor, normal, _ = shapes
+    a, b = np.asarray(first, dtype=np.intp), np.asarray(second, dtype=np.intp)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        offset = np.linalg.norm(centres[a] - centres[b], axis=1) / np.minimum(minor[a], minor[b])
+        size = np.linalg.norm(normal[a].reshape(len(a), 4), axis=1)
+        shape = np.linalg.norm((normal[a] - normal[b]).reshape(len(a), 4), axis=1) / size
+        return (offset <= tolerance.offset) & (shape <= tolerance.shape) & (a != b)
 
 def concentric_pairs(conics: Sequence[np.ndarray], tolerance: ConcentricTolerance = MODEL_TOLERANCE
                      ) -> frozenset[tuple[int, int]]:

@@ -66,7 +66,7 @@ _KERNEL_MODEL_LIMIT = 1 << 23
 _KERNEL_CONIC_LIMIT = 1 << 20
 
 
-def _fits_kernel(ordered: Sequence[Match], joining: list[int]) -> bool:
+def _fits_kernel(ordered: Sequence[Match], joining: Sequence[int]) -> bool:
     """Whether the kernel can key the matches: non-negative model ids and conic indices below its limits."""
     models = [ordered[k].model_id for k in joining]
     conics = [c for k in joining for c in (*ordered[k].model_pair, *ordered[k].image_pair)]
@@ -189,11 +189,16 @@ class _Ranked:
 
     def __init__(self, matches: Iterable[Match]) -> None:
         ordered = sorted(matches, key=attrgetter("distance"))
-        # A match that agrees with no other match sharing one of its correspondences can join no group: it is a
-        # hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
-        isolated = _isolated(ordered)
-        alone = [k for k, flag in enumerate(isolated) if flag]
-        made, groups = _grouped(ordered, [k for k, flag in enumerate(isolated) if not flag])
+        kernel = _switch.active
+        if kernel is not None and ordered and _fits_kernel(ordered, range(len(ordered))):
+            # The kernel groups every match; a group of one match is a hypothesis of its own, made when picked.
+            alone, made, groups = _grouped_all(kernel, ordered)
+        else:
+            # A match that agrees with no other match sharing one of its correspondences can join no group: it is
+            # a hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
+            isolated = _isolated(ordered)
+            alone = [k for k, flag in enumerate(isolated) if flag]
+            made, groups = _grouped(ordered, [k for k, flag in enumerate(isolated) if not flag])
         lone = self._alone = [ordered[k] for k in alone]
         self._groups = groups
         self.model = np.array([m.model_id for m in lone] + [h.model_id for h in groups], dtype=np.int64)
@@ -393,6 +398,34 @@ def _hypothesis_of(model_id: int, label: str, mapping: dict[int, int], matches: 
     return Hypothesis(model_id, label, mapping, ordered, triangles)
 
 
+def _grouped_all(kernel: ModuleType, ordered: Sequence[Match]) -> tuple[list[int], list[int], list[Hypothesis]]:
+    """All of ``ordered`` grouped by the compiled kernel: the places of the matches that form a group alone, then
+    per group of several the place of its first match and its hypothesis."""
+    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                      for m in ordered], dtype=np.int64)
+    _, _, members, sizes = kernel.group_matches(*table.T)
+    firsts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    single = sizes == 1
+    alone = np.sort(members[firsts[single]]).tolist()
+    made, groups = [], []
+    listed = members.tolist()
+    for start, size in zip(firsts[~single].tolist(), sizes[~single].tolist()):
+        group = [ordered[k] for k in listed[start:start + size]]
+        made.append(listed[start])
+        groups.append(_group_hypothesis(group))
+    return alone, made, groups
+
+
+def _group_hypothesis(group: list[Match]) -> Hypothesis:
+    """The hypothesis of a group from its matches in the order they joined (repeats included): the mapping in the
+    order its model conics were first set, the distinct matches."""
+    mapping: dict[int, int] = {}
+    for m in group:
+        mapping.setdefault(m.model_pair[0], m.image_pair[0])
+        mapping.setdefault(m.model_pair[1], m.image_pair[1])
+    return _hypothesis_of(group[0].model_id, group[0].label, mapping, list(dict.fromkeys(group)))
+
+
 def _grouped_compiled(kernel: ModuleType, ordered: Sequence[Match], joining: list[int]
                       ) -> tuple[list[int], list[Hypothesis]]:
     """:func:`_grouped` by the compiled kernel (``_kernels/match_groups.cpp``): the kernel groups the matches'
@@ -406,12 +439,8 @@ def _grouped_compiled(kernel: ModuleType, ordered: Sequence[Match], joining: lis
     for size in sizes.tolist():
         group = [ordered[joining[k]] for k in members[start:start + size].tolist()]
         start += size
-        mapping: dict[int, int] = {}
-        for m in group:
-            mapping.setdefault(m.model_pair[0], m.image_pair[0])
-            mapping.setdefault(m.model_pair[1], m.image_pair[1])
         made.append(joining[int(members[start - size])])
-        groups.append(_hypothesis_of(group[0].model_id, group[0].label, mapping, list(dict.fromkeys(group))))
+        groups.append(_group_hypothesis(group))
     return made, groups
 
 

@@ -35,7 +35,7 @@ def matches_of(
 
     ``pairs``, ``rows``, ``sigmas``: per descriptor its image conics, ``(I1, I2)`` and their sigmas; ``hits``:
     its model-base hits; ``model_of``: a model by id (filling ``entries``, the model pairs by ``(model id,
-    pair)``); ``concentric_image``: whether two image conics are concentric and homothetic.  A hit whose model
+    pair)``); ``concentric_image``: per descriptor, whether its two image conics are concentric and homothetic.  A hit whose model
     pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
     distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
     """
@@ -54,8 +54,7 @@ def matches_of(
     known = [entries.get(key) for key in places]
     place = np.fromiter(map(places.__getitem__, keys), dtype=np.intp, count=len(keys))
     ratio_only = np.array(kinds, dtype=bool)[place]
-    image = np.asarray(pairs, dtype=np.intp)[owner]
-    kept = ratio_only == concentric_image[image[:, 0], image[:, 1]]
+    kept = ratio_only == np.asarray(concentric_image, dtype=bool)[owner]
     has_entry = np.array([e is not None for e in known], dtype=bool)[place]
     unordered = np.array([s is None for s in swapped_flags], dtype=bool)
     ordered = kept & has_entry & ~unordered

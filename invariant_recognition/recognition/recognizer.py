@@ -99,7 +99,7 @@ from typing import Protocol
 import numpy as np
 
 from ..camera import Intrinsics
-from ..invariants.concentric import IMAGE_TOLERANCE, concentric_table, ellipse_shapes
+from ..invariants.concentric import IMAGE_TOLERANCE, concentric_pair_flags, ellipse_shapes
 from ..conic import conic_matrices
 from ..invariants.descriptor import Descriptor, DescriptorKind
 from ..detection.edges import Edgels
@@ -254,7 +254,8 @@ def _recognized(
         # Whether each image pair is concentric and homothetic: a view keeps a double contact and makes none, so
         # a hit whose model pair is of the other kind is no view of it.
         shapes = ellipse_shapes(mats)
-        concentric_image = concentric_table(shapes, IMAGE_TOLERANCE)
+        image_pairs = np.array(pairs, dtype=np.intp).reshape(-1, 2)
+        concentric_image = concentric_pair_flags(shapes, IMAGE_TOLERANCE, image_pairs[:, 0], image_pairs[:, 1])
         matches = matches_of(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
         # An instance seen only through concentric pairs of a model that has other pairs has no homography to
         # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested

@@ -10,6 +10,7 @@ import pytest
 from invariant_recognition.invariants.concentric import (
     IMAGE_TOLERANCE,
     MODEL_TOLERANCE,
+    concentric_pair_flags,
     concentric_pairs,
     concentric_table,
     ellipse_shapes,
@@ -45,6 +46,18 @@ def test_homothetic_concentric_pair_is_found_and_others_are_not() -> None:
     table = concentric_table(ellipse_shapes(conics), MODEL_TOLERANCE)
     assert table[0, 1] and table[1, 0] and not table.diagonal().any()
 
+
+
+def test_pair_flags_are_the_table_at_the_pairs_asked() -> None:
+    conics = [ellipse_to_matrix(OUTER), _scaled(OUTER, 0.6), _scaled(OUTER, 0.6, dtheta=0.5), _scaled(OUTER, 0.8),
+              _scaled(OUTER, 0.6, dx=40.0), np.diag([1.0, 1.0, 1.0])]  # the last is no real ellipse
+    shapes = ellipse_shapes(conics)
+    first, second = np.array([0, 1, 0, 2, 3, 4, 5, 2]), np.array([1, 3, 2, 1, 0, 1, 0, 2])
+    for tolerance in (MODEL_TOLERANCE, IMAGE_TOLERANCE):
+        flags = concentric_pair_flags(shapes, tolerance, first, second)
+        assert flags.tolist() == concentric_table(shapes, tolerance)[first, second].tolist()
+    assert concentric_pair_flags(shapes, MODEL_TOLERANCE, first, second).tolist() == [
+        True, True, False, False, True, False, False, False]
 
 def test_image_tolerance_takes_a_perspective_view_of_a_ring() -> None:
     # A ring seen at 50 degrees of slant: the image centres part and the shapes differ a little.
