@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -18,7 +19,33 @@ from ..modelbase.model import Model, PairInvariants
 from .hypotheses import Hypothesis, Match
 from .params import RecognitionParams
 
-__all__ = ["matches_of", "query_distance", "nearest_per_model", "worth_verifying", "worth_verifying_kind"]
+__all__ = ["FrameMatches", "frame_matches", "matches_of", "query_distance", "nearest_per_model", "worth_verifying", "worth_verifying_kind"]
+
+
+class FrameMatches(NamedTuple):
+    """The matches a frame keeps for grouping (:func:`frame_matches`) and how many its hits made before the cuts."""
+
+    matches: list[Match]
+    found: int
+
+
+def frame_matches(
+    pairs: list[tuple[int, int]],
+    rows: Sequence[Sequence[float]],
+    sigmas: Sequence[Sequence[float]],
+    hits: list[list[Hit]],
+    model_of: Callable[[int], Model],
+    entries: dict[tuple[int, tuple[int, int]], PairInvariants],
+    concentric_image: np.ndarray,
+    params: RecognitionParams,
+) -> FrameMatches:
+    """:func:`matches_of`, less the matches that can join no hypothesis worth verifying, then less all but each
+    model's ``matches_per_model`` nearest (:func:`nearest_per_model`), in their order; only those kept are built.
+
+    A ratio-only match of a model that has other pairs (not :attr:`Model.only_concentric`) and that shares no
+    image conic with one of that model's matches that fix a homography can join nothing that is verified.
+    """
+    return _matches(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params, True)
 
 
 def matches_of(
@@ -39,9 +66,24 @@ def matches_of(
     pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
     distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
     """
+    return _matches(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params, False).matches
+
+
+def _matches(
+    pairs: list[tuple[int, int]],
+    rows: Sequence[Sequence[float]],
+    sigmas: Sequence[Sequence[float]],
+    hits: list[list[Hit]],
+    model_of: Callable[[int], Model],
+    entries: dict[tuple[int, tuple[int, int]], PairInvariants],
+    concentric_image: np.ndarray,
+    params: RecognitionParams,
+    cut: bool,
+) -> FrameMatches:
+    """:func:`matches_of` (``cut`` False) or :func:`frame_matches` (``cut`` True)."""
     flat = [hit for row_hits in hits for hit in row_hits]
     if not flat:
-        return []
+        return FrameMatches([], 0)
     owner = np.repeat(np.arange(len(hits)), [len(row_hits) for row_hits in hits])
     ids, labels, model_pairs, swapped_flags, distances = zip(*flat)
     keys = list(zip(ids, model_pairs))
@@ -93,7 +135,13 @@ def matches_of(
     hit_of = np.concatenate([which, second])[order]
     is_second = np.concatenate([np.zeros(len(which), dtype=bool), np.ones(len(second), dtype=bool)])[order]
     reverse = backward[hit_of] ^ is_second
-    distance = np.where(is_second, second_distance[hit_of], first_distance[hit_of]).tolist()
+    distances_of = np.where(is_second, second_distance[hit_of], first_distance[hit_of])
+    found = len(hit_of)
+    if cut and found:
+        chosen = _cut(np.asarray(ids, dtype=np.int64)[hit_of], np.asarray(pairs, dtype=np.int64)[owner[hit_of]],
+                      ratio_only[hit_of], distances_of, model_of, params.matches_per_model)
+        hit_of, reverse, distances_of = hit_of[chosen], reverse[chosen], distances_of[chosen]
+    distance = distances_of.tolist()
     reversed_pairs = {pair: (pair[1], pair[0]) for pair in set(model_pairs)}
     hit_list = hit_of.tolist()
     descriptor = owner[hit_of].tolist()
@@ -102,7 +150,27 @@ def matches_of(
                  map(pairs.__getitem__, descriptor),
                  [reversed_pairs[model_pairs[k]] if r else model_pairs[k] for k, r in zip(hit_list, reverse.tolist())],
                  distance, map(invariants.__getitem__, descriptor), ratio_only[hit_of].tolist())
-    return list(map(Match._make, fields))
+    return FrameMatches(list(map(Match._make, fields)), found)
+
+
+def _cut(model: np.ndarray, image: np.ndarray, ratio_only: np.ndarray, distance: np.ndarray,
+         model_of: Callable[[int], Model], per_model: int) -> np.ndarray:
+    """Places (ascending) of the matches :func:`frame_matches` keeps, from per match its model id, ``(k, 2)``
+    image conics, kind and distance."""
+    span = int(image.max()) + 1
+    codes = model[:, None] * span + image
+    anchored = np.unique(codes[~ratio_only].ravel())
+    models = np.unique(model)
+    concentric_only = np.array([model_of(m).only_concentric for m in models.tolist()], dtype=bool)
+    keep = (~ratio_only | concentric_only[np.searchsorted(models, model)] | np.isin(codes[:, 0], anchored)
+            | np.isin(codes[:, 1], anchored))
+    places = np.flatnonzero(keep)
+    # Each model's per_model nearest, ties in their order.
+    order = np.lexsort((places, distance[places], model[places]))
+    grouped = model[places][order]
+    starts = np.flatnonzero(np.concatenate(([True], grouped[1:] != grouped[:-1])))
+    rank = np.arange(len(order)) - np.repeat(starts, np.diff(np.append(starts, len(order))))
+    return np.sort(places[order][rank < per_model])
 
 
 def _query_distances(model: np.ndarray, query: np.ndarray, sigma: np.ndarray, params: RecognitionParams) -> np.ndarray:

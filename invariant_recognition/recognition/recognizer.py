@@ -113,7 +113,7 @@ from .consensus import focal_consensus, resolve_conflicts
 from .counts import RecognitionCounts
 from .hypotheses import best_hypotheses
 from .hypothesis_verification import verify
-from .matching import matches_of, nearest_per_model, worth_verifying_kind
+from .matching import frame_matches, worth_verifying_kind
 from .params import RecognitionParams
 from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places
 
@@ -256,18 +256,16 @@ def _recognized(
         shapes = ellipse_shapes(mats)
         image_pairs = np.array(pairs, dtype=np.intp).reshape(-1, 2)
         concentric_image = concentric_pair_flags(shapes, IMAGE_TOLERANCE, image_pairs[:, 0], image_pairs[:, 1])
-        matches = matches_of(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
         # An instance seen only through concentric pairs of a model that has other pairs has no homography to
         # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
         # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
         # pairwise (one ratio, which any ring of the clutter may have, is not enough when it has more).
         # So a ratio-only match of such a model that shares no image conic with one of its other matches can
-        # join nothing: it is left out before grouping (the rings of a cluttered frame give many).
-        work.matches += len(matches)
-        anchored = {(m.model_id, i) for m in matches if not m.ratio_only for i in m.image_pair}
-        matches = [m for m in matches if not m.ratio_only or model_of(m.model_id).only_concentric
-                   or (m.model_id, m.image_pair[0]) in anchored or (m.model_id, m.image_pair[1]) in anchored]
-        matches = nearest_per_model(matches, params.matches_per_model)
+        # join nothing: it is left out before grouping (the rings of a cluttered frame give many), as are all but
+        # each model's matches_per_model nearest.
+        found = frame_matches(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params)
+        work.matches += found.found
+        matches = found.matches
     # Without calibration, rigidity at the most rigid focal length of the range stands in for it.
     self_calibrating = intrinsics is None and params.self_calibrate and edgels is not None
     ranked_by_rigidity = intrinsics is not None or self_calibrating
