@@ -160,7 +160,7 @@ def best_hypotheses(matches: Iterable[Match], worth: Callable[[int, bool, bool],
 
     ``worth(model_id, ratio_only, has_triangles)``: whether a hypothesis of that model, all of whose matches
     are ratio-only or not, with or without triangles of matched pairs, is kept.  A cluttered frame's matches
-    make a thousand hypotheses, of which a shortlist is verified: only the shortlist's are built.
+    make far more hypotheses than the shortlist that is verified: only the shortlist's are built.
     """
     ranked = _Ranked(matches)
     order = ranked.order()
