@@ -11,17 +11,26 @@ stay separate hypotheses; verification decides between them.
 
 Indices: image conic indices are positions in the frame's list of fitted
 conics; model conic indices are positions in the model's list of conics.
+
+The grouping loop runs in a compiled kernel (``_kernels/match_groups.cpp``,
+built by setup.py) when it is importable; the Python loop here is its
+reference and runs otherwise.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
 from operator import attrgetter
+from types import ModuleType
 from typing import NamedTuple
 
-__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "interleave_models"]
+import numpy as np
+
+from .._kernel_switch import KernelSwitch
+
+__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "best_hypotheses", "interleave_models"]
 
 
 class Match(NamedTuple):
@@ -48,6 +57,21 @@ class Match(NamedTuple):
         """Model conic index -> image conic index."""
         return {self.model_pair[0]: self.image_pair[0], self.model_pair[1]: self.image_pair[1]}
 
+
+#: The compiled grouping kernel (``_kernels/match_groups.cpp``) and whether it is in use.
+_switch = KernelSwitch("_group_kernel", __name__, "grouping matches on the Python path")
+
+#: Model ids and conic indices the kernel packs into one 64-bit key must be below these.
+_KERNEL_MODEL_LIMIT = 1 << 23
+_KERNEL_CONIC_LIMIT = 1 << 20
+
+
+def _fits_kernel(ordered: Sequence[Match], joining: Sequence[int]) -> bool:
+    """Whether the kernel can key the matches: non-negative model ids and conic indices below its limits."""
+    models = [ordered[k].model_id for k in joining]
+    conics = [c for k in joining for c in (*ordered[k].model_pair, *ordered[k].image_pair)]
+    return (0 <= min(models) and max(models) < _KERNEL_MODEL_LIMIT and 0 <= min(conics)
+            and max(conics) < _KERNEL_CONIC_LIMIT)
 
 @dataclass(frozen=True)
 class Hypothesis:
@@ -125,18 +149,97 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     conic at a time, while the conics of a real instance are matched pair by
     pair.
     """
-    ordered = sorted(matches, key=attrgetter("distance"))
-    # A match none of whose correspondences another match holds can join no group: it is a hypothesis of its
-    # own, made here without the bookkeeping (most matches of a cluttered frame).
-    keys = [((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
-            for m in ordered]
-    held: dict[tuple[int, int, int], int] = {}
-    for first, second in keys:
-        held[first] = held.get(first, 0) + 1
-        held[second] = held.get(second, 0) + 1
-    groups: list[_Group | Hypothesis | None] = []  # in the order made; None once merged into another
-    live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
+    ranked = _Ranked(matches)
+    return ranked.hypotheses(ranked.order())
+
+
+def best_hypotheses(matches: Iterable[Match], worth: Callable[[int, bool, bool], bool], count: int
+                    ) -> list[Hypothesis]:
+    """The first ``count`` of ``interleave_models`` of the hypotheses of :func:`group_matches` that are worth
+    verifying, without making the others.
+
+    ``worth(model_id, ratio_only, has_triangles)``: whether a hypothesis of that model, all of whose matches
+    are ratio-only or not, with or without triangles of matched pairs, is kept.  A cluttered frame's matches
+    make far more hypotheses than the shortlist that is verified: only the shortlist's are built.
+    """
+    ranked = _Ranked(matches)
+    order = ranked.order()
+    verdicts: dict[tuple[int, bool, bool], bool] = {}
+    keep = []
+    for key in zip(ranked.model[order].tolist(), ranked.ratio_only[order].tolist(), (ranked.triangles[order] > 0).tolist()):
+        verdict = verdicts.get(key)
+        if verdict is None:
+            verdict = verdicts[key] = worth(*key)
+        keep.append(verdict)
+    order = order[np.array(keep, dtype=bool)]
+    # interleave_models: each model's r-th hypothesis in round r, the rounds in turn, in ranked order within one.
+    models = ranked.model[order]
+    by_model = np.argsort(models, kind="stable")
+    sorted_models = models[by_model]
+    starts = np.flatnonzero(np.concatenate(([True], sorted_models[1:] != sorted_models[:-1])))
+    lengths = np.diff(np.append(starts, len(order)))
+    rounds = np.empty(len(order), dtype=np.intp)
+    rounds[by_model] = np.arange(len(order)) - np.repeat(starts, lengths)
+    turns = np.lexsort((np.arange(len(order)), rounds))
+    return ranked.hypotheses(order[turns[:count]])
+
+
+class _Ranked:
+    """A frame's matches grouped: per hypothesis its model, kind, triangles, distance and place of making."""
+
+    def __init__(self, matches: Iterable[Match]) -> None:
+        ordered = sorted(matches, key=attrgetter("distance"))
+        kernel = _switch.active
+        if kernel is not None and ordered and _fits_kernel(ordered, range(len(ordered))):
+            # The kernel groups every match; a group of one match is a hypothesis of its own, made when picked.
+            alone, made, groups = _grouped_all(kernel, ordered)
+        else:
+            # A match that agrees with no other match sharing one of its correspondences can join no group: it is
+            # a hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
+            isolated = _isolated(ordered)
+            alone = [k for k, flag in enumerate(isolated) if flag]
+            made, groups = _grouped(ordered, [k for k, flag in enumerate(isolated) if not flag])
+        lone = self._alone = [ordered[k] for k in alone]
+        self._groups = groups
+        self.model = np.array([m.model_id for m in lone] + [h.model_id for h in groups], dtype=np.int64)
+        self.ratio_only = np.array([m.ratio_only for m in lone] + [h.ratio_only for h in groups], dtype=bool)
+        self.triangles = np.array([0] * len(lone) + [h.triangles for h in groups], dtype=np.int64)
+        self.distance = np.array([m.distance for m in lone] + [h.distance for h in groups], dtype=float)
+        self.made = np.array(alone + made, dtype=np.int64)
+
+    def order(self) -> np.ndarray:
+        """The hypotheses strongest first: most triangles, then distance, then in the order they were made."""
+        return np.lexsort((self.made, self.distance, -self.triangles))
+
+    def hypotheses(self, picks: np.ndarray) -> list[Hypothesis]:
+        """The hypotheses at ``picks`` (places in this record), in that order."""
+        out = []
+        lone, groups = self._alone, self._groups
+        for k in picks.tolist():
+            if k < len(lone):
+                m = lone[k]
+                out.append(Hypothesis(m.model_id, m.label, {m.model_pair[0]: m.image_pair[0],
+                                                            m.model_pair[1]: m.image_pair[1]}, (m,)))
+            else:
+                out.append(groups[k - len(lone)])
+        return out
+
+
+def _grouped(ordered: Sequence[Match], joining: list[int]) -> tuple[list[int], list[Hypothesis]]:
+    """The groups of the matches ``ordered[k]`` for ``k`` in ``joining`` (ascending): per group the place of
+    its first match and the group (see :func:`group_matches`), in the order the groups were made.
+
+    The compiled kernel does this when it is built and the indices fit it; this code is its reference.
+    """
+    kernel = _switch.active
+    if kernel is not None and joining and _fits_kernel(ordered, joining):
+        return _grouped_compiled(kernel, ordered, joining)
+    keys = {k: ((m.model_id, m.model_pair[0], m.image_pair[0]), (m.model_id, m.model_pair[1], m.image_pair[1]))
+            for k in joining for m in (ordered[k],)}
     where: dict[tuple[int, int, int], list[int]] = {}  # (model, model conic, image conic) -> groups, ascending
+    groups: list[_Group | None] = []  # in the order made; None once merged into another
+    made: list[int] = []  # per group, the place in ``ordered`` of its first match
+    live: dict[int, _Group] = {}  # the groups of several matches still open, by their place in ``groups``
 
     def note(n: int, key: tuple[int, int, int]) -> None:
         holders = where.get(key)
@@ -148,11 +251,9 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
     def sharing(model_id: int, mapping: Mapping[int, int]) -> list[int]:
         return sorted({n for mod, img in mapping.items() for n in where.get((model_id, mod, img), ())})
 
-    for match, (first, second) in zip(ordered, keys):
-        if held[first] == 1 and held[second] == 1:
-            groups.append(Hypothesis(match.model_id, match.label, {first[1]: first[2], second[1]: second[2]},
-                                     (match,)))
-            continue
+    for k in joining:
+        match = ordered[k]
+        first, second = keys[k]
         one, two = where.get(first, ()), where.get(second, ())
         candidates = sorted(set(one) | set(two)) if one and two else (one or two)
         for n in candidates:
@@ -164,6 +265,7 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
             n = len(groups)
             live[n] = _Group(match)
             groups.append(live[n])
+            made.append(k)
         note(n, first)
         note(n, second)
 
@@ -196,9 +298,45 @@ def group_matches(matches: Iterable[Match]) -> list[Hypothesis]:
         lower = [w for w in sharing(group.model_id, group.mapping)
                  if w < x and live[w].accepts(group.mapping)]
         x = lower[0] if lower else x
-    hypotheses = [g if isinstance(g, Hypothesis) else g.freeze() for g in groups if g is not None]
-    hypotheses.sort(key=lambda h: (-h.triangles, h.distance))
-    return hypotheses
+    kept = [(k, g.freeze()) for k, g in zip(made, groups) if g is not None]
+    return [k for k, _ in kept], [h for _, h in kept]
+
+
+def _isolated(matches: Sequence[Match]) -> list[bool]:
+    """Per match, whether no other match of ``matches`` shares one of its correspondences and agrees with it.
+
+    Two distinct matches of one model sharing the correspondence ``a -> i`` agree when their other
+    correspondences ``b -> j`` and ``c -> l`` are the same or share neither conic (``b != c`` and ``j != l``);
+    otherwise one conic would correspond to two.  A group's members each agree with the one they share a
+    correspondence with, so an isolated match stays a group of its own.  Counted per shared correspondence
+    from how many ends of matches hold it, and of those how many have the same ``b``, the same ``j``, or both,
+    all at once.
+    """
+    n = len(matches)
+    if n < 2:
+        return [True] * n
+    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                      for m in matches], dtype=np.int64)
+    # Both ends of every match: (model, shared model conic, shared image conic, other model conic, other image).
+    ends = np.concatenate([table, table[:, [0, 3, 4, 1, 2]]])
+    total = _run_sizes(ends[:, :3])
+    same_model = _run_sizes(ends[:, :4])
+    same_image = _run_sizes(ends[:, [0, 1, 2, 4]])
+    same_both = _run_sizes(ends)
+    # Others at this end that share neither conic of the other correspondence, and those that share both.
+    agreeing = (total - same_model - same_image + same_both) + (same_both - 1)
+    return ((agreeing[:n] == 0) & (agreeing[n:] == 0)).tolist()
+
+
+def _run_sizes(rows: np.ndarray) -> np.ndarray:
+    """Per row of ``rows`` (k, m) non-negative integers, how many rows equal it (itself included)."""
+    code = rows[:, 0]
+    for column in rows[:, 1:].T:
+        # Mixed radix, the codes so far renumbered from 0 first, so a code stays below k times a column's range.
+        _, code = np.unique(code, return_inverse=True)
+        code = code.ravel() * (int(column.max()) + 1) + column
+    _, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+    return counts[inverse.ravel()]
 
 
 class _Group:
@@ -246,13 +384,64 @@ class _Group:
             self.matches.append(match)
 
     def freeze(self) -> Hypothesis:
-        if len(self.matches) == 1:
-            return Hypothesis(self.model_id, self.label, dict(self.mapping), (self.matches[0],))
-        ordered = tuple(sorted(self.matches, key=lambda m: (m.ratio_only, m.distance)))
-        triangles = 0
-        if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
-            triangles = _triangles({(min(m.image_pair), max(m.image_pair)) for m in ordered})
-        return Hypothesis(self.model_id, self.label, dict(self.mapping), ordered, triangles)
+        return _hypothesis_of(self.model_id, self.label, dict(self.mapping), self.matches)
+
+
+def _hypothesis_of(model_id: int, label: str, mapping: dict[int, int], matches: Sequence[Match]) -> Hypothesis:
+    """The hypothesis of a group: its mapping and its distinct matches in the order they joined."""
+    if len(matches) == 1:
+        return Hypothesis(model_id, label, mapping, (matches[0],))
+    ordered = tuple(sorted(matches, key=lambda m: (m.ratio_only, m.distance)))
+    triangles = 0
+    if len(ordered) >= 3:  # a triangle takes three matched pairs (most groups of a cluttered frame have one)
+        triangles = _triangles({(min(m.image_pair), max(m.image_pair)) for m in ordered})
+    return Hypothesis(model_id, label, mapping, ordered, triangles)
+
+
+def _grouped_all(kernel: ModuleType, ordered: Sequence[Match]) -> tuple[list[int], list[int], list[Hypothesis]]:
+    """All of ``ordered`` grouped by the compiled kernel: the places of the matches that form a group alone, then
+    per group of several the place of its first match and its hypothesis."""
+    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                      for m in ordered], dtype=np.int64)
+    _, _, members, sizes = kernel.group_matches(*table.T)
+    firsts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    single = sizes == 1
+    alone = np.sort(members[firsts[single]]).tolist()
+    made, groups = [], []
+    listed = members.tolist()
+    for start, size in zip(firsts[~single].tolist(), sizes[~single].tolist()):
+        group = [ordered[k] for k in listed[start:start + size]]
+        made.append(listed[start])
+        groups.append(_group_hypothesis(group))
+    return alone, made, groups
+
+
+def _group_hypothesis(group: list[Match]) -> Hypothesis:
+    """The hypothesis of a group from its matches in the order they joined (repeats included): the mapping in the
+    order its model conics were first set, the distinct matches."""
+    mapping: dict[int, int] = {}
+    for m in group:
+        mapping.setdefault(m.model_pair[0], m.image_pair[0])
+        mapping.setdefault(m.model_pair[1], m.image_pair[1])
+    return _hypothesis_of(group[0].model_id, group[0].label, mapping, list(dict.fromkeys(group)))
+
+
+def _grouped_compiled(kernel: ModuleType, ordered: Sequence[Match], joining: list[int]
+                      ) -> tuple[list[int], list[Hypothesis]]:
+    """:func:`_grouped` by the compiled kernel (``_kernels/match_groups.cpp``): the kernel groups the matches'
+    correspondences, and each group's hypothesis is made here from its matches in the order they joined."""
+    if not joining:
+        return [], []
+    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                      for m in (ordered[k] for k in joining)], dtype=np.int64)
+    _, _, members, sizes = kernel.group_matches(*table.T)
+    made, groups, start = [], [], 0
+    for size in sizes.tolist():
+        group = [ordered[joining[k]] for k in members[start:start + size].tolist()]
+        start += size
+        made.append(joining[int(members[start - size])])
+        groups.append(_group_hypothesis(group))
+    return made, groups
 
 
 def _triangles(edges: set[tuple[int, int]]) -> int:
