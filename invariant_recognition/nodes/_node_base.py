@@ -42,11 +42,12 @@ from typing import TYPE_CHECKING, Any, Protocol
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (DurabilityPolicy, QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible,
+                       qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 
@@ -59,7 +60,7 @@ from .params import Parameters, ParamSpec
 from .stats import NodeStats, ReasonLimiter, period_health, worst
 from .sync import DEFAULT_JUMP_TOLERANCE_NS
 
-__all__ = ["COMMON_PARAMS", "AUTOSTART", "IMAGE_TRANSPORT", "image_topic", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "publisher_events", "NodeKit", "LifecycleGate",
+__all__ = ["COMMON_PARAMS", "AUTOSTART", "IMAGE_TRANSPORT", "image_topic", "TIME_JUMP_TOLERANCE", "MAX_CLOUD_BYTES", "input_qos", "stage_input_qos", "output_qos", "overrides", "publisher_events", "subscription_events", "NodeKit", "LifecycleGate",
            "stop_on_signals", "BackgroundSpin", "EXECUTOR_VARIABLE", "EXECUTORS", "executor_name", "make_executor",
            "spin_nodes", "ConsoleMain", "main_of"]
 
@@ -154,16 +155,23 @@ def overrides() -> QoSOverridingOptions:
 
 
 def publisher_events() -> PublisherEventCallbacks:
-    """QoS event callbacks of the nodes' publishers: none.
-
-    rclpy's default gives every publisher two event handlers (incompatible
-    QoS, incompatible type), and the single-threaded executor walks every
-    handler of the node on each wake-up, so they cost CPU on every message
-    the node receives.  An incompatible match is still reported: by the
-    subscription's handler, on the reading side (rclpy's and rclcpp's
-    subscriptions have one by default, as this package's do).
-    """
+    """QoS event callbacks of the nodes' publishers: none (see :func:`subscription_events`)."""
     return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def subscription_events() -> SubscriptionEventCallbacks:
+    """QoS event callbacks of the nodes' subscriptions: none.
+
+    rclpy's default gives every subscription two event handlers (incompatible
+    QoS, incompatible type) and every publisher two more, and the
+    single-threaded executor adds every handler of the node to the wait set it
+    rebuilds on each wake-up, so they cost CPU on every message the node
+    receives.  The mismatch they would log is found instead from the graph
+    once per report: :class:`NodeKit` counts each subscription's publishers
+    whose QoS or type cannot match it (``incompatible.<topic>``) and logs
+    why (``incompatible_publisher``).
+    """
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class NodeKit:
@@ -237,12 +245,13 @@ class NodeKit:
             took = trim_heap(0.5 * float(self.params["diagnostics_period"]))
             if took is not None:
                 self.record("trim_heap", took)
+        links = self._links()  # first: it notes incompatible publishers, which this report then carries
         with self.lock:
             values = self.stats.summary()
             values.update({f"reason.{key}": text[:300] for key, text in sorted(self._reasons.items())})
             counters = Counter(self.stats.counters)
             reasons = dict(self._reasons)
-        values.update({key: str(n) for key, n in self._links().items()})
+        values.update({key: str(n) for key, n in links.items()})
         rss = resident_mib()
         if rss is not None:
             values["rss_mib"] = f"{rss:.1f}"
@@ -260,17 +269,48 @@ class NodeKit:
     def _links(self) -> dict[str, int]:
         """``matched.<topic>``: subscriptions matched to each of the node's own publishers;
         ``publishers.<topic>``: publishers matched to each of its subscriptions;
+        ``incompatible.<topic>``: publishers on each subscription's topic that cannot match it (QoS or type),
+        each logged with the reason (``incompatible_publisher``);
         ``service.<name>``: 1 when the service each of its clients calls is ready, else 0."""
         out = {f"matched.{pub.topic_name}": pub.get_subscription_count() for pub in self.node.publishers
                if pub.topic_name not in _INFRASTRUCTURE_TOPICS and not pub.topic_name.endswith("/transition_event")}
-        out.update({f"publishers.{sub.topic_name}": sub.get_publisher_count() for sub in self.node.subscriptions
-                    if sub.topic_name not in _INFRASTRUCTURE_TOPICS})
+        for sub in self.node.subscriptions:
+            if sub.topic_name in _INFRASTRUCTURE_TOPICS:
+                continue
+            out[f"publishers.{sub.topic_name}"] = sub.get_publisher_count()
+            reasons = _incompatible_publishers(self.node, sub)
+            out[f"incompatible.{sub.topic_name}"] = len(reasons)
+            for reason in reasons:
+                self.note("incompatible_publisher", reason)
         out.update({f"service.{client.service_name}": int(client.service_is_ready()) for client in self.node.clients})
         return out
 
     def _changed(self, changed: dict) -> None:
         if "reason_log_period" in changed:
             self.limiter = ReasonLimiter(self._log, float(changed["reason_log_period"]))
+
+
+def _type_name(msg_type: type) -> str:
+    """The ROS name of a message class, ``package/msg/Name``."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
+def _incompatible_publishers(node: Node, sub: Any) -> list[str]:
+    """Why each publisher on ``sub``'s topic cannot be matched to ``sub``: another type, or a QoS it cannot meet."""
+    wanted = _type_name(sub.msg_type)
+    reasons = []
+    for info in node.get_publishers_info_by_topic(sub.topic_name):
+        who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+        if info.topic_type != wanted:
+            reasons.append(f"{who} publishes {sub.topic_name} as {info.topic_type}, this node reads {wanted}: "
+                           "no message will be received from it")
+            continue
+        compatibility, reason = qos_check_compatible(info.qos_profile, sub.qos_profile)
+        if compatibility == QoSCompatibility.ERROR:
+            why = reason.strip().removeprefix("ERROR:").strip().rstrip(";") or "incompatible policy"
+            reasons.append(f"{who} offers QoS on {sub.topic_name} that this node's subscription cannot match "
+                           f"({why}): no message will be received from it")
+    return reasons
 
 
 class LifecycleGate:

@@ -17,7 +17,7 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 
 from msg_adapters.image import message_to_gray
 
-from ._node_base import image_topic, input_qos, overrides
+from ._node_base import image_topic, input_qos, overrides, subscription_events
 
 __all__ = ["PointInput", "subscribe_point_input", "grey_uint8"]
 
@@ -29,9 +29,11 @@ def subscribe_point_input(node: Node, source: str, transport: str, callback: Cal
     """Subscribe ``callback`` to ``features`` (``source == "features"``) or to the images of ``transport``."""
     if source == "image":
         node.create_subscription(CompressedImage if transport == "compressed" else Image, image_topic(node, transport),
-                                 callback, input_qos(), qos_overriding_options=overrides())
+                                 callback, input_qos(), qos_overriding_options=overrides(),
+                                 event_callbacks=subscription_events())
     else:
-        node.create_subscription(PointCloud2, "features", callback, input_qos(), qos_overriding_options=overrides())
+        node.create_subscription(PointCloud2, "features", callback, input_qos(), qos_overriding_options=overrides(),
+                                 event_callbacks=subscription_events())
 
 
 def grey_uint8(msg: Image | CompressedImage) -> np.ndarray:

@@ -61,7 +61,7 @@ from ..errors import CalibrationError, InputError
 from ..frame import FrameParams
 from ..overlays import conics_overlay
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, IMAGE_TRANSPORT, TIME_JUMP_TOLERANCE, LifecycleGate, image_topic, NodeKit, input_qos, main_of, output_qos, overrides, publisher_events
+from ._node_base import AUTOSTART, IMAGE_TRANSPORT, TIME_JUMP_TOLERANCE, LifecycleGate, image_topic, NodeKit, input_qos, main_of, output_qos, overrides, publisher_events, subscription_events
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 from .sync import Offered, Pair, StampPairer
@@ -127,9 +127,11 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         transport = str(p["image_transport"])
         self.create_subscription(CompressedImage if transport == "compressed" else Image, image_topic(self, transport),
-                                 self._on_image, input_qos(), qos_overriding_options=overrides())
+                                 self._on_image, input_qos(), qos_overriding_options=overrides(),
+                                 event_callbacks=subscription_events())
         self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
-                                 qos_overriding_options=overrides())
+                                 qos_overriding_options=overrides(),
+                                 event_callbacks=subscription_events())
         self.autostart(bool(p["autostart"]))
 
     # --- parameters -----------------------------------------------------------------

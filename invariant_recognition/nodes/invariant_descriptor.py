@@ -30,7 +30,7 @@ from msg_adapters.descriptors import descriptors_to_pointcloud2
 
 from ..frame import FrameParams, describe
 from ._direct import DirectFrame
-from ._node_base import AUTOSTART, MAX_CLOUD_BYTES, LifecycleGate, NodeKit, main_of, output_qos, overrides, publisher_events, stage_input_qos
+from ._node_base import AUTOSTART, MAX_CLOUD_BYTES, LifecycleGate, NodeKit, main_of, output_qos, overrides, publisher_events, subscription_events, stage_input_qos
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -75,7 +75,8 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                                   qos_overriding_options=overrides(), event_callbacks=publisher_events())
         if downstream is None:
             self.create_subscription(PointCloud2, "conics", self._on_conics, stage_input_qos(),
-                                     qos_overriding_options=overrides())
+                                     qos_overriding_options=overrides(),
+                                     event_callbacks=subscription_events())
         self.autostart(bool(self._kit.params["autostart"]))
 
     def _changed(self, changed: dict) -> None:

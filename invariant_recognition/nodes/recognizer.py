@@ -59,7 +59,6 @@ from collections import OrderedDict
 from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
@@ -85,7 +84,7 @@ from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
 from ._model_client import LocalModelSource, ObjectCache, ServiceModelSource
 from ._node_base import (AUTOSTART, IMAGE_TRANSPORT, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, image_topic, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
-                         overrides, publisher_events, stage_input_qos)
+                         overrides, publisher_events, subscription_events, stage_input_qos)
 from ._worker import Worker, WorkerNode
 from .params import ParamSpec
 
@@ -207,14 +206,18 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._debug = self.create_publisher(Image, "~/debug_image", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         if not direct:
             self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m),
-                                     stage_input_qos(), qos_overriding_options=overrides())
+                                     stage_input_qos(), qos_overriding_options=overrides(),
+                                     event_callbacks=subscription_events())
             self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m),
-                                     stage_input_qos(), qos_overriding_options=overrides())
+                                     stage_input_qos(), qos_overriding_options=overrides(),
+                                     event_callbacks=subscription_events())
             if self._with_edges:
                 self.create_subscription(PointCloud2, "conic_detector/edges", lambda m: self._on_part("edges", m),
-                                         stage_input_qos(), qos_overriding_options=overrides())
+                                         stage_input_qos(), qos_overriding_options=overrides(),
+                                         event_callbacks=subscription_events())
             self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
-                                     qos_overriding_options=overrides())
+                                     qos_overriding_options=overrides(),
+                                     event_callbacks=subscription_events())
         self._images: OrderedDict[int, Image | CompressedImage] = OrderedDict()
         self._image_sub: Subscription | None = None
         self.create_timer(0.5, self._follow_debug_subscribers)
@@ -294,7 +297,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._image_sub = self.create_subscription(
                 CompressedImage if transport == "compressed" else Image, image_topic(self, transport), self._on_image,
                 input_qos(), qos_overriding_options=overrides(),
-                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+                event_callbacks=subscription_events())
         elif not watched and self._image_sub is not None:
             self.destroy_subscription(self._image_sub)
             self._image_sub = None

@@ -7,8 +7,12 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+import rclpy
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
 
 from _node_rig import INTRINSICS, Rig, fast_diagnostics, frames, header
 from invariant_recognition.detection.detector import detect_conics
@@ -95,3 +99,35 @@ def test_pair_reach_bounds_the_pairs_and_a_bad_reach_is_refused(rig: Rig, conics
     assert len(got) < len(describe(conics))
     (result,) = node.set_parameters([Parameter("pair_reach", value=0.0)])
     assert not result.successful and "out of range" in result.reason
+
+
+def test_a_publisher_whose_qos_cannot_match_is_counted_and_logged_with_the_reason(rig: Rig) -> None:
+    # The node reads conics reliable: a best-effort writer never reaches it.
+    rig.probe.create_publisher(PointCloud2, "/conics", QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("incompatible./conics") == "1", "incompatible./conics == 1")
+    assert rig.diagnostics(NODE)["publishers./conics"] == "0"
+    assert rig.wait_reason(NODE, "incompatible_publisher", "/probe offers QoS on /conics that this node's "
+                           "subscription cannot match (Best effort publisher and reliable subscription)")
+
+
+def test_a_publisher_of_another_type_is_counted_and_logged_with_the_reason(rig: Rig) -> None:
+    # Another participant: Fast DDS refuses a second type for a topic within one.
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    other = Node("other_writer", context=context)
+    try:
+        other.create_publisher(String, "/conics", QoSProfile(depth=5))
+        rig.wait_for(lambda: rig.diagnostics(NODE).get("incompatible./conics") == "1", "incompatible./conics == 1")
+        assert rig.wait_reason(NODE, "incompatible_publisher", "/other_writer publishes /conics as std_msgs/msg/String, "
+                               "this node reads sensor_msgs/msg/PointCloud2")
+    finally:
+        other.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_a_matching_publisher_is_not_counted_incompatible(rig: Rig, conics) -> None:
+    rig.publish("/conics", conics_to_pointcloud2(header(5), conics))
+    rig.wait_messages("/descriptors")
+    rig.wait_for(lambda: rig.diagnostics(NODE).get("publishers./conics") == "1", "publishers./conics == 1")
+    assert rig.diagnostics(NODE)["incompatible./conics"] == "0"
+    assert "reason.incompatible_publisher" not in rig.diagnostics(NODE)
