@@ -102,8 +102,8 @@ def test_an_executable_answers_and_stops_cleanly_under_each_executor(ros_env, tm
         stop_cleanly(proc)
 
 
-def test_the_nodes_publishers_carry_no_qos_event_handlers_and_their_subscriptions_do(ros_context) -> None:
-    """The single-threaded executor walks every event handler on each wake-up; only the reading side keeps them."""
+def test_the_nodes_publishers_and_subscriptions_carry_no_qos_event_handlers(ros_context) -> None:
+    """The single-threaded executor walks every event handler on each wake-up; the report finds mismatches instead."""
     from invariant_recognition.nodes.conic_detector import ConicDetectorNode
     from invariant_recognition.nodes.invariant_descriptor import InvariantDescriptorNode
     from invariant_recognition.nodes.recognizer import RecognizerNode
@@ -115,6 +115,6 @@ def test_the_nodes_publishers_carry_no_qos_event_handlers_and_their_subscription
             assert {p.topic_name for p in ours} >= {"/diagnostics"}
             assert [p.topic_name for p in ours if p.event_handlers] == []
             subscriptions = list(node.subscriptions)
-            assert subscriptions and all(s.event_handlers for s in subscriptions), make.__name__
+            assert subscriptions and not any(s.event_handlers for s in subscriptions), make.__name__
         finally:
             node.destroy_node()
