@@ -176,6 +176,36 @@ _COEFF_ROWS = np.array([0, 0, 1, 0, 1, 2])
 _COEFF_COLS = np.array([0, 1, 1, 2, 2, 2])
 
 
+class _Conditioned(NamedTuple):
+    """A frame's conics in the conditioned frame: ``K = T^T C T`` scaled to ``det = 1`` and what the variances need."""
+
+    norm: np.ndarray  #: (n, 3, 3) ``N = K / s``; the identity where ``K`` is degenerate
+    inverse: np.ndarray  #: (n, 3, 3) ``W = N^-1``
+    scale: np.ndarray  #: (n,) ``s = det(K)^(1/3)``; 1 where degenerate
+    degenerate: np.ndarray  #: (n,) bool, ``det K`` zero or not finite
+    covariance: np.ndarray  #: (n, 6, 6) covariances of the coefficients of ``K``
+
+
+def _conditioned(conics: np.ndarray, covariances: np.ndarray, conditioning: np.ndarray) -> _Conditioned:
+    """The conics and their covariances carried to ``K = T^T C T`` (``conditioning`` ``T``), checked for shape."""
+    mats = np.asarray(conics, dtype=float)
+    covs = np.asarray(covariances, dtype=float)
+    n = mats.shape[0]
+    if mats.shape != (n, 3, 3) or covs.shape != (n, 6, 6):
+        raise InputError(f"need (n, 3, 3) conics and (n, 6, 6) covariances, got {mats.shape} and {covs.shape}")
+    sim = np.asarray(conditioning, dtype=float)
+    k = sim.T @ ((mats + mats.transpose(0, 2, 1)) / 2) @ sim
+    det = np.linalg.det(k)
+    bad = ~(np.isfinite(det) & (det != 0))
+    s = np.cbrt(np.where(bad, 1.0, det))
+    norm = k / s[:, None, None]
+    norm[bad] = np.eye(3)
+    # The coefficients of K are linear in those of C (p_K = L p_C), so the
+    # covariances go to K once per conic and the gradients stay in K.
+    lift = _congruence_map(sim)
+    return _Conditioned(norm, np.linalg.inv(norm), s, bad, lift @ covs @ lift.T)
+
+
 def pair_table_variances(conics: np.ndarray, covariances: np.ndarray, conditioning: np.ndarray) -> PairTableVariances:
     """Pair invariants of all ``n (n - 1)`` ordered pairs of ``n`` conics and their first-order variances.
 
@@ -195,24 +225,9 @@ def pair_table_variances(conics: np.ndarray, covariances: np.ndarray, conditioni
     ``dI/dC = T (dI/dK) T^T``.  Degenerate conics (``det K = 0``) give NaN
     rows and columns.
     """
-    mats = np.asarray(conics, dtype=float)
-    covs = np.asarray(covariances, dtype=float)
-    n = mats.shape[0]
-    if mats.shape != (n, 3, 3) or covs.shape != (n, 6, 6):
-        raise InputError(f"need (n, 3, 3) conics and (n, 6, 6) covariances, got {mats.shape} and {covs.shape}")
-    sim = np.asarray(conditioning, dtype=float)
-    k = sim.T @ ((mats + mats.transpose(0, 2, 1)) / 2) @ sim
-    det = np.linalg.det(k)
-    bad = ~(np.isfinite(det) & (det != 0))
-    s = np.cbrt(np.where(bad, 1.0, det))
-    norm = k / s[:, None, None]
-    norm[bad] = np.eye(3)
-    w = np.linalg.inv(norm)
+    norm, w, s, bad, cov_k = _conditioned(conics, covariances, conditioning)
+    n = norm.shape[0]
     values = w.reshape(n, 9) @ norm.transpose(0, 2, 1).reshape(n, 9).T
-    # The coefficients of K are linear in those of C (p_K = L p_C), so the
-    # covariances go to K once per conic and the gradients stay in K.
-    lift = _congruence_map(sim)
-    cov_k = lift @ covs @ lift.T
     # Gradients of I(a, b) w.r.t. the coefficients of K_a (first argument)
     # and of K_b (second), each (n, n, 6).
     w6 = w[:, _COEFF_ROWS, _COEFF_COLS]
@@ -258,24 +273,11 @@ def pair_list_variances(conics: np.ndarray, covariances: np.ndarray, conditionin
     The same law and arguments; the cost grows with the pairs listed rather
     than with the square of the conics.
     """
-    mats = np.asarray(conics, dtype=float)
-    covs = np.asarray(covariances, dtype=float)
-    n = mats.shape[0]
-    if mats.shape != (n, 3, 3) or covs.shape != (n, 6, 6):
-        raise InputError(f"need (n, 3, 3) conics and (n, 6, 6) covariances, got {mats.shape} and {covs.shape}")
+    norm, w, s, bad, cov_k = _conditioned(conics, covariances, conditioning)
+    n = norm.shape[0]
     a, b = np.asarray(first, dtype=np.intp), np.asarray(second, dtype=np.intp)
     if a.shape != b.shape or a.ndim != 1 or (len(a) and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n)):
         raise InputError(f"pairs must be two equal (k,) arrays of indices below {n}, got shapes {a.shape}, {b.shape}")
-    sim = np.asarray(conditioning, dtype=float)
-    k = sim.T @ ((mats + mats.transpose(0, 2, 1)) / 2) @ sim
-    det = np.linalg.det(k)
-    bad = ~(np.isfinite(det) & (det != 0))
-    s = np.cbrt(np.where(bad, 1.0, det))
-    norm = k / s[:, None, None]
-    norm[bad] = np.eye(3)
-    w = np.linalg.inv(norm)
-    lift = _congruence_map(sim)
-    cov_k = lift @ covs @ lift.T
     w6 = w[:, _COEFF_ROWS, _COEFF_COLS]
 
     def gradients(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
