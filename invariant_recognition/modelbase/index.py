@@ -437,6 +437,21 @@ def _hits_loop(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: fl
     return _sorted_hits(found, ordered, max_hits)
 
 
+def _scaled_distances(queries: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Squared distances, in tolerances, of queries to index rows: ``(direct, swapped, best)``, each (R,).
+
+    ``queries`` (2, 1 or R, 2): ``[0]`` each query's ``(I1, I2)`` as given,
+    ``[1]`` swapped; ``rows``: the index rows (``I1, I2``, inverse
+    tolerances, ...).  ``best`` takes the direct distance on ties, as the
+    row-by-row lookup does.
+    """
+    x = queries - rows[None, :, :2]
+    x *= rows[None, :, 2:4]
+    x *= x
+    sums = x[..., 0] + x[..., 1]
+    return sums[0], sums[1], np.minimum(sums[0], sums[1])
+
+
 def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float,
                      ordered: bool, max_hits: int | None) -> list[Hit]:
     """As :func:`_hits_loop`, with the distances computed by numpy over the slots.
@@ -452,13 +467,7 @@ def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, 
         rows = grid[start:stop]
     else:
         rows = np.concatenate([grid[start:stop] for start, stop in ranges])
-    # x[0]: the query as given, x[1]: swapped; last axis (I1, I2).
-    x = np.array(((q1, q2), (q2, q1)))[:, None, :] - rows[None, :, :2]
-    x *= rows[None, :, 2:4]
-    x *= x
-    sums = x[..., 0] + x[..., 1]
-    direct, swap = sums[0], sums[1]
-    best = np.minimum(direct, swap)  # the direct value on ties, as in the loop
+    direct, swap, best = _scaled_distances(np.array(((q1, q2), (q2, q1)))[:, None, :], rows)
     keep = (best <= limit).nonzero()[0]
     count = len(keep)
     if count == 0:
@@ -520,13 +529,7 @@ def _hits_batch(layout: _Layout, values: list[list[float]], limit: float, ordere
     owner = np.repeat(np.array(owners, dtype=np.intp), lengths)
     rows = layout.grid[slots]
     query = np.asarray(values, dtype=float)[owner]
-    # x[0]: each query as given, x[1]: swapped; last axis (I1, I2); as in _hits_vectorised.
-    x = np.stack([query, query[:, ::-1]]) - rows[None, :, :2]
-    x *= rows[None, :, 2:4]
-    x *= x
-    sums = x[..., 0] + x[..., 1]
-    direct, swap = sums[0], sums[1]
-    best = np.minimum(direct, swap)  # the direct value on ties, as in the loop
+    direct, swap, best = _scaled_distances(np.stack([query, query[:, ::-1]]), rows)
     keep = (best <= limit).nonzero()[0]
     if not len(keep):
         return out
