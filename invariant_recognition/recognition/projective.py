@@ -107,37 +107,21 @@ def _homographies_of(
     sides: list[_ModelSide | None] = []
     rows: list[int] = []
     stacked = _image_stack(pairs)
-    if stacked is None:  # a malformed image conic among them: one pair at a time says which
-        images: list[np.ndarray] = []
-        for k, (model_pair, image_pair) in enumerate(pairs):
-            try:
-                side = _model_side(_model_key(model_pair))
-                image = np.stack([checked_conic(c) for c in image_pair])
-            except GeometryError:
-                if raise_errors:
-                    raise
-                continue
-            sides.append(side)
-            images.append(image)
-            rows.append(k)
-        if not rows:
-            return out
-        stacked = np.stack(images)
-    else:
-        keep = []
-        for k, (model_pair, _) in enumerate(pairs):
-            try:
-                side = _model_side(_model_key(model_pair))
-            except GeometryError:
-                if raise_errors:
-                    raise
-                continue
-            sides.append(side)
-            rows.append(k)
-            keep.append(k)
-        if not rows:
-            return out
-        stacked = stacked[keep]
+    images: list[np.ndarray] = []  # without a stack (a malformed image conic among them), one pair at a time
+    for k, (model_pair, image_pair) in enumerate(pairs):
+        try:
+            side = _model_side(_model_key(model_pair))
+            if stacked is None:
+                images.append(np.stack([checked_conic(c) for c in image_pair]))
+        except GeometryError:
+            if raise_errors:
+                raise
+            continue
+        sides.append(side)
+        rows.append(k)
+    if not rows:
+        return out
+    stacked = np.stack(images) if stacked is None else stacked[rows]
     t_image, conditioned, normal = _conditioned(stacked)
     if raise_errors and not normal.all():
         raise GeometryError(_DEGENERATE)
