@@ -45,9 +45,17 @@ The honesty of the sigmas: each recognised invariant's error over its
 reported first-order sigma (the share within 3 sigma, the median; for a
 Gaussian 99.7 % and 0.67).  Summary over every view: the angle between planes, error median and maximum
 (targets <= 1 and <= 1.5 degrees) and the distance error (``d_c`` of the
-labels and circles, the glass's separation; target <= 1 %).  Run::
+labels and circles, the glass's separation; target <= 1 %).
 
-    .venv/bin/python bench/bench_objects.py [--views 40] [--seed 1] [--json OUT]
+Bias or noise: the ``--recheck`` worst views by distance error and by angle
+between planes are rendered again (same view, same clutter) noise-free and
+with other noise seeds (:data:`RECHECK_SEEDS`), and measured once more from
+the exact image conics (the renderer's ground truth) of the conics the
+object was found from.  An error that stays without noise and vanishes with
+the exact conics is a bias of the fitted conics, not of the geometry; the
+spread over the noise seeds is what noise adds.  Run::
+
+    .venv/bin/python bench/bench_objects.py [--views 40] [--seed 1] [--recheck 5] [--json OUT]
 """
 
 from __future__ import annotations
@@ -69,15 +77,20 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from invariant_recognition.conic import matrix_to_ellipse  # noqa: E402
 from invariant_recognition.errors import GeometryError  # noqa: E402
 from invariant_recognition.frame import FrameParams, FrameResult, process_frame  # noqa: E402
+from invariant_recognition.model_file import UNIT_IN_METRES, scale_conic  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
+from invariant_recognition.objects.geometry import face_pair_invariants  # noqa: E402
 from invariant_recognition.objects.recognition import ObjectDetection  # noqa: E402
 from invariant_recognition.objects.euclidean import (  # noqa: E402
     EuclideanMeasurement,
     choose_solution,
     circle_pair_solutions,
+    parallel_circles,
 )
+from invariant_recognition.pose.backprojection import BackProjection, refine_pose  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
     CIRCLES_EQ_NAMES,
     GLASS_NAMES,
@@ -140,6 +153,7 @@ class ObjectStats:
     face_slant_max: float = 0.0
     z_scores: dict[str, list[float]] = field(default_factory=dict)
     seconds: list[float] = field(default_factory=list)
+    per_view: list[tuple[int, float, float]] = field(default_factory=list)  # (view, angle err deg, distance err)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -147,10 +161,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--views", type=int, default=40, help="random views per object, besides the two table views")
     parser.add_argument("--seed", type=int, default=1, help="seed of the random views, clutter and noise")
+    parser.add_argument("--recheck", type=int, default=5,
+                        help="the worst views by distance error and by angle between planes (this many of each) are "
+                             "rendered again noise-free and with other noise seeds (0: none)")
     add_json_option(parser)
     args = parser.parse_args(argv)
     if args.views < 0:
         parser.error(f"--views must be >= 0, got {args.views}")
+    if args.recheck < 0:
+        parser.error(f"--recheck must be >= 0, got {args.recheck}")
     return args
 
 
@@ -165,9 +184,12 @@ def _views(item: RigidObject, seed: int, number: int, count: int) -> list:
             *(random_object_view(rng, INTRINSICS, item, distance_m=distance) for _ in range(count))]
 
 
-def _render(item: RigidObject, pose, seed: int, number: int, k: int):
-    return render_frame(INTRINSICS, [Placement(item, pose)], SETTINGS,
-                        ClutterBackground(seed=seed * 100003 + number * 1000 + k), seed=k, index=k)
+def _render(item: RigidObject, pose, seed: int, number: int, k: int, settings: RenderSettings = SETTINGS,
+            noise_seed: int | None = None):
+    """View ``k`` of object ``number``; ``settings`` and ``noise_seed`` (default ``k``) change only the noise."""
+    return render_frame(INTRINSICS, [Placement(item, pose)], settings,
+                        ClutterBackground(seed=seed * 100003 + number * 1000 + k),
+                        seed=k if noise_seed is None else noise_seed, index=k)
 
 
 def _object(name: str) -> RigidObject:
@@ -222,11 +244,13 @@ def _observed(name: str, number: int, args: argparse.Namespace, base: ModelBase,
             stats.table.append(_measured(obj))
 
 
-def _errors(stats: ObjectStats, obj: ObjectDetection, actual: dict[str, float], angle: float, distance: str) -> None:
+def _errors(stats: ObjectStats, k: int, obj: ObjectDetection, actual: dict[str, float], angle: float,
+            distance: str) -> None:
     """A recognised object's angle error (against ``angle``), the relative error of invariant ``distance``,
-    and its errors in sigma units."""
+    and its errors in sigma units, for view ``k``."""
     stats.angle_err.append(abs(obj.invariants["angle_deg"].value - angle))
     stats.distance_err.append(_rel(obj.invariants[distance].value, actual[distance]))
+    stats.per_view.append((k, stats.angle_err[-1], stats.distance_err[-1]))
     _z_scores(stats, obj, actual)
 
 
@@ -234,12 +258,12 @@ def run_wedge(name: str, number: int, args: argparse.Namespace, base: ModelBase)
     actual = _actual(name)
     stats = ObjectStats(name)
     labels = [face.card.name for face in _object(name).faces]
-    for _, result, obj in _observed(name, number, args, base, stats):
+    for k, result, obj in _observed(name, number, args, base, stats):
         found = [d.label for d in result.detections]
         stats.wrong += sum(1 for f in found if f not in labels) + len(found) - len(set(found))
         stats.both += all(label in found for label in labels)
         if obj is not None:
-            _errors(stats, obj, actual, actual["angle_deg"], "d_c")
+            _errors(stats, k, obj, actual, actual["angle_deg"], "d_c")
     return stats
 
 
@@ -255,7 +279,7 @@ def run_circles(name: str, number: int, args: argparse.Namespace, base: ModelBas
         stats.wrong += len(result.detections)  # no label is in these frames
         if obj is None:
             continue
-        _errors(stats, obj, actual, actual["angle_deg"], "d_c")
+        _errors(stats, k, obj, actual, actual["angle_deg"], "d_c")
         if k == 0:
             # Table VII: all four solutions of the two image ellipses the pipeline used.
             first, second = (result.conics[i] for i in obj.conics)
@@ -271,11 +295,131 @@ def run_circles(name: str, number: int, args: argparse.Namespace, base: ModelBas
 def run_glass(name: str, number: int, args: argparse.Namespace, base: ModelBase) -> ObjectStats:
     actual = _actual(name)
     stats = ObjectStats(name)
-    for _, result, obj in _observed(name, number, args, base, stats):
+    for k, result, obj in _observed(name, number, args, base, stats):
         stats.wrong += len(result.detections)
         if obj is not None:
-            _errors(stats, obj, actual, 0.0, "separation")  # the faces are parallel
+            _errors(stats, k, obj, actual, 0.0, "separation")  # the faces are parallel
     return stats
+
+
+#: Noise seeds the worst views are rendered again with, besides noise-free: an error that stays is a bias.
+RECHECK_SEEDS = (1001, 1002, 1003)
+
+
+@dataclass
+class Recheck:
+    """One of the worst views rendered again: is its error bias or noise, and where does it come from?
+
+    ``errors``: the error (degrees, or relative distance error) at the bench's noise, noise-free and with
+    each of :data:`RECHECK_SEEDS` (None: the object not recognised); ``exact``: the same view's object
+    measured from the exact image conics of the conics it was recognised from (the renderer's ground truth:
+    what the geometry gives without the detector's fit errors); ``fit_px``: the largest difference of centre
+    coordinate or semi-axis between those fitted conics and the exact ones, px.
+    """
+
+    name: str
+    view: int
+    what: str
+    errors: list[float | None]
+    exact: float | None
+    fit_px: float | None
+
+
+def _ellipse_row(conic: np.ndarray) -> np.ndarray:
+    e = matrix_to_ellipse(conic)
+    return np.array([e.cx, e.cy, e.a, e.b])
+
+
+def _exact_of(fitted: np.ndarray, frame) -> np.ndarray:
+    """The exact image conic (ground truth) nearest in centre and semi-axes to the ``fitted`` one."""
+    row = _ellipse_row(fitted)
+    exact = [c.image_conic for card in frame.truth.cards for c in card.conics if c.ellipse is not None]
+    return min(exact, key=lambda c: float(np.abs(_ellipse_row(c) - row).sum()))
+
+
+def _exact_measure(name: str, frame, result: FrameResult, obj: ObjectDetection,
+                   base: ModelBase) -> tuple[dict[str, float], float] | None:
+    """The object's invariants measured from the exact image conics of the conics it was found from, as the
+    pipeline measures them (labels: each face's pose refined from its matched conics; circles: the solution
+    nearest the recognised one), and the largest fit error of those conics (px)."""
+    fit_px = 0.0
+
+    def exact(fitted: np.ndarray) -> np.ndarray:
+        nonlocal fit_px
+        true = _exact_of(fitted, frame)
+        fit_px = max(fit_px, float(np.abs(_ellipse_row(fitted) - _ellipse_row(true)).max()))
+        return true
+
+    K = INTRINSICS.K
+    try:
+        if obj.faces:  # a label object: the faces' poses refined from the exact conics
+            normals, centres = [], []
+            for face, k in enumerate(obj.faces):
+                det = result.detections[k]
+                model = base.get(det.model_id)
+                factor = UNIT_IN_METRES[model.units]
+                poses = (det.pose, *det.pose_alternatives)
+                start = min(poses, key=lambda p: float(np.linalg.norm(p.t - obj.face_centres[face])))
+                data = BackProjection.build([scale_conic(model.conics[m], factor) for m in det.model_conics],
+                                            [exact(result.conics[i].matrix) for i in det.conics])
+                rot, trans = refine_pose(data, K, start.R, start.t, 20)
+                normals.append(rot[:, 2])
+                centres.append(np.asarray(trans, dtype=float) * 1e3)  # mm, as the model
+            values = face_pair_invariants(normals[0], centres[0], normals[1], centres[1]).values
+        else:  # a circle object: the solution of the exact conics nearest the recognised one
+            spec = object_spec(name)
+            r1, r2 = (spec.faces[f].circle_radius for f in obj.model_faces)
+            first, second = (exact(result.conics[i].matrix) for i in obj.conics)
+            if name in GLASS_NAMES:
+                solutions: tuple[EuclideanMeasurement, ...] = (
+                    parallel_circles(first, second, K, r1, r2, sensitivities=False),)
+            else:
+                solutions = circle_pair_solutions(first, second, K, r1, r2, sensitivities=False)
+            unit = UNIT_IN_METRES[spec.units]
+            chosen = min(solutions, key=lambda m: float(np.linalg.norm(m.centres * unit - obj.face_centres)))
+            values = {n: m.value for n, m in chosen.values.items()}
+    except GeometryError:
+        return None
+    return dict(values), fit_px
+
+
+def _view_error(name: str, values: dict[str, float], what: str) -> float:
+    actual = _actual(name)
+    if what == "angle":
+        return abs(values["angle_deg"] - (0.0 if name in GLASS_NAMES else actual["angle_deg"]))
+    distance = "separation" if name in GLASS_NAMES else "d_c"
+    return _rel(values[distance], actual[distance])
+
+
+def _recheck(name: str, number: int, view: int, what: str, args: argparse.Namespace, base: ModelBase) -> Recheck:
+    """View ``view`` of object ``name`` rendered at the bench's noise, noise-free and with other noise seeds."""
+    item = _object(name)
+    pose = _views(item, args.seed, number, args.views)[view]
+    quiet = RenderSettings(blur_sigma_px=SETTINGS.blur_sigma_px, noise_sigma=0.0)
+    errors: list[float | None] = []
+    exact: float | None = None
+    fit_px: float | None = None
+    for n, (settings, noise_seed) in enumerate([(SETTINGS, None), (quiet, None),
+                                                *((SETTINGS, s) for s in RECHECK_SEEDS)]):
+        frame = _render(item, pose, args.seed, number, view, settings, noise_seed)
+        result = process_frame(frame.image, INTRINSICS, base, FrameParams())
+        obj, _ = _object_found(result, name)
+        errors.append(None if obj is None else _view_error(name, {k: m.value for k, m in obj.invariants.items()},
+                                                           what))
+        if n == 0 and obj is not None:
+            measured = _exact_measure(name, frame, result, obj, base)
+            if measured is not None:
+                exact, fit_px = _view_error(name, measured[0], what), measured[1]
+    return Recheck(name, view, what, errors, exact, fit_px)
+
+
+def _worst_views(groups: list[tuple[ObjectStats, int]], args: argparse.Namespace, base: ModelBase) -> list[Recheck]:
+    """The ``--recheck`` worst views by distance error and by angle error (wedges and circles), rendered again."""
+    views = [(s.name, number, k, a, d) for s, number in groups for k, a, d in s.per_view]
+    by_distance = sorted(views, key=lambda v: -v[4])[:args.recheck]
+    by_angle = sorted((v for v in views if v[0] not in GLASS_NAMES), key=lambda v: -v[3])[:args.recheck]
+    return ([_recheck(n, number, k, "distance", args, base) for n, number, k, _, _ in by_distance]
+            + [_recheck(n, number, k, "angle", args, base) for n, number, k, _, _ in by_angle])
 
 
 def _z_scores(stats: ObjectStats, obj, actual: dict[str, float]) -> None:
@@ -314,6 +458,8 @@ def main(argv: list[str] | None = None) -> int:
         wedges = [run_wedge(name, n, args, base) for n, name in enumerate(WEDGE_NAMES)]
         circles = [run_circles(name, 100 + n, args, base) for n, name in enumerate(CIRCLES_EQ_NAMES)]
         glasses = [run_glass(name, 200 + n, args, base) for n, name in enumerate(GLASS_NAMES)]
+        rechecks = _worst_views([*zip(wedges, range(len(WEDGE_NAMES))), *zip(circles, range(100, 100 + len(circles))),
+                                 *zip(glasses, range(200, 200 + len(glasses)))], args, base)
         base.close()
     elapsed = time.perf_counter() - start
 
@@ -454,6 +600,27 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {group:9s} {name:14s} {len(z):7d} {100 * share:13.1f} % {statistics.median(z):7.2f} {max(z):6.1f}")
             figures["z_scores"][f"{group}/{name}"] = {"views": len(z), "within_3_sigma": share,
                                                      "median": statistics.median(z), "max": max(z)}
+
+    print(f"\n[bias or noise: the worst views rendered again (same view and clutter): at the bench's noise, "
+          f"noise-free, with noise seeds {', '.join(map(str, RECHECK_SEEDS))}; 'exact': measured from the exact "
+          "image conics of the conics the object was found from; fit: largest |fitted - exact| of their centre "
+          "coordinates and semi-axes, px; - not recognised]")
+    print("  object          view  error       bench noise-free" + "".join(f"{'seed ' + str(n):>10s}" for n in RECHECK_SEEDS)
+          + "    spread    exact   fit px")
+    figures["rechecks"] = []
+    for r in rechecks:
+        scale, unit = (1.0, "deg") if r.what == "angle" else (100.0, "%")
+        seen = [e for e in r.errors if e is not None]
+        spread = max(seen) - min(seen) if len(seen) > 1 else None
+        cells = "".join(f"{_fmt(None if e is None else scale * e, '10.2f')}" for e in r.errors)
+        print(f"  {r.name:14s} {r.view:5d}  {r.what:8s} {unit:3s}{cells}"
+              f"{_fmt(None if spread is None else scale * spread, '10.2f')}"
+              f" {_fmt(None if r.exact is None else scale * r.exact, '8.3f')} {_fmt(r.fit_px, '8.3f')}")
+        figures["rechecks"].append({"object": r.name, "view": r.view, "what": r.what, "bench": r.errors[0],
+                                    "noise_free": r.errors[1], "seeds": dict(zip(map(str, RECHECK_SEEDS), r.errors[2:])),
+                                    "spread": spread, "exact_conics": r.exact, "fit_error_px": r.fit_px})
+    print("  (spread: largest minus smallest error over the renders that recognised the object: the noise's share; "
+          "an error that stays noise-free is a bias of the fitted conics when 'exact' is near 0)")
 
     print("\n[summary over every measured view: angle between planes (wedges, circles), distances (d_c, separation)]")
     print(f"  angle error median {amed_all:.2f} deg (target <= {ANGLE_MEDIAN_TARGET_DEG:g}), max {amax_all:.2f} deg "

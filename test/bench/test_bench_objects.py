@@ -31,3 +31,21 @@ def test_objects_bench_prints_tables_vi_to_ix_with_the_figures_its_json_holds(tm
     assert abs(vii["solutions"][vii["chosen"]]["angle_deg"] - 90.0) < 2.0
     assert set(res["table_ix"]) == {"glass_upper", "glass_lower"}
     assert res["summary"]["angle_error_max_deg"] >= res["summary"]["angle_error_median_deg"]
+
+
+def test_objects_bench_rechecks_its_worst_views_and_the_exact_conics_measure_the_actual_geometry(tmp_path: Path) -> None:
+    doc, lines = _run("bench_objects", "--views", "0", "--seed", "2", "--recheck", "1", out=tmp_path / "objects.json")
+    rechecks = doc["results"]["rechecks"]
+    assert [r["what"] for r in rechecks] == ["distance", "angle"]
+    assert any(line.startswith("[bias or noise") for line in lines)
+    for r in rechecks:
+        # The bench's own render is the view the error table ranked worst: same error again.
+        assert r["bench"] is not None and r["bench"] >= 0
+        assert len(r["seeds"]) == 3
+        # From the renderer's exact image conics the pipeline's geometry gives the actual invariants
+        # (a refined pose or closed-form circle poses: 1e-6 relative, 1e-4 degrees).
+        assert r["exact_conics"] is not None
+        assert r["exact_conics"] < (1e-4 if r["what"] == "angle" else 1e-6)
+        assert 0 < r["fit_error_px"] < 1.0
+    row = [line for line in lines if line.strip().startswith(rechecks[0]["object"]) and "%" in line.split()[3:4]]
+    assert row and format(100 * rechecks[0]["bench"], ".2f") in row[0]
