@@ -93,6 +93,14 @@ class ObjectParams:
     detector's curvature correction does not know, px (standard deviation):
     the bias it leaves, common to every fitted conic, enters the measured
     invariants' sigmas (:mod:`.euclidean`; 0: the fitters' scatter alone).
+    ``fit_bias_px``: the systematic error of each fitted conic of its own, px,
+    in each of its ellipse parameters (an edge pushed by a neighbouring one,
+    arcs left out near another conic), for circles on parallel faces: their
+    ellipses lie nested (a glass's rim and its liquid), the common blur moves
+    them alike and leaves their relative pose, and their edges a few pixels
+    apart act on each other; where it moves an invariant more than the blur
+    does it takes the blur's place in the sigmas (:mod:`.euclidean`; 0: none).
+    The other configurations' sigmas are the scatter's and the blur's.
     """
 
     sigma_scale: float = 3.0
@@ -104,10 +112,13 @@ class ObjectParams:
     min_face_score: float = 0.0
     max_objects: int = 16
     blur_bias_sigma_px: float = 1.0
+    fit_bias_px: float = 0.05
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.blur_bias_sigma_px) and self.blur_bias_sigma_px >= 0):
             raise InputError(f"blur_bias_sigma_px must be a finite number >= 0 px, got {self.blur_bias_sigma_px!r}")
+        if not (math.isfinite(self.fit_bias_px) and self.fit_bias_px >= 0):
+            raise InputError(f"fit_bias_px must be a finite number >= 0 px, got {self.fit_bias_px!r}")
         if not (math.isfinite(self.sigma_scale) and self.sigma_scale >= 0):
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:

@@ -208,7 +208,7 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 continue
             try:
                 full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
-                                         (covs[first], covs[second]), params.blur_bias_sigma_px)
+                                         (covs[first], covs[second]), params.blur_bias_sigma_px, params.fit_bias_px)
             except GeometryError:
                 continue
             # The full measurement of the chosen reading: the solution with the same two normals.
@@ -236,8 +236,10 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
 
 def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,
                       covariances: tuple[np.ndarray | None, np.ndarray | None],
-                      blur_sigma_px: float) -> tuple[EuclideanMeasurement, ...]:
-    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone."""
+                      blur_sigma_px: float, fit_bias_px: float) -> tuple[EuclideanMeasurement, ...]:
+    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone
+    (whose sigmas include each conic's own bias ``fit_bias_px``: :attr:`.acceptance.ObjectParams.fit_bias_px`)."""
     if parallel:
-        return (parallel_circles(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px),)
+        return (parallel_circles(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px,
+                                 fit_bias_px=fit_bias_px),)
     return circle_pair_solutions(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px)

@@ -45,18 +45,29 @@ planes is also moved at once by its blur step
 more direction of the sum, common to all conics because one blur moves them
 all (uniform shrinking of round images changes their depths together; the
 ends of thin ellipses move far, and what depends on them says so).
+
+A fitted conic also has a systematic error of its own, which neither its
+scatter nor the common blur describes: edges pushed by a neighbouring edge
+(a glass's rim and liquid, a few pixels apart), arcs left out near another
+conic.  With ``fit_bias_px`` each conic alone is also moved by that much
+in each of its ellipse parameters (centre x, y, semi-axes, and the turn
+that moves its boundary by as much), both ways.  The two systematic parts
+are not added: the larger of the two sums of squares counts (the blur's
+where it moves the conics far, a thin ellipse's ends; the conic's own where
+the blur moves all conics alike and cancels, as in the relative pose of two
+nested circles).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
 
-from ..conic import conic_from_coefficients
+from ..conic import conic_from_coefficients, ellipse_to_matrix, matrix_to_ellipse
 from ..detection.fitting.covariance import blur_bias_step
 from ..errors import DegenerateConfiguration, GeometryError, InputError
 from ..pose._checks import as_camera_matrix, as_positive
@@ -193,7 +204,8 @@ class _Side:
 
 
 def plane_angle(
-    first: LabelView, second: LabelView, K: np.ndarray, *, sensitivities: bool = True, blur_sigma_px: float = 0.0
+    first: LabelView, second: LabelView, K: np.ndarray, *, sensitivities: bool = True, blur_sigma_px: float = 0.0,
+    fit_bias_px: float = 0.0,
 ) -> EuclideanMeasurement:
     """Euclidean invariants of the planes of two recognised labels (§V-A).
 
@@ -204,16 +216,19 @@ def plane_angle(
     ``separation`` (metres) is given.  ``sensitivities`` False: sigma and
     focal rate are NaN and the poses are not solved again (a quick look at
     many pairs).  ``blur_sigma_px``: the unknown camera blur, px, whose
-    common bias enters the sigmas (module docstring; 0: none).
+    common bias enters the sigmas; ``fit_bias_px``: each conic's own
+    systematic error, px (module docstring; 0: none).
     :class:`CalibrationError` for a bad
     ``K``; :class:`InputError` for conics or covariances of the wrong shape
-    or not finite, fewer than two conics per label, or a bad ``blur_sigma_px``.
+    or not finite, fewer than two conics per label, or a bad ``blur_sigma_px``
+    or ``fit_bias_px``.
     """
     k = as_camera_matrix(K)
     blur = _blur(blur_sigma_px)
+    floor = _blur(fit_bias_px, "fit_bias_px")
     sides = [_label_side(view, name) for view, name in ((first, "first"), (second, "second"))]
     planes = [_Plane(view.pose.R[:, 2].copy(), view.pose.t.copy()) for view in (first, second)]
-    return _measure(sides, k, [(0, 0)], None, None, {(0, 0): planes}, sensitivities, blur)[0]
+    return _measure(sides, k, [(0, 0)], None, None, {(0, 0): planes}, sensitivities, blur, floor)[0]
 
 
 def circle_pair_solutions(
@@ -226,6 +241,7 @@ def circle_pair_solutions(
     *,
     sensitivities: bool = True,
     blur_sigma_px: float = 0.0,
+    fit_bias_px: float = 0.0,
 ) -> tuple[EuclideanMeasurement, ...]:
     """The four solutions (Table VII) of two circles on two planes (§V-B).
 
@@ -235,7 +251,7 @@ def circle_pair_solutions(
     centres and lengths come out in that unit.  ``covariances``: the conics'
     6x6 fitter covariances or None.  ``sensitivities`` False: sigma and
     focal rate NaN, nothing solved again (a quick look-up of many
-    pairs).  ``blur_sigma_px``: as for :func:`plane_angle`.  Solution ``2 i + j`` takes pose ``i``
+    pairs).  ``blur_sigma_px``, ``fit_bias_px``: as for :func:`plane_angle`.  Solution ``2 i + j`` takes pose ``i``
     of circle 1 and pose ``j`` of circle 2 (``choice = (i, j)``); pose 0 of
     a circle is the one whose normal has the larger camera-x component.
     ``radius_ratio`` is ``radius1 / d_c``.
@@ -252,7 +268,8 @@ def circle_pair_solutions(
     """
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
     choices = [(i, j) for i in (0, 1) for j in (0, 1)]
-    return tuple(_measure(sides, k, choices, r1, None, None, sensitivities, _blur(blur_sigma_px)))
+    return tuple(_measure(sides, k, choices, r1, None, None, sensitivities, _blur(blur_sigma_px),
+                          _blur(fit_bias_px, "fit_bias_px")))
 
 
 def parallel_circles(
@@ -265,6 +282,7 @@ def parallel_circles(
     *,
     sensitivities: bool = True,
     blur_sigma_px: float = 0.0,
+    fit_bias_px: float = 0.0,
 ) -> EuclideanMeasurement:
     """Two circles on parallel planes (§V-B 2, Table IX): the solution whose normals are nearest parallel.
 
@@ -283,7 +301,8 @@ def parallel_circles(
     angles = [face_pair_invariants(planes[0][i].normal, planes[0][i].centre, planes[1][j].normal,
                                    planes[1][j].centre).values["angle_deg"] for i, j in choices]
     choice = choices[int(np.argmin(angles))]
-    return _measure(sides, k, [choice], r1, True, None, sensitivities, _blur(blur_sigma_px))[0]
+    return _measure(sides, k, [choice], r1, True, None, sensitivities, _blur(blur_sigma_px),
+                    _blur(fit_bias_px, "fit_bias_px"))[0]
 
 
 def allowed_deviation(name: str, tolerance: float, model_value: float) -> float:
@@ -426,6 +445,7 @@ def _measure(
     reported: Mapping[tuple[int, int], list[_Plane]] | None = None,
     sensitivities: bool = True,
     blur_sigma_px: float = 0.0,
+    fit_bias_px: float = 0.0,
 ) -> list[EuclideanMeasurement]:
     """Measurements of ``choices`` (pose index per side) with sigma and focal rate (module docstring).
 
@@ -435,7 +455,10 @@ def _measure(
     (a label's recognised pose); the sensitivities are those of the solved
     ones.  ``sensitivities`` False: sigma and focal rate NaN, nothing
     solved again.  ``blur_sigma_px`` > 0: also every conic moved by its
-    blur step at once, both ways.  All perturbed configurations are evaluated at once
+    blur step at once, both ways; ``fit_bias_px`` > 0: also each conic alone
+    moved by its own bias steps (:func:`_own_bias_steps`); of these two
+    systematic parts the larger sum of squares counts (module docstring).
+    All perturbed configurations are evaluated at once
     (:func:`_invariant_rows`).
     """
     out = []
@@ -456,20 +479,25 @@ def _measure(
         camera = _scaled_focal(k, 1.0 + sign * FOCAL_STEP)
         trials.append([_solved(side, side.conics, camera, base_planes[s]) for s, side in enumerate(sides)])
     have_sigma = all(cov is not None for side in sides for cov in side.covariances)
+    # Trials 3.. in three groups: the scatter, the common blur, each conic's own bias (end indices).
+    ends = [len(trials)] * 3
     if have_sigma:
         for s, side in enumerate(sides):
             for index, step in side.directions():
-                for sign in (1.0, -1.0):
-                    moved = list(side.conics)
-                    moved[index] = side.conics[index] + sign * SIGMA_STEP * step
-                    trial: list[list[_Plane] | None] = list(base_planes)
-                    trial[s] = _solved(side, tuple(moved), k, base_planes[s])
-                    trials.append(trial)
+                trials += _one_conic_moved(side, s, index, step, base_planes, k)
+        ends = [len(trials)] * 3
         if blur_sigma_px > 0:
             steps = [[_blur_step(c, blur_sigma_px) for c in side.conics] for side in sides]
             for sign in (1.0, -1.0):
                 trials.append([_solved(side, tuple(c + sign * SIGMA_STEP * d for c, d in zip(side.conics, steps[s])),
                                        k, base_planes[s]) for s, side in enumerate(sides)])
+        ends[1] = ends[2] = len(trials)
+        if fit_bias_px > 0:
+            for s, side in enumerate(sides):
+                for index, conic in enumerate(side.conics):
+                    for step in _own_bias_steps(conic, fit_bias_px):
+                        trials += _one_conic_moved(side, s, index, step, base_planes, k)
+        ends[2] = len(trials)
     for ch in choices:
         planes = (reported or {}).get(ch, [base_planes[0][ch[0]], base_planes[1][ch[1]]])
         inv = face_pair_invariants(planes[0].normal, planes[0].centre, planes[1].normal, planes[1].centre,
@@ -486,8 +514,8 @@ def _measure(
                 sigma, rate = math.inf, math.inf
             else:
                 rate = _focal_rate(float(row[0]), float(row[1]), float(row[2]))
-                changes = row[3:] - row[0]
-                sigma = math.sqrt(float(changes @ changes) / (2 * SIGMA_STEP**2)) if have_sigma else math.nan
+                sums = [float(c @ c) for c in (row[a:b] - row[0] for a, b in zip((3, *ends[:2]), ends))]
+                sigma = math.sqrt((sums[0] + max(sums[1], sums[2])) / (2 * SIGMA_STEP**2)) if have_sigma else math.nan
                 if have_sigma and math.isnan(sigma):
                     sigma = math.inf
             values[name] = Measured(float(inv.values[name]), sigma, rate)
@@ -495,14 +523,46 @@ def _measure(
     return out
 
 
-def _blur(value: float) -> float:
+def _blur(value: float, name: str = "blur_sigma_px") -> float:
     try:
         blur = float(value)
     except (TypeError, ValueError):
         blur = math.nan
     if not (math.isfinite(blur) and blur >= 0):
-        raise InputError(f"blur_sigma_px must be a finite number >= 0 px, got {value!r}")
+        raise InputError(f"{name} must be a finite number >= 0 px, got {value!r}")
     return blur
+
+
+def _one_conic_moved(side: _Side, s: int, index: int, step: np.ndarray, base_planes: list[list[_Plane]],
+                     k: np.ndarray) -> list[list[list[_Plane] | None]]:
+    """The two trials (``+step``, ``-step``, times :data:`SIGMA_STEP`) of conic ``index`` of side ``s`` alone."""
+    out: list[list[list[_Plane] | None]] = []
+    for sign in (1.0, -1.0):
+        moved = list(side.conics)
+        moved[index] = side.conics[index] + sign * SIGMA_STEP * step
+        trial: list[list[_Plane] | None] = list(base_planes)
+        trial[s] = _solved(side, tuple(moved), k, base_planes[s])
+        out.append(trial)
+    return out
+
+
+def _own_bias_steps(conic: np.ndarray, bias_px: float) -> list[np.ndarray]:
+    """The 3x3 steps of ``conic`` (unit Frobenius) that move its centre x, centre y, semi-major and semi-minor
+    axes by ``bias_px`` each, and turn it by the angle that moves its boundary by ``bias_px`` at most (a round
+    one turned moves little); none for a conic that is no real ellipse."""
+    try:
+        ell = matrix_to_ellipse(conic)
+    except GeometryError:
+        return []
+    turn = bias_px / max(ell.a - ell.b, bias_px)
+    out = []
+    for moved in (replace(ell, cx=ell.cx + bias_px), replace(ell, cy=ell.cy + bias_px),
+                  replace(ell, a=ell.a + bias_px), replace(ell, b=ell.b + bias_px),
+                  replace(ell, theta=ell.theta + turn)):
+        mat = ellipse_to_matrix(moved)
+        mat = mat / np.linalg.norm(mat)
+        out.append((mat if float(np.sum(mat * conic)) >= 0 else -mat) - conic)
+    return out
 
 
 def _blur_step(conic: np.ndarray, blur_sigma_px: float) -> np.ndarray:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from invariant_recognition.camera import Intrinsics
-from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
+from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detection.detector import detect_conics
 from invariant_recognition.detection.fitting import fit_conic
 from invariant_recognition.detection.fitting.covariance import coefficient_covariance
@@ -384,6 +384,57 @@ def test_parallel_circles_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> N
         for name in names:
             samples[name].append(trial.values[name].value)
     _assert_sigma_is_the_spread(found, samples, names)
+
+
+def _shifted(conic: np.ndarray, bias_px: float, rng: np.random.Generator) -> np.ndarray:
+    """``conic`` with its centre, semi-axes and turn moved at random by ``bias_px`` (the turn: as far at most)."""
+    e = matrix_to_ellipse(conic)
+    dx, dy, da, db, dt = rng.normal(0.0, bias_px, 5)
+    return ellipse_to_matrix(Ellipse(e.cx + dx, e.cy + dy, e.a + da, e.b + db,
+                                     e.theta + dt / max(e.a - e.b, bias_px)))
+
+
+def test_own_fit_bias_sigma_is_the_monte_carlo_spread_of_each_conic_moved_alone() -> None:
+    """fit_bias_px: each conic's centre, axes and turn off by that much at random, independently of the other."""
+    cards = _face_cards(_view(_parallel_discs(84.0), 23))
+    exact = [c.conics[0].image_conic for c in cards]
+    tiny = [1e-6 * _covariance(c) for c in exact]  # scatter negligible, so that sigma is the bias's alone
+    found = parallel_circles(*exact, K, 32.0, 30.0, covariances=tiny, fit_bias_px=0.1)
+    rng = np.random.default_rng(26)
+    names = ("separation", "separation_ratio", "d_c")
+    samples: dict[str, list[float]] = {name: [] for name in names}
+    for _ in range(300):
+        trial = parallel_circles(*(_shifted(c, 0.1, rng) for c in exact), K, 32.0, 30.0, sensitivities=False)
+        for name in names:
+            samples[name].append(trial.values[name].value)
+    _assert_sigma_is_the_spread(found, samples, names)
+
+
+def test_own_fit_bias_and_blur_are_not_added_the_larger_counts() -> None:
+    cards = _face_cards(_view(_parallel_discs(38.0), 27, slant_max_deg=60.0))
+    exact = [c.conics[0].image_conic for c in cards]
+    tiny = [1e-8 * _covariance(c) for c in exact]
+
+    def sigma(**kwargs: float) -> dict[str, float]:
+        found = parallel_circles(*exact, K, 32.0, 30.0, covariances=tiny, **kwargs)
+        return {name: m.sigma for name, m in found.values.items()}
+
+    scatter, blur, own = sigma(), sigma(blur_sigma_px=1.0), sigma(fit_bias_px=0.05)
+    both = sigma(blur_sigma_px=1.0, fit_bias_px=0.05)
+    for name in ("separation", "angle_deg", "d_c"):
+        assert both[name] ** 2 == pytest.approx(max(blur[name], own[name]) ** 2, rel=1e-6, abs=1e-6 * scatter[name] ** 2)
+        assert both[name] > scatter[name]
+    # Nested circles: the blur moves both alike and their residual angle hardly; each conic's own bias does.
+    assert own["angle_deg"] > blur["angle_deg"]
+
+
+def test_a_fit_bias_that_is_not_a_finite_number_above_0_is_rejected() -> None:
+    cards = _face_cards(_view(_parallel_discs(84.0), 23))
+    exact = [c.conics[0].image_conic for c in cards]
+    with pytest.raises(InputError, match="fit_bias_px must be a finite number >= 0"):
+        parallel_circles(*exact, K, 32.0, 30.0, fit_bias_px=-0.1)
+    with pytest.raises(InputError, match="fit_bias_px must be a finite number >= 0"):
+        circle_pair_solutions(*exact, K, 32.0, 30.0, fit_bias_px=math.nan)
 
 
 def test_label_sigma_is_the_monte_carlo_spread_of_noisy_conics() -> None:

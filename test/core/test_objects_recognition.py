@@ -253,6 +253,8 @@ def test_a_detection_must_index_the_frames_conics(base) -> None:
     ("max_distance_sigma_ratio", 0.0, r"max_distance_sigma_ratio must be a number > 0 \(or inf\)"),
     ("blur_bias_sigma_px", -0.5, "blur_bias_sigma_px must be a finite number >= 0 px"),
     ("blur_bias_sigma_px", math.nan, "blur_bias_sigma_px must be a finite number >= 0 px"),
+    ("fit_bias_px", -0.05, "fit_bias_px must be a finite number >= 0 px"),
+    ("fit_bias_px", math.inf, "fit_bias_px must be a finite number >= 0 px"),
 ])
 def test_bad_object_params_are_rejected(field: str, value, reason: str) -> None:
     with pytest.raises(InputError, match=reason):
