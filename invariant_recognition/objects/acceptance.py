@@ -95,12 +95,14 @@ class ObjectParams:
     invariants' sigmas (:mod:`.euclidean`; 0: the fitters' scatter alone).
     ``fit_bias_px``: the systematic error of each fitted conic of its own, px,
     in each of its ellipse parameters (an edge pushed by a neighbouring one,
-    arcs left out near another conic), for circles on parallel faces: their
-    ellipses lie nested (a glass's rim and its liquid), the common blur moves
-    them alike and leaves their relative pose, and their edges a few pixels
-    apart act on each other; where it moves an invariant more than the blur
-    does it takes the blur's place in the sigmas (:mod:`.euclidean`; 0: none).
-    The other configurations' sigmas are the scatter's and the blur's.
+    arcs left out near another conic), for two circles on parallel faces
+    whose ellipses overlap or run within a few px of each other
+    (:func:`.circle_objects.ellipses_near`: a glass's rim and its liquid):
+    the common blur moves them alike and leaves their relative pose, and
+    their edges, that close, act on each other's fits; where it moves an
+    invariant more than the blur does it takes the blur's place in the sigmas
+    (:mod:`.euclidean`; 0: none).  The other configurations' sigmas are the
+    scatter's and the blur's.
     """
 
     sigma_scale: float = 3.0

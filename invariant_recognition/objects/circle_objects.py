@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..conic import ellipse_rows
+from ..conic import ellipse_rows, matrix_to_ellipse, sample_ellipse
 from ..errors import GeometryError
 from ..model_file import UNIT_IN_METRES
 from ..recognition.recognizer import Detection, ModelSource
@@ -34,7 +34,13 @@ from .frames import pose_from_directions
 from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
 from .model_file import ObjectSpec
 
-__all__ = ["UnitCircle", "unit_circles", "circle_objects"]
+__all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "ellipses_near"]
+
+#: Two ellipses closer than this (px) act on each other's fits: the detector's reach for an opposite edge
+#: (``DetectorParams``: edges that near mix their gradients under blur, and it leaves such edgels out).
+NEAR_EDGES_PX = 8.0
+#: Points of each ellipse compared with the other (:func:`ellipses_near`).
+_NEAR_SAMPLES = 64
 
 
 def _circle_candidates(detections: Sequence[Detection], conics: Sequence[object], mats: list[np.ndarray],
@@ -207,8 +213,9 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
             if chosen is None:
                 continue
             try:
+                own = params.fit_bias_px if ellipses_near(mats[first], mats[second]) else 0.0
                 full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
-                                         (covs[first], covs[second]), params.blur_bias_sigma_px, params.fit_bias_px)
+                                         (covs[first], covs[second]), params.blur_bias_sigma_px, own)
             except GeometryError:
                 continue
             # The full measurement of the chosen reading: the solution with the same two normals.
@@ -238,8 +245,32 @@ def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: 
                       covariances: tuple[np.ndarray | None, np.ndarray | None],
                       blur_sigma_px: float, fit_bias_px: float) -> tuple[EuclideanMeasurement, ...]:
     """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone
-    (whose sigmas include each conic's own bias ``fit_bias_px``: :attr:`.acceptance.ObjectParams.fit_bias_px`)."""
+    (with each conic's own bias ``fit_bias_px`` in its sigmas: :attr:`.acceptance.ObjectParams.fit_bias_px`)."""
     if parallel:
         return (parallel_circles(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px,
                                  fit_bias_px=fit_bias_px),)
     return circle_pair_solutions(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px)
+
+
+def ellipses_near(first: np.ndarray, second: np.ndarray, reach_px: float = NEAR_EDGES_PX) -> bool:
+    """Whether two real ellipses (3x3, px) overlap (one crosses the other or lies inside it) or come within
+    ``reach_px`` of each other somewhere: then each one's edges act on the other's fit.
+
+    Each is sampled; a point of either on the inside of the other (the side
+    its centre is on), or two points closer than ``reach_px``, means they
+    do.  False when either is no real ellipse.
+    """
+    try:
+        ellipses = [matrix_to_ellipse(c) for c in (first, second)]
+    except GeometryError:
+        return False
+    conics = [np.asarray(c, dtype=float) for c in (first, second)]
+    samples = [sample_ellipse(e, _NEAR_SAMPLES) for e in ellipses]
+    for inner, outer in ((0, 1), (1, 0)):
+        points = np.column_stack([samples[inner], np.ones(_NEAR_SAMPLES)])
+        centre = np.array([ellipses[outer].cx, ellipses[outer].cy, 1.0])
+        inside = float(centre @ conics[outer] @ centre)
+        if np.any(np.einsum("ij,jk,ik->i", points, conics[outer], points) * inside > 0):
+            return True
+    apart = np.linalg.norm(samples[0][:, None, :] - samples[1][None, :, :], axis=-1)
+    return bool(apart.min() <= reach_px)

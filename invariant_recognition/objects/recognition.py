@@ -33,8 +33,8 @@ tolerance widened by the measurement's own first-order sigma
 (:func:`within_tolerance`): the angle between planes is accurate, the angles
 of the centre vector are not (Table VIII), and their sigmas say so.  The
 sigmas include the bias an unknown camera blur leaves in every conic
-(:attr:`ObjectParams.blur_bias_sigma_px`), for circles on parallel faces
-also each conic's own (:attr:`ObjectParams.fit_bias_px`), and a view must measure the
+(:attr:`ObjectParams.blur_bias_sigma_px`), for near ellipses of circles on
+parallel faces also each conic's own (:attr:`ObjectParams.fit_bias_px`), and a view must measure the
 invariants that tell objects apart, and a label object's centre distance,
 well enough to be accepted (:func:`informative`).  A plane
 detection or an image conic belongs to one object at most (the best scoring).

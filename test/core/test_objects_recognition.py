@@ -22,8 +22,9 @@ import pytest
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.errors import InputError
-from invariant_recognition.frame import FrameResult, process_frame
+from invariant_recognition.frame import FrameParams, FrameResult, process_frame
 from invariant_recognition.modelbase import ModelBase
+from invariant_recognition.objects.circle_objects import NEAR_EDGES_PX, ellipses_near
 from invariant_recognition.objects.euclidean import Measured
 from invariant_recognition.objects.recognition import (DISTANCE_NAMES, ObjectParams, informative,
                                                        recognize_objects, unit_circles, within_tolerance)
@@ -331,3 +332,37 @@ def test_unit_circles_are_circle_poses_all_at_once(base) -> None:
         for k, pose in enumerate(circle_poses(INTRINSICS.K, conic, 1.0)):
             np.testing.assert_allclose(planes.normals[k], pose.R[:, 2], atol=1e-9)
             np.testing.assert_allclose(planes.centres[k], pose.t, rtol=1e-9, atol=1e-12)
+
+
+def test_ellipses_near_are_those_that_cross_nest_or_run_within_reach() -> None:
+    """ellipses_near: a glass's rim and liquid seen from its table view overlap; two discs 70 mm apart do not."""
+    _, glass = _view("glass_upper", 0)
+    rim, liquid = (c.conics[0].image_conic for c in glass.cards)
+    assert ellipses_near(rim, liquid) and ellipses_near(liquid, rim)
+    _, discs = _view("circles_eq_00", 0)
+    first, second = (c.conics[0].image_conic for c in discs.cards)
+    assert not ellipses_near(first, second)
+    # Apart by less than the reach: near; the same pair with a shorter reach: not.
+    circle = np.diag([1.0, 1.0, -100.0])  # radius 10 px about (0, 0)
+    moved = np.array([[1.0, 0.0, -25.0], [0.0, 1.0, 0.0], [-25.0, 0.0, 525.0]])  # radius 10 px about (25, 0)
+    assert ellipses_near(circle, moved, reach_px=NEAR_EDGES_PX)  # 5 px apart
+    assert not ellipses_near(circle, moved, reach_px=4.0)
+    inner = np.diag([1.0, 1.0, -16.0])  # radius 4 px inside the first
+    assert ellipses_near(circle, inner, reach_px=0.5) and ellipses_near(inner, circle, reach_px=0.5)
+    hyperbola = np.diag([1.0, -1.0, -1.0])
+    assert not ellipses_near(circle, hyperbola)
+
+
+def test_a_glass_sigmas_include_each_conics_own_fit_bias_and_the_coplanar_discs_do_not(base) -> None:
+    """fit_bias_px widens the sigmas of the glass (near ellipses) and leaves circles_eq_00's (far apart) alone."""
+    for name, widened in (("glass_upper", True), ("circles_eq_00", False)):
+        image, _ = _view(name, 0)
+        plain = process_frame(image, INTRINSICS, base, FrameParams(objects=ObjectParams(fit_bias_px=0.0)))
+        own = process_frame(image, INTRINSICS, base, FrameParams(objects=ObjectParams(fit_bias_px=0.05)))
+        a, b = _only_object(plain, name), _only_object(own, name)
+        for invariant in ("angle_deg", "separation"):
+            assert b.invariants[invariant].value == a.invariants[invariant].value
+            if widened:
+                assert b.invariants[invariant].sigma > a.invariants[invariant].sigma, invariant
+            else:
+                assert b.invariants[invariant].sigma == a.invariants[invariant].sigma, invariant
