@@ -39,6 +39,7 @@ MAX_OPTICS_BLUR = 3.0
 _MIN_EDGELS = 40  # valid edgels below which there is no estimate
 _MAX_SAMPLED = 3000  # strongest edgels examined (the rest add time, not accuracy)
 _FLATNESS = 0.06  # a side's change over 1 px, as a share of the contrast, at most
+_MIN_READ_SHARE = 0.75  # a direction's median variance below this share of the detector's own is misread
 _DIRECTIONS = 6  # bins of edge direction (over 180 deg) compared
 _MIN_PER_DIRECTION = 20  # edgels a direction's bin needs to count
 
@@ -106,9 +107,12 @@ def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tu
     # direction shows the camera's own blur.
     angle = np.arctan2(nrm[ok, 1], nrm[ok, 0]) % np.pi
     bins = np.minimum((angle / (np.pi / _DIRECTIONS)).astype(np.intp), _DIRECTIONS - 1)
-    medians = [float(np.median(sigma_total[bins == k] ** 2)) for k in range(_DIRECTIONS)
-               if np.count_nonzero(bins == k) >= _MIN_PER_DIRECTION]
+    fixed = edgels.sigma**2 + DISCRETE_VARIANCE
+    # A direction whose median reads well below the detector's own smoothing has its
+    # contrast misread (other edges within reach on its sides): it says nothing.
+    medians = [m for k in range(_DIRECTIONS) if np.count_nonzero(bins == k) >= _MIN_PER_DIRECTION
+               for m in [float(np.median(sigma_total[bins == k] ** 2))] if m >= _MIN_READ_SHARE * fixed]
     if not medians:
         return None
-    var = min(medians) - edgels.sigma**2 - DISCRETE_VARIANCE
+    var = min(medians) - fixed
     return var, int(np.count_nonzero(ok))

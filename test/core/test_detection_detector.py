@@ -15,6 +15,7 @@ conic (measured 0.015-0.058 px; the renderer's own 0.7 px blur is the rest).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -23,7 +24,11 @@ import pytest
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
 from invariant_recognition.detection.detector import ConicDetections, DetectorParams, detect_conics
-from invariant_recognition.detection.detector.curvature import near_facing_edges
+from invariant_recognition.detection.curves import link_edgels
+from invariant_recognition.detection.detector.curvature import (
+    PEAK_VARIANCE, THIN_BAND_SLACK_PX, band_half_widths, band_push, facing_bands, near_facing_edges,
+    undo_curvature_bias,
+)
 from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
 from invariant_recognition.detection.detector.evidence import (
     MIN_COUNTED_SHARE, MIXED_HALF_CHORD_PX, arc_coverage_deg, arc_evidence, polarity_share,
@@ -31,7 +36,8 @@ from invariant_recognition.detection.detector.evidence import (
 from invariant_recognition.detection.detector.straight_ends import straight_end_lengths, within_reach
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
-from invariant_recognition.detection.fitting import fit_conic, geometric_distances
+from invariant_recognition.detection.fitting import fit_conic, fit_conics, geometric_distances
+from invariant_recognition.recognition.verification import conic_distance_px
 from invariant_recognition.render import (
     SCENE_INTRINSICS,
     Placement,
@@ -163,6 +169,171 @@ def test_facing_edges_are_marked_only_across_a_narrow_band_of_the_other_polarity
     ring = np.vstack([circle(0, 20), circle(0, 23)])
     assert not np.any(near_facing_edges(np.stack([conic(0, 20), conic(0, 23)]), ring, np.vstack([-outward, outward]),
                                         np.array([200, 200]), blur_var=1.0))
+
+
+def _band_edge_maximum(half_width: float, var: float) -> float:
+    """Where the gradient magnitude of a band ``2 half_width`` px wide, blurred by a Gaussian of variance ``var``, peaks."""
+    y = np.linspace(0.0, half_width + 4 * math.sqrt(var), 200001)
+    s = math.sqrt(var)
+    grad = np.exp(-0.5 * ((y - half_width) / s) ** 2) - np.exp(-0.5 * ((y + half_width) / s) ** 2)
+    return float(y[np.argmax(grad)])
+
+
+@pytest.mark.parametrize("half_width", [0.8, 1.0, 1.5, 2.0])
+def test_the_two_edges_of_a_thin_ring_are_moved_back_to_its_true_width(half_width: float) -> None:
+    # A dark ring of mean radius 300 px (curvature negligible), seen where the edges' normals
+    # are along the axes; the edgels lie where the blurred band's gradient peaks, with the
+    # sub-pixel step's extra spread (PEAK_VARIANCE) on top of the smoothing.
+    blur_var = 2.0
+    var = blur_var + 1.0 / 3.0 + PEAK_VARIANCE  # across an axis-aligned edge: blur, Sobel pair, peak step
+    measured = _band_edge_maximum(half_width, var)
+    assert measured > half_width + 0.05  # the two edges are pushed apart
+    angles = np.radians([0.0, 90.0, 180.0, 270.0])
+    outward = np.column_stack([np.cos(angles), np.sin(angles)])
+    radii = [300.0 - measured, 300.0 + measured]
+    pts = np.vstack([r * outward for r in radii])
+    mats = np.stack([np.diag([1.0, 1.0, -r * r]) for r in radii])
+    grads = np.vstack([-outward, outward])  # dark ring: bright inside the hole and outside
+    counts = np.array([4, 4])
+    bands = facing_bands(mats, pts, grads, counts, reach=8.0)
+    np.testing.assert_allclose(np.abs(bands), 2 * measured, atol=1e-9)
+    plain = np.hypot(*undo_curvature_bias(mats, pts, counts, blur_var).T)
+    corrected = np.hypot(*undo_curvature_bias(mats, pts, counts, blur_var, bands).T)
+    np.testing.assert_allclose(plain, np.repeat(radii, 4), atol=0.01)
+    # The push is capped where the separation stops telling the width: at that of a band
+    # 0.75 sigma wide either side (no cap reached: back to the truth up to the curvature term).
+    h_min = 0.75 * math.sqrt(var)
+    cap = _band_edge_maximum(h_min, var) - h_min
+    expected = half_width if half_width >= h_min else measured - cap
+    np.testing.assert_allclose(corrected, np.repeat([300.0 - expected, 300.0 + expected], 4), atol=0.01)
+    # Told a larger blur than the edges saw, the push is taken larger.
+    wider = np.hypot(*undo_curvature_bias(mats, pts, counts, blur_var, bands, facing_blur_var=blur_var + 0.5).T)
+    assert np.all(np.abs(wider - 300.0) < np.abs(corrected - 300.0) - 0.005)
+
+
+def test_band_push_is_the_blurred_bands_gradient_maximum() -> None:
+    for h, var in [(0.9, 2.7), (1.5, 2.7), (2.5, 2.0), (4.0, 3.5)]:
+        assert band_push(np.array(h), np.array(var)) == pytest.approx(_band_edge_maximum(h, var) - h, abs=1e-3)
+        measured = np.array(_band_edge_maximum(h, var))
+        assert band_half_widths(measured, np.array(var)) == pytest.approx(h, abs=2e-3)
+
+
+@pytest.mark.parametrize("width", [2.2, 3.0, 4.0])
+@pytest.mark.parametrize("angle_deg", [0.0, 30.0])
+def test_band_push_matches_the_edgels_of_rendered_straight_bands(width: float, angle_deg: float) -> None:
+    # A dark straight band, area-sampled from 16x supersampling, blurred 1 px: its edgels
+    # stand band_push (at the smoothing across the edge plus PEAK_VARIANCE) outside its edges.
+    s, size, centre = 16, 120, 60.0
+    c, sn = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+    pushes = []
+    for offset in (0.0, 0.25, 0.5, 0.75):
+        y, x = (np.mgrid[0 : size * s, 0 : size * s] + 0.5) / s - 0.5
+        across = -sn * (x - centre) + c * (y - centre) - offset
+        fine = np.where(np.abs(across) < width / 2, 40.0, 200.0)
+        image = _blurred(cv2.resize(fine, (size, size), interpolation=cv2.INTER_AREA), sigma=1.0, noise=0.0)
+        edgels = detect_edges(image)
+        p = edgels.positions
+        inner = np.all(np.abs(p - centre) < 30, axis=1)
+        pushes.append(np.mean(np.abs(-sn * (p[inner, 0] - centre) + c * (p[inner, 1] - centre) - offset)) - width / 2)
+    var = 1.0 + edgels.sigma**2 + 1.0 / 12 + 1.0 / 3.0 + math.sin(math.radians(2 * angle_deg)) ** 2 / 12
+    assert np.mean(pushes) == pytest.approx(float(band_push(np.array(width / 2), np.array(var + PEAK_VARIANCE))), abs=0.03)
+
+
+@pytest.mark.parametrize("band", [1.5, 2.0, 3.0])
+def test_narrow_band_correction_brings_a_thin_rings_edges_toward_their_true_axes(band: float) -> None:
+    # A dark elliptical ring band px wide on a light card, blurred 1 px (told to the detector).
+    outer = Ellipse(80, 70, 40, 12, 0.3)
+    inner = Ellipse(80, 70, 40 - band, 12 - band, 0.3)
+    ring = draw_filled_ellipses((140, 160), [outer]).astype(np.float64)
+    hole = draw_filled_ellipses((140, 160), [inner]).astype(np.float64)
+    img = _blurred(np.clip(ring + (hole.max() - hole), 0, 255).astype(np.uint8), sigma=1.0)
+    errors = {}
+    for corrected in (False, True):
+        params = DetectorParams(optics_blur_sigma=1.0, narrow_band_correction=corrected)
+        found = [c.ellipse for c in detect_conics(img, params=params).exact]
+        assert len(found) == 2
+        errors[corrected] = []
+        for truth in (outer, inner):
+            e = min(found, key=lambda e: abs(e.a - truth.a) + abs(e.b - truth.b))
+            assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= 0.1
+            errors[corrected] += [abs(e.a - truth.a), abs(e.b - truth.b)]
+    # Uncorrected, the band's two edges sit more than 0.5 px too far apart on each axis.
+    assert min(errors[False]) > 0.5
+    assert all(c < 0.75 * p for c, p in zip(errors[True], errors[False]))
+
+
+def _thin_rings(slant: float, tilt: float, spin: float, depth: float):
+    """A frame of the two-ring label (homothetic elliptical rings) at a steep slant, blur 1 px, noise 2."""
+    pose = pose_from_plane_angles(slant, tilt, spin, np.array((0.0, 0.0, depth)))
+    return render_frame(SCENE_INTRINSICS, [Placement(catalogue_item("two_rings_01"), pose)],
+                        RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0), UniformBackground((90, 90, 90)), seed=1)
+
+
+def _truth_distances(frame, params: DetectorParams) -> list[float]:
+    """Per true conic of the frame's card, the RMS distance (px) of the nearest exact conic found."""
+    found = detect_conics(frame.image, params=params).exact
+    return [min((conic_distance_px(t.image_conic, c.matrix, t.ellipse) for c in found), default=math.inf)
+            for t in frame.truth.cards[0].conics]
+
+
+@pytest.mark.parametrize(("slant", "tilt", "spin", "depth"), [(63.0, 70.0, 0.0, 0.52), (60.0, 30.0, 20.0, 0.6)])
+def test_thin_rings_conics_lie_near_the_rendered_truth(slant: float, tilt: float, spin: float, depth: float) -> None:
+    # Dark bands 2-4 px wide across the minor axes: without the band correction their two
+    # edges are fitted apart, the conics 0.2 px or more off, too far for a pose of all four.
+    frame = _thin_rings(slant, tilt, spin, depth)
+    assert min(t.ellipse.b for t in frame.truth.cards[0].conics) < 4.0
+    plain = _truth_distances(frame, DetectorParams(narrow_band_correction=False))
+    corrected = _truth_distances(frame, DetectorParams())
+    assert max(plain) > 0.2
+    assert max(corrected) <= min(0.2, 0.6 * max(plain))
+
+
+def test_a_thin_rings_inner_edge_measured_below_the_minor_limit_is_kept() -> None:
+    # The inner ellipse of the thinner ring (b 2.1 px) is measured with b below 1.5 px, pushed
+    # in by the 1.7 px band: it is found once its edges are corrected, and then corrects its partner.
+    frame = _thin_rings(72.0, 30.0, 0.0, 0.6)
+    assert 1.5 < min(t.ellipse.b for t in frame.truth.cards[0].conics) < 2.3
+    plain = _truth_distances(frame, DetectorParams(narrow_band_correction=False))
+    corrected = _truth_distances(frame, DetectorParams())
+    assert max(plain) > 1.0  # not found
+    assert max(corrected) <= 0.3
+
+
+def test_a_thin_conic_facing_no_band_all_round_is_not_let_through() -> None:
+    # A light slit (b 1.9 px) in a dark bar 1.8 px wider on each side: its edges are pushed in,
+    # its first fit is exact but for the minor-axis limit; the bar is no conic, so it stays out.
+    truth = Ellipse(80.3, 60.6, 14.0, 1.9, 0.4)
+    scale = 8
+    bar = np.full((120 * scale, 160 * scale), 200, np.uint8)
+    corners = cv2.boxPoints(((80.3 * scale + 3.5, 60.6 * scale + 3.5), (40 * scale, 2 * 3.7 * scale), math.degrees(0.4)))
+    cv2.fillPoly(bar, [corners.astype(np.int32)], 40)
+    base = cv2.resize(bar, (160, 120), interpolation=cv2.INTER_AREA).astype(np.float64)
+    inside = (draw_filled_ellipses((120, 160), [truth]).astype(np.float64) - 50) / 150  # 200 inside, 50 outside
+    img = _blurred((base * (1 - inside) + 200 * inside).astype(np.uint8), sigma=1.0)
+    params = DetectorParams()
+    edgels = detect_edges(img, params.edges)
+    chains = link_edgels(edgels, params.curves)
+    relaxed = replace(params.fit, min_minor_axis=params.fit.min_minor_axis - THIN_BAND_SLACK_PX)
+    on_probation = 0
+    for k in range(len(chains.offsets) - 1):
+        pts = edgels.positions[chains.edgel_index[chains.offsets[k] : chains.offsets[k + 1]]]
+        if len(pts) < params.curves.min_length:
+            continue
+        fits = fit_conics(pts, np.array([0, len(pts)]), relaxed, covariance=False, screen=True)
+        on_probation += int(fits.exact(relaxed)[0] and not fits.exact(params.fit)[0])
+    assert on_probation == 1
+    assert not detect_conics(img, params=params).exact
+
+
+def test_no_facing_band_between_a_staircase_of_edges() -> None:
+    angles = np.radians([0.0, 90.0, 180.0, 270.0])
+    outward = np.column_stack([np.cos(angles), np.sin(angles)])
+    pts = np.vstack([297.0 * outward, 303.0 * outward])
+    mats = np.stack([np.diag([1.0, 1.0, -r * r]) for r in (297.0, 303.0)])
+    # Dark hole, mid-grey ring, light outside: both gradients point outward.
+    assert np.all(np.isnan(facing_bands(mats, pts, np.vstack([outward, outward]), np.array([4, 4]), reach=8.0)))
+    # Farther apart than the reach.
+    assert np.all(np.isnan(facing_bands(mats, pts, np.vstack([-outward, outward]), np.array([4, 4]), reach=5.0)))
 
 
 @pytest.mark.parametrize("minor", [2.0, 2.5])

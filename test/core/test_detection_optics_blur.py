@@ -24,6 +24,7 @@ from invariant_recognition.render import (
     catalogue_item,
     pose_from_plane_angles,
     render_frame,
+    scene_class,
 )
 
 K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
@@ -65,3 +66,13 @@ def test_edgels_of_another_size_are_rejected() -> None:
     image = _render("pair_01", 1.0)
     with pytest.raises(InputError, match="edgels are of"):
         estimate_optics_blur(image[:240], detect_edges(image))
+
+
+def test_a_direction_read_below_the_detectors_own_smoothing_is_left_out() -> None:
+    # A layouts frame whose strong edges in one direction (a few dozen, beside thin rings
+    # and clutter) read a total blur below the detector's own: that direction misreads its
+    # contrast and must not set the estimate (the renderer's blur is 1 px).
+    frame = scene_class("layouts").render(3, 8)
+    estimate = estimate_optics_blur(frame.image, detect_edges(frame.image))
+    assert estimate is not None
+    assert abs(estimate.sigma - 1.0) <= 0.1

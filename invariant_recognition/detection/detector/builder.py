@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -52,14 +52,18 @@ class Builder:
     """Collects curves and conics; assigns curve ids.
 
     ``image_shape``: ``(h, w)`` px of the image the edgels come from, if known (the arc evidence
-    excuses what the frame cuts off).
+    excuses what the frame cuts off).  ``blur_var``: the isotropic smoothing variance (px^2) the
+    curvature correction assumes; ``band_blur``: returns the one it assumes for the push between
+    the two edges of a narrow band (called once, only when there is such a band; default ``blur_var``).
     """
 
     def __init__(self, positions: np.ndarray, blur_var: float = 0.0, fit_params: FitParams | None = None,
-                 image_shape: tuple[int, int] | None = None) -> None:
+                 image_shape: tuple[int, int] | None = None, band_blur: Callable[[], float] | None = None) -> None:
         self.positions = positions
         self.image_shape = image_shape
         self.blur_var = blur_var
+        self._band_blur = band_blur
+        self._band_blur_var: float | None = None
         self.fit_params = FitParams() if fit_params is None else fit_params
         self.curves: list[np.ndarray] = []
         self.fits: list[Entry] = []
@@ -68,6 +72,12 @@ class Builder:
         self.unions: dict[tuple[int, int], UnionFit] = {}
         # Ellipse parameters (ellipse_rows) of all rows of fits objects, by id (the object is kept alive with them).
         self._ellipses: dict[int, tuple[ConicFits, np.ndarray]] = {}
+
+    def band_blur_var(self) -> float:
+        """The isotropic smoothing variance (px^2) of the push between a narrow band's two edges."""
+        if self._band_blur_var is None:
+            self._band_blur_var = self.blur_var if self._band_blur is None else self._band_blur()
+        return self._band_blur_var
 
     def ellipses(self, fits: ConicFits, rows: np.ndarray | Sequence[int]) -> np.ndarray:
         """(len(rows), 5) :func:`ellipse_rows` of ``fits.matrices[rows]`` (all rows of ``fits`` computed once)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -10,7 +11,9 @@ from ..curves import CurveChains, corner_pieces, line_rms_many
 from ..edges import Edgels
 from ..fitting import ConicFits, fit_conics, fit_conics_and_invariants, fit_invariants
 from .builder import Builder, UnionFit
-from .curvature import near_facing_edges, undo_curvature_bias
+from .curvature import (
+    FACING_MAX_SHARE, FACING_REACH_SIGMAS, THIN_BAND_SLACK_PX, facing_bands, near_facing_edges, undo_curvature_bias,
+)
 from .ellipses import MERGE_SLACK, similar_pairs
 
 if TYPE_CHECKING:
@@ -71,8 +74,16 @@ def fit_chains(
     curves = [r1_idx[bounds[j] : bounds[j + 1]] for j in range(len(bounds) - 1)]
     n_pieces = len(cand)
     owners = found.chain[cand]
-    first = fit_sets(positions.take(r1_idx, axis=0), r1_off, params)
-    exact = first.exact(params.fit)
+    # A thin ring's inner edge is pushed toward its centre by the band's other edge, its minor
+    # axis measured short: with the band correction, the first round lets such conics through
+    # down to THIN_BAND_SLACK_PX below the limit, on probation (kept only if they face another
+    # conic across a band all round and their refit, of corrected edgels, meets the limit).
+    probing = bool(params.narrow_band_correction and builder.blur_var > 0)
+    first_fit = replace(params.fit, min_minor_axis=max(0.0, params.fit.min_minor_axis - THIN_BAND_SLACK_PX)) \
+        if probing else params.fit
+    first = fit_conics(positions.take(r1_idx, axis=0), r1_off, first_fit, covariance=False, screen=True)
+    exact = first.exact(first_fit)
+    on_probation = exact & ~first.exact(params.fit) if probing else np.zeros(len(exact), dtype=bool)
     whole_exact = exact[:n_whole]
     piece_exact = exact[n_whole : n_whole + n_pieces]
     piece_used = ~whole_exact[owners]
@@ -95,10 +106,23 @@ def fit_chains(
     second = None
     still = np.zeros(len(chosen), dtype=bool)
     pairs: list[tuple[int, int]] = []
+    dropped = np.zeros(len(chosen), dtype=bool)
     if builder.blur_var > 0 and len(chosen):
         idx, offsets = segments(r1_idx, r1_off, chosen)
         counts = np.diff(offsets)
-        moved = undo_curvature_bias(first.matrices[chosen], positions.take(idx, axis=0), counts, builder.blur_var)
+        raw = positions.take(idx, axis=0)
+        bands, band_var = None, None
+        if params.narrow_band_correction:
+            bands = facing_bands(first.matrices[chosen], raw, edgels.normals.take(idx, axis=0), counts,
+                                 FACING_REACH_SIGMAS * np.sqrt(builder.blur_var + 1.0 / 3.0))
+            # Conics facing another on a small share of their points leave those out of the refit (below);
+            # the others (a thin ring's two edges, facing each other all round) have them corrected.
+            share = np.add.reduceat(np.isfinite(bands).astype(np.float64), offsets[:-1]) / counts
+            bands[np.repeat(share <= FACING_MAX_SHARE, counts)] = np.nan
+            dropped = on_probation[chosen] & (share <= FACING_MAX_SHARE)
+            if np.isfinite(bands).any():
+                band_var = builder.band_blur_var()
+        moved = undo_curvature_bias(first.matrices[chosen], raw, counts, builder.blur_var, bands, band_var)
         # Likely duplicates (see Builder.merge_duplicates) have their unions fitted in this round too,
         # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
         if params.merge_duplicates:
@@ -124,9 +148,11 @@ def fit_chains(
         else:
             second = fit_sets(r2_points, r2_offsets, params)
         second_exact = second.exact(params.fit)
-        still = second_exact[: len(chosen)]
+        still = second_exact[: len(chosen)] & ~dropped
         kept = np.repeat(still, counts)
         positions[idx[kept]] = moved.compress(kept, axis=0)
+    # Conics on probation stand only on their refits.
+    dropped = on_probation[chosen] & ~still
     # Whole chains first, then pieces; in each, the kept refits first.
     curve_id = np.full(len(chosen), -1)
     start = 0
@@ -134,11 +160,12 @@ def fit_chains(
         rows = np.arange(start, start + len(group))
         start += len(group)
         ok = still[rows]
+        rows_first = rows[~ok & ~dropped[rows]]
         if second is not None:
             curve_id[rows[ok]] = builder.add_many([curves[chosen[n]] for n in rows[ok]], second, rows[ok], "exact",
                                                   own=(first, chosen[rows[ok]]))
-        builder.add_many([curves[chosen[n]] for n in rows[~ok]], first, chosen[rows[~ok]], "exact",
-                         own=(first, chosen[rows[~ok]]))
+        builder.add_many([curves[chosen[n]] for n in rows_first], first, chosen[rows_first], "exact",
+                         own=(first, chosen[rows_first]))
     for n, (a, b) in enumerate(pairs):
         # Kept where it is the union merge_duplicates would fit: both refits kept, same positions.
         if still[a] and still[b] and np.array_equal(unions[n], positions.take(union_idx[n], axis=0)):

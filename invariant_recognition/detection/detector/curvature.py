@@ -6,15 +6,19 @@ ellipse pushes its two opposite edges apart (see
 pushes apart the edges of two *different* conics that face each other
 across a narrow band of the other polarity (two dark ellipses a few pixels
 apart, the two edges of a thin ring): by how much depends on the blur the
-image has seen, which the detector does not know, so
-:func:`near_facing_edges` finds those edgels and the refit leaves them out.
+image has seen.  Where such a band runs along a small share of a conic,
+:func:`near_facing_edges` finds those edgels and the refit leaves them out;
+where it runs along most of it (a thin ring), :func:`facing_bands` measures
+the band and :func:`undo_curvature_bias` moves both edges back by their
+push (:func:`band_push`, :func:`band_half_widths`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["undo_curvature_bias", "near_facing_edges", "FACING_REACH_SIGMAS", "FACING_MAX_SHARE"]
+__all__ = ["undo_curvature_bias", "near_facing_edges", "facing_bands", "band_push", "band_half_widths",
+           "FACING_REACH_SIGMAS", "FACING_MAX_SHARE", "THIN_BAND_SLACK_PX", "PEAK_VARIANCE"]
 
 #: Edges of two conics facing each other across a band narrower than this many
 #: standard deviations of the smoothing across the edge (at least the detector's own,
@@ -23,11 +27,30 @@ FACING_REACH_SIGMAS = 6.0
 #: A conic keeps all its edgels when more than this share of them face another conic
 #: (a thin ring's two edges face each other all round: leaving them out leaves nothing).
 FACING_MAX_SHARE = 0.4
+#: How much shorter (px) than the exactness limit a conic's minor axis may be measured when
+#: it faces another conic across a band: the band's push (:func:`band_push`; about half a
+#: px per edge where the band is as narrow as the smoothing's sigma) moves the inner edge of
+#: a thin ring toward its centre.
+THIN_BAND_SLACK_PX = 0.5
+#: Variance (px^2) the two-edge gradient profile of a band shows beyond the smoothing across
+#: its edges (Gaussians, pixel area, Sobel pair): the sub-pixel parabola through three
+#: samples of a peak that the other edge's lobe makes lopsided reads it farther out.  Set so
+#: that :func:`band_push` matches the edgels of rendered straight bands (see the tests).
+PEAK_VARIANCE = 0.28
+#: Half-width (standard deviations of the smoothing across a band) below which the
+#: separation of its edges' maxima grows at under a third of the width's rate (the two
+#: maxima stay about a sigma out whatever the width): a small error in the separation
+#: there would make a large one in the width, so no push is taken larger than this
+#: width's.
+_MIN_HALF_WIDTH_SIGMAS = 0.75
+#: Bisection steps of :func:`band_half_widths` (the interval shrinks by 2 each).
+_BISECTION_STEPS = 24
 #: Bands narrower than this (px) are one edge found twice, not two facing edges.
 _FACING_MIN_PX = 1.0
 
 
-def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float) -> np.ndarray:
+def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float,
+                        facing: np.ndarray | None = None, facing_blur_var: float | None = None) -> np.ndarray:
     """Edgels moved away from their centre of curvature by ``s_t^2 kappa / 2``.
 
     Smoothing a curved step edge with a kernel of variance ``s_t^2`` along
@@ -41,6 +64,19 @@ def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, b
     one after another) at each point:
     ``(F_y^2 F_xx - 2 F_x F_y F_xy + F_x^2 F_yy) / |grad F|^3``.  The shift
     is capped at 0.5 px (where ``s kappa`` is not small the formula fails).
+
+    ``facing`` (optional, px per point, NaN where none; see
+    :func:`facing_bands`): the signed distance along the conic's normal to
+    the edge of another conic across a band of the other polarity.  The two
+    edges of that band push each other apart as the two sides of a thin
+    ellipse do (equal contrasts assumed), seen with the variance across the
+    edge plus :data:`PEAK_VARIANCE`; the measured distance is the true
+    width plus both pushes, so the true half-width is found by inverting
+    :func:`band_push` (:func:`band_half_widths`) and the point moved toward
+    the other edge by its push, which is capped at that of a band
+    :data:`_MIN_HALF_WIDTH_SIGMAS` standard deviations wide either side.
+    ``facing_blur_var`` (px^2, default ``blur_var``): the isotropic
+    variance that push is computed with.
     """
     # Per point (a, b), (b, c), (d, e): the gradient's two components come from one operation on
     # (2, n) arrays, with the same arithmetic as the per-component expressions.
@@ -66,7 +102,49 @@ def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, b
     with np.errstate(divide="ignore", invalid="ignore"):
         half_width = np.where(curv_n > 0, g / curv_n, np.inf)
     shift = shift - _band_repulsion(half_width, var_n)
+    if facing is not None:
+        across = np.nonzero(np.isfinite(facing))[0]
+        measured = np.abs(facing[across]) / 2
+        band_var = var_n[across] + PEAK_VARIANCE
+        if facing_blur_var is not None:
+            band_var = band_var + (facing_blur_var - blur_var)
+        push = np.minimum(measured - band_half_widths(measured, band_var),
+                          band_push(_MIN_HALF_WIDTH_SIGMAS * np.sqrt(band_var), band_var))
+        shift[across] += np.sign(facing[across]) * push
     return pts + (shift / g)[:, None] * grad.T
+
+
+def band_push(half_width: np.ndarray, var: np.ndarray, iterations: int = 12) -> np.ndarray:
+    """Outward shift (px) of each edge of a band ``2 half_width`` px wide, seen with variance ``var`` (px^2).
+
+    The maximum of ``G(y - h) - G(y + h)`` (``G``: Gaussian of variance
+    ``var``) lies at ``y = h + delta``, ``delta = (2 h + delta) exp(-2 h (h
+    + delta) / var)``, solved by fixed-point iteration from 0 (a contraction
+    for ``h`` above a third of a sigma; below that, where the two maxima
+    stand at about one sigma whatever ``h``, the width cannot be told from
+    them); not capped.
+    """
+    delta = np.zeros(np.shape(half_width))
+    for _ in range(iterations):
+        delta = (2 * half_width + delta) * np.exp(-2 * half_width * (half_width + delta) / var)
+    return delta
+
+
+def band_half_widths(measured: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """True half-widths (px) of bands whose two edges' gradient maxima are ``2 measured`` px apart.
+
+    Inverts ``h + band_push(h, var) = measured`` by bisection on ``[_FACING_MIN_PX / 2,
+    measured]`` (the left side grows with ``h``); a band that reads narrower than
+    that gets ``_FACING_MIN_PX / 2``.
+    """
+    lo = np.full(np.shape(measured), _FACING_MIN_PX / 2)
+    hi = np.maximum(np.asarray(measured, dtype=np.float64), lo)
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        wide = mid + band_push(mid, var) > measured
+        hi = np.where(wide, mid, hi)
+        lo = np.where(wide, lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int = 6) -> np.ndarray:
@@ -148,11 +226,30 @@ def near_facing_edges(
     gap between two dark regions, or a dark stroke).  Conics with more than
     ``max_share`` of their points marked have none marked.
     """
-    n_sets = len(counts)
     out = np.zeros(len(pts), dtype=bool)
-    if n_sets < 2:
+    if len(counts) < 2:
         return out
     reach = reach_sigmas * np.sqrt(blur_var + 1.0 / 3.0)
+    out[np.isfinite(facing_bands(mats, pts, gradients, counts, reach))] = True
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    share = np.add.reduceat(out.astype(np.float64), offsets[:-1]) / counts
+    out &= np.repeat(share <= max_share, counts)
+    return out
+
+
+def facing_bands(mats: np.ndarray, pts: np.ndarray, gradients: np.ndarray, counts: np.ndarray,
+                 reach: float) -> np.ndarray:
+    """Signed distance (px, along each point's conic normal) to the edge of another conic facing it; NaN: none.
+
+    Arguments as for :func:`near_facing_edges`; ``reach``: the largest
+    distance (px).  The nearest crossing of another conic along the normal
+    counts when it is at least :data:`_FACING_MIN_PX` away and the band
+    between the two edges has the other polarity than the two sides.
+    """
+    n_sets = len(counts)
+    out = np.full(len(pts), np.nan)
+    if n_sets < 2:
+        return out
     offsets = np.concatenate([[0], np.cumsum(counts)])
     owner = np.repeat(np.arange(n_sets), counts)
     lo = np.minimum.reduceat(pts, offsets[:-1], axis=0)
@@ -187,9 +284,8 @@ def near_facing_edges(
     hit = pts[point] + t[:, None] * normals[point]
     own = np.einsum("ij,ij->i", gradients[point], direction)
     other = polarity[partner] * np.einsum("ij,ij->i", _gradients(coef[partner], hit), direction)
-    out[point[own * other < 0]] = True
-    share = np.add.reduceat(out.astype(np.float64), offsets[:-1]) / counts
-    out &= np.repeat(share <= max_share, counts)
+    band = own * other < 0
+    out[point[band]] = t[band]
     return out
 
 

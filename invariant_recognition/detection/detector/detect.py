@@ -50,8 +50,16 @@ def detect_conics(
     t3 = time.perf_counter()
     measured = positions
     positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
-    blur_var = edgels.sigma**2 + 1.0 / 12.0 + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
-    builder = Builder(positions, blur_var, params.fit, shape)
+    own_var = edgels.sigma**2 + 1.0 / 12.0
+    blur_var = own_var + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
+
+    def band_blur() -> float:
+        if params.optics_blur_sigma != 0.0:
+            return blur_var
+        estimate = estimate_optics_blur(image, edgels)
+        return blur_var if estimate is None else own_var + estimate.sigma**2
+
+    builder = Builder(positions, blur_var, params.fit, shape, band_blur)
     fit_chains(edgels, chains, positions, params, builder)
     if params.trim_straight_ends:
         trim_straight_ends(builder, params)

@@ -40,6 +40,18 @@ class DetectorParams:
     conic's edge across a narrow band of the other polarity (two dark
     ellipses a few px apart): blur pushes such edges apart by an amount
     that depends on the camera's blur (:func:`.curvature.near_facing_edges`).
+    ``narrow_band_correction``: instead, a conic that faces another across
+    such a band on most of its points (a thin ring's two edges, the two
+    edges of a drawn outline) has those points moved back by the push of
+    the band's two edges (:func:`.curvature.undo_curvature_bias`), computed
+    with the camera's blur as ``optics_blur_sigma`` gives it or, when that
+    is 0, as estimated from the frame's strong edges (the push grows
+    steeply with the blur; see :func:`~..optics_blur.estimate_optics_blur`).
+    With it, a fit that is exact but for a semi-minor axis up to
+    ``THIN_BAND_SLACK_PX`` below ``fit.min_minor_axis`` (a thin ring's inner
+    edge, pushed toward its centre) is taken on probation: it stays only if
+    it faces another conic so on most of its points and its refit, to the
+    corrected edgels, is exact.
 
     Evidence an exact ellipse must also show on its own edgels (checked on
     the final ellipses, after duplicates are merged; one that fails is a
@@ -96,6 +108,7 @@ class DetectorParams:
     merge_duplicates: bool = True
     curvature_correction: bool = True
     optics_blur_sigma: float | None = 0.0
+    narrow_band_correction: bool = True
     min_arc_coverage_deg: float = 120.0
     max_normal_error_deg: float = 10.0
     min_normal_agreement: float = 0.85
