@@ -39,7 +39,7 @@ from .hypotheses import Hypothesis
 from .params import RecognitionParams
 from .projective import PairHomography, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses, focal_refined_poses, self_calibrated_pair_poses
-from .verification import VerificationParams, conic_distance_px
+from .verification import VerificationParams, conic_distance_px, unexplained_band_partner
 
 __all__ = ["verify", "rigid_poses"]
 
@@ -118,9 +118,14 @@ def verify(
     score, found, best, supports = tied[0]
     alternatives = tuple(item.candidate.pose for item in tied[1:] if item.candidate.pose is not None
                          and not _same_pose(item.candidate.pose, best.pose))
-    correspondences = dict(hyp.correspondences)
-    _extend_correspondences(correspondences, best.H, model, conics, params.verification,
-                            ellipse_shapes(conics) if shapes is None else shapes)
+    # A match that joined the group without lying where the chosen view puts its model conic explains nothing.
+    correspondences = {k: i for k, i in hyp.correspondences.items() if _lies_where_projected(model.conics[k], best.H,
+                                                                                            conics[i], params.verification)}
+    shapes = ellipse_shapes(conics) if shapes is None else shapes
+    _extend_correspondences(correspondences, best.H, model, conics, params.verification, shapes)
+    if params.verification.band_partners and unexplained_band_partner(
+            list(correspondences.values()), _projected(model, best.H), conics, shapes, params.verification) is not None:
+        return None  # one edge of a band in the image, one outline in the model
     return Verified(
         hypothesis=hyp,
         model=model,
@@ -347,6 +352,27 @@ def _pair_rigid_poses(
     if focal_range is None or not params.refine_pose:
         return [(pose, K) for pose in poses]
     return focal_refined_poses(K, model_pair, image_pair, scale, poses, focal_range)
+
+
+def _projected(model: Model, H: np.ndarray) -> list[np.ndarray]:
+    """The model's conics mapped into the image by ``H`` (those ``H`` sends to a degenerate conic left out)."""
+    out = []
+    for conic in model.conics:
+        try:
+            out.append(transform_conic(conic, H))
+        except GeometryError:
+            continue
+    return out
+
+
+def _lies_where_projected(model_conic: np.ndarray, H: np.ndarray, image_conic: np.ndarray,
+                          params: VerificationParams) -> bool:
+    """Whether ``image_conic`` lies within ``conic_match_px`` (RMS) of ``model_conic`` mapped by ``H``."""
+    try:
+        projected = transform_conic(model_conic, H)
+        return conic_distance_px(projected, image_conic, matrix_to_ellipse(projected)) <= params.conic_match_px
+    except GeometryError:
+        return False
 
 
 def _extend_correspondences(

@@ -55,6 +55,7 @@ from ..conic import Ellipse, ellipse_rows, matrix_to_ellipse
 from ..detection.edges import INDEX_MAP_PAD, Edgels
 from .._kernel_switch import KernelSwitch
 from ..errors import GeometryError, InputError
+from ..invariants.concentric import EllipseShapes
 
 _switch = KernelSwitch("_edge_kernel", __name__, "verifying on the numpy path")
 kernel_available = _switch.available
@@ -67,9 +68,25 @@ __all__ = [
     "conic_edge_supports",
     "conic_set_support",
     "conic_distance_px",
+    "unexplained_band_partner",
+    "BAND_CENTRE_PX",
+    "BAND_SHAPE_TOLERANCE",
+    "BAND_MIN_GAP_PX",
+    "BAND_MAX_GAP_PX",
     "kernel_available",
     "use_compiled_kernel",
 ]
+
+
+#: Concentricity (px, plus a tenth of the smaller semi-minor axis) of a band's two edges
+#: (:func:`unexplained_band_partner`).
+BAND_CENTRE_PX = 1.5
+#: Largest Frobenius distance between the unit-determinant quadratic parts of a band's two edges.
+BAND_SHAPE_TOLERANCE = 0.25
+#: Gaps (px, on both semi-axes) between a band's two edges: below the smallest they are one
+#: edge fitted twice; beyond the largest, a wider ring.
+BAND_MIN_GAP_PX = 1.0
+BAND_MAX_GAP_PX = 8.0
 
 
 @dataclass(frozen=True)
@@ -91,6 +108,9 @@ class VerificationParams:
     needs for an arc to be left out as hidden.  ``conic_match_px``:
     without edgels, the RMS distance (px) within which a detected conic
     counts as the projected one (:func:`conic_set_support`).
+    ``band_partners``: a hypothesis is dropped when the image shows a band
+    (two concentric, nested edges a few px apart) where its model has one
+    outline (:func:`unexplained_band_partner`).
     """
 
     search_radius_px: float = 2.5
@@ -103,6 +123,7 @@ class VerificationParams:
     min_evidence: float = 0.5
     min_rest_support: float = 0.8
     conic_match_px: float = 2.0
+    band_partners: bool = True
 
     def __post_init__(self) -> None:
         for name in ("search_radius_px", "sample_spacing_px", "min_axis_px", "conic_match_px"):
@@ -228,6 +249,52 @@ def conic_set_support(
         if conic_distance_px(conic, other, ellipse) <= params.conic_match_px:
             return ConicSupport(1.0, 1.0, True)
     return ConicSupport(0.0, 1.0, True)
+
+
+def unexplained_band_partner(
+    image_conics: Sequence[int],
+    projected: Sequence[np.ndarray],
+    conics: Sequence[np.ndarray],
+    shapes: EllipseShapes,
+    params: VerificationParams = VerificationParams(),
+) -> int | None:
+    """A detected conic that makes a band with one of ``image_conics`` where no projected model conic lies; None: none.
+
+    ``image_conics``: the frame conics (indices into ``conics``, 3x3 in
+    undistorted pixels; ``shapes`` their :func:`ellipse_shapes`) a hypothesis
+    explains; ``projected``: all its model conics mapped into the image.  A
+    conic makes a band with conic ``i`` when the two are concentric (centres
+    within :data:`BAND_CENTRE_PX` plus a tenth of the smaller semi-minor
+    axis), of one shape and orientation (unit-determinant quadratic parts
+    within :data:`BAND_SHAPE_TOLERANCE`, Frobenius) and nested at a gap of
+    :data:`BAND_MIN_GAP_PX` to :data:`BAND_MAX_GAP_PX` on both semi-axes:
+    the two edges of a ring or an outline.  Such a conic that no model conic
+    explains (none projected within ``conic_match_px`` of it, and nearer it
+    than conic ``i``: RMS distances) says the image
+    holds a band where the model has one edge: the hypothesis takes one edge
+    of a ring (clutter, another label) for the outline of a disk.
+    """
+    for i in image_conics:
+        if not np.isfinite(shapes.minor[i]):
+            continue
+        apart = np.hypot(*(shapes.centres - shapes.centres[i]).T)
+        with np.errstate(invalid="ignore"):
+            near = apart <= BAND_CENTRE_PX + 0.1 * np.minimum(shapes.minor, shapes.minor[i])
+            same_shape = np.linalg.norm((shapes.normal - shapes.normal[i]).reshape(len(apart), 4), axis=1) \
+                <= BAND_SHAPE_TOLERANCE
+            gap_minor = np.abs(shapes.minor - shapes.minor[i])
+            gap_major = np.abs(shapes.major - shapes.major[i])
+            nested = ((np.sign(shapes.minor - shapes.minor[i]) == np.sign(shapes.major - shapes.major[i]))
+                      & (np.minimum(gap_minor, gap_major) >= BAND_MIN_GAP_PX)
+                      & (np.maximum(gap_minor, gap_major) <= BAND_MAX_GAP_PX))
+        for j in np.flatnonzero(near & same_shape & nested).tolist():
+            if j in image_conics:
+                continue
+            own, other = matrix_to_ellipse(conics[i]), matrix_to_ellipse(conics[j])
+            if not any(d_j <= params.conic_match_px and d_j < conic_distance_px(conics[i], m, own)
+                       for m in projected for d_j in [conic_distance_px(conics[j], m, other)]):
+                return j
+    return None
 
 
 def conic_distance_px(a: np.ndarray, b: np.ndarray, ellipse_a: Ellipse | None = None, samples: int = 64) -> float:

@@ -30,7 +30,9 @@ INTRINSICS = Intrinsics(640, 480, np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 24
 SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
 TOLERANCE = 0.1
 PARAMS = FrameParams()
-WITHOUT = replace(PARAMS, recognition=replace(PARAMS.recognition, focal_consensus=False))
+#: Without the consensus, and without the band check that also rejects this clutter (one edge of a ring).
+WITHOUT = replace(PARAMS, recognition=replace(PARAMS.recognition, focal_consensus=False,
+                                              verification=replace(PARAMS.recognition.verification, band_partners=False)))
 #: Recall of the uncalibrated pass over RECALL_FRAMES frames of seed 23: at least this (labels in the frames).
 RECALL_FRAMES = 40
 MIN_RECALL = 0.97
@@ -91,3 +93,12 @@ def test_consensus_ratio_must_be_a_finite_factor_of_at_least_one(value: float) -
 def test_consensus_floor_must_be_positive(value: float) -> None:
     with pytest.raises(InputError, match="focal_consensus_floor_px"):
         RecognitionParams(focal_consensus_floor_px=value)
+
+
+@pytest.mark.parametrize(("seed", "index", "wrong"), CASES)
+def test_the_band_check_alone_rejects_clutter_taking_one_edge_of_a_ring_for_a_disk(base, seed, index, wrong) -> None:
+    frame = _frame(seed, index)
+    present = {card.label for card in frame.truth.cards}
+    band_only = replace(PARAMS, recognition=replace(PARAMS.recognition, focal_consensus=False))
+    found = [d.label for d in process_frame(frame.image, None, base, band_only).detections]
+    assert sorted(found) == sorted(present)

@@ -9,6 +9,8 @@ flood the hypotheses nor make a wrong label.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import tempfile
 from pathlib import Path
 
@@ -17,6 +19,7 @@ import pytest
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse
+from invariant_recognition.detection.detector import DetectorParams
 from invariant_recognition.errors import InputError
 from invariant_recognition.frame import FrameParams, process_frame
 from invariant_recognition.modelbase import ModelBase, model_from_spec
@@ -137,15 +140,20 @@ def test_rings_of_the_same_ratio_beside_the_label_give_no_wrong_label(base) -> N
     assert result.counts.pose_solves <= 1 + two_conic_rings * len(keep)
 
 
+#: The budget tests need hypotheses that are posed and fail: the rings' thin bands as fitted
+#: without the band correction (edges pushed apart, ratios off) give them.
+_RINGS_AS_FITTED_UNCORRECTED = FrameParams(detector=DetectorParams(narrow_band_correction=False))
+
+
 def test_the_frames_pose_budget_bounds_verification(base) -> None:
     # The ring clutter of the full base is posed for the labels that are rings alone; a budget of 3
     # stops there, and the label beside the rings (verified first: its projective score is the best) is still found.
     rings = [p for k, p in enumerate(_same_ratio_rings(0.51)) if k not in (5, 6)]
     label = Placement(catalogue_item("annulus_disk_02"), _pose(20.0, 0.0, 0.0, 0.55, (320.0, 240.0)))
     frame = render_frame(INTRINSICS, [*rings, label], SETTINGS, seed=6)
-    free = process_frame(frame.image, INTRINSICS, base, FrameParams())
+    free = process_frame(frame.image, INTRINSICS, base, _RINGS_AS_FITTED_UNCORRECTED)
     assert free.counts.pose_solves > 3
-    params = FrameParams(recognition=RecognitionParams(max_pose_solves=3))
+    params = replace(_RINGS_AS_FITTED_UNCORRECTED, recognition=RecognitionParams(max_pose_solves=3))
     bounded = process_frame(frame.image, INTRINSICS, base, params)
     assert bounded.counts.pose_solves == 3
     assert [d.label for d in bounded.detections] == [d.label for d in free.detections] == ["annulus_disk_02"]
@@ -161,11 +169,11 @@ def test_the_failed_pose_budget_bounds_the_poses_that_give_no_detection(base) ->
     rings = [p for k, p in enumerate(_same_ratio_rings(0.51)) if k not in (5, 6)]
     label = Placement(catalogue_item("annulus_disk_02"), _pose(20.0, 0.0, 0.0, 0.55, (320.0, 240.0)))
     frame = render_frame(INTRINSICS, [*rings, label], SETTINGS, seed=6)
-    free = process_frame(frame.image, INTRINSICS, base,
-                         FrameParams(recognition=RecognitionParams(max_failed_poses=1000, max_pose_solves=1000)))
+    free = process_frame(frame.image, INTRINSICS, base, replace(
+        _RINGS_AS_FITTED_UNCORRECTED, recognition=RecognitionParams(max_failed_poses=1000, max_pose_solves=1000)))
     assert free.counts.pose_solves - len(free.detections) > 1
-    bounded = process_frame(frame.image, INTRINSICS, base,
-                            FrameParams(recognition=RecognitionParams(max_failed_poses=1, max_pose_solves=1000)))
+    bounded = process_frame(frame.image, INTRINSICS, base, replace(
+        _RINGS_AS_FITTED_UNCORRECTED, recognition=RecognitionParams(max_failed_poses=1, max_pose_solves=1000)))
     assert bounded.counts.pose_solves - len(bounded.detections) == 1
     assert [d.label for d in bounded.detections] == [d.label for d in free.detections] == ["annulus_disk_02"]
 

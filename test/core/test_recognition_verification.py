@@ -11,7 +11,9 @@ from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix, matrix_to_ellipse
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import InputError
+from invariant_recognition.invariants.concentric import ellipse_shapes
 from invariant_recognition.recognition.verification import (
+    unexplained_band_partner,
     ConicSupport,
     VerificationParams,
     _perimeter_samples,
@@ -339,3 +341,35 @@ def test_no_arc_is_left_out_of_an_outline_that_is_not_otherwise_seen(pinhole) ->
     assert default < 0.4
     relaxed = conic_edge_support(conic, edgels, params=VerificationParams(min_rest_support=0.0)).support
     assert relaxed > default + 0.1
+
+
+def _ring_frame(gap: float) -> list[np.ndarray]:
+    """Frame conics: a disk's outline, a conic nested ``gap`` px inside it, and a conic far away."""
+    outline = Ellipse(200.0, 150.0, 30.0, 20.0, 0.4)
+    inner = Ellipse(200.3, 149.8, 30.0 - gap, 20.0 - gap * 20.0 / 30.0, 0.4)
+    return [ellipse_to_matrix(e) for e in (outline, inner, Ellipse(400.0, 300.0, 27.0, 17.0, 0.4))]
+
+
+@pytest.mark.parametrize("gap", [2.0, 4.0, 7.5])
+def test_a_band_partner_no_model_conic_explains_is_found(gap: float) -> None:
+    conics = _ring_frame(gap)
+    shapes = ellipse_shapes(conics)
+    # The model projects one outline onto conic 0: conic 1, nested inside it, is the band's other edge.
+    assert unexplained_band_partner([0], [conics[0]], conics, shapes) == 1
+    # A model with both edges (a ring) explains it; so does a hypothesis that holds it.
+    assert unexplained_band_partner([0], [conics[0], conics[1]], conics, shapes) is None
+    assert unexplained_band_partner([0, 1], [conics[0], conics[1]], conics, shapes) is None
+
+
+@pytest.mark.parametrize("gap", [0.5, 12.0])
+def test_no_band_partner_for_one_edge_fitted_twice_or_a_wide_ring(gap: float) -> None:
+    conics = _ring_frame(gap)
+    assert unexplained_band_partner([0], [conics[0]], conics, ellipse_shapes(conics)) is None
+
+
+def test_no_band_partner_for_a_conic_of_another_shape_or_centre() -> None:
+    outline = ellipse_to_matrix(Ellipse(200.0, 150.0, 30.0, 20.0, 0.4))
+    turned = ellipse_to_matrix(Ellipse(200.0, 150.0, 27.0, 17.0, 1.4))
+    shifted = ellipse_to_matrix(Ellipse(206.0, 150.0, 27.0, 17.0, 0.4))
+    conics = [outline, turned, shifted]
+    assert unexplained_band_partner([0], [outline], conics, ellipse_shapes(conics)) is None
