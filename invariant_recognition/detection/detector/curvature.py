@@ -43,8 +43,8 @@ PEAK_VARIANCE = 0.28
 #: there would make a large one in the width, so no push is taken larger than this
 #: width's.
 _MIN_HALF_WIDTH_SIGMAS = 0.75
-#: Bisection steps of :func:`band_half_widths` (the interval shrinks by 2 each).
-_BISECTION_STEPS = 24
+#: Newton steps of :func:`band_half_widths`.
+_NEWTON_STEPS = 8
 #: Bands narrower than this (px) are one edge found twice, not two facing edges.
 _FACING_MIN_PX = 1.0
 
@@ -108,8 +108,7 @@ def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, b
         band_var = var_n[across] + PEAK_VARIANCE
         if facing_blur_var is not None:
             band_var = band_var + (facing_blur_var - blur_var)
-        push = np.minimum(measured - band_half_widths(measured, band_var),
-                          band_push(_MIN_HALF_WIDTH_SIGMAS * np.sqrt(band_var), band_var))
+        push = np.minimum(measured - band_half_widths(measured, band_var), _MAX_PUSH_SIGMAS * np.sqrt(band_var))
         shift[across] += np.sign(facing[across]) * push
     return pts + (shift / g)[:, None] * grad.T
 
@@ -119,10 +118,7 @@ def band_push(half_width: np.ndarray, var: np.ndarray, iterations: int = 12) -> 
 
     The maximum of ``G(y - h) - G(y + h)`` (``G``: Gaussian of variance
     ``var``) lies at ``y = h + delta``, ``delta = (2 h + delta) exp(-2 h (h
-    + delta) / var)``, solved by fixed-point iteration from 0 (a contraction
-    for ``h`` above a third of a sigma; below that, where the two maxima
-    stand at about one sigma whatever ``h``, the width cannot be told from
-    them); not capped.
+    + delta) / var)``, solved by fixed-point iteration from 0; not capped.
     """
     delta = np.zeros(np.shape(half_width))
     for _ in range(iterations):
@@ -133,18 +129,26 @@ def band_push(half_width: np.ndarray, var: np.ndarray, iterations: int = 12) -> 
 def band_half_widths(measured: np.ndarray, var: np.ndarray) -> np.ndarray:
     """True half-widths (px) of bands whose two edges' gradient maxima are ``2 measured`` px apart.
 
-    Inverts ``h + band_push(h, var) = measured`` by bisection on ``[_FACING_MIN_PX / 2,
-    measured]`` (the left side grows with ``h``); a band that reads narrower than
-    that gets ``_FACING_MIN_PX / 2``.
+    The maximum of ``G(y - h) - G(y + h)`` (``G``: Gaussian of variance
+    ``var``) at ``y = m`` means ``(m - h) / (m + h) = exp(-2 m h / var)``,
+    that is ``h = m tanh(m h / var)``: solved for ``h`` by Newton's method
+    from ``h = m`` (the right side is concave in ``h``, so the steps fall
+    monotonically onto the root).  Where ``m`` is at most one sigma the only
+    root is 0 (the two maxima stand a sigma out however narrow the band).
     """
-    lo = np.full(np.shape(measured), _FACING_MIN_PX / 2)
-    hi = np.maximum(np.asarray(measured, dtype=np.float64), lo)
-    for _ in range(_BISECTION_STEPS):
-        mid = 0.5 * (lo + hi)
-        wide = mid + band_push(mid, var) > measured
-        hi = np.where(wide, mid, hi)
-        lo = np.where(wide, lo, mid)
-    return 0.5 * (lo + hi)
+    m = np.asarray(measured, dtype=np.float64)
+    h = m.copy()
+    k = m / var
+    for _ in range(_NEWTON_STEPS):
+        t = np.tanh(k * h)
+        slope = 1.0 - m * k * (1.0 - t * t)
+        h = np.maximum(h - (h - m * t) / np.where(slope > 0, slope, np.inf), 0.0)
+    return h
+
+
+#: The push (standard deviations) of a band :data:`_MIN_HALF_WIDTH_SIGMAS` wide either side
+#: (pushes scale with the sigma): the largest taken.
+_MAX_PUSH_SIGMAS = float(band_push(np.array(_MIN_HALF_WIDTH_SIGMAS), np.array(1.0)))
 
 
 def _band_repulsion(half_width: np.ndarray, var_n: np.ndarray, iterations: int = 6) -> np.ndarray:
