@@ -37,7 +37,7 @@ DISCRETE_VARIANCE = 0.47
 MAX_OPTICS_BLUR = 3.0
 
 _MIN_EDGELS = 40  # valid edgels below which there is no estimate
-_MAX_SAMPLED = 3000  # strongest edgels examined (the rest add time, not accuracy)
+_MAX_SAMPLED = 1000  # strongest edgels examined (the rest add time, not accuracy)
 _FLATNESS = 0.06  # a side's change over 1 px, as a share of the contrast, at most
 _MIN_READ_SHARE = 0.75  # a direction's median variance below this share of the detector's own is misread
 _DIRECTIONS = 6  # bins of edge direction (over 180 deg) compared
@@ -51,13 +51,14 @@ class BlurEstimate(NamedTuple):
     n_edgels: int
 
 
-def estimate_optics_blur(image: np.ndarray, edgels: Edgels) -> BlurEstimate | None:
+def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True) -> BlurEstimate | None:
     """The camera's blur in ``image`` (grey, as :func:`~.edges.to_grey_levels` takes), from its ``edgels``.
 
     ``edgels``: :func:`~.edges.detect_edges` of the same image.  None when
     fewer than a few dozen strong, isolated edgels are found (a blank or
-    busy image).  Raises :class:`InputError` when the image and the edgels'
-    sizes differ.
+    busy image).  The contrast is read at a reach set for a 1 px camera
+    blur, then (``refine``) again at the reach of the blur that gives.
+    Raises :class:`InputError` when the image and the edgels' sizes differ.
     """
     grey = to_grey_levels(image)
     if grey.shape != edgels.index_map.shape:
@@ -74,11 +75,11 @@ def estimate_optics_blur(image: np.ndarray, edgels: Edgels) -> BlurEstimate | No
     first = _pass(grey, edgels, strong, math.sqrt(fixed + 1.0))
     if first is None:
         return None
-    total = math.sqrt(max(fixed, first[0] + fixed))
-    second = _pass(grey, edgels, strong, total)
-    if second is None:
-        return None
-    var, count = second
+    if refine:
+        first = _pass(grey, edgels, strong, math.sqrt(max(fixed, first[0] + fixed)))
+        if first is None:
+            return None
+    var, count = first
     return BlurEstimate(min(MAX_OPTICS_BLUR, math.sqrt(max(var, 0.0))), count)
 
 

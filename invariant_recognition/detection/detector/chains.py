@@ -118,7 +118,9 @@ def fit_chains(
             # Conics facing another on a small share of their points leave those out of the refit (below);
             # the others (a thin ring's two edges, facing each other all round) have them corrected.
             share = np.add.reduceat(np.isfinite(bands).astype(np.float64), offsets[:-1]) / counts
-            bands[np.repeat(share <= FACING_MAX_SHARE, counts)] = np.nan
+            few = np.repeat(share <= FACING_MAX_SHARE, counts)
+            facing = np.isfinite(bands) & few
+            bands[few] = np.nan
             dropped = on_probation[chosen] & (share <= FACING_MAX_SHARE)
             if np.isfinite(bands).any():
                 band_var = builder.band_blur_var()
@@ -132,9 +134,11 @@ def fit_chains(
             assumed[idx] = moved
         union_idx = [np.concatenate([curves[chosen[a]], curves[chosen[b]]]) for a, b in pairs]
         unions = [assumed.take(u, axis=0) for u in union_idx]
-        # Edgels facing another conic across a narrow band are pushed by it: the refits leave them out.
-        facing = near_facing_edges(first.matrices[chosen], moved, edgels.normals.take(idx, axis=0), counts,
-                                   builder.blur_var)
+        # Edgels facing another conic across a narrow band are pushed by it: the refits leave them out
+        # (with the band correction, those of conics that face another on a small share of their points).
+        if bands is None:
+            facing = near_facing_edges(first.matrices[chosen], moved, edgels.normals.take(idx, axis=0), counts,
+                                       builder.blur_var)
         fitted = moved[~facing]
         fitted_offsets = np.concatenate([[0], np.cumsum(np.add.reduceat((~facing).astype(np.int64), offsets[:-1]))])
         union_offsets = fitted_offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)

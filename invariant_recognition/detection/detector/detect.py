@@ -56,7 +56,7 @@ def detect_conics(
     def band_blur() -> float:
         if params.optics_blur_sigma != 0.0:
             return blur_var
-        estimate = estimate_optics_blur(image, edgels)
+        estimate = estimate_optics_blur(image, edgels, refine=False)  # one pass: the push needs no more
         return blur_var if estimate is None else own_var + estimate.sigma**2
 
     builder = Builder(positions, blur_var, params.fit, shape, band_blur)
