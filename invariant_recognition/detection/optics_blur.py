@@ -111,9 +111,23 @@ def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tu
     fixed = edgels.sigma**2 + DISCRETE_VARIANCE
     # A direction whose median reads well below the detector's own smoothing has its
     # contrast misread (other edges within reach on its sides): it says nothing.
-    medians = [m for k in range(_DIRECTIONS) if np.count_nonzero(bins == k) >= _MIN_PER_DIRECTION
-               for m in [float(np.median(sigma_total[bins == k] ** 2))] if m >= _MIN_READ_SHARE * fixed]
+    per_bin, counts = _bin_medians(sigma_total**2, bins, _DIRECTIONS)
+    medians = [float(m) for m, n in zip(per_bin, counts) if n >= _MIN_PER_DIRECTION and m >= _MIN_READ_SHARE * fixed]
     if not medians:
         return None
     var = min(medians) - fixed
     return var, int(np.count_nonzero(ok))
+
+
+def _bin_medians(values: np.ndarray, bins: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Median of ``values`` in each of ``n_bins`` bins (NaN where empty), and the bins' counts: one sort for all."""
+    order = np.lexsort((values, bins))
+    counts = np.bincount(bins, minlength=n_bins)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    ranked = values[order]
+    out = np.full(n_bins, np.nan)
+    full = counts > 0
+    lo = starts[full] + (counts[full] - 1) // 2
+    hi = starts[full] + counts[full] // 2
+    out[full] = 0.5 * (ranked[lo] + ranked[hi])
+    return out, counts

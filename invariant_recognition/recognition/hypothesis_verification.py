@@ -39,7 +39,7 @@ from .hypotheses import Hypothesis
 from .params import RecognitionParams
 from .projective import PairHomography, pair_homographies
 from .rigid import best_non_rigidity, fast_pair_poses, focal_refined_poses, self_calibrated_pair_poses
-from .verification import VerificationParams, conic_distance_px, unexplained_band_partner
+from .verification import VerificationParams, conic_distance_px, polarity_alternates, unexplained_band_partner
 
 __all__ = ["verify", "rigid_poses"]
 
@@ -126,6 +126,9 @@ def verify(
     if params.verification.band_partners and unexplained_band_partner(
             list(correspondences.values()), _projected(model, best.H), conics, shapes, params.verification) is not None:
         return None  # one edge of a band in the image, one outline in the model
+    if params.verification.polarity_alternation and edgels is not None and not polarity_alternates(
+            _projected(model, best.H), edgels, intrinsics, params.verification):
+        return None  # shades that no one-ink print of the model shows
     return Verified(
         hypothesis=hyp,
         model=model,

@@ -69,6 +69,9 @@ __all__ = [
     "conic_set_support",
     "conic_distance_px",
     "unexplained_band_partner",
+    "polarity_alternates",
+    "POLARITY_MIN_SHARE",
+    "POLARITY_CLEAR",
     "BAND_CENTRE_PX",
     "BAND_SHAPE_TOLERANCE",
     "BAND_MIN_GAP_PX",
@@ -87,6 +90,10 @@ BAND_SHAPE_TOLERANCE = 0.25
 #: edge fitted twice; beyond the largest, a wider ring.
 BAND_MIN_GAP_PX = 1.0
 BAND_MAX_GAP_PX = 8.0
+#: Share of a conic's perimeter (arc length) on aligned edgels for its contrast to count
+#: (:func:`polarity_alternates`), and how far from 0 the mean sign must be.
+POLARITY_MIN_SHARE = 0.5
+POLARITY_CLEAR = 0.6
 
 
 @dataclass(frozen=True)
@@ -110,7 +117,11 @@ class VerificationParams:
     counts as the projected one (:func:`conic_set_support`).
     ``band_partners``: a hypothesis is dropped when the image shows a band
     (two concentric, nested edges a few px apart) where its model has one
-    outline (:func:`unexplained_band_partner`).
+    outline (:func:`unexplained_band_partner`).  ``polarity_alternation``:
+    a hypothesis is dropped when the image's contrast across its projected
+    conics does not alternate with their nesting (:func:`polarity_alternates`:
+    labels of one ink, or of tones alternating dark and light, on a uniform
+    card).
     """
 
     search_radius_px: float = 2.5
@@ -124,6 +135,7 @@ class VerificationParams:
     min_rest_support: float = 0.8
     conic_match_px: float = 2.0
     band_partners: bool = True
+    polarity_alternation: bool = True
 
     def __post_init__(self) -> None:
         for name in ("search_radius_px", "sample_spacing_px", "min_axis_px", "conic_match_px"):
@@ -295,6 +307,61 @@ def unexplained_band_partner(
                        for m in projected for d_j in [conic_distance_px(conics[j], m, other)]):
                 return j
     return None
+
+
+def polarity_alternates(
+    projected: Sequence[np.ndarray],
+    edgels: Edgels,
+    intrinsics: Intrinsics | None = None,
+    params: VerificationParams = VerificationParams(),
+) -> bool:
+    """Whether the image's contrast across projected model conics alternates with their nesting, as one ink's does.
+
+    A label printed in one ink (or in tones that alternate, dark around
+    light) on a uniform card has, across each outline, ink on one side and
+    card on the other: going inward through nested outlines the contrast
+    flips at each.  So the sign of the image gradient along a conic's
+    outward normal, times ``(-1)^depth`` (``depth``: how many of the other
+    projected conics contain it), is the same for every conic of a true
+    view; clutter of random shades taken for the label breaks it.  Per
+    conic (3x3, undistorted pixels) the sign is the arc-length-weighted mean
+    over its perimeter samples whose pixel holds an edgel within
+    ``max_angle_deg`` of the normal (either way); a conic with fewer than
+    :data:`POLARITY_MIN_SHARE` of its samples on such edgels, or whose
+    mean is nearer 0 than :data:`POLARITY_CLEAR`, does not count.
+    """
+    index, rows = ellipse_rows(np.array(projected, dtype=float).reshape(-1, 3, 3)) if len(projected) else (
+        np.zeros(0, dtype=np.intp), np.zeros((0, 5)))
+    if len(index) < 2:
+        return True
+    points, normals, weights, counts = _perimeter_samples(rows, params)
+    if intrinsics is not None and intrinsics.has_distortion:
+        points, normals = _distort(points, normals, intrinsics)
+    h, w = edgels.index_map.shape
+    px = np.rint(points).astype(np.intp)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    found = np.full(len(points), -1, dtype=np.intp)
+    found[inside] = edgels.indices_at(px[inside, 0], px[inside, 1])
+    cosine = np.zeros(len(points))
+    hit = found >= 0
+    cosine[hit] = np.einsum("ij,ij->i", edgels.normals[found[hit]], normals[hit])
+    aligned = np.abs(cosine) >= math.cos(math.radians(params.max_angle_deg))
+    owner = np.repeat(np.arange(len(index)), counts)
+    on = np.bincount(owner, weights=weights * aligned, minlength=len(index))
+    total = np.bincount(owner, weights=weights, minlength=len(index))
+    signed = np.bincount(owner, weights=weights * aligned * np.sign(cosine), minlength=len(index))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = signed / on
+    clear = (on >= POLARITY_MIN_SHARE * total) & (np.abs(mean) >= POLARITY_CLEAR)
+    # Nesting: conic l contains conic k when k's centre is inside l and l is the larger.
+    cx, cy, a, b, theta = rows.T
+    dx, dy = cx[None, :] - cx[:, None], cy[None, :] - cy[:, None]  # [l, k]: centre of k from centre of l
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    u, v = (c * dx + s * dy) / a[:, None], (-s * dx + c * dy) / b[:, None]
+    contains = (u * u + v * v < 1.0) & ((a * b)[:, None] > (a * b)[None, :])
+    depth = contains.sum(axis=0)
+    side = np.sign(mean[clear]) * np.where(depth[clear] % 2 == 0, 1.0, -1.0)
+    return bool(len(side) < 2 or np.all(side == side[0]))
 
 
 def conic_distance_px(a: np.ndarray, b: np.ndarray, ellipse_a: Ellipse | None = None, samples: int = 64) -> float:

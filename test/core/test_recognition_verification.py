@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,6 +14,7 @@ from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import InputError
 from invariant_recognition.invariants.concentric import ellipse_shapes
 from invariant_recognition.recognition.verification import (
+    polarity_alternates,
     unexplained_band_partner,
     ConicSupport,
     VerificationParams,
@@ -373,3 +375,40 @@ def test_no_band_partner_for_a_conic_of_another_shape_or_centre() -> None:
     shifted = ellipse_to_matrix(Ellipse(206.0, 150.0, 27.0, 17.0, 0.4))
     conics = [outline, turned, shifted]
     assert unexplained_band_partner([0], [outline], conics, ellipse_shapes(conics)) is None
+
+
+def _two_rings(shade_a: float, shade_b: float) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Two elliptical rings (bands of the given grey levels) on a grey card, and their four edge conics."""
+    rings = [(Ellipse(110.0, 120.0, 40.0, 26.0, 0.3), 0.55, shade_a), (Ellipse(230.0, 120.0, 36.0, 24.0, -0.2), 0.5, shade_b)]
+    img = np.full((240, 340), 128.0)
+    conics = []
+    for outer, k, shade in rings:
+        inner = Ellipse(outer.cx, outer.cy, k * outer.a, k * outer.b, outer.theta)
+        band = (_disk((240, 340), outer) - _disk((240, 340), inner)).clip(0, 1)
+        img = img * (1 - band) + shade * band
+        conics += [ellipse_to_matrix(outer), ellipse_to_matrix(inner)]
+    blurred = cv2.GaussianBlur(img, (0, 0), 1.0) + np.random.default_rng(3).normal(0, 2.0, img.shape)
+    return np.clip(np.rint(blurred), 0, 255).astype(np.uint8), conics
+
+
+def _disk(shape: tuple[int, int], e: Ellipse) -> np.ndarray:
+    """1 inside the ellipse, 0 outside, area-sampled (8x8 per pixel)."""
+    y, x = (np.mgrid[0 : shape[0] * 8, 0 : shape[1] * 8] + 0.5) / 8 - 0.5
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    u, v = (c * (x - e.cx) + s * (y - e.cy)) / e.a, (-s * (x - e.cx) + c * (y - e.cy)) / e.b
+    return (u * u + v * v < 1).reshape(shape[0], 8, shape[1], 8).mean(axis=(1, 3))
+
+
+@pytest.mark.parametrize(("shade_a", "shade_b", "alternates"), [(30.0, 30.0, True), (230.0, 230.0, True),
+                                                                 (30.0, 230.0, False)])
+def test_contrast_across_nested_outlines_alternates_for_one_ink(shade_a: float, shade_b: float,
+                                                                 alternates: bool) -> None:
+    # Two rings of one ink (dark or light on the card) alternate; a dark ring beside a light one does not.
+    img, conics = _two_rings(shade_a, shade_b)
+    assert polarity_alternates(conics, detect_edges(img)) is alternates
+
+
+def test_conics_off_any_edge_do_not_count_for_the_contrast() -> None:
+    img, conics = _two_rings(30.0, 230.0)
+    far = [ellipse_to_matrix(Ellipse(170.0, 215.0, 20.0, 10.0, 0.0))]  # on the blank card
+    assert polarity_alternates(conics[:2] + far, detect_edges(img))
