@@ -51,13 +51,15 @@ class BlurEstimate(NamedTuple):
     n_edgels: int
 
 
-def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True) -> BlurEstimate | None:
+def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True,
+                         max_edgels: int = _MAX_SAMPLED) -> BlurEstimate | None:
     """The camera's blur in ``image`` (grey, as :func:`~.edges.to_grey_levels` takes), from its ``edgels``.
 
     ``edgels``: :func:`~.edges.detect_edges` of the same image.  None when
     fewer than a few dozen strong, isolated edgels are found (a blank or
     busy image).  The contrast is read at a reach set for a 1 px camera
-    blur, then (``refine``) again at the reach of the blur that gives.
+    blur, then (``refine``) again at the reach of the blur that gives, on
+    the ``max_edgels`` strongest edgels.
     Raises :class:`InputError` when the image and the edgels' sizes differ.
     """
     grey = to_grey_levels(image)
@@ -67,8 +69,8 @@ def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True)
     if len(edgels.magnitude) < _MIN_EDGELS:
         return None
     strong = np.flatnonzero(edgels.magnitude >= 2.0 * edgels.thresholds[1] + 10.0 * edgels.noise)
-    if len(strong) > _MAX_SAMPLED:
-        strong = strong[np.argsort(edgels.magnitude[strong])[-_MAX_SAMPLED:]]
+    if len(strong) > max_edgels:
+        strong = strong[np.argsort(edgels.magnitude[strong])[-max_edgels:]]
     if len(strong) < _MIN_EDGELS:
         return None
     fixed = edgels.sigma**2 + DISCRETE_VARIANCE

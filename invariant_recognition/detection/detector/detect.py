@@ -20,6 +20,9 @@ from .straight_ends import trim_straight_ends
 
 __all__ = ["detect_conics"]
 
+#: Strongest edgels the blur of a narrow band's push is estimated from.
+_BAND_BLUR_EDGELS = 400
+
 
 def detect_conics(
     image: np.ndarray, intrinsics: Intrinsics | None = None, params: DetectorParams | None = None
@@ -56,7 +59,8 @@ def detect_conics(
     def band_blur() -> float:
         if params.optics_blur_sigma != 0.0:
             return blur_var
-        estimate = estimate_optics_blur(image, edgels, refine=False)  # one pass: the push needs no more
+        # One pass over a few hundred edgels: the push needs no finer blur.
+        estimate = estimate_optics_blur(image, edgels, refine=False, max_edgels=_BAND_BLUR_EDGELS)
         return blur_var if estimate is None else own_var + estimate.sigma**2
 
     builder = Builder(positions, blur_var, params.fit, shape, band_blur)
