@@ -28,9 +28,9 @@ FACING_REACH_SIGMAS = 6.0
 #: (a thin ring's two edges face each other all round: leaving them out leaves nothing).
 FACING_MAX_SHARE = 0.4
 #: How much shorter (px) than the exactness limit a conic's minor axis may be measured when
-#: it faces another conic across a band: the band's push (:func:`band_push`; about half a
-#: px per edge where the band is as narrow as the smoothing's sigma) moves the inner edge of
-#: a thin ring toward its centre.
+#: it faces another conic across a band: the band's push (:func:`band_push`, taken up to
+#: ``_MAX_PUSH_SIGMAS`` standard deviations of the smoothing per edge) moves the inner edge
+#: of a thin ring toward its centre.
 THIN_BAND_SLACK_PX = 0.5
 #: Variance (px^2) the two-edge gradient profile of a band shows beyond the smoothing across
 #: its edges (Gaussians, pixel area, Sobel pair): the sub-pixel parabola through three
