@@ -37,8 +37,9 @@ DISCRETE_VARIANCE = 0.47
 MAX_OPTICS_BLUR = 3.0
 
 _MIN_EDGELS = 40  # valid edgels below which there is no estimate
-_MAX_SAMPLED = 3000  # strongest edgels examined (the rest add time, not accuracy)
+_MAX_SAMPLED = 1000  # strongest edgels examined (the rest add time, not accuracy)
 _FLATNESS = 0.06  # a side's change over 1 px, as a share of the contrast, at most
+_MIN_READ_SHARE = 0.75  # a direction's median variance below this share of the detector's own is misread
 _DIRECTIONS = 6  # bins of edge direction (over 180 deg) compared
 _MIN_PER_DIRECTION = 20  # edgels a direction's bin needs to count
 
@@ -50,13 +51,16 @@ class BlurEstimate(NamedTuple):
     n_edgels: int
 
 
-def estimate_optics_blur(image: np.ndarray, edgels: Edgels) -> BlurEstimate | None:
+def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True,
+                         max_edgels: int = _MAX_SAMPLED) -> BlurEstimate | None:
     """The camera's blur in ``image`` (grey, as :func:`~.edges.to_grey_levels` takes), from its ``edgels``.
 
     ``edgels``: :func:`~.edges.detect_edges` of the same image.  None when
     fewer than a few dozen strong, isolated edgels are found (a blank or
-    busy image).  Raises :class:`InputError` when the image and the edgels'
-    sizes differ.
+    busy image).  The contrast is read at a reach set for a 1 px camera
+    blur, then (``refine``) again at the reach of the blur that gives, on
+    the ``max_edgels`` strongest edgels.
+    Raises :class:`InputError` when the image and the edgels' sizes differ.
     """
     grey = to_grey_levels(image)
     if grey.shape != edgels.index_map.shape:
@@ -65,19 +69,19 @@ def estimate_optics_blur(image: np.ndarray, edgels: Edgels) -> BlurEstimate | No
     if len(edgels.magnitude) < _MIN_EDGELS:
         return None
     strong = np.flatnonzero(edgels.magnitude >= 2.0 * edgels.thresholds[1] + 10.0 * edgels.noise)
-    if len(strong) > _MAX_SAMPLED:
-        strong = strong[np.argsort(edgels.magnitude[strong])[-_MAX_SAMPLED:]]
+    if len(strong) > max_edgels:
+        strong = strong[np.argsort(edgels.magnitude[strong])[-max_edgels:]]
     if len(strong) < _MIN_EDGELS:
         return None
     fixed = edgels.sigma**2 + DISCRETE_VARIANCE
     first = _pass(grey, edgels, strong, math.sqrt(fixed + 1.0))
     if first is None:
         return None
-    total = math.sqrt(max(fixed, first[0] + fixed))
-    second = _pass(grey, edgels, strong, total)
-    if second is None:
-        return None
-    var, count = second
+    if refine:
+        first = _pass(grey, edgels, strong, math.sqrt(max(fixed, first[0] + fixed)))
+        if first is None:
+            return None
+    var, count = first
     return BlurEstimate(min(MAX_OPTICS_BLUR, math.sqrt(max(var, 0.0))), count)
 
 
@@ -106,9 +110,26 @@ def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tu
     # direction shows the camera's own blur.
     angle = np.arctan2(nrm[ok, 1], nrm[ok, 0]) % np.pi
     bins = np.minimum((angle / (np.pi / _DIRECTIONS)).astype(np.intp), _DIRECTIONS - 1)
-    medians = [float(np.median(sigma_total[bins == k] ** 2)) for k in range(_DIRECTIONS)
-               if np.count_nonzero(bins == k) >= _MIN_PER_DIRECTION]
+    fixed = edgels.sigma**2 + DISCRETE_VARIANCE
+    # A direction whose median reads well below the detector's own smoothing has its
+    # contrast misread (other edges within reach on its sides): it says nothing.
+    per_bin, counts = _bin_medians(sigma_total**2, bins, _DIRECTIONS)
+    medians = [float(m) for m, n in zip(per_bin, counts) if n >= _MIN_PER_DIRECTION and m >= _MIN_READ_SHARE * fixed]
     if not medians:
         return None
-    var = min(medians) - edgels.sigma**2 - DISCRETE_VARIANCE
+    var = min(medians) - fixed
     return var, int(np.count_nonzero(ok))
+
+
+def _bin_medians(values: np.ndarray, bins: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Median of ``values`` in each of ``n_bins`` bins (NaN where empty), and the bins' counts: one sort for all."""
+    order = np.lexsort((values, bins))
+    counts = np.bincount(bins, minlength=n_bins)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    ranked = values[order]
+    out = np.full(n_bins, np.nan)
+    full = counts > 0
+    lo = starts[full] + (counts[full] - 1) // 2
+    hi = starts[full] + counts[full] // 2
+    out[full] = 0.5 * (ranked[lo] + ranked[hi])
+    return out, counts

@@ -20,6 +20,9 @@ from .straight_ends import trim_straight_ends
 
 __all__ = ["detect_conics"]
 
+#: Strongest edgels the blur of a narrow band's push is estimated from.
+_BAND_BLUR_EDGELS = 400
+
 
 def detect_conics(
     image: np.ndarray, intrinsics: Intrinsics | None = None, params: DetectorParams | None = None
@@ -50,8 +53,17 @@ def detect_conics(
     t3 = time.perf_counter()
     measured = positions
     positions = np.array(positions, dtype=np.float64)  # corrected in place for exact conics
-    blur_var = edgels.sigma**2 + 1.0 / 12.0 + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
-    builder = Builder(positions, blur_var, params.fit, shape)
+    own_var = edgels.sigma**2 + 1.0 / 12.0
+    blur_var = own_var + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
+
+    def band_blur() -> float:
+        if params.optics_blur_sigma != 0.0:
+            return blur_var
+        # One pass over a few hundred edgels: the push needs no finer blur.
+        estimate = estimate_optics_blur(image, edgels, refine=False, max_edgels=_BAND_BLUR_EDGELS)
+        return blur_var if estimate is None else own_var + estimate.sigma**2
+
+    builder = Builder(positions, blur_var, params.fit, shape, band_blur)
     fit_chains(edgels, chains, positions, params, builder)
     if params.trim_straight_ends:
         trim_straight_ends(builder, params)
