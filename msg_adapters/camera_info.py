@@ -26,7 +26,7 @@ from std_msgs.msg import Header
 from invariant_recognition.camera import DISTORTION_MODELS, Intrinsics
 from invariant_recognition.errors import CalibrationError
 
-__all__ = ["camera_info_to_intrinsics", "intrinsics_to_camera_info", "is_calibrated"]
+__all__ = ["IntrinsicsCache", "camera_info_to_intrinsics", "intrinsics_to_camera_info", "is_calibrated"]
 
 
 def is_calibrated(msg: CameraInfo) -> bool:
@@ -62,6 +62,51 @@ def camera_info_to_intrinsics(msg: CameraInfo) -> Intrinsics:
         distortion_model=model,
         P=None if not np.any(p) else crop_and_bin @ p,
     )
+
+
+class IntrinsicsCache:
+    """:func:`camera_info_to_intrinsics` of the last calibration seen, kept while it stays the same.
+
+    A camera sends the same calibration with every image, and a node reads
+    it for every frame: :meth:`get` compares the message's calibration
+    fields (size, model, ``D``, ``K``, ``P``, binning, ROI) with the last
+    one's and converts only when they differ.  A calibration that cannot
+    be used raises its CalibrationError again for every message carrying
+    it.  Not thread-safe: one per thread that reads camera_infos.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._intrinsics: Intrinsics | None = None
+        self._error: str | None = None
+
+    def get(self, msg: CameraInfo) -> Intrinsics:
+        """The intrinsics of ``msg``, as :func:`camera_info_to_intrinsics` gives them (same errors)."""
+        key = _calibration_key(msg)
+        if key != self._key:
+            self._key = None
+            try:
+                self._intrinsics, self._error = camera_info_to_intrinsics(msg), None
+            except CalibrationError as exc:
+                self._intrinsics, self._error = None, str(exc)
+            self._key = key
+        if self._error is not None:
+            raise CalibrationError(self._error)
+        assert self._intrinsics is not None
+        return self._intrinsics
+
+
+def _calibration_key(msg: CameraInfo) -> tuple:
+    """Every field of ``msg`` that :func:`camera_info_to_intrinsics` reads, as comparable values."""
+    roi = msg.roi
+    return (int(msg.width), int(msg.height), msg.distortion_model, _number_bytes(msg.d), _number_bytes(msg.k),
+            _number_bytes(msg.p), int(msg.binning_x), int(msg.binning_y), int(roi.x_offset), int(roi.y_offset),
+            int(roi.width), int(roi.height))
+
+
+def _number_bytes(values: object) -> bytes:
+    """The float64 bytes of a message's number array (numpy array, ``array.array`` or list)."""
+    return np.asarray(values, dtype=float).tobytes()
 
 
 def intrinsics_to_camera_info(intr: Intrinsics, header: Header | None = None) -> CameraInfo:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import array as _array
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -44,11 +45,14 @@ POINTFIELD_DTYPES: dict[int, np.dtype] = {
 _DATATYPE_OF = {dtype: code for code, dtype in POINTFIELD_DTYPES.items()}
 
 
-def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None) -> PointCloud2:
+def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None,
+                              is_dense: bool | None = None) -> PointCloud2:
     """A ``PointCloud2`` holding a copy of the table ``array`` (1-D structured).
 
-    ``is_dense`` is True when no float field holds NaN or infinity.  An empty
-    table gives ``width = 0`` and no data (a valid cloud).
+    ``is_dense``: whether no float field holds NaN or infinity, for a caller
+    that knows it from the arrays the table was filled from; None: found
+    from the table.  An empty table gives ``width = 0`` and no data (a valid
+    cloud).
 
     Raises InputError when ``array`` is not a 1-D structured array or has a
     field whose type ``PointField`` cannot describe (e.g. uint64, bool, nested
@@ -57,18 +61,18 @@ def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None) -
     table = np.asarray(array)
     if table.dtype.names is None or table.ndim != 1:
         raise InputError(f"a table must be a 1-D structured array, got shape {table.shape} dtype {table.dtype}")
-    columns: Mapping[str, tuple] = table.dtype.fields or {}
-    fields = [_point_field(name, *columns[name][:2]) for name in table.dtype.names]
-    little = table.dtype.newbyteorder("<")
-    packed = np.ascontiguousarray(table.astype(little, copy=False))
+    layout = _layout_of(table.dtype)
+    packed = np.ascontiguousarray(table.astype(layout.little, copy=False))
     msg = PointCloud2(
         height=1,
         width=len(packed),
-        fields=fields,
+        # New PointField records per message: a cloud's fields may be changed by whoever holds it.
+        fields=[PointField(name=name, offset=offset, datatype=code, count=count)
+                for name, offset, code, count in layout.fields],
         is_bigendian=False,
         point_step=packed.dtype.itemsize,
         row_step=packed.dtype.itemsize * len(packed),
-        is_dense=_is_dense(packed),
+        is_dense=_is_dense(packed, layout.float_fields) if is_dense is None else bool(is_dense),
     )
     data = _array.array("B")
     data.frombytes(packed.view(np.uint8).data)
@@ -76,6 +80,25 @@ def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None) -
     if header is not None:
         msg.header = header
     return msg
+
+
+class _Layout:
+    """What writing a table of one dtype needs: its little-endian dtype, its ``PointField`` values
+    ``(name, offset, datatype, count)`` and the names of its float fields."""
+
+    __slots__ = ("little", "fields", "float_fields")
+
+    def __init__(self, dtype: np.dtype) -> None:
+        columns: Mapping[str, tuple] = dtype.fields or {}
+        self.little = dtype.newbyteorder("<")
+        self.fields = tuple(_point_field(name, *columns[name][:2]) for name in dtype.names or ())
+        self.float_fields = tuple(name for name in dtype.names or () if columns[name][0].base.kind == "f")
+
+
+@lru_cache(maxsize=64)
+def _layout_of(dtype: np.dtype) -> _Layout:
+    """The :class:`_Layout` of ``dtype`` (a node writes a few dtypes, once per message each)."""
+    return _Layout(dtype)
 
 
 def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
@@ -91,16 +114,10 @@ def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
     field name, a count of 0, a field reaching beyond ``point_step``,
     ``row_step < width * point_step``, or ``len(data) != row_step * height``.
     """
-    order: Literal["<", ">"] = ">" if msg.is_bigendian else "<"
     point_step, row_step = int(msg.point_step), int(msg.row_step)
     height, width = int(msg.height), int(msg.width)
-    names: list[str] = []
-    formats: list[np.dtype] = []
-    offsets: list[int] = []
-    for field in msg.fields:
-        names.append(_checked_name(field.name, names))
-        formats.append(_field_format(field, point_step, order))
-        offsets.append(int(field.offset))
+    dtype = _read_dtype(tuple((field.name, int(field.offset), int(field.datatype), int(field.count))
+                              for field in msg.fields), point_step, bool(msg.is_bigendian))
     if row_step < width * point_step:
         raise MessageFormatError(
             f"row_step {row_step} is smaller than width*point_step = {width}*{point_step} = {width * point_step}"
@@ -110,7 +127,6 @@ def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
             f"point cloud data has {len(msg.data)} bytes, expected row_step*height = "
             f"{row_step}*{height} = {row_step * height}"
         )
-    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
     if height * width == 0:
         return np.zeros(0, dtype=dtype.newbyteorder("="))
     buffer = msg.data if isinstance(msg.data, (bytes, bytearray, _array.array)) else bytes(msg.data)
@@ -119,6 +135,21 @@ def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
     else:
         rows = np.ndarray((height, width), dtype=dtype, buffer=buffer, strides=(row_step, point_step)).reshape(-1)
     return rows if rows.dtype.isnative else rows.astype(dtype.newbyteorder("="))
+
+
+@lru_cache(maxsize=64)
+def _read_dtype(fields: tuple[tuple[str, int, int, int], ...], point_step: int, big_endian: bool) -> np.dtype:
+    """The row dtype of a cloud with ``fields`` ``(name, offset, datatype, count)``; MessageFormatError
+    when they do not make one (a stream's clouds share a layout, so it is built once)."""
+    order: Literal["<", ">"] = ">" if big_endian else "<"
+    names: list[str] = []
+    formats: list[np.dtype] = []
+    offsets: list[int] = []
+    for name, offset, datatype, count in fields:
+        names.append(_checked_name(name, names))
+        formats.append(_field_format(name, offset, datatype, count, point_step, order))
+        offsets.append(offset)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
 
 
 def check_fields(table: np.ndarray, layout: np.dtype, required: Sequence[str], what: str) -> tuple[str, ...]:
@@ -150,8 +181,8 @@ def check_fields(table: np.ndarray, layout: np.dtype, required: Sequence[str], w
     return names
 
 
-def _point_field(name: str, dtype: np.dtype, offset: int) -> PointField:
-    """The ``PointField`` describing one field of a table's dtype."""
+def _point_field(name: str, dtype: np.dtype, offset: int) -> tuple[str, int, int, int]:
+    """``(name, offset, datatype, count)`` of the ``PointField`` describing one field of a table's dtype."""
     base, shape = (dtype.base, dtype.shape) if dtype.subdtype is not None else (dtype, ())
     count = int(np.prod(shape)) if shape else 1
     code = _DATATYPE_OF.get(base.newbyteorder("="))
@@ -160,7 +191,7 @@ def _point_field(name: str, dtype: np.dtype, offset: int) -> PointField:
             f"field {name!r} of type {dtype} has no PointField datatype "
             f"(need count >= 1 of {sorted(str(d) for d in _DATATYPE_OF)})"
         )
-    return PointField(name=name, offset=int(offset), datatype=code, count=count)
+    return name, int(offset), code, count
 
 
 def _checked_name(name: str, seen: list[str]) -> str:
@@ -172,28 +203,24 @@ def _checked_name(name: str, seen: list[str]) -> str:
     return name
 
 
-def _field_format(field: PointField, point_step: int, order: Literal["<", ">"]) -> np.dtype:
+def _field_format(name: str, offset: int, datatype: int, count: int, point_step: int,
+                  order: Literal["<", ">"]) -> np.dtype:
     """numpy type of one ``PointField`` in byte order ``order``, checked against ``point_step``."""
-    base = POINTFIELD_DTYPES.get(int(field.datatype))
+    base = POINTFIELD_DTYPES.get(datatype)
     if base is None:
-        raise MessageFormatError(f"point cloud field {field.name!r} has unknown datatype {field.datatype}")
-    count = int(field.count)
+        raise MessageFormatError(f"point cloud field {name!r} has unknown datatype {datatype}")
     if count < 1:
-        raise MessageFormatError(f"point cloud field {field.name!r} has count {count}")
-    end = int(field.offset) + base.itemsize * count
+        raise MessageFormatError(f"point cloud field {name!r} has count {count}")
+    end = offset + base.itemsize * count
     if end > point_step:
         raise MessageFormatError(
-            f"point cloud field {field.name!r} (offset {field.offset}, {count} x {base.name}) "
+            f"point cloud field {name!r} (offset {offset}, {count} x {base.name}) "
             f"ends at byte {end}, beyond point_step {point_step}"
         )
     typed = base.newbyteorder(order) if base.itemsize > 1 else base
     return np.dtype((typed, (count,))) if count > 1 else typed
 
 
-def _is_dense(table: np.ndarray) -> bool:
-    """True when every float field of ``table`` is finite (PointCloud2's ``is_dense``)."""
-    for name in table.dtype.names:
-        column = table[name]
-        if column.dtype.base.kind == "f" and not np.all(np.isfinite(column)):
-            return False
-    return True
+def _is_dense(table: np.ndarray, float_fields: Sequence[str]) -> bool:
+    """True when every float field (``float_fields``) of ``table`` is finite (PointCloud2's ``is_dense``)."""
+    return all(np.isfinite(table[name]).all() for name in float_fields)

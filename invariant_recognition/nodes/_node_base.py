@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
@@ -424,11 +425,60 @@ class _JoiningMultiThreadedExecutor(MultiThreadedExecutor):
         return super().shutdown(timeout_sec)
 
 
-def _events_executor() -> Executor:
-    """rclpy's ``EventsExecutor`` (``rclpy.experimental``, rclpy 7.1.4 and later on Jazzy)."""
+class _QuietSingleThreadedExecutor(SingleThreadedExecutor):
+    """rclpy's ``SingleThreadedExecutor`` without the extra wake-up it gives itself after every callback.
+
+    rclpy's handler triggers the executor's own guard condition when it has
+    taken an entity and again when the callback returns, so that a
+    multi-threaded executor adds the entity (and its callback group) back
+    to the wait set at once.  A single-threaded executor rebuilds its wait
+    set before it waits again anyway, so each trigger only makes that next
+    wait return at once with nothing to do, and the wait set is built in
+    Python a second time for every message.  After each turn (one callback,
+    or a timeout) this executor takes the trigger back with a wait of zero
+    on the guard condition alone.  Nothing is lost by that: a wake-up from
+    another thread in that moment (a node or task added, a shutdown) is
+    read again from the executor's state when the wait set is rebuilt,
+    which is the next thing the executor does (tasks, nodes and the
+    shutdown flag are looked at before each wait), and the package's spin
+    loops wait at most :data:`STOP_POLL_S` at a time.  Should rclpy's wait
+    set not be usable that way, the executor behaves as rclpy's.
+    """
+
+    def __init__(self, *, context: rclpy.Context | None = None) -> None:
+        super().__init__(context=context)
+        self._quiet = True
+
+    def _spin_once_impl(self, timeout_sec: Any = None, wait_condition: Callable[[], bool] = lambda: False) -> None:
+        try:
+            super()._spin_once_impl(timeout_sec, wait_condition)
+        finally:
+            if self._quiet:
+                self._take_own_trigger()
+
+    def _take_own_trigger(self) -> None:
+        """A wait of zero on the executor's guard condition alone, which resets its trigger."""
+        guard, context = self._guard, self._context.handle
+        if guard is None or context is None or self._is_shutdown or not self._context.ok():
+            return
+        try:
+            with guard.handle, context:
+                wait_set = _rclpy.WaitSet(0, 1, 0, 0, 0, 0, context)
+                wait_set.clear_entities()
+                wait_set.add_guard_condition(guard.handle)
+                wait_set.wait(0)
+        except Exception:  # noqa: BLE001 - another rclpy: behave as its executor does
+            if self._is_shutdown or not self._context.ok():
+                return
+            self._quiet = False
+
+
+def _events_executor(*, context: rclpy.Context | None = None) -> Executor:
+    """rclpy's ``EventsExecutor`` (``rclpy.experimental``, rclpy 7.1.4 and later on Jazzy) in ``context``
+    (None: the default one)."""
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
 def _events_available() -> bool:
@@ -445,15 +495,16 @@ EXECUTOR_VARIABLE = "INVARIANT_RECOGNITION_EXECUTOR"
 #: Executors the executables can spin, by name.  Both run every callback on the one thread
 #: that spins (the stages' work runs on their worker threads).  ``events``: rclpy's
 #: EventsExecutor, which waits in C++ and dispatches each ready entity as it comes; ``single``
-#: (the default): rclpy's SingleThreadedExecutor, which rebuilds a wait set of every entity in
-#: Python on each wake-up.  ``events`` costs less CPU per message but rclpy ships it as
+#: (the default): rclpy's SingleThreadedExecutor (:class:`_QuietSingleThreadedExecutor`: without
+#: its extra wake-up after every callback), which rebuilds a wait set of every entity in Python
+#: on each wake-up.  ``events`` costs less CPU per message but rclpy ships it as
 #: experimental, with an open segfault when a subscription or publisher with event callbacks is
 #: destroyed while the graph changes (ros2/rclpy#1644); the recognizer's ``image``
 #: subscription, which comes and goes with ``~/debug_image``'s subscribers, has no event handlers
 #: for that reason.  docs/runtime.md gives the measurements.
-EXECUTORS: dict[str, Callable[[], Executor]] = {
+EXECUTORS: dict[str, Callable[..., Executor]] = {
     "events": _events_executor,
-    "single": SingleThreadedExecutor,
+    "single": _QuietSingleThreadedExecutor,
 }
 
 
@@ -464,8 +515,9 @@ def executor_name() -> str:
     return os.environ.get(EXECUTOR_VARIABLE, "").strip() or "single"
 
 
-def make_executor(name: str | None = None) -> Executor:
-    """A new executor of :data:`EXECUTORS` named ``name`` (None: :func:`executor_name`).
+def make_executor(name: str | None = None, context: rclpy.Context | None = None) -> Executor:
+    """A new executor of :data:`EXECUTORS` named ``name`` (None: :func:`executor_name`) in ``context``
+    (None: rclpy's default context).
 
     Raises InvariantRecognitionError for an unknown name, or ``events`` on
     an rclpy without it.
@@ -478,7 +530,7 @@ def make_executor(name: str | None = None) -> Executor:
     if name == "events" and not _events_available():
         raise InvariantRecognitionError(f"{EXECUTOR_VARIABLE}=events: this rclpy has no "
                                         "rclpy.experimental.EventsExecutor (Jazzy's rclpy 7.1.4 and later); use single")
-    return EXECUTORS[name]()
+    return EXECUTORS[name](context=context)
 
 
 def spin_nodes(nodes: Sequence[Node], stop: threading.Event | None = None, executor: Executor | None = None) -> None:

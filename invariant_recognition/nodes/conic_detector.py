@@ -49,7 +49,7 @@ import numpy as np
 from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
-from msg_adapters.camera_info import camera_info_to_intrinsics
+from msg_adapters.camera_info import IntrinsicsCache
 from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
 from msg_adapters.image import array_to_image, message_to_gray
 from msg_adapters.stamps import header_ns
@@ -121,6 +121,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._worker: Worker[Pair[Image | CompressedImage, CameraInfo]] = Worker(self._kit, "detector", self._process,
                                                                 int(p["queue_size"]))
         self._params = self._detector_params()
+        self._calibration = IntrinsicsCache()  # read on the worker thread only
         p.on_change(self._changed)
         self._conics = self.create_publisher(PointCloud2, "conics", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
         self._edges = self.create_publisher(PointCloud2, "~/edges", output_qos(), qos_overriding_options=overrides(), event_callbacks=publisher_events())
@@ -217,7 +218,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
     def _intrinsics(self, info: CameraInfo, shape: tuple[int, ...]) -> Intrinsics | None:
         """The calibration to use, or None (logged) when it is uncalibrated or for another size."""
         try:
-            intrinsics = camera_info_to_intrinsics(info)
+            intrinsics = self._calibration.get(info)
         except CalibrationError as exc:
             self._kit.note("uncalibrated", f"detecting without calibration (no pose downstream): {exc}")
             return None

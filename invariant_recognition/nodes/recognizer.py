@@ -67,7 +67,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from msg_adapters.camera_info import camera_info_to_intrinsics
+from msg_adapters.camera_info import IntrinsicsCache
 from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgel_rows
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
@@ -192,6 +192,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._joiner = StampJoiner(self._streams, int(p["join_size"]), self.slop_ns(), self.jump_tolerance_ns())
         self._recognition = self._recognition_params()
         self._said_uncalibrated = False
+        self._calibration = IntrinsicsCache()  # read on the worker thread only
         p.on_change(self._changed)
         self._object_cache = ObjectCache()  # the model base's object models, kept across frames
         self._lookup = None if models is not None else self.create_client(
@@ -369,7 +370,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     def _intrinsics(self, info: CameraInfo) -> Intrinsics | None:
         try:
-            return camera_info_to_intrinsics(info)
+            return self._calibration.get(info)
         except CalibrationError as exc:
             self._kit.note("uncalibrated", f"recognising without pose: {exc}")
             return None

@@ -10,7 +10,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.errors import CalibrationError
-from msg_adapters.camera_info import camera_info_to_intrinsics, intrinsics_to_camera_info, is_calibrated
+from msg_adapters.camera_info import IntrinsicsCache, camera_info_to_intrinsics, intrinsics_to_camera_info, is_calibrated
 
 K = np.array([[612.25, 0.5, 321.75], [0.0, 608.5, 238.125], [0.0, 0.0, 1.0]])
 COEFFS = {
@@ -146,3 +146,42 @@ def test_rejects_roi_outside_the_image() -> None:
 def test_rejects_zero_image_size() -> None:
     with pytest.raises(CalibrationError, match="image size must be positive, got 0x0"):
         camera_info_to_intrinsics(_driver_info(width=0, height=0))
+
+
+def _same_intrinsics(a: Intrinsics, b: Intrinsics) -> bool:
+    return ((a.width, a.height, a.distortion_model) == (b.width, b.height, b.distortion_model)
+            and np.array_equal(a.K, b.K) and np.array_equal(a.D, b.D) and np.array_equal(a.P, b.P))
+
+
+@pytest.mark.parametrize("change", [
+    {"k": (K * [[1.0], [1.0], [1.0]] + [[0.0, 0.0, 0.25], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]).ravel()},
+    {"d": [-0.25, 0.08, 0.001, -0.0005, 0.02]},
+    {"p": np.hstack([K, [[-36.5], [0.0], [0.0]]]).ravel()},
+    {"distortion_model": "equidistant", "d": COEFFS["equidistant"]},
+    {"binning_x": 2, "binning_y": 2},
+    {"width": 1280, "height": 960},
+])
+def test_cache_gives_the_conversion_of_each_message_and_sees_every_field_change(change: dict) -> None:
+    cache = IntrinsicsCache()
+    first, second = _driver_info(), _driver_info(**change)
+    for msg in (first, first, second, second, first):  # the same twice, a change, and back
+        assert _same_intrinsics(cache.get(msg), camera_info_to_intrinsics(msg))
+    assert not _same_intrinsics(camera_info_to_intrinsics(first), camera_info_to_intrinsics(second))
+
+
+def test_cache_sees_a_roi_change() -> None:
+    cache = IntrinsicsCache()
+    full, window = _driver_info(), _driver_info()
+    window.roi.x_offset, window.roi.y_offset, window.roi.width, window.roi.height = 64, 32, 320, 240
+    assert cache.get(full).width == 640
+    got = cache.get(window)
+    assert (got.width, got.height) == (320, 240) and _same_intrinsics(got, camera_info_to_intrinsics(window))
+
+
+def test_cache_raises_for_every_uncalibrated_message_then_converts_a_calibrated_one() -> None:
+    cache = IntrinsicsCache()
+    uncalibrated = _driver_info(k=np.zeros(9))
+    for _ in range(3):
+        with pytest.raises(CalibrationError, match="uncalibrated"):
+            cache.get(uncalibrated)
+    assert _same_intrinsics(cache.get(_driver_info()), camera_info_to_intrinsics(_driver_info()))

@@ -33,7 +33,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.nodes._node_base import EXECUTORS, BackgroundSpin, executor_name
+from invariant_recognition.nodes._node_base import EXECUTORS, BackgroundSpin, executor_name, make_executor
 from invariant_recognition.render import RenderSettings, model_specs, render_frame, still_scenes
 from msg_adapters.camera_info import intrinsics_to_camera_info
 from msg_adapters.image import array_to_image
@@ -49,17 +49,12 @@ def production_executor(context: rclpy.Context) -> Executor:
     """An executor in ``context`` of the kind the one-process pipeline spins (``make_executor``'s choice).
 
     That is :func:`~invariant_recognition.nodes._node_base.executor_name`:
-    rclpy's single-threaded executor unless ``INVARIANT_RECOGNITION_EXECUTOR``
-    says ``events``.  ``make_executor`` itself builds in the default context,
-    which the rigs do not use.
+    the package's single-threaded executor unless ``INVARIANT_RECOGNITION_EXECUTOR``
+    says ``events``, in the rig's own context.
     """
     name = executor_name()
     assert name in EXECUTORS, f"{name!r} names no executor of the package"
-    if name == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
+    return make_executor(name, context=context)
 
 
 def header(stamp_ns: int, frame_id: str = "camera_optical_frame") -> Header:
