@@ -63,7 +63,7 @@ from invariant_recognition.detection.detector import FittedConic
 from invariant_recognition.detection.edges import Edgels
 from invariant_recognition.errors import GeometryError, MessageFormatError
 
-from .pointcloud import check_fields, pointcloud2_to_structured, structured_to_pointcloud2
+from .pointcloud import CloudMessage, check_fields, pointcloud2_to_structured, structured_to_pointcloud2
 
 __all__ = [
     "CONIC_DTYPE",
@@ -132,7 +132,7 @@ def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) 
     return structured_to_pointcloud2(table, header)
 
 
-def pointcloud2_to_conics(msg: PointCloud2) -> list[FittedConic]:
+def pointcloud2_to_conics(msg: CloudMessage) -> list[FittedConic]:
     """The fitted conics of a ``conics`` cloud; MessageFormatError naming the bad row."""
     table = pointcloud2_to_structured(msg)
     names = check_fields(table, CONIC_DTYPE, (*_COEFFICIENTS, "rms", "support", "curve_id"), "conics")
@@ -206,7 +206,7 @@ class EdgelRows:
                                 (math.nan, math.nan), math.nan)
 
 
-def pointcloud2_to_edgel_rows(msg: PointCloud2) -> EdgelRows:
+def pointcloud2_to_edgel_rows(msg: CloudMessage) -> EdgelRows:
     """The checked rows of an ``~/edges`` cloud (what needs no image size).
 
     Raises MessageFormatError for missing fields or non-finite positions or
@@ -225,7 +225,7 @@ def pointcloud2_to_edgel_rows(msg: PointCloud2) -> EdgelRows:
     return EdgelRows(positions, normals, np.asarray(table["magnitude"], dtype=float), pixels)
 
 
-def pointcloud2_to_edgels(msg: PointCloud2, image_shape: tuple[int, int]) -> Edgels:
+def pointcloud2_to_edgels(msg: CloudMessage, image_shape: tuple[int, int]) -> Edgels:
     """The :class:`Edgels` of an ``~/edges`` cloud for an image of ``image_shape = (h, w)`` px.
 
     :func:`pointcloud2_to_edgel_rows` then :meth:`EdgelRows.edgels`

@@ -39,7 +39,7 @@ from std_msgs.msg import Header
 from invariant_recognition.invariants.descriptor import MAX_FEATURES, MAX_VALUES, Descriptor, DescriptorKind
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError
 
-from .pointcloud import check_fields, pointcloud2_to_structured, structured_to_pointcloud2
+from .pointcloud import CloudMessage, check_fields, pointcloud2_to_structured, structured_to_pointcloud2
 
 __all__ = ["DESCRIPTOR_DTYPE", "UNUSED_FEATURE", "descriptors_to_pointcloud2", "pointcloud2_to_descriptors"]
 
@@ -86,7 +86,7 @@ def descriptors_to_pointcloud2(header: Header | None, descriptors: Sequence[Desc
     return structured_to_pointcloud2(table, header)
 
 
-def pointcloud2_to_descriptors(msg: PointCloud2) -> list[Descriptor]:
+def pointcloud2_to_descriptors(msg: CloudMessage) -> list[Descriptor]:
     """The descriptors of a ``descriptors`` cloud; MessageFormatError naming the bad row."""
     table = pointcloud2_to_structured(msg)
     names = check_fields(table, DESCRIPTOR_DTYPE, _REQUIRED, "descriptors")

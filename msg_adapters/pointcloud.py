@@ -21,7 +21,7 @@ from __future__ import annotations
 import array as _array
 from collections.abc import Mapping, Sequence
 from functools import lru_cache
-from typing import Literal
+from typing import Literal, TypeAlias
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
@@ -29,7 +29,13 @@ from std_msgs.msg import Header
 
 from invariant_recognition.errors import InputError, MessageFormatError
 
-__all__ = ["POINTFIELD_DTYPES", "structured_to_pointcloud2", "pointcloud2_to_structured", "check_fields"]
+from .cloud_cdr import CloudView
+
+#: What the readers take: a ``PointCloud2``, or a :class:`~msg_adapters.cloud_cdr.CloudView` of one
+#: read from its serialised bytes.
+CloudMessage: TypeAlias = "PointCloud2 | CloudView"
+
+__all__ = ["POINTFIELD_DTYPES", "CloudMessage", "structured_to_pointcloud2", "pointcloud2_to_structured", "check_fields"]
 
 #: ``PointField`` datatype constant -> numpy element type (native byte order).
 POINTFIELD_DTYPES: dict[int, np.dtype] = {
@@ -101,14 +107,15 @@ def _layout_of(dtype: np.dtype) -> _Layout:
     return _Layout(dtype)
 
 
-def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
+def pointcloud2_to_structured(msg: CloudMessage) -> np.ndarray:
     """The rows of ``msg`` as a 1-D structured array (``height * width`` rows, row-major).
 
     The dtype has one field per ``PointField`` (a sub-array of shape
     ``(count,)`` when ``count > 1``) at its offset, and ``itemsize =
-    point_step``.  Zero-copy (a writable view on ``msg.data``) when rows are
-    not padded and the data are in native byte order; copies otherwise, and
-    always returns native byte order.
+    point_step``.  Zero-copy (a view on ``msg.data``, read-only for a
+    :class:`~msg_adapters.cloud_cdr.CloudView`) when rows are not padded and
+    the data are in native byte order; copies otherwise, and always returns
+    native byte order.
 
     Raises MessageFormatError for an unknown datatype, a duplicate or empty
     field name, a count of 0, a field reaching beyond ``point_step``,
@@ -129,7 +136,7 @@ def pointcloud2_to_structured(msg: PointCloud2) -> np.ndarray:
         )
     if height * width == 0:
         return np.zeros(0, dtype=dtype.newbyteorder("="))
-    buffer = msg.data if isinstance(msg.data, (bytes, bytearray, _array.array)) else bytes(msg.data)
+    buffer = msg.data if isinstance(msg.data, (bytes, bytearray, memoryview, _array.array)) else bytes(msg.data)
     if row_step == width * point_step:
         rows = np.frombuffer(buffer, dtype=dtype, count=height * width)
     else:

@@ -16,7 +16,10 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
-from ..errors import InvariantRecognitionError
+from msg_adapters.cloud_cdr import read_cloud
+from msg_adapters.pointcloud import CloudMessage
+
+from ..errors import InvariantRecognitionError, MessageFormatError
 from ._node_base import LifecycleGate, NodeKit
 
 if TYPE_CHECKING:  # the node classes put this mixin before LifecycleGate and rclpy's LifecycleNode
@@ -160,6 +163,15 @@ class WorkerNode(_NodeBases):
 
     def slop_ns(self) -> int:
         return int(round(float(self._kit.params["slop"]) * 1e9))
+
+    def read_cloud(self, serialized: bytes, stream: str) -> CloudMessage | None:
+        """The cloud a raw subscription of ``stream`` received (:func:`msg_adapters.cloud_cdr.read_cloud`), or
+        None (refused, counted ``<stream>.unreadable`` with the reason) for bytes that do not hold one."""
+        try:
+            return read_cloud(serialized)
+        except MessageFormatError as exc:
+            self._kit.reject(f"{stream}.unreadable", f"refused a {stream} message: {exc}")
+            return None
 
     def admit_cloud(self, msg, stream: str) -> bool:
         """False (refused, counted ``<stream>.too_large`` with the reason) for a cloud over ``max_cloud_bytes``."""

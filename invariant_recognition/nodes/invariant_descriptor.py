@@ -1,7 +1,8 @@
 """The ``invariant_descriptor`` node: ``conics`` → ``descriptors``.
 
 Input (reliable, the detector's product): ``conics`` (``sensor_msgs/PointCloud2``,
-:mod:`msg_adapters.conics`).  Output (reliable, volatile, overridable):
+:mod:`msg_adapters.conics`), read from its serialised bytes
+(:mod:`msg_adapters.cloud_cdr`).  Output (reliable, volatile, overridable):
 ``descriptors`` (``PointCloud2``, :mod:`msg_adapters.descriptors`) under the
 same header (the image's stamp and frame_id), computed by
 :func:`invariant_recognition.frame.describe` — the descriptor stage of the
@@ -27,6 +28,7 @@ from sensor_msgs.msg import PointCloud2
 
 from msg_adapters.conics import pointcloud2_to_conics
 from msg_adapters.descriptors import descriptors_to_pointcloud2
+from msg_adapters.pointcloud import CloudMessage
 
 from ..frame import FrameParams, describe
 from ._direct import DirectFrame
@@ -68,29 +70,31 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
         super().__init__(name, **kwargs)
         self._kit = NodeKit(self, PARAMS)
         self._downstream = downstream
-        self._worker: Worker[PointCloud2 | DirectFrame] = Worker(self._kit, "descriptor", self._process,
+        self._worker: Worker[CloudMessage | DirectFrame] = Worker(self._kit, "descriptor", self._process,
                                                                  int(self._kit.params["queue_size"]))
         self._kit.params.on_change(self._changed)
         self._descriptors_pub = self.create_publisher(PointCloud2, "descriptors", output_qos(),
                                                   qos_overriding_options=overrides(), event_callbacks=publisher_events())
         if downstream is None:
+            # Raw: the cloud is read from its serialised bytes (msg_adapters.cloud_cdr), its data not copied.
             self.create_subscription(PointCloud2, "conics", self._on_conics, stage_input_qos(),
                                      qos_overriding_options=overrides(),
-                                     event_callbacks=subscription_events())
+                                     event_callbacks=subscription_events(), raw=True)
         self.autostart(bool(self._kit.params["autostart"]))
 
     def _changed(self, changed: dict) -> None:
         if "queue_size" in changed:
             self._worker.capacity = int(changed["queue_size"])
 
-    def _on_conics(self, msg: PointCloud2) -> None:
+    def _on_conics(self, serialized: bytes) -> None:
         if not self.admit(self._kit):
             return
         self._kit.count("received.conics")
-        if self.admit_cloud(msg, "conics"):
+        msg = self.read_cloud(serialized, "conics")
+        if msg is not None and self.admit_cloud(msg, "conics"):
             self._worker.submit(msg)
 
-    def _process(self, item: PointCloud2 | DirectFrame) -> None:
+    def _process(self, item: CloudMessage | DirectFrame) -> None:
         start = time.perf_counter()
         conics = item.conics if isinstance(item, DirectFrame) else pointcloud2_to_conics(item)
         t_parse = time.perf_counter()

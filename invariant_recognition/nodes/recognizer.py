@@ -5,7 +5,8 @@ Inputs: ``descriptors`` and ``conics`` (``PointCloud2``,
 ``verify_with_edges`` (the default) — ``conic_detector/edges``, the
 detector's ``~/edges`` cloud (remap ``edges`` if the detector runs under
 another name), all reliable (the stages' own products: a frame needs every
-part); ``camera_info`` with sensor-data QoS.  The parts of one frame carry the
+part; the three clouds are read from their serialised bytes,
+:mod:`msg_adapters.cloud_cdr`); ``camera_info`` with sensor-data QoS.  The parts of one frame carry the
 image's stamp and are joined by it (:class:`~._joiner.StampJoiner`, a
 buffer of ``join_size`` frames); the camera_info nearest in stamp within
 ``slop`` seconds is used.  Complete frames wait for recognition in a queue
@@ -55,6 +56,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from typing import Any
 
 from diagnostic_msgs.srv import AddDiagnostics
 from geometry_msgs.msg import PoseArray
@@ -72,6 +74,7 @@ from msg_adapters.conics import pointcloud2_to_conics, pointcloud2_to_edgel_rows
 from msg_adapters.descriptors import pointcloud2_to_descriptors
 from msg_adapters.detections import detections_to_markers, detections_to_pose_array, detections_to_string
 from msg_adapters.image import array_to_image, message_to_gray
+from msg_adapters.pointcloud import CloudMessage
 from msg_adapters.stamps import header_ns
 
 from ..camera import Intrinsics
@@ -208,14 +211,14 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if not direct:
             self.create_subscription(PointCloud2, "descriptors", lambda m: self._on_part("descriptors", m),
                                      stage_input_qos(), qos_overriding_options=overrides(),
-                                     event_callbacks=subscription_events())
+                                     event_callbacks=subscription_events(), raw=True)
             self.create_subscription(PointCloud2, "conics", lambda m: self._on_part("conics", m),
                                      stage_input_qos(), qos_overriding_options=overrides(),
-                                     event_callbacks=subscription_events())
+                                     event_callbacks=subscription_events(), raw=True)
             if self._with_edges:
                 self.create_subscription(PointCloud2, "conic_detector/edges", lambda m: self._on_part("edges", m),
                                          stage_input_qos(), qos_overriding_options=overrides(),
-                                         event_callbacks=subscription_events())
+                                         event_callbacks=subscription_events(), raw=True)
             self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, input_qos(),
                                      qos_overriding_options=overrides(),
                                      event_callbacks=subscription_events())
@@ -252,11 +255,12 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
 
     # --- inputs ------------------------------------------------------------------------
 
-    def _on_part(self, stream: str, msg: PointCloud2) -> None:
+    def _on_part(self, stream: str, serialized: Any) -> None:  # bytes: a raw subscription
         if not self.admit(self._kit):
             return
         self._kit.count(f"received.{stream}")
-        if not self.admit_cloud(msg, stream):
+        msg = self.read_cloud(serialized, stream)
+        if msg is None or not self.admit_cloud(msg, stream):
             return
         part = _Part.read(stream, msg)  # now, while the frame's other parts are still being made
         with self._join_lock:
@@ -407,7 +411,7 @@ class _Part:
     }
 
     @classmethod
-    def read(cls, stream: str, msg: PointCloud2) -> "_Part":
+    def read(cls, stream: str, msg: CloudMessage) -> "_Part":
         try:
             return cls(msg.header, cls._READERS[stream](msg))
         except Exception as exc:  # noqa: BLE001 - raised again, and classified, by the worker (see value)
