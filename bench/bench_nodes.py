@@ -39,7 +39,10 @@ CPU time all the processes spend per image in the replay at ``--rate`` as a
 ratio to its CPU time per frame (targets: CPU <= 1.3x, no drops, p95
 latency <= 2x its median).  That CPU time is also split by thread: the one
 that spins the executor (callbacks, wake-ups), the others (the stages'
-workers) and Fast DDS's.
+workers) and Fast DDS's; and, as a dropped frame costs less than a
+processed one, it is also given per image that got its detections (with
+drops an upper bound of a frame's cost, the figure per image sent a lower
+one).
 Also measured in this process: ``process_frame`` on each frame after 0.2 s
 asleep against the same frame at once after it, the price of waiting
 between frames that the nodes pay at low rates.
@@ -354,6 +357,17 @@ def _bench_setup(setup: str, frames, database: Path, args, baseline_ms: float, b
         print(f"[{setup}] of which per thread (ms per image; main: spins the executor, other: workers and pools, "
               "dds: Fast DDS): " + "; ".join(f"{name} " + ", ".join(f"{kind} {ms:.1f}" for kind, ms in kinds.items())
                                               for name, kinds in run_threads.items()))
+        # A dropped frame costs less than a processed one, so with drops the figure per image sent
+        # understates the cost of a frame, and the same CPU per image that got its detections, which
+        # also counts what the dropped ones cost, overstates it: the two bound it.
+        done = max(1, len(run.published) - run.dropped)
+        per_done = total_cpu * len(run.published) / done
+        out["replay"]["cpu_total_ms_per_detected_image"] = per_done
+        print(f"[{setup}] CPU per image that got its detections ({done} of {len(run.published)}; with drops an "
+              "upper bound, the figure per image sent a lower one): total "
+              f"{per_done:.1f} ms = {per_done / baseline_cpu_ms:.2f}x process_frame's; executor threads "
+              + ", ".join(f"{name} {kinds['main'] * len(run.published) / done:.1f}" for name, kinds in run_threads.items())
+              + " ms")
         print(f"[{setup}] targets at {args.rate:g} Hz: CPU {total_cpu / baseline_cpu_ms:.2f}x (<= 1.3x), "
               f"dropped {run.dropped} (0), p95 latency {p95 / baseline_ms:.2f}x process_frame's median (<= 2x)")
         sustained, sustained_cpu = 0.0, {}
