@@ -441,7 +441,8 @@ class _QuietSingleThreadedExecutor(SingleThreadedExecutor):
     read again from the executor's state when the wait set is rebuilt,
     which is the next thing the executor does (tasks, nodes and the
     shutdown flag are looked at before each wait), and the package's spin
-    loops wait at most :data:`STOP_POLL_S` at a time.  Should rclpy's wait
+    loops (:func:`spin_nodes` with a stop event, :class:`BackgroundSpin`)
+    wait at most :data:`STOP_POLL_S` at a time.  Should rclpy's wait
     set not be usable that way, the executor behaves as rclpy's.
     """
 
