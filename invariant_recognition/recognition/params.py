@@ -98,6 +98,14 @@ class RecognitionParams:
       (:func:`.rigid.best_non_rigidity`, in [0, 1]) gets no pose (pairs with
       a repeated pencil eigenvalue exempt); loose, because thin ellipses at
       high slant come out far from rigid and the residual decides them.
+    - ``max_rigidity_error_px``: with calibration, a metric hypothesis that
+      passed the projective screen is rejected without a pose, and counts
+      as a failed pose against ``max_failed_poses``, when its best pair's
+      non-rigidity times the semi-minor axis (px) of the thinner of its two
+      image conics exceeds this: the non-rigidity that fitting errors of a
+      fraction of a pixel give a conic of that size, in pixels; a thin
+      ellipse may be far from rigid, a conic several pixels wide that is so
+      is no view of the model.
     - ``fast_pose_accept_px``: with ``refine_pose``, the pose comes from the
       pair's own homographies refined (:func:`.rigid.fast_pair_poses`) when
       that leaves at most this RMS (px), otherwise from the full solver;
@@ -143,6 +151,7 @@ class RecognitionParams:
     max_pose_residual_px: float = 0.25
     max_self_calibrated_residual_px: float = 0.25
     max_non_rigidity: float = 0.6
+    max_rigidity_error_px: float = 2.0
     fast_pose_accept_px: float = 0.1
     fast_pose_give_up_px: float = 0.3
     closed_form_give_up_px: float = 1.5
@@ -166,7 +175,7 @@ class RecognitionParams:
             raise InputError(f"model_tolerance_floor must be a fraction in (0, 1], got {self.model_tolerance_floor!r}")
         for name in ("max_pose_residual_px", "max_self_calibrated_residual_px", "fast_pose_accept_px",
                      "unpolished_give_up_px", "alternative_residual_px", "focal_consensus_floor_px",
-                     "closed_form_give_up_px"):
+                     "closed_form_give_up_px", "max_rigidity_error_px"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive (pixels), got {getattr(self, name)!r}")
         if not self.fast_pose_give_up_px >= self.fast_pose_accept_px:

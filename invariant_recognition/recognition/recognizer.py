@@ -75,7 +75,10 @@ projective score (the cheap edge test: at most ``screen_max_samples``
 samples per conic, measured as the order reaches the hypothesis) less
 non-rigidity and less ``_DISTANCE_WEIGHT`` times the lookup distance, until
 ``max_pose_solves`` poses have been solved or ``max_failed_poses`` of them
-gave no detection: the cost of a frame is bounded whatever its clutter,
+gave no detection (with calibration, a hypothesis whose non-rigidity stands
+for more than ``max_rigidity_error_px`` of image error on its thinner conic,
+:func:`.screening.rigidity_error_px`, is rejected in place of its pose and
+counts as a failed one): the cost of a frame is bounded whatever its clutter,
 and a frame's true labels, which come first in that order, leave the
 budget to the clutter that follows them.
 
@@ -121,7 +124,7 @@ from .hypotheses import best_hypotheses
 from .hypothesis_verification import verify
 from .matching import frame_matches, worth_verifying_kind
 from .params import RecognitionParams
-from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places
+from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places, rigidity_error_px
 
 __all__ = ["ModelSource", "Detection", "recognize_descriptors"]
 
@@ -302,12 +305,16 @@ def _recognized(
     verified = []
     explained: dict[int, int] = {}
     budget = PoseBudget(params)
-    for hyp, model, projective, solutions, _ in queue:
+    for screened in queue:
+        hyp, model, projective, solutions, _ = screened
         if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
                                          for i in hyp.correspondences.values()):
             continue
         if budget.spent(work):
             break  # the frame's budget: the hypotheses left are the weakest
+        if intrinsics is not None and rigidity_error_px(screened, shapes.minor, params) > params.max_rigidity_error_px:
+            budget.count(True, False)  # rejected in place of its pose, which would fail
+            continue
         work.verified += 1
         posed = work.pose_solves
         with clock("verification"):

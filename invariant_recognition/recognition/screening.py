@@ -26,7 +26,7 @@ from .params import RecognitionParams
 from .projective import PairHomography
 from .rigid import non_rigidities
 
-__all__ = ["RIGIDITY_SHORTLIST", "PoseBudget", "ScreenQueue", "rigid_places", "non_rigidity"]
+__all__ = ["RIGIDITY_SHORTLIST", "PoseBudget", "ScreenQueue", "rigid_places", "non_rigidity", "rigidity_error_px"]
 
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
 #: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
@@ -54,9 +54,28 @@ class PoseBudget:
         return work.pose_solves >= self._params.max_pose_solves or self.failed >= self._params.max_failed_poses
 
     def count(self, posed: bool, accepted: bool) -> None:
-        """Record one verification: whether it solved a pose, and whether it gave a detection."""
+        """Record one verification: whether it solved a pose (or was rejected in its place, see
+        :func:`rigidity_error_px`), and whether it gave a detection."""
         if posed and not accepted:
             self.failed += 1
+
+
+def rigidity_error_px(screened: Screened, minor: np.ndarray, params: RecognitionParams) -> float:
+    """With calibration, the pixels of image error that a screened hypothesis' lack of rigidity stands for: its
+    best pair's non-rigidity times the semi-minor axis (px) of the thinner of that pair's image conics
+    (``minor``: per image conic, NaN for one that is not an ellipse).
+
+    0 for a hypothesis whose verification would solve no pose anyway: of a model that is not metric, of a best
+    pair that fixes no unique homography (or has none), or below the projective screen's
+    ``projective_min_score``.  The rigidity of a view fitted to a fraction of a pixel departs from 0 by about
+    that fraction over the conic's size, so a thin ellipse may be far from rigid, a wide one not.
+    """
+    hyp, model, projective, solutions, value = screened
+    if (not model.is_metric or not solutions or solutions[0].degenerate or not projective
+            or max(item.score for item in projective) < params.projective_min_score):
+        return 0.0
+    thinnest = float(np.min(minor[list(hyp.matches[0].image_pair)]))
+    return value * thinnest if math.isfinite(thinnest) else 0.0
 
 
 class ScreenQueue:

@@ -526,3 +526,69 @@ def test_a_model_keeps_only_its_nearest_matches() -> None:
     kept = nearest_per_model(matches, 2)
     assert [(m.model_id, m.distance) for m in kept] == [(1, 0.1), (2, 2.5), (1, 0.5), (2, 0.3)]
     assert nearest_per_model(matches, 3) == matches
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_rigidity_error_limit_must_be_positive(value: float) -> None:
+    with pytest.raises(InputError, match="max_rigidity_error_px"):
+        RecognitionParams(max_rigidity_error_px=value)
+
+
+def _screened_view(stretch: float):
+    """pair_05 seen face-on at 0.5 m through ``K [stretch r1, r2, t]`` (``stretch`` 1: a rigid view), screened
+    against its own exact image conics; with the thinner image conic's semi-minor axis (px)."""
+    from invariant_recognition.recognition.candidates import Screened, candidates_of, score_all
+    from invariant_recognition.recognition.hypotheses import Hypothesis, Match
+    from invariant_recognition.recognition.screening import non_rigidity
+
+    model = model_from_spec(model_specs("pair_05")[0], tolerance=TOLERANCE)
+    H = homography_from_pose(K, np.eye(3), np.array([0.01, -0.02, 0.5]), 1e-3) @ np.diag([stretch, 1.0, 1.0])
+    image = [transform_conic(c, H) for c in model.conics]
+    match = Match(0, "pair_05", (0, 1), (0, 1), 0.1, (0.0, 0.0))
+    hyp = Hypothesis(0, "pair_05", match.correspondences, (match,))
+    solutions = pair_homographies(tuple(model.conics), tuple(image))
+    params = RecognitionParams()
+    projective = score_all(candidates_of(model, solutions), model, image, INTRINSICS, None, params)
+    screened = Screened(hyp, model, projective, solutions, non_rigidity([solutions], INTRINSICS)[0])
+    minor = min(min(matrix_to_ellipse(c).a, matrix_to_ellipse(c).b) for c in image)
+    return screened, np.array([min(matrix_to_ellipse(c).a, matrix_to_ellipse(c).b) for c in image]), minor
+
+
+def test_rigidity_error_is_the_non_rigidity_in_pixels_of_the_thinner_conic() -> None:
+    """A face-on view stretched 2x along one plane axis has non-rigidity (2 - 1) / (2 + 1) = 1/3 exactly
+    (the singular values of the first two columns of K^-1 H); its rigidity error is that times the thinner
+    image conic's semi-minor axis, and a rigid view's is 0."""
+    from invariant_recognition.recognition.screening import rigidity_error_px
+
+    params = RecognitionParams()
+    rigid, minors, _ = _screened_view(1.0)
+    assert max(item.score for item in rigid.projective) >= params.projective_min_score
+    assert rigidity_error_px(rigid, minors, params) < 1e-6
+    stretched, minors, thinnest = _screened_view(2.0)
+    assert stretched.non_rigidity == pytest.approx(1 / 3, abs=1e-6)
+    assert max(item.score for item in stretched.projective) >= params.projective_min_score
+    assert rigidity_error_px(stretched, minors, params) == pytest.approx(thinnest / 3, rel=1e-6)
+    assert thinnest / 3 > params.max_rigidity_error_px  # such a view is rejected without a pose
+
+
+def test_no_rigidity_error_where_no_pose_would_be_solved() -> None:
+    """Below the projective screen's limit, or for a model that is not metric, verification solves no pose:
+    the rigidity error is 0 there, so the hypothesis does not count against the failed poses."""
+    from invariant_recognition.recognition.screening import rigidity_error_px
+
+    params = RecognitionParams()
+    stretched, minors, _ = _screened_view(2.0)
+    weak = stretched._replace(projective=[item._replace(score=0.4) for item in stretched.projective])
+    assert rigidity_error_px(weak, minors, params) == 0.0
+    image_frame = stretched._replace(model=replace(stretched.model, frame="image"))
+    assert not image_frame.model.is_metric
+    assert rigidity_error_px(image_frame, minors, params) == 0.0
+
+
+def test_the_rigidity_error_limit_changes_no_detection_here(frame, base, calibrated) -> None:
+    """The fixture's true labels are rigid views of conics several pixels wide: without the limit the same
+    detections, with at least as many poses solved."""
+    unlimited = FrameParams(recognition=RecognitionParams(max_rigidity_error_px=math.inf))
+    result = process_frame(frame.image, INTRINSICS, base, unlimited)
+    assert [(d.label, d.conics) for d in result.detections] == [(d.label, d.conics) for d in calibrated.detections]
+    assert result.counts.pose_solves >= calibrated.counts.pose_solves
