@@ -191,21 +191,22 @@ class _Ranked:
         ordered = sorted(matches, key=attrgetter("distance"))
         kernel = _switch.active
         if kernel is not None and ordered and _fits_kernel(ordered, range(len(ordered))):
-            # The kernel groups every match; a group of one match is a hypothesis of its own, made when picked.
-            alone, made, groups = _grouped_all(kernel, ordered)
+            # The kernel groups every match; a group of one match is a hypothesis of its own, made when picked,
+            # and so is a group of several: only its summary is made here.
+            alone, groups = _grouped_all(kernel, ordered)
         else:
             # A match that agrees with no other match sharing one of its correspondences can join no group: it is
             # a hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
             isolated = _isolated(ordered)
             alone = [k for k, flag in enumerate(isolated) if flag]
-            made, groups = _grouped(ordered, [k for k, flag in enumerate(isolated) if not flag])
+            groups = _summary_of(*_grouped(ordered, [k for k, flag in enumerate(isolated) if not flag]))
         lone = self._alone = [ordered[k] for k in alone]
         self._groups = groups
-        self.model = np.array([m.model_id for m in lone] + [h.model_id for h in groups], dtype=np.int64)
-        self.ratio_only = np.array([m.ratio_only for m in lone] + [h.ratio_only for h in groups], dtype=bool)
-        self.triangles = np.array([0] * len(lone) + [h.triangles for h in groups], dtype=np.int64)
-        self.distance = np.array([m.distance for m in lone] + [h.distance for h in groups], dtype=float)
-        self.made = np.array(alone + made, dtype=np.int64)
+        self.model = np.concatenate([np.array([m.model_id for m in lone], dtype=np.int64), groups.model])
+        self.ratio_only = np.concatenate([np.array([m.ratio_only for m in lone], dtype=bool), groups.ratio_only])
+        self.triangles = np.concatenate([np.zeros(len(lone), dtype=np.int64), groups.triangles])
+        self.distance = np.concatenate([np.array([m.distance for m in lone], dtype=float), groups.distance])
+        self.made = np.concatenate([np.array(alone, dtype=np.int64), groups.made])
 
     def order(self) -> np.ndarray:
         """The hypotheses strongest first: most triangles, then distance, then in the order they were made."""
@@ -221,7 +222,7 @@ class _Ranked:
                 out.append(Hypothesis(m.model_id, m.label, {m.model_pair[0]: m.image_pair[0],
                                                             m.model_pair[1]: m.image_pair[1]}, (m,)))
             else:
-                out.append(groups[k - len(lone)])
+                out.append(groups.build(k - len(lone)))
         return out
 
 
@@ -398,22 +399,71 @@ def _hypothesis_of(model_id: int, label: str, mapping: dict[int, int], matches: 
     return Hypothesis(model_id, label, mapping, ordered, triangles)
 
 
-def _grouped_all(kernel: ModuleType, ordered: Sequence[Match]) -> tuple[list[int], list[int], list[Hypothesis]]:
-    """All of ``ordered`` grouped by the compiled kernel: the places of the matches that form a group alone, then
-    per group of several the place of its first match and its hypothesis."""
+class _Groups(NamedTuple):
+    """A frame's groups of several matches, each summed up as :class:`_Ranked` ranks it: the place in the
+    ordered matches of its first match, its model, whether all its matches are ratio-only, its triangles and
+    its distance (as its :class:`Hypothesis` would give them); ``build(n)``: the hypothesis of group ``n``."""
+
+    made: np.ndarray
+    model: np.ndarray
+    ratio_only: np.ndarray
+    triangles: np.ndarray
+    distance: np.ndarray
+    build: Callable[[int], Hypothesis]
+
+
+def _no_group(n: int) -> Hypothesis:
+    """The ``build`` of a frame without groups of several matches."""
+    raise IndexError(f"no group {n}: the frame has no group of several matches")
+
+
+def _summary_of(made: list[int], groups: list[Hypothesis]) -> _Groups:
+    """:class:`_Groups` of groups made already."""
+    return _Groups(np.array(made, dtype=np.int64), np.array([h.model_id for h in groups], dtype=np.int64),
+                   np.array([h.ratio_only for h in groups], dtype=bool),
+                   np.array([h.triangles for h in groups], dtype=np.int64),
+                   np.array([h.distance for h in groups], dtype=float), groups.__getitem__)
+
+
+def _grouped_all(kernel: ModuleType, ordered: Sequence[Match]) -> tuple[list[int], _Groups]:
+    """All of ``ordered`` grouped by the compiled kernel: the places of the matches that form a group alone, and
+    the groups of several, whose hypotheses are made only when asked for.
+
+    A group's summary is its hypothesis' (:func:`_group_hypothesis`): its distance is that of its nearest
+    match that fixes a homography (of its nearest match when none does), and its triangles are those of its
+    image conic pairs (none for fewer than three pairs).
+    """
     table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
                       for m in ordered], dtype=np.int64)
     _, _, members, sizes = kernel.group_matches(*table.T)
     firsts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
     single = sizes == 1
     alone = np.sort(members[firsts[single]]).tolist()
-    made, groups = [], []
-    listed = members.tolist()
-    for start, size in zip(firsts[~single].tolist(), sizes[~single].tolist()):
-        group = [ordered[k] for k in listed[start:start + size]]
-        made.append(listed[start])
-        groups.append(_group_hypothesis(group))
-    return alone, made, groups
+    lengths = sizes[~single]
+    joined = members[np.repeat(~single, sizes)]  # the members of the groups of several, group after group
+    offsets = np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(np.intp)
+    listed = joined.tolist()
+    if not len(lengths):
+        empty = np.zeros(0, dtype=np.int64)
+        return alone, _Groups(empty, empty, np.zeros(0, dtype=bool), empty, np.zeros(0, dtype=float), _no_group)
+    distance = np.fromiter((ordered[k].distance for k in listed), dtype=float, count=len(listed))
+    ratio_only = np.fromiter((ordered[k].ratio_only for k in listed), dtype=bool, count=len(listed))
+    all_ratio_only = np.logical_and.reduceat(ratio_only, offsets)
+    nearest_fixing = np.minimum.reduceat(np.where(ratio_only, np.inf, distance), offsets)
+    group_distance = np.where(all_ratio_only, np.minimum.reduceat(distance, offsets), nearest_fixing)
+    triangles = np.zeros(len(lengths), dtype=np.int64)
+    bounds = list(zip(offsets.tolist(), (offsets + lengths).tolist()))
+    for n in np.flatnonzero(lengths >= 3).tolist():  # a triangle takes three matched pairs
+        start, stop = bounds[n]
+        edges = {(min(pair), max(pair)) for pair in (ordered[k].image_pair for k in listed[start:stop])}
+        triangles[n] = _triangles(edges) if len(edges) >= 3 else 0
+
+    def build(n: int) -> Hypothesis:
+        start, stop = bounds[n]
+        return _group_hypothesis([ordered[k] for k in listed[start:stop]])
+
+    return alone, _Groups(joined[offsets].astype(np.int64), table[joined[offsets], 0], all_ratio_only, triangles,
+                          group_distance, build)
 
 
 def _group_hypothesis(group: list[Match]) -> Hypothesis:
