@@ -66,6 +66,20 @@ _KERNEL_MODEL_LIMIT = 1 << 23
 _KERNEL_CONIC_LIMIT = 1 << 20
 
 
+def _match_table(matches: Sequence[Match]) -> np.ndarray:
+    """Per match ``(model id, first model conic, first image conic, second model conic, second image conic)``,
+    an ``(n, 5)`` int64 array (the kernel's keys)."""
+    return np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
+                     for m in matches], dtype=np.int64).reshape(-1, 5)
+
+
+def _table_fits_kernel(table: np.ndarray) -> bool:
+    """:func:`_fits_kernel` of the matches of a :func:`_match_table`."""
+    models, conics = table[:, 0], table[:, 1:]
+    return bool(0 <= models.min() and models.max() < _KERNEL_MODEL_LIMIT and 0 <= conics.min()
+                and conics.max() < _KERNEL_CONIC_LIMIT)
+
+
 def _fits_kernel(ordered: Sequence[Match], joining: Sequence[int]) -> bool:
     """Whether the kernel can key the matches: non-negative model ids and conic indices below its limits."""
     models = [ordered[k].model_id for k in joining]
@@ -190,10 +204,11 @@ class _Ranked:
     def __init__(self, matches: Iterable[Match]) -> None:
         ordered = sorted(matches, key=attrgetter("distance"))
         kernel = _switch.active
-        if kernel is not None and ordered and _fits_kernel(ordered, range(len(ordered))):
+        table = _match_table(ordered) if kernel is not None and ordered else None
+        if kernel is not None and table is not None and _table_fits_kernel(table):
             # The kernel groups every match; a group of one match is a hypothesis of its own, made when picked,
             # and so is a group of several: only its summary is made here.
-            alone, groups = _grouped_all(kernel, ordered)
+            alone, groups = _grouped_all(kernel, ordered, table)
         else:
             # A match that agrees with no other match sharing one of its correspondences can join no group: it is
             # a hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
@@ -425,16 +440,14 @@ def _summary_of(made: list[int], groups: list[Hypothesis]) -> _Groups:
                    np.array([h.distance for h in groups], dtype=float), groups.__getitem__)
 
 
-def _grouped_all(kernel: ModuleType, ordered: Sequence[Match]) -> tuple[list[int], _Groups]:
+def _grouped_all(kernel: ModuleType, ordered: Sequence[Match], table: np.ndarray) -> tuple[list[int], _Groups]:
     """All of ``ordered`` grouped by the compiled kernel: the places of the matches that form a group alone, and
     the groups of several, whose hypotheses are made only when asked for.
 
     A group's summary is its hypothesis' (:func:`_group_hypothesis`): its distance is that of its nearest
     match that fixes a homography (of its nearest match when none does), and its triangles are those of its
-    image conic pairs (none for fewer than three pairs).
+    image conic pairs (none for fewer than three pairs).  ``table``: their :func:`_match_table`.
     """
-    table = np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
-                      for m in ordered], dtype=np.int64)
     _, _, members, sizes = kernel.group_matches(*table.T)
     firsts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
     single = sizes == 1
