@@ -439,6 +439,7 @@ def _settings(items: list[str]) -> dict[str, float]:
 #: One gate of recognition relaxed at a time, to name the one that dropped a label.
 _RELAXED = (
     ("max_non_rigidity", {"max_non_rigidity": 1.0}),
+    ("max_rigidity_error_px", {"max_rigidity_error_px": math.inf}),
     ("max_pose_residual_px", {"max_pose_residual_px": 1e9, "fast_pose_give_up_px": 1e9}),
     ("projective_min_score", {"projective_min_score": 0.0}),
     ("min_score", {"min_score": 0.5}),
