@@ -15,6 +15,7 @@ import numpy as np
 from ..curves import line_rms_many
 from ..fitting import ConicFits, fit_conics
 from .builder import Builder
+from .curvature import undo_curvature_bias
 from .ellipses import ellipse_rows, same_ellipse, same_ellipses
 from .evidence import GROUP_MAX_ASPECT, arc_coverage_deg, arc_evidence, polarity_share
 
@@ -43,7 +44,8 @@ _GROUP_MAX_GAP = 0.25
 _PARTIAL_COVERAGE_DEG = 240.0
 
 
-def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) -> None:
+def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams,
+               measured: np.ndarray | None = None) -> None:
     """Add the exact ellipses that pairs of arcs of the general curves make together.
 
     The general curves at least ``params.curves.min_length`` edgels long
@@ -62,8 +64,11 @@ def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) ->
     All pairs are fitted in one round; the unions that pass the tests of
     :class:`DetectorParams` (``group_arcs``) are taken largest first, and
     replace the exact ellipses among their arcs.
-    Grouped ellipses are fitted to the edgels as measured (no curvature
-    correction).
+    Grouped ellipses are fitted to the edgels as measured (``measured``,
+    (n, 2) px, when given: the builder's positions hold the exact arcs'
+    corrected edgels beside the general curves' measured ones) and, when
+    ``builder.blur_var`` > 0, refitted to them corrected for the blur's
+    curvature bias by that fit (:func:`.curvature.undo_curvature_bias`).
     ``normals``: (n, 2) unit image gradients of the edgels.
     """
     min_len = params.curves.min_length
@@ -100,7 +105,15 @@ def group_arcs(builder: Builder, normals: np.ndarray, params: DetectorParams) ->
     counts = np.array([len(u) for u in sets])
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     flat = np.concatenate(sets)
-    fits = fit_conics(pos.take(flat, axis=0), offsets, params.fit, covariance=False, screen=True)
+    if measured is not None and builder.blur_var > 0:
+        # The exact arcs' edgels were corrected, the general curves' were not: the union is fitted to its
+        # edgels as measured, then refitted to them corrected by that fit (as the exact conics are).
+        raw = measured.take(flat, axis=0)
+        plain = fit_conics(raw, offsets, params.fit, covariance=False, screen=False)
+        moved = undo_curvature_bias(plain.matrices, raw, counts, builder.blur_var)
+        fits = fit_conics(moved, offsets, params.fit, covariance=False, screen=True)
+    else:
+        fits = fit_conics(pos.take(flat, axis=0), offsets, params.fit, covariance=False, screen=True)
     ellipses = builder.ellipses(fits, np.arange(len(sets)))
     ok = fits.exact(params.fit) & (ellipses[:, 3] > 0)
     with np.errstate(invalid="ignore"):

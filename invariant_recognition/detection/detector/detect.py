@@ -71,7 +71,7 @@ def detect_conics(
         builder.merge_duplicates(params.fit)
     builder.verify_arcs(edgels.normals, measured, params)
     if params.group_arcs:
-        group_arcs(builder, edgels.normals, params)
+        group_arcs(builder, edgels.normals, params, measured)
     conics = builder.conics()
     t4 = time.perf_counter()
     timings = {
