@@ -23,7 +23,7 @@ import pytest
 
 from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, matrix_to_ellipse, sample_ellipse
-from invariant_recognition.detection.detector import ConicDetections, DetectorParams, detect_conics
+from invariant_recognition.detection.detector import ConicDetections, DetectorParams, FittedConic, detect_conics
 from invariant_recognition.detection.curves import link_edgels
 from invariant_recognition.detection.detector.curvature import (
     PEAK_VARIANCE, THIN_BAND_SLACK_PX, band_half_widths, band_push, facing_bands, near_facing_edges,
@@ -41,6 +41,7 @@ from invariant_recognition.recognition.verification import conic_distance_px
 from invariant_recognition.render import (
     SCENE_INTRINSICS,
     Placement,
+    RenderedFrame,
     RenderSettings,
     UniformBackground,
     catalogue_item,
@@ -548,13 +549,10 @@ def test_outline_that_runs_on_into_a_cards_straight_edge_is_cut_to_its_arc() -> 
     ellipse (b = 11.6 px); at one end the visible arc meets the card's edge at an obtuse angle, so
     arc and edge are one chain with no corner, a general curve.  Cut off, the straight edge leaves
     the arc, an exact ellipse within a quarter px of the truth (fitted to the edgels as measured)."""
-    frame = scene_class("occluded").render(3, 10)
-    truth = next(c for c in frame.truth.cards if c.label == "pair_12").conics[1]
-    assert 0.5 <= truth.visible_fraction <= 0.7
+    frame, truth = _occluded_second_conic(3, 10, "pair_12", 0.5, 0.7)
     untrimmed = detect_conics(frame.image, SCENE_INTRINSICS, DetectorParams(trim_straight_ends=False))
-    assert [c for c in untrimmed.exact if _shape_error(c, truth.ellipse) <= 1.0] == []
-    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
-    assert _shape_error(found, truth.ellipse) <= 0.25
+    assert [c for c in untrimmed.exact if _shape_error(c, truth) <= 1.0] == []
+    assert _shape_error(_only_exact_near(frame, truth, 1.0), truth) <= 0.25
 
 
 def test_arc_that_leaves_for_an_occluders_edges_at_blunt_reverse_turns_is_cut_out() -> None:
@@ -562,11 +560,8 @@ def test_arc_that_leaves_for_an_occluders_edges_at_blunt_reverse_turns_is_cut_ou
     ellipse (b = 12.3 px); its visible arc is one chain with the card's edges, which it meets at turns
     of 45 to 51 degrees (no corner) the other way round.  Cut at those turns (the label's other
     ellipse lies near), the arc is an exact ellipse within a quarter px of the truth."""
-    frame = scene_class("occluded").render(3, 13)
-    truth = next(c for c in frame.truth.cards if c.label == "pair_13").conics[1]
-    assert 0.5 <= truth.visible_fraction <= 0.6
-    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
-    assert _shape_error(found, truth.ellipse) <= 0.25
+    frame, truth = _occluded_second_conic(3, 13, "pair_13", 0.5, 0.6)
+    assert _shape_error(_only_exact_near(frame, truth, 1.0), truth) <= 0.25
 
 
 def test_short_arc_between_sharp_reverse_turns_is_cut_by_the_curves_own_sense_of_turning() -> None:
@@ -575,11 +570,23 @@ def test_short_arc_between_sharp_reverse_turns_is_cut_by_the_curves_own_sense_of
     at turns of 30 to 56 degrees the other way, which outweigh it in a sum of turning.  Cut at those
     turns, the arc is an exact ellipse within 1 px RMS of the truth (half its outline fixes it that
     well)."""
-    frame = scene_class("occluded").render(5, 0)
-    truth = next(c for c in frame.truth.cards if c.label == "pair_01").conics[1]
-    assert 0.5 <= truth.visible_fraction <= 0.6
-    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 3.0]
-    assert _shape_error(found, truth.ellipse) <= 1.0
+    frame, truth = _occluded_second_conic(5, 0, "pair_01", 0.5, 0.6)
+    assert _shape_error(_only_exact_near(frame, truth, 3.0), truth) <= 1.0
+
+
+def _occluded_second_conic(seed: int, index: int, label: str, low: float, high: float) -> tuple[RenderedFrame, Ellipse]:
+    """Frame ``index`` of the occluded class at ``seed`` and the true image ellipse of ``label``'s second
+    conic, whose visible fraction must lie in ``[low, high]``."""
+    frame = scene_class("occluded").render(seed, index)
+    truth = next(c for c in frame.truth.cards if c.label == label).conics[1]
+    assert low <= truth.visible_fraction <= high
+    return frame, truth.ellipse
+
+
+def _only_exact_near(frame: RenderedFrame, truth: Ellipse, reach: float) -> FittedConic:
+    """The one exact conic detected in ``frame`` within ``reach`` (shape error) of ``truth``."""
+    (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth) <= reach]
+    return found
 
 
 def test_a_piece_cut_at_reverse_turns_is_within_reach_only_of_an_ellipse_close_for_its_size() -> None:
