@@ -123,11 +123,13 @@ def verify(
                                                                                             conics[i], params.verification)}
     shapes = ellipse_shapes(conics) if shapes is None else shapes
     _extend_correspondences(correspondences, best.H, model, conics, params.verification, shapes)
-    if params.verification.band_partners and unexplained_band_partner(
-            list(correspondences.values()), _projected(model, best.H), conics, shapes, params.verification) is not None:
+    checks = params.verification
+    projected = _projected(model, best.H) if checks.band_partners or checks.polarity_alternation else []
+    if checks.band_partners and unexplained_band_partner(
+            list(correspondences.values()), projected, conics, shapes, checks) is not None:
         return None  # one edge of a band in the image, one outline in the model
-    if params.verification.polarity_alternation and edgels is not None and not polarity_alternates(
-            _projected(model, best.H), edgels, intrinsics, params.verification):
+    if checks.polarity_alternation and edgels is not None and not polarity_alternates(
+            projected, edgels, intrinsics, checks):
         return None  # shades that no one-ink print of the model shows
     return Verified(
         hypothesis=hyp,
