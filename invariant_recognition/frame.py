@@ -47,7 +47,7 @@ from .errors import CalibrationError, InputError
 from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
 from .invariants.uncertainty import pair_list_variances
-from .objects.recognition import ObjectDetection, ObjectParams, recognize_objects
+from .objects.recognition import ObjectDetection, ObjectParams, confirmed_detections, recognize_objects
 
 __all__ = ["DEFAULT_PAIR_REACH", "DEFAULT_PAIR_NEIGHBOURS", "FrameParams", "FrameResult", "describe", "recognize",
            "process_frame"]
@@ -276,6 +276,7 @@ def process_frame(
     detections = recognize(descriptors, conics, model_base, intrinsics, edgels, params.recognition, counts)
     t2 = time.perf_counter()
     objects = recognize_objects(detections, conics, None, model_base, intrinsics, params.objects)
+    detections, objects = confirmed_detections(detections, objects, model_base, params.objects)
     t3 = time.perf_counter()
     timings["describe"] = t1 - t0
     timings["recognize"] = t2 - t1

@@ -80,7 +80,7 @@ from msg_adapters.stamps import header_ns
 from ..camera import Intrinsics
 from ..errors import CalibrationError, InputError
 from ..frame import FrameParams, recognize
-from ..objects.recognition import recognize_objects
+from ..objects.recognition import confirmed_detections, recognize_objects
 from ..overlays import detections_overlay
 from ..recognition import RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
@@ -339,6 +339,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS)
+        detections, objects = confirmed_detections(detections, objects, source, _OBJECTS)
         if intrinsics is None and not self._said_uncalibrated:
             self._said_uncalibrated = True
             self.get_logger().warning("no calibrated camera_info: 3-D objects are not recognised (their "

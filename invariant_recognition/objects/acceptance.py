@@ -103,6 +103,9 @@ class ObjectParams:
     invariant more than the blur does it takes the blur's place in the sigmas
     (:mod:`.euclidean`; 0: none).  The other configurations' sigmas are the
     scatter's and the blur's.
+    ``lone_ratio_faces``: keep a plane detection of a face label that has a
+    single invariant when no recognised object uses it
+    (:func:`.recognition.confirmed_detections`; default False: dropped).
     """
 
     sigma_scale: float = 3.0
@@ -115,12 +118,15 @@ class ObjectParams:
     max_objects: int = 16
     blur_bias_sigma_px: float = 1.0
     fit_bias_px: float = 0.05
+    lone_ratio_faces: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.blur_bias_sigma_px) and self.blur_bias_sigma_px >= 0):
             raise InputError(f"blur_bias_sigma_px must be a finite number >= 0 px, got {self.blur_bias_sigma_px!r}")
         if not (math.isfinite(self.fit_bias_px) and self.fit_bias_px >= 0):
             raise InputError(f"fit_bias_px must be a finite number >= 0 px, got {self.fit_bias_px!r}")
+        if not isinstance(self.lone_ratio_faces, bool):
+            raise InputError(f"lone_ratio_faces must be True or False, got {self.lone_ratio_faces!r}")
         if not (math.isfinite(self.sigma_scale) and self.sigma_scale >= 0):
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:

@@ -46,11 +46,21 @@ face fixes its plane's normal and centre only; the object rotation then comes
 from the two normals and the centre vector together, and an object whose two
 circles are alike is found either way round.  Everything here needs
 calibration: without intrinsics no object is recognised.
+
+A face label of two concentric homothetic conics (a ring of two circles)
+has one invariant, their size ratio, and any ring with that ratio (a
+washer, a circle drawn with a thick line) matches it and passes
+verification, since it is the same shape.  When the label is a face of
+object models and of nothing else, the object (its other face, the angle
+between them) is what tells it apart: :func:`confirmed_detections` drops
+a detection of such a label that no recognised object uses.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -65,7 +75,8 @@ from .circle_objects import UnitCircle, circle_objects, unit_circles
 from .label_objects import label_objects
 
 __all__ = ["CHOICE_NAMES", "DISTANCE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams",
-           "within_tolerance", "informative", "UnitCircle", "unit_circles", "recognize_objects"]
+           "within_tolerance", "informative", "UnitCircle", "unit_circles", "recognize_objects",
+           "confirmed_detections", "FrameObjects"]
 
 
 def recognize_objects(
@@ -104,6 +115,45 @@ def recognize_objects(
     found = label_objects(detections, mats, covs, model_base, K, params)
     found += circle_objects(detections, conics, mats, covs, model_base, K, params)
     return _without_conflicts(found, params.max_objects)
+
+
+class FrameObjects(NamedTuple):
+    """A frame's plane detections and the 3-D objects whose ``faces`` index them."""
+
+    detections: list[Detection]
+    objects: list[ObjectDetection]
+
+
+def confirmed_detections(
+    detections: Sequence[Detection],
+    objects: Sequence[ObjectDetection],
+    model_base: ModelSource,
+    params: ObjectParams = ObjectParams(),
+) -> FrameObjects:
+    """``detections`` without those of single-invariant face labels that no object in ``objects`` uses.
+
+    A label counts when its model is two concentric homothetic conics
+    (:attr:`~invariant_recognition.modelbase.model.Model.only_concentric`)
+    and object models name it as a face (:meth:`ModelSource.objects_with_faces`);
+    a label that is not a face, or has more conics, is kept whatever (see
+    the module docstring).  The objects' ``faces`` are re-indexed to the
+    detections kept.  ``params.lone_ratio_faces`` True keeps every detection.
+    """
+    used = {i for obj in objects for i in obj.faces}
+    if params.lone_ratio_faces or not detections or not model_base.has_objects():
+        return FrameObjects(list(detections), list(objects))
+    keep = [k for k, det in enumerate(detections) if k in used or not _needs_object(det, model_base)]
+    if len(keep) == len(detections):
+        return FrameObjects(list(detections), list(objects))
+    index = {old: new for new, old in enumerate(keep)}
+    return FrameObjects([detections[k] for k in keep],
+                        [replace(obj, faces=tuple(index[i] for i in obj.faces)) for obj in objects])
+
+
+def _needs_object(detection: Detection, model_base: ModelSource) -> bool:
+    """True when ``detection``'s label has one invariant and is a face of object models."""
+    model = model_base.get(detection.model_id)
+    return len(model.conics) == 2 and model.only_concentric and bool(model_base.objects_with_faces([model.label]))
 
 
 def _covariances(conics: Sequence[object], covariances: Sequence[np.ndarray | None] | None) -> list[np.ndarray | None]:

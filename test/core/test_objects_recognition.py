@@ -26,12 +26,14 @@ from invariant_recognition.frame import FrameParams, FrameResult, process_frame
 from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.objects.circle_objects import NEAR_EDGES_PX, ellipses_near
 from invariant_recognition.objects.euclidean import Measured
-from invariant_recognition.objects.recognition import (DISTANCE_NAMES, ObjectParams, informative,
-                                                       recognize_objects, unit_circles, within_tolerance)
+from invariant_recognition.objects.recognition import (DISTANCE_NAMES, ObjectParams, confirmed_detections,
+                                                       informative, recognize_objects, unit_circles,
+                                                       within_tolerance)
 from invariant_recognition.pose.circle import circle_poses
 from invariant_recognition.pose.homography import PlanePose
-from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_item,
-                                                    model_specs, object_spec)
+from invariant_recognition.render.camera_pose import pose_from_plane_angles
+from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_cards,
+                                                    catalogue_item, model_specs, object_spec)
 from invariant_recognition.render.ground_truth import FrameTruth
 from invariant_recognition.render.object_views import table_views
 from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
@@ -123,6 +125,38 @@ def test_ring_labels_on_two_planes_give_the_object_though_each_turns_freely(ring
     assert found.pose is not None
     assert _rotation_deg(found.pose.R, true_object.pose.R) <= ROTATION_TOLERANCE_DEG
     assert np.linalg.norm(found.pose.t - true_object.pose.t) <= POSITION_TOLERANCE * np.linalg.norm(true_object.pose.t)
+
+
+def _lone_ring_face() -> np.ndarray:
+    """circles_90's first face alone (a ring of two concentric circles: one invariant, their radius ratio)."""
+    card = catalogue_cards("circles_90")[0]
+    pose = pose_from_plane_angles(25.0, 30.0, 0.0, np.array([0.0, 0.0, 0.35]))
+    return render_frame(INTRINSICS, [Placement(card, pose)], SETTINGS, seed=3).image
+
+
+def test_a_ring_face_alone_is_not_reported_without_its_object(ring_base, tmp_path: Path) -> None:
+    # Any ring with that radius ratio is the same shape to every invariant; only the object's other face
+    # and the angle between them tell this one apart.
+    image = _lone_ring_face()
+    assert process_frame(image, INTRINSICS, ring_base).detections == ()
+    assert process_frame(image, None, ring_base).detections == ()  # no calibration, no object to confirm it
+    kept = process_frame(image, INTRINSICS, ring_base, FrameParams(objects=ObjectParams(lone_ratio_faces=True)))
+    assert [d.label for d in kept.detections] == ["circles_90_a"]
+    # Stored as a label that no object names, the same ring model is reported alone.
+    with ModelBase.open(tmp_path / "labels.sqlite", writable=True) as labels_only:
+        labels_only.add_many(model_specs("circles_90"))
+        assert [d.label for d in process_frame(image, INTRINSICS, labels_only).detections] == ["circles_90_a"]
+
+
+def test_dropping_a_lone_face_reindexes_the_objects_faces(ring_base) -> None:
+    image, _ = _view("circles_90", 0)
+    result = process_frame(image, INTRINSICS, ring_base)
+    found = _only_object(result, "circles_90")
+    spare = dataclasses.replace(result.detections[found.faces[0]])  # a second, unused ring detection
+    shifted = dataclasses.replace(found, faces=tuple(k + 1 for k in found.faces))
+    kept = confirmed_detections([spare, *result.detections], [shifted], ring_base)
+    assert kept.detections == list(result.detections)
+    assert kept.objects[0].faces == found.faces
 
 
 def _face_frames(truth: FrameTruth, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -256,6 +290,7 @@ def test_a_detection_must_index_the_frames_conics(base) -> None:
     ("blur_bias_sigma_px", math.nan, "blur_bias_sigma_px must be a finite number >= 0 px"),
     ("fit_bias_px", -0.05, "fit_bias_px must be a finite number >= 0 px"),
     ("fit_bias_px", math.inf, "fit_bias_px must be a finite number >= 0 px"),
+    ("lone_ratio_faces", 1, "lone_ratio_faces must be True or False"),
 ])
 def test_bad_object_params_are_rejected(field: str, value, reason: str) -> None:
     with pytest.raises(InputError, match=reason):
