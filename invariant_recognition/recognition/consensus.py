@@ -59,7 +59,7 @@ def focal_consensus(
     from which the hypotheses that a dropped detection kept from
     verification are verified now, within what is left of the frame's
     pose budget (``work`` counts what verification has done, ``budget``
-    what it has spent).
+    what it has spent), with a new run of failures allowed.
     """
     members = [v for v in kept if v.candidate.focal_pose is not None]
     if len(members) < 2:
@@ -102,6 +102,7 @@ def focal_consensus(
     claimed = {i for v in out for i in v.correspondences.values()}
     freed = {i for v in dropped for i in v.correspondences.values()} - claimed
     tried = {id(v.hypothesis) for v in verified}
+    budget.new_run()
     for hyp, model, projective, sols, _ in screened:
         used = set(hyp.correspondences.values())
         if id(hyp) in tried or not used & freed or used & claimed:

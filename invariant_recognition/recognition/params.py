@@ -58,10 +58,11 @@ class RecognitionParams:
       is still verified: a label may hold a smaller label's conics).
     - ``max_pose_solves``: at most this many hypotheses are posed per frame,
       in verification order (projective score less non-rigidity and lookup
-      distance); ``max_failed_poses``: once this many poses gave no
-      detection, the hypotheses left are dropped — it bounds a cluttered
-      frame, whose clutter fails after its labels are found, without
-      limiting a frame of many labels.
+      distance); ``max_failed_poses``: once this many poses in a row gave
+      no detection, the hypotheses left are dropped — it bounds a cluttered
+      frame, whose clutter fails after its labels are found (a frame's
+      labels come first in that order), without limiting a frame of many
+      labels.
 
     Verification:
 
@@ -160,7 +161,7 @@ class RecognitionParams:
     range_m: tuple[float, float] = (0.0, math.inf)
     screen_max_samples: int = 32
     max_pose_solves: int = 16
-    max_failed_poses: int = 5
+    max_failed_poses: int = 2
     focal_consensus: bool = True
     focal_consensus_ratio: float = 3.0
     focal_consensus_floor_px: float = 0.1

@@ -42,12 +42,16 @@ _DISTANCE_WEIGHT = 0.3
 
 
 class PoseBudget:
-    """A frame's verification budget: ``max_pose_solves`` pose solves, of which ``max_failed_poses`` may give
-    no detection."""
+    """A frame's verification budget: ``max_pose_solves`` pose solves, and no more once ``max_failed_poses`` of
+    them in a row gave no detection.
+
+    A frame's labels come first in verification order, so a run of failures says the order has reached the
+    clutter; a failure between two labels does not end it.
+    """
 
     def __init__(self, params: RecognitionParams) -> None:
         self._params = params
-        self.failed = 0
+        self.failed = 0  # failures since the last detection
 
     def spent(self, work: RecognitionCounts) -> bool:
         """True when no further hypothesis may be posed (``work``: what the frame has done)."""
@@ -56,8 +60,15 @@ class PoseBudget:
     def count(self, posed: bool, accepted: bool) -> None:
         """Record one verification: whether it solved a pose (or was rejected in its place, see
         :func:`rigidity_error_px`), and whether it gave a detection."""
-        if posed and not accepted:
+        if accepted:
+            self.failed = 0
+        elif posed:
             self.failed += 1
+
+    def new_run(self) -> None:
+        """Start a new run of failures (for hypotheses of another order, e.g. those a dropped detection kept
+        from verification); the pose solves already spent still count."""
+        self.failed = 0
 
 
 def rigidity_error_px(screened: Screened, minor: np.ndarray, params: RecognitionParams) -> float:

@@ -151,9 +151,11 @@ def test_the_frames_pose_budget_bounds_verification(base) -> None:
     rings = [p for k, p in enumerate(_same_ratio_rings(0.51)) if k not in (5, 6)]
     label = Placement(catalogue_item("annulus_disk_02"), _pose(20.0, 0.0, 0.0, 0.55, (320.0, 240.0)))
     frame = render_frame(INTRINSICS, [*rings, label], SETTINGS, seed=6)
-    free = process_frame(frame.image, INTRINSICS, base, _RINGS_AS_FITTED_UNCORRECTED)
+    free = process_frame(frame.image, INTRINSICS, base, replace(
+        _RINGS_AS_FITTED_UNCORRECTED, recognition=RecognitionParams(max_failed_poses=1000)))
     assert free.counts.pose_solves > 3
-    params = replace(_RINGS_AS_FITTED_UNCORRECTED, recognition=RecognitionParams(max_pose_solves=3))
+    params = replace(_RINGS_AS_FITTED_UNCORRECTED,
+                     recognition=RecognitionParams(max_pose_solves=3, max_failed_poses=1000))
     bounded = process_frame(frame.image, INTRINSICS, base, params)
     assert bounded.counts.pose_solves == 3
     assert [d.label for d in bounded.detections] == [d.label for d in free.detections] == ["annulus_disk_02"]
