@@ -58,7 +58,7 @@ recognizer:
     max_hypotheses: 32
     screen_max_samples: 32
     max_pose_solves: 16
-    max_failed_poses: 2
+    max_failed_poses: 3
     refine_pose: true
     min_range: 0.0
     max_range: 0.0

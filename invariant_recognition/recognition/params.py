@@ -161,7 +161,7 @@ class RecognitionParams:
     range_m: tuple[float, float] = (0.0, math.inf)
     screen_max_samples: int = 32
     max_pose_solves: int = 16
-    max_failed_poses: int = 2
+    max_failed_poses: int = 3
     focal_consensus: bool = True
     focal_consensus_ratio: float = 3.0
     focal_consensus_floor_px: float = 0.1
