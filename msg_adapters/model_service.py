@@ -8,10 +8,11 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
 ``~/lookup`` (batched; read-only)::
 
     request  {"version": 1, "kind": "I", "max_distance": 3.0, "max_hits": 16,
-              "queries": [[I1, I2], ...], "include_models": true}
+              "queries": [[I1, I2], ...], "include_models": true,
+              "known_models": {"base": "5e0a...", "ids": [3, 8]}}
     answer   {"version": 1, "hits": [[{"model_id": 3, "label": "tape", "pair": [0, 1],
                                        "swapped": false, "distance": 0.4}, ...], ...],
-              "models": {"3": MODEL, ...}}
+              "models": {"3": MODEL, ...}, "base": "5e0a..."}
 
   ``kind`` is ``"I"`` (ordered ``(I1, I2)`` rows) or ``"S"`` (order-free
   ``(S1, S2)``); ``max_distance`` in units of each model's tolerance
@@ -19,7 +20,13 @@ carried out.  Every object carries ``"version": 1`` (:data:`PROTOCOL_VERSION`).
   at most ``max_hits`` long.  ``models`` holds the full entry of every model
   hit (only when ``include_models``), so a client can verify and recover
   pose without a second round trip; it is consistent with ``hits`` (both
-  are read under one lock).  Every ``~/lookup`` answer of every kind also
+  are read under one lock).  ``base`` names this opening of the model
+  base (a new text each time a node opens it); within one, a model id
+  always stands for the same entry (ids are never reused), so a client may
+  keep entries across lookups: ``known_models`` (optional) gives the
+  ``base`` its entries came from and their ``ids``, at most
+  :data:`MAX_KNOWN_MODELS`, which ``models`` then leaves out when
+  ``base`` is still the node's.  Every ``~/lookup`` answer of every kind also
   carries ``"object_catalogue": {"count": 2, "revision": "9f1c..."}``: how
   many 3-D object models the base holds and a revision of that set (the
   same text for the same objects, a new one when any is added, replaced or
@@ -137,10 +144,12 @@ __all__ = [
     "MAX_ANSWER_BYTES",
     "MAX_QUERIES",
     "MAX_HITS",
+    "MAX_KNOWN_MODELS",
     "MAX_MODELS_PER_ADD",
     "MAX_CONICS_PER_ADD",
     "SERVICE_TYPE",
     "LookupRequest",
+    "KnownModels",
     "FacesRequest",
     "CirclesRequest",
     "ObjectsRequest",
@@ -195,6 +204,8 @@ MAX_ANSWER_BYTES = 16 * 1024 * 1024
 MAX_QUERIES = 4096
 #: Most hits returned per query row.
 MAX_HITS = 256
+#: Most model ids a lookup's ``known_models`` may list (a client keeps at most this many entries).
+MAX_KNOWN_MODELS = 1024
 #: Most models in one add request.
 MAX_MODELS_PER_ADD = 64
 #: Most conics, all models together, in one add request: the model base is locked while a write
@@ -225,6 +236,15 @@ class LookupRequest:
     max_distance: float = 3.0
     max_hits: int = 16
     include_models: bool = True
+    known_models: KnownModels | None = None
+
+
+@dataclass(frozen=True)
+class KnownModels:
+    """Model entries a client holds: the ``base`` (opening) they came from and their ids."""
+
+    base: str
+    ids: frozenset[int]
 
 
 @dataclass(frozen=True)
@@ -286,6 +306,7 @@ class LookupAnswer:
     hits: list[list[Hit]]
     models: dict[int, Model]
     catalogue: ObjectCatalogue | None = None
+    base: str | None = None
 
 
 @dataclass(frozen=True)
@@ -308,11 +329,14 @@ class ObjectAnswer:
 
 
 def lookup_request(queries: np.ndarray | Sequence[Sequence[float]], kind: str = "I", max_distance: float = 3.0,
-                   max_hits: int = 16, include_models: bool = True) -> str:
+                   max_hits: int = 16, include_models: bool = True, known_models: KnownModels | None = None) -> str:
     """The JSON text of a ``~/lookup`` request (see the module docstring)."""
     rows = np.asarray(queries, dtype=float).reshape(-1, 2)
-    return _dumps({"version": PROTOCOL_VERSION, "kind": kind, "max_distance": float(max_distance),
-                   "max_hits": int(max_hits), "include_models": bool(include_models), "queries": rows.tolist()})
+    body = {"version": PROTOCOL_VERSION, "kind": kind, "max_distance": float(max_distance),
+            "max_hits": int(max_hits), "include_models": bool(include_models), "queries": rows.tolist()}
+    if known_models is not None and known_models.ids:
+        body["known_models"] = {"base": known_models.base, "ids": sorted(int(i) for i in known_models.ids)}
+    return _dumps(body)
 
 
 def faces_request(labels: Sequence[str]) -> str:
@@ -372,7 +396,7 @@ def parse_lookup_request(text: str) -> LookupRequest | FacesRequest | CirclesReq
         return _faces_request(_load_request(text, {"kind", "labels"}, obj))
     if kind == CIRCLES:
         return _circles_request(_load_request(text, {"kind", "queries"}, obj))
-    obj = _load_request(text, {"kind", "max_distance", "max_hits", "include_models", "queries"}, obj)
+    obj = _load_request(text, {"kind", "max_distance", "max_hits", "include_models", "queries", "known_models"}, obj)
     max_distance = _number(obj.get("max_distance", 3.0), "lookup: max_distance")
     if not max_distance > 0:
         raise MessageFormatError(f"lookup: max_distance must be positive (tolerance units), got {max_distance!r}")
@@ -387,7 +411,27 @@ def parse_lookup_request(text: str) -> LookupRequest | FacesRequest | CirclesReq
         raise MessageFormatError(f"lookup: queries must be a list of [v1, v2] rows, got {type(queries).__name__}")
     if len(queries) > MAX_QUERIES:
         raise MessageFormatError(f"lookup: {len(queries)} queries, more than the limit of {MAX_QUERIES}")
-    return LookupRequest(_query_rows(queries), kind, max_distance, max_hits, include)
+    return LookupRequest(_query_rows(queries), kind, max_distance, max_hits, include,
+                         _known_models(obj.get("known_models")))
+
+
+def _known_models(value: Any) -> KnownModels | None:
+    """The ``known_models`` of a lookup request (None when absent); MessageFormatError if malformed."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) != {"base", "ids"}:
+        raise MessageFormatError(f"lookup: known_models must be an object with 'base' and 'ids', got {shown(value)}")
+    base, ids = value["base"], value["ids"]
+    if not isinstance(base, str) or len(base) > _MAX_REVISION:
+        raise MessageFormatError(f"lookup: known_models base must be a string of at most {_MAX_REVISION} "
+                                 f"characters, got {shown(base)}")
+    if not isinstance(ids, list) or len(ids) > MAX_KNOWN_MODELS:
+        raise MessageFormatError(f"lookup: known_models ids must be a list of at most {MAX_KNOWN_MODELS} model ids, "
+                                 f"got {shown(ids)}")
+    if not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= MAX_MODEL_ID for i in ids):
+        raise MessageFormatError(f"lookup: known_models ids must be model ids (integers in [0, {MAX_MODEL_ID}]), "
+                                 f"got {shown(ids)}")
+    return KnownModels(base, frozenset(ids))
 
 
 def _faces_request(obj: dict[str, Any]) -> FacesRequest:
@@ -491,14 +535,17 @@ def object_catalogue(objects: Sequence[tuple[int, ObjectSpec]]) -> ObjectCatalog
 
 
 def lookup_answer(hits: Sequence[Sequence[Hit]], models: Mapping[int, Model] | None = None,
-                  catalogue: ObjectCatalogue | None = None) -> str:
-    """The JSON text of a ``~/lookup`` answer (with the object ``catalogue`` when given)."""
-    return _dumps({
+                  catalogue: ObjectCatalogue | None = None, base: str | None = None) -> str:
+    """The JSON text of a ``~/lookup`` answer (with the object ``catalogue`` and the ``base`` when given)."""
+    body = {
         "version": PROTOCOL_VERSION,
         "hits": [[_hit_to_json(h) for h in row] for row in hits],
         "models": {str(k): model_to_json(m) for k, m in (models or {}).items()},
         **_catalogue_json(catalogue),
-    })
+    }
+    if base is not None:
+        body["base"] = base
+    return _dumps(body)
 
 
 def faces_answer(objects: Sequence[tuple[int, ObjectSpec]], catalogue: ObjectCatalogue | None = None) -> str:
@@ -598,7 +645,10 @@ def parse_lookup_answer(text: str) -> LookupAnswer:
     if not isinstance(models_obj, dict):
         raise MessageFormatError("lookup answer 'models' must be an object keyed by model id")
     models = {int(k): model_from_json(v) for k, v in models_obj.items()}
-    return LookupAnswer(hits, models, _catalogue_of(obj))
+    base = obj.get("base")
+    if base is not None and not isinstance(base, str):
+        raise MessageFormatError(f"lookup answer 'base' must be a string, got {shown(base)}")
+    return LookupAnswer(hits, models, _catalogue_of(obj), base)
 
 
 def parse_objects_answer(text: str) -> ObjectsAnswer:

@@ -4,7 +4,11 @@ Both satisfy :class:`invariant_recognition.recognition.ModelSource`:
 ``lookup`` asks the model base once per frame (one batched request, the
 answer carrying the entries of every model hit) and ``get`` returns those
 entries.  Make one per frame, so the entries a frame is verified against
-are those of the same answer its hits came from.
+are those of the same answer its hits came from.  Over the service, the
+entries already sent in earlier answers are kept (a :class:`ModelCache`
+across frames; ids are never reused within one opening of the base), and
+each request names them, so an answer carries only the entries new to the
+client.
 
 The 3-D object models (``has_objects``, ``objects_with_faces``,
 ``circle_objects``) are few and change rarely, so they cost no request of
@@ -36,6 +40,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
@@ -51,7 +56,7 @@ from ..modelbase.objects import ObjectIndex
 from ..objects.model_file import ObjectSpec
 from ..recognition import RecognitionParams
 
-__all__ = ["LocalModelSource", "ObjectCache", "RESEND_S", "ServiceModelSource"]
+__all__ = ["LocalModelSource", "ModelCache", "ObjectCache", "RESEND_S", "ServiceModelSource"]
 
 #: Seconds a lookup request waits for its answer before it is sent again (within the lookup's timeout).
 RESEND_S = 0.1
@@ -128,6 +133,57 @@ class ObjectCache:
         return self._index
 
 
+class ModelCache:
+    """Model entries a client was sent, kept across frames: those of one opening of the model base.
+
+    Within one opening (an answer's ``base``) a model id always stands for
+    the same entry, so a lookup names the entries held (``known_models``)
+    and the answer carries only the others.  An answer from another opening
+    (the model base restarted or reopened) empties the cache.  At most
+    ``capacity`` entries are kept, the least recently hit dropped first.
+    """
+
+    def __init__(self, capacity: int = proto.MAX_KNOWN_MODELS) -> None:
+        if not 1 <= capacity <= proto.MAX_KNOWN_MODELS:
+            raise InputError(f"model cache capacity must be in [1, {proto.MAX_KNOWN_MODELS}], got {capacity}")
+        self._capacity = capacity
+        self._opening: str | None = None
+        self._entries: OrderedDict[int, Model] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def known(self) -> proto.KnownModels | None:
+        """What a lookup request names as held (None while nothing is)."""
+        with self._lock:
+            if self._opening is None or not self._entries:
+                return None
+            return proto.KnownModels(self._opening, frozenset(self._entries))
+
+    def take(self, answer: proto.LookupAnswer) -> dict[int, Model]:
+        """The entry of every model ``answer`` hits: the answer's own, and the others from the cache.
+
+        Raises ModelBaseError when the answer neither carries nor leaves out
+        (as held) the entry of a model it hits.
+        """
+        hit_ids = {h.model_id for row in answer.hits for h in row}
+        with self._lock:
+            if answer.base != self._opening:
+                self._entries.clear()
+                self._opening = answer.base
+            if self._opening is None:  # a model base that names no opening: nothing is kept
+                entries = dict(answer.models)
+            else:
+                self._entries.update(answer.models)
+                entries = {i: self._entries[i] for i in hit_ids if i in self._entries}
+                for model_id in entries:
+                    self._entries.move_to_end(model_id)
+                while len(self._entries) > self._capacity:
+                    self._entries.popitem(last=False)
+        missing = sorted(hit_ids - set(entries))
+        if missing:
+            raise ModelBaseError(f"the lookup answer hits model(s) {missing} but carries no entry for them")
+        return entries
+
+
 class ServiceModelSource(_AnswerSource):
     """Lookups through ``client`` (an ``AddDiagnostics`` client of ``~/lookup``).
 
@@ -141,21 +197,23 @@ class ServiceModelSource(_AnswerSource):
     """
 
     def __init__(self, client: Client, timeout_s: float = 1.0, max_hits: int = _MAX_HITS,
-                 objects: ObjectCache | None = None) -> None:
+                 objects: ObjectCache | None = None, models: ModelCache | None = None) -> None:
         super().__init__()
         self._client = client
         self._timeout = timeout_s
         self._max_hits = max_hits
         self._objects = ObjectCache() if objects is None else objects
+        self._cache = ModelCache() if models is None else models
         self._told = False  # an answer to this source carried the catalogue
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
                max_hits: int | None = None) -> list[list[Hit]]:
         start = time.perf_counter()
         asked = self._max_hits if max_hits is None else max_hits
-        text = self._ask(proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=asked))
+        text = self._ask(proto.lookup_request(invariants, kind=kind, max_distance=max_distance, max_hits=asked,
+                                              known_models=self._cache.known()))
         answer = proto.parse_lookup_answer(text)
-        self._models.update(answer.models)
+        self._models.update(self._cache.take(answer))
         self._objects.observe(answer.catalogue)
         self._told = self._told or answer.catalogue is not None
         self.lookup_ms += (time.perf_counter() - start) * 1e3

@@ -45,7 +45,9 @@ from __future__ import annotations
 
 import threading
 import time
+import uuid
 from collections.abc import Callable
+from typing import NamedTuple
 
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -71,6 +73,16 @@ PARAMS = (
 )
 
 
+class _Found(NamedTuple):
+    """One lookup's hits, the entries sent with them, the object catalogue and the opening's name, read
+    under one lock."""
+
+    hits: list[list[Hit]]
+    models: dict[int, Model]
+    catalogue: proto.ObjectCatalogue
+    opening: str
+
+
 class ModelBaseNode(LifecycleNode):
     """The model-base node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
 
@@ -84,6 +96,9 @@ class ModelBaseNode(LifecycleNode):
         self._base_lock = threading.Lock()
         self._allow_writes = bool(self._kit.params["allow_writes"])
         self._base: ModelBase | None = None
+        #: Names this opening of the model base in lookup answers: within it, a model id always stands for
+        #: the same entry (ids are never reused), so clients may keep entries they were sent.
+        self._opening = ""
         # The object catalogue every ~/lookup answer carries; None: to be made again (the base changed).
         self._catalogue: proto.ObjectCatalogue | None = None
         self._active = False
@@ -120,6 +135,7 @@ class ModelBaseNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         with self._base_lock:
             self._base = base
+            self._opening = uuid.uuid4().hex
             self._catalogue = None
         self.get_logger().info(f"model base {base.path}: {len(base)} models, writes "
                                f"{'allowed' if self._allow_writes else 'refused'}")
@@ -216,12 +232,14 @@ class ModelBaseNode(LifecycleNode):
         inactive and :class:`~invariant_recognition.errors.MessageFormatError`
         for a ``max_distance`` beyond the index reach.
         """
-        hits, models, _ = self._lookup_entries(queries, kind, max_distance, max_hits, with_models)
-        return hits, models
+        found = self._lookup_entries(queries, kind, max_distance, max_hits, with_models)
+        return found.hits, found.models
 
-    def _lookup_entries(self, queries, kind: str, max_distance: float, max_hits: int | None,
-                        with_models: bool) -> tuple[list[list[Hit]], dict[int, Model], proto.ObjectCatalogue]:
-        """:meth:`lookup` and the object catalogue, under one lock."""
+    def _lookup_entries(self, queries, kind: str, max_distance: float, max_hits: int | None, with_models: bool,
+                        known_ids: frozenset[int] = frozenset(), known_opening: str | None = None,
+                        ) -> _Found:
+        """:meth:`lookup`, the object catalogue and the opening's name, under one lock; the entries of
+        ``known_ids`` are left out when ``known_opening`` is this opening (the client holds them)."""
         with self._base_lock:
             base = self._fresh()
             if max_distance > base.reach:
@@ -229,11 +247,13 @@ class ModelBaseNode(LifecycleNode):
             hits = base.lookup(queries, kind, max_distance, max_hits=max_hits)
             models = {}
             if with_models:
-                for model_id in sorted({h.model_id for row in hits for h in row}):
+                held = known_ids if known_opening == self._opening else frozenset()
+                for model_id in sorted({h.model_id for row in hits for h in row} - held):
                     models[model_id] = base.get(model_id)
             catalogue = self._current_catalogue(base)
+            opening = self._opening
         self._kit.count("lookup.queries", len(queries))
-        return hits, models, catalogue
+        return _Found(hits, models, catalogue, opening)
 
     def object_catalogue(self) -> proto.ObjectCatalogue:
         """How many object models the base holds and their revision (what every ``~/lookup`` answer carries),
@@ -280,9 +300,11 @@ class ModelBaseNode(LifecycleNode):
             return proto.faces_answer(self.objects_with_faces(list(request.labels)), self.object_catalogue())
         if isinstance(request, proto.CirclesRequest):
             return proto.circles_answer(self.circle_objects(request.queries), self.object_catalogue())
-        hits, models, catalogue = self._lookup_entries(request.queries, request.kind, request.max_distance,
-                                                       request.max_hits, request.include_models)
-        return proto.lookup_answer(hits, models, catalogue)
+        known = request.known_models
+        found = self._lookup_entries(
+            request.queries, request.kind, request.max_distance, request.max_hits, request.include_models,
+            known.ids if known is not None else frozenset(), known.base if known is not None else None)
+        return proto.lookup_answer(found.hits, found.models, found.catalogue, found.opening)
 
     def _add(self, text: str) -> str:
         self._check_writable("add_model")

@@ -85,7 +85,7 @@ from ..overlays import detections_overlay
 from ..recognition import RecognitionParams, model_outlines
 from ._joiner import Joined, JoinOffered, StampJoiner
 from ._direct import DirectFrame
-from ._model_client import LocalModelSource, ObjectCache, ServiceModelSource
+from ._model_client import LocalModelSource, ModelCache, ObjectCache, ServiceModelSource
 from ._node_base import (AUTOSTART, IMAGE_TRANSPORT, MAX_CLOUD_BYTES, TIME_JUMP_TOLERANCE, image_topic, LifecycleGate, NodeKit, input_qos, main_of, output_qos,
                          overrides, publisher_events, subscription_events, stage_input_qos)
 from ._worker import Worker, WorkerNode
@@ -198,6 +198,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._calibration = IntrinsicsCache()  # read on the worker thread only
         p.on_change(self._changed)
         self._object_cache = ObjectCache()  # the model base's object models, kept across frames
+        self._model_cache = ModelCache()  # the conic model entries the lookups were sent, kept across frames
         self._lookup = None if models is not None else self.create_client(
             AddDiagnostics, "model_base/lookup", callback_group=MutuallyExclusiveCallbackGroup())
         self._worker: Worker[Joined | DirectFrame] = Worker(self._kit, "recognizer", self._process,
@@ -335,7 +336,7 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         else:
             assert self._lookup is not None  # made whenever no local model base is given
             source = ServiceModelSource(self._lookup, float(self._kit.params["lookup_timeout"]),
-                                        objects=self._object_cache)
+                                        objects=self._object_cache, models=self._model_cache)
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS)

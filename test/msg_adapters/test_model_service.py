@@ -65,3 +65,44 @@ def _answer(**changes) -> str:
 def test_malformed_answers_are_refused(text: str, parse, match: str) -> None:
     with pytest.raises(MessageFormatError, match=match):
         parse(text)
+
+
+def test_known_models_round_trip_and_the_answer_names_its_opening() -> None:
+    known = proto.KnownModels("5e0a", frozenset({8, 3}))
+    asked = proto.parse_lookup_request(proto.lookup_request([[1.0, 2.0]], known_models=known))
+    assert isinstance(asked, proto.LookupRequest) and asked.known_models == known
+    assert proto.parse_lookup_request(proto.lookup_request([[1.0, 2.0]])).known_models is None
+    # Naming nothing held sends no known_models at all.
+    text = proto.lookup_request([[1.0, 2.0]], known_models=proto.KnownModels("5e0a", frozenset()))
+    assert "known_models" not in json.loads(text)
+    assert proto.parse_lookup_answer(proto.lookup_answer([[]], {}, None, "5e0a")).base == "5e0a"
+    assert proto.parse_lookup_answer(proto.lookup_answer([[]], {})).base is None
+
+
+def _lookup_with(known: object) -> str:
+    return json.dumps({"version": proto.PROTOCOL_VERSION, "queries": [[1.0, 2.0]], "known_models": known})
+
+
+@pytest.mark.parametrize(("known", "match"), [
+    ([3, 8], "known_models must be an object with 'base' and 'ids'"),
+    ({"base": "5e0a"}, "known_models must be an object with 'base' and 'ids'"),
+    ({"base": "5e0a", "ids": [3], "more": 1}, "known_models must be an object with 'base' and 'ids'"),
+    ({"base": 7, "ids": [3]}, "known_models base must be a string of at most 128 characters"),
+    ({"base": "x" * 129, "ids": [3]}, "known_models base must be a string of at most 128 characters"),
+    ({"base": "5e0a", "ids": "3"}, "known_models ids must be a list of at most 1024 model ids"),
+    ({"base": "5e0a", "ids": list(range(1025))}, "known_models ids must be a list of at most 1024 model ids"),
+    ({"base": "5e0a", "ids": [3, True]}, r"known_models ids must be model ids \(integers in"),
+    ({"base": "5e0a", "ids": [-1]}, r"known_models ids must be model ids \(integers in"),
+    ({"base": "5e0a", "ids": [2**63]}, r"known_models ids must be model ids \(integers in"),
+    ({"base": "5e0a", "ids": [3.0]}, r"known_models ids must be model ids \(integers in"),
+])
+def test_malformed_known_models_are_refused(known: object, match: str) -> None:
+    with pytest.raises(MessageFormatError, match=match):
+        proto.parse_lookup_request(_lookup_with(known))
+
+
+def test_an_answer_whose_base_is_not_a_string_is_refused() -> None:
+    obj = json.loads(proto.lookup_answer([[]], {}, None, "5e0a"))
+    obj["base"] = 5
+    with pytest.raises(MessageFormatError, match="lookup answer 'base' must be a string, got 5"):
+        proto.parse_lookup_answer(json.dumps(obj))

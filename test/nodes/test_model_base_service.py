@@ -642,3 +642,29 @@ def test_too_many_circle_rows_are_refused(writable: _Rig) -> None:
 ], ids=["one_face", "not_a_rotation", "tolerance"])
 def test_bad_object_models_are_refused(writable: _Rig, model: dict, reason: str) -> None:
     _refused(writable, "add_model", proto.add_request([model]), reason)
+
+
+def test_lookup_answers_leave_out_the_entries_the_client_holds_from_this_opening(read_only: _Rig) -> None:
+    i1, i2 = _image_invariants(TAPE)
+    first = proto.parse_lookup_answer(read_only.call("lookup", proto.lookup_request([[i1, i2]])))
+    (hit,), = first.hits
+    assert first.base and set(first.models) == {hit.model_id}
+    held = proto.KnownModels(first.base, frozenset({hit.model_id}))
+    again = proto.parse_lookup_answer(read_only.call("lookup", proto.lookup_request([[i1, i2]], known_models=held)))
+    assert again.base == first.base and again.hits == first.hits and again.models == {}
+    # Held from another opening: the entry is sent.
+    other = proto.KnownModels("another", frozenset({hit.model_id}))
+    third = proto.parse_lookup_answer(read_only.call("lookup", proto.lookup_request([[i1, i2]], known_models=other)))
+    assert set(third.models) == {hit.model_id}
+
+
+def test_each_opening_of_the_model_base_has_a_name_of_its_own(managed: _Rig) -> None:
+    i1, i2 = _image_invariants(TAPE)
+    names = []
+    for _ in range(2):
+        managed.server.trigger_configure()
+        managed.server.trigger_activate()
+        names.append(proto.parse_lookup_answer(managed.call("lookup", proto.lookup_request([[i1, i2]]))).base)
+        managed.server.trigger_deactivate()
+        managed.server.trigger_cleanup()
+    assert all(names) and names[0] != names[1]

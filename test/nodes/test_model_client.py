@@ -11,6 +11,7 @@ from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.task import Future
 
 from invariant_recognition.errors import ModelBaseError
+from invariant_recognition.modelbase.index import Hit
 from invariant_recognition.nodes import _model_client
 from invariant_recognition.nodes._model_client import ServiceModelSource
 from msg_adapters import model_service as proto
@@ -155,3 +156,94 @@ def test_an_objects_answer_without_models_for_a_revision_not_held_is_refused() -
     cache = _model_client.ObjectCache()
     with pytest.raises(ModelBaseError, match="sent no object models for revision abc"):
         cache.load(proto.ObjectsAnswer(proto.ObjectCatalogue(1, "abc"), None))
+
+
+def _model(label: str, dx: float, model_id: int):
+    import dataclasses
+
+    from invariant_recognition.model_file import parse_model
+    from invariant_recognition.modelbase import model_from_spec
+
+    return dataclasses.replace(model_from_spec(parse_model({"label": label, "units": "mm", "conics": [
+        {"ellipse": {"cx": 0.0, "cy": 0.0, "a": 40.0, "b": 25.0, "theta_deg": 10.0}},
+        {"ellipse": {"cx": dx, "cy": 5.0, "a": 18.0, "b": 12.0, "theta_deg": -30.0}}]})), model_id=model_id)
+
+
+class _Models:
+    """A stand-in ``~/lookup`` server of conic models (id -> entry) in one opening, answering as the model-base
+    node does: every query row hits ``hit_ids``, and entries the request names as held in this opening are
+    left out."""
+
+    srv_name = "/model_base/lookup"
+
+    def __init__(self, models: dict, hit_ids: list[int], opening: str = "first") -> None:
+        self.models, self.hit_ids, self.opening = models, hit_ids, opening
+        self.asked: list = []
+        self.sent: list[list[int]] = []
+
+    def service_is_ready(self) -> bool:
+        return True
+
+    def call_async(self, request: AddDiagnostics.Request) -> Future:
+        asked = proto.parse_lookup_request(request.load_namespace)
+        self.asked.append(asked)
+        known = asked.known_models
+        held = known.ids if known is not None and known.base == self.opening else frozenset()
+        hits = [[Hit(i, self.models[i].label, (0, 1), False, 0.1) for i in self.hit_ids] for _ in asked.queries]
+        sent = {i: self.models[i] for i in sorted(set(self.hit_ids) - held)}
+        self.sent.append(sorted(sent))
+        future = Future()
+        future.set_result(proto.service_response(AddDiagnostics.Response(), True,
+                                                 proto.lookup_answer(hits, sent, None, self.opening)))
+        return future
+
+    def remove_pending_request(self, future: Future) -> None:
+        pass
+
+
+def test_model_entries_are_sent_once_per_opening_and_kept_across_frames() -> None:
+    models = {3: _model("tape", 70.0, 3), 8: _model("disk", 60.0, 8)}
+    server, cache = _Models(models, [3, 8]), _model_client.ModelCache()
+    frame = ServiceModelSource(server, models=cache)
+    frame.lookup(QUERIES)
+    assert server.asked[0].known_models is None and server.sent == [[3, 8]]
+    frame = ServiceModelSource(server, models=cache)
+    frame.lookup(QUERIES)
+    assert server.asked[1].known_models == proto.KnownModels("first", frozenset({3, 8})) and server.sent[1] == []
+    # The entries a frame gets are those the first answer carried, whole.
+    assert frame.get(3).label == "tape" and frame.get("disk").label == "disk"
+    np.testing.assert_array_equal(frame.get(3).conics[1], models[3].conics[1])
+    # Another opening (the model base reopened): the ids may stand for other entries, so all are sent again.
+    server.opening, server.models = "second", {3: _model("ring", 55.0, 3), 8: models[8]}
+    frame = ServiceModelSource(server, models=cache)
+    frame.lookup(QUERIES)
+    assert server.sent[2] == [3, 8] and frame.get(3).label == "ring"
+    np.testing.assert_array_equal(frame.get(3).conics[1], server.models[3].conics[1])
+    frame = ServiceModelSource(server, models=cache)
+    frame.lookup(QUERIES)
+    assert server.asked[3].known_models == proto.KnownModels("second", frozenset({3, 8})) and server.sent[3] == []
+
+
+def test_the_model_cache_keeps_the_most_recently_hit_entries() -> None:
+    models = {i: _model(f"m{i}", 60.0 + i, i) for i in (1, 2, 3)}
+    server, cache = _Models(models, [1]), _model_client.ModelCache(capacity=2)
+    for hit in ([1], [2], [1], [3]):  # 2 is the least recently hit when 3 comes
+        server.hit_ids = hit
+        ServiceModelSource(server, models=cache).lookup(QUERIES)
+    assert cache.known() == proto.KnownModels("first", frozenset({1, 3}))
+    assert server.sent == [[1], [2], [], [3]]
+
+
+def test_an_answer_lacking_the_entry_of_a_model_it_hits_is_refused() -> None:
+    cache = _model_client.ModelCache()
+    answer = proto.LookupAnswer([[Hit(4, "tape", (0, 1), False, 0.1)]], {}, None, "first")
+    with pytest.raises(ModelBaseError, match=r"hits model\(s\) \[4\] but carries no entry for them"):
+        cache.take(answer)
+
+
+@pytest.mark.parametrize("capacity", [0, proto.MAX_KNOWN_MODELS + 1])
+def test_a_model_cache_capacity_out_of_range_is_refused(capacity: int) -> None:
+    from invariant_recognition.errors import InputError
+
+    with pytest.raises(InputError, match=r"model cache capacity must be in \[1, 1024\]"):
+        _model_client.ModelCache(capacity=capacity)
