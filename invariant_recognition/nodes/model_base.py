@@ -24,8 +24,9 @@ opened stops the executable with exit code 2.
 Writes are refused (``success = false``) unless ``allow_writes`` is true;
 then the file is opened writable (created if missing).  The reads
 (``~/lookup``, ``~/list_models``, ``~/point_sets``) run in one reentrant callback group and
-the writes in another, one at a time; the executable spins them on two
-threads, so a write's parsing and checking (the cost of a model grows with
+the writes in another, one at a time; the executable spins them on one
+thread, and each write runs on a thread of its own that the executor
+awaits, so a write's parsing and checking (the cost of a model grows with
 the square of its conics, up to :data:`~invariant_recognition.model_file.MAX_CONICS`)
 does not hold up lookups.  Every use of the model base is under one lock,
 held by a write only while it stores and indexes, so a lookup sees the
@@ -52,6 +53,7 @@ from typing import NamedTuple
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
 
 from msg_adapters import model_service as proto
 
@@ -112,7 +114,9 @@ class ModelBaseNode(LifecycleNode):
             "point_sets": (self._point_sets, reads),
         }
         self._service_handles = [
-            self.create_service(AddDiagnostics, f"~/{service}", self._handler(service, fn), callback_group=group)
+            self.create_service(AddDiagnostics, f"~/{service}",
+                                self._off_thread(self._handler(service, fn)) if group is writes
+                                else self._handler(service, fn), callback_group=group)
             for service, (fn, group) in handlers.items()
         ]
         if self._kit.params["autostart"]:
@@ -206,6 +210,29 @@ class ModelBaseNode(LifecycleNode):
             return proto.service_response(response, True, text)
 
         return callback
+
+    def _off_thread(self, callback: Callable[[AddDiagnostics.Request, AddDiagnostics.Response],
+                                             AddDiagnostics.Response]):
+        """``callback`` run on a thread of its own, awaited by the executor's task: the thread that spins
+        goes on answering reads while a write is parsed and checked.  The writes' callback group is
+        mutually exclusive, so writes still run one at a time."""
+
+        async def run(request: AddDiagnostics.Request, response: AddDiagnostics.Response) -> AddDiagnostics.Response:
+            done: Future = Future()
+            executor = self.executor
+
+            def work() -> None:
+                try:
+                    done.set_result(callback(request, response))
+                except BaseException as exc:  # noqa: BLE001 - handed to the awaiting task, which raises it
+                    done.set_exception(exc)
+                if executor is not None:
+                    executor.wake()  # the task waiting for ``done`` runs again at the executor's next turn
+
+            threading.Thread(target=work, name="model_base-write", daemon=True).start()
+            return await done
+
+        return run
 
     def _status(self) -> tuple[str, str]:
         with self._base_lock:
@@ -350,11 +377,10 @@ class ModelBaseNode(LifecycleNode):
         return proto.point_sets_answer(models)
 
 
-#: ``ros2 run invariant_recognition model_base``: two threads, so that a write does not hold up lookups
-#: (the services are called far less often than the stages' topics arrive, so the multi-threaded
-#: executor's cost per wake-up does not matter here); with ``INVARIANT_RECOGNITION_EXECUTOR=events``
-#: one thread, as that executor has.
-main = main_of(lambda: [ModelBaseNode()], threads=2)
+#: ``ros2 run invariant_recognition model_base``: one thread spins (``make_executor``'s executor, as every
+#: node's: a lookup every frame costs a multi-threaded executor's thread hand-over); the writes run on
+#: threads of their own (``ModelBaseNode._off_thread``), so a write does not hold up lookups.
+main = main_of(lambda: [ModelBaseNode()])
 
 
 if __name__ == "__main__":

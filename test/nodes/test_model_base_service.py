@@ -34,7 +34,7 @@ from invariant_recognition.errors import InputError, ModelBaseError
 from invariant_recognition.invariants.projective import conic_pair_invariants
 from invariant_recognition.model_file import MAX_CONICS, parse_model
 from invariant_recognition.modelbase import ModelBase
-from invariant_recognition.nodes._node_base import BackgroundSpin
+from invariant_recognition.nodes._node_base import BackgroundSpin, make_executor
 from invariant_recognition.launcher import node_command
 from invariant_recognition.nodes.model_base import ModelBaseNode
 from invariant_recognition.objects.model_file import parse_object
@@ -74,8 +74,8 @@ class _Rig:
         self.client_node = Node("model_base_client", context=self.context)
         self.clients = {name: self.client_node.create_client(AddDiagnostics, f"/model_base/{name}")
                         for name in ("lookup", "add_model", "remove_model", "list_models")}
-        # Two threads, as the model_base executable spins (its main_of(..., threads=2)).
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        # The executor the model_base executable spins (one thread; writes run on threads of their own).
+        self.executor = make_executor(context=self.context)
         self.executor.add_node(self.server)
         self.executor.add_node(self.client_node)
         self.spin = BackgroundSpin(self.executor)
@@ -452,7 +452,8 @@ def test_a_request_over_the_total_conic_limit_is_refused(writable: _Rig) -> None
 
 @pytest.mark.slow
 def test_the_executable_answers_lookups_while_a_write_is_being_checked(ros_env, database: Path) -> None:
-    """The model_base executable (two threads): lookups sent after a large add are answered before it."""
+    """The model_base executable (writes on threads of their own): lookups sent after a large add are answered
+    before it."""
     proc = subprocess.Popen(node_command("model_base", ["-p", f"database:={database}", "-p", "allow_writes:=true"]),
                             env=ros_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     context = rclpy.Context()
@@ -668,3 +669,27 @@ def test_each_opening_of_the_model_base_has_a_name_of_its_own(managed: _Rig) -> 
         managed.server.trigger_deactivate()
         managed.server.trigger_cleanup()
     assert all(names) and names[0] != names[1]
+
+
+def test_lookups_are_answered_while_a_write_is_under_way_on_one_spinning_thread(writable: _Rig, monkeypatch) -> None:
+    """The write runs on a thread of its own: held there, it does not hold up the executor's lookups."""
+    started, release = threading.Event(), threading.Event()
+    parse = proto.parse_add_request
+
+    def held_parse(text: str):
+        started.set()
+        assert release.wait(TIMEOUT_S)
+        return parse(text)
+
+    monkeypatch.setattr(proto, "parse_add_request", held_parse)
+    pending = writable.clients["add_model"].call_async(proto.service_request(proto.add_request([DISK])))
+    assert started.wait(TIMEOUT_S)
+    i1, i2 = _image_invariants(TAPE)
+    answer = proto.parse_lookup_answer(writable.call("lookup", proto.lookup_request([[i1, i2]])))
+    assert [h.label for h in answer.hits[0]] == ["tape"] and not pending.done()
+    release.set()
+    deadline = time.monotonic() + TIMEOUT_S
+    while not pending.done() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert pending.done() and pending.result().success
+    assert len(proto.parse_add_answer(proto.answer_of(pending.result()))) == 1
