@@ -1,4 +1,4 @@
-"""A serialised ``sensor_msgs/PointCloud2`` read straight from its CDR bytes, its data not copied.
+"""A serialised ``sensor_msgs/PointCloud2`` read straight from its CDR bytes, its data not copied; and written.
 
 A node that subscribes to a cloud with ``raw=True`` gets the message as
 the bytes the middleware delivered.  :func:`read_cloud` reads the few
@@ -16,12 +16,20 @@ Bytes of another encapsulation are handed to rclpy's deserialiser
 instead (:func:`read_cloud` then returns a ``PointCloud2``).  Truncated or
 inconsistent bytes raise
 :class:`~invariant_recognition.errors.MessageFormatError`.
+
+:func:`cloud_bytes` writes a cloud the other way, as the bytes rclpy's
+serialiser makes of the same ``PointCloud2`` (little-endian XCDR1): a
+publisher sends them as they are (``publish`` of ``bytes``), so no
+``PointCloud2`` object is built, its data copied into it and converted
+again by rclpy.  A field list is serialised once and its bytes reused.
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message
@@ -30,7 +38,7 @@ from std_msgs.msg import Header
 
 from invariant_recognition.errors import MessageFormatError
 
-__all__ = ["CloudField", "CloudView", "read_cloud"]
+__all__ = ["CloudField", "CloudView", "cloud_bytes", "read_cloud"]
 
 #: Encapsulation identifiers of plain CDR (XCDR1), big- and little-endian.
 _CDR_BE, _CDR_LE = b"\x00\x00", b"\x00\x01"
@@ -179,3 +187,44 @@ def read_cloud(serialized: bytes) -> CloudView | PointCloud2:
     is_dense = bool(reader.u8())
     header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
     return CloudView(header, height, width, tuple(fields), is_bigendian, point_step, row_step, data, is_dense)
+
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_SIZES = struct.Struct("<II")
+
+
+def _string_bytes(text: str, position: int) -> bytes:
+    """A CDR string (its length with the NUL, the UTF-8 bytes, the NUL) written at ``position`` (counted
+    from the end of the encapsulation header), preceded by the padding that aligns its length."""
+    raw = text.encode("utf-8") + b"\x00"
+    return b"\x00" * (-position % 4) + _U32.pack(len(raw)) + raw
+
+
+@lru_cache(maxsize=64)
+def _field_list_bytes(fields: tuple[tuple[str, int, int, int], ...]) -> bytes:
+    """The serialised field list ``(name, offset, datatype, count)``, from a 4-aligned position (where it
+    always starts: after ``height`` and ``width``), so its bytes do not depend on what comes before."""
+    out = bytearray(_U32.pack(len(fields)))
+    for name, offset, datatype, count in fields:
+        out += _string_bytes(name, len(out))
+        out += b"\x00" * (-len(out) % 4) + _U32.pack(offset) + bytes([datatype])
+        out += b"\x00" * (-len(out) % 4) + _U32.pack(count)
+    return bytes(out)
+
+
+def cloud_bytes(stamp_sec: int, stamp_nanosec: int, frame_id: str, fields: Sequence[tuple[str, int, int, int]],
+                width: int, point_step: int, data: memoryview | bytes, is_dense: bool) -> bytes:
+    """The serialised ``PointCloud2`` (little-endian XCDR1) of ``height = 1``, ``width`` points of
+    ``point_step`` bytes laid out by ``fields`` ``(name, offset, datatype, count)``, little-endian ``data``
+    (``width * point_step`` bytes), under the header ``stamp_sec``/``stamp_nanosec``/``frame_id``."""
+    head = bytearray(_CDR_LE + b"\x00\x00")
+    head += _STAMP.pack(stamp_sec, stamp_nanosec)
+    head += _string_bytes(frame_id, len(head) - 4)
+    head += b"\x00" * (-(len(head) - 4) % 4) + _SIZES.pack(1, width)
+    head += _field_list_bytes(tuple(fields))
+    head.append(0)  # is_bigendian
+    head += b"\x00" * (-(len(head) - 4) % 4)
+    size = width * point_step
+    head += _SIZES.pack(point_step, size) + _U32.pack(size)
+    return b"".join((head, data, b"\x01" if is_dense else b"\x00"))

@@ -63,7 +63,7 @@ from invariant_recognition.detection.detector import FittedConic
 from invariant_recognition.detection.edges import Edgels
 from invariant_recognition.errors import GeometryError, MessageFormatError
 
-from .pointcloud import CloudMessage, check_fields, pointcloud2_to_structured, structured_to_pointcloud2
+from .pointcloud import CloudMessage, check_fields, pointcloud2_to_structured, structured_to_cloud_bytes, structured_to_pointcloud2
 
 __all__ = [
     "CONIC_DTYPE",
@@ -71,6 +71,8 @@ __all__ = [
     "CONIC_KINDS",
     "MAX_IMAGE_SIDE",
     "conics_to_pointcloud2",
+    "conics_to_cloud_bytes",
+    "edgels_to_cloud_bytes",
     "pointcloud2_to_conics",
     "edgels_to_pointcloud2",
     "pointcloud2_to_edgels",
@@ -107,9 +109,19 @@ MAX_IMAGE_SIDE = 65535
 
 def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) -> PointCloud2:
     """The ``conics`` cloud of a frame's fitted conics, in their order (row ``k`` = conic ``k``)."""
+    return structured_to_pointcloud2(_conics_table(conics), header)
+
+
+def conics_to_cloud_bytes(header: Header | None, conics: Sequence[FittedConic]) -> bytes:
+    """The serialised ``conics`` cloud of :func:`conics_to_pointcloud2`, for a publisher to send as it is."""
+    return structured_to_cloud_bytes(_conics_table(conics), header)
+
+
+def _conics_table(conics: Sequence[FittedConic]) -> np.ndarray:
+    """The table of :func:`conics_to_pointcloud2`."""
     table = np.zeros(len(conics), dtype=CONIC_DTYPE)
     if not conics:
-        return structured_to_pointcloud2(table, header)
+        return table
     # Column by column (row by row costs ~13 us a conic: 0.45 ms for 32).
     matrices = [np.asarray(conic.matrix, dtype=float) for conic in conics]
     stack = np.stack(matrices) if all(m.shape == (3, 3) for m in matrices) else None
@@ -129,7 +141,7 @@ def conics_to_pointcloud2(header: Header | None, conics: Sequence[FittedConic]) 
     known = [k for k, c in enumerate(covariances) if c is not None and c.shape == (6, 6)]
     if known:
         table["cov"][known] = np.stack([covariances[k] for k in known])[:, _UPPER[0], _UPPER[1]]
-    return structured_to_pointcloud2(table, header)
+    return table
 
 
 def pointcloud2_to_conics(msg: CloudMessage) -> list[FittedConic]:
@@ -164,6 +176,16 @@ def pointcloud2_to_conics(msg: CloudMessage) -> list[FittedConic]:
 
 def edgels_to_pointcloud2(header: Header | None, edgels: Edgels) -> PointCloud2:
     """The ``~/edges`` cloud of an image's edgels, in their order."""
+    return structured_to_pointcloud2(_edgels_table(edgels), header)
+
+
+def edgels_to_cloud_bytes(header: Header | None, edgels: Edgels) -> bytes:
+    """The serialised ``~/edges`` cloud of :func:`edgels_to_pointcloud2`, for a publisher to send as it is."""
+    return structured_to_cloud_bytes(_edgels_table(edgels), header)
+
+
+def _edgels_table(edgels: Edgels) -> np.ndarray:
+    """The table of :func:`edgels_to_pointcloud2`."""
     positions = np.asarray(edgels.positions, dtype=float).reshape(-1, 2)
     table = np.zeros(len(positions), dtype=EDGEL_DTYPE)
     table["x"], table["y"] = positions[:, 0], positions[:, 1]
@@ -173,7 +195,7 @@ def edgels_to_pointcloud2(header: Header | None, edgels: Edgels) -> PointCloud2:
     table["magnitude"] = np.asarray(edgels.magnitude, dtype=float).reshape(-1)
     pixels = np.asarray(edgels.pixels).reshape(-1, 2)
     table["px"], table["py"] = pixels[:, 0], pixels[:, 1]
-    return structured_to_pointcloud2(table, header)
+    return table
 
 
 @dataclass(frozen=True)

@@ -39,9 +39,10 @@ from std_msgs.msg import Header
 from invariant_recognition.invariants.descriptor import MAX_FEATURES, MAX_VALUES, Descriptor, DescriptorKind
 from invariant_recognition.errors import InvariantRecognitionError, MessageFormatError
 
-from .pointcloud import CloudMessage, check_fields, pointcloud2_to_structured, structured_to_pointcloud2
+from .pointcloud import CloudMessage, check_fields, pointcloud2_to_structured, structured_to_cloud_bytes, structured_to_pointcloud2
 
-__all__ = ["DESCRIPTOR_DTYPE", "UNUSED_FEATURE", "descriptors_to_pointcloud2", "pointcloud2_to_descriptors"]
+__all__ = ["DESCRIPTOR_DTYPE", "UNUSED_FEATURE", "descriptors_to_pointcloud2", "descriptors_to_cloud_bytes",
+           "pointcloud2_to_descriptors"]
 
 #: Row layout of ``descriptors``.
 DESCRIPTOR_DTYPE = np.dtype([
@@ -60,12 +61,22 @@ _REQUIRED = ("kind", "n_features", "n_values", "features", "values", "sigmas")
 
 def descriptors_to_pointcloud2(header: Header | None, descriptors: Sequence[Descriptor]) -> PointCloud2:
     """The ``descriptors`` cloud of a frame's descriptors, in their order."""
+    return structured_to_pointcloud2(_descriptors_table(descriptors), header)
+
+
+def descriptors_to_cloud_bytes(header: Header | None, descriptors: Sequence[Descriptor]) -> bytes:
+    """The serialised ``descriptors`` cloud of :func:`descriptors_to_pointcloud2`, for a publisher to send as it is."""
+    return structured_to_cloud_bytes(_descriptors_table(descriptors), header)
+
+
+def _descriptors_table(descriptors: Sequence[Descriptor]) -> np.ndarray:
+    """The table of :func:`descriptors_to_pointcloud2`."""
     table = np.zeros(len(descriptors), dtype=DESCRIPTOR_DTYPE)
     table["features"] = UNUSED_FEATURE
     table["values"] = math.nan
     table["sigmas"] = math.nan
     if not descriptors:
-        return structured_to_pointcloud2(table, header)
+        return table
     # Column by column (row by row costs ~4 us a descriptor: 0.65 ms for 171).
     table["x"], table["y"] = np.array([d.position for d in descriptors], dtype=float).reshape(-1, 2).T
     table["kind"] = [int(d.kind) for d in descriptors]
@@ -83,7 +94,7 @@ def descriptors_to_pointcloud2(header: Header | None, descriptors: Sequence[Desc
             table["values"][rows, :n_values] = [d.values for d in chosen]
         if n_sigmas:
             table["sigmas"][rows, :n_sigmas] = [d.sigmas for d in chosen]
-    return structured_to_pointcloud2(table, header)
+    return table
 
 
 def pointcloud2_to_descriptors(msg: CloudMessage) -> list[Descriptor]:

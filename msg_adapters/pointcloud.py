@@ -29,13 +29,14 @@ from std_msgs.msg import Header
 
 from invariant_recognition.errors import InputError, MessageFormatError
 
-from .cloud_cdr import CloudView
+from .cloud_cdr import CloudView, cloud_bytes
 
 #: What the readers take: a ``PointCloud2``, or a :class:`~msg_adapters.cloud_cdr.CloudView` of one
 #: read from its serialised bytes.
 CloudMessage: TypeAlias = "PointCloud2 | CloudView"
 
-__all__ = ["POINTFIELD_DTYPES", "CloudMessage", "structured_to_pointcloud2", "pointcloud2_to_structured", "check_fields"]
+__all__ = ["POINTFIELD_DTYPES", "CloudMessage", "structured_to_pointcloud2", "structured_to_cloud_bytes",
+           "pointcloud2_to_structured", "check_fields"]
 
 #: ``PointField`` datatype constant -> numpy element type (native byte order).
 POINTFIELD_DTYPES: dict[int, np.dtype] = {
@@ -86,6 +87,22 @@ def structured_to_pointcloud2(array: np.ndarray, header: Header | None = None,
     if header is not None:
         msg.header = header
     return msg
+
+
+def structured_to_cloud_bytes(array: np.ndarray, header: Header | None = None, is_dense: bool | None = None) -> bytes:
+    """The serialised ``PointCloud2`` that :func:`structured_to_pointcloud2` gives for the same arguments,
+    byte for byte as rclpy serialises it (:func:`msg_adapters.cloud_cdr.cloud_bytes`), for a publisher to
+    send as it is.  Raises InputError as :func:`structured_to_pointcloud2` does."""
+    table = np.asarray(array)
+    if table.dtype.names is None or table.ndim != 1:
+        raise InputError(f"a table must be a 1-D structured array, got shape {table.shape} dtype {table.dtype}")
+    layout = _layout_of(table.dtype)
+    packed = np.ascontiguousarray(table.astype(layout.little, copy=False))
+    stamp = header.stamp if header is not None else None
+    return cloud_bytes(int(stamp.sec) if stamp is not None else 0, int(stamp.nanosec) if stamp is not None else 0,
+                       header.frame_id if header is not None else "", layout.fields, len(packed),
+                       packed.dtype.itemsize, packed.view(np.uint8).data,
+                       _is_dense(packed, layout.float_fields) if is_dense is None else bool(is_dense))
 
 
 class _Layout:

@@ -50,7 +50,7 @@ from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from msg_adapters.camera_info import IntrinsicsCache
-from msg_adapters.conics import conics_to_pointcloud2, edgels_to_pointcloud2
+from msg_adapters.conics import conics_to_cloud_bytes, edgels_to_cloud_bytes
 from msg_adapters.image import array_to_image, message_to_gray
 from msg_adapters.stamps import header_ns
 
@@ -203,12 +203,12 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._kit.record(f"detect.{stage}", ms)
         self.hand_on(lambda: DirectFrame(image.header, pair.secondary, found.conics,
                                          found.edges if found.conics else None),
-                     self._conics, lambda: conics_to_pointcloud2(image.header, found.conics), "conics")
+                     self._conics, lambda: conics_to_cloud_bytes(image.header, found.conics), "conics")
         if self._edges.get_subscription_count() > 0:
             # As invariant_recognition.frame.process_frame: the edgels the conics were
             # found in, for verification (none when no conic was found).
             edgels = found.edges if found.conics else None
-            self._edges.publish(edgels_to_pointcloud2(image.header, edgels) if edgels is not None
+            self._edges.publish(edgels_to_cloud_bytes(image.header, edgels) if edgels is not None
                                 else _empty_edges(image.header))
         if self._debug.get_subscription_count() > 0:
             self._debug.publish(array_to_image(conics_overlay(grey, found.conics), "bgr8", image.header))
@@ -234,12 +234,12 @@ def _check_size(width: int, height: int, limit: int) -> None:
         raise InputError(f"image of {width}x{height} px = {width * height} px is larger than max_image_pixels = {limit}")
 
 
-def _empty_edges(header) -> PointCloud2:
-    """An ``~/edges`` cloud without rows (a frame without conics needs no verification)."""
+def _empty_edges(header) -> bytes:
+    """The serialised ``~/edges`` cloud without rows (a frame without conics needs no verification)."""
     empty = Edgels(positions=np.zeros((0, 2)), pixels=np.zeros((0, 2), np.int32), normals=np.zeros((0, 2)),
                    magnitude=np.zeros(0), index_map=np.zeros((0, 0), np.int32), sigma=0.0, thresholds=(0.0, 0.0),
                    noise=0.0)
-    return edgels_to_pointcloud2(header, empty)
+    return edgels_to_cloud_bytes(header, empty)
 
 
 def _optics_blur(value: float) -> float | None:

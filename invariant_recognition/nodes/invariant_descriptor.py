@@ -27,7 +27,7 @@ from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import PointCloud2
 
 from msg_adapters.conics import pointcloud2_to_conics
-from msg_adapters.descriptors import descriptors_to_pointcloud2
+from msg_adapters.descriptors import descriptors_to_cloud_bytes
 from msg_adapters.pointcloud import CloudMessage
 
 from ..frame import FrameParams, describe
@@ -103,7 +103,7 @@ class InvariantDescriptorNode(WorkerNode, LifecycleGate, LifecycleNode):
                                pair_reach=float(self._kit.params["pair_reach"]))
         t_describe = time.perf_counter()
         self.hand_on(lambda: dataclasses.replace(item, descriptors=descriptors),
-                     self._descriptors_pub, lambda: descriptors_to_pointcloud2(item.header, descriptors), "descriptors")
+                     self._descriptors_pub, lambda: descriptors_to_cloud_bytes(item.header, descriptors), "descriptors")
         self._kit.record("parse", (t_parse - start) * 1e3)
         self._kit.record("describe", (t_describe - t_parse) * 1e3)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)

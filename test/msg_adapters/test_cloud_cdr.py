@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 import pytest
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
@@ -15,7 +15,7 @@ from invariant_recognition.errors import MessageFormatError
 from msg_adapters.cloud_cdr import CloudView, read_cloud
 from msg_adapters.conics import CONIC_DTYPE, EDGEL_DTYPE
 from msg_adapters.descriptors import DESCRIPTOR_DTYPE
-from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_pointcloud2
+from msg_adapters.pointcloud import pointcloud2_to_structured, structured_to_cloud_bytes, structured_to_pointcloud2
 from msg_adapters.stamps import ns_to_stamp
 
 
@@ -148,3 +148,28 @@ def test_a_field_list_read_before_is_found_again_and_a_changed_one_is_read() -> 
             (f.name, f.offset, f.datatype, f.count) for f in msg.fields]
     big = read_cloud(_cdr(first, little=False))
     assert pointcloud2_to_structured(big).tobytes() == pointcloud2_to_structured(first).tobytes()
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "abcd", "cam/é"])  # every alignment after the string
+@pytest.mark.parametrize("dtype, rows", [(CONIC_DTYPE, 29), (EDGEL_DTYPE, 5421), (DESCRIPTOR_DTYPE, 60),
+                                         (CONIC_DTYPE, 0), (np.dtype([("b", "u1")]), 3),
+                                         (np.dtype([("v", ">f8", (2,)), ("k", "<i2")]), 4)])
+def test_written_cloud_bytes_are_the_message_rclpy_serialises(dtype: np.dtype, rows: int, frame_id: str) -> None:
+    table = _table(dtype, rows, seed=rows)
+    header = Header(stamp=ns_to_stamp(1_700_000_123_456_789_012), frame_id=frame_id)
+    msg = structured_to_pointcloud2(table, header)
+    written = structured_to_cloud_bytes(table, header)
+    # The same length, and the same message back (rclpy's alignment padding is not zeroed, so not its bytes).
+    assert len(written) == len(serialize_message(msg))
+    assert deserialize_message(written, PointCloud2) == msg
+    view = read_cloud(written)
+    assert isinstance(view, CloudView) and bytes(view.data) == bytes(msg.data)
+
+
+def test_a_table_that_is_not_one_structured_row_list_cannot_be_written() -> None:
+    from invariant_recognition.errors import InputError
+
+    with pytest.raises(InputError, match="a table must be a 1-D structured array"):
+        structured_to_cloud_bytes(np.zeros(3), None)
+    with pytest.raises(InputError, match="has no PointField datatype"):
+        structured_to_cloud_bytes(np.zeros(2, dtype=[("n", "<u8")]), None)

@@ -214,3 +214,23 @@ def test_an_edges_cloud_without_normals_is_refused() -> None:
 def test_edges_need_an_image_size() -> None:
     with pytest.raises(MessageFormatError, match="need an image size"):
         pointcloud2_to_edgels(edgels_to_pointcloud2(None, detect_edges(_image())), (0, 160))
+
+
+def test_the_serialised_conics_and_edges_are_the_messages_rclpy_serialises(found) -> None:
+    from msg_adapters.cloud_cdr import read_cloud
+    from msg_adapters.conics import conics_to_cloud_bytes, edgels_to_cloud_bytes
+
+    header = Header(frame_id="camera_optical_frame")
+    header.stamp.sec, header.stamp.nanosec = 1_700_000_000, 999_999_999
+    written = conics_to_cloud_bytes(header, found.conics)
+    assert deserialize_message(written, PointCloud2) == conics_to_pointcloud2(header, found.conics)
+    back = pointcloud2_to_conics(read_cloud(written))
+    for a, b in zip(found.conics, back, strict=True):
+        np.testing.assert_array_equal(a.matrix, b.matrix)
+    edgels = detect_edges(_image())
+    for given in (edgels, dataclasses.replace(edgels, positions=edgels.positions[:0], pixels=edgels.pixels[:0],
+                                              normals=edgels.normals[:0], magnitude=edgels.magnitude[:0])):
+        written = edgels_to_cloud_bytes(None, given)
+        assert deserialize_message(written, PointCloud2) == edgels_to_pointcloud2(None, given)
+        assert len(written) == len(serialize_message(edgels_to_pointcloud2(None, given)))
+    assert deserialize_message(conics_to_cloud_bytes(header, []), PointCloud2) == conics_to_pointcloud2(header, [])

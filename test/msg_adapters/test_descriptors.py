@@ -125,3 +125,19 @@ def test_a_count_field_of_float_type_is_refused() -> None:
     table = np.zeros(1, dtype=layout)
     with pytest.raises(MessageFormatError, match="field 'n_values' is of type float32, expected an integer type"):
         pointcloud2_to_descriptors(structured_to_pointcloud2(table))
+
+
+def test_the_serialised_descriptors_are_the_message_rclpy_serialises() -> None:
+    from std_msgs.msg import Header
+
+    from msg_adapters.cloud_cdr import read_cloud
+    from msg_adapters.descriptors import descriptors_to_cloud_bytes
+
+    header = Header(frame_id="cam")
+    header.stamp.sec, header.stamp.nanosec = 7, 11
+    for given in (DESCRIPTORS, _many(), []):
+        written = descriptors_to_cloud_bytes(header, given)
+        assert deserialize_message(written, PointCloud2) == descriptors_to_pointcloud2(header, given)
+        # repr: NaN sigmas compare unequal to themselves, their text does not.
+        assert repr(pointcloud2_to_descriptors(read_cloud(written))) == repr(pointcloud2_to_descriptors(
+            descriptors_to_pointcloud2(header, given)))
