@@ -24,8 +24,9 @@ opened stops the executable with exit code 2.
 Writes are refused (``success = false``) unless ``allow_writes`` is true;
 then the file is opened writable (created if missing).  The reads
 (``~/lookup``, ``~/list_models``, ``~/point_sets``) run in one reentrant callback group and
-the writes in another, one at a time; the executable spins them on two
-threads, so a write's parsing and checking (the cost of a model grows with
+the writes in another, one at a time; the executable spins them on one
+thread, and each write runs on a thread of its own that the executor
+awaits, so a write's parsing and checking (the cost of a model grows with
 the square of its conics, up to :data:`~invariant_recognition.model_file.MAX_CONICS`)
 does not hold up lookups.  Every use of the model base is under one lock,
 held by a write only while it stores and indexes, so a lookup sees the
@@ -45,11 +46,14 @@ from __future__ import annotations
 
 import threading
 import time
+import uuid
 from collections.abc import Callable
+from typing import NamedTuple
 
 from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
 
 from msg_adapters import model_service as proto
 
@@ -71,6 +75,16 @@ PARAMS = (
 )
 
 
+class _Found(NamedTuple):
+    """One lookup's hits, the entries sent with them, the object catalogue and the opening's name, read
+    under one lock."""
+
+    hits: list[list[Hit]]
+    models: dict[int, Model]
+    catalogue: proto.ObjectCatalogue
+    opening: str
+
+
 class ModelBaseNode(LifecycleNode):
     """The model-base node (see the module docstring).  ``kwargs`` go to ``rclpy.lifecycle.LifecycleNode``.
 
@@ -84,6 +98,9 @@ class ModelBaseNode(LifecycleNode):
         self._base_lock = threading.Lock()
         self._allow_writes = bool(self._kit.params["allow_writes"])
         self._base: ModelBase | None = None
+        #: Names this opening of the model base in lookup answers: within it, a model id always stands for
+        #: the same entry (ids are never reused), so clients may keep entries they were sent.
+        self._opening = ""
         # The object catalogue every ~/lookup answer carries; None: to be made again (the base changed).
         self._catalogue: proto.ObjectCatalogue | None = None
         self._active = False
@@ -97,7 +114,9 @@ class ModelBaseNode(LifecycleNode):
             "point_sets": (self._point_sets, reads),
         }
         self._service_handles = [
-            self.create_service(AddDiagnostics, f"~/{service}", self._handler(service, fn), callback_group=group)
+            self.create_service(AddDiagnostics, f"~/{service}",
+                                self._off_thread(self._handler(service, fn)) if group is writes
+                                else self._handler(service, fn), callback_group=group)
             for service, (fn, group) in handlers.items()
         ]
         if self._kit.params["autostart"]:
@@ -120,6 +139,7 @@ class ModelBaseNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         with self._base_lock:
             self._base = base
+            self._opening = uuid.uuid4().hex
             self._catalogue = None
         self.get_logger().info(f"model base {base.path}: {len(base)} models, writes "
                                f"{'allowed' if self._allow_writes else 'refused'}")
@@ -191,6 +211,29 @@ class ModelBaseNode(LifecycleNode):
 
         return callback
 
+    def _off_thread(self, callback: Callable[[AddDiagnostics.Request, AddDiagnostics.Response],
+                                             AddDiagnostics.Response]):
+        """``callback`` run on a thread of its own, awaited by the executor's task: the thread that spins
+        goes on answering reads while a write is parsed and checked.  The writes' callback group is
+        mutually exclusive, so writes still run one at a time."""
+
+        async def run(request: AddDiagnostics.Request, response: AddDiagnostics.Response) -> AddDiagnostics.Response:
+            done: Future = Future()
+            executor = self.executor
+
+            def work() -> None:
+                try:
+                    done.set_result(callback(request, response))
+                except BaseException as exc:  # noqa: BLE001 - handed to the awaiting task, which raises it
+                    done.set_exception(exc)
+                if executor is not None:
+                    executor.wake()  # the task waiting for ``done`` runs again at the executor's next turn
+
+            threading.Thread(target=work, name="model_base-write", daemon=True).start()
+            return await done
+
+        return run
+
     def _status(self) -> tuple[str, str]:
         with self._base_lock:
             if self._base is None or not self._active:
@@ -216,12 +259,14 @@ class ModelBaseNode(LifecycleNode):
         inactive and :class:`~invariant_recognition.errors.MessageFormatError`
         for a ``max_distance`` beyond the index reach.
         """
-        hits, models, _ = self._lookup_entries(queries, kind, max_distance, max_hits, with_models)
-        return hits, models
+        found = self._lookup_entries(queries, kind, max_distance, max_hits, with_models)
+        return found.hits, found.models
 
-    def _lookup_entries(self, queries, kind: str, max_distance: float, max_hits: int | None,
-                        with_models: bool) -> tuple[list[list[Hit]], dict[int, Model], proto.ObjectCatalogue]:
-        """:meth:`lookup` and the object catalogue, under one lock."""
+    def _lookup_entries(self, queries, kind: str, max_distance: float, max_hits: int | None, with_models: bool,
+                        known_ids: frozenset[int] = frozenset(), known_opening: str | None = None,
+                        ) -> _Found:
+        """:meth:`lookup`, the object catalogue and the opening's name, under one lock; the entries of
+        ``known_ids`` are left out when ``known_opening`` is this opening (the client holds them)."""
         with self._base_lock:
             base = self._fresh()
             if max_distance > base.reach:
@@ -229,11 +274,13 @@ class ModelBaseNode(LifecycleNode):
             hits = base.lookup(queries, kind, max_distance, max_hits=max_hits)
             models = {}
             if with_models:
-                for model_id in sorted({h.model_id for row in hits for h in row}):
+                held = known_ids if known_opening == self._opening else frozenset()
+                for model_id in sorted({h.model_id for row in hits for h in row} - held):
                     models[model_id] = base.get(model_id)
             catalogue = self._current_catalogue(base)
+            opening = self._opening
         self._kit.count("lookup.queries", len(queries))
-        return hits, models, catalogue
+        return _Found(hits, models, catalogue, opening)
 
     def object_catalogue(self) -> proto.ObjectCatalogue:
         """How many object models the base holds and their revision (what every ``~/lookup`` answer carries),
@@ -280,9 +327,11 @@ class ModelBaseNode(LifecycleNode):
             return proto.faces_answer(self.objects_with_faces(list(request.labels)), self.object_catalogue())
         if isinstance(request, proto.CirclesRequest):
             return proto.circles_answer(self.circle_objects(request.queries), self.object_catalogue())
-        hits, models, catalogue = self._lookup_entries(request.queries, request.kind, request.max_distance,
-                                                       request.max_hits, request.include_models)
-        return proto.lookup_answer(hits, models, catalogue)
+        known = request.known_models
+        found = self._lookup_entries(
+            request.queries, request.kind, request.max_distance, request.max_hits, request.include_models,
+            known.ids if known is not None else frozenset(), known.base if known is not None else None)
+        return proto.lookup_answer(found.hits, found.models, found.catalogue, found.opening)
 
     def _add(self, text: str) -> str:
         self._check_writable("add_model")
@@ -328,11 +377,10 @@ class ModelBaseNode(LifecycleNode):
         return proto.point_sets_answer(models)
 
 
-#: ``ros2 run invariant_recognition model_base``: two threads, so that a write does not hold up lookups
-#: (the services are called far less often than the stages' topics arrive, so the multi-threaded
-#: executor's cost per wake-up does not matter here); with ``INVARIANT_RECOGNITION_EXECUTOR=events``
-#: one thread, as that executor has.
-main = main_of(lambda: [ModelBaseNode()], threads=2)
+#: ``ros2 run invariant_recognition model_base``: one thread spins (``make_executor``'s executor, as every
+#: node's: a lookup every frame costs a multi-threaded executor's thread hand-over); the writes run on
+#: threads of their own (``ModelBaseNode._off_thread``), so a write does not hold up lookups.
+main = main_of(lambda: [ModelBaseNode()])
 
 
 if __name__ == "__main__":
