@@ -275,7 +275,7 @@ def process_frame(
     counts = RecognitionCounts()
     detections = recognize(descriptors, conics, model_base, intrinsics, edgels, params.recognition, counts)
     t2 = time.perf_counter()
-    objects = recognize_objects(detections, conics, None, model_base, intrinsics, params.objects)
+    objects = recognize_objects(detections, conics, None, model_base, intrinsics, params.objects, pixels)
     t3 = time.perf_counter()
     timings["describe"] = t1 - t0
     timings["recognize"] = t2 - t1

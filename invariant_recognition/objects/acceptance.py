@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..detection.ellipse_refinement import RefineParams
 from ..errors import InputError
 from ..pose.homography import PlanePose
 from .euclidean import Measured, allowed_deviation
@@ -92,7 +93,9 @@ class ObjectParams:
     frame (best score first).  ``blur_bias_sigma_px``: the camera blur the
     detector's curvature correction does not know, px (standard deviation):
     the bias it leaves, common to every fitted conic, enters the measured
-    invariants' sigmas (:mod:`.euclidean`; 0: the fitters' scatter alone).
+    invariants' sigmas (:mod:`.euclidean`; 0: the fitters' scatter alone),
+    unless every conic of the measurement is refined on the image (its
+    blur is then fitted, not unknown).
     ``fit_bias_px``: the systematic error of each fitted conic of its own, px,
     in each of its ellipse parameters (an edge pushed by a neighbouring one,
     arcs left out near another conic), for two circles on parallel faces
@@ -102,7 +105,9 @@ class ObjectParams:
     their edges, that close, act on each other's fits; where it moves an
     invariant more than the blur does it takes the blur's place in the sigmas
     (:mod:`.euclidean`; 0: none).  The other configurations' sigmas are the
-    scatter's and the blur's.
+    scatter's and the blur's.  ``refinement``: how the conics an object
+    measurement uses are refined on the frame's image, when it is given
+    (:class:`.refined_conics.ObjectConics`; None: measured as fitted).
     """
 
     sigma_scale: float = 3.0
@@ -115,12 +120,15 @@ class ObjectParams:
     max_objects: int = 16
     blur_bias_sigma_px: float = 1.0
     fit_bias_px: float = 0.05
+    refinement: RefineParams | None = RefineParams()
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.blur_bias_sigma_px) and self.blur_bias_sigma_px >= 0):
             raise InputError(f"blur_bias_sigma_px must be a finite number >= 0 px, got {self.blur_bias_sigma_px!r}")
         if not (math.isfinite(self.fit_bias_px) and self.fit_bias_px >= 0):
             raise InputError(f"fit_bias_px must be a finite number >= 0 px, got {self.fit_bias_px!r}")
+        if self.refinement is not None and not isinstance(self.refinement, RefineParams):
+            raise InputError(f"refinement must be RefineParams or None, got {type(self.refinement).__name__}")
         if not (math.isfinite(self.sigma_scale) and self.sigma_scale >= 0):
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:

@@ -33,6 +33,7 @@ from .euclidean import EuclideanMeasurement, Measured, choose_solution, circle_p
 from .frames import pose_from_directions
 from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
 from .model_file import ObjectSpec
+from .refined_conics import ObjectConics
 
 __all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "ellipses_near"]
 
@@ -61,15 +62,18 @@ def _circle_candidates(detections: Sequence[Detection], conics: Sequence[object]
     return sorted(i for _, i in sorted(free)[:limit])
 
 
-def circle_objects(detections: Sequence[Detection], conics: Sequence[object], mats: list[np.ndarray],
+def circle_objects(detections: Sequence[Detection], conics: Sequence[object], measured: ObjectConics,
                     covs: list[np.ndarray | None], model_base: ModelSource, K: np.ndarray,
                     params: ObjectParams) -> list[ObjectDetection]:
     """Objects from pairs of unexplained ellipses that are views of two circles of one object model.
 
     The lookup rows are each pair's four ``(angle_deg, radius_ratio)``
-    with unit radii (:func:`_circle_rows`: closed form, no sigmas); only the
-    readings that a candidate model chooses are measured in full.
+    with unit radii (:func:`_circle_rows`: closed form, no sigmas, the
+    conics as fitted); only the readings that a candidate model chooses are
+    measured in full, from the conics as ``measured`` gives them (refined
+    on the image where it is given).
     """
+    mats = measured.fitted
     free = _circle_candidates(detections, conics, mats, params.max_circles)
     planes, pairs, rows = _circle_rows(free, mats, K, params.circle_reach)
     if not len(rows):
@@ -81,7 +85,7 @@ def circle_objects(detections: Sequence[Detection], conics: Sequence[object], ma
     out = []
     for pair, by_label in specs_of.items():
         for spec in by_label.values():
-            found = _circle_object(spec, pair, planes, mats, covs, K, params)
+            found = _circle_object(spec, pair, planes, measured, covs, K, params)
             if found is not None:
                 out.append(found)
     return out
@@ -188,7 +192,7 @@ def _closed_form(first: UnitCircle, second: UnitCircle, r1: float, r2: float,
 
 
 def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int, UnitCircle],
-                   mats: list[np.ndarray], covs: list[np.ndarray | None], K: np.ndarray,
+                   measured: ObjectConics, covs: list[np.ndarray | None], K: np.ndarray,
                    params: ObjectParams) -> ObjectDetection | None:
     """The best agreeing reading of the ellipse ``pair`` as two circle faces of ``spec``, or None.
 
@@ -213,9 +217,12 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
             if chosen is None:
                 continue
             try:
-                own = params.fit_bias_px if ellipses_near(mats[first], mats[second]) else 0.0
-                full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
-                                         (covs[first], covs[second]), params.blur_bias_sigma_px, own)
+                c1, c2 = measured.matrices((first, second))
+                own = params.fit_bias_px if ellipses_near(c1, c2) else 0.0
+                full = _circle_solutions(c1, c2, K, r1, r2, model.parallel,
+                                         (covs[first], covs[second]),
+                                         0.0 if measured.all_refined((first, second)) else params.blur_bias_sigma_px,
+                                         own)
             except GeometryError:
                 continue
             # The full measurement of the chosen reading: the solution with the same two normals.

@@ -21,46 +21,73 @@ import numpy as np
 from ..conic import matrix_to_ellipse
 from ..errors import GeometryError
 from ..model_file import UNIT_IN_METRES, scale_conic
+from ..pose.backprojection import BackProjection, refine_pose
 from ..pose.homography import PlanePose
 from ..recognition.recognizer import Detection, ModelSource
 from .acceptance import DISTANCE_NAMES, ObjectDetection, ObjectParams, in_model_units, informative, within_tolerance
 from .euclidean import EuclideanMeasurement, LabelView, plane_angle
 from .frames import pose_from_directions, pose_from_faces, rotation_deg
+from .refined_conics import ObjectConics
 
 __all__ = ["label_objects"]
 
+#: Iterations of a face pose refined on its conics as measured (it starts at the recognised pose, near).
+_REFINE_ITERATIONS = 20
 #: A circle's semi-axes and its centre's distance from the origin agree to this fraction of its radius.
 _AXIAL_TOLERANCE = 1e-6
 
 
-def label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs: list[np.ndarray | None],
+def label_objects(detections: Sequence[Detection], object_conics: ObjectConics, covs: list[np.ndarray | None],
                    model_base: ModelSource, K: np.ndarray, params: ObjectParams) -> list[ObjectDetection]:
-    """Objects from pairs of posed plane detections on two faces of one object model."""
+    """Objects from pairs of posed plane detections on two faces of one object model.
+
+    A face's conics are measured as ``object_conics`` gives them; where that is
+    not as fitted (refined on the image), its recognised poses are refined
+    again on them (:func:`~..pose.backprojection.refine_pose`), so that the
+    invariants and the object pose come from the refined conics.
+    """
     posed = [k for k, d in enumerate(detections) if d.pose is not None and d.score >= params.min_face_score]
     if len(posed) < 2:
         return []
     specs = model_base.objects_with_faces(sorted({detections[k].label for k in posed}))
     measured: dict[tuple[int, int, int, int], EuclideanMeasurement | None] = {}
     views: dict[tuple[int, int], LabelView] = {}
+    face_poses_of: dict[int, tuple[PlanePose, ...]] = {}
     axial = {k: _axially_symmetric(model_base.get(detections[k].model_id).conics) for k in posed}
+
+    def model_conics(k: int) -> tuple[np.ndarray, ...]:
+        det = detections[k]
+        model = model_base.get(det.model_id)
+        factor = UNIT_IN_METRES[model.units]
+        return tuple(scale_conic(model.conics[m], factor) for m in det.model_conics)
+
+    def poses(k: int) -> tuple[PlanePose, ...]:
+        if k not in face_poses_of:
+            det = detections[k]
+            image = object_conics.matrices(det.conics)
+            if all(m is f for m, f in zip(image, (object_conics.fitted[i] for i in det.conics))):
+                face_poses_of[k] = _poses_of(det)
+            else:
+                face_poses_of[k] = tuple(_refined(p, model_conics(k), image, K) for p in _poses_of(det))
+        return face_poses_of[k]
 
     def view(k: int, which: int) -> LabelView:
         if (k, which) not in views:
             det = detections[k]
-            model = model_base.get(det.model_id)
-            factor = UNIT_IN_METRES[model.units]
             views[k, which] = LabelView(
-                pose=_poses_of(det)[which],
-                image_conics=tuple(mats[i] for i in det.conics),
-                model_conics=tuple(scale_conic(model.conics[m], factor) for m in det.model_conics),
+                pose=poses(k)[which],
+                image_conics=tuple(object_conics.matrices(det.conics)),
+                model_conics=model_conics(k),
                 covariances=tuple(covs[i] for i in det.conics))
         return views[k, which]
 
     def measure(k1: int, p1: int, k2: int, p2: int) -> EuclideanMeasurement | None:
         if (k1, p1, k2, p2) not in measured:
             try:
-                measured[k1, p1, k2, p2] = plane_angle(view(k1, p1), view(k2, p2), K,
-                                                         blur_sigma_px=params.blur_bias_sigma_px)
+                first, second = view(k1, p1), view(k2, p2)
+                refined = object_conics.all_refined((*detections[k1].conics, *detections[k2].conics))
+                measured[k1, p1, k2, p2] = plane_angle(first, second, K,
+                                                         blur_sigma_px=0.0 if refined else params.blur_bias_sigma_px)
             except GeometryError:
                 measured[k1, p1, k2, p2] = None
         return measured[k1, p1, k2, p2]
@@ -75,14 +102,12 @@ def label_objects(detections: Sequence[Detection], mats: list[np.ndarray], covs:
                 continue
             model = pairs[f1, f2]
             best: tuple[float, EuclideanMeasurement, PlanePose] | None = None
-            combos = [(p1, p2) for p1 in range(len(_poses_of(detections[k1])))
-                      for p2 in range(len(_poses_of(detections[k2])))]
+            combos = [(p1, p2) for p1 in range(len(poses(k1))) for p2 in range(len(poses(k2)))]
             for p1, p2 in combos:
                 # The invariants do not see a face turned in its own plane; the object pose each face implies
                 # does (and it is cheap: the measurement, with its sigmas, is solved only for combinations
                 # that pass it).
-                face_poses = [(_poses_of(detections[k1])[p1], spec.face_pose_m(f1)),
-                              (_poses_of(detections[k2])[p2], spec.face_pose_m(f2))]
+                face_poses = [(poses(k1)[p1], spec.face_pose_m(f1)), (poses(k2)[p2], spec.face_pose_m(f2))]
                 # A label of circles about its origin (a ring) has no in-plane turn to disagree about.
                 turnable = axial[k1] or axial[k2]
                 apart = 0.0 if turnable else rotation_deg(*[cam.R @ obj.R.T for cam, obj in face_poses])
@@ -132,6 +157,14 @@ def _axially_symmetric(conics: Sequence[np.ndarray]) -> bool:
         if abs(e.a - e.b) > _AXIAL_TOLERANCE * e.a or math.hypot(e.cx, e.cy) > _AXIAL_TOLERANCE * e.a:
             return False
     return True
+
+
+def _refined(pose: PlanePose, model_conics: tuple[np.ndarray, ...], image_conics: Sequence[np.ndarray],
+             K: np.ndarray) -> PlanePose:
+    """``pose`` refined on ``image_conics`` (the face's conics as measured; model conics in metres)."""
+    rot, trans = refine_pose(BackProjection.build(list(model_conics), list(image_conics)), K, pose.R, pose.t,
+                             _REFINE_ITERATIONS)
+    return PlanePose.from_rt(rot, trans, pose.residual)
 
 
 def _poses_of(det: Detection) -> tuple[PlanePose, ...]:

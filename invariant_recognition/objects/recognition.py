@@ -63,6 +63,7 @@ from .acceptance import (CHOICE_NAMES, CIRCLE_CONIC_KINDS, DISTANCE_NAMES, Objec
                          within_tolerance)
 from .circle_objects import UnitCircle, circle_objects, unit_circles
 from .label_objects import label_objects
+from .refined_conics import ObjectConics
 
 __all__ = ["CHOICE_NAMES", "DISTANCE_NAMES", "CIRCLE_CONIC_KINDS", "ObjectDetection", "ObjectParams",
            "within_tolerance", "informative", "UnitCircle", "unit_circles", "recognize_objects"]
@@ -75,6 +76,7 @@ def recognize_objects(
     model_base: ModelSource,
     intrinsics: Intrinsics | None,
     params: ObjectParams = ObjectParams(),
+    image: np.ndarray | None = None,
 ) -> list[ObjectDetection]:
     """The 3-D objects of one frame (see the module docstring), best score first.
 
@@ -87,8 +89,13 @@ def recognize_objects(
     :meth:`ModelSource.circle_objects`.  ``intrinsics``: the camera; None
     gives no objects (Euclidean invariants need calibration).  A plane
     detection or an image conic belongs to one object at most (the best
-    scoring).  :class:`InputError` when ``covariances`` does not match
-    ``conics`` or a detection indexes conics that do not exist.
+    scoring).  ``image``: the grey image the conics were found in (as
+    the camera saw it); with it, the conics an object measurement uses are
+    first refined on it (:class:`.refined_conics.ObjectConics`,
+    :attr:`ObjectParams.refinement`), without it they are measured as
+    fitted.  :class:`InputError` when ``covariances`` does not match
+    ``conics``, a detection indexes conics that do not exist, or the image
+    is not a finite grey image of the camera's size.
     """
     if intrinsics is None:
         return []
@@ -101,8 +108,10 @@ def recognize_objects(
     if not model_base.has_objects():  # no object model to find: no circle poses, no lookups
         return []
     K = intrinsics.K
-    found = label_objects(detections, mats, covs, model_base, K, params)
-    found += circle_objects(detections, conics, mats, covs, model_base, K, params)
+    edges = [isinstance(c, np.ndarray) or getattr(c, "kind", "exact") == "exact" for c in conics]
+    measured = ObjectConics(mats, image, intrinsics, params.refinement, edges)
+    found = label_objects(detections, measured, covs, model_base, K, params)
+    found += circle_objects(detections, conics, measured, covs, model_base, K, params)
     return _without_conflicts(found, params.max_objects)
 
 

@@ -1,0 +1,96 @@
+"""The frame's conics as the objects stage measures them: refined on the image where they are used.
+
+A fitted conic's edge points are pulled towards its centre of curvature by
+the camera's blur, which the detector's own correction does not know: the
+axes of a thin ellipse come out short, and the Euclidean invariants of an
+object inherit the bias.  :class:`ObjectConics` replaces each conic that an
+object measurement uses by its photometric refinement on the image
+(:func:`~invariant_recognition.detection.ellipse_refinement.refine_ellipses`:
+the ellipse, its grey levels and the blur fitted to the pixels), once per
+frame and only for those conics; a conic that cannot be refined (too
+small, too near another edge, no contrast) keeps its fitted matrix.  The
+frame's other real ellipses keep their pixels out of the bands (except
+the same edge fitted twice).
+
+A refined conic carries no bias of the camera blur: an object measured
+from refined conics only leaves the blur out of its sigmas
+(:attr:`~.acceptance.ObjectParams.blur_bias_sigma_px`).
+
+The refined matrix has unit Frobenius norm and the sign of the fitted one,
+so that the fitter's covariance (of the fitted matrix's coefficients) still
+describes its scatter.  Without an image every conic is the fitted one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..camera import Intrinsics
+from ..conic import Ellipse, ellipse_to_matrix, matrices_to_ellipses
+from ..detection.ellipse_refinement import RefineParams, checked_image, refine_ellipses
+
+__all__ = ["ObjectConics"]
+
+
+class ObjectConics:
+    """The frame's conic matrices, refined on demand (module docstring).
+
+    ``mats``: the frame's 3x3 conics, undistorted pixels; ``image``: the
+    grey image they were found in (None: no refinement); ``intrinsics``:
+    its camera (its distortion maps the band pixels); ``params``: the
+    refinement's settings (None: no refinement); ``edges``: per conic,
+    whether it is an edge of the image (an exact conic, not the invariant
+    conic of a general curve; None: all are).  :class:`InputError` for an
+    image that is not a finite grey image of the camera's size.
+    """
+
+    def __init__(self, mats: Sequence[np.ndarray], image: np.ndarray | None, intrinsics: Intrinsics | None,
+                 params: RefineParams | None, edges: Sequence[bool] | None = None) -> None:
+        self._mats = [np.asarray(m, dtype=float) for m in mats]
+        self._edges = [True] * len(self._mats) if edges is None else [bool(x) for x in edges]
+        self._image = checked_image(image, intrinsics) if image is not None and params is not None else None
+        self._intrinsics = intrinsics
+        self._params = params
+        self._refined: dict[int, np.ndarray] = {}
+        self._ellipses: list[Ellipse | None] | None = None
+
+    @property
+    def fitted(self) -> list[np.ndarray]:
+        """The conics as fitted."""
+        return self._mats
+
+    @property
+    def refined_count(self) -> int:
+        """Conics refined so far (those that kept their fitted matrix not counted)."""
+        return sum(1 for k, m in self._refined.items() if m is not self._mats[k])
+
+    def all_refined(self, indices: Sequence[int]) -> bool:
+        """Whether every conic of ``indices`` is measured refined (asked after :meth:`matrices` of them)."""
+        return all(int(i) in self._refined and self._refined[int(i)] is not self._mats[int(i)] for i in indices)
+
+    def matrices(self, indices: Sequence[int]) -> list[np.ndarray]:
+        """The conics ``indices`` as measured: each refined (once per frame) or, where it cannot be, as fitted."""
+        wanted = [int(i) for i in indices]
+        if self._image is not None:
+            self._refine([i for i in dict.fromkeys(wanted) if i not in self._refined])
+        return [self._refined.get(i, self._mats[i]) for i in wanted]
+
+    def _refine(self, todo: list[int]) -> None:
+        if not todo:
+            return
+        if self._ellipses is None:
+            self._ellipses = matrices_to_ellipses(np.array(self._mats).reshape(-1, 3, 3)) if self._mats else []
+        ellipses = self._ellipses
+        assert self._params is not None and self._image is not None
+        # Every other real ellipse of the frame that is an edge is fitted with them or keeps its pixels out.
+        others = [e for k, e in enumerate(ellipses) if e is not None and k not in todo and self._edges[k]]
+        for i in todo:
+            self._refined[i] = self._mats[i]
+        targets = [ellipses[i] for i in todo]
+        results = refine_ellipses(self._image, targets, self._params, self._intrinsics, others)
+        for i, result in zip(todo, results):
+            if result is not None:
+                mat = ellipse_to_matrix(result.ellipse)  # unit Frobenius norm
+                self._refined[i] = -mat if float(np.sum(mat * self._mats[i])) < 0 else mat
