@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
@@ -25,10 +27,12 @@ __all__ = ["DirectFrame"]
 @dataclass(frozen=True)
 class DirectFrame:
     """One frame's results so far: its image's header and camera_info, the conics, the edgels
-    they were found in (None without conics), and, after the descriptor stage, the descriptors."""
+    they were found in (None without conics), after the descriptor stage the descriptors, and
+    the grey image (for the 3-D objects' conics, refined on it)."""
 
     header: Header
     camera_info: CameraInfo
     conics: list[FittedConic]
     edgels: Edgels | None
     descriptors: list[Descriptor] | None = None
+    image: np.ndarray | None = None

@@ -202,7 +202,7 @@ class ConicDetectorNode(WorkerNode, LifecycleGate, LifecycleNode):
         for stage, ms in found.timings_ms.items():
             self._kit.record(f"detect.{stage}", ms)
         self.hand_on(lambda: DirectFrame(image.header, pair.secondary, found.conics,
-                                         found.edges if found.conics else None),
+                                         found.edges if found.conics else None, image=grey),
                      self._conics, lambda: conics_to_pointcloud2(image.header, found.conics), "conics")
         if self._edges.get_subscription_count() > 0:
             # As invariant_recognition.frame.process_frame: the edgels the conics were

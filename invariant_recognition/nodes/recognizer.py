@@ -224,6 +224,9 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                                      event_callbacks=subscription_events())
         self._images: OrderedDict[int, Image | CompressedImage] = OrderedDict()
         self._image_sub: Subscription | None = None
+        # Apart from the conic detector, the image is needed for the 3-D objects' conics (refined on it).
+        self._wants_images = not direct
+        self._follow_debug_subscribers()
         self.create_timer(0.5, self._follow_debug_subscribers)
         self.autostart(bool(p["autostart"]))
 
@@ -293,8 +296,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._images.popitem(last=False)
 
     def _follow_debug_subscribers(self) -> None:
-        """Subscribe to ``image`` only while someone watches ``~/debug_image``."""
-        watched = self._debug.get_subscription_count() > 0
+        """Subscribe to ``image`` while the objects need it or someone watches ``~/debug_image``."""
+        watched = self._wants_images or self._debug.get_subscription_count() > 0
         if watched and self._image_sub is None:
             # Without QoS event handlers: destroying a subscription that has them while the graph
             # changes can crash rclpy's EventsExecutor (ros2/rclpy#1644), and this one comes and goes.
@@ -338,7 +341,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                                         objects=self._object_cache)
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
-        objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS)
+        objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS,
+                                    self._object_image(frame, header) if intrinsics is not None else None)
         if intrinsics is None and not self._said_uncalibrated:
             self._said_uncalibrated = True
             self.get_logger().warning("no calibrated camera_info: 3-D objects are not recognised (their "
@@ -371,6 +375,16 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if source.resent:
             self._kit.count("lookup.resent", source.resent)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)
+
+    def _object_image(self, frame: Joined | DirectFrame, header) -> Any:
+        """The frame's grey image for the objects' conics (None, counted, when it has not arrived)."""
+        if isinstance(frame, DirectFrame):
+            return frame.image
+        msg = self._images.get(header_ns(header))
+        if msg is None:
+            self._kit.count("objects.without_image")
+            return None
+        return message_to_gray(msg)
 
     def _intrinsics(self, info: CameraInfo) -> Intrinsics | None:
         try:

@@ -199,8 +199,10 @@ def test_a_3d_object_is_one_more_detection_with_its_invariants(object_chain: tup
     (markers,) = chain.wait_messages("/recognizer/markers", timeout=30)
     axes, joint, text = markers.markers[-3:]
     assert len(axes.points) == 6 and len(joint.points) == 2 and "wedge_60" in text.text
+    # The line joins the object's face centres (its faces' poses refined on the image: within 1 mm of the planes').
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in joint.points], core.face_centres, atol=1e-9)
     face_centres = [planes[k]["pose"]["position"] for k in obj["faces"]]
-    np.testing.assert_allclose([[p.x, p.y, p.z] for p in joint.points], face_centres, atol=1e-9)
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in joint.points], face_centres, atol=1e-3)
     assert int(chain.wait_counter(NODE, "published.detections")["objects"]) == 1
 
 
