@@ -28,7 +28,7 @@ depend on which others are refined with it.
 Pixels within the band's reach of another given ellipse are left out of
 an ellipse's band (their grey level has both edges in it; the same edge
 fitted twice, within :data:`SAME_EDGE_PX`, is no other edge), and the residuals
-are weighted by a Huber weight (an unmodelled edge crossing the band,
+are weighted by Tukey's biweight (an unmodelled edge crossing the band,
 texture).  An ellipse that has too few band pixels, too little contrast,
 a blur outside :data:`BLUR_RANGE_PX`, that does not converge, or that
 moves further than :attr:`RefineParams.max_shift_px` from its start is
@@ -69,7 +69,9 @@ BLUR_RANGE_PX = (0.15, 4.0)
 _NODES, _WEIGHTS = np.polynomial.hermite_e.hermegauss(QUADRATURE_NODES)
 _WEIGHTS = _WEIGHTS / _WEIGHTS.sum()
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-_MIN_SCALE = 0.5  # grey levels: the residual scale of the Huber weights at least (a quantised image's)
+_REWEIGHTS = 2  # times Tukey's weights are set again at a converged fit
+_SETTLED_PX = 0.05  # a step moving the boundary less than this (px) ends the soft (Huber) weighting
+_MIN_SCALE = 1.0  # grey levels: the residual scale of the robust weights at least (quantisation, pixel area)
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,8 @@ class RefineParams:
     this (px) ends the fit.  ``min_contrast``: ``|g_in - g_out|`` below
     this (grey levels) is no edge to fit.  ``max_shift_px``: the refined
     boundary may lie at most this far (px) from the given one.
-    ``huber``: residuals beyond this many robust sigmas are down-weighted.
+    ``outlier_scales``: residuals beyond this many robust sigmas get no weight
+    (Tukey's biweight; an edge or texture the model does not hold).
     ``min_axis_px``: ellipses with a semi-minor axis below this (px) are not
     refined (their inside holds no level).
     """
@@ -96,15 +99,15 @@ class RefineParams:
     initial_blur_px: float = 1.0
     max_pixels: int = 400
     min_pixels: int = 60
-    iterations: int = 12
+    iterations: int = 24
     tolerance_px: float = 1e-4
     min_contrast: float = 8.0
     max_shift_px: float = 1.0
-    huber: float = 2.5
+    outlier_scales: float = 4.685
     min_axis_px: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "huber",
+        for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "outlier_scales",
                      "min_axis_px"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -379,7 +382,7 @@ def _levels(p: np.ndarray, xy: np.ndarray, m: int, jacobian: bool = True) -> tup
 
 
 def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: RefineParams) -> RefinedEllipse | None:
-    """Levenberg-Marquardt of one group (Huber-weighted); the first member's result, or None (module docstring)."""
+    """Levenberg-Marquardt of one group (robustly weighted); the first member's result, or None (module docstring)."""
     m = len(members)
     p = np.empty(2 + 6 * m)
     outside = np.ones(len(xy), dtype=bool)
@@ -394,7 +397,9 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
     start = p.copy()
     model, jac = _levels(p, xy, m)
     resid = model - values
-    weights = _huber_weights(resid, params.huber)
+    hard = False  # Huber weights until the fit has settled, then Tukey's, set again where it converges
+    reweights = 0
+    weights = _robust_weights(resid, params.outlier_scales, hard)
     cost = float(weights @ (resid * resid))
     damping = 1e-3
     converged = False
@@ -420,11 +425,17 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
         if t_cost <= cost:
             p, model, jac, resid = trial, t_model, t_jac, t_resid
             damping *= 0.3
-            if move < params.tolerance_px:
-                converged = True
-                break
-            weights = _huber_weights(resid, params.huber)
-            cost = float(weights @ (resid * resid))
+            if move < params.tolerance_px and hard:
+                if reweights == _REWEIGHTS:
+                    converged = True
+                    break
+                reweights += 1  # Tukey's weights are set again where the fit has converged on them
+                weights = _robust_weights(resid, params.outlier_scales, hard)
+                cost = float(weights @ (resid * resid))
+            elif not hard:  # Huber's weights follow the fit until it has settled
+                hard = move < _SETTLED_PX
+                weights = _robust_weights(resid, params.outlier_scales, hard)
+                cost = float(weights @ (resid * resid))
         else:
             damping *= 10.0
             if damping > 1e6 or move < params.tolerance_px:
@@ -453,12 +464,17 @@ def _boundary_move(step: np.ndarray, p: np.ndarray, m: int) -> float:
                         + np.abs(d[:, 4]) * np.maximum(q[:, 2] - q[:, 3], 0.0)))
 
 
-def _huber_weights(resid: np.ndarray, huber: float) -> np.ndarray:
-    """Huber weights of the residuals, their scale the median absolute residual / 0.6745 (at least _MIN_SCALE)."""
+def _robust_weights(resid: np.ndarray, scales: float, hard: bool) -> np.ndarray:
+    """Weights of the residuals at ``scales`` robust scales (the median absolute residual / 0.6745, at least
+    _MIN_SCALE): Tukey's biweight when ``hard`` (an edge or texture the model does not hold gets no weight at
+    all), else Huber's (a fit still far off keeps its steepest pixels)."""
     absr = np.abs(resid)
-    limit = huber * max(float(np.median(absr)) / 0.6745, _MIN_SCALE)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(absr <= limit, 1.0, limit / absr)
+    limit = scales * max(float(np.median(absr)) / 0.6745, _MIN_SCALE)
+    if not hard:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(absr <= limit, 1.0, limit / absr)
+    share = np.minimum(absr / limit, 1.0)
+    return (1.0 - share * share) ** 2
 
 
 def _normal_cdf(z: np.ndarray) -> np.ndarray:
