@@ -47,6 +47,11 @@ Gaussian 99.7 % and 0.67).  Summary over every view: the angle between planes, e
 (targets <= 1 and <= 1.5 degrees) and the distance error (``d_c`` of the
 labels and circles, the glass's separation; target <= 1 %).
 
+Cost: the objects stage's time per frame with its conics refined on the
+image (shipped: :class:`~invariant_recognition.objects.refined_conics.ObjectConics`)
+beside the same stage on the same detections measured from the conics as
+fitted (no image), and their difference against the whole frame's time.
+
 Bias or noise: the ``--recheck`` worst views by distance error and by angle
 between planes are rendered again (same view, same clutter) noise-free and
 with other noise seeds (:data:`RECHECK_SEEDS`), and measured once more from
@@ -83,7 +88,7 @@ from invariant_recognition.frame import FrameParams, FrameResult, process_frame 
 from invariant_recognition.model_file import UNIT_IN_METRES, scale_conic  # noqa: E402
 from invariant_recognition.modelbase import DEFAULT_RELATIVE_TOLERANCE, ModelBase, model_from_spec  # noqa: E402
 from invariant_recognition.objects.geometry import face_pair_invariants  # noqa: E402
-from invariant_recognition.objects.recognition import ObjectDetection  # noqa: E402
+from invariant_recognition.objects.recognition import ObjectDetection, recognize_objects  # noqa: E402
 from invariant_recognition.objects.euclidean import (  # noqa: E402
     EuclideanMeasurement,
     choose_solution,
@@ -153,6 +158,8 @@ class ObjectStats:
     face_slant_max: float = 0.0
     z_scores: dict[str, list[float]] = field(default_factory=dict)
     seconds: list[float] = field(default_factory=list)
+    objects_s: list[float] = field(default_factory=list)  # the objects stage, conics refined on the image
+    fitted_objects_s: list[float] = field(default_factory=list)  # the same stage without the image (as fitted)
     per_view: list[tuple[int, float, float]] = field(default_factory=list)  # (view, angle err deg, distance err)
 
 
@@ -236,6 +243,10 @@ def _observed(name: str, number: int, args: argparse.Namespace, base: ModelBase,
         t0 = time.perf_counter()
         result = process_frame(frame.image, INTRINSICS, base, FrameParams())
         stats.seconds.append(time.perf_counter() - t0)
+        stats.objects_s.append(result.timings["objects"])
+        t0 = time.perf_counter()
+        recognize_objects(result.detections, result.conics, None, base, INTRINSICS, FrameParams().objects)
+        stats.fitted_objects_s.append(time.perf_counter() - t0)
         obj, wrong = _object_found(result, name)
         stats.wrong_objects += wrong
         stats.recognised += obj is not None
@@ -440,6 +451,10 @@ def _value(m: EuclideanMeasurement | None, name: str) -> float | None:
     return None if m is None or name not in m.values else m.values[name].value
 
 
+def _p95(values: list[float]) -> float:
+    return float(np.percentile(values, 95))
+
+
 def _summary(values: list[float]) -> tuple[float, float]:
     return (statistics.median(values), max(values)) if values else (math.nan, math.nan)
 
@@ -587,6 +602,21 @@ def main(argv: list[str] | None = None) -> int:
                                          "distance_error_median": dm, "distance_error_max": dx}
     print("  (distance: d_c of the wedges' label centres and of the circles, the glasses' separation; glasses' angle: "
           "the residual angle between their parallel planes)")
+
+    every = (*wedges, *circles, *glasses)
+    refined_ms = [1e3 * t for s in every for t in s.objects_s]
+    fitted_ms = [1e3 * t for s in every for t in s.fitted_objects_s]
+    frame_ms = [1e3 * t for s in every for t in s.seconds]
+    extra = [a - b for a, b in zip(refined_ms, fitted_ms)]
+    print("\n[cost: the objects stage per frame, its conics refined on the image (shipped) and, on the same frames "
+          "and detections, measured as fitted; ms]")
+    print(f"  refined: median {statistics.median(refined_ms):.2f}, p95 {_p95(refined_ms):.2f} | as fitted: median "
+          f"{statistics.median(fitted_ms):.2f}, p95 {_p95(fitted_ms):.2f} | difference median "
+          f"{statistics.median(extra):.2f}, p95 {_p95(extra):.2f} = {statistics.median(extra) / statistics.median(frame_ms):.3f}"
+          f" of the median process_frame ({statistics.median(frame_ms):.1f} ms)")
+    figures["cost_ms"] = {"objects_refined_median": statistics.median(refined_ms), "objects_fitted_median":
+                          statistics.median(fitted_ms), "difference_median": statistics.median(extra),
+                          "difference_p95": _p95(extra), "process_frame_median": statistics.median(frame_ms)}
 
     print("\n[sigmas: |error| / reported sigma of each invariant over the recognised views (Gaussian: 99.7 % "
           "within 3, median 0.67)]")

@@ -22,8 +22,10 @@ the plane pose when the camera is calibrated.  With calibration it then
 recognises 3-D objects (:func:`invariant_recognition.objects.recognition.recognize_objects`,
 the code the one-process pipeline runs): pairs of its plane detections on
 the faces of one object model, and pairs of the ellipses left over that
-are two circles of one; without calibration there are none (the log says
-so once).  The object models come with the lookup answers (their count
+are two circles of one, their conics refined on the frame's grey image
+(``image``, joined by stamp; counted as ``objects.without_image`` and
+measured as fitted when it has not arrived); without calibration there are
+none (the log says so once).  The object models come with the lookup answers (their count
 and revision; a copy kept across frames, fetched again when it changes),
 so objects cost no request per frame, and nothing at all while the model
 base holds none.
@@ -38,8 +40,10 @@ Outputs (reliable, volatile, overridable), each under the image's header:
   object frame axes and a line joining each object's faces
   — computed and published only while someone subscribes;
 - ``~/debug_image``: ``bgr8``, the input image with the recognised model
-  conics projected into it and labelled — only while someone subscribes
-  (the node then subscribes to ``image`` too).
+  conics projected into it and labelled — only while someone subscribes.
+
+Apart from the one-process pipeline (which hands the image on), the node
+subscribes to ``image`` (``image_transport``) for the objects' conics.
 
 Bad input (malformed clouds, descriptors indexing conics that do not exist,
 an unreachable or refusing model base) is logged with the reason
