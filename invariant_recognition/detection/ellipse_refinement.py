@@ -30,6 +30,7 @@ an ellipse's band (their grey level has both edges in it; the same edge
 fitted twice, within :data:`SAME_EDGE_PX`, is no other edge), and the residuals
 are weighted by Tukey's biweight (an unmodelled edge crossing the band,
 texture).  An ellipse that has too few band pixels, too little contrast,
+a residual that is no pixel noise (:attr:`RefineParams.max_residual_share`),
 a blur outside :data:`BLUR_RANGE_PX`, that does not converge, or that
 moves further than :attr:`RefineParams.max_shift_px` from its start is
 not refined (None): the caller keeps the edge fit.
@@ -89,7 +90,10 @@ class RefineParams:
     this (px) ends the fit.  ``min_contrast``: ``|g_in - g_out|`` below
     this (grey levels) is no edge to fit.  ``max_shift_px``: the refined
     boundary may lie at most this far (px) from the given one.
-    ``outlier_scales``: residuals beyond this many robust sigmas get no weight
+    ``max_residual_share``: the fit's residual (RMS of the weighted
+    pixels, grey levels) may be at most this share of its contrast; beyond
+    it the image near the ellipse is not the model (a transparent face over
+    texture, shading).  ``outlier_scales``: residuals beyond this many robust sigmas get no weight
     (Tukey's biweight; an edge or texture the model does not hold).
     ``min_axis_px``: ellipses with a semi-minor axis below this (px) are not
     refined (their inside holds no level).
@@ -104,10 +108,11 @@ class RefineParams:
     min_contrast: float = 8.0
     max_shift_px: float = 1.0
     outlier_scales: float = 4.685
+    max_residual_share: float = 0.04
     min_axis_px: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "outlier_scales",
+        for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "outlier_scales", "max_residual_share",
                      "min_axis_px"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -443,7 +448,9 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
                 break
     cx, cy, a, b, th, contrast = p[2:8]
     s = float(p[1])
-    ok = (converged and abs(contrast) >= params.min_contrast and BLUR_RANGE_PX[0] <= s <= BLUR_RANGE_PX[1]
+    weighted_rms = math.sqrt(float(weights @ (resid * resid)) / max(float(weights.sum()), 1e-12))
+    ok = (converged and abs(contrast) >= params.min_contrast
+          and weighted_rms <= params.max_residual_share * abs(contrast) and BLUR_RANGE_PX[0] <= s <= BLUR_RANGE_PX[1]
           and bool(np.all(p[2:].reshape(m, 6)[:, 2:4] > 0))
           and _boundary_move(p - start, start, 1) <= params.max_shift_px
           and _boundary_move(p - start, start, m) <= 2.0 * params.max_shift_px)

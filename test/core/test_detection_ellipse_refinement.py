@@ -113,6 +113,8 @@ def test_what_cannot_be_refined_is_none() -> None:
     assert refine_ellipses(blank, [truth]) == [None]  # no contrast
     assert refine_ellipses(image, [None, tiny, outside]) == [None, None, None]
     assert refine_ellipses(image, [far], strict) == [None]  # would move too far
+    textured = np.clip(image + np.random.default_rng(5).normal(0.0, 25.0, image.shape), 0, 255)
+    assert refine_ellipses(textured, [truth]) == [None]  # the residual is no pixel noise of a two-level edge
 
 
 def test_the_band_keeps_out_an_edge_that_is_not_fitted() -> None:
