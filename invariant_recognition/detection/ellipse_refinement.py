@@ -1,4 +1,4 @@
-"""Photometric refinement of fitted ellipses: the ellipse, its two grey levels and the blur, fitted to the pixels.
+"""Photometric refinement of fitted ellipses: the ellipse, its contrast and the blur, fitted to the pixels.
 
 An edge-point fit of a blurred ellipse is biased: the blur moves the edge
 points of a curved edge towards its centre of curvature, by about
@@ -9,31 +9,35 @@ an ideal filled ellipse convolved with a Gaussian of sigma ``s`` (px)::
 
     I(q) = g_out + (g_in - g_out) * B(q),   B(q) = (G_s * 1_E)(q)
 
-with ``g_in``, ``g_out`` the grey levels inside and outside (a ring's edge is
-the same model: its inside is the ring's hole or the ring).  ``B`` is
+with ``g_in``, ``g_out`` the grey levels inside and outside.  Edges near
+one another add: the image near a group of ellipses whose blurred edges
+reach each other (a ring's two edges, two ellipses of one label) is
+``g_0 + sum_e c_e B_e(q)``, each ellipse with its own contrast ``c_e``
+(nested or side by side alike, since convolution is linear).  ``B`` is
 computed without approximation in the ellipse: the Gaussian is separated
 along two perpendicular directions at each pixel, the normal ``n`` of the
 ellipse there and its tangent ``t``; along ``n`` the integral of the
 Gaussian over the chord the ellipse cuts from the line is
 ``Phi(l+ / s) - Phi(l- / s)`` (the chord's ends ``l-``, ``l+`` solve a
 quadratic), and along ``t`` it is a Gauss-Hermite sum of
-:data:`QUADRATURE_NODES` such chords.  The parameters ``(cx, cy, a, b,
-theta, g_in, g_out, s)`` are found by Levenberg-Marquardt on the pixel
-residuals of a band around the ellipse (:attr:`RefineParams.band_px`), with
-analytic derivatives (the chord ends' derivatives by implicit
-differentiation of the quadratic), every ellipse of a frame at once but each
-with its own damping and its own stop, so that an ellipse's result does not
-depend on which others are refined with it.
+:data:`QUADRATURE_NODES` such chords.  The parameters (``g_0``, ``s``, and
+per ellipse ``cx, cy, a, b, theta, c_e``) are found by Levenberg-Marquardt
+on the pixel residuals of a band around the group's ellipses
+(:attr:`RefineParams.band_px`), with analytic derivatives (the chord ends'
+by implicit differentiation of the quadratic).  Each ellipse is fitted in
+its own group (:func:`refine_ellipses`), so its result depends on the
+frame's ellipses, not on which others are refined with it.
 
-Pixels within the band's reach of another given ellipse are left out of
-an ellipse's band (their grey level has both edges in it; the same edge
-fitted twice, within :data:`SAME_EDGE_PX`, is no other edge), and the residuals
-are weighted by Tukey's biweight (an unmodelled edge crossing the band,
-texture).  An ellipse that has too few band pixels, too little contrast,
-a residual that is no pixel noise (:attr:`RefineParams.max_residual_share`),
-a blur outside :data:`BLUR_RANGE_PX`, that does not converge, or that
-moves further than :attr:`RefineParams.max_shift_px` from its start is
-not refined (None): the caller keeps the edge fit.
+Pixels within the band's reach of an edge outside the group are left out
+(the group is at most :data:`MAX_GROUP` ellipses; the same edge fitted
+twice, within :data:`SAME_EDGE_PX`, is one), and the residuals are weighted
+by Huber's weight until the fit has settled, then by Tukey's biweight (an
+unmodelled edge crossing the band, texture, gets none).  An ellipse that has
+too few band pixels, too little contrast, a residual that is no pixel noise
+(:attr:`RefineParams.max_residual_share`), a blur outside
+:data:`BLUR_RANGE_PX`, that does not converge, or that moves further than
+:attr:`RefineParams.max_shift_px` from its start is not refined (None): the
+caller keeps the edge fit.
 
 Coordinates: ellipses in the pixel frame the caller gives (pixel centres at
 integer coordinates, as in OpenCV).  With ``intrinsics`` that have
@@ -50,15 +54,16 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+
 from ..camera import Intrinsics
 from ..conic import Ellipse
 from ..errors import InputError
 
-__all__ = ["QUADRATURE_NODES", "BLUR_RANGE_PX", "SAME_EDGE_PX", "MAX_GROUP", "RefineParams", "RefinedEllipse", "refine_ellipses",
-           "checked_image", "blurred_ellipse"]
+__all__ = ["QUADRATURE_NODES", "BLUR_RANGE_PX", "SAME_EDGE_PX", "MAX_GROUP", "RefineParams", "RefinedEllipse",
+           "refine_ellipses", "checked_image", "blurred_ellipse"]
 
 #: Gauss-Hermite nodes along each pixel's tangent (exact for polynomials of degree 2 n - 1).
-QUADRATURE_NODES = 5
+QUADRATURE_NODES = 4
 #: Two ellipses whose centres and semi-axes differ by less than this in sum (px) are one edge fitted twice:
 #: neither keeps the other's pixels out of its band.
 SAME_EDGE_PX = 1.5
@@ -70,7 +75,8 @@ BLUR_RANGE_PX = (0.15, 4.0)
 _NODES, _WEIGHTS = np.polynomial.hermite_e.hermegauss(QUADRATURE_NODES)
 _WEIGHTS = _WEIGHTS / _WEIGHTS.sum()
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-_REWEIGHTS = 2  # times Tukey's weights are set again at a converged fit
+_CLEAN_WEIGHT = 0.5  # a settled fit whose Tukey weights all exceed this has no outlier to weigh again
+_REWEIGHTS = 1  # times Tukey's weights are set again at a converged fit
 _SETTLED_PX = 0.05  # a step moving the boundary less than this (px) ends the soft (Huber) weighting
 _MIN_SCALE = 1.0  # grey levels: the residual scale of the robust weights at least (quantisation, pixel area)
 
@@ -82,29 +88,31 @@ class RefineParams:
     ``band_px``: half-width of the band of pixels fitted about each
     ellipse, px (the blur's reach plus the edge fit's error).
     ``initial_blur_px``: the blur sigma the fit starts from, px.
-    ``max_pixels``: pixels of one band used at most (an even subsample
-    beyond it: the edge's position needs a few hundred, not all).
+    ``max_pixels``: band pixels used at most per ellipse of a group (an
+    even subsample beyond it: an edge's position needs a few hundred, not
+    all).
     ``min_pixels``: band pixels below which an ellipse is not refined.
     ``iterations``: Levenberg-Marquardt iterations at most.
     ``tolerance_px``: a step that moves the ellipse's boundary less than
-    this (px) ends the fit.  ``min_contrast``: ``|g_in - g_out|`` below
+    this (px) ends the fit.  ``min_contrast``: a contrast ``|c_e|`` below
     this (grey levels) is no edge to fit.  ``max_shift_px``: the refined
     boundary may lie at most this far (px) from the given one.
     ``max_residual_share``: the fit's residual (RMS of the weighted
     pixels, grey levels) may be at most this share of its contrast; beyond
     it the image near the ellipse is not the model (a transparent face over
-    texture, shading).  ``outlier_scales``: residuals beyond this many robust sigmas get no weight
-    (Tukey's biweight; an edge or texture the model does not hold).
+    texture, shading).  ``outlier_scales``: residuals beyond this many
+    robust sigmas get no weight (Tukey's biweight; an edge or texture the
+    model does not hold).
     ``min_axis_px``: ellipses with a semi-minor axis below this (px) are not
     refined (their inside holds no level).
     """
 
     band_px: float = 3.5
     initial_blur_px: float = 1.0
-    max_pixels: int = 400
+    max_pixels: int = 160
     min_pixels: int = 60
-    iterations: int = 24
-    tolerance_px: float = 1e-4
+    iterations: int = 16
+    tolerance_px: float = 1e-3
     min_contrast: float = 8.0
     max_shift_px: float = 1.0
     outlier_scales: float = 4.685
@@ -112,8 +120,8 @@ class RefineParams:
     min_axis_px: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "outlier_scales", "max_residual_share",
-                     "min_axis_px"):
+        for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "outlier_scales",
+                     "max_residual_share", "min_axis_px"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InputError(f"RefineParams.{name} must be a positive number, got {value!r}")
@@ -224,7 +232,8 @@ def _group(e: Ellipse, edges: Sequence[Ellipse], params: RefineParams) -> tuple[
     for other in edges:
         if other is e or _same_edge(other, e) or not _near(other, e, reach):
             continue
-        gap = min(float(np.abs(_distance(mine, other)).min()), float(np.abs(_distance(_boundary_points(other, 48), e)).min()))
+        gap = min(float(np.abs(_distance(mine, other)).min()),
+                  float(np.abs(_distance(_boundary_points(other, 48), e)).min()))
         if gap <= reach:
             near.append((gap, other))
         else:
@@ -441,6 +450,8 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
                 hard = move < _SETTLED_PX
                 weights = _robust_weights(resid, params.outlier_scales, hard)
                 cost = float(weights @ (resid * resid))
+                if hard and bool(np.all(weights > _CLEAN_WEIGHT)):
+                    reweights = _REWEIGHTS  # no pixel is an outlier: nothing to set again
         else:
             damping *= 10.0
             if damping > 1e6 or move < params.tolerance_px:

@@ -223,7 +223,8 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 # Ellipses whose edges act on each other (a glass's rim and liquid) are measured as fitted:
                 # between them the image is not the two grey levels of one edge the refinement fits.
                 near = ellipses_near(measured.fitted[first], measured.fitted[second])
-                c1, c2 = (measured.fitted[first], measured.fitted[second]) if near else measured.matrices((first, second))
+                c1, c2 = ((measured.fitted[first], measured.fitted[second]) if near
+                          else measured.matrices((first, second)))
                 refined = not near and measured.all_refined((first, second))
                 full = _circle_solutions(c1, c2, K, r1, r2, model.parallel, (covs[first], covs[second]),
                                          0.0 if refined else params.blur_bias_sigma_px,

@@ -94,7 +94,7 @@ def test_objects_from_refined_conics_are_measured_within_their_targets(base, nam
     truth = frame.truth.objects[0].invariants
     assert obj.invariants["angle_deg"].value == pytest.approx(truth["angle_deg"], abs=ANGLE_DEG)
     if name.startswith("wedge"):  # d_c joins the label origins: the cards' centres
-        centres = [frame.truth.card(frame.truth.cards[0].label).pose.t, frame.truth.card(frame.truth.cards[1].label).pose.t]
+        centres = [card.pose.t for card in frame.truth.cards]
         true_d_c_mm = 1e3 * float(np.linalg.norm(centres[1] - centres[0]))
     else:
         true_d_c_mm = truth["d_c_mm"]
