@@ -109,7 +109,7 @@ class RefineParams:
 
     band_px: float = 3.5
     initial_blur_px: float = 1.0
-    max_pixels: int = 160
+    max_pixels: int = 400
     min_pixels: int = 60
     iterations: int = 16
     tolerance_px: float = 1e-3
