@@ -63,7 +63,7 @@ __all__ = ["QUADRATURE_NODES", "BLUR_RANGE_PX", "SAME_EDGE_PX", "MAX_GROUP", "Re
            "refine_ellipses", "checked_image", "blurred_ellipse"]
 
 #: Gauss-Hermite nodes along each pixel's tangent (exact for polynomials of degree 2 n - 1).
-QUADRATURE_NODES = 4
+QUADRATURE_NODES = 5
 #: Two ellipses whose centres and semi-axes differ by less than this in sum (px) are one edge fitted twice:
 #: neither keeps the other's pixels out of its band.
 SAME_EDGE_PX = 1.5
@@ -75,8 +75,7 @@ BLUR_RANGE_PX = (0.15, 4.0)
 _NODES, _WEIGHTS = np.polynomial.hermite_e.hermegauss(QUADRATURE_NODES)
 _WEIGHTS = _WEIGHTS / _WEIGHTS.sum()
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-_CLEAN_WEIGHT = 0.5  # a settled fit whose Tukey weights all exceed this has no outlier to weigh again
-_REWEIGHTS = 1  # times Tukey's weights are set again at a converged fit
+_REWEIGHTS = 2  # times Tukey's weights are set again at a converged fit
 _SETTLED_PX = 0.05  # a step moving the boundary less than this (px) ends the soft (Huber) weighting
 _MIN_SCALE = 1.0  # grey levels: the residual scale of the robust weights at least (quantisation, pixel area)
 
@@ -111,8 +110,8 @@ class RefineParams:
     initial_blur_px: float = 1.0
     max_pixels: int = 400
     min_pixels: int = 60
-    iterations: int = 16
-    tolerance_px: float = 1e-3
+    iterations: int = 24
+    tolerance_px: float = 1e-4
     min_contrast: float = 8.0
     max_shift_px: float = 1.0
     outlier_scales: float = 4.685
@@ -450,8 +449,6 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
                 hard = move < _SETTLED_PX
                 weights = _robust_weights(resid, params.outlier_scales, hard)
                 cost = float(weights @ (resid * resid))
-                if hard and bool(np.all(weights > _CLEAN_WEIGHT)):
-                    reweights = _REWEIGHTS  # no pixel is an outlier: nothing to set again
         else:
             damping *= 10.0
             if damping > 1e6 or move < params.tolerance_px:

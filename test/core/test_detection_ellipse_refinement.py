@@ -5,11 +5,11 @@ supersampling) carrying a disc, a thin ellipse (seen at 65 degrees slant) or
 a ring (two edges 8 px apart, fitted together), Gaussian blur 0.6-1.5 px,
 noise 0 or 2 grey levels.  Each fit starts from the exact ellipse moved by
 0.2-0.3 px in centre and axes (further than the edge fit's bias).
-Tolerances: centre and semi-axes within 0.03 px, axis angle
-within 0.03 px over the axes' difference in px (the boundary within
-0.03 px); the blur within 0.1 px of the render's blur with the pixel area's
+Tolerances: centre within 0.02 px, semi-axes within 0.03 px, axis angle
+within 0.02 px over the axes' difference in px (the boundary within
+0.02 px); the blur within 0.1 px of the render's blur with the pixel area's
 variance (1/12 px^2) added, and the model itself within a numerical
-convolution of the filled ellipse to 0.02 of the step (the worst at the ends of a
+convolution of the filled ellipse to 0.01 of the step (the worst at the ends of a
 thin ellipse, where a chord meets the ellipse tangentially).
 """
 
@@ -39,10 +39,10 @@ SHAPES = {
     "thin": (FilledEllipse(Ellipse(0, 0, 24, 9, 0.3), INK), 65.0),
     "ring": (ring(0, 0, 20, 8, INK), 40.0),
 }
-CENTRE_PX = 0.03
+CENTRE_PX = 0.02
 AXIS_PX = 0.03
 BLUR_PX = 0.1
-MODEL_SHARE = 0.02
+MODEL_SHARE = 0.01
 
 
 def _scene(shape: str, blur: float, noise: float, seed: int = 0):
