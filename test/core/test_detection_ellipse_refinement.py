@@ -117,7 +117,7 @@ def test_what_cannot_be_refined_is_none() -> None:
     assert refine_ellipses(textured, [truth]) == [None]  # the residual is no pixel noise of a two-level edge
 
 
-def test_the_band_keeps_out_an_edge_that_is_not_fitted() -> None:
+def test_a_neighbouring_edge_is_fitted_with_it() -> None:
     # A second disc 4 px beside the first: given as a neighbour, it is fitted with it (the first stays exact).
     a = Ellipse(200.0, 200.0, 18.0, 12.0, 0.2)
     b = Ellipse(200.0 + 18.0 + 4.0 + 10.0, 200.0, 10.0, 10.0, 0.0)
@@ -159,3 +159,17 @@ def test_bad_settings_are_refused() -> None:
         dataclasses.replace(RefineParams(), min_pixels=500, max_pixels=100)
     with pytest.raises(InputError, match="blur_px must be a positive number"):
         blurred_ellipse(np.zeros((1, 2)), Ellipse(0, 0, 2, 1, 0), 0.0)
+
+
+def test_with_lens_distortion_the_ellipse_is_refined_in_undistorted_pixels() -> None:
+    # Barrel distortion; the card off-centre, where it bends the ellipse's image. The truth is in undistorted px.
+    lens = Intrinsics(640, 480, CAMERA.K, D=np.array([-0.25, 0.08, 0.0, 0.0, 0.0]))
+    drawn, slant = SHAPES["thin"]
+    pose = pose_from_plane_angles(slant, 20.0, 10.0, np.array([0.12, 0.08, 0.5]))
+    frame = render_frame(lens, [Placement(Card("t", 100, 100, (drawn,), "label"), pose)],
+                         RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0), UniformBackground((90, 90, 90)))
+    (truth,) = [c.ellipse for c in frame.truth.cards[0].conics]
+    (found,) = refine_ellipses(frame.image, [_moved(truth)], intrinsics=lens)
+    assert found is not None
+    _assert_close(found.ellipse, truth)
+    assert refine_ellipses(frame.image, [_moved(truth)]) == [None]  # read in distorted pixels it is elsewhere

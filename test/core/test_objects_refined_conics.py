@@ -4,8 +4,7 @@ Scenes: the catalogue's wedge_15 and circles_eq_90 from its two fixed views
 (640x480, f = 800 px, blur 1 px, noise 2 grey levels) through
 :func:`invariant_recognition.frame.process_frame`, which hands the image to
 the objects stage.  Tolerances: a refined conic's centre and semi-axes
-within 0.03 px of the exact image ellipse (the edge fit's are 0.05-0.15 px
-short on the thin ones); the angle between the planes within 0.25 degree
+within 0.03 px of the exact image ellipse; the angle between the planes within 0.25 degree
 and the centre distance within 0.3 % (the targets are 1.5 degrees and 1 %).
 """
 
