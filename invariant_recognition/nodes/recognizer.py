@@ -22,8 +22,10 @@ the plane pose when the camera is calibrated.  With calibration it then
 recognises 3-D objects (:func:`invariant_recognition.objects.recognition.recognize_objects`,
 the code the one-process pipeline runs): pairs of its plane detections on
 the faces of one object model, and pairs of the ellipses left over that
-are two circles of one; without calibration there are none (the log says
-so once).  The object models come with the lookup answers (their count
+are two circles of one, their conics refined on the frame's grey image
+(``image``, joined by stamp; counted as ``objects.without_image`` and
+measured as fitted when it has not arrived); without calibration there are
+none (the log says so once).  The object models come with the lookup answers (their count
 and revision; a copy kept across frames, fetched again when it changes),
 so objects cost no request per frame, and nothing at all while the model
 base holds none.
@@ -38,8 +40,10 @@ Outputs (reliable, volatile, overridable), each under the image's header:
   object frame axes and a line joining each object's faces
   — computed and published only while someone subscribes;
 - ``~/debug_image``: ``bgr8``, the input image with the recognised model
-  conics projected into it and labelled — only while someone subscribes
-  (the node then subscribes to ``image`` too).
+  conics projected into it and labelled — only while someone subscribes.
+
+Apart from the one-process pipeline (which hands the image on), the node
+subscribes to ``image`` (``image_transport``) for the objects' conics.
 
 Bad input (malformed clouds, descriptors indexing conics that do not exist,
 an unreachable or refusing model base) is logged with the reason
@@ -225,6 +229,9 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                                      event_callbacks=subscription_events())
         self._images: OrderedDict[int, Image | CompressedImage] = OrderedDict()
         self._image_sub: Subscription | None = None
+        # Apart from the conic detector, the image is needed for the 3-D objects' conics (refined on it).
+        self._wants_images = not direct
+        self._follow_debug_subscribers()
         self.create_timer(0.5, self._follow_debug_subscribers)
         self.autostart(bool(p["autostart"]))
 
@@ -294,8 +301,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
             self._images.popitem(last=False)
 
     def _follow_debug_subscribers(self) -> None:
-        """Subscribe to ``image`` only while someone watches ``~/debug_image``."""
-        watched = self._debug.get_subscription_count() > 0
+        """Subscribe to ``image`` while the objects need it or someone watches ``~/debug_image``."""
+        watched = self._wants_images or self._debug.get_subscription_count() > 0
         if watched and self._image_sub is None:
             # Without QoS event handlers: destroying a subscription that has them while the graph
             # changes can crash rclpy's EventsExecutor (ros2/rclpy#1644), and this one comes and goes.
@@ -339,7 +346,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
                                         objects=self._object_cache, models=self._model_cache)
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
-        objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS)
+        objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS,
+                                    self._object_image(frame, header) if intrinsics is not None else None)
         detections, objects = confirmed_detections(detections, objects, source, _OBJECTS)
         if intrinsics is None and not self._said_uncalibrated:
             self._said_uncalibrated = True
@@ -373,6 +381,16 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         if source.resent:
             self._kit.count("lookup.resent", source.resent)
         self._kit.record("total", (time.perf_counter() - start) * 1e3)
+
+    def _object_image(self, frame: Joined | DirectFrame, header) -> Any:
+        """The frame's grey image for the objects' conics (None, counted, when it has not arrived)."""
+        if isinstance(frame, DirectFrame):
+            return frame.image
+        msg = self._images.get(header_ns(header))
+        if msg is None:
+            self._kit.count("objects.without_image")
+            return None
+        return message_to_gray(msg)
 
     def _intrinsics(self, info: CameraInfo) -> Intrinsics | None:
         try:

@@ -7,7 +7,10 @@ index the circle objects of the model base
 (:meth:`ModelSource.circle_objects`); for each candidate model the
 solutions with its radii (:func:`.euclidean.circle_pair_solutions`) give
 the one consistent with it (:func:`.euclidean.choose_solution` on
-:data:`.acceptance.CHOICE_NAMES`, Table VII).  Circles on parallel faces (a
+:data:`.acceptance.CHOICE_NAMES`, Table VII), measured from the two
+conics refined on the image (:class:`.refined_conics.ObjectConics`) unless
+they are near each other (:func:`ellipses_near`), where they are measured
+as fitted.  Circles on parallel faces (a
 glass's rim and its liquid, §V-B 2) take the one solution whose normals are
 most nearly parallel (:func:`.euclidean.parallel_circles`).  The object
 frame comes from the two normals and the centre vector
@@ -33,6 +36,7 @@ from .euclidean import EuclideanMeasurement, Measured, choose_solution, circle_p
 from .frames import pose_from_directions
 from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
 from .model_file import ObjectSpec
+from .refined_conics import ObjectConics
 
 __all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "ellipses_near"]
 
@@ -61,15 +65,18 @@ def _circle_candidates(detections: Sequence[Detection], conics: Sequence[object]
     return sorted(i for _, i in sorted(free)[:limit])
 
 
-def circle_objects(detections: Sequence[Detection], conics: Sequence[object], mats: list[np.ndarray],
+def circle_objects(detections: Sequence[Detection], conics: Sequence[object], measured: ObjectConics,
                     covs: list[np.ndarray | None], model_base: ModelSource, K: np.ndarray,
                     params: ObjectParams) -> list[ObjectDetection]:
     """Objects from pairs of unexplained ellipses that are views of two circles of one object model.
 
     The lookup rows are each pair's four ``(angle_deg, radius_ratio)``
-    with unit radii (:func:`_circle_rows`: closed form, no sigmas); only the
-    readings that a candidate model chooses are measured in full.
+    with unit radii (:func:`_circle_rows`: closed form, no sigmas, the
+    conics as fitted); only the readings that a candidate model chooses are
+    measured in full, from the conics as ``measured`` gives them (refined
+    on the image where it is given).
     """
+    mats = measured.fitted
     free = _circle_candidates(detections, conics, mats, params.max_circles)
     planes, pairs, rows = _circle_rows(free, mats, K, params.circle_reach)
     if not len(rows):
@@ -81,7 +88,7 @@ def circle_objects(detections: Sequence[Detection], conics: Sequence[object], ma
     out = []
     for pair, by_label in specs_of.items():
         for spec in by_label.values():
-            found = _circle_object(spec, pair, planes, mats, covs, K, params)
+            found = _circle_object(spec, pair, planes, measured, covs, K, params)
             if found is not None:
                 out.append(found)
     return out
@@ -188,7 +195,7 @@ def _closed_form(first: UnitCircle, second: UnitCircle, r1: float, r2: float,
 
 
 def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int, UnitCircle],
-                   mats: list[np.ndarray], covs: list[np.ndarray | None], K: np.ndarray,
+                   measured: ObjectConics, covs: list[np.ndarray | None], K: np.ndarray,
                    params: ObjectParams) -> ObjectDetection | None:
     """The best agreeing reading of the ellipse ``pair`` as two circle faces of ``spec``, or None.
 
@@ -213,9 +220,15 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
             if chosen is None:
                 continue
             try:
-                own = params.fit_bias_px if ellipses_near(mats[first], mats[second]) else 0.0
-                full = _circle_solutions(mats[first], mats[second], K, r1, r2, model.parallel,
-                                         (covs[first], covs[second]), params.blur_bias_sigma_px, own)
+                # Ellipses whose edges act on each other (a glass's rim and liquid) are measured as fitted:
+                # between them the image is not the two grey levels of one edge the refinement fits.
+                near = ellipses_near(measured.fitted[first], measured.fitted[second])
+                c1, c2 = ((measured.fitted[first], measured.fitted[second]) if near
+                          else measured.matrices((first, second)))
+                refined = not near and measured.all_refined((first, second))
+                full = _circle_solutions(c1, c2, K, r1, r2, model.parallel, (covs[first], covs[second]),
+                                         0.0 if refined else params.blur_bias_sigma_px,
+                                         params.fit_bias_px if near else 0.0)
             except GeometryError:
                 continue
             # The full measurement of the chosen reading: the solution with the same two normals.
