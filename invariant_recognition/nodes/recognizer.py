@@ -347,7 +347,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         detections = recognize(descriptors, conics, source, intrinsics, edgels, self._recognition)
         t_recognize = time.perf_counter()
         objects = recognize_objects(detections, conics, None, source, intrinsics, _OBJECTS,
-                                    self._object_image(frame, header) if intrinsics is not None else None)
+                                    self._object_image(frame, header)
+                                    if intrinsics is not None and source.has_objects() else None)
         detections, objects = confirmed_detections(detections, objects, source, _OBJECTS)
         if intrinsics is None and not self._said_uncalibrated:
             self._said_uncalibrated = True
