@@ -1,6 +1,6 @@
 """ament_python build of invariant_recognition (works with colcon and with pip).
 
-The conic-fit, pose-refinement, edge-probe and match-grouping kernels (``invariant_recognition/_kernels/``)
+The conic-fit, pose-refinement, edge-probe, curve-linking and match-grouping kernels (``invariant_recognition/_kernels/``)
 are C++ extensions built here with pybind11, so ``pip install`` and ``colcon build``
 both compile them; portable optimisation flags only (the build may run on
 another machine than the one that uses it).
@@ -41,6 +41,12 @@ KERNELS = [
     Pybind11Extension(
         f"{PACKAGE}._edge_kernel",
         [f"{PACKAGE}/_kernels/edge_support.cpp"],
+        cxx_std=17,
+        extra_compile_args=["-O3"],
+    ),
+    Pybind11Extension(
+        f"{PACKAGE}._curve_kernel",
+        [f"{PACKAGE}/_kernels/curve_links.cpp"],
         cxx_std=17,
         extra_compile_args=["-O3"],
     ),

@@ -28,13 +28,19 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
 from ._scratch import scratch
 from .edges import Edgels
+from .._kernel_switch import KernelSwitch
 from ..errors import InputError
+
+_switch = KernelSwitch("_curve_kernel", __name__, "linking on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
 
 __all__ = [
     "CurveParams",
@@ -50,6 +56,8 @@ __all__ = [
     "line_rms",
     "line_rms_many",
     "is_straight",
+    "kernel_available",
+    "use_compiled_kernel",
 ]
 
 
@@ -157,23 +165,51 @@ def link_edgels(edgels: Edgels, params: CurveParams = CurveParams()) -> CurveCha
     if params.repair_gaps:
         lin = _repair_padded(pad, lin)
     _thin_padded(pad, lin, iterations=2)
-    runs = _join_touching_runs(_first_visit_runs(pad))
-    if not runs:
+    pix, lengths, closed_runs = _linked_runs(pad)
+    if len(lengths) == 0:
         return _pack([], [])
     # Border-follower points are in padded coordinates; map them to edgels at once.
-    lengths = np.array([len(r) for r, _ in runs])
-    pix = np.concatenate([r for r, _ in runs])
     idx = edgels.indices_at(pix[:, 0] - 1, pix[:, 1] - 1)  # (a gather: ten times faster than [y, x])
-    run_of = np.repeat(np.arange(len(runs)), lengths)
+    run_of = np.repeat(np.arange(len(lengths)), lengths)
     good = idx >= 0
     if edgels.reliable is not None:  # unreliable edgels link their neighbours but are left out of the chains
         good[good] = edgels.reliable[idx[good]]
     idx, run_of = idx[good], run_of[good]
-    counts = np.bincount(run_of, minlength=len(runs))
+    counts = np.bincount(run_of, minlength=len(lengths))
     keep = counts > 0
     offsets = np.concatenate([[0], np.cumsum(counts[keep])]).astype(np.int64)
-    closed = np.array([c for _, c in runs], dtype=bool)[keep]
+    closed = closed_runs[keep]
     return CurveChains(edgel_index=idx.astype(np.int32), offsets=offsets, closed=closed)
+
+
+class _LinkedRuns(NamedTuple):
+    """Traced curves of an edge map: ``pixels`` (m, 2) int (x, y), curve after curve; ``lengths`` (r,) pixels
+    per curve; ``closed`` (r,) bool."""
+
+    pixels: np.ndarray
+    lengths: np.ndarray
+    closed: np.ndarray
+
+
+def _linked_runs(edge_map: np.ndarray) -> _LinkedRuns:
+    """The border follower's first-visit runs of the 0/1 ``edge_map``, joined where their ends touch.
+
+    Runs in the compiled kernel when it is in use, else on the reference
+    (:func:`_first_visit_runs` then :func:`_join_touching_runs`).
+    """
+    kernel = _switch.active
+    if kernel is None:
+        runs = _join_touching_runs(_first_visit_runs(edge_map))
+        if not runs:
+            return _LinkedRuns(np.zeros((0, 2), dtype=np.int32), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool))
+        return _LinkedRuns(np.concatenate([r for r, _ in runs]), np.array([len(r) for r, _ in runs], dtype=np.int64),
+                           np.array([c for _, c in runs], dtype=bool))
+    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return _LinkedRuns(np.zeros((0, 2), dtype=np.int32), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool))
+    lengths = np.fromiter((len(c) for c in contours), dtype=np.int64, count=len(contours))
+    pts = np.concatenate(contours).reshape(-1, 2)
+    return _LinkedRuns(*kernel.link_runs(pts, lengths, edge_map.shape[1], edge_map.shape[0]))
 
 
 @functools.lru_cache(maxsize=8)

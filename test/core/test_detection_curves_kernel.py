@@ -1,0 +1,112 @@
+"""The compiled curve-linking kernel (``_kernels/curve_links.cpp``) against the Python reference.
+
+The kernel keeps the same first visits, joins the same run ends and walks
+the joined runs in the same order as ``curves._first_visit_runs`` and
+``curves._join_touching_runs``, so the chains are the same integers,
+compared exactly; what linking itself must give (closed loops, repaired
+drop-outs, no edgel in two chains) is checked in ``test_detection_curves.py``
+on the default path.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from invariant_recognition import _curve_kernel as kernel
+from invariant_recognition.camera import Intrinsics
+from invariant_recognition.detection import curves
+from invariant_recognition.detection.curves import kernel_available, link_edgels, use_compiled_kernel
+from invariant_recognition.detection.edges import detect_edges
+from invariant_recognition.render import LABEL_NAMES, ClutterBackground, RenderSettings, render_frame, still_scenes
+
+INTR = Intrinsics(640, 480, np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]))
+
+
+def _cluttered_frames(count: int) -> list[np.ndarray]:
+    scenes = still_scenes(list(LABEL_NAMES), INTR, count, 5, per_frame=(1, 3), slant_max_deg=70.0,
+                          distance_m=(0.35, 0.8))
+    settings = RenderSettings(supersampling=2, blur_sigma_px=0.7, noise_sigma=2.0)
+    return [render_frame(INTR, scene, settings, ClutterBackground(seed=5000 + i), seed=i, index=i).image
+            for i, scene in enumerate(scenes)]
+
+
+def test_the_kernel_is_built() -> None:
+    assert kernel_available()
+
+
+def test_chains_equal_the_reference_on_cluttered_renders() -> None:
+    for image in _cluttered_frames(3):
+        edgels = detect_edges(image)
+        got = link_edgels(edgels)
+        with use_compiled_kernel(False):
+            want = link_edgels(edgels)
+        assert len(want) > 20  # clutter: many runs, joins and loops
+        assert want.closed.any() and not want.closed.all()
+        np.testing.assert_array_equal(got.edgel_index, want.edgel_index)
+        np.testing.assert_array_equal(got.offsets, want.offsets)
+        np.testing.assert_array_equal(got.closed, want.closed)
+
+
+def _reference_runs(edge_map: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with use_compiled_kernel(False):
+        return curves._linked_runs(edge_map)
+
+
+def test_runs_equal_the_reference_on_random_maps() -> None:
+    """Random sparse maps: one-pixel runs, shared end pixels, ends touching several others."""
+    rng = np.random.default_rng(4)
+    for density in (0.05, 0.2, 0.4):
+        edge_map = np.pad((rng.random((60, 80)) < density).astype(np.uint8), 1)
+        got = curves._linked_runs(edge_map)
+        want = _reference_runs(edge_map)
+        assert len(want.lengths) > 10
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_empty_map_has_no_runs() -> None:
+    got = curves._linked_runs(np.zeros((10, 12), dtype=np.uint8))
+    assert got.pixels.shape == (0, 2) and len(got.lengths) == 0 and len(got.closed) == 0
+
+
+def _contours(edge_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    return np.concatenate(contours).reshape(-1, 2), np.array([len(c) for c in contours], dtype=np.int64)
+
+
+def _ring_map() -> np.ndarray:
+    edge_map = np.zeros((20, 20), dtype=np.uint8)
+    cv2.circle(edge_map, (10, 10), 6, 1, 1)
+    return edge_map
+
+
+def test_points_outside_the_map_are_rejected() -> None:
+    pts, lengths = _contours(_ring_map())
+    with pytest.raises(ValueError, match="inside the map"):
+        kernel.link_runs(pts, lengths, 10, 20)
+
+
+def test_lengths_that_do_not_add_up_are_rejected() -> None:
+    pts, lengths = _contours(_ring_map())
+    with pytest.raises(ValueError, match="add up"):
+        kernel.link_runs(pts, lengths + 1, 20, 20)
+
+
+def test_negative_lengths_are_rejected() -> None:
+    pts, lengths = _contours(_ring_map())
+    with pytest.raises(ValueError, match=">= 0"):
+        kernel.link_runs(pts, np.concatenate([lengths, [-1, 1]]), 20, 20)
+
+
+def test_points_of_the_wrong_shape_are_rejected() -> None:
+    pts, lengths = _contours(_ring_map())
+    with pytest.raises(ValueError, match=r"\(n, 2\)"):
+        kernel.link_runs(pts.ravel(), lengths, 20, 20)
+
+
+def test_an_empty_map_size_is_rejected() -> None:
+    pts, lengths = _contours(_ring_map())
+    with pytest.raises(ValueError, match="> 0 px"):
+        kernel.link_runs(pts, lengths, 0, 20)
