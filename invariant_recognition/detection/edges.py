@@ -6,7 +6,9 @@ differentiated with a 3x3 Sobel operator and passed to OpenCV's Canny
 (non-maximum suppression plus hysteresis) through its derivative
 interface, so Canny sees exactly the gradient used for sub-pixel
 localisation.  Sub-pixel work reads only the Canny pixels and their
-neighbours.
+neighbours; the sub-pixel step runs in a compiled kernel
+(``_kernels/subpixel_edgels.cpp``) when it is built, with this module's
+numpy code as its reference.
 
 Units and frames: pixel centres at integer coordinates (OpenCV), ``x`` to the
 right, ``y`` down.  Gradients are in grey levels per pixel of an 8-bit image
@@ -44,10 +46,15 @@ import cv2
 import numpy as np
 
 from ._scratch import scratch
+from .._kernel_switch import KernelSwitch
 from ..errors import InputError
 
+_switch = KernelSwitch("_subpixel_kernel", __name__, "placing edgels on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
+
 __all__ = ["EdgeParams", "Edgels", "INDEX_MAP_PAD", "checked_grey", "to_grey_levels", "estimate_noise",
-           "effective_sigma", "detect_edges"]
+           "effective_sigma", "detect_edges", "kernel_available", "use_compiled_kernel"]
 
 #: Image diagonal (px) at which ``EdgeParams.blur_sigma`` applies unscaled (640x480).
 REFERENCE_DIAGONAL = 800.0
@@ -294,8 +301,11 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
     edges[:, 0] = edges[:, -1] = 0
     found = cv2.findNonZero(edges)
     pixels = np.zeros((0, 2), dtype=np.int32) if found is None else found.reshape(-1, 2)  # (x, y), int32
-    xs, ys = pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp)
-    positions, normals, magnitude = _subpixel(xs, ys, dx, dy)
+    kernel = _switch.active
+    if kernel is not None:
+        positions, normals, magnitude = kernel.subpixel(pixels, dx, dy, _GRAD_SCALE)
+    else:
+        positions, normals, magnitude = _subpixel(pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp), dx, dy)
     reliable = None
     if params.clip_aware and len(pixels):
         reliable = _relocate_clipped(grey, pixels, positions, normals, magnitude, noise)
