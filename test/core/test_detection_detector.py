@@ -637,6 +637,23 @@ def test_straight_end_lengths_finds_the_straight_run_at_either_end_of_a_curve() 
     assert head[3] == 0 and tail[3] == 0
 
 
+def test_straight_runs_of_many_sets_equal_the_one_set_definition() -> None:
+    """Random window flags of sets of 1-60 windows (runs crossing set boundaries, sets straight
+    throughout, sets with none): heads and tails of all sets at once are each set's own."""
+    from invariant_recognition.detection.detector.straight_ends import _straight_run, _straight_runs
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        counts = rng.integers(1, 60, rng.integers(1, 30))
+        flags = rng.random(counts.sum()) < rng.uniform(0.3, 1.0)
+        first = np.cumsum(counts) - counts
+        head = _straight_runs(flags, first, counts, forward=True)
+        tail = _straight_runs(flags, first, counts, forward=False)
+        for i, (a, n) in enumerate(zip(first, counts)):
+            assert head[i] == _straight_run(flags[a : a + n])
+            assert tail[i] == _straight_run(flags[a : a + n][::-1])
+
+
 def test_arc_coverage_counts_the_10_degree_bins_of_the_parametric_angle_holding_edgels() -> None:
     e = Ellipse(50.0, 40.0, 30.0, 12.0, 0.4)
     row = np.array([[e.cx, e.cy, e.a, e.b, e.theta]])

@@ -74,11 +74,35 @@ def straight_end_lengths(points: np.ndarray, offsets: np.ndarray) -> tuple[np.nd
     win_off = np.arange(len(starts) + 1, dtype=np.int64) * _WINDOW
     straight = line_rms_many(points.take(win_idx, axis=0), win_off) < _STRAIGHT_RMS
     first_win = np.cumsum(n_win) - n_win
-    for s in np.nonzero(n_win)[0].tolist():
-        flags = straight[first_win[s] : first_win[s] + n_win[s]]
-        head[s] = _straight_run(flags)
-        tail[s] = _straight_run(flags[::-1])
+    some = np.nonzero(n_win)[0]
+    head[some] = _straight_runs(straight, first_win[some], n_win[some], forward=True)
+    tail[some] = _straight_runs(straight, first_win[some], n_win[some], forward=False)
     return head, tail
+
+
+def _straight_runs(flags: np.ndarray, first: np.ndarray, count: np.ndarray, forward: bool) -> np.ndarray:
+    """:func:`_straight_run` of many sets at once, from their heads (``forward``) or their tails.
+
+    ``flags``: window flags of all sets end to end; set ``i`` has
+    ``count[i]`` >= 1 of them from ``first[i]``.
+    """
+    n = len(flags)
+    if not forward:  # a set's tail read backwards is the head of the reversed array
+        flags = flags[::-1]
+        first = n - (first + count)
+    # Where each True run starting at a flag stops: the next False flag or the set's end.
+    stops = np.union1d(np.nonzero(~flags)[0], first + count)
+    # The run may begin up to _END_SLACK windows in: the first straight window there.
+    begin = np.full(len(first), -1, dtype=np.int64)
+    for j in range(_END_SLACK, -1, -1):
+        at = first + j
+        ok = (j < count) & flags[np.minimum(at, n - 1)]
+        begin[ok] = j
+    found = begin >= 0
+    start = first + np.maximum(begin, 0)
+    run = stops[np.searchsorted(stops, start, side="right")] - start  # (where found, flags[start] is True)
+    out = begin + run + _WINDOW - 1 + _MARGIN
+    return np.where(found & (run + _WINDOW - 1 >= _MIN_STRAIGHT), out, 0)
 
 
 def _straight_run(flags: np.ndarray) -> int:
