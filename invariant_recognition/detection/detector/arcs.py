@@ -187,10 +187,21 @@ def split_into_arcs(builder: Builder, curves: list[np.ndarray], params: Detector
     if known:
         w_idx, w_off = _concat([curves[k] for k, _, _ in known])
         w_bent = line_rms_many(builder.positions.take(w_idx, axis=0), w_off) >= straight
-        for n, (k, fits, row) in enumerate(known):
+        # Whether each fits whole, the rows of one ConicFits at a time (curves mostly share a few).
+        fits_whole = np.zeros(len(known), dtype=bool)
+        by_fits: dict[int, list[int]] = {}
+        for n, (_, fits, _) in enumerate(known):
+            by_fits.setdefault(id(fits), []).append(n)
+        for group in by_fits.values():
+            fits = known[group[0]][1]
+            rows = np.array([known[n][2] for n in group], dtype=np.intp)
             with np.errstate(invalid="ignore"):
-                fits_whole = fits.rms[row] <= _ARC_RMS and builder.ellipses(fits, [row])[0, 3] > 0
-            whole[k] = "flat" if not w_bent[n] else "arc" if fits_whole else "cut"
+                ok = fits.rms[rows] <= _ARC_RMS
+            if ok.any():
+                ok[ok] = builder.ellipses(fits, rows[ok])[:, 3] > 0
+            fits_whole[group] = ok
+        for (k, _, _), bent_whole, fit_whole in zip(known, w_bent.tolist(), fits_whole.tolist()):
+            whole[k] = "flat" if not bent_whole else "arc" if fit_whole else "cut"
     pieces: list[np.ndarray] = []
     first_piece: list[list[int]] = []  # per curve cut, per level: index of its piece 0 in ``pieces``
     level0: list[int] = []  # pieces whose fit is known not to be an arc: not fitted again

@@ -268,8 +268,10 @@ def facing_bands(mats: np.ndarray, pts: np.ndarray, gradients: np.ndarray, count
     if len(first) == 0:
         return out
     # Every (point of conic i, partner j) whose point lies within reach of j's box: one row each.
-    point = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in first.tolist()])
-    partner = np.repeat(second, counts[first])
+    rows = counts[first]
+    before = np.cumsum(rows) - rows
+    point = np.arange(int(rows.sum())) + np.repeat(offsets[first] - before, rows)
+    partner = np.repeat(second, rows)
     near = np.all((pts[point] >= lo[partner] - reach) & (pts[point] <= hi[partner] + reach), axis=1)
     point, partner = point[near], partner[near]
     p, n, c = pts[point], normals[point], coef[partner]
