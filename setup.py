@@ -1,6 +1,6 @@
 """ament_python build of invariant_recognition (works with colcon and with pip).
 
-The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel and match-grouping kernels (``invariant_recognition/_kernels/``)
+The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel, facing-band and match-grouping kernels (``invariant_recognition/_kernels/``)
 are C++ extensions built here with pybind11, so ``pip install`` and ``colcon build``
 both compile them; portable optimisation flags only (the build may run on
 another machine than the one that uses it).
@@ -55,6 +55,12 @@ KERNELS = [
         [f"{PACKAGE}/_kernels/subpixel_edgels.cpp"],
         cxx_std=17,
         # Contraction into fused multiply-adds would round differently from the numpy reference.
+        extra_compile_args=["-O3", "-ffp-contract=off"],
+    ),
+    Pybind11Extension(
+        f"{PACKAGE}._band_kernel",
+        [f"{PACKAGE}/_kernels/facing_bands.cpp"],
+        cxx_std=17,
         extra_compile_args=["-O3", "-ffp-contract=off"],
     ),
     Pybind11Extension(

@@ -10,15 +10,23 @@ image has seen.  Where such a band runs along a small share of a conic,
 :func:`near_facing_edges` finds those edgels and the refit leaves them out;
 where it runs along most of it (a thin ring), :func:`facing_bands` measures
 the band and :func:`undo_curvature_bias` moves both edges back by their
-push (:func:`band_push`, :func:`band_half_widths`).
+push (:func:`band_push`, :func:`band_half_widths`).  The per-point search of
+:func:`facing_bands` runs in a compiled kernel (``_kernels/facing_bands.cpp``)
+when it is built, with this module's numpy code as its reference.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..._kernel_switch import KernelSwitch
+
+_switch = KernelSwitch("_band_kernel", __name__, "finding facing edges on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
+
 __all__ = ["undo_curvature_bias", "near_facing_edges", "facing_bands", "band_push", "band_half_widths",
-           "FACING_REACH_SIGMAS", "FACING_MAX_SHARE", "THIN_BAND_SLACK_PX", "PEAK_VARIANCE"]
+           "FACING_REACH_SIGMAS", "FACING_MAX_SHARE", "THIN_BAND_SLACK_PX", "PEAK_VARIANCE", "kernel_available", "use_compiled_kernel"]
 
 #: Edges of two conics facing each other across a band narrower than this many
 #: standard deviations of the smoothing across the edge (at least the detector's own,
@@ -267,6 +275,10 @@ def facing_bands(mats: np.ndarray, pts: np.ndarray, gradients: np.ndarray, count
     first, second = np.nonzero(close)
     if len(first) == 0:
         return out
+    kernel = _switch.active
+    if kernel is not None:
+        return kernel.facing(pts, normals, gradients, offsets.astype(np.int64), coef, polarity, lo, hi,
+                             np.column_stack([first, second]).astype(np.int64), float(reach), _FACING_MIN_PX)
     # Every (point of conic i, partner j) whose point lies within reach of j's box: one row each.
     rows = counts[first]
     before = np.cumsum(rows) - rows
