@@ -16,8 +16,8 @@ one process:
 
 Each image is timed (the fastest of ``--repeat`` runs, single-threaded)
 on the shipped path and on the reference path, where the detector's
-compiled kernels for linking (``_curve_kernel``) and sub-pixel edgels
-(``_subpixel_kernel``) are switched off and their numpy/Python references
+compiled kernels for linking (``_curve_kernel``), sub-pixel edgels
+(``_subpixel_kernel``) and facing bands (``_band_kernel``) are switched off and their numpy/Python references
 run; the two must find the same conics (checked, to ``_SAME_PX`` on
 centres and axes).  Printed per set: median ms per image on both paths and
 their ratio, the detector's own stage timings (edges, curves, fits, median
@@ -51,6 +51,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from invariant_recognition.detection import curves, edges  # noqa: E402
+from invariant_recognition.detection.detector import curvature  # noqa: E402
 from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.frame import FrameParams  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
@@ -73,8 +74,12 @@ _SETTINGS = RenderSettings(supersampling=4, blur_sigma_px=1.0, noise_sigma=2.0)
 _ELLIPSE_SIZE = (0.008, 0.03)
 
 
+#: The detector's modules with a compiled kernel and its numpy/Python reference.
+_SWITCHED = (curves, edges, curvature)
+
+
 def _switches_present() -> bool:
-    return hasattr(curves, "use_compiled_kernel") and hasattr(edges, "use_compiled_kernel")
+    return all(hasattr(module, "use_compiled_kernel") for module in _SWITCHED)
 
 
 def _timed(image: np.ndarray, intrinsics, repeat: int, reference: bool):
@@ -82,8 +87,8 @@ def _timed(image: np.ndarray, intrinsics, repeat: int, reference: bool):
     best, result = float("inf"), None
     with ExitStack() as stack:
         if reference:
-            stack.enter_context(curves.use_compiled_kernel(False))
-            stack.enter_context(edges.use_compiled_kernel(False))
+            for module in _SWITCHED:
+                stack.enter_context(module.use_compiled_kernel(False))
         for _ in range(repeat):
             t0 = time.perf_counter()
             found = detect_conics(image, intrinsics, _PARAMS)
