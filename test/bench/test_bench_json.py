@@ -179,3 +179,19 @@ def test_jsonable_turns_numpy_and_non_finite_values_into_json_data() -> None:
 def test_jsonable_refuses_what_has_no_json_form() -> None:
     with pytest.raises(TypeError, match="cannot write object"):
         jsonable({"x": object()})
+
+
+def test_detection_cost_json_holds_the_printed_rows(tmp_path: Path) -> None:
+    doc, lines = _run("bench_detection_cost", "--frames", "1", "--repeat", "1", "--data", str(tmp_path / "none"),
+                      "--bag", str(tmp_path / "none.mcap"), out=tmp_path / "cost.json")
+    _check_envelope(doc, "bench_detection_cost")
+    rows = doc["results"]["sets"]
+    assert [r["set"] for r in rows] == ["clean", "25 drawn", "50 drawn", "100 drawn"]
+    assert doc["results"]["compared"] and doc["results"]["differing_images"] == 0
+    for row in rows:
+        line = next(x for x in lines if x.lstrip().startswith(row["set"] + " "))
+        cells = line[len(row["set"]) + 2:].split()
+        assert cells[:5] == [str(row["images"]), f"{row['conics']:.0f}", f"{row['ms']:.1f}",
+                             f"{row['reference_ms']:.1f}", f"{row['reference_ratio']:.2f}x"]
+        assert cells[6] == f"{row['ratio_to_clean']:.2f}x"
+    assert rows[0]["ratio_to_clean"] == 1.0 and rows[-1]["conics"] > rows[0]["conics"]
