@@ -14,6 +14,11 @@
 // from there.  The walk is a pointer chase over thousands of runs a frame,
 // which Python does one lookup at a time.
 //
+// It also thins the padded edge map (curves._thin_padded is the reference):
+// each pass looks every candidate pixel's packed 8-neighbourhood up in the
+// given table, the pixels of one checkerboard phase all against the map as
+// it stood before that phase, and clears the removable ones.
+//
 // Layouts (C order): points (n, 2) int32 pixel (x, y) of all contours, one
 // after another; lengths (k,) int64 points per contour; the map the contours
 // were traced on is height x width pixels.
@@ -193,6 +198,57 @@ py::tuple link_runs(Ints points, Longs lengths, std::int64_t width, std::int64_t
   return py::make_tuple(pixels, lengths_out, closed_out);
 }
 
+// thin(padded, pixels, iterations, ring, removable): padded (h, w) uint8 0/1, changed in place; pixels (n,)
+// int64 flat indices of its set pixels, none on the border; ring (8,) int64 flat offsets of the
+// 8-neighbours (bit k of a code: neighbour k); removable (256,) bool per code.
+void thin(py::array_t<std::uint8_t, py::array::c_style> padded, Longs pixels, int iterations, Longs ring,
+          py::array_t<bool, py::array::c_style | py::array::forcecast> removable) {
+  if (padded.ndim() != 2) throw std::invalid_argument("padded must be a 2-D map");
+  if (pixels.ndim() != 1) throw std::invalid_argument("pixels must be a 1-D array of flat indices");
+  if (ring.ndim() != 1 || ring.shape(0) != 8) throw std::invalid_argument("ring must hold 8 offsets");
+  if (removable.ndim() != 1 || removable.shape(0) != 256) throw std::invalid_argument("removable must hold 256 codes");
+  const std::int64_t width = padded.shape(1), size = padded.shape(0) * width;
+  const std::int64_t* R = ring.data();
+  const bool* table = removable.data();
+  const std::int64_t n = pixels.shape(0);
+  const std::int64_t* L = pixels.data();
+  for (std::int64_t i = 0; i < n; ++i) {
+    const std::int64_t row = L[i] / width, col = L[i] % width;
+    if (L[i] < 0 || L[i] >= size || row == 0 || col == 0 || row == padded.shape(0) - 1 || col == width - 1)
+      throw std::invalid_argument("pixels must lie inside the map, off its border");
+  }
+  std::uint8_t* map = padded.mutable_data();
+  std::vector<std::int64_t> phase[2];
+  for (std::int64_t i = 0; i < n; ++i) {
+    const std::int64_t parity = (L[i] - (L[i] / width) * (width - 1)) & 1;  // (row + column) & 1
+    phase[parity].push_back(L[i]);
+  }
+  std::vector<std::uint8_t> remove;
+  for (int it = 0; it < iterations; ++it) {
+    bool changed = false;
+    for (auto& cand : phase) {
+      remove.assign(cand.size(), 0);
+      bool any = false;
+      for (std::size_t c = 0; c < cand.size(); ++c) {
+        unsigned code = 0;
+        for (int bit = 0; bit < 8; ++bit) code |= static_cast<unsigned>(map[cand[c] + R[bit]] & 1u) << bit;
+        if (table[code]) remove[c] = 1, any = true;
+      }
+      if (!any) continue;
+      std::size_t kept = 0;
+      for (std::size_t c = 0; c < cand.size(); ++c) {
+        if (remove[c])
+          map[cand[c]] = 0;
+        else
+          cand[kept++] = cand[c];
+      }
+      cand.resize(kept);
+      changed = true;
+    }
+    if (!changed) break;
+  }
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_curve_kernel, m) {
@@ -201,4 +257,6 @@ PYBIND11_MODULE(_curve_kernel, m) {
   m.def("link_runs", &link_runs, py::arg("points"), py::arg("lengths"), py::arg("width"), py::arg("height"),
         "Joined first-visit runs of the contours: (pixels (m, 2) int32 x, y; points per curve (r,) int64; "
         "closed (r,) bool).");
+  m.def("thin", &thin, py::arg("padded"), py::arg("pixels"), py::arg("iterations"), py::arg("ring"),
+        py::arg("removable"), "Thin the padded 0/1 edge map in place (see curves.thin_edges).");
 }

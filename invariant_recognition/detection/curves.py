@@ -13,7 +13,9 @@ is kept at its first visit only; the kept runs are re-joined where their end
 pixels touch one another and nothing else.  All per-pixel work is
 vectorised in numpy; the only Python loops run over runs (curves), not
 pixels; thinning looks each pixel's packed 8-neighbourhood up in a
-256-entry table.  Corner breaking and the straightness test have one-chain
+256-entry table.  Thinning, the first visits and the joins run in a
+compiled kernel (``_kernels/curve_links.cpp``) when it is built, with this
+module's numpy/Python code as its reference.  Corner breaking and the straightness test have one-chain
 and many-chain (vectorised, pieces of all chains in one pass) forms.
 
 Chains are ordered lists of edgel indices into :class:`~.edges.Edgels`, so
@@ -260,6 +262,10 @@ def _thin_padded(pad: np.ndarray, lin: np.ndarray, iterations: int) -> None:
     of :data:`_RING`) and looked up in :data:`_REMOVABLE`.
     """
     width = pad.shape[1]
+    kernel = _switch.active
+    if kernel is not None:
+        kernel.thin(pad, np.asarray(lin, dtype=np.int64), iterations, _ring_offsets(width).astype(np.int64), _REMOVABLE)
+        return
     flat = pad.ravel()
     parity = (lin - (lin // width) * (width - 1)) & 1  # (row + column) & 1
     by_phase = [lin[parity == 0], lin[parity == 1]]

@@ -110,3 +110,34 @@ def test_an_empty_map_size_is_rejected() -> None:
     pts, lengths = _contours(_ring_map())
     with pytest.raises(ValueError, match="> 0 px"):
         kernel.link_runs(pts, lengths, 0, 20)
+
+
+def test_thinning_equals_the_reference_on_random_maps() -> None:
+    """Random blobs and staircases: the same pixels are removed as by the numpy passes."""
+    rng = np.random.default_rng(6)
+    for density in (0.1, 0.3, 0.5, 0.7):
+        edge_map = (rng.random((50, 70)) < density).astype(np.uint8)
+        got = curves.thin_edges(edge_map)
+        with use_compiled_kernel(False):
+            want = curves.thin_edges(edge_map)
+        assert 0 < want.sum() < edge_map.sum()
+        np.testing.assert_array_equal(got, want)
+
+
+def test_thinning_pixels_on_the_border_are_rejected() -> None:
+    pad = np.zeros((6, 6), dtype=np.uint8)
+    pad[0, 2] = 1
+    with pytest.raises(ValueError, match="off its border"):
+        kernel.thin(pad, np.array([2], dtype=np.int64), 2, curves._ring_offsets(6).astype(np.int64), curves._REMOVABLE)
+
+
+def test_thinning_with_a_short_ring_is_rejected() -> None:
+    pad = np.zeros((6, 6), dtype=np.uint8)
+    with pytest.raises(ValueError, match="8 offsets"):
+        kernel.thin(pad, np.zeros(0, dtype=np.int64), 2, np.zeros(7, dtype=np.int64), curves._REMOVABLE)
+
+
+def test_thinning_with_a_short_table_is_rejected() -> None:
+    pad = np.zeros((6, 6), dtype=np.uint8)
+    with pytest.raises(ValueError, match="256 codes"):
+        kernel.thin(pad, np.zeros(0, dtype=np.int64), 2, curves._ring_offsets(6).astype(np.int64), np.zeros(255, bool))
