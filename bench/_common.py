@@ -37,6 +37,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from invariant_recognition.camera import Intrinsics
     from invariant_recognition.render import RenderSettings
 
@@ -50,6 +52,7 @@ __all__ = [
     "ROOT",
     "WIDTH",
     "add_json_option",
+    "bag_frames",
     "best_seconds",
     "centred_camera",
     "host_description",
@@ -122,6 +125,24 @@ def best_seconds(call: Callable[[], object], repeat: int, number: int = 1) -> fl
     steadier figure.  Timed by :mod:`timeit` (garbage collection off while timing).
     """
     return min(timeit.repeat(call, number=number, repeat=repeat)) / number
+
+
+def bag_frames(path: Path) -> list[tuple[np.ndarray, Intrinsics | None]]:
+    """The grey images of a bag of the package's layout (``*image_raw`` and ``*camera_info``), each with the
+    intrinsics of the camera_info of its stamp, in stamp order; images without one are left out."""
+    from msg_adapters.bag import BagReader
+    from msg_adapters.camera_info import camera_info_to_intrinsics
+    from msg_adapters.image import message_to_gray
+
+    images, infos = {}, {}
+    for message in BagReader(path).messages():
+        msg = message.deserialize()
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if message.topic.endswith("image_raw"):
+            images[stamp] = message_to_gray(msg)
+        elif message.topic.endswith("camera_info"):
+            infos[stamp] = camera_info_to_intrinsics(msg)
+    return [(images[s], infos[s]) for s in sorted(images) if s in infos]
 
 
 class LoadAverage(NamedTuple):

@@ -49,7 +49,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from _common import ROOT, JsonReport, add_json_option, render_settings, scene_camera
+from _common import ROOT, JsonReport, add_json_option, bag_frames, render_settings, scene_camera
 
 # The pipeline is single-threaded; so is OpenBLAS here (set before numpy loads), as the executables run.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -171,21 +171,6 @@ def _clutter_frame(placements, seed: int, clean_conics: int, target: int):
     return best
 
 
-def _bag_frames(path: Path) -> list[tuple[np.ndarray, object]]:
-    from msg_adapters.bag import BagReader
-    from msg_adapters.camera_info import camera_info_to_intrinsics
-    from msg_adapters.image import message_to_gray
-
-    images, infos = {}, {}
-    for message in BagReader(path).messages():
-        msg = message.deserialize()
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if message.topic.endswith("image_raw"):
-            images[stamp] = message_to_gray(msg)
-        elif message.topic.endswith("camera_info"):
-            infos[stamp] = camera_info_to_intrinsics(msg)
-    return [(images[s], infos[s]) for s in sorted(images) if s in infos]
-
 
 def _ratio_cell(ms: float, clean_ms: float) -> str:
     """``ms`` and its ratio to ``clean_ms``, for a table cell."""
@@ -227,14 +212,14 @@ def main(argv: list[str] | None = None) -> int:
         small = ModelBase.open(os.path.join(tmp, "models15.sqlite"), writable=True)
         small.add_many([model_from_spec(s, tolerance=TOLERANCE) for name in MODEL_BASE_15 for s in model_specs(name)])
         textured_frames = [scene_class("textured").render(args.seed, k) for k in range(args.frames)]
-        bag_frames = _bag_frames(args.bag)
+        frames_of_bag = bag_frames(args.bag)
         comparisons = []
         for models, db in ((f"{len(LABELS)} models", base), (f"{len(MODEL_BASE_15)} models", small)):
             textured, bag = LevelStats(f"textured class, {models}"), LevelStats(f"bag {args.bag.name}, {models}")
             for frame in textured_frames:
                 seconds, result = _timed(frame.image, SCENE_INTRINSICS, db, args.repeat)
                 textured.add(seconds, result, 0, {c.label for c in frame.truth.cards})
-            for image, intrinsics in bag_frames:
+            for image, intrinsics in frames_of_bag:
                 seconds, result = _timed(image, intrinsics, db, args.repeat)
                 bag.add(seconds, result, 0, set())
             comparisons.append((textured, bag))

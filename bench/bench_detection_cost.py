@@ -40,7 +40,7 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from _common import ROOT, JsonReport, LoadAverage, add_json_option, one_thread, scene_camera
+from _common import ROOT, JsonReport, LoadAverage, add_json_option, bag_frames, one_thread, scene_camera
 
 one_thread()
 
@@ -167,21 +167,6 @@ def _photos(data: Path) -> list[np.ndarray]:
     return out
 
 
-def _bag_frames(path: Path) -> list[tuple[np.ndarray, object]]:
-    from msg_adapters.bag import BagReader
-    from msg_adapters.camera_info import camera_info_to_intrinsics
-    from msg_adapters.image import message_to_gray
-
-    images, infos = {}, {}
-    for message in BagReader(path).messages():
-        msg = message.deserialize()
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if message.topic.endswith("image_raw"):
-            images[stamp] = message_to_gray(msg)
-        elif message.topic.endswith("camera_info"):
-            infos[stamp] = camera_info_to_intrinsics(msg)
-    return [(images[s], infos[s]) for s in sorted(images) if s in infos]
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -214,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  photographs: none in {args.data} (run bench/fetch_datasets.py)")
     if args.bag.exists():
         stats = _SetStats("bag")
-        for img, intr in _bag_frames(args.bag):
+        for img, intr in bag_frames(args.bag):
             stats.add(img, intr, args.repeat, compare)
         rows.append(stats.row(None))
         _print_row(rows[-1])
