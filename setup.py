@@ -25,50 +25,22 @@ CONSOLE_SCRIPTS = [
     "point_recognizer = invariant_recognition.nodes.point_recognizer:main",
 ]
 
+
+def _kernel(module: str, source: str, *flags: str) -> Pybind11Extension:
+    """The compiled kernel ``PACKAGE.<module>`` built from ``_kernels/<source>``, C++17 at -O3 plus ``flags``."""
+    return Pybind11Extension(f"{PACKAGE}.{module}", [f"{PACKAGE}/_kernels/{source}"], cxx_std=17,
+                             extra_compile_args=["-O3", *flags])
+
+
+# -ffp-contract=off: fused multiply-adds would round differently from the numpy reference the kernel must equal.
 KERNELS = [
-    Pybind11Extension(
-        f"{PACKAGE}._conic_kernel",
-        [f"{PACKAGE}/_kernels/conic_fits.cpp"],
-        cxx_std=17,
-        extra_compile_args=["-O3"],
-    ),
-    Pybind11Extension(
-        f"{PACKAGE}._pose_kernel",
-        [f"{PACKAGE}/_kernels/pose_refine.cpp"],
-        cxx_std=17,
-        extra_compile_args=["-O3"],
-    ),
-    Pybind11Extension(
-        f"{PACKAGE}._edge_kernel",
-        [f"{PACKAGE}/_kernels/edge_support.cpp"],
-        cxx_std=17,
-        extra_compile_args=["-O3"],
-    ),
-    Pybind11Extension(
-        f"{PACKAGE}._curve_kernel",
-        [f"{PACKAGE}/_kernels/curve_links.cpp"],
-        cxx_std=17,
-        extra_compile_args=["-O3"],
-    ),
-    Pybind11Extension(
-        f"{PACKAGE}._subpixel_kernel",
-        [f"{PACKAGE}/_kernels/subpixel_edgels.cpp"],
-        cxx_std=17,
-        # Contraction into fused multiply-adds would round differently from the numpy reference.
-        extra_compile_args=["-O3", "-ffp-contract=off"],
-    ),
-    Pybind11Extension(
-        f"{PACKAGE}._band_kernel",
-        [f"{PACKAGE}/_kernels/facing_bands.cpp"],
-        cxx_std=17,
-        extra_compile_args=["-O3", "-ffp-contract=off"],
-    ),
-    Pybind11Extension(
-        f"{PACKAGE}._group_kernel",
-        [f"{PACKAGE}/_kernels/match_groups.cpp"],
-        cxx_std=17,
-        extra_compile_args=["-O3"],
-    ),
+    _kernel("_conic_kernel", "conic_fits.cpp"),
+    _kernel("_pose_kernel", "pose_refine.cpp"),
+    _kernel("_edge_kernel", "edge_support.cpp"),
+    _kernel("_curve_kernel", "curve_links.cpp"),
+    _kernel("_subpixel_kernel", "subpixel_edgels.cpp", "-ffp-contract=off"),
+    _kernel("_band_kernel", "facing_bands.cpp", "-ffp-contract=off"),
+    _kernel("_group_kernel", "match_groups.cpp"),
 ]
 
 setup(
