@@ -32,7 +32,7 @@ from invariant_recognition.objects.recognition import (DISTANCE_NAMES, ObjectPar
 from invariant_recognition.pose.circle import circle_poses
 from invariant_recognition.pose.homography import PlanePose
 from invariant_recognition.render.camera_pose import pose_from_plane_angles
-from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, OBJECT_NAMES, WEDGE_NAMES, catalogue_cards,
+from invariant_recognition.render.catalogue import (CIRCLES_EQ_NAMES, WEDGE_NAMES, catalogue_cards,
                                                     catalogue_item, model_specs, object_spec)
 from invariant_recognition.render.ground_truth import FrameTruth
 from invariant_recognition.render.object_views import table_views
@@ -44,16 +44,6 @@ ANGLE_TOLERANCE_DEG = 1.0
 LENGTH_TOLERANCE = 0.01
 ROTATION_TOLERANCE_DEG = 1.0
 POSITION_TOLERANCE = 0.01
-
-
-@pytest.fixture(scope="module")
-def base(tmp_path_factory: pytest.TempPathFactory):
-    path = Path(tmp_path_factory.mktemp("objects")) / "models.sqlite"
-    with ModelBase.open(path, writable=True) as models:
-        models.add_many(model_specs("wedge_60"))
-        for name in OBJECT_NAMES:
-            models.add_object(object_spec(name))
-        yield models
 
 
 def _view(name: str, view: int) -> tuple[np.ndarray, FrameTruth]:
@@ -73,9 +63,9 @@ def _only_object(result: FrameResult, name: str):
 
 @pytest.mark.parametrize("view", [0, 1])
 @pytest.mark.parametrize("name", WEDGE_NAMES)
-def test_a_wedge_is_recognised_by_the_angle_between_its_labels(base, name: str, view: int) -> None:
+def test_a_wedge_is_recognised_by_the_angle_between_its_labels(object_models, name: str, view: int) -> None:
     image, truth = _view(name, view)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     found = _only_object(result, name)
     true_object = truth.objects[0]
     # Built from the two plane detections, in the model's face order.
@@ -202,9 +192,9 @@ def _true_conics(result: FrameResult, truth: FrameTruth) -> set[int]:
 
 @pytest.mark.parametrize("view", [0, 1])
 @pytest.mark.parametrize("name", CIRCLES_EQ_NAMES)
-def test_two_equal_circles_give_the_object_from_its_consistent_solution(base, name: str, view: int) -> None:
+def test_two_equal_circles_give_the_object_from_its_consistent_solution(object_models, name: str, view: int) -> None:
     image, truth = _view(name, view)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     found = _only_object(result, name)
     invariants = truth.objects[0].invariants
     assert found.faces == () and set(found.conics) == _true_conics(result, truth)
@@ -218,9 +208,9 @@ def test_two_equal_circles_give_the_object_from_its_consistent_solution(base, na
 
 
 @pytest.mark.parametrize("name, view", [("glass_upper", 1), ("glass_lower", 0)])
-def test_circles_on_parallel_planes_give_the_separation(base, name: str, view: int) -> None:
+def test_circles_on_parallel_planes_give_the_separation(object_models, name: str, view: int) -> None:
     image, truth = _view(name, view)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     found = _only_object(result, name)
     separation = truth.objects[0].invariants["d_c_mm"]  # the glass's circles are coaxial
     assert found.solutions == 1  # only one of the four solutions is parallel
@@ -233,20 +223,20 @@ def test_circles_on_parallel_planes_give_the_separation(base, name: str, view: i
                                atol=POSITION_TOLERANCE * float(np.linalg.norm(frames[0][0])))
 
 
-def test_without_calibration_there_are_no_objects(base) -> None:
+def test_without_calibration_there_are_no_objects(object_models) -> None:
     image, _ = _view("wedge_60", 0)
-    result = process_frame(image, None, base)
+    result = process_frame(image, None, object_models)
     assert sorted(d.label for d in result.detections) == ["wedge_60_left", "wedge_60_right"]
     assert result.objects == ()
-    calibrated = process_frame(image, INTRINSICS, base)
-    assert recognize_objects(calibrated.detections, calibrated.conics, None, base, None) == []
+    calibrated = process_frame(image, INTRINSICS, object_models)
+    assert recognize_objects(calibrated.detections, calibrated.conics, None, object_models, None) == []
 
 
-def test_a_label_turned_in_its_own_plane_is_no_face_of_the_object(base) -> None:
+def test_a_label_turned_in_its_own_plane_is_no_face_of_the_object(object_models) -> None:
     # The angle, the centre distance and the centre vector's angles do not change when a label is turned
     # about its own normal; the object pose the two faces imply then disagrees by that turn.
     image, _ = _view("wedge_60", 0)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     assert [o.label for o in result.objects] == ["wedge_60"]
     first = result.detections[0]
     assert first.pose is not None
@@ -254,25 +244,25 @@ def test_a_label_turned_in_its_own_plane_is_no_face_of_the_object(base) -> None:
     turned = dataclasses.replace(first, pose=PlanePose.from_rt(first.pose.R @ turn, first.pose.t),
                                  pose_alternatives=())
     detections = [turned, *result.detections[1:]]
-    assert recognize_objects(detections, result.conics, None, base, INTRINSICS) == []
+    assert recognize_objects(detections, result.conics, None, object_models, INTRINSICS) == []
     # Allowed a turn of 180 degrees, the same frame gives the object again.
     loose = ObjectParams(max_face_disagreement_deg=180.0)
-    assert [o.label for o in recognize_objects(detections, result.conics, None, base, INTRINSICS, loose)] == \
+    assert [o.label for o in recognize_objects(detections, result.conics, None, object_models, INTRINSICS, loose)] == \
         ["wedge_60"]
 
 
-def test_covariances_must_match_the_conics(base) -> None:
+def test_covariances_must_match_the_conics(object_models) -> None:
     image, _ = _view("wedge_60", 0)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     with pytest.raises(InputError, match=rf"1 covariances for {len(result.conics)} conics"):
-        recognize_objects(result.detections, result.conics, [None], base, INTRINSICS)
+        recognize_objects(result.detections, result.conics, [None], object_models, INTRINSICS)
 
 
-def test_a_detection_must_index_the_frames_conics(base) -> None:
+def test_a_detection_must_index_the_frames_conics(object_models) -> None:
     image, _ = _view("wedge_60", 0)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     with pytest.raises(InputError, match=r"plane detection 0 \('wedge_60_\w+'\) indexes conics"):
-        recognize_objects(result.detections, result.conics[:1], None, base, INTRINSICS)
+        recognize_objects(result.detections, result.conics[:1], None, object_models, INTRINSICS)
 
 
 @pytest.mark.parametrize("field, value, reason", [
@@ -331,7 +321,7 @@ def test_a_label_view_that_cannot_tell_the_centre_distance_is_not_informative() 
     assert informative(vague, model, tolerances)  # the circle objects' names do not include d_c
 
 
-def test_clutter_gives_no_objects(base) -> None:
+def test_clutter_gives_no_objects(object_models) -> None:
     # The recognition bench's cluttered frames (distractor ellipses, circles and lines, 1-3 labels, no object):
     # no pair of their ellipses is read as two circles of an object, no pair of labels as a wedge.  (Without the
     # informative() gate one of these frames gives circles_eq_45 from a thin ellipse cut by the image edge.)
@@ -339,7 +329,7 @@ def test_clutter_gives_no_objects(base) -> None:
 
     still = scene_class("still")
     for index in range(12):
-        result = process_frame(still.render(3, index).image, SCENE_INTRINSICS, base)
+        result = process_frame(still.render(3, index).image, SCENE_INTRINSICS, object_models)
         assert result.objects == (), index
 
 
@@ -353,11 +343,11 @@ def test_the_separation_of_coplanar_faces_is_held_to_a_fraction_of_the_centre_di
     assert within_tolerance(off, model, tolerances) is None
 
 
-def test_unit_circles_are_circle_poses_all_at_once(base) -> None:
+def test_unit_circles_are_circle_poses_all_at_once(object_models) -> None:
     # The rendered discs of circles_eq_45 and the frame's other ellipses: both solutions of each, as circle_poses
     # gives them for a unit radius; a hyperbola has none.
     image, _ = _view("circles_eq_45", 0)
-    result = process_frame(image, INTRINSICS, base)
+    result = process_frame(image, INTRINSICS, object_models)
     ellipses = [c.matrix for c in result.conics if c.ellipse is not None]
     hyperbola = np.diag([1.0, -1.0, -100.0])
     found = unit_circles([*ellipses, hyperbola], INTRINSICS.K)
@@ -388,12 +378,12 @@ def test_ellipses_near_are_those_that_cross_nest_or_run_within_reach() -> None:
     assert not ellipses_near(circle, hyperbola)
 
 
-def test_a_glass_sigmas_include_each_conics_own_fit_bias_and_the_coplanar_discs_do_not(base) -> None:
+def test_a_glass_sigmas_include_each_conics_own_fit_bias_and_the_coplanar_discs_do_not(object_models) -> None:
     """fit_bias_px widens the sigmas of the glass (near ellipses) and leaves circles_eq_00's (far apart) alone."""
     for name, widened in (("glass_upper", True), ("circles_eq_00", False)):
         image, _ = _view(name, 0)
-        plain = process_frame(image, INTRINSICS, base, FrameParams(objects=ObjectParams(fit_bias_px=0.0)))
-        own = process_frame(image, INTRINSICS, base, FrameParams(objects=ObjectParams(fit_bias_px=0.05)))
+        plain = process_frame(image, INTRINSICS, object_models, FrameParams(objects=ObjectParams(fit_bias_px=0.0)))
+        own = process_frame(image, INTRINSICS, object_models, FrameParams(objects=ObjectParams(fit_bias_px=0.05)))
         a, b = _only_object(plain, name), _only_object(own, name)
         for invariant in ("angle_deg", "separation"):
             assert b.invariants[invariant].value == a.invariants[invariant].value

@@ -11,7 +11,6 @@ and the centre distance within 0.3 % (the targets are 1.5 degrees and 1 %).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +21,8 @@ from invariant_recognition.detection.detector import detect_conics
 from invariant_recognition.detection.ellipse_refinement import RefineParams
 from invariant_recognition.errors import InputError
 from invariant_recognition.frame import process_frame
-from invariant_recognition.modelbase import ModelBase
 from invariant_recognition.objects.refined_conics import ObjectConics
-from invariant_recognition.render.catalogue import OBJECT_NAMES, catalogue_item, model_specs, object_spec
+from invariant_recognition.render.catalogue import catalogue_item
 from invariant_recognition.render.object_views import table_views
 from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
 
@@ -33,16 +31,6 @@ SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
 REFINED_PX = 0.03
 ANGLE_DEG = 0.25
 LENGTH = 0.003
-
-
-@pytest.fixture(scope="module")
-def base(tmp_path_factory: pytest.TempPathFactory):
-    path = Path(tmp_path_factory.mktemp("objects")) / "models.sqlite"
-    with ModelBase.open(path, writable=True) as models:
-        models.add_many(model_specs("wedge_60"))
-        for name in OBJECT_NAMES:
-            models.add_object(object_spec(name))
-        yield models
 
 
 def _view(name: str, view: int):
@@ -87,9 +75,9 @@ def test_a_bad_image_is_refused() -> None:
 
 @pytest.mark.parametrize("view", [0, 1])
 @pytest.mark.parametrize("name", ["wedge_15", "circles_eq_90"])
-def test_objects_from_refined_conics_are_measured_within_their_targets(base, name: str, view: int) -> None:
+def test_objects_from_refined_conics_are_measured_within_their_targets(object_models, name: str, view: int) -> None:
     frame = _view(name, view)
-    (obj,) = [o for o in process_frame(frame.image, INTRINSICS, base).objects if o.label == name]
+    (obj,) = [o for o in process_frame(frame.image, INTRINSICS, object_models).objects if o.label == name]
     truth = frame.truth.objects[0].invariants
     assert obj.invariants["angle_deg"].value == pytest.approx(truth["angle_deg"], abs=ANGLE_DEG)
     if name.startswith("wedge"):  # d_c joins the label origins: the cards' centres
