@@ -21,9 +21,15 @@ conics identically and differ only on the rest of the plane.  Complex
 eigenvalues (conics crossing in two real points) are handled with complex
 arithmetic; solutions that do not come out real are dropped.
 
-When two eigenvalues coincide (e.g. concentric circles) the pair fixes
-``H`` only up to a one-parameter family; one member is returned, and
-:attr:`PairHomography.degenerate` says so.  Units: ``H`` maps model plane
+When two eigenvalues coincide (e.g. concentric circles, or any concentric
+homothetic ellipses) the pair fixes ``H`` only up to a one-parameter family;
+one member is returned, and :attr:`PairHomography.degenerate` says so.  The
+eigenvectors of the repeated eigenvalue are then any basis of its
+eigenspace, and an image pair fitted with noise splits the eigenvalue into
+two close ones whose eigenvectors are arbitrary in that plane too; on both
+sides the plane is given the basis that diagonalises the first conic
+(:func:`_conjugate_basis`), so the member maps the first conic exactly and
+the second as nearly as the fit allows.  Units: ``H`` maps model plane
 units to the image conics' units (undistorted pixels).
 """
 
@@ -171,6 +177,10 @@ def _solved(
     cost = np.abs(lam_m[:, None, :] - lam_c[:, _PERMUTATIONS]).sum(axis=2)
     order = _PERMUTATIONS[np.argmin(cost, axis=1)]
     vec_c = np.take_along_axis(vec_c, order[:, None, :], axis=2)
+    for p, model in enumerate(models):
+        if model.double is not None:
+            cols = list(model.double)
+            vec_c[p][:, cols] = _conjugate_basis(vec_c[p][:, cols], c1[p])
     ratios = []
     solvable = np.ones(n, dtype=bool)
     for k, c in enumerate((c1, c2)):
@@ -228,7 +238,8 @@ class _ModelSide:
     eigenvalues of their pencil ``m1^-1 m2``, ``vm_inv`` the inverse of its
     eigenvectors; ``a``: ``diag(Vm^T mk Vm)`` for both conics;
     ``t_model_inv``: the inverse of the model's conditioner; ``degenerate``:
-    a repeated pencil eigenvalue.
+    a repeated pencil eigenvalue, whose two eigenvectors are the columns
+    ``double`` (None when the eigenvalues are apart).
     """
 
     m1: np.ndarray
@@ -238,6 +249,7 @@ class _ModelSide:
     a: tuple[np.ndarray, np.ndarray]
     t_model_inv: np.ndarray
     degenerate: bool
+    double: tuple[int, int] | None
 
 
 @functools.lru_cache(maxsize=1024)
@@ -254,6 +266,11 @@ def _model_side(key: bytes) -> _ModelSide | None:
     if not normal:
         raise GeometryError(_DEGENERATE)
     lam_m, vec_m = np.linalg.eig(np.linalg.solve(m1, m2))
+    degenerate = _min_gap(lam_m) < _DEGENERATE_GAP
+    double = _closest_pair(lam_m) if degenerate else None
+    if double is not None:
+        vec_m = vec_m.astype(complex)
+        vec_m[:, list(double)] = _conjugate_basis(vec_m[:, list(double)], m1)
     a = tuple(np.einsum("ik,ij,jk->k", vec_m, m, vec_m) for m in (m1, m2))
     if any(np.any(np.abs(v) < 1e-300) for v in a):
         return None
@@ -261,7 +278,7 @@ def _model_side(key: bytes) -> _ModelSide | None:
         vm_inv = np.linalg.inv(vec_m)
     except np.linalg.LinAlgError:
         return None
-    side = _ModelSide(m1, m2, lam_m, vm_inv, a, np.linalg.inv(t_model), _min_gap(lam_m) < _DEGENERATE_GAP)
+    side = _ModelSide(m1, m2, lam_m, vm_inv, a, np.linalg.inv(t_model), degenerate, double)
     for array in (m1, m2, lam_m, vm_inv, *a, side.t_model_inv):
         array.flags.writeable = False
     return side
@@ -327,6 +344,24 @@ def _min_gap(lam: np.ndarray) -> float:
     """Smallest pairwise eigenvalue distance relative to the largest magnitude."""
     scale = max(float(np.max(np.abs(lam))), 1e-300)
     return min(abs(lam[i] - lam[j]) for i, j in ((0, 1), (0, 2), (1, 2))) / scale
+
+
+def _closest_pair(lam: np.ndarray) -> tuple[int, int]:
+    """The indices of the two closest of three eigenvalues."""
+    return min(((0, 1), (0, 2), (1, 2)), key=lambda ij: abs(lam[ij[0]] - lam[ij[1]]))
+
+
+def _conjugate_basis(vectors: np.ndarray, conic: np.ndarray) -> np.ndarray:
+    """A real basis, ``(3, 2)``, of the plane that the two (complex) columns of ``vectors`` span, conjugate
+    with respect to ``conic`` (``b_1^T C b_2 = 0``), each column at unit norm.
+
+    Two close eigenvalues of a noisy pencil are two close reals or a complex-conjugate pair; either way
+    their eigenvectors' real and imaginary parts span the plane (to the noise), which their SVD gives.
+    """
+    parts = np.concatenate([vectors.real, vectors.imag], axis=1)
+    plane = np.linalg.svd(parts)[0][:, :2]
+    _, rotation = np.linalg.eigh(plane.T @ (conic + conic.T) @ plane / 2)
+    return plane @ rotation
 
 
 def _make_real_all(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

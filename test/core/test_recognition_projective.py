@@ -160,3 +160,31 @@ def test_conditioners_centre_and_scale_each_pair_and_leave_non_ellipses_alone() 
         assert t[0, 1] == t[1, 0] == t[2, 0] == t[2, 1] == 0.0 and t[0, 0] == t[1, 1] and t[2, 2] == 1.0
     np.testing.assert_array_equal(found[2], np.eye(3))
     np.testing.assert_allclose(found[3], found[0], rtol=1e-15)
+
+
+# Concentric homothetic ellipses (a ring set): their pencil has a repeated eigenvalue.
+RING_SET = tuple(Ellipse(0.0, 0.0, 40.0 * s, 27.0 * s, 0.5) for s in (1.0, 0.72, 0.54, 0.28))
+
+
+@pytest.mark.parametrize("noise_px", [0.0, 0.02])
+def test_a_member_of_a_ring_set_s_family_maps_every_ring_of_the_view(noise_px: float) -> None:
+    # A ring set's pair fixes H up to a rotation of the set onto itself, which maps every ring of the set onto
+    # its image: the member returned must do so, exactly for the exact image conics, and for conics fitted
+    # within a few hundredths of a px (which split the repeated eigenvalue) within 0.5 px: that noise on a
+    # pair, carried out to rings up to 3.6 times its size (the (1, 2) pair to the outer ring).
+    rng = np.random.default_rng(5)
+    model = [ellipse_to_matrix(e) for e in RING_SET]
+    truths = [transform_conic(m, H_TRUE) for m in model]
+    for trial in range(6):
+        fitted = []
+        for t in truths:
+            e = matrix_to_ellipse(t)
+            du, dv, da, db = rng.normal(0.0, noise_px, 4)
+            fitted.append(ellipse_to_matrix(Ellipse(e.cx + du, e.cy + dv, e.a + da, e.b + db,
+                                                    e.theta + rng.normal(0.0, noise_px / 20))))
+        for i, j in ((0, 1), (0, 3), (1, 2)):
+            sols = pair_homographies((model[i], model[j]), (fitted[i], fitted[j]))
+            assert sols and all(s.degenerate for s in sols)
+            worst = min(max(conic_distance_px(transform_conic(m, s.H), t) for m, t in zip(model, truths))
+                        for s in sols)
+            assert worst < (1e-6 if noise_px == 0.0 else 0.5), (trial, i, j, worst)
