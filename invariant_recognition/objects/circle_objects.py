@@ -8,9 +8,9 @@ index the circle objects of the model base
 solutions with its radii (:func:`.euclidean.circle_pair_solutions`) give
 the one consistent with it (:func:`.euclidean.choose_solution` on
 :data:`.acceptance.CHOICE_NAMES`, Table VII), measured from the two
-conics refined on the image (:class:`.refined_conics.ObjectConics`) unless
-they are near each other (:func:`ellipses_near`), where they are measured
-as fitted.  Circles on parallel faces (a
+conics refined on the image (:class:`.refined_conics.ObjectConics`; two
+near each other, :func:`ellipses_near`, with levels that vary along their
+edges, :meth:`.refined_conics.ObjectConics.near_matrices`).  Circles on parallel faces (a
 glass's rim and its liquid, §V-B 2) take the one solution whose normals are
 most nearly parallel (:func:`.euclidean.parallel_circles`).  The object
 frame comes from the two normals and the centre vector
@@ -220,12 +220,14 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
             if chosen is None:
                 continue
             try:
-                # Ellipses whose edges act on each other (a glass's rim and liquid) are measured as fitted:
-                # between them the image is not the two grey levels of one edge the refinement fits.
+                # Ellipses whose edges act on each other (a glass's rim and liquid): between them the image is
+                # not the two grey levels of one edge; they are refined with levels that vary along the edge.
                 near = ellipses_near(measured.fitted[first], measured.fitted[second])
-                c1, c2 = ((measured.fitted[first], measured.fitted[second]) if near
-                          else measured.matrices((first, second)))
-                refined = not near and measured.all_refined((first, second))
+                if near:
+                    (c1, c2), refined = measured.near_matrices((first, second))
+                else:
+                    c1, c2 = measured.matrices((first, second))
+                    refined = measured.all_refined((first, second))
                 full = _circle_solutions(c1, c2, K, r1, r2, model.parallel, (covs[first], covs[second]),
                                          0.0 if refined else params.blur_bias_sigma_px,
                                          params.fit_bias_px if near else 0.0)

@@ -12,6 +12,13 @@ small, too near another edge, no contrast) keeps its fitted matrix.  The
 frame's other real ellipses keep their pixels out of the bands (except
 the same edge fitted twice).
 
+Two conics whose edges run close together or cross (a glass's rim and
+its liquid seen over clutter, :func:`.circle_objects.ellipses_near`) are
+not the two-level edges that model holds: :meth:`ObjectConics.near_matrices`
+refines them with levels that change along the edge instead
+(:func:`~invariant_recognition.detection.clutter_refinement.refine_over_clutter`),
+once per frame and apart from :meth:`ObjectConics.matrices`.
+
 A refined conic carries no bias of the camera blur: an object measured
 from refined conics only leaves the blur out of its sigmas
 (:attr:`~.acceptance.ObjectParams.blur_bias_sigma_px`).
@@ -29,7 +36,8 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..conic import Ellipse, ellipse_to_matrix, matrices_to_ellipses
-from ..detection.ellipse_refinement import RefineParams, checked_image, refine_ellipses
+from ..detection.clutter_refinement import refine_over_clutter
+from ..detection.ellipse_refinement import RefineParams, RefinedEllipse, checked_image, refine_ellipses
 
 __all__ = ["ObjectConics"]
 
@@ -54,6 +62,7 @@ class ObjectConics:
         self._intrinsics = intrinsics
         self._params = params
         self._refined: dict[int, np.ndarray] = {}
+        self._near: dict[int, np.ndarray] = {}
         self._ellipses: list[Ellipse | None] | None = None
 
     @property
@@ -77,20 +86,31 @@ class ObjectConics:
             self._refine([i for i in dict.fromkeys(wanted) if i not in self._refined])
         return [self._refined.get(i, self._mats[i]) for i in wanted]
 
-    def _refine(self, todo: list[int]) -> None:
+    def near_matrices(self, indices: Sequence[int]) -> tuple[list[np.ndarray], bool]:
+        """The conics ``indices``, whose edges run close together, as measured: each refined with levels that
+        vary along its edges (module docstring) or, where it cannot be, as fitted; and whether all are refined."""
+        wanted = [int(i) for i in indices]
+        if self._image is not None:
+            self._refine([i for i in dict.fromkeys(wanted) if i not in self._near], near=True)
+        mats = [self._near.get(i, self._mats[i]) for i in wanted]
+        return mats, all(i in self._near and self._near[i] is not self._mats[i] for i in wanted)
+
+    def _refine(self, todo: list[int], near: bool = False) -> None:
         if not todo:
             return
         if self._ellipses is None:
             self._ellipses = matrices_to_ellipses(np.array(self._mats).reshape(-1, 3, 3)) if self._mats else []
         ellipses = self._ellipses
         assert self._params is not None and self._image is not None
+        store = self._near if near else self._refined
         # Every other real ellipse of the frame that is an edge is fitted with them or keeps its pixels out.
         others = [e for k, e in enumerate(ellipses) if e is not None and k not in todo and self._edges[k]]
         for i in todo:
-            self._refined[i] = self._mats[i]
+            store[i] = self._mats[i]
         targets = [ellipses[i] for i in todo]
-        results = refine_ellipses(self._image, targets, self._params, self._intrinsics, others)
+        refine = refine_over_clutter if near else refine_ellipses
+        results: list[RefinedEllipse | None] = refine(self._image, targets, self._params, self._intrinsics, others)
         for i, result in zip(todo, results):
             if result is not None:
                 mat = ellipse_to_matrix(result.ellipse)  # unit Frobenius norm
-                self._refined[i] = -mat if float(np.sum(mat * self._mats[i])) < 0 else mat
+                store[i] = -mat if float(np.sum(mat * self._mats[i])) < 0 else mat
