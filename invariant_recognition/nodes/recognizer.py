@@ -142,7 +142,8 @@ PARAMS = (
     ParamSpec("max_pose_solves", _DEFAULT.max_pose_solves, "verification budget: at most this many hypotheses are "
               "posed per frame, strongest first; the rest are dropped", minimum=1, maximum=4096),
     ParamSpec("max_failed_poses", _DEFAULT.max_failed_poses, "verification budget: once this many poses of a frame "
-              "in a row gave no detection, the hypotheses left are dropped", minimum=1, maximum=4096),
+              "in a row gave no detection, the hypotheses left of that kind (concentric best pair or not) are "
+              "dropped", minimum=1, maximum=4096),
     ParamSpec("refine_pose", _DEFAULT.refine_pose, "polish each pose by least squares"),
     ParamSpec("min_range", 0.0, "with calibration, detections whose plane origin is nearer than this are dropped",
               unit="m", minimum=0.0, maximum=1000.0),

@@ -19,7 +19,7 @@ from .hypothesis_verification import rigid_poses, verify
 from .params import RecognitionParams
 from .projective import PairHomography
 from .rigid import refocused_pose
-from .screening import PoseBudget
+from .screening import PoseBudget, undetermined
 
 __all__ = ["resolve_conflicts", "focal_consensus"]
 
@@ -107,15 +107,18 @@ def focal_consensus(
         used = set(hyp.correspondences.values())
         if id(hyp) in tried or not used & freed or used & claimed:
             continue
+        kind = undetermined(sols)
         if budget.spent(work):
             break
+        if budget.spent(work, kind):
+            continue
         work.verified += 1
         posed = work.pose_solves
         with work.timing("verification"):
             result = verify(hyp, model, conics, None, edgels, params, projective, sols, work)
         accepted = (result is not None and result.score >= params.min_score
                     and (result.candidate.focal_pose is None or consistent(result, focal)))
-        budget.count(work.pose_solves > posed, accepted)
+        budget.count(work.pose_solves > posed, accepted, kind)
         if result is None or not accepted:
             continue
         out.append(result)

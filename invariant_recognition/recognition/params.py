@@ -59,10 +59,13 @@ class RecognitionParams:
     - ``max_pose_solves``: at most this many hypotheses are posed per frame,
       in verification order (projective score less non-rigidity and lookup
       distance); ``max_failed_poses``: once this many poses in a row gave
-      no detection, the hypotheses left are dropped — it bounds a cluttered
-      frame, whose clutter fails after its labels are found (a frame's
-      labels come first in that order), without limiting a frame of many
-      labels.
+      no detection, the hypotheses left of that kind are dropped — it
+      bounds a cluttered frame, whose clutter fails after its labels are
+      found (a frame's labels come first in that order), without limiting a
+      frame of many labels.  The two kinds, each with its own run, are the
+      hypotheses whose best pair fixes the view and those whose best pair
+      is concentric (a ring: clutter rings rank early, and must not end the
+      others' run; :class:`.screening.PoseBudget`).
 
     Verification:
 

@@ -124,7 +124,7 @@ from .hypotheses import best_hypotheses
 from .hypothesis_verification import verify
 from .matching import frame_matches, worth_verifying_kind
 from .params import RecognitionParams
-from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places, rigidity_error_px
+from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places, rigidity_error_px, undetermined
 
 __all__ = ["ModelSource", "Detection", "recognize_descriptors"]
 
@@ -312,15 +312,18 @@ def _recognized(
             continue
         if budget.spent(work):
             break  # the frame's budget: the hypotheses left are the weakest
+        kind = undetermined(solutions)
+        if budget.spent(work, kind):
+            continue  # this kind's run of failures has reached the clutter; the other kind's goes on
         if intrinsics is not None and rigidity_error_px(screened, shapes.minor, params) > params.max_rigidity_error_px:
-            budget.count(True, False)  # rejected in place of its pose, which would fail
+            budget.count(True, False, kind)  # rejected in place of its pose, which would fail
             continue
         work.verified += 1
         posed = work.pose_solves
         with clock("verification"):
             result = verify(hyp, model, mats, intrinsics, edgels, params, projective, solutions, work, shapes)
         accepted = result is not None and result.score >= params.min_score
-        budget.count(work.pose_solves > posed, accepted)
+        budget.count(work.pose_solves > posed, accepted, kind)
         if result is not None and accepted:
             verified.append(result)
             for i in result.correspondences.values():

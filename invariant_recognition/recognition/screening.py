@@ -26,7 +26,8 @@ from .params import RecognitionParams
 from .projective import PairHomography
 from .rigid import non_rigidities
 
-__all__ = ["RIGIDITY_SHORTLIST", "PoseBudget", "ScreenQueue", "rigid_places", "non_rigidity", "rigidity_error_px"]
+__all__ = ["RIGIDITY_SHORTLIST", "PoseBudget", "ScreenQueue", "rigid_places", "non_rigidity", "rigidity_error_px",
+           "undetermined"]
 
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
 #: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
@@ -42,33 +43,46 @@ _DISTANCE_WEIGHT = 0.3
 
 
 class PoseBudget:
-    """A frame's verification budget: ``max_pose_solves`` pose solves, and no more once ``max_failed_poses`` of
-    them in a row gave no detection.
+    """A frame's verification budget: ``max_pose_solves`` pose solves, and none of a kind of hypothesis once
+    ``max_failed_poses`` of that kind in a row since the last detection gave none.
 
     A frame's labels come first in verification order, so a run of failures says the order has reached the
-    clutter; a failure between two labels does not end it.
+    clutter; a failure between two labels does not end it.  The two kinds (:func:`undetermined`) are hypotheses
+    whose best pair fixes the view and those whose best pair is concentric: a ring fixes the view only up to a
+    rotation, so its screen score and rigidity say little and rings of the clutter come early in the order;
+    their failures end only their own run, not that of the hypotheses a full view supports.
     """
 
     def __init__(self, params: RecognitionParams) -> None:
         self._params = params
-        self.failed = 0  # failures since the last detection
+        self.failed = {False: 0, True: 0}  # failures since the last detection, by kind (undetermined or not)
 
-    def spent(self, work: RecognitionCounts) -> bool:
-        """True when no further hypothesis may be posed (``work``: what the frame has done)."""
-        return work.pose_solves >= self._params.max_pose_solves or self.failed >= self._params.max_failed_poses
+    def spent(self, work: RecognitionCounts, undetermined: bool | None = None) -> bool:
+        """True when no further hypothesis of the kind ``undetermined`` may be posed, or with None of any kind
+        (``work``: what the frame has done)."""
+        if work.pose_solves >= self._params.max_pose_solves:
+            return True
+        runs = self.failed.values() if undetermined is None else (self.failed[undetermined],)
+        return all(run >= self._params.max_failed_poses for run in runs)
 
-    def count(self, posed: bool, accepted: bool) -> None:
-        """Record one verification: whether it solved a pose (or was rejected in its place, see
-        :func:`rigidity_error_px`), and whether it gave a detection."""
+    def count(self, posed: bool, accepted: bool, undetermined: bool = False) -> None:
+        """Record one verification of a hypothesis of the kind ``undetermined``: whether it solved a pose (or
+        was rejected in its place, see :func:`rigidity_error_px`), and whether it gave a detection."""
         if accepted:
-            self.failed = 0
+            self.new_run()
         elif posed:
-            self.failed += 1
+            self.failed[undetermined] += 1
 
     def new_run(self) -> None:
-        """Start a new run of failures (for hypotheses of another order, e.g. those a dropped detection kept
-        from verification); the pose solves already spent still count."""
-        self.failed = 0
+        """Start new runs of failures (after a detection, or for hypotheses of another order, e.g. those a
+        dropped detection kept from verification); the pose solves already spent still count."""
+        self.failed = {False: 0, True: 0}
+
+
+def undetermined(solutions: list[PairHomography]) -> bool:
+    """Whether a hypothesis' best pair, of projective homographies ``solutions``, leaves its view undetermined
+    (a repeated pencil eigenvalue: concentric conics, whose homography is one of a family)."""
+    return bool(solutions and solutions[0].degenerate)
 
 
 def rigidity_error_px(screened: Screened, minor: np.ndarray, params: RecognitionParams) -> float:

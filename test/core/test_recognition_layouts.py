@@ -216,8 +216,7 @@ def test_focal_restarts_lie_inside_the_range_evenly_in_log_f_nearest_the_first_g
                                                (5, 12, "mixed_02")])
 def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index: int, label: str) -> None:
     # Views of the layouts scene class: nested_02 nearly face-on (slant 14-16 degrees), whose concentric pairs'
-    # one projective homography is an arbitrary member of their family and supports its edges poorly (its
-    # pose decides, not that homography); mixed_03 at 57 degrees, whose best pair's projective homographies
+    # projective homography is one member of their family (its pose decides, not that homography); mixed_03 at 57 degrees, whose best pair's projective homographies
     # are poor starting points for its pose while its next pair's pose is a close rigid view.  Without
     # calibration, the best pairs of mixed_03 there and of mixed_02 at 29 degrees are as rigid at a focal
     # length that puts their labels' other conics off their edges: the focal restarts find the camera's.
@@ -235,3 +234,21 @@ def test_layouts_whose_first_pair_gives_no_rigid_view_are_found(seed: int, index
     truth = next(c for c in frame.truth.cards if c.label == label).pose
     assert abs(det.pose.slant_deg - truth.slant_deg) < SLANT_TOL_DEG
     assert np.linalg.norm(det.pose.t - truth.t) < POSITION_TOL * np.linalg.norm(truth.t)
+
+
+def test_rings_of_the_clutter_failing_first_leave_the_budget_to_labels_of_a_full_view(base) -> None:
+    # A wide-angle view (f = 380 px) of the layouts scene class, seed 11, frame 5: three ring_01 hypotheses
+    # (clutter ring pairs of its ratio, screen score about 1, rigidity not judged) come first in the order
+    # and fail; mixed_03 (eight conics matched) and two_rings_01 follow.  Their failures end the run of the
+    # concentric kind only, so both labels are verified and found with their poses.
+    wide = Intrinsics(640, 480, np.array([[380.0, 0.0, 320.0], [0.0, 380.0, 240.0], [0.0, 0.0, 1.0]]))
+    frame = scene_class("layouts").render(11, 5, wide)
+    result = process_frame(frame.image, wide, base, FrameParams())
+    found = {d.label: d for d in result.detections}
+    assert set(found) == {"mixed_03", "two_rings_01"}  # ellipse_ring_01's inner ellipse (b 0.8 px) is unresolved
+    # The labels are 60-90 px across here, their thinnest ellipses 2.7-3 px: the pose within 2 degrees of slant
+    # and 2 % of range (the tolerances above are for labels twice that size).
+    for card in frame.truth.cards:
+        if card.label in found:
+            assert abs(found[card.label].pose.slant_deg - card.pose.slant_deg) < 2.0
+            assert np.linalg.norm(found[card.label].pose.t - card.pose.t) < 0.02 * np.linalg.norm(card.pose.t)
