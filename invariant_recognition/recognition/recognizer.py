@@ -120,7 +120,7 @@ from ..pose.homography import PlanePose
 from .candidates import Proposal, Verified, best_pair_solutions, candidates_of
 from .consensus import focal_consensus, resolve_conflicts
 from .counts import RecognitionCounts
-from .hypotheses import best_hypotheses
+from .hypotheses import Hypothesis, best_hypotheses
 from .hypothesis_verification import verify
 from .matching import frame_matches, worth_verifying_kind
 from .params import RecognitionParams
@@ -301,17 +301,27 @@ def _recognized(
     # Verified in order of projective score less non-rigidity and lookup distance (a two-conic model's projective
     # score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity and the
     # distance tell a view of it from clutter), the projective scores measured as the order needs them.
-    queue = ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params, work)
     verified = []
     explained: dict[int, int] = {}
+
+    def is_explained(hyp: Hypothesis) -> bool:
+        # One of its image conics is explained by an accepted hypothesis of at least as many conics.
+        return params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
+                                             for i in hyp.correspondences.values())
+
+    # A hypothesis found explained when the order reaches it is passed over unscreened: the explained conics only
+    # grow, so it would be skipped when reached.
+    queue = ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params, work, is_explained)
     budget = PoseBudget(params)
-    for screened in queue:
+    reached = iter(queue)
+    # The budget is checked before the next hypothesis is asked for: the frame's last ones are not screened.
+    while not budget.spent(work):  # the frame's budget: the hypotheses left are the weakest
+        screened = next(reached, None)
+        if screened is None:
+            break
         hyp, model, projective, solutions, _ = screened
-        if params.skip_explained and any(explained.get(i, 0) >= len(hyp.correspondences)
-                                         for i in hyp.correspondences.values()):
+        if is_explained(hyp):
             continue
-        if budget.spent(work):
-            break  # the frame's budget: the hypotheses left are the weakest
         if intrinsics is not None and rigidity_error_px(screened, shapes.minor, params) > params.max_rigidity_error_px:
             budget.count(True, False)  # rejected in place of its pose, which would fail
             continue

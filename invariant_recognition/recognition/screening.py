@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 
 import numpy as np
@@ -97,9 +97,11 @@ class ScreenQueue:
     ``screen_max_samples`` times) is at most 1, so a hypothesis not yet screened can come before a screened one
     only when its non-rigidity and distance alone say so.  Hypotheses are screened ``_SCREEN_BATCH`` at a time
     (all candidates of a batch in one pass over the edgels), those that could come first first: the order is
-    that of screening them all, and a frame whose budget ends early screens only some.  Iterating yields
-    :class:`.candidates.Screened` records (those with a candidate) in that order; ``work`` times the screening
-    (stage ``screen``).
+    that of screening them all, and a frame whose budget ends early screens only some.  ``passed_over``: whether
+    the verification would skip a hypothesis, once and for all (e.g. its image conics are explained by an
+    accepted one); one found so when its batch is made is set aside unscreened and not yielded.  Iterating
+    yields :class:`.candidates.Screened` records (those with a candidate) in that order; ``work`` times the
+    screening (stage ``screen``).
     """
 
     def __init__(
@@ -111,6 +113,7 @@ class ScreenQueue:
         edgels: Edgels | None,
         params: RecognitionParams,
         work: RecognitionCounts,
+        passed_over: Callable[[Hypothesis], bool] | None = None,
     ) -> None:
         bounds = [value - 1.0 + _DISTANCE_WEIGHT * item.hypothesis.distance for item, value in zip(proposed, rigidity)]
         self._pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
@@ -122,36 +125,66 @@ class ScreenQueue:
         self._edgels = edgels
         self._params = params
         self._work = work
+        self._passed_over = passed_over
         checks = params.verification
         self._checks = replace(checks, min_samples=min(checks.min_samples, params.screen_max_samples),
                                max_samples=min(checks.max_samples, params.screen_max_samples))
         self._next = 0
         self._ready: list[tuple[float, int, Screened]] = []  # a heap
-        self._done: list[Screened] = []
+        self._done: list[tuple[float, int, Screened]] = []
+        self._aside: list[int] = []  # passed over, not screened
 
     def __iter__(self) -> Iterator[Screened]:
         while True:
+            self._pass_over(self._next + 1)
             bound = self._bounds[self._pending[self._next]] if self._next < len(self._pending) else math.inf
             if self._ready and self._ready[0][0] < bound:
-                item = heapq.heappop(self._ready)[2]
-                self._done.append(item)
-                yield item
+                yield self._pop()
             elif self._next < len(self._pending):
                 self._screen_batch()
             elif self._ready:
-                item = heapq.heappop(self._ready)[2]
-                self._done.append(item)
-                yield item
+                yield self._pop()
             else:
                 return
 
     def everything(self) -> list[Screened]:
-        """Every screened hypothesis in verification order: those yielded, then the rest (screened now)."""
-        return self._done + list(self)
+        """Every hypothesis with a candidate in verification order, screened now where it was not: those
+        yielded, those set aside and the rest."""
+        self._passed_over = None
+        for _ in self:
+            pass
+        aside, self._aside = self._aside, []
+        self._screen(aside)
+        return [entry[2] for entry in sorted([*self._done, *self._ready], key=lambda entry: entry[:2])]
+
+    def _pop(self) -> Screened:
+        entry = heapq.heappop(self._ready)
+        self._done.append(entry)
+        return entry[2]
+
+    def _pass_over(self, stop: int) -> None:
+        """Set aside the pending hypotheses before place ``stop`` that are passed over."""
+        if self._passed_over is None:
+            return
+        while self._next < min(stop, len(self._pending)):
+            k = self._pending[self._next]
+            if not self._passed_over(self._proposed[k].hypothesis):
+                return
+            self._aside.append(k)
+            del self._pending[self._next]
 
     def _screen_batch(self) -> None:
-        batch = self._pending[self._next:self._next + _SCREEN_BATCH]
-        self._next += len(batch)
+        batch: list[int] = []
+        while len(batch) < _SCREEN_BATCH and self._next < len(self._pending):
+            self._pass_over(self._next + 1)
+            if self._next < len(self._pending):
+                batch.append(self._pending[self._next])
+                self._next += 1
+        self._screen(batch)
+
+    def _screen(self, batch: list[int]) -> None:
+        if not batch:
+            return
         with self._work.timing("screen"):
             scores = score_groups([(self._proposed[k].candidates, self._proposed[k].model) for k in batch],
                                   self._conics, self._intrinsics, self._edgels, self._params, self._checks)

@@ -592,3 +592,91 @@ def test_the_rigidity_error_limit_changes_no_detection_here(frame, base, calibra
     result = process_frame(frame.image, INTRINSICS, base, unlimited)
     assert [(d.label, d.conics) for d in result.detections] == [(d.label, d.conics) for d in calibrated.detections]
     assert result.counts.pose_solves >= calibrated.counts.pose_solves
+
+
+def _frame_queue_arguments(frame, base, intrinsics, monkeypatch) -> tuple:
+    """The arguments (without ``passed_over``) the recognizer builds the frame's :class:`ScreenQueue` from."""
+    from invariant_recognition.recognition import recognizer as recognizer_module
+
+    made: list[tuple] = []
+
+    class Recording(recognizer_module.ScreenQueue):
+        def __init__(self, *args, **kwargs) -> None:
+            made.append(args[:7])
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(recognizer_module, "ScreenQueue", Recording)
+    process_frame(frame.image, intrinsics, base)
+    monkeypatch.undo()
+    (arguments,) = made
+    return arguments
+
+
+def _screened_hypotheses(monkeypatch) -> list:
+    """The hypotheses the screen scores from now on, appended to the list returned, in order."""
+    from invariant_recognition.recognition import screening as screening_module
+
+    scored: list = []
+    score_groups = screening_module.score_groups
+
+    def recording(groups, *args, **kwargs):
+        scored.extend(model for _, model in groups)
+        return score_groups(groups, *args, **kwargs)
+
+    monkeypatch.setattr(screening_module, "score_groups", recording)
+    return scored
+
+
+@pytest.mark.parametrize("intrinsics", [INTRINSICS, None], ids=["calibrated", "uncalibrated"])
+def test_hypotheses_passed_over_are_not_screened_and_keep_their_place_in_everything(
+        frame, base, intrinsics, monkeypatch) -> None:
+    from invariant_recognition.recognition.screening import ScreenQueue
+
+    arguments = _frame_queue_arguments(frame, base, intrinsics, monkeypatch)
+    proposed = arguments[0]
+    assert len(proposed) >= 4
+    full = [item.hypothesis for item in ScreenQueue(*arguments).everything()]
+    passed = {id(item.hypothesis) for item in proposed[1::2]}  # every other hypothesis, as the queue holds them
+    scored = _screened_hypotheses(monkeypatch)
+    queue = ScreenQueue(*arguments, lambda hyp: id(hyp) in passed)
+    yielded = [item.hypothesis for item in queue]
+    assert yielded == [hyp for hyp in full if id(hyp) not in passed]
+    assert len(scored) == len(proposed) - len(passed)  # the passed over were never screened
+    assert [item.hypothesis for item in queue.everything()] == full
+    assert len(scored) == len(proposed)  # until everything() asked for them
+
+
+@pytest.fixture(scope="module")
+def catalogue_base(tmp_path_factory):
+    """The 28 catalogue and layout labels at the shipped 10 % tolerance."""
+    from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS
+
+    with ModelBase.open(tmp_path_factory.mktemp("catalogue") / "m.sqlite", writable=True) as models:
+        models.add_many([model_from_spec(s, tolerance=0.1) for n in (*MODEL_BASE_15, *MODEL_BASE_LAYOUTS)
+                         for s in model_specs(n)])
+        yield models
+
+
+def test_passing_over_explained_hypotheses_screens_fewer_and_changes_no_detection(catalogue_base,
+                                                                                  monkeypatch) -> None:
+    # Still-class frame 37 of seed 3 (three labels, a hundred clutter hypotheses): once its labels are
+    # accepted, hypotheses on their conics come up and are skipped.
+    from invariant_recognition.recognition import recognizer as recognizer_module
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS, scene_class
+
+    image = scene_class("still").render(3, 37).image
+    scored = _screened_hypotheses(monkeypatch)
+    result = process_frame(image, SCENE_INTRINSICS, catalogue_base)
+    passing_over = len(scored)
+
+    class Exhaustive(recognizer_module.ScreenQueue):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args[:7])  # no hypothesis passed over
+
+    monkeypatch.setattr(recognizer_module, "ScreenQueue", Exhaustive)
+    scored.clear()
+    exhaustive = process_frame(image, SCENE_INTRINSICS, catalogue_base)
+    assert passing_over < len(scored)
+    assert len(result.detections) >= 2
+    assert [(d.label, d.conics, d.score) for d in result.detections] == \
+        [(d.label, d.conics, d.score) for d in exhaustive.detections]
