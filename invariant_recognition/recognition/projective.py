@@ -51,6 +51,10 @@ _REAL_TOLERANCE = 1e-6
 _SIGNS = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [1.0, -1.0, -1.0]])
 # The orderings of three eigenvalues, in itertools.permutations order.
 _PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
+# The 28 pairs (later, earlier) of the eight solutions of a pair, by the later one, and where the run of each
+# later one from the second on starts.
+_LATER, _EARLIER = (np.array(v, dtype=np.intp) for v in zip(*((k, j) for k in range(8) for j in range(k))))
+_LATER_STARTS = np.array([k * (k - 1) // 2 for k in range(1, 8)], dtype=np.intp)
 
 
 @dataclass(frozen=True)
@@ -197,26 +201,34 @@ def _solved(
     full = t_image[:, None] @ conditioned @ t_model_inv[:, None]
     full /= np.linalg.norm(full, axis=(2, 3))[:, :, None, None]
     full[full[:, :, 2, 2] < 0] *= -1.0
-    inverse = np.linalg.inv(np.where(usable[:, :, None, None], conditioned, np.eye(3)))
-    m1 = np.stack([m.m1 for m in models])
-    m2 = np.stack([m.m2 for m in models])
-    residuals = np.maximum(_mismatches(inverse, m1, c1), _mismatches(inverse, m2, c2))
-    # Same solution up to sign: Frobenius distance below 1e-9 to an earlier kept one.
+    # Same solution up to sign: Frobenius distance below 1e-9 to an earlier kept one (each of the 28 pairs of
+    # the eight solutions once, the later against the earlier).
     flat = full.reshape(n, 8, 9)
-    apart = np.minimum(np.linalg.norm(flat[:, :, None] - flat[:, None], axis=3),
-                       np.linalg.norm(flat[:, :, None] + flat[:, None], axis=3))
+    later, before = flat[:, _LATER], flat[:, _EARLIER]
+    apart = np.minimum(np.linalg.norm(later - before, axis=2), np.linalg.norm(later + before, axis=2))
     # A usable solution is kept unless it repeats an earlier usable one.  Repeats are the same matrix to
     # rounding, so repeating any earlier usable solution is repeating an earlier kept one.
-    earlier = np.tril(np.ones((8, 8), dtype=bool), -1)
-    repeats = ((apart < 1e-9) & earlier[None] & usable[:, None, :]).any(axis=2)
+    repeats = np.zeros((n, 8), dtype=bool)
+    repeats[:, 1:] = np.logical_or.reduceat((apart < 1e-9) & usable[:, _EARLIER], _LATER_STARTS, axis=1)
     keep = usable & ~repeats
-    values = residuals.tolist()
+    # The residuals of the solutions kept, each row's nearest first (a stable sort: ties in solution order).
+    rows, columns = np.nonzero(keep)
+    inverse = np.linalg.inv(conditioned[rows, columns])
+    m1 = np.stack([m.m1 for m in models])[rows]
+    m2 = np.stack([m.m2 for m in models])[rows]
+    residual = np.maximum(_mismatches(inverse[:, None], m1, c1[rows]),
+                          _mismatches(inverse[:, None], m2, c2[rows]))[:, 0]
+    order = np.lexsort((columns, residual, rows))
+    counts = np.bincount(rows, minlength=n).tolist()
+    matrices = list(full[rows[order], columns[order]])
+    values = residual[order].tolist()
     out = []
-    for p, model in enumerate(models):
-        solutions = [PairHomography(H=full[p, k], residual=values[p][k], degenerate=model.degenerate)
-                     for k in np.flatnonzero(keep[p]).tolist()]
-        solutions.sort(key=lambda s: s.residual)
-        out.append(solutions)
+    start = 0
+    for model, count in zip(models, counts):
+        stop = start + count
+        out.append([PairHomography(H=h, residual=r, degenerate=model.degenerate)
+                    for h, r in zip(matrices[start:stop], values[start:stop])])
+        start = stop
     return out
 
 
