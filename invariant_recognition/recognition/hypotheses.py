@@ -19,10 +19,9 @@ reference and runs otherwise.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
-from operator import attrgetter
 from types import ModuleType
 from typing import NamedTuple
 
@@ -30,7 +29,7 @@ import numpy as np
 
 from .._kernel_switch import KernelSwitch
 
-__all__ = ["Match", "Hypothesis", "match_from_hit", "group_matches", "best_hypotheses", "interleave_models"]
+__all__ = ["Match", "MatchTable", "Hypothesis", "match_from_hit", "group_matches", "best_hypotheses", "interleave_models"]
 
 
 class Match(NamedTuple):
@@ -58,6 +57,69 @@ class Match(NamedTuple):
         return {self.model_pair[0]: self.image_pair[0], self.model_pair[1]: self.image_pair[1]}
 
 
+class MatchTable(Sequence[Match]):
+    """A frame's matches as columns, each :class:`Match` made only when it is asked for.
+
+    Grouping (:func:`best_hypotheses`, :func:`group_matches`) reads the columns; a cluttered frame has
+    thousands of matches, of which the hypotheses picked hold a few hundred.  Per match: ``model`` (k,) model
+    ids, ``model_pairs`` and ``image_pairs`` (k, 2) conic indices, ``distance`` (k,) lookup distances,
+    ``ratio_only`` (k,) bool, ``owner`` (k,) the place of its image pair's ``(I1, I2)`` in ``invariants``;
+    ``labels``: model id -> label.
+    """
+
+    __slots__ = ("model", "model_pairs", "image_pairs", "distance", "ratio_only", "owner", "invariants", "labels",
+                 "_lists")
+
+    def __init__(self, model: np.ndarray, model_pairs: np.ndarray, image_pairs: np.ndarray, distance: np.ndarray,
+                 ratio_only: np.ndarray, owner: np.ndarray, invariants: Sequence[tuple[float, float]],
+                 labels: Mapping[int, str]) -> None:
+        self.model = np.asarray(model, dtype=np.int64)
+        self.model_pairs = np.asarray(model_pairs, dtype=np.int64).reshape(-1, 2)
+        self.image_pairs = np.asarray(image_pairs, dtype=np.int64).reshape(-1, 2)
+        self.distance = np.asarray(distance, dtype=float)
+        self.ratio_only = np.asarray(ratio_only, dtype=bool)
+        self.owner = np.asarray(owner, dtype=np.intp)
+        self.invariants = invariants
+        self.labels = labels
+        self._lists: tuple[list, ...] | None = None
+
+    def __len__(self) -> int:
+        return len(self.model)
+
+    def __getitem__(self, k: int) -> Match:  # type: ignore[override]
+        if self._lists is None:
+            self._lists = (self.model.tolist(), *self.model_pairs.T.tolist(), *self.image_pairs.T.tolist(),
+                           self.distance.tolist(), self.ratio_only.tolist(), self.owner.tolist())
+        model, a, b, i, j, distance, ratio_only, owner = self._lists
+        return Match(model[k], self.labels[model[k]], (i[k], j[k]), (a[k], b[k]), distance[k],
+                     self.invariants[owner[k]], ratio_only[k])
+
+    def __iter__(self) -> Iterator[Match]:
+        return (self[k] for k in range(len(self)))
+
+    @classmethod
+    def of(cls, matches: Sequence[Match]) -> MatchTable:
+        """The table of ``matches``, in their order."""
+        return cls(np.array([m.model_id for m in matches], dtype=np.int64),
+                   np.array([m.model_pair for m in matches], dtype=np.int64), np.array([m.image_pair for m in matches],
+                                                                                      dtype=np.int64),
+                   np.array([m.distance for m in matches], dtype=float), np.array([m.ratio_only for m in matches],
+                                                                                  dtype=bool),
+                   np.arange(len(matches)), [m.invariants for m in matches], {m.model_id: m.label for m in matches})
+
+    def take(self, places: np.ndarray) -> MatchTable:
+        """The matches at ``places``, in that order."""
+        return MatchTable(self.model[places], self.model_pairs[places], self.image_pairs[places],
+                          self.distance[places], self.ratio_only[places], self.owner[places], self.invariants,
+                          self.labels)
+
+    def keys(self) -> np.ndarray:
+        """Per match ``(model id, first model conic, first image conic, second model conic, second image
+        conic)``, an ``(n, 5)`` int64 array (the grouping kernel's keys)."""
+        return np.column_stack([self.model, self.model_pairs[:, 0], self.image_pairs[:, 0], self.model_pairs[:, 1],
+                                self.image_pairs[:, 1]])
+
+
 #: The compiled grouping kernel (``_kernels/match_groups.cpp``) and whether it is in use.
 _switch = KernelSwitch("_group_kernel", __name__, "grouping matches on the Python path")
 
@@ -66,15 +128,8 @@ _KERNEL_MODEL_LIMIT = 1 << 23
 _KERNEL_CONIC_LIMIT = 1 << 20
 
 
-def _match_table(matches: Sequence[Match]) -> np.ndarray:
-    """Per match ``(model id, first model conic, first image conic, second model conic, second image conic)``,
-    an ``(n, 5)`` int64 array (the kernel's keys)."""
-    return np.array([(m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1])
-                     for m in matches], dtype=np.int64).reshape(-1, 5)
-
-
 def _table_fits_kernel(table: np.ndarray) -> bool:
-    """:func:`_fits_kernel` of the matches of a :func:`_match_table`."""
+    """:func:`_fits_kernel` of the matches of a :meth:`MatchTable.keys` table."""
     models, conics = table[:, 0], table[:, 1:]
     return bool(0 <= models.min() and models.max() < _KERNEL_MODEL_LIMIT and 0 <= conics.min()
                 and conics.max() < _KERNEL_CONIC_LIMIT)
@@ -202,26 +257,30 @@ class _Ranked:
     """A frame's matches grouped: per hypothesis its model, kind, triangles, distance and place of making."""
 
     def __init__(self, matches: Iterable[Match]) -> None:
-        ordered = sorted(matches, key=attrgetter("distance"))
+        table = matches if isinstance(matches, MatchTable) else MatchTable.of(list(matches))
+        ordered = table.take(np.argsort(table.distance, kind="stable"))  # by distance, ties in their order
         kernel = _switch.active
-        table = _match_table(ordered) if kernel is not None and ordered else None
-        if kernel is not None and table is not None and _table_fits_kernel(table):
+        keys = ordered.keys() if kernel is not None and len(ordered) else None
+        if kernel is not None and keys is not None and _table_fits_kernel(keys):
             # The kernel groups every match; a group of one match is a hypothesis of its own, made when picked,
             # and so is a group of several: only its summary is made here.
-            alone, groups = _grouped_all(kernel, ordered, table)
+            alone, groups = _grouped_all(kernel, ordered, keys)
         else:
             # A match that agrees with no other match sharing one of its correspondences can join no group: it is
             # a hypothesis of its own, without the bookkeeping (most matches of a cluttered frame).
-            isolated = _isolated(ordered)
+            listed = list(ordered)
+            isolated = _isolated(listed)
             alone = [k for k, flag in enumerate(isolated) if flag]
-            groups = _summary_of(*_grouped(ordered, [k for k, flag in enumerate(isolated) if not flag]))
-        lone = self._alone = [ordered[k] for k in alone]
+            groups = _summary_of(*_grouped(listed, [k for k, flag in enumerate(isolated) if not flag]))
+        self._ordered = ordered
+        self._alone = alone
         self._groups = groups
-        self.model = np.concatenate([np.array([m.model_id for m in lone], dtype=np.int64), groups.model])
-        self.ratio_only = np.concatenate([np.array([m.ratio_only for m in lone], dtype=bool), groups.ratio_only])
+        lone = np.array(alone, dtype=np.intp)
+        self.model = np.concatenate([ordered.model[lone], groups.model])
+        self.ratio_only = np.concatenate([ordered.ratio_only[lone], groups.ratio_only])
         self.triangles = np.concatenate([np.zeros(len(lone), dtype=np.int64), groups.triangles])
-        self.distance = np.concatenate([np.array([m.distance for m in lone], dtype=float), groups.distance])
-        self.made = np.concatenate([np.array(alone, dtype=np.int64), groups.made])
+        self.distance = np.concatenate([ordered.distance[lone], groups.distance])
+        self.made = np.concatenate([lone.astype(np.int64), groups.made])
 
     def order(self) -> np.ndarray:
         """The hypotheses strongest first: most triangles, then distance, then in the order they were made."""
@@ -230,10 +289,10 @@ class _Ranked:
     def hypotheses(self, picks: np.ndarray) -> list[Hypothesis]:
         """The hypotheses at ``picks`` (places in this record), in that order."""
         out = []
-        lone, groups = self._alone, self._groups
+        lone, groups, ordered = self._alone, self._groups, self._ordered
         for k in picks.tolist():
             if k < len(lone):
-                m = lone[k]
+                m = ordered[lone[k]]
                 out.append(Hypothesis(m.model_id, m.label, {m.model_pair[0]: m.image_pair[0],
                                                             m.model_pair[1]: m.image_pair[1]}, (m,)))
             else:
@@ -440,13 +499,13 @@ def _summary_of(made: list[int], groups: list[Hypothesis]) -> _Groups:
                    np.array([h.distance for h in groups], dtype=float), groups.__getitem__)
 
 
-def _grouped_all(kernel: ModuleType, ordered: Sequence[Match], table: np.ndarray) -> tuple[list[int], _Groups]:
+def _grouped_all(kernel: ModuleType, ordered: MatchTable, table: np.ndarray) -> tuple[list[int], _Groups]:
     """All of ``ordered`` grouped by the compiled kernel: the places of the matches that form a group alone, and
     the groups of several, whose hypotheses are made only when asked for.
 
     A group's summary is its hypothesis' (:func:`_group_hypothesis`): its distance is that of its nearest
     match that fixes a homography (of its nearest match when none does), and its triangles are those of its
-    image conic pairs (none for fewer than three pairs).  ``table``: their :func:`_match_table`.
+    image conic pairs (none for fewer than three pairs).  ``table``: their :meth:`MatchTable.keys`.
     """
     _, _, members, sizes = kernel.group_matches(*table.T)
     firsts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
@@ -459,17 +518,21 @@ def _grouped_all(kernel: ModuleType, ordered: Sequence[Match], table: np.ndarray
     if not len(lengths):
         empty = np.zeros(0, dtype=np.int64)
         return alone, _Groups(empty, empty, np.zeros(0, dtype=bool), empty, np.zeros(0, dtype=float), _no_group)
-    distance = np.fromiter((ordered[k].distance for k in listed), dtype=float, count=len(listed))
-    ratio_only = np.fromiter((ordered[k].ratio_only for k in listed), dtype=bool, count=len(listed))
+    distance = ordered.distance[joined]
+    ratio_only = ordered.ratio_only[joined]
     all_ratio_only = np.logical_and.reduceat(ratio_only, offsets)
     nearest_fixing = np.minimum.reduceat(np.where(ratio_only, np.inf, distance), offsets)
     group_distance = np.where(all_ratio_only, np.minimum.reduceat(distance, offsets), nearest_fixing)
     triangles = np.zeros(len(lengths), dtype=np.int64)
     bounds = list(zip(offsets.tolist(), (offsets + lengths).tolist()))
-    for n in np.flatnonzero(lengths >= 3).tolist():  # a triangle takes three matched pairs
-        start, stop = bounds[n]
-        edges = {(min(pair), max(pair)) for pair in (ordered[k].image_pair for k in listed[start:stop])}
-        triangles[n] = _triangles(edges) if len(edges) >= 3 else 0
+    several = np.flatnonzero(lengths >= 3).tolist()  # a triangle takes three matched pairs
+    if several:
+        pairs = ordered.image_pairs[joined]
+        low, high = np.minimum(pairs[:, 0], pairs[:, 1]).tolist(), np.maximum(pairs[:, 0], pairs[:, 1]).tolist()
+        for n in several:
+            start, stop = bounds[n]
+            edges = set(zip(low[start:stop], high[start:stop]))
+            triangles[n] = _triangles(edges) if len(edges) >= 3 else 0
 
     def build(n: int) -> Hypothesis:
         start, stop = bounds[n]

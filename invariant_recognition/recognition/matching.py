@@ -16,16 +16,17 @@ import numpy as np
 
 from ..modelbase.index import Hit
 from ..modelbase.model import Model, PairInvariants
-from .hypotheses import Hypothesis, Match
+from .hypotheses import Hypothesis, Match, MatchTable
 from .params import RecognitionParams
 
 __all__ = ["FrameMatches", "frame_matches", "matches_of", "query_distance", "nearest_per_model", "worth_verifying", "worth_verifying_kind"]
 
 
 class FrameMatches(NamedTuple):
-    """The matches a frame keeps for grouping (:func:`frame_matches`) and how many its hits made before the cuts."""
+    """The matches a frame keeps for grouping (:func:`frame_matches`, as columns) and how many its hits made
+    before the cuts."""
 
-    matches: list[Match]
+    matches: MatchTable
     found: int
 
 
@@ -66,7 +67,7 @@ def matches_of(
     pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
     distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
     """
-    return _matches(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params, False).matches
+    return list(_matches(pairs, rows, sigmas, hits, model_of, entries, concentric_image, params, False).matches)
 
 
 def _matches(
@@ -83,7 +84,7 @@ def _matches(
     """:func:`matches_of` (``cut`` False) or :func:`frame_matches` (``cut`` True)."""
     flat = [hit for row_hits in hits for hit in row_hits]
     if not flat:
-        return FrameMatches([], 0)
+        return FrameMatches(MatchTable.of([]), 0)
     owner = np.repeat(np.arange(len(hits)), [len(row_hits) for row_hits in hits])
     ids, labels, model_pairs, swapped_flags, distances = zip(*flat)
     keys = list(zip(ids, model_pairs))
@@ -137,20 +138,18 @@ def _matches(
     reverse = backward[hit_of] ^ is_second
     distances_of = np.where(is_second, second_distance[hit_of], first_distance[hit_of])
     found = len(hit_of)
+    model_ids = np.asarray(ids, dtype=np.int64)[hit_of]
+    image_pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)[owner[hit_of]]
     if cut and found:
-        chosen = _cut(np.asarray(ids, dtype=np.int64)[hit_of], np.asarray(pairs, dtype=np.int64)[owner[hit_of]],
-                      ratio_only[hit_of], distances_of, model_of, params.matches_per_model)
+        chosen = _cut(model_ids, image_pairs, ratio_only[hit_of], distances_of, model_of, params.matches_per_model)
         hit_of, reverse, distances_of = hit_of[chosen], reverse[chosen], distances_of[chosen]
-    distance = distances_of.tolist()
-    reversed_pairs = {pair: (pair[1], pair[0]) for pair in set(model_pairs)}
-    hit_list = hit_of.tolist()
-    descriptor = owner[hit_of].tolist()
+        model_ids, image_pairs = model_ids[chosen], image_pairs[chosen]
+    model_pair = np.asarray(model_pairs, dtype=np.int64).reshape(-1, 2)[hit_of]
+    model_pair = np.where(reverse[:, None], model_pair[:, ::-1], model_pair)
     invariants = [(float(row[0]), float(row[1])) for row in rows]
-    fields = zip(map(ids.__getitem__, hit_list), map(labels.__getitem__, hit_list),
-                 map(pairs.__getitem__, descriptor),
-                 [reversed_pairs[model_pairs[k]] if r else model_pairs[k] for k, r in zip(hit_list, reverse.tolist())],
-                 distance, map(invariants.__getitem__, descriptor), ratio_only[hit_of].tolist())
-    return FrameMatches(list(map(Match._make, fields)), found)
+    table = MatchTable(model_ids, model_pair, image_pairs, distances_of, ratio_only[hit_of], owner[hit_of], invariants,
+                       dict(zip(ids, labels)))
+    return FrameMatches(table, found)
 
 
 def _cut(model: np.ndarray, image: np.ndarray, ratio_only: np.ndarray, distance: np.ndarray,

@@ -15,7 +15,7 @@ import pytest
 
 from invariant_recognition import _group_kernel as kernel
 from invariant_recognition.recognition import hypotheses
-from invariant_recognition.recognition.hypotheses import Match, best_hypotheses, group_matches
+from invariant_recognition.recognition.hypotheses import Match, MatchTable, best_hypotheses, group_matches
 
 
 def _chance_matches(rng: random.Random, count: int, conics: int) -> list[Match]:
@@ -95,3 +95,21 @@ def test_indices_beyond_the_kernel_group_on_the_reference() -> None:
     with hypotheses._switch.use(True):
         [hyp] = group_matches(matches)
     assert hyp.model_id == 1 << 24 and hyp.triangles == 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_match_table_gives_back_its_matches_and_groups_them_as_their_list(seed: int) -> None:
+    rng = random.Random(seed)
+    matches = _chance_matches(rng, 400, 40) + _instance(8, rng.sample(range(200, 260), 8))
+    table = MatchTable.of(matches)
+    assert list(table) == matches and len(table) == len(matches)
+    assert all(type(m.model_id) is int and type(m.distance) is float and type(m.ratio_only) is bool
+               and all(type(v) is int for v in (*m.image_pair, *m.model_pair)) for m in table)
+    backwards = np.arange(len(matches))[::-1]
+    assert list(table.take(backwards)) == matches[::-1]
+    assert table.keys().tolist() == [[m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1]]
+                                     for m in matches]
+    for compiled in (False, True):
+        with hypotheses._switch.use(compiled):
+            assert best_hypotheses(table, lambda *_: True, 50) == best_hypotheses(list(matches), lambda *_: True, 50)
+            assert group_matches(table) == group_matches(matches)
