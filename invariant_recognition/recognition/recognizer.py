@@ -80,7 +80,10 @@ for more than ``max_rigidity_error_px`` of image error on its thinner conic,
 :func:`.screening.rigidity_error_px`, is rejected in place of its pose and
 counts as a failed one): the cost of a frame is bounded whatever its clutter,
 and a frame's true labels, which come first in that order, leave the
-budget to the clutter that follows them.
+budget to the clutter that follows them.  A hypothesis one of whose image
+conics an accepted one of at least as many conics explains is skipped
+(``skip_explained``), and is not screened when that is known before the
+order reaches it; nor is any once the budget is spent.
 
 Verified hypotheses then compete for image conics: ranked by the number of
 supported model conics, then score, then lookup distance, each is accepted
