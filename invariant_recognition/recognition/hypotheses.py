@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from bisect import insort
 from dataclasses import dataclass
 from types import ModuleType
-from typing import NamedTuple
+from typing import NamedTuple, overload
 
 import numpy as np
 
@@ -86,7 +86,15 @@ class MatchTable(Sequence[Match]):
     def __len__(self) -> int:
         return len(self.model)
 
-    def __getitem__(self, k: int) -> Match:  # type: ignore[override]
+    @overload
+    def __getitem__(self, k: int) -> Match: ...
+
+    @overload
+    def __getitem__(self, k: slice) -> list[Match]: ...
+
+    def __getitem__(self, k: int | slice) -> Match | list[Match]:
+        if isinstance(k, slice):
+            return [self[n] for n in range(*k.indices(len(self)))]
         if self._lists is None:
             self._lists = (self.model.tolist(), *self.model_pairs.T.tolist(), *self.image_pairs.T.tolist(),
                            self.distance.tolist(), self.ratio_only.tolist(), self.owner.tolist())

@@ -105,6 +105,7 @@ def test_a_match_table_gives_back_its_matches_and_groups_them_as_their_list(seed
     assert list(table) == matches and len(table) == len(matches)
     assert all(type(m.model_id) is int and type(m.distance) is float and type(m.ratio_only) is bool
                and all(type(v) is int for v in (*m.image_pair, *m.model_pair)) for m in table)
+    assert table[2:7] == matches[2:7] and table[-1] == matches[-1]
     backwards = np.arange(len(matches))[::-1]
     assert list(table.take(backwards)) == matches[::-1]
     assert table.keys().tolist() == [[m.model_id, m.model_pair[0], m.image_pair[0], m.model_pair[1], m.image_pair[1]]
