@@ -52,7 +52,10 @@ Overrides, off by default and printed when used: ``--tolerance`` (the
 stored models' relative tolerance), ``--camera-blur`` (the detector's
 ``optics_blur_sigma``: the renderer's blur is 1 px, a camera's usually
 unknown) and ``--set NAME=VALUE`` (a RecognitionParams field).
-``--diagnose`` says, for every label the calibrated pass missed, where the
+``--camera WxH:F`` renders and processes every frame with another pinhole
+camera (principal point at the centre): a wide angle (``640x480:380``, labels
+smaller and more foreshortened at the image's edges) or a finer sensor
+(``1280x960:1200``).  ``--diagnose`` says, for every label the calibrated pass missed, where the
 pipeline lost it (conic not detected, not exact, outside the model's or
 the per-query window, for a model of more than two conics those of the
 pair that got furthest, or the verification gate that dropped it), and lists
@@ -60,6 +63,7 @@ every wrong label of both passes.  Run::
 
     .venv/bin/python bench/bench_recognition.py [--frames 300] [--seed 11] [--diagnose]
     .venv/bin/python bench/bench_recognition.py --classes all --frames 40 --seed 3
+    .venv/bin/python bench/bench_recognition.py --classes all --frames 20 --camera 640x480:380
 """
 
 from __future__ import annotations
@@ -84,6 +88,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from invariant_recognition.camera import Intrinsics  # noqa: E402
 from invariant_recognition.threads import limit_opencv_threads  # noqa: E402
 from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.detection.fitting import FitParams  # noqa: E402
@@ -282,6 +287,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              f"{FrameParams().detector.optics_blur_sigma:g} px, a camera of unknown blur)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="override a float RecognitionParams field, e.g. --set projective_min_score=0.5 (repeatable)")
+    parser.add_argument("--camera", type=_camera, default=None, metavar="WxH:F",
+                        help="render and process the frames with another pinhole camera, e.g. 640x480:380 (wide angle) "
+                             "or 1280x960:1200 (principal point at the centre; default: the scene classes' "
+                             "640x480:600)")
     parser.add_argument("--diagnose", action="store_true",
                         help="print why each label of the calibrated pass was missed")
     add_json_option(parser)
@@ -310,6 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = bench_settings(args)
     params = settings.frame
     limit_opencv_threads()  # as the executables run (the one-thread OpenBLAS is set above)
+    camera = INTRINSICS if args.camera is None else args.camera
     classes = [scene_class(n) for n in (args.classes or ["still"])]
     labels = _model_labels(classes)
     detector_s: dict[str, list[float]] = {}
@@ -330,14 +340,14 @@ def main(argv: list[str] | None = None) -> int:
             uncalibrated = PassStats(f"{cls.name}, uncalibrated: labels only")
             timings = detector_s.setdefault(cls.name, [])
             for k in range(args.frames):
-                frame = cls.render(args.seed, k)
+                frame = cls.render(args.seed, k, camera)
                 t0 = time.perf_counter()
-                detect_conics(frame.image, INTRINSICS, params.detector)
+                detect_conics(frame.image, camera, params.detector)
                 timings.append(time.perf_counter() - t0)
-                result = process_frame(frame.image, INTRINSICS, base, params)
+                result = process_frame(frame.image, camera, base, params)
                 calibrated.add(frame.truth, result, True)
                 if args.diagnose:
-                    diagnoses.extend(f"{cls.name}: {line}" for line in _diagnose(k, frame.truth, result, base, params))
+                    diagnoses.extend(f"{cls.name}: {line}" for line in _diagnose(k, frame.truth, result, base, params, camera))
                 labels_only = process_frame(frame.image, None, base, params)
                 uncalibrated.add(frame.truth, labels_only, False)
                 if args.diagnose:
@@ -357,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     models = f"one base of {len(labels)} models" if args.base == "all" else "a base of each class's own labels"
     print(f"bench_recognition: {args.frames} frames per class, seed {args.seed}, classes {', '.join(c.name for c in classes)}; "
           f"{models} at {100 * settings.tolerance:g} % tolerance")
+    print(f"  camera: {camera.width}x{camera.height} px, f = {camera.K[0, 0]:g} px"
+          f"{'' if args.camera is None else ' (--camera)'}")
     print(f"  settings: shipped defaults (models add --tolerance {DEFAULT_RELATIVE_TOLERANCE:g}, FrameParams()), "
           f"overrides: {', '.join(settings.overrides) or 'none'}")
     print(f"  recall counts labels with every model conic >= {100 * MIN_VISIBLE_FRACTION:g} % visible and "
@@ -365,6 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, OpenCV threads {cv2.getNumThreads()}")
     figures: dict = {
         "frames": args.frames, "seed": args.seed, "classes": [c.name for c in classes], "models": len(labels),
+        "camera": {"width": camera.width, "height": camera.height, "focal_px": float(camera.K[0, 0])},
         "base": args.base, "tolerance": settings.tolerance, "overrides": list(settings.overrides),
         "per_class": {cls.name: {"detect_conics_ms": 1e3 * float(np.median(detector_s[cls.name])),
                                  "calibrated": results[cls.name][0].figures(detector_s[cls.name]),
@@ -388,6 +401,19 @@ def main(argv: list[str] | None = None) -> int:
         figures["diagnoses"] = diagnoses
     report.write(figures)
     return 0
+
+
+def _camera(text: str) -> Intrinsics:
+    """A ``WxH:F`` camera (px): ``W`` x ``H`` image, focal length ``F``, principal point at the centre."""
+    try:
+        size, focal = text.split(":")
+        width, height = (int(v) for v in size.lower().split("x"))
+        f = float(focal)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"camera must be WxH:F (px), e.g. 640x480:380, got {text!r}") from None
+    if width < 16 or height < 16 or not 0 < f < math.inf:
+        raise argparse.ArgumentTypeError(f"camera needs an image of at least 16x16 px and a focal length > 0, got {text!r}")
+    return Intrinsics(width, height, np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]]))
 
 
 def _classes(text: str) -> list[str]:
@@ -447,7 +473,8 @@ _RELAXED = (
 )
 
 
-def _diagnose(k: int, truth: FrameTruth, result: FrameResult, base: ModelBase, params: FrameParams) -> list[str]:
+def _diagnose(k: int, truth: FrameTruth, result: FrameResult, base: ModelBase, params: FrameParams,
+              camera: Intrinsics) -> list[str]:
     """Why each label of frame ``k`` is missing from ``result``: one line per miss.
 
     In pipeline order: a true image conic of the label with no detected
@@ -509,7 +536,7 @@ def _diagnose(k: int, truth: FrameTruth, result: FrameResult, base: ModelBase, p
         gate = "none of the single gates"
         for name, change in _RELAXED:
             relaxed = replace(rec, **change)
-            dets = recognize(result.descriptors, result.conics, base, INTRINSICS, result.edgels, relaxed)
+            dets = recognize(result.descriptors, result.conics, base, camera, result.edgels, relaxed)
             if any(d.label == card.label for d in dets):
                 gate = name
                 break

@@ -96,3 +96,13 @@ def test_process_frame_and_the_node_ask_the_model_base_for_the_same_hits(clutter
     node_default = next(spec.default for spec in recognizer.PARAMS if spec.name == "max_hits")
     assert node_default == clutter_bench.PARAMS.recognition.max_hits == FrameParams().recognition.max_hits
     assert "max_hits" in recognizer._RECOGNITION_FIELDS  # the node's lookups take it from its RecognitionParams
+
+
+def test_the_recognition_bench_takes_another_camera_and_refuses_a_malformed_one(recognition_bench) -> None:
+    assert recognition_bench.parse_args([]).camera is None  # the scene classes' own camera by default
+    wide = recognition_bench.parse_args(["--camera", "640x480:380"]).camera
+    assert (wide.width, wide.height) == (640, 480)
+    assert wide.K.tolist() == [[380.0, 0.0, 319.5], [0.0, 380.0, 239.5], [0.0, 0.0, 1.0]]
+    for bad in ("640x480", "640:380", "8x8:100", "640x480:-5", "640x480:nan"):
+        with pytest.raises(SystemExit):
+            recognition_bench.parse_args(["--camera", bad])
