@@ -54,7 +54,7 @@ kernel_available = _switch.available
 use_compiled_kernel = _switch.use
 
 __all__ = ["EdgeParams", "Edgels", "INDEX_MAP_PAD", "checked_grey", "to_grey_levels", "estimate_noise",
-           "effective_sigma", "detect_edges", "kernel_available", "use_compiled_kernel"]
+           "effective_sigma", "detect_edges", "model_gradients", "model_subpixel", "kernel_available", "use_compiled_kernel"]
 
 #: Image diagonal (px) at which ``EdgeParams.blur_sigma`` applies unscaled (640x480).
 REFERENCE_DIAGONAL = 800.0
@@ -311,6 +311,28 @@ def detect_edges(image: np.ndarray, params: EdgeParams = EdgeParams()) -> Edgels
         reliable = _relocate_clipped(grey, pixels, positions, normals, magnitude, noise)
     return Edgels.of_pixels(positions, pixels, normals, magnitude, (h, w), sigma, (float(low), float(high)), noise,
                             reliable)
+
+
+def model_gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The gradients ``(dx, dy)`` (float32, grey levels per px) :func:`detect_edges` takes of a float32 model ``image``.
+
+    The same smoothing (``sigma`` px, the same kernel) and Sobel operator,
+    without the int16 rounding (a model image has no noise to hide it).
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    if sigma > 0:
+        kernel = cv2.getGaussianKernel(int(round(sigma * 8 + 1)) | 1, sigma, cv2.CV_32F)
+        img = cv2.sepFilter2D(img, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
+    dx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=1.0 / 8.0, borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=1.0 / 8.0, borderType=cv2.BORDER_REPLICATE)
+    return dx, dy
+
+
+def model_subpixel(dx: np.ndarray, dy: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """The sub-pixel step of :func:`detect_edges` at ``pixels`` ((n, 2) int ``(x, y)``, inside a one-pixel
+    border) of the :func:`model_gradients` ``dx, dy``: (n, 2) positions, px."""
+    positions, _, _ = _subpixel(pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp), dx, dy)
+    return positions
 
 
 def _filter_input(image: np.ndarray) -> np.ndarray:

@@ -22,7 +22,12 @@
    centre of curvature, and on thin ellipses the push apart of the two
    opposite edges (a band ``2h`` px wide blurred by variance ``s_n^2``
    across it moves each edge out by ``delta = (2h + delta) exp(-2h(h +
-   delta) / s_n^2)``, tenths of a px at b = 2 px);
+   delta) / s_n^2)``, tenths of a px at b = 2 px); with
+   ``params.needle_model``, ellipses thinner than ``fit.thin_minor_axis``
+   whose blunt, receding tips and pushed-apart sides these first-order
+   corrections do not undo have their edgels corrected by a model of the
+   blurred image instead, and are exact (where the first fit was not)
+   only on their refit;
 6. exact conics that are the same curve seen in several chains (an ellipse
    cut by a crossing edge) are merged when their union is still exact;
 7. each exact ellipse must show on its own edgels the evidence that makes
@@ -39,7 +44,7 @@ Measured (``bench/bench_detection.py --scenes --frames 200``, 640x480,
 optics blur 0.7 px not told to the detector): shape error median 0.021 px
 (0.040 px with the Gaussian-only correction); ellipses with a true
 semi-minor axis of 2-3 px found as exact 97 % (0 % with the old 3 px
-limit), 1.5-2 px 36 %.
+limit); for the 1.5-2 px ones see the bench's own output.
 
 Cost (``bench/bench_detection.py --speed``): two fitting rounds per frame
 (chains and their corner pieces; refits after the curvature correction,

@@ -8,13 +8,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..curves import CurveChains, corner_pieces, line_rms_many
-from ..edges import Edgels
+from ..edges import Edgels, to_grey_levels
 from ..fitting import ConicFits, fit_conics, fit_conics_and_invariants, fit_invariants
 from .builder import Builder, UnionFit
 from .curvature import (
     FACING_MAX_SHARE, FACING_REACH_SIGMAS, THIN_BAND_SLACK_PX, facing_bands, near_facing_edges, undo_curvature_bias,
 )
 from .ellipses import MERGE_SLACK, similar_pairs
+from .needles import MAX_MISFIT, ellipse_darkness, needle_positions, needle_rows
 
 if TYPE_CHECKING:
     from .params import DetectorParams
@@ -23,7 +24,8 @@ __all__ = ["fit_chains", "fit_sets", "segments"]
 
 
 def fit_chains(
-    edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: Builder
+    edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: Builder,
+    measured: bool = True, image: np.ndarray | None = None,
 ) -> None:
     """Fit every chain: whole if it is an exact conic, else piece by piece.
 
@@ -32,7 +34,12 @@ def fit_chains(
     that (and with ``params.invariant_fits``), an invariant fit.  Exact
     conics are refitted to their edgels corrected for the blur's curvature
     bias (when ``builder.blur_var`` > 0; the corrected positions replace the
-    measured ones in ``positions``, the builder's copy).
+    measured ones in ``positions``, the builder's copy).  With
+    ``params.needle_model`` and ``measured`` (``positions`` are the edgels'
+    own, not undistorted), closed chains whose first fit is a thin ellipse
+    (:func:`.needles.needle_rows`) have their edgels corrected by the model
+    of the blurred image instead (:func:`.needles.needle_positions`) and
+    stand only on their refits.
 
     Two fitting rounds, each vectorised over all its sets
     (:func:`.fitting.fit_conics`, screened: residuals only where the cheap
@@ -84,6 +91,11 @@ def fit_chains(
     first = fit_conics(positions.take(r1_idx, axis=0), r1_off, first_fit, covariance=False, screen=True)
     exact = first.exact(first_fit)
     on_probation = exact & ~first.exact(params.fit) if probing else np.zeros(len(exact), dtype=bool)
+    needle = np.zeros(len(exact), dtype=bool)
+    if params.needle_model and measured and builder.blur_var > 0:
+        needle[needle_rows(first, np.arange(n_whole), chains.closed[whole_k], params.fit)] = True
+    on_trial = needle & ~exact  # thin ellipses exact only once corrected
+    exact = exact | needle
     whole_exact = exact[:n_whole]
     piece_exact = exact[n_whole : n_whole + n_pieces]
     piece_used = ~whole_exact[owners]
@@ -107,14 +119,19 @@ def fit_chains(
     still = np.zeros(len(chosen), dtype=bool)
     pairs: list[tuple[int, int]] = []
     dropped = np.zeros(len(chosen), dtype=bool)
+    unexplained = np.zeros(len(chosen), dtype=bool)
     if builder.blur_var > 0 and len(chosen):
         idx, offsets = segments(r1_idx, r1_off, chosen)
         counts = np.diff(offsets)
         raw = positions.take(idx, axis=0)
         bands, band_var = None, None
         if params.narrow_band_correction:
-            bands = facing_bands(first.matrices[chosen], raw, edgels.normals.take(idx, axis=0), counts,
-                                 FACING_REACH_SIGMAS * np.sqrt(builder.blur_var + 1.0 / 3.0))
+            # Thin ellipses on trial are left out: their first fits are too far off to measure a band by.
+            bands = np.full(len(idx), np.nan)
+            b_sets = np.nonzero(~on_trial[chosen])[0]
+            b_idx, b_off = segments(np.arange(len(idx)), offsets, b_sets)
+            bands[b_idx] = facing_bands(first.matrices[chosen[b_sets]], raw[b_idx], edgels.normals[idx[b_idx]],
+                                        np.diff(b_off), FACING_REACH_SIGMAS * np.sqrt(builder.blur_var + 1.0 / 3.0))
             # Conics facing another on a small share of their points leave those out of the refit (below);
             # the others (a thin ring's two edges, facing each other all round) have them corrected.
             share = np.add.reduceat(np.isfinite(bands).astype(np.float64), offsets[:-1]) / counts
@@ -125,6 +142,28 @@ def fit_chains(
             if np.isfinite(bands).any():
                 band_var = builder.band_blur_var()
         moved = undo_curvature_bias(first.matrices[chosen], raw, counts, builder.blur_var, bands, band_var)
+        # Thin ellipses that face another conic all round (a thin ring's edges) have the band correction.
+        ringed = (share > FACING_MAX_SHARE) if bands is not None else np.zeros(len(chosen), dtype=bool)
+        thin = np.nonzero(needle[chosen] & ~ringed)[0]
+        unexplained[needle[chosen] & ringed] = True
+        t_idx = np.zeros(0, dtype=np.intp)
+        if len(thin):
+            t_idx, t_off = segments(np.arange(len(idx)), offsets, thin)
+            optics_var = builder.band_blur_var() - (edgels.sigma**2 + 1.0 / 12.0)
+            rows = builder.ellipses(first, chosen)
+            dark = [ellipse_darkness(rows[n], raw[offsets[n]:offsets[n + 1]],
+                                     edgels.normals[idx[offsets[n]:offsets[n + 1]]]) for n in range(len(chosen))]
+            owner = np.full(len(edgels.positions), -1, dtype=np.int64)
+            owner[idx] = np.repeat(np.arange(len(chosen)), counts)
+            needles = needle_positions(edgels, idx[t_idx], t_off, first.matrices[chosen[thin]], optics_var,
+                                       params.fit, np.column_stack([rows, dark]), thin, owner,
+                                       to_grey_levels(image) if image is not None else None)
+            # A thin ellipse the model does not explain keeps the edge corrections; on trial, it is dropped.
+            kept_thin = needles.misfit <= MAX_MISFIT
+            use = np.repeat(kept_thin, np.diff(t_off))
+            moved[t_idx[use]] = needles.positions[use]
+            unexplained[thin[~kept_thin]] = True
+            t_idx = t_idx[use]
         # Likely duplicates (see Builder.merge_duplicates) have their unions fitted in this round too,
         # on the positions the corrections would leave if every refit stays exact (curves may share edgels).
         if params.merge_duplicates:
@@ -139,6 +178,7 @@ def fit_chains(
         if bands is None:
             facing = near_facing_edges(first.matrices[chosen], moved, edgels.normals.take(idx, axis=0), counts,
                                        builder.blur_var)
+        facing[t_idx] = False  # the model's correction is the whole of theirs
         fitted = moved[~facing]
         fitted_offsets = np.concatenate([[0], np.cumsum(np.add.reduceat((~facing).astype(np.int64), offsets[:-1]))])
         union_offsets = fitted_offsets[-1] + np.cumsum([len(u) for u in unions], dtype=np.int64)
@@ -152,11 +192,11 @@ def fit_chains(
         else:
             second = fit_sets(r2_points, r2_offsets, params)
         second_exact = second.exact(params.fit)
-        still = second_exact[: len(chosen)] & ~dropped
+        still = second_exact[: len(chosen)] & ~dropped & ~(unexplained & on_trial[chosen])
         kept = np.repeat(still, counts)
         positions[idx[kept]] = moved.compress(kept, axis=0)
-    # Conics on probation stand only on their refits.
-    dropped = on_probation[chosen] & ~still
+    # Conics on probation or trial stand only on their refits.
+    dropped = (on_probation | on_trial)[chosen] & ~still
     # Whole chains first, then pieces; in each, the kept refits first.
     curve_id = np.full(len(chosen), -1)
     start = 0

@@ -48,7 +48,8 @@ def detect_conics(
     chains = link_edgels(edgels, params.curves)
     t2 = time.perf_counter()
     positions = edgels.positions
-    if intrinsics is not None and intrinsics.has_distortion and len(positions):
+    distorted = intrinsics is not None and intrinsics.has_distortion
+    if intrinsics is not None and distorted and len(positions):
         positions = intrinsics.undistort_points(positions)
     t3 = time.perf_counter()
     measured = positions
@@ -64,7 +65,7 @@ def detect_conics(
         return blur_var if estimate is None else own_var + estimate.sigma**2
 
     builder = Builder(positions, blur_var, params.fit, shape, band_blur)
-    fit_chains(edgels, chains, positions, params, builder)
+    fit_chains(edgels, chains, positions, params, builder, measured=not distorted, image=image)
     if params.trim_straight_ends:
         trim_straight_ends(builder, params)
     if params.merge_duplicates:

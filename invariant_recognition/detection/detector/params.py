@@ -53,6 +53,17 @@ class DetectorParams:
     it faces another conic so on most of its points and its refit, to the
     corrected edgels, is exact.
 
+    ``needle_model``: a closed chain whose first fit is an ellipse thinner
+    than ``fit.thin_minor_axis`` has its edgels corrected by a model of the
+    blurred image instead (see :mod:`.needles`: the filled ellipse blurred
+    by the camera's blur, as estimated from the frame's strong edges when
+    ``optics_blur_sigma`` is 0, seen by the detector's own edge operator),
+    and is exact only if its refit, to the corrected edgels, is: under the
+    blur the two long sides of a needle-thin ellipse push each other apart
+    and its sharp tips recede, beyond what the corrections above model.
+    Not where the lens distorts (the edgels are undistorted before they
+    are fitted).
+
     Evidence an exact ellipse must also show on its own edgels (checked on
     the final ellipses, after duplicates are merged; one that fails is a
     general curve, an invariant fit when ``invariant_fits``):
@@ -109,6 +120,7 @@ class DetectorParams:
     curvature_correction: bool = True
     optics_blur_sigma: float | None = 0.0
     narrow_band_correction: bool = True
+    needle_model: bool = True
     min_arc_coverage_deg: float = 120.0
     max_normal_error_deg: float = 10.0
     min_normal_agreement: float = 0.85

@@ -1,0 +1,408 @@
+"""Thin ellipses: their edgels corrected by a model of the blurred image before the refit.
+
+A filled ellipse only a few px wide (a label seen nearly edge-on) is no
+curved step edge: under the blur its two long sides push each other apart
+(tenths of a px), and its tips, whose radius of curvature ``b^2 / a`` is a
+fraction of a px, fade and recede toward the centre by about a blur sigma.
+The edgels trace a blunt, fat outline whose ellipse fit is too long, too
+wide and misses the end-reach test of the thin-ellipse rule.  The
+first-order corrections of :mod:`.curvature` hold for neither (they assume
+a smooth edge, or a band's two edges straight and parallel).
+
+Instead, the edgels of a thin ellipse ``E`` are compared with those of a
+model image: the filled ellipse ``E`` and the frame's other ellipses whose
+edges reach it (their pixels' area coverage, from :data:`SUPERSAMPLING` x
+:data:`SUPERSAMPLING` samples each, one contrast, added), blurred by the
+camera's blur and then by exactly the detector's own smoothing, Sobel and
+sub-pixel step.  The model's edgel minus the point of ``E`` it stands for
+is the edge detector's bias there (at a tip, the recession along the major
+axis; on the sides, the push apart); the measured edgels moved back by it
+are fitted again, and the correction repeated from the new fit
+(:data:`ITERATIONS` times, a fixed point: at the true ellipse the model's
+bias is the image's).  The first :data:`_ANGLE_STEPS` corrections match
+by parametric angle (the angle of a point scaled to the unit circle): the
+model's edge pixel is found from ``E``'s boundary point at an edgel's
+angle by climbing the model's gradient magnitude along its gradient, as
+non-maximum suppression keeps it, and its bias is taken from the boundary
+point at its own angle; that keeps a tip edgel matched with the model's
+tip however far the first fit's tip is off.  The later ones take the
+model's edgel at each measured edgel's own pixel and its nearest point on
+``E``: the detector's sub-pixel step at that very pixel, exact at the
+fixed point.
+
+The model holds where the image is such filled ellipses: a thin ellipse
+is taken only when few of its edgels have another edge, one the model
+leaves out, within the reach of a push (:func:`edge_neighbours`,
+:data:`MAX_DISTURBED`), and when the image near it is the model's but for
+a residual of at most :data:`MAX_MISFIT` of its contrast
+(:func:`image_misfit`; texture and shading leave more).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import cv2
+import numpy as np
+
+from ..edges import model_gradients, model_subpixel
+from ..fitting import ConicFits, FitParams, fit_conics
+from ..fitting.exactness import ellipse_minor_axes
+from .ellipses import ellipse_rows
+
+if TYPE_CHECKING:
+    from ..edges import Edgels
+
+__all__ = ["NeedleFits", "Neighbours", "MAX_MISFIT", "MAX_DISTURBED", "MAX_UNMODELLED_PUSH_PX", "push_reach", "SUPERSAMPLING", "ITERATIONS", "MIN_END_REACH",
+           "MIN_MINOR_PX", "needle_rows", "needle_positions", "model_edgels", "edge_neighbours", "ellipse_darkness",
+           "parametric_angles", "ellipse_points", "nearest_points", "blurred_coverage", "image_misfit"]
+
+#: Samples per pixel side of the model's area coverage.
+SUPERSAMPLING = 4
+#: Model corrections and refits of each thin ellipse.
+ITERATIONS = 5
+#: A first fit whose edgels reach less than this share of its semi-major axis at either end is no
+#: candidate (the tips recede by about a blur sigma, not by a large share of the ellipse).
+MIN_END_REACH = 0.6
+#: A first fit thinner than this (px) is no candidate (the two sides' push makes fits wider, not thinner).
+MIN_MINOR_PX = 1.0
+#: Largest :func:`image_misfit` of a thin ellipse the model explains: the image's residual from it at most
+#: this share of its contrast (texture, shading and outlines that are no filled ellipse leave more).
+MAX_MISFIT = 0.15
+#: Largest share of a thin ellipse's edgels that edges left out of the model may disturb
+#: (:func:`edge_neighbours`: a ring's other edges not found as conics, a card's outline).
+MAX_DISTURBED = 0.4
+#: Push (px) of an edge left out of the model on a thin ellipse's edgel that disturbs it (see :func:`push_reach`).
+MAX_UNMODELLED_PUSH_PX = 0.1
+#: Largest side (px) of a model image: longer thin ellipses are left to the edge corrections.
+_MAX_PATCH_PX = 256
+#: Ellipses whose centres and semi-axes differ by less than this in sum (px) are one edge found twice.
+_SAME_EDGE_PX = 1.5
+#: Steps of the climb from a boundary point to the model's edge pixel (its tips recede by a few px at most).
+_CLIMB_STEPS = 3
+#: Corrections matched by parametric angle before those matched at the measured pixels.
+_ANGLE_STEPS = 2
+#: Blurred coverage above which a pixel is near enough an ellipse to judge the model by (see :func:`image_misfit`).
+_BAND_COVERAGE = 0.02
+#: Fixed-point steps of :func:`push_reach`.
+_REACH_STEPS = 8
+#: Newton steps of the nearest points on an ellipse.
+_FOOT_STEPS = 8
+
+
+def needle_rows(fits: ConicFits, rows: np.ndarray, closed: np.ndarray, params: FitParams) -> np.ndarray:
+    """The ``rows`` of ``fits`` (closed chains where ``closed``) that are thin-ellipse candidates.
+
+    A candidate is an ellipse with a semi-minor axis between
+    :data:`MIN_MINOR_PX` and ``params.thin_minor_axis``, a clear
+    eigenvalue gap (``params.max_eigen_ratio``) and edgels reaching at
+    least :data:`MIN_END_REACH` of its semi-major axis at both ends.
+    """
+    rows = np.asarray(rows, dtype=np.intp)[np.asarray(closed, dtype=bool)]
+    if len(rows) == 0 or fits.end_reach is None:
+        return rows
+    minor = fits.minor_axes[rows]
+    with np.errstate(invalid="ignore"):
+        ok = ((minor >= MIN_MINOR_PX) & (minor < params.thin_minor_axis)
+              & (fits.eigen_ratio[rows] <= params.max_eigen_ratio) & (fits.end_reach[rows] >= MIN_END_REACH))
+    return rows[ok]
+
+
+class NeedleFits(NamedTuple):
+    """Thin ellipses corrected by the model.
+
+    ``positions`` (n, 2) px: their edgels corrected; ``disturbed`` (n,):
+    the edgels another edge outside the model reaches (:func:`edge_neighbours`);
+    ``misfit`` (k,) per set: :func:`image_misfit` of its last fit (inf
+    where it was not judged: no image given, or more than
+    :data:`MAX_DISTURBED` of its edgels disturbed).
+    """
+
+    positions: np.ndarray
+    disturbed: np.ndarray
+    misfit: np.ndarray
+
+
+def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats: np.ndarray, optics_var: float,
+                     params: FitParams, table: np.ndarray, rows: np.ndarray, owner: np.ndarray,
+                     grey: np.ndarray | None = None) -> NeedleFits:
+    """The edgels ``idx`` of thin-ellipse sets (set ``i``: ``idx[offsets[i]:offsets[i + 1]]``) corrected.
+
+    ``mats``: (k, 3, 3) the sets' first fits; ``optics_var``: the camera's
+    blur variance (px^2, the pixel area not included); ``table``: (m, 6)
+    the frame's ellipses (``cx, cy, a, b, theta`` px, rad, and +1 where
+    darker inside than out, -1 where brighter; NaN rows: none), set ``i``
+    being row ``rows[i]``; ``owner``: per edgel of the frame, the row of
+    the ellipse it belongs to (-1: none).  The model draws beside each
+    set's own the ellipses with an edgel within the reach of a push of its
+    edgels (:func:`edge_neighbours`; two edges a few px apart push each
+    other apart), the thin ones as last fitted.  Returns the measured
+    positions moved back by the model's bias (module docstring), after
+    :data:`ITERATIONS` refits (a set whose refit stops being an ellipse
+    keeps its last correction), and, with ``grey`` (the image in grey
+    levels), how far the image near each last fit is from the model
+    (:func:`image_misfit`).
+    """
+    measured = edgels.positions.take(idx, axis=0)
+    pixels = edgels.pixels.take(idx, axis=0)
+    normals = edgels.normals.take(idx, axis=0)
+    out = measured.copy()
+    ell = ellipse_rows(mats)
+    live = np.all(np.isfinite(ell), axis=1)
+    sigma_o = math.sqrt(max(optics_var, 0.0))
+    table = np.array(table, dtype=np.float64)
+    table[rows, :5] = ell
+    table[rows, 5] = [ellipse_darkness(ell[i], measured[offsets[i]:offsets[i + 1]], normals[offsets[i]:offsets[i + 1]])
+                      if live[i] else 1.0 for i in range(len(mats))]
+    reach = push_reach(optics_var + edgels.sigma**2 + 1.0 / 3.0)
+    counts = np.diff(offsets)
+    near_rows, disturbed = [], []
+    for i in range(len(mats)):
+        found = edge_neighbours(edgels, idx[offsets[i]:offsets[i + 1]], owner, reach)
+        near_rows.append(found.rows[(found.rows != rows[i]) & np.all(np.isfinite(table[found.rows]), axis=1)])
+        disturbed.append(found.disturbed)
+    disturbed_all = np.concatenate(disturbed) if disturbed else np.zeros(0, dtype=bool)
+    share = np.add.reduceat(disturbed_all.astype(np.float64), offsets[:-1]) / counts if len(mats) else np.zeros(0)
+    judged = live & (share <= MAX_DISTURBED)  # the others are corrected as neighbours, not judged
+
+    def drawn(i: int) -> np.ndarray:
+        """Set ``i``'s ellipse and its neighbours (copies of its own edge left out), as the model draws them."""
+        own = table[rows[i]]
+        near = table[near_rows[i]]
+        copy = (np.abs(near[:, :4] - own[:4]).sum(axis=1) < _SAME_EDGE_PX) & (near[:, 5] == own[5])
+        return np.vstack([own, near[~copy]])
+
+    for step in range(ITERATIONS):
+        sets = np.nonzero(live)[0]
+        if len(sets) == 0:
+            break
+        for i in sets.tolist():
+            lo, hi = int(offsets[i]), int(offsets[i + 1])
+            if step < _ANGLE_STEPS:
+                # Each model edgel's bias is taken from the boundary point at its own angle; the measured
+                # edgels' by their angles, interpolated between the model's.
+                angles = parametric_angles(ell[i], measured[lo:hi])
+                model = model_edgels(drawn(i), ellipse_points(ell[i], angles), sigma_o, edgels.sigma, _CLIMB_STEPS)
+                if model is None:
+                    live[i] = judged[i] = False
+                    continue
+                at = parametric_angles(ell[i], model)
+                bias = model - ellipse_points(ell[i], at)
+                out[lo:hi, 0] = measured[lo:hi, 0] - np.interp(angles, at, bias[:, 0], period=2 * math.pi)
+                out[lo:hi, 1] = measured[lo:hi, 1] - np.interp(angles, at, bias[:, 1], period=2 * math.pi)
+            else:
+                # The model's edgels at the measured edgels' own pixels, each moved onto the ellipse.
+                model = model_edgels(drawn(i), pixels[lo:hi], sigma_o, edgels.sigma, 0)
+                if model is None:
+                    live[i] = judged[i] = False
+                    continue
+                out[lo:hi] = measured[lo:hi] - (model - nearest_points(ell[i], model))
+        sets = np.nonzero(live)[0]
+        if len(sets) == 0:
+            break
+        sub = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in sets])
+        sub_off = np.concatenate([[0], np.cumsum(counts[sets])]).astype(np.int64)
+        refit = fit_conics(out[sub], sub_off, params, covariance=False, screen=False)
+        new = ellipse_rows(refit.matrices)
+        ok = np.all(np.isfinite(new), axis=1) & (ellipse_minor_axes(refit.matrices) >= MIN_MINOR_PX / 2)
+        ell[sets[ok]] = new[ok]
+        table[rows[sets[ok]], :5] = new[ok]
+        live[sets[~ok]] = False
+    misfit = np.full(len(mats), np.inf)
+    if grey is not None:
+        for i in np.nonzero(judged & np.all(np.isfinite(ell), axis=1))[0].tolist():
+            misfit[i] = image_misfit(grey, drawn(i)[:, :5], sigma_o)
+    return NeedleFits(out, disturbed_all, misfit)
+
+
+def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, detector_sigma: float,
+                 climb: int) -> np.ndarray | None:
+    """The detector's edgels nearest ``starts`` ((n, 2) px) in a model image of filled ellipses.
+
+    ``ellipses``: (m, 6) rows ``cx, cy, a, b, theta`` (px, rad) and the
+    ellipse's darkness (+1 darker inside than its surround, -1 brighter;
+    all of one contrast, added where they overlap).  The model: each
+    ellipse's area coverage of the pixels, a Gaussian of ``optics_sigma``
+    px (the camera's), then the detector's gradients
+    (:func:`~..edges.model_gradients`, ``detector_sigma``); from the pixel
+    of each start, up to ``climb`` steps to the neighbour along
+    the gradient (either way) with the larger magnitude, then the
+    sub-pixel step (:func:`~..edges.model_subpixel`) there.  None when the
+    patch would exceed :data:`_MAX_PATCH_PX` a side.
+    """
+    reach = int(math.ceil(4.0 * (optics_sigma + detector_sigma))) + 3 + climb
+    start_px = np.rint(starts).astype(np.int64)
+    x0, y0 = start_px.min(axis=0) - reach
+    x1, y1 = start_px.max(axis=0) + reach + 1
+    w, h = int(x1 - x0), int(y1 - y0)
+    if max(w, h) > _MAX_PATCH_PX:
+        return None
+    layers = blurred_coverage(ellipses[:, :5], (int(x0), int(y0), w, h), optics_sigma)
+    image = -np.tensordot(ellipses[:, 5].astype(np.float32), layers, axes=1)
+    dx, dy = model_gradients(image, detector_sigma)
+    magnitude = np.hypot(dx, dy)
+    q = start_px - np.array([x0, y0])
+    for _ in range(climb):
+        gxq, gyq = dx[q[:, 1], q[:, 0]], dy[q[:, 1], q[:, 0]]
+        norm = np.maximum(np.hypot(gxq, gyq), 1e-12)
+        step = np.column_stack([np.rint(gxq / norm), np.rint(gyq / norm)]).astype(np.int64)
+        ahead, behind = q + step, q - step
+        here = magnitude[q[:, 1], q[:, 0]]
+        m_ahead, m_behind = magnitude[ahead[:, 1], ahead[:, 0]], magnitude[behind[:, 1], behind[:, 0]]
+        q = np.where((m_ahead > here) & (m_ahead >= m_behind), ahead.T, np.where(m_behind > here, behind.T, q.T)).T
+    return model_subpixel(dx, dy, q) + np.array([x0, y0], dtype=np.float64)
+
+
+def parametric_angles(ellipse: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The parametric angle (rad) on ``ellipse`` (``cx, cy, a, b, theta``, px, rad) of each of ``pts`` (n, 2) px:
+    that of the point scaled to the unit circle, ``atan2(v / b, u / a)`` in the ellipse's axes."""
+    cx, cy, a, b, theta = (float(v) for v in ellipse)
+    c, sn = math.cos(theta), math.sin(theta)
+    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+    return np.arctan2((dy * c - dx * sn) / b, (dx * c + dy * sn) / a)
+
+
+def ellipse_points(ellipse: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """The points (n, 2) px of ``ellipse`` (``cx, cy, a, b, theta``, px, rad) at parametric ``angles`` (rad)."""
+    cx, cy, a, b, theta = (float(v) for v in ellipse)
+    c, sn = math.cos(theta), math.sin(theta)
+    fx, fy = a * np.cos(angles), b * np.sin(angles)
+    return np.column_stack([cx + fx * c - fy * sn, cy + fx * sn + fy * c])
+
+
+def ellipse_darkness(ellipse: np.ndarray, pts: np.ndarray, normals: np.ndarray) -> float:
+    """+1 when the edgels ``pts`` of ``ellipse`` have gradients (dark to bright) pointing out of it on the whole, else -1."""
+    return 1.0 if float(np.sum(np.einsum("ij,ij->i", normals, pts - ellipse[:2]))) >= 0.0 else -1.0
+
+
+def nearest_points(ellipse: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The nearest point of ``ellipse`` (``cx, cy, a, b, theta``, px, rad) to each of ``pts`` (n, 2) px.
+
+    Newton's method on the parametric angle of the foot point, from :func:`parametric_angles`.
+    """
+    cx, cy, a, b, theta = (float(v) for v in ellipse)
+    c, sn = math.cos(theta), math.sin(theta)
+    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+    u, v = dx * c + dy * sn, dy * c - dx * sn
+    t = np.arctan2(v / b, u / a)
+    for _ in range(_FOOT_STEPS):
+        cos_t, sin_t = np.cos(t), np.sin(t)
+        ex, ey = a * cos_t - u, b * sin_t - v
+        tx, ty = -a * sin_t, b * cos_t
+        slope = tx * tx + ty * ty - ex * a * cos_t - ey * b * sin_t
+        t = t - (ex * tx + ey * ty) / np.where(np.abs(slope) > 1e-12, slope, 1e-12)
+    return ellipse_points(ellipse, t)
+
+
+def blurred_coverage(ellipses: np.ndarray, box: tuple[int, int, int, int], optics_sigma: float) -> np.ndarray:
+    """(m, h, w) float32: each of ``ellipses`` ((m, 5) ``cx, cy, a, b, theta``, px, rad) as the camera sees it.
+
+    Its area coverage of the pixels of ``box`` (``x0, y0, w, h``: the
+    pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``), from
+    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples each, blurred by
+    a Gaussian of ``optics_sigma`` px.
+    """
+    x0, y0, w, h = box
+    s = (np.arange(SUPERSAMPLING) + 0.5) / SUPERSAMPLING - 0.5
+    gx = ((x0 + np.arange(w))[:, None] + s[None, :]).reshape(1, -1)
+    gy = ((y0 + np.arange(h))[:, None] + s[None, :]).reshape(-1, 1)
+    out = np.empty((len(ellipses), h, w), dtype=np.float32)
+    kernel = None
+    if optics_sigma > 0:
+        kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
+    for k, (cx, cy, a, b, theta) in enumerate(ellipses.tolist()):
+        xs, ys = gx - cx, gy - cy
+        c, sn = math.cos(theta), math.sin(theta)
+        u = (xs * c + ys * sn) / a
+        v = (ys * c - xs * sn) / b
+        inside = (u * u + v * v <= 1.0).astype(np.float32)
+        layer = inside.reshape(h, SUPERSAMPLING, w, SUPERSAMPLING).mean(axis=(1, 3))
+        out[k] = layer if kernel is None else cv2.sepFilter2D(layer, cv2.CV_32F, kernel, kernel,
+                                                               borderType=cv2.BORDER_REPLICATE)
+    return out
+
+
+def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float) -> float:
+    """How far ``grey`` near ``ellipses[0]`` is from the model of filled ellipses: residual over contrast.
+
+    ``ellipses``: (m, 5) px, rad, the first the one judged, the others
+    drawn beside it.  The pixels where the first's blurred coverage
+    (:func:`blurred_coverage`, ``optics_sigma``) exceeds
+    :data:`_BAND_COVERAGE` are fitted, by least squares, as an affine
+    background (a shading ramp) plus each ellipse's coverage times its own
+    contrast; returns the robust scale of the residuals (1.4826 times their
+    median absolute value, grey levels as ``grey``) over the first's
+    contrast, inf where the box leaves the image or the fit has no contrast.
+    """
+    cx, cy, a = (float(v) for v in ellipses[0, :3])
+    reach = int(math.ceil(a + 3.0 * optics_sigma)) + 3
+    x0, y0 = int(math.floor(cx)) - reach, int(math.floor(cy)) - reach
+    w = h = 2 * reach + 1
+    if x0 < 0 or y0 < 0 or x0 + w > grey.shape[1] or y0 + h > grey.shape[0] or max(w, h) > _MAX_PATCH_PX:
+        return math.inf
+    layers = blurred_coverage(ellipses, (x0, y0, w, h), optics_sigma)
+    band = layers[0] > _BAND_COVERAGE
+    ys, xs = np.nonzero(band)
+    values = grey[y0:y0 + h, x0:x0 + w][band].astype(np.float64)
+    design = np.column_stack([np.ones(len(xs)), xs - reach, ys - reach] + [layer[band] for layer in layers])
+    coef, *_ = np.linalg.lstsq(design, values, rcond=None)
+    contrast = abs(float(coef[3]))
+    if not contrast > 0:
+        return math.inf
+    scale = 1.4826 * float(np.median(np.abs(values - design @ coef)))
+    return scale / contrast
+
+
+
+
+class Neighbours(NamedTuple):
+    """What lies within a push's reach of a set's edgels: ``rows`` the ellipses (rows of the frame's table)
+    with an edgel there; ``disturbed`` (n,) per edgel of the set, an edge of no ellipse is within reach."""
+
+    rows: np.ndarray
+    disturbed: np.ndarray
+
+
+def edge_neighbours(edgels: Edgels, own: np.ndarray, owner: np.ndarray, reach: float) -> Neighbours:
+    """The ellipses and the edges of none within ``reach`` px of the edgels ``own`` (indices).
+
+    ``owner``: per edgel of the frame, the row of the ellipse it belongs to
+    (-1: none).  An edge pixel belongs to an ellipse when it is, or touches
+    (8-neighbours: Canny's edges are up to two pixels thick), one of its
+    edgels' pixels; an edge of none pushes ``own``'s edgels by what the
+    model cannot undo.
+    """
+    px = edgels.pixels[own]
+    h, w = edgels.index_map.shape
+    r = int(math.ceil(reach)) + 2
+    x0, y0 = max(int(px[:, 0].min()) - r, 0), max(int(px[:, 1].min()) - r, 0)
+    x1, y1 = min(int(px[:, 0].max()) + r + 1, w), min(int(px[:, 1].max()) + r + 1, h)
+    found = edgels.index_map[y0:y1, x0:x1]
+    edge = found >= 0
+    mine = np.zeros(found.shape, dtype=np.uint8)
+    mine[px[:, 1] - y0, px[:, 0] - x0] = 1
+    within = cv2.distanceTransform(1 - mine, cv2.DIST_L2, 5) <= reach
+    rows = np.full(found.shape, -1, dtype=np.int64)
+    rows[edge] = owner[found[edge]]
+    near = np.unique(rows[within & (rows >= 0)])
+    claimed = cv2.dilate((rows >= 0).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    other = edge & ~claimed
+    if not other.any():
+        return Neighbours(near, np.zeros(len(own), dtype=bool))
+    distance = cv2.distanceTransform((~other).astype(np.uint8), cv2.DIST_L2, 5)
+    return Neighbours(near, distance[px[:, 1] - y0, px[:, 0] - x0] <= reach)
+
+
+def push_reach(var: float, push: float = MAX_UNMODELLED_PUSH_PX) -> float:
+    """The distance (px) between two facing edges of opposite polarity beyond which each pushes the other less than
+    ``push`` px, for smoothing of variance ``var`` (px^2) across them.
+
+    The edges of a band ``d`` px wide move apart by about ``d exp(-d^2 / (2 var))`` each (the
+    band push of :mod:`.curvature` to first order); the larger root of that equal to ``push``,
+    by fixed-point iteration of ``d = sqrt(2 var ln(d / push))`` from ``d`` = 3 sigmas.
+    """
+    d = 3.0 * math.sqrt(var)
+    for _ in range(_REACH_STEPS):
+        d = math.sqrt(2.0 * var * math.log(max(d / push, math.e)))
+    return d

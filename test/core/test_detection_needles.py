@@ -1,0 +1,94 @@
+"""Needle-thin ellipses (semi-minor axis 1.5-2 px): the model of the blurred image (detector/needles.py).
+
+Ground truth from the renderer (scene classes, 1 px camera blur, noise 2
+grey levels) and from analytically drawn ellipses.  Tolerances: a needle's
+centre within 0.15 px, its semi-minor axis within 0.12 px and semi-major
+within 0.35 px of the truth (the edge corrections alone leave the long
+ones undetected, or their semi-major axis px too long and the semi-minor
+axis 0.3-0.4 px too wide); the model's edgels within 0.02 px of the
+detector's on a noise-free image of the same model (int16 gradients are
+the difference).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from invariant_recognition.conic import Ellipse
+from invariant_recognition.detection.detector import DetectorParams, detect_conics
+from invariant_recognition.detection.detector.needles import (
+    MAX_MISFIT, blurred_coverage, image_misfit, model_edgels, nearest_points,
+)
+from invariant_recognition.detection.edges import detect_edges
+from invariant_recognition.render import scene_class
+
+from _drawn_ellipses import draw_filled_ellipses
+
+
+def _near(found: list[Ellipse], truth: Ellipse) -> list[Ellipse]:
+    return [e for e in found if math.hypot(e.cx - truth.cx, e.cy - truth.cy) < 3.0 and abs(e.a - truth.a) < 3.0]
+
+
+def _check(e: Ellipse, truth: Ellipse, centre: float = 0.15, minor: float = 0.12, major: float = 0.35) -> None:
+    assert math.hypot(e.cx - truth.cx, e.cy - truth.cy) <= centre, (e, truth)
+    assert abs(e.b - truth.b) <= minor, (e, truth)
+    assert abs(e.a - truth.a) <= major, (e, truth)
+
+
+@pytest.mark.parametrize(("seed", "index", "label"), [(5, 2, "pair_07"), (5, 8, "pair_02")])
+def test_rendered_needles_are_exact_conics_at_their_true_shape(seed: int, index: int, label: str) -> None:
+    frame = scene_class("still").render(seed, index)
+    card = next(c for c in frame.truth.cards if c.label == label)
+    truth = min((c.ellipse for c in card.conics), key=lambda e: e.b)
+    assert truth.b < 2.0  # a needle: b 1.5-2 px
+    found = _near([c.ellipse for c in detect_conics(frame.image).exact], truth)
+    assert len(found) == 1
+    _check(found[0], truth)
+    # Without the model the needle is not found, or not at its shape.
+    old = _near([c.ellipse for c in detect_conics(frame.image, None, DetectorParams(needle_model=False)).exact],
+                truth)
+    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+
+
+def _blurred(img: np.ndarray, sigma: float, noise: float = 2.0, seed: int = 1) -> np.ndarray:
+    out = cv2.GaussianBlur(img.astype(np.float64), (0, 0), sigma) + np.random.default_rng(seed).normal(0, noise, img.shape)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(("a", "b", "theta"), [(28.0, 1.8, 0.3), (28.0, 1.6, 1.1), (12.0, 1.8, 0.3), (12.0, 1.6, 1.1)])
+def test_drawn_needles_beside_a_disc_keep_their_axes(a: float, b: float, theta: float) -> None:
+    # The disc's edges give the frame's blur estimate, which the model needs.
+    truth = Ellipse(100.3, 80.6, a, b, theta)
+    img = _blurred(draw_filled_ellipses((160, 200), [truth, Ellipse(30.2, 130.4, 20.0, 18.0, 0.2)], fg=50, bg=200), 1.0)
+    found = _near([c.ellipse for c in detect_conics(img).exact], truth)
+    assert len(found) == 1
+    _check(found[0], truth)
+
+
+def test_model_edgels_are_the_detectors_on_the_model_image() -> None:
+    ell = np.array([[80.3, 60.6, 20.0, 1.7, 0.4, 1.0], [92.0, 75.0, 6.0, 2.5, 1.0, 1.0]])
+    sigma_o = 1.0
+    cover = blurred_coverage(ell[:, :5], (0, 0, 160, 120), sigma_o)
+    image = (200.0 - 150.0 * cover.sum(axis=0)).astype(np.float32)
+    edgels = detect_edges(image)
+    near = np.hypot(*(edgels.positions - nearest_points(ell[0, :5], edgels.positions)).T) < 1.5
+    pixels = edgels.pixels[near]
+    assert len(pixels) > 40
+    model = model_edgels(ell, pixels, sigma_o, edgels.sigma, 0)
+    assert model is not None
+    assert np.max(np.hypot(*(model - edgels.positions[near]).T)) <= 0.02
+
+
+def test_image_misfit_tells_a_filled_needle_from_a_textured_one() -> None:
+    truth = Ellipse(80.3, 60.6, 20.0, 1.8, 0.4)
+    clean = _blurred(draw_filled_ellipses((120, 160), [truth], fg=50, bg=200), 1.0).astype(np.float32)
+    rows = np.array([[truth.cx, truth.cy, truth.a, truth.b, truth.theta]])
+    assert image_misfit(clean, rows, 1.0) <= 0.05
+    # The same outline over a texture of stripes 3 px apart: no filled ellipse.
+    ys, xs = np.mgrid[0:120, 0:160]
+    striped = clean + 40.0 * np.sin(2 * np.pi * (xs + ys) / 3.0).astype(np.float32)
+    assert image_misfit(striped, rows, 1.0) > MAX_MISFIT
