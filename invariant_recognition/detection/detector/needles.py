@@ -77,6 +77,8 @@ MAX_DISTURBED = 0.4
 MAX_UNMODELLED_PUSH_PX = 0.1
 #: Largest side (px) of a model image: longer thin ellipses are left to the edge corrections.
 _MAX_PATCH_PX = 256
+#: Largest side (px) of the model image of a frame's thin ellipses together.
+_MAX_CANVAS_PX = 4096
 #: Ellipses whose centres and semi-axes differ by less than this in sum (px) are one edge found twice.
 _SAME_EDGE_PX = 1.5
 #: Steps of the climb from a boundary point to the model's edge pixel (its tips recede by a few px at most).
@@ -85,6 +87,8 @@ _CLIMB_STEPS = 3
 _ANGLE_STEPS = 2
 #: Blurred coverage above which a pixel is near enough an ellipse to judge the model by (see :func:`image_misfit`).
 _BAND_COVERAGE = 0.02
+#: Half the diagonal of a pixel (px), with a margin.
+_HALF_DIAGONAL = 0.75
 #: Fixed-point steps of :func:`push_reach`.
 _REACH_STEPS = 8
 #: Newton steps of the nearest points on an ellipse.
@@ -173,42 +177,51 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
         copy = (np.abs(near[:, :4] - own[:4]).sum(axis=1) < _SAME_EDGE_PX) & (near[:, 5] == own[5])
         return np.vstack([own, near[~copy]])
 
+    owner_set = np.repeat(np.arange(len(mats)), counts)
+    coverage: dict[tuple[float, ...], tuple[int, int, np.ndarray]] = {}
     for step in range(ITERATIONS):
         sets = np.nonzero(live)[0]
         if len(sets) == 0:
             break
-        for i in sets.tolist():
-            lo, hi = int(offsets[i]), int(offsets[i + 1])
-            if step < _ANGLE_STEPS:
-                # Each model edgel's bias is taken from the boundary point at its own angle; the measured
-                # edgels' by their angles, interpolated between the model's.
-                angles = parametric_angles(ell[i], measured[lo:hi])
-                model = model_edgels(drawn(i), ellipse_points(ell[i], angles), sigma_o, edgels.sigma, _CLIMB_STEPS)
-                if model is None:
-                    live[i] = judged[i] = False
-                    continue
-                at = parametric_angles(ell[i], model)
-                bias = model - ellipse_points(ell[i], at)
-                out[lo:hi, 0] = measured[lo:hi, 0] - np.interp(angles, at, bias[:, 0], period=2 * math.pi)
-                out[lo:hi, 1] = measured[lo:hi, 1] - np.interp(angles, at, bias[:, 1], period=2 * math.pi)
-            else:
-                # The model's edgels at the measured edgels' own pixels, each moved onto the ellipse.
-                model = model_edgels(drawn(i), pixels[lo:hi], sigma_o, edgels.sigma, 0)
-                if model is None:
-                    live[i] = judged[i] = False
-                    continue
-                out[lo:hi] = measured[lo:hi] - (model - nearest_points(ell[i], model))
-        sets = np.nonzero(live)[0]
-        if len(sets) == 0:
+        # One model image for all the sets: each drawn ellipse once (a copy of a set's own edge, found
+        # in another chain, is not drawn again); edges beyond a set's neighbours are beyond a push's reach.
+        drawn_rows = _distinct_rows(table, np.concatenate([rows[sets]] + [near_rows[i] for i in sets.tolist()]))
+        pts = np.nonzero(live[owner_set])[0]
+        per_point = ell[owner_set[pts]]
+        climb = _CLIMB_STEPS if step < _ANGLE_STEPS else 0
+        if step < _ANGLE_STEPS:
+            # Each model edgel's bias is taken from the boundary point at its own angle; the measured
+            # edgels' by their angles, interpolated between the model's.
+            angles = parametric_angles(per_point, measured[pts])
+            starts = ellipse_points(per_point, angles)
+        else:
+            starts = pixels[pts].astype(np.float64)  # the model's edgels at the measured edgels' own pixels
+        model = model_edgels(table[drawn_rows], starts, sigma_o, edgels.sigma, climb, owner_set[pts], coverage)
+        if model is None:
+            live[sets] = judged[sets] = False
             break
-        sub = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in sets])
+        if step < _ANGLE_STEPS:
+            at = parametric_angles(per_point, model)
+            bias = model - ellipse_points(per_point, at)
+            for i in sets.tolist():
+                mine = owner_set[pts] == i
+                lo, hi = int(offsets[i]), int(offsets[i + 1])
+                out[lo:hi, 0] = measured[lo:hi, 0] - np.interp(angles[mine], at[mine], bias[mine, 0], period=2 * math.pi)
+                out[lo:hi, 1] = measured[lo:hi, 1] - np.interp(angles[mine], at[mine], bias[mine, 1], period=2 * math.pi)
+        else:
+            out[pts] = measured[pts] - (model - nearest_points(per_point, model))  # each moved onto its ellipse
         sub_off = np.concatenate([[0], np.cumsum(counts[sets])]).astype(np.int64)
-        refit = fit_conics(out[sub], sub_off, params, covariance=False, screen=False)
+        refit = fit_conics(out[pts], sub_off, params, covariance=False, screen=False)
         new = ellipse_rows(refit.matrices)
         ok = np.all(np.isfinite(new), axis=1) & (ellipse_minor_axes(refit.matrices) >= MIN_MINOR_PX / 2)
         ell[sets[ok]] = new[ok]
         table[rows[sets[ok]], :5] = new[ok]
         live[sets[~ok]] = False
+        if step == 0 and grey is not None:
+            # One correction brings a thin ellipse near its fixed point: one the image does not show is not refined.
+            for i in np.nonzero(live & judged)[0].tolist():
+                if image_misfit(grey, drawn(i)[:, :5], sigma_o) > MAX_MISFIT:
+                    live[i] = judged[i] = False
     misfit = np.full(len(mats), np.inf)
     if grey is not None:
         for i in np.nonzero(judged & np.all(np.isfinite(ell), axis=1))[0].tolist():
@@ -217,7 +230,8 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
 
 
 def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, detector_sigma: float,
-                 climb: int) -> np.ndarray | None:
+                 climb: int, groups: np.ndarray | None = None,
+                 cache: dict[tuple[float, ...], tuple[int, int, np.ndarray]] | None = None) -> np.ndarray | None:
     """The detector's edgels nearest ``starts`` ((n, 2) px) in a model image of filled ellipses.
 
     ``ellipses``: (m, 6) rows ``cx, cy, a, b, theta`` (px, rad) and the
@@ -228,45 +242,99 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
     (:func:`~..edges.model_gradients`, ``detector_sigma``); from the pixel
     of each start, up to ``climb`` steps to the neighbour along
     the gradient (either way) with the larger magnitude, then the
-    sub-pixel step (:func:`~..edges.model_subpixel`) there.  None when the
-    patch would exceed :data:`_MAX_PATCH_PX` a side.
+    sub-pixel step (:func:`~..edges.model_subpixel`) there.  ``groups``:
+    (n,) the set of each start; the model is made over the box of each
+    cluster of sets whose boxes (their starts and the filters' reach)
+    overlap, not over all at once.  ``cache``: coverages already made,
+    kept by ellipse.  None when a box would exceed
+    :data:`_MAX_CANVAS_PX` a side.
     """
     reach = int(math.ceil(4.0 * (optics_sigma + detector_sigma))) + 3 + climb
     start_px = np.rint(starts).astype(np.int64)
-    x0, y0 = start_px.min(axis=0) - reach
-    x1, y1 = start_px.max(axis=0) + reach + 1
-    w, h = int(x1 - x0), int(y1 - y0)
-    if max(w, h) > _MAX_PATCH_PX:
-        return None
-    layers = blurred_coverage(ellipses[:, :5], (int(x0), int(y0), w, h), optics_sigma)
-    image = -np.tensordot(ellipses[:, 5].astype(np.float32), layers, axes=1)
-    dx, dy = model_gradients(image, detector_sigma)
-    magnitude = np.hypot(dx, dy)
-    q = start_px - np.array([x0, y0])
-    for _ in range(climb):
-        gxq, gyq = dx[q[:, 1], q[:, 0]], dy[q[:, 1], q[:, 0]]
-        norm = np.maximum(np.hypot(gxq, gyq), 1e-12)
-        step = np.column_stack([np.rint(gxq / norm), np.rint(gyq / norm)]).astype(np.int64)
-        ahead, behind = q + step, q - step
-        here = magnitude[q[:, 1], q[:, 0]]
-        m_ahead, m_behind = magnitude[ahead[:, 1], ahead[:, 0]], magnitude[behind[:, 1], behind[:, 0]]
-        q = np.where((m_ahead > here) & (m_ahead >= m_behind), ahead.T, np.where(m_behind > here, behind.T, q.T)).T
-    return model_subpixel(dx, dy, q) + np.array([x0, y0], dtype=np.float64)
+    groups = np.zeros(len(starts), dtype=np.intp) if groups is None else np.asarray(groups)
+    out = np.empty((len(starts), 2))
+    cache = {} if cache is None else cache
+    for members, (x0, y0, x1, y1) in _clusters(start_px, groups, reach):
+        w, h = x1 - x0, y1 - y0
+        if max(w, h) > _MAX_CANVAS_PX:
+            return None
+        image = np.zeros((h, w), dtype=np.float32)
+        for row in ellipses:
+            key = tuple(float(v) for v in row[:5])
+            if key not in cache:
+                # Each ellipse's coverage over its own box; the image blurred once (it is linear).
+                half = float(row[2]) + 2.0
+                bx0, by0 = int(math.floor(row[0] - half)), int(math.floor(row[1] - half))
+                size = int(math.ceil(2.0 * half)) + 2
+                cache[key] = (bx0, by0, blurred_coverage(row[None, :5], (bx0, by0, size, size), 0.0)[0])
+            bx0, by0, layer = cache[key]
+            lx0, ly0 = max(bx0, x0), max(by0, y0)
+            lx1, ly1 = min(bx0 + layer.shape[1], x1), min(by0 + layer.shape[0], y1)
+            if lx1 <= lx0 or ly1 <= ly0:
+                continue
+            image[ly0 - y0:ly1 - y0, lx0 - x0:lx1 - x0] -= np.float32(row[5]) * layer[ly0 - by0:ly1 - by0,
+                                                                                      lx0 - bx0:lx1 - bx0]
+        if optics_sigma > 0:
+            kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
+            image = cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
+        dx, dy = model_gradients(image, detector_sigma)
+        magnitude = np.hypot(dx, dy)
+        q = start_px[members] - np.array([x0, y0])
+        for _ in range(climb):
+            gxq, gyq = dx[q[:, 1], q[:, 0]], dy[q[:, 1], q[:, 0]]
+            norm = np.maximum(np.hypot(gxq, gyq), 1e-12)
+            step = np.column_stack([np.rint(gxq / norm), np.rint(gyq / norm)]).astype(np.int64)
+            ahead, behind = q + step, q - step
+            here = magnitude[q[:, 1], q[:, 0]]
+            m_ahead, m_behind = magnitude[ahead[:, 1], ahead[:, 0]], magnitude[behind[:, 1], behind[:, 0]]
+            q = np.where((m_ahead > here) & (m_ahead >= m_behind), ahead.T,
+                         np.where(m_behind > here, behind.T, q.T)).T
+        out[members] = model_subpixel(dx, dy, q) + np.array([x0, y0], dtype=np.float64)
+    return out
+
+
+def _clusters(px: np.ndarray, groups: np.ndarray, reach: int) -> list[tuple[np.ndarray, tuple[int, int, int, int]]]:
+    """The starts ``px`` (n, 2) int by cluster of their ``groups`` whose boxes (``reach`` px about their starts)
+    overlap: per cluster, the starts' indices and the box ``x0, y0, x1, y1`` (exclusive ends)."""
+    ids = np.unique(groups)
+    boxes = [[int(px[groups == g, 0].min()) - reach, int(px[groups == g, 1].min()) - reach,
+              int(px[groups == g, 0].max()) + reach + 1, int(px[groups == g, 1].max()) + reach + 1] for g in ids]
+    members = [[int(g)] for g in ids]
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])]
+                    members[i] += members.pop(j)
+                    boxes.pop(j)
+                    merged = True
+                    break
+            if merged:
+                break
+    return [(np.nonzero(np.isin(groups, m))[0], (b[0], b[1], b[2], b[3])) for m, b in zip(members, boxes)]
+
+
+def _columns(ellipse: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """``cx, cy, a, b, cos theta, sin theta`` of one ellipse (5,) or one per point (n, 5)."""
+    e = np.broadcast_to(np.asarray(ellipse, dtype=np.float64)[..., :5], (n, 5))
+    return e[:, 0], e[:, 1], e[:, 2], e[:, 3], np.cos(e[:, 4]), np.sin(e[:, 4])
 
 
 def parametric_angles(ellipse: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """The parametric angle (rad) on ``ellipse`` (``cx, cy, a, b, theta``, px, rad) of each of ``pts`` (n, 2) px:
-    that of the point scaled to the unit circle, ``atan2(v / b, u / a)`` in the ellipse's axes."""
-    cx, cy, a, b, theta = (float(v) for v in ellipse)
-    c, sn = math.cos(theta), math.sin(theta)
+    """The parametric angle (rad) on ``ellipse`` (``cx, cy, a, b, theta``, px, rad; one, or one per point) of each
+    of ``pts`` (n, 2) px: that of the point scaled to the unit circle, ``atan2(v / b, u / a)`` in the ellipse's axes."""
+    cx, cy, a, b, c, sn = _columns(ellipse, len(pts))
     dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
     return np.arctan2((dy * c - dx * sn) / b, (dx * c + dy * sn) / a)
 
 
 def ellipse_points(ellipse: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """The points (n, 2) px of ``ellipse`` (``cx, cy, a, b, theta``, px, rad) at parametric ``angles`` (rad)."""
-    cx, cy, a, b, theta = (float(v) for v in ellipse)
-    c, sn = math.cos(theta), math.sin(theta)
+    """The points (n, 2) px of ``ellipse`` (``cx, cy, a, b, theta``, px, rad; one, or one per angle) at
+    parametric ``angles`` (rad)."""
+    cx, cy, a, b, c, sn = _columns(ellipse, len(angles))
     fx, fy = a * np.cos(angles), b * np.sin(angles)
     return np.column_stack([cx + fx * c - fy * sn, cy + fx * sn + fy * c])
 
@@ -277,12 +345,12 @@ def ellipse_darkness(ellipse: np.ndarray, pts: np.ndarray, normals: np.ndarray) 
 
 
 def nearest_points(ellipse: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """The nearest point of ``ellipse`` (``cx, cy, a, b, theta``, px, rad) to each of ``pts`` (n, 2) px.
+    """The nearest point of ``ellipse`` (``cx, cy, a, b, theta``, px, rad; one, or one per point) to each of
+    ``pts`` (n, 2) px.
 
     Newton's method on the parametric angle of the foot point, from :func:`parametric_angles`.
     """
-    cx, cy, a, b, theta = (float(v) for v in ellipse)
-    c, sn = math.cos(theta), math.sin(theta)
+    cx, cy, a, b, c, sn = _columns(ellipse, len(pts))
     dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
     u, v = dx * c + dy * sn, dy * c - dx * sn
     t = np.arctan2(v / b, u / a)
@@ -305,19 +373,29 @@ def blurred_coverage(ellipses: np.ndarray, box: tuple[int, int, int, int], optic
     """
     x0, y0, w, h = box
     s = (np.arange(SUPERSAMPLING) + 0.5) / SUPERSAMPLING - 0.5
-    gx = ((x0 + np.arange(w))[:, None] + s[None, :]).reshape(1, -1)
-    gy = ((y0 + np.arange(h))[:, None] + s[None, :]).reshape(-1, 1)
+    sx, sy = (a.ravel() for a in np.meshgrid(s, s))
+    px = (x0 + np.arange(w, dtype=np.float64))[None, :]
+    py = (y0 + np.arange(h, dtype=np.float64))[:, None]
     out = np.empty((len(ellipses), h, w), dtype=np.float32)
     kernel = None
     if optics_sigma > 0:
         kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
     for k, (cx, cy, a, b, theta) in enumerate(ellipses.tolist()):
-        xs, ys = gx - cx, gy - cy
         c, sn = math.cos(theta), math.sin(theta)
+        xs, ys = px - cx, py - cy
         u = (xs * c + ys * sn) / a
         v = (ys * c - xs * sn) / b
-        inside = (u * u + v * v <= 1.0).astype(np.float32)
-        layer = inside.reshape(h, SUPERSAMPLING, w, SUPERSAMPLING).mean(axis=(1, 3))
+        r = np.sqrt(u * u + v * v)
+        layer = (r <= 1.0).astype(np.float32)
+        # A pixel whose centre is further than its half-diagonal from the boundary is wholly in or out:
+        # the ellipse scaled by r lies at least (r - 1) b from it.
+        edge_y, edge_x = np.nonzero(np.abs(r - 1.0) * b <= _HALF_DIAGONAL)
+        if len(edge_y):
+            qx = (x0 + edge_x)[:, None] + sx[None, :] - cx
+            qy = (y0 + edge_y)[:, None] + sy[None, :] - cy
+            qu = (qx * c + qy * sn) / a
+            qv = (qy * c - qx * sn) / b
+            layer[edge_y, edge_x] = (qu * qu + qv * qv <= 1.0).mean(axis=1)
         out[k] = layer if kernel is None else cv2.sepFilter2D(layer, cv2.CV_32F, kernel, kernel,
                                                                borderType=cv2.BORDER_REPLICATE)
     return out
@@ -406,3 +484,14 @@ def push_reach(var: float, push: float = MAX_UNMODELLED_PUSH_PX) -> float:
     for _ in range(_REACH_STEPS):
         d = math.sqrt(2.0 * var * math.log(max(d / push, math.e)))
     return d
+
+
+def _distinct_rows(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The distinct ``rows`` of ``table``, each edge once: a row that is a copy of one before it (centres and
+    semi-axes within :data:`_SAME_EDGE_PX` in sum, same darkness) is left out."""
+    kept: list[int] = []
+    for r in dict.fromkeys(rows.tolist()):
+        if not any(np.abs(table[r, :4] - table[k, :4]).sum() < _SAME_EDGE_PX and table[r, 5] == table[k, 5]
+                   for k in kept):
+            kept.append(r)
+    return np.array(kept, dtype=np.intp)
