@@ -3,11 +3,10 @@
 Ground truth from the renderer (scene classes, 1 px camera blur, noise 2
 grey levels) and from analytically drawn ellipses.  Tolerances: a needle's
 centre within 0.15 px, its semi-minor axis within 0.12 px and semi-major
-within 0.35 px of the truth (the edge corrections alone leave the long
-ones undetected, or their semi-major axis px too long and the semi-minor
-axis 0.3-0.4 px too wide); the model's edgels within 0.02 px of the
-detector's on a noise-free image of the same model (int16 gradients are
-the difference).
+within 0.35 px of the truth (what a pair's invariants need; without the
+model the needle is missed or outside them); the model's edgels within
+0.02 px of the detector's on a noise-free image of the same model (int16
+gradients are the difference).
 """
 
 from __future__ import annotations

@@ -35,7 +35,11 @@ is taken only when few of its edgels have another edge, one the model
 leaves out, within the reach of a push (:func:`edge_neighbours`,
 :data:`MAX_DISTURBED`), and when the image near it is the model's but for
 a residual of at most :data:`MAX_MISFIT` of its contrast
-(:func:`image_misfit`; texture and shading leave more).
+(:func:`image_misfit`; texture and shading leave more), judged after its
+first correction (one the image does not show is not refined further)
+and again on its last fit.  The frame's thin ellipses are corrected
+together, one model image per cluster of them within the filters' reach
+of one another.
 """
 
 from __future__ import annotations
@@ -83,6 +87,8 @@ _MAX_CANVAS_PX = 4096
 _SAME_EDGE_PX = 1.5
 #: Steps of the climb from a boundary point to the model's edge pixel (its tips recede by a few px at most).
 _CLIMB_STEPS = 3
+#: A refit at the measured pixels that moves the centre and semi-axes by less than this in sum (px) is settled.
+_SETTLED_PX = 0.02
 #: Corrections matched by parametric angle before those matched at the measured pixels.
 _ANGLE_STEPS = 2
 #: Blurred coverage above which a pixel is near enough an ellipse to judge the model by (see :func:`image_misfit`).
@@ -214,9 +220,12 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
         refit = fit_conics(out[pts], sub_off, params, covariance=False, screen=False)
         new = ellipse_rows(refit.matrices)
         ok = np.all(np.isfinite(new), axis=1) & (ellipse_minor_axes(refit.matrices) >= MIN_MINOR_PX / 2)
+        moved = np.abs(new[:, :4] - ell[sets, :4]).sum(axis=1)
         ell[sets[ok]] = new[ok]
         table[rows[sets[ok]], :5] = new[ok]
         live[sets[~ok]] = False
+        if step >= _ANGLE_STEPS:
+            live[sets[ok & (moved < _SETTLED_PX)]] = False  # at its fixed point: refined no further
         if step == 0 and grey is not None:
             # One correction brings a thin ellipse near its fixed point: one the image does not show is not refined.
             for i in np.nonzero(live & judged)[0].tolist():
@@ -411,19 +420,21 @@ def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float) ->
     background (a shading ramp) plus each ellipse's coverage times its own
     contrast; returns the robust scale of the residuals (1.4826 times their
     median absolute value, grey levels as ``grey``) over the first's
-    contrast, inf where the box leaves the image or the fit has no contrast.
+    contrast (the box cut to the image), inf where the fit has no contrast.
     """
     cx, cy, a = (float(v) for v in ellipses[0, :3])
     reach = int(math.ceil(a + 3.0 * optics_sigma)) + 3
-    x0, y0 = int(math.floor(cx)) - reach, int(math.floor(cy)) - reach
-    w = h = 2 * reach + 1
-    if x0 < 0 or y0 < 0 or x0 + w > grey.shape[1] or y0 + h > grey.shape[0] or max(w, h) > _MAX_PATCH_PX:
+    if 2 * reach + 1 > _MAX_PATCH_PX:
         return math.inf
-    layers = blurred_coverage(ellipses, (x0, y0, w, h), optics_sigma)
+    x0, y0 = max(int(math.floor(cx)) - reach, 0), max(int(math.floor(cy)) - reach, 0)
+    x1, y1 = min(int(math.floor(cx)) + reach + 1, grey.shape[1]), min(int(math.floor(cy)) + reach + 1, grey.shape[0])
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return math.inf
+    layers = blurred_coverage(ellipses, (x0, y0, x1 - x0, y1 - y0), optics_sigma)
     band = layers[0] > _BAND_COVERAGE
     ys, xs = np.nonzero(band)
-    values = grey[y0:y0 + h, x0:x0 + w][band].astype(np.float64)
-    design = np.column_stack([np.ones(len(xs)), xs - reach, ys - reach] + [layer[band] for layer in layers])
+    values = grey[y0:y1, x0:x1][band].astype(np.float64)
+    design = np.column_stack([np.ones(len(xs)), xs - (cx - x0), ys - (cy - y0)] + [layer[band] for layer in layers])
     coef, *_ = np.linalg.lstsq(design, values, rcond=None)
     contrast = abs(float(coef[3]))
     if not contrast > 0:
