@@ -75,7 +75,8 @@ projective score (the cheap edge test: at most ``screen_max_samples``
 samples per conic, measured as the order reaches the hypothesis) less
 non-rigidity and less ``_DISTANCE_WEIGHT`` times the lookup distance, until
 ``max_pose_solves`` poses have been solved or ``max_failed_poses`` of them
-in a row gave no detection (with calibration, a hypothesis whose non-rigidity stands
+in a row gave no detection, in each of the two kinds of hypothesis of
+:class:`.screening.PoseBudget` (best pair concentric or not; with calibration, a hypothesis whose non-rigidity stands
 for more than ``max_rigidity_error_px`` of image error on its thinner conic,
 :func:`.screening.rigidity_error_px`, is rejected in place of its pose and
 counts as a failed one): the cost of a frame is bounded whatever its clutter,
