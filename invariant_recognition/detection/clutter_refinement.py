@@ -60,11 +60,9 @@ from .ellipse_refinement import (
     _boundary_move,
     _boundary_points,
     _distance,
-    _group,
-    _refinable,
+    _groups,
     _robust_weights,
     _share,
-    checked_image,
 )
 
 __all__ = ["LEVEL_NODES", "SMOOTHNESS", "refine_over_clutter", "crosses"]
@@ -106,14 +104,13 @@ def refine_over_clutter(
     contrast over its band pixels.  Raises :class:`InputError` as
     :func:`.ellipse_refinement.checked_image`.
     """
-    grey = checked_image(image, intrinsics)
-    edges = [e for e in ellipses if e is not None] + [e for e in neighbours if e is not None]
+    grey, groups = _groups(image, ellipses, params, intrinsics, neighbours)
     out: list[RefinedEllipse | None] = []
-    for e in ellipses:
-        if e is None or not _refinable(e, params):
+    for e, group in zip(ellipses, groups):
+        if e is None or group is None:
             out.append(None)
             continue
-        members, apart = _group(e, edges, params)
+        members, apart = group
         crossing = [m for m in members[1:] if crosses(m, e)]
         members = [m for m in members if not any(m is c for c in crossing)]
         band = _band(grey, members, apart + crossing, params, intrinsics)

@@ -177,14 +177,13 @@ def refine_ellipses(
     for an image that is not a finite grey image, or of another size than
     ``intrinsics``.
     """
-    grey = checked_image(image, intrinsics)
-    edges = [e for e in ellipses if e is not None] + [e for e in neighbours if e is not None]
+    grey, groups = _groups(image, ellipses, params, intrinsics, neighbours)
     out: list[RefinedEllipse | None] = []
-    for e in ellipses:
-        if e is None or not _refinable(e, params):
+    for e, group in zip(ellipses, groups):
+        if e is None or group is None:
             out.append(None)
             continue
-        members, apart = _group(e, edges, params)
+        members, apart = group
         band = _band(grey, members, apart, params, intrinsics)
         found = None if band is None else _fit(*band, members, params)
         if found is None and len(members) > 1:  # a neighbour the fit cannot follow: fitted without it instead
@@ -213,6 +212,17 @@ def checked_image(image: np.ndarray, intrinsics: Intrinsics | None = None) -> np
         raise InputError(f"the camera is for {intrinsics.width}x{intrinsics.height} images, "
                          f"the image is {pixels.shape[1]}x{pixels.shape[0]}")
     return pixels
+
+
+def _groups(image: np.ndarray, ellipses: Sequence[Ellipse | None], params: RefineParams,
+            intrinsics: Intrinsics | None, neighbours: Sequence[Ellipse | None],
+            ) -> tuple[np.ndarray, list[tuple[list[Ellipse], list[Ellipse]] | None]]:
+    """The checked grey image (:func:`checked_image`) and, per ellipse of ``ellipses``, the ellipses fitted with it
+    and those kept out of its band (:func:`_group`, among ``ellipses`` and ``neighbours``), or None where it is not
+    refined (None, or not :func:`_refinable`)."""
+    grey = checked_image(image, intrinsics)
+    edges = [e for e in ellipses if e is not None] + [e for e in neighbours if e is not None]
+    return grey, [None if e is None or not _refinable(e, params) else _group(e, edges, params) for e in ellipses]
 
 
 def _refinable(e: Ellipse, params: RefineParams) -> bool:
