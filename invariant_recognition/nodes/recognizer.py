@@ -43,7 +43,10 @@ Outputs (reliable, volatile, overridable), each under the image's header:
   conics projected into it and labelled — only while someone subscribes.
 
 Apart from the one-process pipeline (which hands the image on), the node
-subscribes to ``image`` (``image_transport``) for the objects' conics.
+subscribes to ``image`` (``image_transport``) for the objects' conics
+while the model base may hold object models: until the first lookup
+answer tells, and while its catalogue counts any (receiving and
+deserialising every image is a cost of its own, wasted without objects).
 
 Bad input (malformed clouds, descriptors indexing conics that do not exist,
 an unreachable or refusing model base) is logged with the reason
@@ -232,8 +235,8 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         self._image_sub: Subscription | None = None
         # Apart from the conic detector, the image is needed for the 3-D objects' conics (refined on it).
         self._wants_images = not direct
-        self._follow_debug_subscribers()
-        self.create_timer(0.5, self._follow_debug_subscribers)
+        self._follow_image_readers()
+        self.create_timer(0.5, self._follow_image_readers)
         self.autostart(bool(p["autostart"]))
 
     # --- parameters -----------------------------------------------------------------
@@ -301,9 +304,14 @@ class RecognizerNode(WorkerNode, LifecycleGate, LifecycleNode):
         while len(self._images) > 2 * int(self._kit.params["queue_size"]):
             self._images.popitem(last=False)
 
-    def _follow_debug_subscribers(self) -> None:
-        """Subscribe to ``image`` while the objects need it or someone watches ``~/debug_image``."""
-        watched = self._wants_images or self._debug.get_subscription_count() > 0
+    def _objects_possible(self) -> bool:
+        """Whether the model base may hold object models (no lookup answer yet, or one that counts some)."""
+        catalogue = self._object_cache.catalogue
+        return catalogue is None or catalogue.count > 0
+
+    def _follow_image_readers(self) -> None:
+        """Subscribe to ``image`` while the objects may need it or someone watches ``~/debug_image``."""
+        watched = (self._wants_images and self._objects_possible()) or self._debug.get_subscription_count() > 0
         if watched and self._image_sub is None:
             # Without QoS event handlers: destroying a subscription that has them while the graph
             # changes can crash rclpy's EventsExecutor (ros2/rclpy#1644), and this one comes and goes.

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -254,6 +255,29 @@ def test_uncalibrated_frames_give_labels_without_pose(chain: Rig) -> None:
     assert sorted(d["label"] for d in answer["detections"]) == sorted(shot.labels)
     assert all(d["pose"] is None for d in answer["detections"])
     assert chain.wait_reason(NODE, "uncalibrated", "recognising without pose")
+
+
+def test_without_object_models_the_recognizer_stops_receiving_images(chain: Rig) -> None:
+    # Until the model base answers, objects may need the image; an answer counting no object models ends that.
+    chain.wait_for(lambda: chain.probe.count_subscribers("/image") == 2, "the detector and the recognizer on image")
+    shot = frames(1)[0]
+    chain.publish("/image", image_msg(shot), subscribers=2)
+    chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+    chain.wait_messages("/recognizer/detections", timeout=30)
+    chain.wait_for(lambda: chain.probe.count_subscribers("/image") == 1, "the recognizer to leave image")
+    assert chain.nodes[1]._image_sub is None
+
+
+def test_with_object_models_the_recognizer_keeps_receiving_images(object_chain: tuple[Rig, Path]) -> None:
+    chain, _ = object_chain
+    shot = frames(1)[0]
+    chain.publish("/image", image_msg(shot), subscribers=2)
+    chain.publish("/camera_info", camera_info_msg(shot.stamp_ns), subscribers=2)
+    chain.wait_messages("/recognizer/detections", timeout=30)
+    catalogue = chain.nodes[1]._object_cache.catalogue
+    assert catalogue is not None and catalogue.count == len(WEDGE_NAMES)
+    time.sleep(1.2)  # past two ticks of the 0.5 s timer that follows the catalogue
+    assert chain.probe.count_subscribers("/image") == 2 and chain.nodes[1]._image_sub is not None
 
 
 def test_debug_image_is_published_while_subscribed(chain: Rig) -> None:
