@@ -315,8 +315,11 @@ def _recognized(
 
     # A hypothesis found explained when the order reaches it is passed over unscreened: the explained conics only
     # grow, so it would be skipped when reached.
-    queue = ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params, work, is_explained)
     budget = PoseBudget(params)
+    # A kind of hypothesis whose run of failures is spent is skipped until a detection starts a new run: the queue
+    # does not screen it meanwhile.
+    queue = ScreenQueue(proposed, rigidity, mats, intrinsics, edgels, params, work, is_explained,
+                        lambda kind: budget.spent(work, kind))
     reached = iter(queue)
     # The budget is checked before the next hypothesis is asked for: the frame's last ones are not screened.
     while not budget.spent(work):  # the frame's budget: the hypotheses left are the weakest

@@ -113,9 +113,13 @@ class ScreenQueue:
     (all candidates of a batch in one pass over the edgels), those that could come first first: the order is
     that of screening them all, and a frame whose budget ends early screens only some.  ``passed_over``: whether
     the verification would skip a hypothesis, once and for all (e.g. its image conics are explained by an
-    accepted one); one found so when its batch is made is set aside unscreened and not yielded.  Iterating
-    yields :class:`.candidates.Screened` records (those with a candidate) in that order; ``work`` times the
-    screening (stage ``screen``).
+    accepted one); one found so when its batch is made is set aside unscreened and not yielded.
+    ``suspended(kind)``: whether the verification skips the hypotheses of a kind (:func:`undetermined`) for
+    now (that kind's run of failed poses is spent, :meth:`PoseBudget.spent`): while it does, the hypotheses of
+    that kind are not screened, and those the order passes meanwhile are not yielded, as the verification
+    would have skipped them; when it stops doing so, the order of that kind resumes where the other kind's has
+    reached.  Iterating yields :class:`.candidates.Screened` records (those with a candidate) in that order;
+    ``work`` times the screening (stage ``screen``).
     """
 
     def __init__(
@@ -128,9 +132,12 @@ class ScreenQueue:
         params: RecognitionParams,
         work: RecognitionCounts,
         passed_over: Callable[[Hypothesis], bool] | None = None,
+        suspended: Callable[[bool], bool] | None = None,
     ) -> None:
         bounds = [value - 1.0 + _DISTANCE_WEIGHT * item.hypothesis.distance for item, value in zip(proposed, rigidity)]
-        self._pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
+        pending = sorted(range(len(proposed)), key=lambda k: (bounds[k], k))
+        self._lanes = {kind: _Lane([k for k in pending if undetermined(proposed[k].solutions) == kind])
+                       for kind in (False, True)}
         self._bounds = bounds
         self._proposed = proposed
         self._rigidity = rigidity
@@ -140,60 +147,90 @@ class ScreenQueue:
         self._params = params
         self._work = work
         self._passed_over = passed_over
+        self._suspended = suspended
         checks = params.verification
         self._checks = replace(checks, min_samples=min(checks.min_samples, params.screen_max_samples),
                                max_samples=min(checks.max_samples, params.screen_max_samples))
-        self._next = 0
-        self._ready: list[tuple[float, int, Screened]] = []  # a heap
         self._done: list[tuple[float, int, Screened]] = []
         self._aside: list[int] = []  # passed over, not screened
 
     def __iter__(self) -> Iterator[Screened]:
         while True:
-            self._pass_over(self._next + 1)
-            bound = self._bounds[self._pending[self._next]] if self._next < len(self._pending) else math.inf
-            if self._ready and self._ready[0][0] < bound:
-                yield self._pop()
-            elif self._next < len(self._pending):
-                self._screen_batch()
-            elif self._ready:
-                yield self._pop()
+            active: list[_Lane] = []
+            resting: list[_Lane] = []
+            for kind, lane in self._lanes.items():
+                (resting if self._suspended is not None and self._suspended(kind) else active).append(lane)
+            for lane in active:
+                self._catch_up(lane)
+                self._pass_over(lane)
+            bound = min((self._bound(lane) for lane in active), default=math.inf)
+            heads = [lane for lane in active if lane.ready]
+            first = min(heads, key=lambda lane: lane.ready[0][:2]) if heads else None
+            waiting = [lane for lane in active if lane.next < len(lane.pending)]
+            if first is not None and (first.ready[0][0] < bound or not waiting):
+                entry = self._pop(first)
+                for lane in resting:
+                    lane.floor = entry[:2]  # what the order passes while a kind rests is skipped
+                yield entry[2]
+            elif waiting:
+                self._screen_batch(min(waiting, key=self._bound))
             else:
                 return
 
     def everything(self) -> list[Screened]:
         """Every hypothesis with a candidate in verification order, screened now where it was not: those
-        yielded, those set aside and the rest."""
+        yielded, those set aside, those skipped and the rest."""
         self._passed_over = None
+        self._suspended = None
         for _ in self:
             pass
         aside, self._aside = self._aside, []
         self._screen(aside)
-        return [entry[2] for entry in sorted([*self._done, *self._ready], key=lambda entry: entry[:2])]
+        ready = [entry for lane in self._lanes.values() for entry in lane.ready]
+        return [entry[2] for entry in sorted([*self._done, *ready], key=lambda entry: entry[:2])]
 
-    def _pop(self) -> Screened:
-        entry = heapq.heappop(self._ready)
+    def _bound(self, lane: "_Lane") -> float:
+        """The least order key the lane's hypotheses not yet screened can have (inf when none is left)."""
+        return self._bounds[lane.pending[lane.next]] if lane.next < len(lane.pending) else math.inf
+
+    def _pop(self, lane: "_Lane") -> tuple[float, int, Screened]:
+        entry = heapq.heappop(lane.ready)
         self._done.append(entry)
-        return entry[2]
+        return entry
 
-    def _pass_over(self, stop: int) -> None:
-        """Set aside the pending hypotheses before place ``stop`` that are passed over."""
+    def _catch_up(self, lane: "_Lane") -> None:
+        """Skip the lane's hypotheses that come before its ``floor`` in the order (those the verification
+        skipped while the lane rested), screening those that may."""
+        floor = lane.floor
+        if floor is None:
+            return
+        while True:
+            while lane.ready and lane.ready[0][:2] < floor:
+                self._pop(lane)
+            self._pass_over(lane)
+            if self._bound(lane) > floor[0]:
+                break
+            self._screen_batch(lane)
+        lane.floor = None
+
+    def _pass_over(self, lane: "_Lane") -> None:
+        """Set aside the lane's next pending hypotheses while they are passed over."""
         if self._passed_over is None:
             return
-        while self._next < min(stop, len(self._pending)):
-            k = self._pending[self._next]
+        while lane.next < len(lane.pending):
+            k = lane.pending[lane.next]
             if not self._passed_over(self._proposed[k].hypothesis):
                 return
             self._aside.append(k)
-            del self._pending[self._next]
+            del lane.pending[lane.next]
 
-    def _screen_batch(self) -> None:
+    def _screen_batch(self, lane: "_Lane") -> None:
         batch: list[int] = []
-        while len(batch) < _SCREEN_BATCH and self._next < len(self._pending):
-            self._pass_over(self._next + 1)
-            if self._next < len(self._pending):
-                batch.append(self._pending[self._next])
-                self._next += 1
+        while len(batch) < _SCREEN_BATCH and lane.next < len(lane.pending):
+            self._pass_over(lane)
+            if lane.next < len(lane.pending):
+                batch.append(lane.pending[lane.next])
+                lane.next += 1
         self._screen(batch)
 
     def _screen(self, batch: list[int]) -> None:
@@ -207,7 +244,22 @@ class ScreenQueue:
                 continue
             hyp, model, _, solutions = self._proposed[k]
             key = self._rigidity[k] - max(x.score for x in projective) + _DISTANCE_WEIGHT * hyp.distance
-            heapq.heappush(self._ready, (key, k, Screened(hyp, model, projective, solutions, self._rigidity[k])))
+            lane = self._lanes[undetermined(solutions)]
+            heapq.heappush(lane.ready, (key, k, Screened(hyp, model, projective, solutions, self._rigidity[k])))
+
+
+class _Lane:
+    """The hypotheses of one kind in a :class:`ScreenQueue`: ``pending`` by their order's lower bound (those
+    before ``next`` screened or set aside), ``ready`` a heap of the screened ones not yet yielded, and
+    ``floor``: while set, the place in the order ``(key, index)`` before which its hypotheses are skipped."""
+
+    __slots__ = ("pending", "next", "ready", "floor")
+
+    def __init__(self, pending: list[int]) -> None:
+        self.pending = pending
+        self.next = 0
+        self.ready: list[tuple[float, int, Screened]] = []
+        self.floor: tuple[float, int] | None = None
 
 
 def rigid_places(

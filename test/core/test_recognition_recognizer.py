@@ -680,3 +680,78 @@ def test_passing_over_explained_hypotheses_screens_fewer_and_changes_no_detectio
     assert len(result.detections) >= 2
     assert [(d.label, d.conics, d.score) for d in result.detections] == \
         [(d.label, d.conics, d.score) for d in exhaustive.detections]
+
+
+def _cluttered_queue_arguments(catalogue_base, monkeypatch) -> tuple:
+    """The ScreenQueue arguments (without ``passed_over``) of a cluttered frame with hypotheses of both kinds:
+    one of the bench's label scenes with about a hundred clutter conics drawn behind its cards."""
+    from invariant_recognition.recognition import recognizer as recognizer_module
+    from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS, ClutterBackground, still_placements
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
+
+    items = [catalogue_item(n) for n in (*MODEL_BASE_15, *MODEL_BASE_LAYOUTS)]
+    placements = still_placements(items, SCENE_INTRINSICS, np.random.default_rng([7, 1]), (1, 3), 65.0, (0.35, 0.7))
+    background = ClutterBackground(seed=700022, ellipses=50, lines=0, blobs=0, ellipse_size=(0.008, 0.03))
+    image = render_frame(SCENE_INTRINSICS, placements,
+                         RenderSettings(supersampling=4, blur_sigma_px=1.0, noise_sigma=2.0), background,
+                         seed=700022).image
+
+    made: list[tuple] = []
+
+    class Recording(recognizer_module.ScreenQueue):
+        def __init__(self, *args, **kwargs) -> None:
+            made.append(args[:7])
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(recognizer_module, "ScreenQueue", Recording)
+    process_frame(image, SCENE_INTRINSICS, catalogue_base)
+    monkeypatch.undo()
+    (arguments,) = made
+    return arguments
+
+
+@pytest.mark.parametrize("rests", [
+    {False: range(2, 5), True: range(0, 0)},  # one kind rests for a while, then resumes
+    {False: range(0, 0), True: range(1, 3)},
+    {False: range(1, 3), True: range(4, 6)},  # each in turn
+    {False: range(2, 10**6), True: range(0, 0)},  # one rests for good
+])
+def test_a_resting_kind_is_skipped_where_the_order_passes_it_as_the_full_order_would(
+        catalogue_base, monkeypatch, rests) -> None:
+    """``suspended``: the hypotheses of a resting kind are not yielded, those the order passes meanwhile are
+    skipped, and the kind resumes where the order has reached: the same sequence as the full order with the
+    resting kind's hypotheses skipped, at the same state (here, a function of how many were taken)."""
+    from invariant_recognition.recognition.screening import ScreenQueue, undetermined
+
+    arguments = _cluttered_queue_arguments(catalogue_base, monkeypatch)
+    full = ScreenQueue(*arguments).everything()
+    kinds = [undetermined(item.solutions) for item in full]
+    assert sum(kinds) >= 3 and len(kinds) - sum(kinds) >= 3  # both kinds, each several times
+
+    def resting(kind: bool, taken: int) -> bool:
+        return taken in rests[kind]
+
+    expected = []
+    for item, kind in zip(full, kinds):
+        if not resting(kind, len(expected)):
+            expected.append(item.hypothesis)
+    taken: list = []
+    queue = ScreenQueue(*arguments, None, lambda kind: resting(kind, len(taken)))
+    for item in queue:
+        taken.append(item.hypothesis)
+    assert taken == expected
+    assert len(expected) < len(full)  # some were skipped
+    assert [item.hypothesis for item in queue.everything()] == [item.hypothesis for item in full]
+
+
+def test_a_resting_kind_is_not_screened(catalogue_base, monkeypatch) -> None:
+    """While a kind rests for good, none of its hypotheses is screened."""
+    from invariant_recognition.recognition.screening import ScreenQueue, undetermined
+
+    arguments = _cluttered_queue_arguments(catalogue_base, monkeypatch)
+    scored = _screened_hypotheses(monkeypatch)
+    proposed = arguments[0]
+    yielded = [item.hypothesis for item in ScreenQueue(*arguments, None, lambda kind: not kind)]
+    concentric = sum(undetermined(item.solutions) for item in proposed)
+    assert 0 < len(yielded) <= concentric
+    assert len(scored) <= concentric < len(proposed)
