@@ -72,7 +72,9 @@ places go to the most rigid of the others (without calibration, at the
 most rigid focal length of ``focal_range``,
 :func:`.focal.grid_non_rigidities`).  They are verified in order of
 projective score (the cheap edge test: at most ``screen_max_samples``
-samples per conic, measured as the order reaches the hypothesis) less
+samples per conic, measured as the order reaches the hypothesis; with
+calibration, of a metric model's homographies only those near a rigid view,
+:func:`.screening.screen_candidates`) less
 non-rigidity and less ``_DISTANCE_WEIGHT`` times the lookup distance, until
 ``max_pose_solves`` poses have been solved or ``max_failed_poses`` of them
 in a row gave no detection, in each of the two kinds of hypothesis of
@@ -121,14 +123,15 @@ from ..modelbase.index import Hit
 from ..modelbase.model import Model, PairInvariants
 from ..objects.model_file import ObjectSpec
 from ..pose.homography import PlanePose
-from .candidates import Proposal, Verified, best_pair_solutions, candidates_of
+from .candidates import Proposal, Verified, best_pair_solutions
 from .consensus import focal_consensus, resolve_conflicts
 from .counts import RecognitionCounts
 from .hypotheses import Hypothesis, best_hypotheses
 from .hypothesis_verification import verify
 from .matching import frame_matches, worth_verifying_kind
 from .params import RecognitionParams
-from .screening import RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places, rigidity_error_px, undetermined
+from .screening import (RIGIDITY_SHORTLIST, PoseBudget, ScreenQueue, rigid_places, rigidity_error_px, screen_candidates,
+                        undetermined)
 
 __all__ = ["ModelSource", "Detection", "recognize_descriptors"]
 
@@ -299,8 +302,8 @@ def _recognized(
         with_models, best, rigidity = rigid_places(with_models, best, intrinsics, edgels, params,
                                                     ranked_by_rigidity)
     # The screen tries the best pair's homographies; the next pairs' join them where the projective result stands.
-    proposed = [Proposal(hyp, model, candidates_of(model, solutions), solutions)
-                for (hyp, model), solutions in zip(with_models, best)]
+    proposed = [Proposal(hyp, model, candidates, solutions) for (hyp, model), solutions, candidates
+                in zip(with_models, best, screen_candidates(with_models, best, intrinsics, params))]
     work.hypotheses += len(proposed)
     # Verified in order of projective score less non-rigidity and lookup distance (a two-conic model's projective
     # score is that of its own two conics, about 1 for any pair of exact conics; the non-rigidity and the

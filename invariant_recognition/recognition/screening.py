@@ -18,7 +18,7 @@ import numpy as np
 from ..camera import Intrinsics
 from ..detection.edges import Edgels
 from ..modelbase.model import Model
-from .candidates import Proposal, Screened, score_groups
+from .candidates import Candidate, Proposal, Screened, candidates_of, score_groups
 from .counts import RecognitionCounts
 from .focal import grid_non_rigidities
 from .hypotheses import Hypothesis
@@ -27,7 +27,7 @@ from .projective import PairHomography
 from .rigid import non_rigidities
 
 __all__ = ["RIGIDITY_SHORTLIST", "PoseBudget", "ScreenQueue", "rigid_places", "non_rigidity", "rigidity_error_px",
-           "undetermined"]
+           "screen_candidates", "undetermined"]
 
 #: With calibration, the rigidity check ahead of the ``max_hypotheses`` cap looks at this many times as many
 #: hypotheses (each model's strongest, model by model in turn), so a frame's cost does not grow with all of its
@@ -301,6 +301,37 @@ def rigid_places(
         rigidity = [rigidity[k] for k in kept]
     cap = int(params.max_hypotheses)
     return with_models[:cap], best[:cap], rigidity[:cap]
+
+
+def screen_candidates(
+    with_models: list[tuple[Hypothesis, Model]],
+    best: list[list[PairHomography]],
+    intrinsics: Intrinsics | None,
+    params: RecognitionParams,
+) -> list[list[Candidate]]:
+    """Per hypothesis of ``with_models`` (``best``: its best pair's homographies) the projective candidates the
+    screen scores: those of :func:`.candidates.candidates_of`, and with calibration, of a metric model of more
+    than two conics whose best pair fixes the view, only the homographies within ``max_non_rigidity`` of a
+    rigid view (:func:`.rigid.non_rigidities` under ``K``).
+
+    The pose that verifies such a hypothesis is one of those homographies made rigid, so the others' edge
+    support does not say whether it is a view of the model; they differ from it off the pair, where a model's
+    other conics fall on the clutter's edges as often as not.  A hypothesis with none of them has no place
+    (:func:`rigid_places`).
+    """
+    out = [candidates_of(model, solutions) for (_, model), solutions in zip(with_models, best)]
+    if intrinsics is None:
+        return out
+    judged = [n for n, ((_, model), solutions) in enumerate(zip(with_models, best))
+              if model.is_metric and len(out[n]) > 1 and not solutions[0].degenerate]
+    flat = [cand.H for n in judged for cand in out[n]]
+    if not flat:
+        return out
+    values = iter(non_rigidities(flat, intrinsics.K).tolist())
+    for n in judged:
+        near = [next(values) <= params.max_non_rigidity for _ in out[n]]
+        out[n] = [cand for cand, keep in zip(out[n], near) if keep]
+    return out
 
 
 def non_rigidity(solutions: list[list[PairHomography]], intrinsics: Intrinsics | None,

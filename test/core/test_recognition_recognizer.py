@@ -755,3 +755,37 @@ def test_a_resting_kind_is_not_screened(catalogue_base, monkeypatch) -> None:
     concentric = sum(undetermined(item.solutions) for item in proposed)
     assert 0 < len(yielded) <= concentric
     assert len(scored) <= concentric < len(proposed)
+
+
+def test_the_screen_scores_only_a_metric_models_near_rigid_homographies() -> None:
+    """A slanted view of the three-conic model through a rigid camera: of its pair's homographies, the screen
+    keeps with calibration those within max_non_rigidity of a rigid view, the true view among them (the same
+    matrix up to scale); without calibration all, and of a two-conic model the one."""
+    from invariant_recognition.recognition.candidates import candidates_of
+    from invariant_recognition.recognition.hypotheses import Hypothesis, Match
+    from invariant_recognition.recognition.rigid import non_rigidities
+    from invariant_recognition.recognition.screening import screen_candidates
+
+    params = RecognitionParams()
+    triple = model_from_spec(_triple_spec(), tolerance=TOLERANCE)
+    pair = model_from_spec(model_specs("pair_05")[0], tolerance=TOLERANCE)
+    R = pose_from_plane_angles(40, 30, 15, np.array([0.02, -0.01, 0.5])).R
+    H = homography_from_pose(K, R, np.array([0.02, -0.01, 0.5]), 1e-3)
+    H /= np.linalg.norm(H)
+    with_models, best = [], []
+    for model in (triple, pair):
+        image = [transform_conic(c, H) for c in model.conics[:2]]
+        match = Match(0, model.label, (0, 1), (0, 1), 0.1, (0.0, 0.0))
+        with_models.append((Hypothesis(0, model.label, match.correspondences, (match,)), model))
+        best.append(pair_homographies(tuple(model.conics[:2]), tuple(image)))
+    assert len(best[0]) == 4
+    everything = screen_candidates(with_models, best, None, params)
+    assert [len(c) for c in everything] == [4, 1]
+    assert [[c.H for c in cands] for cands in everything] == \
+        [[c.H for c in candidates_of(model, sols)] for (_, model), sols in zip(with_models, best)]
+    kept, two = screen_candidates(with_models, best, INTRINSICS, params)
+    values = non_rigidities([s.H for s in best[0]], K)
+    assert len(kept) == int(np.sum(values <= params.max_non_rigidity)) < 4
+    assert len(two) == 1
+    assert min(min(np.linalg.norm(c.H - s * H) for s in (1, -1)) for c in kept) < 1e-6
+    assert all(non_rigidities([c.H], K)[0] <= params.max_non_rigidity for c in kept)
