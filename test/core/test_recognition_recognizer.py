@@ -680,3 +680,112 @@ def test_passing_over_explained_hypotheses_screens_fewer_and_changes_no_detectio
     assert len(result.detections) >= 2
     assert [(d.label, d.conics, d.score) for d in result.detections] == \
         [(d.label, d.conics, d.score) for d in exhaustive.detections]
+
+
+def _cluttered_queue_arguments(catalogue_base, monkeypatch) -> tuple:
+    """The ScreenQueue arguments (without ``passed_over``) of a cluttered frame with hypotheses of both kinds:
+    one of the bench's label scenes with about a hundred clutter conics drawn behind its cards."""
+    from invariant_recognition.recognition import recognizer as recognizer_module
+    from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS, ClutterBackground, still_placements
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
+
+    items = [catalogue_item(n) for n in (*MODEL_BASE_15, *MODEL_BASE_LAYOUTS)]
+    placements = still_placements(items, SCENE_INTRINSICS, np.random.default_rng([7, 1]), (1, 3), 65.0, (0.35, 0.7))
+    background = ClutterBackground(seed=700022, ellipses=50, lines=0, blobs=0, ellipse_size=(0.008, 0.03))
+    image = render_frame(SCENE_INTRINSICS, placements,
+                         RenderSettings(supersampling=4, blur_sigma_px=1.0, noise_sigma=2.0), background,
+                         seed=700022).image
+
+    made: list[tuple] = []
+
+    class Recording(recognizer_module.ScreenQueue):
+        def __init__(self, *args, **kwargs) -> None:
+            made.append(args[:7])
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(recognizer_module, "ScreenQueue", Recording)
+    process_frame(image, SCENE_INTRINSICS, catalogue_base)
+    monkeypatch.undo()
+    (arguments,) = made
+    return arguments
+
+
+@pytest.mark.parametrize("rests", [
+    {False: range(2, 5), True: range(0, 0)},  # one kind rests for a while, then resumes
+    {False: range(0, 0), True: range(1, 3)},
+    {False: range(1, 3), True: range(4, 6)},  # each in turn
+    {False: range(2, 10**6), True: range(0, 0)},  # one rests for good
+])
+def test_a_resting_kind_is_skipped_where_the_order_passes_it_as_the_full_order_would(
+        catalogue_base, monkeypatch, rests) -> None:
+    """``suspended``: the hypotheses of a resting kind are not yielded, those the order passes meanwhile are
+    skipped, and the kind resumes where the order has reached: the same sequence as the full order with the
+    resting kind's hypotheses skipped, at the same state (here, a function of how many were taken)."""
+    from invariant_recognition.recognition.screening import ScreenQueue, undetermined
+
+    arguments = _cluttered_queue_arguments(catalogue_base, monkeypatch)
+    full = ScreenQueue(*arguments).everything()
+    kinds = [undetermined(item.solutions) for item in full]
+    assert sum(kinds) >= 3 and len(kinds) - sum(kinds) >= 3  # both kinds, each several times
+
+    def resting(kind: bool, taken: int) -> bool:
+        return taken in rests[kind]
+
+    expected = []
+    for item, kind in zip(full, kinds):
+        if not resting(kind, len(expected)):
+            expected.append(item.hypothesis)
+    taken: list = []
+    queue = ScreenQueue(*arguments, None, lambda kind: resting(kind, len(taken)))
+    for item in queue:
+        taken.append(item.hypothesis)
+    assert taken == expected
+    assert len(expected) < len(full)  # some were skipped
+    assert [item.hypothesis for item in queue.everything()] == [item.hypothesis for item in full]
+
+
+def test_a_resting_kind_is_not_screened(catalogue_base, monkeypatch) -> None:
+    """While a kind rests for good, none of its hypotheses is screened."""
+    from invariant_recognition.recognition.screening import ScreenQueue, undetermined
+
+    arguments = _cluttered_queue_arguments(catalogue_base, monkeypatch)
+    scored = _screened_hypotheses(monkeypatch)
+    proposed = arguments[0]
+    yielded = [item.hypothesis for item in ScreenQueue(*arguments, None, lambda kind: not kind)]
+    concentric = sum(undetermined(item.solutions) for item in proposed)
+    assert 0 < len(yielded) <= concentric
+    assert len(scored) <= concentric < len(proposed)
+
+
+def test_the_screen_scores_only_a_metric_models_near_rigid_homographies() -> None:
+    """A slanted view of the three-conic model through a rigid camera: of its pair's homographies, the screen
+    keeps with calibration those within max_non_rigidity of a rigid view, the true view among them (the same
+    matrix up to scale); without calibration all, and of a two-conic model the one."""
+    from invariant_recognition.recognition.candidates import candidates_of
+    from invariant_recognition.recognition.hypotheses import Hypothesis, Match
+    from invariant_recognition.recognition.rigid import non_rigidities
+    from invariant_recognition.recognition.screening import screen_candidates
+
+    params = RecognitionParams()
+    triple = model_from_spec(_triple_spec(), tolerance=TOLERANCE)
+    pair = model_from_spec(model_specs("pair_05")[0], tolerance=TOLERANCE)
+    R = pose_from_plane_angles(40, 30, 15, np.array([0.02, -0.01, 0.5])).R
+    H = homography_from_pose(K, R, np.array([0.02, -0.01, 0.5]), 1e-3)
+    H /= np.linalg.norm(H)
+    with_models, best = [], []
+    for model in (triple, pair):
+        image = [transform_conic(c, H) for c in model.conics[:2]]
+        match = Match(0, model.label, (0, 1), (0, 1), 0.1, (0.0, 0.0))
+        with_models.append((Hypothesis(0, model.label, match.correspondences, (match,)), model))
+        best.append(pair_homographies(tuple(model.conics[:2]), tuple(image)))
+    assert len(best[0]) == 4
+    everything = screen_candidates(with_models, best, None, params)
+    assert [len(c) for c in everything] == [4, 1]
+    assert [[c.H for c in cands] for cands in everything] == \
+        [[c.H for c in candidates_of(model, sols)] for (_, model), sols in zip(with_models, best)]
+    kept, two = screen_candidates(with_models, best, INTRINSICS, params)
+    values = non_rigidities([s.H for s in best[0]], K)
+    assert len(kept) == int(np.sum(values <= params.max_non_rigidity)) < 4
+    assert len(two) == 1
+    assert min(min(np.linalg.norm(c.H - s * H) for s in (1, -1)) for c in kept) < 1e-6
+    assert all(non_rigidities([c.H], K)[0] <= params.max_non_rigidity for c in kept)
