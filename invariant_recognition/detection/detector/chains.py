@@ -150,13 +150,17 @@ def fit_chains(
         if len(thin):
             t_idx, t_off = segments(np.arange(len(idx)), offsets, thin)
             optics_var = builder.band_blur_var() - (edgels.sigma**2 + 1.0 / 12.0)
-            rows = builder.ellipses(first, chosen)
-            dark = [ellipse_darkness(rows[n], raw[offsets[n]:offsets[n + 1]],
-                                     edgels.normals[idx[offsets[n]:offsets[n + 1]]]) for n in range(len(chosen))]
+            chosen_ellipses = builder.ellipses(first, chosen)
+
+            def darkness(which: np.ndarray) -> np.ndarray:
+                return np.array([ellipse_darkness(chosen_ellipses[n], raw[offsets[n]:offsets[n + 1]],
+                                                  edgels.normals[idx[offsets[n]:offsets[n + 1]]])
+                                 for n in which.tolist()])
+
             owner = np.full(len(edgels.positions), -1, dtype=np.int64)
             owner[idx] = np.repeat(np.arange(len(chosen)), counts)
             needles = needle_positions(edgels, idx[t_idx], t_off, first.matrices[chosen[thin]], optics_var,
-                                       params.fit, np.column_stack([rows, dark]), thin, owner,
+                                       params.fit, chosen_ellipses, darkness, thin, owner,
                                        to_grey_levels(image) if image is not None else None)
             # A thin ellipse the model does not explain keeps the edge corrections; on trial, it is dropped.
             kept_thin = needles.misfit <= MAX_MISFIT

@@ -45,7 +45,7 @@ of one another.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Callable, NamedTuple
 
 import cv2
 import numpy as np
@@ -122,7 +122,8 @@ def needle_rows(fits: ConicFits, rows: np.ndarray, closed: np.ndarray, params: F
 class NeedleFits(NamedTuple):
     """Thin ellipses corrected by the model.
 
-    ``positions`` (n, 2) px: their edgels corrected; ``disturbed`` (n,):
+    ``positions`` (n, 2) px: their edgels corrected (the sets not judged
+    are left where their correction stopped mattering); ``disturbed`` (n,):
     the edgels another edge outside the model reaches (:func:`edge_neighbours`);
     ``misfit`` (k,) per set: :func:`image_misfit` of its last fit (inf
     where it was not judged: no image given, or more than
@@ -135,15 +136,16 @@ class NeedleFits(NamedTuple):
 
 
 def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats: np.ndarray, optics_var: float,
-                     params: FitParams, table: np.ndarray, rows: np.ndarray, owner: np.ndarray,
-                     grey: np.ndarray | None = None) -> NeedleFits:
+                     params: FitParams, table: np.ndarray, darkness: Callable[[np.ndarray], np.ndarray],
+                     rows: np.ndarray, owner: np.ndarray, grey: np.ndarray | None = None) -> NeedleFits:
     """The edgels ``idx`` of thin-ellipse sets (set ``i``: ``idx[offsets[i]:offsets[i + 1]]``) corrected.
 
     ``mats``: (k, 3, 3) the sets' first fits; ``optics_var``: the camera's
-    blur variance (px^2, the pixel area not included); ``table``: (m, 6)
-    the frame's ellipses (``cx, cy, a, b, theta`` px, rad, and +1 where
-    darker inside than out, -1 where brighter; NaN rows: none), set ``i``
-    being row ``rows[i]``; ``owner``: per edgel of the frame, the row of
+    blur variance (px^2, the pixel area not included); ``table``: (m, 5)
+    the frame's ellipses (``cx, cy, a, b, theta`` px, rad; NaN rows: none),
+    set ``i`` being row ``rows[i]``; ``darkness``: for rows of ``table``,
+    +1 where that ellipse is darker inside than out, -1 where brighter
+    (asked only for the rows drawn beside a set); ``owner``: per edgel of the frame, the row of
     the ellipse it belongs to (-1: none).  The model draws beside each
     set's own the ellipses with an edgel within the reach of a push of its
     edgels (:func:`edge_neighbours`; two edges a few px apart push each
@@ -161,7 +163,7 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     ell = ellipse_rows(mats)
     live = np.all(np.isfinite(ell), axis=1)
     sigma_o = math.sqrt(max(optics_var, 0.0))
-    table = np.array(table, dtype=np.float64)
+    table = np.column_stack([table, np.full(len(table), np.nan)])  # the darkness, where asked
     table[rows, :5] = ell
     table[rows, 5] = [ellipse_darkness(ell[i], measured[offsets[i]:offsets[i + 1]], normals[offsets[i]:offsets[i + 1]])
                       if live[i] else 1.0 for i in range(len(mats))]
@@ -170,7 +172,11 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     near_rows, disturbed = [], []
     for i in range(len(mats)):
         found = edge_neighbours(edgels, idx[offsets[i]:offsets[i + 1]], owner, reach)
-        near_rows.append(found.rows[(found.rows != rows[i]) & np.all(np.isfinite(table[found.rows]), axis=1)])
+        near = found.rows[(found.rows != rows[i]) & np.all(np.isfinite(table[found.rows, :5]), axis=1)]
+        unknown = near[np.isnan(table[near, 5])]
+        if len(unknown):
+            table[unknown, 5] = darkness(unknown)
+        near_rows.append(near)
         disturbed.append(found.disturbed)
     disturbed_all = np.concatenate(disturbed) if disturbed else np.zeros(0, dtype=bool)
     share = np.add.reduceat(disturbed_all.astype(np.float64), offsets[:-1]) / counts if len(mats) else np.zeros(0)
@@ -187,7 +193,10 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     coverage: dict[tuple[float, ...], tuple[int, int, np.ndarray]] = {}
     for step in range(ITERATIONS):
         sets = np.nonzero(live)[0]
-        if len(sets) == 0:
+        # What is returned is the judged sets' corrections and misfits, which their own fits and those of
+        # their neighbours make: when no live set is judged or a judged one's neighbour, none changes further.
+        beside = np.concatenate([near_rows[i] for i in np.nonzero(judged)[0].tolist()] + [np.zeros(0, np.intp)])
+        if not np.any((judged | np.isin(rows, beside))[sets]):
             break
         # One model image for all the sets: each drawn ellipse once (a copy of a set's own edge, found
         # in another chain, is not drawn again); edges beyond a set's neighbours are beyond a push's reach.
