@@ -17,7 +17,8 @@ one process:
 Each image is timed (the fastest of ``--repeat`` runs, single-threaded)
 on the shipped path and on the reference path, where the detector's
 compiled kernels for linking (``_curve_kernel``), sub-pixel edgels
-(``_subpixel_kernel``) and facing bands (``_band_kernel``) are switched off and their numpy/Python references
+(``_subpixel_kernel``), facing bands (``_band_kernel``) and the thin-ellipse model's coverage
+(``_coverage_kernel``) are switched off and their numpy/Python references
 run; the two must find the same conics (checked, to ``_SAME_PX`` on
 centres and axes).  Printed per set: median ms per image on both paths and
 their ratio, the detector's own stage timings (edges, curves, fits, median
@@ -51,7 +52,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from invariant_recognition.detection import curves, edges  # noqa: E402
-from invariant_recognition.detection.detector import curvature  # noqa: E402
+from invariant_recognition.detection.detector import curvature, needles  # noqa: E402
 from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.frame import FrameParams  # noqa: E402
 from invariant_recognition.render import (  # noqa: E402
@@ -75,7 +76,7 @@ _ELLIPSE_SIZE = (0.008, 0.03)
 
 
 #: The detector's modules with a compiled kernel and its numpy/Python reference.
-_SWITCHED = (curves, edges, curvature)
+_SWITCHED = (curves, edges, curvature, needles)
 
 
 def _switches_present() -> bool:

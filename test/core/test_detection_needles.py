@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse
-from invariant_recognition.detection.detector import DetectorParams, detect_conics
+from invariant_recognition.detection.detector import DetectorParams, detect_conics, needles
 from invariant_recognition.detection.detector.needles import (
     MAX_MISFIT, blurred_coverage, image_misfit, model_edgels, nearest_points,
 )
@@ -91,3 +91,32 @@ def test_image_misfit_tells_a_filled_needle_from_a_textured_one() -> None:
     ys, xs = np.mgrid[0:120, 0:160]
     striped = clean + 40.0 * np.sin(2 * np.pi * (xs + ys) / 3.0).astype(np.float32)
     assert image_misfit(striped, rows, 1.0) > MAX_MISFIT
+
+
+@pytest.mark.skipif(not needles.kernel_available(), reason="the compiled coverage kernel is not built")
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_coverage_kernel_equals_its_numpy_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    rows = np.column_stack([rng.uniform(-5, 45, 20), rng.uniform(-5, 35, 20), rng.uniform(2, 30, 20),
+                            rng.uniform(0.8, 2, 20), rng.uniform(-math.pi / 2, math.pi / 2, 20)])
+    rows[:, 3] = rows[:, 2] / rows[:, 3] if seed == 2 else np.minimum(rows[:, 3] * 3, rows[:, 2])
+    box = (-3, 2, 47, 31)
+    with needles.use_compiled_kernel(True):
+        compiled = blurred_coverage(rows, box, 0.0)
+    with needles.use_compiled_kernel(False):
+        reference = blurred_coverage(rows, box, 0.0)
+    np.testing.assert_array_equal(compiled, reference)  # the same arithmetic: bit for bit
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize(("a", "b", "theta"), [(20.0, 2.0, 0.4), (9.5, 6.25, -1.2), (30.0, 1.2, 1.5)])
+def test_coverage_sums_to_the_ellipse_area(compiled: bool, a: float, b: float, theta: float) -> None:
+    if compiled and not needles.kernel_available():
+        pytest.skip("the compiled coverage kernel is not built")
+    with needles.use_compiled_kernel(compiled):
+        layer = blurred_coverage(np.array([[40.3, 30.7, a, b, theta]]), (0, 0, 81, 62), 0.0)[0]
+    assert layer.min() >= 0.0 and layer.max() <= 1.0
+    # 4 x 4 samples a pixel: the boundary pixels' shares err by a 16th at most, unbiased, and their errors
+    # cancel along the boundary (Ramanujan's perimeter, px).
+    perimeter = math.pi * (3 * (a + b) - math.sqrt((3 * a + b) * (a + 3 * b)))
+    assert abs(float(layer.sum()) - math.pi * a * b) <= 0.01 * perimeter

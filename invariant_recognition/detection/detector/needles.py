@@ -39,7 +39,9 @@ a residual of at most :data:`MAX_MISFIT` of its contrast
 first correction (one the image does not show is not refined further)
 and again on its last fit.  The frame's thin ellipses are corrected
 together, one model image per cluster of them within the filters' reach
-of one another.
+of one another.  The ellipses' area coverage of the pixels is computed in
+a compiled kernel (``_kernels/ellipse_coverage.cpp``) when it is built,
+with this module's numpy code as its reference.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple
 import cv2
 import numpy as np
 
+from ..._kernel_switch import KernelSwitch
 from ..edges import model_gradients, model_subpixel
 from ..fitting import ConicFits, FitParams, fit_conics
 from ..fitting.exactness import ellipse_minor_axes
@@ -58,9 +61,14 @@ from .ellipses import ellipse_rows
 if TYPE_CHECKING:
     from ..edges import Edgels
 
+_switch = KernelSwitch("_coverage_kernel", __name__, "ellipse coverage on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
+
 __all__ = ["NeedleFits", "Neighbours", "MAX_MISFIT", "MAX_DISTURBED", "MAX_UNMODELLED_PUSH_PX", "push_reach", "SUPERSAMPLING", "ITERATIONS", "MIN_END_REACH",
            "MIN_MINOR_PX", "needle_rows", "needle_positions", "model_edgels", "edge_neighbours", "ellipse_darkness",
-           "parametric_angles", "ellipse_points", "nearest_points", "blurred_coverage", "image_misfit"]
+           "parametric_angles", "ellipse_points", "nearest_points", "blurred_coverage", "image_misfit",
+           "kernel_available", "use_compiled_kernel"]
 
 #: Samples per pixel side of the model's area coverage.
 SUPERSAMPLING = 4
@@ -386,37 +394,51 @@ def blurred_coverage(ellipses: np.ndarray, box: tuple[int, int, int, int], optic
 
     Its area coverage of the pixels of ``box`` (``x0, y0, w, h``: the
     pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``), from
-    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples each, blurred by
-    a Gaussian of ``optics_sigma`` px.
+    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples each
+    (:func:`_coverage`), blurred by a Gaussian of ``optics_sigma`` px.
     """
     x0, y0, w, h = box
-    s = (np.arange(SUPERSAMPLING) + 0.5) / SUPERSAMPLING - 0.5
-    sx, sy = (a.ravel() for a in np.meshgrid(s, s))
-    px = (x0 + np.arange(w, dtype=np.float64))[None, :]
-    py = (y0 + np.arange(h, dtype=np.float64))[:, None]
     out = np.empty((len(ellipses), h, w), dtype=np.float32)
     kernel = None
     if optics_sigma > 0:
         kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
+    compiled = _switch.active
     for k, (cx, cy, a, b, theta) in enumerate(ellipses.tolist()):
         c, sn = math.cos(theta), math.sin(theta)
-        xs, ys = px - cx, py - cy
-        u = (xs * c + ys * sn) / a
-        v = (ys * c - xs * sn) / b
-        r = np.sqrt(u * u + v * v)
-        layer = (r <= 1.0).astype(np.float32)
-        # A pixel whose centre is further than its half-diagonal from the boundary is wholly in or out:
-        # the ellipse scaled by r lies at least (r - 1) b from it.
-        edge_y, edge_x = np.nonzero(np.abs(r - 1.0) * b <= _HALF_DIAGONAL)
-        if len(edge_y):
-            qx = (x0 + edge_x)[:, None] + sx[None, :] - cx
-            qy = (y0 + edge_y)[:, None] + sy[None, :] - cy
-            qu = (qx * c + qy * sn) / a
-            qv = (qy * c - qx * sn) / b
-            layer[edge_y, edge_x] = (qu * qu + qv * qv <= 1.0).mean(axis=1)
+        layer = (_coverage(cx, cy, a, b, c, sn, box) if compiled is None else
+                 compiled.coverage(cx, cy, a, b, c, sn, x0, y0, w, h, SUPERSAMPLING, _HALF_DIAGONAL))
         out[k] = layer if kernel is None else cv2.sepFilter2D(layer, cv2.CV_32F, kernel, kernel,
                                                                borderType=cv2.BORDER_REPLICATE)
     return out
+
+
+def _coverage(cx: float, cy: float, a: float, b: float, c: float, sn: float,
+              box: tuple[int, int, int, int]) -> np.ndarray:
+    """(h, w) float32 area coverage of the pixels of ``box`` (``x0, y0, w, h``) by the filled ellipse of centre
+    ``cx, cy``, semi-axes ``a, b`` (px) and major axis along ``(c, sn)``; the reference of the compiled kernel.
+
+    A pixel whose centre is further than :data:`_HALF_DIAGONAL` from the boundary is wholly in or out
+    (the ellipse scaled by ``r`` lies at least ``(r - 1) b`` from it); the others are the share of their
+    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples inside.
+    """
+    x0, y0, w, h = box
+    s = (np.arange(SUPERSAMPLING) + 0.5) / SUPERSAMPLING - 0.5
+    sx, sy = (q.ravel() for q in np.meshgrid(s, s))
+    px = (x0 + np.arange(w, dtype=np.float64))[None, :]
+    py = (y0 + np.arange(h, dtype=np.float64))[:, None]
+    xs, ys = px - cx, py - cy
+    u = (xs * c + ys * sn) / a
+    v = (ys * c - xs * sn) / b
+    r = np.sqrt(u * u + v * v)
+    layer = (r <= 1.0).astype(np.float32)
+    edge_y, edge_x = np.nonzero(np.abs(r - 1.0) * b <= _HALF_DIAGONAL)
+    if len(edge_y):
+        qx = (x0 + edge_x)[:, None] + sx[None, :] - cx
+        qy = (y0 + edge_y)[:, None] + sy[None, :] - cy
+        qu = (qx * c + qy * sn) / a
+        qv = (qy * c - qx * sn) / b
+        layer[edge_y, edge_x] = (qu * qu + qv * qv <= 1.0).mean(axis=1)
+    return layer
 
 
 def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float) -> float:
