@@ -280,26 +280,31 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
     groups = np.zeros(len(starts), dtype=np.intp) if groups is None else np.asarray(groups)
     out = np.empty((len(starts), 2))
     cache = {} if cache is None else cache
-    for members, (x0, y0, x1, y1) in _clusters(start_px, groups, reach):
+    clusters = _clusters(start_px, groups, reach)
+    if any(max(x1 - x0, y1 - y0) > _MAX_CANVAS_PX for _, (x0, y0, x1, y1) in clusters):
+        return None
+    # Each ellipse's coverage over its own box (kept by ellipse); the image blurred once (it is linear).
+    layers = []
+    for key in map(tuple, ellipses[:, :5].tolist()):
+        if key not in cache:
+            half = key[2] + 2.0
+            bx0, by0 = int(math.floor(key[0] - half)), int(math.floor(key[1] - half))
+            size = int(math.ceil(2.0 * half)) + 2
+            cache[key] = (bx0, by0, blurred_coverage(np.array([key]), (bx0, by0, size, size), 0.0)[0])
+        layers.append(cache[key])
+    boxes = np.array([(bx0, by0, bx0 + layer.shape[1], by0 + layer.shape[0]) for bx0, by0, layer in layers],
+                     dtype=np.int64).reshape(-1, 4)
+    darkness = ellipses[:, 5].astype(np.float32)
+    for members, (x0, y0, x1, y1) in clusters:
         w, h = x1 - x0, y1 - y0
-        if max(w, h) > _MAX_CANVAS_PX:
-            return None
         image = np.zeros((h, w), dtype=np.float32)
-        for row in ellipses:
-            key = tuple(float(v) for v in row[:5])
-            if key not in cache:
-                # Each ellipse's coverage over its own box; the image blurred once (it is linear).
-                half = float(row[2]) + 2.0
-                bx0, by0 = int(math.floor(row[0] - half)), int(math.floor(row[1] - half))
-                size = int(math.ceil(2.0 * half)) + 2
-                cache[key] = (bx0, by0, blurred_coverage(row[None, :5], (bx0, by0, size, size), 0.0)[0])
-            bx0, by0, layer = cache[key]
+        overlapping = (boxes[:, 0] < x1) & (boxes[:, 2] > x0) & (boxes[:, 1] < y1) & (boxes[:, 3] > y0)
+        for k in np.nonzero(overlapping)[0].tolist():  # in the rows' order: the sums round alike
+            bx0, by0, layer = layers[k]
             lx0, ly0 = max(bx0, x0), max(by0, y0)
             lx1, ly1 = min(bx0 + layer.shape[1], x1), min(by0 + layer.shape[0], y1)
-            if lx1 <= lx0 or ly1 <= ly0:
-                continue
-            image[ly0 - y0:ly1 - y0, lx0 - x0:lx1 - x0] -= np.float32(row[5]) * layer[ly0 - by0:ly1 - by0,
-                                                                                      lx0 - bx0:lx1 - bx0]
+            image[ly0 - y0:ly1 - y0, lx0 - x0:lx1 - x0] -= darkness[k] * layer[ly0 - by0:ly1 - by0,
+                                                                                lx0 - bx0:lx1 - bx0]
         if optics_sigma > 0:
             kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
             image = cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
@@ -322,9 +327,11 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
 def _clusters(px: np.ndarray, groups: np.ndarray, reach: int) -> list[tuple[np.ndarray, tuple[int, int, int, int]]]:
     """The starts ``px`` (n, 2) int by cluster of their ``groups`` whose boxes (``reach`` px about their starts)
     overlap: per cluster, the starts' indices and the box ``x0, y0, x1, y1`` (exclusive ends)."""
-    ids = np.unique(groups)
-    boxes = [[int(px[groups == g, 0].min()) - reach, int(px[groups == g, 1].min()) - reach,
-              int(px[groups == g, 0].max()) + reach + 1, int(px[groups == g, 1].max()) + reach + 1] for g in ids]
+    order = np.argsort(groups, kind="stable")
+    ids, first = np.unique(groups[order], return_index=True)
+    lo = np.minimum.reduceat(px[order], first, axis=0) - reach
+    hi = np.maximum.reduceat(px[order], first, axis=0) + reach + 1
+    boxes = np.column_stack([lo, hi]).tolist()
     members = [[int(g)] for g in ids]
     merged = True
     while merged:
@@ -531,9 +538,12 @@ def push_reach(var: float, push: float = MAX_UNMODELLED_PUSH_PX) -> float:
 def _distinct_rows(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """The distinct ``rows`` of ``table``, each edge once: a row that is a copy of one before it (centres and
     semi-axes within :data:`_SAME_EDGE_PX` in sum, same darkness) is left out."""
+    unique = np.array(list(dict.fromkeys(rows.tolist())), dtype=np.intp)
+    rows_of = table[unique]
+    copy = ((np.abs(rows_of[:, None, :4] - rows_of[None, :, :4]).sum(axis=2) < _SAME_EDGE_PX)
+            & (rows_of[:, None, 5] == rows_of[None, :, 5]))
     kept: list[int] = []
-    for r in dict.fromkeys(rows.tolist()):
-        if not any(np.abs(table[r, :4] - table[k, :4]).sum() < _SAME_EDGE_PX and table[r, 5] == table[k, 5]
-                   for k in kept):
-            kept.append(r)
-    return np.array(kept, dtype=np.intp)
+    for n in range(len(unique)):
+        if not copy[n, kept].any():
+            kept.append(n)
+    return unique[kept]
