@@ -29,7 +29,7 @@ from invariant_recognition.detection.detector.curvature import (
     PEAK_VARIANCE, THIN_BAND_SLACK_PX, band_half_widths, band_push, facing_bands, near_facing_edges,
     undo_curvature_bias,
 )
-from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses
+from invariant_recognition.detection.detector.ellipses import same_ellipse, same_ellipses, similar_pairs
 from invariant_recognition.detection.detector.evidence import (
     MIN_COUNTED_SHARE, MIXED_HALF_CHORD_PX, arc_coverage_deg, arc_evidence, polarity_share,
 )
@@ -786,6 +786,24 @@ def test_same_ellipses_is_same_ellipse_for_every_pair_of_rows() -> None:
     assert table.tolist() == [[same_ellipse(a, b) for b in e[12:]] for a in e[:12]]
     assert 0 < table.sum() < table.size  # both answers occur
     assert same_ellipses(e[:3], np.zeros((0, 5))).shape == (3, 0)
+
+
+@pytest.mark.parametrize("slack", [0.0, 0.5])
+def test_similar_pairs_are_every_pair_within_the_limit(slack: float) -> None:
+    """The pairs found through the centres' x window are those of the test on every pair, in row order."""
+    rng = np.random.default_rng(11)
+    n = 80
+    # Centres on a coarse grid (many ties and pairs at the limit), a tenth of the rows no ellipse.
+    e = np.column_stack([rng.integers(0, 12, n) * 0.5, rng.integers(0, 12, n) * 0.5, rng.uniform(1, 6, n),
+                         rng.uniform(0.5, 6, n), np.zeros(n)])
+    e[rng.random(n) < 0.1] = np.nan
+    lim = lambda i, j: max(0.15 * min(e[i, 3], e[j, 3]), 1.0) + slack  # noqa: E731
+    every = [(i, j) for i in range(n) for j in range(i + 1, n)
+             if e[i, 3] > 0 and e[j, 3] > 0 and math.hypot(e[i, 0] - e[j, 0], e[i, 1] - e[j, 1]) <= lim(i, j)
+             and abs(e[i, 2] - e[j, 2]) <= lim(i, j) and abs(e[i, 3] - e[j, 3]) <= lim(i, j)]
+    assert len(every) > 20
+    assert similar_pairs(e, slack) == every
+    assert similar_pairs(e[:1], slack) == []
 
 
 def test_arcs_of_curves_whose_own_fit_is_known_are_the_arcs_found_without_it() -> None:

@@ -64,14 +64,24 @@ def similar_pairs(ellipses: np.ndarray, slack: float = 0.0) -> list[tuple[int, i
     if len(real) < 2:
         return []
     cx, cy, a, b = ellipses[real, :4].T
-    lim = np.maximum(_MERGE_FRACTION * np.minimum(b[:, None], b[None, :]), 1.0) + slack
-    same = (
-        (np.hypot(cx[:, None] - cx[None, :], cy[:, None] - cy[None, :]) <= lim)
-        & (np.abs(a[:, None] - a[None, :]) <= lim)
-        & (np.abs(b[:, None] - b[None, :]) <= lim)
-    )
-    i, j = np.nonzero(np.triu(same, 1))
-    return list(zip(real[i].tolist(), real[j].tolist()))
+    # A pair's limit is at most either one's own (that of its minor axis): only the ellipses whose centres
+    # lie within its own limit in x (a hair more, for rounding) are tested with it.
+    own = np.maximum(_MERGE_FRACTION * b, 1.0) + slack
+    order = np.argsort(cx, kind="stable")
+    xs = cx[order]
+    margin = 1e-9 * (1.0 + np.abs(cx))
+    lo = np.searchsorted(xs, cx - own - margin, side="left")
+    hi = np.searchsorted(xs, cx + own + margin, side="right")
+    span = hi - lo
+    i = np.repeat(np.arange(len(real)), span)
+    j = order[np.arange(int(span.sum())) + np.repeat(lo - (np.cumsum(span) - span), span)]
+    keep = j > i
+    i, j = i[keep], j[keep]
+    lim = np.maximum(_MERGE_FRACTION * np.minimum(b[i], b[j]), 1.0) + slack
+    same = (np.hypot(cx[i] - cx[j], cy[i] - cy[j]) <= lim) & (np.abs(a[i] - a[j]) <= lim) & (np.abs(b[i] - b[j]) <= lim)
+    i, j = i[same], j[same]
+    first = np.lexsort((j, i))  # in row order, as the pairs of the upper triangle
+    return list(zip(real[i[first]].tolist(), real[j[first]].tolist()))
 
 
 # Centres and semi-axes of likely duplicates differ by at most this fraction of the minor axis (see similar_pairs).
