@@ -14,7 +14,10 @@
 // from there.  The walk is a pointer chase over thousands of runs a frame,
 // which Python does one lookup at a time.
 //
-// It also thins the padded edge map (curves._thin_padded is the reference):
+// It also fills the drop-outs between curve ends (curves._repair_padded is the
+// reference: the ends found by their neighbour count, pairs of ends two
+// pixels apart by binary search among them) and thins the padded edge map
+// (curves._thin_padded is the reference):
 // each pass looks every candidate pixel's packed 8-neighbourhood up in the
 // given table, the pixels of one checkerboard phase all against the map as
 // it stood before that phase, and clears the removable ones.
@@ -26,6 +29,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <stdexcept>
 #include <vector>
@@ -249,6 +253,51 @@ void thin(py::array_t<std::uint8_t, py::array::c_style> padded, Longs pixels, in
   }
 }
 
+// repair(padded, pixels, ring) -> fill (m,) int64: padded (h, w) uint8 0/1, changed in place; pixels (n,) int64
+// flat indices of its set pixels, none on the border; ring (8,) int64 flat offsets of the 8-neighbours.  The
+// curve ends (set pixels with one set 8-neighbour) two pixels apart (Chebyshev) have the background pixel
+// between them set; returns those pixels in the reference's order (by offset of the pair, then by end in the
+// order of pixels; a pixel between two pairs of ends is listed for each).
+py::array_t<std::int64_t> repair(py::array_t<std::uint8_t, py::array::c_style> padded, Longs pixels, Longs ring) {
+  if (padded.ndim() != 2) throw std::invalid_argument("padded must be a 2-D map");
+  if (pixels.ndim() != 1) throw std::invalid_argument("pixels must be a 1-D array of flat indices");
+  if (ring.ndim() != 1 || ring.shape(0) != 8) throw std::invalid_argument("ring must hold 8 offsets");
+  const std::int64_t width = padded.shape(1), height = padded.shape(0);
+  const std::int64_t n = pixels.shape(0);
+  const std::int64_t* L = pixels.data();
+  const std::int64_t* R = ring.data();
+  for (std::int64_t i = 0; i < n; ++i) {
+    const std::int64_t row = L[i] / width, col = L[i] % width;
+    if (L[i] < 0 || row == 0 || col == 0 || row >= height - 1 || col == width - 1)
+      throw std::invalid_argument("pixels must lie inside the map, off its border");
+  }
+  std::uint8_t* map = padded.mutable_data();
+  std::vector<std::int64_t> ends;
+  for (std::int64_t i = 0; i < n; ++i) {
+    int count = 0;
+    for (int k = 0; k < 8; ++k) count += map[L[i] + R[k]];
+    if (count == 1) ends.push_back(L[i]);
+  }
+  std::vector<std::int64_t> fill;
+  if (ends.size() >= 2) {
+    std::vector<std::int64_t> sorted(ends);
+    std::sort(sorted.begin(), sorted.end());
+    // (dy, dx) at Chebyshev distance 2, each pair of ends once, and the pixel between (dy / 2, dx / 2 toward 0).
+    const int pairs[8][2] = {{0, 2}, {1, -2}, {1, 2}, {2, -2}, {2, -1}, {2, 0}, {2, 1}, {2, 2}};
+    for (const auto& p : pairs) {
+      const std::int64_t probe = p[0] * width + p[1], between = (p[0] / 2) * width + p[1] / 2;
+      for (std::int64_t e : ends) {
+        if (!std::binary_search(sorted.begin(), sorted.end(), e + probe)) continue;
+        if (map[e + between] == 0) fill.push_back(e + between);
+      }
+    }
+    for (std::int64_t f : fill) map[f] = 1;
+  }
+  py::array_t<std::int64_t> out(static_cast<py::ssize_t>(fill.size()));
+  std::copy(fill.begin(), fill.end(), out.mutable_data());
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_curve_kernel, m) {
@@ -259,4 +308,7 @@ PYBIND11_MODULE(_curve_kernel, m) {
         "closed (r,) bool).");
   m.def("thin", &thin, py::arg("padded"), py::arg("pixels"), py::arg("iterations"), py::arg("ring"),
         py::arg("removable"), "Thin the padded 0/1 edge map in place (see curves.thin_edges).");
+  m.def("repair", &repair, py::arg("padded"), py::arg("pixels"), py::arg("ring"),
+        "Fill the drop-outs between curve ends of the padded 0/1 map in place; the pixels set (see "
+        "curves.repair_dropouts).");
 }

@@ -13,7 +13,7 @@ is kept at its first visit only; the kept runs are re-joined where their end
 pixels touch one another and nothing else.  All per-pixel work is
 vectorised in numpy; the only Python loops run over runs (curves), not
 pixels; thinning looks each pixel's packed 8-neighbourhood up in a
-256-entry table.  Thinning, the first visits and the joins run in a
+256-entry table.  Drop-out repair, thinning, the first visits and the joins run in a
 compiled kernel (``_kernels/curve_links.cpp``) when it is built, with this
 module's numpy/Python code as its reference.  Corner breaking and the straightness test have one-chain
 and many-chain (vectorised, pieces of all chains in one pass) forms.
@@ -227,11 +227,15 @@ def _repair_padded(pad: np.ndarray, lin: np.ndarray) -> np.ndarray:
 
     For each pair of curve ends two pixels apart (Chebyshev distance 2),
     the background pixel between them (their midpoint, rounded toward the
-    first end) is set.
+    first end) is set.  Runs in the compiled kernel when it is in use.
     """
     if len(lin) == 0:
         return lin
     width = pad.shape[1]
+    kernel = _switch.active
+    if kernel is not None:
+        filled = kernel.repair(pad, np.asarray(lin, dtype=np.int64), _ring_offsets(width).astype(np.int64))
+        return np.concatenate([lin, filled]) if len(filled) else lin
     flat = pad.ravel()
     ends = lin[flat[lin[None, :] + _ring_offsets(width)[:, None]].sum(axis=0, dtype=np.uint8) == 1].astype(np.int64)
     if len(ends) < 2:

@@ -141,3 +141,54 @@ def test_thinning_with_a_short_table_is_rejected() -> None:
     pad = np.zeros((6, 6), dtype=np.uint8)
     with pytest.raises(ValueError, match="256 codes"):
         kernel.thin(pad, np.zeros(0, dtype=np.int64), 2, curves._ring_offsets(6).astype(np.int64), np.zeros(255, bool))
+
+
+def _repaired(pad: np.ndarray, compiled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The padded map after ``_repair_padded`` and the pixel list it returns, on one path."""
+    pad = pad.copy()
+    with use_compiled_kernel(compiled):
+        lin = curves._repair_padded(pad, np.flatnonzero(pad))
+    return pad, lin
+
+
+def test_repair_equals_the_reference_on_random_maps() -> None:
+    """Random sparse maps: many ends two pixels apart, pixels between two pairs of ends, ends at the border."""
+    rng = np.random.default_rng(8)
+    for density in (0.03, 0.1, 0.25):
+        pad = np.pad((rng.random((60, 80)) < density).astype(np.uint8), 1)
+        got_map, got = _repaired(pad, True)
+        want_map, want = _repaired(pad, False)
+        assert len(want) > np.count_nonzero(pad)  # some drop-outs filled
+        np.testing.assert_array_equal(got, want)  # the same pixels in the same order, repeats included
+        np.testing.assert_array_equal(got_map, want_map)
+
+
+def test_repair_equals_the_reference_on_cluttered_renders() -> None:
+    filled = 0
+    for image in _cluttered_frames(3):
+        edge_map = np.zeros(image.shape, dtype=np.uint8)
+        pixels = detect_edges(image).pixels
+        edge_map[pixels[:, 1], pixels[:, 0]] = 1
+        pad = np.pad(edge_map, 1)
+        got_map, got = _repaired(pad, True)
+        want_map, want = _repaired(pad, False)
+        filled += len(want) - len(pixels)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(got_map, want_map)
+    assert filled > 0  # some drop-outs in the clutter
+
+
+def test_repair_fills_the_gap_between_two_ends() -> None:
+    pad = np.zeros((7, 12), dtype=np.uint8)
+    pad[3, 1:5] = 1
+    pad[3, 6:10] = 1  # a one-pixel drop-out at column 5
+    got_map, got = _repaired(pad, True)
+    assert got_map[3, 5] == 1 and got_map.sum() == 9
+    assert got.tolist()[-1] == 3 * 12 + 5
+
+
+def test_repair_pixels_on_the_border_are_rejected() -> None:
+    pad = np.zeros((6, 6), dtype=np.uint8)
+    pad[2, 0] = 1
+    with pytest.raises(ValueError, match="off its border"):
+        kernel.repair(pad, np.array([12], dtype=np.int64), curves._ring_offsets(6).astype(np.int64))
