@@ -40,7 +40,7 @@ def _in_ellipse_frames(
     """Edgels in the axis frames of their ellipses (see :func:`arc_evidence` for the arguments)."""
     set_of = np.repeat(np.arange(len(counts)), counts)
     per = ellipses[set_of]
-    cos, sin = np.cos(per[:, 4]), np.sin(per[:, 4])
+    cos, sin = np.cos(ellipses[:, 4])[set_of], np.sin(ellipses[:, 4])[set_of]  # per ellipse, not per edgel
     dx, dy = pts[:, 0] - per[:, 0], pts[:, 1] - per[:, 1]
     return EllipseFrames(set_of, per, cos, sin, dx * cos + dy * sin, -dx * sin + dy * cos)
 

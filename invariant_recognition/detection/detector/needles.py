@@ -347,7 +347,12 @@ def _clusters(px: np.ndarray, groups: np.ndarray, reach: int) -> list[tuple[np.n
                     break
             if merged:
                 break
-    return [(np.nonzero(np.isin(groups, m))[0], (b[0], b[1], b[2], b[3])) for m, b in zip(members, boxes)]
+    cluster_of = np.zeros(int(ids[-1]) + 1, dtype=np.intp)
+    for c, m in enumerate(members):
+        cluster_of[m] = c
+    by_cluster = np.argsort(cluster_of[groups], kind="stable")  # each cluster's starts in ascending order
+    sizes = np.bincount(cluster_of[groups], minlength=len(members))
+    return [(idx, (b[0], b[1], b[2], b[3])) for idx, b in zip(np.split(by_cluster, np.cumsum(sizes)[:-1]), boxes)]
 
 
 def _columns(ellipse: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
