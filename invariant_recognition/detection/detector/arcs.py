@@ -158,10 +158,17 @@ def _partial_exact(builder: Builder) -> list[Entry]:
     exact = [e for e in builder.fits if e.kind == "exact" and e.ellipse[3] > 0]
     if not exact:
         return []
-    curves = [builder.curves[e.curve_id] for e in exact]
-    coverage = arc_coverage_deg(builder.positions[np.concatenate(curves)], np.stack([e.ellipse for e in exact]),
-                                np.array([len(c) for c in curves]))
-    return [e for e, deg in zip(exact, coverage.tolist()) if deg < _PARTIAL_COVERAGE_DEG]
+    # The coverage measured by verify_arcs where it is that of the same ellipse, else measured here.
+    known = [builder.coverage_deg.get(e.curve_id) for e in exact]
+    coverage = [k[1] if k is not None and np.array_equal(k[0], e.ellipse) else np.nan for e, k in zip(exact, known)]
+    todo = [n for n, deg in enumerate(coverage) if np.isnan(deg)]
+    if todo:
+        curves = [builder.curves[exact[n].curve_id] for n in todo]
+        found = arc_coverage_deg(builder.positions[np.concatenate(curves)], np.stack([exact[n].ellipse for n in todo]),
+                                 np.array([len(c) for c in curves]))
+        for n, deg in zip(todo, found.tolist()):
+            coverage[n] = deg
+    return [e for e, deg in zip(exact, coverage) if deg < _PARTIAL_COVERAGE_DEG]
 
 def split_into_arcs(builder: Builder, curves: list[np.ndarray], params: DetectorParams,
                 own: list[tuple[ConicFits | None, int]]) -> list[np.ndarray]:

@@ -11,7 +11,7 @@ from ...conic import Ellipse
 from ..edges import Edgels
 from ..fitting import ConicFits, FitParams, SetMoments, fit_conics, fit_invariants, moment_covariances
 from .ellipses import ellipse_rows, similar_pairs
-from .evidence import arc_evidence
+from .evidence import arc_evidence_and_coverage
 from .records import ConicDetections, FittedConic
 
 if TYPE_CHECKING:
@@ -72,6 +72,9 @@ class Builder:
         self.unions: dict[tuple[int, int], UnionFit] = {}
         # Ellipse parameters (ellipse_rows) of all rows of fits objects, by id (the object is kept alive with them).
         self._ellipses: dict[int, tuple[ConicFits, np.ndarray]] = {}
+        # The arc coverage (degrees) of the exact ellipses that passed verify_arcs, by curve id, with the ellipse
+        # row it was measured on (their edgels are not moved after it).
+        self.coverage_deg: dict[int, tuple[np.ndarray, float]] = {}
 
     def band_blur_var(self) -> float:
         """The isotropic smoothing variance (px^2) of the push between a narrow band's two edges."""
@@ -157,8 +160,12 @@ class Builder:
         curves = [self.curves[self.fits[i].curve_id] for i in rows]
         counts = np.array([len(c) for c in curves])
         idx = np.concatenate(curves)
-        ok = arc_evidence(self.positions[idx], normals[idx], np.stack([self.fits[i].ellipse for i in rows]),
-                           counts, params, self.image_shape)
+        checked = arc_evidence_and_coverage(self.positions[idx], normals[idx],
+                                            np.stack([self.fits[i].ellipse for i in rows]), counts, params,
+                                            self.image_shape)
+        ok = checked.ok
+        self.coverage_deg = {self.fits[i].curve_id: (self.fits[i].ellipse, deg)
+                             for i, good, deg in zip(rows, ok.tolist(), checked.coverage_deg.tolist()) if good}
         failed = [i for i, good in zip(rows, ok) if not good]
         if not failed:
             return

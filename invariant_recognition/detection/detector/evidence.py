@@ -9,7 +9,8 @@ import numpy as np
 if TYPE_CHECKING:
     from .params import DetectorParams
 
-__all__ = ["GROUP_MAX_ASPECT", "MIXED_HALF_CHORD_PX", "MIN_COUNTED_SHARE", "arc_coverage_deg", "arc_evidence", "polarity_share"]
+__all__ = ["GROUP_MAX_ASPECT", "MIXED_HALF_CHORD_PX", "MIN_COUNTED_SHARE", "ArcEvidence", "arc_coverage_deg", "arc_evidence",
+           "arc_evidence_and_coverage", "polarity_share"]
 
 
 #: A grouped ellipse's largest ratio a / b (two arcs of a flatter one are nearly parallel strokes,
@@ -45,11 +46,29 @@ def _in_ellipse_frames(
     return EllipseFrames(set_of, per, cos, sin, dx * cos + dy * sin, -dx * sin + dy * cos)
 
 
+class ArcEvidence(NamedTuple):
+    """``ok`` (k,): whether each ellipse shows the arc evidence (:func:`arc_evidence`); ``coverage_deg`` (k,):
+    its edgels' coverage of its parametric angle (degrees, :func:`arc_coverage_deg`)."""
+
+    ok: np.ndarray
+    coverage_deg: np.ndarray
+
+
 def arc_evidence(
     pts: np.ndarray, normals: np.ndarray, ellipses: np.ndarray, counts: np.ndarray, params: DetectorParams,
     image_shape: tuple[int, int] | None = None,
 ) -> np.ndarray:
-    """(k,) whether each ellipse shows the arc evidence of ``params`` on its edgels.
+    """(k,) whether each ellipse shows the arc evidence of ``params`` on its edgels (see :func:`arc_evidence_and_coverage`)."""
+    return arc_evidence_and_coverage(pts, normals, ellipses, counts, params, image_shape, coverage=False).ok
+
+
+def arc_evidence_and_coverage(
+    pts: np.ndarray, normals: np.ndarray, ellipses: np.ndarray, counts: np.ndarray, params: DetectorParams,
+    image_shape: tuple[int, int] | None = None, coverage: bool = True,
+) -> ArcEvidence:
+    """Whether each of ``k`` ellipses shows the arc evidence of ``params`` on its edgels, and their coverage.
+
+    ``coverage``: compute the coverage (degrees) even where ``params`` has no coverage test (else NaN there).
 
     ``pts``, ``normals``: (n, 2) positions (px) and unit gradients of the
     edgels of the ``k`` ellipses, set after set (``counts[i]`` for ellipse
@@ -66,8 +85,11 @@ def arc_evidence(
     set_of, per, cos, sin, u, v = _in_ellipse_frames(pts, ellipses, counts)
     a2, b2 = per[:, 2] ** 2, per[:, 3] ** 2
     ok = np.ones(k, dtype=bool)
+    degrees = np.full(k, np.nan)
+    if params.min_arc_coverage_deg > 0 or coverage:
+        degrees = _coverage_deg(set_of, per, u, v, k)
     if params.min_arc_coverage_deg > 0:
-        ok &= _coverage_deg(set_of, per, u, v, k) >= params.min_arc_coverage_deg
+        ok &= degrees >= params.min_arc_coverage_deg
     if params.min_normal_agreement > 0:
         # Normal in the ellipse frame (u / a^2, v / b^2), turned back to the image frame.
         nu, nv = u / a2, v / b2
@@ -106,7 +128,7 @@ def arc_evidence(
             ahead |= _outside(ellipses, 1.0, image_shape)
             behind |= _outside(ellipses, -1.0, image_shape)
         ok[elongated] &= (ahead & behind)[elongated]
-    return ok
+    return ArcEvidence(ok, degrees)
 
 
 def _outside(ellipses: np.ndarray, side: float, image_shape: tuple[int, int]) -> np.ndarray:
