@@ -11,7 +11,8 @@
 // with a temporary array each; this makes one.
 //
 // Layouts (C order): pixels (n, 2) int32 (x, y), inside the image; dx, dy
-// (h, w) int16 gradients in 1/scale grey levels per px.
+// (h, w) int16 gradients in 1/scale grey levels per px (subpixel), or float32
+// ones (subpixel_float: the gradients of a model image, edges.model_subpixel).
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -26,11 +27,10 @@ namespace py = pybind11;
 namespace {
 
 using Ints = py::array_t<std::int32_t, py::array::c_style | py::array::forcecast>;
-using Shorts = py::array_t<std::int16_t, py::array::c_style>;
 
 // Bilinear sample of hypot(dx, dy) at (px, py), clipped into the image as the reference does.
-inline double bilinear_magnitude(const std::int16_t* X, const std::int16_t* Y, py::ssize_t h, py::ssize_t w,
-                                 double px, double py_) {
+template <typename T>
+inline double bilinear_magnitude(const T* X, const T* Y, py::ssize_t h, py::ssize_t w, double px, double py_) {
   const double x = std::min(std::max(px, 0.0), static_cast<double>(w) - 1.000001);
   const double y = std::min(std::max(py_, 0.0), static_cast<double>(h) - 1.000001);
   const py::ssize_t x0 = static_cast<py::ssize_t>(x), y0 = static_cast<py::ssize_t>(y);
@@ -53,7 +53,9 @@ inline double bilinear_magnitude(const std::int16_t* X, const std::int16_t* Y, p
 }
 
 // subpixel(pixels, dx, dy, scale) -> (positions (n, 2) px, normals (n, 2), magnitude (n,) grey levels / px).
-py::tuple subpixel(Ints pixels, Shorts dx, Shorts dy, double scale) {
+template <typename T>
+py::tuple subpixel(Ints pixels, py::array_t<T, py::array::c_style> dx, py::array_t<T, py::array::c_style> dy,
+                   double scale) {
   if (pixels.ndim() != 2 || pixels.shape(1) != 2) throw std::invalid_argument("pixels must be an (n, 2) array");
   if (dx.ndim() != 2 || dy.ndim() != 2 || dx.shape(0) != dy.shape(0) || dx.shape(1) != dy.shape(1))
     throw std::invalid_argument("dx and dy must be 2-D gradient images of one size");
@@ -63,8 +65,8 @@ py::tuple subpixel(Ints pixels, Shorts dx, Shorts dy, double scale) {
   for (py::ssize_t i = 0; i < n; ++i)
     if (P[2 * i] < 0 || P[2 * i] >= w || P[2 * i + 1] < 0 || P[2 * i + 1] >= h)
       throw std::invalid_argument("pixels must lie inside the gradient images");
-  const std::int16_t* X = dx.data();
-  const std::int16_t* Y = dy.data();
+  const T* X = dx.data();
+  const T* Y = dy.data();
   py::array_t<double> positions({n, static_cast<py::ssize_t>(2)}), normals({n, static_cast<py::ssize_t>(2)});
   py::array_t<double> magnitude(n);
   double* pos = positions.mutable_data();
@@ -95,6 +97,8 @@ py::tuple subpixel(Ints pixels, Shorts dx, Shorts dy, double scale) {
 
 PYBIND11_MODULE(_subpixel_kernel, m) {
   m.doc() = "Compiled sub-pixel edgels (invariant_recognition.detection.edges is the reference).";
-  m.def("subpixel", &subpixel, py::arg("pixels"), py::arg("dx"), py::arg("dy"), py::arg("scale"),
+  m.def("subpixel", &subpixel<std::int16_t>, py::arg("pixels"), py::arg("dx"), py::arg("dy"), py::arg("scale"),
         "Sub-pixel positions (px), unit normals and gradient magnitudes (grey levels / px) at edge pixels.");
+  m.def("subpixel_float", &subpixel<float>, py::arg("pixels"), py::arg("dx"), py::arg("dy"), py::arg("scale"),
+        "The same on float32 gradients (a model image's, see edges.model_subpixel).");
 }

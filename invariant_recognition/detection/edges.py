@@ -6,7 +6,8 @@ differentiated with a 3x3 Sobel operator and passed to OpenCV's Canny
 (non-maximum suppression plus hysteresis) through its derivative
 interface, so Canny sees exactly the gradient used for sub-pixel
 localisation.  Sub-pixel work reads only the Canny pixels and their
-neighbours; the sub-pixel step runs in a compiled kernel
+neighbours; the sub-pixel step (of the image, and of a model image's float
+gradients in :func:`model_subpixel`) runs in a compiled kernel
 (``_kernels/subpixel_edgels.cpp``) when it is built, with this module's
 numpy code as its reference.
 
@@ -330,7 +331,12 @@ def model_gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.nda
 
 def model_subpixel(dx: np.ndarray, dy: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """The sub-pixel step of :func:`detect_edges` at ``pixels`` ((n, 2) int ``(x, y)``, inside a one-pixel
-    border) of the :func:`model_gradients` ``dx, dy``: (n, 2) positions, px."""
+    border) of the :func:`model_gradients` ``dx, dy``: (n, 2) positions, px (in the compiled kernel when it
+    is in use)."""
+    kernel = _switch.active
+    if kernel is not None:
+        positions, _, _ = kernel.subpixel_float(np.asarray(pixels, dtype=np.int32), dx, dy, 1.0)
+        return positions
     positions, _, _ = _subpixel(pixels[:, 0].astype(np.intp), pixels[:, 1].astype(np.intp), dx, dy)
     return positions
 

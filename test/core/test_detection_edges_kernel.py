@@ -83,3 +83,30 @@ def test_a_non_positive_scale_is_rejected() -> None:
     dx, dy = _gradients()
     with pytest.raises(ValueError, match="scale must be > 0"):
         kernel.subpixel(np.array([[1, 1]], dtype=np.int32), dx, dy, 0.0)
+
+
+def test_model_edgels_equal_the_reference_on_a_model_image() -> None:
+    """Float32 gradients of a model image (two blurred filled ellipses): the kernel's sub-pixel step is the
+    reference's, number for number, at every pixel of the image but its border."""
+    from invariant_recognition.detection.detector.needles import blurred_coverage
+
+    image = -blurred_coverage(np.array([[30.3, 22.6, 18.0, 2.2, 0.4], [38.0, 30.5, 9.0, 7.5, -1.0]]), (0, 0, 64, 48),
+                              1.0).sum(axis=0)
+    dx, dy = edges.model_gradients(image, 1.0)
+    ys, xs = np.mgrid[1:47, 1:63]
+    pixels = np.column_stack([xs.ravel(), ys.ravel()])
+    got = edges.model_subpixel(dx, dy, pixels)
+    with use_compiled_kernel(False):
+        want = edges.model_subpixel(dx, dy, pixels)
+    np.testing.assert_array_equal(got, want)
+    assert np.abs(got - pixels).max() > 0.1  # the step moves them
+    positions, _, magnitude = kernel.subpixel_float(pixels.astype(np.int32), dx, dy, 1.0)
+    np.testing.assert_array_equal(positions, want)
+    np.testing.assert_array_equal(magnitude, np.hypot(dx[ys.ravel(), xs.ravel()].astype(np.float64),
+                                                      dy[ys.ravel(), xs.ravel()].astype(np.float64)))
+
+
+def test_float_gradients_of_another_type_are_rejected() -> None:
+    dx, dy = _gradients()
+    with pytest.raises(TypeError):
+        kernel.subpixel_float(np.array([[1, 1]], dtype=np.int32), dx.astype(np.float64), dy.astype(np.float64), 1.0)

@@ -199,12 +199,16 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
 
     owner_set = np.repeat(np.arange(len(mats)), counts)
     coverage: dict[tuple[float, ...], tuple[int, int, np.ndarray]] = {}
+    def that_matter() -> np.ndarray:
+        """The sets judged and those beside one: what is returned is the judged sets' corrections and misfits,
+        which their own fits and those of their neighbours make."""
+        beside = np.concatenate([near_rows[i] for i in np.nonzero(judged)[0].tolist()] + [np.zeros(0, np.intp)])
+        return judged | np.isin(rows, beside)
+
+    matter = that_matter()
     for step in range(ITERATIONS):
         sets = np.nonzero(live)[0]
-        # What is returned is the judged sets' corrections and misfits, which their own fits and those of
-        # their neighbours make: when no live set is judged or a judged one's neighbour, none changes further.
-        beside = np.concatenate([near_rows[i] for i in np.nonzero(judged)[0].tolist()] + [np.zeros(0, np.intp)])
-        if not np.any((judged | np.isin(rows, beside))[sets]):
+        if not np.any(matter[sets]):  # none that matters is refined further
             break
         # One model image for all the sets: each drawn ellipse once (a copy of a set's own edge, found
         # in another chain, is not drawn again); edges beyond a set's neighbours are beyond a push's reach.
@@ -248,6 +252,7 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
             for i in np.nonzero(live & judged)[0].tolist():
                 if image_misfit(grey, drawn(i)[:, :5], sigma_o) > MAX_MISFIT:
                     live[i] = judged[i] = False
+            matter = that_matter()
     misfit = np.full(len(mats), np.inf)
     if grey is not None:
         for i in np.nonzero(judged & np.all(np.isfinite(ell), axis=1))[0].tolist():
