@@ -288,14 +288,28 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
     clusters = _clusters(start_px, groups, reach)
     if any(max(x1 - x0, y1 - y0) > _MAX_CANVAS_PX for _, (x0, y0, x1, y1) in clusters):
         return None
-    # Each ellipse's coverage over its own box (kept by ellipse); the image blurred once (it is linear).
+    # Each ellipse's coverage over the part of its own box that a cluster's image may hold (kept by
+    # ellipse, and made again over more where a later model needs more); the image blurred once (it is linear).
+    ux0, uy0 = min(c[1][0] for c in clusters), min(c[1][1] for c in clusters)
+    ux1, uy1 = max(c[1][2] for c in clusters), max(c[1][3] for c in clusters)
     layers = []
     for key in map(tuple, ellipses[:, :5].tolist()):
-        if key not in cache:
-            half = key[2] + 2.0
-            bx0, by0 = int(math.floor(key[0] - half)), int(math.floor(key[1] - half))
-            size = int(math.ceil(2.0 * half)) + 2
-            cache[key] = (bx0, by0, blurred_coverage(np.array([key]), (bx0, by0, size, size), 0.0)[0])
+        half = key[2] + 2.0
+        bx0, by0 = int(math.floor(key[0] - half)), int(math.floor(key[1] - half))
+        size = int(math.ceil(2.0 * half)) + 2
+        nx0, ny0, nx1, ny1 = max(bx0, ux0), max(by0, uy0), min(bx0 + size, ux1), min(by0 + size, uy1)
+        if nx1 <= nx0 or ny1 <= ny0:
+            layers.append((bx0, by0, np.zeros((0, 0), dtype=np.float32)))  # in no cluster's image
+            continue
+        known = cache.get(key)
+        if known is not None:
+            kx0, ky0, layer = known
+            if kx0 <= nx0 and ky0 <= ny0 and kx0 + layer.shape[1] >= nx1 and ky0 + layer.shape[0] >= ny1:
+                layers.append(known)
+                continue
+            nx0, ny0 = min(nx0, kx0), min(ny0, ky0)
+            nx1, ny1 = max(nx1, kx0 + layer.shape[1]), max(ny1, ky0 + layer.shape[0])
+        cache[key] = (nx0, ny0, blurred_coverage(np.array([key]), (nx0, ny0, nx1 - nx0, ny1 - ny0), 0.0)[0])
         layers.append(cache[key])
     boxes = np.array([(bx0, by0, bx0 + layer.shape[1], by0 + layer.shape[0]) for bx0, by0, layer in layers],
                      dtype=np.int64).reshape(-1, 4)
