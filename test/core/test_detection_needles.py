@@ -93,9 +93,13 @@ def test_image_misfit_tells_a_filled_needle_from_a_textured_one() -> None:
     assert image_misfit(striped, rows, 1.0) > MAX_MISFIT
 
 
-@pytest.mark.skipif(not needles.kernel_available(), reason="the compiled coverage kernel is not built")
+def test_the_coverage_kernel_is_built() -> None:
+    assert needles.kernel_available()
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_coverage_kernel_equals_its_numpy_reference(seed: int) -> None:
+    assert needles.kernel_available()
     rng = np.random.default_rng(seed)
     rows = np.column_stack([rng.uniform(-5, 45, 20), rng.uniform(-5, 35, 20), rng.uniform(2, 30, 20),
                             rng.uniform(0.8, 2, 20), rng.uniform(-math.pi / 2, math.pi / 2, 20)])
@@ -111,8 +115,7 @@ def test_coverage_kernel_equals_its_numpy_reference(seed: int) -> None:
 @pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize(("a", "b", "theta"), [(20.0, 2.0, 0.4), (9.5, 6.25, -1.2), (30.0, 1.2, 1.5)])
 def test_coverage_sums_to_the_ellipse_area(compiled: bool, a: float, b: float, theta: float) -> None:
-    if compiled and not needles.kernel_available():
-        pytest.skip("the compiled coverage kernel is not built")
+    assert needles.kernel_available() or not compiled
     with needles.use_compiled_kernel(compiled):
         layer = blurred_coverage(np.array([[40.3, 30.7, a, b, theta]]), (0, 0, 81, 62), 0.0)[0]
     assert layer.min() >= 0.0 and layer.max() <= 1.0
