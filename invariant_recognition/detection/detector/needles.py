@@ -39,17 +39,20 @@ a residual of at most :data:`MAX_MISFIT` of its contrast
 first correction (one the image does not show is not refined further)
 and again on its last fit.  The frame's thin ellipses are corrected
 together, one model image per cluster of them within the filters' reach
-of one another.
+of one another.  The ellipses' area coverage of the pixels is computed in
+a compiled kernel (``_kernels/ellipse_coverage.cpp``) when it is built,
+with this module's numpy code as its reference.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Callable, NamedTuple
 
 import cv2
 import numpy as np
 
+from ..._kernel_switch import KernelSwitch
 from ..edges import model_gradients, model_subpixel
 from ..fitting import ConicFits, FitParams, fit_conics
 from ..fitting.exactness import ellipse_minor_axes
@@ -58,9 +61,14 @@ from .ellipses import ellipse_rows
 if TYPE_CHECKING:
     from ..edges import Edgels
 
+_switch = KernelSwitch("_coverage_kernel", __name__, "ellipse coverage on the numpy path")
+kernel_available = _switch.available
+use_compiled_kernel = _switch.use
+
 __all__ = ["NeedleFits", "Neighbours", "MAX_MISFIT", "MAX_DISTURBED", "MAX_UNMODELLED_PUSH_PX", "push_reach", "SUPERSAMPLING", "ITERATIONS", "MIN_END_REACH",
            "MIN_MINOR_PX", "needle_rows", "needle_positions", "model_edgels", "edge_neighbours", "ellipse_darkness",
-           "parametric_angles", "ellipse_points", "nearest_points", "blurred_coverage", "image_misfit"]
+           "parametric_angles", "ellipse_points", "nearest_points", "blurred_coverage", "image_misfit",
+           "kernel_available", "use_compiled_kernel"]
 
 #: Samples per pixel side of the model's area coverage.
 SUPERSAMPLING = 4
@@ -122,7 +130,8 @@ def needle_rows(fits: ConicFits, rows: np.ndarray, closed: np.ndarray, params: F
 class NeedleFits(NamedTuple):
     """Thin ellipses corrected by the model.
 
-    ``positions`` (n, 2) px: their edgels corrected; ``disturbed`` (n,):
+    ``positions`` (n, 2) px: their edgels corrected (the sets not judged
+    are left where their correction stopped mattering); ``disturbed`` (n,):
     the edgels another edge outside the model reaches (:func:`edge_neighbours`);
     ``misfit`` (k,) per set: :func:`image_misfit` of its last fit (inf
     where it was not judged: no image given, or more than
@@ -135,15 +144,16 @@ class NeedleFits(NamedTuple):
 
 
 def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats: np.ndarray, optics_var: float,
-                     params: FitParams, table: np.ndarray, rows: np.ndarray, owner: np.ndarray,
-                     grey: np.ndarray | None = None) -> NeedleFits:
+                     params: FitParams, table: np.ndarray, darkness: Callable[[np.ndarray], np.ndarray],
+                     rows: np.ndarray, owner: np.ndarray, grey: np.ndarray | None = None) -> NeedleFits:
     """The edgels ``idx`` of thin-ellipse sets (set ``i``: ``idx[offsets[i]:offsets[i + 1]]``) corrected.
 
     ``mats``: (k, 3, 3) the sets' first fits; ``optics_var``: the camera's
-    blur variance (px^2, the pixel area not included); ``table``: (m, 6)
-    the frame's ellipses (``cx, cy, a, b, theta`` px, rad, and +1 where
-    darker inside than out, -1 where brighter; NaN rows: none), set ``i``
-    being row ``rows[i]``; ``owner``: per edgel of the frame, the row of
+    blur variance (px^2, the pixel area not included); ``table``: (m, 5)
+    the frame's ellipses (``cx, cy, a, b, theta`` px, rad; NaN rows: none),
+    set ``i`` being row ``rows[i]``; ``darkness``: for rows of ``table``,
+    +1 where that ellipse is darker inside than out, -1 where brighter
+    (asked only for the rows drawn beside a set); ``owner``: per edgel of the frame, the row of
     the ellipse it belongs to (-1: none).  The model draws beside each
     set's own the ellipses with an edgel within the reach of a push of its
     edgels (:func:`edge_neighbours`; two edges a few px apart push each
@@ -161,7 +171,7 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     ell = ellipse_rows(mats)
     live = np.all(np.isfinite(ell), axis=1)
     sigma_o = math.sqrt(max(optics_var, 0.0))
-    table = np.array(table, dtype=np.float64)
+    table = np.column_stack([table, np.full(len(table), np.nan)])  # the darkness, where asked
     table[rows, :5] = ell
     table[rows, 5] = [ellipse_darkness(ell[i], measured[offsets[i]:offsets[i + 1]], normals[offsets[i]:offsets[i + 1]])
                       if live[i] else 1.0 for i in range(len(mats))]
@@ -170,7 +180,11 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     near_rows, disturbed = [], []
     for i in range(len(mats)):
         found = edge_neighbours(edgels, idx[offsets[i]:offsets[i + 1]], owner, reach)
-        near_rows.append(found.rows[(found.rows != rows[i]) & np.all(np.isfinite(table[found.rows]), axis=1)])
+        near = found.rows[(found.rows != rows[i]) & np.all(np.isfinite(table[found.rows, :5]), axis=1)]
+        unknown = near[np.isnan(table[near, 5])]
+        if len(unknown):
+            table[unknown, 5] = darkness(unknown)
+        near_rows.append(near)
         disturbed.append(found.disturbed)
     disturbed_all = np.concatenate(disturbed) if disturbed else np.zeros(0, dtype=bool)
     share = np.add.reduceat(disturbed_all.astype(np.float64), offsets[:-1]) / counts if len(mats) else np.zeros(0)
@@ -185,9 +199,16 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
 
     owner_set = np.repeat(np.arange(len(mats)), counts)
     coverage: dict[tuple[float, ...], tuple[int, int, np.ndarray]] = {}
+    def that_matter() -> np.ndarray:
+        """The sets judged and those beside one: what is returned is the judged sets' corrections and misfits,
+        which their own fits and those of their neighbours make."""
+        beside = np.concatenate([near_rows[i] for i in np.nonzero(judged)[0].tolist()] + [np.zeros(0, np.intp)])
+        return judged | np.isin(rows, beside)
+
+    matter = that_matter()
     for step in range(ITERATIONS):
         sets = np.nonzero(live)[0]
-        if len(sets) == 0:
+        if not np.any(matter[sets]):  # none that matters is refined further
             break
         # One model image for all the sets: each drawn ellipse once (a copy of a set's own edge, found
         # in another chain, is not drawn again); edges beyond a set's neighbours are beyond a push's reach.
@@ -231,6 +252,7 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
             for i in np.nonzero(live & judged)[0].tolist():
                 if image_misfit(grey, drawn(i)[:, :5], sigma_o) > MAX_MISFIT:
                     live[i] = judged[i] = False
+            matter = that_matter()
     misfit = np.full(len(mats), np.inf)
     if grey is not None:
         for i in np.nonzero(judged & np.all(np.isfinite(ell), axis=1))[0].tolist():
@@ -263,26 +285,45 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
     groups = np.zeros(len(starts), dtype=np.intp) if groups is None else np.asarray(groups)
     out = np.empty((len(starts), 2))
     cache = {} if cache is None else cache
-    for members, (x0, y0, x1, y1) in _clusters(start_px, groups, reach):
+    clusters = _clusters(start_px, groups, reach)
+    if any(max(x1 - x0, y1 - y0) > _MAX_CANVAS_PX for _, (x0, y0, x1, y1) in clusters):
+        return None
+    # Each ellipse's coverage over the part of its own box that a cluster's image may hold (kept by
+    # ellipse, and made again over more where a later model needs more); the image blurred once (it is linear).
+    ux0, uy0 = min(c[1][0] for c in clusters), min(c[1][1] for c in clusters)
+    ux1, uy1 = max(c[1][2] for c in clusters), max(c[1][3] for c in clusters)
+    layers = []
+    for key in map(tuple, ellipses[:, :5].tolist()):
+        half = key[2] + 2.0
+        bx0, by0 = int(math.floor(key[0] - half)), int(math.floor(key[1] - half))
+        size = int(math.ceil(2.0 * half)) + 2
+        nx0, ny0, nx1, ny1 = max(bx0, ux0), max(by0, uy0), min(bx0 + size, ux1), min(by0 + size, uy1)
+        if nx1 <= nx0 or ny1 <= ny0:
+            layers.append((bx0, by0, np.zeros((0, 0), dtype=np.float32)))  # in no cluster's image
+            continue
+        known = cache.get(key)
+        if known is not None:
+            kx0, ky0, layer = known
+            if kx0 <= nx0 and ky0 <= ny0 and kx0 + layer.shape[1] >= nx1 and ky0 + layer.shape[0] >= ny1:
+                layers.append(known)
+                continue
+            nx0, ny0 = min(nx0, kx0), min(ny0, ky0)
+            nx1, ny1 = max(nx1, kx0 + layer.shape[1]), max(ny1, ky0 + layer.shape[0])
+        cache[key] = (nx0, ny0, blurred_coverage(np.array([key]), (nx0, ny0, nx1 - nx0, ny1 - ny0), 0.0)[0])
+        layers.append(cache[key])
+    boxes = np.array([(bx0, by0, bx0 + layer.shape[1], by0 + layer.shape[0]) for bx0, by0, layer in layers],
+                     dtype=np.int64).reshape(-1, 4)
+    darkness = ellipses[:, 5].astype(np.float32)
+    for members, (x0, y0, x1, y1) in clusters:
         w, h = x1 - x0, y1 - y0
-        if max(w, h) > _MAX_CANVAS_PX:
-            return None
         image = np.zeros((h, w), dtype=np.float32)
-        for row in ellipses:
-            key = tuple(float(v) for v in row[:5])
-            if key not in cache:
-                # Each ellipse's coverage over its own box; the image blurred once (it is linear).
-                half = float(row[2]) + 2.0
-                bx0, by0 = int(math.floor(row[0] - half)), int(math.floor(row[1] - half))
-                size = int(math.ceil(2.0 * half)) + 2
-                cache[key] = (bx0, by0, blurred_coverage(row[None, :5], (bx0, by0, size, size), 0.0)[0])
-            bx0, by0, layer = cache[key]
+        overlapping = (boxes[:, 0] < x1) & (boxes[:, 2] > x0) & (boxes[:, 1] < y1) & (boxes[:, 3] > y0)
+        for k in np.nonzero(overlapping)[0].tolist():  # in the rows' order: the sums round alike
+            bx0, by0, layer = layers[k]
             lx0, ly0 = max(bx0, x0), max(by0, y0)
             lx1, ly1 = min(bx0 + layer.shape[1], x1), min(by0 + layer.shape[0], y1)
-            if lx1 <= lx0 or ly1 <= ly0:
-                continue
-            image[ly0 - y0:ly1 - y0, lx0 - x0:lx1 - x0] -= np.float32(row[5]) * layer[ly0 - by0:ly1 - by0,
-                                                                                      lx0 - bx0:lx1 - bx0]
+            image[ly0 - y0:ly1 - y0, lx0 - x0:lx1 - x0] -= darkness[k] * layer[ly0 - by0:ly1 - by0,
+                                                                                lx0 - bx0:lx1 - bx0]
         if optics_sigma > 0:
             kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
             image = cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
@@ -305,9 +346,11 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
 def _clusters(px: np.ndarray, groups: np.ndarray, reach: int) -> list[tuple[np.ndarray, tuple[int, int, int, int]]]:
     """The starts ``px`` (n, 2) int by cluster of their ``groups`` whose boxes (``reach`` px about their starts)
     overlap: per cluster, the starts' indices and the box ``x0, y0, x1, y1`` (exclusive ends)."""
-    ids = np.unique(groups)
-    boxes = [[int(px[groups == g, 0].min()) - reach, int(px[groups == g, 1].min()) - reach,
-              int(px[groups == g, 0].max()) + reach + 1, int(px[groups == g, 1].max()) + reach + 1] for g in ids]
+    order = np.argsort(groups, kind="stable")
+    ids, first = np.unique(groups[order], return_index=True)
+    lo = np.minimum.reduceat(px[order], first, axis=0) - reach
+    hi = np.maximum.reduceat(px[order], first, axis=0) + reach + 1
+    boxes = np.column_stack([lo, hi]).tolist()
     members = [[int(g)] for g in ids]
     merged = True
     while merged:
@@ -323,7 +366,12 @@ def _clusters(px: np.ndarray, groups: np.ndarray, reach: int) -> list[tuple[np.n
                     break
             if merged:
                 break
-    return [(np.nonzero(np.isin(groups, m))[0], (b[0], b[1], b[2], b[3])) for m, b in zip(members, boxes)]
+    cluster_of = np.zeros(int(ids[-1]) + 1, dtype=np.intp)
+    for c, m in enumerate(members):
+        cluster_of[m] = c
+    by_cluster = np.argsort(cluster_of[groups], kind="stable")  # each cluster's starts in ascending order
+    sizes = np.bincount(cluster_of[groups], minlength=len(members))
+    return [(idx, (b[0], b[1], b[2], b[3])) for idx, b in zip(np.split(by_cluster, np.cumsum(sizes)[:-1]), boxes)]
 
 
 def _columns(ellipse: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
@@ -377,37 +425,51 @@ def blurred_coverage(ellipses: np.ndarray, box: tuple[int, int, int, int], optic
 
     Its area coverage of the pixels of ``box`` (``x0, y0, w, h``: the
     pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``), from
-    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples each, blurred by
-    a Gaussian of ``optics_sigma`` px.
+    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples each
+    (:func:`_coverage`), blurred by a Gaussian of ``optics_sigma`` px.
     """
     x0, y0, w, h = box
-    s = (np.arange(SUPERSAMPLING) + 0.5) / SUPERSAMPLING - 0.5
-    sx, sy = (a.ravel() for a in np.meshgrid(s, s))
-    px = (x0 + np.arange(w, dtype=np.float64))[None, :]
-    py = (y0 + np.arange(h, dtype=np.float64))[:, None]
     out = np.empty((len(ellipses), h, w), dtype=np.float32)
     kernel = None
     if optics_sigma > 0:
         kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
+    compiled = _switch.active
     for k, (cx, cy, a, b, theta) in enumerate(ellipses.tolist()):
         c, sn = math.cos(theta), math.sin(theta)
-        xs, ys = px - cx, py - cy
-        u = (xs * c + ys * sn) / a
-        v = (ys * c - xs * sn) / b
-        r = np.sqrt(u * u + v * v)
-        layer = (r <= 1.0).astype(np.float32)
-        # A pixel whose centre is further than its half-diagonal from the boundary is wholly in or out:
-        # the ellipse scaled by r lies at least (r - 1) b from it.
-        edge_y, edge_x = np.nonzero(np.abs(r - 1.0) * b <= _HALF_DIAGONAL)
-        if len(edge_y):
-            qx = (x0 + edge_x)[:, None] + sx[None, :] - cx
-            qy = (y0 + edge_y)[:, None] + sy[None, :] - cy
-            qu = (qx * c + qy * sn) / a
-            qv = (qy * c - qx * sn) / b
-            layer[edge_y, edge_x] = (qu * qu + qv * qv <= 1.0).mean(axis=1)
+        layer = (_coverage(cx, cy, a, b, c, sn, box) if compiled is None else
+                 compiled.coverage(cx, cy, a, b, c, sn, x0, y0, w, h, SUPERSAMPLING, _HALF_DIAGONAL))
         out[k] = layer if kernel is None else cv2.sepFilter2D(layer, cv2.CV_32F, kernel, kernel,
                                                                borderType=cv2.BORDER_REPLICATE)
     return out
+
+
+def _coverage(cx: float, cy: float, a: float, b: float, c: float, sn: float,
+              box: tuple[int, int, int, int]) -> np.ndarray:
+    """(h, w) float32 area coverage of the pixels of ``box`` (``x0, y0, w, h``) by the filled ellipse of centre
+    ``cx, cy``, semi-axes ``a, b`` (px) and major axis along ``(c, sn)``; the reference of the compiled kernel.
+
+    A pixel whose centre is further than :data:`_HALF_DIAGONAL` from the boundary is wholly in or out
+    (the ellipse scaled by ``r`` lies at least ``(r - 1) b`` from it); the others are the share of their
+    :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples inside.
+    """
+    x0, y0, w, h = box
+    s = (np.arange(SUPERSAMPLING) + 0.5) / SUPERSAMPLING - 0.5
+    sx, sy = (q.ravel() for q in np.meshgrid(s, s))
+    px = (x0 + np.arange(w, dtype=np.float64))[None, :]
+    py = (y0 + np.arange(h, dtype=np.float64))[:, None]
+    xs, ys = px - cx, py - cy
+    u = (xs * c + ys * sn) / a
+    v = (ys * c - xs * sn) / b
+    r = np.sqrt(u * u + v * v)
+    layer = (r <= 1.0).astype(np.float32)
+    edge_y, edge_x = np.nonzero(np.abs(r - 1.0) * b <= _HALF_DIAGONAL)
+    if len(edge_y):
+        qx = (x0 + edge_x)[:, None] + sx[None, :] - cx
+        qy = (y0 + edge_y)[:, None] + sy[None, :] - cy
+        qu = (qx * c + qy * sn) / a
+        qv = (qy * c - qx * sn) / b
+        layer[edge_y, edge_x] = (qu * qu + qv * qv <= 1.0).mean(axis=1)
+    return layer
 
 
 def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float) -> float:
@@ -500,9 +562,12 @@ def push_reach(var: float, push: float = MAX_UNMODELLED_PUSH_PX) -> float:
 def _distinct_rows(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """The distinct ``rows`` of ``table``, each edge once: a row that is a copy of one before it (centres and
     semi-axes within :data:`_SAME_EDGE_PX` in sum, same darkness) is left out."""
+    unique = np.array(list(dict.fromkeys(rows.tolist())), dtype=np.intp)
+    rows_of = table[unique]
+    copy = ((np.abs(rows_of[:, None, :4] - rows_of[None, :, :4]).sum(axis=2) < _SAME_EDGE_PX)
+            & (rows_of[:, None, 5] == rows_of[None, :, 5]))
     kept: list[int] = []
-    for r in dict.fromkeys(rows.tolist()):
-        if not any(np.abs(table[r, :4] - table[k, :4]).sum() < _SAME_EDGE_PX and table[r, 5] == table[k, 5]
-                   for k in kept):
-            kept.append(r)
-    return np.array(kept, dtype=np.intp)
+    for n in range(len(unique)):
+        if not copy[n, kept].any():
+            kept.append(n)
+    return unique[kept]
