@@ -443,8 +443,10 @@ _PROFILE_T = np.arange(-4.0, 4.0 + 1e-9, 0.5)
 _CLIP_NEAR_PX = 3.0
 # Grey levels below / above which a sample is taken to be clipped (8-bit: 0 and 255).
 _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
-# Edgels (of the unclipped ones, strongest half) whose profiles give the image's blur scale, at most.
-_SCALE_SAMPLES = 128
+# Edgels (of the unclipped ones, strongest half) whose profiles give the image's blur scale, at most: a
+# first sample, and a larger one where too few of the first are clean steps (a busy frame, whose
+# profiles mostly reach a second edge or texture).
+_SCALE_SAMPLES = (128, 1024)
 # A profile's plateau ends where it strays this many noise stds (plus 2 grey levels) from its extreme.
 _PLATEAU_NOISE = 3.0
 # Largest RMS residual of a profile, as a share of its step, that counts as a clean step for the blur scale.
@@ -597,20 +599,25 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
 
     ``unclipped``: indices of edgels with no saturated pixel near; the
     stronger half of them (by gradient ``magnitude``) is thinned evenly to
-    at most ``_SCALE_SAMPLES``, fitted with ``s`` free, and those whose fit
-    leaves an RMS residual under ``_STEP_RMS`` of the step are counted.
+    at most the first of ``_SCALE_SAMPLES``, fitted with ``s`` free, and
+    those whose fit leaves an RMS residual under ``_STEP_RMS`` of the step
+    are counted; when fewer than ``_MIN_SCALE_EDGELS`` are, the next, larger
+    sample is fitted instead.
     """
     if len(unclipped) < 2 * _MIN_SCALE_EDGELS:
         return None
     strong = unclipped[magnitude[unclipped] >= np.median(magnitude[unclipped])]
-    strong = strong[:: max(1, len(strong) // _SCALE_SAMPLES)]
-    profiles, _ = _profiles(grey, pixels[strong], normals[strong])
-    fit = _fit_steps(profiles, np.ones(profiles.shape, dtype=bool), np.zeros(len(profiles)), 1.0, free_scale=True)
-    # Only profiles that are a clean step (a line, a corner or a second edge within reach is not).
-    scales = fit.scale[fit.ok & (fit.rms <= _STEP_RMS * fit.amplitude)]
-    if len(scales) < _MIN_SCALE_EDGELS:
-        return None
-    return float(np.median(scales))
+    for most in _SCALE_SAMPLES:
+        picked = strong[:: max(1, len(strong) // most)]
+        profiles, _ = _profiles(grey, pixels[picked], normals[picked])
+        fit = _fit_steps(profiles, np.ones(profiles.shape, dtype=bool), np.zeros(len(profiles)), 1.0, free_scale=True)
+        # Only profiles that are a clean step (a line, a corner or a second edge within reach is not).
+        scales = fit.scale[fit.ok & (fit.rms <= _STEP_RMS * fit.amplitude)]
+        if len(scales) >= _MIN_SCALE_EDGELS:
+            return float(np.median(scales))
+        if len(picked) == len(strong):
+            break
+    return None
 
 
 def _fit_steps(profiles: np.ndarray, valid: np.ndarray, offset: np.ndarray, scale: float, free_scale: bool,

@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix
+from invariant_recognition.detection import edges
+from invariant_recognition.detection.detector import detect_conics
 from invariant_recognition.detection.edges import (
     INDEX_MAP_PAD,
     EdgeParams,
@@ -25,6 +27,8 @@ from invariant_recognition.detection.edges import (
     to_grey_levels,
 )
 from invariant_recognition.errors import InputError
+from invariant_recognition.recognition.verification import conic_distance_px
+from invariant_recognition.render.scene_classes import SCENE_INTRINSICS, scene_class
 
 from _drawn_ellipses import conic_distances, draw_filled_ellipses
 
@@ -298,3 +302,24 @@ def test_a_step_clipped_near_its_foot_is_unreliable_and_one_clipped_near_its_mid
 
 def test_edgels_without_clipped_pixels_are_all_reliable() -> None:
     assert detect_edges(draw_filled_ellipses((480, 640), ELLIPSES[:1], noise=2.0)).reliable is None
+
+
+@pytest.mark.slow
+def test_the_blur_of_a_busy_frame_is_measured_on_a_larger_sample_and_its_clipped_label_placed(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Frame 1 of the lighting class, seed 9: pair_13 (b = 15.6 px) lies inside a highlight that clips its
+    card at 255 grey levels all round, over clutter whose strong edges mostly reach a second edge within
+    a profile, so that the first sample of unclipped edgels holds fewer clean steps than the blur scale
+    needs.  The larger sample measures it and the clipped outlines are placed by the step fit: both fitted
+    ellipses within 0.25 px (RMS distance of the true ellipse's points) of the renderer's; with the first
+    sample alone the clipped edgels keep their parabolic positions and the fits are 0.35 px off or more."""
+    frame = scene_class("lighting").render(9, 1)
+    truths = frame.truth.card("pair_13").conics
+
+    def errors() -> list[float]:
+        conics = detect_conics(frame.image, SCENE_INTRINSICS).exact
+        return [min(conic_distance_px(t.image_conic, c.matrix, t.ellipse) for c in conics) for t in truths]
+
+    assert max(errors()) <= 0.25
+    monkeypatch.setattr(edges, "_SCALE_SAMPLES", edges._SCALE_SAMPLES[:1])
+    assert min(errors()) >= 0.35
