@@ -16,6 +16,7 @@ from .builder import Builder
 from .chains import fit_chains
 from .params import DetectorParams
 from .records import ConicDetections, empty_detections
+from .chords import drop_chords
 from .straight_ends import trim_straight_ends
 
 __all__ = ["detect_conics"]
@@ -68,6 +69,8 @@ def detect_conics(
     fit_chains(edgels, chains, positions, params, builder, measured=not distorted, image=image)
     if params.trim_straight_ends:
         trim_straight_ends(builder, params)
+    if params.drop_chords:
+        drop_chords(builder, params)
     if params.merge_duplicates:
         builder.merge_duplicates(params.fit)
     builder.verify_arcs(edgels.normals, measured, params)

@@ -108,6 +108,12 @@ class DetectorParams:
     of it), or a piece of what is left between the turns where the chain
     leaves the arc the other way, when that piece lies near another exact
     ellipse (see :func:`.straight_ends.trim_straight_ends`).
+
+    ``drop_chords``: refit curves whose fit leaves tenths of a px of RMS
+    without the edgels that lie off the conic of the rest, when those are
+    a shallow chord inside it (the edge of a nearer card cutting an outline
+    near its rim, which the chain follows without a corner), and take the
+    refit when it is exact (see :func:`.chords.drop_chords`).
     """
 
     edges: EdgeParams = field(default_factory=EdgeParams)
@@ -126,6 +132,7 @@ class DetectorParams:
     min_normal_agreement: float = 0.85
     group_arcs: bool = True
     trim_straight_ends: bool = True
+    drop_chords: bool = True
 
     def __post_init__(self) -> None:
         if self.min_side < 3:
