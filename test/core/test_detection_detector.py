@@ -604,6 +604,24 @@ def test_a_piece_cut_at_reverse_turns_is_within_reach_only_of_an_ellipse_close_f
     assert within_reach(np.array([[100.0, 100.0, np.nan, np.nan, np.nan]]), near).tolist() == [False]
 
 
+def test_within_reach_leaves_out_the_excluded_ellipses_of_each_piece() -> None:
+    """``exclude[i, j]``: ``found[j]`` does not count for ``pieces[i]`` (as if it were left out of ``found``)."""
+    rng = np.random.default_rng(3)
+    pieces = np.column_stack([rng.uniform(0, 1500, (40, 2)), rng.uniform(5, 30, 40), rng.uniform(2, 5, 40),
+                              rng.uniform(0, 3, 40)])
+    found = np.vstack([pieces[:20], np.column_stack([rng.uniform(0, 1500, (20, 2)), rng.uniform(5, 30, 20),
+                                                     rng.uniform(-1, 5, 20), rng.uniform(0, 3, 20)])])
+    found[25] = np.nan  # not an ellipse
+    exclude = rng.random((40, 40)) < 0.3
+    got = within_reach(pieces, found, exclude=exclude)
+    want = [bool(within_reach(pieces[i][None], found[~exclude[i]])[0]) for i in range(40)]
+    assert got.tolist() == want and 0 < sum(want) < 40
+    # Each piece's own row left out: only the others count.
+    itself = np.eye(40, dtype=bool)[:, :40]
+    alone = within_reach(pieces, found, exclude=itself)
+    assert alone.tolist() == [bool(within_reach(pieces[i][None], np.delete(found, i, axis=0))[0]) for i in range(40)]
+
+
 def test_ellipse_on_a_clipped_white_background_is_found_from_its_relocated_edgels() -> None:
     """Frame 23 of the lighting class, seed 3: pair_05's second ellipse (b = 10.5 px) lies on a
     background clipped at 255 grey levels all round, so every edgel of its outline is relocated by the

@@ -171,10 +171,14 @@ def _inside_run(points: np.ndarray, residuals: np.ndarray, rms: float) -> bool:
         return False
     start = int(np.argmin(inside))  # a point outside: no run wraps past it
     r = np.roll(residuals, -start)
-    runs = np.split(np.arange(len(r)), np.nonzero(np.diff((r < 0).astype(np.int8)))[0] + 1)
+    bounds = np.concatenate([[0], np.nonzero(np.diff((r < 0).astype(np.int8)))[0] + 1, [len(r)]])
+    runs = [(a, b) for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist())
+            if b - a >= _MIN_CHORD and r[a] < 0 and float(np.mean(r[a:b])) < -rms]
+    if not runs:
+        return False
     pts = np.roll(points, -start, axis=0)
-    return any(len(run) >= _MIN_CHORD and r[run[0]] < 0 and float(np.mean(r[run])) < -rms
-               and line_rms_many(pts[run], np.array([0, len(run)]))[0] <= _CHORD_STRAIGHT_PX for run in runs)
+    offsets = np.concatenate([[0], np.cumsum([b - a for a, b in runs])]).astype(np.int64)
+    return bool(np.any(line_rms_many(np.concatenate([pts[a:b] for a, b in runs]), offsets) <= _CHORD_STRAIGHT_PX))
 
 
 def _is_chord(points: np.ndarray, dropped: np.ndarray) -> bool:
@@ -202,6 +206,10 @@ def drop_chords(builder: Builder, params: DetectorParams) -> None:
         if len(curve) < 2 * min_len or e.curve_id in seen:
             continue
         seen.add(e.curve_id)
+        # An exact conic's RMS is that of the fit the detector made (without the edgels a narrow band
+        # pushes, say): one outside the range needs no fit of its own.
+        if e.kind == "exact" and not _MIN_RMS_PX < e.fits.rms[e.row] <= _MAX_RMS_PX:
+            continue
         cands.append((e, curve))
     if not cands:
         return
@@ -209,15 +217,14 @@ def drop_chords(builder: Builder, params: DetectorParams) -> None:
     flat = np.concatenate([c for _, c in cands])
     own = fit_conics(pos.take(flat, axis=0), offsets, params.fit, covariance=False, screen=False)
     ellipses = builder.ellipses(own, np.arange(len(cands)))
-    # An exact conic's own fit is the one the detector made (without the edgels a narrow band pushes, say).
     rms = np.array([e.fits.rms[e.row] if e.kind == "exact" else own.rms[n] for n, (e, _) in enumerate(cands)])
     todo = np.nonzero((rms > _MIN_RMS_PX) & (rms <= _MAX_RMS_PX)
                       & (ellipses[:, 3] >= params.fit.thin_minor_axis))[0]  # thin ellipses: see .needles
     if len(todo):
         # A nearer card cuts one conic of a label, whose other conics lie near it for their size.
         others = np.array([e.ellipse for e in builder.fits if e.kind == "exact"]).reshape(-1, 5)
-        todo = todo[[bool(within_reach(ellipses[n][None], others[np.any(others != cands[n][0].ellipse, axis=1)])[0])
-                     for n in todo.tolist()]]
+        itself = np.all(others[None] == np.array([cands[n][0].ellipse for n in todo.tolist()])[:, None], axis=2)
+        todo = todo[within_reach(ellipses[todo], others, exclude=itself)]
     points = [pos.take(cands[n][1], axis=0) for n in todo.tolist()]
     inside = [_inside_run(pts, geometric_distances(own.matrices[n], pts), float(rms[n]))
               for n, pts in zip(todo.tolist(), points)]

@@ -188,23 +188,27 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     builder.add_many([sets[r] for r in ok.tolist()], fits, ok, "exact")
 
 
-def within_reach(pieces: np.ndarray, found: np.ndarray) -> np.ndarray:
+def within_reach(pieces: np.ndarray, found: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
     """(k,) whether an ellipse of ``found`` lies within ``_REVERSE_CUT_REACH`` of each ellipse of ``pieces``.
 
     ``pieces``, ``found``: (k, 5) and (m, 5) rows ``cx, cy, a, b, theta`` (px; a row with ``b <= 0``
     or NaN, not an ellipse, is never within reach).  Reach: the centres' distance over the sum of the
     two semi-major axes, the found ellipse's counted at most as long as the piece's own.
+    ``exclude``: (k, m) bool, the found ellipses not to count for each piece (itself, say).
     """
     pieces = np.asarray(pieces, dtype=np.float64).reshape(-1, 5)
     found = np.asarray(found, dtype=np.float64).reshape(-1, 5)
-    found = found[found[:, 3] > 0]
+    usable = found[:, 3] > 0
+    found = found[usable]
     if len(found) == 0:
         return np.zeros(len(pieces), dtype=bool)
     gap = np.hypot(pieces[:, None, 0] - found[None, :, 0], pieces[:, None, 1] - found[None, :, 1])
     own = pieces[:, None, 2]
     with np.errstate(invalid="ignore"):
         near = gap <= _REVERSE_CUT_REACH * (own + np.minimum(found[None, :, 2], own))
-        return near.any(axis=1) & (pieces[:, 3] > 0)
+    if exclude is not None:
+        near &= ~np.asarray(exclude, dtype=bool).reshape(len(pieces), -1)[:, usable]
+    return near.any(axis=1) & (pieces[:, 3] > 0)
 
 
 def _reverse_turn_pieces(curve: np.ndarray, pos: np.ndarray, span: int) -> list[np.ndarray]:
