@@ -12,7 +12,8 @@ conics refined on the image (:class:`.refined_conics.ObjectConics`; two
 near each other, :func:`ellipses_near`, with levels that vary along their
 edges, :meth:`.refined_conics.ObjectConics.near_matrices`).  Circles on parallel faces (a
 glass's rim and its liquid, §V-B 2) take the one solution whose normals are
-most nearly parallel (:func:`.euclidean.parallel_circles`).  The object
+most nearly parallel on the conics as fitted, measured with the same normals
+on the refined conics (:func:`.euclidean.parallel_circles`).  The object
 frame comes from the two normals and the centre vector
 (:func:`.frames.pose_from_directions`); an object whose two circles are
 alike is found either way round.
@@ -228,13 +229,13 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 else:
                     c1, c2 = measured.matrices((first, second))
                     refined = measured.all_refined((first, second))
+                # The full measurement of the chosen reading: the solution with the same two normals.
+                normals = cheap[chosen].normals
                 full = _circle_solutions(c1, c2, K, r1, r2, model.parallel, (covs[first], covs[second]),
                                          0.0 if refined else params.blur_bias_sigma_px,
-                                         params.fit_bias_px if near else 0.0)
+                                         params.fit_bias_px if near else 0.0, normals)
             except GeometryError:
                 continue
-            # The full measurement of the chosen reading: the solution with the same two normals.
-            normals = cheap[chosen].normals
             meas = max(full, key=lambda m: abs(float(m.normals[0] @ normals[0])) + abs(float(m.normals[1] @ normals[1])))
             if not informative(meas.values, model.values, spec.tolerances, params.max_sigma_ratio):
                 continue
@@ -258,12 +259,14 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
 
 def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,
                       covariances: tuple[np.ndarray | None, np.ndarray | None],
-                      blur_sigma_px: float, fit_bias_px: float) -> tuple[EuclideanMeasurement, ...]:
-    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone
-    (with each conic's own bias ``fit_bias_px`` in its sigmas: :attr:`.acceptance.ObjectParams.fit_bias_px`)."""
+                      blur_sigma_px: float, fit_bias_px: float,
+                      normals: np.ndarray) -> tuple[EuclideanMeasurement, ...]:
+    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone:
+    the one nearest the chosen ``normals`` (:func:`.euclidean.parallel_circles`), with each conic's own bias
+    ``fit_bias_px`` in its sigmas (:attr:`.acceptance.ObjectParams.fit_bias_px`)."""
     if parallel:
         return (parallel_circles(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px,
-                                 fit_bias_px=fit_bias_px),)
+                                 fit_bias_px=fit_bias_px, normals=normals),)
     return circle_pair_solutions(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px)
 
 

@@ -283,10 +283,17 @@ def parallel_circles(
     sensitivities: bool = True,
     blur_sigma_px: float = 0.0,
     fit_bias_px: float = 0.0,
+    normals: np.ndarray | None = None,
 ) -> EuclideanMeasurement:
     """Two circles on parallel planes (§V-B 2, Table IX): the solution whose normals are nearest parallel.
 
-    Arguments as for :func:`circle_pair_solutions`.  Values: ``separation``
+    Arguments as for :func:`circle_pair_solutions`.  ``normals``: (2, 3)
+    unit normals of a solution chosen on other conics of the same view (the
+    closed form on the conics as fitted, checked against a model); the
+    solution measured is then the one whose normals are nearest those.  In a
+    view along the glass's axis both circles' two solutions lie close
+    together, two of the four combinations are nearly parallel, and the one
+    nearest parallel on slightly different conics can be the other.  Values: ``separation``
     (the distance between the planes along their mean normal, in the unit
     of the radii), ``separation_ratio`` (``separation / radius1``),
     ``angle_deg`` (the residual non-parallelism of the chosen solution),
@@ -298,9 +305,14 @@ def parallel_circles(
     k, sides, r1 = _circle_sides(conic1, conic2, K, radius1, radius2, covariances)
     planes = [side.planes or side.solve(side.conics, k) for side in sides]
     choices = [(i, j) for i in (0, 1) for j in (0, 1)]
-    angles = [face_pair_invariants(planes[0][i].normal, planes[0][i].centre, planes[1][j].normal,
-                                   planes[1][j].centre).values["angle_deg"] for i, j in choices]
-    choice = choices[int(np.argmin(angles))]
+    if normals is None:
+        angles = [face_pair_invariants(planes[0][i].normal, planes[0][i].centre, planes[1][j].normal,
+                                       planes[1][j].centre).values["angle_deg"] for i, j in choices]
+        choice = choices[int(np.argmin(angles))]
+    else:
+        given = np.asarray(normals, dtype=float).reshape(2, 3)
+        choice = max(choices, key=lambda c: abs(float(planes[0][c[0]].normal @ given[0]))
+                     + abs(float(planes[1][c[1]].normal @ given[1])))
     return _measure(sides, k, [choice], r1, True, None, sensitivities, _blur(blur_sigma_px),
                     _blur(fit_bias_px, "fit_bias_px"))[0]
 

@@ -158,6 +158,26 @@ def test_parallel_circles_give_the_exact_separation_on_exact_conics(separation: 
     assert "parallel" in found.degenerate["theta_u_deg"]
 
 
+@pytest.mark.parametrize(("separation", "seed"), [(38.0, 6), (84.0, 7)])
+def test_parallel_circles_measure_the_solution_nearest_the_given_normals(separation: float, seed: int) -> None:
+    cards = _face_cards(_view(_parallel_discs(separation), seed))
+    truth = _truth_of(cards, 32.0, parallel=True)
+    rim, liquid = cards[0].conics[0].image_conic, cards[1].conics[0].image_conic
+    solutions = circle_pair_solutions(rim, liquid, K, 32.0, 30.0)
+    right = min(solutions, key=lambda m: m.values["angle_deg"].value)  # exact conics: the true pair is parallel
+    _assert_values(right, truth, 1e-6, 1e-6)
+    for chosen in solutions:
+        found = parallel_circles(rim, liquid, K, 32.0, 30.0, normals=chosen.normals)
+        assert found.choice == chosen.choice  # the measured combination is the one given, not re-chosen
+        np.testing.assert_allclose(np.abs(np.sum(found.normals * chosen.normals, axis=1)), 1.0, atol=1e-9)
+        if chosen is right:
+            assert found.values["separation"].value == pytest.approx(separation, rel=1e-6)
+        else:  # another combination: its normals are not parallel, or its centre vector leaves the axis
+            off = max(found.values["angle_deg"].value, found.values["theta_n1_deg"].value)
+            assert off > 1.0
+    assert parallel_circles(rim, liquid, K, 32.0, 30.0).choice == right.choice  # default: the nearest parallel
+
+
 def test_concentric_circles_of_a_ring_have_coincident_centres_and_no_separation() -> None:
     ring = _face_cards(_view(catalogue_item("circles_90"), 8))[0]  # a ring: circles of 24 and 16 mm, one plane
     outer, inner = (c.image_conic for c in ring.conics)
