@@ -35,7 +35,7 @@ from ..recognition.recognizer import Detection, ModelSource
 from .acceptance import CHOICE_NAMES, CIRCLE_CONIC_KINDS, ObjectDetection, ObjectParams, informative, within_tolerance
 from .euclidean import EuclideanMeasurement, Measured, choose_solution, circle_pair_solutions, parallel_circles
 from .frames import pose_from_directions
-from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
+from .geometry import COINCIDENT_TOLERANCE, FacePairInvariants, face_pair_invariants
 from .model_file import ObjectSpec
 from .refined_conics import ObjectConics
 
@@ -224,13 +224,16 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 # Ellipses whose edges act on each other (a glass's rim and liquid): between them the image is
                 # not the two grey levels of one edge; they are refined with levels that vary along the edge.
                 near = ellipses_near(measured.fitted[first], measured.fitted[second])
+                normals = cheap[chosen].normals
+                if not near and not _agrees_as_fitted(spec, model, measured, (first, second), covs, K, r1, r2,
+                                                      normals, params):
+                    continue
                 if near:
                     (c1, c2), refined = measured.near_matrices((first, second))
                 else:
                     c1, c2 = measured.matrices((first, second))
                     refined = measured.all_refined((first, second))
                 # The full measurement of the chosen reading: the solution with the same two normals.
-                normals = cheap[chosen].normals
                 full = _circle_solutions(c1, c2, K, r1, r2, model.parallel, (covs[first], covs[second]),
                                          0.0 if refined else params.blur_bias_sigma_px,
                                          params.fit_bias_px if near else 0.0, normals)
@@ -255,6 +258,21 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
         pose=pose_from_directions(spec, (f1, f2), np.asarray(meas.normals, dtype=float).reshape(2, 3), centres),
         invariants=dict(meas.values), degenerate=dict(meas.degenerate), solutions=count, model_faces=(f1, f2),
         face_centres=centres)
+
+
+def _agrees_as_fitted(spec: ObjectSpec, model: FacePairInvariants, measured: ObjectConics, pair: tuple[int, int],
+                      covs: list[np.ndarray | None], K: np.ndarray, r1: float, r2: float, normals: np.ndarray,
+                      params: ObjectParams) -> bool:
+    """Whether the chosen reading of ``pair``, measured from the conics as fitted (their sigmas with the
+    camera blur the fit does not correct, :attr:`.acceptance.ObjectParams.blur_bias_sigma_px`), holds every
+    invariant to its tolerance: the reading a refined one corrects within that blur.  A pair that does not
+    is no view of the model and its conics are not refined on the image (a frame's clutter gives many such
+    pairs that the closed-form choice admits)."""
+    first, second = pair
+    full = _circle_solutions(measured.fitted[first], measured.fitted[second], K, r1, r2, model.parallel,
+                             (covs[first], covs[second]), params.blur_bias_sigma_px, 0.0, normals)
+    meas = max(full, key=lambda m: abs(float(m.normals[0] @ normals[0])) + abs(float(m.normals[1] @ normals[1])))
+    return within_tolerance(meas.values, model.values, spec.tolerances, params.sigma_scale) is not None
 
 
 def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,

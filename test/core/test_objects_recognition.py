@@ -391,3 +391,54 @@ def test_a_glass_sigmas_include_each_conics_own_fit_bias_and_the_coplanar_discs_
                 assert b.invariants[invariant].sigma > a.invariants[invariant].sigma, invariant
             else:
                 assert b.invariants[invariant].sigma == a.invariants[invariant].sigma, invariant
+
+
+def _counting_refinements(monkeypatch) -> list[int]:
+    """Patches the objects stage's photometric refinements to count the ellipses they are asked for."""
+    from invariant_recognition.objects import refined_conics
+
+    asked = [0]
+
+    def counted(refine):
+        def run(image, targets, *args, **kwargs):
+            asked[0] += len(targets)
+            return refine(image, targets, *args, **kwargs)
+        return run
+
+    monkeypatch.setattr(refined_conics, "refine_ellipses", counted(refined_conics.refine_ellipses))
+    monkeypatch.setattr(refined_conics, "refine_over_clutter", counted(refined_conics.refine_over_clutter))
+    return asked
+
+
+def test_circle_pairs_that_do_not_hold_as_fitted_are_not_refined(object_models, monkeypatch) -> None:
+    # circles_eq_45 over the objects bench's clutter (its camera, f = 600 px; a table view and a random one): pairs
+    # of clutter ellipses that the closed-form choice admits are measured once as fitted and, not holding the
+    # model, never refined; the object found is the same as when every admitted pair is refined, and measured
+    # within the tolerances against the renderer's truth.
+    from invariant_recognition.objects import circle_objects
+    from invariant_recognition.render.background import ClutterBackground
+    from invariant_recognition.render.object_views import random_object_view
+    from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
+
+    asked = _counting_refinements(monkeypatch)
+    gate = circle_objects._agrees_as_fitted
+    item = catalogue_item("circles_eq_45")
+    views = [table_views(SCENE_INTRINSICS, item)[0],
+             random_object_view(np.random.default_rng([1, 101]), SCENE_INTRINSICS, item, distance_m=(0.4, 0.8))]
+    for k, pose in zip((0, 2), views):
+        frame = render_frame(SCENE_INTRINSICS, [Placement(item, pose)], SETTINGS,
+                             ClutterBackground(seed=1 * 100003 + 101 * 1000 + k), seed=k, index=k)
+        counts, found = {}, {}
+        for mode in ("gated", "all"):
+            monkeypatch.setattr(circle_objects, "_agrees_as_fitted", gate if mode == "gated" else lambda *a: True)
+            asked[0] = 0
+            result = process_frame(frame.image, SCENE_INTRINSICS, object_models)
+            counts[mode] = asked[0]
+            found[mode] = [(o.label, {n: m.value for n, m in o.invariants.items()}) for o in result.objects]
+        assert counts["gated"] < counts["all"], k
+        assert found["gated"] == found["all"], k
+        (label, values), = found["gated"]
+        invariants = frame.truth.objects[0].invariants
+        assert label == "circles_eq_45"
+        assert values["angle_deg"] == pytest.approx(invariants["angle_deg"], abs=ANGLE_TOLERANCE_DEG)
+        assert values["d_c"] == pytest.approx(invariants["d_c_mm"], rel=LENGTH_TOLERANCE)
