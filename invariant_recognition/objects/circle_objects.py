@@ -206,7 +206,9 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
     faces); that reading, measured with the conics' covariances
     (:mod:`.euclidean`), must be informative (:func:`informative`) and hold
     every invariant to its tolerance (:func:`within_tolerance`); the first
-    way round that passes is the face pair's reading.
+    way round that passes is the face pair's reading.  Where the conics are
+    refined on the image, a reading of two ellipses apart from each other
+    is refined only if it holds the model as fitted (:func:`_agrees_as_fitted`).
     """
     pairs = spec.pair_invariants()
     choice_tolerances = {name: float(spec.tolerances[name]) for name in CHOICE_NAMES if name in spec.tolerances}
@@ -225,8 +227,10 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 # not the two grey levels of one edge; they are refined with levels that vary along the edge.
                 near = ellipses_near(measured.fitted[first], measured.fitted[second])
                 normals = cheap[chosen].normals
-                if not near and not _agrees_as_fitted(spec, model, measured, (first, second), covs, K, r1, r2,
-                                                      normals, params):
+                # A pair that does not hold the model as fitted is not refined (clutter gives many such pairs).
+                gated = measured.refines and not near
+                if gated and not _agrees_as_fitted(spec, model, measured, (first, second), covs, K, r1, r2, normals,
+                                                   params):
                     continue
                 if near:
                     (c1, c2), refined = measured.near_matrices((first, second))

@@ -71,6 +71,11 @@ class ObjectConics:
         return self._mats
 
     @property
+    def refines(self) -> bool:
+        """Whether the conics are refined on an image (False: every conic is measured as fitted)."""
+        return self._image is not None
+
+    @property
     def refined_count(self) -> int:
         """Conics refined so far (those that kept their fitted matrix not counted)."""
         return sum(1 for k, m in self._refined.items() if m is not self._mats[k])

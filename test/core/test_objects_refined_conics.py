@@ -53,7 +53,9 @@ def test_the_conics_an_object_uses_are_refined_to_the_exact_ones() -> None:
     assert len(index) == 4  # the two labels' ellipses
     plain = ObjectConics(mats, None, INTRINSICS, RefineParams())
     assert all(m is mats[k] for m, k in zip(plain.matrices(index), index)) and not plain.all_refined(index)
+    assert not plain.refines
     conics = ObjectConics(mats, frame.image, INTRINSICS, RefineParams())
+    assert conics.refines
     refined = conics.matrices(index)
     assert conics.all_refined(index) and conics.refined_count == 4
     for k, mat in zip(index, refined):
