@@ -39,11 +39,14 @@ from .geometry import COINCIDENT_TOLERANCE, FacePairInvariants, face_pair_invari
 from .model_file import ObjectSpec
 from .refined_conics import ObjectConics
 
-__all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "ellipses_near"]
+__all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "AS_FITTED_SLACK", "ellipses_near"]
 
 #: Two ellipses closer than this (px) act on each other's fits: the detector's reach for an opposite edge
 #: (``DetectorParams``: edges that near mix their gradients under blur, and it leaves such edgels out).
 NEAR_EDGES_PX = 8.0
+#: A circle pair measured as fitted is refined on the image when it holds every invariant within this many
+#: times its allowed deviation (:func:`_agrees_as_fitted`): a fitted conic's error can pass its blur sigma.
+AS_FITTED_SLACK = 2.0
 #: Points of each ellipse compared with the other (:func:`ellipses_near`).
 _NEAR_SAMPLES = 64
 
@@ -269,14 +272,15 @@ def _agrees_as_fitted(spec: ObjectSpec, model: FacePairInvariants, measured: Obj
                       params: ObjectParams) -> bool:
     """Whether the chosen reading of ``pair``, measured from the conics as fitted (their sigmas with the
     camera blur the fit does not correct, :attr:`.acceptance.ObjectParams.blur_bias_sigma_px`), holds every
-    invariant to its tolerance: the reading a refined one corrects within that blur.  A pair that does not
-    is no view of the model and its conics are not refined on the image (a frame's clutter gives many such
-    pairs that the closed-form choice admits)."""
+    invariant within :data:`AS_FITTED_SLACK` times its allowed deviation.  A pair that does not is no view
+    of the model, and its conics are not refined on the image (a frame's clutter gives many such pairs that
+    the closed-form choice admits); the refined reading of one that does is held to the allowed deviation."""
     first, second = pair
     full = _circle_solutions(measured.fitted[first], measured.fitted[second], K, r1, r2, model.parallel,
                              (covs[first], covs[second]), params.blur_bias_sigma_px, 0.0, normals)
     meas = max(full, key=lambda m: abs(float(m.normals[0] @ normals[0])) + abs(float(m.normals[1] @ normals[1])))
-    return within_tolerance(meas.values, model.values, spec.tolerances, params.sigma_scale) is not None
+    wide = {name: AS_FITTED_SLACK * float(tolerance) for name, tolerance in spec.tolerances.items()}
+    return within_tolerance(meas.values, model.values, wide, AS_FITTED_SLACK * params.sigma_scale) is not None
 
 
 def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,
