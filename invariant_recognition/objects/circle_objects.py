@@ -12,7 +12,8 @@ conics refined on the image (:class:`.refined_conics.ObjectConics`; two
 near each other, :func:`ellipses_near`, with levels that vary along their
 edges, :meth:`.refined_conics.ObjectConics.near_matrices`).  Circles on parallel faces (a
 glass's rim and its liquid, §V-B 2) take the one solution whose normals are
-most nearly parallel (:func:`.euclidean.parallel_circles`).  The object
+most nearly parallel on the conics as fitted, measured with the same normals
+on the refined conics (:func:`.euclidean.parallel_circles`).  The object
 frame comes from the two normals and the centre vector
 (:func:`.frames.pose_from_directions`); an object whose two circles are
 alike is found either way round.
@@ -34,15 +35,18 @@ from ..recognition.recognizer import Detection, ModelSource
 from .acceptance import CHOICE_NAMES, CIRCLE_CONIC_KINDS, ObjectDetection, ObjectParams, informative, within_tolerance
 from .euclidean import EuclideanMeasurement, Measured, choose_solution, circle_pair_solutions, parallel_circles
 from .frames import pose_from_directions
-from .geometry import COINCIDENT_TOLERANCE, face_pair_invariants
+from .geometry import COINCIDENT_TOLERANCE, FacePairInvariants, face_pair_invariants
 from .model_file import ObjectSpec
 from .refined_conics import ObjectConics
 
-__all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "ellipses_near"]
+__all__ = ["UnitCircle", "unit_circles", "circle_objects", "NEAR_EDGES_PX", "AS_FITTED_SLACK", "ellipses_near"]
 
 #: Two ellipses closer than this (px) act on each other's fits: the detector's reach for an opposite edge
 #: (``DetectorParams``: edges that near mix their gradients under blur, and it leaves such edgels out).
 NEAR_EDGES_PX = 8.0
+#: A circle pair measured as fitted is refined on the image when it holds every invariant within this many
+#: times its allowed deviation (:func:`_agrees_as_fitted`): a fitted conic's error can pass its blur sigma.
+AS_FITTED_SLACK = 2.0
 #: Points of each ellipse compared with the other (:func:`ellipses_near`).
 _NEAR_SAMPLES = 64
 
@@ -205,7 +209,9 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
     faces); that reading, measured with the conics' covariances
     (:mod:`.euclidean`), must be informative (:func:`informative`) and hold
     every invariant to its tolerance (:func:`within_tolerance`); the first
-    way round that passes is the face pair's reading.
+    way round that passes is the face pair's reading.  Where the conics are
+    refined on the image, a reading of two ellipses apart from each other
+    is refined only if it holds the model as fitted (:func:`_agrees_as_fitted`).
     """
     pairs = spec.pair_invariants()
     choice_tolerances = {name: float(spec.tolerances[name]) for name in CHOICE_NAMES if name in spec.tolerances}
@@ -223,18 +229,23 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
                 # Ellipses whose edges act on each other (a glass's rim and liquid): between them the image is
                 # not the two grey levels of one edge; they are refined with levels that vary along the edge.
                 near = ellipses_near(measured.fitted[first], measured.fitted[second])
+                normals = cheap[chosen].normals
+                # A pair that does not hold the model as fitted is not refined (clutter gives many such pairs).
+                gated = measured.refines and not near
+                if gated and not _agrees_as_fitted(spec, model, measured, (first, second), covs, K, r1, r2, normals,
+                                                   params):
+                    continue
                 if near:
                     (c1, c2), refined = measured.near_matrices((first, second))
                 else:
                     c1, c2 = measured.matrices((first, second))
                     refined = measured.all_refined((first, second))
+                # The full measurement of the chosen reading: the solution with the same two normals.
                 full = _circle_solutions(c1, c2, K, r1, r2, model.parallel, (covs[first], covs[second]),
                                          0.0 if refined else params.blur_bias_sigma_px,
-                                         params.fit_bias_px if near else 0.0)
+                                         params.fit_bias_px if near else 0.0, normals)
             except GeometryError:
                 continue
-            # The full measurement of the chosen reading: the solution with the same two normals.
-            normals = cheap[chosen].normals
             meas = max(full, key=lambda m: abs(float(m.normals[0] @ normals[0])) + abs(float(m.normals[1] @ normals[1])))
             if not informative(meas.values, model.values, spec.tolerances, params.max_sigma_ratio):
                 continue
@@ -256,14 +267,32 @@ def _circle_object(spec: ObjectSpec, pair: tuple[int, int], planes: Mapping[int,
         face_centres=centres)
 
 
+def _agrees_as_fitted(spec: ObjectSpec, model: FacePairInvariants, measured: ObjectConics, pair: tuple[int, int],
+                      covs: list[np.ndarray | None], K: np.ndarray, r1: float, r2: float, normals: np.ndarray,
+                      params: ObjectParams) -> bool:
+    """Whether the chosen reading of ``pair``, measured from the conics as fitted (their sigmas with the
+    camera blur the fit does not correct, :attr:`.acceptance.ObjectParams.blur_bias_sigma_px`), holds every
+    invariant within :data:`AS_FITTED_SLACK` times its allowed deviation.  A pair that does not is no view
+    of the model, and its conics are not refined on the image (a frame's clutter gives many such pairs that
+    the closed-form choice admits); the refined reading of one that does is held to the allowed deviation."""
+    first, second = pair
+    full = _circle_solutions(measured.fitted[first], measured.fitted[second], K, r1, r2, model.parallel,
+                             (covs[first], covs[second]), params.blur_bias_sigma_px, 0.0, normals)
+    meas = max(full, key=lambda m: abs(float(m.normals[0] @ normals[0])) + abs(float(m.normals[1] @ normals[1])))
+    wide = {name: AS_FITTED_SLACK * float(tolerance) for name, tolerance in spec.tolerances.items()}
+    return within_tolerance(meas.values, model.values, wide, AS_FITTED_SLACK * params.sigma_scale) is not None
+
+
 def _circle_solutions(first: np.ndarray, second: np.ndarray, K: np.ndarray, r1: float, r2: float, parallel: bool,
                       covariances: tuple[np.ndarray | None, np.ndarray | None],
-                      blur_sigma_px: float, fit_bias_px: float) -> tuple[EuclideanMeasurement, ...]:
-    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone
-    (with each conic's own bias ``fit_bias_px`` in its sigmas: :attr:`.acceptance.ObjectParams.fit_bias_px`)."""
+                      blur_sigma_px: float, fit_bias_px: float,
+                      normals: np.ndarray) -> tuple[EuclideanMeasurement, ...]:
+    """The four solutions of two circles of radii ``r1``, ``r2`` (model units), or the parallel one alone:
+    the one nearest the chosen ``normals`` (:func:`.euclidean.parallel_circles`), with each conic's own bias
+    ``fit_bias_px`` in its sigmas (:attr:`.acceptance.ObjectParams.fit_bias_px`)."""
     if parallel:
         return (parallel_circles(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px,
-                                 fit_bias_px=fit_bias_px),)
+                                 fit_bias_px=fit_bias_px, normals=normals),)
     return circle_pair_solutions(first, second, K, r1, r2, covariances, blur_sigma_px=blur_sigma_px)
 
 
