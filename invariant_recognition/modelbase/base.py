@@ -17,12 +17,22 @@ The index is built from the store when the base is opened and kept in step
 with every write made through this object.  Writes made by another process
 become visible after :meth:`ModelBase.refresh`.  One object may be shared by
 threads (calls are serialised by a lock).
+
+Entries read by id (:meth:`ModelBase.get`) are kept, at most
+:data:`ENTRY_CACHE_SIZE` of them, the least recently read dropped first:
+recognition asks for the entries of the models its lookups hit, frame after
+frame.  An id is never reused, so the entry of an id never changes; a kept
+entry is dropped when its model is removed or replaced through this object,
+and all are dropped when :meth:`ModelBase.refresh` reads another process's
+writes (until then the index, too, answers as before them).  Their conic
+matrices are read-only, as the entries are shared.
 """
 
 from __future__ import annotations
 
 import os
 import threading
+from collections import OrderedDict
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -36,7 +46,10 @@ from .model import Model, model_from_spec
 from .objects import ObjectIndex
 from .store import ModelStore, ModelSummary
 
-__all__ = ["ModelBase"]
+__all__ = ["ENTRY_CACHE_SIZE", "ModelBase"]
+
+#: Entries :meth:`ModelBase.get` keeps (see the module docstring).
+ENTRY_CACHE_SIZE = 4096
 
 
 class ModelBase:
@@ -52,6 +65,7 @@ class ModelBase:
         self._index = InvariantIndex(reach)
         self._objects = ObjectIndex()
         self._ids: dict[str, int] = {}
+        self._entries: OrderedDict[int, Model] = OrderedDict()
         self._seen = -1
         self._reload()
 
@@ -116,9 +130,24 @@ class ModelBase:
             return self._store.summaries()
 
     def get(self, key: int | str) -> Model:
-        """The model with id (int) or label (str) ``key``, conics and pairs included."""
+        """The model with id (int) or label (str) ``key``, conics and pairs included.
+
+        An entry read by id is kept for the next reads of that id (see the module docstring).
+        """
         with self._lock:
-            return self._store.get(key)
+            if not isinstance(key, int) or isinstance(key, bool):
+                return self._store.get(key)
+            model = self._entries.get(key)
+            if model is not None:
+                self._entries.move_to_end(key)
+                return model
+            model = self._store.get(key)
+            for conic in model.conics:
+                conic.flags.writeable = False
+            self._entries[key] = model
+            if len(self._entries) > ENTRY_CACHE_SIZE:
+                self._entries.popitem(last=False)
+            return model
 
     def kind(self, key: int | str) -> str:
         """``conics``, ``point_set`` or ``object``: the kind of the model with id or label ``key``."""
@@ -246,6 +275,7 @@ class ModelBase:
             for record, model in zip(records, stored):
                 old = self._ids.pop(record.label, None)
                 if old is not None:
+                    self._entries.pop(old, None)
                     self._index.discard(old)
                     self._objects.discard(old)
                 if isinstance(model, Model):
@@ -269,6 +299,7 @@ class ModelBase:
             ids = self._store.delete_many(list(keys))
             gone = set(ids)
             for model_id in gone:
+                self._entries.pop(model_id, None)
                 self._index.discard(model_id)
                 self._objects.discard(model_id)
             self._ids = {label: i for label, i in self._ids.items() if i not in gone}
@@ -277,6 +308,7 @@ class ModelBase:
 
     def _reload(self) -> None:
         self._seen = self._store.data_version()
+        self._entries.clear()
         self._index.clear()
         self._objects.clear()
         for model_id, label, pairs in self._store.iter_pairs():

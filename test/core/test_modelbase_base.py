@@ -129,6 +129,53 @@ def test_refresh_sees_another_connections_writes(base):
         assert reader.refresh() and reader.lookup([[p.i1, p.i2]]) == [[]]
 
 
+def _same_entry(a, b) -> bool:
+    return (a.model_id, a.label, a.pairs) == (b.model_id, b.label, b.pairs) and all(
+        np.array_equal(x, y) for x, y in zip(a.conics, b.conics, strict=True))
+
+
+def test_entries_read_by_id_are_kept_read_only_and_equal_to_the_file(base):
+    tape = base.get("tape")  # by label: read from the file
+    first = base.get(tape.model_id)
+    assert base.get(tape.model_id) is first and _same_entry(first, tape)
+    with ModelBase.open(base.path) as fresh:
+        assert _same_entry(first, fresh.get("tape"))
+    with pytest.raises(ValueError):
+        first.conics[0][0, 0] = 1.0  # shared by every reader: not writable
+
+
+def test_kept_entries_follow_replace_and_remove_through_the_base(base):
+    old = base.get(base.get("tape").model_id)
+    moved = model_from_conics("tape", [ellipse_to_matrix(Ellipse(0, 0, 40, 5, 0)), ellipse_to_matrix(Ellipse(90, 0, 3, 3, 0))],
+                              units="mm")
+    new_id = base.add(moved, replace=True)
+    with pytest.raises(ModelBaseError):
+        base.get(old.model_id)
+    assert base.get(new_id).pairs == moved.pairs
+    gasket = base.get(base.get("gasket").model_id)
+    base.remove("gasket")
+    with pytest.raises(ModelBaseError):
+        base.get(gasket.model_id)
+
+
+def test_kept_entries_follow_another_connections_writes_on_refresh(base):
+    with ModelBase.open(base.path) as reader:
+        tape_id = base.get("tape").model_id
+        kept = reader.get(tape_id)
+        conn = sqlite3.connect(base.path)
+        conn.execute("UPDATE conics SET c00 = c00 * 2 WHERE model_id = ? AND idx = 0", (tape_id,))
+        conn.commit()
+        conn.close()
+        assert reader.get(tape_id) is kept  # as the index, until refresh
+        assert reader.refresh()
+        changed = reader.get(tape_id)
+        assert changed.conics[0][0, 0] == 2 * kept.conics[0][0, 0] and np.array_equal(changed.conics[1], kept.conics[1])
+        base.remove("tape")
+        assert reader.refresh()
+        with pytest.raises(ModelBaseError):
+            reader.get(tape_id)
+
+
 def test_reach_is_chosen_at_open(tmp_path):
     with ModelBase.open(tmp_path / "m.sqlite", writable=True, reach=5.0) as b:
         b.add(_spec("tape"))
