@@ -44,7 +44,6 @@ from .invariants.descriptor import Descriptor, DescriptorKind
 from .detection.detector import DetectorParams, FittedConic, detect_conics
 from .detection.edges import Edgels
 from .errors import CalibrationError, InputError
-from .pose.plane import vector_norm
 from .recognition import Detection, ModelSource, RecognitionCounts, RecognitionParams, recognize_descriptors
 from .invariants.uncertainty import pair_list_variances
 from .objects.recognition import ObjectDetection, ObjectParams, confirmed_detections, recognize_objects
@@ -191,8 +190,9 @@ def describe(
     _check_neighbours(pair_neighbours)
     eligible.sort(key=lambda e: -e[0])
     chosen = sorted(eligible[:max_conics], key=lambda e: e[1])
-    units = [_unit_norm(e[2]) for e in chosen]  # for both tables
-    table, centres, usable, sim, majors = _invariant_table([e[2] for e in chosen], units)
+    mats = np.array([e[2] for e in chosen], dtype=float).reshape(-1, 3, 3)
+    units = _unit_norms(mats)  # for both tables
+    table, centres, usable, sim, majors = _invariant_table(mats, units)
     first, second = np.triu_indices(len(chosen), 1)  # pairs (a, b), a < b, a then b ascending
     i1, i2 = table[first, second], table[second, first]
     ok = usable[first] & usable[second] & np.isfinite(i1) & np.isfinite(i2)
@@ -206,15 +206,15 @@ def describe(
     first, second, i1, i2 = first[keep], second[keep], i1[keep], i2[keep]
     if sigmas and len(keep):
         spread = _pair_spread(units, _checked_covariances([e[3] for e in chosen]), sim, first, second)
-        sig = _pair_sigmas(spread, i1, i2).tolist()
+        sig = list(zip(*_pair_sigmas(spread, i1, i2).T.tolist()))
     else:
         sig = [(math.nan,) * 4] * len(keep)
     index = np.array([e[1] for e in chosen], dtype=np.intp)
-    values = np.stack([i1, i2, i1 + i2, i1 * i2], axis=1).tolist()
-    positions = ((centres[first] + centres[second]) / 2).tolist()
-    features = zip(index[first].tolist(), index[second].tolist())
-    return Descriptor.from_checked(DescriptorKind.CONIC_PAIR, list(features), [tuple(v) for v in values],
-                                   [tuple(v) for v in sig], [tuple(p) for p in positions])
+    values = list(zip(i1.tolist(), i2.tolist(), (i1 + i2).tolist(), (i1 * i2).tolist()))
+    middle = (centres[first] + centres[second]) / 2
+    positions = list(zip(middle[:, 0].tolist(), middle[:, 1].tolist()))
+    features = list(zip(index[first].tolist(), index[second].tolist()))
+    return Descriptor.from_checked(DescriptorKind.CONIC_PAIR, features, values, sig, positions)
 
 
 def recognize(
@@ -313,27 +313,33 @@ def _record_fields(conic: FittedConic | np.ndarray) -> tuple[str, float, object]
     return str(conic.kind), float(conic.support), getattr(conic, "covariance", None)
 
 
-def _checked_covariances(covariances: Sequence[object]) -> list[np.ndarray | None]:
-    """Each covariance as a (6, 6) float array, or None where it is missing, of another shape or not finite."""
-    out = [None if c is None else np.asarray(c, dtype=float) for c in covariances]
-    shaped = [k for k, c in enumerate(out) if c is not None and c.shape == (6, 6)]
-    finite = np.isfinite(np.stack([c for k in shaped if (c := out[k]) is not None])).all(axis=(1, 2)).tolist() \
-        if shaped else []
-    kept = {k for k, ok in zip(shaped, finite) if ok}
-    return [c if k in kept else None for k, c in enumerate(out)]
+def _checked_covariances(covariances: Sequence[object]) -> np.ndarray:
+    """The covariances stacked (n, 6, 6), NaN where one is missing, of another shape or not finite."""
+    out = np.full((len(covariances), 6, 6), np.nan)
+    if all(isinstance(c, np.ndarray) and c.shape == (6, 6) for c in covariances):
+        out[:] = covariances  # every record holds one (a detector's conics): one copy
+    else:
+        for k, c in enumerate(covariances):
+            if c is not None and (c := np.asarray(c, dtype=float)).shape == (6, 6):
+                out[k] = c
+    out[~np.isfinite(out).all(axis=(1, 2))] = np.nan
+    return out
 
 
-def _unit_norm(mat: np.ndarray) -> np.ndarray:
-    """``mat / np.linalg.norm(mat)`` (its Frobenius norm, the same sum) without its checks."""
-    return mat / vector_norm(mat.ravel(order="K"))
+def _unit_norms(mats: np.ndarray) -> np.ndarray:
+    """Each of an (n, 3, 3) stack over its Frobenius norm: ``np.linalg.norm``'s ``sqrt(v . v)`` of the raveled
+    matrix, to the last bit (a stacked matmul sums as the dot product does)."""
+    flat = mats.reshape(-1, 9)
+    norms = np.sqrt(np.matmul(flat[:, None, :], flat[:, :, None])[:, 0, 0])
+    return mats / norms[:, None, None]
 
 
 def _invariant_table(
-    mats: list[np.ndarray], units: list[np.ndarray]
+    mats: np.ndarray, units: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(I, centres, usable, sim, majors)``: ``I[a, b] = Tr(N_a^-1 N_b)`` for all conics (see :func:`describe`).
 
-    ``units``: the matrices at unit Frobenius norm (:func:`_unit_norm`).
+    ``mats``: (n, 3, 3) conic matrices; ``units``: the same at unit Frobenius norm (:func:`_unit_norms`).
     ``centres``: (n, 2) ellipse centres in px (NaN for a conic that is not a real ellipse);
     ``usable``: False for conics that are not real ellipses, or degenerate;
     ``sim``: the conditioning similarity (pixels ``x = sim x'``); ``majors``: (n,) semi-major axes in px (NaN
@@ -344,7 +350,7 @@ def _invariant_table(
     usable = np.zeros(n, dtype=bool)
     radii = np.full(n, np.nan)
     majors = np.full(n, np.nan)
-    index, rows = ellipse_rows(np.array(mats, dtype=float).reshape(n, 3, 3))
+    index, rows = ellipse_rows(mats)
     centres[index] = rows[:, :2]
     radii[index] = np.sqrt(rows[:, 2] * rows[:, 3])
     majors[index] = rows[:, 2]
@@ -358,7 +364,7 @@ def _invariant_table(
     centre = np.median(centres[usable], axis=0)
     scale = float(np.median(radii[usable]))
     sim = np.array([[scale, 0.0, centre[0]], [0.0, scale, centre[1]], [0.0, 0.0, 1.0]])
-    stack = np.stack([sim.T @ m @ sim for m in units])
+    stack = sim.T @ units @ sim
     dets = np.linalg.det(stack)
     norms = np.linalg.norm(stack.reshape(n, 9), axis=1)
     usable &= np.abs(dets) > _SINGULAR * norms**3
@@ -370,17 +376,17 @@ def _invariant_table(
     return table, centres, usable, sim, majors
 
 
-def _pair_spread(units: list[np.ndarray], covariances: list[np.ndarray | None], sim: np.ndarray,
-                 first: np.ndarray, second: np.ndarray) -> np.ndarray:
+def _pair_spread(units: np.ndarray, covariances: np.ndarray, sim: np.ndarray, first: np.ndarray,
+                 second: np.ndarray) -> np.ndarray:
     """``(variance1, variance2, cross)`` of the chosen conics' pairs ``(first, second)``, stacked (3, k).
 
     :func:`invariant_recognition.invariants.uncertainty.pair_list_variances` of those pairs; NaN where a
-    conic has no covariance.
+    conic has no covariance (:func:`_checked_covariances`).
     """
-    known = np.array([c is not None for c in covariances])
-    covs = np.stack([c if c is not None else np.zeros((6, 6)) for c in covariances])
+    known = ~np.isnan(covariances[:, 0, 0])
+    covs = np.where(known[:, None, None], covariances, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        found = pair_list_variances(np.stack(units), covs, sim, first, second)
+        found = pair_list_variances(units, covs, sim, first, second)
     out = np.stack([found.variance1, found.variance2, found.cross])
     out[:, ~(known[first] & known[second])] = np.nan
     return out

@@ -10,6 +10,7 @@ them one row each into a ``sensor_msgs/PointCloud2``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -76,8 +77,8 @@ class Descriptor:
 
     @classmethod
     def from_checked(
-        cls, kind: DescriptorKind, features: list[tuple[int, ...]], values: list[tuple[float, ...]],
-        sigmas: list[tuple[float, ...]], positions: list[tuple[float, float]],
+        cls, kind: DescriptorKind, features: Sequence[tuple[int, ...]], values: Sequence[tuple[float, ...]],
+        sigmas: Sequence[tuple[float, ...]], positions: Sequence[tuple[float, float]],
     ) -> list[Descriptor]:
         """Descriptors of fields already in their final form, without :meth:`__post_init__`'s checks.
 

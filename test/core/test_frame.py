@@ -116,6 +116,24 @@ def test_describe_sigmas_are_the_propagated_ones() -> None:
     assert d.sigmas[3] == pytest.approx(math.sqrt(g @ expected @ g), rel=1e-9)
 
 
+def test_describe_sigmas_follow_each_conics_own_covariance() -> None:
+    # Every conic its own covariance (the stack of a frame's records): each pair's sigmas are the per-pair law's.
+    rng = np.random.default_rng(4)
+    covs = []
+    for _ in CONICS:
+        root = rng.normal(size=(6, 6)) * 1e-5
+        covs.append(root @ root.T + np.eye(6) * 1e-11)
+    records = [_fitted(c, "exact", 10, cov) for c, cov in zip(CONICS, covs)]
+    found = describe(records, pair_reach=math.inf)
+    assert len(found) == 6
+    for d in found:
+        i, j = d.features
+        _, expected = pair_invariants_covariance(CONICS[i], covs[i], CONICS[j], covs[j])
+        assert d.sigmas[:2] == pytest.approx(np.sqrt(np.diag(expected)), rel=1e-9)
+        g = np.array([d.values[1], d.values[0]])  # S2 = I1 I2
+        assert d.sigmas[3] == pytest.approx(math.sqrt(g @ expected @ g), rel=1e-9)
+
+
 def test_describe_gives_descriptors_the_checked_constructor_accepts_as_they_are() -> None:
     # describe builds its records without Descriptor's per-record checks: they must be what
     # the checks would have made (Python ints and floats, equal field by field).
