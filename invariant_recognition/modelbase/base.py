@@ -41,7 +41,7 @@ from ..errors import InputError
 from ..model_file import ModelSpec
 from ..objects.model_file import ObjectSpec, checked_object
 from ..shape.model_file import PointSetSpec
-from .index import DEFAULT_REACH, Hit, IndexStats, InvariantIndex
+from .index import DEFAULT_REACH, Hit, HitColumns, IndexStats, InvariantIndex
 from .model import Model, model_from_spec
 from .objects import ObjectIndex
 from .store import ModelStore, ModelSummary
@@ -230,6 +230,13 @@ class ModelBase:
         """
         with self._lock:
             return self._index.lookup(invariants, kind, max_distance, max_hits)
+
+    def lookup_columns(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
+                       max_distance: float = DEFAULT_REACH, max_hits: int | None = None) -> HitColumns:
+        """:meth:`lookup`'s hits as columns (:class:`~.index.HitColumns`: the same hits in the same order,
+        without a record per hit)."""
+        with self._lock:
+            return self._index.lookup_columns(invariants, kind, max_distance, max_hits)
 
     def index_stats(self) -> IndexStats:
         """Counts describing the in-memory index."""

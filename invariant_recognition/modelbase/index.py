@@ -71,7 +71,8 @@ import numpy as np
 from ..errors import InputError
 from .model import PairInvariants
 
-__all__ = ["DEFAULT_REACH", "QUERY_KINDS", "Hit", "IndexStats", "InvariantIndex", "invariants_from_symmetric"]
+__all__ = ["DEFAULT_REACH", "QUERY_KINDS", "Hit", "HitColumns", "IndexStats", "InvariantIndex",
+           "invariants_from_symmetric"]
 
 #: Largest lookup distance (in standard deviations) an index guarantees by default.
 DEFAULT_REACH = 3.0
@@ -130,6 +131,37 @@ class Hit(NamedTuple):
     distance: float
 
 
+class HitColumns(NamedTuple):
+    """The hits of a lookup's rows as columns, in the order of its lists flattened (row by row, nearest first).
+
+    Per hit: ``owner`` (k,) its query row, ``model_id`` (k,), ``pair`` (k, 2) the model's conics ``(i, j)``,
+    ``swapped`` (k,) bool (False where ``unordered``), ``unordered`` (k,) bool (an order-free query's hit,
+    ``Hit.swapped`` None), ``distance`` (k,); ``labels``: model id -> label of the models hit.  For a
+    consumer that reads a frame's hits as arrays: the hit records are never built.
+    """
+
+    owner: np.ndarray
+    model_id: np.ndarray
+    pair: np.ndarray
+    swapped: np.ndarray
+    unordered: np.ndarray
+    distance: np.ndarray
+    labels: dict[int, str]
+
+    @classmethod
+    def of(cls, hits: Sequence[Sequence[Hit]]) -> HitColumns:
+        """The columns of hit lists, one list per query row (:meth:`InvariantIndex.lookup`'s answer)."""
+        flat = [hit for row in hits for hit in row]
+        owner = np.repeat(np.arange(len(hits), dtype=np.intp), [len(row) for row in hits])
+        if not flat:
+            return cls(owner, np.zeros(0, dtype=np.int64), np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=bool),
+                       np.zeros(0, dtype=bool), np.zeros(0), {})
+        ids, labels, pairs, swapped, distances = zip(*flat)
+        return cls(owner, np.array(ids, dtype=np.int64), np.array(pairs, dtype=np.int64).reshape(-1, 2),
+                   np.array([bool(x) for x in swapped], dtype=bool), np.array([x is None for x in swapped], dtype=bool),
+                   np.array(distances, dtype=float), dict(zip(ids, labels)))
+
+
 @dataclass(frozen=True)
 class IndexStats:
     """Shape of an index: entries (pairs), models, levels, cells, fullest cell."""
@@ -164,7 +196,8 @@ class _Layout:
     each cell's entries are one contiguous run; ``grid``: the same numbers
     as a ``(slots, 5)`` array (a view) for the numpy path.  ``ids``,
     ``labels``, ``pairs``: ``model_id``, label and ``(i, j)`` by position
-    (each entry once).  ``levels``: by ascending cell size.  ``cells``,
+    (each entry once); ``id_array``, ``pair_array``: the ids (n,) and pairs
+    (n, 2) as arrays.  ``levels``: by ascending cell size.  ``cells``,
     ``max_cell``: occupied cells and the most entries in one (statistics).
     """
 
@@ -173,6 +206,8 @@ class _Layout:
     ids: list[int]
     labels: list[str]
     pairs: list[tuple[int, int]]
+    id_array: np.ndarray
+    pair_array: np.ndarray
     levels: tuple[_Level, ...]
     cells: int
     max_cell: int
@@ -286,6 +321,31 @@ class InvariantIndex:
         order-free ``(S1, S2)`` rows.  ``max_hits``: keep only the nearest
         that many per row (None: all); the same as cutting each full answer.
         """
+        values = self._query_rows(invariants, kind, max_distance, max_hits)
+        layout = self._current_layout()
+        limit = max_distance * max_distance
+        ordered = kind == "I"
+        if len(values) < _BATCH_MIN:
+            query = self._query
+            return [query(layout, q1, q2, limit, ordered, max_hits) for q1, q2 in values]
+        return _hits_batch(layout, values, limit, ordered, max_hits)
+
+    def lookup_columns(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str = "I",
+                       max_distance: float = DEFAULT_REACH, max_hits: int | None = None) -> HitColumns:
+        """:meth:`lookup`'s hits as :class:`HitColumns` (the same hits in the same order)."""
+        values = self._query_rows(invariants, kind, max_distance, max_hits)
+        layout = self._current_layout()
+        owner, squared, positions, flags = _batch_columns(layout, values, max_distance * max_distance, max_hits)
+        ids = layout.id_array[positions]
+        models, first = np.unique(ids, return_index=True)
+        labels = dict(zip(models.tolist(), map(layout.labels.__getitem__, positions[first].tolist())))
+        unordered = np.full(len(owner), kind != "I")
+        return HitColumns(owner, ids, layout.pair_array[positions], flags & ~unordered, unordered, np.sqrt(squared),
+                          labels)
+
+    def _query_rows(self, invariants: np.ndarray | Sequence[Sequence[float]], kind: str, max_distance: float,
+                    max_hits: int | None) -> list[list[float]]:
+        """The checked query rows as ``(q1, q2)`` lists (``(S1, S2)`` rows turned into ``(I_hi, I_lo)``)."""
         if kind not in QUERY_KINDS:
             raise InputError(f"query kind must be one of {', '.join(QUERY_KINDS)}, got {kind!r}")
         self._check_distance(max_distance)
@@ -299,13 +359,7 @@ class InvariantIndex:
             raise InputError(f"query invariants must be finite, row {bad} is {values[bad]}")
         if kind == "S":
             values = invariants_from_symmetric(rows).tolist()
-        layout = self._current_layout()
-        limit = max_distance * max_distance
-        ordered = kind == "I"
-        if len(values) < _BATCH_MIN:
-            query = self._query
-            return [query(layout, q1, q2, limit, ordered, max_hits) for q1, q2 in values]
-        return _hits_batch(layout, values, limit, ordered, max_hits)
+        return values
 
     def _check_distance(self, max_distance: float) -> None:
         if not (isinstance(max_distance, (int, float)) and 0 <= max_distance <= self.reach):
@@ -373,7 +427,8 @@ def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) 
     """
     slots = np.flatnonzero(np.frombuffer(live, dtype=np.uint8))
     if not len(slots):
-        return _Layout(array("d"), np.zeros((0, 5)), [], [], [], (), 0, 0)
+        return _Layout(array("d"), np.zeros((0, 5)), [], [], [], np.zeros(0, dtype=np.int64),
+                       np.zeros((0, 2), dtype=np.int64), (), 0, 0)
     table = np.frombuffer(records, dtype=np.float64).reshape(-1, 8)[slots]
     n = len(slots)
     by_position = slots.tolist()
@@ -411,8 +466,9 @@ def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) 
         cells[lv][ca * _KEY + cb] = first * _SPAN + stop
     grids = tuple(_Level(float(inv_sizes[lv]), cells[lv]) for lv in np.argsort(widest).tolist())
     max_cell = int((stops - starts).max())
-    return _Layout(values, np.frombuffer(values, dtype=np.float64).reshape(-1, 5), ids, labels, pairs, grids,
-                   len(starts), max_cell)
+    return _Layout(values, np.frombuffer(values, dtype=np.float64).reshape(-1, 5), ids, labels, pairs,
+                   np.array(ids, dtype=np.int64), np.array(pairs, dtype=np.int64).reshape(-1, 2), grids, len(starts),
+                   max_cell)
 
 
 def _hits_loop(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float, ordered: bool,
@@ -498,43 +554,31 @@ def _hits_vectorised(layout: _Layout, ranges: list[tuple[int, int]], q1: float, 
     return list(map(tuple.__new__, itertools.repeat(Hit, count), fields))
 
 
-def _hits_batch(layout: _Layout, values: list[list[float]], limit: float, ordered: bool,
-                max_hits: int | None) -> list[list[Hit]]:
-    """The hits of every ``(q1, q2)`` row of ``values``, as :meth:`InvariantIndex._query` gives them row by row.
+def _batch_columns(layout: _Layout, values: list[list[float]], limit: float,
+                   max_hits: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The hits of every ``(q1, q2)`` row of ``values`` as arrays ``(owner, squared, positions, swapped)``, in the
+    order :meth:`InvariantIndex._query` gives them row by row.
 
     Each row probes its cell of every level; the candidates of all rows are gathered into one array and their
     distances computed with the same IEEE expressions as the loop (so the same hits), then sorted per row by
-    squared distance, model id, label and pair, cut to ``max_hits``; only the survivors become Python objects.
+    squared distance, model id, label and pair, cut to ``max_hits``.  ``owner``: the row of each hit;
+    ``squared``: its squared distance; ``positions``: its entry (``layout.ids`` etc.); ``swapped``: the query's
+    conics are the model pair's swapped.
     """
-    floor, asinh = math.floor, math.asinh
-    starts: list[int] = []
-    stops: list[int] = []
-    owners: list[int] = []
-    for n, (q1, q2) in enumerate(values):
-        hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
-        u_hi, u_lo = asinh(hi), asinh(lo)
-        for inv, cells in layout.levels:
-            cell = cells.get(floor(u_hi * inv) * _KEY + floor(u_lo * inv))
-            if cell is not None:
-                start, stop = divmod(cell, _SPAN)
-                starts.append(start)
-                stops.append(stop)
-                owners.append(n)
-    out: list[list[Hit]] = [[] for _ in values]
-    if not starts:
-        return out
-    first, lengths = np.array(starts, dtype=np.intp), np.array(stops, dtype=np.intp) - np.array(starts, dtype=np.intp)
+    first, lengths, owners = _probe(layout, values)
+    if not len(first):
+        return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=bool)
     ends = np.cumsum(lengths)
     slots = np.arange(int(ends[-1]), dtype=np.intp) - np.repeat(ends - lengths - first, lengths)
-    owner = np.repeat(np.array(owners, dtype=np.intp), lengths)
+    owner = np.repeat(owners, lengths)
     rows = layout.grid[slots]
     query = np.asarray(values, dtype=float)[owner]
     direct, swap, best = _scaled_distances(np.stack([query, query[:, ::-1]]), rows)
     keep = (best <= limit).nonzero()[0]
-    if not len(keep):
-        return out
     owner, squared, positions = owner[keep], best[keep], rows[keep, 4].astype(np.intp)
     flags = swap[keep] < direct[keep]
+    if not len(keep):
+        return owner, squared, positions, flags
     order = np.lexsort((squared, owner))
     ids, labels, pairs = layout.ids, layout.labels, layout.pairs
     tied = (owner[order][1:] == owner[order][:-1]) & (squared[order][1:] == squared[order][:-1])
@@ -552,7 +596,41 @@ def _hits_batch(layout: _Layout, values: list[list[float]], limit: float, ordere
         rank = np.arange(len(owner)) - np.repeat(run_start, run_length)
         cut = rank < max_hits
         owner, squared, positions, flags = owner[cut], squared[cut], positions[cut], flags[cut]
+    return owner, squared, positions, flags
+
+
+def _probe(layout: _Layout, values: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The runs of slots the rows probe, one per row and level whose cell is occupied: ``(starts, lengths,
+    owners)`` (owner: the row), by row, then level; each row's cell is the one :meth:`InvariantIndex._query`
+    probes."""
+    floor, asinh = math.floor, math.asinh
+    starts: list[int] = []
+    stops: list[int] = []
+    owners: list[int] = []
+    for n, (q1, q2) in enumerate(values):
+        hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
+        u_hi, u_lo = asinh(hi), asinh(lo)
+        for inv, cells in layout.levels:
+            cell = cells.get(floor(u_hi * inv) * _KEY + floor(u_lo * inv))
+            if cell is not None:
+                start, stop = divmod(cell, _SPAN)
+                starts.append(start)
+                stops.append(stop)
+                owners.append(n)
+    first = np.array(starts, dtype=np.intp)
+    return first, np.array(stops, dtype=np.intp) - first, np.array(owners, dtype=np.intp)
+
+
+def _hits_batch(layout: _Layout, values: list[list[float]], limit: float, ordered: bool,
+                max_hits: int | None) -> list[list[Hit]]:
+    """The hits of every ``(q1, q2)`` row of ``values``, as :meth:`InvariantIndex._query` gives them row by row
+    (:func:`_batch_columns`); only the survivors become Python objects."""
+    out: list[list[Hit]] = [[] for _ in values]
+    owner, squared, positions, flags = _batch_columns(layout, values, limit, max_hits)
     count = len(owner)
+    if not count:
+        return out
+    ids, labels, pairs = layout.ids, layout.labels, layout.pairs
     listed = positions.tolist()
     pick = operator.itemgetter(*listed)
     picked = (pick(ids), pick(labels), pick(pairs)) if count > 1 else ((ids[listed[0]],), (labels[listed[0]],),

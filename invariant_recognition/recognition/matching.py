@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..modelbase.index import Hit
+from ..modelbase.index import Hit, HitColumns
 from ..modelbase.model import Model, PairInvariants
 from .hypotheses import Hypothesis, Match, MatchTable
 from .params import RecognitionParams
@@ -34,7 +34,7 @@ def frame_matches(
     pairs: list[tuple[int, int]],
     rows: Sequence[Sequence[float]],
     sigmas: Sequence[Sequence[float]],
-    hits: list[list[Hit]],
+    hits: Sequence[Sequence[Hit]] | HitColumns,
     model_of: Callable[[int], Model],
     entries: dict[tuple[int, tuple[int, int]], PairInvariants],
     concentric_image: np.ndarray,
@@ -53,7 +53,7 @@ def matches_of(
     pairs: list[tuple[int, int]],
     rows: Sequence[Sequence[float]],
     sigmas: Sequence[Sequence[float]],
-    hits: list[list[Hit]],
+    hits: Sequence[Sequence[Hit]] | HitColumns,
     model_of: Callable[[int], Model],
     entries: dict[tuple[int, tuple[int, int]], PairInvariants],
     concentric_image: np.ndarray,
@@ -62,7 +62,8 @@ def matches_of(
     """The matches of a frame's hits, per descriptor and hit in order (see :func:`.recognizer.recognize_descriptors`).
 
     ``pairs``, ``rows``, ``sigmas``: per descriptor its image conics, ``(I1, I2)`` and their sigmas; ``hits``:
-    its model-base hits; ``model_of``: a model by id (filling ``entries``, the model pairs by ``(model id,
+    its model-base hits (lists per descriptor, or :class:`~invariant_recognition.modelbase.index.HitColumns`);
+    ``model_of``: a model by id (filling ``entries``, the model pairs by ``(model id,
     pair)``); ``concentric_image``: per descriptor, whether its two image conics are concentric and homothetic.  A hit whose model
     pair and image pair differ in kind is dropped; an ordered hit is kept in each conic order whose per-query
     distance (:func:`query_distance`, here for all hits at once) is within ``max_distance``.
@@ -74,7 +75,7 @@ def _matches(
     pairs: list[tuple[int, int]],
     rows: Sequence[Sequence[float]],
     sigmas: Sequence[Sequence[float]],
-    hits: list[list[Hit]],
+    hits: Sequence[Sequence[Hit]] | HitColumns,
     model_of: Callable[[int], Model],
     entries: dict[tuple[int, tuple[int, int]], PairInvariants],
     concentric_image: np.ndarray,
@@ -82,27 +83,25 @@ def _matches(
     cut: bool,
 ) -> FrameMatches:
     """:func:`matches_of` (``cut`` False) or :func:`frame_matches` (``cut`` True)."""
-    flat = [hit for row_hits in hits for hit in row_hits]
-    if not flat:
+    columns = hits if isinstance(hits, HitColumns) else HitColumns.of(hits)
+    if not len(columns.owner):
         return FrameMatches(MatchTable.of([]), 0)
-    owner = np.repeat(np.arange(len(hits)), [len(row_hits) for row_hits in hits])
-    ids, labels, model_pairs, swapped_flags, distances = zip(*flat)
-    keys = list(zip(ids, model_pairs))
+    owner, ids, model_pairs, swapped, unordered = (columns.owner, columns.model_id, columns.pair, columns.swapped,
+                                                   columns.unordered)
     # Per distinct (model, model pair): its place in a table of kinds and model invariants.
-    places: dict[tuple[int, tuple[int, int]], int] = {}
-    for key in keys:
-        if key not in places:
-            places[key] = len(places)
-    kinds = [key[1] in model_of(key[0]).concentric_pairs for key in places]
-    known = [entries.get(key) for key in places]
-    place = np.fromiter(map(places.__getitem__, keys), dtype=np.intp, count=len(keys))
+    span = int(model_pairs.max()) + 1
+    rank = np.unique(ids, return_inverse=True)[1].ravel()  # ids may be as large as int64 allows
+    codes = (rank * span + model_pairs[:, 0]) * span + model_pairs[:, 1]
+    _, first, place = np.unique(codes, return_index=True, return_inverse=True)
+    keys = list(zip(ids[first].tolist(), map(tuple, model_pairs[first].tolist())))
+    kinds = [key[1] in model_of(key[0]).concentric_pairs for key in keys]
+    known = [entries.get(key) for key in keys]
+    place = place.ravel()
     ratio_only = np.array(kinds, dtype=bool)[place]
     kept = ratio_only == np.asarray(concentric_image, dtype=bool)[owner]
     has_entry = np.array([e is not None for e in known], dtype=bool)[place]
-    unordered = np.array([s is None for s in swapped_flags], dtype=bool)
     ordered = kept & has_entry & ~unordered
     plain = kept & ~ordered
-    swapped = np.array([bool(s) for s in swapped_flags], dtype=bool)
     # Each ordered hit in its own conic order and in the other (per-query distances, all at once).
     model = np.array([(e.i1, e.i2, e.sigma1, e.sigma2) if e is not None else (np.nan,) * 4 for e in known],
                      dtype=float)[place]
@@ -124,7 +123,7 @@ def _matches(
     has_second = np.where(flip, own_ok, other_ok)
     backward = swapped ^ flip  # the first match takes the model pair reversed
     # A plain hit (order-free, or without stored model invariants) as match_from_hit makes it.
-    plain_distance = np.asarray(distances, dtype=float)
+    plain_distance = columns.distance
     first_distance = np.where(plain, plain_distance, first_distance)
     second_distance = np.where(plain, plain_distance, second_distance)
     has_second = np.where(plain, unordered, has_second)
@@ -138,17 +137,17 @@ def _matches(
     reverse = backward[hit_of] ^ is_second
     distances_of = np.where(is_second, second_distance[hit_of], first_distance[hit_of])
     found = len(hit_of)
-    model_ids = np.asarray(ids, dtype=np.int64)[hit_of]
+    model_ids = ids[hit_of]
     image_pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)[owner[hit_of]]
     if cut and found:
         chosen = _cut(model_ids, image_pairs, ratio_only[hit_of], distances_of, model_of, params.matches_per_model)
         hit_of, reverse, distances_of = hit_of[chosen], reverse[chosen], distances_of[chosen]
         model_ids, image_pairs = model_ids[chosen], image_pairs[chosen]
-    model_pair = np.asarray(model_pairs, dtype=np.int64).reshape(-1, 2)[hit_of]
+    model_pair = model_pairs[hit_of]
     model_pair = np.where(reverse[:, None], model_pair[:, ::-1], model_pair)
     invariants = [(float(row[0]), float(row[1])) for row in rows]
     table = MatchTable(model_ids, model_pair, image_pairs, distances_of, ratio_only[hit_of], owner[hit_of], invariants,
-                       dict(zip(ids, labels)))
+                       columns.labels)
     return FrameMatches(table, found)
 
 

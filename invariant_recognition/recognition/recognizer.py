@@ -119,7 +119,7 @@ from ..conic import conic_matrices
 from ..invariants.descriptor import Descriptor, DescriptorKind
 from ..detection.edges import Edgels
 from ..errors import InputError
-from ..modelbase.index import Hit
+from ..modelbase.index import Hit, HitColumns
 from ..modelbase.model import Model, PairInvariants
 from ..objects.model_file import ObjectSpec
 from ..pose.homography import PlanePose
@@ -149,7 +149,10 @@ class ModelSource(Protocol):
     circle radius over centre distance) measured from two image ellipses,
     the circle object models with a face pair within its tolerances;
     ``has_objects``: whether there are any object models (cheap: recognition
-    skips its object stage when there are none).
+    skips its object stage when there are none).  A source may also answer
+    a lookup as columns, ``lookup_columns`` with ``lookup``'s arguments
+    giving :class:`~invariant_recognition.modelbase.index.HitColumns` (the
+    model base does): recognition then uses it, and builds no hit records.
     """
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
@@ -234,18 +237,27 @@ def recognize_descriptors(
         return []
     work = RecognitionCounts()
     with work.timing("lookup"):
-        hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance, params.max_hits)
+        hits = _hit_columns(model_base, np.array(rows, dtype=float), params)
     detections = _recognized(rows, sigmas, pairs, hits, mats, model_base, intrinsics, edgels, params, work)
     if counts is not None:
         counts.add(work)
     return detections
 
 
+def _hit_columns(model_base: ModelSource, rows: np.ndarray, params: RecognitionParams) -> HitColumns:
+    """The hits of the ``(I1, I2)`` rows as columns: the source's own when it answers so (a
+    :class:`~invariant_recognition.modelbase.ModelBase`: ``lookup_columns``), else its hit lists'."""
+    lookup_columns = getattr(model_base, "lookup_columns", None)
+    if lookup_columns is not None:
+        return lookup_columns(rows, "I", params.max_distance, params.max_hits)
+    return HitColumns.of(model_base.lookup(rows, "I", params.max_distance, params.max_hits))
+
+
 def _recognized(
     rows: Sequence[Sequence[float]],
     sigmas: Sequence[Sequence[float]],
     pairs: list[tuple[int, int]],
-    hits: list[list[Hit]],
+    hits: HitColumns,
     mats: list[np.ndarray],
     model_base: ModelSource,
     intrinsics: Intrinsics | None,

@@ -326,3 +326,34 @@ def test_rejects_bad_max_hits(max_hits):
 def test_rejects_bad_max_hits_of_a_single_query():
     with pytest.raises(InputError, match=r"max_hits must be None or a positive integer, got 0"):
         InvariantIndex().query(1.0, 2.0, max_hits=0)
+
+
+@pytest.mark.parametrize("max_hits", [None, 1, 3])
+def test_columns_are_the_hit_lists_flattened(max_hits):
+    rng = np.random.default_rng(17)
+    entries = _random_entries(rng, 800)
+    index = InvariantIndex()
+    for model_id, p in entries:
+        index.insert(model_id, f"m{model_id}", [p])
+    for model_id in (9007, 9003):  # equal distances
+        index.insert(model_id, f"m{model_id}", [PairInvariants(0, 1, 5.0, 9.0, 0.1, 0.2)])
+    picks = [entries[k][1] for k in rng.integers(len(entries), size=120)]
+    rows = np.array([[p.i1, p.i2] for p in picks]) + rng.normal(0, 1.5, (120, 2)) * [[p.sigma1, p.sigma2] for p in picks]
+    rows[::2] = rows[::2, ::-1]
+    rows[::11] = [5.05, 9.1]
+    rows[3] = [1e6, -1e6]  # no hit
+    for kind, queries in (("I", rows), ("S", np.column_stack([rows.sum(axis=1), rows.prod(axis=1)])[1::2]),
+                          ("I", rows[:3]), ("I", np.zeros((0, 2)))):
+        lists = index.lookup(queries, kind, 3.0, max_hits)
+        columns = index.lookup_columns(queries, kind, 3.0, max_hits)
+        flat = [(n, h) for n, hits in enumerate(lists) for h in hits]
+        assert columns.owner.tolist() == [n for n, _ in flat]
+        assert columns.model_id.tolist() == [h.model_id for _, h in flat]
+        assert [tuple(p) for p in columns.pair.tolist()] == [h.pair for _, h in flat]
+        assert columns.unordered.tolist() == [h.swapped is None for _, h in flat]
+        assert columns.swapped.tolist() == [bool(h.swapped) for _, h in flat]
+        assert columns.distance.tolist() == [h.distance for _, h in flat]  # to the last bit
+        assert columns.labels == {h.model_id: h.label for _, h in flat}
+        of = index_module.HitColumns.of(lists)
+        assert all(np.array_equal(x, y) for x, y in zip(of[:-1], columns[:-1])) and of.labels == columns.labels
+    assert len(flat) == 0 and sum(map(len, index.lookup(rows, "I", 3.0, max_hits))) > 50
