@@ -105,7 +105,8 @@ def _matches(
     # Each ordered hit in its own conic order and in the other (per-query distances, all at once).
     model = np.array([(e.i1, e.i2, e.sigma1, e.sigma2) if e is not None else (np.nan,) * 4 for e in known],
                      dtype=float)[place]
-    query = np.asarray(rows, dtype=float)[owner, :2]
+    row_values = np.asarray(rows, dtype=float)[:, :2]
+    query = row_values[owner]
     sigma = np.asarray(sigmas, dtype=float)[owner, :2]
     with np.errstate(invalid="ignore"):
         straight = _query_distances(model, query, sigma, params)
@@ -145,7 +146,7 @@ def _matches(
         model_ids, image_pairs = model_ids[chosen], image_pairs[chosen]
     model_pair = model_pairs[hit_of]
     model_pair = np.where(reverse[:, None], model_pair[:, ::-1], model_pair)
-    invariants = [(float(row[0]), float(row[1])) for row in rows]
+    invariants = list(zip(row_values[:, 0].tolist(), row_values[:, 1].tolist()))
     table = MatchTable(model_ids, model_pair, image_pairs, distances_of, ratio_only[hit_of], owner[hit_of], invariants,
                        columns.labels)
     return FrameMatches(table, found)

@@ -223,18 +223,17 @@ def recognize_descriptors(
     without descriptors gives an empty list.
     """
     mats = conic_matrices(conics)
-    rows, sigmas, pairs = [], [], []
-    for desc in descriptors:
-        if desc.kind != DescriptorKind.CONIC_PAIR:
-            continue
-        i, j = desc.features
-        if not (0 <= i < len(mats) and 0 <= j < len(mats)) or i == j:
-            raise InputError(f"descriptor features {desc.features} do not index two of the {len(mats)} conics")
-        rows.append(desc.values[:2])
-        sigmas.append(desc.sigmas[:2])
-        pairs.append((i, j))
-    if not rows:
+    conic_pairs = [desc for desc in descriptors if desc.kind == DescriptorKind.CONIC_PAIR]
+    if not conic_pairs:
         return []
+    index = np.array([desc.features for desc in conic_pairs], dtype=np.intp).reshape(-1, 2)
+    wrong = np.flatnonzero(((index < 0) | (index >= len(mats))).any(axis=1) | (index[:, 0] == index[:, 1]))
+    if len(wrong):
+        raise InputError(f"descriptor features {conic_pairs[wrong[0]].features} do not index two of the {len(mats)} "
+                         "conics")
+    pairs = list(zip(index[:, 0].tolist(), index[:, 1].tolist()))
+    rows = [desc.values[:2] for desc in conic_pairs]
+    sigmas = [desc.sigmas[:2] for desc in conic_pairs]
     work = RecognitionCounts()
     with work.timing("lookup"):
         hits = _hit_columns(model_base, np.array(rows, dtype=float), params)
