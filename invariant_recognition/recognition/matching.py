@@ -31,9 +31,9 @@ class FrameMatches(NamedTuple):
 
 
 def frame_matches(
-    pairs: list[tuple[int, int]],
-    rows: Sequence[Sequence[float]],
-    sigmas: Sequence[Sequence[float]],
+    pairs: Sequence[tuple[int, int]] | np.ndarray,
+    rows: Sequence[Sequence[float]] | np.ndarray,
+    sigmas: Sequence[Sequence[float]] | np.ndarray,
     hits: Sequence[Sequence[Hit]] | HitColumns,
     model_of: Callable[[int], Model],
     entries: dict[tuple[int, tuple[int, int]], PairInvariants],
@@ -50,9 +50,9 @@ def frame_matches(
 
 
 def matches_of(
-    pairs: list[tuple[int, int]],
-    rows: Sequence[Sequence[float]],
-    sigmas: Sequence[Sequence[float]],
+    pairs: Sequence[tuple[int, int]] | np.ndarray,
+    rows: Sequence[Sequence[float]] | np.ndarray,
+    sigmas: Sequence[Sequence[float]] | np.ndarray,
     hits: Sequence[Sequence[Hit]] | HitColumns,
     model_of: Callable[[int], Model],
     entries: dict[tuple[int, tuple[int, int]], PairInvariants],
@@ -72,9 +72,9 @@ def matches_of(
 
 
 def _matches(
-    pairs: list[tuple[int, int]],
-    rows: Sequence[Sequence[float]],
-    sigmas: Sequence[Sequence[float]],
+    pairs: Sequence[tuple[int, int]] | np.ndarray,
+    rows: Sequence[Sequence[float]] | np.ndarray,
+    sigmas: Sequence[Sequence[float]] | np.ndarray,
     hits: Sequence[Sequence[Hit]] | HitColumns,
     model_of: Callable[[int], Model],
     entries: dict[tuple[int, tuple[int, int]], PairInvariants],

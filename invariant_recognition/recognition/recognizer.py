@@ -231,13 +231,12 @@ def recognize_descriptors(
     if len(wrong):
         raise InputError(f"descriptor features {conic_pairs[wrong[0]].features} do not index two of the {len(mats)} "
                          "conics")
-    pairs = list(zip(index[:, 0].tolist(), index[:, 1].tolist()))
-    rows = [desc.values[:2] for desc in conic_pairs]
-    sigmas = [desc.sigmas[:2] for desc in conic_pairs]
+    rows = np.array([desc.values[:2] for desc in conic_pairs], dtype=float).reshape(-1, 2)
+    sigmas = np.array([desc.sigmas[:2] for desc in conic_pairs], dtype=float).reshape(-1, 2)
     work = RecognitionCounts()
     with work.timing("lookup"):
-        hits = _hit_columns(model_base, np.array(rows, dtype=float), params)
-    detections = _recognized(rows, sigmas, pairs, hits, mats, model_base, intrinsics, edgels, params, work)
+        hits = _hit_columns(model_base, rows, params)
+    detections = _recognized(rows, sigmas, index, hits, mats, model_base, intrinsics, edgels, params, work)
     if counts is not None:
         counts.add(work)
     return detections
@@ -253,9 +252,9 @@ def _hit_columns(model_base: ModelSource, rows: np.ndarray, params: RecognitionP
 
 
 def _recognized(
-    rows: Sequence[Sequence[float]],
-    sigmas: Sequence[Sequence[float]],
-    pairs: list[tuple[int, int]],
+    rows: np.ndarray,
+    sigmas: np.ndarray,
+    pairs: np.ndarray,
     hits: HitColumns,
     mats: list[np.ndarray],
     model_base: ModelSource,
@@ -264,8 +263,8 @@ def _recognized(
     params: RecognitionParams,
     work: RecognitionCounts,
 ) -> list[Detection]:
-    """:func:`recognize_descriptors` from the frame's descriptors' ``(I1, I2)`` rows, sigmas, image pairs and
-    model-base hits; ``work`` counts what is done and times the stages (:data:`RECOGNITION_STAGES`)."""
+    """:func:`recognize_descriptors` from the frame's descriptors' ``(I1, I2)`` rows, sigmas and image pairs
+    (``(n, 2)`` arrays) and model-base hits; ``work`` counts what is done and times the stages (:data:`RECOGNITION_STAGES`)."""
     clock = work.timing
     work.descriptors += len(rows)
     models: dict[int, Model] = {}
@@ -281,8 +280,7 @@ def _recognized(
         # Whether each image pair is concentric and homothetic: a view keeps a double contact and makes none, so
         # a hit whose model pair is of the other kind is no view of it.
         shapes = ellipse_shapes(mats)
-        image_pairs = np.array(pairs, dtype=np.intp).reshape(-1, 2)
-        concentric_image = concentric_pair_flags(shapes, IMAGE_TOLERANCE, image_pairs[:, 0], image_pairs[:, 1])
+        concentric_image = concentric_pair_flags(shapes, IMAGE_TOLERANCE, pairs[:, 0], pairs[:, 1])
         # An instance seen only through concentric pairs of a model that has other pairs has no homography to
         # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
         # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
