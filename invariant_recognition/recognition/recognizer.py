@@ -119,7 +119,7 @@ from ..conic import conic_matrices
 from ..invariants.descriptor import Descriptor, DescriptorKind
 from ..detection.edges import Edgels
 from ..errors import InputError
-from ..modelbase.index import Hit
+from ..modelbase.index import Hit, HitColumns
 from ..modelbase.model import Model, PairInvariants
 from ..objects.model_file import ObjectSpec
 from ..pose.homography import PlanePose
@@ -149,7 +149,10 @@ class ModelSource(Protocol):
     circle radius over centre distance) measured from two image ellipses,
     the circle object models with a face pair within its tolerances;
     ``has_objects``: whether there are any object models (cheap: recognition
-    skips its object stage when there are none).
+    skips its object stage when there are none).  A source may also answer
+    a lookup as columns, ``lookup_columns`` with ``lookup``'s arguments
+    giving :class:`~invariant_recognition.modelbase.index.HitColumns` (the
+    model base does): recognition then uses it, and builds no hit records.
     """
 
     def lookup(self, invariants: np.ndarray, kind: str = "I", max_distance: float = 3.0,
@@ -220,32 +223,39 @@ def recognize_descriptors(
     without descriptors gives an empty list.
     """
     mats = conic_matrices(conics)
-    rows, sigmas, pairs = [], [], []
-    for desc in descriptors:
-        if desc.kind != DescriptorKind.CONIC_PAIR:
-            continue
-        i, j = desc.features
-        if not (0 <= i < len(mats) and 0 <= j < len(mats)) or i == j:
-            raise InputError(f"descriptor features {desc.features} do not index two of the {len(mats)} conics")
-        rows.append(desc.values[:2])
-        sigmas.append(desc.sigmas[:2])
-        pairs.append((i, j))
-    if not rows:
+    conic_pairs = [desc for desc in descriptors if desc.kind == DescriptorKind.CONIC_PAIR]
+    if not conic_pairs:
         return []
+    index = np.array([desc.features for desc in conic_pairs], dtype=np.intp).reshape(-1, 2)
+    wrong = np.flatnonzero(((index < 0) | (index >= len(mats))).any(axis=1) | (index[:, 0] == index[:, 1]))
+    if len(wrong):
+        raise InputError(f"descriptor features {conic_pairs[wrong[0]].features} do not index two of the {len(mats)} "
+                         "conics")
+    rows = np.array([desc.values[:2] for desc in conic_pairs], dtype=float).reshape(-1, 2)
+    sigmas = np.array([desc.sigmas[:2] for desc in conic_pairs], dtype=float).reshape(-1, 2)
     work = RecognitionCounts()
     with work.timing("lookup"):
-        hits = model_base.lookup(np.array(rows, dtype=float), "I", params.max_distance, params.max_hits)
-    detections = _recognized(rows, sigmas, pairs, hits, mats, model_base, intrinsics, edgels, params, work)
+        hits = _hit_columns(model_base, rows, params)
+    detections = _recognized(rows, sigmas, index, hits, mats, model_base, intrinsics, edgels, params, work)
     if counts is not None:
         counts.add(work)
     return detections
 
 
+def _hit_columns(model_base: ModelSource, rows: np.ndarray, params: RecognitionParams) -> HitColumns:
+    """The hits of the ``(I1, I2)`` rows as columns: the source's own when it answers so (a
+    :class:`~invariant_recognition.modelbase.ModelBase`: ``lookup_columns``), else its hit lists'."""
+    lookup_columns = getattr(model_base, "lookup_columns", None)
+    if lookup_columns is not None:
+        return lookup_columns(rows, "I", params.max_distance, params.max_hits)
+    return HitColumns.of(model_base.lookup(rows, "I", params.max_distance, params.max_hits))
+
+
 def _recognized(
-    rows: Sequence[Sequence[float]],
-    sigmas: Sequence[Sequence[float]],
-    pairs: list[tuple[int, int]],
-    hits: list[list[Hit]],
+    rows: np.ndarray,
+    sigmas: np.ndarray,
+    pairs: np.ndarray,
+    hits: HitColumns,
     mats: list[np.ndarray],
     model_base: ModelSource,
     intrinsics: Intrinsics | None,
@@ -253,8 +263,8 @@ def _recognized(
     params: RecognitionParams,
     work: RecognitionCounts,
 ) -> list[Detection]:
-    """:func:`recognize_descriptors` from the frame's descriptors' ``(I1, I2)`` rows, sigmas, image pairs and
-    model-base hits; ``work`` counts what is done and times the stages (:data:`RECOGNITION_STAGES`)."""
+    """:func:`recognize_descriptors` from the frame's descriptors' ``(I1, I2)`` rows, sigmas and image pairs
+    (``(n, 2)`` arrays) and model-base hits; ``work`` counts what is done and times the stages (:data:`RECOGNITION_STAGES`)."""
     clock = work.timing
     work.descriptors += len(rows)
     models: dict[int, Model] = {}
@@ -270,8 +280,7 @@ def _recognized(
         # Whether each image pair is concentric and homothetic: a view keeps a double contact and makes none, so
         # a hit whose model pair is of the other kind is no view of it.
         shapes = ellipse_shapes(mats)
-        image_pairs = np.array(pairs, dtype=np.intp).reshape(-1, 2)
-        concentric_image = concentric_pair_flags(shapes, IMAGE_TOLERANCE, image_pairs[:, 0], image_pairs[:, 1])
+        concentric_image = concentric_pair_flags(shapes, IMAGE_TOLERANCE, pairs[:, 0], pairs[:, 1])
         # An instance seen only through concentric pairs of a model that has other pairs has no homography to
         # verify: its matches are kept as evidence where they join an instance that has one.  A model of nested
         # concentric conics alone is verified through its concentric pairs, once three of its conics are matched
