@@ -1,6 +1,6 @@
 """ament_python build of invariant_recognition (works with colcon and with pip).
 
-The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel, facing-band and match-grouping kernels (``invariant_recognition/_kernels/``)
+The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel, facing-band, match-grouping and pair-homography kernels (``invariant_recognition/_kernels/``)
 are C++ extensions built here with pybind11, so ``pip install`` and ``colcon build``
 both compile them; portable optimisation flags only (the build may run on
 another machine than the one that uses it).
@@ -41,6 +41,7 @@ KERNELS = [
     _kernel("_subpixel_kernel", "subpixel_edgels.cpp", "-ffp-contract=off"),
     _kernel("_band_kernel", "facing_bands.cpp", "-ffp-contract=off"),
     _kernel("_group_kernel", "match_groups.cpp"),
+    _kernel("_homography_kernel", "pair_homographies.cpp"),
 ]
 
 setup(

@@ -42,10 +42,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._kernel_switch import KernelSwitch
 from ..conic import checked_conic
 from ..errors import GeometryError
 
-__all__ = ["PairHomography", "pair_homographies", "pair_homographies_many", "conic_mismatch"]
+__all__ = ["PairHomography", "pair_homographies", "pair_homographies_many", "conic_mismatch",
+           "use_compiled_kernel"]
+
+#: The compiled kernel of :func:`_solved` (``_kernels/pair_homographies.cpp``) and whether it is in use: it solves
+#: the pairs one by one in C++, handing back to the numpy code here (its reference) the pairs it cannot follow to
+#: rounding (nearly repeated image eigenvalues, among others).
+_switch = KernelSwitch("_homography_kernel", __name__, "solving pair homographies on the numpy path")
+use_compiled_kernel = _switch.use
 
 # Why a pair with a degenerate conic (det C = 0) has no homography.
 _DEGENERATE = "conic is degenerate (det C = 0); it cannot be normalised"
@@ -172,8 +180,33 @@ def _solved(
 
     ``models``: the pairs' model sides; ``t_image``: ``(n, 3, 3)`` their
     image conditioners; ``c1``, ``c2``: ``(n, 3, 3)`` the conditioned image
-    conics at ``det = 1``.
+    conics at ``det = 1``.  The compiled kernel when in use, the pairs it
+    hands back on :func:`_solved_numpy`.
     """
+    kernel = _switch.active
+    if kernel is None:
+        return _solved_numpy(models, t_image, c1, c2)
+    counts, matrices, residuals, fallback = kernel.solve_pairs(np.stack([m.packed for m in models]), t_image, c1, c2)
+    out: list[list[PairHomography]] = []
+    start = 0
+    values = residuals.tolist()
+    for model, count in zip(models, counts.tolist()):
+        stop = start + count
+        out.append([PairHomography(H=matrices[k], residual=values[k], degenerate=model.degenerate)
+                    for k in range(start, stop)])
+        start = stop
+    back = np.flatnonzero(fallback)
+    if len(back):
+        for n, solutions in zip(back.tolist(), _solved_numpy([models[n] for n in back], t_image[back], c1[back],
+                                                             c2[back])):
+            out[n] = solutions
+    return out
+
+
+def _solved_numpy(
+    models: list["_ModelSide"], t_image: np.ndarray, c1: np.ndarray, c2: np.ndarray
+) -> list[list[PairHomography]]:
+    """:func:`_solved` in numpy, the pencils of all pairs as stacks: the compiled kernel's reference."""
     n = len(models)
     lam_m = np.stack([m.lam_m for m in models])
     lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
@@ -251,7 +284,8 @@ class _ModelSide:
     eigenvectors; ``a``: ``diag(Vm^T mk Vm)`` for both conics;
     ``t_model_inv``: the inverse of the model's conditioner; ``degenerate``:
     a repeated pencil eigenvalue, whose two eigenvectors are the columns
-    ``double`` (None when the eigenvalues are apart).
+    ``double`` (None when the eigenvalues are apart); ``packed``: all of it
+    as the compiled kernel reads it (:func:`_packed`).
     """
 
     m1: np.ndarray
@@ -262,6 +296,17 @@ class _ModelSide:
     t_model_inv: np.ndarray
     degenerate: bool
     double: tuple[int, int] | None
+    packed: np.ndarray
+
+
+def _packed(lam_m: np.ndarray, vm_inv: np.ndarray, a: tuple[np.ndarray, np.ndarray], t_model_inv: np.ndarray,
+            m1: np.ndarray, m2: np.ndarray, double: tuple[int, int] | None) -> np.ndarray:
+    """A model side as the 65 floats the compiled kernel reads: the real then imaginary parts of ``lam_m``,
+    ``vm_inv``, ``a[0]``, ``a[1]``, then ``t_model_inv``, ``m1``, ``m2`` and the columns ``double`` (-1, -1
+    for none)."""
+    parts = [np.ravel(x).astype(complex) for x in (lam_m, vm_inv, a[0], a[1])]
+    return np.concatenate([v for p in parts for v in (p.real, p.imag)]
+                          + [np.ravel(x) for x in (t_model_inv, m1, m2)] + [np.array(double or (-1, -1), float)])
 
 
 @functools.lru_cache(maxsize=1024)
@@ -290,8 +335,10 @@ def _model_side(key: bytes) -> _ModelSide | None:
         vm_inv = np.linalg.inv(vec_m)
     except np.linalg.LinAlgError:
         return None
-    side = _ModelSide(m1, m2, lam_m, vm_inv, a, np.linalg.inv(t_model), degenerate, double)
-    for array in (m1, m2, lam_m, vm_inv, *a, side.t_model_inv):
+    t_model_inv = np.linalg.inv(t_model)
+    side = _ModelSide(m1, m2, lam_m, vm_inv, a, t_model_inv, degenerate, double,
+                      _packed(lam_m, vm_inv, a, t_model_inv, m1, m2, double))
+    for array in (m1, m2, lam_m, vm_inv, *a, side.t_model_inv, side.packed):
         array.flags.writeable = False
     return side
 
