@@ -8,7 +8,8 @@
 // eigenvalues (the characteristic cubic, its real roots polished by Newton's
 // method) and eigenvectors (the null vector of P - lambda I as the largest
 // cross product of two of its rows, a complex pair's second the conjugate of
-// the first), the image eigenvalues ordered as the model's, for a model with a
+// the first, refined by two steps of inverse iteration), the image eigenvalues
+// sorted and ordered as the model's, for a model with a
 // repeated eigenvalue the plane of those two columns given the basis
 // conjugate for the first conic, the diagonals, the eight sign choices, the
 // real homographies, their duplicates dropped, the residuals and the order.
@@ -64,6 +65,7 @@ using CMat = std::array<cplx, 9>;     // row-major 3x3
 constexpr int kPacked = 65;
 constexpr double kRealTolerance = 1e-6;   // projective._REAL_TOLERANCE
 constexpr double kFallbackGap = 1e-5;
+constexpr double kPermutationTie = 1e-9;  // projective._PERMUTATION_TIE
 constexpr double kTiny = 1e-300;
 // The orderings of three eigenvalues, in itertools.permutations order.
 constexpr int kPermutations[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
@@ -210,6 +212,41 @@ Cplx3 null_vector(const CMat& m, bool transpose) {
   return best;
 }
 
+// One step of inverse iteration: the solution w of m w = x (m = P - lambda I, nearly singular), at unit norm.
+// Gaussian elimination with partial pivoting; a zero pivot is replaced by a tiny one.  The cross product's
+// vector is only as good as lambda, found from the characteristic cubic; the step brings it to what the
+// matrix itself gives (the eigenvector of an eigenvalue close to another to rounding over their gap).
+Cplx3 inverse_step(CMat m, Cplx3 x) {
+  double scale = 0.0;
+  for (const auto& v : m) scale = std::max(scale, std::abs(v));
+  const double floor = std::max(scale, kTiny) * std::numeric_limits<double>::epsilon();
+  for (int col = 0; col < 3; ++col) {
+    int pivot = col;
+    for (int r = col + 1; r < 3; ++r)
+      if (std::abs(m[r * 3 + col]) > std::abs(m[pivot * 3 + col])) pivot = r;
+    if (pivot != col) {
+      for (int c = 0; c < 3; ++c) std::swap(m[col * 3 + c], m[pivot * 3 + c]);
+      std::swap(x[col], x[pivot]);
+    }
+    if (std::abs(m[col * 4]) < floor) m[col * 4] = floor;
+    for (int r = col + 1; r < 3; ++r) {
+      const cplx f = m[r * 3 + col] / m[col * 4];
+      for (int c = col; c < 3; ++c) m[r * 3 + c] -= f * m[col * 3 + c];
+      x[r] -= f * x[col];
+    }
+  }
+  Cplx3 w;
+  for (int r = 2; r >= 0; --r) {
+    cplx v = x[r];
+    for (int k = r + 1; k < 3; ++k) v -= m[r * 3 + k] * w[k];
+    w[r] = v / m[r * 4];
+  }
+  const double n = norm3(w);
+  if (!(n > 0.0) || !std::isfinite(n)) return x;
+  for (auto& v : w) v /= n;
+  return w;
+}
+
 CMat shifted(const Mat& p, cplx lam) {
   CMat m{};
   for (int i = 0; i < 9; ++i) m[i] = p[i];
@@ -271,18 +308,24 @@ bool solve_pair(const double* model, const Mat& t_image, const Mat& c1, const Ma
   if (!eigenvalues(p, lam, complex_pair)) return false;
   if (!double_root && min_gap(lam) < kFallbackGap) return false;
 
-  // The image eigenvalues in the order closest to the model's (the first such permutation).
-  int best = 0;
-  double best_cost = std::numeric_limits<double>::infinity();
+  // The image eigenvalues in the order closest to the model's: of the permutations of the eigenvalues sorted
+  // by real then imaginary part, the first whose cost is the least to kPermutationTie.
+  std::sort(lam.begin(), lam.end(), [](const cplx& x, const cplx& y) {
+    return x.real() < y.real() || (x.real() == y.real() && x.imag() < y.imag());
+  });
+  std::array<double, 6> costs;
+  double least = std::numeric_limits<double>::infinity();
   for (int q = 0; q < 6; ++q) {
     double cost = 0.0;
     for (int k = 0; k < 3; ++k) cost += std::abs(lam_m[k] - lam[kPermutations[q][k]]);
-    if (cost < best_cost) {
-      best_cost = cost;
-      best = q;
-    }
+    costs[q] = cost;
+    least = std::min(least, cost);
   }
-  if (!std::isfinite(best_cost)) return false;
+  if (!std::isfinite(least)) return false;
+  double magnitude = 0.0;
+  for (int k = 0; k < 3; ++k) magnitude += std::abs(lam_m[k]) + std::abs(lam[k]);
+  int best = 0;
+  while (!(costs[best] <= least + kPermutationTie * magnitude)) ++best;
   Cplx3 ordered;
   for (int k = 0; k < 3; ++k) ordered[k] = lam[kPermutations[best][k]];
 
@@ -335,7 +378,8 @@ bool solve_pair(const double* model, const Mat& t_image, const Mat& c1, const Ma
   } else {
     for (int k = 0; k < 3; ++k) {
       const cplx value = ordered[k];
-      Cplx3 x = null_vector(shifted(p, value), false);
+      const CMat m = shifted(p, value);
+      Cplx3 x = inverse_step(m, inverse_step(m, null_vector(m, false)));
       if (value.imag() == 0.0)
         for (auto& c : x) c = c.real();
       set_column(k, x);

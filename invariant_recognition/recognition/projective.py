@@ -63,6 +63,9 @@ _DEGENERATE_GAP = 1e-3
 _REAL_TOLERANCE = 1e-6
 # Signs (1, s1, s2) of the square roots, in the order of the four solutions.
 _SIGNS = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [1.0, -1.0, -1.0]])
+# Costs of two orderings of a pair's image eigenvalues against its model's within this much (relative to the
+# eigenvalues' magnitudes) tie.
+_PERMUTATION_TIE = 1e-9
 # The orderings of three eigenvalues, in itertools.permutations order.
 _PERMUTATIONS = np.array(list(itertools.permutations(range(3))))
 # The 28 pairs (later, earlier) of the eight solutions of a pair, by the later one, and where the run of each
@@ -210,9 +213,16 @@ def _solved_numpy(
     n = len(models)
     lam_m = np.stack([m.lam_m for m in models])
     lam_c, vec_c = np.linalg.eig(np.linalg.solve(c1, c2))
-    # Each pair's image eigenvalues in the order closest to its model's (the first such permutation).
+    # Each pair's image eigenvalues in the order closest to its model's: of the permutations of the eigenvalues
+    # sorted by real then imaginary part, the first whose cost is the least to _PERMUTATION_TIE (costs tie,
+    # to rounding, when no order brings the image eigenvalues near the model's: the choice is then the
+    # sorted order's, not LAPACK's order's or the rounding's).
+    order = np.lexsort((lam_c.imag, lam_c.real), axis=-1)
+    lam_c = np.take_along_axis(lam_c, order, axis=1)
+    vec_c = np.take_along_axis(vec_c, order[:, None, :], axis=2)
     cost = np.abs(lam_m[:, None, :] - lam_c[:, _PERMUTATIONS]).sum(axis=2)
-    order = _PERMUTATIONS[np.argmin(cost, axis=1)]
+    tie = _PERMUTATION_TIE * (np.abs(lam_m).sum(axis=1) + np.abs(lam_c).sum(axis=1))
+    order = _PERMUTATIONS[np.argmax(cost <= (cost.min(axis=1) + tie)[:, None], axis=1)]
     vec_c = np.take_along_axis(vec_c, order[:, None, :], axis=2)
     for p, model in enumerate(models):
         if model.double is not None:
