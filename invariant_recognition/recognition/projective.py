@@ -192,11 +192,10 @@ def _solved(
     counts, matrices, residuals, fallback = kernel.solve_pairs(np.stack([m.packed for m in models]), t_image, c1, c2)
     out: list[list[PairHomography]] = []
     start = 0
-    values = residuals.tolist()
+    each = list(zip(list(matrices), residuals.tolist()))
     for model, count in zip(models, counts.tolist()):
         stop = start + count
-        out.append([PairHomography(H=matrices[k], residual=values[k], degenerate=model.degenerate)
-                    for k in range(start, stop)])
+        out.append([PairHomography(h, r, model.degenerate) for h, r in each[start:stop]])
         start = stop
     back = np.flatnonzero(fallback)
     if len(back):
