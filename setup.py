@@ -1,6 +1,7 @@
 """ament_python build of invariant_recognition (works with colcon and with pip).
 
-The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel, facing-band, match-grouping and ellipse-coverage kernels (``invariant_recognition/_kernels/``)
+The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel, facing-band, match-grouping,
+ellipse-coverage and pair-homography kernels (``invariant_recognition/_kernels/``)
 are C++ extensions built here with pybind11, so ``pip install`` and ``colcon build``
 both compile them; portable optimisation flags only (the build may run on
 another machine than the one that uses it).
@@ -42,6 +43,7 @@ KERNELS = [
     _kernel("_band_kernel", "facing_bands.cpp", "-ffp-contract=off"),
     _kernel("_group_kernel", "match_groups.cpp"),
     _kernel("_coverage_kernel", "ellipse_coverage.cpp", "-ffp-contract=off"),
+    _kernel("_homography_kernel", "pair_homographies.cpp"),
 ]
 
 setup(
