@@ -596,6 +596,11 @@ def test_the_rigidity_error_limit_changes_no_detection_here(frame, base, calibra
 
 def _frame_queue_arguments(frame, base, intrinsics, monkeypatch) -> tuple:
     """The arguments (without ``passed_over``) the recognizer builds the frame's :class:`ScreenQueue` from."""
+    return _image_queue_arguments(frame.image, base, intrinsics, monkeypatch)
+
+
+def _image_queue_arguments(image, base, intrinsics, monkeypatch) -> tuple:
+    """:func:`_frame_queue_arguments` of a grey image."""
     from invariant_recognition.recognition import recognizer as recognizer_module
 
     made: list[tuple] = []
@@ -606,7 +611,7 @@ def _frame_queue_arguments(frame, base, intrinsics, monkeypatch) -> tuple:
             super().__init__(*args, **kwargs)
 
     monkeypatch.setattr(recognizer_module, "ScreenQueue", Recording)
-    process_frame(frame.image, intrinsics, base)
+    process_frame(image, intrinsics, base)
     monkeypatch.undo()
     (arguments,) = made
     return arguments
@@ -685,7 +690,6 @@ def test_passing_over_explained_hypotheses_screens_fewer_and_changes_no_detectio
 def _cluttered_queue_arguments(catalogue_base, monkeypatch) -> tuple:
     """The ScreenQueue arguments (without ``passed_over``) of a cluttered frame with hypotheses of both kinds:
     one of the bench's label scenes with about a hundred clutter conics drawn behind its cards."""
-    from invariant_recognition.recognition import recognizer as recognizer_module
     from invariant_recognition.render import MODEL_BASE_15, MODEL_BASE_LAYOUTS, ClutterBackground, still_placements
     from invariant_recognition.render.scene_classes import SCENE_INTRINSICS
 
@@ -695,19 +699,7 @@ def _cluttered_queue_arguments(catalogue_base, monkeypatch) -> tuple:
     image = render_frame(SCENE_INTRINSICS, placements,
                          RenderSettings(supersampling=4, blur_sigma_px=1.0, noise_sigma=2.0), background,
                          seed=700022).image
-
-    made: list[tuple] = []
-
-    class Recording(recognizer_module.ScreenQueue):
-        def __init__(self, *args, **kwargs) -> None:
-            made.append(args[:7])
-            super().__init__(*args, **kwargs)
-
-    monkeypatch.setattr(recognizer_module, "ScreenQueue", Recording)
-    process_frame(image, SCENE_INTRINSICS, catalogue_base)
-    monkeypatch.undo()
-    (arguments,) = made
-    return arguments
+    return _image_queue_arguments(image, catalogue_base, SCENE_INTRINSICS, monkeypatch)
 
 
 @pytest.mark.parametrize("rests", [
