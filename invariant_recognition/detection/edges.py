@@ -452,7 +452,7 @@ _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
 # Edgels (of the unclipped ones, strongest half) whose profiles give the image's blur scale, at most: a
 # first sample, and a larger one where too few of the first are clean steps (a busy frame, whose
 # profiles mostly reach a second edge or texture).
-_SCALE_SAMPLES = (128, 1024)
+_SCALE_SAMPLES = (128, 512)
 # A profile's plateau ends where it strays this many noise stds (plus 2 grey levels) from its extreme.
 _PLATEAU_NOISE = 3.0
 # Largest RMS residual of a profile, as a share of its step, that counts as a clean step for the blur scale.

@@ -46,7 +46,7 @@ __all__ = ["drop_chords", "chord_edgels", "chord_edgels_many"]
 
 # Curves whose fit leaves less RMS (px) than this are taken as they are (noise and blur, not a chord), and
 # those leaving more are no ellipse that a chord pulled (a chord a few px deep leaves about half a px).
-_MIN_RMS_PX = 0.15
+_MIN_RMS_PX = 0.3
 _MAX_RMS_PX = 0.6
 # Robust sigmas from the conic of the rest beyond which an edgel is left out, and the least distance (px).
 _TRIM_SIGMAS = 4.0
