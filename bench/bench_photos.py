@@ -214,14 +214,22 @@ def run(data: Path, manifest: dict, max_images: int | None, verbose: bool) -> di
 
 
 def _print_stored_only(data: Path, manifest: dict) -> dict:
-    """AAMED per dataset on every image whose stored results the manifest lists, photographed or not; returns them."""
-    out = {}
+    """AAMED per dataset on every image whose stored results the manifest lists, photographed or not; returns them.
+
+    A dataset whose stored files are not all assembled is reported as such (the first missing file), not counted.
+    """
+    out: dict[str, dict] = {}
     for name, ds in manifest["datasets"].items():
         extra = [f["name"] for f in ds.get("stored_only", [])]
         if not extra:
             continue
         shot = [f["name"] for f in ds["files"] if "aamed" in f]
-        counts = stored_result_counts(data, name, shot + extra, ds["gt_format"])
+        try:
+            counts = stored_result_counts(data, name, shot + extra, ds["gt_format"])
+        except FileNotFoundError as exc:
+            print(f"AAMED's stored results on the {len(shot) + len(extra)} images of {name}: not measured ({exc})")
+            out[name] = {"missing": str(exc)}
+            continue
         print(f"AAMED's stored results on {len(shot) + len(extra)} images of {name} ({len(shot)} photographed, "
               f"{len(extra)} whose photographs are not reachable): {_fmt(counts)}")
         out[name] = {**_counts(counts), "images": len(shot) + len(extra), "photographed": len(shot)}

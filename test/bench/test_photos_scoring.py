@@ -178,3 +178,17 @@ def test_stored_results_name_a_missing_file(tmp_path: Path) -> None:
     (tmp_path / "set" / "aamed" / "a.bmp.fled.txt").unlink()
     with pytest.raises(FileNotFoundError, match="a.bmp.fled.txt is missing: run bench/fetch_datasets.py first"):
         stored_result_counts(tmp_path, "set", ["a.bmp"], "fornaciari")
+
+
+def test_a_dataset_whose_stored_results_are_not_all_assembled_is_reported_not_counted(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from bench_photos import _print_stored_only
+
+    _stored(tmp_path, "a.bmp", "1\n50 50 10 5 0\n", "3.0\n")
+    manifest = {"datasets": {"set": {"gt_format": "fornaciari", "files": [],
+                                     "stored_only": [{"name": "a.bmp"}, {"name": "b.bmp"}]}}}
+    got = _print_stored_only(tmp_path, manifest)
+    assert list(got) == ["set"] and "gt_b.bmp.txt is missing" in got["set"]["missing"]
+    assert "stored results on the 2 images of set: not measured" in capsys.readouterr().out
+    _stored(tmp_path, "b.bmp", "0\n", "2.0\n")
+    assert _print_stored_only(tmp_path, manifest)["set"]["images"] == 2
