@@ -61,6 +61,7 @@ from .ellipse_refinement import (
     _boundary_points,
     _distance,
     _groups,
+    _refined,
     _robust_weights,
     _share,
 )
@@ -247,12 +248,7 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
           and _move(p - start, start, m) <= 2.0 * params.max_shift_px)
     if not ok:
         return None
-    if b > a:
-        a, b, th = b, a, th + math.pi / 2
-    th = (th + math.pi / 2) % math.pi - math.pi / 2
-    rms = float(np.sqrt(np.mean(resid * resid)))
-    return RefinedEllipse(Ellipse(float(cx), float(cy), float(a), float(b), float(th)), contrast, s, rms,
-                          len(values), done)
+    return _refined(cx, cy, a, b, th, contrast, s, resid, len(values), done)
 
 
 def _move(step: np.ndarray, p: np.ndarray, m: int) -> float:

@@ -474,12 +474,19 @@ def _fit(xy: np.ndarray, values: np.ndarray, members: list[Ellipse], params: Ref
           and _boundary_move(p - start, start, m) <= 2.0 * params.max_shift_px)
     if not ok:
         return None
+    return _refined(cx, cy, a, b, th, float(contrast), s, resid, len(values), done)
+
+
+def _refined(cx: float, cy: float, a: float, b: float, th: float, contrast: float, blur_px: float,
+             resid: np.ndarray, pixels: int, iterations: int) -> RefinedEllipse:
+    """The :class:`RefinedEllipse` of a converged fit: ``a >= b``, ``th`` in [-pi/2, pi/2), the RMS of
+    ``resid`` (the group's pixel residuals)."""
     if b > a:
         a, b, th = b, a, th + math.pi / 2
     th = (th + math.pi / 2) % math.pi - math.pi / 2
     rms = float(np.sqrt(np.mean(resid * resid)))
-    return RefinedEllipse(Ellipse(float(cx), float(cy), float(a), float(b), float(th)), float(contrast), s, rms,
-                          len(values), done)
+    return RefinedEllipse(Ellipse(float(cx), float(cy), float(a), float(b), float(th)), contrast, blur_px, rms,
+                          pixels, iterations)
 
 
 def _boundary_move(step: np.ndarray, p: np.ndarray, m: int) -> float:
