@@ -55,7 +55,9 @@ unknown) and ``--set NAME=VALUE`` (a RecognitionParams field).
 ``--camera WxH:F`` renders and processes every frame with another pinhole
 camera (principal point at the centre): a wide angle (``640x480:380``, labels
 smaller and more foreshortened at the image's edges) or a finer sensor
-(``1280x960:1200``).  ``--diagnose`` says, for every label the calibrated pass missed, where the
+(``1280x960:1200``); ``WxH:F:k1,k2,p1,p2[,k3]`` adds plumb_bob lens
+distortion, rendered and given to the pipeline as a camera_info would
+(``640x480:380:-0.3,0.1,0,0``: a wide lens's barrel distortion).  ``--diagnose`` says, for every label the calibrated pass missed, where the
 pipeline lost it (conic not detected, not exact, outside the model's or
 the per-query window, for a model of more than two conics those of the
 pair that got furthest, or the verification gate that dropped it), and lists
@@ -89,6 +91,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from invariant_recognition.camera import Intrinsics  # noqa: E402
+from invariant_recognition.errors import CalibrationError  # noqa: E402
 from invariant_recognition.threads import limit_opencv_threads  # noqa: E402
 from invariant_recognition.detection.detector import detect_conics  # noqa: E402
 from invariant_recognition.detection.fitting import FitParams  # noqa: E402
@@ -367,7 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     models = f"one base of {len(labels)} models" if args.base == "all" else "a base of each class's own labels"
     print(f"bench_recognition: {args.frames} frames per class, seed {args.seed}, classes {', '.join(c.name for c in classes)}; "
           f"{models} at {100 * settings.tolerance:g} % tolerance")
-    print(f"  camera: {camera.width}x{camera.height} px, f = {camera.K[0, 0]:g} px"
+    distortion = f", plumb_bob D = {','.join(f'{v:g}' for v in camera.D)}" if camera.has_distortion else ""
+    print(f"  camera: {camera.width}x{camera.height} px, f = {camera.K[0, 0]:g} px{distortion}"
           f"{'' if args.camera is None else ' (--camera)'}")
     print(f"  settings: shipped defaults (models add --tolerance {DEFAULT_RELATIVE_TOLERANCE:g}, FrameParams()), "
           f"overrides: {', '.join(settings.overrides) or 'none'}")
@@ -377,7 +381,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, OpenCV threads {cv2.getNumThreads()}")
     figures: dict = {
         "frames": args.frames, "seed": args.seed, "classes": [c.name for c in classes], "models": len(labels),
-        "camera": {"width": camera.width, "height": camera.height, "focal_px": float(camera.K[0, 0])},
+        "camera": {"width": camera.width, "height": camera.height, "focal_px": float(camera.K[0, 0]),
+                   "D": [float(v) for v in camera.D]},
         "base": args.base, "tolerance": settings.tolerance, "overrides": list(settings.overrides),
         "per_class": {cls.name: {"detect_conics_ms": 1e3 * float(np.median(detector_s[cls.name])),
                                  "calibrated": results[cls.name][0].figures(detector_s[cls.name]),
@@ -404,16 +409,25 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _camera(text: str) -> Intrinsics:
-    """A ``WxH:F`` camera (px): ``W`` x ``H`` image, focal length ``F``, principal point at the centre."""
+    """A ``WxH:F[:D]`` camera (px): ``W`` x ``H`` image, focal length ``F``, principal point at the centre, and
+    optionally plumb_bob lens distortion ``D`` (``k1,k2,p1,p2[,k3]``)."""
     try:
-        size, focal = text.split(":")
+        size, focal, *rest = text.split(":")
         width, height = (int(v) for v in size.lower().split("x"))
         f = float(focal)
+        d = [float(v) for v in rest[0].split(",")] if len(rest) == 1 else []
     except ValueError:
-        raise argparse.ArgumentTypeError(f"camera must be WxH:F (px), e.g. 640x480:380, got {text!r}") from None
+        d = None
+    if d is None or len(rest) > 1 or (rest and len(d) not in (4, 5)):
+        raise argparse.ArgumentTypeError(
+            f"camera must be WxH:F or WxH:F:k1,k2,p1,p2[,k3] (px), e.g. 640x480:380, got {text!r}")
     if width < 16 or height < 16 or not 0 < f < math.inf:
         raise argparse.ArgumentTypeError(f"camera needs an image of at least 16x16 px and a focal length > 0, got {text!r}")
-    return Intrinsics(width, height, np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]]))
+    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    try:
+        return Intrinsics(width, height, K, np.array(d + [0.0] * (5 - len(d)) if d else []))
+    except CalibrationError as exc:
+        raise argparse.ArgumentTypeError(f"camera distortion {text!r}: {exc}") from None
 
 
 def _classes(text: str) -> list[str]:

@@ -98,11 +98,15 @@ def test_process_frame_and_the_node_ask_the_model_base_for_the_same_hits(clutter
     assert "max_hits" in recognizer._RECOGNITION_FIELDS  # the node's lookups take it from its RecognitionParams
 
 
-def test_the_recognition_bench_takes_another_camera_and_refuses_a_malformed_one(recognition_bench) -> None:
+def test_the_recognition_bench_takes_another_camera_or_lens_and_refuses_a_malformed_one(recognition_bench) -> None:
     assert recognition_bench.parse_args([]).camera is None  # the scene classes' own camera by default
     wide = recognition_bench.parse_args(["--camera", "640x480:380"]).camera
     assert (wide.width, wide.height) == (640, 480)
     assert wide.K.tolist() == [[380.0, 0.0, 319.5], [0.0, 380.0, 239.5], [0.0, 0.0, 1.0]]
-    for bad in ("640x480", "640:380", "8x8:100", "640x480:-5", "640x480:nan"):
+    lens = recognition_bench.parse_args(["--camera", "640x480:380:-0.3,0.1,0,0"]).camera
+    assert lens.distortion_model == "plumb_bob" and lens.D.tolist() == [-0.3, 0.1, 0.0, 0.0, 0.0]
+    assert lens.K.tolist() == wide.K.tolist() and not wide.has_distortion
+    for bad in ("640x480", "640:380", "8x8:100", "640x480:-5", "640x480:nan", "640x480:380:-0.3,0.1",
+                "640x480:380:-0.3,0.1,0,0:1", "640x480:380:a,b,c,d", "640x480:380:nan,0,0,0"):
         with pytest.raises(SystemExit):
             recognition_bench.parse_args(["--camera", bad])
