@@ -26,6 +26,7 @@ from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.render import scene_class
 
 from _drawn_ellipses import draw_filled_ellipses
+from test_detection_detector import BARREL, _render
 
 
 def _near(found: list[Ellipse], truth: Ellipse) -> list[Ellipse]:
@@ -49,6 +50,21 @@ def test_rendered_needles_are_exact_conics_at_their_true_shape(seed: int, index:
     _check(found[0], truth)
     # Without the model the needle is not found, or not at its shape.
     old = _near([c.ellipse for c in detect_conics(frame.image, None, DetectorParams(needle_model=False)).exact],
+                truth)
+    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+
+
+@pytest.mark.parametrize("t", [(0.0, 0.0, 0.5), (0.1, -0.07, 0.5)])
+def test_needles_through_a_distorting_lens_are_corrected_in_the_image_and_found_undistorted(
+        t: tuple[float, float, float]) -> None:
+    # A barrel lens (k1 -0.3): the model is of the image, where the lens leaves the needle an ellipse
+    # to hundredths of a px; its conic comes out in undistorted pixels.
+    frame = _render("pair_01", BARREL, slant=74.0, t=t)
+    truth = next(c.ellipse for c in frame.truth.cards[0].conics if 1.5 <= c.ellipse.b < 2.1)  # a needle
+    found = _near([c.ellipse for c in detect_conics(frame.image, BARREL).exact], truth)
+    assert len(found) == 1
+    _check(found[0], truth)
+    old = _near([c.ellipse for c in detect_conics(frame.image, BARREL, DetectorParams(needle_model=False)).exact],
                 truth)
     assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
 

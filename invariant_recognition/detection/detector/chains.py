@@ -14,10 +14,11 @@ from .builder import Builder, UnionFit
 from .curvature import (
     FACING_MAX_SHARE, FACING_REACH_SIGMAS, THIN_BAND_SLACK_PX, facing_bands, near_facing_edges, undo_curvature_bias,
 )
-from .ellipses import MERGE_SLACK, similar_pairs
+from .ellipses import MERGE_SLACK, ellipse_rows, similar_pairs
 from .needles import MAX_MISFIT, ellipse_darkness, needle_positions, needle_rows
 
 if TYPE_CHECKING:
+    from ...camera import Intrinsics
     from .params import DetectorParams
 
 __all__ = ["fit_chains", "fit_sets", "segments"]
@@ -25,7 +26,7 @@ __all__ = ["fit_chains", "fit_sets", "segments"]
 
 def fit_chains(
     edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: Builder,
-    measured: bool = True, image: np.ndarray | None = None,
+    lens: Intrinsics | None = None, image: np.ndarray | None = None,
 ) -> None:
     """Fit every chain: whole if it is an exact conic, else piece by piece.
 
@@ -35,11 +36,14 @@ def fit_chains(
     conics are refitted to their edgels corrected for the blur's curvature
     bias (when ``builder.blur_var`` > 0; the corrected positions replace the
     measured ones in ``positions``, the builder's copy).  With
-    ``params.needle_model`` and ``measured`` (``positions`` are the edgels'
-    own, not undistorted), closed chains whose first fit is a thin ellipse
-    (:func:`.needles.needle_rows`) have their edgels corrected by the model
-    of the blurred image instead (:func:`.needles.needle_positions`) and
-    stand only on their refits.
+    ``params.needle_model``, closed chains whose first fit is a thin
+    ellipse (:func:`.needles.needle_rows`) have their edgels corrected by
+    the model of the blurred image instead (:func:`.needles.needle_positions`)
+    and stand only on their refits.  ``lens``: the distorting camera when
+    ``positions`` are the edgels undistorted (None: they are the edgels'
+    own); the model is of the image, so thin ellipses are then corrected
+    in its pixels, where the lens leaves a conic that small an ellipse to
+    within hundredths of a px, and their corrected edgels undistorted.
 
     Two fitting rounds, each vectorised over all its sets
     (:func:`.fitting.fit_conics`, screened: residuals only where the cheap
@@ -92,7 +96,7 @@ def fit_chains(
     exact = first.exact(first_fit)
     on_probation = exact & ~first.exact(params.fit) if probing else np.zeros(len(exact), dtype=bool)
     needle = np.zeros(len(exact), dtype=bool)
-    if params.needle_model and measured and builder.blur_var > 0:
+    if params.needle_model and builder.blur_var > 0:
         needle[needle_rows(first, np.arange(n_whole), chains.closed[whole_k], params.fit)] = True
     on_trial = needle & ~exact  # thin ellipses exact only once corrected
     exact = exact | needle
@@ -150,22 +154,28 @@ def fit_chains(
         if len(thin):
             t_idx, t_off = segments(np.arange(len(idx)), offsets, thin)
             optics_var = builder.band_blur_var() - (edgels.sigma**2 + 1.0 / 12.0)
-            chosen_ellipses = builder.ellipses(first, chosen)
+            if lens is None:
+                seen, chosen_ellipses, thin_mats = raw, builder.ellipses(first, chosen), first.matrices[chosen[thin]]
+            else:
+                seen = edgels.positions.take(idx, axis=0)
+                in_image = fit_conics(seen, offsets, params.fit, covariance=False)
+                chosen_ellipses, thin_mats = ellipse_rows(in_image.matrices), in_image.matrices[thin]
 
             def darkness(which: np.ndarray) -> np.ndarray:
-                return np.array([ellipse_darkness(chosen_ellipses[n], raw[offsets[n]:offsets[n + 1]],
+                return np.array([ellipse_darkness(chosen_ellipses[n], seen[offsets[n]:offsets[n + 1]],
                                                   edgels.normals[idx[offsets[n]:offsets[n + 1]]])
                                  for n in which.tolist()])
 
             owner = np.full(len(edgels.positions), -1, dtype=np.int64)
             owner[idx] = np.repeat(np.arange(len(chosen)), counts)
-            needles = needle_positions(edgels, idx[t_idx], t_off, first.matrices[chosen[thin]], optics_var,
+            needles = needle_positions(edgels, idx[t_idx], t_off, thin_mats, optics_var,
                                        params.fit, chosen_ellipses, darkness, thin, owner,
                                        to_grey_levels(image) if image is not None else None)
             # A thin ellipse the model does not explain keeps the edge corrections; on trial, it is dropped.
             kept_thin = needles.misfit <= MAX_MISFIT
             use = np.repeat(kept_thin, np.diff(t_off))
-            moved[t_idx[use]] = needles.positions[use]
+            corrected = needles.positions[use]
+            moved[t_idx[use]] = corrected if lens is None else lens.undistort_points(corrected)
             unexplained[thin[~kept_thin]] = True
             t_idx = t_idx[use]
         # Likely duplicates (see Builder.merge_duplicates) have their unions fitted in this round too,

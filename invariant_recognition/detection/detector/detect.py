@@ -66,7 +66,7 @@ def detect_conics(
         return blur_var if estimate is None else own_var + estimate.sigma**2
 
     builder = Builder(positions, blur_var, params.fit, shape, band_blur)
-    fit_chains(edgels, chains, positions, params, builder, measured=not distorted, image=image)
+    fit_chains(edgels, chains, positions, params, builder, lens=intrinsics if distorted else None, image=image)
     if params.trim_straight_ends:
         trim_straight_ends(builder, params)
     if params.drop_chords:

@@ -61,8 +61,8 @@ class DetectorParams:
     and is exact only if its refit, to the corrected edgels, is: under the
     blur the two long sides of a needle-thin ellipse push each other apart
     and its sharp tips recede, beyond what the corrections above model.
-    Not where the lens distorts (the edgels are undistorted before they
-    are fitted).
+    Where the lens distorts, the model is applied in the image's own
+    pixels and the corrected edgels are undistorted before the refit.
 
     Evidence an exact ellipse must also show on its own edgels (checked on
     the final ellipses, after duplicates are merged; one that fails is a
