@@ -1,7 +1,7 @@
 """ament_python build of invariant_recognition (works with colcon and with pip).
 
 The conic-fit, pose-refinement, edge-probe, curve-linking, sub-pixel-edgel, facing-band, match-grouping,
-ellipse-coverage and pair-homography kernels (``invariant_recognition/_kernels/``)
+ellipse-coverage, pair-homography and index-lookup kernels (``invariant_recognition/_kernels/``)
 are C++ extensions built here with pybind11, so ``pip install`` and ``colcon build``
 both compile them; portable optimisation flags only (the build may run on
 another machine than the one that uses it).
@@ -44,6 +44,7 @@ KERNELS = [
     _kernel("_group_kernel", "match_groups.cpp"),
     _kernel("_coverage_kernel", "ellipse_coverage.cpp", "-ffp-contract=off"),
     _kernel("_homography_kernel", "pair_homographies.cpp"),
+    _kernel("_lookup_kernel", "index_lookup.cpp", "-ffp-contract=off"),
 ]
 
 setup(

@@ -68,6 +68,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._kernel_switch import KernelSwitch
 from ..errors import InputError
 from .model import PairInvariants
 
@@ -113,6 +114,8 @@ _VECTOR_MIN = 48
 #: A lookup of at least this many rows computes the distances of all rows' candidates together
 #: (:func:`_hits_batch`); fewer rows go one at a time.
 _BATCH_MIN = 8
+
+_switch = KernelSwitch("_lookup_kernel", __name__, "looking up on the numpy path")
 
 
 class Hit(NamedTuple):
@@ -187,6 +190,46 @@ class _Level(NamedTuple):
     cells: dict[int, int]
 
 
+class _CellTable(NamedTuple):
+    """A level's occupied cells as arrays, for probing many rows at once (:func:`_probe`).
+
+    Cell ``(a, b)`` with ``a_min <= a <= a_max`` and ``b_min <= b <= b_max``
+    has the code ``(a - a_min) * b_span + (b - b_min)``; ``codes`` (c,)
+    ascending, ``starts`` and ``stops`` (c,) its run of slots, as the
+    level's ``cells`` hold them.
+    """
+
+    a_min: int
+    a_max: int
+    b_min: int
+    b_max: int
+    b_span: int
+    codes: np.ndarray
+    starts: np.ndarray
+    stops: np.ndarray
+
+
+class _Packed(NamedTuple):
+    """A layout's levels and cells as the compiled lookup kernel takes them (``_kernels/index_lookup.cpp``).
+
+    ``inv`` (L,): each level's ``1 / h``; ``levels`` (L, 5) int64: its
+    :class:`_CellTable` box ``a_min, a_max, b_min, b_max, b_span``;
+    ``cell_bounds`` (L + 1,): level ``l``'s cells are
+    ``codes[cell_bounds[l]:cell_bounds[l + 1]]`` with their slot runs
+    ``starts``, ``stops``; ``ties`` (entries, 4) int64: per entry its model
+    id, label rank (labels in sorted order) and pair, the order of equal
+    distances.
+    """
+
+    inv: np.ndarray
+    levels: np.ndarray
+    cell_bounds: np.ndarray
+    codes: np.ndarray
+    starts: np.ndarray
+    stops: np.ndarray
+    ties: np.ndarray
+
+
 @dataclass(frozen=True, slots=True)
 class _Layout:
     """Every entry of an index, copied into every cell its box overlaps.
@@ -197,8 +240,12 @@ class _Layout:
     as a ``(slots, 5)`` array (a view) for the numpy path.  ``ids``,
     ``labels``, ``pairs``: ``model_id``, label and ``(i, j)`` by position
     (each entry once); ``id_array``, ``pair_array``: the ids (n,) and pairs
-    (n, 2) as arrays.  ``levels``: by ascending cell size.  ``cells``,
-    ``max_cell``: occupied cells and the most entries in one (statistics).
+    (n, 2) as arrays.  ``levels``: by ascending cell size; ``tables``: per
+    level its cells as a :class:`_CellTable` (None where the codes would not
+    fit in int64: that level is probed through its dict); ``packed``: the
+    same for the compiled kernel (None where a level has no table).
+    ``cells``, ``max_cell``: occupied cells and the most entries in one
+    (statistics).
     """
 
     values: array
@@ -209,8 +256,10 @@ class _Layout:
     id_array: np.ndarray
     pair_array: np.ndarray
     levels: tuple[_Level, ...]
+    tables: tuple[_CellTable | None, ...]
     cells: int
     max_cell: int
+    packed: _Packed | None = None
 
 
 class InvariantIndex:
@@ -428,7 +477,7 @@ def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) 
     slots = np.flatnonzero(np.frombuffer(live, dtype=np.uint8))
     if not len(slots):
         return _Layout(array("d"), np.zeros((0, 5)), [], [], [], np.zeros(0, dtype=np.int64),
-                       np.zeros((0, 2), dtype=np.int64), (), 0, 0)
+                       np.zeros((0, 2), dtype=np.int64), (), (), 0, 0)
     table = np.frombuffer(records, dtype=np.float64).reshape(-1, 8)[slots]
     n = len(slots)
     by_position = slots.tolist()
@@ -464,11 +513,43 @@ def _lay_out(records: array, live: bytearray, columns: tuple[list, list, list]) 
     for first, stop, lv, ca, cb in zip(starts.tolist(), stops.tolist(), cell_level[starts].tolist(),
                                        cell_a[starts].tolist(), cell_b[starts].tolist()):
         cells[lv][ca * _KEY + cb] = first * _SPAN + stop
-    grids = tuple(_Level(float(inv_sizes[lv]), cells[lv]) for lv in np.argsort(widest).tolist())
+    by_size = np.argsort(widest).tolist()
+    grids = tuple(_Level(float(inv_sizes[lv]), cells[lv]) for lv in by_size)
+    tables = tuple(_cell_table(cell_a[starts], cell_b[starts], cell_level[starts] == lv, starts, stops)
+                   for lv in by_size)
     max_cell = int((stops - starts).max())
-    return _Layout(values, np.frombuffer(values, dtype=np.float64).reshape(-1, 5), ids, labels, pairs,
-                   np.array(ids, dtype=np.int64), np.array(pairs, dtype=np.int64).reshape(-1, 2), grids, len(starts),
-                   max_cell)
+    id_array, pair_array = np.array(ids, dtype=np.int64), np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    packed = None
+    if all(table is not None for table in tables):
+        rank = {label: k for k, label in enumerate(sorted(set(labels)))}
+        ties = np.column_stack([id_array, np.array([rank[label] for label in labels], dtype=np.int64), pair_array])
+        packed = _packed(grids, [t for t in tables if t is not None], ties)
+    return _Layout(values, np.frombuffer(values, dtype=np.float64).reshape(-1, 5), ids, labels, pairs, id_array,
+                   pair_array, grids, tables, len(starts), max_cell, packed)
+
+
+def _packed(levels: Sequence[_Level], tables: Sequence[_CellTable], ties: np.ndarray) -> _Packed:
+    """The :class:`_Packed` form of a layout's ``levels`` and their ``tables``."""
+    return _Packed(np.array([level.inv_size for level in levels], dtype=np.float64),
+                   np.array([(t.a_min, t.a_max, t.b_min, t.b_max, t.b_span) for t in tables], dtype=np.int64),
+                   np.concatenate([[0], np.cumsum([len(t.codes) for t in tables])]).astype(np.int64),
+                   np.concatenate([t.codes for t in tables]).astype(np.int64),
+                   np.concatenate([t.starts for t in tables]).astype(np.int64),
+                   np.concatenate([t.stops for t in tables]).astype(np.int64), ties)
+
+
+def _cell_table(cell_a: np.ndarray, cell_b: np.ndarray, mine: np.ndarray, starts: np.ndarray,
+                stops: np.ndarray) -> _CellTable | None:
+    """The :class:`_CellTable` of the cells ``mine`` of the layout's cells (``cell_a``, ``cell_b``, ``starts``,
+    ``stops`` per cell, sorted by ``(level, a, b)``); None when its codes would not fit in int64."""
+    a, b = cell_a[mine], cell_b[mine]
+    a_min, a_max, b_min, b_max = int(a.min()), int(a.max()), int(b.min()), int(b.max())
+    b_span = b_max - b_min + 1
+    if (a_max - a_min + 1) * b_span >= 2**62:
+        return None
+    # Sorted by (a, b) within the level: the codes ascend.
+    return _CellTable(a_min, a_max, b_min, b_max, b_span, (a - a_min) * b_span + (b - b_min), starts[mine],
+                      stops[mine])
 
 
 def _hits_loop(layout: _Layout, ranges: list[tuple[int, int]], q1: float, q2: float, limit: float, ordered: bool,
@@ -564,7 +645,18 @@ def _batch_columns(layout: _Layout, values: list[list[float]], limit: float,
     squared distance, model id, label and pair, cut to ``max_hits``.  ``owner``: the row of each hit;
     ``squared``: its squared distance; ``positions``: its entry (``layout.ids`` etc.); ``swapped``: the query's
     conics are the model pair's swapped.
+
+    The compiled kernel (``_kernels/index_lookup.cpp``) does the same where it is built and the layout packed
+    (:class:`_Packed`); this code is its reference.
     """
+    kernel = _switch.active
+    if kernel is not None and layout.packed is not None and len(values):
+        packed = layout.packed
+        owner, squared, positions, flags = kernel.batch_hits(
+            layout.grid, np.asarray(values, dtype=np.float64).reshape(-1, 2), packed.inv, packed.levels,
+            packed.cell_bounds, packed.codes, packed.starts, packed.stops, packed.ties, limit,
+            -1 if max_hits is None else max_hits)
+        return owner.astype(np.intp), squared, positions.astype(np.intp), flags
     first, lengths, owners = _probe(layout, values)
     if not len(first):
         return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=bool)
@@ -602,23 +694,38 @@ def _batch_columns(layout: _Layout, values: list[list[float]], limit: float,
 def _probe(layout: _Layout, values: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The runs of slots the rows probe, one per row and level whose cell is occupied: ``(starts, lengths,
     owners)`` (owner: the row), by row, then level; each row's cell is the one :meth:`InvariantIndex._query`
-    probes."""
-    floor, asinh = math.floor, math.asinh
-    starts: list[int] = []
-    stops: list[int] = []
-    owners: list[int] = []
-    for n, (q1, q2) in enumerate(values):
-        hi, lo = (q1, q2) if q1 >= q2 else (q2, q1)
-        u_hi, u_lo = asinh(hi), asinh(lo)
-        for inv, cells in layout.levels:
-            cell = cells.get(floor(u_hi * inv) * _KEY + floor(u_lo * inv))
-            if cell is not None:
-                start, stop = divmod(cell, _SPAN)
-                starts.append(start)
-                stops.append(stop)
-                owners.append(n)
-    first = np.array(starts, dtype=np.intp)
-    return first, np.array(stops, dtype=np.intp) - first, np.array(owners, dtype=np.intp)
+    probes.
+
+    The cells of all rows are computed with the same arithmetic (``math.asinh``, then ``floor(u * inv)`` in
+    float64) and found in each level's :class:`_CellTable` at once.
+    """
+    rows = np.asarray(values, dtype=np.float64).reshape(-1, 2)
+    first_larger = rows[:, 0] >= rows[:, 1]
+    u_hi = np.array(list(map(math.asinh, np.where(first_larger, rows[:, 0], rows[:, 1]).tolist())))
+    u_lo = np.array(list(map(math.asinh, np.where(first_larger, rows[:, 1], rows[:, 0]).tolist())))
+    owners, starts, stops = [], [], []
+    for (inv, cells), table in zip(layout.levels, layout.tables):
+        a, b = np.floor(u_hi * inv), np.floor(u_lo * inv)
+        if table is None:
+            found = [cells.get(x * _KEY + y) for x, y in zip(a.astype(np.int64).tolist(), b.astype(np.int64).tolist())]
+            hit = np.flatnonzero([f is not None for f in found])
+            runs = np.array([found[k] for k in hit.tolist()], dtype=np.int64)
+            owners.append(hit)
+            starts.append(runs // _SPAN)
+            stops.append(runs % _SPAN)
+            continue
+        inside = np.flatnonzero((a >= table.a_min) & (a <= table.a_max) & (b >= table.b_min) & (b <= table.b_max))
+        codes = (a[inside].astype(np.int64) - table.a_min) * table.b_span + (b[inside].astype(np.int64) - table.b_min)
+        place = np.minimum(np.searchsorted(table.codes, codes), len(table.codes) - 1)
+        hit = table.codes[place] == codes
+        owners.append(inside[hit])
+        starts.append(table.starts[place[hit]])
+        stops.append(table.stops[place[hit]])
+    owner = np.concatenate(owners) if owners else np.zeros(0, dtype=np.intp)
+    order = np.argsort(owner, kind="stable")  # by row, then level
+    first = (np.concatenate(starts) if starts else np.zeros(0, dtype=np.intp))[order].astype(np.intp)
+    last = (np.concatenate(stops) if stops else np.zeros(0, dtype=np.intp))[order].astype(np.intp)
+    return first, last - first, owner[order].astype(np.intp)
 
 
 def _hits_batch(layout: _Layout, values: list[list[float]], limit: float, ordered: bool,
