@@ -41,7 +41,12 @@ slices and builds :class:`Hit` records only for the survivors (only for the
 nearest ``max_hits`` when that is given); one reaching fewer runs the same
 arithmetic in plain floats over the entries' values (cheaper below that
 size).  Both paths evaluate the same IEEE expressions in the same order, so
-their answers are identical.
+their answers are identical.  A lookup of at least :data:`_BATCH_MIN` rows
+takes them together (:func:`_batch_columns`): every row's cells found at
+once in per-level tables of sorted cell codes, the distances of all their
+entries computed together; the compiled kernel
+(``_kernels/index_lookup.cpp``) does the same row by row, with the same
+expressions and order.
 
 Distance.  A candidate is a hit when its distance, in units of its own
 tolerance,
