@@ -81,7 +81,9 @@ class ProfileParams:
     beyond this many robust sigmas of the fitted ellipse are dropped.
     ``rounds``: profiles measured again about the new ellipse, times.
     ``min_points``, ``min_share``: edge points needed, in number and as a
-    share of the points sampled.  ``max_shift_px``: the result may lie at
+    share of the points sampled (an ellipse fitted to less than about half
+    of its perimeter extrapolates the rest: its conic is no better than the
+    edge fit's).  ``max_shift_px``: the result may lie at
     most this far from the start (largest change of centre or semi-axis).
     """
 
@@ -95,7 +97,7 @@ class ProfileParams:
     outlier_scales: float = 3.0
     rounds: int = 3
     min_points: int = 24
-    min_share: float = 0.2
+    min_share: float = 0.5
     max_shift_px: float = 2.0
 
     def __post_init__(self) -> None:
@@ -250,7 +252,7 @@ def _steps(values: np.ndarray, weight: np.ndarray, offsets: np.ndarray, blur: fl
         with np.errstate(divide="ignore", invalid="ignore"):
             c = (s0 * sby - s1 * sy) / det
             g = (sy - c * s1) / s0
-        costs[k] = syy - g * sy - c * sby
+            costs[k] = syy - g * sy - c * sby
     costs[~np.isfinite(costs)] = np.inf
     best = np.argmin(costs, axis=0)
     rows = np.arange(len(values))

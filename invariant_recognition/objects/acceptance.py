@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..detection.ellipse_refinement import RefineParams
+from ..detection.profile_refinement import ProfileParams
 from ..errors import InputError
 from ..pose.homography import PlanePose
 from .euclidean import Measured, allowed_deviation
@@ -108,6 +109,10 @@ class ObjectParams:
     scatter's and the blur's.  ``refinement``: how the conics an object
     measurement uses are refined on the frame's image, when it is given
     (:class:`.refined_conics.ObjectConics`; None: measured as fitted).
+    ``profile_refinement``: how the conics of near ellipses are then refitted
+    on the profiles of their visible edges
+    (:func:`~invariant_recognition.detection.profile_refinement.refine_on_profiles`;
+    None: their band fit alone).
     ``lone_ratio_faces``: keep a plane detection of a face label that has a
     single invariant when no recognised object uses it
     (:func:`.recognition.confirmed_detections`; default False: dropped).
@@ -125,6 +130,7 @@ class ObjectParams:
     fit_bias_px: float = 0.05
     lone_ratio_faces: bool = False
     refinement: RefineParams | None = RefineParams()
+    profile_refinement: ProfileParams | None = ProfileParams()
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.blur_bias_sigma_px) and self.blur_bias_sigma_px >= 0):
@@ -135,6 +141,9 @@ class ObjectParams:
             raise InputError(f"lone_ratio_faces must be True or False, got {self.lone_ratio_faces!r}")
         if self.refinement is not None and not isinstance(self.refinement, RefineParams):
             raise InputError(f"refinement must be RefineParams or None, got {type(self.refinement).__name__}")
+        if self.profile_refinement is not None and not isinstance(self.profile_refinement, ProfileParams):
+            raise InputError(f"profile_refinement must be ProfileParams or None, got "
+                             f"{type(self.profile_refinement).__name__}")
         if not (math.isfinite(self.sigma_scale) and self.sigma_scale >= 0):
             raise InputError(f"sigma_scale must be a finite number >= 0, got {self.sigma_scale!r}")
         if isinstance(self.max_circles, bool) or not isinstance(self.max_circles, int) or self.max_circles < 0:

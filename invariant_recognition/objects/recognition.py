@@ -120,7 +120,7 @@ def recognize_objects(
         return []
     K = intrinsics.K
     edges = [isinstance(c, np.ndarray) or getattr(c, "kind", "exact") == "exact" for c in conics]
-    measured = ObjectConics(mats, image, intrinsics, params.refinement, edges)
+    measured = ObjectConics(mats, image, intrinsics, params.refinement, edges, params.profile_refinement)
     found = label_objects(detections, measured, covs, model_base, K, params)
     found += circle_objects(detections, conics, measured, covs, model_base, K, params)
     return _without_conflicts(found, params.max_objects)

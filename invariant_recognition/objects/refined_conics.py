@@ -17,7 +17,14 @@ its liquid seen over clutter, :func:`.circle_objects.ellipses_near`) are
 not the two-level edges that model holds: :meth:`ObjectConics.near_matrices`
 refines them with levels that change along the edge instead
 (:func:`~invariant_recognition.detection.clutter_refinement.refine_over_clutter`),
-once per frame and apart from :meth:`ObjectConics.matrices`.
+once per frame and apart from :meth:`ObjectConics.matrices`.  Each is then
+refitted to the blurred steps across the part of its edge that the image
+shows apart from every other edge
+(:func:`~invariant_recognition.detection.profile_refinement.refine_on_profiles`,
+with the blur the band fit found): the liquid's edge runs beside the rim's
+line and under it, and what is seen past it changes faster along the edge
+than any band model's levels; where too little of it is measured the band
+fit (or the fitted conic) stays.
 
 A refined conic carries no bias of the camera blur: an object measured
 from refined conics only leaves the blur out of its sigmas
@@ -38,6 +45,7 @@ from ..camera import Intrinsics
 from ..conic import Ellipse, ellipse_to_matrix, matrices_to_ellipses
 from ..detection.clutter_refinement import refine_over_clutter
 from ..detection.ellipse_refinement import RefineParams, RefinedEllipse, checked_image, refine_ellipses
+from ..detection.profile_refinement import ProfileParams, refine_on_profiles
 
 __all__ = ["ObjectConics"]
 
@@ -50,17 +58,21 @@ class ObjectConics:
     its camera (its distortion maps the band pixels); ``params``: the
     refinement's settings (None: no refinement); ``edges``: per conic,
     whether it is an edge of the image (an exact conic, not the invariant
-    conic of a general curve; None: all are).  :class:`InputError` for an
-    image that is not a finite grey image of the camera's size.
+    conic of a general curve; None: all are); ``profiles``: the settings
+    of the near conics' refit on their edge profiles (None: the band fit
+    alone).  :class:`InputError` for an image that is not a finite grey
+    image of the camera's size.
     """
 
     def __init__(self, mats: Sequence[np.ndarray], image: np.ndarray | None, intrinsics: Intrinsics | None,
-                 params: RefineParams | None, edges: Sequence[bool] | None = None) -> None:
+                 params: RefineParams | None, edges: Sequence[bool] | None = None,
+                 profiles: ProfileParams | None = ProfileParams()) -> None:
         self._mats = [np.asarray(m, dtype=float) for m in mats]
         self._edges = [True] * len(self._mats) if edges is None else [bool(x) for x in edges]
         self._image = checked_image(image, intrinsics) if image is not None and params is not None else None
         self._intrinsics = intrinsics
         self._params = params
+        self._profiles = profiles
         self._refined: dict[int, np.ndarray] = {}
         self._near: dict[int, np.ndarray] = {}
         self._ellipses: list[Ellipse | None] | None = None
@@ -115,7 +127,28 @@ class ObjectConics:
         targets = [ellipses[i] for i in todo]
         refine = refine_over_clutter if near else refine_ellipses
         results: list[RefinedEllipse | None] = refine(self._image, targets, self._params, self._intrinsics, others)
-        for i, result in zip(todo, results):
-            if result is not None:
-                mat = ellipse_to_matrix(result.ellipse)  # unit Frobenius norm
+        found: list[Ellipse | None] = [None if r is None else r.ellipse for r in results]
+        if near and self._profiles is not None:
+            found = self._on_profiles(targets, found, results, others)
+        for i, ellipse in zip(todo, found):
+            if ellipse is not None:
+                mat = ellipse_to_matrix(ellipse)  # unit Frobenius norm
                 store[i] = -mat if float(np.sum(mat * self._mats[i])) < 0 else mat
+
+    def _on_profiles(self, targets: list[Ellipse | None], found: list[Ellipse | None],
+                     results: list[RefinedEllipse | None], others: list[Ellipse]) -> list[Ellipse | None]:
+        """Each of ``targets`` refitted on its edge profiles from its band fit (``found``, else as fitted),
+        with the blur the band fits found; the others of the set and ``others`` keep their samples out."""
+        assert self._image is not None and self._params is not None and self._profiles is not None
+        blurs = [r.blur_px for r in results if r is not None]
+        blur = float(np.mean(blurs)) if blurs else self._params.initial_blur_px
+        starts = [f if f is not None else t for f, t in zip(found, targets)]
+        out = list(found)
+        for k, start in enumerate(starts):
+            if start is None:
+                continue
+            beside = [e for j, e in enumerate(starts) if j != k and e is not None] + others
+            result = refine_on_profiles(self._image, start, blur, self._profiles, self._intrinsics, beside)
+            if result is not None:
+                out[k] = result.ellipse
+        return out

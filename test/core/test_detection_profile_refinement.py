@@ -75,9 +75,11 @@ def test_the_part_under_the_rim_is_not_measured() -> None:
     """A liquid half hidden under the rim's line is refined from the part in view inside the rim, which it then
     follows (the part just outside the line runs within the blur's reach of its outer edge: not measured)."""
     image, outer, rim, liquid = _glass("glass_upper", 1)
-    found = refine_on_profiles(image, liquid, BLUR_PX, ProfileParams(), INTRINSICS, [rim, outer])
+    # Less than half of it is measured: at the shipped settings too little to fix the ellipse.
+    assert refine_on_profiles(image, liquid, BLUR_PX, ProfileParams(), INTRINSICS, [rim, outer]) is None
+    found = refine_on_profiles(image, liquid, BLUR_PX, ProfileParams(min_share=0.3), INTRINSICS, [rim, outer])
     assert found is not None
-    assert 0.3 <= found.share <= 0.6  # about half the liquid's edge is under the line or beside its edges
+    assert 0.3 <= found.share < ProfileParams().min_share  # the liquid's edge under the line or beside its edges
     truth = sample_ellipse(liquid, 720)
     seen = np.ones(len(truth), dtype=bool)
     for edge in (rim, outer):

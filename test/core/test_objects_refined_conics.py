@@ -6,6 +6,9 @@ Scenes: the catalogue's wedge_15 and circles_eq_90 from its two fixed views
 the objects stage.  Tolerances: a refined conic's centre and semi-axes
 within 0.03 px of the exact image ellipse; the angle between the planes within 0.25 degree
 and the centre distance within 0.3 % (the targets are 1.5 degrees and 1 %).
+A glass over clutter from random views (f = 600 px, 0.2-0.45 m, as the
+objects bench): the liquid's conic, whose edge fit beside the rim is over
+half a px off, refined near the rim within :data:`LIQUID_PX`.
 """
 
 from __future__ import annotations
@@ -19,11 +22,13 @@ from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import matrix_to_ellipse
 from invariant_recognition.detection.detector import detect_conics
 from invariant_recognition.detection.ellipse_refinement import RefineParams
+from invariant_recognition.detection.profile_refinement import ProfileParams
 from invariant_recognition.errors import InputError
 from invariant_recognition.frame import process_frame
 from invariant_recognition.objects.refined_conics import ObjectConics
+from invariant_recognition.render.background import ClutterBackground
 from invariant_recognition.render.catalogue import catalogue_item
-from invariant_recognition.render.object_views import table_views
+from invariant_recognition.render.object_views import random_object_view, table_views
 from invariant_recognition.render.scene import Placement, RenderSettings, render_frame
 
 INTRINSICS = Intrinsics(640, 480, np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]]))
@@ -31,6 +36,7 @@ SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
 REFINED_PX = 0.03
 ANGLE_DEG = 0.25
 LENGTH = 0.003
+LIQUID_PX = 0.06
 
 
 def _view(name: str, view: int):
@@ -88,3 +94,34 @@ def test_objects_from_refined_conics_are_measured_within_their_targets(object_mo
     else:
         true_d_c_mm = truth["d_c_mm"]
     assert obj.invariants["d_c"].value == pytest.approx(true_d_c_mm, rel=LENGTH)
+
+
+@pytest.mark.parametrize(("name", "seed"), [("glass_upper", 21), ("glass_lower", 17)])
+def test_a_glass_liquid_beside_its_rim_is_refined_on_its_visible_edge(name: str, seed: int) -> None:
+    camera = Intrinsics(640, 480, np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]]))
+    item = catalogue_item(name)
+    pose = random_object_view(np.random.default_rng(seed), camera, item, distance_m=(0.2, 0.45))
+    frame = render_frame(camera, [Placement(item, pose)], SETTINGS, ClutterBackground(seed=seed), seed=seed)
+    _, rim, liquid = (c.ellipse for card in frame.truth.cards for c in card.conics)
+    found = detect_conics(frame.image, camera)
+    mats = [c.matrix for c in found.conics]
+    edges = [c.kind == "exact" for c in found.conics]
+
+    def gap(e, truth) -> float:
+        """Largest difference of centre coordinate or semi-axis, px."""
+        return max(abs(e.cx - truth.cx), abs(e.cy - truth.cy), abs(e.a - truth.a), abs(e.b - truth.b))
+
+    pair = tuple(min((k for k, c in enumerate(found.conics) if c.ellipse is not None),
+                     key=lambda k, t=t: gap(found.conics[k].ellipse, t)) for t in (rim, liquid))
+    assert gap(found.conics[pair[1]].ellipse, liquid) > 0.5  # the liquid's edge fit, beside the rim, is well off
+
+    def errors(profiles: ProfileParams | None) -> tuple[list[float], bool]:
+        conics = ObjectConics(mats, frame.image, camera, RefineParams(), edges, profiles)
+        measured, refined = conics.near_matrices(pair)
+        return [gap(matrix_to_ellipse(m), t) for m, t in zip(measured, (rim, liquid))], refined
+
+    (rim_error, liquid_error), refined = errors(ProfileParams())
+    assert refined
+    assert liquid_error <= LIQUID_PX and rim_error <= LIQUID_PX
+    (_, band_only), _ = errors(None)  # the band fit alone leaves the liquid as fitted
+    assert band_only > 0.5
