@@ -32,9 +32,10 @@ checks the accuracy).
 Clipped edges: where one side of an edge is saturated (0 or 255 grey
 levels: a highlight, a bright sky), the gradient of what the image kept
 peaks on the unclipped side, short of the edge.  With
-``EdgeParams.clip_aware`` such edgels are placed by a blurred-step model
-fitted to the unclipped part of their intensity profile, at the blur the
-image's unclipped edges show (see ``_relocate_clipped``).
+``EdgeParams.clip_aware`` such edgels are placed by a blurred-step model,
+clipped as the image is and sloped as the lighting across it, fitted to
+the pixels of their intensity profile at the blur the image's unclipped
+edges show (see ``_relocate_clipped``).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -443,12 +445,18 @@ def _bilinear_magnitude(dx: np.ndarray, dy: np.ndarray, px: np.ndarray, py: np.n
     return out
 
 
-# Clipped edges (see _relocate_clipped).  Offsets (px) along the normal at which the intensity profile
-# across an edgel is sampled; an edgel is clipped when a sample within _CLIP_NEAR_PX of it is saturated.
-_PROFILE_T = np.arange(-4.0, 4.0 + 1e-9, 0.5)
+# Clipped edges (see _relocate_clipped).  The intensity profile across an edgel is sampled at the
+# _PROFILE_PIXELS pixels nearest the line through it along its normal, within _PROFILE_REACH_PX of it
+# along the normal (one set of pixel offsets per _PROFILE_DIRECTIONS directions of the normal, in
+# order along it); an edgel is clipped when a sample within _CLIP_NEAR_PX of it is saturated.
+_PROFILE_REACH_PX = 4.0
+_PROFILE_PIXELS = 17
+_PROFILE_DIRECTIONS = 64
 _CLIP_NEAR_PX = 3.0
-# Grey levels below / above which a sample is taken to be clipped (8-bit: 0 and 255).
+# Grey levels below / above which a sample is taken to be clipped (8-bit: 0 and 255), and the levels
+# the image saturates at, which the step model is clipped to.
 _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
+_SATURATION = (0.0, 255.0)
 # Edgels (of the unclipped ones, strongest half) whose profiles give the image's blur scale, at most: a
 # first sample, and a larger one where too few of the first are clean steps (a busy frame, whose
 # profiles mostly reach a second edge or texture).
@@ -457,15 +465,47 @@ _SCALE_SAMPLES = (128, 512)
 _PLATEAU_NOISE = 3.0
 # Largest RMS residual of a profile, as a share of its step, that counts as a clean step for the blur scale.
 _STEP_RMS = 0.05
-# Fewest unclipped edgels for a blur scale, and fewest unclipped samples of a profile to fit.
+# Fewest unclipped edgels for a blur scale, and fewest samples of a profile to fit.
 _MIN_SCALE_EDGELS = 32
 _MIN_PROFILE_SAMPLES = 6
+# Gauss-Newton steps of a step fit.
+_STEP_ITERATIONS = 6
 # Largest move (px) of a relocated edgel from its parabolic position.
 _MAX_RELOCATION_PX = 1.5
 # Largest std (px) of a relocated edgel's position for it to be reliable, and the least noise (grey
 # levels: 8-bit quantisation and more) assumed for that std.
 _RELIABLE_PX = 0.25
 _MIN_NOISE = 0.5
+# Least share of a relocated edgel's fitted step between the saturation levels for it to be reliable.
+_MIN_VISIBLE = 0.25
+
+
+def _profile_offsets() -> np.ndarray:
+    """(_PROFILE_DIRECTIONS, _PROFILE_PIXELS, 2) int pixel offsets ``(dx, dy)`` of the profile samples, per
+    direction ``2 pi k / _PROFILE_DIRECTIONS`` of the normal, in order along it.
+
+    The edgel's own pixel and the pairs of pixels ``+-(dx, dy)`` nearest the
+    normal's line (ties: nearest the edgel) within ``_PROFILE_REACH_PX``
+    along it: symmetric about the edgel, so that on a curved edge the
+    samples either side of it stray alike from its normal.
+    """
+    r = int(math.ceil(_PROFILE_REACH_PX)) + 1
+    dx, dy = (g.ravel() for g in np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)))
+    out = np.empty((_PROFILE_DIRECTIONS, _PROFILE_PIXELS, 2), dtype=np.intp)
+    for k in range(_PROFILE_DIRECTIONS):
+        c, s = math.cos(2 * math.pi * k / _PROFILE_DIRECTIONS), math.sin(2 * math.pi * k / _PROFILE_DIRECTIONS)
+        t, u = dx * c + dy * s, dy * c - dx * s
+        # One of each pair: the half-plane t > 0 (and its boundary's half, u > 0, where t = 0).
+        half = np.nonzero((np.abs(t) <= _PROFILE_REACH_PX + 1e-9) & ((t > 1e-9) | ((np.abs(t) <= 1e-9) & (u > 0))))[0]
+        pairs = half[np.lexsort((np.abs(t[half]), np.abs(u[half])))[: (_PROFILE_PIXELS - 1) // 2]]
+        chosen = np.concatenate([[[0, 0]], np.column_stack([dx[pairs], dy[pairs]]),
+                                 -np.column_stack([dx[pairs], dy[pairs]])])
+        out[k] = chosen[np.argsort(chosen[:, 0] * c + chosen[:, 1] * s, kind="stable")]
+    out.flags.writeable = False
+    return out
+
+
+_PROFILE_OFFSETS = _profile_offsets()
 
 
 def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarray, normals: np.ndarray,
@@ -473,14 +513,18 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     """Move the edgels of edges clipped at 0 or 255 grey levels to the step's own position (in place).
 
     Where one side of an edge is saturated (a highlight, a bright sky),
-    the image holds the blurred step ``D + A Phi((t - t0) / s)`` across the
-    edge only up to the clip level; the gradient of what is left peaks on
-    the unclipped side, up to about a pixel from the step's centre ``t0``.
-    For such an edgel (a saturated profile sample within
-    ``_CLIP_NEAR_PX`` px), ``t0`` is fitted to the profile's unclipped
-    samples along the normal (:func:`_fit_steps`: ``D``, ``A`` and ``t0``
-    free), with the blur scale ``s`` that unclipped edges of the same image
-    show (:func:`_blur_scale`).  Nothing moves
+    the image holds the blurred step across the edge only up to the clip
+    level; the gradient of what is left peaks on the unclipped side, up
+    to about a pixel from the step's centre ``t0``.  For such an edgel (a
+    saturated profile sample within ``_CLIP_NEAR_PX`` px), ``t0`` is
+    fitted to its profile (:func:`_profiles`) as the step ``D + G t + A
+    Phi((t - t0) / s)`` clipped at the saturation levels (:func:`_fit_steps`:
+    ``D``, ``G``, ``A`` and ``t0`` free), with the blur scale ``s`` that
+    unclipped edges of the same image show (:func:`_blur_scale`).  The
+    slope ``G`` is the lighting's own gradient (a highlight's flank across
+    the edge), which a flat step would take for the foot of a wider one;
+    the clipped samples count as what they are, at or beyond the clip
+    level (they bound the step's far side), not left out.  Nothing moves
     in an image without saturated pixels, or without enough unclipped
     edges to measure the blur, and an edgel whose fit is not determined
     (too few unclipped samples on its slope) or moves it by more than
@@ -505,15 +549,14 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     inside = (1, 254) if grey.dtype == np.uint8 else (_CLIP_LOW + 1e-3, _CLIP_HIGH - 1e-3)
     saturated = cv2.bitwise_not(cv2.inRange(grey, *inside))
     # Edgels with a saturated pixel within a profile's reach (px) are the candidates.
-    reach = int(math.ceil(_PROFILE_T[-1]))
+    reach = int(np.abs(_PROFILE_OFFSETS).max())
     near = cv2.dilate(saturated, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
     near_px = near[pixels[:, 1], pixels[:, 0]] > 0
     cand = np.nonzero(near_px)[0]
     if len(cand) == 0:
         return None
-    profiles, clipped_sample = _profiles(grey, pixels[cand], normals[cand])
-    inner = np.abs(_PROFILE_T) <= _CLIP_NEAR_PX
-    clipped = clipped_sample[:, inner].any(axis=1)
+    profiles = _profiles(grey, pixels[cand], normals[cand])
+    clipped = (profiles.clipped & (np.abs(profiles.t) <= _CLIP_NEAR_PX)).any(axis=1)
     if not clipped.any():
         return None
     scale = _blur_scale(grey, pixels, normals, magnitude, np.nonzero(~near_px)[0])
@@ -521,12 +564,12 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
         return None
     which = cand[clipped]
     start = np.einsum("ij,ij->i", positions[which] - pixels[which], normals[which])
-    profiles = profiles[clipped]
-    valid = _step_samples(profiles, ~clipped_sample[clipped], start, noise)
-    fit = _fit_steps(profiles, valid, start, scale, free_scale=False)
+    profiles = profiles.take(clipped)
+    valid = _step_samples(profiles, start, noise)
+    fit = _fit_steps(profiles, valid, start, scale, free_scale=False, slope=True)
     moved = fit.ok & (np.abs(fit.offset - start) <= _MAX_RELOCATION_PX)
     reliable = np.ones(len(pixels), dtype=bool)
-    reliable[which] = moved & (fit.offset_sd * max(noise, _MIN_NOISE) <= _RELIABLE_PX)
+    reliable[which] = moved & (fit.offset_sd * max(noise, _MIN_NOISE) <= _RELIABLE_PX) & (fit.visible >= _MIN_VISIBLE)
     which, offset = which[moved], fit.offset[moved]
     positions[which] = pixels[which] + offset[:, None] * normals[which]
     return reliable
@@ -540,7 +583,8 @@ class _StepFits:
     ``s``, px; ``amplitude``: ``A``, grey levels; ``rms``: RMS residual of
     the valid samples, grey levels; ``offset_sd``: first-order std of
     ``t0`` per grey level of independent sample noise, px; ``base``: ``D``,
-    grey levels; ``ok``: the fit is determined.
+    grey levels; ``visible``: the share of the step, at ``t0``, between the
+    saturation levels; ``ok``: the fit is determined.
     """
 
     offset: np.ndarray
@@ -549,33 +593,44 @@ class _StepFits:
     rms: np.ndarray
     offset_sd: np.ndarray
     base: np.ndarray
+    visible: np.ndarray
     ok: np.ndarray
 
 
-def _profiles(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Intensity profiles across edgels: (n, len(_PROFILE_T)) bilinear grey levels at ``pixel + t normal``.
+class _Profiles(NamedTuple):
+    """Intensity profiles across edgels: per edgel and sample (n, _PROFILE_PIXELS), the pixel's grey level
+    ``values``, its offset ``t`` (px) along the edgel's normal, whether it is ``clipped`` (at or beyond a
+    clip level) and ``inside`` the image."""
 
-    Also returns which samples are clipped: any of their four pixels at
-    or beyond a clip level (a blend of a clipped pixel is clipped too).
+    values: np.ndarray
+    t: np.ndarray
+    clipped: np.ndarray
+    inside: np.ndarray
+
+    def take(self, rows: np.ndarray) -> _Profiles:
+        """The profiles of ``rows`` (a boolean mask or indices)."""
+        return _Profiles(*(a[rows] for a in self))
+
+
+def _profiles(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray) -> _Profiles:
+    """The profiles across the edgels at ``pixels`` ((n, 2) int) with unit ``normals``: the pixels of
+    :data:`_PROFILE_OFFSETS` for the nearest direction, their grey levels and offsets along the normal.
+
+    Pixels themselves, not interpolated samples: each is one measurement of
+    the image, with its own noise and its own clip, at its own offset.
     """
     h, w = grey.shape
-    x = np.clip(pixels[:, 0, None] + _PROFILE_T[None, :] * normals[:, 0, None], 0.0, w - 1.000001)
-    y = np.clip(pixels[:, 1, None] + _PROFILE_T[None, :] * normals[:, 1, None], 0.0, h - 1.000001)
-    x0, y0 = x.astype(np.intp), y.astype(np.intp)
-    fx, fy = x - x0, y - y0
-    flat = grey.ravel()
-    base = y0 * w + x0
-    taps = [flat.take(base), flat.take(base + 1), flat.take(base + w), flat.take(base + w + 1)]
-    clipped = np.zeros(base.shape, dtype=bool)
-    for tap in taps:
-        clipped |= (tap < _CLIP_LOW) | (tap > _CLIP_HIGH)
-    top = taps[0] * (1 - fx) + taps[1] * fx
-    bottom = taps[2] * (1 - fx) + taps[3] * fx
-    return top * (1 - fy) + bottom * fy, clipped
+    k = np.rint(np.arctan2(normals[:, 1], normals[:, 0]) * (_PROFILE_DIRECTIONS / (2 * math.pi))).astype(np.intp)
+    off = _PROFILE_OFFSETS[k % _PROFILE_DIRECTIONS]
+    qx, qy = pixels[:, 0, None] + off[:, :, 0], pixels[:, 1, None] + off[:, :, 1]
+    inside = (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
+    values = grey.ravel().take(np.clip(qy, 0, h - 1) * w + np.clip(qx, 0, w - 1)).astype(np.float64)
+    t = off[:, :, 0] * normals[:, 0, None] + off[:, :, 1] * normals[:, 1, None]
+    return _Profiles(values, t, (values < _CLIP_LOW) | (values > _CLIP_HIGH), inside)
 
 
-def _step_samples(profiles: np.ndarray, valid: np.ndarray, start: np.ndarray, noise: float) -> np.ndarray:
-    """``valid`` less the samples of each profile beyond the step's own plateaus.
+def _step_samples(profiles: _Profiles, start: np.ndarray, noise: float) -> np.ndarray:
+    """The samples of each profile inside the image and within the step's own plateaus.
 
     On the dark side of the edge (offsets below ``start``), the samples
     further out than the profile's lowest point that rise more than
@@ -583,19 +638,19 @@ def _step_samples(profiles: np.ndarray, valid: np.ndarray, start: np.ndarray, no
     something else (the far edge of a thin band, a neighbouring edge) and
     are dropped; likewise on the bright side past its highest point.
     """
-    t = _PROFILE_T[None, :]
+    values, t, valid = profiles.values, profiles.t, profiles.inside
     tol = _PLATEAU_NOISE * noise + 2.0
-    cols = np.arange(profiles.shape[1])[None, :]
-    dark = t < start[:, None]
-    low = np.where(dark, profiles, np.inf)
+    cols = np.arange(values.shape[1])[None, :]
+    dark = (t < start[:, None]) & valid
+    low = np.where(dark, values, np.inf)
     at_low = low.argmin(axis=1)
-    rising = dark & (cols < at_low[:, None]) & (profiles > low.min(axis=1)[:, None] + tol)
+    rising = dark & (cols < at_low[:, None]) & (values > low.min(axis=1)[:, None] + tol)
     cut_low = np.where(rising, cols, -1).max(axis=1)
     bright = (t > start[:, None]) & valid
-    high = np.where(bright, profiles, -np.inf)
+    high = np.where(bright, values, -np.inf)
     at_high = high.argmax(axis=1)
-    falling = bright & (cols > at_high[:, None]) & (profiles < high.max(axis=1)[:, None] - tol)
-    cut_high = np.where(falling, cols, profiles.shape[1]).min(axis=1)
+    falling = bright & (cols > at_high[:, None]) & (values < high.max(axis=1)[:, None] - tol)
+    cut_high = np.where(falling, cols, values.shape[1]).min(axis=1)
     return valid & (cols > cut_low[:, None]) & (cols < cut_high[:, None])
 
 
@@ -605,7 +660,8 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
 
     ``unclipped``: indices of edgels with no saturated pixel near; the
     stronger half of them (by gradient ``magnitude``) is thinned evenly to
-    at most the first of ``_SCALE_SAMPLES``, fitted with ``s`` free, and
+    at most the first of ``_SCALE_SAMPLES``, fitted with ``s`` free and no
+    slope (on a clean step a slope would trade against the width), and
     those whose fit leaves an RMS residual under ``_STEP_RMS`` of the step
     are counted; when fewer than ``_MIN_SCALE_EDGELS`` are, the next, larger
     sample is fitted instead.
@@ -615,8 +671,8 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
     strong = unclipped[magnitude[unclipped] >= np.median(magnitude[unclipped])]
     for most in _SCALE_SAMPLES:
         picked = strong[:: max(1, len(strong) // most)]
-        profiles, _ = _profiles(grey, pixels[picked], normals[picked])
-        fit = _fit_steps(profiles, np.ones(profiles.shape, dtype=bool), np.zeros(len(profiles)), 1.0, free_scale=True)
+        profiles = _profiles(grey, pixels[picked], normals[picked])
+        fit = _fit_steps(profiles, profiles.inside, np.zeros(len(picked)), 1.0, free_scale=True, slope=False)
         # Only profiles that are a clean step (a line, a corner or a second edge within reach is not).
         scales = fit.scale[fit.ok & (fit.rms <= _STEP_RMS * fit.amplitude)]
         if len(scales) >= _MIN_SCALE_EDGELS:
@@ -626,75 +682,90 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
     return None
 
 
-def _fit_steps(profiles: np.ndarray, valid: np.ndarray, offset: np.ndarray, scale: float, free_scale: bool,
-               iterations: int = 4) -> _StepFits:
-    """Least-squares fits of ``D + A Phi((t - t0) / s)`` to the ``valid`` samples of each profile.
+def _fit_steps(profiles: _Profiles, valid: np.ndarray, offset: np.ndarray, scale: float, free_scale: bool,
+               slope: bool, iterations: int = _STEP_ITERATIONS) -> _StepFits:
+    """Least-squares fits of ``clip(D + G t + A Phi((t - t0) / s))`` to the ``valid`` samples of each profile.
 
-    ``profiles``, ``valid``: (n, m) grey levels at the offsets
-    :data:`_PROFILE_T` and which of them to use; ``offset``: (n,) starting
-    ``t0``; ``scale``: ``s`` (px), fixed, or the start when ``free_scale``.
-    Gauss-Newton on all parameters at once (``D``, ``A`` linear, started
-    at their exact solution; ``t0`` and ``s`` steps of at most 0.5 px):
-    with only the lower part of a clipped step to go by, ``A`` and ``t0``
-    are strongly coupled, and alternating between them crawls.  ``ok``:
-    ``A > 0`` (dark to bright along the normal, as the gradient points), at
-    least ``_MIN_PROFILE_SAMPLES`` valid samples of which three on the
+    ``clip`` is to the levels the image saturates at (:data:`_SATURATION`):
+    a clipped sample is fitted exactly by a model at or beyond its level.
+    ``offset``: (n,) starting ``t0``; ``scale``: ``s`` (px), fixed, or the
+    start when ``free_scale``; ``slope``: fit ``G`` (else 0).  Gauss-Newton
+    on all parameters at once, from ``D``, ``G``, ``A`` solved linearly on
+    the unclipped samples (``t0`` and ``s`` steps of at most 0.5 px): with
+    only the lower part of a clipped step to go by, ``A`` and ``t0`` are
+    strongly coupled, and alternating between them crawls.  ``ok``: ``A >
+    0`` (dark to bright along the normal, as the gradient points), at least
+    ``_MIN_PROFILE_SAMPLES`` valid samples of which three unclipped on the
     slope (``|t - t0| <= 2 s``), and ``s`` in [0.3, 4] px.
     """
-    n = len(profiles)
-    t = _PROFILE_T[None, :]
+    n = len(offset)
+    t, y = profiles.t, profiles.values
+    lo, hi = _SATURATION
     wgt = valid.astype(np.float64)
+    count = wgt.sum(axis=1)
     t0 = np.array(offset, dtype=np.float64)
     s = np.full(n, float(scale))
-    count = wgt.sum(axis=1)
-    # Start: D and A exact for the starting t0 and s.
-    phi = _normal_cdf((t - t0[:, None]) / s[:, None])
-    sp, spp = (wgt * phi).sum(axis=1), (wgt * phi * phi).sum(axis=1)
-    sy, syp = (wgt * profiles).sum(axis=1), (wgt * profiles * phi).sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        amp = np.nan_to_num((count * syp - sp * sy) / (count * spp - sp * sp))
-        base = np.nan_to_num((sy - amp * sp) / count)
-    k = 4 if free_scale else 3
+    names = ["D"] + (["G"] if slope else []) + ["A", "t0"] + (["s"] if free_scale else [])
+    k = len(names)
+    i_a, i_t = names.index("A"), names.index("t0")
+    # Start: D, G and A exact on the unclipped samples for the starting t0 and s.
+    phi, _ = _normal_cdf_and_density((t - t0[:, None]) / s[:, None])
+    clean = wgt * ~profiles.clipped
+    design = np.stack([np.ones_like(t)] + ([t] if slope else []) + [phi], axis=1)
+    lin_normal = np.einsum("nim,njm,nm->nij", design, design, clean) + 1e-9 * np.eye(k - 1 - free_scale)
+    linear = np.nan_to_num(np.linalg.solve(lin_normal, np.einsum("nim,nm->ni", design, y * clean)[:, :, None])[:, :, 0])
+    base, amp = linear[:, 0], linear[:, i_a]
+    grad = linear[:, 1] if slope else np.zeros(n)
     ridge = 1e-9 * np.eye(k)
-    for _ in range(iterations):
+    for step_no in range(iterations + 1):
         z = (t - t0[:, None]) / s[:, None]
-        phi = _normal_cdf(z)
-        resid = (profiles - base[:, None] - amp[:, None] * phi) * wgt
-        j_t = -(amp / s)[:, None] * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+        phi, density = _normal_cdf_and_density(z)
+        model = base[:, None] + grad[:, None] * t + amp[:, None] * phi
+        live = wgt * ((model > lo) & (model < hi))  # a clipped model does not move with its parameters
+        resid = (y - np.clip(model, lo, hi)) * wgt
         jac = np.empty((n, k, t.shape[1]))  # (n, parameters, samples), transposed
-        jac[:, 0] = wgt
-        np.multiply(phi, wgt, out=jac[:, 1])
-        np.multiply(j_t, wgt, out=jac[:, 2])
+        jac[:, 0] = live
+        if slope:
+            np.multiply(t, live, out=jac[:, 1])
+        np.multiply(phi, live, out=jac[:, i_a])
+        np.multiply(-(amp / s)[:, None] * density, live, out=jac[:, i_t])
         if free_scale:
-            np.multiply(jac[:, 2], z, out=jac[:, 3])
+            np.multiply(jac[:, i_t], z, out=jac[:, k - 1])
         # The normal equations entry by entry: numpy's stacked matmul is slow on tiny matrices.
         normal = np.empty((n, k, k))
         for i in range(k):
             for j in range(i, k):
                 normal[:, i, j] = normal[:, j, i] = np.einsum("nm,nm->n", jac[:, i], jac[:, j])
+        if step_no == iterations:
+            break
         rhs = np.einsum("nkm,nm->nk", jac, resid)
         step = np.nan_to_num(np.linalg.solve(normal + ridge, rhs[:, :, None])[:, :, 0])
         base += step[:, 0]
-        amp += step[:, 1]
-        t0 += np.clip(step[:, 2], -0.5, 0.5)
+        if slope:
+            grad += step[:, 1]
+        amp += step[:, i_a]
+        t0 += np.clip(step[:, i_t], -0.5, 0.5)
         if free_scale:
-            s = np.clip(s + np.clip(step[:, 3], -0.5, 0.5), 0.2, 5.0)
-    on_slope = (valid & (np.abs(t - t0[:, None]) <= 2.0 * s[:, None])).sum(axis=1)
+            s = np.clip(s + np.clip(step[:, k - 1], -0.5, 0.5), 0.2, 5.0)
+    on_slope = (valid & ~profiles.clipped & (np.abs(t - t0[:, None]) <= 2.0 * s[:, None])).sum(axis=1)
     ok = (amp > 0) & (count >= _MIN_PROFILE_SAMPLES) & (on_slope >= 3) & (s >= 0.3) & (s <= 4.0)
-    z = (t - t0[:, None]) / s[:, None]
-    resid = (profiles - base[:, None] - amp[:, None] * _normal_cdf(z)) * wgt
     rms = np.sqrt((resid * resid).sum(axis=1) / np.maximum(count, 1))
     # Std of t0 per grey level of sample noise: the t0 entry of the inverse normal matrix (last step's).
     unit = np.zeros((n, k, 1))
-    unit[:, 2] = 1.0
-    offset_sd = np.sqrt(np.abs(np.nan_to_num(np.linalg.solve(normal + ridge, unit)[:, 2, 0], nan=np.inf)))
-    return _StepFits(t0, s, amp, rms, offset_sd, base, ok)
+    unit[:, i_t] = 1.0
+    offset_sd = np.sqrt(np.abs(np.nan_to_num(np.linalg.solve(normal + ridge, unit)[:, i_t, 0], nan=np.inf)))
+    foot = base + grad * t0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        visible = np.nan_to_num((np.minimum(foot + amp, hi) - np.maximum(foot, lo)) / amp)
+    return _StepFits(t0, s, amp, rms, offset_sd, base, visible, ok)
 
 
-def _normal_cdf(z: np.ndarray) -> np.ndarray:
-    """The standard normal distribution function (Abramowitz and Stegun 7.1.26 for erf, error < 1.5e-7)."""
+def _normal_cdf_and_density(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The standard normal distribution function (Abramowitz and Stegun 7.1.26 for erf, error < 1.5e-7)
+    and density at ``z``, sharing one exponential."""
     x = np.abs(z) / math.sqrt(2.0)
     k = 1.0 / (1.0 + 0.3275911 * x)
     poly = k * (0.254829592 + k * (-0.284496736 + k * (1.421413741 + k * (-1.453152027 + k * 1.061405429))))
-    half_erfc = 0.5 * poly * np.exp(-x * x)
-    return np.where(z >= 0, 1.0 - half_erfc, half_erfc)
+    gauss = np.exp(-x * x)
+    half_erfc = 0.5 * poly * gauss
+    return np.where(z >= 0, 1.0 - half_erfc, half_erfc), gauss * (1.0 / math.sqrt(2.0 * math.pi))

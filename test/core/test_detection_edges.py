@@ -285,19 +285,35 @@ def test_clipped_edges_stay_where_no_unclipped_edge_shows_the_blur() -> None:
     np.testing.assert_array_equal(detect_edges(image).positions, detect_edges(image, EdgeParams(clip_aware=False)).positions)
 
 
-@pytest.mark.slow
-def test_a_step_clipped_near_its_foot_is_unreliable_and_one_clipped_near_its_middle_is_not() -> None:
-    # On a patch of 330 grey levels the unclipped part of the step from 120 holds most of its slope; on
-    # one of 600 little more than its foot, which leaves the step's centre poorly determined.
-    def reliable_share(patch: float) -> float:
-        image = _blurred_clipped((480, 640), [(_PATCH, patch), (_CLIPPED, 120.0), (_UNCLIPPED, 200.0)], 100.0,
-                                 blur=1.0, noise=1.0)
-        edgels = detect_edges(image)
-        on = np.abs(conic_distances(_CLIPPED, edgels.positions)) < 1.5
-        return float(np.mean(edgels.reliable[on]))
+def _clipped_step_edgels(patch: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances (px) from ``_CLIPPED`` of the edgels within 1.5 px of it, and which are reliable, with
+    the step from 120 grey levels to ``patch`` clipped at 255."""
+    image = _blurred_clipped((480, 640), [(_PATCH, patch), (_CLIPPED, 120.0), (_UNCLIPPED, 200.0)], 100.0,
+                             blur=1.0, noise=1.0)
+    edgels = detect_edges(image)
+    d = conic_distances(_CLIPPED, edgels.positions)
+    on = np.abs(d) < 1.5
+    return d[on], edgels.reliable[on]
 
-    assert reliable_share(330.0) >= 0.85
-    assert reliable_share(600.0) <= 0.45
+
+@pytest.mark.slow
+@pytest.mark.parametrize("patch", [330.0, 600.0], ids=["clipped-past-its-middle", "clipped-a-quarter-up"])
+def test_a_step_with_its_lower_quarter_unclipped_is_placed_by_its_clipped_model(patch: float) -> None:
+    # From 120 grey levels to 330 the clip at 255 leaves 64 % of the step, to 600 28 %: the clipped
+    # samples bound the step's far side, the unclipped ones fix its centre.  Parabolic positions are
+    # 0.56 and 1.25 px inside.
+    d, reliable = _clipped_step_edgels(patch)
+    assert np.mean(reliable) >= 0.65
+    assert abs(np.mean(d[reliable])) <= 0.15
+    assert np.sqrt(np.mean(d[reliable] ** 2)) <= 0.25
+
+
+@pytest.mark.slow
+def test_a_step_clipped_near_its_foot_is_mostly_unreliable() -> None:
+    # To 1000 grey levels, 15 % of the step below the clip: little more than its foot, which a step of
+    # another height and centre fits about as well.
+    _, reliable = _clipped_step_edgels(1000.0)
+    assert np.mean(reliable) <= 0.55
 
 
 def test_edgels_without_clipped_pixels_are_all_reliable() -> None:
@@ -323,3 +339,25 @@ def test_the_blur_of_a_busy_frame_is_measured_on_a_larger_sample_and_its_clipped
     assert max(errors()) <= 0.25
     monkeypatch.setattr(edges, "_SCALE_SAMPLES", edges._SCALE_SAMPLES[:1])
     assert min(errors()) >= 0.35
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "index", "label"), [(5, 31, "pair_02"), (9, 27, "pair_07")])
+def test_clipped_outlines_under_a_highlight_are_placed_with_its_slope(
+        seed: int, index: int, label: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Lighting-class frames whose label sits in a specular highlight: its card is clipped at 255 grey
+    levels round most of both outlines, and the highlight's flank makes the dark inside rise toward each
+    edge by several grey levels per px.  Placed by the clipped step with the lighting's slope, both
+    fitted ellipses lie within 0.1 px (RMS distance of the true ellipse's points) of the renderer's; a
+    flat step takes the rise for the foot of a wider step, and at least one is 0.15 px off or more."""
+    frame = scene_class("lighting").render(seed, index)
+    truths = frame.truth.card(label).conics
+
+    def errors() -> list[float]:
+        conics = detect_conics(frame.image, SCENE_INTRINSICS).exact
+        return [min(conic_distance_px(t.image_conic, c.matrix, t.ellipse) for c in conics) for t in truths]
+
+    assert max(errors()) <= 0.1
+    flat = edges._fit_steps
+    monkeypatch.setattr(edges, "_fit_steps", lambda *a, **k: flat(*a, **{**k, "slope": False}))
+    assert max(errors()) >= 0.15
