@@ -9,8 +9,9 @@ Gaussian (``Edgels.sigma``) and the discrete smoothing of pixel area,
 the 3x3 Sobel and the sample at the edge pixel (:data:`DISCRETE_VARIANCE`),
 which are subtracted.  The contrast is read from the image itself, a few
 total sigmas either side of the edge along its normal, where both sides
-must be flat (an edge with another edge or texture within that reach says
-nothing about the blur).  The median over many edgels of the least blurred
+must be flat and unsaturated (an edge with another edge or texture within
+that reach, or clipped at 0 or 255 grey levels, says nothing about the
+blur).  The median over many edgels of the least blurred
 edge direction is the estimate (motion blurs the edges across its path).
 """
 
@@ -42,6 +43,7 @@ _FLATNESS = 0.06  # a side's change over 1 px, as a share of the contrast, at mo
 _MIN_READ_SHARE = 0.75  # a direction's median variance below this share of the detector's own is misread
 _DIRECTIONS = 6  # bins of edge direction (over 180 deg) compared
 _MIN_PER_DIRECTION = 20  # edgels a direction's bin needs to count
+_CLIP_LOW, _CLIP_HIGH = 0.5, 254.5  # grey levels beyond which a contrast sample is saturated (8-bit: 0 and 255)
 
 
 class BlurEstimate(NamedTuple):
@@ -98,7 +100,9 @@ def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tu
     bright = 0.5 * (vals[:, 2] + vals[:, 3])
     contrast = bright - dark
     slack = _FLATNESS * contrast + 2.0 * edgels.noise
-    ok = (np.isfinite(contrast) & (contrast > 0)
+    # A side at a saturation level holds no contrast: the clip cut the step short of its plateau.
+    unclipped = (vals.min(axis=1) > _CLIP_LOW) & (vals.max(axis=1) < _CLIP_HIGH)
+    ok = (np.isfinite(contrast) & (contrast > 0) & unclipped
           & (np.abs(vals[:, 1] - vals[:, 0]) <= slack) & (np.abs(vals[:, 3] - vals[:, 2]) <= slack))
     if np.count_nonzero(ok) < _MIN_EDGELS:
         return None

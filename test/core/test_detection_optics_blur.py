@@ -5,7 +5,8 @@ label cards the estimate is within 0.07 px of the renderer's Gaussian blur
 for 0.5, 1 and 2 px (measured within 0.04 px).  With linear motion blur of
 3-5 px on top of 1 px, the least blurred edge direction still shows the
 Gaussian to 0.2 px (measured 0.03-0.15 px high; the mean over all
-directions would read 1.3-1.7 px).
+directions would read 1.3-1.7 px).  Under a highlight that clips part of
+a card at 255 grey levels, the unclipped edges show 1 px to 0.07 px.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.detection.optics_blur import estimate_optics_blur
 from invariant_recognition.errors import InputError
 from invariant_recognition.render import (
+    Highlight,
+    Lighting,
     Placement,
     RenderSettings,
     UniformBackground,
@@ -31,12 +34,13 @@ K = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])
 PINHOLE = Intrinsics(640, 480, K)
 
 
-def _render(name: str, blur: float, slant: float = 35.0, motion: float = 0.0, motion_deg: float = 0.0) -> np.ndarray:
+def _render(name: str, blur: float, slant: float = 35.0, motion: float = 0.0, motion_deg: float = 0.0,
+            lighting: Lighting | None = None) -> np.ndarray:
     pose = pose_from_plane_angles(slant, 20.0, 15.0, np.array((0.0, 0.0, 0.45)))
     settings = RenderSettings(supersampling=4, blur_sigma_px=blur, noise_sigma=2.0, motion_blur_px=motion,
                               motion_blur_angle_deg=motion_deg)
     return render_frame(PINHOLE, [Placement(catalogue_item(name), pose)], settings, UniformBackground((90, 90, 90)),
-                        seed=1).image
+                        seed=1, lighting=lighting).image
 
 
 @pytest.mark.parametrize("blur", [0.5, 1.0, 2.0])
@@ -55,6 +59,19 @@ def test_motion_blur_leaves_the_estimate_near_the_gaussian(motion: float, motion
     estimate = estimate_optics_blur(image, detect_edges(image))
     assert estimate is not None
     assert abs(estimate.sigma - 1.0) <= 0.2
+
+
+@pytest.mark.parametrize(("amplitude", "sigma"), [(150.0, 40.0), (120.0, 30.0), (200.0, 50.0)])
+def test_edges_clipped_by_a_highlight_leave_the_estimate_at_the_rendered_blur(amplitude: float, sigma: float) -> None:
+    # A highlight beside the card's centre saturates the card (and its labels' bright sides) at 255
+    # over 4 600-11 700 px: read there, the contrast is the clip's, short of the step's, and the
+    # estimate 0.16-0.36 px low.
+    lighting = Lighting(highlights=(Highlight(270.0, 220.0, sigma, amplitude),))
+    image = _render("pair_01", 1.0, lighting=lighting)
+    assert np.count_nonzero(image >= 255) > 4000
+    estimate = estimate_optics_blur(image, detect_edges(image))
+    assert estimate is not None
+    assert abs(estimate.sigma - 1.0) <= 0.07
 
 
 def test_blank_image_gives_no_estimate() -> None:
