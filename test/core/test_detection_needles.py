@@ -123,3 +123,21 @@ def test_coverage_sums_to_the_ellipse_area(compiled: bool, a: float, b: float, t
     # cancel along the boundary (Ramanujan's perimeter, px).
     perimeter = math.pi * (3 * (a + b) - math.sqrt((3 * a + b) * (a + 3 * b)))
     assert abs(float(layer.sum()) - math.pi * a * b) <= 0.01 * perimeter
+
+
+def test_a_needle_whose_chain_misses_one_tip_pixel_is_modelled(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Frame 36 of the lighting class, seed 11: pair_05's needle (b = 2.44 px), lit by the class's ramp
+    and highlights, its faint tip one edge pixel short, so that its chain is open with its ends two pixels apart.  It
+    goes round the needle all the same, is modelled and found at its true shape; taken as open, its
+    first fit (2.5 px too long) stands."""
+    from invariant_recognition.detection.detector import chains
+
+    frame = scene_class("lighting").render(11, 36)
+    truth = frame.truth.card("pair_05").conics[1].ellipse
+    assert truth.b < 2.5
+    found = _near([c.ellipse for c in detect_conics(frame.image).exact], truth)
+    assert len(found) == 1
+    _check(found[0], truth)
+    monkeypatch.setattr(chains, "_GAP_PX", 0)
+    (old,) = _near([c.ellipse for c in detect_conics(frame.image).exact], truth)
+    assert old.a - truth.a > 2.0

@@ -22,6 +22,10 @@ if TYPE_CHECKING:
 
 __all__ = ["fit_chains", "fit_sets", "segments"]
 
+#: Largest distance (px, Chebyshev) between an open chain's two ends for it to go round a thin ellipse:
+#: one pixel missing between them.
+_GAP_PX = 2
+
 
 def fit_chains(
     edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: Builder,
@@ -36,7 +40,8 @@ def fit_chains(
     bias (when ``builder.blur_var`` > 0; the corrected positions replace the
     measured ones in ``positions``, the builder's copy).  With
     ``params.needle_model`` and ``measured`` (``positions`` are the edgels'
-    own, not undistorted), closed chains whose first fit is a thin ellipse
+    own, not undistorted), closed chains (and those whose ends are one pixel
+    apart) whose first fit is a thin ellipse
     (:func:`.needles.needle_rows`) have their edgels corrected by the model
     of the blurred image instead (:func:`.needles.needle_positions`) and
     stand only on their refits.
@@ -93,7 +98,10 @@ def fit_chains(
     on_probation = exact & ~first.exact(params.fit) if probing else np.zeros(len(exact), dtype=bool)
     needle = np.zeros(len(exact), dtype=bool)
     if params.needle_model and measured and builder.blur_var > 0:
-        needle[needle_rows(first, np.arange(n_whole), chains.closed[whole_k], params.fit)] = True
+        # A chain whose ends are one missing pixel apart (a thin ellipse's faint tip) goes round it too.
+        ends = np.abs(edgels.pixels[idx[off[:-1]]] - edgels.pixels[idx[off[1:] - 1]]).max(axis=1)
+        round_it = chains.closed[whole_k] | (ends <= _GAP_PX)
+        needle[needle_rows(first, np.arange(n_whole), round_it, params.fit)] = True
     on_trial = needle & ~exact  # thin ellipses exact only once corrected
     exact = exact | needle
     whole_exact = exact[:n_whole]

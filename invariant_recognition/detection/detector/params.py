@@ -53,7 +53,8 @@ class DetectorParams:
     it faces another conic so on most of its points and its refit, to the
     corrected edgels, is exact.
 
-    ``needle_model``: a closed chain whose first fit is an ellipse thinner
+    ``needle_model``: a closed chain (or one whose ends are a missing pixel
+    apart: a faint tip) whose first fit is an ellipse thinner
     than ``fit.thin_minor_axis`` has its edgels corrected by a model of the
     blurred image instead (see :mod:`.needles`: the filled ellipse blurred
     by the camera's blur, as estimated from the frame's strong edges when
