@@ -23,6 +23,10 @@ if TYPE_CHECKING:
 
 __all__ = ["fit_chains", "fit_sets", "segments"]
 
+#: Largest distance (px, Chebyshev) between an open chain's two ends for it to go round a thin ellipse:
+#: one pixel missing between them.
+_GAP_PX = 2
+
 
 def fit_chains(
     edgels: Edgels, chains: CurveChains, positions: np.ndarray, params: DetectorParams, builder: Builder,
@@ -36,10 +40,11 @@ def fit_chains(
     conics are refitted to their edgels corrected for the blur's curvature
     bias (when ``builder.blur_var`` > 0; the corrected positions replace the
     measured ones in ``positions``, the builder's copy).  With
-    ``params.needle_model``, closed chains whose first fit is a thin
-    ellipse (:func:`.needles.needle_rows`) have their edgels corrected by
-    the model of the blurred image instead (:func:`.needles.needle_positions`)
-    and stand only on their refits.  ``lens``: the distorting camera when
+    ``params.needle_model``, closed chains (and those whose ends are one
+    pixel apart) whose first fit is a thin ellipse
+    (:func:`.needles.needle_rows`) have their edgels corrected by the model
+    of the blurred image instead (:func:`.needles.needle_positions`) and
+    stand only on their refits.  ``lens``: the distorting camera when
     ``positions`` are the edgels undistorted (None: they are the edgels'
     own); the model is of the image, so thin ellipses are then corrected
     in its pixels, where the lens leaves a conic that small an ellipse to
@@ -97,7 +102,10 @@ def fit_chains(
     on_probation = exact & ~first.exact(params.fit) if probing else np.zeros(len(exact), dtype=bool)
     needle = np.zeros(len(exact), dtype=bool)
     if params.needle_model and builder.blur_var > 0:
-        needle[needle_rows(first, np.arange(n_whole), chains.closed[whole_k], params.fit)] = True
+        # A chain whose ends are one missing pixel apart (a thin ellipse's faint tip) goes round it too.
+        ends = np.abs(edgels.pixels[idx[off[:-1]]] - edgels.pixels[idx[off[1:] - 1]]).max(axis=1)
+        round_it = chains.closed[whole_k] | (ends <= _GAP_PX)
+        needle[needle_rows(first, np.arange(n_whole), round_it, params.fit)] = True
     on_trial = needle & ~exact  # thin ellipses exact only once corrected
     exact = exact | needle
     whole_exact = exact[:n_whole]
