@@ -16,14 +16,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..fitting import fit_conics
+from ..fitting import ConicFits, fit_conics, geometric_distances
 from ..curves import line_rms_many
 from .builder import Builder
 
 if TYPE_CHECKING:
     from .params import DetectorParams
 
-__all__ = ["trim_straight_ends", "straight_end_lengths", "within_reach"]
+__all__ = ["trim_straight_ends", "straight_end_lengths", "closed_complements", "within_reach"]
 
 # A window of this many consecutive edgels is straight when its RMS distance from its best line is below
 # _STRAIGHT_RMS px: a card's edge lies within a few hundredths of a px of a line, while an elliptic arc of
@@ -49,6 +49,18 @@ _REVERSE_TURN_DEG = 15.0
 _REVERSE_CUT_REACH = 3.5
 # A straight run at an end may begin this many windows in from it.
 _END_SLACK = 2
+# A chain whose ends lie within this many px of each other is a closed loop (two diagonal steps, with a margin).
+_CLOSED_GAP_PX = 3.0
+# Where an arc meets a nearer card's edge (a T-junction), blur bends its last edgels toward that edge over
+# several px: a cut piece that is not exact loses, in up to _BENT_ROUNDS rounds (until its ends hold to its
+# refit, exact or not), the edgels at either end further than _BENT_SIGMAS robust sigmas (1.4826 times the median absolute residual, at least _BENT_FLOOR_PX)
+# from its fit, at most _MAX_BENT_SHARE of the piece at each end; pieces whose fit leaves more than
+# _MAX_BENT_RMS px of RMS are no bent arc.
+_BENT_ROUNDS = 4
+_BENT_SIGMAS = 3.0
+_BENT_FLOOR_PX = 0.15
+_MAX_BENT_SHARE = 0.15
+_MAX_BENT_RMS = 1.5
 
 
 def straight_end_lengths(points: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,6 +163,10 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     tail = np.where(head > 0, np.maximum(tail, _END_TRIM), tail)
     cut = [(n, c[h : len(c) - t]) for n, (c, h, t) in enumerate(zip(curves, head.tolist(), tail.tolist()))
            if (h or t) and len(c) - h - t >= min_len]
+    # A closed outline cut by a nearer card's edge: the straight run lies inside the chain; what is left is the
+    # rest of the loop, read on across the chain's start.
+    cut += [(n, c) for n in range(len(curves)) if not (head[n] or tail[n])
+            for c in closed_complements(curves[n], pos, min_len)]
     # Each cut curve, and the pieces of it between reverse turns: candidates, one round of fits.
     cands: list[tuple[int, np.ndarray]] = []
     reverse: list[bool] = []
@@ -167,6 +183,7 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     flat = np.concatenate(sets)
     bent = line_rms_many(pos.take(flat, axis=0), s_off) >= params.curves.straight_rms
     fits = fit_conics(pos.take(flat, axis=0), s_off, params.fit, covariance=False, screen=True)
+    sets, fits = _trim_bent_ends(sets, fits, pos, params)
     good = fits.exact(params.fit) & bent
     rev = np.nonzero(good & np.array(reverse))[0]
     if len(rev):
@@ -186,6 +203,78 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     for e in replaced:
         builder.edgel_curve[builder.curves[e.curve_id]] = -1  # the cut-off ends belong to no curve
     builder.add_many([sets[r] for r in ok.tolist()], fits, ok, "exact")
+
+
+def closed_complements(curve: np.ndarray, pos: np.ndarray, min_len: int) -> list[np.ndarray]:
+    """The pieces of a closed ``curve`` between its straight runs, read cyclically (empty if it is open or
+    has none).
+
+    A run is as for :func:`straight_end_lengths` (windows of ``_WINDOW`` edgels within ``_STRAIGHT_RMS``
+    px of their line, at least ``_MIN_STRAIGHT`` edgels, ``_MARGIN`` more on each side), here anywhere
+    along the loop; pieces shorter than ``min_len`` are left out.
+    """
+    n = len(curve)
+    pts = pos.take(curve, axis=0)
+    if n < max(_MIN_STRAIGHT, min_len) + _WINDOW or float(np.hypot(*(pts[0] - pts[-1]))) > _CLOSED_GAP_PX:
+        return []
+    win_idx = ((np.arange(n)[:, None] + np.arange(_WINDOW)[None, :]) % n).ravel()
+    straight = line_rms_many(pts[win_idx], np.arange(n + 1, dtype=np.int64) * _WINDOW) < _STRAIGHT_RMS
+    if straight.all() or not straight.any():
+        return []
+    # Window runs, from a window that is not straight (no run wraps past the start of the reading).
+    first = int(np.argmin(straight))
+    flags = np.concatenate([[0], np.roll(straight, -first).astype(np.int8), [0]])
+    starts, stops = np.nonzero(np.diff(flags) == 1)[0], np.nonzero(np.diff(flags) == -1)[0]
+    runs = [(a, b) for a, b in zip(starts.tolist(), stops.tolist()) if b - a + _WINDOW - 1 >= _MIN_STRAIGHT]
+    if not runs:
+        return []
+    # Edgels (in the reading from ``first``) each run covers, with the margins; the pieces between them.
+    covered = [(a - _MARGIN, b + _WINDOW - 1 + _MARGIN) for a, b in runs]
+    pieces = []
+    for (_, lo), (hi, _) in zip(covered, covered[1:] + [(covered[0][0] + n, 0)]):
+        if hi - lo >= min_len:
+            pieces.append(curve[(first + np.arange(lo, hi)) % n])
+    return pieces
+
+
+def _trim_bent_ends(sets: list[np.ndarray], fits: ConicFits, pos: np.ndarray,
+                    params: DetectorParams) -> tuple[list[np.ndarray], ConicFits]:
+    """``sets`` (edgel indices, in order) and their ``fits``, the pieces that are not exact cut back at ends that
+    bend off their fit (see ``_BENT_ROUNDS``), and all refitted where any was cut."""
+    sets = list(sets)
+    original = [len(s) for s in sets]
+    exact = fits.exact(params.fit)
+    mats = fits.matrices
+    todo = [i for i in range(len(sets)) if not exact[i] and np.all(np.isfinite(mats[i]))
+            and fits.rms[i] <= _MAX_BENT_RMS]
+    changed = False
+    for _ in range(_BENT_ROUNDS):
+        cut = []
+        for i in todo:
+            r = np.abs(geometric_distances(mats[i], pos.take(sets[i], axis=0)))
+            limit = max(_BENT_SIGMAS * 1.4826 * float(np.median(r)), _BENT_FLOOR_PX)
+            most = int(_MAX_BENT_SHARE * original[i]) - (original[i] - len(sets[i])) // 2
+            close = r <= limit
+            if not close.any() or most <= 0:
+                continue
+            head = min(int(np.argmax(close)), most)
+            tail = min(int(np.argmax(close[::-1])), most)
+            if (head or tail) and len(sets[i]) - head - tail >= params.curves.min_length:
+                sets[i] = sets[i][head:len(sets[i]) - tail]
+                cut.append(i)
+        if not cut:
+            break
+        changed = True
+        offsets = np.concatenate([[0], np.cumsum([len(sets[i]) for i in cut])]).astype(np.int64)
+        refit = fit_conics(pos.take(np.concatenate([sets[i] for i in cut]), axis=0), offsets, params.fit,
+                           covariance=False, screen=True)
+        mats = mats.copy()
+        mats[cut] = refit.matrices
+        todo = [i for i, mat in zip(cut, refit.matrices) if np.all(np.isfinite(mat))]  # cut on until the ends hold
+    if not changed:
+        return sets, fits
+    offsets = np.concatenate([[0], np.cumsum([len(s) for s in sets])]).astype(np.int64)
+    return sets, fit_conics(pos.take(np.concatenate(sets), axis=0), offsets, params.fit, covariance=False, screen=True)
 
 
 def within_reach(pieces: np.ndarray, found: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
