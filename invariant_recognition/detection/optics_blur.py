@@ -25,7 +25,8 @@ import numpy as np
 from ..errors import InputError
 from .edges import Edgels, to_grey_levels
 
-__all__ = ["DISCRETE_VARIANCE", "MAX_OPTICS_BLUR", "BlurEstimate", "estimate_optics_blur"]
+__all__ = ["DISCRETE_VARIANCE", "MAX_OPTICS_BLUR", "BlurEstimate", "estimate_optics_blur", "step_read_variance",
+           "motion_kernel", "camera_blurred"]
 
 #: Variance (px^2) the ratio ``C / (g sqrt(2 pi))``, squared, shows beyond the
 #: detector's Gaussian on a sharp, area-sampled step: pixel area (1/12), the
@@ -42,13 +43,23 @@ _FLATNESS = 0.06  # a side's change over 1 px, as a share of the contrast, at mo
 _MIN_READ_SHARE = 0.75  # a direction's median variance below this share of the detector's own is misread
 _DIRECTIONS = 6  # bins of edge direction (over 180 deg) compared
 _MIN_PER_DIRECTION = 20  # edgels a direction's bin needs to count
+_MIN_MOTION_DIRECTIONS = 3  # directions a motion blur's length and direction are fitted to, at least
+_MAX_MOTION_PX = 16.0  # longest motion path (px) fitted
+_MOTION_STEP_PX = 0.25  # the grid of path lengths (px)
+_MOTION_ANGLES = 36  # the grid of path directions over 180 degrees
+_MIN_MOTION_PX = 1.5  # a shorter fitted path is reported as none
+_MIN_MOTION_SHARE = 0.25  # nor one whose variance is a smaller share of the least blurred direction's
 
 
 class BlurEstimate(NamedTuple):
-    """The camera's blur: ``sigma`` (Gaussian sigma, px, in [0, MAX_OPTICS_BLUR]) from ``n_edgels`` edgels."""
+    """The camera's blur: ``sigma`` (Gaussian sigma, px, in [0, MAX_OPTICS_BLUR]) from ``n_edgels`` edgels, and a
+    linear motion blur on top of it: a path ``motion_px`` long (0: none seen) at ``motion_angle`` (rad, from the
+    image x axis toward y, in [0, pi))."""
 
     sigma: float
     n_edgels: int
+    motion_px: float = 0.0
+    motion_angle: float = 0.0
 
 
 def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True,
@@ -81,12 +92,13 @@ def estimate_optics_blur(image: np.ndarray, edgels: Edgels, refine: bool = True,
         first = _pass(grey, edgels, strong, math.sqrt(max(fixed, first[0] + fixed)))
         if first is None:
             return None
-    var, count = first
-    return BlurEstimate(min(MAX_OPTICS_BLUR, math.sqrt(max(var, 0.0))), count)
+    var, count, motion, angle = first
+    return BlurEstimate(min(MAX_OPTICS_BLUR, math.sqrt(max(var, 0.0))), count, motion, angle)
 
 
-def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tuple[float, int] | None:
-    """Median camera-blur variance (px^2) and edgel count, reading contrast ``3 total + 1`` px out."""
+def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tuple[float, int, float, float] | None:
+    """Median camera-blur variance (px^2), edgel count and the motion blur (:func:`_motion`), reading contrast
+    ``3 total + 1`` px out."""
     pos = edgels.positions[idx].astype(np.float32)
     nrm = edgels.normals[idx].astype(np.float32)
     reach = 3.0 * total + 1.0
@@ -114,11 +126,83 @@ def _pass(grey: np.ndarray, edgels: Edgels, idx: np.ndarray, total: float) -> tu
     # A direction whose median reads well below the detector's own smoothing has its
     # contrast misread (other edges within reach on its sides): it says nothing.
     per_bin, counts = _bin_medians(sigma_total**2, bins, _DIRECTIONS)
-    medians = [float(m) for m, n in zip(per_bin, counts) if n >= _MIN_PER_DIRECTION and m >= _MIN_READ_SHARE * fixed]
-    if not medians:
+    usable = (counts >= _MIN_PER_DIRECTION) & (per_bin >= _MIN_READ_SHARE * fixed)
+    if not usable.any():
         return None
-    var = min(medians) - fixed
-    return var, int(np.count_nonzero(ok))
+    var = float(per_bin[usable].min()) - fixed
+    centres = (np.arange(_DIRECTIONS) + 0.5) * np.pi / _DIRECTIONS
+    motion, angle = _motion(centres[usable], per_bin[usable], max(var, 0.0) + fixed)
+    return var, int(np.count_nonzero(ok)), motion, angle
+
+
+def step_read_variance(gaussian_var: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """The variance ``(C / (g sqrt(2 pi)))^2`` (px^2) a step reads, blurred by a Gaussian of variance
+    ``gaussian_var`` and a box ``length`` px long across it (a linear motion's path projected on the edge's
+    normal): its peak gradient is ``C erf(l / (2 sqrt(2) s)) / l``; ``gaussian_var`` where ``length`` is 0."""
+    s = np.sqrt(np.asarray(gaussian_var, dtype=np.float64))
+    length = np.asarray(length, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = length / (math.sqrt(2.0 * math.pi) * _erf(length / (2.0 * math.sqrt(2.0) * s)))
+    return np.where(length > 1e-6, ratio, s) ** 2
+
+
+def _motion(angles: np.ndarray, read: np.ndarray, base_var: float) -> tuple[float, float]:
+    """The linear motion blur (path length px, direction rad in [0, pi)) whose projections on the edge normals
+    ``angles`` (rad) best explain the variances ``read`` there (:func:`step_read_variance`, least squares
+    over a grid of ``_MOTION_STEP_PX`` and ``_MOTION_ANGLES``) above the least blurred direction's
+    ``base_var``; (0, 0) with fewer than ``_MIN_MOTION_DIRECTIONS`` directions, or a path shorter than
+    ``_MIN_MOTION_PX`` or whose variance ``l^2 / 12`` is below ``_MIN_MOTION_SHARE`` of ``base_var`` (a
+    camera's own blur is not quite round, and each direction's median scatters by a share of it)."""
+    if len(angles) < _MIN_MOTION_DIRECTIONS:
+        return 0.0, 0.0
+    lengths = np.arange(0.0, _MAX_MOTION_PX + 1e-9, _MOTION_STEP_PX)
+    psi = np.arange(_MOTION_ANGLES) * np.pi / _MOTION_ANGLES
+    # (lengths, directions, normals): the path projected on each normal, and the variance that reads.
+    proj = lengths[:, None, None] * np.abs(np.cos(angles[None, None, :] - psi[None, :, None]))
+    # The least blurred direction read base_var with its own share of the path: the Gaussian is what is left.
+    model = step_read_variance(np.full(proj.shape, base_var), proj)
+    least = int(np.argmin(read))
+    model = step_read_variance(np.maximum(base_var - (model[..., least:least + 1] - base_var), 1e-6), proj)
+    cost = np.sum((model - read[None, None, :]) ** 2, axis=2)
+    li, pi = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    if lengths[li] < _MIN_MOTION_PX or lengths[li] ** 2 / 12.0 < _MIN_MOTION_SHARE * base_var:
+        return 0.0, 0.0
+    return float(lengths[li]), float(psi[pi])
+
+
+_erf = np.vectorize(math.erf, otypes=[np.float64])
+
+#: Samples per px along a motion path in :func:`motion_kernel`.
+_PATH_SAMPLES_PER_PX = 8
+
+
+def motion_kernel(length_px: float, angle: float) -> np.ndarray:
+    """(n, n) float32 kernel of a linear motion blur: a segment ``length_px`` long through the centre of the
+    kernel's middle pixel at ``angle`` (rad, from x toward y), as the share of the exposure spent over each pixel
+    (samples along it spread bilinearly), summing to 1."""
+    half = int(math.ceil(length_px / 2.0)) + 1
+    n = 2 * half + 1
+    samples = max(2, int(math.ceil(length_px * _PATH_SAMPLES_PER_PX)))
+    t = (np.arange(samples) + 0.5) / samples - 0.5
+    x, y = half + length_px * t * math.cos(angle), half + length_px * t * math.sin(angle)
+    x0, y0 = np.floor(x).astype(np.intp), np.floor(y).astype(np.intp)
+    fx, fy = x - x0, y - y0
+    kernel = np.zeros((n, n), dtype=np.float64)
+    for dx, dy, w in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        np.add.at(kernel, (y0 + dy, x0 + dx), w)
+    return (kernel / kernel.sum()).astype(np.float32)
+
+
+def camera_blurred(image: np.ndarray, sigma: float, motion: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """float32 ``image`` blurred as a camera of Gaussian blur ``sigma`` (px) and linear ``motion`` (path length px,
+    direction rad; length 0: none) blurs it, the borders replicated."""
+    out = np.asarray(image, dtype=np.float32)
+    if sigma > 0:
+        kernel = cv2.getGaussianKernel(int(round(sigma * 8 + 1)) | 1, sigma, cv2.CV_32F)
+        out = cv2.sepFilter2D(out, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
+    if motion[0] > 0:
+        out = cv2.filter2D(out, cv2.CV_32F, motion_kernel(*motion), borderType=cv2.BORDER_REPLICATE)
+    return out
 
 
 def _bin_medians(values: np.ndarray, bins: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:

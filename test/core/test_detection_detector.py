@@ -33,7 +33,9 @@ from invariant_recognition.detection.detector.ellipses import same_ellipse, same
 from invariant_recognition.detection.detector.evidence import (
     MIN_COUNTED_SHARE, MIXED_HALF_CHORD_PX, arc_coverage_deg, arc_evidence, polarity_share,
 )
-from invariant_recognition.detection.detector.straight_ends import straight_end_lengths, within_reach
+from invariant_recognition.detection.detector.straight_ends import (
+    closed_complements, straight_end_lengths, within_reach,
+)
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.errors import CalibrationError, InputError
 from invariant_recognition.detection.fitting import fit_conic, fit_conics, geometric_distances
@@ -555,6 +557,54 @@ def test_outline_that_runs_on_into_a_cards_straight_edge_is_cut_to_its_arc() -> 
     assert _shape_error(_only_exact_near(frame, truth, 1.0), truth) <= 0.25
 
 
+@pytest.mark.parametrize(("seed", "index", "label", "conic"), [(1, 5, "ring_01", 0), (11, 7, "pair_08", 0)])
+def test_closed_outline_cut_by_a_cards_edge_inside_the_chain_is_cut_to_its_arc(seed: int, index: int, label: str,
+                                                                              conic: int) -> None:
+    """Occluded frames where a blank card covers 17-26 % of an ellipse (b = 14-21 px) and the chain of what is
+    left closes on itself: arc and card edge make one loop, the straight run inside it, not at an end.  Cut
+    out, the rest of the loop (read across the chain's start) is an exact ellipse within a quarter px of the
+    truth; without the cut, no exact conic lies within 1 px."""
+    frame = scene_class("occluded").render(seed, index)
+    truth = next(c for c in frame.truth.cards if c.label == label).conics[conic]
+    assert 0.7 <= truth.visible_fraction <= 0.85
+    untrimmed = detect_conics(frame.image, SCENE_INTRINSICS, DetectorParams(trim_straight_ends=False))
+    assert [c for c in untrimmed.exact if _shape_error(c, truth.ellipse) <= 1.0] == []
+    assert _shape_error(_only_exact_near(frame, truth.ellipse, 1.0), truth.ellipse) <= 0.25
+
+
+def test_arc_bent_toward_a_cards_edge_at_its_ends_loses_the_bent_edgels() -> None:
+    """Frame 0 of the occluded class, seed 1: a blank card covers about 40 % of pair_08's first ellipse
+    (b = 21.3 px); where the arc meets the card's edge, blur bends its last 8-10 edgels toward that edge
+    (residuals up to 1 px from the arc's ellipse), so the arc cut from the card's straight run is no exact
+    conic.  Cut back where its ends leave its refit, it is one within a quarter px of the truth."""
+    frame = scene_class("occluded").render(1, 0)
+    truth = next(c for c in frame.truth.cards if c.label == "pair_08").conics[0]
+    assert 0.5 <= truth.visible_fraction <= 0.65
+    untrimmed = detect_conics(frame.image, SCENE_INTRINSICS, DetectorParams(trim_straight_ends=False))
+    assert [c for c in untrimmed.exact if _shape_error(c, truth.ellipse) <= 1.0] == []
+    assert _shape_error(_only_exact_near(frame, truth.ellipse, 1.0), truth.ellipse) <= 0.25
+
+
+def test_closed_complements_are_the_loop_less_its_straight_run() -> None:
+    """A closed loop of a 270-degree elliptic arc (a = 30, b = 18 px, 1 px steps) and the chord closing
+    it, read from the middle of the arc: the one piece is the arc, read across the chain's start, less the
+    4-edgel margin beside each end of the chord's straight run; an arc alone (open, or closed with no
+    straight run) has none."""
+    rng = np.random.default_rng(2)
+    t = np.linspace(0.0, 1.5 * np.pi, 120)
+    arc = np.c_[30 * np.cos(t), 18 * np.sin(t)]
+    chord = np.linspace(arc[-1], arc[0], 36)[1:-1]
+    loop = np.concatenate([arc[60:], chord, arc[:60]]) + rng.normal(0.0, 0.03, (120 + 34, 2))
+    curve = np.arange(len(loop))
+    (piece,) = closed_complements(curve, loop, 20)
+    on_arc = (piece < 60) | (piece >= 60 + 34)
+    assert on_arc.all() and 120 - 2 * (4 + 2) <= len(piece) <= 120
+    assert closed_complements(np.arange(120), np.concatenate([arc[60:], arc[:60]]), 20) == []
+    closed = np.c_[30 * np.cos(np.linspace(0, 2 * np.pi, 150, endpoint=False)),
+                   18 * np.sin(np.linspace(0, 2 * np.pi, 150, endpoint=False))]
+    assert closed_complements(np.arange(150), closed, 20) == []
+
+
 def test_arc_that_leaves_for_an_occluders_edges_at_blunt_reverse_turns_is_cut_out() -> None:
     """Frame 13 of the occluded class, seed 3: a blank card covers about 45 % of pair_13's second
     ellipse (b = 12.3 px); its visible arc is one chain with the card's edges, which it meets at turns
@@ -631,6 +681,25 @@ def test_ellipse_on_a_clipped_white_background_is_found_from_its_relocated_edgel
     truth = next(c for c in frame.truth.cards if c.label == "pair_05").conics[1]
     (found,) = [c for c in detect_conics(frame.image, SCENE_INTRINSICS).exact if _shape_error(c, truth.ellipse) <= 1.0]
     assert _shape_error(found, truth.ellipse) <= 0.35
+
+
+@pytest.mark.parametrize("name", ["pair_01", "pair_07", "pair_05"])
+@pytest.mark.parametrize(("motion", "motion_deg"), [(4.0, 30.0), (6.0, 100.0)])
+def test_curvature_correction_takes_in_the_motion_blur_the_frame_shows(name: str, motion: float,
+                                                                      motion_deg: float) -> None:
+    """A label card (slant 35-55 degrees, b = 6-19 px) rendered with 1 px blur and a linear motion blur of
+    4-6 px: the motion's variance along each edge pulls it toward its centre of curvature as a blur along it
+    would, unevenly round the ellipse; corrected with the motion the frame's edges show, every conic of the
+    card is an exact ellipse within 0.07 px RMS of the truth (the same frames uncorrected: up to 0.14 px)."""
+    pose = pose_from_plane_angles({"pair_01": 35.0, "pair_07": 50.0, "pair_05": 55.0}[name], 20.0, 15.0,
+                                  np.array((0.0, 0.0, 0.45)))
+    settings = RenderSettings(supersampling=4, blur_sigma_px=1.0, noise_sigma=2.0, motion_blur_px=motion,
+                              motion_blur_angle_deg=motion_deg)
+    frame = render_frame(PINHOLE, [Placement(catalogue_item(name), pose)], settings, UniformBackground((90, 90, 90)),
+                         seed=1)
+    det = detect_conics(frame.image, PINHOLE)
+    for truth in frame.truth.cards[0].conics:
+        assert min(_shape_error(c, truth.ellipse) for c in det.exact) <= 0.07
 
 
 def test_straight_end_lengths_finds_the_straight_run_at_either_end_of_a_curve() -> None:

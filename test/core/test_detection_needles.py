@@ -4,7 +4,8 @@ Ground truth from the renderer (scene classes, 1 px camera blur, noise 2
 grey levels) and from analytically drawn ellipses.  Tolerances: a needle's
 centre within 0.15 px, its semi-minor axis within 0.12 px and semi-major
 within 0.35 px of the truth (what a pair's invariants need; without the
-model the needle is missed or outside them); the model's edgels within
+model the needle is missed or outside them), under a linear motion blur as
+well (the model blurs by the motion the frame shows); the model's edgels within
 0.02 px of the detector's on a noise-free image of the same model (int16
 gradients are the difference).
 """
@@ -20,8 +21,9 @@ import pytest
 from invariant_recognition.conic import Ellipse
 from invariant_recognition.detection.detector import DetectorParams, detect_conics, needles
 from invariant_recognition.detection.detector.needles import (
-    MAX_MISFIT, blurred_coverage, image_misfit, model_edgels, nearest_points,
+    MAX_MISFIT, blurred_coverage, image_misfit, model_edgels, nearest_points, needle_minor_limits, push_reach,
 )
+from invariant_recognition.detection.fitting import FitParams
 from invariant_recognition.detection.edges import detect_edges
 from invariant_recognition.render import scene_class
 
@@ -51,6 +53,33 @@ def test_rendered_needles_are_exact_conics_at_their_true_shape(seed: int, index:
     old = _near([c.ellipse for c in detect_conics(frame.image, None, DetectorParams(needle_model=False)).exact],
                 truth)
     assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+
+
+@pytest.mark.parametrize(("seed", "index", "label"), [(1, 25, "pair_07"), (4, 38, "pair_07")])
+def test_needles_under_motion_blur_are_modelled_with_the_motion(seed: int, index: int, label: str) -> None:
+    # Motion-blur frames (paths of 6-7 px across the needle's long sides): the model blurs by the motion the
+    # frame's edges show; without the model the needle reads too wide (or is missed).
+    frame = scene_class("motion-blur").render(seed, index)
+    card = next(c for c in frame.truth.cards if c.label == label)
+    truth = min((c.ellipse for c in card.conics), key=lambda e: e.b)
+    assert truth.b < 3.0
+    found = _near([c.ellipse for c in detect_conics(frame.image).exact], truth)
+    assert len(found) == 1
+    _check(found[0], truth)
+    old = _near([c.ellipse for c in detect_conics(frame.image, None, DetectorParams(needle_model=False)).exact],
+                truth)
+    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+
+
+def test_needle_minor_limit_grows_with_a_motion_across_the_long_sides() -> None:
+    # Without motion the limit is thin_minor_axis; a path across the long sides (along the minor axis) widens
+    # it to half the push reach of the smoothing with its variance l^2 / 12; a path along them adds nothing.
+    params = FitParams()
+    var = 2.3
+    assert needle_minor_limits(np.array([0.4]), var, (0.0, 0.0), params)[0] == params.thin_minor_axis
+    across, along = needle_minor_limits(np.array([0.4, 0.4 + math.pi / 2]), var, (8.0, 0.4), params)
+    assert across == pytest.approx(0.5 * push_reach(var + 64.0 / 12.0)) and across > params.thin_minor_axis
+    assert along == params.thin_minor_axis
 
 
 def _blurred(img: np.ndarray, sigma: float, noise: float = 2.0, seed: int = 1) -> np.ndarray:

@@ -54,16 +54,20 @@ class Builder:
     ``image_shape``: ``(h, w)`` px of the image the edgels come from, if known (the arc evidence
     excuses what the frame cuts off).  ``blur_var``: the isotropic smoothing variance (px^2) the
     curvature correction assumes; ``band_blur``: returns the one it assumes for the push between
-    the two edges of a narrow band (called once, only when there is such a band; default ``blur_var``).
+    the two edges of a narrow band and for the model of thin ellipses, with the linear motion blur seen
+    beside it (path length px, direction rad; see :mod:`..optics_blur`) (called once, only when there is
+    such a band or ellipse; default ``blur_var`` and no motion).
     """
 
     def __init__(self, positions: np.ndarray, blur_var: float = 0.0, fit_params: FitParams | None = None,
-                 image_shape: tuple[int, int] | None = None, band_blur: Callable[[], float] | None = None) -> None:
+                 image_shape: tuple[int, int] | None = None,
+                 band_blur: Callable[[], tuple[float, tuple[float, float]]] | None = None) -> None:
         self.positions = positions
         self.image_shape = image_shape
         self.blur_var = blur_var
         self._band_blur = band_blur
         self._band_blur_var: float | None = None
+        self._band_motion = (0.0, 0.0)
         self.fit_params = FitParams() if fit_params is None else fit_params
         self.curves: list[np.ndarray] = []
         self.fits: list[Entry] = []
@@ -79,8 +83,16 @@ class Builder:
     def band_blur_var(self) -> float:
         """The isotropic smoothing variance (px^2) of the push between a narrow band's two edges."""
         if self._band_blur_var is None:
-            self._band_blur_var = self.blur_var if self._band_blur is None else self._band_blur()
+            if self._band_blur is None:
+                self._band_blur_var = self.blur_var
+            else:
+                self._band_blur_var, self._band_motion = self._band_blur()
         return self._band_blur_var
+
+    def band_motion(self) -> tuple[float, float]:
+        """The linear motion blur seen with :meth:`band_blur_var`'s: path length (px) and direction (rad)."""
+        self.band_blur_var()
+        return self._band_motion
 
     def ellipses(self, fits: ConicFits, rows: np.ndarray | Sequence[int]) -> np.ndarray:
         """(len(rows), 5) :func:`ellipse_rows` of ``fits.matrices[rows]`` (all rows of ``fits`` computed once)."""

@@ -10,17 +10,22 @@ import numpy as np
 from ..curves import CurveChains, corner_pieces, line_rms_many
 from ..edges import Edgels, to_grey_levels
 from ..fitting import ConicFits, fit_conics, fit_conics_and_invariants, fit_invariants
+from ..fitting.exactness import thin_coverage
 from .builder import Builder, UnionFit
 from .curvature import (
     FACING_MAX_SHARE, FACING_REACH_SIGMAS, THIN_BAND_SLACK_PX, facing_bands, near_facing_edges, undo_curvature_bias,
 )
 from .ellipses import MERGE_SLACK, similar_pairs
-from .needles import MAX_MISFIT, ellipse_darkness, needle_positions, needle_rows
+from .needles import MAX_MISFIT, ellipse_darkness, needle_minor_limits, needle_positions, needle_rows
 
 if TYPE_CHECKING:
     from .params import DetectorParams
 
 __all__ = ["fit_chains", "fit_sets", "segments"]
+
+#: Closed ellipses up to this many times ``FitParams.thin_minor_axis`` wide are asked whether a motion blur makes
+#: them thin for the model (:func:`.needles.needle_minor_limits`).
+_NEEDLE_SEARCH = 2.0
 
 
 def fit_chains(
@@ -93,7 +98,26 @@ def fit_chains(
     on_probation = exact & ~first.exact(params.fit) if probing else np.zeros(len(exact), dtype=bool)
     needle = np.zeros(len(exact), dtype=bool)
     if params.needle_model and measured and builder.blur_var > 0:
-        needle[needle_rows(first, np.arange(n_whole), chains.closed[whole_k], params.fit)] = True
+
+        def wider(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            # A motion blur across a closed ellipse's long sides makes it thin for the model at a larger width.
+            near = rows[first.minor_axes[rows] < _NEEDLE_SEARCH * params.fit.thin_minor_axis]
+            limits = np.full(len(rows), params.fit.thin_minor_axis)
+            reach = np.full(len(rows), np.nan)
+            if len(near) == 0:
+                return limits, reach
+            motion = builder.band_motion()
+            if motion[0] <= 0:
+                return limits, reach
+            at = np.searchsorted(rows, near)
+            smoothing = builder.band_blur_var() + 0.25  # as the model's reach of a push: the Sobel's share
+            limits[at] = needle_minor_limits(builder.ellipses(first, near)[:, 4] + np.pi / 2, smoothing, motion,
+                                             params.fit)
+            pts = positions.take(r1_idx, axis=0)
+            reach[at] = thin_coverage(first.matrices, pts, np.diff(r1_off), near, 1.0).end_reach[near]
+            return limits, reach
+
+        needle[needle_rows(first, np.arange(n_whole), chains.closed[whole_k], params.fit, wider)] = True
     on_trial = needle & ~exact  # thin ellipses exact only once corrected
     exact = exact | needle
     whole_exact = exact[:n_whole]
@@ -141,7 +165,8 @@ def fit_chains(
             dropped = on_probation[chosen] & (share <= FACING_MAX_SHARE)
             if np.isfinite(bands).any():
                 band_var = builder.band_blur_var()
-        moved = undo_curvature_bias(first.matrices[chosen], raw, counts, builder.blur_var, bands, band_var)
+        moved = undo_curvature_bias(first.matrices[chosen], raw, counts, builder.blur_var, bands, band_var,
+                                    builder.band_motion() if params.optics_blur_sigma == 0.0 else (0.0, 0.0))
         # Thin ellipses that face another conic all round (a thin ring's edges) have the band correction.
         ringed = (share > FACING_MAX_SHARE) if bands is not None else np.zeros(len(chosen), dtype=bool)
         thin = np.nonzero(needle[chosen] & ~ringed)[0]
@@ -161,7 +186,7 @@ def fit_chains(
             owner[idx] = np.repeat(np.arange(len(chosen)), counts)
             needles = needle_positions(edgels, idx[t_idx], t_off, first.matrices[chosen[thin]], optics_var,
                                        params.fit, chosen_ellipses, darkness, thin, owner,
-                                       to_grey_levels(image) if image is not None else None)
+                                       to_grey_levels(image) if image is not None else None, builder.band_motion())
             # A thin ellipse the model does not explain keeps the edge corrections; on trial, it is dropped.
             kept_thin = needles.misfit <= MAX_MISFIT
             use = np.repeat(kept_thin, np.diff(t_off))

@@ -17,6 +17,8 @@ when it is built, with this module's numpy code as its reference.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..._kernel_switch import KernelSwitch
@@ -58,7 +60,8 @@ _FACING_MIN_PX = 1.0
 
 
 def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, blur_var: float,
-                        facing: np.ndarray | None = None, facing_blur_var: float | None = None) -> np.ndarray:
+                        facing: np.ndarray | None = None, facing_blur_var: float | None = None,
+                        motion: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Edgels moved away from their centre of curvature by ``s_t^2 kappa / 2``.
 
     Smoothing a curved step edge with a kernel of variance ``s_t^2`` along
@@ -85,6 +88,11 @@ def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, b
     :data:`_MIN_HALF_WIDTH_SIGMAS` standard deviations wide either side.
     ``facing_blur_var`` (px^2, default ``blur_var``): the isotropic
     variance that push is computed with.
+
+    ``motion``: a linear motion blur (path length ``l`` px, direction rad;
+    length 0: none), a box of variance ``l^2 / 12`` along its path: its
+    share along each edge adds to ``s_t^2``, its share across to the
+    variance across the edge.
     """
     # Per point (a, b), (b, c), (d, e): the gradient's two components come from one operation on
     # (2, n) arrays, with the same arithmetic as the per-component expressions.
@@ -103,7 +111,13 @@ def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, b
     cos, sin = np.abs(grad / g)
     sin2phi_sq = (2 * sin * cos) ** 2
     var_n = blur_var + 1.0 / 3.0 + sin2phi_sq / 12  # variance across the edge (see _tangential_variance)
-    shift = np.clip(_tangential_variance(cos, sin, blur_var, sin2phi_sq, var_n) * kappa / 2, -0.5, 0.5)
+    path_t = 0.0
+    if motion[0] > 0:
+        path_var = motion[0] ** 2 / 12.0
+        across_share = ((fx * math.cos(motion[1]) + fy * math.sin(motion[1])) / g) ** 2
+        var_n = var_n + path_var * across_share
+        path_t = path_var * (1.0 - across_share)
+    shift = np.clip((_tangential_variance(cos, sin, blur_var, sin2phi_sq, var_n) + path_t) * kappa / 2, -0.5, 0.5)
     # Across a thin ellipse the opposite edge is near: the width along the normal is
     # the other root of F(p + t n) = 0, t = 2 |grad F| / (n^T grad^2 F n) (grad^2 F = 2 Q).
     curv_n = 2 * (a * fx * fx + 2 * b * fx * fy + c * fy * fy) / (g * g)

@@ -58,12 +58,14 @@ def detect_conics(
     own_var = edgels.sigma**2 + 1.0 / 12.0
     blur_var = own_var + _optics_blur(image, edgels, params)**2 if params.curvature_correction else 0.0
 
-    def band_blur() -> float:
+    def band_blur() -> tuple[float, tuple[float, float]]:
         if params.optics_blur_sigma != 0.0:
-            return blur_var
+            return blur_var, (0.0, 0.0)
         # One pass over a few hundred edgels: the push needs no finer blur.
         estimate = estimate_optics_blur(image, edgels, refine=False, max_edgels=_BAND_BLUR_EDGELS)
-        return blur_var if estimate is None else own_var + estimate.sigma**2
+        if estimate is None:
+            return blur_var, (0.0, 0.0)
+        return own_var + estimate.sigma**2, (estimate.motion_px, estimate.motion_angle)
 
     builder = Builder(positions, blur_var, params.fit, shape, band_blur)
     fit_chains(edgels, chains, positions, params, builder, measured=not distorted, image=image)

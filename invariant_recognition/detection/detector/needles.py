@@ -54,6 +54,7 @@ import numpy as np
 
 from ..._kernel_switch import KernelSwitch
 from ..edges import model_gradients, model_subpixel
+from ..optics_blur import camera_blurred
 from ..fitting import ConicFits, FitParams, fit_conics
 from ..fitting.exactness import ellipse_minor_axes
 from .ellipses import ellipse_rows
@@ -66,7 +67,7 @@ kernel_available = _switch.available
 use_compiled_kernel = _switch.use
 
 __all__ = ["NeedleFits", "Neighbours", "MAX_MISFIT", "MAX_DISTURBED", "MAX_UNMODELLED_PUSH_PX", "push_reach", "SUPERSAMPLING", "ITERATIONS", "MIN_END_REACH",
-           "MIN_MINOR_PX", "needle_rows", "needle_positions", "model_edgels", "edge_neighbours", "ellipse_darkness",
+           "MIN_MINOR_PX", "needle_rows", "needle_minor_limits", "needle_positions", "model_edgels", "edge_neighbours", "ellipse_darkness",
            "parametric_angles", "ellipse_points", "nearest_points", "blurred_coverage", "image_misfit",
            "kernel_available", "use_compiled_kernel"]
 
@@ -109,22 +110,44 @@ _REACH_STEPS = 8
 _FOOT_STEPS = 8
 
 
-def needle_rows(fits: ConicFits, rows: np.ndarray, closed: np.ndarray, params: FitParams) -> np.ndarray:
+def needle_rows(fits: ConicFits, rows: np.ndarray, closed: np.ndarray, params: FitParams,
+                wider: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
     """The ``rows`` of ``fits`` (closed chains where ``closed``) that are thin-ellipse candidates.
 
     A candidate is an ellipse with a semi-minor axis between
     :data:`MIN_MINOR_PX` and ``params.thin_minor_axis``, a clear
     eigenvalue gap (``params.max_eigen_ratio``) and edgels reaching at
     least :data:`MIN_END_REACH` of its semi-major axis at both ends.
+    ``wider``: for the rows of closed ellipses not thinner than
+    ``params.thin_minor_axis``, the semi-minor axis (px) below which such an
+    ellipse is thin for the blur (:func:`needle_minor_limits`), and their
+    end reach (rows, limits) -> (limits, reaches); without it, none is.
     """
     rows = np.asarray(rows, dtype=np.intp)[np.asarray(closed, dtype=bool)]
     if len(rows) == 0 or fits.end_reach is None:
         return rows
     minor = fits.minor_axes[rows]
+    reach = fits.end_reach[rows]
+    limit = np.full(len(rows), params.thin_minor_axis)
     with np.errstate(invalid="ignore"):
-        ok = ((minor >= MIN_MINOR_PX) & (minor < params.thin_minor_axis)
-              & (fits.eigen_ratio[rows] <= params.max_eigen_ratio) & (fits.end_reach[rows] >= MIN_END_REACH))
+        gapped = fits.eigen_ratio[rows] <= params.max_eigen_ratio
+        beyond = np.nonzero(gapped & (minor >= params.thin_minor_axis))[0]
+    if wider is not None and len(beyond):
+        limit[beyond], reach[beyond] = wider(rows[beyond])
+    with np.errstate(invalid="ignore"):
+        ok = (minor >= MIN_MINOR_PX) & (minor < limit) & gapped & (reach >= MIN_END_REACH)
     return rows[ok]
+
+
+def needle_minor_limits(minor_angles: np.ndarray, smoothing_var: float, motion: tuple[float, float],
+                        params: FitParams) -> np.ndarray:
+    """Per ellipse (its minor axis at ``minor_angles``, rad), the semi-minor axis (px) below which its two long
+    sides push each other apart by more than :data:`MAX_UNMODELLED_PUSH_PX`: half the :func:`push_reach` of the
+    smoothing across them (``smoothing_var`` px^2 all round, and a linear ``motion`` blur's ``l^2 / 12``
+    projected on the minor axis), at least ``params.thin_minor_axis``."""
+    length, direction = motion
+    across = smoothing_var + length**2 * np.cos(np.asarray(minor_angles, dtype=np.float64) - direction) ** 2 / 12.0
+    return np.maximum(params.thin_minor_axis, 0.5 * np.array([push_reach(float(v)) for v in across.tolist()]))
 
 
 class NeedleFits(NamedTuple):
@@ -145,7 +168,8 @@ class NeedleFits(NamedTuple):
 
 def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats: np.ndarray, optics_var: float,
                      params: FitParams, table: np.ndarray, darkness: Callable[[np.ndarray], np.ndarray],
-                     rows: np.ndarray, owner: np.ndarray, grey: np.ndarray | None = None) -> NeedleFits:
+                     rows: np.ndarray, owner: np.ndarray, grey: np.ndarray | None = None,
+                     motion: tuple[float, float] = (0.0, 0.0)) -> NeedleFits:
     """The edgels ``idx`` of thin-ellipse sets (set ``i``: ``idx[offsets[i]:offsets[i + 1]]``) corrected.
 
     ``mats``: (k, 3, 3) the sets' first fits; ``optics_var``: the camera's
@@ -162,7 +186,9 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     :data:`ITERATIONS` refits (a set whose refit stops being an ellipse
     keeps its last correction), and, with ``grey`` (the image in grey
     levels), how far the image near each last fit is from the model
-    (:func:`image_misfit`).
+    (:func:`image_misfit`).  ``motion``: a linear motion blur on top of
+    the camera's (path length px, direction rad; see
+    :func:`~..optics_blur.camera_blurred`), which the model applies too.
     """
     measured = edgels.positions.take(idx, axis=0)
     pixels = edgels.pixels.take(idx, axis=0)
@@ -175,7 +201,8 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
     table[rows, :5] = ell
     table[rows, 5] = [ellipse_darkness(ell[i], measured[offsets[i]:offsets[i + 1]], normals[offsets[i]:offsets[i + 1]])
                       if live[i] else 1.0 for i in range(len(mats))]
-    reach = push_reach(optics_var + edgels.sigma**2 + 1.0 / 3.0)
+    # Along a motion's path the smoothing is widest: its variance l^2 / 12 adds to the reach of a push.
+    reach = push_reach(optics_var + motion[0]**2 / 12.0 + edgels.sigma**2 + 1.0 / 3.0)
     counts = np.diff(offsets)
     near_rows, disturbed = [], []
     for i in range(len(mats)):
@@ -223,7 +250,8 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
             starts = ellipse_points(per_point, angles)
         else:
             starts = pixels[pts].astype(np.float64)  # the model's edgels at the measured edgels' own pixels
-        model = model_edgels(table[drawn_rows], starts, sigma_o, edgels.sigma, climb, owner_set[pts], coverage)
+        model = model_edgels(table[drawn_rows], starts, sigma_o, edgels.sigma, climb, owner_set[pts], coverage,
+                             motion)
         if model is None:
             live[sets] = judged[sets] = False
             break
@@ -250,26 +278,28 @@ def needle_positions(edgels: Edgels, idx: np.ndarray, offsets: np.ndarray, mats:
         if step == 0 and grey is not None:
             # One correction brings a thin ellipse near its fixed point: one the image does not show is not refined.
             for i in np.nonzero(live & judged)[0].tolist():
-                if image_misfit(grey, drawn(i)[:, :5], sigma_o) > MAX_MISFIT:
+                if image_misfit(grey, drawn(i)[:, :5], sigma_o, motion) > MAX_MISFIT:
                     live[i] = judged[i] = False
             matter = that_matter()
     misfit = np.full(len(mats), np.inf)
     if grey is not None:
         for i in np.nonzero(judged & np.all(np.isfinite(ell), axis=1))[0].tolist():
-            misfit[i] = image_misfit(grey, drawn(i)[:, :5], sigma_o)
+            misfit[i] = image_misfit(grey, drawn(i)[:, :5], sigma_o, motion)
     return NeedleFits(out, disturbed_all, misfit)
 
 
 def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, detector_sigma: float,
                  climb: int, groups: np.ndarray | None = None,
-                 cache: dict[tuple[float, ...], tuple[int, int, np.ndarray]] | None = None) -> np.ndarray | None:
+                 cache: dict[tuple[float, ...], tuple[int, int, np.ndarray]] | None = None,
+                 motion: tuple[float, float] = (0.0, 0.0)) -> np.ndarray | None:
     """The detector's edgels nearest ``starts`` ((n, 2) px) in a model image of filled ellipses.
 
     ``ellipses``: (m, 6) rows ``cx, cy, a, b, theta`` (px, rad) and the
     ellipse's darkness (+1 darker inside than its surround, -1 brighter;
     all of one contrast, added where they overlap).  The model: each
     ellipse's area coverage of the pixels, a Gaussian of ``optics_sigma``
-    px (the camera's), then the detector's gradients
+    px (the camera's) and the linear ``motion`` blur (path length px,
+    direction rad; :func:`~..optics_blur.camera_blurred`), then the detector's gradients
     (:func:`~..edges.model_gradients`, ``detector_sigma``); from the pixel
     of each start, up to ``climb`` steps to the neighbour along
     the gradient (either way) with the larger magnitude, then the
@@ -280,7 +310,7 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
     kept by ellipse.  None when a box would exceed
     :data:`_MAX_CANVAS_PX` a side.
     """
-    reach = int(math.ceil(4.0 * (optics_sigma + detector_sigma))) + 3 + climb
+    reach = int(math.ceil(4.0 * (optics_sigma + detector_sigma) + motion[0] / 2.0)) + 3 + climb
     start_px = np.rint(starts).astype(np.int64)
     groups = np.zeros(len(starts), dtype=np.intp) if groups is None else np.asarray(groups)
     out = np.empty((len(starts), 2))
@@ -324,9 +354,7 @@ def model_edgels(ellipses: np.ndarray, starts: np.ndarray, optics_sigma: float, 
             lx1, ly1 = min(bx0 + layer.shape[1], x1), min(by0 + layer.shape[0], y1)
             image[ly0 - y0:ly1 - y0, lx0 - x0:lx1 - x0] -= darkness[k] * layer[ly0 - by0:ly1 - by0,
                                                                                 lx0 - bx0:lx1 - bx0]
-        if optics_sigma > 0:
-            kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
-            image = cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REPLICATE)
+        image = camera_blurred(image, optics_sigma, motion)
         dx, dy = model_gradients(image, detector_sigma)
         magnitude = np.hypot(dx, dy)
         q = start_px[members] - np.array([x0, y0])
@@ -420,26 +448,24 @@ def nearest_points(ellipse: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return ellipse_points(ellipse, t)
 
 
-def blurred_coverage(ellipses: np.ndarray, box: tuple[int, int, int, int], optics_sigma: float) -> np.ndarray:
+def blurred_coverage(ellipses: np.ndarray, box: tuple[int, int, int, int], optics_sigma: float,
+                     motion: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """(m, h, w) float32: each of ``ellipses`` ((m, 5) ``cx, cy, a, b, theta``, px, rad) as the camera sees it.
 
     Its area coverage of the pixels of ``box`` (``x0, y0, w, h``: the
     pixels ``x0 .. x0 + w - 1``, ``y0 .. y0 + h - 1``), from
     :data:`SUPERSAMPLING` x :data:`SUPERSAMPLING` samples each
-    (:func:`_coverage`), blurred by a Gaussian of ``optics_sigma`` px.
+    (:func:`_coverage`), blurred by a Gaussian of ``optics_sigma`` px and the
+    linear ``motion`` blur (:func:`~..optics_blur.camera_blurred`).
     """
     x0, y0, w, h = box
     out = np.empty((len(ellipses), h, w), dtype=np.float32)
-    kernel = None
-    if optics_sigma > 0:
-        kernel = cv2.getGaussianKernel(int(round(optics_sigma * 8 + 1)) | 1, optics_sigma, cv2.CV_32F)
     compiled = _switch.active
     for k, (cx, cy, a, b, theta) in enumerate(ellipses.tolist()):
         c, sn = math.cos(theta), math.sin(theta)
         layer = (_coverage(cx, cy, a, b, c, sn, box) if compiled is None else
                  compiled.coverage(cx, cy, a, b, c, sn, x0, y0, w, h, SUPERSAMPLING, _HALF_DIAGONAL))
-        out[k] = layer if kernel is None else cv2.sepFilter2D(layer, cv2.CV_32F, kernel, kernel,
-                                                               borderType=cv2.BORDER_REPLICATE)
+        out[k] = camera_blurred(layer, optics_sigma, motion)
     return out
 
 
@@ -472,12 +498,13 @@ def _coverage(cx: float, cy: float, a: float, b: float, c: float, sn: float,
     return layer
 
 
-def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float) -> float:
+def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float,
+                 motion: tuple[float, float] = (0.0, 0.0)) -> float:
     """How far ``grey`` near ``ellipses[0]`` is from the model of filled ellipses: residual over contrast.
 
     ``ellipses``: (m, 5) px, rad, the first the one judged, the others
     drawn beside it.  The pixels where the first's blurred coverage
-    (:func:`blurred_coverage`, ``optics_sigma``) exceeds
+    (:func:`blurred_coverage`, ``optics_sigma``, ``motion``) exceeds
     :data:`_BAND_COVERAGE` are fitted, by least squares, as an affine
     background (a shading ramp) plus each ellipse's coverage times its own
     contrast; returns the robust scale of the residuals (1.4826 times their
@@ -485,14 +512,14 @@ def image_misfit(grey: np.ndarray, ellipses: np.ndarray, optics_sigma: float) ->
     contrast (the box cut to the image), inf where the fit has no contrast.
     """
     cx, cy, a = (float(v) for v in ellipses[0, :3])
-    reach = int(math.ceil(a + 3.0 * optics_sigma)) + 3
+    reach = int(math.ceil(a + 3.0 * optics_sigma + motion[0] / 2.0)) + 3
     if 2 * reach + 1 > _MAX_PATCH_PX:
         return math.inf
     x0, y0 = max(int(math.floor(cx)) - reach, 0), max(int(math.floor(cy)) - reach, 0)
     x1, y1 = min(int(math.floor(cx)) + reach + 1, grey.shape[1]), min(int(math.floor(cy)) + reach + 1, grey.shape[0])
     if x1 - x0 < 3 or y1 - y0 < 3:
         return math.inf
-    layers = blurred_coverage(ellipses, (x0, y0, x1 - x0, y1 - y0), optics_sigma)
+    layers = blurred_coverage(ellipses, (x0, y0, x1 - x0, y1 - y0), optics_sigma, motion)
     band = layers[0] > _BAND_COVERAGE
     ys, xs = np.nonzero(band)
     values = grey[y0:y1, x0:x1][band].astype(np.float64)
