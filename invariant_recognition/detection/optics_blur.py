@@ -47,6 +47,7 @@ _MIN_MOTION_DIRECTIONS = 3  # directions a motion blur's length and direction ar
 _MAX_MOTION_PX = 16.0  # longest motion path (px) fitted
 _MOTION_STEP_PX = 0.25  # the grid of path lengths (px)
 _MOTION_ANGLES = 36  # the grid of path directions over 180 degrees
+_COARSE_ANGLES = 12  # the coarse grid's
 _MIN_MOTION_PX = 1.5  # a shorter fitted path is reported as none
 _MIN_MOTION_SHARE = 0.25  # nor one whose variance is a smaller share of the least blurred direction's
 
@@ -139,38 +140,57 @@ def step_read_variance(gaussian_var: np.ndarray, length: np.ndarray) -> np.ndarr
     """The variance ``(C / (g sqrt(2 pi)))^2`` (px^2) a step reads, blurred by a Gaussian of variance
     ``gaussian_var`` and a box ``length`` px long across it (a linear motion's path projected on the edge's
     normal): its peak gradient is ``C erf(l / (2 sqrt(2) s)) / l``; ``gaussian_var`` where ``length`` is 0."""
-    s = np.sqrt(np.asarray(gaussian_var, dtype=np.float64))
-    length = np.asarray(length, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = length / (math.sqrt(2.0 * math.pi) * _erf(length / (2.0 * math.sqrt(2.0) * s)))
-    return np.where(length > 1e-6, ratio, s) ** 2
+    var = np.asarray(gaussian_var, dtype=np.float64)
+    # (l / s) / (sqrt(2 pi) erf(l / (2 sqrt(2) s))), the read sigma over s, from its table (exact to 1e-6).
+    u = np.asarray(length, dtype=np.float64) / np.sqrt(var)
+    # Beyond the table erf is 1 to double precision: the box alone, u / sqrt(2 pi).
+    ratio = np.where(u < _READ_U[-1], np.interp(u, _READ_U, _READ_SIGMA), u / math.sqrt(2.0 * math.pi))
+    return var * ratio**2
 
 
 def _motion(angles: np.ndarray, read: np.ndarray, base_var: float) -> tuple[float, float]:
     """The linear motion blur (path length px, direction rad in [0, pi)) whose projections on the edge normals
-    ``angles`` (rad) best explain the variances ``read`` there (:func:`step_read_variance`, least squares
-    over a grid of ``_MOTION_STEP_PX`` and ``_MOTION_ANGLES``) above the least blurred direction's
-    ``base_var``; (0, 0) with fewer than ``_MIN_MOTION_DIRECTIONS`` directions, or a path shorter than
-    ``_MIN_MOTION_PX`` or whose variance ``l^2 / 12`` is below ``_MIN_MOTION_SHARE`` of ``base_var`` (a
-    camera's own blur is not quite round, and each direction's median scatters by a share of it)."""
+    ``angles`` (rad) best explain the variances ``read`` there (:func:`step_read_variance`, least squares;
+    a coarse grid of 1 px and ``pi / _COARSE_ANGLES``, then ``_MOTION_STEP_PX`` and ``pi / _MOTION_ANGLES``
+    about its best) above the least blurred direction's ``base_var``; (0, 0) with fewer than
+    ``_MIN_MOTION_DIRECTIONS`` directions, or a path shorter than ``_MIN_MOTION_PX`` or whose variance
+    ``l^2 / 12`` is below ``_MIN_MOTION_SHARE`` of ``base_var`` (a camera's own blur is not quite round,
+    and each direction's median scatters by a share of it)."""
     if len(angles) < _MIN_MOTION_DIRECTIONS:
         return 0.0, 0.0
-    lengths = np.arange(0.0, _MAX_MOTION_PX + 1e-9, _MOTION_STEP_PX)
-    psi = np.arange(_MOTION_ANGLES) * np.pi / _MOTION_ANGLES
-    # (lengths, directions, normals): the path projected on each normal, and the variance that reads.
-    proj = lengths[:, None, None] * np.abs(np.cos(angles[None, None, :] - psi[None, :, None]))
-    # The least blurred direction read base_var with its own share of the path: the Gaussian is what is left.
-    model = step_read_variance(np.full(proj.shape, base_var), proj)
     least = int(np.argmin(read))
-    model = step_read_variance(np.maximum(base_var - (model[..., least:least + 1] - base_var), 1e-6), proj)
-    cost = np.sum((model - read[None, None, :]) ** 2, axis=2)
-    li, pi = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    if lengths[li] < _MIN_MOTION_PX or lengths[li] ** 2 / 12.0 < _MIN_MOTION_SHARE * base_var:
+
+    def best(lengths: np.ndarray, psi: np.ndarray) -> tuple[float, float]:
+        # (lengths, directions, normals): the path projected on each normal, and the variance that reads; the
+        # least blurred direction read base_var with its own share of the path: the Gaussian is what is left.
+        proj = lengths[:, None, None] * np.abs(np.cos(angles[None, None, :] - psi[None, :, None]))
+        own = step_read_variance(np.full(proj.shape[:2] + (1,), base_var), proj[..., least:least + 1])
+        model = step_read_variance(np.maximum(2.0 * base_var - own, 1e-6), proj)
+        cost = np.sum((model - read[None, None, :]) ** 2, axis=2)
+        li, pi = np.unravel_index(int(np.argmin(cost)), cost.shape)
+        return float(lengths[li]), float(psi[pi])
+
+    coarse_l, coarse_psi = best(np.arange(0.0, _MAX_MOTION_PX + 1e-9, 1.0), np.arange(_COARSE_ANGLES) * np.pi / _COARSE_ANGLES)
+    fine = int(round(_MOTION_ANGLES / _COARSE_ANGLES))
+    length, direction = best(np.clip(coarse_l + np.arange(-1.0, 1.0 + 1e-9, _MOTION_STEP_PX), 0.0, _MAX_MOTION_PX),
+                             coarse_psi + np.arange(-fine, fine + 1) * np.pi / _MOTION_ANGLES)
+    if length < _MIN_MOTION_PX or length**2 / 12.0 < _MIN_MOTION_SHARE * base_var:
         return 0.0, 0.0
-    return float(lengths[li]), float(psi[pi])
+    return length, direction % np.pi
 
 
-_erf = np.vectorize(math.erf, otypes=[np.float64])
+def _read_sigma_table(step: float, end: float) -> tuple[np.ndarray, np.ndarray]:
+    """The read sigma over the Gaussian's, ``u / (sqrt(2 pi) erf(u / (2 sqrt(2))))``, at ``u`` = 0, ``step``, ...
+    ``end`` (box length over the Gaussian's sigma; 1 at 0)."""
+    u = np.arange(0.0, end + step / 2, step)
+    ratio = np.ones(len(u))
+    ratio[1:] = [v / (math.sqrt(2.0 * math.pi) * math.erf(v / (2.0 * math.sqrt(2.0)))) for v in u[1:].tolist()]
+    return u, ratio
+
+
+# The ratio is smooth (its curvature at most 0.04): linear interpolation at 0.005 is exact to 1e-6. The longest
+# path over the narrowest Gaussian the estimate meets: _MAX_MOTION_PX over sqrt(DISCRETE_VARIANCE) and more.
+_READ_U, _READ_SIGMA = _read_sigma_table(0.005, 4.0 * _MAX_MOTION_PX)
 
 #: Samples per px along a motion path in :func:`motion_kernel`.
 _PATH_SAMPLES_PER_PX = 8

@@ -116,7 +116,12 @@ def undo_curvature_bias(mats: np.ndarray, pts: np.ndarray, counts: np.ndarray, b
         path_var = motion[0] ** 2 / 12.0
         across_share = ((fx * math.cos(motion[1]) + fy * math.sin(motion[1])) / g) ** 2
         var_n = var_n + path_var * across_share
-        path_t = path_var * (1.0 - across_share)
+        # The path's share along the edge, a box of half-length h = l |t . m| / 2: its first-order pull holds
+        # while the edge stays near its tangent over the box (h kappa small); it is taken in full up to
+        # h kappa = 1/2 and not at all from 1 (a thin ellipse's tips: the model of .needles is what holds there).
+        along_share = 1.0 - across_share
+        reach = 0.5 * motion[0] * np.sqrt(along_share) * np.abs(kappa)
+        path_t = path_var * along_share * np.clip(2.0 - 2.0 * reach, 0.0, 1.0)
     shift = np.clip((_tangential_variance(cos, sin, blur_var, sin2phi_sq, var_n) + path_t) * kappa / 2, -0.5, 0.5)
     # Across a thin ellipse the opposite edge is near: the width along the normal is
     # the other root of F(p + t n) = 0, t = 2 |grad F| / (n^T grad^2 F n) (grad^2 F = 2 Q).

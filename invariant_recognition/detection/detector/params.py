@@ -36,7 +36,10 @@ class DetectorParams:
     and the detector's own Sobel and sub-pixel interpolation (about 0.55
     px^2, depending on the edge direction; see :mod:`.curvature`).
     With ``optics_blur_sigma`` 0 the camera's blur (``sigma_o^2 kappa / 2``)
-    is left uncorrected.  The refit leaves out the edgels that face another
+    is left uncorrected, but a linear motion blur the frame's strong edges
+    show (:func:`~..optics_blur.estimate_optics_blur`: one direction blurred
+    more than the others) is: its variance along each edge pulls it as a
+    blur would, where the edge stays near its tangent over the path.  The refit leaves out the edgels that face another
     conic's edge across a narrow band of the other polarity (two dark
     ellipses a few px apart): blur pushes such edges apart by an amount
     that depends on the camera's blur (:func:`.curvature.near_facing_edges`).
@@ -56,8 +59,10 @@ class DetectorParams:
     ``needle_model``: a closed chain whose first fit is an ellipse thinner
     than ``fit.thin_minor_axis`` has its edgels corrected by a model of the
     blurred image instead (see :mod:`.needles`: the filled ellipse blurred
-    by the camera's blur, as estimated from the frame's strong edges when
-    ``optics_blur_sigma`` is 0, seen by the detector's own edge operator),
+    by the camera's blur and any linear motion blur, as estimated from the
+    frame's strong edges when ``optics_blur_sigma`` is 0, seen by the
+    detector's own edge operator; a motion across an ellipse's long sides
+    makes wider ones thin for the model, see :func:`.needles.needle_minor_limits`),
     and is exact only if its refit, to the corrected edgels, is: under the
     blur the two long sides of a needle-thin ellipse push each other apart
     and its sharp tips recede, beyond what the corrections above model.

@@ -51,6 +51,8 @@ _REVERSE_CUT_REACH = 3.5
 _END_SLACK = 2
 # A chain whose ends lie within this many px of each other is a closed loop (two diagonal steps, with a margin).
 _CLOSED_GAP_PX = 3.0
+# Least share of a closed loop's edgels the piece left by its straight runs keeps (see closed_complements).
+_MIN_LOOP_SHARE = 0.5
 # Where an arc meets a nearer card's edge (a T-junction), blur bends its last edgels toward that edge over
 # several px: a cut piece that is not exact loses, in up to _BENT_ROUNDS rounds (until its ends hold to its
 # refit, exact or not), the edgels at either end further than _BENT_SIGMAS robust sigmas (1.4826 times the median absolute residual, at least _BENT_FLOOR_PX)
@@ -144,9 +146,14 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     edgels long, not straight, and its screened conic fit is exact, it
     replaces the general curve as an exact conic (fitted to the edgels as
     measured).  The pieces of the cut curve between its reverse turns
-    (:func:`_reverse_turn_pieces`) are candidates too, those within reach
-    of an exact ellipse already found (:func:`within_reach`); of a curve's
-    exact candidates the longest is kept.  The arc evidence of :class:`DetectorParams` is checked
+    (:func:`_reverse_turn_pieces`) are candidates too, and, of a closed
+    curve with no straight end, the rest of the loop without its straight
+    runs (:func:`closed_complements`); a candidate that is not exact is cut
+    back at ends that bend off its fit (``_BENT_ROUNDS``).  Those pieces,
+    and the cut-back ones, are kept only within reach of an exact ellipse
+    already found (:func:`within_reach`: an occluder cuts one conic of a
+    label, whose others lie near; a blob of clutter has lobes of any
+    shape); of a curve's exact candidates the longest is kept.  The arc evidence of :class:`DetectorParams` is checked
     afterwards with every exact ellipse's.
     """
     min_len = params.curves.min_length
@@ -165,17 +172,19 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
            if (h or t) and len(c) - h - t >= min_len]
     # A closed outline cut by a nearer card's edge: the straight run lies inside the chain; what is left is the
     # rest of the loop, read on across the chain's start.
+    at_ends = len(cut)
     cut += [(n, c) for n in range(len(curves)) if not (head[n] or tail[n])
             for c in closed_complements(curves[n], pos, min_len)]
-    # Each cut curve, and the pieces of it between reverse turns: candidates, one round of fits.
+    # Each cut curve, and the pieces of it between reverse turns: candidates, one round of fits.  Those that
+    # are more than a curve less its straight ends need the context of another ellipse (within_reach).
     cands: list[tuple[int, np.ndarray]] = []
-    reverse: list[bool] = []
-    for n, c in cut:
+    contextual: list[bool] = []
+    for k, (n, c) in enumerate(cut):
         cands.append((n, c))
         pieces = [(n, piece) for piece in _reverse_turn_pieces(c, pos, params.curves.corner_span)
                   if len(piece) >= min_len]
         cands += pieces
-        reverse += [False] + [True] * len(pieces)
+        contextual += [k >= at_ends] + [True] * len(pieces)
     if not cands:
         return
     sets = [s for _, s in cands]
@@ -183,9 +192,11 @@ def trim_straight_ends(builder: Builder, params: DetectorParams) -> None:
     flat = np.concatenate(sets)
     bent = line_rms_many(pos.take(flat, axis=0), s_off) >= params.curves.straight_rms
     fits = fit_conics(pos.take(flat, axis=0), s_off, params.fit, covariance=False, screen=True)
+    before = [len(c) for c in sets]
     sets, fits = _trim_bent_ends(sets, fits, pos, params)
+    trimmed = np.array([len(c) < n for c, n in zip(sets, before)], dtype=bool)
     good = fits.exact(params.fit) & bent
-    rev = np.nonzero(good & np.array(reverse))[0]
+    rev = np.nonzero(good & (np.array(contextual) | trimmed))[0]
     if len(rev):
         found = [e.ellipse for e in builder.fits if e.kind == "exact"]
         good[rev] = within_reach(builder.ellipses(fits, rev), np.array(found).reshape(-1, 5))
@@ -211,7 +222,9 @@ def closed_complements(curve: np.ndarray, pos: np.ndarray, min_len: int) -> list
 
     A run is as for :func:`straight_end_lengths` (windows of ``_WINDOW`` edgels within ``_STRAIGHT_RMS``
     px of their line, at least ``_MIN_STRAIGHT`` edgels, ``_MARGIN`` more on each side), here anywhere
-    along the loop; pieces shorter than ``min_len`` are left out.
+    along the loop; pieces shorter than ``min_len`` or than ``_MIN_LOOP_SHARE`` of the loop are left out (a
+    card cuts a chord off an outline it leaves mostly visible; the arcs between the straight sides of a
+    rounded rectangle are no ellipse's).
     """
     n = len(curve)
     pts = pos.take(curve, axis=0)
@@ -232,7 +245,7 @@ def closed_complements(curve: np.ndarray, pos: np.ndarray, min_len: int) -> list
     covered = [(a - _MARGIN, b + _WINDOW - 1 + _MARGIN) for a, b in runs]
     pieces = []
     for (_, lo), (hi, _) in zip(covered, covered[1:] + [(covered[0][0] + n, 0)]):
-        if hi - lo >= min_len:
+        if hi - lo >= max(min_len, _MIN_LOOP_SHARE * n):
             pieces.append(curve[(first + np.arange(lo, hi)) % n])
     return pieces
 
