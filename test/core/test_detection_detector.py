@@ -557,13 +557,16 @@ def test_outline_that_runs_on_into_a_cards_straight_edge_is_cut_to_its_arc() -> 
     assert _shape_error(_only_exact_near(frame, truth, 1.0), truth) <= 0.25
 
 
-@pytest.mark.parametrize(("seed", "index", "label", "conic"), [(1, 5, "ring_01", 0), (11, 7, "pair_08", 0)])
+@pytest.mark.parametrize(("seed", "index", "label", "conic"),
+                         [(1, 5, "ring_01", 0), (11, 7, "pair_08", 0), (2, 8, "concentric_01", 0)])
 def test_closed_outline_cut_by_a_cards_edge_inside_the_chain_is_cut_to_its_arc(seed: int, index: int, label: str,
                                                                               conic: int) -> None:
-    """Occluded frames where a blank card covers 17-26 % of an ellipse (b = 14-21 px) and the chain of what is
-    left closes on itself: arc and card edge make one loop, the straight run inside it, not at an end.  Cut
-    out, the rest of the loop (read across the chain's start) is an exact ellipse within a quarter px of the
-    truth; without the cut, no exact conic lies within 1 px."""
+    """Occluded frames where a blank card covers 17-26 % of an ellipse (b = 14-47 px) and the chain of what is
+    left closes on itself: arc and card edge make one loop, the straight run inside it, not at an end (in
+    the concentric label's, a low-contrast edge of about 50 edgels of which the windows' test finds 15
+    straight: the run is followed on along its line).  Cut out, the rest of the loop (read across the
+    chain's start) is an exact ellipse within a quarter px of the truth; without the cut, no exact conic
+    lies within 1 px."""
     frame = scene_class("occluded").render(seed, index)
     truth = next(c for c in frame.truth.cards if c.label == label).conics[conic]
     assert 0.7 <= truth.visible_fraction <= 0.85

@@ -53,6 +53,8 @@ _END_SLACK = 2
 _CLOSED_GAP_PX = 3.0
 # Least share of a closed loop's edgels the piece left by its straight runs keeps (see closed_complements).
 _MIN_LOOP_SHARE = 0.5
+# Distance (px) from a straight run's line within which the edgels beside it are taken as the run's.
+_LINE_REACH_PX = 0.5
 # Where an arc meets a nearer card's edge (a T-junction), blur bends its last edgels toward that edge over
 # several px: a cut piece that is not exact loses, in up to _BENT_ROUNDS rounds (until its ends hold to its
 # refit, exact or not), the edgels at either end further than _BENT_SIGMAS robust sigmas (1.4826 times the median absolute residual, at least _BENT_FLOOR_PX)
@@ -222,7 +224,7 @@ def closed_complements(curve: np.ndarray, pos: np.ndarray, min_len: int) -> list
 
     A run is as for :func:`straight_end_lengths` (windows of ``_WINDOW`` edgels within ``_STRAIGHT_RMS``
     px of their line, at least ``_MIN_STRAIGHT`` edgels, ``_MARGIN`` more on each side), here anywhere
-    along the loop; pieces shorter than ``min_len`` or than ``_MIN_LOOP_SHARE`` of the loop are left out (a
+    along the loop and followed on while the edgels beside it stay within ``_LINE_REACH_PX`` of its line; pieces shorter than ``min_len`` or than ``_MIN_LOOP_SHARE`` of the loop are left out (a
     card cuts a chord off an outline it leaves mostly visible; the arcs between the straight sides of a
     rounded rectangle are no ellipse's).
     """
@@ -241,8 +243,21 @@ def closed_complements(curve: np.ndarray, pos: np.ndarray, min_len: int) -> list
     runs = [(a, b) for a, b in zip(starts.tolist(), stops.tolist()) if b - a + _WINDOW - 1 >= _MIN_STRAIGHT]
     if not runs:
         return []
-    # Edgels (in the reading from ``first``) each run covers, with the margins; the pieces between them.
-    covered = [(a - _MARGIN, b + _WINDOW - 1 + _MARGIN) for a, b in runs]
+    # Edgels (in the reading from ``first``) each run covers, followed on along its line while they stay within
+    # _LINE_REACH_PX of it (a card's low-contrast edge is straight to the windows' test only in parts), with
+    # the margins; the pieces between them.
+    read = pts[(first + np.arange(n)) % n]
+    covered = []
+    for a, b in runs:
+        lo, hi = a, b + _WINDOW - 1
+        centre = read[lo:hi].mean(axis=0)
+        direction = np.linalg.svd(read[lo:hi] - centre, full_matrices=False)[2][0]
+        off = np.abs((read - centre) @ np.array([-direction[1], direction[0]]))
+        while lo > 0 and off[lo - 1] <= _LINE_REACH_PX:
+            lo -= 1
+        while hi < n and off[hi] <= _LINE_REACH_PX:
+            hi += 1
+        covered.append((lo - _MARGIN, hi + _MARGIN))
     pieces = []
     for (_, lo), (hi, _) in zip(covered, covered[1:] + [(covered[0][0] + n, 0)]):
         if hi - lo >= max(min_len, _MIN_LOOP_SHARE * n):
