@@ -12,6 +12,11 @@ total sigmas either side of the edge along its normal, where both sides
 must be flat (an edge with another edge or texture within that reach says
 nothing about the blur).  The median over many edgels of the least blurred
 edge direction is the estimate (motion blurs the edges across its path).
+How much more the other directions read gives a linear motion blur on top
+of it: the path length and direction whose box, projected on each
+direction's normal and convolved with the Gaussian
+(:func:`step_read_variance`), best explains them.  :func:`camera_blurred`
+applies such a blur (:func:`motion_kernel`) to a model image.
 """
 
 from __future__ import annotations
