@@ -13,40 +13,20 @@ the start is up to half a px off).
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 
-from invariant_recognition.camera import Intrinsics
-from invariant_recognition.conic import Ellipse, sample_ellipse
+from invariant_recognition.conic import Ellipse
 from invariant_recognition.detection.clutter_refinement import crosses, refine_over_clutter
 from invariant_recognition.detection.ellipse_refinement import RefineParams
-from invariant_recognition.render import Placement, RenderSettings, catalogue_item, render_frame
-from invariant_recognition.render.background import ClutterBackground, UniformBackground
+from invariant_recognition.render import Placement, catalogue_item, render_frame
+from invariant_recognition.render.background import UniformBackground
 from invariant_recognition.render.object_views import random_object_view
 
-INTRINSICS = Intrinsics(640, 480, np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]]))
-SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+from _glass_views import INTRINSICS, SETTINGS, boundary_gap, glass_view
+
 RIM_PX = 0.15
-
-
-def _glass(seed: int):
-    item = catalogue_item("glass_upper")
-    pose = random_object_view(np.random.default_rng(seed), INTRINSICS, item, distance_m=(0.2, 0.45))
-    frame = render_frame(INTRINSICS, [Placement(item, pose)], SETTINGS, ClutterBackground(seed=seed), seed=seed)
-    outer, rim, liquid = (c.ellipse for card in frame.truth.cards for c in card.conics)
-    return frame.image, outer, rim, liquid
-
-
-def _gap(found: Ellipse, truth: Ellipse) -> float:
-    """Largest distance (px) of ``found``'s boundary from ``truth``'s (a near circle's axes turn freely)."""
-    points = sample_ellipse(found, 360)
-    c, s = math.cos(truth.theta), math.sin(truth.theta)
-    u = (c * (points[:, 0] - truth.cx) + s * (points[:, 1] - truth.cy)) / truth.a
-    v = (-s * (points[:, 0] - truth.cx) + c * (points[:, 1] - truth.cy)) / truth.b
-    radius = np.hypot(u, v)
-    return float(np.max(np.abs(radius - 1.0) * np.hypot(truth.a * u, truth.b * v) / radius))
 
 
 def _moved(e: Ellipse, rng: np.random.Generator) -> Ellipse:
@@ -56,12 +36,12 @@ def _moved(e: Ellipse, rng: np.random.Generator) -> Ellipse:
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_glass_rim_over_clutter_is_refined_to_the_exact_one(seed: int) -> None:
-    image, outer, rim, liquid = _glass(seed)
+    image, outer, rim, liquid = glass_view("glass_upper", seed)
     rng = np.random.default_rng(seed)
     start = [_moved(e, rng) for e in (rim, outer, liquid)]
     (found,) = refine_over_clutter(image, start[:1], RefineParams(), INTRINSICS, start[1:])
     assert found is not None
-    assert _gap(found.ellipse, rim) <= RIM_PX
+    assert boundary_gap(found.ellipse, rim) <= RIM_PX
     assert 0.5 <= found.blur_px <= 1.5  # the render's blur, 1 px, with the detector-free start
 
 

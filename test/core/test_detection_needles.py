@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
+from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse
 from invariant_recognition.detection.detector import DetectorParams, detect_conics, needles
 from invariant_recognition.detection.detector.needles import (
@@ -41,19 +42,23 @@ def _check(e: Ellipse, truth: Ellipse, centre: float = 0.15, minor: float = 0.12
     assert abs(e.a - truth.a) <= major, (e, truth)
 
 
+def _found_only_with_the_model(image: np.ndarray, truth: Ellipse, camera: Intrinsics | None = None) -> None:
+    """The needle ``truth`` is one exact conic at its true shape; without the model it is not found, or not at
+    its shape."""
+    found = _near([c.ellipse for c in detect_conics(image, camera).exact], truth)
+    assert len(found) == 1
+    _check(found[0], truth)
+    old = _near([c.ellipse for c in detect_conics(image, camera, DetectorParams(needle_model=False)).exact], truth)
+    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+
+
 @pytest.mark.parametrize(("seed", "index", "label"), [(5, 2, "pair_07"), (5, 8, "pair_02")])
 def test_rendered_needles_are_exact_conics_at_their_true_shape(seed: int, index: int, label: str) -> None:
     frame = scene_class("still").render(seed, index)
     card = next(c for c in frame.truth.cards if c.label == label)
     truth = min((c.ellipse for c in card.conics), key=lambda e: e.b)
     assert truth.b < 2.0  # a needle: b 1.5-2 px
-    found = _near([c.ellipse for c in detect_conics(frame.image).exact], truth)
-    assert len(found) == 1
-    _check(found[0], truth)
-    # Without the model the needle is not found, or not at its shape.
-    old = _near([c.ellipse for c in detect_conics(frame.image, None, DetectorParams(needle_model=False)).exact],
-                truth)
-    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+    _found_only_with_the_model(frame.image, truth)
 
 
 @pytest.mark.parametrize("t", [(0.0, 0.0, 0.5), (0.1, -0.07, 0.5)])
@@ -63,12 +68,7 @@ def test_needles_through_a_distorting_lens_are_corrected_in_the_image_and_found_
     # to hundredths of a px; its conic comes out in undistorted pixels.
     frame = _render("pair_01", BARREL, slant=74.0, t=t)
     truth = next(c.ellipse for c in frame.truth.cards[0].conics if 1.5 <= c.ellipse.b < 2.1)  # a needle
-    found = _near([c.ellipse for c in detect_conics(frame.image, BARREL).exact], truth)
-    assert len(found) == 1
-    _check(found[0], truth)
-    old = _near([c.ellipse for c in detect_conics(frame.image, BARREL, DetectorParams(needle_model=False)).exact],
-                truth)
-    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+    _found_only_with_the_model(frame.image, truth, BARREL)
 
 
 @pytest.mark.parametrize(("seed", "index", "label"), [(1, 25, "pair_07"), (4, 38, "pair_07")])
@@ -79,12 +79,7 @@ def test_needles_under_motion_blur_are_modelled_with_the_motion(seed: int, index
     card = next(c for c in frame.truth.cards if c.label == label)
     truth = min((c.ellipse for c in card.conics), key=lambda e: e.b)
     assert truth.b < 3.0
-    found = _near([c.ellipse for c in detect_conics(frame.image).exact], truth)
-    assert len(found) == 1
-    _check(found[0], truth)
-    old = _near([c.ellipse for c in detect_conics(frame.image, None, DetectorParams(needle_model=False)).exact],
-                truth)
-    assert not old or abs(old[0].b - truth.b) > 0.12 or abs(old[0].a - truth.a) > 0.35
+    _found_only_with_the_model(frame.image, truth)
 
 
 def test_needle_minor_limit_grows_with_a_motion_across_the_long_sides() -> None:

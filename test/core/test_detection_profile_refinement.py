@@ -19,39 +19,17 @@ import math
 import numpy as np
 import pytest
 
-from invariant_recognition.camera import Intrinsics
 from invariant_recognition.conic import Ellipse, sample_ellipse
 from invariant_recognition.detection.ellipse_refinement import _distance
 from invariant_recognition.detection.profile_refinement import ProfileParams, refine_on_profiles
 from invariant_recognition.errors import InputError
-from invariant_recognition.render import Placement, RenderSettings, catalogue_item, render_frame
-from invariant_recognition.render.background import ClutterBackground, UniformBackground
-from invariant_recognition.render.object_views import random_object_view
+from invariant_recognition.render.background import UniformBackground
 
-INTRINSICS = Intrinsics(640, 480, np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]]))
-SETTINGS = RenderSettings(blur_sigma_px=1.0, noise_sigma=2.0)
+from _glass_views import INTRINSICS, boundary_gap, glass_view
+
 #: The render's blur (1 px) with the pixel's own area: the edges' Gaussian sigma, px.
 BLUR_PX = math.sqrt(1.0 + 1.0 / 12.0)
 LIQUID_PX = 0.08
-
-
-def _glass(name: str, seed: int, background=None):
-    item = catalogue_item(name)
-    pose = random_object_view(np.random.default_rng(seed), INTRINSICS, item, distance_m=(0.2, 0.45))
-    frame = render_frame(INTRINSICS, [Placement(item, pose)], SETTINGS,
-                         ClutterBackground(seed=seed) if background is None else background, seed=seed)
-    outer, rim, liquid = (c.ellipse for card in frame.truth.cards for c in card.conics)
-    return frame.image, outer, rim, liquid
-
-
-def _gap(found: Ellipse, truth: Ellipse) -> float:
-    """Largest distance (px) of ``found``'s boundary from ``truth``'s (a near circle's axes turn freely)."""
-    points = sample_ellipse(found, 360)
-    c, s = math.cos(truth.theta), math.sin(truth.theta)
-    u = (c * (points[:, 0] - truth.cx) + s * (points[:, 1] - truth.cy)) / truth.a
-    v = (-s * (points[:, 0] - truth.cx) + c * (points[:, 1] - truth.cy)) / truth.b
-    radius = np.hypot(u, v)
-    return float(np.max(np.abs(radius - 1.0) * np.hypot(truth.a * u, truth.b * v) / radius))
 
 
 def _moved(e: Ellipse, rng: np.random.Generator, reach: float) -> Ellipse:
@@ -61,12 +39,12 @@ def _moved(e: Ellipse, rng: np.random.Generator, reach: float) -> Ellipse:
 
 @pytest.mark.parametrize(("name", "seed"), [("glass_lower", 3), ("glass_upper", 5), ("glass_lower", 6)])
 def test_a_liquid_in_view_is_refined_to_the_exact_one(name: str, seed: int) -> None:
-    image, outer, rim, liquid = _glass(name, seed)
+    image, outer, rim, liquid = glass_view(name, seed)
     start = _moved(liquid, np.random.default_rng(seed), 0.6)
-    assert _gap(start, liquid) > 0.3  # the start is well off
+    assert boundary_gap(start, liquid) > 0.3  # the start is well off
     found = refine_on_profiles(image, start, BLUR_PX, ProfileParams(), INTRINSICS, [rim, outer])
     assert found is not None
-    assert _gap(found.ellipse, liquid) <= LIQUID_PX
+    assert boundary_gap(found.ellipse, liquid) <= LIQUID_PX
     assert 0.6 <= found.share <= 1.0 and found.points >= ProfileParams().min_points
     assert found.rms_px < 0.2  # the edge points' spread: noise, not another edge
 
@@ -74,7 +52,7 @@ def test_a_liquid_in_view_is_refined_to_the_exact_one(name: str, seed: int) -> N
 def test_the_part_under_the_rim_is_not_measured() -> None:
     """A liquid half hidden under the rim's line is refined from the part in view inside the rim, which it then
     follows (the part just outside the line runs within the blur's reach of its outer edge: not measured)."""
-    image, outer, rim, liquid = _glass("glass_upper", 1)
+    image, outer, rim, liquid = glass_view("glass_upper", 1)
     # Less than half of it is measured: at the shipped settings too little to fix the ellipse.
     assert refine_on_profiles(image, liquid, BLUR_PX, ProfileParams(), INTRINSICS, [rim, outer]) is None
     found = refine_on_profiles(image, liquid, BLUR_PX, ProfileParams(min_share=0.3), INTRINSICS, [rim, outer])
@@ -95,7 +73,7 @@ def test_what_cannot_be_refined_is_none() -> None:
     disc = Ellipse(320.0, 240.0, 60.0, 40.0, 0.2)
     assert refine_on_profiles(flat, disc, BLUR_PX) is None  # no edge at all
     assert refine_on_profiles(flat, Ellipse(320.0, 240.0, 3.0, 0.5, 0.0), BLUR_PX) is None  # too thin
-    image, outer, rim, liquid = _glass("glass_upper", 1, UniformBackground((128.0, 128.0, 128.0)))
+    image, outer, rim, liquid = glass_view("glass_upper", 1, UniformBackground((128.0, 128.0, 128.0)))
     # Every sample near another edge: nothing is measured.
     assert refine_on_profiles(image, liquid, BLUR_PX, ProfileParams(), INTRINSICS, [liquid]) is None
 
