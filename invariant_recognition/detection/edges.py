@@ -33,9 +33,8 @@ Clipped edges: where one side of an edge is saturated (0 or 255 grey
 levels: a highlight, a bright sky), the gradient of what the image kept
 peaks on the unclipped side, short of the edge.  With
 ``EdgeParams.clip_aware`` such edgels are placed by a blurred-step model,
-clipped as the image is and sloped as the lighting across it, fitted to
-the pixels of their intensity profile at the blur the image's unclipped
-edges show (see ``_relocate_clipped``).
+clipped as the image is, fitted to the pixels of their intensity profile
+at the blur the image's unclipped edges show (see ``_relocate_clipped``).
 """
 
 from __future__ import annotations
@@ -517,14 +516,15 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     level; the gradient of what is left peaks on the unclipped side, up
     to about a pixel from the step's centre ``t0``.  For such an edgel (a
     saturated profile sample within ``_CLIP_NEAR_PX`` px), ``t0`` is
-    fitted to its profile (:func:`_profiles`) as the step ``D + G t + A
+    fitted to its profile (:func:`_profiles`) as the step ``D + A
     Phi((t - t0) / s)`` clipped at the saturation levels (:func:`_fit_steps`:
-    ``D``, ``G``, ``A`` and ``t0`` free), with the blur scale ``s`` that
-    unclipped edges of the same image show (:func:`_blur_scale`).  The
-    slope ``G`` is the lighting's own gradient (a highlight's flank across
-    the edge), which a flat step would take for the foot of a wider one;
-    the clipped samples count as what they are, at or beyond the clip
-    level (they bound the step's far side), not left out.  Nothing moves
+    ``D``, ``A`` and ``t0`` free), with the blur scale ``s`` that unclipped
+    edges of the same image show (:func:`_blur_scale`).  The clipped
+    samples count as what they are, at or beyond the clip level (they
+    bound the step's far side), not left out.  The step is flat: a slope
+    fitted beside it (a highlight's flank) also takes up the texture of a
+    real edge's unclipped side, and moves its edgels along a straight edge
+    by tenths of a px.  Nothing moves
     in an image without saturated pixels, or without enough unclipped
     edges to measure the blur, and an edgel whose fit is not determined
     (too few unclipped samples on its slope) or moves it by more than
@@ -566,7 +566,7 @@ def _relocate_clipped(grey: np.ndarray, pixels: np.ndarray, positions: np.ndarra
     start = np.einsum("ij,ij->i", positions[which] - pixels[which], normals[which])
     profiles = profiles.take(clipped)
     valid = _step_samples(profiles, start, noise)
-    fit = _fit_steps(profiles, valid, start, scale, free_scale=False, slope=True)
+    fit = _fit_steps(profiles, valid, start, scale, free_scale=False)
     moved = fit.ok & (np.abs(fit.offset - start) <= _MAX_RELOCATION_PX)
     reliable = np.ones(len(pixels), dtype=bool)
     reliable[which] = moved & (fit.offset_sd * max(noise, _MIN_NOISE) <= _RELIABLE_PX) & (fit.visible >= _MIN_VISIBLE)
@@ -660,8 +660,7 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
 
     ``unclipped``: indices of edgels with no saturated pixel near; the
     stronger half of them (by gradient ``magnitude``) is thinned evenly to
-    at most the first of ``_SCALE_SAMPLES``, fitted with ``s`` free and no
-    slope (on a clean step a slope would trade against the width), and
+    at most the first of ``_SCALE_SAMPLES``, fitted with ``s`` free, and
     those whose fit leaves an RMS residual under ``_STEP_RMS`` of the step
     are counted; when fewer than ``_MIN_SCALE_EDGELS`` are, the next, larger
     sample is fitted instead.
@@ -672,7 +671,7 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
     for most in _SCALE_SAMPLES:
         picked = strong[:: max(1, len(strong) // most)]
         profiles = _profiles(grey, pixels[picked], normals[picked])
-        fit = _fit_steps(profiles, profiles.inside, np.zeros(len(picked)), 1.0, free_scale=True, slope=False)
+        fit = _fit_steps(profiles, profiles.inside, np.zeros(len(picked)), 1.0, free_scale=True)
         # Only profiles that are a clean step (a line, a corner or a second edge within reach is not).
         scales = fit.scale[fit.ok & (fit.rms <= _STEP_RMS * fit.amplitude)]
         if len(scales) >= _MIN_SCALE_EDGELS:
@@ -683,14 +682,14 @@ def _blur_scale(grey: np.ndarray, pixels: np.ndarray, normals: np.ndarray, magni
 
 
 def _fit_steps(profiles: _Profiles, valid: np.ndarray, offset: np.ndarray, scale: float, free_scale: bool,
-               slope: bool, iterations: int = _STEP_ITERATIONS) -> _StepFits:
-    """Least-squares fits of ``clip(D + G t + A Phi((t - t0) / s))`` to the ``valid`` samples of each profile.
+               iterations: int = _STEP_ITERATIONS) -> _StepFits:
+    """Least-squares fits of ``clip(D + A Phi((t - t0) / s))`` to the ``valid`` samples of each profile.
 
     ``clip`` is to the levels the image saturates at (:data:`_SATURATION`):
     a clipped sample is fitted exactly by a model at or beyond its level.
     ``offset``: (n,) starting ``t0``; ``scale``: ``s`` (px), fixed, or the
-    start when ``free_scale``; ``slope``: fit ``G`` (else 0).  Gauss-Newton
-    on all parameters at once, from ``D``, ``G``, ``A`` solved linearly on
+    start when ``free_scale``.  Gauss-Newton
+    on all parameters at once, from ``D`` and ``A`` solved linearly on
     the unclipped samples (``t0`` and ``s`` steps of at most 0.5 px): with
     only the lower part of a clipped step to go by, ``A`` and ``t0`` are
     strongly coupled, and alternating between them crawls.  ``ok``: ``A >
@@ -705,28 +704,25 @@ def _fit_steps(profiles: _Profiles, valid: np.ndarray, offset: np.ndarray, scale
     count = wgt.sum(axis=1)
     t0 = np.array(offset, dtype=np.float64)
     s = np.full(n, float(scale))
-    names = ["D"] + (["G"] if slope else []) + ["A", "t0"] + (["s"] if free_scale else [])
+    names = ["D", "A", "t0"] + (["s"] if free_scale else [])
     k = len(names)
     i_a, i_t = names.index("A"), names.index("t0")
-    # Start: D, G and A exact on the unclipped samples for the starting t0 and s.
+    # Start: D and A exact on the unclipped samples for the starting t0 and s.
     phi, _ = _normal_cdf_and_density((t - t0[:, None]) / s[:, None])
     clean = wgt * ~profiles.clipped
-    design = np.stack([np.ones_like(t)] + ([t] if slope else []) + [phi], axis=1)
+    design = np.stack([np.ones_like(t), phi], axis=1)
     lin_normal = np.einsum("nim,njm,nm->nij", design, design, clean) + 1e-9 * np.eye(k - 1 - free_scale)
     linear = np.nan_to_num(np.linalg.solve(lin_normal, np.einsum("nim,nm->ni", design, y * clean)[:, :, None])[:, :, 0])
     base, amp = linear[:, 0], linear[:, i_a]
-    grad = linear[:, 1] if slope else np.zeros(n)
     ridge = 1e-9 * np.eye(k)
     for step_no in range(iterations + 1):
         z = (t - t0[:, None]) / s[:, None]
         phi, density = _normal_cdf_and_density(z)
-        model = base[:, None] + grad[:, None] * t + amp[:, None] * phi
+        model = base[:, None] + amp[:, None] * phi
         live = wgt * ((model > lo) & (model < hi))  # a clipped model does not move with its parameters
         resid = (y - np.clip(model, lo, hi)) * wgt
         jac = np.empty((n, k, t.shape[1]))  # (n, parameters, samples), transposed
         jac[:, 0] = live
-        if slope:
-            np.multiply(t, live, out=jac[:, 1])
         np.multiply(phi, live, out=jac[:, i_a])
         np.multiply(-(amp / s)[:, None] * density, live, out=jac[:, i_t])
         if free_scale:
@@ -741,8 +737,6 @@ def _fit_steps(profiles: _Profiles, valid: np.ndarray, offset: np.ndarray, scale
         rhs = np.einsum("nkm,nm->nk", jac, resid)
         step = np.nan_to_num(np.linalg.solve(normal + ridge, rhs[:, :, None])[:, :, 0])
         base += step[:, 0]
-        if slope:
-            grad += step[:, 1]
         amp += step[:, i_a]
         t0 += np.clip(step[:, i_t], -0.5, 0.5)
         if free_scale:
@@ -754,9 +748,8 @@ def _fit_steps(profiles: _Profiles, valid: np.ndarray, offset: np.ndarray, scale
     unit = np.zeros((n, k, 1))
     unit[:, i_t] = 1.0
     offset_sd = np.sqrt(np.abs(np.nan_to_num(np.linalg.solve(normal + ridge, unit)[:, i_t, 0], nan=np.inf)))
-    foot = base + grad * t0
     with np.errstate(divide="ignore", invalid="ignore"):
-        visible = np.nan_to_num((np.minimum(foot + amp, hi) - np.maximum(foot, lo)) / amp)
+        visible = np.nan_to_num((np.minimum(base + amp, hi) - np.maximum(base, lo)) / amp)
     return _StepFits(t0, s, amp, rms, offset_sd, base, visible, ok)
 
 

@@ -11,13 +11,14 @@ curvature, ~sigma^2 / 2R) stays within 0.05 px for R >= 30 px.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from invariant_recognition.conic import Ellipse, ellipse_to_matrix
 from invariant_recognition.detection import edges
-from invariant_recognition.detection.detector import detect_conics
+from invariant_recognition.detection.detector import DetectorParams, detect_conics
 from invariant_recognition.detection.edges import (
     INDEX_MAP_PAD,
     EdgeParams,
@@ -343,21 +344,22 @@ def test_the_blur_of_a_busy_frame_is_measured_on_a_larger_sample_and_its_clipped
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("seed", "index", "label"), [(5, 31, "pair_02"), (9, 27, "pair_07")])
-def test_clipped_outlines_under_a_highlight_are_placed_with_its_slope(
-        seed: int, index: int, label: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_clipped_outlines_under_a_highlight_are_placed_by_the_clipped_step(seed: int, index: int, label: str) -> None:
     """Lighting-class frames whose label sits in a specular highlight: its card is clipped at 255 grey
     levels round most of both outlines, and the highlight's flank makes the dark inside rise toward each
-    edge by several grey levels per px.  Placed by the clipped step with the lighting's slope, both
-    fitted ellipses lie within 0.1 px (RMS distance of the true ellipse's points) of the renderer's; a
-    flat step takes the rise for the foot of a wider step, and at least one is 0.15 px off or more."""
+    edge by several grey levels per px.  Placed by the clipped step, both fitted ellipses lie within
+    0.25 px (RMS distance of the true ellipse's points) of the renderer's (measured 0.12-0.20 px; the
+    flank the flat step leaves out is the rest); at their parabolic positions (no ``clip_aware``) both
+    are 0.35 px off or more (measured 0.37-0.53 px)."""
     frame = scene_class("lighting").render(seed, index)
     truths = frame.truth.card(label).conics
 
-    def errors() -> list[float]:
-        conics = detect_conics(frame.image, SCENE_INTRINSICS).exact
+    def errors(clip_aware: bool) -> list[float]:
+        params = DetectorParams()
+        params = replace(params, edges=replace(params.edges, clip_aware=clip_aware))
+        conics = detect_conics(frame.image, SCENE_INTRINSICS, params).exact
         return [min(conic_distance_px(t.image_conic, c.matrix, t.ellipse) for c in conics) for t in truths]
 
-    assert max(errors()) <= 0.1
-    flat = edges._fit_steps
-    monkeypatch.setattr(edges, "_fit_steps", lambda *a, **k: flat(*a, **{**k, "slope": False}))
-    assert max(errors()) >= 0.15
+    assert max(errors(True)) <= 0.25
+    assert min(errors(False)) >= 0.35
+
