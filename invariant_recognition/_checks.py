@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .errors import GeometryError, InvariantRecognitionError
+from .errors import GeometryError, InputError, InvariantRecognitionError
 
-__all__ = ["finite_array"]
+__all__ = ["finite_array", "positive"]
+
+
+def positive(value: object, what: str, kind: str = "number") -> None:
+    """:class:`InputError` unless ``value`` is a finite int or float above 0.
+
+    The message reads ``"<what> must be a positive <kind>, got <value!r>"``.
+    """
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise InputError(f"{what} must be a positive {kind}, got {value!r}")
 
 
 def finite_array(value: object, shape: tuple[int, ...], what: str,

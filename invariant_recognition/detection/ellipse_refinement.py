@@ -55,6 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._checks import positive
 from ..camera import Intrinsics
 from ..conic import Ellipse
 from ..errors import InputError
@@ -121,9 +122,7 @@ class RefineParams:
     def __post_init__(self) -> None:
         for name in ("band_px", "initial_blur_px", "tolerance_px", "min_contrast", "max_shift_px", "outlier_scales",
                      "max_residual_share", "min_axis_px"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InputError(f"RefineParams.{name} must be a positive number, got {value!r}")
+            positive(getattr(self, name), f"RefineParams.{name}")
         for name in ("max_pixels", "min_pixels", "iterations"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
@@ -150,8 +149,7 @@ def blurred_ellipse(points: np.ndarray, ellipse: Ellipse, blur_px: float) -> np.
     [0, 1]: the share of the blurred ellipse's light at each point.
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    if not (isinstance(blur_px, (int, float)) and math.isfinite(blur_px) and blur_px > 0):
-        raise InputError(f"blur_px must be a positive number, got {blur_px!r}")
+    positive(blur_px, "blur_px")
     geometry = np.tile([ellipse.cx, ellipse.cy, ellipse.a, ellipse.b, ellipse.theta], (len(pts), 1))
     return _share(pts, geometry, np.full(len(pts), float(blur_px)), jacobian=False)[0]
 

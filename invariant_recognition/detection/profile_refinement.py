@@ -52,6 +52,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._checks import positive
 from ..camera import Intrinsics
 from ..conic import Ellipse, matrix_to_ellipse
 from ..errors import GeometryError, InputError
@@ -103,9 +104,7 @@ class ProfileParams:
     def __post_init__(self) -> None:
         for name in ("half_width_px", "search_px", "reach_blurs", "min_side_px", "min_contrast",
                      "max_residual_share", "noise_ratio", "outlier_scales", "min_share", "max_shift_px"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InputError(f"ProfileParams.{name} must be a positive number, got {value!r}")
+            positive(getattr(self, name), f"ProfileParams.{name}")
         for name in ("rounds", "min_points"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
@@ -144,8 +143,7 @@ def refine_on_profiles(
     ellipse is not refined.  :class:`InputError` for a bad image or blur.
     """
     grey = checked_image(image, intrinsics)
-    if not (isinstance(blur_px, (int, float)) and math.isfinite(blur_px) and blur_px > 0):
-        raise InputError(f"blur_px must be a positive number, got {blur_px!r}")
+    positive(blur_px, "blur_px")
     start = ellipse
     if not _usable(start):
         return None

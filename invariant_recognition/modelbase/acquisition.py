@@ -70,6 +70,7 @@ from typing import TypeVar
 
 import numpy as np
 
+from .._checks import positive
 from ..camera import Intrinsics
 from ..conic import Ellipse, matrix_to_ellipse, transform_conic
 from ..detection.detector import ConicDetections, DetectorParams, FittedConic, detect_conics
@@ -120,8 +121,7 @@ class CalibrationCircle:
     units: str = "mm"
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.radius, (int, float)) and math.isfinite(self.radius) and self.radius > 0):
-            raise InputError(f"calibration circle radius must be a positive length, got {self.radius!r}")
+        positive(self.radius, "calibration circle radius", "length")
         if self.units not in UNIT_IN_METRES:
             raise InputError(f"calibration circle units must be one of {', '.join(UNIT_IN_METRES)}, got {self.units!r}")
 
@@ -170,9 +170,7 @@ class AcquisitionParams:
         if not (isinstance(self.max_conics, int) and self.max_conics >= 2):
             raise InputError(f"max_conics must be an integer >= 2, got {self.max_conics!r}")
         for name in ("min_relative_tolerance", "target_tolerance", "view_tolerance"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InputError(f"{name} must be a positive fraction, got {value!r}")
+            positive(getattr(self, name), name, "fraction")
 
 
 @dataclass(frozen=True, eq=False)

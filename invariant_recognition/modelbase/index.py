@@ -73,6 +73,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._checks import positive
 from .._kernel_switch import KernelSwitch
 from ..errors import InputError
 from .model import PairInvariants
@@ -277,8 +278,7 @@ class InvariantIndex:
     """
 
     def __init__(self, reach: float = DEFAULT_REACH) -> None:
-        if not (isinstance(reach, (int, float)) and math.isfinite(reach) and reach > 0):
-            raise InputError(f"index reach must be a positive number of standard deviations, got {reach!r}")
+        positive(reach, "index reach", "number of standard deviations")
         self.reach = float(reach)
         self.clear()
 

@@ -45,6 +45,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from .._checks import positive
 from ..invariants.concentric import MODEL_TOLERANCE, concentric_pairs
 from ..errors import GeometryError, InputError, ModelBaseError
 from ..invariants.projective import conic_pair_invariants
@@ -190,8 +191,7 @@ def relative_tolerance(conics: Sequence[np.ndarray], base: float = DEFAULT_RELAT
     propagation of error (``invariant_recognition.invariants.uncertainty``) is used.
     ``invariants``: the ``(n_pairs, 2)`` values when already computed.
     """
-    if not (isinstance(base, (int, float)) and math.isfinite(base) and base > 0):
-        raise InputError(f"relative tolerance must be a positive number, got {base!r}")
+    positive(base, "relative tolerance")
     radii = [_mean_radius(c) for c in conics]
     indices = pair_indices(len(conics))
     if invariants is None:
